@@ -1,0 +1,30 @@
+# Set-up and the two main jobs. `make run` and `make test` do all set-up on a fresh machine.
+VENV ?= .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.terrex-installed
+
+.PHONY: install run test bench clean
+
+install: $(STAMP)
+
+# The CPU build of torch goes in first: a bare `torch` requirement would pull a CUDA build.
+$(STAMP): pyproject.toml
+	python3 -m venv $(VENV)
+	$(PY) -m pip install -q --upgrade pip
+	$(PY) -m pip install -q torch==2.13.0
+	$(PY) -m pip install -q -e '.[test]'
+	touch $(STAMP)
+
+run: install
+	$(VENV)/bin/terrex demo --out out/demo
+
+test: install
+	$(PY) -m pytest -q
+
+bench: install
+	$(PY) bench/costmap.py --json
+	$(PY) bench/plan.py --json
+	$(PY) bench/service.py --json
+
+clean:
+	rm -rf $(VENV) out .pytest_cache

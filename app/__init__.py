@@ -1,0 +1,1 @@
+"""Terrex service, command-line tool and store: thin adapters around `costmodel` and `planner`."""

@@ -1,0 +1,1 @@
+"""The `terrex` command-line tool: one module per command group, registered in `main`."""

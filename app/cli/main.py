@@ -1,0 +1,56 @@
+"""Entry point of the `terrex` console script.
+
+Each command module exposes ``register(subparsers)`` which adds its sub-commands and sets
+``func`` (called with the parsed arguments, returns an exit status or None). Command modules
+import heavy libraries (torch, h5py, ...) inside their handlers so that ``terrex --help``
+stays fast.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+from costmodel.errors import TerrexError
+
+# One line per command module; each adds its own sub-commands.
+COMMAND_MODULES: tuple[str, ...] = (
+)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The full argument parser with every command module registered."""
+    parser = argparse.ArgumentParser(
+        prog="terrex",
+        description="Learned terrain costmaps, transfer between robots, minimal-cost planning.",
+    )
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name in COMMAND_MODULES:
+        importlib.import_module(name).register(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run one command; bad input ends in one ``terrex: error: ...`` line and exit status 1."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "func", None):
+        parser.print_help()
+        return 2
+    try:
+        status = args.func(args)
+    except TerrexError as exc:
+        print(f"terrex: error: {exc}", file=sys.stderr)
+        return 1
+    except (FileNotFoundError, IsADirectoryError, PermissionError) as exc:
+        print(f"terrex: error: {exc.strerror}: {exc.filename}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print("terrex: interrupted", file=sys.stderr)
+        return 130
+    return int(status or 0)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
