@@ -1,16 +1,36 @@
 """Terrex cost-model core: maps, run files, cost methods, simulator, CNN, costmaps, transfer.
 
-No web code here; the service in `app` adapts this package.
+No web code here; the service in `app` adapts this package. The learned-model API
+(`load_model`, `CostModel`, `train`, `evaluate`, `transfer`) is imported on first use, so that
+reading maps and run files does not pay for importing torch.
 """
+
+from importlib import import_module
 
 from costmodel.errors import FormatError, MapError, ModelError, TerrexError
 from costmodel.h5files import read_map, read_run, write_map, write_run
 from costmodel.robots import ROBOTS, RobotProfile, get_robot
-from costmodel.run import COST_METHODS, Run, Trajectory
+from costmodel.run import COST_METHODS, POSE_RATE_HZ, Run, Trajectory
 from costmodel.terrain_map import TerrainMap
 
+# name -> module that defines it (torch-backed, imported lazily)
+_LAZY = {
+    "CostModel": "costmodel.model",
+    "load_model": "costmodel.model",
+    "train": "costmodel.training",
+    "evaluate": "costmodel.training",
+    "transfer": "costmodel.transfer",
+}
+
+
+def __getattr__(name: str):
+    if name in _LAZY:
+        return getattr(import_module(_LAZY[name]), name)
+    raise AttributeError(f"module 'costmodel' has no attribute {name!r}")
+
+
 __all__ = [
-    "COST_METHODS", "ROBOTS", "FormatError", "MapError", "ModelError", "RobotProfile", "Run",
-    "TerrainMap", "TerrexError", "Trajectory", "get_robot", "read_map", "read_run",
-    "write_map", "write_run",
+    "COST_METHODS", "POSE_RATE_HZ", "ROBOTS", "CostModel", "FormatError", "MapError",
+    "ModelError", "RobotProfile", "Run", "TerrainMap", "TerrexError", "Trajectory", "evaluate",
+    "get_robot", "load_model", "read_map", "read_run", "train", "transfer", "write_map", "write_run",
 ]

@@ -11,6 +11,9 @@ from costmodel.terrain_map import TerrainMap
 
 # Cost methods of the thesis (Eq. 6-10); docs/formats.md documents each.
 COST_METHODS = ("velocity", "slope", "difference", "angle")
+# Pose rate of Terrex's run files (simulated and imported). The difference cost (Eq. 8)
+# compares subsequent poses, so runs of one robot must share a rate to be comparable.
+POSE_RATE_HZ = 10.0
 
 
 @dataclass
