@@ -1,0 +1,10 @@
+"""Terrex planner: exact grid Dijkstra/A* (SPEC Eq. 2) and OMPL planners on costmaps.
+
+Arrays in, paths out — the planner knows costmaps, not cost models or terrain maps.
+"""
+
+from planner.errors import PlanningError
+from planner.path import GridGeometry, Path
+from planner.planning import plan
+
+__all__ = ["GridGeometry", "Path", "PlanningError", "plan"]

@@ -1,0 +1,68 @@
+"""Exact grid planning (Dijkstra / A*) on a prepared costmap: option checks, the time-limited
+drive of the compiled kernel, and the path it found."""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+
+from planner import search
+from planner.grid import Grid
+from planner.objectives import Objective
+from planner.path import Path
+
+# Expansions per kernel call when a time limit is set: about 10-30 ms of work, so the limit is
+# honoured to within that and the clock is read rarely.
+BUDGET_CHUNK = 1 << 18
+
+# The heuristic is shrunk by this factor so that float rounding in the accumulated costs can
+# never make it exceed the true cost-to-go (it stays admissible and consistent in floats).
+HEURISTIC_SAFETY = 1.0 - 1e-12
+
+
+def grid_search(grid: Grid, start: tuple[int, int], goal: tuple[int, int], objective: Objective,
+                connectivity: int, corner_cutting: bool, astar: bool,
+                time_limit: float | None) -> Path:
+    """Optimal path from ``start`` to ``goal`` on ``grid``; both are in-map, unblocked cells."""
+    method = "astar" if astar else "dijkstra"
+    began = time.perf_counter()
+    n = grid.cost.size
+    s, g = grid.index(start), grid.index(goal)
+    dist = np.empty(n, dtype=np.float64)
+    dist[s] = grid.cost[s] if not objective.geometric else 0.0
+    parent = np.empty(n, dtype=np.int32)
+    pos = np.where(np.isinf(grid.cost), np.int32(search.CLOSED), np.int32(search.UNSEEN))
+    heap_node = np.empty(n, dtype=np.int32)
+    heap_key = np.empty(n, dtype=np.float64)
+    state = np.zeros(3, dtype=np.int64)
+    h_scale = grid.min_cost * HEURISTIC_SAFETY if astar else 0.0
+    h_kind = objective.heuristic_kind(connectivity)
+    budget = BUDGET_CHUNK if time_limit is not None else np.iinfo(np.int64).max
+    while True:
+        search.best_first(grid.cost, grid.width, s, g, connectivity, corner_cutting,
+                          objective.geometric, h_kind, h_scale, dist, parent, pos, heap_node,
+                          heap_key, state, budget)
+        elapsed = time.perf_counter() - began
+        if state[search.STATUS] != search.RUNNING:
+            break
+        if elapsed >= time_limit:
+            return _not_found(objective, method, state, elapsed,
+                              f"time limit of {time_limit:g} s reached after "
+                              f"{int(state[search.EXPANDED])} expansions")
+    if state[search.STATUS] == search.EXHAUSTED:
+        return _not_found(objective, method, state, elapsed,
+                          f"no path: the goal {goal} is not reachable from the start {start} "
+                          f"({connectivity}-connected, corner cutting "
+                          f"{'allowed' if corner_cutting else 'forbidden'})")
+    cells = grid.cells(search.trace(parent, s, g))
+    return Path(cells=cells, cost=float(dist[g]), expanded=int(state[search.EXPANDED]),
+                seconds=elapsed, objective=objective.name, method=method)
+
+
+def _not_found(objective: Objective, method: str, state: np.ndarray, elapsed: float,
+               message: str) -> Path:
+    return Path(cells=np.empty((0, 2), dtype=np.int64), cost=math.inf,
+                expanded=int(state[search.EXPANDED]), seconds=elapsed, found=False,
+                message=message, objective=objective.name, method=method)

@@ -1,0 +1,67 @@
+"""``planner.plan``: one entry point for the grid planners and the OMPL planners."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from planner.errors import PlanningError
+from planner.grid import as_cell, prepare
+from planner.grid_planner import grid_search
+from planner.objectives import get_objective
+from planner.path import Path
+
+GRID_METHODS = ("astar", "dijkstra")
+OMPL_PREFIX = "ompl:"
+
+
+def plan(costmap: np.ndarray, start: tuple[int, int], goal: tuple[int, int], *,
+         objective: str = "cell_sum", connectivity: int = 8, method: str = "astar",
+         corner_cutting: bool = True, unknown_cost: float | None = None,
+         lethal: float | None = None, time_limit: float | None = None,
+         seed: int | None = None) -> Path:
+    """Minimal-cost path on ``costmap`` [H, W] from ``start`` to ``goal`` (row, col cells).
+
+    ``objective``: ``"cell_sum"`` (SPEC Eq. 2, sum of visited cells' costs, start and goal
+    included) or ``"cost_distance"`` (step length × mean of its two cells' costs).
+    ``connectivity`` 4 or 8; with ``corner_cutting=False`` a diagonal step needs both axial
+    cells it passes to be passable. NaN cells cost ``unknown_cost``, or are blocked when it is
+    None; cells ``>= lethal`` and ``+inf`` cells are blocked; other costs must be > 0.
+    ``method``: ``"astar"`` or ``"dijkstra"`` (exact, same optimum), or ``"ompl:<planner>"``
+    (continuous, see :mod:`planner.ompl_planner`; measured with the cost_distance metric,
+    ``connectivity`` and ``corner_cutting`` do not apply). ``time_limit`` in seconds (OMPL
+    default 1 s; grid: none). ``seed`` only affects OMPL planners.
+
+    Returns a :class:`Path`; ``found=False`` (with ``message``) when no path exists or the
+    time ran out. Raises :class:`PlanningError` for a bad costmap or option, or a start or goal
+    that is off the map or on a blocked cell.
+    """
+    if connectivity not in (4, 8):
+        raise PlanningError(f"connectivity must be 4 or 8, got {connectivity!r}")
+    if time_limit is not None:
+        try:
+            time_limit = float(time_limit)
+        except (TypeError, ValueError):
+            raise PlanningError(f"time_limit must be a number of seconds, got {time_limit!r}") from None
+        if not (time_limit > 0):
+            raise PlanningError(f"time_limit must be positive, got {time_limit}")
+    is_ompl = isinstance(method, str) and method.startswith(OMPL_PREFIX)
+    if not is_ompl and method not in GRID_METHODS:
+        raise PlanningError(f"unknown method {method!r}; choose astar, dijkstra or ompl:<planner>")
+    goal_objective = get_objective(objective)
+    grid = prepare(costmap, unknown_cost=unknown_cost, lethal=lethal)
+    start = as_cell("start", start, grid.shape)
+    goal = as_cell("goal", goal, grid.shape)
+    for name, cell in (("start", start), ("goal", goal)):
+        if grid.blocked(cell):
+            value = np.asarray(costmap)[cell]
+            reason = "unknown (NaN)" if math.isnan(value) else f"impassable (cost {value})"
+            raise PlanningError(f"{name} {cell} is on a blocked cell: {reason}")
+    if is_ompl:
+        from planner.ompl_planner import ompl_search
+
+        return ompl_search(grid, start, goal, method[len(OMPL_PREFIX):], goal_objective,
+                           time_limit=1.0 if time_limit is None else time_limit, seed=seed)
+    return grid_search(grid, start, goal, goal_objective, connectivity, bool(corner_cutting),
+                       astar=method == "astar", time_limit=time_limit)

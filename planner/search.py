@@ -1,0 +1,186 @@
+"""The compiled best-first search (Dijkstra / A*) on a padded flat grid (see :mod:`planner.grid`).
+
+One kernel serves both objectives, both connectivities, with or without corner cutting, and
+Dijkstra (heuristic scale 0) or A* (scale = cheapest cell cost). The open list is a binary
+8-ary min-heap with decrease-key: ``pos[v]`` is v's slot in the heap, ``UNSEEN`` or ``CLOSED``
+(blocked cells start CLOSED), so the heap never holds more than one entry per cell and its
+memory is bounded (int32 + float64 per cell) — 4096² plans in well under 1 GB.
+
+The kernel is resumable: it stops after ``budget`` expansions with ``state[STATUS] == RUNNING``
+and continues where it left off when called again with the same arrays. The caller checks the
+time limit between calls (numba cannot read a clock in nopython mode without uncacheable
+ctypes globals).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+UNSEEN = -1
+CLOSED = -2
+
+# state[] slots
+HEAP_SIZE, EXPANDED, STATUS = 0, 1, 2
+RUNNING, FOUND, EXHAUSTED = 0, 1, 2
+
+# heuristic distance kinds
+MANHATTAN, CHEBYSHEV, OCTILE = 0, 1, 2
+
+SQRT2 = np.sqrt(2.0)
+
+# Children per heap node. The open list stays small (about the search front), so a wide heap
+# (fewer levels, children side by side in memory) measured faster than a binary one.
+ARITY = 8
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _sift_up(heap_node, heap_key, pos, slot, node, key):
+    """Place ``node`` with ``key`` at ``slot`` or above (insert, or decrease-key)."""
+    while slot > 0:
+        parent = (slot - 1) // ARITY
+        parent_key = heap_key[parent]
+        if parent_key <= key:
+            break
+        parent_node = heap_node[parent]
+        heap_node[slot] = parent_node
+        heap_key[slot] = parent_key
+        pos[parent_node] = slot
+        slot = parent
+    heap_node[slot] = node
+    heap_key[slot] = key
+    pos[node] = slot
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _pop(heap_node, heap_key, pos, size):
+    """Remove the minimum; returns it and the new size. The caller marks it CLOSED."""
+    top = heap_node[0]
+    size -= 1
+    if size > 0:
+        node = heap_node[size]
+        key = heap_key[size]
+        slot = 0
+        while True:
+            first = ARITY * slot + 1
+            if first >= size:
+                break
+            best = first
+            best_key = heap_key[first]
+            for child in range(first + 1, min(first + ARITY, size)):
+                if heap_key[child] < best_key:
+                    best_key = heap_key[child]
+                    best = child
+            if key <= best_key:
+                break
+            best_node = heap_node[best]
+            heap_node[slot] = best_node
+            heap_key[slot] = best_key
+            pos[best_node] = slot
+            slot = best
+        heap_node[slot] = node
+        heap_key[slot] = key
+        pos[node] = slot
+    return top, size
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _heuristic(dr, dc, kind, scale):
+    """``scale`` × the distance of a cell ``dr`` rows and ``dc`` columns from the goal."""
+    if kind == MANHATTAN:
+        return scale * (dr + dc)
+    lo = min(dr, dc)
+    hi = max(dr, dc)
+    if kind == CHEBYSHEV:
+        return scale * hi
+    return scale * (hi + (SQRT2 - 1.0) * lo)
+
+
+@njit(cache=True, nogil=True)
+def best_first(cost, width, start, goal, connectivity, corner_cutting, geometric, h_kind, h_scale,
+               dist, parent, pos, heap_node, heap_key, state, budget):
+    """Expand up to ``budget`` nodes of Dijkstra/A* from ``start`` towards ``goal``.
+
+    ``cost`` float64 flat padded grid (inf blocked). ``geometric``: step cost is
+    length·(c[u] + c[v])/2 (cost_distance), else c[v] (cell_sum; the caller seeds
+    ``dist[start]`` with c[start]). ``h_scale`` 0 gives Dijkstra. On the first call
+    ``state[HEAP_SIZE]`` is 0 and start is pushed. Updates ``state`` in place.
+    """
+    goal_row = goal // width
+    goal_col = goal - goal_row * width
+    size = state[HEAP_SIZE]
+    expanded = state[EXPANDED]
+    if size == 0 and expanded == 0:
+        start_row = start // width
+        _sift_up(heap_node, heap_key, pos, 0, start,
+                 dist[start] + _heuristic(abs(start_row - goal_row),
+                                          abs(start - start_row * width - goal_col), h_kind, h_scale))
+        size = 1
+    # neighbour offsets: 4 axial first, then 4 diagonal with the two axial offsets they pass
+    offsets = np.array([-width, width, -1, 1, -width - 1, -width + 1, width - 1, width + 1])
+    side_a = np.array([0, 0, 0, 0, -width, -width, width, width])
+    side_b = np.array([0, 0, 0, 0, -1, 1, -1, 1])
+    d_row = np.array([-1, 1, 0, 0, -1, -1, 1, 1])
+    d_col = np.array([0, 0, -1, 1, -1, 1, -1, 1])
+    n_offsets = 8 if connectivity == 8 else 4
+    status = RUNNING
+    done = 0
+    while done < budget:
+        if size == 0:
+            status = EXHAUSTED
+            break
+        u, size = _pop(heap_node, heap_key, pos, size)
+        pos[u] = CLOSED
+        expanded += 1
+        done += 1
+        if u == goal:
+            status = FOUND
+            break
+        g = dist[u]
+        cu = cost[u]
+        u_row = u // width
+        u_col = u - u_row * width
+        for k in range(n_offsets):
+            v = u + offsets[k]
+            if pos[v] == CLOSED:
+                continue
+            cv = cost[v]
+            if k >= 4:
+                if not corner_cutting and (np.isinf(cost[u + side_a[k]]) or np.isinf(cost[u + side_b[k]])):
+                    continue
+                step = SQRT2 * 0.5 * (cu + cv) if geometric else cv
+            else:
+                step = 0.5 * (cu + cv) if geometric else cv
+            new_g = g + step
+            slot = pos[v]
+            if slot == UNSEEN or new_g < dist[v]:
+                dist[v] = new_g
+                parent[v] = u
+                key = new_g
+                if h_scale > 0.0:
+                    key += _heuristic(abs(u_row + d_row[k] - goal_row),
+                                      abs(u_col + d_col[k] - goal_col), h_kind, h_scale)
+                if slot == UNSEEN:
+                    _sift_up(heap_node, heap_key, pos, size, v, key)
+                    size += 1
+                else:
+                    _sift_up(heap_node, heap_key, pos, slot, v, key)
+    state[HEAP_SIZE] = size
+    state[EXPANDED] = expanded
+    state[STATUS] = status
+
+
+@njit(cache=True, nogil=True)
+def trace(parent, start, goal):
+    """Flat indices from ``start`` to ``goal`` following ``parent`` links back from goal."""
+    count = 1
+    node = goal
+    while node != start:
+        node = parent[node]
+        count += 1
+    out = np.empty(count, dtype=np.int64)
+    node = goal
+    for i in range(count - 1, -1, -1):
+        out[i] = node
+        node = parent[node]
+    return out
