@@ -1,0 +1,72 @@
+"""`terrex map import` and `terrex map show`: bring maps into Terrex and look at them."""
+
+from __future__ import annotations
+
+import argparse
+
+from app.cli.common import print_json
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    """Add the ``map`` command with its ``import`` and ``show`` sub-commands."""
+    parser = subparsers.add_parser("map", help="import and show terrain maps")
+    sub = parser.add_subparsers(dest="map_command", metavar="SUBCOMMAND", required=True)
+
+    importer = sub.add_parser(
+        "import", help="convert a grid_map bag/JSON, point cloud, heightmap PNG or map file to a Terrex map file",
+        description="Convert SRC (.bag .json .pcd .npy .png .h5) to a Terrex map file (docs/formats.md). "
+                    "Prints a one-line JSON summary of the map.")
+    importer.add_argument("src", metavar="SRC", help="map source; the format follows the suffix")
+    importer.add_argument("--out", required=True, metavar="MAP.h5", help="map file to write")
+    importer.add_argument("--resolution", type=float, metavar="M",
+                          help="cell size in metres: bin size for point clouds (default 0.075), pixel size "
+                               "for PNG (required), coarser resampling for grid maps and map files")
+    importer.add_argument("--height-scale", type=float, metavar="M",
+                          help="PNG only: metres of a white pixel (default 1)")
+    importer.set_defaults(func=import_command)
+
+    show = sub.add_parser("show", help="draw a map file's layers as PNG",
+                          description="Draw the height map of a map or run file, with a and b panels when present.")
+    show.add_argument("map", metavar="MAP.h5", help="map file or run file")
+    show.add_argument("--png", required=True, metavar="OUT.png", help="image to write")
+    show.set_defaults(func=show_command)
+
+
+def summary(terrain) -> dict:
+    """JSON-friendly description of a map: shape, resolution, origin, frame, layers, known cells."""
+    import numpy as np
+
+    elevation = terrain.layer("elevation")
+    return {
+        "shape": list(terrain.shape), "resolution": terrain.resolution,
+        "origin": [terrain.origin_x, terrain.origin_y], "frame": terrain.frame, "layers": terrain.channels,
+        "known_fraction": round(float(np.isfinite(elevation).mean()), 6),
+        "elevation_range": [float(np.nanmin(elevation)), float(np.nanmax(elevation))],
+    }
+
+
+def import_command(args: argparse.Namespace) -> int:
+    from costmodel.h5files import write_map
+    from costmodel.importers import import_map
+
+    terrain = import_map(args.src, resolution=args.resolution, height_scale=args.height_scale)
+    write_map(args.out, terrain)
+    print_json({"map": str(args.out), **summary(terrain)})
+    return 0
+
+
+def show_command(args: argparse.Namespace) -> int:
+    from costmodel import render
+    from costmodel.h5files import read_map
+
+    terrain = read_map(args.map)
+    terrain.require_known("elevation")
+    names = ["elevation"] + [name for name in ("a", "b") if name in terrain.layers]
+    fig, axes = render.panels(len(names))
+    styles = {"elevation": ("terrain", "elevation [m]"), "a": ("PiYG_r", "Lab a"), "b": ("cividis", "Lab b")}
+    for ax, name in zip(axes, names):
+        cmap, label = styles[name]
+        render.draw_grid(ax, terrain.layer(name), terrain, f"{name} ({terrain.resolution:g} m cells)", cmap, label)
+    render.save(fig, args.png)
+    print_json({"png": str(args.png), **summary(terrain)})
+    return 0

@@ -1,0 +1,107 @@
+"""Binning of scattered samples to the maximal elevation per cell of a world-aligned grid.
+
+Used for point clouds and for resampling maps (each source cell centre is one sample), so
+that every imported map means the same thing: the highest thing observed in each cell
+(SPEC §1).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from costmodel.errors import MapError
+from costmodel.terrain_map import ELEVATION, TerrainMap
+
+# Refuse grids larger than this many cells (a typo in the resolution or a far outlier point
+# would otherwise ask for gigabytes).
+MAX_CELLS = 100_000_000
+
+
+def bin_max(x: np.ndarray, y: np.ndarray, z: np.ndarray, resolution: float, *,
+            origin: tuple[float, float] | None = None, shape: tuple[int, int] | None = None,
+            values: dict[str, np.ndarray] | None = None, frame: str = "map") -> TerrainMap:
+    """A map whose ``elevation`` is the maximal ``z`` of the samples in each cell.
+
+    Samples are world points ``(x, y, z)`` in metres; those with a non-finite coordinate are
+    dropped. Without ``origin`` the grid is world-aligned: cell edges lie at integer
+    multiples of ``resolution`` and the origin is ``floor(min / resolution) * resolution``;
+    without ``shape`` the grid just covers all samples. With ``origin`` and ``shape`` given,
+    samples off that grid are dropped. Each extra layer in ``values`` (one value per sample)
+    takes the value of the highest sample of the cell. Cells without samples are NaN.
+    """
+    if not (np.isfinite(resolution) and resolution > 0):
+        raise MapError(f"resolution must be a positive number of metres, got {resolution}")
+    x = np.asarray(x, dtype=np.float64)
+    y = np.asarray(y, dtype=np.float64)
+    z = np.asarray(z, dtype=np.float64)
+    values = {name: np.asarray(v, dtype=np.float64) for name, v in (values or {}).items()}
+    if x.size == 0:
+        raise MapError("no points to bin (the input holds no points)")
+    finite = np.isfinite(x) & np.isfinite(y) & np.isfinite(z)
+    if not finite.any():
+        raise MapError(f"none of the {x.size} points has finite x, y and z")
+
+    # Integer world cell indices first, so a world-aligned origin has no rounding error.
+    if origin is None:
+        ix = np.floor(x[finite] / resolution).astype(np.int64)
+        iy = np.floor(y[finite] / resolution).astype(np.int64)
+        origin_x, origin_y = ix.min() * resolution, iy.min() * resolution
+        cols, rows = ix - ix.min(), iy - iy.min()
+    else:
+        origin_x, origin_y = float(origin[0]), float(origin[1])
+        cols = np.floor((x[finite] - origin_x) / resolution).astype(np.int64)
+        rows = np.floor((y[finite] - origin_y) / resolution).astype(np.int64)
+    if shape is None:
+        if rows.min() < 0 or cols.min() < 0:
+            raise MapError("points lie below/left of the given origin; give a shape or a smaller origin")
+        shape = (int(rows.max()) + 1, int(cols.max()) + 1)
+    height, width = int(shape[0]), int(shape[1])
+    if height <= 0 or width <= 0:
+        raise MapError(f"grid shape must be positive, got {shape}")
+    if height * width > MAX_CELLS:
+        raise MapError(f"the grid would have {height} x {width} cells at {resolution} m; "
+                       f"choose a coarser resolution or crop the input")
+    inside = (rows >= 0) & (rows < height) & (cols >= 0) & (cols < width)
+    if not inside.any():
+        raise MapError("no point falls on the requested grid")
+
+    cell = rows[inside] * width + cols[inside]
+    heights = z[finite][inside]
+    # Sort by cell, then height: the last sample of each cell's run is its highest.
+    order = np.lexsort((heights, cell))
+    cell_sorted = cell[order]
+    last = np.flatnonzero(np.r_[cell_sorted[1:] != cell_sorted[:-1], True])
+    top = order[last]
+    top_cell = cell_sorted[last]
+
+    def scatter(per_sample: np.ndarray) -> np.ndarray:
+        grid = np.full(height * width, np.nan, dtype=np.float32)
+        grid[top_cell] = per_sample[top]
+        return grid.reshape(height, width)
+
+    layers = {ELEVATION: scatter(heights)}
+    for name, per_point in values.items():
+        if per_point.shape != x.shape:
+            raise MapError(f"layer {name!r} has {per_point.shape} values for {x.size} points")
+        layers[name] = scatter(per_point[finite][inside])
+    return TerrainMap(layers, resolution, origin_x, origin_y, frame)
+
+
+def resample_max(terrain: TerrainMap, resolution: float) -> TerrainMap:
+    """``terrain`` on a coarser world-aligned grid: the maximal elevation per new cell.
+
+    Each known source cell counts as a sample at its centre (so the new origin is
+    ``floor(first centre / resolution) * resolution``); the other layers take the value of
+    the highest sample of each new cell. Refining (a smaller ``resolution``) is refused: it
+    would leave most new cells without a sample.
+    """
+    if resolution < terrain.resolution * (1 - 1e-9):
+        raise MapError(f"cannot resample a {terrain.resolution} m map to the finer {resolution} m; "
+                       f"only coarser resolutions are supported")
+    elevation = terrain.layer(ELEVATION)
+    rows, cols = np.nonzero(np.isfinite(elevation))
+    if rows.size == 0:
+        raise MapError(f"layer {ELEVATION!r} is unknown (NaN) in every cell")
+    x, y = terrain.cell_centers(rows, cols)
+    extras = {name: layer[rows, cols] for name, layer in terrain.layers.items() if name != ELEVATION}
+    return bin_max(x, y, elevation[rows, cols], resolution, values=extras, frame=terrain.frame)
