@@ -1,0 +1,14 @@
+"""Simulated terrain and robots: the data source Terrex learns from (SPEC §4, docs/simulator.md).
+
+``generate_terrain`` builds a procedural world of areas (hall, room, chiffon, stones, grass,
+slope, steps) with hidden properties; ``simulate_run`` drives scarab2 or spot over it and
+returns a :class:`costmodel.run.Run` with the robot's observed map and its costs.
+"""
+
+from costmodel.sim.areas import AREA_NAMES
+from costmodel.sim.bodies import BODIES, SIMULATED_ROBOTS, Body, get_body
+from costmodel.sim.simulate import iter_runs, simulate_run, simulate_runs
+from costmodel.sim.terrain import SimTerrain, generate_terrain
+
+__all__ = ["AREA_NAMES", "BODIES", "SIMULATED_ROBOTS", "Body", "SimTerrain", "generate_terrain",
+           "get_body", "iter_runs", "simulate_run", "simulate_runs"]
