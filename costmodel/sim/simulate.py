@@ -8,13 +8,13 @@ import numpy as np
 
 from costmodel.costs import C_MAX, compute_costs
 from costmodel.errors import TerrexError
-from costmodel.robots import get_robot
+from costmodel.robots import DEFAULT_RESOLUTION, get_robot
 from costmodel.run import Run, Trajectory
 from costmodel.sim.bodies import get_body
 from costmodel.sim.physics import body_pose, foot_contacts, terrain_response
 from costmodel.sim.seeds import check_seed, derived_seed, stream
 from costmodel.sim.sensors import observe_map, proprioception
-from costmodel.sim.terrain import SimTerrain, check_areas, generate_terrain
+from costmodel.sim.terrain import SimTerrain, check_areas, check_size, generate_terrain
 from costmodel.sim.trajectory import drive
 
 DEFAULT_DURATION_S = 90.0
@@ -55,23 +55,30 @@ def simulate_run(terrain: SimTerrain, robot: str, seed: int, *,
     observed = observe_map(terrain, robot, path.x, path.y, stream(seed, "run", robot, "exteroception"))
     return Run(robot=robot, area=_area_label(terrain, path.x, path.y),
                source=f"sim:seed={seed};terrain_seed={terrain.seed};areas={','.join(terrain.areas)};"
-                      f"size_m={terrain.map.size_m[0]:g}",
+                      f"size_m={terrain.size_m:g}",
                map=observed, trajectory=trajectory,
                costs=compute_costs(trajectory, profile.cost_methods, C_MAX), c_max=C_MAX)
 
 
 def iter_runs(robot: str, n_runs: int, seed: int, *, areas: Sequence[str] | None = None,
               size_m: float = 20.0) -> Iterator[Run]:
-    """Roll-outs one at a time, each on its own terrain (see :func:`simulate_runs`)."""
+    """Roll-outs one at a time, each on its own terrain (see :func:`simulate_runs`).
+
+    The arguments are checked at once (a clear error before any run), the runs made lazily.
+    """
     seed = check_seed(seed)
     get_body(robot)
     allowed = check_areas(areas)
     if isinstance(n_runs, bool) or not isinstance(n_runs, (int, np.integer)) or n_runs < 1:
         raise TerrexError(f"the number of runs must be a positive integer, got {n_runs!r}")
-    for i in range(int(n_runs)):
-        run_seed = derived_seed(seed, "runs", i)
-        terrain = generate_terrain(run_seed, areas=allowed, size_m=size_m)
-        yield simulate_run(terrain, robot, run_seed)
+    check_size(size_m, DEFAULT_RESOLUTION)
+
+    def runs() -> Iterator[Run]:
+        for i in range(int(n_runs)):
+            run_seed = derived_seed(seed, "runs", i)
+            terrain = generate_terrain(run_seed, areas=allowed, size_m=size_m)
+            yield simulate_run(terrain, robot, run_seed)
+    return runs()
 
 
 def simulate_runs(robot: str, n_runs: int, seed: int, *, areas: Sequence[str] | None = None,

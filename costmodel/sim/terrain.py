@@ -39,6 +39,8 @@ class SimTerrain:
     ``a``, ``b`` (Lab colour of what a camera sees: grass tops, rocks, floor). Hidden, per cell
     ``[H, W]``: ``softness`` (mm/kPa), ``vegetation`` (m above ground), ``friction`` (-),
     ``area_id`` (index into ``area_names``) and ``patch`` (index into ``patch_areas``).
+    ``generate_terrain(seed, areas=areas, size_m=size_m)`` rebuilds it (the map covers
+    ``round(size_m / resolution)`` cells a side).
     """
 
     map: TerrainMap
@@ -50,6 +52,7 @@ class SimTerrain:
     patch_areas: tuple[str, ...]
     seed: int
     areas: tuple[str, ...]
+    size_m: float
     area_names: tuple[str, ...] = AREA_NAMES
 
     @property
@@ -83,7 +86,8 @@ def check_areas(areas: Sequence[str] | None) -> tuple[str, ...]:
     return chosen
 
 
-def _check_size(size_m: float, resolution: float) -> int:
+def check_size(size_m: float, resolution: float) -> int:
+    """Cells per side of a ``size_m`` map at ``resolution``; a clear error when out of range."""
     if not (np.isfinite(resolution) and 0.01 <= resolution <= 1.0):
         raise TerrexError(f"resolution must be between 0.01 and 1 m, got {resolution}")
     if not (np.isfinite(size_m) and MIN_SIZE_M <= size_m <= MAX_SIZE_M):
@@ -118,7 +122,7 @@ def generate_terrain(seed: int, *, areas: Sequence[str] | None = None, size_m: f
     """
     seed = check_seed(seed)
     allowed = check_areas(areas)
-    n = _check_size(size_m, resolution)
+    n = check_size(size_m, resolution)
     patch, patch_areas = _layout(stream(seed, "terrain", "layout"), n, resolution, size_m, allowed)
     coords = ((np.arange(n) + 0.5) * resolution).astype(np.float64)
     x, y = np.meshgrid(coords, coords)
@@ -163,4 +167,5 @@ def generate_terrain(seed: int, *, areas: Sequence[str] | None = None, size_m: f
         patch_areas=patch_areas,
         seed=seed,
         areas=allowed,
+        size_m=float(size_m),
     )

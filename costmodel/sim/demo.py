@@ -1,0 +1,126 @@
+"""The simulator demo: both robots on one terrain, and what each area costs each robot.
+
+Writes PNG figures (via ``costmodel.render``) and the two run files; the figures in
+docs/figures/sim_*.png are this demo's output for seed 0.
+"""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from skimage.color import lab2rgb
+
+from costmodel import render
+from costmodel.costs import C_MAX, compute_costs
+from costmodel.h5files import write_run
+from costmodel.run import Run
+from costmodel.sim.areas import AREA_NAMES
+from costmodel.sim.bodies import SIMULATED_ROBOTS
+from costmodel.sim.seeds import derived_seed
+from costmodel.sim.simulate import simulate_run
+from costmodel.sim.terrain import SimTerrain, generate_terrain
+
+# Compared for both robots: velocity is computed for spot too (from its simulated
+# trajectory, with the same compute_costs), although its run files carry only "angle".
+COMPARED_METHODS = ("velocity", "slope")
+DISPLAY_LIGHTNESS = 65.0   # Lab L used to show the a, b layers (the map has no L)
+
+
+@dataclass(frozen=True)
+class AreaCosts:
+    """Per-area mean cost of each robot and method over several terrains.
+
+    ``mean[robot][method]`` and ``sem[robot][method]`` are arrays over ``areas`` (NaN where no
+    pose of that robot fell in the area); ``sem`` is the standard error over runs.
+    """
+
+    areas: tuple[str, ...]
+    mean: dict[str, dict[str, np.ndarray]]
+    sem: dict[str, dict[str, np.ndarray]]
+    runs: int
+
+
+def colour_image(terrain: SimTerrain) -> np.ndarray:
+    """RGB ``[H, W, 3]`` of the map's Lab ``a, b`` at a fixed lightness."""
+    lab = np.stack([np.full(terrain.map.shape, DISPLAY_LIGHTNESS), terrain.map.layer("a"),
+                    terrain.map.layer("b")], axis=-1)
+    return lab2rgb(lab)
+
+
+def area_costs(seed: int, terrains: int, methods: tuple[str, ...] = COMPARED_METHODS) -> AreaCosts:
+    """Both robots on ``terrains`` terrains (all areas); per-area mean of each method's cost."""
+    names = AREA_NAMES
+    per_run: dict[str, dict[str, list[np.ndarray]]] = {r: {m: [] for m in methods} for r in SIMULATED_ROBOTS}
+    for i in range(terrains):
+        run_seed = derived_seed(seed, "demo", i)
+        terrain = generate_terrain(run_seed)
+        for robot in SIMULATED_ROBOTS:
+            run = simulate_run(terrain, robot, run_seed)
+            ids = terrain.areas_at(*terrain.map.world_to_cell(run.trajectory.x, run.trajectory.y))
+            costs = compute_costs(run.trajectory, methods, run.c_max)
+            for method in methods:
+                sums = np.bincount(ids, weights=costs[method], minlength=len(names))
+                counts = np.bincount(ids, minlength=len(names))
+                with np.errstate(invalid="ignore", divide="ignore"):
+                    per_run[robot][method].append(sums / counts)
+    mean: dict[str, dict[str, np.ndarray]] = {robot: {} for robot in per_run}
+    sem: dict[str, dict[str, np.ndarray]] = {robot: {} for robot in per_run}
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)   # areas a robot never entered stay NaN
+        for robot, by_method in per_run.items():
+            for method, rows in by_method.items():
+                table = np.array(rows)                    # [runs, areas], NaN: area not visited
+                seen = np.isfinite(table).sum(axis=0)
+                mean[robot][method] = np.nanmean(table, axis=0)
+                sem[robot][method] = np.nanstd(table, axis=0, ddof=1) / np.sqrt(seen)
+    return AreaCosts(areas=names, mean=mean, sem=sem, runs=terrains)
+
+
+def draw_map_figure(terrain: SimTerrain, runs: dict[str, Run], path: Path) -> Path:
+    """Ground height, colour, and each robot's path over its observed map, coloured by its
+    velocity cost on one scale (computed alike for both robots)."""
+    fig, axes = render.panels(2 + len(runs))
+    render.draw_grid(axes[0], terrain.ground, terrain.map, "true ground elevation", "terrain", "m")
+    axes[1].imshow(colour_image(terrain), origin="lower", extent=render.map_extent(terrain.map))
+    axes[1].set_title(f"colour (Lab a, b at L={DISPLAY_LIGHTNESS:g})")
+    axes[1].set_xlabel("x [m]")
+    axes[1].set_ylabel("y [m]")
+    for ax, (robot, run) in zip(axes[2:], runs.items()):
+        values = compute_costs(run.trajectory, ["velocity"], run.c_max)["velocity"]
+        render.draw_grid(ax, run.map.layer("elevation"), run.map,
+                         f"{robot}: velocity cost (mean {np.nanmean(values):.2f})", "gray", "observed elevation [m]")
+        render.draw_path(ax, run.trajectory.x, run.trajectory.y, values, cmap="autumn_r", vmin=1.0, vmax=C_MAX)
+    return render.save(fig, path)
+
+
+def draw_area_figure(stats: AreaCosts, path: Path) -> Path:
+    """Grouped bars: per-area mean cost of each robot, one panel per method."""
+    methods = list(next(iter(stats.mean.values())))
+    fig, axes = render.panels(len(methods), size=6.0)
+    x = np.arange(len(stats.areas))
+    width = 0.8 / len(stats.mean)
+    for ax, method in zip(axes, methods):
+        for k, robot in enumerate(stats.mean):
+            ax.bar(x + (k - (len(stats.mean) - 1) / 2) * width, stats.mean[robot][method], width,
+                   yerr=stats.sem[robot][method], capsize=3, label=robot)
+        ax.set_xticks(x, stats.areas, rotation=30)
+        ax.axhline(1.0, color="black", linewidth=0.8)
+        ax.set_ylabel(f"mean {method} cost (Eq. 9)")
+        ax.set_title(f"{method} cost per area, {stats.runs} terrains")
+        ax.legend()
+    return render.save(fig, path)
+
+
+def write_demo(out_dir: str | Path, *, seed: int = 0, terrains: int = 16) -> list[Path]:
+    """Simulate both robots on one terrain; write their run files, the map figure and the
+    per-area cost figure into ``out_dir``. Returns the paths written."""
+    out = Path(out_dir)
+    terrain = generate_terrain(seed)
+    runs = {robot: simulate_run(terrain, robot, seed) for robot in SIMULATED_ROBOTS}
+    written = [write_run(out / f"sim_{robot}.h5", run) for robot, run in runs.items()]
+    written.append(draw_map_figure(terrain, runs, out / "sim_map.png"))
+    written.append(draw_area_figure(area_costs(seed, terrains), out / "sim_area_costs.png"))
+    return written
