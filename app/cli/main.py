@@ -17,6 +17,7 @@ from costmodel.errors import TerrexError
 # One line per command module; each adds its own sub-commands.
 COMMAND_MODULES: tuple[str, ...] = (
     "app.cli.map_cmd",
+    "app.cli.pioneer_cmd",
     "app.cli.simulate_cmd",
 )
 

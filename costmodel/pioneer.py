@@ -1,0 +1,283 @@
+"""The public Pioneer 3AT runs (Chavez-Garcia et al. 2018, ``data/chavez2018``) as Terrex run files.
+
+Each CSV is a 20 s Gazebo roll-out over one 513 × 513 heightmap spanning 10 m × 10 m
+centred on the simulation origin. The heightmap's pixels are height samples spaced
+10 m / 512 (pixel column ``c`` at ``x = -5 + c * 10 / 512``, row ``r`` at
+``y = 5 - r * 10 / 512``: image row 0 is the highest y), 8-bit, ``height = grey / 255`` m.
+That mapping is the one the data supports: :func:`tilt_correlations` compares the body
+pitch and roll the robot measured with the slope of the heightmap under its footprint, for
+this mapping and its flips, transpositions and sign conventions (docs/pioneer.md).
+
+A run file keeps the heightmap resampled to the maximal elevation per 0.075 m cell
+(:func:`costmodel.importers.resample_max`), the ``S_`` poses resampled to
+:data:`costmodel.run.POSE_RATE_HZ`, ``v_cmd = 0.15`` m/s, and the costs of
+:func:`costmodel.costs.compute_costs` for the robot's methods.
+"""
+
+from __future__ import annotations
+
+import csv
+import os
+import re
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+from scipy import ndimage
+
+from costmodel.costs import compute_costs, tilt_deg
+from costmodel.errors import FormatError
+from costmodel.h5files import write_run
+from costmodel.importers.binning import resample_max
+from costmodel.importers.heightmap import read_heightmap_image
+from costmodel.robots import get_robot
+from costmodel.run import POSE_RATE_HZ, Run, Trajectory
+from costmodel.terrain_map import ELEVATION, TerrainMap
+
+ROBOT = "pioneer3at"
+V_CMD = 0.15          # m/s, the authors' constant forward command
+AREA_SIZE_M = 10.0    # the heightmap spans [-5, 5] m in x and y
+HEIGHT_SCALE_M = 1.0  # a white pixel is 1 m high
+# Runs shorter than this are skipped: the velocity cost looks 1 s around each pose.
+MIN_DURATION_S = 1.0
+# Poses tilted more than this have tipped over and no longer rest on the terrain under them.
+TIPPED_DEG = 45.0
+# CSV column of each trajectory field (the authors' simulation-frame ``S_`` columns).
+CSV_COLUMNS = {"t": "TIMESTAMP", "x": "S_RCP_X", "y": "S_RCP_Y",
+               "roll": "S_RCO_A", "pitch": "S_RCO_B", "yaw": "S_RCO_G"}
+_RUN_NAME = re.compile(r"^(?P<area>.+)_(?:training|evaluation)_\d+$")
+
+# Candidate heightmap-to-world mappings: each turns the image (row 0 = top) into a Terrex
+# array (row 0 = lowest y, column 0 = lowest x). "readme" is the authors' mapping.
+MAPPINGS: dict[str, Callable[[np.ndarray], np.ndarray]] = {
+    "readme": lambda image: image[::-1],
+    "flipped_y": lambda image: image,
+    "flipped_x": lambda image: image[::-1, ::-1],
+    "rotated_180": lambda image: image[:, ::-1],
+    "transposed": lambda image: image[::-1].T,
+    "transposed_flipped_y": lambda image: image.T,
+    "transposed_flipped_x": lambda image: image[::-1, ::-1].T,
+    "anti_transposed": lambda image: image[:, ::-1].T,
+}
+
+
+# --- reading ---------------------------------------------------------------------------------
+
+def read_heightmap(path: str | os.PathLike, mapping: str = "readme") -> TerrainMap:
+    """A Chavez heightmap at its own sample spacing, in the world frame of its runs.
+
+    Cell centres sit on the height samples (spacing ``10 / (n - 1)`` m), so the map's outer
+    edges lie half a sample beyond ±5 m.
+    """
+    image = read_heightmap_image(path) * HEIGHT_SCALE_M
+    if image.shape[0] != image.shape[1]:
+        raise FormatError(f"{path}: a Pioneer heightmap must be square, got {image.shape}")
+    spacing = AREA_SIZE_M / (image.shape[0] - 1)
+    corner = -AREA_SIZE_M / 2 - spacing / 2
+    return TerrainMap({ELEVATION: MAPPINGS[mapping](image)}, spacing, corner, corner, "world")
+
+
+def read_run_csv(path: str | os.PathLike) -> dict[str, np.ndarray]:
+    """The trajectory columns of one run CSV (keys of :data:`CSV_COLUMNS`), float64 ``[rows]``."""
+    path = Path(path)
+    with path.open(newline="") as handle:
+        header = next(csv.reader(handle), None)
+        if header is None:
+            raise FormatError(f"{path}: empty file (no CSV header)")
+        header = [name.strip() for name in header]
+        for column in CSV_COLUMNS.values():
+            if column not in header:
+                raise FormatError(f"{path}: column {column} is missing")
+        lines = [line for line in handle.read().splitlines() if line.strip()]
+    table = np.zeros((0, len(CSV_COLUMNS)))
+    if lines:
+        try:
+            table = np.loadtxt(lines, delimiter=",", ndmin=2, usecols=[header.index(c) for c in CSV_COLUMNS.values()])
+        except ValueError as exc:
+            raise FormatError(f"{path}: malformed CSV row ({exc})") from None
+    return {field: table[:, k] for k, field in enumerate(CSV_COLUMNS)}
+
+
+def area_of(csv_path: str | os.PathLike) -> str:
+    """The heightmap name of a run CSV: ``bars1_training_3.csv`` → ``bars1``."""
+    stem = Path(csv_path).stem
+    match = _RUN_NAME.match(stem)
+    if not match:
+        raise FormatError(f"{csv_path}: run files are named NAME_training_K.csv or NAME_evaluation_K.csv")
+    return match["area"]
+
+
+# --- conversion ------------------------------------------------------------------------------
+
+def _unwrap_interp(t_new: np.ndarray, t: np.ndarray, angle: np.ndarray) -> np.ndarray:
+    wrapped = np.interp(t_new, t, np.unwrap(angle))
+    return (wrapped + np.pi) % (2 * np.pi) - np.pi
+
+
+def elevation_at(terrain: TerrainMap, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """Bilinear elevation of ``terrain`` at world points (clamped to the map's edge)."""
+    rows = (np.asarray(y) - terrain.origin_y) / terrain.resolution - 0.5
+    cols = (np.asarray(x) - terrain.origin_x) / terrain.resolution - 0.5
+    values = ndimage.map_coordinates(terrain.layer(ELEVATION), [np.ravel(rows), np.ravel(cols)],
+                                     order=1, mode="nearest")
+    return values.reshape(np.shape(rows))
+
+
+def pioneer_trajectory(columns: dict[str, np.ndarray], heightmap: TerrainMap,
+                       rate_hz: float = POSE_RATE_HZ, v_cmd: float = V_CMD) -> Trajectory:
+    """The CSV poses resampled to ``rate_hz`` (linear; angles unwrapped first).
+
+    Repeated timestamps keep their first row. ``z`` is the heightmap's elevation under the
+    robot (the CSV's ``S_RCP_Z`` is a constant and says nothing about the terrain).
+    """
+    t, first = np.unique(columns["t"], return_index=True)
+    t_new = t[0] + np.arange(int(np.floor((t[-1] - t[0]) * rate_hz + 1e-9)) + 1) / rate_hz
+    x = np.interp(t_new, t, columns["x"][first])
+    y = np.interp(t_new, t, columns["y"][first])
+    angles = {name: _unwrap_interp(t_new, t, columns[name][first]) for name in ("roll", "pitch", "yaw")}
+    return Trajectory(t=t_new - t_new[0], x=x, y=y, z=elevation_at(heightmap, x, y),
+                      v_cmd=np.full(t_new.shape, v_cmd), **angles)
+
+
+def pioneer_run(csv_path: str | os.PathLike, heightmap: TerrainMap, grid: TerrainMap,
+                v_cmd: float = V_CMD) -> Run | None:
+    """The run file content of one CSV; None when the run is shorter than ``MIN_DURATION_S``.
+
+    ``heightmap`` is the full-resolution map (for ``z``), ``grid`` the 0.075 m map stored.
+    """
+    columns = read_run_csv(csv_path)
+    if columns["t"].size < 2 or np.ptp(columns["t"]) < MIN_DURATION_S:
+        return None
+    if not all(np.isfinite(values).all() for values in columns.values()):
+        raise FormatError(f"{csv_path}: the trajectory columns hold a non-numeric value")
+    trajectory = pioneer_trajectory(columns, heightmap, v_cmd=v_cmd)
+    robot = get_robot(ROBOT)
+    return Run(robot=ROBOT, area=area_of(csv_path), source=f"chavez2018/{Path(csv_path).name}",
+               map=grid, trajectory=trajectory, costs=compute_costs(trajectory, robot.cost_methods))
+
+
+def import_pioneer(data_dir: str | os.PathLike, out_dir: str | os.PathLike, *, pattern: str = "*.csv",
+                   v_cmd: float = V_CMD, progress: bool = True,
+                   skipped: list[str] | None = None) -> list[Path]:
+    """Write one run file ``out_dir/<csv stem>.h5`` per ``data_dir/runs/<pattern>`` CSV.
+
+    ``data_dir`` holds ``runs/`` and ``heightmaps/``. Runs shorter than ``MIN_DURATION_S``
+    (the dataset has empty and near-empty CSVs) are skipped and their names appended to
+    ``skipped``; a malformed CSV or a missing heightmap stops the import with a clear error.
+    Shows a tqdm progress bar over files when ``progress`` (and stderr is a terminal).
+    """
+    from tqdm import tqdm
+
+    data_dir, out_dir = Path(data_dir), Path(out_dir)
+    runs_dir, maps_dir = data_dir / "runs", data_dir / "heightmaps"
+    for folder in (runs_dir, maps_dir):
+        if not folder.is_dir():
+            raise FormatError(f"{data_dir}: expected a Chavez 2018 data folder with runs/ and heightmaps/ "
+                              f"({folder.name}/ is missing)")
+    csv_paths = sorted(runs_dir.glob(pattern))
+    if not csv_paths:
+        raise FormatError(f"{runs_dir}: no run CSV matches {pattern!r}")
+    resolution = get_robot(ROBOT).resolution
+    maps: dict[str, tuple[TerrainMap, TerrainMap]] = {}
+    written: list[Path] = []
+    for csv_path in tqdm(csv_paths, desc="pioneer runs", unit="run", disable=None if progress else True):
+        area = area_of(csv_path)
+        if area not in maps:
+            png = maps_dir / f"{area}.png"
+            if not png.is_file():
+                raise FormatError(f"{csv_path}: its heightmap {png} is missing")
+            heightmap = read_heightmap(png)
+            maps[area] = (heightmap, resample_max(heightmap, resolution))
+        run = pioneer_run(csv_path, *maps[area], v_cmd=v_cmd)
+        if run is None:
+            if skipped is not None:
+                skipped.append(csv_path.name)
+            continue
+        written.append(write_run(out_dir / f"{csv_path.stem}.h5", run))
+    return written
+
+
+# --- checking the mapping --------------------------------------------------------------------
+
+def footprint_slopes(terrain: TerrainMap, x: np.ndarray, y: np.ndarray, yaw: np.ndarray,
+                     footprint: tuple[float, float] | None = None,
+                     samples: int = 9) -> tuple[np.ndarray, np.ndarray]:
+    """Slopes (m/m) of the plane fitted to the terrain under a robot footprint at each pose.
+
+    ``footprint`` is (length, width) in metres (default: the Pioneer's); the plane is a
+    least-squares fit to ``samples × samples`` bilinear elevations on the footprint
+    rectangle, oriented by ``yaw``. Returns the rise per metre forward (along the heading)
+    and to the left. For a robot resting on that plane, ROS's ZYX angles are
+    ``pitch = -atan(forward)`` (nose down is positive) and ``roll = atan(left)``.
+    """
+    length, width = footprint or get_robot(ROBOT).footprint
+    along, across = np.meshgrid(np.linspace(-length / 2, length / 2, samples),
+                                np.linspace(-width / 2, width / 2, samples), indexing="ij")
+    along, across = along.ravel(), across.ravel()
+    cos, sin = np.cos(yaw)[:, None], np.sin(yaw)[:, None]
+    px = np.asarray(x)[:, None] + cos * along - sin * across
+    py = np.asarray(y)[:, None] + sin * along + cos * across
+    z = elevation_at(terrain, px, py)
+    return z @ along / (along @ along), z @ across / (across @ across)
+
+
+def tilt_pairs(data_dir: str | os.PathLike, *, pattern: str = "*.csv", mapping: str = "readme",
+               resolution: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Predicted and measured body angles (rad) of the resting poses of ``runs/<pattern>``.
+
+    Returns two ``[2, n]`` arrays, rows (pitch, roll): the prediction from the terrain slope
+    under the footprint (:func:`footprint_slopes`, ROS signs) for heightmap ``mapping``, and
+    the CSV's measured angles. Poses tilted more than ``TIPPED_DEG`` (tipped over, no longer
+    resting on the terrain under them) are left out; so are runs shorter than
+    ``MIN_DURATION_S``. ``resolution`` None uses the full-resolution heightmap, otherwise
+    the max-resampled map that run files store.
+    """
+    return _tilt_pairs(Path(data_dir), _read_runs(Path(data_dir), pattern), mapping, resolution)
+
+
+def tilt_correlations(data_dir: str | os.PathLike, *, pattern: str = "*.csv",
+                      mappings: tuple[str, ...] = tuple(MAPPINGS),
+                      resolution: float | None = None) -> dict[str, dict[str, float]]:
+    """Pearson correlations of measured with predicted pitch and roll, per heightmap mapping.
+
+    See :func:`tilt_pairs`. A negative value means the data follow the opposite sign
+    convention. Returns ``{mapping: {"pitch", "roll", "pitch_vs_roll_column",
+    "roll_vs_pitch_column", "n"}}``; the two cross terms are for the reading in which the
+    CSV's roll and pitch columns are swapped.
+    """
+    data_dir = Path(data_dir)
+    runs = _read_runs(data_dir, pattern)
+    result: dict[str, dict[str, float]] = {}
+    for mapping in mappings:
+        predicted, measured = _tilt_pairs(data_dir, runs, mapping, resolution)
+        r = np.corrcoef(np.concatenate([predicted, measured]))
+        result[mapping] = {"pitch": float(r[0, 2]), "roll": float(r[1, 3]),
+                           "pitch_vs_roll_column": float(r[0, 3]), "roll_vs_pitch_column": float(r[1, 2]),
+                           "n": int(predicted.shape[1])}
+    return result
+
+
+def _read_runs(data_dir: Path, pattern: str) -> list[tuple[str, dict[str, np.ndarray]]]:
+    runs = []
+    for csv_path in sorted((data_dir / "runs").glob(pattern)):
+        columns = read_run_csv(csv_path)
+        if columns["t"].size >= 2 and np.ptp(columns["t"]) >= MIN_DURATION_S:
+            runs.append((area_of(csv_path), columns))
+    if not runs:
+        raise FormatError(f"{data_dir / 'runs'}: no run of at least {MIN_DURATION_S} s matches {pattern!r}")
+    return runs
+
+
+def _tilt_pairs(data_dir: Path, runs: list[tuple[str, dict[str, np.ndarray]]], mapping: str,
+                resolution: float | None) -> tuple[np.ndarray, np.ndarray]:
+    maps: dict[str, TerrainMap] = {}
+    predicted, measured = [], []
+    for area, c in runs:
+        if area not in maps:
+            terrain = read_heightmap(data_dir / "heightmaps" / f"{area}.png", mapping)
+            maps[area] = terrain if resolution is None else resample_max(terrain, resolution)
+        forward, left = footprint_slopes(maps[area], c["x"], c["y"], c["yaw"])
+        resting = tilt_deg(c["roll"], c["pitch"]) < TIPPED_DEG
+        predicted.append(np.stack([-np.arctan(forward), np.arctan(left)])[:, resting])
+        measured.append(np.stack([c["pitch"], c["roll"]])[:, resting])
+    return np.concatenate(predicted, axis=1), np.concatenate(measured, axis=1)
