@@ -1,0 +1,133 @@
+"""Whole-map costmaps: the regressor turned fully convolutional, exact and tiled.
+
+Scoring each cell's window alone repeats almost all of the work: neighbouring windows share
+all but one row or column of cells. :class:`DenseScorer` is the inference-only equivalent of a
+trained :class:`~costmodel.network.CostNet` that slides over a whole map of corner features at
+once, computing every layer once per map position:
+
+* the transfer adapter (a 1 × 1 convolution) is folded into conv1, and each batch
+  normalisation (in inference mode) into the convolution before it;
+* PReLU, max-pool (stride 1 in the network, so no dilation is needed) stay as they are;
+  dropout is the identity at inference;
+* global average pooling over the final ``(w-5) × (w-5)`` positions becomes a box average;
+  it commutes with dense1 (both linear), so dense1 runs first as a 1 × 1 convolution and the
+  box average is taken over its narrower output, as two separable 1-D passes;
+* dense1 and dense2 are 1 × 1 convolutions, then ``exp``.
+
+Unpadded layers make output position ``(i, j)`` a function of exactly the window of cells
+whose lower-left cell is ``(i, j)``, so the result equals per-window scoring up to float
+rounding (tested to 1e-4 relative, borders included). Maps are cut into tiles of output
+positions, each tile with its ``w - 2`` corners of overlap, so memory stays bounded for any
+map size; tiles are batched and run channels-last (oneDNN convolutions) near the machine's
+matmul rate.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from costmodel.network import CostNet, GlobalAveragePool, MAX_LOG_COST
+
+DEFAULT_TILE = 128        # output positions per tile side: fits the activations in L2/L3 caches
+TILES_PER_BATCH = 4
+
+
+def _fold_batchnorm(weight: torch.Tensor, bias: torch.Tensor, bn: nn.BatchNorm2d) -> tuple[torch.Tensor, torch.Tensor]:
+    scale = bn.weight / torch.sqrt(bn.running_var + bn.eps)
+    return weight * scale.view(-1, 1, 1, 1), (bias - bn.running_mean) * scale + bn.bias
+
+
+class DenseScorer:
+    """Fully convolutional form of ``network`` for windows of ``window`` cells.
+
+    :meth:`log_costs` maps corner features ``[C_in, H-1, W-1]`` of a whole map to log-costs
+    ``[H-w+1, W-w+1]``, entry ``(i, j)`` for the window whose lower-left cell is ``(i, j)``.
+    """
+
+    def __init__(self, network: CostNet, window: int, *, device: str | torch.device = "cpu",
+                 tile: int = DEFAULT_TILE) -> None:
+        layers = dict(network.body.named_children())
+        expected = ["conv1", "bn1", "prelu1", "pool1", "conv2", "bn2", "prelu2", "drop2", "gap",
+                    "dense1", "prelu3", "drop3", "dense2"]
+        if list(layers) != expected or not isinstance(layers["gap"], GlobalAveragePool):
+            raise ValueError("DenseScorer converts terrex-cnn-v1 networks only")
+        self.window = window
+        self.corners = window - 1                     # receptive field in corner features
+        self.tile = tile
+        self.device = torch.device(device)
+        with torch.no_grad():
+            w1, b1 = layers["conv1"].weight.detach(), layers["conv1"].bias.detach()
+            if network.adapter is not None:
+                a = network.adapter.weight.detach()[:, :, 0, 0]          # [C_body, C_in]
+                b1 = b1 + torch.einsum("ocij,c->o", w1, network.adapter.bias.detach())
+                w1 = torch.einsum("ocij,cd->odij", w1, a)
+            w1, b1 = _fold_batchnorm(w1, b1, layers["bn1"])
+            w2, b2 = _fold_batchnorm(layers["conv2"].weight.detach(), layers["conv2"].bias.detach(), layers["bn2"])
+            d1, d2 = layers["dense1"], layers["dense2"]
+            params = {
+                "w1": w1, "b1": b1, "a1": layers["prelu1"].weight.detach(),
+                "w2": w2, "b2": b2, "a2": layers["prelu2"].weight.detach(),
+                "w3": d1.weight.detach()[:, :, None, None], "b3": d1.bias.detach(),
+                "a3": layers["prelu3"].weight.detach(),
+                "w4": d2.weight.detach()[:, :, None, None], "b4": d2.bias.detach(),
+            }
+        self.params = {name: (value.to(self.device, torch.float32).contiguous(memory_format=torch.channels_last)
+                              if value.ndim == 4 else value.to(self.device, torch.float32).contiguous())
+                       for name, value in params.items()}
+        self.pool_box = window - 5                    # spatial size that global average pooling sees
+        self.in_channels = int(w1.shape[1])
+
+    def flops_per_position(self) -> int:
+        """Floating-point operations per output cell: 2 per multiply-add of the convolutions
+        and 1×1 layers, plus the additions of max-pool and the box average (elementwise
+        PReLU and exp are not counted)."""
+        p = self.params
+        c1, c2, d = p["w1"].shape[0], p["w2"].shape[0], p["w3"].shape[0]
+        macs = p["w1"][0].numel() * c1 + p["w2"][0].numel() * c2 + c2 * d + d
+        return 2 * macs + 3 * c1 + 2 * self.pool_box * d
+
+    def _forward(self, x: torch.Tensor) -> torch.Tensor:
+        p = self.params
+        x = F.prelu(F.conv2d(x, p["w1"], p["b1"]), p["a1"])
+        x = F.max_pool2d(x, kernel_size=2, stride=1)
+        x = F.prelu(F.conv2d(x, p["w2"], p["b2"]), p["a2"])
+        x = F.prelu(_box_average(F.conv2d(x, p["w3"], p["b3"]), self.pool_box), p["a3"])
+        return F.conv2d(x, p["w4"], p["b4"])[:, 0]
+
+    def log_costs(self, features: np.ndarray) -> np.ndarray:
+        """Log-costs of every window of a map from its corner features ``[C_in, H-1, W-1]``."""
+        channels, rows, cols = features.shape
+        out_rows, out_cols = rows - self.corners + 1, cols - self.corners + 1
+        out = np.empty((max(out_rows, 0), max(out_cols, 0)), dtype=np.float32)
+        if out.size == 0:
+            return out
+        source = torch.from_numpy(np.ascontiguousarray(features, dtype=np.float32))
+        span = self.tile + self.corners - 1
+        starts = [(r, c) for r in range(0, out_rows, self.tile) for c in range(0, out_cols, self.tile)]
+        with torch.inference_mode():
+            for first in range(0, len(starts), TILES_PER_BATCH):
+                group = starts[first:first + TILES_PER_BATCH]
+                batch = torch.zeros((len(group), channels, span, span), dtype=torch.float32)
+                for k, (r, c) in enumerate(group):
+                    block = source[:, r:r + span, c:c + span]
+                    batch[k, :, :block.shape[1], :block.shape[2]] = block
+                batch = batch.to(self.device).contiguous(memory_format=torch.channels_last)
+                result = self._forward(batch).float().cpu().numpy()
+                for k, (r, c) in enumerate(group):
+                    h, w = min(self.tile, out_rows - r), min(self.tile, out_cols - c)
+                    out[r:r + h, c:c + w] = result[k, :h, :w]
+        return out
+
+    def costs(self, features: np.ndarray) -> np.ndarray:
+        """Costs (``exp`` of :meth:`log_costs`, as the network's output) of every window."""
+        return np.exp(np.minimum(self.log_costs(features), MAX_LOG_COST))
+
+
+def _box_average(x: torch.Tensor, size: int) -> torch.Tensor:
+    """Mean over every ``size × size`` block (unpadded), as two separable passes."""
+    if size == 1:
+        return x
+    return F.avg_pool2d(F.avg_pool2d(x, (size, 1), stride=1), (1, size), stride=1)

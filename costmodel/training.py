@@ -1,0 +1,284 @@
+"""Training (Adam on MAPE, thesis Eq. 11) and evaluation (RMSE, Eq. 4) of cost models.
+
+* :func:`train` — runs → a :class:`~costmodel.model.CostModel` with a complete card;
+* :func:`fit` — the loop itself on an already built network (what transfer calls on a network
+  initialised from a teacher, possibly with an adapter in front and layers frozen);
+* :func:`evaluate` — RMSE and MAPE of a model on the poses of some runs;
+* :func:`plot_learning_curve` — the learning curve kept in a card, as PNG.
+
+Determinism: for a seed, the network's initialisation, the split of runs into training and
+validation, the order of batches and dropout are fixed, so training on the CPU repeats
+bit for bit (with the same torch build and thread count).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import os
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from costmodel.artifact import make_card
+from costmodel.errors import TerrexError
+from costmodel.features import feature_channels
+from costmodel.model import RESOLUTION_TOLERANCE, CostModel
+from costmodel.network import Architecture, CostNet, check_window
+from costmodel.robots import get_robot
+from costmodel.run import COST_METHODS, Run
+from costmodel.samples import DEFAULT_MAX_UNKNOWN_FRACTION, SampleSet, extract_samples
+
+Progress = Callable[[dict], None]
+TRAIN_OPTIONS = {
+    "lr": 1e-3,                    # Adam learning rate
+    "batch_size": 256,
+    "val_fraction": 0.2,           # share of runs held out for validation when val_runs is None
+    "average_cells": False,        # one sample per visited cell (mean cost) instead of per pose
+    "max_unknown_fraction": DEFAULT_MAX_UNKNOWN_FRACTION,
+    "window": None,                # cells; default: the robot's
+    "name": None,                  # default: "<robot>-<cost>"
+    "architecture": None,          # dict of Architecture fields; default: Architecture()
+}
+
+
+def mape(predicted: np.ndarray, measured: np.ndarray) -> float:
+    """Mean absolute percentage error, ``100 · mean(|y_t − y_p| / y_t)`` (Eq. 11)."""
+    return float(100.0 * np.mean(np.abs(measured - predicted) / measured))
+
+
+def rmse(predicted: np.ndarray, measured: np.ndarray) -> float:
+    """Root mean square error (Eq. 4), in cost units."""
+    return float(np.sqrt(np.mean((predicted.astype(np.float64) - measured) ** 2)))
+
+
+def _predict(network: CostNet, features: torch.Tensor, batch_size: int = 4096) -> np.ndarray:
+    network.eval()
+    with torch.inference_mode():
+        return torch.cat([network(features[i:i + batch_size]) for i in range(0, features.shape[0], batch_size)]).numpy()
+
+
+def _as_tensor(samples: SampleSet) -> torch.Tensor:
+    """Window features as an NCHW tensor with channels-last strides (what oneDNN is fastest on)."""
+    return torch.from_numpy(np.ascontiguousarray(samples.features.transpose(0, 2, 3, 1))).permute(0, 3, 1, 2)
+
+
+def fit(network: CostNet, train_samples: SampleSet, val_samples: SampleSet | None = None, *, epochs: int,
+        lr: float = 1e-3, batch_size: int = 256, seed: int = 0, frozen_layers: int = 0,
+        progress: Progress | None = None) -> list[dict]:
+    """Train ``network`` in place with Adam on MAPE; returns the history, one dict per epoch:
+    ``{"epoch": k (1-based), "epochs": E, "loss": mean training MAPE over the epoch's batches,
+    "val_loss": validation MAPE, "val_rmse": validation RMSE}`` (val keys None without
+    validation samples), also passed to ``progress`` after each epoch.
+
+    ``frozen_layers``: layers 1..l (thesis numbering, :meth:`CostNet.layer_list`) are frozen
+    for the whole fit; the adapter, when present, always trains. The samples' feature channels
+    must be the network's input channels, by name.
+    """
+    if list(train_samples.channels) != network.input_channels:
+        raise TerrexError(f"samples have feature channels {train_samples.channels}, "
+                          f"the network takes {network.input_channels}")
+    if val_samples is not None and list(val_samples.channels) != network.input_channels:
+        raise TerrexError(f"validation samples have feature channels {val_samples.channels}, "
+                          f"the network takes {network.input_channels}")
+    check_window(train_samples.window)
+    if isinstance(epochs, bool) or not isinstance(epochs, int) or epochs < 1:
+        raise TerrexError(f"epochs must be a positive integer, got {epochs!r}")
+    if isinstance(batch_size, bool) or not isinstance(batch_size, int) or batch_size < 2:
+        raise TerrexError(f"batch size must be an integer of at least 2, got {batch_size!r}")
+    if not (isinstance(lr, (int, float)) and math.isfinite(lr) and lr > 0):
+        raise TerrexError(f"learning rate must be a positive number, got {lr!r}")
+    if len(train_samples) < 2:
+        raise TerrexError(f"training needs at least 2 samples, got {len(train_samples)}")
+
+    torch.manual_seed(seed)
+    shuffle = torch.Generator().manual_seed(seed)
+    network.freeze_first(frozen_layers)
+    x_train, y_train = _as_tensor(train_samples), torch.from_numpy(train_samples.costs)
+    has_val = val_samples is not None and len(val_samples) > 0
+    if has_val:
+        x_val = _as_tensor(val_samples)
+    optimizer = torch.optim.Adam([p for p in network.parameters() if p.requires_grad], lr=lr)
+    count = len(train_samples)
+    history: list[dict] = []
+    for epoch in range(1, epochs + 1):
+        network.train()
+        order = torch.randperm(count, generator=shuffle)
+        if count % batch_size == 1:
+            order = order[:-1]       # a batch of one sample has no batch statistics
+        total = 0.0
+        for start in range(0, order.shape[0], batch_size):
+            index = order[start:start + batch_size]
+            target = y_train[index]
+            loss = 100.0 * ((target - network(x_train[index])).abs() / target).mean()
+            optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            optimizer.step()
+            total += float(loss.detach()) * index.shape[0]
+        entry = {"epoch": epoch, "epochs": epochs, "loss": total / order.shape[0], "val_loss": None, "val_rmse": None}
+        if has_val:
+            predicted = _predict(network, x_val)
+            entry["val_loss"] = mape(predicted, val_samples.costs)
+            entry["val_rmse"] = rmse(predicted, val_samples.costs)
+        history.append(entry)
+        if progress is not None:
+            progress(dict(entry))
+    network.eval()
+    return history
+
+
+def learning_curve(history: Sequence[dict]) -> dict[str, list]:
+    """A fit's history as the card's ``learning_curve``: parallel lists per key."""
+    return {key: [entry[key] for entry in history] for key in ("epoch", "loss", "val_loss", "val_rmse")}
+
+
+def split_runs(runs: Sequence[Run], val_fraction: float, seed: int) -> tuple[list[Run], list[Run]]:
+    """Hold out ``round(val_fraction · n)`` whole runs (at least one when the fraction is
+    positive and there are two runs or more), drawn with ``seed``."""
+    if not 0.0 <= val_fraction < 1.0:
+        raise TerrexError(f"validation fraction must be in [0, 1), got {val_fraction}")
+    n_val = 0 if val_fraction == 0 or len(runs) < 2 else min(len(runs) - 1, max(1, round(val_fraction * len(runs))))
+    held = set(np.random.default_rng(seed).permutation(len(runs))[:n_val].tolist())
+    return ([run for i, run in enumerate(runs) if i not in held], [run for i, run in enumerate(runs) if i in held])
+
+
+def run_digest(run: Run) -> str:
+    """sha256 of a run's content: robot, area, source, map grid and layers (by name),
+    trajectory fields and costs (by method), arrays as little-endian bytes."""
+    digest = hashlib.sha256()
+    for text in (run.robot, run.area, run.source, run.map.frame):
+        digest.update(text.encode() + b"\0")
+    digest.update(np.array([run.map.resolution, run.map.origin_x, run.map.origin_y, run.c_max], "<f8").tobytes())
+    arrays = [run.map.layers[name] for name in sorted(run.map.layers)]
+    trajectory = run.trajectory
+    arrays += [getattr(trajectory, name) for name in ("t", "x", "y", "z", "roll", "pitch", "yaw", "v_cmd")]
+    if trajectory.feet is not None:
+        arrays.append(trajectory.feet)
+    arrays += [run.costs[name] for name in sorted(run.costs)]
+    for name in sorted(run.map.layers) + sorted(run.costs):
+        digest.update(name.encode() + b"\0")
+    for array in arrays:
+        digest.update(str(array.shape).encode())
+        digest.update(np.ascontiguousarray(array, dtype=array.dtype.newbyteorder("<")).tobytes())
+    return digest.hexdigest()
+
+
+def _check_runs(runs: Sequence[Run], robot: str, role: str) -> float:
+    """The runs' common map resolution; clear errors for another robot or mixed grids."""
+    resolutions = []
+    for index, run in enumerate(runs):
+        if run.robot != robot:
+            raise TerrexError(f"{role} run {index} ({run.source}) is a {run.robot!r} run, not {robot!r}")
+        resolutions.append(run.map.resolution)
+    if max(resolutions) - min(resolutions) > RESOLUTION_TOLERANCE * min(resolutions):
+        raise TerrexError(f"{role} runs mix map resolutions {sorted(set(resolutions))} m; resample them to one grid")
+    return resolutions[0]
+
+
+def train(runs: list[Run], *, robot: str, cost: str, channels: list[str] | None = None, epochs: int = 300,
+          seed: int = 0, val_runs: list[Run] | None = None, progress: Progress | None = None,
+          **options) -> CostModel:
+    """Train a cost model for ``robot`` directly on ``runs`` (thesis §5.2).
+
+    ``channels``: map layers to read (default: the robot's); ``val_runs``: validation runs
+    (default: a seeded ``val_fraction`` of ``runs``, split by run). ``options`` (defaults in
+    :data:`TRAIN_OPTIONS`): ``lr``, ``batch_size``, ``val_fraction``, ``average_cells``,
+    ``max_unknown_fraction``, ``window``, ``name``, ``architecture``. ``progress`` gets one
+    dict per epoch (see :func:`fit`).
+    """
+    unknown = sorted(set(options) - set(TRAIN_OPTIONS))
+    if unknown:
+        raise TerrexError(f"unknown training option(s) {', '.join(unknown)} (known: {', '.join(TRAIN_OPTIONS)})")
+    opts = {**TRAIN_OPTIONS, **options}
+    profile = get_robot(robot)
+    if cost not in COST_METHODS:
+        raise TerrexError(f"unknown cost method {cost!r} (known: {', '.join(COST_METHODS)})")
+    channels = list(channels) if channels is not None else list(profile.channels)
+    feature_channels(channels)
+    window = check_window(opts["window"] if opts["window"] is not None else profile.window)
+    architecture = Architecture(**(opts["architecture"] or {}))
+    if not runs:
+        raise TerrexError("training needs at least one run")
+    if val_runs is None:
+        runs, val_runs = split_runs(runs, opts["val_fraction"], seed)
+    resolution = _check_runs(runs, robot, "training")
+    if val_runs and abs(_check_runs(val_runs, robot, "validation") - resolution) > RESOLUTION_TOLERANCE * resolution:
+        raise TerrexError("validation runs are on another map resolution than the training runs")
+
+    def samples_of(some: Sequence[Run]) -> SampleSet:
+        return extract_samples(some, channels=channels, window=window, cost=cost,
+                               max_unknown_fraction=opts["max_unknown_fraction"],
+                               average_cells=opts["average_cells"])
+
+    train_samples = samples_of(runs)
+    if len(train_samples) < 2:
+        raise TerrexError(f"no usable training samples in {len(runs)} run(s) "
+                          f"(dropped: {train_samples.dropped}); check the maps cover the trajectories")
+    val_samples = samples_of(val_runs) if val_runs else None
+
+    torch.manual_seed(seed)
+    network = CostNet(feature_channels(channels), architecture)
+    with torch.no_grad():
+        network.body.dense2.bias.fill_(float(np.log(train_samples.costs.mean())))
+    started = time.perf_counter()
+    history = fit(network, train_samples, val_samples, epochs=epochs, lr=opts["lr"],
+                  batch_size=opts["batch_size"], seed=seed, progress=progress)
+    seconds = time.perf_counter() - started
+    metrics = {"train": _scores(network, train_samples),
+               "val": _scores(network, val_samples) if val_samples is not None and len(val_samples) else None}
+    datasets = ([{"role": "train", **_describe(run)} for run in runs]
+                + [{"role": "val", **_describe(run)} for run in val_runs or []])
+    card = make_card(
+        network, name=opts["name"] or f"{robot}-{cost}", robot=robot, channels=channels, window=window,
+        resolution=resolution, cost_method=cost, max_unknown_fraction=opts["max_unknown_fraction"],
+        datasets=datasets, metrics=metrics, learning_curve=learning_curve(history),
+        training={"epochs": epochs, "lr": opts["lr"], "batch_size": opts["batch_size"], "seed": seed,
+                  "val_fraction": opts["val_fraction"], "average_cells": opts["average_cells"],
+                  "samples": {"train": len(train_samples), "val": len(val_samples) if val_samples else 0},
+                  "dropped": {"train": train_samples.dropped,
+                              "val": val_samples.dropped if val_samples else None},
+                  "seconds": round(seconds, 3)})
+    return CostModel(network, card)
+
+
+def _describe(run: Run) -> dict:
+    return {"robot": run.robot, "area": run.area, "source": run.source, "poses": len(run.trajectory),
+            "sha256": run_digest(run)}
+
+
+def _scores(network: CostNet, samples: SampleSet) -> dict:
+    predicted = _predict(network, _as_tensor(samples))
+    return {"rmse": rmse(predicted, samples.costs), "mape": mape(predicted, samples.costs), "n": len(samples)}
+
+
+def evaluate(model: CostModel, runs: list[Run]) -> dict:
+    """RMSE (Eq. 4) and MAPE (Eq. 11) of ``model`` on the poses of ``runs`` whose windows it
+    can score (the same rule as training); ``{"rmse": .., "mape": .., "n": poses scored}``."""
+    if not runs:
+        raise TerrexError("evaluation needs at least one run")
+    for run in runs:
+        model.check_map(run.map)
+    samples = extract_samples(runs, channels=model.channels, window=model.window, cost=model.cost_method,
+                              max_unknown_fraction=model.max_unknown_fraction, scales=model.scales)
+    if len(samples) == 0:
+        raise TerrexError(f"no pose of the {len(runs)} run(s) can be scored (dropped: {samples.dropped})")
+    return _scores(model.network, samples)
+
+
+def plot_learning_curve(curve: dict, path: str | os.PathLike, title: str = "learning curve") -> Path:
+    """Training and validation MAPE per epoch (left) and validation RMSE (right), as PNG."""
+    from costmodel import render
+
+    fig, (loss_ax, rmse_ax) = render.panels(2)
+    epochs = curve["epoch"]
+    loss_ax.plot(epochs, curve["loss"], label="training MAPE")
+    if any(value is not None for value in curve["val_loss"]):
+        loss_ax.plot(epochs, curve["val_loss"], label="validation MAPE")
+        rmse_ax.plot(epochs, curve["val_rmse"], color="tab:green")
+    loss_ax.set(title=title, xlabel="epoch", ylabel="MAPE [%]")
+    loss_ax.legend()
+    rmse_ax.set(title="validation RMSE", xlabel="epoch", ylabel="RMSE [cost]")
+    return render.save(fig, path)
