@@ -19,6 +19,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "app.cli.map_cmd",
     "app.cli.pioneer_cmd",
     "app.cli.simulate_cmd",
+    "app.cli.serve_cmd",
 )
 
 

@@ -1,0 +1,49 @@
+"""``terrex serve``: the HTTP service (uvicorn) over a data folder."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser(
+        "serve", help="run the HTTP service",
+        description="Run the Terrex HTTP service. On a first start it trains demo models for scarab2 and "
+                    "spot in the background (readiness at /v2/health/ready turns true when done). "
+                    "Set TERREX_API_TOKEN to require 'Authorization: Bearer <token>' on writes.")
+    parser.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1)")
+    parser.add_argument("--port", type=int, default=8000, help="port (default 8000)")
+    parser.add_argument("--data-dir", type=Path, default=Path(".terrex"),
+                        help="store folder: SQLite database and files (default ./.terrex)")
+    parser.add_argument("--no-seed", action="store_true", help="do not train the demo models on a first start")
+    parser.add_argument("--log-level", default="info", choices=("critical", "error", "warning", "info", "debug"))
+    parser.set_defaults(func=serve)
+
+
+def example_request(base: str) -> str:
+    """One request a new user can paste: a small map in, a costmap out."""
+    body = ('{"map": {"resolution": 0.075, "origin": [0, 0], "layers": {"elevation": '
+            '[[0,0,0,0,0,0,0,0,0,0],[0,0,0,0,0,0,0,0,0,0],[0,0,0,0,0,0,0,0,0,0],[0,0,0,0,0,0,0,0,0,0],'
+            '[0,0,0,0,0,0,0,0,0,0],[0,0,0,0,0,0,0,0,0,0],[0,0,0,0,0,0,0,0,0,0],[0,0,0,0,0,0,0,0,0,0],'
+            '[0,0,0,0,0,0,0,0,0,0],[0,0,0,0,0,0,0,0,0,0]]}}, "robot": "spot"}')
+    return f"curl -s -X POST {base}/v1/costmaps -H 'Content-Type: application/json' -d '{body}'"
+
+
+def serve(args: argparse.Namespace) -> int:
+    import logging
+    import uvicorn
+
+    from app.service import Settings, create_app
+
+    logging.basicConfig(level=args.log_level.upper(), format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    settings = Settings.from_env(data_dir=args.data_dir, seed=not args.no_seed)
+    app = create_app(settings)
+    host = f"[{args.host}]" if ":" in args.host else args.host
+    base = f"http://{host}:{args.port}"
+    print(f"Terrex serving on {base} (API docs: {base}/docs, data: {args.data_dir})", flush=True)
+    if settings.seed:
+        print(f"Demo models train in the background; ready when {base}/v2/health/ready says so.", flush=True)
+    print(f"Try: {example_request(base)}", flush=True)
+    uvicorn.run(app, host=args.host, port=args.port, log_level=args.log_level, timeout_graceful_shutdown=10)
+    return 0

@@ -1,0 +1,116 @@
+"""Files in the data folder: atomic writes, hashing, and sniffing what an upload really is.
+
+Everything lands under its final name by ``os.replace`` from a temporary file in the same
+folder, so a crash leaves either the old state or the new one, never half a file.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import shutil
+import struct
+import tempfile
+from collections.abc import Iterable
+from pathlib import Path
+
+from costmodel.errors import FormatError
+
+CHUNK = 1 << 20
+HDF5_SIGNATURE = b"\x89HDF\r\n\x1a\n"
+
+
+def sha256_file(path: Path) -> str:
+    """Hex sha256 of a file's bytes."""
+    digest = hashlib.sha256()
+    with open(path, "rb") as handle:
+        for chunk in iter(lambda: handle.read(CHUNK), b""):
+            digest.update(chunk)
+    return digest.hexdigest()
+
+
+def temp_path(directory: Path, suffix: str = "") -> Path:
+    """A fresh empty file in ``directory`` (the caller moves or deletes it)."""
+    directory.mkdir(parents=True, exist_ok=True)
+    fd, name = tempfile.mkstemp(prefix=".tmp-", suffix=suffix, dir=directory)
+    os.close(fd)
+    return Path(name)
+
+
+def temp_dir(directory: Path) -> Path:
+    """A fresh empty folder in ``directory``."""
+    directory.mkdir(parents=True, exist_ok=True)
+    return Path(tempfile.mkdtemp(prefix=".tmp-", dir=directory))
+
+
+def write_bytes_atomically(path: Path, chunks: Iterable[bytes]) -> Path:
+    """Write ``chunks`` to ``path`` through a temporary file and a rename."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = temp_path(path.parent, suffix=path.suffix)
+    try:
+        with open(tmp, "wb") as handle:
+            for chunk in chunks:
+                handle.write(chunk)
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    return path
+
+
+def move_into_place(tmp: Path, path: Path) -> Path:
+    """Rename file or folder ``tmp`` to ``path`` (same file system); an existing folder of
+    identical content (content addressing) wins and ``tmp`` is removed."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    if tmp.is_dir() and path.exists():
+        shutil.rmtree(tmp, ignore_errors=True)
+        return path
+    os.replace(tmp, path)
+    return path
+
+
+def describe_foreign(head: bytes) -> str | None:
+    """What a file that is not the expected format looks like, from its first bytes."""
+    if head.startswith(b"PK\x03\x04"):
+        return "a zip archive (e.g. a torch.save file)"
+    if head[:1] == b"\x80" and len(head) > 1 and head[1] <= 5:
+        return "a Python pickle"
+    if head.startswith(HDF5_SIGNATURE):
+        return "an HDF5 file"
+    if head.startswith(b"\x93NUMPY"):
+        return "a NumPy .npy file"
+    if head.lstrip()[:1] in (b"{", b"["):
+        return "JSON text"
+    return None
+
+
+def check_safetensors(path: Path) -> None:
+    """Refuse anything but a safetensors file (8-byte little-endian header length, then a
+    JSON header); pickles, zips and the rest get a message that says what they look like."""
+    with open(path, "rb") as handle:
+        head = handle.read(8)
+        size = os.fstat(handle.fileno()).st_size
+        if len(head) == 8:
+            (n,) = struct.unpack("<Q", head)
+            if 2 <= n <= min(size - 8, 100 * CHUNK):
+                header = handle.read(n)
+                try:
+                    if isinstance(json.loads(header), dict):
+                        return
+                except (UnicodeDecodeError, ValueError):
+                    pass
+    kind = describe_foreign(head)
+    found = f"; this looks like {kind}" if kind else ""
+    raise FormatError(f"model weights must be a safetensors file{found} "
+                      "(uploads are data, never code: pickles and zips are refused)")
+
+
+def check_hdf5(path: Path, what: str) -> None:
+    """Refuse a file that does not start with the HDF5 signature, saying what it looks like."""
+    with open(path, "rb") as handle:
+        head = handle.read(8)
+    if head != HDF5_SIGNATURE:
+        kind = describe_foreign(head)
+        found = f"; this looks like {kind}" if kind else ""
+        raise FormatError(f"{what} must be an HDF5 file{found}")

@@ -1,0 +1,133 @@
+"""``create_app(settings)``: the FastAPI app, its middleware, and its lifecycle.
+
+Middleware, outermost first: metrics (every request is counted), bearer token (writes),
+body limits (while streaming), then FastAPI's routing with problem+json error handlers.
+The lifespan holds the data folder's lock, starts the job runner (which recovers jobs the
+last stop interrupted) and queues demo seeding when it is enabled and not yet done.
+"""
+
+from __future__ import annotations
+
+import fcntl
+import logging
+import os
+from contextlib import asynccontextmanager
+from importlib.metadata import PackageNotFoundError, version
+
+from fastapi import FastAPI
+from fastapi.openapi.utils import get_openapi
+
+from app.jobs import JobRunner, Jobs
+from app.seed import ensure_seeded
+from app.service import problems
+from app.service.auth import READ_METHODS, BearerTokenMiddleware
+from app.service.context import Context
+from app.service.limits import BodyLimitMiddleware
+from app.service.metrics import Metrics, MetricsMiddleware
+from app.service.routes import costmaps, datasets, health, jobs, maps, models, plans, robots
+from app.service.scoring import Scorer
+from app.service.settings import Settings
+from app.store import Store
+from costmodel.errors import TerrexError
+
+log = logging.getLogger("terrex.service")
+
+DESCRIPTION = """Learned terrain costmaps for a heterogeneous robot team, transfer of terrain
+experience between robots, and minimal-cost planning. Errors are RFC 9457 problem details
+(`application/problem+json`); when the service has a token, writes need
+`Authorization: Bearer <token>`. Guide: docs/api.md."""
+
+
+def _version() -> str:
+    try:
+        return version("terrex")
+    except PackageNotFoundError:
+        return "0"
+
+
+class DataDirLock:
+    """An exclusive lock on the data folder: two services on one folder would run (and
+    recover) each other's jobs."""
+
+    def __init__(self, store: Store) -> None:
+        self.path = store.root / "service.lock"
+        self._handle = None
+
+    def acquire(self) -> None:
+        handle = open(self.path, "a+")
+        try:
+            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            handle.close()
+            raise TerrexError(f"another Terrex service uses the data folder {self.path.parent}") from None
+        handle.truncate(0)
+        handle.write(str(os.getpid()))
+        handle.flush()
+        self._handle = handle
+
+    def release(self) -> None:
+        if self._handle is not None:
+            self._handle.close()
+            self._handle = None
+
+
+def _openapi(app: FastAPI, extra_schemas) -> dict:
+    """The generated schema plus the schemas only upload bodies use, and bearer security on writes."""
+    if app.openapi_schema is None:
+        schema = get_openapi(title=app.title, version=app.version, description=app.description, routes=app.routes)
+        components = schema.setdefault("components", {})
+        defs = components.setdefault("schemas", {})
+        for model in extra_schemas:
+            generated = model.model_json_schema(ref_template="#/components/schemas/{model}")
+            defs.update(generated.pop("$defs", {}))
+            defs.setdefault(model.__name__, generated)
+        components["securitySchemes"] = {"bearer": {"type": "http", "scheme": "bearer",
+                                                    "description": "needed for writes when TERREX_API_TOKEN is set"}}
+        for operations in schema.get("paths", {}).values():
+            for method, operation in operations.items():
+                if method.upper() not in READ_METHODS:
+                    operation["security"] = [{"bearer": []}]
+        app.openapi_schema = schema
+    return app.openapi_schema
+
+
+def create_app(settings: Settings | None = None) -> FastAPI:
+    """The Terrex service over the store in ``settings.data_dir``."""
+    settings = settings or Settings.from_env()
+    store = Store(settings.data_dir)
+    job_records = Jobs(store)
+    context = Context(settings=settings, store=store, jobs=job_records,
+                      scorer=Scorer(store, model_cache_size=settings.model_cache_size,
+                                    costmap_cache_bytes=settings.costmap_cache_bytes),
+                      metrics=Metrics(job_records.counts))
+    lock = DataDirLock(store)
+
+    @asynccontextmanager
+    async def lifespan(_: FastAPI):
+        lock.acquire()
+        store.clean_tmp()
+        runner = JobRunner(store, concurrency=settings.job_concurrency, max_attempts=settings.job_max_attempts)
+        runner.start()
+        context.runner = runner
+        if settings.seed:
+            queued = ensure_seeded(store, job_records, settings.seed_config)
+            if queued:
+                log.info("seeding demo models: jobs %s", ", ".join(job["id"] for job in queued))
+            runner.wake()
+        try:
+            yield
+        finally:
+            runner.stop()
+            context.runner = None
+            lock.release()
+
+    app = FastAPI(title="Terrex", version=_version(), description=DESCRIPTION, lifespan=lifespan)
+    app.state.context = context
+    problems.install(app)
+    for module in (health, robots, models, datasets, maps, costmaps, plans, jobs):
+        app.include_router(module.router)
+    app.add_middleware(BodyLimitMiddleware, limits=settings.limits)
+    app.add_middleware(BearerTokenMiddleware, token=settings.api_token)
+    app.add_middleware(MetricsMiddleware, metrics=context.metrics)
+    app.openapi = lambda: _openapi(app, maps.EXTRA_SCHEMAS)
+    return app

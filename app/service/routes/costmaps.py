@@ -1,0 +1,100 @@
+"""Costmaps: a map scored by a robot's default model or a given model version (cached)."""
+
+from __future__ import annotations
+
+import enum
+
+from fastapi import APIRouter, Depends, Path, Query, Response
+from fastapi.responses import JSONResponse
+
+from app.service import costmap_formats
+from app.service.context import Context, get_context
+from app.service.map_payloads import native_map
+from app.service.schemas import CostmapIn, CostmapList, CostmapOut, MapIn
+from costmodel.errors import TerrexError
+
+router = APIRouter(prefix="/v1/costmaps", tags=["costmaps"])
+CostmapId = Path(pattern=r"^[0-9a-f]{64}$")
+
+
+class Format(str, enum.Enum):
+    json = "json"
+    npy = "npy"
+    png = "png"
+    occupancy_grid = "occupancy_grid"
+
+
+def map_id_of(ctx: Context, map_id: str | None, inline: MapIn | None) -> str:
+    """The id of a stored map, or of an inline map after storing it."""
+    if inline is None:
+        ctx.store.get_map(map_id)
+        return map_id
+    info, _ = ctx.store.add_map(native_map(inline), "json")
+    return info["id"]
+
+
+def model_ref_of(ctx: Context, robot: str | None, model: str | None) -> str:
+    """A model reference: the given one, or the robot's default model."""
+    return model if model is not None else ctx.store.get_robot(robot)["default_model"]
+
+
+def describe(ctx: Context, info: dict, cached: bool) -> dict:
+    """A costmap's description: cache record, map geometry, links to its formats."""
+    geometry = ctx.store.get_map(info["map_id"])
+    link = f"/v1/costmaps/{info['id']}"
+    return {**info, "robot": info.get("robot"), "resolution": geometry["resolution"], "origin": geometry["origin"],
+            "frame": geometry["frame"], "cached": cached,
+            "links": {"self": link, **{f.value: f"{link}?format={f.value}" for f in Format}}}
+
+
+def costmap_for(ctx: Context, map_id: str, ref: str) -> tuple[dict, object]:
+    """(description, values) of a map scored by a model, computing it when not cached."""
+    info, costs, cached = ctx.scorer.costmap(map_id, ref)
+    return describe(ctx, info, cached), costs
+
+
+@router.post("", response_model=CostmapOut, status_code=201, responses={200: {"model": CostmapOut,
+             "description": "already computed (cached)"}}, summary="Score a map with a robot's or a model's costs")
+def post_costmap(body: CostmapIn, ctx: Context = Depends(get_context)):
+    map_id = map_id_of(ctx, body.map_id, body.map)
+    info, _ = costmap_for(ctx, map_id, model_ref_of(ctx, body.robot, body.model))
+    return JSONResponse(CostmapOut.model_validate(info).model_dump(mode="json"),
+                        status_code=200 if info["cached"] else 201, headers={"Location": info["links"]["self"]})
+
+
+@router.get("", response_model=CostmapList)
+def list_costmaps(ctx: Context = Depends(get_context)) -> dict:
+    return {"costmaps": [describe(ctx, info, True) for info in ctx.store.list_costmaps()]}
+
+
+@router.get("/{costmap_id}", response_model=CostmapOut,
+            responses={200: {"content": {"application/json": {}, "application/x-npy": {}, "image/png": {}},
+                             "description": "without format: the description; format=json adds `data` (rows, "
+                                            "null unknown); npy, png; occupancy_grid: nav_msgs/OccupancyGrid"}})
+def get_costmap(costmap_id: str = CostmapId, format: Format | None = Query(None),
+                free: float = Query(costmap_formats.FREE_COST, allow_inf_nan=False,
+                                    description="occupancy_grid: cost mapped to 0"),
+                lethal: float = Query(costmap_formats.LETHAL_COST, allow_inf_nan=False,
+                                      description="occupancy_grid: cost mapped to 100"),
+                ctx: Context = Depends(get_context)):
+    info = describe(ctx, ctx.store.get_costmap(costmap_id), True)
+    if format is None:
+        return info
+    costs = ctx.scorer.array(costmap_id)
+    if format is Format.json:
+        return JSONResponse({**CostmapOut.model_validate(info).model_dump(mode="json"),
+                             "data": costmap_formats.rows_with_nulls(costs)})
+    if format is Format.npy:
+        return Response(costmap_formats.npy_bytes(costs), media_type="application/x-npy",
+                        headers={"Content-Disposition": f'attachment; filename="{costmap_id}.npy"'})
+    if format is Format.png:
+        return Response(costmap_formats.png_bytes(costs, info, f"costmap, {info['model']}"), media_type="image/png")
+    if not lethal > free:
+        raise TerrexError(f"lethal ({lethal}) must be greater than free ({free})")
+    return JSONResponse(costmap_formats.occupancy_grid(costs, info, free, lethal))
+
+
+@router.delete("/{costmap_id}", status_code=204, summary="Drop a cached costmap")
+def delete_costmap(costmap_id: str = CostmapId, ctx: Context = Depends(get_context)) -> Response:
+    ctx.store.delete_costmap(costmap_id)
+    return Response(status_code=204)

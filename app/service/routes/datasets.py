@@ -1,0 +1,64 @@
+"""Datasets: robot run files (HDF5, SPEC §3), validated with ``costmodel.read_run`` on upload."""
+
+from __future__ import annotations
+
+from fastapi import APIRouter, Depends, Path, Request, Response
+from fastapi.responses import JSONResponse
+from starlette.concurrency import run_in_threadpool
+
+from app.service.context import Context, get_context
+from app.service.schemas import DatasetList, DatasetOut
+from app.service.problems import unsupported_media_type
+from app.service.uploads import BINARY_TYPES, body_to_file, files_of, form, media_type, upload_errors, upload_to_file
+from costmodel.errors import FormatError
+
+router = APIRouter(prefix="/v1/datasets", tags=["datasets"])
+DatasetId = Path(pattern=r"^[0-9a-f]{64}$")
+
+UPLOAD_BODY = {"requestBody": {"required": True, "content": {
+    "multipart/form-data": {"schema": {"type": "object", "required": ["file"], "properties": {
+        "file": {"type": "array", "items": {"type": "string", "format": "binary"},
+                 "description": "one or more run files (repeat the part)"}}}},
+    "application/x-hdf5": {"schema": {"type": "string", "format": "binary"}}}}}
+
+
+@router.post("", status_code=201, response_model=DatasetList, openapi_extra=UPLOAD_BODY,
+             summary="Upload run files (multipart parts 'file', or one raw HDF5 body)")
+async def post_datasets(request: Request, ctx: Context = Depends(get_context)):
+    store = ctx.store
+    if media_type(request) == "multipart/form-data":
+        uploads = files_of(await form(request), "file")
+        if not uploads:
+            raise FormatError("a multipart dataset upload needs one or more 'file' parts")
+        pending = [(await upload_to_file(upload, store, ".h5"), upload.filename) for upload in uploads]
+    elif media_type(request) in BINARY_TYPES:
+        pending = [(await body_to_file(request, store, ".h5"), request.headers.get("x-filename"))]
+    else:
+        return unsupported_media_type(media_type(request), ("multipart/form-data", *BINARY_TYPES))
+    results = []
+    try:
+        for path, filename in pending:
+            with upload_errors(filename, path):
+                results.append(await run_in_threadpool(store.add_dataset, path, filename))
+    finally:
+        for path, _ in pending:
+            path.unlink(missing_ok=True)
+    created = any(new for _, new in results)
+    body = DatasetList.model_validate({"datasets": [info for info, _ in results]}).model_dump(mode="json")
+    return JSONResponse(body, status_code=201 if created else 200)
+
+
+@router.get("", response_model=DatasetList)
+def list_datasets(ctx: Context = Depends(get_context)) -> dict:
+    return {"datasets": ctx.store.list_datasets()}
+
+
+@router.get("/{dataset_id}", response_model=DatasetOut)
+def get_dataset(dataset_id: str = DatasetId, ctx: Context = Depends(get_context)) -> dict:
+    return ctx.store.get_dataset(dataset_id)
+
+
+@router.delete("/{dataset_id}", status_code=204)
+def delete_dataset(dataset_id: str = DatasetId, ctx: Context = Depends(get_context)) -> Response:
+    ctx.store.delete_dataset(dataset_id)
+    return Response(status_code=204)

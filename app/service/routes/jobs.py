@@ -1,0 +1,111 @@
+"""Jobs: training and transfer in a worker process, with progress, events and cancel."""
+
+from __future__ import annotations
+
+import asyncio
+import json
+
+from fastapi import APIRouter, Depends, Header, Path, Query, Request
+from fastapi.responses import JSONResponse, StreamingResponse
+from starlette.concurrency import run_in_threadpool
+
+from app.jobs import TERMINAL
+from app.refs import check_alias
+from app.service.context import Context, get_context
+from app.service.schemas import JobIn, JobList, JobOut
+from costmodel.errors import TerrexError
+
+router = APIRouter(prefix="/v1/jobs", tags=["jobs"])
+JobId = Path(pattern=r"^[0-9a-f]{32}$")
+POLL_S = 0.25
+KEEPALIVE_S = 15.0
+
+
+def with_links(job: dict) -> dict:
+    link = f"/v1/jobs/{job['id']}"
+    return {**job, "links": {"self": link, "events": f"{link}/events", "cancel": f"{link}/cancel"}}
+
+
+def job_spec(ctx: Context, body: JobIn) -> dict:
+    """The spec a worker runs, checked now so that a bad request fails before it is queued:
+    the robot and datasets exist, the datasets have the cost, the teacher is pinned to a version."""
+    robot = ctx.store.get_robot(body.robot)
+    cost = body.cost or robot["default_cost"]
+    for dataset_id in body.datasets + body.val_datasets:
+        dataset = ctx.store.get_dataset(dataset_id)
+        if cost not in dataset["cost_methods"]:
+            raise TerrexError(f"dataset {dataset_id} has no {cost!r} costs (it has: "
+                              f"{', '.join(dataset['cost_methods'])})")
+    teacher = str(ctx.store.resolve(body.teacher)) if body.teacher else None
+    if body.alias:
+        check_alias(body.alias, settable=True)
+    spec = body.model_dump(mode="json", exclude={"kind"})
+    return {**spec, "cost": cost, "teacher": teacher, "name": body.name or body.robot}
+
+
+@router.post("", status_code=202, response_model=JobOut, summary="Queue a training or transfer job")
+def post_job(body: JobIn, ctx: Context = Depends(get_context)) -> JSONResponse:
+    job = ctx.jobs.submit(body.kind, job_spec(ctx, body))
+    if ctx.runner is not None:
+        ctx.runner.wake()
+    return JSONResponse(JobOut.model_validate(with_links(job)).model_dump(mode="json"), status_code=202,
+                        headers={"Location": f"/v1/jobs/{job['id']}"})
+
+
+@router.get("", response_model=JobList)
+def list_jobs(state: str | None = Query(None, pattern="^(queued|running|succeeded|failed|cancelled)$"),
+              kind: str | None = Query(None, pattern="^(train|transfer|seed)$"),
+              limit: int = Query(100, ge=1, le=1000), ctx: Context = Depends(get_context)) -> dict:
+    return {"jobs": [with_links(job) for job in ctx.jobs.list(state, kind, limit)]}
+
+
+@router.get("/{job_id}", response_model=JobOut)
+def get_job(job_id: str = JobId, ctx: Context = Depends(get_context)) -> dict:
+    return with_links(ctx.jobs.get(job_id))
+
+
+@router.post("/{job_id}/cancel", response_model=JobOut, status_code=202,
+             responses={409: {"description": "the job has already ended"}},
+             summary="Cancel a job (queued: at once; running: its worker is stopped)")
+def cancel_job(job_id: str = JobId, ctx: Context = Depends(get_context)) -> dict:
+    job = ctx.jobs.request_cancel(job_id)
+    if ctx.runner is not None:
+        ctx.runner.wake()
+    return with_links(job)
+
+
+def _sse(seq: int | None, event: str, data: dict) -> str:
+    head = f"id: {seq}\n" if seq is not None else ""
+    return f"{head}event: {event}\ndata: {json.dumps(data)}\n\n"
+
+
+@router.get("/{job_id}/events", response_class=StreamingResponse,
+            responses={200: {"content": {"text/event-stream": {}},
+                             "description": "server-sent events: `state` and `progress` (one per epoch), "
+                                            "then `end` with the final job; resumable with Last-Event-ID"}})
+async def job_events(request: Request, job_id: str = JobId, after: int = Query(0, ge=0),
+                     last_event_id: str | None = Header(None), ctx: Context = Depends(get_context)):
+    await run_in_threadpool(ctx.jobs.get, job_id)
+    start = max(after, int(last_event_id) if last_event_id and last_event_id.isdigit() else 0)
+
+    async def stream():
+        seq, quiet = start, 0.0
+        while True:
+            job = await run_in_threadpool(ctx.jobs.get, job_id)
+            events = await run_in_threadpool(ctx.jobs.events, job_id, seq)
+            for event in events:
+                seq = event["seq"]
+                yield _sse(seq, event["event"], event["data"])
+            if job["state"] in TERMINAL:  # read before the events: every event it wrote is sent
+                yield _sse(None, "end", with_links(job))
+                return
+            quiet = 0.0 if events else quiet + POLL_S
+            if quiet >= KEEPALIVE_S:
+                quiet = 0.0
+                yield ": keep-alive\n\n"
+            if await request.is_disconnected():
+                return
+            await asyncio.sleep(POLL_S)
+
+    return StreamingResponse(stream(), media_type="text/event-stream",
+                             headers={"Cache-Control": "no-cache", "X-Accel-Buffering": "no"})

@@ -1,0 +1,108 @@
+"""Maps: Terrex native JSON, grid_map JSON (rosbridge), or an uploaded file.
+
+Maps are stored as Terrex map files, addressed by the sha256 of their content: posting the
+same map twice gives the same id (``201`` the first time, ``200`` after).
+"""
+
+from __future__ import annotations
+
+from fastapi import APIRouter, Depends, Path, Request, Response
+from fastapi.responses import FileResponse, JSONResponse
+from starlette.concurrency import run_in_threadpool
+
+from app.service.context import Context, get_context
+from app.service.map_payloads import map_from_file, map_from_json_bytes
+from app.service.schemas import GridMapIn, MapIn, MapList, MapOut
+from app.service.problems import unsupported_media_type
+from app.service.uploads import BINARY_TYPES, body_to_file, files_of, form, media_type, upload_errors, upload_to_file
+from costmodel.errors import FormatError
+
+router = APIRouter(prefix="/v1/maps", tags=["maps"])
+MapId = Path(pattern=r"^[0-9a-f]{64}$")
+
+UPLOAD_BODY = {"requestBody": {"required": True, "content": {
+    "application/json": {"schema": {"oneOf": [{"$ref": "#/components/schemas/MapIn"},
+                                              {"$ref": "#/components/schemas/GridMapIn"}]}},
+    "application/x-hdf5": {"schema": {"type": "string", "format": "binary",
+                                      "description": "a Terrex map file or run file"}},
+    "multipart/form-data": {"schema": {"type": "object", "required": ["file"], "properties": {
+        "file": {"type": "string", "format": "binary",
+                 "description": "map file: .h5 (map or run file), or by suffix .json (native or grid_map), "
+                                ".bag (grid_map), .pcd, .npy, .png (map importers)"},
+        "resolution": {"type": "number", "exclusiveMinimum": 0, "description": "m per cell (.pcd, .npy, .png)"},
+        "height_scale": {"type": "number", "exclusiveMinimum": 0, "description": "m per grey level (.png)"}}}}}}}
+# Schemas referenced only by UPLOAD_BODY, for create_app to add to the OpenAPI components.
+EXTRA_SCHEMAS = (MapIn, GridMapIn)
+
+
+def _positive(text: str | None, name: str) -> float | None:
+    if text is None or text == "":
+        return None
+    try:
+        value = float(text)
+    except ValueError:
+        raise FormatError(f"{name} must be a number, got {text!r}") from None
+    if not value > 0 or value == float("inf"):
+        raise FormatError(f"{name} must be a positive number, got {text!r}")
+    return value
+
+
+@router.post("", status_code=201, response_model=MapOut, openapi_extra=UPLOAD_BODY,
+             summary="Store a map (native JSON, grid_map JSON, HDF5 body, or multipart file)")
+async def post_map(request: Request, ctx: Context = Depends(get_context)):
+    store = ctx.store
+    kind = media_type(request)
+    if kind == "application/json":
+        body = await request.body()
+        with upload_errors("map"):
+            terrain, source = await run_in_threadpool(map_from_json_bytes, body)
+    elif kind == "multipart/form-data":
+        data = await form(request)
+        uploads = files_of(data, "file")
+        if len(uploads) != 1:
+            raise FormatError("a multipart map upload needs exactly one 'file' part")
+        resolution = _positive(data.get("resolution"), "resolution")
+        height_scale = _positive(data.get("height_scale"), "height_scale")
+        path = await upload_to_file(uploads[0], store)
+        try:
+            with upload_errors(uploads[0].filename, path):
+                terrain, source = await run_in_threadpool(map_from_file, path, uploads[0].filename,
+                                                          resolution=resolution, height_scale=height_scale)
+        finally:
+            path.unlink(missing_ok=True)
+    elif kind in BINARY_TYPES:
+        path = await body_to_file(request, store, ".h5")
+        try:
+            with upload_errors(None, path):
+                terrain, source = await run_in_threadpool(map_from_file, path, None)
+        finally:
+            path.unlink(missing_ok=True)
+    else:
+        return unsupported_media_type(kind, ("application/json", "multipart/form-data", *BINARY_TYPES))
+    info, created = await run_in_threadpool(store.add_map, terrain, source)
+    body = MapOut.model_validate(store.get_map(info["id"])).model_dump(mode="json")
+    return JSONResponse(body, status_code=201 if created else 200, headers={"Location": f"/v1/maps/{info['id']}"})
+
+
+@router.get("", response_model=MapList)
+def list_maps(ctx: Context = Depends(get_context)) -> dict:
+    return {"maps": ctx.store.list_maps()}
+
+
+@router.get("/{map_id}", response_model=MapOut)
+def get_map(map_id: str = MapId, ctx: Context = Depends(get_context)) -> dict:
+    return ctx.store.get_map(map_id)
+
+
+@router.get("/{map_id}/file", response_class=FileResponse, summary="The map as a Terrex map file (HDF5)",
+            responses={200: {"content": {"application/x-hdf5": {}}}})
+def get_map_file(map_id: str = MapId, ctx: Context = Depends(get_context)) -> FileResponse:
+    ctx.store.get_map(map_id)
+    return FileResponse(ctx.store.map_path(map_id), media_type="application/x-hdf5", filename=f"{map_id}.h5")
+
+
+@router.delete("/{map_id}", status_code=204, summary="Delete a map and its costmaps")
+def delete_map(map_id: str = MapId, ctx: Context = Depends(get_context)) -> Response:
+    ctx.store.delete_map(map_id)
+    ctx.scorer.forget_map(map_id)
+    return Response(status_code=204)

@@ -1,0 +1,359 @@
+"""Request and response bodies (pydantic) of the HTTP API; docs/api.md shows examples."""
+
+from __future__ import annotations
+
+from typing import Annotated, Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, FiniteFloat, model_validator
+
+from app.refs import ALIAS_PATTERN, NAME_PATTERN
+from costmodel import COST_METHODS
+
+Sha256 = Annotated[str, Field(pattern=r"^[0-9a-f]{64}$", description="sha256 hex id")]
+Name = Annotated[str, Field(pattern=f"^{NAME_PATTERN}$")]
+Alias = Annotated[str, Field(pattern=f"^{ALIAS_PATTERN}$")]
+Ref = Annotated[str, Field(pattern=f"^{NAME_PATTERN}(@({ALIAS_PATTERN}|[1-9][0-9]{{0,8}}))?$",
+                           description="model reference: name, name@version or name@alias",
+                           examples=["scarab2@default", "scarab2@3"])]
+LayerName = Annotated[str, Field(pattern=r"^[A-Za-z_][A-Za-z0-9_.-]{0,63}$")]
+CostMethod = Literal[COST_METHODS]  # type: ignore[valid-type]
+Positive = Annotated[float, Field(gt=0, allow_inf_nan=False)]
+
+
+class Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+
+# --- maps ------------------------------------------------------------------------------------
+
+class Base64Layer(Strict):
+    """A layer as little-endian binary: ``shape`` [H, W] values of ``dtype``, row 0 first."""
+
+    dtype: Literal["float32", "float64"] = "float32"
+    shape: Annotated[list[Annotated[int, Field(ge=1, le=65536)]], Field(min_length=2, max_length=2)]
+    base64: str
+
+
+class MapIn(Strict):
+    """A map in Terrex's native JSON (SPEC §3): row 0 is the bottom row (lowest y), x grows
+    along each row; ``null`` is unknown. A layer is nested lists or a base64 object."""
+
+    resolution: Positive = Field(description="cell size in metres", examples=[0.075])
+    origin: tuple[FiniteFloat, FiniteFloat] = Field((0.0, 0.0), description="[x, y] of the lower-left map corner, m")
+    frame: Annotated[str, Field(min_length=1, max_length=256)] = "map"
+    layers: Annotated[dict[LayerName, Base64Layer | list[list[float | None]]], Field(min_length=1, max_length=32)]
+
+
+class GridMapIn(BaseModel):
+    """A ROS ``grid_map_msgs/GridMap`` as rosbridge sends it (``info``, ``layers``, ``data``,
+    ``outer_start_index``, ``inner_start_index``); checked by the grid_map importer."""
+
+    model_config = ConfigDict(extra="allow")
+    info: dict[str, Any]
+    layers: list[str]
+    data: list[dict[str, Any]]
+
+
+class LayerStats(BaseModel):
+    min: float | None
+    max: float | None
+    unknown_fraction: float
+
+
+class MapOut(BaseModel):
+    id: str
+    shape: list[int] = Field(description="[H, W] cells")
+    resolution: float
+    origin: list[float]
+    frame: str
+    size_m: list[float] = Field(description="[width, height] in metres")
+    channels: list[str]
+    layers: dict[str, LayerStats]
+    source: str | None = None
+    created: str | None = None
+
+
+class MapList(BaseModel):
+    maps: list[MapOut]
+
+
+# --- robots ----------------------------------------------------------------------------------
+
+class RobotIn(Strict):
+    """A robot profile (PUT replaces it)."""
+
+    kind: Annotated[str, Field(min_length=1, max_length=64)] = Field(examples=["hexapod"])
+    window: Annotated[int, Field(ge=6, le=128)] = Field(description="observation window, cells per side")
+    channels: Annotated[list[LayerName], Field(min_length=1, max_length=16)] = Field(examples=[["elevation", "a", "b"]])
+    cost_methods: Annotated[list[CostMethod], Field(min_length=1)]
+    default_cost: CostMethod
+    footprint: tuple[Positive, Positive] = Field(description="[length, width] in metres")
+    mass: Positive = Field(description="kg")
+    resolution: Positive = Field(0.075, description="map cell size the robot's models expect, m")
+    default_model: Ref | None = Field(None, description="defaults to <robot>@default")
+
+    @model_validator(mode="after")
+    def _consistent(self) -> "RobotIn":
+        if len(set(self.channels)) != len(self.channels):
+            raise ValueError("channels must not repeat")
+        if self.default_cost not in self.cost_methods:
+            raise ValueError("default_cost must be one of cost_methods")
+        return self
+
+
+class RobotOut(BaseModel):
+    name: str
+    kind: str
+    window: int
+    channels: list[str]
+    cost_methods: list[str]
+    default_cost: str
+    footprint: list[float]
+    mass: float
+    resolution: float
+    default_model: str
+    default_model_resolved: str | None = Field(description="name@version the default model is now, or null")
+    updated: str
+
+
+class RobotList(BaseModel):
+    robots: list[RobotOut]
+
+
+# --- models ----------------------------------------------------------------------------------
+
+class ModelVersionOut(BaseModel):
+    name: str
+    version: int
+    ref: str = Field(description="name@version")
+    aliases: list[str]
+    created: str
+    size_bytes: int
+    robot: str | None
+    cost_method: str | None
+    channels: list[str] | None
+    window: int | None
+    resolution: float | None
+    card: dict[str, Any] | None = None
+
+
+class ModelOut(BaseModel):
+    name: str
+    latest: int
+    versions: list[ModelVersionOut]
+    aliases: dict[str, int]
+
+
+class ModelList(BaseModel):
+    models: list[ModelOut]
+
+
+class AliasIn(Strict):
+    version: Annotated[int, Field(ge=1)]
+
+
+class AliasOut(BaseModel):
+    name: str
+    alias: str
+    version: int
+    ref: str
+
+
+# --- datasets --------------------------------------------------------------------------------
+
+class DatasetOut(BaseModel):
+    id: str
+    robot: str
+    area: str
+    source: str
+    filename: str | None
+    size_bytes: int
+    poses: int
+    duration_s: float
+    cost_methods: list[str]
+    channels: list[str]
+    map_shape: list[int]
+    resolution: float
+    created: str | None = None
+
+
+class DatasetList(BaseModel):
+    datasets: list[DatasetOut]
+
+
+# --- costmaps --------------------------------------------------------------------------------
+
+class _MapSource(Strict):
+    map_id: Sha256 | None = Field(None, description="a stored map")
+    map: MapIn | None = Field(None, description="an inline map (stored, deduplicated by content)")
+
+    def _one_map(self) -> None:
+        if (self.map_id is None) == (self.map is None):
+            raise ValueError("give exactly one of map_id and map")
+
+
+class CostmapIn(_MapSource):
+    """A map and whose costs: a robot (its default model) or a model reference."""
+
+    robot: Name | None = None
+    model: Ref | None = None
+
+    @model_validator(mode="after")
+    def _exactly_one(self) -> "CostmapIn":
+        self._one_map()
+        if (self.robot is None) == (self.model is None):
+            raise ValueError("give exactly one of robot and model")
+        return self
+
+
+class CostStats(BaseModel):
+    min: float | None
+    max: float | None
+    mean: float | None
+    unknown_fraction: float
+
+
+class CostmapOut(BaseModel):
+    id: str
+    map_id: str
+    model: str = Field(description="name@version that scored the map")
+    robot: str | None
+    shape: list[int]
+    resolution: float
+    origin: list[float]
+    frame: str
+    stats: CostStats
+    seconds: float = Field(description="time the model took to score the map (when it was computed)")
+    cached: bool = Field(description="true when this request found the costmap already computed")
+    created: str
+    links: dict[str, str]
+
+
+class CostmapList(BaseModel):
+    costmaps: list[CostmapOut]
+
+
+# --- plans -----------------------------------------------------------------------------------
+
+class Point(Strict):
+    x: FiniteFloat = Field(description="m, map frame")
+    y: FiniteFloat = Field(description="m, map frame")
+
+
+class PlanIn(_MapSource):
+    """Plan between two world points on a costmap: a stored costmap, or a map with a robot,
+    several robots, or a model (the costmap is computed or taken from the cache)."""
+
+    costmap_id: Sha256 | None = None
+    robot: Name | None = None
+    robots: Annotated[list[Name], Field(min_length=1, max_length=16)] | None = None
+    model: Ref | None = None
+    start: Point
+    goal: Point
+    method: str = Field("astar", max_length=64, examples=["astar", "dijkstra", "ompl:bitstar"])
+    objective: Literal["cell_sum", "cost_distance"] = "cell_sum"
+    connectivity: Literal[4, 8] = 8
+    corner_cutting: bool = True
+    unknown_cost: Positive | None = Field(None, description="cost of unknown cells (default: impassable)")
+    lethal: Positive | None = Field(None, description="cells with cost >= lethal are impassable")
+    time_limit: Annotated[float, Field(gt=0, le=60)] | None = Field(None, description="s, OMPL planners")
+    seed: Annotated[int, Field(ge=0, le=2**31 - 1)] | None = None
+
+    @model_validator(mode="after")
+    def _sources(self) -> "PlanIn":
+        scorers = [v for v in (self.robot, self.robots, self.model) if v is not None]
+        if self.costmap_id is not None:
+            if self.map_id is not None or self.map is not None or scorers:
+                raise ValueError("with costmap_id give no map, map_id, robot, robots or model")
+            return self
+        self._one_map()
+        if len(scorers) != 1:
+            raise ValueError("give exactly one of robot, robots and model (or a costmap_id)")
+        return self
+
+
+class PlanStats(BaseModel):
+    expanded: int
+    seconds: float = Field(description="search time, s")
+    method: str
+    objective: str
+    poses: int
+    length_m: float
+
+
+class PlanOut(BaseModel):
+    robot: str | None
+    model: str | None
+    costmap_id: str
+    map_id: str
+    found: bool
+    message: str
+    path: dict[str, Any] = Field(description="nav_msgs/Path: header.frame_id and poses[].pose.{position, orientation}")
+    cost: float | None = Field(description="total cost under the objective (null when no path)")
+    costs: list[float | None] = Field(description="costmap value at each pose")
+    cells: list[list[int]] = Field(description="[row, col] of each pose's cell")
+    stats: PlanStats
+
+
+class MultiPlanOut(BaseModel):
+    plans: list[PlanOut]
+
+
+# --- jobs ------------------------------------------------------------------------------------
+
+class JobIn(Strict):
+    """Train a model for a robot from datasets, or transfer a teacher model to it."""
+
+    kind: Literal["train", "transfer"]
+    robot: Name
+    cost: CostMethod | None = Field(None, description="cost method; default: the robot's default_cost")
+    datasets: Annotated[list[Sha256], Field(min_length=1, max_length=1000)]
+    val_datasets: Annotated[list[Sha256], Field(max_length=1000)] = Field(
+        default_factory=list, description="validation runs (train only)")
+    channels: Annotated[list[LayerName], Field(min_length=1, max_length=16)] | None = None
+    teacher: Ref | None = Field(None, description="transfer: the teacher model")
+    frozen: Literal[0, 4, 8, "auto"] = "auto"
+    epochs: Annotated[int, Field(ge=1, le=5000)] = 100
+    seed: Annotated[int, Field(ge=0, le=2**31 - 1)] = 0
+    name: Name | None = Field(None, description="model name to register the result under; default: the robot")
+    alias: Alias | None = Field(None, description="alias to point at the result when the job succeeds")
+
+    @model_validator(mode="after")
+    def _teacher(self) -> "JobIn":
+        if (self.kind == "transfer") != (self.teacher is not None):
+            raise ValueError("a transfer job needs a teacher; a train job takes none")
+        if self.kind == "transfer" and self.val_datasets:
+            raise ValueError("val_datasets apply to train jobs (transfer splits the student's runs itself)")
+        return self
+
+
+class JobOut(BaseModel):
+    id: str
+    kind: str
+    state: Literal["queued", "running", "succeeded", "failed", "cancelled"]
+    spec: dict[str, Any]
+    progress: dict[str, Any] | None = Field(description="latest epoch, epochs, loss, val_loss, val_rmse, stage")
+    result: dict[str, Any] | None = Field(description="on success: model (name@version) and its metrics")
+    error: str | None
+    attempt: int
+    cancel_requested: bool
+    created: str
+    started: str | None
+    finished: str | None
+    links: dict[str, str]
+
+
+class JobList(BaseModel):
+    jobs: list[JobOut]
+
+
+# --- health ----------------------------------------------------------------------------------
+
+class Live(BaseModel):
+    status: Literal["live"]
+
+
+class Ready(BaseModel):
+    ready: bool
+    seeding: dict[str, Any]
+    jobs: dict[str, int]

@@ -1,0 +1,150 @@
+"""The job worker process: ``python -m app.worker --data-dir D --job ID --attempt N``.
+
+Runs one attempt of one job (train, transfer or demo seeding) with the cores' public APIs
+(`costmodel.train`, `costmodel.transfer`), reports each epoch's progress into the store's
+database and registers the resulting model version. Started by :class:`app.jobs.JobRunner`;
+it dies with the service that started it (Linux ``PR_SET_PDEATHSIG``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import ctypes
+import logging
+import os
+import shutil
+import signal
+import sys
+import traceback
+from collections.abc import Callable
+
+from app.jobs import Jobs
+from app.store import Store
+from costmodel.errors import TerrexError
+
+log = logging.getLogger("terrex.worker")
+
+Progress = Callable[[dict], None]
+
+
+class Stopped(Exception):
+    """This attempt is no longer wanted (cancelled, or superseded by a newer attempt)."""
+
+
+def die_with_parent(parent_pid: int) -> None:
+    """Ask the kernel to kill this process when the thread that started it ends; exit now if
+    that already happened."""
+    if sys.platform.startswith("linux"):
+        try:
+            ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+        except OSError:
+            pass
+    if os.getppid() != parent_pid:
+        sys.exit(3)
+
+
+def register_model(store: Store, job: dict, model, stage: Progress) -> dict:
+    """Save ``model`` as the next version of the job's model name (and set its alias)."""
+    spec = job["spec"]
+    folder = store.temp_folder()
+    try:
+        model.save(folder)
+        version = store.add_model_version(spec["name"], folder, job=job["id"])
+    finally:
+        shutil.rmtree(folder, ignore_errors=True)
+    if spec.get("alias"):
+        store.set_alias(spec["name"], spec["alias"], version["version"])
+    stage({"stage": "registered", "model": version["ref"]})
+    return version
+
+
+def result_of(version: dict) -> dict:
+    """A job's result: the model reference and what its card says about the training."""
+    card = version["card"]
+    return {"model": version["ref"], "name": version["name"], "version": version["version"],
+            **{key: card[key] for key in ("metrics", "lineage", "negative_transfer") if key in card}}
+
+
+def run_train(store: Store, job: dict, progress: Progress) -> object:
+    from costmodel import train
+
+    spec = job["spec"]
+    runs = [store.load_run(d) for d in spec["datasets"]]
+    val_runs = [store.load_run(d) for d in spec.get("val_datasets") or []] or None
+    return train(runs, robot=spec["robot"], cost=spec["cost"], channels=spec.get("channels"),
+                 epochs=spec["epochs"], seed=spec.get("seed", 0), val_runs=val_runs, progress=progress)
+
+
+def run_transfer(store: Store, job: dict, progress: Progress) -> object:
+    from costmodel import load_model, transfer
+
+    spec = job["spec"]
+    _, teacher_dir = store.model_dir(spec["teacher"])
+    runs = [store.load_run(d) for d in spec["datasets"]]
+    return transfer(load_model(teacher_dir), runs, robot=spec["robot"], cost=spec["cost"],
+                    channels=spec.get("channels"), frozen=spec.get("frozen", "auto"), epochs=spec["epochs"],
+                    seed=spec.get("seed", 0), progress=progress)
+
+
+def run_job(store: Store, jobs: Jobs, job: dict) -> dict:
+    """Run one attempt of ``job``; returns its result (raises on failure)."""
+    attempt = job["attempt"]
+
+    def progress(update: dict) -> None:
+        if not jobs.report(job["id"], attempt, dict(update)):
+            raise Stopped()
+
+    done = store.model_made_by(job["id"])  # an earlier attempt registered it, then died
+    if done is not None:
+        return result_of(done)
+    if job["kind"] == "seed":
+        from app.seed import prepare_seed_job
+
+        job = prepare_seed_job(store, job, progress)
+    kind = "train" if job["kind"] == "seed" else job["kind"]
+    model = {"train": run_train, "transfer": run_transfer}[kind](store, job, progress)
+    return result_of(register_model(store, job, model, progress))
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m app.worker", description=__doc__)
+    parser.add_argument("--data-dir", required=True)
+    parser.add_argument("--job", required=True)
+    parser.add_argument("--attempt", type=int, required=True)
+    parser.add_argument("--parent", type=int, required=True)
+    args = parser.parse_args(argv)
+    die_with_parent(args.parent)
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s worker %(levelname)s %(message)s")
+    threads = os.environ.get("TERREX_JOB_THREADS")
+    if threads:
+        import torch
+
+        torch.set_num_threads(int(threads))
+    store = Store(args.data_dir)
+    jobs = Jobs(store)
+    job = jobs.get(args.job)
+    if job["state"] != "running" or job["attempt"] != args.attempt:
+        log.info("job %s attempt %d is not current (%s, attempt %d); nothing to do",
+                 args.job, args.attempt, job["state"], job["attempt"])
+        return 0
+    log.info("job %s (%s) attempt %d starts: %s", job["id"], job["kind"], args.attempt, job["spec"])
+    try:
+        result = run_job(store, jobs, job)
+    except Stopped:
+        log.info("job %s attempt %d stopped", args.job, args.attempt)
+        return 0
+    except TerrexError as exc:
+        jobs.finish(args.job, args.attempt, "failed", error=str(exc))
+        log.info("job %s failed: %s", args.job, exc)
+        return 0
+    except Exception as exc:  # a bug in a core: keep the reason on the job, the trace in the log
+        traceback.print_exc()
+        jobs.finish(args.job, args.attempt, "failed", error=f"internal error: {type(exc).__name__}: {exc}")
+        return 1
+    jobs.finish(args.job, args.attempt, "succeeded", result=result)
+    log.info("job %s succeeded: %s", args.job, result)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
