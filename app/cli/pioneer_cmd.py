@@ -72,8 +72,9 @@ def write_figures(data_dir: Path, run_files: list[Path], folder: Path, pattern: 
     predicted, measured = tilt_pairs(data_dir, pattern=pattern)
     fig, axes = render.panels(3)
     for ax, k, name in ((axes[0], 0, "pitch"), (axes[1], 1, "roll")):
-        ax.hexbin(np.degrees(predicted[k]), np.degrees(measured[k]), gridsize=60, bins="log",
-                  extent=(-40, 40, -40, 40), cmap="viridis")
+        shown_deg = np.degrees(np.stack([predicted[k], measured[k]]))
+        inside = (np.abs(shown_deg) < 40).all(axis=0)
+        ax.hexbin(*shown_deg[:, inside], gridsize=60, bins="log", extent=(-40, 40, -40, 40), cmap="viridis")
         ax.plot([-40, 40], [-40, 40], color="white", linewidth=0.8)
         ax.set_title(f"{name}: r = {correlations['readme'][name]:.2f} (README mapping)")
         ax.set_xlabel(f"{name} predicted from the heightmap slope [deg]")
