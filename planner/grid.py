@@ -12,6 +12,7 @@ import operator
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from planner.errors import PlanningError
 
@@ -85,22 +86,39 @@ def prepare(costmap, *, unknown_cost=None, lethal=None) -> Grid:
     unknown_cost = _option_cost("unknown_cost", unknown_cost)
     lethal = _option_cost("lethal", lethal)
     padded = np.full((array.shape[0] + 2, array.shape[1] + 2), np.inf)
-    inner = padded[1:-1, 1:-1]
-    inner[...] = array
-    unknown = np.isnan(inner)
-    if unknown.any():
-        inner[unknown] = np.inf if unknown_cost is None else unknown_cost
-    if lethal is not None:
-        inner[inner >= lethal] = np.inf
-    bad = inner <= 0
-    if bad.any():
-        row, col = np.argwhere(bad)[0]
-        raise PlanningError(f"costmap has {int(bad.sum())} cells with cost <= 0 (first at row {row}, "
+    padded[1:-1, 1:-1] = array
+    min_cost, n_bad, first_bad = _mark_blocked(
+        padded, np.inf if unknown_cost is None else unknown_cost,
+        np.inf if lethal is None else lethal)
+    if n_bad:
+        row, col = divmod(first_bad, array.shape[1])
+        raise PlanningError(f"costmap has {n_bad} cells with cost <= 0 (first at row {row}, "
                             f"col {col}: {array[row, col]}); costs must be positive")
-    passable = inner[np.isfinite(inner)]
-    min_cost = float(passable.min()) if passable.size else math.inf
     return Grid(cost=padded.reshape(-1), shape=(int(array.shape[0]), int(array.shape[1])),
                 min_cost=min_cost)
+
+
+@njit(cache=True, nogil=True)
+def _mark_blocked(padded, unknown_cost, lethal):
+    """In place on the inner cells: NaN → unknown_cost, ≥ lethal → inf. Returns the cheapest
+    passable cost (inf if none), the number of cells ≤ 0 and the first one's inner flat index."""
+    height, width = padded.shape[0] - 2, padded.shape[1] - 2
+    min_cost = np.inf
+    n_bad = 0
+    first_bad = -1
+    for row in range(height):
+        line = padded[row + 1]
+        for col in range(1, width + 1):
+            value = line[col]
+            # written as selects, not branches: NaN and lethal cells can be scattered at random
+            value = unknown_cost if np.isnan(value) else value
+            value = np.inf if value >= lethal else value
+            line[col] = value
+            min_cost = min(min_cost, value)
+            n_bad += value <= 0.0
+    if n_bad:
+        first_bad = int(np.argmax(padded[1:-1, 1:-1].ravel() <= 0.0))
+    return min_cost, n_bad, first_bad
 
 
 def as_cell(name: str, value, shape: tuple[int, int]) -> tuple[int, int]:

@@ -30,10 +30,10 @@ def grid_search(grid: Grid, start: tuple[int, int], goal: tuple[int, int], objec
     began = time.perf_counter()
     n = grid.cost.size
     s, g = grid.index(start), grid.index(goal)
-    dist = np.empty(n, dtype=np.float64)
+    dist = np.full(n, np.inf)
     dist[s] = grid.cost[s] if not objective.geometric else 0.0
     parent = np.empty(n, dtype=np.int32)
-    pos = np.where(np.isinf(grid.cost), np.int32(search.CLOSED), np.int32(search.UNSEEN))
+    pos = np.empty(n, dtype=np.int32)
     heap_node = np.empty(n, dtype=np.int32)
     heap_key = np.empty(n, dtype=np.float64)
     state = np.zeros(3, dtype=np.int64)

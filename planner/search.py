@@ -1,10 +1,10 @@
 """The compiled best-first search (Dijkstra / A*) on a padded flat grid (see :mod:`planner.grid`).
 
 One kernel serves both objectives, both connectivities, with or without corner cutting, and
-Dijkstra (heuristic scale 0) or A* (scale = cheapest cell cost). The open list is a binary
-8-ary min-heap with decrease-key: ``pos[v]`` is v's slot in the heap, ``UNSEEN`` or ``CLOSED``
-(blocked cells start CLOSED), so the heap never holds more than one entry per cell and its
-memory is bounded (int32 + float64 per cell) — 4096² plans in well under 1 GB.
+Dijkstra (heuristic scale 0) or A* (scale = cheapest cell cost). The open list is an 8-ary
+min-heap with decrease-key: ``pos[v]`` is v's slot in the heap or ``CLOSED``, so the heap
+never holds more than one entry per cell and its memory is bounded (int32 + float64 per
+cell).
 
 The kernel is resumable: it stops after ``budget`` expansions with ``state[STATUS] == RUNNING``
 and continues where it left off when called again with the same arrays. The caller checks the
@@ -17,8 +17,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-UNSEEN = -1
-CLOSED = -2
+CLOSED = -1
 
 # state[] slots
 HEAP_SIZE, EXPANDED, STATUS = 0, 1, 2
@@ -102,9 +101,11 @@ def best_first(cost, width, start, goal, connectivity, corner_cutting, geometric
     """Expand up to ``budget`` nodes of Dijkstra/A* from ``start`` towards ``goal``.
 
     ``cost`` float64 flat padded grid (inf blocked). ``geometric``: step cost is
-    length·(c[u] + c[v])/2 (cost_distance), else c[v] (cell_sum; the caller seeds
-    ``dist[start]`` with c[start]). ``h_scale`` 0 gives Dijkstra. On the first call
-    ``state[HEAP_SIZE]`` is 0 and start is pushed. Updates ``state`` in place.
+    length·(c[u] + c[v])/2 (cost_distance), else c[v] (cell_sum). ``h_scale`` 0 gives
+    Dijkstra. The caller fills ``dist`` with inf and sets ``dist[start]`` (c[start] for
+    cell_sum, 0 for cost_distance); ``pos`` needs no initial value: it is read only where
+    ``dist < inf``. On the first call ``state`` is zero and start is pushed; ``state`` is
+    updated in place.
     """
     goal_row = goal // width
     goal_col = goal - goal_row * width
@@ -142,8 +143,6 @@ def best_first(cost, width, start, goal, connectivity, corner_cutting, geometric
         u_col = u - u_row * width
         for k in range(n_offsets):
             v = u + offsets[k]
-            if pos[v] == CLOSED:
-                continue
             cv = cost[v]
             if k >= 4:
                 if not corner_cutting and (np.isinf(cost[u + side_a[k]]) or np.isinf(cost[u + side_b[k]])):
@@ -152,19 +151,24 @@ def best_first(cost, width, start, goal, connectivity, corner_cutting, geometric
             else:
                 step = 0.5 * (cu + cv) if geometric else cv
             new_g = g + step
-            slot = pos[v]
-            if slot == UNSEEN or new_g < dist[v]:
+            # A blocked v gives new_g = inf; a closed v already holds its optimum, so the test
+            # fails for both without reading pos[] (the common case costs one compare).
+            old_g = dist[v]
+            if new_g < old_g:
+                unseen = old_g == np.inf
+                if not unseen and pos[v] == CLOSED:
+                    continue  # a rounding-level "improvement" of a closed node under A*
                 dist[v] = new_g
                 parent[v] = u
                 key = new_g
                 if h_scale > 0.0:
                     key += _heuristic(abs(u_row + d_row[k] - goal_row),
                                       abs(u_col + d_col[k] - goal_col), h_kind, h_scale)
-                if slot == UNSEEN:
+                if unseen:
                     _sift_up(heap_node, heap_key, pos, size, v, key)
                     size += 1
                 else:
-                    _sift_up(heap_node, heap_key, pos, slot, v, key)
+                    _sift_up(heap_node, heap_key, pos, pos[v], v, key)
     state[HEAP_SIZE] = size
     state[EXPANDED] = expanded
     state[STATUS] = status
