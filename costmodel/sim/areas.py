@@ -127,7 +127,7 @@ def _grass(grid: PatchGrid) -> AreaFields:
     a, b = _colour(grid, -20.0, 26.0, 3.0)
     # Taller grass is lusher (greener); short lawn shows more soil.
     a -= 30.0 * (vegetation - 0.12)
-    return AreaFields(height=0.03 * grid.noise(1.0), vegetation=vegetation, softness=grid.full(0.2),
+    return AreaFields(height=0.03 * grid.noise(1.0), vegetation=vegetation, softness=grid.full(0.1),
                       friction=grid.full(0.45), a=a, b=b)
 
 

@@ -30,6 +30,7 @@ class Body:
     phase_offsets: tuple[float, ...]  # per foot, fraction of a cycle
     cycle_m: float              # commanded distance per gait cycle (stride = duty * cycle)
     fit_all_feet: bool          # body attitude from all footholds (levelling controller) or stance feet
+    attitude_lag_s: float       # time constant with which the body settles on its support
     standing_height: float      # body centre above the support plane
     clearance: float            # belly above the ground: vegetation above it is ploughed
     step_height: float          # how high a swinging foot is lifted
@@ -86,7 +87,7 @@ BODIES: dict[str, Body] = {
         feet_xy=_ring(0.20, (45.0, -45.0, 90.0, -90.0, 135.0, -135.0)),
         foot_radius=0.012, stance_feet=3, duty_factor=0.5,
         phase_offsets=(0.0, 0.5, 0.5, 0.0, 0.0, 0.5),
-        cycle_m=0.2, fit_all_feet=False,
+        cycle_m=0.2, fit_all_feet=False, attitude_lag_s=0.1,
         standing_height=0.11, clearance=0.08, step_height=0.04,
         obstacle_scale=0.05, max_obstacle=0.14, leg_reach=0.15,
         footprint_radius=0.2, front=0.15, width=0.55, leg_fraction=0.3,
@@ -100,7 +101,7 @@ BODIES: dict[str, Body] = {
         feet_xy=((0.35, 0.18), (0.35, -0.18), (-0.35, 0.18), (-0.35, -0.18)),
         foot_radius=0.035, stance_feet=3, duty_factor=0.75,
         phase_offsets=(0.75, 0.25, 0.0, 0.5),
-        cycle_m=0.4, fit_all_feet=True,
+        cycle_m=0.4, fit_all_feet=True, attitude_lag_s=0.3,
         standing_height=0.5, clearance=0.35, step_height=0.10,
         obstacle_scale=0.2, max_obstacle=0.35, leg_reach=0.25,
         footprint_radius=0.35, front=0.35, width=0.5, leg_fraction=0.3,

@@ -9,15 +9,35 @@ from __future__ import annotations
 import numpy as np
 from scipy import ndimage
 
+COARSE_SAMPLES_PER_SIGMA = 3
+
 
 def smooth_noise(rng: np.random.Generator, shape: tuple[int, int], scale_m: float,
                  resolution: float) -> np.ndarray:
-    """Gaussian random field with unit standard deviation and correlation length ``scale_m``."""
-    white = rng.standard_normal(shape)
+    """Gaussian random field with unit standard deviation and correlation length ``scale_m``.
+
+    Long correlation lengths are filtered on a coarser grid (a few samples per ``scale_m``)
+    and interpolated bilinearly: the same field statistics for a fraction of the work.
+    """
     sigma = max(scale_m / resolution, 0.5)
-    field = ndimage.gaussian_filter(white, sigma, mode="reflect", truncate=3.0)
+    step = max(int(sigma // COARSE_SAMPLES_PER_SIGMA), 1)
+    coarse_shape = shape if step == 1 else (shape[0] // step + 2, shape[1] // step + 2)
+    field = ndimage.gaussian_filter(rng.standard_normal(coarse_shape), sigma / step, mode="reflect", truncate=3.0)
+    if step > 1:
+        field = _upsample(_upsample(field, step, shape[0], 0), step, shape[1], 1)
     std = field.std()
     return (field / std if std > 0 else field).astype(np.float32)
+
+
+def _upsample(field: np.ndarray, step: int, length: int, axis: int) -> np.ndarray:
+    """Linear interpolation along ``axis``: output sample i sits at coarse position i / step."""
+    position = np.arange(length) / step
+    low = np.floor(position).astype(int)
+    high = np.minimum(low + 1, field.shape[axis] - 1)
+    shape = [1, 1]
+    shape[axis] = length
+    frac = (position - low).reshape(shape)
+    return np.take(field, low, axis=axis) * (1.0 - frac) + np.take(field, high, axis=axis) * frac
 
 
 def ripples(rng: np.random.Generator, x: np.ndarray, y: np.ndarray, wavelength_m: float,

@@ -2,9 +2,10 @@
 
 Speed (fraction of the commanded speed, each factor in [0, 1], multiplied):
 
-* sinkage ``f_sink = h_lift / (h_lift + 2 z)``: a foot sinks ``z = softness * p`` into soft
-  ground (p the foot pressure of the body) and must be pushed down and pulled out again by
-  ``z`` on every step on top of its usual lift ``h_lift``, so each step takes longer;
+* sinkage ``f_sink = h_lift / (h_lift + z)``: a foot sinks ``z = softness * p`` into soft
+  ground (p the foot pressure of the body) and must be pulled out of that hole on every step
+  on top of its usual lift ``h_lift``; the swing takes ``(h_lift + z) / h_lift`` times longer,
+  and in a tripod or crawl gait the swing sets the pace of the cycle;
 * vegetation ``f_drag = 1 - F / T``: the drag ``F = rho * W * (phi * min(h, c) + max(h - c, 0))``
   of vegetation of height h on the legs (a fraction ``phi`` of the frontal width W below the
   belly clearance c) and on the belly ploughing through what is taller, against the sustained
@@ -15,7 +16,9 @@ Speed (fraction of the commanded speed, each factor in [0, 1], multiplied):
 * climbing ``f_climb = 1 / (1 + sin(theta_up) / COT)``: at the walking power ``COT * m g v`` the
   extra work of lifting the body uphill slows it;
 * traction ``f_trac = 1 - (tan(theta) / mu)^2``: as the slope approaches the friction cone the
-  feet slip, and at ``tan(theta) >= mu`` the body slides back.
+  feet slip, and at ``tan(theta) >= mu`` the body slides back. The slope that matters is the
+  one the feet stand on: the smaller of the body-scale slope and the cell-scale slope (on
+  stairs the treads are level although the flight is steep).
 
 Sinkage, vegetation and friction are averaged over the ground under the body; everything is
 evaluated where the leading legs step (``front`` ahead of the centre). Below ``STUCK_FACTOR``
@@ -23,7 +26,8 @@ the robot makes no headway: it is stuck.
 
 Pose: the body's attitude is the least-squares plane through its supporting feet (the three
 stance feet of a tripod, or all four footholds of a body-levelling quadruped), its height the
-plane's height at the centre plus the standing height.
+plane's height at the centre plus the standing height, and the body follows that target with
+a first-order lag (its inertia and the controller's bandwidth: ``Body.attitude_lag_s``).
 """
 
 from __future__ import annotations
@@ -31,7 +35,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import ndimage
+from scipy import ndimage, signal
 
 from costmodel.sim.bodies import Body
 from costmodel.sim.terrain import SimTerrain
@@ -75,6 +79,7 @@ class TerrainResponse:
     ground_factor: np.ndarray
     grad_x: np.ndarray
     grad_y: np.ndarray
+    foot_slope2: np.ndarray       # squared slope under the feet (cell scale)
     friction: np.ndarray
 
     def speed_factor(self, x: float, y: float, yaw: float) -> float:
@@ -87,7 +92,8 @@ class TerrainResponse:
         gx, gy = self.grad_x[row, col], self.grad_y[row, col]
         forward = gx * np.cos(yaw) + gy * np.sin(yaw)
         climb = 1.0 / (1.0 + max(forward, 0.0) / np.sqrt(1.0 + forward * forward) / self.body.cost_of_transport)
-        traction = max(1.0 - (gx * gx + gy * gy) / self.friction[row, col] ** 2, 0.0)
+        slope2 = min(gx * gx + gy * gy, self.foot_slope2[row, col])
+        traction = max(1.0 - slope2 / self.friction[row, col] ** 2, 0.0)
         factor = self.ground_factor[row, col] * climb * traction
         return float(factor) if factor >= STUCK_FACTOR else 0.0
 
@@ -100,7 +106,7 @@ def terrain_response(terrain: SimTerrain, body: Body) -> TerrainResponse:
     vegetation = _disk_mean(terrain.vegetation, radius)
     friction = _disk_mean(terrain.friction, radius)
     lift = body.step_height
-    sink = lift / (lift + 2.0 * sinkage_m(body, softness))
+    sink = lift / (lift + sinkage_m(body, softness))
     drag_force = VEGETATION_RESISTANCE * body.width * (
         body.leg_fraction * np.minimum(vegetation, body.clearance) + np.maximum(vegetation - body.clearance, 0.0))
     drag = np.clip(1.0 - drag_force / (body.thrust_ratio * body.weight), 0.0, 1.0)
@@ -108,8 +114,9 @@ def terrain_response(terrain: SimTerrain, body: Body) -> TerrainResponse:
     rough = np.where(relief > body.max_obstacle, 0.0, 1.0 / (1.0 + (relief / body.obstacle_scale) ** 2))
     smooth_ground = ndimage.gaussian_filter(terrain.ground.astype(np.float64), radius / 2, mode="nearest")
     grad_y, grad_x = np.gradient(smooth_ground, res)
+    fine_y, fine_x = np.gradient(ndimage.gaussian_filter(terrain.ground.astype(np.float64), 1.0, mode="nearest"), res)
     return TerrainResponse(body=body, resolution=res, ground_factor=sink * drag * rough,
-                           grad_x=grad_x, grad_y=grad_y, friction=friction)
+                           grad_x=grad_x, grad_y=grad_y, foot_slope2=fine_x ** 2 + fine_y ** 2, friction=friction)
 
 
 def foot_contacts(terrain: SimTerrain, body: Body, x: np.ndarray, y: np.ndarray, yaw: np.ndarray,
@@ -132,8 +139,9 @@ def foot_contacts(terrain: SimTerrain, body: Body, x: np.ndarray, y: np.ndarray,
 
 
 def body_pose(body: Body, feet: np.ndarray, stance: np.ndarray, x: np.ndarray, y: np.ndarray,
-              yaw: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """``(z, roll, pitch)`` of the body (m, rad; ZYX Euler) from the plane through its support."""
+              yaw: np.ndarray, dt_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(z, roll, pitch)`` of the body (m, rad; ZYX Euler) from the plane through its support,
+    for poses ``dt_s`` apart."""
     dx = feet[..., 0] - x[:, None]
     dy = feet[..., 1] - y[:, None]
     cos, sin = np.cos(yaw)[:, None], np.sin(yaw)[:, None]
@@ -147,4 +155,12 @@ def body_pose(body: Body, feet: np.ndarray, stance: np.ndarray, x: np.ndarray, y
     c = np.linalg.solve(normal, rhs[..., None])[..., 0]
     pitch = -np.arctan(c[:, 1])
     roll = np.arctan(c[:, 2] / np.sqrt(1.0 + c[:, 1] ** 2))
-    return c[:, 0] + body.standing_height, roll, pitch
+    tau = body.attitude_lag_s
+    return _lag(c[:, 0], tau, dt_s) + body.standing_height, _lag(roll, tau, dt_s), _lag(pitch, tau, dt_s)
+
+
+def _lag(target: np.ndarray, tau_s: float, dt_s: float) -> np.ndarray:
+    """First-order lag of a sampled signal toward ``target`` (starting settled on it)."""
+    alpha = dt_s / (tau_s + dt_s)
+    state, _ = signal.lfilter([alpha], [1.0, alpha - 1.0], target, zi=[(1.0 - alpha) * target[0]])
+    return state

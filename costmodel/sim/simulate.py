@@ -9,7 +9,7 @@ import numpy as np
 from costmodel.costs import C_MAX, compute_costs
 from costmodel.errors import TerrexError
 from costmodel.robots import DEFAULT_RESOLUTION, get_robot
-from costmodel.run import Run, Trajectory
+from costmodel.run import POSE_RATE_HZ, Run, Trajectory
 from costmodel.sim.bodies import get_body
 from costmodel.sim.physics import body_pose, foot_contacts, terrain_response
 from costmodel.sim.seeds import check_seed, derived_seed, stream
@@ -47,7 +47,7 @@ def simulate_run(terrain: SimTerrain, robot: str, seed: int, *,
     response = terrain_response(terrain, body)
     path = drive(terrain, response, stream(seed, "run", robot, "operator"), duration_s)
     feet, stance = foot_contacts(terrain, body, path.x, path.y, path.yaw, path.commanded_m)
-    z, roll, pitch = body_pose(body, feet, stance, path.x, path.y, path.yaw)
+    z, roll, pitch = body_pose(body, feet, stance, path.x, path.y, path.yaw, 1.0 / POSE_RATE_HZ)
     felt = proprioception(robot, path.x, path.y, z, roll, pitch, path.yaw, feet,
                           stream(seed, "run", robot, "proprioception"))
     trajectory = Trajectory(t=path.t, x=felt.x, y=felt.y, z=felt.z, roll=felt.roll, pitch=felt.pitch,

@@ -20,11 +20,13 @@ from costmodel.sim.physics import TerrainResponse
 from costmodel.sim.terrain import SimTerrain
 
 EDGE_MARGIN_M = 1.2       # the operator keeps the body this far from the map edge
+WALL_M = 0.3             # the body never gets closer to the map edge than this
 GOAL_RADIUS_M = 0.6
 GOAL_TIMEOUT_S = 60.0
-STUCK_WINDOW_S = 3.0      # progress below a quarter of the commanded distance over this: stuck
+STUCK_WINDOW_S = 3.0      # progress below STUCK_PROGRESS of the commanded distance over this: stuck
+STUCK_PROGRESS = 0.1
 STUCK_COOLDOWN_S = 4.0
-BACKTRACK_S = 8.0         # when stuck, head back to where the robot was this long ago
+BACKTRACK_M = 1.5         # when stuck, head back to the last place this far behind
 TURN_NOISE_TAU_S = 2.0
 GAIT_NOISE_TAU_S = 0.5
 
@@ -115,8 +117,9 @@ def drive(terrain: SimTerrain, response: TerrainResponse, rng: np.random.Generat
             goal, goal_since = goals.pick(x, y), t
             speed = body.v_cmd * rng.uniform(0.8, 1.1)
         if k > window and t - escaped_at > STUCK_COOLDOWN_S and \
-                np.hypot(x - out[1, k - window], y - out[2, k - window]) < 0.25 * speed * STUCK_WINDOW_S:
-            back = max(k - int(BACKTRACK_S * POSE_RATE_HZ), 0)
+                np.hypot(x - out[1, k - window], y - out[2, k - window]) < STUCK_PROGRESS * speed * STUCK_WINDOW_S:
+            behind = np.flatnonzero(np.hypot(out[1, :k] - x, out[2, :k] - y) >= BACKTRACK_M)
+            back = int(behind[-1]) if behind.size else 0
             goal, goal_since, escaped_at = (out[1, back], out[2, back]), t, t
         ahead_x, ahead_y = x + lookahead * np.cos(yaw), y + lookahead * np.sin(yaw)
         if min(ahead_x, ahead_y) < margin or max(ahead_x, ahead_y) > size - margin:
@@ -129,12 +132,12 @@ def drive(terrain: SimTerrain, response: TerrainResponse, rng: np.random.Generat
             0.25 * body.turn_rate * np.sqrt(2.0 * dt / TURN_NOISE_TAU_S) * rng.standard_normal()
         gait_noise += -gait_noise * dt / GAIT_NOISE_TAU_S + \
             body.gait_irregularity * np.sqrt(2.0 * dt / GAIT_NOISE_TAU_S) * rng.standard_normal()
-        omega = float(np.clip(1.0 * error + turn_noise, -body.turn_rate, body.turn_rate))
+        omega = min(max(error + turn_noise, -body.turn_rate), body.turn_rate)
         ripple = 1.0 + body.gait_ripple * np.sin(2.0 * np.pi * commanded / ripple_m)
         v = v_cmd * response.speed_factor(x, y, yaw) * np.exp(gait_noise) * ripple
         yaw = _wrap(yaw + omega * dt)
-        x = float(np.clip(x + v * np.cos(yaw) * dt, 0.3, size - 0.3))
-        y = float(np.clip(y + v * np.sin(yaw) * dt, 0.3, size - 0.3))
+        x = min(max(x + v * np.cos(yaw) * dt, WALL_M), size - WALL_M)
+        y = min(max(y + v * np.sin(yaw) * dt, WALL_M), size - WALL_M)
         commanded += v_cmd * dt
     t, px, py, pyaw, pv, pc = out
     return DrivenPath(t=t, x=px, y=py, yaw=pyaw, v_cmd=pv, commanded_m=pc)
