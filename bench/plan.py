@@ -1,0 +1,190 @@
+"""Planner speed and memory against the usual Python choices, measured side by side in one run.
+
+    python bench/plan.py --json
+
+Prints ONE JSON line. Each timing is the median of ``--repeat`` runs of the whole call
+(input checks and path included), ours and the baseline interleaved so machine load hits
+both alike. Cases (corner to corner, 8-connected):
+
+- ``random_1024``: 1024² costs uniform in [1, 10).
+  vs ``skimage.graph.route_through_array`` (default ``geometric=True`` = MCP_Geometric)
+  with our ``objective="cost_distance"``; vs pyastar2d (``allow_diagonal=True``), whose
+  objective is the sum of the costs of the cells entered, a diagonal step costing its cell
+  like an axial one — our ``cell_sum`` minus the start cell — with our ``cell_sum`` on the
+  same float32 costs.
+- ``open_1024``: cost 1 with discs of cost 50 covering 1 % of the map, vs the same two.
+- ``4096``: a 4096² random costmap planned in a fresh process: its peak resident memory
+  (whole process: Python, numba, the costmap) and the planner's own peak allocation.
+- Compile cost: first call in a fresh process with an empty numba cache (compile) and with
+  the cache this checkout already has (load).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+import planner  # noqa: E402
+
+
+def random_costmap(size: int, seed: int = 0) -> np.ndarray:
+    return np.random.default_rng(seed).uniform(1.0, 10.0, size=(size, size))
+
+
+def open_costmap(size: int, seed: int = 0, fraction: float = 0.01, radius: int = 6,
+                 cost: float = 50.0) -> np.ndarray:
+    """Cost 1 with random discs of ``cost`` until they cover ``fraction`` of the cells."""
+    rng = np.random.default_rng(seed)
+    costmap = np.ones((size, size))
+    rows, cols = np.ogrid[:size, :size]
+    while np.mean(costmap > 1.0) < fraction:
+        r, c = rng.integers(0, size, size=2)
+        costmap[(rows - r) ** 2 + (cols - c) ** 2 <= radius ** 2] = cost
+    costmap[0, 0] = costmap[-1, -1] = 1.0
+    return costmap
+
+
+def timed(fn, repeat: int) -> tuple[float, object]:
+    times, result = [], None
+    for _ in range(repeat):
+        began = time.perf_counter()
+        result = fn()
+        times.append(time.perf_counter() - began)
+    return statistics.median(times), result
+
+
+def side_by_side(fns: dict, repeat: int) -> dict:
+    """Median seconds of each callable, interleaved round by round; plus each last result."""
+    times = {name: [] for name in fns}
+    results = {}
+    for _ in range(repeat):
+        for name, fn in fns.items():
+            began = time.perf_counter()
+            results[name] = fn()
+            times[name].append(time.perf_counter() - began)
+    return {name: statistics.median(t) for name, t in times.items()}, results
+
+
+def compare(costmap: np.ndarray, repeat: int) -> dict:
+    from skimage.graph import route_through_array
+    import pyastar2d
+
+    goal = (costmap.shape[0] - 1, costmap.shape[1] - 1)
+    as32 = costmap.astype(np.float32)
+    fns = {
+        "ours_cost_distance": lambda: planner.plan(costmap, (0, 0), goal, objective="cost_distance"),
+        "ours_cost_distance_dijkstra": lambda: planner.plan(costmap, (0, 0), goal,
+                                                            objective="cost_distance", method="dijkstra"),
+        "rta": lambda: route_through_array(costmap, (0, 0), goal, fully_connected=True, geometric=True),
+        "ours_cell_sum_f32": lambda: planner.plan(as32, (0, 0), goal, objective="cell_sum"),
+        "pyastar2d": lambda: pyastar2d.astar_path(as32, (0, 0), goal, allow_diagonal=True),
+    }
+    seconds, results = side_by_side(fns, repeat)
+    ours_cd = results["ours_cost_distance"]
+    ours_cs = results["ours_cell_sum_f32"]
+    rta_cost = float(results["rta"][1])
+    py_path = np.asarray(results["pyastar2d"])
+    py_cost = float(as32[py_path[:, 0], py_path[:, 1]].astype(np.float64).sum())
+    return {
+        "seconds": seconds,
+        "expanded_cost_distance": ours_cd.expanded,
+        "expanded_cell_sum": ours_cs.expanded,
+        "cost_ours_cost_distance": ours_cd.cost,
+        "cost_rta": rta_cost,
+        "cost_ours_cell_sum": ours_cs.cost,
+        "cost_pyastar2d_plus_start": py_cost,
+        "same_optimum_rta": abs(ours_cd.cost - rta_cost) <= 1e-9 * rta_cost,
+        # pyastar2d sums in float32, so its path can only be as good as ours, never better
+        "ours_le_pyastar2d": ours_cs.cost <= py_cost * (1 + 1e-12),
+    }
+
+
+CHILD_4096 = """
+import resource, sys, time, tracemalloc, json
+import numpy as np
+sys.path.insert(0, {root!r})
+import planner
+costmap = np.random.default_rng(0).uniform(1.0, 10.0, size=(4096, 4096)).astype(np.float32)
+planner.plan(costmap[:8, :8], (0, 0), (7, 7))
+base = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+tracemalloc.start()
+began = time.perf_counter()
+path = planner.plan(costmap, (0, 0), (4095, 4095), objective="cost_distance")
+seconds = time.perf_counter() - began
+_, peak = tracemalloc.get_traced_memory()
+tracemalloc.stop()
+rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+print(json.dumps({{"seconds": seconds, "found": path.found, "expanded": path.expanded,
+                  "peak_rss_mb": rss / 1024, "rss_before_mb": base / 1024,
+                  "planner_alloc_peak_mb": peak / 2**20}}))
+"""
+
+CHILD_FIRST_CALL = """
+import sys, time
+t0 = time.perf_counter()
+sys.path.insert(0, {root!r})
+import numpy as np
+import planner
+t1 = time.perf_counter()
+planner.plan(np.ones((8, 8)), (0, 0), (7, 7))
+t2 = time.perf_counter()
+print(t1 - t0, t2 - t1)
+"""
+
+
+def run_child(code: str, env: dict | None = None) -> str:
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
+                         env={**os.environ, **(env or {})})
+    return out.stdout.strip().splitlines()[-1]
+
+
+def first_call_seconds() -> dict:
+    with tempfile.TemporaryDirectory() as cache:
+        _, cold = run_child(CHILD_FIRST_CALL.format(root=str(ROOT)), {"NUMBA_CACHE_DIR": cache}).split()
+    run_child(CHILD_FIRST_CALL.format(root=str(ROOT)))  # make sure the default cache is filled
+    import_s, warm = run_child(CHILD_FIRST_CALL.format(root=str(ROOT))).split()
+    return {"first_call_compile_s": float(cold), "first_call_cached_s": float(warm),
+            "import_s": float(import_s)}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--json", action="store_true", help="print one JSON line (the default)")
+    parser.add_argument("--repeat", type=int, default=5, help="repetitions per timing (median)")
+    parser.add_argument("--skip-4096", action="store_true", help="skip the 4096² memory run")
+    args = parser.parse_args()
+
+    planner.plan(np.ones((4, 4)), (0, 0), (3, 3))  # compile / load outside the timings
+    random_case = compare(random_costmap(1024), args.repeat)
+    open_case = compare(open_costmap(1024), args.repeat)
+    rs, os_ = random_case["seconds"], open_case["seconds"]
+    figures = {
+        "speedup_vs_rta_random_1024": rs["rta"] / rs["ours_cost_distance"],
+        "speedup_vs_pyastar2d_random_1024": rs["pyastar2d"] / rs["ours_cell_sum_f32"],
+        "speedup_vs_rta_open_1024": os_["rta"] / os_["ours_cost_distance"],
+        "speedup_vs_pyastar2d_open_1024": os_["pyastar2d"] / os_["ours_cell_sum_f32"],
+        "speedup_vs_rta_random_1024_dijkstra": rs["rta"] / rs["ours_cost_distance_dijkstra"],
+        "repeat": args.repeat,
+        "random_1024": random_case,
+        "open_1024": open_case,
+    }
+    if not args.skip_4096:
+        figures["plan_4096"] = json.loads(run_child(CHILD_4096.format(root=str(ROOT))))
+    figures.update(first_call_seconds())
+    print(json.dumps(figures, separators=(",", ":")))
+
+
+if __name__ == "__main__":
+    main()
