@@ -115,6 +115,13 @@ def test_unknown_suffix_and_missing_files(tmp_path, capsys):
                           match="runs/ and heightmaps/")
 
 
+def test_truncated_bag(tmp_path, capsys):
+    data = (shared_data("grid_map") / "grid_map.bag").read_bytes()
+    (tmp_path / "t.bag").write_bytes(data[: len(data) // 2])
+    assert_one_error_line(capsys, "map", "import", tmp_path / "t.bag", "--out", tmp_path / "m.h5",
+                          match="not a readable ROS 1 bag")
+
+
 def test_console_script_error_has_no_traceback(tmp_path):
     # the real entry point in a fresh interpreter, as a user would run it
     result = subprocess.run([sys.executable, "-m", "app.cli.main", "map", "import", str(tmp_path / "x.unknown"),

@@ -67,23 +67,20 @@ def bin_max(x: np.ndarray, y: np.ndarray, z: np.ndarray, resolution: float, *,
 
     cell = rows[inside] * width + cols[inside]
     heights = z[finite][inside]
-    # Sort by cell, then height: the last sample of each cell's run is its highest.
-    order = np.lexsort((heights, cell))
-    cell_sorted = cell[order]
-    last = np.flatnonzero(np.r_[cell_sorted[1:] != cell_sorted[:-1], True])
-    top = order[last]
-    top_cell = cell_sorted[last]
-
-    def scatter(per_sample: np.ndarray) -> np.ndarray:
-        grid = np.full(height * width, np.nan, dtype=np.float32)
-        grid[top_cell] = per_sample[top]
-        return grid.reshape(height, width)
-
-    layers = {ELEVATION: scatter(heights)}
-    for name, per_point in values.items():
-        if per_point.shape != x.shape:
-            raise MapError(f"layer {name!r} has {per_point.shape} values for {x.size} points")
-        layers[name] = scatter(per_point[finite][inside])
+    top = np.full(height * width, -np.inf)
+    np.maximum.at(top, cell, heights)
+    known = np.isfinite(top)
+    elevation = np.where(known, top, np.nan).astype(np.float32).reshape(height, width)
+    layers = {ELEVATION: elevation}
+    if values:
+        # the highest sample of each cell (on a tie, the last such sample in input order)
+        winners = np.flatnonzero(heights == top[cell])
+        for name, per_point in values.items():
+            if per_point.shape != x.shape:
+                raise MapError(f"layer {name!r} has {per_point.shape} values for {x.size} points")
+            grid = np.full(height * width, np.nan, dtype=np.float32)
+            grid[cell[winners]] = per_point[finite][inside][winners]
+            layers[name] = grid.reshape(height, width)
     return TerrainMap(layers, resolution, origin_x, origin_y, frame)
 
 

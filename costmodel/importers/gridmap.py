@@ -153,7 +153,7 @@ def _field(obj: Mapping[str, Any], key: str, kind: type, where: str | None = Non
     if kind is list and isinstance(value, np.ndarray):
         return list(value)
     if not isinstance(value, kind):
-        raise FormatError(f"grid_map message: {where} must be a {'list' if kind is list else 'object'}")
+        raise FormatError(f"grid_map message: {where} must be {'a list' if kind is list else 'an object'}")
     return value
 
 
