@@ -6,7 +6,6 @@ docs/figures/sim_*.png are this demo's output for seed 0.
 
 from __future__ import annotations
 
-import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -14,18 +13,20 @@ import numpy as np
 from skimage.color import lab2rgb
 
 from costmodel import render
-from costmodel.costs import C_MAX, compute_costs
+from costmodel.costs import compute_costs
 from costmodel.h5files import write_run
 from costmodel.run import Run
 from costmodel.sim.areas import AREA_NAMES
 from costmodel.sim.bodies import SIMULATED_ROBOTS
 from costmodel.sim.seeds import derived_seed
-from costmodel.sim.simulate import simulate_run
+from costmodel.sim.simulate import iter_runs, simulate_run
 from costmodel.sim.terrain import SimTerrain, generate_terrain
 
 # Compared for both robots: velocity is computed for spot too (from its simulated
 # trajectory, with the same compute_costs), although its run files carry only "angle".
 COMPARED_METHODS = ("velocity", "slope")
+AREA_TERRAIN_M = 12.0      # side of the single-area terrains of the per-area comparison
+PATH_COST_MAX = 6.0        # top of the path colour scale (costs above it show as the top colour)
 DISPLAY_LIGHTNESS = 65.0   # Lab L used to show the a, b layers (the map has no L)
 
 
@@ -33,8 +34,8 @@ DISPLAY_LIGHTNESS = 65.0   # Lab L used to show the a, b layers (the map has no 
 class AreaCosts:
     """Per-area mean cost of each robot and method over several terrains.
 
-    ``mean[robot][method]`` and ``sem[robot][method]`` are arrays over ``areas`` (NaN where no
-    pose of that robot fell in the area); ``sem`` is the standard error over runs.
+    ``mean[robot][method]`` and ``sem[robot][method]`` are arrays over ``areas``: the mean over
+    runs of each run's mean cost, and its standard error.
     """
 
     areas: tuple[str, ...]
@@ -50,33 +51,27 @@ def colour_image(terrain: SimTerrain) -> np.ndarray:
     return lab2rgb(lab)
 
 
-def area_costs(seed: int, terrains: int, methods: tuple[str, ...] = COMPARED_METHODS) -> AreaCosts:
-    """Both robots on ``terrains`` terrains (all areas); per-area mean of each method's cost."""
-    names = AREA_NAMES
-    per_run: dict[str, dict[str, list[np.ndarray]]] = {r: {m: [] for m in methods} for r in SIMULATED_ROBOTS}
-    for i in range(terrains):
-        run_seed = derived_seed(seed, "demo", i)
-        terrain = generate_terrain(run_seed)
+def area_costs(seed: int, terrains: int, methods: tuple[str, ...] = COMPARED_METHODS,
+               size_m: float = AREA_TERRAIN_M) -> AreaCosts:
+    """Mean cost of each area for each robot: ``terrains`` terrains holding only that area.
+
+    Single-area terrains measure the area itself; on mixed terrains the operator backs out of
+    what stops the robot, so the poses counted in a hard area would under-sample it. Both
+    robots drive the same terrains (same seeds).
+    """
+    mean: dict[str, dict[str, np.ndarray]] = {r: {m: np.zeros(len(AREA_NAMES)) for m in methods}
+                                              for r in SIMULATED_ROBOTS}
+    sem: dict[str, dict[str, np.ndarray]] = {r: {m: np.zeros(len(AREA_NAMES)) for m in methods}
+                                             for r in SIMULATED_ROBOTS}
+    for k, area in enumerate(AREA_NAMES):
         for robot in SIMULATED_ROBOTS:
-            run = simulate_run(terrain, robot, run_seed)
-            ids = terrain.areas_at(*terrain.map.world_to_cell(run.trajectory.x, run.trajectory.y))
-            costs = compute_costs(run.trajectory, methods, run.c_max)
-            for method in methods:
-                sums = np.bincount(ids, weights=costs[method], minlength=len(names))
-                counts = np.bincount(ids, minlength=len(names))
-                with np.errstate(invalid="ignore", divide="ignore"):
-                    per_run[robot][method].append(sums / counts)
-    mean: dict[str, dict[str, np.ndarray]] = {robot: {} for robot in per_run}
-    sem: dict[str, dict[str, np.ndarray]] = {robot: {} for robot in per_run}
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)   # areas a robot never entered stay NaN
-        for robot, by_method in per_run.items():
-            for method, rows in by_method.items():
-                table = np.array(rows)                    # [runs, areas], NaN: area not visited
-                seen = np.isfinite(table).sum(axis=0)
-                mean[robot][method] = np.nanmean(table, axis=0)
-                sem[robot][method] = np.nanstd(table, axis=0, ddof=1) / np.sqrt(seen)
-    return AreaCosts(areas=names, mean=mean, sem=sem, runs=terrains)
+            per_run = np.array([[compute_costs(run.trajectory, [m], run.c_max)[m].mean() for m in methods]
+                                for run in iter_runs(robot, terrains, derived_seed(seed, "demo", area),
+                                                     areas=[area], size_m=size_m)])
+            for j, method in enumerate(methods):
+                mean[robot][method][k] = per_run[:, j].mean()
+                sem[robot][method][k] = per_run[:, j].std(ddof=1) / np.sqrt(terrains) if terrains > 1 else np.nan
+    return AreaCosts(areas=AREA_NAMES, mean=mean, sem=sem, runs=terrains)
 
 
 def draw_map_figure(terrain: SimTerrain, runs: dict[str, Run], path: Path) -> Path:
@@ -92,7 +87,7 @@ def draw_map_figure(terrain: SimTerrain, runs: dict[str, Run], path: Path) -> Pa
         values = compute_costs(run.trajectory, ["velocity"], run.c_max)["velocity"]
         render.draw_grid(ax, run.map.layer("elevation"), run.map,
                          f"{robot}: velocity cost (mean {np.nanmean(values):.2f})", "gray", "observed elevation [m]")
-        render.draw_path(ax, run.trajectory.x, run.trajectory.y, values, cmap="autumn_r", vmin=1.0, vmax=C_MAX)
+        render.draw_path(ax, run.trajectory.x, run.trajectory.y, values, cmap="autumn_r", vmin=1.0, vmax=PATH_COST_MAX)
     return render.save(fig, path)
 
 
@@ -109,12 +104,12 @@ def draw_area_figure(stats: AreaCosts, path: Path) -> Path:
         ax.set_xticks(x, stats.areas, rotation=30)
         ax.axhline(1.0, color="black", linewidth=0.8)
         ax.set_ylabel(f"mean {method} cost (Eq. 9)")
-        ax.set_title(f"{method} cost per area, {stats.runs} terrains")
+        ax.set_title(f"{method} cost per area ({stats.runs} single-area terrains each)")
         ax.legend()
     return render.save(fig, path)
 
 
-def write_demo(out_dir: str | Path, *, seed: int = 0, terrains: int = 16) -> list[Path]:
+def write_demo(out_dir: str | Path, *, seed: int = 0, terrains: int = 6) -> list[Path]:
     """Simulate both robots on one terrain; write their run files, the map figure and the
     per-area cost figure into ``out_dir``. Returns the paths written."""
     out = Path(out_dir)

@@ -45,7 +45,7 @@ def simulate_run(terrain: SimTerrain, robot: str, seed: int, *,
         raise TerrexError(f"duration must be between 1 and 3600 s, got {duration_s}")
     profile = get_robot(robot)
     response = terrain_response(terrain, body)
-    path = drive(terrain, response, stream(seed, "run", robot, "operator"), duration_s)
+    path = drive(terrain, response, seed, duration_s)
     feet, stance = foot_contacts(terrain, body, path.x, path.y, path.yaw, path.commanded_m)
     z, roll, pitch = body_pose(body, feet, stance, path.x, path.y, path.yaw, 1.0 / POSE_RATE_HZ)
     felt = proprioception(robot, path.x, path.y, z, roll, pitch, path.yaw, feet,

@@ -17,9 +17,11 @@ import numpy as np
 
 from costmodel.run import POSE_RATE_HZ
 from costmodel.sim.physics import TerrainResponse
+from costmodel.sim.seeds import stream
 from costmodel.sim.terrain import SimTerrain
 
 EDGE_MARGIN_M = 1.2       # the operator keeps the body this far from the map edge
+GOAL_MARGIN_M = 2.0       # goals lie at least this far inside the map edge
 WALL_M = 0.3             # the body never gets closer to the map edge than this
 GOAL_RADIUS_M = 0.6
 GOAL_TIMEOUT_S = 60.0
@@ -89,15 +91,20 @@ class _Goals:
         return (cell % n + 0.5) * res, (cell // n + 0.5) * res
 
 
-def drive(terrain: SimTerrain, response: TerrainResponse, rng: np.random.Generator,
-          duration_s: float) -> DrivenPath:
-    """Simulate the operator and the robot for ``duration_s`` at ``POSE_RATE_HZ``."""
+def drive(terrain: SimTerrain, response: TerrainResponse, seed: int, duration_s: float) -> DrivenPath:
+    """Simulate the operator and the robot for ``duration_s`` at ``POSE_RATE_HZ``.
+
+    The goals come from a stream shared by all robots: with one seed on one terrain every robot
+    starts at the same place and heads for the same first goal (the later goals diverge as the
+    robots fare differently), which makes runs of different robots comparable.
+    """
     body = response.body
+    rng = stream(seed, "run", body.name, "operator")
     dt = 1.0 / POSE_RATE_HZ
     n = int(round(duration_s * POSE_RATE_HZ))
     size = terrain.map.size_m[0]
     margin = EDGE_MARGIN_M + body.front
-    goals = _Goals(terrain, rng, margin + 0.3)
+    goals = _Goals(terrain, stream(seed, "run", "goals"), GOAL_MARGIN_M)
     x, y = goals.start()
     goal = goals.pick(x, y)
     yaw = float(np.arctan2(goal[1] - y, goal[0] - x) + rng.normal(0.0, 0.5))
