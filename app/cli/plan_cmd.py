@@ -1,0 +1,119 @@
+"""`terrex plan`: a minimal-cost path on a costmap (.npy), as JSON and/or a PNG over the costmap."""
+
+from __future__ import annotations
+
+import argparse
+
+from app.cli.common import print_json
+from costmodel.errors import TerrexError
+
+OBJECTIVES = ("cell_sum", "cost_distance")
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    """Add the ``plan`` command."""
+    parser = subparsers.add_parser(
+        "plan", help="plan a minimal-cost path on a costmap",
+        description="Plan from START to GOAL (row,col cells; row 0 is the bottom row) on a 2-D costmap "
+                    "saved with numpy.save. NaN cells are unknown (blocked unless --unknown-cost). "
+                    "Exit status 0 when a path is found, 1 on bad input or when there is no path. "
+                    "Semantics: docs/planner.md.")
+    parser.add_argument("--costmap", required=True, metavar="COST.npy", help="2-D costmap (.npy)")
+    parser.add_argument("--start", required=True, metavar="R,C", type=cell_arg, help="start cell")
+    parser.add_argument("--goal", required=True, metavar="R,C", type=cell_arg, help="goal cell")
+    parser.add_argument("--objective", choices=OBJECTIVES, default="cell_sum",
+                        help="cell_sum: sum of the visited cells' costs (SPEC Eq. 2, default); "
+                             "cost_distance: step length x mean cost of its two cells")
+    parser.add_argument("--method", default="astar", metavar="METHOD",
+                        help="astar (default), dijkstra, or ompl:bitstar, ompl:rrtstar, ... (continuous)")
+    parser.add_argument("--connectivity", type=int, choices=(4, 8), default=8, help="grid neighbours (default 8)")
+    parser.add_argument("--no-corner-cutting", dest="corner_cutting", action="store_false",
+                        help="forbid a diagonal step past a blocked axial neighbour")
+    parser.add_argument("--lethal", type=float, metavar="X", help="cells costing X or more are impassable")
+    parser.add_argument("--unknown-cost", type=float, metavar="X", help="cost of NaN cells (default: impassable)")
+    parser.add_argument("--time-limit", type=float, metavar="S",
+                        help="seconds the search may take (OMPL default 1; grid: none)")
+    parser.add_argument("--seed", type=int, help="random seed of OMPL planners")
+    parser.add_argument("--json", action="store_true", help="print the path as one JSON line")
+    parser.add_argument("--png", metavar="OUT.png", help="draw the path over the costmap")
+    parser.set_defaults(func=plan_command)
+
+
+def cell_arg(text: str) -> tuple[int, int]:
+    """``"12,40"`` → ``(12, 40)``."""
+    parts = text.split(",")
+    try:
+        row, col = (int(part) for part in parts)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected ROW,COL integers, got {text!r}") from None
+    return row, col
+
+
+def load_costmap(path: str):
+    import numpy as np
+
+    with open(path, "rb") as handle:
+        magic = handle.read(6)
+    if magic != b"\x93NUMPY":
+        raise TerrexError(f"{path}: not a .npy file (save the costmap with numpy.save)")
+    try:
+        costmap = np.load(path, allow_pickle=False)
+    except (ValueError, OSError, EOFError) as exc:
+        raise TerrexError(f"{path}: unreadable .npy file ({exc})") from None
+    if costmap.ndim != 2:
+        raise TerrexError(f"{path}: costmap must be a 2-D array, got shape {costmap.shape}")
+    return costmap
+
+
+def plan_command(args: argparse.Namespace) -> int:
+    import sys
+
+    import planner
+
+    costmap = load_costmap(args.costmap)
+    try:
+        path = planner.plan(costmap, args.start, args.goal, objective=args.objective,
+                            connectivity=args.connectivity, method=args.method,
+                            corner_cutting=args.corner_cutting, unknown_cost=args.unknown_cost,
+                            lethal=args.lethal, time_limit=args.time_limit, seed=args.seed)
+    except planner.PlanningError as exc:
+        raise TerrexError(str(exc)) from None
+    if args.png:
+        draw(costmap, path, args.png)
+    if args.json:
+        print_json({"costmap": args.costmap, "start": list(args.start), "goal": list(args.goal),
+                    **path.to_dict(), **({"png": args.png} if args.png else {})})
+    elif path.found:
+        print(f"path of {len(path.cells)} cells, {args.objective} cost {path.cost:.6g}, "
+              f"{path.expanded} expanded, {path.seconds:.3f} s ({path.method})")
+    if not path.found:
+        print(f"terrex: {path.message}", file=sys.stderr)
+        return 1
+    return 0
+
+
+def draw(costmap, path, png: str) -> None:
+    """The costmap in cell units (row 0 at the bottom) with the path and its end points."""
+    import numpy as np
+
+    from costmodel import render
+    from costmodel.terrain_map import TerrainMap
+
+    values = np.asarray(costmap, dtype=np.float32)
+    grid = TerrainMap(layers={"cost": values}, resolution=1.0)
+    fig, (ax,) = render.panels(1, size=7.0)
+    finite = values[np.isfinite(values)]
+    render.draw_grid(ax, values, grid, f"{path.method} path, {path.objective}", cmap="viridis",
+                     label="cost", vmin=float(finite.min()) if finite.size else None,
+                     vmax=float(np.percentile(finite, 99)) if finite.size else None)
+    ax.set_xlabel("col")
+    ax.set_ylabel("row")
+    if path.found:
+        points = path.points + 0.5  # cell (r, c) spans [r, r+1] x [c, c+1] in these axes
+        render.draw_path(ax, points[:, 1], points[:, 0], color="red",
+                         label=f"cost {path.cost:.4g}")
+        ax.plot(points[0, 1], points[0, 0], "o", color="white", markeredgecolor="black", label="start")
+        ax.plot(points[-1, 1], points[-1, 0], "*", color="white", markeredgecolor="black",
+                markersize=12, label="goal")
+        ax.legend(loc="upper left", fontsize=8)
+    render.save(fig, png)
