@@ -18,6 +18,7 @@ from starlette.responses import JSONResponse
 
 from app.store import Conflict, NotFound
 from costmodel.errors import TerrexError
+from planner.errors import PlanningError
 
 log = logging.getLogger("terrex.service")
 
@@ -71,6 +72,7 @@ TERREX_ERRORS: tuple[tuple[type[Exception], int, str, str], ...] = (
     (NotFound, 404, "not-found", "Not found"),
     (Conflict, 409, "conflict", "Conflict"),
     (TerrexError, 422, "invalid-input", "Invalid input"),
+    (PlanningError, 422, "invalid-input", "Invalid input"),
 )
 
 

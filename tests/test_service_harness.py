@@ -1,0 +1,168 @@
+"""A real Terrex service for the service tests: ``terrex serve`` in a child process on a free
+loopback port over a temporary data folder, driven over HTTP with httpx (no tests here)."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import httpx
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+START_TIMEOUT_S = 90.0
+
+
+def free_port() -> int:
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return sock.getsockname()[1]
+
+
+class Server:
+    """``terrex serve --no-seed`` (unless ``seed``) as a child process; ``env`` adds variables."""
+
+    def __init__(self, data_dir: Path, *, seed: bool = False, env: dict[str, str] | None = None) -> None:
+        self.data_dir = Path(data_dir)
+        self.seed = seed
+        self.env = env or {}
+        self.port = 0
+        self.process: subprocess.Popen | None = None
+        self.log = self.data_dir.parent / f"{self.data_dir.name}-server.log"
+
+    @property
+    def base(self) -> str:
+        return f"http://127.0.0.1:{self.port}"
+
+    def url(self, path: str) -> str:
+        return self.base + path
+
+    def start(self) -> "Server":
+        self.port = free_port()
+        command = [sys.executable, "-m", "app.cli.main", "serve", "--port", str(self.port),
+                   "--data-dir", str(self.data_dir), "--log-level", "warning"]
+        if not self.seed:
+            command.append("--no-seed")
+        env = {**os.environ, "TERREX_JOB_THREADS": "1", **self.env}
+        with open(self.log, "ab") as log:
+            self.process = subprocess.Popen(command, cwd=REPO, env=env, stdout=log, stderr=subprocess.STDOUT)
+        deadline = time.monotonic() + START_TIMEOUT_S
+        while time.monotonic() < deadline:
+            if self.process.poll() is not None:
+                raise RuntimeError(f"terrex serve exited with {self.process.returncode}: {self.log.read_text()[-2000:]}")
+            try:
+                if httpx.get(self.url("/v2/health/live"), timeout=1).status_code == 200:
+                    return self
+            except httpx.TransportError:
+                pass
+            time.sleep(0.1)
+        self.kill()
+        raise RuntimeError(f"terrex serve did not come up in {START_TIMEOUT_S} s: {self.log.read_text()[-2000:]}")
+
+    def client(self, token: str | None = None) -> httpx.Client:
+        headers = {"Authorization": f"Bearer {token}"} if token else {}
+        return httpx.Client(base_url=self.base, timeout=60, headers=headers)
+
+    def kill(self) -> None:
+        """SIGKILL: no shutdown code runs (a crash, a power cut of the process)."""
+        if self.process is not None and self.process.poll() is None:
+            self.process.send_signal(signal.SIGKILL)
+            self.process.wait(10)
+
+    def stop(self) -> None:
+        """SIGTERM: uvicorn's orderly shutdown."""
+        if self.process is not None and self.process.poll() is None:
+            self.process.terminate()
+            try:
+                self.process.wait(30)
+            except subprocess.TimeoutExpired:
+                self.kill()
+
+
+def wait_for_job(client: httpx.Client, location: str, timeout_s: float = 300.0,
+                 states: tuple[str, ...] = ("succeeded", "failed", "cancelled")) -> dict:
+    """Poll a job until it reaches one of ``states``."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        job = client.get(location).json()
+        if job["state"] in states:
+            return job
+        time.sleep(0.2)
+    raise AssertionError(f"job {location} did not reach {states} in {timeout_s} s: {job}")
+
+
+def map_json(elevation: np.ndarray, resolution: float = 0.075, **layers: np.ndarray) -> dict:
+    """Native JSON map body (nested rows, NaN as null)."""
+    def rows(values: np.ndarray) -> list:
+        return [[None if np.isnan(v) else float(v) for v in row] for row in values]
+    return {"resolution": resolution, "origin": [0.0, 0.0], "frame": "map",
+            "layers": {"elevation": rows(elevation), **{name: rows(v) for name, v in layers.items()}}}
+
+
+def upload_model(client: httpx.Client, name: str, model_dir: Path) -> httpx.Response:
+    files = {"weights": ("model.safetensors", (model_dir / "model.safetensors").read_bytes(), "application/octet-stream"),
+             "card": ("card.json", (model_dir / "card.json").read_bytes(), "application/json")}
+    return client.post(f"/v1/models/{name}/versions", files=files)
+
+
+def upload_runs(client: httpx.Client, paths: list[Path]) -> list[str]:
+    files = [("file", (path.name, path.read_bytes(), "application/x-hdf5")) for path in paths]
+    response = client.post("/v1/datasets", files=files)
+    assert response.status_code in (200, 201), response.text
+    return [d["id"] for d in response.json()["datasets"]]
+
+
+def sse_events(client: httpx.Client, path: str, timeout_s: float = 300.0) -> list[tuple[str, dict]]:
+    """All server-sent events of a stream until it ends: (event, data) pairs."""
+    events, event, data = [], None, []
+    with client.stream("GET", path, timeout=timeout_s) as response:
+        assert response.status_code == 200
+        assert response.headers["content-type"].startswith("text/event-stream")
+        for line in response.iter_lines():
+            if line.startswith("event:"):
+                event = line.split(":", 1)[1].strip()
+            elif line.startswith("data:"):
+                data.append(line.split(":", 1)[1].strip())
+            elif line == "" and event:
+                events.append((event, json.loads("\n".join(data))))
+                event, data = None, []
+    return events
+
+
+# --- shared fixtures (imported by the service test modules) -----------------------------------
+
+import pytest  # noqa: E402
+
+SIM_SEED = 7
+
+
+@pytest.fixture(scope="session")
+def sim_run_files(tmp_path_factory) -> dict[str, list[Path]]:
+    """Two simulated run files per demo robot (deterministic)."""
+    from costmodel import write_run
+    from costmodel.sim import simulate_runs
+
+    out = tmp_path_factory.mktemp("runs")
+    return {robot: [write_run(out / f"{robot}-{i}.h5", run) for i, run in enumerate(simulate_runs(robot, 2, SIM_SEED))]
+            for robot in ("scarab2", "spot")}
+
+
+@pytest.fixture(scope="session")
+def model_dirs(sim_run_files, tmp_path_factory) -> dict[str, Path]:
+    """A small trained model per demo robot (1 epoch: the service tests need real artifacts,
+    not good ones)."""
+    from costmodel import get_robot, read_run, train
+
+    out = tmp_path_factory.mktemp("models")
+    dirs = {}
+    for robot, paths in sim_run_files.items():
+        runs = [read_run(p) for p in paths]
+        model = train(runs[:1], robot=robot, cost=get_robot(robot).default_cost, epochs=1, val_runs=runs[1:])
+        dirs[robot] = model.save(out / robot)
+    return dirs
