@@ -20,6 +20,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "app.cli.pioneer_cmd",
     "app.cli.simulate_cmd",
     "app.cli.serve_cmd",
+    "app.cli.model_cmd",
     "app.cli.plan_cmd",
 )
 

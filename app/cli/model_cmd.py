@@ -1,0 +1,191 @@
+"""`terrex train`, `terrex eval` and `terrex costmap`: learn a cost model, judge it, apply it."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from app.cli.common import parse_csv_list, print_json
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    """Add the ``train``, ``eval`` and ``costmap`` commands."""
+    train = subparsers.add_parser(
+        "train", help="train a robot's cost model on run files",
+        description="Train the CNN cost regressor (Adam on MAPE) on the poses of run files; write "
+                    "MODEL_DIR/model.safetensors, MODEL_DIR/card.json and MODEL_DIR/learning_curve.png.")
+    train.add_argument("--data", required=True, nargs="+", metavar="RUN_OR_DIR",
+                       help="run files (.h5), or folders whose *.h5 run files are all used")
+    train.add_argument("--robot", required=True, help="robot the model is for (scarab2, spot, pioneer3at)")
+    train.add_argument("--cost", required=True, metavar="METHOD", help="cost method: velocity, slope, difference, angle")
+    train.add_argument("--channels", metavar="LAYERS", help="comma list of map layers (default: the robot's)")
+    train.add_argument("--epochs", type=int, default=300, help="training epochs (default 300)")
+    train.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    train.add_argument("--val-fraction", type=float, default=0.2, metavar="F",
+                       help="share of runs held out for validation (default 0.2; 0: none)")
+    train.add_argument("--lr", type=float, default=1e-3, help="Adam learning rate (default 0.001)")
+    train.add_argument("--batch-size", type=int, default=256, help="batch size (default 256)")
+    train.add_argument("--average-cells", action="store_true",
+                       help="one sample per visited cell with the mean cost of its poses")
+    train.add_argument("--name", help="model name (default ROBOT-METHOD)")
+    train.add_argument("--out", required=True, type=Path, metavar="MODEL_DIR", help="folder to write the model to")
+    train.set_defaults(func=train_command)
+
+    evaluate = subparsers.add_parser(
+        "eval", help="RMSE and MAPE of a cost model on run files",
+        description="Score the poses of run files with a model and compare with their measured costs "
+                    "(RMSE, Eq. 4; MAPE, Eq. 11).")
+    evaluate.add_argument("--model", required=True, type=Path, metavar="MODEL_DIR")
+    evaluate.add_argument("--data", required=True, nargs="+", metavar="RUN_OR_DIR", help="run files or folders")
+    evaluate.add_argument("--json", action="store_true", help='print {"rmse": .., "mape": .., "n": ..}')
+    evaluate.set_defaults(func=eval_command)
+
+    costmap = subparsers.add_parser(
+        "costmap", help="score every cell of a map with a cost model",
+        description="Whole-map costmap of a map or run file: float32 H x W .npy, NaN where a cell's "
+                    "window leaves the map or is too unknown.")
+    costmap.add_argument("--model", required=True, type=Path, metavar="MODEL_DIR")
+    costmap.add_argument("--map", required=True, type=Path, metavar="MAP_OR_RUN.h5")
+    costmap.add_argument("--out", required=True, type=Path, metavar="COST.npy")
+    costmap.add_argument("--png", type=Path, metavar="OUT.png",
+                         help="also draw height map and costmap side by side (with the path of a run file)")
+    costmap.add_argument("--device", help="torch device, e.g. cuda (default: the CPU)")
+    costmap.set_defaults(func=costmap_command)
+
+
+def run_files(paths: list[str]) -> list[Path]:
+    """The run files named by ``paths``: files as given, folders expanded to their sorted *.h5."""
+    from costmodel.errors import TerrexError
+
+    files: list[Path] = []
+    for text in paths:
+        path = Path(text)
+        if path.is_dir():
+            found = sorted(path.glob("*.h5"))
+            if not found:
+                raise TerrexError(f"{path}: folder holds no .h5 run files")
+            files += found
+        elif path.exists():
+            files.append(path)
+        else:
+            raise TerrexError(f"{path}: no such file or folder")
+    return files
+
+
+def load_runs(paths: list[str]) -> list:
+    """The runs of :func:`run_files` ``(paths)``, read and validated."""
+    from costmodel.h5files import read_run
+
+    return [read_run(path) for path in run_files(paths)]
+
+
+class EpochBar:
+    """A tqdm bar over epochs, shown from the first finished epoch on (so that bad input fails
+    with its one error line and no empty bar); call it with each epoch's progress dict."""
+
+    def __init__(self, epochs: int, desc: str) -> None:
+        self.epochs, self.desc, self.bar = epochs, desc, None
+
+    def __call__(self, entry: dict) -> None:
+        from tqdm import tqdm
+
+        if self.bar is None:
+            self.bar = tqdm(total=self.epochs, desc=self.desc, unit="epoch")
+        shown = {"loss": f"{entry['loss']:.2f}"}
+        if entry["val_loss"] is not None:
+            shown.update(val_loss=f"{entry['val_loss']:.2f}", val_rmse=f"{entry['val_rmse']:.3f}")
+        self.bar.set_postfix(shown, refresh=False)
+        self.bar.update(1)
+
+    def __enter__(self) -> EpochBar:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        if self.bar is not None:
+            self.bar.close()
+
+
+def train_command(args: argparse.Namespace) -> int:
+    import costmodel
+    from costmodel.training import plot_learning_curve
+
+    runs = load_runs(args.data)
+    with EpochBar(args.epochs, f"train {args.robot} {args.cost}") as progress:
+        model = costmodel.train(runs, robot=args.robot, cost=args.cost, channels=parse_csv_list(args.channels),
+                                epochs=args.epochs, seed=args.seed, progress=progress, lr=args.lr,
+                                batch_size=args.batch_size, val_fraction=args.val_fraction,
+                                average_cells=args.average_cells, name=args.name)
+    model.save(args.out)
+    card = model.card
+    curve = plot_learning_curve(card["learning_curve"], args.out / "learning_curve.png",
+                                title=f"{model.name}: {model.robot}, {model.cost_method}")
+    metrics = card["metrics"]
+    val = metrics["val"]
+    print(f"model {model.name} written to {args.out} ({card['training']['samples']['train']} training samples; "
+          f"train RMSE {metrics['train']['rmse']:.3f}"
+          + (f", validation RMSE {val['rmse']:.3f} on {val['n']} poses" if val else ", no validation runs")
+          + f"); learning curve {curve}")
+    return 0
+
+
+def eval_command(args: argparse.Namespace) -> int:
+    import costmodel
+
+    model = costmodel.load_model(args.model)
+    scores = costmodel.evaluate(model, load_runs(args.data))
+    if args.json:
+        print_json(scores)
+    else:
+        print(f"rmse {scores['rmse']:.4f}  mape {scores['mape']:.2f} %  n {scores['n']}")
+    return 0
+
+
+def _is_run_file(path: Path) -> bool:
+    import h5py
+
+    try:
+        with h5py.File(path, "r") as handle:
+            return str(handle.attrs.get("format", "")) == "terrex-run"
+    except OSError:
+        return False       # read_map then names the problem
+
+
+def costmap_command(args: argparse.Namespace) -> int:
+    import time
+
+    import numpy as np
+
+    import costmodel
+    from costmodel.h5files import read_map, read_run
+
+    model = costmodel.load_model(args.model)
+    run = read_run(args.map) if _is_run_file(args.map) else None
+    terrain = run.map if run is not None else read_map(args.map)
+    started = time.perf_counter()
+    costs = model.costmap(terrain, device=args.device)
+    seconds = time.perf_counter() - started
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    np.save(args.out, costs)
+    scored = np.isfinite(costs)
+    summary = {"costmap": str(args.out), "shape": list(costs.shape), "scored_cells": int(scored.sum()),
+               "seconds": round(seconds, 3)}
+    if scored.any():
+        summary.update(min=float(costs[scored].min()), mean=float(costs[scored].mean()), max=float(costs[scored].max()))
+    if args.png:
+        summary["png"] = str(draw_costmap(terrain, costs, model, args.png, run))
+    print_json(summary)
+    return 0
+
+
+def draw_costmap(terrain, costs, model, path: Path, run=None) -> Path:
+    """Height map and costmap side by side; the run's driven path on both when given."""
+    from costmodel import render
+
+    fig, (height_ax, cost_ax) = render.panels(2)
+    render.draw_grid(height_ax, terrain.layer("elevation"), terrain, "height map", "terrain", "elevation [m]")
+    render.draw_grid(cost_ax, costs, terrain, f"costmap: {model.name} ({model.cost_method})", "magma", "cost")
+    if run is not None:
+        for ax in (height_ax, cost_ax):
+            render.draw_path(ax, run.trajectory.x, run.trajectory.y, label="driven path")
+            ax.legend(loc="upper right")
+    return render.save(fig, path)
