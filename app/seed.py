@@ -25,9 +25,9 @@ DEMO_ROBOTS = ("scarab2", "spot")
 class SeedConfig:
     """How much demo data and training: sized to finish in well under 2 minutes on 2 cores."""
 
-    runs: int = 6
-    epochs: int = 15
-    size_m: float = 12.0
+    runs: int = 4
+    epochs: int = 8
+    size_m: float = 20.0
     seed: int = 0
 
 
@@ -57,7 +57,8 @@ def ensure_seeded(store: Store, jobs: Jobs, config: SeedConfig) -> list[dict]:
             continue
         profile = get_robot(robot)
         submitted.append(jobs.submit("seed", {
-            "robot": robot, "cost": profile.default_cost, "channels": list(profile.channels), "name": robot,
+            "robot": robot, "cost": profile.default_cost, "channels": list(profile.channels),
+            "window": profile.window, "name": robot,
             "alias": DEFAULT_ALIAS, "epochs": config.epochs, "seed": config.seed,
             "simulate": {"runs": config.runs, "size_m": config.size_m, "seed": config.seed}}))
     return submitted

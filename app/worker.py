@@ -72,7 +72,8 @@ def run_train(store: Store, job: dict, progress: Progress) -> object:
     runs = [store.load_run(d) for d in spec["datasets"]]
     val_runs = [store.load_run(d) for d in spec.get("val_datasets") or []] or None
     return train(runs, robot=spec["robot"], cost=spec["cost"], channels=spec.get("channels"),
-                 epochs=spec["epochs"], seed=spec.get("seed", 0), val_runs=val_runs, progress=progress)
+                 epochs=spec["epochs"], seed=spec.get("seed", 0), val_runs=val_runs, progress=progress,
+                 window=spec.get("window"))
 
 
 def run_transfer(store: Store, job: dict, progress: Progress) -> object:

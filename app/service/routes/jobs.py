@@ -13,6 +13,7 @@ from app.jobs import TERMINAL
 from app.refs import check_alias
 from app.service.context import Context, get_context
 from app.service.schemas import JobIn, JobList, JobOut
+from costmodel import ROBOTS
 from costmodel.errors import TerrexError
 
 router = APIRouter(prefix="/v1/jobs", tags=["jobs"])
@@ -28,8 +29,12 @@ def with_links(job: dict) -> dict:
 
 def job_spec(ctx: Context, body: JobIn) -> dict:
     """The spec a worker runs, checked now so that a bad request fails before it is queued:
-    the robot and datasets exist, the datasets have the cost, the teacher is pinned to a version."""
+    the robot and datasets exist, the datasets have the cost, the teacher is pinned to a
+    version, and the channels and window come from the robot's stored profile."""
     robot = ctx.store.get_robot(body.robot)
+    if body.robot not in ROBOTS:
+        raise TerrexError(f"robot {body.robot!r} is a stored profile only: the cost-model core trains for "
+                          f"{', '.join(ROBOTS)}")
     cost = body.cost or robot["default_cost"]
     for dataset_id in body.datasets + body.val_datasets:
         dataset = ctx.store.get_dataset(dataset_id)
@@ -40,7 +45,10 @@ def job_spec(ctx: Context, body: JobIn) -> dict:
     if body.alias:
         check_alias(body.alias, settable=True)
     spec = body.model_dump(mode="json", exclude={"kind"})
-    return {**spec, "cost": cost, "teacher": teacher, "name": body.name or body.robot}
+    # The stored profile decides what the job reads, pinned now so that a later PUT does not
+    # change a queued job.
+    return {**spec, "cost": cost, "teacher": teacher, "name": body.name or body.robot,
+            "channels": body.channels or robot["channels"], "window": robot["window"]}
 
 
 @router.post("", status_code=202, response_model=JobOut, summary="Queue a training or transfer job")
