@@ -237,7 +237,7 @@ def test_cli_bad_input_gives_one_clear_error_line(tmp_path, capsys, args, messag
 def test_demo_writes_pngs_and_run_files(tmp_path, capsys):
     assert main(["demo", "--out", str(tmp_path)]) == 0
     printed = capsys.readouterr().out
-    for name in ("sim_map.png", "sim_area_costs.png", "sim_scarab2.h5", "sim_spot.h5"):
+    for name in ("sim_map.png", "sim_area_costs.png", "sim_area_costs.json", "sim_scarab2.h5", "sim_spot.h5"):
         assert (tmp_path / name).stat().st_size > 0
         assert name in printed
     assert read_run(tmp_path / "sim_spot.h5").robot == "spot"

@@ -6,6 +6,7 @@ docs/figures/sim_*.png are this demo's output for seed 0.
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -42,6 +43,14 @@ class AreaCosts:
     mean: dict[str, dict[str, np.ndarray]]
     sem: dict[str, dict[str, np.ndarray]]
     runs: int
+
+    def to_dict(self) -> dict:
+        """JSON-friendly form (NaN becomes None)."""
+        def listed(values: np.ndarray) -> list:
+            return [None if not np.isfinite(v) else round(float(v), 4) for v in values]
+        return {"areas": list(self.areas), "terrains_per_area": self.runs,
+                "mean": {r: {m: listed(v) for m, v in by.items()} for r, by in self.mean.items()},
+                "sem": {r: {m: listed(v) for m, v in by.items()} for r, by in self.sem.items()}}
 
 
 def colour_image(terrain: SimTerrain) -> np.ndarray:
@@ -80,9 +89,19 @@ def draw_map_figure(terrain: SimTerrain, runs: dict[str, Run], path: Path) -> Pa
     fig, axes = render.panels(2 + len(runs))
     render.draw_grid(axes[0], terrain.ground, terrain.map, "true ground elevation", "terrain", "m")
     axes[1].imshow(colour_image(terrain), origin="lower", extent=render.map_extent(terrain.map))
-    axes[1].set_title(f"colour (Lab a, b at L={DISPLAY_LIGHTNESS:g})")
+    axes[1].set_title(f"colour (Lab a, b at L={DISPLAY_LIGHTNESS:g}) and areas")
     axes[1].set_xlabel("x [m]")
     axes[1].set_ylabel("y [m]")
+    rows, cols = np.indices(terrain.map.shape)
+    for k, area in enumerate(terrain.patch_areas):
+        inside = terrain.patch == k
+        if inside.any():
+            x, y = terrain.map.cell_centers(rows[inside].mean(), cols[inside].mean())
+            axes[1].text(x, y, area, ha="center", va="center", fontsize=9)
+    centres_x, centres_y = terrain.map.cell_centers(rows[:, 0], cols[0])
+    for ax in axes[1:]:
+        ax.contour(centres_x, centres_y, terrain.patch, levels=np.arange(len(terrain.patch_areas)) + 0.5,
+                   colors="tab:cyan", linewidths=0.6)
     for ax, (robot, run) in zip(axes[2:], runs.items()):
         values = compute_costs(run.trajectory, ["velocity"], run.c_max)["velocity"]
         render.draw_grid(ax, run.map.layer("elevation"), run.map,
@@ -110,12 +129,16 @@ def draw_area_figure(stats: AreaCosts, path: Path) -> Path:
 
 
 def write_demo(out_dir: str | Path, *, seed: int = 0, terrains: int = 6) -> list[Path]:
-    """Simulate both robots on one terrain; write their run files, the map figure and the
-    per-area cost figure into ``out_dir``. Returns the paths written."""
+    """Simulate both robots on one terrain; write their run files, the map figure, and the
+    per-area costs (figure and JSON table) into ``out_dir``. Returns the paths written."""
     out = Path(out_dir)
     terrain = generate_terrain(seed)
     runs = {robot: simulate_run(terrain, robot, seed) for robot in SIMULATED_ROBOTS}
     written = [write_run(out / f"sim_{robot}.h5", run) for robot, run in runs.items()]
     written.append(draw_map_figure(terrain, runs, out / "sim_map.png"))
-    written.append(draw_area_figure(area_costs(seed, terrains), out / "sim_area_costs.png"))
+    stats = area_costs(seed, terrains)
+    written.append(draw_area_figure(stats, out / "sim_area_costs.png"))
+    table = out / "sim_area_costs.json"
+    table.write_text(json.dumps(stats.to_dict(), indent=1) + "\n")
+    written.append(table)
     return written

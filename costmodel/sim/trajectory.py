@@ -5,7 +5,7 @@ leaving the map.
 The operator picks a goal in another patch (nearer patches more often), steers toward it at
 a bounded turn rate with a slowly wandering error (an Ornstein-Uhlenbeck turn-rate noise),
 commands a speed around the robot's usual one, and when the look-ahead point nears the edge
-of the map steers back toward its centre. The robot makes the fraction of the command the
+of the map turns toward the map's centre until facing it. The robot makes the fraction of the command the
 terrain allows (``TerrainResponse.speed_factor``), with step-to-step gait variation.
 """
 
@@ -25,10 +25,11 @@ GOAL_MARGIN_M = 2.0       # goals lie at least this far inside the map edge
 WALL_M = 0.3             # the body never gets closer to the map edge than this
 GOAL_RADIUS_M = 0.6
 GOAL_TIMEOUT_S = 60.0
+START_TRIES = 100
 STUCK_WINDOW_S = 3.0      # progress below STUCK_PROGRESS of the commanded distance over this: stuck
 STUCK_PROGRESS = 0.1
 STUCK_COOLDOWN_S = 4.0
-BACKTRACK_M = 1.5         # when stuck, head back to the last place this far behind
+BACKTRACK_M = 1.5         # when stuck, head back to the last place this far behind (or this far away)
 TURN_NOISE_TAU_S = 2.0
 GAIT_NOISE_TAU_S = 0.5
 
@@ -83,12 +84,21 @@ class _Goals:
         n = self.terrain.map.shape[1]
         return (cell % n + 0.5) * res, (cell // n + 0.5) * res
 
-    def start(self) -> tuple[float, float]:
-        k = int(self.rng.choice([i for i, c in enumerate(self.cells) if c.size]))
-        cell = int(self.rng.choice(self.cells[k]))
+    def start(self, walkable: np.ndarray) -> tuple[float, float]:
+        """A start cell where the robot can walk (``walkable`` speed factor at least 0.5): the
+        operator sets the robot down where it can move, not in a meadow that swallows it."""
         res = self.terrain.map.resolution
         n = self.terrain.map.shape[1]
-        return (cell % n + 0.5) * res, (cell // n + 0.5) * res
+        patches = [i for i, c in enumerate(self.cells) if c.size]
+        best, best_factor = 0, -1.0
+        for _ in range(START_TRIES):
+            cell = int(self.rng.choice(self.cells[int(self.rng.choice(patches))]))
+            factor = float(walkable.flat[cell])
+            if factor > best_factor:
+                best, best_factor = cell, factor
+            if factor >= 0.5:
+                break
+        return (best % n + 0.5) * res, (best // n + 0.5) * res
 
 
 def drive(terrain: SimTerrain, response: TerrainResponse, seed: int, duration_s: float) -> DrivenPath:
@@ -105,12 +115,13 @@ def drive(terrain: SimTerrain, response: TerrainResponse, seed: int, duration_s:
     size = terrain.map.size_m[0]
     margin = EDGE_MARGIN_M + body.front
     goals = _Goals(terrain, stream(seed, "run", "goals"), GOAL_MARGIN_M)
-    x, y = goals.start()
+    x, y = goals.start(response.ground_factor)
     goal = goals.pick(x, y)
     yaw = float(np.arctan2(goal[1] - y, goal[0] - x) + rng.normal(0.0, 0.5))
     speed = body.v_cmd * rng.uniform(0.8, 1.1)
     goal_since = 0.0
     escaped_at = -np.inf
+    turning_inward = False
     turn_noise = 0.0
     gait_noise = 0.0
     commanded = 0.0
@@ -126,13 +137,22 @@ def drive(terrain: SimTerrain, response: TerrainResponse, seed: int, duration_s:
         if k > window and t - escaped_at > STUCK_COOLDOWN_S and \
                 np.hypot(x - out[1, k - window], y - out[2, k - window]) < STUCK_PROGRESS * speed * STUCK_WINDOW_S:
             behind = np.flatnonzero(np.hypot(out[1, :k] - x, out[2, :k] - y) >= BACKTRACK_M)
-            back = int(behind[-1]) if behind.size else 0
-            goal, goal_since, escaped_at = (out[1, back], out[2, back]), t, t
+            if behind.size:
+                goal = (out[1, behind[-1]], out[2, behind[-1]])
+            else:       # nowhere to retrace yet: back off the way the robot is not facing
+                away = yaw + np.pi + rng.uniform(-np.pi / 3, np.pi / 3)
+                goal = (min(max(x + BACKTRACK_M * np.cos(away), GOAL_MARGIN_M), size - GOAL_MARGIN_M),
+                        min(max(y + BACKTRACK_M * np.sin(away), GOAL_MARGIN_M), size - GOAL_MARGIN_M))
+            goal_since, escaped_at = t, t
         ahead_x, ahead_y = x + lookahead * np.cos(yaw), y + lookahead * np.sin(yaw)
+        inward = _wrap(np.arctan2(size / 2 - y, size / 2 - x) - yaw)
+        # Near the edge the operator turns toward the middle until facing it (hysteresis:
+        # switching back and forth between edge and goal would freeze the heading).
         if min(ahead_x, ahead_y) < margin or max(ahead_x, ahead_y) > size - margin:
-            error = _wrap(np.arctan2(size / 2 - y, size / 2 - x) - yaw)
-        else:
-            error = _wrap(np.arctan2(goal[1] - y, goal[0] - x) - yaw)
+            turning_inward = True
+        elif abs(inward) < np.pi / 4:
+            turning_inward = False
+        error = inward if turning_inward else _wrap(np.arctan2(goal[1] - y, goal[0] - x) - yaw)
         v_cmd = speed * (1.0 - 0.6 * min(abs(error) / (np.pi / 2), 1.0))
         out[:, k] = (t, x, y, yaw, v_cmd, commanded)
         turn_noise += -turn_noise * dt / TURN_NOISE_TAU_S + \
