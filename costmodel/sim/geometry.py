@@ -6,6 +6,8 @@ All functions work on a local patch grid given by cell-centre coordinates ``x, y
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 from scipy import ndimage
 
@@ -56,47 +58,16 @@ def ripples(rng: np.random.Generator, x: np.ndarray, y: np.ndarray, wavelength_m
     return (amplitude_m * 2.0 * profile * fade).astype(np.float32)
 
 
-def rocks(rng: np.random.Generator, x: np.ndarray, y: np.ndarray, density_per_m2: float,
-          radius_range_m: tuple[float, float], height_ratio: tuple[float, float]) -> tuple[np.ndarray, np.ndarray]:
-    """Half-ellipsoid rocks of log-uniform sizes: ``(height, rock index or -1)`` per cell.
+SurfaceOf = Callable[[np.ndarray, np.ndarray], np.ndarray]
 
-    Overlapping rocks keep the higher surface; the index lets callers colour each rock.
+
+def _scatter(rng: np.random.Generator, x: np.ndarray, y: np.ndarray, density_per_m2: float,
+             draw: Callable[[np.random.Generator], tuple[float, SurfaceOf]]) -> tuple[np.ndarray, np.ndarray]:
+    """Objects at uniformly random centres (a Poisson count): ``(height, object index or -1)``.
+
+    ``draw(rng)`` gives one object's reach (m) and its surface height as a function of the
+    offsets ``dx, dy`` from its centre; where objects overlap the higher surface wins.
     """
-    height = np.zeros(x.shape, dtype=np.float32)
-    index = np.full(x.shape, -1, dtype=np.int32)
-    x0, y0 = float(x[0, 0]), float(y[0, 0])
-    res = float(x[0, 1] - x[0, 0]) if x.shape[1] > 1 else 1.0
-    area = x.size * res * res
-    count = rng.poisson(density_per_m2 * area)
-    lo, hi = np.log(radius_range_m[0]), np.log(radius_range_m[1])
-    for k in range(count):
-        cx = rng.uniform(x0, x0 + x.shape[1] * res)
-        cy = rng.uniform(y0, y0 + x.shape[0] * res)
-        ra = float(np.exp(rng.uniform(lo, hi)))
-        rb = ra * rng.uniform(0.5, 1.0)
-        top = ra * rng.uniform(*height_ratio)
-        angle = rng.uniform(0.0, np.pi)
-        c0 = max(int((cx - x0 - ra) / res), 0)
-        c1 = min(int((cx - x0 + ra) / res) + 2, x.shape[1])
-        r0 = max(int((cy - y0 - ra) / res), 0)
-        r1 = min(int((cy - y0 + ra) / res) + 2, x.shape[0])
-        if c0 >= c1 or r0 >= r1:
-            continue
-        dx = x[r0:r1, c0:c1] - cx
-        dy = y[r0:r1, c0:c1] - cy
-        u = (dx * np.cos(angle) + dy * np.sin(angle)) / ra
-        v = (-dx * np.sin(angle) + dy * np.cos(angle)) / rb
-        surface = top * np.sqrt(np.clip(1.0 - u * u - v * v, 0.0, None))
-        window = height[r0:r1, c0:c1]
-        higher = surface > window
-        window[higher] = surface[higher]
-        index[r0:r1, c0:c1][higher] = k
-    return height, index
-
-
-def boxes(rng: np.random.Generator, x: np.ndarray, y: np.ndarray, density_per_m2: float,
-          side_range_m: tuple[float, float], height_range_m: tuple[float, float]) -> tuple[np.ndarray, np.ndarray]:
-    """Flat-topped rotated rectangles (indoor clutter: boxes, cables, tools): ``(height, index)``."""
     height = np.zeros(x.shape, dtype=np.float32)
     index = np.full(x.shape, -1, dtype=np.int32)
     x0, y0 = float(x[0, 0]), float(y[0, 0])
@@ -105,26 +76,57 @@ def boxes(rng: np.random.Generator, x: np.ndarray, y: np.ndarray, density_per_m2
     for k in range(count):
         cx = rng.uniform(x0, x0 + x.shape[1] * res)
         cy = rng.uniform(y0, y0 + x.shape[0] * res)
-        half_a = rng.uniform(*side_range_m) / 2
-        half_b = rng.uniform(side_range_m[0], 2 * half_a) / 2
-        top = rng.uniform(*height_range_m)
-        angle = rng.uniform(0.0, np.pi)
-        reach = np.hypot(half_a, half_b)
+        reach, surface_of = draw(rng)
         c0 = max(int((cx - x0 - reach) / res), 0)
         c1 = min(int((cx - x0 + reach) / res) + 2, x.shape[1])
         r0 = max(int((cy - y0 - reach) / res), 0)
         r1 = min(int((cy - y0 + reach) / res) + 2, x.shape[0])
         if c0 >= c1 or r0 >= r1:
             continue
-        dx = x[r0:r1, c0:c1] - cx
-        dy = y[r0:r1, c0:c1] - cy
-        inside = ((np.abs(dx * np.cos(angle) + dy * np.sin(angle)) <= half_a)
-                  & (np.abs(-dx * np.sin(angle) + dy * np.cos(angle)) <= half_b))
+        surface = surface_of(x[r0:r1, c0:c1] - cx, y[r0:r1, c0:c1] - cy)
         window = height[r0:r1, c0:c1]
-        higher = inside & (top > window)
-        window[higher] = top
+        higher = surface > window
+        window[higher] = surface[higher]
         index[r0:r1, c0:c1][higher] = k
     return height, index
+
+
+def rocks(rng: np.random.Generator, x: np.ndarray, y: np.ndarray, density_per_m2: float,
+          radius_range_m: tuple[float, float], height_ratio: tuple[float, float]) -> tuple[np.ndarray, np.ndarray]:
+    """Half-ellipsoid rocks of log-uniform sizes: ``(height, rock index or -1)`` per cell."""
+    lo, hi = np.log(radius_range_m[0]), np.log(radius_range_m[1])
+
+    def draw(rng: np.random.Generator) -> tuple[float, SurfaceOf]:
+        ra = float(np.exp(rng.uniform(lo, hi)))
+        rb = ra * rng.uniform(0.5, 1.0)
+        top = ra * rng.uniform(*height_ratio)
+        angle = rng.uniform(0.0, np.pi)
+
+        def surface(dx: np.ndarray, dy: np.ndarray) -> np.ndarray:
+            u = (dx * np.cos(angle) + dy * np.sin(angle)) / ra
+            v = (-dx * np.sin(angle) + dy * np.cos(angle)) / rb
+            return top * np.sqrt(np.clip(1.0 - u * u - v * v, 0.0, None))
+        return ra, surface
+
+    return _scatter(rng, x, y, density_per_m2, draw)
+
+
+def boxes(rng: np.random.Generator, x: np.ndarray, y: np.ndarray, density_per_m2: float,
+          side_range_m: tuple[float, float], height_range_m: tuple[float, float]) -> tuple[np.ndarray, np.ndarray]:
+    """Flat-topped rotated rectangles (indoor clutter: boxes, cables, tools): ``(height, index)``."""
+    def draw(rng: np.random.Generator) -> tuple[float, SurfaceOf]:
+        half_a = rng.uniform(*side_range_m) / 2
+        half_b = rng.uniform(side_range_m[0], 2 * half_a) / 2
+        top = rng.uniform(*height_range_m)
+        angle = rng.uniform(0.0, np.pi)
+
+        def surface(dx: np.ndarray, dy: np.ndarray) -> np.ndarray:
+            inside = ((np.abs(dx * np.cos(angle) + dy * np.sin(angle)) <= half_a)
+                      & (np.abs(-dx * np.sin(angle) + dy * np.cos(angle)) <= half_b))
+            return np.where(inside, top, 0.0)
+        return float(np.hypot(half_a, half_b)), surface
+
+    return _scatter(rng, x, y, density_per_m2, draw)
 
 
 def ramp(distance_inside_m: np.ndarray, grade_deg: float, plateau_m: float, resolution: float) -> np.ndarray:

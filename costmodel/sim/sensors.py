@@ -16,6 +16,7 @@ import numpy as np
 from scipy import ndimage
 
 from costmodel.robots import get_robot
+from costmodel.run import Trajectory
 from costmodel.sim.terrain import SimTerrain
 from costmodel.terrain_map import TerrainMap
 
@@ -72,31 +73,18 @@ def observe_map(terrain: SimTerrain, robot: str, x: np.ndarray, y: np.ndarray,
                       frame=terrain.map.frame)
 
 
-@dataclass(frozen=True)
-class Proprioception:
-    """Noisy pose estimates, as the robot's state estimation reports them."""
-
-    x: np.ndarray
-    y: np.ndarray
-    z: np.ndarray
-    roll: np.ndarray
-    pitch: np.ndarray
-    yaw: np.ndarray
-    feet: np.ndarray
-
-
-def proprioception(robot: str, x: np.ndarray, y: np.ndarray, z: np.ndarray, roll: np.ndarray,
-                   pitch: np.ndarray, yaw: np.ndarray, feet: np.ndarray,
-                   rng: np.random.Generator) -> Proprioception:
-    """The true pose plus the robot's sensor noise."""
+def proprioception(robot: str, t: np.ndarray, v_cmd: np.ndarray, x: np.ndarray, y: np.ndarray, z: np.ndarray,
+                   roll: np.ndarray, pitch: np.ndarray, yaw: np.ndarray, feet: np.ndarray,
+                   rng: np.random.Generator) -> Trajectory:
+    """The trajectory the robot's state estimation reports: the true pose plus sensor noise
+    (``t`` and the command ``v_cmd`` are exact)."""
     s = SENSORS[robot]
-    n = x.shape[0]
 
     def noisy(values: np.ndarray, sigma: float) -> np.ndarray:
         return values + sigma * rng.standard_normal(values.shape)
 
     att = np.radians(s.attitude_noise_deg)
-    return Proprioception(x=noisy(x, s.position_noise), y=noisy(y, s.position_noise), z=noisy(z, s.height_noise),
-                          roll=noisy(roll, att), pitch=noisy(pitch, att),
-                          yaw=(noisy(yaw, np.radians(s.yaw_noise_deg)) + np.pi) % (2 * np.pi) - np.pi,
-                          feet=noisy(feet.reshape(n, -1, 3), s.foot_noise))
+    return Trajectory(t=t, x=noisy(x, s.position_noise), y=noisy(y, s.position_noise), z=noisy(z, s.height_noise),
+                      roll=noisy(roll, att), pitch=noisy(pitch, att),
+                      yaw=(noisy(yaw, np.radians(s.yaw_noise_deg)) + np.pi) % (2 * np.pi) - np.pi,
+                      v_cmd=v_cmd, feet=noisy(feet, s.foot_noise))

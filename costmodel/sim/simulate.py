@@ -9,7 +9,7 @@ import numpy as np
 from costmodel.costs import C_MAX, compute_costs
 from costmodel.errors import TerrexError
 from costmodel.robots import DEFAULT_RESOLUTION, get_robot
-from costmodel.run import POSE_RATE_HZ, Run, Trajectory
+from costmodel.run import POSE_RATE_HZ, Run
 from costmodel.sim.bodies import get_body
 from costmodel.sim.physics import body_pose, foot_contacts, terrain_response
 from costmodel.sim.seeds import check_seed, derived_seed, stream
@@ -48,10 +48,8 @@ def simulate_run(terrain: SimTerrain, robot: str, seed: int, *,
     path = drive(terrain, response, seed, duration_s)
     feet, stance = foot_contacts(terrain, body, path.x, path.y, path.yaw, path.commanded_m)
     z, roll, pitch = body_pose(body, feet, stance, path.x, path.y, path.yaw, 1.0 / POSE_RATE_HZ)
-    felt = proprioception(robot, path.x, path.y, z, roll, pitch, path.yaw, feet,
-                          stream(seed, "run", robot, "proprioception"))
-    trajectory = Trajectory(t=path.t, x=felt.x, y=felt.y, z=felt.z, roll=felt.roll, pitch=felt.pitch,
-                            yaw=felt.yaw, v_cmd=path.v_cmd, feet=felt.feet)
+    trajectory = proprioception(robot, path.t, path.v_cmd, path.x, path.y, z, roll, pitch, path.yaw, feet,
+                                stream(seed, "run", robot, "proprioception"))
     observed = observe_map(terrain, robot, path.x, path.y, stream(seed, "run", robot, "exteroception"))
     return Run(robot=robot, area=_area_label(terrain, path.x, path.y),
                source=f"sim:seed={seed};terrain_seed={terrain.seed};areas={','.join(terrain.areas)};"
