@@ -3,6 +3,7 @@
 import json
 import struct
 import time
+import warnings
 
 import numpy as np
 import pytest
@@ -371,3 +372,51 @@ def test_bin_max_drops_points_off_a_given_grid():
     terrain = bin_max(np.array([0.05, 5.0]), np.array([0.05, 0.05]), np.array([1.0, 9.0]), 0.1,
                       origin=(0.0, 0.0), shape=(2, 2))
     assert np.nanmax(terrain.layer("elevation")) == 1.0
+
+
+# --- corrupt input -----------------------------------------------------------------------------
+
+@pytest.mark.parametrize("name, options", [("grid_map.bag", {}), ("input_cloud.pcd", {}),
+                                           ("terrain.png", {"resolution": 0.1})])
+def test_corrupt_files_give_terrex_errors(tmp_path, name, options):
+    # Uploads are untrusted: truncated or bit-flipped files must fail with a TerrexError (a 4xx
+    # in the service, one line in the CLI), never another exception or a warning.
+    data = (shared_data("grid_map") / name).read_bytes()
+    rng = np.random.default_rng(7)
+    target = tmp_path / name
+    for trial in range(40):
+        corrupt = bytearray(data[: rng.integers(0, len(data))] if trial % 2 else data)
+        if trial % 2 == 0:
+            for index in rng.integers(0, len(corrupt), 40):
+                corrupt[index] = rng.integers(0, 256)
+        target.write_bytes(bytes(corrupt))
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")
+            try:
+                import_map(target, **options)
+            except TerrexError:
+                pass
+
+
+def test_malformed_json_structures_give_terrex_errors():
+    rng = np.random.default_rng(3)
+    replacements = [None, "x", -1, 1e308, float("inf"), [], {}, [1, 2], True, 2.5, 10**20]
+    for trial in range(300):
+        message = synthetic_message()
+        node, key = message, None
+        # walk down to a random node, then replace or remove it
+        while True:
+            keys = list(node) if isinstance(node, dict) else list(range(len(node)))
+            key = keys[rng.integers(0, len(keys))]
+            child = node[key]
+            if not isinstance(child, (dict, list)) or len(child) == 0 or len(child) > 10 or rng.random() < 0.3:
+                break
+            node = child
+        if isinstance(node, dict) and rng.random() < 0.2:
+            node.pop(key)
+        else:
+            node[key] = replacements[rng.integers(0, len(replacements))]
+        try:
+            gridmap_from_json(message)
+        except TerrexError:
+            pass

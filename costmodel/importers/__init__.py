@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import os
+import tokenize
 from pathlib import Path
 
 import numpy as np
@@ -87,8 +88,9 @@ def _read_json(path: Path) -> dict:
 def _read_points_npy(path: Path) -> np.ndarray:
     try:
         points = np.load(path, allow_pickle=False)
-    except (ValueError, OSError, EOFError) as exc:
-        raise FormatError(f"not a plain numeric .npy array ({exc})") from None
+    except (ValueError, OSError, EOFError, SyntaxError, UnicodeDecodeError, tokenize.TokenError) as exc:
+        # np.load parses the header with Python's tokenizer: a corrupt header raises its errors
+        raise FormatError(f"not a plain numeric .npy array ({type(exc).__name__}: {exc})") from None
     return points
 
 

@@ -37,35 +37,39 @@ def bin_max(x: np.ndarray, y: np.ndarray, z: np.ndarray, resolution: float, *,
     values = {name: np.asarray(v, dtype=np.float64) for name, v in (values or {}).items()}
     if x.size == 0:
         raise MapError("no points to bin (the input holds no points)")
-    finite = np.isfinite(x) & np.isfinite(y) & np.isfinite(z)
+    # heights beyond float32's range would turn into inf in the map: treat them as invalid too
+    finite = np.isfinite(x) & np.isfinite(y) & (np.abs(z) <= np.finfo(np.float32).max)
     if not finite.any():
         raise MapError(f"none of the {x.size} points has finite x, y and z")
 
-    # Integer world cell indices first, so a world-aligned origin has no rounding error.
+    # Whole cell indices (as floats, so a far outlier gives a clear error, not an integer
+    # overflow), world-aligned first, so that the origin carries no rounding error.
     if origin is None:
-        ix = np.floor(x[finite] / resolution).astype(np.int64)
-        iy = np.floor(y[finite] / resolution).astype(np.int64)
-        origin_x, origin_y = ix.min() * resolution, iy.min() * resolution
-        cols, rows = ix - ix.min(), iy - iy.min()
+        world_cols = np.floor(x[finite] / resolution)
+        world_rows = np.floor(y[finite] / resolution)
+        origin_x, origin_y = float(world_cols.min()) * resolution, float(world_rows.min()) * resolution
+        cols, rows = world_cols - world_cols.min(), world_rows - world_rows.min()
     else:
         origin_x, origin_y = float(origin[0]), float(origin[1])
-        cols = np.floor((x[finite] - origin_x) / resolution).astype(np.int64)
-        rows = np.floor((y[finite] - origin_y) / resolution).astype(np.int64)
+        cols = np.floor((x[finite] - origin_x) / resolution)
+        rows = np.floor((y[finite] - origin_y) / resolution)
+    if not (np.isfinite(cols).all() and np.isfinite(rows).all()):
+        raise MapError(f"point coordinates are too large for a grid of {resolution} m cells")
     if shape is None:
         if rows.min() < 0 or cols.min() < 0:
             raise MapError("points lie below/left of the given origin; give a shape or a smaller origin")
-        shape = (int(rows.max()) + 1, int(cols.max()) + 1)
+        shape = (rows.max() + 1, cols.max() + 1)
+    if shape[0] * shape[1] > MAX_CELLS:
+        raise MapError(f"the grid would have {shape[0]:.0f} x {shape[1]:.0f} cells at {resolution} m; "
+                       f"choose a coarser resolution or crop the input")
     height, width = int(shape[0]), int(shape[1])
     if height <= 0 or width <= 0:
         raise MapError(f"grid shape must be positive, got {shape}")
-    if height * width > MAX_CELLS:
-        raise MapError(f"the grid would have {height} x {width} cells at {resolution} m; "
-                       f"choose a coarser resolution or crop the input")
     inside = (rows >= 0) & (rows < height) & (cols >= 0) & (cols < width)
     if not inside.any():
         raise MapError("no point falls on the requested grid")
 
-    cell = rows[inside] * width + cols[inside]
+    cell = rows[inside].astype(np.int64) * width + cols[inside].astype(np.int64)
     heights = z[finite][inside]
     top = np.full(height * width, -np.inf)
     np.maximum.at(top, cell, heights)

@@ -31,6 +31,7 @@ from typing import Any
 import numpy as np
 
 from costmodel.errors import FormatError
+from costmodel.importers.binning import MAX_CELLS
 from costmodel.importers.colour import lab_ab, unpack_rgb
 from costmodel.terrain_map import ELEVATION, TerrainMap
 
@@ -80,7 +81,7 @@ def gridmap_from_json(message: Mapping[str, Any]) -> TerrainMap:
         unwrapped = np.roll(stored, shift=(-start[0], -start[1]), axis=(0, 1))
         layers[name] = np.ascontiguousarray(unwrapped[::-1, ::-1].T)
 
-    basic = [str(name) for name in message.get("basic_layers") or []]
+    basic = [str(name) for name in (_field(message, "basic_layers", list) if message.get("basic_layers") else [])]
     unknown_basic = [name for name in basic if name not in layers]
     if unknown_basic:
         raise FormatError(f"grid_map message: basic layer {unknown_basic[0]!r} is not among the layers")
@@ -126,8 +127,12 @@ def gridmap_from_bag(path: str | os.PathLike, topic: str | None = None) -> Terra
             if last is None:
                 raise FormatError(f"{path}: the grid_map topic holds no message")
             message = reader.deserialize(last[1], last[0].msgtype)
+    except FormatError:
+        raise
     except (AnyReaderError, ReaderError) as exc:
         raise FormatError(f"{path}: not a readable ROS 1 bag ({exc})") from None
+    except Exception as exc:  # noqa: BLE001 - rosbags raises many kinds of error on corrupt bytes
+        raise FormatError(f"{path}: not a readable ROS 1 bag ({type(exc).__name__}: {exc})") from None
     try:
         return gridmap_from_json(message_to_dict(message))
     except FormatError as exc:
@@ -171,18 +176,26 @@ def _number(obj: Mapping[str, Any], key: str, where: str) -> float:
 
 def _cells(length: float, resolution: float, name: str) -> int:
     cells = length / resolution
+    if not np.isfinite(cells) or cells > MAX_CELLS:
+        raise FormatError(f"grid_map message: info.{name} = {length} m makes too many {resolution} m cells")
     if round(cells) < 1 or abs(cells - round(cells)) > _SIZE_TOLERANCE:
         raise FormatError(f"grid_map message: info.{name} = {length} is not a whole number of "
                           f"{resolution} m cells")
     return int(round(cells))
 
 
-def _index(message: Mapping[str, Any], key: str, size: int) -> int:
-    value = message.get(key, 0)
+def _integer(value: Any, where: str) -> int:
     try:
-        index = int(value)
-    except (TypeError, ValueError):
-        raise FormatError(f"grid_map message: {key} must be an integer, got {value!r}") from None
+        number = float(value)
+        if not number.is_integer():
+            raise ValueError
+        return int(number)
+    except (TypeError, ValueError, OverflowError):
+        raise FormatError(f"grid_map message: {where} must be an integer, got {value!r}") from None
+
+
+def _index(message: Mapping[str, Any], key: str, size: int) -> int:
+    index = _integer(message.get(key, 0), key)
     if not 0 <= index < size:
         raise FormatError(f"grid_map message: {key} = {index} lies outside the buffer of {size} cells")
     return index
@@ -215,26 +228,31 @@ def _matrix(array: Any, name: str, size_x: int, size_y: int) -> np.ndarray:
         raise FormatError(f"grid_map message: {where} layout.dim[0].label must be column_index or "
                           f"row_index, got {label!r}")
     outer, inner = (size_y, size_x) if label == "column_index" else (size_x, size_y)
-    try:
-        sizes = (int(dims[0]["size"]), int(dims[1]["size"]))
-    except (KeyError, TypeError, ValueError):
-        raise FormatError(f"grid_map message: {where} layout.dim sizes are missing") from None
+    if "size" not in dims[0] or "size" not in dims[1]:
+        raise FormatError(f"grid_map message: {where} layout.dim sizes are missing")
+    sizes = (_integer(dims[0]["size"], f"{where} layout.dim[0].size"),
+             _integer(dims[1]["size"], f"{where} layout.dim[1].size"))
     if sizes != (outer, inner):
         raise FormatError(f"grid_map message: {where} layout is {sizes[0]} x {sizes[1]} ({label} first), "
                           f"info says {outer} x {inner}")
-    offset = int(layout.get("data_offset", 0) or 0)
+    offset = _integer(layout.get("data_offset") or 0, f"{where} layout.data_offset")
+    if offset < 0:
+        raise FormatError(f"grid_map message: {where} layout.data_offset must not be negative")
     values = array.get("data")
     if values is None or isinstance(values, (str, bytes)):
         raise FormatError(f"grid_map message: data of {where} must be a list of numbers")
     try:
-        # null (JSON) becomes NaN here
-        flat = np.asarray(values if isinstance(values, np.ndarray) else list(values), dtype=np.float64)
+        # null (JSON) becomes NaN here; signalling NaNs (from a bag) would warn on the cast
+        with np.errstate(invalid="ignore"):
+            flat = np.asarray(values if isinstance(values, np.ndarray) else list(values), dtype=np.float64)
     except (TypeError, ValueError):
         raise FormatError(f"grid_map message: data of {where} holds a value that is not a number") from None
     if flat.ndim != 1 or flat.size < offset + outer * inner:
         raise FormatError(f"grid_map message: data of {where} has {flat.size} values, "
                           f"{offset} + {outer} x {inner} expected")
-    block = flat[offset:offset + outer * inner].reshape(outer, inner).astype(np.float32)
+    block = flat[offset:offset + outer * inner].reshape(outer, inner)
+    # grid_map marks empty cells with NaN; an infinite or out-of-float32 value is no height either
+    block = np.where(np.abs(block) <= np.finfo(np.float32).max, block, np.nan).astype(np.float32)
     return block.T if label == "column_index" else block
 
 

@@ -10,36 +10,44 @@ import numpy as np
 from costmodel.errors import FormatError, MapError
 from costmodel.terrain_map import ELEVATION, TerrainMap
 
-_FULL_SCALE = {np.dtype(np.uint8): 255.0, np.dtype(np.uint16): 65535.0}
+_FULL_SCALE = {np.dtype(np.uint8): 255.0, np.dtype("<u2"): 65535.0, np.dtype(">u2"): 65535.0}
+# Pillow modes of 8-bit grey, grey+alpha, colour, colour+alpha and 16-bit grey PNGs
+_MODES = ("L", "LA", "RGB", "RGBA", "I;16", "I;16B", "I;16L")
 
 
 def read_heightmap_image(path: str | os.PathLike) -> np.ndarray:
-    """Grey values in 0-1 of a heightmap image, float64 ``[H, W]`` in image order (row 0 = top).
+    """Grey values in 0-1 of a PNG heightmap, float64 ``[H, W]`` in image order (row 0 = top).
 
     8-bit images are divided by 255, 16-bit ones by 65535. An alpha channel is ignored (a
-    grey+alpha image keeps the height in its first channel); colour images are turned grey
-    with scikit-image's ``rgb2gray`` (ITU-R BT.709 luma).
+    grey+alpha image keeps the height in its first channel); colour and palette images are
+    turned grey with scikit-image's ``rgb2gray`` (ITU-R BT.709 luma). Only PNG is decoded
+    (Pillow, restricted to its PNG plugin: uploads are untrusted).
     """
+    from PIL import Image, UnidentifiedImageError
     from skimage.color import rgb2gray
-    from skimage.io import imread
 
     path = Path(path)
     if not path.is_file():
         raise FormatError(f"{path}: no such file")
     try:
-        image = imread(path)
-    except (OSError, ValueError, SyntaxError) as exc:
-        raise FormatError(f"{path}: not a readable image ({exc})") from None
-    full_scale = _FULL_SCALE.get(image.dtype)
-    if full_scale is None:
-        raise FormatError(f"{path}: unsupported pixel type {image.dtype} (8-bit or 16-bit images only)")
-    if image.ndim == 3 and image.shape[2] in (3, 4):
-        return rgb2gray(image[..., :3].astype(np.float64) / full_scale)
-    if image.ndim == 3 and image.shape[2] == 2:
-        image = image[..., 0]
-    if image.ndim != 2:
-        raise FormatError(f"{path}: expected a grey or colour image, got an array of shape {image.shape}")
-    return image.astype(np.float64) / full_scale
+        with Image.open(path, formats=["PNG"]) as image:
+            if image.mode in ("P", "PA"):
+                image = image.convert("RGBA")
+            elif image.mode == "1":
+                image = image.convert("L")
+            mode = image.mode
+            pixels = np.asarray(image)
+    except (UnidentifiedImageError, Image.DecompressionBombError) as exc:
+        raise FormatError(f"{path}: not a readable PNG image ({exc})") from None
+    except (OSError, SyntaxError, ValueError) as exc:  # truncated or corrupt data
+        raise FormatError(f"{path}: not a readable PNG image ({type(exc).__name__}: {exc})") from None
+    full_scale = _FULL_SCALE.get(pixels.dtype)
+    if full_scale is None or mode not in _MODES:
+        raise FormatError(f"{path}: unsupported PNG pixel format {mode} (8-bit or 16-bit grey or colour only)")
+    grey = pixels.astype(np.float64) / full_scale
+    if grey.ndim == 3 and grey.shape[2] in (3, 4):
+        return rgb2gray(grey[..., :3])
+    return grey[..., 0] if grey.ndim == 3 else grey
 
 
 def heightmap_from_png(path: str | os.PathLike, resolution: float, height_scale: float = 1.0, *,

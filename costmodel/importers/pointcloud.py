@@ -44,14 +44,17 @@ def pointcloud_to_map(points: np.ndarray, resolution: float, *, origin: tuple[fl
     points = points.astype(np.float64, copy=False)
     values = None
     if points.shape[1] == 6:
-        values = {channel: points[:, 3 + k] for k, channel in enumerate("rgb")}
+        colour = points[:, 3:]
+        if not (np.isfinite(colour).all() and colour.min() >= 0 and colour.max() <= 255):
+            raise MapError("point colours (r g b) must be numbers in 0-255 or 0-1")
+        values = {channel: colour[:, k] for k, channel in enumerate("rgb")}
     terrain = bin_max(points[:, 0], points[:, 1], points[:, 2], resolution, origin=origin, shape=shape,
                       values=values, frame=frame)
     if values is None:
         return terrain
     rgb = np.stack([terrain.layers.pop(channel) for channel in "rgb"], axis=-1).astype(np.float64)
     if rgb_scale is None:
-        rgb_scale = 255.0 if np.nanmax(points[:, 3:]) > 1.0 else 1.0
+        rgb_scale = 255.0 if colour.max() > 1.0 else 1.0
     a, b = lab_ab(rgb / rgb_scale)
     terrain.layers["a"] = a.astype(np.float32)
     terrain.layers["b"] = b.astype(np.float32)
