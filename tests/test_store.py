@@ -1,0 +1,159 @@
+"""The embedded store: content-addressed maps and datasets, immutable model versions and
+aliases, the costmap cache, robot profiles, and what survives a reopen."""
+
+from __future__ import annotations
+
+import hashlib
+import pickle
+
+import numpy as np
+import pytest
+
+from app.refs import ModelRef, parse_ref
+from app.store import Conflict, NotFound, Store, map_digest  # noqa: F401
+from costmodel import TerrainMap, write_map
+from costmodel.errors import FormatError, ModelError, TerrexError
+from test_service_harness import model_dirs, sim_run_files  # noqa: F401
+
+
+@pytest.fixture()
+def store(tmp_path):
+    return Store(tmp_path / "data")
+
+
+def small_map(offset: float = 0.0) -> TerrainMap:
+    elevation = np.arange(12, dtype=np.float32).reshape(3, 4) + offset
+    elevation[0, 0] = np.nan
+    return TerrainMap({"elevation": elevation}, 0.1, 1.0, 2.0, "odom")
+
+
+def test_maps_are_addressed_by_content(store, tmp_path):
+    info, created = store.add_map(small_map(), "json")
+    assert created and info["shape"] == [3, 4] and info["origin"] == [1.0, 2.0] and info["frame"] == "odom"
+    assert info["layers"]["elevation"]["unknown_fraction"] == pytest.approx(1 / 12)
+    again, created = store.add_map(small_map(), "json")
+    assert not created and again["id"] == info["id"]
+    other_nan = small_map()
+    other_nan.layers["elevation"][0, 0] = np.float32(np.frombuffer(b"\x01\x00\xc0\x7f", "<f4")[0])  # another NaN
+    assert map_digest(other_nan) == info["id"]
+    assert store.add_map(small_map(1.0), "json")[0]["id"] != info["id"]
+    path = write_map(tmp_path / "m.h5", small_map())
+    assert store.add_map_file(path, "hdf5")[0]["id"] == info["id"]
+    loaded = store.load_map(info["id"])
+    np.testing.assert_array_equal(loaded.layer("elevation"), small_map().layer("elevation"))
+    store.delete_map(info["id"])
+    with pytest.raises(NotFound):
+        store.get_map(info["id"])
+    assert not store.map_path(info["id"]).exists()
+
+
+def test_datasets_are_validated_run_files(store, tmp_path, sim_run_files):  # noqa: F811
+    source = sim_run_files["spot"][0]
+    upload = store.temp_file(".h5")
+    upload.write_bytes(source.read_bytes())
+    info, created = store.add_dataset(upload, "spot.h5")
+    assert created and info["id"] == hashlib.sha256(source.read_bytes()).hexdigest()
+    assert info["robot"] == "spot" and info["cost_methods"] == ["angle"] and info["poses"] > 0
+    assert store.load_run(info["id"]).robot == "spot"
+    duplicate = store.temp_file(".h5")
+    duplicate.write_bytes(source.read_bytes())
+    assert store.add_dataset(duplicate)[1] is False and not duplicate.exists()
+    map_only = write_map(store.temp_file(".h5"), small_map())
+    with pytest.raises(FormatError, match="not a Terrex run file|format"):
+        store.add_dataset(map_only)
+    pickled = store.temp_file(".h5")
+    pickled.write_bytes(pickle.dumps({"x": 1}))
+    with pytest.raises(FormatError, match="pickle"):
+        store.add_dataset(pickled)
+    store.delete_dataset(info["id"])
+    assert store.list_datasets() == []
+
+
+@pytest.mark.parametrize("text, expected", [("spot", ModelRef("spot", "latest")), ("spot@3", ModelRef("spot", "3")),
+                                            ("spot@007", ModelRef("spot", "7")), ("a.b-c@prod", ModelRef("a.b-c", "prod"))])
+def test_refs_parse(text, expected):
+    assert parse_ref(text) == expected
+
+
+@pytest.mark.parametrize("text", ["spot@", "spot@0", "@1", "a b", "spot@1x!", "", "x@y@z"])
+def test_bad_refs_are_clear_errors(text):
+    with pytest.raises(TerrexError, match="invalid"):
+        parse_ref(text)
+
+
+def test_model_versions_are_immutable_and_never_reused(store, model_dirs):  # noqa: F811
+    folder = model_dirs["spot"]
+    first = store.add_model_version("spot", folder)
+    second = store.add_model_version("spot", folder, job="j1")
+    assert (first["version"], second["version"]) == (1, 2) and second["card"]["version"] == 2
+    assert str(store.resolve("spot")) == "spot@2" and str(store.resolve("spot@1")) == "spot@1"
+    with pytest.raises(NotFound):
+        store.resolve("spot@default")
+    store.set_alias("spot", "default", 1)
+    assert str(store.resolve("spot@default")) == "spot@1"
+    assert store.get_robot("spot")["default_model_resolved"] == "spot@1"
+    assert store.model_made_by("j1")["version"] == 2 and store.model_made_by("j2") is None
+    _, stored = store.model_dir("spot@1")
+    from costmodel import load_model
+    assert load_model(stored).card["name"] == "spot"  # the stored card loads with registry fields
+    store.delete_model_version("spot", 1)
+    with pytest.raises(NotFound):
+        store.resolve("spot@default")  # the alias went with its version
+    assert store.add_model_version("spot", folder)["version"] == 3
+    store.delete_model("spot")
+    assert store.list_models() == []
+    assert store.add_model_version("spot", folder)["version"] == 4
+
+
+def test_model_uploads_must_be_safetensors(store, model_dirs, tmp_path):  # noqa: F811
+    folder = tmp_path / "evil"
+    folder.mkdir()
+    (folder / "card.json").write_bytes((model_dirs["spot"] / "card.json").read_bytes())
+    (folder / "model.safetensors").write_bytes(pickle.dumps({"w": [1.0]}))
+    with pytest.raises(FormatError, match="pickle"):
+        store.add_model_version("evil", folder)
+    (folder / "card.json").write_text('{"format": "terrex-model-card"}')
+    (folder / "model.safetensors").write_bytes((model_dirs["spot"] / "model.safetensors").read_bytes())
+    with pytest.raises(ModelError):
+        store.add_model_version("evil", folder)
+    assert store.list_models() == [] and not list(store.tmp.iterdir())
+
+
+def test_costmap_cache_follows_maps_and_models(store, model_dirs):  # noqa: F811
+    map_id = store.add_map(small_map(), "json")[0]["id"]
+    ref = ModelRef("spot", str(store.add_model_version("spot", model_dirs["spot"])["version"]))
+    costs = np.full((3, 4), 2.5, dtype=np.float32)
+    costs[1, 1] = np.nan
+    info = store.add_costmap(map_id, ref, costs, {"robot": "spot", "seconds": 0.1})
+    assert info["id"] == Store.costmap_id(map_id, ref) and store.find_costmap(map_id, ref)["id"] == info["id"]
+    assert info["stats"]["unknown_fraction"] == pytest.approx(1 / 12) and info["stats"]["mean"] == 2.5
+    np.testing.assert_array_equal(store.load_costmap(info["id"]), costs)
+    store.delete_model_version("spot", int(ref.tag))
+    assert store.find_costmap(map_id, ref) is None and not store.costmap_path(info["id"]).exists()
+    with pytest.raises(NotFound):
+        store.add_costmap("0" * 64, ref, costs, {})
+
+
+def test_robot_profiles_are_seeded_and_replaceable(store):
+    assert [r["name"] for r in store.list_robots()] == ["pioneer3at", "scarab2", "spot"]
+    profile = {**store.get_robot("spot"), "window": 20}
+    updated, created = store.put_robot("spot", profile)
+    assert not created and updated["window"] == 20
+    with pytest.raises(TerrexError, match="default_cost"):
+        store.put_robot("spot", {**profile, "default_cost": "velocity"})
+    with pytest.raises(TerrexError, match="unknown cost"):
+        store.put_robot("spot", {**profile, "cost_methods": ["teleport"]})
+
+
+def test_everything_survives_a_reopen(tmp_path, model_dirs):  # noqa: F811
+    store = Store(tmp_path / "data")
+    map_id = store.add_map(small_map(), "json")[0]["id"]
+    store.add_model_version("spot", model_dirs["spot"])
+    leftover = store.temp_file(".h5")
+    store.db.close()
+    reopened = Store(tmp_path / "data")
+    assert reopened.get_map(map_id)["id"] == map_id and str(reopened.resolve("spot")) == "spot@1"
+    assert leftover.exists()
+    reopened.clean_tmp()
+    assert not leftover.exists()
+    assert reopened.db.one("PRAGMA journal_mode")[0] == "wal"
