@@ -177,3 +177,16 @@ def test_pioneer_run_file_round_trip(tmp_path, capsys):
     coarse = read_map(tmp_path / "m.h5")
     # world-aligned: the 0.075 m centres -4.9875 .. 4.9875 fall in 0.15 m cells -5.1 .. 5.1
     assert coarse.shape == (68, 68) and coarse.origin_x == pytest.approx(-5.1)
+
+
+def test_show_draws_colour_panels(tmp_path, capsys):
+    from PIL import Image
+
+    elevation = np.arange(12, dtype=np.float32).reshape(3, 4)
+    write_map(tmp_path / "c.h5", TerrainMap({"elevation": elevation, "a": -elevation, "b": elevation / 2}, 0.1))
+    small_map(tmp_path / "e.h5")
+    for name in ("c", "e"):
+        status, _, err = run_cli(capsys, "map", "show", tmp_path / f"{name}.h5", "--png", tmp_path / f"{name}.png")
+        assert status == 0, err
+    with Image.open(tmp_path / "c.png") as colour, Image.open(tmp_path / "e.png") as plain:
+        assert colour.width > 2.5 * plain.width  # elevation, a and b side by side
