@@ -20,7 +20,7 @@ class Path:
     coordinates (row, col; the centre of cell (r, c) is the point (r, c), the cell spans
     ±0.5): the cell centres for a grid path, the polyline vertices for an OMPL path.
     ``cost`` is the path's cost under ``objective`` (``inf`` when not found); ``expanded`` the
-    number of nodes the search expanded (grid) or states the planner added (OMPL);
+    number of nodes the search expanded (grid) or of motions it measured (OMPL);
     ``seconds`` the wall time of the search. ``found`` is False when there is no path (or the
     time limit ran out first); ``message`` says why.
     """

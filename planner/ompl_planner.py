@@ -1,0 +1,208 @@
+"""Continuous planning with OMPL's asymptotically optimal planners over a costmap.
+
+The state space is the plane in cell coordinates (row, col), bounded by the map's outer edges
+(``RealVectorStateSpace(2)``, ``[-0.5, H - 0.5] × [-0.5, W - 0.5]``). Everything is measured
+with :mod:`planner.traversal`'s exact metric — the integral of the piecewise-constant costmap
+along each straight motion — so the cost of an OMPL path and of a grid ``cost_distance`` path
+are directly comparable. A motion is valid only if it touches no blocked cell, corners and
+edges included; a state only if no blocked cell's closed square contains it.
+
+Quirks of the ``ompl`` 2.0.1 wheel this module works around (measured):
+
+- a Python objective must subclass ``ob.OptimizationObjective`` and override ``motionCost``,
+  ``stateCost`` and ``motionCostHeuristic`` (``StateCostIntegralObjective.stateCost``
+  overrides are silently ignored); ``setCostToGoHeuristic`` rejects Python callables, so
+  informed samplers have no cost-to-go heuristic;
+- PRM / PRM* hang with a Python objective and AORRTC crashes (segfault), so they are not
+  offered;
+- ``SimpleSetup`` with Python validators leaks its objects at exit (nanobind prints warnings),
+  and so do a motion validator built on the SpaceInformation it validates for and a call of
+  BIT*'s ``getPlannerData``: we use a bare ``SpaceInformation`` + ``ProblemDefinition`` +
+  planner, the validator on a separate SpaceInformation, and count work ourselves;
+- ``ou.RNG.setSeed`` only takes effect before OMPL's first random draw in the process: the
+  first OMPL plan that passes a seed seeds the process; later seeds are reported as not applied.
+  Even with a seed, a time-limited anytime planner is reproducible only as far as the number
+  of iterations that fit in the time limit is.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+
+import numpy as np
+
+from planner.errors import PlanningError
+from planner.grid import Grid
+from planner.grid_planner import grid_search
+from planner.objectives import Objective
+from planner.path import Path
+from planner.traversal import point_free, polyline_cells, polyline_cost, segment_cost
+
+# method suffix → OMPL geometric planner class (asymptotically optimal ones, plus RRTConnect
+# for a fast first feasible path)
+PLANNERS = {
+    "bitstar": "BITstar",
+    "rrtstar": "RRTstar",
+    "informedrrtstar": "InformedRRTstar",
+    "sorrtstar": "SORRTstar",
+    "fmt": "FMT",
+    "rrtconnect": "RRTConnect",
+}
+
+_seed_lock = threading.Lock()
+_process_seed: dict[str, int | None] = {"seed": None, "used": False}
+
+
+def _apply_seed(seed: int | None) -> str:
+    """Seed OMPL's process-wide RNG if still possible; returns a note when a seed is not applied."""
+    from ompl import util as ou
+
+    with _seed_lock:
+        note = ""
+        if seed is not None:
+            if not _process_seed["used"]:
+                ou.RNG.setSeed(int(seed))
+                _process_seed["seed"] = int(seed)
+            elif _process_seed["seed"] != int(seed):
+                note = (f"seed {seed} not applied: OMPL's random generator was already in use in this "
+                        f"process (seeded with {_process_seed['seed']}); seeds take effect only on the "
+                        f"first OMPL plan of a process")
+        _process_seed["used"] = True
+        return note
+
+
+def _classes():
+    """The OMPL subclasses, defined on first use so that importing the planner does not load OMPL."""
+    from ompl import base as ob
+
+    class CostmapMotionValidator(ob.MotionValidator):
+        """Exact: a motion is valid iff its segment touches no blocked cell."""
+
+        def __init__(self, si, metric):
+            super().__init__(si)
+            self.metric = metric
+
+        def checkMotion(self, s1, s2, *last_valid):
+            return math.isfinite(self.metric.segment(s1, s2))
+
+    class CostmapObjective(ob.OptimizationObjective):
+        """Integral of the costmap along motions (cost_distance metric, cell units)."""
+
+        def __init__(self, si, metric):
+            super().__init__(si)
+            self.metric = metric
+
+        def stateCost(self, s):
+            return ob.Cost(self.metric.cell_cost(s))
+
+        def motionCost(self, s1, s2):
+            return ob.Cost(self.metric.segment(s1, s2))
+
+        def motionCostHeuristic(self, s1, s2):
+            return ob.Cost(self.metric.min_cost * math.hypot(s1[0] - s2[0], s1[1] - s2[1]))
+
+    return CostmapMotionValidator, CostmapObjective
+
+
+class _Metric:
+    """Segment costs on one costmap, with the last result remembered: planners check a motion
+    and then ask its cost, so each segment is traversed once."""
+
+    def __init__(self, grid: Grid):
+        self.cost = grid.cost.reshape(grid.shape[0] + 2, grid.shape[1] + 2)
+        self.min_cost = grid.min_cost
+        self._last_key: tuple = ()
+        self._last_value = 0.0
+        self.segments = 0  # segments traversed: the planner's work, reported as Path.expanded
+
+    def segment(self, s1, s2) -> float:
+        key = (s1[0], s1[1], s2[0], s2[1])
+        if key != self._last_key:
+            self.segments += 1
+            self._last_value = segment_cost(self.cost, *key)
+            self._last_key = key
+        return self._last_value
+
+    def valid(self, s) -> bool:
+        return point_free(self.cost, s[0], s[1])
+
+    def cell_cost(self, s) -> float:
+        return float(self.cost[int(math.floor(s[0] + 1.5)), int(math.floor(s[1] + 1.5))])
+
+
+def ompl_search(grid: Grid, start: tuple[int, int], goal: tuple[int, int], name: str,
+                objective: Objective, *, time_limit: float, seed: int | None) -> Path:
+    """Plan with OMPL planner ``name`` (a key of :data:`PLANNERS`) for ``time_limit`` seconds."""
+    if name not in PLANNERS:
+        raise PlanningError(f"unknown OMPL planner {name!r}; choose one of "
+                            + ", ".join(f"ompl:{key}" for key in PLANNERS))
+    if not objective.geometric:
+        raise PlanningError("OMPL planners optimise the continuous cost_distance metric; "
+                            "pass objective='cost_distance' (cell_sum counts grid cells)")
+    method = f"ompl:{name}"
+    began = time.perf_counter()
+    reachable = grid_search(grid, start, goal, objective, 4, False, astar=True, time_limit=None)
+    if not reachable.found:
+        # A continuous path crosses a 4-connected chain of free cells (it may pass a corner
+        # only when all four cells there are free), so none exists: say so now rather than
+        # after the whole time limit.
+        return Path(cells=np.empty((0, 2), dtype=np.int64), cost=math.inf,
+                    expanded=reachable.expanded, seconds=time.perf_counter() - began, found=False,
+                    message=f"no path: the goal {goal} is not reachable from the start {start}",
+                    objective=objective.name, method=method, points=np.empty((0, 2)))
+    if start == goal:
+        return Path(cells=np.array([start], dtype=np.int64), cost=0.0, expanded=0,
+                    seconds=time.perf_counter() - began, objective=objective.name, method=method)
+    from ompl import base as ob
+    from ompl import geometric as og
+    from ompl import util as ou
+
+    ou.setLogLevel(ou.LOG_ERROR)
+    note = _apply_seed(seed)
+    metric = _Metric(grid)
+    validator_class, objective_class = _classes()
+    height, width = grid.shape
+    space = ob.RealVectorStateSpace(2)
+    bounds = ob.RealVectorBounds(2)
+    bounds.setLow(0, -0.5)
+    bounds.setHigh(0, height - 0.5)
+    bounds.setLow(1, -0.5)
+    bounds.setHigh(1, width - 0.5)
+    space.setBounds(bounds)
+    si = ob.SpaceInformation(space)
+    si.setStateValidityChecker(metric.valid)
+    # The validator gets its own SpaceInformation: built on ``si`` it would keep ``si`` alive
+    # while ``si`` holds it, a cycle through C++ that Python never frees (nanobind then
+    # reports leaks at exit). Our checkMotion does not use the SpaceInformation it is given.
+    si.setMotionValidator(validator_class(ob.SpaceInformation(space), metric))
+    si.setup()
+    problem = ob.ProblemDefinition(si)
+    start_state, goal_state = space.allocState(), space.allocState()
+    start_state[0], start_state[1] = float(start[0]), float(start[1])
+    goal_state[0], goal_state[1] = float(goal[0]), float(goal[1])
+    problem.setStartAndGoalStates(start_state, goal_state)
+    problem.setOptimizationObjective(objective_class(si, metric))
+    planner = getattr(og, PLANNERS[name])(si)
+    planner.setProblemDefinition(problem)
+    planner.setup()
+
+    status = planner.solve(time_limit)
+    # (not PlannerData: after BIT*.getPlannerData the objects leak at exit)
+    added = metric.segments
+    exact = problem.hasExactSolution()
+    points = None
+    if exact:
+        solution = problem.getSolutionPath()
+        points = np.array([[solution.getState(i)[0], solution.getState(i)[1]]
+                           for i in range(solution.getStateCount())], dtype=np.float64)
+    seconds = time.perf_counter() - began
+    if points is None:
+        message = f"no path found within {time_limit:g} s (OMPL status: {status})"
+        return Path(cells=np.empty((0, 2), dtype=np.int64), cost=math.inf, expanded=added,
+                    seconds=seconds, found=False, message="; ".join(m for m in (message, note) if m),
+                    objective=objective.name, method=method, points=np.empty((0, 2)))
+    cost = float(polyline_cost(metric.cost, points))
+    return Path(cells=polyline_cells(points), cost=cost, expanded=added, seconds=seconds,
+                message=note, objective=objective.name, method=method, points=points)

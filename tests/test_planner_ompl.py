@@ -1,0 +1,185 @@
+"""OMPL planners and the continuous metric they are measured with."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from scipy.ndimage import gaussian_filter
+
+import planner
+from planner.grid import prepare
+from planner.objectives import path_cost
+from planner.traversal import point_free, polyline_cells, polyline_cost, segment_cost
+
+
+def padded(costmap):
+    grid = prepare(costmap)
+    return grid.cost.reshape(grid.shape[0] + 2, grid.shape[1] + 2)
+
+
+def crossing_reference(costmap, p0, p1):
+    """Independent exact integral: split the segment at every grid-line crossing (numpy),
+    take each piece's cell from its midpoint."""
+    p0, p1 = np.asarray(p0, float), np.asarray(p1, float)
+    ts = [0.0, 1.0]
+    for axis in range(2):
+        a, b = p0[axis], p1[axis]
+        if a != b:
+            lines = np.arange(math.floor(min(a, b) - 0.5) + 0.5, max(a, b), 1.0)
+            ts.extend(((lines - a) / (b - a)).tolist())
+    ts = np.unique(np.clip(ts, 0.0, 1.0))
+    mid = 0.5 * (ts[:-1] + ts[1:])
+    points = p0 + mid[:, None] * (p1 - p0)
+    cells = np.floor(points + 0.5).astype(int)
+    return float(np.sum(np.diff(ts) * np.linalg.norm(p1 - p0) * costmap[cells[:, 0], cells[:, 1]]))
+
+
+def test_segment_cost_is_the_exact_integral_of_the_costmap():
+    rng = np.random.default_rng(0)
+    costmap = rng.uniform(1.0, 10.0, size=(30, 40))
+    cost = padded(costmap)
+    for _ in range(300):
+        p0 = rng.uniform([-0.4, -0.4], [29.4, 39.4])
+        p1 = rng.uniform([-0.4, -0.4], [29.4, 39.4])
+        expected = crossing_reference(costmap, p0, p1)
+        assert segment_cost(cost, *p0, *p1) == pytest.approx(expected, rel=1e-9)
+    # and a dense-sampling check of the reference itself
+    p0, p1 = (0.2, 0.3), (25.7, 31.1)
+    t = (np.arange(200_000) + 0.5) / 200_000
+    samples = np.floor(np.outer(1 - t, p0) + np.outer(t, p1) + 0.5).astype(int)
+    sampled = np.mean(costmap[samples[:, 0], samples[:, 1]]) * math.hypot(25.5, 30.8)
+    assert crossing_reference(costmap, p0, p1) == pytest.approx(sampled, rel=1e-4)
+
+
+def test_grid_steps_cost_exactly_the_cost_distance_objective():
+    rng = np.random.default_rng(1)
+    costmap = rng.uniform(1.0, 10.0, size=(40, 40))
+    path = planner.plan(costmap, (0, 0), (39, 30), objective="cost_distance")
+    cost = padded(costmap)
+    assert polyline_cost(cost, path.cells.astype(float)) == pytest.approx(path.cost, rel=1e-12)
+    assert polyline_cells(path.cells.astype(float)).tolist() == path.cells.tolist()
+    assert path_cost(costmap, path.cells, "cost_distance") == pytest.approx(path.cost, rel=1e-12)
+
+
+def test_a_stretch_along_a_cell_edge_costs_the_mean_of_both_sides():
+    costmap = np.array([[2.0, 4.0], [6.0, 8.0]])
+    cost = padded(costmap)
+    assert segment_cost(cost, 0.5, 0.0, 0.5, 1.0) == pytest.approx(0.5 * 4.0 + 0.5 * 6.0)
+
+
+def test_motions_never_touch_blocked_cells_not_even_at_a_corner():
+    costmap = np.ones((3, 3))
+    costmap[0, 1] = np.nan
+    cost = padded(costmap)
+    assert math.isinf(segment_cost(cost, 0, 0, 1, 1))  # through the corner of (0, 1)
+    assert math.isinf(segment_cost(cost, 0.5, 0.0, 0.5, 2.0))  # along the edge of (0, 1)
+    assert math.isinf(segment_cost(cost, 0.0, 0.0, 0.0, 2.0))  # through it
+    assert math.isinf(segment_cost(cost, 2.0, 2.0, 0.5, 1.0))  # ends on its edge
+    assert math.isfinite(segment_cost(cost, 0.0, 0.0, 1.0, 0.9))  # passes just beside it
+    assert math.isfinite(segment_cost(cost, 1.0, 0.0, 1.0, 2.0))
+    assert not point_free(cost, 0.5, 0.5) and point_free(cost, 0.4, 0.4)
+    assert math.isinf(segment_cost(cost, 0.0, 0.0, 0.0, -0.5))  # onto the map's outer edge
+    # random segments: whenever a dense sample falls in a blocked cell, the motion is invalid
+    rng = np.random.default_rng(2)
+    costmap = rng.uniform(1.0, 3.0, size=(20, 20))
+    costmap[rng.random(costmap.shape) < 0.1] = np.nan
+    cost = padded(costmap)
+    crossing = 0
+    for _ in range(500):
+        p0, p1 = rng.uniform(-0.4, 19.4, size=2), rng.uniform(-0.4, 19.4, size=2)
+        t = np.linspace(0.0, 1.0, 4001)[:, None]
+        cells = np.floor(p0 + t * (p1 - p0) + 0.5).astype(int)
+        hits = np.isnan(costmap[cells[:, 0], cells[:, 1]]).any()
+        crossing += hits
+        if hits:
+            assert math.isinf(segment_cost(cost, *p0, *p1))
+        elif math.isfinite(segment_cost(cost, *p0, *p1)):
+            assert segment_cost(cost, *p0, *p1) == pytest.approx(
+                crossing_reference(costmap, p0, p1), rel=1e-9)
+    assert crossing > 100
+
+
+def smooth_costmap_with_obstacles(seed: int = 0, size: int = 256) -> np.ndarray:
+    """Smooth costs in [1, 10] (Gaussian-filtered noise), discs and two walls impassable (NaN)."""
+    rng = np.random.default_rng(seed)
+    field = gaussian_filter(rng.random((size, size)), 10)
+    costmap = 1.0 + 9.0 * (field - field.min()) / (field.max() - field.min())
+    rows, cols = np.ogrid[:size, :size]
+    for _ in range(8):
+        r, c = rng.integers(20, size - 20, size=2)
+        costmap[(rows - r) ** 2 + (cols - c) ** 2 <= rng.integers(6, 18) ** 2] = np.nan
+    costmap[60:70, 30:150] = np.nan
+    costmap[150:230, 180:190] = np.nan
+    return costmap
+
+
+def assert_never_touches_blocked(costmap, path):
+    cost = padded(costmap)
+    points = path.points
+    assert tuple(points[0]) == tuple(path.cells[0]) and tuple(points[-1]) == tuple(path.cells[-1])
+    for p0, p1 in zip(points[:-1], points[1:]):
+        assert math.isfinite(segment_cost(cost, *p0, *p1))
+        t = np.linspace(0.0, 1.0, 2001)[:, None]
+        cells = np.floor(p0 + t * (p1 - p0) + 0.5).astype(int)
+        assert np.isfinite(costmap[cells[:, 0], cells[:, 1]]).all()
+    assert np.isfinite(costmap[path.cells[:, 0], path.cells[:, 1]]).all()
+
+
+@pytest.mark.parametrize("method", ["ompl:bitstar", "ompl:rrtstar"])
+def test_ompl_within_3_percent_of_the_grid_optimum_in_5_s(method):
+    costmap = smooth_costmap_with_obstacles()
+    start, goal = (5, 5), (250, 250)
+    grid = planner.plan(costmap, start, goal, objective="cost_distance", corner_cutting=False)
+    path = planner.plan(costmap, start, goal, objective="cost_distance", method=method,
+                        time_limit=5.0, seed=1)
+    assert path.found and path.method == method
+    assert tuple(path.cells[0]) == start and tuple(path.cells[-1]) == goal
+    gap = path.cost / grid.cost - 1.0
+    print(f"{method}: cost {path.cost:.2f}, grid optimum {grid.cost:.2f}, gap {100 * gap:+.2f} %")
+    assert gap <= 0.03
+    assert path.cost == pytest.approx(polyline_cost(padded(costmap), path.points), rel=1e-12)
+    assert_never_touches_blocked(costmap, path)
+    assert 4.9 <= path.seconds < 7.0
+
+
+def test_ompl_reports_no_path_at_once():
+    costmap = np.ones((40, 40))
+    costmap[10, :] = np.nan
+    path = planner.plan(costmap, (0, 0), (30, 30), objective="cost_distance",
+                        method="ompl:bitstar", time_limit=5.0)
+    assert not path.found and "no path" in path.message and path.seconds < 1.0
+    # a diagonal gap between two blocked cells is no way through either
+    costmap = np.ones((5, 5))
+    costmap[2, :] = np.nan
+    costmap[2, 2] = 1.0
+    costmap[1, 1:4] = np.nan
+    costmap[1, 2] = 1.0
+    costmap[2, 2] = np.nan
+    costmap[2, 3] = 1.0  # (1, 2) and (2, 3) touch only at a corner
+    assert not planner.plan(costmap, (0, 0), (4, 4), objective="cost_distance",
+                            method="ompl:rrtstar").found
+
+
+def test_ompl_start_equal_to_goal():
+    path = planner.plan(np.ones((5, 5)), (2, 2), (2, 2), objective="cost_distance", method="ompl:bitstar")
+    assert path.found and path.cost == 0.0 and path.cells.tolist() == [[2, 2]]
+
+
+@pytest.mark.parametrize("options, message", [
+    ({"method": "ompl:prm"}, "unknown OMPL planner 'prm'"),
+    ({"method": "ompl:bitstar", "objective": "cell_sum"}, "pass objective='cost_distance'"),
+])
+def test_ompl_bad_options(options, message):
+    with pytest.raises(planner.PlanningError, match=message):
+        planner.plan(np.ones((5, 5)), (0, 0), (4, 4), **options)
+
+
+def test_a_later_seed_is_reported_as_not_applied():
+    costmap = np.ones((20, 20))
+    planner.plan(costmap, (0, 0), (19, 19), objective="cost_distance", method="ompl:rrtstar",
+                 time_limit=0.1, seed=11)
+    later = planner.plan(costmap, (0, 0), (19, 19), objective="cost_distance",
+                         method="ompl:rrtstar", time_limit=0.1, seed=12)
+    assert later.found and "seed 12 not applied" in later.message
