@@ -105,19 +105,21 @@ class DenseScorer:
         if out.size == 0:
             return out
         source = torch.from_numpy(np.ascontiguousarray(features, dtype=np.float32))
-        span = self.tile + self.corners - 1
-        starts = [(r, c) for r in range(0, out_rows, self.tile) for c in range(0, out_cols, self.tile)]
+        tile_rows, tile_cols = min(self.tile, out_rows), min(self.tile, out_cols)
+        span_rows, span_cols = tile_rows + self.corners - 1, tile_cols + self.corners - 1
+        starts = [(r, c) for r in range(0, out_rows, tile_rows) for c in range(0, out_cols, tile_cols)]
         with torch.inference_mode():
             for first in range(0, len(starts), TILES_PER_BATCH):
                 group = starts[first:first + TILES_PER_BATCH]
-                batch = torch.zeros((len(group), channels, span, span), dtype=torch.float32)
+                # edge tiles are zero-padded to the common tile shape; their padded outputs are dropped
+                batch = torch.zeros((len(group), channels, span_rows, span_cols), dtype=torch.float32)
                 for k, (r, c) in enumerate(group):
-                    block = source[:, r:r + span, c:c + span]
+                    block = source[:, r:r + span_rows, c:c + span_cols]
                     batch[k, :, :block.shape[1], :block.shape[2]] = block
                 batch = batch.to(self.device).contiguous(memory_format=torch.channels_last)
                 result = self._forward(batch).float().cpu().numpy()
                 for k, (r, c) in enumerate(group):
-                    h, w = min(self.tile, out_rows - r), min(self.tile, out_cols - c)
+                    h, w = min(tile_rows, out_rows - r), min(tile_cols, out_cols - c)
                     out[r:r + h, c:c + w] = result[k, :h, :w]
         return out
 

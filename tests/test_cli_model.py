@@ -1,0 +1,64 @@
+"""`terrex train` → `terrex eval` → `terrex costmap` on run files, and their one-line errors."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from test_training import synthetic_run
+
+from app.cli.main import main
+from costmodel.h5files import write_map, write_run
+
+
+@pytest.fixture(scope="module")
+def data(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("runs")
+    paths = [write_run(folder / f"run{seed}.h5", synthetic_run(seed, size=48, poses=300)) for seed in range(3)]
+    return folder, paths
+
+
+def test_train_eval_costmap(data, tmp_path, capsys):
+    folder, paths = data
+    model_dir = tmp_path / "model"
+    assert main(["train", "--data", str(folder), "--robot", "scarab2", "--cost", "velocity", "--epochs", "3",
+                 "--seed", "1", "--val-fraction", "0.34", "--out", str(model_dir)]) == 0
+    out, err = capsys.readouterr()
+    assert "written to" in out and "validation RMSE" in out
+    assert "3/3" in err                                   # the progress bar ran to the end
+    assert {p.name for p in model_dir.iterdir()} >= {"model.safetensors", "card.json", "learning_curve.png"}
+    card = json.loads((model_dir / "card.json").read_text())
+    assert card["training"]["epochs"] == 3 and len(card["datasets"]) == 3
+
+    assert main(["eval", "--model", str(model_dir), "--data", str(paths[0]), str(paths[1]), "--json"]) == 0
+    scores = json.loads(capsys.readouterr().out)
+    assert set(scores) == {"rmse", "mape", "n"} and scores["n"] > 0 and scores["rmse"] > 0
+
+    cost_file, png = tmp_path / "cost.npy", tmp_path / "cost.png"
+    assert main(["costmap", "--model", str(model_dir), "--map", str(paths[0]), "--out", str(cost_file),
+                 "--png", str(png)]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    costs = np.load(cost_file)
+    assert costs.shape == (48, 48) and costs.dtype == np.float32
+    assert summary["scored_cells"] == int(np.isfinite(costs).sum()) == (48 - 7) ** 2
+    assert png.stat().st_size > 10_000
+
+    map_file = write_map(tmp_path / "map.h5", synthetic_run(9, size=40).map)
+    assert main(["costmap", "--model", str(model_dir), "--map", str(map_file), "--out", str(cost_file)]) == 0
+    assert np.load(cost_file).shape == (40, 40)
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["eval", "--model", "nowhere", "--data", "nowhere.h5"], "not a model directory"),
+    (["train", "--data", "missing_dir", "--robot", "scarab2", "--cost", "velocity", "--out", "x"], "no such file"),
+    (["train", "--data", "RUNS", "--robot", "rover", "--cost", "velocity", "--out", "x"], "unknown robot"),
+    (["train", "--data", "RUNS", "--robot", "scarab2", "--cost", "velocity", "--channels", "elevation,c",
+      "--epochs", "1", "--out", "x"], "no layer 'c'"),
+])
+def test_bad_input_is_one_error_line(data, tmp_path, capsys, argv, message):
+    folder, _ = data
+    argv = [str(folder) if item == "RUNS" else item for item in argv]
+    assert main(argv) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("terrex: error:") and message in err[0]

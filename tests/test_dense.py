@@ -1,0 +1,160 @@
+"""Whole-map costmaps equal per-window scoring, borders, unknown cells and tiles included."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from costmodel.artifact import make_card
+from costmodel.dense import DenseScorer
+from costmodel.features import compute_features, feature_channels
+from costmodel.model import CostModel
+from costmodel.network import CostNet
+from costmodel.samples import max_unknown_cells
+from costmodel.terrain_map import TerrainMap
+
+RESOLUTION = 0.075
+
+
+def random_model(channels: list[str], window: int, seed: int = 0, adapter_from: list[str] | None = None,
+                 max_unknown_fraction: float = 0.25) -> CostModel:
+    """An untrained network with non-trivial batch-normalisation statistics and PReLU slopes,
+    so that folding them into the convolutions is exercised."""
+    torch.manual_seed(seed)
+    features = feature_channels(channels)
+    net = (CostNet(features) if adapter_from is None
+           else CostNet(features, adapter_from=feature_channels(adapter_from)))
+    with torch.no_grad():
+        for module in net.modules():
+            if isinstance(module, torch.nn.BatchNorm2d):
+                module.running_mean.uniform_(-0.5, 0.5)
+                module.running_var.uniform_(0.3, 2.0)
+                module.weight.uniform_(0.5, 1.5)
+                module.bias.uniform_(-0.3, 0.3)
+            if isinstance(module, torch.nn.PReLU):
+                module.weight.uniform_(-0.3, 0.6)
+        if net.adapter is not None:
+            net.adapter.weight.add_(0.3 * torch.randn_like(net.adapter.weight))
+            net.adapter.bias.uniform_(-0.2, 0.2)
+        net.body.dense2.bias.fill_(0.7)
+    lineage = None
+    if adapter_from is not None:
+        lineage = {"teacher": {"name": "teacher"}, "frozen_layers": 0,
+                   "adapter": {"from": feature_channels(adapter_from), "to": features}}
+    card = make_card(net, name="test", robot="scarab2", channels=adapter_from or channels, window=window,
+                     resolution=RESOLUTION, cost_method="velocity", max_unknown_fraction=max_unknown_fraction,
+                     lineage=lineage)
+    return CostModel(net, card)
+
+
+def random_map(shape: tuple[int, int], channels: list[str], seed: int = 0, holes: bool = True) -> TerrainMap:
+    rng = np.random.default_rng(seed)
+    layers = {"elevation": np.cumsum(rng.normal(0.0, 0.01, shape), axis=1).astype(np.float32) + 3.0}
+    for name in channels:
+        if name != "elevation":
+            layers[name] = rng.normal(0.0, 20.0, shape).astype(np.float32)
+    if holes:
+        layers["elevation"][4:7, 10:13] = np.nan       # a 3 × 3 hole: windows over it are rejected
+        layers["elevation"][shape[0] // 2, 2] = np.nan  # single unknown cells: filled
+        if "a" in layers:
+            layers["a"][shape[0] - 3, shape[1] // 3] = np.nan
+    return TerrainMap(layers, RESOLUTION, origin_x=-1.0, origin_y=2.0)
+
+
+def every_cell(terrain: TerrainMap) -> tuple[np.ndarray, np.ndarray]:
+    rows, cols = np.meshgrid(np.arange(terrain.shape[0]), np.arange(terrain.shape[1]), indexing="ij")
+    return rows.ravel(), cols.ravel()
+
+
+def assert_equal_to_reference(model: CostModel, terrain: TerrainMap, costmap: np.ndarray) -> None:
+    reference = model.score_cells(terrain, *every_cell(terrain)).reshape(terrain.shape)
+    np.testing.assert_array_equal(np.isnan(costmap), np.isnan(reference))
+    scored = ~np.isnan(reference)
+    assert scored.any()
+    relative = np.abs(costmap[scored] - reference[scored]) / np.abs(reference[scored])
+    assert relative.max() <= 1e-4
+
+
+@pytest.mark.parametrize("channels, window, shape", [(["elevation", "a", "b"], 8, (41, 37)),
+                                                     (["elevation"], 16, (45, 52)),
+                                                     (["elevation", "a"], 7, (20, 23)),
+                                                     (["elevation"], 6, (12, 9))])
+def test_costmap_equals_scoring_each_window_alone_on_every_cell(channels, window, shape):
+    model = random_model(channels, window)
+    terrain = random_map(shape, channels)
+    costmap = model.costmap(terrain)
+    assert costmap.shape == shape and costmap.dtype == np.float32
+    assert_equal_to_reference(model, terrain, costmap)
+    # border band: cells whose window leaves the map are NaN, the next ones are scored
+    low, high = window // 2, window - 1 - window // 2
+    assert np.isnan(costmap[:low]).all() and np.isnan(costmap[:, :low]).all()
+    assert np.isnan(costmap[shape[0] - high:]).all() and np.isnan(costmap[:, shape[1] - high:]).all()
+    inner = costmap[low:shape[0] - high, low:shape[1] - high]
+    assert np.isfinite(inner[:, 0]).any() and np.isfinite(inner[0]).any()
+    assert np.isfinite(inner[:, -1]).any() and np.isfinite(inner[-1]).any()
+
+
+def test_costmap_with_an_adapter_folded_in_equals_the_reference():
+    model = random_model(["elevation"], 8, adapter_from=["elevation", "a", "b"])
+    terrain = random_map((30, 33), ["elevation", "a", "b"])
+    assert_equal_to_reference(model, terrain, model.costmap(terrain))
+
+
+def test_windows_with_more_unknown_cells_than_allowed_are_nan():
+    window, fraction = 8, 0.1
+    limit = max_unknown_cells(window, fraction)           # 6 of 64 cells
+    model = random_model(["elevation"], window, max_unknown_fraction=fraction)
+    base = random_map((30, 30), ["elevation"], holes=False)
+    for unknown, expect_nan in ((limit, False), (limit + 1, True)):
+        elevation = base.layer("elevation").copy()
+        # put the unknown cells inside the window of cell (15, 15): rows 11..18, cols 11..18
+        for r, c in [(11 + k // 4, 11 + k % 4) for k in range(unknown)]:
+            elevation[r, c] = np.nan
+        terrain = TerrainMap({"elevation": elevation}, RESOLUTION)
+        costmap = model.costmap(terrain)
+        assert np.isnan(costmap[15, 15]) == expect_nan
+        assert np.isnan(model.score_cells(terrain, np.array([15]), np.array([15]))[0]) == expect_nan
+        assert_equal_to_reference(model, terrain, costmap)
+
+
+def test_unknown_cells_in_accepted_windows_are_filled_the_same_way_in_both_paths():
+    model = random_model(["elevation", "a", "b"], 8)
+    terrain = random_map((26, 26), ["elevation", "a", "b"], holes=False)
+    terrain.layers["a"][12, 12] = np.nan
+    costmap = model.costmap(terrain)
+    assert np.isfinite(costmap[12, 12])
+    assert_equal_to_reference(model, terrain, costmap)
+
+
+@pytest.mark.parametrize("tile", [3, 7, 13])
+def test_tiles_join_without_seams(tile):
+    model = random_model(["elevation", "a", "b"], 8, seed=3)
+    terrain = random_map((47, 39), ["elevation", "a", "b"], seed=3)
+    features = compute_features(terrain.stack(model.channels), model.channels, RESOLUTION)
+    whole = DenseScorer(model.network, 8, tile=1024).log_costs(features)
+    tiled = DenseScorer(model.network, 8, tile=tile).log_costs(features)
+    assert whole.shape == (40, 32)
+    np.testing.assert_allclose(tiled, whole, rtol=0, atol=1e-5)
+
+
+def test_maps_smaller_than_the_window_are_all_nan():
+    model = random_model(["elevation"], 16)
+    terrain = random_map((15, 40), ["elevation"], holes=False)
+    assert np.isnan(model.costmap(terrain)).all()
+    assert np.isnan(model.score_cells(terrain, np.array([7]), np.array([20]))).all()
+
+
+def test_costmap_does_not_change_when_all_elevations_rise():
+    model = random_model(["elevation", "a", "b"], 8)
+    terrain = random_map((30, 30), ["elevation", "a", "b"], holes=False)
+    raised = TerrainMap({name: layer + (10.0 if name == "elevation" else 0.0) for name, layer in terrain.layers.items()},
+                        RESOLUTION)
+    np.testing.assert_allclose(model.costmap(raised), model.costmap(terrain), rtol=2e-3)
+
+
+def test_flop_count_follows_the_layer_shapes():
+    model = random_model(["elevation", "a", "b"], 8)
+    scorer = DenseScorer(model.network, 8)
+    macs = 9 * 5 * 32 + 4 * 32 * 64 + 64 * 32 + 32
+    assert scorer.flops_per_position() == 2 * macs + 3 * 32 + 2 * 3 * 32

@@ -1,0 +1,179 @@
+"""Training and evaluation: samples, determinism, learning, the card, freezing, the learning curve."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+from scipy import ndimage
+
+import costmodel
+from costmodel.errors import TerrexError
+from costmodel.features import feature_channels
+from costmodel.network import CostNet
+from costmodel.run import Run, Trajectory
+from costmodel.samples import extract_samples
+from costmodel.terrain_map import TerrainMap
+from costmodel.training import fit, plot_learning_curve, rmse, run_digest, split_runs
+
+RESOLUTION = 0.075
+
+
+def synthetic_run(seed: int, robot: str = "scarab2", size: int = 64, poses: int = 400) -> Run:
+    """A run whose cost is a known function of its window: 1 + 2·(mean slope) + (mean a)/50,
+    over a rough height field with a step and colour patches, driven as a random walk."""
+    rng = np.random.default_rng(seed)
+    z = ndimage.gaussian_filter(rng.normal(size=(size, size)), 3) * 1.5
+    z += np.where(np.arange(size)[None, :] > size * rng.uniform(0.3, 0.7), 0.15, 0.0)
+    z = (z + rng.uniform(-5, 5)).astype(np.float32)
+    a = (ndimage.gaussian_filter(rng.normal(size=(size, size)), 5) * 300).astype(np.float32)
+    b = (ndimage.gaussian_filter(rng.normal(size=(size, size)), 5) * 300).astype(np.float32)
+    layers = {"elevation": z, "a": a, "b": b} if robot == "scarab2" else {"elevation": z}
+    terrain = TerrainMap(layers, RESOLUTION)
+    heading = np.cumsum(rng.normal(0, 0.2, poses))
+    x, y = np.empty(poses), np.empty(poses)
+    x[0], y[0] = rng.uniform(1.0, size * RESOLUTION - 1.0, 2)
+    low, high = 0.15, size * RESOLUTION - 0.15
+    for k in range(1, poses):
+        nx, ny = x[k - 1] + 0.03 * np.cos(heading[k]), y[k - 1] + 0.03 * np.sin(heading[k])
+        if not (low < nx < high and low < ny < high):
+            heading[k:] += np.pi
+            nx, ny = x[k - 1], y[k - 1]
+        x[k], y[k] = nx, ny
+    gy, gx = np.gradient(z, RESOLUTION)
+    slope = ndimage.uniform_filter(np.hypot(gx, gy), 5)
+    colour = ndimage.uniform_filter(a, 5) / 50.0
+    rows, cols = terrain.world_to_cell(x, y)
+    cost = 1.0 + 2.0 * slope[rows, cols] + np.clip(colour[rows, cols], 0.0, 3.0) + rng.normal(0, 0.05, poses)
+    cost = 10.0 * np.tanh(np.maximum(cost, 1.0) / 10.0)
+    zeros = np.zeros(poses)
+    trajectory = Trajectory(np.arange(poses) / 10.0, x, y, zeros, zeros, zeros, heading, np.full(poses, 0.3))
+    return Run(robot, "synthetic", f"synthetic:{seed}", terrain, trajectory, {"velocity": cost, "slope": cost + 1})
+
+
+@pytest.fixture(scope="module")
+def runs() -> list[Run]:
+    return [synthetic_run(seed) for seed in range(8)]
+
+
+def weights(model) -> dict[str, torch.Tensor]:
+    return {name: tensor.clone() for name, tensor in model.network.state_dict().items()}
+
+
+def test_samples_take_the_window_centred_on_each_pose_and_count_what_is_dropped():
+    run = synthetic_run(0, size=40, poses=300)
+    run.map.layers["elevation"][15:25, 15:25] = np.nan
+    costs = run.costs["velocity"]
+    costs[:3] = [np.nan, 0.0, -1.0]
+    samples = extract_samples([run], channels=["elevation", "a", "b"], window=8, cost="velocity")
+    dropped = samples.dropped
+    assert dropped["bad_cost"] == 3
+    rows, cols = run.pose_cells()
+    off = (rows < 4) | (cols < 4) | (rows > 40 - 4) | (cols > 40 - 4)
+    assert dropped["off_map"] == int(off[3:].sum())
+    assert dropped["unknown"] > 0
+    assert len(samples) + sum(dropped.values()) == 300
+    assert samples.features.shape == (len(samples), 5, 7, 7) and samples.channels == feature_channels(
+        ["elevation", "a", "b"])
+    averaged = extract_samples([run], channels=["elevation", "a", "b"], window=8, cost="velocity", average_cells=True)
+    assert len(averaged) < len(samples)
+
+
+def test_split_is_by_whole_runs_and_seeded(runs):
+    train_runs, val_runs = split_runs(runs, 0.25, seed=3)
+    assert len(val_runs) == 2 and len(train_runs) == 6
+    assert not {id(r) for r in train_runs} & {id(r) for r in val_runs}
+    assert [r.source for r in split_runs(runs, 0.25, seed=3)[1]] == [r.source for r in val_runs]
+    assert split_runs(runs[:1], 0.25, seed=3) == (runs[:1], [])
+
+
+def test_training_is_deterministic_for_a_seed(runs):
+    first = costmodel.train(runs[:3], robot="scarab2", cost="velocity", epochs=2, seed=5)
+    second = costmodel.train(runs[:3], robot="scarab2", cost="velocity", epochs=2, seed=5)
+    other = costmodel.train(runs[:3], robot="scarab2", cost="velocity", epochs=2, seed=6)
+    assert first.card["weights_sha256"] == second.card["weights_sha256"]
+    assert first.card["learning_curve"] == second.card["learning_curve"]
+    assert first.card["weights_sha256"] != other.card["weights_sha256"]
+
+
+def test_training_learns_a_learnable_cost(runs):
+    seen = []
+    model = costmodel.train(runs[:6], robot="scarab2", cost="velocity", epochs=12, seed=0, val_runs=runs[6:],
+                            progress=seen.append, lr=3e-3)
+    curve = model.card["learning_curve"]
+    assert [entry["epoch"] for entry in seen] == list(range(1, 13)) and seen[-1]["epochs"] == 12
+    assert curve["loss"][-1] < 0.6 * curve["loss"][0]
+    measured = np.concatenate([run.cost("velocity") for run in runs[6:]])
+    train_mean = np.concatenate([run.cost("velocity") for run in runs[:6]]).mean()
+    baseline = rmse(np.full_like(measured, train_mean), measured)
+    scores = costmodel.evaluate(model, runs[6:])
+    assert scores["rmse"] < 0.4 * baseline
+    assert scores["rmse"] == pytest.approx(curve["val_rmse"][-1], rel=1e-6)
+
+
+def test_evaluate_agrees_with_scoring_the_pose_cells(runs):
+    model = costmodel.train(runs[:2], robot="scarab2", cost="velocity", epochs=1, seed=0)
+    run = runs[7]
+    rows, cols = run.pose_cells()
+    predicted = model.score_cells(run.map, rows, cols)
+    scored = np.isfinite(predicted)
+    measured = run.cost("velocity")[scored]
+    scores = costmodel.evaluate(model, [run])
+    assert scores["n"] == int(scored.sum())
+    assert scores["rmse"] == pytest.approx(rmse(predicted[scored], measured), rel=1e-5)
+    assert scores["mape"] == pytest.approx(100 * np.mean(np.abs(measured - predicted[scored]) / measured), rel=1e-5)
+
+
+def test_card_records_training(runs):
+    model = costmodel.train(runs[:4], robot="scarab2", cost="slope", epochs=3, seed=1, val_fraction=0.25,
+                            batch_size=128, name="probe")
+    card = model.card
+    assert card["name"] == "probe" and card["robot"] == "scarab2" and card["cost_method"] == "slope"
+    assert card["channels"] == ["elevation", "a", "b"] and card["window"] == 8 and card["resolution"] == RESOLUTION
+    assert card["lineage"] is None
+    assert [d["role"] for d in card["datasets"]].count("val") == 1
+    assert {d["sha256"] for d in card["datasets"]} == {run_digest(run) for run in runs[:4]}
+    assert len(card["learning_curve"]["loss"]) == 3 and None not in card["learning_curve"]["val_rmse"]
+    assert card["training"]["batch_size"] == 128 and card["training"]["samples"]["val"] > 0
+    assert card["metrics"]["val"]["n"] == card["training"]["samples"]["val"]
+    assert card["frameworks"]["torch"] == torch.__version__
+
+
+def test_frozen_layers_do_not_change_and_the_adapter_trains(runs):
+    samples = extract_samples(runs[:2], channels=["elevation", "a", "b"], window=8, cost="velocity")
+    torch.manual_seed(0)
+    net = CostNet(feature_channels(["elevation"]), adapter_from=samples.channels)
+    before = {name: tensor.clone() for name, tensor in net.state_dict().items()}
+    fit(net, samples, None, epochs=2, seed=0, frozen_layers=4)
+    after = net.state_dict()
+    for name in ("body.conv1.weight", "body.bn1.running_mean", "body.bn1.running_var", "body.prelu1.weight"):
+        assert torch.equal(before[name], after[name]), name
+    for name in ("adapter.weight", "body.conv2.weight", "body.bn2.running_mean", "body.dense2.weight"):
+        assert not torch.equal(before[name], after[name]), name
+
+
+def test_fit_refuses_samples_of_other_channels(runs):
+    samples = extract_samples(runs[:1], channels=["elevation", "a", "b"], window=8, cost="velocity")
+    with pytest.raises(TerrexError, match="feature channels"):
+        fit(CostNet(feature_channels(["elevation"])), samples, None, epochs=1)
+
+
+def test_bad_training_requests_are_clear_errors(runs):
+    with pytest.raises(TerrexError, match="unknown training option"):
+        costmodel.train(runs[:2], robot="scarab2", cost="velocity", epochs=1, learning_rate=0.1)
+    with pytest.raises(TerrexError, match="not 'spot'"):
+        costmodel.train(runs[:2], robot="spot", cost="velocity", epochs=1)
+    with pytest.raises(TerrexError, match="no cost 'angle'"):
+        costmodel.train(runs[:2], robot="scarab2", cost="angle", epochs=1)
+    with pytest.raises(TerrexError, match="epochs"):
+        costmodel.train(runs[:2], robot="scarab2", cost="velocity", epochs=0)
+
+
+def test_learning_curve_png(runs, tmp_path):
+    import matplotlib.image
+
+    model = costmodel.train(runs[:3], robot="scarab2", cost="velocity", epochs=3, seed=0)
+    path = plot_learning_curve(model.card["learning_curve"], tmp_path / "curve.png")
+    image = matplotlib.image.imread(path)
+    assert image.shape[0] > 200 and image.shape[1] > 400
+    assert image.std() > 0.01
