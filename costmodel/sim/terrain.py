@@ -15,6 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy import ndimage
+from scipy.spatial import cKDTree
 
 from costmodel.errors import TerrexError
 from costmodel.robots import DEFAULT_RESOLUTION
@@ -107,8 +108,8 @@ def _layout(rng: np.random.Generator, n: int, resolution: float, size_m: float,
     warp = 0.25 * spacing
     wx = x + warp * smooth_noise(rng, (n, n), spacing / 2, resolution)
     wy = y + warp * smooth_noise(rng, (n, n), spacing / 2, resolution)
-    dist = (wx[None] - centres[:, 0, None, None]) ** 2 + (wy[None] - centres[:, 1, None, None]) ** 2
-    patch = np.argmin(dist, axis=0).astype(np.int16)
+    _, nearest = cKDTree(centres).query(np.stack([wx.ravel(), wy.ravel()], axis=1))
+    patch = nearest.reshape(n, n).astype(np.int16)
     order = np.resize(rng.permutation(len(allowed)), side * side)
     return patch, tuple(allowed[i] for i in rng.permutation(order))
 
@@ -131,13 +132,14 @@ def generate_terrain(seed: int, *, areas: Sequence[str] | None = None, size_m: f
     weight_sum = np.zeros((n, n), dtype=np.float64)
     natural_weight = np.zeros((n, n), dtype=np.float64)
     pad = int(np.ceil(3 * BLEND_M / resolution))
+    extents = ndimage.find_objects(patch + 1, max_label=len(patch_areas))
     for k, area_name in enumerate(patch_areas):
         area = AREAS[area_name]
-        rows, cols = np.nonzero(patch == k)
-        if rows.size == 0:
+        if extents[k] is None:
             continue
-        r0, r1 = max(rows.min() - pad, 0), min(rows.max() + pad + 1, n)
-        c0, c1 = max(cols.min() - pad, 0), min(cols.max() + pad + 1, n)
+        rows, cols = extents[k]
+        r0, r1 = max(rows.start - pad, 0), min(rows.stop + pad, n)
+        c0, c1 = max(cols.start - pad, 0), min(cols.stop + pad, n)
         mask = patch[r0:r1, c0:c1] == k
         grid = PatchGrid(x=x[r0:r1, c0:c1], y=y[r0:r1, c0:c1],
                          inside_m=ndimage.distance_transform_edt(mask) * resolution,

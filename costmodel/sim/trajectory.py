@@ -113,8 +113,9 @@ def drive(terrain: SimTerrain, response: TerrainResponse, seed: int, duration_s:
     dt = 1.0 / POSE_RATE_HZ
     n = int(round(duration_s * POSE_RATE_HZ))
     size = terrain.map.size_m[0]
-    margin = EDGE_MARGIN_M + body.front
-    goals = _Goals(terrain, stream(seed, "run", "goals"), GOAL_MARGIN_M)
+    # On small maps the margins shrink with the map, or the operator would only ever turn.
+    margin = min(EDGE_MARGIN_M + body.front, 0.2 * size)
+    goals = _Goals(terrain, stream(seed, "run", "goals"), min(GOAL_MARGIN_M, 0.3 * size))
     x, y = goals.start(response.ground_factor)
     goal = goals.pick(x, y)
     yaw = float(np.arctan2(goal[1] - y, goal[0] - x) + rng.normal(0.0, 0.5))
@@ -125,7 +126,7 @@ def drive(terrain: SimTerrain, response: TerrainResponse, seed: int, duration_s:
     turn_noise = 0.0
     gait_noise = 0.0
     commanded = 0.0
-    lookahead = max(1.0, 5.0 * body.v_cmd)
+    lookahead = min(max(1.0, 5.0 * body.v_cmd), 0.125 * size)
     ripple_m = body.cycle_m * (1.0 - body.duty_factor)
     window = int(round(STUCK_WINDOW_S * POSE_RATE_HZ))
     out = np.zeros((6, n))
