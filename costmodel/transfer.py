@@ -1,0 +1,453 @@
+"""Transfer of a teacher robot's cost model to a student robot (thesis §5.3, docs/transfer.md).
+
+:func:`transfer` initialises the student's regressor from the teacher's, puts a 1 × 1
+convolution adapter in front when the student observes other feature channels than the
+teacher (initialised by channel name, then trained), freezes the first ``l`` layers (thesis
+numbering, :meth:`costmodel.network.CostNet.layer_list`) and retrains on the student's runs
+with the student's window. ``frozen="auto"`` chooses ``l`` among 0, 4, 8 *and* weighs the
+transfer against a model trained directly on the same runs, on a validation split of the
+student's runs (:func:`select_variant`); a transfer that is not demonstrably better than
+direct training is not returned: the direct model is, and its card says "negative transfer".
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+
+from costmodel.artifact import make_card
+from costmodel.errors import TerrexError
+from costmodel.features import DEFAULT_SCALES, feature_channels
+from costmodel.model import RESOLUTION_TOLERANCE, CostModel
+from costmodel.network import CostNet, check_window, name_aware_adapter
+from costmodel.robots import get_robot
+from costmodel.run import COST_METHODS, Run, Trajectory
+from costmodel.samples import SampleSet, extract_samples
+from costmodel.training import (TRAIN_OPTIONS, _as_tensor, _check_runs, _describe, _predict, _scores, fit,
+                                learning_curve, split_runs, train)
+
+Progress = Callable[[dict], None]
+FROZEN_CHOICES = (0, 4, 8)
+AUTO = "auto"
+DIRECT = "direct"
+# Options of transfer(): training options (the same for the direct model auto compares
+# against) plus the rule of the automatic choice.
+TRANSFER_OPTIONS = {
+    **{key: TRAIN_OPTIONS[key] for key in ("lr", "batch_size", "val_fraction", "average_cells",
+                                           "max_unknown_fraction", "window", "name")},
+    "confidence": 0.95,     # auto: bootstrap probability that the transfer's RMSE is lower
+    "block_s": 2.0,         # auto: length of the bootstrap's blocks of validation poses, s
+    "bootstrap": 2000,      # auto: bootstrap resamples
+    "chunks": 10,           # auto, one student run: time chunks it is cut into ...
+    "val_chunks": (2, 7),   # ... and the chunks (0-based) that validate
+}
+
+
+def variant_name(frozen: int | str) -> str:
+    """``"direct"`` or ``"t<l>"`` (``t0``, ``t4``, ``t8``): how tables and cards name a variant."""
+    return DIRECT if frozen == DIRECT else f"t{frozen}"
+
+
+# --- building the student's network ----------------------------------------------------------
+
+def teacher_reference(teacher: CostModel) -> dict:
+    """What a student's card records of its teacher: ``name@version``, weights digest, and
+    what the teacher was (robot, cost, channels, window)."""
+    card = teacher.card
+    return {"ref": f"{card['name']}@{card['version']}", "name": card["name"], "version": card["version"],
+            "weights_sha256": card["weights_sha256"], "robot": card["robot"], "cost_method": card["cost_method"],
+            "channels": card["channels"], "window": card["window"]}
+
+
+def student_network(teacher: CostModel, student_features: Sequence[str]) -> CostNet:
+    """A copy of the teacher's network that takes ``student_features``.
+
+    The body (layers 1-13, batch-norm statistics included) is the teacher's. When the student's
+    feature channels are not exactly the ones the teacher's body takes, a 1 × 1 adapter
+    ``student → body`` is put in front: the name-aware map ``student → teacher input``
+    (identity between equal names, zero elsewhere), composed with the teacher's own adapter
+    when the teacher had one (two 1 × 1 convolutions are one), so the student starts from
+    exactly the teacher's function on the channels they share.
+    """
+    source = teacher.network
+    body_features = list(source.features)
+    student_features = list(student_features)
+    if student_features == body_features and source.adapter is None:
+        network = CostNet(body_features, source.architecture)
+        network.load_state_dict(source.state_dict())
+        return network
+    network = CostNet(body_features, source.architecture, adapter_from=student_features)
+    network.body.load_state_dict(source.body.state_dict())
+    names = name_aware_adapter(student_features, source.input_channels)
+    with torch.no_grad():
+        weight = names.weight[:, :, 0, 0]                                # [teacher in, student]
+        bias = names.bias.clone()
+        if source.adapter is not None:
+            outer = source.adapter.weight[:, :, 0, 0]                    # [body, teacher in]
+            weight, bias = outer @ weight, outer @ bias + source.adapter.bias
+        network.adapter.weight.copy_(weight[:, :, None, None])
+        network.adapter.bias.copy_(bias)
+    return network
+
+
+def calibrate_output(network: CostNet, samples: SampleSet) -> float:
+    """Shift the output layer's bias so that the network's mean prediction on ``samples`` is
+    their mean cost (a teacher's costs may live on another scale: Spot's angle cost is about
+    1.1, Scarab II's slope cost about 6). Returns the factor the predictions were scaled by.
+    Direct training starts the same bias at the log of the mean cost: both start at the
+    student's scale."""
+    predicted = _predict(network, _as_tensor(samples))
+    factor = float(np.mean(samples.costs, dtype=np.float64) / np.mean(predicted, dtype=np.float64))
+    with torch.no_grad():
+        network.body.dense2.bias.add_(math.log(factor))
+    return factor
+
+
+# --- one variant ----------------------------------------------------------------------------
+
+@dataclass
+class _Student:
+    """Everything fixed about the student: robot, cost, channels, window, recipe."""
+
+    robot: str
+    cost: str
+    channels: list[str]
+    window: int
+    resolution: float
+    scales: dict[str, float]
+    opts: dict
+    epochs: int
+    seed: int
+
+    def samples(self, runs: Sequence[Run], *, for_training: bool = True) -> SampleSet:
+        return extract_samples(runs, channels=self.channels, window=self.window, cost=self.cost,
+                               max_unknown_fraction=self.opts["max_unknown_fraction"],
+                               average_cells=self.opts["average_cells"] and for_training, scales=self.scales)
+
+    def train_options(self) -> dict:
+        return {key: self.opts[key] for key in ("lr", "batch_size", "average_cells", "max_unknown_fraction")}
+
+
+def _transfer_fixed(teacher: CostModel, student: _Student, runs: list[Run], val_runs: list[Run], frozen: int,
+                    progress: Progress | None, name: str) -> CostModel:
+    """The teacher retrained on ``runs`` with layers 1..``frozen`` frozen (validation on
+    ``val_runs``, which may be empty)."""
+    train_samples = student.samples(runs)
+    if len(train_samples) < 2:
+        raise TerrexError(f"no usable training samples in {len(runs)} student run(s) "
+                          f"(dropped: {train_samples.dropped}); check the maps cover the trajectories")
+    val_samples = student.samples(val_runs) if val_runs else None
+    network = student_network(teacher, feature_channels(student.channels))
+    network.freeze_first(frozen)
+    scale = calibrate_output(network, train_samples)
+    started = time.perf_counter()
+    history = fit(network, train_samples, val_samples, epochs=student.epochs, lr=student.opts["lr"],
+                  batch_size=student.opts["batch_size"], seed=student.seed, frozen_layers=frozen, progress=progress)
+    seconds = time.perf_counter() - started
+    adapter = ({"from": list(network.adapter_from), "to": list(network.features)}
+               if network.adapter is not None else None)
+    metrics = {"train": _scores(network, train_samples),
+               "val": _scores(network, val_samples) if val_samples is not None and len(val_samples) else None}
+    card = make_card(
+        network, name=name, robot=student.robot, channels=student.channels, window=student.window,
+        resolution=student.resolution, cost_method=student.cost,
+        max_unknown_fraction=student.opts["max_unknown_fraction"], scales=student.scales,
+        lineage={"teacher": teacher_reference(teacher), "adapter": adapter, "frozen_layers": frozen,
+                 "output_scale": scale},
+        datasets=[{"role": "train", **_describe(run)} for run in runs]
+        + [{"role": "val", **_describe(run)} for run in val_runs],
+        metrics=metrics, learning_curve=learning_curve(history),
+        training={"epochs": student.epochs, "lr": student.opts["lr"], "batch_size": student.opts["batch_size"],
+                  "seed": student.seed, "average_cells": student.opts["average_cells"],
+                  "samples": {"train": len(train_samples), "val": len(val_samples) if val_samples else 0},
+                  "dropped": {"train": train_samples.dropped, "val": val_samples.dropped if val_samples else None},
+                  "seconds": round(seconds, 3)})
+    return CostModel(network, card)
+
+
+def _train_direct(student: _Student, runs: list[Run], val_runs: list[Run], progress: Progress | None,
+                  name: str) -> CostModel:
+    """The student's model trained directly (``costmodel.train``) with the same recipe."""
+    return train(runs, robot=student.robot, cost=student.cost, channels=student.channels, epochs=student.epochs,
+                 seed=student.seed, val_runs=list(val_runs), progress=progress, window=student.window, name=name,
+                 **student.train_options())
+
+
+def train_variant(teacher: CostModel, student: _Student, variant: str, runs: list[Run], val_runs: list[Run],
+                  progress: Progress | None, name: str) -> CostModel:
+    """``"direct"``, ``"t0"``, ``"t4"`` or ``"t8"`` trained on ``runs`` (validated on ``val_runs``)."""
+    if variant == DIRECT:
+        return _train_direct(student, runs, val_runs, progress, name)
+    return _transfer_fixed(teacher, student, runs, val_runs, int(variant[1:]), progress, name)
+
+
+# --- the automatic choice --------------------------------------------------------------------
+
+def chunk_run(run: Run, chunks: int) -> list[Run]:
+    """``run`` cut into ``chunks`` consecutive pieces of (nearly) equal length, each a Run on
+    the same map (costs were computed on the whole trajectory and are kept as they are)."""
+    bounds = np.linspace(0, len(run.trajectory), chunks + 1).round().astype(int)
+    pieces = []
+    tr = run.trajectory
+    for k, (lo, hi) in enumerate(zip(bounds[:-1], bounds[1:])):
+        if hi <= lo:
+            continue
+        part = Trajectory(t=tr.t[lo:hi], x=tr.x[lo:hi], y=tr.y[lo:hi], z=tr.z[lo:hi], roll=tr.roll[lo:hi],
+                          pitch=tr.pitch[lo:hi], yaw=tr.yaw[lo:hi], v_cmd=tr.v_cmd[lo:hi],
+                          feet=None if tr.feet is None else tr.feet[lo:hi])
+        pieces.append(Run(robot=run.robot, area=run.area, source=f"{run.source}#chunk{k}", map=run.map,
+                          trajectory=part, costs={m: c[lo:hi] for m, c in run.costs.items()}, c_max=run.c_max))
+    return pieces
+
+
+def selection_split(runs: Sequence[Run], *, val_fraction: float, seed: int, chunks: int = 10,
+                    val_chunks: Sequence[int] = (2, 7)) -> tuple[list[Run], list[Run], str]:
+    """The student's runs split for choosing a variant: ``(fit runs, validation runs, how)``.
+
+    Two runs or more: whole runs are held out (``costmodel.training.split_runs``, at least
+    one), so validation asks what the test asks — how well a model does on terrain it was not
+    trained on. One run: it is cut into ``chunks`` time chunks and ``val_chunks`` of them, spread
+    over the run, validate (contiguous chunks, so neighbouring, nearly identical windows rarely
+    straddle the split)."""
+    runs = list(runs)
+    if len(runs) >= 2:
+        fit_runs, val_runs = split_runs(runs, val_fraction if val_fraction > 0 else 0.2, seed)
+        return fit_runs, val_runs, f"by run: {len(fit_runs)} fit, {len(val_runs)} validate"
+    pieces = chunk_run(runs[0], chunks)
+    held = set(val_chunks)
+    fit_runs = [piece for k, piece in enumerate(pieces) if k not in held]
+    val_runs = [piece for k, piece in enumerate(pieces) if k in held]
+    if not fit_runs or not val_runs:
+        raise TerrexError("the student's run is too short to split for validation")
+    return fit_runs, val_runs, f"one run in {len(pieces)} time chunks: chunks {sorted(held)} validate"
+
+
+def _blocks(samples: SampleSet, block_poses: int) -> np.ndarray:
+    """Block index of each per-pose sample: consecutive poses of one run, ``block_poses`` long."""
+    block = np.zeros(len(samples), dtype=np.int64)
+    next_id = 0
+    for run in np.unique(samples.runs):
+        where = np.flatnonzero(samples.runs == run)
+        block[where] = next_id + np.arange(where.size) // block_poses
+        next_id = int(block[where].max()) + 1
+    return block
+
+
+def prob_lower_rmse(errors_a: np.ndarray, errors_b: np.ndarray, blocks: np.ndarray, *, resamples: int,
+                    seed: int) -> float:
+    """Block-bootstrap probability that RMSE of errors ``a`` is below that of errors ``b``
+    (paired per pose; blocks of consecutive poses are resampled whole, since errors of
+    neighbouring poses are correlated)."""
+    ids, inverse = np.unique(blocks, return_inverse=True)
+    count = np.bincount(inverse).astype(np.float64)
+    sse_a = np.bincount(inverse, weights=np.square(errors_a, dtype=np.float64))
+    sse_b = np.bincount(inverse, weights=np.square(errors_b, dtype=np.float64))
+    draw = np.random.default_rng(seed).integers(0, ids.size, size=(resamples, ids.size))
+    n = count[draw].sum(axis=1)
+    return float(np.mean(sse_a[draw].sum(axis=1) / n < sse_b[draw].sum(axis=1) / n))
+
+
+@dataclass
+class Selection:
+    """The outcome of :func:`select_variant`.
+
+    ``scores``: validation RMSE, MAPE and poses of each variant; ``best_transfer``: the
+    transfer variant with the lowest validation RMSE; ``prob_better``: block-bootstrap
+    probability that its RMSE is below direct's; ``choice``: that variant when ``prob_better``
+    reaches the required confidence (and its RMSE is lower), else ``"direct"``;
+    ``negative_transfer``: the choice is direct. ``models``: the variants trained on the fit
+    runs (their learning curves validate on the validation runs)."""
+
+    choice: str
+    best_transfer: str
+    prob_better: float
+    confidence: float
+    scores: dict[str, dict]
+    split: str
+    validation_blocks: int
+    models: dict[str, CostModel] = field(default_factory=dict, repr=False)
+
+    @property
+    def negative_transfer(self) -> bool:
+        return self.choice == DIRECT
+
+    def record(self) -> dict:
+        """The card's ``lineage.auto`` entry."""
+        return {"choice": self.choice, "negative_transfer": self.negative_transfer,
+                "best_transfer": self.best_transfer, "prob_better": round(self.prob_better, 4),
+                "confidence": self.confidence, "validation": self.scores, "split": self.split,
+                "validation_blocks": self.validation_blocks,
+                "rule": "transfer if its validation RMSE is lower than direct's with block-bootstrap "
+                        "probability >= confidence; else direct (negative transfer)",
+                "final": "the chosen variant retrained on all student runs with the same recipe"}
+
+    def summary(self) -> str:
+        """One line for people: the choice and why."""
+        scores = ", ".join(f"{name} {score['rmse']:.3f}" for name, score in self.scores.items())
+        verdict = (f"chose {self.choice}" if not self.negative_transfer else
+                   f"negative transfer: returning the direct model ({self.best_transfer} is not better "
+                   f"with probability >= {self.confidence:g})")
+        return (f"{verdict}; validation RMSE {scores}; P({self.best_transfer} < direct) = "
+                f"{self.prob_better:.3f} over {self.validation_blocks} blocks ({self.split})")
+
+
+def decide(predictions: dict[str, np.ndarray], measured: np.ndarray, blocks: np.ndarray, *, confidence: float,
+           resamples: int, seed: int) -> tuple[str, str, float]:
+    """``(choice, best transfer, probability)`` from per-pose validation predictions of
+    ``"direct"`` and the transfer variants (the rule of :class:`Selection`)."""
+    rmse = {name: float(np.sqrt(np.mean((pred.astype(np.float64) - measured) ** 2)))
+            for name, pred in predictions.items()}
+    transfers = [name for name in predictions if name != DIRECT]
+    best = min(transfers, key=lambda name: (rmse[name], name))
+    prob = prob_lower_rmse(predictions[best] - measured, predictions[DIRECT] - measured, blocks,
+                           resamples=resamples, seed=seed)
+    choice = best if rmse[best] < rmse[DIRECT] and prob >= confidence else DIRECT
+    return choice, best, prob
+
+
+def select_variant(teacher: CostModel, student: _Student, runs: list[Run], *, variants: Sequence[int] = FROZEN_CHOICES,
+                   progress: Callable[[str, dict], None] | None = None) -> Selection:
+    """Train direct and each transfer variant on a split of ``runs`` and choose (see
+    :class:`Selection`; the split: :func:`selection_split`)."""
+    opts = student.opts
+    fit_runs, val_runs, how = selection_split(runs, val_fraction=opts["val_fraction"], seed=student.seed,
+                                              chunks=opts["chunks"], val_chunks=opts["val_chunks"])
+    names = [DIRECT] + [variant_name(l) for l in variants]
+    val = student.samples(val_runs, for_training=False)
+    if len(val) == 0:
+        raise TerrexError(f"no validation pose of the student's runs can be scored (dropped: {val.dropped})")
+    models: dict[str, CostModel] = {}
+    predictions: dict[str, np.ndarray] = {}
+    for name in names:
+        report = (lambda entry, name=name: progress(name, entry)) if progress else None
+        models[name] = train_variant(teacher, student, name, fit_runs, val_runs, report, f"select-{name}")
+        predictions[name] = models[name].predict(val.features)
+    block_poses = max(1, int(round(opts["block_s"] * _pose_rate(runs))))
+    blocks = _blocks(val, block_poses)
+    choice, best, prob = decide(predictions, val.costs, blocks, confidence=opts["confidence"],
+                                resamples=opts["bootstrap"], seed=student.seed)
+    scores = {name: {"rmse": float(np.sqrt(np.mean((predictions[name].astype(np.float64) - val.costs) ** 2))),
+                     "mape": float(100 * np.mean(np.abs(val.costs - predictions[name]) / val.costs)),
+                     "n": len(val)} for name in names}
+    return Selection(choice=choice, best_transfer=best, prob_better=prob, confidence=opts["confidence"],
+                     scores=scores, split=how, validation_blocks=int(np.unique(blocks).size), models=models)
+
+
+def _pose_rate(runs: Sequence[Run]) -> float:
+    t = runs[0].trajectory.t
+    return float((len(t) - 1) / (t[-1] - t[0])) if len(t) > 1 and t[-1] > t[0] else 10.0
+
+
+def with_auto_record(model: CostModel, selection: Selection, teacher: CostModel) -> CostModel:
+    """``model`` (the chosen variant trained on all runs) with the choice in its card:
+    ``lineage.auto`` and a top-level ``negative_transfer``. A direct model keeps no teacher
+    in its lineage (it was not initialised from one); the rejected teacher is named."""
+    card = model.card
+    if selection.negative_transfer:
+        card["lineage"] = {"teacher": None, "adapter": None, "frozen_layers": 0,
+                           "rejected_teacher": teacher_reference(teacher)}
+    card["lineage"]["auto"] = selection.record()
+    card["negative_transfer"] = selection.negative_transfer
+    return CostModel(model.network, card)
+
+
+# --- the public entry point ------------------------------------------------------------------
+
+def make_student(teacher: CostModel, runs: Sequence[Run], *, robot: str, cost: str,
+                 channels: Sequence[str] | None, epochs: int, seed: int, options: dict) -> _Student:
+    """Check the arguments of :func:`transfer` and fix the student's description."""
+    unknown = sorted(set(options) - set(TRANSFER_OPTIONS))
+    if unknown:
+        raise TerrexError(f"unknown transfer option(s) {', '.join(unknown)} (known: {', '.join(TRANSFER_OPTIONS)})")
+    opts = {**TRANSFER_OPTIONS, **options}
+    if not 0.5 <= opts["confidence"] < 1.0:
+        raise TerrexError(f"confidence must be in [0.5, 1), got {opts['confidence']!r}")
+    profile = get_robot(robot)
+    if cost not in COST_METHODS:
+        raise TerrexError(f"unknown cost method {cost!r} (known: {', '.join(COST_METHODS)})")
+    if isinstance(epochs, bool) or not isinstance(epochs, int) or epochs < 1:
+        raise TerrexError(f"epochs must be a positive integer, got {epochs!r}")
+    channels = list(channels) if channels is not None else list(profile.channels)
+    feature_channels(channels)
+    window = check_window(opts["window"] if opts["window"] is not None else profile.window)
+    if not runs:
+        raise TerrexError("transfer needs at least one student run")
+    resolution = _check_runs(runs, robot, "student")
+    if abs(resolution - teacher.resolution) > RESOLUTION_TOLERANCE * teacher.resolution:
+        raise TerrexError(f"the student's maps have {resolution:g} m cells, the teacher {teacher.name!r} was trained "
+                          f"on {teacher.resolution:g} m cells; resample the runs to the teacher's grid")
+    for run in runs:
+        missing = [name for name in channels if name not in run.map.layers]
+        if missing:
+            raise TerrexError(f"student run {run.source} has no map layer(s) {', '.join(missing)} "
+                              f"(it has {', '.join(run.map.channels)}); pass --channels to choose others")
+    teacher_scales = teacher.scales
+    scales = {name: teacher_scales.get(name, DEFAULT_SCALES.get(name, 1.0)) for name in channels if name != "elevation"}
+    return _Student(robot=robot, cost=cost, channels=channels, window=window, resolution=resolution, scales=scales,
+                    opts=opts, epochs=epochs, seed=seed)
+
+
+def check_frozen(frozen: int | str) -> int | str:
+    """``frozen`` as ``"auto"`` or an int in 0..13; a clear error otherwise."""
+    if frozen == AUTO:
+        return AUTO
+    if isinstance(frozen, str) and frozen.isdigit():
+        frozen = int(frozen)
+    if isinstance(frozen, bool) or not isinstance(frozen, int) or not 0 <= frozen <= 13:
+        raise TerrexError(f"frozen must be 'auto' or a number of layers in 0..13 (the thesis tries 0, 4, 8), "
+                          f"got {frozen!r}")
+    return frozen
+
+
+def transfer(teacher: CostModel, runs: list[Run], *, robot: str, cost: str, channels: list[str] | None = None,
+             frozen: int | str = AUTO, epochs: int = 300, seed: int = 0, progress: Progress | None = None,
+             **options) -> CostModel:
+    """The teacher's model transferred to ``robot``'s ``runs`` for cost method ``cost``.
+
+    ``channels``: the student's map layers (default: the robot's); the window is the
+    student's (``options["window"]`` or the robot's). ``frozen``: layers 1..l stay as the
+    teacher had them (thesis numbering); ``"auto"`` trains direct, T0, T4 and T8 on a split
+    of ``runs`` (:func:`select_variant`), keeps the best transfer only when it is better
+    than direct with bootstrap probability ``options["confidence"]`` (default 0.95), and
+    retrains the chosen variant on all ``runs``; otherwise it returns the direct model and
+    the card says ``"negative_transfer": true``. A fixed ``frozen`` holds out
+    ``val_fraction`` of the runs for validation, as ``costmodel.train`` does. ``progress``
+    gets one dict per epoch as ``costmodel.train``'s, with ``epoch``/``epochs`` counted over
+    every training the call does and ``stage`` naming the current one. ``options``: see
+    :data:`TRANSFER_OPTIONS`.
+    """
+    frozen = check_frozen(frozen)
+    student = make_student(teacher, runs, robot=robot, cost=cost, channels=channels, epochs=epochs, seed=seed,
+                           options=options)
+    runs = list(runs)
+    name = student.opts["name"] or f"{robot}-{cost}-from-{teacher.name}"
+    if frozen != AUTO:
+        fit_runs, val_runs = split_runs(runs, student.opts["val_fraction"], seed)
+        report = _stage_reporter(progress, [variant_name(frozen)], epochs)
+        return _transfer_fixed(teacher, student, fit_runs, val_runs, frozen,
+                               (lambda entry: report(variant_name(frozen), entry)) if report else None, name)
+    stages = [f"select:{variant_name(v)}" for v in (DIRECT, *FROZEN_CHOICES)] + ["final"]
+    report = _stage_reporter(progress, stages, epochs)
+    selection = select_variant(teacher, student, runs,
+                               progress=(lambda stage, entry: report(f"select:{stage}", entry)) if report else None)
+    final = train_variant(teacher, student, selection.choice, runs, [],
+                          (lambda entry: report("final", entry)) if report else None, name)
+    return with_auto_record(final, selection, teacher)
+
+
+def _stage_reporter(progress: Progress | None, stages: list[str], epochs: int) -> Callable[[str, dict], None] | None:
+    """Turns per-training epoch dicts into one count over all ``stages`` (each ``epochs`` long)."""
+    if progress is None:
+        return None
+    total = epochs * len(stages)
+
+    def report(stage: str, entry: dict) -> None:
+        done = stages.index(stage) * epochs
+        progress({**entry, "epoch": done + entry["epoch"], "epochs": total, "stage": stage,
+                  "stage_epoch": entry["epoch"]})
+    return report
