@@ -105,8 +105,10 @@ def draw_map_figure(terrain: SimTerrain, runs: dict[str, Run], path: Path) -> Pa
     for ax, (robot, run) in zip(axes[2:], runs.items()):
         values = compute_costs(run.trajectory, ["velocity"], run.c_max)["velocity"]
         render.draw_grid(ax, run.map.layer("elevation"), run.map,
-                         f"{robot}: velocity cost (mean {np.nanmean(values):.2f})", "gray", "observed elevation [m]")
-        render.draw_path(ax, run.trajectory.x, run.trajectory.y, values, cmap="autumn_r", vmin=1.0, vmax=PATH_COST_MAX)
+                         f"{robot}: velocity cost (mean {np.nanmean(values):.2f})", "gray",
+                         "observed elevation [m]")
+        render.draw_path(ax, run.trajectory.x, run.trajectory.y, values, cmap="autumn_r",
+                         vmin=1.0, vmax=PATH_COST_MAX)
     return render.save(fig, path)
 
 

@@ -112,11 +112,11 @@ def terrain_response(terrain: SimTerrain, body: Body) -> TerrainResponse:
     drag = np.clip(1.0 - drag_force / (body.thrust_ratio * body.weight), 0.0, 1.0)
     relief = relief_m(terrain.ground, res, body.leg_reach)
     rough = np.where(relief > body.max_obstacle, 0.0, 1.0 / (1.0 + (relief / body.obstacle_scale) ** 2))
-    smooth_ground = ndimage.gaussian_filter(terrain.ground.astype(np.float64), radius / 2, mode="nearest")
-    grad_y, grad_x = np.gradient(smooth_ground, res)
-    fine_y, fine_x = np.gradient(ndimage.gaussian_filter(terrain.ground.astype(np.float64), 1.0, mode="nearest"), res)
-    return TerrainResponse(body=body, resolution=res, ground_factor=sink * drag * rough,
-                           grad_x=grad_x, grad_y=grad_y, foot_slope2=fine_x ** 2 + fine_y ** 2, friction=friction)
+    ground = terrain.ground.astype(np.float64)
+    grad_y, grad_x = np.gradient(ndimage.gaussian_filter(ground, radius / 2, mode="nearest"), res)
+    fine_y, fine_x = np.gradient(ndimage.gaussian_filter(ground, 1.0, mode="nearest"), res)
+    return TerrainResponse(body=body, resolution=res, ground_factor=sink * drag * rough, grad_x=grad_x,
+                           grad_y=grad_y, foot_slope2=fine_x ** 2 + fine_y ** 2, friction=friction)
 
 
 def foot_contacts(terrain: SimTerrain, body: Body, x: np.ndarray, y: np.ndarray, yaw: np.ndarray,

@@ -59,14 +59,16 @@ def observe_map(terrain: SimTerrain, robot: str, x: np.ndarray, y: np.ndarray,
     inside = terrain.map.contains_cell(rows, cols)
     unvisited = np.ones(terrain.map.shape, dtype=bool)
     unvisited[rows[inside], cols[inside]] = False
-    rng_m = ndimage.distance_transform_edt(unvisited) * res
+    range_m = ndimage.distance_transform_edt(unvisited) * res
     layers: dict[str, np.ndarray] = {}
     for channel in get_robot(robot).channels:
         if channel == "elevation":
-            sigma = np.minimum(sensors.depth_noise + sensors.depth_noise_per_m2 * rng_m ** 2, sensors.depth_noise_max)
+            sigma = np.minimum(sensors.depth_noise + sensors.depth_noise_per_m2 * range_m ** 2,
+                               sensors.depth_noise_max)
             truth = terrain.top
         else:
-            sigma = np.minimum(sensors.colour_noise + sensors.colour_noise_per_m * rng_m, sensors.colour_noise_max)
+            sigma = np.minimum(sensors.colour_noise + sensors.colour_noise_per_m * range_m,
+                               sensors.colour_noise_max)
             truth = terrain.map.layer(channel)
         layers[channel] = (truth + sigma * rng.standard_normal(truth.shape)).astype(np.float32)
     return TerrainMap(layers, resolution=res, origin_x=terrain.map.origin_x, origin_y=terrain.map.origin_y,

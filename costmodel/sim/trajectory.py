@@ -5,8 +5,9 @@ leaving the map.
 The operator picks a goal in another patch (nearer patches more often), steers toward it at
 a bounded turn rate with a slowly wandering error (an Ornstein-Uhlenbeck turn-rate noise),
 commands a speed around the robot's usual one, and when the look-ahead point nears the edge
-of the map turns toward the map's centre until facing it. The robot makes the fraction of the command the
-terrain allows (``TerrainResponse.speed_factor``), with step-to-step gait variation.
+of the map turns toward the map's centre until facing it. The robot makes the fraction of
+the command the terrain allows (``TerrainResponse.speed_factor``), with step-to-step gait
+variation.
 """
 
 from __future__ import annotations
