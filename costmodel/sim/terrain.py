@@ -34,7 +34,7 @@ FIELDS = ("height", "vegetation", "softness", "friction", "a", "b")
 
 @dataclass(frozen=True)
 class SimTerrain:
-    """A simulated world.
+    """A simulated world, a square map with origin (0, 0) (the physics and the operator rely on it).
 
     ``map``: true, noise-free ``elevation`` (the solid ground, m; vegetation not included),
     ``a``, ``b`` (Lab colour of what a camera sees: grass tops, rocks, floor). Hidden, per cell
