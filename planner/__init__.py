@@ -5,7 +5,7 @@ Arrays in, paths out — the planner knows costmaps, not cost models or terrain 
 
 from planner.errors import PlanningError
 from planner.path import GridGeometry, Path
-from planner.planning import plan
+from planner.planning import plan, warm_up
 from planner.world import WorldPath, plan_world
 
-__all__ = ["GridGeometry", "Path", "PlanningError", "WorldPath", "plan", "plan_world"]
+__all__ = ["GridGeometry", "Path", "PlanningError", "WorldPath", "plan", "plan_world", "warm_up"]

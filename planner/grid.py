@@ -85,10 +85,11 @@ def prepare(costmap, *, unknown_cost=None, lethal=None) -> Grid:
     array = _as_costmap(costmap)
     unknown_cost = _option_cost("unknown_cost", unknown_cost)
     lethal = _option_cost("lethal", lethal)
-    padded = np.full((array.shape[0] + 2, array.shape[1] + 2), np.inf)
-    padded[1:-1, 1:-1] = array
-    min_cost, n_bad, first_bad = _mark_blocked(
-        padded, np.inf if unknown_cost is None else unknown_cost,
+    if array.dtype not in (np.float32, np.float64):
+        array = array.astype(np.float64)
+    padded = np.empty((array.shape[0] + 2, array.shape[1] + 2))
+    min_cost, n_bad, first_bad = _fill_padded(
+        np.ascontiguousarray(array), padded, np.inf if unknown_cost is None else unknown_cost,
         np.inf if lethal is None else lethal)
     if n_bad:
         row, col = divmod(first_bad, array.shape[1])
@@ -99,21 +100,27 @@ def prepare(costmap, *, unknown_cost=None, lethal=None) -> Grid:
 
 
 @njit(cache=True, nogil=True)
-def _mark_blocked(padded, unknown_cost, lethal):
-    """In place on the inner cells: NaN → unknown_cost, ≥ lethal → inf. Returns the cheapest
-    passable cost (inf if none), the number of cells ≤ 0 and the first one's inner flat index."""
-    height, width = padded.shape[0] - 2, padded.shape[1] - 2
+def _fill_padded(array, padded, unknown_cost, lethal):
+    """``padded`` [H+2, W+2] ← ``array`` [H, W] with an inf border, NaN → unknown_cost,
+    ≥ lethal → inf, in one pass. Returns the cheapest passable cost (inf if none), the number
+    of cells ≤ 0 and the first one's flat index in ``array``."""
+    height, width = array.shape
+    padded[0, :] = np.inf
+    padded[height + 1, :] = np.inf
     min_cost = np.inf
     n_bad = 0
     first_bad = -1
     for row in range(height):
         line = padded[row + 1]
-        for col in range(1, width + 1):
-            value = line[col]
+        source = array[row]
+        line[0] = np.inf
+        line[width + 1] = np.inf
+        for col in range(width):
+            value = np.float64(source[col])
             # written as selects, not branches: NaN and lethal cells can be scattered at random
             value = unknown_cost if np.isnan(value) else value
             value = np.inf if value >= lethal else value
-            line[col] = value
+            line[col + 1] = value
             min_cost = min(min_cost, value)
             n_bad += value <= 0.0
     if n_bad:

@@ -65,3 +65,18 @@ def plan(costmap: np.ndarray, start: tuple[int, int], goal: tuple[int, int], *,
                            time_limit=1.0 if time_limit is None else time_limit, seed=seed)
     return grid_search(grid, start, goal, goal_objective, connectivity, bool(corner_cutting),
                        astar=method == "astar", time_limit=time_limit)
+
+
+def warm_up() -> float:
+    """Load (or, on a fresh install, compile) the compiled search now; returns the seconds taken.
+
+    The kernels are compiled with numba's on-disk cache: the first call in a process loads
+    them (about 0.3 s), the very first call after an install compiles them (about 2 s). A
+    service calls this at start-up so that its first request does not pay that.
+    """
+    import time
+
+    began = time.perf_counter()
+    for dtype in (np.float32, np.float64):  # the two costmap types compiled for
+        plan(np.ones((3, 3), dtype=dtype), (0, 0), (2, 2))
+    return time.perf_counter() - began

@@ -7,7 +7,9 @@ costs), ``corner_cutting=False``. Stored optima are rounded, so agreement is to 
 
 from __future__ import annotations
 
+import os
 import time
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -42,11 +44,6 @@ def read_scenarios(path: Path) -> list[tuple[tuple[int, int], tuple[int, int], f
     return out
 
 
-def map_names() -> list[str]:
-    folder = shared_data("movingai")
-    return sorted(p.name for p in folder.glob("*.map"))
-
-
 @pytest.mark.parametrize("name", ["Berlin_0_256.map", "Paris_0_512.map", "random512-10-0.map",
                                   "random512-25-0.map"])
 def test_every_scenario_is_reproduced(name):
@@ -56,13 +53,19 @@ def test_every_scenario_is_reproduced(name):
     costmap = read_map(folder / name)
     scenarios = read_scenarios(folder / f"{name}.scen")
     assert len(scenarios) > 100
-    began = time.perf_counter()
-    wrong = []
-    for start, goal, optimum in scenarios:
+
+    def solve(scenario):
+        start, goal, optimum = scenario
         path = planner.plan(costmap, start, goal, objective="cost_distance", connectivity=8,
                             corner_cutting=False, method="astar")
         if not path.found or abs(path.cost - optimum) > 1e-4 * max(optimum, 1.0):
-            wrong.append((start, goal, optimum, path.cost, path.message))
+            return start, goal, optimum, path.cost, path.message
+        return None
+
+    # The compiled search releases the GIL: threads share the cores (and check thread safety).
+    began = time.perf_counter()
+    with ThreadPoolExecutor(max_workers=min(4, os.cpu_count() or 1)) as pool:
+        wrong = [result for result in pool.map(solve, scenarios) if result is not None]
     seconds = time.perf_counter() - began
     print(f"{name}: {len(scenarios)} scenarios in {seconds:.2f} s")
     assert not wrong, f"{len(wrong)} of {len(scenarios)} scenarios differ, e.g. {wrong[:3]}"
