@@ -149,7 +149,7 @@ class ModelList(BaseModel):
 
 
 class AliasIn(Strict):
-    version: Annotated[int, Field(ge=1)]
+    version: Annotated[int, Field(ge=1, le=999_999_999)]
 
 
 class AliasOut(BaseModel):
