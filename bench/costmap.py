@@ -1,0 +1,148 @@
+"""Whole-map costmaps vs per-window scoring, side by side in one run; prints one JSON line.
+
+    python bench/costmap.py --json [--threads 2] [--device cpu]
+
+On a simulated 512 × 512 map (0.075 m cells, ~38 m square) it scores every cell twice with
+the same untrained terrex-cnn-v1 model (timing does not depend on the weights):
+``CostModel.score_cells`` (each window cut out, its features computed and the network run on
+it alone, batched) and ``CostModel.costmap`` (the fully convolutional form), for scarab2
+(w = 8, elevation + a + b) and spot (w = 16, elevation). Keys:
+
+* ``speedup_w8``, ``speedup_w16``: per-window seconds / whole-map seconds;
+* ``max_rel_diff``: the largest relative difference between the two on any scored cell;
+* ``gflops_dense_w8``: FLOPs of whole-map scoring (counted from the layer shapes, per scored
+  cell) / its seconds; ``gflops_matmul``: torch's fp32 2048² matmul rate measured here;
+  ``frac_of_matmul_w8``: their ratio;
+* ``seconds_1024_w8``: whole-map scoring of a 1024 × 1024 map;
+* ``peak_rss_mb_2048_w8``: peak resident memory of a fresh process scoring a 2048² map
+  (``rss_mb_before_2048_w8``: the same process before scoring, i.e. Python + torch + the map).
+
+Whole-map times are the best of 3 calls (the machine is shared; ``load_avg`` says how busy it
+was), per-window times one call.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import resource
+import subprocess
+import sys
+import time
+
+import numpy as np
+import torch
+
+from costmodel.artifact import make_card
+from costmodel.dense import DenseScorer
+from costmodel.features import feature_channels
+from costmodel.model import CostModel
+from costmodel.network import CostNet
+from costmodel.terrain_map import TerrainMap
+
+ROBOTS = {"w8": ("scarab2", ["elevation", "a", "b"], 8), "w16": ("spot", ["elevation"], 16)}
+
+
+def bench_model(key: str) -> CostModel:
+    robot, channels, window = ROBOTS[key]
+    torch.manual_seed(0)
+    net = CostNet(feature_channels(channels))
+    card = make_card(net, name=f"bench-{robot}", robot=robot, channels=channels, window=window,
+                     resolution=0.075, cost_method="velocity", max_unknown_fraction=0.25)
+    return CostModel(net, card)
+
+
+def best_of(repeats: int, call) -> tuple[float, object]:
+    best, result = float("inf"), None
+    for _ in range(repeats):
+        started = time.perf_counter()
+        result = call()
+        best = min(best, time.perf_counter() - started)
+    return best, result
+
+
+def matmul_gflops(size: int = 2048) -> float:
+    a, b = torch.randn(size, size), torch.randn(size, size)
+    a @ b
+    seconds, _ = best_of(5, lambda: a @ b)
+    return 2 * size**3 / seconds / 1e9
+
+
+def terrain(cells: int) -> TerrainMap:
+    from costmodel.sim import generate_terrain
+
+    return generate_terrain(0, size_m=cells * 0.075).map
+
+
+def peak_child(cells: int, device: str) -> None:
+    """Score one ``cells``² map in this (fresh) process; print RSS before and at the peak."""
+    rng = np.random.default_rng(0)
+    layers = {"elevation": np.cumsum(rng.normal(0, 0.01, (cells, cells)), axis=1).astype(np.float32),
+              "a": rng.normal(0, 10, (cells, cells)).astype(np.float32),
+              "b": rng.normal(0, 10, (cells, cells)).astype(np.float32)}
+    terrain_map = TerrainMap(layers, 0.075)
+    model = bench_model("w8")
+    before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    model.costmap(terrain_map, device=device)
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    print(json.dumps({"before": before, "peak": peak}))
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--json", action="store_true", help="print the figures as one JSON line")
+    parser.add_argument("--threads", type=int, default=2, help="torch CPU threads (default 2)")
+    parser.add_argument("--device", default="cpu", help="torch device for whole-map scoring (default cpu)")
+    parser.add_argument("--size", type=int, default=512, help="map side in cells (default 512)")
+    parser.add_argument("--peak-child", type=int, help=argparse.SUPPRESS)
+    args = parser.parse_args()
+    torch.set_num_threads(args.threads)
+    if args.peak_child:
+        peak_child(args.peak_child, args.device)
+        return
+
+    figures: dict[str, object] = {"threads": args.threads, "device": args.device, "map_cells": args.size}
+    load_before = os.getloadavg()[0]
+    figures["gflops_matmul"] = round(matmul_gflops(), 2)
+    terrain_map = terrain(args.size)
+    rows, cols = (grid.ravel() for grid in np.meshgrid(np.arange(args.size), np.arange(args.size), indexing="ij"))
+    max_rel = 0.0
+    for key in ROBOTS:
+        model = bench_model(key)
+        model.costmap(terrain_map, device=args.device)                   # warm-up: oneDNN primitives
+        dense_s, dense = best_of(3, lambda: model.costmap(terrain_map, device=args.device))
+        window_s, windows = best_of(1, lambda: model.score_cells(terrain_map, rows, cols).reshape(dense.shape))
+        if not np.array_equal(np.isnan(dense), np.isnan(windows)):
+            max_rel = float("inf")
+        scored = np.isfinite(windows)
+        max_rel = max(max_rel, float(np.max(np.abs(dense[scored] - windows[scored]) / np.abs(windows[scored]))))
+        positions = (args.size - model.window + 1) ** 2
+        flops = DenseScorer(model.network, model.window).flops_per_position() * positions
+        figures[f"seconds_dense_{key}"] = round(dense_s, 4)
+        figures[f"seconds_window_{key}"] = round(window_s, 3)
+        figures[f"speedup_{key}"] = round(window_s / dense_s, 2)
+        figures[f"gflops_dense_{key}"] = round(flops / dense_s / 1e9, 2)
+    figures["max_rel_diff"] = max_rel
+    figures["frac_of_matmul_w8"] = round(figures["gflops_dense_w8"] / figures["gflops_matmul"], 3)
+
+    big = terrain(1024)
+    model = bench_model("w8")
+    model.costmap(big, device=args.device)
+    figures["seconds_1024_w8"] = round(best_of(3, lambda: model.costmap(big, device=args.device))[0], 4)
+
+    child = subprocess.run([sys.executable, __file__, "--peak-child", "2048", "--threads", str(args.threads),
+                            "--device", args.device], capture_output=True, text=True, check=True)
+    memory = json.loads(child.stdout.strip().splitlines()[-1])
+    figures["rss_mb_before_2048_w8"] = round(memory["before"], 1)
+    figures["peak_rss_mb_2048_w8"] = round(memory["peak"], 1)
+    figures["load_avg"] = [round(load_before, 2), round(os.getloadavg()[0], 2)]
+    if args.json:
+        print(json.dumps(figures))
+    else:
+        for name, value in figures.items():
+            print(f"{name:24s} {value}")
+
+
+if __name__ == "__main__":
+    main()
