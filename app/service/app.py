@@ -11,6 +11,7 @@ from __future__ import annotations
 import fcntl
 import logging
 import os
+import threading
 from contextlib import asynccontextmanager
 from importlib.metadata import PackageNotFoundError, version
 
@@ -71,6 +72,20 @@ class DataDirLock:
             self._handle = None
 
 
+def warm_up(context: Context) -> None:
+    """Load the compiled planner and the robots' default models before the first request
+    needs them (in a thread: liveness answers at once)."""
+    from planner import warm_up as warm_planner
+
+    try:
+        warm_planner()
+        for robot in context.store.list_robots():
+            if robot["default_model_resolved"]:
+                context.scorer.model(context.store.resolve(robot["default_model_resolved"]))
+    except Exception:  # a warm-up is an optimisation: the request that needs it will report
+        log.exception("warm-up failed")
+
+
 def _openapi(app: FastAPI, extra_schemas) -> dict:
     """The generated schema plus the schemas only upload bodies use, and bearer security on writes."""
     if app.openapi_schema is None:
@@ -109,6 +124,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         runner = JobRunner(store, concurrency=settings.job_concurrency, max_attempts=settings.job_max_attempts)
         runner.start()
         context.runner = runner
+        threading.Thread(target=warm_up, args=(context,), name="terrex-warm-up", daemon=True).start()
         if settings.seed:
             queued = ensure_seeded(store, job_records, settings.seed_config)
             if queued:

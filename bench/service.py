@@ -1,0 +1,195 @@
+"""Service latency, measured over HTTP against a real ``terrex serve`` process.
+
+    python bench/service.py --json
+
+Prints ONE JSON line:
+
+- ``plan_p50_ms``, ``plan_p99_ms``: ``POST /v1/plans`` on a 512² map whose costmap is cached,
+  ``--clients`` (8) concurrent clients for ``--seconds`` (30), random start/goal pairs (fixed
+  seed); ``requests`` and ``errors`` (non-200 answers or transport errors) of that run.
+  Baseline, side by side: ``planner_p50_ms`` / ``planner_p99_ms``, the same queries through
+  ``planner.plan_world`` in this process, one at a time (the planner's own cost), and
+  ``plan_overhead_p50_ms`` = service p50 − planner p50 under no load.
+- ``cold_costmap_ms``: ``POST /v1/costmaps`` for a 512² map not scored before (median of 3
+  fresh maps; the model is loaded, its costmap is not cached), against
+  ``costmap_in_process_ms``, ``CostModel.costmap`` on the same maps in this process.
+
+The model is a scarab2 model (w = 8, elevation + a + b) trained for one epoch on one
+simulated run: scoring and planning speed do not depend on how well it was trained.
+Targets (issue 6): plan p99 < 250 ms, cold costmap < 1 s.
+"""
+
+from __future__ import annotations
+
+import argparse
+import base64
+import json
+import statistics
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import httpx
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "tests"))
+
+from test_service_harness import Server, upload_model  # noqa: E402
+
+SIZE = 512
+RESOLUTION = 0.075
+
+
+def synthetic_map(seed: int) -> dict:
+    """A 512² map with smooth elevation (m) and colour (Lab a, b) layers, as base64 JSON."""
+    from scipy.ndimage import gaussian_filter
+
+    rng = np.random.default_rng(seed)
+    layers = {"elevation": gaussian_filter(rng.standard_normal((SIZE, SIZE)), 6) * 2.0,
+              "a": gaussian_filter(rng.standard_normal((SIZE, SIZE)), 10) * 40.0,
+              "b": gaussian_filter(rng.standard_normal((SIZE, SIZE)), 10) * 40.0}
+    return {"resolution": RESOLUTION, "origin": [0.0, 0.0], "frame": "map",
+            "layers": {name: {"dtype": "float32", "shape": [SIZE, SIZE],
+                              "base64": base64.b64encode(values.astype("<f4").tobytes()).decode()}
+                       for name, values in layers.items()}}
+
+
+def train_model(folder: Path) -> Path:
+    from costmodel import train
+    from costmodel.sim import simulate_runs
+
+    runs = simulate_runs("scarab2", 2, 0)
+    return train(runs[:1], robot="scarab2", cost="velocity", epochs=1, val_runs=runs[1:]).save(folder)
+
+
+def queries(n: int, seed: int) -> list[tuple[dict, dict]]:
+    rng = np.random.default_rng(seed)
+    span = SIZE * RESOLUTION
+    points = rng.uniform(0.05 * span, 0.95 * span, size=(n, 4))
+    return [({"x": a, "y": b}, {"x": c, "y": d}) for a, b, c, d in points.tolist()]
+
+
+def percentile(values: list[float], q: float) -> float:
+    return float(np.percentile(np.asarray(values), q)) if values else float("nan")
+
+
+def load_run(base: str, map_id: str, pairs: list, clients: int, seconds: float) -> tuple[list[float], int]:
+    """``clients`` threads posting plans for ``seconds``; (latencies in ms, errors)."""
+    latencies: list[float] = []
+    errors = 0
+    lock = threading.Lock()
+    stop_at = time.perf_counter() + seconds
+
+    def client_loop(index: int) -> None:
+        nonlocal errors
+        with httpx.Client(base_url=base, timeout=30) as client:
+            k = index
+            while time.perf_counter() < stop_at:
+                start, goal = pairs[k % len(pairs)]
+                k += clients
+                began = time.perf_counter()
+                try:
+                    ok = client.post("/v1/plans", json={"map_id": map_id, "robot": "scarab2", "start": start,
+                                                        "goal": goal}).status_code == 200
+                except httpx.HTTPError:
+                    ok = False
+                elapsed = (time.perf_counter() - began) * 1000
+                with lock:
+                    latencies.append(elapsed)
+                    errors += not ok
+
+    threads = [threading.Thread(target=client_loop, args=(i,)) for i in range(clients)]
+    for thread in threads:
+        thread.start()
+    for thread in threads:
+        thread.join()
+    return latencies, errors
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--json", action="store_true", help="print one JSON line")
+    parser.add_argument("--clients", type=int, default=8)
+    parser.add_argument("--seconds", type=float, default=30.0)
+    args = parser.parse_args()
+
+    from costmodel import load_model
+    from planner import GridGeometry, plan_world, warm_up
+
+    with tempfile.TemporaryDirectory() as folder:
+        folder = Path(folder)
+        model_dir = train_model(folder / "model")
+        server = Server(folder / "data").start()
+        try:
+            with httpx.Client(base_url=server.base, timeout=120) as client:
+                assert upload_model(client, "scarab2", model_dir).status_code == 201
+                client.put("/v1/models/scarab2/aliases/default", json={"version": 1}).raise_for_status()
+                maps = [synthetic_map(seed) for seed in range(4)]
+                map_ids = [client.post("/v1/maps", json=m).json()["id"] for m in maps]
+                client.post("/v1/costmaps", json={"map_id": map_ids[0], "robot": "scarab2"}).raise_for_status()
+
+                cold = []
+                for map_id in map_ids[1:]:
+                    began = time.perf_counter()
+                    response = client.post("/v1/costmaps", json={"map_id": map_id, "robot": "scarab2"})
+                    cold.append((time.perf_counter() - began) * 1000)
+                    assert response.status_code == 201 and not response.json()["cached"], response.text
+                costmap_id = response.json()["id"]
+                costs = np.load(__import__("io").BytesIO(client.get(f"/v1/costmaps/{costmap_id}?format=npy").content))
+
+                pairs = queries(200, seed=1)
+                for start, goal in pairs[:5]:  # warm connections and caches
+                    client.post("/v1/plans", json={"map_id": map_ids[0], "robot": "scarab2", "start": start, "goal": goal})
+                single = []
+                for start, goal in pairs[:40]:
+                    began = time.perf_counter()
+                    client.post("/v1/plans", json={"map_id": map_ids[-1], "robot": "scarab2", "start": start, "goal": goal})
+                    single.append((time.perf_counter() - began) * 1000)
+
+            latencies, errors = load_run(server.base, map_ids[-1], pairs, args.clients, args.seconds)
+        finally:
+            server.stop()
+
+        model = load_model(model_dir)
+        from app.service.map_payloads import native_map
+        from app.service.schemas import MapIn
+
+        in_process = []
+        for payload in maps[1:]:
+            terrain = native_map(MapIn.model_validate(payload))
+            began = time.perf_counter()
+            model.costmap(terrain)
+            in_process.append((time.perf_counter() - began) * 1000)
+        warm_up()
+        geometry = GridGeometry(RESOLUTION)
+        planner_ms = []
+        for start, goal in pairs:
+            began = time.perf_counter()
+            plan_world(costs, geometry, (start["x"], start["y"]), (goal["x"], goal["y"]))
+            planner_ms.append((time.perf_counter() - began) * 1000)
+
+    result = {
+        "plan_p50_ms": round(percentile(latencies, 50), 2), "plan_p99_ms": round(percentile(latencies, 99), 2),
+        "requests": len(latencies), "errors": errors, "clients": args.clients, "seconds": args.seconds,
+        "plan_rps": round(len(latencies) / args.seconds, 1),
+        "planner_p50_ms": round(percentile(planner_ms, 50), 2), "planner_p99_ms": round(percentile(planner_ms, 99), 2),
+        "plan_unloaded_p50_ms": round(percentile(single, 50), 2),
+        "plan_overhead_p50_ms": round(percentile(single, 50) - percentile(planner_ms[:40], 50), 2),
+        "cold_costmap_ms": round(statistics.median(cold), 1), "cold_costmap_max_ms": round(max(cold), 1),
+        "costmap_in_process_ms": round(statistics.median(in_process), 1),
+        "map": [SIZE, SIZE], "targets": {"plan_p99_ms": 250, "cold_costmap_ms": 1000},
+    }
+    if args.json:
+        print(json.dumps(result))
+    else:
+        for key, value in result.items():
+            print(f"{key:>24}: {value}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
