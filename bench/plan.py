@@ -37,32 +37,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 import planner  # noqa: E402
-
-
-def random_costmap(size: int, seed: int = 0) -> np.ndarray:
-    return np.random.default_rng(seed).uniform(1.0, 10.0, size=(size, size))
-
-
-def open_costmap(size: int, seed: int = 0, fraction: float = 0.01, radius: int = 6,
-                 cost: float = 50.0) -> np.ndarray:
-    """Cost 1 with random discs of ``cost`` until they cover ``fraction`` of the cells."""
-    rng = np.random.default_rng(seed)
-    costmap = np.ones((size, size))
-    rows, cols = np.ogrid[:size, :size]
-    while np.mean(costmap > 1.0) < fraction:
-        r, c = rng.integers(0, size, size=2)
-        costmap[(rows - r) ** 2 + (cols - c) ** 2 <= radius ** 2] = cost
-    costmap[0, 0] = costmap[-1, -1] = 1.0
-    return costmap
-
-
-def timed(fn, repeat: int) -> tuple[float, object]:
-    times, result = [], None
-    for _ in range(repeat):
-        began = time.perf_counter()
-        result = fn()
-        times.append(time.perf_counter() - began)
-    return statistics.median(times), result
+from planner.samples import open_costmap, random_costmap  # noqa: E402
 
 
 def side_by_side(fns: dict, repeat: int) -> dict:
@@ -159,11 +134,32 @@ def first_call_seconds() -> dict:
             "import_s": float(import_s)}
 
 
+def draw_figures(folder: Path) -> list[str]:
+    """A* on the open map; the grid optimum beside BIT* and RRT* (5 s) on a smooth map."""
+    from app.cli.plan_cmd import draw
+    from planner.samples import smooth_costmap
+
+    costmap = open_costmap(1024)
+    astar = planner.plan(costmap, (0, 0), (1023, 1023), objective="cost_distance")
+    open_png = folder / "plan_open_1024.png"
+    draw(costmap, [astar], open_png,
+         f"A*, cost_distance: {astar.expanded} of {costmap.size} cells expanded")
+    costmap = smooth_costmap(256)
+    paths = [planner.plan(costmap, (5, 5), (250, 250), objective="cost_distance", corner_cutting=False)]
+    for method in ("ompl:bitstar", "ompl:rrtstar"):
+        paths.append(planner.plan(costmap, (5, 5), (250, 250), objective="cost_distance",
+                                  method=method, time_limit=5.0, seed=1))
+    smooth_png = folder / "plan_smooth_256.png"
+    draw(costmap, paths, smooth_png, "8-connected optimum (no corner cutting) vs OMPL, 5 s")
+    return [str(open_png), str(smooth_png)]
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--json", action="store_true", help="print one JSON line (the default)")
     parser.add_argument("--repeat", type=int, default=5, help="repetitions per timing (median)")
     parser.add_argument("--skip-4096", action="store_true", help="skip the 4096² memory run")
+    parser.add_argument("--figures", metavar="DIR", help="also draw plan_*.png figures into DIR")
     args = parser.parse_args()
 
     planner.plan(np.ones((4, 4)), (0, 0), (3, 3))  # compile / load outside the timings
@@ -183,6 +179,8 @@ def main() -> None:
     if not args.skip_4096:
         figures["plan_4096"] = json.loads(run_child(CHILD_4096.format(root=str(ROOT))))
     figures.update(first_call_seconds())
+    if args.figures:
+        figures["figures"] = draw_figures(Path(args.figures))
     print(json.dumps(figures, separators=(",", ":")))
 
 

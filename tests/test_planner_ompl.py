@@ -6,11 +6,11 @@ import math
 
 import numpy as np
 import pytest
-from scipy.ndimage import gaussian_filter
 
 import planner
 from planner.grid import prepare
 from planner.objectives import path_cost
+from planner.samples import smooth_costmap
 from planner.traversal import point_free, polyline_cells, polyline_cost, segment_cost
 
 
@@ -101,20 +101,6 @@ def test_motions_never_touch_blocked_cells_not_even_at_a_corner():
     assert crossing > 100
 
 
-def smooth_costmap_with_obstacles(seed: int = 0, size: int = 256) -> np.ndarray:
-    """Smooth costs in [1, 10] (Gaussian-filtered noise), discs and two walls impassable (NaN)."""
-    rng = np.random.default_rng(seed)
-    field = gaussian_filter(rng.random((size, size)), 10)
-    costmap = 1.0 + 9.0 * (field - field.min()) / (field.max() - field.min())
-    rows, cols = np.ogrid[:size, :size]
-    for _ in range(8):
-        r, c = rng.integers(20, size - 20, size=2)
-        costmap[(rows - r) ** 2 + (cols - c) ** 2 <= rng.integers(6, 18) ** 2] = np.nan
-    costmap[60:70, 30:150] = np.nan
-    costmap[150:230, 180:190] = np.nan
-    return costmap
-
-
 def assert_never_touches_blocked(costmap, path):
     cost = padded(costmap)
     points = path.points
@@ -129,7 +115,7 @@ def assert_never_touches_blocked(costmap, path):
 
 @pytest.mark.parametrize("method", ["ompl:bitstar", "ompl:rrtstar"])
 def test_ompl_within_3_percent_of_the_grid_optimum_in_5_s(method):
-    costmap = smooth_costmap_with_obstacles()
+    costmap = smooth_costmap(256)
     start, goal = (5, 5), (250, 250)
     grid = planner.plan(costmap, start, goal, objective="cost_distance", corner_cutting=False)
     path = planner.plan(costmap, start, goal, objective="cost_distance", method=method,

@@ -79,7 +79,7 @@ def plan_command(args: argparse.Namespace) -> int:
     except planner.PlanningError as exc:
         raise TerrexError(str(exc)) from None
     if args.png:
-        draw(costmap, path, args.png)
+        draw(costmap, [path], args.png)
     if args.json:
         print_json({"costmap": args.costmap, "start": list(args.start), "goal": list(args.goal),
                     **path.to_dict(), **({"png": args.png} if args.png else {})})
@@ -92,8 +92,9 @@ def plan_command(args: argparse.Namespace) -> int:
     return 0
 
 
-def draw(costmap, path, png: str) -> None:
-    """The costmap in cell units (row 0 at the bottom) with the path and its end points."""
+def draw(costmap, paths, png: str, title: str | None = None) -> None:
+    """The costmap in cell units (row 0 at the bottom, unknown cells blank) with each found
+    path of ``paths`` and the start and goal of the first."""
     import numpy as np
 
     from costmodel import render
@@ -103,17 +104,21 @@ def draw(costmap, path, png: str) -> None:
     grid = TerrainMap(layers={"cost": values}, resolution=1.0)
     fig, (ax,) = render.panels(1, size=7.0)
     finite = values[np.isfinite(values)]
-    render.draw_grid(ax, values, grid, f"{path.method} path, {path.objective}", cmap="viridis",
-                     label="cost", vmin=float(finite.min()) if finite.size else None,
+    title = title or ", ".join(f"{path.method} path, {path.objective}" for path in paths[:1])
+    render.draw_grid(ax, values, grid, title, cmap="viridis", label="cost",
+                     vmin=float(finite.min()) if finite.size else None,
                      vmax=float(np.percentile(finite, 99)) if finite.size else None)
     ax.set_xlabel("col")
     ax.set_ylabel("row")
-    if path.found:
+    found = [path for path in paths if path.found]
+    for path, color in zip(found, ("red", "white", "orange", "cyan")):
         points = path.points + 0.5  # cell (r, c) spans [r, r+1] x [c, c+1] in these axes
-        render.draw_path(ax, points[:, 1], points[:, 0], color="red",
-                         label=f"cost {path.cost:.4g}")
-        ax.plot(points[0, 1], points[0, 0], "o", color="white", markeredgecolor="black", label="start")
-        ax.plot(points[-1, 1], points[-1, 0], "*", color="white", markeredgecolor="black",
+        render.draw_path(ax, points[:, 1], points[:, 0], color=color,
+                         label=f"{path.method}: cost {path.cost:.4g}")
+    if found:
+        ends = found[0].points + 0.5
+        ax.plot(ends[0, 1], ends[0, 0], "o", color="white", markeredgecolor="black", label="start")
+        ax.plot(ends[-1, 1], ends[-1, 0], "*", color="white", markeredgecolor="black",
                 markersize=12, label="goal")
         ax.legend(loc="upper left", fontsize=8)
     render.save(fig, png)
