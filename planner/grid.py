@@ -22,7 +22,8 @@ MAX_CELLS = 2**31 - 1
 
 @dataclass(frozen=True)
 class Grid:
-    """A validated costmap: ``cost`` is float64, flat, padded; ``inf`` marks a blocked cell."""
+    """A validated costmap: ``cost`` is float64 (float32 for a float32 costmap), flat, padded;
+    ``inf`` marks a blocked cell."""
 
     cost: np.ndarray
     shape: tuple[int, int]
@@ -87,7 +88,11 @@ def prepare(costmap, *, unknown_cost=None, lethal=None) -> Grid:
     lethal = _option_cost("lethal", lethal)
     if array.dtype not in (np.float32, np.float64):
         array = array.astype(np.float64)
-    padded = np.empty((array.shape[0] + 2, array.shape[1] + 2))
+    # A float32 costmap (what cost models produce) stays float32 — half the memory, same
+    # sums, since the search adds in float64 — unless unknown_cost needs more precision.
+    exact32 = unknown_cost is None or float(np.float32(unknown_cost)) == unknown_cost
+    dtype = np.float32 if array.dtype == np.float32 and exact32 else np.float64
+    padded = np.empty((array.shape[0] + 2, array.shape[1] + 2), dtype=dtype)
     min_cost, n_bad, first_bad = _fill_padded(
         np.ascontiguousarray(array), padded, np.inf if unknown_cost is None else unknown_cost,
         np.inf if lethal is None else lethal)
@@ -120,7 +125,7 @@ def _fill_padded(array, padded, unknown_cost, lethal):
             # written as selects, not branches: NaN and lethal cells can be scattered at random
             value = unknown_cost if np.isnan(value) else value
             value = np.inf if value >= lethal else value
-            line[col + 1] = value
+            line[col + 1] = value  # exact: float32 only when every value is a float32
             min_cost = min(min_cost, value)
             n_bad += value <= 0.0
     if n_bad:

@@ -100,7 +100,7 @@ def best_first(cost, width, start, goal, connectivity, corner_cutting, geometric
                dist, parent, pos, heap_node, heap_key, state, budget):
     """Expand up to ``budget`` nodes of Dijkstra/A* from ``start`` towards ``goal``.
 
-    ``cost`` float64 flat padded grid (inf blocked). ``geometric``: step cost is
+    ``cost`` float64 or float32 flat padded grid (inf blocked; sums are float64 either way). ``geometric``: step cost is
     length·(c[u] + c[v])/2 (cost_distance), else c[v] (cell_sum). ``h_scale`` 0 gives
     Dijkstra. The caller fills ``dist`` with inf and sets ``dist[start]`` (c[start] for
     cell_sum, 0 for cost_distance); ``pos`` needs no initial value: it is read only where
@@ -138,12 +138,12 @@ def best_first(cost, width, start, goal, connectivity, corner_cutting, geometric
             status = FOUND
             break
         g = dist[u]
-        cu = cost[u]
+        cu = np.float64(cost[u])  # float32 costmaps: all arithmetic in float64
         u_row = u // width
         u_col = u - u_row * width
         for k in range(n_offsets):
             v = u + offsets[k]
-            cv = cost[v]
+            cv = np.float64(cost[v])
             if k >= 4:
                 if not corner_cutting and (np.isinf(cost[u + side_a[k]]) or np.isinf(cost[u + side_b[k]])):
                     continue

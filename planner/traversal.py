@@ -86,11 +86,11 @@ def segment_cost(cost, r0, c0, r1, c1):
     while True:
         if iy < 0 or ix < 0 or iy >= height or ix >= width:
             return np.inf
-        here = cost[iy, ix]
+        here = np.float64(cost[iy, ix])
         if along_y:
-            here = 0.5 * (here + cost[iy - 1, ix])
+            here = 0.5 * (here + np.float64(cost[iy - 1, ix]))
         elif along_x:
-            here = 0.5 * (here + cost[iy, ix - 1])
+            here = 0.5 * (here + np.float64(cost[iy, ix - 1]))
         if np.isinf(here):
             return np.inf
         t_next = min(t_max_y, t_max_x, 1.0)

@@ -184,3 +184,16 @@ def test_integer_and_float32_costmaps_are_accepted():
     assert planner.plan(costmap, (0, 0), (19, 29)).cost == expected
     assert planner.plan(costmap.astype(np.float32), (0, 0), (19, 29)).cost == expected
     assert planner.plan(costmap.tolist(), (0, 0), (19, 29)).cost == expected
+
+
+@pytest.mark.parametrize("objective", ["cell_sum", "cost_distance"])
+def test_float32_costmaps_plan_exactly_like_their_float64_copies(objective):
+    costmap = np.random.default_rng(5).uniform(1.0, 10.0, size=(80, 90)).astype(np.float32)
+    costmap[np.random.default_rng(6).random(costmap.shape) < 0.1] = np.nan
+    costmap[0, 0] = costmap[79, 89] = 1.0
+    for unknown_cost in (None, 2.5, 2.1):  # 2.1 is not a float32: planned in float64
+        options = dict(objective=objective, unknown_cost=unknown_cost, lethal=9.5)
+        single = planner.plan(costmap, (0, 0), (79, 89), **options)
+        double = planner.plan(costmap.astype(np.float64), (0, 0), (79, 89), **options)
+        assert single.cost == double.cost
+        assert single.cells.tolist() == double.cells.tolist()
