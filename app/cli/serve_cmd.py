@@ -22,12 +22,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def example_request(base: str) -> str:
-    """One request a new user can paste: a small map in, a costmap out."""
-    body = ('{"map": {"resolution": 0.075, "origin": [0, 0], "layers": {"elevation": '
-            '[[0,0,0,0,0,0,0,0,0,0],[0,0,0,0,0,0,0,0,0,0],[0,0,0,0,0,0,0,0,0,0],[0,0,0,0,0,0,0,0,0,0],'
-            '[0,0,0,0,0,0,0,0,0,0],[0,0,0,0,0,0,0,0,0,0],[0,0,0,0,0,0,0,0,0,0],[0,0,0,0,0,0,0,0,0,0],'
-            '[0,0,0,0,0,0,0,0,0,0],[0,0,0,0,0,0,0,0,0,0]]}}, "robot": "spot"}')
-    return f"curl -s -X POST {base}/v1/costmaps -H 'Content-Type: application/json' -d '{body}'"
+    """One request a new user can paste: a plan for spot across a flat 64 x 64 map (4.8 m)."""
+    body = ('import json; print(json.dumps({"map": {"resolution": 0.075, "layers": {"elevation": [[0.0] * 64] * 64}}, '
+            '"robot": "spot", "start": {"x": 0.6, "y": 0.6}, "goal": {"x": 4.2, "y": 3.0}}))')
+    return f"curl -s -X POST {base}/v1/plans -H 'Content-Type: application/json' -d \"$(python3 -c '{body}')\""
 
 
 def serve(args: argparse.Namespace) -> int:
@@ -39,7 +37,8 @@ def serve(args: argparse.Namespace) -> int:
     logging.basicConfig(level=args.log_level.upper(), format="%(asctime)s %(name)s %(levelname)s %(message)s")
     settings = Settings.from_env(data_dir=args.data_dir, seed=not args.no_seed)
     app = create_app(settings)
-    host = f"[{args.host}]" if ":" in args.host else args.host
+    # A wildcard address is not one to connect to: show the loopback one.
+    host = {"0.0.0.0": "127.0.0.1", "::": "[::1]"}.get(args.host, f"[{args.host}]" if ":" in args.host else args.host)
     base = f"http://{host}:{args.port}"
     print(f"Terrex serving on {base} (API docs: {base}/docs, data: {args.data_dir})", flush=True)
     if settings.seed:
