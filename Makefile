@@ -15,8 +15,10 @@ $(STAMP): pyproject.toml
 	$(PY) -m pip install -q -e '.[test]'
 	touch $(STAMP)
 
+# The HTTP service on http://127.0.0.1:8000 (store in ./.terrex; the first start trains the
+# demo models in the background, about a minute on 2 cores).
 run: install
-	$(VENV)/bin/terrex demo --out out/demo
+	$(VENV)/bin/terrex serve
 
 test: install
 	$(PY) -m pytest -q
