@@ -34,6 +34,13 @@ ARITY = 8
 
 
 @njit(cache=True, nogil=True, inline="always")
+def _place(heap_node, heap_key, pos, slot, node, key):
+    heap_node[slot] = node
+    heap_key[slot] = key
+    pos[node] = slot
+
+
+@njit(cache=True, nogil=True, inline="always")
 def _sift_up(heap_node, heap_key, pos, slot, node, key):
     """Place ``node`` with ``key`` at ``slot`` or above (insert, or decrease-key)."""
     while slot > 0:
@@ -41,14 +48,9 @@ def _sift_up(heap_node, heap_key, pos, slot, node, key):
         parent_key = heap_key[parent]
         if parent_key <= key:
             break
-        parent_node = heap_node[parent]
-        heap_node[slot] = parent_node
-        heap_key[slot] = parent_key
-        pos[parent_node] = slot
+        _place(heap_node, heap_key, pos, slot, heap_node[parent], parent_key)
         slot = parent
-    heap_node[slot] = node
-    heap_key[slot] = key
-    pos[node] = slot
+    _place(heap_node, heap_key, pos, slot, node, key)
 
 
 @njit(cache=True, nogil=True, inline="always")
@@ -72,14 +74,9 @@ def _pop(heap_node, heap_key, pos, size):
                     best = child
             if key <= best_key:
                 break
-            best_node = heap_node[best]
-            heap_node[slot] = best_node
-            heap_key[slot] = best_key
-            pos[best_node] = slot
+            _place(heap_node, heap_key, pos, slot, heap_node[best], best_key)
             slot = best
-        heap_node[slot] = node
-        heap_key[slot] = key
-        pos[node] = slot
+        _place(heap_node, heap_key, pos, slot, node, key)
     return top, size
 
 
