@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import operator
 
 import numpy as np
 
@@ -46,6 +47,13 @@ def plan(costmap: np.ndarray, start: tuple[int, int], goal: tuple[int, int], *,
             raise PlanningError(f"time_limit must be a number of seconds, got {time_limit!r}") from None
         if not (time_limit > 0):
             raise PlanningError(f"time_limit must be positive, got {time_limit}")
+    if seed is not None:
+        try:
+            seed = operator.index(seed)
+        except TypeError:
+            raise PlanningError(f"seed must be a non-negative integer, got {seed!r}") from None
+        if seed < 0:
+            raise PlanningError(f"seed must be a non-negative integer, got {seed}")
     is_ompl = isinstance(method, str) and method.startswith(OMPL_PREFIX)
     if not is_ompl and method not in GRID_METHODS:
         raise PlanningError(f"unknown method {method!r}; choose astar, dijkstra or ompl:<planner>")

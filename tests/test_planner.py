@@ -156,6 +156,8 @@ def test_bad_start_or_goal_is_a_clear_error(start, goal, message):
     (np.ones((2, 2)), {"lethal": 0.0}, "lethal must be positive"),
     (np.ones((2, 2)), {"unknown_cost": float("nan")}, "unknown_cost must be positive"),
     (np.ones((2, 2)), {"time_limit": -1}, "time_limit must be positive"),
+    (np.ones((2, 2)), {"seed": -3}, "seed must be a non-negative integer"),
+    (np.ones((2, 2)), {"seed": 1.5}, "seed must be a non-negative integer"),
 ])
 def test_bad_costmap_or_option_is_a_clear_error(costmap, options, message):
     with pytest.raises(planner.PlanningError, match=message):
