@@ -45,8 +45,8 @@ def plan(costmap: np.ndarray, start: tuple[int, int], goal: tuple[int, int], *,
             time_limit = float(time_limit)
         except (TypeError, ValueError):
             raise PlanningError(f"time_limit must be a number of seconds, got {time_limit!r}") from None
-        if not (time_limit > 0):
-            raise PlanningError(f"time_limit must be positive, got {time_limit}")
+        if not (0 < time_limit < math.inf):
+            raise PlanningError(f"time_limit must be positive and finite, got {time_limit}")
     if seed is not None:
         try:
             seed = operator.index(seed)
@@ -57,7 +57,7 @@ def plan(costmap: np.ndarray, start: tuple[int, int], goal: tuple[int, int], *,
     is_ompl = isinstance(method, str) and method.startswith(OMPL_PREFIX)
     if not is_ompl and method not in GRID_METHODS:
         raise PlanningError(f"unknown method {method!r}; choose astar, dijkstra or ompl:<planner>")
-    goal_objective = get_objective(objective)
+    spec = get_objective(objective)
     grid = prepare(costmap, unknown_cost=unknown_cost, lethal=lethal)
     start = as_cell("start", start, grid.shape)
     goal = as_cell("goal", goal, grid.shape)
@@ -69,9 +69,9 @@ def plan(costmap: np.ndarray, start: tuple[int, int], goal: tuple[int, int], *,
     if is_ompl:
         from planner.ompl_planner import ompl_search
 
-        return ompl_search(grid, start, goal, method[len(OMPL_PREFIX):], goal_objective,
+        return ompl_search(grid, start, goal, method[len(OMPL_PREFIX):], spec,
                            time_limit=1.0 if time_limit is None else time_limit, seed=seed)
-    return grid_search(grid, start, goal, goal_objective, connectivity, bool(corner_cutting),
+    return grid_search(grid, start, goal, spec, connectivity, bool(corner_cutting),
                        astar=method == "astar", time_limit=time_limit)
 
 
