@@ -3,7 +3,6 @@ drive of the compiled kernel, and the path it found."""
 
 from __future__ import annotations
 
-import math
 import time
 
 import numpy as np
@@ -48,21 +47,17 @@ def grid_search(grid: Grid, start: tuple[int, int], goal: tuple[int, int], objec
         if state[search.STATUS] != search.RUNNING:
             break
         if elapsed >= time_limit:
-            return _not_found(objective, method, state, elapsed,
-                              f"time limit of {time_limit:g} s reached after "
-                              f"{int(state[search.EXPANDED])} expansions")
+            return Path.not_found(f"time limit of {time_limit:g} s reached after "
+                                  f"{int(state[search.EXPANDED])} expansions",
+                                  expanded=int(state[search.EXPANDED]), seconds=elapsed,
+                                  objective=objective.name, method=method)
     if state[search.STATUS] == search.EXHAUSTED:
-        return _not_found(objective, method, state, elapsed,
-                          f"no path: the goal {goal} is not reachable from the start {start} "
-                          f"({connectivity}-connected, corner cutting "
-                          f"{'allowed' if corner_cutting else 'forbidden'})")
+        return Path.not_found(f"no path: the goal {goal} is not reachable from the start {start} "
+                              f"({connectivity}-connected, corner cutting "
+                              f"{'allowed' if corner_cutting else 'forbidden'})",
+                              expanded=int(state[search.EXPANDED]), seconds=elapsed,
+                              objective=objective.name, method=method)
     cells = grid.cells(search.trace(parent, s, g))
     return Path(cells=cells, cost=float(dist[g]), expanded=int(state[search.EXPANDED]),
                 seconds=elapsed, objective=objective.name, method=method)
 
-
-def _not_found(objective: Objective, method: str, state: np.ndarray, elapsed: float,
-               message: str) -> Path:
-    return Path(cells=np.empty((0, 2), dtype=np.int64), cost=math.inf,
-                expanded=int(state[search.EXPANDED]), seconds=elapsed, found=False,
-                message=message, objective=objective.name, method=method)

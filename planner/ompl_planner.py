@@ -27,6 +27,7 @@ Quirks of the ``ompl`` 2.0.1 wheel this module works around (measured):
 
 from __future__ import annotations
 
+import functools
 import math
 import threading
 import time
@@ -73,6 +74,7 @@ def _apply_seed(seed: int | None) -> str:
         return note
 
 
+@functools.cache
 def _classes():
     """The OMPL subclasses, defined on first use so that importing the planner does not load OMPL."""
     from ompl import base as ob
@@ -148,10 +150,9 @@ def ompl_search(grid: Grid, start: tuple[int, int], goal: tuple[int, int], name:
         # A continuous path crosses a 4-connected chain of free cells (it may pass a corner
         # only when all four cells there are free), so none exists: say so now rather than
         # after the whole time limit.
-        return Path(cells=np.empty((0, 2), dtype=np.int64), cost=math.inf,
-                    expanded=reachable.expanded, seconds=time.perf_counter() - began, found=False,
-                    message=f"no path: the goal {goal} is not reachable from the start {start}",
-                    objective=objective.name, method=method, points=np.empty((0, 2)))
+        return Path.not_found(f"no path: the goal {goal} is not reachable from the start {start}",
+                              expanded=reachable.expanded, seconds=time.perf_counter() - began,
+                              objective=objective.name, method=method)
     if start == goal:
         return Path(cells=np.array([start], dtype=np.int64), cost=0.0, expanded=0,
                     seconds=time.perf_counter() - began, objective=objective.name, method=method)
@@ -200,9 +201,8 @@ def ompl_search(grid: Grid, start: tuple[int, int], goal: tuple[int, int], name:
     seconds = time.perf_counter() - began
     if points is None:
         message = f"no path found within {time_limit:g} s (OMPL status: {status})"
-        return Path(cells=np.empty((0, 2), dtype=np.int64), cost=math.inf, expanded=added,
-                    seconds=seconds, found=False, message="; ".join(m for m in (message, note) if m),
-                    objective=objective.name, method=method, points=np.empty((0, 2)))
+        return Path.not_found("; ".join(m for m in (message, note) if m), expanded=added,
+                              seconds=seconds, objective=objective.name, method=method)
     cost = float(polyline_cost(metric.cost, points))
     return Path(cells=polyline_cells(points), cost=cost, expanded=added, seconds=seconds,
                 message=note, objective=objective.name, method=method, points=points)

@@ -39,6 +39,14 @@ class Path:
         if self.points is None:
             object.__setattr__(self, "points", np.asarray(self.cells, dtype=np.float64).reshape(-1, 2))
 
+    @classmethod
+    def not_found(cls, message: str, *, expanded: int, seconds: float, objective: str,
+                  method: str) -> "Path":
+        """The result when there is no path (or the time ran out): no cells, cost inf."""
+        return cls(cells=np.empty((0, 2), dtype=np.int64), cost=float("inf"), expanded=expanded,
+                   seconds=seconds, found=False, message=message, objective=objective,
+                   method=method, points=np.empty((0, 2)))
+
     def __len__(self) -> int:
         return len(self.cells)
 
