@@ -65,3 +65,10 @@ def test_bad_input_is_one_error_line(tmp_path, capsys, make, args, message):
     assert main(["plan", "--costmap", str(path), *args]) == 1
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("terrex: error: ") and message in err[0]
+
+
+def test_cli_objectives_are_the_planners():
+    from app.cli.plan_cmd import OBJECTIVES as cli
+    from planner.objectives import OBJECTIVES
+
+    assert cli == OBJECTIVES

@@ -7,6 +7,7 @@ import argparse
 from app.cli.common import print_json
 from costmodel.errors import TerrexError
 
+# planner.objectives.OBJECTIVES, repeated: importing planner loads numba, which `terrex --help` avoids
 OBJECTIVES = ("cell_sum", "cost_distance")
 
 
