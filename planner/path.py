@@ -82,3 +82,5 @@ class GridGeometry:
     def __post_init__(self) -> None:
         if not (np.isfinite(self.resolution) and self.resolution > 0):
             raise PlanningError(f"resolution must be a positive number of metres, got {self.resolution!r}")
+        if not (np.isfinite(self.origin_x) and np.isfinite(self.origin_y)):
+            raise PlanningError(f"origin must be finite, got ({self.origin_x!r}, {self.origin_y!r})")

@@ -66,3 +66,5 @@ def test_no_path_gives_empty_poses():
 def test_bad_geometry_is_rejected():
     with pytest.raises(PlanningError, match="resolution"):
         GridGeometry(resolution=0.0)
+    with pytest.raises(PlanningError, match="origin must be finite"):
+        GridGeometry(resolution=1.0, origin_x=float("nan"))
