@@ -68,3 +68,17 @@ def test_bad_geometry_is_rejected():
         GridGeometry(resolution=0.0)
     with pytest.raises(PlanningError, match="origin must be finite"):
         GridGeometry(resolution=1.0, origin_x=float("nan"))
+
+
+def test_ompl_poses_are_the_polyline_vertices():
+    costmap = np.ones((30, 30))
+    costmap[10:20, 5:25] = np.nan
+    geometry = GridGeometry(resolution=0.2, origin_x=1.0, origin_y=2.0)
+    result = planner.plan_world(costmap, geometry, (1.1, 2.1), (6.9, 7.9), method="ompl:rrtstar",
+                                objective="cost_distance", time_limit=0.3)
+    assert result.found
+    points = result.path.points
+    assert result.xy == pytest.approx(np.stack([1.0 + (points[:, 1] + 0.5) * 0.2,
+                                                2.0 + (points[:, 0] + 0.5) * 0.2], axis=1))
+    assert len(result.to_dict()["poses"]) == len(points) == len(result.costs)
+    assert np.all(result.costs == 1.0)
