@@ -260,12 +260,12 @@ class Store:
         row = self.db.one("SELECT info FROM datasets WHERE id = ?", (dataset_id,))
         if row is not None:
             path.unlink(missing_ok=True)
-            return json.loads(row["info"]), False
+            return self.get_dataset(dataset_id), False
         info = dataset_info(dataset_id, run, path.stat().st_size, filename)
         move_into_place(path, self.dataset_path(dataset_id))
         with self.db.write() as conn:
             conn.execute("INSERT OR IGNORE INTO datasets VALUES (?, ?, ?)", (dataset_id, json.dumps(info), now()))
-        return info, True
+        return self.get_dataset(dataset_id), True
 
     def get_dataset(self, dataset_id: str) -> dict:
         row = self.db.one("SELECT info, created FROM datasets WHERE id = ?", (dataset_id,))

@@ -3,7 +3,6 @@ new model version planned with, cancel, and a SIGKILL of the service during a jo
 
 from __future__ import annotations
 
-import os
 import time
 from pathlib import Path
 
@@ -149,8 +148,6 @@ def test_sigkill_during_a_job_loses_nothing_and_the_job_finishes(tmp_path, sim_r
         server.stop()
 
 
-@pytest.mark.skipif(not os.path.exists(Path(__file__).parents[1] / "costmodel" / "transfer.py"),
-                    reason="costmodel.transfer (transfer engineer's issue 5) has not landed yet")
 def test_transfer_job_from_an_uploaded_teacher(server, sim_run_files, model_dirs):  # noqa: F811
     from costmodel import read_map
 

@@ -44,10 +44,12 @@ def job_spec(ctx: Context, body: JobIn) -> dict:
     teacher = str(ctx.store.resolve(body.teacher)) if body.teacher else None
     if body.alias:
         check_alias(body.alias, settable=True)
-    spec = body.model_dump(mode="json", exclude={"kind"})
+    spec = body.model_dump(mode="json", exclude={"kind"} if body.kind == "transfer" else {"kind", "teacher", "frozen"})
     # The stored profile decides what the job reads, pinned now so that a later PUT does not
     # change a queued job.
-    return {**spec, "cost": cost, "teacher": teacher, "name": body.name or body.robot,
+    if teacher:
+        spec["teacher"] = teacher
+    return {**spec, "cost": cost, "name": body.name or body.robot,
             "channels": body.channels or robot["channels"], "window": robot["window"]}
 
 
