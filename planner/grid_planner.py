@@ -31,7 +31,7 @@ def grid_search(grid: Grid, start: tuple[int, int], goal: tuple[int, int], objec
     s, g = grid.index(start), grid.index(goal)
     dist = np.full(n, np.inf)
     dist[s] = grid.cost[s] if not objective.geometric else 0.0
-    parent = np.empty(n, dtype=np.int32)
+    step_in = np.empty(n, dtype=np.int8)
     pos = np.empty(n, dtype=np.int32)
     heap_node = np.empty(n, dtype=np.int32)
     heap_key = np.empty(n, dtype=np.float64)
@@ -41,7 +41,7 @@ def grid_search(grid: Grid, start: tuple[int, int], goal: tuple[int, int], objec
     budget = BUDGET_CHUNK if time_limit is not None else np.iinfo(np.int64).max
     while True:
         search.best_first(grid.cost, grid.width, s, g, connectivity, corner_cutting,
-                          objective.geometric, h_kind, h_scale, dist, parent, pos, heap_node,
+                          objective.geometric, h_kind, h_scale, dist, step_in, pos, heap_node,
                           heap_key, state, budget)
         elapsed = time.perf_counter() - began
         if state[search.STATUS] != search.RUNNING:
@@ -57,7 +57,7 @@ def grid_search(grid: Grid, start: tuple[int, int], goal: tuple[int, int], objec
                               f"{'allowed' if corner_cutting else 'forbidden'})",
                               expanded=int(state[search.EXPANDED]), seconds=elapsed,
                               objective=objective.name, method=method)
-    cells = grid.cells(search.trace(parent, s, g))
+    cells = grid.cells(search.trace(step_in, grid.width, s, g))
     return Path(cells=cells, cost=float(dist[g]), expanded=int(state[search.EXPANDED]),
                 seconds=elapsed, objective=objective.name, method=method)
 

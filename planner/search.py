@@ -4,7 +4,7 @@ One kernel serves both objectives, both connectivities, with or without corner c
 Dijkstra (heuristic scale 0) or A* (scale = cheapest cell cost). The open list is an 8-ary
 min-heap with decrease-key: ``pos[v]`` is v's slot in the heap or ``CLOSED``, so the heap
 never holds more than one entry per cell and its memory is bounded (int32 + float64 per
-cell).
+cell). Paths are recorded as one byte per cell: the direction each cell was reached from.
 
 The kernel is resumable: it stops after ``budget`` expansions with ``state[STATUS] == RUNNING``
 and continues where it left off when called again with the same arrays. The caller checks the
@@ -94,12 +94,13 @@ def _heuristic(dr, dc, kind, scale):
 
 @njit(cache=True, nogil=True)
 def best_first(cost, width, start, goal, connectivity, corner_cutting, geometric, h_kind, h_scale,
-               dist, parent, pos, heap_node, heap_key, state, budget):
+               dist, step_in, pos, heap_node, heap_key, state, budget):
     """Expand up to ``budget`` nodes of Dijkstra/A* from ``start`` towards ``goal``.
 
     ``cost`` float64 or float32 flat padded grid (inf blocked; sums are float64 either way). ``geometric``: step cost is
     length·(c[u] + c[v])/2 (cost_distance), else c[v] (cell_sum). ``h_scale`` 0 gives
-    Dijkstra. The caller fills ``dist`` with inf and sets ``dist[start]`` (c[start] for
+    Dijkstra. ``step_in[v]`` (int8) records the neighbour offset by which v was last
+    improved, for :func:`trace`. The caller fills ``dist`` with inf and sets ``dist[start]`` (c[start] for
     cell_sum, 0 for cost_distance); ``pos`` needs no initial value: it is read only where
     ``dist < inf``. On the first call ``state`` is zero and start is pushed; ``state`` is
     updated in place.
@@ -115,7 +116,7 @@ def best_first(cost, width, start, goal, connectivity, corner_cutting, geometric
                                           abs(start - start_row * width - goal_col), h_kind, h_scale))
         size = 1
     # neighbour offsets: 4 axial first, then 4 diagonal with the two axial offsets they pass
-    offsets = np.array([-width, width, -1, 1, -width - 1, -width + 1, width - 1, width + 1])
+    offsets = _offsets(width)
     side_a = np.array([0, 0, 0, 0, -width, -width, width, width])
     side_b = np.array([0, 0, 0, 0, -1, 1, -1, 1])
     d_row = np.array([-1, 1, 0, 0, -1, -1, 1, 1])
@@ -156,7 +157,7 @@ def best_first(cost, width, start, goal, connectivity, corner_cutting, geometric
                 if not unseen and pos[v] == CLOSED:
                     continue  # a rounding-level "improvement" of a closed node under A*
                 dist[v] = new_g
-                parent[v] = u
+                step_in[v] = k
                 key = new_g
                 if h_scale > 0.0:
                     key += _heuristic(abs(u_row + d_row[k] - goal_row),
@@ -172,16 +173,25 @@ def best_first(cost, width, start, goal, connectivity, corner_cutting, geometric
 
 
 @njit(cache=True, nogil=True)
-def trace(parent, start, goal):
-    """Flat indices from ``start`` to ``goal`` following ``parent`` links back from goal."""
+def _offsets(width):
+    """Flat-index steps: 4 axial (up, down, left, right), then 4 diagonal."""
+    return np.array([-width, width, -1, 1, -width - 1, -width + 1, width - 1, width + 1])
+
+
+@njit(cache=True, nogil=True)
+def trace(step_in, width, start, goal):
+    """Flat indices from ``start`` to ``goal``, walking back from goal against ``step_in``
+    (the neighbour offset k by which the search last reached each cell)."""
+    offsets = _offsets(width)
     count = 1
     node = goal
     while node != start:
-        node = parent[node]
+        node -= offsets[step_in[node]]
         count += 1
     out = np.empty(count, dtype=np.int64)
     node = goal
     for i in range(count - 1, -1, -1):
         out[i] = node
-        node = parent[node]
+        if i:
+            node -= offsets[step_in[node]]
     return out
