@@ -15,7 +15,11 @@ it alone, batched) and ``CostModel.costmap`` (the fully convolutional form), for
   ``frac_of_matmul_w8``: their ratio;
 * ``seconds_1024_w8``: whole-map scoring of a 1024 × 1024 map;
 * ``peak_rss_mb_2048_w8``: peak resident memory of a fresh process scoring a 2048² map
-  (``rss_mb_before_2048_w8``: the same process before scoring, i.e. Python + torch + the map).
+  (``rss_mb_before_2048_w8``: the same process before scoring, i.e. Python + torch + the map);
+* ``seconds_epoch_20runs``: one training epoch (``training.fit``) over the samples of 20
+  simulated scarab2 runs (``samples_20runs`` of them), the median of epochs 2-4;
+  ``seconds_first_epoch_20runs``: the first (oneDNN set-up included);
+  ``seconds_samples_20runs``: extracting those samples from the runs.
 
 Whole-map times are the best of 3 calls (the machine is shared; ``load_avg`` says how busy it
 was), per-window times one call.
@@ -78,15 +82,35 @@ def terrain(cells: int) -> TerrainMap:
 def peak_child(cells: int, device: str) -> None:
     """Score one ``cells``² map in this (fresh) process; print RSS before and at the peak."""
     rng = np.random.default_rng(0)
-    layers = {"elevation": np.cumsum(rng.normal(0, 0.01, (cells, cells)), axis=1).astype(np.float32),
-              "a": rng.normal(0, 10, (cells, cells)).astype(np.float32),
-              "b": rng.normal(0, 10, (cells, cells)).astype(np.float32)}
+    shape = (cells, cells)
+    layers = {"elevation": np.cumsum(rng.standard_normal(shape, dtype=np.float32), axis=1) * np.float32(0.01),
+              "a": rng.standard_normal(shape, dtype=np.float32) * np.float32(10),
+              "b": rng.standard_normal(shape, dtype=np.float32) * np.float32(10)}
     terrain_map = TerrainMap(layers, 0.075)
     model = bench_model("w8")
     before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     model.costmap(terrain_map, device=device)
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     print(json.dumps({"before": before, "peak": peak}))
+
+
+def training_figures() -> dict[str, float]:
+    """Epoch time of training on the samples of 20 simulated scarab2 runs."""
+    from costmodel.samples import extract_samples
+    from costmodel.sim import simulate_runs
+    from costmodel.training import fit
+
+    runs = simulate_runs("scarab2", 20, 0)
+    started = time.perf_counter()
+    samples = extract_samples(runs, channels=["elevation", "a", "b"], window=8, cost="velocity")
+    extract_s = time.perf_counter() - started
+    net = bench_model("w8").network
+    stamps = [time.perf_counter()]
+    fit(net, samples, None, epochs=4, seed=0, progress=lambda entry: stamps.append(time.perf_counter()))
+    epochs = np.diff(stamps)
+    return {"samples_20runs": len(samples), "seconds_samples_20runs": round(extract_s, 3),
+            "seconds_first_epoch_20runs": round(float(epochs[0]), 3),
+            "seconds_epoch_20runs": round(float(np.median(epochs[1:])), 3)}
 
 
 def main() -> None:
@@ -136,6 +160,7 @@ def main() -> None:
     memory = json.loads(child.stdout.strip().splitlines()[-1])
     figures["rss_mb_before_2048_w8"] = round(memory["before"], 1)
     figures["peak_rss_mb_2048_w8"] = round(memory["peak"], 1)
+    figures.update(training_figures())
     figures["load_avg"] = [round(load_before, 2), round(os.getloadavg()[0], 2)]
     if args.json:
         print(json.dumps(figures))

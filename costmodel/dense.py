@@ -11,7 +11,7 @@ once, computing every layer once per map position:
   dropout is the identity at inference;
 * global average pooling over the final ``(w-5) × (w-5)`` positions becomes a box average;
   it commutes with dense1 (both linear), so dense1 runs first as a 1 × 1 convolution and the
-  box average is taken over its narrower output, as two separable 1-D passes;
+  box average is taken over its narrower output;
 * dense1 and dense2 are 1 × 1 convolutions, then ``exp``.
 
 Unpadded layers make output position ``(i, j)`` a function of exactly the window of cells
@@ -33,6 +33,7 @@ from costmodel.network import CostNet, GlobalAveragePool, MAX_LOG_COST
 
 DEFAULT_TILE = 128        # output positions per tile side: fits the activations in L2/L3 caches
 TILES_PER_BATCH = 4
+SEPARABLE_BOX = 7         # box averages of at least this many cells per side run as two 1-D passes
 
 
 def _fold_batchnorm(weight: torch.Tensor, bias: torch.Tensor, bn: nn.BatchNorm2d) -> tuple[torch.Tensor, torch.Tensor]:
@@ -129,7 +130,11 @@ class DenseScorer:
 
 
 def _box_average(x: torch.Tensor, size: int) -> torch.Tensor:
-    """Mean over every ``size × size`` block (unpadded), as two separable passes."""
+    """Mean over every ``size × size`` block (unpadded): one 2-D pass for small blocks, two
+    separable 1-D passes from ``SEPARABLE_BOX`` cells on (measured: at 3 × 3 the 2-D pass takes
+    a third of the time of two 1-D passes, at 11 × 11 twice their time)."""
     if size == 1:
         return x
+    if size < SEPARABLE_BOX:
+        return F.avg_pool2d(x, size, stride=1)
     return F.avg_pool2d(F.avg_pool2d(x, (size, 1), stride=1), (1, size), stride=1)
