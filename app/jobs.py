@@ -92,7 +92,7 @@ class Jobs:
             sql, params = sql + " AND state = ?", params + [state]
         if kind:
             sql, params = sql + " AND kind = ?", params + [kind]
-        rows = self.db.query(sql + " ORDER BY created DESC, id LIMIT ?", (*params, limit))
+        rows = self.db.query(sql + " ORDER BY rowid DESC LIMIT ?", (*params, limit))
         return [self._record(row) for row in rows]
 
     def counts(self) -> dict[str, int]:
@@ -127,7 +127,8 @@ class Jobs:
     def claim_next(self) -> dict | None:
         """Move the oldest queued job to running (a new attempt) and return it."""
         with self.db.write() as conn:
-            row = conn.execute("SELECT id FROM jobs WHERE state = 'queued' ORDER BY created, id LIMIT 1").fetchone()
+            # rowid: submission order (time stamps tie within a millisecond)
+            row = conn.execute("SELECT id FROM jobs WHERE state = 'queued' ORDER BY rowid LIMIT 1").fetchone()
             if row is None:
                 return None
             conn.execute("UPDATE jobs SET state = 'running', attempt = attempt + 1, started = ? WHERE id = ?",

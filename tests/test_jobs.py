@@ -88,12 +88,11 @@ def test_runner_runs_workers_one_at_a_time_and_records_their_failures(jobs):
         first = jobs.submit("train", spec())
         second = jobs.submit("train", spec())
         runner.wake()
-        wait_state(jobs, first["id"], {"running"})
-        assert jobs.get(second["id"])["state"] == "queued"
         failed = wait_state(jobs, first["id"], {"failed", "succeeded"})
         assert failed["state"] == "failed" and "no dataset" in failed["error"]
         assert "no dataset" in jobs.log_path(first["id"]).read_text()
-        assert wait_state(jobs, second["id"], {"failed", "succeeded"})["state"] == "failed"
+        later = wait_state(jobs, second["id"], {"failed", "succeeded"})
+        assert later["state"] == "failed" and later["started"] >= failed["finished"]  # one at a time
     finally:
         runner.stop()
 

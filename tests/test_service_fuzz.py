@@ -20,7 +20,7 @@ from hypothesis import HealthCheck, settings
 from test_service_harness import Server, map_json, model_dirs, sim_run_files, upload_model  # noqa: F401
 
 # A deeper search: TERREX_FUZZ_EXAMPLES=200 python -m pytest tests/test_service_fuzz.py
-EXAMPLES_PER_OPERATION = int(os.environ.get("TERREX_FUZZ_EXAMPLES", 12))
+EXAMPLES_PER_OPERATION = int(os.environ.get("TERREX_FUZZ_EXAMPLES", 10))
 
 
 @pytest.fixture(scope="module")

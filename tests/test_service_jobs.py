@@ -42,9 +42,9 @@ def plan_request(terrain, model: str) -> dict:
             "goal": {"x": terrain.origin_x + 0.75 * width, "y": terrain.origin_y + 0.7 * height}}
 
 
-@pytest.fixture()
-def server(tmp_path):
-    server = Server(tmp_path / "data").start()
+@pytest.fixture(scope="module")
+def server(tmp_path_factory):
+    server = Server(tmp_path_factory.mktemp("jobs") / "data").start()
     yield server
     server.stop()
 
@@ -69,7 +69,7 @@ def test_train_job_reports_progress_and_registers_a_version(server, sim_run_file
         job = events[-1][1]
         assert job["state"] == "succeeded", job
         assert job["result"]["model"] == "scarab2@1" and job["progress"]["epoch"] == 2
-        assert client.get("/v1/models/scarab2@candidate".replace("@", "/versions/")).json()["version"] == 1
+        assert client.get("/v1/models/scarab2/versions/candidate").json()["version"] == 1
 
         resumed = sse_events(client, f"{location}/events?after={len(events) - 2}")
         assert len(resumed) < len(events) and resumed[-1][0] == "end"
@@ -78,21 +78,22 @@ def test_train_job_reports_progress_and_registers_a_version(server, sim_run_file
         plan = client.post("/v1/plans", json={**plan_request(read_map(sim_run_files["scarab2"][0]), "scarab2@1"),
                                               "map_id": map_id})
         assert plan.status_code == 200 and plan.json()["found"] and plan.json()["model"] == "scarab2@1"
-        assert client.get("/v1/jobs?state=succeeded").json()["jobs"][0]["id"] == job["id"]
+        assert job["id"] in [j["id"] for j in client.get("/v1/jobs?state=succeeded").json()["jobs"]]
 
 
 def test_bad_jobs_are_refused_before_they_are_queued(server, sim_run_files):  # noqa: F811
     with server.client() as client:
         datasets = upload_runs(client, sim_run_files["spot"][:1])
         base = {"kind": "train", "robot": "spot", "datasets": datasets, "epochs": 1}
+        before = len(client.get("/v1/jobs").json()["jobs"])
         assert client.post("/v1/jobs", json={**base, "datasets": ["0" * 64]}).status_code == 404
         assert "no 'velocity' costs" in client.post("/v1/jobs", json={**base, "cost": "velocity"}).json()["detail"]
         assert client.post("/v1/jobs", json={**base, "kind": "transfer"}).status_code == 422
         assert client.post("/v1/jobs", json={**base, "teacher": "scarab2@1"}).status_code == 422
-        assert client.post("/v1/jobs", json={**base, "kind": "transfer", "teacher": "scarab2@1"}).status_code == 404
+        assert client.post("/v1/jobs", json={**base, "kind": "transfer", "teacher": "nobody@1"}).status_code == 404
         assert client.post("/v1/jobs", json={**base, "epochs": 0}).status_code == 422
         assert client.post("/v1/jobs", json={**base, "kind": "seed"}).status_code == 422
-        assert client.get("/v1/jobs").json()["jobs"] == []
+        assert len(client.get("/v1/jobs").json()["jobs"]) == before  # none was queued
         failing = client.post("/v1/jobs", json={**base, "channels": ["elevation", "no_such_layer"]})
         assert failing.status_code == 202
         job = wait_for_job(client, failing.headers["location"], 120)
