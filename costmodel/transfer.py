@@ -95,14 +95,29 @@ def student_network(teacher: CostModel, student_features: Sequence[str]) -> Cost
     return network
 
 
+def mape_optimal_scale(predicted: np.ndarray, measured: np.ndarray) -> float:
+    """The factor ``k`` minimising the MAPE (Eq. 11) of ``k · predicted`` against ``measured``:
+    ``Σ |y − k p| / y = Σ (p / y) |y / p − k|`` is smallest at the weighted median of ``y / p``
+    with weights ``p / y``."""
+    p = predicted.astype(np.float64)
+    y = measured.astype(np.float64)
+    ratio, weight = y / p, p / y
+    order = np.argsort(ratio)
+    cumulative = np.cumsum(weight[order])
+    return float(ratio[order][np.searchsorted(cumulative, 0.5 * cumulative[-1])])
+
+
 def calibrate_output(network: CostNet, samples: SampleSet) -> float:
-    """Shift the output layer's bias so that the network's mean prediction on ``samples`` is
-    their mean cost (a teacher's costs may live on another scale: Spot's angle cost is about
-    1.1, Scarab II's slope cost about 6). Returns the factor the predictions were scaled by.
-    Direct training starts the same bias at the log of the mean cost: both start at the
-    student's scale."""
+    """Shift the output layer's bias (layer 13, never frozen) to the value that minimises the
+    training loss of the teacher's predictions on the student's ``samples`` — the closed-form
+    optimum of that one parameter (:func:`mape_optimal_scale`; the output is ``exp``, so a bias
+    shift scales every prediction). A teacher's costs may live on another scale (Spot's angle
+    cost is about 1.1, Scarab II's slope cost about 6); moving the bias there by gradient steps
+    of about ``lr`` each would spend thousands of Adam steps, and distort the rest of the
+    network meanwhile. Direct training starts its bias at the log of the mean cost: both start
+    at the student's scale. Returns the factor the predictions were scaled by."""
     predicted = _predict(network, _as_tensor(samples))
-    factor = float(np.mean(samples.costs, dtype=np.float64) / np.mean(predicted, dtype=np.float64))
+    factor = mape_optimal_scale(predicted, samples.costs)
     with torch.no_grad():
         network.body.dense2.bias.add_(math.log(factor))
     return factor
@@ -111,8 +126,9 @@ def calibrate_output(network: CostNet, samples: SampleSet) -> float:
 # --- one variant ----------------------------------------------------------------------------
 
 @dataclass
-class _Student:
-    """Everything fixed about the student: robot, cost, channels, window, recipe."""
+class Student:
+    """Everything fixed about the student: robot, cost, channels, window, the training recipe
+    (``opts``, see :data:`TRANSFER_OPTIONS`), epochs and seed (:func:`make_student`)."""
 
     robot: str
     cost: str
@@ -133,7 +149,7 @@ class _Student:
         return {key: self.opts[key] for key in ("lr", "batch_size", "average_cells", "max_unknown_fraction")}
 
 
-def _transfer_fixed(teacher: CostModel, student: _Student, runs: list[Run], val_runs: list[Run], frozen: int,
+def _transfer_fixed(teacher: CostModel, student: Student, runs: list[Run], val_runs: list[Run], frozen: int,
                     progress: Progress | None, name: str) -> CostModel:
     """The teacher retrained on ``runs`` with layers 1..``frozen`` frozen (validation on
     ``val_runs``, which may be empty)."""
@@ -170,7 +186,7 @@ def _transfer_fixed(teacher: CostModel, student: _Student, runs: list[Run], val_
     return CostModel(network, card)
 
 
-def _train_direct(student: _Student, runs: list[Run], val_runs: list[Run], progress: Progress | None,
+def _train_direct(student: Student, runs: list[Run], val_runs: list[Run], progress: Progress | None,
                   name: str) -> CostModel:
     """The student's model trained directly (``costmodel.train``) with the same recipe."""
     return train(runs, robot=student.robot, cost=student.cost, channels=student.channels, epochs=student.epochs,
@@ -178,7 +194,7 @@ def _train_direct(student: _Student, runs: list[Run], val_runs: list[Run], progr
                  **student.train_options())
 
 
-def train_variant(teacher: CostModel, student: _Student, variant: str, runs: list[Run], val_runs: list[Run],
+def train_variant(teacher: CostModel, student: Student, variant: str, runs: list[Run], val_runs: list[Run],
                   progress: Progress | None, name: str) -> CostModel:
     """``"direct"``, ``"t0"``, ``"t4"`` or ``"t8"`` trained on ``runs`` (validated on ``val_runs``)."""
     if variant == DIRECT:
@@ -310,32 +326,41 @@ def decide(predictions: dict[str, np.ndarray], measured: np.ndarray, blocks: np.
     return choice, best, prob
 
 
-def select_variant(teacher: CostModel, student: _Student, runs: list[Run], *, variants: Sequence[int] = FROZEN_CHOICES,
+def select_variant(teacher: CostModel, student: Student, runs: list[Run], *, variants: Sequence[int] = FROZEN_CHOICES,
                    progress: Callable[[str, dict], None] | None = None) -> Selection:
-    """Train direct and each transfer variant on a split of ``runs`` and choose (see
-    :class:`Selection`; the split: :func:`selection_split`)."""
-    opts = student.opts
-    fit_runs, val_runs, how = selection_split(runs, val_fraction=opts["val_fraction"], seed=student.seed,
-                                              chunks=opts["chunks"], val_chunks=opts["val_chunks"])
-    names = [DIRECT] + [variant_name(l) for l in variants]
+    """Train direct and each transfer variant on a split of ``runs`` (:func:`selection_split`)
+    and choose among them (:func:`choose`)."""
+    fit_runs, val_runs, how = student_split(student, runs)
+    models: dict[str, CostModel] = {}
+    for name in [DIRECT] + [variant_name(l) for l in variants]:
+        report = (lambda entry, name=name: progress(name, entry)) if progress else None
+        models[name] = train_variant(teacher, student, name, fit_runs, val_runs, report, f"select-{name}")
+    return choose(models, student, val_runs, how, runs)
+
+
+def student_split(student: Student, runs: Sequence[Run]) -> tuple[list[Run], list[Run], str]:
+    """:func:`selection_split` of ``runs`` with the student's options and seed."""
+    return selection_split(runs, val_fraction=student.opts["val_fraction"], seed=student.seed,
+                           chunks=student.opts["chunks"], val_chunks=student.opts["val_chunks"])
+
+
+def choose(models: dict[str, CostModel], student: Student, val_runs: list[Run], split: str,
+           runs: Sequence[Run]) -> Selection:
+    """The choice among ``models`` (``"direct"`` and transfer variants, trained on the fit
+    part of ``runs``) from their per-pose errors on ``val_runs`` (rule: :class:`Selection`)."""
     val = student.samples(val_runs, for_training=False)
     if len(val) == 0:
         raise TerrexError(f"no validation pose of the student's runs can be scored (dropped: {val.dropped})")
-    models: dict[str, CostModel] = {}
-    predictions: dict[str, np.ndarray] = {}
-    for name in names:
-        report = (lambda entry, name=name: progress(name, entry)) if progress else None
-        models[name] = train_variant(teacher, student, name, fit_runs, val_runs, report, f"select-{name}")
-        predictions[name] = models[name].predict(val.features)
-    block_poses = max(1, int(round(opts["block_s"] * _pose_rate(runs))))
-    blocks = _blocks(val, block_poses)
+    predictions = {name: model.predict(val.features) for name, model in models.items()}
+    opts = student.opts
+    blocks = _blocks(val, max(1, int(round(opts["block_s"] * _pose_rate(runs)))))
     choice, best, prob = decide(predictions, val.costs, blocks, confidence=opts["confidence"],
                                 resamples=opts["bootstrap"], seed=student.seed)
-    scores = {name: {"rmse": float(np.sqrt(np.mean((predictions[name].astype(np.float64) - val.costs) ** 2))),
-                     "mape": float(100 * np.mean(np.abs(val.costs - predictions[name]) / val.costs)),
-                     "n": len(val)} for name in names}
+    scores = {name: {"rmse": float(np.sqrt(np.mean((pred.astype(np.float64) - val.costs) ** 2))),
+                     "mape": float(100 * np.mean(np.abs(val.costs - pred) / val.costs)), "n": len(val)}
+              for name, pred in predictions.items()}
     return Selection(choice=choice, best_transfer=best, prob_better=prob, confidence=opts["confidence"],
-                     scores=scores, split=how, validation_blocks=int(np.unique(blocks).size), models=models)
+                     scores=scores, split=split, validation_blocks=int(np.unique(blocks).size), models=dict(models))
 
 
 def _pose_rate(runs: Sequence[Run]) -> float:
@@ -358,9 +383,10 @@ def with_auto_record(model: CostModel, selection: Selection, teacher: CostModel)
 
 # --- the public entry point ------------------------------------------------------------------
 
-def make_student(teacher: CostModel, runs: Sequence[Run], *, robot: str, cost: str,
-                 channels: Sequence[str] | None, epochs: int, seed: int, options: dict) -> _Student:
-    """Check the arguments of :func:`transfer` and fix the student's description."""
+def make_student(teacher: CostModel | None, runs: Sequence[Run], *, robot: str, cost: str,
+                 channels: Sequence[str] | None, epochs: int, seed: int, options: dict) -> Student:
+    """Check the arguments of :func:`transfer` and fix the student's description (``teacher``
+    None: for a direct model only)."""
     unknown = sorted(set(options) - set(TRANSFER_OPTIONS))
     if unknown:
         raise TerrexError(f"unknown transfer option(s) {', '.join(unknown)} (known: {', '.join(TRANSFER_OPTIONS)})")
@@ -378,7 +404,7 @@ def make_student(teacher: CostModel, runs: Sequence[Run], *, robot: str, cost: s
     if not runs:
         raise TerrexError("transfer needs at least one student run")
     resolution = _check_runs(runs, robot, "student")
-    if abs(resolution - teacher.resolution) > RESOLUTION_TOLERANCE * teacher.resolution:
+    if teacher is not None and abs(resolution - teacher.resolution) > RESOLUTION_TOLERANCE * teacher.resolution:
         raise TerrexError(f"the student's maps have {resolution:g} m cells, the teacher {teacher.name!r} was trained "
                           f"on {teacher.resolution:g} m cells; resample the runs to the teacher's grid")
     for run in runs:
@@ -386,9 +412,9 @@ def make_student(teacher: CostModel, runs: Sequence[Run], *, robot: str, cost: s
         if missing:
             raise TerrexError(f"student run {run.source} has no map layer(s) {', '.join(missing)} "
                               f"(it has {', '.join(run.map.channels)}); pass --channels to choose others")
-    teacher_scales = teacher.scales
+    teacher_scales = teacher.scales if teacher is not None else {}
     scales = {name: teacher_scales.get(name, DEFAULT_SCALES.get(name, 1.0)) for name in channels if name != "elevation"}
-    return _Student(robot=robot, cost=cost, channels=channels, window=window, resolution=resolution, scales=scales,
+    return Student(robot=robot, cost=cost, channels=channels, window=window, resolution=resolution, scales=scales,
                     opts=opts, epochs=epochs, seed=seed)
 
 

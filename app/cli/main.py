@@ -22,6 +22,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "app.cli.serve_cmd",
     "app.cli.model_cmd",
     "app.cli.plan_cmd",
+    "app.cli.transfer_cmd",
 )
 
 

@@ -1,0 +1,136 @@
+"""``run_experiment``: one protocol end to end — pools, scenarios, trainings, table, figures."""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+
+from costmodel.experiments import figures
+from costmodel.experiments.outcomes import Outcome, outcomes
+from costmodel.experiments.plan import plan
+from costmodel.experiments.pools import DEFAULT_CACHE, PoolSpec, pioneer_files, pool_files
+from costmodel.experiments.protocols import Protocol, get_protocol
+from costmodel.experiments.runner import run_tasks
+from costmodel.experiments.scenarios import draw_scenarios
+from costmodel.experiments.tables import HEADERS, column_stats, summary, write_table_md
+
+DEFAULT_PIONEER_DATA = Path(__file__).resolve().parents[3] / "shared" / "data" / "chavez2018"
+
+
+def pools_of(protocol: Protocol, cache: Path, pioneer_data: Path) -> dict[str, list[Path]]:
+    """Run files of every pool the protocol draws from (simulated or imported when missing)."""
+    found = {}
+    for name, spec in protocol.pools.items():
+        found[name] = pool_files(spec, cache) if isinstance(spec, PoolSpec) else pioneer_files(pioneer_data, cache)
+    return found
+
+
+def figure_outcome(protocol: Protocol, found: list[Outcome]) -> Outcome | None:
+    """The case the figures show: scenario 0 of the protocol's figure row (else the first
+    case with a teacher)."""
+    with_teacher = [o for o in found if o.selection is not None]
+    chosen = [o for o in with_teacher if o.case.row.key == protocol.figure_row and o.case.scenario == 0]
+    return (chosen or with_teacher or [None])[0]
+
+
+def draw_figures(out: Path, protocol: Protocol, found: list[Outcome], cache: Path) -> list[Path]:
+    """The protocol's PNGs in ``out``."""
+    paths = []
+    shown = figure_outcome(protocol, found)
+    if shown is not None:
+        paths.append(figures.learning_curves(out / f"{protocol.name}_learning_curves.png", shown, cache))
+        paths.append(figures.predictions_along_run(out / f"{protocol.name}_prediction.png", shown, cache))
+        paths.append(figures.costmaps(out / f"{protocol.name}_costmaps.png", shown, cache))
+    if protocol.name == "efficiency":
+        paths.append(figures.efficiency_curve(out / f"{protocol.name}_curve.png", found))
+    return paths
+
+
+def efficiency_lines(found: list[Outcome]) -> list[str]:
+    """Transfer with k runs against direct with 3k runs (mean test RMSE over pairs and scenarios)."""
+    by_k: dict[int, list[Outcome]] = {}
+    for o in found:
+        by_k.setdefault(o.case.row.student_count, []).append(o)
+    lines = ["## Transfer with k runs against direct with 3k runs", "",
+             "| k | Auto(k) | T0(k) | T4(k) | T8(k) | Direct(k) | Direct(3k) | Auto(k) ≤ Direct(3k) |",
+             "|---|---|---|---|---|---|---|---|"]
+    for k in sorted(by_k):
+        stats = column_stats(by_k[k])
+        if "auto" not in stats:
+            continue
+        three = column_stats(by_k.get(3 * k, [])).get("direct")
+        cells = [str(k)] + [f"{stats[n][0]:.3f}" for n in ("auto", "t0", "t4", "t8", "direct")]
+        cells += [f"{three[0]:.3f}" if three else "— (not run)",
+                  ("yes" if stats["auto"][0] <= three[0] else "no") if three else "—"]
+        lines.append("| " + " | ".join(cells) + " |")
+    return lines + [""]
+
+
+def adapter_lines(found: list[Outcome]) -> list[str]:
+    """Table 3's question: does the name-aware adapter (n = 3) help T4 over n = 1?"""
+    stats = {group: column_stats([o for o in found if o.case.row.group == group]) for group in ("n=1", "n=3")}
+    if not all("t4" in s for s in stats.values()):
+        return []
+    lines = ["## The adapter: student with colour (n = 3) against elevation only (n = 1)", "",
+             "| | " + " | ".join(HEADERS[n] for n in ("direct", "t0", "t4", "t8", "auto")) + " |",
+             "|---|---|---|---|---|---|"]
+    for group, s in stats.items():
+        lines.append(f"| {group} | " + " | ".join(f"{s[n][0]:.3f} ({s[n][1]:.3f})"
+                                                  for n in ("direct", "t0", "t4", "t8", "auto")) + " |")
+    t4_1, t4_3 = stats["n=1"]["t4"][0], stats["n=3"]["t4"][0]
+    lines += ["", f"T4(n=3) ≤ T4(n=1): {'yes' if t4_3 <= t4_1 else 'no'} ({t4_3:.3f} vs {t4_1:.3f}, "
+                  f"ratio {t4_3 / t4_1:.3f})", ""]
+    return lines
+
+
+def run_experiment(name: str, out: str | os.PathLike, *, quick: bool = False, workers: int = 2,
+                   cache: str | os.PathLike | None = None, pioneer_data: str | os.PathLike | None = None,
+                   show_progress: bool | None = None) -> dict:
+    """Run protocol ``name`` (``table1`` .. ``table4``, ``pioneer``, ``efficiency``) and write
+    ``out/TABLE.md``, ``out/results.json`` and the figures; returns the summary that
+    ``terrex experiment --json`` prints (see :func:`costmodel.experiments.tables.summary`).
+    ``cache``: where pools and trained models are kept (default ``~/.cache/terrex/experiments``)."""
+    started = time.perf_counter()
+    protocol = get_protocol(name, quick=quick)
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    cache = Path(cache) if cache is not None else DEFAULT_CACHE
+    pools = pools_of(protocol, cache, Path(pioneer_data) if pioneer_data else DEFAULT_PIONEER_DATA)
+    scenarios = draw_scenarios(protocol, pools)
+    tasks, cases = plan(protocol, scenarios, cache)
+    cached = sum((cache / "models" / key / "result.json").is_file() for key in tasks)
+    results = run_tasks(tasks, cache, workers=workers, desc=f"{name} trainings", show=show_progress)
+    found = outcomes(cases, results, cache, protocol.recipe)
+    paths = draw_figures(out, protocol, found, cache)
+    seconds = time.perf_counter() - started
+    extra = efficiency_lines(found) if name == "efficiency" else adapter_lines(found) if name == "table3" else []
+    train_seconds = sum(results[key]["seconds"] for key in tasks)
+    run_info = {"command": f"terrex experiment {name}{' --quick' if quick else ''} --workers {workers} --out {out}",
+                "wall time": f"{seconds:.0f} s", "trainings": f"{len(tasks)} ({cached} reused from the cache)",
+                "training time summed over trainings": f"{train_seconds:.0f} s",
+                "pools": ", ".join(f"{pool}: {len(paths_)} runs" for pool, paths_ in pools.items())}
+    write_table_md(out / "TABLE.md", protocol, found, quick=quick, figures=paths, run_info=run_info, extra=extra)
+    result = summary(protocol, found, seconds=seconds)
+    (out / "results.json").write_text(json.dumps(
+        {"summary": result, "cases": [_case_record(o) for o in found], "run": run_info}, indent=1, default=_plain))
+    return result
+
+
+def _case_record(o: Outcome) -> dict:
+    record = {"scenario": o.case.scenario, "row": o.case.row.label, "group": o.case.row.group,
+              "rmse": o.rmse, "mape": o.mape,
+              "student_runs": [Path(p).name for p in o.case.student_runs],
+              "test_runs": [Path(p).name for p in o.case.test_runs]}
+    if o.selection is not None:
+        record["auto"] = o.selection.record()
+    return record
+
+
+def _plain(value):
+    if isinstance(value, np.generic):
+        return value.item()
+    raise TypeError(f"not JSON serialisable: {type(value).__name__}")

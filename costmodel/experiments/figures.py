@@ -1,0 +1,115 @@
+"""The experiments' figures (thesis Figs. 9-14) as PNG, drawn with ``costmodel.render``.
+
+Each shows one case (scenario 0, the protocol's figure row): the direct model against the
+transfer variant that ``auto`` ranked best on the student's validation runs (never one chosen
+by its test score).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from costmodel import render
+from costmodel.experiments.outcomes import Outcome
+from costmodel.experiments.tasks import model_dir
+from costmodel.h5files import read_run
+from costmodel.transfer import DIRECT
+
+
+def _models(outcome: Outcome, cache: Path, prefix: str = "") -> tuple:
+    from costmodel.model import load_model
+
+    best = outcome.selection.best_transfer
+    return (load_model(model_dir(cache, outcome.case.tasks[prefix + DIRECT])),
+            load_model(model_dir(cache, outcome.case.tasks[prefix + best])), best.upper())
+
+
+def learning_curves(path: Path, outcome: Outcome, cache: Path) -> Path:
+    """Training and validation MAPE per epoch of direct and transferred training on the fit
+    part of the student's runs, validated on its held-out part (Fig. 9, 13a)."""
+    direct, transferred, name = _models(outcome, cache, "select:")
+    fig, (train_ax, val_ax) = render.panels(2)
+    for model, label, colour in ((direct, "direct", "tab:blue"), (transferred, f"transfer {name}", "tab:red")):
+        curve = model.card["learning_curve"]
+        train_ax.plot(curve["epoch"], curve["loss"], color=colour, label=label)
+        if any(value is not None for value in curve["val_loss"]):
+            val_ax.plot(curve["epoch"], curve["val_loss"], color=colour, label=label)
+    row = outcome.case.row
+    train_ax.set(title=f"{row.label} {row.group}: training MAPE", xlabel="epoch", ylabel="MAPE [%]")
+    val_ax.set(title="validation MAPE (held-out student data)", xlabel="epoch", ylabel="MAPE [%]")
+    for ax in (train_ax, val_ax):
+        ax.set_yscale("log")
+        ax.legend()
+    return render.save(fig, path)
+
+
+def _pose_costs(model, run) -> np.ndarray:
+    rows, cols = run.pose_cells()
+    return model.score_cells(run.map, rows.astype(np.int64), cols.astype(np.int64))
+
+
+def predictions_along_run(path: Path, outcome: Outcome, cache: Path) -> Path:
+    """Measured cost and both models' predictions along the first test run (Fig. 10, 13b)."""
+    direct, transferred, name = _models(outcome, cache)
+    run = read_run(outcome.case.test_runs[0])
+    measured = run.cost(direct.cost_method)
+    fig, (ax,) = render.panels(1, size=5.0)
+    fig.set_size_inches(12, 4.5)
+    t = run.trajectory.t
+    ax.plot(t, measured, color="black", linewidth=1.0, label="measured (ground truth)")
+    for model, label, colour in ((direct, "direct", "tab:blue"), (transferred, f"transfer {name}", "tab:red")):
+        predicted = _pose_costs(model, run)
+        known = np.isfinite(predicted)
+        error = float(np.sqrt(np.mean((predicted[known] - measured[known]) ** 2)))
+        ax.plot(t, predicted, color=colour, linewidth=1.2, label=f"{label} (RMSE {error:.2f})")
+    row = outcome.case.row
+    ax.set(title=f"{row.label} {row.group}: cost along test run {Path(outcome.case.test_runs[0]).stem} "
+                 f"({run.area})", xlabel="time [s]", ylabel=f"cost ({direct.cost_method})")
+    ax.legend()
+    return render.save(fig, path)
+
+
+def costmaps(path: Path, outcome: Outcome, cache: Path) -> Path:
+    """Height map and both models' whole-map costmaps of the first test run, with its driven
+    path in red (Fig. 11, 14)."""
+    direct, transferred, name = _models(outcome, cache)
+    run = read_run(outcome.case.test_runs[0])
+    maps = [direct.costmap(run.map), transferred.costmap(run.map)]
+    finite = np.concatenate([m[np.isfinite(m)] for m in maps])
+    vmin, vmax = (np.percentile(finite, [1, 99]) if finite.size else (None, None))
+    fig, axes = render.panels(3)
+    render.draw_grid(axes[0], run.map.layer("elevation"), run.map, "height map", "terrain", "elevation [m]")
+    for ax, costs, label in zip(axes[1:], maps, ("direct", f"transfer {name}")):
+        render.draw_grid(ax, costs, run.map, f"costmap: {label} ({direct.cost_method})", "magma", "cost",
+                         vmin=vmin, vmax=vmax)
+    for ax in axes:
+        render.draw_path(ax, run.trajectory.x, run.trajectory.y, label="driven path")
+        ax.legend(loc="upper right")
+    return render.save(fig, path)
+
+
+def efficiency_curve(path: Path, found: list[Outcome]) -> Path:
+    """Test RMSE against the number of student runs k: direct, and the transfers (mean ± std
+    over scenarios), one panel per pair and one over all pairs."""
+    labels = list(dict.fromkeys(o.case.row.label for o in found))
+    fig, axes = render.panels(len(labels) + 1, size=4.5)
+    styles = {"direct": ("tab:blue", "o"), "t0": ("tab:orange", "s"), "t4": ("tab:red", "^"),
+              "t8": ("tab:purple", "v"), "auto": ("black", "D")}
+    for ax, label in zip(axes, labels + ["all pairs"]):
+        chosen = [o for o in found if label == "all pairs" or o.case.row.label == label]
+        for name, (colour, marker) in styles.items():
+            ks = sorted({o.case.row.student_count for o in chosen if name in o.rmse})
+            if not ks:
+                continue
+            values = [[o.rmse[name] for o in chosen if o.case.row.student_count == k and name in o.rmse] for k in ks]
+            means = np.array([np.mean(v) for v in values])
+            stds = np.array([np.std(v) for v in values])
+            ax.errorbar(ks, means, yerr=stds, color=colour, marker=marker, capsize=3, label=name,
+                        linestyle="-" if name == "direct" else "--", alpha=0.9)
+        ax.set(title=label, xlabel="student runs k", ylabel="test RMSE", xscale="log")
+        ax.set_xticks(sorted({o.case.row.student_count for o in chosen}))
+        ax.set_xticklabels([str(k) for k in sorted({o.case.row.student_count for o in chosen})])
+        ax.legend(fontsize=8)
+    return render.save(fig, path)

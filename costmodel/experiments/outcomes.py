@@ -1,0 +1,58 @@
+"""Each case's test RMSE per column, and what ``frozen="auto"`` chose for it.
+
+The auto column is not a separate training: ``costmodel.transfer(frozen="auto")`` trains the
+four variants on the fit part of the student's split, chooses with
+:func:`costmodel.transfer.choose`, and retrains the chosen variant on all student runs with
+the same recipe and seed — which is the table's column of that variant. Here the same
+functions run on the cached trainings, so the auto column is exactly what ``transfer`` returns.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+from costmodel.experiments.plan import TRANSFERS, Case
+from costmodel.experiments.pools import load_runs
+from costmodel.experiments.tasks import model_dir
+from costmodel.transfer import DIRECT, Selection, choose, make_student, student_split
+
+
+@dataclass
+class Outcome:
+    """A case's test scores by column (``direct``, ``t0``, ``t4``, ``t8``, ``auto``) and the
+    auto selection (None for a direct-only row)."""
+
+    case: Case
+    rmse: dict[str, float]
+    mape: dict[str, float]
+    selection: Selection | None
+
+
+def auto_selection(case: Case, cache: Path, recipe: dict, epochs: int) -> Selection:
+    """What ``frozen="auto"`` chooses for ``case``, from its cached selection trainings."""
+    from costmodel.model import load_model
+
+    teacher = load_model(model_dir(cache, case.teacher))
+    runs = load_runs(case.student_runs)
+    spec = case.row.student
+    student = make_student(teacher, runs, robot=spec.robot, cost=spec.cost, channels=list(spec.channels),
+                           epochs=epochs, seed=case.scenario, options={**recipe, "window": spec.window})
+    _, val_runs, how = student_split(student, runs)
+    models = {name: load_model(model_dir(cache, case.tasks[f"select:{name}"])) for name in (DIRECT, *TRANSFERS)}
+    return choose(models, student, val_runs, how, runs)
+
+
+def outcomes(cases: list[Case], results: dict[str, dict], cache: Path, recipe: dict) -> list[Outcome]:
+    """The :class:`Outcome` of every case."""
+    found = []
+    for case in cases:
+        columns = [name for name in (DIRECT, *TRANSFERS) if name in case.tasks]
+        rmse = {name: results[case.tasks[name]]["test"]["rmse"] for name in columns}
+        mape = {name: results[case.tasks[name]]["test"]["mape"] for name in columns}
+        selection = None
+        if case.teacher is not None:
+            selection = auto_selection(case, cache, recipe, case.row.epochs)
+            rmse["auto"], mape["auto"] = rmse[selection.choice], mape[selection.choice]
+        found.append(Outcome(case, rmse, mape, selection))
+    return found

@@ -1,0 +1,84 @@
+"""From a protocol and its scenarios to the trainings to run (tasks) and the table's cases.
+
+For each scenario and row: the teacher (a direct model on the teacher's runs), the student's
+direct model and transfers T0, T4, T8 on all of the student's runs (the table's columns),
+and the same four trained on the fit part of the student's validation split (what
+``frozen="auto"`` chooses with). Identical trainings — the direct model two rows share, a
+teacher several rows share — are one task (same key).
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+from costmodel.experiments.protocols import Protocol, Row
+from costmodel.experiments.scenarios import Scenario
+from costmodel.experiments.tasks import make_spec, task_key
+from costmodel.transfer import DIRECT, FROZEN_CHOICES, variant_name
+
+TRANSFERS = tuple(variant_name(l) for l in FROZEN_CHOICES)
+
+
+@dataclass(frozen=True)
+class Task:
+    """One training: its spec, key, the task keys it needs first, and a rough cost for ordering."""
+
+    key: str
+    spec: dict
+    deps: tuple[str, ...]
+    weight: float
+
+
+@dataclass
+class Case:
+    """One row of one scenario: the keys of its trainings by column (``direct``, ``t0`` ..
+    and ``select:direct``, ``select:t0`` ..; only ``direct`` for a direct-only row)."""
+
+    scenario: int
+    row: Row
+    tasks: dict[str, str]
+    student_runs: list[Path]
+    test_runs: list[Path]
+    teacher: str | None
+
+
+def _weight(spec: dict) -> float:
+    return len(spec["runs"]) * spec["epochs"] * (spec["model"]["window"] / 8) ** 2
+
+
+def plan(protocol: Protocol, scenarios: list[Scenario], cache: Path) -> tuple[dict[str, Task], list[Case]]:
+    """Tasks by key and the cases of ``protocol`` on ``scenarios``."""
+    tasks: dict[str, Task] = {}
+
+    def add(spec: dict, deps: tuple[str, ...]) -> str:
+        key = task_key(spec)
+        tasks.setdefault(key, Task(key, spec, deps, _weight(spec)))
+        return key
+
+    def rel(paths: list[Path]) -> list[str]:
+        return [str(Path(path).relative_to(cache)) for path in paths]
+
+    recipe = dict(protocol.recipe)
+    cases = []
+    for scenario in scenarios:
+        test = scenario.runs[protocol.test_role]
+        for row in protocol.rows:
+            student_runs = scenario.runs["student"][:row.student_count]
+            common = {"model": asdict(row.student), "runs": rel(student_runs), "epochs": row.epochs,
+                      "seed": scenario.index, "recipe": recipe}
+            keys = {DIRECT: add(make_spec(variant=DIRECT, mode="all", test=rel(test), teacher=None, **common), ())}
+            teacher = None
+            if row.teacher is not None:
+                teacher = add(make_spec(variant=DIRECT, mode="all", model=asdict(row.teacher),
+                                        runs=rel(scenario.runs[row.teacher_role]), test=[], epochs=row.epochs,
+                                        seed=scenario.index, recipe=recipe, teacher=None), ())
+                for name in TRANSFERS:
+                    keys[name] = add(make_spec(variant=name, mode="all", test=rel(test), teacher=teacher, **common),
+                                     (teacher,))
+                for name in (DIRECT, *TRANSFERS):
+                    keys[f"select:{name}"] = add(
+                        make_spec(variant=name, mode="select", test=[], teacher=None if name == DIRECT else teacher,
+                                  **common), () if name == DIRECT else (teacher,))
+            cases.append(Case(scenario.index, row, keys, list(student_runs), list(test), teacher))
+    return tasks, cases

@@ -1,0 +1,130 @@
+"""Pools of runs the experiments draw from, cached on disk as run files.
+
+A simulated pool is ``n`` roll-outs of one robot, run ``i`` on its own terrain of seed
+``derived_seed(seed, "pool", i)`` restricted to ``areas_per_run`` areas drawn at random (a
+data-collection run covers a part of a site, as each of the thesis's cave datasets covered
+one part of the cave, not the whole catalogue of terrains). Pools live in
+``CACHE/pools/<robot>-seed<S>-n<N>-a<A>-<code>/run_XXX.h5``, where ``<code>`` is a digest of the
+simulator's and cost methods' source: when the physics changes, the pool is simulated again
+instead of silently mixing old and new runs. The Pioneer pool is the public runs imported once
+into ``CACHE/pools/pioneer3at-chavez2018-<code>/``.
+"""
+
+from __future__ import annotations
+
+import ast
+import hashlib
+import os
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from costmodel.errors import TerrexError
+from costmodel.h5files import read_run, write_run
+from costmodel.run import Run
+
+DEFAULT_CACHE = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "terrex" / "experiments"
+_PACKAGE = Path(__file__).resolve().parents[1]
+
+
+def _code_only(source: str) -> str:
+    """The code of a module without comments and docstrings (its AST), so that editing
+    documentation does not invalidate cached pools and models."""
+    tree = ast.parse(source)
+    for node in ast.walk(tree):
+        body = getattr(node, "body", None)
+        if (isinstance(body, list) and body and isinstance(body[0], ast.Expr)
+                and isinstance(body[0].value, ast.Constant) and isinstance(body[0].value.value, str)):
+            node.body = body[1:] or [ast.Pass()]
+    return ast.dump(tree)
+
+
+def source_digest(paths: Sequence[Path]) -> str:
+    """12 hex digits of sha256 over the code of Python source files (sorted by path)."""
+    digest = hashlib.sha256()
+    for path in sorted(paths):
+        digest.update(path.relative_to(_PACKAGE).as_posix().encode() + b"\0"
+                      + _code_only(path.read_text(encoding="utf-8")).encode())
+    return digest.hexdigest()[:12]
+
+
+def simulator_digest() -> str:
+    """Digest of the code that makes a simulated run: ``costmodel/sim`` and the cost methods."""
+    return source_digest(list((_PACKAGE / "sim").glob("*.py")) + [_PACKAGE / "costs.py", _PACKAGE / "run.py"])
+
+
+def pioneer_digest() -> str:
+    """Digest of the code that imports the public Pioneer runs."""
+    return source_digest([_PACKAGE / "pioneer.py", _PACKAGE / "costs.py", _PACKAGE / "importers" / "binning.py"])
+
+
+@dataclass(frozen=True)
+class PoolSpec:
+    """A pool of simulated runs (see the module docstring); ``duration_s``/``size_m`` per run."""
+
+    robot: str
+    seed: int
+    runs: int
+    areas_per_run: int = 2
+    duration_s: float = 90.0
+    size_m: float = 20.0
+
+    def folder(self, cache: Path) -> Path:
+        return (cache / "pools" / f"{self.robot}-seed{self.seed}-n{self.runs}-a{self.areas_per_run}"
+                f"-d{self.duration_s:g}-s{self.size_m:g}-{simulator_digest()}")
+
+
+def run_areas(seed: int, index: int, count: int) -> list[str]:
+    """The areas of pool run ``index`` (``count`` of the simulator's areas, drawn with the pool's seed)."""
+    from costmodel.sim import AREA_NAMES
+    from costmodel.sim.seeds import stream
+
+    rng = stream(seed, "pool-areas", index)
+    return [AREA_NAMES[i] for i in sorted(rng.choice(len(AREA_NAMES), size=count, replace=False))]
+
+
+def simulate_pool_run(spec: PoolSpec, index: int) -> Run:
+    """Run ``index`` of pool ``spec`` (deterministic)."""
+    from costmodel.sim import generate_terrain, simulate_run
+    from costmodel.sim.seeds import derived_seed
+
+    seed = derived_seed(spec.seed, "pool", index)
+    terrain = generate_terrain(seed, areas=run_areas(spec.seed, index, spec.areas_per_run), size_m=spec.size_m)
+    return simulate_run(terrain, spec.robot, seed, duration_s=spec.duration_s)
+
+
+def pool_files(spec: PoolSpec, cache: Path) -> list[Path]:
+    """The run files of pool ``spec``, simulating the ones not cached yet."""
+    folder = spec.folder(cache)
+    paths = [folder / f"run_{index:03d}.h5" for index in range(spec.runs)]
+    for index, path in enumerate(paths):
+        if not path.is_file():
+            write_run(path, simulate_pool_run(spec, index))
+    return paths
+
+
+def pioneer_files(data_dir: Path, cache: Path) -> list[Path]:
+    """Run files of the public Pioneer runs (imported into the cache once), sorted by name."""
+    from costmodel.pioneer import import_pioneer
+
+    if not (data_dir / "runs").is_dir():
+        raise TerrexError(f"{data_dir}: the public Pioneer runs (chavez2018, with runs/ and heightmaps/) "
+                          f"are not there; pass --pioneer-data")
+    folder = cache / "pools" / f"pioneer3at-chavez2018-{pioneer_digest()}"
+    done = folder / ".complete"
+    if not done.is_file():
+        import_pioneer(data_dir, folder, progress=False)
+        done.write_text("imported\n")
+    return sorted(folder.glob("*.h5"))
+
+
+def load_runs(paths: Sequence[Path]) -> list[Run]:
+    """The runs of ``paths``, in order."""
+    return [read_run(path) for path in paths]
+
+
+def pool_costs(paths: Sequence[Path], method: str) -> np.ndarray:
+    """All poses' ``method`` costs of a pool (for describing it)."""
+    return np.concatenate([read_run(path).cost(method) for path in paths])

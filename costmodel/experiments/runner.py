@@ -1,0 +1,87 @@
+"""Run tasks over the cores: worker processes with one torch thread each, a tqdm progress bar.
+
+Tasks whose results are cached count as done at once. A task starts when the tasks it needs
+(its teacher) are done; among the ready ones the costliest goes first, teachers before the
+students waiting for them, so the cores stay busy to the end.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from pathlib import Path
+
+from costmodel.experiments.plan import Task
+from costmodel.experiments.tasks import cached_result, execute
+
+
+def _init_worker() -> None:
+    import torch
+
+    torch.set_num_threads(1)
+    torch.set_num_interop_threads(1)
+
+
+def run_tasks(tasks: dict[str, Task], cache: Path, *, workers: int = 2, desc: str = "trainings",
+              show: bool | None = None) -> dict[str, dict]:
+    """Results of all ``tasks`` by key (running the ones not cached). ``show``: draw the
+    progress bar (default: when stderr is a terminal)."""
+    from tqdm import tqdm
+
+    results = {key: result for key in tasks if (result := cached_result(cache, key)) is not None}
+    pending = {key: task for key, task in tasks.items() if key not in results}
+    dependants = {key: 0 for key in tasks}
+    for task in tasks.values():
+        for dep in task.deps:
+            dependants[dep] += 1
+    bar = tqdm(total=len(tasks), initial=len(results), desc=desc, unit="model", disable=None if show is None else not show)
+
+    def ready() -> list[Task]:
+        found = [task for task in pending.values() if all(dep in results for dep in task.deps)]
+        return sorted(found, key=lambda task: (-dependants[task.key], -task.weight, task.key))
+
+    try:
+        if workers <= 1:
+            _run_inline(pending, results, ready, cache, bar)
+        else:
+            _run_pool(pending, results, ready, cache, bar, workers)
+    finally:
+        bar.close()
+    return results
+
+
+def _run_inline(pending, results, ready, cache, bar) -> None:
+    import torch
+
+    threads = torch.get_num_threads()
+    try:
+        while pending:
+            task = ready()[0]
+            results[task.key] = execute(task.spec, task.key, str(cache))
+            del pending[task.key]
+            bar.update(1)
+    finally:
+        torch.set_num_threads(threads)
+
+
+def _run_pool(pending, results, ready, cache, bar, workers: int) -> None:
+    context = multiprocessing.get_context("spawn")
+    running: dict[Future, str] = {}
+    with ProcessPoolExecutor(max_workers=workers, mp_context=context, initializer=_init_worker) as pool:
+        try:
+            while pending or running:
+                for task in ready():
+                    if len(running) >= workers:
+                        break
+                    if task.key not in running.values():
+                        running[pool.submit(execute, task.spec, task.key, str(cache))] = task.key
+                done, _ = wait(running, return_when=FIRST_COMPLETED)
+                for future in done:
+                    key = running.pop(future)
+                    results[key] = future.result()
+                    del pending[key]
+                    bar.update(1)
+        except BaseException:
+            for future in running:
+                future.cancel()
+            raise

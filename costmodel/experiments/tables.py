@@ -1,0 +1,179 @@
+"""Aggregation of outcomes: mean (std) per row and overall, the JSON summary, TABLE.md.
+
+Standard deviations are population ones (``numpy.std``, ddof 0) over the cases aggregated;
+"Overall" pools every case of a group (rows × scenarios), as the thesis's overall lines do.
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from pathlib import Path
+
+import numpy as np
+
+from costmodel.experiments.outcomes import Outcome
+from costmodel.experiments.protocols import VARIANTS, Protocol
+
+OVERALL = "Overall"
+HEADERS = {"direct": "Direct", "t0": "T0", "t4": "T4", "t8": "T8", "auto": "Auto"}
+
+
+def mean_std(values: list[float]) -> list[float]:
+    """``[mean, std]`` (population std) of ``values``; ``[nan, nan]`` when empty."""
+    if not values:
+        return [float("nan"), float("nan")]
+    array = np.asarray(values, dtype=np.float64)
+    return [float(array.mean()), float(array.std())]
+
+
+def column_stats(found: list[Outcome]) -> dict[str, list[float]]:
+    """Variant → ``[mean, std]`` of the test RMSE over ``found`` (variants present in all)."""
+    names = [name for name in VARIANTS if found and all(name in o.rmse for o in found)]
+    return {name: mean_std([o.rmse[name] for o in found]) for name in names}
+
+
+def excess(outcome: Outcome) -> float | None:
+    """Relative excess of auto's RMSE over direct's, ``auto / direct − 1`` (None without auto)."""
+    if "auto" not in outcome.rmse:
+        return None
+    return outcome.rmse["auto"] / outcome.rmse["direct"] - 1.0
+
+
+def max_excess(found: list[Outcome]) -> float | None:
+    values = [value for o in found if (value := excess(o)) is not None]
+    return max(values) if values else None
+
+
+def rows_of(protocol: Protocol, found: list[Outcome]) -> list[tuple[str, str, list[Outcome]]]:
+    """``(label, group, outcomes)`` per row in protocol order, then an overall line per group."""
+    lines = []
+    for group in protocol.groups:
+        in_group = [o for o in found if o.case.row.group == group]
+        for row in protocol.rows:
+            if row.group == group:
+                lines.append((row.label, group, [o for o in in_group if o.case.row == row]))
+        labels = {row.label for row in protocol.rows if row.group == group}
+        if len(labels) > 1:
+            lines.append((OVERALL, group, in_group))
+    return lines
+
+
+def summary(protocol: Protocol, found: list[Outcome], *, seconds: float | None = None) -> dict:
+    """The one JSON line of ``terrex experiment --json``: the protocol's overall RMSE mean and
+    std per variant over all cases, per group, and the worst relative excess of auto over
+    direct in any case (≤ 0: never worse)."""
+    with_teacher = [o for o in found if o.selection is not None]
+    out = {"table": protocol.name, "scenarios": protocol.scenarios, "cases": len(found),
+           "rmse": column_stats(with_teacher or found),
+           "auto_max_excess_over_direct": max_excess(found),
+           "negative_transfer": sum(o.selection.negative_transfer for o in with_teacher),
+           "groups": {group: column_stats([o for o in with_teacher if o.case.row.group == group])
+                      for group in protocol.groups if len(protocol.groups) > 1}}
+    if seconds is not None:
+        out["seconds"] = round(seconds, 1)
+    return out
+
+
+def _cell(stats: list[float] | None) -> str:
+    return "—" if stats is None or not np.isfinite(stats[0]) else f"{stats[0]:.2f} ({stats[1]:.2f})"
+
+
+def _thesis_cell(protocol: Protocol, label: str, group: str, name: str) -> str:
+    value = protocol.thesis.get((label, group), {}).get(name)
+    return "" if value is None else f"{value[0]:.2f} ({value[1]:.2f})"
+
+
+def markdown_table(protocol: Protocol, found: list[Outcome]) -> str:
+    """Rows × variants, ours beside the thesis's (where it published one)."""
+    has_thesis = bool(protocol.thesis)
+    head = ["Scenario"] + (["Group"] if len(protocol.groups) > 1 else [])
+    for name in VARIANTS:
+        head.append(HEADERS[name])
+        if has_thesis and name != "auto":
+            head.append(f"{HEADERS[name]} thesis")
+    head.append("auto chose")
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for label, group, outcomes in rows_of(protocol, found):
+        stats = column_stats(outcomes)
+        cells = [f"**{label}**" if label == OVERALL else label] + ([group] if len(protocol.groups) > 1 else [])
+        for name in VARIANTS:
+            cells.append(_cell(stats.get(name)))
+            if has_thesis and name != "auto":
+                cells.append(_thesis_cell(protocol, label, group, name))
+        choices = Counter(o.selection.choice for o in outcomes if o.selection is not None)
+        cells.append(", ".join(f"{name} ×{count}" for name, count in sorted(choices.items())) or "—")
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def _thesis_overall(protocol: Protocol, group: str) -> dict | None:
+    """The thesis's overall line of ``group`` (its only row when the group has one)."""
+    if (OVERALL, group) in protocol.thesis:
+        return protocol.thesis[(OVERALL, group)]
+    labels = [row.label for row in protocol.rows if row.group == group]
+    return protocol.thesis.get((labels[0], group)) if len(labels) == 1 else None
+
+
+def ratio_lines(protocol: Protocol, found: list[Outcome]) -> list[str]:
+    """Overall mean RMSE of each variant over Direct's, ours and the thesis's, per group."""
+    lines = ["| Group | " + " | ".join(f"{HEADERS[n]}/Direct" for n in VARIANTS[1:]) + " |",
+             "|---|" + "---|" * (len(VARIANTS) - 1)]
+    for group in protocol.groups:
+        stats = column_stats([o for o in found if o.case.row.group == group and o.selection is not None])
+        if "direct" not in stats:
+            continue
+        cells = []
+        for name in VARIANTS[1:]:
+            ours = f"{stats[name][0] / stats['direct'][0]:.2f}" if name in stats else "—"
+            thesis = _thesis_overall(protocol, group)
+            if thesis and name in thesis:
+                ours += f" (thesis {thesis[name][0] / thesis['direct'][0]:.2f})"
+            cells.append(ours)
+        lines.append(f"| {group or 'all'} | " + " | ".join(cells) + " |")
+    return lines
+
+
+def case_lines(found: list[Outcome]) -> list[str]:
+    """Every case: test RMSE per variant, the auto choice, its bootstrap probability."""
+    lines = ["| scenario | row | group | " + " | ".join(HEADERS[n] for n in VARIANTS)
+             + " | auto chose | P(best transfer < direct) on validation | auto/direct − 1 |",
+             "|---|---|---|" + "---|" * (len(VARIANTS) + 3)]
+    for o in found:
+        cells = [str(o.case.scenario), o.case.row.label, o.case.row.group or "—"]
+        cells += [f"{o.rmse[name]:.3f}" if name in o.rmse else "—" for name in VARIANTS]
+        if o.selection is not None:
+            cells += [o.selection.choice, f"{o.selection.prob_better:.3f} ({o.selection.best_transfer})",
+                      f"{excess(o):+.3f}"]
+        else:
+            cells += ["—", "—", "—"]
+        lines.append("| " + " | ".join(cells) + " |")
+    return lines
+
+
+def write_table_md(path: Path, protocol: Protocol, found: list[Outcome], *, quick: bool, figures: list[Path],
+                   run_info: dict, extra: list[str] | None = None) -> Path:
+    """``TABLE.md``: the protocol, the table beside the thesis's, ratios, auto, every case, figures."""
+    x = max_excess(found)
+    with_teacher = [o for o in found if o.selection is not None]
+    lines = [f"# {protocol.title}{' (quick)' if quick else ''}", "", protocol.description, "",
+             f"Recipe for every model (direct and transferred): {protocol.recipe}; training seed = scenario "
+             f"index; test RMSE per pose (Eq. 4). Auto: `costmodel.transfer(frozen=\"auto\")` — direct, T0, T4, "
+             f"T8 trained on a split of the student's runs, transfer kept only when its validation RMSE is "
+             f"lower than direct's with block-bootstrap probability ≥ 0.95, the choice retrained on all "
+             f"student runs (docs/transfer.md).", "",
+             f"## Test RMSE, mean (std) over {protocol.scenarios} scenarios", "",
+             markdown_table(protocol, found), ""]
+    if with_teacher:
+        lines += ["## Overall mean RMSE relative to Direct", ""] + ratio_lines(protocol, found) + [""]
+        negative = sum(o.selection.negative_transfer for o in with_teacher)
+        lines += ["## Auto", "",
+                  f"- largest relative excess of auto's RMSE over direct's in any case: "
+                  f"{x:+.3f} ({'never worse' if x <= 0 else 'worse in some case'}; target ≤ +0.02)",
+                  f"- negative transfer declared (direct returned) in {negative} of {len(with_teacher)} cases", ""]
+    lines += extra or []
+    if figures:
+        lines += ["## Figures", ""] + [f"![{figure.stem}]({figure.name})" for figure in figures] + [""]
+    lines += ["## Every case", ""] + case_lines(found) + [""]
+    lines += ["## Run", ""] + [f"- {key}: {value}" for key, value in run_info.items()] + [""]
+    path.write_text("\n".join(lines), encoding="utf-8")
+    return path

@@ -1,0 +1,98 @@
+"""One training of an experiment, as a cached, picklable task a worker process can run.
+
+A task spec is plain JSON: the variant (``direct``, ``t0``, ``t4``, ``t8``), whether it
+trains on all of its runs (``"all"``) or on the fit part of the student's validation split
+(``"select"``, exactly as ``costmodel.transfer``'s ``frozen="auto"`` does), the model it
+trains (robot, cost, channels, window), its runs and test runs (paths relative to the cache),
+epochs, seed, recipe, and the key of its teacher's task. The key of a task is a digest of the
+spec and of the source of the training code, so a result is reused only by the same training
+with the same code (Table 2 reuses Table 1's 300-epoch models, a rerun after a crash resumes).
+Results live in ``CACHE/models/<key>/``: the model artifact and ``result.json``.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import tempfile
+import time
+from functools import lru_cache
+from pathlib import Path
+
+from costmodel.experiments.pools import _PACKAGE, load_runs, source_digest
+
+TRAINING_SOURCES = ("network.py", "features.py", "samples.py", "training.py", "transfer.py", "model.py",
+                    "artifact.py")
+RESULT_FILE = "result.json"
+
+
+@lru_cache(maxsize=1)
+def training_digest() -> str:
+    """Digest of the code a training result depends on."""
+    return source_digest([_PACKAGE / name for name in TRAINING_SOURCES])
+
+
+def task_key(spec: dict) -> str:
+    """16 hex digits naming the task's result."""
+    text = json.dumps({**spec, "code": training_digest()}, sort_keys=True)
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def model_dir(cache: Path, key: str) -> Path:
+    return Path(cache) / "models" / key
+
+
+def cached_result(cache: Path, key: str) -> dict | None:
+    """The stored result of task ``key``, or None when it has not run."""
+    path = model_dir(cache, key) / RESULT_FILE
+    return json.loads(path.read_text()) if path.is_file() else None
+
+
+def make_spec(*, variant: str, mode: str, model: dict, runs: list[str], test: list[str], epochs: int, seed: int,
+              recipe: dict, teacher: str | None) -> dict:
+    return {"variant": variant, "mode": mode, "model": model, "runs": runs, "test": test, "epochs": epochs,
+            "seed": seed, "recipe": recipe, "teacher": teacher}
+
+
+def execute(spec: dict, key: str, cache: str) -> dict:
+    """Run the task (in this process, one torch thread), store and return its result:
+    ``{"seconds": training wall time, "test": evaluate(...) on the test runs or None}``."""
+    import torch
+
+    from costmodel.model import load_model
+    from costmodel.training import evaluate
+    from costmodel.transfer import make_student, student_split, train_variant
+
+    cache = Path(cache)
+    done = cached_result(cache, key)
+    if done is not None:
+        return done
+    torch.set_num_threads(1)
+    runs = load_runs([cache / path for path in spec["runs"]])
+    teacher = load_model(model_dir(cache, spec["teacher"])) if spec["teacher"] else None
+    model = spec["model"]
+    student = make_student(teacher, runs, robot=model["robot"], cost=model["cost"], channels=model["channels"],
+                           epochs=spec["epochs"], seed=spec["seed"], options={**spec["recipe"], "window": model["window"]})
+    if spec["mode"] == "select":
+        fit_runs, val_runs, _ = student_split(student, runs)
+    else:
+        fit_runs, val_runs = runs, []
+    started = time.perf_counter()
+    trained = train_variant(teacher, student, spec["variant"], fit_runs, val_runs, None,
+                            f"{model['robot']}-{model['cost']}-{spec['variant']}")
+    seconds = time.perf_counter() - started
+    result = {"seconds": round(seconds, 3), "samples": trained.card["training"]["samples"],
+              "test": evaluate(trained, load_runs([cache / path for path in spec["test"]])) if spec["test"] else None}
+    folder = model_dir(cache, key)
+    trained.save(folder)
+    (folder / "spec.json").write_text(json.dumps(spec, indent=1) + "\n")
+    _write_json(folder / RESULT_FILE, result)
+    return result
+
+
+def _write_json(path: Path, obj: dict) -> None:
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".result.", suffix=".tmp")
+    with os.fdopen(fd, "w") as handle:
+        json.dump(obj, handle)
+    os.replace(tmp, path)
