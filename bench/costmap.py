@@ -1,6 +1,7 @@
 """Whole-map costmaps vs per-window scoring, side by side in one run; prints one JSON line.
 
     python bench/costmap.py --json [--threads 2] [--device cpu]
+    python bench/costmap.py --figures docs/figures        # model_learning_curve.png, model_costmap.png
 
 On a simulated 512 × 512 map (0.075 m cells, ~38 m square) it scores every cell twice with
 the same untrained terrex-cnn-v1 model (timing does not depend on the weights):
@@ -14,15 +15,20 @@ it alone, batched) and ``CostModel.costmap`` (the fully convolutional form), for
   cell) / its seconds; ``gflops_matmul``: torch's fp32 2048² matmul rate measured here;
   ``frac_of_matmul_w8``: their ratio;
 * ``seconds_1024_w8``: whole-map scoring of a 1024 × 1024 map;
+* ``cpu_seconds_1024_w8``, ``frac_of_matmul_w8_cpu``: the same from CPU seconds of this
+  process (all threads) instead of wall seconds — on a machine shared with other work, wall
+  times are inflated by waiting for a core, CPU seconds much less;
 * ``peak_rss_mb_2048_w8``: peak resident memory of a fresh process scoring a 2048² map
-  (``rss_mb_before_2048_w8``: the same process before scoring, i.e. Python + torch + the map);
+  (``rss_mb_before_2048_w8``: its peak before scoring, i.e. Python + torch + the map);
 * ``seconds_epoch_20runs``: one training epoch (``training.fit``) over the samples of 20
   simulated scarab2 runs (``samples_20runs`` of them), the median of epochs 2-4;
   ``seconds_first_epoch_20runs``: the first (oneDNN set-up included);
   ``seconds_samples_20runs``: extracting those samples from the runs.
 
-Whole-map times are the best of 3 calls (the machine is shared; ``load_avg`` says how busy it
-was), per-window times one call.
+The machine is shared, so the two are measured interleaved: per-window scoring runs in 8 bands
+of rows, each band preceded by one whole-map scoring, and the whole-map time is the median of
+those 8 calls; other times are medians of 3 (matmul: 5). ``load_avg`` says how busy the
+machine was (1-minute load average before and after).
 """
 
 from __future__ import annotations
@@ -30,7 +36,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import resource
 import subprocess
 import sys
 import time
@@ -57,20 +62,52 @@ def bench_model(key: str) -> CostModel:
     return CostModel(net, card)
 
 
-def best_of(repeats: int, call) -> tuple[float, object]:
-    best, result = float("inf"), None
+def timed(call) -> tuple[float, object]:
+    started = time.perf_counter()
+    result = call()
+    return time.perf_counter() - started, result
+
+
+def median_of(repeats: int, call) -> tuple[float, object]:
+    runs = [timed(call) for _ in range(repeats)]
+    return float(np.median([seconds for seconds, _ in runs])), runs[-1][1]
+
+
+def median_cpu_of(repeats: int, call) -> float:
+    """Median CPU seconds of this process (all threads) per call: less inflated than wall time
+    when other processes compete for the cores."""
+    times = []
     for _ in range(repeats):
-        started = time.perf_counter()
-        result = call()
-        best = min(best, time.perf_counter() - started)
-    return best, result
+        started = time.process_time()
+        call()
+        times.append(time.process_time() - started)
+    return float(np.median(times))
 
 
-def matmul_gflops(size: int = 2048) -> float:
+def side_by_side(model: CostModel, terrain_map: TerrainMap, device: str, chunks: int = 8):
+    """Per-window scoring of every cell, in ``chunks`` bands of rows, each band preceded by one
+    whole-map scoring, so both see the same machine load. Returns (median whole-map seconds,
+    total per-window seconds, costmap, per-window costs)."""
+    model.costmap(terrain_map, device=device)                   # warm-up: oneDNN primitives
+    height, width = terrain_map.shape
+    windows = np.empty((height, width), dtype=np.float32)
+    dense_times, window_s = [], 0.0
+    for band in np.array_split(np.arange(height), chunks):
+        seconds, dense = timed(lambda: model.costmap(terrain_map, device=device))
+        dense_times.append(seconds)
+        rows, cols = (grid.ravel() for grid in np.meshgrid(band, np.arange(width), indexing="ij"))
+        seconds, scored = timed(lambda: model.score_cells(terrain_map, rows, cols))
+        window_s += seconds
+        windows[band] = scored.reshape(band.size, width)
+    return float(np.median(dense_times)), window_s, dense, windows
+
+
+def matmul_gflops(size: int = 2048) -> tuple[float, float]:
+    """fp32 matmul rate: GFLOP per wall second, and per CPU second."""
     a, b = torch.randn(size, size), torch.randn(size, size)
     a @ b
-    seconds, _ = best_of(5, lambda: a @ b)
-    return 2 * size**3 / seconds / 1e9
+    seconds, _ = median_of(5, lambda: a @ b)
+    return 2 * size**3 / seconds / 1e9, 2 * size**3 / median_cpu_of(5, lambda: a @ b) / 1e9
 
 
 def terrain(cells: int) -> TerrainMap:
@@ -88,10 +125,19 @@ def peak_child(cells: int, device: str) -> None:
               "b": rng.standard_normal(shape, dtype=np.float32) * np.float32(10)}
     terrain_map = TerrainMap(layers, 0.075)
     model = bench_model("w8")
-    before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    before = memory_mb("VmHWM")
     model.costmap(terrain_map, device=device)
-    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-    print(json.dumps({"before": before, "peak": peak}))
+    print(json.dumps({"before": before, "peak": memory_mb("VmHWM")}))
+
+
+def memory_mb(field: str) -> float:
+    """``VmHWM`` (peak resident set) or ``VmRSS`` of this process in MB, from /proc (unlike
+    ``ru_maxrss``, the peak starts afresh at exec, not at the parent's size)."""
+    with open("/proc/self/status") as status:
+        for line in status:
+            if line.startswith(field + ":"):
+                return int(line.split()[1]) / 1024
+    raise RuntimeError(f"{field} not in /proc/self/status")
 
 
 def training_figures() -> dict[str, float]:
@@ -113,30 +159,47 @@ def training_figures() -> dict[str, float]:
             "seconds_epoch_20runs": round(float(np.median(epochs[1:])), 3)}
 
 
+def write_figures(folder: str) -> None:
+    """docs figures: learning curve and costmap (with the driven path) of a scarab2 velocity
+    model trained on 16 simulated runs for 60 epochs, the costmap on a held-out run."""
+    from app.cli.model_cmd import draw_costmap
+    from costmodel.sim import simulate_runs
+    from costmodel.training import plot_learning_curve, train
+
+    runs = simulate_runs("scarab2", 18, 0)
+    model = train(runs[:16], robot="scarab2", cost="velocity", epochs=60, seed=0, val_runs=runs[16:17])
+    plot_learning_curve(model.card["learning_curve"], os.path.join(folder, "model_learning_curve.png"),
+                        title="scarab2 velocity, 16 simulated runs")
+    test = runs[17]
+    draw_costmap(test.map, model.costmap(test.map), model, os.path.join(folder, "model_costmap.png"), test)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--json", action="store_true", help="print the figures as one JSON line")
     parser.add_argument("--threads", type=int, default=2, help="torch CPU threads (default 2)")
     parser.add_argument("--device", default="cpu", help="torch device for whole-map scoring (default cpu)")
     parser.add_argument("--size", type=int, default=512, help="map side in cells (default 512)")
+    parser.add_argument("--figures", metavar="DIR", help="only draw the docs figures model_*.png into DIR")
     parser.add_argument("--peak-child", type=int, help=argparse.SUPPRESS)
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
+    if args.figures:
+        write_figures(args.figures)
+        return
     if args.peak_child:
         peak_child(args.peak_child, args.device)
         return
 
     figures: dict[str, object] = {"threads": args.threads, "device": args.device, "map_cells": args.size}
     load_before = os.getloadavg()[0]
-    figures["gflops_matmul"] = round(matmul_gflops(), 2)
+    matmul_wall, matmul_cpu = matmul_gflops()
+    figures["gflops_matmul"] = round(matmul_wall, 2)
     terrain_map = terrain(args.size)
-    rows, cols = (grid.ravel() for grid in np.meshgrid(np.arange(args.size), np.arange(args.size), indexing="ij"))
     max_rel = 0.0
     for key in ROBOTS:
         model = bench_model(key)
-        model.costmap(terrain_map, device=args.device)                   # warm-up: oneDNN primitives
-        dense_s, dense = best_of(3, lambda: model.costmap(terrain_map, device=args.device))
-        window_s, windows = best_of(1, lambda: model.score_cells(terrain_map, rows, cols).reshape(dense.shape))
+        dense_s, window_s, dense, windows = side_by_side(model, terrain_map, args.device)
         if not np.array_equal(np.isnan(dense), np.isnan(windows)):
             max_rel = float("inf")
         scored = np.isfinite(windows)
@@ -149,11 +212,16 @@ def main() -> None:
         figures[f"gflops_dense_{key}"] = round(flops / dense_s / 1e9, 2)
     figures["max_rel_diff"] = max_rel
     figures["frac_of_matmul_w8"] = round(figures["gflops_dense_w8"] / figures["gflops_matmul"], 3)
+    model = bench_model("w8")
+    flops = DenseScorer(model.network, 8).flops_per_position() * (args.size - 7) ** 2
+    dense_cpu = median_cpu_of(3, lambda: model.costmap(terrain_map, device=args.device))
+    figures["frac_of_matmul_w8_cpu"] = round(flops / dense_cpu / 1e9 / matmul_cpu, 3)
 
     big = terrain(1024)
     model = bench_model("w8")
     model.costmap(big, device=args.device)
-    figures["seconds_1024_w8"] = round(best_of(3, lambda: model.costmap(big, device=args.device))[0], 4)
+    figures["seconds_1024_w8"] = round(median_of(3, lambda: model.costmap(big, device=args.device))[0], 4)
+    figures["cpu_seconds_1024_w8"] = round(median_cpu_of(3, lambda: model.costmap(big, device=args.device)), 4)
 
     child = subprocess.run([sys.executable, __file__, "--peak-child", "2048", "--threads", str(args.threads),
                             "--device", args.device], capture_output=True, text=True, check=True)

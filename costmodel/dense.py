@@ -109,7 +109,8 @@ class DenseScorer:
         tile_rows, tile_cols = min(self.tile, out_rows), min(self.tile, out_cols)
         span_rows, span_cols = tile_rows + self.corners - 1, tile_cols + self.corners - 1
         starts = [(r, c) for r in range(0, out_rows, tile_rows) for c in range(0, out_cols, tile_cols)]
-        with torch.inference_mode():
+        # cuDNN would use TF32 (10-bit mantissa) by default: keep fp32 so GPU costmaps stay exact
+        with torch.inference_mode(), torch.backends.cudnn.flags(enabled=True, allow_tf32=False):
             for first in range(0, len(starts), TILES_PER_BATCH):
                 group = starts[first:first + TILES_PER_BATCH]
                 # edge tiles are zero-padded to the common tile shape; their padded outputs are dropped

@@ -131,7 +131,7 @@ class CostModel:
             return out
         cells = terrain.stack(self.channels)
         features = compute_features(cells, self.channels, terrain.resolution, self.scales)
-        costs = DenseScorer(self.network, w, device=device or "cpu").costs(features)
+        costs = DenseScorer(self.network, w, device=_torch_device(device)).costs(features)
         costs[unknown_counts(unknown_cells(cells), w) > max_unknown_cells(w, self.max_unknown_fraction)] = np.nan
         r0, c0 = -window_start(0, w), -window_start(0, w)
         out[r0:r0 + costs.shape[0], c0:c0 + costs.shape[1]] = costs
@@ -146,6 +146,19 @@ class CostModel:
     def from_bytes(cls, weights: bytes, card: dict) -> CostModel:
         """A model from safetensors bytes and a card dict, validated as :func:`load_model` does."""
         return cls(*network_from_bytes(weights, card))
+
+
+def _torch_device(name: str | None) -> torch.device:
+    """``name`` as a torch device that is present here (default the CPU); ModelError otherwise."""
+    try:
+        device = torch.device(name or "cpu")
+    except (RuntimeError, TypeError):
+        raise ModelError(f"unknown torch device {name!r} (e.g. cpu, cuda, cuda:1)") from None
+    if device.type == "cuda" and not torch.cuda.is_available():
+        raise ModelError(f"device {name!r} asked for, but this torch build or machine has no CUDA GPU")
+    if device.type not in ("cpu", "cuda"):
+        raise ModelError(f"device {name!r} is not supported (cpu or cuda)")
+    return device
 
 
 def load_model(path: str | os.PathLike) -> CostModel:

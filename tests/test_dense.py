@@ -8,6 +8,7 @@ import torch
 
 from costmodel.artifact import make_card
 from costmodel.dense import DenseScorer
+from costmodel.errors import ModelError
 from costmodel.features import compute_features, feature_channels
 from costmodel.model import CostModel
 from costmodel.network import CostNet
@@ -158,3 +159,21 @@ def test_flop_count_follows_the_layer_shapes():
     scorer = DenseScorer(model.network, 8)
     macs = 9 * 5 * 32 + 4 * 32 * 64 + 64 * 32 + 32
     assert scorer.flops_per_position() == 2 * macs + 3 * 32 + 2 * 3 * 32
+
+
+def test_an_unusable_device_is_a_clear_error():
+    model = random_model(["elevation"], 8)
+    terrain = random_map((20, 20), ["elevation"], holes=False)
+    with pytest.raises(ModelError, match="unknown torch device"):
+        model.costmap(terrain, device="warp-drive")
+    if not torch.cuda.is_available():
+        with pytest.raises(ModelError, match="no CUDA GPU"):
+            model.costmap(terrain, device="cuda")
+    np.testing.assert_array_equal(model.costmap(terrain, device="cpu"), model.costmap(terrain))
+
+
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="no CUDA GPU here")
+def test_gpu_costmap_equals_the_reference():
+    model = random_model(["elevation", "a", "b"], 8)
+    terrain = random_map((70, 90), ["elevation", "a", "b"])
+    assert_equal_to_reference(model, terrain, model.costmap(terrain, device="cuda"))
