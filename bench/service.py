@@ -27,7 +27,6 @@ import json
 import statistics
 import sys
 import tempfile
-import threading
 import time
 from pathlib import Path
 
@@ -77,37 +76,42 @@ def percentile(values: list[float], q: float) -> float:
     return float(np.percentile(np.asarray(values), q)) if values else float("nan")
 
 
+def client_process(base: str, map_id: str, pairs: list, index: int, clients: int, stop_at: float, out) -> None:
+    """One client: its own process and connection (like a separate robot or user), posting
+    plans until ``stop_at`` (time.time()); sends its latencies (ms) and error count."""
+    latencies, errors, k = [], 0, index
+    with httpx.Client(base_url=base, timeout=30) as client:
+        while time.time() < stop_at:
+            start, goal = pairs[k % len(pairs)]
+            k += clients
+            began = time.perf_counter()
+            try:
+                ok = client.post("/v1/plans", json={"map_id": map_id, "robot": "scarab2", "start": start,
+                                                    "goal": goal}).status_code == 200
+            except httpx.HTTPError:
+                ok = False
+            latencies.append((time.perf_counter() - began) * 1000)
+            errors += not ok
+    out.put((latencies, errors))
+
+
 def load_run(base: str, map_id: str, pairs: list, clients: int, seconds: float) -> tuple[list[float], int]:
-    """``clients`` threads posting plans for ``seconds``; (latencies in ms, errors)."""
-    latencies: list[float] = []
-    errors = 0
-    lock = threading.Lock()
-    stop_at = time.perf_counter() + seconds
+    """``clients`` client processes posting plans for ``seconds``; (latencies in ms, errors).
+    Processes, not threads: client threads in one interpreter would queue for its GIL and
+    add that wait to the latencies they measure."""
+    import multiprocessing
 
-    def client_loop(index: int) -> None:
-        nonlocal errors
-        with httpx.Client(base_url=base, timeout=30) as client:
-            k = index
-            while time.perf_counter() < stop_at:
-                start, goal = pairs[k % len(pairs)]
-                k += clients
-                began = time.perf_counter()
-                try:
-                    ok = client.post("/v1/plans", json={"map_id": map_id, "robot": "scarab2", "start": start,
-                                                        "goal": goal}).status_code == 200
-                except httpx.HTTPError:
-                    ok = False
-                elapsed = (time.perf_counter() - began) * 1000
-                with lock:
-                    latencies.append(elapsed)
-                    errors += not ok
-
-    threads = [threading.Thread(target=client_loop, args=(i,)) for i in range(clients)]
-    for thread in threads:
-        thread.start()
-    for thread in threads:
-        thread.join()
-    return latencies, errors
+    context = multiprocessing.get_context("spawn")
+    out = context.Queue()
+    stop_at = time.time() + 3.0 + seconds  # spawn start-up before the clock runs
+    procs = [context.Process(target=client_process, args=(base, map_id, pairs, i, clients, stop_at, out))
+             for i in range(clients)]
+    for proc in procs:
+        proc.start()
+    results = [out.get() for _ in procs]
+    for proc in procs:
+        proc.join()
+    return [ms for latencies, _ in results for ms in latencies], sum(errors for _, errors in results)
 
 
 def main() -> int:

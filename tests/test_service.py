@@ -165,6 +165,21 @@ def test_grid_map_json(client):
     assert_problem(client.post("/v1/maps", json=broken), 422)
 
 
+def test_point_cloud_upload_goes_through_the_importer(client, tmp_path):
+    importers = pytest.importorskip("costmodel.importers", reason="map importers not landed")
+    points = np.random.default_rng(1).uniform([0, 0, 0], [2, 1, 0.3], size=(5000, 3))
+    path = tmp_path / "cloud.npy"
+    np.save(path, points)
+    expected = importers.import_map(path, resolution=0.1)
+    response = client.post("/v1/maps", files={"file": ("cloud.npy", path.read_bytes())}, data={"resolution": "0.1"})
+    assert response.status_code == 201, response.text
+    assert response.json()["shape"] == list(expected.shape) and response.json()["source"] == "npy"
+    assert_problem(client.post("/v1/maps", files={"file": ("cloud.npy", path.read_bytes())},
+                               data={"resolution": "-1"}), 422, "invalid-input")
+    assert_problem(client.post("/v1/maps", files={"file": ("cloud.npy", b"\x93NUMPY garbage")},
+                               data={"resolution": "0.1"}), 422, "invalid-input")
+
+
 def test_costmap_formats_match_the_model(client, sim_run_files, model_dirs):  # noqa: F811
     from costmodel import load_model, read_map
 

@@ -15,6 +15,7 @@ from costmodel.errors import TerrexError
 
 router = APIRouter(prefix="/v1/costmaps", tags=["costmaps"])
 CostmapId = Path(pattern=r"^[0-9a-f]{64}$")
+JSON_MAX_CELLS = 2048 * 2048  # nested JSON rows beyond this are hundreds of MB: use npy
 
 
 class Format(str, enum.Enum):
@@ -82,6 +83,9 @@ def get_costmap(costmap_id: str = CostmapId, format: Format | None = Query(None)
         return info
     costs = ctx.scorer.array(costmap_id)
     if format is Format.json:
+        if costs.size > JSON_MAX_CELLS:
+            raise TerrexError(f"a {costs.shape[0]} x {costs.shape[1]} costmap is too large for format=json "
+                              f"(at most {JSON_MAX_CELLS} cells); use format=npy")
         return JSONResponse({**CostmapOut.model_validate(info).model_dump(mode="json"),
                              "data": costmap_formats.rows_with_nulls(costs)})
     if format is Format.npy:
