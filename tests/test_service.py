@@ -48,6 +48,12 @@ def assert_problem(response, status: int, slug: str | None = "any") -> dict:
     return body
 
 
+def test_serve_prints_its_url_and_a_request_to_paste(server):
+    printed = server.log.read_text()
+    assert f"Terrex serving on {server.base}" in printed
+    assert f"curl -s -X POST {server.base}/v1/plans" in printed
+
+
 def test_health_docs_and_metrics(client):
     assert client.get("/v2/health/live").json() == {"status": "live"}
     ready = client.get("/v2/health/ready")
