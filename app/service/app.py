@@ -9,6 +9,7 @@ last stop interrupted) and queues demo seeding when it is enabled and not yet do
 from __future__ import annotations
 
 import fcntl
+import gc
 import logging
 import os
 import threading
@@ -74,7 +75,10 @@ class DataDirLock:
 
 def warm_up(context: Context) -> None:
     """Load the compiled planner and the robots' default models before the first request
-    needs them (in a thread: liveness answers at once)."""
+    needs them (in a thread: liveness answers at once), then freeze the objects alive so far.
+
+    Freezing moves the ~10⁵ objects of the imported libraries out of the garbage collector's
+    reach: a full collection over them took ~150 ms, a pause of every request in flight."""
     from planner import warm_up as warm_planner
 
     try:
@@ -84,6 +88,7 @@ def warm_up(context: Context) -> None:
                 context.scorer.model(context.store.resolve(robot["default_model_resolved"]))
     except Exception:  # a warm-up is an optimisation: the request that needs it will report
         log.exception("warm-up failed")
+    gc.freeze()
 
 
 def _openapi(app: FastAPI, extra_schemas) -> dict:
