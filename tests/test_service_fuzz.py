@@ -42,6 +42,12 @@ def _openapi() -> dict:
         return create_app(Settings(data_dir=Path(folder), seed=False)).openapi()
 
 
+@schemathesis.serializer("application/x-hdf5")
+def _hdf5_bytes(ctx, value) -> bytes:
+    """Generated binary bodies (HDF5 uploads) go out as the bytes schemathesis made."""
+    return value if isinstance(value, bytes) else str(value).encode()
+
+
 OPENAPI = _openapi()
 schema = schemathesis.openapi.from_dict(OPENAPI)
 
