@@ -56,16 +56,15 @@ class LRU(Generic[K, V]):
                 self._total -= self.weight(self._items.pop(key))
 
 
-class KeyedLocks:
-    """One lock per key, so that two requests for the same costmap compute it once."""
+class StripedLocks:
+    """A fixed set of locks picked by key hash: two requests for the same costmap compute it
+    once, and the locks stay bounded however many keys a long-running service sees."""
 
-    def __init__(self) -> None:
-        self._locks: dict[object, threading.Lock] = {}
-        self._guard = threading.Lock()
+    def __init__(self, stripes: int = 64) -> None:
+        self._locks = [threading.Lock() for _ in range(stripes)]
 
     def __call__(self, key: object) -> threading.Lock:
-        with self._guard:
-            return self._locks.setdefault(key, threading.Lock())
+        return self._locks[hash(key) % len(self._locks)]
 
 
 class Scorer:
@@ -77,7 +76,10 @@ class Scorer:
         self.arrays: LRU[str, np.ndarray] = LRU(costmap_cache_bytes, weight=lambda a: a.nbytes)
         self.maps: LRU[str, TerrainMap] = LRU(costmap_cache_bytes,
                                               weight=lambda m: sum(v.nbytes for v in m.layers.values()))
-        self._locks = KeyedLocks()
+        # Separate stripes: a costmap computation takes a model lock inside its own, never
+        # the other way round, so the two sets cannot deadlock.
+        self._model_locks = StripedLocks()
+        self._costmap_locks = StripedLocks()
 
     def model(self, ref: ModelRef):
         """The CostModel of a resolved reference (``name@version``)."""
@@ -86,7 +88,7 @@ class Scorer:
         key = str(ref)
         model = self.models.get(key)
         if model is None:
-            with self._locks(("model", key)):
+            with self._model_locks(key):
                 model = self.models.get(key)
                 if model is None:
                     _, folder = self.store.model_dir(ref)
@@ -116,7 +118,7 @@ class Scorer:
         info = self.store.find_costmap(map_id, resolved)
         if info is not None:
             return info, self.array(info["id"]), True
-        with self._locks(("costmap", map_id, str(resolved))):
+        with self._costmap_locks((map_id, str(resolved))):
             info = self.store.find_costmap(map_id, resolved)
             if info is not None:
                 return info, self.array(info["id"]), True
