@@ -213,7 +213,7 @@ def make_card(network: CostNet, *, name: str, robot: str, channels: list[str], w
         "format_version": CARD_FORMAT_VERSION,
         "name": name,
         "version": version,
-        "architecture": {"id": ARCHITECTURE_ID, "layers": network.architecture.to_dict(), "output": "exp"},
+        "architecture": {"id": ARCHITECTURE_ID, "layers": network.architecture.to_dict(), "output": "c_max*tanh(exp(z)/c_max)"},
         "robot": robot,
         "channels": list(channels),
         "window": window,

@@ -12,7 +12,8 @@ once, computing every layer once per map position:
 * global average pooling over the final ``(w-5) × (w-5)`` positions becomes a box average;
   it commutes with dense1 (both linear), so dense1 runs first as a 1 × 1 convolution and the
   box average is taken over its narrower output;
-* dense1 and dense2 are 1 × 1 convolutions, then ``exp``.
+* dense1 and dense2 are 1 × 1 convolutions, then the output adjustment
+  ``c_max · tanh(exp(z) / c_max)``.
 
 Unpadded layers make output position ``(i, j)`` a function of exactly the window of cells
 whose lower-left cell is ``(i, j)``, so the result equals per-window scoring up to float
@@ -29,7 +30,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from costmodel.network import CostNet, GlobalAveragePool, MAX_LOG_COST
+from costmodel.network import CostNet, GlobalAveragePool
 
 DEFAULT_TILE = 128        # output positions per tile side: fits the activations in L2/L3 caches
 TILES_PER_BATCH = 4
@@ -44,7 +45,7 @@ def _fold_batchnorm(weight: torch.Tensor, bias: torch.Tensor, bn: nn.BatchNorm2d
 class DenseScorer:
     """Fully convolutional form of ``network`` for windows of ``window`` cells.
 
-    :meth:`log_costs` maps corner features ``[C_in, H-1, W-1]`` of a whole map to log-costs
+    :meth:`costs` maps corner features ``[C_in, H-1, W-1]`` of a whole map to costs
     ``[H-w+1, W-w+1]``, entry ``(i, j)`` for the window whose lower-left cell is ``(i, j)``.
     """
 
@@ -79,6 +80,7 @@ class DenseScorer:
                               if value.ndim == 4 else value.to(self.device, torch.float32).contiguous())
                        for name, value in params.items()}
         self.pool_box = window - 5                    # spatial size that global average pooling sees
+        self.adjust = network.architecture.adjust
         self.in_channels = int(w1.shape[1])
 
     def flops_per_position(self) -> int:
@@ -98,8 +100,8 @@ class DenseScorer:
         x = F.prelu(_box_average(F.conv2d(x, p["w3"], p["b3"]), self.pool_box), p["a3"])
         return F.conv2d(x, p["w4"], p["b4"])[:, 0]
 
-    def log_costs(self, features: np.ndarray) -> np.ndarray:
-        """Log-costs of every window of a map from its corner features ``[C_in, H-1, W-1]``."""
+    def raw_log_costs(self, features: np.ndarray) -> np.ndarray:
+        """Unadjusted log-costs of every window of a map from its corner features ``[C_in, H-1, W-1]``."""
         channels, rows, cols = features.shape
         out_rows, out_cols = rows - self.corners + 1, cols - self.corners + 1
         out = np.empty((max(out_rows, 0), max(out_cols, 0)), dtype=np.float32)
@@ -126,8 +128,8 @@ class DenseScorer:
         return out
 
     def costs(self, features: np.ndarray) -> np.ndarray:
-        """Costs (``exp`` of :meth:`log_costs`, as the network's output) of every window."""
-        return np.exp(np.minimum(self.log_costs(features), MAX_LOG_COST))
+        """Costs of every window: :meth:`raw_log_costs` adjusted as the network's output is."""
+        return self.adjust(torch.from_numpy(self.raw_log_costs(features))).numpy()
 
 
 def _box_average(x: torch.Tensor, size: int) -> torch.Tensor:

@@ -21,15 +21,17 @@ frozen by :meth:`CostNet.freeze_first`):
  10   dense1    dense, conv2 → dense
  11   prelu3    PReLU
  12   drop3     dropout
- 13   dense2    dense, dense → 1                                 log-cost
+ 13   dense2    dense, dense → 1                                 unadjusted log-cost
 ====  ========  ===============================================  ==========================
 
 ``freeze 4`` freezes the first convolution block (the local feature extractor), ``freeze 8``
 both convolution blocks, leaving the dense head trainable — the meaning l = 4 and l = 8 had in
-the thesis. The prediction is ``exp(dense2)``: positive for any input, scale-free (MAPE
-weighs relative errors, and a multiplicative output suits it), and ``train`` starts the
-dense2 bias at the log of the training costs' mean so that training starts at the right
-scale. The spatial part is fully convolutional and ends in global average pooling, so one
+the thesis. Layer 13 gives the log of an *unadjusted* cost; the prediction is that cost
+adjusted as the measured ones are (Eq. 9): ``c_max · tanh(exp(dense2) / c_max)``. It is
+positive for any input, multiplicative (scale-free, as MAPE weighs relative errors) for costs
+well below ``c_max``, and never above ``c_max`` — like every measured cost, so windows unlike
+any seen in training cannot extrapolate to absurd costs. ``train`` starts the dense2 bias at
+the unadjusted log-cost of the training costs' mean, so training starts at the right scale. The spatial part is fully convolutional and ends in global average pooling, so one
 network scores any window ``w ≥ 6`` (``w`` cells → ``w-1`` corners → conv1 ``w-3`` → pool1
 ``w-4`` → conv2 ``w-5 ≥ 1``) — a teacher trained on Spot's 16-cell windows runs on Scarab II's
 8-cell windows. pool1 has stride 1, so the fully convolutional form that scores whole maps
@@ -38,9 +40,10 @@ network scores any window ``w ≥ 6`` (``w`` cells → ``w-1`` corners → conv1
 
 from __future__ import annotations
 
+import math
 from collections import OrderedDict
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, fields
 
 import torch
 from torch import nn
@@ -49,8 +52,9 @@ from costmodel.errors import ModelError
 
 ARCHITECTURE_ID = "terrex-cnn-v1"
 MIN_WINDOW = 6
-# exp() of more than this would overflow float32 costs long before; it bounds a wild start.
-MAX_LOG_COST = 30.0
+# Unadjusted log-costs are clamped to this range: exp() stays finite above and, below, a
+# cost stays a positive float32 (exp(-30) ~ 1e-13) instead of underflowing to 0.
+MIN_LOG_COST, MAX_LOG_COST = -30.0, 30.0
 
 
 @dataclass(frozen=True)
@@ -61,6 +65,7 @@ class Architecture:
     conv2: int = 64
     dense: int = 32
     dropout: float = 0.1
+    c_max: float = 10.0            # the output's ceiling: c_max of Eq. 9 (the runs' c_max)
 
     def __post_init__(self) -> None:
         for name in ("conv1", "conv2", "dense"):
@@ -69,6 +74,9 @@ class Architecture:
                 raise ModelError(f"architecture {name} must be an integer in 1..4096, got {value!r}")
         if not isinstance(self.dropout, (int, float)) or not 0.0 <= self.dropout < 1.0:
             raise ModelError(f"architecture dropout must be in [0, 1), got {self.dropout!r}")
+        if (isinstance(self.c_max, bool) or not isinstance(self.c_max, (int, float))
+                or not math.isfinite(self.c_max) or self.c_max <= 0):
+            raise ModelError(f"architecture c_max must be a positive number, got {self.c_max!r}")
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -76,9 +84,19 @@ class Architecture:
     @classmethod
     def from_dict(cls, data: object) -> Architecture:
         """From a card's ``architecture.layers``; a clear error for anything unexpected."""
-        if not isinstance(data, dict) or set(data) != {"conv1", "conv2", "dense", "dropout"}:
-            raise ModelError(f"card architecture layers must have conv1, conv2, dense, dropout; got {data!r}")
+        if not isinstance(data, dict) or set(data) != {field.name for field in fields(cls)}:
+            raise ModelError("card architecture layers must have exactly "
+                             f"{', '.join(field.name for field in fields(cls))}; got {data!r}")
         return cls(**data)
+
+    def adjust(self, raw_log_cost: torch.Tensor) -> torch.Tensor:
+        """Costs from unadjusted log-costs: ``c_max · tanh(exp(z) / c_max)`` (Eq. 9)."""
+        return self.c_max * torch.tanh(torch.exp(raw_log_cost.clamp(MIN_LOG_COST, MAX_LOG_COST)) / self.c_max)
+
+    def raw_log_cost(self, cost: float) -> float:
+        """The unadjusted log-cost whose adjusted cost is ``cost`` (0 < cost < c_max; larger
+        costs are taken as 0.999 c_max)."""
+        return math.log(self.c_max * math.atanh(min(cost / self.c_max, 0.999)))
 
 
 class GlobalAveragePool(nn.Module):
@@ -142,15 +160,15 @@ class CostNet(nn.Module):
         """Feature channels the network takes, in order (the adapter's input when there is one)."""
         return list(self.adapter_from if self.adapter_from is not None else self.features)
 
-    def log_cost(self, x: torch.Tensor) -> torch.Tensor:
-        """``[N, C_in, h, w]`` features → ``[N]`` log-costs (the output of layer 13)."""
+    def raw_log_cost(self, x: torch.Tensor) -> torch.Tensor:
+        """``[N, C_in, h, w]`` features → ``[N]`` unadjusted log-costs (the output of layer 13)."""
         if self.adapter is not None:
             x = self.adapter(x)
         return self.body(x).squeeze(1)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        """``[N, C_in, w-1, w-1]`` window features → ``[N]`` positive costs."""
-        return torch.exp(self.log_cost(x).clamp(max=MAX_LOG_COST))
+        """``[N, C_in, w-1, w-1]`` window features → ``[N]`` costs in ``(0, c_max)``."""
+        return self.architecture.adjust(self.raw_log_cost(x))
 
     def layer_list(self) -> list[tuple[int, str, nn.Module]]:
         """``(number, name, layer)`` for layers 1..13 in thesis/Keras numbering (no adapter)."""

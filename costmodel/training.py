@@ -41,7 +41,7 @@ TRAIN_OPTIONS = {
     "max_unknown_fraction": DEFAULT_MAX_UNKNOWN_FRACTION,
     "window": None,                # cells; default: the robot's
     "name": None,                  # default: "<robot>-<cost>"
-    "architecture": None,          # dict of Architecture fields; default: Architecture()
+    "architecture": None,          # dict of Architecture widths/dropout; default: Architecture()
 }
 
 
@@ -178,6 +178,14 @@ def _check_runs(runs: Sequence[Run], robot: str, role: str) -> float:
     return resolutions[0]
 
 
+def _common_c_max(runs: Sequence[Run]) -> float:
+    """The ``c_max`` (Eq. 9) all runs' costs were adjusted with; the model's output ceiling."""
+    values = sorted({float(run.c_max) for run in runs})
+    if len(values) != 1:
+        raise TerrexError(f"runs were adjusted with different c_max values {values}; train on runs of one c_max")
+    return values[0]
+
+
 def train(runs: list[Run], *, robot: str, cost: str, channels: list[str] | None = None, epochs: int = 300,
           seed: int = 0, val_runs: list[Run] | None = None, progress: Progress | None = None,
           **options) -> CostModel:
@@ -186,8 +194,9 @@ def train(runs: list[Run], *, robot: str, cost: str, channels: list[str] | None 
     ``channels``: map layers to read (default: the robot's); ``val_runs``: validation runs
     (default: a seeded ``val_fraction`` of ``runs``, split by run). ``options`` (defaults in
     :data:`TRAIN_OPTIONS`): ``lr``, ``batch_size``, ``val_fraction``, ``average_cells``,
-    ``max_unknown_fraction``, ``window``, ``name``, ``architecture``. ``progress`` gets one
-    dict per epoch (see :func:`fit`).
+    ``max_unknown_fraction``, ``window``, ``name``, ``architecture`` (widths and dropout; the
+    output ceiling ``c_max`` is the runs' own). ``progress`` gets one dict per epoch (see
+    :func:`fit`).
     """
     unknown = sorted(set(options) - set(TRAIN_OPTIONS))
     if unknown:
@@ -199,9 +208,10 @@ def train(runs: list[Run], *, robot: str, cost: str, channels: list[str] | None 
     channels = list(channels) if channels is not None else list(profile.channels)
     feature_channels(channels)
     window = check_window(opts["window"] if opts["window"] is not None else profile.window)
-    architecture = Architecture(**(opts["architecture"] or {}))
     if not runs:
         raise TerrexError("training needs at least one run")
+    c_max = _common_c_max(list(runs) + list(val_runs or []))
+    architecture = Architecture(**{**(opts["architecture"] or {}), "c_max": c_max})
     if val_runs is None:
         runs, val_runs = split_runs(runs, opts["val_fraction"], seed)
     resolution = _check_runs(runs, robot, "training")
@@ -222,7 +232,7 @@ def train(runs: list[Run], *, robot: str, cost: str, channels: list[str] | None 
     torch.manual_seed(seed)
     network = CostNet(feature_channels(channels), architecture)
     with torch.no_grad():
-        network.body.dense2.bias.fill_(float(np.log(train_samples.costs.mean())))
+        network.body.dense2.bias.fill_(architecture.raw_log_cost(float(train_samples.costs.mean())))
     started = time.perf_counter()
     history = fit(network, train_samples, val_samples, epochs=epochs, lr=opts["lr"],
                   batch_size=opts["batch_size"], seed=seed, progress=progress)

@@ -133,8 +133,8 @@ def test_tiles_join_without_seams(tile):
     model = random_model(["elevation", "a", "b"], 8, seed=3)
     terrain = random_map((47, 39), ["elevation", "a", "b"], seed=3)
     features = compute_features(terrain.stack(model.channels), model.channels, RESOLUTION)
-    whole = DenseScorer(model.network, 8, tile=1024).log_costs(features)
-    tiled = DenseScorer(model.network, 8, tile=tile).log_costs(features)
+    whole = DenseScorer(model.network, 8, tile=1024).raw_log_costs(features)
+    tiled = DenseScorer(model.network, 8, tile=tile).raw_log_costs(features)
     assert whole.shape == (40, 32)
     np.testing.assert_allclose(tiled, whole, rtol=0, atol=1e-5)
 

@@ -9,7 +9,7 @@ from torch import nn
 
 from costmodel.errors import MapError, ModelError
 from costmodel.features import compute_features, feature_channels, unknown_cells
-from costmodel.network import CostNet, check_window, name_aware_adapter
+from costmodel.network import Architecture, CostNet, check_window, name_aware_adapter
 from costmodel.samples import cell_windows, corner_windows, window_start, windows_on_map
 
 CHANNELS = ["elevation", "a", "b"]
@@ -134,3 +134,16 @@ def test_windows_below_six_cells_are_refused():
     for window in (5, 0, 6.0, True):
         with pytest.raises(ModelError):
             check_window(window)
+
+
+def test_costs_are_positive_and_never_above_c_max():
+    torch.manual_seed(1)
+    net = CostNet(FEATURES, Architecture(c_max=10.0)).eval()
+    with torch.no_grad():
+        net.body.dense2.bias.fill_(net.architecture.raw_log_cost(2.5))
+        costs = net(torch.zeros(1, len(FEATURES), 7, 7))
+        wild = net(1e4 * torch.randn(64, len(FEATURES), 7, 7))
+    assert float(costs[0]) == pytest.approx(2.5, rel=0.05)
+    assert bool((wild > 0).all()) and bool((wild <= 10.0).all())
+    with pytest.raises(ModelError):
+        Architecture(c_max=0.0)
