@@ -225,6 +225,23 @@ def test_costmap_formats_match_the_model(client, sim_run_files, model_dirs):  # 
     assert "a" in assert_problem(mismatch, 422, "invalid-input")["detail"]  # the model needs layers a, b
 
 
+def test_concurrent_requests_for_one_costmap_compute_it_once(server, sim_run_files):  # noqa: F811
+    from concurrent.futures import ThreadPoolExecutor
+
+    path = sim_run_files["spot"][1]
+    with server.client() as client:
+        map_id = client.post("/v1/maps", content=path.read_bytes(), headers={"content-type": "application/x-hdf5"}).json()["id"]
+
+    def post(_):
+        with server.client() as client:
+            return client.post("/v1/costmaps", json={"map_id": map_id, "robot": "spot"})
+
+    with ThreadPoolExecutor(4) as pool:
+        answers = list(pool.map(post, range(4)))
+    assert sorted(a.status_code for a in answers) == [200, 200, 200, 201]
+    assert len({a.json()["id"] for a in answers}) == 1 and sum(not a.json()["cached"] for a in answers) == 1
+
+
 def test_plans_for_one_and_several_robots(client, sim_run_files):  # noqa: F811
     from costmodel import read_map
 
