@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from app.refs import ModelRef, parse_ref
-from app.store import Conflict, NotFound, Store, map_digest  # noqa: F401
+from app.store import NotFound, Store, map_digest
 from costmodel import TerrainMap, write_map
 from costmodel.errors import FormatError, ModelError, TerrexError
 from test_service_harness import model_dirs, sim_run_files  # noqa: F401
