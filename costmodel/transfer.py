@@ -13,7 +13,9 @@ direct training is not returned: the direct model is, and its card says "negativ
 from __future__ import annotations
 
 import math
+import sys
 import time
+import types
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
@@ -477,3 +479,16 @@ def _stage_reporter(progress: Progress | None, stages: list[str], epochs: int) -
         progress({**entry, "epoch": done + entry["epoch"], "epochs": total, "stage": stage,
                   "stage_epoch": entry["epoch"]})
     return report
+
+
+class _CallableModule(types.ModuleType):
+    """``costmodel.transfer`` names both this module and its :func:`transfer` (the package
+    exports the function lazily, and importing the module rebinds the package attribute to
+    the module), so calling the module calls the function: ``costmodel.transfer(...)`` works
+    whichever of the two the name resolves to."""
+
+    def __call__(self, *args, **kwargs) -> CostModel:
+        return transfer(*args, **kwargs)
+
+
+sys.modules[__name__].__class__ = _CallableModule

@@ -120,7 +120,7 @@ def experiment_command(args: argparse.Namespace) -> int:
     if args.workers < 1:
         raise TerrexError(f"--workers must be at least 1, got {args.workers}")
     summary = run_experiment(args.name, args.out, quick=args.quick, workers=args.workers, cache=args.cache,
-                             pioneer_data=args.pioneer_data)
+                             pioneer_data=args.pioneer_data, show_progress=True)
     if args.json:
         print_json(summary)
         return 0

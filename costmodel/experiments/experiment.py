@@ -22,10 +22,11 @@ DEFAULT_PIONEER_DATA = Path(__file__).resolve().parents[3] / "shared" / "data" /
 
 
 def pools_of(protocol: Protocol, cache: Path, pioneer_data: Path) -> dict[str, list[Path]]:
-    """Run files of every pool the protocol draws from (simulated or imported when missing)."""
-    found = {}
-    for name, spec in protocol.pools.items():
-        found[name] = pool_files(spec, cache) if isinstance(spec, PoolSpec) else pioneer_files(pioneer_data, cache)
+    """Run files of every pool the protocol draws from (imported, then simulated, when missing:
+    a missing public data folder is reported before minutes of simulation)."""
+    found = {name: pioneer_files(pioneer_data, cache) for name, spec in protocol.pools.items()
+             if not isinstance(spec, PoolSpec)}
+    found.update({name: pool_files(spec, cache) for name, spec in protocol.pools.items() if isinstance(spec, PoolSpec)})
     return found
 
 

@@ -64,7 +64,7 @@ def plan(protocol: Protocol, scenarios: list[Scenario], cache: Path) -> tuple[di
     for scenario in scenarios:
         test = scenario.runs[protocol.test_role]
         for row in protocol.rows:
-            student_runs = scenario.runs["student"][:row.student_count]
+            student_runs = (scenario.runs["student"] + scenario.runs.get("student_extra", []))[:row.student_count]
             common = {"model": asdict(row.student), "runs": rel(student_runs), "epochs": row.epochs,
                       "seed": scenario.index, "recipe": recipe}
             keys = {DIRECT: add(make_spec(variant=DIRECT, mode="all", test=rel(test), teacher=None, **common), ())}

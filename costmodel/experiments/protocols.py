@@ -162,11 +162,11 @@ FULL = Sizes(
             "table3": {"teacher": 5, "student": 6, "test": 5},
             "table4": {"teacher": 5, "student": 1, "test": 3},
             "pioneer": {"teacher": 12, "teacher_spot": 5, "student": 3, "test": 10},
-            "efficiency": {"test": 5, "teacher": 12, "student": 15}},
+            "efficiency": {"test": 5, "teacher": 12, "student": 5, "student_extra": 10}},
     epochs={"table1": 300, "table2": 600, "table3": 300, "table4": 100, "pioneer": 300, "efficiency": 300},
     pioneer_costs=("difference", "slope", "velocity"),
     pioneer_k=(1, 2, 3),
-    efficiency_direct=(1, 2, 3, 5, 6, 10, 15),
+    efficiency_direct=(1, 2, 3, 5, 6, 15),
     efficiency_transfer=(1, 2, 5),
 )
 QUICK = Sizes(
@@ -177,7 +177,7 @@ QUICK = Sizes(
             "table3": {"teacher": 2, "student": 2, "test": 2},
             "table4": {"teacher": 2, "student": 1, "test": 2},
             "pioneer": {"teacher": 3, "teacher_spot": 2, "student": 2, "test": 4},
-            "efficiency": {"test": 2, "teacher": 4, "student": 6}},
+            "efficiency": {"test": 2, "teacher": 4, "student": 2, "student_extra": 4}},
     epochs={"table1": 15, "table2": 30, "table3": 15, "table4": 10, "pioneer": 15, "efficiency": 15},
     pioneer_costs=("velocity",),
     pioneer_k=(1, 2),
@@ -213,7 +213,7 @@ def table2(sizes: Sizes) -> Protocol:
     return replace(base, name="table2", title="Table 2 — c_v → c_s, 300 vs 600 epochs",
                    description=("The c_v → c_s transfer of Table 1 on the same scenarios (same draws), every "
                                 f"model (teacher included) trained for {rows[0].epochs} or {rows[1].epochs} epochs."),
-                   rows=rows, thesis=THESIS_TABLE2, groups=tuple(row.group for row in rows),
+                   rows=rows, thesis=dict(zip((row.key for row in rows), THESIS_TABLE2.values())), groups=tuple(row.group for row in rows),
                    figure_row=rows[-1].key)
 
 
@@ -294,13 +294,14 @@ def efficiency(sizes: Sizes) -> Protocol:
     c = sizes.counts["efficiency"]
     return Protocol(
         name="efficiency", title="Data efficiency — transfer with k runs against direct with more",
-        description=(f"Scarab II, pairs {', '.join(f'{SHORT[t]} → {SHORT[s]}' for t, s in EFFICIENCY_PAIRS)}. Per "
-                     f"scenario {c['test']} test, {c['teacher']} teacher and {c['student']} student runs drawn "
-                     f"(disjoint) from {sizes.scarab_pool.runs} simulated runs; the student gets the first k of "
-                     f"its runs (nested). Direct for k in {list(sizes.efficiency_direct)}, transfer for k in "
-                     f"{list(sizes.efficiency_transfer)}; {epochs} epochs."),
+        description=(f"Scarab II, pairs {', '.join(f'{SHORT[t]} → {SHORT[s]}' for t, s in EFFICIENCY_PAIRS)}, on "
+                     f"Table 1's scenarios: the same test, teacher and student runs (so k = {c['student']} is "
+                     f"Table 1's setting), plus {c['student_extra']} further student runs drawn from the rest of "
+                     f"the pool; the student gets the first k of its runs (nested). Direct for k in "
+                     f"{list(sizes.efficiency_direct)}, transfer for k in {list(sizes.efficiency_transfer)}; "
+                     f"{epochs} epochs."),
         pools={SCARAB: sizes.scarab_pool}, draws=_draws(sizes, "efficiency", {r: SCARAB for r in c}),
-        scenarios=sizes.scenarios, rows=tuple(rows), scenario_seed="efficiency",
+        scenarios=sizes.scenarios, rows=tuple(rows), scenario_seed="table1",
         groups=tuple(f"k={n}" for n in sorted(set(sizes.efficiency_direct) | set(sizes.efficiency_transfer))),
         figure_row=("c_v → c_s", "k=1"))
 

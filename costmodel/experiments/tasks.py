@@ -22,8 +22,9 @@ from pathlib import Path
 
 from costmodel.experiments.pools import _PACKAGE, load_runs, source_digest
 
-TRAINING_SOURCES = ("network.py", "features.py", "samples.py", "training.py", "transfer.py", "model.py",
-                    "artifact.py")
+# The code a trained model depends on (saving and loading are checked by loading: an
+# incompatible artifact change fails loudly rather than silently reusing stale results).
+TRAINING_SOURCES = ("network.py", "features.py", "samples.py", "training.py", "transfer.py")
 RESULT_FILE = "result.json"
 
 

@@ -1,0 +1,123 @@
+"""Experiments: scenario draws, the training plan, aggregation, and a quick protocol end to end."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from app.cli.main import main
+from costmodel.experiments.outcomes import Outcome
+from costmodel.experiments.plan import Case, plan
+from costmodel.experiments.protocols import QUICK, get_protocol
+from costmodel.experiments.scenarios import draw_scenarios
+from costmodel.experiments.tables import excess, max_excess, mean_std, summary
+from costmodel.transfer import Selection
+
+VARIANTS = {"direct", "t0", "t4", "t8", "auto"}
+
+
+def fake_pools(protocol, cache: Path) -> dict[str, list[Path]]:
+    """File names of the pools (drawing and planning never open them)."""
+    return {name: [cache / "pools" / name / f"run_{i:03d}.h5" for i in range(spec.runs)]
+            for name, spec in protocol.pools.items()}
+
+
+def test_scenarios_are_seeded_and_roles_of_one_pool_never_share_a_run(tmp_path):
+    protocol = get_protocol("table1")
+    pools = fake_pools(protocol, tmp_path)
+    scenarios = draw_scenarios(protocol, pools)
+    assert len(scenarios) == 5 and scenarios == draw_scenarios(protocol, pools)
+    for scenario in scenarios:
+        drawn = [path for role in ("test", "teacher", "student") for path in scenario.runs[role]]
+        assert [len(scenario.runs[r]) for r in ("test", "teacher", "student")] == [5, 12, 5]
+        assert len(set(drawn)) == len(drawn)
+    assert scenarios[0].runs["test"] != scenarios[1].runs["test"]
+    # Table 2 and the efficiency curve reuse Table 1's draws (efficiency adds student runs after them)
+    again = draw_scenarios(get_protocol("efficiency"), pools)
+    for first, second in zip(scenarios, again):
+        assert all(first.runs[role] == second.runs[role] for role in ("test", "teacher", "student"))
+        assert not set(second.runs["student_extra"]) & set(drawn_of(first))
+
+
+def drawn_of(scenario) -> list[Path]:
+    return [path for paths in scenario.runs.values() for path in paths]
+
+
+def test_plan_shares_teachers_and_direct_models_between_rows(tmp_path):
+    protocol = get_protocol("table1")
+    scenarios = draw_scenarios(protocol, fake_pools(protocol, tmp_path))
+    tasks, cases = plan(protocol, scenarios, tmp_path)
+    assert len(cases) == 30
+    per_scenario = len(tasks) / 5
+    # 3 teachers, 3 direct models (one per student cost) and their 3 selection twins, 6 pairs x 3 transfers x 2
+    assert per_scenario == 3 + 3 + 3 + 6 * 3 * 2
+    first = [case for case in cases if case.scenario == 0]
+    by_label = {case.row.label: case for case in first}
+    assert by_label["c_d → c_s"].tasks["direct"] == by_label["c_v → c_s"].tasks["direct"]
+    assert by_label["c_d → c_s"].teacher == by_label["c_d → c_v"].teacher
+    transfer_task = tasks[by_label["c_d → c_s"].tasks["t4"]]
+    assert transfer_task.deps == (by_label["c_d → c_s"].teacher,) and transfer_task.spec["variant"] == "t4"
+    assert tasks[by_label["c_d → c_s"].tasks["select:t4"]].spec["mode"] == "select"
+    # efficiency at k = 5 is Table 1's setting: the same trainings, reused from the cache
+    eff_tasks, eff_cases = plan(get_protocol("efficiency"), draw_scenarios(get_protocol("efficiency"),
+                                                                        fake_pools(protocol, tmp_path)), tmp_path)
+    k5 = next(c for c in eff_cases if c.scenario == 0 and c.row.label == "c_v → c_s" and c.row.student_count == 5)
+    assert k5.tasks == by_label["c_v → c_s"].tasks
+
+
+def selection(choice: str) -> Selection:
+    return Selection(choice=choice, best_transfer="t8", prob_better=0.5, confidence=0.95, scores={}, split="",
+                     validation_blocks=1)
+
+
+def test_aggregation_mean_std_and_the_excess_of_auto_over_direct():
+    protocol = get_protocol("table2", quick=True)
+    rows = protocol.rows
+    found = [Outcome(Case(0, rows[0], {}, [], [], "k"), rmse={"direct": 2.0, "t0": 1.0, "t4": 1.5, "t8": 3.0, "auto": 2.1},
+                     mape={}, selection=selection("t8")),
+             Outcome(Case(0, rows[1], {}, [], [], "k"), rmse={"direct": 4.0, "t0": 3.0, "t4": 2.0, "t8": 5.0, "auto": 4.0},
+                     mape={}, selection=selection("direct"))]
+    assert mean_std([1.0, 3.0]) == [2.0, 1.0]
+    assert excess(found[0]) == pytest.approx(0.05) and max_excess(found) == pytest.approx(0.05)
+    line = summary(protocol, found)
+    assert line["rmse"]["direct"] == [3.0, 1.0] and line["negative_transfer"] == 1
+    assert set(line["groups"]) == {row.group for row in rows}
+
+
+def test_quick_protocol_end_to_end_with_a_progress_bar_and_the_cache(tmp_path, capsys):
+    out, cache = tmp_path / "out", tmp_path / "cache"
+    args = ["experiment", "table2", "--quick", "--json", "--workers", "2", "--cache", str(cache), "--out", str(out)]
+    assert main(args) == 0
+    captured = capsys.readouterr()
+    line = json.loads(captured.out.strip().splitlines()[-1])
+    assert line["table"] == "table2" and line["scenarios"] == QUICK.scenarios >= 3
+    assert set(line["rmse"]) == VARIANTS and all(len(v) == 2 for v in line["rmse"].values())
+    assert isinstance(line["auto_max_excess_over_direct"], float)
+    assert "trainings" in captured.err                      # the tqdm bar
+    table = (out / "TABLE.md").read_text()
+    assert "Direct thesis" in table and "3.76 (1.55)" in table and "c_v → c_s" in table
+    for name in ("learning_curves", "prediction", "costmaps"):
+        png = out / f"table2_{name}.png"
+        assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    cases = json.loads((out / "results.json").read_text())["cases"]
+    assert len(cases) == line["cases"] == 2 * QUICK.scenarios
+    assert all(case["auto"]["choice"] in VARIANTS - {"auto"} for case in cases)
+    assert len(list((cache / "pools").glob("*/*.h5"))) == QUICK.scarab_pool.runs
+    # a second run trains nothing: every model comes from the cache, with the same results
+    assert main(args) == 0
+    again = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert again["rmse"] == line["rmse"] and again["seconds"] < line["seconds"]
+    assert "reused from the cache" in (out / "TABLE.md").read_text()
+
+
+def test_experiment_errors_are_one_line(tmp_path, capsys):
+    with pytest.raises(SystemExit):
+        main(["experiment", "table9", "--out", str(tmp_path)])
+    capsys.readouterr()
+    assert main(["experiment", "table1", "--quick", "--workers", "0", "--out", str(tmp_path)]) == 1
+    assert capsys.readouterr().err.startswith("terrex: error: --workers must be at least 1")
+    assert main(["experiment", "pioneer", "--quick", "--pioneer-data", str(tmp_path / "none"),
+                 "--cache", str(tmp_path / "cache"), "--out", str(tmp_path / "out")]) == 1
+    assert "chavez2018" in capsys.readouterr().err
