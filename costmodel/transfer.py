@@ -17,7 +17,7 @@ import sys
 import time
 import types
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 import torch
@@ -30,8 +30,8 @@ from costmodel.network import CostNet, check_window, name_aware_adapter
 from costmodel.robots import get_robot
 from costmodel.run import COST_METHODS, Run, Trajectory
 from costmodel.samples import SampleSet, extract_samples
-from costmodel.training import (TRAIN_OPTIONS, _as_tensor, _check_runs, _describe, _predict, _scores, fit,
-                                learning_curve, split_runs, train)
+from costmodel.training import (TRAIN_OPTIONS, _as_tensor, _check_runs, _common_c_max, _describe, _scores,
+                                fit, learning_curve, split_runs, train)
 
 Progress = Callable[[dict], None]
 FROZEN_CHOICES = (0, 4, 8)
@@ -66,7 +66,7 @@ def teacher_reference(teacher: CostModel) -> dict:
             "channels": card["channels"], "window": card["window"]}
 
 
-def student_network(teacher: CostModel, student_features: Sequence[str]) -> CostNet:
+def student_network(teacher: CostModel, student_features: Sequence[str], c_max: float | None = None) -> CostNet:
     """A copy of the teacher's network that takes ``student_features``.
 
     The body (layers 1-13, batch-norm statistics included) is the teacher's. When the student's
@@ -74,16 +74,18 @@ def student_network(teacher: CostModel, student_features: Sequence[str]) -> Cost
     ``student → body`` is put in front: the name-aware map ``student → teacher input``
     (identity between equal names, zero elsewhere), composed with the teacher's own adapter
     when the teacher had one (two 1 × 1 convolutions are one), so the student starts from
-    exactly the teacher's function on the channels they share.
+    exactly the teacher's function on the channels they share. ``c_max``: the output ceiling
+    (Eq. 9) of the student's costs, when it differs from the teacher's.
     """
     source = teacher.network
     body_features = list(source.features)
     student_features = list(student_features)
+    architecture = source.architecture if c_max is None else replace(source.architecture, c_max=c_max)
     if student_features == body_features and source.adapter is None:
-        network = CostNet(body_features, source.architecture)
+        network = CostNet(body_features, architecture)
         network.load_state_dict(source.state_dict())
         return network
-    network = CostNet(body_features, source.architecture, adapter_from=student_features)
+    network = CostNet(body_features, architecture, adapter_from=student_features)
     network.body.load_state_dict(source.body.state_dict())
     names = name_aware_adapter(student_features, source.input_channels)
     with torch.no_grad():
@@ -97,32 +99,43 @@ def student_network(teacher: CostModel, student_features: Sequence[str]) -> Cost
     return network
 
 
-def mape_optimal_scale(predicted: np.ndarray, measured: np.ndarray) -> float:
-    """The factor ``k`` minimising the MAPE (Eq. 11) of ``k · predicted`` against ``measured``:
-    ``Σ |y − k p| / y = Σ (p / y) |y / p − k|`` is smallest at the weighted median of ``y / p``
-    with weights ``p / y``."""
-    p = predicted.astype(np.float64)
+def mape_optimal_shift(raw_log_costs: np.ndarray, measured: np.ndarray, adjust: Callable[[np.ndarray], np.ndarray],
+                       *, span: float = 8.0, step: float = 0.005) -> float:
+    """The shift ``δ`` of the unadjusted log-costs ``z`` minimising the MAPE (Eq. 11) of
+    ``adjust(z + δ)`` against ``measured``, searched on a grid of ``step`` over ``±span``
+    (the output is monotone in ``δ``; a grid finds the global minimum of this one-parameter,
+    piecewise-smooth loss without assumptions about its shape)."""
+    shifts = np.arange(-span, span + step / 2, step)
+    z = raw_log_costs.astype(np.float64)
     y = measured.astype(np.float64)
-    ratio, weight = y / p, p / y
-    order = np.argsort(ratio)
-    cumulative = np.cumsum(weight[order])
-    return float(ratio[order][np.searchsorted(cumulative, 0.5 * cumulative[-1])])
+    loss = np.empty(shifts.size)
+    for start in range(0, shifts.size, 64):
+        chunk = shifts[start:start + 64, None]
+        loss[start:start + 64] = np.mean(np.abs(y - adjust(z[None, :] + chunk)) / y, axis=1)
+    return float(shifts[int(np.argmin(loss))])
 
 
 def calibrate_output(network: CostNet, samples: SampleSet) -> float:
     """Shift the output layer's bias (layer 13, never frozen) to the value that minimises the
-    training loss of the teacher's predictions on the student's ``samples`` — the closed-form
-    optimum of that one parameter (:func:`mape_optimal_scale`; the output is ``exp``, so a bias
-    shift scales every prediction). A teacher's costs may live on another scale (Spot's angle
-    cost is about 1.1, Scarab II's slope cost about 6); moving the bias there by gradient steps
-    of about ``lr`` each would spend thousands of Adam steps, and distort the rest of the
-    network meanwhile. Direct training starts its bias at the log of the mean cost: both start
-    at the student's scale. Returns the factor the predictions were scaled by."""
-    predicted = _predict(network, _as_tensor(samples))
-    factor = mape_optimal_scale(predicted, samples.costs)
+    training loss of the teacher's predictions on the student's ``samples`` — the optimum of
+    that one parameter (:func:`mape_optimal_shift`). A teacher's costs may live on another
+    scale (Spot's angle cost is about 1.1, Scarab II's slope cost about 6); moving the bias
+    there by gradient steps of about ``lr`` each would spend thousands of Adam steps, and
+    distort the rest of the network meanwhile. Direct training starts its bias at the
+    student's mean cost: both start at the student's scale. Returns the shift."""
+    network.eval()
+    with torch.inference_mode():
+        x = _as_tensor(samples)
+        z = torch.cat([network.raw_log_cost(x[i:i + 4096]) for i in range(0, x.shape[0], 4096)]).numpy()
+    architecture = network.architecture
+
+    def adjust(values: np.ndarray) -> np.ndarray:
+        return architecture.adjust(torch.from_numpy(values)).numpy()
+
+    shift = mape_optimal_shift(z, samples.costs, adjust)
     with torch.no_grad():
-        network.body.dense2.bias.add_(math.log(factor))
-    return factor
+        network.body.dense2.bias.add_(shift)
+    return shift
 
 
 # --- one variant ----------------------------------------------------------------------------
@@ -160,9 +173,9 @@ def _transfer_fixed(teacher: CostModel, student: Student, runs: list[Run], val_r
         raise TerrexError(f"no usable training samples in {len(runs)} student run(s) "
                           f"(dropped: {train_samples.dropped}); check the maps cover the trajectories")
     val_samples = student.samples(val_runs) if val_runs else None
-    network = student_network(teacher, feature_channels(student.channels))
+    network = student_network(teacher, feature_channels(student.channels), _common_c_max(runs + val_runs))
     network.freeze_first(frozen)
-    scale = calibrate_output(network, train_samples)
+    shift = calibrate_output(network, train_samples)
     started = time.perf_counter()
     history = fit(network, train_samples, val_samples, epochs=student.epochs, lr=student.opts["lr"],
                   batch_size=student.opts["batch_size"], seed=student.seed, frozen_layers=frozen, progress=progress)
@@ -176,7 +189,7 @@ def _transfer_fixed(teacher: CostModel, student: Student, runs: list[Run], val_r
         resolution=student.resolution, cost_method=student.cost,
         max_unknown_fraction=student.opts["max_unknown_fraction"], scales=student.scales,
         lineage={"teacher": teacher_reference(teacher), "adapter": adapter, "frozen_layers": frozen,
-                 "output_scale": scale},
+                 "output_shift": shift},
         datasets=[{"role": "train", **_describe(run)} for run in runs]
         + [{"role": "val", **_describe(run)} for run in val_runs],
         metrics=metrics, learning_curve=learning_curve(history),
