@@ -91,25 +91,25 @@ def costmaps(path: Path, outcome: Outcome, cache: Path) -> Path:
 
 
 def efficiency_curve(path: Path, found: list[Outcome]) -> Path:
-    """Test RMSE against the number of student runs k: direct, and the transfers (mean ± std
-    over scenarios), one panel per pair and one over all pairs."""
+    """Test RMSE against the number of student runs k: direct, and the transfers (mean ± its
+    standard error over the cases), one panel per pair and one over all pairs."""
     labels = list(dict.fromkeys(o.case.row.label for o in found))
     fig, axes = render.panels(len(labels) + 1, size=4.5)
-    styles = {"direct": ("tab:blue", "o"), "t0": ("tab:orange", "s"), "t4": ("tab:red", "^"),
-              "t8": ("tab:purple", "v"), "auto": ("black", "D")}
+    styles = {"direct": ("tab:blue", "o", "-"), "t0": ("tab:orange", "s", ":"), "t4": ("tab:red", "^", ":"),
+              "t8": ("tab:purple", "v", ":"), "auto": ("black", "D", "--")}
     for ax, label in zip(axes, labels + ["all pairs"]):
         chosen = [o for o in found if label == "all pairs" or o.case.row.label == label]
-        for name, (colour, marker) in styles.items():
+        for name, (colour, marker, line) in styles.items():
             ks = sorted({o.case.row.student_count for o in chosen if name in o.rmse})
+            values = [np.array([o.rmse[name] for o in chosen if o.case.row.student_count == k and name in o.rmse])
+                      for k in ks]
             if not ks:
                 continue
-            values = [[o.rmse[name] for o in chosen if o.case.row.student_count == k and name in o.rmse] for k in ks]
-            means = np.array([np.mean(v) for v in values])
-            stds = np.array([np.std(v) for v in values])
-            ax.errorbar(ks, means, yerr=stds, color=colour, marker=marker, capsize=3, label=name,
-                        linestyle="-" if name == "direct" else "--", alpha=0.9)
-        ax.set(title=label, xlabel="student runs k", ylabel="test RMSE", xscale="log")
+            means = np.array([v.mean() for v in values])
+            errors = np.array([v.std() / np.sqrt(v.size) for v in values])
+            ax.errorbar(ks, means, yerr=errors, color=colour, marker=marker, linestyle=line, capsize=3, label=name)
+        ax.set(title=label, xlabel="student runs k", ylabel="test RMSE (mean ± s.e.)")
         ax.set_xticks(sorted({o.case.row.student_count for o in chosen}))
-        ax.set_xticklabels([str(k) for k in sorted({o.case.row.student_count for o in chosen})])
+        ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
     return render.save(fig, path)
