@@ -217,44 +217,45 @@ def table2(sizes: Sizes) -> Protocol:
                    figure_row=rows[-1].key)
 
 
+CHANNEL_GROUPS = (("n=1", ("elevation",)), ("n=3", ("elevation", "a", "b")))
+
+
+def _between_robots(sizes: Sizes, name: str, title: str, description: str, rows: tuple[Row, ...],
+                    teacher_pool: str, student_pool: str, thesis: dict, figure_row: tuple[str, str]) -> Protocol:
+    """A Spot ↔ Scarab II protocol: teacher runs from one pool, student and test runs from the other."""
+    return Protocol(
+        name=name, title=title, description=description, pools={SCARAB: sizes.scarab_pool, SPOT: sizes.spot_pool},
+        draws=_draws(sizes, name, {"teacher": teacher_pool, "student": student_pool, "test": student_pool}),
+        scenarios=sizes.scenarios, rows=rows, scenario_seed=name, thesis=thesis,
+        groups=tuple(group for group, _ in CHANNEL_GROUPS), figure_row=figure_row)
+
+
 def table3(sizes: Sizes) -> Protocol:
     epochs = sizes.epochs["table3"]
     rows = tuple(Row(f"Spot → {SHORT[s]}", group, spot_spec(), scarab_spec(s, channels), epochs)
-                 for group, channels in (("n=1", ("elevation",)), ("n=3", ("elevation", "a", "b")))
-                 for s in SCARAB_COSTS)
+                 for group, channels in CHANNEL_GROUPS for s in SCARAB_COSTS)
     c = sizes.counts["table3"]
-    return Protocol(
-        name="table3", title="Table 3 — Spot → Scarab II",
-        description=(f"Spot teacher (angle cost, w = 16, elevation) trained on {c['teacher']} runs drawn from "
-                     f"{sizes.spot_pool.runs} simulated Spot runs; Scarab II student (c_d, c_s, c_v; w = 8) with "
-                     f"{c['student']} runs, tested on {c['test']} other runs, drawn from {sizes.scarab_pool.runs} "
-                     f"simulated Scarab II runs; {epochs} epochs. Student channels n = 1 (elevation: same "
-                     f"feature channels as the teacher, no adapter) and n = 3 (elevation, a, b: name-aware "
-                     f"1 × 1 adapter)."),
-        pools={SCARAB: sizes.scarab_pool, SPOT: sizes.spot_pool},
-        draws=_draws(sizes, "table3", {"teacher": SPOT, "student": SCARAB, "test": SCARAB}),
-        scenarios=sizes.scenarios, rows=rows, scenario_seed="table3", thesis=THESIS_TABLE3, groups=("n=1", "n=3"),
-        figure_row=("Spot → c_s", "n=1"))
+    description = (f"Spot teacher (angle cost, w = 16, elevation) trained on {c['teacher']} runs drawn from "
+                   f"{sizes.spot_pool.runs} simulated Spot runs; Scarab II student (c_d, c_s, c_v; w = 8) with "
+                   f"{c['student']} runs, tested on {c['test']} other runs, drawn from {sizes.scarab_pool.runs} "
+                   f"simulated Scarab II runs; {epochs} epochs. Student channels n = 1 (elevation: same feature "
+                   f"channels as the teacher, no adapter) and n = 3 (elevation, a, b: name-aware 1 × 1 adapter).")
+    return _between_robots(sizes, "table3", "Table 3 — Spot → Scarab II", description, rows, SPOT, SCARAB,
+                           THESIS_TABLE3, ("Spot → c_s", "n=1"))
 
 
 def table4(sizes: Sizes) -> Protocol:
     epochs = sizes.epochs["table4"]
     rows = tuple(Row(f"{SHORT[t]} → Spot", group, scarab_spec(t, channels), spot_spec(), epochs)
-                 for group, channels in (("n=1", ("elevation",)), ("n=3", ("elevation", "a", "b")))
-                 for t in SCARAB_COSTS)
+                 for group, channels in CHANNEL_GROUPS for t in SCARAB_COSTS)
     c = sizes.counts["table4"]
-    return Protocol(
-        name="table4", title="Table 4 — Scarab II → Spot",
-        description=(f"Scarab II teachers (c_d, c_s, c_v; w = 8) with n = 1 (elevation) or n = 3 (elevation, a, "
-                     f"b) channels trained on {c['teacher']} runs drawn from {sizes.scarab_pool.runs} simulated "
-                     f"Scarab II runs; Spot student (angle, w = 16, elevation; n = 3 teachers get a name-aware "
-                     f"adapter) with {c['student']} run, tested on {c['test']} other runs drawn from "
-                     f"{sizes.spot_pool.runs} simulated Spot runs; {epochs} epochs. One direct model per scenario "
-                     f"serves both groups, as in the thesis."),
-        pools={SCARAB: sizes.scarab_pool, SPOT: sizes.spot_pool},
-        draws=_draws(sizes, "table4", {"teacher": SCARAB, "student": SPOT, "test": SPOT}),
-        scenarios=sizes.scenarios, rows=rows, scenario_seed="table4", thesis=THESIS_TABLE4, groups=("n=1", "n=3"),
-        figure_row=("c_s → Spot", "n=1"))
+    description = (f"Scarab II teachers (c_d, c_s, c_v; w = 8) with n = 1 (elevation) or n = 3 (elevation, a, b) "
+                   f"channels trained on {c['teacher']} runs drawn from {sizes.scarab_pool.runs} simulated Scarab II "
+                   f"runs; Spot student (angle, w = 16, elevation; n = 3 teachers get a name-aware adapter) with "
+                   f"{c['student']} run, tested on {c['test']} other runs drawn from {sizes.spot_pool.runs} simulated "
+                   f"Spot runs; {epochs} epochs. One direct model per scenario serves both groups, as in the thesis.")
+    return _between_robots(sizes, "table4", "Table 4 — Scarab II → Spot", description, rows, SCARAB, SPOT,
+                           THESIS_TABLE4, ("c_s → Spot", "n=1"))
 
 
 def pioneer(sizes: Sizes) -> Protocol:
