@@ -17,7 +17,7 @@ import numpy as np
 import torch
 
 from costmodel.artifact import network_from_bytes, read_artifact, validate_card, write_artifact
-from costmodel.dense import DenseScorer
+from costmodel.dense import DenseScorer, map_single_threaded
 from costmodel.errors import ModelError
 from costmodel.features import compute_features, unknown_cells
 from costmodel.network import CostNet
@@ -27,7 +27,10 @@ from costmodel.terrain_map import TerrainMap
 # A map's resolution may differ from the card's by this fraction (float round-off of
 # importers, not a different grid: a 1 % change would shift a 16-cell window by 0.16 cells).
 RESOLUTION_TOLERANCE = 1e-3
-SCORE_BATCH = 4096
+SCORE_BATCH = 4096         # windows cut out and featurised at a time by score_cells
+# corner positions per forward call (per worker thread): ~500 windows of 8 cells, ~110 of 16,
+# small enough to stay in cache (measured: 4096 windows per call were 2x slower for w = 16)
+PREDICT_POSITIONS = 24576
 
 
 class CostModel:
@@ -89,14 +92,19 @@ class CostModel:
                              f"trained at {self.resolution:g} m per cell (resample the map)")
 
     def predict(self, features: np.ndarray) -> np.ndarray:
-        """Costs of windows given as corner features ``[N, C_in, w-1, w-1]`` (float32 ``[N]``)."""
+        """Costs of windows given as corner features ``[N, C_in, w-1, w-1]`` (float32 ``[N]``),
+        batches spread over torch's threads as in ``costmodel.dense.map_single_threaded``."""
         out = np.empty(features.shape[0], dtype=np.float32)
         self.network.eval()
-        with torch.inference_mode():
-            for start in range(0, features.shape[0], SCORE_BATCH):
-                batch = torch.from_numpy(np.ascontiguousarray(features[start:start + SCORE_BATCH], dtype=np.float32))
+        per_call = max(1, PREDICT_POSITIONS // (features.shape[-1] * features.shape[-2]))
+
+        def score(start: int) -> None:
+            batch = torch.from_numpy(np.ascontiguousarray(features[start:start + per_call], dtype=np.float32))
+            with torch.inference_mode():
                 out[start:start + batch.shape[0]] = self.network(
                     batch.contiguous(memory_format=torch.channels_last)).numpy()
+
+        map_single_threaded(score, range(0, features.shape[0], per_call))
         return out
 
     def score_cells(self, terrain: TerrainMap, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:

@@ -24,6 +24,7 @@ import numpy as np
 import torch
 
 from costmodel.artifact import make_card
+from costmodel.dense import torch_threads
 from costmodel.errors import TerrexError
 from costmodel.features import feature_channels
 from costmodel.model import RESOLUTION_TOLERANCE, CostModel
@@ -68,7 +69,7 @@ def _as_tensor(samples: SampleSet) -> torch.Tensor:
 
 def fit(network: CostNet, train_samples: SampleSet, val_samples: SampleSet | None = None, *, epochs: int,
         lr: float = 1e-3, batch_size: int = 256, seed: int = 0, frozen_layers: int = 0,
-        progress: Progress | None = None) -> list[dict]:
+        progress: Progress | None = None, threads: int | None = 1) -> list[dict]:
     """Train ``network`` in place with Adam on MAPE; returns the history, one dict per epoch:
     ``{"epoch": k (1-based), "epochs": E, "loss": mean training MAPE over the epoch's batches,
     "val_loss": validation MAPE, "val_rmse": validation RMSE}`` (val keys None without
@@ -77,6 +78,12 @@ def fit(network: CostNet, train_samples: SampleSet, val_samples: SampleSet | Non
     ``frozen_layers``: layers 1..l (thesis numbering, :meth:`CostNet.layer_list`) are frozen
     for the whole fit; the adapter, when present, always trains. The samples' feature channels
     must be the network's input channels, by name.
+
+    ``threads``: torch intra-op threads while fitting (None: torch's setting as it is). The
+    default is one: the network is small, every op of a batch ends in a thread barrier, and on
+    a machine shared with other work those barriers stall — measured on the 2-core VM under
+    load, an epoch over 20 simulated runs took 0.6 s with one thread and 1.5-30 s with two.
+    (Run several fits in parallel processes to use more cores.)
     """
     if list(train_samples.channels) != network.input_channels:
         raise TerrexError(f"samples have feature channels {train_samples.channels}, "
@@ -94,6 +101,13 @@ def fit(network: CostNet, train_samples: SampleSet, val_samples: SampleSet | Non
     if len(train_samples) < 2:
         raise TerrexError(f"training needs at least 2 samples, got {len(train_samples)}")
 
+    with torch_threads(threads):
+        return _fit(network, train_samples, val_samples, epochs=epochs, lr=lr, batch_size=batch_size,
+                    seed=seed, frozen_layers=frozen_layers, progress=progress)
+
+
+def _fit(network: CostNet, train_samples: SampleSet, val_samples: SampleSet | None, *, epochs: int,
+         lr: float, batch_size: int, seed: int, frozen_layers: int, progress: Progress | None) -> list[dict]:
     torch.manual_seed(seed)
     shuffle = torch.Generator().manual_seed(seed)
     network.freeze_first(frozen_layers)
