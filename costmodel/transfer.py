@@ -6,7 +6,7 @@ teacher (initialised by channel name, then trained), freezes the first ``l`` lay
 numbering, :meth:`costmodel.network.CostNet.layer_list`) and retrains on the student's runs
 with the student's window. ``frozen="auto"`` chooses ``l`` among 0, 4, 8 *and* weighs the
 transfer against a model trained directly on the same runs, on a validation split of the
-student's runs (:func:`select_variant`); a transfer that is not demonstrably better than
+student's runs, cross-validated (:func:`select_variant`); a transfer that is not demonstrably better than
 direct training is not returned: the direct model is, and its card says "negative transfer".
 """
 
@@ -42,11 +42,10 @@ DIRECT = "direct"
 TRANSFER_OPTIONS = {
     **{key: TRAIN_OPTIONS[key] for key in ("lr", "batch_size", "val_fraction", "average_cells",
                                            "max_unknown_fraction", "window", "name")},
+    "folds": 3,             # auto: folds of the grouped cross-validation (fewer with fewer runs)
     "confidence": 0.95,     # auto: bootstrap probability that the transfer's RMSE is lower
     "block_s": 2.0,         # auto: length of the bootstrap's blocks of validation poses, s
     "bootstrap": 2000,      # auto: bootstrap resamples
-    "chunks": 10,           # auto, one student run: time chunks it is cut into ...
-    "val_chunks": (2, 7),   # ... and the chunks (0-based) that validate
 }
 
 
@@ -236,26 +235,35 @@ def chunk_run(run: Run, chunks: int) -> list[Run]:
     return pieces
 
 
-def selection_split(runs: Sequence[Run], *, val_fraction: float, seed: int, chunks: int = 10,
-                    val_chunks: Sequence[int] = (2, 7)) -> tuple[list[Run], list[Run], str]:
-    """The student's runs split for choosing a variant: ``(fit runs, validation runs, how)``.
+def fold_count(runs: int, folds: int) -> int:
+    """How many folds :func:`selection_folds` makes for ``runs`` student runs."""
+    return min(folds, runs) if runs >= 2 else folds
 
-    Two runs or more: whole runs are held out (``costmodel.training.split_runs``, at least
-    one), so validation asks what the test asks — how well a model does on terrain it was not
-    trained on. One run: it is cut into ``chunks`` time chunks and ``val_chunks`` of them, spread
-    over the run, validate (contiguous chunks, so neighbouring, nearly identical windows rarely
-    straddle the split)."""
+
+def selection_folds(runs: Sequence[Run], *, folds: int, seed: int) -> tuple[list[tuple[list[Run], list[Run]]], str]:
+    """Grouped K-fold cross-validation of the student's runs: ``([(fit runs, validation runs)]
+    per fold, how)``, K = :func:`fold_count`.
+
+    Two runs or more: the runs are dealt, in a seeded random order, into K groups; fold k fits
+    on the other groups and validates on group k, so every run is validated once, by models
+    that never saw its terrain — what the test asks of a model. One run: it is cut into K
+    contiguous time chunks, which take the place of runs (contiguous, so the nearly identical
+    windows of neighbouring poses rarely straddle a fold boundary)."""
     runs = list(runs)
+    count = fold_count(len(runs), folds)
+    if count < 2:
+        raise TerrexError(f"cross-validation needs at least 2 folds, got {folds}")
     if len(runs) >= 2:
-        fit_runs, val_runs = split_runs(runs, val_fraction if val_fraction > 0 else 0.2, seed)
-        return fit_runs, val_runs, f"by run: {len(fit_runs)} fit, {len(val_runs)} validate"
-    pieces = chunk_run(runs[0], chunks)
-    held = set(val_chunks)
-    fit_runs = [piece for k, piece in enumerate(pieces) if k not in held]
-    val_runs = [piece for k, piece in enumerate(pieces) if k in held]
-    if not fit_runs or not val_runs:
-        raise TerrexError("the student's run is too short to split for validation")
-    return fit_runs, val_runs, f"one run in {len(pieces)} time chunks: chunks {sorted(held)} validate"
+        order = np.random.default_rng(seed).permutation(len(runs))
+        groups = [[runs[i] for i in order[g::count]] for g in range(count)]
+        how = f"{count}-fold by run ({'/'.join(str(len(g)) for g in groups)} runs)"
+    else:
+        groups = [[piece] for piece in chunk_run(runs[0], count)]
+        if len(groups) < 2:
+            raise TerrexError("the student's run is too short to split for validation")
+        how = f"{len(groups)}-fold over time chunks of the one run"
+    return [([run for j, group in enumerate(groups) if j != k for run in group], groups[k])
+            for k in range(len(groups))], how
 
 
 def _blocks(samples: SampleSet, block_poses: int) -> np.ndarray:
@@ -269,30 +277,44 @@ def _blocks(samples: SampleSet, block_poses: int) -> np.ndarray:
     return block
 
 
-def prob_lower_rmse(errors_a: np.ndarray, errors_b: np.ndarray, blocks: np.ndarray, *, resamples: int,
-                    seed: int) -> float:
-    """Block-bootstrap probability that RMSE of errors ``a`` is below that of errors ``b``
-    (paired per pose; blocks of consecutive poses are resampled whole, since errors of
-    neighbouring poses are correlated)."""
+def prob_lower_rmse(errors_a: np.ndarray, errors_b: np.ndarray, groups: np.ndarray, blocks: np.ndarray, *,
+                    resamples: int, seed: int) -> float:
+    """Two-level bootstrap probability that the RMSE of errors ``a`` is below that of errors
+    ``b`` (paired per pose). Each resample draws the groups (validation runs) with
+    replacement, and within each drawn group its blocks of consecutive poses with
+    replacement: terrain differs from run to run, and errors of neighbouring poses are
+    correlated, so neither poses nor blocks of one run are independent evidence."""
     ids, inverse = np.unique(blocks, return_inverse=True)
-    count = np.bincount(inverse).astype(np.float64)
+    n_block = np.bincount(inverse).astype(np.float64)
     sse_a = np.bincount(inverse, weights=np.square(errors_a, dtype=np.float64))
     sse_b = np.bincount(inverse, weights=np.square(errors_b, dtype=np.float64))
-    draw = np.random.default_rng(seed).integers(0, ids.size, size=(resamples, ids.size))
-    n = count[draw].sum(axis=1)
-    return float(np.mean(sse_a[draw].sum(axis=1) / n < sse_b[draw].sum(axis=1) / n))
+    block_group = np.zeros(ids.size, dtype=np.int64)
+    block_group[inverse] = groups
+    members = [np.flatnonzero(block_group == g) for g in np.unique(block_group)]
+    rng = np.random.default_rng(seed)
+    picked = rng.integers(0, len(members), size=(resamples, len(members)))
+    total_a, total_b, total_n = np.zeros(resamples), np.zeros(resamples), np.zeros(resamples)
+    for slot in range(len(members)):
+        for index, member in enumerate(members):
+            chosen = picked[:, slot] == index
+            draw = member[rng.integers(0, member.size, size=(int(chosen.sum()), member.size))]
+            total_a[chosen] += sse_a[draw].sum(axis=1)
+            total_b[chosen] += sse_b[draw].sum(axis=1)
+            total_n[chosen] += n_block[draw].sum(axis=1)
+    return float(np.mean(total_a / total_n < total_b / total_n))
 
 
 @dataclass
 class Selection:
     """The outcome of :func:`select_variant`.
 
-    ``scores``: validation RMSE, MAPE and poses of each variant; ``best_transfer``: the
-    transfer variant with the lowest validation RMSE; ``prob_better``: block-bootstrap
-    probability that its RMSE is below direct's; ``choice``: that variant when ``prob_better``
-    reaches the required confidence (and its RMSE is lower), else ``"direct"``;
-    ``negative_transfer``: the choice is direct. ``models``: the variants trained on the fit
-    runs (their learning curves validate on the validation runs)."""
+    ``scores``: cross-validated RMSE, MAPE and poses of each variant (every student pose,
+    predicted by the fold model that did not train on it); ``best_transfer``: the transfer
+    variant with the lowest of those RMSEs; ``prob_better``: two-level bootstrap probability
+    (:func:`prob_lower_rmse`) that its RMSE is below direct's; ``choice``: that variant when
+    ``prob_better`` reaches the required confidence (and its RMSE is lower), else
+    ``"direct"``; ``negative_transfer``: the choice is direct. ``models``: per fold, the
+    variants trained on its fit runs (their learning curves validate on its validation runs)."""
 
     choice: str
     best_transfer: str
@@ -300,8 +322,9 @@ class Selection:
     confidence: float
     scores: dict[str, dict]
     split: str
+    validation_groups: int
     validation_blocks: int
-    models: dict[str, CostModel] = field(default_factory=dict, repr=False)
+    models: list[dict[str, CostModel]] = field(default_factory=list, repr=False)
 
     @property
     def negative_transfer(self) -> bool:
@@ -312,9 +335,9 @@ class Selection:
         return {"choice": self.choice, "negative_transfer": self.negative_transfer,
                 "best_transfer": self.best_transfer, "prob_better": round(self.prob_better, 4),
                 "confidence": self.confidence, "validation": self.scores, "split": self.split,
-                "validation_blocks": self.validation_blocks,
-                "rule": "transfer if its validation RMSE is lower than direct's with block-bootstrap "
-                        "probability >= confidence; else direct (negative transfer)",
+                "validation_groups": self.validation_groups, "validation_blocks": self.validation_blocks,
+                "rule": "transfer if its cross-validated RMSE is lower than direct's with two-level "
+                        "(run, block) bootstrap probability >= confidence; else direct (negative transfer)",
                 "final": "the chosen variant retrained on all student runs with the same recipe"}
 
     def summary(self) -> str:
@@ -323,19 +346,20 @@ class Selection:
         verdict = (f"chose {self.choice}" if not self.negative_transfer else
                    f"negative transfer: returning the direct model ({self.best_transfer} is not better "
                    f"with probability >= {self.confidence:g})")
-        return (f"{verdict}; validation RMSE {scores}; P({self.best_transfer} < direct) = "
-                f"{self.prob_better:.3f} over {self.validation_blocks} blocks ({self.split})")
+        return (f"{verdict}; cross-validated RMSE {scores}; P({self.best_transfer} < direct) = "
+                f"{self.prob_better:.3f} over {self.validation_groups} runs or chunks, {self.validation_blocks} "
+                f"blocks ({self.split})")
 
 
-def decide(predictions: dict[str, np.ndarray], measured: np.ndarray, blocks: np.ndarray, *, confidence: float,
-           resamples: int, seed: int) -> tuple[str, str, float]:
+def decide(predictions: dict[str, np.ndarray], measured: np.ndarray, groups: np.ndarray, blocks: np.ndarray, *,
+           confidence: float, resamples: int, seed: int) -> tuple[str, str, float]:
     """``(choice, best transfer, probability)`` from per-pose validation predictions of
     ``"direct"`` and the transfer variants (the rule of :class:`Selection`)."""
     rmse = {name: float(np.sqrt(np.mean((pred.astype(np.float64) - measured) ** 2)))
             for name, pred in predictions.items()}
     transfers = [name for name in predictions if name != DIRECT]
     best = min(transfers, key=lambda name: (rmse[name], name))
-    prob = prob_lower_rmse(predictions[best] - measured, predictions[DIRECT] - measured, blocks,
+    prob = prob_lower_rmse(predictions[best] - measured, predictions[DIRECT] - measured, groups, blocks,
                            resamples=resamples, seed=seed)
     choice = best if rmse[best] < rmse[DIRECT] and prob >= confidence else DIRECT
     return choice, best, prob
@@ -343,39 +367,54 @@ def decide(predictions: dict[str, np.ndarray], measured: np.ndarray, blocks: np.
 
 def select_variant(teacher: CostModel, student: Student, runs: list[Run], *, variants: Sequence[int] = FROZEN_CHOICES,
                    progress: Callable[[str, dict], None] | None = None) -> Selection:
-    """Train direct and each transfer variant on a split of ``runs`` (:func:`selection_split`)
-    and choose among them (:func:`choose`)."""
-    fit_runs, val_runs, how = student_split(student, runs)
-    models: dict[str, CostModel] = {}
-    for name in [DIRECT] + [variant_name(l) for l in variants]:
-        report = (lambda entry, name=name: progress(name, entry)) if progress else None
-        models[name] = train_variant(teacher, student, name, fit_runs, val_runs, report, f"select-{name}")
-    return choose(models, student, val_runs, how, runs)
+    """Train direct and each transfer variant on each fold of ``runs``
+    (:func:`selection_folds`) and choose among them (:func:`choose`)."""
+    folds, how = student_folds(student, runs)
+    fold_models = []
+    for k, (fit_runs, val_runs) in enumerate(folds):
+        models: dict[str, CostModel] = {}
+        for name in [DIRECT] + [variant_name(l) for l in variants]:
+            report = (lambda entry, stage=f"select{k}:{name}": progress(stage, entry)) if progress else None
+            models[name] = train_variant(teacher, student, name, fit_runs, val_runs, report, f"select{k}-{name}")
+        fold_models.append(models)
+    return choose(fold_models, student, folds, how, runs)
 
 
-def student_split(student: Student, runs: Sequence[Run]) -> tuple[list[Run], list[Run], str]:
-    """:func:`selection_split` of ``runs`` with the student's options and seed."""
-    return selection_split(runs, val_fraction=student.opts["val_fraction"], seed=student.seed,
-                           chunks=student.opts["chunks"], val_chunks=student.opts["val_chunks"])
+def student_folds(student: Student, runs: Sequence[Run]) -> tuple[list[tuple[list[Run], list[Run]]], str]:
+    """:func:`selection_folds` of ``runs`` with the student's options and seed."""
+    return selection_folds(runs, folds=student.opts["folds"], seed=student.seed)
 
 
-def choose(models: dict[str, CostModel], student: Student, val_runs: list[Run], split: str,
-           runs: Sequence[Run]) -> Selection:
-    """The choice among ``models`` (``"direct"`` and transfer variants, trained on the fit
-    part of ``runs``) from their per-pose errors on ``val_runs`` (rule: :class:`Selection`)."""
-    val = student.samples(val_runs, for_training=False)
-    if len(val) == 0:
-        raise TerrexError(f"no validation pose of the student's runs can be scored (dropped: {val.dropped})")
-    predictions = {name: model.predict(val.features) for name, model in models.items()}
+def choose(fold_models: list[dict[str, CostModel]], student: Student, folds: list[tuple[list[Run], list[Run]]],
+           split: str, runs: Sequence[Run]) -> Selection:
+    """The choice among the variants (``"direct"`` and transfers; ``fold_models[k]`` trained on
+    fold k's fit runs) from their per-pose errors on each fold's validation runs (rule:
+    :class:`Selection`)."""
+    block_poses = max(1, int(round(student.opts["block_s"] * _pose_rate(runs))))
+    names = list(fold_models[0])
+    predictions: dict[str, list[np.ndarray]] = {name: [] for name in names}
+    measured, groups, blocks = [], [], []
+    for (_, val_runs), models in zip(folds, fold_models):
+        val = student.samples(val_runs, for_training=False)
+        for name in names:
+            predictions[name].append(models[name].predict(val.features))
+        measured.append(val.costs)
+        groups.append(val.runs + (groups[-1].max() + 1 if groups else 0))
+        blocks.append(_blocks(val, block_poses) + (blocks[-1].max() + 1 if blocks else 0))
+    y = np.concatenate(measured)
+    if y.size == 0:
+        raise TerrexError("no validation pose of the student's runs can be scored")
+    joined = {name: np.concatenate(parts) for name, parts in predictions.items()}
+    group_ids, block_ids = np.concatenate(groups), np.concatenate(blocks)
     opts = student.opts
-    blocks = _blocks(val, max(1, int(round(opts["block_s"] * _pose_rate(runs)))))
-    choice, best, prob = decide(predictions, val.costs, blocks, confidence=opts["confidence"],
+    choice, best, prob = decide(joined, y, group_ids, block_ids, confidence=opts["confidence"],
                                 resamples=opts["bootstrap"], seed=student.seed)
-    scores = {name: {"rmse": float(np.sqrt(np.mean((pred.astype(np.float64) - val.costs) ** 2))),
-                     "mape": float(100 * np.mean(np.abs(val.costs - pred) / val.costs)), "n": len(val)}
-              for name, pred in predictions.items()}
+    scores = {name: {"rmse": float(np.sqrt(np.mean((pred.astype(np.float64) - y) ** 2))),
+                     "mape": float(100 * np.mean(np.abs(y - pred) / y)), "n": int(y.size)}
+              for name, pred in joined.items()}
     return Selection(choice=choice, best_transfer=best, prob_better=prob, confidence=opts["confidence"],
-                     scores=scores, split=split, validation_blocks=int(np.unique(blocks).size), models=dict(models))
+                     scores=scores, split=split, validation_groups=int(np.unique(group_ids).size),
+                     validation_blocks=int(np.unique(block_ids).size), models=list(fold_models))
 
 
 def _pose_rate(runs: Sequence[Run]) -> float:
@@ -406,6 +445,8 @@ def make_student(teacher: CostModel | None, runs: Sequence[Run], *, robot: str, 
     if unknown:
         raise TerrexError(f"unknown transfer option(s) {', '.join(unknown)} (known: {', '.join(TRANSFER_OPTIONS)})")
     opts = {**TRANSFER_OPTIONS, **options}
+    if isinstance(opts["folds"], bool) or not isinstance(opts["folds"], int) or opts["folds"] < 2:
+        raise TerrexError(f"folds must be an integer of at least 2, got {opts['folds']!r}")
     if not 0.5 <= opts["confidence"] < 1.0:
         raise TerrexError(f"confidence must be in [0.5, 1), got {opts['confidence']!r}")
     profile = get_robot(robot)
@@ -452,11 +493,12 @@ def transfer(teacher: CostModel, runs: list[Run], *, robot: str, cost: str, chan
 
     ``channels``: the student's map layers (default: the robot's); the window is the
     student's (``options["window"]`` or the robot's). ``frozen``: layers 1..l stay as the
-    teacher had them (thesis numbering); ``"auto"`` trains direct, T0, T4 and T8 on a split
-    of ``runs`` (:func:`select_variant`), keeps the best transfer only when it is better
-    than direct with bootstrap probability ``options["confidence"]`` (default 0.95), and
-    retrains the chosen variant on all ``runs``; otherwise it returns the direct model and
-    the card says ``"negative_transfer": true``. A fixed ``frozen`` holds out
+    teacher had them (thesis numbering); ``"auto"`` cross-validates direct, T0, T4 and T8
+    over ``runs`` (:func:`select_variant`; ``options["folds"]``, default 3), keeps the best
+    transfer only when it is better than direct with bootstrap probability
+    ``options["confidence"]`` (default 0.95), and retrains the chosen variant on all
+    ``runs``; otherwise it returns the direct model and the card says
+    ``"negative_transfer": true``. A fixed ``frozen`` holds out
     ``val_fraction`` of the runs for validation, as ``costmodel.train`` does. ``progress``
     gets one dict per epoch as ``costmodel.train``'s, with ``epoch``/``epochs`` counted over
     every training the call does and ``stage`` naming the current one. ``options``: see
@@ -472,10 +514,10 @@ def transfer(teacher: CostModel, runs: list[Run], *, robot: str, cost: str, chan
         report = _stage_reporter(progress, [variant_name(frozen)], epochs)
         return _transfer_fixed(teacher, student, fit_runs, val_runs, frozen,
                                (lambda entry: report(variant_name(frozen), entry)) if report else None, name)
-    stages = [f"select:{variant_name(v)}" for v in (DIRECT, *FROZEN_CHOICES)] + ["final"]
+    folds = fold_count(len(runs), student.opts["folds"])
+    stages = [f"select{k}:{variant_name(v)}" for k in range(folds) for v in (DIRECT, *FROZEN_CHOICES)] + ["final"]
     report = _stage_reporter(progress, stages, epochs)
-    selection = select_variant(teacher, student, runs,
-                               progress=(lambda stage, entry: report(f"select:{stage}", entry)) if report else None)
+    selection = select_variant(teacher, student, runs, progress=report)
     final = train_variant(teacher, student, selection.choice, runs, [],
                           (lambda entry: report("final", entry)) if report else None, name)
     return with_auto_record(final, selection, teacher)

@@ -51,15 +51,16 @@ def test_plan_shares_teachers_and_direct_models_between_rows(tmp_path):
     tasks, cases = plan(protocol, scenarios, tmp_path)
     assert len(cases) == 30
     per_scenario = len(tasks) / 5
-    # 3 teachers, 3 direct models (one per student cost) and their 3 selection twins, 6 pairs x 3 transfers x 2
-    assert per_scenario == 3 + 3 + 3 + 6 * 3 * 2
+    # 3 teachers, 3 direct models (one per student cost), 6 pairs x 3 transfers, and all of those
+    # student models again on each of the 3 folds of the cross-validation of auto
+    assert per_scenario == 3 + (3 + 6 * 3) * (1 + 3)
     first = [case for case in cases if case.scenario == 0]
     by_label = {case.row.label: case for case in first}
     assert by_label["c_d → c_s"].tasks["direct"] == by_label["c_v → c_s"].tasks["direct"]
     assert by_label["c_d → c_s"].teacher == by_label["c_d → c_v"].teacher
     transfer_task = tasks[by_label["c_d → c_s"].tasks["t4"]]
     assert transfer_task.deps == (by_label["c_d → c_s"].teacher,) and transfer_task.spec["variant"] == "t4"
-    assert tasks[by_label["c_d → c_s"].tasks["select:t4"]].spec["mode"] == "select"
+    assert [tasks[by_label["c_d → c_s"].tasks[f"select{k}:t4"]].spec["fold"] for k in range(3)] == [0, 1, 2]
     # efficiency at k = 5 is Table 1's setting: the same trainings, reused from the cache
     eff_tasks, eff_cases = plan(get_protocol("efficiency"), draw_scenarios(get_protocol("efficiency"),
                                                                         fake_pools(protocol, tmp_path)), tmp_path)
@@ -69,7 +70,7 @@ def test_plan_shares_teachers_and_direct_models_between_rows(tmp_path):
 
 def selection(choice: str) -> Selection:
     return Selection(choice=choice, best_transfer="t8", prob_better=0.5, confidence=0.95, scores={}, split="",
-                     validation_blocks=1)
+                     validation_groups=2, validation_blocks=1)
 
 
 def test_aggregation_mean_std_and_the_excess_of_auto_over_direct():

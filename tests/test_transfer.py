@@ -15,7 +15,7 @@ from costmodel.features import feature_channels
 from costmodel.h5files import write_run
 from costmodel.sim import generate_terrain, simulate_run
 from costmodel.transfer import (DIRECT, Selection, decide, make_student, prob_lower_rmse, student_network,
-                                student_split, train_variant, transfer)
+                                student_folds, train_variant, transfer)
 
 ELEVATION = ("elevation",)
 COLOUR = ("elevation", "a", "b")
@@ -147,9 +147,12 @@ def test_auto_keeps_a_transfer_that_helps(slope_teacher, scarab_runs):
     assert auto["choice"] in ("t0", "t4", "t8") and auto["prob_better"] >= 0.95
     assert model.card["lineage"]["frozen_layers"] == int(auto["choice"][1:])
     assert model.card["lineage"]["teacher"]["ref"] == "scarab2-slope@1"
-    # one epoch count over all five trainings, each stage named
-    assert [e["epoch"] for e in entries] == list(range(1, 16)) and entries[-1]["epochs"] == 15
-    assert entries[0]["stage"] == "select:direct" and entries[-1]["stage"] == "final"
+    # cross-validated: every scorable pose of the three runs, each predicted by a model that never saw its run
+    poses = costmodel.evaluate(model, scarab_runs[8:11])["n"]
+    assert auto["validation_groups"] == 3 and auto["validation"]["direct"]["n"] == poses
+    # one epoch count over all thirteen trainings (3 folds x 4 variants, then the final one), each stage named
+    assert [e["epoch"] for e in entries] == list(range(1, 40)) and entries[-1]["epochs"] == 39
+    assert entries[0]["stage"] == "select0:direct" and entries[-1]["stage"] == "final"
 
 
 def test_auto_returns_direct_and_says_negative_transfer_for_a_useless_teacher(scarab_runs):
@@ -177,32 +180,48 @@ def test_auto_equals_the_chosen_variant_retrained_on_all_runs(slope_teacher, sca
     assert all(torch.equal(a, b) for a, b in zip(state(model.network).values(), state(again.network).values()))
 
 
-def test_one_student_run_is_split_in_time_chunks(scarab_runs):
-    student = make_student(None, scarab_runs[:1], robot="scarab2", cost="slope", channels=None, epochs=1, seed=0,
-                           options={})
-    fit_runs, val_runs, how = student_split(student, scarab_runs[:1])
-    assert len(fit_runs) == 8 and len(val_runs) == 2 and "chunks" in how
-    poses = len(scarab_runs[0].trajectory)
-    assert sum(len(r.trajectory) for r in fit_runs + val_runs) == poses
-    assert np.array_equal(np.concatenate([r.trajectory.t for r in val_runs]),
-                          np.concatenate([scarab_runs[0].trajectory.t[k * poses // 10:(k + 1) * poses // 10]
-                                          for k in (2, 7)]))
+def test_cross_validation_folds_validate_every_run_once(scarab_runs):
+    runs = scarab_runs[:5]
+    student = make_student(None, runs, robot="scarab2", cost="slope", channels=None, epochs=1, seed=0, options={})
+    folds, how = student_folds(student, runs)
+    assert len(folds) == 3 and "3-fold by run" in how
+    validated = [run.source for _, val in folds for run in val]
+    assert sorted(validated) == sorted(run.source for run in runs)
+    for fit, val in folds:
+        assert not {r.source for r in fit} & {r.source for r in val} and len(fit) + len(val) == 5
+    # two runs: two folds, one run each
+    assert [len(val) for _, val in student_folds(student, runs[:2])[0]] == [1, 1]
+
+
+def test_one_student_run_is_cut_into_contiguous_time_chunks(scarab_runs):
+    run = scarab_runs[0]
+    student = make_student(None, [run], robot="scarab2", cost="slope", channels=None, epochs=1, seed=0, options={})
+    folds, how = student_folds(student, [run])
+    assert len(folds) == 3 and "time chunks" in how
+    chunks = [val[0] for _, val in folds]
+    assert np.array_equal(np.concatenate([c.trajectory.t for c in chunks]), run.trajectory.t)
+    assert all(chunk.map is run.map for chunk in chunks)
+    fit, val = folds[1]
+    assert [c.source for c in fit] == [chunks[0].source, chunks[2].source]
 
 
 def test_decision_rule_needs_confidence_not_just_a_lower_rmse():
     rng = np.random.default_rng(0)
     measured = 1.0 + rng.random(400)
-    blocks = np.arange(400) // 20
+    groups, blocks = np.arange(400) // 100, np.arange(400) // 20      # 4 validation runs of 5 blocks
     noise = rng.normal(0, 1.0, 400)
     clearly = {"direct": measured + noise, "t4": measured + 0.5 * noise, "t0": measured + noise * 1.2}
-    assert decide(clearly, measured, blocks, confidence=0.95, resamples=500, seed=0)[:2] == ("t4", "t4")
-    # a slightly lower validation RMSE made of blocks that are better and blocks that are worse
-    scale = np.where(blocks % 2 == 0, 0.9, 1.08)
-    barely = {"direct": measured + noise, "t4": measured + scale * noise}
-    assert np.sqrt(np.mean((barely["t4"] - measured) ** 2)) < np.sqrt(np.mean(noise ** 2))
-    choice, best, prob = decide(barely, measured, blocks, confidence=0.95, resamples=500, seed=0)
+    assert decide(clearly, measured, groups, blocks, confidence=0.95, resamples=500, seed=0)[:2] == ("t4", "t4")
+    # a lower RMSE over all runs, made of runs where it is better and one where it is worse
+    scale = np.where(groups == 3, 1.25, 0.85)
+    mixed = {"direct": measured + noise, "t4": measured + scale * noise}
+    assert np.sqrt(np.mean((mixed["t4"] - measured) ** 2)) < np.sqrt(np.mean(noise ** 2))
+    choice, best, prob = decide(mixed, measured, groups, blocks, confidence=0.95, resamples=500, seed=0)
     assert best == "t4" and choice == DIRECT and 0.5 < prob < 0.95
-    assert prob_lower_rmse(noise * 0.5, noise, blocks, resamples=200, seed=1) == 1.0
+    # the same gap inside one run only (no other run to disagree) is confident: runs are the evidence
+    one_run = np.zeros(400, dtype=np.int64)
+    assert prob_lower_rmse(mixed["t4"] - measured, noise, one_run, blocks, resamples=500, seed=0) > prob
+    assert prob_lower_rmse(noise * 0.5, noise, groups, blocks, resamples=200, seed=1) == 1.0
 
 
 def test_bad_transfer_requests_are_clear_errors(spot_teacher, scarab_runs):
@@ -242,6 +261,7 @@ def test_cli_transfer_writes_the_student_and_prints_the_choice(spot_teacher, sca
 
 def test_selection_record_is_json(scarab_runs):
     selection = Selection(choice=DIRECT, best_transfer="t4", prob_better=0.5, confidence=0.95,
-                          scores={"direct": {"rmse": 1.0, "mape": 10.0, "n": 3}}, split="by run", validation_blocks=3)
+                          scores={"direct": {"rmse": 1.0, "mape": 10.0, "n": 3}}, split="by run", validation_groups=2,
+                          validation_blocks=3)
     assert json.loads(json.dumps(selection.record()))["negative_transfer"] is True
     assert "negative transfer" in selection.summary()

@@ -69,12 +69,13 @@ class StageBar(EpochBar):
 def transfer_command(args: argparse.Namespace) -> int:
     import costmodel
     from costmodel.training import plot_learning_curve
-    from costmodel.transfer import FROZEN_CHOICES
+    from costmodel.transfer import FROZEN_CHOICES, TRANSFER_OPTIONS, fold_count
 
     teacher = costmodel.load_model(args.teacher)
     runs = load_runs(args.data)
     frozen = args.frozen if args.frozen == "auto" else int(args.frozen)
-    trainings = len(FROZEN_CHOICES) + 2 if frozen == "auto" else 1
+    folds = fold_count(len(runs), TRANSFER_OPTIONS["folds"])
+    trainings = folds * (len(FROZEN_CHOICES) + 1) + 1 if frozen == "auto" else 1
     with StageBar(args.epochs * trainings, f"transfer {teacher.name} → {args.robot} {args.cost}") as progress:
         model = costmodel.transfer(teacher, runs, robot=args.robot, cost=args.cost,
                                    channels=parse_csv_list(args.channels), frozen=frozen, epochs=args.epochs,
@@ -96,9 +97,9 @@ def transfer_command(args: argparse.Namespace) -> int:
     if auto:
         from costmodel.transfer import Selection
 
-        print(Selection(**{key: auto[key] for key in ("choice", "best_transfer", "prob_better", "confidence")},
-                        scores=auto["validation"], split=auto["split"],
-                        validation_blocks=auto["validation_blocks"]).summary())
+        print(Selection(**{key: auto[key] for key in ("choice", "best_transfer", "prob_better", "confidence", "split",
+                                                      "validation_groups", "validation_blocks")},
+                        scores=auto["validation"]).summary())
         if auto["validation_blocks"] < 10:
             print(f"warning: only {auto['validation_blocks']} validation blocks: the choice rests on little data")
     if lineage["teacher"] is not None:

@@ -28,8 +28,9 @@ def _models(outcome: Outcome, cache: Path, prefix: str = "") -> tuple:
 
 def learning_curves(path: Path, outcome: Outcome, cache: Path) -> Path:
     """Training and validation MAPE per epoch of direct and transferred training on the fit
-    part of the student's runs, validated on its held-out part (Fig. 9, 13a)."""
-    direct, transferred, name = _models(outcome, cache, "select:")
+    runs of the first fold of the student's cross-validation, validated on its held-out runs
+    (Fig. 9, 13a)."""
+    direct, transferred, name = _models(outcome, cache, "select0:")
     fig, (train_ax, val_ax) = render.panels(2)
     for model, label, colour in ((direct, "direct", "tab:blue"), (transferred, f"transfer {name}", "tab:red")):
         curve = model.card["learning_curve"]

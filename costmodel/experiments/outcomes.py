@@ -1,7 +1,7 @@
 """Each case's test RMSE per column, and what ``frozen="auto"`` chose for it.
 
 The auto column is not a separate training: ``costmodel.transfer(frozen="auto")`` trains the
-four variants on the fit part of the student's split, chooses with
+four variants on every fold of the student's cross-validation, chooses with
 :func:`costmodel.transfer.choose`, and retrains the chosen variant on all student runs with
 the same recipe and seed — which is the table's column of that variant. Here the same
 functions run on the cached trainings, so the auto column is exactly what ``transfer`` returns.
@@ -15,7 +15,7 @@ from pathlib import Path
 from costmodel.experiments.plan import TRANSFERS, Case
 from costmodel.experiments.pools import load_runs
 from costmodel.experiments.tasks import model_dir
-from costmodel.transfer import DIRECT, Selection, choose, make_student, student_split
+from costmodel.transfer import DIRECT, Selection, choose, make_student, student_folds
 
 
 @dataclass
@@ -38,9 +38,10 @@ def auto_selection(case: Case, cache: Path, recipe: dict, epochs: int) -> Select
     spec = case.row.student
     student = make_student(teacher, runs, robot=spec.robot, cost=spec.cost, channels=list(spec.channels),
                            epochs=epochs, seed=case.scenario, options={**recipe, "window": spec.window})
-    _, val_runs, how = student_split(student, runs)
-    models = {name: load_model(model_dir(cache, case.tasks[f"select:{name}"])) for name in (DIRECT, *TRANSFERS)}
-    return choose(models, student, val_runs, how, runs)
+    folds, how = student_folds(student, runs)
+    models = [{name: load_model(model_dir(cache, case.tasks[f"select{k}:{name}"])) for name in (DIRECT, *TRANSFERS)}
+              for k in range(len(folds))]
+    return choose(models, student, folds, how, runs)
 
 
 def outcomes(cases: list[Case], results: dict[str, dict], cache: Path, recipe: dict) -> list[Outcome]:

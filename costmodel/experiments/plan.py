@@ -2,7 +2,7 @@
 
 For each scenario and row: the teacher (a direct model on the teacher's runs), the student's
 direct model and transfers T0, T4, T8 on all of the student's runs (the table's columns),
-and the same four trained on the fit part of the student's validation split (what
+and the same four trained on each fold of the student's cross-validation (what
 ``frozen="auto"`` chooses with). Identical trainings — the direct model two rows share, a
 teacher several rows share — are one task (same key).
 """
@@ -15,7 +15,7 @@ from pathlib import Path
 from costmodel.experiments.protocols import Protocol, Row
 from costmodel.experiments.scenarios import Scenario
 from costmodel.experiments.tasks import make_spec, task_key
-from costmodel.transfer import DIRECT, FROZEN_CHOICES, variant_name
+from costmodel.transfer import DIRECT, FROZEN_CHOICES, TRANSFER_OPTIONS, fold_count, variant_name
 
 TRANSFERS = tuple(variant_name(l) for l in FROZEN_CHOICES)
 
@@ -33,7 +33,8 @@ class Task:
 @dataclass
 class Case:
     """One row of one scenario: the keys of its trainings by column (``direct``, ``t0`` ..
-    and ``select:direct``, ``select:t0`` ..; only ``direct`` for a direct-only row)."""
+    and, per fold k, ``select<k>:direct``, ``select<k>:t0`` ..; only ``direct`` for a
+    direct-only row)."""
 
     scenario: int
     row: Row
@@ -76,9 +77,11 @@ def plan(protocol: Protocol, scenarios: list[Scenario], cache: Path) -> tuple[di
                 for name in TRANSFERS:
                     keys[name] = add(make_spec(variant=name, mode="all", test=rel(test), teacher=teacher, **common),
                                      (teacher,))
-                for name in (DIRECT, *TRANSFERS):
-                    keys[f"select:{name}"] = add(
-                        make_spec(variant=name, mode="select", test=[], teacher=None if name == DIRECT else teacher,
-                                  **common), () if name == DIRECT else (teacher,))
+                for fold in range(fold_count(len(student_runs), protocol.recipe.get("folds", TRANSFER_OPTIONS["folds"]))):
+                    for name in (DIRECT, *TRANSFERS):
+                        keys[f"select{fold}:{name}"] = add(
+                            make_spec(variant=name, mode="select", test=[], fold=fold,
+                                      teacher=None if name == DIRECT else teacher, **common),
+                            () if name == DIRECT else (teacher,))
             cases.append(Case(scenario.index, row, keys, list(student_runs), list(test), teacher))
     return tasks, cases

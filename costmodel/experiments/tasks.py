@@ -1,8 +1,9 @@
 """One training of an experiment, as a cached, picklable task a worker process can run.
 
 A task spec is plain JSON: the variant (``direct``, ``t0``, ``t4``, ``t8``), whether it
-trains on all of its runs (``"all"``) or on the fit part of the student's validation split
-(``"select"``, exactly as ``costmodel.transfer``'s ``frozen="auto"`` does), the model it
+trains on all of its runs (``"all"``) or on the fit runs of one fold of the student's
+cross-validation (``"select"`` with ``fold``, exactly as ``costmodel.transfer``'s
+``frozen="auto"`` does), the model it
 trains (robot, cost, channels, window), its runs and test runs (paths relative to the cache),
 epochs, seed, recipe, and the key of its teacher's task. The key of a task is a digest of the
 spec and of the source of the training code, so a result is reused only by the same training
@@ -51,9 +52,12 @@ def cached_result(cache: Path, key: str) -> dict | None:
 
 
 def make_spec(*, variant: str, mode: str, model: dict, runs: list[str], test: list[str], epochs: int, seed: int,
-              recipe: dict, teacher: str | None) -> dict:
-    return {"variant": variant, "mode": mode, "model": model, "runs": runs, "test": test, "epochs": epochs,
+              recipe: dict, teacher: str | None, fold: int | None = None) -> dict:
+    spec = {"variant": variant, "mode": mode, "model": model, "runs": runs, "test": test, "epochs": epochs,
             "seed": seed, "recipe": recipe, "teacher": teacher}
+    if fold is not None:
+        spec["fold"] = fold
+    return spec
 
 
 def execute(spec: dict, key: str, cache: str) -> dict:
@@ -63,7 +67,7 @@ def execute(spec: dict, key: str, cache: str) -> dict:
 
     from costmodel.model import load_model
     from costmodel.training import evaluate
-    from costmodel.transfer import make_student, student_split, train_variant
+    from costmodel.transfer import make_student, student_folds, train_variant
 
     cache = Path(cache)
     done = cached_result(cache, key)
@@ -76,7 +80,7 @@ def execute(spec: dict, key: str, cache: str) -> dict:
     student = make_student(teacher, runs, robot=model["robot"], cost=model["cost"], channels=model["channels"],
                            epochs=spec["epochs"], seed=spec["seed"], options={**spec["recipe"], "window": model["window"]})
     if spec["mode"] == "select":
-        fit_runs, val_runs, _ = student_split(student, runs)
+        fit_runs, val_runs = student_folds(student, runs)[0][spec["fold"]]
     else:
         fit_runs, val_runs = runs, []
     started = time.perf_counter()
