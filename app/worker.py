@@ -77,10 +77,7 @@ def run_train(store: Store, job: dict, progress: Progress) -> object:
 
 
 def run_transfer(store: Store, job: dict, progress: Progress) -> object:
-    from costmodel import load_model
-    # Not `from costmodel import transfer`: the package attribute of that name becomes the
-    # submodule costmodel.transfer once it is imported.
-    from costmodel.transfer import transfer
+    from costmodel import load_model, transfer
 
     spec = job["spec"]
     _, teacher_dir = store.model_dir(spec["teacher"])

@@ -19,7 +19,7 @@ _LAZY = {
     "load_model": "costmodel.model",
     "train": "costmodel.training",
     "evaluate": "costmodel.training",
-    "transfer": "costmodel.transfer",
+    "transfer": "costmodel.transfer_learning",
 }
 
 

@@ -62,7 +62,7 @@ def _predict(network: CostNet, features: torch.Tensor, batch_size: int = 4096) -
         return torch.cat([network(features[i:i + batch_size]) for i in range(0, features.shape[0], batch_size)]).numpy()
 
 
-def _as_tensor(samples: SampleSet) -> torch.Tensor:
+def as_tensor(samples: SampleSet) -> torch.Tensor:
     """Window features as an NCHW tensor with channels-last strides (what oneDNN is fastest on)."""
     return torch.from_numpy(np.ascontiguousarray(samples.features.transpose(0, 2, 3, 1))).permute(0, 3, 1, 2)
 
@@ -111,10 +111,10 @@ def _fit(network: CostNet, train_samples: SampleSet, val_samples: SampleSet | No
     torch.manual_seed(seed)
     shuffle = torch.Generator().manual_seed(seed)
     network.freeze_first(frozen_layers)
-    x_train, y_train = _as_tensor(train_samples), torch.from_numpy(train_samples.costs)
+    x_train, y_train = as_tensor(train_samples), torch.from_numpy(train_samples.costs)
     has_val = val_samples is not None and len(val_samples) > 0
     if has_val:
-        x_val = _as_tensor(val_samples)
+        x_val = as_tensor(val_samples)
     optimizer = torch.optim.Adam([p for p in network.parameters() if p.requires_grad], lr=lr)
     count = len(train_samples)
     history: list[dict] = []
@@ -180,7 +180,7 @@ def run_digest(run: Run) -> str:
     return digest.hexdigest()
 
 
-def _check_runs(runs: Sequence[Run], robot: str, role: str) -> float:
+def check_runs(runs: Sequence[Run], robot: str, role: str) -> float:
     """The runs' common map resolution; clear errors for another robot or mixed grids."""
     resolutions = []
     for index, run in enumerate(runs):
@@ -192,12 +192,31 @@ def _check_runs(runs: Sequence[Run], robot: str, role: str) -> float:
     return resolutions[0]
 
 
-def _common_c_max(runs: Sequence[Run]) -> float:
+def common_c_max(runs: Sequence[Run]) -> float:
     """The ``c_max`` (Eq. 9) all runs' costs were adjusted with; the model's output ceiling."""
     values = sorted({float(run.c_max) for run in runs})
     if len(values) != 1:
         raise TerrexError(f"runs were adjusted with different c_max values {values}; train on runs of one c_max")
     return values[0]
+
+
+def resolve_recipe(options: dict, known: dict, *, robot: str, cost: str, channels: Sequence[str] | None,
+                   what: str) -> tuple[dict, list[str], int]:
+    """``(options over the defaults in known, channels, window)`` for a training of ``robot``
+    for ``cost``: channels default to the robot's, the window to ``options["window"]`` or the
+    robot's; a clear error for an unknown option, robot, cost method, channel or window.
+    ``what`` names the caller's options in the error."""
+    unknown = sorted(set(options) - set(known))
+    if unknown:
+        raise TerrexError(f"unknown {what} option(s) {', '.join(unknown)} (known: {', '.join(known)})")
+    opts = {**known, **options}
+    profile = get_robot(robot)
+    if cost not in COST_METHODS:
+        raise TerrexError(f"unknown cost method {cost!r} (known: {', '.join(COST_METHODS)})")
+    channels = list(channels) if channels is not None else list(profile.channels)
+    feature_channels(channels)
+    window = check_window(opts["window"] if opts["window"] is not None else profile.window)
+    return opts, channels, window
 
 
 def train(runs: list[Run], *, robot: str, cost: str, channels: list[str] | None = None, epochs: int = 300,
@@ -212,24 +231,16 @@ def train(runs: list[Run], *, robot: str, cost: str, channels: list[str] | None 
     output ceiling ``c_max`` is the runs' own). ``progress`` gets one dict per epoch (see
     :func:`fit`).
     """
-    unknown = sorted(set(options) - set(TRAIN_OPTIONS))
-    if unknown:
-        raise TerrexError(f"unknown training option(s) {', '.join(unknown)} (known: {', '.join(TRAIN_OPTIONS)})")
-    opts = {**TRAIN_OPTIONS, **options}
-    profile = get_robot(robot)
-    if cost not in COST_METHODS:
-        raise TerrexError(f"unknown cost method {cost!r} (known: {', '.join(COST_METHODS)})")
-    channels = list(channels) if channels is not None else list(profile.channels)
-    feature_channels(channels)
-    window = check_window(opts["window"] if opts["window"] is not None else profile.window)
+    opts, channels, window = resolve_recipe(options, TRAIN_OPTIONS, robot=robot, cost=cost, channels=channels,
+                                            what="training")
     if not runs:
         raise TerrexError("training needs at least one run")
-    c_max = _common_c_max(list(runs) + list(val_runs or []))
+    c_max = common_c_max(list(runs) + list(val_runs or []))
     architecture = Architecture(**{**(opts["architecture"] or {}), "c_max": c_max})
     if val_runs is None:
         runs, val_runs = split_runs(runs, opts["val_fraction"], seed)
-    resolution = _check_runs(runs, robot, "training")
-    if val_runs and abs(_check_runs(val_runs, robot, "validation") - resolution) > RESOLUTION_TOLERANCE * resolution:
+    resolution = check_runs(runs, robot, "training")
+    if val_runs and abs(check_runs(val_runs, robot, "validation") - resolution) > RESOLUTION_TOLERANCE * resolution:
         raise TerrexError("validation runs are on another map resolution than the training runs")
 
     def samples_of(some: Sequence[Run]) -> SampleSet:
@@ -251,10 +262,8 @@ def train(runs: list[Run], *, robot: str, cost: str, channels: list[str] | None 
     history = fit(network, train_samples, val_samples, epochs=epochs, lr=opts["lr"],
                   batch_size=opts["batch_size"], seed=seed, progress=progress)
     seconds = time.perf_counter() - started
-    metrics = {"train": _scores(network, train_samples),
-               "val": _scores(network, val_samples) if val_samples is not None and len(val_samples) else None}
-    datasets = ([{"role": "train", **_describe(run)} for run in runs]
-                + [{"role": "val", **_describe(run)} for run in val_runs or []])
+    metrics = card_metrics(network, train_samples, val_samples)
+    datasets = card_datasets(runs, val_runs or [])
     card = make_card(
         network, name=opts["name"] or f"{robot}-{cost}", robot=robot, channels=channels, window=window,
         resolution=resolution, cost_method=cost, max_unknown_fraction=opts["max_unknown_fraction"],
@@ -268,13 +277,25 @@ def train(runs: list[Run], *, robot: str, cost: str, channels: list[str] | None 
     return CostModel(network, card)
 
 
-def _describe(run: Run) -> dict:
+def card_metrics(network: CostNet, train_samples: SampleSet, val_samples: SampleSet | None) -> dict:
+    """The card's ``metrics``: RMSE/MAPE on the training and (when any) validation samples."""
+    return {"train": scores(network, train_samples),
+            "val": scores(network, val_samples) if val_samples is not None and len(val_samples) else None}
+
+
+def card_datasets(runs: Sequence[Run], val_runs: Sequence[Run]) -> list[dict]:
+    """The card's ``datasets``: each training and validation run, described by :func:`describe_run`."""
+    return [{"role": "train", **describe_run(run)} for run in runs] + [{"role": "val", **describe_run(run)}
+                                                                     for run in val_runs]
+
+
+def describe_run(run: Run) -> dict:
     return {"robot": run.robot, "area": run.area, "source": run.source, "poses": len(run.trajectory),
             "sha256": run_digest(run)}
 
 
-def _scores(network: CostNet, samples: SampleSet) -> dict:
-    predicted = _predict(network, _as_tensor(samples))
+def scores(network: CostNet, samples: SampleSet) -> dict:
+    predicted = _predict(network, as_tensor(samples))
     return {"rmse": rmse(predicted, samples.costs), "mape": mape(predicted, samples.costs), "n": len(samples)}
 
 
@@ -289,7 +310,7 @@ def evaluate(model: CostModel, runs: list[Run]) -> dict:
                               max_unknown_fraction=model.max_unknown_fraction, scales=model.scales)
     if len(samples) == 0:
         raise TerrexError(f"no pose of the {len(runs)} run(s) can be scored (dropped: {samples.dropped})")
-    return _scores(model.network, samples)
+    return scores(model.network, samples)
 
 
 def plot_learning_curve(curve: dict, path: str | os.PathLike, title: str = "learning curve") -> Path:

@@ -13,7 +13,7 @@ from costmodel.experiments.plan import Case, plan
 from costmodel.experiments.protocols import QUICK, get_protocol
 from costmodel.experiments.scenarios import draw_scenarios
 from costmodel.experiments.tables import excess, max_excess, mean_std, summary
-from costmodel.transfer import Selection
+from costmodel.transfer_learning import Selection
 
 VARIANTS = {"direct", "t0", "t4", "t8", "auto"}
 

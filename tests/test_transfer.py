@@ -14,7 +14,7 @@ from costmodel.errors import TerrexError
 from costmodel.features import feature_channels
 from costmodel.h5files import write_run
 from costmodel.sim import generate_terrain, simulate_run
-from costmodel.transfer import (DIRECT, Selection, decide, make_student, prob_lower_rmse, student_network,
+from costmodel.transfer_learning import (DIRECT, Selection, decide, make_student, prob_lower_rmse, student_network,
                                 student_folds, train_variant, transfer)
 
 ELEVATION = ("elevation",)

@@ -69,7 +69,7 @@ class StageBar(EpochBar):
 def transfer_command(args: argparse.Namespace) -> int:
     import costmodel
     from costmodel.training import plot_learning_curve
-    from costmodel.transfer import FROZEN_CHOICES, TRANSFER_OPTIONS, fold_count
+    from costmodel.transfer_learning import FROZEN_CHOICES, TRANSFER_OPTIONS, fold_count
 
     teacher = costmodel.load_model(args.teacher)
     runs = load_runs(args.data)
@@ -95,7 +95,7 @@ def transfer_command(args: argparse.Namespace) -> int:
                     "validation": auto["validation"] if auto else card["metrics"]["val"]})
         return 0
     if auto:
-        from costmodel.transfer import Selection
+        from costmodel.transfer_learning import Selection
 
         print(Selection(**{key: auto[key] for key in ("choice", "best_transfer", "prob_better", "confidence", "split",
                                                       "validation_groups", "validation_blocks")},

@@ -15,7 +15,7 @@ from costmodel import render
 from costmodel.experiments.outcomes import Outcome
 from costmodel.experiments.tasks import model_dir
 from costmodel.h5files import read_run
-from costmodel.transfer import DIRECT
+from costmodel.transfer_learning import DIRECT
 
 
 def _models(outcome: Outcome, cache: Path, prefix: str = "") -> tuple:

@@ -2,7 +2,7 @@
 
 The auto column is not a separate training: ``costmodel.transfer(frozen="auto")`` trains the
 four variants on every fold of the student's cross-validation, chooses with
-:func:`costmodel.transfer.choose`, and retrains the chosen variant on all student runs with
+:func:`costmodel.transfer_learning.choose`, and retrains the chosen variant on all student runs with
 the same recipe and seed — which is the table's column of that variant. Here the same
 functions run on the cached trainings, so the auto column is exactly what ``transfer`` returns.
 """
@@ -15,7 +15,7 @@ from pathlib import Path
 from costmodel.experiments.plan import TRANSFERS, Case
 from costmodel.experiments.pools import load_runs
 from costmodel.experiments.tasks import model_dir
-from costmodel.transfer import DIRECT, Selection, choose, make_student, student_folds
+from costmodel.transfer_learning import DIRECT, Selection, choose, make_student, student_folds
 
 
 @dataclass

@@ -15,7 +15,7 @@ from pathlib import Path
 from costmodel.experiments.protocols import Protocol, Row
 from costmodel.experiments.scenarios import Scenario
 from costmodel.experiments.tasks import make_spec, task_key
-from costmodel.transfer import DIRECT, FROZEN_CHOICES, TRANSFER_OPTIONS, fold_count, variant_name
+from costmodel.transfer_learning import DIRECT, FROZEN_CHOICES, TRANSFER_OPTIONS, fold_count, variant_name
 
 TRANSFERS = tuple(variant_name(l) for l in FROZEN_CHOICES)
 

@@ -25,7 +25,7 @@ from costmodel.experiments.pools import _PACKAGE, load_runs, source_digest
 
 # The code a trained model depends on (saving and loading are checked by loading: an
 # incompatible artifact change fails loudly rather than silently reusing stale results).
-TRAINING_SOURCES = ("network.py", "features.py", "samples.py", "training.py", "transfer.py")
+TRAINING_SOURCES = ("network.py", "features.py", "samples.py", "training.py", "transfer_learning.py")
 RESULT_FILE = "result.json"
 
 
@@ -67,7 +67,7 @@ def execute(spec: dict, key: str, cache: str) -> dict:
 
     from costmodel.model import load_model
     from costmodel.training import evaluate
-    from costmodel.transfer import make_student, student_folds, train_variant
+    from costmodel.transfer_learning import make_student, student_folds, train_variant
 
     cache = Path(cache)
     done = cached_result(cache, key)

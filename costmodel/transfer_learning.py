@@ -13,9 +13,7 @@ direct training is not returned: the direct model is, and its card says "negativ
 from __future__ import annotations
 
 import math
-import sys
 import time
-import types
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 
@@ -26,12 +24,11 @@ from costmodel.artifact import make_card
 from costmodel.errors import TerrexError
 from costmodel.features import DEFAULT_SCALES, feature_channels
 from costmodel.model import RESOLUTION_TOLERANCE, CostModel
-from costmodel.network import CostNet, check_window, name_aware_adapter
-from costmodel.robots import get_robot
-from costmodel.run import COST_METHODS, Run, Trajectory
+from costmodel.network import CostNet, name_aware_adapter
+from costmodel.run import Run, Trajectory
 from costmodel.samples import SampleSet, extract_samples
-from costmodel.training import (TRAIN_OPTIONS, _as_tensor, _check_runs, _common_c_max, _describe, _scores,
-                                fit, learning_curve, split_runs, train)
+from costmodel.training import (TRAIN_OPTIONS, as_tensor, card_datasets, card_metrics, check_runs, common_c_max,
+                                fit, learning_curve, resolve_recipe, split_runs, train)
 
 Progress = Callable[[dict], None]
 FROZEN_CHOICES = (0, 4, 8)
@@ -124,7 +121,7 @@ def calibrate_output(network: CostNet, samples: SampleSet) -> float:
     student's mean cost: both start at the student's scale. Returns the shift."""
     network.eval()
     with torch.inference_mode():
-        x = _as_tensor(samples)
+        x = as_tensor(samples)
         z = torch.cat([network.raw_log_cost(x[i:i + 4096]) for i in range(0, x.shape[0], 4096)]).numpy()
     architecture = network.architecture
 
@@ -172,7 +169,7 @@ def _transfer_fixed(teacher: CostModel, student: Student, runs: list[Run], val_r
         raise TerrexError(f"no usable training samples in {len(runs)} student run(s) "
                           f"(dropped: {train_samples.dropped}); check the maps cover the trajectories")
     val_samples = student.samples(val_runs) if val_runs else None
-    network = student_network(teacher, feature_channels(student.channels), _common_c_max(runs + val_runs))
+    network = student_network(teacher, feature_channels(student.channels), common_c_max(runs + val_runs))
     network.freeze_first(frozen)
     shift = calibrate_output(network, train_samples)
     started = time.perf_counter()
@@ -181,16 +178,14 @@ def _transfer_fixed(teacher: CostModel, student: Student, runs: list[Run], val_r
     seconds = time.perf_counter() - started
     adapter = ({"from": list(network.adapter_from), "to": list(network.features)}
                if network.adapter is not None else None)
-    metrics = {"train": _scores(network, train_samples),
-               "val": _scores(network, val_samples) if val_samples is not None and len(val_samples) else None}
+    metrics = card_metrics(network, train_samples, val_samples)
     card = make_card(
         network, name=name, robot=student.robot, channels=student.channels, window=student.window,
         resolution=student.resolution, cost_method=student.cost,
         max_unknown_fraction=student.opts["max_unknown_fraction"], scales=student.scales,
         lineage={"teacher": teacher_reference(teacher), "adapter": adapter, "frozen_layers": frozen,
                  "output_shift": shift},
-        datasets=[{"role": "train", **_describe(run)} for run in runs]
-        + [{"role": "val", **_describe(run)} for run in val_runs],
+        datasets=card_datasets(runs, val_runs),
         metrics=metrics, learning_curve=learning_curve(history),
         training={"epochs": student.epochs, "lr": student.opts["lr"], "batch_size": student.opts["batch_size"],
                   "seed": student.seed, "average_cells": student.opts["average_cells"],
@@ -441,25 +436,17 @@ def make_student(teacher: CostModel | None, runs: Sequence[Run], *, robot: str, 
                  channels: Sequence[str] | None, epochs: int, seed: int, options: dict) -> Student:
     """Check the arguments of :func:`transfer` and fix the student's description (``teacher``
     None: for a direct model only)."""
-    unknown = sorted(set(options) - set(TRANSFER_OPTIONS))
-    if unknown:
-        raise TerrexError(f"unknown transfer option(s) {', '.join(unknown)} (known: {', '.join(TRANSFER_OPTIONS)})")
-    opts = {**TRANSFER_OPTIONS, **options}
+    opts, channels, window = resolve_recipe(options, TRANSFER_OPTIONS, robot=robot, cost=cost, channels=channels,
+                                            what="transfer")
     if isinstance(opts["folds"], bool) or not isinstance(opts["folds"], int) or opts["folds"] < 2:
         raise TerrexError(f"folds must be an integer of at least 2, got {opts['folds']!r}")
     if not 0.5 <= opts["confidence"] < 1.0:
         raise TerrexError(f"confidence must be in [0.5, 1), got {opts['confidence']!r}")
-    profile = get_robot(robot)
-    if cost not in COST_METHODS:
-        raise TerrexError(f"unknown cost method {cost!r} (known: {', '.join(COST_METHODS)})")
     if isinstance(epochs, bool) or not isinstance(epochs, int) or epochs < 1:
         raise TerrexError(f"epochs must be a positive integer, got {epochs!r}")
-    channels = list(channels) if channels is not None else list(profile.channels)
-    feature_channels(channels)
-    window = check_window(opts["window"] if opts["window"] is not None else profile.window)
     if not runs:
         raise TerrexError("transfer needs at least one student run")
-    resolution = _check_runs(runs, robot, "student")
+    resolution = check_runs(runs, robot, "student")
     if teacher is not None and abs(resolution - teacher.resolution) > RESOLUTION_TOLERANCE * teacher.resolution:
         raise TerrexError(f"the student's maps have {resolution:g} m cells, the teacher {teacher.name!r} was trained "
                           f"on {teacher.resolution:g} m cells; resample the runs to the teacher's grid")
@@ -535,15 +522,3 @@ def _stage_reporter(progress: Progress | None, stages: list[str], epochs: int) -
                   "stage_epoch": entry["epoch"]})
     return report
 
-
-class _CallableModule(types.ModuleType):
-    """``costmodel.transfer`` names both this module and its :func:`transfer` (the package
-    exports the function lazily, and importing the module rebinds the package attribute to
-    the module), so calling the module calls the function: ``costmodel.transfer(...)`` works
-    whichever of the two the name resolves to."""
-
-    def __call__(self, *args, **kwargs) -> CostModel:
-        return transfer(*args, **kwargs)
-
-
-sys.modules[__name__].__class__ = _CallableModule
