@@ -18,14 +18,16 @@ OMPL_PREFIX = "ompl:"
 
 
 def plan(costmap: np.ndarray, start: tuple[int, int], goal: tuple[int, int], *,
-         objective: str = "cell_sum", connectivity: int = 8, method: str = "astar",
+         objective: str | None = None, connectivity: int = 8, method: str = "astar",
          corner_cutting: bool = True, unknown_cost: float | None = None,
          lethal: float | None = None, time_limit: float | None = None,
          seed: int | None = None) -> Path:
     """Minimal-cost path on ``costmap`` [H, W] from ``start`` to ``goal`` (row, col cells).
 
     ``objective``: ``"cell_sum"`` (SPEC Eq. 2, sum of visited cells' costs, start and goal
-    included) or ``"cost_distance"`` (step length × mean of its two cells' costs).
+    included) or ``"cost_distance"`` (step length × mean of its two cells' costs); None: the
+    method's natural one, ``cell_sum`` for grid methods and ``cost_distance`` for OMPL (which
+    integrates along motions and refuses ``cell_sum``).
     ``connectivity`` 4 or 8; with ``corner_cutting=False`` a diagonal step needs both axial
     cells it passes to be passable. NaN cells cost ``unknown_cost``, or are blocked when it is
     None; cells ``>= lethal`` and ``+inf`` cells are blocked; other costs must be > 0.
@@ -57,6 +59,8 @@ def plan(costmap: np.ndarray, start: tuple[int, int], goal: tuple[int, int], *,
     is_ompl = isinstance(method, str) and method.startswith(OMPL_PREFIX)
     if not is_ompl and method not in GRID_METHODS:
         raise PlanningError(f"unknown method {method!r}; choose astar, dijkstra or ompl:<planner>")
+    if objective is None:
+        objective = "cost_distance" if is_ompl else "cell_sum"
     spec = get_objective(objective)
     grid = prepare(costmap, unknown_cost=unknown_cost, lethal=lethal)
     start = as_cell("start", start, grid.shape)

@@ -153,6 +153,14 @@ def test_ompl_start_equal_to_goal():
     assert path.found and path.cost == 0.0 and path.cells.tolist() == [[2, 2]]
 
 
+def test_objective_defaults_to_the_methods_natural_one():
+    costmap = np.ones((5, 5))
+    continuous = planner.plan(costmap, (0, 0), (4, 4), objective=None, method="ompl:bitstar", seed=1)
+    grid = planner.plan(costmap, (0, 0), (4, 4), objective=None)
+    assert continuous.objective == "cost_distance" and continuous.cost == pytest.approx(4 * np.sqrt(2), rel=1e-3)
+    assert grid.objective == "cell_sum" and grid.cost == 5.0
+
+
 @pytest.mark.parametrize("options, message", [
     ({"method": "ompl:prm"}, "unknown OMPL planner 'prm'"),
     ({"method": "ompl:bitstar", "objective": "cell_sum"}, "pass objective='cost_distance'"),

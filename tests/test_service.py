@@ -269,6 +269,11 @@ def test_plans_for_one_and_several_robots(client, sim_run_files):  # noqa: F811
     dijkstra = client.post("/v1/plans", json={"costmap_id": plan["costmap_id"], "start": start, "goal": goal,
                                               "method": "dijkstra"}).json()
     assert dijkstra["cost"] == pytest.approx(plan["cost"], rel=1e-9)
+    continuous = client.post("/v1/plans", json={"costmap_id": plan["costmap_id"], "start": start, "goal": goal,
+                                                "method": "ompl:rrtconnect", "time_limit": 0.5, "seed": 3})
+    assert continuous.status_code == 200, continuous.text
+    continuous = continuous.json()
+    assert continuous["found"] and continuous["stats"]["objective"] == "cost_distance"  # no objective given
     several = client.post("/v1/plans", json={**request, "robot": None, "robots": ["scarab2", "spot"]})
     assert several.status_code == 200, several.text
     plans = several.json()["plans"]

@@ -22,9 +22,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--costmap", required=True, metavar="COST.npy", help="2-D costmap (.npy)")
     parser.add_argument("--start", required=True, metavar="R,C", type=cell_arg, help="start cell")
     parser.add_argument("--goal", required=True, metavar="R,C", type=cell_arg, help="goal cell")
-    parser.add_argument("--objective", choices=OBJECTIVES, default="cell_sum",
-                        help="cell_sum: sum of the visited cells' costs (SPEC Eq. 2, default); "
-                             "cost_distance: step length x mean cost of its two cells")
+    parser.add_argument("--objective", choices=OBJECTIVES, default=None,
+                        help="cell_sum: sum of the visited cells' costs (SPEC Eq. 2, default for grid "
+                             "methods); cost_distance: step length x mean cost of its two cells (default "
+                             "for ompl:* methods)")
     parser.add_argument("--method", default="astar", metavar="METHOD",
                         help="astar (default), dijkstra, or ompl:bitstar, ompl:rrtstar, ... (continuous)")
     parser.add_argument("--connectivity", type=int, choices=(4, 8), default=8, help="grid neighbours (default 8)")
@@ -85,7 +86,7 @@ def plan_command(args: argparse.Namespace) -> int:
         print_json({"costmap": args.costmap, "start": list(args.start), "goal": list(args.goal),
                     **path.to_dict(), **({"png": args.png} if args.png else {})})
     elif path.found:
-        print(f"path of {len(path.cells)} cells, {args.objective} cost {path.cost:.6g}, "
+        print(f"path of {len(path.cells)} cells, {path.objective} cost {path.cost:.6g}, "
               f"{path.expanded} expanded, {path.seconds:.3f} s ({path.method})")
     if not path.found:
         print(f"terrex: {path.message}", file=sys.stderr)

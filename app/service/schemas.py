@@ -251,7 +251,8 @@ class PlanIn(_MapSource):
     start: Point
     goal: Point
     method: str = Field("astar", max_length=64, examples=["astar", "dijkstra", "ompl:bitstar"])
-    objective: Literal["cell_sum", "cost_distance"] = "cell_sum"
+    objective: Literal["cell_sum", "cost_distance"] | None = Field(
+        None, description="default: cell_sum (SPEC Eq. 2) for grid methods, cost_distance for ompl:* methods")
     connectivity: Literal[4, 8] = 8
     corner_cutting: bool = True
     unknown_cost: Positive | None = Field(None, description="cost of unknown cells (default: impassable)")
