@@ -158,9 +158,10 @@ def write_table_md(path: Path, protocol: Protocol, found: list[Outcome], *, quic
     lines = [f"# {protocol.title}{' (quick)' if quick else ''}", "", protocol.description, "",
              f"Recipe for every model (direct and transferred): {protocol.recipe}; training seed = scenario "
              f"index; test RMSE per pose (Eq. 4). Auto: `costmodel.transfer(frozen=\"auto\")` — direct, T0, T4, "
-             f"T8 trained on a split of the student's runs, transfer kept only when its validation RMSE is "
-             f"lower than direct's with block-bootstrap probability ≥ 0.95, the choice retrained on all "
-             f"student runs (docs/transfer.md).", "",
+             f"T8 cross-validated over the student's runs (grouped 3-fold by run; time chunks of a single run), "
+             f"transfer kept only when its cross-validated RMSE is lower than direct's with two-level (run, "
+             f"block) bootstrap probability ≥ 0.95, the choice retrained on all student runs "
+             f"(docs/transfer.md).", "",
              f"## Test RMSE, mean (std) over {protocol.scenarios} scenarios", "",
              markdown_table(protocol, found), ""]
     if with_teacher:
