@@ -167,6 +167,9 @@ def test_grid_map_json(client):
     assert response.status_code == 201, response.text
     info = response.json()
     assert info["source"] == "grid_map" and info["shape"] == list(expected.shape) and info["frame"] == expected.frame
+    enveloped = client.post("/v1/maps", json={"op": "publish", "topic": "/elevation_map", "msg": message})
+    assert enveloped.status_code == 200, enveloped.text  # the same content: the map already stored
+    assert enveloped.json()["id"] == info["id"]
     broken = {**message, "data": [{"layout": {"dim": []}, "data": [1.0]}]}
     assert_problem(client.post("/v1/maps", json=broken), 422)
 

@@ -54,7 +54,10 @@ def native_map(payload: MapIn) -> TerrainMap:
 
 
 def is_grid_map(payload: Any) -> bool:
-    """A rosbridge grid_map_msgs/GridMap has ``info`` and a list of layer names."""
+    """A rosbridge grid_map_msgs/GridMap has ``info`` and a list of layer names, bare or in
+    rosbridge's ``{"op": "publish", "msg": {...}}`` envelope."""
+    if isinstance(payload, dict) and isinstance(payload.get("msg"), dict) and "info" not in payload:
+        payload = payload["msg"]
     return isinstance(payload, dict) and "info" in payload and isinstance(payload.get("layers"), list)
 
 
