@@ -12,7 +12,6 @@ direct training is not returned: the direct model is, and its card says "negativ
 
 from __future__ import annotations
 
-import math
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
@@ -28,7 +27,7 @@ from costmodel.network import CostNet, name_aware_adapter
 from costmodel.run import Run, Trajectory
 from costmodel.samples import SampleSet, extract_samples
 from costmodel.training import (TRAIN_OPTIONS, as_tensor, card_datasets, card_metrics, check_runs, common_c_max,
-                                fit, learning_curve, resolve_recipe, split_runs, train)
+                                fit, learning_curve, mape, resolve_recipe, rmse, split_runs, train)
 
 Progress = Callable[[dict], None]
 FROZEN_CHOICES = (0, 4, 8)
@@ -350,13 +349,12 @@ def decide(predictions: dict[str, np.ndarray], measured: np.ndarray, groups: np.
            confidence: float, resamples: int, seed: int) -> tuple[str, str, float]:
     """``(choice, best transfer, probability)`` from per-pose validation predictions of
     ``"direct"`` and the transfer variants (the rule of :class:`Selection`)."""
-    rmse = {name: float(np.sqrt(np.mean((pred.astype(np.float64) - measured) ** 2)))
-            for name, pred in predictions.items()}
+    errors = {name: rmse(pred, measured) for name, pred in predictions.items()}
     transfers = [name for name in predictions if name != DIRECT]
-    best = min(transfers, key=lambda name: (rmse[name], name))
+    best = min(transfers, key=lambda name: (errors[name], name))
     prob = prob_lower_rmse(predictions[best] - measured, predictions[DIRECT] - measured, groups, blocks,
                            resamples=resamples, seed=seed)
-    choice = best if rmse[best] < rmse[DIRECT] and prob >= confidence else DIRECT
+    choice = best if errors[best] < errors[DIRECT] and prob >= confidence else DIRECT
     return choice, best, prob
 
 
@@ -404,9 +402,7 @@ def choose(fold_models: list[dict[str, CostModel]], student: Student, folds: lis
     opts = student.opts
     choice, best, prob = decide(joined, y, group_ids, block_ids, confidence=opts["confidence"],
                                 resamples=opts["bootstrap"], seed=student.seed)
-    scores = {name: {"rmse": float(np.sqrt(np.mean((pred.astype(np.float64) - y) ** 2))),
-                     "mape": float(100 * np.mean(np.abs(y - pred) / y)), "n": int(y.size)}
-              for name, pred in joined.items()}
+    scores = {name: {"rmse": rmse(pred, y), "mape": mape(pred, y), "n": int(y.size)} for name, pred in joined.items()}
     return Selection(choice=choice, best_transfer=best, prob_better=prob, confidence=opts["confidence"],
                      scores=scores, split=split, validation_groups=int(np.unique(group_ids).size),
                      validation_blocks=int(np.unique(block_ids).size), models=list(fold_models))
@@ -501,13 +497,18 @@ def transfer(teacher: CostModel, runs: list[Run], *, robot: str, cost: str, chan
         report = _stage_reporter(progress, [variant_name(frozen)], epochs)
         return _transfer_fixed(teacher, student, fit_runs, val_runs, frozen,
                                (lambda entry: report(variant_name(frozen), entry)) if report else None, name)
-    folds = fold_count(len(runs), student.opts["folds"])
-    stages = [f"select{k}:{variant_name(v)}" for k in range(folds) for v in (DIRECT, *FROZEN_CHOICES)] + ["final"]
-    report = _stage_reporter(progress, stages, epochs)
+    report = _stage_reporter(progress, auto_stages(len(runs), student.opts["folds"]), epochs)
     selection = select_variant(teacher, student, runs, progress=report)
     final = train_variant(teacher, student, selection.choice, runs, [],
                           (lambda entry: report("final", entry)) if report else None, name)
     return with_auto_record(final, selection, teacher)
+
+
+def auto_stages(run_count: int, folds: int) -> list[str]:
+    """The trainings of ``frozen="auto"`` on ``run_count`` student runs, in order:
+    ``select<k>:<variant>`` per cross-validation fold and variant, then ``final``."""
+    return [f"select{k}:{variant_name(v)}" for k in range(fold_count(run_count, folds))
+            for v in (DIRECT, *FROZEN_CHOICES)] + ["final"]
 
 
 def _stage_reporter(progress: Progress | None, stages: list[str], epochs: int) -> Callable[[str, dict], None] | None:

@@ -69,13 +69,12 @@ class StageBar(EpochBar):
 def transfer_command(args: argparse.Namespace) -> int:
     import costmodel
     from costmodel.training import plot_learning_curve
-    from costmodel.transfer_learning import FROZEN_CHOICES, TRANSFER_OPTIONS, fold_count
+    from costmodel.transfer_learning import TRANSFER_OPTIONS, auto_stages
 
     teacher = costmodel.load_model(args.teacher)
     runs = load_runs(args.data)
     frozen = args.frozen if args.frozen == "auto" else int(args.frozen)
-    folds = fold_count(len(runs), TRANSFER_OPTIONS["folds"])
-    trainings = folds * (len(FROZEN_CHOICES) + 1) + 1 if frozen == "auto" else 1
+    trainings = len(auto_stages(len(runs), TRANSFER_OPTIONS["folds"])) if frozen == "auto" else 1
     with StageBar(args.epochs * trainings, f"transfer {teacher.name} → {args.robot} {args.cost}") as progress:
         model = costmodel.transfer(teacher, runs, robot=args.robot, cost=args.cost,
                                    channels=parse_csv_list(args.channels), frozen=frozen, epochs=args.epochs,

@@ -53,18 +53,11 @@ def native_map(payload: MapIn) -> TerrainMap:
     return terrain
 
 
-def is_grid_map(payload: Any) -> bool:
-    """A rosbridge grid_map_msgs/GridMap has ``info`` and a list of layer names, bare or in
-    rosbridge's ``{"op": "publish", "msg": {...}}`` envelope."""
-    if isinstance(payload, dict) and isinstance(payload.get("msg"), dict) and "info" not in payload:
-        payload = payload["msg"]
-    return isinstance(payload, dict) and "info" in payload and isinstance(payload.get("layers"), list)
-
-
 def map_from_json(payload: Any) -> tuple[TerrainMap, str]:
     """(map, source) from a decoded JSON body: native map or grid_map message."""
-    if is_grid_map(payload):
-        from costmodel.importers import gridmap_from_json
+    from costmodel.importers import gridmap_from_json, is_gridmap_message
+
+    if is_gridmap_message(payload):
 
         return gridmap_from_json(payload), "grid_map"
     if not isinstance(payload, dict):

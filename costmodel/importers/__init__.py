@@ -15,7 +15,7 @@ import numpy as np
 
 from costmodel.errors import FormatError, TerrexError
 from costmodel.importers.binning import bin_max, resample_max
-from costmodel.importers.gridmap import gridmap_from_bag, gridmap_from_json
+from costmodel.importers.gridmap import gridmap_from_bag, gridmap_from_json, is_gridmap_message
 from costmodel.importers.heightmap import heightmap_from_png
 from costmodel.importers.pointcloud import pointcloud_to_map, read_pcd
 from costmodel.robots import DEFAULT_RESOLUTION
@@ -95,4 +95,4 @@ def _read_points_npy(path: Path) -> np.ndarray:
 
 
 __all__ = ["SUFFIXES", "bin_max", "gridmap_from_bag", "gridmap_from_json", "heightmap_from_png",
-           "import_map", "pointcloud_to_map", "read_pcd", "resample_max"]
+           "import_map", "is_gridmap_message", "pointcloud_to_map", "read_pcd", "resample_max"]

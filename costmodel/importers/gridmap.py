@@ -41,6 +41,21 @@ _LAYOUTS = ("column_index", "row_index")
 _SIZE_TOLERANCE = 1e-3
 
 
+def rosbridge_message(payload: Any) -> Any:
+    """The message inside a rosbridge ``{"op": "publish", "msg": {...}}`` envelope, or
+    ``payload`` itself when it is not one."""
+    if isinstance(payload, Mapping) and "msg" in payload and "info" not in payload:
+        return payload["msg"]
+    return payload
+
+
+def is_gridmap_message(payload: Any) -> bool:
+    """Whether ``payload`` looks like a rosbridge ``grid_map_msgs/GridMap`` (bare or in its
+    envelope): ``info`` and a list of layer names. :func:`gridmap_from_json` checks the rest."""
+    message = rosbridge_message(payload)
+    return isinstance(message, Mapping) and "info" in message and isinstance(message.get("layers"), list)
+
+
 def gridmap_from_json(message: Mapping[str, Any]) -> TerrainMap:
     """A Terrex map from a ``grid_map_msgs/GridMap`` as rosbridge sends it (a JSON dict).
 
@@ -49,8 +64,7 @@ def gridmap_from_json(message: Mapping[str, Any]) -> TerrainMap:
     name (``elevation`` is required), turns a packed ``color`` layer into Lab ``a`` and
     ``b``, and blanks (NaN) the cells where a basic layer is unknown. Errors name the field.
     """
-    if isinstance(message, Mapping) and "msg" in message and "info" not in message:
-        message = message["msg"]
+    message = rosbridge_message(message)
     if not isinstance(message, Mapping):
         raise FormatError("grid_map message must be a JSON object")
     info = _field(message, "info", Mapping)
