@@ -5,17 +5,22 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
+from test_training import synthetic_run
 
+import costmodel
 from app.cli.main import main
+from costmodel.experiments.baseline import constant_baseline
 from costmodel.experiments.outcomes import Outcome
 from costmodel.experiments.plan import Case, plan
-from costmodel.experiments.protocols import QUICK, get_protocol
+from costmodel.experiments.protocols import QUICK, ModelSpec, get_protocol
 from costmodel.experiments.scenarios import draw_scenarios
 from costmodel.experiments.tables import excess, max_excess, mean_std, summary
 from costmodel.transfer_learning import Selection
 
 VARIANTS = {"direct", "t0", "t4", "t8", "auto"}
+COLUMNS = VARIANTS | {"mean"}
 
 
 def fake_pools(protocol, cache: Path) -> dict[str, list[Path]]:
@@ -87,6 +92,38 @@ def test_aggregation_mean_std_and_the_excess_of_auto_over_direct():
     assert set(line["groups"]) == {row.group for row in rows}
 
 
+def scored_costs(model, runs) -> list[tuple[int, int, int, float]]:
+    """(run, row, col, cost) of every pose ``model`` can score, found through ``score_cells``."""
+    found = []
+    for index, run in enumerate(runs):
+        rows, cols = run.pose_cells()
+        scored = np.isfinite(model.score_cells(run.map, rows, cols))
+        found += [(index, r, c, y) for r, c, y in zip(rows[scored], cols[scored], run.cost("velocity")[scored])]
+    return found
+
+
+def test_constant_baseline_is_the_training_mean_scored_on_the_models_poses():
+    student, test = [synthetic_run(1), synthetic_run(2)], [synthetic_run(3), synthetic_run(4)]
+    spec = ModelSpec("scarab2", "velocity", ("elevation",), 8)
+    model = costmodel.train(student, robot="scarab2", cost="velocity", channels=["elevation"], epochs=1, seed=0)
+    measured = np.array([y for *_, y in scored_costs(model, test)])
+    per_pose = constant_baseline(student, test, spec, {"average_cells": False})
+    level = np.mean([y for *_, y in scored_costs(model, student)])
+    assert per_pose["n"] == costmodel.evaluate(model, test)["n"] == measured.size
+    assert per_pose["level"] == pytest.approx(level, rel=1e-6)
+    assert per_pose["rmse"] == pytest.approx(np.sqrt(np.mean((measured - level) ** 2)), rel=1e-6)
+    assert per_pose["mape"] == pytest.approx(100 * np.mean(np.abs(measured - level) / measured), rel=1e-5)
+    # with average_cells, a cell a run visited many times counts once, with its mean cost
+    cells: dict[tuple, list[float]] = {}
+    for run, r, c, y in scored_costs(model, student):
+        cells.setdefault((run, r, c), []).append(y)
+    by_cell = constant_baseline(student, test, spec, {"average_cells": True})
+    assert by_cell["level"] == pytest.approx(np.mean([np.mean(v) for v in cells.values()]), rel=1e-6)
+    assert by_cell["level"] != pytest.approx(level, rel=1e-4) and by_cell["n"] == per_pose["n"]
+    # no constant beats the test runs' own mean: the baseline is at least their standard deviation
+    assert per_pose["rmse"] >= measured.std() - 1e-9
+
+
 def test_quick_protocol_end_to_end_with_a_progress_bar_and_the_cache(tmp_path, capsys):
     out, cache = tmp_path / "out", tmp_path / "cache"
     args = ["experiment", "table2", "--quick", "--json", "--workers", "2", "--cache", str(cache), "--out", str(out)]
@@ -94,7 +131,7 @@ def test_quick_protocol_end_to_end_with_a_progress_bar_and_the_cache(tmp_path, c
     captured = capsys.readouterr()
     line = json.loads(captured.out.strip().splitlines()[-1])
     assert line["table"] == "table2" and line["scenarios"] == QUICK.scenarios >= 3
-    assert set(line["rmse"]) == VARIANTS and all(len(v) == 2 for v in line["rmse"].values())
+    assert set(line["rmse"]) == COLUMNS and all(len(v) == 2 for v in line["rmse"].values())
     assert isinstance(line["auto_max_excess_over_direct"], float)
     assert "trainings" in captured.err                      # the tqdm bar
     table = (out / "TABLE.md").read_text()
@@ -105,6 +142,7 @@ def test_quick_protocol_end_to_end_with_a_progress_bar_and_the_cache(tmp_path, c
     cases = json.loads((out / "results.json").read_text())["cases"]
     assert len(cases) == line["cases"] == 2 * QUICK.scenarios
     assert all(case["auto"]["choice"] in VARIANTS - {"auto"} for case in cases)
+    assert all(case["rmse"]["mean"] > 0 for case in cases) and "| Mean |" in table
     assert len(list((cache / "pools").glob("*/*.h5"))) == QUICK.scarab_pool.runs
     # a second run trains nothing: every model comes from the cache, with the same results
     assert main(args) == 0

@@ -1,4 +1,5 @@
-"""Each case's test RMSE per column, and what ``frozen="auto"`` chose for it.
+"""Each case's test RMSE per column, what ``frozen="auto"`` chose for it, and the constant
+baseline (``mean``, :mod:`costmodel.experiments.baseline`) beside them.
 
 The auto column is not a separate training: ``costmodel.transfer(frozen="auto")`` trains the
 four variants on every fold of the student's cross-validation, chooses with
@@ -12,16 +13,18 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
+from costmodel.experiments.baseline import constant_baseline
 from costmodel.experiments.plan import TRANSFERS, Case
 from costmodel.experiments.pools import load_runs
+from costmodel.experiments.protocols import BASELINE
 from costmodel.experiments.tasks import model_dir
 from costmodel.transfer_learning import DIRECT, Selection, choose, make_student, student_folds
 
 
 @dataclass
 class Outcome:
-    """A case's test scores by column (``direct``, ``t0``, ``t4``, ``t8``, ``auto``) and the
-    auto selection (None for a direct-only row)."""
+    """A case's test scores by column (``direct``, ``t0``, ``t4``, ``t8``, ``auto``, and the
+    constant baseline ``mean``) and the auto selection (None for a direct-only row)."""
 
     case: Case
     rmse: dict[str, float]
@@ -47,6 +50,7 @@ def auto_selection(case: Case, cache: Path, recipe: dict, epochs: int) -> Select
 def outcomes(cases: list[Case], results: dict[str, dict], cache: Path, recipe: dict) -> list[Outcome]:
     """The :class:`Outcome` of every case."""
     found = []
+    baselines: dict[tuple, dict] = {}             # rows of a scenario share their student's data
     for case in cases:
         columns = [name for name in (DIRECT, *TRANSFERS) if name in case.tasks]
         rmse = {name: results[case.tasks[name]]["test"]["rmse"] for name in columns}
@@ -55,5 +59,10 @@ def outcomes(cases: list[Case], results: dict[str, dict], cache: Path, recipe: d
         if case.teacher is not None:
             selection = auto_selection(case, cache, recipe, case.row.epochs)
             rmse["auto"], mape["auto"] = rmse[selection.choice], mape[selection.choice]
+        key = (tuple(case.student_runs), tuple(case.test_runs), case.row.student)
+        if key not in baselines:
+            baselines[key] = constant_baseline(load_runs(case.student_runs), load_runs(case.test_runs),
+                                               case.row.student, recipe)
+        rmse[BASELINE], mape[BASELINE] = baselines[key]["rmse"], baselines[key]["mape"]
         found.append(Outcome(case, rmse, mape, selection))
     return found

@@ -20,6 +20,7 @@ from costmodel.experiments.pools import PoolSpec
 # (docs/results.md says how it was chosen).
 RECIPE: dict = {"lr": 1e-3, "batch_size": 64, "average_cells": True}
 VARIANTS = ("direct", "t0", "t4", "t8", "auto")
+BASELINE = "mean"   # the constant predictor every row is also scored with (experiments.baseline)
 SHORT = {"velocity": "c_v", "slope": "c_s", "difference": "c_d", "angle": "c_a"}
 SCARAB_COSTS = ("difference", "slope", "velocity")
 SCARAB, SPOT, PIONEER = "scarab2", "spot", "pioneer3at"

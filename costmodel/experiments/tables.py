@@ -12,10 +12,11 @@ from pathlib import Path
 import numpy as np
 
 from costmodel.experiments.outcomes import Outcome
-from costmodel.experiments.protocols import VARIANTS, Protocol
+from costmodel.experiments.protocols import BASELINE, VARIANTS, Protocol
 
 OVERALL = "Overall"
-HEADERS = {"direct": "Direct", "t0": "T0", "t4": "T4", "t8": "T8", "auto": "Auto"}
+COLUMNS = (*VARIANTS, BASELINE)
+HEADERS = {"direct": "Direct", "t0": "T0", "t4": "T4", "t8": "T8", "auto": "Auto", BASELINE: "Mean"}
 
 
 def mean_std(values: list[float]) -> list[float]:
@@ -27,8 +28,8 @@ def mean_std(values: list[float]) -> list[float]:
 
 
 def column_stats(found: list[Outcome]) -> dict[str, list[float]]:
-    """Variant → ``[mean, std]`` of the test RMSE over ``found`` (variants present in all)."""
-    names = [name for name in VARIANTS if found and all(name in o.rmse for o in found)]
+    """Column → ``[mean, std]`` of the test RMSE over ``found`` (columns present in all)."""
+    names = [name for name in COLUMNS if found and all(name in o.rmse for o in found)]
     return {name: mean_std([o.rmse[name] for o in found]) for name in names}
 
 
@@ -60,7 +61,7 @@ def rows_of(protocol: Protocol, found: list[Outcome]) -> list[tuple[str, str, li
 
 def summary(protocol: Protocol, found: list[Outcome], *, seconds: float | None = None) -> dict:
     """The one JSON line of ``terrex experiment --json``: the protocol's overall RMSE mean and
-    std per variant over all cases, per group, and the worst relative excess of auto over
+    std per column (the variants and the constant baseline ``mean``) over all cases, per group, and the worst relative excess of auto over
     direct in any case (≤ 0: never worse)."""
     with_teacher = [o for o in found if o.selection is not None]
     out = {"table": protocol.name, "scenarios": protocol.scenarios, "cases": len(found),
@@ -84,21 +85,21 @@ def _thesis_cell(protocol: Protocol, label: str, group: str, name: str) -> str:
 
 
 def markdown_table(protocol: Protocol, found: list[Outcome]) -> str:
-    """Rows × variants, ours beside the thesis's (where it published one)."""
+    """Rows × columns, ours beside the thesis's (where it published one)."""
     has_thesis = bool(protocol.thesis)
     head = ["Scenario"] + (["Group"] if len(protocol.groups) > 1 else [])
-    for name in VARIANTS:
+    for name in COLUMNS:
         head.append(HEADERS[name])
-        if has_thesis and name != "auto":
+        if has_thesis and name not in ("auto", BASELINE):
             head.append(f"{HEADERS[name]} thesis")
     head.append("auto chose")
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for label, group, outcomes in rows_of(protocol, found):
         stats = column_stats(outcomes)
         cells = [f"**{label}**" if label == OVERALL else label] + ([group] if len(protocol.groups) > 1 else [])
-        for name in VARIANTS:
+        for name in COLUMNS:
             cells.append(_cell(stats.get(name)))
-            if has_thesis and name != "auto":
+            if has_thesis and name not in ("auto", BASELINE):
                 cells.append(_thesis_cell(protocol, label, group, name))
         choices = Counter(o.selection.choice for o in outcomes if o.selection is not None)
         cells.append(", ".join(f"{name} ×{count}" for name, count in sorted(choices.items())) or "—")
@@ -115,15 +116,15 @@ def _thesis_overall(protocol: Protocol, group: str) -> dict | None:
 
 
 def ratio_lines(protocol: Protocol, found: list[Outcome]) -> list[str]:
-    """Overall mean RMSE of each variant over Direct's, ours and the thesis's, per group."""
-    lines = ["| Group | " + " | ".join(f"{HEADERS[n]}/Direct" for n in VARIANTS[1:]) + " |",
-             "|---|" + "---|" * (len(VARIANTS) - 1)]
+    """Overall mean RMSE of each column over Direct's, ours and the thesis's, per group."""
+    lines = ["| Group | " + " | ".join(f"{HEADERS[n]}/Direct" for n in COLUMNS[1:]) + " |",
+             "|---|" + "---|" * (len(COLUMNS) - 1)]
     for group in protocol.groups:
         stats = column_stats([o for o in found if o.case.row.group == group and o.selection is not None])
         if "direct" not in stats:
             continue
         cells = []
-        for name in VARIANTS[1:]:
+        for name in COLUMNS[1:]:
             ours = f"{stats[name][0] / stats['direct'][0]:.2f}" if name in stats else "—"
             thesis = _thesis_overall(protocol, group)
             if thesis and name in thesis:
@@ -134,13 +135,13 @@ def ratio_lines(protocol: Protocol, found: list[Outcome]) -> list[str]:
 
 
 def case_lines(found: list[Outcome]) -> list[str]:
-    """Every case: test RMSE per variant, the auto choice, its bootstrap probability."""
-    lines = ["| scenario | row | group | " + " | ".join(HEADERS[n] for n in VARIANTS)
+    """Every case: test RMSE per column, the auto choice, its bootstrap probability."""
+    lines = ["| scenario | row | group | " + " | ".join(HEADERS[n] for n in COLUMNS)
              + " | auto chose | P(best transfer < direct) on validation | auto/direct − 1 |",
-             "|---|---|---|" + "---|" * (len(VARIANTS) + 3)]
+             "|---|---|---|" + "---|" * (len(COLUMNS) + 3)]
     for o in found:
         cells = [str(o.case.scenario), o.case.row.label, o.case.row.group or "—"]
-        cells += [f"{o.rmse[name]:.3f}" if name in o.rmse else "—" for name in VARIANTS]
+        cells += [f"{o.rmse[name]:.3f}" if name in o.rmse else "—" for name in COLUMNS]
         if o.selection is not None:
             cells += [o.selection.choice, f"{o.selection.prob_better:.3f} ({o.selection.best_transfer})",
                       f"{excess(o):+.3f}"]
@@ -161,7 +162,9 @@ def write_table_md(path: Path, protocol: Protocol, found: list[Outcome], *, quic
              f"T8 cross-validated over the student's runs (grouped 3-fold by run; time chunks of a single run), "
              f"transfer kept only when its cross-validated RMSE is lower than direct's with two-level (run, "
              f"block) bootstrap probability ≥ 0.95, the choice retrained on all student runs "
-             f"(docs/transfer.md).", "",
+             f"(docs/transfer.md). Mean: the constant baseline — the mean training target of the "
+             f"student's runs predicted at every test pose (`costmodel.experiments.baseline`); a model "
+             f"not below it has learned nothing beyond the student's average cost.", "",
              f"## Test RMSE, mean (std) over {protocol.scenarios} scenarios", "",
              markdown_table(protocol, found), ""]
     if with_teacher:
