@@ -5,7 +5,7 @@
 For every protocol folder under ``--results`` (``NAME/results.json`` written by ``terrex
 experiment NAME``), the cases are re-derived exactly as the experiment drew them (the same
 pools, scenario draws and plan; no training), each case is scored with
-``costmodel.experiments.baseline.constant_baseline`` (the student's mean training target at
+``costmodel.experiments.baseline.case_baselines`` (the student's mean training target at
 every test pose), and set beside the recorded test RMSE of every column. Newer results.json
 files carry this ``mean`` column themselves; this re-derives it for the ones written before
 it existed, and checks it against the recorded one where present.
@@ -27,10 +27,10 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from costmodel.experiments.baseline import constant_baseline  # noqa: E402
+from costmodel.experiments.baseline import case_baselines  # noqa: E402
 from costmodel.experiments.experiment import DEFAULT_PIONEER_DATA, pools_of  # noqa: E402
 from costmodel.experiments.plan import plan  # noqa: E402
-from costmodel.experiments.pools import DEFAULT_CACHE, load_runs  # noqa: E402
+from costmodel.experiments.pools import DEFAULT_CACHE  # noqa: E402
 from costmodel.experiments.protocols import BASELINE, VARIANTS, get_protocol  # noqa: E402
 from costmodel.experiments.scenarios import draw_scenarios  # noqa: E402
 
@@ -40,19 +40,12 @@ def baselines(name: str, cases_recorded: list[dict], cache: Path) -> list[float]
     protocol = get_protocol(name)
     _, cases = plan(protocol, draw_scenarios(protocol, pools_of(protocol, cache, DEFAULT_PIONEER_DATA)), cache)
     by_key = {(c.scenario, c.row.label, c.row.group): c for c in cases}
-    memo: dict[tuple, float] = {}
-    found = []
-    for record in cases_recorded:
-        case = by_key[(record["scenario"], record["row"], record["group"])]
+    matched = [by_key[(record["scenario"], record["row"], record["group"])] for record in cases_recorded]
+    for case, record in zip(matched, cases_recorded):
         if [p.name for p in case.student_runs] != record["student_runs"]:
             raise SystemExit(f"{name}: scenario {record['scenario']} {record['row']} was drawn from other runs "
                              f"than recorded; the pools or draws changed since the results were written")
-        key = (tuple(case.student_runs), tuple(case.test_runs), case.row.student)
-        if key not in memo:
-            memo[key] = constant_baseline(load_runs(case.student_runs), load_runs(case.test_runs), case.row.student,
-                                          protocol.recipe)["rmse"]
-        found.append(memo[key])
-    return found
+    return [baseline["rmse"] for baseline in case_baselines(matched, protocol.recipe)]
 
 
 def compare(cases: list[dict], base: list[float]) -> dict:

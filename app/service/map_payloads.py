@@ -58,7 +58,6 @@ def map_from_json(payload: Any) -> tuple[TerrainMap, str]:
     from costmodel.importers import gridmap_from_json, is_gridmap_message
 
     if is_gridmap_message(payload):
-
         return gridmap_from_json(payload), "grid_map"
     if not isinstance(payload, dict):
         raise FormatError("a JSON map must be an object: a Terrex map {resolution, origin, frame, layers} "

@@ -15,23 +15,39 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from costmodel.experiments.plan import Case
+from costmodel.experiments.pools import load_runs
 from costmodel.experiments.protocols import ModelSpec
 from costmodel.run import Run
-from costmodel.samples import DEFAULT_MAX_UNKNOWN_FRACTION, extract_samples
-from costmodel.training import mape, rmse
+from costmodel.samples import extract_samples
+from costmodel.training import TRAIN_OPTIONS, mape, rmse
 
 
 def constant_baseline(student_runs: Sequence[Run], test_runs: Sequence[Run], spec: ModelSpec,
                       recipe: dict) -> dict:
     """``{"rmse", "mape", "level", "n"}`` of predicting ``level`` — the mean training target of
-    ``spec``'s samples on ``student_runs`` — at every scorable pose of ``test_runs``."""
+    ``spec``'s samples on ``student_runs`` — at every scorable pose of ``test_runs``.
+    ``recipe``: training options; the ones it leaves out take ``costmodel.train``'s defaults."""
+    opts = {**TRAIN_OPTIONS, **recipe}
+
     def samples(runs: Sequence[Run], average_cells: bool):
         return extract_samples(runs, channels=spec.channels, window=spec.window, cost=spec.cost,
-                               average_cells=average_cells,
-                               max_unknown_fraction=recipe.get("max_unknown_fraction", DEFAULT_MAX_UNKNOWN_FRACTION))
+                               average_cells=average_cells, max_unknown_fraction=opts["max_unknown_fraction"])
 
-    level = float(np.mean(samples(student_runs, bool(recipe.get("average_cells", False))).costs))
+    level = float(np.mean(samples(student_runs, opts["average_cells"]).costs))
     measured = samples(test_runs, False).costs
     predicted = np.full(measured.shape, level, dtype=np.float64)
     return {"rmse": rmse(predicted, measured), "mape": mape(predicted, measured), "level": level,
             "n": int(measured.size)}
+
+
+def case_baselines(cases: Sequence[Case], recipe: dict) -> list[dict]:
+    """:func:`constant_baseline` of every case, in order; the rows of a scenario that share
+    the student's runs, test runs and model are scored once."""
+    found: dict[tuple, dict] = {}
+    for case in cases:
+        key = (tuple(case.student_runs), tuple(case.test_runs), case.row.student)
+        if key not in found:
+            found[key] = constant_baseline(load_runs(case.student_runs), load_runs(case.test_runs),
+                                           case.row.student, recipe)
+    return [found[(tuple(c.student_runs), tuple(c.test_runs), c.row.student)] for c in cases]

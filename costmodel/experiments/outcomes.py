@@ -13,7 +13,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
-from costmodel.experiments.baseline import constant_baseline
+from costmodel.experiments.baseline import case_baselines
 from costmodel.experiments.plan import TRANSFERS, Case
 from costmodel.experiments.pools import load_runs
 from costmodel.experiments.protocols import BASELINE
@@ -50,8 +50,7 @@ def auto_selection(case: Case, cache: Path, recipe: dict, epochs: int) -> Select
 def outcomes(cases: list[Case], results: dict[str, dict], cache: Path, recipe: dict) -> list[Outcome]:
     """The :class:`Outcome` of every case."""
     found = []
-    baselines: dict[tuple, dict] = {}             # rows of a scenario share their student's data
-    for case in cases:
+    for case, baseline in zip(cases, case_baselines(cases, recipe)):
         columns = [name for name in (DIRECT, *TRANSFERS) if name in case.tasks]
         rmse = {name: results[case.tasks[name]]["test"]["rmse"] for name in columns}
         mape = {name: results[case.tasks[name]]["test"]["mape"] for name in columns}
@@ -59,10 +58,6 @@ def outcomes(cases: list[Case], results: dict[str, dict], cache: Path, recipe: d
         if case.teacher is not None:
             selection = auto_selection(case, cache, recipe, case.row.epochs)
             rmse["auto"], mape["auto"] = rmse[selection.choice], mape[selection.choice]
-        key = (tuple(case.student_runs), tuple(case.test_runs), case.row.student)
-        if key not in baselines:
-            baselines[key] = constant_baseline(load_runs(case.student_runs), load_runs(case.test_runs),
-                                               case.row.student, recipe)
-        rmse[BASELINE], mape[BASELINE] = baselines[key]["rmse"], baselines[key]["mape"]
+        rmse[BASELINE], mape[BASELINE] = baseline["rmse"], baseline["mape"]
         found.append(Outcome(case, rmse, mape, selection))
     return found

@@ -17,6 +17,7 @@ from costmodel.experiments.protocols import BASELINE, VARIANTS, Protocol
 OVERALL = "Overall"
 COLUMNS = (*VARIANTS, BASELINE)
 HEADERS = {"direct": "Direct", "t0": "T0", "t4": "T4", "t8": "T8", "auto": "Auto", BASELINE: "Mean"}
+NOT_IN_THESIS = ("auto", BASELINE)     # columns the thesis has no number for
 
 
 def mean_std(values: list[float]) -> list[float]:
@@ -90,7 +91,7 @@ def markdown_table(protocol: Protocol, found: list[Outcome]) -> str:
     head = ["Scenario"] + (["Group"] if len(protocol.groups) > 1 else [])
     for name in COLUMNS:
         head.append(HEADERS[name])
-        if has_thesis and name not in ("auto", BASELINE):
+        if has_thesis and name not in NOT_IN_THESIS:
             head.append(f"{HEADERS[name]} thesis")
     head.append("auto chose")
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
@@ -99,7 +100,7 @@ def markdown_table(protocol: Protocol, found: list[Outcome]) -> str:
         cells = [f"**{label}**" if label == OVERALL else label] + ([group] if len(protocol.groups) > 1 else [])
         for name in COLUMNS:
             cells.append(_cell(stats.get(name)))
-            if has_thesis and name not in ("auto", BASELINE):
+            if has_thesis and name not in NOT_IN_THESIS:
                 cells.append(_thesis_cell(protocol, label, group, name))
         choices = Counter(o.selection.choice for o in outcomes if o.selection is not None)
         cells.append(", ".join(f"{name} ×{count}" for name, count in sorted(choices.items())) or "—")
