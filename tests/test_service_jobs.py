@@ -126,8 +126,9 @@ def test_sigkill_during_a_job_loses_nothing_and_the_job_finishes(tmp_path, sim_r
             assert upload_model(client, "spot", model_dirs["spot"]).status_code == 201
             datasets = upload_runs(client, sim_run_files["scarab2"])
             map_id = client.post("/v1/maps", files={"file": ("m.h5", sim_run_files["scarab2"][0].read_bytes())}).json()["id"]
+            # long enough that it cannot finish between its first epoch and the kill
             location = client.post("/v1/jobs", json={"kind": "train", "robot": "scarab2", "datasets": datasets[:1],
-                                                     "epochs": 4}).headers["location"]
+                                                     "epochs": 40}).headers["location"]
             job_id = location.rsplit("/", 1)[1]
             wait_until(lambda: (client.get(location).json()["progress"] or {}).get("epoch"), what="first epoch")
         server.kill()
