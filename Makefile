@@ -3,7 +3,7 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.terrex-installed
 
-.PHONY: install run test bench clean
+.PHONY: install browser run test bench clean
 
 install: $(STAMP)
 
@@ -20,7 +20,17 @@ $(STAMP): pyproject.toml
 run: install
 	$(VENV)/bin/terrex serve
 
-test: install
+# Debian's chromium and chromium-driver for the workbench's browser tests, installed with
+# apt-get when missing (as root). Where that cannot work the browser tests skip and say why.
+browser:
+	@if command -v chromium >/dev/null && command -v chromedriver >/dev/null; then :; \
+	elif command -v apt-get >/dev/null && [ "$$(id -u)" = 0 ]; then \
+	  export DEBIAN_FRONTEND=noninteractive; \
+	  { apt-get update -q && apt-get install -y -q --no-install-recommends chromium chromium-driver; } \
+	    || echo "make: apt-get could not install chromium and chromium-driver: the browser tests will skip"; \
+	else echo "make: no apt-get as root to install chromium and chromium-driver: the browser tests will skip"; fi
+
+test: install browser
 	$(PY) -m pytest -q
 
 bench: install

@@ -27,6 +27,7 @@ from app.service.context import Context
 from app.service.limits import BodyLimitMiddleware
 from app.service.metrics import Metrics, MetricsMiddleware
 from app.service.routes import costmaps, datasets, health, jobs, maps, models, plans, robots
+from app.service.routes import ui
 from app.service.scoring import Scorer
 from app.service.settings import Settings
 from app.store import Store
@@ -147,6 +148,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     problems.install(app)
     for module in (health, robots, models, datasets, maps, costmaps, plans, jobs):
         app.include_router(module.router)
+    app.include_router(ui.router)
     app.add_middleware(BodyLimitMiddleware, limits=settings.limits)
     app.add_middleware(BearerTokenMiddleware, token=settings.api_token)
     app.add_middleware(MetricsMiddleware, metrics=context.metrics)

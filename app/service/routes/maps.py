@@ -11,14 +11,17 @@ from fastapi.responses import FileResponse, JSONResponse
 from starlette.concurrency import run_in_threadpool
 
 from app.service.context import Context, get_context
+from app.service.costmap_formats import npy_bytes
 from app.service.map_payloads import map_from_file, map_from_json_bytes
 from app.service.schemas import GridMapIn, MapIn, MapList, MapOut
 from app.service.problems import unsupported_media_type
 from app.service.uploads import BINARY_TYPES, body_to_file, files_of, form, media_type, upload_errors, upload_to_file
+from app.store import NotFound
 from costmodel.errors import FormatError
 
 router = APIRouter(prefix="/v1/maps", tags=["maps"])
 MapId = Path(pattern=r"^[0-9a-f]{64}$")
+LayerName = Path(pattern=r"^[A-Za-z_][A-Za-z0-9_.-]{0,63}$")
 
 UPLOAD_BODY = {"requestBody": {"required": True, "content": {
     "application/json": {"schema": {"oneOf": [{"$ref": "#/components/schemas/MapIn"},
@@ -99,6 +102,16 @@ def get_map(map_id: str = MapId, ctx: Context = Depends(get_context)) -> dict:
 def get_map_file(map_id: str = MapId, ctx: Context = Depends(get_context)) -> FileResponse:
     ctx.store.get_map(map_id)
     return FileResponse(ctx.store.map_path(map_id), media_type="application/x-hdf5", filename=f"{map_id}.h5")
+
+
+@router.get("/{map_id}/layers/{layer}", response_class=Response,
+            summary="One layer's values as .npy (float32 [H, W], row 0 = bottom, NaN unknown)",
+            responses={200: {"content": {"application/x-npy": {}}}})
+def get_map_layer(map_id: str = MapId, layer: str = LayerName, ctx: Context = Depends(get_context)) -> Response:
+    terrain = ctx.store.load_map(map_id)
+    if layer not in terrain.layers:
+        raise NotFound(f"map {map_id} has no layer {layer!r} (it has: {', '.join(terrain.layers)})")
+    return Response(npy_bytes(terrain.layers[layer]), media_type="application/x-npy")
 
 
 @router.delete("/{map_id}", status_code=204, summary="Delete a map and its costmaps")
