@@ -303,6 +303,7 @@ def test_train_job_progress_is_live_and_its_card_shows_the_learning_curve(page, 
     assert len(epochs_seen) >= 2 and epochs_seen[-1] == epochs, f"progress seen at epochs {epochs_seen}"
     assert all(count == epoch for epoch, count in seen), f"the curve has one point per epoch so far: {sorted(seen)}"
     assert "spot-ui@1" in by_id(page, "job-state").text
+    page.js("document.getElementById('job-h').scrollIntoView()")
     page.save(FIGURES, "workbench_job.png")
 
     tab(page, "models")

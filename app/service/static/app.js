@@ -321,24 +321,22 @@ function valuesQuery() {
 async function configureControls(model) {
   let headings = 1;
   try { headings = (await cardOf(model)).card?.headings ?? 1; } catch { /* card unreadable: no heading control */ }
-  const label = $("view-heading-label");
-  const wasHidden = label.hidden;
-  label.hidden = !(state.features.heading && headings > 1);
-  if (!label.hidden && (wasHidden || $("view-heading").options.length !== headings + 1)) {
+  $("view-heading-label").hidden = !(state.features.heading && headings > 1);
+  if (headings > 1 && $("view-heading").options.length !== headings + 1) {
     fillSelect($("view-heading"), [["min", "cheapest heading"],
       ...Array.from({ length: headings }, (_, k) => [String(k), `${Math.round((360 * k) / headings)}°`])]);
   }
   $("view-layer-label").hidden = !state.features.layer;
-  return !label.hidden && wasHidden;
 }
 
 /** Fetch a computed costmap's values and the map's elevation and draw them; records the time
  * from ``t0`` (the request) to the drawn frame on the canvas as data-draw-ms. */
 async function showCostmap(costmap, t0 = performance.now()) {
   const map = state.maps.find((m) => m.id === costmap.map_id) ?? await api("GET", `/v1/maps/${costmap.map_id}`);
-  const controlsChanged = configureControls(costmap.model);
+  const elevationPending = elevationOf(map);
+  await configureControls(costmap.model);
   const [buffer, elevation] = await Promise.all([
-    api("GET", `${costmap.links.self}?${valuesQuery()}`, { as: "buffer" }), elevationOf(map)]);
+    api("GET", `${costmap.links.self}?${valuesQuery()}`, { as: "buffer" }), elevationPending]);
   let { shape, data } = parseNpy(buffer);
   if (shape.length === 3) data = minOverHeadings(data, shape);
   const [height, width] = shape.slice(-2);
@@ -355,7 +353,6 @@ async function showCostmap(costmap, t0 = performance.now()) {
   canvas.dataset.drawMs = (performance.now() - t0).toFixed(1);
   canvas.dataset.drawn = costmap.id;
   $("view-map").value = map.id;
-  if (await controlsChanged) await showCostmap(costmap); // the oriented model's heading now applies
 }
 
 function minOverHeadings(data, [k, h, w]) {

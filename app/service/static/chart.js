@@ -12,8 +12,7 @@ function node(tag, attributes, text) {
 }
 
 function label(value) {
-  const magnitude = Math.abs(value);
-  return magnitude >= 100 || magnitude === 0 ? value.toFixed(0) : value.toPrecision(3);
+  return Number.isInteger(value) || Math.abs(value) >= 100 ? value.toFixed(0) : value.toPrecision(3);
 }
 
 /** Draw ``series`` ([{name, x: [...], y: [...]}]; null y values are skipped) into ``svg``. */
