@@ -85,6 +85,21 @@ def tab(browser, name: str) -> None:
     by_id(browser, f"tab-{name}").click()
 
 
+def submit_files(browser, form: str, paths) -> None:
+    """Choose files in the upload form ``form`` (map-upload, run-upload) and submit it."""
+    node = by_id(browser, form)
+    node.find_element("css selector", "input[type=file]").send_keys("\n".join(str(p) for p in paths))
+    node.find_element("css selector", "button[type=submit]").click()
+
+
+def upload_outcome(browser, form: str) -> tuple[str, str]:
+    """(note, error) of an upload form once one of them says the upload ended."""
+    node = by_id(browser, form)
+    return browser.wait(lambda: (lambda note, error: (note, error) if note.startswith("stored") or error else None)(
+        node.find_element("css selector", ".note").text, node.find_element("css selector", ".error").text),
+        what=f"the {form} to end")
+
+
 def show_costmap(browser, map_id: str, scorer: str) -> str:
     """Show a map's costmap in the viewer; returns the drawn costmap's id."""
     browser.wait(lambda: browser.js(f"return [...document.getElementById('view-map').options].some(o => o.value === '{map_id}')"),
@@ -207,10 +222,9 @@ def test_map_layer_as_npy(live):
 def test_upload_a_map_see_its_costmap_and_plan_by_clicking(page, live, tmp_path):
     map_file = tmp_path / "bump.json"
     map_file.write_text(json.dumps(bump_map()))
-    by_id(page, "map-file").send_keys(str(map_file))
-    by_id(page, "map-upload").find_element("css selector", "button[type=submit]").click()
-    note = page.wait(lambda: by_id(page, "map-note").text.startswith("stored map") and by_id(page, "map-note").text,
-                     what="the upload to finish")
+    submit_files(page, "map-upload", [map_file])
+    note, error = upload_outcome(page, "map-upload")
+    assert error == ""
     assert float(by_id(page, "map-progress").get_attribute("value")) == 1.0
     with live.client() as client:
         map_id = client.get("/v1/maps").json()["maps"][-1]["id"]
@@ -263,9 +277,9 @@ def test_a_bad_map_file_shows_the_services_problem_detail(page, live, tmp_path):
     bad.write_bytes(b"this is not a PNG")
     with live.client() as client:
         detail = client.post("/v1/maps", files={"file": ("broken.png", bad.read_bytes())}).json()["detail"]
-    by_id(page, "map-file").send_keys(str(bad))
-    by_id(page, "map-upload").find_element("css selector", "button[type=submit]").click()
-    shown = page.wait(lambda: by_id(page, "map-error").text, what="the error message")
+    submit_files(page, "map-upload", [bad])
+    note, shown = upload_outcome(page, "map-upload")
+    assert note == ""
     assert shown == detail and "broken.png" in shown
     assert by_id(page, "map-error").get_attribute("role") == "alert"
 
@@ -273,9 +287,8 @@ def test_a_bad_map_file_shows_the_services_problem_detail(page, live, tmp_path):
 def test_train_job_progress_is_live_and_its_card_shows_the_learning_curve(page, live, sim_run_files):  # noqa: F811
     epochs = 6
     tab(page, "datasets")
-    by_id(page, "run-files").send_keys("\n".join(str(p) for p in sim_run_files["spot"]))
-    by_id(page, "run-upload").find_element("css selector", "button[type=submit]").click()
-    page.wait(lambda: by_id(page, "run-note").text.startswith("stored 2 runs"), what="the run upload")
+    submit_files(page, "run-upload", sim_run_files["spot"])
+    assert upload_outcome(page, "run-upload") == ("stored 2 runs: spot-0.h5, spot-1.h5", "")
     select(page, "job-kind", "train")
     select(page, "job-robot", "spot")
     selects = page.driver.find_elements("css selector", "#job-datasets select")
@@ -319,13 +332,9 @@ def test_train_job_progress_is_live_and_its_card_shows_the_learning_curve(page, 
 
 
 def test_a_transfer_job_can_be_cancelled_while_it_runs(page, live, sim_run_files):  # noqa: F811
-    with live.client() as client:
-        known = {d["filename"] for d in client.get("/v1/datasets").json()["datasets"]}
-    if not {p.name for p in sim_run_files["spot"]} <= known:
-        tab(page, "datasets")
-        by_id(page, "run-files").send_keys("\n".join(str(p) for p in sim_run_files["spot"]))
-        by_id(page, "run-upload").find_element("css selector", "button[type=submit]").click()
-        page.wait(lambda: by_id(page, "run-note").text.startswith("stored"), what="the run upload")
+    tab(page, "datasets")
+    submit_files(page, "run-upload", sim_run_files["spot"])  # stored already when the train test ran: the same ids
+    assert upload_outcome(page, "run-upload")[1] == ""
     select(page, "job-kind", "transfer")
     select(page, "job-robot", "spot")
     select(page, "job-teacher", "scarab2@1")
@@ -368,6 +377,36 @@ def test_keyboard_alone_sets_start_and_goal_and_every_control_is_labelled(page, 
         .map(e => e.outerHTML.slice(0, 80))""")
     assert unlabelled == []
     assert page.js("return [...document.querySelectorAll('button')].every(b => b.tabIndex >= 0)")
+
+
+def test_zoom_and_pan_by_wheel_drag_keys_and_buttons(page, live):
+    from selenium.webdriver.common.action_chains import ActionChains
+    from selenium.webdriver.common.actions.wheel_input import ScrollOrigin
+    from selenium.webdriver.common.keys import Keys
+
+    with live.client() as client:
+        map_id = client.post("/v1/maps", json=bump_map(40)).json()["id"]
+    page.driver.find_element("id", "refresh").click()
+    show_costmap(page, map_id, "robot:scarab2")
+    viewport = by_id(page, "viewport")
+    fitted = canvas_box(page)
+    ActionChains(page.driver).scroll_from_origin(ScrollOrigin.from_element(viewport), 0, -300).perform()
+    page.wait(lambda: canvas_box(page)["width"] > fitted["width"] * 2, what="the wheel to zoom in")
+    zoomed = canvas_box(page)
+    ActionChains(page.driver).move_to_element(viewport).click_and_hold().move_by_offset(40, 0).move_by_offset(40, 0) \
+        .release().perform()
+    dragged = canvas_box(page)
+    assert dragged["left"] == pytest.approx(zoomed["left"] + 80) and dragged["width"] == zoomed["width"]
+    assert by_id(page, "start-x").get_attribute("value") == "", "a drag is not a click"
+    viewport.send_keys(Keys.SHIFT + Keys.ARROW_RIGHT)
+    assert canvas_box(page)["left"] == pytest.approx(dragged["left"] - 60)
+    viewport.send_keys("0")
+    assert canvas_box(page)["width"] == pytest.approx(fitted["width"])
+    by_id(page, "zoom-in").click()
+    assert canvas_box(page)["width"] == pytest.approx(fitted["width"] * 1.25)
+    by_id(page, "zoom-fit").click()
+    refitted = canvas_box(page)
+    assert [refitted[k] for k in ("left", "top", "width")] == pytest.approx([fitted[k] for k in ("left", "top", "width")])
 
 
 def test_an_already_computed_1024_costmap_is_drawn_within_a_second(page, live):
@@ -428,13 +467,6 @@ def enter_token(browser, token: str) -> None:
     by_id(browser, "token-form").find_element("css selector", "button[type=submit]").click()
 
 
-def upload_map_file(browser, path) -> str:
-    by_id(browser, "map-file").send_keys(str(path))
-    by_id(browser, "map-upload").find_element("css selector", "button[type=submit]").click()
-    return browser.wait(lambda: by_id(browser, "map-note").text.startswith("stored map") or by_id(browser, "map-error").text,
-                        what="the upload to end")
-
-
 def test_token_is_asked_once_and_exchanged_for_the_session_cookie(browser, token_server, tmp_path):
     if not has_session_route(token_server):
         pytest.skip("POST /v1/session answers 404/405: the hardening issue's session route is not in this branch "
@@ -453,7 +485,8 @@ def test_token_is_asked_once_and_exchanged_for_the_session_cookie(browser, token
     assert TOKEN not in browser.js("return document.cookie + JSON.stringify(localStorage) + JSON.stringify(sessionStorage)")
     map_file = tmp_path / "bump.json"
     map_file.write_text(json.dumps(bump_map(24)))
-    assert upload_map_file(browser, map_file) is True, by_id(browser, "map-error").text  # a cookie write with the CSRF header
+    submit_files(browser, "map-upload", [map_file])  # a write with the cookie and the CSRF header
+    assert upload_outcome(browser, "map-upload")[1] == ""
     assert not browser.js("return document.getElementById('token-dialog').open"), "the token is asked for once"
     by_id(browser, "sign-out").click()
     browser.wait(lambda: by_id(browser, "session-status").text == "token needed", what="signing out")
@@ -468,11 +501,9 @@ def test_without_a_session_route_the_token_is_sent_as_a_bearer_header(browser, t
     browser.wait(lambda: browser.js("return document.body.dataset.ready"), what="the page")
     map_file = tmp_path / "bump.json"
     map_file.write_text(json.dumps(bump_map(24)))
-    by_id(browser, "map-file").send_keys(str(map_file))
-    by_id(browser, "map-upload").find_element("css selector", "button[type=submit]").click()
+    submit_files(browser, "map-upload", [map_file])
     enter_token(browser, TOKEN)  # the write was refused (401): the page asks, then repeats it
-    assert browser.wait(lambda: by_id(browser, "map-note").text.startswith("stored map") or by_id(browser, "map-error").text,
-                        what="the upload") is True, by_id(browser, "map-error").text
+    assert upload_outcome(browser, "map-upload")[1] == ""
     assert by_id(browser, "session-status").text == "signed in"
     with httpx.Client(base_url=token_server.base) as client:
         assert len(client.get("/v1/maps").json()["maps"]) == 1
