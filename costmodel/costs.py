@@ -29,6 +29,20 @@ def tilt_deg(roll: np.ndarray, pitch: np.ndarray) -> np.ndarray:
     return np.degrees(np.arccos(cos_tilt))
 
 
+def frame_speed(t: np.ndarray, x: np.ndarray, y: np.ndarray, frame_s: float = VELOCITY_FRAME_S) -> np.ndarray:
+    """Horizontal speed (m/s) at each pose: the displacement between the (interpolated) poses
+    ``frame_s / 2`` before and after it over that time, the frame clipped at the ends of the
+    run; NaN for a run of one pose."""
+    t = np.asarray(t, dtype=np.float64)
+    lo = np.clip(t - frame_s / 2, t[0], t[-1])
+    hi = np.clip(t + frame_s / 2, t[0], t[-1])
+    dt = hi - lo
+    dx = np.interp(hi, t, x) - np.interp(lo, t, x)
+    dy = np.interp(hi, t, y) - np.interp(lo, t, y)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(dt > 0, np.hypot(dx, dy) / np.where(dt > 0, dt, 1.0), np.nan)
+
+
 def velocity_raw(t: np.ndarray, x: np.ndarray, y: np.ndarray, v_cmd: np.ndarray,
                  frame_s: float = VELOCITY_FRAME_S) -> np.ndarray:
     """Eq. 6 as the thesis describes it: ``c_v = v_cmd / v``, v = d / t over a time frame.
@@ -41,14 +55,8 @@ def velocity_raw(t: np.ndarray, x: np.ndarray, y: np.ndarray, v_cmd: np.ndarray,
     costs 1, not less: easy terrain is never cheaper than level ground. Poses without a
     forward command (``v_cmd <= 0``) have no velocity cost: NaN.
     """
-    t = np.asarray(t, dtype=np.float64)
-    lo = np.clip(t - frame_s / 2, t[0], t[-1])
-    hi = np.clip(t + frame_s / 2, t[0], t[-1])
-    dt = hi - lo
-    dx = np.interp(hi, t, x) - np.interp(lo, t, x)
-    dy = np.interp(hi, t, y) - np.interp(lo, t, y)
+    speed = frame_speed(t, x, y, frame_s)
     with np.errstate(divide="ignore", invalid="ignore"):
-        speed = np.where(dt > 0, np.hypot(dx, dy) / np.where(dt > 0, dt, 1.0), np.nan)
         raw = np.asarray(v_cmd, dtype=np.float64) / speed
     raw = np.clip(np.nan_to_num(raw, nan=np.inf), 1.0, 1.0 / STUCK_FRACTION)
     return np.where(np.asarray(v_cmd) > 0, raw, np.nan)
