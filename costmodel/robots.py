@@ -2,6 +2,10 @@
 
 The window width is a property of the robot (SPEC §1): it covers the robot's footprint at
 the map resolution. A model trained for a robot is scored with that robot's window.
+
+Besides the built-in robots, custom profiles (``costmodel.profiles``: the CLI's profiles
+folder, the service's stored profiles) become known to :func:`get_robot`, and so to training
+and transfer, once :func:`register_robot` is called with them.
 """
 
 from __future__ import annotations
@@ -24,7 +28,7 @@ class RobotProfile:
     cost_methods: tuple[str, ...]  # cost methods that apply to it
     default_cost: str
     footprint: tuple[float, float]  # length, width (a circle's diameter twice for scarab2)
-    mass: float
+    mass: float | None              # None: not given (custom profiles; only the simulator needs it)
     resolution: float = DEFAULT_RESOLUTION
 
     def to_dict(self) -> dict:
@@ -48,9 +52,21 @@ ROBOTS: dict[str, RobotProfile] = {
 }
 
 
+# custom profiles made known with register_robot (process-wide, like the cell budget)
+_REGISTERED: dict[str, RobotProfile] = {}
+
+
+def register_robot(profile: RobotProfile) -> None:
+    """Make custom ``profile`` known to :func:`get_robot` under its name (replacing an earlier
+    registration); a built-in robot cannot be replaced."""
+    if profile.name in ROBOTS:
+        raise TerrexError(f"{profile.name!r} is a built-in robot; choose another name for a custom profile")
+    _REGISTERED[profile.name] = profile
+
+
 def get_robot(name: str) -> RobotProfile:
-    """The profile of robot ``name``; a clear error lists the known robots."""
-    try:
-        return ROBOTS[name]
-    except KeyError:
-        raise TerrexError(f"unknown robot {name!r} (known: {', '.join(ROBOTS)})") from None
+    """The profile of robot ``name`` (built-in or registered); a clear error lists the known robots."""
+    profile = ROBOTS.get(name) or _REGISTERED.get(name)
+    if profile is None:
+        raise TerrexError(f"unknown robot {name!r} (known: {', '.join([*ROBOTS, *_REGISTERED])})")
+    return profile

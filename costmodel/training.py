@@ -29,6 +29,7 @@ from costmodel.errors import TerrexError
 from costmodel.features import feature_channels
 from costmodel.model import RESOLUTION_TOLERANCE, CostModel
 from costmodel.network import Architecture, CostNet, check_window
+from costmodel.resample import runs_at_resolution
 from costmodel.robots import get_robot
 from costmodel.run import COST_METHODS, Run
 from costmodel.samples import DEFAULT_MAX_UNKNOWN_FRACTION, SampleSet, extract_samples
@@ -235,6 +236,9 @@ def train(runs: list[Run], *, robot: str, cost: str, channels: list[str] | None 
                                             what="training")
     if not runs:
         raise TerrexError("training needs at least one run")
+    # runs at another resolution than the robot's are resampled to it (costmodel.resample)
+    runs = runs_at_resolution(runs, get_robot(robot).resolution)
+    val_runs = runs_at_resolution(val_runs, get_robot(robot).resolution) if val_runs else val_runs
     c_max = common_c_max(list(runs) + list(val_runs or []))
     architecture = Architecture(**{**(opts["architecture"] or {}), "c_max": c_max})
     if val_runs is None:

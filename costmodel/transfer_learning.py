@@ -24,6 +24,8 @@ from costmodel.errors import TerrexError
 from costmodel.features import DEFAULT_SCALES, feature_channels
 from costmodel.model import RESOLUTION_TOLERANCE, CostModel
 from costmodel.network import CostNet, name_aware_adapter
+from costmodel.resample import runs_at_resolution
+from costmodel.robots import get_robot
 from costmodel.run import Run, Trajectory
 from costmodel.samples import SampleSet, extract_samples
 from costmodel.training import (TRAIN_OPTIONS, as_tensor, card_datasets, card_metrics, check_runs, common_c_max,
@@ -488,6 +490,8 @@ def transfer(teacher: CostModel, runs: list[Run], *, robot: str, cost: str, chan
     :data:`TRANSFER_OPTIONS`.
     """
     frozen = check_frozen(frozen)
+    # student runs at another resolution than the robot's are resampled to it (costmodel.resample)
+    runs = runs_at_resolution(runs, get_robot(robot).resolution)
     student = make_student(teacher, runs, robot=robot, cost=cost, channels=channels, epochs=epochs, seed=seed,
                            options=options)
     runs = list(runs)

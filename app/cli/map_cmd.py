@@ -1,4 +1,5 @@
-"""`terrex map import` and `terrex map show`: bring maps into Terrex and look at them."""
+"""`terrex map import`, `terrex map resample` and `terrex map show`: bring maps into Terrex,
+move them to another resolution, look at them."""
 
 from __future__ import annotations
 
@@ -8,7 +9,7 @@ from app.cli.common import print_json
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
-    """Add the ``map`` command with its ``import`` and ``show`` sub-commands."""
+    """Add the ``map`` command with its ``import``, ``resample`` and ``show`` sub-commands."""
     parser = subparsers.add_parser("map", help="import and show terrain maps")
     sub = parser.add_subparsers(dest="map_command", metavar="SUBCOMMAND", required=True)
 
@@ -24,6 +25,17 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     importer.add_argument("--height-scale", type=float, metavar="M",
                           help="PNG only: metres of a white pixel (default 1)")
     importer.set_defaults(func=import_command)
+
+    resampler = sub.add_parser(
+        "resample", help="move a map to another resolution",
+        description="Resample a map (map or run file, grid_map bag/JSON) to --resolution on a grid anchored at its "
+                    "origin: elevation by the maximum, other layers by the mean, a coarse cell unknown when more than "
+                    "half of its cells are; a finer grid takes the nearest cell. Point clouds (.pcd, .npy) are binned "
+                    "at the resolution directly. Rules: docs/formats.md.")
+    resampler.add_argument("src", metavar="SRC", help="map source (.h5 .bag .json .pcd .npy)")
+    resampler.add_argument("--resolution", required=True, type=float, metavar="M", help="the new cell size in metres")
+    resampler.add_argument("--out", required=True, metavar="MAP.h5", help="map file to write")
+    resampler.set_defaults(func=resample_command)
 
     show = sub.add_parser("show", help="draw a map file's layers as PNG",
                           description="Draw the height map of a map or run file, with a and b panels when present.")
@@ -50,6 +62,27 @@ def import_command(args: argparse.Namespace) -> int:
     from costmodel.importers import import_map
 
     terrain = import_map(args.src, resolution=args.resolution, height_scale=args.height_scale)
+    write_map(args.out, terrain)
+    print_json({"map": str(args.out), **summary(terrain)})
+    return 0
+
+
+def resample_command(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from costmodel.errors import TerrexError
+    from costmodel.h5files import write_map
+    from costmodel.importers import import_map
+    from costmodel.resample import resample
+
+    suffix = Path(args.src).suffix.lower()
+    if suffix == ".png":
+        raise TerrexError(f"{args.src}: a heightmap PNG has no resolution of its own; use terrex map import "
+                          f"--resolution (its pixel size) instead")
+    if suffix in (".pcd", ".npy"):
+        terrain = import_map(args.src, resolution=args.resolution)     # clouds bin at the resolution itself
+    else:
+        terrain = resample(import_map(args.src), args.resolution)
     write_map(args.out, terrain)
     print_json({"map": str(args.out), **summary(terrain)})
     return 0

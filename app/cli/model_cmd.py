@@ -6,6 +6,9 @@ import argparse
 from pathlib import Path
 
 from app.cli.common import parse_csv_list, print_json
+from app.cli.robot_cmd import add_profiles_option, robot_profile
+
+COSTMAP_FORMATS = ("npy", "grid_map", "grid_map_ros1", "nav2_costmap", "occupancy_grid", "mcap")
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -16,8 +19,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                     "MODEL_DIR/model.safetensors, MODEL_DIR/card.json and MODEL_DIR/learning_curve.png.")
     train.add_argument("--data", required=True, nargs="+", metavar="RUN_OR_DIR",
                        help="run files (.h5), or folders whose *.h5 run files are all used")
-    train.add_argument("--robot", required=True, help="robot the model is for (scarab2, spot, pioneer3at)")
-    train.add_argument("--cost", required=True, metavar="METHOD", help="cost method: velocity, slope, difference, angle")
+    train.add_argument("--robot", required=True,
+                       help="robot the model is for (scarab2, spot, pioneer3at, or a custom one: terrex robot add)")
+    train.add_argument("--cost", metavar="METHOD",
+                       help="cost method: velocity, slope, difference, angle (default: the robot's default)")
     train.add_argument("--channels", metavar="LAYERS", help="comma list of map layers (default: the robot's)")
     train.add_argument("--epochs", type=int, default=300, help="training epochs (default 300)")
     train.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
@@ -29,6 +34,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                        help="one sample per visited cell with the mean cost of its poses")
     train.add_argument("--name", help="model name (default ROBOT-METHOD)")
     train.add_argument("--out", required=True, type=Path, metavar="MODEL_DIR", help="folder to write the model to")
+    add_profiles_option(train)
     train.set_defaults(func=train_command)
 
     evaluate = subparsers.add_parser(
@@ -42,11 +48,27 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
     costmap = subparsers.add_parser(
         "costmap", help="score every cell of a map with a cost model",
-        description="Whole-map costmap of a map or run file: float32 H x W .npy, NaN where a cell's "
-                    "window leaves the map or is too unknown.")
+        description="Whole-map costmap of a map or run file, NaN where a cell's window leaves the map or is too "
+                    "unknown. A map at another resolution than the model's is resampled to it (docs/formats.md): the "
+                    "costmap then lies on the model's grid anchored at the map's origin, in its frame, or with "
+                    "--resample-back on the map's own grid. --format: npy (float32 H x W, default), grid_map / "
+                    "grid_map_ros1 (grid_map_msgs/GridMap as rosbridge JSON: the map's layers and cost), nav2_costmap "
+                    "(nav2_msgs/Costmap JSON), occupancy_grid (nav_msgs/OccupancyGrid JSON), mcap (a ROS 2 bag folder "
+                    "with the map, costmap and nav2 costmap topics).")
     costmap.add_argument("--model", required=True, type=Path, metavar="MODEL_DIR")
     costmap.add_argument("--map", required=True, type=Path, metavar="MAP_OR_RUN.h5")
-    costmap.add_argument("--out", required=True, type=Path, metavar="COST.npy")
+    costmap.add_argument("--out", required=True, type=Path, metavar="OUT",
+                         help="file to write (.npy, .json), or the bag folder for mcap")
+    costmap.add_argument("--format", choices=COSTMAP_FORMATS, default="npy", help="output format (default npy)")
+    costmap.add_argument("--resample-back", action="store_true",
+                         help="return the costmap on the map's grid when the map was resampled to the model's")
+    costmap.add_argument("--free", type=float, default=1.0, metavar="C",
+                         help="nav2_costmap, occupancy_grid, mcap: the cost that is free space (default 1)")
+    costmap.add_argument("--lethal", type=float, default=10.0, metavar="C",
+                         help="nav2_costmap, occupancy_grid, mcap: the cost that is lethal (default 10 = c_max)")
+    costmap.add_argument("--inflate", nargs="?", const="footprint", metavar="M",
+                         help="nav2_costmap, mcap: mark cells within M metres of a lethal cell 253 (inscribed); "
+                              "without M, half the robot's footprint width")
     costmap.add_argument("--png", type=Path, metavar="OUT.png",
                          help="also draw height map and costmap side by side (with the path of a run file)")
     costmap.add_argument("--device", help="torch device, e.g. cuda (default: the CPU)")
@@ -107,14 +129,18 @@ class EpochBar:
 
 def train_command(args: argparse.Namespace) -> int:
     import costmodel
+    from costmodel.profiles import with_profile
     from costmodel.training import plot_learning_curve
 
+    profile = robot_profile(args.robot, args.profiles)
+    cost = args.cost or profile.default_cost
     runs = load_runs(args.data)
-    with EpochBar(args.epochs, f"train {args.robot} {args.cost}") as progress:
-        model = costmodel.train(runs, robot=args.robot, cost=args.cost, channels=parse_csv_list(args.channels),
+    with EpochBar(args.epochs, f"train {args.robot} {cost}") as progress:
+        model = costmodel.train(runs, robot=args.robot, cost=cost, channels=parse_csv_list(args.channels),
                                 epochs=args.epochs, seed=args.seed, progress=progress, lr=args.lr,
                                 batch_size=args.batch_size, val_fraction=args.val_fraction,
                                 average_cells=args.average_cells, name=args.name)
+    model = with_profile(model, profile)
     model.save(args.out)
     card = model.card
     curve = plot_learning_curve(card["learning_curve"], args.out / "learning_curve.png",
@@ -157,24 +183,70 @@ def costmap_command(args: argparse.Namespace) -> int:
 
     import costmodel
     from costmodel.h5files import read_map, read_run
+    from costmodel.resample import model_costmap
 
     model = costmodel.load_model(args.model)
     run = read_run(args.map) if _is_run_file(args.map) else None
     terrain = run.map if run is not None else read_map(args.map)
     started = time.perf_counter()
-    costs = model.costmap(terrain, device=args.device)
+    costs, grid = model_costmap(model, terrain, resample_back=args.resample_back, device=args.device)
     seconds = time.perf_counter() - started
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    np.save(args.out, costs)
+    write_costmap(args.out, args.format, costs, grid, free=args.free, lethal=args.lethal,
+                  inflation_m=inflation_radius(args.inflate, model))
     scored = np.isfinite(costs)
-    summary = {"costmap": str(args.out), "shape": list(costs.shape), "scored_cells": int(scored.sum()),
-               "seconds": round(seconds, 3)}
+    summary = {"costmap": str(args.out), "format": args.format, "shape": list(costs.shape),
+               "resolution": grid.resolution, "origin": [grid.origin_x, grid.origin_y], "frame": grid.frame,
+               "resampled_from": terrain.resolution if grid is not terrain else None,
+               "scored_cells": int(scored.sum()), "seconds": round(seconds, 3)}
     if scored.any():
         summary.update(min=float(costs[scored].min()), mean=float(costs[scored].mean()), max=float(costs[scored].max()))
     if args.png:
-        summary["png"] = str(draw_costmap(terrain, costs, model, args.png, run))
+        summary["png"] = str(draw_costmap(grid, costs, model, args.png, run))
     print_json(summary)
     return 0
+
+
+def inflation_radius(option: str | None, model) -> float | None:
+    """``--inflate``: None (off), metres, or half the width of the model's robot's footprint
+    (the profile in its card, or the built-in robot's)."""
+    from costmodel.errors import TerrexError
+    from costmodel.robots import ROBOTS
+
+    if option is None:
+        return None
+    if option != "footprint":
+        try:
+            return float(option)
+        except ValueError:
+            raise TerrexError(f"--inflate must be a radius in metres, got {option!r}") from None
+    profile = model.card.get("robot_profile") or (ROBOTS[model.robot].to_dict() if model.robot in ROBOTS else None)
+    if profile is None:
+        raise TerrexError(f"--inflate: model {model.name!r} records no footprint for robot {model.robot!r}; "
+                          f"give the radius in metres")
+    return min(profile["footprint"]) / 2.0
+
+
+def write_costmap(path: Path, fmt: str, costs, grid, *, free: float, lethal: float,
+                  inflation_m: float | None) -> Path:
+    """``costs`` on ``grid`` written as format ``fmt`` (:data:`COSTMAP_FORMATS`)."""
+    import json
+
+    import numpy as np
+
+    from costmodel import ros_outputs
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    if fmt == "npy":
+        np.save(path, costs)
+    elif fmt == "mcap":
+        from costmodel.rosbag.writer import output_messages, write_bag
+
+        write_bag(path, output_messages(grid, costs, free=free, lethal=lethal, inflation_m=inflation_m),
+                  ros=2, storage="mcap")
+    else:
+        message = ros_outputs.costmap_message(fmt, costs, grid, free=free, lethal=lethal, inflation_m=inflation_m)
+        path.write_text(json.dumps(message, separators=(",", ":")) + "\n", encoding="utf-8")
+    return path
 
 
 def draw_costmap(terrain, costs, model, path: Path, run=None) -> Path:

@@ -1,4 +1,5 @@
-"""`terrex plan`: a minimal-cost path on a costmap (.npy), as JSON and/or a PNG over the costmap."""
+"""`terrex plan`: a minimal-cost path on a costmap (.npy, or a grid_map JSON that places it in
+the world), as JSON, a nav_msgs/Path, a ROS 2 bag and/or a PNG over the costmap."""
 
 from __future__ import annotations
 
@@ -9,19 +10,25 @@ from costmodel.errors import TerrexError
 
 # planner.objectives.OBJECTIVES, repeated: importing planner loads numba, which `terrex --help` avoids
 OBJECTIVES = ("cell_sum", "cost_distance")
+PATH_FORMATS = ("path", "path_ros1", "mcap")
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     """Add the ``plan`` command."""
     parser = subparsers.add_parser(
         "plan", help="plan a minimal-cost path on a costmap",
-        description="Plan from START to GOAL (row,col cells; row 0 is the bottom row) on a 2-D costmap "
-                    "saved with numpy.save. NaN cells are unknown (blocked unless --unknown-cost). "
-                    "Exit status 0 when a path is found, 1 on bad input or when there is no path. "
+        description="Plan from START to GOAL (row,col cells; row 0 is the bottom row) on a 2-D costmap: a .npy "
+                    "saved with numpy.save, or a grid_map JSON written by terrex costmap --format grid_map (its "
+                    "cost layer; it carries the map's grid, so START and GOAL may be given in metres with --world "
+                    "and the path written as nav_msgs/Path or a ROS 2 bag). NaN cells are unknown (blocked unless "
+                    "--unknown-cost). Exit status 0 when a path is found, 1 on bad input or when there is no path. "
                     "Semantics: docs/planner.md.")
-    parser.add_argument("--costmap", required=True, metavar="COST.npy", help="2-D costmap (.npy)")
-    parser.add_argument("--start", required=True, metavar="R,C", type=cell_arg, help="start cell")
-    parser.add_argument("--goal", required=True, metavar="R,C", type=cell_arg, help="goal cell")
+    parser.add_argument("--costmap", required=True, metavar="COST", help="2-D costmap (.npy, or grid_map .json)")
+    parser.add_argument("--layer", default="cost", help="grid_map JSON: the layer to plan on (default cost)")
+    parser.add_argument("--start", required=True, metavar="R,C", type=pair_arg, help="start cell (X,Y with --world)")
+    parser.add_argument("--goal", required=True, metavar="R,C", type=pair_arg, help="goal cell (X,Y with --world)")
+    parser.add_argument("--world", action="store_true",
+                        help="START and GOAL are x,y in metres in the costmap's frame (needs a grid_map costmap)")
     parser.add_argument("--objective", choices=OBJECTIVES, default=None,
                         help="cell_sum: sum of the visited cells' costs (SPEC Eq. 2, default for grid "
                              "methods); cost_distance: step length x mean cost of its two cells (default "
@@ -38,43 +45,90 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--seed", type=int, help="random seed of OMPL planners")
     parser.add_argument("--json", action="store_true", help="print the path as one JSON line")
     parser.add_argument("--png", metavar="OUT.png", help="draw the path over the costmap")
+    parser.add_argument("--format", choices=PATH_FORMATS, metavar="FORMAT",
+                        help="also write the path to --out: path / path_ros1 (nav_msgs/Path JSON, ROS 2 / ROS 1 "
+                             "names, headings from the path direction), mcap (a ROS 2 bag folder with the map, "
+                             "costmap and path); needs a grid_map costmap")
+    parser.add_argument("--out", metavar="OUT", help="where --format writes (a .json file, or the bag folder)")
     parser.set_defaults(func=plan_command)
 
 
-def cell_arg(text: str) -> tuple[int, int]:
-    """``"12,40"`` → ``(12, 40)``."""
+def pair_arg(text: str) -> tuple[float, float]:
+    """``"12,40"`` → ``(12.0, 40.0)`` (cells are checked to be whole by :func:`as_cell`)."""
     parts = text.split(",")
     try:
-        row, col = (int(part) for part in parts)
+        first, second = (float(part) for part in parts)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"expected ROW,COL integers, got {text!r}") from None
-    return row, col
+        raise argparse.ArgumentTypeError(f"expected two numbers A,B, got {text!r}") from None
+    return first, second
 
 
-def load_costmap(path: str):
+def as_cell(pair: tuple[float, float], name: str) -> tuple[int, int]:
+    if not all(float(v).is_integer() for v in pair):
+        raise TerrexError(f"--{name} {pair[0]:g},{pair[1]:g}: a cell is two integers ROW,COL (or pass --world for metres)")
+    return int(pair[0]), int(pair[1])
+
+
+def load_costmap(path: str, layer: str = "cost"):
+    """``(costmap [H, W], grid)``: a .npy array (grid None), or the ``layer`` of a grid_map JSON
+    (grid: that map, its layers without the costmap's)."""
     import numpy as np
 
+    if path.lower().endswith(".json"):
+        return _gridmap_costmap(path, layer)
     with open(path, "rb") as handle:
         magic = handle.read(6)
     if magic != b"\x93NUMPY":
-        raise TerrexError(f"{path}: not a .npy file (save the costmap with numpy.save)")
+        raise TerrexError(f"{path}: not a .npy file (save the costmap with numpy.save) or a grid_map .json")
     try:
         costmap = np.load(path, allow_pickle=False)
     except (ValueError, OSError, EOFError) as exc:
         raise TerrexError(f"{path}: unreadable .npy file ({exc})") from None
     if costmap.ndim != 2:
         raise TerrexError(f"{path}: costmap must be a 2-D array, got shape {costmap.shape}")
-    return costmap
+    return costmap, None
+
+
+def _gridmap_costmap(path: str, layer: str):
+    import json
+
+    from costmodel.importers import gridmap_from_json
+    from costmodel.terrain_map import TerrainMap
+
+    try:
+        with open(path, encoding="utf-8") as handle:
+            message = json.load(handle)
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise TerrexError(f"{path}: not valid JSON ({exc})") from None
+    try:
+        terrain = gridmap_from_json(message)
+    except TerrexError as exc:
+        raise TerrexError(f"{path}: {exc}") from None
+    costs = terrain.layer(layer)
+    others = {name: values for name, values in terrain.layers.items() if name not in (layer, f"{layer}_sigma")}
+    return costs, TerrainMap(others, terrain.resolution, terrain.origin_x, terrain.origin_y, terrain.frame)
 
 
 def plan_command(args: argparse.Namespace) -> int:
     import sys
 
     import planner
+    from planner.world import cell_points_to_world, path_yaw, world_to_cell
 
-    costmap = load_costmap(args.costmap)
+    costmap, grid = load_costmap(args.costmap, args.layer)
+    if (args.world or args.format) and grid is None:
+        raise TerrexError(f"{args.costmap}: {'--world' if args.world else '--format'} needs a costmap that carries "
+                          f"its grid (terrex costmap --format grid_map), not a bare .npy")
+    if args.format and not args.out:
+        raise TerrexError(f"--format {args.format} needs --out")
+    geometry = None if grid is None else planner.GridGeometry(grid.resolution, grid.origin_x, grid.origin_y, grid.frame)
     try:
-        path = planner.plan(costmap, args.start, args.goal, objective=args.objective,
+        if args.world:
+            start = world_to_cell(geometry, costmap.shape, *args.start, name="start")
+            goal = world_to_cell(geometry, costmap.shape, *args.goal, name="goal")
+        else:
+            start, goal = as_cell(args.start, "start"), as_cell(args.goal, "goal")
+        path = planner.plan(costmap, start, goal, objective=args.objective,
                             connectivity=args.connectivity, method=args.method,
                             corner_cutting=args.corner_cutting, unknown_cost=args.unknown_cost,
                             lethal=args.lethal, time_limit=args.time_limit, seed=args.seed)
@@ -82,9 +136,13 @@ def plan_command(args: argparse.Namespace) -> int:
         raise TerrexError(str(exc)) from None
     if args.png:
         draw(costmap, [path], args.png)
+    if args.format and path.found:
+        xy = cell_points_to_world(geometry, path.points)
+        write_path(args.out, args.format, xy, path_yaw(xy), grid, costmap)
     if args.json:
-        print_json({"costmap": args.costmap, "start": list(args.start), "goal": list(args.goal),
-                    **path.to_dict(), **({"png": args.png} if args.png else {})})
+        print_json({"costmap": args.costmap, "start": list(start), "goal": list(goal),
+                    **path.to_dict(), **({"png": args.png} if args.png else {}),
+                    **({"format": args.format, "out": args.out} if args.format and path.found else {})})
     elif path.found:
         print(f"path of {len(path.cells)} cells, {path.objective} cost {path.cost:.6g}, "
               f"{path.expanded} expanded, {path.seconds:.3f} s ({path.method})")
@@ -92,6 +150,25 @@ def plan_command(args: argparse.Namespace) -> int:
         print(f"terrex: {path.message}", file=sys.stderr)
         return 1
     return 0
+
+
+def write_path(out: str, fmt: str, xy, yaw, grid, costmap) -> None:
+    """The path (poses ``xy`` m, headings ``yaw``) as nav_msgs/Path JSON or, for ``mcap``, a
+    ROS 2 bag with the map, the costmap and the path."""
+    import json
+    from pathlib import Path
+
+    from costmodel import ros_outputs
+
+    target = Path(out)
+    target.parent.mkdir(parents=True, exist_ok=True)
+    if fmt == "mcap":
+        from costmodel.rosbag.writer import output_messages, write_bag
+
+        write_bag(target, output_messages(grid, costmap, path_xy=xy, path_yaw=yaw), ros=2, storage="mcap")
+        return
+    message = ros_outputs.path_message(xy, yaw, grid.frame, ros=1 if fmt == "path_ros1" else 2)
+    target.write_text(json.dumps(message, separators=(",", ":")) + "\n", encoding="utf-8")
 
 
 def draw(costmap, paths, png: str, title: str | None = None) -> None:

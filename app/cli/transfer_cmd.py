@@ -7,6 +7,7 @@ from pathlib import Path
 
 from app.cli.common import parse_csv_list, print_json
 from app.cli.model_cmd import EpochBar, load_runs
+from app.cli.robot_cmd import add_profiles_option, robot_profile
 
 EXPERIMENTS = ("table1", "table2", "table3", "table4", "pioneer", "efficiency")
 
@@ -23,8 +24,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     transfer.add_argument("--teacher", required=True, type=Path, metavar="MODEL_DIR", help="the teacher's model")
     transfer.add_argument("--data", required=True, nargs="+", metavar="RUN_OR_DIR",
                           help="the student's run files (.h5), or folders of them")
-    transfer.add_argument("--robot", required=True, help="the student robot (scarab2, spot, pioneer3at)")
-    transfer.add_argument("--cost", required=True, metavar="METHOD", help="the student's cost method")
+    transfer.add_argument("--robot", required=True,
+                          help="the student robot (scarab2, spot, pioneer3at, or a custom one: terrex robot add)")
+    transfer.add_argument("--cost", metavar="METHOD", help="the student's cost method (default: the robot's default)")
     transfer.add_argument("--channels", metavar="LAYERS", help="comma list of the student's map layers (default: the robot's)")
     transfer.add_argument("--frozen", default="auto", choices=("0", "4", "8", "auto"),
                           help="layers frozen while retraining (thesis numbering), or auto (default)")
@@ -39,6 +41,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     transfer.add_argument("--name", help="model name (default ROBOT-METHOD-from-TEACHER)")
     transfer.add_argument("--json", action="store_true", help="print one JSON line summing the result up")
     transfer.add_argument("--out", required=True, type=Path, metavar="MODEL_DIR", help="folder to write the model to")
+    add_profiles_option(transfer)
     transfer.set_defaults(func=transfer_command)
 
     experiment = subparsers.add_parser(
@@ -68,18 +71,22 @@ class StageBar(EpochBar):
 
 def transfer_command(args: argparse.Namespace) -> int:
     import costmodel
+    from costmodel.profiles import with_profile
     from costmodel.training import plot_learning_curve
     from costmodel.transfer_learning import TRANSFER_OPTIONS, auto_stages
 
+    profile = robot_profile(args.robot, args.profiles)
+    cost = args.cost or profile.default_cost
     teacher = costmodel.load_model(args.teacher)
     runs = load_runs(args.data)
     frozen = args.frozen if args.frozen == "auto" else int(args.frozen)
     trainings = len(auto_stages(len(runs), TRANSFER_OPTIONS["folds"])) if frozen == "auto" else 1
-    with StageBar(args.epochs * trainings, f"transfer {teacher.name} → {args.robot} {args.cost}") as progress:
-        model = costmodel.transfer(teacher, runs, robot=args.robot, cost=args.cost,
+    with StageBar(args.epochs * trainings, f"transfer {teacher.name} → {args.robot} {cost}") as progress:
+        model = costmodel.transfer(teacher, runs, robot=args.robot, cost=cost,
                                    channels=parse_csv_list(args.channels), frozen=frozen, epochs=args.epochs,
                                    seed=args.seed, progress=progress, lr=args.lr, batch_size=args.batch_size,
                                    average_cells=args.average_cells, confidence=args.confidence, name=args.name)
+    model = with_profile(model, profile)
     model.save(args.out)
     card = model.card
     curve = plot_learning_curve(card["learning_curve"], args.out / "learning_curve.png",

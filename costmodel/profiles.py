@@ -1,0 +1,227 @@
+"""Custom robot profiles: validation, the profiles folder, and the profile in a model card.
+
+A profile is what :class:`costmodel.robots.RobotProfile` holds, as JSON (the body of the
+service's ``PUT /v1/robots/{name}``, less ``default_model``)::
+
+    {"kind": "wheeled", "window": 8, "channels": ["elevation"], "cost_methods": ["velocity", "slope"],
+     "default_cost": "velocity", "footprint": [0.6, 0.45], "mass": 20.0, "resolution": 0.075}
+
+The CLI keeps one file per robot, ``NAME.json``, in a profiles folder (``--profiles DIR``,
+default :func:`default_profiles_dir`). :func:`use_robot` makes a profile known to training
+and transfer (``costmodel.robots.register_robot``); :func:`with_profile` records it in a
+model's card (``robot_profile``).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import re
+import tempfile
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+from costmodel.errors import TerrexError
+from costmodel.robots import DEFAULT_RESOLUTION, ROBOTS, RobotProfile, get_robot, register_robot
+from costmodel.run import COST_METHODS
+
+# robot names: what the service's routes accept (app.refs.NAME_PATTERN), and safe as file names
+NAME_PATTERN = r"[A-Za-z0-9][A-Za-z0-9_.-]{0,63}"
+LAYER_PATTERN = r"[A-Za-z_][A-Za-z0-9_.-]{0,63}"
+FIELDS = ("kind", "window", "channels", "cost_methods", "default_cost", "footprint", "mass", "resolution")
+_WHOLE = 1e-6      # a window in metres must be this close to a whole number of cells
+
+
+class ProfileError(TerrexError):
+    """A robot profile that is malformed or does not fit together."""
+
+
+def default_profiles_dir() -> Path:
+    """``$XDG_CONFIG_HOME/terrex/robots`` (``~/.config/terrex/robots`` without it)."""
+    base = os.environ.get("XDG_CONFIG_HOME") or str(Path.home() / ".config")
+    return Path(base) / "terrex" / "robots"
+
+
+def check_name(name: str) -> str:
+    """``name`` when it is a valid robot name; a ProfileError otherwise."""
+    if not isinstance(name, str) or not re.fullmatch(NAME_PATTERN, name):
+        raise ProfileError(f"robot name {name!r} must be 1-64 letters, digits, '_', '.' or '-', "
+                           f"starting with a letter or digit")
+    return name
+
+
+def window_cells(window: int | float | str, resolution: float) -> int:
+    """A window given in cells (an integer, or ``"16"``) or metres (``"1.2m"``) as cells of
+    ``resolution`` m; metres must make a whole number of cells."""
+    text = str(window).strip()
+    try:
+        if text.endswith("m"):
+            metres = float(text[:-1])
+            cells = metres / resolution
+            if not (math.isfinite(cells) and abs(cells - round(cells)) <= _WHOLE * max(1.0, cells)):
+                raise ProfileError(f"window: {metres:g} m is {cells:.4g} cells of {resolution:g} m, not a whole "
+                                   f"number of cells; give the window in cells or a multiple of the resolution")
+            return int(round(cells))
+        value = float(text)
+    except ValueError:
+        raise ProfileError(f"window must be a number of cells (e.g. 8) or of metres (e.g. 0.6m), got {window!r}") from None
+    if not value.is_integer():
+        raise ProfileError(f"window: {value:g} cells is not a whole number of cells")
+    return int(value)
+
+
+def profile_from_dict(name: str, data: Mapping[str, Any]) -> RobotProfile:
+    """A validated profile from its JSON fields (module docstring); errors name the field.
+
+    ``window`` may be cells or ``"<metres>m"`` (:func:`window_cells`); left out it is the
+    fewest cells covering the footprint's longer side (at least the network's minimum). The
+    window must cover the footprint's longer side; ``default_cost`` defaults to the first
+    cost method, ``resolution`` to 0.075 m, ``kind`` to ``"custom"``, ``mass`` to none.
+    """
+    from costmodel.network import MIN_WINDOW
+
+    check_name(name)
+    if not isinstance(data, Mapping):
+        raise ProfileError(f"robot {name!r}: a profile must be a JSON object")
+    unknown = sorted(set(data) - set(FIELDS) - {"name", "default_model"})
+    if unknown:
+        raise ProfileError(f"robot {name!r}: unknown profile field {unknown[0]!r} (fields: {', '.join(FIELDS)})")
+    if data.get("name", name) != name:
+        raise ProfileError(f"robot {name!r}: the profile names robot {data['name']!r}")
+    resolution = _positive(data.get("resolution", DEFAULT_RESOLUTION), "resolution")
+    footprint = data.get("footprint")
+    if not (isinstance(footprint, (list, tuple)) and len(footprint) == 2):
+        raise ProfileError("footprint must be [length, width] in metres")
+    footprint = (_positive(footprint[0], "footprint length"), _positive(footprint[1], "footprint width"))
+    covering = max(MIN_WINDOW, math.ceil(max(footprint) / resolution - _WHOLE))
+    window = covering if data.get("window") is None else window_cells(data["window"], resolution)
+    if window < MIN_WINDOW:
+        raise ProfileError(f"window must be at least {MIN_WINDOW} cells, got {window}")
+    if window * resolution < max(footprint) - _WHOLE:
+        raise ProfileError(f"window: {window} cells of {resolution:g} m ({window * resolution:g} m) do not cover the "
+                           f"footprint's {max(footprint):g} m; at {resolution:g} m the window needs at least "
+                           f"{covering} cells")
+    channels = _names(data.get("channels"), "channels", LAYER_PATTERN)
+    methods = _names(data.get("cost_methods"), "cost_methods", None)
+    wrong = [m for m in methods if m not in COST_METHODS]
+    if wrong:
+        raise ProfileError(f"cost_methods: unknown cost method {wrong[0]!r} (known: {', '.join(COST_METHODS)})")
+    default_cost = data.get("default_cost") or methods[0]
+    if default_cost not in methods:
+        raise ProfileError(f"default_cost {default_cost!r} is not one of the cost methods ({', '.join(methods)})")
+    mass = data.get("mass")
+    kind = data.get("kind") or "custom"
+    if not isinstance(kind, str) or len(kind) > 64:
+        raise ProfileError("kind must be a short text (e.g. wheeled, tracked, legged)")
+    return RobotProfile(name=name, kind=kind, window=window, channels=tuple(channels), cost_methods=tuple(methods),
+                        default_cost=default_cost, footprint=footprint,
+                        mass=None if mass is None else _positive(mass, "mass"), resolution=resolution)
+
+
+def _positive(value: Any, field: str) -> float:
+    if isinstance(value, bool):
+        raise ProfileError(f"{field} must be a positive number, got {value!r}")
+    try:
+        number = float(value)
+    except (TypeError, ValueError):
+        raise ProfileError(f"{field} must be a positive number, got {value!r}") from None
+    if not (math.isfinite(number) and number > 0):
+        raise ProfileError(f"{field} must be a positive number, got {value!r}")
+    return number
+
+
+def _names(values: Any, field: str, pattern: str | None) -> list[str]:
+    if not isinstance(values, (list, tuple)) or not values or not all(isinstance(v, str) for v in values):
+        raise ProfileError(f"{field} must be a non-empty list of names")
+    if len(set(values)) != len(values):
+        raise ProfileError(f"{field} must not repeat a name: {', '.join(values)}")
+    if pattern is not None:
+        bad = [v for v in values if not re.fullmatch(pattern, v)]
+        if bad:
+            raise ProfileError(f"{field}: {bad[0]!r} is not a valid layer name")
+    return list(values)
+
+
+class ProfileStore:
+    """The profiles folder: one ``NAME.json`` per custom robot (written atomically)."""
+
+    def __init__(self, folder: str | os.PathLike | None = None) -> None:
+        self.folder = Path(folder) if folder is not None else default_profiles_dir()
+
+    def path(self, name: str) -> Path:
+        return self.folder / f"{check_name(name)}.json"
+
+    def add(self, profile: RobotProfile, *, replace: bool = False) -> Path:
+        """Store ``profile``; an existing one is replaced only with ``replace``."""
+        if profile.name in ROBOTS:
+            raise ProfileError(f"{profile.name!r} is a built-in robot; choose another name")
+        path = self.path(profile.name)
+        if path.exists() and not replace:
+            raise ProfileError(f"robot {profile.name!r} exists already ({path}); pass --replace to replace it")
+        self.folder.mkdir(parents=True, exist_ok=True)
+        body = {key: value for key, value in profile.to_dict().items() if key != "name"}
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=self.folder)
+        try:
+            with os.fdopen(fd, "w", encoding="utf-8") as handle:
+                json.dump(body, handle, indent=2)
+                handle.write("\n")
+            os.replace(tmp, path)
+        except BaseException:
+            Path(tmp).unlink(missing_ok=True)
+            raise
+        return path
+
+    def get(self, name: str) -> RobotProfile:
+        """Robot ``name``: a built-in one or the profile in the folder."""
+        if name in ROBOTS:
+            return ROBOTS[name]
+        path = self.path(name)
+        if not path.is_file():
+            raise ProfileError(f"unknown robot {name!r} (built-in: {', '.join(ROBOTS)}; custom robots in "
+                               f"{self.folder}: {', '.join(self.names()) or 'none'}; add one with terrex robot add)")
+        try:
+            data = json.loads(path.read_text(encoding="utf-8"))
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+            raise ProfileError(f"{path}: not a readable JSON profile ({exc})") from None
+        try:
+            return profile_from_dict(name, data)
+        except ProfileError as exc:
+            raise ProfileError(f"{path}: {exc}") from None
+
+    def names(self) -> list[str]:
+        """The custom robots in the folder, by name."""
+        if not self.folder.is_dir():
+            return []
+        return sorted(p.stem for p in self.folder.glob("*.json") if re.fullmatch(NAME_PATTERN, p.stem))
+
+    def remove(self, name: str) -> Path:
+        """Delete custom robot ``name``'s profile file."""
+        if name in ROBOTS:
+            raise ProfileError(f"{name!r} is a built-in robot and cannot be removed")
+        path = self.path(name)
+        if not path.is_file():
+            raise ProfileError(f"no custom robot {name!r} in {self.folder}")
+        path.unlink()
+        return path
+
+
+def use_robot(name: str, folder: str | os.PathLike | None = None) -> RobotProfile:
+    """Robot ``name`` (built-in, or from the profiles ``folder``), made known to training and
+    transfer (:func:`costmodel.robots.register_robot`)."""
+    if name in ROBOTS:
+        return ROBOTS[name]
+    profile = ProfileStore(folder).get(name)
+    register_robot(profile)
+    return get_robot(name)
+
+
+def with_profile(model, profile: RobotProfile):
+    """``model`` with the robot's profile in its card (``robot_profile``, the profile's JSON
+    with its name); the card's ``robot`` names the same robot."""
+    card = model.card
+    if card["robot"] != profile.name:
+        raise ProfileError(f"model {card['name']!r} is for robot {card['robot']!r}, not {profile.name!r}")
+    card["robot_profile"] = profile.to_dict()
+    return type(model)(model.network, card)
