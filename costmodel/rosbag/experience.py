@@ -43,11 +43,12 @@ from costmodel.budget import check_map_cells
 from costmodel.costs import C_MAX, compute_costs, frame_speed
 from costmodel.errors import FormatError, TerrexError
 from costmodel.importers.gridmap import gridmap_from_json, message_to_dict
-from costmodel.resample import resample, same_resolution
+from costmodel.resample import SAME_RESOLUTION, resample, same_resolution
 from costmodel.robots import RobotProfile
 from costmodel.rosbag import types
 from costmodel.rosbag.clouds import CloudAccumulator, cloud_points
-from costmodel.rosbag.reader import Topic, bag_path, choose_topic, header_stamp, open_bag, read_messages, topics_of
+from costmodel.rosbag.reader import (Progress, Topic, bag_path, choose_topic, header_stamp, open_bag, read_messages,
+                                     topics_of)
 from costmodel.rosbag.series import PoseSeries, TfTree
 from costmodel.run import POSE_RATE_HZ, Run, Trajectory
 from costmodel.terrain_map import TerrainMap
@@ -58,9 +59,6 @@ STOP_S = 2.0         # a stop lasts at least this long ...
 STOP_SPEED = 0.05    # ... with no forward command and the body slower than this (m/s)
 MIN_RUN_S = 2.0      # shorter pieces are dropped
 _NS = 1_000_000_000
-_SAME_MAP_RESOLUTION = 1e-9
-
-Progress = Callable[[int], None]
 
 
 @dataclass
@@ -133,7 +131,7 @@ def import_bag(path: str | os.PathLike, robot: RobotProfile, *, odom: str | None
             terrain = _gridmap(reader, map_topic, resolution, progress)
         elif terrain is None:
             terrain = _clouds(reader, cloud, signals, resolution, ignore_frames, progress)
-        elif not same_resolution(terrain.resolution, resolution, _SAME_MAP_RESOLUTION):
+        elif not same_resolution(terrain.resolution, resolution, SAME_RESOLUTION):
             terrain = resample(terrain, resolution)
     used = {"trajectory": odom or f"tf:{tf[0]}->{tf[1]}", "cmd": cmd, "imu": imu, "map": map_topic, "cloud": cloud}
     return _runs(bag, robot, signals, terrain, used, tf, feet, area, ignore_frames)
@@ -259,7 +257,7 @@ def _gridmap(reader: Any, topic: str, resolution: float, progress: Progress | No
         terrain = gridmap_from_json(message)
     except TerrexError as exc:
         raise type(exc)(f"{topic}: {exc}") from None
-    if same_resolution(terrain.resolution, resolution, _SAME_MAP_RESOLUTION):
+    if same_resolution(terrain.resolution, resolution, SAME_RESOLUTION):
         return terrain
     return resample(terrain, resolution)
 

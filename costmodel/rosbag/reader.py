@@ -18,7 +18,7 @@ from typing import Any
 from costmodel.errors import FormatError, TerrexError
 from costmodel.rosbag.types import typestore
 
-Progress = Callable[[int], None]
+Progress = Callable[[int], None]   # called with the number of messages just read
 
 
 @dataclass(frozen=True)
@@ -113,15 +113,15 @@ def _names(topics: Sequence[Topic]) -> str:
 def read_messages(reader: Any, topics: Sequence[str], handle: Callable[[str, int, Any], None], *,
                   progress: Progress | None = None, where: str = "bag") -> None:
     """Deserialise every message of ``topics`` in time order and call
-    ``handle(topic, record_time_ns, message)``; ``progress`` gets the count of messages done."""
+    ``handle(topic, record_time_ns, message)``; ``progress(1)`` is called after each message."""
     connections = [c for c in reader.connections if c.topic in set(topics)]
     if not connections:
         return
     try:
-        for done, (connection, record_ns, raw) in enumerate(reader.messages(connections=connections), 1):
+        for connection, record_ns, raw in reader.messages(connections=connections):
             handle(connection.topic, int(record_ns), reader.deserialize(raw, connection.msgtype))
             if progress is not None:
-                progress(done)
+                progress(1)
     except TerrexError:
         raise
     except Exception as exc:  # noqa: BLE001 - a truncated or corrupt message

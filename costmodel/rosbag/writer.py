@@ -96,7 +96,7 @@ def output_messages(terrain: TerrainMap, costs: np.ndarray, *, sigma: np.ndarray
 
 # --- runs as bags ----------------------------------------------------------------------------
 
-def _quat(roll: np.ndarray, pitch: np.ndarray, yaw: np.ndarray) -> np.ndarray:
+def quaternions(roll: np.ndarray, pitch: np.ndarray, yaw: np.ndarray) -> np.ndarray:
     """``[N, 4]`` (x, y, z, w) of ZYX Euler angles."""
     return Rotation.from_euler("ZYX", np.column_stack([yaw, pitch, roll])).as_quat()
 
@@ -118,7 +118,7 @@ def odometry_messages(trajectory: Trajectory, frame: str, *, topic: str = "/odom
                       start_ns: int = DEFAULT_START_NS, attitude: bool = True) -> list[Message]:
     """``nav_msgs/Odometry`` per pose; ``attitude=False`` keeps only the yaw (planar odometry)."""
     zero = np.zeros(len(trajectory))
-    quats = _quat(trajectory.roll if attitude else zero, trajectory.pitch if attitude else zero, trajectory.yaw)
+    quats = quaternions(trajectory.roll if attitude else zero, trajectory.pitch if attitude else zero, trajectory.yaw)
     return [(topic, types.ODOMETRY, int(stamp), {
         "header": {"stamp": ros_outputs.stamp(stamp), "frame_id": frame}, "child_frame_id": child,
         "pose": {"pose": {"position": {"x": x, "y": y, "z": z}, "orientation": _quaternion(q)}}})
@@ -144,7 +144,7 @@ def imu_messages(trajectory: Trajectory, *, topic: str = "/imu", frame: str = "i
                  yaw_offset: float = 0.0, start_ns: int = DEFAULT_START_NS) -> list[Message]:
     """``sensor_msgs/Imu`` orientation per pose (the yaw turned by ``yaw_offset``: an IMU's yaw
     has its own reference)."""
-    quats = _quat(trajectory.roll, trajectory.pitch, trajectory.yaw + yaw_offset)
+    quats = quaternions(trajectory.roll, trajectory.pitch, trajectory.yaw + yaw_offset)
     return [(topic, types.IMU, int(stamp), {"header": {"stamp": ros_outputs.stamp(stamp), "frame_id": frame},
                                             "orientation": _quaternion(q)})
             for stamp, q in zip(stamps_ns(trajectory.t, start_ns), quats)]
