@@ -300,6 +300,17 @@ def test_bad_bags(tmp_path):
     no_map = write_bag(tmp_path / "nomap", run_messages(run, map_as="none"))
     with pytest.raises(FormatError, match="no map"):
         import_bag(no_map, get_robot("scarab2"))
+    blind = [m for m in run_messages(run) if m[0] != "/imu"] + [
+        (topic, kind, stamp, {**value, "orientation_covariance": [-1.0] + [0.0] * 8})
+        for topic, kind, stamp, value in imu_messages(run.trajectory)]            # an IMU without orientation
+    blind = write_bag(tmp_path / "blind", blind)
+    with pytest.raises(FormatError, match="/imu: the IMU gives no orientation"):
+        import_bag(blind, get_robot("scarab2"), imu="/imu")
+    found = import_bag(blind, get_robot("scarab2"))                         # found by type: left out
+    assert found.topics["imu"] is None
+    assert_same_trajectory(found.runs[0].trajectory, run.trajectory)
+    with pytest.raises(TerrexError, match="not both"):
+        import_bag(bag, get_robot("scarab2"), odom="/odom", tf=("map", "base_link"))
     (tmp_path / "broken.bag").write_bytes(b"#ROSBAG V2.0\n" + b"\0" * 100)
     with pytest.raises(FormatError, match="broken.bag: not a readable ROS 1 bag"):
         import_bag(tmp_path / "broken.bag", get_robot("scarab2"))

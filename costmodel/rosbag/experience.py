@@ -37,7 +37,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from costmodel.budget import check_map_cells
 from costmodel.costs import C_MAX, compute_costs, frame_speed
@@ -75,7 +74,7 @@ class BagImport:
 
 @dataclass(frozen=True)
 class _Signals:
-    """Everything read from the bag's first pass."""
+    """Everything read from the bag's first pass (``frame``: the trajectory's, "" when unnamed)."""
 
     trajectory: PoseSeries | None
     frame: str
@@ -103,8 +102,10 @@ def import_bag(path: str | os.PathLike, robot: RobotProfile, *, odom: str | None
     bag = bag_path(path)
     resolution = float(robot.resolution if resolution is None else resolution)
     if "angle" in robot.cost_methods and not feet:
-        raise TerrexError(f"robot {robot.name!r} has the angle cost, which needs foot positions: "
-                          f"give the feet's tf frames with --feet (order {'FL,FR,RL,RR'})")
+        raise TerrexError(f"robot {robot.name!r} has the angle cost, which needs foot positions: give the feet's "
+                          f"tf frames with --feet, in the robot's foot order (e.g. FL,FR,RL,RR)")
+    if tf is not None and odom is not None:
+        raise TerrexError("give --odom or --tf for the trajectory, not both")
     with open_bag(bag) as reader:
         topics = topics_of(reader)
         tf_topics = [t.name for t in topics if t.msgtype in types.TF_TYPES]
@@ -121,19 +122,21 @@ def import_bag(path: str | os.PathLike, robot: RobotProfile, *, odom: str | None
             raise FormatError(f"{bag}: robot {robot.name!r} has the velocity cost, which needs the commanded speed: "
                               f"the bag has no {types.TWIST} or {types.TWIST_STAMPED} topic (topics: "
                               f"{_names(topics)}); pass --cmd TOPIC")
+        imu_named = imu is not None
         imu = choose_topic(topics, imu, [types.IMU], "--imu", what="the attitude")
         map_topic, cloud = _map_topics(topics, map_topic, cloud, terrain is not None, bag)
         first = [name for name in (odom, cmd, imu) if name] + tf_topics
         if total is not None:
             total(sum(t.count for t in topics if t.name in first + [map_topic, cloud]))
-        signals = _read_signals(reader, odom, tf, cmd, imu, tf_topics, progress, str(bag))
+        signals = _read_signals(reader, odom, tf, cmd, imu, imu_named, tf_topics, progress, str(bag))
         if terrain is None and map_topic is not None:
             terrain = _gridmap(reader, map_topic, resolution, progress)
         elif terrain is None:
             terrain = _clouds(reader, cloud, signals, resolution, ignore_frames, progress)
         elif not same_resolution(terrain.resolution, resolution, SAME_RESOLUTION):
             terrain = resample(terrain, resolution)
-    used = {"trajectory": odom or f"tf:{tf[0]}->{tf[1]}", "cmd": cmd, "imu": imu, "map": map_topic, "cloud": cloud}
+    used = {"trajectory": odom or f"tf:{tf[0]}->{tf[1]}", "cmd": cmd, "imu": imu if signals.imu else None,
+            "map": map_topic, "cloud": cloud}
     return _runs(bag, robot, signals, terrain, used, tf, feet, area, ignore_frames)
 
 
@@ -162,7 +165,9 @@ def _map_topics(topics: list[Topic], map_topic: str | None, cloud: str | None, h
 
 
 def _read_signals(reader: Any, odom: str | None, tf: tuple[str, str] | None, cmd: str | None, imu: str | None,
-                  tf_topics: list[str], progress: Progress | None, where: str) -> _Signals:
+                  imu_named: bool, tf_topics: list[str], progress: Progress | None, where: str) -> _Signals:
+    """The first pass over the bag. An IMU found by type (not named) that gives no orientation
+    is left out: the attitude then comes from the trajectory."""
     poses: list[tuple[int, tuple, tuple]] = []
     frames: list[str] = []
     commands: list[tuple[int, float]] = []
@@ -204,7 +209,7 @@ def _read_signals(reader: Any, odom: str | None, tf: tuple[str, str] | None, cmd
         missing = tf[0] if tf[0].lstrip("/") not in tree.frames else tf[1]
         raise FormatError(f"--tf: no transform names frame {missing!r} (frames: {', '.join(sorted(tree.frames))})")
     imu_series = None
-    if imu is not None:
+    if imu is not None and (imu_named or imu_orientation[0]):
         if not attitudes:
             raise FormatError(f"{imu}: the IMU topic holds no message")
         if imu_orientation[0] == 0:
@@ -218,7 +223,7 @@ def _read_signals(reader: Any, odom: str | None, tf: tuple[str, str] | None, cmd
             raise FormatError(f"{cmd}: the command topic holds no message")
         stamps, values = (np.asarray(v) for v in zip(*sorted(commands)))
         command_series = (stamps.astype(np.int64), values.astype(np.float64))
-    frame = frames[0] if frames else (tf[0].lstrip("/") if tf else "odom")
+    frame = frames[0] if frames else (tf[0].lstrip("/") if tf else "")     # "": odometry without a frame_id
     return _Signals(trajectory, frame, command_series, imu_series, tree)
 
 
@@ -265,14 +270,14 @@ def _gridmap(reader: Any, topic: str, resolution: float, progress: Progress | No
 def _clouds(reader: Any, topic: str, signals: _Signals, resolution: float, ignore_frames: bool,
             progress: Progress | None) -> TerrainMap:
     """Every cloud of ``topic``, moved into the trajectory's frame (tf), binned together."""
-    world = signals.frame
+    world = signals.frame     # "" (odometry without a frame_id): the clouds are taken as they are
     gathered = CloudAccumulator(resolution, topic)
     unplaced: list[str] = []
 
     def handle(_: str, record_ns: int, message: Any) -> None:
         points = cloud_points(message, topic)
         frame = message.header.frame_id.lstrip("/")
-        if points.shape[0] and frame and frame != world and not ignore_frames:
+        if points.shape[0] and world and frame and frame != world and not ignore_frames:
             if not signals.tf.connects(world, frame):
                 raise FormatError(f"{topic}: the cloud is in frame {frame!r}, the trajectory in {world!r}, and the "
                                   f"bag's tf does not connect them (pass --ignore-frames if they coincide)")
@@ -288,7 +293,7 @@ def _clouds(reader: Any, topic: str, signals: _Signals, resolution: float, ignor
     if gathered.clouds == 0 and unplaced:
         raise FormatError(f"{topic}: no cloud could be placed in frame {world!r}: tf from {unplaced[0]!r} "
                           f"has no value at the clouds' stamps")
-    return gathered.map(world)
+    return gathered.map(world or "map")
 
 
 # --- runs ------------------------------------------------------------------------------------
@@ -314,7 +319,7 @@ def _runs(bag: Path, robot: RobotProfile, signals: _Signals, terrain: TerrainMap
         position, rotation = signals.trajectory.at(times)
     else:
         position, rotation, valid = signals.tf.lookup(tf_frames[0], tf_frames[1], times, gap)
-    frame = signals.frame
+    frame = signals.frame or terrain.frame.lstrip("/")    # odometry without a frame_id: the map's
     target = frame if ignore_frames else terrain.frame      # the frame the run's poses are in
     if terrain.frame.lstrip("/") != frame and not ignore_frames:
         if not signals.tf.connects(terrain.frame, frame):
