@@ -14,7 +14,7 @@ from costmodel import ros_outputs
 from costmodel.errors import MapError
 from costmodel.importers import gridmap_from_bag, gridmap_from_json
 from costmodel.rosbag.reader import list_topics, open_bag
-from costmodel.rosbag.writer import OUTPUT_TOPICS, output_messages, write_bag
+from costmodel.rosbag.writer import OUTPUT_TOPICS, mcap_bytes, output_messages, write_bag
 from costmodel.terrain_map import TerrainMap
 
 
@@ -144,3 +144,11 @@ def test_mcap_bag_holds_map_costmap_and_path(tmp_path):
     path = messages[OUTPUT_TOPICS["path"]]
     assert [(p.pose.position.x, p.pose.position.y) for p in path.poses] == [(-1.2, 2.6), (-1.0, 2.7)]
     assert path.poses[0].pose.orientation.z == pytest.approx(np.sin(0.25))
+
+
+def test_mcap_bytes_are_the_bags_file(tmp_path):
+    terrain = sample_map()
+    messages = output_messages(terrain, np.ones(terrain.shape, np.float32))
+    data = mcap_bytes(messages)
+    assert data[:8] == data[-8:] == b"\x89MCAP0\r\n"
+    assert data == (write_bag(tmp_path / "terrex", messages) / "terrex.mcap").read_bytes()   # deterministic

@@ -70,6 +70,16 @@ def write_bag(path: str | os.PathLike, messages: Iterable[Message], *, ros: int 
     return path
 
 
+def mcap_bytes(messages: Iterable[Message]) -> bytes:
+    """The ``.mcap`` file of a ROS 2 MCAP bag of ``messages`` (for a download; Foxglove opens
+    the file alone), written through a temporary folder."""
+    import tempfile
+
+    with tempfile.TemporaryDirectory(prefix="terrex-mcap-") as folder:
+        bag = write_bag(Path(folder) / "terrex", messages, ros=2, storage="mcap")
+        return (bag / "terrex.mcap").read_bytes()
+
+
 # --- Terrex's outputs ------------------------------------------------------------------------
 
 def output_messages(terrain: TerrainMap, costs: np.ndarray, *, sigma: np.ndarray | None = None,
