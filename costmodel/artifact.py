@@ -2,17 +2,20 @@
 
 Uploaded models are data, never code: weights are read with safetensors only (a pickle, or
 anything else, is refused), and the card names an architecture that ships with Terrex
-(``terrex-cnn-v1``). Loading validates the card's fields, rebuilds the network the card
-describes and requires the weights to hold exactly its tensors (names, shapes, dtypes, finite
-values) and to match the card's ``weights_sha256``. docs/model.md documents every field.
+(``terrex-cnn-v1``). Loading parses the card with a depth bound, validates its fields and
+their bounds (widths, channels, window, every number: docs/model.md), compares the tensor
+names, shapes and dtypes in the safetensors header with the network the card describes
+(built on torch's ``meta`` device: nothing allocated) and the weights with the card's
+``weights_sha256``, and only then builds the network and reads the tensors (finite values
+required). docs/model.md documents every field.
 """
 
 from __future__ import annotations
 
 import hashlib
 import json
-import math
 import os
+import struct
 import tempfile
 from pathlib import Path
 
@@ -21,9 +24,11 @@ from safetensors import SafetensorError
 from safetensors.torch import load as load_safetensors
 from safetensors.torch import save as save_safetensors
 
-from costmodel.errors import ModelError
-from costmodel.features import FEATURES_ID, feature_channels, normalisation
-from costmodel.network import ARCHITECTURE_ID, Architecture, CostNet, check_window
+from costmodel.errors import MapError, ModelError
+from costmodel.features import ELEVATION_FEATURES, FEATURES_ID, feature_channels, normalisation
+from costmodel.json_input import parse_json
+from costmodel.network import ARCHITECTURE_ID, LAYERS, Architecture, CostNet, check_window
+from costmodel.terrain_map import MAX_RESOLUTION, MIN_RESOLUTION, check_name
 
 CARD_FORMAT = "terrex-model-card"
 CARD_FORMAT_VERSION = 1
@@ -35,6 +40,15 @@ REQUIRED_FIELDS = {
     "max_unknown_fraction": (int, float), "cost_method": str, "lineage": (dict, type(None)),
     "datasets": list, "metrics": dict, "learning_curve": dict, "frameworks": dict, "weights_sha256": str,
 }
+# Bounds on what a card may declare (docs/model.md); the network's are in costmodel.network.
+MAX_CARD_BYTES = 8 * 1024 * 1024
+MAX_CHANNELS = 32
+MAX_FEATURES = len(ELEVATION_FEATURES) * MAX_CHANNELS   # an adapter's output channels
+MAX_SCALE = 1e6
+MAX_VERSION = 2**31 - 1
+MAX_HEADER_BYTES = 1024 * 1024   # a safetensors header of this network holds ~20 entries (~2 KB)
+SAFETENSORS_DTYPES = {torch.float32: "F32", torch.float64: "F64", torch.float16: "F16", torch.bfloat16: "BF16",
+                      torch.int64: "I64", torch.int32: "I32"}
 
 
 def weights_bytes(network: CostNet) -> bytes:
@@ -46,8 +60,25 @@ def sha256(data: bytes) -> str:
     return hashlib.sha256(data).hexdigest()
 
 
+def parse_card(data: bytes | str, what: str = "model card") -> dict:
+    """A model card from JSON text (at most :data:`MAX_CARD_BYTES`, nesting bounded by
+    ``costmodel.json_input``), not yet validated; a ModelError naming ``what`` otherwise."""
+    if len(data) > MAX_CARD_BYTES:
+        raise ModelError(f"{what}: {len(data)} bytes, more than a card may have ({MAX_CARD_BYTES})")
+    card = parse_json(data, what, error=ModelError)
+    if not isinstance(card, dict):
+        raise ModelError(f"{what}: must be a JSON object")
+    return card
+
+
+def _number(card: dict, key: str, low: float, high: float) -> None:
+    value = card[key]
+    if not low <= value <= high:  # also NaN
+        raise ModelError(f"model card {key} must be in [{low:g}, {high:g}], got {value!r}")
+
+
 def validate_card(card: object) -> dict:
-    """Check the card's fields and their types; returns it. A clear ModelError otherwise."""
+    """Check the card's fields, their types and bounds; returns it. A clear ModelError otherwise."""
     if not isinstance(card, dict):
         raise ModelError("model card must be a JSON object")
     for key, kind in REQUIRED_FIELDS.items():
@@ -66,11 +97,17 @@ def validate_card(card: object) -> dict:
     channels = card["channels"]
     if not channels or not all(isinstance(name, str) for name in channels):
         raise ModelError("model card channels must be a non-empty list of layer names")
+    if len(channels) > MAX_CHANNELS:
+        raise ModelError(f"model card declares {len(channels)} channels, at most {MAX_CHANNELS} are supported")
+    try:
+        for name in channels:
+            check_name(name, "model card channel")
+    except MapError as exc:
+        raise ModelError(str(exc)) from None
+    _number(card, "version", 1, MAX_VERSION)
     check_window(card["window"])
-    if not (math.isfinite(card["resolution"]) and card["resolution"] > 0):
-        raise ModelError(f"model card resolution must be a positive number of metres, got {card['resolution']}")
-    if not 0.0 <= card["max_unknown_fraction"] <= 1.0:
-        raise ModelError("model card max_unknown_fraction must be in [0, 1]")
+    _number(card, "resolution", MIN_RESOLUTION, MAX_RESOLUTION)
+    _number(card, "max_unknown_fraction", 0.0, 1.0)
     norm = card["normalisation"]
     if norm.get("features") != FEATURES_ID:
         raise ModelError(f"unknown feature definition {norm.get('features')!r} (this Terrex knows {FEATURES_ID!r})")
@@ -78,8 +115,10 @@ def validate_card(card: object) -> dict:
         raise ModelError("model card normalisation.feature_channels do not follow from its channels")
     scales = norm.get("scales")
     if (not isinstance(scales, dict) or set(scales) != {name for name in channels if name != "elevation"}
-            or not all(isinstance(v, (int, float)) and math.isfinite(v) for v in scales.values())):
-        raise ModelError("model card normalisation.scales must give one finite scale per non-elevation channel")
+            or not all(isinstance(v, (int, float)) and not isinstance(v, bool) and abs(v) <= MAX_SCALE
+                       for v in scales.values())):
+        raise ModelError(f"model card normalisation.scales must give one scale within ±{MAX_SCALE:g} per "
+                         f"non-elevation channel")
     _adapter(card)
     return card
 
@@ -92,6 +131,9 @@ def _adapter(card: dict) -> dict | None:
     for key in ("teacher", "adapter", "frozen_layers"):
         if key not in lineage:
             raise ModelError(f"model card lineage lacks field {key!r}")
+    frozen = lineage["frozen_layers"]
+    if isinstance(frozen, bool) or not isinstance(frozen, int) or not 0 <= frozen <= LAYERS:
+        raise ModelError(f"model card lineage.frozen_layers must be an integer in 0..{LAYERS}, got {frozen!r}")
     adapter = lineage["adapter"]
     if adapter is None:
         return None
@@ -100,41 +142,82 @@ def _adapter(card: dict) -> dict | None:
         raise ModelError("model card lineage.adapter must be null or {\"from\": [...], \"to\": [...]}")
     if adapter["from"] != feature_channels(card["channels"]):
         raise ModelError("model card adapter input channels do not match the card's feature channels")
+    if len(adapter["to"]) > MAX_FEATURES or not all(isinstance(name, str) for name in adapter["to"]):
+        raise ModelError(f"model card lineage.adapter.to must be a list of at most {MAX_FEATURES} feature channel names")
     return adapter
 
 
-def build_network(card: dict) -> CostNet:
-    """The (untrained) network a validated card describes."""
+def build_network(card: dict, device: str | torch.device = "cpu") -> CostNet:
+    """The (untrained) network a validated card describes (on ``meta``: shapes only)."""
     architecture = Architecture.from_dict(card["architecture"]["layers"])
     adapter = _adapter(card)
-    if adapter is None:
-        return CostNet(feature_channels(card["channels"]), architecture)
-    return CostNet(adapter["to"], architecture, adapter_from=adapter["from"])
+    with torch.device(device):
+        if adapter is None:
+            return CostNet(feature_channels(card["channels"]), architecture)
+        return CostNet(adapter["to"], architecture, adapter_from=adapter["from"])
+
+
+def safetensors_header(weights: bytes) -> dict[str, tuple[str, tuple[int, ...]]]:
+    """Name → (safetensors dtype, shape) of each tensor in safetensors bytes ``weights``,
+    read from the header alone; a ModelError when it is not a safetensors header."""
+    refused = "model weights are not a safetensors file (pickled or other formats are refused)"
+    if len(weights) < 8:
+        raise ModelError(refused)
+    (size,) = struct.unpack("<Q", weights[:8])
+    if not 2 <= size <= min(len(weights) - 8, MAX_HEADER_BYTES):
+        raise ModelError(refused)
+    try:
+        header = parse_json(bytes(weights[8:8 + size]), "safetensors header", error=ModelError)
+    except ModelError:
+        raise ModelError(refused) from None
+    if not isinstance(header, dict):
+        raise ModelError(refused)
+    tensors = {}
+    for name, entry in header.items():
+        if name == "__metadata__":
+            continue
+        shape = entry.get("shape") if isinstance(entry, dict) else None
+        if (not isinstance(shape, list) or not all(isinstance(n, int) and not isinstance(n, bool) for n in shape)
+                or not isinstance(entry.get("dtype"), str)):
+            raise ModelError(refused)
+        tensors[name] = (entry["dtype"], tuple(shape))
+    return tensors
+
+
+def _check_tensors(declared: dict[str, tuple[str, tuple[int, ...]]], network: CostNet) -> None:
+    """The declared tensors must be exactly ``network``'s (names, dtypes, shapes)."""
+    expected = {name: (SAFETENSORS_DTYPES.get(t.dtype, str(t.dtype)), tuple(t.shape))
+                for name, t in network.state_dict().items()}
+    if set(declared) != set(expected):
+        missing = sorted(set(expected) - set(declared))
+        extra = sorted(set(declared) - set(expected))
+        raise ModelError(f"model weights do not fit the card's architecture (missing {missing}, unexpected {extra})")
+    for name, (dtype, shape) in declared.items():
+        if (dtype, shape) != expected[name]:
+            raise ModelError(f"model tensor {name!r} is {dtype} {shape}, the card's architecture needs "
+                             f"{expected[name][0]} {expected[name][1]}")
 
 
 def network_from_bytes(weights: bytes, card: object) -> tuple[CostNet, dict]:
     """Validate ``card`` and ``weights`` (safetensors bytes) against each other; the loaded
-    network in inference mode and the card. Anything that does not match is a ModelError."""
+    network in inference mode and the card. Anything that does not match is a ModelError.
+
+    Nothing of the size the card or the weights declare is allocated before both are
+    checked: the card's bounds, the header's tensor shapes against the card's network
+    (built on the meta device), the sha256."""
     card = validate_card(card)
+    declared = safetensors_header(weights)
+    if sha256(weights) != card["weights_sha256"]:
+        raise ModelError("model weights do not match the card's weights_sha256 (tampered or mismatched files)")
+    _check_tensors(declared, build_network(card, device="meta"))
     try:
         tensors = load_safetensors(bytes(weights))
     except (SafetensorError, ValueError, RuntimeError):
         raise ModelError("model weights are not a safetensors file (pickled or other formats are refused)") from None
-    if sha256(weights) != card["weights_sha256"]:
-        raise ModelError("model weights do not match the card's weights_sha256 (tampered or mismatched files)")
-    network = build_network(card)
-    expected = network.state_dict()
-    if set(tensors) != set(expected):
-        missing = sorted(set(expected) - set(tensors))
-        extra = sorted(set(tensors) - set(expected))
-        raise ModelError(f"model weights do not fit the card's architecture (missing {missing}, unexpected {extra})")
     for name, tensor in tensors.items():
-        want = expected[name]
-        if tensor.shape != want.shape or tensor.dtype != want.dtype:
-            raise ModelError(f"model tensor {name!r} is {tensor.dtype} {tuple(tensor.shape)}, "
-                             f"the card's architecture needs {want.dtype} {tuple(want.shape)}")
         if tensor.is_floating_point() and not torch.isfinite(tensor).all():
             raise ModelError(f"model tensor {name!r} holds non-finite values")
+    network = build_network(card)
     network.load_state_dict(tensors, strict=True)
     return network.eval(), card
 
@@ -147,10 +230,10 @@ def read_artifact(directory: str | os.PathLike) -> tuple[CostNet, dict]:
     for name in (WEIGHTS_FILE, CARD_FILE):
         if not (directory / name).is_file():
             raise ModelError(f"{directory}: missing {name}")
-    try:
-        card = json.loads((directory / CARD_FILE).read_text(encoding="utf-8"))
-    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise ModelError(f"{directory / CARD_FILE}: not valid JSON ({exc})") from None
+    card_path = directory / CARD_FILE
+    if card_path.stat().st_size > MAX_CARD_BYTES:
+        raise ModelError(f"{card_path}: {card_path.stat().st_size} bytes, more than a card may have ({MAX_CARD_BYTES})")
+    card = parse_card(card_path.read_bytes(), str(card_path))
     return network_from_bytes((directory / WEIGHTS_FILE).read_bytes(), card)
 
 

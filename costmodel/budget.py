@@ -3,9 +3,10 @@
 One number bounds every map Terrex reads or builds, in the service and the CLI alike:
 ``max_cells`` map cells (rows × columns, whatever the number of layers; default 4096 × 4096).
 An output (a costmap) may hold up to ``OUTPUT_FACTOR`` × that many values (K headings × σ
-layer × rows × columns). Readers check what an input *declares* (an HDF5 dataset's shape, an
-image header, a point cloud's extent ÷ resolution, an npy header, a JSON shape) against the
-budget before they allocate or decompress anything of that size.
+layer × rows × columns), and so may an input, all its arrays together (a map's layers, a
+run's trajectory, a point cloud's fields). Readers check what an input *declares* (an HDF5
+dataset's shape, an image header, a point cloud's extent ÷ resolution, an npy header, a JSON
+shape) against the budget before they allocate or decompress anything of that size.
 
 The budget in force is process-wide: ``TERREX_MAX_CELLS`` sets it at start-up, and the
 service (``--max-cells``) and the CLI (``--max-cells``) set it with :func:`set_max_cells`.
@@ -58,8 +59,9 @@ def set_max_cells(cells: int) -> None:
     _max_cells = cells
 
 
-def check_map_cells(rows: float, cols: float, what: str) -> None:
-    """Refuse a map of ``rows`` × ``cols`` cells over the budget (or not positive).
+def check_map_cells(rows: float, cols: float, what: str, layers: int = 1) -> None:
+    """Refuse a map of ``rows`` × ``cols`` cells over the budget (or not positive), or whose
+    ``layers`` layers together hold more than an input may (:func:`check_input_values`).
 
     ``rows`` and ``cols`` may be floats (a declared extent ÷ resolution), so an absurd
     declaration gives this error, not an overflow. ``what`` names the input in the message.
@@ -70,6 +72,17 @@ def check_map_cells(rows: float, cols: float, what: str) -> None:
     if rows * cols > limit:
         raise BudgetError(f"{what}: {rows:.6g} x {cols:.6g} cells exceed the cell budget of {limit} "
                           f"cells ({ENV_VAR} / --max-cells)")
+    if layers > 1:
+        check_input_values(float(layers) * rows * cols, f"{what} ({layers} layers of {rows:.6g} x {cols:.6g} cells)")
+
+
+def check_input_values(values: float, what: str) -> None:
+    """Refuse an input whose arrays together declare more than ``OUTPUT_FACTOR`` × the
+    budget values (a map's layers, a run's trajectory and costs, a point cloud's fields)."""
+    limit = OUTPUT_FACTOR * max_cells()
+    if not values <= limit:  # also NaN
+        raise BudgetError(f"{what}: {values:.6g} values exceed the input budget of {limit} "
+                          f"({OUTPUT_FACTOR} x the cell budget, {ENV_VAR} / --max-cells)")
 
 
 def check_output_values(values: float, what: str) -> None:

@@ -1,22 +1,26 @@
 """HDF5 map files and run files (SPEC §3, docs/formats.md), read and written with h5py.
 
 Readers validate everything they return and name the missing or malformed field in a
-:class:`FormatError`; writers go through a temporary file and an atomic rename so that a
-crash never leaves half a file under the final name.
+:class:`FormatError`. They open only self-contained files (``costmodel.h5safety``) and check
+every declared shape against the cell budget (``costmodel.budget``) before reading a
+dataset. Writers go through a temporary file and an atomic rename so that a crash never
+leaves half a file under the final name.
 """
 
 from __future__ import annotations
 
+import math
 import os
 import tempfile
-from collections.abc import Callable, Iterator
-from contextlib import contextmanager
+from collections.abc import Callable
 from pathlib import Path
 
 import h5py
 import numpy as np
 
+from costmodel.budget import check_input_values, check_map_cells
 from costmodel.errors import FormatError, MapError
+from costmodel.h5safety import open_self_contained, read_array
 from costmodel.run import COST_METHODS, Run, Trajectory
 from costmodel.terrain_map import ELEVATION, TerrainMap
 
@@ -27,21 +31,6 @@ TRAJECTORY_FIELDS = ("t", "x", "y", "z", "roll", "pitch", "yaw", "v_cmd")
 
 
 # --- low level -------------------------------------------------------------------------------
-
-@contextmanager
-def _open_for_reading(path: str | os.PathLike) -> Iterator[h5py.File]:
-    path = Path(path)
-    if not path.exists():
-        raise FormatError(f"{path}: no such file")
-    if path.is_dir():
-        raise FormatError(f"{path}: is a directory, expected an HDF5 file")
-    try:
-        handle = h5py.File(path, "r")
-    except OSError:
-        raise FormatError(f"{path}: not a readable HDF5 file (truncated, corrupt or another format)") from None
-    with handle:
-        yield handle
-
 
 def write_atomically(path: str | os.PathLike, fill: Callable[[h5py.File], None]) -> Path:
     """Create HDF5 file ``path`` by calling ``fill`` on a temporary file, then renaming it."""
@@ -59,15 +48,30 @@ def write_atomically(path: str | os.PathLike, fill: Callable[[h5py.File], None])
     return path
 
 
-def _attr_text(value: object) -> str:
-    return value.decode() if isinstance(value, bytes) else str(value)
+def _attr(obj: h5py.Group | h5py.Dataset, name: str, where: str) -> object:
+    """The scalar attribute ``name`` of ``obj`` (its size checked before it is read)."""
+    if name not in obj.attrs:
+        raise FormatError(f"{where}: attribute {obj.name}@{name} is missing")
+    shape = obj.attrs.get_id(name).shape
+    if shape is None or math.prod(shape) != 1:
+        raise FormatError(f"{where}: attribute {obj.name}@{name} must be a single value, got shape {shape}")
+    return np.asarray(obj.attrs[name]).reshape(())[()]
 
 
-def _float_attr(group: h5py.Group, name: str, where: str) -> float:
-    if name not in group.attrs:
-        raise FormatError(f"{where}: attribute {group.name}@{name} is missing")
+def _attr_text(obj: h5py.Group | h5py.Dataset, name: str, where: str) -> str:
+    value = _attr(obj, name, where)
+    if isinstance(value, bytes):
+        try:
+            return value.decode("utf-8")
+        except UnicodeDecodeError:
+            raise FormatError(f"{where}: attribute {obj.name}@{name} is not UTF-8 text") from None
+    return str(value)
+
+
+def _float_attr(group: h5py.Group | h5py.Dataset, name: str, where: str) -> float:
+    value = _attr(group, name, where)
     try:
-        return float(np.asarray(group.attrs[name]).reshape(()))
+        return float(value)
     except (TypeError, ValueError):
         raise FormatError(f"{where}: attribute {group.name}@{name} is not a number") from None
 
@@ -76,11 +80,15 @@ def _check_format(handle: h5py.File, expected: tuple[str, ...], where: str) -> s
     """The root ``format`` attribute (None when absent); raise on a foreign or newer file."""
     if "format" not in handle.attrs:
         return None
-    fmt = _attr_text(handle.attrs["format"])
+    fmt = _attr_text(handle, "format", where)
     if fmt not in expected:
-        raise FormatError(f"{where}: format is {fmt!r}, expected {' or '.join(map(repr, expected))}")
-    version = handle.attrs.get("version")
-    if version is None or int(np.asarray(version).reshape(())) != FORMAT_VERSION:
+        raise FormatError(f"{where}: format is {fmt[:100]!r}, expected {' or '.join(map(repr, expected))}")
+    version = _attr(handle, "version", where) if "version" in handle.attrs else None
+    try:
+        known = version is not None and int(version) == FORMAT_VERSION
+    except (TypeError, ValueError, OverflowError):
+        known = False
+    if not known:
         raise FormatError(f"{where}: unsupported {fmt} version {version!r} (this Terrex reads version {FORMAT_VERSION})")
     return fmt
 
@@ -98,24 +106,37 @@ def write_map_group(group: h5py.Group, terrain: TerrainMap) -> None:
                              compression_opts=1, shuffle=True)
 
 
-def read_map_group(group: h5py.Group, where: str) -> TerrainMap:
-    """Read and validate a ``/map`` group."""
-    layers: dict[str, np.ndarray] = {}
+def _map_layers(group: h5py.Group, where: str) -> dict[str, h5py.Dataset]:
+    """The layer datasets of a ``/map`` group, their declared shapes checked (not yet read)."""
+    layers: dict[str, h5py.Dataset] = {}
     for name, item in group.items():
         if not isinstance(item, h5py.Dataset):
             raise FormatError(f"{where}: {item.name} is a group, expected a 2-D float layer")
-        if item.ndim != 2 or not np.issubdtype(item.dtype, np.number):
+        if item.ndim != 2 or item.dtype.kind not in "iuf":
             raise FormatError(f"{where}: layer {item.name} must be a 2-D numeric array, got {item.dtype} {item.shape}")
-        layers[name] = item[()]
+        layers[name] = item
     if not layers:
         raise FormatError(f"{where}: {group.name} holds no layers")
-    frame = _attr_text(group.attrs.get("frame", "map"))
+    shapes = {item.shape for item in layers.values()}
+    if len(shapes) > 1:
+        raise FormatError(f"{where}: the layers of {group.name} have different shapes {sorted(shapes)}")
+    rows, cols = shapes.pop()
+    check_map_cells(rows, cols, f"{where}: {group.name}", layers=len(layers))
+    return layers
+
+
+def read_map_group(group: h5py.Group, where: str, layers: dict[str, h5py.Dataset] | None = None) -> TerrainMap:
+    """Read and validate a ``/map`` group (of a file opened by ``open_self_contained``);
+    ``layers``: its datasets as :func:`_map_layers` checked them, when the caller did."""
+    datasets = _map_layers(group, where) if layers is None else layers
+    frame = _attr_text(group, "frame", where) if "frame" in group.attrs else "map"
+    geometry = [_float_attr(group, name, where) for name in ("resolution", "origin_x", "origin_y")]
+    values = {name: read_array(item, where) for name, item in datasets.items()}
     try:
-        terrain = TerrainMap(layers, _float_attr(group, "resolution", where),
-                             _float_attr(group, "origin_x", where), _float_attr(group, "origin_y", where), frame)
+        terrain = TerrainMap(values, *geometry, frame)
     except MapError as exc:
         raise FormatError(f"{where}: {exc}") from None
-    if all(np.isnan(values).all() for values in terrain.layers.values()):
+    if all(np.isnan(layer).all() for layer in terrain.layers.values()):
         raise FormatError(f"{where}: every cell of every layer is unknown (NaN)")
     return terrain
 
@@ -132,7 +153,7 @@ def write_map(path: str | os.PathLike, terrain: TerrainMap) -> Path:
 def read_map(path: str | os.PathLike) -> TerrainMap:
     """Read the map of a map file, of a run file, or of any HDF5 file holding only a ``/map`` group."""
     where = str(path)
-    with _open_for_reading(path) as handle:
+    with open_self_contained(path, where) as handle:
         _check_format(handle, (MAP_FORMAT, RUN_FORMAT), where)
         group = handle.get("map")
         if not isinstance(group, h5py.Group):
@@ -162,65 +183,86 @@ def write_run(path: str | os.PathLike, run: Run) -> Path:
     return write_atomically(path, fill)
 
 
-def _vector(group: h5py.Group, name: str, where: str, n: int | None) -> np.ndarray:
+def _vector(group: h5py.Group, name: str, where: str) -> h5py.Dataset:
+    """The 1-D numeric dataset ``group/name`` (not yet read)."""
     item = group.get(name)
     if item is None:
         raise FormatError(f"{where}: {group.name}/{name} is missing")
-    if not isinstance(item, h5py.Dataset) or item.ndim != 1 or not np.issubdtype(item.dtype, np.number):
+    if not isinstance(item, h5py.Dataset) or item.ndim != 1 or item.dtype.kind not in "iuf":
         raise FormatError(f"{where}: {group.name}/{name} must be a 1-D numeric array")
-    values = item[()].astype(np.float64)
-    if n is not None and values.shape[0] != n:
-        raise FormatError(f"{where}: {group.name}/{name} has {values.shape[0]} values, /trajectory/t has {n}")
-    return values
+    return item
+
+
+def _read_vector(item: h5py.Dataset, where: str, n: int) -> np.ndarray:
+    if item.shape[0] != n:
+        raise FormatError(f"{where}: {item.name} has {item.shape[0]} values, /trajectory/t has {n}")
+    return read_array(item, where).astype(np.float64)
+
+
+def file_format(path: str | os.PathLike) -> str | None:
+    """The root ``format`` attribute of HDF5 file ``path`` (``"terrex-map"``, ``"terrex-run"``),
+    None when it has none; the file must be self-contained and of a known format and version."""
+    where = str(path)
+    with open_self_contained(path, where) as handle:
+        return _check_format(handle, (MAP_FORMAT, RUN_FORMAT), where)
 
 
 def read_run(path: str | os.PathLike) -> Run:
-    """Read and validate a run file; errors name the missing or malformed field."""
+    """Read and validate a run file; errors name the missing or malformed field.
+
+    Every declared shape is checked before any dataset is read: the map against the cell
+    budget, and the map, trajectory and costs together against the input budget."""
     where = str(path)
-    with _open_for_reading(path) as handle:
+    with open_self_contained(path, where) as handle:
         fmt = _check_format(handle, (RUN_FORMAT,), where)
         if fmt is None:
             raise FormatError(f"{where}: not a Terrex run file (root attribute 'format' is missing)")
         for name in ("robot", "area", "source"):
             if name not in handle.attrs:
                 raise FormatError(f"{where}: root attribute {name!r} is missing")
+        attrs = {name: _attr_text(handle, name, where) for name in ("robot", "area", "source")}
         map_group = handle.get("map")
         if not isinstance(map_group, h5py.Group):
             raise FormatError(f"{where}: /map is missing")
-        terrain = read_map_group(map_group, where)
-        if ELEVATION not in terrain.layers:
+        layers = _map_layers(map_group, where)
+        if ELEVATION not in layers:
             raise FormatError(f"{where}: /map/{ELEVATION} is missing")
         traj = handle.get("trajectory")
         if not isinstance(traj, h5py.Group):
             raise FormatError(f"{where}: /trajectory is missing")
-        t = _vector(traj, "t", where, None)
+        fields = {name: _vector(traj, name, where) for name in TRAJECTORY_FIELDS}
+        feet = traj.get("feet")
+        if feet is not None and (not isinstance(feet, h5py.Dataset) or feet.dtype.kind not in "iuf"):
+            raise FormatError(f"{where}: /trajectory/feet must be a numeric [N, F, 3] array")
+        costs_group = handle.get("costs")
+        if not isinstance(costs_group, h5py.Group) or not len(costs_group):
+            raise FormatError(f"{where}: /costs holds no cost method")
+        for method in costs_group:
+            if method not in COST_METHODS:
+                raise FormatError(f"{where}: /costs/{method} is not a known cost method ({', '.join(COST_METHODS)})")
+        cost_items = {method: _vector(costs_group, method, where) for method in costs_group}
+        declared = [item.size for item in (*layers.values(), *fields.values(), *cost_items.values())]
+        check_input_values(float(sum(declared) + (feet.size if feet is not None else 0)), where)
+
+        terrain = read_map_group(map_group, where, layers)
+        t = read_array(fields["t"], where).astype(np.float64)
         n = t.shape[0]
         if n == 0:
             raise FormatError(f"{where}: /trajectory/t is empty")
         if not np.all(np.diff(t) > 0):
             raise FormatError(f"{where}: /trajectory/t must be strictly increasing")
-        fields = {name: _vector(traj, name, where, n) for name in TRAJECTORY_FIELDS[1:]}
-        feet = None
-        if "feet" in traj:
-            feet = traj["feet"][()].astype(np.float64)
+        values = {name: _read_vector(item, where, n) for name, item in fields.items() if name != "t"}
+        feet_values = None
+        if feet is not None:
             if feet.ndim != 3 or feet.shape[0] != n or feet.shape[2] != 3:
                 raise FormatError(f"{where}: /trajectory/feet must be [N, F, 3] with N = {n}, got {feet.shape}")
-        costs_group = handle.get("costs")
-        if not isinstance(costs_group, h5py.Group) or not len(costs_group):
-            raise FormatError(f"{where}: /costs holds no cost method")
-        costs: dict[str, np.ndarray] = {}
-        c_max = None
-        for method in costs_group:
-            if method not in COST_METHODS:
-                raise FormatError(f"{where}: /costs/{method} is not a known cost method ({', '.join(COST_METHODS)})")
-            costs[method] = _vector(costs_group, method, where, n)
-            c_max = _float_attr(costs_group[method], "c_max", where)
+            feet_values = read_array(feet, where).astype(np.float64)
+        costs = {method: _read_vector(item, where, n) for method, item in cost_items.items()}
+        c_max = [_float_attr(item, "c_max", where) for item in cost_items.values()][-1]
         return Run(
-            robot=_attr_text(handle.attrs["robot"]),
-            area=_attr_text(handle.attrs["area"]),
-            source=_attr_text(handle.attrs["source"]),
+            robot=attrs["robot"], area=attrs["area"], source=attrs["source"],
             map=terrain,
-            trajectory=Trajectory(t=t, feet=feet, **fields),
+            trajectory=Trajectory(t=t, feet=feet_values, **values),
             costs=costs,
             c_max=float(c_max),
         )

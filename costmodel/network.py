@@ -52,6 +52,12 @@ from costmodel.errors import ModelError
 
 ARCHITECTURE_ID = "terrex-cnn-v1"
 MIN_WINDOW = 6
+# Bounds on what a model card may declare (docs/model.md), checked before any network is
+# built: at the bounds the network holds ~6 M parameters (24 MB) and a window 128² cells.
+MAX_WINDOW = 128
+MAX_WIDTH = 1024
+LAYERS = 13            # layers 1..13 of the table above (what freezing counts)
+MAX_C_MAX = 1e6
 # Unadjusted log-costs are clamped to this range: exp() stays finite above and, below, a
 # cost stays a positive float32 (exp(-30) ~ 1e-13) instead of underflowing to 0.
 MIN_LOG_COST, MAX_LOG_COST = -30.0, 30.0
@@ -70,13 +76,14 @@ class Architecture:
     def __post_init__(self) -> None:
         for name in ("conv1", "conv2", "dense"):
             value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or not 1 <= value <= 4096:
-                raise ModelError(f"architecture {name} must be an integer in 1..4096, got {value!r}")
-        if not isinstance(self.dropout, (int, float)) or not 0.0 <= self.dropout < 1.0:
+            if isinstance(value, bool) or not isinstance(value, int) or not 1 <= value <= MAX_WIDTH:
+                raise ModelError(f"architecture {name} must be an integer in 1..{MAX_WIDTH}, got {value!r}")
+        if (isinstance(self.dropout, bool) or not isinstance(self.dropout, (int, float))
+                or not 0.0 <= self.dropout < 1.0):
             raise ModelError(f"architecture dropout must be in [0, 1), got {self.dropout!r}")
         if (isinstance(self.c_max, bool) or not isinstance(self.c_max, (int, float))
-                or not math.isfinite(self.c_max) or self.c_max <= 0):
-            raise ModelError(f"architecture c_max must be a positive number, got {self.c_max!r}")
+                or not 0 < self.c_max <= MAX_C_MAX):
+            raise ModelError(f"architecture c_max must be a positive number up to {MAX_C_MAX:g}, got {self.c_max!r}")
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -200,7 +207,7 @@ class CostNet(nn.Module):
 
 
 def check_window(window: int) -> int:
-    """``window`` as an int ≥ :data:`MIN_WINDOW` cells; a clear error otherwise."""
-    if isinstance(window, bool) or not isinstance(window, int) or window < MIN_WINDOW:
-        raise ModelError(f"window must be an integer of at least {MIN_WINDOW} cells, got {window!r}")
+    """``window`` as an int in :data:`MIN_WINDOW`..:data:`MAX_WINDOW` cells; a clear error otherwise."""
+    if isinstance(window, bool) or not isinstance(window, int) or not MIN_WINDOW <= window <= MAX_WINDOW:
+        raise ModelError(f"window must be an integer of {MIN_WINDOW} to {MAX_WINDOW} cells, got {window!r}")
     return window

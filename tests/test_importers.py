@@ -11,6 +11,7 @@ from PIL import Image
 from skimage.color import rgb2lab
 
 from conftest import shared_data
+from costmodel.budget import BudgetError
 from costmodel.errors import FormatError, MapError, TerrexError
 from costmodel.importers import (bin_max, gridmap_from_bag, gridmap_from_json, heightmap_from_png, import_map,
                                  pointcloud_to_map, read_pcd, resample_max)
@@ -288,7 +289,7 @@ def test_empty_and_bad_clouds(tmp_path):
         pointcloud_to_map(np.full((4, 3), np.nan), 0.1)
     with pytest.raises(MapError, match=r"\[N, 3\]"):
         pointcloud_to_map(np.zeros((4, 4)), 0.1)
-    with pytest.raises(MapError, match="coarser resolution"):
+    with pytest.raises(BudgetError, match="coarser resolution"):
         pointcloud_to_map(np.array([[0, 0, 0], [1e4, 1e4, 0]]), 0.01)
 
 

@@ -10,8 +10,10 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 
+from costmodel import budget
 from costmodel.errors import TerrexError
 
 # One line per command module; each adds its own sub-commands.
@@ -32,6 +34,10 @@ def build_parser() -> argparse.ArgumentParser:
         prog="terrex",
         description="Learned terrain costmaps, transfer between robots, minimal-cost planning.",
     )
+    parser.add_argument("--max-cells", dest="budget_cells", type=int, metavar="N",
+                        help=f"cell budget: the largest map (rows x columns) any command reads or builds; "
+                             f"inputs and outputs may hold {budget.OUTPUT_FACTOR} x N values (default "
+                             f"${budget.ENV_VAR} or {budget.DEFAULT_MAX_CELLS} = 4096 x 4096)")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name in COMMAND_MODULES:
         importlib.import_module(name).register(sub)
@@ -46,6 +52,10 @@ def main(argv: list[str] | None = None) -> int:
         parser.print_help()
         return 2
     try:
+        if args.budget_cells is not None:
+            budget.set_max_cells(args.budget_cells)
+            os.environ[budget.ENV_VAR] = str(args.budget_cells)  # for the processes it starts (jobs)
+        budget.max_cells()  # a malformed TERREX_MAX_CELLS is an error before any work
         status = args.func(args)
     except TerrexError as exc:
         print(f"terrex: error: {exc}", file=sys.stderr)

@@ -140,26 +140,16 @@ def eval_command(args: argparse.Namespace) -> int:
     return 0
 
 
-def _is_run_file(path: Path) -> bool:
-    import h5py
-
-    try:
-        with h5py.File(path, "r") as handle:
-            return str(handle.attrs.get("format", "")) == "terrex-run"
-    except OSError:
-        return False       # read_map then names the problem
-
-
 def costmap_command(args: argparse.Namespace) -> int:
     import time
 
     import numpy as np
 
     import costmodel
-    from costmodel.h5files import read_map, read_run
+    from costmodel.h5files import RUN_FORMAT, file_format, read_map, read_run
 
     model = costmodel.load_model(args.model)
-    run = read_run(args.map) if _is_run_file(args.map) else None
+    run = read_run(args.map) if file_format(args.map) == RUN_FORMAT else None
     terrain = run.map if run is not None else read_map(args.map)
     started = time.perf_counter()
     costs = model.costmap(terrain, device=args.device)

@@ -9,12 +9,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from costmodel.budget import check_map_cells
 from costmodel.errors import MapError
 from costmodel.terrain_map import ELEVATION, TerrainMap
-
-# Refuse grids larger than this many cells (a typo in the resolution or a far outlier point
-# would otherwise ask for gigabytes).
-MAX_CELLS = 100_000_000
 
 
 def bin_max(x: np.ndarray, y: np.ndarray, z: np.ndarray, resolution: float, *,
@@ -27,7 +24,9 @@ def bin_max(x: np.ndarray, y: np.ndarray, z: np.ndarray, resolution: float, *,
     multiples of ``resolution`` and the origin is ``floor(min / resolution) * resolution``;
     without ``shape`` the grid just covers all samples. With ``origin`` and ``shape`` given,
     samples off that grid are dropped. Each extra layer in ``values`` (one value per sample)
-    takes the value of the highest sample of the cell. Cells without samples are NaN.
+    takes the value of the highest sample of the cell. Cells without samples are NaN. The
+    grid is checked against the cell budget (``costmodel.budget``) before it is allocated: a
+    typo in the resolution or a far outlier point would otherwise ask for gigabytes.
     """
     if not (np.isfinite(resolution) and resolution > 0):
         raise MapError(f"resolution must be a positive number of metres, got {resolution}")
@@ -59,12 +58,11 @@ def bin_max(x: np.ndarray, y: np.ndarray, z: np.ndarray, resolution: float, *,
         if rows.min() < 0 or cols.min() < 0:
             raise MapError("points lie below/left of the given origin; give a shape or a smaller origin")
         shape = (rows.max() + 1, cols.max() + 1)
-    if shape[0] * shape[1] > MAX_CELLS:
-        raise MapError(f"the grid would have {shape[0]:.0f} x {shape[1]:.0f} cells at {resolution} m; "
-                       f"choose a coarser resolution or crop the input")
-    height, width = int(shape[0]), int(shape[1])
-    if height <= 0 or width <= 0:
+    if not (shape[0] >= 1 and shape[1] >= 1):
         raise MapError(f"grid shape must be positive, got {shape}")
+    check_map_cells(shape[0], shape[1], f"a grid of {resolution:g} m cells (choose a coarser resolution "
+                                        f"or crop the input)", layers=1 + len(values))
+    height, width = int(shape[0]), int(shape[1])
     inside = (rows >= 0) & (rows < height) & (cols >= 0) & (cols < width)
     if not inside.any():
         raise MapError("no point falls on the requested grid")

@@ -30,8 +30,8 @@ from typing import Any
 
 import numpy as np
 
+from costmodel.budget import check_map_cells
 from costmodel.errors import FormatError
-from costmodel.importers.binning import MAX_CELLS
 from costmodel.importers.colour import lab_ab, unpack_rgb
 from costmodel.terrain_map import ELEVATION, TerrainMap
 
@@ -79,12 +79,15 @@ def gridmap_from_json(message: Mapping[str, Any]) -> TerrainMap:
     centre_y = _number(position, "y", "info.pose.position.y")
     _check_orientation(pose.get("orientation"))
 
-    size_x = _cells(length_x, resolution, "length_x")
-    size_y = _cells(length_y, resolution, "length_y")
     names = [str(name) for name in _field(message, "layers", list)]
     arrays = _field(message, "data", list)
     if len(names) != len(arrays):
         raise FormatError(f"grid_map message: {len(names)} layers but {len(arrays)} data arrays")
+    # the declared size, checked against the cell budget before any layer is allocated
+    check_map_cells(length_y / resolution, length_x / resolution, "grid_map message (info.length_y x info.length_x)",
+                    layers=max(len(names), 1))
+    size_x = _cells(length_x, resolution, "length_x")
+    size_y = _cells(length_y, resolution, "length_y")
     if ELEVATION not in names:
         raise FormatError(f"grid_map message has no {ELEVATION!r} layer (layers: {', '.join(names) or 'none'})")
     start = (_index(message, "outer_start_index", size_x), _index(message, "inner_start_index", size_y))
@@ -190,8 +193,6 @@ def _number(obj: Mapping[str, Any], key: str, where: str) -> float:
 
 def _cells(length: float, resolution: float, name: str) -> int:
     cells = length / resolution
-    if not np.isfinite(cells) or cells > MAX_CELLS:
-        raise FormatError(f"grid_map message: info.{name} = {length} m makes too many {resolution} m cells")
     if round(cells) < 1 or abs(cells - round(cells)) > _SIZE_TOLERANCE:
         raise FormatError(f"grid_map message: info.{name} = {length} is not a whole number of "
                           f"{resolution} m cells")

@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
+from costmodel.budget import check_map_cells
 from costmodel.errors import FormatError, MapError
 from costmodel.terrain_map import ELEVATION, TerrainMap
 
@@ -21,7 +22,9 @@ def read_heightmap_image(path: str | os.PathLike) -> np.ndarray:
     8-bit images are divided by 255, 16-bit ones by 65535. An alpha channel is ignored (a
     grey+alpha image keeps the height in its first channel); colour and palette images are
     turned grey with scikit-image's ``rgb2gray`` (ITU-R BT.709 luma). Only PNG is decoded
-    (Pillow, restricted to its PNG plugin: uploads are untrusted).
+    (Pillow, restricted to its PNG plugin: uploads are untrusted). The size in the image
+    header is checked against the cell budget before any pixel is decoded (Pillow's own
+    decompression-bomb limit, ``Image.MAX_IMAGE_PIXELS``, applies too).
     """
     from PIL import Image, UnidentifiedImageError
     from skimage.color import rgb2gray
@@ -31,6 +34,8 @@ def read_heightmap_image(path: str | os.PathLike) -> np.ndarray:
         raise FormatError(f"{path}: no such file")
     try:
         with Image.open(path, formats=["PNG"]) as image:
+            width, height = image.size
+            check_map_cells(height, width, f"{path}: PNG of {width} x {height} pixels")
             if image.mode in ("P", "PA"):
                 image = image.convert("RGBA")
             elif image.mode == "1":

@@ -8,11 +8,14 @@ applied (as PCL's readers do), so the cloud must already be in a frame with z up
 
 from __future__ import annotations
 
+import io
 import os
+import warnings
 from pathlib import Path
 
 import numpy as np
 
+from costmodel.budget import check_input_values
 from costmodel.errors import FormatError, MapError
 from costmodel.importers.binning import bin_max
 from costmodel.importers.colour import lab_ab, unpack_rgb
@@ -20,6 +23,10 @@ from costmodel.terrain_map import TerrainMap
 
 _PCD_TYPES = {"F": "f", "I": "i", "U": "u"}
 _HEADER_KEYS = ("VERSION", "FIELDS", "SIZE", "TYPE", "COUNT", "WIDTH", "HEIGHT", "VIEWPOINT", "POINTS", "DATA")
+# an ascii line holds one point: at most this many bytes per value (``repr`` of a float64 is
+# at most 24), so a hostile single line cannot make the text parser buffer the whole file
+_ASCII_BYTES_PER_VALUE = 64
+_SCAN_BLOCK = 1 << 22
 
 
 def pointcloud_to_map(points: np.ndarray, resolution: float, *, origin: tuple[float, float] | None = None,
@@ -66,9 +73,11 @@ def pointcloud_to_map(points: np.ndarray, resolution: float, *, origin: tuple[fl
 def read_pcd(path: str | os.PathLike) -> np.ndarray:
     """The points of a PCD v0.7 file as float64 ``[N, 3]`` (x y z) or ``[N, 6]`` (x y z r g b, 0-255).
 
-    Reads ``DATA ascii``, ``binary`` and ``binary_compressed`` (LZF); colour from a packed
-    ``rgb``/``rgba`` field or from separate ``r g b`` fields; other fields (normals,
-    intensity, padding ``_``) are skipped. Points are not filtered here (NaN stays).
+    Reads ``DATA ascii`` (one point per line), ``binary`` and ``binary_compressed`` (LZF);
+    colour from a packed ``rgb``/``rgba`` field or from separate ``r g b`` fields; other
+    fields (normals, intensity, padding ``_``) are skipped. Points are not filtered here (NaN
+    stays). The declared points × values per point are checked against the input budget
+    (``costmodel.budget.check_input_values``) before any data is parsed or decompressed.
     """
     path = Path(path)
     raw = path.read_bytes()
@@ -84,7 +93,10 @@ def read_pcd(path: str | os.PathLike) -> np.ndarray:
     for name, size, kind in zip(fields, sizes, types):
         if size not in (1, 2, 4, 8) or (kind == "F" and size not in (4, 8)):
             raise FormatError(f"{where}: field {name!r} has unsupported SIZE {size} for TYPE {kind}")
+    if any(count < 1 for count in counts):
+        raise FormatError(f"{where}: COUNT must be at least 1 for each field")
     n_points = _points(header, where)
+    check_input_values(float(n_points) * sum(counts), f"{where}: {n_points} points of {sum(counts)} values")
     dtype = _dtype(fields, sizes, types, counts)
     mode = header["DATA"][0].lower() if header.get("DATA") else ""
     if mode == "ascii":
@@ -137,10 +149,14 @@ def _ints(header: dict[str, list[str]], key: str, n: int, where: str) -> list[in
 def _points(header: dict[str, list[str]], where: str) -> int:
     try:
         if "POINTS" in header:
-            return int(header["POINTS"][0])
-        return int(header["WIDTH"][0]) * int(header.get("HEIGHT", ["1"])[0])
+            n_points = int(header["POINTS"][0])
+        else:
+            n_points = int(header["WIDTH"][0]) * int(header.get("HEIGHT", ["1"])[0])
     except (KeyError, IndexError, ValueError):
         raise FormatError(f"{where}: POINTS (or WIDTH and HEIGHT) must give the number of points") from None
+    if n_points < 0:
+        raise FormatError(f"{where}: the number of points must not be negative, got {n_points}")
+    return n_points
 
 
 def _dtype(fields: list[str], sizes: list[int], types: list[str], counts: list[int]) -> np.dtype:
@@ -156,14 +172,24 @@ def _dtype(fields: list[str], sizes: list[int], types: list[str], counts: list[i
 
 def _read_ascii(body: bytes, n_points: int, dtype: np.dtype, where: str) -> np.ndarray:
     columns = sum(int(np.prod(dtype[name].shape, dtype=int)) for name in dtype.names)
+    longest = _ASCII_BYTES_PER_VALUE * columns
+    if _longest_line(body) > longest:
+        raise FormatError(f"{where}: an ascii line is longer than {longest} bytes ({columns} values per point, "
+                          f"one point per line)")
     try:
-        values = np.array(body.split(), dtype=np.float64)
+        with warnings.catch_warnings():  # blank lines and empty data: counted below
+            warnings.simplefilter("ignore", UserWarning)
+            values = (np.loadtxt(io.BytesIO(body), dtype=np.float64, max_rows=n_points, ndmin=2, comments=None)
+                      if n_points else np.zeros((0, columns)))
     except ValueError:
-        raise FormatError(f"{where}: ascii data holds a value that is not a number") from None
-    if values.size < n_points * columns:
-        raise FormatError(f"{where}: truncated: {n_points} points need {n_points * columns} ascii values, "
-                          f"the file has {values.size}")
-    values = values[: n_points * columns].reshape(n_points, columns)
+        raise FormatError(f"{where}: ascii data holds a value that is not a number, or a line without "
+                          f"{columns} values") from None
+    if values.shape[0] < n_points:
+        raise FormatError(f"{where}: truncated: {n_points} points need {n_points} ascii lines, "
+                          f"the file has {values.shape[0]}")
+    if n_points and values.shape[1] != columns:
+        raise FormatError(f"{where}: ascii lines hold {values.shape[1]} values, the header declares {columns}")
+    values = values.reshape(n_points, columns)
     table = np.zeros(n_points, dtype=dtype)
     column = 0
     for name in dtype.names:
@@ -172,6 +198,18 @@ def _read_ascii(body: bytes, n_points: int, dtype: np.dtype, where: str) -> np.n
         table[name] = chunk.astype(dtype[name].base)
         column += width
     return table
+
+
+def _longest_line(body: bytes) -> int:
+    """The length in bytes of the longest line of ``body`` (scanned in blocks: bounded memory)."""
+    longest, line_start = 0, 0
+    data = np.frombuffer(body, dtype=np.uint8)
+    for block in range(0, data.size, _SCAN_BLOCK):
+        ends = np.flatnonzero(data[block:block + _SCAN_BLOCK] == 10) + block
+        if ends.size:
+            longest = max(longest, int(ends[0]) - line_start, int(np.diff(ends).max(initial=0)) - 1)
+            line_start = int(ends[-1]) + 1
+    return max(longest, data.size - line_start)
 
 
 def _read_compressed(body: bytes, n_points: int, dtype: np.dtype, where: str) -> np.ndarray:
@@ -201,11 +239,14 @@ def _read_compressed(body: bytes, n_points: int, dtype: np.dtype, where: str) ->
 
 
 def lzf_decompress(data: bytes, size: int) -> bytes:
-    """Decompress an LZF block (liblzf format, as PCL writes it) of known output ``size``."""
+    """Decompress an LZF block (liblzf format, as PCL writes it) of known output ``size``;
+    stops (ValueError) as soon as the output would exceed ``size``."""
     out = bytearray()
     position = 0
     end = len(data)
     while position < end:
+        if len(out) > size:
+            raise ValueError(f"the data decompress to more than the declared {size} bytes")
         control = data[position]
         position += 1
         if control < 32:  # a literal run of control + 1 bytes
