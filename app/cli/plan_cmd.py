@@ -52,19 +52,25 @@ def cell_arg(text: str) -> tuple[int, int]:
 
 
 def load_costmap(path: str):
-    import numpy as np
+    """The 2-D costmap of a .npy file, its header checked against the cell budget before the
+    data are read."""
+    from costmodel.budget import check_map_cells
+    from costmodel.npyfile import read_npy
 
     with open(path, "rb") as handle:
         magic = handle.read(6)
     if magic != b"\x93NUMPY":
         raise TerrexError(f"{path}: not a .npy file (save the costmap with numpy.save)")
+
+    def check_shape(shape: tuple[int, ...]) -> None:
+        if len(shape) != 2:
+            raise TerrexError(f"costmap must be a 2-D array, got shape {shape}")
+        check_map_cells(shape[0], shape[1], "costmap")
+
     try:
-        costmap = np.load(path, allow_pickle=False)
-    except (ValueError, OSError, EOFError) as exc:
-        raise TerrexError(f"{path}: unreadable .npy file ({exc})") from None
-    if costmap.ndim != 2:
-        raise TerrexError(f"{path}: costmap must be a 2-D array, got shape {costmap.shape}")
-    return costmap
+        return read_npy(path, check_shape)
+    except TerrexError as exc:
+        raise type(exc)(f"{path}: {exc}") from None
 
 
 def plan_command(args: argparse.Namespace) -> int:
@@ -103,7 +109,8 @@ def draw(costmap, paths, png: str, title: str | None = None) -> None:
     from costmodel.terrain_map import TerrainMap
 
     values = np.asarray(costmap, dtype=np.float32)
-    grid = TerrainMap(layers={"cost": values}, resolution=1.0)
+    # the map only gives the drawing its extent; blocked (infinite) cells are drawn blank anyway
+    grid = TerrainMap(layers={"cost": np.where(np.isinf(values), np.nan, values)}, resolution=1.0)
     fig, (ax,) = render.panels(1, size=7.0)
     finite = values[np.isfinite(values)]
     title = title or ", ".join(f"{path.method} path, {path.objective}" for path in paths[:1])

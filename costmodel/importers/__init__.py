@@ -9,11 +9,9 @@ from __future__ import annotations
 import json
 import math
 import os
-import tokenize
 from pathlib import Path
 
 import numpy as np
-from numpy.lib import format as npy_format
 
 from costmodel.budget import check_input_values
 from costmodel.errors import FormatError, TerrexError
@@ -21,6 +19,7 @@ from costmodel.importers.binning import bin_max, resample_max
 from costmodel.importers.gridmap import gridmap_from_bag, gridmap_from_json, is_gridmap_message
 from costmodel.importers.heightmap import heightmap_from_png
 from costmodel.importers.pointcloud import pointcloud_to_map, read_pcd
+from costmodel.npyfile import read_npy
 from costmodel.robots import DEFAULT_RESOLUTION
 from costmodel.terrain_map import TerrainMap
 
@@ -88,32 +87,17 @@ def _read_json(path: Path) -> dict:
     return message
 
 
+def _check_points_shape(shape: tuple[int, ...]) -> None:
+    if len(shape) != 2 or shape[1] not in (3, 6):
+        raise FormatError(f"a point cloud .npy must be a numeric [N, 3] (x y z) or [N, 6] (x y z r g b) array, "
+                          f"got shape {shape}")
+    check_input_values(float(math.prod(shape)), f".npy of shape {shape}")
+
+
 def _read_points_npy(path: Path) -> np.ndarray:
-    """The ``[N, 3|6]`` array of a .npy file; its header (shape, dtype) is checked, against the
-    input budget too, before the data are read."""
-    readers = {(1, 0): npy_format.read_array_header_1_0, (2, 0): npy_format.read_array_header_2_0}
-    try:
-        with open(path, "rb") as handle:
-            version = npy_format.read_magic(handle)
-            if version not in readers:
-                raise FormatError(f"unsupported .npy format version {version[0]}.{version[1]}")
-            shape, fortran_order, dtype = readers[version](handle)
-            if dtype.hasobject or dtype.kind not in "iuf" or dtype.shape:
-                raise FormatError(f"not a plain numeric .npy array (dtype {dtype})")
-            if len(shape) != 2 or shape[1] not in (3, 6):
-                raise FormatError(f"a point cloud .npy must be a numeric [N, 3] (x y z) or [N, 6] (x y z r g b) "
-                                  f"array, got shape {shape}")
-            count = math.prod(shape)
-            check_input_values(float(count), f".npy of shape {shape}")
-            available = os.fstat(handle.fileno()).st_size - handle.tell()
-            if available < count * dtype.itemsize:
-                raise FormatError(f"truncated .npy: shape {shape} needs {count * dtype.itemsize} bytes of data, "
-                                  f"the file has {available}")
-            points = np.fromfile(handle, dtype=dtype, count=count)
-    except (ValueError, OSError, EOFError, SyntaxError, UnicodeDecodeError, tokenize.TokenError) as exc:
-        # numpy parses the header with Python's tokenizer: a corrupt header raises its errors
-        raise FormatError(f"not a plain numeric .npy array ({type(exc).__name__}: {exc})") from None
-    return points.reshape(shape, order="F" if fortran_order else "C")
+    """The ``[N, 3|6]`` array of a .npy file, its header checked (against the input budget
+    too) before the data are read."""
+    return read_npy(path, _check_points_shape)
 
 
 __all__ = ["SUFFIXES", "bin_max", "gridmap_from_bag", "gridmap_from_json", "heightmap_from_png",
