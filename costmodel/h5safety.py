@@ -19,8 +19,8 @@ files, are refused by HDF5 itself; a user block is harmless and allowed).
 :func:`read_array` then reads one dataset whose declared size the caller has checked against
 the budget (``costmodel.budget``): it bounds the chunk shape, the number of chunks, and what
 each gzip chunk inflates to — HDF5's own deflate filter grows its buffer until the stream
-ends, so a 1 MB chunk of a 64 × 64 dataset can inflate to 1 GB. Every stored chunk of a gzip
-dataset is inflated once here with a bound (its declared size) before HDF5 reads it.
+ends, so a 1 MB chunk of a 64 × 64 dataset can inflate to 1 GB. Gzip chunks are therefore
+inflated here, with their declared size as the bound.
 """
 
 from __future__ import annotations
@@ -43,8 +43,6 @@ MAX_DEPTH = 32         # group nesting
 MAX_CHUNKS = 65_536    # chunks of one dataset that is read (a 4096² map in 64² chunks has 4096)
 ALLOWED_FILTERS = {h5py.h5z.FILTER_DEFLATE: "gzip", h5py.h5z.FILTER_SHUFFLE: "shuffle",
                    h5py.h5z.FILTER_FLETCHER32: "fletcher32"}
-# an inflated gzip chunk may exceed the chunk's size by a fletcher32 checksum or so
-_INFLATE_SLACK = 64
 SELF_CONTAINED = "Terrex reads only self-contained HDF5 files"
 
 
@@ -160,8 +158,11 @@ def read_array(dataset: h5py.Dataset, where: str) -> np.ndarray:
 
     The caller has checked the declared shape against the budget; here the chunks are
     bounded (at most the cell budget's number of elements each, at most :data:`MAX_CHUNKS`
-    of them) and every gzip chunk is checked to inflate to no more than its declared size.
-    Read errors (corrupt data) are FormatErrors.
+    of them) and no gzip chunk may inflate beyond its declared size. Gzip datasets of
+    standard integer or IEEE float types are decoded here, chunk by chunk, with that bound
+    (zlib and numpy: the same work HDF5 would do, done once); other gzip datasets are
+    inflated once with the bound, then read by HDF5. Read errors (corrupt data) are
+    FormatErrors.
     """
     chunks = dataset.chunks
     if chunks is not None:
@@ -173,41 +174,70 @@ def read_array(dataset: h5py.Dataset, where: str) -> np.ndarray:
         if grid > MAX_CHUNKS:
             raise FormatError(f"{where}: {dataset.name} is stored in {grid} chunks, more than {MAX_CHUNKS}")
     try:
-        if chunks is not None:
-            _check_inflation(dataset, where)
-        return dataset[()]
+        plist = dataset.id.get_create_plist()
+        pipeline = [plist.get_filter(index)[0] for index in range(plist.get_nfilters())]
+        if chunks is None or h5py.h5z.FILTER_DEFLATE not in pipeline:
+            return dataset[()]  # nothing can inflate
+        if h5py.h5z.FILTER_FLETCHER32 in pipeline or not _standard_type(dataset):
+            for _ in _stored_chunks(dataset, pipeline, where):
+                pass  # each chunk inflated once, with the bound, before HDF5 reads them
+            return dataset[()]
+        values = np.empty(dataset.shape, dtype=dataset.dtype)
+        if dataset.id.get_num_chunks() < grid:
+            values[...] = dataset.fillvalue
+        for offset, data in _stored_chunks(dataset, pipeline, where):
+            block = np.frombuffer(data, dtype=dataset.dtype).reshape(chunks)
+            region = tuple(slice(start, min(start + size, total))
+                           for start, size, total in zip(offset, chunks, dataset.shape))
+            values[region] = block[tuple(slice(0, part.stop - part.start) for part in region)]
+        return values
     except FormatError:
         raise
     except (OSError, RuntimeError, ValueError, TypeError, zlib.error) as exc:
         raise FormatError(f"{where}: {dataset.name} could not be read ({type(exc).__name__}: {exc})") from None
 
 
-def _check_inflation(dataset: h5py.Dataset, where: str) -> None:
-    """Inflate each stored gzip chunk once with a bound: refuse one that inflates beyond its
-    declared size (the rest of the pipeline never makes data larger)."""
-    plist = dataset.id.get_create_plist()
-    pipeline = [plist.get_filter(index)[0] for index in range(plist.get_nfilters())]
-    if h5py.h5z.FILTER_DEFLATE not in pipeline:
-        return
-    limit = math.prod(dataset.chunks) * dataset.dtype.itemsize + _INFLATE_SLACK
-    for index in range(dataset.id.get_num_chunks()):
-        offset = dataset.id.get_chunk_info(index).chunk_offset
+_STANDARD_TYPES = [getattr(h5py.h5t, f"{kind}{bits}{order}") for order in ("LE", "BE")
+                   for kind, sizes in (("IEEE_F", (32, 64)), ("STD_I", (8, 16, 32, 64)), ("STD_U", (8, 16, 32, 64)))
+                   for bits in sizes]
+
+
+def _standard_type(dataset: h5py.Dataset) -> bool:
+    """Whether the dataset's stored type is a standard integer or IEEE float, whose bytes
+    are exactly those of ``dataset.dtype`` (no conversion needed)."""
+    stored = dataset.id.get_type()
+    return any(stored.equal(kind) for kind in _STANDARD_TYPES) and stored.get_size() == dataset.dtype.itemsize
+
+
+def _stored_chunks(dataset: h5py.Dataset, pipeline: list[int], where: str):
+    """``(offset, bytes)`` of each stored chunk with its filters undone: gzip inflated with a
+    bound (the chunk's declared size), shuffle undone, fletcher32 checksums dropped (HDF5,
+    which reads such datasets, verifies them)."""
+    chunk_bytes = math.prod(dataset.chunks) * dataset.dtype.itemsize
+    offsets: list[tuple[int, ...]] = []
+    dataset.id.chunk_iter(lambda info: offsets.append(info.chunk_offset))
+    for offset in offsets:
         mask, data = dataset.id.read_direct_chunk(offset)
-        applied = [position for position in range(len(pipeline)) if not mask >> position & 1]
-        gzipped = [position for position in applied if pipeline[position] == h5py.h5z.FILTER_DEFLATE]
-        # undo the applied filters in reverse order, down to the first gzip step
-        for position in reversed([position for position in applied if gzipped and position >= gzipped[0]]):
+        for position in reversed(range(len(pipeline))):
+            if mask >> position & 1:
+                continue  # an optional filter that was not applied to this chunk
             code = pipeline[position]
             if code == h5py.h5z.FILTER_FLETCHER32:
                 data = data[:-4]
             elif code == h5py.h5z.FILTER_SHUFFLE:
                 data = _unshuffle(data, dataset.dtype.itemsize)
-            else:
+            else:  # gzip: what it inflates to may still hold the checksums of earlier fletcher32 steps
+                limit = chunk_bytes + 4 * sum(1 for earlier in range(position) if not mask >> earlier & 1
+                                              and pipeline[earlier] == h5py.h5z.FILTER_FLETCHER32)
                 inflater = zlib.decompressobj()
                 data = inflater.decompress(data, limit + 1)
                 if len(data) > limit or inflater.unconsumed_tail:
                     raise FormatError(f"{where}: {dataset.name}: the gzip chunk at {tuple(offset)} inflates beyond "
-                                      f"its declared {limit - _INFLATE_SLACK} bytes (a decompression bomb)")
+                                      f"its declared {chunk_bytes} bytes (a decompression bomb)")
+        if len(data) != chunk_bytes:
+            raise FormatError(f"{where}: {dataset.name}: the chunk at {tuple(offset)} holds {len(data)} bytes, "
+                              f"its declared size is {chunk_bytes}")
+        yield offset, data
 
 
 def _unshuffle(data: bytes, itemsize: int) -> bytes:

@@ -97,3 +97,27 @@ def test_all_nan_map_rejected(tmp_path):
     write_map(tmp_path / "n.h5", m)
     with pytest.raises(FormatError, match="unknown"):
         read_map(tmp_path / "n.h5")
+
+
+@pytest.mark.parametrize("dtype", ["<f4", ">f8", ">i2", "u1"])
+def test_gzip_layers_decode_exactly_as_hdf5_does(tmp_path, dtype):
+    # costmodel.h5safety decodes gzip chunks itself (to bound what they inflate to): every
+    # pipeline of shuffle, fletcher32 and gzip, edge chunks and never-written chunks (fill
+    # value) must give HDF5's own values
+    from costmodel.h5safety import read_array
+
+    rng = np.random.default_rng(1)
+    data = (rng.standard_normal((37, 53)) * 100).astype(dtype)
+    with h5py.File(tmp_path / "g.h5", "w") as handle:
+        for shuffle in (False, True):
+            for fletcher32 in (False, True):
+                layer = handle.create_dataset(f"s{shuffle:d}f{fletcher32:d}", shape=data.shape, dtype=dtype,
+                                              chunks=(16, 20), compression="gzip", shuffle=shuffle,
+                                              fletcher32=fletcher32, fillvalue=np.array(7, dtype))
+                layer[:20, :30] = data[:20, :30]
+        handle.create_dataset("full", data=data, chunks=(5, 50), compression="gzip", shuffle=True)
+    with h5py.File(tmp_path / "g.h5", "r") as handle:
+        for name, layer in handle.items():
+            values = read_array(layer, "g.h5")
+            assert values.dtype == layer.dtype
+            np.testing.assert_array_equal(values, layer[()], err_msg=name)
