@@ -73,6 +73,7 @@ def assert_clean_refusal(response, seconds: float, growth_mb: float, *words: str
     assert problem["status"] == response.status_code and all(w in problem["detail"] for w in words), problem
     assert seconds < MAX_SECONDS and growth_mb < MAX_GROWTH_MB, (seconds, growth_mb, problem)
     assert hf.SECRET not in response.content and hf.SECRET.decode() not in str(response.headers)
+    print(f"\n{response.status_code} in {seconds * 1000:.0f} ms, server peak RSS +{growth_mb:.1f} MB: {problem['detail'][:100]}")
     return problem
 
 
