@@ -70,9 +70,11 @@ def as_cell(pair: tuple[float, float], name: str) -> tuple[int, int]:
 
 
 def load_costmap(path: str, layer: str = "cost"):
-    """``(costmap [H, W], grid)``: a .npy array (grid None), or the ``layer`` of a grid_map JSON
-    (grid: that map, its layers without the costmap's)."""
-    import numpy as np
+    """``(costmap [H, W], grid)``: a .npy array (grid None; its header checked against the cell
+    budget before the data are read), or the ``layer`` of a grid_map JSON (grid: that map, its
+    layers without the costmap's)."""
+    from costmodel.budget import check_map_cells
+    from costmodel.npyfile import read_npy
 
     if path.lower().endswith(".json"):
         return _gridmap_costmap(path, layer)
@@ -80,26 +82,25 @@ def load_costmap(path: str, layer: str = "cost"):
         magic = handle.read(6)
     if magic != b"\x93NUMPY":
         raise TerrexError(f"{path}: not a .npy file (save the costmap with numpy.save) or a grid_map .json")
+
+    def check_shape(shape: tuple[int, ...]) -> None:
+        if len(shape) != 2:
+            raise TerrexError(f"costmap must be a 2-D array, got shape {shape}")
+        check_map_cells(shape[0], shape[1], "costmap")
+
     try:
-        costmap = np.load(path, allow_pickle=False)
-    except (ValueError, OSError, EOFError) as exc:
-        raise TerrexError(f"{path}: unreadable .npy file ({exc})") from None
-    if costmap.ndim != 2:
-        raise TerrexError(f"{path}: costmap must be a 2-D array, got shape {costmap.shape}")
-    return costmap, None
+        return read_npy(path, check_shape), None
+    except TerrexError as exc:
+        raise type(exc)(f"{path}: {exc}") from None
 
 
 def _gridmap_costmap(path: str, layer: str):
-    import json
-
     from costmodel.importers import gridmap_from_json
+    from costmodel.json_input import parse_json
     from costmodel.terrain_map import TerrainMap
 
-    try:
-        with open(path, encoding="utf-8") as handle:
-            message = json.load(handle)
-    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise TerrexError(f"{path}: not valid JSON ({exc})") from None
+    with open(path, "rb") as handle:
+        message = parse_json(handle.read(), path)
     try:
         terrain = gridmap_from_json(message)
     except TerrexError as exc:
@@ -180,7 +181,8 @@ def draw(costmap, paths, png: str, title: str | None = None) -> None:
     from costmodel.terrain_map import TerrainMap
 
     values = np.asarray(costmap, dtype=np.float32)
-    grid = TerrainMap(layers={"cost": values}, resolution=1.0)
+    # the map only gives the drawing its extent; blocked (infinite) cells are drawn blank anyway
+    grid = TerrainMap(layers={"cost": np.where(np.isinf(values), np.nan, values)}, resolution=1.0)
     fig, (ax,) = render.panels(1, size=7.0)
     finite = values[np.isfinite(values)]
     title = title or ", ".join(f"{path.method} path, {path.objective}" for path in paths[:1])

@@ -7,17 +7,19 @@ conversion's conventions.
 from __future__ import annotations
 
 import json
+import math
 import os
-import tokenize
 from pathlib import Path
 
 import numpy as np
 
+from costmodel.budget import check_input_values
 from costmodel.errors import FormatError, TerrexError
 from costmodel.importers.binning import bin_max, resample_max
 from costmodel.importers.gridmap import gridmap_from_bag, gridmap_from_json, is_gridmap_message
 from costmodel.importers.heightmap import heightmap_from_png
 from costmodel.importers.pointcloud import pointcloud_to_map, read_pcd
+from costmodel.npyfile import read_npy
 from costmodel.robots import DEFAULT_RESOLUTION
 from costmodel.terrain_map import TerrainMap
 
@@ -85,13 +87,17 @@ def _read_json(path: Path) -> dict:
     return message
 
 
+def _check_points_shape(shape: tuple[int, ...]) -> None:
+    if len(shape) != 2 or shape[1] not in (3, 6):
+        raise FormatError(f"a point cloud .npy must be a numeric [N, 3] (x y z) or [N, 6] (x y z r g b) array, "
+                          f"got shape {shape}")
+    check_input_values(float(math.prod(shape)), f".npy of shape {shape}")
+
+
 def _read_points_npy(path: Path) -> np.ndarray:
-    try:
-        points = np.load(path, allow_pickle=False)
-    except (ValueError, OSError, EOFError, SyntaxError, UnicodeDecodeError, tokenize.TokenError) as exc:
-        # np.load parses the header with Python's tokenizer: a corrupt header raises its errors
-        raise FormatError(f"not a plain numeric .npy array ({type(exc).__name__}: {exc})") from None
-    return points
+    """The ``[N, 3|6]`` array of a .npy file, its header checked (against the input budget
+    too) before the data are read."""
+    return read_npy(path, _check_points_shape)
 
 
 __all__ = ["SUFFIXES", "bin_max", "gridmap_from_bag", "gridmap_from_json", "heightmap_from_png",
