@@ -23,6 +23,7 @@ import uuid
 from dataclasses import dataclass
 from pathlib import Path
 
+from app.db import StoreBusy
 from app.store import Conflict, NotFound, Store, now
 
 log = logging.getLogger("terrex.jobs")
@@ -30,6 +31,13 @@ log = logging.getLogger("terrex.jobs")
 STATES = ("queued", "running", "succeeded", "failed", "cancelled")
 TERMINAL = frozenset({"succeeded", "failed", "cancelled"})
 KINDS = ("train", "transfer", "seed")
+QUEUE_RETRY_AFTER_S = 30  # a queued job waits for minutes-long ones
+
+
+class QueueFull(Exception):
+    """The job queue holds its most jobs (the service answers 429 with ``Retry-After``)."""
+
+    retry_after_s = QUEUE_RETRY_AFTER_S
 
 
 def _json_safe(value):
@@ -68,12 +76,18 @@ class Jobs:
         conn.execute("INSERT INTO job_events (job_id, event, data, created) VALUES (?, ?, ?, ?)",
                      (job_id, event, json.dumps(_json_safe(data)), now()))
 
-    def submit(self, kind: str, spec: dict) -> dict:
-        """Queue a job; returns its record."""
+    def submit(self, kind: str, spec: dict, *, max_queued: int | None = None) -> dict:
+        """Queue a job; returns its record. :class:`QueueFull` when ``max_queued`` jobs are
+        queued already (counted in the same transaction)."""
         if kind not in KINDS:
             raise ValueError(f"unknown job kind {kind!r}")
         job_id = uuid.uuid4().hex
         with self.db.write() as conn:
+            if max_queued is not None:
+                queued = conn.execute("SELECT COUNT(*) FROM jobs WHERE state = 'queued'").fetchone()[0]
+                if queued >= max_queued:
+                    raise QueueFull(f"{queued} jobs are queued, the most this service holds "
+                                    f"(TERREX_MAX_QUEUED_JOBS); retry when some have run")
             conn.execute("INSERT INTO jobs (id, kind, spec, state, created) VALUES (?, ?, ?, 'queued', ?)",
                          (job_id, kind, json.dumps(spec), now()))
             self._event(conn, job_id, "state", {"state": "queued"})
@@ -243,6 +257,8 @@ class JobRunner:
             while not self._stop.is_set():
                 try:
                     self._tick()
+                except StoreBusy as exc:  # another writer holds the lock: the next tick retries
+                    log.warning("job runner: %s", exc)
                 except Exception:  # keep serving jobs; the next tick retries
                     log.exception("job runner tick failed")
                 self._wake.wait(self.poll_s)
@@ -277,13 +293,13 @@ class JobRunner:
                 active.cancelling = True
                 active.process.terminate()
             return
-        del self._active[active.job_id]
+        # Forgotten only once its outcome is recorded: a store busy now is retried next tick.
         if active.cancelling:
             self.jobs.finish(active.job_id, active.attempt, "cancelled", error="cancelled by request")
-            return
-        # A worker records its own outcome; this only catches a worker that died without one.
-        self.jobs.finish(active.job_id, active.attempt, "failed",
-                         error=f"worker exited with status {status}: {self._log_tail(active.job_id)}")
+        else:  # a worker records its own outcome; this only catches a worker that died without one
+            self.jobs.finish(active.job_id, active.attempt, "failed",
+                             error=f"worker exited with status {status}: {self._log_tail(active.job_id)}")
+        del self._active[active.job_id]
 
     def _log_tail(self, job_id: str, lines: int = 5) -> str:
         try:

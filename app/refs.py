@@ -21,6 +21,10 @@ _NAME = re.compile(NAME_PATTERN)
 _ALIAS = re.compile(ALIAS_PATTERN)
 
 
+def _is_number(tag: str) -> bool:
+    return tag.isascii() and tag.isdigit()  # str.isdigit alone also takes '²', which int() refuses
+
+
 @dataclass(frozen=True)
 class ModelRef:
     """A parsed reference: ``tag`` is a version number (as text) or an alias."""
@@ -31,7 +35,7 @@ class ModelRef:
     @property
     def version(self) -> int | None:
         """The version number when the tag is one, else None."""
-        return int(self.tag) if self.tag.isdigit() else None
+        return int(self.tag) if _is_number(self.tag) else None
 
     def __str__(self) -> str:
         return f"{self.name}@{self.tag}"
@@ -62,7 +66,7 @@ def parse_ref(text: str) -> ModelRef:
         raise TerrexError(f"invalid model reference {text!r}: nothing after '@'")
     check_name(name)
     tag = tag or LATEST
-    if tag.isdigit():
+    if _is_number(tag):
         if int(tag) < 1:
             raise TerrexError(f"invalid model reference {text!r}: versions start at 1")
         return ModelRef(name, str(int(tag)))

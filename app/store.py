@@ -12,27 +12,31 @@ Layout of the data folder (docs/api.md, "Store layout")::
     tmp/                              uploads in flight (emptied at start)
 
 Every file is written to ``tmp/`` or beside its final name and renamed into place, and its
-row is committed after the rename, so a crash never leaves a row without its file. Model
-versions are immutable integers, never reused, even after a delete.
+row is committed after the rename, so a crash never leaves a row without its file; a row
+that cannot be committed (the database stays locked: :class:`app.db.StoreBusy`) takes its
+file away again, so nothing is left without a row either. Model versions are immutable
+integers, never reused, even after a delete.
 """
 
 from __future__ import annotations
 
 import hashlib
-import io
 import json
 import shutil
+import threading
 import time
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from datetime import datetime, timezone
 from pathlib import Path
 
 import numpy as np
 
-from app.db import Database
+from app.db import BUSY_TIMEOUT_S, Database
 from app.files import check_hdf5, check_safetensors, move_into_place, sha256_file, temp_dir, temp_path
 from app.refs import DEFAULT_ALIAS, LATEST, ModelRef, check_alias, check_name, parse_ref
 from costmodel import COST_METHODS, ROBOTS, Run, TerrainMap, read_map, read_run, write_map
-from costmodel.errors import ModelError, TerrexError
+from costmodel.errors import FormatError, ModelError, TerrexError
 
 WEIGHTS_FILE = "model.safetensors"
 CARD_FILE = "card.json"
@@ -74,6 +78,21 @@ class NotFound(TerrexError):
 
 class Conflict(TerrexError):
     """A request that contradicts the store's state (the service answers 409)."""
+
+
+class StripedLocks:
+    """A fixed set of locks picked by key hash: two threads working on the same key take
+    turns, and the locks stay bounded however many keys a long-running service sees."""
+
+    def __init__(self, stripes: int = 64) -> None:
+        self._locks = [threading.Lock() for _ in range(stripes)]
+
+    def __call__(self, key: object) -> threading.Lock:
+        return self._locks[hash(key) % len(self._locks)]
+
+
+def _remove(path: Path) -> None:
+    shutil.rmtree(path, ignore_errors=True) if path.is_dir() else path.unlink(missing_ok=True)
 
 
 def now() -> str:
@@ -126,12 +145,15 @@ def _sharded(root: Path, key: str, suffix: str) -> Path:
 class Store:
     """Metadata in SQLite, content in files under ``data_dir`` (see the module docstring)."""
 
-    def __init__(self, data_dir: str | Path) -> None:
+    def __init__(self, data_dir: str | Path, *, busy_timeout_s: float = BUSY_TIMEOUT_S) -> None:
         self.root = Path(data_dir)
         self.root.mkdir(parents=True, exist_ok=True)
         self.tmp = self.root / "tmp"
         self.tmp.mkdir(exist_ok=True)
-        self.db = Database(self.root / "terrex.db", SCHEMA)
+        self.db = Database(self.root / "terrex.db", SCHEMA, busy_timeout_s=busy_timeout_s)
+        # Content-addressed files: two adds of one id in this process take turns, so that one
+        # add's clean-up never removes the file another add's row needs.
+        self._publishing = StripedLocks()
         self._seed_robots()
 
     # --- files --------------------------------------------------------------------------------
@@ -149,7 +171,20 @@ class Store:
         limit = time.time() - older_than_s
         for item in self.tmp.iterdir():
             if item.stat().st_mtime <= limit:
-                shutil.rmtree(item, ignore_errors=True) if item.is_dir() else item.unlink(missing_ok=True)
+                _remove(item)
+
+    @contextmanager
+    def _published(self, paths: list[Path], has_row: Callable[[], bool] = lambda: False) -> Iterator[None]:
+        """Around the commit of the row of files renamed into place (``paths``, which the
+        block may still fill): when the commit fails the files go too, unless a row of another
+        add of the same content refers to them (``has_row``)."""
+        try:
+            yield
+        except BaseException:
+            if not has_row():
+                for path in paths:
+                    _remove(path)
+            raise
 
     # --- robots -------------------------------------------------------------------------------
 
@@ -201,22 +236,35 @@ class Store:
         return _sharded(self.root / "maps", map_id, ".h5")
 
     def add_map(self, terrain: TerrainMap, source: str) -> tuple[dict, bool]:
-        """Store a map (deduplicated by content); returns (info, created)."""
+        """Store a map (deduplicated by content); returns (info, created). The map is checked
+        before anything is written: its description must be finite JSON and the map file
+        writable (a refused map leaves nothing behind)."""
         map_id = map_digest(terrain)
-        row = self.db.one("SELECT info FROM maps WHERE id = ?", (map_id,))
-        if row is not None:
-            return json.loads(row["info"]), False
-        tmp = self.temp_file(".h5")
-        try:
-            write_map(tmp, terrain)
-            move_into_place(tmp, self.map_path(map_id))
-        finally:
-            tmp.unlink(missing_ok=True)
         info = map_info(map_id, terrain)
-        with self.db.write() as conn:
-            conn.execute("INSERT OR IGNORE INTO maps VALUES (?, ?, ?, ?)",
-                         (map_id, json.dumps(info), source, now()))
-        return info, True
+        try:
+            encoded = json.dumps(info, allow_nan=False)
+        except ValueError:
+            raise FormatError(f"the map's geometry is out of range: {terrain.shape[0]} x {terrain.shape[1]} cells "
+                              f"of {terrain.resolution:g} m span {info['size_m'][0]:g} x {info['size_m'][1]:g} m "
+                              f"from origin ({terrain.origin_x:g}, {terrain.origin_y:g})") from None
+        with self._publishing(map_id):
+            if self._has_map(map_id):
+                return self.get_map(map_id), False
+            tmp = self.temp_file(".h5")
+            try:
+                try:
+                    write_map(tmp, terrain)
+                except (ValueError, TypeError) as exc:  # h5py refuses what it cannot store
+                    raise FormatError(f"the map cannot be stored: {exc}") from None
+                path = move_into_place(tmp, self.map_path(map_id))
+            finally:
+                tmp.unlink(missing_ok=True)
+            with self._published([path], lambda: self._has_map(map_id)), self.db.write() as conn:
+                conn.execute("INSERT OR IGNORE INTO maps VALUES (?, ?, ?, ?)", (map_id, encoded, source, now()))
+        return self.get_map(map_id), True
+
+    def _has_map(self, map_id: str) -> bool:
+        return self.db.one("SELECT 1 FROM maps WHERE id = ?", (map_id,)) is not None
 
     def add_map_file(self, path: Path, source: str) -> tuple[dict, bool]:
         """Store the map of an uploaded HDF5 map or run file."""
@@ -237,15 +285,16 @@ class Store:
         self.get_map(map_id)
         return read_map(self.map_path(map_id))
 
-    def delete_map(self, map_id: str) -> None:
-        """Delete a map and the costmaps computed from it."""
-        self.get_map(map_id)
-        costmaps = [r["id"] for r in self.db.query("SELECT id FROM costmaps WHERE map_id = ?", (map_id,))]
+    def delete_map(self, map_id: str) -> list[str]:
+        """Delete a map and the costmaps computed from it; returns the costmaps' ids."""
         with self.db.write() as conn:
-            conn.execute("DELETE FROM maps WHERE id = ?", (map_id,))
+            costmaps = [r["id"] for r in conn.execute("SELECT id FROM costmaps WHERE map_id = ?", (map_id,))]
+            if conn.execute("DELETE FROM maps WHERE id = ?", (map_id,)).rowcount == 0:  # costmaps cascade
+                raise NotFound(f"no map {map_id!r}")
         self.map_path(map_id).unlink(missing_ok=True)
         for costmap_id in costmaps:
             self.costmap_path(costmap_id).unlink(missing_ok=True)
+        return costmaps
 
     # --- datasets (run files) -----------------------------------------------------------------
 
@@ -257,15 +306,18 @@ class Store:
         check_hdf5(path, "a dataset (run file)")
         run = read_run(path)
         dataset_id = sha256_file(path)
-        row = self.db.one("SELECT info FROM datasets WHERE id = ?", (dataset_id,))
-        if row is not None:
-            path.unlink(missing_ok=True)
-            return self.get_dataset(dataset_id), False
         info = dataset_info(dataset_id, run, path.stat().st_size, filename)
-        move_into_place(path, self.dataset_path(dataset_id))
-        with self.db.write() as conn:
-            conn.execute("INSERT OR IGNORE INTO datasets VALUES (?, ?, ?)", (dataset_id, json.dumps(info), now()))
+        with self._publishing(dataset_id):
+            if self._has_dataset(dataset_id):
+                path.unlink(missing_ok=True)
+                return self.get_dataset(dataset_id), False
+            stored = move_into_place(path, self.dataset_path(dataset_id))
+            with self._published([stored], lambda: self._has_dataset(dataset_id)), self.db.write() as conn:
+                conn.execute("INSERT OR IGNORE INTO datasets VALUES (?, ?, ?)", (dataset_id, json.dumps(info), now()))
         return self.get_dataset(dataset_id), True
+
+    def _has_dataset(self, dataset_id: str) -> bool:
+        return self.db.one("SELECT 1 FROM datasets WHERE id = ?", (dataset_id,)) is not None
 
     def get_dataset(self, dataset_id: str) -> dict:
         row = self.db.one("SELECT info, created FROM datasets WHERE id = ?", (dataset_id,))
@@ -305,19 +357,24 @@ class Store:
             card = json.loads(card_path.read_text(encoding="utf-8"))
         except (UnicodeDecodeError, ValueError) as exc:
             raise ModelError(f"{CARD_FILE} is not valid JSON: {exc}") from None
+        except RecursionError:
+            raise ModelError(f"{CARD_FILE} nests too deeply to be a model card") from None
         if not isinstance(card, dict):
             raise ModelError(f"{CARD_FILE} must hold a JSON object")
         load_model(source_dir)  # raises ModelError naming what is wrong
         folder = self.temp_folder()
+        stored: list[Path] = []  # the folder once renamed into place, before its row commits
         try:
             shutil.copyfile(weights, folder / WEIGHTS_FILE)
-            with self.db.write() as conn:
+            # The digest covers the card, which holds name and version (never reused): no other
+            # row can refer to this folder, so when the transaction fails the folder goes.
+            with self._published(stored), self.db.write() as conn:
                 row = conn.execute("SELECT last_version FROM model_names WHERE name = ?", (name,)).fetchone()
                 version = (row["last_version"] if row else 0) + 1
                 card = {**card, "name": name, "version": version}
                 (folder / CARD_FILE).write_text(json.dumps(card, indent=2), encoding="utf-8")
                 digest = hashlib.sha256((sha256_file(folder / CARD_FILE) + sha256_file(folder / WEIGHTS_FILE)).encode()).hexdigest()
-                move_into_place(folder, self.root / "models" / digest)
+                stored.append(move_into_place(folder, self.root / "models" / digest))
                 conn.execute("INSERT OR REPLACE INTO model_names VALUES (?, ?)", (name, version))
                 conn.execute("INSERT INTO models VALUES (?, ?, ?, ?, ?, ?, ?)",
                              (name, version, digest, json.dumps(card), weights.stat().st_size, now(), job))
@@ -336,11 +393,10 @@ class Store:
         if ref.version is not None:
             row = self.db.one("SELECT version FROM models WHERE name = ? AND version = ?", (ref.name, ref.version))
         elif ref.tag == LATEST:
-            row = self.db.one("SELECT MAX(version) AS version FROM models WHERE name = ? HAVING version IS NOT NULL",
-                              (ref.name,))
+            row = self.db.one("SELECT MAX(version) AS version FROM models WHERE name = ?", (ref.name,))
         else:
             row = self.db.one("SELECT version FROM aliases WHERE name = ? AND alias = ?", (ref.name, ref.tag))
-        if row is None:
+        if row is None or row["version"] is None:  # (MAX over no rows is one row of NULL)
             raise NotFound(f"no model {ref}")
         return ModelRef(ref.name, str(row["version"]))
 
@@ -390,6 +446,31 @@ class Store:
         names = [r["name"] for r in self.db.query("SELECT DISTINCT name FROM models ORDER BY name")]
         return [self.get_model(name) for name in names]
 
+    def robots_defaulting_to(self, name: str, *, version: int | None = None, alias: str | None = None) -> list[str]:
+        """The robots whose ``default_model`` resolves to a version of model ``name`` (any,
+        or ``version``), or resolves through its ``alias``: what deleting that would take away."""
+        robots = []
+        for row in self.db.query("SELECT name, profile FROM robots ORDER BY name"):
+            ref = parse_ref(json.loads(row["profile"])["default_model"])
+            if ref.name != name:
+                continue
+            try:
+                resolved = self.resolve(ref)
+            except NotFound:  # resolves to nothing now: nothing to take away
+                continue
+            if alias is not None:
+                hit = ref.tag == alias
+            else:
+                hit = version is None or resolved.version == version
+            if hit:
+                robots.append(row["name"])
+        return robots
+
+    def _refuse_if_default(self, what: str, robots: list[str]) -> None:
+        if robots:
+            raise Conflict(f"{what} is the default model of robot(s) {', '.join(robots)}; point their "
+                           f"default_model elsewhere first, or delete with ?force=true")
+
     def set_alias(self, name: str, alias: str, version: int) -> dict:
         check_alias(alias, settable=True)
         self.resolve(ModelRef(name, str(version)))
@@ -397,33 +478,45 @@ class Store:
             conn.execute("INSERT OR REPLACE INTO aliases VALUES (?, ?, ?)", (name, alias, version))
         return {"name": name, "alias": alias, "version": version, "ref": f"{name}@{version}"}
 
-    def delete_alias(self, name: str, alias: str) -> None:
+    def delete_alias(self, name: str, alias: str, *, force: bool = False) -> None:
+        """Delete an alias; refused (Conflict) while a robot's default model names it, unless ``force``."""
         with self.db.write() as conn:
+            if not force:
+                self._refuse_if_default(f"{name}@{alias}", self.robots_defaulting_to(name, alias=alias))
             if conn.execute("DELETE FROM aliases WHERE name = ? AND alias = ?", (name, alias)).rowcount == 0:
                 raise NotFound(f"no alias {name}@{alias}")
 
-    def delete_model_version(self, name: str, version: int) -> None:
-        """Delete one version (its number is never reused) and its cached costmaps."""
-        self._delete_models(name, version)
+    def delete_model_version(self, name: str, version: int, *, force: bool = False) -> list[str]:
+        """Delete one version (its number is never reused), its aliases and its cached
+        costmaps (returns their ids); refused (Conflict) while a robot's default model
+        resolves to it, unless ``force``."""
+        return self._delete_models(name, version, force)
 
-    def delete_model(self, name: str) -> None:
-        """Delete every version and alias of ``name``."""
-        self._delete_models(name, None)
+    def delete_model(self, name: str, *, force: bool = False) -> list[str]:
+        """Delete every version and alias of ``name`` and their cached costmaps (returns their
+        ids); refused (Conflict) while a robot's default model names it, unless ``force``."""
+        return self._delete_models(name, None, force)
 
-    def _delete_models(self, name: str, version: int | None) -> None:
+    def _delete_models(self, name: str, version: int | None, force: bool) -> list[str]:
         where, params = ("name = ?", (name,)) if version is None else ("name = ? AND version = ?", (name, version))
-        rows = self.db.query(f"SELECT version, digest FROM models WHERE {where}", params)
-        if not rows:
-            raise NotFound(f"no model {name}" + ("" if version is None else f"@{version}"))
-        refs = [f"{name}@{row['version']}" for row in rows]
-        costmaps = [r["id"] for ref in refs for r in self.db.query("SELECT id FROM costmaps WHERE model = ?", (ref,))]
+        # One transaction: the check, the rows, the costmaps they scored (no alias can move
+        # and no costmap can be added in between).
         with self.db.write() as conn:
+            rows = conn.execute(f"SELECT version, digest FROM models WHERE {where}", params).fetchall()
+            if not rows:
+                raise NotFound(f"no model {name}" + ("" if version is None else f"@{version}"))
+            if not force:
+                self._refuse_if_default(f"model {name}" + ("" if version is None else f"@{version}"),
+                                        self.robots_defaulting_to(name, version=version))
+            refs = [(f"{name}@{row['version']}",) for row in rows]
+            costmaps = [r["id"] for ref in refs for r in conn.execute("SELECT id FROM costmaps WHERE model = ?", ref)]
             conn.execute(f"DELETE FROM models WHERE {where}", params)
-            conn.executemany("DELETE FROM costmaps WHERE model = ?", [(ref,) for ref in refs])
+            conn.executemany("DELETE FROM costmaps WHERE model = ?", refs)
         for row in rows:
             shutil.rmtree(self.root / "models" / row["digest"], ignore_errors=True)
         for costmap_id in costmaps:
             self.costmap_path(costmap_id).unlink(missing_ok=True)
+        return costmaps
 
     # --- costmaps (a cache: computed from a map and a model version) --------------------------
 
@@ -442,14 +535,6 @@ class Store:
     def add_costmap(self, map_id: str, model: ModelRef, costs: np.ndarray, extra: dict) -> dict:
         """Cache ``costs`` (float32 [H, W], NaN unknown) for ``map_id`` under resolved ``model``."""
         costmap_id = self.costmap_id(map_id, model)
-        buffer = io.BytesIO()
-        np.save(buffer, np.ascontiguousarray(costs, dtype=np.float32), allow_pickle=False)
-        tmp = self.temp_file(".npy")
-        try:
-            tmp.write_bytes(buffer.getvalue())
-            move_into_place(tmp, self.costmap_path(costmap_id))
-        finally:
-            tmp.unlink(missing_ok=True)
         known = costs[np.isfinite(costs)]
         info = {"id": costmap_id, "map_id": map_id, "model": str(model), "shape": list(costs.shape),
                 "stats": {"min": float(known.min()) if known.size else None,
@@ -457,12 +542,25 @@ class Store:
                           "mean": float(known.mean()) if known.size else None,
                           "unknown_fraction": float(1.0 - known.size / costs.size)},
                 **extra, "created": now()}
-        with self.db.write() as conn:
-            if conn.execute("SELECT 1 FROM maps WHERE id = ?", (map_id,)).fetchone() is None:
-                raise NotFound(f"no map {map_id!r} (deleted while its costmap was computed)")
-            conn.execute("INSERT OR REPLACE INTO costmaps VALUES (?, ?, ?, ?, ?)",
-                         (costmap_id, map_id, str(model), json.dumps(info), info["created"]))
+        with self._publishing(costmap_id):
+            tmp = self.temp_file(".npy")
+            try:
+                np.save(tmp, np.ascontiguousarray(costs, dtype=np.float32), allow_pickle=False)
+                path = move_into_place(tmp, self.costmap_path(costmap_id))
+            finally:
+                tmp.unlink(missing_ok=True)
+            with self._published([path], lambda: self._has_costmap(costmap_id)), self.db.write() as conn:
+                if conn.execute("SELECT 1 FROM maps WHERE id = ?", (map_id,)).fetchone() is None:
+                    raise NotFound(f"no map {map_id!r} (deleted while its costmap was computed)")
+                if conn.execute("SELECT 1 FROM models WHERE name = ? AND version = ?",
+                                (model.name, model.version)).fetchone() is None:
+                    raise NotFound(f"no model {model} (deleted while its costmap was computed)")
+                conn.execute("INSERT OR REPLACE INTO costmaps VALUES (?, ?, ?, ?, ?)",
+                             (costmap_id, map_id, str(model), json.dumps(info), info["created"]))
         return info
+
+    def _has_costmap(self, costmap_id: str) -> bool:
+        return self.db.one("SELECT 1 FROM costmaps WHERE id = ?", (costmap_id,)) is not None
 
     def get_costmap(self, costmap_id: str) -> dict:
         row = self.db.one("SELECT info FROM costmaps WHERE id = ?", (costmap_id,))
@@ -481,9 +579,9 @@ class Store:
             raise NotFound(f"no costmap {costmap_id!r}") from None
 
     def delete_costmap(self, costmap_id: str) -> None:
-        self.get_costmap(costmap_id)
         with self.db.write() as conn:
-            conn.execute("DELETE FROM costmaps WHERE id = ?", (costmap_id,))
+            if conn.execute("DELETE FROM costmaps WHERE id = ?", (costmap_id,)).rowcount == 0:
+                raise NotFound(f"no costmap {costmap_id!r}")
         self.costmap_path(costmap_id).unlink(missing_ok=True)
 
     def ping(self) -> None:

@@ -23,15 +23,15 @@ def world_to_cell(geometry: GridGeometry, shape: tuple[int, int], x: float, y: f
         raise PlanningError(f"{name} must be two numbers (x, y) in metres, got {(x, y)!r}") from None
     if not (math.isfinite(x) and math.isfinite(y)):
         raise PlanningError(f"{name} ({x}, {y}) must be finite")
-    col = math.floor((x - geometry.origin_x) / geometry.resolution)
-    row = math.floor((y - geometry.origin_y) / geometry.resolution)
-    if not (0 <= row < shape[0] and 0 <= col < shape[1]):
+    col = (x - geometry.origin_x) / geometry.resolution
+    row = (y - geometry.origin_y) / geometry.resolution
+    if not (0 <= row < shape[0] and 0 <= col < shape[1]):  # compared as floats: 1e308 / 0.075 is inf
         width = shape[1] * geometry.resolution
         height = shape[0] * geometry.resolution
         raise PlanningError(
             f"{name} ({x:g}, {y:g}) m is off the map, which spans x {geometry.origin_x:g}.."
             f"{geometry.origin_x + width:g} m, y {geometry.origin_y:g}..{geometry.origin_y + height:g} m")
-    return row, col
+    return math.floor(row), math.floor(col)
 
 
 def cell_points_to_world(geometry: GridGeometry, points: np.ndarray) -> np.ndarray:

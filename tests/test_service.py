@@ -65,6 +65,8 @@ def test_health_docs_and_metrics(client):
     assert metrics.headers["content-type"].startswith("text/plain")
     assert 'terrex_http_requests_total{method="GET",route="/v2/health/live",status="200"}' in metrics.text
     assert 'terrex_jobs{state="queued"}' in metrics.text
+    assert client.get("/v1/session").json() == {"token_required": False, "authenticated": True}  # no token set
+    assert client.post("/v1/session", json={"token": "anything"}).status_code == 204
 
 
 def test_robot_profiles(client):

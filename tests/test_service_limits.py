@@ -1,49 +1,17 @@
-"""Writes need the bearer token when one is set; bodies over a route's limit are refused with
-413 while they stream in (before the client has finished sending)."""
+"""Bodies over a route's limit are refused with 413 while they stream in (before the client
+has finished sending). (Who may read and write: test_service_auth.py.)"""
 
 from __future__ import annotations
 
-import json
 import select
 import socket
 import time
 
 import pytest
 
-from test_service_harness import Server, map_json
+from test_service_harness import Server
 
-TOKEN = "s3cret-token"
 MIB = 1 << 20
-
-
-@pytest.fixture(scope="module")
-def secured(tmp_path_factory):
-    server = Server(tmp_path_factory.mktemp("auth") / "data", env={"TERREX_API_TOKEN": TOKEN}).start()
-    yield server
-    server.stop()
-
-
-def test_writes_need_the_token_reads_do_not(secured):
-    import numpy as np
-
-    body = map_json(np.zeros((4, 4)))
-    with secured.client() as anonymous:
-        assert anonymous.get("/v1/robots").status_code == 200
-        assert anonymous.get("/v2/health/ready").status_code == 200
-        refused = anonymous.post("/v1/maps", json=body)
-        assert refused.status_code == 401 and refused.headers["www-authenticate"].startswith("Bearer")
-        assert refused.headers["content-type"].startswith("application/problem+json")
-        assert refused.json()["type"] == "urn:terrex:problem:unauthorized"
-        assert anonymous.put("/v1/models/x/aliases/y", json={"version": 1}).status_code == 401
-        assert anonymous.delete("/v1/maps/" + "0" * 64).status_code == 401
-        assert anonymous.post("/v1/jobs/" + "0" * 32 + "/cancel").status_code == 401
-    with secured.client("wrong") as wrong:
-        assert "not valid" in wrong.post("/v1/maps", json=body).json()["detail"]
-    with secured.client(TOKEN) as allowed:
-        assert allowed.post("/v1/maps", json=body).status_code == 201
-        assert allowed.delete("/v1/maps/" + "0" * 64).status_code == 404
-    security = next(iter(json.loads(secured.client().get("/openapi.json").text)["paths"]["/v1/maps"]["post"]["security"]))
-    assert "bearer" in security
 
 
 @pytest.fixture(scope="module")

@@ -5,12 +5,15 @@ from __future__ import annotations
 
 import hashlib
 import pickle
+import sqlite3
+import time
 
 import numpy as np
 import pytest
 
+from app.db import StoreBusy
 from app.refs import ModelRef, parse_ref
-from app.store import NotFound, Store, map_digest
+from app.store import Conflict, NotFound, Store, map_digest
 from costmodel import TerrainMap, write_map
 from costmodel.errors import FormatError, ModelError, TerrexError
 from test_service_harness import model_dirs, sim_run_files  # noqa: F401
@@ -96,13 +99,56 @@ def test_model_versions_are_immutable_and_never_reused(store, model_dirs):  # no
     _, stored = store.model_dir("spot@1")
     from costmodel import load_model
     assert load_model(stored).card["name"] == "spot"  # the stored card loads with registry fields
-    store.delete_model_version("spot", 1)
+    with pytest.raises(Conflict, match="default model of robot.*spot"):
+        store.delete_model_version("spot", 1)  # robot spot's default (spot@default) resolves to it
+    store.delete_model_version("spot", 1, force=True)
     with pytest.raises(NotFound):
         store.resolve("spot@default")  # the alias went with its version
     assert store.add_model_version("spot", folder)["version"] == 3
-    store.delete_model("spot")
+    store.delete_model("spot")  # no robot's default resolves to it any more
     assert store.list_models() == []
     assert store.add_model_version("spot", folder)["version"] == 4
+
+
+def test_what_a_robots_default_resolves_to_is_not_deleted_without_force(store, model_dirs):  # noqa: F811
+    for _ in range(2):
+        store.add_model_version("spot", model_dirs["spot"])
+    store.set_alias("spot", "default", 1)
+    store.set_alias("spot", "candidate", 2)
+    for delete in (lambda **kw: store.delete_model("spot", **kw), lambda **kw: store.delete_alias("spot", "default", **kw),
+                   lambda **kw: store.delete_model_version("spot", 1, **kw)):
+        with pytest.raises(Conflict, match="spot"):
+            delete()
+    store.delete_model_version("spot", 2)  # not a default: its alias goes with it
+    assert store.get_model("spot")["aliases"] == {"default": 1}
+    store.put_robot("spot", {**store.get_robot("spot"), "default_model": "spot"})  # = spot@latest
+    store.delete_alias("spot", "default")
+    with pytest.raises(Conflict):
+        store.delete_model_version("spot", 1)  # spot@latest resolves to it
+    store.delete_model("spot", force=True)
+    assert store.list_models() == [] and store.get_robot("spot")["default_model_resolved"] is None
+
+
+def test_a_locked_database_is_store_busy_and_leaves_no_file(tmp_path, sim_run_files):  # noqa: F811
+    store = Store(tmp_path / "data", busy_timeout_s=0.2)
+    holder = sqlite3.connect(store.db.path, isolation_level=None)
+    holder.execute("BEGIN IMMEDIATE")  # another process's write transaction, as far as SQLite knows
+    try:
+        started = time.monotonic()
+        with pytest.raises(StoreBusy, match="busy"):
+            store.add_map(small_map(), "json")
+        assert time.monotonic() - started < 2.0
+        upload = store.temp_file(".h5")
+        upload.write_bytes(sim_run_files["spot"][0].read_bytes())
+        with pytest.raises(StoreBusy):
+            store.add_dataset(upload)
+    finally:
+        holder.execute("ROLLBACK")
+        holder.close()
+    for folder in ("maps", "datasets"):
+        assert not [p for p in (store.root / folder).rglob("*") if p.is_file()], folder
+    info, created = store.add_map(small_map(), "json")
+    assert created and store.map_path(info["id"]).exists()
 
 
 def test_model_uploads_must_be_safetensors(store, model_dirs, tmp_path):  # noqa: F811

@@ -11,12 +11,17 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "serve", help="run the HTTP service",
         description="Run the Terrex HTTP service. On a first start it trains demo models for scarab2 and "
                     "spot in the background (readiness at /v2/health/ready turns true when done). "
-                    "Set TERREX_API_TOKEN to require 'Authorization: Bearer <token>' on writes.")
+                    "Set TERREX_API_TOKEN to require 'Authorization: Bearer <token>' (or the session cookie "
+                    "POST /v1/session gives for it) on every /v1 request. Limits, pools and timeouts: "
+                    "TERREX_* variables, docs/api.md 'Configuration'.")
     parser.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1)")
     parser.add_argument("--port", type=int, default=8000, help="port (default 8000)")
     parser.add_argument("--data-dir", type=Path, default=Path(".terrex"),
                         help="store folder: SQLite database and files (default ./.terrex)")
     parser.add_argument("--no-seed", action="store_true", help="do not train the demo models on a first start")
+    parser.add_argument("--max-cells", type=int, default=None,
+                        help="cell budget: the most map cells (rows x columns) any input may declare "
+                             "(default: TERREX_MAX_CELLS or 4096 x 4096); outputs may hold 4x as many values")
     parser.add_argument("--log-level", default="info", choices=("critical", "error", "warning", "info", "debug"))
     parser.set_defaults(func=serve)
 
@@ -33,9 +38,10 @@ def serve(args: argparse.Namespace) -> int:
     import uvicorn
 
     from app.service import Settings, create_app
+    from app.service.protocol import protocol_with_deadlines
 
     logging.basicConfig(level=args.log_level.upper(), format="%(asctime)s %(name)s %(levelname)s %(message)s")
-    settings = Settings.from_env(data_dir=args.data_dir, seed=not args.no_seed)
+    settings = Settings.from_env(data_dir=args.data_dir, seed=not args.no_seed, max_cells=args.max_cells)
     app = create_app(settings)
     # A wildcard address is not one to connect to: show the loopback one.
     host = {"0.0.0.0": "127.0.0.1", "::": "[::1]"}.get(args.host, f"[{args.host}]" if ":" in args.host else args.host)
@@ -44,5 +50,7 @@ def serve(args: argparse.Namespace) -> int:
     if settings.seed:
         print(f"Demo models train in the background; ready when {base}/v2/health/ready says so.", flush=True)
     print(f"Try: {example_request(base)}", flush=True)
-    uvicorn.run(app, host=args.host, port=args.port, log_level=args.log_level, timeout_graceful_shutdown=10)
+    protocol = protocol_with_deadlines(settings.header_timeout_s, settings.body_timeout_s, settings.body_min_bytes)
+    uvicorn.run(app, host=args.host, port=args.port, log_level=args.log_level, timeout_graceful_shutdown=10,
+                http=protocol)
     return 0

@@ -1,9 +1,11 @@
 """``create_app(settings)``: the FastAPI app, its middleware, and its lifecycle.
 
-Middleware, outermost first: metrics (every request is counted), bearer token (writes),
-body limits (while streaming), then FastAPI's routing with problem+json error handlers.
-The lifespan holds the data folder's lock, starts the job runner (which recovers jobs the
-last stop interrupted) and queues demo seeding when it is enabled and not yet done.
+Middleware, outermost first: metrics (every request is counted), the token gate (every
+``/v1`` request when a token is set), body limits (while streaming), then FastAPI's routing
+with problem+json error handlers. The lifespan holds the data folder's lock, starts the job
+runner (which recovers jobs the last stop interrupted) and queues demo seeding when it is
+enabled and not yet done. Deadlines on the wire (slow clients) are the protocol's
+(app/service/protocol.py, given to uvicorn by ``terrex serve``).
 """
 
 from __future__ import annotations
@@ -22,22 +24,30 @@ from fastapi.openapi.utils import get_openapi
 from app.jobs import JobRunner, Jobs
 from app.seed import ensure_seeded
 from app.service import problems
-from app.service.auth import READ_METHODS, BearerTokenMiddleware
+from app.service.auth import AuthMiddleware, Gate, Sessions, needs_auth
 from app.service.context import Context
 from app.service.limits import BodyLimitMiddleware
 from app.service.metrics import Metrics, MetricsMiddleware
-from app.service.routes import costmaps, datasets, health, jobs, maps, models, plans, robots
+from app.service.routes import costmaps, datasets, health, jobs, maps, models, plans, robots, session
+from app.service.schemas import CostmapIn, PlanIn
 from app.service.scoring import Scorer
 from app.service.settings import Settings
+from app.service.work import WorkPool
 from app.store import Store
+from costmodel.budget import set_max_cells
 from costmodel.errors import TerrexError
 
 log = logging.getLogger("terrex.service")
 
 DESCRIPTION = """Learned terrain costmaps for a heterogeneous robot team, transfer of terrain
 experience between robots, and minimal-cost planning. Errors are RFC 9457 problem details
-(`application/problem+json`); when the service has a token, writes need
-`Authorization: Bearer <token>`. Guide: docs/api.md."""
+(`application/problem+json`); when the service has a token, every `/v1` request needs
+`Authorization: Bearer <token>` or the session cookie `POST /v1/session` gives for it.
+Guide: docs/api.md."""
+# Seconds a client is asked to wait (Retry-After) when a pool is full: grid work takes
+# milliseconds, an OMPL plan its time limit.
+WORK_RETRY_AFTER_S = 1
+OMPL_RETRY_AFTER_S = 10
 
 
 def _version() -> str:
@@ -91,8 +101,9 @@ def warm_up(context: Context) -> None:
     gc.freeze()
 
 
-def _openapi(app: FastAPI, extra_schemas) -> dict:
-    """The generated schema plus the schemas only upload bodies use, and bearer security on writes."""
+def _openapi(app: FastAPI, extra_schemas, open_metrics: bool) -> dict:
+    """The generated schema plus the schemas only hand-read bodies use, and the security
+    (bearer or session cookie) of the operations that need the token."""
     if app.openapi_schema is None:
         schema = get_openapi(title=app.title, version=app.version, description=app.description, routes=app.routes)
         components = schema.setdefault("components", {})
@@ -101,12 +112,15 @@ def _openapi(app: FastAPI, extra_schemas) -> dict:
             generated = model.model_json_schema(ref_template="#/components/schemas/{model}")
             defs.update(generated.pop("$defs", {}))
             defs.setdefault(model.__name__, generated)
-        components["securitySchemes"] = {"bearer": {"type": "http", "scheme": "bearer",
-                                                    "description": "needed for writes when TERREX_API_TOKEN is set"}}
-        for operations in schema.get("paths", {}).values():
+        components["securitySchemes"] = {
+            "bearer": {"type": "http", "scheme": "bearer", "description": "the token, when TERREX_API_TOKEN is set"},
+            "session": {"type": "apiKey", "in": "cookie", "name": "terrex_session",
+                        "description": "the cookie POST /v1/session gives for the token (writes also need "
+                                       "the header X-Terrex-CSRF: 1)"}}
+        for path, operations in schema.get("paths", {}).items():
             for method, operation in operations.items():
-                if method.upper() not in READ_METHODS:
-                    operation["security"] = [{"bearer": []}]
+                if needs_auth(method.upper(), path, open_metrics):
+                    operation["security"] = [{"bearer": []}, {"session": []}]
         app.openapi_schema = schema
     return app.openapi_schema
 
@@ -114,12 +128,19 @@ def _openapi(app: FastAPI, extra_schemas) -> dict:
 def create_app(settings: Settings | None = None) -> FastAPI:
     """The Terrex service over the store in ``settings.data_dir``."""
     settings = settings or Settings.from_env()
-    store = Store(settings.data_dir)
+    if settings.max_cells is not None:
+        set_max_cells(settings.max_cells)
+    store = Store(settings.data_dir, busy_timeout_s=settings.db_busy_timeout_s)
     job_records = Jobs(store)
+    work = WorkPool("work", settings.work_threads, settings.work_queue, WORK_RETRY_AFTER_S)
+    ompl = WorkPool("ompl", settings.ompl_threads, settings.ompl_queue, OMPL_RETRY_AFTER_S)
     context = Context(settings=settings, store=store, jobs=job_records,
                       scorer=Scorer(store, model_cache_size=settings.model_cache_size,
-                                    costmap_cache_bytes=settings.costmap_cache_bytes),
-                      metrics=Metrics(job_records.counts))
+                                    costmap_cache_bytes=settings.costmap_cache_bytes,
+                                    png_cache_bytes=settings.png_cache_bytes),
+                      metrics=Metrics(job_records.counts, (work, ompl)),
+                      gate=Gate(settings.api_token, Sessions(settings.session_ttl_s), settings.open_metrics),
+                      work=work, ompl=ompl)
     lock = DataDirLock(store)
 
     @asynccontextmanager
@@ -138,6 +159,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         try:
             yield
         finally:
+            work.shutdown()
+            ompl.shutdown()
             runner.stop()
             context.runner = None
             lock.release()
@@ -145,10 +168,10 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app = FastAPI(title="Terrex", version=_version(), description=DESCRIPTION, lifespan=lifespan)
     app.state.context = context
     problems.install(app)
-    for module in (health, robots, models, datasets, maps, costmaps, plans, jobs):
+    for module in (health, session, robots, models, datasets, maps, costmaps, plans, jobs):
         app.include_router(module.router)
     app.add_middleware(BodyLimitMiddleware, limits=settings.limits)
-    app.add_middleware(BearerTokenMiddleware, token=settings.api_token)
+    app.add_middleware(AuthMiddleware, gate=context.gate)
     app.add_middleware(MetricsMiddleware, metrics=context.metrics)
-    app.openapi = lambda: _openapi(app, maps.EXTRA_SCHEMAS)
+    app.openapi = lambda: _openapi(app, (*maps.EXTRA_SCHEMAS, CostmapIn, PlanIn), settings.open_metrics)
     return app

@@ -1,4 +1,5 @@
-"""What the route handlers share: settings, store, jobs, the costmap scorer, metrics."""
+"""What the route handlers share: settings, store, jobs, the costmap scorer, metrics, the
+token gate and the work pools."""
 
 from __future__ import annotations
 
@@ -7,9 +8,11 @@ from dataclasses import dataclass
 from fastapi import Request
 
 from app.jobs import JobRunner, Jobs
+from app.service.auth import Gate
 from app.service.metrics import Metrics
 from app.service.scoring import Scorer
 from app.service.settings import Settings
+from app.service.work import WorkPool
 from app.store import Store
 
 
@@ -20,9 +23,14 @@ class Context:
     jobs: Jobs
     scorer: Scorer
     metrics: Metrics
+    gate: Gate
+    work: WorkPool        # costmaps, grid plans, PNG renders, map and file imports
+    ompl: WorkPool        # OMPL plans (each runs for its whole time limit)
     runner: JobRunner | None = None
+    sse_streams: int = 0  # open /v1/jobs/{id}/events streams (changed on the event loop only)
 
 
-def get_context(request: Request) -> Context:
-    """FastAPI dependency: the app's Context."""
+async def get_context(request: Request) -> Context:
+    """FastAPI dependency: the app's Context (async: FastAPI runs it on the event loop, not
+    through its thread pool)."""
     return request.app.state.context

@@ -5,12 +5,19 @@ OccupancyGrid scaling (documented in docs/api.md): a cost ``c`` becomes
 lowest cost of easy terrain, thesis Eq. 6-10) and ``lethal = c_max = 10`` (the Eq. 9 bound)
 by default; unknown (NaN) cells become −1. Rows run from the bottom row up, x fastest, the
 same order as OccupancyGrid's ``data`` from its origin (the lower-left corner).
+
+The JSON formats are written a block of rows at a time (:func:`json_with_data`), so a large
+costmap never exists as one Python list or one JSON string; a PNG draws at most
+:data:`PNG_MAX_SIDE` cells per side (the figure is ~550 pixels wide).
 """
 
 from __future__ import annotations
 
 import io
+import json
+import math
 import threading
+from collections.abc import Iterable, Iterator
 
 import numpy as np
 
@@ -18,6 +25,8 @@ from costmodel import TerrainMap
 
 FREE_COST = 1.0
 LETHAL_COST = 10.0
+PNG_MAX_SIDE = 1024
+ROWS_PER_CHUNK = 64
 _RENDER_LOCK = threading.Lock()  # pyplot keeps global state: one figure at a time
 
 
@@ -28,6 +37,25 @@ def rows_with_nulls(costs: np.ndarray) -> list[list[float | None]]:
     return values.tolist()
 
 
+def json_with_data(head: dict, pieces: Iterable[str]) -> Iterator[bytes]:
+    """The JSON object ``head`` plus a key ``data`` whose array is the concatenation of
+    ``pieces`` (each a comma-separated run of JSON values), as bytes chunks."""
+    opening = json.dumps(head)[:-1]
+    yield (opening + (", " if head else "") + '"data": [').encode()
+    first = True
+    for piece in pieces:
+        if piece:
+            yield (piece if first else ", " + piece).encode()
+            first = False
+    yield b"]}"
+
+
+def row_pieces(costs: np.ndarray) -> Iterator[str]:
+    """The rows of ``costs`` (null for NaN) as JSON, a block of rows at a time."""
+    for start in range(0, costs.shape[0], ROWS_PER_CHUNK):
+        yield json.dumps(rows_with_nulls(costs[start:start + ROWS_PER_CHUNK]))[1:-1]
+
+
 def npy_bytes(costs: np.ndarray) -> bytes:
     buffer = io.BytesIO()
     np.save(buffer, costs, allow_pickle=False)
@@ -36,28 +64,36 @@ def npy_bytes(costs: np.ndarray) -> bytes:
 
 def occupancy_values(costs: np.ndarray, free: float = FREE_COST, lethal: float = LETHAL_COST) -> np.ndarray:
     """int8 occupancy 0..100 (−1 unknown) from costs, linear between ``free`` and ``lethal``."""
-    scaled = np.clip(np.rint(100.0 * (costs - free) / (lethal - free)), 0, 100)
+    with np.errstate(over="ignore", invalid="ignore"):
+        scaled = np.clip(np.rint(100.0 * (costs - free) / (lethal - free)), 0, 100)
     return np.where(np.isnan(costs), -1, scaled).astype(np.int8)
 
 
-def occupancy_grid(costs: np.ndarray, info: dict, free: float = FREE_COST, lethal: float = LETHAL_COST) -> dict:
-    """A nav_msgs/OccupancyGrid message as rosbridge JSON."""
+def occupancy_head(costs: np.ndarray, info: dict) -> dict:
+    """A nav_msgs/OccupancyGrid message as rosbridge JSON, without ``data``."""
     height, width = costs.shape
     return {"header": {"frame_id": info["frame"], "stamp": {"sec": 0, "nanosec": 0}},
             "info": {"resolution": info["resolution"], "width": width, "height": height,
                      "origin": {"position": {"x": info["origin"][0], "y": info["origin"][1], "z": 0.0},
-                                "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}}},
-            "data": occupancy_values(costs, free, lethal).ravel().tolist()}
+                                "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}}}}
+
+
+def occupancy_pieces(costs: np.ndarray, free: float = FREE_COST, lethal: float = LETHAL_COST) -> Iterator[str]:
+    """OccupancyGrid ``data`` (bottom row first, x fastest) as JSON, a block of rows at a time."""
+    for start in range(0, costs.shape[0], ROWS_PER_CHUNK):
+        yield json.dumps(occupancy_values(costs[start:start + ROWS_PER_CHUNK], free, lethal).ravel().tolist())[1:-1]
 
 
 def png_bytes(costs: np.ndarray, info: dict, title: str) -> bytes:
     """The costmap drawn over the map's area (row 0 at the bottom) with a colour bar."""
     from costmodel import render
 
-    area = TerrainMap({"cost": costs}, info["resolution"], info["origin"][0], info["origin"][1], info["frame"])
+    step = max(1, math.ceil(max(costs.shape) / PNG_MAX_SIDE))  # nearest-neighbour, as imshow draws it
+    shown = np.ascontiguousarray(costs[::step, ::step])
+    area = TerrainMap({"cost": shown}, info["resolution"] * step, info["origin"][0], info["origin"][1], info["frame"])
     with _RENDER_LOCK:
         fig, (ax,) = render.panels(1)
-        render.draw_grid(ax, costs, area, title, cmap="magma", label="cost")
+        render.draw_grid(ax, shown, area, title, cmap="magma", label="cost")
         buffer = io.BytesIO()
         fig.tight_layout()
         fig.savefig(buffer, format="png", dpi=110)

@@ -16,7 +16,11 @@ from pydantic import BaseModel
 from starlette.exceptions import HTTPException
 from starlette.responses import JSONResponse
 
+from app.db import StoreBusy
+from app.jobs import QueueFull
+from app.service.work import Overloaded
 from app.store import Conflict, NotFound
+from costmodel.budget import BudgetError
 from costmodel.errors import TerrexError
 from planner.errors import PlanningError
 
@@ -52,6 +56,14 @@ def problem_response(status: int, detail: str | None = None, *, slug: str | None
     return JSONResponse(body, status_code=status, headers=headers, media_type=PROBLEM_JSON)
 
 
+class TooManyRequests(Exception):
+    """Past a cap on what clients may hold at once (streams, queued jobs): 429 + ``Retry-After``."""
+
+    def __init__(self, detail: str, retry_after_s: int) -> None:
+        super().__init__(detail)
+        self.retry_after_s = retry_after_s
+
+
 def unsupported_media_type(kind: str, accepted: tuple[str, ...]) -> JSONResponse:
     """415 for a body of a media type the route does not take."""
     return problem_response(415, f"content type {kind or '(none)'!r} is not accepted here; send one of: "
@@ -66,13 +78,23 @@ def _field_errors(exc: RequestValidationError) -> list[dict]:
 
 # HTTP errors that are Terrex's own problem types (the others are about:blank)
 HTTP_SLUGS = {413: ("too-large", "Request body too large")}
+OVER_BUDGET = ("over-budget", "Over the cell budget")  # (slug, title) of a BudgetError
 
-# (exception class, status, slug, title), most specific first
+# (exception class, status, slug, title); a handler is picked by the exception's class
+# hierarchy, most specific first
 TERREX_ERRORS: tuple[tuple[type[Exception], int, str, str], ...] = (
     (NotFound, 404, "not-found", "Not found"),
     (Conflict, 409, "conflict", "Conflict"),
+    (BudgetError, 413, *OVER_BUDGET),
     (TerrexError, 422, "invalid-input", "Invalid input"),
     (PlanningError, 422, "invalid-input", "Invalid input"),
+)
+# (exception class, status, slug, title, Retry-After in s or None: the exception's own)
+RETRY_ERRORS: tuple[tuple[type[Exception], int, str, str, int | None], ...] = (
+    (Overloaded, 503, "overloaded", "Service busy", None),
+    (StoreBusy, 503, "store-busy", "Store busy", 1),
+    (TooManyRequests, 429, "too-many", "Too many requests", None),
+    (QueueFull, 429, "too-many", "Too many requests", None),
 )
 
 
@@ -96,6 +118,13 @@ def install(app: FastAPI) -> None:
             return problem_response(status, str(exc), slug=slug, title=title, instance=request.url.path)
         return handler
 
+    def retry_error(status: int, slug: str, title: str, retry_after_s: int | None):
+        async def handler(request: Request, exc: Exception) -> JSONResponse:
+            seconds = retry_after_s if retry_after_s is not None else exc.retry_after_s
+            return problem_response(status, str(exc), slug=slug, title=title, instance=request.url.path,
+                                    headers={"Retry-After": str(seconds)})
+        return handler
+
     async def internal_error(request: Request, exc: Exception) -> JSONResponse:
         log.exception("unhandled error on %s %s", request.method, request.url.path, exc_info=exc)
         return problem_response(500, "internal error (logged by the service)", slug="internal",
@@ -105,4 +134,6 @@ def install(app: FastAPI) -> None:
     app.add_exception_handler(RequestValidationError, validation_error)
     for cls, status, slug, title in TERREX_ERRORS:
         app.add_exception_handler(cls, terrex_error(status, slug, title))
+    for cls, status, slug, title, retry_after_s in RETRY_ERRORS:
+        app.add_exception_handler(cls, retry_error(status, slug, title, retry_after_s))
     app.add_exception_handler(Exception, internal_error)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, FiniteFloat, model_validator
+from pydantic import BaseModel, ConfigDict, Field, FiniteFloat, PlainValidator, WithJsonSchema, model_validator
 
 from app.refs import ALIAS_PATTERN, NAME_PATTERN
 from costmodel import COST_METHODS
@@ -34,14 +34,28 @@ class Base64Layer(Strict):
     base64: str
 
 
+def _nested_rows(value: Any) -> list:
+    if not isinstance(value, list):
+        raise ValueError("a layer is an array of rows (arrays of numbers or null) or a base64 object")
+    return value
+
+
+# Nested rows pass validation as they are (no copy of a large layer's values here): the
+# rows, their values and the declared size are checked by app.service.map_payloads.
+NestedRows = Annotated[list, PlainValidator(_nested_rows), WithJsonSchema(
+    {"type": "array", "items": {"type": "array", "items": {"anyOf": [{"type": "number"}, {"type": "null"}]}},
+     "description": "rows, row 0 at the bottom; null: unknown"})]
+
+
 class MapIn(Strict):
     """A map in Terrex's native JSON (SPEC §3): row 0 is the bottom row (lowest y), x grows
     along each row; ``null`` is unknown. A layer is nested lists or a base64 object."""
 
     resolution: Positive = Field(description="cell size in metres", examples=[0.075])
     origin: tuple[FiniteFloat, FiniteFloat] = Field((0.0, 0.0), description="[x, y] of the lower-left map corner, m")
-    frame: Annotated[str, Field(min_length=1, max_length=256)] = "map"
-    layers: Annotated[dict[LayerName, Base64Layer | list[list[float | None]]], Field(min_length=1, max_length=32)]
+    frame: Annotated[str, Field(min_length=1, max_length=256, pattern=r"^[^\x00-\x1f\x7f]+$",
+                                description="frame id (no control characters)")] = "map"
+    layers: Annotated[dict[LayerName, Base64Layer | NestedRows], Field(min_length=1, max_length=32)]
 
 
 class GridMapIn(BaseModel):
@@ -346,6 +360,19 @@ class JobOut(BaseModel):
 
 class JobList(BaseModel):
     jobs: list[JobOut]
+
+
+# --- session ---------------------------------------------------------------------------------
+
+class SessionIn(Strict):
+    """A login: the service's token, exchanged for a session cookie."""
+
+    token: Annotated[str, Field(min_length=1, max_length=4096)]
+
+
+class SessionOut(BaseModel):
+    token_required: bool = Field(description="the service has a token: /v1 needs it or a session")
+    authenticated: bool = Field(description="this request may use /v1 (always true without a token)")
 
 
 # --- health ----------------------------------------------------------------------------------

@@ -3,6 +3,7 @@
 Costmaps are cached twice: on disk in the store (keyed by map id and ``name@version``; a
 version is immutable, so a cached costmap never goes stale) and in memory (recently used
 arrays, bounded in bytes), so that planning on a known costmap costs no scoring and no I/O.
+Their PNG renderings are cached in memory too (bounded in bytes): a costmap is drawn once.
 """
 
 from __future__ import annotations
@@ -16,7 +17,8 @@ from typing import Generic, TypeVar
 import numpy as np
 
 from app.refs import ModelRef
-from app.store import Store
+from app.service import costmap_formats
+from app.store import Store, StripedLocks
 from costmodel import TerrainMap
 
 K = TypeVar("K")
@@ -56,30 +58,22 @@ class LRU(Generic[K, V]):
                 self._total -= self.weight(self._items.pop(key))
 
 
-class StripedLocks:
-    """A fixed set of locks picked by key hash: two requests for the same costmap compute it
-    once, and the locks stay bounded however many keys a long-running service sees."""
-
-    def __init__(self, stripes: int = 64) -> None:
-        self._locks = [threading.Lock() for _ in range(stripes)]
-
-    def __call__(self, key: object) -> threading.Lock:
-        return self._locks[hash(key) % len(self._locks)]
-
-
 class Scorer:
     """Loads models (cached), scores maps with them, caches the costmaps."""
 
-    def __init__(self, store: Store, *, model_cache_size: int = 8, costmap_cache_bytes: int = 512 << 20) -> None:
+    def __init__(self, store: Store, *, model_cache_size: int = 8, costmap_cache_bytes: int = 512 << 20,
+                 png_cache_bytes: int = 64 << 20) -> None:
         self.store = store
         self.models: LRU[str, object] = LRU(model_cache_size)
         self.arrays: LRU[str, np.ndarray] = LRU(costmap_cache_bytes, weight=lambda a: a.nbytes)
         self.maps: LRU[str, TerrainMap] = LRU(costmap_cache_bytes,
                                               weight=lambda m: sum(v.nbytes for v in m.layers.values()))
+        self.pngs: LRU[str, bytes] = LRU(png_cache_bytes, weight=len)
         # Separate stripes: a costmap computation takes a model lock inside its own, never
         # the other way round, so the two sets cannot deadlock.
         self._model_locks = StripedLocks()
         self._costmap_locks = StripedLocks()
+        self._png_locks = StripedLocks()
 
     def model(self, ref: ModelRef):
         """The CostModel of a resolved reference (``name@version``)."""
@@ -132,6 +126,25 @@ class Scorer:
             costs.flags.writeable = False
             self.arrays.put(info["id"], costs)
             return info, costs, False
+
+    def png(self, info: dict) -> tuple[bytes, bool]:
+        """(the PNG of costmap ``info``, whether it was rendered now rather than cached)."""
+        png = self.pngs.get(info["id"])
+        if png is not None:
+            return png, False
+        with self._png_locks(info["id"]):
+            png = self.pngs.get(info["id"])
+            if png is not None:
+                return png, False
+            png = costmap_formats.png_bytes(self.array(info["id"]), info, f"costmap, {info['model']}")
+            self.pngs.put(info["id"], png)
+            return png, True
+
+    def forget_costmaps(self, costmap_ids: list[str]) -> None:
+        """Drop deleted costmaps' arrays and PNGs from memory."""
+        gone = set(costmap_ids)
+        self.arrays.discard(gone.__contains__)
+        self.pngs.discard(gone.__contains__)
 
     def forget_map(self, map_id: str) -> None:
         self.maps.discard(lambda key: key == map_id)

@@ -1,12 +1,18 @@
-"""Service settings: data folder, seeding, token, limits, job workers."""
+"""Service settings: data folder, seeding, token, limits, pools, timeouts, job workers.
+
+Every field has a default here and (most) an environment variable, read by
+:meth:`Settings.from_env`; docs/api.md "Configuration" lists them all.
+"""
 
 from __future__ import annotations
 
+import dataclasses
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from app.seed import SeedConfig
+from costmodel.errors import TerrexError
 
 MIB = 1 << 20
 # A 4096 x 4096 map of 3 float32 layers, base64-encoded in JSON (4/3 of its bytes), plus
@@ -26,26 +32,90 @@ class BodyLimits:
 
 @dataclass(frozen=True)
 class Settings:
-    """Everything the service is configured with. ``api_token`` None: writes need no token."""
+    """Everything the service is configured with. ``api_token`` None: no request needs a token."""
 
     data_dir: Path = Path(".terrex")
     seed: bool = True
     seed_config: SeedConfig = field(default_factory=SeedConfig)
     api_token: str | None = None
+    open_metrics: bool = False          # /metrics without the token
+    session_ttl_s: float = 12 * 3600.0  # a login cookie's life (absolute, not sliding)
     limits: BodyLimits = field(default_factory=BodyLimits)
+    max_cells: int | None = None        # cell budget; None: costmodel.budget's (TERREX_MAX_CELLS)
+    json_max_values: int = 1 << 22      # JSON values (numbers, nulls, ...) in one map body
     job_concurrency: int = 1
     job_max_attempts: int = 3
+    max_queued_jobs: int = 32           # POST /v1/jobs past this many queued: 429
+    max_job_datasets: int = 256         # dataset ids in one job (datasets + val_datasets)
+    max_sse_streams: int = 64           # concurrent /v1/jobs/{id}/events streams
+    work_threads: int = 4               # CPU-bound work: costmaps, grid plans, renders, imports
+    work_queue: int = 64                # ... waiting for a thread, past which: 503
+    ompl_threads: int = 8               # OMPL plans (anytime: each runs its whole time_limit)
+    ompl_queue: int = 32
+    db_busy_timeout_s: float = 3.0      # a write waits this long for another's lock, then 503
+    header_timeout_s: float = 10.0      # a request's headers must arrive within this
+    body_timeout_s: float = 10.0        # a body must bring body_min_bytes per window of this
+    body_min_bytes: int = 8192
     model_cache_size: int = 8
     costmap_cache_bytes: int = 512 * MIB
+    png_cache_bytes: int = 64 * MIB
 
     @classmethod
     def from_env(cls, **overrides) -> "Settings":
-        """Settings with ``TERREX_API_TOKEN``, ``TERREX_SEED_RUNS``, ``TERREX_SEED_EPOCHS`` and
-        ``TERREX_JOB_CONCURRENCY`` read from the environment, then ``overrides``."""
+        """Settings from the environment variables of :data:`ENV` (docs/api.md), then
+        ``overrides``; a malformed value is a clear error."""
         env = os.environ
         seed_config = SeedConfig(
-            runs=int(env.get("TERREX_SEED_RUNS", SeedConfig.runs)),
-            epochs=int(env.get("TERREX_SEED_EPOCHS", SeedConfig.epochs)))
-        values = {"api_token": env.get("TERREX_API_TOKEN") or None, "seed_config": seed_config,
-                  "job_concurrency": int(env.get("TERREX_JOB_CONCURRENCY", 1))}
+            runs=_parse("TERREX_SEED_RUNS", env.get("TERREX_SEED_RUNS"), int, 1, SeedConfig.runs),
+            epochs=_parse("TERREX_SEED_EPOCHS", env.get("TERREX_SEED_EPOCHS"), int, 1, SeedConfig.epochs))
+        values: dict = {"seed_config": seed_config}
+        defaults = {f.name: f.default for f in dataclasses.fields(cls)}
+        for name, (variable, kind, minimum) in ENV.items():
+            values[name] = _parse(variable, env.get(variable), kind, minimum, defaults[name])
         return cls(**{**values, **overrides})
+
+
+def _flag(text: str) -> bool:
+    if text.strip().lower() in ("1", "true", "yes", "on"):
+        return True
+    if text.strip().lower() in ("0", "false", "no", "off"):
+        return False
+    raise ValueError(text)
+
+
+def _parse(variable: str, raw: str | None, kind: type, minimum: float, default):
+    """``raw`` (an environment value) as ``kind``, at least ``minimum``; ``default`` when unset."""
+    if raw is None or raw.strip() == "":
+        return default
+    if kind is str:
+        return raw
+    try:
+        value = _flag(raw) if kind is bool else kind(raw)
+    except ValueError:
+        raise TerrexError(f"{variable} must be {'a flag (1 or 0)' if kind is bool else 'a number'}, "
+                          f"got {raw!r}") from None
+    if kind is not bool and not value >= minimum:
+        raise TerrexError(f"{variable} must be at least {minimum:g}, got {raw!r}")
+    return value
+
+
+# field → (environment variable, type, smallest value)
+ENV: dict[str, tuple[str, type, float]] = {
+    "api_token": ("TERREX_API_TOKEN", str, 0),
+    "open_metrics": ("TERREX_OPEN_METRICS", bool, 0),
+    "session_ttl_s": ("TERREX_SESSION_TTL_S", float, 1),
+    "json_max_values": ("TERREX_JSON_MAX_VALUES", int, 1),
+    "job_concurrency": ("TERREX_JOB_CONCURRENCY", int, 1),
+    "max_queued_jobs": ("TERREX_MAX_QUEUED_JOBS", int, 1),
+    "max_job_datasets": ("TERREX_MAX_JOB_DATASETS", int, 1),
+    "max_sse_streams": ("TERREX_MAX_SSE_STREAMS", int, 1),
+    "work_threads": ("TERREX_WORK_THREADS", int, 1),
+    "work_queue": ("TERREX_WORK_QUEUE", int, 0),
+    "ompl_threads": ("TERREX_OMPL_THREADS", int, 1),
+    "ompl_queue": ("TERREX_OMPL_QUEUE", int, 0),
+    "db_busy_timeout_s": ("TERREX_DB_BUSY_TIMEOUT_S", float, 0.01),
+    "header_timeout_s": ("TERREX_HEADER_TIMEOUT_S", float, 0.1),
+    "body_timeout_s": ("TERREX_BODY_TIMEOUT_S", float, 0.1),
+    "body_min_bytes": ("TERREX_BODY_MIN_BYTES", int, 1),
+    "png_cache_bytes": ("TERREX_PNG_CACHE_BYTES", int, 0),
+}

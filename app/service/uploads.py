@@ -23,6 +23,11 @@ def media_type(request: Request) -> str:
     return request.headers.get("content-type", "").split(";")[0].strip().lower()
 
 
+def is_json_type(kind: str) -> bool:
+    """A media type (as :func:`media_type` gives it) that is JSON, or none (taken as JSON)."""
+    return kind in ("", "application/json") or (kind.startswith("application/") and kind.endswith("+json"))
+
+
 async def body_to_file(request: Request, store: Store, suffix: str = "") -> Path:
     """Stream the raw body into a fresh file; an empty body is an error."""
     path = store.temp_file(suffix)
@@ -77,5 +82,6 @@ def upload_errors(label: str | None, path: Path | None = None) -> Iterator[None]
         yield
     except TerrexError as exc:
         raise type(exc)(str(exc).replace(str(path), label) if path else str(exc)) from None
-    except (OSError, ValueError, KeyError, RuntimeError, TypeError, IndexError, AttributeError) as exc:
+    except (OSError, ValueError, KeyError, RuntimeError, TypeError, IndexError, AttributeError, ArithmeticError,
+            MemoryError) as exc:
         raise FormatError(f"{label}: not readable ({type(exc).__name__}: {exc})") from None

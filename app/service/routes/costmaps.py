@@ -4,18 +4,21 @@ from __future__ import annotations
 
 import enum
 
-from fastapi import APIRouter, Depends, Path, Query, Response
-from fastapi.responses import JSONResponse
+from fastapi import APIRouter, Depends, Path, Query, Request, Response
+from fastapi.responses import JSONResponse, StreamingResponse
 
 from app.service import costmap_formats
+from app.service.bodies import file_response, json_body_schema, parse_json
 from app.service.context import Context, get_context
 from app.service.map_payloads import native_map
+from app.service.problems import unsupported_media_type
 from app.service.schemas import CostmapIn, CostmapList, CostmapOut, MapIn
+from app.service.uploads import is_json_type, media_type
+from costmodel.budget import BudgetError, check_output_values
 from costmodel.errors import TerrexError
 
 router = APIRouter(prefix="/v1/costmaps", tags=["costmaps"])
 CostmapId = Path(pattern=r"^[0-9a-f]{64}$")
-JSON_MAX_CELLS = 2048 * 2048  # nested JSON rows beyond this are hundreds of MB: use npy
 
 
 class Format(str, enum.Enum):
@@ -54,13 +57,21 @@ def costmap_for(ctx: Context, map_id: str, ref: str) -> tuple[dict, object]:
     return describe(ctx, info, cached), costs
 
 
-@router.post("", response_model=CostmapOut, status_code=201, responses={200: {"model": CostmapOut,
-             "description": "already computed (cached)"}}, summary="Score a map with a robot's or a model's costs")
-def post_costmap(body: CostmapIn, ctx: Context = Depends(get_context)):
-    map_id = map_id_of(ctx, body.map_id, body.map)
-    info, _ = costmap_for(ctx, map_id, model_ref_of(ctx, body.robot, body.model))
-    return JSONResponse(CostmapOut.model_validate(info).model_dump(mode="json"),
-                        status_code=200 if info["cached"] else 201, headers={"Location": info["links"]["self"]})
+def _post(ctx: Context, body: bytes) -> dict:
+    request = parse_json(CostmapIn, body)
+    info, _ = costmap_for(ctx, map_id_of(ctx, request.map_id, request.map), model_ref_of(ctx, request.robot,
+                                                                                         request.model))
+    return CostmapOut.model_validate(info).model_dump(mode="json")
+
+
+@router.post("", response_model=CostmapOut, status_code=201, openapi_extra=json_body_schema(CostmapIn),
+             responses={200: {"model": CostmapOut, "description": "already computed (cached)"}},
+             summary="Score a map with a robot's or a model's costs")
+async def post_costmap(request: Request, ctx: Context = Depends(get_context)):
+    if not is_json_type(media_type(request)):
+        return unsupported_media_type(media_type(request), ("application/json",))
+    info = await ctx.work.run(request, _post, ctx, await request.body())
+    return JSONResponse(info, status_code=200 if info["cached"] else 201, headers={"Location": info["links"]["self"]})
 
 
 @router.get("", response_model=CostmapList)
@@ -72,33 +83,41 @@ def list_costmaps(ctx: Context = Depends(get_context)) -> dict:
             responses={200: {"content": {"application/json": {}, "application/x-npy": {}, "image/png": {}},
                              "description": "without format: the description; format=json adds `data` (rows, "
                                             "null unknown); npy, png; occupancy_grid: nav_msgs/OccupancyGrid"}})
-def get_costmap(costmap_id: str = CostmapId, format: Format | None = Query(None),
-                free: float = Query(costmap_formats.FREE_COST, allow_inf_nan=False,
-                                    description="occupancy_grid: cost mapped to 0"),
-                lethal: float = Query(costmap_formats.LETHAL_COST, allow_inf_nan=False,
-                                      description="occupancy_grid: cost mapped to 100"),
-                ctx: Context = Depends(get_context)):
-    info = describe(ctx, ctx.store.get_costmap(costmap_id), True)
-    if format is None:
-        return info
-    costs = ctx.scorer.array(costmap_id)
-    if format is Format.json:
-        if costs.size > JSON_MAX_CELLS:
-            raise TerrexError(f"a {costs.shape[0]} x {costs.shape[1]} costmap is too large for format=json "
-                              f"(at most {JSON_MAX_CELLS} cells); use format=npy")
-        return JSONResponse({**CostmapOut.model_validate(info).model_dump(mode="json"),
-                             "data": costmap_formats.rows_with_nulls(costs)})
-    if format is Format.npy:
-        return Response(costmap_formats.npy_bytes(costs), media_type="application/x-npy",
-                        headers={"Content-Disposition": f'attachment; filename="{costmap_id}.npy"'})
-    if format is Format.png:
-        return Response(costmap_formats.png_bytes(costs, info, f"costmap, {info['model']}"), media_type="image/png")
-    if not lethal > free:
+async def get_costmap(request: Request, costmap_id: str = CostmapId, format: Format | None = Query(None),
+                      free: float = Query(costmap_formats.FREE_COST, allow_inf_nan=False,
+                                          description="occupancy_grid: cost mapped to 0"),
+                      lethal: float = Query(costmap_formats.LETHAL_COST, allow_inf_nan=False,
+                                            description="occupancy_grid: cost mapped to 100"),
+                      ctx: Context = Depends(get_context)):
+    if format is Format.occupancy_grid and not lethal > free:
         raise TerrexError(f"lethal ({lethal}) must be greater than free ({free})")
-    return JSONResponse(costmap_formats.occupancy_grid(costs, info, free, lethal))
+    info = await ctx.work.run(request, lambda: describe(ctx, ctx.store.get_costmap(costmap_id), True))
+    description = CostmapOut.model_validate(info).model_dump(mode="json")
+    if format is None:
+        return JSONResponse(description)
+    if format is Format.npy:
+        return file_response(ctx.store.costmap_path(costmap_id), "application/x-npy", f"{costmap_id}.npy",
+                             f"costmap {costmap_id}")
+    if format is Format.png:
+        png, rendered = await ctx.work.run(request, ctx.scorer.png, info)
+        if rendered:
+            ctx.metrics.png_renders.inc()
+        return Response(png, media_type="image/png")
+    costs = await ctx.work.run(request, ctx.scorer.array, costmap_id)
+    if format is Format.json:
+        try:
+            check_output_values(costs.size, f"a {costs.shape[0]} x {costs.shape[1]} costmap as format=json")
+        except BudgetError as exc:
+            raise TerrexError(f"{exc}; use format=npy") from None
+        chunks = costmap_formats.json_with_data(description, costmap_formats.row_pieces(costs))
+    else:
+        chunks = costmap_formats.json_with_data(costmap_formats.occupancy_head(costs, info),
+                                                costmap_formats.occupancy_pieces(costs, free, lethal))
+    return StreamingResponse(chunks, media_type="application/json")
 
 
 @router.delete("/{costmap_id}", status_code=204, summary="Drop a cached costmap")
 def delete_costmap(costmap_id: str = CostmapId, ctx: Context = Depends(get_context)) -> Response:
     ctx.store.delete_costmap(costmap_id)
+    ctx.scorer.forget_costmaps([costmap_id])
     return Response(status_code=204)

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 from fastapi import APIRouter, Depends, Path, Request, Response
 from fastapi.responses import JSONResponse
-from starlette.concurrency import run_in_threadpool
 
 from app.service.context import Context, get_context
 from app.service.schemas import DatasetList, DatasetOut
@@ -39,7 +38,7 @@ async def post_datasets(request: Request, ctx: Context = Depends(get_context)):
     try:
         for path, filename in pending:
             with upload_errors(filename, path):
-                results.append(await run_in_threadpool(store.add_dataset, path, filename))
+                results.append(await ctx.work.run(request, store.add_dataset, path, filename))
     finally:
         for path, _ in pending:
             path.unlink(missing_ok=True)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import asyncio
 import json
+import re
 
 from fastapi import APIRouter, Depends, Header, Path, Query, Request
 from fastapi.responses import JSONResponse, StreamingResponse
@@ -12,6 +13,7 @@ from starlette.concurrency import run_in_threadpool
 from app.jobs import TERMINAL
 from app.refs import check_alias
 from app.service.context import Context, get_context
+from app.service.problems import TooManyRequests
 from app.service.schemas import JobIn, JobList, JobOut
 from costmodel import ROBOTS
 from costmodel.errors import TerrexError
@@ -20,6 +22,9 @@ router = APIRouter(prefix="/v1/jobs", tags=["jobs"])
 JobId = Path(pattern=r"^[0-9a-f]{32}$")
 POLL_S = 0.25
 KEEPALIVE_S = 15.0
+MAX_SEQ = 2**62  # event sequence numbers (SQLite integers): a larger Last-Event-ID means "after all"
+SSE_RETRY_AFTER_S = 5
+DIGITS = re.compile(r"[0-9]+")
 
 
 def with_links(job: dict) -> dict:
@@ -32,6 +37,10 @@ def job_spec(ctx: Context, body: JobIn) -> dict:
     the robot and datasets exist, the datasets have the cost, the teacher is pinned to a
     version, and the channels and window come from the robot's stored profile."""
     robot = ctx.store.get_robot(body.robot)
+    datasets = len(set(body.datasets) | set(body.val_datasets))
+    if datasets > ctx.settings.max_job_datasets:
+        raise TerrexError(f"a job may read at most {ctx.settings.max_job_datasets} datasets, this one names "
+                          f"{datasets} (TERREX_MAX_JOB_DATASETS)")
     if body.robot not in ROBOTS:
         raise TerrexError(f"robot {body.robot!r} is a stored profile only: the cost-model core trains for "
                           f"{', '.join(ROBOTS)}")
@@ -55,7 +64,7 @@ def job_spec(ctx: Context, body: JobIn) -> dict:
 
 @router.post("", status_code=202, response_model=JobOut, summary="Queue a training or transfer job")
 def post_job(body: JobIn, ctx: Context = Depends(get_context)) -> JSONResponse:
-    job = ctx.jobs.submit(body.kind, job_spec(ctx, body))
+    job = ctx.jobs.submit(body.kind, job_spec(ctx, body), max_queued=ctx.settings.max_queued_jobs)
     if ctx.runner is not None:
         ctx.runner.wake()
     return JSONResponse(JobOut.model_validate(with_links(job)).model_dump(mode="json"), status_code=202,
@@ -93,10 +102,14 @@ def _sse(seq: int | None, event: str, data: dict) -> str:
             responses={200: {"content": {"text/event-stream": {}},
                              "description": "server-sent events: `state` and `progress` (one per epoch), "
                                             "then `end` with the final job; resumable with Last-Event-ID"}})
-async def job_events(request: Request, job_id: str = JobId, after: int = Query(0, ge=0),
-                     last_event_id: str | None = Header(None), ctx: Context = Depends(get_context)):
+async def job_events(request: Request, job_id: str = JobId, after: int = Query(0, ge=0, le=MAX_SEQ),
+                     last_event_id: str | None = Header(None, max_length=32), ctx: Context = Depends(get_context)):
+    if ctx.sse_streams >= ctx.settings.max_sse_streams:
+        raise TooManyRequests(f"{ctx.sse_streams} event streams are open, the most this service serves at once "
+                              f"(TERREX_MAX_SSE_STREAMS); poll GET /v1/jobs/{{id}} or retry later", SSE_RETRY_AFTER_S)
     await run_in_threadpool(ctx.jobs.get, job_id)
-    start = max(after, int(last_event_id) if last_event_id and last_event_id.isdigit() else 0)
+    resumed = min(int(last_event_id), MAX_SEQ) if last_event_id and DIGITS.fullmatch(last_event_id) else 0
+    start = max(after, resumed)
 
     async def stream():
         seq, quiet = start, 0.0
@@ -117,5 +130,21 @@ async def job_events(request: Request, job_id: str = JobId, after: int = Query(0
                 return
             await asyncio.sleep(POLL_S)
 
-    return StreamingResponse(stream(), media_type="text/event-stream",
-                             headers={"Cache-Control": "no-cache", "X-Accel-Buffering": "no"})
+    return CountedStream(ctx, stream(), media_type="text/event-stream",
+                         headers={"Cache-Control": "no-cache", "X-Accel-Buffering": "no"})
+
+
+class CountedStream(StreamingResponse):
+    """A stream that holds one of the service's event-stream places from now until it ends
+    (however it ends: the client may go before it starts)."""
+
+    def __init__(self, ctx: Context, *args, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        self.ctx = ctx
+        ctx.sse_streams += 1
+
+    async def __call__(self, scope, receive, send) -> None:
+        try:
+            await super().__call__(scope, receive, send)
+        finally:
+            self.ctx.sse_streams -= 1

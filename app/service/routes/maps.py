@@ -7,14 +7,15 @@ same map twice gives the same id (``201`` the first time, ``200`` after).
 from __future__ import annotations
 
 from fastapi import APIRouter, Depends, Path, Request, Response
-from fastapi.responses import FileResponse, JSONResponse
-from starlette.concurrency import run_in_threadpool
+from fastapi.responses import JSONResponse, StreamingResponse
 
+from app.service.bodies import file_response
 from app.service.context import Context, get_context
 from app.service.map_payloads import map_from_file, map_from_json_bytes
 from app.service.schemas import GridMapIn, MapIn, MapList, MapOut
 from app.service.problems import unsupported_media_type
-from app.service.uploads import BINARY_TYPES, body_to_file, files_of, form, media_type, upload_errors, upload_to_file
+from app.service.uploads import (BINARY_TYPES, body_to_file, files_of, form, is_json_type, media_type, upload_errors,
+                                 upload_to_file)
 from costmodel.errors import FormatError
 
 router = APIRouter(prefix="/v1/maps", tags=["maps"])
@@ -47,15 +48,22 @@ def _positive(text: str | None, name: str) -> float | None:
     return value
 
 
+def _store(ctx: Context, read, label: str | None, path=None) -> tuple[dict, bool]:
+    """Read a map (``read()``: (map, source)) and store it; errors name the upload."""
+    with upload_errors(label, path):
+        terrain, source = read()
+    info, created = ctx.store.add_map(terrain, source)
+    return MapOut.model_validate(info).model_dump(mode="json"), created
+
+
 @router.post("", status_code=201, response_model=MapOut, openapi_extra=UPLOAD_BODY,
              summary="Store a map (native JSON, grid_map JSON, HDF5 body, or multipart file)")
 async def post_map(request: Request, ctx: Context = Depends(get_context)):
     store = ctx.store
     kind = media_type(request)
-    if kind == "application/json":
+    if is_json_type(kind):
         body = await request.body()
-        with upload_errors("map"):
-            terrain, source = await run_in_threadpool(map_from_json_bytes, body)
+        info, created = await ctx.work.run(request, _store, ctx, lambda: map_from_json_bytes(body), "map")
     elif kind == "multipart/form-data":
         data = await form(request)
         uploads = files_of(data, "file")
@@ -63,25 +71,24 @@ async def post_map(request: Request, ctx: Context = Depends(get_context)):
             raise FormatError("a multipart map upload needs exactly one 'file' part")
         resolution = _positive(data.get("resolution"), "resolution")
         height_scale = _positive(data.get("height_scale"), "height_scale")
-        path = await upload_to_file(uploads[0], store)
+        upload = uploads[0]
+        path = await upload_to_file(upload, store)
         try:
-            with upload_errors(uploads[0].filename, path):
-                terrain, source = await run_in_threadpool(map_from_file, path, uploads[0].filename,
-                                                          resolution=resolution, height_scale=height_scale)
+            info, created = await ctx.work.run(
+                request, _store, ctx,
+                lambda: map_from_file(path, upload.filename, resolution=resolution, height_scale=height_scale),
+                upload.filename, path)
         finally:
             path.unlink(missing_ok=True)
     elif kind in BINARY_TYPES:
         path = await body_to_file(request, store, ".h5")
         try:
-            with upload_errors(None, path):
-                terrain, source = await run_in_threadpool(map_from_file, path, None)
+            info, created = await ctx.work.run(request, _store, ctx, lambda: map_from_file(path, None), None, path)
         finally:
             path.unlink(missing_ok=True)
     else:
         return unsupported_media_type(kind, ("application/json", "multipart/form-data", *BINARY_TYPES))
-    info, created = await run_in_threadpool(store.add_map, terrain, source)
-    body = MapOut.model_validate(store.get_map(info["id"])).model_dump(mode="json")
-    return JSONResponse(body, status_code=201 if created else 200, headers={"Location": f"/v1/maps/{info['id']}"})
+    return JSONResponse(info, status_code=201 if created else 200, headers={"Location": f"/v1/maps/{info['id']}"})
 
 
 @router.get("", response_model=MapList)
@@ -94,15 +101,15 @@ def get_map(map_id: str = MapId, ctx: Context = Depends(get_context)) -> dict:
     return ctx.store.get_map(map_id)
 
 
-@router.get("/{map_id}/file", response_class=FileResponse, summary="The map as a Terrex map file (HDF5)",
+@router.get("/{map_id}/file", response_class=StreamingResponse, summary="The map as a Terrex map file (HDF5)",
             responses={200: {"content": {"application/x-hdf5": {}}}})
-def get_map_file(map_id: str = MapId, ctx: Context = Depends(get_context)) -> FileResponse:
+def get_map_file(map_id: str = MapId, ctx: Context = Depends(get_context)) -> StreamingResponse:
     ctx.store.get_map(map_id)
-    return FileResponse(ctx.store.map_path(map_id), media_type="application/x-hdf5", filename=f"{map_id}.h5")
+    return file_response(ctx.store.map_path(map_id), "application/x-hdf5", f"{map_id}.h5", f"map {map_id}")
 
 
 @router.delete("/{map_id}", status_code=204, summary="Delete a map and its costmaps")
 def delete_map(map_id: str = MapId, ctx: Context = Depends(get_context)) -> Response:
-    ctx.store.delete_map(map_id)
+    ctx.scorer.forget_costmaps(ctx.store.delete_map(map_id))
     ctx.scorer.forget_map(map_id)
     return Response(status_code=204)

@@ -9,12 +9,13 @@ from __future__ import annotations
 
 import shutil
 
-from fastapi import APIRouter, Depends, Path, Request, Response
-from fastapi.responses import FileResponse, JSONResponse
+from fastapi import APIRouter, Depends, Path, Query, Request, Response
+from fastapi.responses import JSONResponse, StreamingResponse
 from starlette.concurrency import run_in_threadpool
 from starlette.datastructures import UploadFile
 
 from app.refs import ALIAS_PATTERN, NAME_PATTERN
+from app.service.bodies import file_response
 from app.service.context import Context, get_context
 from app.service.problems import unsupported_media_type
 from app.service.schemas import AliasIn, AliasOut, ModelList, ModelOut, ModelVersionOut
@@ -27,6 +28,7 @@ ModelName = Path(pattern=f"^{NAME_PATTERN}$")
 Tag = Path(pattern=f"^({ALIAS_PATTERN}|[1-9][0-9]{{0,8}})$", description="version number or alias")
 AliasName = Path(pattern=f"^{ALIAS_PATTERN}$")
 VersionNumber = Path(ge=1, le=999_999_999)
+Force = Query(False, description="delete even what a robot's default model resolves to (else 409)")
 
 UPLOAD_BODY = {"requestBody": {"required": True, "content": {"multipart/form-data": {"schema": {
     "type": "object", "required": ["weights", "card"],
@@ -44,9 +46,10 @@ def get_model(name: str = ModelName, ctx: Context = Depends(get_context)) -> dic
     return ctx.store.get_model(name)
 
 
-@router.delete("/{name}", status_code=204, summary="Delete every version and alias of a model")
-def delete_model(name: str = ModelName, ctx: Context = Depends(get_context)) -> Response:
-    ctx.store.delete_model(name)
+@router.delete("/{name}", status_code=204, responses={409: {"description": "a robot's default model"}},
+               summary="Delete every version and alias of a model, and their cached costmaps")
+def delete_model(name: str = ModelName, force: bool = Force, ctx: Context = Depends(get_context)) -> Response:
+    ctx.scorer.forget_costmaps(ctx.store.delete_model(name, force=force))
     ctx.scorer.forget_model(name)
     return Response(status_code=204)
 
@@ -66,7 +69,7 @@ async def post_version(request: Request, name: str = ModelName, ctx: Context = D
         shutil.move(await upload_to_file(weights[0], ctx.store), folder / WEIGHTS_FILE)
         card_bytes = await card.read() if isinstance(card, UploadFile) else card.encode()
         (folder / CARD_FILE).write_bytes(card_bytes)
-        version = await run_in_threadpool(ctx.store.add_model_version, name, folder)
+        version = await ctx.work.run(request, ctx.store.add_model_version, name, folder)
     finally:
         await run_in_threadpool(shutil.rmtree, folder, True)
     return JSONResponse(ModelVersionOut.model_validate(version).model_dump(mode="json"), status_code=201,
@@ -78,12 +81,12 @@ def get_version(name: str = ModelName, tag: str = Tag, ctx: Context = Depends(ge
     return ctx.store.get_model_version(name, tag)
 
 
-@router.get("/{name}/versions/{tag}/weights", response_class=FileResponse,
+@router.get("/{name}/versions/{tag}/weights", response_class=StreamingResponse,
             responses={200: {"content": {"application/octet-stream": {}}, "description": "model.safetensors"}})
-def get_weights(name: str = ModelName, tag: str = Tag, ctx: Context = Depends(get_context)) -> FileResponse:
+def get_weights(name: str = ModelName, tag: str = Tag, ctx: Context = Depends(get_context)) -> StreamingResponse:
     ref, folder = ctx.store.model_dir(f"{name}@{tag}")
-    return FileResponse(folder / WEIGHTS_FILE, media_type="application/octet-stream",
-                        filename=f"{ref.name}-{ref.version}.safetensors")
+    return file_response(folder / WEIGHTS_FILE, "application/octet-stream", f"{ref.name}-{ref.version}.safetensors",
+                         f"model {ref}")
 
 
 @router.get("/{name}/versions/{tag}/card", summary="The model card (JSON)")
@@ -91,10 +94,11 @@ def get_card(name: str = ModelName, tag: str = Tag, ctx: Context = Depends(get_c
     return ctx.store.get_model_version(name, tag)["card"]
 
 
-@router.delete("/{name}/versions/{version}", status_code=204,
-               summary="Delete one version (its number is never reused)")
-def delete_version(name: str = ModelName, version: int = VersionNumber, ctx: Context = Depends(get_context)) -> Response:
-    ctx.store.delete_model_version(name, version)
+@router.delete("/{name}/versions/{version}", status_code=204, responses={409: {"description": "a robot's default model"}},
+               summary="Delete one version (its number is never reused), its aliases and cached costmaps")
+def delete_version(name: str = ModelName, version: int = VersionNumber, force: bool = Force,
+                   ctx: Context = Depends(get_context)) -> Response:
+    ctx.scorer.forget_costmaps(ctx.store.delete_model_version(name, version, force=force))
     ctx.scorer.forget_model(name)
     return Response(status_code=204)
 
@@ -104,7 +108,8 @@ def put_alias(body: AliasIn, name: str = ModelName, alias: str = AliasName, ctx:
     return ctx.store.set_alias(name, alias, body.version)
 
 
-@router.delete("/{name}/aliases/{alias}", status_code=204)
-def delete_alias(name: str = ModelName, alias: str = AliasName, ctx: Context = Depends(get_context)) -> Response:
-    ctx.store.delete_alias(name, alias)
+@router.delete("/{name}/aliases/{alias}", status_code=204, responses={409: {"description": "a robot's default model"}})
+def delete_alias(name: str = ModelName, alias: str = AliasName, force: bool = Force,
+                 ctx: Context = Depends(get_context)) -> Response:
+    ctx.store.delete_alias(name, alias, force=force)
     return Response(status_code=204)

@@ -1,0 +1,129 @@
+"""Deadlines on the wire: uvicorn's h11 protocol with a header deadline and a body rate floor.
+
+uvicorn closes idle keep-alive connections (``timeout_keep_alive``) but waits forever for a
+request's headers or body, so a few hundred slow clients (slow-loris: headers a byte at a
+time; a body trickled at 1 byte/s) hold connections open for as long as they like. This
+protocol adds two rules, both in the event loop and cheap:
+
+- **headers**: a request's headers must be complete ``header_timeout_s`` after the connection
+  opened or the previous response ended (a total deadline: headers are small);
+- **body**: while a body is arriving, every window of ``body_timeout_s`` must bring at least
+  ``body_min_bytes`` (or the body's end). A slow but moving upload (a 500 MB file at any
+  rate a real link has) goes on for as long as it takes; a trickle does not. Time in which
+  the service itself stopped reading (flow control: the application is behind) does not
+  count against the client.
+
+A request that misses a deadline gets ``408 Request Timeout`` (when a response can still be
+sent) and the connection is closed; the application sees a client disconnect, and the
+request counts under status 408 in the metrics (``scope["terrex.timed_out"]``).
+"""
+
+from __future__ import annotations
+
+import asyncio
+
+import h11
+from uvicorn.protocols.http.h11_impl import H11Protocol
+
+TIMED_OUT = "terrex.timed_out"
+REQUEST_TIMEOUT = (b"HTTP/1.1 408 Request Timeout\r\ncontent-type: application/problem+json\r\n"
+                   b"connection: close\r\ncontent-length: %d\r\n\r\n%s")
+PROBLEM = (b'{"type": "urn:terrex:problem:timeout", "title": "Request Timeout", "status": 408, '
+           b'"detail": "%s"}')
+
+
+def _timeout_response(detail: str) -> bytes:
+    body = PROBLEM % detail.encode()
+    return REQUEST_TIMEOUT % (len(body), body)
+
+
+class DeadlineH11Protocol(H11Protocol):
+    """H11Protocol with the header deadline and body rate floor (class attributes, set by
+    :func:`protocol_with_deadlines`)."""
+
+    header_timeout_s = 10.0
+    body_timeout_s = 10.0
+    body_min_bytes = 8192
+
+    _timer: asyncio.TimerHandle | None = None
+    _phase: str | None = None   # "headers", "body" or None (no deadline: request in the app)
+    _window_bytes = 0
+
+    def connection_made(self, transport: asyncio.Transport) -> None:  # type: ignore[override]
+        super().connection_made(transport)
+        self._start("headers")
+
+    def connection_lost(self, exc: Exception | None) -> None:
+        self._stop()
+        super().connection_lost(exc)
+
+    def data_received(self, data: bytes) -> None:
+        super().data_received(data)
+        self._window_bytes += len(data)
+        self._follow()
+
+    def on_response_complete(self) -> None:
+        super().on_response_complete()
+        self._follow()
+
+    def _follow(self) -> None:
+        """Start, keep or stop the deadline for the state the request is in now."""
+        if self.transport.is_closing():
+            self._stop()
+            return
+        state = self.conn.their_state
+        if state is h11.IDLE:
+            if self._phase != "headers":
+                self._start("headers")
+        elif state is h11.SEND_BODY:
+            if self._phase != "body":
+                self._start("body")
+        else:
+            self._stop()
+
+    def _start(self, phase: str) -> None:
+        self._stop()
+        self._phase = phase
+        self._window_bytes = 0
+        delay = self.header_timeout_s if phase == "headers" else self.body_timeout_s
+        self._timer = self.loop.call_later(delay, self._expired)
+
+    def _stop(self) -> None:
+        if self._timer is not None:
+            self._timer.cancel()
+            self._timer = None
+        self._phase = None
+
+    def _expired(self) -> None:
+        self._timer = None
+        if self.transport.is_closing():
+            return
+        if self._phase == "body":
+            if self._window_bytes >= self.body_min_bytes or self.flow.read_paused:
+                self._start("body")  # moving, or waiting for the service: a new window
+                return
+            self._close(f"the request body arrived slower than {self.body_min_bytes} bytes per "
+                        f"{self.body_timeout_s:g} s")
+        elif self._phase == "headers":
+            started = bool(self.conn.trailing_data[0])
+            self._close(f"the request headers did not arrive within {self.header_timeout_s:g} s" if started else None)
+
+    def _close(self, detail: str | None) -> None:
+        """Answer 408 if nothing was answered yet and a request was begun, then close."""
+        cycle = self.cycle
+        in_app = cycle is not None and not cycle.response_complete
+        if detail is not None and not (in_app and cycle.response_started):
+            self.transport.write(_timeout_response(detail))
+        if in_app:
+            cycle.scope[TIMED_OUT] = True  # type: ignore[typeddict-unknown-key]
+            cycle.disconnected = True       # the application's answer, if any, goes nowhere
+            cycle.message_event.set()       # its pending receive() sees the disconnect
+        self._stop()
+        self.transport.close()
+
+
+def protocol_with_deadlines(header_timeout_s: float, body_timeout_s: float, body_min_bytes: int) -> type:
+    """A :class:`DeadlineH11Protocol` subclass with these limits, for ``uvicorn.run(http=...)``."""
+    return type("TerrexH11Protocol", (DeadlineH11Protocol,),
+                {"header_timeout_s": header_timeout_s, "body_timeout_s": body_timeout_s,
+                 "body_min_bytes": body_min_bytes})
