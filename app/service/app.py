@@ -133,7 +133,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     store = Store(settings.data_dir, busy_timeout_s=settings.db_busy_timeout_s)
     job_records = Jobs(store)
     work = WorkPool("work", settings.work_threads, settings.work_queue, WORK_RETRY_AFTER_S)
-    ompl = WorkPool("ompl", settings.ompl_threads, settings.ompl_queue, OMPL_RETRY_AFTER_S)
+    ompl = WorkPool("ompl", settings.ompl_processes, settings.ompl_queue, OMPL_RETRY_AFTER_S, processes=True)
     context = Context(settings=settings, store=store, jobs=job_records,
                       scorer=Scorer(store, model_cache_size=settings.model_cache_size,
                                     costmap_cache_bytes=settings.costmap_cache_bytes,

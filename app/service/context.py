@@ -25,7 +25,7 @@ class Context:
     metrics: Metrics
     gate: Gate
     work: WorkPool        # costmaps, grid plans, PNG renders, map and file imports
-    ompl: WorkPool        # OMPL plans (each runs for its whole time limit)
+    ompl: WorkPool        # OMPL plans, in processes (each runs for its whole time limit)
     runner: JobRunner | None = None
     sse_streams: int = 0  # open /v1/jobs/{id}/events streams (changed on the event loop only)
 

@@ -18,7 +18,7 @@ from starlette.responses import JSONResponse
 
 from app.db import StoreBusy
 from app.jobs import QueueFull
-from app.service.work import Overloaded
+from app.service.work import Overloaded, WorkerLost
 from app.store import Conflict, NotFound
 from costmodel.budget import BudgetError
 from costmodel.errors import TerrexError
@@ -93,6 +93,7 @@ TERREX_ERRORS: tuple[tuple[type[Exception], int, str, str], ...] = (
 RETRY_ERRORS: tuple[tuple[type[Exception], int, str, str, int | None], ...] = (
     (Overloaded, 503, "overloaded", "Service busy", None),
     (StoreBusy, 503, "store-busy", "Store busy", 1),
+    (WorkerLost, 503, "worker-lost", "Worker lost", None),
     (TooManyRequests, 429, "too-many", "Too many requests", None),
     (QueueFull, 429, "too-many", "Too many requests", None),
 )
@@ -103,6 +104,7 @@ def install(app: FastAPI) -> None:
 
     async def http_error(request: Request, exc: HTTPException) -> JSONResponse:
         slug, title = HTTP_SLUGS.get(exc.status_code, (None, None))
+        slug, title = getattr(exc, "slug", slug), getattr(exc, "title", title)  # (limits.BodyTooLarge)
         return problem_response(exc.status_code, str(exc.detail) if exc.detail else None, slug=slug, title=title,
                                 instance=request.url.path, headers=getattr(exc, "headers", None))
 

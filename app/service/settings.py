@@ -50,7 +50,7 @@ class Settings:
     max_sse_streams: int = 64           # concurrent /v1/jobs/{id}/events streams
     work_threads: int = 4               # CPU-bound work: costmaps, grid plans, renders, imports
     work_queue: int = 64                # ... waiting for a thread, past which: 503
-    ompl_threads: int = 8               # OMPL plans (anytime: each runs its whole time_limit)
+    ompl_processes: int = 4             # OMPL plans (anytime: each runs its whole time_limit)
     ompl_queue: int = 32
     db_busy_timeout_s: float = 3.0      # a write waits this long for another's lock, then 503
     header_timeout_s: float = 10.0      # a request's headers must arrive within this
@@ -111,7 +111,7 @@ ENV: dict[str, tuple[str, type, float]] = {
     "max_sse_streams": ("TERREX_MAX_SSE_STREAMS", int, 1),
     "work_threads": ("TERREX_WORK_THREADS", int, 1),
     "work_queue": ("TERREX_WORK_QUEUE", int, 0),
-    "ompl_threads": ("TERREX_OMPL_THREADS", int, 1),
+    "ompl_processes": ("TERREX_OMPL_PROCESSES", int, 1),
     "ompl_queue": ("TERREX_OMPL_QUEUE", int, 0),
     "db_busy_timeout_s": ("TERREX_DB_BUSY_TIMEOUT_S", float, 0.01),
     "header_timeout_s": ("TERREX_HEADER_TIMEOUT_S", float, 0.1),

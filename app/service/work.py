@@ -1,27 +1,38 @@
 """CPU-bound work off the event loop, in bounded pools with bounded queues.
 
 The event loop only parses requests and writes answers; scoring a map, planning, rendering a
-PNG and reading an uploaded map run in a :class:`WorkPool`: a fixed number of threads and a
+PNG and reading an uploaded map run in a :class:`WorkPool`: a fixed number of workers and a
 queue of fixed length. A request that finds both full is refused at once with
 :class:`Overloaded` (503 + ``Retry-After``) instead of waiting without bound, and the health
-routes never go through a pool, so liveness answers however busy the pools are.
+routes never go through a pool, so liveness answers however busy the pools are. A request
+whose client goes away while its work still waits in the queue is dropped before it runs.
 
-Threads are enough: the costly parts release the GIL (numba planners with ``nogil``, torch,
-OMPL between its Python callbacks; measured in docs/performance.md). A request whose client
-goes away while its work still waits in the queue is dropped before it runs.
+Workers are threads where the costly parts release the GIL (the numba grid planners, torch,
+h5py's reads), and processes for OMPL plans: OMPL calls its Python validity and cost
+callbacks for every motion and holds the GIL for each, and 45 such plans in threads made the
+event loop wait for the GIL (measured in docs/performance.md). The processes run at a lower
+CPU priority (``nice`` +5), so that the service's own process keeps its share of the CPU.
 """
 
 from __future__ import annotations
 
 import asyncio
+import multiprocessing
+import os
 import threading
 from collections.abc import Callable
-from concurrent.futures import Future, ThreadPoolExecutor
+from concurrent.futures import Executor, Future, ProcessPoolExecutor, ThreadPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
 from typing import TypeVar
 
 from starlette.requests import ClientDisconnect, Request
 
 T = TypeVar("T")
+WORKER_NICE = 5  # CPU priority of worker processes below the service's
+
+
+def _lower_priority() -> None:
+    os.nice(WORKER_NICE)
 
 
 class Overloaded(Exception):
@@ -33,18 +44,43 @@ class Overloaded(Exception):
         self.retry_after_s = retry_after_s
 
 
-class WorkPool:
-    """``threads`` worker threads and up to ``queue`` waiting tasks; more are refused."""
+class WorkerLost(Exception):
+    """A worker process died during a task (the service answers 503: a fresh one takes over)."""
 
-    def __init__(self, name: str, threads: int, queue: int, retry_after_s: int) -> None:
+    retry_after_s = 1
+
+    def __init__(self, pool: str) -> None:
+        super().__init__(f"a worker process of the {pool} pool died during this request; a new one has "
+                         "started, retry")
+
+
+class WorkPool:
+    """``workers`` worker threads (or processes, started on demand) and up to ``queue``
+    waiting tasks; more are refused. A process pool's tasks must be picklable."""
+
+    def __init__(self, name: str, workers: int, queue: int, retry_after_s: int, *, processes: bool = False) -> None:
         self.name = name
-        self.threads = threads
-        self.capacity = threads + queue
+        self.workers = workers
+        self.capacity = workers + queue
         self.retry_after_s = retry_after_s
-        self._executor = ThreadPoolExecutor(threads, thread_name_prefix=f"terrex-{name}")
+        self.processes = processes
+        self._executor = self._new_executor()
         self._lock = threading.Lock()
         self._in_flight = 0  # submitted and not yet finished (running or waiting)
         self.refused = 0
+
+    def _new_executor(self) -> Executor:
+        if self.processes:  # spawned, not forked: the service has threads
+            return ProcessPoolExecutor(self.workers, mp_context=multiprocessing.get_context("spawn"),
+                                       initializer=_lower_priority)
+        return ThreadPoolExecutor(self.workers, thread_name_prefix=f"terrex-{self.name}")
+
+    def _replace(self, broken: Executor) -> None:
+        """After a worker process died, the executor refuses all work: a new one takes over."""
+        with self._lock:
+            if self._executor is broken:
+                self._executor = self._new_executor()
+        broken.shutdown(wait=False, cancel_futures=True)
 
     @property
     def in_flight(self) -> int:
@@ -54,43 +90,60 @@ class WorkPool:
         with self._lock:
             self._in_flight -= 1
 
-    def submit(self, fn: Callable[..., T], *args, **kwargs) -> Future:
-        """Queue ``fn(*args, **kwargs)``; :class:`Overloaded` when the pool is full."""
+    def submit(self, fn: Callable[..., T], *args, **kwargs) -> tuple[Future, Executor]:
+        """Queue ``fn(*args, **kwargs)``: (its future, the executor it went to);
+        :class:`Overloaded` when the pool is full."""
         with self._lock:
             if self._in_flight >= self.capacity:
                 self.refused += 1
                 raise Overloaded(self.name, self.capacity, self.retry_after_s)
             self._in_flight += 1
+        executor = self._executor
         try:
-            future = self._executor.submit(fn, *args, **kwargs)
+            try:
+                future = executor.submit(fn, *args, **kwargs)
+            except BrokenProcessPool:
+                self._replace(executor)
+                executor = self._executor
+                future = executor.submit(fn, *args, **kwargs)
         except BaseException:
             with self._lock:
                 self._in_flight -= 1
             raise
         future.add_done_callback(self._done)
-        return future
+        return future, executor
 
     async def run(self, request: Request | None, fn: Callable[..., T], *args, **kwargs) -> T:
         """``fn(*args, **kwargs)`` in the pool, awaited. With ``request`` (whose body has been
         read), a client that disconnects first cancels the work if it has not started yet
         and ends the request (:class:`starlette.requests.ClientDisconnect`)."""
-        work = asyncio.wrap_future(self.submit(fn, *args, **kwargs))
-        if request is None:
-            return await work
-        gone = asyncio.ensure_future(_disconnected(request))
+        if self.processes:  # a submit may start a worker process: tens of ms, not on the event loop
+            future, executor = await asyncio.to_thread(self.submit, fn, *args, **kwargs)
+        else:
+            future, executor = self.submit(fn, *args, **kwargs)
+        work = asyncio.wrap_future(future)
+        if request is not None:
+            gone = asyncio.ensure_future(_disconnected(request))
+            try:
+                await asyncio.wait((work, gone), return_when=asyncio.FIRST_COMPLETED)
+            finally:
+                if not gone.done():
+                    gone.cancel()
+            if not work.done():
+                work.cancel()  # not started: never runs; started: runs out, its result unused
+                raise ClientDisconnect()
         try:
-            await asyncio.wait((work, gone), return_when=asyncio.FIRST_COMPLETED)
-        finally:
-            if not gone.done():
-                gone.cancel()
-        if not work.done():
-            work.cancel()  # not started: never runs; started: runs out, its result unused
-            raise ClientDisconnect()
-        return work.result()
+            return await work
+        except BrokenProcessPool:
+            self._replace(executor)
+            raise WorkerLost(self.name) from None
 
     def shutdown(self) -> None:
-        """Drop waiting tasks; running ones finish."""
+        """Drop waiting tasks; running threads finish, worker processes are stopped."""
+        processes = list(getattr(self._executor, "_processes", None) or {}.values())
         self._executor.shutdown(wait=False, cancel_futures=True)
+        for process in processes:  # (no public way before Python 3.14's terminate_workers)
+            process.terminate()
 
 
 async def _disconnected(request: Request) -> None:
