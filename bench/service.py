@@ -13,10 +13,20 @@ Prints ONE JSON line:
 - ``cold_costmap_ms``: ``POST /v1/costmaps`` for a 512² map not scored before (median of 3
   fresh maps; the model is loaded, its costmap is not cached), against
   ``costmap_in_process_ms``, ``CostModel.costmap`` on the same maps in this process.
+- ``live_p99_ms_under_ompl_load`` (and p50, max): ``GET /v2/health/live`` every 20 ms over one
+  keep-alive connection from a process of its own (as a liveness probe), for
+  ``--ompl-seconds`` (20) from the moment ``--ompl-plans`` (45) ``ompl:rrtstar`` plans with
+  ``time_limit`` 12 s arrive at once on the cached costmap; baseline, side by side:
+  ``live_p99_ms_idle``, the same probe for 5 s before. ``ompl_answers`` counts the plans'
+  answers: 200 (planned in the first round: the OMPL pool's processes run that many at once),
+  503 (refused at once, pool and queue full), and those still queued when the probe ended
+  (their clients then leave, which drops them). The plans' clients are raw sockets connected
+  beforehand: a client library in 45 threads of this process would slow the probe's machine.
 
 The model is a scarab2 model (w = 8, elevation + a + b) trained for one epoch on one
 simulated run: scoring and planning speed do not depend on how well it was trained.
-Targets (issue 6): plan p99 < 250 ms, cold costmap < 1 s.
+Targets: plan p99 < 250 ms, cold costmap < 1 s (issue 6); plan p99 < 100 ms at 8 clients,
+live p99 < 50 ms under 45 OMPL plans (issue 11).
 """
 
 from __future__ import annotations
@@ -37,7 +47,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "tests"))
 
-from test_service_harness import Server, upload_model  # noqa: E402
+from test_service_harness import Server, probe_liveness, raw_post, read_answer, upload_model  # noqa: E402
 
 SIZE = 512
 RESOLUTION = 0.075
@@ -114,11 +124,54 @@ def load_run(base: str, map_id: str, pairs: list, clients: int, seconds: float) 
     return [ms for latencies, _ in results for ms in latencies], sum(errors for _, errors in results)
 
 
+def live_probe(port: int, seconds: float):
+    """Start :func:`probe_liveness` in a process of its own; returns (process, queue)."""
+    import multiprocessing
+
+    context = multiprocessing.get_context("spawn")
+    out = context.Queue()
+    process = context.Process(target=probe_liveness, args=(port, seconds, out))
+    process.start()
+    return process, out
+
+
+def ompl_load(server: Server, costmap_id: str, pairs: list, plans: int, seconds: float) -> dict:
+    """Liveness while ``plans`` OMPL plans arrive at once (see the module docstring)."""
+    idle_probe, idle_out = live_probe(server.port, 5.0)
+    idle = idle_out.get()
+    idle_probe.join()
+    sockets = []
+    probe, out = live_probe(server.port, seconds)
+    time.sleep(1.0)  # the probe has started
+    for start, goal in pairs[:plans]:
+        sockets.append(raw_post(server, "/v1/plans", {"costmap_id": costmap_id, "start": start, "goal": goal,
+                                                      "method": "ompl:rrtstar", "time_limit": 12.0}))
+    began = time.monotonic()
+    answers = {"200": 0, "503": 0, "other": 0, "still_queued": 0}
+    for sock in sockets:
+        try:
+            status, _, _, _ = read_answer(sock, max(0.1, seconds - (time.monotonic() - began)))
+            answers[str(status) if status in (200, 503) else "other"] += 1
+        except OSError:  # (socket.timeout) still waiting for a process when the probe ended
+            answers["still_queued"] += 1
+    live = out.get()
+    probe.join()
+    for sock in sockets:
+        sock.close()
+    return {"live_p50_ms_under_ompl_load": round(percentile(live, 50), 2),
+            "live_p99_ms_under_ompl_load": round(percentile(live, 99), 2),
+            "live_max_ms_under_ompl_load": round(max(live), 2), "live_probes": len(live),
+            "live_p99_ms_idle": round(percentile(idle, 99), 2), "live_p50_ms_idle": round(percentile(idle, 50), 2),
+            "ompl_plans": plans, "ompl_seconds": seconds, "ompl_answers": answers}
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--json", action="store_true", help="print one JSON line")
     parser.add_argument("--clients", type=int, default=8)
     parser.add_argument("--seconds", type=float, default=30.0)
+    parser.add_argument("--ompl-plans", type=int, default=45)
+    parser.add_argument("--ompl-seconds", type=float, default=20.0)
     args = parser.parse_args()
 
     from costmodel import load_model
@@ -155,6 +208,7 @@ def main() -> int:
                     single.append((time.perf_counter() - began) * 1000)
 
             latencies, errors = load_run(server.base, map_ids[-1], pairs, args.clients, args.seconds)
+            under_ompl = ompl_load(server, costmap_id, pairs, args.ompl_plans, args.ompl_seconds)
         finally:
             server.stop()
 
@@ -185,7 +239,9 @@ def main() -> int:
         "plan_overhead_p50_ms": round(percentile(single, 50) - percentile(planner_ms[:40], 50), 2),
         "cold_costmap_ms": round(statistics.median(cold), 1), "cold_costmap_max_ms": round(max(cold), 1),
         "costmap_in_process_ms": round(statistics.median(in_process), 1),
-        "map": [SIZE, SIZE], "targets": {"plan_p99_ms": 250, "cold_costmap_ms": 1000},
+        **under_ompl,
+        "map": [SIZE, SIZE], "targets": {"plan_p99_ms": 100, "cold_costmap_ms": 1000,
+                                         "live_p99_ms_under_ompl_load": 50},
     }
     if args.json:
         print(json.dumps(result))

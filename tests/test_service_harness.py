@@ -3,6 +3,7 @@ loopback port over a temporary data folder, driven over HTTP with httpx (no test
 
 from __future__ import annotations
 
+import http.client
 import json
 import os
 import signal
@@ -133,6 +134,47 @@ def sse_events(client: httpx.Client, path: str, timeout_s: float = 300.0) -> lis
                 events.append((event, json.loads("\n".join(data))))
                 event, data = None, []
     return events
+
+
+def probe_liveness(port: int, seconds: float, out) -> None:
+    """Time GET /v2/health/live every 20 ms for ``seconds`` over one keep-alive connection,
+    as a liveness probe does (a process of its own: the test's threads do not slow it)."""
+    connection, latencies = http.client.HTTPConnection("127.0.0.1", port, timeout=30), []
+    deadline = time.monotonic() + seconds
+    while time.monotonic() < deadline:
+        began = time.perf_counter()
+        connection.request("GET", "/v2/health/live")
+        response = connection.getresponse()
+        response.read()
+        latencies.append((time.perf_counter() - began) * 1000 if response.status == 200 else float("inf"))
+        time.sleep(0.02)
+    out.put(latencies)
+
+
+def raw_post(server: Server, path: str, body: dict) -> socket.socket:
+    """A connected socket with a whole POST sent (cheap for the test: no client library)."""
+    data = json.dumps(body).encode()
+    sock = socket.create_connection(("127.0.0.1", server.port))
+    sock.sendall(f"POST {path} HTTP/1.1\r\nHost: x\r\nContent-Type: application/json\r\n"
+                 f"Content-Length: {len(data)}\r\n\r\n".encode() + data)
+    return sock
+
+
+def read_answer(sock: socket.socket, timeout_s: float) -> tuple[int, dict[str, str], bytes, float]:
+    """(status, headers, body, seconds until the answer was complete) of a raw request."""
+    began, data = time.monotonic(), b""
+    sock.settimeout(timeout_s)
+    while True:
+        head, sep, body = data.partition(b"\r\n\r\n")
+        if sep:
+            lines = head.decode("latin-1").split("\r\n")
+            headers = {k.lower(): v.strip() for k, _, v in (line.partition(":") for line in lines[1:])}
+            if len(body) >= int(headers.get("content-length", 0)):
+                return int(lines[0].split()[1]), headers, body, time.monotonic() - began
+        chunk = sock.recv(65536)
+        if not chunk:
+            raise AssertionError(f"connection closed before a whole answer: {data[:200]!r}")
+        data += chunk
 
 
 # --- shared fixtures (imported by the service test modules) -----------------------------------

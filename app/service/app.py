@@ -34,7 +34,7 @@ from app.service.scoring import Scorer
 from app.service.settings import Settings
 from app.service.work import WorkPool
 from app.store import Store
-from costmodel.budget import set_max_cells
+from costmodel.budget import max_cells, set_max_cells
 from costmodel.errors import TerrexError
 
 log = logging.getLogger("terrex.service")
@@ -130,6 +130,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     settings = settings or Settings.from_env()
     if settings.max_cells is not None:
         set_max_cells(settings.max_cells)
+    max_cells()  # reads TERREX_MAX_CELLS now: a malformed value stops the start, not a request
     store = Store(settings.data_dir, busy_timeout_s=settings.db_busy_timeout_s)
     job_records = Jobs(store)
     work = WorkPool("work", settings.work_threads, settings.work_queue, WORK_RETRY_AFTER_S)
