@@ -15,7 +15,8 @@ import zipfile
 import numpy as np
 import pytest
 
-from test_service_harness import Server, map_json, model_dirs, sim_run_files, upload_model  # noqa: F401
+from test_service_harness import (Server, add_default_model, client, map_json, model_dirs,  # noqa: F401
+                                  sim_run_files, upload_model)
 
 PROBLEM = "application/problem+json"
 
@@ -25,16 +26,9 @@ def server(tmp_path_factory, model_dirs):  # noqa: F811
     server = Server(tmp_path_factory.mktemp("svc") / "data").start()
     with server.client() as client:
         for robot, folder in model_dirs.items():
-            assert upload_model(client, robot, folder).status_code == 201
-            assert client.put(f"/v1/models/{robot}/aliases/default", json={"version": 1}).status_code == 200
+            add_default_model(client, robot, folder)
     yield server
     server.stop()
-
-
-@pytest.fixture()
-def client(server):
-    with server.client() as client:
-        yield client
 
 
 def assert_problem(response, status: int, slug: str | None = "any") -> dict:

@@ -17,7 +17,8 @@ import httpx
 import numpy as np
 import pytest
 
-from test_service_harness import Server, map_json, model_dirs, sim_run_files, upload_model  # noqa: F401
+from test_service_harness import (Server, add_default_model, client, map_json, model_dirs,  # noqa: F401
+                                  sim_run_files, upload_model)
 
 PROBLEM = "application/problem+json"
 MAX_CELLS = 512 * 512  # a small cell budget: over-budget inputs are cheap to make
@@ -47,16 +48,9 @@ def server(tmp_path_factory, model_dirs):  # noqa: F811
     server = Server(tmp_path_factory.mktemp("hardening") / "data",
                     env={"TERREX_MAX_CELLS": str(MAX_CELLS), "TERREX_DB_BUSY_TIMEOUT_S": str(BUSY_TIMEOUT_S)}).start()
     with server.client() as client:
-        assert upload_model(client, "spot", model_dirs["spot"]).status_code == 201
-        assert client.put("/v1/models/spot/aliases/default", json={"version": 1}).status_code == 200
+        add_default_model(client, "spot", model_dirs["spot"])
     yield server
     server.stop()
-
-
-@pytest.fixture()
-def client(server):
-    with server.client() as client:
-        yield client
 
 
 def stored_files(server: Server, folder: str) -> set[str]:

@@ -112,6 +112,14 @@ def upload_model(client: httpx.Client, name: str, model_dir: Path) -> httpx.Resp
     return client.post(f"/v1/models/{name}/versions", files=files)
 
 
+def add_default_model(client: httpx.Client, robot: str, model_dir: Path) -> None:
+    """Upload ``model_dir`` as the next version of model ``robot`` and point ``robot@default`` at it."""
+    response = upload_model(client, robot, model_dir)
+    assert response.status_code == 201, response.text
+    alias = client.put(f"/v1/models/{robot}/aliases/default", json={"version": response.json()["version"]})
+    assert alias.status_code == 200, alias.text
+
+
 def upload_runs(client: httpx.Client, paths: list[Path]) -> list[str]:
     files = [("file", (path.name, path.read_bytes(), "application/x-hdf5")) for path in paths]
     response = client.post("/v1/datasets", files=files)
@@ -208,3 +216,10 @@ def model_dirs(sim_run_files, tmp_path_factory) -> dict[str, Path]:
         model = train(runs[:1], robot=robot, cost=get_robot(robot).default_cost, epochs=1, val_runs=runs[1:])
         dirs[robot] = model.save(out / robot)
     return dirs
+
+
+@pytest.fixture()
+def client(server):
+    """An HTTP client of the module's ``server`` fixture."""
+    with server.client() as client:
+        yield client
