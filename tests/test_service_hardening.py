@@ -10,6 +10,7 @@ import base64
 import io
 import json
 import re
+import socket
 import sqlite3
 import time
 
@@ -170,3 +171,14 @@ def test_a_costmap_png_is_drawn_once(client):
     rows = client.get(f"/v1/costmaps/{costmap['id']}?format=json").json()
     assert rows["id"] == costmap["id"] and np.array_equal(np.array(rows["data"], dtype=float), npy, equal_nan=True)
     assert json.loads(client.get(f"/v1/costmaps/{costmap['id']}?format=occupancy_grid").text)["info"]["width"] == 90
+
+
+def test_a_request_that_is_not_http_gets_a_problem(server):
+    for raw in (b"GARBAGE\r\n\r\n", b"POST /v1/maps HTTP/1.1\r\nHost: x\r\nContent-Length: abc\r\n\r\n"):
+        with socket.create_connection(("127.0.0.1", server.port)) as sock:
+            sock.sendall(raw)
+            sock.settimeout(5)
+            answer = sock.recv(65536)
+        head, _, body = answer.partition(b"\r\n\r\n")
+        assert head.startswith(b"HTTP/1.1 400") and b"application/problem+json" in head, answer[:300]
+        assert json.loads(body)["status"] == 400

@@ -15,26 +15,29 @@ protocol adds two rules, both in the event loop and cheap:
 
 A request that misses a deadline gets ``408 Request Timeout`` (when a response can still be
 sent) and the connection is closed; the application sees a client disconnect, and the
-request counts under status 408 in the metrics (``scope["terrex.timed_out"]``).
+request counts under status 408 in the metrics (``scope["terrex.timed_out"]``). A request
+that is not HTTP at all (h11 refuses it: a malformed request line, headers over 16 KiB, a
+bad ``Content-Length``) gets uvicorn's 400, as RFC 9457 problem details like every error.
 """
 
 from __future__ import annotations
 
 import asyncio
+import json
 
 import h11
 from uvicorn.protocols.http.h11_impl import H11Protocol
 
 TIMED_OUT = "terrex.timed_out"
-REQUEST_TIMEOUT = (b"HTTP/1.1 408 Request Timeout\r\ncontent-type: application/problem+json\r\n"
-                   b"connection: close\r\ncontent-length: %d\r\n\r\n%s")
-PROBLEM = (b'{"type": "urn:terrex:problem:timeout", "title": "Request Timeout", "status": 408, '
-           b'"detail": "%s"}')
+RESPONSE = (b"HTTP/1.1 %d %s\r\ncontent-type: application/problem+json\r\nconnection: close\r\n"
+            b"content-length: %d\r\n\r\n%s")
 
 
-def _timeout_response(detail: str) -> bytes:
-    body = PROBLEM % detail.encode()
-    return REQUEST_TIMEOUT % (len(body), body)
+def problem_bytes(status: int, reason: str, slug: str | None, detail: str) -> bytes:
+    """A whole problem+json response, written to the wire before (or instead of) the application."""
+    body = json.dumps({"type": f"urn:terrex:problem:{slug}" if slug else "about:blank", "title": reason,
+                       "status": status, "detail": detail}).encode()
+    return RESPONSE % (status, reason.encode(), len(body), body)
 
 
 class DeadlineH11Protocol(H11Protocol):
@@ -65,6 +68,10 @@ class DeadlineH11Protocol(H11Protocol):
     def on_response_complete(self) -> None:
         super().on_response_complete()
         self._follow()
+
+    def send_400_response(self, msg: str) -> None:
+        self.transport.write(problem_bytes(400, "Bad Request", None, msg))
+        self.transport.close()
 
     def _follow(self) -> None:
         """Start, keep or stop the deadline for the state the request is in now."""
@@ -113,7 +120,7 @@ class DeadlineH11Protocol(H11Protocol):
         cycle = self.cycle
         in_app = cycle is not None and not cycle.response_complete
         if detail is not None and not (in_app and cycle.response_started):
-            self.transport.write(_timeout_response(detail))
+            self.transport.write(problem_bytes(408, "Request Timeout", "timeout", detail))
         if in_app:
             cycle.scope[TIMED_OUT] = True  # type: ignore[typeddict-unknown-key]
             cycle.disconnected = True       # the application's answer, if any, goes nowhere
