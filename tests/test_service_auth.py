@@ -68,6 +68,7 @@ def test_a_login_gives_a_session_cookie_that_never_holds_the_token(secured):
     response = login(secured)
     assert response.status_code == 204
     cookie = response.headers["set-cookie"]
+    assert "; SameSite=Strict" in cookie and "; HttpOnly" in cookie and "; Path=/" in cookie  # as documented
     attributes = [part.strip().lower() for part in cookie.split(";")]
     name, value = cookie.split(";")[0].split("=", 1)
     assert name == "terrex_session" and len(value) >= 32 and TOKEN not in value

@@ -14,8 +14,9 @@ router = APIRouter(prefix=SESSION_PATH, tags=["session"])
 
 
 def _set_cookie(response: Response, request: Request, value: str, max_age: int) -> None:
-    response.set_cookie(SESSION_COOKIE, value, max_age=max_age, path="/", httponly=True, samesite="strict",
-                        secure=request.url.scheme == "https")
+    # "Strict" as the contract (docs/api.md) spells it; attribute values are case-insensitive
+    response.set_cookie(SESSION_COOKIE, value, max_age=max_age, path="/", httponly=True,
+                        samesite="Strict", secure=request.url.scheme == "https")  # type: ignore[arg-type]
 
 
 @router.get("", response_model=SessionOut, summary="Whether a token is needed and this request has it (open)")
