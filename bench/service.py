@@ -17,7 +17,8 @@ Prints ONE JSON line:
   keep-alive connection from a process of its own (as a liveness probe), for
   ``--ompl-seconds`` (20) from the moment ``--ompl-plans`` (45) ``ompl:rrtstar`` plans with
   ``time_limit`` 12 s arrive at once on the cached costmap; baseline, side by side:
-  ``live_p99_ms_idle``, the same probe for 5 s before. ``ompl_answers`` counts the plans'
+  ``live_p99_ms_idle``, the same probe for 5 s before (after 4 short OMPL plans have started
+  the pool's worker processes). ``ompl_answers`` counts the plans'
   answers: 200 (planned in the first round: the OMPL pool's processes run that many at once),
   503 (refused at once, pool and queue full), and those still queued when the probe ended
   (their clients then leave, which drops them). The plans' clients are raw sockets connected
@@ -51,6 +52,7 @@ from test_service_harness import Server, probe_liveness, raw_post, read_answer, 
 
 SIZE = 512
 RESOLUTION = 0.075
+OMPL_WORKERS = 4  # the service's default TERREX_OMPL_PROCESSES
 
 
 def synthetic_map(seed: int) -> dict:
@@ -137,6 +139,13 @@ def live_probe(port: int, seconds: float):
 
 def ompl_load(server: Server, costmap_id: str, pairs: list, plans: int, seconds: float) -> dict:
     """Liveness while ``plans`` OMPL plans arrive at once (see the module docstring)."""
+    # Start the OMPL pool's worker processes first, as in a service that has planned before.
+    warm = [raw_post(server, "/v1/plans", {"costmap_id": costmap_id, "start": start, "goal": goal,
+                                           "method": "ompl:rrtstar", "time_limit": 0.5})
+            for start, goal in pairs[:OMPL_WORKERS]]
+    for sock in warm:
+        read_answer(sock, 120)
+        sock.close()
     idle_probe, idle_out = live_probe(server.port, 5.0)
     idle = idle_out.get()
     idle_probe.join()
