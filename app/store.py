@@ -347,20 +347,14 @@ class Store:
         The stored card's ``name`` and ``version`` are set to the registry's; ``job`` records
         the job that produced it (a re-run of that job finds it instead of training again)."""
         from costmodel import load_model
+        from costmodel.artifact import parse_card
 
         check_name(name)
         weights, card_path = source_dir / WEIGHTS_FILE, source_dir / CARD_FILE
         if not weights.is_file() or not card_path.is_file():
             raise ModelError(f"a model needs {WEIGHTS_FILE} and {CARD_FILE}")
         check_safetensors(weights)
-        try:
-            card = json.loads(card_path.read_text(encoding="utf-8"))
-        except (UnicodeDecodeError, ValueError) as exc:
-            raise ModelError(f"{CARD_FILE} is not valid JSON: {exc}") from None
-        except RecursionError:
-            raise ModelError(f"{CARD_FILE} nests too deeply to be a model card") from None
-        if not isinstance(card, dict):
-            raise ModelError(f"{CARD_FILE} must hold a JSON object")
+        card = parse_card(card_path.read_bytes(), CARD_FILE)
         load_model(source_dir)  # raises ModelError naming what is wrong
         folder = self.temp_folder()
         stored: list[Path] = []  # the folder once renamed into place, before its row commits
