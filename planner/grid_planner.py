@@ -27,10 +27,13 @@ def grid_search(grid: Grid, start: tuple[int, int], goal: tuple[int, int], objec
     """Optimal path from ``start`` to ``goal`` on ``grid``; both are in-map, unblocked cells."""
     method = "astar" if astar else "dijkstra"
     began = time.perf_counter()
-    n = grid.cost.size
+    n = grid.cost.size // grid.stride
     s, g = grid.index(start), grid.index(goal)
+    oriented = grid.headings is not None
+    # cell_sum counts the start cell: unoriented at once, oriented on the first move (its bin)
+    start_term = oriented and not objective.geometric
     dist = np.full(n, np.inf)
-    dist[s] = grid.cost[s] if not objective.geometric else 0.0
+    dist[s] = 0.0 if objective.geometric or oriented else grid.cost[s]
     step_in = np.empty(n, dtype=np.int8)
     pos = np.empty(n, dtype=np.int32)
     heap_node = np.empty(n, dtype=np.int32)
@@ -42,7 +45,7 @@ def grid_search(grid: Grid, start: tuple[int, int], goal: tuple[int, int], objec
     while True:
         search.best_first(grid.cost, grid.width, s, g, connectivity, corner_cutting,
                           objective.geometric, h_kind, h_scale, dist, step_in, pos, heap_node,
-                          heap_key, state, budget)
+                          heap_key, state, budget, oriented, start_term)
         elapsed = time.perf_counter() - began
         if state[search.STATUS] != search.RUNNING:
             break
@@ -58,6 +61,7 @@ def grid_search(grid: Grid, start: tuple[int, int], goal: tuple[int, int], objec
                               expanded=int(state[search.EXPANDED]), seconds=elapsed,
                               objective=objective.name, method=method)
     cells = grid.cells(search.trace(step_in, grid.width, s, g))
-    return Path(cells=cells, cost=float(dist[g]), expanded=int(state[search.EXPANDED]),
+    cost = float(dist[g]) if s != g or objective.geometric else grid.standing_cost(start)
+    return Path(cells=cells, cost=cost, expanded=int(state[search.EXPANDED]),
                 seconds=elapsed, objective=objective.name, method=method)
 

@@ -8,7 +8,7 @@ import operator
 import numpy as np
 
 from planner.errors import PlanningError
-from planner.grid import as_cell, prepare
+from planner.grid import Grid, as_cell, prepare
 from planner.grid_planner import grid_search
 from planner.objectives import get_objective
 from planner.path import Path
@@ -21,13 +21,19 @@ def plan(costmap: np.ndarray, start: tuple[int, int], goal: tuple[int, int], *,
          objective: str | None = None, connectivity: int = 8, method: str = "astar",
          corner_cutting: bool = True, unknown_cost: float | None = None,
          lethal: float | None = None, time_limit: float | None = None,
-         seed: int | None = None) -> Path:
-    """Minimal-cost path on ``costmap`` [H, W] from ``start`` to ``goal`` (row, col cells).
+         seed: int | None = None, sigma: np.ndarray | None = None, risk: float = 0.0) -> Path:
+    """Minimal-cost path on ``costmap`` [H, W] (or oriented [K, H, W]) from ``start`` to ``goal``
+    (row, col cells).
 
     ``objective``: ``"cell_sum"`` (SPEC Eq. 2, sum of visited cells' costs, start and goal
     included) or ``"cost_distance"`` (step length × mean of its two cells' costs); None: the
     method's natural one, ``cell_sum`` for grid methods and ``cost_distance`` for OMPL (which
-    integrates along motions and refuses ``cell_sum``).
+    integrates along motions and refuses ``cell_sum``). On an oriented costmap every move reads
+    its cells' costs in the heading bin of its direction (docs/planner.md: the entered cell for
+    cell_sum, the start cell in the first move's bin; both halves for cost_distance); OMPL
+    planners refuse oriented costmaps.
+    ``risk`` = κ >= 0: plan on ``costmap + κ·sigma`` (``sigma`` of the costmap's shape; an
+    entry whose mean or σ is NaN is unknown, under the unknown-cell rule below).
     ``connectivity`` 4 or 8; with ``corner_cutting=False`` a diagonal step needs both axial
     cells it passes to be passable. NaN cells cost ``unknown_cost``, or are blocked when it is
     None; cells ``>= lethal`` and ``+inf`` cells are blocked; other costs must be > 0.
@@ -62,14 +68,16 @@ def plan(costmap: np.ndarray, start: tuple[int, int], goal: tuple[int, int], *,
     if objective is None:
         objective = "cost_distance" if is_ompl else "cell_sum"
     spec = get_objective(objective)
-    grid = prepare(costmap, unknown_cost=unknown_cost, lethal=lethal)
+    grid = prepare(costmap, unknown_cost=unknown_cost, lethal=lethal, sigma=sigma, risk=risk)
+    if is_ompl and grid.headings is not None:
+        raise PlanningError(f"OMPL planners take an unoriented [H, W] costmap; this one is oriented "
+                            f"{np.shape(costmap)} (their state has no heading): plan it with astar or dijkstra, "
+                            "or pass one heading's layer")
     start = as_cell("start", start, grid.shape)
     goal = as_cell("goal", goal, grid.shape)
     for name, cell in (("start", start), ("goal", goal)):
         if grid.blocked(cell):
-            value = np.asarray(costmap)[cell]
-            reason = "unknown (NaN)" if math.isnan(value) else f"impassable (cost {value})"
-            raise PlanningError(f"{name} {cell} is on a blocked cell: {reason}")
+            raise PlanningError(f"{name} {cell} is on a blocked cell: {_blocked_reason(grid, costmap, sigma, risk, cell)}")
     if is_ompl:
         from planner.ompl_planner import ompl_search
 
@@ -77,6 +85,18 @@ def plan(costmap: np.ndarray, start: tuple[int, int], goal: tuple[int, int], *,
                            time_limit=1.0 if time_limit is None else time_limit, seed=seed)
     return grid_search(grid, start, goal, spec, connectivity, bool(corner_cutting),
                        astar=method == "astar", time_limit=time_limit)
+
+
+def _blocked_reason(grid: Grid, costmap, sigma, risk, cell: tuple[int, int]) -> str:
+    """Why ``cell`` is blocked: unknown, or its (lowest) cost is at least lethal or infinite."""
+    values = np.asarray(costmap, dtype=np.float64)[..., cell[0], cell[1]].reshape(-1)
+    if sigma is not None and risk:
+        values = values + float(risk) * np.asarray(sigma, dtype=np.float64)[..., cell[0], cell[1]].reshape(-1)
+    every = " in every heading bin" if grid.headings is not None else ""
+    if np.isnan(values).all():
+        return f"unknown (NaN){every}"
+    known = values[~np.isnan(values)]
+    return f"impassable (cost {float(known.min()) if every else float(known[0])}{every})"
 
 
 def warm_up() -> float:

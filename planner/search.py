@@ -1,7 +1,8 @@
 """The compiled best-first search (Dijkstra / A*) on a padded flat grid (see :mod:`planner.grid`).
 
-One kernel serves both objectives, both connectivities, with or without corner cutting, and
-Dijkstra (heuristic scale 0) or A* (scale = cheapest cell cost). The open list is an 8-ary
+One kernel serves both objectives, both connectivities, with or without corner cutting,
+unoriented and oriented costmaps (one cost per cell, or 8 per cell: the cost of each move
+direction, ``cost[8·v + k]``), and Dijkstra (heuristic scale 0) or A* (scale = cheapest cost). The open list is an 8-ary
 min-heap with decrease-key: ``pos[v]`` is v's slot in the heap or ``CLOSED``, so the heap
 never holds more than one entry per cell and its memory is bounded (int32 + float64 per
 cell). Paths are recorded as one byte per cell: the direction each cell was reached from.
@@ -94,11 +95,14 @@ def _heuristic(dr, dc, kind, scale):
 
 @njit(cache=True, nogil=True)
 def best_first(cost, width, start, goal, connectivity, corner_cutting, geometric, h_kind, h_scale,
-               dist, step_in, pos, heap_node, heap_key, state, budget):
+               dist, step_in, pos, heap_node, heap_key, state, budget, oriented, start_term):
     """Expand up to ``budget`` nodes of Dijkstra/A* from ``start`` towards ``goal``.
 
-    ``cost`` float64 or float32 flat padded grid (inf blocked; sums are float64 either way). ``geometric``: step cost is
-    length·(c[u] + c[v])/2 (cost_distance), else c[v] (cell_sum). ``h_scale`` 0 gives
+    ``cost`` float64 or float32 flat padded grid (inf blocked; sums are float64 either way);
+    ``oriented``: 8 entries per cell, a step in direction k reading entry k of its cells
+    (``c_k``), else one (``c``). ``geometric``: step cost is length·(c_k[u] + c_k[v])/2
+    (cost_distance), else c_k[v] (cell_sum); ``start_term`` adds c_k[start] to the steps out
+    of the start (oriented cell_sum: the start cell costs the bin of the first move). ``h_scale`` 0 gives
     Dijkstra. ``step_in[v]`` (int8) records the neighbour offset by which v was last
     improved, for :func:`trace`. The caller fills ``dist`` with inf and sets ``dist[start]`` (c[start] for
     cell_sum, 0 for cost_distance); ``pos`` needs no initial value: it is read only where
@@ -122,6 +126,7 @@ def best_first(cost, width, start, goal, connectivity, corner_cutting, geometric
     d_row = np.array([-1, 1, 0, 0, -1, -1, 1, 1])
     d_col = np.array([0, 0, -1, 1, -1, 1, -1, 1])
     n_offsets = 8 if connectivity == 8 else 4
+    stride = 8 if oriented else 1
     status = RUNNING
     done = 0
     while done < budget:
@@ -139,15 +144,23 @@ def best_first(cost, width, start, goal, connectivity, corner_cutting, geometric
         cu = np.float64(cost[u])  # float32 costmaps: all arithmetic in float64
         u_row = u // width
         u_col = u - u_row * width
+        leaving_start = start_term and u == start
         for k in range(n_offsets):
             v = u + offsets[k]
-            cv = np.float64(cost[v])
+            if oriented:
+                cu = np.float64(cost[u * 8 + k])
+                cv = np.float64(cost[v * 8 + k])
+            else:
+                cv = np.float64(cost[v])
             if k >= 4:
-                if not corner_cutting and (np.isinf(cost[u + side_a[k]]) or np.isinf(cost[u + side_b[k]])):
+                if not corner_cutting and (np.isinf(cost[(u + side_a[k]) * stride + (k if oriented else 0)])
+                                           or np.isinf(cost[(u + side_b[k]) * stride + (k if oriented else 0)])):
                     continue
                 step = SQRT2 * 0.5 * (cu + cv) if geometric else cv
             else:
                 step = 0.5 * (cu + cv) if geometric else cv
+            if leaving_start:
+                step += cu
             new_g = g + step
             # A blocked v gives new_g = inf; a closed v already holds its optimum, so the test
             # fails for both without reading pos[] (the common case costs one compare).

@@ -9,6 +9,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from planner.errors import PlanningError
+from planner.grid import as_array
+from planner.objectives import visited_costs
 from planner.path import GridGeometry, Path
 from planner.planning import plan
 
@@ -59,7 +61,9 @@ class WorldPath:
 
     ``xy`` [K, 2] m: the cell centres of a grid path, or the polyline vertices of an OMPL path.
     ``yaw`` [K] rad from the path direction. ``costs`` [K]: the costmap value of the cell
-    under each pose. ``cost`` is ``path.cost`` (objective units, not metres).
+    under each pose (oriented costmaps: in the heading bin of the step entering it, the start
+    in the first step's; a risk plan still reports the mean costmap's values). ``cost`` is
+    ``path.cost`` (objective units, not metres).
     """
 
     path: Path
@@ -98,21 +102,24 @@ class WorldPath:
 def plan_world(costmap: np.ndarray, geometry: GridGeometry, start_xy: tuple[float, float],
                goal_xy: tuple[float, float], **plan_options) -> WorldPath:
     """Plan from ``start_xy`` to ``goal_xy`` (metres, map frame) on ``costmap`` laid out by
-    ``geometry``; ``plan_options`` are :func:`planner.plan`'s keyword options.
+    ``geometry``; ``plan_options`` are :func:`planner.plan`'s keyword options (``sigma`` and
+    ``risk`` included). ``costmap`` is ``[H, W]`` or oriented ``[K, H, W]``.
 
     The points select their cells (off the map → :class:`PlanningError`); the poses are the
     path's cell centres (grid methods) or polyline vertices (OMPL), so the first and last pose
     are the start and goal cells' centres, not the exact points given.
     """
-    array = np.asarray(costmap)
-    if array.ndim != 2:
-        raise PlanningError(f"costmap must be a 2-D array, got shape {array.shape}")
-    start = world_to_cell(geometry, array.shape, *_pair(start_xy, "start"), name="start")
-    goal = world_to_cell(geometry, array.shape, *_pair(goal_xy, "goal"), name="goal")
+    array = as_array(costmap)
+    shape = array.shape[-2:]
+    start = world_to_cell(geometry, shape, *_pair(start_xy, "start"), name="start")
+    goal = world_to_cell(geometry, shape, *_pair(goal_xy, "goal"), name="goal")
     path = plan(array, start, goal, **plan_options)
     xy = cell_points_to_world(geometry, path.points)
-    cells = np.clip(np.floor(path.points + 0.5).astype(np.int64), 0, np.array(array.shape) - 1)
-    costs = array[cells[:, 0], cells[:, 1]].astype(np.float64)
+    if array.ndim == 3:  # grid paths only: OMPL refuses oriented costmaps
+        costs = visited_costs(array, path.cells) if path.found else np.empty(0)
+    else:
+        cells = np.clip(np.floor(path.points + 0.5).astype(np.int64), 0, np.array(shape) - 1)
+        costs = array[cells[:, 0], cells[:, 1]].astype(np.float64)
     return WorldPath(path=path, geometry=geometry, xy=xy, yaw=path_yaw(xy), costs=costs)
 
 
