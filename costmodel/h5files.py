@@ -9,13 +9,15 @@ from __future__ import annotations
 
 import os
 import tempfile
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Mapping
 from contextlib import contextmanager
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import h5py
 import numpy as np
 
+from costmodel.budget import check_map_cells, check_output_values
 from costmodel.errors import FormatError, MapError
 from costmodel.run import COST_METHODS, Run, Trajectory
 from costmodel.terrain_map import ELEVATION, TerrainMap
@@ -142,8 +144,9 @@ def read_map(path: str | os.PathLike) -> TerrainMap:
 
 # --- runs ------------------------------------------------------------------------------------
 
-def write_run(path: str | os.PathLike, run: Run) -> Path:
-    """Write a run file: map, trajectory and the adjusted per-pose costs."""
+def write_run(path: str | os.PathLike, run: Run, *, truth: Mapping[str, TruthLayer] | None = None) -> Path:
+    """Write a run file: map, trajectory and the adjusted per-pose costs; with ``truth``, also
+    the simulator's expected cost of each method as ``/truth/<method>`` (:func:`write_truth_group`)."""
     def fill(handle: h5py.File) -> None:
         handle.attrs["format"] = RUN_FORMAT
         handle.attrs["version"] = FORMAT_VERSION
@@ -159,6 +162,8 @@ def write_run(path: str | os.PathLike, run: Run) -> Path:
         costs = handle.create_group("costs", track_order=True)
         for method, values in run.costs.items():
             costs.create_dataset(method, data=values, dtype=np.float64).attrs["c_max"] = run.c_max
+        if truth:
+            write_truth_group(handle.create_group("truth", track_order=True), truth, run.map.shape)
     return write_atomically(path, fill)
 
 
@@ -224,3 +229,69 @@ def read_run(path: str | os.PathLike) -> Run:
             costs=costs,
             c_max=float(c_max),
         )
+
+
+# --- ground truth (simulated runs only; never read by training) ------------------------------
+
+@dataclass(frozen=True)
+class TruthLayer:
+    """``/truth/<method>``: float32 ``[H, W]`` or ``[K, H, W]``, the expected measured cost per
+    cell (and heading bin k, centred on 2πk/K from +x, counter-clockwise), with its attributes
+    (how it was computed: ``costmodel.sim.truth``)."""
+
+    values: np.ndarray
+    attrs: dict = field(default_factory=dict)
+
+
+def write_truth_group(group: h5py.Group, truth: Mapping[str, TruthLayer], shape: tuple[int, int]) -> None:
+    """Write each method's :class:`TruthLayer` into ``group`` (the ``/truth`` group)."""
+    for method, layer in truth.items():
+        values = np.asarray(layer.values, dtype=np.float32)
+        if method not in COST_METHODS:
+            raise FormatError(f"truth for unknown cost method {method!r} (known: {', '.join(COST_METHODS)})")
+        if values.ndim not in (2, 3) or values.shape[-2:] != tuple(shape):
+            raise FormatError(f"truth {method!r} has shape {values.shape}, expected [H, W] or [K, H, W] "
+                              f"with H, W = {tuple(shape)}")
+        dataset = group.create_dataset(method, data=values, dtype=np.float32, compression="gzip",
+                                       compression_opts=1, shuffle=True)
+        for key, value in layer.attrs.items():
+            dataset.attrs[key] = value
+
+
+def read_truth(path: str | os.PathLike) -> dict[str, TruthLayer]:
+    """The ``/truth/<method>`` layers of a run file ({} when it has none), validated: known
+    methods, float arrays ``[H, W]`` or ``[K, H, W]`` over the file's map, within the cell budget."""
+    where = str(path)
+    with _open_for_reading(path) as handle:
+        _check_format(handle, (RUN_FORMAT,), where)
+        group = handle.get("truth")
+        if group is None:
+            return {}
+        if not isinstance(group, h5py.Group):
+            raise FormatError(f"{where}: /truth must be a group")
+        map_group = handle.get("map")
+        first = next(iter(map_group.values()), None) if isinstance(map_group, h5py.Group) else None
+        if not isinstance(first, h5py.Dataset) or first.ndim != 2:
+            raise FormatError(f"{where}: /truth needs a /map with 2-D layers")
+        out: dict[str, TruthLayer] = {}
+        for method, item in group.items():
+            if method not in COST_METHODS:
+                raise FormatError(f"{where}: /truth/{method} is not a known cost method ({', '.join(COST_METHODS)})")
+            if not isinstance(item, h5py.Dataset) or item.ndim not in (2, 3) or \
+                    not np.issubdtype(item.dtype, np.floating) or item.shape[-2:] != first.shape:
+                raise FormatError(f"{where}: /truth/{method} must be a float [H, W] or [K, H, W] array over "
+                                  f"the map's {first.shape[0]} x {first.shape[1]} cells")
+            check_map_cells(item.shape[-2], item.shape[-1], f"{where}: /truth/{method}")
+            check_output_values(float(np.prod(item.shape, dtype=np.float64)), f"{where}: /truth/{method}")
+            out[method] = TruthLayer(values=item[()].astype(np.float32),
+                                     attrs={key: _attr_value(value) for key, value in item.attrs.items()})
+        return out
+
+
+def _attr_value(value: object) -> object:
+    """An HDF5 attribute as a plain Python value."""
+    if isinstance(value, bytes):
+        return value.decode()
+    if isinstance(value, np.generic):
+        return value.item()
+    return value.tolist() if isinstance(value, np.ndarray) else value

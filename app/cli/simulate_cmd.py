@@ -21,6 +21,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     sim.add_argument("--areas", help="comma list of areas to use (default all: hall,room,chiffon,stones,"
                                      "grass,slope,steps)")
     sim.add_argument("--size-m", type=float, default=20.0, help="side of the square map in metres (default 20)")
+    sim.add_argument("--truth", action="store_true",
+                     help="also store the ground truth /truth/<method> (expected measured cost per cell and "
+                          "heading bin; Monte Carlo, minutes per run: docs/simulator.md); never read by training")
+    sim.add_argument("--truth-headings", type=int, default=16, metavar="K", help="heading bins of the truth (default 16)")
+    sim.add_argument("--truth-draws", type=int, default=8, metavar="M",
+                     help="Monte-Carlo draws per truth entry (default 8)")
     sim.set_defaults(func=_simulate)
 
     demo = subparsers.add_parser(
@@ -36,15 +42,25 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 def _simulate(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
+    from costmodel.errors import TerrexError
     from costmodel.h5files import write_run
-    from costmodel.sim import iter_runs
+    from costmodel.sim import iter_rollouts, truth_fields
 
-    runs = iter_runs(args.robot, args.runs, args.seed, areas=parse_csv_list(args.areas), size_m=args.size_m)
+    if args.truth and (args.truth_headings < 1 or args.truth_draws < 2):
+        raise TerrexError(f"--truth-headings must be >= 1 and --truth-draws >= 2, got {args.truth_headings} "
+                          f"and {args.truth_draws}")
+    rollouts = iter_rollouts(args.robot, args.runs, args.seed, areas=parse_csv_list(args.areas), size_m=args.size_m)
     written = 0
-    for i, run in enumerate(tqdm(runs, total=args.runs, desc=f"simulate {args.robot}", unit="run")):
-        write_run(args.out / f"{args.robot}_seed{args.seed}_{i:03d}.h5", run)
+    for i, (terrain, run) in enumerate(tqdm(rollouts, total=args.runs, desc=f"simulate {args.robot}", unit="run")):
+        truth = None
+        if args.truth:
+            with tqdm(total=100, desc=f"truth of run {i}", unit="%", leave=False) as bar:
+                fields = truth_fields(terrain, args.robot, headings=args.truth_headings, draws=args.truth_draws,
+                                      progress=lambda done: bar.update(round(100 * done) - bar.n))
+            truth = {method: field.layer() for method, field in fields.items()}
+        write_run(args.out / f"{args.robot}_seed{args.seed}_{i:03d}.h5", run, truth=truth)
         written += 1
-    print(f"wrote {written} run file(s) of {args.robot} to {args.out}")
+    print(f"wrote {written} run file(s) of {args.robot} to {args.out}" + (" with their truth" if args.truth else ""))
     return 0
 
 

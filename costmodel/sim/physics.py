@@ -89,13 +89,26 @@ class TerrainResponse:
         h, w = self.ground_factor.shape
         row = min(max(int(cy / self.resolution), 0), h - 1)
         col = min(max(int(cx / self.resolution), 0), w - 1)
+        return float(self._factor(row, col, np.cos(yaw), np.sin(yaw)))
+
+    def speed_factors(self, x: np.ndarray, y: np.ndarray, yaw: np.ndarray) -> np.ndarray:
+        """:meth:`speed_factor` of many poses at once (arrays of one shape)."""
+        cos, sin = np.cos(yaw), np.sin(yaw)
+        h, w = self.ground_factor.shape
+        row = np.clip((np.asarray(y + self.body.front * sin) / self.resolution).astype(np.int64), 0, h - 1)
+        col = np.clip((np.asarray(x + self.body.front * cos) / self.resolution).astype(np.int64), 0, w - 1)
+        return self._factor(row, col, cos, sin)
+
+    def _factor(self, row, col, cos, sin):
+        """The speed factor where the leading legs step (cell ``row, col``) heading ``(cos, sin)``;
+        scalars or arrays."""
         gx, gy = self.grad_x[row, col], self.grad_y[row, col]
-        forward = gx * np.cos(yaw) + gy * np.sin(yaw)
-        climb = 1.0 / (1.0 + max(forward, 0.0) / np.sqrt(1.0 + forward * forward) / self.body.cost_of_transport)
-        slope2 = min(gx * gx + gy * gy, self.foot_slope2[row, col])
-        traction = max(1.0 - slope2 / self.friction[row, col] ** 2, 0.0)
+        forward = gx * cos + gy * sin
+        climb = 1.0 / (1.0 + np.maximum(forward, 0.0) / np.sqrt(1.0 + forward * forward) / self.body.cost_of_transport)
+        slope2 = np.minimum(gx * gx + gy * gy, self.foot_slope2[row, col])
+        traction = np.maximum(1.0 - slope2 / self.friction[row, col] ** 2, 0.0)
         factor = self.ground_factor[row, col] * climb * traction
-        return float(factor) if factor >= STUCK_FACTOR else 0.0
+        return np.where(factor >= STUCK_FACTOR, factor, 0.0)
 
 
 def terrain_response(terrain: SimTerrain, body: Body) -> TerrainResponse:
@@ -142,6 +155,15 @@ def body_pose(body: Body, feet: np.ndarray, stance: np.ndarray, x: np.ndarray, y
               yaw: np.ndarray, dt_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``(z, roll, pitch)`` of the body (m, rad; ZYX Euler) from the plane through its support,
     for poses ``dt_s`` apart."""
+    z, roll, pitch = support_plane(body, feet, stance, x, y, yaw)
+    tau = body.attitude_lag_s
+    return lag(z, tau, dt_s) + body.standing_height, lag(roll, tau, dt_s), lag(pitch, tau, dt_s)
+
+
+def support_plane(body: Body, feet: np.ndarray, stance: np.ndarray, x: np.ndarray, y: np.ndarray,
+                  yaw: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per pose, the least-squares plane through the supporting feet: its height at the body
+    centre (m) and its roll and pitch (rad) — the targets the body settles on."""
     dx = feet[..., 0] - x[:, None]
     dy = feet[..., 1] - y[:, None]
     cos, sin = np.cos(yaw)[:, None], np.sin(yaw)[:, None]
@@ -155,12 +177,13 @@ def body_pose(body: Body, feet: np.ndarray, stance: np.ndarray, x: np.ndarray, y
     c = np.linalg.solve(normal, rhs[..., None])[..., 0]
     pitch = -np.arctan(c[:, 1])
     roll = np.arctan(c[:, 2] / np.sqrt(1.0 + c[:, 1] ** 2))
-    tau = body.attitude_lag_s
-    return _lag(c[:, 0], tau, dt_s) + body.standing_height, _lag(roll, tau, dt_s), _lag(pitch, tau, dt_s)
+    return c[:, 0], roll, pitch
 
 
-def _lag(target: np.ndarray, tau_s: float, dt_s: float) -> np.ndarray:
-    """First-order lag of a sampled signal toward ``target`` (starting settled on it)."""
+def lag(target: np.ndarray, tau_s: float, dt_s: float) -> np.ndarray:
+    """First-order lag of sampled signals (along the last axis) toward ``target``, each starting
+    settled on its first value."""
     alpha = dt_s / (tau_s + dt_s)
-    state, _ = signal.lfilter([alpha], [1.0, alpha - 1.0], target, zi=[(1.0 - alpha) * target[0]])
+    state, _ = signal.lfilter([alpha], [1.0, alpha - 1.0], target, axis=-1,
+                              zi=(1.0 - alpha) * target[..., :1])
     return state

@@ -76,10 +76,10 @@ def observe_map(terrain: SimTerrain, robot: str, x: np.ndarray, y: np.ndarray,
 
 
 def proprioception(robot: str, t: np.ndarray, v_cmd: np.ndarray, x: np.ndarray, y: np.ndarray, z: np.ndarray,
-                   roll: np.ndarray, pitch: np.ndarray, yaw: np.ndarray, feet: np.ndarray,
+                   roll: np.ndarray, pitch: np.ndarray, yaw: np.ndarray, feet: np.ndarray | None,
                    rng: np.random.Generator) -> Trajectory:
     """The trajectory the robot's state estimation reports: the true pose plus sensor noise
-    (``t`` and the command ``v_cmd`` are exact)."""
+    (``t`` and the command ``v_cmd`` are exact; ``feet`` None: a trajectory without feet)."""
     s = SENSORS[robot]
 
     def noisy(values: np.ndarray, sigma: float) -> np.ndarray:
@@ -89,4 +89,4 @@ def proprioception(robot: str, t: np.ndarray, v_cmd: np.ndarray, x: np.ndarray, 
     return Trajectory(t=t, x=noisy(x, s.position_noise), y=noisy(y, s.position_noise), z=noisy(z, s.height_noise),
                       roll=noisy(roll, att), pitch=noisy(pitch, att),
                       yaw=(noisy(yaw, np.radians(s.yaw_noise_deg)) + np.pi) % (2 * np.pi) - np.pi,
-                      v_cmd=v_cmd, feet=noisy(feet, s.foot_noise))
+                      v_cmd=v_cmd, feet=None if feet is None else noisy(feet, s.foot_noise))

@@ -64,6 +64,13 @@ def iter_runs(robot: str, n_runs: int, seed: int, *, areas: Sequence[str] | None
 
     The arguments are checked at once (a clear error before any run), the runs made lazily.
     """
+    rollouts = iter_rollouts(robot, n_runs, seed, areas=areas, size_m=size_m)
+    return (run for _, run in rollouts)
+
+
+def iter_rollouts(robot: str, n_runs: int, seed: int, *, areas: Sequence[str] | None = None,
+                  size_m: float = 20.0) -> Iterator[tuple[SimTerrain, Run]]:
+    """:func:`iter_runs` with the terrain of each run: ``(terrain, run)`` pairs."""
     seed = check_seed(seed)
     get_body(robot)
     allowed = check_areas(areas)
@@ -75,7 +82,7 @@ def iter_runs(robot: str, n_runs: int, seed: int, *, areas: Sequence[str] | None
         for i in range(int(n_runs)):
             run_seed = derived_seed(seed, "runs", i)
             terrain = generate_terrain(run_seed, areas=allowed, size_m=size_m)
-            yield simulate_run(terrain, robot, run_seed)
+            yield terrain, simulate_run(terrain, robot, run_seed)
     return runs()
 
 
