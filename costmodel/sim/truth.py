@@ -21,8 +21,10 @@ frame, and before the centre enough poses for the body's attitude lag to forget 
 body from ``support_plane`` and ``lag``, noise from ``proprioception``, and the costs from
 ``costmodel.costs.compute_costs`` — what every run's measured costs come from. The entry is
 the mean of the draws (Monte Carlo); its standard error is the draws' standard deviation over
-``√draws`` (conservative: the stratified phase makes the true error smaller). Where every draw gives the same value (a stuck robot's velocity cost,
-``10·tanh(50/10)``) the entry is exact and its standard error 0.
+``√draws`` (conservative: the stratified phase makes the true error smaller). No entry is
+exact: every measured cost of this simulator carries sensor noise — even a stuck robot's
+velocity cost, whose position noise makes a few millimetres of apparent motion (a cost of
+9.2-10 rather than exactly ``10·tanh(50/10)``) — so every entry is a Monte-Carlo mean.
 
 Turning, the operator's slowing for turns and speed changes are not part of the crossing: a
 measured pose taken in a turn differs from the truth by more than noise. The truth is defined
@@ -85,8 +87,7 @@ class Truth:
         """Attributes recorded with the field in a run file."""
         return {"robot": self.robot, "headings": self.headings, "draws": self.draws, "v_cmd": self.v_cmd,
                 "estimate": "monte-carlo", "stderr_median": float(np.median(self.stderr)),
-                "stderr_p99": float(np.percentile(self.stderr, 99)), "stderr_max": float(self.stderr.max()),
-                "exact_fraction": float(np.mean(self.stderr == 0))}
+                "stderr_p99": float(np.percentile(self.stderr, 99)), "stderr_max": float(self.stderr.max())}
 
 
 def heading_angles(headings: int) -> np.ndarray:
