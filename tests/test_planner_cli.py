@@ -52,7 +52,8 @@ def test_no_path_exits_non_zero_with_the_reason(tmp_path, capsys):
 
 @pytest.mark.parametrize("make, args, message", [
     (None, ["--start", "0,0", "--goal", "1,1"], "No such file or directory"),
-    (lambda p: np.save(p, np.ones((2, 2, 2))), ["--start", "0,0", "--goal", "1,1"], "2-D array"),
+    (lambda p: np.save(p, np.ones((2, 2, 2, 2))), ["--start", "0,0", "--goal", "1,1"],
+     "2-D [H, W] or 3-D [K, H, W] array"),
     (lambda p: p.write_bytes(b"not numpy"), ["--start", "0,0", "--goal", "1,1"], "not a .npy file"),
     (lambda p: np.save(p, np.ones((4, 4))), ["--start", "0,0", "--goal", "4,0"], "off the map"),
     (lambda p: np.save(p, np.ones((4, 4))), ["--start", "0,0", "--goal", "1,1", "--method", "x"],

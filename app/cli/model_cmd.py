@@ -44,7 +44,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "costmap", help="score every cell of a map with a cost model",
         description="Whole-map costmap of a map or run file: float32 H x W .npy, NaN where a cell's "
                     "window leaves the map or is too unknown.")
-    costmap.add_argument("--model", required=True, type=Path, metavar="MODEL_DIR")
+    costmap.add_argument("--model", required=True, type=Path, metavar="MODEL_DIR",
+                         help="a model folder, or builtin:geometric (no training; needs --robot)")
+    costmap.add_argument("--robot", help="robot of a built-in model (scarab2, spot, pioneer3at)")
     costmap.add_argument("--map", required=True, type=Path, metavar="MAP_OR_RUN.h5")
     costmap.add_argument("--out", required=True, type=Path, metavar="COST.npy")
     costmap.add_argument("--png", type=Path, metavar="OUT.png",
@@ -155,10 +157,10 @@ def costmap_command(args: argparse.Namespace) -> int:
 
     import numpy as np
 
-    import costmodel
+    from costmodel.costmaps import resolve_model
     from costmodel.h5files import read_map, read_run
 
-    model = costmodel.load_model(args.model)
+    model = resolve_model(args.model, args.robot)
     run = read_run(args.map) if _is_run_file(args.map) else None
     terrain = run.map if run is not None else read_map(args.map)
     started = time.perf_counter()
