@@ -13,6 +13,9 @@ both alike. Cases (corner to corner, 8-connected):
   like an axial one — our ``cell_sum`` minus the start cell — with our ``cell_sum`` on the
   same float32 costs.
 - ``open_1024``: cost 1 with discs of cost 50 covering 1 % of the map, vs the same two.
+- ``oriented_1024``: an oriented costmap [16, 1024, 1024] (float32, every bin uniform in
+  [1, 10)) against an unoriented [1024, 1024] one of the same kind, both objectives, A*;
+  ``oriented_over_unoriented_1024`` is the cost_distance ratio (target ≤ 2).
 - ``4096``: a 4096² random costmap planned in a fresh process: its peak resident memory
   (whole process: Python, numba, the costmap) and the planner's own peak allocation.
 - Compile cost: first call in a fresh process with an empty numba cache (compile) and with
@@ -84,6 +87,22 @@ def compare(costmap: np.ndarray, repeat: int) -> dict:
         # pyastar2d sums in float32, so its path can only be as good as ours, never better
         "ours_le_pyastar2d": ours_cs.cost <= py_cost * (1 + 1e-12),
     }
+
+
+def oriented_case(repeat: int) -> dict:
+    """Oriented [16, 1024, 1024] against unoriented [1024, 1024] planning, interleaved."""
+    rng = np.random.default_rng(16)
+    flat = rng.uniform(1.0, 10.0, size=(1024, 1024)).astype(np.float32)
+    oriented = rng.uniform(1.0, 10.0, size=(16, 1024, 1024)).astype(np.float32)
+    goal = (1023, 1023)
+    fns = {f"{kind}_{objective}": (lambda c=costs, o=objective: planner.plan(c, (0, 0), goal, objective=o))
+           for kind, costs in (("unoriented", flat), ("oriented", oriented))
+           for objective in ("cost_distance", "cell_sum")}
+    seconds, results = side_by_side(fns, repeat)
+    return {"seconds": seconds,
+            "ratio_cost_distance": seconds["oriented_cost_distance"] / seconds["unoriented_cost_distance"],
+            "ratio_cell_sum": seconds["oriented_cell_sum"] / seconds["unoriented_cell_sum"],
+            "expanded_oriented_cost_distance": results["oriented_cost_distance"].expanded}
 
 
 CHILD_4096 = """
@@ -165,6 +184,8 @@ def main() -> None:
     planner.plan(np.ones((4, 4)), (0, 0), (3, 3))  # compile / load outside the timings
     random_case = compare(random_costmap(1024), args.repeat)
     open_case = compare(open_costmap(1024), args.repeat)
+    planner.plan(np.ones((16, 4, 4), dtype=np.float32), (0, 0), (3, 3))
+    oriented = oriented_case(args.repeat)
     rs, os_ = random_case["seconds"], open_case["seconds"]
     figures = {
         "speedup_vs_rta_random_1024": rs["rta"] / rs["ours_cost_distance"],
@@ -172,9 +193,11 @@ def main() -> None:
         "speedup_vs_rta_open_1024": os_["rta"] / os_["ours_cost_distance"],
         "speedup_vs_pyastar2d_open_1024": os_["pyastar2d"] / os_["ours_cell_sum_f32"],
         "speedup_vs_rta_random_1024_dijkstra": rs["rta"] / rs["ours_cost_distance_dijkstra"],
+        "oriented_over_unoriented_1024": oriented["ratio_cost_distance"],
         "repeat": args.repeat,
         "random_1024": random_case,
         "open_1024": open_case,
+        "oriented_1024": oriented,
     }
     if not args.skip_4096:
         figures["plan_4096"] = json.loads(run_child(CHILD_4096.format(root=str(ROOT))))
