@@ -4,8 +4,9 @@ Arrays in, paths out — the planner knows costmaps, not cost models or terrain 
 """
 
 from planner.errors import PlanningError
+from planner.objectives import path_cost
 from planner.path import GridGeometry, Path
 from planner.planning import plan, warm_up
 from planner.world import WorldPath, plan_world
 
-__all__ = ["GridGeometry", "Path", "PlanningError", "WorldPath", "plan", "plan_world", "warm_up"]
+__all__ = ["GridGeometry", "Path", "PlanningError", "WorldPath", "path_cost", "plan", "plan_world", "warm_up"]

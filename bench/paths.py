@@ -1,0 +1,386 @@
+"""Paths that pay: the regret of planning on learned, geometric and constant costmaps, measured on
+the simulator's truth, side by side in one run; prints one JSON line.
+
+    python bench/paths.py --json [--seeds S1,S2,...] [--pairs N] [--figures DIR] [--cache DIR]
+
+On simulated terrains no model trained on (terrain seeds ``--seeds``, default
+:data:`DEFAULT_SEEDS`, 12 m squares of every area), for scarab2 (velocity, slope, difference)
+and spot (angle), ``--pairs`` start/goal pairs per terrain at least 5 m apart, each planned
+five ways with A* and the ``cost_distance`` objective (8-connected, corner cutting allowed):
+
+* ``oracle``: on the truth (``costmodel.sim.truth_fields``, 8 heading bins — the bins grid moves
+  read — and 8 Monte-Carlo draws), oriented ``[8, H, W]``;
+* ``learned``: on the costmap of a model of the default recipe (``costmodel.train`` with its
+  defaults) trained on :data:`TRAIN_RUNS` runs over other terrains (``simulate_runs(robot, 20,
+  1400)``: terrain seeds ``derived_seed(1400, "runs", i)``, disjoint from the test seeds);
+* ``learned_k1``: on the learned mean + 1·σ (risk κ = 1) — only when the model gives σ
+  (``costmodel.costmaps.planning_costmap`` picks it up); otherwise null and ``sigma`` says so;
+* ``geometric``: on ``builtin:geometric`` (heading-aware for spot);
+* ``shortest``: on a constant costmap (the shortest path).
+
+Models score the map the robot's sensors give of the whole terrain (``observe_map`` from a grid
+of poses 1 m apart, so that every cell is observed at short range, as along the training runs'
+paths). Every path is evaluated on the truth with the same objective; regret = its truth cost /
+the oracle's − 1 (≥ 0). A path is *stuck* when one of its steps crosses a cell where the
+simulator's robot, heading the step's way, makes no headway (``stuck_mask``; both halves of a
+step count). Start and goal cells are at least 1 m from the edge, scored by every costmap, and
+not stuck in any heading.
+
+Keys: ``regret_median``, ``regret_p90``, ``stuck_fraction`` (dicts over ``learned, learned_k1,
+geometric, shortest``), aggregated over all robots, methods, terrains and pairs;
+``oracle_stuck_fraction``; ``pairs`` (per terrain), ``terrains`` (seeds), ``paths`` (per
+planner), ``seconds``; ``sigma`` (whether σ was available); ``cases``: per robot × method the
+same figures plus ``rmse`` on the test runs of the learned model, the constant (the training
+mean) and the truth (the floor, ``costmodel.sim.floor_rmse``); ``geometric_seconds_1024``: one
+``builtin:geometric`` costmap of a 1024² map per robot.
+
+Trained models are cached in ``--cache`` (default ~/.cache/terrex/bench-paths) under a digest of
+the training code, its defaults and the training runs' seeds: a changed recipe retrains.
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import inspect
+import json
+import os
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+import planner  # noqa: E402
+from costmodel.costmaps import planning_costmap  # noqa: E402
+from costmodel.geometric import GeometricModel  # noqa: E402
+from planner.headings import move_bins, move_index  # noqa: E402
+
+DEFAULT_SEEDS = (1401, 1402, 1403, 1404, 1405, 1406)   # no other code or test uses these seeds
+TRAIN_SEED = 1400
+TRAIN_RUNS = 20
+CASES = (("scarab2", "velocity"), ("scarab2", "slope"), ("scarab2", "difference"), ("spot", "angle"))
+PLANNERS = ("learned", "learned_k1", "geometric", "shortest")
+OBJECTIVE = "cost_distance"
+DEFAULT_CACHE = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "terrex" / "bench-paths"
+
+
+@dataclass(frozen=True)
+class Settings:
+    """What the bench measures on; :func:`main`'s defaults, smaller ones for tests."""
+
+    seeds: tuple[int, ...] = DEFAULT_SEEDS
+    pairs: int = 10
+    size_m: float = 12.0
+    min_pair_m: float = 5.0
+    edge_m: float = 1.0
+    truth_headings: int = 8
+    truth_draws: int = 8
+    train_runs: int = TRAIN_RUNS
+    train_duration_s: float = 90.0                      # the simulator's default run
+    train_options: dict = field(default_factory=dict)   # {} = the default recipe
+    cases: tuple[tuple[str, str], ...] = CASES
+
+
+# --- paths on the truth -------------------------------------------------------------------------
+
+def path_stuck(stuck: np.ndarray, cells: np.ndarray) -> bool:
+    """True when a step of the grid path ``cells`` [N, 2] crosses a stuck (heading bin, cell) of
+    ``stuck`` [K, H, W]: the cell it leaves or enters, in the step's bin (either bin at a tie)."""
+    cells = np.asarray(cells)
+    if len(cells) < 2:
+        return bool(stuck[:, cells[0, 0], cells[0, 1]].all())
+    steps = np.diff(cells, axis=0)
+    bins_a, bins_b = move_bins(stuck.shape[0])
+    move = move_index(steps[:, 0], steps[:, 1])
+    for bins in (bins_a[move], bins_b[move]):
+        if stuck[bins, cells[1:, 0], cells[1:, 1]].any() or stuck[bins, cells[:-1, 0], cells[:-1, 1]].any():
+            return True
+    return False
+
+
+def choose_pairs(eligible: np.ndarray, count: int, min_cells: float, rng: np.random.Generator) -> list:
+    """Up to ``count`` (start, goal) cells of ``eligible`` [H, W] at least ``min_cells`` apart."""
+    rows, cols = np.nonzero(eligible)
+    pairs = []
+    for _ in range(200 * count):
+        if len(pairs) == count or rows.size == 0:
+            break
+        i, j = rng.integers(0, rows.size, size=2)
+        if np.hypot(rows[i] - rows[j], cols[i] - cols[j]) >= min_cells:
+            pairs.append(((int(rows[i]), int(cols[i])), (int(rows[j]), int(cols[j]))))
+    return pairs
+
+
+def plan_pair(costs: dict, start, goal) -> dict:
+    """Each planner's path (cells) between start and goal; None where it has no costmap."""
+    out = {}
+    for name, (mean, sigma, risk) in costs.items():
+        if mean is None:
+            out[name] = None
+            continue
+        path = planner.plan(mean, start, goal, objective=OBJECTIVE, sigma=sigma, risk=risk)
+        out[name] = path.cells if path.found else None
+    return out
+
+
+# --- the terrains ---------------------------------------------------------------------------------
+
+def mapped(terrain, robot: str, seed: int):
+    """The robot's observed map of the whole terrain, sensed from poses 1 m apart."""
+    from costmodel.sim.seeds import stream
+    from costmodel.sim.sensors import observe_map
+
+    size = terrain.map.size_m[0]
+    grid = np.arange(0.5, size, 1.0)
+    x, y = np.meshgrid(grid, grid)
+    return observe_map(terrain, robot, x.ravel(), y.ravel(), stream(seed, "bench-paths", robot, "map"))
+
+
+def training_runs(robot: str, settings: Settings) -> list:
+    """The training runs: ``simulate_runs(robot, train_runs, TRAIN_SEED)`` (run i on the 20 m
+    terrain of seed ``derived_seed(TRAIN_SEED, "runs", i)``), of ``train_duration_s``."""
+    from costmodel.sim import generate_terrain, simulate_run
+
+    return [simulate_run(generate_terrain(seed, size_m=20.0), robot, seed, duration_s=settings.train_duration_s)
+            for seed in train_terrain_seeds(settings)]
+
+
+def train_terrain_seeds(settings: Settings) -> list[int]:
+    from costmodel.sim.seeds import derived_seed
+
+    return [derived_seed(TRAIN_SEED, "runs", i) for i in range(settings.train_runs)]
+
+
+def train_models(settings: Settings, cache: Path | None, log) -> dict:
+    """``{case: (model, constant)}``: the learned model of each case (trained, or loaded from the
+    cache) and the constant predictor (the mean cost of its training samples)."""
+    import costmodel
+    from costmodel.experiments.pools import source_digest
+    from costmodel.robots import get_robot
+    from costmodel.samples import extract_samples
+    from costmodel.training import TRAIN_OPTIONS
+
+    package = ROOT / "costmodel"
+    code = source_digest([package / name for name in ("training.py", "network.py", "samples.py", "features.py",
+                                                       "model.py", "dense.py", "artifact.py")])
+    defaults = {name: p.default for name, p in inspect.signature(costmodel.train).parameters.items()
+                if p.default is not inspect.Parameter.empty}
+    runs = {robot: training_runs(robot, settings) for robot in sorted({robot for robot, _ in settings.cases})}
+    out = {}
+    for robot, cost in settings.cases:
+        profile = get_robot(robot)
+        constant = float(extract_samples(runs[robot], channels=profile.channels, window=profile.window,
+                                         cost=cost).costs.mean())
+        recipe = json.dumps({"code": code, "defaults": defaults, "options": TRAIN_OPTIONS,
+                             "overrides": settings.train_options, "robot": robot, "cost": cost,
+                             "runs": [settings.train_runs, TRAIN_SEED, settings.train_duration_s]},
+                            sort_keys=True, default=str)
+        folder = None if cache is None else cache / f"{robot}-{cost}-{hashlib.sha256(recipe.encode()).hexdigest()[:12]}"
+        if folder is not None and (folder / "card.json").exists():
+            out[(robot, cost)] = (costmodel.load_model(folder), constant)
+            log(f"loaded the {robot} {cost} model from {folder}")
+            continue
+        began = time.perf_counter()
+        model = costmodel.train(runs[robot], robot=robot, cost=cost, **settings.train_options)
+        log(f"trained the {robot} {cost} model in {time.perf_counter() - began:.0f} s")
+        if folder is not None:
+            model.save(folder)
+        out[(robot, cost)] = (model, constant)
+    return out
+
+
+def run_bench(settings: Settings, *, cache: Path | None = DEFAULT_CACHE, figures: Path | None = None,
+              log=lambda text: None) -> dict:
+    """Every figure of the module docstring, as a dict."""
+    from costmodel.sim import floor_rmse, generate_terrain, simulate_run, stuck_mask, truth_fields
+
+    began = time.perf_counter()
+    overlap = set(train_terrain_seeds(settings)) & set(settings.seeds)
+    if overlap:
+        raise SystemExit(f"test terrain seeds {sorted(overlap)} are training terrains")
+    models = train_models(settings, cache, log)
+    robots = sorted({robot for robot, _ in settings.cases})
+    records = {case: {name: {"regret": [], "stuck": []} for name in PLANNERS + ("oracle",)}
+               for case in settings.cases}
+    rmse_parts = {case: {"learned": [], "constant": [], "floor": []} for case in settings.cases}
+    sigma_available = {case: False for case in settings.cases}
+    drawn = []
+    for seed in settings.seeds:
+        terrain = generate_terrain(seed, size_m=settings.size_m)
+        for robot in robots:
+            cases = [case for case in settings.cases if case[0] == robot]
+            truths = truth_fields(terrain, robot, methods=[cost for _, cost in cases],
+                                  headings=settings.truth_headings, draws=settings.truth_draws)
+            stuck = stuck_mask(terrain, robot, settings.truth_headings)
+            observed = mapped(terrain, robot, seed)
+            run = simulate_run(terrain, robot, seed)
+            geometric = planning_costmap(GeometricModel(robot), observed).mean
+            learned = {case: planning_costmap(models[case][0], observed) for case in cases}
+            eligible = np.isfinite(geometric if geometric.ndim == 2 else geometric.min(axis=0))
+            eligible &= ~stuck.any(axis=0)
+            for costs in learned.values():
+                eligible &= np.isfinite(costs.mean if costs.mean.ndim == 2 else costs.mean.min(axis=0))
+            edge = int(np.ceil(settings.edge_m / terrain.map.resolution))
+            eligible[:edge] = eligible[-edge:] = False
+            eligible[:, :edge] = eligible[:, -edge:] = False
+            pairs = choose_pairs(eligible, settings.pairs, settings.min_pair_m / terrain.map.resolution,
+                                 np.random.default_rng([seed, len(robot)]))
+            shortest = np.ones(terrain.map.shape)
+            for case in cases:
+                truth = truths[case[1]].mean
+                model_costs = learned[case]
+                sigma_available[case] |= model_costs.sigma is not None
+                costs = {"oracle": (truth, None, 0.0), "learned": (model_costs.mean, None, 0.0),
+                         "learned_k1": (model_costs.mean if model_costs.sigma is not None else None,
+                                        model_costs.sigma, 1.0),
+                         "geometric": (geometric, None, 0.0), "shortest": (shortest, None, 0.0)}
+                for start, goal in pairs:
+                    paths = plan_pair(costs, start, goal)
+                    best = planner.path_cost(truth, paths["oracle"], OBJECTIVE)
+                    for name, cells in paths.items():
+                        if cells is None:
+                            continue
+                        value = planner.path_cost(truth, cells, OBJECTIVE)
+                        records[case][name]["regret"].append(value / best - 1.0)
+                        records[case][name]["stuck"].append(path_stuck(stuck, cells))
+                    if figures is not None and seed == settings.seeds[0] and (start, goal) == pairs[0]:
+                        drawn.append(draw_pair(figures, case, seed, terrain, truth, paths, start, goal))
+                model, constant = models[case]
+                predicted = _pose_costs(model_costs.mean, run)
+                measured = run.cost(case[1])
+                keep = np.isfinite(predicted) & np.isfinite(measured)
+                rmse_parts[case]["learned"].append((predicted[keep] - measured[keep]) ** 2)
+                rmse_parts[case]["constant"].append((constant - measured[keep]) ** 2)
+                floor = floor_rmse([run], [truth], case[1], model.window)
+                rmse_parts[case]["floor"].append(np.full(floor["n"], floor["rmse"] ** 2))
+            log(f"terrain {seed} {robot}: {len(pairs)} pairs")
+    result = aggregate(records, settings, sigma_available)
+    for entry in result["cases"]:
+        parts = rmse_parts[(entry["robot"], entry["cost"])]
+        entry["rmse"] = {key: float(np.sqrt(np.mean(np.concatenate(values)))) for key, values in parts.items()}
+    result["geometric_seconds_1024"] = geometric_seconds(robots)
+    result["seconds"] = time.perf_counter() - began
+    if figures is not None:
+        result["figures"] = [str(path) for path in drawn]
+    return result
+
+
+def _pose_costs(mean: np.ndarray, run) -> np.ndarray:
+    """A costmap's value at each pose of a run (its cheapest heading for an oriented one)."""
+    values = mean if mean.ndim == 2 else np.fmin.reduce(mean, axis=0)
+    rows, cols = run.pose_cells()
+    inside = (rows >= 0) & (rows < values.shape[0]) & (cols >= 0) & (cols < values.shape[1])
+    out = np.full(rows.shape, np.nan)
+    out[inside] = values[rows[inside], cols[inside]]
+    return out
+
+
+def aggregate(records: dict, settings: Settings, sigma_available: dict) -> dict:
+    """The JSON figures from the per-case regret and stuck records."""
+    def stats(values: list) -> tuple:
+        if not values:
+            return None, None
+        return float(np.median(values)), float(np.percentile(values, 90))
+
+    pooled = {name: {"regret": [], "stuck": []} for name in PLANNERS + ("oracle",)}
+    cases = []
+    for (robot, cost), per_planner in records.items():
+        entry = {"robot": robot, "cost": cost, "paths": len(per_planner["oracle"]["regret"]),
+                 "regret_median": {}, "regret_p90": {}, "stuck_fraction": {}}
+        for name, values in per_planner.items():
+            pooled[name]["regret"] += values["regret"]
+            pooled[name]["stuck"] += values["stuck"]
+            if name == "oracle":
+                entry["oracle_stuck_fraction"] = float(np.mean(values["stuck"])) if values["stuck"] else None
+                continue
+            entry["regret_median"][name], entry["regret_p90"][name] = stats(values["regret"])
+            entry["stuck_fraction"][name] = float(np.mean(values["stuck"])) if values["stuck"] else None
+        cases.append(entry)
+    result = {"regret_median": {}, "regret_p90": {}, "stuck_fraction": {}}
+    for name in PLANNERS:
+        result["regret_median"][name], result["regret_p90"][name] = stats(pooled[name]["regret"])
+        result["stuck_fraction"][name] = float(np.mean(pooled[name]["stuck"])) if pooled[name]["stuck"] else None
+    oracle = pooled["oracle"]
+    result["oracle_stuck_fraction"] = float(np.mean(oracle["stuck"])) if oracle["stuck"] else None
+    result["oracle_regret_max"] = float(np.max(oracle["regret"])) if oracle["regret"] else None
+    result["pairs"] = settings.pairs
+    result["terrains"] = list(settings.seeds)
+    result["paths"] = {name: len(pooled[name]["regret"]) for name in PLANNERS}
+    result["objective"] = OBJECTIVE
+    result["truth"] = {"headings": settings.truth_headings, "draws": settings.truth_draws,
+                       "size_m": settings.size_m}
+    result["sigma"] = ("available" if all(sigma_available.values()) else
+                       "unavailable: the learned models give no σ (no ensemble yet), so learned_k1 is null")
+    result["cases"] = cases
+    return result
+
+
+def geometric_seconds(robots: list[str]) -> dict:
+    """Seconds of one builtin:geometric costmap of a 1024² map, per robot (best of 3)."""
+    from scipy import ndimage
+
+    from costmodel.terrain_map import TerrainMap
+
+    rng = np.random.default_rng(0)
+    terrain = TerrainMap({"elevation": (0.3 * ndimage.gaussian_filter(rng.normal(size=(1024, 1024)), 6)
+                                        ).astype(np.float32)}, resolution=0.075)
+    out = {}
+    for robot in robots:
+        model = GeometricModel(robot)
+        times = []
+        for _ in range(3):
+            began = time.perf_counter()
+            model.costmap(terrain)
+            times.append(time.perf_counter() - began)
+        out[robot] = min(times)
+    return out
+
+
+def draw_pair(folder: Path, case: tuple[str, str], seed: int, terrain, truth: np.ndarray, paths: dict,
+              start, goal) -> Path:
+    """The truth (cheapest heading) with the five paths of one pair."""
+    from costmodel import render
+
+    fig, (ax,) = render.panels(1, size=7.0)
+    values = np.fmin.reduce(truth, axis=0) if truth.ndim == 3 else truth
+    render.draw_grid(ax, values, terrain.map, f"{case[0]} {case[1]}: truth (cheapest heading), terrain {seed}",
+                     cmap="magma", label="expected cost")
+    colours = {"oracle": "white", "learned": "deepskyblue", "learned_k1": "lime", "geometric": "orange",
+               "shortest": "red"}
+    res = terrain.map.resolution
+    for name, cells in paths.items():
+        if cells is None:
+            continue
+        cost = planner.path_cost(truth, cells, OBJECTIVE)
+        ax.plot((cells[:, 1] + 0.5) * res, (cells[:, 0] + 0.5) * res, color=colours[name], linewidth=1.6,
+                label=f"{name}: {cost * res:.1f}")
+    ax.plot((start[1] + 0.5) * res, (start[0] + 0.5) * res, "o", color="white", markeredgecolor="black")
+    ax.plot((goal[1] + 0.5) * res, (goal[0] + 0.5) * res, "*", color="white", markeredgecolor="black",
+            markersize=12)
+    ax.legend(loc="upper left", fontsize=8, title="truth cost x m")
+    return render.save(fig, folder / f"paths_{case[0]}_{case[1]}.png")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--json", action="store_true", help="print one JSON line (the default)")
+    parser.add_argument("--seeds", help=f"comma list of test terrain seeds (default {','.join(map(str, DEFAULT_SEEDS))})")
+    parser.add_argument("--pairs", type=int, default=10, help="start/goal pairs per terrain (default 10)")
+    parser.add_argument("--figures", type=Path, metavar="DIR", help="draw paths_<robot>_<cost>.png into DIR")
+    parser.add_argument("--cache", type=Path, default=DEFAULT_CACHE, help=f"trained models (default {DEFAULT_CACHE})")
+    parser.add_argument("--no-cache", action="store_true", help="train every model afresh")
+    args = parser.parse_args()
+    seeds = tuple(int(s) for s in args.seeds.split(",")) if args.seeds else DEFAULT_SEEDS
+    settings = Settings(seeds=seeds, pairs=args.pairs)
+    result = run_bench(settings, cache=None if args.no_cache else args.cache, figures=args.figures,
+                       log=lambda text: print(text, file=sys.stderr, flush=True))
+    print(json.dumps(result, separators=(",", ":")))
+
+
+if __name__ == "__main__":
+    main()
