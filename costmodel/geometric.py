@@ -209,17 +209,18 @@ def geometric_costs(elevation: np.ndarray, resolution: float, profile: RobotProf
     if not headings:
         return _combine(slope, high - low, _deviation(moments, count), limits, scored)
     reach = max(length, width) / 2.0 / resolution - size // 2     # sweep beyond the square, cells
+    pad = int(math.ceil(reach)) + 1
+    sources = [(np.pad(values, pad, constant_values=fill), op, fill) for values, op, fill in
+               ((high, np.maximum, -np.inf), (low, np.minimum, np.inf), (moments[0], np.add, 0.0),
+                (moments[1], np.add, 0.0), (count, np.add, 0.0))]
     out = np.empty((headings, *z.shape), dtype=np.float32)
     for k in range(headings):
-        opposite = (k + headings // 2) % headings
         if headings % 2 == 0 and k >= headings // 2:               # a body is the same both ways round
-            out[k] = out[opposite]
+            out[k] = out[k - headings // 2]
             continue
-        angle = 2.0 * np.pi * k / headings
-        offsets = _sweep(angle, reach)
-        relief = _reduce(high, offsets, np.maximum, -np.inf) - _reduce(low, offsets, np.minimum, np.inf)
-        swept = [_reduce(m, offsets, np.add, 0.0) / len(offsets) for m in moments + [count]]
-        out[k] = _combine(slope, relief, _deviation(swept[:2], swept[2]), limits, scored)
+        offsets = _sweep(2.0 * np.pi * k / headings, reach)
+        swept_high, swept_low, *sums = (_reduce(padded, pad, z.shape, offsets, op) for padded, op, _ in sources)
+        out[k] = _combine(slope, swept_high - swept_low, _deviation(sums[:2], sums[2]), limits, scored)
     return out
 
 
@@ -240,12 +241,10 @@ def _sweep(angle: float, reach: float) -> list[tuple[int, int]]:
     return sorted(offsets)
 
 
-def _reduce(values: np.ndarray, offsets: list[tuple[int, int]], op, fill: float) -> np.ndarray:
-    """``op`` over ``values`` shifted by each offset (``out[i, j] = op_k values[i + dr_k, j + dc_k]``),
-    ``fill`` off the map."""
-    pad = max(max(abs(dr), abs(dc)) for dr, dc in offsets)
-    padded = np.pad(values, pad, constant_values=fill)
-    height, width = values.shape
+def _reduce(padded: np.ndarray, pad: int, shape: tuple[int, int], offsets: list[tuple[int, int]], op) -> np.ndarray:
+    """``op`` over the map padded by ``pad`` cells, shifted by each offset:
+    ``out[i, j] = op_k values[i + dr_k, j + dc_k]`` (the padding's fill off the map)."""
+    height, width = shape
     out = None
     for dr, dc in offsets:
         view = padded[pad + dr:pad + dr + height, pad + dc:pad + dc + width]
