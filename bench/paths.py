@@ -30,9 +30,10 @@ Keys: ``regret_median``, ``regret_p90``, ``stuck_fraction`` (dicts over ``learne
 geometric, shortest``), aggregated over all robots, methods, terrains and pairs;
 ``oracle_stuck_fraction``; ``pairs`` (per terrain), ``terrains`` (seeds), ``paths`` (per
 planner), ``seconds``; ``sigma`` (whether σ was available); ``cases``: per robot × method the
-same figures plus ``rmse`` on the test runs of the learned model, the constant (the training
-mean) and the truth (the floor, ``costmodel.sim.floor_rmse``); ``geometric_seconds_1024``: one
-``builtin:geometric`` costmap of a 1024² map per robot.
+same figures plus ``rmse`` on the test runs (one 90 s run per terrain, on the poses a model
+scores: ``costmodel.sim.truth.scored_poses``) of the learned model (on the mapped terrain),
+the constant (the training mean) and the truth (the floor, as ``costmodel.sim.floor_rmse``);
+``geometric_seconds_1024``: one ``builtin:geometric`` costmap of a 1024² map per robot.
 
 Trained models are cached in ``--cache`` (default ~/.cache/terrex/bench-paths) under a digest of
 the training code, its defaults and the training runs' seeds: a changed recipe retrains.
@@ -197,7 +198,8 @@ def train_models(settings: Settings, cache: Path | None, log) -> dict:
 def run_bench(settings: Settings, *, cache: Path | None = DEFAULT_CACHE, figures: Path | None = None,
               log=lambda text: None) -> dict:
     """Every figure of the module docstring, as a dict."""
-    from costmodel.sim import floor_rmse, generate_terrain, simulate_run, stuck_mask, truth_fields
+    from costmodel.sim import generate_terrain, pose_truth, simulate_run, stuck_mask, truth_fields
+    from costmodel.sim.truth import scored_poses
 
     began = time.perf_counter()
     overlap = set(train_terrain_seeds(settings)) & set(settings.seeds)
@@ -251,13 +253,11 @@ def run_bench(settings: Settings, *, cache: Path | None = DEFAULT_CACHE, figures
                     if figures is not None and seed == settings.seeds[0] and (start, goal) == pairs[0]:
                         drawn.append(draw_pair(figures, case, seed, terrain, truth, paths, start, goal))
                 model, constant = models[case]
-                predicted = _pose_costs(model_costs.mean, run)
-                measured = run.cost(case[1])
-                keep = np.isfinite(predicted) & np.isfinite(measured)
-                rmse_parts[case]["learned"].append((predicted[keep] - measured[keep]) ** 2)
-                rmse_parts[case]["constant"].append((constant - measured[keep]) ** 2)
-                floor = floor_rmse([run], [truth], case[1], model.window)
-                rmse_parts[case]["floor"].append(np.full(floor["n"], floor["rmse"] ** 2))
+                keep = scored_poses(run, case[1], model.window)
+                measured = run.cost(case[1])[keep]
+                for key, predicted in (("learned", _pose_costs(model_costs.mean, run)[keep]),
+                                       ("constant", constant), ("floor", pose_truth(truth, run)[keep])):
+                    rmse_parts[case][key].append((predicted - measured) ** 2)
             log(f"terrain {seed} {robot}: {len(pairs)} pairs")
     result = aggregate(records, settings, sigma_available)
     for entry in result["cases"]:

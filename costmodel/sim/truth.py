@@ -245,18 +245,24 @@ def pose_truth(mean: np.ndarray, run) -> np.ndarray:
     return mean[k, rows, cols].astype(np.float64)
 
 
-def floor_rmse(runs, truths: Sequence[np.ndarray], method: str, window: int) -> dict:
-    """The floor no cost model can beat: RMSE of the truth against the measured ``method`` cost
-    on the poses a model of ``window`` cells scores (window on the map, a positive finite cost —
-    the poses ``costmodel.training.evaluate`` scores on fully known maps). ``truths[i]`` is the
-    truth of ``runs[i]``. ``{"rmse": .., "n": poses}``."""
+def scored_poses(run, method: str, window: int) -> np.ndarray:
+    """bool [N]: the poses of ``run`` a model of ``window`` cells is scored on for ``method`` —
+    its window on the map and a positive finite cost (``costmodel.training.evaluate``'s poses
+    on a fully known map)."""
     from costmodel.samples import windows_on_map
 
+    measured = run.cost(method)
+    rows, cols = run.pose_cells()
+    return np.isfinite(measured) & (measured > 0) & windows_on_map(rows, cols, run.map.shape, window)
+
+
+def floor_rmse(runs, truths: Sequence[np.ndarray], method: str, window: int) -> dict:
+    """The floor no cost model can beat: RMSE of the truth against the measured ``method`` cost
+    on the :func:`scored_poses` of each run; ``truths[i]`` is the truth of ``runs[i]``.
+    ``{"rmse": .., "n": poses}``."""
     errors = []
     for run, mean in zip(runs, truths, strict=True):
-        measured = run.cost(method)
-        rows, cols = run.pose_cells()
-        keep = np.isfinite(measured) & (measured > 0) & windows_on_map(rows, cols, run.map.shape, window)
-        errors.append(pose_truth(mean, run)[keep] - measured[keep])
+        keep = scored_poses(run, method, window)
+        errors.append(pose_truth(mean, run)[keep] - run.cost(method)[keep])
     errors = np.concatenate(errors)
     return {"rmse": float(np.sqrt(np.mean(errors ** 2))), "n": int(errors.size)}
