@@ -198,7 +198,7 @@ def train_models(settings: Settings, cache: Path | None, log) -> dict:
 def run_bench(settings: Settings, *, cache: Path | None = DEFAULT_CACHE, figures: Path | None = None,
               log=lambda text: None) -> dict:
     """Every figure of the module docstring, as a dict."""
-    from costmodel.sim import generate_terrain, pose_truth, simulate_run, stuck_mask, truth_fields
+    from costmodel.sim import generate_terrain, pose_values, simulate_run, stuck_mask, truth_fields
     from costmodel.sim.truth import scored_poses
 
     began = time.perf_counter()
@@ -255,8 +255,8 @@ def run_bench(settings: Settings, *, cache: Path | None = DEFAULT_CACHE, figures
                 model, constant = models[case]
                 keep = scored_poses(run, case[1], model.window)
                 measured = run.cost(case[1])[keep]
-                for key, predicted in (("learned", _pose_costs(model_costs.mean, run)[keep]),
-                                       ("constant", constant), ("floor", pose_truth(truth, run)[keep])):
+                for key, predicted in (("learned", pose_values(model_costs.mean, run)[keep]),
+                                       ("constant", constant), ("floor", pose_values(truth, run)[keep])):
                     rmse_parts[case][key].append((predicted - measured) ** 2)
             log(f"terrain {seed} {robot}: {len(pairs)} pairs")
     result = aggregate(records, settings, sigma_available)
@@ -268,16 +268,6 @@ def run_bench(settings: Settings, *, cache: Path | None = DEFAULT_CACHE, figures
     if figures is not None:
         result["figures"] = [str(path) for path in drawn]
     return result
-
-
-def _pose_costs(mean: np.ndarray, run) -> np.ndarray:
-    """A costmap's value at each pose of a run (its cheapest heading for an oriented one)."""
-    values = mean if mean.ndim == 2 else np.fmin.reduce(mean, axis=0)
-    rows, cols = run.pose_cells()
-    inside = (rows >= 0) & (rows < values.shape[0]) & (cols >= 0) & (cols < values.shape[1])
-    out = np.full(rows.shape, np.nan)
-    out[inside] = values[rows[inside], cols[inside]]
-    return out
 
 
 def aggregate(records: dict, settings: Settings, sigma_available: dict) -> dict:

@@ -13,7 +13,7 @@ from costmodel.costs import C_MAX, adjust
 from costmodel.errors import TerrexError
 from costmodel.h5files import read_run, read_truth, write_run
 from costmodel.sim import generate_terrain, simulate_run
-from costmodel.sim.truth import floor_rmse, pose_truth, stuck_mask, truth_fields
+from costmodel.sim.truth import floor_rmse, pose_values, stuck_mask, truth_fields
 from tests.test_sim import uniform_terrain
 
 
@@ -58,7 +58,7 @@ def test_truth_is_the_field_the_measured_costs_sample():
     runs = [simulate_run(terrain, "scarab2", seed) for seed in (1, 2)]
     truth = truth_fields(terrain, "scarab2", methods=["velocity", "slope"], headings=8, draws=4)
     for method in ("velocity", "slope"):
-        predicted = np.concatenate([pose_truth(truth[method].mean, run) for run in runs])
+        predicted = np.concatenate([pose_values(truth[method].mean, run) for run in runs])
         measured = np.concatenate([run.cost(method) for run in runs])
         ok = np.isfinite(measured)
         assert abs(np.mean(predicted[ok] - measured[ok])) < 0.15          # unbiased

@@ -11,8 +11,8 @@ from costmodel.sim.areas import AREA_NAMES
 from costmodel.sim.bodies import BODIES, SIMULATED_ROBOTS, Body, get_body
 from costmodel.sim.simulate import iter_rollouts, iter_runs, simulate_run, simulate_runs
 from costmodel.sim.terrain import SimTerrain, generate_terrain
-from costmodel.sim.truth import Truth, floor_rmse, pose_truth, stuck_mask, truth_fields
+from costmodel.sim.truth import Truth, floor_rmse, pose_values, stuck_mask, truth_fields
 
 __all__ = ["AREA_NAMES", "BODIES", "SIMULATED_ROBOTS", "Body", "SimTerrain", "Truth", "floor_rmse",
-           "generate_terrain", "get_body", "iter_rollouts", "iter_runs", "pose_truth", "simulate_run",
+           "generate_terrain", "get_body", "iter_rollouts", "iter_runs", "pose_values", "simulate_run",
            "simulate_runs", "stuck_mask", "truth_fields"]

@@ -232,9 +232,9 @@ def stuck_mask(terrain: SimTerrain, robot: str, headings: int = DEFAULT_HEADINGS
     return out
 
 
-def pose_truth(mean: np.ndarray, run) -> np.ndarray:
-    """The truth ``mean`` [K, H, W] (or [H, W]) at each pose of ``run``: its cell, and the bin
-    nearest its measured yaw. float64 [N]."""
+def pose_values(mean: np.ndarray, run) -> np.ndarray:
+    """A field ``mean`` [K, H, W] (or [H, W]) — a truth, or an oriented costmap — at each pose of
+    ``run``: its cell, and the bin nearest its measured yaw. float64 [N]."""
     rows, cols = run.pose_cells()
     rows = np.clip(rows, 0, mean.shape[-2] - 1)
     cols = np.clip(cols, 0, mean.shape[-1] - 1)
@@ -263,6 +263,6 @@ def floor_rmse(runs, truths: Sequence[np.ndarray], method: str, window: int) -> 
     errors = []
     for run, mean in zip(runs, truths, strict=True):
         keep = scored_poses(run, method, window)
-        errors.append(pose_truth(mean, run)[keep] - run.cost(method)[keep])
+        errors.append(pose_values(mean, run)[keep] - run.cost(method)[keep])
     errors = np.concatenate(errors)
     return {"rmse": float(np.sqrt(np.mean(errors ** 2))), "n": int(errors.size)}
