@@ -109,6 +109,7 @@ def warm_up() -> float:
     import time
 
     began = time.perf_counter()
-    for dtype in (np.float32, np.float64):  # the two costmap types compiled for
+    for dtype in (np.float32, np.float64):  # the two costmap types compiled for, unoriented and oriented
         plan(np.ones((3, 3), dtype=dtype), (0, 0), (2, 2))
+        plan(np.ones((8, 3, 3), dtype=dtype), (0, 0), (2, 2))
     return time.perf_counter() - began
