@@ -30,7 +30,7 @@ Keys: ``regret_median``, ``regret_p90``, ``stuck_fraction`` (dicts over ``learne
 geometric, shortest``), aggregated over all robots, methods, terrains and pairs;
 ``oracle_stuck_fraction``; ``pairs`` (per terrain), ``terrains`` (seeds), ``paths`` (per
 planner), ``seconds``; ``sigma`` (whether σ was available); ``cases``: per robot × method the
-same figures plus ``rmse`` on the test runs (one 90 s run per terrain, on the poses a model
+same figures plus ``train_seconds`` (null when loaded from the cache) and ``rmse`` on the test runs (one 90 s run per terrain, on the poses a model
 scores: ``costmodel.sim.truth.scored_poses``) of the learned model (on the mapped terrain),
 the constant (the training mean) and the truth (the floor, as ``costmodel.sim.floor_rmse``);
 ``geometric_seconds_1024``: one ``builtin:geometric`` costmap of a 1024² map per robot.
@@ -158,8 +158,9 @@ def train_terrain_seeds(settings: Settings) -> list[int]:
 
 
 def train_models(settings: Settings, cache: Path | None, log) -> dict:
-    """``{case: (model, constant)}``: the learned model of each case (trained, or loaded from the
-    cache) and the constant predictor (the mean cost of its training samples)."""
+    """``{case: (model, constant, seconds)}``: the learned model of each case (trained, or loaded
+    from the cache: seconds None) and the constant predictor (the mean cost of its training
+    samples)."""
     import costmodel
     from costmodel.experiments.pools import source_digest
     from costmodel.robots import get_robot
@@ -183,15 +184,16 @@ def train_models(settings: Settings, cache: Path | None, log) -> dict:
                             sort_keys=True, default=str)
         folder = None if cache is None else cache / f"{robot}-{cost}-{hashlib.sha256(recipe.encode()).hexdigest()[:12]}"
         if folder is not None and (folder / "card.json").exists():
-            out[(robot, cost)] = (costmodel.load_model(folder), constant)
+            out[(robot, cost)] = (costmodel.load_model(folder), constant, None)
             log(f"loaded the {robot} {cost} model from {folder}")
             continue
         began = time.perf_counter()
         model = costmodel.train(runs[robot], robot=robot, cost=cost, **settings.train_options)
-        log(f"trained the {robot} {cost} model in {time.perf_counter() - began:.0f} s")
+        seconds = time.perf_counter() - began
+        log(f"trained the {robot} {cost} model in {seconds:.0f} s")
         if folder is not None:
             model.save(folder)
-        out[(robot, cost)] = (model, constant)
+        out[(robot, cost)] = (model, constant, seconds)
     return out
 
 
@@ -252,7 +254,7 @@ def run_bench(settings: Settings, *, cache: Path | None = DEFAULT_CACHE, figures
                         records[case][name]["stuck"].append(path_stuck(stuck, cells))
                     if figures is not None and seed == settings.seeds[0] and (start, goal) == pairs[0]:
                         drawn.append(draw_pair(figures, case, seed, terrain, truth, paths, start, goal))
-                model, constant = models[case]
+                model, constant, _ = models[case]
                 keep = scored_poses(run, case[1], model.window)
                 measured = run.cost(case[1])[keep]
                 for key, predicted in (("learned", pose_values(model_costs.mean, run)[keep]),
@@ -261,8 +263,9 @@ def run_bench(settings: Settings, *, cache: Path | None = DEFAULT_CACHE, figures
             log(f"terrain {seed} {robot}: {len(pairs)} pairs")
     result = aggregate(records, settings, sigma_available)
     for entry in result["cases"]:
-        parts = rmse_parts[(entry["robot"], entry["cost"])]
-        entry["rmse"] = {key: float(np.sqrt(np.mean(np.concatenate(values)))) for key, values in parts.items()}
+        case = (entry["robot"], entry["cost"])
+        entry["rmse"] = {key: float(np.sqrt(np.mean(np.concatenate(values)))) for key, values in rmse_parts[case].items()}
+        entry["train_seconds"] = models[case][2]   # None: loaded from the cache
     result["geometric_seconds_1024"] = geometric_seconds(robots)
     result["seconds"] = time.perf_counter() - began
     if figures is not None:
