@@ -30,9 +30,10 @@ Keys: ``regret_median``, ``regret_p90``, ``stuck_fraction`` (dicts over ``learne
 geometric, shortest``), aggregated over all robots, methods, terrains and pairs;
 ``oracle_stuck_fraction``; ``pairs`` (per terrain), ``terrains`` (seeds), ``paths`` (per
 planner), ``seconds``; ``sigma`` (whether σ was available); ``cases``: per robot × method the
-same figures plus ``train_seconds`` (null when loaded from the cache) and ``rmse`` on the test runs (one 90 s run per terrain, on the poses a model
-scores: ``costmodel.sim.truth.scored_poses``) of the learned model (on the mapped terrain),
-the constant (the training mean) and the truth (the floor, as ``costmodel.sim.floor_rmse``);
+same figures plus ``train_seconds`` (null when loaded from the cache) and ``rmse`` on the test
+runs (one 90 s run per terrain, on the poses a model scores: ``costmodel.sim.truth.
+scored_poses``) of the learned model (on the mapped terrain), the constant (the training mean)
+and the truth (the floor, as ``costmodel.sim.floor_rmse``);
 ``geometric_seconds_1024``: one ``builtin:geometric`` costmap of a 1024² map per robot.
 
 Trained models are cached in ``--cache`` (default ~/.cache/terrex/bench-paths) under a digest of
