@@ -199,7 +199,7 @@ def geometric_costs(elevation: np.ndarray, resolution: float, profile: RobotProf
     with np.errstate(invalid="ignore", divide="ignore"):
         trend = box(z) / count                            # footprint-mean elevation
     grad_y, grad_x = np.gradient(trend, resolution)
-    slope = np.degrees(np.arctan(np.hypot(grad_x, grad_y)))
+    slope = np.degrees(np.arctan(np.hypot(grad_x, grad_y))) / np.float32(limits.max_slope_deg)   # its penalty
     detrended = z - trend
     high = ndimage.maximum_filter(np.where(known, detrended, -np.inf), size=size, mode="constant", cval=-np.inf)
     low = ndimage.minimum_filter(np.where(known, detrended, np.inf), size=size, mode="constant", cval=np.inf)
@@ -218,7 +218,7 @@ def geometric_costs(elevation: np.ndarray, resolution: float, profile: RobotProf
         if headings % 2 == 0 and k >= headings // 2:               # a body is the same both ways round
             out[k] = out[k - headings // 2]
             continue
-        offsets = _sweep(2.0 * np.pi * k / headings, reach)
+        offsets = _sweep(2.0 * np.pi * k / headings, reach, max(size // 3, 1))
         swept_high, swept_low, *sums = (_reduce(padded, pad, z.shape, offsets, op) for padded, op, _ in sources)
         out[k] = _combine(slope, swept_high - swept_low, _deviation(sums[:2], sums[2]), limits, scored)
     return out
@@ -232,10 +232,11 @@ def _deviation(moments: list[np.ndarray], count: np.ndarray) -> np.ndarray:
         return np.sqrt(np.maximum(moments[1] / count - mean * mean, 0.0))
 
 
-def _sweep(angle: float, reach: float) -> list[tuple[int, int]]:
-    """Integer (row, col) offsets, one per cell of length, from ``-reach`` to ``reach`` cells
-    along ``angle`` (0 = +x = columns, counter-clockwise)."""
-    steps = max(int(math.ceil(2.0 * reach)), 0)
+def _sweep(angle: float, reach: float, spacing: int) -> list[tuple[int, int]]:
+    """Integer (row, col) offsets from ``-reach`` to ``reach`` cells along ``angle`` (0 = +x =
+    columns, counter-clockwise), ``spacing`` cells apart (the footprint squares they centre
+    still overlap: a third of their side apart)."""
+    steps = max(int(math.ceil(2.0 * reach / spacing)), 0)
     along = np.linspace(-reach, reach, steps + 1) if steps else np.zeros(1)
     offsets = {(int(round(s * math.sin(angle))), int(round(s * math.cos(angle)))) for s in along}
     return sorted(offsets)
@@ -245,21 +246,30 @@ def _reduce(padded: np.ndarray, pad: int, shape: tuple[int, int], offsets: list[
     """``op`` over the map padded by ``pad`` cells, shifted by each offset:
     ``out[i, j] = op_k values[i + dr_k, j + dc_k]`` (the padding's fill off the map)."""
     height, width = shape
-    out = None
-    for dr, dc in offsets:
-        view = padded[pad + dr:pad + dr + height, pad + dc:pad + dc + width]
-        out = view.copy() if out is None else op(out, view, out=out)
+    views = [padded[pad + dr:pad + dr + height, pad + dc:pad + dc + width] for dr, dc in offsets]
+    if len(views) == 1:
+        return views[0].copy()
+    out = op(views[0], views[1])
+    for view in views[2:]:
+        op(out, view, out=out)
     return out
 
 
 def _combine(slope: np.ndarray, step: np.ndarray, roughness: np.ndarray, limits: Limits,
              scored: np.ndarray) -> np.ndarray:
-    """Penalties against the limits → cost in [1, C_MAX], NaN where not scored."""
-    penalties = (slope / limits.max_slope_deg, step / limits.max_step_m, roughness / limits.max_roughness_m)
-    total = (penalties[0] + penalties[1] + penalties[2]) / 3.0
-    beyond = (penalties[0] >= 1.0) | (penalties[1] >= 1.0) | (penalties[2] >= 1.0)
-    cost = np.where(beyond, C_MAX, 1.0 + (C_MAX - 1.0) * total)
-    return np.where(scored, cost, np.nan).astype(np.float32)
+    """Penalties against the limits → cost in [1, C_MAX], NaN where not scored. ``slope`` is
+    the slope's penalty already (it is the same for every heading)."""
+    step = step / np.float32(limits.max_step_m)
+    roughness = roughness / np.float32(limits.max_roughness_m)
+    beyond = (slope >= 1.0) | (step >= 1.0) | (roughness >= 1.0)
+    cost = step
+    cost += roughness
+    cost += slope
+    cost *= np.float32((C_MAX - 1.0) / 3.0)
+    cost += np.float32(1.0)
+    cost[beyond] = C_MAX
+    cost[~scored] = np.nan
+    return cost.astype(np.float32, copy=False)
 
 
 def is_builtin(reference: str) -> bool:
