@@ -20,13 +20,13 @@ With penalties ``p = value / critical``: a cell where any ``p >= 1`` is untraver
 costmap serves every cost method of the robot (it ranks difficulty; it does not imitate one
 method's numbers).
 
-**Footprint.** ``r`` is half the footprint's larger side, and the footprint a square of
-``2·round(r / resolution) + 1`` cells a side (a disk's stand-in for separable max / min / mean
-filters). A robot whose footprint is
-elongated (length ≥ ``ELONGATED`` × width: Spot, 1.1 × 0.5 m) is **heading-aware**: for heading
-bin k (centred on 2πk/K from +x, counter-clockwise) the footprint is a square of side = width
-swept along the heading over the length (the robot's body lying along the heading); its relief
-and roughness are taken over that, the slope is heading-free. Such a model gives ``[K, H, W]``
+**Footprint.** ``r`` is half the footprint's larger side (half its width for a heading-aware
+robot), the footprint a square of ``2·round(r / resolution) + 1`` cells a side (a disk's
+stand-in for separable max / min / mean filters). A robot whose footprint is elongated (length ≥ ``ELONGATED`` × width: Spot,
+1.1 × 0.5 m) is **heading-aware**: for heading bin k (centred on 2πk/K from +x,
+counter-clockwise) the footprint is a square of side = width swept along the heading over the
+length (squares every third of their side: the robot's body lying along the heading); its
+relief and roughness are taken over that, the slope is heading-free. Such a model gives ``[K, H, W]``
 costmaps; the others ``[H, W]``.
 
 **Unknown cells** (NaN elevation) are left out of every filter (normalised convolution; max
