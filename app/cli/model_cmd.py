@@ -55,7 +55,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                     "grid_map_ros1 (grid_map_msgs/GridMap as rosbridge JSON: the map's layers and cost), nav2_costmap "
                     "(nav2_msgs/Costmap JSON), occupancy_grid (nav_msgs/OccupancyGrid JSON), mcap (a ROS 2 bag folder "
                     "with the map, costmap and nav2 costmap topics).")
-    costmap.add_argument("--model", required=True, type=Path, metavar="MODEL_DIR")
+    costmap.add_argument("--model", required=True, type=Path, metavar="MODEL_DIR",
+                         help="a model folder, or builtin:geometric (no training; needs --robot)")
+    costmap.add_argument("--robot", help="robot of a built-in model (scarab2, spot, pioneer3at)")
     costmap.add_argument("--map", required=True, type=Path, metavar="MAP_OR_RUN.h5")
     costmap.add_argument("--out", required=True, type=Path, metavar="OUT",
                          help="file to write (.npy, .json), or the bag folder for mcap")
@@ -171,11 +173,11 @@ def costmap_command(args: argparse.Namespace) -> int:
 
     import numpy as np
 
-    import costmodel
+    from costmodel.costmaps import resolve_model
     from costmodel.h5files import RUN_FORMAT, file_format, read_map, read_run
     from costmodel.resample import model_costmap
 
-    model = costmodel.load_model(args.model)
+    model = resolve_model(args.model, args.robot)
     run = read_run(args.map) if file_format(args.map) == RUN_FORMAT else None
     terrain = run.map if run is not None else read_map(args.map)
     started = time.perf_counter()

@@ -1,5 +1,5 @@
-"""`terrex plan`: a minimal-cost path on a costmap (.npy, or a grid_map JSON that places it in
-the world), as JSON, a nav_msgs/Path, a ROS 2 bag and/or a PNG over the costmap."""
+"""`terrex plan`: a minimal-cost path on a costmap (.npy, a grid_map JSON that places it in the
+world, or a map scored by a model), as JSON, a nav_msgs/Path, a ROS 2 bag and/or a PNG."""
 
 from __future__ import annotations
 
@@ -17,18 +17,27 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     """Add the ``plan`` command."""
     parser = subparsers.add_parser(
         "plan", help="plan a minimal-cost path on a costmap",
-        description="Plan from START to GOAL (row,col cells; row 0 is the bottom row) on a 2-D costmap: a .npy "
-                    "saved with numpy.save, or a grid_map JSON written by terrex costmap --format grid_map (its "
-                    "cost layer; it carries the map's grid, so START and GOAL may be given in metres with --world "
-                    "and the path written as nav_msgs/Path or a ROS 2 bag). NaN cells are unknown (blocked unless "
-                    "--unknown-cost). Exit status 0 when a path is found, 1 on bad input or when there is no path. "
-                    "Semantics: docs/planner.md.")
-    parser.add_argument("--costmap", required=True, metavar="COST", help="2-D costmap (.npy, or grid_map .json)")
+        description="Plan from START to GOAL (row,col cells; row 0 is the bottom row) on a costmap: a .npy saved "
+                    "with numpy.save ([H, W], or [K, H, W] for K heading bins), a grid_map JSON written by terrex "
+                    "costmap --format grid_map (its cost layer), or a map scored by a model (--map with --model, "
+                    "e.g. builtin:geometric --robot spot). The last two carry the map's grid, so START and GOAL "
+                    "may be given in metres with --world and the path written as nav_msgs/Path or a ROS 2 bag. "
+                    "NaN cells are unknown (blocked unless --unknown-cost). Exit status 0 when a path is found, 1 "
+                    "on bad input or when there is no path. Semantics: docs/planner.md.")
+    source = parser.add_mutually_exclusive_group(required=True)
+    source.add_argument("--costmap", metavar="COST",
+                        help="costmap: .npy ([H, W] or oriented [K, H, W]) or grid_map .json")
+    source.add_argument("--map", metavar="MAP_OR_RUN.h5", help="a map (or run) file to score with --model")
     parser.add_argument("--layer", default="cost", help="grid_map JSON: the layer to plan on (default cost)")
+    parser.add_argument("--model", metavar="MODEL_DIR", help="with --map: a model folder or builtin:geometric")
+    parser.add_argument("--robot", help="with --map: the robot (needed by builtin:geometric)")
+    parser.add_argument("--sigma", metavar="SIGMA.npy", help="σ of a .npy --costmap, same shape (for --risk)")
+    parser.add_argument("--risk", type=float, default=0.0, metavar="KAPPA",
+                        help="plan on mean + KAPPA x sigma (default 0; sigma from --sigma or the model)")
     parser.add_argument("--start", required=True, metavar="R,C", type=pair_arg, help="start cell (X,Y with --world)")
     parser.add_argument("--goal", required=True, metavar="R,C", type=pair_arg, help="goal cell (X,Y with --world)")
     parser.add_argument("--world", action="store_true",
-                        help="START and GOAL are x,y in metres in the costmap's frame (needs a grid_map costmap)")
+                        help="START and GOAL are x,y in metres in the costmap's frame (a grid_map costmap or --map)")
     parser.add_argument("--objective", choices=OBJECTIVES, default=None,
                         help="cell_sum: sum of the visited cells' costs (SPEC Eq. 2, default for grid "
                              "methods); cost_distance: step length x mean cost of its two cells (default "
@@ -70,10 +79,10 @@ def as_cell(pair: tuple[float, float], name: str) -> tuple[int, int]:
 
 
 def load_costmap(path: str, layer: str = "cost"):
-    """``(costmap [H, W], grid)``: a .npy array (grid None; its header checked against the cell
-    budget before the data are read), or the ``layer`` of a grid_map JSON (grid: that map, its
-    layers without the costmap's)."""
-    from costmodel.budget import check_map_cells
+    """``(costmap, grid)``: a .npy array ``[H, W]`` or ``[K, H, W]`` (grid None; its header
+    checked against the cell budget before the data are read, never unpickled), or the
+    ``layer`` of a grid_map JSON (grid: that map, its layers without the costmap's)."""
+    from costmodel.budget import check_map_cells, check_output_values
     from costmodel.npyfile import read_npy
 
     if path.lower().endswith(".json"):
@@ -84,9 +93,10 @@ def load_costmap(path: str, layer: str = "cost"):
         raise TerrexError(f"{path}: not a .npy file (save the costmap with numpy.save) or a grid_map .json")
 
     def check_shape(shape: tuple[int, ...]) -> None:
-        if len(shape) != 2:
-            raise TerrexError(f"costmap must be a 2-D array, got shape {shape}")
-        check_map_cells(shape[0], shape[1], "costmap")
+        if len(shape) not in (2, 3):
+            raise TerrexError(f"costmap must be a 2-D [H, W] or 3-D [K, H, W] array, got shape {shape}")
+        check_map_cells(shape[-2], shape[-1], "costmap")
+        check_output_values(float(shape[0]) * shape[-2] * shape[-1], "costmap")
 
     try:
         return read_npy(path, check_shape), None
@@ -110,38 +120,65 @@ def _gridmap_costmap(path: str, layer: str):
     return costs, TerrainMap(others, terrain.resolution, terrain.origin_x, terrain.origin_y, terrain.frame)
 
 
+def costs_to_plan(args: argparse.Namespace):
+    """``(costmap, sigma, grid, what)``: from --costmap (and --sigma), or --map scored by --model;
+    ``grid`` the map whose cells the costmap covers (None for a bare .npy)."""
+    if args.costmap is not None:
+        if args.model is not None or args.robot is not None:
+            raise TerrexError("--model and --robot go with --map, not --costmap")
+        costmap, grid = load_costmap(args.costmap, args.layer)
+        sigma = load_costmap(args.sigma)[0] if args.sigma is not None else None
+        return costmap, sigma, grid, {"costmap": args.costmap}
+    if args.model is None:
+        raise TerrexError("--map needs --model (a model folder, or builtin:geometric with --robot)")
+    if args.sigma is not None:
+        raise TerrexError("--sigma goes with --costmap; with --map the model gives σ when it has one")
+    from costmodel.costmaps import planning_costmap, resolve_model
+    from costmodel.h5files import read_map
+
+    model = resolve_model(args.model, args.robot)
+    terrain = read_map(args.map)
+    costs = planning_costmap(model, terrain)
+    if args.risk and costs.sigma is None:
+        raise TerrexError(f"--risk {args.risk:g} needs σ, and model {model.name} gives none")
+    return costs.mean, costs.sigma, terrain, {"map": args.map, "model": model.name, "robot": model.robot}
+
+
 def plan_command(args: argparse.Namespace) -> int:
     import sys
 
     import planner
     from planner.world import cell_points_to_world, path_yaw, world_to_cell
 
-    costmap, grid = load_costmap(args.costmap, args.layer)
+    costmap, sigma, grid, what = costs_to_plan(args)
     if (args.world or args.format) and grid is None:
         raise TerrexError(f"{args.costmap}: {'--world' if args.world else '--format'} needs a costmap that carries "
-                          f"its grid (terrex costmap --format grid_map), not a bare .npy")
+                          f"its grid (terrex costmap --format grid_map, or --map with --model), not a bare .npy")
     if args.format and not args.out:
         raise TerrexError(f"--format {args.format} needs --out")
     geometry = None if grid is None else planner.GridGeometry(grid.resolution, grid.origin_x, grid.origin_y, grid.frame)
+    cells = costmap.shape[-2:]
     try:
         if args.world:
-            start = world_to_cell(geometry, costmap.shape, *args.start, name="start")
-            goal = world_to_cell(geometry, costmap.shape, *args.goal, name="goal")
+            start = world_to_cell(geometry, cells, *args.start, name="start")
+            goal = world_to_cell(geometry, cells, *args.goal, name="goal")
         else:
             start, goal = as_cell(args.start, "start"), as_cell(args.goal, "goal")
         path = planner.plan(costmap, start, goal, objective=args.objective,
                             connectivity=args.connectivity, method=args.method,
                             corner_cutting=args.corner_cutting, unknown_cost=args.unknown_cost,
-                            lethal=args.lethal, time_limit=args.time_limit, seed=args.seed)
+                            lethal=args.lethal, time_limit=args.time_limit, seed=args.seed,
+                            sigma=sigma, risk=args.risk)
     except planner.PlanningError as exc:
         raise TerrexError(str(exc)) from None
     if args.png:
         draw(costmap, [path], args.png)
     if args.format and path.found:
         xy = cell_points_to_world(geometry, path.points)
-        write_path(args.out, args.format, xy, path_yaw(xy), grid, costmap)
+        write_path(args.out, args.format, xy, path_yaw(xy), grid, cheapest_heading(costmap))
     if args.json:
-        print_json({"costmap": args.costmap, "start": list(start), "goal": list(goal),
+        print_json({**what, "start": list(start), "goal": list(goal), "risk": args.risk,
+                    "headings": int(costmap.shape[0]) if costmap.ndim == 3 else None,
                     **path.to_dict(), **({"png": args.png} if args.png else {}),
                     **({"format": args.format, "out": args.out} if args.format and path.found else {})})
     elif path.found:
@@ -151,6 +188,18 @@ def plan_command(args: argparse.Namespace) -> int:
         print(f"terrex: {path.message}", file=sys.stderr)
         return 1
     return 0
+
+
+def cheapest_heading(costmap):
+    """``[H, W]``: an oriented costmap ``[K, H, W]`` as its cheapest heading per cell (NaN
+    where every heading is unknown); a 2-D costmap as it is."""
+    import numpy as np
+
+    values = np.asarray(costmap, dtype=np.float32)
+    if values.ndim == 3:
+        with np.errstate(invalid="ignore"):
+            values = np.fmin.reduce(values, axis=0)
+    return values
 
 
 def write_path(out: str, fmt: str, xy, yaw, grid, costmap) -> None:
@@ -173,14 +222,14 @@ def write_path(out: str, fmt: str, xy, yaw, grid, costmap) -> None:
 
 
 def draw(costmap, paths, png: str, title: str | None = None) -> None:
-    """The costmap in cell units (row 0 at the bottom, unknown cells blank) with each found
-    path of ``paths`` and the start and goal of the first."""
+    """The costmap in cell units (row 0 at the bottom, unknown cells blank; an oriented one as its
+    cheapest heading) with each found path of ``paths`` and the start and goal of the first."""
     import numpy as np
 
     from costmodel import render
     from costmodel.terrain_map import TerrainMap
 
-    values = np.asarray(costmap, dtype=np.float32)
+    values = cheapest_heading(costmap)
     # the map only gives the drawing its extent; blocked (infinite) cells are drawn blank anyway
     grid = TerrainMap(layers={"cost": np.where(np.isinf(values), np.nan, values)}, resolution=1.0)
     fig, (ax,) = render.panels(1, size=7.0)
