@@ -24,6 +24,7 @@ from costmodel.errors import TerrexError
 from costmodel.features import DEFAULT_SCALES, feature_channels
 from costmodel.model import RESOLUTION_TOLERANCE, CostModel
 from costmodel.network import CostNet, name_aware_adapter
+from costmodel.parallel import training_map
 from costmodel.run import Run, Trajectory
 from costmodel.samples import SampleSet, extract_samples
 from costmodel.training import (TRAIN_OPTIONS, as_tensor, card_datasets, card_metrics, check_runs, common_c_max,
@@ -361,16 +362,36 @@ def decide(predictions: dict[str, np.ndarray], measured: np.ndarray, groups: np.
 def select_variant(teacher: CostModel, student: Student, runs: list[Run], *, variants: Sequence[int] = FROZEN_CHOICES,
                    progress: Callable[[str, dict], None] | None = None) -> Selection:
     """Train direct and each transfer variant on each fold of ``runs``
-    (:func:`selection_folds`) and choose among them (:func:`choose`)."""
+    (:func:`selection_folds`) and choose among them (:func:`choose`). The candidates are
+    independent trainings: they go through :func:`costmodel.parallel.training_map` (one after
+    another here by default, in parallel on a cluster; a parallel map reports each finished
+    candidate to ``progress`` instead of its epochs)."""
     folds, how = student_folds(student, runs)
-    fold_models = []
-    for k, (fit_runs, val_runs) in enumerate(folds):
-        models: dict[str, CostModel] = {}
-        for name in [DIRECT] + [variant_name(l) for l in variants]:
-            report = (lambda entry, stage=f"select{k}:{name}": progress(stage, entry)) if progress else None
-            models[name] = train_variant(teacher, student, name, fit_runs, val_runs, report, f"select{k}-{name}")
-        fold_models.append(models)
+    names = [DIRECT] + [variant_name(l) for l in variants]
+    candidates = [(k, name) for k in range(len(folds)) for name in names]
+    mapper = training_map()
+    per_epoch = progress if progress is not None and not mapper.parallel else None
+    finished = ((lambda index, model: progress("select{}:{}".format(*candidates[index]), final_entry(model)))
+                if progress is not None and mapper.parallel else None)
+    trained = mapper.map(_train_candidate, (teacher, student, folds, per_epoch), candidates, on_done=finished)
+    fold_models = [dict(zip(names, trained[k * len(names):(k + 1) * len(names)])) for k in range(len(folds))]
     return choose(fold_models, student, folds, how, runs)
+
+
+def _train_candidate(shared: tuple, candidate: tuple[int, str]) -> CostModel:
+    """Candidate ``(fold k, variant)`` of :func:`select_variant`, trained on fold k's fit runs."""
+    teacher, student, folds, progress = shared
+    k, name = candidate
+    fit_runs, val_runs = folds[k]
+    report = (lambda entry: progress(f"select{k}:{name}", entry)) if progress else None
+    return train_variant(teacher, student, name, fit_runs, val_runs, report, f"select{k}-{name}")
+
+
+def final_entry(model: CostModel) -> dict:
+    """The last epoch's progress dict of a trained model (from its card's learning curve)."""
+    curve = model.card["learning_curve"]
+    return {"epoch": curve["epoch"][-1], "epochs": model.card["training"]["epochs"],
+            **{key: curve[key][-1] for key in ("loss", "val_loss", "val_rmse")}}
 
 
 def student_folds(student: Student, runs: Sequence[Run]) -> tuple[list[tuple[list[Run], list[Run]]], str]:
@@ -516,9 +537,14 @@ def _stage_reporter(progress: Progress | None, stages: list[str], epochs: int) -
     if progress is None:
         return None
     total = epochs * len(stages)
+    finished: set[str] = set()
 
     def report(stage: str, entry: dict) -> None:
-        done = stages.index(stage) * epochs
+        # epochs of the stages finished so far: stages run in order, or in parallel (then only
+        # their last epochs are reported), and the count grows either way
+        done = len(finished) * epochs
+        if entry["epoch"] == entry["epochs"]:
+            finished.add(stage)
         progress({**entry, "epoch": done + entry["epoch"], "epochs": total, "stage": stage,
                   "stage_epoch": entry["epoch"]})
     return report

@@ -49,6 +49,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     experiment.add_argument("--quick", action="store_true", help="small pools, few epochs, 3 scenarios (minutes)")
     experiment.add_argument("--json", action="store_true", help="print one JSON line of overall figures")
     experiment.add_argument("--workers", type=int, default=2, help="parallel training processes (default 2)")
+    experiment.add_argument("--ray", nargs="?", const="local", metavar="ADDRESS",
+                            help="train on Ray instead of --workers processes: alone, a local Ray instance; "
+                                 "with auto, HOST:PORT or ray://HOST:PORT, that cluster (docs/scale-out.md)")
     experiment.add_argument("--cache", type=Path, metavar="DIR",
                             help="where run pools and trained models are kept (default ~/.cache/terrex/experiments)")
     experiment.add_argument("--pioneer-data", type=Path, metavar="DIR",
@@ -116,11 +119,13 @@ def transfer_command(args: argparse.Namespace) -> int:
 def experiment_command(args: argparse.Namespace) -> int:
     from costmodel.errors import TerrexError
     from costmodel.experiments import run_experiment
+    from costmodel.experiments.ray_executor import ray_executor
 
     if args.workers < 1:
         raise TerrexError(f"--workers must be at least 1, got {args.workers}")
-    summary = run_experiment(args.name, args.out, quick=args.quick, workers=args.workers, cache=args.cache,
-                             pioneer_data=args.pioneer_data, show_progress=True)
+    with ray_executor(args.ray) as executor:
+        summary = run_experiment(args.name, args.out, quick=args.quick, workers=args.workers, cache=args.cache,
+                                 pioneer_data=args.pioneer_data, show_progress=True, executor=executor)
     if args.json:
         print_json(summary)
         return 0

@@ -90,11 +90,13 @@ def adapter_lines(found: list[Outcome]) -> list[str]:
 
 def run_experiment(name: str, out: str | os.PathLike, *, quick: bool = False, workers: int = 2,
                    cache: str | os.PathLike | None = None, pioneer_data: str | os.PathLike | None = None,
-                   show_progress: bool | None = None) -> dict:
+                   show_progress: bool | None = None, executor=None) -> dict:
     """Run protocol ``name`` (``table1`` .. ``table4``, ``pioneer``, ``efficiency``) and write
     ``out/TABLE.md``, ``out/results.json`` and the figures; returns the summary that
     ``terrex experiment --json`` prints (see :func:`costmodel.experiments.tables.summary`).
-    ``cache``: where pools and trained models are kept (default ``~/.cache/terrex/experiments``)."""
+    ``cache``: where pools and trained models are kept (default ``~/.cache/terrex/experiments``).
+    ``executor``: where the trainings run instead of ``workers`` processes (a
+    :class:`costmodel.experiments.ray_executor.RayExecutor`)."""
     started = time.perf_counter()
     protocol = get_protocol(name, quick=quick)
     out = Path(out)
@@ -104,13 +106,15 @@ def run_experiment(name: str, out: str | os.PathLike, *, quick: bool = False, wo
     scenarios = draw_scenarios(protocol, pools)
     tasks, cases = plan(protocol, scenarios, cache)
     cached = sum((cache / "models" / key / "result.json").is_file() for key in tasks)
-    results = run_tasks(tasks, cache, workers=workers, desc=f"{name} trainings", show=show_progress)
+    results = run_tasks(tasks, cache, workers=workers, desc=f"{name} trainings", show=show_progress,
+                        executor=executor)
     found = outcomes(cases, results, cache, protocol.recipe)
     paths = draw_figures(out, protocol, found, cache)
     seconds = time.perf_counter() - started
     extra = efficiency_lines(found) if name == "efficiency" else adapter_lines(found) if name == "table3" else []
     train_seconds = sum(results[key]["seconds"] for key in tasks)
-    run_info = {"command": f"terrex experiment {name}{' --quick' if quick else ''} --workers {workers} --out {out}",
+    where = executor.description if executor is not None else f"--workers {workers}"
+    run_info = {"command": f"terrex experiment {name}{' --quick' if quick else ''} {where} --out {out}",
                 "wall time": f"{seconds:.0f} s", "trainings": f"{len(tasks)} ({cached} reused from the cache)",
                 "training time summed over trainings": f"{train_seconds:.0f} s",
                 "pools": ", ".join(f"{pool}: {len(paths_)} runs" for pool, paths_ in pools.items())}

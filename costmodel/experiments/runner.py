@@ -1,4 +1,5 @@
-"""Run tasks over the cores: worker processes with one torch thread each, a tqdm progress bar.
+"""Run tasks over the cores: worker processes with one torch thread each, a tqdm progress bar
+(or over a cluster: an executor with the pool's interface, ``ray_executor.RayExecutor``).
 
 Tasks whose results are cached count as done at once. A task starts when the tasks it needs
 (its teacher) are done; among the ready ones the costliest goes first, teachers before the
@@ -8,7 +9,7 @@ students waiting for them, so the cores stay busy to the end.
 from __future__ import annotations
 
 import multiprocessing
-from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from concurrent.futures import FIRST_COMPLETED, Executor, Future, ProcessPoolExecutor, wait
 from pathlib import Path
 
 from costmodel.experiments.plan import Task
@@ -23,9 +24,11 @@ def _init_worker() -> None:
 
 
 def run_tasks(tasks: dict[str, Task], cache: Path, *, workers: int = 2, desc: str = "trainings",
-              show: bool | None = None) -> dict[str, dict]:
+              show: bool | None = None, executor: Executor | None = None) -> dict[str, dict]:
     """Results of all ``tasks`` by key (running the ones not cached). ``show``: draw the
-    progress bar (default: when stderr is a terminal)."""
+    progress bar (default: when stderr is a terminal). ``executor``: where the trainings run
+    instead of ``workers`` local processes, ``executor.max_workers`` at a time (e.g.
+    :class:`costmodel.experiments.ray_executor.RayExecutor`)."""
     from tqdm import tqdm
 
     results = {key: result for key in tasks if (result := cached_result(cache, key)) is not None}
@@ -41,10 +44,14 @@ def run_tasks(tasks: dict[str, Task], cache: Path, *, workers: int = 2, desc: st
         return sorted(found, key=lambda task: (-dependants[task.key], -task.weight, task.key))
 
     try:
-        if workers <= 1:
+        if executor is not None:
+            _run_pool(pending, results, ready, cache, bar, executor.max_workers, executor)
+        elif workers <= 1:
             _run_inline(pending, results, ready, cache, bar)
         else:
-            _run_pool(pending, results, ready, cache, bar, workers)
+            pool = ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"),
+                                       initializer=_init_worker)
+            _run_pool(pending, results, ready, cache, bar, workers, pool)
     finally:
         bar.close()
     return results
@@ -64,10 +71,9 @@ def _run_inline(pending, results, ready, cache, bar) -> None:
         torch.set_num_threads(threads)
 
 
-def _run_pool(pending, results, ready, cache, bar, workers: int) -> None:
-    context = multiprocessing.get_context("spawn")
+def _run_pool(pending, results, ready, cache, bar, workers: int, pool: Executor) -> None:
     running: dict[Future, str] = {}
-    with ProcessPoolExecutor(max_workers=workers, mp_context=context, initializer=_init_worker) as pool:
+    with pool:
         try:
             while pending or running:
                 for task in ready():
