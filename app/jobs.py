@@ -198,7 +198,7 @@ class Jobs:
 class _Active:
     job_id: str
     attempt: int
-    process: subprocess.Popen
+    process: subprocess.Popen  # or a backend's handle with Popen's poll/terminate/kill/wait
     cancelling: bool = False
 
 
@@ -206,7 +206,10 @@ class JobRunner:
     """A thread of the service that runs queued jobs in worker processes, ``concurrency`` at a time."""
 
     def __init__(self, store: Store, *, concurrency: int = 1, max_attempts: int = 3, poll_s: float = 0.2,
-                 worker_env: dict[str, str] | None = None) -> None:
+                 worker_env: dict[str, str] | None = None, backend=None) -> None:
+        """``backend``: runs the job kinds it lists elsewhere (``app.ray_jobs.RayJobBackend``:
+        ``kinds``, ``start(job)`` → a handle like the worker's Popen); None: all here."""
+        self.backend = backend
         self.jobs = Jobs(store)
         self.store = store
         self.concurrency = concurrency
@@ -260,6 +263,9 @@ class JobRunner:
             self._active[job["id"]] = self._spawn(job)
 
     def _spawn(self, job: dict) -> _Active:
+        if self.backend is not None and job["kind"] in self.backend.kinds:
+            log.info("job %s (%s) attempt %d: %s", job["id"], job["kind"], job["attempt"], type(self.backend).__name__)
+            return _Active(job["id"], job["attempt"], self.backend.start(job))
         log_path = self.jobs.log_path(job["id"])
         log_path.parent.mkdir(parents=True, exist_ok=True)
         command = [sys.executable, "-m", "app.worker", "--data-dir", str(self.store.root), "--job", job["id"],

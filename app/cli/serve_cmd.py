@@ -18,6 +18,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         help="store folder: SQLite database and files (default ./.terrex)")
     parser.add_argument("--no-seed", action="store_true", help="do not train the demo models on a first start")
     parser.add_argument("--log-level", default="info", choices=("critical", "error", "warning", "info", "debug"))
+    parser.add_argument("--jobs", metavar="local|ray[:ADDRESS]",
+                        help="where training and transfer jobs run: local worker processes (default), or Ray "
+                             "tasks on a local instance (ray) or a cluster (ray:auto, ray:HOST:PORT, "
+                             "ray:ray://HOST:PORT); default TERREX_JOBS or local (docs/scale-out.md)")
     parser.set_defaults(func=serve)
 
 
@@ -35,7 +39,15 @@ def serve(args: argparse.Namespace) -> int:
     from app.service import Settings, create_app
 
     logging.basicConfig(level=args.log_level.upper(), format="%(asctime)s %(name)s %(levelname)s %(message)s")
-    settings = Settings.from_env(data_dir=args.data_dir, seed=not args.no_seed)
+    settings = Settings.from_env(data_dir=args.data_dir, seed=not args.no_seed,
+                                 **({"jobs": args.jobs} if args.jobs else {}))
+    ray_session = None
+    if settings.jobs != "local":  # join (or start) Ray now: a bad address is one error line, not a failed start
+        from app.ray_jobs import parse_jobs
+        from costmodel.ray_support import connect
+
+        ray_session = connect(parse_jobs(settings.jobs))
+        print(f"Training and transfer jobs run on Ray ({ray_session.address}, {ray_session.cpus} CPUs)", flush=True)
     app = create_app(settings)
     # A wildcard address is not one to connect to: show the loopback one.
     host = {"0.0.0.0": "127.0.0.1", "::": "[::1]"}.get(args.host, f"[{args.host}]" if ":" in args.host else args.host)
@@ -44,5 +56,9 @@ def serve(args: argparse.Namespace) -> int:
     if settings.seed:
         print(f"Demo models train in the background; ready when {base}/v2/health/ready says so.", flush=True)
     print(f"Try: {example_request(base)}", flush=True)
-    uvicorn.run(app, host=args.host, port=args.port, log_level=args.log_level, timeout_graceful_shutdown=10)
+    try:
+        uvicorn.run(app, host=args.host, port=args.port, log_level=args.log_level, timeout_graceful_shutdown=10)
+    finally:
+        if ray_session is not None:
+            ray_session.close()
     return 0

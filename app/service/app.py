@@ -127,7 +127,13 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     async def lifespan(_: FastAPI):
         lock.acquire()
         store.clean_tmp()
-        runner = JobRunner(store, concurrency=settings.job_concurrency, max_attempts=settings.job_max_attempts)
+        backend = None
+        if settings.jobs != "local":  # train and transfer jobs on Ray (imported only then)
+            from app.ray_jobs import job_backend
+
+            backend = job_backend(settings.jobs, store)
+        runner = JobRunner(store, concurrency=settings.job_concurrency, max_attempts=settings.job_max_attempts,
+                           backend=backend)
         runner.start()
         context.runner = runner
         threading.Thread(target=warm_up, args=(context,), name="terrex-warm-up", daemon=True).start()
@@ -141,6 +147,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         finally:
             runner.stop()
             context.runner = None
+            if backend is not None:
+                backend.close()
             lock.release()
 
     app = FastAPI(title="Terrex", version=_version(), description=DESCRIPTION, lifespan=lifespan)

@@ -35,17 +35,19 @@ class Settings:
     limits: BodyLimits = field(default_factory=BodyLimits)
     job_concurrency: int = 1
     job_max_attempts: int = 3
+    jobs: str = "local"        # where train/transfer jobs run: local | ray | ray:ADDRESS (app.ray_jobs)
     model_cache_size: int = 8
     costmap_cache_bytes: int = 512 * MIB
 
     @classmethod
     def from_env(cls, **overrides) -> "Settings":
-        """Settings with ``TERREX_API_TOKEN``, ``TERREX_SEED_RUNS``, ``TERREX_SEED_EPOCHS`` and
-        ``TERREX_JOB_CONCURRENCY`` read from the environment, then ``overrides``."""
+        """Settings with ``TERREX_API_TOKEN``, ``TERREX_SEED_RUNS``, ``TERREX_SEED_EPOCHS``,
+        ``TERREX_JOB_CONCURRENCY`` and ``TERREX_JOBS`` read from the environment, then ``overrides``."""
         env = os.environ
         seed_config = SeedConfig(
             runs=int(env.get("TERREX_SEED_RUNS", SeedConfig.runs)),
             epochs=int(env.get("TERREX_SEED_EPOCHS", SeedConfig.epochs)))
         values = {"api_token": env.get("TERREX_API_TOKEN") or None, "seed_config": seed_config,
-                  "job_concurrency": int(env.get("TERREX_JOB_CONCURRENCY", 1))}
+                  "job_concurrency": int(env.get("TERREX_JOB_CONCURRENCY", 1)),
+                  "jobs": env.get("TERREX_JOBS") or "local"}
         return cls(**{**values, **overrides})
