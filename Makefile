@@ -8,11 +8,12 @@ STAMP := $(VENV)/.terrex-installed
 install: $(STAMP)
 
 # The CPU build of torch goes in first: a bare `torch` requirement would pull a CUDA build.
+# The ray extra: the tests run the Ray executor and job backend against a local Ray instance.
 $(STAMP): pyproject.toml
 	python3 -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
 	$(PY) -m pip install -q torch==2.13.0
-	$(PY) -m pip install -q -e '.[test]'
+	$(PY) -m pip install -q -e '.[test,ray]'
 	touch $(STAMP)
 
 # The HTTP service on http://127.0.0.1:8000 (store in ./.terrex; the first start trains the

@@ -104,7 +104,9 @@ def connect(address: str = LOCAL, *, num_cpus: int | None = None, timeout_s: flo
     owns = not ray.is_initialized()
     if owns:
         if address == LOCAL:
-            ray.init(num_cpus=num_cpus, include_dashboard=False, logging_level=logging.WARNING, **init_options)
+            # address "local": a new instance, even where `ray start` left a cluster running
+            ray.init(address="local", num_cpus=num_cpus, include_dashboard=False, logging_level=logging.WARNING,
+                     **init_options)
         else:
             if address != AUTO:
                 _check_reachable(address, min(timeout_s, 10.0))

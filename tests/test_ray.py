@@ -40,7 +40,8 @@ TERREX = Path(sys.executable).with_name("terrex")
 @pytest.fixture(scope="module")
 def ray_address():
     """One local Ray instance (2 CPUs, no dashboard) for the module; its GCS address."""
-    ray.init(num_cpus=2, include_dashboard=False, object_store_memory=256 << 20, logging_level="WARNING")
+    ray.init(address="local", num_cpus=2, include_dashboard=False, object_store_memory=256 << 20,
+             logging_level="WARNING")
     yield ray.get_runtime_context().gcs_address
     ray.shutdown()
 
