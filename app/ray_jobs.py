@@ -226,9 +226,11 @@ class RayJobBackend:
 
     @property
     def events(self):
-        """The progress actor (started on first use; it lives as long as the service)."""
+        """The progress actor (started on first use; it lives as long as the service, and is
+        restarted where its node fails: the progress reported meanwhile is lost, the job is not)."""
         if self._events is None:
-            self._events = import_ray().remote(num_cpus=0)(JobEvents).remote()
+            actor = import_ray().remote(num_cpus=0, max_restarts=-1, max_task_retries=-1)(JobEvents)
+            self._events = actor.remote()
         return self._events
 
     def log(self, job_id: str, line: str) -> None:

@@ -95,6 +95,7 @@ class RayExecutor(Executor):
         # The driver's writes into the cache, off Ray's callback thread.
         self._writer = ThreadPoolExecutor(1, thread_name_prefix="terrex-ray-results")
         self._futures: set[RayFuture] = set()
+        self._shut = False
 
     @property
     def description(self) -> str:
@@ -108,6 +109,8 @@ class RayExecutor(Executor):
             return self._objects[path]
 
     def submit(self, fn, spec: dict, key: str, cache: str) -> RayFuture:  # type: ignore[override]
+        if self._shut:
+            raise RuntimeError("cannot schedule new futures after shutdown")
         cache = Path(cache)
         inputs = {relative: self._put(cache / relative) for relative in input_files(spec)}
         task = remote(run_in_task).options(name=f"terrex-train-{key}", max_retries=self.max_retries)
@@ -147,6 +150,7 @@ class RayExecutor(Executor):
             self._futures.discard(future)
 
     def shutdown(self, wait: bool = True, *, cancel_futures: bool = False) -> None:
+        self._shut = True
         if cancel_futures:
             for future in list(self._futures):
                 future.cancel()
