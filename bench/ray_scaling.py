@@ -22,6 +22,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import resource
 import shutil
 import sys
 import tempfile
@@ -47,6 +48,32 @@ def load() -> list[float]:
     return [round(value, 2) for value in os.getloadavg()]
 
 
+def tree_cpu_s() -> float:
+    """CPU seconds used so far by this process and everything it started (the pool's workers,
+    a local Ray instance and its workers), the ended ones included. On a shared machine the
+    wall time says how much of the CPU the others left; this says how much work a run is."""
+    ticks = os.sysconf("SC_CLK_TCK")
+    parents, used = {}, {}
+    for entry in os.listdir("/proc"):
+        if entry.isdigit():
+            try:
+                fields = Path(f"/proc/{entry}/stat").read_text().rsplit(")", 1)[1].split()
+            except OSError:
+                continue
+            parents[int(entry)], used[int(entry)] = int(fields[1]), (int(fields[11]) + int(fields[12])) / ticks
+    me, total = os.getpid(), 0.0
+    for pid, seconds in used.items():
+        up = parents.get(pid)
+        while up not in (None, 0, 1, me):
+            up = parents.get(up)
+        if up == me:
+            total += seconds
+    for who in (resource.RUSAGE_SELF, resource.RUSAGE_CHILDREN):
+        usage = resource.getrusage(who)
+        total += usage.ru_utime + usage.ru_stime
+    return total
+
+
 def outputs(cache: Path, keys) -> dict[str, tuple[bytes, str]]:
     """Each training's weights and test scores (its result without the wall time)."""
     found = {}
@@ -57,11 +84,12 @@ def outputs(cache: Path, keys) -> dict[str, tuple[bytes, str]]:
     return found
 
 
-def timed_run(tasks, cache: Path, base: Path, **how) -> float:
+def timed_run(tasks, cache: Path, base: Path, **how) -> tuple[float, float]:
+    """Wall and CPU seconds of the runner over ``tasks`` in a fresh ``cache`` (pools copied in)."""
     shutil.copytree(base / "pools", cache / "pools")
-    started = time.perf_counter()
+    started, cpu = time.perf_counter(), tree_cpu_s()
     run_tasks(tasks, cache, show=False, **how)
-    return time.perf_counter() - started
+    return time.perf_counter() - started, tree_cpu_s() - cpu
 
 
 def overhead(work: Path, reps: int) -> dict:
@@ -73,6 +101,7 @@ def overhead(work: Path, reps: int) -> dict:
     session = connect("local", num_cpus=2)
     start_s = time.perf_counter() - started
     seconds = {"pool": [], "ray": []}
+    cpu = {"pool": [], "ray": []}
     reference, identical = None, True
     with session:
         for rep in range(reps):
@@ -80,13 +109,16 @@ def overhead(work: Path, reps: int) -> dict:
                 cache = work / f"{name}-{rep}"
                 # a new executor per run, as a new process pool per run: each is shut down after it
                 how = {"workers": 2} if name == "pool" else {"executor": RayExecutor(session)}
-                seconds[name].append(round(timed_run(tasks, cache, base, **how), 2))
+                wall, used = timed_run(tasks, cache, base, **how)
+                seconds[name].append(round(wall, 2))
+                cpu[name].append(round(used, 2))
                 found = outputs(cache, tasks)
                 reference = reference or found
                 identical = identical and found == reference
     pool, ray = sum(seconds["pool"]), sum(seconds["ray"])
-    return {"protocol": "table1 --quick", "trainings": len(tasks), "seconds": seconds,
-            "ray_over_pool": round(ray / pool, 3), "ray_start_s": round(start_s, 2),
+    return {"protocol": "table1 --quick", "trainings": len(tasks), "seconds": seconds, "cpu_seconds": cpu,
+            "ray_over_pool": round(ray / pool, 3), "ray_over_pool_cpu": round(sum(cpu["ray"]) / sum(cpu["pool"]), 3),
+            "ray_start_s": round(start_s, 2),
             "identical_to_first_pool_run": identical, "load_before": before, "load_after": load()}
 
 
@@ -123,21 +155,23 @@ def rate(work: Path, count: int, reps: int) -> dict:
             before = load()
             cache = work / f"rate-{name}-{rep}"
             if name == "pool_2":
-                seconds = timed_run(tasks, cache, base, workers=2)
+                seconds, cpu = timed_run(tasks, cache, base, workers=2)
             else:
                 with connect("local", num_cpus=int(name[-1])) as session:
-                    seconds = timed_run(tasks, cache, base, executor=RayExecutor(session))
+                    seconds, cpu = timed_run(tasks, cache, base, executor=RayExecutor(session))
             found = outputs(cache, tasks)
             reference = reference or found
             identical = identical and found == reference
             per_training = [json.loads((model_dir(cache, key) / RESULT_FILE).read_text())["seconds"] for key in tasks]
-            runs[name].append({"seconds": round(seconds, 2), "mean_training_s": round(sum(per_training) / len(tasks), 2),
+            runs[name].append({"seconds": round(seconds, 2), "cpu_seconds": round(cpu, 2),
+                               "mean_training_s": round(sum(per_training) / len(tasks), 2),
                                "load_before": before, "load_after": load()})
     out = {"protocol": "table1 (full), scenario 0", "trainings": len(tasks), "epochs": 300,
            "runs_per_training": len(next(iter(tasks.values())).spec["runs"]), "runs": runs,
            "identical_everywhere": identical}
     for name, done in runs.items():
         out[f"{name}_trainings_per_minute"] = round(60 * len(tasks) * len(done) / sum(r["seconds"] for r in done), 2)
+        out[f"{name}_cpu_seconds_per_training"] = round(sum(r["cpu_seconds"] for r in done) / (len(tasks) * len(done)), 2)
     out["speedup_ray_2_over_1"] = round(out["ray_2_trainings_per_minute"] / out["ray_1_trainings_per_minute"], 3)
     out["ray_2_over_pool_2_seconds"] = round(out["pool_2_trainings_per_minute"] / out["ray_2_trainings_per_minute"], 3)
     return out

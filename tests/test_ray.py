@@ -161,9 +161,12 @@ def test_a_worker_killed_without_retries_is_a_clear_error_and_the_cache_keeps_wh
     killer = Killer(f"terrex-train-{long}", after_s=0.2,
                     when=lambda: (model_dir(cache, short) / RESULT_FILE).is_file())
     killer.start()
+    executor = RayExecutor(session, max_retries=0)
     with pytest.raises(TerrexError, match=f"training {long}: the Ray worker running it died, 1 tries in all"):
-        run_tasks(tasks, cache, executor=RayExecutor(session, max_retries=0), show=False)
+        run_tasks(tasks, cache, executor=executor, show=False)
     killer.stop.set()
+    with pytest.raises(RuntimeError, match="after shutdown"):                     # one run per executor, as a pool
+        executor.submit(None, tasks[short].spec, short, str(cache))
     assert killer.killed == [f"terrex-train-{long}"]
     assert (model_dir(cache, short) / "model.safetensors").is_file()             # finished: in the cache whole
     assert not model_dir(cache, long).exists()                                    # killed: not at all
@@ -267,16 +270,7 @@ def test_a_cluster_whose_python_has_no_terrex_is_refused(ray_address, tmp_path):
 
 from test_service_harness import (Server, model_dirs, sim_run_files, sse_events, upload_model,  # noqa: E402,F401
                                   upload_runs, wait_for_job)
-
-
-def wait_until(predicate, timeout_s: float = 120.0, what: str = "condition"):
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        value = predicate()
-        if value:
-            return value
-        time.sleep(0.1)
-    raise AssertionError(f"timed out waiting for {what}")
+from test_service_jobs import wait_until  # noqa: E402
 
 
 @pytest.fixture(scope="module")
