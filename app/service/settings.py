@@ -56,6 +56,7 @@ class Settings:
     header_timeout_s: float = 10.0      # a request's headers must arrive within this
     body_timeout_s: float = 10.0        # a body must bring body_min_bytes per window of this
     body_min_bytes: int = 8192
+    jobs: str = "local"        # where train/transfer jobs run: local | ray | ray:ADDRESS (app.ray_jobs)
     model_cache_size: int = 8
     costmap_cache_bytes: int = 512 * MIB
     png_cache_bytes: int = 64 * MIB
@@ -102,6 +103,7 @@ def _parse(variable: str, raw: str | None, kind: type, minimum: float, default):
 # field → (environment variable, type, smallest value)
 ENV: dict[str, tuple[str, type, float]] = {
     "api_token": ("TERREX_API_TOKEN", str, 0),
+    "jobs": ("TERREX_JOBS", str, 0),
     "open_metrics": ("TERREX_OPEN_METRICS", bool, 0),
     "session_ttl_s": ("TERREX_SESSION_TTL_S", float, 1),
     "json_max_values": ("TERREX_JSON_MAX_VALUES", int, 1),
