@@ -3,7 +3,9 @@
 Each CSV is a 20 s Gazebo roll-out over one 513 × 513 heightmap spanning 10 m × 10 m
 centred on the simulation origin. The heightmap's pixels are height samples spaced
 10 m / 512 (pixel column ``c`` at ``x = -5 + c * 10 / 512``, row ``r`` at
-``y = 5 - r * 10 / 512``: image row 0 is the highest y), 8-bit, ``height = grey / 255`` m.
+``y = 5 - r * 10 / 512``: image row 0 is the highest y), 8-bit, ``height = grey / 255 · Z``
+m, with ``Z`` the height of a white pixel in the authors' Gazebo world of that heightmap
+(``heightmaps/height_scales.csv``; :func:`height_scales`).
 That mapping is the one the data supports: :func:`tilt_correlations` compares the body
 pitch and roll the robot measured with the slope of the heightmap under its footprint, for
 this mapping and its flips, transpositions and sign conventions (docs/pioneer.md).
@@ -37,7 +39,12 @@ from costmodel.terrain_map import ELEVATION, TerrainMap
 ROBOT = "pioneer3at"
 V_CMD = 0.15          # m/s, the authors' constant forward command
 AREA_SIZE_M = 10.0    # the heightmap spans [-5, 5] m in x and y
-HEIGHT_SCALE_M = 1.0  # a white pixel is 1 m high
+HEIGHT_SCALES_FILE = "height_scales.csv"   # in heightmaps/: heightmap,height_of_white_m,source
+# Heightmaps the data's scale file gives no height for, with the height Terrex decided from the
+# data: the one under which the measured body tilt best follows the terrain under the robot
+# (fit_height_scale; docs/pioneer.md "Heights" gives the evidence and how it was checked on
+# the maps whose height is known).
+INFERRED_HEIGHT_SCALES_M = {"bars3": 0.3}
 # Runs shorter than this are skipped: the velocity cost looks 1 s around each pose.
 MIN_DURATION_S = 1.0
 # Poses tilted more than this have tipped over and no longer rest on the terrain under them.
@@ -63,13 +70,57 @@ MAPPINGS: dict[str, Callable[[np.ndarray], np.ndarray]] = {
 
 # --- reading ---------------------------------------------------------------------------------
 
-def read_heightmap(path: str | os.PathLike, mapping: str = "readme") -> TerrainMap:
-    """A Chavez heightmap at its own sample spacing, in the world frame of its runs.
+def read_height_scales(data_dir: str | os.PathLike) -> dict[str, float | None]:
+    """``{heightmap: Z}`` from ``data_dir/heightmaps/height_scales.csv`` (Z in metres: the
+    height of a white pixel; None where the file lists a heightmap without a height)."""
+    path = Path(data_dir) / "heightmaps" / HEIGHT_SCALES_FILE
+    if not path.is_file():
+        raise FormatError(f"{path} is missing: it gives each heightmap's height (pass --height-scale NAME=Z "
+                          f"for every heightmap instead)")
+    scales: dict[str, float | None] = {}
+    with path.open(newline="") as handle:
+        reader = csv.DictReader(handle)
+        if reader.fieldnames is None or not {"heightmap", "height_of_white_m"} <= set(reader.fieldnames):
+            raise FormatError(f"{path}: expected the columns heightmap,height_of_white_m")
+        for line, row in enumerate(reader, start=2):
+            text = (row["height_of_white_m"] or "").strip()
+            try:
+                scales[row["heightmap"].strip()] = check_height_scale(float(text), f"{path}:{line}") if text else None
+            except ValueError:
+                raise FormatError(f"{path}:{line}: height {text!r} is not a number") from None
+    return scales
+
+
+def check_height_scale(value: float, what: str) -> float:
+    """``value`` as a height scale (a positive, finite number of metres); FormatError otherwise."""
+    if not (np.isfinite(value) and 0 < value <= 100):
+        raise FormatError(f"{what}: a heightmap's height must be a positive number of metres (at most 100), "
+                          f"got {value}")
+    return float(value)
+
+
+def height_scales(data_dir: str | os.PathLike, overrides: dict[str, float] | None = None) -> dict[str, dict]:
+    """Every heightmap's height as the import uses it: ``{name: {"z": metres, "from": how}}``,
+    ``how`` one of ``"override"`` (``overrides``, e.g. ``--height-scale``), ``"height_scales.csv"``
+    or ``"inferred"`` (:data:`INFERRED_HEIGHT_SCALES_M`); heightmaps with none of these are
+    absent (importing a run on one is an error that names it)."""
+    found = {name: {"z": z, "from": HEIGHT_SCALES_FILE}
+             for name, z in read_height_scales(data_dir).items() if z is not None}
+    for name, z in INFERRED_HEIGHT_SCALES_M.items():
+        found.setdefault(name, {"z": z, "from": "inferred"})
+    for name, z in (overrides or {}).items():
+        found[name] = {"z": check_height_scale(z, f"height scale of {name}"), "from": "override"}
+    return found
+
+
+def read_heightmap(path: str | os.PathLike, height_scale: float, mapping: str = "readme") -> TerrainMap:
+    """A Chavez heightmap at its own sample spacing, in the world frame of its runs, with
+    elevation = grey (0-1) × ``height_scale`` metres.
 
     Cell centres sit on the height samples (spacing ``10 / (n - 1)`` m), so the map's outer
     edges lie half a sample beyond ±5 m.
     """
-    image = read_heightmap_image(path) * HEIGHT_SCALE_M
+    image = read_heightmap_image(path) * height_scale
     if image.shape[0] != image.shape[1]:
         raise FormatError(f"{path}: a Pioneer heightmap must be square, got {image.shape}")
     spacing = AREA_SIZE_M / (image.shape[0] - 1)
@@ -157,11 +208,15 @@ def pioneer_run(csv_path: str | os.PathLike, heightmap: TerrainMap, grid: Terrai
 
 
 def import_pioneer(data_dir: str | os.PathLike, out_dir: str | os.PathLike, *, pattern: str = "*.csv",
-                   v_cmd: float = V_CMD, progress: bool = True,
-                   skipped: list[str] | None = None) -> list[Path]:
+                   v_cmd: float = V_CMD, progress: bool = True, skipped: list[str] | None = None,
+                   height_overrides: dict[str, float] | None = None,
+                   heights_used: dict[str, dict] | None = None) -> list[Path]:
     """Write one run file ``out_dir/<csv stem>.h5`` per ``data_dir/runs/<pattern>`` CSV.
 
-    ``data_dir`` holds ``runs/`` and ``heightmaps/``. Runs shorter than ``MIN_DURATION_S``
+    ``data_dir`` holds ``runs/`` and ``heightmaps/``. Each heightmap's height comes from
+    :func:`height_scales` (``height_overrides`` first, e.g. ``--height-scale``); a run on a
+    heightmap with no height stops the import with an error naming it. The heights used are
+    written into ``heights_used`` (``{name: {"z", "from"}}``). Runs shorter than ``MIN_DURATION_S``
     (the dataset has empty and near-empty CSVs) are skipped and their names appended to
     ``skipped``; a malformed CSV or a missing heightmap stops the import with a clear error.
     Shows a tqdm progress bar over files when ``progress`` (and stderr is a terminal).
@@ -177,6 +232,11 @@ def import_pioneer(data_dir: str | os.PathLike, out_dir: str | os.PathLike, *, p
     csv_paths = sorted(runs_dir.glob(pattern))
     if not csv_paths:
         raise FormatError(f"{runs_dir}: no run CSV matches {pattern!r}")
+    scales = height_scales(data_dir, height_overrides)
+    for area in sorted({area_of(path) for path in csv_paths}):
+        if area not in scales:
+            raise FormatError(f"heightmap {area!r} has no height: {maps_dir / HEIGHT_SCALES_FILE} gives none; "
+                              f"pass --height-scale {area}=Z (metres of a white pixel)")
     resolution = get_robot(ROBOT).resolution
     maps: dict[str, tuple[TerrainMap, TerrainMap]] = {}
     written: list[Path] = []
@@ -186,8 +246,10 @@ def import_pioneer(data_dir: str | os.PathLike, out_dir: str | os.PathLike, *, p
             png = maps_dir / f"{area}.png"
             if not png.is_file():
                 raise FormatError(f"{csv_path}: its heightmap {png} is missing")
-            heightmap = read_heightmap(png)
+            heightmap = read_heightmap(png, scales[area]["z"])
             maps[area] = (heightmap, resample_max(heightmap, resolution))
+            if heights_used is not None:
+                heights_used[area] = dict(scales[area])
         run = pioneer_run(csv_path, *maps[area], v_cmd=v_cmd)
         if run is None:
             if skipped is not None:
@@ -270,14 +332,52 @@ def _read_runs(data_dir: Path, pattern: str) -> list[tuple[str, dict[str, np.nda
 
 def _tilt_pairs(data_dir: Path, runs: list[tuple[str, dict[str, np.ndarray]]], mapping: str,
                 resolution: float | None) -> tuple[np.ndarray, np.ndarray]:
+    scales = height_scales(data_dir)
     maps: dict[str, TerrainMap] = {}
     predicted, measured = [], []
     for area, c in runs:
         if area not in maps:
-            terrain = read_heightmap(data_dir / "heightmaps" / f"{area}.png", mapping)
+            terrain = read_heightmap(data_dir / "heightmaps" / f"{area}.png", scales[area]["z"], mapping)
             maps[area] = terrain if resolution is None else resample_max(terrain, resolution)
         forward, left = footprint_slopes(maps[area], c["x"], c["y"], c["yaw"])
         resting = tilt_deg(c["roll"], c["pitch"]) < TIPPED_DEG
         predicted.append(np.stack([-np.arctan(forward), np.arctan(left)])[:, resting])
         measured.append(np.stack([c["pitch"], c["roll"]])[:, resting])
     return np.concatenate(predicted, axis=1), np.concatenate(measured, axis=1)
+
+
+# --- a heightmap's height from the measured tilt ---------------------------------------------
+
+SCALE_CANDIDATES_M = tuple(round(0.05 * k, 2) for k in range(1, 61))   # 0.05 .. 3.0 m
+
+
+def fit_height_scale(data_dir: str | os.PathLike, area: str, *,
+                     candidates: tuple[float, ...] = SCALE_CANDIDATES_M, pattern: str | None = None) -> dict:
+    """How well each candidate height ``Z`` of heightmap ``area`` explains the body tilt its
+    runs measured: ``{"best": Z, "gain": g, "rms_deg": {Z: rms}, "n": poses}``.
+
+    A wheeled robot resting on the terrain pitches and rolls with the slope under its
+    footprint (:func:`footprint_slopes`), and that slope scales with ``Z``: the prediction for
+    height ``Z`` is ``pitch = -atan(Z · forward₁)``, ``roll = atan(Z · left₁)`` with the slopes
+    ``forward₁, left₁`` of the heightmap at ``Z`` = 1 m. ``rms_deg`` is the root mean square of
+    measured minus predicted pitch and roll (both angles pooled, degrees) over the resting
+    poses (tilt below ``TIPPED_DEG``) of the runs ``runs/<area>_*.csv`` (or ``pattern``);
+    ``best`` the candidate with the smallest; ``gain`` the least-squares factor ``g`` of
+    ``measured ≈ g · (-forward₁, left₁)`` (the height at which small tilts fit best).
+    Correlations cannot tell heights apart (they hardly change with a scale); the size of the
+    tilt can. On maps of thin obstacles (bars, rails, holes) both are biased, by a factor
+    that depends on the kind of map: docs/pioneer.md compares them with the known heights.
+    """
+    data_dir = Path(data_dir)
+    runs = _read_runs(data_dir, pattern or f"{area}_*.csv")
+    terrain = read_heightmap(data_dir / "heightmaps" / f"{area}.png", 1.0)
+    slopes, measured = [], []
+    for _, c in runs:
+        forward, left = footprint_slopes(terrain, c["x"], c["y"], c["yaw"])
+        resting = tilt_deg(c["roll"], c["pitch"]) < TIPPED_DEG
+        slopes.append(np.stack([-forward, left])[:, resting])
+        measured.append(np.stack([c["pitch"], c["roll"]])[:, resting])
+    unit, angles = np.concatenate(slopes, axis=1), np.concatenate(measured, axis=1)
+    rms = {float(z): float(np.degrees(np.sqrt(np.mean((angles - np.arctan(z * unit)) ** 2)))) for z in candidates}
+    gain = float(np.sum(unit * angles) / np.sum(unit * unit))
+    return {"best": min(rms, key=rms.get), "gain": gain, "rms_deg": rms, "n": int(unit.shape[1])}

@@ -160,7 +160,7 @@ def test_pioneer_run_file_round_trip(tmp_path, capsys):
     assert status == 0, err
     assert json.loads(out)["written"] == 1
     back = read_run(tmp_path / "runs" / "bumps2_training_4.h5")
-    heightmap = read_heightmap(data / "heightmaps" / "bumps2.png")
+    heightmap = read_heightmap(data / "heightmaps" / "bumps2.png", 0.8)   # heightmaps/height_scales.csv
     direct = pioneer_run(data / "runs" / "bumps2_training_4.csv", heightmap, resample_max(heightmap, 0.075))
     assert (back.robot, back.area, back.source) == (direct.robot, direct.area, direct.source)
     for name in ("t", "x", "y", "z", "roll", "pitch", "yaw", "v_cmd"):

@@ -1,6 +1,7 @@
 """The Chavez 2018 Pioneer 3AT runs as run files, and the check of their heightmap mapping."""
 
 import csv
+import json
 
 import numpy as np
 import pytest
@@ -9,12 +10,16 @@ from conftest import shared_data
 from costmodel import POSE_RATE_HZ, read_run
 from costmodel.costs import adjust
 from costmodel.errors import FormatError
-from costmodel.pioneer import (MAPPINGS, V_CMD, footprint_slopes, import_pioneer, read_heightmap, read_run_csv,
-                               tilt_correlations)
+from app.cli.main import main
+from costmodel.importers.heightmap import read_heightmap_image
+from costmodel.pioneer import (INFERRED_HEIGHT_SCALES_M, MAPPINGS, V_CMD, fit_height_scale, footprint_slopes,
+                               height_scales, import_pioneer, read_heightmap, read_run_csv, tilt_correlations)
 from costmodel.terrain_map import TerrainMap
 
-# 2 runs on each of the 11 heightmaps: enough poses (~18,000) for a stable correlation, fast
-SUBSET = "*_training_[12].csv"
+# 4 runs on each of the 11 heightmaps: enough poses (~38,000) for a stable correlation, fast
+# (with the heightmaps' own heights, 2 runs each gave a pitch correlation of only 0.54: the bar
+# maps' measured tilt is large against their 0.3 m heights, and a few runs decide the pool)
+SUBSET = "*_training_[1-4].csv"
 
 
 def test_import_a_few_runs(tmp_path):
@@ -43,7 +48,7 @@ def test_import_a_few_runs(tmp_path):
     for values in run.costs.values():
         assert np.all((values >= easiest - 1e-12) & (values < 10.0))
     # the map keeps the maximal elevation: resampling never raises or lowers the top
-    full = read_heightmap(data / "heightmaps" / "custom1.png")
+    full = read_heightmap(data / "heightmaps" / "custom1.png", 1.0)   # custom1: 1 m (height_scales.csv)
     assert np.nanmax(terrain.layer("elevation")) == np.nanmax(full.layer("elevation"))
     rows, cols = run.pose_cells()
     assert terrain.contains_cell(rows, cols).all()
@@ -56,10 +61,11 @@ def test_short_runs_skipped(tmp_path):
     assert paths == [] and skipped == ["steps1_training_1.csv"]
 
 
-def fake_dataset(tmp_path, header, rows):
+def fake_dataset(tmp_path, header, rows, scales="heightmap,height_of_white_m,source\nbars1,0.3,test\n"):
     data = shared_data("chavez2018")
     (tmp_path / "heightmaps").mkdir(parents=True)
     (tmp_path / "heightmaps" / "bars1.png").symlink_to(data / "heightmaps" / "bars1.png")
+    (tmp_path / "heightmaps" / "height_scales.csv").write_text(scales)
     (tmp_path / "runs").mkdir()
     with open(tmp_path / "runs" / "bars1_training_1.csv", "w", newline="") as handle:
         writer = csv.writer(handle)
@@ -92,9 +98,53 @@ def test_readme_mapping_supported_by_measured_tilt():
     # measured pitch and roll follow the heightmap's slope under the robot, with ROS signs
     assert readme["pitch"] > 0.6 and readme["roll"] > 0.6
     # and no other orientation of the heightmap comes close, nor swapped roll/pitch columns
-    # (on all 160 runs the best alternative reaches 0.12; a 22-run subset allows chance)
+    # (on all 160 runs the best alternative reaches 0.11; a 44-run subset allows chance)
     bar = min(readme["pitch"], readme["roll"]) - 0.2
     for name in MAPPINGS:
         if name != "readme":
             assert max(abs(correlations[name]["pitch"]), abs(correlations[name]["roll"])) < bar, name
     assert max(abs(readme["pitch_vs_roll_column"]), abs(readme["roll_vs_pitch_column"])) < bar
+
+
+def test_each_heightmap_gets_its_own_height(tmp_path, capsys):
+    data = shared_data("chavez2018")
+    grey = read_heightmap_image(data / "heightmaps" / "bars1.png").max()
+    heights = {}
+    [path] = import_pioneer(data, tmp_path / "a", pattern="bars1_training_2.csv", progress=False, heights_used=heights)
+    assert heights == {"bars1": {"z": 0.3, "from": "height_scales.csv"}}
+    assert np.nanmax(read_run(path).map.layer("elevation")) == pytest.approx(0.3 * grey, rel=1e-6)
+    # the CLI's --height-scale overrides the file, and the summary says which height was used
+    out = tmp_path / "b"
+    assert main(["import-pioneer", str(data), "--out", str(out), "--runs", "bars1_training_2.csv",
+                 "--height-scale", "bars1=0.6"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["heights"] == {"bars1": {"z": 0.6, "from": "override"}}
+    assert np.nanmax(read_run(out / "bars1_training_2.h5").map.layer("elevation")) == pytest.approx(0.6 * grey, rel=1e-6)
+    # every heightmap of the shared data has a height; bars3's is the documented decision
+    scales = height_scales(data)
+    assert scales["bars3"] == {"z": INFERRED_HEIGHT_SCALES_M["bars3"], "from": "inferred"}
+    assert {"bumps1": 0.5, "bumps2": 0.8, "custom1": 1.0}.items() <= {k: v["z"] for k, v in scales.items()}.items()
+
+
+def test_a_heightmap_without_height_is_an_error_naming_it(tmp_path, capsys):
+    header = ["", "TIMESTAMP", "S_RCP_X", "S_RCP_Y", "S_RCO_A", "S_RCO_B", "S_RCO_G"]
+    data = fake_dataset(tmp_path / "d", header, [[k, k * 0.1, 0, 0, 0, 0, 0] for k in range(30)],
+                        scales="heightmap,height_of_white_m,source\nbars1,,no world file\n")
+    with pytest.raises(FormatError, match=r"heightmap 'bars1' has no height.*--height-scale bars1=Z"):
+        import_pioneer(data, tmp_path / "out", progress=False)
+    assert main(["import-pioneer", str(data), "--out", str(tmp_path / "o"), "--height-scale", "bars1=0.3"]) == 0
+    capsys.readouterr()
+    for bad in ("bars1", "bars1=x", "=0.3", "bars1=-1"):
+        assert main(["import-pioneer", str(data), "--out", str(tmp_path / "o"), "--height-scale", bad]) == 1
+        err = capsys.readouterr().err
+        assert err.startswith("terrex: error: ") and err.count("\n") == 1, err
+
+
+def test_bars3_height_decided_from_the_tilt_relative_to_bars1():
+    """The tilt fit is biased on bar maps (bars1, known 0.3 m, fits far higher), by a factor
+    of the kind of map; bars3 against bars1 gives the decided height (docs/pioneer.md)."""
+    data = shared_data("chavez2018")
+    bars1, bars3 = fit_height_scale(data, "bars1"), fit_height_scale(data, "bars3")   # all 15 runs each
+    ratio = bars3["gain"] / bars1["gain"]
+    assert 0.75 < ratio < 1.25
+    assert abs(0.3 * ratio - INFERRED_HEIGHT_SCALES_M["bars3"]) < 0.075

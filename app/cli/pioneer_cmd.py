@@ -23,6 +23,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--runs", default="*.csv", metavar="GLOB", help="which CSVs of runs/ (default: all)")
     parser.add_argument("--v-cmd", type=float, default=None, metavar="M/S",
                         help="commanded forward speed for the velocity cost (default 0.15, the authors' command)")
+    parser.add_argument("--height-scale", action="append", default=[], metavar="NAME=Z",
+                        help="height in metres of a white pixel of heightmap NAME, over "
+                             "heightmaps/height_scales.csv (repeatable)")
     parser.add_argument("--figures", metavar="DIR",
                         help="also check the heightmap mapping against the measured tilt and write "
                              "pioneer_paths.png and pioneer_tilt.png there")
@@ -37,14 +40,32 @@ def import_pioneer_command(args: argparse.Namespace) -> int:
     if not v_cmd > 0:
         raise TerrexError(f"--v-cmd must be a positive speed in m/s, got {args.v_cmd}")
     skipped: list[str] = []
-    written = import_pioneer(args.data_dir, args.out, pattern=args.runs, v_cmd=v_cmd, skipped=skipped)
+    heights: dict[str, dict] = {}
+    written = import_pioneer(args.data_dir, args.out, pattern=args.runs, v_cmd=v_cmd, skipped=skipped,
+                             height_overrides=parse_height_scales(args.height_scale), heights_used=heights)
     for name in skipped:
         print(f"terrex: skipped {name}: shorter than 1 s", file=sys.stderr)
-    summary = {"written": len(written), "out": str(args.out), "skipped": skipped}
+    summary = {"written": len(written), "out": str(args.out), "skipped": skipped, "heights": heights}
     if args.figures:
         summary["tilt_correlations"] = write_figures(Path(args.data_dir), written, Path(args.figures), args.runs)
     print_json(summary)
     return 0
+
+
+def parse_height_scales(items: list[str]) -> dict[str, float]:
+    """``--height-scale NAME=Z`` arguments as ``{NAME: Z}``; a clear error for a malformed one."""
+    from costmodel.errors import TerrexError
+
+    scales: dict[str, float] = {}
+    for item in items:
+        name, sep, value = item.partition("=")
+        try:
+            scales[name.strip()] = float(value)
+        except ValueError:
+            sep = ""
+        if not sep or not name.strip():
+            raise TerrexError(f"--height-scale takes NAME=Z (metres), got {item!r}")
+    return scales
 
 
 def write_figures(data_dir: Path, run_files: list[Path], folder: Path, pattern: str) -> dict:

@@ -106,13 +106,17 @@ def pool_files(spec: PoolSpec, cache: Path) -> list[Path]:
 
 
 def pioneer_files(data_dir: Path, cache: Path) -> list[Path]:
-    """Run files of the public Pioneer runs (imported into the cache once), sorted by name."""
+    """Run files of the public Pioneer runs (imported into the cache once, keyed by the import
+    code and the heightmaps' heights), sorted by name."""
     from costmodel.pioneer import import_pioneer
 
     if not (data_dir / "runs").is_dir():
         raise TerrexError(f"{data_dir}: the public Pioneer runs (chavez2018, with runs/ and heightmaps/) "
                           f"are not there; pass --pioneer-data")
-    folder = cache / "pools" / f"pioneer3at-chavez2018-{pioneer_digest()}"
+    from costmodel.pioneer import height_scales
+
+    heights = hashlib.sha256(repr(sorted((k, v["z"]) for k, v in height_scales(data_dir).items())).encode())
+    folder = cache / "pools" / f"pioneer3at-chavez2018-{pioneer_digest()}-h{heights.hexdigest()[:8]}"
     done = folder / ".complete"
     if not done.is_file():
         import_pioneer(data_dir, folder, progress=False)
