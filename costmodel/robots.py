@@ -26,6 +26,7 @@ class RobotProfile:
     footprint: tuple[float, float]  # length, width (a circle's diameter twice for scarab2)
     mass: float
     resolution: float = DEFAULT_RESOLUTION
+    mirror_symmetric: bool = True  # left-right symmetric body: mirrored terrain, mirrored path, same cost
 
     def to_dict(self) -> dict:
         """JSON-friendly form (tuples become lists)."""

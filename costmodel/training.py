@@ -13,17 +13,21 @@ bit for bit (with the same torch build and thread count).
 
 from __future__ import annotations
 
+import copy
 import hashlib
 import math
 import os
+import re
 import time
 from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import numpy as np
 import torch
 
 from costmodel.artifact import make_card
+from costmodel.augment import augment, check_group
 from costmodel.dense import torch_threads
 from costmodel.errors import TerrexError
 from costmodel.features import feature_channels
@@ -34,16 +38,42 @@ from costmodel.run import COST_METHODS, Run
 from costmodel.samples import DEFAULT_MAX_UNKNOWN_FRACTION, SampleSet, extract_samples
 
 Progress = Callable[[dict], None]
-TRAIN_OPTIONS = {
-    "lr": 1e-3,                    # Adam learning rate
-    "batch_size": 256,
-    "val_fraction": 0.2,           # share of runs held out for validation when val_runs is None
-    "average_cells": False,        # one sample per visited cell (mean cost) instead of per pose
-    "max_unknown_fraction": DEFAULT_MAX_UNKNOWN_FRACTION,
-    "window": None,                # cells; default: the robot's
-    "name": None,                  # default: "<robot>-<cost>"
-    "architecture": None,          # dict of Architecture widths/dropout; default: Architecture()
-}
+LOSSES = ("mape", "mse")
+AUTO = "auto"
+
+
+@dataclass(frozen=True)
+class Recipe:
+    """Every default of a training, in one place (docs/model.md "The recipe" says how each
+    was chosen). :data:`DEFAULT_RECIPE` is what ``costmodel.train``, ``terrex train`` and the
+    service's training jobs use; :data:`THESIS_RECIPE` the thesis's (fixed epochs, MAPE, no
+    regularisation), which the protocols reproducing its tables keep."""
+
+    epochs: int = 300                 # the most epochs (early stopping usually ends sooner)
+    lr: float = 1e-3                  # Adam(W) learning rate
+    batch_size: int = 256
+    weight_decay: float = 1e-4        # AdamW's decoupled weight decay (0: plain Adam)
+    loss: str = "mape"                # "mape" (Eq. 11) or "mse"
+    patience: int | None = 30         # epochs without a lower validation RMSE before stopping (the best
+                                      # epoch's weights are restored); None: train all epochs
+    augmentation: str | None = AUTO   # window symmetries (costmodel.augment); "auto": the robot's
+    fallback: bool = True             # the constant when the validation runs say the network is worse
+    val_fraction: float = 0.2         # share of the terrains held out for validation (val_runs None)
+    average_cells: bool = False       # one sample per visited cell (mean cost) instead of per pose
+    max_unknown_fraction: float = DEFAULT_MAX_UNKNOWN_FRACTION
+    window: int | None = None         # cells; default: the robot's
+    name: str | None = None           # default: "<robot>-<cost>"
+    architecture: dict | None = None  # Architecture widths/dropout; default: Architecture()
+
+    def options(self) -> dict:
+        """The recipe as ``costmodel.train`` options (everything but ``epochs``)."""
+        return {key: value for key, value in asdict(self).items() if key != "epochs"}
+
+
+DEFAULT_RECIPE = Recipe()
+THESIS_RECIPE = replace(DEFAULT_RECIPE, weight_decay=0.0, loss="mape", patience=None, augmentation=None,
+                        fallback=False)
+TRAIN_OPTIONS = DEFAULT_RECIPE.options()
 
 
 def mape(predicted: np.ndarray, measured: np.ndarray) -> float:
@@ -69,15 +99,23 @@ def as_tensor(samples: SampleSet) -> torch.Tensor:
 
 def fit(network: CostNet, train_samples: SampleSet, val_samples: SampleSet | None = None, *, epochs: int,
         lr: float = 1e-3, batch_size: int = 256, seed: int = 0, frozen_layers: int = 0,
-        progress: Progress | None = None, threads: int | None = 1) -> list[dict]:
+        progress: Progress | None = None, threads: int | None = 1, weight_decay: float = 0.0,
+        loss: str = "mape", patience: int | None = None, augmentation: str | None = None) -> list[dict]:
     """Train ``network`` in place with Adam on MAPE; returns the history, one dict per epoch:
-    ``{"epoch": k (1-based), "epochs": E, "loss": mean training MAPE over the epoch's batches,
+    ``{"epoch": k (1-based), "epochs": E, "loss": mean training loss over the epoch's batches,
     "val_loss": validation MAPE, "val_rmse": validation RMSE}`` (val keys None without
     validation samples), also passed to ``progress`` after each epoch.
 
     ``frozen_layers``: layers 1..l (thesis numbering, :meth:`CostNet.layer_list`) are frozen
     for the whole fit; the adapter, when present, always trains. The samples' feature channels
     must be the network's input channels, by name.
+
+    The defaults are the thesis's loop; :class:`Recipe` adds: ``weight_decay`` (AdamW's
+    decoupled decay; 0 is Adam), ``loss`` (``"mape"``, Eq. 11, or ``"mse"``), ``patience``
+    (with validation samples: stop after that many epochs without a lower validation RMSE and
+    restore the weights of the best epoch; the history ends at the last epoch run) and
+    ``augmentation`` (each epoch, every training window under a random element of that
+    symmetry group, ``costmodel.augment``).
 
     ``threads``: torch intra-op threads while fitting (None: torch's setting as it is). The
     default is one: the network is small, every op of a batch ends in a thread barrier, and on
@@ -98,40 +136,59 @@ def fit(network: CostNet, train_samples: SampleSet, val_samples: SampleSet | Non
         raise TerrexError(f"batch size must be an integer of at least 2, got {batch_size!r}")
     if not (isinstance(lr, (int, float)) and math.isfinite(lr) and lr > 0):
         raise TerrexError(f"learning rate must be a positive number, got {lr!r}")
+    if not (isinstance(weight_decay, (int, float)) and math.isfinite(weight_decay) and weight_decay >= 0):
+        raise TerrexError(f"weight decay must be a number of at least 0, got {weight_decay!r}")
+    if loss not in LOSSES:
+        raise TerrexError(f"unknown loss {loss!r} (known: {', '.join(LOSSES)})")
+    if patience is not None and (isinstance(patience, bool) or not isinstance(patience, int) or patience < 1):
+        raise TerrexError(f"patience must be a positive number of epochs or None, got {patience!r}")
+    check_group(augmentation)
     if len(train_samples) < 2:
         raise TerrexError(f"training needs at least 2 samples, got {len(train_samples)}")
 
     with torch_threads(threads):
         return _fit(network, train_samples, val_samples, epochs=epochs, lr=lr, batch_size=batch_size,
-                    seed=seed, frozen_layers=frozen_layers, progress=progress)
+                    seed=seed, frozen_layers=frozen_layers, progress=progress, weight_decay=weight_decay,
+                    loss=loss, patience=patience, augmentation=augmentation)
+
+
+def _loss(predicted: torch.Tensor, target: torch.Tensor, kind: str) -> torch.Tensor:
+    if kind == "mse":
+        return ((target - predicted) ** 2).mean()
+    return 100.0 * ((target - predicted).abs() / target).mean()
 
 
 def _fit(network: CostNet, train_samples: SampleSet, val_samples: SampleSet | None, *, epochs: int,
-         lr: float, batch_size: int, seed: int, frozen_layers: int, progress: Progress | None) -> list[dict]:
+         lr: float, batch_size: int, seed: int, frozen_layers: int, progress: Progress | None,
+         weight_decay: float, loss: str, patience: int | None, augmentation: str | None) -> list[dict]:
     torch.manual_seed(seed)
     shuffle = torch.Generator().manual_seed(seed)
+    mirrors = torch.Generator().manual_seed(seed + 1)
     network.freeze_first(frozen_layers)
-    x_train, y_train = as_tensor(train_samples), torch.from_numpy(train_samples.costs)
+    x_all, y_train = as_tensor(train_samples), torch.from_numpy(train_samples.costs)
     has_val = val_samples is not None and len(val_samples) > 0
     if has_val:
         x_val = as_tensor(val_samples)
-    optimizer = torch.optim.Adam([p for p in network.parameters() if p.requires_grad], lr=lr)
+    trainable = [p for p in network.parameters() if p.requires_grad]
+    optimizer = (torch.optim.AdamW(trainable, lr=lr, weight_decay=weight_decay) if weight_decay > 0
+                 else torch.optim.Adam(trainable, lr=lr))
     count = len(train_samples)
     history: list[dict] = []
+    best_rmse, best_state, since_best = math.inf, None, 0
     for epoch in range(1, epochs + 1):
         network.train()
+        x_train = augment(x_all, train_samples.channels, augmentation, mirrors) if augmentation else x_all
         order = torch.randperm(count, generator=shuffle)
         if count % batch_size == 1:
             order = order[:-1]       # a batch of one sample has no batch statistics
         total = 0.0
         for start in range(0, order.shape[0], batch_size):
             index = order[start:start + batch_size]
-            target = y_train[index]
-            loss = 100.0 * ((target - network(x_train[index])).abs() / target).mean()
+            batch_loss = _loss(network(x_train[index]), y_train[index], loss)
             optimizer.zero_grad(set_to_none=True)
-            loss.backward()
+            batch_loss.backward()
             optimizer.step()
-            total += float(loss.detach()) * index.shape[0]
+            total += float(batch_loss.detach()) * index.shape[0]
         entry = {"epoch": epoch, "epochs": epochs, "loss": total / order.shape[0], "val_loss": None, "val_rmse": None}
         if has_val:
             predicted = _predict(network, x_val)
@@ -140,8 +197,24 @@ def _fit(network: CostNet, train_samples: SampleSet, val_samples: SampleSet | No
         history.append(entry)
         if progress is not None:
             progress(dict(entry))
+        if patience is not None and has_val:
+            if entry["val_rmse"] < best_rmse:
+                best_rmse, best_state, since_best = entry["val_rmse"], copy.deepcopy(network.state_dict()), 0
+            else:
+                since_best += 1
+                if since_best >= patience:
+                    break
+    if best_state is not None:
+        network.load_state_dict(best_state)
     network.eval()
     return history
+
+
+def best_epoch(history: Sequence[dict]) -> int | None:
+    """The epoch with the lowest validation RMSE (the first of equals), None without validation:
+    the epoch whose weights :func:`fit` restores when it stops early."""
+    scored = [(entry["val_rmse"], entry["epoch"]) for entry in history if entry["val_rmse"] is not None]
+    return min(scored)[1] if scored else None
 
 
 def learning_curve(history: Sequence[dict]) -> dict[str, list]:
@@ -149,14 +222,44 @@ def learning_curve(history: Sequence[dict]) -> dict[str, list]:
     return {key: [entry[key] for entry in history] for key in ("epoch", "loss", "val_loss", "val_rmse")}
 
 
-def split_runs(runs: Sequence[Run], val_fraction: float, seed: int) -> tuple[list[Run], list[Run]]:
-    """Hold out ``round(val_fraction · n)`` whole runs (at least one when the fraction is
-    positive and there are two runs or more), drawn with ``seed``."""
+def terrain_of(run: Run) -> str:
+    """The terrain a run drove on, as a name: ``sim:<terrain seed>`` for simulated runs,
+    ``chavez2018:<heightmap>`` for the public Pioneer runs, else ``map:<digest>`` of the map's
+    grid and layers (runs on one map share a terrain)."""
+    match = re.search(r"(?:^|;)terrain_seed=(\d+)", run.source) if run.source.startswith("sim:") else None
+    if match:
+        return f"sim:{match[1]}"
+    if run.source.startswith("chavez2018/"):
+        return f"chavez2018:{run.area}"
+    digest = hashlib.sha256(np.array([run.map.resolution, run.map.origin_x, run.map.origin_y], "<f8").tobytes())
+    for name in sorted(run.map.layers):
+        digest.update(name.encode() + b"\0" + np.ascontiguousarray(run.map.layers[name], "<f4").tobytes())
+    return f"map:{digest.hexdigest()[:16]}"
+
+
+def validation_split(runs: Sequence[Run], val_fraction: float, seed: int) -> tuple[list[Run], list[Run], str]:
+    """``(training runs, validation runs, how)``: ``round(val_fraction · n)`` of the runs'
+    ``n`` terrains (:func:`terrain_of`) held out whole, drawn with ``seed`` (at least one when
+    the fraction is positive and there are two terrains or more), so validation measures the
+    model on terrain it did not train on. Runs of a single terrain are split by run instead
+    (``how`` says which)."""
     if not 0.0 <= val_fraction < 1.0:
         raise TerrexError(f"validation fraction must be in [0, 1), got {val_fraction}")
-    n_val = 0 if val_fraction == 0 or len(runs) < 2 else min(len(runs) - 1, max(1, round(val_fraction * len(runs))))
-    held = set(np.random.default_rng(seed).permutation(len(runs))[:n_val].tolist())
-    return ([run for i, run in enumerate(runs) if i not in held], [run for i, run in enumerate(runs) if i in held])
+    terrains = list(dict.fromkeys(terrain_of(run) for run in runs))
+    keys = [terrain_of(run) for run in runs] if len(terrains) >= 2 else list(range(len(runs)))
+    groups = list(dict.fromkeys(keys))
+    n_val = 0 if val_fraction == 0 or len(groups) < 2 else min(len(groups) - 1, max(1, round(val_fraction * len(groups))))
+    held = {groups[i] for i in np.random.default_rng(seed).permutation(len(groups))[:n_val].tolist()}
+    how = (f"{n_val} of {len(groups)} terrains" if len(terrains) >= 2 else f"{n_val} of {len(groups)} runs of one terrain")
+    return ([run for run, key in zip(runs, keys) if key not in held],
+            [run for run, key in zip(runs, keys) if key in held], how)
+
+
+def split_runs(runs: Sequence[Run], val_fraction: float, seed: int) -> tuple[list[Run], list[Run]]:
+    """:func:`validation_split` without its description: whole terrains held out (whole runs
+    when all runs share one terrain), ``round(val_fraction · n)`` of them, drawn with ``seed``."""
+    train_runs, val_runs, _ = validation_split(runs, val_fraction, seed)
+    return train_runs, val_runs
 
 
 def run_digest(run: Run) -> str:
@@ -219,26 +322,66 @@ def resolve_recipe(options: dict, known: dict, *, robot: str, cost: str, channel
     return opts, channels, window
 
 
-def train(runs: list[Run], *, robot: str, cost: str, channels: list[str] | None = None, epochs: int = 300,
+def resolve_augmentation(value: str | None, robot: str) -> str | None:
+    """The augmentation group of an ``augmentation`` option: ``"auto"`` is the window's
+    symmetries for a left-right symmetric robot (``"dihedral"`` for map-frame windows) and none
+    for an asymmetric one; anything else is checked and kept."""
+    if value == AUTO:
+        return "dihedral" if get_robot(robot).mirror_symmetric else None
+    return check_group(value)
+
+
+def constant_network(network: CostNet, level: float) -> None:
+    """Make ``network`` predict ``level`` everywhere: the output layer's weights zero, its bias
+    the log-cost of ``level`` (the network, its card and its costmaps stay as they are)."""
+    with torch.no_grad():
+        network.body.dense2.weight.zero_()
+        network.body.dense2.bias.fill_(network.architecture.raw_log_cost(level))
+
+
+def fall_back(network: CostNet, train_samples: SampleSet, val_samples: SampleSet | None) -> dict:
+    """The recipe's fall-back: when the network's validation RMSE is not below the constant's
+    (the training samples' mean cost, predicted everywhere), the network becomes that constant
+    (:func:`constant_network`). Returns the card's ``training.fallback`` record."""
+    level = float(np.mean(train_samples.costs, dtype=np.float64))
+    if val_samples is None or len(val_samples) == 0:
+        return {"used": False, "reason": "no validation samples", "level": level}
+    network_rmse = scores(network, val_samples)["rmse"]
+    constant_rmse = rmse(np.full(len(val_samples), level), val_samples.costs)
+    used = not network_rmse < constant_rmse
+    if used:
+        constant_network(network, level)
+    return {"used": used, "level": level, "val_rmse_network": network_rmse, "val_rmse_constant": constant_rmse}
+
+
+def train(runs: list[Run], *, robot: str, cost: str, channels: list[str] | None = None, epochs: int | None = None,
           seed: int = 0, val_runs: list[Run] | None = None, progress: Progress | None = None,
           **options) -> CostModel:
-    """Train a cost model for ``robot`` directly on ``runs`` (thesis §5.2).
+    """Train a cost model for ``robot`` directly on ``runs`` (thesis §5.2) with the recipe
+    :data:`DEFAULT_RECIPE` (``options`` override its fields; ``epochs`` default: its
+    ``epochs``).
 
     ``channels``: map layers to read (default: the robot's); ``val_runs``: validation runs
-    (default: a seeded ``val_fraction`` of ``runs``, split by run). ``options`` (defaults in
-    :data:`TRAIN_OPTIONS`): ``lr``, ``batch_size``, ``val_fraction``, ``average_cells``,
-    ``max_unknown_fraction``, ``window``, ``name``, ``architecture`` (widths and dropout; the
-    output ceiling ``c_max`` is the runs' own). ``progress`` gets one dict per epoch (see
-    :func:`fit`).
+    (default: a seeded ``val_fraction`` of the runs' terrains, :func:`validation_split`).
+    The validation runs stop training early (``patience``) and decide the fall-back to the
+    constant (``fallback``, :func:`fall_back`); without validation runs all epochs run and the
+    network is kept. ``options``: the fields of :class:`Recipe` but ``epochs`` — ``lr``,
+    ``batch_size``, ``weight_decay``, ``loss``, ``patience``, ``augmentation``, ``fallback``,
+    ``val_fraction``, ``average_cells``, ``max_unknown_fraction``, ``window``, ``name``,
+    ``architecture`` (widths and dropout; the output ceiling ``c_max`` is the runs' own).
+    ``progress`` gets one dict per epoch (see :func:`fit`).
     """
     opts, channels, window = resolve_recipe(options, TRAIN_OPTIONS, robot=robot, cost=cost, channels=channels,
                                             what="training")
+    epochs = DEFAULT_RECIPE.epochs if epochs is None else epochs
+    augmentation = resolve_augmentation(opts["augmentation"], robot)
     if not runs:
         raise TerrexError("training needs at least one run")
     c_max = common_c_max(list(runs) + list(val_runs or []))
     architecture = Architecture(**{**(opts["architecture"] or {}), "c_max": c_max})
+    split = "given"
     if val_runs is None:
-        runs, val_runs = split_runs(runs, opts["val_fraction"], seed)
+        runs, val_runs, split = validation_split(runs, opts["val_fraction"], seed)
     resolution = check_runs(runs, robot, "training")
     if val_runs and abs(check_runs(val_runs, robot, "validation") - resolution) > RESOLUTION_TOLERANCE * resolution:
         raise TerrexError("validation runs are on another map resolution than the training runs")
@@ -260,7 +403,10 @@ def train(runs: list[Run], *, robot: str, cost: str, channels: list[str] | None 
         network.body.dense2.bias.fill_(architecture.raw_log_cost(float(train_samples.costs.mean())))
     started = time.perf_counter()
     history = fit(network, train_samples, val_samples, epochs=epochs, lr=opts["lr"],
-                  batch_size=opts["batch_size"], seed=seed, progress=progress)
+                  batch_size=opts["batch_size"], seed=seed, progress=progress, weight_decay=opts["weight_decay"],
+                  loss=opts["loss"], patience=opts["patience"], augmentation=augmentation)
+    fallback = (fall_back(network, train_samples, val_samples) if opts["fallback"]
+                else {"used": False, "reason": "off"})
     seconds = time.perf_counter() - started
     metrics = card_metrics(network, train_samples, val_samples)
     datasets = card_datasets(runs, val_runs or [])
@@ -270,6 +416,10 @@ def train(runs: list[Run], *, robot: str, cost: str, channels: list[str] | None 
         datasets=datasets, metrics=metrics, learning_curve=learning_curve(history),
         training={"epochs": epochs, "lr": opts["lr"], "batch_size": opts["batch_size"], "seed": seed,
                   "val_fraction": opts["val_fraction"], "average_cells": opts["average_cells"],
+                  "weight_decay": opts["weight_decay"], "loss": opts["loss"], "patience": opts["patience"],
+                  "augmentation": augmentation, "validation_split": split,
+                  "epochs_run": len(history), "best_epoch": best_epoch(history) if opts["patience"] else None,
+                  "fallback": fallback,
                   "samples": {"train": len(train_samples), "val": len(val_samples) if val_samples else 0},
                   "dropped": {"train": train_samples.dropped,
                               "val": val_samples.dropped if val_samples else None},

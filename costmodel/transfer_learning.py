@@ -26,7 +26,7 @@ from costmodel.model import RESOLUTION_TOLERANCE, CostModel
 from costmodel.network import CostNet, name_aware_adapter
 from costmodel.run import Run, Trajectory
 from costmodel.samples import SampleSet, extract_samples
-from costmodel.training import (TRAIN_OPTIONS, as_tensor, card_datasets, card_metrics, check_runs, common_c_max,
+from costmodel.training import (THESIS_RECIPE, TRAIN_OPTIONS, as_tensor, card_datasets, card_metrics, check_runs, common_c_max,
                                 fit, learning_curve, mape, resolve_recipe, rmse, split_runs, train)
 
 Progress = Callable[[dict], None]
@@ -156,7 +156,10 @@ class Student:
                                average_cells=self.opts["average_cells"] and for_training, scales=self.scales)
 
     def train_options(self) -> dict:
-        return {key: self.opts[key] for key in ("lr", "batch_size", "average_cells", "max_unknown_fraction")}
+        """``costmodel.train`` options of the direct model: the thesis's loop (as the transfers'
+        ``fit``: fixed epochs, MAPE, no regularisation) with the student's recipe."""
+        thesis = {key: value for key, value in THESIS_RECIPE.options().items() if key not in ("window", "name")}
+        return {**thesis, **{key: self.opts[key] for key in ("lr", "batch_size", "average_cells", "max_unknown_fraction")}}
 
 
 def _transfer_fixed(teacher: CostModel, student: Student, runs: list[Run], val_runs: list[Run], frozen: int,

@@ -14,7 +14,10 @@ from costmodel.network import CostNet
 from costmodel.run import Run, Trajectory
 from costmodel.samples import extract_samples
 from costmodel.terrain_map import TerrainMap
-from costmodel.training import fit, plot_learning_curve, rmse, run_digest, split_runs
+from costmodel.augment import GROUPS, transform
+from costmodel.features import compute_features
+from costmodel.training import (DEFAULT_RECIPE, THESIS_RECIPE, TRAIN_OPTIONS, fit, plot_learning_curve, rmse,
+                                run_digest, split_runs, terrain_of, validation_split)
 
 RESOLUTION = 0.075
 
@@ -108,7 +111,11 @@ def test_training_learns_a_learnable_cost(runs):
     baseline = rmse(np.full_like(measured, train_mean), measured)
     scores = costmodel.evaluate(model, runs[6:])
     assert scores["rmse"] < 0.4 * baseline
-    assert scores["rmse"] == pytest.approx(curve["val_rmse"][-1], rel=1e-6)
+    # the recipe restores the best epoch's weights: the model is the one of the lowest validation RMSE
+    best = model.card["training"]["best_epoch"]
+    assert curve["val_rmse"][best - 1] == min(curve["val_rmse"])
+    assert scores["rmse"] == pytest.approx(curve["val_rmse"][best - 1], rel=1e-6)
+    assert model.card["training"]["fallback"]["used"] is False
 
 
 def test_evaluate_agrees_with_scoring_the_pose_cells(runs):
@@ -177,3 +184,76 @@ def test_learning_curve_png(runs, tmp_path):
     image = matplotlib.image.imread(path)
     assert image.shape[0] > 200 and image.shape[1] > 400
     assert image.std() > 0.01
+
+
+def test_one_place_holds_every_default_of_the_recipe():
+    assert TRAIN_OPTIONS == {k: v for k, v in vars(DEFAULT_RECIPE).items() if k != "epochs"}
+    assert DEFAULT_RECIPE.patience and DEFAULT_RECIPE.fallback and DEFAULT_RECIPE.augmentation == "auto"
+    assert (THESIS_RECIPE.patience, THESIS_RECIPE.weight_decay, THESIS_RECIPE.augmentation,
+            THESIS_RECIPE.fallback, THESIS_RECIPE.loss) == (None, 0.0, None, False, "mape")
+    with pytest.raises(Exception):
+        DEFAULT_RECIPE.lr = 1.0      # frozen: one recipe object, never changed in place
+
+
+def test_validation_holds_out_whole_terrains(runs):
+    # two runs on each of four maps: a terrain (its map) is either all training or all validation
+    twins = [run for run in runs[:4] for _ in range(2)]
+    assert len({terrain_of(run) for run in twins}) == 4
+    train_runs, val_runs, how = validation_split(twins, 0.25, seed=1)
+    assert how == "1 of 4 terrains" and len(val_runs) == 2
+    assert not {terrain_of(r) for r in train_runs} & {terrain_of(r) for r in val_runs}
+    # runs of one terrain are split by run; sources name simulated and public terrains
+    same = [runs[0]] * 4
+    assert validation_split(same, 0.25, seed=1)[2] == "1 of 4 runs of one terrain"
+    assert terrain_of(Run("scarab2", "hall", "sim:seed=3;terrain_seed=77;areas=hall;size_m=12", runs[0].map,
+                          runs[0].trajectory, runs[0].costs)) == "sim:77"
+    assert terrain_of(Run("pioneer3at", "bars1", "chavez2018/bars1_training_3.csv", runs[0].map,
+                          runs[0].trajectory, runs[0].costs)) == "chavez2018:bars1"
+
+
+@pytest.mark.parametrize("element", GROUPS["dihedral"])
+def test_window_symmetries_are_exact_on_corner_features(element):
+    """Features of the mirrored or rotated cells equal the transformed features of the cells."""
+    transpose, flip_x, flip_y = element
+    rng = np.random.default_rng(0)
+    cells = rng.normal(size=(4, 3, 8, 8)).astype(np.float32)
+    channels = ["elevation", "a", "b"]
+    moved = np.swapaxes(cells, 2, 3) if transpose else cells
+    moved = moved[..., ::-1] if flip_x else moved
+    moved = moved[..., ::-1, :] if flip_y else moved
+    expected = compute_features(np.ascontiguousarray(moved), channels, RESOLUTION)
+    got = transform(torch.from_numpy(compute_features(cells, channels, RESOLUTION)), feature_channels(channels),
+                    transpose, flip_x, flip_y)
+    np.testing.assert_allclose(got.numpy(), expected, rtol=1e-5, atol=1e-5)
+
+
+def test_unlearnable_cost_falls_back_to_the_constant(runs):
+    noisy = []
+    for k, run in enumerate(runs[:6]):
+        cost = 2.0 + np.random.default_rng(k).exponential(1.0, len(run.trajectory))
+        noisy.append(Run(run.robot, run.area, run.source, run.map, run.trajectory, {"velocity": cost}))
+    model = costmodel.train(noisy[:4], robot="scarab2", cost="velocity", epochs=30, seed=0, val_runs=noisy[4:],
+                            lr=1e-2, patience=None, weight_decay=0.0, augmentation=None)
+    fallback = model.card["training"]["fallback"]
+    assert fallback["used"] and fallback["val_rmse_network"] >= fallback["val_rmse_constant"]
+    costs = model.costmap(runs[0].map)
+    level = np.mean(extract_samples(noisy[:4], channels=["elevation", "a", "b"], window=8, cost="velocity").costs)
+    assert np.nanmax(np.abs(costs - level)) < 1e-4 * level and np.isfinite(costs).sum() > 0
+    # off, the over-fitted network is kept
+    kept = costmodel.train(noisy[:4], robot="scarab2", cost="velocity", epochs=30, seed=0, val_runs=noisy[4:],
+                           lr=1e-2, patience=None, weight_decay=0.0, augmentation=None, fallback=False)
+    assert not kept.card["training"]["fallback"]["used"] and np.nanstd(kept.costmap(runs[0].map)) > 0.01
+
+
+def test_early_stopping_ends_training_and_the_thesis_recipe_runs_every_epoch(runs):
+    noisy = [Run(r.robot, r.area, r.source, r.map, r.trajectory,
+                 {"velocity": 2.0 + np.random.default_rng(k).exponential(1.0, len(r.trajectory))})
+             for k, r in enumerate(runs[:4])]
+    stopped = costmodel.train(noisy[:3], robot="scarab2", cost="velocity", epochs=200, seed=0, val_runs=noisy[3:],
+                              lr=1e-2, patience=5)
+    training = stopped.card["training"]
+    assert training["epochs_run"] < 200 and training["epochs_run"] - training["best_epoch"] == 5
+    thesis = costmodel.train(noisy[:3], robot="scarab2", cost="velocity", epochs=8, seed=0, val_runs=noisy[3:],
+                             **{k: v for k, v in THESIS_RECIPE.options().items() if k not in ("window", "name")})
+    assert thesis.card["training"]["epochs_run"] == 8 and thesis.card["training"]["augmentation"] is None
+    assert stopped.card["training"]["augmentation"] == "dihedral" and stopped.card["training"]["weight_decay"] > 0
