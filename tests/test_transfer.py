@@ -14,7 +14,7 @@ from costmodel.errors import TerrexError
 from costmodel.features import feature_channels
 from costmodel.h5files import write_run
 from costmodel.sim import generate_terrain, simulate_run
-from costmodel.transfer_learning import (DIRECT, Selection, decide, make_student, prob_lower_rmse, student_network,
+from costmodel.transfer_learning import (DIRECT, Selection, Student, decide, make_student, prob_lower_rmse, student_network,
                                 student_folds, train_variant, transfer)
 
 ELEVATION = ("elevation",)
@@ -167,7 +167,9 @@ def test_auto_returns_direct_and_says_negative_transfer_for_a_useless_teacher(sc
     assert card["negative_transfer"] is True and card["lineage"]["auto"]["choice"] == DIRECT
     assert card["lineage"]["teacher"] is None and card["lineage"]["rejected_teacher"]["ref"] == useless.card["name"] + "@1"
     direct = costmodel.train(scarab_runs[7:10], robot="scarab2", cost="slope", epochs=25, seed=0, val_runs=[],
-                             **FAST)
+                             **{**Student.train_options(make_student(None, scarab_runs[7:10], robot="scarab2",
+                                                                     cost="slope", channels=None, epochs=25, seed=0,
+                                                                     options=dict(FAST)))})
     assert all(torch.equal(a, b) for a, b in zip(state(model.network).values(), state(direct.network).values()))
 
 
