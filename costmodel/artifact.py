@@ -81,7 +81,26 @@ def validate_card(card: object) -> dict:
             or not all(isinstance(v, (int, float)) and math.isfinite(v) for v in scales.values())):
         raise ModelError("model card normalisation.scales must give one finite scale per non-elevation channel")
     _adapter(card)
+    _ensemble_members(card)
     return card
+
+
+MAX_ENSEMBLE_MEMBERS = 64
+
+
+def _ensemble_members(card: dict) -> int | None:
+    """The card's ensemble size (``ensemble.members``, 2..64; ``costmodel.ensemble``) or None
+    for a single model."""
+    ensemble = card.get("ensemble")
+    if ensemble is None:
+        return None
+    members = ensemble.get("members") if isinstance(ensemble, dict) else None
+    if isinstance(members, bool) or not isinstance(members, int) or not 2 <= members <= MAX_ENSEMBLE_MEMBERS:
+        raise ModelError(f"model card ensemble.members must be an integer in 2..{MAX_ENSEMBLE_MEMBERS}")
+    floor = ensemble.get("sigma_floor")
+    if isinstance(floor, bool) or not isinstance(floor, (int, float)) or not math.isfinite(floor) or floor < 0:
+        raise ModelError("model card ensemble.sigma_floor must be a finite number of at least 0")
+    return members
 
 
 def _adapter(card: dict) -> dict | None:
@@ -104,12 +123,22 @@ def _adapter(card: dict) -> dict | None:
 
 
 def build_network(card: dict) -> CostNet:
-    """The (untrained) network a validated card describes."""
+    """The (untrained) network a validated card describes (an ensemble of such networks when
+    the card has ``ensemble``)."""
     architecture = Architecture.from_dict(card["architecture"]["layers"])
     adapter = _adapter(card)
-    if adapter is None:
-        return CostNet(feature_channels(card["channels"]), architecture)
-    return CostNet(adapter["to"], architecture, adapter_from=adapter["from"])
+    members = _ensemble_members(card)
+
+    def single() -> CostNet:
+        if adapter is None:
+            return CostNet(feature_channels(card["channels"]), architecture)
+        return CostNet(adapter["to"], architecture, adapter_from=adapter["from"])
+
+    if members is not None:
+        from costmodel.ensemble import EnsembleNet
+
+        return EnsembleNet([single() for _ in range(members)])
+    return single()
 
 
 def network_from_bytes(weights: bytes, card: object) -> tuple[CostNet, dict]:
@@ -230,3 +259,9 @@ def make_card(network: CostNet, *, name: str, robot: str, channels: list[str], w
         "weights_sha256": sha256(weights_bytes(network)),
     }
     return validate_card(card)
+
+
+def make_card_like(network: CostNet, card: dict) -> dict:
+    """``card`` (a complete card of another network) for ``network``: its weights' sha256
+    filled in, validated."""
+    return validate_card({**card, "weights_sha256": sha256(weights_bytes(network))})

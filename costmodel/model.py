@@ -18,6 +18,8 @@ import torch
 
 from costmodel.artifact import network_from_bytes, read_artifact, validate_card, write_artifact
 from costmodel.dense import DenseScorer, map_single_threaded
+from costmodel.ensemble import EnsembleNet
+from costmodel.ensemble import sigma as ensemble_sigma
 from costmodel.errors import ModelError
 from costmodel.features import compute_features, unknown_cells
 from costmodel.network import CostNet
@@ -128,22 +130,42 @@ class CostModel:
             out[index[accepted]] = self.predict(features)
         return out
 
+    @property
+    def members(self) -> int:
+        """Networks in the model: the ensemble's size (``costmodel.ensemble``), 1 for a single model."""
+        return len(self.network.members) if isinstance(self.network, EnsembleNet) else 1
+
     def costmap(self, terrain: TerrainMap, *, device: str | None = None) -> np.ndarray:
         """Cost of every cell, float32 ``[H, W]``, NaN where it cannot be scored; the whole map
-        at once (``device``: a torch device such as ``"cuda"``; default the CPU)."""
+        at once (``device``: a torch device such as ``"cuda"``; default the CPU). An ensemble
+        gives its members' mean."""
+        return self.costmap_layers(terrain, device=device, sigma=False)["mean"]
+
+    def costmap_layers(self, terrain: TerrainMap, *, device: str | None = None, sigma: bool = True) -> dict:
+        """``{"mean": [H, W]}`` as :meth:`costmap`, and with ``sigma`` an ensemble's σ
+        (``costmodel.ensemble.sigma``; None for a single model) under ``"sigma"``."""
         self.check_map(terrain)
         height, width = terrain.shape
         w = self.window
-        out = np.full((height, width), np.nan, dtype=np.float32)
+        layers = {"mean": np.full((height, width), np.nan, dtype=np.float32)}
+        if sigma:
+            layers["sigma"] = np.full((height, width), np.nan, dtype=np.float32) if self.members > 1 else None
         if height < w or width < w:
-            return out
+            return layers
         cells = terrain.stack(self.channels)
         features = compute_features(cells, self.channels, terrain.resolution, self.scales)
-        costs = DenseScorer(self.network, w, device=_torch_device(device)).costs(features)
-        costs[unknown_counts(unknown_cells(cells), w) > max_unknown_cells(w, self.max_unknown_fraction)] = np.nan
+        nets = list(self.network.members) if self.members > 1 else [self.network]
+        torch_device = _torch_device(device)
+        costs = np.stack([DenseScorer(net, w, device=torch_device).costs(features) for net in nets])
+        found = {"mean": costs.mean(axis=0, dtype=np.float64).astype(np.float32) if len(nets) > 1 else costs[0]}
+        if layers.get("sigma") is not None:
+            found["sigma"] = ensemble_sigma(costs, self._card["ensemble"]["sigma_floor"])
+        unscored = unknown_counts(unknown_cells(cells), w) > max_unknown_cells(w, self.max_unknown_fraction)
         r0, c0 = -window_start(0, w), -window_start(0, w)
-        out[r0:r0 + costs.shape[0], c0:c0 + costs.shape[1]] = costs
-        return out
+        for name, values in found.items():
+            values[unscored] = np.nan
+            layers[name][r0:r0 + values.shape[0], c0:c0 + values.shape[1]] = values
+        return layers
 
     def save(self, directory: str | os.PathLike) -> Path:
         """Write ``directory/model.safetensors`` and ``directory/card.json``; returns the directory."""

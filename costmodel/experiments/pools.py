@@ -62,7 +62,9 @@ def pioneer_digest() -> str:
 
 @dataclass(frozen=True)
 class PoolSpec:
-    """A pool of simulated runs (see the module docstring); ``duration_s``/``size_m`` per run."""
+    """A pool of simulated runs (see the module docstring); ``duration_s``/``size_m`` per run.
+    ``runs_per_terrain``: consecutive runs share one terrain (each with its own start and
+    noise), so a terrain seed is a group of runs (the generalization protocol)."""
 
     robot: str
     seed: int
@@ -70,14 +72,16 @@ class PoolSpec:
     areas_per_run: int = 2
     duration_s: float = 90.0
     size_m: float = 20.0
+    runs_per_terrain: int = 1
 
     def folder(self, cache: Path) -> Path:
+        shared = f"-r{self.runs_per_terrain}" if self.runs_per_terrain > 1 else ""
         return (cache / "pools" / f"{self.robot}-seed{self.seed}-n{self.runs}-a{self.areas_per_run}"
-                f"-d{self.duration_s:g}-s{self.size_m:g}-{simulator_digest()}")
+                f"-d{self.duration_s:g}-s{self.size_m:g}{shared}-{simulator_digest()}")
 
 
 def run_areas(seed: int, index: int, count: int) -> list[str]:
-    """The areas of pool run ``index`` (``count`` of the simulator's areas, drawn with the pool's seed)."""
+    """The areas of pool terrain ``index`` (``count`` of the simulator's areas, drawn with the pool's seed)."""
     from costmodel.sim import AREA_NAMES
     from costmodel.sim.seeds import stream
 
@@ -86,12 +90,16 @@ def run_areas(seed: int, index: int, count: int) -> list[str]:
 
 
 def simulate_pool_run(spec: PoolSpec, index: int) -> Run:
-    """Run ``index`` of pool ``spec`` (deterministic)."""
+    """Run ``index`` of pool ``spec`` (deterministic): on terrain ``index // runs_per_terrain``
+    (with one run per terrain, the run's seed is its terrain's)."""
     from costmodel.sim import generate_terrain, simulate_run
     from costmodel.sim.seeds import derived_seed
 
-    seed = derived_seed(spec.seed, "pool", index)
-    terrain = generate_terrain(seed, areas=run_areas(spec.seed, index, spec.areas_per_run), size_m=spec.size_m)
+    terrain_index = index // spec.runs_per_terrain
+    terrain_seed = derived_seed(spec.seed, "pool", terrain_index)
+    seed = terrain_seed if spec.runs_per_terrain == 1 else derived_seed(spec.seed, "pool-run", index)
+    terrain = generate_terrain(terrain_seed, areas=run_areas(spec.seed, terrain_index, spec.areas_per_run),
+                               size_m=spec.size_m)
     return simulate_run(terrain, spec.robot, seed, duration_s=spec.duration_s)
 
 
