@@ -183,3 +183,25 @@ def train_ensemble(runs: list, *, members: int, workers: int = 2, seed: int = 0,
             if relayer:
                 relayer.join()
     return combine(trained, seeds=seeds, name=train_kwargs.get("name"))
+
+
+def member_models(model) -> list:
+    """The members of an ensemble :class:`~costmodel.model.CostModel` as single models (one
+    model: itself)."""
+    from costmodel.model import CostModel
+
+    if model.members == 1:
+        return [model]
+    card = {key: value for key, value in model.card.items() if key != "ensemble"}
+    return [CostModel(net, card) for net in model.network.members]
+
+
+def pose_predictions_sigma(model, run) -> tuple[np.ndarray, np.ndarray | None]:
+    """``(mean, σ)`` of the model at each pose of ``run`` (``costmodel.training.pose_predictions``
+    per member); σ None for a single model."""
+    from costmodel.training import pose_predictions
+
+    if model.members == 1:
+        return pose_predictions(model, run), None
+    costs = np.stack([pose_predictions(member, run) for member in member_models(model)])
+    return costs.mean(axis=0).astype(np.float32), sigma(costs, model.card["ensemble"]["sigma_floor"])

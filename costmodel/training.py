@@ -463,6 +463,13 @@ def evaluate(model: CostModel, runs: list[Run]) -> dict:
     return scores(model.network, samples)
 
 
+def pose_predictions(model: CostModel, run: Run) -> np.ndarray:
+    """The model's cost at each pose of ``run`` (its window alone, ``CostModel.score_cells``
+    at the pose's cell): float32 ``[N]``, NaN where the window cannot be scored."""
+    rows, cols = run.pose_cells()
+    return model.score_cells(run.map, rows, cols)
+
+
 def plot_learning_curve(curve: dict, path: str | os.PathLike, title: str = "learning curve") -> Path:
     """Training and validation MAPE per epoch (left) and validation RMSE (right), as PNG."""
     from costmodel import render

@@ -8,7 +8,7 @@ from pathlib import Path
 from app.cli.common import parse_csv_list, print_json
 from app.cli.model_cmd import EpochBar, load_runs
 
-EXPERIMENTS = ("table1", "table2", "table3", "table4", "pioneer", "efficiency")
+EXPERIMENTS = ("table1", "table2", "table3", "table4", "pioneer", "efficiency", "generalization")
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -43,8 +43,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
     experiment = subparsers.add_parser(
         "experiment", help="reproduce one of the thesis's experiments",
-        description="Run a protocol of the thesis (Tables 1-4), the Pioneer transfer or the data-efficiency curve on "
-                    "simulated and public runs; write DIR/TABLE.md, DIR/results.json and the figures (PNG).")
+        description="Run a protocol of the thesis (Tables 1-4), the Pioneer transfer, the data-efficiency curve or the "
+                    "leave-terrain-out generalization protocol on simulated and public runs; write DIR/TABLE.md, "
+                    "DIR/results.json and the figures (PNG).")
     experiment.add_argument("name", choices=EXPERIMENTS)
     experiment.add_argument("--quick", action="store_true", help="small pools, few epochs, 3 scenarios (minutes)")
     experiment.add_argument("--json", action="store_true", help="print one JSON line of overall figures")
@@ -119,6 +120,19 @@ def experiment_command(args: argparse.Namespace) -> int:
 
     if args.workers < 1:
         raise TerrexError(f"--workers must be at least 1, got {args.workers}")
+    if args.name == "generalization":
+        from costmodel.experiments.generalization import run_generalization
+
+        line = run_generalization(args.out, quick=args.quick, workers=args.workers, cache=args.cache,
+                                  pioneer_data=args.pioneer_data, show_progress=True)
+        if args.json:
+            print_json(line)
+        else:
+            print("generalization (model / constant RMSE on held-out terrain): " + ", ".join(
+                f"{name} {cost} {entry['model']['ratio_to_constant']:.3f}"
+                for name, costs in line.items() for cost, entry in costs.items())
+                + f"; table {args.out / 'TABLE.md'}")
+        return 0
     summary = run_experiment(args.name, args.out, quick=args.quick, workers=args.workers, cache=args.cache,
                              pioneer_data=args.pioneer_data, show_progress=True)
     if args.json:

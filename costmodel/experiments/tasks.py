@@ -25,7 +25,8 @@ from costmodel.experiments.pools import _PACKAGE, load_runs, source_digest
 
 # The code a trained model depends on (saving and loading are checked by loading: an
 # incompatible artifact change fails loudly rather than silently reusing stale results).
-TRAINING_SOURCES = ("network.py", "features.py", "samples.py", "training.py", "transfer_learning.py")
+TRAINING_SOURCES = ("network.py", "features.py", "samples.py", "training.py", "transfer_learning.py", "augment.py",
+                    "model.py", "ensemble.py")
 RESULT_FILE = "result.json"
 
 
@@ -74,6 +75,10 @@ def execute(spec: dict, key: str, cache: str) -> dict:
     if done is not None:
         return done
     torch.set_num_threads(1)
+    if spec.get("kind") == "generalization":
+        from costmodel.experiments.generalization import execute_training
+
+        return execute_training(spec, key, cache)
     runs = load_runs([cache / path for path in spec["runs"]])
     teacher = load_model(model_dir(cache, spec["teacher"])) if spec["teacher"] else None
     model = spec["model"]
@@ -91,9 +96,14 @@ def execute(spec: dict, key: str, cache: str) -> dict:
               "test": evaluate(trained, load_runs([cache / path for path in spec["test"]])) if spec["test"] else None}
     folder = model_dir(cache, key)
     trained.save(folder)
+    write_result(folder, spec, result)
+    return result
+
+
+def write_result(folder: Path, spec: dict, result: dict) -> None:
+    """``spec.json`` and (last, atomically: it marks the task done) ``result.json`` in ``folder``."""
     (folder / "spec.json").write_text(json.dumps(spec, indent=1) + "\n")
     _write_json(folder / RESULT_FILE, result)
-    return result
 
 
 def _write_json(path: Path, obj: dict) -> None:

@@ -1,0 +1,332 @@
+"""The generalization protocol: leave-terrain-out cross-validation, nested, for every robot.
+
+``terrex experiment generalization`` asks of every cost model what a user asks of it: how good
+are its costs on terrain it never saw? A **group** is a terrain: a heightmap of the public
+Pioneer runs (all runs on it), a terrain seed of the simulated Scarab II and Spot runs (pools
+of fresh terrains with several runs each, seeds no other protocol and no design study used).
+
+For each data set and cost method, the terrains are dealt into **outer folds**; each outer
+fold's terrains are held out while everything is learnt from the others:
+
+1. **Settings by inner cross-validation** (nested): the training terrains are dealt into
+   inner folds; every candidate recipe (:data:`CANDIDATES`) trains on the other inner folds
+   and predicts each inner fold; the candidate with the lowest pooled inner RMSE is chosen.
+   The outer fold's terrains take no part.
+2. **The model**: an ensemble of ``members`` trainings of the chosen recipe on all training
+   terrains (member ``k`` with seed ``k``: its own initialisation and validation terrains,
+   ``costmodel.ensemble``), scored at every pose of the held-out terrains — the members'
+   mean is the model's cost, with σ (``costmodel.ensemble.sigma``).
+3. **Beside it**: the constant predictor (the training poses' mean cost) and the fitted
+   linear geometric baseline (``costmodel.experiments.geometric``, least squares on the
+   training terrains' poses).
+
+Scores pool every held-out pose over the outer folds (each predicted once, by models that
+never saw its terrain): RMSE, ratio to the constant's RMSE, Spearman correlation and, for the
+Pioneer, the AUC against the source paper's traversability label (``pioneer.pose_labels``);
+the single training run (member 0) per fold against the constant; the share of poses within
+±2σ. ``--json`` prints ``{"pioneer": {"velocity": {"model": {...}, "constant": {...},
+"linear_geometric": {...}}, ...}, "scarab2": {...}, "spot": {...}}``.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from costmodel.experiments.pools import DEFAULT_CACHE, PoolSpec, load_runs, pioneer_files, pool_files
+from costmodel.experiments.runner import run_tasks
+from costmodel.experiments.tasks import model_dir, task_key
+from costmodel.run import Run
+from costmodel.training import terrain_of
+
+PREDICTIONS_FILE = "predictions.npz"
+PIONEER = "pioneer"
+
+
+@dataclass(frozen=True)
+class Candidate:
+    """A recipe the inner cross-validation may choose: a name and ``costmodel.train`` options
+    over the default recipe."""
+
+    name: str
+    options: dict = field(default_factory=dict)
+
+
+# The recipes the inner cross-validation chooses between (docs/model.md "The recipe" says
+# which data informed this list).
+CANDIDATES = (
+    Candidate("mse", {"loss": "mse"}),
+    Candidate("mse-small", {"loss": "mse", "weight_decay": 1e-3,
+                            "architecture": {"conv1": 16, "conv2": 32, "dense": 16, "dropout": 0.3}}),
+)
+
+
+@dataclass(frozen=True)
+class Dataset:
+    """Runs of one robot grouped by terrain: the public Pioneer runs (``pool`` None) or a
+    simulated pool; ``outer_folds`` None: one fold per terrain."""
+
+    name: str
+    robot: str
+    costs: tuple[str, ...]
+    pool: PoolSpec | None
+    outer_folds: int | None
+    channels: tuple[str, ...] = ("elevation",)
+
+
+@dataclass(frozen=True)
+class Sizes:
+    """What differs between the full protocol and ``--quick``."""
+
+    datasets: tuple[Dataset, ...]
+    inner_folds: int
+    members: int
+    epochs: int
+    patience: int
+    pioneer_runs: tuple[str, ...] | None = None   # run file stems (None: all)
+    candidates: tuple[Candidate, ...] = CANDIDATES
+
+
+FULL = Sizes(
+    datasets=(
+        Dataset(PIONEER, "pioneer3at", ("velocity", "slope", "difference"), None, None),
+        Dataset("scarab2", "scarab2", ("velocity", "slope", "difference"),
+                PoolSpec("scarab2", seed=11, runs=48, duration_s=60.0, size_m=16.0, runs_per_terrain=2), 6,
+                ("elevation", "a", "b")),
+        Dataset("spot", "spot", ("angle",),
+                PoolSpec("spot", seed=12, runs=48, duration_s=60.0, size_m=16.0, runs_per_terrain=2), 6),
+    ),
+    inner_folds=3, members=5, epochs=300, patience=30)
+QUICK = Sizes(
+    datasets=(
+        Dataset(PIONEER, "pioneer3at", ("velocity",), None, None),
+        Dataset("scarab2", "scarab2", ("velocity",),
+                PoolSpec("scarab2", seed=11, runs=12, duration_s=30.0, size_m=10.0, runs_per_terrain=2), 3,
+                ("elevation", "a", "b")),
+        Dataset("spot", "spot", ("angle",),
+                PoolSpec("spot", seed=12, runs=12, duration_s=30.0, size_m=10.0, runs_per_terrain=2), 3),
+    ),
+    inner_folds=2, members=2, epochs=8, patience=3,
+    pioneer_runs=tuple(f"{area}_training_{k}" for area in ("bumps2", "custom1", "rails2", "steps2") for k in (2, 3, 4)))
+
+
+def sizes(quick: bool) -> Sizes:
+    return QUICK if quick else FULL
+
+
+# --- folds -------------------------------------------------------------------------------------
+
+def terrain_folds(terrains: list[str], count: int | None, seed: int) -> list[list[str]]:
+    """The terrains dealt into ``count`` folds (None, or as many as there are terrains: one
+    fold per terrain, in sorted order); otherwise shuffled with ``seed`` and dealt in turn."""
+    names = sorted(set(terrains))
+    if count is None or count >= len(names):
+        return [[name] for name in names]
+    order = np.random.default_rng(seed).permutation(len(names))
+    return [sorted(names[i] for i in order[k::count]) for k in range(count)]
+
+
+# --- one training ------------------------------------------------------------------------------
+
+def training_spec(*, dataset: Dataset, cost: str, runs: list[str], predict: list[str], seed: int,
+                  candidate: Candidate, epochs: int, patience: int) -> dict:
+    """The task spec of one training (paths relative to the cache)."""
+    return {"kind": "generalization", "robot": dataset.robot, "cost": cost, "channels": list(dataset.channels),
+            "runs": runs, "predict": predict, "seed": seed, "epochs": epochs,
+            "options": {"patience": patience, **candidate.options}}
+
+
+def execute_training(spec: dict, key: str, cache: Path) -> dict:
+    """Train (``costmodel.train`` with the spec's options), save the model, and store the
+    per-pose predictions of the ``predict`` runs (``predictions.npz``, one array per run
+    file stem). Returns ``{"seconds", "val", "fallback", "best_epoch", "epochs_run"}``."""
+    from costmodel.experiments.tasks import write_result
+    from costmodel.training import pose_predictions, train
+
+    runs = load_runs([cache / path for path in spec["runs"]])
+    started = time.perf_counter()
+    model = train(runs, robot=spec["robot"], cost=spec["cost"], channels=spec["channels"], epochs=spec["epochs"],
+                  seed=spec["seed"], name=f"{spec['robot']}-{spec['cost']}", **spec["options"])
+    seconds = time.perf_counter() - started
+    folder = model_dir(cache, key)
+    model.save(folder)
+    predictions = {Path(path).stem: pose_predictions(model, run)
+                   for path, run in zip(spec["predict"], load_runs([cache / p for p in spec["predict"]]))}
+    np.savez_compressed(folder / PREDICTIONS_FILE, **predictions)
+    training = model.card["training"]
+    result = {"seconds": round(seconds, 3), "val": model.card["metrics"]["val"],
+              "fallback": training["fallback"]["used"], "level": training["fallback"]["level"],
+              "best_epoch": training["best_epoch"], "epochs_run": training["epochs_run"]}
+    write_result(folder, spec, result)
+    return result
+
+
+def load_predictions(cache: Path, key: str) -> dict[str, np.ndarray]:
+    with np.load(model_dir(cache, key) / PREDICTIONS_FILE) as data:
+        return {name: data[name] for name in data.files}
+
+
+# --- the plan ----------------------------------------------------------------------------------
+
+@dataclass
+class Fold:
+    """One outer fold of one data set and cost: its runs (cache-relative paths), the inner
+    tasks by candidate (one key per inner fold), the chosen candidate and the members' keys."""
+
+    dataset: Dataset
+    cost: str
+    index: int
+    test_terrains: list[str]
+    train_runs: list[str]
+    test_runs: list[str]
+    inner: dict[str, list[str]] = field(default_factory=dict)
+    inner_validation: list[list[str]] = field(default_factory=list)
+    chosen: str | None = None
+    inner_rmse: dict[str, float] = field(default_factory=dict)
+    members: list[str] = field(default_factory=list)
+
+
+def plan_folds(datasets: dict[Dataset, list[Path]], terrains: dict[Path, str], size: Sizes,
+               cache: Path) -> tuple[list[Fold], dict[str, dict]]:
+    """The outer folds of every data set and cost, and the inner tasks (key → spec)."""
+    tasks: dict[str, dict] = {}
+    folds: list[Fold] = []
+
+    def rel(paths: list[Path]) -> list[str]:
+        return [str(Path(p).relative_to(cache)) for p in paths]
+
+    for dataset, paths in datasets.items():
+        groups = terrain_folds([terrains[p] for p in paths], dataset.outer_folds, seed=0)
+        for cost in dataset.costs:
+            for index, test_terrains in enumerate(groups):
+                train_paths = [p for p in paths if terrains[p] not in test_terrains]
+                test_paths = [p for p in paths if terrains[p] in test_terrains]
+                fold = Fold(dataset, cost, index, test_terrains, rel(train_paths), rel(test_paths))
+                if len(size.candidates) > 1:
+                    inner = terrain_folds([terrains[p] for p in train_paths], size.inner_folds, seed=index + 1)
+                    for held in inner:
+                        fit = [p for p in train_paths if terrains[p] not in held]
+                        check = [p for p in train_paths if terrains[p] in held]
+                        fold.inner_validation.append(rel(check))
+                        for candidate in size.candidates:
+                            spec = training_spec(dataset=dataset, cost=cost, runs=rel(fit), predict=rel(check),
+                                                 seed=0, candidate=candidate, epochs=size.epochs,
+                                                 patience=size.patience)
+                            key = task_key(spec)
+                            tasks[key] = spec
+                            fold.inner.setdefault(candidate.name, []).append(key)
+                folds.append(fold)
+    return folds, tasks
+
+
+def choose(fold: Fold, cache: Path, measured: dict[str, np.ndarray], size: Sizes) -> None:
+    """The candidate with the lowest RMSE over every inner validation pose (the first of
+    equals), from the inner tasks' predictions."""
+    if not fold.inner:
+        fold.chosen = size.candidates[0].name
+        return
+    for candidate in size.candidates:
+        errors = []
+        for key, check in zip(fold.inner[candidate.name], fold.inner_validation):
+            predictions = load_predictions(cache, key)
+            for path in check:
+                y, p = measured[path], predictions[Path(path).stem]
+                keep = np.isfinite(y) & (y > 0) & np.isfinite(p)
+                errors.append((p[keep] - y[keep]) ** 2)
+        fold.inner_rmse[candidate.name] = float(np.sqrt(np.mean(np.concatenate(errors))))
+    fold.chosen = min(size.candidates, key=lambda c: (fold.inner_rmse[c.name], size.candidates.index(c))).name
+
+
+def member_tasks(folds: list[Fold], size: Sizes) -> dict[str, dict]:
+    """The members of every fold's model, of its chosen candidate (key → spec)."""
+    tasks: dict[str, dict] = {}
+    by_name = {c.name: c for c in size.candidates}
+    for fold in folds:
+        fold.members = []
+        for member in range(size.members):
+            spec = training_spec(dataset=fold.dataset, cost=fold.cost, runs=fold.train_runs, predict=fold.test_runs,
+                                 seed=member, candidate=by_name[fold.chosen], epochs=size.epochs,
+                                 patience=size.patience)
+            key = task_key(spec)
+            tasks[key] = spec
+            fold.members.append(key)
+    return tasks
+
+
+# --- running it ---------------------------------------------------------------------------------
+
+def dataset_files(dataset: Dataset, size: Sizes, cache: Path, pioneer_data: Path) -> list[Path]:
+    if dataset.pool is not None:
+        return pool_files(dataset.pool, cache)
+    files = pioneer_files(pioneer_data, cache)
+    if size.pioneer_runs is not None:
+        files = [path for path in files if path.stem in size.pioneer_runs]
+    return files
+
+
+def run_generalization(out: str | os.PathLike, *, quick: bool = False, workers: int = 2,
+                       cache: str | os.PathLike | None = None, pioneer_data: str | os.PathLike | None = None,
+                       show_progress: bool | None = None) -> dict:
+    """Run the protocol (module docstring); write ``out/TABLE.md``, ``out/results.json`` and
+    the figures; return the ``--json`` line's dict."""
+    from costmodel.experiments.experiment import DEFAULT_PIONEER_DATA
+    from costmodel.experiments.generalization_report import aggregate, write_outputs
+
+    started = time.perf_counter()
+    size = sizes(quick)
+    out, cache = Path(out), Path(cache) if cache is not None else DEFAULT_CACHE
+    out.mkdir(parents=True, exist_ok=True)
+    pioneer_data = Path(pioneer_data) if pioneer_data else DEFAULT_PIONEER_DATA
+    datasets = {dataset: dataset_files(dataset, size, cache, pioneer_data) for dataset in size.datasets}
+    runs: dict[Path, Run] = {path: run for paths in datasets.values() for path, run in zip(paths, load_runs(paths))}
+    terrains = {path: terrain_of(run) for path, run in runs.items()}
+    folds, inner = plan_folds(datasets, terrains, size, cache)
+    cached = sum((model_dir(cache, key) / "result.json").is_file() for key in inner)
+    results = run_tasks({key: _task(key, spec) for key, spec in inner.items()}, cache, workers=workers,
+                        desc="generalization: inner trainings", show=show_progress)
+    for fold in folds:
+        measured = {str(path.relative_to(cache)): run.cost(fold.cost) for path, run in runs.items()
+                    if run.robot == fold.dataset.robot}
+        choose(fold, cache, measured, size)
+    members = member_tasks(folds, size)
+    cached += sum((model_dir(cache, key) / "result.json").is_file() for key in members)
+    results.update(run_tasks({key: _task(key, spec) for key, spec in members.items()}, cache, workers=workers,
+                             desc="generalization: models", show=show_progress))
+    found = aggregate(folds, runs, cache, pioneer_data, results)
+    seconds = time.perf_counter() - started
+    train_seconds = sum(result["seconds"] for result in results.values())
+    run_info = {"command": f"terrex experiment generalization{' --quick' if quick else ''} --workers {workers} "
+                           f"--out {out}",
+                "wall time": f"{seconds:.0f} s",
+                "trainings": f"{len(inner) + len(members)} ({cached} reused from the cache)",
+                "training time summed over trainings": f"{train_seconds:.0f} s",
+                "pools": ", ".join(f"{d.name}: {len(p)} runs on {len({terrains[x] for x in p})} terrains"
+                                   for d, p in datasets.items())}
+    return write_outputs(out, found, folds, size, run_info)
+
+
+def _task(key: str, spec: dict):
+    from costmodel.experiments.plan import Task
+
+    return Task(key, spec, (), float(len(spec["runs"]) * spec["epochs"]))
+
+
+def summary_line(found: dict) -> dict:
+    """The ``--json`` line: per data set and cost, the scores of model, constant and linear."""
+    return {name: {cost: {predictor: scores for predictor, scores in entry["scores"].items()}
+                   for cost, entry in costs.items()} for name, costs in found.items()}
+
+
+def _json(value):
+    if isinstance(value, np.generic):
+        return value.item()
+    raise TypeError(f"not JSON serialisable: {type(value).__name__}")
+
+
+def write_json(path: Path, obj: dict) -> None:
+    path.write_text(json.dumps(obj, indent=1, default=_json) + "\n")
