@@ -28,6 +28,7 @@ import torch
 
 from costmodel.artifact import make_card
 from costmodel.augment import augment, check_group
+from costmodel.coverage import feature_range
 from costmodel.dense import torch_threads
 from costmodel.errors import TerrexError
 from costmodel.features import feature_channels
@@ -419,7 +420,7 @@ def train(runs: list[Run], *, robot: str, cost: str, channels: list[str] | None 
                   "weight_decay": opts["weight_decay"], "loss": opts["loss"], "patience": opts["patience"],
                   "augmentation": augmentation, "validation_split": split,
                   "epochs_run": len(history), "best_epoch": best_epoch(history) if opts["patience"] else None,
-                  "fallback": fallback,
+                  "fallback": fallback, "feature_range": feature_range(train_samples),
                   "samples": {"train": len(train_samples), "val": len(val_samples) if val_samples else 0},
                   "dropped": {"train": train_samples.dropped,
                               "val": val_samples.dropped if val_samples else None},

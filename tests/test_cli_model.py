@@ -62,3 +62,60 @@ def test_bad_input_is_one_error_line(data, tmp_path, capsys, argv, message):
     assert main(argv) == 1
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("terrex: error:") and message in err[0]
+
+
+def test_recipe_ensemble_sigma_predictions_and_out_of_range(data, tmp_path, capsys):
+    import csv
+
+    folder, paths = data
+    model_dir = tmp_path / "ensemble"
+    assert main(["train", "--data", str(folder), "--robot", "scarab2", "--cost", "velocity", "--epochs", "2",
+                 "--ensemble", "2", "--workers", "1", "--loss", "mse", "--out", str(model_dir)]) == 0
+    out = capsys.readouterr().out
+    assert "ensemble of 2" in out and "σ floor" in out
+    card = json.loads((model_dir / "card.json").read_text())
+    assert card["ensemble"]["members"] == 2 and card["ensemble"]["seeds"] == [0, 1]
+    assert card["training"]["loss"] == "mse" and card["training"]["feature_range"]
+    # σ as a costmap layer; the mean layer is the members' mean
+    mean_file, sigma_file, flags_file = tmp_path / "mean.npy", tmp_path / "sigma.npy", tmp_path / "flags.npy"
+    assert main(["costmap", "--model", str(model_dir), "--map", str(paths[0]), "--out", str(mean_file)]) == 0
+    capsys.readouterr()
+    assert main(["costmap", "--model", str(model_dir), "--map", str(paths[0]), "--out", str(sigma_file),
+                 "--layer", "sigma", "--out-of-range", str(flags_file)]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    mean, sigma, flags = np.load(mean_file), np.load(sigma_file), np.load(flags_file)
+    assert np.array_equal(np.isnan(mean), np.isnan(sigma)) and np.nanmin(sigma) >= card["ensemble"]["sigma_floor"] - 1e-6
+    assert summary["layer"] == "sigma" and summary["out_of_range_cells"] == int(flags.sum())
+    # a map far steeper than any training map is out of range everywhere it is scored
+    steep = synthetic_run(0, size=48, poses=300)
+    steep.map.layers["elevation"] = steep.map.layers["elevation"] * 50
+    steep_file = write_run(tmp_path / "steep.h5", steep)
+    assert main(["costmap", "--model", str(model_dir), "--map", str(steep_file), "--out", str(mean_file),
+                 "--out-of-range", str(flags_file)]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["out_of_range_cells"] > 0.9 * summary["scored_cells"]
+    # --predictions: a header and one row per pose; predicted empty where the pose cannot be scored
+    table = tmp_path / "pred.csv"
+    assert main(["eval", "--model", str(model_dir), "--data", str(paths[1]), "--predictions", str(table), "--json"]) == 0
+    scores = json.loads(capsys.readouterr().out)
+    with table.open() as handle:
+        rows = list(csv.reader(handle))
+    assert rows[0] == ["run", "t", "x", "y", "yaw", "measured", "predicted", "sigma"] and len(rows) == 301
+    scored = [row for row in rows[1:] if row[6]]
+    assert len(scored) == scores["n"] and all(row[7] for row in scored) and all(not row[7] for row in rows[1:]
+                                                                                  if not row[6])
+    assert {row[0] for row in rows[1:]} == {"run1"}
+    predicted = np.array([float(row[6]) for row in scored])
+    measured = np.array([float(row[5]) for row in scored])
+    assert np.sqrt(np.mean((predicted - measured) ** 2)) == pytest.approx(scores["rmse"], rel=1e-5)
+    # a single model has no σ: the column is empty, and asking for its σ layer is an error
+    single = tmp_path / "single"
+    assert main(["train", "--data", str(folder), "--robot", "scarab2", "--cost", "velocity", "--epochs", "1",
+                 "--out", str(single)]) == 0
+    assert main(["eval", "--model", str(single), "--data", str(paths[1]), "--predictions", str(table)]) == 0
+    with table.open() as handle:
+        assert all(row[7] == "" for row in list(csv.reader(handle))[1:])
+    capsys.readouterr()
+    assert main(["costmap", "--model", str(single), "--map", str(paths[0]), "--out", str(mean_file),
+                 "--layer", "sigma"]) == 1
+    assert "no σ" in capsys.readouterr().err

@@ -10,23 +10,42 @@ from app.cli.common import parse_csv_list, print_json
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     """Add the ``train``, ``eval`` and ``costmap`` commands."""
+    from costmodel.training import DEFAULT_RECIPE as recipe
+    from costmodel.training import LOSSES
+
     train = subparsers.add_parser(
         "train", help="train a robot's cost model on run files",
-        description="Train the CNN cost regressor (Adam on MAPE) on the poses of run files; write "
-                    "MODEL_DIR/model.safetensors, MODEL_DIR/card.json and MODEL_DIR/learning_curve.png.")
+        description="Train the CNN cost regressor on the poses of run files with the recipe of docs/model.md "
+                    "(validation on held-out terrains, early stopping, weight decay, window symmetries, the "
+                    "constant when the network is no better); write MODEL_DIR/model.safetensors, "
+                    "MODEL_DIR/card.json and MODEL_DIR/learning_curve.png.")
     train.add_argument("--data", required=True, nargs="+", metavar="RUN_OR_DIR",
                        help="run files (.h5), or folders whose *.h5 run files are all used")
     train.add_argument("--robot", required=True, help="robot the model is for (scarab2, spot, pioneer3at)")
     train.add_argument("--cost", required=True, metavar="METHOD", help="cost method: velocity, slope, difference, angle")
     train.add_argument("--channels", metavar="LAYERS", help="comma list of map layers (default: the robot's)")
-    train.add_argument("--epochs", type=int, default=300, help="training epochs (default 300)")
+    train.add_argument("--epochs", type=int, default=recipe.epochs,
+                       help=f"the most training epochs (default {recipe.epochs}; early stopping ends sooner)")
     train.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
-    train.add_argument("--val-fraction", type=float, default=0.2, metavar="F",
-                       help="share of runs held out for validation (default 0.2; 0: none)")
-    train.add_argument("--lr", type=float, default=1e-3, help="Adam learning rate (default 0.001)")
-    train.add_argument("--batch-size", type=int, default=256, help="batch size (default 256)")
+    train.add_argument("--val-fraction", type=float, default=recipe.val_fraction, metavar="F",
+                       help=f"share of terrains held out for validation (default {recipe.val_fraction}; 0: none)")
+    train.add_argument("--lr", type=float, default=recipe.lr, help=f"learning rate (default {recipe.lr})")
+    train.add_argument("--batch-size", type=int, default=recipe.batch_size,
+                       help=f"batch size (default {recipe.batch_size})")
+    train.add_argument("--weight-decay", type=float, default=recipe.weight_decay,
+                       help=f"AdamW weight decay (default {recipe.weight_decay}; 0: Adam)")
+    train.add_argument("--loss", choices=LOSSES, default=recipe.loss, help=f"training loss (default {recipe.loss})")
+    train.add_argument("--patience", type=int, default=recipe.patience, metavar="EPOCHS",
+                       help=f"stop after this many epochs without a better validation RMSE and keep the best "
+                            f"epoch (default {recipe.patience}; 0: train every epoch)")
+    train.add_argument("--no-augmentation", action="store_true", help="do not train on mirrored/rotated windows")
+    train.add_argument("--no-fallback", action="store_true",
+                       help="keep the network even when the validation runs find it worse than the constant")
     train.add_argument("--average-cells", action="store_true",
                        help="one sample per visited cell with the mean cost of its poses")
+    train.add_argument("--ensemble", type=int, default=1, metavar="M",
+                       help="train M members (seeds SEED..SEED+M-1) for a mean and a σ per cell (default 1)")
+    train.add_argument("--workers", type=int, default=2, help="parallel processes for ensemble members (default 2)")
     train.add_argument("--name", help="model name (default ROBOT-METHOD)")
     train.add_argument("--out", required=True, type=Path, metavar="MODEL_DIR", help="folder to write the model to")
     train.set_defaults(func=train_command)
@@ -38,6 +57,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     evaluate.add_argument("--model", required=True, type=Path, metavar="MODEL_DIR")
     evaluate.add_argument("--data", required=True, nargs="+", metavar="RUN_OR_DIR", help="run files or folders")
     evaluate.add_argument("--json", action="store_true", help='print {"rmse": .., "mape": .., "n": ..}')
+    evaluate.add_argument("--predictions", type=Path, metavar="FILE.csv",
+                          help="also write one row per pose: run,t,x,y,yaw,measured,predicted,sigma "
+                               "(predicted empty where a pose cannot be scored, sigma where the model has none)")
     evaluate.set_defaults(func=eval_command)
 
     costmap = subparsers.add_parser(
@@ -50,6 +72,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     costmap.add_argument("--png", type=Path, metavar="OUT.png",
                          help="also draw height map and costmap side by side (with the path of a run file)")
     costmap.add_argument("--device", help="torch device, e.g. cuda (default: the CPU)")
+    costmap.add_argument("--layer", choices=("mean", "sigma"), default="mean",
+                         help="what COST.npy holds: the cost (an ensemble's mean; default) or an ensemble's σ")
+    costmap.add_argument("--out-of-range", type=Path, metavar="FLAGS.npy",
+                         help="also write a boolean H x W array: cells whose window holds map features outside "
+                              "the training range")
     costmap.set_defaults(func=costmap_command)
 
 
@@ -107,14 +134,29 @@ class EpochBar:
 
 def train_command(args: argparse.Namespace) -> int:
     import costmodel
+    from costmodel.errors import TerrexError
     from costmodel.training import plot_learning_curve
 
+    if args.ensemble < 1 or args.workers < 1:
+        raise TerrexError(f"--ensemble and --workers must be at least 1, got {args.ensemble} and {args.workers}")
     runs = load_runs(args.data)
-    with EpochBar(args.epochs, f"train {args.robot} {args.cost}") as progress:
-        model = costmodel.train(runs, robot=args.robot, cost=args.cost, channels=parse_csv_list(args.channels),
-                                epochs=args.epochs, seed=args.seed, progress=progress, lr=args.lr,
-                                batch_size=args.batch_size, val_fraction=args.val_fraction,
-                                average_cells=args.average_cells, name=args.name)
+    options = dict(lr=args.lr, batch_size=args.batch_size, val_fraction=args.val_fraction,
+                   weight_decay=args.weight_decay, loss=args.loss, patience=args.patience or None,
+                   average_cells=args.average_cells, name=args.name)
+    if args.no_augmentation:
+        options["augmentation"] = None
+    if args.no_fallback:
+        options["fallback"] = False
+    common = dict(robot=args.robot, cost=args.cost, channels=parse_csv_list(args.channels), epochs=args.epochs,
+                  seed=args.seed, **options)
+    if args.ensemble > 1:
+        from costmodel.ensemble import train_ensemble
+
+        with EpochBar(args.epochs * args.ensemble, f"train {args.robot} {args.cost} x{args.ensemble}") as progress:
+            model = train_ensemble(runs, members=args.ensemble, workers=args.workers, progress=progress, **common)
+    else:
+        with EpochBar(args.epochs, f"train {args.robot} {args.cost}") as progress:
+            model = costmodel.train(runs, progress=progress, **common)
     model.save(args.out)
     card = model.card
     curve = plot_learning_curve(card["learning_curve"], args.out / "learning_curve.png",
@@ -125,19 +167,74 @@ def train_command(args: argparse.Namespace) -> int:
           f"train RMSE {metrics['train']['rmse']:.3f}"
           + (f", validation RMSE {val['rmse']:.3f} on {val['n']} poses" if val else ", no validation runs")
           + f"); learning curve {curve}")
+    for line in recipe_notes(card):
+        print(line)
     return 0
+
+
+def recipe_notes(card: dict) -> list[str]:
+    """What the recipe decided, for people: the epoch kept, the fall-back, the ensemble's σ."""
+    training, notes = card["training"], []
+    if training.get("best_epoch"):
+        notes.append(f"early stopping: kept epoch {training['best_epoch']} of {training['epochs_run']} run")
+    fallback = training.get("fallback") or {}
+    if fallback.get("used"):
+        notes.append(f"fall-back: the network was no better than the constant on the validation terrains "
+                     f"(RMSE {fallback['val_rmse_network']:.3f} vs {fallback['val_rmse_constant']:.3f}); "
+                     f"the model predicts the constant {fallback['level']:.3f} everywhere")
+    ensemble = card.get("ensemble")
+    if ensemble:
+        fallen = sum(ensemble["member_fallback"])
+        notes.append(f"ensemble of {ensemble['members']} (seeds {ensemble['seeds'][0]}..{ensemble['seeds'][-1]}); "
+                     f"σ floor {ensemble['sigma_floor']:.3f}" + (f"; {fallen} member(s) fell back to the constant"
+                                                                  if fallen else ""))
+    return notes
 
 
 def eval_command(args: argparse.Namespace) -> int:
     import costmodel
 
     model = costmodel.load_model(args.model)
-    scores = costmodel.evaluate(model, load_runs(args.data))
+    paths = run_files(args.data)
+    runs = load_runs([str(path) for path in paths])
+    scores = costmodel.evaluate(model, runs)
+    if args.predictions:
+        write_predictions(args.predictions, model, paths, runs)
     if args.json:
         print_json(scores)
     else:
         print(f"rmse {scores['rmse']:.4f}  mape {scores['mape']:.2f} %  n {scores['n']}")
     return 0
+
+
+PREDICTION_COLUMNS = ("run", "t", "x", "y", "yaw", "measured", "predicted", "sigma")
+
+
+def write_predictions(path: Path, model, paths: list[Path], runs: list) -> Path:
+    """``path``: a CSV with a header row and one row per pose of every run (columns
+    :data:`PREDICTION_COLUMNS`; ``run`` is the run file's stem, ``t`` its trajectory time;
+    empty fields where there is no number)."""
+    import csv
+
+    import numpy as np
+
+    from costmodel.ensemble import pose_predictions_sigma
+
+    def text(value: float) -> str:
+        return repr(float(value)) if np.isfinite(value) else ""
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with path.open("w", newline="") as handle:
+        writer = csv.writer(handle)
+        writer.writerow(PREDICTION_COLUMNS)
+        for file, run in zip(paths, runs):
+            predicted, sigma = pose_predictions_sigma(model, run)
+            tr, measured = run.trajectory, run.costs.get(model.cost_method)
+            for k in range(len(tr)):
+                writer.writerow([file.stem, text(tr.t[k]), text(tr.x[k]), text(tr.y[k]), text(tr.yaw[k]),
+                                 text(measured[k]) if measured is not None else "", text(predicted[k]),
+                                 text(sigma[k]) if sigma is not None and np.isfinite(predicted[k]) else ""])
+    return path
 
 
 def _is_run_file(path: Path) -> bool:
@@ -161,16 +258,29 @@ def costmap_command(args: argparse.Namespace) -> int:
     model = costmodel.load_model(args.model)
     run = read_run(args.map) if _is_run_file(args.map) else None
     terrain = run.map if run is not None else read_map(args.map)
+    from costmodel.coverage import out_of_range
+    from costmodel.errors import TerrexError
+
+    if args.layer == "sigma" and model.members == 1:
+        raise TerrexError(f"model {model.name!r} is a single model and has no σ; train it with --ensemble M")
     started = time.perf_counter()
-    costs = model.costmap(terrain, device=args.device)
+    layers = model.costmap_layers(terrain, device=args.device, sigma=args.layer == "sigma")
     seconds = time.perf_counter() - started
+    costs = layers[args.layer]
     args.out.parent.mkdir(parents=True, exist_ok=True)
     np.save(args.out, costs)
     scored = np.isfinite(costs)
-    summary = {"costmap": str(args.out), "shape": list(costs.shape), "scored_cells": int(scored.sum()),
-               "seconds": round(seconds, 3)}
+    summary = {"costmap": str(args.out), "layer": args.layer, "shape": list(costs.shape),
+               "scored_cells": int(scored.sum()), "seconds": round(seconds, 3)}
     if scored.any():
         summary.update(min=float(costs[scored].min()), mean=float(costs[scored].mean()), max=float(costs[scored].max()))
+    flags = out_of_range(model, terrain)
+    if flags is not None:
+        summary["out_of_range_cells"] = int((flags & scored).sum())
+        if args.out_of_range:
+            np.save(args.out_of_range, flags & scored)
+    elif args.out_of_range:
+        raise TerrexError(f"model {model.name!r} has no training feature range in its card (trained by an older Terrex)")
     if args.png:
         summary["png"] = str(draw_costmap(terrain, costs, model, args.png, run))
     print_json(summary)

@@ -1,0 +1,52 @@
+"""Inputs outside the training range: cells whose window a model never saw the like of.
+
+``train`` records, per feature channel, the smallest and largest value of the corner
+features (``costmodel.features``) over its training windows (card ``training.feature_range``:
+``{channel: [low, high]}``). A cell is **out of range** when any corner feature of its window
+lies outside that interval: its cost is an extrapolation (the output saturates towards
+``c_max`` or the floor rather than growing without bound, but nothing in the training data
+says which). ``out_of_range`` flags every such cell of a map, the same cells ``costmap``
+could score, in one pass: an integral image counts the outlying corners of every window.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from costmodel.features import compute_features
+from costmodel.samples import SampleSet, unknown_counts, window_start
+from costmodel.terrain_map import TerrainMap
+
+
+def feature_range(samples: SampleSet) -> dict[str, list[float]]:
+    """``{channel: [min, max]}`` of the samples' corner features (the card's record)."""
+    if len(samples) == 0:
+        return {}
+    low = samples.features.min(axis=(0, 2, 3))
+    high = samples.features.max(axis=(0, 2, 3))
+    return {name: [float(lo), float(hi)] for name, lo, hi in zip(samples.channels, low, high)}
+
+
+def out_of_range(model, terrain: TerrainMap) -> np.ndarray | None:
+    """Boolean ``[H, W]``: cells whose window (on the map) holds a corner feature outside the
+    card's ``training.feature_range``; False where the window leaves the map. None for a card
+    without the record."""
+    ranges = model.card["training"].get("feature_range")
+    if not ranges:
+        return None
+    model.check_map(terrain)
+    height, width = terrain.shape
+    w = model.window
+    out = np.zeros((height, width), dtype=bool)
+    if height < w or width < w:
+        return out
+    features = compute_features(terrain.stack(model.channels), model.channels, terrain.resolution, model.scales)
+    names = model.card["normalisation"]["feature_channels"]
+    outside = np.zeros(features.shape[1:], dtype=bool)
+    for index, name in enumerate(names):
+        low, high = ranges[name]
+        outside |= (features[index] < low) | (features[index] > high)
+    flagged = unknown_counts(outside, w - 1) > 0
+    r0 = -window_start(0, w)
+    out[r0:r0 + flagged.shape[0], r0:r0 + flagged.shape[1]] = flagged
+    return out
