@@ -15,6 +15,10 @@ it alone, batched) and ``CostModel.costmap`` (the fully convolutional form), for
   cell) / its seconds; ``gflops_matmul``: torch's fp32 2048² matmul rate measured here;
   ``frac_of_matmul_w8``: their ratio;
 * ``seconds_1024_w8``: whole-map scoring of a 1024 × 1024 map;
+* ``ensemble5_over_single_1024``: the costmap of a 1024² map by an ensemble of 5 scarab2
+  networks (``costmodel.ensemble``: mean and σ, ``CostModel.costmap_layers``) over the costmap
+  of one of them, interleaved (3 rounds of one each; medians ``seconds_1024_single`` and
+  ``seconds_1024_ensemble5``);
 * ``cpu_seconds_1024_w8``, ``frac_of_matmul_w8_cpu``: the same from CPU seconds of this
   process (all threads) instead of wall seconds — on a machine shared with other work, wall
   times are inflated by waiting for a core, CPU seconds much less;
@@ -60,6 +64,28 @@ def bench_model(key: str) -> CostModel:
     card = make_card(net, name=f"bench-{robot}", robot=robot, channels=channels, window=window,
                      resolution=0.075, cost_method="velocity", max_unknown_fraction=0.25)
     return CostModel(net, card)
+
+
+def ensemble_figures(big: TerrainMap, device: str, members: int = 5) -> dict[str, float]:
+    """An ensemble's mean-and-σ costmap of ``big`` against one member's costmap, interleaved."""
+    from costmodel.artifact import make_card_like
+    from costmodel.ensemble import EnsembleNet
+
+    single = bench_model("w8")
+    nets = []
+    for seed in range(members):
+        torch.manual_seed(seed)
+        nets.append(CostNet(feature_channels(ROBOTS["w8"][1])))
+    network = EnsembleNet(nets)
+    card = {**single.card, "ensemble": {"members": members, "seeds": list(range(members)), "sigma_floor": 0.1}}
+    ensemble = CostModel(network, make_card_like(network, card))
+    single.costmap(big, device=device)
+    ensemble.costmap_layers(big, device=device)
+    rounds = [(timed(lambda: single.costmap(big, device=device))[0],
+               timed(lambda: ensemble.costmap_layers(big, device=device))[0]) for _ in range(3)]
+    single_s, ensemble_s = (float(np.median(column)) for column in zip(*rounds))
+    return {"seconds_1024_single": round(single_s, 4), f"seconds_1024_ensemble{members}": round(ensemble_s, 4),
+            f"ensemble{members}_over_single_1024": round(ensemble_s / single_s, 2)}
 
 
 def timed(call) -> tuple[float, object]:
@@ -222,6 +248,7 @@ def main() -> None:
     model.costmap(big, device=args.device)
     figures["seconds_1024_w8"] = round(median_of(3, lambda: model.costmap(big, device=args.device))[0], 4)
     figures["cpu_seconds_1024_w8"] = round(median_cpu_of(3, lambda: model.costmap(big, device=args.device)), 4)
+    figures.update(ensemble_figures(big, args.device))
 
     child = subprocess.run([sys.executable, __file__, "--peak-child", "2048", "--threads", str(args.threads),
                             "--device", args.device], capture_output=True, text=True, check=True)
