@@ -106,13 +106,13 @@ QUICK = Sizes(
     datasets=(
         Dataset(PIONEER, "pioneer3at", ("velocity",), None, None),
         Dataset("scarab2", "scarab2", ("velocity",),
-                PoolSpec("scarab2", seed=11, runs=12, duration_s=30.0, size_m=10.0, runs_per_terrain=2), 3,
+                PoolSpec("scarab2", seed=11, runs=8, duration_s=20.0, size_m=8.0, runs_per_terrain=2), 2,
                 ("elevation", "a", "b")),
         Dataset("spot", "spot", ("angle",),
-                PoolSpec("spot", seed=12, runs=12, duration_s=30.0, size_m=10.0, runs_per_terrain=2), 3),
+                PoolSpec("spot", seed=12, runs=8, duration_s=20.0, size_m=8.0, runs_per_terrain=2), 2),
     ),
-    inner_folds=2, members=2, epochs=8, patience=3,
-    pioneer_runs=tuple(f"{area}_training_{k}" for area in ("bumps2", "custom1", "rails2", "steps2") for k in (2, 3, 4)))
+    inner_folds=2, members=2, epochs=6, patience=3,
+    pioneer_runs=tuple(f"{area}_training_{k}" for area in ("custom1", "rails2", "steps2") for k in (2, 3)))
 
 
 def sizes(quick: bool) -> Sizes:
