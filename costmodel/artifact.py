@@ -24,6 +24,8 @@ from safetensors.torch import save as save_safetensors
 from costmodel.errors import ModelError
 from costmodel.features import FEATURES_ID, feature_channels, normalisation
 from costmodel.network import ARCHITECTURE_ID, Architecture, CostNet, check_window
+from costmodel.oriented import DEFAULT_HEADINGS, MAX_HEADINGS
+from costmodel.robots import check_frame
 
 CARD_FORMAT = "terrex-model-card"
 CARD_FORMAT_VERSION = 1
@@ -81,7 +83,21 @@ def validate_card(card: object) -> dict:
             or not all(isinstance(v, (int, float)) and math.isfinite(v) for v in scales.values())):
         raise ModelError("model card normalisation.scales must give one finite scale per non-elevation channel")
     _adapter(card)
+    window_geometry(card)
     return card
+
+
+def window_geometry(card: dict) -> tuple[str, int, int]:
+    """``(window_frame, window_ahead, headings)`` of a card; cards without them (older ones)
+    are map-frame models with one heading bin. A clear ModelError for values that do not fit."""
+    frame, ahead = card.get("window_frame", "map"), card.get("window_ahead", 0)
+    headings = card.get("headings", 1 if frame == "map" else DEFAULT_HEADINGS)
+    check_frame(frame, ahead, card["window"])
+    if isinstance(headings, bool) or not isinstance(headings, int) or not 1 <= headings <= MAX_HEADINGS:
+        raise ModelError(f"model card headings must be an integer in 1..{MAX_HEADINGS}, got {headings!r}")
+    if frame == "map" and headings != 1:
+        raise ModelError("a map-frame model's costs do not depend on the heading: its card's headings must be 1")
+    return frame, ahead, headings
 
 
 def _adapter(card: dict) -> dict | None:
@@ -198,8 +214,12 @@ def make_card(network: CostNet, *, name: str, robot: str, channels: list[str], w
               resolution: float, cost_method: str, max_unknown_fraction: float,
               scales: dict[str, float] | None = None, lineage: dict | None = None, datasets: list[dict] | None = None,
               metrics: dict | None = None, learning_curve: dict | None = None,
-              training: dict | None = None, version: int = 1) -> dict:
+              training: dict | None = None, version: int = 1, window_frame: str = "map",
+              window_ahead: int = 0, headings: int | None = None) -> dict:
     """A complete, validated card for ``network`` (its weights' sha256 included).
+
+    ``window_frame`` ``"map"`` or ``"robot"``, ``window_ahead`` (cells), ``headings`` K of its
+    oriented costmaps (default: 1 for a map-frame model, :data:`DEFAULT_HEADINGS` otherwise).
 
     ``lineage`` is None for a directly trained model; a transferred one gives
     ``{"teacher": {...}, "adapter": {"from": [...], "to": [...]} or None, "frozen_layers": l}``
@@ -217,6 +237,9 @@ def make_card(network: CostNet, *, name: str, robot: str, channels: list[str], w
         "robot": robot,
         "channels": list(channels),
         "window": window,
+        "window_frame": window_frame,
+        "window_ahead": window_ahead,
+        "headings": headings if headings is not None else (1 if window_frame == "map" else DEFAULT_HEADINGS),
         "resolution": float(resolution),
         "normalisation": norm,
         "max_unknown_fraction": float(max_unknown_fraction),

@@ -22,6 +22,9 @@ positions, each tile with its ``w - 2`` corners of overlap, so memory stays boun
 map size; tiles are batched, run channels-last (oneDNN convolutions), and on the CPU spread
 over torch's thread count as independent single-threaded tasks (see
 :func:`map_single_threaded`).
+
+:func:`heading_costmap` scores the same network on a map resampled on a grid rotated to a
+heading (robot-frame windows, ``costmodel.oriented``), for oriented costmaps.
 """
 
 from __future__ import annotations
@@ -37,13 +40,19 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from costmodel.features import compute_features, unknown_cells
 from costmodel.network import CostNet, GlobalAveragePool
+from costmodel.oriented import direction, gather, nearest_centre, pivot, sample_block, window_centres
+from costmodel.samples import unknown_counts
+from costmodel.terrain_map import TerrainMap
 
 DEFAULT_TILE = 128        # output positions per tile side: one tile's activations stay in cache
 # tiles per forward call: on the CPU one (each worker thread keeps its tile hot in its cache),
 # on a GPU many (large launches amortise kernel overhead)
 TILES_PER_BATCH = {"cpu": 1, "cuda": 16}
 SEPARABLE_BOX = 7         # box averages of at least this many cells per side run as two 1-D passes
+BAND = 128                # oriented costmaps: window-centre rows resampled and scored per task
+SHAPE_STEP = 16           # oriented bands' sides are rounded up to this (fewer oneDNN shapes)
 
 
 def _fold_batchnorm(weight: torch.Tensor, bias: torch.Tensor, bn: nn.BatchNorm2d) -> tuple[torch.Tensor, torch.Tensor]:
@@ -109,31 +118,42 @@ class DenseScorer:
         x = F.prelu(_box_average(F.conv2d(x, p["w3"], p["b3"]), self.pool_box), p["a3"])
         return F.conv2d(x, p["w4"], p["b4"])[:, 0]
 
-    def raw_log_costs(self, features: np.ndarray) -> np.ndarray:
-        """Unadjusted log-costs of every window of a map from its corner features ``[C_in, H-1, W-1]``."""
+    def raw_log_costs(self, features: np.ndarray, *, needed: np.ndarray | None = None,
+                      parallel: bool = True) -> np.ndarray:
+        """Unadjusted log-costs of every window of a map from its corner features ``[C_in, H-1, W-1]``.
+
+        ``needed``: optional boolean ``[H-w+1, W-w+1]``; tiles holding no needed position are
+        skipped (NaN). ``parallel``: spread tiles over torch's threads
+        (:func:`map_single_threaded`); False runs them in the calling thread, as a task of an
+        outer :func:`map_single_threaded` does."""
         channels, rows, cols = features.shape
         out_rows, out_cols = rows - self.corners + 1, cols - self.corners + 1
-        out = np.empty((max(out_rows, 0), max(out_cols, 0)), dtype=np.float32)
+        shape = (max(out_rows, 0), max(out_cols, 0))
+        out = np.empty(shape, dtype=np.float32) if needed is None else np.full(shape, np.nan, dtype=np.float32)
         if out.size == 0:
             return out
         source = torch.from_numpy(np.ascontiguousarray(features, dtype=np.float32))
         tile_rows, tile_cols = min(self.tile, out_rows), min(self.tile, out_cols)
-        span_rows, span_cols = tile_rows + self.corners - 1, tile_cols + self.corners - 1
-        starts = [(r, c) for r in range(0, out_rows, tile_rows) for c in range(0, out_cols, tile_cols)]
+        starts = [(r, c) for r in range(0, out_rows, tile_rows) for c in range(0, out_cols, tile_cols)
+                  if needed is None or needed[r:r + tile_rows, c:c + tile_cols].any()]
         per_call = TILES_PER_BATCH.get(self.device.type, 1)
         groups = [starts[first:first + per_call] for first in range(0, len(starts), per_call)]
 
         def score(group: list[tuple[int, int]]) -> None:
-            # edge tiles are zero-padded to the common tile shape; their padded outputs are dropped
-            batch = torch.zeros((len(group), channels, span_rows, span_cols), dtype=torch.float32)
-            for k, (r, c) in enumerate(group):
-                block = source[:, r:r + span_rows, c:c + span_cols]
-                batch[k, :, :block.shape[1], :block.shape[2]] = block
+            sizes = [(min(tile_rows, out_rows - r), min(tile_cols, out_cols - c)) for r, c in group]
+            if len(group) == 1:        # a tile of its own size (the CPU's case)
+                (r, c), (h, w) = group[0], sizes[0]
+                batch = source[None, :, r:r + h + self.corners - 1, c:c + w + self.corners - 1]
+            else:                      # batched tiles: edge tiles zero-padded, padded outputs dropped
+                batch = torch.zeros((len(group), channels, tile_rows + self.corners - 1,
+                                     tile_cols + self.corners - 1), dtype=torch.float32)
+                for k, (r, c) in enumerate(group):
+                    block = source[:, r:r + tile_rows + self.corners - 1, c:c + tile_cols + self.corners - 1]
+                    batch[k, :, :block.shape[1], :block.shape[2]] = block
             with torch.inference_mode():
                 result = self._forward(batch.to(self.device).contiguous(memory_format=torch.channels_last))
             result = result.float().cpu().numpy()
-            for k, (r, c) in enumerate(group):
-                h, w = min(tile_rows, out_rows - r), min(tile_cols, out_cols - c)
+            for k, ((r, c), (h, w)) in enumerate(zip(group, sizes)):
                 out[r:r + h, c:c + w] = result[k, :h, :w]
 
         if self.device.type != "cpu":
@@ -141,13 +161,79 @@ class DenseScorer:
             with torch.backends.cudnn.flags(enabled=True, allow_tf32=False):
                 for group in groups:
                     score(group)
-            return out
-        map_single_threaded(score, groups)
+        elif parallel:
+            map_single_threaded(score, groups)
+        else:
+            for group in groups:
+                score(group)
         return out
 
-    def costs(self, features: np.ndarray) -> np.ndarray:
+    def costs(self, features: np.ndarray, *, needed: np.ndarray | None = None, parallel: bool = True) -> np.ndarray:
         """Costs of every window: :meth:`raw_log_costs` adjusted as the network's output is."""
-        return self.adjust(torch.from_numpy(self.raw_log_costs(features))).numpy()
+        raw = self.raw_log_costs(features, needed=needed, parallel=parallel)
+        return self.adjust(torch.from_numpy(raw)).numpy()
+
+
+# --- oriented costmaps ----------------------------------------------------------------------
+
+def _round_up(value: int, step: int) -> int:
+    return -(-value // step) * step
+
+
+def heading_costmap(scorer: DenseScorer, cells: np.ndarray, terrain: TerrainMap, heading: float, *,
+                    channels: Sequence[str], scales: dict[str, float], max_unknown: int,
+                    ahead: int = 0) -> np.ndarray:
+    """Cost of every cell of ``terrain`` (layers ``cells`` ``[C, H, W]``) for ``heading``
+    (radians): float32 ``[H, W]``, NaN where the cell's robot-frame window is not scored
+    (``costmodel.oriented``: rotated grid, interpolation, window centre, ``ahead``).
+
+    The rotated grid is resampled and scored in bands of :data:`BAND` window-centre rows, each
+    band only over the columns that hold some map cell's window centre (rounded up to
+    :data:`SHAPE_STEP`), the bands spread over torch's threads; each map cell then takes its
+    window centre's cost."""
+    window = scorer.window
+    height, width = terrain.shape
+    c, s = direction(heading)
+    pivot_row, pivot_col = pivot(terrain)
+    corners = [nearest_centre(r, col, pivot_row, pivot_col, c, s)
+               for r in (0, height - 1) for col in (0, width - 1)]
+    p_lo, q_lo = min(p for p, _ in corners), min(q for _, q in corners)
+    centre_rows = max(p for p, _ in corners) - p_lo + 1
+    centre_cols = max(q for _, q in corners) - q_lo + 1
+    index, low, high = window_centres(height, width, pivot_row, pivot_col, heading, p_lo, q_lo, centre_rows, centre_cols)
+    rotated = np.full((centre_rows, centre_cols), np.nan, dtype=np.float32)
+    cells = np.ascontiguousarray(cells, dtype=np.float32)
+    half = window // 2
+
+    def score_band(band: tuple[int, int, int, int]) -> None:
+        i0, j0, rows, cols = band
+        values, outside = sample_block(cells, pivot_row, pivot_col, heading, p_lo + i0 - half,
+                                        q_lo + j0 + ahead - half, rows + window - 1, cols + window - 1)
+        values = values.reshape(cells.shape[0], rows + window - 1, cols + window - 1)
+        outside = outside.reshape(rows + window - 1, cols + window - 1)
+        scored = ((unknown_counts(outside, window) == 0)
+                  & (unknown_counts(unknown_cells(values), window) <= max_unknown))
+        if not scored.any():
+            return
+        features = compute_features(values, channels, terrain.resolution, scales)
+        costs = scorer.costs(features, needed=scored, parallel=False)
+        costs[~scored] = np.nan
+        h, w = min(rows, centre_rows - i0), min(cols, centre_cols - j0)
+        rotated[i0:i0 + h, j0:j0 + w] = costs[:h, :w]
+
+    bands = []
+    for i0 in range(0, centre_rows, BAND):
+        i1 = min(i0 + BAND, centre_rows)
+        j0, j1 = int(low[i0:i1].min()), int(high[i0:i1].max()) + 1
+        if j1 > j0:
+            bands.append((i0, j0, _round_up(i1 - i0, SHAPE_STEP), _round_up(j1 - j0, SHAPE_STEP)))
+    bands.sort(key=lambda band: -band[2] * band[3])          # largest first: even load over threads
+    if scorer.device.type == "cpu":
+        map_single_threaded(score_band, bands)
+    else:
+        for band in bands:
+            score_band(band)
+    return gather(rotated.ravel(), index)
 
 
 _THREADS = threading.RLock()

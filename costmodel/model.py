@@ -1,26 +1,36 @@
 """A trained cost model: its network and card, and the two ways of scoring a map with it.
 
-``score_cells`` is the reference semantics: each listed cell's window is cut from the map,
-its features computed from those cells alone, and the regressor run on it. ``costmap`` scores
-every cell of a map at once (``costmodel.dense``) and equals ``score_cells`` on every cell to
-1e-4 relative. Both give NaN where the window leaves the map or holds more than the card's
-``max_unknown_fraction`` of unknown cells (centre convention: ``costmodel.samples``).
+``score_cells`` is the reference semantics: each listed cell's window is cut from the map (a
+robot-frame model's: resampled on the grid rotated to the given yaw), its features computed
+from those cells alone, and the regressor run on it. ``costmap`` scores every cell of a map at
+once (``costmodel.dense``), for every heading bin of a robot-frame model, and equals
+``score_cells`` on every cell (at each bin's heading) to 1e-4 relative. Both give NaN where
+the window leaves the map or holds more than the card's ``max_unknown_fraction`` of unknown
+cells (centre convention: ``costmodel.samples``; rotated windows: ``costmodel.oriented``).
+
+**Heading bins.** A map-frame model has one bin (K = 1: its cost does not depend on the
+heading); a robot-frame model has the card's ``headings`` K, bin ``k`` centred on 2πk/K.
+``costmap(heading=...)`` selects ``"min"`` (default: per cell the least cost over the bins),
+a bin index, or ``"all"`` (``[K, H, W]``), and ``layer="mean"`` (σ is an ensemble's).
 """
 
 from __future__ import annotations
 
 import copy
 import os
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
 import torch
 
-from costmodel.artifact import network_from_bytes, read_artifact, validate_card, write_artifact
-from costmodel.dense import DenseScorer, map_single_threaded
+from costmodel.artifact import network_from_bytes, read_artifact, validate_card, window_geometry, write_artifact
+from costmodel.budget import check_output_values
+from costmodel.dense import DenseScorer, heading_costmap, map_single_threaded
 from costmodel.errors import ModelError
 from costmodel.features import compute_features, unknown_cells
 from costmodel.network import CostNet
+from costmodel.oriented import MAX_HEADINGS, bin_heading, heading_bins, heading_windows, no_layer, select_heading
 from costmodel.samples import cell_windows, max_unknown_cells, unknown_counts, window_start, windows_on_map
 from costmodel.terrain_map import TerrainMap
 
@@ -62,6 +72,21 @@ class CostModel:
     def window(self) -> int:
         """Window width in cells."""
         return self._card["window"]
+
+    @property
+    def window_frame(self) -> str:
+        """``"map"`` (windows on the map's grid) or ``"robot"`` (rotated to the heading)."""
+        return window_geometry(self._card)[0]
+
+    @property
+    def window_ahead(self) -> int:
+        """Cells a robot-frame window's centre lies ahead of the scored cell (0: centred)."""
+        return window_geometry(self._card)[1]
+
+    @property
+    def headings(self) -> int:
+        """K, the heading bins of the model's costmaps (1 for a map-frame model)."""
+        return window_geometry(self._card)[2]
 
     @property
     def resolution(self) -> float:
@@ -107,43 +132,101 @@ class CostModel:
         map_single_threaded(score, range(0, features.shape[0], per_call))
         return out
 
-    def score_cells(self, terrain: TerrainMap, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
+    def score_cells(self, terrain: TerrainMap, rows: np.ndarray, cols: np.ndarray,
+                    yaw: np.ndarray | float | None = None) -> np.ndarray:
         """Cost of each cell ``(rows[k], cols[k])`` from its window alone: float32 ``[N]``, NaN
-        where the window leaves the map or holds too many unknown cells."""
+        where the window leaves the map or holds too many unknown cells. ``yaw``: heading in
+        radians (counter-clockwise from +x), one per cell or one for all; a robot-frame model
+        needs it (its window is rotated to it), a map-frame model ignores it."""
         self.check_map(terrain)
         rows = np.asarray(rows)
         cols = np.asarray(cols)
         if rows.shape != cols.shape or rows.ndim != 1 or not (np.issubdtype(rows.dtype, np.integer)
                                                              and np.issubdtype(cols.dtype, np.integer)):
             raise ModelError("rows and cols must be 1-D integer arrays of one length")
+        robot_frame = self.window_frame == "robot"
+        if robot_frame:
+            if yaw is None:
+                raise ModelError(f"model {self.name!r} has robot-frame windows: score_cells needs the yaw")
+            yaw = np.broadcast_to(np.asarray(yaw, dtype=np.float64), rows.shape)
+            if not np.isfinite(yaw).all():
+                raise ModelError("yaw must be finite radians")
         cells = terrain.stack(self.channels)
         limit = max_unknown_cells(self.window, self.max_unknown_fraction)
         out = np.full(rows.shape, np.nan, dtype=np.float32)
-        on_map = np.flatnonzero(windows_on_map(rows, cols, terrain.shape, self.window))
-        for start in range(0, on_map.size, SCORE_BATCH):
-            index = on_map[start:start + SCORE_BATCH]
-            windows = cell_windows(cells, rows[index], cols[index], self.window)
-            accepted = unknown_cells(windows).sum(axis=(1, 2)) <= limit
+        candidates = (np.arange(rows.size) if robot_frame
+                      else np.flatnonzero(windows_on_map(rows, cols, terrain.shape, self.window)))
+        for start in range(0, candidates.size, SCORE_BATCH):
+            index = candidates[start:start + SCORE_BATCH]
+            if robot_frame:
+                windows, outside = heading_windows(cells, terrain, rows[index], cols[index], yaw[index],
+                                                   self.window, self.window_ahead)
+                on_map = ~outside.any(axis=(1, 2))
+            else:
+                windows = cell_windows(cells, rows[index], cols[index], self.window)
+                on_map = np.ones(index.size, dtype=bool)
+            accepted = on_map & (unknown_cells(windows).sum(axis=(1, 2)) <= limit)
             features = compute_features(windows[accepted], self.channels, terrain.resolution, self.scales)
             out[index[accepted]] = self.predict(features)
         return out
 
-    def costmap(self, terrain: TerrainMap, *, device: str | None = None) -> np.ndarray:
-        """Cost of every cell, float32 ``[H, W]``, NaN where it cannot be scored; the whole map
-        at once (``device``: a torch device such as ``"cuda"``; default the CPU)."""
+    def costmap(self, terrain: TerrainMap, *, heading: str | int = "min", layer: str = "mean",
+                headings: int | None = None, device: str | None = None) -> np.ndarray:
+        """Cost of every cell, float32, NaN where it cannot be scored; the whole map at once.
+
+        ``heading``: ``"min"`` (default) — per cell the least cost over the heading bins (bins
+        where the cell is NaN skipped), ``[H, W]``; a bin index ``k`` — bin ``k``'s costs
+        (heading 2πk/K), ``[H, W]``; ``"all"`` — ``[K, H, W]``. A map-frame model has K = 1
+        (``"min"`` and bin 0 are its costmap, ``"all"`` is ``[1, H, W]``). ``layer``:
+        ``"mean"`` (σ needs an ensemble). ``headings``: K (default the card's ``headings``;
+        a map-frame model has only 1). ``device``: a torch device such as ``"cuda"``
+        (default the CPU)."""
+        count = self._heading_count(headings)
+        bins = heading_bins(heading, count)
+        if layer != "mean":
+            raise no_layer(layer, self.name)
         self.check_map(terrain)
+        if heading == "all":
+            check_output_values(count * terrain.shape[0] * terrain.shape[1], f"costmap of {count} headings")
+        per_bin = (costs[None] for costs in self._bin_costmaps(terrain, bins, count, _torch_device(device)))
+        selected = select_heading(per_bin, heading, count)           # [L=1, H, W] or [K, 1, H, W]
+        return selected[:, 0] if heading == "all" else selected[0]
+
+    def _heading_count(self, headings: int | None) -> int:
+        if headings is None:
+            return self.headings
+        if isinstance(headings, bool) or not isinstance(headings, (int, np.integer)) or not 1 <= headings <= MAX_HEADINGS:
+            raise ModelError(f"headings must be an integer in 1..{MAX_HEADINGS}, got {headings!r}")
+        if self.window_frame == "map" and headings != 1:
+            raise ModelError(f"model {self.name!r} has map-frame windows: its costs do not depend on the "
+                             "heading, it has one heading bin (headings=1)")
+        return int(headings)
+
+    def _bin_costmaps(self, terrain: TerrainMap, bins: list[int], count: int,
+                      device: torch.device) -> Iterator[np.ndarray]:
+        """Costmap ``[H, W]`` of each heading bin of ``bins`` (of ``count``), one at a time (a
+        map-frame model: its one costmap)."""
         height, width = terrain.shape
         w = self.window
-        out = np.full((height, width), np.nan, dtype=np.float32)
         if height < w or width < w:
-            return out
+            for _ in bins:
+                yield np.full((height, width), np.nan, dtype=np.float32)
+            return
         cells = terrain.stack(self.channels)
+        scorer = DenseScorer(self.network, w, device=device)
+        limit = max_unknown_cells(w, self.max_unknown_fraction)
+        if self.window_frame == "robot":
+            for k in bins:
+                yield heading_costmap(scorer, cells, terrain, bin_heading(k, count), channels=self.channels,
+                                      scales=self.scales, max_unknown=limit, ahead=self.window_ahead)
+            return
         features = compute_features(cells, self.channels, terrain.resolution, self.scales)
-        costs = DenseScorer(self.network, w, device=_torch_device(device)).costs(features)
-        costs[unknown_counts(unknown_cells(cells), w) > max_unknown_cells(w, self.max_unknown_fraction)] = np.nan
+        costs = scorer.costs(features)
+        costs[unknown_counts(unknown_cells(cells), w) > limit] = np.nan
+        out = np.full((height, width), np.nan, dtype=np.float32)
         r0, c0 = -window_start(0, w), -window_start(0, w)
         out[r0:r0 + costs.shape[0], c0:c0 + costs.shape[1]] = costs
-        return out
+        yield out
 
     def save(self, directory: str | os.PathLike) -> Path:
         """Write ``directory/model.safetensors`` and ``directory/card.json``; returns the directory."""

@@ -10,6 +10,11 @@ corner). Training samples, ``CostModel.score_cells`` and ``CostModel.costmap`` a
 most ``max_unknown_fraction`` of the window's ``w²`` cells are unknown (NaN in any of the
 model's layers); every other cell is NaN in a costmap and dropped from training. Unknown cells
 inside an accepted window are filled at the feature level (``costmodel.features``).
+
+**Frames.** A model's windows are in the ``map`` frame (the map's own grid, above) or in the
+``robot`` frame: the map resampled on a grid rotated to the pose's heading, the same
+convention on the rotated grid, optionally ``ahead`` cells forward (``costmodel.oriented``
+gives the exact rule). Training samples take each pose's yaw; scoring takes a heading bin's.
 """
 
 from __future__ import annotations
@@ -23,6 +28,8 @@ from numpy.lib.stride_tricks import sliding_window_view
 
 from costmodel.errors import TerrexError
 from costmodel.features import compute_features, feature_channels, unknown_cells
+from costmodel.oriented import DEFAULT_HEADINGS, bin_heading, heading_windows
+from costmodel.robots import check_frame
 from costmodel.run import Run
 
 DEFAULT_MAX_UNKNOWN_FRACTION = 0.25
@@ -48,8 +55,8 @@ def windows_on_map(rows: np.ndarray, cols: np.ndarray, shape: tuple[int, int], w
 
 
 def unknown_counts(unknown: np.ndarray, window: int) -> np.ndarray:
-    """Unknown cells in every on-map window: ``[H-w+1, W-w+1]`` ints, entry ``(i, j)`` for the
-    window whose lower-left cell is ``(i, j)`` (exact integer box sums)."""
+    """Unknown cells (true flags of ``[H, W]``) in every on-map window: ``[H-w+1, W-w+1]`` ints,
+    entry ``(i, j)`` for the window whose lower-left cell is ``(i, j)`` (exact integer box sums)."""
     table = np.zeros((unknown.shape[0] + 1, unknown.shape[1] + 1), dtype=np.int64)
     np.cumsum(np.cumsum(unknown, axis=0, dtype=np.int64), axis=1, out=table[1:, 1:])
     return (table[window:, window:] - table[:-window, window:]
@@ -103,15 +110,20 @@ class SampleSet:
 
 def extract_samples(runs: Sequence[Run], *, channels: Sequence[str], window: int, cost: str,
                     max_unknown_fraction: float = DEFAULT_MAX_UNKNOWN_FRACTION,
-                    average_cells: bool = False, scales: dict[str, float] | None = None) -> SampleSet:
+                    average_cells: bool = False, scales: dict[str, float] | None = None,
+                    frame: str = "map", ahead: int = 0) -> SampleSet:
     """Samples of ``runs``: for each pose, the window of ``window`` cells centred on the pose's
-    cell (centre convention above) → the pose's ``cost``. With ``average_cells``, the poses of
-    one run that fall in one cell become one sample with their mean cost. Poses whose window
-    leaves the map or holds too many unknown cells, or whose cost is not positive, are dropped
-    and counted. Features (colour ``scales`` as in ``compute_features``) are computed once per
-    map and the windows cut from them with stride tricks."""
+    cell (centre convention above) → the pose's ``cost``. ``frame="robot"``: the window on the
+    grid rotated to the pose's yaw, ``ahead`` cells forward (``costmodel.oriented``). With
+    ``average_cells``, the poses of one run that fall in one cell (robot frame: one cell and one
+    of 16 heading bins, at the circular mean of their yaws) become one sample with their mean
+    cost. Poses whose window leaves the map or holds too many unknown cells, or whose cost is
+    not positive, are dropped and counted. Map frame: features (colour ``scales`` as in
+    ``compute_features``) are computed once per map and the windows cut from them with stride
+    tricks; robot frame: from each resampled window."""
     if not runs:
         raise TerrexError("no runs given")
+    check_frame(frame, ahead, window)
     limit = max_unknown_cells(window, max_unknown_fraction)
     names = feature_channels(channels)
     dropped = {"off_map": 0, "unknown": 0, "bad_cost": 0}
@@ -119,24 +131,34 @@ def extract_samples(runs: Sequence[Run], *, channels: Sequence[str], window: int
     for index, run in enumerate(runs):
         cells = run.map.stack(channels)
         rows, cols = run.pose_cells()
+        yaw = run.trajectory.yaw
         costs = run.cost(cost)
         good_cost = np.isfinite(costs) & (costs > 0)
         dropped["bad_cost"] += int((~good_cost).sum())
-        rows, cols, costs = rows[good_cost], cols[good_cost], costs[good_cost]
+        rows, cols, yaw, costs = rows[good_cost], cols[good_cost], yaw[good_cost], costs[good_cost]
         if average_cells:
-            rows, cols, costs = _average_per_cell(rows, cols, costs)
-        on_map = windows_on_map(rows, cols, run.map.shape, window)
-        dropped["off_map"] += int((~on_map).sum())
-        rows, cols, costs = rows[on_map], cols[on_map], costs[on_map]
-        if rows.size == 0:
-            continue
-        counts = unknown_counts(unknown_cells(cells), window)
-        known = counts[window_start(rows, window), window_start(cols, window)] <= limit
-        dropped["unknown"] += int((~known).sum())
-        rows, cols, costs = rows[known], cols[known], costs[known]
-        features = compute_features(cells, channels, run.map.resolution, scales)
-        parts.append((corner_windows(features, rows, cols, window), costs.astype(np.float32),
-                      np.full(costs.shape, index, dtype=np.int64)))
+            rows, cols, yaw, costs = _average_per_cell(rows, cols, yaw if frame == "robot" else None, costs)
+        if frame == "map":
+            on_map = windows_on_map(rows, cols, run.map.shape, window)
+            dropped["off_map"] += int((~on_map).sum())
+            rows, cols, costs = rows[on_map], cols[on_map], costs[on_map]
+            if rows.size == 0:
+                continue
+            counts = unknown_counts(unknown_cells(cells), window)
+            known = counts[window_start(rows, window), window_start(cols, window)] <= limit
+            dropped["unknown"] += int((~known).sum())
+            rows, cols, costs = rows[known], cols[known], costs[known]
+            features = corner_windows(compute_features(cells, channels, run.map.resolution, scales),
+                                      rows, cols, window)
+        else:
+            windows, outside = heading_windows(cells, run.map, rows, cols, yaw, window, ahead)
+            on_map = ~outside.any(axis=(1, 2))
+            known = unknown_cells(windows).sum(axis=(1, 2)) <= limit
+            dropped["off_map"] += int((~on_map).sum())
+            dropped["unknown"] += int((on_map & ~known).sum())
+            costs = costs[on_map & known]
+            features = compute_features(windows[on_map & known], channels, run.map.resolution, scales)
+        parts.append((features, costs.astype(np.float32), np.full(costs.shape, index, dtype=np.int64)))
     if not parts:
         parts.append((np.zeros((0, len(names), window - 1, window - 1), dtype=np.float32),
                       np.zeros(0, dtype=np.float32), np.zeros(0, dtype=np.int64)))
@@ -145,11 +167,21 @@ def extract_samples(runs: Sequence[Run], *, channels: Sequence[str], window: int
                      np.concatenate([part[2] for part in parts]), names, window, dropped)
 
 
-def _average_per_cell(rows: np.ndarray, cols: np.ndarray, costs: np.ndarray) -> tuple[np.ndarray, ...]:
-    """One entry per distinct cell, with the mean cost of the poses in it (first-visit order)."""
-    keys = np.stack([rows, cols], axis=1)
-    unique, first, inverse = np.unique(keys, axis=0, return_index=True, return_inverse=True)
+def _average_per_cell(rows: np.ndarray, cols: np.ndarray, yaw: np.ndarray | None,
+                      costs: np.ndarray) -> tuple[np.ndarray, ...]:
+    """One entry per distinct cell (with ``yaw``: per cell and heading bin of
+    :data:`~costmodel.oriented.DEFAULT_HEADINGS`), with the mean cost of the poses in it and
+    the circular mean of their yaws (first-visit order; yaw None when not given)."""
+    keys = [rows, cols]
+    if yaw is not None:
+        width = bin_heading(1, DEFAULT_HEADINGS)
+        keys.append(np.floor(np.mod(yaw + width / 2, 2 * np.pi) / width).astype(np.int64) % DEFAULT_HEADINGS)
+    unique, first, inverse = np.unique(np.stack(keys, axis=1), axis=0, return_index=True, return_inverse=True)
     inverse = inverse.reshape(-1)
-    means = np.bincount(inverse, weights=costs) / np.bincount(inverse)
     order = np.argsort(first)
-    return unique[order, 0], unique[order, 1], means[order]
+    means = (np.bincount(inverse, weights=costs) / np.bincount(inverse))[order]
+    mean_yaw = None
+    if yaw is not None:
+        mean_yaw = np.arctan2(np.bincount(inverse, weights=np.sin(yaw)),
+                              np.bincount(inverse, weights=np.cos(yaw)))[order]
+    return unique[order, 0], unique[order, 1], mean_yaw, means

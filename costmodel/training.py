@@ -29,7 +29,7 @@ from costmodel.errors import TerrexError
 from costmodel.features import feature_channels
 from costmodel.model import RESOLUTION_TOLERANCE, CostModel
 from costmodel.network import Architecture, CostNet, check_window
-from costmodel.robots import get_robot
+from costmodel.robots import check_frame, get_robot
 from costmodel.run import COST_METHODS, Run
 from costmodel.samples import DEFAULT_MAX_UNKNOWN_FRACTION, SampleSet, extract_samples
 
@@ -41,6 +41,8 @@ TRAIN_OPTIONS = {
     "average_cells": False,        # one sample per visited cell (mean cost) instead of per pose
     "max_unknown_fraction": DEFAULT_MAX_UNKNOWN_FRACTION,
     "window": None,                # cells; default: the robot's
+    "window_frame": None,          # "map" or "robot"; default: the robot's
+    "window_ahead": None,          # cells a robot-frame window looks ahead; default: the robot's
     "name": None,                  # default: "<robot>-<cost>"
     "architecture": None,          # dict of Architecture widths/dropout; default: Architecture()
 }
@@ -227,9 +229,10 @@ def train(runs: list[Run], *, robot: str, cost: str, channels: list[str] | None 
     ``channels``: map layers to read (default: the robot's); ``val_runs``: validation runs
     (default: a seeded ``val_fraction`` of ``runs``, split by run). ``options`` (defaults in
     :data:`TRAIN_OPTIONS`): ``lr``, ``batch_size``, ``val_fraction``, ``average_cells``,
-    ``max_unknown_fraction``, ``window``, ``name``, ``architecture`` (widths and dropout; the
-    output ceiling ``c_max`` is the runs' own). ``progress`` gets one dict per epoch (see
-    :func:`fit`).
+    ``max_unknown_fraction``, ``window``, ``window_frame`` and ``window_ahead`` (the robot's by
+    default; robot-frame samples take each pose's yaw, ``costmodel.oriented``), ``name``,
+    ``architecture`` (widths and dropout; the output ceiling ``c_max`` is the runs' own).
+    ``progress`` gets one dict per epoch (see :func:`fit`).
     """
     opts, channels, window = resolve_recipe(options, TRAIN_OPTIONS, robot=robot, cost=cost, channels=channels,
                                             what="training")
@@ -246,7 +249,13 @@ def train(runs: list[Run], *, robot: str, cost: str, channels: list[str] | None 
     def samples_of(some: Sequence[Run]) -> SampleSet:
         return extract_samples(some, channels=channels, window=window, cost=cost,
                                max_unknown_fraction=opts["max_unknown_fraction"],
-                               average_cells=opts["average_cells"])
+                               average_cells=opts["average_cells"], frame=frame, ahead=ahead)
+
+    profile = get_robot(robot)
+    frame = opts["window_frame"] or profile.window_frame
+    ahead = opts["window_ahead"] if opts["window_ahead"] is not None else (
+        profile.window_ahead if frame == "robot" else 0)
+    check_frame(frame, ahead, window)
 
     train_samples = samples_of(runs)
     if len(train_samples) < 2:
@@ -267,7 +276,8 @@ def train(runs: list[Run], *, robot: str, cost: str, channels: list[str] | None 
     card = make_card(
         network, name=opts["name"] or f"{robot}-{cost}", robot=robot, channels=channels, window=window,
         resolution=resolution, cost_method=cost, max_unknown_fraction=opts["max_unknown_fraction"],
-        datasets=datasets, metrics=metrics, learning_curve=learning_curve(history),
+        window_frame=frame, window_ahead=ahead, datasets=datasets, metrics=metrics,
+        learning_curve=learning_curve(history),
         training={"epochs": epochs, "lr": opts["lr"], "batch_size": opts["batch_size"], "seed": seed,
                   "val_fraction": opts["val_fraction"], "average_cells": opts["average_cells"],
                   "samples": {"train": len(train_samples), "val": len(val_samples) if val_samples else 0},
@@ -307,7 +317,8 @@ def evaluate(model: CostModel, runs: list[Run]) -> dict:
     for run in runs:
         model.check_map(run.map)
     samples = extract_samples(runs, channels=model.channels, window=model.window, cost=model.cost_method,
-                              max_unknown_fraction=model.max_unknown_fraction, scales=model.scales)
+                              max_unknown_fraction=model.max_unknown_fraction, scales=model.scales,
+                              frame=model.window_frame, ahead=model.window_ahead)
     if len(samples) == 0:
         raise TerrexError(f"no pose of the {len(runs)} run(s) can be scored (dropped: {samples.dropped})")
     return scores(model.network, samples)
