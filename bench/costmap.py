@@ -15,6 +15,17 @@ it alone, batched) and ``CostModel.costmap`` (the fully convolutional form), for
   cell) / its seconds; ``gflops_matmul``: torch's fp32 2048² matmul rate measured here;
   ``frac_of_matmul_w8``: their ratio;
 * ``seconds_1024_w8``: whole-map scoring of a 1024 × 1024 map;
+* ``oriented_k16_over_unoriented``: an oriented costmap of a 1024² map (robot-frame windows,
+  K = 16 heading bins, the default ``heading="min"``: every bin scored) over the unoriented
+  costmap of the same network (map-frame windows), measured interleaved (3 rounds of one
+  each, medians ``seconds_1024_unoriented`` and ``seconds_1024_oriented_k16``);
+  ``seconds_1024_oriented_one_bin``: one bin at 45° (``heading=2``);
+* ``max_rel_diff_oriented``: the largest relative difference between the oriented costmap
+  (every bin) and ``CostModel.score_cells`` at each bin's heading on any scored cell of a
+  96 × 90 map with unknown cells (w = 8, K = 16; w = 16, K = 6, 3 cells ahead);
+* ``seconds_1024_default``: the default costmap (``model.costmap(map)``) of a 1024² map by a
+  model with each robot's default profile (channels, window, frame, as ``costmodel.train``
+  builds it), the largest over the robots; ``seconds_1024_default_by_robot`` each (median of 3);
 * ``cpu_seconds_1024_w8``, ``frac_of_matmul_w8_cpu``: the same from CPU seconds of this
   process (all threads) instead of wall seconds — on a machine shared with other work, wall
   times are inflated by waiting for a core, CPU seconds much less;
@@ -53,13 +64,73 @@ from costmodel.terrain_map import TerrainMap
 ROBOTS = {"w8": ("scarab2", ["elevation", "a", "b"], 8), "w16": ("spot", ["elevation"], 16)}
 
 
-def bench_model(key: str) -> CostModel:
+def bench_model(key: str, frame: str = "map", ahead: int = 0, headings: int | None = None) -> CostModel:
     robot, channels, window = ROBOTS[key]
+    return untrained_model(robot, channels, window, frame, ahead, headings)
+
+
+def untrained_model(robot: str, channels: list[str], window: int, frame: str = "map", ahead: int = 0,
+                    headings: int | None = None) -> CostModel:
+    """A seeded untrained network (timing does not depend on the weights) with its card."""
     torch.manual_seed(0)
     net = CostNet(feature_channels(channels))
     card = make_card(net, name=f"bench-{robot}", robot=robot, channels=channels, window=window,
-                     resolution=0.075, cost_method="velocity", max_unknown_fraction=0.25)
+                     resolution=0.075, cost_method="velocity", max_unknown_fraction=0.25,
+                     window_frame=frame, window_ahead=ahead, headings=headings)
     return CostModel(net, card)
+
+
+def oriented_figures(big: TerrainMap, device: str) -> dict[str, float]:
+    """Oriented (K = 16) vs unoriented whole-map scoring of ``big``, interleaved; and the
+    oriented path's exactness against per-window scoring at each bin's heading."""
+    from costmodel.oriented import bin_heading
+
+    unoriented, oriented = bench_model("w8"), bench_model("w8", frame="robot", headings=16)
+    unoriented.costmap(big, device=device)
+    oriented.costmap(big, device=device)                        # warm-up: kernels, oneDNN shapes
+    rounds = [(timed(lambda: unoriented.costmap(big, device=device))[0],
+               timed(lambda: oriented.costmap(big, device=device))[0]) for _ in range(3)]
+    flat_s, oriented_s = (float(np.median(column)) for column in zip(*rounds))
+    one_bin_s = median_of(3, lambda: oriented.costmap(big, heading=2, device=device))[0]
+    max_rel = 0.0
+    for key, ahead, count in (("w8", 0, 16), ("w16", 3, 6)):
+        model = bench_model(key, frame="robot", ahead=ahead, headings=count)
+        small = terrain_with_holes(96, 90, ROBOTS[key][1])
+        stack = model.costmap(small, heading="all", device=device)
+        rows, cols = (grid.ravel() for grid in np.indices(small.shape))
+        for k in range(count):
+            reference = model.score_cells(small, rows, cols, yaw=bin_heading(k, count)).reshape(small.shape)
+            if not np.array_equal(np.isnan(reference), np.isnan(stack[k])):
+                return {"max_rel_diff_oriented": float("inf")}
+            scored = np.isfinite(reference)
+            max_rel = max(max_rel, float(np.max(np.abs(stack[k][scored] - reference[scored]) / reference[scored])))
+    return {"seconds_1024_unoriented": round(flat_s, 4), "seconds_1024_oriented_k16": round(oriented_s, 4),
+            "oriented_k16_over_unoriented": round(oriented_s / flat_s, 2),
+            "seconds_1024_oriented_one_bin": round(one_bin_s, 4), "max_rel_diff_oriented": max_rel}
+
+
+def terrain_with_holes(rows: int, cols: int, channels: list[str]) -> TerrainMap:
+    """A random-walk map with a block of unknown cells and scattered single ones."""
+    rng = np.random.default_rng(1)
+    layers = {name: (np.cumsum(rng.normal(0.0, 0.01, (rows, cols)), axis=1) if name == "elevation"
+                     else rng.normal(0.0, 20.0, (rows, cols))).astype(np.float32) for name in channels}
+    layers["elevation"][30:34, 40:45] = np.nan
+    layers["elevation"][rng.integers(0, rows, 40), rng.integers(0, cols, 40)] = np.nan
+    return TerrainMap(layers, 0.075, origin_x=-2.3, origin_y=1.1)
+
+
+def default_figures(big: TerrainMap, device: str) -> dict[str, object]:
+    """The default costmap of ``big`` by a model of each robot's default profile."""
+    from costmodel.robots import ROBOTS as PROFILES
+
+    seconds = {}
+    for name, profile in PROFILES.items():
+        model = untrained_model(name, list(profile.channels), profile.window, profile.window_frame,
+                                profile.window_ahead if profile.window_frame == "robot" else 0)
+        layered = TerrainMap({channel: big.layer(channel) for channel in profile.channels}, big.resolution)
+        model.costmap(layered, device=device)
+        seconds[name] = round(median_of(3, lambda: model.costmap(layered, device=device))[0], 4)
+    return {"seconds_1024_default": max(seconds.values()), "seconds_1024_default_by_robot": seconds}
 
 
 def timed(call) -> tuple[float, object]:
@@ -222,6 +293,8 @@ def main() -> None:
     model.costmap(big, device=args.device)
     figures["seconds_1024_w8"] = round(median_of(3, lambda: model.costmap(big, device=args.device))[0], 4)
     figures["cpu_seconds_1024_w8"] = round(median_cpu_of(3, lambda: model.costmap(big, device=args.device)), 4)
+    figures.update(oriented_figures(big, args.device))
+    figures.update(default_figures(big, args.device))
 
     child = subprocess.run([sys.executable, __file__, "--peak-child", "2048", "--threads", str(args.threads),
                             "--device", args.device], capture_output=True, text=True, check=True)

@@ -211,8 +211,10 @@ def heading_costmap(scorer: DenseScorer, cells: np.ndarray, terrain: TerrainMap,
                                         q_lo + j0 + ahead - half, rows + window - 1, cols + window - 1)
         values = values.reshape(cells.shape[0], rows + window - 1, cols + window - 1)
         outside = outside.reshape(rows + window - 1, cols + window - 1)
-        scored = ((unknown_counts(outside, window) == 0)
-                  & (unknown_counts(unknown_cells(values), window) <= max_unknown))
+        # one box count for both rules: an off-map point weighs more than a window may hold
+        weights = unknown_cells(values).view(np.uint8).astype(np.int32)
+        weights[outside] = window * window + 1
+        scored = unknown_counts(weights, window) <= max_unknown
         if not scored.any():
             return
         features = compute_features(values, channels, terrain.resolution, scales)
