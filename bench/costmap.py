@@ -1,7 +1,8 @@
 """Whole-map costmaps vs per-window scoring, side by side in one run; prints one JSON line.
 
     python bench/costmap.py --json [--threads 2] [--device cpu]
-    python bench/costmap.py --figures docs/figures        # model_learning_curve.png, model_costmap.png
+    python bench/costmap.py --figures docs/figures        # model_learning_curve.png, model_costmap.png,
+                                                          # model_oriented_costmap.png
 
 On a simulated 512 × 512 map (0.075 m cells, ~38 m square) it scores every cell twice with
 the same untrained terrex-cnn-v1 model (timing does not depend on the weights):
@@ -232,8 +233,9 @@ def training_figures() -> dict[str, float]:
 
 def write_figures(folder: str) -> None:
     """docs figures: learning curve and costmap (with the driven path) of a scarab2 velocity
-    model trained on 16 simulated runs for 60 epochs, the costmap on a held-out run."""
-    from app.cli.model_cmd import draw_costmap
+    model trained on 16 simulated runs for 60 epochs, the costmap on a held-out run; and the
+    oriented costmap (4 of K = 16 heading bins) of the same recipe with robot-frame windows."""
+    from app.cli.model_cmd import draw_costmap, draw_heading_costmaps
     from costmodel.sim import simulate_runs
     from costmodel.training import plot_learning_curve, train
 
@@ -243,6 +245,13 @@ def write_figures(folder: str) -> None:
                         title="scarab2 velocity, 16 simulated runs")
     test = runs[17]
     draw_costmap(test.map, model.costmap(test.map), model, os.path.join(folder, "model_costmap.png"), test)
+    oriented = train(runs[:16], robot="scarab2", cost="velocity", epochs=60, seed=0, val_runs=runs[16:17],
+                     window_frame="robot", name="scarab2-velocity-robot-frame")
+    draw_heading_costmaps(test.map, oriented.costmap(test.map, heading="all"), oriented,
+                          os.path.join(folder, "model_oriented_costmap.png"), test, bins=[0, 4, 8, 12])
+    curve = oriented.card["learning_curve"]
+    print(json.dumps({"map_frame_val_rmse": model.card["learning_curve"]["val_rmse"][-1],
+                      "robot_frame_val_rmse": curve["val_rmse"][-1]}))
 
 
 def main() -> None:

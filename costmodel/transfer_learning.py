@@ -199,7 +199,7 @@ def _train_direct(student: Student, runs: list[Run], val_runs: list[Run], progre
     """The student's model trained directly (``costmodel.train``) with the same recipe."""
     return train(runs, robot=student.robot, cost=student.cost, channels=student.channels, epochs=student.epochs,
                  seed=student.seed, val_runs=list(val_runs), progress=progress, window=student.window, name=name,
-                 **student.train_options())
+                 window_frame="map", **student.train_options())     # like the transferred variants
 
 
 def train_variant(teacher: CostModel, student: Student, variant: str, runs: list[Run], val_runs: list[Run],
@@ -442,6 +442,8 @@ def make_student(teacher: CostModel | None, runs: Sequence[Run], *, robot: str, 
         raise TerrexError(f"epochs must be a positive integer, got {epochs!r}")
     if not runs:
         raise TerrexError("transfer needs at least one student run")
+    if teacher is not None and teacher.window_frame != "map":
+        raise TerrexError(f"teacher {teacher.name!r} has robot-frame windows; transfer supports map-frame teachers only")
     resolution = check_runs(runs, robot, "student")
     if teacher is not None and abs(resolution - teacher.resolution) > RESOLUTION_TOLERANCE * teacher.resolution:
         raise TerrexError(f"the student's maps have {resolution:g} m cells, the teacher {teacher.name!r} was trained "

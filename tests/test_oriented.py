@@ -319,3 +319,28 @@ def test_gpu_oriented_costmap_equals_the_reference():
         scored = np.isfinite(reference)
         np.testing.assert_array_equal(np.isfinite(stack[k]), scored)
         assert np.max(np.abs(stack[k][scored] - reference[scored]) / reference[scored]) <= 1e-4
+
+
+def test_cli_costmap_selects_headings_and_records_k(tmp_path, capsys):
+    from app.cli.main import main
+    from costmodel.h5files import write_run
+
+    run_file = write_run(tmp_path / "run.h5", synthetic_run(5, size=40, poses=200))
+    model = oriented_model(["elevation", "a", "b"], 8, headings=8)
+    model.save(tmp_path / "model")
+    out, png = tmp_path / "cost.npy", tmp_path / "cost.png"
+    base = ["costmap", "--model", str(tmp_path / "model"), "--map", str(run_file), "--out", str(out)]
+    assert main(base + ["--heading", "all", "--png", str(png)]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    stack = np.load(out)
+    assert stack.shape == (8, 40, 40) and summary["headings"] == 8 and summary["heading"] == "all"
+    assert png.stat().st_size > 10_000
+    assert main(base + ["--heading", "3"]) == 0
+    assert json.loads(capsys.readouterr().out)["heading"] == 3
+    np.testing.assert_array_equal(np.load(out), stack[3])
+    assert main(base + ["--png", str(png)]) == 0
+    assert json.loads(capsys.readouterr().out)["shape"] == [40, 40]
+    for extra, message in ((["--heading", "9"], "out of range"), (["--heading", "north"], "heading must be"),
+                           (["--layer", "sigma"], "no sigma layer")):
+        assert main(base + extra) == 1
+        assert message in capsys.readouterr().err

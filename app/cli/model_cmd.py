@@ -42,14 +42,19 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
     costmap = subparsers.add_parser(
         "costmap", help="score every cell of a map with a cost model",
-        description="Whole-map costmap of a map or run file: float32 H x W .npy, NaN where a cell's "
-                    "window leaves the map or is too unknown.")
+        description="Whole-map costmap of a map or run file: float32 H x W .npy (K x H x W for "
+                    "--heading all), NaN where a cell's window leaves the map or is too unknown.")
     costmap.add_argument("--model", required=True, type=Path, metavar="MODEL_DIR")
     costmap.add_argument("--map", required=True, type=Path, metavar="MAP_OR_RUN.h5")
     costmap.add_argument("--out", required=True, type=Path, metavar="COST.npy")
     costmap.add_argument("--png", type=Path, metavar="OUT.png",
                          help="also draw height map and costmap side by side (with the path of a run file)")
     costmap.add_argument("--device", help="torch device, e.g. cuda (default: the CPU)")
+    costmap.add_argument("--heading", default="min", metavar="min|K|all",
+                         help="heading bins of a robot-frame model: min (default: the least cost over the "
+                              "bins), a bin index k (heading 360k/K degrees), or all (K x H x W)")
+    costmap.add_argument("--layer", default="mean", choices=("mean", "sigma"),
+                         help="mean cost (default) or its sigma (ensembles)")
     costmap.set_defaults(func=costmap_command)
 
 
@@ -161,31 +166,88 @@ def costmap_command(args: argparse.Namespace) -> int:
     model = costmodel.load_model(args.model)
     run = read_run(args.map) if _is_run_file(args.map) else None
     terrain = run.map if run is not None else read_map(args.map)
+    heading = int(args.heading) if args.heading.lstrip("-").isdigit() else args.heading
     started = time.perf_counter()
-    costs = model.costmap(terrain, device=args.device)
+    costs = model.costmap(terrain, heading=heading, layer=args.layer, device=args.device)
     seconds = time.perf_counter() - started
     args.out.parent.mkdir(parents=True, exist_ok=True)
     np.save(args.out, costs)
     scored = np.isfinite(costs)
-    summary = {"costmap": str(args.out), "shape": list(costs.shape), "scored_cells": int(scored.sum()),
-               "seconds": round(seconds, 3)}
+    summary = {"costmap": str(args.out), "shape": list(costs.shape), "headings": model.headings,
+               "heading": heading, "layer": args.layer, "scored_cells": int(scored.sum()), "seconds": round(seconds, 3)}
     if scored.any():
         summary.update(min=float(costs[scored].min()), mean=float(costs[scored].mean()), max=float(costs[scored].max()))
     if args.png:
-        summary["png"] = str(draw_costmap(terrain, costs, model, args.png, run))
+        summary["png"] = str(draw_heading_costmaps(terrain, costs, model, args.png, run) if heading == "all"
+                             else draw_costmap(terrain, costs, model, args.png, run, heading=heading))
     print_json(summary)
     return 0
 
 
-def draw_costmap(terrain, costs, model, path: Path, run=None) -> Path:
+def _costmap_title(model, heading) -> str:
+    """What a costmap panel shows: the model, and the heading selection of a robot-frame model."""
+    title = f"costmap: {model.name} ({model.cost_method})"
+    if model.headings == 1:
+        return title
+    if heading == "min":
+        return f"{title}\nleast over K = {model.headings} headings"
+    return f"{title}\nheading bin {heading} of {model.headings} ({360 * heading / model.headings:g}°)"
+
+
+def draw_costmap(terrain, costs, model, path: Path, run=None, heading: str | int = "min") -> Path:
     """Height map and costmap side by side; the run's driven path on both when given."""
     from costmodel import render
 
     fig, (height_ax, cost_ax) = render.panels(2)
     render.draw_grid(height_ax, terrain.layer("elevation"), terrain, "height map", "terrain", "elevation [m]")
-    render.draw_grid(cost_ax, costs, terrain, f"costmap: {model.name} ({model.cost_method})", "magma", "cost")
+    render.draw_grid(cost_ax, costs, terrain, _costmap_title(model, heading), "magma", "cost")
     if run is not None:
         for ax in (height_ax, cost_ax):
             render.draw_path(ax, run.trajectory.x, run.trajectory.y, label="driven path")
             ax.legend(loc="upper right")
     return render.save(fig, path)
+
+
+def draw_heading_costmaps(terrain, costs, model, path: Path, run=None, bins: list[int] | None = None) -> Path:
+    """A grid of small panels, one per heading bin of ``costs`` ``[K, H, W]`` (or the listed
+    ``bins``), on one colour scale, each with an arrow along its heading."""
+    import math
+
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    from costmodel import render
+    from costmodel.oriented import bin_heading
+
+    count = costs.shape[0]
+    bins = list(range(count)) if bins is None else bins
+    columns = min(len(bins), 4)
+    rows = math.ceil(len(bins) / columns)
+    fig, axes = plt.subplots(rows, columns, figsize=(3.2 * columns + 1.0, 3.4 * rows), squeeze=False,
+                             layout="constrained")
+    scored = costs[np.isfinite(costs)]
+    vmin, vmax = (float(scored.min()), float(scored.max())) if scored.size else (None, None)
+    left, right, bottom, top = render.map_extent(terrain)
+    for ax, k in zip(axes.ravel(), bins):
+        image = ax.imshow(np.ma.masked_invalid(costs[k]), origin="lower", extent=(left, right, bottom, top),
+                          cmap="magma", vmin=vmin, vmax=vmax, interpolation="nearest")
+        theta, half = bin_heading(k, count), 0.1 * min(right - left, top - bottom)
+        x, y = left + 0.15 * (right - left), bottom + 0.15 * (top - bottom)
+        ax.annotate("", xy=(x + half * math.cos(theta), y + half * math.sin(theta)),
+                    xytext=(x - half * math.cos(theta), y - half * math.sin(theta)),
+                    arrowprops={"arrowstyle": "->", "color": "cyan", "lw": 2})
+        if run is not None:
+            ax.plot(run.trajectory.x, run.trajectory.y, color="red", linewidth=0.8)
+        ax.set_title(f"bin {k}: {360 * k / count:g}°", fontsize=9)
+        ax.set_xticks([])
+        ax.set_yticks([])
+        ax.set_aspect("equal")
+    for ax in axes.ravel()[len(bins):]:
+        ax.axis("off")
+    fig.suptitle(f"{model.name} ({model.cost_method}): K = {count} headings", fontsize=11)
+    fig.colorbar(image, ax=axes.ravel().tolist(), shrink=0.8, label="cost")
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
