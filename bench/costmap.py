@@ -18,15 +18,17 @@ it alone, batched) and ``CostModel.costmap`` (the fully convolutional form), for
 * ``seconds_1024_w8``: whole-map scoring of a 1024 × 1024 map;
 * ``oriented_k16_over_unoriented``: an oriented costmap of a 1024² map (robot-frame windows,
   K = 16 heading bins, the default ``heading="min"``: every bin scored) over the unoriented
-  costmap of the same network (map-frame windows), measured interleaved (3 rounds of one
-  each, medians ``seconds_1024_unoriented`` and ``seconds_1024_oriented_k16``);
+  costmap of the same network (map-frame windows), measured interleaved (5 rounds of one
+  each, medians ``seconds_1024_unoriented`` and ``seconds_1024_oriented_k16``;
+  ``oriented_k16_over_unoriented_cpu``: the same in CPU seconds, median of 3 calls and 1);
   ``seconds_1024_oriented_one_bin``: one bin at 45° (``heading=2``);
 * ``max_rel_diff_oriented``: the largest relative difference between the oriented costmap
   (every bin) and ``CostModel.score_cells`` at each bin's heading on any scored cell of a
   96 × 90 map with unknown cells (w = 8, K = 16; w = 16, K = 6, 3 cells ahead);
 * ``seconds_1024_default``: the default costmap (``model.costmap(map)``) of a 1024² map by a
   model with each robot's default profile (channels, window, frame, as ``costmodel.train``
-  builds it), the largest over the robots; ``seconds_1024_default_by_robot`` each (median of 3);
+  builds it), the largest over the robots; ``seconds_1024_default_by_robot`` each (median of 3;
+  ``cpu_seconds_1024_default_by_robot`` in CPU seconds);
 * ``cpu_seconds_1024_w8``, ``frac_of_matmul_w8_cpu``: the same from CPU seconds of this
   process (all threads) instead of wall seconds — on a machine shared with other work, wall
   times are inflated by waiting for a core, CPU seconds much less;
@@ -90,8 +92,10 @@ def oriented_figures(big: TerrainMap, device: str) -> dict[str, float]:
     unoriented.costmap(big, device=device)
     oriented.costmap(big, device=device)                        # warm-up: kernels, oneDNN shapes
     rounds = [(timed(lambda: unoriented.costmap(big, device=device))[0],
-               timed(lambda: oriented.costmap(big, device=device))[0]) for _ in range(3)]
+               timed(lambda: oriented.costmap(big, device=device))[0]) for _ in range(5)]
     flat_s, oriented_s = (float(np.median(column)) for column in zip(*rounds))
+    flat_cpu = median_cpu_of(3, lambda: unoriented.costmap(big, device=device))
+    oriented_cpu = median_cpu_of(1, lambda: oriented.costmap(big, device=device))
     one_bin_s = median_of(3, lambda: oriented.costmap(big, heading=2, device=device))[0]
     max_rel = 0.0
     for key, ahead, count in (("w8", 0, 16), ("w16", 3, 6)):
@@ -107,6 +111,7 @@ def oriented_figures(big: TerrainMap, device: str) -> dict[str, float]:
             max_rel = max(max_rel, float(np.max(np.abs(stack[k][scored] - reference[scored]) / reference[scored])))
     return {"seconds_1024_unoriented": round(flat_s, 4), "seconds_1024_oriented_k16": round(oriented_s, 4),
             "oriented_k16_over_unoriented": round(oriented_s / flat_s, 2),
+            "oriented_k16_over_unoriented_cpu": round(oriented_cpu / flat_cpu, 2),
             "seconds_1024_oriented_one_bin": round(one_bin_s, 4), "max_rel_diff_oriented": max_rel}
 
 
@@ -124,14 +129,16 @@ def default_figures(big: TerrainMap, device: str) -> dict[str, object]:
     """The default costmap of ``big`` by a model of each robot's default profile."""
     from costmodel.robots import ROBOTS as PROFILES
 
-    seconds = {}
+    seconds, cpu_seconds = {}, {}
     for name, profile in PROFILES.items():
         model = untrained_model(name, list(profile.channels), profile.window, profile.window_frame,
                                 profile.window_ahead if profile.window_frame == "robot" else 0)
         layered = TerrainMap({channel: big.layer(channel) for channel in profile.channels}, big.resolution)
         model.costmap(layered, device=device)
         seconds[name] = round(median_of(3, lambda: model.costmap(layered, device=device))[0], 4)
-    return {"seconds_1024_default": max(seconds.values()), "seconds_1024_default_by_robot": seconds}
+        cpu_seconds[name] = round(median_cpu_of(3, lambda: model.costmap(layered, device=device)), 4)
+    return {"seconds_1024_default": max(seconds.values()), "seconds_1024_default_by_robot": seconds,
+            "cpu_seconds_1024_default_by_robot": cpu_seconds}
 
 
 def timed(call) -> tuple[float, object]:
