@@ -243,12 +243,17 @@ def select_heading(per_bin: Iterable[np.ndarray], heading: str | int, count: int
     Each item is ``[L, H, W]``: layer 0 the mean cost, further layers (e.g. σ) riding along.
     ``"min"``: per cell the bin with the least mean (NaN bins skipped, ties to the lower bin;
     NaN where every bin is NaN) and every layer of that bin, ``[L, H, W]``; ``"all"``:
-    ``[K, L, H, W]``; a bin index: that bin's ``[L, H, W]``. Streams: ``"min"`` holds two bins
-    at a time, never ``K``."""
+    ``[K, L, H, W]`` (``count`` = K bins); a bin index: that bin's ``[L, H, W]``. Streams:
+    ``"min"`` holds two bins at a time, never ``K``."""
     items: Iterator[np.ndarray] = iter(per_bin)
+    first = next(items)
     if heading == "all":
-        return np.stack(list(items))
-    best = np.array(next(items), dtype=np.float32, copy=True)
+        stack = np.empty((count, *first.shape), dtype=np.float32)
+        stack[0] = first
+        for k, values in enumerate(items, start=1):
+            stack[k] = values
+        return stack
+    best = np.array(first, dtype=np.float32, copy=True)
     for values in items:
         better = values[0] < best[0]
         better |= np.isnan(best[0]) & ~np.isnan(values[0])

@@ -139,6 +139,22 @@ def test_tiles_join_without_seams(tile):
     np.testing.assert_allclose(tiled, whole, rtol=0, atol=1e-5)
 
 
+def test_tiles_without_a_needed_position_are_skipped_and_the_rest_is_unchanged():
+    model = random_model(["elevation"], 8, seed=4)
+    terrain = random_map((60, 50), ["elevation"], seed=4)
+    features = compute_features(terrain.stack(model.channels), model.channels, RESOLUTION)
+    scorer = DenseScorer(model.network, 8, tile=16)
+    whole = scorer.raw_log_costs(features)
+    needed = np.zeros(whole.shape, dtype=bool)
+    needed[20, 30] = needed[50, 2] = True
+    part = scorer.raw_log_costs(features, needed=needed, parallel=False)
+    kept = np.isfinite(part)
+    assert whole.shape == (53, 43)
+    assert kept.sum() == 16 * 16 + 5 * 16              # the two tiles holding them (one cut by the edge)
+    np.testing.assert_allclose(part[kept], whole[kept], rtol=0, atol=1e-5)
+    assert kept[16:32, 16:32].all() and kept[48:, 0:16].all()
+
+
 def test_maps_smaller_than_the_window_are_all_nan():
     model = random_model(["elevation"], 16)
     terrain = random_map((15, 40), ["elevation"], holes=False)
