@@ -99,7 +99,8 @@ def combine(members: Sequence, *, seeds: Sequence[int], name: str | None = None)
     first = members[0].card
     for member in members[1:]:
         card = member.card
-        for key in ("robot", "channels", "window", "resolution", "cost_method", "architecture", "max_unknown_fraction"):
+        for key in ("robot", "channels", "window", "window_frame", "window_ahead", "headings", "resolution",
+                    "cost_method", "architecture", "max_unknown_fraction"):
             if card[key] != first[key]:
                 raise TerrexError(f"ensemble members differ in {key}: {card[key]!r} vs {first[key]!r}")
     cards = [member.card for member in members]

@@ -1,28 +1,38 @@
 """A trained cost model: its network and card, and the two ways of scoring a map with it.
 
-``score_cells`` is the reference semantics: each listed cell's window is cut from the map,
-its features computed from those cells alone, and the regressor run on it. ``costmap`` scores
-every cell of a map at once (``costmodel.dense``) and equals ``score_cells`` on every cell to
-1e-4 relative. Both give NaN where the window leaves the map or holds more than the card's
-``max_unknown_fraction`` of unknown cells (centre convention: ``costmodel.samples``).
+``score_cells`` is the reference semantics: each listed cell's window is cut from the map (a
+robot-frame model's: resampled on the grid rotated to the given yaw), its features computed
+from those cells alone, and the regressor run on it. ``costmap`` scores every cell of a map at
+once (``costmodel.dense``), for every heading bin of a robot-frame model, and equals
+``score_cells`` on every cell (at each bin's heading) to 1e-4 relative. Both give NaN where
+the window leaves the map or holds more than the card's ``max_unknown_fraction`` of unknown
+cells (centre convention: ``costmodel.samples``; rotated windows: ``costmodel.oriented``).
+
+**Heading bins.** A map-frame model has one bin (K = 1: its cost does not depend on the
+heading); a robot-frame model has the card's ``headings`` K, bin ``k`` centred on 2πk/K.
+``costmap(heading=...)`` selects ``"min"`` (default: per cell the least cost over the bins),
+a bin index, or ``"all"`` (``[K, H, W]``), and ``layer="mean"`` (σ is an ensemble's).
 """
 
 from __future__ import annotations
 
 import copy
 import os
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
 import torch
 
-from costmodel.artifact import network_from_bytes, read_artifact, validate_card, write_artifact
-from costmodel.dense import DenseScorer, map_single_threaded
+from costmodel.artifact import network_from_bytes, read_artifact, validate_card, window_geometry, write_artifact
+from costmodel.budget import check_output_values
+from costmodel.dense import DenseScorer, heading_costmap, map_single_threaded
 from costmodel.ensemble import EnsembleNet
 from costmodel.ensemble import sigma as ensemble_sigma
 from costmodel.errors import ModelError
 from costmodel.features import compute_features, unknown_cells
 from costmodel.network import CostNet
+from costmodel.oriented import MAX_HEADINGS, bin_heading, heading_bins, heading_windows, no_layer, select_heading
 from costmodel.samples import cell_windows, max_unknown_cells, unknown_counts, window_start, windows_on_map
 from costmodel.terrain_map import TerrainMap
 
@@ -64,6 +74,21 @@ class CostModel:
     def window(self) -> int:
         """Window width in cells."""
         return self._card["window"]
+
+    @property
+    def window_frame(self) -> str:
+        """``"map"`` (windows on the map's grid) or ``"robot"`` (rotated to the heading)."""
+        return window_geometry(self._card)[0]
+
+    @property
+    def window_ahead(self) -> int:
+        """Cells a robot-frame window's centre lies ahead of the scored cell (0: centred)."""
+        return window_geometry(self._card)[1]
+
+    @property
+    def headings(self) -> int:
+        """K, the heading bins of the model's costmaps (1 for a map-frame model)."""
+        return window_geometry(self._card)[2]
 
     @property
     def resolution(self) -> float:
@@ -109,23 +134,40 @@ class CostModel:
         map_single_threaded(score, range(0, features.shape[0], per_call))
         return out
 
-    def score_cells(self, terrain: TerrainMap, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
+    def score_cells(self, terrain: TerrainMap, rows: np.ndarray, cols: np.ndarray,
+                    yaw: np.ndarray | float | None = None) -> np.ndarray:
         """Cost of each cell ``(rows[k], cols[k])`` from its window alone: float32 ``[N]``, NaN
-        where the window leaves the map or holds too many unknown cells."""
+        where the window leaves the map or holds too many unknown cells. ``yaw``: heading in
+        radians (counter-clockwise from +x), one per cell or one for all; a robot-frame model
+        needs it (its window is rotated to it), a map-frame model ignores it."""
         self.check_map(terrain)
         rows = np.asarray(rows)
         cols = np.asarray(cols)
         if rows.shape != cols.shape or rows.ndim != 1 or not (np.issubdtype(rows.dtype, np.integer)
                                                              and np.issubdtype(cols.dtype, np.integer)):
             raise ModelError("rows and cols must be 1-D integer arrays of one length")
+        robot_frame = self.window_frame == "robot"
+        if robot_frame:
+            if yaw is None:
+                raise ModelError(f"model {self.name!r} has robot-frame windows: score_cells needs the yaw")
+            yaw = np.broadcast_to(np.asarray(yaw, dtype=np.float64), rows.shape)
+            if not np.isfinite(yaw).all():
+                raise ModelError("yaw must be finite radians")
         cells = terrain.stack(self.channels)
         limit = max_unknown_cells(self.window, self.max_unknown_fraction)
         out = np.full(rows.shape, np.nan, dtype=np.float32)
-        on_map = np.flatnonzero(windows_on_map(rows, cols, terrain.shape, self.window))
-        for start in range(0, on_map.size, SCORE_BATCH):
-            index = on_map[start:start + SCORE_BATCH]
-            windows = cell_windows(cells, rows[index], cols[index], self.window)
-            accepted = unknown_cells(windows).sum(axis=(1, 2)) <= limit
+        candidates = (np.arange(rows.size) if robot_frame
+                      else np.flatnonzero(windows_on_map(rows, cols, terrain.shape, self.window)))
+        for start in range(0, candidates.size, SCORE_BATCH):
+            index = candidates[start:start + SCORE_BATCH]
+            if robot_frame:
+                windows, outside = heading_windows(cells, terrain, rows[index], cols[index], yaw[index],
+                                                   self.window, self.window_ahead)
+                on_map = ~outside.any(axis=(1, 2))
+            else:
+                windows = cell_windows(cells, rows[index], cols[index], self.window)
+                on_map = np.ones(index.size, dtype=bool)
+            accepted = on_map & (unknown_cells(windows).sum(axis=(1, 2)) <= limit)
             features = compute_features(windows[accepted], self.channels, terrain.resolution, self.scales)
             out[index[accepted]] = self.predict(features)
         return out
@@ -135,37 +177,102 @@ class CostModel:
         """Networks in the model: the ensemble's size (``costmodel.ensemble``), 1 for a single model."""
         return len(self.network.members) if isinstance(self.network, EnsembleNet) else 1
 
-    def costmap(self, terrain: TerrainMap, *, device: str | None = None) -> np.ndarray:
-        """Cost of every cell, float32 ``[H, W]``, NaN where it cannot be scored; the whole map
-        at once (``device``: a torch device such as ``"cuda"``; default the CPU). An ensemble
-        gives its members' mean."""
-        return self.costmap_layers(terrain, device=device, sigma=False)["mean"]
+    def costmap(self, terrain: TerrainMap, *, heading: str | int = "min", layer: str = "mean",
+                headings: int | None = None, device: str | None = None) -> np.ndarray:
+        """Cost of every cell, float32, NaN where it cannot be scored; the whole map at once.
 
-    def costmap_layers(self, terrain: TerrainMap, *, device: str | None = None, sigma: bool = True) -> dict:
-        """``{"mean": [H, W]}`` as :meth:`costmap`, and with ``sigma`` an ensemble's σ
-        (``costmodel.ensemble.sigma``; None for a single model) under ``"sigma"``."""
+        ``heading``: ``"min"`` (default) — per cell the least cost over the heading bins (bins
+        where the cell is NaN skipped), ``[H, W]``; a bin index ``k`` — bin ``k``'s costs
+        (heading 2πk/K), ``[H, W]``; ``"all"`` — ``[K, H, W]``. A map-frame model has K = 1
+        (``"min"`` and bin 0 are its costmap, ``"all"`` is ``[1, H, W]``). ``layer``:
+        ``"mean"`` (an ensemble's: its members' mean) or ``"sigma"`` (an ensemble's σ,
+        ``costmodel.ensemble.sigma``; with ``"min"``, the σ of each cell's least-cost bin).
+        ``headings``: K (default the card's ``headings``; a map-frame model has only 1).
+        ``device``: a torch device such as ``"cuda"`` (default the CPU)."""
+        if layer not in ("mean", "sigma") or (layer == "sigma" and self.members == 1):
+            raise no_layer(layer, self.name)
+        selected = self._selected(terrain, heading, headings, device, sigma=layer == "sigma")
+        index = 1 if layer == "sigma" else 0
+        return selected[:, index] if heading == "all" else selected[index]
+
+    def costmap_layers(self, terrain: TerrainMap, *, heading: str | int = "min", headings: int | None = None,
+                       device: str | None = None, sigma: bool = True) -> dict:
+        """``{"mean": ..., "sigma": ...}`` of :meth:`costmap` from one pass (``"sigma"`` None for a
+        single model, absent without ``sigma``)."""
+        with_sigma = sigma and self.members > 1
+        selected = self._selected(terrain, heading, headings, device, sigma=with_sigma)
+        layers = selected[:, 0] if heading == "all" else selected[0]
+        found = {"mean": layers}
+        if sigma:
+            found["sigma"] = (selected[:, 1] if heading == "all" else selected[1]) if with_sigma else None
+        return found
+
+    def _selected(self, terrain: TerrainMap, heading: str | int, headings: int | None, device: str | None,
+                  sigma: bool) -> np.ndarray:
+        """The heading selection of the per-bin layers ``[L, H, W]`` (mean, and σ when asked)."""
+        count = self._heading_count(headings)
+        bins = heading_bins(heading, count)
         self.check_map(terrain)
+        if heading == "all":
+            check_output_values(count * terrain.shape[0] * terrain.shape[1] * (2 if sigma else 1),
+                                f"costmap of {count} headings")
+        per_bin = self._bin_costmaps(terrain, bins, count, _torch_device(device), sigma)
+        return select_heading(per_bin, heading, count)              # [L, H, W] or [K, L, H, W]
+
+    def _heading_count(self, headings: int | None) -> int:
+        if headings is None:
+            return self.headings
+        if isinstance(headings, bool) or not isinstance(headings, (int, np.integer)) or not 1 <= headings <= MAX_HEADINGS:
+            raise ModelError(f"headings must be an integer in 1..{MAX_HEADINGS}, got {headings!r}")
+        if self.window_frame == "map" and headings != 1:
+            raise ModelError(f"model {self.name!r} has map-frame windows: its costs do not depend on the "
+                             "heading, it has one heading bin (headings=1)")
+        return int(headings)
+
+    def _bin_costmaps(self, terrain: TerrainMap, bins: list[int], count: int, device: torch.device,
+                      sigma: bool = False) -> Iterator[np.ndarray]:
+        """Layers ``[L, H, W]`` of each heading bin of ``bins`` (of ``count``), one bin at a time
+        (a map-frame model: its one costmap): the mean cost, and with ``sigma`` an ensemble's σ.
+        An ensemble's members share the map's features (map frame) and the unknown-cell rule."""
         height, width = terrain.shape
         w = self.window
-        layers = {"mean": np.full((height, width), np.nan, dtype=np.float32)}
-        if sigma:
-            layers["sigma"] = np.full((height, width), np.nan, dtype=np.float32) if self.members > 1 else None
+        layers = 2 if sigma else 1
         if height < w or width < w:
-            return layers
+            for _ in bins:
+                yield np.full((layers, height, width), np.nan, dtype=np.float32)
+            return
         cells = terrain.stack(self.channels)
-        features = compute_features(cells, self.channels, terrain.resolution, self.scales)
         nets = list(self.network.members) if self.members > 1 else [self.network]
-        torch_device = _torch_device(device)
-        costs = np.stack([DenseScorer(net, w, device=torch_device).costs(features) for net in nets])
-        found = {"mean": costs.mean(axis=0, dtype=np.float64).astype(np.float32) if len(nets) > 1 else costs[0]}
-        if layers.get("sigma") is not None:
-            found["sigma"] = ensemble_sigma(costs, self._card["ensemble"]["sigma_floor"])
-        unscored = unknown_counts(unknown_cells(cells), w) > max_unknown_cells(w, self.max_unknown_fraction)
+        scorers = [DenseScorer(net, w, device=device) for net in nets]
+        limit = max_unknown_cells(w, self.max_unknown_fraction)
+        if self.window_frame == "robot":
+            for k in bins:
+                yield self._combine([heading_costmap(scorer, cells, terrain, bin_heading(k, count),
+                                                     channels=self.channels, scales=self.scales, max_unknown=limit,
+                                                     ahead=self.window_ahead) for scorer in scorers], sigma)
+            return
+        features = compute_features(cells, self.channels, terrain.resolution, self.scales)
+        unscored = unknown_counts(unknown_cells(cells), w) > limit
         r0, c0 = -window_start(0, w), -window_start(0, w)
-        for name, values in found.items():
-            values[unscored] = np.nan
-            layers[name][r0:r0 + values.shape[0], c0:c0 + values.shape[1]] = values
-        return layers
+        maps = []
+        for scorer in scorers:
+            costs = scorer.costs(features)
+            costs[unscored] = np.nan
+            out = np.full((height, width), np.nan, dtype=np.float32)
+            out[r0:r0 + costs.shape[0], c0:c0 + costs.shape[1]] = costs
+            maps.append(out)
+        yield self._combine(maps, sigma)
+
+    def _combine(self, member_maps: list[np.ndarray], sigma: bool) -> np.ndarray:
+        """``[L, H, W]`` from the members' costmaps: their mean (one member: its costmap), and
+        with ``sigma`` the ensemble's σ."""
+        if len(member_maps) == 1:
+            return member_maps[0][None]
+        stack = np.stack(member_maps)
+        mean = stack.mean(axis=0, dtype=np.float64).astype(np.float32)
+        if not sigma:
+            return mean[None]
+        return np.stack([mean, ensemble_sigma(stack, self._card["ensemble"]["sigma_floor"])])
 
     def save(self, directory: str | os.PathLike) -> Path:
         """Write ``directory/model.safetensors`` and ``directory/card.json``; returns the directory."""

@@ -34,7 +34,7 @@ from costmodel.errors import TerrexError
 from costmodel.features import feature_channels
 from costmodel.model import RESOLUTION_TOLERANCE, CostModel
 from costmodel.network import Architecture, CostNet, check_window
-from costmodel.robots import get_robot
+from costmodel.robots import check_frame, get_robot
 from costmodel.run import COST_METHODS, Run
 from costmodel.samples import DEFAULT_MAX_UNKNOWN_FRACTION, SampleSet, extract_samples
 
@@ -63,6 +63,8 @@ class Recipe:
     average_cells: bool = False       # one sample per visited cell (mean cost) instead of per pose
     max_unknown_fraction: float = DEFAULT_MAX_UNKNOWN_FRACTION
     window: int | None = None         # cells; default: the robot's
+    window_frame: str | None = None   # "map" or "robot"; default: the robot's
+    window_ahead: int | None = None   # cells a robot-frame window looks ahead; default: the robot's
     name: str | None = None           # default: "<robot>-<cost>"
     architecture: dict | None = None  # Architecture widths/dropout; default: Architecture()
 
@@ -323,12 +325,15 @@ def resolve_recipe(options: dict, known: dict, *, robot: str, cost: str, channel
     return opts, channels, window
 
 
-def resolve_augmentation(value: str | None, robot: str) -> str | None:
+def resolve_augmentation(value: str | None, robot: str, frame: str = "map") -> str | None:
     """The augmentation group of an ``augmentation`` option: ``"auto"`` is the window's
-    symmetries for a left-right symmetric robot (``"dihedral"`` for map-frame windows) and none
-    for an asymmetric one; anything else is checked and kept."""
+    symmetries for a left-right symmetric robot (``"dihedral"`` for map-frame windows, the
+    left-right mirror ``"mirror_y"`` for robot-frame ones, whose x runs along the heading) and
+    none for an asymmetric one; anything else is checked and kept."""
     if value == AUTO:
-        return "dihedral" if get_robot(robot).mirror_symmetric else None
+        if not get_robot(robot).mirror_symmetric:
+            return None
+        return "dihedral" if frame == "map" else "mirror_y"
     return check_group(value)
 
 
@@ -368,14 +373,21 @@ def train(runs: list[Run], *, robot: str, cost: str, channels: list[str] | None 
     constant (``fallback``, :func:`fall_back`); without validation runs all epochs run and the
     network is kept. ``options``: the fields of :class:`Recipe` but ``epochs`` — ``lr``,
     ``batch_size``, ``weight_decay``, ``loss``, ``patience``, ``augmentation``, ``fallback``,
-    ``val_fraction``, ``average_cells``, ``max_unknown_fraction``, ``window``, ``name``,
+    ``val_fraction``, ``average_cells``, ``max_unknown_fraction``, ``window``, ``window_frame``
+    and ``window_ahead`` (the robot's by default; robot-frame samples take each pose's yaw,
+    ``costmodel.oriented``), ``name``,
     ``architecture`` (widths and dropout; the output ceiling ``c_max`` is the runs' own).
     ``progress`` gets one dict per epoch (see :func:`fit`).
     """
     opts, channels, window = resolve_recipe(options, TRAIN_OPTIONS, robot=robot, cost=cost, channels=channels,
                                             what="training")
     epochs = DEFAULT_RECIPE.epochs if epochs is None else epochs
-    augmentation = resolve_augmentation(opts["augmentation"], robot)
+    profile = get_robot(robot)
+    frame = opts["window_frame"] or profile.window_frame
+    ahead = opts["window_ahead"] if opts["window_ahead"] is not None else (
+        profile.window_ahead if frame == "robot" else 0)
+    check_frame(frame, ahead, window)
+    augmentation = resolve_augmentation(opts["augmentation"], robot, frame)
     if not runs:
         raise TerrexError("training needs at least one run")
     c_max = common_c_max(list(runs) + list(val_runs or []))
@@ -390,7 +402,7 @@ def train(runs: list[Run], *, robot: str, cost: str, channels: list[str] | None 
     def samples_of(some: Sequence[Run]) -> SampleSet:
         return extract_samples(some, channels=channels, window=window, cost=cost,
                                max_unknown_fraction=opts["max_unknown_fraction"],
-                               average_cells=opts["average_cells"])
+                               average_cells=opts["average_cells"], frame=frame, ahead=ahead)
 
     train_samples = samples_of(runs)
     if len(train_samples) < 2:
@@ -414,7 +426,8 @@ def train(runs: list[Run], *, robot: str, cost: str, channels: list[str] | None 
     card = make_card(
         network, name=opts["name"] or f"{robot}-{cost}", robot=robot, channels=channels, window=window,
         resolution=resolution, cost_method=cost, max_unknown_fraction=opts["max_unknown_fraction"],
-        datasets=datasets, metrics=metrics, learning_curve=learning_curve(history),
+        window_frame=frame, window_ahead=ahead, datasets=datasets, metrics=metrics,
+        learning_curve=learning_curve(history),
         training={"epochs": epochs, "lr": opts["lr"], "batch_size": opts["batch_size"], "seed": seed,
                   "val_fraction": opts["val_fraction"], "average_cells": opts["average_cells"],
                   "weight_decay": opts["weight_decay"], "loss": opts["loss"], "patience": opts["patience"],
@@ -458,7 +471,8 @@ def evaluate(model: CostModel, runs: list[Run]) -> dict:
     for run in runs:
         model.check_map(run.map)
     samples = extract_samples(runs, channels=model.channels, window=model.window, cost=model.cost_method,
-                              max_unknown_fraction=model.max_unknown_fraction, scales=model.scales)
+                              max_unknown_fraction=model.max_unknown_fraction, scales=model.scales,
+                              frame=model.window_frame, ahead=model.window_ahead)
     if len(samples) == 0:
         raise TerrexError(f"no pose of the {len(runs)} run(s) can be scored (dropped: {samples.dropped})")
     return scores(model.network, samples)
@@ -466,9 +480,10 @@ def evaluate(model: CostModel, runs: list[Run]) -> dict:
 
 def pose_predictions(model: CostModel, run: Run) -> np.ndarray:
     """The model's cost at each pose of ``run`` (its window alone, ``CostModel.score_cells``
-    at the pose's cell): float32 ``[N]``, NaN where the window cannot be scored."""
+    at the pose's cell and, for a robot-frame model, its yaw): float32 ``[N]``, NaN where the
+    window cannot be scored."""
     rows, cols = run.pose_cells()
-    return model.score_cells(run.map, rows, cols)
+    return model.score_cells(run.map, rows, cols, yaw=run.trajectory.yaw)
 
 
 def plot_learning_curve(curve: dict, path: str | os.PathLike, title: str = "learning curve") -> Path:

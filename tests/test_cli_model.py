@@ -118,4 +118,4 @@ def test_recipe_ensemble_sigma_predictions_and_out_of_range(data, tmp_path, caps
     capsys.readouterr()
     assert main(["costmap", "--model", str(single), "--map", str(paths[0]), "--out", str(mean_file),
                  "--layer", "sigma"]) == 1
-    assert "no σ" in capsys.readouterr().err
+    assert "no sigma layer" in capsys.readouterr().err

@@ -89,3 +89,16 @@ def test_out_of_range_flags_windows_unlike_any_training_window(runs, ensemble):
     scored = np.isfinite(ensemble.costmap(terrain))
     assert steep_flags[scored].mean() > 0.95 and flags[scored].mean() < steep_flags[scored].mean()
     assert not steep_flags[~scored].any() or not np.isfinite(ensemble.costmap(steep))[~scored].any()
+
+
+def test_out_of_range_of_a_robot_frame_model_is_rotation_invariant(runs):
+    # an odd window: a quarter turn maps every window onto a window (even ones sit off-centre)
+    model = costmodel.train(runs[:2], robot="scarab2", cost="velocity", epochs=1, window=7, window_frame="robot",
+                            window_ahead=2)
+    terrain = runs[4].map
+    turned = costmodel.TerrainMap({name: np.ascontiguousarray(np.rot90(layer)) for name, layer in terrain.layers.items()},
+                                  terrain.resolution)
+    flags, turned_flags = out_of_range(model, terrain), out_of_range(model, turned)
+    # a quarter turn of the map turns the flags with it: nothing depends on the map's axes
+    np.testing.assert_array_equal(np.rot90(flags)[1:-1, 1:-1], turned_flags[1:-1, 1:-1])
+    assert model.card["training"]["augmentation"] == "mirror_y"
