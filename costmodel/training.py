@@ -58,7 +58,8 @@ class Recipe:
     patience: int | None = 30         # epochs without a lower validation RMSE before stopping (the best
                                       # epoch's weights are restored); None: train all epochs
     augmentation: str | None = AUTO   # window symmetries (costmodel.augment); "auto": the robot's
-    fallback: bool = True             # the constant when the validation runs say the network is worse
+    fallback: str | None = "shrink"   # "constant": the constant when the validation terrains say the
+                                      # network is worse; "shrink": toward it, by validation; None: off
     val_fraction: float = 0.2         # share of the terrains held out for validation (val_runs None)
     average_cells: bool = False       # one sample per visited cell (mean cost) instead of per pose
     max_unknown_fraction: float = DEFAULT_MAX_UNKNOWN_FRACTION
@@ -75,7 +76,9 @@ class Recipe:
 
 DEFAULT_RECIPE = Recipe()
 THESIS_RECIPE = replace(DEFAULT_RECIPE, weight_decay=0.0, loss="mape", patience=None, augmentation=None,
-                        fallback=False)
+                        fallback=None)
+FALLBACKS = ("constant", "shrink")
+SHRINK_STEP = 0.02        # the grid of shrinkage factors α: 0, 0.02, ..., 1
 TRAIN_OPTIONS = DEFAULT_RECIPE.options()
 
 
@@ -345,19 +348,50 @@ def constant_network(network: CostNet, level: float) -> None:
         network.body.dense2.bias.fill_(network.architecture.raw_log_cost(level))
 
 
-def fall_back(network: CostNet, train_samples: SampleSet, val_samples: SampleSet | None) -> dict:
-    """The recipe's fall-back: when the network's validation RMSE is not below the constant's
-    (the training samples' mean cost, predicted everywhere), the network becomes that constant
-    (:func:`constant_network`). Returns the card's ``training.fallback`` record."""
+def shrink_network(network: CostNet, level: float, alpha: float) -> None:
+    """Pull ``network`` toward the constant ``level`` in log-cost: ``z → z₀ + α (z − z₀)`` with
+    ``z₀`` the log-cost of ``level`` (α = 1 keeps it, α = 0 is :func:`constant_network`),
+    folded into the output layer, so the artifact and its costmaps do it exactly."""
+    if alpha == 0:
+        constant_network(network, level)
+        return
+    z0 = network.architecture.raw_log_cost(level)
+    with torch.no_grad():
+        network.body.dense2.weight.mul_(alpha)
+        network.body.dense2.bias.mul_(alpha).add_((1.0 - alpha) * z0)
+
+
+def fall_back(network: CostNet, train_samples: SampleSet, val_samples: SampleSet | None,
+              rule: str = "constant") -> dict:
+    """The recipe's fall-back toward the constant — the training samples' mean cost, predicted
+    everywhere — decided on the validation samples. ``"constant"``: when the network's
+    validation RMSE is not below the constant's, the network becomes that constant
+    (:func:`constant_network`). ``"shrink"``: the network is pulled toward the constant by
+    the factor α of :func:`shrink_network` with the lowest validation RMSE (grid of
+    :data:`SHRINK_STEP`; the smallest of equals), α = 0 being the constant. Returns the card's
+    ``training.fallback`` record (``used``: the model is the constant)."""
+    if rule not in FALLBACKS:
+        raise TerrexError(f"unknown fall-back {rule!r} (known: {', '.join(FALLBACKS)}, or none)")
     level = float(np.mean(train_samples.costs, dtype=np.float64))
     if val_samples is None or len(val_samples) == 0:
-        return {"used": False, "reason": "no validation samples", "level": level}
+        return {"rule": rule, "used": False, "alpha": 1.0, "reason": "no validation samples", "level": level}
     network_rmse = scores(network, val_samples)["rmse"]
     constant_rmse = rmse(np.full(len(val_samples), level), val_samples.costs)
-    used = not network_rmse < constant_rmse
-    if used:
-        constant_network(network, level)
-    return {"used": used, "level": level, "val_rmse_network": network_rmse, "val_rmse_constant": constant_rmse}
+    if rule == "constant":
+        alpha = 0.0 if not network_rmse < constant_rmse else 1.0
+    else:
+        network.eval()
+        with torch.inference_mode():
+            x = as_tensor(val_samples)
+            z = torch.cat([network.raw_log_cost(x[i:i + 4096]) for i in range(0, x.shape[0], 4096)]).double()
+        z0 = network.architecture.raw_log_cost(level)
+        alphas = np.round(np.arange(0.0, 1.0 + SHRINK_STEP / 2, SHRINK_STEP), 6)
+        errors = [rmse(network.architecture.adjust(z0 + a * (z - z0)).numpy(), val_samples.costs) for a in alphas]
+        alpha = float(alphas[int(np.argmin(errors))])
+    if alpha < 1.0:
+        shrink_network(network, level, alpha)
+    return {"rule": rule, "used": alpha == 0.0, "alpha": alpha, "level": level, "val_rmse_network": network_rmse,
+            "val_rmse_constant": constant_rmse, "val_rmse_kept": scores(network, val_samples)["rmse"]}
 
 
 def train(runs: list[Run], *, robot: str, cost: str, channels: list[str] | None = None, epochs: int | None = None,
@@ -369,7 +403,7 @@ def train(runs: list[Run], *, robot: str, cost: str, channels: list[str] | None 
 
     ``channels``: map layers to read (default: the robot's); ``val_runs``: validation runs
     (default: a seeded ``val_fraction`` of the runs' terrains, :func:`validation_split`).
-    The validation runs stop training early (``patience``) and decide the fall-back to the
+    The validation runs stop training early (``patience``) and decide the fall-back toward the
     constant (``fallback``, :func:`fall_back`); without validation runs all epochs run and the
     network is kept. ``options``: the fields of :class:`Recipe` but ``epochs`` — ``lr``,
     ``batch_size``, ``weight_decay``, ``loss``, ``patience``, ``augmentation``, ``fallback``,
@@ -418,8 +452,8 @@ def train(runs: list[Run], *, robot: str, cost: str, channels: list[str] | None 
     history = fit(network, train_samples, val_samples, epochs=epochs, lr=opts["lr"],
                   batch_size=opts["batch_size"], seed=seed, progress=progress, weight_decay=opts["weight_decay"],
                   loss=opts["loss"], patience=opts["patience"], augmentation=augmentation)
-    fallback = (fall_back(network, train_samples, val_samples) if opts["fallback"]
-                else {"used": False, "reason": "off"})
+    fallback = (fall_back(network, train_samples, val_samples, opts["fallback"]) if opts["fallback"]
+                else {"rule": None, "used": False, "alpha": 1.0, "reason": "off"})
     seconds = time.perf_counter() - started
     metrics = card_metrics(network, train_samples, val_samples)
     datasets = card_datasets(runs, val_runs or [])

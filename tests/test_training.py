@@ -111,11 +111,13 @@ def test_training_learns_a_learnable_cost(runs):
     baseline = rmse(np.full_like(measured, train_mean), measured)
     scores = costmodel.evaluate(model, runs[6:])
     assert scores["rmse"] < 0.4 * baseline
-    # the recipe restores the best epoch's weights: the model is the one of the lowest validation RMSE
-    best = model.card["training"]["best_epoch"]
+    # the recipe restores the best epoch's weights (the lowest validation RMSE), then shrinks toward
+    # the constant only as far as the validation runs ask
+    best, fallback = model.card["training"]["best_epoch"], model.card["training"]["fallback"]
     assert curve["val_rmse"][best - 1] == min(curve["val_rmse"])
-    assert scores["rmse"] == pytest.approx(curve["val_rmse"][best - 1], rel=1e-6)
-    assert model.card["training"]["fallback"]["used"] is False
+    assert fallback["val_rmse_network"] == pytest.approx(curve["val_rmse"][best - 1], rel=1e-5)
+    assert scores["rmse"] == pytest.approx(fallback["val_rmse_kept"], rel=1e-5) and fallback["alpha"] > 0.5
+    assert fallback["used"] is False
 
 
 def test_evaluate_agrees_with_scoring_the_pose_cells(runs):
@@ -190,7 +192,7 @@ def test_one_place_holds_every_default_of_the_recipe():
     assert TRAIN_OPTIONS == {k: v for k, v in vars(DEFAULT_RECIPE).items() if k != "epochs"}
     assert DEFAULT_RECIPE.patience and DEFAULT_RECIPE.fallback and DEFAULT_RECIPE.augmentation == "auto"
     assert (THESIS_RECIPE.patience, THESIS_RECIPE.weight_decay, THESIS_RECIPE.augmentation,
-            THESIS_RECIPE.fallback, THESIS_RECIPE.loss) == (None, 0.0, None, False, "mape")
+            THESIS_RECIPE.fallback, THESIS_RECIPE.loss) == (None, 0.0, None, None, "mape")
     with pytest.raises(Exception):
         DEFAULT_RECIPE.lr = 1.0      # frozen: one recipe object, never changed in place
 
@@ -233,7 +235,7 @@ def test_unlearnable_cost_falls_back_to_the_constant(runs):
         cost = 2.0 + np.random.default_rng(k).exponential(1.0, len(run.trajectory))
         noisy.append(Run(run.robot, run.area, run.source, run.map, run.trajectory, {"velocity": cost}))
     model = costmodel.train(noisy[:4], robot="scarab2", cost="velocity", epochs=30, seed=0, val_runs=noisy[4:],
-                            lr=1e-2, patience=None, weight_decay=0.0, augmentation=None)
+                            lr=1e-2, patience=None, weight_decay=0.0, augmentation=None, fallback="constant")
     fallback = model.card["training"]["fallback"]
     assert fallback["used"] and fallback["val_rmse_network"] >= fallback["val_rmse_constant"]
     costs = model.costmap(runs[0].map)
@@ -241,7 +243,7 @@ def test_unlearnable_cost_falls_back_to_the_constant(runs):
     assert np.nanmax(np.abs(costs - level)) < 1e-4 * level and np.isfinite(costs).sum() > 0
     # off, the over-fitted network is kept
     kept = costmodel.train(noisy[:4], robot="scarab2", cost="velocity", epochs=30, seed=0, val_runs=noisy[4:],
-                           lr=1e-2, patience=None, weight_decay=0.0, augmentation=None, fallback=False)
+                           lr=1e-2, patience=None, weight_decay=0.0, augmentation=None, fallback=None)
     assert not kept.card["training"]["fallback"]["used"] and np.nanstd(kept.costmap(runs[0].map)) > 0.01
 
 
@@ -257,3 +259,21 @@ def test_early_stopping_ends_training_and_the_thesis_recipe_runs_every_epoch(run
                              **{k: v for k, v in THESIS_RECIPE.options().items() if k not in ("window", "name")})
     assert thesis.card["training"]["epochs_run"] == 8 and thesis.card["training"]["augmentation"] is None
     assert stopped.card["training"]["augmentation"] == "dihedral" and stopped.card["training"]["weight_decay"] > 0
+
+
+def test_shrinkage_toward_the_constant_is_chosen_on_validation_and_folded_into_the_network(runs):
+    noisy = [Run(r.robot, r.area, r.source, r.map, r.trajectory,
+                 {"velocity": r.cost("velocity") + np.random.default_rng(k).exponential(1.5, len(r.trajectory))})
+             for k, r in enumerate(runs[:6])]
+    model = costmodel.train(noisy[:4], robot="scarab2", cost="velocity", epochs=20, seed=0, val_runs=noisy[4:],
+                            lr=1e-2, patience=None, fallback="shrink")
+    record = model.card["training"]["fallback"]
+    assert record["rule"] == "shrink" and 0.0 <= record["alpha"] <= 1.0
+    # the grid holds α = 0 (the constant) and 1 (the network): the kept model is at least as good as both
+    assert record["val_rmse_kept"] <= min(record["val_rmse_network"], record["val_rmse_constant"]) + 1e-6
+    assert costmodel.evaluate(model, noisy[4:])["rmse"] == pytest.approx(record["val_rmse_kept"], rel=1e-5)
+    # folded into the output layer: the costmap is still the windows' own scores
+    terrain = runs[6].map
+    rows, cols = (grid.ravel() for grid in np.indices(terrain.shape))
+    reference = model.score_cells(terrain, rows, cols).reshape(terrain.shape)
+    np.testing.assert_allclose(model.costmap(terrain), reference, rtol=1e-4)

@@ -39,8 +39,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                        help=f"stop after this many epochs without a better validation RMSE and keep the best "
                             f"epoch (default {recipe.patience}; 0: train every epoch)")
     train.add_argument("--no-augmentation", action="store_true", help="do not train on mirrored/rotated windows")
-    train.add_argument("--no-fallback", action="store_true",
-                       help="keep the network even when the validation runs find it worse than the constant")
+    train.add_argument("--fallback", choices=("constant", "shrink", "none"), default=recipe.fallback or "none",
+                       help="toward the constant (the training mean) when the validation terrains say so: "
+                            "constant (when the network is worse), shrink (by the factor with the lowest validation "
+                            f"RMSE) or none (default {recipe.fallback})")
     train.add_argument("--average-cells", action="store_true",
                        help="one sample per visited cell with the mean cost of its poses")
     train.add_argument("--ensemble", type=int, default=1, metavar="M",
@@ -148,8 +150,7 @@ def train_command(args: argparse.Namespace) -> int:
                    average_cells=args.average_cells, name=args.name)
     if args.no_augmentation:
         options["augmentation"] = None
-    if args.no_fallback:
-        options["fallback"] = False
+    options["fallback"] = None if args.fallback == "none" else args.fallback
     common = dict(robot=args.robot, cost=args.cost, channels=parse_csv_list(args.channels), epochs=args.epochs,
                   seed=args.seed, **options)
     if args.ensemble > 1:
@@ -185,6 +186,10 @@ def recipe_notes(card: dict) -> list[str]:
         notes.append(f"fall-back: the network was no better than the constant on the validation terrains "
                      f"(RMSE {fallback['val_rmse_network']:.3f} vs {fallback['val_rmse_constant']:.3f}); "
                      f"the model predicts the constant {fallback['level']:.3f} everywhere")
+    elif fallback.get("alpha", 1.0) < 1.0:
+        notes.append(f"shrunk toward the constant {fallback['level']:.3f} by α = {fallback['alpha']:g} (validation RMSE "
+                     f"network {fallback['val_rmse_network']:.3f}, constant {fallback['val_rmse_constant']:.3f}, "
+                     f"kept {fallback['val_rmse_kept']:.3f})")
     ensemble = card.get("ensemble")
     if ensemble:
         fallen = sum(ensemble["member_fallback"])

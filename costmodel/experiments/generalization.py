@@ -9,8 +9,9 @@ For each data set and cost method, the terrains are dealt into **outer folds**; 
 fold's terrains are held out while everything is learnt from the others:
 
 1. **Settings by inner cross-validation** (nested): the training terrains are dealt into
-   inner folds; every candidate recipe (:data:`CANDIDATES`) trains on the other inner folds
-   and predicts each inner fold; the candidate with the lowest pooled inner RMSE is chosen.
+   inner folds; every candidate recipe of the data set (``Dataset.candidates``) trains on the
+   other inner folds and predicts each inner fold; the candidate with the lowest pooled inner
+   RMSE is chosen.
    The outer fold's terrains take no part.
 2. **The model**: an ensemble of ``members`` trainings of the chosen recipe on all training
    terrains (member ``k`` with seed ``k``: its own initialisation and validation terrains,
@@ -54,15 +55,23 @@ class Candidate:
     over the default recipe."""
 
     name: str
-    options: dict = field(default_factory=dict)
+    options: dict = field(default_factory=dict, hash=False)
 
 
-# The recipes the inner cross-validation chooses between (docs/model.md "The recipe" says
-# which data informed this list).
-CANDIDATES = (
+SMALL = {"conv1": 16, "conv2": 32, "dense": 16, "dropout": 0.3}
+# The recipes the inner cross-validation chooses between, per robot (docs/model.md
+# "Generalization" says which data informed these lists). The simulated robots keep the
+# thesis's map-frame windows; the Pioneer may also look ahead in its own frame: a 1.2 m
+# window whose centre lies 0.375 m ahead (from 0.225 m behind the robot's centre to 0.975 m
+# ahead of it), with the smaller network its 15 × 15 corners can afford.
+SIM_CANDIDATES = (
     Candidate("mse", {"loss": "mse"}),
-    Candidate("mse-small", {"loss": "mse", "weight_decay": 1e-3,
-                            "architecture": {"conv1": 16, "conv2": 32, "dense": 16, "dropout": 0.3}}),
+    Candidate("mse-small", {"loss": "mse", "weight_decay": 1e-3, "architecture": SMALL}),
+)
+PIONEER_CANDIDATES = (
+    Candidate("map-mse", {"loss": "mse"}),
+    Candidate("robot16-ahead5-small", {"loss": "mse", "weight_decay": 1e-3, "architecture": SMALL, "window": 16,
+                                        "window_frame": "robot", "window_ahead": 5}),
 )
 
 
@@ -77,6 +86,7 @@ class Dataset:
     pool: PoolSpec | None
     outer_folds: int | None
     channels: tuple[str, ...] = ("elevation",)
+    candidates: tuple[Candidate, ...] = SIM_CANDIDATES
 
 
 @dataclass(frozen=True)
@@ -89,12 +99,12 @@ class Sizes:
     epochs: int
     patience: int
     pioneer_runs: tuple[str, ...] | None = None   # run file stems (None: all)
-    candidates: tuple[Candidate, ...] = CANDIDATES
 
 
 FULL = Sizes(
     datasets=(
-        Dataset(PIONEER, "pioneer3at", ("velocity", "slope", "difference"), None, None),
+        Dataset(PIONEER, "pioneer3at", ("velocity", "slope", "difference"), None, None,
+                candidates=PIONEER_CANDIDATES),
         Dataset("scarab2", "scarab2", ("velocity", "slope", "difference"),
                 PoolSpec("scarab2", seed=11, runs=48, duration_s=60.0, size_m=16.0, runs_per_terrain=2), 6,
                 ("elevation", "a", "b")),
@@ -104,7 +114,7 @@ FULL = Sizes(
     inner_folds=3, members=5, epochs=300, patience=30)
 QUICK = Sizes(
     datasets=(
-        Dataset(PIONEER, "pioneer3at", ("velocity",), None, None),
+        Dataset(PIONEER, "pioneer3at", ("velocity",), None, None, candidates=PIONEER_CANDIDATES),
         Dataset("scarab2", "scarab2", ("velocity",),
                 PoolSpec("scarab2", seed=11, runs=8, duration_s=20.0, size_m=8.0, runs_per_terrain=2), 2,
                 ("elevation", "a", "b")),
@@ -207,13 +217,13 @@ def plan_folds(datasets: dict[Dataset, list[Path]], terrains: dict[Path, str], s
                 train_paths = [p for p in paths if terrains[p] not in test_terrains]
                 test_paths = [p for p in paths if terrains[p] in test_terrains]
                 fold = Fold(dataset, cost, index, test_terrains, rel(train_paths), rel(test_paths))
-                if len(size.candidates) > 1:
+                if len(dataset.candidates) > 1:
                     inner = terrain_folds([terrains[p] for p in train_paths], size.inner_folds, seed=index + 1)
                     for held in inner:
                         fit = [p for p in train_paths if terrains[p] not in held]
                         check = [p for p in train_paths if terrains[p] in held]
                         fold.inner_validation.append(rel(check))
-                        for candidate in size.candidates:
+                        for candidate in dataset.candidates:
                             spec = training_spec(dataset=dataset, cost=cost, runs=rel(fit), predict=rel(check),
                                                  seed=0, candidate=candidate, epochs=size.epochs,
                                                  patience=size.patience)
@@ -224,13 +234,14 @@ def plan_folds(datasets: dict[Dataset, list[Path]], terrains: dict[Path, str], s
     return folds, tasks
 
 
-def choose(fold: Fold, cache: Path, measured: dict[str, np.ndarray], size: Sizes) -> None:
+def choose(fold: Fold, cache: Path, measured: dict[str, np.ndarray]) -> None:
     """The candidate with the lowest RMSE over every inner validation pose (the first of
     equals), from the inner tasks' predictions."""
+    candidates = fold.dataset.candidates
     if not fold.inner:
-        fold.chosen = size.candidates[0].name
+        fold.chosen = candidates[0].name
         return
-    for candidate in size.candidates:
+    for candidate in candidates:
         errors = []
         for key, check in zip(fold.inner[candidate.name], fold.inner_validation):
             predictions = load_predictions(cache, key)
@@ -239,14 +250,14 @@ def choose(fold: Fold, cache: Path, measured: dict[str, np.ndarray], size: Sizes
                 keep = np.isfinite(y) & (y > 0) & np.isfinite(p)
                 errors.append((p[keep] - y[keep]) ** 2)
         fold.inner_rmse[candidate.name] = float(np.sqrt(np.mean(np.concatenate(errors))))
-    fold.chosen = min(size.candidates, key=lambda c: (fold.inner_rmse[c.name], size.candidates.index(c))).name
+    fold.chosen = min(candidates, key=lambda c: (fold.inner_rmse[c.name], candidates.index(c))).name
 
 
 def member_tasks(folds: list[Fold], size: Sizes) -> dict[str, dict]:
     """The members of every fold's model, of its chosen candidate (key → spec)."""
     tasks: dict[str, dict] = {}
-    by_name = {c.name: c for c in size.candidates}
     for fold in folds:
+        by_name = {c.name: c for c in fold.dataset.candidates}
         fold.members = []
         for member in range(size.members):
             spec = training_spec(dataset=fold.dataset, cost=fold.cost, runs=fold.train_runs, predict=fold.test_runs,
@@ -292,7 +303,7 @@ def run_generalization(out: str | os.PathLike, *, quick: bool = False, workers: 
     for fold in folds:
         measured = {str(path.relative_to(cache)): run.cost(fold.cost) for path, run in runs.items()
                     if run.robot == fold.dataset.robot}
-        choose(fold, cache, measured, size)
+        choose(fold, cache, measured)
     members = member_tasks(folds, size)
     cached += sum((model_dir(cache, key) / "result.json").is_file() for key in members)
     results.update(run_tasks({key: _task(key, spec) for key, spec in members.items()}, cache, workers=workers,

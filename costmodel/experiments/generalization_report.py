@@ -186,7 +186,8 @@ def table_lines(found: dict, folds: list[Fold], size: Sizes, run_info: dict) -> 
                      f"{inner} | {r['single_ratio']:.3f} | {r['model_ratio']:.3f} | {r['linear_ratio']:.3f} | "
                      f"{fallen} of {len(r['members'])} |")
     lines += ["", "## Candidates", ""]
-    lines += [f"* `{c.name}`: {c.options or 'the default recipe'}" for c in size.candidates]
+    lines += [f"* {d.name}, `{c.name}`: {c.options or 'the default recipe'}" for d in size.datasets
+              for c in d.candidates]
     lines += ["", "## Run", ""] + [f"* {key}: {value}" for key, value in run_info.items()] + [""]
     return lines
 
@@ -202,7 +203,8 @@ def write_outputs(out: Path, found: dict, folds: list[Fold], size: Sizes, run_in
     lines += ["## Figures", ""] + [f"![{p.stem}]({p.name})" for p in paths] + [""]
     (out / "TABLE.md").write_text("\n".join(lines))
     write_json(out / "results.json", {"summary": line, "folds": [fold.record for fold in folds], "run": run_info,
-                                      "candidates": [{"name": c.name, "options": c.options} for c in size.candidates],
+                                      "candidates": {d.name: [{"name": c.name, "options": c.options}
+                                                              for c in d.candidates] for d in size.datasets},
                                       "sizes": {"inner_folds": size.inner_folds, "members": size.members,
                                                 "epochs": size.epochs, "patience": size.patience}})
     return line
