@@ -54,8 +54,8 @@ class Recipe:
     lr: float = 1e-3                  # Adam(W) learning rate
     batch_size: int = 256
     weight_decay: float = 1e-4        # AdamW's decoupled weight decay (0: plain Adam)
-    loss: str = "mape"                # "mape" (Eq. 11) or "mse"
-    patience: int | None = 30         # epochs without a lower validation RMSE before stopping (the best
+    loss: str = "mse"                 # "mse" or "mape" (Eq. 11)
+    patience: int | None = 20         # epochs without a lower validation RMSE before stopping (the best
                                       # epoch's weights are restored); None: train all epochs
     augmentation: str | None = AUTO   # window symmetries (costmodel.augment); "auto": the robot's
     fallback: str | None = "shrink"   # "constant": the constant when the validation terrains say the

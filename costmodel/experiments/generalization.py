@@ -59,18 +59,23 @@ class Candidate:
 
 
 SMALL = {"conv1": 16, "conv2": 32, "dense": 16, "dropout": 0.3}
-# The recipes the inner cross-validation chooses between, per robot (docs/model.md
-# "Generalization" says which data informed these lists). The simulated robots keep the
-# thesis's map-frame windows; the Pioneer may also look ahead in its own frame: a 1.2 m
-# window whose centre lies 0.375 m ahead (from 0.225 m behind the robot's centre to 0.975 m
-# ahead of it), with the smaller network its 15 × 15 corners can afford.
-SIM_CANDIDATES = (
-    Candidate("mse", {"loss": "mse"}),
-    Candidate("mse-small", {"loss": "mse", "weight_decay": 1e-3, "architecture": SMALL}),
+# The recipes the inner cross-validation chooses between, per robot, over the default recipe
+# (docs/model.md "Generalization" says which data informed these lists): the thesis's
+# map-frame window, or the robot's own frame — Scarab II looking 2 cells (0.15 m) ahead, Spot
+# centred (its cost is the feet under it), the Pioneer a 1.2 m window whose centre lies
+# 0.375 m ahead (from 0.225 m behind the robot's centre to 0.975 m ahead of it), with the
+# smaller network its 15 × 15 corners can afford.
+SCARAB_CANDIDATES = (
+    Candidate("map", {}),
+    Candidate("robot-ahead2", {"window_frame": "robot", "window_ahead": 2}),
+)
+SPOT_CANDIDATES = (
+    Candidate("map", {}),
+    Candidate("robot", {"window_frame": "robot", "window_ahead": 0}),
 )
 PIONEER_CANDIDATES = (
-    Candidate("map-mse", {"loss": "mse"}),
-    Candidate("robot16-ahead5-small", {"loss": "mse", "weight_decay": 1e-3, "architecture": SMALL, "window": 16,
+    Candidate("map", {}),
+    Candidate("robot16-ahead5-small", {"weight_decay": 1e-3, "architecture": SMALL, "window": 16,
                                         "window_frame": "robot", "window_ahead": 5}),
 )
 
@@ -86,7 +91,7 @@ class Dataset:
     pool: PoolSpec | None
     outer_folds: int | None
     channels: tuple[str, ...] = ("elevation",)
-    candidates: tuple[Candidate, ...] = SIM_CANDIDATES
+    candidates: tuple[Candidate, ...] = SCARAB_CANDIDATES
 
 
 @dataclass(frozen=True)
@@ -106,12 +111,13 @@ FULL = Sizes(
         Dataset(PIONEER, "pioneer3at", ("velocity", "slope", "difference"), None, None,
                 candidates=PIONEER_CANDIDATES),
         Dataset("scarab2", "scarab2", ("velocity", "slope", "difference"),
-                PoolSpec("scarab2", seed=11, runs=48, duration_s=60.0, size_m=16.0, runs_per_terrain=2), 6,
+                PoolSpec("scarab2", seed=11, runs=48, duration_s=60.0, size_m=16.0, runs_per_terrain=2), 4,
                 ("elevation", "a", "b")),
         Dataset("spot", "spot", ("angle",),
-                PoolSpec("spot", seed=12, runs=48, duration_s=60.0, size_m=16.0, runs_per_terrain=2), 6),
+                PoolSpec("spot", seed=12, runs=32, duration_s=45.0, size_m=16.0, runs_per_terrain=2), 4,
+                candidates=SPOT_CANDIDATES),
     ),
-    inner_folds=3, members=5, epochs=300, patience=30)
+    inner_folds=2, members=3, epochs=200, patience=15)
 QUICK = Sizes(
     datasets=(
         Dataset(PIONEER, "pioneer3at", ("velocity",), None, None, candidates=PIONEER_CANDIDATES),
@@ -119,7 +125,8 @@ QUICK = Sizes(
                 PoolSpec("scarab2", seed=11, runs=8, duration_s=20.0, size_m=8.0, runs_per_terrain=2), 2,
                 ("elevation", "a", "b")),
         Dataset("spot", "spot", ("angle",),
-                PoolSpec("spot", seed=12, runs=8, duration_s=20.0, size_m=8.0, runs_per_terrain=2), 2),
+                PoolSpec("spot", seed=12, runs=8, duration_s=20.0, size_m=8.0, runs_per_terrain=2), 2,
+                candidates=SPOT_CANDIDATES),
     ),
     inner_folds=2, members=2, epochs=6, patience=3,
     pioneer_runs=tuple(f"{area}_training_{k}" for area in ("custom1", "rails2", "steps2") for k in (2, 3)))
