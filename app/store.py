@@ -36,6 +36,7 @@ from costmodel.errors import ModelError, TerrexError
 
 WEIGHTS_FILE = "model.safetensors"
 CARD_FILE = "card.json"
+COSTMAP_LAYERS = ("mean", "sigma")   # a costmap's stored layers: the cost, and an ensemble's σ
 
 SCHEMA = """
 CREATE TABLE IF NOT EXISTS robots (
@@ -245,7 +246,7 @@ class Store:
             conn.execute("DELETE FROM maps WHERE id = ?", (map_id,))
         self.map_path(map_id).unlink(missing_ok=True)
         for costmap_id in costmaps:
-            self.costmap_path(costmap_id).unlink(missing_ok=True)
+            self.remove_costmap_files(costmap_id)
 
     # --- datasets (run files) -----------------------------------------------------------------
 
@@ -423,7 +424,7 @@ class Store:
         for row in rows:
             shutil.rmtree(self.root / "models" / row["digest"], ignore_errors=True)
         for costmap_id in costmaps:
-            self.costmap_path(costmap_id).unlink(missing_ok=True)
+            self.remove_costmap_files(costmap_id)
 
     # --- costmaps (a cache: computed from a map and a model version) --------------------------
 
@@ -431,27 +432,37 @@ class Store:
     def costmap_id(map_id: str, model: ModelRef) -> str:
         return hashlib.sha256(f"{map_id}|{model}".encode()).hexdigest()
 
-    def costmap_path(self, costmap_id: str) -> Path:
-        return _sharded(self.root / "costmaps", costmap_id, ".npy")
+    def costmap_path(self, costmap_id: str, layer: str = "mean") -> Path:
+        """The ``.npy`` of a costmap's layer: ``mean`` (the cost), or an ensemble's ``sigma``."""
+        return _sharded(self.root / "costmaps", costmap_id, ".npy" if layer == "mean" else f".{layer}.npy")
+
+    def remove_costmap_files(self, costmap_id: str) -> None:
+        for layer in COSTMAP_LAYERS:
+            self.costmap_path(costmap_id, layer).unlink(missing_ok=True)
 
     def find_costmap(self, map_id: str, model: ModelRef) -> dict | None:
         """The cached costmap of ``map_id`` under resolved ``model``, or None."""
         row = self.db.one("SELECT info FROM costmaps WHERE map_id = ? AND model = ?", (map_id, str(model)))
         return json.loads(row["info"]) if row else None
 
-    def add_costmap(self, map_id: str, model: ModelRef, costs: np.ndarray, extra: dict) -> dict:
-        """Cache ``costs`` (float32 [H, W], NaN unknown) for ``map_id`` under resolved ``model``."""
+    def add_costmap(self, map_id: str, model: ModelRef, costs: np.ndarray, extra: dict,
+                    sigma: np.ndarray | None = None) -> dict:
+        """Cache ``costs`` (float32 [H, W], NaN unknown) for ``map_id`` under resolved ``model``,
+        with an ensemble's ``sigma`` of the same shape as a second layer."""
         costmap_id = self.costmap_id(map_id, model)
-        buffer = io.BytesIO()
-        np.save(buffer, np.ascontiguousarray(costs, dtype=np.float32), allow_pickle=False)
-        tmp = self.temp_file(".npy")
-        try:
-            tmp.write_bytes(buffer.getvalue())
-            move_into_place(tmp, self.costmap_path(costmap_id))
-        finally:
-            tmp.unlink(missing_ok=True)
+        layers = {"mean": costs} if sigma is None else {"mean": costs, "sigma": sigma}
+        for layer, values in layers.items():
+            buffer = io.BytesIO()
+            np.save(buffer, np.ascontiguousarray(values, dtype=np.float32), allow_pickle=False)
+            tmp = self.temp_file(".npy")
+            try:
+                tmp.write_bytes(buffer.getvalue())
+                move_into_place(tmp, self.costmap_path(costmap_id, layer))
+            finally:
+                tmp.unlink(missing_ok=True)
         known = costs[np.isfinite(costs)]
         info = {"id": costmap_id, "map_id": map_id, "model": str(model), "shape": list(costs.shape),
+                "layers": list(layers),
                 "stats": {"min": float(known.min()) if known.size else None,
                           "max": float(known.max()) if known.size else None,
                           "mean": float(known.mean()) if known.size else None,
@@ -473,10 +484,10 @@ class Store:
     def list_costmaps(self) -> list[dict]:
         return [json.loads(r["info"]) for r in self.db.query("SELECT info FROM costmaps ORDER BY created, id")]
 
-    def load_costmap(self, costmap_id: str) -> np.ndarray:
+    def load_costmap(self, costmap_id: str, layer: str = "mean") -> np.ndarray:
         self.get_costmap(costmap_id)
         try:
-            return np.load(self.costmap_path(costmap_id), allow_pickle=False)
+            return np.load(self.costmap_path(costmap_id, layer), allow_pickle=False)
         except FileNotFoundError:
             raise NotFound(f"no costmap {costmap_id!r}") from None
 
@@ -484,7 +495,7 @@ class Store:
         self.get_costmap(costmap_id)
         with self.db.write() as conn:
             conn.execute("DELETE FROM costmaps WHERE id = ?", (costmap_id,))
-        self.costmap_path(costmap_id).unlink(missing_ok=True)
+        self.remove_costmap_files(costmap_id)
 
     def ping(self) -> None:
         """Raise when the database cannot be read (readiness)."""

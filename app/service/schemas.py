@@ -219,6 +219,7 @@ class CostmapOut(BaseModel):
     model: str = Field(description="name@version that scored the map")
     robot: str | None
     shape: list[int]
+    layers: list[str] = Field(["mean"], description="mean (the cost), and sigma for an ensemble model")
     resolution: float
     origin: list[float]
     frame: str

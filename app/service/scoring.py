@@ -103,13 +103,15 @@ class Scorer:
             self.maps.put(map_id, terrain)
         return terrain
 
-    def array(self, costmap_id: str) -> np.ndarray:
-        """A cached costmap's values, float32 [H, W] (read-only: shared between requests)."""
-        costs = self.arrays.get(costmap_id)
+    def array(self, costmap_id: str, layer: str = "mean") -> np.ndarray:
+        """A cached costmap's values, float32 [H, W] (read-only: shared between requests):
+        the cost, or with ``layer="sigma"`` an ensemble's σ."""
+        key = costmap_id if layer == "mean" else f"{costmap_id}:{layer}"
+        costs = self.arrays.get(key)
         if costs is None:
-            costs = self.store.load_costmap(costmap_id)
+            costs = self.store.load_costmap(costmap_id, layer)
             costs.flags.writeable = False
-            self.arrays.put(costmap_id, costs)
+            self.arrays.put(key, costs)
         return costs
 
     def costmap(self, map_id: str, ref: str) -> tuple[dict, np.ndarray, bool]:
@@ -125,10 +127,11 @@ class Scorer:
             terrain = self.terrain(map_id)
             model = self.model(resolved)
             start = time.perf_counter()
-            costs = np.asarray(model.costmap(terrain), dtype=np.float32)
+            layers = model.costmap_layers(terrain)
+            costs = np.asarray(layers["mean"], dtype=np.float32)
             seconds = time.perf_counter() - start
             info = self.store.add_costmap(map_id, resolved, costs, {"robot": getattr(model, "robot", None),
-                                                                     "seconds": seconds})
+                                                                     "seconds": seconds}, sigma=layers["sigma"])
             costs.flags.writeable = False
             self.arrays.put(info["id"], costs)
             return info, costs, False

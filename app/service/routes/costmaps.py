@@ -18,6 +18,11 @@ CostmapId = Path(pattern=r"^[0-9a-f]{64}$")
 JSON_MAX_CELLS = 2048 * 2048  # nested JSON rows beyond this are hundreds of MB: use npy
 
 
+class Layer(str, enum.Enum):
+    mean = "mean"
+    sigma = "sigma"
+
+
 class Format(str, enum.Enum):
     json = "json"
     npy = "npy"
@@ -43,7 +48,8 @@ def describe(ctx: Context, info: dict, cached: bool) -> dict:
     """A costmap's description: cache record, map geometry, links to its formats."""
     geometry = ctx.store.get_map(info["map_id"])
     link = f"/v1/costmaps/{info['id']}"
-    return {**info, "robot": info.get("robot"), "resolution": geometry["resolution"], "origin": geometry["origin"],
+    return {**info, "robot": info.get("robot"), "layers": info.get("layers", ["mean"]),
+            "resolution": geometry["resolution"], "origin": geometry["origin"],
             "frame": geometry["frame"], "cached": cached,
             "links": {"self": link, **{f.value: f"{link}?format={f.value}" for f in Format}}}
 
@@ -77,11 +83,18 @@ def get_costmap(costmap_id: str = CostmapId, format: Format | None = Query(None)
                                     description="occupancy_grid: cost mapped to 0"),
                 lethal: float = Query(costmap_formats.LETHAL_COST, allow_inf_nan=False,
                                       description="occupancy_grid: cost mapped to 100"),
+                layer: Layer = Query(Layer.mean, description="mean (the cost) or sigma (an ensemble's σ; "
+                                                             "json, npy, png)"),
                 ctx: Context = Depends(get_context)):
     info = describe(ctx, ctx.store.get_costmap(costmap_id), True)
     if format is None:
         return info
-    costs = ctx.scorer.array(costmap_id)
+    if layer is Layer.sigma and "sigma" not in info["layers"]:
+        raise TerrexError(f"costmap {costmap_id} has no sigma layer: model {info['model']} is a single network "
+                          f"(σ comes from an ensemble)")
+    if layer is Layer.sigma and format is Format.occupancy_grid:
+        raise TerrexError("an OccupancyGrid holds the cost (layer=mean); ask for the sigma layer as json, npy or png")
+    costs = ctx.scorer.array(costmap_id, layer.value)
     if format is Format.json:
         if costs.size > JSON_MAX_CELLS:
             raise TerrexError(f"a {costs.shape[0]} x {costs.shape[1]} costmap is too large for format=json "
@@ -92,7 +105,8 @@ def get_costmap(costmap_id: str = CostmapId, format: Format | None = Query(None)
         return Response(costmap_formats.npy_bytes(costs), media_type="application/x-npy",
                         headers={"Content-Disposition": f'attachment; filename="{costmap_id}.npy"'})
     if format is Format.png:
-        return Response(costmap_formats.png_bytes(costs, info, f"costmap, {info['model']}"), media_type="image/png")
+        title = f"{'σ of the ' if layer is Layer.sigma else ''}costmap, {info['model']}"
+        return Response(costmap_formats.png_bytes(costs, info, title), media_type="image/png")
     if not lethal > free:
         raise TerrexError(f"lethal ({lethal}) must be greater than free ({free})")
     return JSONResponse(costmap_formats.occupancy_grid(costs, info, free, lethal))

@@ -1,0 +1,54 @@
+"""An ensemble model in the service: σ as a second costmap layer in JSON, npy and PNG; the
+OccupancyGrid stays the mean cost."""
+
+from __future__ import annotations
+
+import io
+
+import numpy as np
+import pytest
+from test_service_harness import Server, map_json, upload_model
+from test_training import synthetic_run
+
+from costmodel.ensemble import member_models, train_ensemble
+
+
+@pytest.fixture(scope="module")
+def served(tmp_path_factory):
+    runs = [synthetic_run(seed, size=40, poses=200) for seed in range(4)]
+    ensemble = train_ensemble(runs[:3], members=2, workers=1, robot="scarab2", cost="velocity", epochs=2)
+    folder = ensemble.save(tmp_path_factory.mktemp("ensemble") / "model")
+    server = Server(tmp_path_factory.mktemp("svc") / "data").start()
+    yield server, ensemble, runs[3].map, folder
+    server.stop()
+
+
+def test_sigma_layer_in_every_format_but_the_occupancy_grid(served):
+    server, ensemble, terrain, folder = served
+    with server.client() as client:
+        assert upload_model(client, "s2-ensemble", folder).status_code == 201
+        layers = {name: terrain.layer(name) for name in ("a", "b")}
+        map_id = client.post("/v1/maps", json=map_json(terrain.layer("elevation"), **layers)).json()["id"]
+        costmap = client.post("/v1/costmaps", json={"map_id": map_id, "model": "s2-ensemble@1"}).json()
+        assert costmap["layers"] == ["mean", "sigma"]
+        expected = ensemble.costmap_layers(terrain)
+        link = f"/v1/costmaps/{costmap['id']}"
+        mean = np.load(io.BytesIO(client.get(f"{link}?format=npy").content), allow_pickle=False)
+        sigma = np.load(io.BytesIO(client.get(f"{link}?format=npy&layer=sigma").content), allow_pickle=False)
+        np.testing.assert_allclose(mean, expected["mean"], rtol=1e-5)
+        np.testing.assert_allclose(sigma, expected["sigma"], rtol=1e-5)
+        rows = client.get(f"{link}?format=json&layer=sigma").json()["data"]
+        assert rows[10][10] == pytest.approx(float(sigma[10, 10]), rel=1e-6) and rows[0][0] is None
+        assert client.get(f"{link}?format=png&layer=sigma").content[:8] == b"\x89PNG\r\n\x1a\n"
+        refused = client.get(f"{link}?format=occupancy_grid&layer=sigma")
+        assert refused.status_code == 422 and "OccupancyGrid" in refused.json()["detail"]
+        grid = client.get(f"{link}?format=occupancy_grid").json()
+        assert len(grid["data"]) == mean.size
+        assert client.get(f"{link}?format=npy&layer=variance").status_code == 422
+        # a single model's costmap has no sigma layer: a clear 4xx naming why
+        single = member_models(ensemble)[0].save(folder.parent / "single")
+        assert upload_model(client, "s2-single", single).status_code == 201
+        plain = client.post("/v1/costmaps", json={"map_id": map_id, "model": "s2-single@1"}).json()
+        assert plain["layers"] == ["mean"]
+        refused = client.get(f"/v1/costmaps/{plain['id']}?format=npy&layer=sigma")
+        assert refused.status_code == 422 and "single network" in refused.json()["detail"]
