@@ -108,7 +108,7 @@ class Sizes:
 
 FULL = Sizes(
     datasets=(
-        Dataset(PIONEER, "pioneer3at", ("velocity", "slope", "difference"), None, None,
+        Dataset(PIONEER, "pioneer3at", ("velocity", "slope", "difference"), None, 6,
                 candidates=PIONEER_CANDIDATES),
         Dataset("scarab2", "scarab2", ("velocity", "slope", "difference"),
                 PoolSpec("scarab2", seed=11, runs=48, duration_s=60.0, size_m=16.0, runs_per_terrain=2), 4,
@@ -117,7 +117,7 @@ FULL = Sizes(
                 PoolSpec("spot", seed=12, runs=32, duration_s=45.0, size_m=16.0, runs_per_terrain=2), 4,
                 candidates=SPOT_CANDIDATES),
     ),
-    inner_folds=2, members=3, epochs=200, patience=15)
+    inner_folds=2, members=3, epochs=150, patience=10)
 QUICK = Sizes(
     datasets=(
         Dataset(PIONEER, "pioneer3at", ("velocity",), None, None, candidates=PIONEER_CANDIDATES),
