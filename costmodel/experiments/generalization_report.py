@@ -12,6 +12,7 @@ from costmodel.experiments.generalization import (PIONEER, Fold, Sizes, load_pre
                                                   write_json)
 from costmodel.experiments.geometric import LinearGeometric, pose_features
 from costmodel.experiments.scores import coverage, predictor_scores
+from costmodel.experiments.tasks import model_dir
 from costmodel.robots import get_robot
 from costmodel.run import Run
 from costmodel.samples import (DEFAULT_MAX_UNKNOWN_FRACTION, max_unknown_cells, unknown_counts, window_start,
@@ -94,9 +95,19 @@ def fold_poses(fold: Fold, runs: dict[Path, Run], cache: Path, pioneer_data: Pat
                    "test_terrains": fold.test_terrains, "test_runs": [Path(p).stem for p in fold.test_runs],
                    "train_runs": len(fold.train_runs), "chosen": fold.chosen, "inner_rmse": fold.inner_rmse,
                    "sigma_floor": floor, "constant_level": level, "linear": linear.record(),
-                   "members": [{key: results[k][key] for key in ("val", "fallback", "best_epoch", "epochs_run")}
-                               for k in fold.members]}
+                   "members": [member_record(cache, key, results[key]) for key in fold.members]}
     return found
+
+
+def member_record(cache: Path, key: str, result: dict) -> dict:
+    """What a member's training decided: validation scores, fall-back (and its shrinkage α, from
+    the saved card), the epoch kept and the epochs run."""
+    import json
+
+    card = json.loads((model_dir(cache, key) / "card.json").read_text())
+    fallback = card["training"].get("fallback") or {}
+    return {**{name: result[name] for name in ("val", "fallback", "best_epoch", "epochs_run")},
+            "alpha": fallback.get("alpha"), "validation_split": card["training"].get("validation_split")}
 
 
 def aggregate(folds: list[Fold], runs: dict[Path, Run], cache: Path, pioneer_data: Path, results: dict) -> dict:
@@ -175,16 +186,22 @@ def table_lines(found: dict, folds: list[Fold], size: Sizes, run_info: dict) -> 
                          f"{auc} | {_f(model.get('coverage_2sigma'))} |")
     lines += ["", "## Outer folds", "",
               "| data set | cost | fold | held-out terrains | poses | chosen | inner RMSE by candidate | "
-              "single / constant | model / constant | linear / constant | members fallen back |",
+              "single / constant | model / constant | linear / constant | members' α (0: constant) |",
               "|" + "---|" * 11]
     for fold in folds:
         r = fold.record
         inner = ", ".join(f"{k} {v:.3f}" for k, v in r["inner_rmse"].items()) or "—"
-        fallen = sum(m["fallback"] for m in r["members"])
+        alphas = ", ".join("—" if m["alpha"] is None else f"{m['alpha']:g}" for m in r["members"])
         terrains = ", ".join(t.split(":", 1)[-1][:12] for t in r["test_terrains"])
         lines.append(f"| {r['dataset']} | {r['cost']} | {r['fold']} | {terrains} | {r['poses']} | {r['chosen']} | "
                      f"{inner} | {r['single_ratio']:.3f} | {r['model_ratio']:.3f} | {r['linear_ratio']:.3f} | "
-                     f"{fallen} of {len(r['members'])} |")
+                     f"{alphas} |")
+    chosen: dict[str, dict[str, int]] = {}
+    for fold in folds:
+        counts = chosen.setdefault(fold.dataset.name, {c.name: 0 for c in fold.dataset.candidates})
+        counts[fold.chosen] += 1
+    lines += ["", "Chosen by the inner cross-validation (outer folds × costs): " + "; ".join(
+        f"{name}: " + ", ".join(f"{c} {n}" for c, n in counts.items()) for name, counts in chosen.items()) + "."]
     lines += ["", "## Candidates", ""]
     lines += [f"* {d.name}, `{c.name}`: {c.options or 'the default recipe'}" for d in size.datasets
               for c in d.candidates]
