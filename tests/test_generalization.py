@@ -84,7 +84,7 @@ def test_quick_protocol_end_to_end(tmp_path, capsys):
     assert "generalization: models" in captured.err                     # the progress bars
     table = (out / "TABLE.md").read_text()
     assert "| pioneer | velocity |" in table and "## Outer folds" in table
-    for name in ("scatter", "calibration", "runs"):
+    for name in ("scatter", "calibration", "runs", "costmaps"):
         assert (out / f"generalization_{name}.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     results = json.loads((out / "results.json").read_text())
     folds = results["folds"]

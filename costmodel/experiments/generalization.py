@@ -325,7 +325,7 @@ def run_generalization(out: str | os.PathLike, *, quick: bool = False, workers: 
                 "training time summed over trainings": f"{train_seconds:.0f} s",
                 "pools": ", ".join(f"{d.name}: {len(p)} runs on {len({terrains[x] for x in p})} terrains"
                                    for d, p in datasets.items())}
-    return write_outputs(out, found, folds, size, run_info)
+    return write_outputs(out, found, folds, size, run_info, runs, cache)
 
 
 def _task(key: str, spec: dict):

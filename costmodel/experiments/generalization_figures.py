@@ -87,3 +87,38 @@ def along_runs(path: Path, found: dict) -> Path:
         ax.set(title=f"{name} {cost}: held-out run {names[int(np.argmax(counts))]}", xlabel="t [s]", ylabel="cost")
         ax.legend(fontsize=7, ncol=5)
     return render.save(fig, path)
+
+
+def held_out_costmaps(path: Path, found: dict, runs: dict, cache: Path) -> Path:
+    """For each data set (its first cost, outer fold 0): the held-out terrain's map with the
+    runs driven on it, the fold's ensemble costmap (a robot-frame model: the least cost over its
+    heading bins) and its σ — what a user of a model that never saw the terrain gets."""
+    import matplotlib.pyplot as plt
+
+    from costmodel.ensemble import combine
+    from costmodel.experiments.tasks import model_dir
+    from costmodel.model import load_model
+
+    shown = [(name, *next(iter(costs.items()))) for name, costs in found.items()]
+    fig, axes = plt.subplots(len(shown), 3, figsize=(15, 4.6 * len(shown)), squeeze=False)
+    for row, (name, cost, entry) in zip(axes, shown):
+        fold = entry["folds"][0]
+        members = [load_model(model_dir(cache, key)) for key in fold.members]
+        model = combine(members, seeds=list(range(len(members)))) if len(members) > 1 else members[0]
+        held = [runs[cache / rel] for rel in fold.test_runs]
+        terrain = held[0].map
+        layers = model.costmap_layers(terrain)
+        render.draw_grid(row[0], terrain.layer("elevation"), terrain, f"{name}: held-out {held[0].area}"[:60],
+                         "terrain", "elevation [m]")
+        for run in held:
+            if run.map is terrain or run.map.shape == terrain.shape and np.array_equal(
+                    run.map.layer("elevation"), terrain.layer("elevation"), equal_nan=True):
+                row[0].plot(run.trajectory.x, run.trajectory.y, color="white", linewidth=0.7)
+        frame = "least over headings" if model.headings > 1 else "map frame"
+        render.draw_grid(row[1], layers["mean"], terrain, f"{cost} cost, fold {fold.index} model ({frame})", "magma",
+                         "cost")
+        if layers.get("sigma") is not None:
+            render.draw_grid(row[2], layers["sigma"], terrain, f"σ (ensemble of {model.members})", "viridis", "σ")
+        else:
+            row[2].axis("off")
+    return render.save(fig, path)

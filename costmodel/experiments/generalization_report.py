@@ -209,13 +209,15 @@ def table_lines(found: dict, folds: list[Fold], size: Sizes, run_info: dict) -> 
     return lines
 
 
-def write_outputs(out: Path, found: dict, folds: list[Fold], size: Sizes, run_info: dict) -> dict:
+def write_outputs(out: Path, found: dict, folds: list[Fold], size: Sizes, run_info: dict, runs: dict,
+                  cache: Path) -> dict:
     from costmodel.experiments import generalization_figures as figures
 
     line = summary_line(found)
     paths = [figures.scatter(out / "generalization_scatter.png", found),
              figures.calibration(out / "generalization_calibration.png", found),
-             figures.along_runs(out / "generalization_runs.png", found)]
+             figures.along_runs(out / "generalization_runs.png", found),
+             figures.held_out_costmaps(out / "generalization_costmaps.png", found, runs, cache)]
     lines = table_lines(found, folds, size, run_info)
     lines += ["## Figures", ""] + [f"![{p.stem}]({p.name})" for p in paths] + [""]
     (out / "TABLE.md").write_text("\n".join(lines))
