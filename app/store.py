@@ -40,6 +40,7 @@ from costmodel.errors import FormatError, ModelError, TerrexError
 
 WEIGHTS_FILE = "model.safetensors"
 CARD_FILE = "card.json"
+COSTMAP_LAYERS = ("mean", "sigma")   # a costmap's stored layers: the cost, and an ensemble's σ
 
 SCHEMA = """
 CREATE TABLE IF NOT EXISTS robots (
@@ -293,7 +294,7 @@ class Store:
                 raise NotFound(f"no map {map_id!r}")
         self.map_path(map_id).unlink(missing_ok=True)
         for costmap_id in costmaps:
-            self.costmap_path(costmap_id).unlink(missing_ok=True)
+            self.remove_costmap_files(costmap_id)
         return costmaps
 
     # --- datasets (run files) -----------------------------------------------------------------
@@ -509,7 +510,7 @@ class Store:
         for row in rows:
             shutil.rmtree(self.root / "models" / row["digest"], ignore_errors=True)
         for costmap_id in costmaps:
-            self.costmap_path(costmap_id).unlink(missing_ok=True)
+            self.remove_costmap_files(costmap_id)
         return costmaps
 
     # --- costmaps (a cache: computed from a map and a model version) --------------------------
@@ -518,32 +519,36 @@ class Store:
     def costmap_id(map_id: str, model: ModelRef) -> str:
         return hashlib.sha256(f"{map_id}|{model}".encode()).hexdigest()
 
-    def costmap_path(self, costmap_id: str) -> Path:
-        return _sharded(self.root / "costmaps", costmap_id, ".npy")
+    def costmap_path(self, costmap_id: str, layer: str = "mean") -> Path:
+        """The ``.npy`` of a costmap's layer: ``mean`` (the cost), or an ensemble's ``sigma``."""
+        return _sharded(self.root / "costmaps", costmap_id, ".npy" if layer == "mean" else f".{layer}.npy")
+
+    def remove_costmap_files(self, costmap_id: str) -> None:
+        for layer in COSTMAP_LAYERS:
+            self.costmap_path(costmap_id, layer).unlink(missing_ok=True)
 
     def find_costmap(self, map_id: str, model: ModelRef) -> dict | None:
         """The cached costmap of ``map_id`` under resolved ``model``, or None."""
         row = self.db.one("SELECT info FROM costmaps WHERE map_id = ? AND model = ?", (map_id, str(model)))
         return json.loads(row["info"]) if row else None
 
-    def add_costmap(self, map_id: str, model: ModelRef, costs: np.ndarray, extra: dict) -> dict:
-        """Cache ``costs`` (float32 [H, W], NaN unknown) for ``map_id`` under resolved ``model``."""
+    def add_costmap(self, map_id: str, model: ModelRef, costs: np.ndarray, extra: dict,
+                    sigma: np.ndarray | None = None) -> dict:
+        """Cache ``costs`` (float32 [H, W], NaN unknown) for ``map_id`` under resolved ``model``,
+        with an ensemble's ``sigma`` of the same shape as a second layer."""
         costmap_id = self.costmap_id(map_id, model)
+        layers = {"mean": costs} if sigma is None else {"mean": costs, "sigma": sigma}
         known = costs[np.isfinite(costs)]
         info = {"id": costmap_id, "map_id": map_id, "model": str(model), "shape": list(costs.shape),
+                "layers": list(layers),
                 "stats": {"min": float(known.min()) if known.size else None,
                           "max": float(known.max()) if known.size else None,
                           "mean": float(known.mean()) if known.size else None,
                           "unknown_fraction": float(1.0 - known.size / costs.size)},
                 **extra, "created": now()}
         with self._publishing(costmap_id):
-            tmp = self.temp_file(".npy")
-            try:
-                np.save(tmp, np.ascontiguousarray(costs, dtype=np.float32), allow_pickle=False)
-                path = move_into_place(tmp, self.costmap_path(costmap_id))
-            finally:
-                tmp.unlink(missing_ok=True)
-            with self._published([path], lambda: self._has_costmap(costmap_id)), self.db.write() as conn:
+            paths = [self._write_costmap_layer(costmap_id, layer, values) for layer, values in layers.items()]
+            with self._published(paths, lambda: self._has_costmap(costmap_id)), self.db.write() as conn:
                 if conn.execute("SELECT 1 FROM maps WHERE id = ?", (map_id,)).fetchone() is None:
                     raise NotFound(f"no map {map_id!r} (deleted while its costmap was computed)")
                 if conn.execute("SELECT 1 FROM models WHERE name = ? AND version = ?",
@@ -552,6 +557,14 @@ class Store:
                 conn.execute("INSERT OR REPLACE INTO costmaps VALUES (?, ?, ?, ?, ?)",
                              (costmap_id, map_id, str(model), json.dumps(info), info["created"]))
         return info
+
+    def _write_costmap_layer(self, costmap_id: str, layer: str, values: np.ndarray) -> Path:
+        tmp = self.temp_file(".npy")
+        try:
+            np.save(tmp, np.ascontiguousarray(values, dtype=np.float32), allow_pickle=False)
+            return move_into_place(tmp, self.costmap_path(costmap_id, layer))
+        finally:
+            tmp.unlink(missing_ok=True)
 
     def _has_costmap(self, costmap_id: str) -> bool:
         return self.db.one("SELECT 1 FROM costmaps WHERE id = ?", (costmap_id,)) is not None
@@ -565,10 +578,10 @@ class Store:
     def list_costmaps(self) -> list[dict]:
         return [json.loads(r["info"]) for r in self.db.query("SELECT info FROM costmaps ORDER BY created, id")]
 
-    def load_costmap(self, costmap_id: str) -> np.ndarray:
+    def load_costmap(self, costmap_id: str, layer: str = "mean") -> np.ndarray:
         self.get_costmap(costmap_id)
         try:
-            return np.load(self.costmap_path(costmap_id), allow_pickle=False)
+            return np.load(self.costmap_path(costmap_id, layer), allow_pickle=False)
         except FileNotFoundError:
             raise NotFound(f"no costmap {costmap_id!r}") from None
 
@@ -576,7 +589,7 @@ class Store:
         with self.db.write() as conn:
             if conn.execute("DELETE FROM costmaps WHERE id = ?", (costmap_id,)).rowcount == 0:
                 raise NotFound(f"no costmap {costmap_id!r}")
-        self.costmap_path(costmap_id).unlink(missing_ok=True)
+        self.remove_costmap_files(costmap_id)
 
     def ping(self) -> None:
         """Raise when the database cannot be read (readiness)."""

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 import os
 import struct
 import tempfile
@@ -28,6 +29,8 @@ from costmodel.errors import MapError, ModelError
 from costmodel.features import ELEVATION_FEATURES, FEATURES_ID, feature_channels, normalisation
 from costmodel.json_input import parse_json
 from costmodel.network import ARCHITECTURE_ID, LAYERS, Architecture, CostNet, check_window
+from costmodel.oriented import DEFAULT_HEADINGS, MAX_HEADINGS
+from costmodel.robots import check_frame
 from costmodel.terrain_map import MAX_RESOLUTION, MIN_RESOLUTION, check_name
 
 CARD_FORMAT = "terrex-model-card"
@@ -120,7 +123,40 @@ def validate_card(card: object) -> dict:
         raise ModelError(f"model card normalisation.scales must give one scale within ±{MAX_SCALE:g} per "
                          f"non-elevation channel")
     _adapter(card)
+    window_geometry(card)
+    _ensemble_members(card)
     return card
+
+
+def window_geometry(card: dict) -> tuple[str, int, int]:
+    """``(window_frame, window_ahead, headings)`` of a card; cards without them (older ones)
+    are map-frame models with one heading bin. A clear ModelError for values that do not fit."""
+    frame, ahead = card.get("window_frame", "map"), card.get("window_ahead", 0)
+    headings = card.get("headings", 1 if frame == "map" else DEFAULT_HEADINGS)
+    check_frame(frame, ahead, card["window"])
+    if isinstance(headings, bool) or not isinstance(headings, int) or not 1 <= headings <= MAX_HEADINGS:
+        raise ModelError(f"model card headings must be an integer in 1..{MAX_HEADINGS}, got {headings!r}")
+    if frame == "map" and headings != 1:
+        raise ModelError("a map-frame model's costs do not depend on the heading: its card's headings must be 1")
+    return frame, ahead, headings
+
+
+MAX_ENSEMBLE_MEMBERS = 64
+
+
+def _ensemble_members(card: dict) -> int | None:
+    """The card's ensemble size (``ensemble.members``, 2..64; ``costmodel.ensemble``) or None
+    for a single model."""
+    ensemble = card.get("ensemble")
+    if ensemble is None:
+        return None
+    members = ensemble.get("members") if isinstance(ensemble, dict) else None
+    if isinstance(members, bool) or not isinstance(members, int) or not 2 <= members <= MAX_ENSEMBLE_MEMBERS:
+        raise ModelError(f"model card ensemble.members must be an integer in 2..{MAX_ENSEMBLE_MEMBERS}")
+    floor = ensemble.get("sigma_floor")
+    if isinstance(floor, bool) or not isinstance(floor, (int, float)) or not math.isfinite(floor) or floor < 0:
+        raise ModelError("model card ensemble.sigma_floor must be a finite number of at least 0")
+    return members
 
 
 def _adapter(card: dict) -> dict | None:
@@ -148,13 +184,24 @@ def _adapter(card: dict) -> dict | None:
 
 
 def build_network(card: dict, device: str | torch.device = "cpu") -> CostNet:
-    """The (untrained) network a validated card describes (on ``meta``: shapes only)."""
+    """The (untrained) network a validated card describes (an ensemble of such networks when
+    the card has ``ensemble``); on ``device="meta"`` shapes only, nothing allocated."""
     architecture = Architecture.from_dict(card["architecture"]["layers"])
     adapter = _adapter(card)
-    with torch.device(device):
+    members = _ensemble_members(card)
+
+    def single() -> CostNet:
         if adapter is None:
             return CostNet(feature_channels(card["channels"]), architecture)
         return CostNet(adapter["to"], architecture, adapter_from=adapter["from"])
+
+    if members is not None:
+        from costmodel.ensemble import EnsembleNet
+
+        with torch.device(device):
+            return EnsembleNet([single() for _ in range(members)])
+    with torch.device(device):
+        return single()
 
 
 def safetensors_header(weights: bytes) -> dict[str, tuple[str, tuple[int, ...]]]:
@@ -281,8 +328,12 @@ def make_card(network: CostNet, *, name: str, robot: str, channels: list[str], w
               resolution: float, cost_method: str, max_unknown_fraction: float,
               scales: dict[str, float] | None = None, lineage: dict | None = None, datasets: list[dict] | None = None,
               metrics: dict | None = None, learning_curve: dict | None = None,
-              training: dict | None = None, version: int = 1) -> dict:
+              training: dict | None = None, version: int = 1, window_frame: str = "map",
+              window_ahead: int = 0, headings: int | None = None) -> dict:
     """A complete, validated card for ``network`` (its weights' sha256 included).
+
+    ``window_frame`` ``"map"`` or ``"robot"``, ``window_ahead`` (cells), ``headings`` K of its
+    oriented costmaps (default: 1 for a map-frame model, :data:`DEFAULT_HEADINGS` otherwise).
 
     ``lineage`` is None for a directly trained model; a transferred one gives
     ``{"teacher": {...}, "adapter": {"from": [...], "to": [...]} or None, "frozen_layers": l}``
@@ -300,6 +351,9 @@ def make_card(network: CostNet, *, name: str, robot: str, channels: list[str], w
         "robot": robot,
         "channels": list(channels),
         "window": window,
+        "window_frame": window_frame,
+        "window_ahead": window_ahead,
+        "headings": headings if headings is not None else (1 if window_frame == "map" else DEFAULT_HEADINGS),
         "resolution": float(resolution),
         "normalisation": norm,
         "max_unknown_fraction": float(max_unknown_fraction),
@@ -313,3 +367,9 @@ def make_card(network: CostNet, *, name: str, robot: str, channels: list[str], w
         "weights_sha256": sha256(weights_bytes(network)),
     }
     return validate_card(card)
+
+
+def make_card_like(network: CostNet, card: dict) -> dict:
+    """``card`` (a complete card of another network) for ``network``: its weights' sha256
+    filled in, validated."""
+    return validate_card({**card, "weights_sha256": sha256(weights_bytes(network))})

@@ -4,7 +4,12 @@ A profile is what :class:`costmodel.robots.RobotProfile` holds, as JSON (the bod
 service's ``PUT /v1/robots/{name}``, less ``default_model``)::
 
     {"kind": "wheeled", "window": 8, "channels": ["elevation"], "cost_methods": ["velocity", "slope"],
-     "default_cost": "velocity", "footprint": [0.6, 0.45], "mass": 20.0, "resolution": 0.075}
+     "default_cost": "velocity", "footprint": [0.6, 0.45], "mass": 20.0, "resolution": 0.075,
+     "window_frame": "robot", "window_ahead": "0.3m", "mirror_symmetric": true}
+
+``window`` and ``window_ahead`` may be cells or ``"<metres>m"``; ``window_m`` and
+``window_ahead_m`` (metres, as :meth:`RobotProfile.to_dict` writes them) are accepted too
+and must agree with them.
 
 The CLI keeps one file per robot, ``NAME.json``, in a profiles folder (``--profiles DIR``,
 default :func:`default_profiles_dir`). :func:`use_robot` makes a profile known to training
@@ -30,7 +35,8 @@ from costmodel.run import COST_METHODS
 # robot names: what the service's routes accept (app.refs.NAME_PATTERN), and safe as file names
 NAME_PATTERN = r"[A-Za-z0-9][A-Za-z0-9_.-]{0,63}"
 LAYER_PATTERN = r"[A-Za-z_][A-Za-z0-9_.-]{0,63}"
-FIELDS = ("kind", "window", "channels", "cost_methods", "default_cost", "footprint", "mass", "resolution")
+FIELDS = ("kind", "window", "window_m", "channels", "cost_methods", "default_cost", "footprint", "mass",
+          "resolution", "mirror_symmetric", "window_frame", "window_ahead", "window_ahead_m")
 _WHOLE = 1e-6      # a window in metres must be this close to a whole number of cells
 
 
@@ -52,24 +58,40 @@ def check_name(name: str) -> str:
     return name
 
 
-def window_cells(window: int | float | str, resolution: float) -> int:
-    """A window given in cells (an integer, or ``"16"``) or metres (``"1.2m"``) as cells of
-    ``resolution`` m; metres must make a whole number of cells."""
+def window_cells(window: int | float | str, resolution: float, field: str = "window") -> int:
+    """A length given in cells (an integer, or ``"16"``) or metres (``"1.2m"``) as cells of
+    ``resolution`` m; metres must make a whole number of cells. ``field`` names it in errors."""
     text = str(window).strip()
     try:
         if text.endswith("m"):
-            metres = float(text[:-1])
-            cells = metres / resolution
-            if not (math.isfinite(cells) and abs(cells - round(cells)) <= _WHOLE * max(1.0, cells)):
-                raise ProfileError(f"window: {metres:g} m is {cells:.4g} cells of {resolution:g} m, not a whole "
-                                   f"number of cells; give the window in cells or a multiple of the resolution")
-            return int(round(cells))
+            return _metres_to_cells(float(text[:-1]), resolution, field)
         value = float(text)
     except ValueError:
-        raise ProfileError(f"window must be a number of cells (e.g. 8) or of metres (e.g. 0.6m), got {window!r}") from None
+        raise ProfileError(f"{field} must be a number of cells (e.g. 8) or of metres (e.g. 0.6m), "
+                           f"got {window!r}") from None
     if not value.is_integer():
-        raise ProfileError(f"window: {value:g} cells is not a whole number of cells")
+        raise ProfileError(f"{field}: {value:g} cells is not a whole number of cells")
     return int(value)
+
+
+def _metres_to_cells(metres: float, resolution: float, field: str) -> int:
+    cells = metres / resolution
+    if not (math.isfinite(cells) and abs(cells - round(cells)) <= _WHOLE * max(1.0, cells)):
+        raise ProfileError(f"{field}: {metres:g} m is {cells:.4g} cells of {resolution:g} m, not a whole "
+                           f"number of cells; give it in cells or a multiple of the resolution")
+    return int(round(cells))
+
+
+def _cells_field(data: Mapping[str, Any], field: str, resolution: float) -> int | None:
+    """``field`` (cells or ``"<m>m"``) and/or ``field_m`` (metres) as cells; None when neither
+    is given; a ProfileError when both are and disagree."""
+    cells = None if data.get(field) is None else window_cells(data[field], resolution, field)
+    if data.get(f"{field}_m") is not None:
+        metres = _metres_to_cells(_number(data[f"{field}_m"], f"{field}_m"), resolution, f"{field}_m")
+        if cells is not None and cells != metres:
+            raise ProfileError(f"{field} ({cells} cells) and {field}_m ({metres} cells) disagree")
+        cells = metres
+    return cells
 
 
 def profile_from_dict(name: str, data: Mapping[str, Any]) -> RobotProfile:
@@ -96,7 +118,8 @@ def profile_from_dict(name: str, data: Mapping[str, Any]) -> RobotProfile:
         raise ProfileError("footprint must be [length, width] in metres")
     footprint = (_positive(footprint[0], "footprint length"), _positive(footprint[1], "footprint width"))
     covering = max(MIN_WINDOW, math.ceil(max(footprint) / resolution - _WHOLE))
-    window = covering if data.get("window") is None else window_cells(data["window"], resolution)
+    given = _cells_field(data, "window", resolution)
+    window = covering if given is None else given
     if window < MIN_WINDOW:
         raise ProfileError(f"window must be at least {MIN_WINDOW} cells, got {window}")
     if window * resolution < max(footprint) - _WHOLE:
@@ -115,9 +138,29 @@ def profile_from_dict(name: str, data: Mapping[str, Any]) -> RobotProfile:
     kind = data.get("kind") or "custom"
     if not isinstance(kind, str) or len(kind) > 64:
         raise ProfileError("kind must be a short text (e.g. wheeled, tracked, legged)")
-    return RobotProfile(name=name, kind=kind, window=window, channels=tuple(channels), cost_methods=tuple(methods),
-                        default_cost=default_cost, footprint=footprint,
-                        mass=None if mass is None else _positive(mass, "mass"), resolution=resolution)
+    frame = data.get("window_frame") or "map"
+    ahead = _cells_field(data, "window_ahead", resolution) or 0
+    symmetric = data.get("mirror_symmetric", True)
+    if not isinstance(symmetric, bool):
+        raise ProfileError(f"mirror_symmetric must be true or false, got {symmetric!r}")
+    try:
+        return RobotProfile(name=name, kind=kind, window_m=window * resolution, channels=tuple(channels),
+                            cost_methods=tuple(methods), default_cost=default_cost, footprint=footprint,
+                            mass=None if mass is None else _positive(mass, "mass"), resolution=resolution,
+                            mirror_symmetric=symmetric, window_frame=frame, window_ahead_m=ahead * resolution)
+    except TerrexError as exc:  # the window frame's rules (costmodel.robots.check_frame)
+        raise ProfileError(f"robot {name!r}: {exc}") from None
+
+
+def _number(value: Any, field: str) -> float:
+    if not isinstance(value, bool):
+        try:
+            number = float(value)
+        except (TypeError, ValueError):
+            number = math.nan
+        if math.isfinite(number) and number >= 0:
+            return number
+    raise ProfileError(f"{field} must be a number of metres, at least 0, got {value!r}")
 
 
 def _positive(value: Any, field: str) -> float:

@@ -167,8 +167,8 @@ def same_resolution(a: float, b: float, tolerance: float) -> bool:
     return abs(a - b) <= tolerance * b
 
 
-def model_costmap(model, terrain: TerrainMap, *, resample_back: bool = False,
-                  device: str | None = None) -> tuple[np.ndarray, TerrainMap]:
+def model_costmap(model, terrain: TerrainMap, *, resample_back: bool = False, device: str | None = None,
+                  heading: str | int = "min", layer: str = "mean") -> tuple[np.ndarray, TerrainMap]:
     """Score ``terrain`` with ``model`` whatever the map's resolution: ``(costs, grid)``.
 
     A map at the model's resolution (within ``costmodel.model.RESOLUTION_TOLERANCE``) is
@@ -178,14 +178,15 @@ def model_costmap(model, terrain: TerrainMap, *, resample_back: bool = False,
     is finer than the model, the mean when coarser; the module's rules). ``grid`` is the map
     the costs lie on (its layers on that grid): what outputs put the cost layer beside.
     ``model`` is a :class:`costmodel.model.CostModel` (anything with ``resolution`` and
-    ``costmap(terrain, device=...)``).
+    ``costmap(terrain, heading=..., layer=..., device=...)``); ``heading`` and ``layer`` select
+    as there (``[K, H, W]`` for ``heading="all"``, each bin resampled back on its own).
     """
     from costmodel.model import RESOLUTION_TOLERANCE
 
     if same_resolution(terrain.resolution, model.resolution, RESOLUTION_TOLERANCE):
-        return model.costmap(terrain, device=device), terrain
+        return model.costmap(terrain, heading=heading, layer=layer, device=device), terrain
     scored = resample(terrain, model.resolution)
-    costs = model.costmap(scored, device=device)
+    costs = model.costmap(scored, heading=heading, layer=layer, device=device)
     if not resample_back:
         return costs, scored
     return resample_array(costs, scored.resolution, terrain.resolution, terrain.shape, how="mean"), terrain

@@ -29,7 +29,7 @@ from costmodel.robots import get_robot
 from costmodel.parallel import training_map
 from costmodel.run import Run, Trajectory
 from costmodel.samples import SampleSet, extract_samples
-from costmodel.training import (TRAIN_OPTIONS, as_tensor, card_datasets, card_metrics, check_runs, common_c_max,
+from costmodel.training import (THESIS_RECIPE, TRAIN_OPTIONS, as_tensor, card_datasets, card_metrics, check_runs, common_c_max,
                                 fit, learning_curve, mape, resolve_recipe, rmse, split_runs, train)
 
 Progress = Callable[[dict], None]
@@ -159,7 +159,10 @@ class Student:
                                average_cells=self.opts["average_cells"] and for_training, scales=self.scales)
 
     def train_options(self) -> dict:
-        return {key: self.opts[key] for key in ("lr", "batch_size", "average_cells", "max_unknown_fraction")}
+        """``costmodel.train`` options of the direct model: the thesis's loop (as the transfers'
+        ``fit``: fixed epochs, MAPE, no regularisation) with the student's recipe."""
+        thesis = {key: value for key, value in THESIS_RECIPE.options().items() if key not in ("window", "window_frame", "name")}
+        return {**thesis, **{key: self.opts[key] for key in ("lr", "batch_size", "average_cells", "max_unknown_fraction")}}
 
 
 def _transfer_fixed(teacher: CostModel, student: Student, runs: list[Run], val_runs: list[Run], frozen: int,
@@ -202,7 +205,7 @@ def _train_direct(student: Student, runs: list[Run], val_runs: list[Run], progre
     """The student's model trained directly (``costmodel.train``) with the same recipe."""
     return train(runs, robot=student.robot, cost=student.cost, channels=student.channels, epochs=student.epochs,
                  seed=student.seed, val_runs=list(val_runs), progress=progress, window=student.window, name=name,
-                 **student.train_options())
+                 window_frame="map", **student.train_options())     # like the transferred variants
 
 
 def train_variant(teacher: CostModel, student: Student, variant: str, runs: list[Run], val_runs: list[Run],
@@ -465,6 +468,8 @@ def make_student(teacher: CostModel | None, runs: Sequence[Run], *, robot: str, 
         raise TerrexError(f"epochs must be a positive integer, got {epochs!r}")
     if not runs:
         raise TerrexError("transfer needs at least one student run")
+    if teacher is not None and teacher.window_frame != "map":
+        raise TerrexError(f"teacher {teacher.name!r} has robot-frame windows; transfer supports map-frame teachers only")
     resolution = check_runs(runs, robot, "student")
     if teacher is not None and abs(resolution - teacher.resolution) > RESOLUTION_TOLERANCE * teacher.resolution:
         raise TerrexError(f"the student's maps have {resolution:g} m cells, the teacher {teacher.name!r} was trained "

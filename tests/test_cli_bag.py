@@ -59,12 +59,19 @@ def test_robot_profiles(config_home, tmp_path, capsys):
     assert status == 0 and added["window"] == 10 and added["default_cost"] == "slope"
     stored = json.loads((config_home / "rover.json").read_text())
     assert stored == {"kind": "custom", "window": 10, "channels": ["elevation"], "cost_methods": ["slope", "velocity"],
-                      "default_cost": "slope", "footprint": [0.6, 0.45], "mass": 20.0, "resolution": 0.075}
+                      "default_cost": "slope", "footprint": [0.6, 0.45], "mass": 20.0, "resolution": 0.075,
+                      "window_m": 0.75, "mirror_symmetric": True, "window_frame": "map", "window_ahead": 0,
+                      "window_ahead_m": 0.0}
     # without a window: the fewest cells covering the footprint's longer side
     status, out, _ = run_cli(capsys, "robot", "add", "crawler", "--footprint", "1.0,0.5", "--channels",
                              "elevation,a,b", "--methods", "velocity", "--resolution", "0.05",
                              "--profiles", tmp_path / "elsewhere")
     assert status == 0 and json.loads(out)["window"] == 20 and (tmp_path / "elsewhere" / "crawler.json").is_file()
+    status, out, _ = run_cli(capsys, "robot", "add", "tank", "--footprint", "0.6,0.45", "--channels", "elevation",
+                             "--methods", "slope", "--window-frame", "robot", "--window-ahead", "0.3m", "--asymmetric",
+                             "--profiles", tmp_path / "elsewhere")
+    tank = json.loads(out)
+    assert status == 0 and (tank["window_frame"], tank["window_ahead"], tank["mirror_symmetric"]) == ("robot", 4, False)
     status, out, _ = run_cli(capsys, "robot", "list", "--json")
     names = {r["name"]: r["source"] for r in json.loads(out)["robots"]}
     assert names["scarab2"] == "built-in" and names["rover"].endswith("rover.json") and "crawler" not in names
@@ -154,7 +161,8 @@ def test_custom_robot_trains_transfers_and_scores_maps_at_any_resolution(tmp_pat
     assert card["robot_profile"] == {"name": "rover", "kind": "custom", "window": 10,
                                      "channels": ["elevation", "a", "b"], "cost_methods": ["velocity"],
                                      "default_cost": "velocity", "footprint": [0.7, 0.5], "mass": None,
-                                     "resolution": 0.075}
+                                     "resolution": 0.075, "window_m": 0.75, "mirror_symmetric": True,
+                                     "window_frame": "map", "window_ahead": 0, "window_ahead_m": 0.0}
     status, out, _ = run_cli(capsys, "transfer", "--teacher", tmp_path / "model", "--robot", "rover", "--data", runs,
                              "--frozen", "4", "--epochs", "1", "--out", tmp_path / "student", "--profiles", profiles,
                              "--json")

@@ -100,7 +100,7 @@ def test_csv_with_missing_column(tmp_path, capsys):
         writer.writerow(["", "TIMESTAMP", "S_RCP_X", "S_RCO_A", "S_RCO_B", "S_RCO_G"])
         writer.writerows([[k, k * 0.02, 0, 0, 0, 0] for k in range(100)])
     assert_one_error_line(capsys, "import-pioneer", tmp_path / "d", "--out", tmp_path / "out",
-                          match="column S_RCP_Y is missing")
+                          "--height-scale", "bars1=0.3", match="column S_RCP_Y is missing")
 
 
 def test_unknown_suffix_and_missing_files(tmp_path, capsys):
@@ -160,7 +160,7 @@ def test_pioneer_run_file_round_trip(tmp_path, capsys):
     assert status == 0, err
     assert json.loads(out)["written"] == 1
     back = read_run(tmp_path / "runs" / "bumps2_training_4.h5")
-    heightmap = read_heightmap(data / "heightmaps" / "bumps2.png")
+    heightmap = read_heightmap(data / "heightmaps" / "bumps2.png", 0.8)   # heightmaps/height_scales.csv
     direct = pioneer_run(data / "runs" / "bumps2_training_4.csv", heightmap, resample_max(heightmap, 0.075))
     assert (back.robot, back.area, back.source) == (direct.robot, direct.area, direct.source)
     for name in ("t", "x", "y", "z", "roll", "pitch", "yaw", "v_cmd"):

@@ -13,10 +13,15 @@ COSTMAP_FORMATS = ("npy", "grid_map", "grid_map_ros1", "nav2_costmap", "occupanc
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     """Add the ``train``, ``eval`` and ``costmap`` commands."""
+    from costmodel.training import DEFAULT_RECIPE as recipe
+    from costmodel.training import LOSSES
+
     train = subparsers.add_parser(
         "train", help="train a robot's cost model on run files",
-        description="Train the CNN cost regressor (Adam on MAPE) on the poses of run files; write "
-                    "MODEL_DIR/model.safetensors, MODEL_DIR/card.json and MODEL_DIR/learning_curve.png.")
+        description="Train the CNN cost regressor on the poses of run files with the recipe of docs/model.md "
+                    "(validation on held-out terrains, early stopping, weight decay, window symmetries, the "
+                    "constant when the network is no better); write MODEL_DIR/model.safetensors, "
+                    "MODEL_DIR/card.json and MODEL_DIR/learning_curve.png.")
     train.add_argument("--data", required=True, nargs="+", metavar="RUN_OR_DIR",
                        help="run files (.h5), or folders whose *.h5 run files are all used")
     train.add_argument("--robot", required=True,
@@ -24,14 +29,30 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     train.add_argument("--cost", metavar="METHOD",
                        help="cost method: velocity, slope, difference, angle (default: the robot's default)")
     train.add_argument("--channels", metavar="LAYERS", help="comma list of map layers (default: the robot's)")
-    train.add_argument("--epochs", type=int, default=300, help="training epochs (default 300)")
+    train.add_argument("--epochs", type=int, default=recipe.epochs,
+                       help=f"the most training epochs (default {recipe.epochs}; early stopping ends sooner)")
     train.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
-    train.add_argument("--val-fraction", type=float, default=0.2, metavar="F",
-                       help="share of runs held out for validation (default 0.2; 0: none)")
-    train.add_argument("--lr", type=float, default=1e-3, help="Adam learning rate (default 0.001)")
-    train.add_argument("--batch-size", type=int, default=256, help="batch size (default 256)")
+    train.add_argument("--val-fraction", type=float, default=recipe.val_fraction, metavar="F",
+                       help=f"share of terrains held out for validation (default {recipe.val_fraction}; 0: none)")
+    train.add_argument("--lr", type=float, default=recipe.lr, help=f"learning rate (default {recipe.lr})")
+    train.add_argument("--batch-size", type=int, default=recipe.batch_size,
+                       help=f"batch size (default {recipe.batch_size})")
+    train.add_argument("--weight-decay", type=float, default=recipe.weight_decay,
+                       help=f"AdamW weight decay (default {recipe.weight_decay}; 0: Adam)")
+    train.add_argument("--loss", choices=LOSSES, default=recipe.loss, help=f"training loss (default {recipe.loss})")
+    train.add_argument("--patience", type=int, default=recipe.patience, metavar="EPOCHS",
+                       help=f"stop after this many epochs without a better validation RMSE and keep the best "
+                            f"epoch (default {recipe.patience}; 0: train every epoch)")
+    train.add_argument("--no-augmentation", action="store_true", help="do not train on mirrored/rotated windows")
+    train.add_argument("--fallback", choices=("constant", "shrink", "none"), default=recipe.fallback or "none",
+                       help="toward the constant (the training mean) when the validation terrains say so: "
+                            "constant (when the network is worse), shrink (by the factor with the lowest validation "
+                            f"RMSE) or none (default {recipe.fallback})")
     train.add_argument("--average-cells", action="store_true",
                        help="one sample per visited cell with the mean cost of its poses")
+    train.add_argument("--ensemble", type=int, default=1, metavar="M",
+                       help="train M members (seeds SEED..SEED+M-1) for a mean and a σ per cell (default 1)")
+    train.add_argument("--workers", type=int, default=2, help="parallel processes for ensemble members (default 2)")
     train.add_argument("--name", help="model name (default ROBOT-METHOD)")
     train.add_argument("--out", required=True, type=Path, metavar="MODEL_DIR", help="folder to write the model to")
     add_profiles_option(train)
@@ -44,6 +65,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     evaluate.add_argument("--model", required=True, type=Path, metavar="MODEL_DIR")
     evaluate.add_argument("--data", required=True, nargs="+", metavar="RUN_OR_DIR", help="run files or folders")
     evaluate.add_argument("--json", action="store_true", help='print {"rmse": .., "mape": .., "n": ..}')
+    evaluate.add_argument("--predictions", type=Path, metavar="FILE.csv",
+                          help="also write one row per pose: run,t,x,y,yaw,measured,predicted,sigma "
+                               "(predicted empty where a pose cannot be scored, sigma where the model has none)")
     evaluate.set_defaults(func=eval_command)
 
     costmap = subparsers.add_parser(
@@ -54,7 +78,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                     "--resample-back on the map's own grid. --format: npy (float32 H x W, default), grid_map / "
                     "grid_map_ros1 (grid_map_msgs/GridMap as rosbridge JSON: the map's layers and cost), nav2_costmap "
                     "(nav2_msgs/Costmap JSON), occupancy_grid (nav_msgs/OccupancyGrid JSON), mcap (a ROS 2 bag folder "
-                    "with the map, costmap and nav2 costmap topics).")
+                    "with the map, costmap and nav2 costmap topics). --heading all gives K x H x W (npy only).")
     costmap.add_argument("--model", required=True, type=Path, metavar="MODEL_DIR",
                          help="a model folder, or builtin:geometric (no training; needs --robot)")
     costmap.add_argument("--robot", help="robot of a built-in model (scarab2, spot, pioneer3at)")
@@ -74,6 +98,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     costmap.add_argument("--png", type=Path, metavar="OUT.png",
                          help="also draw height map and costmap side by side (with the path of a run file)")
     costmap.add_argument("--device", help="torch device, e.g. cuda (default: the CPU)")
+    costmap.add_argument("--heading", default="min", metavar="min|K|all",
+                         help="heading bins of a robot-frame model: min (default: the least cost over the "
+                              "bins), a bin index k (heading 360k/K degrees), or all (K x H x W)")
+    costmap.add_argument("--layer", default="mean", choices=("mean", "sigma"),
+                         help="mean cost (default) or its sigma (ensembles)")
+    costmap.add_argument("--out-of-range", type=Path, metavar="FLAGS.npy",
+                         help="also write a boolean H x W array: cells whose window holds map features outside "
+                              "the training range")
     costmap.set_defaults(func=costmap_command)
 
 
@@ -131,17 +163,31 @@ class EpochBar:
 
 def train_command(args: argparse.Namespace) -> int:
     import costmodel
+    from costmodel.errors import TerrexError
     from costmodel.profiles import with_profile
     from costmodel.training import plot_learning_curve
 
+    if args.ensemble < 1 or args.workers < 1:
+        raise TerrexError(f"--ensemble and --workers must be at least 1, got {args.ensemble} and {args.workers}")
     profile = robot_profile(args.robot, args.profiles)
     cost = args.cost or profile.default_cost
     runs = load_runs(args.data)
-    with EpochBar(args.epochs, f"train {args.robot} {cost}") as progress:
-        model = costmodel.train(runs, robot=args.robot, cost=cost, channels=parse_csv_list(args.channels),
-                                epochs=args.epochs, seed=args.seed, progress=progress, lr=args.lr,
-                                batch_size=args.batch_size, val_fraction=args.val_fraction,
-                                average_cells=args.average_cells, name=args.name)
+    options = dict(lr=args.lr, batch_size=args.batch_size, val_fraction=args.val_fraction,
+                   weight_decay=args.weight_decay, loss=args.loss, patience=args.patience or None,
+                   average_cells=args.average_cells, name=args.name)
+    if args.no_augmentation:
+        options["augmentation"] = None
+    options["fallback"] = None if args.fallback == "none" else args.fallback
+    common = dict(robot=args.robot, cost=cost, channels=parse_csv_list(args.channels), epochs=args.epochs,
+                  seed=args.seed, **options)
+    if args.ensemble > 1:
+        from costmodel.ensemble import train_ensemble
+
+        with EpochBar(args.epochs * args.ensemble, f"train {args.robot} {cost} x{args.ensemble}") as progress:
+            model = train_ensemble(runs, members=args.ensemble, workers=args.workers, progress=progress, **common)
+    else:
+        with EpochBar(args.epochs, f"train {args.robot} {cost}") as progress:
+            model = costmodel.train(runs, progress=progress, **common)
     model = with_profile(model, profile)
     model.save(args.out)
     card = model.card
@@ -153,19 +199,78 @@ def train_command(args: argparse.Namespace) -> int:
           f"train RMSE {metrics['train']['rmse']:.3f}"
           + (f", validation RMSE {val['rmse']:.3f} on {val['n']} poses" if val else ", no validation runs")
           + f"); learning curve {curve}")
+    for line in recipe_notes(card):
+        print(line)
     return 0
+
+
+def recipe_notes(card: dict) -> list[str]:
+    """What the recipe decided, for people: the epoch kept, the fall-back, the ensemble's σ."""
+    training, notes = card["training"], []
+    if training.get("best_epoch"):
+        notes.append(f"early stopping: kept epoch {training['best_epoch']} of {training['epochs_run']} run")
+    fallback = training.get("fallback") or {}
+    if fallback.get("used"):
+        notes.append(f"fall-back: the network was no better than the constant on the validation terrains "
+                     f"(RMSE {fallback['val_rmse_network']:.3f} vs {fallback['val_rmse_constant']:.3f}); "
+                     f"the model predicts the constant {fallback['level']:.3f} everywhere")
+    elif fallback.get("alpha", 1.0) < 1.0:
+        notes.append(f"shrunk toward the constant {fallback['level']:.3f} by α = {fallback['alpha']:g} (validation RMSE "
+                     f"network {fallback['val_rmse_network']:.3f}, constant {fallback['val_rmse_constant']:.3f}, "
+                     f"kept {fallback['val_rmse_kept']:.3f})")
+    ensemble = card.get("ensemble")
+    if ensemble:
+        fallen = sum(ensemble["member_fallback"])
+        notes.append(f"ensemble of {ensemble['members']} (seeds {ensemble['seeds'][0]}..{ensemble['seeds'][-1]}); "
+                     f"σ floor {ensemble['sigma_floor']:.3f}" + (f"; {fallen} member(s) fell back to the constant"
+                                                                  if fallen else ""))
+    return notes
 
 
 def eval_command(args: argparse.Namespace) -> int:
     import costmodel
 
     model = costmodel.load_model(args.model)
-    scores = costmodel.evaluate(model, load_runs(args.data))
+    paths = run_files(args.data)
+    runs = load_runs([str(path) for path in paths])
+    scores = costmodel.evaluate(model, runs)
+    if args.predictions:
+        write_predictions(args.predictions, model, paths, runs)
     if args.json:
         print_json(scores)
     else:
         print(f"rmse {scores['rmse']:.4f}  mape {scores['mape']:.2f} %  n {scores['n']}")
     return 0
+
+
+PREDICTION_COLUMNS = ("run", "t", "x", "y", "yaw", "measured", "predicted", "sigma")
+
+
+def write_predictions(path: Path, model, paths: list[Path], runs: list) -> Path:
+    """``path``: a CSV with a header row and one row per pose of every run (columns
+    :data:`PREDICTION_COLUMNS`; ``run`` is the run file's stem, ``t`` its trajectory time;
+    empty fields where there is no number)."""
+    import csv
+
+    import numpy as np
+
+    from costmodel.ensemble import pose_predictions_sigma
+
+    def text(value: float) -> str:
+        return repr(float(value)) if np.isfinite(value) else ""
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with path.open("w", newline="") as handle:
+        writer = csv.writer(handle)
+        writer.writerow(PREDICTION_COLUMNS)
+        for file, run in zip(paths, runs):
+            predicted, sigma = pose_predictions_sigma(model, run)
+            tr, measured = run.trajectory, run.costs.get(model.cost_method)
+            for k in range(len(tr)):
+                writer.writerow([file.stem, text(tr.t[k]), text(tr.x[k]), text(tr.y[k]), text(tr.yaw[k]),
+                                 text(measured[k]) if measured is not None else "", text(predicted[k]),
+                                 text(sigma[k]) if sigma is not None and np.isfinite(predicted[k]) else ""])
+    return path
 
 
 def costmap_command(args: argparse.Namespace) -> int:
@@ -174,14 +279,21 @@ def costmap_command(args: argparse.Namespace) -> int:
     import numpy as np
 
     from costmodel.costmaps import resolve_model
+    from costmodel.coverage import out_of_range
+    from costmodel.errors import TerrexError
     from costmodel.h5files import RUN_FORMAT, file_format, read_map, read_run
     from costmodel.resample import model_costmap
 
     model = resolve_model(args.model, args.robot)
     run = read_run(args.map) if file_format(args.map) == RUN_FORMAT else None
     terrain = run.map if run is not None else read_map(args.map)
+    heading = int(args.heading) if args.heading.lstrip("-").isdigit() else args.heading
+    if heading == "all" and args.format != "npy":
+        raise TerrexError(f"--heading all gives K x H x W costs, which only --format npy holds; "
+                          f"choose --heading min or a bin for {args.format}")
     started = time.perf_counter()
-    costs, grid = model_costmap(model, terrain, resample_back=args.resample_back, device=args.device)
+    costs, grid = model_costmap(model, terrain, resample_back=args.resample_back, device=args.device,
+                                heading=heading, layer=args.layer)
     seconds = time.perf_counter() - started
     write_costmap(args.out, args.format, costs, grid, free=args.free, lethal=args.lethal,
                   inflation_m=inflation_radius(args.inflate, model))
@@ -189,11 +301,22 @@ def costmap_command(args: argparse.Namespace) -> int:
     summary = {"costmap": str(args.out), "format": args.format, "shape": list(costs.shape),
                "resolution": grid.resolution, "origin": [grid.origin_x, grid.origin_y], "frame": grid.frame,
                "resampled_from": terrain.resolution if grid is not terrain else None,
+               "headings": model.headings, "heading": heading, "layer": args.layer,
                "scored_cells": int(scored.sum()), "seconds": round(seconds, 3)}
     if scored.any():
         summary.update(min=float(costs[scored].min()), mean=float(costs[scored].mean()), max=float(costs[scored].max()))
+    flags = None if args.resample_back else out_of_range(model, grid)
+    if flags is not None:
+        scored_cells = scored.any(axis=0) if scored.ndim == 3 else scored
+        summary["out_of_range_cells"] = int((flags & scored_cells).sum())
+        if args.out_of_range:
+            np.save(args.out_of_range, flags & scored_cells)
+    elif args.out_of_range:
+        raise TerrexError(f"model {model.name!r} has no training feature range in its card, or the costmap was "
+                          f"moved back to the map's grid (--resample-back)")
     if args.png:
-        summary["png"] = str(draw_costmap(grid, costs, model, args.png, run))
+        summary["png"] = str(draw_heading_costmaps(grid, costs, model, args.png, run) if heading == "all"
+                             else draw_costmap(grid, costs, model, args.png, run, heading=heading))
     print_json(summary)
     return 0
 
@@ -241,15 +364,70 @@ def write_costmap(path: Path, fmt: str, costs, grid, *, free: float, lethal: flo
     return path
 
 
-def draw_costmap(terrain, costs, model, path: Path, run=None) -> Path:
+def _costmap_title(model, heading) -> str:
+    """What a costmap panel shows: the model, and the heading selection of a robot-frame model."""
+    title = f"costmap: {model.name} ({model.cost_method})"
+    if model.headings == 1:
+        return title
+    if heading == "min":
+        return f"{title}\nleast over K = {model.headings} headings"
+    return f"{title}\nheading bin {heading} of {model.headings} ({360 * heading / model.headings:g}°)"
+
+
+def draw_costmap(terrain, costs, model, path: Path, run=None, heading: str | int = "min") -> Path:
     """Height map and costmap side by side; the run's driven path on both when given."""
     from costmodel import render
 
     fig, (height_ax, cost_ax) = render.panels(2)
     render.draw_grid(height_ax, terrain.layer("elevation"), terrain, "height map", "terrain", "elevation [m]")
-    render.draw_grid(cost_ax, costs, terrain, f"costmap: {model.name} ({model.cost_method})", "magma", "cost")
+    render.draw_grid(cost_ax, costs, terrain, _costmap_title(model, heading), "magma", "cost")
     if run is not None:
         for ax in (height_ax, cost_ax):
             render.draw_path(ax, run.trajectory.x, run.trajectory.y, label="driven path")
             ax.legend(loc="upper right")
     return render.save(fig, path)
+
+
+def draw_heading_costmaps(terrain, costs, model, path: Path, run=None, bins: list[int] | None = None) -> Path:
+    """A grid of small panels, one per heading bin of ``costs`` ``[K, H, W]`` (or the listed
+    ``bins``), on one colour scale, each with an arrow along its heading."""
+    import math
+
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    from costmodel import render
+    from costmodel.oriented import bin_heading
+
+    count = costs.shape[0]
+    bins = list(range(count)) if bins is None else bins
+    columns = min(len(bins), 4)
+    rows = math.ceil(len(bins) / columns)
+    fig, axes = plt.subplots(rows, columns, figsize=(3.2 * columns + 1.0, 3.4 * rows), squeeze=False,
+                             layout="constrained")
+    scored = costs[np.isfinite(costs)]
+    vmin, vmax = (float(scored.min()), float(scored.max())) if scored.size else (None, None)
+    left, right, bottom, top = render.map_extent(terrain)
+    for ax, k in zip(axes.ravel(), bins):
+        image = ax.imshow(np.ma.masked_invalid(costs[k]), origin="lower", extent=(left, right, bottom, top),
+                          cmap="magma", vmin=vmin, vmax=vmax, interpolation="nearest")
+        theta, half = bin_heading(k, count), 0.1 * min(right - left, top - bottom)
+        x, y = left + 0.15 * (right - left), bottom + 0.15 * (top - bottom)
+        ax.annotate("", xy=(x + half * math.cos(theta), y + half * math.sin(theta)),
+                    xytext=(x - half * math.cos(theta), y - half * math.sin(theta)),
+                    arrowprops={"arrowstyle": "->", "color": "cyan", "lw": 2})
+        if run is not None:
+            ax.plot(run.trajectory.x, run.trajectory.y, color="red", linewidth=0.8)
+        ax.set_title(f"bin {k}: {360 * k / count:g}°", fontsize=9)
+        ax.set_xticks([])
+        ax.set_yticks([])
+        ax.set_aspect("equal")
+    for ax in axes.ravel()[len(bins):]:
+        ax.axis("off")
+    fig.suptitle(f"{model.name} ({model.cost_method}): K = {count} headings", fontsize=11)
+    fig.colorbar(image, ax=axes.ravel().tolist(), shrink=0.8, label="cost")
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path

@@ -47,6 +47,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     add.add_argument("--default-cost", metavar="METHOD", help="cost method trained by default (default: the first)")
     add.add_argument("--kind", help="body kind, e.g. wheeled, tracked, legged (default custom)")
     add.add_argument("--mass", type=float, metavar="KG", help="mass in kg (optional)")
+    add.add_argument("--window-frame", choices=("map", "robot"), default=None,
+                     help="map: axis-aligned windows (default); robot: windows rotated to the heading")
+    add.add_argument("--window-ahead", metavar="CELLS|Mm", default=None,
+                     help="robot frame: shift the window this far ahead of the robot (cells or metres; default 0)")
+    add.add_argument("--asymmetric", action="store_true",
+                     help="the body is not left-right symmetric (no mirror augmentation in training)")
     add.add_argument("--replace", action="store_true", help="replace an existing profile of that name")
     add_profiles_option(add)
     add.set_defaults(func=add_command)
@@ -84,7 +90,9 @@ def add_command(args: argparse.Namespace) -> int:
 
     data = {"window": args.window, "channels": parse_csv_list(args.channels),
             "cost_methods": parse_csv_list(args.methods), "footprint": _footprint(args.footprint),
-            "default_cost": args.default_cost, "kind": args.kind, "mass": args.mass}
+            "default_cost": args.default_cost, "kind": args.kind, "mass": args.mass,
+            "window_frame": args.window_frame, "window_ahead": args.window_ahead,
+            "mirror_symmetric": not args.asymmetric}
     if args.resolution is not None:
         data["resolution"] = args.resolution
     profile = profile_from_dict(args.name, data)

@@ -97,13 +97,15 @@ class Scorer:
             self.maps.put(map_id, terrain)
         return terrain
 
-    def array(self, costmap_id: str) -> np.ndarray:
-        """A cached costmap's values, float32 [H, W] (read-only: shared between requests)."""
-        costs = self.arrays.get(costmap_id)
+    def array(self, costmap_id: str, layer: str = "mean") -> np.ndarray:
+        """A cached costmap's values, float32 [H, W] (read-only: shared between requests):
+        the cost, or with ``layer="sigma"`` an ensemble's σ."""
+        key = _layer_key(costmap_id, layer)
+        costs = self.arrays.get(key)
         if costs is None:
-            costs = self.store.load_costmap(costmap_id)
+            costs = self.store.load_costmap(costmap_id, layer)
             costs.flags.writeable = False
-            self.arrays.put(costmap_id, costs)
+            self.arrays.put(key, costs)
         return costs
 
     def costmap(self, map_id: str, ref: str) -> tuple[dict, np.ndarray, bool]:
@@ -119,35 +121,43 @@ class Scorer:
             terrain = self.terrain(map_id)
             model = self.model(resolved)
             start = time.perf_counter()
-            costs = np.asarray(model.costmap(terrain), dtype=np.float32)
+            layers = model.costmap_layers(terrain)
+            costs = np.asarray(layers["mean"], dtype=np.float32)
             seconds = time.perf_counter() - start
             info = self.store.add_costmap(map_id, resolved, costs, {"robot": getattr(model, "robot", None),
-                                                                     "seconds": seconds})
+                                                                     "seconds": seconds}, sigma=layers["sigma"])
             costs.flags.writeable = False
             self.arrays.put(info["id"], costs)
             return info, costs, False
 
-    def png(self, info: dict) -> tuple[bytes, bool]:
-        """(the PNG of costmap ``info``, whether it was rendered now rather than cached)."""
-        png = self.pngs.get(info["id"])
+    def png(self, info: dict, layer: str = "mean") -> tuple[bytes, bool]:
+        """(the PNG of costmap ``info``'s ``layer``, whether it was rendered now rather than cached)."""
+        key = _layer_key(info["id"], layer)
+        png = self.pngs.get(key)
         if png is not None:
             return png, False
-        with self._png_locks(info["id"]):
-            png = self.pngs.get(info["id"])
+        with self._png_locks(key):
+            png = self.pngs.get(key)
             if png is not None:
                 return png, False
-            png = costmap_formats.png_bytes(self.array(info["id"]), info, f"costmap, {info['model']}")
-            self.pngs.put(info["id"], png)
+            title = f"{'σ of the ' if layer == 'sigma' else ''}costmap, {info['model']}"
+            png = costmap_formats.png_bytes(self.array(info["id"], layer), info, title)
+            self.pngs.put(key, png)
             return png, True
 
     def forget_costmaps(self, costmap_ids: list[str]) -> None:
         """Drop deleted costmaps' arrays and PNGs from memory."""
         gone = set(costmap_ids)
-        self.arrays.discard(gone.__contains__)
-        self.pngs.discard(gone.__contains__)
+        self.arrays.discard(lambda key: key.split(":")[0] in gone)
+        self.pngs.discard(lambda key: key.split(":")[0] in gone)
 
     def forget_map(self, map_id: str) -> None:
         self.maps.discard(lambda key: key == map_id)
 
     def forget_model(self, name: str) -> None:
         self.models.discard(lambda key: key.split("@")[0] == name)
+
+
+def _layer_key(costmap_id: str, layer: str) -> str:
+    """The in-memory cache key of a costmap's layer (the mean's is the costmap id)."""
+    return costmap_id if layer == "mean" else f"{costmap_id}:{layer}"

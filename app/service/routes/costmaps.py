@@ -21,6 +21,11 @@ router = APIRouter(prefix="/v1/costmaps", tags=["costmaps"])
 CostmapId = Path(pattern=r"^[0-9a-f]{64}$")
 
 
+class Layer(str, enum.Enum):
+    mean = "mean"
+    sigma = "sigma"
+
+
 class Format(str, enum.Enum):
     json = "json"
     npy = "npy"
@@ -46,7 +51,8 @@ def describe(ctx: Context, info: dict, cached: bool) -> dict:
     """A costmap's description: cache record, map geometry, links to its formats."""
     geometry = ctx.store.get_map(info["map_id"])
     link = f"/v1/costmaps/{info['id']}"
-    return {**info, "robot": info.get("robot"), "resolution": geometry["resolution"], "origin": geometry["origin"],
+    return {**info, "robot": info.get("robot"), "layers": info.get("layers", ["mean"]),
+            "resolution": geometry["resolution"], "origin": geometry["origin"],
             "frame": geometry["frame"], "cached": cached,
             "links": {"self": link, **{f.value: f"{link}?format={f.value}" for f in Format}}}
 
@@ -88,6 +94,8 @@ async def get_costmap(request: Request, costmap_id: str = CostmapId, format: For
                                           description="occupancy_grid: cost mapped to 0"),
                       lethal: float = Query(costmap_formats.LETHAL_COST, allow_inf_nan=False,
                                             description="occupancy_grid: cost mapped to 100"),
+                      layer: Layer = Query(Layer.mean, description="mean (the cost) or sigma (an ensemble's σ; "
+                                                                   "json, npy, png)"),
                       ctx: Context = Depends(get_context)):
     if format is Format.occupancy_grid and not lethal > free:
         raise TerrexError(f"lethal ({lethal}) must be greater than free ({free})")
@@ -95,15 +103,21 @@ async def get_costmap(request: Request, costmap_id: str = CostmapId, format: For
     description = CostmapOut.model_validate(info).model_dump(mode="json")
     if format is None:
         return JSONResponse(description)
+    if layer is Layer.sigma and "sigma" not in info["layers"]:
+        raise TerrexError(f"costmap {costmap_id} has no sigma layer: model {info['model']} is a single network "
+                          f"(σ comes from an ensemble)")
+    if layer is Layer.sigma and format is Format.occupancy_grid:
+        raise TerrexError("an OccupancyGrid holds the cost (layer=mean); ask for the sigma layer as json, npy or png")
     if format is Format.npy:
-        return file_response(ctx.store.costmap_path(costmap_id), "application/x-npy", f"{costmap_id}.npy",
-                             f"costmap {costmap_id}")
+        suffix = "" if layer is Layer.mean else f".{layer.value}"
+        return file_response(ctx.store.costmap_path(costmap_id, layer.value), "application/x-npy",
+                             f"{costmap_id}{suffix}.npy", f"costmap {costmap_id}")
     if format is Format.png:
-        png, rendered = await ctx.work.run(request, ctx.scorer.png, info)
+        png, rendered = await ctx.work.run(request, ctx.scorer.png, info, layer.value)
         if rendered:
             ctx.metrics.png_renders.inc()
         return Response(png, media_type="image/png")
-    costs = await ctx.work.run(request, ctx.scorer.array, costmap_id)
+    costs = await ctx.work.run(request, ctx.scorer.array, costmap_id, layer.value)
     if format is Format.json:
         try:
             check_output_values(costs.size, f"a {costs.shape[0]} x {costs.shape[1]} costmap as format=json")
