@@ -1,7 +1,7 @@
 """Paths that pay: the regret of planning on learned, geometric and constant costmaps, measured on
 the simulator's truth, side by side in one run; prints one JSON line.
 
-    python bench/paths.py --json [--seeds S1,S2,...] [--pairs N] [--figures DIR] [--cache DIR]
+    python bench/paths.py --json [--seeds S1,S2,...] [--pairs N] [--members M] [--figures DIR] [--cache DIR]
 
 On simulated terrains no model trained on (terrain seeds ``--seeds``, default
 :data:`DEFAULT_SEEDS`, 12 m squares of every area), for scarab2 (velocity, slope, difference)
@@ -10,11 +10,14 @@ five ways with A* and the ``cost_distance`` objective (8-connected, corner cutti
 
 * ``oracle``: on the truth (``costmodel.sim.truth_fields``, 8 heading bins — the bins grid moves
   read — and 8 Monte-Carlo draws), oriented ``[8, H, W]``;
-* ``learned``: on the costmap of a model of the default recipe (``costmodel.train`` with its
-  defaults) trained on :data:`TRAIN_RUNS` runs over other terrains (``simulate_runs(robot, 20,
-  1400)``: terrain seeds ``derived_seed(1400, "runs", i)``, disjoint from the test seeds);
-* ``learned_k1``: on the learned mean + 1·σ (risk κ = 1) — only when the model gives σ
-  (``costmodel.costmaps.planning_costmap`` picks it up); otherwise null and ``sigma`` says so;
+* ``learned``: on the mean costmap of an ensemble of ``--members`` models (default
+  :data:`MEMBERS`; ``costmodel.ensemble.train_ensemble``, each ``costmodel.train`` with the
+  default recipe, seeds 0..M-1) trained on :data:`TRAIN_RUNS` runs over other terrains
+  (``simulate_runs(robot, 20, 1400)``: terrain seeds ``derived_seed(1400, "runs", i)``,
+  disjoint from the test seeds); ``--members 1``: one model;
+* ``learned_k1``: on the learned mean + 1·σ (risk κ = 1) — only when the model gives σ (an
+  ensemble; ``costmodel.costmaps.planning_costmap`` picks it up); otherwise null and ``sigma``
+  says so;
 * ``geometric``: on ``builtin:geometric`` (heading-aware for spot);
 * ``shortest``: on a constant costmap (the shortest path).
 
@@ -65,6 +68,7 @@ from planner.headings import move_bins, move_index  # noqa: E402
 DEFAULT_SEEDS = (1401, 1402, 1403, 1404, 1405, 1406)   # no other code or test uses these seeds
 TRAIN_SEED = 1400
 TRAIN_RUNS = 20
+MEMBERS = 3            # the learned model's ensemble size: σ for learned_k1
 CASES = (("scarab2", "velocity"), ("scarab2", "slope"), ("scarab2", "difference"), ("spot", "angle"))
 PLANNERS = ("learned", "learned_k1", "geometric", "shortest")
 OBJECTIVE = "cost_distance"
@@ -85,6 +89,7 @@ class Settings:
     train_runs: int = TRAIN_RUNS
     train_duration_s: float = 90.0                      # the simulator's default run
     train_options: dict = field(default_factory=dict)   # {} = the default recipe
+    members: int = MEMBERS                              # 1: a single model (no σ, no learned_k1)
     cases: tuple[tuple[str, str], ...] = CASES
 
 
@@ -163,6 +168,7 @@ def train_models(settings: Settings, cache: Path | None, log) -> dict:
     from the cache: seconds None) and the constant predictor (the mean cost of its training
     samples)."""
     import costmodel
+    from costmodel.ensemble import train_ensemble
     from costmodel.experiments.pools import source_digest
     from costmodel.robots import get_robot
     from costmodel.samples import extract_samples
@@ -170,7 +176,7 @@ def train_models(settings: Settings, cache: Path | None, log) -> dict:
 
     package = ROOT / "costmodel"
     code = source_digest([package / name for name in ("training.py", "network.py", "samples.py", "features.py",
-                                                       "model.py", "dense.py", "artifact.py")])
+                                                       "model.py", "dense.py", "artifact.py", "ensemble.py")])
     defaults = {name: p.default for name, p in inspect.signature(costmodel.train).parameters.items()
                 if p.default is not inspect.Parameter.empty}
     runs = {robot: training_runs(robot, settings) for robot in sorted({robot for robot, _ in settings.cases})}
@@ -181,7 +187,8 @@ def train_models(settings: Settings, cache: Path | None, log) -> dict:
                                          cost=cost).costs.mean())
         recipe = json.dumps({"code": code, "defaults": defaults, "options": TRAIN_OPTIONS,
                              "overrides": settings.train_options, "robot": robot, "cost": cost,
-                             "runs": [settings.train_runs, TRAIN_SEED, settings.train_duration_s]},
+                             "runs": [settings.train_runs, TRAIN_SEED, settings.train_duration_s],
+                             "members": settings.members},
                             sort_keys=True, default=str)
         folder = None if cache is None else cache / f"{robot}-{cost}-{hashlib.sha256(recipe.encode()).hexdigest()[:12]}"
         if folder is not None and (folder / "card.json").exists():
@@ -189,7 +196,11 @@ def train_models(settings: Settings, cache: Path | None, log) -> dict:
             log(f"loaded the {robot} {cost} model from {folder}")
             continue
         began = time.perf_counter()
-        model = costmodel.train(runs[robot], robot=robot, cost=cost, **settings.train_options)
+        if settings.members > 1:
+            model = train_ensemble(runs[robot], members=settings.members, workers=min(2, settings.members),
+                                   robot=robot, cost=cost, **settings.train_options)
+        else:
+            model = costmodel.train(runs[robot], robot=robot, cost=cost, **settings.train_options)
         seconds = time.perf_counter() - began
         log(f"trained the {robot} {cost} model in {seconds:.0f} s")
         if folder is not None:
@@ -309,7 +320,7 @@ def aggregate(records: dict, settings: Settings, sigma_available: dict) -> dict:
     result["truth"] = {"headings": settings.truth_headings, "draws": settings.truth_draws,
                        "size_m": settings.size_m}
     result["sigma"] = ("available" if all(sigma_available.values()) else
-                       "unavailable: the learned models give no σ (no ensemble yet), so learned_k1 is null")
+                       "unavailable: the learned models give no σ (--members 1), so learned_k1 is null")
     result["cases"] = cases
     return result
 
@@ -365,12 +376,14 @@ def main() -> None:
     parser.add_argument("--json", action="store_true", help="print one JSON line (the default)")
     parser.add_argument("--seeds", help=f"comma list of test terrain seeds (default {','.join(map(str, DEFAULT_SEEDS))})")
     parser.add_argument("--pairs", type=int, default=10, help="start/goal pairs per terrain (default 10)")
+    parser.add_argument("--members", type=int, default=MEMBERS,
+                        help=f"ensemble size of the learned model (default {MEMBERS}; 1: one model, no σ)")
     parser.add_argument("--figures", type=Path, metavar="DIR", help="draw paths_<robot>_<cost>.png into DIR")
     parser.add_argument("--cache", type=Path, default=DEFAULT_CACHE, help=f"trained models (default {DEFAULT_CACHE})")
     parser.add_argument("--no-cache", action="store_true", help="train every model afresh")
     args = parser.parse_args()
     seeds = tuple(int(s) for s in args.seeds.split(",")) if args.seeds else DEFAULT_SEEDS
-    settings = Settings(seeds=seeds, pairs=args.pairs)
+    settings = Settings(seeds=seeds, pairs=args.pairs, members=args.members)
     result = run_bench(settings, cache=None if args.no_cache else args.cache, figures=args.figures,
                        log=lambda text: print(text, file=sys.stderr, flush=True))
     print(json.dumps(result, separators=(",", ":")))

@@ -32,15 +32,15 @@ def test_path_stuck_reads_the_step_s_heading_bin(bench):
 
 def test_a_tiny_bench_run_is_well_formed(bench, tmp_path):
     settings = bench.Settings(seeds=(7,), pairs=3, size_m=8.0, min_pair_m=3.0, truth_draws=2, train_runs=2,
-                              train_duration_s=20.0, train_options={"epochs": 2},
+                              train_duration_s=20.0, train_options={"epochs": 2}, members=2,
                               cases=(("scarab2", "velocity"), ("spot", "angle")))
     result = bench.run_bench(settings, cache=tmp_path / "cache", figures=tmp_path / "figures")
     for key in ("regret_median", "regret_p90", "stuck_fraction"):
         assert set(result[key]) == {"learned", "learned_k1", "geometric", "shortest"}
     assert result["pairs"] == 3 and result["terrains"] == [7] and result["seconds"] > 0
     assert result["oracle_regret_max"] == pytest.approx(0.0, abs=1e-9)
-    assert result["regret_median"]["learned_k1"] is None                      # no σ yet
-    assert result["sigma"].startswith("unavailable")
+    assert result["regret_median"]["learned_k1"] >= -1e-9                     # the ensemble's σ: κ = 1 planned
+    assert result["sigma"] == "available" and result["paths"]["learned_k1"] == 2 * 3
     assert [(c["robot"], c["cost"]) for c in result["cases"]] == [("scarab2", "velocity"), ("spot", "angle")]
     for case in result["cases"]:
         assert case["paths"] == 3
