@@ -18,7 +18,8 @@ COPY pyproject.toml README.md ./
 COPY costmodel ./costmodel
 COPY planner ./planner
 COPY app ./app
-RUN pip install . \
+# The ray extra: `terrex serve --jobs ray:ADDRESS` and `terrex experiment --ray` (docs/scale-out.md).
+RUN pip install ".[ray]" \
     && groupadd --gid 10001 terrex \
     && useradd --create-home --uid 10001 --gid 10001 terrex \
     && mkdir /data \
