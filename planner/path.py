@@ -1,4 +1,4 @@
-"""Planning results: a path in cells (:class:`Path`), and the map geometry that places cells in
+"""Planning results: a path in cells (:class:`PlannedPath`), and the map geometry that places cells in
 the world (:class:`GridGeometry`)."""
 
 from __future__ import annotations
@@ -11,7 +11,7 @@ from planner.errors import PlanningError
 
 
 @dataclass(frozen=True)
-class Path:
+class PlannedPath:
     """A planned path on a costmap, start to goal.
 
     ``cells`` is ``[K, 2]`` int64 (row, col), the grid cells the path visits in order. For a
@@ -41,7 +41,7 @@ class Path:
 
     @classmethod
     def not_found(cls, message: str, *, expanded: int, seconds: float, objective: str,
-                  method: str) -> "Path":
+                  method: str) -> "PlannedPath":
         """The result when there is no path (or the time ran out): no cells, cost inf."""
         return cls(cells=np.empty((0, 2), dtype=np.int64), cost=float("inf"), expanded=expanded,
                    seconds=seconds, found=False, message=message, objective=objective,

@@ -1,4 +1,4 @@
-"""``planner.plan``: one entry point for the grid planners and the OMPL planners."""
+"""``planner.plan``: one entry point for every planner method (:mod:`planner.methods`)."""
 
 from __future__ import annotations
 
@@ -9,19 +9,16 @@ import numpy as np
 
 from planner.errors import PlanningError
 from planner.grid import Grid, as_cell, prepare
-from planner.grid_planner import grid_search
+from planner.methods import SearchOptions, get_method
 from planner.objectives import get_objective
-from planner.path import Path
-
-GRID_METHODS = ("astar", "dijkstra")
-OMPL_PREFIX = "ompl:"
+from planner.path import PlannedPath
 
 
 def plan(costmap: np.ndarray, start: tuple[int, int], goal: tuple[int, int], *,
          objective: str | None = None, connectivity: int = 8, method: str = "astar",
          corner_cutting: bool = True, unknown_cost: float | None = None,
          lethal: float | None = None, time_limit: float | None = None,
-         seed: int | None = None, sigma: np.ndarray | None = None, risk: float = 0.0) -> Path:
+         seed: int | None = None, sigma: np.ndarray | None = None, risk: float = 0.0) -> PlannedPath:
     """Minimal-cost path on ``costmap`` [H, W] (or oriented [K, H, W]) from ``start`` to ``goal``
     (row, col cells).
 
@@ -37,12 +34,13 @@ def plan(costmap: np.ndarray, start: tuple[int, int], goal: tuple[int, int], *,
     ``connectivity`` 4 or 8; with ``corner_cutting=False`` a diagonal step needs both axial
     cells it passes to be passable. NaN cells cost ``unknown_cost``, or are blocked when it is
     None; cells ``>= lethal`` and ``+inf`` cells are blocked; other costs must be > 0.
-    ``method``: ``"astar"`` or ``"dijkstra"`` (exact, same optimum), or ``"ompl:<planner>"``
-    (continuous, see :mod:`planner.ompl_planner`; measured with the cost_distance metric,
+    ``method``: a name from :func:`planner.method_names`: ``"astar"`` or ``"dijkstra"`` (exact,
+    same optimum), or ``"ompl:<planner>"`` (continuous, see :mod:`planner.methods.ompl`;
+    measured with the cost_distance metric,
     ``connectivity`` and ``corner_cutting`` do not apply). ``time_limit`` in seconds (OMPL
     default 1 s; grid: none). ``seed`` only affects OMPL planners.
 
-    Returns a :class:`Path`; ``found=False`` (with ``message``) when no path exists or the
+    Returns a :class:`PlannedPath`; ``found=False`` (with ``message``) when no path exists or the
     time ran out. Raises :class:`PlanningError` for a bad costmap or option, or a start or goal
     that is off the map or on a blocked cell.
     """
@@ -62,29 +60,23 @@ def plan(costmap: np.ndarray, start: tuple[int, int], goal: tuple[int, int], *,
             raise PlanningError(f"seed must be a non-negative integer, got {seed!r}") from None
         if seed < 0:
             raise PlanningError(f"seed must be a non-negative integer, got {seed}")
-    is_ompl = isinstance(method, str) and method.startswith(OMPL_PREFIX)
-    if not is_ompl and method not in GRID_METHODS:
-        raise PlanningError(f"unknown method {method!r}; choose astar, dijkstra or ompl:<planner>")
+    planner_method = get_method(method)
     if objective is None:
-        objective = "cost_distance" if is_ompl else "cell_sum"
+        objective = planner_method.default_objective
     spec = get_objective(objective)
     grid = prepare(costmap, unknown_cost=unknown_cost, lethal=lethal, sigma=sigma, risk=risk)
-    if is_ompl and grid.headings is not None:
-        raise PlanningError(f"OMPL planners take an unoriented [H, W] costmap; this one is oriented "
-                            f"{np.shape(costmap)} (their state has no heading): plan it with astar or dijkstra, "
+    if grid.headings is not None and not planner_method.oriented:
+        raise PlanningError(f"{method} takes an unoriented [H, W] costmap; this one is oriented "
+                            f"{np.shape(costmap)} (its state has no heading): plan it with astar or dijkstra, "
                             "or pass one heading's layer")
     start = as_cell("start", start, grid.shape)
     goal = as_cell("goal", goal, grid.shape)
     for name, cell in (("start", start), ("goal", goal)):
         if grid.blocked(cell):
             raise PlanningError(f"{name} {cell} is on a blocked cell: {_blocked_reason(grid, costmap, sigma, risk, cell)}")
-    if is_ompl:
-        from planner.ompl_planner import ompl_search
-
-        return ompl_search(grid, start, goal, method[len(OMPL_PREFIX):], spec,
-                           time_limit=1.0 if time_limit is None else time_limit, seed=seed)
-    return grid_search(grid, start, goal, spec, connectivity, bool(corner_cutting),
-                       astar=method == "astar", time_limit=time_limit)
+    options = SearchOptions(connectivity=connectivity, corner_cutting=bool(corner_cutting),
+                            time_limit=time_limit, seed=seed)
+    return planner_method.search(grid, start, goal, spec, options)
 
 
 def _blocked_reason(grid: Grid, costmap, sigma, risk, cell: tuple[int, int]) -> str:

@@ -11,7 +11,7 @@ import numpy as np
 from planner.errors import PlanningError
 from planner.grid import as_array
 from planner.objectives import visited_costs
-from planner.path import GridGeometry, Path
+from planner.path import GridGeometry, PlannedPath
 from planner.planning import plan
 
 
@@ -57,7 +57,7 @@ def path_yaw(xy: np.ndarray) -> np.ndarray:
 
 @dataclass(frozen=True)
 class WorldPath:
-    """A planned path in the map frame: poses (x, y, yaw) and the grid :class:`Path` behind them.
+    """A planned path in the map frame: poses (x, y, yaw) and the grid :class:`PlannedPath` behind them.
 
     ``xy`` [K, 2] m: the cell centres of a grid path, or the polyline vertices of an OMPL path.
     ``yaw`` [K] rad from the path direction. ``costs`` [K]: the costmap value of the cell
@@ -66,7 +66,7 @@ class WorldPath:
     ``path.cost`` (objective units, not metres).
     """
 
-    path: Path
+    path: PlannedPath
     geometry: GridGeometry
     xy: np.ndarray
     yaw: np.ndarray

@@ -179,7 +179,7 @@ def test_a_cell_blocked_in_some_headings_is_passable_in_the_others():
 
 
 def test_ompl_refuses_oriented_costmaps():
-    with pytest.raises(planner.PlanningError, match="OMPL planners take an unoriented"):
+    with pytest.raises(planner.PlanningError, match="ompl:rrtstar takes an unoriented"):
         planner.plan(np.ones((16, 5, 5)), (0, 0), (4, 4), method="ompl:rrtstar")
 
 

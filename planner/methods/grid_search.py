@@ -1,16 +1,18 @@
-"""Exact grid planning (Dijkstra / A*) on a prepared costmap: option checks, the time-limited
-drive of the compiled kernel, and the path it found."""
+"""The exact grid methods ``astar`` and ``dijkstra`` (same optimum; A* expands fewer nodes): the
+time-limited drive of the compiled kernel (:mod:`planner.search`) and the path it found."""
 
 from __future__ import annotations
 
 import time
+from dataclasses import dataclass
 
 import numpy as np
 
 from planner import search
 from planner.grid import Grid
 from planner.objectives import Objective
-from planner.path import Path
+from planner.methods import SearchOptions
+from planner.path import PlannedPath
 
 # Expansions per kernel call when a time limit is set: about 10-30 ms of work, so the limit is
 # honoured to within that and the clock is read rarely.
@@ -23,7 +25,7 @@ HEURISTIC_SAFETY = 1.0 - 1e-12
 
 def grid_search(grid: Grid, start: tuple[int, int], goal: tuple[int, int], objective: Objective,
                 connectivity: int, corner_cutting: bool, astar: bool,
-                time_limit: float | None) -> Path:
+                time_limit: float | None) -> PlannedPath:
     """Optimal path from ``start`` to ``goal`` on ``grid``; both are in-map, unblocked cells."""
     method = "astar" if astar else "dijkstra"
     began = time.perf_counter()
@@ -50,18 +52,37 @@ def grid_search(grid: Grid, start: tuple[int, int], goal: tuple[int, int], objec
         if state[search.STATUS] != search.RUNNING:
             break
         if elapsed >= time_limit:
-            return Path.not_found(f"time limit of {time_limit:g} s reached after "
+            return PlannedPath.not_found(f"time limit of {time_limit:g} s reached after "
                                   f"{int(state[search.EXPANDED])} expansions",
                                   expanded=int(state[search.EXPANDED]), seconds=elapsed,
                                   objective=objective.name, method=method)
     if state[search.STATUS] == search.EXHAUSTED:
-        return Path.not_found(f"no path: the goal {goal} is not reachable from the start {start} "
+        return PlannedPath.not_found(f"no path: the goal {goal} is not reachable from the start {start} "
                               f"({connectivity}-connected, corner cutting "
                               f"{'allowed' if corner_cutting else 'forbidden'})",
                               expanded=int(state[search.EXPANDED]), seconds=elapsed,
                               objective=objective.name, method=method)
     cells = grid.cells(search.trace(step_in, grid.width, s, g))
     cost = float(dist[g]) if s != g or objective.geometric else grid.standing_cost(start)
-    return Path(cells=cells, cost=cost, expanded=int(state[search.EXPANDED]),
+    return PlannedPath(cells=cells, cost=cost, expanded=int(state[search.EXPANDED]),
                 seconds=elapsed, objective=objective.name, method=method)
 
+
+
+@dataclass(frozen=True)
+class GridMethod:
+    """Dijkstra (``astar=False``) or A* on the 4- or 8-connected grid; plans oriented costmaps."""
+
+    name: str
+    astar: bool
+    default_objective: str = "cell_sum"
+    oriented: bool = True
+    continuous: bool = False
+
+    def search(self, grid: Grid, start: tuple[int, int], goal: tuple[int, int],
+               objective: Objective, options: SearchOptions) -> PlannedPath:
+        return grid_search(grid, start, goal, objective, options.connectivity, options.corner_cutting,
+                           astar=self.astar, time_limit=options.time_limit)
+
+
+METHODS = (GridMethod("astar", astar=True), GridMethod("dijkstra", astar=False))

@@ -31,14 +31,16 @@ import functools
 import math
 import threading
 import time
+from dataclasses import dataclass
 
 import numpy as np
 
 from planner.errors import PlanningError
 from planner.grid import Grid
-from planner.grid_planner import grid_search
+from planner.methods import SearchOptions
+from planner.methods.grid_search import grid_search
 from planner.objectives import Objective
-from planner.path import Path
+from planner.path import PlannedPath
 from planner.traversal import point_free, polyline_cells, polyline_cost, segment_cost
 
 # method suffix → OMPL geometric planner class (asymptotically optimal ones, plus RRTConnect
@@ -51,6 +53,8 @@ PLANNERS = {
     "fmt": "FMT",
     "rrtconnect": "RRTConnect",
 }
+
+DEFAULT_TIME_LIMIT = 1.0  # seconds, when a request sets none
 
 _seed_lock = threading.Lock()
 _process_seed: dict[str, int | None] = {"seed": None, "used": False}
@@ -117,7 +121,7 @@ class _Metric:
         self.min_cost = grid.min_cost
         self._last_key: tuple = ()
         self._last_value = 0.0
-        self.segments = 0  # segments traversed: the planner's work, reported as Path.expanded
+        self.segments = 0  # segments traversed: the planner's work, reported as PlannedPath.expanded
 
     def segment(self, s1, s2) -> float:
         key = (s1[0], s1[1], s2[0], s2[1])
@@ -135,11 +139,8 @@ class _Metric:
 
 
 def ompl_search(grid: Grid, start: tuple[int, int], goal: tuple[int, int], name: str,
-                objective: Objective, *, time_limit: float, seed: int | None) -> Path:
+                objective: Objective, *, time_limit: float, seed: int | None) -> PlannedPath:
     """Plan with OMPL planner ``name`` (a key of :data:`PLANNERS`) for ``time_limit`` seconds."""
-    if name not in PLANNERS:
-        raise PlanningError(f"unknown OMPL planner {name!r}; choose one of "
-                            + ", ".join(f"ompl:{key}" for key in PLANNERS))
     if not objective.geometric:
         raise PlanningError("OMPL planners optimise the continuous cost_distance metric; "
                             "pass objective='cost_distance' (cell_sum counts grid cells)")
@@ -150,11 +151,11 @@ def ompl_search(grid: Grid, start: tuple[int, int], goal: tuple[int, int], name:
         # A continuous path crosses a 4-connected chain of free cells (it may pass a corner
         # only when all four cells there are free), so none exists: say so now rather than
         # after the whole time limit.
-        return Path.not_found(f"no path: the goal {goal} is not reachable from the start {start}",
+        return PlannedPath.not_found(f"no path: the goal {goal} is not reachable from the start {start}",
                               expanded=reachable.expanded, seconds=time.perf_counter() - began,
                               objective=objective.name, method=method)
     if start == goal:
-        return Path(cells=np.array([start], dtype=np.int64), cost=0.0, expanded=0,
+        return PlannedPath(cells=np.array([start], dtype=np.int64), cost=0.0, expanded=0,
                     seconds=time.perf_counter() - began, objective=objective.name, method=method)
     from ompl import base as ob
     from ompl import geometric as og
@@ -201,8 +202,32 @@ def ompl_search(grid: Grid, start: tuple[int, int], goal: tuple[int, int], name:
     seconds = time.perf_counter() - began
     if points is None:
         message = f"no path found within {time_limit:g} s (OMPL status: {status})"
-        return Path.not_found("; ".join(m for m in (message, note) if m), expanded=added,
+        return PlannedPath.not_found("; ".join(m for m in (message, note) if m), expanded=added,
                               seconds=seconds, objective=objective.name, method=method)
     cost = float(polyline_cost(metric.cost, points))
-    return Path(cells=polyline_cells(points), cost=cost, expanded=added, seconds=seconds,
+    return PlannedPath(cells=polyline_cells(points), cost=cost, expanded=added, seconds=seconds,
                 message=note, objective=objective.name, method=method, points=points)
+
+
+@dataclass(frozen=True)
+class OmplMethod:
+    """``ompl:<planner>``: OMPL planner ``planner`` (a key of :data:`PLANNERS`) on the costmap's
+    plane, measured with the exact cost_distance metric; unoriented costmaps only."""
+
+    planner: str
+    default_objective: str = "cost_distance"
+    oriented: bool = False
+    continuous: bool = True
+
+    @property
+    def name(self) -> str:
+        return f"ompl:{self.planner}"
+
+    def search(self, grid: Grid, start: tuple[int, int], goal: tuple[int, int],
+               objective: Objective, options: SearchOptions) -> PlannedPath:
+        time_limit = DEFAULT_TIME_LIMIT if options.time_limit is None else options.time_limit
+        return ompl_search(grid, start, goal, self.planner, objective, time_limit=time_limit,
+                           seed=options.seed)
+
+
+METHODS = tuple(OmplMethod(planner) for planner in PLANNERS)
