@@ -1,7 +1,9 @@
-"""Files in the data folder: atomic writes, hashing, and sniffing what an upload really is.
+"""Files in the data folder: temporary files and their move into place, hashing, and checking
+what an upload really is.
 
 Everything lands under its final name by ``os.replace`` from a temporary file in the same
-folder, so a crash leaves either the old state or the new one, never half a file.
+folder (:mod:`costmodel.atomic`), so a crash leaves either the old state or the new one,
+never half a file.
 """
 
 from __future__ import annotations
@@ -12,9 +14,9 @@ import os
 import shutil
 import struct
 import tempfile
-from collections.abc import Iterable
 from pathlib import Path
 
+from costmodel.atomic import temp_file
 from costmodel.errors import FormatError
 
 CHUNK = 1 << 20
@@ -32,31 +34,13 @@ def sha256_file(path: Path) -> str:
 
 def temp_path(directory: Path, suffix: str = "") -> Path:
     """A fresh empty file in ``directory`` (the caller moves or deletes it)."""
-    directory.mkdir(parents=True, exist_ok=True)
-    fd, name = tempfile.mkstemp(prefix=".tmp-", suffix=suffix, dir=directory)
-    os.close(fd)
-    return Path(name)
+    return temp_file(directory, suffix=suffix)
 
 
 def temp_dir(directory: Path) -> Path:
     """A fresh empty folder in ``directory``."""
     directory.mkdir(parents=True, exist_ok=True)
     return Path(tempfile.mkdtemp(prefix=".tmp-", dir=directory))
-
-
-def write_bytes_atomically(path: Path, chunks: Iterable[bytes]) -> Path:
-    """Write ``chunks`` to ``path`` through a temporary file and a rename."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = temp_path(path.parent, suffix=path.suffix)
-    try:
-        with open(tmp, "wb") as handle:
-            for chunk in chunks:
-                handle.write(chunk)
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
-    return path
 
 
 def move_into_place(tmp: Path, path: Path) -> Path:

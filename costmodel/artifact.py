@@ -17,7 +17,6 @@ import json
 import math
 import os
 import struct
-import tempfile
 from pathlib import Path
 
 import torch
@@ -25,6 +24,7 @@ from safetensors import SafetensorError
 from safetensors.torch import load as load_safetensors
 from safetensors.torch import save as save_safetensors
 
+from costmodel.atomic import write_atomically
 from costmodel.errors import MapError, ModelError
 from costmodel.features import ELEVATION_FEATURES, FEATURES_ID, feature_channels, normalisation
 from costmodel.json_input import parse_json
@@ -292,20 +292,10 @@ def write_artifact(directory: str | os.PathLike, network: CostNet, card: dict) -
     weights = weights_bytes(network)
     card = dict(card, weights_sha256=sha256(weights))
     validate_card(card)
-    _write_atomically(directory / WEIGHTS_FILE, weights)
-    _write_atomically(directory / CARD_FILE, (json.dumps(card, indent=2) + "\n").encode("utf-8"))
+    write_atomically(directory / WEIGHTS_FILE, lambda tmp: tmp.write_bytes(weights))
+    text = json.dumps(card, indent=2) + "\n"
+    write_atomically(directory / CARD_FILE, lambda tmp: tmp.write_text(text, encoding="utf-8"))
     return directory, card
-
-
-def _write_atomically(path: Path, data: bytes) -> None:
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as handle:
-            handle.write(data)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 def frameworks() -> dict[str, str]:

@@ -9,9 +9,8 @@ from __future__ import annotations
 import numpy as np
 
 from costmodel.errors import TerrexError
-from costmodel.run import Trajectory
+from costmodel.run import C_MAX, Trajectory
 
-C_MAX = 10.0
 VELOCITY_FRAME_S = 1.0
 # A robot slower than this fraction of its command counts as stuck: c_v is capped at its
 # inverse (50), so Eq. 9 saturates it just under c_max (9.9991) instead of rounding to c_max.

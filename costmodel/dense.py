@@ -41,7 +41,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from costmodel.features import compute_features, unknown_cells
-from costmodel.network import CostNet, GlobalAveragePool
+from costmodel.network import LAYER_NAMES, CostNet, GlobalAveragePool
 from costmodel.oriented import direction, gather, nearest_centre, pivot, sample_block, window_centres
 from costmodel.samples import unknown_counts
 from costmodel.terrain_map import TerrainMap
@@ -70,9 +70,7 @@ class DenseScorer:
     def __init__(self, network: CostNet, window: int, *, device: str | torch.device = "cpu",
                  tile: int = DEFAULT_TILE) -> None:
         layers = dict(network.body.named_children())
-        expected = ["conv1", "bn1", "prelu1", "pool1", "conv2", "bn2", "prelu2", "drop2", "gap",
-                    "dense1", "prelu3", "drop3", "dense2"]
-        if list(layers) != expected or not isinstance(layers["gap"], GlobalAveragePool):
+        if tuple(layers) != LAYER_NAMES or not isinstance(layers["gap"], GlobalAveragePool):
             raise ValueError("DenseScorer converts terrex-cnn-v1 networks only")
         self.window = window
         self.corners = window - 1                     # receptive field in corner features

@@ -11,43 +11,35 @@ from __future__ import annotations
 
 import math
 import os
-import tempfile
-from collections.abc import Callable, Iterator, Mapping
-from contextlib import contextmanager
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import h5py
 import numpy as np
 
+from costmodel.atomic import write_atomically
 from costmodel.budget import check_input_values, check_map_cells, check_output_values
 from costmodel.errors import FormatError, MapError
 from costmodel.h5safety import open_self_contained, read_array
-from costmodel.run import COST_METHODS, Run, Trajectory
+from costmodel.run import COST_METHODS, TRAJECTORY_FIELDS, Run, Trajectory
 from costmodel.terrain_map import ELEVATION, TerrainMap
 
 FORMAT_VERSION = 1
 MAP_FORMAT = "terrex-map"
 RUN_FORMAT = "terrex-run"
-TRAJECTORY_FIELDS = ("t", "x", "y", "z", "roll", "pitch", "yaw", "v_cmd")
 
 
 # --- low level -------------------------------------------------------------------------------
 
-def write_atomically(path: str | os.PathLike, fill: Callable[[h5py.File], None]) -> Path:
-    """Create HDF5 file ``path`` by calling ``fill`` on a temporary file, then renaming it."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.close(fd)
-    try:
+def write_h5(path: str | os.PathLike, fill: Callable[[h5py.File], None]) -> Path:
+    """Create HDF5 file ``path`` by calling ``fill`` on the open file, atomically
+    (:func:`costmodel.atomic.write_atomically`)."""
+    def create(tmp: Path) -> None:
         with h5py.File(tmp, "w") as handle:
             fill(handle)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
+
+    return write_atomically(path, create)
 
 
 def _attr(obj: h5py.Group | h5py.Dataset, name: str, where: str) -> object:
@@ -149,7 +141,7 @@ def write_map(path: str | os.PathLike, terrain: TerrainMap) -> Path:
         handle.attrs["format"] = MAP_FORMAT
         handle.attrs["version"] = FORMAT_VERSION
         write_map_group(handle.create_group("map", track_order=True), terrain)
-    return write_atomically(path, fill)
+    return write_h5(path, fill)
 
 
 def read_map(path: str | os.PathLike) -> TerrainMap:
@@ -185,7 +177,7 @@ def write_run(path: str | os.PathLike, run: Run, *, truth: Mapping[str, TruthLay
             costs.create_dataset(method, data=values, dtype=np.float64).attrs["c_max"] = run.c_max
         if truth:
             write_truth_group(handle.create_group("truth", track_order=True), truth, run.map.shape)
-    return write_atomically(path, fill)
+    return write_h5(path, fill)
 
 
 def _vector(group: h5py.Group, name: str, where: str) -> h5py.Dataset:

@@ -49,6 +49,7 @@ import torch
 from torch import nn
 
 from costmodel.errors import ModelError
+from costmodel.run import C_MAX
 
 ARCHITECTURE_ID = "terrex-cnn-v1"
 MIN_WINDOW = 6
@@ -56,7 +57,10 @@ MIN_WINDOW = 6
 # built: at the bounds the network holds ~6 M parameters (24 MB) and a window 128² cells.
 MAX_WINDOW = 128
 MAX_WIDTH = 1024
-LAYERS = 13            # layers 1..13 of the table above (what freezing counts)
+# layers 1..13 of the table above, in order: their names in CostNet.body (what freezing counts)
+LAYER_NAMES = ("conv1", "bn1", "prelu1", "pool1", "conv2", "bn2", "prelu2", "drop2", "gap",
+               "dense1", "prelu3", "drop3", "dense2")
+LAYERS = len(LAYER_NAMES)
 MAX_C_MAX = 1e6
 # Unadjusted log-costs are clamped to this range: exp() stays finite above and, below, a
 # cost stays a positive float32 (exp(-30) ~ 1e-13) instead of underflowing to 0.
@@ -71,7 +75,7 @@ class Architecture:
     conv2: int = 64
     dense: int = 32
     dropout: float = 0.1
-    c_max: float = 10.0            # the output's ceiling: c_max of Eq. 9 (the runs' c_max)
+    c_max: float = C_MAX           # the output's ceiling: c_max of Eq. 9 (the runs' c_max)
 
     def __post_init__(self) -> None:
         for name in ("conv1", "conv2", "dense"):
@@ -145,21 +149,21 @@ class CostNet(nn.Module):
         self.adapter = (name_aware_adapter(self.adapter_from, self.features)
                         if self.adapter_from is not None else None)
         a = architecture
-        self.body = nn.Sequential(OrderedDict([
-            ("conv1", nn.Conv2d(len(self.features), a.conv1, kernel_size=3)),
-            ("bn1", nn.BatchNorm2d(a.conv1)),
-            ("prelu1", nn.PReLU(a.conv1)),
-            ("pool1", nn.MaxPool2d(kernel_size=2, stride=1)),
-            ("conv2", nn.Conv2d(a.conv1, a.conv2, kernel_size=2)),
-            ("bn2", nn.BatchNorm2d(a.conv2)),
-            ("prelu2", nn.PReLU(a.conv2)),
-            ("drop2", nn.Dropout(a.dropout)),
-            ("gap", GlobalAveragePool()),
-            ("dense1", nn.Linear(a.conv2, a.dense)),
-            ("prelu3", nn.PReLU(a.dense)),
-            ("drop3", nn.Dropout(a.dropout)),
-            ("dense2", nn.Linear(a.dense, 1)),
-        ]))
+        self.body = nn.Sequential(OrderedDict(zip(LAYER_NAMES, (
+            nn.Conv2d(len(self.features), a.conv1, kernel_size=3),
+            nn.BatchNorm2d(a.conv1),
+            nn.PReLU(a.conv1),
+            nn.MaxPool2d(kernel_size=2, stride=1),
+            nn.Conv2d(a.conv1, a.conv2, kernel_size=2),
+            nn.BatchNorm2d(a.conv2),
+            nn.PReLU(a.conv2),
+            nn.Dropout(a.dropout),
+            GlobalAveragePool(),
+            nn.Linear(a.conv2, a.dense),
+            nn.PReLU(a.dense),
+            nn.Dropout(a.dropout),
+            nn.Linear(a.dense, 1),
+        ), strict=True)))
         self.frozen_layers = 0
 
     @property

@@ -23,11 +23,11 @@ import json
 import math
 import os
 import re
-import tempfile
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
+from costmodel.atomic import write_atomically
 from costmodel.errors import TerrexError
 from costmodel.robots import DEFAULT_RESOLUTION, ROBOTS, RobotProfile, get_robot, register_robot
 from costmodel.run import COST_METHODS
@@ -205,15 +205,8 @@ class ProfileStore:
             raise ProfileError(f"robot {profile.name!r} exists already ({path}); pass --replace to replace it")
         self.folder.mkdir(parents=True, exist_ok=True)
         body = {key: value for key, value in profile.to_dict().items() if key != "name"}
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=self.folder)
-        try:
-            with os.fdopen(fd, "w", encoding="utf-8") as handle:
-                json.dump(body, handle, indent=2)
-                handle.write("\n")
-            os.replace(tmp, path)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
+        text = json.dumps(body, indent=2) + "\n"
+        write_atomically(path, lambda tmp: tmp.write_text(text, encoding="utf-8"))
         return path
 
     def get(self, name: str) -> RobotProfile:

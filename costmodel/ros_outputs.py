@@ -26,12 +26,13 @@ from collections.abc import Mapping
 import numpy as np
 
 from costmodel.errors import MapError
+from costmodel.run import C_MAX
 from costmodel.terrain_map import TerrainMap
 
 COSTMAP_FORMATS = ("grid_map", "grid_map_ros1", "nav2_costmap", "occupancy_grid")
 PATH_FORMATS = ("path", "path_ros1")
 FREE_COST = 1.0     # the cost of easy terrain (thesis Eq. 6-10): free space
-LETHAL_COST = 10.0  # c_max, the Eq. 9 bound: no learned cost reaches it
+LETHAL_COST = C_MAX  # the Eq. 9 bound: no learned cost reaches it
 NAV2_FREE, NAV2_MAX_COST, NAV2_INSCRIBED, NAV2_LETHAL, NAV2_UNKNOWN = 0, 252, 253, 254, 255
 
 

@@ -14,6 +14,10 @@ COST_METHODS = ("velocity", "slope", "difference", "angle")
 # Pose rate of Terrex's run files (simulated and imported). The difference cost (Eq. 8)
 # compares subsequent poses, so runs of one robot must share a rate to be comparable.
 POSE_RATE_HZ = 10.0
+# The per-pose arrays of a Trajectory, in the order run files store them.
+TRAJECTORY_FIELDS = ("t", "x", "y", "z", "roll", "pitch", "yaw", "v_cmd")
+# c_max of Eq. 9: every adjusted cost lies below it (runs, models' outputs, a costmap's lethal cost).
+C_MAX = 10.0
 
 
 @dataclass
@@ -36,11 +40,10 @@ class Trajectory:
     feet: np.ndarray | None = None
 
     def __post_init__(self) -> None:
-        names = ("t", "x", "y", "z", "roll", "pitch", "yaw", "v_cmd")
-        for name in names:
+        for name in TRAJECTORY_FIELDS:
             setattr(self, name, np.ascontiguousarray(getattr(self, name), dtype=np.float64))
         n = self.t.shape
-        for name in names:
+        for name in TRAJECTORY_FIELDS:
             if getattr(self, name).ndim != 1 or getattr(self, name).shape != n:
                 raise FormatError(f"trajectory field {name!r} must be 1-D with {n[0]} values")
         if self.feet is not None:
@@ -62,7 +65,7 @@ class Run:
     map: TerrainMap
     trajectory: Trajectory
     costs: dict[str, np.ndarray] = field(default_factory=dict)
-    c_max: float = 10.0
+    c_max: float = C_MAX
 
     def __post_init__(self) -> None:
         for method, values in list(self.costs.items()):

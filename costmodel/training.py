@@ -19,8 +19,7 @@ import math
 import os
 import re
 import time
-from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass, replace
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -36,51 +35,13 @@ from costmodel.model import RESOLUTION_TOLERANCE, CostModel
 from costmodel.network import Architecture, CostNet, check_window
 from costmodel.resample import runs_at_resolution
 from costmodel.robots import check_frame, get_robot
-from costmodel.run import COST_METHODS, Run
-from costmodel.samples import DEFAULT_MAX_UNKNOWN_FRACTION, SampleSet, extract_samples
+from costmodel.run import COST_METHODS, TRAJECTORY_FIELDS, Run
+# the recipe, re-exported here: training is where callers look for it
+from costmodel.recipe import (AUTO, DEFAULT_RECIPE, FALLBACKS, LOSSES, THESIS_RECIPE,  # noqa: F401
+                              TRAIN_OPTIONS, Progress, Recipe)
+from costmodel.samples import SampleSet, extract_samples
 
-Progress = Callable[[dict], None]
-LOSSES = ("mape", "mse")
-AUTO = "auto"
-
-
-@dataclass(frozen=True)
-class Recipe:
-    """Every default of a training, in one place (docs/model.md "The recipe" says how each
-    was chosen). :data:`DEFAULT_RECIPE` is what ``costmodel.train``, ``terrex train`` and the
-    service's training jobs use; :data:`THESIS_RECIPE` the thesis's (fixed epochs, MAPE, no
-    regularisation), which the protocols reproducing its tables keep."""
-
-    epochs: int = 300                 # the most epochs (early stopping usually ends sooner)
-    lr: float = 1e-3                  # Adam(W) learning rate
-    batch_size: int = 256
-    weight_decay: float = 1e-4        # AdamW's decoupled weight decay (0: plain Adam)
-    loss: str = "mse"                 # "mse" or "mape" (Eq. 11)
-    patience: int | None = 20         # epochs without a lower validation RMSE before stopping (the best
-                                      # epoch's weights are restored); None: train all epochs
-    augmentation: str | None = AUTO   # window symmetries (costmodel.augment); "auto": the robot's
-    fallback: str | None = "shrink"   # "constant": the constant when the validation terrains say the
-                                      # network is worse; "shrink": toward it, by validation; None: off
-    val_fraction: float = 0.2         # share of the terrains held out for validation (val_runs None)
-    average_cells: bool = False       # one sample per visited cell (mean cost) instead of per pose
-    max_unknown_fraction: float = DEFAULT_MAX_UNKNOWN_FRACTION
-    window: int | None = None         # cells; default: the robot's
-    window_frame: str | None = None   # "map" or "robot"; default: the robot's
-    window_ahead: int | None = None   # cells a robot-frame window looks ahead; default: the robot's
-    name: str | None = None           # default: "<robot>-<cost>"
-    architecture: dict | None = None  # Architecture widths/dropout; default: Architecture()
-
-    def options(self) -> dict:
-        """The recipe as ``costmodel.train`` options (everything but ``epochs``)."""
-        return {key: value for key, value in asdict(self).items() if key != "epochs"}
-
-
-DEFAULT_RECIPE = Recipe()
-THESIS_RECIPE = replace(DEFAULT_RECIPE, weight_decay=0.0, loss="mape", patience=None, augmentation=None,
-                        fallback=None)
-FALLBACKS = ("constant", "shrink")
 SHRINK_STEP = 0.02        # the grid of shrinkage factors α: 0, 0.02, ..., 1
-TRAIN_OPTIONS = DEFAULT_RECIPE.options()
 
 
 def mape(predicted: np.ndarray, measured: np.ndarray) -> float:
@@ -278,7 +239,7 @@ def run_digest(run: Run) -> str:
     digest.update(np.array([run.map.resolution, run.map.origin_x, run.map.origin_y, run.c_max], "<f8").tobytes())
     arrays = [run.map.layers[name] for name in sorted(run.map.layers)]
     trajectory = run.trajectory
-    arrays += [getattr(trajectory, name) for name in ("t", "x", "y", "z", "roll", "pitch", "yaw", "v_cmd")]
+    arrays += [getattr(trajectory, name) for name in TRAJECTORY_FIELDS]
     if trajectory.feet is not None:
         arrays.append(trajectory.feet)
     arrays += [run.costs[name] for name in sorted(run.costs)]
@@ -466,17 +427,25 @@ def train(runs: list[Run], *, robot: str, cost: str, channels: list[str] | None 
         resolution=resolution, cost_method=cost, max_unknown_fraction=opts["max_unknown_fraction"],
         window_frame=frame, window_ahead=ahead, datasets=datasets, metrics=metrics,
         learning_curve=learning_curve(history),
-        training={"epochs": epochs, "lr": opts["lr"], "batch_size": opts["batch_size"], "seed": seed,
-                  "val_fraction": opts["val_fraction"], "average_cells": opts["average_cells"],
-                  "weight_decay": opts["weight_decay"], "loss": opts["loss"], "patience": opts["patience"],
-                  "augmentation": augmentation, "validation_split": split,
-                  "epochs_run": len(history), "best_epoch": best_epoch(history) if opts["patience"] else None,
-                  "fallback": fallback, "feature_range": feature_range(train_samples),
-                  "samples": {"train": len(train_samples), "val": len(val_samples) if val_samples else 0},
-                  "dropped": {"train": train_samples.dropped,
-                              "val": val_samples.dropped if val_samples else None},
-                  "seconds": round(seconds, 3)})
+        training=card_training(
+            epochs=epochs, seed=seed, opts=opts, train_samples=train_samples, val_samples=val_samples,
+            seconds=seconds, val_fraction=opts["val_fraction"], weight_decay=opts["weight_decay"],
+            loss=opts["loss"], patience=opts["patience"], augmentation=augmentation, validation_split=split,
+            epochs_run=len(history), best_epoch=best_epoch(history) if opts["patience"] else None,
+            fallback=fallback, feature_range=feature_range(train_samples)))
     return CostModel(network, card)
+
+
+def card_training(*, epochs: int, seed: int, opts: dict, train_samples: SampleSet,
+                  val_samples: SampleSet | None, seconds: float, **details) -> dict:
+    """The card's ``training`` block: the loop's settings (``opts``: lr, batch_size,
+    average_cells as :class:`Recipe` names them), ``details`` (what else this kind of
+    training records), the samples used and dropped, and the wall time in seconds."""
+    return {"epochs": epochs, "lr": opts["lr"], "batch_size": opts["batch_size"], "seed": seed,
+            "average_cells": opts["average_cells"], **details,
+            "samples": {"train": len(train_samples), "val": len(val_samples) if val_samples else 0},
+            "dropped": {"train": train_samples.dropped, "val": val_samples.dropped if val_samples else None},
+            "seconds": round(seconds, 3)}
 
 
 def card_metrics(network: CostNet, train_samples: SampleSet, val_samples: SampleSet | None) -> dict:

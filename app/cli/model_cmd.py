@@ -13,8 +13,9 @@ COSTMAP_FORMATS = ("npy", "grid_map", "grid_map_ros1", "nav2_costmap", "occupanc
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     """Add the ``train``, ``eval`` and ``costmap`` commands."""
-    from costmodel.training import DEFAULT_RECIPE as recipe
-    from costmodel.training import LOSSES
+    from costmodel.ros_outputs import FREE_COST, LETHAL_COST
+    from costmodel.recipe import DEFAULT_RECIPE as recipe
+    from costmodel.recipe import FALLBACKS, LOSSES
 
     train = subparsers.add_parser(
         "train", help="train a robot's cost model on run files",
@@ -44,7 +45,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                        help=f"stop after this many epochs without a better validation RMSE and keep the best "
                             f"epoch (default {recipe.patience}; 0: train every epoch)")
     train.add_argument("--no-augmentation", action="store_true", help="do not train on mirrored/rotated windows")
-    train.add_argument("--fallback", choices=("constant", "shrink", "none"), default=recipe.fallback or "none",
+    train.add_argument("--fallback", choices=(*FALLBACKS, "none"), default=recipe.fallback or "none",
                        help="toward the constant (the training mean) when the validation terrains say so: "
                             "constant (when the network is worse), shrink (by the factor with the lowest validation "
                             f"RMSE) or none (default {recipe.fallback})")
@@ -88,10 +89,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     costmap.add_argument("--format", choices=COSTMAP_FORMATS, default="npy", help="output format (default npy)")
     costmap.add_argument("--resample-back", action="store_true",
                          help="return the costmap on the map's grid when the map was resampled to the model's")
-    costmap.add_argument("--free", type=float, default=1.0, metavar="C",
-                         help="nav2_costmap, occupancy_grid, mcap: the cost that is free space (default 1)")
-    costmap.add_argument("--lethal", type=float, default=10.0, metavar="C",
-                         help="nav2_costmap, occupancy_grid, mcap: the cost that is lethal (default 10 = c_max)")
+    costmap.add_argument("--free", type=float, default=FREE_COST, metavar="C",
+                         help=f"nav2_costmap, occupancy_grid, mcap: the cost that is free space (default {FREE_COST:g})")
+    costmap.add_argument("--lethal", type=float, default=LETHAL_COST, metavar="C",
+                         help=f"nav2_costmap, occupancy_grid, mcap: the cost that is lethal (default {LETHAL_COST:g} "
+                              "= c_max)")
     costmap.add_argument("--inflate", nargs="?", const="footprint", metavar="M",
                          help="nav2_costmap, mcap: mark cells within M metres of a lethal cell 253 (inscribed); "
                               "without M, half the robot's footprint width")
