@@ -266,7 +266,7 @@ def write_figures(folder: str) -> None:
     """docs figures: learning curve and costmap (with the driven path) of a scarab2 velocity
     model trained on 16 simulated runs for 60 epochs, the costmap on a held-out run; and the
     oriented costmap (4 of K = 16 heading bins) of the same recipe with robot-frame windows."""
-    from app.cli.model_cmd import draw_costmap, draw_heading_costmaps
+    from costmodel.render import costmap_figure, heading_costmaps_figure
     from costmodel.sim import simulate_runs
     from costmodel.training import plot_learning_curve, train
 
@@ -275,10 +275,10 @@ def write_figures(folder: str) -> None:
     plot_learning_curve(model.card["learning_curve"], os.path.join(folder, "model_learning_curve.png"),
                         title="scarab2 velocity, 16 simulated runs")
     test = runs[17]
-    draw_costmap(test.map, model.costmap(test.map), model, os.path.join(folder, "model_costmap.png"), test)
+    costmap_figure(test.map, model.costmap(test.map), model, os.path.join(folder, "model_costmap.png"), test)
     oriented = train(runs[:16], robot="scarab2", cost="velocity", epochs=60, seed=0, val_runs=runs[16:17],
                      window_frame="robot", name="scarab2-velocity-robot-frame")
-    draw_heading_costmaps(test.map, oriented.costmap(test.map, heading="all"), oriented,
+    heading_costmaps_figure(test.map, oriented.costmap(test.map, heading="all"), oriented,
                           os.path.join(folder, "model_oriented_costmap.png"), test, bins=[0, 4, 8, 12])
     curve = oriented.card["learning_curve"]
     print(json.dumps({"map_frame_val_rmse": model.card["learning_curve"]["val_rmse"][-1],

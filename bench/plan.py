@@ -155,21 +155,21 @@ def first_call_seconds() -> dict:
 
 def draw_figures(folder: Path) -> list[str]:
     """A* on the open map; the grid optimum beside BIT* and RRT* (5 s) on a smooth map."""
-    from app.cli.plan_cmd import draw
+    from costmodel.render import paths_figure
     from planner.samples import smooth_costmap
 
     costmap = open_costmap(1024)
     astar = planner.plan(costmap, (0, 0), (1023, 1023), objective="cost_distance")
     open_png = folder / "plan_open_1024.png"
-    draw(costmap, [astar], open_png,
-         f"A*, cost_distance: {astar.expanded} of {costmap.size} cells expanded")
+    paths_figure(costmap, [astar], open_png,
+                 f"A*, cost_distance: {astar.expanded} of {costmap.size} cells expanded")
     costmap = smooth_costmap(256)
     paths = [planner.plan(costmap, (5, 5), (250, 250), objective="cost_distance", corner_cutting=False)]
     for method in ("ompl:bitstar", "ompl:rrtstar"):
         paths.append(planner.plan(costmap, (5, 5), (250, 250), objective="cost_distance",
                                   method=method, time_limit=5.0, seed=1))
     smooth_png = folder / "plan_smooth_256.png"
-    draw(costmap, paths, smooth_png, "8-connected optimum (no corner cutting) vs OMPL, 5 s")
+    paths_figure(costmap, paths, smooth_png, "8-connected optimum (no corner cutting) vs OMPL, 5 s")
     return [str(open_png), str(smooth_png)]
 
 

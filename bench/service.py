@@ -46,9 +46,8 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
-sys.path.insert(0, str(ROOT / "tests"))
 
-from test_service_harness import Server, probe_liveness, raw_post, read_answer, upload_model  # noqa: E402
+from live_server import Server, probe_liveness, raw_post, read_answer, upload_model  # noqa: E402
 
 SIZE = 512
 RESOLUTION = 0.075
@@ -222,12 +221,11 @@ def main() -> int:
             server.stop()
 
         model = load_model(model_dir)
-        from app.service.map_payloads import native_map
-        from app.service.schemas import MapIn
+        from costmodel.importers import native_map_from_json
 
         in_process = []
         for payload in maps[1:]:
-            terrain = native_map(MapIn.model_validate(payload))
+            terrain = native_map_from_json(payload)
             began = time.perf_counter()
             model.costmap(terrain)
             in_process.append((time.perf_counter() - began) * 1000)

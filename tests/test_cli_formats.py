@@ -124,6 +124,7 @@ def test_truncated_bag(tmp_path, capsys):
 
 def test_console_script_error_has_no_traceback(tmp_path):
     # the real entry point in a fresh interpreter, as a user would run it
+    (tmp_path / "x.unknown").write_bytes(b"LASF")
     result = subprocess.run([sys.executable, "-m", "app.cli.main", "map", "import", str(tmp_path / "x.unknown"),
                              "--out", str(tmp_path / "m.h5")], capture_output=True, text=True, cwd=REPO,
                             env={**os.environ, "PYTHONPATH": str(REPO)}, timeout=120)

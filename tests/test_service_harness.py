@@ -1,14 +1,10 @@
 """A real Terrex service for the service tests: ``terrex serve`` in a child process on a free
-loopback port over a temporary data folder, driven over HTTP with httpx (no tests here)."""
+loopback port over a temporary data folder (``bench/live_server.py``, which the benchmarks use
+too), driven over HTTP with httpx, and the service tests' shared fixtures (no tests here)."""
 
 from __future__ import annotations
 
-import http.client
 import json
-import os
-import signal
-import socket
-import subprocess
 import sys
 import time
 from pathlib import Path
@@ -17,73 +13,11 @@ import httpx
 import numpy as np
 
 REPO = Path(__file__).resolve().parents[1]
-START_TIMEOUT_S = 90.0
+sys.path.insert(0, str(REPO / "bench"))
 
-
-def free_port() -> int:
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return sock.getsockname()[1]
-
-
-class Server:
-    """``terrex serve --no-seed`` (unless ``seed``) as a child process; ``env`` adds variables."""
-
-    def __init__(self, data_dir: Path, *, seed: bool = False, env: dict[str, str] | None = None) -> None:
-        self.data_dir = Path(data_dir)
-        self.seed = seed
-        self.env = env or {}
-        self.port = 0
-        self.process: subprocess.Popen | None = None
-        self.log = self.data_dir.parent / f"{self.data_dir.name}-server.log"
-
-    @property
-    def base(self) -> str:
-        return f"http://127.0.0.1:{self.port}"
-
-    def url(self, path: str) -> str:
-        return self.base + path
-
-    def start(self) -> "Server":
-        self.port = free_port()
-        command = [sys.executable, "-m", "app.cli.main", "serve", "--port", str(self.port),
-                   "--data-dir", str(self.data_dir), "--log-level", "warning"]
-        if not self.seed:
-            command.append("--no-seed")
-        env = {**os.environ, "TERREX_JOB_THREADS": "1", **self.env}
-        with open(self.log, "ab") as log:
-            self.process = subprocess.Popen(command, cwd=REPO, env=env, stdout=log, stderr=subprocess.STDOUT)
-        deadline = time.monotonic() + START_TIMEOUT_S
-        while time.monotonic() < deadline:
-            if self.process.poll() is not None:
-                raise RuntimeError(f"terrex serve exited with {self.process.returncode}: {self.log.read_text()[-2000:]}")
-            try:
-                if httpx.get(self.url("/v2/health/live"), timeout=1).status_code == 200:
-                    return self
-            except httpx.TransportError:
-                pass
-            time.sleep(0.1)
-        self.kill()
-        raise RuntimeError(f"terrex serve did not come up in {START_TIMEOUT_S} s: {self.log.read_text()[-2000:]}")
-
-    def client(self, token: str | None = None) -> httpx.Client:
-        headers = {"Authorization": f"Bearer {token}"} if token else {}
-        return httpx.Client(base_url=self.base, timeout=60, headers=headers)
-
-    def kill(self) -> None:
-        """SIGKILL: no shutdown code runs (a crash, a power cut of the process)."""
-        if self.process is not None and self.process.poll() is None:
-            self.process.send_signal(signal.SIGKILL)
-            self.process.wait(10)
-
-    def stop(self) -> None:
-        """SIGTERM: uvicorn's orderly shutdown."""
-        if self.process is not None and self.process.poll() is None:
-            self.process.terminate()
-            try:
-                self.process.wait(30)
-            except subprocess.TimeoutExpired:
-                self.kill()
+# the server process and raw-socket clients, shared with the benchmarks
+from live_server import (START_TIMEOUT_S, Server, free_port, probe_liveness, raw_post, read_answer,  # noqa: E402,F401
+                         upload_model)
 
 
 def wait_for_job(client: httpx.Client, location: str, timeout_s: float = 300.0,
@@ -104,12 +38,6 @@ def map_json(elevation: np.ndarray, resolution: float = 0.075, **layers: np.ndar
         return [[None if np.isnan(v) else float(v) for v in row] for row in values]
     return {"resolution": resolution, "origin": [0.0, 0.0], "frame": "map",
             "layers": {"elevation": rows(elevation), **{name: rows(v) for name, v in layers.items()}}}
-
-
-def upload_model(client: httpx.Client, name: str, model_dir: Path) -> httpx.Response:
-    files = {"weights": ("model.safetensors", (model_dir / "model.safetensors").read_bytes(), "application/octet-stream"),
-             "card": ("card.json", (model_dir / "card.json").read_bytes(), "application/json")}
-    return client.post(f"/v1/models/{name}/versions", files=files)
 
 
 def add_default_model(client: httpx.Client, robot: str, model_dir: Path) -> None:
@@ -142,47 +70,6 @@ def sse_events(client: httpx.Client, path: str, timeout_s: float = 300.0) -> lis
                 events.append((event, json.loads("\n".join(data))))
                 event, data = None, []
     return events
-
-
-def probe_liveness(port: int, seconds: float, out) -> None:
-    """Time GET /v2/health/live every 20 ms for ``seconds`` over one keep-alive connection,
-    as a liveness probe does (a process of its own: the test's threads do not slow it)."""
-    connection, latencies = http.client.HTTPConnection("127.0.0.1", port, timeout=30), []
-    deadline = time.monotonic() + seconds
-    while time.monotonic() < deadline:
-        began = time.perf_counter()
-        connection.request("GET", "/v2/health/live")
-        response = connection.getresponse()
-        response.read()
-        latencies.append((time.perf_counter() - began) * 1000 if response.status == 200 else float("inf"))
-        time.sleep(0.02)
-    out.put(latencies)
-
-
-def raw_post(server: Server, path: str, body: dict) -> socket.socket:
-    """A connected socket with a whole POST sent (cheap for the test: no client library)."""
-    data = json.dumps(body).encode()
-    sock = socket.create_connection(("127.0.0.1", server.port))
-    sock.sendall(f"POST {path} HTTP/1.1\r\nHost: x\r\nContent-Type: application/json\r\n"
-                 f"Content-Length: {len(data)}\r\n\r\n".encode() + data)
-    return sock
-
-
-def read_answer(sock: socket.socket, timeout_s: float) -> tuple[int, dict[str, str], bytes, float]:
-    """(status, headers, body, seconds until the answer was complete) of a raw request."""
-    began, data = time.monotonic(), b""
-    sock.settimeout(timeout_s)
-    while True:
-        head, sep, body = data.partition(b"\r\n\r\n")
-        if sep:
-            lines = head.decode("latin-1").split("\r\n")
-            headers = {k.lower(): v.strip() for k, _, v in (line.partition(":") for line in lines[1:])}
-            if len(body) >= int(headers.get("content-length", 0)):
-                return int(lines[0].split()[1]), headers, body, time.monotonic() - began
-        chunk = sock.recv(65536)
-        if not chunk:
-            raise AssertionError(f"connection closed before a whole answer: {data[:200]!r}")
-        data += chunk
 
 
 # --- shared fixtures (imported by the service test modules) -----------------------------------

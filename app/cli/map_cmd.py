@@ -17,7 +17,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "import", help="convert a grid_map bag/JSON, point cloud, heightmap PNG or map file to a Terrex map file",
         description="Convert SRC (.bag .json .pcd .npy .png .h5) to a Terrex map file (docs/formats.md). "
                     "Prints a one-line JSON summary of the map.")
-    importer.add_argument("src", metavar="SRC", help="map source; the format follows the suffix")
+    importer.add_argument("src", metavar="SRC", help="map source; its format is read from its content (or suffix)")
+    add_format_option(importer)
     importer.add_argument("--out", required=True, metavar="MAP.h5", help="map file to write")
     importer.add_argument("--resolution", type=float, metavar="M",
                           help="cell size in metres: bin size for point clouds (default 0.075), pixel size "
@@ -33,15 +34,25 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                     "half of its cells are; a finer grid takes the nearest cell. Point clouds (.pcd, .npy) are binned "
                     "at the resolution directly. Rules: docs/formats.md.")
     resampler.add_argument("src", metavar="SRC", help="map source (.h5 .bag .json .pcd .npy)")
+    add_format_option(resampler)
     resampler.add_argument("--resolution", required=True, type=float, metavar="M", help="the new cell size in metres")
     resampler.add_argument("--out", required=True, metavar="MAP.h5", help="map file to write")
     resampler.set_defaults(func=resample_command)
 
     show = sub.add_parser("show", help="draw a map file's layers as PNG",
                           description="Draw the height map of a map or run file, with a and b panels when present.")
-    show.add_argument("map", metavar="MAP.h5", help="map file or run file")
+    show.add_argument("map", metavar="MAP", help="map file or run file (.h5), or a JSON map")
     show.add_argument("--png", required=True, metavar="OUT.png", help="image to write")
     show.set_defaults(func=show_command)
+
+
+def add_format_option(parser: argparse.ArgumentParser) -> None:
+    """``--format``: the map format, when the file's content should not decide it."""
+    from costmodel.importers.sniff import FORMAT_SUFFIXES
+
+    parser.add_argument("--format", choices=tuple(FORMAT_SUFFIXES), metavar="FORMAT",
+                        help=f"read SRC as this format ({', '.join(FORMAT_SUFFIXES)}; default: from its content, "
+                             "else its suffix)")
 
 
 def summary(terrain) -> dict:
@@ -61,7 +72,7 @@ def import_command(args: argparse.Namespace) -> int:
     from costmodel.h5files import write_map
     from costmodel.importers import import_map
 
-    terrain = import_map(args.src, resolution=args.resolution, height_scale=args.height_scale)
+    terrain = import_map(args.src, resolution=args.resolution, height_scale=args.height_scale, format=args.format)
     write_map(args.out, terrain)
     print_json({"map": str(args.out), **summary(terrain)})
     return 0
@@ -72,17 +83,19 @@ def resample_command(args: argparse.Namespace) -> int:
 
     from costmodel.errors import TerrexError
     from costmodel.h5files import write_map
-    from costmodel.importers import import_map
+    from costmodel.importers import import_map, map_format
     from costmodel.resample import resample
 
-    suffix = Path(args.src).suffix.lower()
-    if suffix == ".png":
+    if not Path(args.src).is_file():
+        raise TerrexError(f"{args.src}: no such file")
+    kind = args.format or map_format(args.src)
+    if kind == "png":
         raise TerrexError(f"{args.src}: a heightmap PNG has no resolution of its own; use terrex map import "
                           f"--resolution (its pixel size) instead")
-    if suffix in (".pcd", ".npy"):
-        terrain = import_map(args.src, resolution=args.resolution)     # clouds bin at the resolution itself
+    if kind in ("pcd", "npy"):
+        terrain = import_map(args.src, resolution=args.resolution, format=kind)  # clouds bin at the resolution
     else:
-        terrain = resample(import_map(args.src), args.resolution)
+        terrain = resample(import_map(args.src, format=kind), args.resolution)
     write_map(args.out, terrain)
     print_json({"map": str(args.out), **summary(terrain)})
     return 0
@@ -90,9 +103,9 @@ def resample_command(args: argparse.Namespace) -> int:
 
 def show_command(args: argparse.Namespace) -> int:
     from costmodel import render
-    from costmodel.h5files import read_map
+    from costmodel.importers import read_map_source
 
-    terrain = read_map(args.map)
+    terrain, _ = read_map_source(args.map)
     terrain.require_known("elevation")
     names = ["elevation"] + [name for name in ("a", "b") if name in terrain.layers]
     fig, axes = render.panels(len(names))

@@ -83,7 +83,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     costmap.add_argument("--model", required=True, type=Path, metavar="MODEL_DIR",
                          help="a model folder, or builtin:geometric (no training; needs --robot)")
     costmap.add_argument("--robot", help="robot of a built-in model (scarab2, spot, pioneer3at)")
-    costmap.add_argument("--map", required=True, type=Path, metavar="MAP_OR_RUN.h5")
+    costmap.add_argument("--map", required=True, type=Path, metavar="MAP",
+                         help="a Terrex map or run file (.h5), or a JSON map (Terrex native or grid_map)")
     costmap.add_argument("--out", required=True, type=Path, metavar="OUT",
                          help="file to write (.npy, .json), or the bag folder for mcap")
     costmap.add_argument("--format", choices=COSTMAP_FORMATS, default="npy", help="output format (default npy)")
@@ -283,12 +284,11 @@ def costmap_command(args: argparse.Namespace) -> int:
     from costmodel.costmaps import resolve_model
     from costmodel.coverage import out_of_range
     from costmodel.errors import TerrexError
-    from costmodel.h5files import RUN_FORMAT, file_format, read_map, read_run
+    from costmodel.importers import read_map_source
     from costmodel.resample import model_costmap
 
     model = resolve_model(args.model, args.robot)
-    run = read_run(args.map) if file_format(args.map) == RUN_FORMAT else None
-    terrain = run.map if run is not None else read_map(args.map)
+    terrain, run = read_map_source(args.map)
     heading = int(args.heading) if args.heading.lstrip("-").isdigit() else args.heading
     if heading == "all" and args.format != "npy":
         raise TerrexError(f"--heading all gives K x H x W costs, which only --format npy holds; "
@@ -317,8 +317,10 @@ def costmap_command(args: argparse.Namespace) -> int:
         raise TerrexError(f"model {model.name!r} has no training feature range in its card, or the costmap was "
                           f"moved back to the map's grid (--resample-back)")
     if args.png:
-        summary["png"] = str(draw_heading_costmaps(grid, costs, model, args.png, run) if heading == "all"
-                             else draw_costmap(grid, costs, model, args.png, run, heading=heading))
+        from costmodel import render
+
+        summary["png"] = str(render.heading_costmaps_figure(grid, costs, model, args.png, run) if heading == "all"
+                             else render.costmap_figure(grid, costs, model, args.png, run, heading=heading))
     print_json(summary)
     return 0
 
@@ -363,73 +365,4 @@ def write_costmap(path: Path, fmt: str, costs, grid, *, free: float, lethal: flo
     else:
         message = ros_outputs.costmap_message(fmt, costs, grid, free=free, lethal=lethal, inflation_m=inflation_m)
         path.write_text(json.dumps(message, separators=(",", ":")) + "\n", encoding="utf-8")
-    return path
-
-
-def _costmap_title(model, heading) -> str:
-    """What a costmap panel shows: the model, and the heading selection of a robot-frame model."""
-    title = f"costmap: {model.name} ({model.cost_method})"
-    if model.headings == 1:
-        return title
-    if heading == "min":
-        return f"{title}\nleast over K = {model.headings} headings"
-    return f"{title}\nheading bin {heading} of {model.headings} ({360 * heading / model.headings:g}°)"
-
-
-def draw_costmap(terrain, costs, model, path: Path, run=None, heading: str | int = "min") -> Path:
-    """Height map and costmap side by side; the run's driven path on both when given."""
-    from costmodel import render
-
-    fig, (height_ax, cost_ax) = render.panels(2)
-    render.draw_grid(height_ax, terrain.layer("elevation"), terrain, "height map", "terrain", "elevation [m]")
-    render.draw_grid(cost_ax, costs, terrain, _costmap_title(model, heading), "magma", "cost")
-    if run is not None:
-        for ax in (height_ax, cost_ax):
-            render.draw_path(ax, run.trajectory.x, run.trajectory.y, label="driven path")
-            ax.legend(loc="upper right")
-    return render.save(fig, path)
-
-
-def draw_heading_costmaps(terrain, costs, model, path: Path, run=None, bins: list[int] | None = None) -> Path:
-    """A grid of small panels, one per heading bin of ``costs`` ``[K, H, W]`` (or the listed
-    ``bins``), on one colour scale, each with an arrow along its heading."""
-    import math
-
-    import matplotlib.pyplot as plt
-    import numpy as np
-
-    from costmodel import render
-    from costmodel.oriented import bin_heading
-
-    count = costs.shape[0]
-    bins = list(range(count)) if bins is None else bins
-    columns = min(len(bins), 4)
-    rows = math.ceil(len(bins) / columns)
-    fig, axes = plt.subplots(rows, columns, figsize=(3.2 * columns + 1.0, 3.4 * rows), squeeze=False,
-                             layout="constrained")
-    scored = costs[np.isfinite(costs)]
-    vmin, vmax = (float(scored.min()), float(scored.max())) if scored.size else (None, None)
-    left, right, bottom, top = render.map_extent(terrain)
-    for ax, k in zip(axes.ravel(), bins):
-        image = ax.imshow(np.ma.masked_invalid(costs[k]), origin="lower", extent=(left, right, bottom, top),
-                          cmap="magma", vmin=vmin, vmax=vmax, interpolation="nearest")
-        theta, half = bin_heading(k, count), 0.1 * min(right - left, top - bottom)
-        x, y = left + 0.15 * (right - left), bottom + 0.15 * (top - bottom)
-        ax.annotate("", xy=(x + half * math.cos(theta), y + half * math.sin(theta)),
-                    xytext=(x - half * math.cos(theta), y - half * math.sin(theta)),
-                    arrowprops={"arrowstyle": "->", "color": "cyan", "lw": 2})
-        if run is not None:
-            ax.plot(run.trajectory.x, run.trajectory.y, color="red", linewidth=0.8)
-        ax.set_title(f"bin {k}: {360 * k / count:g}°", fontsize=9)
-        ax.set_xticks([])
-        ax.set_yticks([])
-        ax.set_aspect("equal")
-    for ax in axes.ravel()[len(bins):]:
-        ax.axis("off")
-    fig.suptitle(f"{model.name} ({model.cost_method}): K = {count} headings", fontsize=11)
-    fig.colorbar(image, ax=axes.ravel().tolist(), shrink=0.8, label="cost")
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
     return path

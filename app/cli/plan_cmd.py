@@ -27,7 +27,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     source = parser.add_mutually_exclusive_group(required=True)
     source.add_argument("--costmap", metavar="COST",
                         help="costmap: .npy ([H, W] or oriented [K, H, W]) or grid_map .json")
-    source.add_argument("--map", metavar="MAP_OR_RUN.h5", help="a map (or run) file to score with --model")
+    source.add_argument("--map", metavar="MAP", help="a map or run file (.h5) or a JSON map to score with --model")
     parser.add_argument("--layer", default="cost", help="grid_map JSON: the layer to plan on (default cost)")
     parser.add_argument("--model", metavar="MODEL_DIR", help="with --map: a model folder or builtin:geometric")
     parser.add_argument("--robot", help="with --map: the robot (needed by builtin:geometric)")
@@ -134,10 +134,10 @@ def costs_to_plan(args: argparse.Namespace):
     if args.sigma is not None:
         raise TerrexError("--sigma goes with --costmap; with --map the model gives σ when it has one")
     from costmodel.costmaps import planning_costmap, resolve_model
-    from costmodel.h5files import read_map
+    from costmodel.importers import read_map_source
 
     model = resolve_model(args.model, args.robot)
-    terrain = read_map(args.map)
+    terrain, _ = read_map_source(args.map)
     costs = planning_costmap(model, terrain)
     if args.risk and costs.sigma is None:
         raise TerrexError(f"--risk {args.risk:g} needs σ, and model {model.name} gives none")
@@ -148,6 +148,7 @@ def plan_command(args: argparse.Namespace) -> int:
     import sys
 
     import planner
+    from costmodel import render
     from planner.world import cell_points_to_world, path_yaw, world_to_cell
 
     costmap, sigma, grid, what = costs_to_plan(args)
@@ -172,10 +173,10 @@ def plan_command(args: argparse.Namespace) -> int:
     except planner.PlanningError as exc:
         raise TerrexError(str(exc)) from None
     if args.png:
-        draw(costmap, [path], args.png)
+        render.paths_figure(costmap, [path], args.png)
     if args.format and path.found:
         xy = cell_points_to_world(geometry, path.points)
-        write_path(args.out, args.format, xy, path_yaw(xy), grid, cheapest_heading(costmap))
+        write_path(args.out, args.format, xy, path_yaw(xy), grid, render.cheapest_heading(costmap))
     if args.json:
         print_json({**what, "start": list(start), "goal": list(goal), "risk": args.risk,
                     "headings": int(costmap.shape[0]) if costmap.ndim == 3 else None,
@@ -190,16 +191,6 @@ def plan_command(args: argparse.Namespace) -> int:
     return 0
 
 
-def cheapest_heading(costmap):
-    """``[H, W]``: an oriented costmap ``[K, H, W]`` as its cheapest heading per cell (NaN
-    where every heading is unknown); a 2-D costmap as it is."""
-    import numpy as np
-
-    values = np.asarray(costmap, dtype=np.float32)
-    if values.ndim == 3:
-        with np.errstate(invalid="ignore"):
-            values = np.fmin.reduce(values, axis=0)
-    return values
 
 
 def write_path(out: str, fmt: str, xy, yaw, grid, costmap) -> None:
@@ -221,34 +212,3 @@ def write_path(out: str, fmt: str, xy, yaw, grid, costmap) -> None:
     target.write_text(json.dumps(message, separators=(",", ":")) + "\n", encoding="utf-8")
 
 
-def draw(costmap, paths, png: str, title: str | None = None) -> None:
-    """The costmap in cell units (row 0 at the bottom, unknown cells blank; an oriented one as its
-    cheapest heading) with each found path of ``paths`` and the start and goal of the first."""
-    import numpy as np
-
-    from costmodel import render
-    from costmodel.terrain_map import TerrainMap
-
-    values = cheapest_heading(costmap)
-    # the map only gives the drawing its extent; blocked (infinite) cells are drawn blank anyway
-    grid = TerrainMap(layers={"cost": np.where(np.isinf(values), np.nan, values)}, resolution=1.0)
-    fig, (ax,) = render.panels(1, size=7.0)
-    finite = values[np.isfinite(values)]
-    title = title or ", ".join(f"{path.method} path, {path.objective}" for path in paths[:1])
-    render.draw_grid(ax, values, grid, title, cmap="viridis", label="cost",
-                     vmin=float(finite.min()) if finite.size else None,
-                     vmax=float(np.percentile(finite, 99)) if finite.size else None)
-    ax.set_xlabel("col")
-    ax.set_ylabel("row")
-    found = [path for path in paths if path.found]
-    for path, color in zip(found, ("red", "white", "orange", "cyan")):
-        points = path.points + 0.5  # cell (r, c) spans [r, r+1] x [c, c+1] in these axes
-        render.draw_path(ax, points[:, 1], points[:, 0], color=color,
-                         label=f"{path.method}: cost {path.cost:.4g}")
-    if found:
-        ends = found[0].points + 0.5
-        ax.plot(ends[0, 1], ends[0, 0], "o", color="white", markeredgecolor="black", label="start")
-        ax.plot(ends[-1, 1], ends[-1, 0], "*", color="white", markeredgecolor="black",
-                markersize=12, label="goal")
-        ax.legend(loc="upper left", fontsize=8)
-    render.save(fig, png)

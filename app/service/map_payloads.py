@@ -1,33 +1,28 @@
 """Maps from request payloads: Terrex native JSON, grid_map JSON (rosbridge), uploaded files.
 
-Nothing of a map's size is allocated before its declared size passed the cell budget
-(``costmodel.budget``): a base64 layer's ``shape``, nested rows' row count × first row's
-length. A JSON body's parse is bounded too: before it is parsed (as it streams in, for the
+The maps are decoded by the core (``costmodel.importers``: native JSON, grid_map, the file
+importers), which allocates nothing of a map's size before its declared size passed the cell
+budget (``costmodel.budget``). A JSON body's parse is bounded too: before it is parsed (as it streams in, for the
 map routes' JSON bodies: app/service/limits.py) its count of JSON values is bounded by
 :func:`json_values_bound`, since each parsed value costs ~30 bytes of Python objects.
 """
 
 from __future__ import annotations
 
-import base64
-import binascii
 import json
-import math
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 from pydantic import ValidationError
 
 from app.files import check_hdf5
-from app.service.schemas import Base64Layer, MapIn
+from app.service.schemas import MapIn
 from costmodel import TerrainMap, read_map
-from costmodel.budget import BudgetError, check_map_cells, max_cells
-from costmodel.errors import FormatError, MapError
+from costmodel.budget import BudgetError, max_cells
+from costmodel.errors import FormatError
+from costmodel.importers.native import native_map as core_native_map
+from costmodel.importers.sniff import SUFFIX_FORMATS, read_head, sniff
 
-DTYPES = {"float32": "<f4", "float64": "<f8"}
-# Uploads whose suffix names a format of the map importers (costmodel.importers.import_map).
-IMPORTER_SUFFIXES = (".json", ".pcd", ".npy", ".png", ".bag")
 # A JSON map body may hold at most this share of the cell budget as JSON values: nested rows
 # of up to 2048² cells at the default budget of 4096² (larger maps: base64 layers or HDF5).
 JSON_VALUES_SHARE = 4
@@ -57,55 +52,10 @@ def check_json_values(count: int, what: str) -> None:
         raise BudgetError(too_many_values(what))
 
 
-def _base64_layer(name: str, value: Base64Layer) -> np.ndarray:
-    height, width = value.shape
-    check_map_cells(height, width, f"layer {name!r}")
-    dtype = np.dtype(DTYPES[value.dtype])
-    expected = height * width * dtype.itemsize
-    if len(value.base64) != 4 * math.ceil(expected / 3):
-        raise FormatError(f"layer {name!r}: {len(value.base64)} base64 characters cannot hold shape "
-                          f"{value.shape} of {value.dtype} ({expected} bytes)")
-    try:
-        raw = base64.b64decode(value.base64, validate=True)
-    except (binascii.Error, ValueError):
-        raise FormatError(f"layer {name!r}: base64 is not valid") from None
-    if len(raw) != expected:
-        raise FormatError(f"layer {name!r}: {len(raw)} bytes do not make shape {value.shape} of {value.dtype}")
-    return np.frombuffer(raw, dtype=dtype).reshape(height, width)
-
-
-def _nested_layer(name: str, rows: list) -> np.ndarray:
-    if not rows or not isinstance(rows[0], list) or not rows[0]:
-        raise FormatError(f"layer {name!r}: rows must be non-empty lists of equal length")
-    height, width = len(rows), len(rows[0])
-    check_map_cells(height, width, f"layer {name!r}")  # declared: row count x first row's length
-    if not all(isinstance(row, list) and len(row) == width for row in rows):
-        raise FormatError(f"layer {name!r}: rows must be non-empty lists of equal length")
-    try:
-        return np.array(rows, dtype=np.float64)  # null becomes NaN
-    except (TypeError, ValueError, OverflowError):
-        raise FormatError(f"layer {name!r}: values must be numbers or null") from None
-
-
-def _layer(name: str, value: Base64Layer | list) -> np.ndarray:
-    array = _base64_layer(name, value) if isinstance(value, Base64Layer) else _nested_layer(name, value)
-    array = array.astype(np.float32)
-    if np.isinf(array).any():  # after the cast: 1e39 is finite in float64, not in float32
-        raise FormatError(f"layer {name!r}: infinite values or values beyond float32's range "
-                          "(use null for unknown cells)")
-    return array
-
-
 def native_map(payload: MapIn) -> TerrainMap:
-    """A TerrainMap from Terrex's native JSON map (rows as in SPEC §3: row 0 at the bottom)."""
-    layers = {name: _layer(name, value) for name, value in payload.layers.items()}
-    try:
-        terrain = TerrainMap(layers, payload.resolution, payload.origin[0], payload.origin[1], payload.frame)
-    except MapError as exc:
-        raise FormatError(str(exc)) from None
-    if all(np.isnan(v).all() for v in terrain.layers.values()):
-        raise FormatError("every cell of every layer is unknown (null)")
-    return terrain
+    """A TerrainMap from Terrex's native JSON map (rows as in SPEC §3: row 0 at the bottom),
+    decoded by the core (:func:`costmodel.importers.native_map`) once pydantic checked its fields."""
+    return core_native_map(payload.layers, payload.resolution, payload.origin, payload.frame)
 
 
 def map_from_json(payload: Any) -> tuple[TerrainMap, str]:
@@ -140,19 +90,17 @@ def map_from_json_bytes(body: bytes, what: str = "the JSON map") -> tuple[Terrai
 
 def map_from_file(path: Path, filename: str | None, *, resolution: float | None = None,
                   height_scale: float | None = None) -> tuple[TerrainMap, str]:
-    """(map, source) from an uploaded file: a Terrex map/run HDF5 file, or (by the upload's
-    file name) a format the map importers read: grid_map JSON or bag, PCD, .npy, PNG."""
-    suffix = Path(filename or "").suffix.lower()
-    if suffix == ".json":
+    """(map, source) from an uploaded file, its format read from its content (the upload's file
+    name only when the content says nothing): a Terrex map/run HDF5 file (at its own
+    resolution), a JSON map (as a JSON body), or a format the map importers read: grid_map bag,
+    PCD, .npy, PNG. Bad content is a :class:`FormatError`."""
+    head = read_head(path)
+    kind = sniff(head) or SUFFIX_FORMATS.get(Path(filename or "").suffix.lower())
+    if kind == "json":
         return map_from_json_bytes(path.read_bytes(), filename or "the JSON file")
-    if suffix in IMPORTER_SUFFIXES:
-        from costmodel.importers import import_map
+    if kind in (None, "hdf5"):
+        check_hdf5(path, "an uploaded map (of no format known by its content or file name)")
+        return read_map(path), "hdf5"
+    from costmodel.importers import import_map
 
-        named = path.with_suffix(suffix)
-        path.rename(named)
-        try:
-            return import_map(named, resolution=resolution, height_scale=height_scale), suffix.lstrip(".")
-        finally:
-            named.rename(path)
-    check_hdf5(path, "an uploaded map (without a known file suffix)")
-    return read_map(path), "hdf5"
+    return import_map(path, format=kind, resolution=resolution, height_scale=height_scale), kind

@@ -74,14 +74,15 @@ def files_of(form_data, *names: str) -> list[UploadFile]:
 
 @contextmanager
 def upload_errors(label: str | None, path: Path | None = None) -> Iterator[None]:
-    """Errors about an upload's temporary file name the upload (``label``) instead; and any
-    failure to parse untrusted bytes (h5py and importers raise more than OSError on corrupt
-    input) is the upload's fault, a 4xx, not the service's."""
+    """Errors about an upload's temporary file name the upload (``label``) instead; and what the
+    libraries under the readers raise on corrupt bytes (h5py: OSError, KeyError, RuntimeError;
+    numpy and decoders: ValueError, ArithmeticError, MemoryError) is the upload's fault, a 4xx.
+    The readers themselves raise FormatError for bad content: a TypeError, IndexError or
+    AttributeError out of them is a bug, a 500 (``costmodel.errors``)."""
     label = label or "upload"
     try:
         yield
     except TerrexError as exc:
         raise type(exc)(str(exc).replace(str(path), label) if path else str(exc)) from None
-    except (OSError, ValueError, KeyError, RuntimeError, TypeError, IndexError, AttributeError, ArithmeticError,
-            MemoryError) as exc:
+    except (OSError, ValueError, KeyError, RuntimeError, ArithmeticError, MemoryError) as exc:
         raise FormatError(f"{label}: not readable ({type(exc).__name__}: {exc})") from None
