@@ -18,9 +18,9 @@ from pathlib import Path
 
 from costmodel.atomic import temp_file
 from costmodel.errors import FormatError
+from costmodel.importers.sniff import HDF5_SIGNATURE, HEAD_BYTES, describe
 
 CHUNK = 1 << 20
-HDF5_SIGNATURE = b"\x89HDF\r\n\x1a\n"
 
 
 def sha256_file(path: Path) -> str:
@@ -54,21 +54,6 @@ def move_into_place(tmp: Path, path: Path) -> Path:
     return path
 
 
-def describe_foreign(head: bytes) -> str | None:
-    """What a file that is not the expected format looks like, from its first bytes."""
-    if head.startswith(b"PK\x03\x04"):
-        return "a zip archive (e.g. a torch.save file)"
-    if head[:1] == b"\x80" and len(head) > 1 and head[1] <= 5:
-        return "a Python pickle"
-    if head.startswith(HDF5_SIGNATURE):
-        return "an HDF5 file"
-    if head.startswith(b"\x93NUMPY"):
-        return "a NumPy .npy file"
-    if head.lstrip()[:1] in (b"{", b"["):
-        return "JSON text"
-    return None
-
-
 def check_safetensors(path: Path) -> None:
     """Refuse anything but a safetensors file (8-byte little-endian header length, then a
     JSON header); pickles, zips and the rest get a message that says what they look like."""
@@ -84,7 +69,7 @@ def check_safetensors(path: Path) -> None:
                         return
                 except (UnicodeDecodeError, ValueError):
                     pass
-    kind = describe_foreign(head)
+    kind = describe(head)
     found = f"; this looks like {kind}" if kind else ""
     raise FormatError(f"model weights must be a safetensors file{found} "
                       "(uploads are data, never code: pickles and zips are refused)")
@@ -93,8 +78,8 @@ def check_safetensors(path: Path) -> None:
 def check_hdf5(path: Path, what: str) -> None:
     """Refuse a file that does not start with the HDF5 signature, saying what it looks like."""
     with open(path, "rb") as handle:
-        head = handle.read(8)
-    if head != HDF5_SIGNATURE:
-        kind = describe_foreign(head)
+        head = handle.read(HEAD_BYTES)
+    if not head.startswith(HDF5_SIGNATURE):
+        kind = describe(head)
         found = f"; this looks like {kind}" if kind else ""
         raise FormatError(f"{what} must be an HDF5 file{found}")

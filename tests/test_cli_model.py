@@ -49,6 +49,36 @@ def test_train_eval_costmap(data, tmp_path, capsys):
     assert np.load(cost_file).shape == (40, 40)
 
 
+def test_costmap_and_plan_read_the_native_json_map(data, tmp_path, capsys):
+    terrain = synthetic_run(11, size=40).map
+    h5 = write_map(tmp_path / "map.h5", terrain)
+    layers = {name: [[None if np.isnan(v) else float(v) for v in row] for row in terrain.layer(name)]
+              for name in terrain.channels}
+    native = tmp_path / "map.json"
+    native.write_text(json.dumps({"resolution": terrain.resolution, "origin": [terrain.origin_x, terrain.origin_y],
+                                  "frame": terrain.frame, "layers": layers}))
+    model = ["--model", "builtin:geometric", "--robot", "scarab2"]
+    costs = {}
+    for name, source in (("h5", h5), ("json", native)):
+        out = tmp_path / f"cost_{name}.npy"
+        assert main(["costmap", *model, "--map", str(source), "--out", str(out)]) == 0
+        costs[name] = np.load(out)
+        assert json.loads(capsys.readouterr().out)["shape"] == [40, 40]
+    np.testing.assert_array_equal(costs["h5"], costs["json"])
+    assert np.isfinite(costs["json"]).any()
+    paths = []
+    for source in (h5, native):
+        assert main(["plan", "--map", str(source), *model, "--start", "0.5,0.5", "--goal", "2.5,2.5", "--world",
+                     "--json"]) == 0
+        paths.append(json.loads(capsys.readouterr().out))
+    assert paths[0]["cost"] == paths[1]["cost"] and paths[0]["cells"] == paths[1]["cells"]
+    assert main(["map", "show", str(native), "--png", str(tmp_path / "m.png")]) == 0
+    assert json.loads(capsys.readouterr().out)["shape"] == [40, 40]
+    (tmp_path / "cloud.pcd").write_text("VERSION 0.7\nFIELDS x y z\n")
+    assert main(["costmap", *model, "--map", str(tmp_path / "cloud.pcd"), "--out", str(tmp_path / "c.npy")]) == 1
+    assert "a pcd file; this takes a Terrex map or run file (HDF5) or a JSON map" in capsys.readouterr().err
+
+
 @pytest.mark.parametrize("argv, message", [
     (["eval", "--model", "nowhere", "--data", "nowhere.h5"], "not a model directory"),
     (["train", "--data", "missing_dir", "--robot", "scarab2", "--cost", "velocity", "--out", "x"], "no such file"),

@@ -1,6 +1,7 @@
 """Map importers on the real grid_map files and on inputs whose right answer is known."""
 
 import json
+import re
 import struct
 import time
 import warnings
@@ -353,6 +354,97 @@ def test_import_map_dispatch_and_errors(tmp_path):
     (tmp_path / "m.json").write_text("{not json")
     with pytest.raises(FormatError, match="m.json: not valid JSON"):
         import_map(tmp_path / "m.json")
+
+
+def assert_same_map(a: TerrainMap, b: TerrainMap) -> None:
+    assert a.shape == b.shape and a.resolution == b.resolution and a.frame == b.frame
+    assert (a.origin_x, a.origin_y) == (b.origin_x, b.origin_y) and a.channels == b.channels
+    for name in a.channels:
+        np.testing.assert_array_equal(a.layer(name), b.layer(name))
+
+
+def test_import_map_chooses_by_content_whatever_the_name(tmp_path):
+    from costmodel import write_map
+    from costmodel.importers import map_format
+
+    folder = shared_data("grid_map")
+    native = {"resolution": 0.1, "origin": [1.0, -2.0], "frame": "odom",
+              "layers": {"elevation": [[0.0, 0.5], [None, 1.5]], "a": [[1, 2], [3, 4]]}}
+    (tmp_path / "native.json").write_text(json.dumps(native))
+    points = np.random.default_rng(2).uniform([0, 0, 0], [1, 1, 0.2], size=(400, 3))
+    np.save(tmp_path / "cloud.npy", points)
+    write_map(tmp_path / "map.h5", TerrainMap({"elevation": np.arange(12.0).reshape(3, 4)}, 0.2))
+    sources = {"bag": folder / "grid_map.bag", "pcd": folder / "input_cloud.pcd", "png": folder / "terrain.png",
+               "json": tmp_path / "native.json", "npy": tmp_path / "cloud.npy", "hdf5": tmp_path / "map.h5"}
+    options = {"png": {"resolution": 0.05}, "pcd": {"resolution": 0.1}}
+    for kind, source in sources.items():
+        expected = import_map(source, **options.get(kind, {}))
+        for name in ("upload", "upload.bin", "wrong.png" if kind != "png" else "wrong.h5"):
+            renamed = tmp_path / name
+            renamed.write_bytes(source.read_bytes())
+            assert map_format(renamed) == kind, (kind, name)
+            assert_same_map(import_map(renamed, **options.get(kind, {})), expected)
+        assert_same_map(import_map(renamed, format=kind, **options.get(kind, {})), expected)  # asked for
+    assert import_map(tmp_path / "native.json").frame == "odom"
+    with pytest.raises(FormatError, match="unknown map format 'las'"):
+        import_map(tmp_path / "native.json", format="las")
+    (tmp_path / "points.txt").write_text("1 2 3\n")   # a suffix no format has, content none knows
+    with pytest.raises(FormatError, match="unknown map format '.txt'"):
+        import_map(tmp_path / "points.txt")
+    (tmp_path / "m.pcd").write_text("1 2 3\n")        # unknown content: the suffix names the reader
+    with pytest.raises(FormatError, match="m.pcd: not a PCD file"):
+        import_map(tmp_path / "m.pcd")
+
+
+def test_sniff_reads_magic_numbers_and_structure():
+    from costmodel.importers.sniff import describe, sniff
+
+    assert sniff(b"\x89HDF\r\n\x1a\n\0\0") == "hdf5" and sniff(b"\x89PNG\r\n\x1a\n") == "png"
+    assert sniff(b"#ROSBAG V2.0\nE") == "bag" and sniff(b"\x93NUMPY\x01\x00") == "npy"
+    assert sniff(b"# .PCD v0.7\nVERSION 0.7\nFIELDS x y z\n") == "pcd" and sniff(b"FIELDS x y z\n") == "pcd"
+    assert sniff(b"\xef\xbb\xbf  \n{\"a\": 1}") == "json" and sniff(b"[1, 2]") == "json"
+    assert sniff(b"1 2 3\n") is None and sniff(b"") is None and sniff(b"# only a comment\n") is None
+    assert describe(b"PK\x03\x04") == "a zip archive (e.g. a torch.save file)" and describe(b"\x80\x04") == "a Python pickle"
+
+
+@pytest.mark.parametrize("payload, words", [
+    ([1, 2], "must be an object"),
+    ({"resolution": 0.1, "layers": {"elevation": [[1]]}, "extra": 1}, "unknown field 'extra'"),
+    ({"layers": {"elevation": [[1]]}}, "must be an object"),          # neither native nor grid_map
+    ({"resolution": "0.1", "layers": {"elevation": [[1]]}}, "resolution must be numbers"),
+    ({"resolution": 0.1, "origin": [0], "layers": {"elevation": [[1]]}}, "origin must be [x, y]"),
+    ({"resolution": 0.1, "frame": 7, "layers": {"elevation": [[1]]}}, "frame must be a string"),
+    ({"resolution": 0.1, "layers": {}}, "1 to 32 named layers"),
+    ({"resolution": 0.1, "layers": {"elevation": [[1, 2], [3]]}}, "equal length"),
+    ({"resolution": 0.1, "layers": {"elevation": [["x"]]}}, "numbers or null"),
+    ({"resolution": 0.1, "layers": {"elevation": [[None]]}}, "every cell of every layer is unknown"),
+    ({"resolution": 0.1, "layers": {"elevation": [[1e39]]}}, "beyond float32's range"),
+    ({"resolution": -1, "layers": {"elevation": [[1]]}}, "resolution"),
+    ({"resolution": 0.1, "layers": {"elevation": {"dtype": [[1]], "shape": [1, 1], "base64": "AACAPw=="}}},
+     "base64 object"),
+    ({"resolution": 0.1, "layers": {"elevation": {"shape": [2, 2], "base64": "AAAA"}}}, "cannot hold shape"),
+    ({"resolution": 0.1, "layers": {"elevation": {"shape": [100000, 100000], "base64": ""}}}, "base64 object"),
+    ({"resolution": 0.1, "layers": {"elevation": {"shape": [60000, 60000], "base64": ""}}}, "cell budget"),
+])
+def test_native_json_maps_name_what_is_wrong(payload, words):
+    from costmodel.importers import map_from_json
+
+    with pytest.raises(TerrexError, match=re.escape(words)):
+        map_from_json(payload)
+
+
+def test_native_json_base64_and_nested_layers_agree():
+    import base64
+
+    from costmodel.importers import map_from_json
+
+    values = np.array([[0.0, 0.25], [np.nan, 2.0]], dtype=np.float32)
+    nested = map_from_json({"resolution": 0.5, "layers": {"elevation": [[0.0, 0.25], [None, 2.0]]}})
+    packed = map_from_json({"resolution": 0.5, "layers": {"elevation": {
+        "dtype": "float64", "shape": [2, 2], "base64": base64.b64encode(values.astype("<f8").tobytes()).decode()}}})
+    assert_same_map(nested, packed)
+    np.testing.assert_array_equal(nested.layer("elevation"), values)   # row 0 is the bottom row, as given
+    assert (nested.origin_x, nested.origin_y, nested.frame) == (0.0, 0.0, "map")
 
 
 def test_resample_max_is_block_max():

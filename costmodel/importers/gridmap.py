@@ -22,9 +22,11 @@ and ``origin = position - size * resolution / 2``.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import os
-from collections.abc import Mapping
+import tempfile
+from collections.abc import Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -117,6 +119,19 @@ def gridmap_from_json(message: Mapping[str, Any]) -> TerrainMap:
     return terrain
 
 
+@contextlib.contextmanager
+def _as_bag_name(path: Path) -> Iterator[Path]:
+    """``path``, or a link to it named ``*.bag``: rosbags' AnyReader takes any other name for a
+    ROS 2 bag folder, and a ROS 1 bag chosen by its content may have any name."""
+    if path.suffix == ".bag":
+        yield path
+        return
+    with tempfile.TemporaryDirectory(prefix="terrex-bag-") as folder:
+        link = Path(folder) / "input.bag"
+        link.symlink_to(path.resolve())
+        yield link
+
+
 def gridmap_from_bag(path: str | os.PathLike, topic: str | None = None) -> TerrainMap:
     """The last ``grid_map_msgs/GridMap`` message of a ROS 1 bag (or ``topic`` only), as a map.
 
@@ -131,7 +146,7 @@ def gridmap_from_bag(path: str | os.PathLike, topic: str | None = None) -> Terra
     if not path.is_file():
         raise FormatError(f"{path}: no such file")
     try:
-        with AnyReader([path], default_typestore=get_typestore(Stores.ROS1_NOETIC)) as reader:
+        with _as_bag_name(path) as bag, AnyReader([bag], default_typestore=get_typestore(Stores.ROS1_NOETIC)) as reader:
             connections = [c for c in reader.connections
                            if c.msgtype == GRIDMAP_MSGTYPE and (topic is None or c.topic == topic)]
             if not connections:

@@ -80,7 +80,8 @@ def native_map(layers: Mapping[str, Any], resolution: float, origin: tuple[float
 
 def _layer(name: str, value: Any) -> np.ndarray:
     array = _nested_layer(name, value) if isinstance(value, list) else _base64_layer(name, value)
-    array = array.astype(np.float32)
+    with np.errstate(over="ignore"):  # beyond float32's range is refused just below
+        array = array.astype(np.float32)
     if np.isinf(array).any():  # after the cast: 1e39 is finite in float64, not in float32
         raise FormatError(f"layer {name!r}: infinite values or values beyond float32's range "
                           "(use null for unknown cells)")
