@@ -40,7 +40,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 import planner  # noqa: E402
-from planner.samples import open_costmap, random_costmap  # noqa: E402
+from planner.synthetic import open_costmap, random_costmap  # noqa: E402
 
 
 def side_by_side(fns: dict, repeat: int) -> dict:
@@ -156,7 +156,7 @@ def first_call_seconds() -> dict:
 def draw_figures(folder: Path) -> list[str]:
     """A* on the open map; the grid optimum beside BIT* and RRT* (5 s) on a smooth map."""
     from costmodel.render import paths_figure
-    from planner.samples import smooth_costmap
+    from planner.synthetic import smooth_costmap
 
     costmap = open_costmap(1024)
     astar = planner.plan(costmap, (0, 0), (1023, 1023), objective="cost_distance")

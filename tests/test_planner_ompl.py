@@ -10,7 +10,7 @@ import pytest
 import planner
 from planner.grid import prepare
 from planner.objectives import path_cost
-from planner.samples import smooth_costmap
+from planner.synthetic import smooth_costmap
 from planner.traversal import point_free, polyline_cells, polyline_cost, segment_cost
 
 
