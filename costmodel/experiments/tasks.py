@@ -25,8 +25,8 @@ from costmodel.experiments.pools import _PACKAGE, load_runs, source_digest
 
 # The code a trained model depends on (saving and loading are checked by loading: an
 # incompatible artifact change fails loudly rather than silently reusing stale results).
-TRAINING_SOURCES = ("network.py", "features.py", "samples.py", "training.py", "transfer_learning.py", "augment.py",
-                    "model.py", "ensemble.py")
+TRAINING_SOURCES = ("network.py", "features.py", "samples.py", "recipe.py", "training.py", "transfer_learning.py",
+                    "augment.py", "model.py", "ensemble.py", "run.py")
 RESULT_FILE = "result.json"
 
 
