@@ -1,7 +1,9 @@
-"""Files in the data folder: atomic writes, hashing, and sniffing what an upload really is.
+"""Files in the data folder: temporary files and their move into place, hashing, and checking
+what an upload really is.
 
 Everything lands under its final name by ``os.replace`` from a temporary file in the same
-folder, so a crash leaves either the old state or the new one, never half a file.
+folder (:mod:`costmodel.atomic`), so a crash leaves either the old state or the new one,
+never half a file.
 """
 
 from __future__ import annotations
@@ -12,13 +14,13 @@ import os
 import shutil
 import struct
 import tempfile
-from collections.abc import Iterable
 from pathlib import Path
 
+from costmodel.atomic import temp_file
 from costmodel.errors import FormatError
+from costmodel.importers.sniff import HDF5_SIGNATURE, HEAD_BYTES, describe
 
 CHUNK = 1 << 20
-HDF5_SIGNATURE = b"\x89HDF\r\n\x1a\n"
 
 
 def sha256_file(path: Path) -> str:
@@ -32,31 +34,13 @@ def sha256_file(path: Path) -> str:
 
 def temp_path(directory: Path, suffix: str = "") -> Path:
     """A fresh empty file in ``directory`` (the caller moves or deletes it)."""
-    directory.mkdir(parents=True, exist_ok=True)
-    fd, name = tempfile.mkstemp(prefix=".tmp-", suffix=suffix, dir=directory)
-    os.close(fd)
-    return Path(name)
+    return temp_file(directory, suffix=suffix)
 
 
 def temp_dir(directory: Path) -> Path:
     """A fresh empty folder in ``directory``."""
     directory.mkdir(parents=True, exist_ok=True)
     return Path(tempfile.mkdtemp(prefix=".tmp-", dir=directory))
-
-
-def write_bytes_atomically(path: Path, chunks: Iterable[bytes]) -> Path:
-    """Write ``chunks`` to ``path`` through a temporary file and a rename."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = temp_path(path.parent, suffix=path.suffix)
-    try:
-        with open(tmp, "wb") as handle:
-            for chunk in chunks:
-                handle.write(chunk)
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
-    return path
 
 
 def move_into_place(tmp: Path, path: Path) -> Path:
@@ -68,21 +52,6 @@ def move_into_place(tmp: Path, path: Path) -> Path:
         return path
     os.replace(tmp, path)
     return path
-
-
-def describe_foreign(head: bytes) -> str | None:
-    """What a file that is not the expected format looks like, from its first bytes."""
-    if head.startswith(b"PK\x03\x04"):
-        return "a zip archive (e.g. a torch.save file)"
-    if head[:1] == b"\x80" and len(head) > 1 and head[1] <= 5:
-        return "a Python pickle"
-    if head.startswith(HDF5_SIGNATURE):
-        return "an HDF5 file"
-    if head.startswith(b"\x93NUMPY"):
-        return "a NumPy .npy file"
-    if head.lstrip()[:1] in (b"{", b"["):
-        return "JSON text"
-    return None
 
 
 def check_safetensors(path: Path) -> None:
@@ -100,7 +69,7 @@ def check_safetensors(path: Path) -> None:
                         return
                 except (UnicodeDecodeError, ValueError):
                     pass
-    kind = describe_foreign(head)
+    kind = describe(head)
     found = f"; this looks like {kind}" if kind else ""
     raise FormatError(f"model weights must be a safetensors file{found} "
                       "(uploads are data, never code: pickles and zips are refused)")
@@ -109,8 +78,8 @@ def check_safetensors(path: Path) -> None:
 def check_hdf5(path: Path, what: str) -> None:
     """Refuse a file that does not start with the HDF5 signature, saying what it looks like."""
     with open(path, "rb") as handle:
-        head = handle.read(8)
-    if head != HDF5_SIGNATURE:
-        kind = describe_foreign(head)
+        head = handle.read(HEAD_BYTES)
+    if not head.startswith(HDF5_SIGNATURE):
+        kind = describe(head)
         found = f"; this looks like {kind}" if kind else ""
         raise FormatError(f"{what} must be an HDF5 file{found}")
