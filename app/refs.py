@@ -72,3 +72,42 @@ def parse_ref(text: str) -> ModelRef:
         return ModelRef(name, str(int(tag)))
     check_alias(tag)
     return ModelRef(name, tag)
+
+
+# --- built-in models -------------------------------------------------------------------------
+
+BUILTIN_PREFIX = "builtin:"          # costmodel.geometric's reserved prefix (no name holds ':')
+BUILTIN_MODELS = ("builtin:geometric",)
+BUILTIN_PATTERN = "|".join(re.escape(name) for name in BUILTIN_MODELS)
+
+
+@dataclass(frozen=True)
+class BuiltinRef:
+    """A built-in model (``builtin:geometric``) for one robot: no stored version, no training."""
+
+    model: str
+    robot: str
+
+    def __str__(self) -> str:
+        """The costmap cache's key of this model (``builtin:geometric/spot``)."""
+        return f"{self.model}/{self.robot}"
+
+
+def is_builtin(text: str) -> bool:
+    """True for a reserved ``builtin:...`` reference."""
+    return str(text).startswith(BUILTIN_PREFIX)
+
+
+def parse_builtin(text: str, robot: str | None) -> BuiltinRef:
+    """``builtin:geometric`` for ``robot``; a clear error for an unknown built-in or no robot."""
+    if text not in BUILTIN_MODELS:
+        raise TerrexError(f"unknown built-in model {text!r} (built-in: {', '.join(BUILTIN_MODELS)})")
+    if robot is None:
+        raise TerrexError(f"model {text} is built for a robot: give robot (e.g. spot)")
+    check_name(robot)
+    return BuiltinRef(text, robot)
+
+
+def model_name(key: str) -> str:
+    """The model name of an in-memory cache key (``name@version``, or a built-in's key)."""
+    return key.split("/")[0] if is_builtin(key) else parse_ref(key).name

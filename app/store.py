@@ -6,7 +6,10 @@ Layout of the data folder (docs/api.md, "Store layout")::
                                       costmaps, jobs, job_events
     maps/<id[:2]>/<id>.h5             Terrex map files; id = sha256 of the map's content
     datasets/<id[:2]>/<id>.h5         run files as uploaded; id = sha256 of the file bytes
-    costmaps/<id[:2]>/<id>.npy        float32 [H, W]; id = sha256 of "map id|name@version"
+    costmaps/<id[:2]>/<id>.npy        float32 [H, W] (heading=min); id = sha256 of "map id|key",
+                                      key = name@version (or builtin:geometric/<robot>), plus
+                                      "|map-grid" when resampled back; <id>.sigma.npy σ;
+                                      <id>.all.npy, <id>.sigma.all.npy [K, H, W] (K heading bins)
     models/<digest>/                  model.safetensors + card.json of one model version;
                                       digest = sha256 of the two files as stored
     tmp/                              uploads in flight (emptied at start)
@@ -34,13 +37,14 @@ import numpy as np
 
 from app.db import BUSY_TIMEOUT_S, Database
 from app.files import check_hdf5, check_safetensors, move_into_place, sha256_file, temp_dir, temp_path
-from app.refs import DEFAULT_ALIAS, LATEST, ModelRef, check_alias, check_name, parse_ref
+from app.refs import DEFAULT_ALIAS, LATEST, BuiltinRef, ModelRef, check_alias, check_name, parse_ref
 from costmodel import COST_METHODS, ROBOTS, Run, TerrainMap, read_map, read_run, write_map
 from costmodel.errors import FormatError, ModelError, TerrexError
 
 WEIGHTS_FILE = "model.safetensors"
 CARD_FILE = "card.json"
 COSTMAP_LAYERS = ("mean", "sigma")   # a costmap's stored layers: the cost, and an ensemble's σ
+ON_MAP_GRID = "|map-grid"            # cache-key suffix of a resampled costmap moved back to its map's grid
 
 SCHEMA = """
 CREATE TABLE IF NOT EXISTS robots (
@@ -503,7 +507,7 @@ class Store:
             if not force:
                 self._refuse_if_default(f"model {name}" + ("" if version is None else f"@{version}"),
                                         self.robots_defaulting_to(name, version=version))
-            refs = [(f"{name}@{row['version']}",) for row in rows]
+            refs = [(f"{name}@{row['version']}{variant}",) for row in rows for variant in ("", ON_MAP_GRID)]
             costmaps = [r["id"] for ref in refs for r in conn.execute("SELECT id FROM costmaps WHERE model = ?", ref)]
             conn.execute(f"DELETE FROM models WHERE {where}", params)
             conn.executemany("DELETE FROM costmaps WHERE model = ?", refs)
@@ -516,53 +520,65 @@ class Store:
     # --- costmaps (a cache: computed from a map and a model version) --------------------------
 
     @staticmethod
-    def costmap_id(map_id: str, model: ModelRef) -> str:
-        return hashlib.sha256(f"{map_id}|{model}".encode()).hexdigest()
+    def costmap_id(map_id: str, key: str | ModelRef | BuiltinRef) -> str:
+        return hashlib.sha256(f"{map_id}|{key}".encode()).hexdigest()
 
-    def costmap_path(self, costmap_id: str, layer: str = "mean") -> Path:
-        """The ``.npy`` of a costmap's layer: ``mean`` (the cost), or an ensemble's ``sigma``."""
-        return _sharded(self.root / "costmaps", costmap_id, ".npy" if layer == "mean" else f".{layer}.npy")
+    def costmap_path(self, costmap_id: str, layer: str = "mean", *, oriented: bool = False) -> Path:
+        """The ``.npy`` of a costmap's layer: ``mean`` (the cost), or an ensemble's ``sigma``;
+        ``[H, W]`` (the least cost over the heading bins), or with ``oriented`` ``[K, H, W]``."""
+        suffix = ("" if layer == "mean" else f".{layer}") + (".all" if oriented else "")
+        return _sharded(self.root / "costmaps", costmap_id, f"{suffix}.npy")
 
     def remove_costmap_files(self, costmap_id: str) -> None:
         for layer in COSTMAP_LAYERS:
-            self.costmap_path(costmap_id, layer).unlink(missing_ok=True)
+            for oriented in (False, True):
+                self.costmap_path(costmap_id, layer, oriented=oriented).unlink(missing_ok=True)
 
-    def find_costmap(self, map_id: str, model: ModelRef) -> dict | None:
-        """The cached costmap of ``map_id`` under resolved ``model``, or None."""
-        row = self.db.one("SELECT info FROM costmaps WHERE map_id = ? AND model = ?", (map_id, str(model)))
+    def find_costmap(self, map_id: str, key: str | ModelRef | BuiltinRef) -> dict | None:
+        """The cached costmap of ``map_id`` under cache key ``key`` (:meth:`add_costmap`), or None."""
+        row = self.db.one("SELECT info FROM costmaps WHERE map_id = ? AND model = ?", (map_id, str(key)))
         return json.loads(row["info"]) if row else None
 
-    def add_costmap(self, map_id: str, model: ModelRef, costs: np.ndarray, extra: dict,
-                    sigma: np.ndarray | None = None) -> dict:
-        """Cache ``costs`` (float32 [H, W], NaN unknown) for ``map_id`` under resolved ``model``,
-        with an ensemble's ``sigma`` of the same shape as a second layer."""
-        costmap_id = self.costmap_id(map_id, model)
+    def add_costmap(self, map_id: str, model: ModelRef | BuiltinRef, costs: np.ndarray, extra: dict, *,
+                    key: str | None = None, sigma: np.ndarray | None = None,
+                    oriented: dict[str, np.ndarray | None] | None = None) -> dict:
+        """Cache ``costs`` (float32 [H, W], NaN unknown) for ``map_id`` under resolved ``model``
+        (cache key ``key``, default ``str(model)``), with an ensemble's ``sigma`` of the same
+        shape as a second layer and, for a model with K > 1 heading bins, ``oriented``
+        ``{"mean": [K, H, W], "sigma": [K, H, W] or None}``. ``extra``: the record's other fields
+        (robot, grid geometry, headings, seconds)."""
+        key = str(model) if key is None else key
+        costmap_id = self.costmap_id(map_id, key)
         layers = {"mean": costs} if sigma is None else {"mean": costs, "sigma": sigma}
         known = costs[np.isfinite(costs)]
-        info = {"id": costmap_id, "map_id": map_id, "model": str(model), "shape": list(costs.shape),
-                "layers": list(layers),
+        info = {"id": costmap_id, "map_id": map_id, "model": model.model if isinstance(model, BuiltinRef)
+                else str(model), "shape": list(costs.shape), "layers": list(layers),
                 "stats": {"min": float(known.min()) if known.size else None,
                           "max": float(known.max()) if known.size else None,
                           "mean": float(known.mean()) if known.size else None,
                           "unknown_fraction": float(1.0 - known.size / costs.size)},
                 **extra, "created": now()}
+        files = [(layer, False, values) for layer, values in layers.items()]
+        files += [(layer, True, values) for layer, values in (oriented or {}).items() if values is not None]
         with self._publishing(costmap_id):
-            paths = [self._write_costmap_layer(costmap_id, layer, values) for layer, values in layers.items()]
+            paths = [self._write_costmap_layer(self.costmap_path(costmap_id, layer, oriented=all_bins), values)
+                     for layer, all_bins, values in files]
             with self._published(paths, lambda: self._has_costmap(costmap_id)), self.db.write() as conn:
                 if conn.execute("SELECT 1 FROM maps WHERE id = ?", (map_id,)).fetchone() is None:
                     raise NotFound(f"no map {map_id!r} (deleted while its costmap was computed)")
-                if conn.execute("SELECT 1 FROM models WHERE name = ? AND version = ?",
-                                (model.name, model.version)).fetchone() is None:
+                if isinstance(model, ModelRef) and conn.execute(
+                        "SELECT 1 FROM models WHERE name = ? AND version = ?",
+                        (model.name, model.version)).fetchone() is None:
                     raise NotFound(f"no model {model} (deleted while its costmap was computed)")
                 conn.execute("INSERT OR REPLACE INTO costmaps VALUES (?, ?, ?, ?, ?)",
-                             (costmap_id, map_id, str(model), json.dumps(info), info["created"]))
+                             (costmap_id, map_id, key, json.dumps(info), info["created"]))
         return info
 
-    def _write_costmap_layer(self, costmap_id: str, layer: str, values: np.ndarray) -> Path:
+    def _write_costmap_layer(self, path: Path, values: np.ndarray) -> Path:
         tmp = self.temp_file(".npy")
         try:
             np.save(tmp, np.ascontiguousarray(values, dtype=np.float32), allow_pickle=False)
-            return move_into_place(tmp, self.costmap_path(costmap_id, layer))
+            return move_into_place(tmp, path)
         finally:
             tmp.unlink(missing_ok=True)
 
@@ -578,10 +594,11 @@ class Store:
     def list_costmaps(self) -> list[dict]:
         return [json.loads(r["info"]) for r in self.db.query("SELECT info FROM costmaps ORDER BY created, id")]
 
-    def load_costmap(self, costmap_id: str, layer: str = "mean") -> np.ndarray:
+    def load_costmap(self, costmap_id: str, layer: str = "mean", *, oriented: bool = False) -> np.ndarray:
+        """A costmap layer's values (``oriented``: its ``[K, H, W]`` heading bins)."""
         self.get_costmap(costmap_id)
         try:
-            return np.load(self.costmap_path(costmap_id, layer), allow_pickle=False)
+            return np.load(self.costmap_path(costmap_id, layer, oriented=oriented), allow_pickle=False)
         except FileNotFoundError:
             raise NotFound(f"no costmap {costmap_id!r}") from None
 

@@ -9,7 +9,6 @@ import numpy as np
 import pytest
 from conftest import shared_data
 
-from app.service.costmap_formats import occupancy_values as service_occupancy_values
 from costmodel import ros_outputs
 from costmodel.errors import MapError
 from costmodel.importers import gridmap_from_bag, gridmap_from_json
@@ -95,8 +94,6 @@ def test_nav2_and_occupancy_messages():
     assert nav2["header"]["frame_id"] == "odom" and nav2["data"][1 * 11 + 1] == 255   # row-major from the origin
     grid = ros_outputs.occupancy_grid_message(costs, terrain)
     assert (grid["info"]["width"], grid["info"]["height"]) == (11, 7) and grid["data"][12] == -1
-    # the same scaling as the service's OccupancyGrid
-    np.testing.assert_array_equal(ros_outputs.occupancy_values(costs), service_occupancy_values(costs))
     with pytest.raises(MapError, match="shape"):
         ros_outputs.nav2_costmap_message(costs[:3], terrain)
 

@@ -282,7 +282,10 @@ def test_plans_for_one_and_several_robots(client, sim_run_files):  # noqa: F811
     off_map = client.post("/v1/plans", json={**request, "goal": {"x": 1e4, "y": 0}})
     assert "off the map" in assert_problem(off_map, 422, "invalid-input")["detail"]
     assert_problem(client.post("/v1/plans", json={**request, "method": "teleport"}), 422)
-    assert_problem(client.post("/v1/plans", json={**request, "model": "spot@1"}), 422, "validation")
+    # a model with its robot must be that robot's
+    wrong = assert_problem(client.post("/v1/plans", json={**request, "model": "spot@1"}), 422, "invalid-input")
+    assert "is for robot 'spot', not 'scarab2'" in wrong["detail"]
+    assert_problem(client.post("/v1/plans", json={**request, "robots": ["spot"]}), 422, "validation")
     assert_problem(client.post("/v1/plans", json={"robot": "spot", "start": start, "goal": goal}), 422, "validation")
 
 

@@ -1,10 +1,10 @@
-"""A costmap as JSON, ``.npy``, PNG, or a nav2 ``nav_msgs/OccupancyGrid``.
+"""A costmap as JSON, ``.npy``, PNG, or a streamed ``nav_msgs/OccupancyGrid``.
 
-OccupancyGrid scaling (documented in docs/api.md): a cost ``c`` becomes
-``round(100 · (c − free) / (lethal − free))`` clipped to 0…100, with ``free = 1`` (the
-lowest cost of easy terrain, thesis Eq. 6-10) and ``lethal = c_max = 10`` (the Eq. 9 bound)
-by default; unknown (NaN) cells become −1. Rows run from the bottom row up, x fastest, the
-same order as OccupancyGrid's ``data`` from its origin (the lower-left corner).
+OccupancyGrid scaling: ``costmodel.ros_outputs.occupancy_values`` (docs/api.md), with
+``free = 1`` (the lowest cost of easy terrain, thesis Eq. 6-10) and ``lethal = c_max = 10``
+(the Eq. 9 bound) by default; unknown (NaN) cells become −1. Rows run from the bottom row
+up, x fastest, the same order as OccupancyGrid's ``data`` from its origin (the lower-left
+corner). The other ROS formats are ``costmodel.ros_outputs``' messages as they are.
 
 The JSON formats are written a block of rows at a time (:func:`json_with_data`), so a large
 costmap never exists as one Python list or one JSON string; a PNG draws at most
@@ -22,9 +22,7 @@ from collections.abc import Iterable, Iterator
 import numpy as np
 
 from costmodel import TerrainMap
-
-FREE_COST = 1.0
-LETHAL_COST = 10.0
+from costmodel.ros_outputs import FREE_COST, LETHAL_COST, occupancy_values
 PNG_MAX_SIDE = 1024
 ROWS_PER_CHUNK = 64
 _RENDER_LOCK = threading.Lock()  # pyplot keeps global state: one figure at a time
@@ -62,18 +60,13 @@ def npy_bytes(costs: np.ndarray) -> bytes:
     return buffer.getvalue()
 
 
-def occupancy_values(costs: np.ndarray, free: float = FREE_COST, lethal: float = LETHAL_COST) -> np.ndarray:
-    """int8 occupancy 0..100 (−1 unknown) from costs, linear between ``free`` and ``lethal``."""
-    with np.errstate(over="ignore", invalid="ignore"):
-        scaled = np.clip(np.rint(100.0 * (costs - free) / (lethal - free)), 0, 100)
-    return np.where(np.isnan(costs), -1, scaled).astype(np.int8)
-
-
 def occupancy_head(costs: np.ndarray, info: dict) -> dict:
-    """A nav_msgs/OccupancyGrid message as rosbridge JSON, without ``data``."""
+    """A nav_msgs/OccupancyGrid message as rosbridge JSON, without ``data`` (the fields of
+    ``costmodel.ros_outputs.occupancy_grid_message``)."""
     height, width = costs.shape
-    return {"header": {"frame_id": info["frame"], "stamp": {"sec": 0, "nanosec": 0}},
-            "info": {"resolution": info["resolution"], "width": width, "height": height,
+    return {"header": {"stamp": {"sec": 0, "nanosec": 0}, "frame_id": info["frame"]},
+            "info": {"map_load_time": {"sec": 0, "nanosec": 0}, "resolution": info["resolution"],
+                     "width": width, "height": height,
                      "origin": {"position": {"x": info["origin"][0], "y": info["origin"][1], "z": 0.0},
                                 "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}}}}
 

@@ -6,7 +6,7 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, FiniteFloat, PlainValidator, WithJsonSchema, model_validator
 
-from app.refs import ALIAS_PATTERN, NAME_PATTERN
+from app.refs import ALIAS_PATTERN, BUILTIN_PATTERN, NAME_PATTERN
 from costmodel import COST_METHODS
 
 Sha256 = Annotated[str, Field(pattern=r"^[0-9a-f]{64}$", description="sha256 hex id")]
@@ -15,6 +15,13 @@ Alias = Annotated[str, Field(pattern=f"^{ALIAS_PATTERN}$")]
 Ref = Annotated[str, Field(pattern=f"^{NAME_PATTERN}(@({ALIAS_PATTERN}|[1-9][0-9]{{0,8}}))?$",
                            description="model reference: name, name@version or name@alias",
                            examples=["scarab2@default", "scarab2@3"])]
+ModelSource = Annotated[str, Field(
+    pattern=f"^({BUILTIN_PATTERN}|{NAME_PATTERN}(@({ALIAS_PATTERN}|[1-9][0-9]{{0,8}}))?)$",
+    description="model reference (name, name@version, name@alias) or builtin:geometric (needs robot)",
+    examples=["scarab2@default", "builtin:geometric"])]
+Heading = Annotated[Literal["min", "all"] | Annotated[int, Field(ge=0, le=4095)], Field(
+    description="heading bins of a heading-aware model: min (the least cost over the bins), a bin index k "
+                "(heading 360k/K degrees from +x), or all ([K, H, W]: npy only)")]
 LayerName = Annotated[str, Field(pattern=r"^[A-Za-z_][A-Za-z0-9_.-]{0,63}$")]
 CostMethod = Literal[COST_METHODS]  # type: ignore[valid-type]
 Positive = Annotated[float, Field(gt=0, allow_inf_nan=False)]
@@ -207,16 +214,21 @@ class _MapSource(Strict):
 
 
 class CostmapIn(_MapSource):
-    """A map and whose costs: a robot (its default model) or a model reference."""
+    """A map and whose costs: a robot (its default model), a model reference, or both (a
+    built-in model needs the robot; a stored model must be that robot's). A map at another
+    resolution than the model's is resampled to it; the costmap lies on the model's grid, or
+    with ``resample_back`` on the map's."""
 
     robot: Name | None = None
-    model: Ref | None = None
+    model: ModelSource | None = None
+    resample_back: bool = Field(False, description="a resampled map's costmap moved back onto the map's grid")
+    heading: Heading = "min"
 
     @model_validator(mode="after")
-    def _exactly_one(self) -> "CostmapIn":
+    def _scorer(self) -> "CostmapIn":
         self._one_map()
-        if (self.robot is None) == (self.model is None):
-            raise ValueError("give exactly one of robot and model")
+        if self.robot is None and self.model is None:
+            raise ValueError("give robot, model, or both")
         return self
 
 
@@ -234,9 +246,14 @@ class CostmapOut(BaseModel):
     robot: str | None
     shape: list[int]
     layers: list[str] = Field(["mean"], description="mean (the cost), and sigma for an ensemble model")
-    resolution: float
+    headings: int = Field(1, description="K, the heading bins (1: the costs do not depend on the heading)")
+    heading: str | int = Field("min", description="the heading selection the links ask for")
+    resolution: float = Field(description="the costmap's cells, m (the model's when the map was resampled)")
     origin: list[float]
     frame: str
+    resampled_from: float | None = Field(None, description="the map's resolution when it was resampled to the "
+                                                           "model's, else null")
+    on_map_grid: bool = Field(True, description="the costmap lies on the map's grid (false: on the model's)")
     stats: CostStats
     seconds: float = Field(description="time the model took to score the map (when it was computed)")
     cached: bool = Field(description="true when this request found the costmap already computed")
@@ -262,7 +279,10 @@ class PlanIn(_MapSource):
     costmap_id: Sha256 | None = None
     robot: Name | None = None
     robots: Annotated[list[Name], Field(min_length=1, max_length=16)] | None = None
-    model: Ref | None = None
+    model: ModelSource | None = Field(None, description="with robot or robots: that robot's model (builtin:geometric "
+                                                        "for each robot)")
+    risk: Annotated[float, Field(ge=0, le=1e6, allow_inf_nan=False)] = Field(
+        0.0, description="κ: plan on mean + κ·σ (needs a costmap with a sigma layer: an ensemble model)")
     start: Point
     goal: Point
     method: str = Field("astar", max_length=64, examples=["astar", "dijkstra", "ompl:bitstar"])
@@ -283,8 +303,10 @@ class PlanIn(_MapSource):
                 raise ValueError("with costmap_id give no map, map_id, robot, robots or model")
             return self
         self._one_map()
-        if len(scorers) != 1:
-            raise ValueError("give exactly one of robot, robots and model (or a costmap_id)")
+        if self.robot is not None and self.robots is not None:
+            raise ValueError("give robot or robots, not both")
+        if not scorers:
+            raise ValueError("give robot, robots or model (or a costmap_id)")
         return self
 
 
@@ -302,6 +324,8 @@ class PlanOut(BaseModel):
     model: str | None
     costmap_id: str
     map_id: str
+    headings: int = Field(1, description="K heading bins planned on (K > 1: each move costs its direction's bin)")
+    risk: float = Field(0.0, description="κ of the objective mean + κ·σ")
     found: bool
     message: str
     path: dict[str, Any] = Field(description="nav_msgs/Path: header.frame_id and poses[].pose.{position, orientation}")

@@ -1,7 +1,8 @@
 """Costmaps on demand: resolve a model, score a stored map with it, cache the result.
 
-Costmaps are cached twice: on disk in the store (keyed by map id and ``name@version``; a
-version is immutable, so a cached costmap never goes stale) and in memory (recently used
+Costmaps are cached twice: on disk in the store (keyed by map id and ``name@version``, or
+``builtin:geometric/<robot>``, and whether a resampled map's costmap was moved back onto its
+grid; a version is immutable, so a cached costmap never goes stale) and in memory (recently used
 arrays, bounded in bytes), so that planning on a known costmap costs no scoring and no I/O.
 Their PNG renderings are cached in memory too (bounded in bytes): a costmap is drawn once.
 """
@@ -11,15 +12,20 @@ from __future__ import annotations
 import threading
 import time
 from collections import OrderedDict
+from dataclasses import dataclass
 from collections.abc import Callable
-from typing import Generic, TypeVar
+from typing import TYPE_CHECKING, Generic, TypeVar, Union
 
 import numpy as np
 
-from app.refs import ModelRef
+from app.refs import BuiltinRef, ModelRef, model_name
 from app.service import costmap_formats
-from app.store import Store, StripedLocks
+from app.store import ON_MAP_GRID, Store, StripedLocks
 from costmodel import TerrainMap
+
+if TYPE_CHECKING:  # torch loads with the first model, not with the service
+    from costmodel.geometric import GeometricModel
+    from costmodel.model import CostModel
 
 K = TypeVar("K")
 V = TypeVar("V")
@@ -58,13 +64,72 @@ class LRU(Generic[K, V]):
                 self._total -= self.weight(self._items.pop(key))
 
 
+ScoringModel = Union["CostModel", "GeometricModel"]   # a stored model version, or builtin:geometric
+
+
+@dataclass(frozen=True)
+class Scored:
+    """A map scored by a model, on the grid the costs lie on: ``mean`` and ``sigma`` ``[H, W]``
+    (the least-cost heading; σ None for a model without uncertainty), and for a model with
+    K > 1 heading bins ``mean_all`` and ``sigma_all`` ``[K, H, W]``."""
+
+    grid: TerrainMap
+    headings: int
+    mean: np.ndarray
+    sigma: np.ndarray | None
+    mean_all: np.ndarray | None
+    sigma_all: np.ndarray | None
+
+
+def score_map(model: ScoringModel, terrain: TerrainMap, *, resample_back: bool = False) -> Scored:
+    """Every layer the service keeps of ``terrain`` scored by ``model``, in one pass of the
+    model: a map at another resolution is resampled to the model's (``costmodel.resample``)
+    and, with ``resample_back``, each layer moved back onto the map's grid — the values
+    ``costmodel.resample.model_costmap`` gives for each ``heading`` and ``layer``."""
+    from costmodel.costmaps import planning_costmap
+    from costmodel.model import RESOLUTION_TOLERANCE, CostModel
+    from costmodel.oriented import select_heading
+    from costmodel.resample import resample, resample_array, same_resolution
+
+    same = same_resolution(terrain.resolution, model.resolution, RESOLUTION_TOLERANCE)
+    scored = terrain if same else resample(terrain, model.resolution)
+    count = model.headings or 1
+    if isinstance(model, CostModel):   # one pass for the mean and an ensemble's σ
+        layers = model.costmap_layers(scored, heading="all" if count > 1 else "min")
+        mean, sigma = layers["mean"], layers["sigma"]
+    else:
+        planned = planning_costmap(model, scored)
+        mean, sigma = planned.mean, planned.sigma
+    mean_all = sigma_all = None
+    if count > 1:
+        mean_all, sigma_all = mean, sigma
+        per_bin = (np.stack([mean_all[k]] + ([] if sigma_all is None else [sigma_all[k]])) for k in range(count))
+        least = select_heading(per_bin, "min", count)
+        mean, sigma = least[0], (least[1] if sigma_all is not None else None)
+    grid = scored
+    if resample_back and not same:
+        def back(values):
+            return None if values is None else resample_array(values, scored.resolution, terrain.resolution,
+                                                              terrain.shape, how="mean")
+        mean, sigma, mean_all, sigma_all = back(mean), back(sigma), back(mean_all), back(sigma_all)
+        grid = terrain
+    as32 = (lambda v: None if v is None else np.ascontiguousarray(v, dtype=np.float32))
+    return Scored(grid, count, as32(mean), as32(sigma), as32(mean_all), as32(sigma_all))
+
+
+def cache_key(ref: ModelRef | BuiltinRef, resampled_back: bool) -> str:
+    """A costmap's cache key (``Store.add_costmap``): the model's, and whether it was moved back
+    onto its map's grid."""
+    return str(ref) + (ON_MAP_GRID if resampled_back else "")
+
+
 class Scorer:
     """Loads models (cached), scores maps with them, caches the costmaps."""
 
     def __init__(self, store: Store, *, model_cache_size: int = 8, costmap_cache_bytes: int = 512 << 20,
                  png_cache_bytes: int = 64 << 20) -> None:
         self.store = store
-        self.models: LRU[str, object] = LRU(model_cache_size)
+        self.models: LRU[str, ScoringModel] = LRU(model_cache_size)
         self.arrays: LRU[str, np.ndarray] = LRU(costmap_cache_bytes, weight=lambda a: a.nbytes)
         self.maps: LRU[str, TerrainMap] = LRU(costmap_cache_bytes,
                                               weight=lambda m: sum(v.nbytes for v in m.layers.values()))
@@ -75,9 +140,10 @@ class Scorer:
         self._costmap_locks = StripedLocks()
         self._png_locks = StripedLocks()
 
-    def model(self, ref: ModelRef):
-        """The CostModel of a resolved reference (``name@version``)."""
+    def model(self, ref: ModelRef | BuiltinRef) -> ScoringModel:
+        """The model of a resolved reference (``name@version``) or of a built-in one."""
         from costmodel import load_model
+        from costmodel.costmaps import resolve_model
 
         key = str(ref)
         model = self.models.get(key)
@@ -85,8 +151,11 @@ class Scorer:
             with self._model_locks(key):
                 model = self.models.get(key)
                 if model is None:
-                    _, folder = self.store.model_dir(ref)
-                    model = load_model(folder)
+                    if isinstance(ref, BuiltinRef):
+                        model = resolve_model(ref.model, ref.robot)
+                    else:
+                        _, folder = self.store.model_dir(ref)
+                        model = load_model(folder)
                     self.models.put(key, model)
         return model
 
@@ -97,42 +166,57 @@ class Scorer:
             self.maps.put(map_id, terrain)
         return terrain
 
-    def array(self, costmap_id: str, layer: str = "mean") -> np.ndarray:
-        """A cached costmap's values, float32 [H, W] (read-only: shared between requests):
-        the cost, or with ``layer="sigma"`` an ensemble's σ."""
-        key = _layer_key(costmap_id, layer)
+    def array(self, costmap_id: str, layer: str = "mean", *, oriented: bool = False) -> np.ndarray:
+        """A cached costmap's values, float32 (read-only: shared between requests): the cost,
+        or with ``layer="sigma"`` an ensemble's σ; ``[H, W]`` (the least-cost heading), or with
+        ``oriented`` its ``[K, H, W]`` heading bins."""
+        key = _layer_key(costmap_id, layer, oriented)
         costs = self.arrays.get(key)
         if costs is None:
-            costs = self.store.load_costmap(costmap_id, layer)
+            costs = self.store.load_costmap(costmap_id, layer, oriented=oriented)
             costs.flags.writeable = False
             self.arrays.put(key, costs)
         return costs
 
-    def costmap(self, map_id: str, ref: str) -> tuple[dict, np.ndarray, bool]:
-        """(description, values, cached) of map ``map_id`` scored by model ``ref``."""
-        resolved = self.store.resolve(ref)
-        info = self.store.find_costmap(map_id, resolved)
-        if info is not None:
-            return info, self.array(info["id"]), True
-        with self._costmap_locks((map_id, str(resolved))):
-            info = self.store.find_costmap(map_id, resolved)
-            if info is not None:
-                return info, self.array(info["id"]), True
-            terrain = self.terrain(map_id)
-            model = self.model(resolved)
-            start = time.perf_counter()
-            layers = model.costmap_layers(terrain)
-            costs = np.asarray(layers["mean"], dtype=np.float32)
-            seconds = time.perf_counter() - start
-            info = self.store.add_costmap(map_id, resolved, costs, {"robot": getattr(model, "robot", None),
-                                                                     "seconds": seconds}, sigma=layers["sigma"])
-            costs.flags.writeable = False
-            self.arrays.put(info["id"], costs)
-            return info, costs, False
+    def costmap(self, map_id: str, ref: ModelRef | BuiltinRef, *, resample_back: bool = False) -> tuple[dict, bool]:
+        """(record, cached) of map ``map_id`` scored by model ``ref`` (resolved, or built-in),
+        on the model's grid or, with ``resample_back``, on the map's (``Store.add_costmap``)."""
+        from costmodel.model import RESOLUTION_TOLERANCE
+        from costmodel.resample import same_resolution
 
-    def png(self, info: dict, layer: str = "mean") -> tuple[bytes, bool]:
-        """(the PNG of costmap ``info``'s ``layer``, whether it was rendered now rather than cached)."""
-        key = _layer_key(info["id"], layer)
+        model = self.model(ref)
+        terrain_info = self.store.get_map(map_id)
+        resampled = not same_resolution(terrain_info["resolution"], model.resolution, RESOLUTION_TOLERANCE)
+        key = cache_key(ref, resample_back and resampled)
+        info = self.store.find_costmap(map_id, key)
+        if info is not None:
+            return info, True
+        with self._costmap_locks((map_id, key)):
+            info = self.store.find_costmap(map_id, key)
+            if info is not None:
+                return info, True
+            terrain = self.terrain(map_id)
+            start = time.perf_counter()
+            scored = score_map(model, terrain, resample_back=resample_back)
+            seconds = time.perf_counter() - start
+            grid = scored.grid
+            extra = {"robot": model.robot, "seconds": seconds, "headings": scored.headings,
+                     "resolution": grid.resolution, "origin": [grid.origin_x, grid.origin_y], "frame": grid.frame,
+                     "resampled_from": terrain.resolution if resampled else None,
+                     "on_map_grid": not resampled or resample_back}
+            oriented = None if scored.mean_all is None else {"mean": scored.mean_all, "sigma": scored.sigma_all}
+            info = self.store.add_costmap(map_id, ref, scored.mean, extra, key=key, sigma=scored.sigma,
+                                          oriented=oriented)
+            for layer, values, all_bins in (("mean", scored.mean, False), ("mean", scored.mean_all, True)):
+                if values is not None:
+                    values.flags.writeable = False
+                    self.arrays.put(_layer_key(info["id"], layer, all_bins), values)
+            return info, False
+
+    def png(self, info: dict, layer: str = "mean", heading: str | int = "min") -> tuple[bytes, bool]:
+        """(the PNG of costmap ``info``'s ``layer`` at ``heading`` — ``"min"`` or a bin —,
+        whether it was rendered now rather than cached)."""
+        key = f"{_layer_key(info['id'], layer, False)}:{heading}"
         png = self.pngs.get(key)
         if png is not None:
             return png, False
@@ -141,9 +225,22 @@ class Scorer:
             if png is not None:
                 return png, False
             title = f"{'σ of the ' if layer == 'sigma' else ''}costmap, {info['model']}"
-            png = costmap_formats.png_bytes(self.array(info["id"], layer), info, title)
+            if heading != "min":
+                title += f", heading bin {heading} of {info.get('headings', 1)}"
+            png = costmap_formats.png_bytes(self.selected(info, layer, heading), info, title)
             self.pngs.put(key, png)
             return png, True
+
+    def selected(self, info: dict, layer: str = "mean", heading: str | int = "min") -> np.ndarray:
+        """A costmap layer at a heading selection: ``"min"`` ``[H, W]``, bin ``k`` ``[H, W]``,
+        ``"all"`` ``[K, H, W]`` (``[1, H, W]`` for an unoriented model)."""
+        count = info.get("headings", 1)
+        if heading == "min" or (count == 1 and heading == 0):
+            return self.array(info["id"], layer)
+        if count == 1:
+            return self.array(info["id"], layer)[None]
+        values = self.array(info["id"], layer, oriented=True)
+        return values if heading == "all" else values[int(heading)]
 
     def forget_costmaps(self, costmap_ids: list[str]) -> None:
         """Drop deleted costmaps' arrays and PNGs from memory."""
@@ -155,9 +252,9 @@ class Scorer:
         self.maps.discard(lambda key: key == map_id)
 
     def forget_model(self, name: str) -> None:
-        self.models.discard(lambda key: key.split("@")[0] == name)
+        self.models.discard(lambda key: model_name(key) == name)
 
 
-def _layer_key(costmap_id: str, layer: str) -> str:
-    """The in-memory cache key of a costmap's layer (the mean's is the costmap id)."""
-    return costmap_id if layer == "mean" else f"{costmap_id}:{layer}"
+def _layer_key(costmap_id: str, layer: str, oriented: bool) -> str:
+    """The in-memory cache key of a costmap's layer (the ``[H, W]`` mean's is the costmap id)."""
+    return costmap_id + ("" if layer == "mean" else f":{layer}") + (":all" if oriented else "")

@@ -1,4 +1,5 @@
-"""Costmaps: a map scored by a robot's default model or a given model version (cached)."""
+"""Costmaps: a map scored by a robot's default model, a model version or builtin:geometric
+(cached); the work is :mod:`app.service.workflows.costmaps`."""
 
 from __future__ import annotations
 
@@ -10,15 +11,15 @@ from fastapi.responses import JSONResponse, StreamingResponse
 from app.service import costmap_formats
 from app.service.bodies import file_response, json_body_schema, parse_json
 from app.service.context import Context, get_context
-from app.service.map_payloads import native_map
 from app.service.problems import unsupported_media_type
-from app.service.schemas import CostmapIn, CostmapList, CostmapOut, MapIn
+from app.service.schemas import CostmapIn, CostmapList, CostmapOut
 from app.service.uploads import is_json_type, media_type
-from costmodel.budget import BudgetError, check_output_values
+from app.service.workflows import costmaps as workflow
 from costmodel.errors import TerrexError
 
 router = APIRouter(prefix="/v1/costmaps", tags=["costmaps"])
 CostmapId = Path(pattern=r"^[0-9a-f]{64}$")
+Format = enum.Enum("Format", {name: name for name in workflow.FORMATS}, type=str)
 
 
 class Layer(str, enum.Enum):
@@ -26,47 +27,16 @@ class Layer(str, enum.Enum):
     sigma = "sigma"
 
 
-class Format(str, enum.Enum):
-    json = "json"
-    npy = "npy"
-    png = "png"
-    occupancy_grid = "occupancy_grid"
-
-
-def map_id_of(ctx: Context, map_id: str | None, inline: MapIn | None) -> str:
-    """The id of a stored map, or of an inline map after storing it."""
-    if inline is None:
-        ctx.store.get_map(map_id)
-        return map_id
-    info, _ = ctx.store.add_map(native_map(inline), "json")
-    return info["id"]
-
-
-def model_ref_of(ctx: Context, robot: str | None, model: str | None) -> str:
-    """A model reference: the given one, or the robot's default model."""
-    return model if model is not None else ctx.store.get_robot(robot)["default_model"]
-
-
-def describe(ctx: Context, info: dict, cached: bool) -> dict:
-    """A costmap's description: cache record, map geometry, links to its formats."""
-    geometry = ctx.store.get_map(info["map_id"])
-    link = f"/v1/costmaps/{info['id']}"
-    return {**info, "robot": info.get("robot"), "layers": info.get("layers", ["mean"]),
-            "resolution": geometry["resolution"], "origin": geometry["origin"],
-            "frame": geometry["frame"], "cached": cached,
-            "links": {"self": link, **{f.value: f"{link}?format={f.value}" for f in Format}}}
-
-
-def costmap_for(ctx: Context, map_id: str, ref: str) -> tuple[dict, object]:
-    """(description, values) of a map scored by a model, computing it when not cached."""
-    info, costs, cached = ctx.scorer.costmap(map_id, ref)
-    return describe(ctx, info, cached), costs
+def heading_of(text: str) -> str | int:
+    """The ``heading`` query: ``min``, ``all`` or a bin index."""
+    return int(text) if text.isdigit() else text
 
 
 def _post(ctx: Context, body: bytes) -> dict:
     request = parse_json(CostmapIn, body)
-    info, _ = costmap_for(ctx, map_id_of(ctx, request.map_id, request.map), model_ref_of(ctx, request.robot,
-                                                                                         request.model))
+    map_id = workflow.map_id_of(ctx, request.map_id, request.map)
+    info = workflow.costmap_for(ctx, map_id, workflow.scoring_ref(ctx, request.robot, request.model),
+                                resample_back=request.resample_back, heading=request.heading)
     return CostmapOut.model_validate(info).model_dump(mode="json")
 
 
@@ -82,52 +52,60 @@ async def post_costmap(request: Request, ctx: Context = Depends(get_context)):
 
 @router.get("", response_model=CostmapList)
 def list_costmaps(ctx: Context = Depends(get_context)) -> dict:
-    return {"costmaps": [describe(ctx, info, True) for info in ctx.store.list_costmaps()]}
+    return {"costmaps": [workflow.describe(ctx, info, True) for info in ctx.store.list_costmaps()]}
 
 
 @router.get("/{costmap_id}", response_model=CostmapOut,
-            responses={200: {"content": {"application/json": {}, "application/x-npy": {}, "image/png": {}},
+            responses={200: {"content": {"application/json": {}, "application/x-npy": {}, "image/png": {},
+                                         "application/octet-stream": {}},
                              "description": "without format: the description; format=json adds `data` (rows, "
-                                            "null unknown); npy, png; occupancy_grid: nav_msgs/OccupancyGrid"}})
+                                            "null unknown); npy, png; occupancy_grid, nav2_costmap, grid_map, "
+                                            "grid_map_ros1: ROS messages as rosbridge JSON; mcap: a ROS 2 bag "
+                                            "file (docs/api.md)"}})
 async def get_costmap(request: Request, costmap_id: str = CostmapId, format: Format | None = Query(None),
                       free: float = Query(costmap_formats.FREE_COST, allow_inf_nan=False,
-                                          description="occupancy_grid: cost mapped to 0"),
+                                          description="occupancy_grid, nav2_costmap, mcap: cost that is free space"),
                       lethal: float = Query(costmap_formats.LETHAL_COST, allow_inf_nan=False,
-                                            description="occupancy_grid: cost mapped to 100"),
+                                            description="occupancy_grid, nav2_costmap, mcap: cost that is lethal"),
+                      inflate: float | None = Query(None, ge=0, le=100, allow_inf_nan=False,
+                                                    description="nav2_costmap, mcap: metres around a lethal cell "
+                                                                "marked 253 (inscribed)"),
                       layer: Layer = Query(Layer.mean, description="mean (the cost) or sigma (an ensemble's σ; "
                                                                    "json, npy, png)"),
+                      heading: str = Query("min", pattern=r"^(min|all|[0-9]{1,4})$",
+                                           description="min (least cost over the heading bins), a bin k, or all "
+                                                       "([K, H, W], npy only)"),
                       ctx: Context = Depends(get_context)):
-    if format is Format.occupancy_grid and not lethal > free:
+    if format is not None and format.value in ("occupancy_grid", "nav2_costmap", "mcap") and not lethal > free:
         raise TerrexError(f"lethal ({lethal}) must be greater than free ({free})")
-    info = await ctx.work.run(request, lambda: describe(ctx, ctx.store.get_costmap(costmap_id), True))
-    description = CostmapOut.model_validate(info).model_dump(mode="json")
+    selection = heading_of(heading)
+    info = await ctx.work.run(request, ctx.store.get_costmap, costmap_id)
+    description = CostmapOut.model_validate(await ctx.work.run(request, workflow.describe, ctx, info, True,
+                                                               selection)).model_dump(mode="json")
     if format is None:
+        workflow.check_heading(info, selection)
         return JSONResponse(description)
-    if layer is Layer.sigma and "sigma" not in info["layers"]:
-        raise TerrexError(f"costmap {costmap_id} has no sigma layer: model {info['model']} is a single network "
-                          f"(σ comes from an ensemble)")
-    if layer is Layer.sigma and format is Format.occupancy_grid:
-        raise TerrexError("an OccupancyGrid holds the cost (layer=mean); ask for the sigma layer as json, npy or png")
-    if format is Format.npy:
-        suffix = "" if layer is Layer.mean else f".{layer.value}"
-        return file_response(ctx.store.costmap_path(costmap_id, layer.value), "application/x-npy",
-                             f"{costmap_id}{suffix}.npy", f"costmap {costmap_id}")
-    if format is Format.png:
-        png, rendered = await ctx.work.run(request, ctx.scorer.png, info, layer.value)
+    workflow.check_request(info, format.value, layer.value, selection)
+    if format.value == "npy":
+        suffix = ("" if layer is Layer.mean else f".{layer.value}") + ("" if heading == "min" else f".{heading}")
+        if selection == "min" or (info.get("headings", 1) == 1 and selection == 0):
+            return file_response(ctx.store.costmap_path(costmap_id, layer.value), "application/x-npy",
+                                 f"{costmap_id}{suffix}.npy", f"costmap {costmap_id}")
+        values = await ctx.work.run(request, ctx.scorer.selected, info, layer.value, selection)
+        return Response(costmap_formats.npy_bytes(values), media_type="application/x-npy",
+                        headers={"Content-Disposition": f'attachment; filename="{costmap_id}{suffix}.npy"'})
+    if format.value == "png":
+        png, rendered = await ctx.work.run(request, ctx.scorer.png, info, layer.value, selection)
         if rendered:
             ctx.metrics.png_renders.inc()
         return Response(png, media_type="image/png")
-    costs = await ctx.work.run(request, ctx.scorer.array, costmap_id, layer.value)
-    if format is Format.json:
-        try:
-            check_output_values(costs.size, f"a {costs.shape[0]} x {costs.shape[1]} costmap as format=json")
-        except BudgetError as exc:
-            raise TerrexError(f"{exc}; use format=npy") from None
-        chunks = costmap_formats.json_with_data(description, costmap_formats.row_pieces(costs))
-    else:
-        chunks = costmap_formats.json_with_data(costmap_formats.occupancy_head(costs, info),
-                                                costmap_formats.occupancy_pieces(costs, free, lethal))
-    return StreamingResponse(chunks, media_type="application/json")
+    out = await ctx.work.run(request, lambda: workflow.output(ctx, info, description, format.value, layer=layer.value,
+                                                              heading=selection, free=free, lethal=lethal,
+                                                              inflate=inflate))
+    headers = {"Content-Disposition": f'attachment; filename="{out.filename}"'} if out.filename else None
+    if isinstance(out.chunks, bytes):
+        return Response(out.chunks, media_type=out.media_type, headers=headers)
+    return StreamingResponse(out.chunks, media_type=out.media_type, headers=headers)
 
 
 @router.delete("/{costmap_id}", status_code=204, summary="Drop a cached costmap")

@@ -1,0 +1,165 @@
+"""The costmap workflow: which map and which model a request names, the costmap's record
+(computed or cached by :class:`app.service.scoring.Scorer`), and its values in each output
+format (docs/api.md, "Costmaps").
+
+A model is a stored version (``name``, ``name@version``, ``name@alias``; a robot alone means
+its ``default_model``) or ``builtin:geometric`` for the request's robot. A costmap of a model
+with K > 1 heading bins keeps all of them (``[K, H, W]``) beside the least-cost ``[H, W]``;
+``heading`` selects (``min``, a bin, or ``all`` for npy).
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Iterator
+from dataclasses import dataclass
+
+from app.refs import BuiltinRef, ModelRef, is_builtin, parse_builtin
+from app.service import costmap_formats
+from app.service.context import Context
+from app.service.map_payloads import native_map
+from app.service.schemas import MapIn
+from costmodel import TerrainMap
+from costmodel.budget import BudgetError, check_output_values
+from costmodel.errors import TerrexError
+
+FORMATS = ("json", "npy", "png", "occupancy_grid", "nav2_costmap", "grid_map", "grid_map_ros1", "mcap")
+ALL_HEADINGS = ("npy",)                               # formats that hold [K, H, W]
+SIGMA_LAYER = ("json", "npy", "png")                   # formats that give the σ layer on its own
+SIGMA_BESIDE = ("grid_map", "grid_map_ros1", "mcap")   # formats that carry σ as a cost_sigma layer
+
+
+def map_id_of(ctx: Context, map_id: str | None, inline: MapIn | None) -> str:
+    """The id of a stored map, or of an inline map after storing it."""
+    if inline is None:
+        ctx.store.get_map(map_id)
+        return map_id
+    info, _ = ctx.store.add_map(native_map(inline), "json")
+    return info["id"]
+
+
+def scoring_ref(ctx: Context, robot: str | None, model: str | None) -> ModelRef | BuiltinRef:
+    """The model a request scores with: ``model`` resolved (a stored version must be
+    ``robot``'s when both are given; ``builtin:geometric`` needs ``robot``), or ``robot``'s
+    default model."""
+    if model is None:
+        return ctx.store.resolve(ctx.store.get_robot(robot)["default_model"])
+    if is_builtin(model):
+        if robot is not None:
+            ctx.store.get_robot(robot)          # an unknown robot is a 404
+        return parse_builtin(model, robot)
+    resolved = ctx.store.resolve(model)
+    if robot is not None:
+        made_for = ctx.store.get_model_version(resolved.name, resolved.tag)["robot"]
+        if made_for != robot:
+            raise TerrexError(f"model {resolved} is for robot {made_for!r}, not {robot!r} (robot)")
+    return resolved
+
+
+def check_heading(info: dict, heading: str | int) -> None:
+    """A clear 422 for a heading bin the costmap does not have."""
+    count = info.get("headings", 1)
+    if isinstance(heading, int) and not 0 <= heading < count:
+        kind = "it does not depend on the heading: bin 0" if count == 1 else f"bins 0..{count - 1}"
+        raise TerrexError(f"heading {heading}: costmap {info['id']} has {count} heading bin(s) ({kind})")
+
+
+def describe(ctx: Context, info: dict, cached: bool, heading: str | int = "min") -> dict:
+    """A costmap's description: cache record, grid geometry, links to its formats (at
+    ``heading``)."""
+    geometry = ctx.store.get_map(info["map_id"])
+    link = f"/v1/costmaps/{info['id']}"
+    at = "" if heading == "min" else f"&heading={heading}"
+    formats = ALL_HEADINGS if heading == "all" else FORMATS
+    return {**geometry_of(info, geometry), **info, "robot": info.get("robot"), "layers": info.get("layers", ["mean"]),
+            "headings": info.get("headings", 1), "heading": heading, "cached": cached,
+            "links": {"self": link, **{fmt: f"{link}?format={fmt}{at}" for fmt in formats}}}
+
+
+def geometry_of(info: dict, map_info: dict) -> dict:
+    """The grid a costmap lies on: its own record's (a resampled map's costmap is on the
+    model's grid), else its map's (records from before resampling)."""
+    return {key: info.get(key, map_info[key]) for key in ("resolution", "origin", "frame")}
+
+
+def costmap_for(ctx: Context, map_id: str, ref: ModelRef | BuiltinRef, *, resample_back: bool = False,
+                heading: str | int = "min") -> dict:
+    """The description of map ``map_id`` scored by ``ref``, computing it when not cached."""
+    info, cached = ctx.scorer.costmap(map_id, ref, resample_back=resample_back)
+    check_heading(info, heading)
+    return describe(ctx, info, cached, heading)
+
+
+def grid_of(ctx: Context, info: dict) -> TerrainMap:
+    """The map a costmap lies on, with its layers: the stored map, or the map resampled to the
+    model's grid (``costmodel.resample``: what the model scored)."""
+    from costmodel.resample import resample
+
+    terrain = ctx.scorer.terrain(info["map_id"])
+    if info.get("on_map_grid", True):
+        return terrain
+    return resample(terrain, info["resolution"], shape=tuple(info["shape"]))
+
+
+@dataclass(frozen=True)
+class Output:
+    """A costmap in one format: ``chunks`` of ``media_type`` (``filename`` for a download)."""
+
+    chunks: Iterator[bytes] | bytes
+    media_type: str
+    filename: str | None = None
+
+
+def check_request(info: dict, fmt: str, layer: str, heading: str | int) -> None:
+    """A clear 422 for a format, layer and heading that do not go together."""
+    check_heading(info, heading)
+    if layer == "sigma" and "sigma" not in info["layers"]:
+        raise TerrexError(f"costmap {info['id']} has no sigma layer: model {info['model']} is a single network "
+                          f"(σ comes from an ensemble)")
+    if layer == "sigma" and fmt not in SIGMA_LAYER:
+        beside = " (it carries σ as its cost_sigma layer)" if fmt in SIGMA_BESIDE else ""
+        raise TerrexError(f"format={fmt} holds the cost (layer=mean){beside}; ask for the sigma layer as "
+                          f"json, npy or png")
+    if heading == "all" and fmt not in ALL_HEADINGS:
+        raise TerrexError(f"heading=all gives [K, H, W] costs, which only format=npy holds; choose heading=min "
+                          f"or a bin for format={fmt}")
+
+
+def _check_size(values: int, info: dict, fmt: str) -> None:
+    try:
+        check_output_values(values, f"a {info['shape'][0]} x {info['shape'][1]} costmap as format={fmt}")
+    except BudgetError as exc:
+        raise TerrexError(f"{exc}; use format=npy") from None
+
+
+def output(ctx: Context, info: dict, description: dict, fmt: str, *, layer: str = "mean",
+           heading: str | int = "min", free: float = costmap_formats.FREE_COST,
+           lethal: float = costmap_formats.LETHAL_COST, inflate: float | None = None) -> Output:
+    """Costmap ``info`` (``description``: what :func:`describe` gives) as format ``fmt``
+    (npy and png are answered by the route: a store file, the PNG cache)."""
+    from costmodel import ros_outputs
+
+    check_request(info, fmt, layer, heading)
+    costs = ctx.scorer.selected(info, layer, heading)
+    if fmt == "json":
+        _check_size(costs.size, info, fmt)
+        return Output(costmap_formats.json_with_data(description, costmap_formats.row_pieces(costs)),
+                      "application/json")
+    if fmt == "occupancy_grid":
+        _check_size(costs.size, info, fmt)
+        return Output(costmap_formats.json_with_data(costmap_formats.occupancy_head(costs, description),
+                                                     costmap_formats.occupancy_pieces(costs, free, lethal)),
+                      "application/json")
+    sigma = ctx.scorer.selected(info, "sigma", heading) if "sigma" in info["layers"] else None
+    grid = grid_of(ctx, info)
+    if fmt == "mcap":
+        from costmodel.rosbag.writer import mcap_bytes, output_messages
+
+        _check_size(costs.size * (len(grid.layers) + 4), info, fmt)
+        body = mcap_bytes(output_messages(grid, costs, sigma=sigma, free=free,
+                                          lethal=lethal, inflation_m=inflate))
+        return Output(body, "application/octet-stream", f"{info['id']}.mcap")
+    _check_size(costs.size * (len(grid.layers) + 2), info, fmt)
+    message = ros_outputs.costmap_message(fmt, costs, grid, sigma=sigma, free=free, lethal=lethal,
+                                          inflation_m=inflate)
+    return Output(json.dumps(message, separators=(",", ":")).encode(), "application/json")
