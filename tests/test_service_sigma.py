@@ -41,7 +41,7 @@ def test_sigma_layer_in_every_format_but_the_occupancy_grid(served):
         assert rows[10][10] == pytest.approx(float(sigma[10, 10]), rel=1e-6) and rows[0][0] is None
         assert client.get(f"{link}?format=png&layer=sigma").content[:8] == b"\x89PNG\r\n\x1a\n"
         refused = client.get(f"{link}?format=occupancy_grid&layer=sigma")
-        assert refused.status_code == 422 and "OccupancyGrid" in refused.json()["detail"]
+        assert refused.status_code == 422 and "OccupancyGrid holds the cost" in refused.json()["detail"]
         grid = client.get(f"{link}?format=occupancy_grid").json()
         assert len(grid["data"]) == mean.size
         assert client.get(f"{link}?format=npy&layer=variance").status_code == 422
@@ -52,3 +52,29 @@ def test_sigma_layer_in_every_format_but_the_occupancy_grid(served):
         assert plain["layers"] == ["mean"]
         refused = client.get(f"/v1/costmaps/{plain['id']}?format=npy&layer=sigma")
         assert refused.status_code == 422 and "single network" in refused.json()["detail"]
+
+
+def test_risk_plans_on_mean_plus_kappa_sigma(served):
+    import planner
+    from planner.world import GridGeometry
+
+    server, ensemble, terrain, folder = served
+    with server.client() as client:
+        upload_model(client, "s2-risk", folder)
+        layers = {name: terrain.layer(name) for name in ("a", "b")}
+        map_id = client.post("/v1/maps", json=map_json(terrain.layer("elevation"), **layers)).json()["id"]
+        height, width = terrain.shape
+        start, goal = {"x": 0.5, "y": 0.5}, {"x": width * 0.075 - 0.5, "y": height * 0.075 - 0.5}
+        request = {"map_id": map_id, "model": "s2-risk@1", "start": start, "goal": goal}
+        expected = ensemble.costmap_layers(terrain)
+        geometry = GridGeometry(0.075)
+        for kappa in (0.0, 2.0):
+            plan = client.post("/v1/plans", json={**request, "risk": kappa})
+            assert plan.status_code == 200, plan.text
+            plan = plan.json()
+            world = planner.plan_world(expected["mean"], geometry, (start["x"], start["y"]), (goal["x"], goal["y"]),
+                                       sigma=expected["sigma"], risk=kappa)
+            assert plan["risk"] == kappa and plan["cost"] == pytest.approx(world.cost, rel=1e-5)
+        continuous = client.post("/v1/plans", json={**request, "risk": 2.0, "method": "ompl:rrtconnect",
+                                                    "time_limit": 0.3, "seed": 1})
+        assert continuous.status_code == 200 and continuous.json()["risk"] == 2.0, continuous.text

@@ -27,6 +27,8 @@ FORMATS = ("json", "npy", "png", "occupancy_grid", "nav2_costmap", "grid_map", "
 ALL_HEADINGS = ("npy",)                               # formats that hold [K, H, W]
 SIGMA_LAYER = ("json", "npy", "png")                   # formats that give the σ layer on its own
 SIGMA_BESIDE = ("grid_map", "grid_map_ros1", "mcap")   # formats that carry σ as a cost_sigma layer
+MESSAGES = {"occupancy_grid": "a nav_msgs/OccupancyGrid", "nav2_costmap": "a nav2_msgs/Costmap",
+            "grid_map": "a grid_map_msgs/GridMap", "grid_map_ros1": "a grid_map_msgs/GridMap", "mcap": "a ROS 2 bag"}
 
 
 def map_id_of(ctx: Context, map_id: str | None, inline: MapIn | None) -> str:
@@ -118,8 +120,8 @@ def check_request(info: dict, fmt: str, layer: str, heading: str | int) -> None:
                           f"(σ comes from an ensemble)")
     if layer == "sigma" and fmt not in SIGMA_LAYER:
         beside = " (it carries σ as its cost_sigma layer)" if fmt in SIGMA_BESIDE else ""
-        raise TerrexError(f"format={fmt} holds the cost (layer=mean){beside}; ask for the sigma layer as "
-                          f"json, npy or png")
+        raise TerrexError(f"format={fmt}: {MESSAGES[fmt]} holds the cost (layer=mean){beside}; ask for the "
+                          f"sigma layer as json, npy or png")
     if heading == "all" and fmt not in ALL_HEADINGS:
         raise TerrexError(f"heading=all gives [K, H, W] costs, which only format=npy holds; choose heading=min "
                           f"or a bin for format={fmt}")
