@@ -38,6 +38,7 @@ import traceback
 from pathlib import Path
 
 from app.jobs import Jobs
+from app.jobspec import JobSpec
 from app.store import CARD_FILE, WEIGHTS_FILE, Store
 from app.worker import register_model, result_of, run_train, run_transfer
 from costmodel import read_run
@@ -249,11 +250,11 @@ class RayJobBackend:
             handle.returncode = 0
             return handle
         ray = import_ray()
-        spec = job["spec"]
-        datasets = list(spec["datasets"]) + list(spec.get("val_datasets") or [])
+        spec = JobSpec.from_dict(job["spec"])
+        datasets = spec.datasets + spec.val_datasets
         inputs = {"datasets": {d: ray.put(self.store.dataset_path(d).read_bytes()) for d in datasets}, "teacher": None}
-        if spec.get("teacher"):
-            _, folder = self.store.model_dir(spec["teacher"])
+        if spec.teacher:
+            _, folder = self.store.model_dir(spec.teacher)
             inputs["teacher"] = {name: ray.put((folder / name).read_bytes()) for name in (WEIGHTS_FILE, CARD_FILE)}
         task = remote(run_job_task).options(name=f"terrex-job-{job['id']}", max_retries=self.max_retries)
         handle.ref = task.remote(job, inputs, self.events, self.threads)

@@ -13,6 +13,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 from app.jobs import TERMINAL, Jobs
+from app.jobspec import JobSpec, Simulate
 from app.refs import DEFAULT_ALIAS
 from app.store import Store
 from costmodel import get_robot, write_run
@@ -56,11 +57,10 @@ def ensure_seeded(store: Store, jobs: Jobs, config: SeedConfig) -> list[dict]:
         if _has_default(store, robot) or (job is not None and job["state"] not in TERMINAL):
             continue
         profile = get_robot(robot)
-        submitted.append(jobs.submit("seed", {
-            "robot": robot, "cost": profile.default_cost, "channels": list(profile.channels),
-            "window": profile.window, "name": robot,
-            "alias": DEFAULT_ALIAS, "epochs": config.epochs, "seed": config.seed,
-            "simulate": {"runs": config.runs, "size_m": config.size_m, "seed": config.seed}}))
+        spec = JobSpec(robot=robot, cost=profile.default_cost, name=robot, channels=list(profile.channels),
+                       window=profile.window, epochs=config.epochs, seed=config.seed, alias=DEFAULT_ALIAS,
+                       simulate=Simulate(runs=config.runs, size_m=config.size_m, seed=config.seed))
+        submitted.append(jobs.submit("seed", spec.to_dict()))
     return submitted
 
 
@@ -87,15 +87,15 @@ def prepare_seed_job(store: Store, job: dict, progress: Callable[[dict], None]) 
     re-run finds the datasets already stored."""
     from costmodel.sim import simulate_runs
 
-    spec = job["spec"]
-    sim = spec["simulate"]
-    progress({"stage": "simulating", "runs": sim["runs"]})
-    runs = simulate_runs(spec["robot"], sim["runs"], sim["seed"], size_m=sim["size_m"])
+    spec = JobSpec.from_dict(job["spec"])
+    sim = spec.simulate
+    progress({"stage": "simulating", "runs": sim.runs})
+    runs = simulate_runs(spec.robot, sim.runs, sim.seed, size_m=sim.size_m)
     datasets = []
     for run in runs:
         tmp = store.temp_file(".h5")
         write_run(tmp, run)
-        info, _ = store.add_dataset(tmp, filename=f"demo-{spec['robot']}-{len(datasets)}.h5")
+        info, _ = store.add_dataset(tmp, filename=f"demo-{spec.robot}-{len(datasets)}.h5")
         datasets.append(info["id"])
     progress({"stage": "training", "datasets": len(datasets)})
-    return {**job, "spec": {**spec, "datasets": datasets}}
+    return {**job, "spec": spec.with_datasets(datasets).to_dict()}

@@ -38,7 +38,8 @@ import numpy as np
 from app.db import BUSY_TIMEOUT_S, Database
 from app.files import check_hdf5, check_safetensors, move_into_place, sha256_file, temp_dir, temp_path
 from app.refs import DEFAULT_ALIAS, LATEST, BuiltinRef, ModelRef, check_alias, check_name, parse_ref
-from costmodel import COST_METHODS, ROBOTS, Run, TerrainMap, read_map, read_run, write_map
+from costmodel import ROBOTS, Run, TerrainMap, read_map, read_run, write_map
+from costmodel.robots import RobotProfile
 from costmodel.errors import FormatError, ModelError, TerrexError
 
 WEIGHTS_FILE = "model.safetensors"
@@ -211,7 +212,7 @@ class Store:
         return self._robot(row)
 
     def _robot(self, row) -> dict:
-        profile = json.loads(row["profile"])
+        profile = {**json.loads(row["profile"]), "builtin": row["name"] in ROBOTS}
         try:
             resolved = self.resolve(profile["default_model"])
             profile["default_model_resolved"] = str(resolved)
@@ -220,19 +221,15 @@ class Store:
         profile["updated"] = row["updated"]
         return profile
 
-    def put_robot(self, name: str, profile: dict) -> tuple[dict, bool]:
-        """Create or replace robot ``name``'s profile; returns (profile, created)."""
-        check_name(name)
-        unknown = [m for m in profile["cost_methods"] if m not in COST_METHODS]
-        if unknown:
-            raise TerrexError(f"unknown cost method(s) {unknown} (known: {', '.join(COST_METHODS)})")
-        if profile["default_cost"] not in profile["cost_methods"]:
-            raise TerrexError(f"default_cost {profile['default_cost']!r} is not one of cost_methods")
-        profile = {**profile, "name": name,
-                   "default_model": str(parse_ref(profile.get("default_model") or f"{name}@{DEFAULT_ALIAS}"))}
+    def put_robot(self, profile: RobotProfile, default_model: str | None = None) -> tuple[dict, bool]:
+        """Create or replace robot ``profile.name``'s profile (validated:
+        ``costmodel.profiles.profile_from_dict``) with its default model (default
+        ``<name>@default``); returns (profile, created)."""
+        name = check_name(profile.name)
+        record = {**profile.to_dict(), "default_model": str(parse_ref(default_model or f"{name}@{DEFAULT_ALIAS}"))}
         with self.db.write() as conn:
             created = conn.execute("SELECT 1 FROM robots WHERE name = ?", (name,)).fetchone() is None
-            conn.execute("INSERT OR REPLACE INTO robots VALUES (?, ?, ?)", (name, json.dumps(profile), now()))
+            conn.execute("INSERT OR REPLACE INTO robots VALUES (?, ?, ?)", (name, json.dumps(record), now()))
         return self.get_robot(name), created
 
     # --- maps ---------------------------------------------------------------------------------

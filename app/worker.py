@@ -19,8 +19,10 @@ import traceback
 from collections.abc import Callable
 
 from app.jobs import Jobs
+from app.jobspec import JobSpec
 from app.store import Store
 from costmodel.errors import TerrexError
+from costmodel.robots import RobotProfile
 
 log = logging.getLogger("terrex.worker")
 
@@ -45,15 +47,15 @@ def die_with_parent(parent_pid: int) -> None:
 
 def register_model(store: Store, job: dict, model, stage: Progress) -> dict:
     """Save ``model`` as the next version of the job's model name (and set its alias)."""
-    spec = job["spec"]
+    spec = JobSpec.from_dict(job["spec"])
     folder = store.temp_folder()
     try:
         model.save(folder)
-        version = store.add_model_version(spec["name"], folder, job=job["id"])
+        version = store.add_model_version(spec.name, folder, job=job["id"])
     finally:
         shutil.rmtree(folder, ignore_errors=True)
-    if spec.get("alias"):
-        store.set_alias(spec["name"], spec["alias"], version["version"])
+    if spec.alias:
+        store.set_alias(spec.name, spec.alias, version["version"])
     stage({"stage": "registered", "model": version["ref"]})
     return version
 
@@ -65,26 +67,55 @@ def result_of(version: dict) -> dict:
             **{key: card[key] for key in ("metrics", "lineage", "negative_transfer") if key in card}}
 
 
-def run_train(store: Store, job: dict, progress: Progress) -> object:
-    from costmodel import train
+def job_robot(spec: JobSpec) -> RobotProfile:
+    """The job's robot: built in, or its pinned custom profile, made known to training and
+    transfer in this process (``costmodel.robots.register_robot``)."""
+    from costmodel.profiles import profile_from_dict
+    from costmodel.robots import ROBOTS, register_robot
 
-    spec = job["spec"]
-    runs = [store.load_run(d) for d in spec["datasets"]]
-    val_runs = [store.load_run(d) for d in spec.get("val_datasets") or []] or None
-    return train(runs, robot=spec["robot"], cost=spec["cost"], channels=spec.get("channels"),
-                 epochs=spec["epochs"], seed=spec.get("seed", 0), val_runs=val_runs, progress=progress,
-                 window=spec.get("window"))
+    if spec.robot in ROBOTS:
+        return ROBOTS[spec.robot]
+    if spec.profile is None:
+        raise TerrexError(f"robot {spec.robot!r} is not built in and the job records no profile for it")
+    profile = profile_from_dict(spec.robot, spec.profile)
+    register_robot(profile)
+    return profile
+
+
+def run_train(store: Store, job: dict, progress: Progress) -> object:
+    """Train (``costmodel.train``, or an ensemble) as the spec says; the card records the
+    robot's profile (``costmodel.profiles.with_profile``)."""
+    from costmodel import train
+    from costmodel.profiles import with_profile
+
+    spec = JobSpec.from_dict(job["spec"])
+    profile = job_robot(spec)
+    runs = [store.load_run(d) for d in spec.datasets]
+    val_runs = [store.load_run(d) for d in spec.val_datasets] or None
+    common = dict(robot=spec.robot, cost=spec.cost, channels=spec.channels, epochs=spec.epochs, seed=spec.seed,
+                  progress=progress, window=spec.window, **spec.recipe)
+    if spec.ensemble > 1:
+        from costmodel.ensemble import train_ensemble
+
+        # members one after another in this worker: a job holds one core (TERREX_JOB_THREADS),
+        # and a custom robot's profile is registered in this process only
+        model = train_ensemble(runs, members=spec.ensemble, workers=1, **common)
+    else:
+        model = train(runs, val_runs=val_runs, **common)
+    return with_profile(model, profile)
 
 
 def run_transfer(store: Store, job: dict, progress: Progress) -> object:
     from costmodel import load_model, transfer
+    from costmodel.profiles import with_profile
 
-    spec = job["spec"]
-    _, teacher_dir = store.model_dir(spec["teacher"])
-    runs = [store.load_run(d) for d in spec["datasets"]]
-    return transfer(load_model(teacher_dir), runs, robot=spec["robot"], cost=spec["cost"],
-                    channels=spec.get("channels"), frozen=spec.get("frozen", "auto"), epochs=spec["epochs"],
-                    seed=spec.get("seed", 0), progress=progress)
+    spec = JobSpec.from_dict(job["spec"])
+    profile = job_robot(spec)
+    _, teacher_dir = store.model_dir(spec.teacher)
+    runs = [store.load_run(d) for d in spec.datasets]
+    model = transfer(load_model(teacher_dir), runs, robot=spec.robot, cost=spec.cost, channels=spec.channels,
+                     frozen=spec.frozen, epochs=spec.epochs, seed=spec.seed, progress=progress, **spec.recipe)
+    return with_profile(model, profile)
 
 
 def run_job(store: Store, jobs: Jobs, job: dict) -> dict:

@@ -87,7 +87,7 @@ def test_bad_jobs_are_refused_before_they_are_queued(server, sim_run_files):  # 
         base = {"kind": "train", "robot": "spot", "datasets": datasets, "epochs": 1}
         before = len(client.get("/v1/jobs").json()["jobs"])
         assert client.post("/v1/jobs", json={**base, "datasets": ["0" * 64]}).status_code == 404
-        assert "no 'velocity' costs" in client.post("/v1/jobs", json={**base, "cost": "velocity"}).json()["detail"]
+        assert "no 'velocity' cost" in client.post("/v1/jobs", json={**base, "cost": "velocity"}).json()["detail"]
         assert client.post("/v1/jobs", json={**base, "kind": "transfer"}).status_code == 422
         assert client.post("/v1/jobs", json={**base, "teacher": "scarab2@1"}).status_code == 422
         assert client.post("/v1/jobs", json={**base, "kind": "transfer", "teacher": "nobody@1"}).status_code == 404

@@ -8,6 +8,7 @@ from pydantic import BaseModel, ConfigDict, Field, FiniteFloat, PlainValidator, 
 
 from app.refs import ALIAS_PATTERN, BUILTIN_PATTERN, NAME_PATTERN
 from costmodel import COST_METHODS
+from costmodel.recipe import DEFAULT_RECIPE, LOSSES
 
 Sha256 = Annotated[str, Field(pattern=r"^[0-9a-f]{64}$", description="sha256 hex id")]
 Name = Annotated[str, Field(pattern=f"^{NAME_PATTERN}$")]
@@ -100,24 +101,35 @@ class MapList(BaseModel):
 
 # --- robots ----------------------------------------------------------------------------------
 
-class RobotIn(Strict):
-    """A robot profile (PUT replaces it)."""
+Cells = Annotated[int, Field(ge=0, le=4096)] | Annotated[str, Field(pattern=r"^[0-9]+(\.[0-9]+)?m$",
+                                                                       examples=["0.6m"])]
 
-    kind: Annotated[str, Field(min_length=1, max_length=64)] = Field(examples=["hexapod"])
-    window: Annotated[int, Field(ge=6, le=128)] = Field(description="observation window, cells per side")
+
+class RobotIn(Strict):
+    """A robot profile (PUT replaces it): ``costmodel.profiles.profile_from_dict`` checks it
+    (a window that does not cover the footprint, a window frame's rules, ...). A built-in
+    robot's profile is fixed: a PUT of one may change only its ``default_model``."""
+
+    kind: Annotated[str, Field(min_length=1, max_length=64)] = Field("custom", examples=["hexapod"])
+    window: Cells | None = Field(None, description="observation window side: cells, or metres as \"0.6m\"; "
+                                                   "default: the fewest cells covering the footprint")
     channels: Annotated[list[LayerName], Field(min_length=1, max_length=16)] = Field(examples=[["elevation", "a", "b"]])
     cost_methods: Annotated[list[CostMethod], Field(min_length=1)]
-    default_cost: CostMethod
+    default_cost: CostMethod | None = Field(None, description="default: the first of cost_methods")
     footprint: tuple[Positive, Positive] = Field(description="[length, width] in metres")
-    mass: Positive = Field(description="kg")
+    mass: Positive | None = Field(None, description="kg (only the simulator needs it)")
     resolution: Positive = Field(0.075, description="map cell size the robot's models expect, m")
+    window_frame: Literal["map", "robot"] = Field("map", description="map: windows on the map's grid; robot: "
+                                                                     "rotated to the heading (K heading bins)")
+    window_ahead: Cells = Field(0, description="robot frame: the window's centre this far ahead (cells or \"0.3m\")")
+    mirror_symmetric: bool = Field(True, description="left-right symmetric body (mirror augmentation)")
     default_model: Ref | None = Field(None, description="defaults to <robot>@default")
 
     @model_validator(mode="after")
     def _consistent(self) -> "RobotIn":
         if len(set(self.channels)) != len(self.channels):
             raise ValueError("channels must not repeat")
-        if self.default_cost not in self.cost_methods:
+        if self.default_cost is not None and self.default_cost not in self.cost_methods:
             raise ValueError("default_cost must be one of cost_methods")
         return self
 
@@ -125,13 +137,19 @@ class RobotIn(Strict):
 class RobotOut(BaseModel):
     name: str
     kind: str
-    window: int
+    window: int = Field(description="cells")
+    window_m: float
     channels: list[str]
     cost_methods: list[str]
     default_cost: str
     footprint: list[float]
-    mass: float
+    mass: float | None
     resolution: float
+    window_frame: str = "map"
+    window_ahead: int = Field(0, description="cells")
+    window_ahead_m: float = 0.0
+    mirror_symmetric: bool = True
+    builtin: bool = Field(False, description="a robot the cores know (its profile is fixed)")
     default_model: str
     default_model_resolved: str | None = Field(description="name@version the default model is now, or null")
     updated: str
@@ -341,20 +359,48 @@ class MultiPlanOut(BaseModel):
 
 # --- jobs ------------------------------------------------------------------------------------
 
+MAX_ENSEMBLE = 16   # members a job may train (each is a whole training)
+# recipe options that a transfer takes too (costmodel.transfer_learning.TRANSFER_OPTIONS)
+TRANSFER_RECIPE = ("lr", "batch_size", "val_fraction", "average_cells")
+TRAIN_RECIPE = ("lr", "batch_size", "weight_decay", "loss", "patience", "augmentation", "fallback", "val_fraction",
+                "average_cells")
+
+
 class JobIn(Strict):
-    """Train a model for a robot from datasets, or transfer a teacher model to it."""
+    """Train a model for a robot from datasets, or transfer a teacher model to it. The
+    training options default to ``costmodel.training.DEFAULT_RECIPE`` (docs/model.md, "The
+    recipe"), as ``terrex train``'s do."""
 
     kind: Literal["train", "transfer"]
     robot: Name
     cost: CostMethod | None = Field(None, description="cost method; default: the robot's default_cost")
     datasets: Annotated[list[Sha256], Field(min_length=1, max_length=1000)]
     val_datasets: Annotated[list[Sha256], Field(max_length=1000)] = Field(
-        default_factory=list, description="validation runs (train only)")
+        default_factory=list, description="validation runs (train only; default: val_fraction of the terrains)")
     channels: Annotated[list[LayerName], Field(min_length=1, max_length=16)] | None = None
     teacher: Ref | None = Field(None, description="transfer: the teacher model")
     frozen: Literal[0, 4, 8, "auto"] = "auto"
-    epochs: Annotated[int, Field(ge=1, le=5000)] = 100
+    epochs: Annotated[int, Field(ge=1, le=5000)] = Field(
+        DEFAULT_RECIPE.epochs, description="the most epochs (early stopping usually ends sooner)")
     seed: Annotated[int, Field(ge=0, le=2**31 - 1)] = 0
+    ensemble: Annotated[int, Field(ge=1, le=MAX_ENSEMBLE)] = Field(
+        1, description="train: members of an ensemble (seeds seed..seed+M-1; 2 or more give σ); 1: one network")
+    lr: Positive = Field(DEFAULT_RECIPE.lr, description="Adam(W) learning rate")
+    batch_size: Annotated[int, Field(ge=1, le=65536)] = DEFAULT_RECIPE.batch_size
+    weight_decay: Annotated[float, Field(ge=0, le=1, allow_inf_nan=False)] = Field(
+        DEFAULT_RECIPE.weight_decay, description="train: AdamW weight decay (0: Adam)")
+    loss: Literal[LOSSES] = Field(DEFAULT_RECIPE.loss, description="train: training loss")  # type: ignore[valid-type]
+    patience: Annotated[int, Field(ge=0, le=5000)] = Field(
+        DEFAULT_RECIPE.patience or 0, description="train: epochs without a better validation RMSE before stopping "
+                                                  "(the best epoch kept); 0: every epoch")
+    augmentation: bool = Field(DEFAULT_RECIPE.augmentation is not None,
+                               description="train: mirrored/rotated windows (the robot's symmetries)")
+    fallback: Literal["constant", "shrink", "none"] = Field(
+        DEFAULT_RECIPE.fallback or "none", description="train: toward the constant when the validation terrains "
+                                                       "say so")
+    val_fraction: Annotated[float, Field(ge=0, lt=1, allow_inf_nan=False)] = Field(
+        DEFAULT_RECIPE.val_fraction, description="share of the terrains held out for validation")
+    average_cells: bool = Field(DEFAULT_RECIPE.average_cells, description="one sample per visited cell")
     name: Name | None = Field(None, description="model name to register the result under; default: the robot")
     alias: Alias | None = Field(None, description="alias to point at the result when the job succeeds")
 
@@ -364,7 +410,22 @@ class JobIn(Strict):
             raise ValueError("a transfer job needs a teacher; a train job takes none")
         if self.kind == "transfer" and self.val_datasets:
             raise ValueError("val_datasets apply to train jobs (transfer splits the student's runs itself)")
+        if self.kind == "transfer":
+            given = sorted((self.model_fields_set & set(TRAIN_RECIPE)) - set(TRANSFER_RECIPE))
+            if given or self.ensemble != 1:
+                raise ValueError(f"{(given or ['ensemble'])[0]} applies to train jobs, not transfer")
+        if self.ensemble > 1 and self.val_datasets:
+            raise ValueError("ensemble members draw their own validation terrains: give no val_datasets")
         return self
+
+    def recipe(self) -> dict[str, Any]:
+        """The options ``costmodel.train`` (or ``costmodel.transfer``) takes from this request."""
+        options = {key: getattr(self, key) for key in (TRAIN_RECIPE if self.kind == "train" else TRANSFER_RECIPE)}
+        if self.kind == "train":
+            options["patience"] = options["patience"] or None
+            options["augmentation"] = DEFAULT_RECIPE.augmentation if options["augmentation"] else None
+            options["fallback"] = None if options["fallback"] == "none" else options["fallback"]
+        return options
 
 
 class JobOut(BaseModel):

@@ -10,12 +10,14 @@ from fastapi import APIRouter, Depends, Header, Path, Query, Request
 from fastapi.responses import JSONResponse, StreamingResponse
 from starlette.concurrency import run_in_threadpool
 
-from app.jobs import TERMINAL
+from app.jobs import KINDS, STATES, TERMINAL
+from app.jobspec import JobSpec
 from app.refs import check_alias
 from app.service.context import Context, get_context
 from app.service.problems import TooManyRequests
 from app.service.schemas import JobIn, JobList, JobOut
 from costmodel import ROBOTS
+from costmodel.profiles import FIELDS as PROFILE_FIELDS
 from costmodel.errors import TerrexError
 
 router = APIRouter(prefix="/v1/jobs", tags=["jobs"])
@@ -32,39 +34,42 @@ def with_links(job: dict) -> dict:
     return {**job, "links": {"self": link, "events": f"{link}/events", "cancel": f"{link}/cancel"}}
 
 
-def job_spec(ctx: Context, body: JobIn) -> dict:
+def job_spec(ctx: Context, body: JobIn) -> JobSpec:
     """The spec a worker runs, checked now so that a bad request fails before it is queued:
-    the robot and datasets exist, the datasets have the cost, the teacher is pinned to a
-    version, and the channels and window come from the robot's stored profile."""
+    the robot and datasets exist, the datasets are the robot's and have the cost, the teacher
+    is pinned to a version, and the channels, window and (custom robot) profile come from the
+    robot's stored profile."""
     robot = ctx.store.get_robot(body.robot)
     datasets = len(set(body.datasets) | set(body.val_datasets))
     if datasets > ctx.settings.max_job_datasets:
         raise TerrexError(f"a job may read at most {ctx.settings.max_job_datasets} datasets, this one names "
                           f"{datasets} (TERREX_MAX_JOB_DATASETS)")
-    if body.robot not in ROBOTS:
-        raise TerrexError(f"robot {body.robot!r} is a stored profile only: the cost-model core trains for "
-                          f"{', '.join(ROBOTS)}")
     cost = body.cost or robot["default_cost"]
+    if cost not in robot["cost_methods"]:
+        raise TerrexError(f"cost: robot {body.robot!r} has no {cost!r} cost (its methods: "
+                          f"{', '.join(robot['cost_methods'])})")
     for dataset_id in body.datasets + body.val_datasets:
         dataset = ctx.store.get_dataset(dataset_id)
         if cost not in dataset["cost_methods"]:
             raise TerrexError(f"dataset {dataset_id} has no {cost!r} costs (it has: "
                               f"{', '.join(dataset['cost_methods'])})")
+        if dataset["robot"] != body.robot:
+            raise TerrexError(f"dataset {dataset_id} holds runs of robot {dataset['robot']!r}, not {body.robot!r}")
     teacher = str(ctx.store.resolve(body.teacher)) if body.teacher else None
     if body.alias:
         check_alias(body.alias, settable=True)
-    spec = body.model_dump(mode="json", exclude={"kind"} if body.kind == "transfer" else {"kind", "teacher", "frozen"})
-    # The stored profile decides what the job reads, pinned now so that a later PUT does not
-    # change a queued job.
-    if teacher:
-        spec["teacher"] = teacher
-    return {**spec, "cost": cost, "name": body.name or body.robot,
-            "channels": body.channels or robot["channels"], "window": robot["window"]}
+    custom = body.robot not in ROBOTS
+    profile = {key: robot[key] for key in PROFILE_FIELDS if key in robot} if custom else None
+    return JobSpec(robot=body.robot, cost=cost, name=body.name or body.robot,
+                   channels=list(body.channels or robot["channels"]), window=robot["window"], epochs=body.epochs,
+                   datasets=list(body.datasets), val_datasets=list(body.val_datasets), seed=body.seed,
+                   teacher=teacher, frozen=body.frozen if body.kind == "transfer" else "auto", alias=body.alias,
+                   ensemble=body.ensemble, recipe=body.recipe(), profile=profile)
 
 
 @router.post("", status_code=202, response_model=JobOut, summary="Queue a training or transfer job")
 def post_job(body: JobIn, ctx: Context = Depends(get_context)) -> JSONResponse:
-    job = ctx.jobs.submit(body.kind, job_spec(ctx, body), max_queued=ctx.settings.max_queued_jobs)
+    job = ctx.jobs.submit(body.kind, job_spec(ctx, body).to_dict(), max_queued=ctx.settings.max_queued_jobs)
     if ctx.runner is not None:
         ctx.runner.wake()
     return JSONResponse(JobOut.model_validate(with_links(job)).model_dump(mode="json"), status_code=202,
@@ -72,8 +77,8 @@ def post_job(body: JobIn, ctx: Context = Depends(get_context)) -> JSONResponse:
 
 
 @router.get("", response_model=JobList)
-def list_jobs(state: str | None = Query(None, pattern="^(queued|running|succeeded|failed|cancelled)$"),
-              kind: str | None = Query(None, pattern="^(train|transfer|seed)$"),
+def list_jobs(state: str | None = Query(None, pattern=f"^({'|'.join(STATES)})$"),
+              kind: str | None = Query(None, pattern=f"^({'|'.join(KINDS)})$"),
               limit: int = Query(100, ge=1, le=1000), ctx: Context = Depends(get_context)) -> dict:
     return {"jobs": [with_links(job) for job in ctx.jobs.list(state, kind, limit)]}
 
