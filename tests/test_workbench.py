@@ -272,6 +272,50 @@ def test_upload_a_map_see_its_costmap_and_plan_by_clicking(page, live, tmp_path)
     page.save(FIGURES, "workbench_costmap.png")
 
 
+def redraw(browser, element_id: str, value: str) -> None:
+    """Change a viewer control and wait for the costmap to be drawn again."""
+    browser.js("document.getElementById('costmap-canvas').dataset.drawn = ''")
+    select(browser, element_id, value)
+    browser.wait(lambda: browser.js("return document.getElementById('costmap-canvas').dataset.drawn"),
+                 what=f"the costmap drawn with {element_id}={value}")
+
+
+def readout_at(browser, row: int, col: int) -> float:
+    pointer(browser, *cell_point(canvas_box(browser), row, col))
+    readout = browser.js("return {...document.getElementById('readout').dataset}")
+    assert (int(readout["row"]), int(readout["col"])) == (row, col)
+    return float(readout["value"])
+
+
+def test_sigma_and_heading_views_where_the_model_has_them(page, live, model_dirs, tmp_path):  # noqa: F811
+    from costmodel import load_model
+    from costmodel.ensemble import combine
+
+    members = [load_model(model_dirs["scarab2"]) for _ in range(2)]   # equal members: σ is their floor
+    folder = combine(members, seeds=[0, 1]).save(tmp_path / "ensemble")
+    with live.client() as client:
+        assert upload_model(client, "wb-ensemble", folder).status_code == 201
+        map_id = client.post("/v1/maps", json=bump_map()).json()["id"]
+        costmap = client.post("/v1/costmaps", json={"map_id": map_id, "model": "wb-ensemble@1"}).json()
+        sigma = npy(client.get(f"/v1/costmaps/{costmap['id']}?format=npy&layer=sigma"))
+        geometric = client.post("/v1/costmaps", json={"map_id": map_id, "model": "builtin:geometric",
+                                                      "robot": "spot"}).json()
+        bin4 = npy(client.get(f"/v1/costmaps/{geometric['id']}?format=npy&heading=4"))
+    page.driver.find_element("id", "refresh").click()
+    show_costmap(page, map_id, "model:wb-ensemble@1")
+    assert by_id(page, "view-layer-label").is_displayed() and not by_id(page, "view-heading-label").is_displayed()
+    redraw(page, "view-layer", "sigma")
+    assert by_id(page, "colourbar-label").text == "σ"
+    assert readout_at(page, 32, 30) == pytest.approx(float(sigma[32, 30]), rel=1e-6)
+    # builtin:geometric for Spot: heading bins, no σ
+    assert show_costmap(page, map_id, "geometric:spot") == geometric["id"]
+    assert by_id(page, "view-heading-label").is_displayed() and not by_id(page, "view-layer-label").is_displayed()
+    assert page.js("return document.getElementById('view-heading').options.length") == geometric["headings"] + 1 == 17
+    redraw(page, "view-heading", "4")
+    assert readout_at(page, 32, 30) == pytest.approx(float(bin4[32, 30]), rel=1e-6)
+    assert by_id(page, "colourbar-label").text == "cost"
+
+
 def test_a_bad_map_file_shows_the_services_problem_detail(page, live, tmp_path):
     bad = tmp_path / "broken.png"
     bad.write_bytes(b"this is not a PNG")

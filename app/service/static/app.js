@@ -138,7 +138,15 @@ function scorerOptions() {
   const robots = state.robots.filter((r) => r.default_model_resolved)
     .map((r) => [`robot:${r.name}`, `robot ${r.name} (${r.default_model_resolved})`]);
   const models = state.models.flatMap((m) => m.versions.map((v) => [`model:${v.ref}`, `model ${v.ref}`]));
-  return [...robots, ...models];
+  const geometric = state.robots.filter((r) => r.builtin)
+    .map((r) => [`geometric:${r.name}`, `builtin:geometric for ${r.name} (no training)`]);
+  return [...robots, ...models, ...geometric];
+}
+
+/** The request fields of a scorer option: a robot, a model, or builtin:geometric for a robot. */
+function scorerBody(scorer) {
+  const [kind, name] = scorer.split(/:(.*)/s);
+  return kind === "geometric" ? { model: "builtin:geometric", robot: name } : { [kind]: name };
 }
 
 async function refresh() {
@@ -317,16 +325,21 @@ function valuesQuery() {
   return query;
 }
 
-/** Show σ and heading controls when the service and the model's card have them. */
-async function configureControls(model) {
-  let headings = 1;
-  try { headings = (await cardOf(model)).card?.headings ?? 1; } catch { /* card unreadable: no heading control */ }
+/** Show the σ and heading controls where the costmap has them: a σ layer (an ensemble
+ * model), K > 1 heading bins (its record's headings, else its model card's). */
+async function configureControls(costmap) {
+  let headings = costmap.headings;
+  if (headings === undefined) {
+    try { headings = (await cardOf(costmap.model)).card?.headings ?? 1; } catch { headings = 1; }
+  }
   $("view-heading-label").hidden = !(state.features.heading && headings > 1);
   if (headings > 1 && $("view-heading").options.length !== headings + 1) {
     fillSelect($("view-heading"), [["min", "cheapest heading"],
       ...Array.from({ length: headings }, (_, k) => [String(k), `${Math.round((360 * k) / headings)}°`])]);
   }
-  $("view-layer-label").hidden = !state.features.layer;
+  const sigma = (costmap.layers ?? ["mean"]).includes("sigma");
+  $("view-layer-label").hidden = !(state.features.layer && sigma);
+  if (!sigma) $("view-layer").value = "mean";
 }
 
 /** Fetch a computed costmap's values and the map's elevation and draw them; records the time
@@ -334,7 +347,7 @@ async function configureControls(model) {
 async function showCostmap(costmap, t0 = performance.now()) {
   const map = state.maps.find((m) => m.id === costmap.map_id) ?? await api("GET", `/v1/maps/${costmap.map_id}`);
   const elevationPending = elevationOf(map);
-  await configureControls(costmap.model);
+  await configureControls(costmap);
   const [buffer, elevation] = await Promise.all([
     api("GET", `${costmap.links.self}?${valuesQuery()}`, { as: "buffer" }), elevationPending]);
   let { shape, data } = parseNpy(buffer);
@@ -392,8 +405,7 @@ async function showSelected() {
   }
   await guarded("view-error", async () => {
     const t0 = performance.now();
-    const [kind, name] = scorer.split(/:(.*)/s);
-    const costmap = await api("POST", "/v1/costmaps", { json: { map_id: mapId, [kind]: name } });
+    const costmap = await api("POST", "/v1/costmaps", { json: { map_id: mapId, ...scorerBody(scorer) } });
     await showCostmap(costmap, t0);
     if (!state.costmaps.some((c) => c.id === costmap.id)) await refresh();
   });
@@ -475,8 +487,7 @@ async function plan() {
     if ($("plan-objective").value) options.objective = $("plan-objective").value;
     if (state.features.risk) options.risk = Number($("plan-risk").value) || 0;
     const results = await Promise.all(scorers.map((scorer) => {
-      const [kind, name] = scorer.split(/:(.*)/s);
-      return api("POST", "/v1/plans", { json: { map_id: state.view.map.id, [kind]: name, ...options } })
+      return api("POST", "/v1/plans", { json: { map_id: state.view.map.id, ...scorerBody(scorer), ...options } })
         .then((result) => ({ scorer, result }), (error) => ({ scorer, error }));
     }));
     const paths = [];
