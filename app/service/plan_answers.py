@@ -12,10 +12,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from app.service.schemas import MultiPlanOut, PlanIn, PlanOut
+from costmodel.ros_outputs import PATH_FORMATS
 
 PLAN_OPTIONS = ("method", "objective", "connectivity", "corner_cutting", "unknown_cost", "lethal", "time_limit",
                 "seed")
-PATH_FORMATS = ("path", "path_ros1")
 
 
 @dataclass(frozen=True)

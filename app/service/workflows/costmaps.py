@@ -22,8 +22,9 @@ from app.service.schemas import MapIn
 from costmodel import TerrainMap
 from costmodel.budget import BudgetError, check_output_values
 from costmodel.errors import TerrexError
+from costmodel.ros_outputs import COSTMAP_FORMATS
 
-FORMATS = ("json", "npy", "png", "occupancy_grid", "nav2_costmap", "grid_map", "grid_map_ros1", "mcap")
+FORMATS = ("json", "npy", "png", *COSTMAP_FORMATS, "mcap")
 ALL_HEADINGS = ("npy",)                               # formats that hold [K, H, W]
 SIGMA_LAYER = ("json", "npy", "png")                   # formats that give the σ layer on its own
 SIGMA_BESIDE = ("grid_map", "grid_map_ros1", "mcap")   # formats that carry σ as a cost_sigma layer
