@@ -69,12 +69,16 @@ def test_robot_profiles(client):
     scarab = client.get("/v1/robots/scarab2").json()
     assert scarab["window"] == 8 and scarab["channels"] == ["elevation", "a", "b"]
     assert scarab["default_model"] == "scarab2@default" and scarab["default_model_resolved"] == "scarab2@1"
-    profile = {"kind": "wheeled", "window": 10, "channels": ["elevation"], "cost_methods": ["slope"],
+    profile = {"kind": "wheeled", "window": 14, "channels": ["elevation"], "cost_methods": ["slope"],
                "default_cost": "slope", "footprint": [0.99, 0.67], "mass": 50.0}
     created = client.put("/v1/robots/husky", json=profile)
     assert created.status_code == 201 and created.json()["default_model_resolved"] is None
-    replaced = client.put("/v1/robots/husky", json={**profile, "window": 12})
-    assert replaced.status_code == 200 and replaced.json()["window"] == 12
+    replaced = client.put("/v1/robots/husky", json={**profile, "window": 16})
+    assert replaced.status_code == 200 and replaced.json()["window"] == 16
+    # a window that does not cover the footprint (0.75 m < 0.99 m) is refused, naming both
+    small = assert_problem(client.put("/v1/robots/husky", json={**profile, "window": 10}), 422)
+    assert "window" in small["detail"] and "footprint" in small["detail"]
+    assert_problem(client.put("/v1/robots/husky", json={**profile, "resolution": 1e-300}), 422, "validation")
     assert_problem(client.put("/v1/robots/husky", json={**profile, "default_cost": "angle"}), 422, "validation")
     assert_problem(client.get("/v1/robots/nobody"), 404, "not-found")
 

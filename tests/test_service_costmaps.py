@@ -80,6 +80,8 @@ def test_builtin_geometric_with_heading_bins(client, spot_map):  # noqa: F811
     assert_problem(client.post("/v1/costmaps", json={"map_id": map_id, "model": "builtin:magic", "robot": "spot"}),
                    422, "validation")
     assert_problem(client.post("/v1/costmaps", json={"map_id": map_id, "model": GEOMETRIC, "robot": "nobody"}), 404)
+    # the prefix is reserved: no stored model can be named with a ':'
+    assert client.post("/v1/models/builtin:geometric/versions", files={"weights": ("w", b"x")}).status_code == 422
     # a heading-free robot's geometric costmap has one bin
     scarab = client.post("/v1/costmaps", json={"map_id": map_id, "model": GEOMETRIC, "robot": "scarab2"}).json()
     assert scarab["headings"] == 1

@@ -44,6 +44,14 @@ def test_sigma_layer_in_every_format_but_the_occupancy_grid(served):
         assert refused.status_code == 422 and "OccupancyGrid holds the cost" in refused.json()["detail"]
         grid = client.get(f"{link}?format=occupancy_grid").json()
         assert len(grid["data"]) == mean.size
+        # the GridMap carries σ as its cost_sigma layer beside the cost
+        from costmodel.importers import gridmap_from_json
+
+        gridmap = gridmap_from_json(client.get(f"{link}?format=grid_map").json())
+        assert gridmap.channels[-2:] == ["cost", "cost_sigma"]
+        np.testing.assert_allclose(gridmap.layer("cost_sigma"), sigma, rtol=1e-6)
+        refused = client.get(f"{link}?format=grid_map&layer=sigma")
+        assert refused.status_code == 422 and "cost_sigma" in refused.json()["detail"]
         assert client.get(f"{link}?format=npy&layer=variance").status_code == 422
         # a single model's costmap has no sigma layer: a clear 4xx naming why
         single = member_models(ensemble)[0].save(folder.parent / "single")

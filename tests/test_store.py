@@ -14,7 +14,7 @@ import pytest
 from app.db import StoreBusy
 from app.refs import ModelRef, parse_ref
 from app.store import Conflict, NotFound, Store, map_digest
-from costmodel import TerrainMap, write_map
+from costmodel import ROBOTS, TerrainMap, write_map
 from costmodel.errors import FormatError, ModelError, TerrexError
 from test_service_harness import model_dirs, sim_run_files  # noqa: F401
 
@@ -121,7 +121,7 @@ def test_what_a_robots_default_resolves_to_is_not_deleted_without_force(store, m
             delete()
     store.delete_model_version("spot", 2)  # not a default: its alias goes with it
     assert store.get_model("spot")["aliases"] == {"default": 1}
-    store.put_robot("spot", {**store.get_robot("spot"), "default_model": "spot"})  # = spot@latest
+    store.put_robot(ROBOTS["spot"], "spot")  # = spot@latest
     store.delete_alias("spot", "default")
     with pytest.raises(Conflict):
         store.delete_model_version("spot", 1)  # spot@latest resolves to it
@@ -181,14 +181,19 @@ def test_costmap_cache_follows_maps_and_models(store, model_dirs):  # noqa: F811
 
 
 def test_robot_profiles_are_seeded_and_replaceable(store):
+    from costmodel.profiles import profile_from_dict
+
     assert [r["name"] for r in store.list_robots()] == ["pioneer3at", "scarab2", "spot"]
-    profile = {**store.get_robot("spot"), "window": 20}
-    updated, created = store.put_robot("spot", profile)
-    assert not created and updated["window"] == 20
-    with pytest.raises(TerrexError, match="default_cost"):
-        store.put_robot("spot", {**profile, "default_cost": "velocity"})
-    with pytest.raises(TerrexError, match="unknown cost"):
-        store.put_robot("spot", {**profile, "cost_methods": ["teleport"]})
+    assert store.get_robot("spot")["builtin"] and store.get_robot("spot")["window"] == 16
+    husky = profile_from_dict("husky", {"window": "1.05m", "channels": ["elevation"], "cost_methods": ["slope"],
+                                        "footprint": [0.99, 0.67], "window_frame": "robot", "window_ahead": 2})
+    stored, created = store.put_robot(husky)
+    assert created and not stored["builtin"] and stored["default_model"] == "husky@default"
+    assert (stored["window"], stored["window_frame"], stored["window_ahead"]) == (14, "robot", 2)
+    updated, created = store.put_robot(husky, "husky-v2@3")
+    assert not created and updated["default_model"] == "husky-v2@3"
+    with pytest.raises(TerrexError, match="invalid"):
+        store.put_robot(husky, "no such@ref")
 
 
 def test_everything_survives_a_reopen(tmp_path, model_dirs):  # noqa: F811

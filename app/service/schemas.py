@@ -101,6 +101,7 @@ class MapList(BaseModel):
 
 # --- robots ----------------------------------------------------------------------------------
 
+Metres = Annotated[float, Field(gt=0, le=100, allow_inf_nan=False)]
 Cells = Annotated[int, Field(ge=0, le=4096)] | Annotated[str, Field(pattern=r"^[0-9]+(\.[0-9]+)?m$",
                                                                        examples=["0.6m"])]
 
@@ -116,9 +117,11 @@ class RobotIn(Strict):
     channels: Annotated[list[LayerName], Field(min_length=1, max_length=16)] = Field(examples=[["elevation", "a", "b"]])
     cost_methods: Annotated[list[CostMethod], Field(min_length=1)]
     default_cost: CostMethod | None = Field(None, description="default: the first of cost_methods")
-    footprint: tuple[Positive, Positive] = Field(description="[length, width] in metres")
-    mass: Positive | None = Field(None, description="kg (only the simulator needs it)")
-    resolution: Positive = Field(0.075, description="map cell size the robot's models expect, m")
+    footprint: tuple[Metres, Metres] = Field(description="[length, width] in metres (at most 100)")
+    mass: Annotated[float, Field(gt=0, le=1e6, allow_inf_nan=False)] | None = Field(
+        None, description="kg (only the simulator needs it)")
+    resolution: Annotated[float, Field(ge=1e-3, le=10, allow_inf_nan=False)] = Field(
+        0.075, description="map cell size the robot's models expect, m (0.001 to 10)")
     window_frame: Literal["map", "robot"] = Field("map", description="map: windows on the map's grid; robot: "
                                                                      "rotated to the heading (K heading bins)")
     window_ahead: Cells = Field(0, description="robot frame: the window's centre this far ahead (cells or \"0.3m\")")
