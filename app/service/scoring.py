@@ -159,6 +159,15 @@ class Scorer:
                     self.models.put(key, model)
         return model
 
+    def resolution(self, ref: ModelRef | BuiltinRef) -> float:
+        """The cell size of the maps a model scores, m, without loading it (its card; a built-in
+        robot's profile)."""
+        if isinstance(ref, BuiltinRef):
+            from costmodel.robots import get_robot
+
+            return get_robot(ref.robot).resolution
+        return float(self.store.get_model_version(ref.name, ref.tag)["resolution"])
+
     def terrain(self, map_id: str) -> TerrainMap:
         terrain = self.maps.get(map_id)
         if terrain is None:
@@ -184,9 +193,8 @@ class Scorer:
         from costmodel.model import RESOLUTION_TOLERANCE
         from costmodel.resample import same_resolution
 
-        model = self.model(ref)
         terrain_info = self.store.get_map(map_id)
-        resampled = not same_resolution(terrain_info["resolution"], model.resolution, RESOLUTION_TOLERANCE)
+        resampled = not same_resolution(terrain_info["resolution"], self.resolution(ref), RESOLUTION_TOLERANCE)
         key = cache_key(ref, resample_back and resampled)
         info = self.store.find_costmap(map_id, key)
         if info is not None:
@@ -196,6 +204,7 @@ class Scorer:
             if info is not None:
                 return info, True
             terrain = self.terrain(map_id)
+            model = self.model(ref)
             start = time.perf_counter()
             scored = score_map(model, terrain, resample_back=resample_back)
             seconds = time.perf_counter() - start
