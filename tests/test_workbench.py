@@ -301,7 +301,10 @@ def test_sigma_and_heading_views_where_the_model_has_them(page, live, model_dirs
         geometric = client.post("/v1/costmaps", json={"map_id": map_id, "model": "builtin:geometric",
                                                       "robot": "spot"}).json()
         bin4 = npy(client.get(f"/v1/costmaps/{geometric['id']}?format=npy&heading=4"))
-    page.driver.find_element("id", "refresh").click()
+    page.driver.get(live.url("/"))  # a fresh page lists the new model (no refresh racing the selects)
+    page.wait(lambda: page.js("return document.body.dataset.ready"), what="the page to load its lists")
+    page.wait(lambda: page.js("return [...document.getElementById('view-scorer').options]"
+                              ".some(o => o.value === 'model:wb-ensemble@1')"), what="the model in the list")
     show_costmap(page, map_id, "model:wb-ensemble@1")
     assert by_id(page, "view-layer-label").is_displayed() and not by_id(page, "view-heading-label").is_displayed()
     redraw(page, "view-layer", "sigma")
