@@ -87,19 +87,19 @@ def score_map(model: ScoringModel, terrain: TerrainMap, *, resample_back: bool =
     and, with ``resample_back``, each layer moved back onto the map's grid — the values
     ``costmodel.resample.model_costmap`` gives for each ``heading`` and ``layer``."""
     from costmodel.costmaps import planning_costmap
-    from costmodel.model import RESOLUTION_TOLERANCE, CostModel
+    from costmodel.geometric import GeometricModel
     from costmodel.oriented import select_heading
     from costmodel.resample import resample, resample_array, same_resolution
 
-    same = same_resolution(terrain.resolution, model.resolution, RESOLUTION_TOLERANCE)
+    same = same_resolution(terrain.resolution, model.resolution, resolution_tolerance(model))
     scored = terrain if same else resample(terrain, model.resolution)
     count = model.headings or 1
-    if isinstance(model, CostModel):   # one pass for the mean and an ensemble's σ
-        layers = model.costmap_layers(scored, heading="all" if count > 1 else "min")
-        mean, sigma = layers["mean"], layers["sigma"]
-    else:
+    if isinstance(model, GeometricModel):
         planned = planning_costmap(model, scored)
         mean, sigma = planned.mean, planned.sigma
+    else:   # a CostModel: one pass for the mean and an ensemble's σ
+        layers = model.costmap_layers(scored, heading="all" if count > 1 else "min")
+        mean, sigma = layers["mean"], layers["sigma"]
     mean_all = sigma_all = None
     if count > 1:
         mean_all, sigma_all = mean, sigma
@@ -115,6 +115,19 @@ def score_map(model: ScoringModel, terrain: TerrainMap, *, resample_back: bool =
         grid = terrain
     as32 = (lambda v: None if v is None else np.ascontiguousarray(v, dtype=np.float32))
     return Scored(grid, count, as32(mean), as32(sigma), as32(mean_all), as32(sigma_all))
+
+
+def resolution_tolerance(model: ScoringModel | BuiltinRef | ModelRef) -> float:
+    """The relative resolution difference a model scores a map at as it is (beyond it, the map
+    is resampled): the built-in's, or ``costmodel.model``'s (which loads torch: a trained
+    model needs it anyway)."""
+    from costmodel.geometric import GeometricModel
+
+    if isinstance(model, (BuiltinRef, GeometricModel)):
+        from costmodel.geometric import RESOLUTION_TOLERANCE
+    else:
+        from costmodel.model import RESOLUTION_TOLERANCE
+    return RESOLUTION_TOLERANCE
 
 
 def cache_key(ref: ModelRef | BuiltinRef, resampled_back: bool) -> str:
@@ -142,7 +155,6 @@ class Scorer:
 
     def model(self, ref: ModelRef | BuiltinRef) -> ScoringModel:
         """The model of a resolved reference (``name@version``) or of a built-in one."""
-        from costmodel import load_model
         from costmodel.costmaps import resolve_model
 
         key = str(ref)
@@ -154,6 +166,8 @@ class Scorer:
                     if isinstance(ref, BuiltinRef):
                         model = resolve_model(ref.model, ref.robot)
                     else:
+                        from costmodel import load_model   # (torch: with the first trained model)
+
                         _, folder = self.store.model_dir(ref)
                         model = load_model(folder)
                     self.models.put(key, model)
@@ -190,11 +204,10 @@ class Scorer:
     def costmap(self, map_id: str, ref: ModelRef | BuiltinRef, *, resample_back: bool = False) -> tuple[dict, bool]:
         """(record, cached) of map ``map_id`` scored by model ``ref`` (resolved, or built-in),
         on the model's grid or, with ``resample_back``, on the map's (``Store.add_costmap``)."""
-        from costmodel.model import RESOLUTION_TOLERANCE
         from costmodel.resample import same_resolution
 
         terrain_info = self.store.get_map(map_id)
-        resampled = not same_resolution(terrain_info["resolution"], self.resolution(ref), RESOLUTION_TOLERANCE)
+        resampled = not same_resolution(terrain_info["resolution"], self.resolution(ref), resolution_tolerance(ref))
         key = cache_key(ref, resample_back and resampled)
         info = self.store.find_costmap(map_id, key)
         if info is not None:
