@@ -16,17 +16,15 @@ import shutil
 import signal
 import sys
 import traceback
-from collections.abc import Callable
 
 from app.jobs import Jobs
 from app.jobspec import JobSpec
 from app.store import Store
 from costmodel.errors import TerrexError
+from costmodel.recipe import Progress
 from costmodel.robots import RobotProfile
 
 log = logging.getLogger("terrex.worker")
-
-Progress = Callable[[dict], None]
 
 
 class Stopped(Exception):

@@ -14,16 +14,15 @@ from app.service.plan_answers import Loaded, Target, answer
 from app.service.schemas import PlanIn
 from app.service.workflows.costmaps import costmap_for, describe, map_id_of, scoring_ref
 from costmodel.errors import TerrexError
-
-OMPL_PREFIX = "ompl:"
+from planner.methods import get_method
 
 
 def target_of(ctx: Context, costmap: dict, robot: str | None, body: PlanIn) -> Target:
     """What a plan on ``costmap`` reads: its heading bins when it has several, its σ for a
     risk; a 422 for a plan the costmap cannot take."""
     oriented = costmap["headings"] > 1
-    if oriented and body.method.startswith(OMPL_PREFIX):
-        raise TerrexError(f"method {body.method}: OMPL planners take an unoriented costmap, and costmap "
+    if oriented and not get_method(body.method).oriented:
+        raise TerrexError(f"method {body.method} takes an unoriented costmap, and costmap "
                           f"{costmap['id']} of {costmap['model']} has {costmap['headings']} heading bins (their "
                           f"state has no heading): plan it with astar or dijkstra")
     sigma = None
@@ -52,7 +51,7 @@ def plan_or_prepare(ctx: Context, body: PlanIn, fmt: str | None) -> bytes | tupl
     if fmt is not None and body.robots is not None:
         raise TerrexError(f"format={fmt} is one nav_msgs/Path: plan one robot (robot), not robots")
     targets = targets_of(ctx, body)
-    if body.method.startswith(OMPL_PREFIX):
+    if get_method(body.method).continuous:     # an anytime search: in the OMPL worker processes
         return body.model_dump_json(), targets
     return answer(body, [load(ctx, target) for target in targets], fmt)
 
