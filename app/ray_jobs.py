@@ -39,7 +39,8 @@ from pathlib import Path
 
 from app.jobs import Jobs
 from app.jobspec import JobSpec
-from app.store import CARD_FILE, WEIGHTS_FILE, Store
+from app.store import Store
+from costmodel.model_files import CARD_FILE, WEIGHTS_FILE
 from app.worker import register_model, result_of, run_train, run_transfer
 from costmodel import read_run
 from costmodel.errors import TerrexError

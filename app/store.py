@@ -41,9 +41,8 @@ from app.refs import DEFAULT_ALIAS, LATEST, BuiltinRef, ModelRef, check_alias, c
 from costmodel import ROBOTS, Run, TerrainMap, read_map, read_run, write_map
 from costmodel.robots import RobotProfile
 from costmodel.errors import FormatError, ModelError, TerrexError
+from costmodel.model_files import CARD_FILE, WEIGHTS_FILE
 
-WEIGHTS_FILE = "model.safetensors"
-CARD_FILE = "card.json"
 COSTMAP_LAYERS = ("mean", "sigma")   # a costmap's stored layers: the cost, and an ensemble's σ
 ON_MAP_GRID = "|map-grid"            # cache-key suffix of a resampled costmap moved back to its map's grid
 

@@ -32,11 +32,10 @@ from costmodel.network import ARCHITECTURE_ID, LAYERS, Architecture, CostNet, ch
 from costmodel.oriented import DEFAULT_HEADINGS, MAX_HEADINGS
 from costmodel.robots import check_frame
 from costmodel.terrain_map import MAX_RESOLUTION, MIN_RESOLUTION, check_name
+from costmodel.model_files import CARD_FILE, WEIGHTS_FILE
 
 CARD_FORMAT = "terrex-model-card"
 CARD_FORMAT_VERSION = 1
-WEIGHTS_FILE = "model.safetensors"
-CARD_FILE = "card.json"
 REQUIRED_FIELDS = {
     "format": str, "format_version": int, "name": str, "version": int, "architecture": dict,
     "robot": str, "channels": list, "window": int, "resolution": (int, float), "normalisation": dict,
