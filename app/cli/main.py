@@ -25,6 +25,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "app.cli.model_cmd",
     "app.cli.plan_cmd",
     "app.cli.transfer_cmd",
+    "app.cli.experiment_cmd",
     "app.cli.robot_cmd",
     "app.cli.bag_cmd",
 )

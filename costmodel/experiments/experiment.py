@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import os
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -16,7 +17,7 @@ from costmodel.experiments.pools import DEFAULT_CACHE, PoolSpec, pioneer_files, 
 from costmodel.experiments.protocols import Protocol, get_protocol
 from costmodel.experiments.runner import run_tasks
 from costmodel.experiments.scenarios import draw_scenarios
-from costmodel.experiments.tables import HEADERS, column_stats, summary, write_table_md
+from costmodel.experiments.tables import HEADERS, column_stats, load_before, summary, write_table_md
 
 DEFAULT_PIONEER_DATA = Path(__file__).resolve().parents[3] / "shared" / "data" / "chavez2018"
 
@@ -90,15 +91,25 @@ def adapter_lines(found: list[Outcome]) -> list[str]:
 
 def run_experiment(name: str, out: str | os.PathLike, *, quick: bool = False, workers: int = 2,
                    cache: str | os.PathLike | None = None, pioneer_data: str | os.PathLike | None = None,
-                   show_progress: bool | None = None, executor=None) -> dict:
+                   show_progress: bool | None = None, executor=None, scenarios: int | None = None) -> dict:
     """Run protocol ``name`` (``table1`` .. ``table4``, ``pioneer``, ``efficiency``) and write
     ``out/TABLE.md``, ``out/results.json`` and the figures; returns the summary that
     ``terrex experiment --json`` prints (see :func:`costmodel.experiments.tables.summary`).
     ``cache``: where pools and trained models are kept (default ``~/.cache/terrex/experiments``).
     ``executor``: where the trainings run instead of ``workers`` processes (a
-    :class:`costmodel.experiments.ray_executor.RayExecutor`)."""
+    :class:`costmodel.experiments.ray_executor.RayExecutor`). ``scenarios``: run only the
+    first that many of the protocol's scenarios (a reduced preset, which TABLE.md says)."""
     started = time.perf_counter()
     protocol = get_protocol(name, quick=quick)
+    preset = None
+    if scenarios is not None and scenarios != protocol.scenarios:
+        if not 1 <= scenarios <= protocol.scenarios:
+            from costmodel.errors import TerrexError
+
+            raise TerrexError(f"--scenarios must be in 1..{protocol.scenarios} for {name}, got {scenarios}")
+        preset = (f"the first {scenarios} of the protocol's {protocol.scenarios} scenarios (same draws, sizes and "
+                  f"epochs; fewer scenarios to fit the time available)")
+        protocol = replace(protocol, scenarios=scenarios)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     cache = Path(cache) if cache is not None else DEFAULT_CACHE
@@ -114,11 +125,13 @@ def run_experiment(name: str, out: str | os.PathLike, *, quick: bool = False, wo
     extra = efficiency_lines(found) if name == "efficiency" else adapter_lines(found) if name == "table3" else []
     train_seconds = sum(results[key]["seconds"] for key in tasks)
     where = executor.description if executor is not None else f"--workers {workers}"
-    run_info = {"command": f"terrex experiment {name}{' --quick' if quick else ''} {where} --out {out}",
+    reduced = f" --scenarios {scenarios}" if preset else ""
+    run_info = {"command": f"terrex experiment {name}{' --quick' if quick else ''}{reduced} {where} --out {out}",
                 "wall time": f"{seconds:.0f} s", "trainings": f"{len(tasks)} ({cached} reused from the cache)",
                 "training time summed over trainings": f"{train_seconds:.0f} s",
                 "pools": ", ".join(f"{pool}: {len(paths_)} runs" for pool, paths_ in pools.items())}
-    write_table_md(out / "TABLE.md", protocol, found, quick=quick, figures=paths, run_info=run_info, extra=extra)
+    write_table_md(out / "TABLE.md", protocol, found, quick=quick, figures=paths, run_info=run_info, extra=extra,
+                   before=load_before(out), preset=preset)
     result = summary(protocol, found, seconds=seconds)
     (out / "results.json").write_text(json.dumps(
         {"summary": result, "cases": [_case_record(o) for o in found], "run": run_info}, indent=1, default=_plain))

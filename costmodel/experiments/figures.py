@@ -18,28 +18,29 @@ from costmodel.h5files import read_run
 from costmodel.transfer_learning import DIRECT
 
 
-def _models(outcome: Outcome, cache: Path, prefix: str = "") -> tuple:
+def _models(outcome: Outcome, cache: Path) -> tuple:
     from costmodel.model import load_model
 
     best = outcome.selection.best_transfer
-    return (load_model(model_dir(cache, outcome.case.tasks[prefix + DIRECT])),
-            load_model(model_dir(cache, outcome.case.tasks[prefix + best])), best.upper())
+    return (load_model(model_dir(cache, outcome.case.tasks[DIRECT])),
+            load_model(model_dir(cache, outcome.case.tasks[best])), best.upper())
 
 
 def learning_curves(path: Path, outcome: Outcome, cache: Path) -> Path:
-    """Training and validation MAPE per epoch of direct and transferred training on the fit
-    runs of the first fold of the student's cross-validation, validated on its held-out runs
-    (Fig. 9, 13a)."""
-    direct, transferred, name = _models(outcome, cache, "select0:")
+    """Training loss and validation RMSE per epoch of direct and transferred training on the
+    fit runs of the student's split, validated on its held-out runs (Fig. 9, 13a; the
+    curves end where early stopping ended them)."""
+    direct, transferred, name = _models(outcome, cache)
     fig, (train_ax, val_ax) = render.panels(2)
     for model, label, colour in ((direct, "direct", "tab:blue"), (transferred, f"transfer {name}", "tab:red")):
         curve = model.card["learning_curve"]
         train_ax.plot(curve["epoch"], curve["loss"], color=colour, label=label)
         if any(value is not None for value in curve["val_loss"]):
-            val_ax.plot(curve["epoch"], curve["val_loss"], color=colour, label=label)
+            val_ax.plot(curve["epoch"], curve["val_rmse"], color=colour, label=label)
     row = outcome.case.row
-    train_ax.set(title=f"{row.label} {row.group}: training MAPE", xlabel="epoch", ylabel="MAPE [%]")
-    val_ax.set(title="validation MAPE (held-out student data)", xlabel="epoch", ylabel="MAPE [%]")
+    loss = direct.card["training"].get("loss", "mape").upper()
+    train_ax.set(title=f"{row.label} {row.group}: training {loss}", xlabel="epoch", ylabel=loss)
+    val_ax.set(title="validation RMSE (held-out student data)", xlabel="epoch", ylabel="RMSE [cost]")
     for ax in (train_ax, val_ax):
         ax.set_yscale("log")
         ax.legend()

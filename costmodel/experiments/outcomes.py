@@ -2,10 +2,10 @@
 baseline (``mean``, :mod:`costmodel.experiments.baseline`) beside them.
 
 The auto column is not a separate training: ``costmodel.transfer(frozen="auto")`` trains the
-four variants on every fold of the student's cross-validation, chooses with
-:func:`costmodel.transfer_learning.choose`, and retrains the chosen variant on all student runs with
-the same recipe and seed — which is the table's column of that variant. Here the same
-functions run on the cached trainings, so the auto column is exactly what ``transfer`` returns.
+four variants on the fit runs of the student's split, chooses on its held-out runs with
+:func:`costmodel.transfer_learning.choose` and returns the chosen one as trained — the table's
+column of that variant. Here the same functions run on the cached trainings, so the auto
+column is exactly what ``transfer`` returns.
 """
 
 from __future__ import annotations
@@ -18,7 +18,7 @@ from costmodel.experiments.plan import TRANSFERS, Case
 from costmodel.experiments.pools import load_runs
 from costmodel.experiments.protocols import BASELINE
 from costmodel.experiments.tasks import model_dir
-from costmodel.transfer_learning import DIRECT, Selection, choose, make_student, student_folds
+from costmodel.transfer_learning import DIRECT, Selection, choose, make_student, student_split
 
 
 @dataclass
@@ -41,10 +41,9 @@ def auto_selection(case: Case, cache: Path, recipe: dict, epochs: int) -> Select
     spec = case.row.student
     student = make_student(teacher, runs, robot=spec.robot, cost=spec.cost, channels=list(spec.channels),
                            epochs=epochs, seed=case.scenario, options={**recipe, "window": spec.window})
-    folds, how = student_folds(student, runs)
-    models = [{name: load_model(model_dir(cache, case.tasks[f"select{k}:{name}"])) for name in (DIRECT, *TRANSFERS)}
-              for k in range(len(folds))]
-    return choose(models, student, folds, how, runs)
+    _, val_runs, how = student_split(runs, student.opts["val_fraction"], case.scenario)
+    models = {name: load_model(model_dir(cache, case.tasks[name])) for name in (DIRECT, *TRANSFERS)}
+    return choose(models, student, val_runs, how)
 
 
 def outcomes(cases: list[Case], results: dict[str, dict], cache: Path, recipe: dict) -> list[Outcome]:

@@ -1,8 +1,8 @@
 """From a protocol and its scenarios to the trainings to run (tasks) and the table's cases.
 
 For each scenario and row: the teacher (a direct model on the teacher's runs), the student's
-direct model and transfers T0, T4, T8 on all of the student's runs (the table's columns),
-and the same four trained on each fold of the student's cross-validation (what
+direct model and transfers T0, T4, T8 on the student's runs (the table's columns; each trained
+on the fit runs of the student's split and validated on its held-out runs, which is also what
 ``frozen="auto"`` chooses with). Identical trainings — the direct model two rows share, a
 teacher several rows share — are one task (same key).
 """
@@ -15,7 +15,7 @@ from pathlib import Path
 from costmodel.experiments.protocols import Protocol, Row
 from costmodel.experiments.scenarios import Scenario
 from costmodel.experiments.tasks import make_spec, task_key
-from costmodel.transfer_learning import DIRECT, FROZEN_CHOICES, TRANSFER_OPTIONS, fold_count, variant_name
+from costmodel.transfer_learning import DIRECT, FROZEN_CHOICES, variant_name
 
 TRANSFERS = tuple(variant_name(l) for l in FROZEN_CHOICES)
 
@@ -32,9 +32,8 @@ class Task:
 
 @dataclass
 class Case:
-    """One row of one scenario: the keys of its trainings by column (``direct``, ``t0`` ..
-    and, per fold k, ``select<k>:direct``, ``select<k>:t0`` ..; only ``direct`` for a
-    direct-only row)."""
+    """One row of one scenario: the keys of its trainings by column (``direct``, ``t0``,
+    ``t4``, ``t8``; only ``direct`` for a direct-only row)."""
 
     scenario: int
     row: Row
@@ -68,20 +67,14 @@ def plan(protocol: Protocol, scenarios: list[Scenario], cache: Path) -> tuple[di
             student_runs = (scenario.runs["student"] + scenario.runs.get("student_extra", []))[:row.student_count]
             common = {"model": asdict(row.student), "runs": rel(student_runs), "epochs": row.epochs,
                       "seed": scenario.index, "recipe": recipe}
-            keys = {DIRECT: add(make_spec(variant=DIRECT, mode="all", test=rel(test), teacher=None, **common), ())}
+            keys = {DIRECT: add(make_spec(variant=DIRECT, mode="split", test=rel(test), teacher=None, **common), ())}
             teacher = None
             if row.teacher is not None:
-                teacher = add(make_spec(variant=DIRECT, mode="all", model=asdict(row.teacher),
+                teacher = add(make_spec(variant=DIRECT, mode="split", model=asdict(row.teacher),
                                         runs=rel(scenario.runs[row.teacher_role]), test=[], epochs=row.epochs,
                                         seed=scenario.index, recipe=recipe, teacher=None), ())
                 for name in TRANSFERS:
-                    keys[name] = add(make_spec(variant=name, mode="all", test=rel(test), teacher=teacher, **common),
+                    keys[name] = add(make_spec(variant=name, mode="split", test=rel(test), teacher=teacher, **common),
                                      (teacher,))
-                for fold in range(fold_count(len(student_runs), protocol.recipe.get("folds", TRANSFER_OPTIONS["folds"]))):
-                    for name in (DIRECT, *TRANSFERS):
-                        keys[f"select{fold}:{name}"] = add(
-                            make_spec(variant=name, mode="select", test=[], fold=fold,
-                                      teacher=None if name == DIRECT else teacher, **common),
-                            () if name == DIRECT else (teacher,))
             cases.append(Case(scenario.index, row, keys, list(student_runs), list(test), teacher))
     return tasks, cases

@@ -15,10 +15,16 @@ from __future__ import annotations
 from dataclasses import dataclass, field, replace
 
 from costmodel.experiments.pools import PoolSpec
+from costmodel.training import DEFAULT_RECIPE
 
-# The training recipe: one for every model of every protocol, direct and transferred alike
-# (docs/results.md says how it was chosen).
-RECIPE: dict = {"lr": 1e-3, "batch_size": 64, "average_cells": True}
+# The training recipe: one for every model of every protocol, direct and transferred alike —
+# costmodel.train's generalizing recipe (MSE, AdamW, early stopping on held-out runs with
+# best-epoch restore, augmentation, shrinkage toward the constant; docs/model.md "The recipe"),
+# with the protocols' smaller batches of one sample per visited cell (docs/results.md).
+RECIPE: dict = {**{key: value for key, value in DEFAULT_RECIPE.options().items()
+                   if key in ("lr", "weight_decay", "loss", "patience", "augmentation", "fallback", "val_fraction")},
+                "batch_size": 64, "average_cells": True}
+FIXED_EPOCHS: dict = {**RECIPE, "patience": None}   # the epochs study (Table 2): no early stopping
 VARIANTS = ("direct", "t0", "t4", "t8", "auto")
 BASELINE = "mean"   # the constant predictor every row is also scored with (experiments.baseline)
 SHORT = {"velocity": "c_v", "slope": "c_s", "difference": "c_d", "angle": "c_a"}
@@ -213,8 +219,9 @@ def table2(sizes: Sizes) -> Protocol:
                  for epochs in (sizes.epochs["table1"], sizes.epochs["table2"]))
     return replace(base, name="table2", title="Table 2 — c_v → c_s, 300 vs 600 epochs",
                    description=("The c_v → c_s transfer of Table 1 on the same scenarios (same draws), every "
-                                f"model (teacher included) trained for {rows[0].epochs} or {rows[1].epochs} epochs."),
-                   rows=rows, thesis=dict(zip((row.key for row in rows), THESIS_TABLE2.values())), groups=tuple(row.group for row in rows),
+                                f"model (teacher included) trained for {rows[0].epochs} or {rows[1].epochs} epochs "
+                                "(the recipe without early stopping: fixed epochs)."),
+                   rows=rows, recipe=dict(FIXED_EPOCHS), thesis=dict(zip((row.key for row in rows), THESIS_TABLE2.values())), groups=tuple(row.group for row in rows),
                    figure_row=rows[-1].key)
 
 

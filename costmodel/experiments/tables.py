@@ -6,6 +6,7 @@ Standard deviations are population ones (``numpy.std``, ddof 0) over the cases a
 
 from __future__ import annotations
 
+import json
 from collections import Counter
 from pathlib import Path
 
@@ -85,8 +86,41 @@ def _thesis_cell(protocol: Protocol, label: str, group: str, name: str) -> str:
     return "" if value is None else f"{value[0]:.2f} ({value[1]:.2f})"
 
 
-def markdown_table(protocol: Protocol, found: list[Outcome]) -> str:
-    """Rows × columns, ours beside the thesis's (where it published one)."""
+BEFORE_FILE = "before.json"   # the previous run's figures per row, kept beside a protocol's results
+
+
+def before_figures(found: list[Outcome], protocol: Protocol) -> dict[str, dict[str, float]]:
+    """``"label|group"`` → mean test RMSE of direct, the best transfer, auto and the constant:
+    what :data:`BEFORE_FILE` keeps of a run, so the next run can show the change."""
+    out = {}
+    for label, group, outcomes in rows_of(protocol, found):
+        stats = column_stats(outcomes)
+        transfers = [stats[n][0] for n in ("t0", "t4", "t8") if n in stats]
+        out[f"{label}|{group}"] = {"direct": stats["direct"][0], "best_transfer": min(transfers) if transfers else None,
+                                   "auto": stats["auto"][0] if "auto" in stats else None,
+                                   "mean": stats[BASELINE][0] if BASELINE in stats else None}
+    return out
+
+
+def load_before(folder: Path) -> dict[str, dict]:
+    """The previous figures kept in ``folder/before.json`` (``{}`` when there are none)."""
+    path = Path(folder) / BEFORE_FILE
+    return json.loads(path.read_text())["rows"] if path.is_file() else {}
+
+
+def _before_cell(before: dict, label: str, group: str) -> str:
+    entry = before.get(f"{label}|{group}")
+    if entry is None:
+        return "—"
+    parts = [(short, entry.get(key)) for short, key in (("D", "direct"), ("T", "best_transfer"), ("A", "auto"),
+                                                        ("M", "mean"))]
+    return " · ".join(f"{short} {value:.2f}" for short, value in parts if value is not None)
+
+
+def markdown_table(protocol: Protocol, found: list[Outcome], before: dict | None = None) -> str:
+    """Rows × columns, ours beside the thesis's (where it published one) and, with
+    ``before``, the previous run's direct (D), best transfer (T), auto (A) and constant (M)."""
+    before = before or {}
     has_thesis = bool(protocol.thesis)
     head = ["Scenario"] + (["Group"] if len(protocol.groups) > 1 else [])
     for name in COLUMNS:
@@ -94,6 +128,8 @@ def markdown_table(protocol: Protocol, found: list[Outcome]) -> str:
         if has_thesis and name not in NOT_IN_THESIS:
             head.append(f"{HEADERS[name]} thesis")
     head.append("auto chose")
+    if before:
+        head.append("before (D · T · A · M)")
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for label, group, outcomes in rows_of(protocol, found):
         stats = column_stats(outcomes)
@@ -104,6 +140,8 @@ def markdown_table(protocol: Protocol, found: list[Outcome]) -> str:
                 cells.append(_thesis_cell(protocol, label, group, name))
         choices = Counter(o.selection.choice for o in outcomes if o.selection is not None)
         cells.append(", ".join(f"{name} ×{count}" for name, count in sorted(choices.items())) or "—")
+        if before:
+            cells.append(_before_cell(before, label, group))
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
@@ -153,21 +191,30 @@ def case_lines(found: list[Outcome]) -> list[str]:
 
 
 def write_table_md(path: Path, protocol: Protocol, found: list[Outcome], *, quick: bool, figures: list[Path],
-                   run_info: dict, extra: list[str] | None = None) -> Path:
-    """``TABLE.md``: the protocol, the table beside the thesis's, ratios, auto, every case, figures."""
+                   run_info: dict, extra: list[str] | None = None, before: dict | None = None,
+                   preset: str | None = None) -> Path:
+    """``TABLE.md``: the protocol, the table beside the thesis's (and the previous run's
+    figures, ``before``), ratios, auto, every case, figures. ``preset``: a line saying how
+    the run was reduced from the full protocol, when it was."""
     x = max_excess(found)
     with_teacher = [o for o in found if o.selection is not None]
-    lines = [f"# {protocol.title}{' (quick)' if quick else ''}", "", protocol.description, "",
-             f"Recipe for every model (direct and transferred): {protocol.recipe}; training seed = scenario "
-             f"index; test RMSE per pose (Eq. 4). Auto: `costmodel.transfer(frozen=\"auto\")` — direct, T0, T4, "
-             f"T8 cross-validated over the student's runs (grouped 3-fold by run; time chunks of a single run), "
-             f"transfer kept only when its cross-validated RMSE is lower than direct's with two-level (run, "
-             f"block) bootstrap probability ≥ 0.95, the choice retrained on all student runs "
-             f"(docs/transfer.md). Mean: the constant baseline — the mean training target of the "
-             f"student's runs predicted at every test pose (`costmodel.experiments.baseline`); a model "
-             f"not below it has learned nothing beyond the student's average cost.", "",
-             f"## Test RMSE, mean (std) over {protocol.scenarios} scenarios", "",
-             markdown_table(protocol, found), ""]
+    lines = [f"# {protocol.title}{' (quick)' if quick else ''}", "", protocol.description, ""]
+    if preset:
+        lines += [f"**Reduced preset, not the full protocol:** {preset}", ""]
+    lines += [f"Recipe for every model (direct, transferred and the teachers): {protocol.recipe} — the "
+              f"other fields `costmodel.training.DEFAULT_RECIPE`'s; each model trains on the fit runs of "
+              f"its runs' split (held-out terrain; the last fifth of a single run) with early stopping and "
+              f"the shrinkage toward the constant decided on the held-out runs; training seed = scenario "
+              f"index; test RMSE per pose (Eq. 4). Auto: `costmodel.transfer(frozen=\"auto\")` — the best of "
+              f"T0, T4, T8 on the student's held-out runs, kept only when its RMSE there is lower than "
+              f"direct's with two-level (run, block) bootstrap probability ≥ 0.95 over at least 8 blocks, "
+              f"else direct (docs/transfer.md); never a test run. Mean: the constant baseline — the mean "
+              f"training target of the student's runs predicted at every test pose "
+              f"(`costmodel.experiments.baseline`); a model not below it has learned nothing beyond the "
+              f"student's average cost. Before: the previous run's figures (thesis recipe: fixed epochs, "
+              f"MAPE, no validation; Pioneer heights at 1 m; cross-validated auto).", "",
+              f"## Test RMSE, mean (std) over {protocol.scenarios} scenarios", "",
+              markdown_table(protocol, found, before), ""]
     if with_teacher:
         lines += ["## Overall mean RMSE relative to Direct", ""] + ratio_lines(protocol, found) + [""]
         negative = sum(o.selection.negative_transfer for o in with_teacher)

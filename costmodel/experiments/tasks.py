@@ -1,11 +1,9 @@
 """One training of an experiment, as a cached, picklable task a worker process can run.
 
-A task spec is plain JSON: the variant (``direct``, ``t0``, ``t4``, ``t8``), whether it
-trains on all of its runs (``"all"``) or on the fit runs of one fold of the student's
-cross-validation (``"select"`` with ``fold``, exactly as ``costmodel.transfer``'s
-``frozen="auto"`` does), the model it
-trains (robot, cost, channels, window), its runs and test runs (paths relative to the cache),
-epochs, seed, recipe, and the key of its teacher's task. The key of a task is a digest of the
+A task spec is plain JSON: the variant (``direct``, ``t0``, ``t4``, ``t8``), trained on the
+fit runs of the split of its runs and validated on the held-out ones, exactly as
+``costmodel.transfer`` does (``mode`` ``"split"``), the model it trains (robot, cost,
+channels, window), its runs and test runs (paths relative to the cache), epochs, seed, recipe, and the key of its teacher's task. The key of a task is a digest of the
 spec and of the source of the training code, so a result is reused only by the same training
 with the same code (Table 2 reuses Table 1's 300-epoch models, a rerun after a crash resumes).
 Results live in ``CACHE/models/<key>/``: the model artifact and ``result.json``.
@@ -24,9 +22,12 @@ from pathlib import Path
 from costmodel.experiments.pools import _PACKAGE, load_runs, source_digest
 
 # The code a trained model depends on (saving and loading are checked by loading: an
-# incompatible artifact change fails loudly rather than silently reusing stale results).
-TRAINING_SOURCES = ("network.py", "features.py", "samples.py", "training.py", "transfer_learning.py", "augment.py",
-                    "model.py", "ensemble.py")
+# incompatible artifact change fails loudly rather than silently reusing stale results). The
+# automatic choice (transfer_learning/selection.py) is computed from the cached models, not
+# stored: changing it retrains nothing.
+TRAINING_SOURCES = ("network.py", "features.py", "samples.py", "training.py", "augment.py", "model.py", "ensemble.py",
+                    *(f"transfer_learning/{name}.py" for name in ("calibration", "split", "student_network",
+                                                                  "variants")))
 RESULT_FILE = "result.json"
 
 
@@ -53,12 +54,9 @@ def cached_result(cache: Path, key: str) -> dict | None:
 
 
 def make_spec(*, variant: str, mode: str, model: dict, runs: list[str], test: list[str], epochs: int, seed: int,
-              recipe: dict, teacher: str | None, fold: int | None = None) -> dict:
-    spec = {"variant": variant, "mode": mode, "model": model, "runs": runs, "test": test, "epochs": epochs,
+              recipe: dict, teacher: str | None) -> dict:
+    return {"variant": variant, "mode": mode, "model": model, "runs": runs, "test": test, "epochs": epochs,
             "seed": seed, "recipe": recipe, "teacher": teacher}
-    if fold is not None:
-        spec["fold"] = fold
-    return spec
 
 
 def execute(spec: dict, key: str, cache: str) -> dict:
@@ -68,7 +66,7 @@ def execute(spec: dict, key: str, cache: str) -> dict:
 
     from costmodel.model import load_model
     from costmodel.training import evaluate
-    from costmodel.transfer_learning import make_student, student_folds, train_variant
+    from costmodel.transfer_learning import make_student, student_split, train_variant
 
     cache = Path(cache)
     done = cached_result(cache, key)
@@ -84,10 +82,7 @@ def execute(spec: dict, key: str, cache: str) -> dict:
     model = spec["model"]
     student = make_student(teacher, runs, robot=model["robot"], cost=model["cost"], channels=model["channels"],
                            epochs=spec["epochs"], seed=spec["seed"], options={**spec["recipe"], "window": model["window"]})
-    if spec["mode"] == "select":
-        fit_runs, val_runs = student_folds(student, runs)[0][spec["fold"]]
-    else:
-        fit_runs, val_runs = runs, []
+    fit_runs, val_runs, _ = student_split(runs, student.opts["val_fraction"], spec["seed"])
     started = time.perf_counter()
     trained = train_variant(teacher, student, spec["variant"], fit_runs, val_runs, None,
                             f"{model['robot']}-{model['cost']}-{spec['variant']}")

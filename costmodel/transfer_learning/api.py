@@ -1,0 +1,117 @@
+"""``costmodel.transfer``: the public entry point of transfer (docs/transfer.md)."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+from costmodel.errors import TerrexError
+from costmodel.model import CostModel
+from costmodel.parallel import training_map
+from costmodel.resample import runs_at_resolution
+from costmodel.robots import get_robot
+from costmodel.run import Run
+from costmodel.transfer_learning.selection import choose, with_auto_record
+from costmodel.transfer_learning.split import student_split
+from costmodel.transfer_learning.variants import (DIRECT, FROZEN_CHOICES, Progress, Student, make_student,
+                                                  train_variant, variant_name)
+
+AUTO = "auto"
+CANDIDATES = (DIRECT, *(variant_name(l) for l in FROZEN_CHOICES))
+
+
+def check_frozen(frozen: int | str) -> int | str:
+    """``frozen`` as ``"auto"`` or an int in 0..13; a clear error otherwise."""
+    if frozen == AUTO:
+        return AUTO
+    if isinstance(frozen, str) and frozen.isdigit():
+        frozen = int(frozen)
+    if isinstance(frozen, bool) or not isinstance(frozen, int) or not 0 <= frozen <= 13:
+        raise TerrexError(f"frozen must be 'auto' or a number of layers in 0..13 (the thesis tries 0, 4, 8), "
+                          f"got {frozen!r}")
+    return frozen
+
+
+def auto_stages() -> list[str]:
+    """The trainings of ``frozen="auto"``, in order: one per candidate."""
+    return list(CANDIDATES)
+
+
+def transfer(teacher: CostModel, runs: list[Run], *, robot: str, cost: str, channels: list[str] | None = None,
+             frozen: int | str = AUTO, epochs: int = 300, seed: int = 0, progress: Progress | None = None,
+             **options) -> CostModel:
+    """The teacher's model transferred to ``robot``'s ``runs`` for cost method ``cost``.
+
+    ``channels``: the student's map layers (default: the robot's); the window is the
+    student's (``options["window"]`` or the robot's). Every training uses the recipe of
+    ``costmodel.train`` (:data:`costmodel.training.DEFAULT_RECIPE`: MSE, AdamW, early stopping
+    on held-out runs with best-epoch restore, augmentation, shrinkage toward the constant;
+    ``options`` override it), on the fit runs of :func:`~costmodel.transfer_learning.split.student_split`
+    (held-out terrain; a held-out stretch of a single run), ``epochs`` at most.
+    ``frozen``: layers 1..l stay as the teacher had them (thesis numbering); ``"auto"``
+    trains direct, T0, T4 and T8 on the same runs and returns the best transfer only when its
+    validation RMSE is below direct's with bootstrap probability ``options["confidence"]``
+    (default 0.95), else the direct model, its card saying ``"negative_transfer": true``
+    (:mod:`costmodel.transfer_learning.selection`). ``progress`` gets one dict per epoch as
+    ``costmodel.train``'s, with ``epoch``/``epochs`` counted over every training the call does
+    and ``stage`` naming the current one. ``options``: see
+    :data:`~costmodel.transfer_learning.variants.TRANSFER_OPTIONS`.
+    """
+    frozen = check_frozen(frozen)
+    # student runs at another resolution than the robot's are resampled to it (costmodel.resample)
+    runs = list(runs_at_resolution(runs, get_robot(robot).resolution))
+    student = make_student(teacher, runs, robot=robot, cost=cost, channels=channels, epochs=epochs, seed=seed,
+                           options=options)
+    name = student.opts["name"] or f"{robot}-{cost}-from-{teacher.name}"
+    fit_runs, val_runs, how = student_split(runs, student.opts["val_fraction"], seed)
+    if frozen != AUTO:
+        stage = variant_name(frozen)
+        report = _stage_reporter(progress, [stage], epochs)
+        return train_variant(teacher, student, stage, fit_runs, val_runs,
+                             (lambda entry: report(stage, entry)) if report else None, name)
+    if not val_runs:
+        raise TerrexError("frozen='auto' compares the candidates on held-out runs: val_fraction must be above 0")
+    models = train_candidates(teacher, student, fit_runs, val_runs, name, _stage_reporter(progress, auto_stages(), epochs))
+    selection = choose(models, student, val_runs, how)
+    return with_auto_record(models[selection.choice], selection, teacher)
+
+
+def train_candidates(teacher: CostModel, student: Student, fit_runs: list[Run], val_runs: list[Run], name: str,
+                     progress: Callable[[str, dict], None] | None = None) -> dict[str, CostModel]:
+    """Direct, T0, T4 and T8 trained on ``fit_runs`` (validated on ``val_runs``), by name.
+    They are independent trainings: they go through :func:`costmodel.parallel.training_map`
+    (one after another by default, in parallel on a cluster; a parallel map reports each
+    finished candidate to ``progress`` instead of its epochs)."""
+    mapper = training_map()
+    per_epoch = progress if progress is not None and not mapper.parallel else None
+    finished = ((lambda index, model: progress(CANDIDATES[index], final_entry(model)))
+                if progress is not None and mapper.parallel else None)
+    trained = mapper.map(_train_candidate, (teacher, student, fit_runs, val_runs, per_epoch, name), list(CANDIDATES),
+                         on_done=finished)
+    return dict(zip(CANDIDATES, trained))
+
+
+def _train_candidate(shared: tuple, candidate: str) -> CostModel:
+    teacher, student, fit_runs, val_runs, progress, name = shared
+    report = (lambda entry: progress(candidate, entry)) if progress else None
+    return train_variant(teacher, student, candidate, fit_runs, val_runs, report, name)
+
+
+def final_entry(model: CostModel) -> dict:
+    """The last epoch's progress dict of a trained model (from its card's learning curve)."""
+    curve = model.card["learning_curve"]
+    return {"epoch": curve["epoch"][-1], "epochs": model.card["training"]["epochs"],
+            **{key: curve[key][-1] for key in ("loss", "val_loss", "val_rmse")}}
+
+
+def _stage_reporter(progress: Progress | None, stages: list[str], epochs: int) -> Callable[[str, dict], None] | None:
+    """Turns per-training epoch dicts into one count over all ``stages`` (each at most
+    ``epochs`` long): stage k's epoch e is epoch ``k · epochs + e``, so a stage that stops
+    early leaves the count to jump to the next stage's start."""
+    if progress is None:
+        return None
+    total = epochs * len(stages)
+
+    def report(stage: str, entry: dict) -> None:
+        progress({**entry, "epoch": stages.index(stage) * epochs + entry["epoch"], "epochs": total, "stage": stage,
+                  "stage_epoch": entry["epoch"]})
+    return report
