@@ -14,8 +14,8 @@ from costmodel.errors import TerrexError
 from costmodel.features import feature_channels
 from costmodel.h5files import write_run
 from costmodel.sim import generate_terrain, simulate_run
-from costmodel.transfer_learning import (DIRECT, Selection, Student, decide, make_student, prob_lower_rmse, student_network,
-                                student_folds, train_variant, transfer)
+from costmodel.transfer_learning import (DIRECT, Selection, decide, make_student, prob_lower_rmse, student_network,
+                                         student_split, train_variant, transfer)
 
 ELEVATION = ("elevation",)
 COLOUR = ("elevation", "a", "b")
@@ -145,66 +145,78 @@ def test_auto_keeps_a_transfer_that_helps(slope_teacher, scarab_runs):
     auto = model.card["lineage"]["auto"]
     assert model.card["negative_transfer"] is False and auto["negative_transfer"] is False
     assert auto["choice"] in ("t0", "t4", "t8") and auto["prob_better"] >= 0.95
+    assert auto["validation"][auto["choice"]]["rmse"] < 0.9 * auto["validation"]["direct"]["rmse"]
     assert model.card["lineage"]["frozen_layers"] == int(auto["choice"][1:])
     assert model.card["lineage"]["teacher"]["ref"] == "scarab2-slope@1"
-    # cross-validated: every scorable pose of the three runs, each predicted by a model that never saw its run
-    poses = costmodel.evaluate(model, scarab_runs[8:11])["n"]
-    assert auto["validation_groups"] == 3 and auto["validation"]["direct"]["n"] == poses
-    # one epoch count over all thirteen trainings (3 folds x 4 variants, then the final one), each stage named
-    assert [e["epoch"] for e in entries] == list(range(1, 40)) and entries[-1]["epochs"] == 39
-    assert entries[0]["stage"] == "select0:direct" and entries[-1]["stage"] == "final"
+    # validated on the held-out run (one of the three terrains), which the returned model never fitted
+    fit_runs, val_runs, _ = student_split(scarab_runs[8:11], 0.2, 0)
+    assert len(val_runs) == 1 and auto["validation_groups"] == 1
+    assert auto["validation"]["direct"]["n"] == costmodel.evaluate(model, val_runs)["n"]
+    assert {d["source"] for d in model.card["datasets"] if d["role"] == "train"} == {r.source for r in fit_runs}
+    # one epoch count over the four trainings (direct, t0, t4, t8), each stage named
+    assert [e["epoch"] for e in entries] == list(range(1, 13)) and entries[-1]["epochs"] == 12
+    assert [e["stage"] for e in entries[::3]] == ["direct", "t0", "t4", "t8"]
 
 
 def test_auto_returns_direct_and_says_negative_transfer_for_a_useless_teacher(scarab_runs):
-    """A teacher trained to reproduce noise (costs unrelated to the terrain) on other runs."""
-    noise_runs = sim_runs("scarab2", range(300, 303))
-    for k, run in enumerate(noise_runs):
-        rng = np.random.default_rng(k)
-        run.costs["velocity"] = 1.0 + 9.0 * rng.random(len(run.trajectory))
-    useless = costmodel.train(noise_runs, robot="scarab2", cost="velocity", epochs=40, seed=0, val_runs=[], **FAST)
-    model = transfer(useless, scarab_runs[7:10], robot="scarab2", cost="slope", frozen="auto", epochs=25, **FAST)
+    """A teacher that has learned nothing: every weight zero, one number everywhere. (A teacher
+    fitted to noise is not useless here: its random features, retrained, beat a direct model
+    of 25 epochs on held-out terrain — measured — and auto rightly keeps such a transfer.)"""
+    useless = costmodel.train(sim_runs("scarab2", range(300, 302)), robot="scarab2", cost="velocity", epochs=2,
+                              seed=0, val_runs=[], **FAST)
+    with torch.no_grad():
+        for parameter in useless.network.parameters():
+            parameter.zero_()
+    runs = scarab_runs[7:10]
+    model = transfer(useless, runs, robot="scarab2", cost="slope", frozen="auto", epochs=25, **FAST)
     card = model.card
     assert card["negative_transfer"] is True and card["lineage"]["auto"]["choice"] == DIRECT
     assert card["lineage"]["teacher"] is None and card["lineage"]["rejected_teacher"]["ref"] == useless.card["name"] + "@1"
-    direct = costmodel.train(scarab_runs[7:10], robot="scarab2", cost="slope", epochs=25, seed=0, val_runs=[],
-                             **{**Student.train_options(make_student(None, scarab_runs[7:10], robot="scarab2",
-                                                                     cost="slope", channels=None, epochs=25, seed=0,
-                                                                     options=dict(FAST)))})
+    # exactly the direct model of the same recipe on the same split, its fall-back toward the constant included
+    fit_runs, val_runs, _ = student_split(runs, 0.2, 0)
+    student = make_student(None, runs, robot="scarab2", cost="slope", channels=None, epochs=25, seed=0,
+                           options=dict(FAST))
+    direct = costmodel.train(fit_runs, robot="scarab2", cost="slope", epochs=25, seed=0, val_runs=val_runs,
+                             window_frame="map", **student.train_options())
+    assert direct.card["training"]["fallback"]["rule"] == "shrink"
     assert all(torch.equal(a, b) for a, b in zip(state(model.network).values(), state(direct.network).values()))
 
 
-def test_auto_equals_the_chosen_variant_retrained_on_all_runs(slope_teacher, scarab_runs):
+def test_auto_returns_the_chosen_candidate_as_trained(slope_teacher, scarab_runs):
     runs = scarab_runs[8:10]
     model = transfer(slope_teacher, runs, robot="scarab2", cost="difference", frozen="auto", epochs=3, **FAST)
     student = make_student(slope_teacher, runs, robot="scarab2", cost="difference", channels=None, epochs=3, seed=0,
                            options=dict(FAST))
-    again = train_variant(slope_teacher, student, model.card["lineage"]["auto"]["choice"], runs, [], None, "x")
+    fit_runs, val_runs, _ = student_split(runs, 0.2, 0)
+    again = train_variant(slope_teacher, student, model.card["lineage"]["auto"]["choice"], fit_runs, val_runs, None, "x")
     assert all(torch.equal(a, b) for a, b in zip(state(model.network).values(), state(again.network).values()))
 
 
-def test_cross_validation_folds_validate_every_run_once(scarab_runs):
+def test_transfers_train_with_the_generalizing_recipe(slope_teacher, scarab_runs):
+    model = transfer(slope_teacher, scarab_runs[8:11], robot="scarab2", cost="velocity", frozen=4, epochs=60,
+                     patience=3, **FAST)
+    training = model.card["training"]
+    assert training["loss"] == "mse" and training["weight_decay"] == 1e-4 and training["augmentation"] == "dihedral"
+    assert training["epochs_run"] < 60 and training["best_epoch"] == training["epochs_run"] - 3   # stopped early
+    assert training["fallback"]["rule"] == "shrink" and 0.0 <= training["fallback"]["alpha"] <= 1.0
+    assert training["samples"]["val"] > 0
+
+
+def test_the_split_holds_out_terrain_or_the_end_of_a_single_run(scarab_runs):
     runs = scarab_runs[:5]
-    student = make_student(None, runs, robot="scarab2", cost="slope", channels=None, epochs=1, seed=0, options={})
-    folds, how = student_folds(student, runs)
-    assert len(folds) == 3 and "3-fold by run" in how
-    validated = [run.source for _, val in folds for run in val]
-    assert sorted(validated) == sorted(run.source for run in runs)
-    for fit, val in folds:
-        assert not {r.source for r in fit} & {r.source for r in val} and len(fit) + len(val) == 5
-    # two runs: two folds, one run each
-    assert [len(val) for _, val in student_folds(student, runs[:2])[0]] == [1, 1]
-
-
-def test_one_student_run_is_cut_into_contiguous_time_chunks(scarab_runs):
+    fit_runs, val_runs, how = student_split(runs, 0.2, 0)
+    assert len(val_runs) == 1 and len(fit_runs) == 4 and "terrains" in how
+    assert not {r.source for r in fit_runs} & {r.source for r in val_runs}
     run = scarab_runs[0]
-    student = make_student(None, [run], robot="scarab2", cost="slope", channels=None, epochs=1, seed=0, options={})
-    folds, how = student_folds(student, [run])
-    assert len(folds) == 3 and "time chunks" in how
-    chunks = [val[0] for _, val in folds]
-    assert np.array_equal(np.concatenate([c.trajectory.t for c in chunks]), run.trajectory.t)
-    assert all(chunk.map is run.map for chunk in chunks)
-    fit, val = folds[1]
-    assert [c.source for c in fit] == [chunks[0].source, chunks[2].source]
+    fit_runs, val_runs, how = student_split([run], 0.2, 0)
+    assert len(fit_runs) == 4 and len(val_runs) == 1 and "the one run" in how
+    pieces = fit_runs + val_runs
+    assert np.array_equal(np.concatenate([p.trajectory.t for p in pieces]), run.trajectory.t)
+    assert all(p.map is run.map for p in pieces)
+    assert student_split([run], 0.0, 0)[1] == []
+    with pytest.raises(TerrexError, match="val_fraction must be above 0"):
+        transfer(costmodel.train([run], robot="scarab2", cost="slope", epochs=1, val_runs=[], **FAST), [run],
+                 robot="scarab2", cost="slope", frozen="auto", epochs=1, val_fraction=0.0, **FAST)
 
 
 def test_decision_rule_needs_confidence_not_just_a_lower_rmse():
@@ -224,6 +236,8 @@ def test_decision_rule_needs_confidence_not_just_a_lower_rmse():
     one_run = np.zeros(400, dtype=np.int64)
     assert prob_lower_rmse(mixed["t4"] - measured, noise, one_run, blocks, resamples=500, seed=0) > prob
     assert prob_lower_rmse(noise * 0.5, noise, groups, blocks, resamples=200, seed=1) == 1.0
+    # too few validation blocks decide nothing: direct, however clear the gap
+    assert decide(clearly, measured, groups, blocks, confidence=0.95, resamples=500, seed=0, min_blocks=21)[0] == DIRECT
 
 
 def test_bad_transfer_requests_are_clear_errors(spot_teacher, scarab_runs):
@@ -264,6 +278,6 @@ def test_cli_transfer_writes_the_student_and_prints_the_choice(spot_teacher, sca
 def test_selection_record_is_json(scarab_runs):
     selection = Selection(choice=DIRECT, best_transfer="t4", prob_better=0.5, confidence=0.95,
                           scores={"direct": {"rmse": 1.0, "mape": 10.0, "n": 3}}, split="by run", validation_groups=2,
-                          validation_blocks=3)
+                          validation_blocks=3, min_blocks=8)
     assert json.loads(json.dumps(selection.record()))["negative_transfer"] is True
-    assert "negative transfer" in selection.summary()
+    assert "negative transfer" in selection.summary() and "fewer than 8" in selection.summary()
