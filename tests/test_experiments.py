@@ -56,16 +56,20 @@ def test_plan_shares_teachers_and_direct_models_between_rows(tmp_path):
     tasks, cases = plan(protocol, scenarios, tmp_path)
     assert len(cases) == 30
     per_scenario = len(tasks) / 5
-    # 3 teachers, 3 direct models (one per student cost), 6 pairs x 3 transfers, and all of those
-    # student models again on each of the 3 folds of the cross-validation of auto
-    assert per_scenario == 3 + (3 + 6 * 3) * (1 + 3)
+    # 3 teachers, 3 direct models (one per student cost), 6 pairs x 3 transfers; auto chooses
+    # among those very models (no further training)
+    assert per_scenario == 3 + 3 + 6 * 3
     first = [case for case in cases if case.scenario == 0]
     by_label = {case.row.label: case for case in first}
     assert by_label["c_d → c_s"].tasks["direct"] == by_label["c_v → c_s"].tasks["direct"]
     assert by_label["c_d → c_s"].teacher == by_label["c_d → c_v"].teacher
     transfer_task = tasks[by_label["c_d → c_s"].tasks["t4"]]
     assert transfer_task.deps == (by_label["c_d → c_s"].teacher,) and transfer_task.spec["variant"] == "t4"
-    assert [tasks[by_label["c_d → c_s"].tasks[f"select{k}:t4"]].spec["fold"] for k in range(3)] == [0, 1, 2]
+    assert set(by_label["c_d → c_s"].tasks) == {"direct", "t0", "t4", "t8"}
+    assert transfer_task.spec["recipe"]["patience"] == 20 and transfer_task.spec["recipe"]["loss"] == "mse"
+    # the epochs study keeps fixed epochs
+    table2_tasks, _ = plan(get_protocol("table2"), scenarios, tmp_path)
+    assert {task.spec["recipe"]["patience"] for task in table2_tasks.values()} == {None}
     # efficiency at k = 5 is Table 1's setting: the same trainings, reused from the cache
     eff_tasks, eff_cases = plan(get_protocol("efficiency"), draw_scenarios(get_protocol("efficiency"),
                                                                         fake_pools(protocol, tmp_path)), tmp_path)
@@ -75,7 +79,7 @@ def test_plan_shares_teachers_and_direct_models_between_rows(tmp_path):
 
 def selection(choice: str) -> Selection:
     return Selection(choice=choice, best_transfer="t8", prob_better=0.5, confidence=0.95, scores={}, split="",
-                     validation_groups=2, validation_blocks=1)
+                     validation_groups=2, validation_blocks=1, min_blocks=8)
 
 
 def test_aggregation_mean_std_and_the_excess_of_auto_over_direct():
@@ -149,6 +153,19 @@ def test_quick_protocol_end_to_end_with_a_progress_bar_and_the_cache(tmp_path, c
     again = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert again["rmse"] == line["rmse"] and again["seconds"] < line["seconds"]
     assert "reused from the cache" in (out / "TABLE.md").read_text()
+    # a reduced preset (the first scenario only, from the cache) says so, beside the previous figures
+    reduced = tmp_path / "reduced"
+    reduced.mkdir()
+    (reduced / "before.json").write_text(json.dumps({"rows": {"c_v → c_s|30 epochs": {
+        "direct": 1.5, "best_transfer": 0.5, "auto": 1.0, "mean": 2.0}}}))
+    assert main(args[:-1] + [str(reduced), "--scenarios", "1"]) == 0
+    line = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert line["scenarios"] == 1 and line["cases"] == 2
+    table = (reduced / "TABLE.md").read_text()
+    assert "Reduced preset, not the full protocol:" in table and "the first 1 of the protocol's 3" in table
+    assert "--scenarios 1" in table and "D 1.50 · T 0.500 · A 1.00 · M 2.00" in table
+    assert main(args + ["--scenarios", "9"]) == 1
+    assert "--scenarios must be in 1..3" in capsys.readouterr().err
 
 
 def test_experiment_errors_are_one_line(tmp_path, capsys):

@@ -110,6 +110,7 @@ def run_experiment(name: str, out: str | os.PathLike, *, quick: bool = False, wo
         preset = (f"the first {scenarios} of the protocol's {protocol.scenarios} scenarios (same draws, sizes and "
                   f"epochs; fewer scenarios to fit the time available)")
         protocol = replace(protocol, scenarios=scenarios)
+    reduced = f" --scenarios {scenarios}" if preset else ""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     cache = Path(cache) if cache is not None else DEFAULT_CACHE
@@ -125,7 +126,6 @@ def run_experiment(name: str, out: str | os.PathLike, *, quick: bool = False, wo
     extra = efficiency_lines(found) if name == "efficiency" else adapter_lines(found) if name == "table3" else []
     train_seconds = sum(results[key]["seconds"] for key in tasks)
     where = executor.description if executor is not None else f"--workers {workers}"
-    reduced = f" --scenarios {scenarios}" if preset else ""
     run_info = {"command": f"terrex experiment {name}{' --quick' if quick else ''}{reduced} {where} --out {out}",
                 "wall time": f"{seconds:.0f} s", "trainings": f"{len(tasks)} ({cached} reused from the cache)",
                 "training time summed over trainings": f"{train_seconds:.0f} s",

@@ -77,8 +77,13 @@ def summary(protocol: Protocol, found: list[Outcome], *, seconds: float | None =
     return out
 
 
+def _number(value: float) -> str:
+    """Two decimals, three below 1 (Spot's angle costs are about 0.1)."""
+    return f"{value:.3f}" if abs(value) < 1 else f"{value:.2f}"
+
+
 def _cell(stats: list[float] | None) -> str:
-    return "—" if stats is None or not np.isfinite(stats[0]) else f"{stats[0]:.2f} ({stats[1]:.2f})"
+    return "—" if stats is None or not np.isfinite(stats[0]) else f"{_number(stats[0])} ({_number(stats[1])})"
 
 
 def _thesis_cell(protocol: Protocol, label: str, group: str, name: str) -> str:
@@ -86,20 +91,9 @@ def _thesis_cell(protocol: Protocol, label: str, group: str, name: str) -> str:
     return "" if value is None else f"{value[0]:.2f} ({value[1]:.2f})"
 
 
-BEFORE_FILE = "before.json"   # the previous run's figures per row, kept beside a protocol's results
-
-
-def before_figures(found: list[Outcome], protocol: Protocol) -> dict[str, dict[str, float]]:
-    """``"label|group"`` → mean test RMSE of direct, the best transfer, auto and the constant:
-    what :data:`BEFORE_FILE` keeps of a run, so the next run can show the change."""
-    out = {}
-    for label, group, outcomes in rows_of(protocol, found):
-        stats = column_stats(outcomes)
-        transfers = [stats[n][0] for n in ("t0", "t4", "t8") if n in stats]
-        out[f"{label}|{group}"] = {"direct": stats["direct"][0], "best_transfer": min(transfers) if transfers else None,
-                                   "auto": stats["auto"][0] if "auto" in stats else None,
-                                   "mean": stats[BASELINE][0] if BASELINE in stats else None}
-    return out
+# The previous run's figures per row, kept beside a protocol's results: {"source": ..., "rows":
+# {"label|group": {"direct", "best_transfer", "auto", "mean"}}} (mean test RMSE of each).
+BEFORE_FILE = "before.json"
 
 
 def load_before(folder: Path) -> dict[str, dict]:
@@ -114,7 +108,7 @@ def _before_cell(before: dict, label: str, group: str) -> str:
         return "—"
     parts = [(short, entry.get(key)) for short, key in (("D", "direct"), ("T", "best_transfer"), ("A", "auto"),
                                                         ("M", "mean"))]
-    return " · ".join(f"{short} {value:.2f}" for short, value in parts if value is not None)
+    return " · ".join(f"{short} {_number(value)}" for short, value in parts if value is not None)
 
 
 def markdown_table(protocol: Protocol, found: list[Outcome], before: dict | None = None) -> str:
