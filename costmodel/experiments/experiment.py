@@ -53,21 +53,24 @@ def draw_figures(out: Path, protocol: Protocol, found: list[Outcome], cache: Pat
 
 
 def efficiency_lines(found: list[Outcome]) -> list[str]:
-    """Transfer with k runs against direct with 3k runs (mean test RMSE over pairs and scenarios)."""
+    """Transfer with k runs against direct with 2k and 3k runs (mean test RMSE over pairs and
+    scenarios; issue 15 asks transfer(k) ≤ direct(2k))."""
     by_k: dict[int, list[Outcome]] = {}
     for o in found:
         by_k.setdefault(o.case.row.student_count, []).append(o)
-    lines = ["## Transfer with k runs against direct with 3k runs", "",
-             "| k | Auto(k) | T0(k) | T4(k) | T8(k) | Direct(k) | Direct(3k) | Auto(k) ≤ Direct(3k) |",
-             "|---|---|---|---|---|---|---|---|"]
+    lines = ["## Transfer with k runs against direct with 2k and 3k runs", "",
+             "| k | Auto(k) | T0(k) | T4(k) | T8(k) | Direct(k) | Mean(k) | Direct(2k) | Direct(3k) | best T(k) ≤ Direct(2k) "
+             "| Auto(k) ≤ Direct(2k) |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
     for k in sorted(by_k):
         stats = column_stats(by_k[k])
         if "auto" not in stats:
             continue
-        three = column_stats(by_k.get(3 * k, [])).get("direct")
-        cells = [str(k)] + [f"{stats[n][0]:.3f}" for n in ("auto", "t0", "t4", "t8", "direct")]
-        cells += [f"{three[0]:.3f}" if three else "— (not run)",
-                  ("yes" if stats["auto"][0] <= three[0] else "no") if three else "—"]
+        more = {m: column_stats(by_k.get(m * k, [])).get("direct") for m in (2, 3)}
+        best = min(stats[n][0] for n in ("t0", "t4", "t8"))
+        cells = [str(k)] + [f"{stats[n][0]:.3f}" for n in ("auto", "t0", "t4", "t8", "direct", "mean")]
+        cells += [f"{more[m][0]:.3f}" if more[m] else "— (not run)" for m in (2, 3)]
+        cells += [("yes" if value <= more[2][0] else "no") if more[2] else "—" for value in (best, stats["auto"][0])]
         lines.append("| " + " | ".join(cells) + " |")
     return lines + [""]
 

@@ -173,7 +173,7 @@ FULL = Sizes(
     epochs={"table1": 300, "table2": 600, "table3": 300, "table4": 100, "pioneer": 300, "efficiency": 300},
     pioneer_costs=("difference", "slope", "velocity"),
     pioneer_k=(1, 2, 3),
-    efficiency_direct=(1, 2, 3, 5, 6, 15),
+    efficiency_direct=(1, 2, 3, 4, 5, 6, 10, 15),
     efficiency_transfer=(1, 2, 5),
 )
 QUICK = Sizes(
@@ -188,7 +188,7 @@ QUICK = Sizes(
     epochs={"table1": 15, "table2": 30, "table3": 15, "table4": 10, "pioneer": 15, "efficiency": 15},
     pioneer_costs=("velocity",),
     pioneer_k=(1, 2),
-    efficiency_direct=(1, 2, 3, 6),
+    efficiency_direct=(1, 2, 3, 4, 6),
     efficiency_transfer=(1, 2),
 )
 

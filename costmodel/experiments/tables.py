@@ -47,6 +47,23 @@ def max_excess(found: list[Outcome]) -> float | None:
     return max(values) if values else None
 
 
+def gain_kept(found: list[Outcome], margin: float = 0.05) -> dict | None:
+    """Over the cases where the best transfer of the case beats direct by more than ``margin``
+    (relative test RMSE): how many, the mean RMSE gain over direct of that best transfer and of
+    auto, and auto's share of it (issue 15 asks ≥ 0.5). None without such a case."""
+    gains = []
+    for o in found:
+        if o.selection is None:
+            continue
+        best = min(o.rmse[name] for name in ("t0", "t4", "t8"))
+        if best < (1.0 - margin) * o.rmse["direct"]:
+            gains.append((o.rmse["direct"] - best, o.rmse["direct"] - o.rmse["auto"]))
+    if not gains:
+        return None
+    best_gain, auto_gain = (float(np.mean(values)) for values in zip(*gains))
+    return {"cases": len(gains), "best_gain": best_gain, "auto_gain": auto_gain, "share": auto_gain / best_gain}
+
+
 def rows_of(protocol: Protocol, found: list[Outcome]) -> list[tuple[str, str, list[Outcome]]]:
     """``(label, group, outcomes)`` per row in protocol order, then an overall line per group."""
     lines = []
@@ -68,7 +85,7 @@ def summary(protocol: Protocol, found: list[Outcome], *, seconds: float | None =
     with_teacher = [o for o in found if o.selection is not None]
     out = {"table": protocol.name, "scenarios": protocol.scenarios, "cases": len(found),
            "rmse": column_stats(with_teacher or found),
-           "auto_max_excess_over_direct": max_excess(found),
+           "auto_max_excess_over_direct": max_excess(found), "auto_gain_kept": gain_kept(found),
            "negative_transfer": sum(o.selection.negative_transfer for o in with_teacher),
            "groups": {group: column_stats([o for o in with_teacher if o.case.row.group == group])
                       for group in protocol.groups if len(protocol.groups) > 1}}
@@ -215,7 +232,14 @@ def write_table_md(path: Path, protocol: Protocol, found: list[Outcome], *, quic
         lines += ["## Auto", "",
                   f"- largest relative excess of auto's RMSE over direct's in any case: "
                   f"{x:+.3f} ({'never worse' if x <= 0 else 'worse in some case'}; target ≤ +0.02)",
-                  f"- negative transfer declared (direct returned) in {negative} of {len(with_teacher)} cases", ""]
+                  f"- negative transfer declared (direct returned) in {negative} of {len(with_teacher)} cases",
+                  f"- cases more than 2 % worse than direct: "
+                  f"{sum((excess(o) or 0) > 0.02 for o in with_teacher)} of {len(with_teacher)}"]
+        kept = gain_kept(found)
+        lines += [f"- over the {kept['cases']} cases where the best transfer beats direct by more than 5 %: its mean "
+                  f"RMSE gain {kept['best_gain']:.3f}, auto's {kept['auto_gain']:.3f}, a share of "
+                  f"{kept['share']:.2f} (target ≥ 0.5)" if kept else
+                  "- no case where the best transfer beats direct by more than 5 %", ""]
     lines += extra or []
     if figures:
         lines += ["## Figures", ""] + [f"![{figure.stem}]({figure.name})" for figure in figures] + [""]

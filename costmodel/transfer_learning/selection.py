@@ -26,6 +26,7 @@ from costmodel.training import mape, rmse
 from costmodel.transfer_learning.student_network import teacher_reference
 from costmodel.transfer_learning.variants import DIRECT, Student
 
+MARGIN = 0.0   # the relative validation gain a transfer needs beyond the bootstrap (see decide)
 RULE = ("the best transfer if its validation RMSE is below direct's with two-level (run, block) bootstrap "
         "probability >= confidence over at least min_blocks blocks; else direct (negative transfer); all "
         "candidates trained on the same fit runs with the same recipe, validated on the same held-out runs")
@@ -118,16 +119,19 @@ class Selection:
 
 
 def decide(predictions: dict[str, np.ndarray], measured: np.ndarray, groups: np.ndarray, blocks: np.ndarray, *,
-           confidence: float, resamples: int, seed: int, min_blocks: int = 0) -> tuple[str, str, float]:
+           confidence: float, resamples: int, seed: int, min_blocks: int = 0,
+           margin: float = 0.0) -> tuple[str, str, float]:
     """``(choice, best transfer, probability)`` from per-pose validation predictions of
-    ``"direct"`` and the transfer variants (the rule of the module docstring)."""
+    ``"direct"`` and the transfer variants (the rule of the module docstring): the best
+    transfer when there are ``min_blocks`` blocks, its RMSE is below ``(1 − margin)`` times
+    direct's, and the bootstrap probability that it is below direct's reaches ``confidence``."""
     errors = {name: rmse(pred, measured) for name, pred in predictions.items()}
     transfers = [name for name in predictions if name != DIRECT]
     best = min(transfers, key=lambda name: (errors[name], name))
     prob = prob_lower_rmse(predictions[best] - measured, predictions[DIRECT] - measured, groups, blocks,
                            resamples=resamples, seed=seed)
     enough = np.unique(blocks).size >= min_blocks
-    choice = best if enough and errors[best] < errors[DIRECT] and prob >= confidence else DIRECT
+    choice = best if enough and errors[best] < (1.0 - margin) * errors[DIRECT] and prob >= confidence else DIRECT
     return choice, best, prob
 
 
@@ -162,7 +166,8 @@ def choose(models: dict[str, CostModel], student: Student, val_runs: Sequence[Ru
     opts = student.opts
     blocks = _blocks(runs_of_pose, max(1, int(round(opts["block_s"] * _pose_rate(val_runs)))))
     choice, best, prob = decide(predictions, y, runs_of_pose, blocks, confidence=opts["confidence"],
-                                resamples=opts["bootstrap"], seed=student.seed, min_blocks=opts["min_blocks"])
+                                resamples=opts["bootstrap"], seed=student.seed, min_blocks=opts["min_blocks"],
+                                margin=MARGIN)
     scores = {name: {"rmse": rmse(pred, y), "mape": mape(pred, y), "n": int(y.size)} for name, pred in predictions.items()}
     return Selection(choice=choice, best_transfer=best, prob_better=prob, confidence=opts["confidence"],
                      scores=scores, split=split, validation_groups=int(np.unique(runs_of_pose).size),
