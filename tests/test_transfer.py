@@ -269,6 +269,11 @@ def test_cli_transfer_writes_the_student_and_prints_the_choice(spot_teacher, sca
     summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert summary["choice"] in ("direct", "t0", "t4", "t8")
     assert summary["negative_transfer"] == (summary["choice"] == "direct")
+    # the candidates trained in two worker processes (the default) or in this one: the same model
+    weights = (out / "model.safetensors").read_bytes()
+    assert main(args + ["--frozen", "auto", "--workers", "1", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out.strip().splitlines()[-1])["choice"] == summary["choice"]
+    assert (out / "model.safetensors").read_bytes() == weights
     assert main(args[:2] + [str(tmp_path / "nowhere")] + args[3:] + ["--frozen", "0"]) == 1
     assert "terrex: error:" in capsys.readouterr().err
     with pytest.raises(SystemExit):          # argparse: --frozen takes 0, 4, 8 or auto

@@ -37,6 +37,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                           help="one sample per visited cell with the mean cost of its poses")
     transfer.add_argument("--confidence", type=float, default=0.95, metavar="P",
                           help="auto: keep a transfer only when it beats direct with this bootstrap probability")
+    transfer.add_argument("--workers", type=int, default=2,
+                          help="auto: candidates trained at once in worker processes (default 2; 1: in this process)")
     transfer.add_argument("--name", help="model name (default ROBOT-METHOD-from-TEACHER)")
     transfer.add_argument("--json", action="store_true", help="print one JSON line summing the result up")
     transfer.add_argument("--out", required=True, type=Path, metavar="MODEL_DIR", help="folder to write the model to")
@@ -44,17 +46,62 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     transfer.set_defaults(func=transfer_command)
 
 
+class ProcessMap:
+    """A training map (``costmodel.parallel``) over ``workers`` spawned processes with one torch
+    thread each: auto's four candidates are independent trainings, and on two cores two at a
+    time take about half the wall time of one after another (the models are the same: every
+    training seeds itself)."""
+
+    parallel = True
+
+    def __init__(self, workers: int) -> None:
+        self.workers = workers
+
+    def map(self, fn, shared, items, on_done=None) -> list:
+        import multiprocessing
+        from concurrent.futures import ProcessPoolExecutor, as_completed
+
+        with ProcessPoolExecutor(max_workers=min(self.workers, len(items)),
+                                 mp_context=multiprocessing.get_context("spawn"), initializer=_one_thread) as pool:
+            futures = {pool.submit(fn, shared, item): index for index, item in enumerate(items)}
+            results: list = [None] * len(items)
+            for future in as_completed(futures):
+                index = futures[future]
+                results[index] = future.result()
+                if on_done is not None:
+                    on_done(index, results[index])
+        return results
+
+
+def _one_thread() -> None:
+    import torch
+
+    torch.set_num_threads(1)
+
+
 class StageBar(EpochBar):
-    """The epoch bar, its description naming the current training (auto runs five)."""
+    """The epoch bar over every training of the call, its description naming the current one
+    (auto runs four); it stands at the entry's epoch count (a training that stops early moves
+    it to the next one's start) and is full when the call ends."""
 
     def __call__(self, entry: dict) -> None:
         super().__call__(entry)
+        self.bar.n = entry["epoch"]
         if entry.get("stage"):
             self.bar.set_description(f"{self.desc} [{entry['stage']}]", refresh=False)
+        self.bar.refresh()
+
+    def __exit__(self, kind: object, *exc: object) -> None:
+        if kind is None and self.bar is not None:
+            self.bar.n = self.bar.total
+            self.bar.refresh()
+        super().__exit__(kind, *exc)
 
 
 def transfer_command(args: argparse.Namespace) -> int:
     import costmodel
+    from costmodel.errors import TerrexError
+    from costmodel.parallel import Sequential, use_training_map
     from costmodel.profiles import with_profile
     from costmodel.training import plot_learning_curve
     from costmodel.transfer_learning import auto_stages
@@ -65,7 +112,11 @@ def transfer_command(args: argparse.Namespace) -> int:
     runs = load_runs(args.data)
     frozen = args.frozen if args.frozen == "auto" else int(args.frozen)
     trainings = len(auto_stages()) if frozen == "auto" else 1
-    with StageBar(args.epochs * trainings, f"transfer {teacher.name} → {args.robot} {cost}") as progress:
+    if args.workers < 1:
+        raise TerrexError(f"--workers must be at least 1, got {args.workers}")
+    mapper = ProcessMap(args.workers) if frozen == "auto" and args.workers > 1 else Sequential()
+    with StageBar(args.epochs * trainings, f"transfer {teacher.name} → {args.robot} {cost}") as progress, \
+            use_training_map(mapper):
         model = costmodel.transfer(teacher, runs, robot=args.robot, cost=cost,
                                    channels=parse_csv_list(args.channels), frozen=frozen, epochs=args.epochs,
                                    seed=args.seed, progress=progress, lr=args.lr, batch_size=args.batch_size,

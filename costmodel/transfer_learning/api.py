@@ -83,7 +83,7 @@ def train_candidates(teacher: CostModel, student: Student, fit_runs: list[Run], 
     finished candidate to ``progress`` instead of its epochs)."""
     mapper = training_map()
     per_epoch = progress if progress is not None and not mapper.parallel else None
-    finished = ((lambda index, model: progress(CANDIDATES[index], final_entry(model)))
+    finished = ((lambda index, model: progress(CANDIDATES[index], {**final_entry(model), "finished": True}))
                 if progress is not None and mapper.parallel else None)
     trained = mapper.map(_train_candidate, (teacher, student, fit_runs, val_runs, per_epoch, name), list(CANDIDATES),
                          on_done=finished)
@@ -105,13 +105,22 @@ def final_entry(model: CostModel) -> dict:
 
 def _stage_reporter(progress: Progress | None, stages: list[str], epochs: int) -> Callable[[str, dict], None] | None:
     """Turns per-training epoch dicts into one count over all ``stages`` (each at most
-    ``epochs`` long): stage k's epoch e is epoch ``k · epochs + e``, so a stage that stops
-    early leaves the count to jump to the next stage's start."""
+    ``epochs`` long, a finished stage counting ``epochs`` whenever it stopped): stages run one
+    after another (a new stage finishes the one before), or in parallel (then only finished
+    stages are reported, ``entry["finished"]``), and the count grows either way."""
     if progress is None:
         return None
     total = epochs * len(stages)
+    finished: set[str] = set()
+    current: list[str] = []
 
     def report(stage: str, entry: dict) -> None:
-        progress({**entry, "epoch": stages.index(stage) * epochs + entry["epoch"], "epochs": total, "stage": stage,
-                  "stage_epoch": entry["epoch"]})
+        if current and current[-1] != stage:
+            finished.add(current[-1])
+        current.append(stage)
+        if entry.pop("finished", False):
+            finished.add(stage)
+        done = len(finished) * epochs
+        progress({**entry, "epoch": done if stage in finished else done + entry["epoch"], "epochs": total,
+                  "stage": stage, "stage_epoch": entry["epoch"]})
     return report

@@ -1,0 +1,103 @@
+"""The automatic choice checked on a protocol's own draws, never its test runs.
+
+Where a protocol gives a student k runs out of more drawn ones (the nested draws of the Pioneer
+and data-efficiency protocols), the student runs a case did *not* get are terrain of the
+same source that neither its models nor its choice saw, and not the test runs: they can
+judge a decision rule. For every such case this scores direct and the transfers on those
+unused runs, and applies each candidate rule (``decide``'s ``confidence``, ``min_blocks``,
+``margin``) to the case's validation evidence: the rule's excess over direct on the unused
+runs is what it would cost. ``python -m costmodel.experiments.auto_check NAME`` (after
+``terrex experiment NAME``, whose cached trainings it reads) prints one JSON line per rule.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+from costmodel.experiments.experiment import DEFAULT_PIONEER_DATA, pools_of
+from costmodel.experiments.plan import TRANSFERS, plan
+from costmodel.experiments.pools import DEFAULT_CACHE, load_runs
+from costmodel.experiments.protocols import get_protocol
+from costmodel.experiments.scenarios import draw_scenarios
+from costmodel.experiments.tasks import model_dir
+from costmodel.transfer_learning import DIRECT, decide, make_student, student_split
+from costmodel.transfer_learning.selection import _blocks, _pose_rate, validation_predictions
+
+RULES = {"p95": {"confidence": 0.95, "min_blocks": 8, "margin": 0.0},
+         "p99": {"confidence": 0.99, "min_blocks": 8, "margin": 0.0},
+         "p95-margin5": {"confidence": 0.95, "min_blocks": 8, "margin": 0.05},
+         "p95-margin10": {"confidence": 0.95, "min_blocks": 8, "margin": 0.10},
+         "p95-blocks4": {"confidence": 0.95, "min_blocks": 4, "margin": 0.0}}
+
+
+def case_evidence(name: str, cache: Path, scenarios: int | None = None) -> list[dict]:
+    """Per case with unused student draws: the unused runs' RMSE of each candidate and the
+    validation predictions the rules decide on."""
+    from costmodel.model import load_model
+    from costmodel.training import evaluate
+
+    protocol = get_protocol(name)
+    if scenarios is not None:
+        protocol = replace(protocol, scenarios=scenarios)
+    drawn = draw_scenarios(protocol, pools_of(protocol, cache, DEFAULT_PIONEER_DATA))
+    _, cases = plan(protocol, drawn, cache)
+    found = []
+    for case in cases:
+        if case.teacher is None:
+            continue
+        scenario = drawn[case.scenario]
+        all_student = scenario.runs["student"] + scenario.runs.get("student_extra", [])
+        unused = load_runs(all_student[len(case.student_runs):])
+        if not unused:
+            continue
+        models = {variant: load_model(model_dir(cache, case.tasks[variant])) for variant in (DIRECT, *TRANSFERS)}
+        runs = load_runs(case.student_runs)
+        spec = case.row.student
+        student = make_student(None, runs, robot=spec.robot, cost=spec.cost, channels=list(spec.channels),
+                               epochs=case.row.epochs, seed=case.scenario,
+                               options={**protocol.recipe, "window": spec.window})
+        _, val_runs, _ = student_split(runs, student.opts["val_fraction"], case.scenario)
+        predictions, y, runs_of_pose = validation_predictions(models, val_runs)
+        blocks = _blocks(runs_of_pose, max(1, int(round(student.opts["block_s"] * _pose_rate(val_runs)))))
+        found.append({"case": (case.scenario, case.row.label, case.row.group), "predictions": predictions, "y": y,
+                      "groups": runs_of_pose, "blocks": blocks, "seed": case.scenario,
+                      "unused": {variant: evaluate(model, unused)["rmse"] for variant, model in models.items()}})
+    return found
+
+
+def rule_figures(evidence: list[dict], rule: dict, resamples: int = 2000) -> dict:
+    """What ``rule`` would have cost on the unused draws: the largest excess over direct, how
+    many cases exceed +2 %, and the share of the best transfer's gain it keeps (cases where
+    the best transfer beats direct there by more than 5 %)."""
+    excess, gains = [], []
+    for case in evidence:
+        choice, _, _ = decide(case["predictions"], case["y"], case["groups"], case["blocks"], resamples=resamples,
+                              seed=case["seed"], **rule)
+        unused = case["unused"]
+        excess.append(unused[choice] / unused[DIRECT] - 1.0)
+        best = min(unused[v] for v in TRANSFERS)
+        if best < 0.95 * unused[DIRECT]:
+            gains.append((unused[DIRECT] - best, unused[DIRECT] - unused[choice]))
+    share = (float(np.mean([a for _, a in gains]) / np.mean([b for b, _ in gains]))) if gains else None
+    return {"cases": len(evidence), "max_excess": max(excess), "over_2pct": int(sum(e > 0.02 for e in excess)),
+            "gain_cases": len(gains), "gain_share": share}
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("name", choices=("pioneer", "efficiency"))
+    parser.add_argument("--cache", type=Path, default=DEFAULT_CACHE)
+    parser.add_argument("--scenarios", type=int)
+    args = parser.parse_args(argv)
+    evidence = case_evidence(args.name, args.cache, args.scenarios)
+    for label, rule in RULES.items():
+        print(json.dumps({"protocol": args.name, "rule": label, **rule, **rule_figures(evidence, rule)}))
+
+
+if __name__ == "__main__":
+    main()
