@@ -14,8 +14,8 @@ from costmodel.errors import TerrexError
 from costmodel.features import feature_channels
 from costmodel.h5files import write_run
 from costmodel.sim import generate_terrain, simulate_run
-from costmodel.transfer_learning import (DIRECT, Selection, decide, make_student, prob_lower_rmse, student_network,
-                                         student_split, train_variant, transfer)
+from costmodel.transfer_learning import (DIRECT, Selection, decide, fold_splits, make_student, prob_lower_rmse,
+                                         student_network, student_split, train_variant, transfer)
 
 ELEVATION = ("elevation",)
 COLOUR = ("elevation", "a", "b")
@@ -148,14 +148,18 @@ def test_auto_keeps_a_transfer_that_helps(slope_teacher, scarab_runs):
     assert auto["validation"][auto["choice"]]["rmse"] < 0.9 * auto["validation"]["direct"]["rmse"]
     assert model.card["lineage"]["frozen_layers"] == int(auto["choice"][1:])
     assert model.card["lineage"]["teacher"]["ref"] == "scarab2-slope@1"
-    # validated on the held-out run (one of the three terrains), which the returned model never fitted
-    fit_runs, val_runs, _ = student_split(scarab_runs[8:11], 0.2, 0)
-    assert len(val_runs) == 1 and auto["validation_groups"] == 1
-    assert auto["validation"]["direct"]["n"] == costmodel.evaluate(model, val_runs)["n"]
+    # three folds, each holding out one of the three terrains: every run validated once, by
+    # candidates trained on the two others, as much data as the returned model (fold 0's)
+    splits = fold_splits(scarab_runs[8:11], 0.2, 0, 3)
+    assert len(splits) == 3 and auto["folds"] == 3 and auto["validation_groups"] == 3
+    assert sorted(v[0].source for _, v, _ in splits) == sorted(r.source for r in scarab_runs[8:11])
+    assert splits[0][:2] == student_split(scarab_runs[8:11], 0.2, 0)[:2]
+    assert auto["validation"]["direct"]["n"] == costmodel.evaluate(model, scarab_runs[8:11])["n"]
+    fit_runs = splits[0][0]
     assert {d["source"] for d in model.card["datasets"] if d["role"] == "train"} == {r.source for r in fit_runs}
-    # one epoch count over the four trainings (direct, t0, t4, t8), each stage named
-    assert [e["epoch"] for e in entries] == list(range(1, 13)) and entries[-1]["epochs"] == 12
-    assert [e["stage"] for e in entries[::3]] == ["direct", "t0", "t4", "t8"]
+    # one epoch count over the twelve trainings (direct, t0, t4, t8 per fold), each stage named
+    assert [e["epoch"] for e in entries] == list(range(1, 37)) and entries[-1]["epochs"] == 36
+    assert [e["stage"] for e in entries[:12:3]] == ["fold0:direct", "fold0:t0", "fold0:t4", "fold0:t8"]
 
 
 def test_auto_returns_direct_and_says_negative_transfer_for_a_useless_teacher(scarab_runs):
@@ -214,6 +218,13 @@ def test_the_split_holds_out_terrain_or_the_end_of_a_single_run(scarab_runs):
     assert np.array_equal(np.concatenate([p.trajectory.t for p in pieces]), run.trajectory.t)
     assert all(p.map is run.map for p in pieces)
     assert student_split([run], 0.0, 0)[1] == []
+    # the other folds of one run: the chunks before its last, each held out in turn
+    folds = fold_splits([run], 0.2, 0, 3)
+    assert [len(v[0].trajectory) for _, v, _ in folds] == [len(p.trajectory) for p in pieces[::-1][:3]]
+    assert all(len(fit) == 4 for fit, _, _ in folds)
+    # five runs: one held-out terrain per fold, never the same twice
+    held = [v[0].source for _, v, _ in fold_splits(scarab_runs[:5], 0.2, 0, 3)]
+    assert len(set(held)) == 3
     with pytest.raises(TerrexError, match="val_fraction must be above 0"):
         transfer(costmodel.train([run], robot="scarab2", cost="slope", epochs=1, val_runs=[], **FAST), [run],
                  robot="scarab2", cost="slope", frozen="auto", epochs=1, val_fraction=0.0, **FAST)

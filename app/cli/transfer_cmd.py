@@ -37,6 +37,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                           help="one sample per visited cell with the mean cost of its poses")
     transfer.add_argument("--confidence", type=float, default=0.95, metavar="P",
                           help="auto: keep a transfer only when it beats direct with this bootstrap probability")
+    transfer.add_argument("--folds", type=int, default=3,
+                          help="auto: cross-fitting folds the choice is made on (default 3; fewer when the runs "
+                               "hold fewer)")
     transfer.add_argument("--workers", type=int, default=2,
                           help="auto: candidates trained at once in worker processes (default 2; 1: in this process)")
     transfer.add_argument("--name", help="model name (default ROBOT-METHOD-from-TEACHER)")
@@ -111,7 +114,7 @@ def transfer_command(args: argparse.Namespace) -> int:
     teacher = costmodel.load_model(args.teacher)
     runs = load_runs(args.data)
     frozen = args.frozen if args.frozen == "auto" else int(args.frozen)
-    trainings = len(auto_stages()) if frozen == "auto" else 1
+    trainings = len(auto_stages(args.folds)) if frozen == "auto" else 1
     if args.workers < 1:
         raise TerrexError(f"--workers must be at least 1, got {args.workers}")
     mapper = ProcessMap(args.workers) if frozen == "auto" and args.workers > 1 else Sequential()
@@ -119,8 +122,8 @@ def transfer_command(args: argparse.Namespace) -> int:
             use_training_map(mapper):
         model = costmodel.transfer(teacher, runs, robot=args.robot, cost=cost,
                                    channels=parse_csv_list(args.channels), frozen=frozen, epochs=args.epochs,
-                                   seed=args.seed, progress=progress, lr=args.lr, batch_size=args.batch_size,
-                                   average_cells=args.average_cells, confidence=args.confidence, name=args.name)
+                                   seed=args.seed, progress=progress, folds=args.folds, lr=args.lr,
+                                   batch_size=args.batch_size, average_cells=args.average_cells, confidence=args.confidence, name=args.name)
     model = with_profile(model, profile)
     model.save(args.out)
     card = model.card
@@ -139,7 +142,8 @@ def transfer_command(args: argparse.Namespace) -> int:
         from costmodel.transfer_learning import Selection
 
         print(Selection(**{key: auto[key] for key in ("choice", "best_transfer", "prob_better", "confidence", "split",
-                                                      "validation_groups", "validation_blocks", "min_blocks")},
+                                                      "validation_groups", "validation_blocks", "min_blocks",
+                                                      "folds")},
                         scores=auto["validation"]).summary())
     if lineage["teacher"] is not None:
         adapter = lineage["adapter"]

@@ -25,14 +25,14 @@ from costmodel.experiments.pools import DEFAULT_CACHE, load_runs
 from costmodel.experiments.protocols import get_protocol
 from costmodel.experiments.scenarios import draw_scenarios
 from costmodel.experiments.tasks import model_dir
-from costmodel.transfer_learning import DIRECT, decide, make_student, student_split
+from costmodel.transfer_learning import DEFAULT_FOLDS, DIRECT, decide, fold_splits, make_student
 from costmodel.transfer_learning.selection import _blocks, _pose_rate, validation_predictions
 
-RULES = {"p95": {"confidence": 0.95, "min_blocks": 8, "margin": 0.0},
-         "p99": {"confidence": 0.99, "min_blocks": 8, "margin": 0.0},
-         "p95-margin5": {"confidence": 0.95, "min_blocks": 8, "margin": 0.05},
-         "p95-margin10": {"confidence": 0.95, "min_blocks": 8, "margin": 0.10},
-         "p95-blocks4": {"confidence": 0.95, "min_blocks": 4, "margin": 0.0}}
+RULES = {"p95": {"confidence": 0.95, "min_blocks": 8, "margin": 0.0, "folds": DEFAULT_FOLDS},
+         "p99": {"confidence": 0.99, "min_blocks": 8, "margin": 0.0, "folds": DEFAULT_FOLDS},
+         "p95-margin5": {"confidence": 0.95, "min_blocks": 8, "margin": 0.05, "folds": DEFAULT_FOLDS},
+         "p95-fold0": {"confidence": 0.95, "min_blocks": 8, "margin": 0.0, "folds": 1},
+         "p99-fold0": {"confidence": 0.99, "min_blocks": 8, "margin": 0.0, "folds": 1}}
 
 
 def case_evidence(name: str, cache: Path, scenarios: int | None = None) -> list[dict]:
@@ -55,19 +55,37 @@ def case_evidence(name: str, cache: Path, scenarios: int | None = None) -> list[
         unused = load_runs(all_student[len(case.student_runs):])
         if not unused:
             continue
-        models = {variant: load_model(model_dir(cache, case.tasks[variant])) for variant in (DIRECT, *TRANSFERS)}
         runs = load_runs(case.student_runs)
         spec = case.row.student
         student = make_student(None, runs, robot=spec.robot, cost=spec.cost, channels=list(spec.channels),
                                epochs=case.row.epochs, seed=case.scenario,
                                options={**protocol.recipe, "window": spec.window})
-        _, val_runs, _ = student_split(runs, student.opts["val_fraction"], case.scenario)
-        predictions, y, runs_of_pose = validation_predictions(models, val_runs)
-        blocks = _blocks(runs_of_pose, max(1, int(round(student.opts["block_s"] * _pose_rate(val_runs)))))
-        found.append({"case": (case.scenario, case.row.label, case.row.group), "predictions": predictions, "y": y,
-                      "groups": runs_of_pose, "blocks": blocks, "seed": case.scenario,
-                      "unused": {variant: evaluate(model, unused)["rmse"] for variant, model in models.items()}})
+        splits = fold_splits(runs, student.opts["val_fraction"], case.scenario, DEFAULT_FOLDS)
+        folds = []
+        for k, (_, val_runs, _) in enumerate(splits):
+            models = {v: load_model(model_dir(cache, case.tasks[v if k == 0 else f"fold{k}:{v}"]))
+                      for v in (DIRECT, *TRANSFERS)}
+            predictions, y, runs_of_pose = validation_predictions(models, val_runs)
+            blocks = _blocks(runs_of_pose, max(1, int(round(student.opts["block_s"] * _pose_rate(val_runs)))))
+            folds.append((predictions, y, runs_of_pose, blocks))
+            if k == 0:
+                unused_rmse = {v: evaluate(model, unused)["rmse"] for v, model in models.items()}
+        found.append({"case": (case.scenario, case.row.label, case.row.group), "folds": folds, "seed": case.scenario,
+                      "unused": unused_rmse})
     return found
+
+
+def pooled(folds: list[tuple]) -> tuple[dict, np.ndarray, np.ndarray, np.ndarray]:
+    """The folds' validation evidence as one: predictions, measured, groups and blocks, ids offset per fold."""
+    names = list(folds[0][0])
+    predictions = {name: np.concatenate([f[0][name] for f in folds]) for name in names}
+    y = np.concatenate([f[1] for f in folds])
+    groups, blocks, g0, b0 = [], [], 0, 0
+    for _, _, g, b in folds:
+        groups.append(g + g0)
+        blocks.append(b + b0)
+        g0, b0 = groups[-1].max() + 1, blocks[-1].max() + 1
+    return predictions, y, np.concatenate(groups), np.concatenate(blocks)
 
 
 def rule_figures(evidence: list[dict], rule: dict, resamples: int = 2000) -> dict:
@@ -75,9 +93,11 @@ def rule_figures(evidence: list[dict], rule: dict, resamples: int = 2000) -> dic
     many cases exceed +2 %, and the share of the best transfer's gain it keeps (cases where
     the best transfer beats direct there by more than 5 %)."""
     excess, gains = [], []
+    rule = dict(rule)
+    folds = rule.pop("folds")
     for case in evidence:
-        choice, _, _ = decide(case["predictions"], case["y"], case["groups"], case["blocks"], resamples=resamples,
-                              seed=case["seed"], **rule)
+        predictions, y, groups, blocks = pooled(case["folds"][:folds])
+        choice, _, _ = decide(predictions, y, groups, blocks, resamples=resamples, seed=case["seed"], **rule)
         unused = case["unused"]
         excess.append(unused[choice] / unused[DIRECT] - 1.0)
         best = min(unused[v] for v in TRANSFERS)

@@ -2,9 +2,9 @@
 baseline (``mean``, :mod:`costmodel.experiments.baseline`) beside them.
 
 The auto column is not a separate training: ``costmodel.transfer(frozen="auto")`` trains the
-four variants on the fit runs of the student's split, chooses on its held-out runs with
-:func:`costmodel.transfer_learning.choose` and returns the chosen one as trained — the table's
-column of that variant. Here the same functions run on the cached trainings, so the auto
+four variants on each cross-fitting fold of the student's runs, chooses on all folds' held-out
+runs with :func:`costmodel.transfer_learning.choose` and returns fold 0's chosen one as trained
+— the table's column of that variant. Here the same functions run on the cached trainings, so the auto
 column is exactly what ``transfer`` returns.
 """
 
@@ -18,7 +18,7 @@ from costmodel.experiments.plan import TRANSFERS, Case
 from costmodel.experiments.pools import load_runs
 from costmodel.experiments.protocols import BASELINE
 from costmodel.experiments.tasks import model_dir
-from costmodel.transfer_learning import DIRECT, Selection, choose, make_student, student_split
+from costmodel.transfer_learning import DEFAULT_FOLDS, DIRECT, Selection, choose, fold_splits, make_student
 
 
 @dataclass
@@ -41,9 +41,11 @@ def auto_selection(case: Case, cache: Path, recipe: dict, epochs: int) -> Select
     spec = case.row.student
     student = make_student(teacher, runs, robot=spec.robot, cost=spec.cost, channels=list(spec.channels),
                            epochs=epochs, seed=case.scenario, options={**recipe, "window": spec.window})
-    _, val_runs, how = student_split(runs, student.opts["val_fraction"], case.scenario)
-    models = {name: load_model(model_dir(cache, case.tasks[name])) for name in (DIRECT, *TRANSFERS)}
-    return choose(models, student, val_runs, how)
+    splits = fold_splits(runs, student.opts["val_fraction"], case.scenario, DEFAULT_FOLDS)
+    names = (DIRECT, *TRANSFERS)
+    models = [{name: load_model(model_dir(cache, case.tasks[name if k == 0 else f"fold{k}:{name}"])) for name in names}
+              for k in range(len(splits))]
+    return choose(models, student, splits)
 
 
 def outcomes(cases: list[Case], results: dict[str, dict], cache: Path, recipe: dict) -> list[Outcome]:

@@ -2,8 +2,9 @@
 
 For each scenario and row: the teacher (a direct model on the teacher's runs), the student's
 direct model and transfers T0, T4, T8 on the student's runs (the table's columns; each trained
-on the fit runs of the student's split and validated on its held-out runs, which is also what
-``frozen="auto"`` chooses with). Identical trainings — the direct model two rows share, a
+on the fit runs of the student's split and validated on its held-out runs), and the same four on
+the other cross-fitting folds of the student's runs (``frozen="auto"`` chooses on all folds and
+returns fold 0's, the table's column). Identical trainings — the direct model two rows share, a
 teacher several rows share — are one task (same key).
 """
 
@@ -15,7 +16,7 @@ from pathlib import Path
 from costmodel.experiments.protocols import Protocol, Row
 from costmodel.experiments.scenarios import Scenario
 from costmodel.experiments.tasks import make_spec, task_key
-from costmodel.transfer_learning import DIRECT, FROZEN_CHOICES, variant_name
+from costmodel.transfer_learning import DEFAULT_FOLDS, DIRECT, FROZEN_CHOICES, variant_name
 
 TRANSFERS = tuple(variant_name(l) for l in FROZEN_CHOICES)
 
@@ -33,7 +34,9 @@ class Task:
 @dataclass
 class Case:
     """One row of one scenario: the keys of its trainings by column (``direct``, ``t0``,
-    ``t4``, ``t8``; only ``direct`` for a direct-only row)."""
+    ``t4``, ``t8``: fold 0) and of the other folds' (``fold<k>:<variant>``, k ≥ 1; a fold the
+    student's runs cannot make is a task that trains nothing); only ``direct`` for a
+    direct-only row."""
 
     scenario: int
     row: Row
@@ -76,5 +79,11 @@ def plan(protocol: Protocol, scenarios: list[Scenario], cache: Path) -> tuple[di
                 for name in TRANSFERS:
                     keys[name] = add(make_spec(variant=name, mode="split", test=rel(test), teacher=teacher, **common),
                                      (teacher,))
+                for fold in range(1, DEFAULT_FOLDS):
+                    for name in (DIRECT, *TRANSFERS):
+                        keys[f"fold{fold}:{name}"] = add(
+                            {**make_spec(variant=name, mode="fold", test=[], teacher=None if name == DIRECT else teacher,
+                                         **common), "fold": fold},
+                            () if name == DIRECT else (teacher,))
             cases.append(Case(scenario.index, row, keys, list(student_runs), list(test), teacher))
     return tasks, cases

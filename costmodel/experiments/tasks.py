@@ -2,7 +2,8 @@
 
 A task spec is plain JSON: the variant (``direct``, ``t0``, ``t4``, ``t8``), trained on the
 fit runs of the split of its runs and validated on the held-out ones, exactly as
-``costmodel.transfer`` does (``mode`` ``"split"``), the model it trains (robot, cost,
+``costmodel.transfer`` does (``mode`` ``"split"``; ``"fold"`` with ``fold`` k: fold k of the
+automatic choice's cross-fitting, ``costmodel.transfer_learning.folds``), the model it trains (robot, cost,
 channels, window), its runs and test runs (paths relative to the cache), epochs, seed, recipe, and the key of its teacher's task. The key of a task is a digest of the
 spec and of the source of the training code, so a result is reused only by the same training
 with the same code (Table 2 reuses Table 1's 300-epoch models, a rerun after a crash resumes).
@@ -66,7 +67,7 @@ def execute(spec: dict, key: str, cache: str) -> dict:
 
     from costmodel.model import load_model
     from costmodel.training import evaluate
-    from costmodel.transfer_learning import make_student, student_split, train_variant
+    from costmodel.transfer_learning import fold_splits, make_student, student_split, train_variant
 
     cache = Path(cache)
     done = cached_result(cache, key)
@@ -82,7 +83,17 @@ def execute(spec: dict, key: str, cache: str) -> dict:
     model = spec["model"]
     student = make_student(teacher, runs, robot=model["robot"], cost=model["cost"], channels=model["channels"],
                            epochs=spec["epochs"], seed=spec["seed"], options={**spec["recipe"], "window": model["window"]})
-    fit_runs, val_runs, _ = student_split(runs, student.opts["val_fraction"], spec["seed"])
+    if spec["mode"] == "fold":
+        splits = fold_splits(runs, student.opts["val_fraction"], spec["seed"], spec["fold"] + 1)
+        if len(splits) <= spec["fold"]:          # the runs hold fewer folds: nothing to train
+            result = {"seconds": 0.0, "absent": True, "test": None}
+            folder = model_dir(cache, key)
+            folder.mkdir(parents=True, exist_ok=True)
+            write_result(folder, spec, result)
+            return result
+        fit_runs, val_runs, _ = splits[spec["fold"]]
+    else:
+        fit_runs, val_runs, _ = student_split(runs, student.opts["val_fraction"], spec["seed"])
     started = time.perf_counter()
     trained = train_variant(teacher, student, spec["variant"], fit_runs, val_runs, None,
                             f"{model['robot']}-{model['cost']}-{spec['variant']}")

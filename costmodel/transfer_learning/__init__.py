@@ -11,19 +11,21 @@ the direct model is, and its card says "negative transfer".
 
 Modules: :mod:`.student_network` (the teacher's network with a name-aware adapter),
 :mod:`.calibration` (the output scale), :mod:`.split` (fit and validation runs),
-:mod:`.variants` (the candidates and the student's recipe), :mod:`.selection` (the automatic
-choice), :mod:`.api` (:func:`transfer`).
+:mod:`.variants` (the candidates and the student's recipe), :mod:`.folds` (the cross-fitting
+folds of the automatic choice), :mod:`.selection` (the automatic choice), :mod:`.api`
+(:func:`transfer`).
 """
 
 from costmodel.transfer_learning.api import AUTO, CANDIDATES, auto_stages, check_frozen, train_candidates, transfer
 from costmodel.transfer_learning.calibration import calibrate_output, loss_optimal_shift
+from costmodel.transfer_learning.folds import DEFAULT_FOLDS, fold_splits
 from costmodel.transfer_learning.selection import Selection, choose, decide, prob_lower_rmse, with_auto_record
 from costmodel.transfer_learning.split import chunk_run, student_split
 from costmodel.transfer_learning.student_network import student_network, teacher_reference
 from costmodel.transfer_learning.variants import (DIRECT, FROZEN_CHOICES, TRANSFER_OPTIONS, Student, make_student,
                                                   train_variant, variant_name)
 
-__all__ = ["AUTO", "CANDIDATES", "DIRECT", "FROZEN_CHOICES", "TRANSFER_OPTIONS", "Selection", "Student",
-           "auto_stages", "calibrate_output", "check_frozen", "choose", "chunk_run", "decide", "loss_optimal_shift",
+__all__ = ["AUTO", "CANDIDATES", "DEFAULT_FOLDS", "DIRECT", "FROZEN_CHOICES", "TRANSFER_OPTIONS", "Selection", "Student",
+           "auto_stages", "calibrate_output", "check_frozen", "choose", "chunk_run", "decide", "fold_splits", "loss_optimal_shift",
            "make_student", "prob_lower_rmse", "student_network", "student_split", "teacher_reference",
            "train_candidates", "train_variant", "transfer", "variant_name", "with_auto_record"]

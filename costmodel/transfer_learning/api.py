@@ -10,6 +10,7 @@ from costmodel.parallel import training_map
 from costmodel.resample import runs_at_resolution
 from costmodel.robots import get_robot
 from costmodel.run import Run
+from costmodel.transfer_learning.folds import DEFAULT_FOLDS, fold_splits
 from costmodel.transfer_learning.selection import choose, with_auto_record
 from costmodel.transfer_learning.split import student_split
 from costmodel.transfer_learning.variants import (DIRECT, FROZEN_CHOICES, Progress, Student, make_student,
@@ -31,14 +32,14 @@ def check_frozen(frozen: int | str) -> int | str:
     return frozen
 
 
-def auto_stages() -> list[str]:
-    """The trainings of ``frozen="auto"``, in order: one per candidate."""
-    return list(CANDIDATES)
+def auto_stages(folds: int = DEFAULT_FOLDS) -> list[str]:
+    """The trainings of ``frozen="auto"`` with ``folds`` folds, in order: ``fold<k>:<candidate>``."""
+    return [f"fold{k}:{name}" for k in range(folds) for name in CANDIDATES]
 
 
 def transfer(teacher: CostModel, runs: list[Run], *, robot: str, cost: str, channels: list[str] | None = None,
              frozen: int | str = AUTO, epochs: int = 300, seed: int = 0, progress: Progress | None = None,
-             **options) -> CostModel:
+             folds: int = DEFAULT_FOLDS, **options) -> CostModel:
     """The teacher's model transferred to ``robot``'s ``runs`` for cost method ``cost``.
 
     ``channels``: the student's map layers (default: the robot's); the window is the
@@ -48,9 +49,11 @@ def transfer(teacher: CostModel, runs: list[Run], *, robot: str, cost: str, chan
     ``options`` override it), on the fit runs of :func:`~costmodel.transfer_learning.split.student_split`
     (held-out terrain; a held-out stretch of a single run), ``epochs`` at most.
     ``frozen``: layers 1..l stay as the teacher had them (thesis numbering); ``"auto"``
-    trains direct, T0, T4 and T8 on the same runs and returns the best transfer only when its
-    validation RMSE is below direct's with bootstrap probability ``options["confidence"]``
-    (default 0.95), else the direct model, its card saying ``"negative_transfer": true``
+    trains direct, T0, T4 and T8 on each of up to ``folds`` cross-fitting folds
+    (:mod:`~costmodel.transfer_learning.folds`; fold 0 is the split above) and returns fold 0's
+    best transfer only when its RMSE over all folds' held-out runs is below direct's with
+    bootstrap probability ``options["confidence"]`` (default 0.95), else fold 0's direct
+    model, its card saying ``"negative_transfer": true``
     (:mod:`costmodel.transfer_learning.selection`). ``progress`` gets one dict per epoch as
     ``costmodel.train``'s, with ``epoch``/``epochs`` counted over every training the call does
     and ``stage`` naming the current one. ``options``: see
@@ -70,29 +73,37 @@ def transfer(teacher: CostModel, runs: list[Run], *, robot: str, cost: str, chan
                              (lambda entry: report(stage, entry)) if report else None, name)
     if not val_runs:
         raise TerrexError("frozen='auto' compares the candidates on held-out runs: val_fraction must be above 0")
-    models = train_candidates(teacher, student, fit_runs, val_runs, name, _stage_reporter(progress, auto_stages(), epochs))
-    selection = choose(models, student, val_runs, how)
-    return with_auto_record(models[selection.choice], selection, teacher)
+    if isinstance(folds, bool) or not isinstance(folds, int) or folds < 1:
+        raise TerrexError(f"folds must be a positive integer, got {folds!r}")
+    splits = fold_splits(runs, student.opts["val_fraction"], seed, folds)
+    report = _stage_reporter(progress, auto_stages(len(splits)), epochs)
+    fold_models = train_candidates(teacher, student, splits, name, report)
+    selection = choose(fold_models, student, splits)
+    return with_auto_record(fold_models[0][selection.choice], selection, teacher)
 
 
-def train_candidates(teacher: CostModel, student: Student, fit_runs: list[Run], val_runs: list[Run], name: str,
-                     progress: Callable[[str, dict], None] | None = None) -> dict[str, CostModel]:
-    """Direct, T0, T4 and T8 trained on ``fit_runs`` (validated on ``val_runs``), by name.
-    They are independent trainings: they go through :func:`costmodel.parallel.training_map`
-    (one after another by default, in parallel on a cluster; a parallel map reports each
-    finished candidate to ``progress`` instead of its epochs)."""
+def train_candidates(teacher: CostModel, student: Student, splits: list[tuple[list[Run], list[Run], str]], name: str,
+                     progress: Callable[[str, dict], None] | None = None) -> list[dict[str, CostModel]]:
+    """Direct, T0, T4 and T8 trained on each fold's fit runs (validated on its held-out runs):
+    per fold, the models by name. They are independent trainings: they go through
+    :func:`costmodel.parallel.training_map` (one after another by default, in parallel worker
+    processes or on a cluster; a parallel map reports each finished candidate to ``progress``
+    instead of its epochs)."""
+    items = [(k, candidate) for k in range(len(splits)) for candidate in CANDIDATES]
     mapper = training_map()
     per_epoch = progress if progress is not None and not mapper.parallel else None
-    finished = ((lambda index, model: progress(CANDIDATES[index], {**final_entry(model), "finished": True}))
+    finished = ((lambda index, model: progress("fold{}:{}".format(*items[index]),
+                                               {**final_entry(model), "finished": True}))
                 if progress is not None and mapper.parallel else None)
-    trained = mapper.map(_train_candidate, (teacher, student, fit_runs, val_runs, per_epoch, name), list(CANDIDATES),
-                         on_done=finished)
-    return dict(zip(CANDIDATES, trained))
+    trained = mapper.map(_train_candidate, (teacher, student, splits, per_epoch, name), items, on_done=finished)
+    return [dict(zip(CANDIDATES, trained[k * len(CANDIDATES):(k + 1) * len(CANDIDATES)])) for k in range(len(splits))]
 
 
-def _train_candidate(shared: tuple, candidate: str) -> CostModel:
-    teacher, student, fit_runs, val_runs, progress, name = shared
-    report = (lambda entry: progress(candidate, entry)) if progress else None
+def _train_candidate(shared: tuple, item: tuple[int, str]) -> CostModel:
+    teacher, student, splits, progress, name = shared
+    k, candidate = item
+    fit_runs, val_runs, _ = splits[k]
+    report = (lambda entry: progress(f"fold{k}:{candidate}", entry)) if progress else None
     return train_variant(teacher, student, candidate, fit_runs, val_runs, report, name)
 
 

@@ -1,14 +1,15 @@
 """The automatic choice between direct training and the transfers (``frozen="auto"``).
 
 The rule (docs/transfer.md, "The automatic choice"): the candidates — direct, T0, T4, T8 — are
-trained with the same recipe on the same fit runs and validated on the same held-out runs
-(:func:`costmodel.transfer_learning.split.student_split`); the best transfer (lowest
-validation RMSE) is returned only when a two-level (run, block) bootstrap of the validation
-poses says its RMSE is below direct's with probability ≥ ``confidence`` and the validation
-has at least ``min_blocks`` blocks; otherwise the direct model is returned ("negative
-transfer"). The models compared are the very models returned — trained on the same amount
-of data — so the choice does not suffer the gap between fold models and a final model
-retrained on more data, which made the cross-validated rule lose up to 105 % to direct.
+trained with the same recipe on the fit runs of each cross-fitting fold
+(:mod:`costmodel.transfer_learning.folds`) and validated on its held-out runs; the best
+transfer (lowest RMSE over the pooled validation poses of all folds) is chosen only when a
+two-level (validation run, block) bootstrap of those poses says its RMSE is below direct's with
+probability ≥ ``confidence`` and the validation has at least ``min_blocks`` blocks; otherwise
+direct ("negative transfer"). The model returned is fold 0's candidate of that name: every
+fold trains on as much data as it, so the comparison has no data-size gap — the gap between
+fold models and a final model retrained on more data made the earlier cross-validated rule
+lose up to 105 % to direct — and the evidence spans as many held-out terrains as folds.
 """
 
 from __future__ import annotations
@@ -27,9 +28,10 @@ from costmodel.transfer_learning.student_network import teacher_reference
 from costmodel.transfer_learning.variants import DIRECT, Student
 
 MARGIN = 0.0   # the relative validation gain a transfer needs beyond the bootstrap (see decide)
-RULE = ("the best transfer if its validation RMSE is below direct's with two-level (run, block) bootstrap "
-        "probability >= confidence over at least min_blocks blocks; else direct (negative transfer); all "
-        "candidates trained on the same fit runs with the same recipe, validated on the same held-out runs")
+RULE = ("the best transfer if its RMSE over the validation poses of all cross-fitting folds is below direct's "
+        "with two-level (run, block) bootstrap probability >= confidence over at least min_blocks blocks; else "
+        "direct (negative transfer); every candidate of a fold trained on its fit runs with the same recipe; "
+        "the model returned is fold 0's")
 
 
 def _blocks(runs_of_pose: np.ndarray, block_poses: int) -> np.ndarray:
@@ -89,6 +91,7 @@ class Selection:
     validation_groups: int
     validation_blocks: int
     min_blocks: int = 0
+    folds: int = 1
 
     @property
     def negative_transfer(self) -> bool:
@@ -101,7 +104,8 @@ class Selection:
                 "confidence": self.confidence, "min_blocks": self.min_blocks, "validation": self.scores,
                 "split": self.split, "validation_groups": self.validation_groups,
                 "validation_blocks": self.validation_blocks, "rule": RULE,
-                "final": "the chosen candidate as trained (fit runs, early stopping and fall-back on the validation runs)"}
+                "folds": self.folds,
+                "final": "fold 0's candidate as trained (its fit runs; early stopping and fall-back on its held-out runs)"}
 
     def summary(self) -> str:
         """One line for people: the choice and why."""
@@ -115,7 +119,8 @@ class Selection:
             verdict = (f"negative transfer: returning the direct model ({self.best_transfer} is not better "
                        f"with probability >= {self.confidence:g})")
         return (f"{verdict}; validation RMSE {scores}; P({self.best_transfer} < direct) = {self.prob_better:.3f} "
-                f"over {self.validation_groups} runs, {self.validation_blocks} blocks ({self.split})")
+                f"over {self.validation_groups} held-out runs of {self.folds} folds, {self.validation_blocks} blocks "
+                f"({self.split})")
 
 
 def decide(predictions: dict[str, np.ndarray], measured: np.ndarray, groups: np.ndarray, blocks: np.ndarray, *,
@@ -155,23 +160,38 @@ def validation_predictions(models: dict[str, CostModel], val_runs: Sequence[Run]
     return predictions, measured, runs_of_pose
 
 
-def choose(models: dict[str, CostModel], student: Student, val_runs: Sequence[Run], split: str) -> Selection:
-    """The choice among ``models`` (``"direct"`` and transfers, trained on the same fit runs)
-    from their errors on ``val_runs`` (rule: the module docstring)."""
-    if not val_runs:
+def choose(fold_models: list[dict[str, CostModel]], student: Student, folds: Sequence[tuple[list[Run], list[Run], str]]
+           ) -> Selection:
+    """The choice among the candidates (``fold_models[k]``: ``"direct"`` and transfers trained on
+    fold k's fit runs) from their errors on every fold's validation runs (rule: the module
+    docstring)."""
+    if not folds or not folds[0][1]:
         raise TerrexError("the automatic choice needs validation runs (val_fraction > 0)")
-    predictions, y, runs_of_pose = validation_predictions(models, val_runs)
+    parts: dict[str, list[np.ndarray]] = {name: [] for name in fold_models[0]}
+    measured, groups, blocks = [], [], []
+    for (_, val_runs, _), models in zip(folds, fold_models):
+        predictions, y, runs_of_pose = validation_predictions(models, val_runs)
+        for name, predicted in predictions.items():
+            parts[name].append(predicted)
+        offset = groups[-1].max() + 1 if groups else 0
+        block_poses = max(1, int(round(student.opts["block_s"] * _pose_rate(val_runs))))
+        measured.append(y)
+        groups.append(runs_of_pose + offset)
+        blocks.append(_blocks(runs_of_pose, block_poses) + (blocks[-1].max() + 1 if blocks else 0))
+    y = np.concatenate(measured)
     if y.size == 0:
         raise TerrexError("no validation pose of the student's runs can be scored")
+    predictions = {name: np.concatenate(values) for name, values in parts.items()}
+    group_ids, block_ids = np.concatenate(groups), np.concatenate(blocks)
     opts = student.opts
-    blocks = _blocks(runs_of_pose, max(1, int(round(opts["block_s"] * _pose_rate(val_runs)))))
-    choice, best, prob = decide(predictions, y, runs_of_pose, blocks, confidence=opts["confidence"],
+    choice, best, prob = decide(predictions, y, group_ids, block_ids, confidence=opts["confidence"],
                                 resamples=opts["bootstrap"], seed=student.seed, min_blocks=opts["min_blocks"],
                                 margin=MARGIN)
     scores = {name: {"rmse": rmse(pred, y), "mape": mape(pred, y), "n": int(y.size)} for name, pred in predictions.items()}
     return Selection(choice=choice, best_transfer=best, prob_better=prob, confidence=opts["confidence"],
-                     scores=scores, split=split, validation_groups=int(np.unique(runs_of_pose).size),
-                     validation_blocks=int(np.unique(blocks).size), min_blocks=opts["min_blocks"])
+                     scores=scores, split="; ".join(how for *_, how in folds),
+                     validation_groups=int(np.unique(group_ids).size), validation_blocks=int(np.unique(block_ids).size),
+                     min_blocks=opts["min_blocks"], folds=len(folds))
 
 
 def with_auto_record(model: CostModel, selection: Selection, teacher: CostModel) -> CostModel:
