@@ -56,16 +56,18 @@ def test_plan_shares_teachers_and_direct_models_between_rows(tmp_path):
     tasks, cases = plan(protocol, scenarios, tmp_path)
     assert len(cases) == 30
     per_scenario = len(tasks) / 5
-    # 3 teachers, 3 direct models (one per student cost), 6 pairs x 3 transfers; auto chooses
-    # among those very models (no further training)
-    assert per_scenario == 3 + 3 + 6 * 3
+    # 3 teachers, 3 direct models (one per student cost), 6 pairs x 3 transfers, and the same
+    # student models on auto's two further cross-fitting folds
+    assert per_scenario == 3 + (3 + 6 * 3) * 3
     first = [case for case in cases if case.scenario == 0]
     by_label = {case.row.label: case for case in first}
     assert by_label["c_d → c_s"].tasks["direct"] == by_label["c_v → c_s"].tasks["direct"]
     assert by_label["c_d → c_s"].teacher == by_label["c_d → c_v"].teacher
     transfer_task = tasks[by_label["c_d → c_s"].tasks["t4"]]
     assert transfer_task.deps == (by_label["c_d → c_s"].teacher,) and transfer_task.spec["variant"] == "t4"
-    assert set(by_label["c_d → c_s"].tasks) == {"direct", "t0", "t4", "t8"}
+    assert set(by_label["c_d → c_s"].tasks) == {f"{fold}{name}" for fold in ("", "fold1:", "fold2:")
+                                                for name in ("direct", "t0", "t4", "t8")}
+    assert [tasks[by_label["c_d → c_s"].tasks[f"fold{k}:t4"]].spec["fold"] for k in (1, 2)] == [1, 2]
     assert transfer_task.spec["recipe"]["patience"] == 20 and transfer_task.spec["recipe"]["loss"] == "mse"
     # the epochs study keeps fixed epochs
     table2_tasks, _ = plan(get_protocol("table2"), scenarios, tmp_path)
