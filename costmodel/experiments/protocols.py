@@ -185,7 +185,7 @@ QUICK = Sizes(
             "table4": {"teacher": 2, "student": 1, "test": 2},
             "pioneer": {"teacher": 3, "teacher_spot": 2, "student": 2, "test": 4},
             "efficiency": {"test": 2, "teacher": 4, "student": 2, "student_extra": 4}},
-    epochs={"table1": 15, "table2": 30, "table3": 15, "table4": 10, "pioneer": 15, "efficiency": 15},
+    epochs={"table1": 15, "table2": 30, "table3": 15, "table4": 5, "pioneer": 15, "efficiency": 15},
     pioneer_costs=("velocity",),
     pioneer_k=(1, 2),
     efficiency_direct=(1, 2, 3, 4, 6),
