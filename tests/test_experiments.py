@@ -15,7 +15,7 @@ from costmodel.experiments.baseline import constant_baseline
 from costmodel.experiments.outcomes import Outcome
 from costmodel.experiments.plan import Case, plan
 from costmodel.experiments.protocols import QUICK, ModelSpec, get_protocol
-from costmodel.experiments.scenarios import draw_scenarios
+from costmodel.experiments.scenarios import draw_scenarios, terrain_of_file
 from costmodel.experiments.tables import excess, max_excess, mean_std, summary
 from costmodel.transfer_learning import Selection
 
@@ -44,6 +44,17 @@ def test_scenarios_are_seeded_and_roles_of_one_pool_never_share_a_run(tmp_path):
     for first, second in zip(scenarios, again):
         assert all(first.runs[role] == second.runs[role] for role in ("test", "teacher", "student"))
         assert not set(second.runs["student_extra"]) & set(drawn_of(first))
+
+
+def test_pioneer_test_runs_are_on_heightmaps_no_student_run_drove(tmp_path):
+    protocol = get_protocol("pioneer")
+    pools = fake_pools(protocol, tmp_path) | {"pioneer": [tmp_path / f"{name}_training_{i}.h5" for name in
+                                                          ("bars1", "bumps2", "slope_rocks1", "steps1", "holes1")
+                                                          for i in range(8)]}
+    for scenario in draw_scenarios(protocol, pools):
+        students = {terrain_of_file(p) for p in scenario.runs["student"]}
+        assert len(scenario.runs["test"]) == 10 and not students & {terrain_of_file(p) for p in scenario.runs["test"]}
+    assert terrain_of_file(Path("slope_rocks1_training_3.h5")) == "slope_rocks1"
 
 
 def drawn_of(scenario) -> list[Path]:

@@ -45,11 +45,13 @@ class ModelSpec:
 
 @dataclass(frozen=True)
 class Draw:
-    """``count`` runs drawn at random from ``pool`` for ``role`` in every scenario."""
+    """``count`` runs drawn at random from ``pool`` for ``role`` in every scenario; ``avoid``:
+    a role drawn before whose terrains (heightmaps) this role's runs must not be on."""
 
     role: str
     pool: str
     count: int
+    avoid: str | None = None
 
 
 @dataclass(frozen=True)
@@ -280,11 +282,12 @@ def pioneer(sizes: Sizes) -> Protocol:
         name="pioneer", title="Pioneer 3AT — simulated legged teachers → real public wheeled runs",
         description=(f"Teachers trained on simulated runs: Scarab II ({c['teacher']} runs, the student's cost "
                      f"method, elevation only, w = 8) and Spot ({c['teacher_spot']} runs, angle, w = 16). Student: "
-                     f"the Pioneer 3AT with k of {c['student']} public runs (chavez2018; nested draws), tested on "
-                     f"{c['test']} other public runs; {epochs} epochs; w = 8; elevation."),
+                     f"the Pioneer 3AT with k of {c['student']} public runs (chavez2018, corrected heights; nested "
+                     f"draws), tested on {c['test']} other public runs on heightmaps none of the scenario's "
+                     f"student runs drove; {epochs} epochs at most; w = 8; elevation."),
         pools={SCARAB: sizes.scarab_pool, SPOT: sizes.spot_pool, PIONEER_POOL: PIONEER_POOL},
-        draws=_draws(sizes, "pioneer", {"teacher": SCARAB, "teacher_spot": SPOT, "student": PIONEER_POOL,
-                                        "test": PIONEER_POOL}),
+        draws=tuple(replace(draw, avoid="student") if draw.role == "test" else draw for draw in _draws(
+            sizes, "pioneer", {"teacher": SCARAB, "teacher_spot": SPOT, "student": PIONEER_POOL, "test": PIONEER_POOL})),
         scenarios=sizes.scenarios, rows=tuple(rows), scenario_seed="pioneer",
         groups=tuple(f"k={k}" for k in sizes.pioneer_k), figure_row=(f"Scarab II → {SHORT[sizes.pioneer_costs[-1]]}", "k=1"))
 
