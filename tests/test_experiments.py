@@ -48,9 +48,10 @@ def test_scenarios_are_seeded_and_roles_of_one_pool_never_share_a_run(tmp_path):
 
 def test_pioneer_test_runs_are_on_heightmaps_no_student_run_drove(tmp_path):
     protocol = get_protocol("pioneer")
-    pools = fake_pools(protocol, tmp_path) | {"pioneer": [tmp_path / f"{name}_training_{i}.h5" for name in
-                                                          ("bars1", "bumps2", "slope_rocks1", "steps1", "holes1")
-                                                          for i in range(8)]}
+    pools = {name: [tmp_path / name / f"run_{i:03d}.h5" for i in range(spec.runs)]
+             for name, spec in protocol.pools.items() if name != "pioneer"}
+    pools["pioneer"] = [tmp_path / f"{name}_training_{i}.h5" for name in
+                        ("bars1", "bumps2", "slope_rocks1", "steps1", "holes1") for i in range(8)]
     for scenario in draw_scenarios(protocol, pools):
         students = {terrain_of_file(p) for p in scenario.runs["student"]}
         assert len(scenario.runs["test"]) == 10 and not students & {terrain_of_file(p) for p in scenario.runs["test"]}
