@@ -20,6 +20,7 @@ import time
 from functools import lru_cache
 from pathlib import Path
 
+from costmodel.errors import TerrexError
 from costmodel.experiments.pools import _PACKAGE, load_runs, source_digest
 
 # The code a trained model depends on (saving and loading are checked by loading: an
@@ -85,12 +86,8 @@ def execute(spec: dict, key: str, cache: str) -> dict:
                            epochs=spec["epochs"], seed=spec["seed"], options={**spec["recipe"], "window": model["window"]})
     if spec["mode"] == "fold":
         splits = fold_splits(runs, student.opts["val_fraction"], spec["seed"], spec["fold"] + 1)
-        if len(splits) <= spec["fold"]:          # the runs hold fewer folds: nothing to train
-            result = {"seconds": 0.0, "absent": True, "test": None}
-            folder = model_dir(cache, key)
-            folder.mkdir(parents=True, exist_ok=True)
-            write_result(folder, spec, result)
-            return result
+        if len(splits) <= spec["fold"]:
+            raise TerrexError(f"the task's {len(runs)} runs make {len(splits)} folds, not fold {spec['fold']}")
         fit_runs, val_runs, _ = splits[spec["fold"]]
     else:
         fit_runs, val_runs, _ = student_split(runs, student.opts["val_fraction"], spec["seed"])

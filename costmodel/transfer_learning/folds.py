@@ -22,6 +22,20 @@ from costmodel.transfer_learning.split import chunk_run, student_split
 DEFAULT_FOLDS = 3
 
 
+def fold_count(terrains: Sequence[str], val_fraction: float, folds: int = DEFAULT_FOLDS) -> int:
+    """How many folds :func:`fold_splits` makes of runs on ``terrains`` (one name per run):
+    1 without validation; for one run, up to its ``round(1/val_fraction)`` chunks; else as
+    many disjoint held-out sets of ``costmodel.training.validation_split``'s size as the
+    runs' terrains (their runs, when all share one) hold."""
+    if len(terrains) == 1:
+        return min(folds, max(2, round(1.0 / val_fraction))) if val_fraction > 0 else 1
+    groups = len(set(terrains)) if len(set(terrains)) >= 2 else len(terrains)
+    if val_fraction == 0 or groups < 2:
+        return 1
+    n_val = min(groups - 1, max(1, round(val_fraction * groups)))
+    return max(1, min(folds, groups // n_val))
+
+
 def fold_splits(runs: Sequence[Run], val_fraction: float, seed: int,
                 folds: int = DEFAULT_FOLDS) -> list[tuple[list[Run], list[Run], str]]:
     """Up to ``folds`` ``(fit runs, validation runs, how)``, fold 0 being
@@ -47,7 +61,7 @@ def fold_splits(runs: Sequence[Run], val_fraction: float, seed: int,
     held_first = {id(run) for run in first[1]}
     n_val = len({key for run, key in zip(runs, keys) if id(run) in held_first})
     found = [first]
-    for j in range(1, min(folds, len(groups) // n_val)):
+    for j in range(1, fold_count(keys, val_fraction, folds)):
         held = {groups[i] for i in order[j * n_val:(j + 1) * n_val]}
         found.append(([run for run, key in zip(runs, keys) if key not in held],
                       [run for run, key in zip(runs, keys) if key in held],
