@@ -114,7 +114,7 @@ def test_quick_protocol_on_ray_equals_the_process_pool_bit_for_bit_with_a_worker
     killer.stop.set()
     captured = capsys.readouterr()
     line = json.loads(captured.out.strip().splitlines()[-1])
-    assert "table2 trainings" in captured.err and "78/78" in captured.err       # the bar, by task completions
+    assert "table2 trainings" in captured.err and "54/54" in captured.err       # the bar, by task completions
     assert killer.killed, "no training task was seen running"                    # Ray ran that task again
     assert "--ray local" in (tmp_path / "out" / "TABLE.md").read_text()
 
@@ -208,11 +208,11 @@ def test_auto_candidates_as_parallel_tasks_give_the_same_model(session):
     assert parallel.card["lineage"] == sequential.card["lineage"]
     for name, value in sequential.network.state_dict().items():
         assert (parallel.network.state_dict()[name] == value).all(), name
-    # one progress entry per finished candidate, then the final training's epochs: a growing count
+    # one progress entry per finished candidate (fold 0's is the model returned): a growing count
     stages = [entry["stage"] for entry in seen]
-    assert len(set(stages) - {"final"}) == 8 and stages[-1] == "final"             # 2 folds x 4 variants
+    assert len(set(stages)) == len(stages) == 8                                    # 2 folds x 4 variants
     assert [entry["epoch"] for entry in seen] == sorted(entry["epoch"] for entry in seen)
-    assert seen[-1]["epoch"] == seen[-1]["epochs"] == 9 * 2
+    assert seen[-1]["epoch"] == seen[-1]["epochs"] == 8 * 2
 
 
 def terrex(args: list[str], *, cwd: Path, env: dict | None = None) -> subprocess.Popen:
@@ -319,10 +319,9 @@ def test_transfer_job_on_ray_trains_auto_candidates_as_tasks(ray_server, sim_run
         job = events[-1][1]
         assert job["state"] == "succeeded", job
         stages = [data["stage"] for kind, data in events if kind == "progress" and "epoch" in data]
-        assert {stage for stage in stages if stage.startswith("select")} == {
-            f"select{k}:{v}" for k in range(2) for v in ("direct", "t0", "t4", "t8")} and stages[-1] == "final"
+        assert set(stages) == {f"fold{k}:{v}" for k in range(2) for v in ("direct", "t0", "t4", "t8")}
         epochs = [data["epoch"] for kind, data in events if kind == "progress" and "epoch" in data]
-        assert epochs == sorted(epochs) and epochs[-1] == 9 * 2
+        assert epochs == sorted(epochs) and epochs[-1] == 8 * 2
         card = client.get("/v1/models/scarab2-from-spot/versions/1/card").json()
         assert card["lineage"]["auto"]["choice"] in ("direct", "t0", "t4", "t8")
 
