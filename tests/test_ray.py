@@ -149,7 +149,8 @@ def direct_tasks(cache: Path, epochs: list[int]) -> dict[str, Task]:
     for epochs_ in epochs:
         spec = make_spec(variant="direct", mode="all", model={"robot": "scarab2", "cost": "velocity",
                                                                "channels": ["elevation", "a", "b"], "window": 8},
-                         runs=runs[:2], test=runs[2:], epochs=epochs_, seed=0, recipe={}, teacher=None)
+                         runs=runs[:2], test=runs[2:], epochs=epochs_, seed=0,
+                         recipe={"patience": None}, teacher=None)    # all epochs: a training of known length
         tasks[task_key(spec)] = Task(task_key(spec), spec, (), float(epochs_))
     return tasks
 
