@@ -15,7 +15,7 @@ from costmodel.experiments.baseline import constant_baseline
 from costmodel.experiments.outcomes import Outcome
 from costmodel.experiments.plan import Case, plan
 from costmodel.experiments.protocols import QUICK, ModelSpec, get_protocol
-from costmodel.experiments.scenarios import draw_scenarios
+from costmodel.experiments.scenarios import draw_scenarios, terrain_of_file
 from costmodel.experiments.tables import excess, max_excess, mean_std, summary
 from costmodel.transfer_learning import Selection
 
@@ -46,6 +46,18 @@ def test_scenarios_are_seeded_and_roles_of_one_pool_never_share_a_run(tmp_path):
         assert not set(second.runs["student_extra"]) & set(drawn_of(first))
 
 
+def test_pioneer_test_runs_are_on_heightmaps_no_student_run_drove(tmp_path):
+    protocol = get_protocol("pioneer")
+    pools = {name: [tmp_path / name / f"run_{i:03d}.h5" for i in range(spec.runs)]
+             for name, spec in protocol.pools.items() if name != "pioneer"}
+    pools["pioneer"] = [tmp_path / f"{name}_training_{i}.h5" for name in
+                        ("bars1", "bumps2", "slope_rocks1", "steps1", "holes1") for i in range(8)]
+    for scenario in draw_scenarios(protocol, pools):
+        students = {terrain_of_file(p) for p in scenario.runs["student"]}
+        assert len(scenario.runs["test"]) == 10 and not students & {terrain_of_file(p) for p in scenario.runs["test"]}
+    assert terrain_of_file(Path("slope_rocks1_training_3.h5")) == "slope_rocks1"
+
+
 def drawn_of(scenario) -> list[Path]:
     return [path for paths in scenario.runs.values() for path in paths]
 
@@ -56,16 +68,22 @@ def test_plan_shares_teachers_and_direct_models_between_rows(tmp_path):
     tasks, cases = plan(protocol, scenarios, tmp_path)
     assert len(cases) == 30
     per_scenario = len(tasks) / 5
-    # 3 teachers, 3 direct models (one per student cost), 6 pairs x 3 transfers, and all of those
-    # student models again on each of the 3 folds of the cross-validation of auto
-    assert per_scenario == 3 + (3 + 6 * 3) * (1 + 3)
+    # 3 teachers, 3 direct models (one per student cost), 6 pairs x 3 transfers, and the same
+    # student models on auto's two further cross-fitting folds
+    assert per_scenario == 3 + (3 + 6 * 3) * 3
     first = [case for case in cases if case.scenario == 0]
     by_label = {case.row.label: case for case in first}
     assert by_label["c_d → c_s"].tasks["direct"] == by_label["c_v → c_s"].tasks["direct"]
     assert by_label["c_d → c_s"].teacher == by_label["c_d → c_v"].teacher
     transfer_task = tasks[by_label["c_d → c_s"].tasks["t4"]]
     assert transfer_task.deps == (by_label["c_d → c_s"].teacher,) and transfer_task.spec["variant"] == "t4"
-    assert [tasks[by_label["c_d → c_s"].tasks[f"select{k}:t4"]].spec["fold"] for k in range(3)] == [0, 1, 2]
+    assert set(by_label["c_d → c_s"].tasks) == {f"{fold}{name}" for fold in ("", "fold1:", "fold2:")
+                                                for name in ("direct", "t0", "t4", "t8")}
+    assert [tasks[by_label["c_d → c_s"].tasks[f"fold{k}:t4"]].spec["fold"] for k in (1, 2)] == [1, 2]
+    assert transfer_task.spec["recipe"]["patience"] == 20 and transfer_task.spec["recipe"]["loss"] == "mse"
+    # the epochs study keeps fixed epochs
+    table2_tasks, _ = plan(get_protocol("table2"), scenarios, tmp_path)
+    assert {task.spec["recipe"]["patience"] for task in table2_tasks.values()} == {None}
     # efficiency at k = 5 is Table 1's setting: the same trainings, reused from the cache
     eff_tasks, eff_cases = plan(get_protocol("efficiency"), draw_scenarios(get_protocol("efficiency"),
                                                                         fake_pools(protocol, tmp_path)), tmp_path)
@@ -75,7 +93,7 @@ def test_plan_shares_teachers_and_direct_models_between_rows(tmp_path):
 
 def selection(choice: str) -> Selection:
     return Selection(choice=choice, best_transfer="t8", prob_better=0.5, confidence=0.95, scores={}, split="",
-                     validation_groups=2, validation_blocks=1)
+                     validation_groups=2, validation_blocks=1, min_blocks=8)
 
 
 def test_aggregation_mean_std_and_the_excess_of_auto_over_direct():
@@ -149,6 +167,19 @@ def test_quick_protocol_end_to_end_with_a_progress_bar_and_the_cache(tmp_path, c
     again = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert again["rmse"] == line["rmse"] and again["seconds"] < line["seconds"]
     assert "reused from the cache" in (out / "TABLE.md").read_text()
+    # a reduced preset (the first scenario only, from the cache) says so, beside the previous figures
+    reduced = tmp_path / "reduced"
+    reduced.mkdir()
+    (reduced / "before.json").write_text(json.dumps({"rows": {"c_v → c_s|30 epochs": {
+        "direct": 1.5, "best_transfer": 0.5, "auto": 1.0, "mean": 2.0}}}))
+    assert main(args[:-1] + [str(reduced), "--scenarios", "1"]) == 0
+    line = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert line["scenarios"] == 1 and line["cases"] == 2
+    table = (reduced / "TABLE.md").read_text()
+    assert "Reduced preset, not the full protocol:" in table and "the first 1 of the protocol's 3" in table
+    assert "--scenarios 1" in table and "D 1.50 · T 0.500 · A 1.00 · M 2.00" in table
+    assert main(args + ["--scenarios", "9"]) == 1
+    assert "--scenarios must be in 1..3" in capsys.readouterr().err
 
 
 def test_experiment_errors_are_one_line(tmp_path, capsys):

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import os
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -16,7 +17,7 @@ from costmodel.experiments.pools import DEFAULT_CACHE, PoolSpec, pioneer_files, 
 from costmodel.experiments.protocols import Protocol, get_protocol
 from costmodel.experiments.runner import run_tasks
 from costmodel.experiments.scenarios import draw_scenarios
-from costmodel.experiments.tables import HEADERS, column_stats, summary, write_table_md
+from costmodel.experiments.tables import HEADERS, column_stats, load_before, summary, write_table_md
 
 DEFAULT_PIONEER_DATA = Path(__file__).resolve().parents[3] / "shared" / "data" / "chavez2018"
 
@@ -52,21 +53,24 @@ def draw_figures(out: Path, protocol: Protocol, found: list[Outcome], cache: Pat
 
 
 def efficiency_lines(found: list[Outcome]) -> list[str]:
-    """Transfer with k runs against direct with 3k runs (mean test RMSE over pairs and scenarios)."""
+    """Transfer with k runs against direct with 2k and 3k runs (mean test RMSE over pairs and
+    scenarios; issue 15 asks transfer(k) ≤ direct(2k))."""
     by_k: dict[int, list[Outcome]] = {}
     for o in found:
         by_k.setdefault(o.case.row.student_count, []).append(o)
-    lines = ["## Transfer with k runs against direct with 3k runs", "",
-             "| k | Auto(k) | T0(k) | T4(k) | T8(k) | Direct(k) | Direct(3k) | Auto(k) ≤ Direct(3k) |",
-             "|---|---|---|---|---|---|---|---|"]
+    lines = ["## Transfer with k runs against direct with 2k and 3k runs", "",
+             "| k | Auto(k) | T0(k) | T4(k) | T8(k) | Direct(k) | Mean(k) | Direct(2k) | Direct(3k) | best T(k) ≤ Direct(2k) "
+             "| Auto(k) ≤ Direct(2k) |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
     for k in sorted(by_k):
         stats = column_stats(by_k[k])
         if "auto" not in stats:
             continue
-        three = column_stats(by_k.get(3 * k, [])).get("direct")
-        cells = [str(k)] + [f"{stats[n][0]:.3f}" for n in ("auto", "t0", "t4", "t8", "direct")]
-        cells += [f"{three[0]:.3f}" if three else "— (not run)",
-                  ("yes" if stats["auto"][0] <= three[0] else "no") if three else "—"]
+        more = {m: column_stats(by_k.get(m * k, [])).get("direct") for m in (2, 3)}
+        best = min(stats[n][0] for n in ("t0", "t4", "t8"))
+        cells = [str(k)] + [f"{stats[n][0]:.3f}" for n in ("auto", "t0", "t4", "t8", "direct", "mean")]
+        cells += [f"{more[m][0]:.3f}" if more[m] else "— (not run)" for m in (2, 3)]
+        cells += [("yes" if value <= more[2][0] else "no") if more[2] else "—" for value in (best, stats["auto"][0])]
         lines.append("| " + " | ".join(cells) + " |")
     return lines + [""]
 
@@ -90,15 +94,26 @@ def adapter_lines(found: list[Outcome]) -> list[str]:
 
 def run_experiment(name: str, out: str | os.PathLike, *, quick: bool = False, workers: int = 2,
                    cache: str | os.PathLike | None = None, pioneer_data: str | os.PathLike | None = None,
-                   show_progress: bool | None = None, executor=None) -> dict:
+                   show_progress: bool | None = None, executor=None, scenarios: int | None = None) -> dict:
     """Run protocol ``name`` (``table1`` .. ``table4``, ``pioneer``, ``efficiency``) and write
     ``out/TABLE.md``, ``out/results.json`` and the figures; returns the summary that
     ``terrex experiment --json`` prints (see :func:`costmodel.experiments.tables.summary`).
     ``cache``: where pools and trained models are kept (default ``~/.cache/terrex/experiments``).
     ``executor``: where the trainings run instead of ``workers`` processes (a
-    :class:`costmodel.experiments.ray_executor.RayExecutor`)."""
+    :class:`costmodel.experiments.ray_executor.RayExecutor`). ``scenarios``: run only the
+    first that many of the protocol's scenarios (a reduced preset, which TABLE.md says)."""
     started = time.perf_counter()
     protocol = get_protocol(name, quick=quick)
+    preset = None
+    if scenarios is not None and scenarios != protocol.scenarios:
+        if not 1 <= scenarios <= protocol.scenarios:
+            from costmodel.errors import TerrexError
+
+            raise TerrexError(f"--scenarios must be in 1..{protocol.scenarios} for {name}, got {scenarios}")
+        preset = (f"the first {scenarios} of the protocol's {protocol.scenarios} scenarios (same draws, sizes and "
+                  f"epochs; fewer scenarios to fit the time available)")
+        protocol = replace(protocol, scenarios=scenarios)
+    reduced = f" --scenarios {scenarios}" if preset else ""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     cache = Path(cache) if cache is not None else DEFAULT_CACHE
@@ -114,11 +129,12 @@ def run_experiment(name: str, out: str | os.PathLike, *, quick: bool = False, wo
     extra = efficiency_lines(found) if name == "efficiency" else adapter_lines(found) if name == "table3" else []
     train_seconds = sum(results[key]["seconds"] for key in tasks)
     where = executor.description if executor is not None else f"--workers {workers}"
-    run_info = {"command": f"terrex experiment {name}{' --quick' if quick else ''} {where} --out {out}",
+    run_info = {"command": f"terrex experiment {name}{' --quick' if quick else ''}{reduced} {where} --out {out}",
                 "wall time": f"{seconds:.0f} s", "trainings": f"{len(tasks)} ({cached} reused from the cache)",
                 "training time summed over trainings": f"{train_seconds:.0f} s",
                 "pools": ", ".join(f"{pool}: {len(paths_)} runs" for pool, paths_ in pools.items())}
-    write_table_md(out / "TABLE.md", protocol, found, quick=quick, figures=paths, run_info=run_info, extra=extra)
+    write_table_md(out / "TABLE.md", protocol, found, quick=quick, figures=paths, run_info=run_info, extra=extra,
+                   before=load_before(out), preset=preset)
     result = summary(protocol, found, seconds=seconds)
     (out / "results.json").write_text(json.dumps(
         {"summary": result, "cases": [_case_record(o) for o in found], "run": run_info}, indent=1, default=_plain))

@@ -1,9 +1,10 @@
 """From a protocol and its scenarios to the trainings to run (tasks) and the table's cases.
 
 For each scenario and row: the teacher (a direct model on the teacher's runs), the student's
-direct model and transfers T0, T4, T8 on all of the student's runs (the table's columns),
-and the same four trained on each fold of the student's cross-validation (what
-``frozen="auto"`` chooses with). Identical trainings — the direct model two rows share, a
+direct model and transfers T0, T4, T8 on the student's runs (the table's columns; each trained
+on the fit runs of the student's split and validated on its held-out runs), and the same four on
+the other cross-fitting folds of the student's runs (``frozen="auto"`` chooses on all folds and
+returns fold 0's, the table's column). Identical trainings — the direct model two rows share, a
 teacher several rows share — are one task (same key).
 """
 
@@ -13,9 +14,10 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 
 from costmodel.experiments.protocols import Protocol, Row
-from costmodel.experiments.scenarios import Scenario
+from costmodel.experiments.scenarios import Scenario, terrain_of_file
 from costmodel.experiments.tasks import make_spec, task_key
-from costmodel.transfer_learning import DIRECT, FROZEN_CHOICES, TRANSFER_OPTIONS, fold_count, variant_name
+from costmodel.transfer_learning import DEFAULT_FOLDS, DIRECT, FROZEN_CHOICES, variant_name
+from costmodel.transfer_learning.folds import fold_count
 
 TRANSFERS = tuple(variant_name(l) for l in FROZEN_CHOICES)
 
@@ -32,9 +34,10 @@ class Task:
 
 @dataclass
 class Case:
-    """One row of one scenario: the keys of its trainings by column (``direct``, ``t0`` ..
-    and, per fold k, ``select<k>:direct``, ``select<k>:t0`` ..; only ``direct`` for a
-    direct-only row)."""
+    """One row of one scenario: the keys of its trainings by column (``direct``, ``t0``,
+    ``t4``, ``t8``: fold 0) and of the other folds' (``fold<k>:<variant>``, k ≥ 1; a fold the
+    student's runs cannot make is a task that trains nothing); only ``direct`` for a
+    direct-only row."""
 
     scenario: int
     row: Row
@@ -68,20 +71,22 @@ def plan(protocol: Protocol, scenarios: list[Scenario], cache: Path) -> tuple[di
             student_runs = (scenario.runs["student"] + scenario.runs.get("student_extra", []))[:row.student_count]
             common = {"model": asdict(row.student), "runs": rel(student_runs), "epochs": row.epochs,
                       "seed": scenario.index, "recipe": recipe}
-            keys = {DIRECT: add(make_spec(variant=DIRECT, mode="all", test=rel(test), teacher=None, **common), ())}
+            keys = {DIRECT: add(make_spec(variant=DIRECT, mode="split", test=rel(test), teacher=None, **common), ())}
             teacher = None
             if row.teacher is not None:
-                teacher = add(make_spec(variant=DIRECT, mode="all", model=asdict(row.teacher),
+                teacher = add(make_spec(variant=DIRECT, mode="split", model=asdict(row.teacher),
                                         runs=rel(scenario.runs[row.teacher_role]), test=[], epochs=row.epochs,
                                         seed=scenario.index, recipe=recipe, teacher=None), ())
                 for name in TRANSFERS:
-                    keys[name] = add(make_spec(variant=name, mode="all", test=rel(test), teacher=teacher, **common),
+                    keys[name] = add(make_spec(variant=name, mode="split", test=rel(test), teacher=teacher, **common),
                                      (teacher,))
-                for fold in range(fold_count(len(student_runs), protocol.recipe.get("folds", TRANSFER_OPTIONS["folds"]))):
+                # a pool run's terrain is in its file name (the folds of costmodel.transfer_learning.folds)
+                terrains = [terrain_of_file(path) for path in student_runs]
+                for fold in range(1, fold_count(terrains, recipe["val_fraction"], DEFAULT_FOLDS)):
                     for name in (DIRECT, *TRANSFERS):
-                        keys[f"select{fold}:{name}"] = add(
-                            make_spec(variant=name, mode="select", test=[], fold=fold,
-                                      teacher=None if name == DIRECT else teacher, **common),
+                        keys[f"fold{fold}:{name}"] = add(
+                            {**make_spec(variant=name, mode="fold", test=[], teacher=None if name == DIRECT else teacher,
+                                         **common), "fold": fold},
                             () if name == DIRECT else (teacher,))
             cases.append(Case(scenario.index, row, keys, list(student_runs), list(test), teacher))
     return tasks, cases

@@ -15,10 +15,16 @@ from __future__ import annotations
 from dataclasses import dataclass, field, replace
 
 from costmodel.experiments.pools import PoolSpec
+from costmodel.training import DEFAULT_RECIPE
 
-# The training recipe: one for every model of every protocol, direct and transferred alike
-# (docs/results.md says how it was chosen).
-RECIPE: dict = {"lr": 1e-3, "batch_size": 64, "average_cells": True}
+# The training recipe: one for every model of every protocol, direct and transferred alike —
+# costmodel.train's generalizing recipe (MSE, AdamW, early stopping on held-out runs with
+# best-epoch restore, augmentation, shrinkage toward the constant; docs/model.md "The recipe"),
+# with the protocols' smaller batches of one sample per visited cell (docs/results.md).
+RECIPE: dict = {**{key: value for key, value in DEFAULT_RECIPE.options().items()
+                   if key in ("lr", "weight_decay", "loss", "patience", "augmentation", "fallback", "val_fraction")},
+                "batch_size": 64, "average_cells": True}
+FIXED_EPOCHS: dict = {**RECIPE, "patience": None}   # the epochs study (Table 2): no early stopping
 VARIANTS = ("direct", "t0", "t4", "t8", "auto")
 BASELINE = "mean"   # the constant predictor every row is also scored with (experiments.baseline)
 SHORT = {"velocity": "c_v", "slope": "c_s", "difference": "c_d", "angle": "c_a"}
@@ -39,11 +45,13 @@ class ModelSpec:
 
 @dataclass(frozen=True)
 class Draw:
-    """``count`` runs drawn at random from ``pool`` for ``role`` in every scenario."""
+    """``count`` runs drawn at random from ``pool`` for ``role`` in every scenario; ``avoid``:
+    a role drawn before whose terrains (heightmaps) this role's runs must not be on."""
 
     role: str
     pool: str
     count: int
+    avoid: str | None = None
 
 
 @dataclass(frozen=True)
@@ -167,7 +175,7 @@ FULL = Sizes(
     epochs={"table1": 300, "table2": 600, "table3": 300, "table4": 100, "pioneer": 300, "efficiency": 300},
     pioneer_costs=("difference", "slope", "velocity"),
     pioneer_k=(1, 2, 3),
-    efficiency_direct=(1, 2, 3, 5, 6, 15),
+    efficiency_direct=(1, 2, 3, 4, 5, 6, 10, 15),
     efficiency_transfer=(1, 2, 5),
 )
 QUICK = Sizes(
@@ -179,10 +187,10 @@ QUICK = Sizes(
             "table4": {"teacher": 2, "student": 1, "test": 2},
             "pioneer": {"teacher": 3, "teacher_spot": 2, "student": 2, "test": 4},
             "efficiency": {"test": 2, "teacher": 4, "student": 2, "student_extra": 4}},
-    epochs={"table1": 15, "table2": 30, "table3": 15, "table4": 10, "pioneer": 15, "efficiency": 15},
+    epochs={"table1": 15, "table2": 30, "table3": 15, "table4": 5, "pioneer": 15, "efficiency": 15},
     pioneer_costs=("velocity",),
     pioneer_k=(1, 2),
-    efficiency_direct=(1, 2, 3, 6),
+    efficiency_direct=(1, 2, 3, 4, 6),
     efficiency_transfer=(1, 2),
 )
 
@@ -213,8 +221,9 @@ def table2(sizes: Sizes) -> Protocol:
                  for epochs in (sizes.epochs["table1"], sizes.epochs["table2"]))
     return replace(base, name="table2", title="Table 2 — c_v → c_s, 300 vs 600 epochs",
                    description=("The c_v → c_s transfer of Table 1 on the same scenarios (same draws), every "
-                                f"model (teacher included) trained for {rows[0].epochs} or {rows[1].epochs} epochs."),
-                   rows=rows, thesis=dict(zip((row.key for row in rows), THESIS_TABLE2.values())), groups=tuple(row.group for row in rows),
+                                f"model (teacher included) trained for {rows[0].epochs} or {rows[1].epochs} epochs "
+                                "(the recipe without early stopping: fixed epochs)."),
+                   rows=rows, recipe=dict(FIXED_EPOCHS), thesis=dict(zip((row.key for row in rows), THESIS_TABLE2.values())), groups=tuple(row.group for row in rows),
                    figure_row=rows[-1].key)
 
 
@@ -273,11 +282,12 @@ def pioneer(sizes: Sizes) -> Protocol:
         name="pioneer", title="Pioneer 3AT — simulated legged teachers → real public wheeled runs",
         description=(f"Teachers trained on simulated runs: Scarab II ({c['teacher']} runs, the student's cost "
                      f"method, elevation only, w = 8) and Spot ({c['teacher_spot']} runs, angle, w = 16). Student: "
-                     f"the Pioneer 3AT with k of {c['student']} public runs (chavez2018; nested draws), tested on "
-                     f"{c['test']} other public runs; {epochs} epochs; w = 8; elevation."),
+                     f"the Pioneer 3AT with k of {c['student']} public runs (chavez2018, corrected heights; nested "
+                     f"draws), tested on {c['test']} other public runs on heightmaps none of the scenario's "
+                     f"student runs drove; {epochs} epochs at most; w = 8; elevation."),
         pools={SCARAB: sizes.scarab_pool, SPOT: sizes.spot_pool, PIONEER_POOL: PIONEER_POOL},
-        draws=_draws(sizes, "pioneer", {"teacher": SCARAB, "teacher_spot": SPOT, "student": PIONEER_POOL,
-                                        "test": PIONEER_POOL}),
+        draws=tuple(replace(draw, avoid="student") if draw.role == "test" else draw for draw in _draws(
+            sizes, "pioneer", {"teacher": SCARAB, "teacher_spot": SPOT, "student": PIONEER_POOL, "test": PIONEER_POOL})),
         scenarios=sizes.scenarios, rows=tuple(rows), scenario_seed="pioneer",
         groups=tuple(f"k={k}" for k in sizes.pioneer_k), figure_row=(f"Scarab II → {SHORT[sizes.pioneer_costs[-1]]}", "k=1"))
 

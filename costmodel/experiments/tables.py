@@ -6,6 +6,7 @@ Standard deviations are population ones (``numpy.std``, ddof 0) over the cases a
 
 from __future__ import annotations
 
+import json
 from collections import Counter
 from pathlib import Path
 
@@ -46,6 +47,23 @@ def max_excess(found: list[Outcome]) -> float | None:
     return max(values) if values else None
 
 
+def gain_kept(found: list[Outcome], margin: float = 0.05) -> dict | None:
+    """Over the cases where the best transfer of the case beats direct by more than ``margin``
+    (relative test RMSE): how many, the mean RMSE gain over direct of that best transfer and of
+    auto, and auto's share of it (issue 15 asks ≥ 0.5). None without such a case."""
+    gains = []
+    for o in found:
+        if o.selection is None:
+            continue
+        best = min(o.rmse[name] for name in ("t0", "t4", "t8"))
+        if best < (1.0 - margin) * o.rmse["direct"]:
+            gains.append((o.rmse["direct"] - best, o.rmse["direct"] - o.rmse["auto"]))
+    if not gains:
+        return None
+    best_gain, auto_gain = (float(np.mean(values)) for values in zip(*gains))
+    return {"cases": len(gains), "best_gain": best_gain, "auto_gain": auto_gain, "share": auto_gain / best_gain}
+
+
 def rows_of(protocol: Protocol, found: list[Outcome]) -> list[tuple[str, str, list[Outcome]]]:
     """``(label, group, outcomes)`` per row in protocol order, then an overall line per group."""
     lines = []
@@ -67,7 +85,7 @@ def summary(protocol: Protocol, found: list[Outcome], *, seconds: float | None =
     with_teacher = [o for o in found if o.selection is not None]
     out = {"table": protocol.name, "scenarios": protocol.scenarios, "cases": len(found),
            "rmse": column_stats(with_teacher or found),
-           "auto_max_excess_over_direct": max_excess(found),
+           "auto_max_excess_over_direct": max_excess(found), "auto_gain_kept": gain_kept(found),
            "negative_transfer": sum(o.selection.negative_transfer for o in with_teacher),
            "groups": {group: column_stats([o for o in with_teacher if o.case.row.group == group])
                       for group in protocol.groups if len(protocol.groups) > 1}}
@@ -76,8 +94,13 @@ def summary(protocol: Protocol, found: list[Outcome], *, seconds: float | None =
     return out
 
 
+def _number(value: float) -> str:
+    """Two decimals, three below 1 (Spot's angle costs are about 0.1)."""
+    return f"{value:.3f}" if abs(value) < 1 else f"{value:.2f}"
+
+
 def _cell(stats: list[float] | None) -> str:
-    return "—" if stats is None or not np.isfinite(stats[0]) else f"{stats[0]:.2f} ({stats[1]:.2f})"
+    return "—" if stats is None or not np.isfinite(stats[0]) else f"{_number(stats[0])} ({_number(stats[1])})"
 
 
 def _thesis_cell(protocol: Protocol, label: str, group: str, name: str) -> str:
@@ -85,8 +108,30 @@ def _thesis_cell(protocol: Protocol, label: str, group: str, name: str) -> str:
     return "" if value is None else f"{value[0]:.2f} ({value[1]:.2f})"
 
 
-def markdown_table(protocol: Protocol, found: list[Outcome]) -> str:
-    """Rows × columns, ours beside the thesis's (where it published one)."""
+# The previous run's figures per row, kept beside a protocol's results: {"source": ..., "rows":
+# {"label|group": {"direct", "best_transfer", "auto", "mean"}}} (mean test RMSE of each).
+BEFORE_FILE = "before.json"
+
+
+def load_before(folder: Path) -> dict[str, dict]:
+    """The previous figures kept in ``folder/before.json`` (``{}`` when there are none)."""
+    path = Path(folder) / BEFORE_FILE
+    return json.loads(path.read_text())["rows"] if path.is_file() else {}
+
+
+def _before_cell(before: dict, label: str, group: str) -> str:
+    entry = before.get(f"{label}|{group}")
+    if entry is None:
+        return "—"
+    parts = [(short, entry.get(key)) for short, key in (("D", "direct"), ("T", "best_transfer"), ("A", "auto"),
+                                                        ("M", "mean"))]
+    return " · ".join(f"{short} {_number(value)}" for short, value in parts if value is not None)
+
+
+def markdown_table(protocol: Protocol, found: list[Outcome], before: dict | None = None) -> str:
+    """Rows × columns, ours beside the thesis's (where it published one) and, with
+    ``before``, the previous run's direct (D), best transfer (T), auto (A) and constant (M)."""
+    before = before or {}
     has_thesis = bool(protocol.thesis)
     head = ["Scenario"] + (["Group"] if len(protocol.groups) > 1 else [])
     for name in COLUMNS:
@@ -94,6 +139,8 @@ def markdown_table(protocol: Protocol, found: list[Outcome]) -> str:
         if has_thesis and name not in NOT_IN_THESIS:
             head.append(f"{HEADERS[name]} thesis")
     head.append("auto chose")
+    if before:
+        head.append("before (D · T · A · M)")
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for label, group, outcomes in rows_of(protocol, found):
         stats = column_stats(outcomes)
@@ -104,6 +151,8 @@ def markdown_table(protocol: Protocol, found: list[Outcome]) -> str:
                 cells.append(_thesis_cell(protocol, label, group, name))
         choices = Counter(o.selection.choice for o in outcomes if o.selection is not None)
         cells.append(", ".join(f"{name} ×{count}" for name, count in sorted(choices.items())) or "—")
+        if before:
+            cells.append(_before_cell(before, label, group))
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
@@ -153,28 +202,44 @@ def case_lines(found: list[Outcome]) -> list[str]:
 
 
 def write_table_md(path: Path, protocol: Protocol, found: list[Outcome], *, quick: bool, figures: list[Path],
-                   run_info: dict, extra: list[str] | None = None) -> Path:
-    """``TABLE.md``: the protocol, the table beside the thesis's, ratios, auto, every case, figures."""
+                   run_info: dict, extra: list[str] | None = None, before: dict | None = None,
+                   preset: str | None = None) -> Path:
+    """``TABLE.md``: the protocol, the table beside the thesis's (and the previous run's
+    figures, ``before``), ratios, auto, every case, figures. ``preset``: a line saying how
+    the run was reduced from the full protocol, when it was."""
     x = max_excess(found)
     with_teacher = [o for o in found if o.selection is not None]
-    lines = [f"# {protocol.title}{' (quick)' if quick else ''}", "", protocol.description, "",
-             f"Recipe for every model (direct and transferred): {protocol.recipe}; training seed = scenario "
-             f"index; test RMSE per pose (Eq. 4). Auto: `costmodel.transfer(frozen=\"auto\")` — direct, T0, T4, "
-             f"T8 cross-validated over the student's runs (grouped 3-fold by run; time chunks of a single run), "
-             f"transfer kept only when its cross-validated RMSE is lower than direct's with two-level (run, "
-             f"block) bootstrap probability ≥ 0.95, the choice retrained on all student runs "
-             f"(docs/transfer.md). Mean: the constant baseline — the mean training target of the "
-             f"student's runs predicted at every test pose (`costmodel.experiments.baseline`); a model "
-             f"not below it has learned nothing beyond the student's average cost.", "",
-             f"## Test RMSE, mean (std) over {protocol.scenarios} scenarios", "",
-             markdown_table(protocol, found), ""]
+    lines = [f"# {protocol.title}{' (quick)' if quick else ''}", "", protocol.description, ""]
+    if preset:
+        lines += [f"**Reduced preset, not the full protocol:** {preset}", ""]
+    lines += [f"Recipe for every model (direct, transferred and the teachers): {protocol.recipe} — the "
+              f"other fields `costmodel.training.DEFAULT_RECIPE`'s; each model trains on the fit runs of "
+              f"its runs' split (held-out terrain; the last fifth of a single run) with early stopping and "
+              f"the shrinkage toward the constant decided on the held-out runs; training seed = scenario "
+              f"index; test RMSE per pose (Eq. 4). Auto: `costmodel.transfer(frozen=\"auto\")` — the best of "
+              f"T0, T4, T8 on the student's held-out runs, kept only when its RMSE there is lower than "
+              f"direct's with two-level (run, block) bootstrap probability ≥ 0.95 over at least 8 blocks, "
+              f"else direct (docs/transfer.md); never a test run. Mean: the constant baseline — the mean "
+              f"training target of the student's runs predicted at every test pose "
+              f"(`costmodel.experiments.baseline`); a model not below it has learned nothing beyond the "
+              f"student's average cost. Before: the previous run's figures (thesis recipe: fixed epochs, "
+              f"MAPE, no validation; Pioneer heights at 1 m; cross-validated auto).", "",
+              f"## Test RMSE, mean (std) over {protocol.scenarios} scenarios", "",
+              markdown_table(protocol, found, before), ""]
     if with_teacher:
         lines += ["## Overall mean RMSE relative to Direct", ""] + ratio_lines(protocol, found) + [""]
         negative = sum(o.selection.negative_transfer for o in with_teacher)
         lines += ["## Auto", "",
                   f"- largest relative excess of auto's RMSE over direct's in any case: "
                   f"{x:+.3f} ({'never worse' if x <= 0 else 'worse in some case'}; target ≤ +0.02)",
-                  f"- negative transfer declared (direct returned) in {negative} of {len(with_teacher)} cases", ""]
+                  f"- negative transfer declared (direct returned) in {negative} of {len(with_teacher)} cases",
+                  f"- cases more than 2 % worse than direct: "
+                  f"{sum((excess(o) or 0) > 0.02 for o in with_teacher)} of {len(with_teacher)}"]
+        kept = gain_kept(found)
+        lines += [f"- over the {kept['cases']} cases where the best transfer beats direct by more than 5 %: its mean "
+                  f"RMSE gain {kept['best_gain']:.3f}, auto's {kept['auto_gain']:.3f}, a share of "
+                  f"{kept['share']:.2f} (target ≥ 0.5)" if kept else
+                  "- no case where the best transfer beats direct by more than 5 %", ""]
     lines += extra or []
     if figures:
         lines += ["## Figures", ""] + [f"![{figure.stem}]({figure.name})" for figure in figures] + [""]
