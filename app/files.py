@@ -2,7 +2,7 @@
 what an upload really is.
 
 Everything lands under its final name by ``os.replace`` from a temporary file in the same
-folder (:mod:`costmodel.atomic`), so a crash leaves either the old state or the new one,
+folder (:mod:`costmodel.io.atomic`), so a crash leaves either the old state or the new one,
 never half a file.
 """
 
@@ -16,9 +16,9 @@ import struct
 import tempfile
 from pathlib import Path
 
-from costmodel.atomic import temp_file
-from costmodel.errors import FormatError
-from costmodel.importers.sniff import HDF5_SIGNATURE, HEAD_BYTES, describe
+from costmodel.io.atomic import temp_file
+from costmodel.core.errors import FormatError
+from costmodel.io.importers.sniff import HDF5_SIGNATURE, HEAD_BYTES, describe
 
 CHUNK = 1 << 20
 

@@ -28,7 +28,7 @@ class JobSpec:
     name the result is registered under (``alias`` then points at it); ``teacher``
     (transfer): a pinned ``name@version``; ``frozen``: the transfer variant; ``ensemble``:
     members (1: one network); ``recipe``: ``costmodel.train`` / ``costmodel.transfer`` options
-    overriding ``costmodel.training.DEFAULT_RECIPE``; ``profile``: the robot's profile
+    overriding ``costmodel.learn.training.DEFAULT_RECIPE``; ``profile``: the robot's profile
     (``RobotProfile.to_dict``) for a custom robot; ``simulate``: a seed job's runs."""
 
     robot: str

@@ -10,7 +10,7 @@ outcome gets back, with no shared filesystem:
   the teacher's artifact into the object store; the task writes them into a temporary
   folder and runs the worker's own ``run_train`` / ``run_transfer`` (:mod:`app.worker`) on
   them; the candidates of ``frozen="auto"`` run as tasks of their own
-  (:func:`costmodel.ray_support.parallel_trainings`);
+  (:func:`costmodel.learn.ray_support.parallel_trainings`);
 * **progress** — the task sends each epoch's dict to a :class:`JobEvents` actor (one per
   service); the runner's tick drains it into the store (``Jobs.report``), as the worker does;
 * **result** — the task returns the model's files; the service registers the version and
@@ -40,11 +40,11 @@ from pathlib import Path
 from app.jobs import Jobs
 from app.jobspec import JobSpec
 from app.store import Store
-from costmodel.model_files import CARD_FILE, WEIGHTS_FILE
+from costmodel.io.model_files import CARD_FILE, WEIGHTS_FILE
 from app.worker import register_model, result_of, run_train, run_transfer
 from costmodel import read_run
-from costmodel.errors import TerrexError
-from costmodel.ray_support import (LOCAL, MAX_RETRIES, RaySession, check_address, connect, import_ray,
+from costmodel.core.errors import TerrexError
+from costmodel.learn.ray_support import (LOCAL, MAX_RETRIES, RaySession, check_address, connect, import_ray,
                                    parallel_trainings, remote, task_error, task_threads)
 
 log = logging.getLogger("terrex.jobs.ray")

@@ -10,7 +10,7 @@ from __future__ import annotations
 import re
 from dataclasses import dataclass
 
-from costmodel.errors import TerrexError
+from costmodel.core.errors import TerrexError
 
 NAME_PATTERN = r"[A-Za-z0-9][A-Za-z0-9_.-]{0,63}"
 ALIAS_PATTERN = r"[A-Za-z][A-Za-z0-9_.-]{0,63}"
@@ -76,7 +76,7 @@ def parse_ref(text: str) -> ModelRef:
 
 # --- built-in models -------------------------------------------------------------------------
 
-BUILTIN_PREFIX = "builtin:"          # costmodel.geometric's reserved prefix (no name holds ':')
+BUILTIN_PREFIX = "builtin:"          # costmodel.model.geometric's reserved prefix (no name holds ':')
 BUILTIN_MODELS = ("builtin:geometric",)
 BUILTIN_PATTERN = "|".join(re.escape(name) for name in BUILTIN_MODELS)
 

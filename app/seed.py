@@ -17,7 +17,7 @@ from app.jobspec import JobSpec, Simulate
 from app.refs import DEFAULT_ALIAS
 from app.store import Store
 from costmodel import get_robot, write_run
-from costmodel.errors import TerrexError
+from costmodel.core.errors import TerrexError
 
 DEMO_ROBOTS = ("scarab2", "spot")
 

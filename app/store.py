@@ -39,9 +39,9 @@ from app.db import BUSY_TIMEOUT_S, Database
 from app.files import check_hdf5, check_safetensors, move_into_place, sha256_file, temp_dir, temp_path
 from app.refs import DEFAULT_ALIAS, LATEST, BuiltinRef, ModelRef, check_alias, check_name, parse_ref
 from costmodel import ROBOTS, Run, TerrainMap, read_map, read_run, write_map
-from costmodel.robots import RobotProfile
-from costmodel.errors import FormatError, ModelError, TerrexError
-from costmodel.model_files import CARD_FILE, WEIGHTS_FILE
+from costmodel.core.robots import RobotProfile
+from costmodel.core.errors import FormatError, ModelError, TerrexError
+from costmodel.io.model_files import CARD_FILE, WEIGHTS_FILE
 
 COSTMAP_LAYERS = ("mean", "sigma")   # a costmap's stored layers: the cost, and an ensemble's σ
 ON_MAP_GRID = "|map-grid"            # cache-key suffix of a resampled costmap moved back to its map's grid
@@ -222,7 +222,7 @@ class Store:
 
     def put_robot(self, profile: RobotProfile, default_model: str | None = None) -> tuple[dict, bool]:
         """Create or replace robot ``profile.name``'s profile (validated:
-        ``costmodel.profiles.profile_from_dict``) with its default model (default
+        ``costmodel.io.profiles.profile_from_dict``) with its default model (default
         ``<name>@default``); returns (profile, created)."""
         name = check_name(profile.name)
         record = {**profile.to_dict(), "default_model": str(parse_ref(default_model or f"{name}@{DEFAULT_ALIAS}"))}
@@ -348,7 +348,7 @@ class Store:
         The stored card's ``name`` and ``version`` are set to the registry's; ``job`` records
         the job that produced it (a re-run of that job finds it instead of training again)."""
         from costmodel import load_model
-        from costmodel.artifact import parse_card
+        from costmodel.model.artifact import parse_card
 
         check_name(name)
         weights, card_path = source_dir / WEIGHTS_FILE, source_dir / CARD_FILE

@@ -20,9 +20,9 @@ import traceback
 from app.jobs import Jobs
 from app.jobspec import JobSpec
 from app.store import Store
-from costmodel.errors import TerrexError
-from costmodel.recipe import Progress
-from costmodel.robots import RobotProfile
+from costmodel.core.errors import TerrexError
+from costmodel.learn.recipe import Progress
+from costmodel.core.robots import RobotProfile
 
 log = logging.getLogger("terrex.worker")
 
@@ -67,9 +67,9 @@ def result_of(version: dict) -> dict:
 
 def job_robot(spec: JobSpec) -> RobotProfile:
     """The job's robot: built in, or its pinned custom profile, made known to training and
-    transfer in this process (``costmodel.robots.register_robot``)."""
-    from costmodel.profiles import profile_from_dict
-    from costmodel.robots import ROBOTS, register_robot
+    transfer in this process (``costmodel.core.robots.register_robot``)."""
+    from costmodel.io.profiles import profile_from_dict
+    from costmodel.core.robots import ROBOTS, register_robot
 
     if spec.robot in ROBOTS:
         return ROBOTS[spec.robot]
@@ -82,9 +82,9 @@ def job_robot(spec: JobSpec) -> RobotProfile:
 
 def run_train(store: Store, job: dict, progress: Progress) -> object:
     """Train (``costmodel.train``, or an ensemble) as the spec says; the card records the
-    robot's profile (``costmodel.profiles.with_profile``)."""
+    robot's profile (``costmodel.io.profiles.with_profile``)."""
     from costmodel import train
-    from costmodel.profiles import with_profile
+    from costmodel.io.profiles import with_profile
 
     spec = JobSpec.from_dict(job["spec"])
     profile = job_robot(spec)
@@ -93,7 +93,7 @@ def run_train(store: Store, job: dict, progress: Progress) -> object:
     common = dict(robot=spec.robot, cost=spec.cost, channels=spec.channels, epochs=spec.epochs, seed=spec.seed,
                   progress=progress, window=spec.window, **spec.recipe)
     if spec.ensemble > 1:
-        from costmodel.ensemble import train_ensemble
+        from costmodel.model.ensemble import train_ensemble
 
         # members one after another in this worker: a job holds one core (TERREX_JOB_THREADS),
         # and a custom robot's profile is registered in this process only
@@ -105,7 +105,7 @@ def run_train(store: Store, job: dict, progress: Progress) -> object:
 
 def run_transfer(store: Store, job: dict, progress: Progress) -> object:
     from costmodel import load_model, transfer
-    from costmodel.profiles import with_profile
+    from costmodel.io.profiles import with_profile
 
     spec = JobSpec.from_dict(job["spec"])
     profile = job_robot(spec)

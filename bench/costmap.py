@@ -17,7 +17,7 @@ it alone, batched) and ``CostModel.costmap`` (the fully convolutional form), for
   ``frac_of_matmul_w8``: their ratio;
 * ``seconds_1024_w8``: whole-map scoring of a 1024 × 1024 map;
 * ``ensemble5_over_single_1024``: the costmap of a 1024² map by an ensemble of 5 scarab2
-  networks (``costmodel.ensemble``: mean and σ, ``CostModel.costmap_layers``) over the costmap
+  networks (``costmodel.model.ensemble``: mean and σ, ``CostModel.costmap_layers``) over the costmap
   of one of them, interleaved (5 rounds of one each; medians ``seconds_1024_single`` and
   ``seconds_1024_ensemble5``);
 * ``oriented_k16_over_unoriented``: an oriented costmap of a 1024² map (robot-frame windows,
@@ -61,12 +61,12 @@ import time
 import numpy as np
 import torch
 
-from costmodel.artifact import make_card
-from costmodel.dense import DenseScorer
-from costmodel.features import feature_channels
-from costmodel.model import CostModel
-from costmodel.network import CostNet
-from costmodel.terrain_map import TerrainMap
+from costmodel.model.artifact import make_card
+from costmodel.model.dense import DenseScorer
+from costmodel.model.features import feature_channels
+from costmodel.model.cost_model import CostModel
+from costmodel.model.network import CostNet
+from costmodel.core.terrain_map import TerrainMap
 
 ROBOTS = {"w8": ("scarab2", ["elevation", "a", "b"], 8), "w16": ("spot", ["elevation"], 16)}
 
@@ -89,8 +89,8 @@ def untrained_model(robot: str, channels: list[str], window: int, frame: str = "
 
 def ensemble_figures(big: TerrainMap, device: str, members: int = 5) -> dict[str, float]:
     """An ensemble's mean-and-σ costmap of ``big`` against one member's costmap, interleaved."""
-    from costmodel.artifact import make_card_like
-    from costmodel.ensemble import EnsembleNet
+    from costmodel.model.artifact import make_card_like
+    from costmodel.model.ensemble import EnsembleNet
 
     single = bench_model("w8")
     nets = []
@@ -110,7 +110,7 @@ def ensemble_figures(big: TerrainMap, device: str, members: int = 5) -> dict[str
 def oriented_figures(big: TerrainMap, device: str) -> dict[str, float]:
     """Oriented (K = 16) vs unoriented whole-map scoring of ``big``, interleaved; and the
     oriented path's exactness against per-window scoring at each bin's heading."""
-    from costmodel.oriented import bin_heading
+    from costmodel.model.oriented import bin_heading
 
     unoriented, oriented = bench_model("w8"), bench_model("w8", frame="robot", headings=16)
     unoriented.costmap(big, device=device)
@@ -151,7 +151,7 @@ def terrain_with_holes(rows: int, cols: int, channels: list[str]) -> TerrainMap:
 
 def default_figures(big: TerrainMap, device: str) -> dict[str, object]:
     """The default costmap of ``big`` by a model of each robot's default profile."""
-    from costmodel.robots import ROBOTS as PROFILES
+    from costmodel.core.robots import ROBOTS as PROFILES
 
     seconds, cpu_seconds = {}, {}
     for name, profile in PROFILES.items():
@@ -245,9 +245,9 @@ def memory_mb(field: str) -> float:
 
 def training_figures() -> dict[str, float]:
     """Epoch time of training on the samples of 20 simulated scarab2 runs."""
-    from costmodel.samples import extract_samples
+    from costmodel.model.samples import extract_samples
     from costmodel.sim import simulate_runs
-    from costmodel.training import fit
+    from costmodel.learn.training import fit
 
     runs = simulate_runs("scarab2", 20, 0)
     started = time.perf_counter()
@@ -268,7 +268,7 @@ def write_figures(folder: str) -> None:
     oriented costmap (4 of K = 16 heading bins) of the same recipe with robot-frame windows."""
     from costmodel.render import costmap_figure, heading_costmaps_figure
     from costmodel.sim import simulate_runs
-    from costmodel.training import plot_learning_curve, train
+    from costmodel.learn.training import plot_learning_curve, train
 
     runs = simulate_runs("scarab2", 18, 0)
     model = train(runs[:16], robot="scarab2", cost="velocity", epochs=60, seed=0, val_runs=runs[16:17])

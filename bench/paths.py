@@ -11,12 +11,12 @@ five ways with A* and the ``cost_distance`` objective (8-connected, corner cutti
 * ``oracle``: on the truth (``costmodel.sim.truth_fields``, 8 heading bins — the bins grid moves
   read — and 8 Monte-Carlo draws), oriented ``[8, H, W]``;
 * ``learned``: on the mean costmap of an ensemble of ``--members`` models (default
-  :data:`MEMBERS`; ``costmodel.ensemble.train_ensemble``, each ``costmodel.train`` with the
+  :data:`MEMBERS`; ``costmodel.model.ensemble.train_ensemble``, each ``costmodel.train`` with the
   default recipe, seeds 0..M-1) trained on :data:`TRAIN_RUNS` runs over other terrains
   (``simulate_runs(robot, 20, 1400)``: terrain seeds ``derived_seed(1400, "runs", i)``,
   disjoint from the test seeds); ``--members 1``: one model;
 * ``learned_k1``: on the learned mean + 1·σ (risk κ = 1) — only when the model gives σ (an
-  ensemble; ``costmodel.costmaps.planning_costmap`` picks it up); otherwise null and ``sigma``
+  ensemble; ``costmodel.model.costmaps.planning_costmap`` picks it up); otherwise null and ``sigma``
   says so;
 * ``geometric``: on ``builtin:geometric`` (heading-aware for spot);
 * ``shortest``: on a constant costmap (the shortest path).
@@ -61,8 +61,8 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 import planner  # noqa: E402
-from costmodel.costmaps import planning_costmap  # noqa: E402
-from costmodel.geometric import GeometricModel  # noqa: E402
+from costmodel.model.costmaps import planning_costmap  # noqa: E402
+from costmodel.model.geometric import GeometricModel  # noqa: E402
 from planner.headings import move_bins, move_index  # noqa: E402
 
 DEFAULT_SEEDS = (1401, 1402, 1403, 1404, 1405, 1406)   # no other code or test uses these seeds
@@ -168,15 +168,15 @@ def train_models(settings: Settings, cache: Path | None, log) -> dict:
     from the cache: seconds None) and the constant predictor (the mean cost of its training
     samples)."""
     import costmodel
-    from costmodel.ensemble import train_ensemble
+    from costmodel.model.ensemble import train_ensemble
     from costmodel.experiments.pools import source_digest
-    from costmodel.robots import get_robot
-    from costmodel.samples import extract_samples
-    from costmodel.training import TRAIN_OPTIONS
+    from costmodel.core.robots import get_robot
+    from costmodel.model.samples import extract_samples
+    from costmodel.learn.training import TRAIN_OPTIONS
 
     package = ROOT / "costmodel"
-    code = source_digest([package / name for name in ("training.py", "network.py", "samples.py", "features.py",
-                                                       "model.py", "dense.py", "artifact.py", "ensemble.py")])
+    code = source_digest([package / name for name in ("learn/training.py", "model/network.py", "model/samples.py", "model/features.py",
+                                                       "model/cost_model.py", "model/dense.py", "model/artifact.py", "model/ensemble.py")])
     defaults = {name: p.default for name, p in inspect.signature(costmodel.train).parameters.items()
                 if p.default is not inspect.Parameter.empty}
     runs = {robot: training_runs(robot, settings) for robot in sorted({robot for robot, _ in settings.cases})}
@@ -329,7 +329,7 @@ def geometric_seconds(robots: list[str]) -> dict:
     """Seconds of one builtin:geometric costmap of a 1024² map, per robot (best of 3)."""
     from scipy import ndimage
 
-    from costmodel.terrain_map import TerrainMap
+    from costmodel.core.terrain_map import TerrainMap
 
     rng = np.random.default_rng(0)
     terrain = TerrainMap({"elevation": (0.3 * ndimage.gaussian_filter(rng.normal(size=(1024, 1024)), 6)

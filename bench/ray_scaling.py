@@ -41,7 +41,7 @@ from costmodel.experiments.ray_executor import RayExecutor  # noqa: E402
 from costmodel.experiments.runner import run_tasks  # noqa: E402
 from costmodel.experiments.scenarios import draw_scenarios  # noqa: E402
 from costmodel.experiments.tasks import RESULT_FILE, model_dir  # noqa: E402
-from costmodel.ray_support import connect  # noqa: E402
+from costmodel.learn.ray_support import connect  # noqa: E402
 
 
 def load() -> list[float]:

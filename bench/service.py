@@ -221,7 +221,7 @@ def main() -> int:
             server.stop()
 
         model = load_model(model_dir)
-        from costmodel.importers import native_map_from_json
+        from costmodel.io.importers import native_map_from_json
 
         in_process = []
         for payload in maps[1:]:

@@ -7,19 +7,19 @@ reading maps and run files does not pay for importing torch.
 
 from importlib import import_module
 
-from costmodel.errors import FormatError, MapError, ModelError, TerrexError
-from costmodel.h5files import read_map, read_run, write_map, write_run
-from costmodel.robots import ROBOTS, RobotProfile, get_robot
-from costmodel.run import COST_METHODS, POSE_RATE_HZ, Run, Trajectory
-from costmodel.terrain_map import TerrainMap
+from costmodel.core.errors import FormatError, MapError, ModelError, TerrexError
+from costmodel.io.h5files import read_map, read_run, write_map, write_run
+from costmodel.core.robots import ROBOTS, RobotProfile, get_robot
+from costmodel.core.run import COST_METHODS, POSE_RATE_HZ, Run, Trajectory
+from costmodel.core.terrain_map import TerrainMap
 
 # name -> module that defines it (torch-backed, imported lazily)
 _LAZY = {
-    "CostModel": "costmodel.model",
-    "load_model": "costmodel.model",
-    "train": "costmodel.training",
-    "evaluate": "costmodel.training",
-    "transfer": "costmodel.transfer_learning",
+    "CostModel": "costmodel.model.cost_model",
+    "load_model": "costmodel.model.cost_model",
+    "train": "costmodel.learn.training",
+    "evaluate": "costmodel.learn.training",
+    "transfer": "costmodel.learn.transfer",
 }
 
 

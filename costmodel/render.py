@@ -20,7 +20,7 @@ import numpy as np  # noqa: E402
 from matplotlib.axes import Axes  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
-from costmodel.terrain_map import TerrainMap  # noqa: E402
+from costmodel.core.terrain_map import TerrainMap  # noqa: E402
 
 
 def map_extent(terrain: TerrainMap) -> tuple[float, float, float, float]:
@@ -136,7 +136,7 @@ def heading_costmaps_figure(terrain: TerrainMap, costs: np.ndarray, model, path:
     ``bins``), on one colour scale, each with an arrow along its heading."""
     import math
 
-    from costmodel.oriented import bin_heading
+    from costmodel.model.oriented import bin_heading
 
     count = costs.shape[0]
     bins = list(range(count)) if bins is None else bins

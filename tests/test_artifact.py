@@ -12,10 +12,10 @@ from safetensors.torch import save as save_safetensors
 from test_dense import random_map, random_model
 
 import costmodel
-from costmodel.artifact import CARD_FILE, WEIGHTS_FILE, sha256
-from costmodel.errors import ModelError
-from costmodel.model import CostModel
-from costmodel.terrain_map import TerrainMap
+from costmodel.model.artifact import CARD_FILE, WEIGHTS_FILE, sha256
+from costmodel.core.errors import ModelError
+from costmodel.model.cost_model import CostModel
+from costmodel.core.terrain_map import TerrainMap
 
 CHANNELS = ["elevation", "a", "b"]
 

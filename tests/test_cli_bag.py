@@ -12,11 +12,11 @@ from test_rosbag import sim_run
 from test_training import synthetic_run
 
 from app.cli.main import main
-from costmodel.h5files import read_map, read_run, write_map, write_run
-from costmodel.importers import gridmap_from_json
-from costmodel.rosbag.types import POINTCLOUD2
-from costmodel.rosbag.writer import DEFAULT_START_NS, cloud_message, odometry_messages, run_messages, write_bag
-from costmodel.terrain_map import TerrainMap
+from costmodel.io.h5files import read_map, read_run, write_map, write_run
+from costmodel.io.importers import gridmap_from_json
+from costmodel.io.rosbag.types import POINTCLOUD2
+from costmodel.io.rosbag.writer import DEFAULT_START_NS, cloud_message, odometry_messages, run_messages, write_bag
+from costmodel.core.terrain_map import TerrainMap
 
 
 @pytest.fixture(autouse=True)

@@ -14,8 +14,8 @@ import pytest
 from app.cli.main import main
 from conftest import shared_data
 from costmodel import TerrainMap, read_map, read_run, write_map
-from costmodel.pioneer import pioneer_run, read_heightmap
-from costmodel.importers import resample_max
+from costmodel.datasets.pioneer import pioneer_run, read_heightmap
+from costmodel.io.importers import resample_max
 
 REPO = Path(__file__).resolve().parents[1]
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"

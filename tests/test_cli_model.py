@@ -9,7 +9,7 @@ import pytest
 from test_training import synthetic_run
 
 from app.cli.main import main
-from costmodel.h5files import write_map, write_run
+from costmodel.io.h5files import write_map, write_run
 
 
 @pytest.fixture(scope="module")

@@ -1,9 +1,9 @@
 import numpy as np
 import pytest
 
-from costmodel.costs import (C_MAX, adjust, angle_raw, compute_costs, difference_raw, slope_raw,
+from costmodel.core.costs import (C_MAX, adjust, angle_raw, compute_costs, difference_raw, slope_raw,
                              tilt_deg, velocity_raw)
-from costmodel.run import Trajectory
+from costmodel.core.run import Trajectory
 
 
 def test_level_ground_costs_one():

@@ -6,14 +6,14 @@ import numpy as np
 import pytest
 import torch
 
-from costmodel.artifact import make_card
-from costmodel.dense import DenseScorer
-from costmodel.errors import ModelError
-from costmodel.features import compute_features, feature_channels
-from costmodel.model import CostModel
-from costmodel.network import CostNet
-from costmodel.samples import max_unknown_cells
-from costmodel.terrain_map import TerrainMap
+from costmodel.model.artifact import make_card
+from costmodel.model.dense import DenseScorer
+from costmodel.core.errors import ModelError
+from costmodel.model.features import compute_features, feature_channels
+from costmodel.model.cost_model import CostModel
+from costmodel.model.network import CostNet
+from costmodel.model.samples import max_unknown_cells
+from costmodel.core.terrain_map import TerrainMap
 
 RESOLUTION = 0.075
 

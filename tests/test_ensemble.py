@@ -8,10 +8,10 @@ import torch
 from test_training import synthetic_run
 
 import costmodel
-from costmodel.coverage import out_of_range
-from costmodel.ensemble import member_models, pose_predictions_sigma, sigma, train_ensemble
-from costmodel.errors import ModelError, TerrexError
-from costmodel.training import pose_predictions
+from costmodel.model.coverage import out_of_range
+from costmodel.model.ensemble import member_models, pose_predictions_sigma, sigma, train_ensemble
+from costmodel.core.errors import ModelError, TerrexError
+from costmodel.learn.training import pose_predictions
 
 
 @pytest.fixture(scope="module")
@@ -44,6 +44,26 @@ def test_parallel_members_equal_members_trained_in_this_process(runs):
     parallel = train_ensemble(runs[:3], members=2, workers=2, progress=seen.append, **kwargs)
     assert inline.card["weights_sha256"] == parallel.card["weights_sha256"]
     assert sorted(entry["member"] for entry in seen) == [0, 1]
+
+
+def test_a_parallel_training_map_trains_the_members_as_its_tasks(runs):
+    from costmodel.learn.parallel import Sequential, use_training_map
+
+    class Cluster(Sequential):          # a stand-in for Ray's map: records the tasks it ran
+        parallel = True
+        tasks: list = []
+
+        def map(self, fn, shared, items, on_done=None):
+            self.tasks.extend(items)
+            return super().map(fn, shared, items, on_done)
+
+    kwargs = dict(robot="scarab2", cost="velocity", epochs=1, seed=0)
+    inline = train_ensemble(runs[:3], members=2, workers=1, **kwargs)
+    seen = []
+    with use_training_map(Cluster()) as cluster:
+        mapped = train_ensemble(runs[:3], members=2, progress=seen.append, **kwargs)
+    assert cluster.tasks == [0, 1] and inline.card["weights_sha256"] == mapped.card["weights_sha256"]
+    assert [entry["member"] for entry in seen] == [0, 1] and all(entry["epoch"] == 1 for entry in seen)
 
 
 def test_mean_and_sigma_layers_and_the_artifact(runs, ensemble, tmp_path):

@@ -17,7 +17,7 @@ from costmodel.experiments.plan import Case, plan
 from costmodel.experiments.protocols import QUICK, ModelSpec, get_protocol
 from costmodel.experiments.scenarios import draw_scenarios, terrain_of_file
 from costmodel.experiments.tables import excess, max_excess, mean_std, summary
-from costmodel.transfer_learning import Selection
+from costmodel.learn.transfer import Selection
 
 VARIANTS = {"direct", "t0", "t4", "t8", "auto"}
 COLUMNS = VARIANTS | {"mean"}

@@ -14,8 +14,8 @@ from app.cli.main import main
 from costmodel.experiments.generalization import QUICK, terrain_folds
 from costmodel.experiments.geometric import FEATURES, LinearGeometric, pose_features
 from costmodel.experiments.scores import auc, coverage, predictor_scores, spearman
-from costmodel.run import Run, Trajectory
-from costmodel.terrain_map import TerrainMap
+from costmodel.core.run import Run, Trajectory
+from costmodel.core.terrain_map import TerrainMap
 
 
 def test_terrain_folds_hold_out_whole_terrains_once():

@@ -10,12 +10,12 @@ import numpy as np
 import pytest
 
 from app.cli.main import main
-from costmodel.costs import C_MAX
-from costmodel.costmaps import planning_costmap, resolve_model
-from costmodel.errors import ModelError, TerrexError
-from costmodel.geometric import GEOMETRIC, LIMITS, GeometricModel, builtin_model, is_builtin
-from costmodel.h5files import write_map
-from costmodel.terrain_map import TerrainMap
+from costmodel.core.costs import C_MAX
+from costmodel.model.costmaps import planning_costmap, resolve_model
+from costmodel.core.errors import ModelError, TerrexError
+from costmodel.model.geometric import GEOMETRIC, LIMITS, GeometricModel, builtin_model, is_builtin
+from costmodel.io.h5files import write_map
+from costmodel.core.terrain_map import TerrainMap
 
 RES = 0.075
 

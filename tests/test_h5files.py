@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 
 from costmodel import FormatError, Run, TerrainMap, Trajectory, read_map, read_run, write_map, write_run
-from costmodel.errors import MapError
+from costmodel.core.errors import MapError
 
 
 def make_map(h=12, w=20):
@@ -101,10 +101,10 @@ def test_all_nan_map_rejected(tmp_path):
 
 @pytest.mark.parametrize("dtype", ["<f4", ">f8", ">i2", "u1"])
 def test_gzip_layers_decode_exactly_as_hdf5_does(tmp_path, dtype):
-    # costmodel.h5safety decodes gzip chunks itself (to bound what they inflate to): every
+    # costmodel.io.h5safety decodes gzip chunks itself (to bound what they inflate to): every
     # pipeline of shuffle, fletcher32 and gzip, edge chunks and never-written chunks (fill
     # value) must give HDF5's own values
-    from costmodel.h5safety import read_array
+    from costmodel.io.h5safety import read_array
 
     rng = np.random.default_rng(1)
     data = (rng.standard_normal((37, 53)) * 100).astype(dtype)

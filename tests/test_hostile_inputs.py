@@ -22,15 +22,15 @@ import pytest
 from test_dense import random_model
 
 import hostile_files as hf
-from costmodel import budget
-from costmodel.artifact import CARD_FILE, WEIGHTS_FILE, network_from_bytes, parse_card, read_artifact, sha256
-from costmodel.budget import BudgetError
-from costmodel.errors import FormatError, MapError, ModelError
-from costmodel.h5files import file_format, read_map, read_run, write_map, write_run
-from costmodel.h5safety import MAX_DEPTH
-from costmodel.importers import gridmap_from_json, import_map
-from costmodel.json_input import parse_json
-from costmodel.terrain_map import TerrainMap
+from costmodel.core import budget
+from costmodel.model.artifact import CARD_FILE, WEIGHTS_FILE, network_from_bytes, parse_card, read_artifact, sha256
+from costmodel.core.budget import BudgetError
+from costmodel.core.errors import FormatError, MapError, ModelError
+from costmodel.io.h5files import file_format, read_map, read_run, write_map, write_run
+from costmodel.io.h5safety import MAX_DEPTH
+from costmodel.io.importers import gridmap_from_json, import_map
+from costmodel.io.json_input import parse_json
+from costmodel.core.terrain_map import TerrainMap
 from test_h5files import make_run
 
 TERREX = Path(sys.executable).with_name("terrex")
@@ -99,7 +99,7 @@ def test_too_many_links_are_refused(tmp_path, monkeypatch):
         for k in range(20):
             handle.create_group(f"extra{k}")
     read_map(path)
-    monkeypatch.setattr("costmodel.h5safety.MAX_LINKS", 10)
+    monkeypatch.setattr("costmodel.io.h5safety.MAX_LINKS", 10)
     with pytest.raises(FormatError, match="more than 10 links"):
         read_map(path)
 
@@ -125,7 +125,7 @@ def test_a_user_block_is_harmless(tmp_path):
     terrain = TerrainMap({"elevation": np.arange(12.0).reshape(3, 4)}, 0.1)
     with h5py.File(tmp_path / "ub.h5", "w", userblock_size=512) as handle:
         handle.attrs.update(format="terrex-map", version=1)
-        from costmodel.h5files import write_map_group
+        from costmodel.io.h5files import write_map_group
         write_map_group(handle.create_group("map"), terrain)
     np.testing.assert_array_equal(read_map(tmp_path / "ub.h5").layer("elevation"), terrain.layer("elevation"))
 
@@ -170,22 +170,22 @@ def hostile(tmp_path_factory) -> dict[str, Path]:
 
 
 CASES = [  # (name, call, arguments, error class, words in the message)
-    ("fill", "costmodel.h5files:read_map", {}, "costmodel.budget.BudgetError", "20000 x 20000 cells exceed"),
-    ("declared", "costmodel.h5files:read_map", {}, "costmodel.budget.BudgetError", "100000 x 100000 cells exceed"),
-    ("bomb", "costmodel.h5files:read_map", {}, "costmodel.errors.FormatError", "decompression bomb"),
-    ("chunk", "costmodel.h5files:read_map", {}, "costmodel.errors.FormatError", "chunks of 5000 x 5000"),
-    ("run", "costmodel.h5files:read_run", {}, "costmodel.budget.BudgetError", "exceed the input budget"),
-    ("png", "costmodel.importers:import_map", {"resolution": 0.1}, "costmodel.budget.BudgetError",
+    ("fill", "costmodel.io.h5files:read_map", {}, "costmodel.core.budget.BudgetError", "20000 x 20000 cells exceed"),
+    ("declared", "costmodel.io.h5files:read_map", {}, "costmodel.core.budget.BudgetError", "100000 x 100000 cells exceed"),
+    ("bomb", "costmodel.io.h5files:read_map", {}, "costmodel.core.errors.FormatError", "decompression bomb"),
+    ("chunk", "costmodel.io.h5files:read_map", {}, "costmodel.core.errors.FormatError", "chunks of 5000 x 5000"),
+    ("run", "costmodel.io.h5files:read_run", {}, "costmodel.core.budget.BudgetError", "exceed the input budget"),
+    ("png", "costmodel.io.importers:import_map", {"resolution": 0.1}, "costmodel.core.budget.BudgetError",
      "PNG of 13000 x 13000 pixels"),
-    ("pcd", "costmodel.importers:import_map", {"resolution": 0.0001001}, "costmodel.budget.BudgetError",
+    ("pcd", "costmodel.io.importers:import_map", {"resolution": 0.0001001}, "costmodel.core.budget.BudgetError",
      "cells exceed the cell budget"),
-    ("pcd_points", "costmodel.importers:import_map", {}, "costmodel.budget.BudgetError", "70000000 points"),
-    ("pcd_lzf", "costmodel.importers:import_map", {}, "costmodel.errors.FormatError", "more than the declared 12"),
-    ("pcd_line", "costmodel.importers:import_map", {}, "costmodel.errors.FormatError", "line is longer"),
-    ("npy", "costmodel.importers:import_map", {}, "costmodel.budget.BudgetError", "exceed the input budget"),
-    ("grid_map", "costmodel.importers:import_map", {}, "costmodel.budget.BudgetError", "1e+08 x 1e+08 cells"),
-    ("wide_card", "costmodel.artifact:read_artifact", {}, "costmodel.errors.ModelError", "1..1024, got 4096"),
-    ("nested_card", "costmodel.artifact:read_artifact", {}, "costmodel.errors.ModelError", "nested deeper"),
+    ("pcd_points", "costmodel.io.importers:import_map", {}, "costmodel.core.budget.BudgetError", "70000000 points"),
+    ("pcd_lzf", "costmodel.io.importers:import_map", {}, "costmodel.core.errors.FormatError", "more than the declared 12"),
+    ("pcd_line", "costmodel.io.importers:import_map", {}, "costmodel.core.errors.FormatError", "line is longer"),
+    ("npy", "costmodel.io.importers:import_map", {}, "costmodel.core.budget.BudgetError", "exceed the input budget"),
+    ("grid_map", "costmodel.io.importers:import_map", {}, "costmodel.core.budget.BudgetError", "1e+08 x 1e+08 cells"),
+    ("wide_card", "costmodel.model.artifact:read_artifact", {}, "costmodel.core.errors.ModelError", "1..1024, got 4096"),
+    ("nested_card", "costmodel.model.artifact:read_artifact", {}, "costmodel.core.errors.ModelError", "nested deeper"),
 ]
 
 

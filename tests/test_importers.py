@@ -12,13 +12,13 @@ from PIL import Image
 from skimage.color import rgb2lab
 
 from conftest import shared_data
-from costmodel.budget import BudgetError
-from costmodel.errors import FormatError, MapError, TerrexError
-from costmodel.importers import (bin_max, gridmap_from_bag, gridmap_from_json, heightmap_from_png, import_map,
+from costmodel.core.budget import BudgetError
+from costmodel.core.errors import FormatError, MapError, TerrexError
+from costmodel.io.importers import (bin_max, gridmap_from_bag, gridmap_from_json, heightmap_from_png, import_map,
                                  pointcloud_to_map, read_pcd, resample_max)
-from costmodel.importers.gridmap import message_to_dict
-from costmodel.importers.pointcloud import lzf_decompress
-from costmodel.terrain_map import TerrainMap
+from costmodel.io.importers.gridmap import message_to_dict
+from costmodel.io.importers.pointcloud import lzf_decompress
+from costmodel.core.terrain_map import TerrainMap
 
 
 # --- grid_map ----------------------------------------------------------------------------------
@@ -365,7 +365,7 @@ def assert_same_map(a: TerrainMap, b: TerrainMap) -> None:
 
 def test_import_map_chooses_by_content_whatever_the_name(tmp_path):
     from costmodel import write_map
-    from costmodel.importers import map_format
+    from costmodel.io.importers import map_format
 
     folder = shared_data("grid_map")
     native = {"resolution": 0.1, "origin": [1.0, -2.0], "frame": "odom",
@@ -397,7 +397,7 @@ def test_import_map_chooses_by_content_whatever_the_name(tmp_path):
 
 
 def test_sniff_reads_magic_numbers_and_structure():
-    from costmodel.importers.sniff import describe, sniff
+    from costmodel.io.importers.sniff import describe, sniff
 
     assert sniff(b"\x89HDF\r\n\x1a\n\0\0") == "hdf5" and sniff(b"\x89PNG\r\n\x1a\n") == "png"
     assert sniff(b"#ROSBAG V2.0\nE") == "bag" and sniff(b"\x93NUMPY\x01\x00") == "npy"
@@ -427,7 +427,7 @@ def test_sniff_reads_magic_numbers_and_structure():
     ({"resolution": 0.1, "layers": {"elevation": {"shape": [60000, 60000], "base64": ""}}}, "cell budget"),
 ])
 def test_native_json_maps_name_what_is_wrong(payload, words):
-    from costmodel.importers import map_from_json
+    from costmodel.io.importers import map_from_json
 
     with pytest.raises(TerrexError, match=re.escape(words)):
         map_from_json(payload)
@@ -436,7 +436,7 @@ def test_native_json_maps_name_what_is_wrong(payload, words):
 def test_native_json_base64_and_nested_layers_agree():
     import base64
 
-    from costmodel.importers import map_from_json
+    from costmodel.io.importers import map_from_json
 
     values = np.array([[0.0, 0.25], [np.nan, 2.0]], dtype=np.float32)
     nested = map_from_json({"resolution": 0.5, "layers": {"elevation": [[0.0, 0.25], [None, 2.0]]}})

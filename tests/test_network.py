@@ -7,10 +7,10 @@ import pytest
 import torch
 from torch import nn
 
-from costmodel.errors import MapError, ModelError
-from costmodel.features import compute_features, feature_channels, unknown_cells
-from costmodel.network import Architecture, CostNet, check_window, name_aware_adapter
-from costmodel.samples import cell_windows, corner_windows, window_start, windows_on_map
+from costmodel.core.errors import MapError, ModelError
+from costmodel.model.features import compute_features, feature_channels, unknown_cells
+from costmodel.model.network import Architecture, CostNet, check_window, name_aware_adapter
+from costmodel.model.samples import cell_windows, corner_windows, window_start, windows_on_map
 
 CHANNELS = ["elevation", "a", "b"]
 FEATURES = feature_channels(CHANNELS)

@@ -11,17 +11,17 @@ import torch
 from test_dense import RESOLUTION, every_cell, random_map
 from test_training import synthetic_run
 
-from costmodel.artifact import make_card
-from costmodel.budget import BudgetError, max_cells, set_max_cells
-from costmodel.errors import ModelError
-from costmodel.features import compute_features, feature_channels
-from costmodel.model import CostModel, load_model
-from costmodel.network import CostNet
-from costmodel.oriented import bin_heading, heading_windows
-from costmodel.robots import RobotProfile
-from costmodel.samples import extract_samples
-from costmodel.terrain_map import TerrainMap
-from costmodel.training import evaluate, train
+from costmodel.model.artifact import make_card
+from costmodel.core.budget import BudgetError, max_cells, set_max_cells
+from costmodel.core.errors import ModelError
+from costmodel.model.features import compute_features, feature_channels
+from costmodel.model.cost_model import CostModel, load_model
+from costmodel.model.network import CostNet
+from costmodel.model.oriented import bin_heading, heading_windows
+from costmodel.core.robots import RobotProfile
+from costmodel.model.samples import extract_samples
+from costmodel.core.terrain_map import TerrainMap
+from costmodel.learn.training import evaluate, train
 
 
 def oriented_model(channels: list[str], window: int, *, frame: str = "robot", ahead: int = 0,
@@ -90,9 +90,9 @@ def test_oriented_costmap_equals_scoring_each_rotated_window_alone(channels, win
 
 
 def test_oriented_costmap_is_exact_far_from_the_frame_origin_and_across_band_seams(monkeypatch):
-    import costmodel.dense
+    import costmodel.model.dense
 
-    monkeypatch.setattr(costmodel.dense, "BAND", 16)     # many bands, so their seams are tested
+    monkeypatch.setattr(costmodel.model.dense, "BAND", 16)     # many bands, so their seams are tested
     model = oriented_model(["elevation"], 8, headings=8)
     base = random_map((60, 70), ["elevation"])
     terrain = TerrainMap(base.layers, RESOLUTION, origin_x=512_345.6, origin_y=5_412_345.1)   # UTM-like
@@ -323,7 +323,7 @@ def test_gpu_oriented_costmap_equals_the_reference():
 
 def test_cli_costmap_selects_headings_and_records_k(tmp_path, capsys):
     from app.cli.main import main
-    from costmodel.h5files import write_run
+    from costmodel.io.h5files import write_run
 
     run_file = write_run(tmp_path / "run.h5", synthetic_run(5, size=40, poses=200))
     model = oriented_model(["elevation", "a", "b"], 8, headings=8)

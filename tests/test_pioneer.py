@@ -8,13 +8,13 @@ import pytest
 
 from conftest import shared_data
 from costmodel import POSE_RATE_HZ, read_run
-from costmodel.costs import adjust
-from costmodel.errors import FormatError
+from costmodel.core.costs import adjust
+from costmodel.core.errors import FormatError
 from app.cli.main import main
-from costmodel.importers.heightmap import read_heightmap_image
-from costmodel.pioneer import (INFERRED_HEIGHT_SCALES_M, MAPPINGS, V_CMD, fit_height_scale, footprint_slopes,
+from costmodel.io.importers.heightmap import read_heightmap_image
+from costmodel.datasets.pioneer import (INFERRED_HEIGHT_SCALES_M, MAPPINGS, V_CMD, fit_height_scale, footprint_slopes,
                                height_scales, import_pioneer, read_heightmap, read_run_csv, tilt_correlations)
-from costmodel.terrain_map import TerrainMap
+from costmodel.core.terrain_map import TerrainMap
 
 # 4 runs on each of the 11 heightmaps: enough poses (~38,000) for a stable correlation, fast
 # (with the heightmaps' own heights, 2 runs each gave a pitch correlation of only 0.54: the bar

@@ -22,7 +22,7 @@ ray = pytest.importorskip("ray", reason="Ray is not installed (pip install -e '.
 import costmodel  # noqa: E402
 from app.cli.main import main  # noqa: E402
 from costmodel import write_run  # noqa: E402
-from costmodel.errors import TerrexError  # noqa: E402
+from costmodel.core.errors import TerrexError  # noqa: E402
 from costmodel.experiments.experiment import pools_of  # noqa: E402
 from costmodel.experiments.plan import Task, plan  # noqa: E402
 from costmodel.experiments.protocols import get_protocol  # noqa: E402
@@ -30,7 +30,7 @@ from costmodel.experiments.ray_executor import RayExecutor  # noqa: E402
 from costmodel.experiments.runner import run_tasks  # noqa: E402
 from costmodel.experiments.scenarios import draw_scenarios  # noqa: E402
 from costmodel.experiments.tasks import RESULT_FILE, make_spec, model_dir, task_key  # noqa: E402
-from costmodel.ray_support import connect, parallel_trainings  # noqa: E402
+from costmodel.learn.ray_support import connect, parallel_trainings  # noqa: E402
 from test_training import synthetic_run  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]

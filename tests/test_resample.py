@@ -1,4 +1,4 @@
-"""costmodel.resample: the rules (max / mean / more than half unknown / nearest), costmaps at any
+"""costmodel.core.resample: the rules (max / mean / more than half unknown / nearest), costmaps at any
 resolution, and training on runs at another resolution than the robot's."""
 
 from __future__ import annotations
@@ -8,9 +8,9 @@ import pytest
 from test_training import synthetic_run
 
 import costmodel
-from costmodel.budget import BudgetError, max_cells, set_max_cells
-from costmodel.resample import model_costmap, resample, resample_array, runs_at_resolution
-from costmodel.terrain_map import TerrainMap
+from costmodel.core.budget import BudgetError, max_cells, set_max_cells
+from costmodel.core.resample import model_costmap, resample, resample_array, runs_at_resolution
+from costmodel.core.terrain_map import TerrainMap
 
 
 def test_coarser_takes_max_elevation_mean_colour_and_half_unknown_rule():

@@ -9,12 +9,12 @@ import numpy as np
 import pytest
 from conftest import shared_data
 
-from costmodel import ros_outputs
-from costmodel.errors import MapError
-from costmodel.importers import gridmap_from_bag, gridmap_from_json
-from costmodel.rosbag.reader import list_topics, open_bag
-from costmodel.rosbag.writer import OUTPUT_TOPICS, mcap_bytes, output_messages, write_bag
-from costmodel.terrain_map import TerrainMap
+from costmodel.io import ros_outputs
+from costmodel.core.errors import MapError
+from costmodel.io.importers import gridmap_from_bag, gridmap_from_json
+from costmodel.io.rosbag.reader import list_topics, open_bag
+from costmodel.io.rosbag.writer import OUTPUT_TOPICS, mcap_bytes, output_messages, write_bag
+from costmodel.core.terrain_map import TerrainMap
 
 
 def sample_map(height: int = 7, width: int = 11) -> TerrainMap:
@@ -125,7 +125,7 @@ def test_mcap_bag_holds_map_costmap_and_path(tmp_path):
                       OUTPUT_TOPICS["costmap"]: ("nav_msgs/msg/OccupancyGrid", 1),
                       OUTPUT_TOPICS["nav2_costmap"]: ("nav2_msgs/msg/Costmap", 1),
                       OUTPUT_TOPICS["path"]: ("nav_msgs/msg/Path", 1)}
-    from costmodel.importers.gridmap import message_to_dict
+    from costmodel.io.importers.gridmap import message_to_dict
 
     with open_bag(bag) as reader:
         messages = {c.topic: reader.deserialize(raw, c.msgtype) for c, _, raw in reader.messages()}

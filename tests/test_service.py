@@ -152,7 +152,7 @@ def test_maps_in_every_encoding(client, sim_run_files):  # noqa: F811
 
 
 def test_grid_map_json(client):
-    importers = pytest.importorskip("costmodel.importers", reason="map importers not landed")
+    importers = pytest.importorskip("costmodel.io.importers", reason="map importers not landed")
     # A 4 x 3 cell grid_map; the importer owns the conventions, this checks the hand-over.
     message = {"header": {"frame_id": "odom"}, "info": {"resolution": 0.1, "length_x": 0.4, "length_y": 0.3,
                "pose": {"position": {"x": 0.0, "y": 0.0, "z": 0.0},
@@ -175,7 +175,7 @@ def test_grid_map_json(client):
 
 
 def test_point_cloud_upload_goes_through_the_importer(client, tmp_path):
-    importers = pytest.importorskip("costmodel.importers", reason="map importers not landed")
+    importers = pytest.importorskip("costmodel.io.importers", reason="map importers not landed")
     points = np.random.default_rng(1).uniform([0, 0, 0], [2, 1, 0.3], size=(5000, 3))
     path = tmp_path / "cloud.npy"
     np.save(path, points)

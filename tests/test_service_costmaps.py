@@ -13,9 +13,9 @@ from test_service import assert_problem
 from test_service_harness import Server, client, map_json, sim_run_files  # noqa: F401
 
 from costmodel import read_map
-from costmodel.geometric import GeometricModel
-from costmodel.importers import gridmap_from_json
-from costmodel.resample import model_costmap, resample
+from costmodel.model.geometric import GeometricModel
+from costmodel.io.importers import gridmap_from_json
+from costmodel.core.resample import model_costmap, resample
 
 GEOMETRIC = "builtin:geometric"
 
@@ -114,7 +114,8 @@ def test_a_map_at_another_resolution_is_resampled(client, spot_map):  # noqa: F8
 
 
 def test_ros_formats(client, spot_map):  # noqa: F811
-    from costmodel import TerrainMap, ros_outputs
+    from costmodel import TerrainMap
+    from costmodel.io import ros_outputs
 
     terrain = TerrainMap({"elevation": spot_map}, 0.075)
     map_id = post_map(client, spot_map)

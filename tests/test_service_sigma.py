@@ -10,7 +10,7 @@ import pytest
 from test_service_harness import Server, map_json, upload_model
 from test_training import synthetic_run
 
-from costmodel.ensemble import member_models, train_ensemble
+from costmodel.model.ensemble import member_models, train_ensemble
 
 
 @pytest.fixture(scope="module")
@@ -45,7 +45,7 @@ def test_sigma_layer_in_every_format_but_the_occupancy_grid(served):
         grid = client.get(f"{link}?format=occupancy_grid").json()
         assert len(grid["data"]) == mean.size
         # the GridMap carries σ as its cost_sigma layer beside the cost
-        from costmodel.importers import gridmap_from_json
+        from costmodel.io.importers import gridmap_from_json
 
         gridmap = gridmap_from_json(client.get(f"{link}?format=grid_map").json())
         assert gridmap.channels[-2:] == ["cost", "cost_sigma"]

@@ -1,5 +1,5 @@
 """Map uploads to a real ``terrex serve`` are read by their content, whatever the file is called
-(app/service/map_payloads.py over costmodel.importers): the same map as the importer reads
+(app/service/map_payloads.py over costmodel.io.importers): the same map as the importer reads
 from the original file, and a clear 4xx for bad content."""
 
 from __future__ import annotations
@@ -12,7 +12,7 @@ from test_service_harness import Server
 
 from conftest import shared_data
 from costmodel import TerrainMap, write_map
-from costmodel.importers import import_map
+from costmodel.io.importers import import_map
 
 PROBLEM = "application/problem+json"
 

@@ -10,14 +10,14 @@ from scipy import ndimage, stats
 
 from app.cli.main import main
 from costmodel import read_run
-from costmodel.costs import C_MAX, adjust, compute_costs, tilt_deg
-from costmodel.errors import TerrexError
-from costmodel.robots import get_robot
-from costmodel.run import POSE_RATE_HZ
+from costmodel.core.costs import C_MAX, adjust, compute_costs, tilt_deg
+from costmodel.core.errors import TerrexError
+from costmodel.core.robots import get_robot
+from costmodel.core.run import POSE_RATE_HZ
 from costmodel.sim import AREA_NAMES, generate_terrain, get_body, simulate_run, simulate_runs
 from costmodel.sim.physics import terrain_response
 from costmodel.sim.terrain import SimTerrain
-from costmodel.terrain_map import TerrainMap
+from costmodel.core.terrain_map import TerrainMap
 
 
 def uniform_terrain(ground: np.ndarray, *, vegetation: float = 0.0, softness: float = 0.0,

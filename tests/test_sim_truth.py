@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 
 from app.cli.main import main
-from costmodel.costs import C_MAX, adjust
-from costmodel.errors import TerrexError
-from costmodel.h5files import read_run, read_truth, write_run
+from costmodel.core.costs import C_MAX, adjust
+from costmodel.core.errors import TerrexError
+from costmodel.io.h5files import read_run, read_truth, write_run
 from costmodel.sim import generate_terrain, simulate_run
 from costmodel.sim.truth import floor_rmse, pose_values, stuck_mask, truth_fields
 from tests.test_sim import uniform_terrain
@@ -102,8 +102,8 @@ def test_simulate_truth_writes_truth_that_training_never_reads(tmp_path, capsys)
 
 
 def test_truth_of_the_wrong_shape_is_refused(tmp_path):
-    from costmodel.errors import FormatError
-    from costmodel.h5files import TruthLayer
+    from costmodel.core.errors import FormatError
+    from costmodel.io.h5files import TruthLayer
 
     run = simulate_run(generate_terrain(1, size_m=6), "spot", 1)
     with pytest.raises(FormatError, match=r"truth 'angle' has shape \(4, 10, 10\)"):

@@ -15,7 +15,7 @@ from app.db import StoreBusy
 from app.refs import ModelRef, parse_ref
 from app.store import Conflict, NotFound, Store, map_digest
 from costmodel import ROBOTS, TerrainMap, write_map
-from costmodel.errors import FormatError, ModelError, TerrexError
+from costmodel.core.errors import FormatError, ModelError, TerrexError
 from test_service_harness import model_dirs, sim_run_files  # noqa: F401
 
 
@@ -181,7 +181,7 @@ def test_costmap_cache_follows_maps_and_models(store, model_dirs):  # noqa: F811
 
 
 def test_robot_profiles_are_seeded_and_replaceable(store):
-    from costmodel.profiles import profile_from_dict
+    from costmodel.io.profiles import profile_from_dict
 
     assert [r["name"] for r in store.list_robots()] == ["pioneer3at", "scarab2", "spot"]
     assert store.get_robot("spot")["builtin"] and store.get_robot("spot")["window"] == 16

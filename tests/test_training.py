@@ -8,15 +8,15 @@ import torch
 from scipy import ndimage
 
 import costmodel
-from costmodel.errors import TerrexError
-from costmodel.features import feature_channels
-from costmodel.network import CostNet
-from costmodel.run import Run, Trajectory
-from costmodel.samples import extract_samples
-from costmodel.terrain_map import TerrainMap
-from costmodel.augment import GROUPS, transform
-from costmodel.features import compute_features
-from costmodel.training import (DEFAULT_RECIPE, THESIS_RECIPE, TRAIN_OPTIONS, fit, plot_learning_curve, rmse,
+from costmodel.core.errors import TerrexError
+from costmodel.model.features import feature_channels
+from costmodel.model.network import CostNet
+from costmodel.core.run import Run, Trajectory
+from costmodel.model.samples import extract_samples
+from costmodel.core.terrain_map import TerrainMap
+from costmodel.learn.augment import GROUPS, transform
+from costmodel.model.features import compute_features
+from costmodel.learn.training import (DEFAULT_RECIPE, THESIS_RECIPE, TRAIN_OPTIONS, fit, plot_learning_curve, rmse,
                                 run_digest, split_runs, terrain_of, validation_split)
 
 RESOLUTION = 0.075

@@ -10,11 +10,11 @@ import torch
 
 import costmodel
 from app.cli.main import main
-from costmodel.errors import TerrexError
-from costmodel.features import feature_channels
-from costmodel.h5files import write_run
+from costmodel.core.errors import TerrexError
+from costmodel.model.features import feature_channels
+from costmodel.io.h5files import write_run
 from costmodel.sim import generate_terrain, simulate_run
-from costmodel.transfer_learning import (DIRECT, Selection, decide, fold_splits, make_student, prob_lower_rmse,
+from costmodel.learn.transfer import (DIRECT, Selection, decide, fold_splits, make_student, prob_lower_rmse,
                                          student_network, student_split, train_variant, transfer)
 
 ELEVATION = ("elevation",)

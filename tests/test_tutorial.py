@@ -11,8 +11,8 @@ from pathlib import Path
 import numpy as np
 
 from app.cli.main import main
-from costmodel.importers import gridmap_from_json
-from costmodel.rosbag import list_topics
+from costmodel.io.importers import gridmap_from_json
+from costmodel.io.rosbag import list_topics
 
 TUTORIAL = Path(__file__).resolve().parents[1] / "docs" / "tutorial-your-robot.md"
 

@@ -55,8 +55,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def import_bag_command(args: argparse.Namespace) -> int:
-    from costmodel.errors import TerrexError
-    from costmodel.rosbag import list_topics
+    from costmodel.core.errors import TerrexError
+    from costmodel.io.rosbag import list_topics
 
     if args.list:
         topics = list_topics(args.bag)
@@ -73,14 +73,14 @@ def import_bag_command(args: argparse.Namespace) -> int:
     robot = robot_profile(args.robot, args.profiles)
     terrain = None
     if args.map_file:
-        from costmodel.importers import import_map
+        from costmodel.io.importers import import_map
 
         terrain = import_map(args.map_file)
     tf = _pair(args.tf, "--tf", "WORLD,BODY") if args.tf else None
     feet = tuple(parse_csv_list(args.feet)) if args.feet else None
     result = _import(args, robot, tf, feet, terrain)
 
-    from costmodel.h5files import write_run
+    from costmodel.io.h5files import write_run
 
     stem = Path(args.bag.rstrip("/")).stem
     written = []
@@ -101,7 +101,7 @@ def import_bag_command(args: argparse.Namespace) -> int:
 def _import(args: argparse.Namespace, robot, tf, feet, terrain):
     from tqdm import tqdm
 
-    from costmodel.rosbag import import_bag
+    from costmodel.io.rosbag import import_bag
 
     bars: list = []
 
@@ -121,7 +121,7 @@ def _import(args: argparse.Namespace, robot, tf, feet, terrain):
 
 
 def _pair(text: str, option: str, what: str) -> tuple[str, str]:
-    from costmodel.errors import TerrexError
+    from costmodel.core.errors import TerrexError
 
     parts = parse_csv_list(text) or []
     if len(parts) != 2:
@@ -130,8 +130,8 @@ def _pair(text: str, option: str, what: str) -> tuple[str, str]:
 
 
 def export_bag_command(args: argparse.Namespace) -> int:
-    from costmodel.h5files import read_run
-    from costmodel.rosbag.writer import run_messages, write_bag
+    from costmodel.io.h5files import read_run
+    from costmodel.io.rosbag.writer import run_messages, write_bag
     from costmodel.sim import BODIES
 
     run = read_run(args.run)

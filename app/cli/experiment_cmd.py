@@ -36,7 +36,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def experiment_command(args: argparse.Namespace) -> int:
-    from costmodel.errors import TerrexError
+    from costmodel.core.errors import TerrexError
     from costmodel.experiments import run_experiment
     from costmodel.experiments.ray_executor import ray_executor
 

@@ -13,8 +13,8 @@ import importlib
 import os
 import sys
 
-from costmodel import budget
-from costmodel.errors import TerrexError
+from costmodel.core import budget
+from costmodel.core.errors import TerrexError
 
 # One line per command module; each adds its own sub-commands.
 COMMAND_MODULES: tuple[str, ...] = (

@@ -48,7 +48,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 def add_format_option(parser: argparse.ArgumentParser) -> None:
     """``--format``: the map format, when the file's content should not decide it."""
-    from costmodel.importers.sniff import FORMAT_SUFFIXES
+    from costmodel.io.importers.sniff import FORMAT_SUFFIXES
 
     parser.add_argument("--format", choices=tuple(FORMAT_SUFFIXES), metavar="FORMAT",
                         help=f"read SRC as this format ({', '.join(FORMAT_SUFFIXES)}; default: from its content, "
@@ -69,8 +69,8 @@ def summary(terrain) -> dict:
 
 
 def import_command(args: argparse.Namespace) -> int:
-    from costmodel.h5files import write_map
-    from costmodel.importers import import_map
+    from costmodel.io.h5files import write_map
+    from costmodel.io.importers import import_map
 
     terrain = import_map(args.src, resolution=args.resolution, height_scale=args.height_scale, format=args.format)
     write_map(args.out, terrain)
@@ -81,10 +81,10 @@ def import_command(args: argparse.Namespace) -> int:
 def resample_command(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from costmodel.errors import TerrexError
-    from costmodel.h5files import write_map
-    from costmodel.importers import import_map, map_format
-    from costmodel.resample import resample
+    from costmodel.core.errors import TerrexError
+    from costmodel.io.h5files import write_map
+    from costmodel.io.importers import import_map, map_format
+    from costmodel.core.resample import resample
 
     if not Path(args.src).is_file():
         raise TerrexError(f"{args.src}: no such file")
@@ -103,7 +103,7 @@ def resample_command(args: argparse.Namespace) -> int:
 
 def show_command(args: argparse.Namespace) -> int:
     from costmodel import render
-    from costmodel.importers import read_map_source
+    from costmodel.io.importers import read_map_source
 
     terrain, _ = read_map_source(args.map)
     terrain.require_known("elevation")

@@ -13,9 +13,9 @@ COSTMAP_FORMATS = ("npy", "grid_map", "grid_map_ros1", "nav2_costmap", "occupanc
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     """Add the ``train``, ``eval`` and ``costmap`` commands."""
-    from costmodel.ros_outputs import FREE_COST, LETHAL_COST
-    from costmodel.recipe import DEFAULT_RECIPE as recipe
-    from costmodel.recipe import FALLBACKS, LOSSES
+    from costmodel.io.ros_outputs import FREE_COST, LETHAL_COST
+    from costmodel.learn.recipe import DEFAULT_RECIPE as recipe
+    from costmodel.learn.recipe import FALLBACKS, LOSSES
 
     train = subparsers.add_parser(
         "train", help="train a robot's cost model on run files",
@@ -114,7 +114,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 def run_files(paths: list[str]) -> list[Path]:
     """The run files named by ``paths``: files as given, folders expanded to their sorted *.h5."""
-    from costmodel.errors import TerrexError
+    from costmodel.core.errors import TerrexError
 
     files: list[Path] = []
     for text in paths:
@@ -133,7 +133,7 @@ def run_files(paths: list[str]) -> list[Path]:
 
 def load_runs(paths: list[str]) -> list:
     """The runs of :func:`run_files` ``(paths)``, read and validated."""
-    from costmodel.h5files import read_run
+    from costmodel.io.h5files import read_run
 
     return [read_run(path) for path in run_files(paths)]
 
@@ -166,9 +166,9 @@ class EpochBar:
 
 def train_command(args: argparse.Namespace) -> int:
     import costmodel
-    from costmodel.errors import TerrexError
-    from costmodel.profiles import with_profile
-    from costmodel.training import plot_learning_curve
+    from costmodel.core.errors import TerrexError
+    from costmodel.io.profiles import with_profile
+    from costmodel.learn.training import plot_learning_curve
 
     if args.ensemble < 1 or args.workers < 1:
         raise TerrexError(f"--ensemble and --workers must be at least 1, got {args.ensemble} and {args.workers}")
@@ -184,7 +184,7 @@ def train_command(args: argparse.Namespace) -> int:
     common = dict(robot=args.robot, cost=cost, channels=parse_csv_list(args.channels), epochs=args.epochs,
                   seed=args.seed, **options)
     if args.ensemble > 1:
-        from costmodel.ensemble import train_ensemble
+        from costmodel.model.ensemble import train_ensemble
 
         with EpochBar(args.epochs * args.ensemble, f"train {args.robot} {cost} x{args.ensemble}") as progress:
             model = train_ensemble(runs, members=args.ensemble, workers=args.workers, progress=progress, **common)
@@ -257,7 +257,7 @@ def write_predictions(path: Path, model, paths: list[Path], runs: list) -> Path:
 
     import numpy as np
 
-    from costmodel.ensemble import pose_predictions_sigma
+    from costmodel.model.ensemble import pose_predictions_sigma
 
     def text(value: float) -> str:
         return repr(float(value)) if np.isfinite(value) else ""
@@ -281,11 +281,11 @@ def costmap_command(args: argparse.Namespace) -> int:
 
     import numpy as np
 
-    from costmodel.costmaps import resolve_model
-    from costmodel.coverage import out_of_range
-    from costmodel.errors import TerrexError
-    from costmodel.importers import read_map_source
-    from costmodel.resample import model_costmap
+    from costmodel.model.costmaps import resolve_model
+    from costmodel.model.coverage import out_of_range
+    from costmodel.core.errors import TerrexError
+    from costmodel.io.importers import read_map_source
+    from costmodel.core.resample import model_costmap
 
     model = resolve_model(args.model, args.robot)
     terrain, run = read_map_source(args.map)
@@ -328,8 +328,8 @@ def costmap_command(args: argparse.Namespace) -> int:
 def inflation_radius(option: str | None, model) -> float | None:
     """``--inflate``: None (off), metres, or half the width of the model's robot's footprint
     (the profile in its card, or the built-in robot's)."""
-    from costmodel.errors import TerrexError
-    from costmodel.robots import ROBOTS
+    from costmodel.core.errors import TerrexError
+    from costmodel.core.robots import ROBOTS
 
     if option is None:
         return None
@@ -352,13 +352,13 @@ def write_costmap(path: Path, fmt: str, costs, grid, *, free: float, lethal: flo
 
     import numpy as np
 
-    from costmodel import ros_outputs
+    from costmodel.io import ros_outputs
 
     path.parent.mkdir(parents=True, exist_ok=True)
     if fmt == "npy":
         np.save(path, costs)
     elif fmt == "mcap":
-        from costmodel.rosbag.writer import output_messages, write_bag
+        from costmodel.io.rosbag.writer import output_messages, write_bag
 
         write_bag(path, output_messages(grid, costs, free=free, lethal=lethal, inflation_m=inflation_m),
                   ros=2, storage="mcap")

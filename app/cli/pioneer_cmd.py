@@ -33,8 +33,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def import_pioneer_command(args: argparse.Namespace) -> int:
-    from costmodel.errors import TerrexError
-    from costmodel.pioneer import V_CMD, import_pioneer
+    from costmodel.core.errors import TerrexError
+    from costmodel.datasets.pioneer import V_CMD, import_pioneer
 
     v_cmd = V_CMD if args.v_cmd is None else args.v_cmd
     if not v_cmd > 0:
@@ -54,7 +54,7 @@ def import_pioneer_command(args: argparse.Namespace) -> int:
 
 def parse_height_scales(items: list[str]) -> dict[str, float]:
     """``--height-scale NAME=Z`` arguments as ``{NAME: Z}``; a clear error for a malformed one."""
-    from costmodel.errors import TerrexError
+    from costmodel.core.errors import TerrexError
 
     scales: dict[str, float] = {}
     for item in items:
@@ -73,7 +73,7 @@ def write_figures(data_dir: Path, run_files: list[Path], folder: Path, pattern: 
     import numpy as np
 
     from costmodel import read_run, render
-    from costmodel.pioneer import MAPPINGS, tilt_correlations, tilt_pairs
+    from costmodel.datasets.pioneer import MAPPINGS, tilt_correlations, tilt_pairs
 
     correlations = tilt_correlations(data_dir, pattern=pattern)
     runs = [read_run(path) for path in run_files]

@@ -6,7 +6,7 @@ from __future__ import annotations
 import argparse
 
 from app.cli.common import print_json
-from costmodel.errors import TerrexError
+from costmodel.core.errors import TerrexError
 
 # planner.objectives.OBJECTIVES, repeated: importing planner loads numba, which `terrex --help` avoids
 OBJECTIVES = ("cell_sum", "cost_distance")
@@ -82,8 +82,8 @@ def load_costmap(path: str, layer: str = "cost"):
     """``(costmap, grid)``: a .npy array ``[H, W]`` or ``[K, H, W]`` (grid None; its header
     checked against the cell budget before the data are read, never unpickled), or the
     ``layer`` of a grid_map JSON (grid: that map, its layers without the costmap's)."""
-    from costmodel.budget import check_map_cells, check_output_values
-    from costmodel.npyfile import read_npy
+    from costmodel.core.budget import check_map_cells, check_output_values
+    from costmodel.io.npyfile import read_npy
 
     if path.lower().endswith(".json"):
         return _gridmap_costmap(path, layer)
@@ -105,9 +105,9 @@ def load_costmap(path: str, layer: str = "cost"):
 
 
 def _gridmap_costmap(path: str, layer: str):
-    from costmodel.importers import gridmap_from_json
-    from costmodel.json_input import parse_json
-    from costmodel.terrain_map import TerrainMap
+    from costmodel.io.importers import gridmap_from_json
+    from costmodel.io.json_input import parse_json
+    from costmodel.core.terrain_map import TerrainMap
 
     with open(path, "rb") as handle:
         message = parse_json(handle.read(), path)
@@ -133,8 +133,8 @@ def costs_to_plan(args: argparse.Namespace):
         raise TerrexError("--map needs --model (a model folder, or builtin:geometric with --robot)")
     if args.sigma is not None:
         raise TerrexError("--sigma goes with --costmap; with --map the model gives σ when it has one")
-    from costmodel.costmaps import planning_costmap, resolve_model
-    from costmodel.importers import read_map_source
+    from costmodel.model.costmaps import planning_costmap, resolve_model
+    from costmodel.io.importers import read_map_source
 
     model = resolve_model(args.model, args.robot)
     terrain, _ = read_map_source(args.map)
@@ -199,12 +199,12 @@ def write_path(out: str, fmt: str, xy, yaw, grid, costmap) -> None:
     import json
     from pathlib import Path
 
-    from costmodel import ros_outputs
+    from costmodel.io import ros_outputs
 
     target = Path(out)
     target.parent.mkdir(parents=True, exist_ok=True)
     if fmt == "mcap":
-        from costmodel.rosbag.writer import output_messages, write_bag
+        from costmodel.io.rosbag.writer import output_messages, write_bag
 
         write_bag(target, output_messages(grid, costmap, path_xy=xy, path_yaw=yaw), ros=2, storage="mcap")
         return

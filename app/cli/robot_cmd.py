@@ -21,7 +21,7 @@ def add_profiles_option(parser: argparse.ArgumentParser) -> None:
 
 def robot_profile(name: str, profiles: Path | None):
     """Robot ``name``: built in, or from the profiles folder (then known to training)."""
-    from costmodel.profiles import use_robot
+    from costmodel.io.profiles import use_robot
 
     return use_robot(name, profiles)
 
@@ -74,7 +74,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def _footprint(text: str) -> list:
-    from costmodel.profiles import ProfileError
+    from costmodel.io.profiles import ProfileError
 
     parts = parse_csv_list(text) or []
     if len(parts) != 2:
@@ -86,7 +86,7 @@ def _footprint(text: str) -> list:
 
 
 def add_command(args: argparse.Namespace) -> int:
-    from costmodel.profiles import ProfileStore, profile_from_dict
+    from costmodel.io.profiles import ProfileStore, profile_from_dict
 
     data = {"window": args.window, "channels": parse_csv_list(args.channels),
             "cost_methods": parse_csv_list(args.methods), "footprint": _footprint(args.footprint),
@@ -102,8 +102,8 @@ def add_command(args: argparse.Namespace) -> int:
 
 
 def list_command(args: argparse.Namespace) -> int:
-    from costmodel.profiles import ProfileStore
-    from costmodel.robots import ROBOTS
+    from costmodel.io.profiles import ProfileStore
+    from costmodel.core.robots import ROBOTS
 
     store = ProfileStore(args.profiles)
     rows = [(profile, "built-in") for profile in ROBOTS.values()]
@@ -118,14 +118,14 @@ def list_command(args: argparse.Namespace) -> int:
 
 
 def show_command(args: argparse.Namespace) -> int:
-    from costmodel.profiles import ProfileStore
+    from costmodel.io.profiles import ProfileStore
 
     print_json(ProfileStore(args.profiles).get(args.name).to_dict())
     return 0
 
 
 def remove_command(args: argparse.Namespace) -> int:
-    from costmodel.profiles import ProfileStore
+    from costmodel.io.profiles import ProfileStore
 
     path = ProfileStore(args.profiles).remove(args.name)
     print(f"removed robot {args.name} ({path})")

@@ -50,7 +50,7 @@ def serve(args: argparse.Namespace) -> int:
     ray_session = None
     if settings.jobs != "local":  # join (or start) Ray now: a bad address is one error line, not a failed start
         from app.ray_jobs import parse_jobs
-        from costmodel.ray_support import connect
+        from costmodel.learn.ray_support import connect
 
         ray_session = connect(parse_jobs(settings.jobs))
         print(f"Training and transfer jobs run on Ray ({ray_session.address}, {ray_session.cpus} CPUs)", flush=True)

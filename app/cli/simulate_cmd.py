@@ -42,8 +42,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 def _simulate(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
-    from costmodel.errors import TerrexError
-    from costmodel.h5files import write_run
+    from costmodel.core.errors import TerrexError
+    from costmodel.io.h5files import write_run
     from costmodel.sim import iter_rollouts, truth_fields
 
     if args.truth and (args.truth_headings < 1 or args.truth_draws < 2):

@@ -50,7 +50,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 class ProcessMap:
-    """A training map (``costmodel.parallel``) over ``workers`` spawned processes with one torch
+    """A training map (``costmodel.learn.parallel``) over ``workers`` spawned processes with one torch
     thread each: auto's four candidates are independent trainings, and on two cores two at a
     time take about half the wall time of one after another (the models are the same: every
     training seeds itself)."""
@@ -103,11 +103,11 @@ class StageBar(EpochBar):
 
 def transfer_command(args: argparse.Namespace) -> int:
     import costmodel
-    from costmodel.errors import TerrexError
-    from costmodel.parallel import Sequential, use_training_map
-    from costmodel.profiles import with_profile
-    from costmodel.training import plot_learning_curve
-    from costmodel.transfer_learning import auto_stages
+    from costmodel.core.errors import TerrexError
+    from costmodel.learn.parallel import Sequential, use_training_map
+    from costmodel.io.profiles import with_profile
+    from costmodel.learn.training import plot_learning_curve
+    from costmodel.learn.transfer import auto_stages
 
     profile = robot_profile(args.robot, args.profiles)
     cost = args.cost or profile.default_cost
@@ -139,7 +139,7 @@ def transfer_command(args: argparse.Namespace) -> int:
                     "validation": auto["validation"] if auto else card["metrics"]["val"]})
         return 0
     if auto:
-        from costmodel.transfer_learning import Selection
+        from costmodel.learn.transfer import Selection
 
         print(Selection(**{key: auto[key] for key in ("choice", "best_transfer", "prob_better", "confidence", "split",
                                                       "validation_groups", "validation_blocks", "min_blocks",

@@ -34,8 +34,8 @@ from app.service.scoring import Scorer
 from app.service.settings import Settings
 from app.service.work import WorkPool
 from app.store import Store
-from costmodel.budget import max_cells, set_max_cells
-from costmodel.errors import TerrexError
+from costmodel.core.budget import max_cells, set_max_cells
+from costmodel.core.errors import TerrexError
 
 log = logging.getLogger("terrex.service")
 

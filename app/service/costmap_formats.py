@@ -1,10 +1,10 @@
 """A costmap as JSON, ``.npy``, PNG, or a streamed ``nav_msgs/OccupancyGrid``.
 
-OccupancyGrid scaling: ``costmodel.ros_outputs.occupancy_values`` (docs/api.md), with
+OccupancyGrid scaling: ``costmodel.io.ros_outputs.occupancy_values`` (docs/api.md), with
 ``free = 1`` (the lowest cost of easy terrain, thesis Eq. 6-10) and ``lethal = c_max = 10``
 (the Eq. 9 bound) by default; unknown (NaN) cells become −1. Rows run from the bottom row
 up, x fastest, the same order as OccupancyGrid's ``data`` from its origin (the lower-left
-corner). The other ROS formats are ``costmodel.ros_outputs``' messages as they are.
+corner). The other ROS formats are ``costmodel.io.ros_outputs``' messages as they are.
 
 The JSON formats are written a block of rows at a time (:func:`json_with_data`), so a large
 costmap never exists as one Python list or one JSON string; a PNG draws at most
@@ -22,7 +22,7 @@ from collections.abc import Iterable, Iterator
 import numpy as np
 
 from costmodel import TerrainMap
-from costmodel.ros_outputs import FREE_COST, LETHAL_COST, occupancy_values
+from costmodel.io.ros_outputs import FREE_COST, LETHAL_COST, occupancy_values
 PNG_MAX_SIDE = 1024
 ROWS_PER_CHUNK = 64
 _RENDER_LOCK = threading.Lock()  # pyplot keeps global state: one figure at a time
@@ -62,7 +62,7 @@ def npy_bytes(costs: np.ndarray) -> bytes:
 
 def occupancy_head(costs: np.ndarray, info: dict) -> dict:
     """A nav_msgs/OccupancyGrid message as rosbridge JSON, without ``data`` (the fields of
-    ``costmodel.ros_outputs.occupancy_grid_message``)."""
+    ``costmodel.io.ros_outputs.occupancy_grid_message``)."""
     height, width = costs.shape
     return {"header": {"stamp": {"sec": 0, "nanosec": 0}, "frame_id": info["frame"]},
             "info": {"map_load_time": {"sec": 0, "nanosec": 0}, "resolution": info["resolution"],

@@ -1,8 +1,8 @@
 """Maps from request payloads: Terrex native JSON, grid_map JSON (rosbridge), uploaded files.
 
-The maps are decoded by the core (``costmodel.importers``: native JSON, grid_map, the file
+The maps are decoded by the core (``costmodel.io.importers``: native JSON, grid_map, the file
 importers), which allocates nothing of a map's size before its declared size passed the cell
-budget (``costmodel.budget``). A JSON body's parse is bounded too: before it is parsed (as it streams in, for the
+budget (``costmodel.core.budget``). A JSON body's parse is bounded too: before it is parsed (as it streams in, for the
 map routes' JSON bodies: app/service/limits.py) its count of JSON values is bounded by
 :func:`json_values_bound`, since each parsed value costs ~30 bytes of Python objects.
 """
@@ -18,10 +18,10 @@ from pydantic import ValidationError
 from app.files import check_hdf5
 from app.service.schemas import MapIn
 from costmodel import TerrainMap, read_map
-from costmodel.budget import BudgetError, max_cells
-from costmodel.errors import FormatError
-from costmodel.importers.native import native_map as core_native_map
-from costmodel.importers.sniff import SUFFIX_FORMATS, read_head, sniff
+from costmodel.core.budget import BudgetError, max_cells
+from costmodel.core.errors import FormatError
+from costmodel.io.importers.native import native_map as core_native_map
+from costmodel.io.importers.sniff import SUFFIX_FORMATS, read_head, sniff
 
 # A JSON map body may hold at most this share of the cell budget as JSON values: nested rows
 # of up to 2048² cells at the default budget of 4096² (larger maps: base64 layers or HDF5).
@@ -54,13 +54,13 @@ def check_json_values(count: int, what: str) -> None:
 
 def native_map(payload: MapIn) -> TerrainMap:
     """A TerrainMap from Terrex's native JSON map (rows as in SPEC §3: row 0 at the bottom),
-    decoded by the core (:func:`costmodel.importers.native_map`) once pydantic checked its fields."""
+    decoded by the core (:func:`costmodel.io.importers.native_map`) once pydantic checked its fields."""
     return core_native_map(payload.layers, payload.resolution, payload.origin, payload.frame)
 
 
 def map_from_json(payload: Any) -> tuple[TerrainMap, str]:
     """(map, source) from a decoded JSON body: native map or grid_map message."""
-    from costmodel.importers import gridmap_from_json, is_gridmap_message
+    from costmodel.io.importers import gridmap_from_json, is_gridmap_message
 
     if is_gridmap_message(payload):
         return gridmap_from_json(payload), "grid_map"
@@ -101,6 +101,6 @@ def map_from_file(path: Path, filename: str | None, *, resolution: float | None 
     if kind in (None, "hdf5"):
         check_hdf5(path, "an uploaded map (of no format known by its content or file name)")
         return read_map(path), "hdf5"
-    from costmodel.importers import import_map
+    from costmodel.io.importers import import_map
 
     return import_map(path, format=kind, resolution=resolution, height_scale=height_scale), kind

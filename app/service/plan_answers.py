@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from app.service.schemas import MultiPlanOut, PlanIn, PlanOut
-from costmodel.ros_outputs import PATH_FORMATS
+from costmodel.io.ros_outputs import PATH_FORMATS
 
 PLAN_OPTIONS = ("method", "objective", "connectivity", "corner_cutting", "unknown_cost", "lethal", "time_limit",
                 "seed")
@@ -63,7 +63,7 @@ def answer(body: PlanIn, loaded: list[Loaded], fmt: str | None = None) -> bytes:
     """The JSON answer: one plan (PlanOut), or one per robot (MultiPlanOut) for ``robots``;
     with ``fmt`` (:data:`PATH_FORMATS`) the one plan's path as a ``nav_msgs/Path`` (ROS 2 or
     ROS 1 field names; headings from the path's direction; no poses when no path was found)."""
-    from costmodel import ros_outputs
+    from costmodel.io import ros_outputs
 
     plans = []
     for item in loaded:

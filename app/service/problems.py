@@ -20,8 +20,8 @@ from app.db import StoreBusy
 from app.jobs import QueueFull
 from app.service.work import Overloaded, WorkerLost
 from app.store import Conflict, NotFound
-from costmodel.budget import BudgetError
-from costmodel.errors import TerrexError
+from costmodel.core.budget import BudgetError
+from costmodel.core.errors import TerrexError
 from planner.errors import PlanningError
 
 log = logging.getLogger("terrex.service")

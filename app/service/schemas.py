@@ -8,7 +8,7 @@ from pydantic import BaseModel, ConfigDict, Field, FiniteFloat, PlainValidator, 
 
 from app.refs import ALIAS_PATTERN, BUILTIN_PATTERN, NAME_PATTERN
 from costmodel import COST_METHODS
-from costmodel.recipe import DEFAULT_RECIPE, LOSSES
+from costmodel.learn.recipe import DEFAULT_RECIPE, LOSSES
 
 Sha256 = Annotated[str, Field(pattern=r"^[0-9a-f]{64}$", description="sha256 hex id")]
 Name = Annotated[str, Field(pattern=f"^{NAME_PATTERN}$")]
@@ -107,7 +107,7 @@ Cells = Annotated[int, Field(ge=0, le=4096)] | Annotated[str, Field(pattern=r"^[
 
 
 class RobotIn(Strict):
-    """A robot profile (PUT replaces it): ``costmodel.profiles.profile_from_dict`` checks it
+    """A robot profile (PUT replaces it): ``costmodel.io.profiles.profile_from_dict`` checks it
     (a window that does not cover the footprint, a window frame's rules, ...). A built-in
     robot's profile is fixed: a PUT of one may change only its ``default_model``."""
 
@@ -363,7 +363,7 @@ class MultiPlanOut(BaseModel):
 # --- jobs ------------------------------------------------------------------------------------
 
 MAX_ENSEMBLE = 16   # members a job may train (each is a whole training)
-# recipe options that a transfer takes too (costmodel.transfer_learning.TRANSFER_OPTIONS)
+# recipe options that a transfer takes too (costmodel.learn.transfer.TRANSFER_OPTIONS)
 TRANSFER_RECIPE = ("lr", "batch_size", "val_fraction", "average_cells")
 TRAIN_RECIPE = ("lr", "batch_size", "weight_decay", "loss", "patience", "augmentation", "fallback", "val_fraction",
                 "average_cells")
@@ -371,7 +371,7 @@ TRAIN_RECIPE = ("lr", "batch_size", "weight_decay", "loss", "patience", "augment
 
 class JobIn(Strict):
     """Train a model for a robot from datasets, or transfer a teacher model to it. The
-    training options default to ``costmodel.training.DEFAULT_RECIPE`` (docs/model.md, "The
+    training options default to ``costmodel.learn.training.DEFAULT_RECIPE`` (docs/model.md, "The
     recipe"), as ``terrex train``'s do."""
 
     kind: Literal["train", "transfer"]

@@ -24,8 +24,8 @@ from app.store import ON_MAP_GRID, Store, StripedLocks
 from costmodel import TerrainMap
 
 if TYPE_CHECKING:  # torch loads with the first model, not with the service
-    from costmodel.geometric import GeometricModel
-    from costmodel.model import CostModel
+    from costmodel.model.geometric import GeometricModel
+    from costmodel.model.cost_model import CostModel
 
 K = TypeVar("K")
 V = TypeVar("V")
@@ -83,13 +83,13 @@ class Scored:
 
 def score_map(model: ScoringModel, terrain: TerrainMap, *, resample_back: bool = False) -> Scored:
     """Every layer the service keeps of ``terrain`` scored by ``model``, in one pass of the
-    model: a map at another resolution is resampled to the model's (``costmodel.resample``)
+    model: a map at another resolution is resampled to the model's (``costmodel.core.resample``)
     and, with ``resample_back``, each layer moved back onto the map's grid — the values
-    ``costmodel.resample.model_costmap`` gives for each ``heading`` and ``layer``."""
-    from costmodel.costmaps import planning_costmap
-    from costmodel.geometric import GeometricModel
-    from costmodel.oriented import select_heading
-    from costmodel.resample import resample, resample_array, same_resolution
+    ``costmodel.core.resample.model_costmap`` gives for each ``heading`` and ``layer``."""
+    from costmodel.model.costmaps import planning_costmap
+    from costmodel.model.geometric import GeometricModel
+    from costmodel.model.oriented import select_heading
+    from costmodel.core.resample import resample, resample_array, same_resolution
 
     same = same_resolution(terrain.resolution, model.resolution, resolution_tolerance(model))
     scored = terrain if same else resample(terrain, model.resolution)
@@ -119,14 +119,14 @@ def score_map(model: ScoringModel, terrain: TerrainMap, *, resample_back: bool =
 
 def resolution_tolerance(model: ScoringModel | BuiltinRef | ModelRef) -> float:
     """The relative resolution difference a model scores a map at as it is (beyond it, the map
-    is resampled): the built-in's, or ``costmodel.model``'s (which loads torch: a trained
+    is resampled): the built-in's, or ``costmodel.model.cost_model``'s (which loads torch: a trained
     model needs it anyway)."""
-    from costmodel.geometric import GeometricModel
+    from costmodel.model.geometric import GeometricModel
 
     if isinstance(model, (BuiltinRef, GeometricModel)):
-        from costmodel.geometric import RESOLUTION_TOLERANCE
+        from costmodel.model.geometric import RESOLUTION_TOLERANCE
     else:
-        from costmodel.model import RESOLUTION_TOLERANCE
+        from costmodel.model.cost_model import RESOLUTION_TOLERANCE
     return RESOLUTION_TOLERANCE
 
 
@@ -155,7 +155,7 @@ class Scorer:
 
     def model(self, ref: ModelRef | BuiltinRef) -> ScoringModel:
         """The model of a resolved reference (``name@version``) or of a built-in one."""
-        from costmodel.costmaps import resolve_model
+        from costmodel.model.costmaps import resolve_model
 
         key = str(ref)
         model = self.models.get(key)
@@ -177,7 +177,7 @@ class Scorer:
         """The cell size of the maps a model scores, m, without loading it (its card; a built-in
         robot's profile)."""
         if isinstance(ref, BuiltinRef):
-            from costmodel.robots import get_robot
+            from costmodel.core.robots import get_robot
 
             return get_robot(ref.robot).resolution
         return float(self.store.get_model_version(ref.name, ref.tag)["resolution"])
@@ -204,7 +204,7 @@ class Scorer:
     def costmap(self, map_id: str, ref: ModelRef | BuiltinRef, *, resample_back: bool = False) -> tuple[dict, bool]:
         """(record, cached) of map ``map_id`` scored by model ``ref`` (resolved, or built-in),
         on the model's grid or, with ``resample_back``, on the map's (``Store.add_costmap``)."""
-        from costmodel.resample import same_resolution
+        from costmodel.core.resample import same_resolution
 
         terrain_info = self.store.get_map(map_id)
         resampled = not same_resolution(terrain_info["resolution"], self.resolution(ref), resolution_tolerance(ref))

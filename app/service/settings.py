@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from app.seed import SeedConfig
-from costmodel.errors import TerrexError
+from costmodel.core.errors import TerrexError
 
 MIB = 1 << 20
 # A 4096 x 4096 map of 3 float32 layers, base64-encoded in JSON (4/3 of its bytes), plus
@@ -41,7 +41,7 @@ class Settings:
     open_metrics: bool = False          # /metrics without the token
     session_ttl_s: float = 12 * 3600.0  # a login cookie's life (absolute, not sliding)
     limits: BodyLimits = field(default_factory=BodyLimits)
-    max_cells: int | None = None        # cell budget; None: costmodel.budget's (TERREX_MAX_CELLS)
+    max_cells: int | None = None        # cell budget; None: costmodel.core.budget's (TERREX_MAX_CELLS)
     json_max_values: int = 1 << 22      # JSON values (numbers, nulls, ...) in one map body
     job_concurrency: int = 1
     job_max_attempts: int = 3

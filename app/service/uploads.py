@@ -12,7 +12,7 @@ from starlette.concurrency import run_in_threadpool
 from starlette.datastructures import UploadFile
 
 from app.store import Store
-from costmodel.errors import FormatError, TerrexError
+from costmodel.core.errors import FormatError, TerrexError
 
 MAX_FILES = 64
 BINARY_TYPES = ("application/x-hdf5", "application/x-hdf", "application/octet-stream")
@@ -78,7 +78,7 @@ def upload_errors(label: str | None, path: Path | None = None) -> Iterator[None]
     libraries under the readers raise on corrupt bytes (h5py: OSError, KeyError, RuntimeError;
     numpy and decoders: ValueError, ArithmeticError, MemoryError) is the upload's fault, a 4xx.
     The readers themselves raise FormatError for bad content: a TypeError, IndexError or
-    AttributeError out of them is a bug, a 500 (``costmodel.errors``)."""
+    AttributeError out of them is a bug, a 500 (``costmodel.core.errors``)."""
     label = label or "upload"
     try:
         yield

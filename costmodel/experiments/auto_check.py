@@ -25,8 +25,8 @@ from costmodel.experiments.pools import DEFAULT_CACHE, load_runs
 from costmodel.experiments.protocols import get_protocol
 from costmodel.experiments.scenarios import draw_scenarios
 from costmodel.experiments.tasks import model_dir
-from costmodel.transfer_learning import DEFAULT_FOLDS, DIRECT, decide, fold_splits, make_student
-from costmodel.transfer_learning.selection import _blocks, _pose_rate, validation_predictions
+from costmodel.learn.transfer import DEFAULT_FOLDS, DIRECT, decide, fold_splits, make_student
+from costmodel.learn.transfer.selection import _blocks, _pose_rate, validation_predictions
 
 RULES = {"p95": {"confidence": 0.95, "min_blocks": 8, "margin": 0.0, "folds": DEFAULT_FOLDS},
          "p99": {"confidence": 0.99, "min_blocks": 8, "margin": 0.0, "folds": DEFAULT_FOLDS},
@@ -38,8 +38,8 @@ RULES = {"p95": {"confidence": 0.95, "min_blocks": 8, "margin": 0.0, "folds": DE
 def case_evidence(name: str, cache: Path, scenarios: int | None = None) -> list[dict]:
     """Per case with unused student draws: the unused runs' RMSE of each candidate and the
     validation predictions the rules decide on."""
-    from costmodel.model import load_model
-    from costmodel.training import evaluate
+    from costmodel.model.cost_model import load_model
+    from costmodel.learn.training import evaluate
 
     protocol = get_protocol(name)
     if scenarios is not None:

@@ -18,9 +18,9 @@ import numpy as np
 from costmodel.experiments.plan import Case
 from costmodel.experiments.pools import load_runs
 from costmodel.experiments.protocols import ModelSpec
-from costmodel.run import Run
-from costmodel.samples import extract_samples
-from costmodel.training import TRAIN_OPTIONS, mape, rmse
+from costmodel.core.run import Run
+from costmodel.model.samples import extract_samples
+from costmodel.learn.training import TRAIN_OPTIONS, mape, rmse
 
 
 def constant_baseline(student_runs: Sequence[Run], test_runs: Sequence[Run], spec: ModelSpec,

@@ -107,7 +107,7 @@ def run_experiment(name: str, out: str | os.PathLike, *, quick: bool = False, wo
     preset = None
     if scenarios is not None and scenarios != protocol.scenarios:
         if not 1 <= scenarios <= protocol.scenarios:
-            from costmodel.errors import TerrexError
+            from costmodel.core.errors import TerrexError
 
             raise TerrexError(f"--scenarios must be in 1..{protocol.scenarios} for {name}, got {scenarios}")
         preset = (f"the first {scenarios} of the protocol's {protocol.scenarios} scenarios (same draws, sizes and "

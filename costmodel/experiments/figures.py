@@ -14,12 +14,12 @@ import numpy as np
 from costmodel import render
 from costmodel.experiments.outcomes import Outcome
 from costmodel.experiments.tasks import model_dir
-from costmodel.h5files import read_run
-from costmodel.transfer_learning import DIRECT
+from costmodel.io.h5files import read_run
+from costmodel.learn.transfer import DIRECT
 
 
 def _models(outcome: Outcome, cache: Path) -> tuple:
-    from costmodel.model import load_model
+    from costmodel.model.cost_model import load_model
 
     best = outcome.selection.best_transfer
     return (load_model(model_dir(cache, outcome.case.tasks[DIRECT])),

@@ -15,8 +15,8 @@ fold's terrains are held out while everything is learnt from the others:
    The outer fold's terrains take no part.
 2. **The model**: an ensemble of ``members`` trainings of the chosen recipe on all training
    terrains (member ``k`` with seed ``k``: its own initialisation and validation terrains,
-   ``costmodel.ensemble``), scored at every pose of the held-out terrains — the members'
-   mean is the model's cost, with σ (``costmodel.ensemble.sigma``).
+   ``costmodel.model.ensemble``), scored at every pose of the held-out terrains — the members'
+   mean is the model's cost, with σ (``costmodel.model.ensemble.sigma``).
 3. **Beside it**: the constant predictor (the training poses' mean cost) and the fitted
    linear geometric baseline (``costmodel.experiments.geometric``, least squares on the
    training terrains' poses).
@@ -42,8 +42,8 @@ import numpy as np
 from costmodel.experiments.pools import DEFAULT_CACHE, PoolSpec, load_runs, pioneer_files, pool_files
 from costmodel.experiments.runner import run_tasks
 from costmodel.experiments.tasks import model_dir, task_key
-from costmodel.run import Run
-from costmodel.training import terrain_of
+from costmodel.core.run import Run
+from costmodel.learn.training import terrain_of
 
 PREDICTIONS_FILE = "predictions.npz"
 PIONEER = "pioneer"
@@ -163,7 +163,7 @@ def execute_training(spec: dict, key: str, cache: Path) -> dict:
     per-pose predictions of the ``predict`` runs (``predictions.npz``, one array per run
     file stem). Returns ``{"seconds", "val", "fallback", "best_epoch", "epochs_run"}``."""
     from costmodel.experiments.tasks import write_result
-    from costmodel.training import pose_predictions, train
+    from costmodel.learn.training import pose_predictions, train
 
     runs = load_runs([cache / path for path in spec["runs"]])
     started = time.perf_counter()

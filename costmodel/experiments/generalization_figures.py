@@ -95,9 +95,9 @@ def held_out_costmaps(path: Path, found: dict, runs: dict, cache: Path) -> Path:
     heading bins) and its σ — what a user of a model that never saw the terrain gets."""
     import matplotlib.pyplot as plt
 
-    from costmodel.ensemble import combine
+    from costmodel.model.ensemble import combine
     from costmodel.experiments.tasks import model_dir
-    from costmodel.model import load_model
+    from costmodel.model.cost_model import load_model
 
     shown = [(name, *next(iter(costs.items()))) for name, costs in found.items()]
     fig, axes = plt.subplots(len(shown), 3, figsize=(15, 4.6 * len(shown)), squeeze=False)

@@ -7,17 +7,17 @@ from pathlib import Path
 
 import numpy as np
 
-from costmodel.ensemble import sigma, sigma_floor
+from costmodel.model.ensemble import sigma, sigma_floor
 from costmodel.experiments.generalization import (PIONEER, Fold, Sizes, load_predictions, summary_line,
                                                   write_json)
 from costmodel.experiments.geometric import LinearGeometric, pose_features
 from costmodel.experiments.scores import coverage, predictor_scores
 from costmodel.experiments.tasks import model_dir
-from costmodel.robots import get_robot
-from costmodel.run import Run
-from costmodel.samples import (DEFAULT_MAX_UNKNOWN_FRACTION, max_unknown_cells, unknown_counts, window_start,
+from costmodel.core.robots import get_robot
+from costmodel.core.run import Run
+from costmodel.model.samples import (DEFAULT_MAX_UNKNOWN_FRACTION, max_unknown_cells, unknown_counts, window_start,
                                windows_on_map)
-from costmodel.training import rmse
+from costmodel.learn.training import rmse
 
 PREDICTORS = ("model", "constant", "linear_geometric")
 # the targets of issue 13 on the ratio to the constant (pooled held-out poses)
@@ -28,7 +28,7 @@ RATIO_TARGETS = {(PIONEER, "velocity"): 0.8, (PIONEER, "difference"): 0.85, (PIO
 
 def scorable(run: Run, window: int, max_unknown_fraction: float = DEFAULT_MAX_UNKNOWN_FRACTION) -> np.ndarray:
     """Poses whose window a model of ``window`` cells scores (on the map, few unknown cells)."""
-    from costmodel.features import unknown_cells
+    from costmodel.model.features import unknown_cells
 
     rows, cols = run.pose_cells()
     ok = windows_on_map(rows, cols, run.map.shape, window)
@@ -60,7 +60,7 @@ class Poses:
 def fold_poses(fold: Fold, runs: dict[Path, Run], cache: Path, pioneer_data: Path, results: dict,
                features: dict[Path, np.ndarray]) -> dict[str, np.ndarray]:
     """The held-out poses of one outer fold with every predictor's cost."""
-    from costmodel.pioneer import pose_labels
+    from costmodel.datasets.pioneer import pose_labels
 
     window = get_robot(fold.dataset.robot).window
     train = [runs[cache / p] for p in fold.train_runs]

@@ -24,9 +24,9 @@ from __future__ import annotations
 import numpy as np
 from scipy import ndimage
 
-from costmodel.robots import get_robot
-from costmodel.run import Run
-from costmodel.terrain_map import ELEVATION
+from costmodel.core.robots import get_robot
+from costmodel.core.run import Run
+from costmodel.core.terrain_map import ELEVATION
 
 AHEAD_M = 1.0            # the strip ahead reaches this far in front of the pose
 SAMPLE_SPACING_M = 0.05  # spacing of the elevation samples on both rectangles

@@ -3,7 +3,7 @@ baseline (``mean``, :mod:`costmodel.experiments.baseline`) beside them.
 
 The auto column is not a separate training: ``costmodel.transfer(frozen="auto")`` trains the
 four variants on each cross-fitting fold of the student's runs, chooses on all folds' held-out
-runs with :func:`costmodel.transfer_learning.choose` and returns fold 0's chosen one as trained
+runs with :func:`costmodel.learn.transfer.choose` and returns fold 0's chosen one as trained
 — the table's column of that variant. Here the same functions run on the cached trainings, so the auto
 column is exactly what ``transfer`` returns.
 """
@@ -18,7 +18,7 @@ from costmodel.experiments.plan import TRANSFERS, Case
 from costmodel.experiments.pools import load_runs
 from costmodel.experiments.protocols import BASELINE
 from costmodel.experiments.tasks import model_dir
-from costmodel.transfer_learning import DEFAULT_FOLDS, DIRECT, Selection, choose, fold_splits, make_student
+from costmodel.learn.transfer import DEFAULT_FOLDS, DIRECT, Selection, choose, fold_splits, make_student
 
 
 @dataclass
@@ -34,7 +34,7 @@ class Outcome:
 
 def auto_selection(case: Case, cache: Path, recipe: dict, epochs: int) -> Selection:
     """What ``frozen="auto"`` chooses for ``case``, from its cached selection trainings."""
-    from costmodel.model import load_model
+    from costmodel.model.cost_model import load_model
 
     teacher = load_model(model_dir(cache, case.teacher))
     runs = load_runs(case.student_runs)

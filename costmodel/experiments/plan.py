@@ -16,8 +16,8 @@ from pathlib import Path
 from costmodel.experiments.protocols import Protocol, Row
 from costmodel.experiments.scenarios import Scenario, terrain_of_file
 from costmodel.experiments.tasks import make_spec, task_key
-from costmodel.transfer_learning import DEFAULT_FOLDS, DIRECT, FROZEN_CHOICES, variant_name
-from costmodel.transfer_learning.folds import fold_count
+from costmodel.learn.transfer import DEFAULT_FOLDS, DIRECT, FROZEN_CHOICES, variant_name
+from costmodel.learn.transfer.folds import fold_count
 
 TRANSFERS = tuple(variant_name(l) for l in FROZEN_CHOICES)
 
@@ -80,7 +80,7 @@ def plan(protocol: Protocol, scenarios: list[Scenario], cache: Path) -> tuple[di
                 for name in TRANSFERS:
                     keys[name] = add(make_spec(variant=name, mode="split", test=rel(test), teacher=teacher, **common),
                                      (teacher,))
-                # a pool run's terrain is in its file name (the folds of costmodel.transfer_learning.folds)
+                # a pool run's terrain is in its file name (the folds of costmodel.learn.transfer.folds)
                 terrains = [terrain_of_file(path) for path in student_runs]
                 for fold in range(1, fold_count(terrains, recipe["val_fraction"], DEFAULT_FOLDS)):
                     for name in (DIRECT, *TRANSFERS):

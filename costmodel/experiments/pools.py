@@ -21,9 +21,9 @@ from pathlib import Path
 
 import numpy as np
 
-from costmodel.errors import TerrexError
-from costmodel.h5files import read_run, write_run
-from costmodel.run import Run
+from costmodel.core.errors import TerrexError
+from costmodel.io.h5files import read_run, write_run
+from costmodel.core.run import Run
 
 DEFAULT_CACHE = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "terrex" / "experiments"
 _PACKAGE = Path(__file__).resolve().parents[1]
@@ -52,12 +52,12 @@ def source_digest(paths: Sequence[Path]) -> str:
 
 def simulator_digest() -> str:
     """Digest of the code that makes a simulated run: ``costmodel/sim`` and the cost methods."""
-    return source_digest(list((_PACKAGE / "sim").glob("*.py")) + [_PACKAGE / "costs.py", _PACKAGE / "run.py"])
+    return source_digest(list((_PACKAGE / "sim").glob("*.py")) + [_PACKAGE / "core/costs.py", _PACKAGE / "core/run.py"])
 
 
 def pioneer_digest() -> str:
     """Digest of the code that imports the public Pioneer runs."""
-    return source_digest([_PACKAGE / "pioneer.py", _PACKAGE / "costs.py", _PACKAGE / "importers" / "binning.py"])
+    return source_digest([_PACKAGE / "datasets/pioneer.py", _PACKAGE / "core/costs.py", _PACKAGE / "io/importers/binning.py"])
 
 
 @dataclass(frozen=True)
@@ -116,12 +116,12 @@ def pool_files(spec: PoolSpec, cache: Path) -> list[Path]:
 def pioneer_files(data_dir: Path, cache: Path) -> list[Path]:
     """Run files of the public Pioneer runs (imported into the cache once, keyed by the import
     code and the heightmaps' heights), sorted by name."""
-    from costmodel.pioneer import import_pioneer
+    from costmodel.datasets.pioneer import import_pioneer
 
     if not (data_dir / "runs").is_dir():
         raise TerrexError(f"{data_dir}: the public Pioneer runs (chavez2018, with runs/ and heightmaps/) "
                           f"are not there; pass --pioneer-data")
-    from costmodel.pioneer import height_scales
+    from costmodel.datasets.pioneer import height_scales
 
     heights = hashlib.sha256(repr(sorted((k, v["z"]) for k, v in height_scales(data_dir).items())).encode())
     folder = cache / "pools" / f"pioneer3at-chavez2018-{pioneer_digest()}-h{heights.hexdigest()[:8]}"

@@ -15,7 +15,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field, replace
 
 from costmodel.experiments.pools import PoolSpec
-from costmodel.training import DEFAULT_RECIPE
+from costmodel.learn.training import DEFAULT_RECIPE
 
 # The training recipe: one for every model of every protocol, direct and transferred alike —
 # costmodel.train's generalizing recipe (MSE, AdamW, early stopping on held-out runs with
@@ -324,7 +324,7 @@ PROTOCOLS = {"table1": table1, "table2": table2, "table3": table3, "table4": tab
 
 def get_protocol(name: str, *, quick: bool = False) -> Protocol:
     """The protocol ``name`` (one of :data:`PROTOCOLS`), full or ``quick``."""
-    from costmodel.errors import TerrexError
+    from costmodel.core.errors import TerrexError
 
     if name not in PROTOCOLS:
         raise TerrexError(f"unknown experiment {name!r} (known: {', '.join(PROTOCOLS)})")

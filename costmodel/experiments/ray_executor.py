@@ -23,9 +23,9 @@ from concurrent.futures import Executor, Future, InvalidStateError, ThreadPoolEx
 from contextlib import contextmanager
 from pathlib import Path
 
-from costmodel.artifact import CARD_FILE, WEIGHTS_FILE
+from costmodel.model.artifact import CARD_FILE, WEIGHTS_FILE
 from costmodel.experiments.tasks import RESULT_FILE, model_dir
-from costmodel.ray_support import MAX_RETRIES, RaySession, connect, import_ray, remote, task_error, task_threads
+from costmodel.learn.ray_support import MAX_RETRIES, RaySession, connect, import_ray, remote, task_error, task_threads
 
 
 def input_files(spec: dict) -> list[str]:

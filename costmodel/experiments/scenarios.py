@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from costmodel.errors import TerrexError
+from costmodel.core.errors import TerrexError
 from costmodel.experiments.protocols import Protocol
 
 

@@ -3,7 +3,7 @@
 A task spec is plain JSON: the variant (``direct``, ``t0``, ``t4``, ``t8``), trained on the
 fit runs of the split of its runs and validated on the held-out ones, exactly as
 ``costmodel.transfer`` does (``mode`` ``"split"``; ``"fold"`` with ``fold`` k: fold k of the
-automatic choice's cross-fitting, ``costmodel.transfer_learning.folds``), the model it trains (robot, cost,
+automatic choice's cross-fitting, ``costmodel.learn.transfer.folds``), the model it trains (robot, cost,
 channels, window), its runs and test runs (paths relative to the cache), epochs, seed, recipe, and the key of its teacher's task. The key of a task is a digest of the
 spec and of the source of the training code, so a result is reused only by the same training
 with the same code (Table 2 reuses Table 1's 300-epoch models, a rerun after a crash resumes).
@@ -20,16 +20,16 @@ import time
 from functools import lru_cache
 from pathlib import Path
 
-from costmodel.errors import TerrexError
+from costmodel.core.errors import TerrexError
 from costmodel.experiments.pools import _PACKAGE, load_runs, source_digest
 
 # The code a trained model depends on (saving and loading are checked by loading: an
 # incompatible artifact change fails loudly rather than silently reusing stale results). The
-# automatic choice (transfer_learning/selection.py) is computed from the cached models, not
+# automatic choice (learn/transfer/selection.py) is computed from the cached models, not
 # stored: changing it retrains nothing.
-TRAINING_SOURCES = ("network.py", "features.py", "samples.py", "recipe.py", "training.py", "augment.py", "model.py",
-                    "ensemble.py", "run.py",
-                    *(f"transfer_learning/{name}.py" for name in ("calibration", "split", "student_network",
+TRAINING_SOURCES = ("model/network.py", "model/features.py", "model/samples.py", "learn/recipe.py", "learn/training.py", "learn/augment.py", "model/cost_model.py",
+                    "model/ensemble.py", "core/run.py",
+                    *(f"learn/transfer/{name}.py" for name in ("calibration", "split", "student_network",
                                                                   "variants")))
 RESULT_FILE = "result.json"
 
@@ -67,9 +67,9 @@ def execute(spec: dict, key: str, cache: str) -> dict:
     ``{"seconds": training wall time, "test": evaluate(...) on the test runs or None}``."""
     import torch
 
-    from costmodel.model import load_model
-    from costmodel.training import evaluate
-    from costmodel.transfer_learning import fold_splits, make_student, student_split, train_variant
+    from costmodel.model.cost_model import load_model
+    from costmodel.learn.training import evaluate
+    from costmodel.learn.transfer import fold_splits, make_student, student_split, train_variant
 
     cache = Path(cache)
     done = cached_result(cache, key)

@@ -2,7 +2,7 @@
 
 ``generate_terrain`` builds a procedural world of areas (hall, room, chiffon, stones, grass,
 slope, steps) with hidden properties; ``simulate_run`` drives scarab2 or spot over it and
-returns a :class:`costmodel.run.Run` with the robot's observed map and its costs;
+returns a :class:`costmodel.core.run.Run` with the robot's observed map and its costs;
 ``truth_fields`` gives the expected measured cost of every cell and heading (the ground truth
 the measured costs sample), ``stuck_mask`` where the robot makes no headway.
 """

@@ -2,7 +2,7 @@
 
 Body frame: x forward, y left, origin at the body centre. Feet are listed in the order the
 trajectory's ``feet`` array uses: scarab2 FL, FR, ML, MR, RL, RR; spot FL, FR, RL, RR (the
-order of ``costmodel.costs.angle_raw``'s diagonals).
+order of ``costmodel.core.costs.angle_raw``'s diagonals).
 """
 
 from __future__ import annotations
@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from costmodel.errors import TerrexError
+from costmodel.core.errors import TerrexError
 
 GRAVITY = 9.81  # m/s^2
 

@@ -14,9 +14,9 @@ import numpy as np
 from skimage.color import lab2rgb
 
 from costmodel import render
-from costmodel.costs import compute_costs
-from costmodel.h5files import write_run
-from costmodel.run import Run
+from costmodel.core.costs import compute_costs
+from costmodel.io.h5files import write_run
+from costmodel.core.run import Run
 from costmodel.sim.areas import AREA_NAMES
 from costmodel.sim.bodies import SIMULATED_ROBOTS
 from costmodel.sim.seeds import derived_seed

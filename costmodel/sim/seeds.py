@@ -11,7 +11,7 @@ import zlib
 
 import numpy as np
 
-from costmodel.errors import TerrexError
+from costmodel.core.errors import TerrexError
 
 
 def check_seed(seed: object) -> int:

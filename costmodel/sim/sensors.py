@@ -15,10 +15,10 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import ndimage
 
-from costmodel.robots import get_robot
-from costmodel.run import Trajectory
+from costmodel.core.robots import get_robot
+from costmodel.core.run import Trajectory
 from costmodel.sim.terrain import SimTerrain
-from costmodel.terrain_map import TerrainMap
+from costmodel.core.terrain_map import TerrainMap
 
 
 @dataclass(frozen=True)

@@ -6,10 +6,10 @@ from collections.abc import Iterator, Sequence
 
 import numpy as np
 
-from costmodel.costs import C_MAX, compute_costs
-from costmodel.errors import TerrexError
-from costmodel.robots import DEFAULT_RESOLUTION, get_robot
-from costmodel.run import POSE_RATE_HZ, Run
+from costmodel.core.costs import C_MAX, compute_costs
+from costmodel.core.errors import TerrexError
+from costmodel.core.robots import DEFAULT_RESOLUTION, get_robot
+from costmodel.core.run import POSE_RATE_HZ, Run
 from costmodel.sim.bodies import get_body
 from costmodel.sim.physics import body_pose, foot_contacts, terrain_response
 from costmodel.sim.seeds import check_seed, derived_seed, stream
@@ -36,7 +36,7 @@ def simulate_run(terrain: SimTerrain, robot: str, seed: int, *,
 
     The run holds the map the robot's sensors observed (its channels, with sensor noise),
     the noisy trajectory with foot positions, and every cost method of the robot computed from
-    those signals (``costmodel.costs.compute_costs``, adjusted by Eq. 9). Same inputs → identical
+    those signals (``costmodel.core.costs.compute_costs``, adjusted by Eq. 9). Same inputs → identical
     arrays.
     """
     seed = check_seed(seed)

@@ -17,12 +17,12 @@ import numpy as np
 from scipy import ndimage
 from scipy.spatial import cKDTree
 
-from costmodel.errors import TerrexError
-from costmodel.robots import DEFAULT_RESOLUTION
+from costmodel.core.errors import TerrexError
+from costmodel.core.robots import DEFAULT_RESOLUTION
 from costmodel.sim.areas import AREA_NAMES, AREAS, PatchGrid
 from costmodel.sim.geometry import smooth_noise
 from costmodel.sim.seeds import check_seed, stream
-from costmodel.terrain_map import TerrainMap
+from costmodel.core.terrain_map import TerrainMap
 
 PATCH_SIZE_M = 6.5
 BLEND_M = 0.5          # width over which natural areas fade into their neighbours

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from costmodel.run import POSE_RATE_HZ
+from costmodel.core.run import POSE_RATE_HZ
 from costmodel.sim.physics import TerrainResponse
 from costmodel.sim.seeds import stream
 from costmodel.sim.terrain import SimTerrain

@@ -19,7 +19,7 @@ predictor-corrector step per pose), long enough for the cost: ±0.5 s for the ve
 frame, and before the centre enough poses for the body's attitude lag to forget its start
 (weight below 1 %) plus one for the difference cost. Feet come from ``foot_contacts``, the
 body from ``support_plane`` and ``lag``, noise from ``proprioception``, and the costs from
-``costmodel.costs.compute_costs`` — what every run's measured costs come from. The entry is
+``costmodel.core.costs.compute_costs`` — what every run's measured costs come from. The entry is
 the mean of the draws (Monte Carlo); its standard error is the draws' standard deviation over
 ``√draws`` (conservative: the stratified phase makes the true error smaller). No entry is
 exact: every measured cost of this simulator carries sensor noise — even a stuck robot's
@@ -39,11 +39,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from costmodel.costs import C_MAX, compute_costs
-from costmodel.errors import TerrexError
-from costmodel.h5files import TruthLayer
-from costmodel.robots import get_robot
-from costmodel.run import POSE_RATE_HZ
+from costmodel.core.costs import C_MAX, compute_costs
+from costmodel.core.errors import TerrexError
+from costmodel.io.h5files import TruthLayer
+from costmodel.core.robots import get_robot
+from costmodel.core.run import POSE_RATE_HZ
 from costmodel.sim.bodies import Body, get_body
 from costmodel.sim.physics import TerrainResponse, foot_contacts, lag, support_plane, terrain_response
 from costmodel.sim.seeds import stream
@@ -53,7 +53,7 @@ from costmodel.sim.trajectory import GAIT_NOISE_TAU_S
 
 DEFAULT_HEADINGS = 16
 DEFAULT_DRAWS = 16
-VELOCITY_HALF_FRAME_POSES = 5           # costmodel.costs.VELOCITY_FRAME_S / 2 at POSE_RATE_HZ
+VELOCITY_HALF_FRAME_POSES = 5           # costmodel.core.costs.VELOCITY_FRAME_S / 2 at POSE_RATE_HZ
 LAG_FORGET = 0.01                       # the attitude's start weighs less than this at the centre
 CHUNK_PARTICLES = 8192                  # draws simulated at once (memory ~ 40 MB for scarab2)
 BLOCK_S = 100.0                         # time between the crossings laid end to end in one trajectory
@@ -247,9 +247,9 @@ def pose_values(mean: np.ndarray, run) -> np.ndarray:
 
 def scored_poses(run, method: str, window: int) -> np.ndarray:
     """bool [N]: the poses of ``run`` a model of ``window`` cells is scored on for ``method`` —
-    its window on the map and a positive finite cost (``costmodel.training.evaluate``'s poses
+    its window on the map and a positive finite cost (``costmodel.learn.training.evaluate``'s poses
     on a fully known map)."""
-    from costmodel.samples import windows_on_map
+    from costmodel.model.samples import windows_on_map
 
     measured = run.cost(method)
     rows, cols = run.pose_cells()

@@ -15,7 +15,7 @@ from app.service.problems import unsupported_media_type
 from app.service.schemas import CostmapIn, CostmapList, CostmapOut
 from app.service.uploads import is_json_type, media_type
 from app.service.workflows import costmaps as workflow
-from costmodel.errors import TerrexError
+from costmodel.core.errors import TerrexError
 
 router = APIRouter(prefix="/v1/costmaps", tags=["costmaps"])
 CostmapId = Path(pattern=r"^[0-9a-f]{64}$")

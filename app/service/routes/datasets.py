@@ -9,7 +9,7 @@ from app.service.context import Context, get_context
 from app.service.schemas import DatasetList, DatasetOut
 from app.service.problems import unsupported_media_type
 from app.service.uploads import BINARY_TYPES, body_to_file, files_of, form, media_type, upload_errors, upload_to_file
-from costmodel.errors import FormatError
+from costmodel.core.errors import FormatError
 
 router = APIRouter(prefix="/v1/datasets", tags=["datasets"])
 DatasetId = Path(pattern=r"^[0-9a-f]{64}$")

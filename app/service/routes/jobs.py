@@ -17,8 +17,8 @@ from app.service.context import Context, get_context
 from app.service.problems import TooManyRequests
 from app.service.schemas import JobIn, JobList, JobOut
 from costmodel import ROBOTS
-from costmodel.profiles import FIELDS as PROFILE_FIELDS
-from costmodel.errors import TerrexError
+from costmodel.io.profiles import FIELDS as PROFILE_FIELDS
+from costmodel.core.errors import TerrexError
 
 router = APIRouter(prefix="/v1/jobs", tags=["jobs"])
 JobId = Path(pattern=r"^[0-9a-f]{32}$")

@@ -18,7 +18,7 @@ from app.service.problems import unsupported_media_type
 from app.service.uploads import (BINARY_TYPES, body_to_file, files_of, form, is_json_type, media_type, upload_errors,
                                  upload_to_file)
 from app.store import NotFound
-from costmodel.errors import FormatError
+from costmodel.core.errors import FormatError
 
 router = APIRouter(prefix="/v1/maps", tags=["maps"])
 MapId = Path(pattern=r"^[0-9a-f]{64}$")

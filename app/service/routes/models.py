@@ -20,8 +20,8 @@ from app.service.context import Context, get_context
 from app.service.problems import unsupported_media_type
 from app.service.schemas import AliasIn, AliasOut, ModelList, ModelOut, ModelVersionOut
 from app.service.uploads import files_of, form, media_type, upload_to_file
-from costmodel.model_files import CARD_FILE, WEIGHTS_FILE
-from costmodel.errors import FormatError
+from costmodel.io.model_files import CARD_FILE, WEIGHTS_FILE
+from costmodel.core.errors import FormatError
 
 router = APIRouter(prefix="/v1/models", tags=["models"])
 ModelName = Path(pattern=f"^{NAME_PATTERN}$")

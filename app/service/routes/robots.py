@@ -9,9 +9,9 @@ from fastapi.responses import JSONResponse
 from app.refs import NAME_PATTERN
 from app.service.context import Context, get_context
 from app.service.schemas import RobotIn, RobotList, RobotOut
-from costmodel.errors import TerrexError
-from costmodel.profiles import profile_from_dict
-from costmodel.robots import ROBOTS, RobotProfile
+from costmodel.core.errors import TerrexError
+from costmodel.io.profiles import profile_from_dict
+from costmodel.core.robots import ROBOTS, RobotProfile
 
 router = APIRouter(prefix="/v1/robots", tags=["robots"])
 RobotName = Path(pattern=f"^{NAME_PATTERN}$")
@@ -20,7 +20,7 @@ RobotName = Path(pattern=f"^{NAME_PATTERN}$")
 def checked_profile(name: str, body: RobotIn) -> RobotProfile:
     """The profile of a PUT, checked by the core's rules; a built-in robot's given fields must
     be its own (only its default model may change)."""
-    from costmodel.network import MAX_WINDOW  # (torch: loaded on the first PUT, not at start)
+    from costmodel.model.network import MAX_WINDOW  # (torch: loaded on the first PUT, not at start)
 
     given = body.model_dump(mode="json", exclude={"default_model"}, exclude_none=True)
     profile = profile_from_dict(name, given)

@@ -20,9 +20,9 @@ from app.service.context import Context
 from app.service.map_payloads import native_map
 from app.service.schemas import MapIn
 from costmodel import TerrainMap
-from costmodel.budget import BudgetError, check_output_values
-from costmodel.errors import TerrexError
-from costmodel.ros_outputs import COSTMAP_FORMATS
+from costmodel.core.budget import BudgetError, check_output_values
+from costmodel.core.errors import TerrexError
+from costmodel.io.ros_outputs import COSTMAP_FORMATS
 
 FORMATS = ("json", "npy", "png", *COSTMAP_FORMATS, "mcap")
 ALL_HEADINGS = ("npy",)                               # formats that hold [K, H, W]
@@ -95,8 +95,8 @@ def costmap_for(ctx: Context, map_id: str, ref: ModelRef | BuiltinRef, *, resamp
 
 def grid_of(ctx: Context, info: dict) -> TerrainMap:
     """The map a costmap lies on, with its layers: the stored map, or the map resampled to the
-    model's grid (``costmodel.resample``: what the model scored)."""
-    from costmodel.resample import resample
+    model's grid (``costmodel.core.resample``: what the model scored)."""
+    from costmodel.core.resample import resample
 
     terrain = ctx.scorer.terrain(info["map_id"])
     if info.get("on_map_grid", True):
@@ -140,7 +140,7 @@ def output(ctx: Context, info: dict, description: dict, fmt: str, *, layer: str 
            lethal: float = costmap_formats.LETHAL_COST, inflate: float | None = None) -> Output:
     """Costmap ``info`` (``description``: what :func:`describe` gives) as format ``fmt``
     (npy and png are answered by the route: a store file, the PNG cache)."""
-    from costmodel import ros_outputs
+    from costmodel.io import ros_outputs
 
     check_request(info, fmt, layer, heading)
     costs = ctx.scorer.selected(info, layer, heading)
@@ -156,7 +156,7 @@ def output(ctx: Context, info: dict, description: dict, fmt: str, *, layer: str 
     sigma = ctx.scorer.selected(info, "sigma", heading) if "sigma" in info["layers"] else None
     grid = grid_of(ctx, info)
     if fmt == "mcap":
-        from costmodel.rosbag.writer import mcap_bytes, output_messages
+        from costmodel.io.rosbag.writer import mcap_bytes, output_messages
 
         _check_size(costs.size * (len(grid.layers) + 4), info, fmt)
         body = mcap_bytes(output_messages(grid, costs, sigma=sigma, free=free,

@@ -13,7 +13,7 @@ from app.service.context import Context
 from app.service.plan_answers import Loaded, Target, answer
 from app.service.schemas import PlanIn
 from app.service.workflows.costmaps import costmap_for, describe, map_id_of, scoring_ref
-from costmodel.errors import TerrexError
+from costmodel.core.errors import TerrexError
 from planner.methods import get_method
 
 

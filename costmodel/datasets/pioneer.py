@@ -1,0 +1,431 @@
+"""The public Pioneer 3AT runs (Chavez-Garcia et al. 2018, ``data/chavez2018``) as Terrex run files.
+
+Each CSV is a 20 s Gazebo roll-out over one 513 × 513 heightmap spanning 10 m × 10 m
+centred on the simulation origin. The heightmap's pixels are height samples spaced
+10 m / 512 (pixel column ``c`` at ``x = -5 + c * 10 / 512``, row ``r`` at
+``y = 5 - r * 10 / 512``: image row 0 is the highest y), 8-bit, ``height = grey / 255 · Z``
+m, with ``Z`` the height of a white pixel in the authors' Gazebo world of that heightmap
+(``heightmaps/height_scales.csv``; :func:`height_scales`).
+That mapping is the one the data supports: :func:`tilt_correlations` compares the body
+pitch and roll the robot measured with the slope of the heightmap under its footprint, for
+this mapping and its flips, transpositions and sign conventions (docs/pioneer.md).
+
+A run file keeps the heightmap resampled to the maximal elevation per 0.075 m cell
+(:func:`costmodel.io.importers.resample_max`), the ``S_`` poses resampled to
+:data:`costmodel.core.run.POSE_RATE_HZ`, ``v_cmd = 0.15`` m/s, and the costs of
+:func:`costmodel.core.costs.compute_costs` for the robot's methods.
+"""
+
+from __future__ import annotations
+
+import csv
+import os
+import re
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+from scipy import ndimage
+
+from costmodel.core.costs import compute_costs, tilt_deg
+from costmodel.core.errors import FormatError
+from costmodel.io.h5files import write_run
+from costmodel.io.importers.binning import resample_max
+from costmodel.io.importers.heightmap import read_heightmap_image
+from costmodel.core.robots import get_robot
+from costmodel.core.run import POSE_RATE_HZ, Run, Trajectory
+from costmodel.core.terrain_map import ELEVATION, TerrainMap
+
+ROBOT = "pioneer3at"
+V_CMD = 0.15          # m/s, the authors' constant forward command
+AREA_SIZE_M = 10.0    # the heightmap spans [-5, 5] m in x and y
+HEIGHT_SCALES_FILE = "height_scales.csv"   # in heightmaps/: heightmap,height_of_white_m,source
+# Heightmaps the data's scale file gives no height for, with the height Terrex decided from the
+# data: the one under which the measured body tilt best follows the terrain under the robot
+# (fit_height_scale; docs/pioneer.md "Heights" gives the evidence and how it was checked on
+# the maps whose height is known).
+INFERRED_HEIGHT_SCALES_M = {"bars3": 0.3}
+# Runs shorter than this are skipped: the velocity cost looks 1 s around each pose.
+MIN_DURATION_S = 1.0
+# Poses tilted more than this have tipped over and no longer rest on the terrain under them.
+TIPPED_DEG = 45.0
+# CSV column of each trajectory field (the authors' simulation-frame ``S_`` columns).
+CSV_COLUMNS = {"t": "TIMESTAMP", "x": "S_RCP_X", "y": "S_RCP_Y",
+               "roll": "S_RCO_A", "pitch": "S_RCO_B", "yaw": "S_RCO_G"}
+_RUN_NAME = re.compile(r"^(?P<area>.+)_(?:training|evaluation)_\d+$")
+
+# Candidate heightmap-to-world mappings: each turns the image (row 0 = top) into a Terrex
+# array (row 0 = lowest y, column 0 = lowest x). "readme" is the authors' mapping.
+MAPPINGS: dict[str, Callable[[np.ndarray], np.ndarray]] = {
+    "readme": lambda image: image[::-1],
+    "flipped_y": lambda image: image,
+    "flipped_x": lambda image: image[::-1, ::-1],
+    "rotated_180": lambda image: image[:, ::-1],
+    "transposed": lambda image: image[::-1].T,
+    "transposed_flipped_y": lambda image: image.T,
+    "transposed_flipped_x": lambda image: image[::-1, ::-1].T,
+    "anti_transposed": lambda image: image[:, ::-1].T,
+}
+
+
+# --- reading ---------------------------------------------------------------------------------
+
+def read_height_scales(data_dir: str | os.PathLike, required: bool = True) -> dict[str, float | None]:
+    """``{heightmap: Z}`` from ``data_dir/heightmaps/height_scales.csv`` (Z in metres: the
+    height of a white pixel; None where the file lists a heightmap without a height); a
+    missing file is an error when ``required``, else no heights."""
+    path = Path(data_dir) / "heightmaps" / HEIGHT_SCALES_FILE
+    if not path.is_file() and not required:
+        return {}
+    if not path.is_file():
+        raise FormatError(f"{path} is missing: it gives each heightmap's height (pass --height-scale NAME=Z "
+                          f"for every heightmap instead)")
+    scales: dict[str, float | None] = {}
+    with path.open(newline="") as handle:
+        reader = csv.DictReader(handle)
+        if reader.fieldnames is None or not {"heightmap", "height_of_white_m"} <= set(reader.fieldnames):
+            raise FormatError(f"{path}: expected the columns heightmap,height_of_white_m")
+        for line, row in enumerate(reader, start=2):
+            text = (row["height_of_white_m"] or "").strip()
+            try:
+                scales[row["heightmap"].strip()] = check_height_scale(float(text), f"{path}:{line}") if text else None
+            except ValueError:
+                raise FormatError(f"{path}:{line}: height {text!r} is not a number") from None
+    return scales
+
+
+def check_height_scale(value: float, what: str) -> float:
+    """``value`` as a height scale (a positive, finite number of metres); FormatError otherwise."""
+    if not (np.isfinite(value) and 0 < value <= 100):
+        raise FormatError(f"{what}: a heightmap's height must be a positive number of metres (at most 100), "
+                          f"got {value}")
+    return float(value)
+
+
+def height_scales(data_dir: str | os.PathLike, overrides: dict[str, float] | None = None) -> dict[str, dict]:
+    """Every heightmap's height as the import uses it: ``{name: {"z": metres, "from": how}}``,
+    ``how`` one of ``"override"`` (``overrides``, e.g. ``--height-scale``), ``"height_scales.csv"``
+    or ``"inferred"`` (:data:`INFERRED_HEIGHT_SCALES_M`); heightmaps with none of these are
+    absent (importing a run on one is an error that names it)."""
+    found = {name: {"z": z, "from": HEIGHT_SCALES_FILE}
+             for name, z in read_height_scales(data_dir, required=not overrides).items() if z is not None}
+    for name, z in INFERRED_HEIGHT_SCALES_M.items():
+        found.setdefault(name, {"z": z, "from": "inferred"})
+    for name, z in (overrides or {}).items():
+        found[name] = {"z": check_height_scale(z, f"height scale of {name}"), "from": "override"}
+    return found
+
+
+def read_heightmap(path: str | os.PathLike, height_scale: float, mapping: str = "readme") -> TerrainMap:
+    """A Chavez heightmap at its own sample spacing, in the world frame of its runs, with
+    elevation = grey (0-1) × ``height_scale`` metres.
+
+    Cell centres sit on the height samples (spacing ``10 / (n - 1)`` m), so the map's outer
+    edges lie half a sample beyond ±5 m.
+    """
+    image = read_heightmap_image(path) * height_scale
+    if image.shape[0] != image.shape[1]:
+        raise FormatError(f"{path}: a Pioneer heightmap must be square, got {image.shape}")
+    spacing = AREA_SIZE_M / (image.shape[0] - 1)
+    corner = -AREA_SIZE_M / 2 - spacing / 2
+    return TerrainMap({ELEVATION: MAPPINGS[mapping](image)}, spacing, corner, corner, "world")
+
+
+def read_run_csv(path: str | os.PathLike) -> dict[str, np.ndarray]:
+    """The trajectory columns of one run CSV (keys of :data:`CSV_COLUMNS`), float64 ``[rows]``."""
+    path = Path(path)
+    with path.open(newline="") as handle:
+        header = next(csv.reader(handle), None)
+        if header is None:
+            raise FormatError(f"{path}: empty file (no CSV header)")
+        header = [name.strip() for name in header]
+        for column in CSV_COLUMNS.values():
+            if column not in header:
+                raise FormatError(f"{path}: column {column} is missing")
+        lines = [line for line in handle.read().splitlines() if line.strip()]
+    table = np.zeros((0, len(CSV_COLUMNS)))
+    if lines:
+        try:
+            table = np.loadtxt(lines, delimiter=",", ndmin=2, usecols=[header.index(c) for c in CSV_COLUMNS.values()])
+        except ValueError as exc:
+            raise FormatError(f"{path}: malformed CSV row ({exc})") from None
+    return {field: table[:, k] for k, field in enumerate(CSV_COLUMNS)}
+
+
+def area_of(csv_path: str | os.PathLike) -> str:
+    """The heightmap name of a run CSV: ``bars1_training_3.csv`` → ``bars1``."""
+    stem = Path(csv_path).stem
+    match = _RUN_NAME.match(stem)
+    if not match:
+        raise FormatError(f"{csv_path}: run files are named NAME_training_K.csv or NAME_evaluation_K.csv")
+    return match["area"]
+
+
+# --- conversion ------------------------------------------------------------------------------
+
+def _unwrap_interp(t_new: np.ndarray, t: np.ndarray, angle: np.ndarray) -> np.ndarray:
+    wrapped = np.interp(t_new, t, np.unwrap(angle))
+    return (wrapped + np.pi) % (2 * np.pi) - np.pi
+
+
+def elevation_at(terrain: TerrainMap, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """Bilinear elevation of ``terrain`` at world points (clamped to the map's edge)."""
+    rows = (np.asarray(y) - terrain.origin_y) / terrain.resolution - 0.5
+    cols = (np.asarray(x) - terrain.origin_x) / terrain.resolution - 0.5
+    values = ndimage.map_coordinates(terrain.layer(ELEVATION), [np.ravel(rows), np.ravel(cols)],
+                                     order=1, mode="nearest")
+    return values.reshape(np.shape(rows))
+
+
+def pioneer_trajectory(columns: dict[str, np.ndarray], heightmap: TerrainMap,
+                       rate_hz: float = POSE_RATE_HZ, v_cmd: float = V_CMD) -> Trajectory:
+    """The CSV poses resampled to ``rate_hz`` (linear; angles unwrapped first).
+
+    Repeated timestamps keep their first row. ``z`` is the heightmap's elevation under the
+    robot (the CSV's ``S_RCP_Z`` is a constant and says nothing about the terrain).
+    """
+    t, first = np.unique(columns["t"], return_index=True)
+    t_new = t[0] + np.arange(int(np.floor((t[-1] - t[0]) * rate_hz + 1e-9)) + 1) / rate_hz
+    x = np.interp(t_new, t, columns["x"][first])
+    y = np.interp(t_new, t, columns["y"][first])
+    angles = {name: _unwrap_interp(t_new, t, columns[name][first]) for name in ("roll", "pitch", "yaw")}
+    return Trajectory(t=t_new - t_new[0], x=x, y=y, z=elevation_at(heightmap, x, y),
+                      v_cmd=np.full(t_new.shape, v_cmd), **angles)
+
+
+def pioneer_run(csv_path: str | os.PathLike, heightmap: TerrainMap, grid: TerrainMap,
+                v_cmd: float = V_CMD) -> Run | None:
+    """The run file content of one CSV; None when the run is shorter than ``MIN_DURATION_S``.
+
+    ``heightmap`` is the full-resolution map (for ``z``), ``grid`` the 0.075 m map stored.
+    """
+    columns = read_run_csv(csv_path)
+    if columns["t"].size < 2 or np.ptp(columns["t"]) < MIN_DURATION_S:
+        return None
+    if not all(np.isfinite(values).all() for values in columns.values()):
+        raise FormatError(f"{csv_path}: the trajectory columns hold a non-numeric value")
+    trajectory = pioneer_trajectory(columns, heightmap, v_cmd=v_cmd)
+    robot = get_robot(ROBOT)
+    return Run(robot=ROBOT, area=area_of(csv_path), source=f"chavez2018/{Path(csv_path).name}",
+               map=grid, trajectory=trajectory, costs=compute_costs(trajectory, robot.cost_methods))
+
+
+def import_pioneer(data_dir: str | os.PathLike, out_dir: str | os.PathLike, *, pattern: str = "*.csv",
+                   v_cmd: float = V_CMD, progress: bool = True, skipped: list[str] | None = None,
+                   height_overrides: dict[str, float] | None = None,
+                   heights_used: dict[str, dict] | None = None) -> list[Path]:
+    """Write one run file ``out_dir/<csv stem>.h5`` per ``data_dir/runs/<pattern>`` CSV.
+
+    ``data_dir`` holds ``runs/`` and ``heightmaps/``. Each heightmap's height comes from
+    :func:`height_scales` (``height_overrides`` first, e.g. ``--height-scale``); a run on a
+    heightmap with no height stops the import with an error naming it. The heights used are
+    written into ``heights_used`` (``{name: {"z", "from"}}``). Runs shorter than ``MIN_DURATION_S``
+    (the dataset has empty and near-empty CSVs) are skipped and their names appended to
+    ``skipped``; a malformed CSV or a missing heightmap stops the import with a clear error.
+    Shows a tqdm progress bar over files when ``progress`` (and stderr is a terminal).
+    """
+    from tqdm import tqdm
+
+    data_dir, out_dir = Path(data_dir), Path(out_dir)
+    runs_dir, maps_dir = data_dir / "runs", data_dir / "heightmaps"
+    for folder in (runs_dir, maps_dir):
+        if not folder.is_dir():
+            raise FormatError(f"{data_dir}: expected a Chavez 2018 data folder with runs/ and heightmaps/ "
+                              f"({folder.name}/ is missing)")
+    csv_paths = sorted(runs_dir.glob(pattern))
+    if not csv_paths:
+        raise FormatError(f"{runs_dir}: no run CSV matches {pattern!r}")
+    scales = height_scales(data_dir, height_overrides)
+    for area in sorted({area_of(path) for path in csv_paths}):
+        if area not in scales:
+            raise FormatError(f"heightmap {area!r} has no height: {maps_dir / HEIGHT_SCALES_FILE} gives none; "
+                              f"pass --height-scale {area}=Z (metres of a white pixel)")
+    resolution = get_robot(ROBOT).resolution
+    maps: dict[str, tuple[TerrainMap, TerrainMap]] = {}
+    written: list[Path] = []
+    for csv_path in tqdm(csv_paths, desc="pioneer runs", unit="run", disable=None if progress else True):
+        area = area_of(csv_path)
+        if area not in maps:
+            png = maps_dir / f"{area}.png"
+            if not png.is_file():
+                raise FormatError(f"{csv_path}: its heightmap {png} is missing")
+            heightmap = read_heightmap(png, scales[area]["z"])
+            maps[area] = (heightmap, resample_max(heightmap, resolution))
+            if heights_used is not None:
+                heights_used[area] = dict(scales[area])
+        run = pioneer_run(csv_path, *maps[area], v_cmd=v_cmd)
+        if run is None:
+            if skipped is not None:
+                skipped.append(csv_path.name)
+            continue
+        written.append(write_run(out_dir / f"{csv_path.stem}.h5", run))
+    return written
+
+
+# --- checking the mapping --------------------------------------------------------------------
+
+def footprint_slopes(terrain: TerrainMap, x: np.ndarray, y: np.ndarray, yaw: np.ndarray,
+                     footprint: tuple[float, float] | None = None,
+                     samples: int = 9) -> tuple[np.ndarray, np.ndarray]:
+    """Slopes (m/m) of the plane fitted to the terrain under a robot footprint at each pose.
+
+    ``footprint`` is (length, width) in metres (default: the Pioneer's); the plane is a
+    least-squares fit to ``samples × samples`` bilinear elevations on the footprint
+    rectangle, oriented by ``yaw``. Returns the rise per metre forward (along the heading)
+    and to the left. For a robot resting on that plane, ROS's ZYX angles are
+    ``pitch = -atan(forward)`` (nose down is positive) and ``roll = atan(left)``.
+    """
+    length, width = footprint or get_robot(ROBOT).footprint
+    along, across = np.meshgrid(np.linspace(-length / 2, length / 2, samples),
+                                np.linspace(-width / 2, width / 2, samples), indexing="ij")
+    along, across = along.ravel(), across.ravel()
+    cos, sin = np.cos(yaw)[:, None], np.sin(yaw)[:, None]
+    px = np.asarray(x)[:, None] + cos * along - sin * across
+    py = np.asarray(y)[:, None] + sin * along + cos * across
+    z = elevation_at(terrain, px, py)
+    return z @ along / (along @ along), z @ across / (across @ across)
+
+
+def tilt_pairs(data_dir: str | os.PathLike, *, pattern: str = "*.csv", mapping: str = "readme",
+               resolution: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Predicted and measured body angles (rad) of the resting poses of ``runs/<pattern>``.
+
+    Returns two ``[2, n]`` arrays, rows (pitch, roll): the prediction from the terrain slope
+    under the footprint (:func:`footprint_slopes`, ROS signs) for heightmap ``mapping``, and
+    the CSV's measured angles. Poses tilted more than ``TIPPED_DEG`` (tipped over, no longer
+    resting on the terrain under them) are left out; so are runs shorter than
+    ``MIN_DURATION_S``. ``resolution`` None uses the full-resolution heightmap, otherwise
+    the max-resampled map that run files store.
+    """
+    return _tilt_pairs(Path(data_dir), _read_runs(Path(data_dir), pattern), mapping, resolution)
+
+
+def tilt_correlations(data_dir: str | os.PathLike, *, pattern: str = "*.csv",
+                      mappings: tuple[str, ...] = tuple(MAPPINGS),
+                      resolution: float | None = None) -> dict[str, dict[str, float]]:
+    """Pearson correlations of measured with predicted pitch and roll, per heightmap mapping.
+
+    See :func:`tilt_pairs`. A negative value means the data follow the opposite sign
+    convention. Returns ``{mapping: {"pitch", "roll", "pitch_vs_roll_column",
+    "roll_vs_pitch_column", "n"}}``; the two cross terms are for the reading in which the
+    CSV's roll and pitch columns are swapped.
+    """
+    data_dir = Path(data_dir)
+    runs = _read_runs(data_dir, pattern)
+    result: dict[str, dict[str, float]] = {}
+    for mapping in mappings:
+        predicted, measured = _tilt_pairs(data_dir, runs, mapping, resolution)
+        r = np.corrcoef(np.concatenate([predicted, measured]))
+        result[mapping] = {"pitch": float(r[0, 2]), "roll": float(r[1, 3]),
+                           "pitch_vs_roll_column": float(r[0, 3]), "roll_vs_pitch_column": float(r[1, 2]),
+                           "n": int(predicted.shape[1])}
+    return result
+
+
+def _read_runs(data_dir: Path, pattern: str) -> list[tuple[str, dict[str, np.ndarray]]]:
+    runs = []
+    for csv_path in sorted((data_dir / "runs").glob(pattern)):
+        columns = read_run_csv(csv_path)
+        if columns["t"].size >= 2 and np.ptp(columns["t"]) >= MIN_DURATION_S:
+            runs.append((area_of(csv_path), columns))
+    if not runs:
+        raise FormatError(f"{data_dir / 'runs'}: no run of at least {MIN_DURATION_S} s matches {pattern!r}")
+    return runs
+
+
+def _tilt_pairs(data_dir: Path, runs: list[tuple[str, dict[str, np.ndarray]]], mapping: str,
+                resolution: float | None) -> tuple[np.ndarray, np.ndarray]:
+    scales = height_scales(data_dir)
+    maps: dict[str, TerrainMap] = {}
+    predicted, measured = [], []
+    for area, c in runs:
+        if area not in maps:
+            terrain = read_heightmap(data_dir / "heightmaps" / f"{area}.png", scales[area]["z"], mapping)
+            maps[area] = terrain if resolution is None else resample_max(terrain, resolution)
+        forward, left = footprint_slopes(maps[area], c["x"], c["y"], c["yaw"])
+        resting = tilt_deg(c["roll"], c["pitch"]) < TIPPED_DEG
+        predicted.append(np.stack([-np.arctan(forward), np.arctan(left)])[:, resting])
+        measured.append(np.stack([c["pitch"], c["roll"]])[:, resting])
+    return np.concatenate(predicted, axis=1), np.concatenate(measured, axis=1)
+
+
+# --- a heightmap's height from the measured tilt ---------------------------------------------
+
+SCALE_CANDIDATES_M = tuple(round(0.05 * k, 2) for k in range(1, 61))   # 0.05 .. 3.0 m
+
+
+def fit_height_scale(data_dir: str | os.PathLike, area: str, *,
+                     candidates: tuple[float, ...] = SCALE_CANDIDATES_M, pattern: str | None = None) -> dict:
+    """How well each candidate height ``Z`` of heightmap ``area`` explains the body tilt its
+    runs measured: ``{"best": Z, "gain": g, "rms_deg": {Z: rms}, "n": poses}``.
+
+    A wheeled robot resting on the terrain pitches and rolls with the slope under its
+    footprint (:func:`footprint_slopes`), and that slope scales with ``Z``: the prediction for
+    height ``Z`` is ``pitch = -atan(Z · forward₁)``, ``roll = atan(Z · left₁)`` with the slopes
+    ``forward₁, left₁`` of the heightmap at ``Z`` = 1 m. ``rms_deg`` is the root mean square of
+    measured minus predicted pitch and roll (both angles pooled, degrees) over the resting
+    poses (tilt below ``TIPPED_DEG``) of the runs ``runs/<area>_*.csv`` (or ``pattern``);
+    ``best`` the candidate with the smallest; ``gain`` the least-squares factor ``g`` of
+    ``measured ≈ g · (-forward₁, left₁)`` (the height at which small tilts fit best).
+    Correlations cannot tell heights apart (they hardly change with a scale); the size of the
+    tilt can. On maps of thin obstacles (bars, rails, holes) both are biased, by a factor
+    that depends on the kind of map: docs/pioneer.md compares them with the known heights.
+    """
+    data_dir = Path(data_dir)
+    runs = _read_runs(data_dir, pattern or f"{area}_*.csv")
+    terrain = read_heightmap(data_dir / "heightmaps" / f"{area}.png", 1.0)
+    slopes, measured = [], []
+    for _, c in runs:
+        forward, left = footprint_slopes(terrain, c["x"], c["y"], c["yaw"])
+        resting = tilt_deg(c["roll"], c["pitch"]) < TIPPED_DEG
+        slopes.append(np.stack([-forward, left])[:, resting])
+        measured.append(np.stack([c["pitch"], c["roll"]])[:, resting])
+    unit, angles = np.concatenate(slopes, axis=1), np.concatenate(measured, axis=1)
+    rms = {float(z): float(np.degrees(np.sqrt(np.mean((angles - np.arctan(z * unit)) ** 2)))) for z in candidates}
+    gain = float(np.sum(unit * angles) / np.sum(unit * unit))
+    return {"best": min(rms, key=rms.get), "gain": gain, "rms_deg": rms, "n": int(unit.shape[1])}
+
+
+# --- the source paper's traversability label ------------------------------------------------
+
+LABEL_ROWS = 75          # the label looks this many CSV rows ahead (~1.9 s at the CSVs' ~25 ms rows)
+LABEL_ADVANCE_M = 0.10   # ... and calls a row traversable when the robot advanced more than this
+LABEL_TIME_S = (2.0, 18.0)   # rows outside this TIMESTAMP window are not labelled
+LABEL_MAX_ANGLE_RAD = 2.0    # nor rows with |roll| or |pitch| above this (flipped over)
+
+
+def paper_labels(columns: dict[str, np.ndarray]) -> np.ndarray:
+    """The label of Chavez-Garcia et al.'s dataset script for each CSV row (float ``[rows]``:
+    1 traversable, 0 not, NaN unlabelled).
+
+    A row is traversable when the robot's advance over the next :data:`LABEL_ROWS` rows,
+    projected on its heading at the row, exceeds :data:`LABEL_ADVANCE_M`. Rows with a
+    TIMESTAMP outside :data:`LABEL_TIME_S`, without that many rows ahead, or with |roll| or
+    |pitch| above :data:`LABEL_MAX_ANGLE_RAD` are unlabelled. ``columns``: :func:`read_run_csv`.
+    """
+    t, x, y, yaw = columns["t"], columns["x"], columns["y"], columns["yaw"]
+    labels = np.full(t.shape, np.nan)
+    n = t.size - LABEL_ROWS
+    if n <= 0:
+        return labels
+    advance = ((x[LABEL_ROWS:] - x[:n]) * np.cos(yaw[:n]) + (y[LABEL_ROWS:] - y[:n]) * np.sin(yaw[:n]))
+    keep = ((t[:n] >= LABEL_TIME_S[0]) & (t[:n] <= LABEL_TIME_S[1])
+            & (np.abs(columns["roll"][:n]) <= LABEL_MAX_ANGLE_RAD) & (np.abs(columns["pitch"][:n]) <= LABEL_MAX_ANGLE_RAD))
+    labels[:n][keep] = (advance[keep] > LABEL_ADVANCE_M).astype(float)
+    return labels
+
+
+def pose_labels(run: Run, data_dir: str | os.PathLike) -> np.ndarray:
+    """:func:`paper_labels` for each pose of an imported run (float ``[N]``): a pose takes
+    the label of the CSV row nearest in time (the run's ``t`` plus the CSV's first
+    TIMESTAMP). The CSV is ``data_dir/runs/<name>`` from the run's ``source``."""
+    name = run.source.removeprefix("chavez2018/")
+    if name == run.source:
+        raise FormatError(f"run {run.source!r} is not an imported chavez2018 run (source chavez2018/<csv name>)")
+    columns = read_run_csv(Path(data_dir) / "runs" / name)
+    t = columns["t"]
+    labels = paper_labels(columns)
+    query = run.trajectory.t + t[0]
+    right = np.clip(np.searchsorted(t, query), 1, t.size - 1)
+    nearest = np.where(np.abs(t[right - 1] - query) <= np.abs(t[right] - query), right - 1, right)
+    return labels[nearest]

@@ -1,0 +1,66 @@
+"""Where independent trainings inside one call run: the training map.
+
+Some calls train several models that do not depend on each other — the cross-validation
+candidates of ``transfer(frozen="auto")`` (direct, T0, T4, T8 on every fold), the members of
+an ensemble. They hand them to :func:`training_map`'s ``map``: by default this process trains
+them one after another (:class:`Sequential`); a caller that has a cluster installs another
+map for the duration of a block (:func:`use_training_map`; ``costmodel.learn.ray_support.RayMap``
+runs each training as a Ray task). Every training seeds itself, so the models are the same
+whichever map trains them (tested bit for bit).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
+from contextvars import ContextVar
+from typing import Protocol, TypeVar
+
+S = TypeVar("S")
+T = TypeVar("T")
+R = TypeVar("R")
+
+
+class TrainingMap(Protocol):
+    """``map(fn, shared, items, on_done)`` → ``[fn(shared, item) for item in items]``, in the
+    order of ``items``; ``on_done(index, result)`` is called as each one finishes (in finishing
+    order). ``parallel``: whether several run at once (then a training's per-epoch progress
+    would interleave with the others', so callers report finished trainings instead)."""
+
+    parallel: bool
+
+    def map(self, fn: Callable[[S, T], R], shared: S, items: Sequence[T],
+            on_done: Callable[[int, R], None] | None = None) -> list[R]: ...
+
+
+class Sequential:
+    """One after another, in this process (the default)."""
+
+    parallel = False
+
+    def map(self, fn: Callable[[S, T], R], shared: S, items: Sequence[T],
+            on_done: Callable[[int, R], None] | None = None) -> list[R]:
+        results = []
+        for index, item in enumerate(items):
+            results.append(fn(shared, item))
+            if on_done is not None:
+                on_done(index, results[-1])
+        return results
+
+
+_CURRENT: ContextVar[TrainingMap] = ContextVar("terrex_training_map", default=Sequential())
+
+
+def training_map() -> TrainingMap:
+    """The training map in force here (:class:`Sequential` unless a caller installed another)."""
+    return _CURRENT.get()
+
+
+@contextmanager
+def use_training_map(mapper: TrainingMap) -> Iterator[TrainingMap]:
+    """Train through ``mapper`` inside the block."""
+    token = _CURRENT.set(mapper)
+    try:
+        yield mapper
+    finally:
+        _CURRENT.reset(token)

@@ -1,0 +1,56 @@
+"""The one training recipe: every default of a training (and of a transfer's fits), torch-free so
+that the CLI's options and the service's job schemas are derived from it without importing torch.
+
+``costmodel.train`` and ``terrex train`` read :data:`DEFAULT_RECIPE`; the protocols reproducing
+the thesis's tables read :data:`THESIS_RECIPE`. docs/model.md "The recipe" says how each default
+was chosen.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, replace
+
+from costmodel.model.samples import DEFAULT_MAX_UNKNOWN_FRACTION
+
+Progress = Callable[[dict], None]
+LOSSES = ("mape", "mse")
+AUTO = "auto"
+
+
+@dataclass(frozen=True)
+class Recipe:
+    """Every default of a training, in one place (docs/model.md "The recipe" says how each
+    was chosen). :data:`DEFAULT_RECIPE` is what ``costmodel.train``, ``terrex train`` and the
+    service's training jobs use; :data:`THESIS_RECIPE` the thesis's (fixed epochs, MAPE, no
+    regularisation), which the protocols reproducing its tables keep."""
+
+    epochs: int = 300                 # the most epochs (early stopping usually ends sooner)
+    lr: float = 1e-3                  # Adam(W) learning rate
+    batch_size: int = 256
+    weight_decay: float = 1e-4        # AdamW's decoupled weight decay (0: plain Adam)
+    loss: str = "mse"                 # "mse" or "mape" (Eq. 11)
+    patience: int | None = 20         # epochs without a lower validation RMSE before stopping (the best
+                                      # epoch's weights are restored); None: train all epochs
+    augmentation: str | None = AUTO   # window symmetries (costmodel.learn.augment); "auto": the robot's
+    fallback: str | None = "shrink"   # "constant": the constant when the validation terrains say the
+                                      # network is worse; "shrink": toward it, by validation; None: off
+    val_fraction: float = 0.2         # share of the terrains held out for validation (val_runs None)
+    average_cells: bool = False       # one sample per visited cell (mean cost) instead of per pose
+    max_unknown_fraction: float = DEFAULT_MAX_UNKNOWN_FRACTION
+    window: int | None = None         # cells; default: the robot's
+    window_frame: str | None = None   # "map" or "robot"; default: the robot's
+    window_ahead: int | None = None   # cells a robot-frame window looks ahead; default: the robot's
+    name: str | None = None           # default: "<robot>-<cost>"
+    architecture: dict | None = None  # Architecture widths/dropout; default: Architecture()
+
+    def options(self) -> dict:
+        """The recipe as ``costmodel.train`` options (everything but ``epochs``)."""
+        return {key: value for key, value in asdict(self).items() if key != "epochs"}
+
+
+DEFAULT_RECIPE = Recipe()
+THESIS_RECIPE = replace(DEFAULT_RECIPE, weight_decay=0.0, loss="mape", patience=None, augmentation=None,
+                        fallback=None)
+FALLBACKS = ("constant", "shrink")
+TRAIN_OPTIONS = DEFAULT_RECIPE.options()

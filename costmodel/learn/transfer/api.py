@@ -1,0 +1,137 @@
+"""``costmodel.transfer``: the public entry point of transfer (docs/transfer.md)."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+from costmodel.core.errors import TerrexError
+from costmodel.model.cost_model import CostModel
+from costmodel.learn.parallel import training_map
+from costmodel.core.resample import runs_at_resolution
+from costmodel.core.robots import get_robot
+from costmodel.core.run import Run
+from costmodel.learn.transfer.folds import DEFAULT_FOLDS, fold_splits
+from costmodel.learn.transfer.selection import choose, with_auto_record
+from costmodel.learn.transfer.split import student_split
+from costmodel.learn.transfer.variants import (DIRECT, FROZEN_CHOICES, Progress, Student, make_student,
+                                                  train_variant, variant_name)
+
+AUTO = "auto"
+CANDIDATES = (DIRECT, *(variant_name(l) for l in FROZEN_CHOICES))
+
+
+def check_frozen(frozen: int | str) -> int | str:
+    """``frozen`` as ``"auto"`` or an int in 0..13; a clear error otherwise."""
+    if frozen == AUTO:
+        return AUTO
+    if isinstance(frozen, str) and frozen.isdigit():
+        frozen = int(frozen)
+    if isinstance(frozen, bool) or not isinstance(frozen, int) or not 0 <= frozen <= 13:
+        raise TerrexError(f"frozen must be 'auto' or a number of layers in 0..13 (the thesis tries 0, 4, 8), "
+                          f"got {frozen!r}")
+    return frozen
+
+
+def auto_stages(folds: int = DEFAULT_FOLDS) -> list[str]:
+    """The trainings of ``frozen="auto"`` with ``folds`` folds, in order: ``fold<k>:<candidate>``."""
+    return [f"fold{k}:{name}" for k in range(folds) for name in CANDIDATES]
+
+
+def transfer(teacher: CostModel, runs: list[Run], *, robot: str, cost: str, channels: list[str] | None = None,
+             frozen: int | str = AUTO, epochs: int = 300, seed: int = 0, progress: Progress | None = None,
+             folds: int = DEFAULT_FOLDS, **options) -> CostModel:
+    """The teacher's model transferred to ``robot``'s ``runs`` for cost method ``cost``.
+
+    ``channels``: the student's map layers (default: the robot's); the window is the
+    student's (``options["window"]`` or the robot's). Every training uses the recipe of
+    ``costmodel.train`` (:data:`costmodel.learn.training.DEFAULT_RECIPE`: MSE, AdamW, early stopping
+    on held-out runs with best-epoch restore, augmentation, shrinkage toward the constant;
+    ``options`` override it), on the fit runs of :func:`~costmodel.learn.transfer.split.student_split`
+    (held-out terrain; a held-out stretch of a single run), ``epochs`` at most.
+    ``frozen``: layers 1..l stay as the teacher had them (thesis numbering); ``"auto"``
+    trains direct, T0, T4 and T8 on each of up to ``folds`` cross-fitting folds
+    (:mod:`~costmodel.learn.transfer.folds`; fold 0 is the split above) and returns fold 0's
+    best transfer only when its RMSE over all folds' held-out runs is below direct's with
+    bootstrap probability ``options["confidence"]`` (default 0.95), else fold 0's direct
+    model, its card saying ``"negative_transfer": true``
+    (:mod:`costmodel.learn.transfer.selection`). ``progress`` gets one dict per epoch as
+    ``costmodel.train``'s, with ``epoch``/``epochs`` counted over every training the call does
+    and ``stage`` naming the current one. ``options``: see
+    :data:`~costmodel.learn.transfer.variants.TRANSFER_OPTIONS`.
+    """
+    frozen = check_frozen(frozen)
+    # student runs at another resolution than the robot's are resampled to it (costmodel.core.resample)
+    runs = list(runs_at_resolution(runs, get_robot(robot).resolution))
+    student = make_student(teacher, runs, robot=robot, cost=cost, channels=channels, epochs=epochs, seed=seed,
+                           options=options)
+    name = student.opts["name"] or f"{robot}-{cost}-from-{teacher.name}"
+    fit_runs, val_runs, how = student_split(runs, student.opts["val_fraction"], seed)
+    if frozen != AUTO:
+        stage = variant_name(frozen)
+        report = _stage_reporter(progress, [stage], epochs)
+        return train_variant(teacher, student, stage, fit_runs, val_runs,
+                             (lambda entry: report(stage, entry)) if report else None, name)
+    if not val_runs:
+        raise TerrexError("frozen='auto' compares the candidates on held-out runs: val_fraction must be above 0")
+    if isinstance(folds, bool) or not isinstance(folds, int) or folds < 1:
+        raise TerrexError(f"folds must be a positive integer, got {folds!r}")
+    splits = fold_splits(runs, student.opts["val_fraction"], seed, folds)
+    report = _stage_reporter(progress, auto_stages(len(splits)), epochs)
+    fold_models = train_candidates(teacher, student, splits, name, report)
+    selection = choose(fold_models, student, splits)
+    return with_auto_record(fold_models[0][selection.choice], selection, teacher)
+
+
+def train_candidates(teacher: CostModel, student: Student, splits: list[tuple[list[Run], list[Run], str]], name: str,
+                     progress: Callable[[str, dict], None] | None = None) -> list[dict[str, CostModel]]:
+    """Direct, T0, T4 and T8 trained on each fold's fit runs (validated on its held-out runs):
+    per fold, the models by name. They are independent trainings: they go through
+    :func:`costmodel.learn.parallel.training_map` (one after another by default, in parallel worker
+    processes or on a cluster; a parallel map reports each finished candidate to ``progress``
+    instead of its epochs)."""
+    items = [(k, candidate) for k in range(len(splits)) for candidate in CANDIDATES]
+    mapper = training_map()
+    per_epoch = progress if progress is not None and not mapper.parallel else None
+    finished = ((lambda index, model: progress("fold{}:{}".format(*items[index]),
+                                               {**final_entry(model), "finished": True}))
+                if progress is not None and mapper.parallel else None)
+    trained = mapper.map(_train_candidate, (teacher, student, splits, per_epoch, name), items, on_done=finished)
+    return [dict(zip(CANDIDATES, trained[k * len(CANDIDATES):(k + 1) * len(CANDIDATES)])) for k in range(len(splits))]
+
+
+def _train_candidate(shared: tuple, item: tuple[int, str]) -> CostModel:
+    teacher, student, splits, progress, name = shared
+    k, candidate = item
+    fit_runs, val_runs, _ = splits[k]
+    report = (lambda entry: progress(f"fold{k}:{candidate}", entry)) if progress else None
+    return train_variant(teacher, student, candidate, fit_runs, val_runs, report, name)
+
+
+def final_entry(model: CostModel) -> dict:
+    """The last epoch's progress dict of a trained model (from its card's learning curve)."""
+    curve = model.card["learning_curve"]
+    return {"epoch": curve["epoch"][-1], "epochs": model.card["training"]["epochs"],
+            **{key: curve[key][-1] for key in ("loss", "val_loss", "val_rmse")}}
+
+
+def _stage_reporter(progress: Progress | None, stages: list[str], epochs: int) -> Callable[[str, dict], None] | None:
+    """Turns per-training epoch dicts into one count over all ``stages`` (each at most
+    ``epochs`` long, a finished stage counting ``epochs`` whenever it stopped): stages run one
+    after another (a new stage finishes the one before), or in parallel (then only finished
+    stages are reported, ``entry["finished"]``), and the count grows either way."""
+    if progress is None:
+        return None
+    total = epochs * len(stages)
+    finished: set[str] = set()
+    current: list[str] = []
+
+    def report(stage: str, entry: dict) -> None:
+        if current and current[-1] != stage:
+            finished.add(current[-1])
+        current.append(stage)
+        if entry.pop("finished", False):
+            finished.add(stage)
+        done = len(finished) * epochs
+        progress({**entry, "epoch": done if stage in finished else done + entry["epoch"], "epochs": total,
+                  "stage": stage, "stage_epoch": entry["epoch"]})
+    return report

@@ -1,0 +1,54 @@
+"""The student's network: a copy of the teacher's, with a name-aware 1 × 1 adapter in front
+when the student observes other feature channels (thesis §5.3, docs/transfer.md)."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import replace
+
+import torch
+
+from costmodel.model.cost_model import CostModel
+from costmodel.model.network import CostNet, name_aware_adapter
+
+
+def teacher_reference(teacher: CostModel) -> dict:
+    """What a student's card records of its teacher: ``name@version``, weights digest, and
+    what the teacher was (robot, cost, channels, window)."""
+    card = teacher.card
+    return {"ref": f"{card['name']}@{card['version']}", "name": card["name"], "version": card["version"],
+            "weights_sha256": card["weights_sha256"], "robot": card["robot"], "cost_method": card["cost_method"],
+            "channels": card["channels"], "window": card["window"]}
+
+
+def student_network(teacher: CostModel, student_features: Sequence[str], c_max: float | None = None) -> CostNet:
+    """A copy of the teacher's network that takes ``student_features``.
+
+    The body (layers 1-13, batch-norm statistics included) is the teacher's. When the student's
+    feature channels are not exactly the ones the teacher's body takes, a 1 × 1 adapter
+    ``student → body`` is put in front: the name-aware map ``student → teacher input``
+    (identity between equal names, zero elsewhere), composed with the teacher's own adapter
+    when the teacher had one (two 1 × 1 convolutions are one), so the student starts from
+    exactly the teacher's function on the channels they share. ``c_max``: the output ceiling
+    (Eq. 9) of the student's costs, when it differs from the teacher's.
+    """
+    source = teacher.network
+    body_features = list(source.features)
+    student_features = list(student_features)
+    architecture = source.architecture if c_max is None else replace(source.architecture, c_max=c_max)
+    if student_features == body_features and source.adapter is None:
+        network = CostNet(body_features, architecture)
+        network.load_state_dict(source.state_dict())
+        return network
+    network = CostNet(body_features, architecture, adapter_from=student_features)
+    network.body.load_state_dict(source.body.state_dict())
+    names = name_aware_adapter(student_features, source.input_channels)
+    with torch.no_grad():
+        weight = names.weight[:, :, 0, 0]                                # [teacher in, student]
+        bias = names.bias.clone()
+        if source.adapter is not None:
+            outer = source.adapter.weight[:, :, 0, 0]                    # [body, teacher in]
+            weight, bias = outer @ weight, outer @ bias + source.adapter.bias
+        network.adapter.weight.copy_(weight[:, :, None, None])
+        network.adapter.bias.copy_(bias)
+    return network

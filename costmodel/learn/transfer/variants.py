@@ -1,0 +1,162 @@
+"""The candidates a transfer chooses among, each trained with the same recipe on the same
+runs: ``"direct"`` (``costmodel.train``) and ``"t<l>"``, the teacher retrained with layers
+1..l frozen."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+from costmodel.model.artifact import make_card
+from costmodel.core.errors import TerrexError
+from costmodel.model.features import DEFAULT_SCALES, feature_channels
+from costmodel.model.cost_model import RESOLUTION_TOLERANCE, CostModel
+from costmodel.core.run import Run
+from costmodel.model.samples import SampleSet, extract_samples
+from costmodel.learn.training import (TRAIN_OPTIONS, card_datasets, card_metrics, check_runs, common_c_max, fall_back, fit,
+                                learning_curve, best_epoch, resolve_augmentation, resolve_recipe, train)
+from costmodel.learn.transfer.calibration import calibrate_output
+from costmodel.learn.transfer.student_network import student_network, teacher_reference
+
+Progress = Callable[[dict], None]
+FROZEN_CHOICES = (0, 4, 8)
+DIRECT = "direct"
+# The training recipe every candidate shares (costmodel.learn.training.DEFAULT_RECIPE's fields), and
+# the rule of the automatic choice (costmodel.learn.transfer.selection).
+RECIPE_KEYS = ("lr", "batch_size", "weight_decay", "loss", "patience", "augmentation", "fallback", "val_fraction",
+               "average_cells", "max_unknown_fraction", "window", "name")
+TRANSFER_OPTIONS = {
+    **{key: TRAIN_OPTIONS[key] for key in RECIPE_KEYS},
+    "confidence": 0.95,     # auto: bootstrap probability that the transfer's validation RMSE is lower
+    "block_s": 2.0,         # auto: length of the bootstrap's blocks of validation poses, s
+    "bootstrap": 2000,      # auto: bootstrap resamples
+    "min_blocks": 8,        # auto: fewer validation blocks than this decide nothing: direct is kept
+}
+
+
+def variant_name(frozen: int | str) -> str:
+    """``"direct"`` or ``"t<l>"`` (``t0``, ``t4``, ``t8``): how tables and cards name a variant."""
+    return DIRECT if frozen == DIRECT else f"t{frozen}"
+
+
+@dataclass
+class Student:
+    """Everything fixed about the student: robot, cost, channels, window, the training recipe
+    (``opts``, see :data:`TRANSFER_OPTIONS`), epochs and seed (:func:`make_student`)."""
+
+    robot: str
+    cost: str
+    channels: list[str]
+    window: int
+    resolution: float
+    scales: dict[str, float]
+    opts: dict
+    epochs: int
+    seed: int
+
+    def samples(self, runs: Sequence[Run], *, for_training: bool = True) -> SampleSet:
+        return extract_samples(runs, channels=self.channels, window=self.window, cost=self.cost,
+                               max_unknown_fraction=self.opts["max_unknown_fraction"],
+                               average_cells=self.opts["average_cells"] and for_training, scales=self.scales)
+
+    @property
+    def augmentation(self) -> str | None:
+        """The symmetry group of the recipe's augmentation for the student's map-frame windows."""
+        return resolve_augmentation(self.opts["augmentation"], self.robot, "map")
+
+    def train_options(self) -> dict:
+        """``costmodel.train`` options of the direct model: the student's recipe."""
+        return {key: self.opts[key] for key in RECIPE_KEYS if key not in ("window", "name", "val_fraction")}
+
+
+def make_student(teacher: CostModel | None, runs: Sequence[Run], *, robot: str, cost: str,
+                 channels: Sequence[str] | None, epochs: int, seed: int, options: dict) -> Student:
+    """Check the arguments of :func:`costmodel.transfer` and fix the student's description
+    (``teacher`` None: for a direct model only)."""
+    opts, channels, window = resolve_recipe(options, TRANSFER_OPTIONS, robot=robot, cost=cost, channels=channels,
+                                            what="transfer")
+    if not 0.5 <= opts["confidence"] < 1.0:
+        raise TerrexError(f"confidence must be in [0.5, 1), got {opts['confidence']!r}")
+    if isinstance(epochs, bool) or not isinstance(epochs, int) or epochs < 1:
+        raise TerrexError(f"epochs must be a positive integer, got {epochs!r}")
+    if not runs:
+        raise TerrexError("transfer needs at least one student run")
+    if teacher is not None and teacher.window_frame != "map":
+        raise TerrexError(f"teacher {teacher.name!r} has robot-frame windows; transfer supports map-frame teachers only")
+    resolution = check_runs(runs, robot, "student")
+    if teacher is not None and abs(resolution - teacher.resolution) > RESOLUTION_TOLERANCE * teacher.resolution:
+        raise TerrexError(f"the student's maps have {resolution:g} m cells, the teacher {teacher.name!r} was trained "
+                          f"on {teacher.resolution:g} m cells; resample the runs to the teacher's grid")
+    for run in runs:
+        missing = [name for name in channels if name not in run.map.layers]
+        if missing:
+            raise TerrexError(f"student run {run.source} has no map layer(s) {', '.join(missing)} "
+                              f"(it has {', '.join(run.map.channels)}); pass --channels to choose others")
+    teacher_scales = teacher.scales if teacher is not None else {}
+    scales = {name: teacher_scales.get(name, DEFAULT_SCALES.get(name, 1.0)) for name in channels if name != "elevation"}
+    return Student(robot=robot, cost=cost, channels=channels, window=window, resolution=resolution, scales=scales,
+                   opts=opts, epochs=epochs, seed=seed)
+
+
+def _transfer_fixed(teacher: CostModel, student: Student, runs: list[Run], val_runs: list[Run], frozen: int,
+                    progress: Progress | None, name: str) -> CostModel:
+    """The teacher retrained on ``runs`` with layers 1..``frozen`` frozen, with the student's
+    recipe: early stopping on ``val_runs`` and the fall-back toward the constant decided on them
+    (without validation runs: all epochs, no fall-back)."""
+    opts = student.opts
+    train_samples = student.samples(runs)
+    if len(train_samples) < 2:
+        raise TerrexError(f"no usable training samples in {len(runs)} student run(s) "
+                          f"(dropped: {train_samples.dropped}); check the maps cover the trajectories")
+    val_samples = student.samples(val_runs) if val_runs else None
+    network = student_network(teacher, feature_channels(student.channels), common_c_max(runs + val_runs))
+    network.freeze_first(frozen)
+    shift = calibrate_output(network, train_samples, opts["loss"])
+    started = time.perf_counter()
+    augmentation = student.augmentation
+    history = fit(network, train_samples, val_samples, epochs=student.epochs, lr=opts["lr"],
+                  batch_size=opts["batch_size"], seed=student.seed, frozen_layers=frozen, progress=progress,
+                  weight_decay=opts["weight_decay"], loss=opts["loss"], patience=opts["patience"],
+                  augmentation=augmentation)
+    fallback = (fall_back(network, train_samples, val_samples, opts["fallback"]) if opts["fallback"]
+                else {"rule": None, "used": False, "alpha": 1.0, "reason": "off"})
+    seconds = time.perf_counter() - started
+    adapter = ({"from": list(network.adapter_from), "to": list(network.features)}
+               if network.adapter is not None else None)
+    card = make_card(
+        network, name=name, robot=student.robot, channels=student.channels, window=student.window,
+        resolution=student.resolution, cost_method=student.cost,
+        max_unknown_fraction=opts["max_unknown_fraction"], scales=student.scales,
+        lineage={"teacher": teacher_reference(teacher), "adapter": adapter, "frozen_layers": frozen,
+                 "output_shift": shift},
+        datasets=card_datasets(runs, val_runs),
+        metrics=card_metrics(network, train_samples, val_samples), learning_curve=learning_curve(history),
+        training={"epochs": student.epochs, "lr": opts["lr"], "batch_size": opts["batch_size"],
+                  "seed": student.seed, "average_cells": opts["average_cells"],
+                  "weight_decay": opts["weight_decay"], "loss": opts["loss"], "patience": opts["patience"],
+                  "augmentation": augmentation, "epochs_run": len(history),
+                  "best_epoch": best_epoch(history) if opts["patience"] else None, "fallback": fallback,
+                  "samples": {"train": len(train_samples), "val": len(val_samples) if val_samples else 0},
+                  "dropped": {"train": train_samples.dropped, "val": val_samples.dropped if val_samples else None},
+                  "seconds": round(seconds, 3)})
+    return CostModel(network, card)
+
+
+def _train_direct(student: Student, runs: list[Run], val_runs: list[Run], progress: Progress | None,
+                  name: str) -> CostModel:
+    """The student's model trained directly (``costmodel.train``) with the same recipe, on the
+    same fit and validation runs, in the map frame like the transferred variants."""
+    return train(runs, robot=student.robot, cost=student.cost, channels=student.channels, epochs=student.epochs,
+                 seed=student.seed, val_runs=list(val_runs), progress=progress, window=student.window, name=name,
+                 window_frame="map", **student.train_options())
+
+
+def train_variant(teacher: CostModel | None, student: Student, variant: str, runs: list[Run], val_runs: list[Run],
+                  progress: Progress | None, name: str) -> CostModel:
+    """``"direct"``, ``"t0"``, ``"t4"`` or ``"t8"`` trained on ``runs`` (validated on ``val_runs``)."""
+    if variant == DIRECT:
+        return _train_direct(student, runs, val_runs, progress, name)
+    if teacher is None:
+        raise TerrexError(f"variant {variant} needs a teacher")
+    return _transfer_fixed(teacher, student, runs, val_runs, int(variant[1:]), progress, name)

@@ -1,0 +1,6 @@
+"""What a cost model sees and computes: corner features, windows and heading-aware windows, the
+CNN, exact dense scoring, the safetensors artifact and its card, `CostModel`, ensembles, the
+training input range, the built-in geometric model, and costmaps to plan on.
+
+Torch starts here (this package's own `__init__` imports nothing).
+"""

@@ -1,0 +1,284 @@
+"""Whole-map costmaps: the regressor turned fully convolutional, exact and tiled.
+
+Scoring each cell's window alone repeats almost all of the work: neighbouring windows share
+all but one row or column of cells. :class:`DenseScorer` is the inference-only equivalent of a
+trained :class:`~costmodel.model.network.CostNet` that slides over a whole map of corner features at
+once, computing every layer once per map position:
+
+* the transfer adapter (a 1 × 1 convolution) is folded into conv1, and each batch
+  normalisation (in inference mode) into the convolution before it;
+* PReLU, max-pool (stride 1 in the network, so no dilation is needed) stay as they are;
+  dropout is the identity at inference;
+* global average pooling over the final ``(w-5) × (w-5)`` positions becomes a box average;
+  it commutes with dense1 (both linear), so dense1 runs first as a 1 × 1 convolution and the
+  box average is taken over its narrower output;
+* dense1 and dense2 are 1 × 1 convolutions, then the output adjustment
+  ``c_max · tanh(exp(z) / c_max)``.
+
+Unpadded layers make output position ``(i, j)`` a function of exactly the window of cells
+whose lower-left cell is ``(i, j)``, so the result equals per-window scoring up to float
+rounding (tested to 1e-4 relative, borders included). Maps are cut into tiles of output
+positions, each tile with its ``w - 2`` corners of overlap, so memory stays bounded for any
+map size; tiles are batched, run channels-last (oneDNN convolutions), and on the CPU spread
+over torch's thread count as independent single-threaded tasks (see
+:func:`map_single_threaded`).
+
+:func:`heading_costmap` scores the same network on a map resampled on a grid rotated to a
+heading (robot-frame windows, ``costmodel.model.oriented``), for oriented costmaps.
+"""
+
+from __future__ import annotations
+
+import threading
+from collections.abc import Callable, Iterator, Sequence
+from concurrent.futures import ThreadPoolExecutor
+from contextlib import contextmanager
+from typing import TypeVar
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from costmodel.model.features import compute_features, unknown_cells
+from costmodel.model.network import LAYER_NAMES, CostNet, GlobalAveragePool
+from costmodel.model.oriented import direction, gather, nearest_centre, pivot, sample_block, window_centres
+from costmodel.model.samples import unknown_counts
+from costmodel.core.terrain_map import TerrainMap
+
+DEFAULT_TILE = 128        # output positions per tile side: one tile's activations stay in cache
+# tiles per forward call: on the CPU one (each worker thread keeps its tile hot in its cache),
+# on a GPU many (large launches amortise kernel overhead)
+TILES_PER_BATCH = {"cpu": 1, "cuda": 16}
+SEPARABLE_BOX = 7         # box averages of at least this many cells per side run as two 1-D passes
+BAND = 128                # oriented costmaps: window-centre rows resampled and scored per task
+SHAPE_STEP = 16           # oriented bands' sides are rounded up to this (fewer oneDNN shapes)
+
+
+def _fold_batchnorm(weight: torch.Tensor, bias: torch.Tensor, bn: nn.BatchNorm2d) -> tuple[torch.Tensor, torch.Tensor]:
+    scale = bn.weight / torch.sqrt(bn.running_var + bn.eps)
+    return weight * scale.view(-1, 1, 1, 1), (bias - bn.running_mean) * scale + bn.bias
+
+
+class DenseScorer:
+    """Fully convolutional form of ``network`` for windows of ``window`` cells.
+
+    :meth:`costs` maps corner features ``[C_in, H-1, W-1]`` of a whole map to costs
+    ``[H-w+1, W-w+1]``, entry ``(i, j)`` for the window whose lower-left cell is ``(i, j)``.
+    """
+
+    def __init__(self, network: CostNet, window: int, *, device: str | torch.device = "cpu",
+                 tile: int = DEFAULT_TILE) -> None:
+        layers = dict(network.body.named_children())
+        if tuple(layers) != LAYER_NAMES or not isinstance(layers["gap"], GlobalAveragePool):
+            raise ValueError("DenseScorer converts terrex-cnn-v1 networks only")
+        self.window = window
+        self.corners = window - 1                     # receptive field in corner features
+        self.tile = tile
+        self.device = torch.device(device)
+        with torch.no_grad():
+            w1, b1 = layers["conv1"].weight.detach(), layers["conv1"].bias.detach()
+            if network.adapter is not None:
+                a = network.adapter.weight.detach()[:, :, 0, 0]          # [C_body, C_in]
+                b1 = b1 + torch.einsum("ocij,c->o", w1, network.adapter.bias.detach())
+                w1 = torch.einsum("ocij,cd->odij", w1, a)
+            w1, b1 = _fold_batchnorm(w1, b1, layers["bn1"])
+            w2, b2 = _fold_batchnorm(layers["conv2"].weight.detach(), layers["conv2"].bias.detach(), layers["bn2"])
+            d1, d2 = layers["dense1"], layers["dense2"]
+            params = {
+                "w1": w1, "b1": b1, "a1": layers["prelu1"].weight.detach(),
+                "w2": w2, "b2": b2, "a2": layers["prelu2"].weight.detach(),
+                "w3": d1.weight.detach()[:, :, None, None], "b3": d1.bias.detach(),
+                "a3": layers["prelu3"].weight.detach(),
+                "w4": d2.weight.detach()[:, :, None, None], "b4": d2.bias.detach(),
+            }
+        self.params = {name: (value.to(self.device, torch.float32).contiguous(memory_format=torch.channels_last)
+                              if value.ndim == 4 else value.to(self.device, torch.float32).contiguous())
+                       for name, value in params.items()}
+        self.pool_box = window - 5                    # spatial size that global average pooling sees
+        self.adjust = network.architecture.adjust
+        self.in_channels = int(w1.shape[1])
+
+    def flops_per_position(self) -> int:
+        """Floating-point operations per output cell: 2 per multiply-add of the convolutions
+        and 1×1 layers, plus the additions of max-pool and the box average (elementwise
+        PReLU and exp are not counted)."""
+        p = self.params
+        c1, c2, d = p["w1"].shape[0], p["w2"].shape[0], p["w3"].shape[0]
+        macs = p["w1"][0].numel() * c1 + p["w2"][0].numel() * c2 + c2 * d + d
+        return 2 * macs + 3 * c1 + 2 * self.pool_box * d
+
+    def _forward(self, x: torch.Tensor) -> torch.Tensor:
+        p = self.params
+        x = F.prelu(F.conv2d(x, p["w1"], p["b1"]), p["a1"])
+        x = F.max_pool2d(x, kernel_size=2, stride=1)
+        x = F.prelu(F.conv2d(x, p["w2"], p["b2"]), p["a2"])
+        x = F.prelu(_box_average(F.conv2d(x, p["w3"], p["b3"]), self.pool_box), p["a3"])
+        return F.conv2d(x, p["w4"], p["b4"])[:, 0]
+
+    def raw_log_costs(self, features: np.ndarray, *, needed: np.ndarray | None = None,
+                      parallel: bool = True) -> np.ndarray:
+        """Unadjusted log-costs of every window of a map from its corner features ``[C_in, H-1, W-1]``.
+
+        ``needed``: optional boolean ``[H-w+1, W-w+1]``; tiles holding no needed position are
+        skipped (NaN). ``parallel``: spread tiles over torch's threads
+        (:func:`map_single_threaded`); False runs them in the calling thread, as a task of an
+        outer :func:`map_single_threaded` does."""
+        channels, rows, cols = features.shape
+        out_rows, out_cols = rows - self.corners + 1, cols - self.corners + 1
+        shape = (max(out_rows, 0), max(out_cols, 0))
+        out = np.empty(shape, dtype=np.float32) if needed is None else np.full(shape, np.nan, dtype=np.float32)
+        if out.size == 0:
+            return out
+        source = torch.from_numpy(np.ascontiguousarray(features, dtype=np.float32))
+        tile_rows, tile_cols = min(self.tile, out_rows), min(self.tile, out_cols)
+        starts = [(r, c) for r in range(0, out_rows, tile_rows) for c in range(0, out_cols, tile_cols)
+                  if needed is None or needed[r:r + tile_rows, c:c + tile_cols].any()]
+        per_call = TILES_PER_BATCH.get(self.device.type, 1)
+        groups = [starts[first:first + per_call] for first in range(0, len(starts), per_call)]
+
+        def score(group: list[tuple[int, int]]) -> None:
+            sizes = [(min(tile_rows, out_rows - r), min(tile_cols, out_cols - c)) for r, c in group]
+            if len(group) == 1:        # a tile of its own size (the CPU's case)
+                (r, c), (h, w) = group[0], sizes[0]
+                batch = source[None, :, r:r + h + self.corners - 1, c:c + w + self.corners - 1]
+            else:                      # batched tiles: edge tiles zero-padded, padded outputs dropped
+                batch = torch.zeros((len(group), channels, tile_rows + self.corners - 1,
+                                     tile_cols + self.corners - 1), dtype=torch.float32)
+                for k, (r, c) in enumerate(group):
+                    block = source[:, r:r + tile_rows + self.corners - 1, c:c + tile_cols + self.corners - 1]
+                    batch[k, :, :block.shape[1], :block.shape[2]] = block
+            with torch.inference_mode():
+                result = self._forward(batch.to(self.device).contiguous(memory_format=torch.channels_last))
+            result = result.float().cpu().numpy()
+            for k, ((r, c), (h, w)) in enumerate(zip(group, sizes)):
+                out[r:r + h, c:c + w] = result[k, :h, :w]
+
+        if self.device.type != "cpu":
+            # cuDNN would use TF32 (10-bit mantissa) by default: keep fp32 so GPU costmaps stay exact
+            with torch.backends.cudnn.flags(enabled=True, allow_tf32=False):
+                for group in groups:
+                    score(group)
+        elif parallel:
+            map_single_threaded(score, groups)
+        else:
+            for group in groups:
+                score(group)
+        return out
+
+    def costs(self, features: np.ndarray, *, needed: np.ndarray | None = None, parallel: bool = True) -> np.ndarray:
+        """Costs of every window: :meth:`raw_log_costs` adjusted as the network's output is."""
+        raw = self.raw_log_costs(features, needed=needed, parallel=parallel)
+        return self.adjust(torch.from_numpy(raw)).numpy()
+
+
+# --- oriented costmaps ----------------------------------------------------------------------
+
+def _round_up(value: int, step: int) -> int:
+    return -(-value // step) * step
+
+
+def heading_costmap(scorer: DenseScorer, cells: np.ndarray, terrain: TerrainMap, heading: float, *,
+                    channels: Sequence[str], scales: dict[str, float], max_unknown: int,
+                    ahead: int = 0) -> np.ndarray:
+    """Cost of every cell of ``terrain`` (layers ``cells`` ``[C, H, W]``) for ``heading``
+    (radians): float32 ``[H, W]``, NaN where the cell's robot-frame window is not scored
+    (``costmodel.model.oriented``: rotated grid, interpolation, window centre, ``ahead``).
+
+    The rotated grid is resampled and scored in bands of :data:`BAND` window-centre rows, each
+    band only over the columns that hold some map cell's window centre (rounded up to
+    :data:`SHAPE_STEP`), the bands spread over torch's threads; each map cell then takes its
+    window centre's cost."""
+    window = scorer.window
+    height, width = terrain.shape
+    c, s = direction(heading)
+    pivot_row, pivot_col = pivot(terrain)
+    corners = [nearest_centre(r, col, pivot_row, pivot_col, c, s)
+               for r in (0, height - 1) for col in (0, width - 1)]
+    p_lo, q_lo = min(p for p, _ in corners), min(q for _, q in corners)
+    centre_rows = max(p for p, _ in corners) - p_lo + 1
+    centre_cols = max(q for _, q in corners) - q_lo + 1
+    index, low, high = window_centres(height, width, pivot_row, pivot_col, heading, p_lo, q_lo, centre_rows, centre_cols)
+    rotated = np.full((centre_rows, centre_cols), np.nan, dtype=np.float32)
+    cells = np.ascontiguousarray(cells, dtype=np.float32)
+    half = window // 2
+
+    def score_band(band: tuple[int, int, int, int]) -> None:
+        i0, j0, rows, cols = band
+        values, outside = sample_block(cells, pivot_row, pivot_col, heading, p_lo + i0 - half,
+                                        q_lo + j0 + ahead - half, rows + window - 1, cols + window - 1)
+        values = values.reshape(cells.shape[0], rows + window - 1, cols + window - 1)
+        outside = outside.reshape(rows + window - 1, cols + window - 1)
+        # one box count for both rules: an off-map point weighs more than a window may hold
+        weights = unknown_cells(values).view(np.uint8).astype(np.int32)
+        weights[outside] = window * window + 1
+        scored = unknown_counts(weights, window) <= max_unknown
+        if not scored.any():
+            return
+        features = compute_features(values, channels, terrain.resolution, scales)
+        costs = scorer.costs(features, needed=scored, parallel=False)
+        costs[~scored] = np.nan
+        h, w = min(rows, centre_rows - i0), min(cols, centre_cols - j0)
+        rotated[i0:i0 + h, j0:j0 + w] = costs[:h, :w]
+
+    bands = []
+    for i0 in range(0, centre_rows, BAND):
+        i1 = min(i0 + BAND, centre_rows)
+        j0, j1 = int(low[i0:i1].min()), int(high[i0:i1].max()) + 1
+        if j1 > j0:
+            bands.append((i0, j0, _round_up(i1 - i0, SHAPE_STEP), _round_up(j1 - j0, SHAPE_STEP)))
+    bands.sort(key=lambda band: -band[2] * band[3])          # largest first: even load over threads
+    if scorer.device.type == "cpu":
+        map_single_threaded(score_band, bands)
+    else:
+        for band in bands:
+            score_band(band)
+    return gather(rotated.ravel(), index)
+
+
+_THREADS = threading.RLock()
+T = TypeVar("T")
+
+
+def map_single_threaded(function: Callable[[T], None], tasks: Sequence[T]) -> None:
+    """Call ``function`` on every task, spread over torch's thread count as Python threads,
+    each running torch single-threaded (torch ops release the GIL).
+
+    Scoring is many short ops; with an intra-op thread team every op ends in a barrier, and on
+    a machine shared with other work a barrier waits for whichever thread was descheduled —
+    measured on the 2-core VM under load: 2.4 s for a 1024² map with 2 intra-op threads, 0.5 s
+    with independent single-threaded tiles. torch's thread count is process-wide, so
+    concurrent callers are serialised by a lock and the count is restored on the way out."""
+    with torch_threads(1) as workers:
+        if workers == 1 or len(tasks) == 1:
+            for task in tasks:
+                function(task)
+        else:
+            with ThreadPoolExecutor(workers) as pool:
+                list(pool.map(function, tasks))
+
+
+@contextmanager
+def torch_threads(count: int | None) -> Iterator[int]:
+    """Run torch with ``count`` intra-op threads inside (None: as it is); yields the count it
+    had before. torch's setting is process-wide: callers are serialised by a lock, and the
+    setting is restored on the way out."""
+    with _THREADS:
+        before = torch.get_num_threads()
+        if count is not None:
+            torch.set_num_threads(count)
+        try:
+            yield before
+        finally:
+            torch.set_num_threads(before)
+
+
+def _box_average(x: torch.Tensor, size: int) -> torch.Tensor:
+    """Mean over every ``size × size`` block (unpadded): one 2-D pass for small blocks, two
+    separable 1-D passes from ``SEPARABLE_BOX`` cells on (measured: at 3 × 3 the 2-D pass takes
+    a third of the time of two 1-D passes, at 11 × 11 twice their time)."""
+    if size == 1:
+        return x
+    if size < SEPARABLE_BOX:
+        return F.avg_pool2d(x, size, stride=1)
+    return F.avg_pool2d(F.avg_pool2d(x, (size, 1), stride=1), (1, size), stride=1)

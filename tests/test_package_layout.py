@@ -1,0 +1,76 @@
+"""The package layout of costmodel/ (issue 12): core and io load no torch, each package imports
+only the layers below it, and `costmodel` keeps its public names."""
+
+import ast
+import json
+import pkgutil
+import subprocess
+import sys
+from pathlib import Path
+
+import costmodel
+
+PACKAGE = Path(costmodel.__file__).resolve().parent
+LAYERS = {
+    'core': ['core'],
+    'io': ['core', 'io'],
+    'model': ['core', 'io', 'model'],
+    'learn': ['core', 'io', 'learn', 'model'],
+}
+
+
+def modules_of(package: str) -> list[str]:
+    """Every module of costmodel.<package>, by dotted name."""
+    path = PACKAGE / package
+    return [f"costmodel.{package}"] + [f"costmodel.{package}.{info.name}"
+                                       for info in pkgutil.walk_packages([str(path)], prefix="")]
+
+
+def test_core_and_io_import_without_torch():
+    names = modules_of("core") + modules_of("io")
+    code = ("import importlib, json, sys\n"
+            f"for name in {names!r}: importlib.import_module(name)\n"
+            "print(json.dumps(sorted(m for m in sys.modules if m == 'torch' or m.startswith('torch.'))))")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert json.loads(done.stdout) == [], "costmodel.core / costmodel.io imported torch"
+    assert len(names) > 10
+
+
+def top_level_imports(path: Path) -> set[str]:
+    """The costmodel sub-packages a module imports at module level (not inside functions)."""
+    tree = ast.parse(path.read_text(encoding="utf-8"))
+    found = set()
+    for node in tree.body:
+        names = []
+        if isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+            names = [node.module] + [f"{node.module}.{alias.name}" for alias in node.names]
+        elif isinstance(node, ast.Import):
+            names = [alias.name for alias in node.names]
+        for name in names:
+            parts = name.split(".")
+            if parts[0] == "costmodel" and len(parts) > 1:
+                found.add(parts[1])
+    return found
+
+
+def test_each_package_imports_only_the_layers_below():
+    wrong = {}
+    for package, allowed in LAYERS.items():
+        for path in sorted((PACKAGE / package).rglob("*.py")):
+            # names imported from `costmodel` itself that are not sub-packages are its public API
+            outside = {name for name in top_level_imports(path) - set(allowed) if (PACKAGE / name).is_dir()}
+            if outside:
+                wrong[str(path.relative_to(PACKAGE))] = sorted(outside)
+    assert wrong == {}
+
+
+def test_every_package_says_what_it_is_for():
+    for package in LAYERS:
+        init = PACKAGE / package / "__init__.py"
+        assert ast.get_docstring(ast.parse(init.read_text(encoding="utf-8")))
+
+
+def test_public_names_still_resolve():
+    for name in costmodel.__all__:
+        assert getattr(costmodel, name) is not None
+    assert callable(costmodel.train) and callable(costmodel.transfer) and callable(costmodel.load_model)
