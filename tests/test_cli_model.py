@@ -116,6 +116,16 @@ def test_recipe_ensemble_sigma_predictions_and_out_of_range(data, tmp_path, caps
     mean, sigma, flags = np.load(mean_file), np.load(sigma_file), np.load(flags_file)
     assert np.array_equal(np.isnan(mean), np.isnan(sigma)) and np.nanmin(sigma) >= card["ensemble"]["sigma_floor"] - 1e-6
     assert summary["layer"] == "sigma" and summary["out_of_range_cells"] == int(flags.sum())
+    # the grid_map formats carry σ as a cost_sigma layer beside the cost
+    grid_file = tmp_path / "costmap.json"
+    assert main(["costmap", "--model", str(model_dir), "--map", str(paths[0]), "--out", str(grid_file),
+                 "--format", "grid_map"]) == 0
+    capsys.readouterr()
+    message = json.loads(grid_file.read_text())
+    layer = {name: np.array([np.nan if v is None else v for v in entry["data"]], dtype=np.float32)
+             for name, entry in zip(message["layers"], message["data"])}
+    np.testing.assert_allclose(layer["cost_sigma"], sigma[::-1, ::-1].ravel(), rtol=1e-6)
+    np.testing.assert_allclose(layer["cost"], mean[::-1, ::-1].ravel(), rtol=1e-6)
     # a map far steeper than any training map is out of range everywhere it is scored
     steep = synthetic_run(0, size=48, poses=300)
     steep.map.layers["elevation"] = steep.map.layers["elevation"] * 50

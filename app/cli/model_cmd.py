@@ -297,8 +297,12 @@ def costmap_command(args: argparse.Namespace) -> int:
     costs, grid = model_costmap(model, terrain, resample_back=args.resample_back, device=args.device,
                                 heading=heading, layer=args.layer)
     seconds = time.perf_counter() - started
+    sigma = None
+    if args.format in SIGMA_LAYER_FORMATS and args.layer == "mean" and model.members > 1:
+        sigma, _ = model_costmap(model, terrain, resample_back=args.resample_back, device=args.device,
+                                 heading=heading, layer="sigma")
     write_costmap(args.out, args.format, costs, grid, free=args.free, lethal=args.lethal,
-                  inflation_m=inflation_radius(args.inflate, model))
+                  inflation_m=inflation_radius(args.inflate, model), sigma=sigma)
     scored = np.isfinite(costs)
     summary = {"costmap": str(args.out), "format": args.format, "shape": list(costs.shape),
                "resolution": grid.resolution, "origin": [grid.origin_x, grid.origin_y], "frame": grid.frame,
@@ -345,9 +349,13 @@ def inflation_radius(option: str | None, model) -> float | None:
     return min(profile["footprint"]) / 2.0
 
 
+SIGMA_LAYER_FORMATS = ("grid_map", "grid_map_ros1", "mcap")   # formats with a cost_sigma layer beside cost
+
+
 def write_costmap(path: Path, fmt: str, costs, grid, *, free: float, lethal: float,
-                  inflation_m: float | None) -> Path:
-    """``costs`` on ``grid`` written as format ``fmt`` (:data:`COSTMAP_FORMATS`)."""
+                  inflation_m: float | None, sigma=None) -> Path:
+    """``costs`` on ``grid`` written as format ``fmt`` (:data:`COSTMAP_FORMATS`); an ensemble's
+    ``sigma`` (same shape) rides along as ``cost_sigma`` in :data:`SIGMA_LAYER_FORMATS`."""
     import json
 
     import numpy as np
@@ -360,9 +368,10 @@ def write_costmap(path: Path, fmt: str, costs, grid, *, free: float, lethal: flo
     elif fmt == "mcap":
         from costmodel.io.rosbag.writer import output_messages, write_bag
 
-        write_bag(path, output_messages(grid, costs, free=free, lethal=lethal, inflation_m=inflation_m),
+        write_bag(path, output_messages(grid, costs, sigma=sigma, free=free, lethal=lethal, inflation_m=inflation_m),
                   ros=2, storage="mcap")
     else:
-        message = ros_outputs.costmap_message(fmt, costs, grid, free=free, lethal=lethal, inflation_m=inflation_m)
+        message = ros_outputs.costmap_message(fmt, costs, grid, sigma=sigma, free=free, lethal=lethal,
+                                              inflation_m=inflation_m)
         path.write_text(json.dumps(message, separators=(",", ":")) + "\n", encoding="utf-8")
     return path
