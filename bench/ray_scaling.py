@@ -34,7 +34,7 @@ sys.path.insert(0, str(ROOT))
 
 from costmodel import write_run  # noqa: E402
 from costmodel.experiments.experiment import pools_of  # noqa: E402
-from costmodel.experiments.plan import plan  # noqa: E402
+from costmodel.experiments.training_plan import plan_trainings  # noqa: E402
 from costmodel.experiments.pools import PoolSpec, simulate_pool_run  # noqa: E402
 from costmodel.experiments.protocols import get_protocol  # noqa: E402
 from costmodel.experiments.ray_executor import RayExecutor  # noqa: E402
@@ -95,7 +95,7 @@ def timed_run(tasks, cache: Path, base: Path, **how) -> tuple[float, float]:
 def overhead(work: Path, reps: int) -> dict:
     protocol = get_protocol("table1", quick=True)
     base = work / "base"
-    tasks, _ = plan(protocol, draw_scenarios(protocol, pools_of(protocol, base, ROOT)), base)
+    tasks, _ = plan_trainings(protocol, draw_scenarios(protocol, pools_of(protocol, base, ROOT)), base)
     before = load()
     started = time.perf_counter()
     session = connect("local", num_cpus=2)
@@ -130,7 +130,7 @@ def full_table1_tasks(base: Path, count: int):
     spec: PoolSpec = protocol.pools["scarab2"]
     folder = spec.folder(base)
     pools = {"scarab2": [folder / f"run_{index:03d}.h5" for index in range(spec.runs)]}
-    tasks, _ = plan(protocol, draw_scenarios(protocol, pools)[:1], base)
+    tasks, _ = plan_trainings(protocol, draw_scenarios(protocol, pools)[:1], base)
     by_weight: dict[float, list[str]] = {}
     for key in sorted(tasks):
         if not tasks[key].deps:

@@ -13,7 +13,7 @@ import costmodel
 from app.cli.main import main
 from costmodel.experiments.baseline import constant_baseline
 from costmodel.experiments.outcomes import Outcome
-from costmodel.experiments.plan import Case, plan
+from costmodel.experiments.training_plan import Case, plan_trainings
 from costmodel.experiments.protocols import QUICK, ModelSpec, get_protocol
 from costmodel.experiments.scenarios import draw_scenarios, terrain_of_file
 from costmodel.experiments.tables import excess, max_excess, mean_std, summary
@@ -65,7 +65,7 @@ def drawn_of(scenario) -> list[Path]:
 def test_plan_shares_teachers_and_direct_models_between_rows(tmp_path):
     protocol = get_protocol("table1")
     scenarios = draw_scenarios(protocol, fake_pools(protocol, tmp_path))
-    tasks, cases = plan(protocol, scenarios, tmp_path)
+    tasks, cases = plan_trainings(protocol, scenarios, tmp_path)
     assert len(cases) == 30
     per_scenario = len(tasks) / 5
     # 3 teachers, 3 direct models (one per student cost), 6 pairs x 3 transfers, and the same
@@ -82,10 +82,10 @@ def test_plan_shares_teachers_and_direct_models_between_rows(tmp_path):
     assert [tasks[by_label["c_d → c_s"].tasks[f"fold{k}:t4"]].spec["fold"] for k in (1, 2)] == [1, 2]
     assert transfer_task.spec["recipe"]["patience"] == 20 and transfer_task.spec["recipe"]["loss"] == "mse"
     # the epochs study keeps fixed epochs
-    table2_tasks, _ = plan(get_protocol("table2"), scenarios, tmp_path)
+    table2_tasks, _ = plan_trainings(get_protocol("table2"), scenarios, tmp_path)
     assert {task.spec["recipe"]["patience"] for task in table2_tasks.values()} == {None}
     # efficiency at k = 5 is Table 1's setting: the same trainings, reused from the cache
-    eff_tasks, eff_cases = plan(get_protocol("efficiency"), draw_scenarios(get_protocol("efficiency"),
+    eff_tasks, eff_cases = plan_trainings(get_protocol("efficiency"), draw_scenarios(get_protocol("efficiency"),
                                                                         fake_pools(protocol, tmp_path)), tmp_path)
     k5 = next(c for c in eff_cases if c.scenario == 0 and c.row.label == "c_v → c_s" and c.row.student_count == 5)
     assert k5.tasks == by_label["c_v → c_s"].tasks

@@ -24,7 +24,7 @@ from app.cli.main import main  # noqa: E402
 from costmodel import write_run  # noqa: E402
 from costmodel.core.errors import TerrexError  # noqa: E402
 from costmodel.experiments.experiment import pools_of  # noqa: E402
-from costmodel.experiments.plan import Task, plan  # noqa: E402
+from costmodel.experiments.training_plan import Task, plan_trainings  # noqa: E402
 from costmodel.experiments.protocols import get_protocol  # noqa: E402
 from costmodel.experiments.ray_executor import RayExecutor  # noqa: E402
 from costmodel.experiments.runner import run_tasks  # noqa: E402
@@ -120,7 +120,7 @@ def test_quick_protocol_on_ray_equals_the_process_pool_bit_for_bit_with_a_worker
 
     # The driver wrote every training into its cache, the killed one too.
     protocol = get_protocol("table2", quick=True)
-    tasks, _ = plan(protocol, draw_scenarios(protocol, pools_of(protocol, ray_cache, REPO)), ray_cache)
+    tasks, _ = plan_trainings(protocol, draw_scenarios(protocol, pools_of(protocol, ray_cache, REPO)), ray_cache)
     assert all((model_dir(ray_cache, key) / RESULT_FILE).is_file() for key in tasks)
     killed = killer.killed[0].removeprefix("terrex-train-")
 
@@ -132,7 +132,7 @@ def test_quick_protocol_on_ray_equals_the_process_pool_bit_for_bit_with_a_worker
     chosen = with_deps(tasks, [killed, *kinds.values()])
     # (the simulated pool is copied: an input, the same file either way; no trained model is)
     shutil.copytree(ray_cache / "pools", pool_cache / "pools")
-    pool_tasks, _ = plan(protocol, draw_scenarios(protocol, pools_of(protocol, pool_cache, REPO)), pool_cache)
+    pool_tasks, _ = plan_trainings(protocol, draw_scenarios(protocol, pools_of(protocol, pool_cache, REPO)), pool_cache)
     assert pool_tasks.keys() == tasks.keys()                                       # same specs, same keys
     pooled = run_tasks({key: pool_tasks[key] for key in chosen}, pool_cache, workers=2, show=False)
     assert len(pooled) == len(chosen) >= 9

@@ -2,7 +2,7 @@
 
 ``run_experiment(name, out, quick=..., workers=...)`` runs one protocol (``protocols``): it
 simulates or imports the run pools (``pools``, cached as run files), draws the scenarios
-(``scenarios``), plans the trainings (``plan``, ``tasks``: cached models), runs them over the
+(``scenarios``), plans the trainings (``training_plan``, ``tasks``: cached models), runs them over the
 cores (``runner``), scores every case and the ``auto`` choice (``outcomes``), and writes
 ``TABLE.md`` (``tables``) and the figures (``figures``). docs/results.md holds the results.
 """

@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from costmodel.experiments.experiment import DEFAULT_PIONEER_DATA, pools_of
-from costmodel.experiments.plan import TRANSFERS, plan
+from costmodel.experiments.training_plan import TRANSFERS, plan_trainings
 from costmodel.experiments.pools import DEFAULT_CACHE, load_runs
 from costmodel.experiments.protocols import get_protocol
 from costmodel.experiments.scenarios import draw_scenarios
@@ -45,7 +45,7 @@ def case_evidence(name: str, cache: Path, scenarios: int | None = None) -> list[
     if scenarios is not None:
         protocol = replace(protocol, scenarios=scenarios)
     drawn = draw_scenarios(protocol, pools_of(protocol, cache, DEFAULT_PIONEER_DATA))
-    _, cases = plan(protocol, drawn, cache)
+    _, cases = plan_trainings(protocol, drawn, cache)
     found = []
     for case in cases:
         if case.teacher is None:

@@ -15,7 +15,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from costmodel.experiments.plan import Case
+from costmodel.experiments.training_plan import Case
 from costmodel.experiments.pools import load_runs
 from costmodel.experiments.protocols import ModelSpec
 from costmodel.core.run import Run

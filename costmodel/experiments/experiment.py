@@ -12,7 +12,7 @@ import numpy as np
 
 from costmodel.experiments import figures
 from costmodel.experiments.outcomes import Outcome, outcomes
-from costmodel.experiments.plan import plan
+from costmodel.experiments.training_plan import plan_trainings
 from costmodel.experiments.pools import DEFAULT_CACHE, PoolSpec, pioneer_files, pool_files
 from costmodel.experiments.protocols import Protocol, get_protocol
 from costmodel.experiments.runner import run_tasks
@@ -119,7 +119,7 @@ def run_experiment(name: str, out: str | os.PathLike, *, quick: bool = False, wo
     cache = Path(cache) if cache is not None else DEFAULT_CACHE
     pools = pools_of(protocol, cache, Path(pioneer_data) if pioneer_data else DEFAULT_PIONEER_DATA)
     scenarios = draw_scenarios(protocol, pools)
-    tasks, cases = plan(protocol, scenarios, cache)
+    tasks, cases = plan_trainings(protocol, scenarios, cache)
     cached = sum((cache / "models" / key / "result.json").is_file() for key in tasks)
     results = run_tasks(tasks, cache, workers=workers, desc=f"{name} trainings", show=show_progress,
                         executor=executor)

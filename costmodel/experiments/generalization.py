@@ -329,7 +329,7 @@ def run_generalization(out: str | os.PathLike, *, quick: bool = False, workers: 
 
 
 def _task(key: str, spec: dict):
-    from costmodel.experiments.plan import Task
+    from costmodel.experiments.training_plan import Task
 
     return Task(key, spec, (), float(len(spec["runs"]) * spec["epochs"]))
 

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from costmodel.experiments.baseline import case_baselines
-from costmodel.experiments.plan import TRANSFERS, Case
+from costmodel.experiments.training_plan import TRANSFERS, Case
 from costmodel.experiments.pools import load_runs
 from costmodel.experiments.protocols import BASELINE
 from costmodel.experiments.tasks import model_dir

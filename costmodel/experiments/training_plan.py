@@ -51,7 +51,7 @@ def _weight(spec: dict) -> float:
     return len(spec["runs"]) * spec["epochs"] * (spec["model"]["window"] / 8) ** 2
 
 
-def plan(protocol: Protocol, scenarios: list[Scenario], cache: Path) -> tuple[dict[str, Task], list[Case]]:
+def plan_trainings(protocol: Protocol, scenarios: list[Scenario], cache: Path) -> tuple[dict[str, Task], list[Case]]:
     """Tasks by key and the cases of ``protocol`` on ``scenarios``."""
     tasks: dict[str, Task] = {}
 
