@@ -39,7 +39,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from costmodel.core.costs import C_MAX, compute_costs
+from costmodel.core.costs import C_MAX, VELOCITY_FRAME_S, compute_costs
 from costmodel.core.errors import TerrexError
 from costmodel.io.h5files import TruthLayer
 from costmodel.core.robots import get_robot
@@ -53,7 +53,7 @@ from costmodel.sim.trajectory import GAIT_NOISE_TAU_S
 
 DEFAULT_HEADINGS = 16
 DEFAULT_DRAWS = 16
-VELOCITY_HALF_FRAME_POSES = 5           # costmodel.core.costs.VELOCITY_FRAME_S / 2 at POSE_RATE_HZ
+VELOCITY_HALF_FRAME_POSES = int(round(VELOCITY_FRAME_S * POSE_RATE_HZ / 2))   # the velocity cost's frame, each side
 LAG_FORGET = 0.01                       # the attitude's start weighs less than this at the centre
 CHUNK_PARTICLES = 8192                  # draws simulated at once (memory ~ 40 MB for scarab2)
 BLOCK_S = 100.0                         # time between the crossings laid end to end in one trajectory

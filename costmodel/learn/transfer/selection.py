@@ -21,7 +21,7 @@ import numpy as np
 
 from costmodel.core.errors import TerrexError
 from costmodel.model.cost_model import CostModel
-from costmodel.core.run import Run
+from costmodel.core.run import POSE_RATE_HZ, Run
 from costmodel.model.samples import extract_samples
 from costmodel.learn.training import mape, rmse
 from costmodel.learn.transfer.student_network import teacher_reference
@@ -141,8 +141,9 @@ def decide(predictions: dict[str, np.ndarray], measured: np.ndarray, groups: np.
 
 
 def _pose_rate(runs: Sequence[Run]) -> float:
+    """Poses per second of the first run (Terrex's ``POSE_RATE_HZ`` for a run of one pose)."""
     t = runs[0].trajectory.t
-    return float((len(t) - 1) / (t[-1] - t[0])) if len(t) > 1 and t[-1] > t[0] else 10.0
+    return float((len(t) - 1) / (t[-1] - t[0])) if len(t) > 1 and t[-1] > t[0] else POSE_RATE_HZ
 
 
 def validation_predictions(models: dict[str, CostModel], val_runs: Sequence[Run]) -> tuple[dict[str, np.ndarray],
