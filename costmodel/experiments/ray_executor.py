@@ -15,7 +15,6 @@ at all). Cancelling a future (Ctrl-C in the runner) cancels its task (``ray.canc
 
 from __future__ import annotations
 
-import os
 import tempfile
 import threading
 from collections.abc import Iterator
@@ -24,7 +23,7 @@ from contextlib import contextmanager
 from pathlib import Path
 
 from costmodel.model.artifact import CARD_FILE, WEIGHTS_FILE
-from costmodel.experiments.tasks import RESULT_FILE, model_dir
+from costmodel.experiments.tasks import model_dir, write_model_files
 from costmodel.learn.ray_support import MAX_RETRIES, RaySession, connect, import_ray, remote, task_error, task_threads
 
 
@@ -52,17 +51,6 @@ def run_in_task(fn, spec: dict, key: str, inputs: dict) -> tuple[dict, dict[str,
         result = fn(spec, key, tmp)
         folder = model_dir(root, key)
         return result, {path.name: path.read_bytes() for path in sorted(folder.iterdir()) if path.is_file()}
-
-
-def store_files(folder: Path, files: dict[str, bytes]) -> None:
-    """Write a task's model folder into the driver's cache, ``result.json`` last, each file
-    replaced atomically."""
-    folder.mkdir(parents=True, exist_ok=True)
-    for name in sorted(files, key=lambda name: name == RESULT_FILE):
-        fd, tmp = tempfile.mkstemp(dir=folder, prefix=f".{name}.", suffix=".tmp")
-        with os.fdopen(fd, "wb") as handle:
-            handle.write(files[name])
-        os.replace(tmp, folder / name)
 
 
 class RayFuture(Future):
@@ -137,7 +125,7 @@ class RayExecutor(Executor):
                 return
             if future.cancelled():
                 return
-            store_files(model_dir(cache, key), files)
+            write_model_files(model_dir(cache, key), files)
             future.set_result(result)
         except InvalidStateError:  # cancelled meanwhile
             pass

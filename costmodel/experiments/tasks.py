@@ -14,13 +14,12 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
-import tempfile
 import time
 from functools import lru_cache
 from pathlib import Path
 
 from costmodel.core.errors import TerrexError
+from costmodel.io.atomic import write_atomically
 from costmodel.experiments.pools import _PACKAGE, load_runs, source_digest
 
 # The code a trained model depends on (saving and loading are checked by loading: an
@@ -105,13 +104,14 @@ def execute(spec: dict, key: str, cache: str) -> dict:
 
 
 def write_result(folder: Path, spec: dict, result: dict) -> None:
-    """``spec.json`` and (last, atomically: it marks the task done) ``result.json`` in ``folder``."""
-    (folder / "spec.json").write_text(json.dumps(spec, indent=1) + "\n")
-    _write_json(folder / RESULT_FILE, result)
+    """``spec.json`` and ``result.json`` in ``folder`` (see :func:`write_model_files`)."""
+    write_model_files(folder, {"spec.json": (json.dumps(spec, indent=1) + "\n").encode(),
+                               RESULT_FILE: json.dumps(result).encode()})
 
 
-def _write_json(path: Path, obj: dict) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".result.", suffix=".tmp")
-    with os.fdopen(fd, "w") as handle:
-        json.dump(obj, handle)
-    os.replace(tmp, path)
+def write_model_files(folder: Path, files: dict[str, bytes]) -> None:
+    """Write ``files`` (name → content) into a task's model folder, each atomically and
+    ``result.json`` last: it marks the task done, so a task is in the cache whole or not at all."""
+    folder.mkdir(parents=True, exist_ok=True)
+    for name in sorted(files, key=lambda name: name == RESULT_FILE):
+        write_atomically(folder / name, lambda tmp, data=files[name]: tmp.write_bytes(data))
