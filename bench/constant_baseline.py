@@ -25,10 +25,11 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
+PIONEER_DATA = ROOT.parent / "shared" / "data" / "chavez2018"
 sys.path.insert(0, str(ROOT))
 
 from costmodel.experiments.baseline import case_baselines  # noqa: E402
-from costmodel.experiments.experiment import DEFAULT_PIONEER_DATA, pools_of  # noqa: E402
+from costmodel.experiments.experiment import pools_of  # noqa: E402
 from costmodel.experiments.training_plan import plan_trainings  # noqa: E402
 from costmodel.experiments.pools import DEFAULT_CACHE  # noqa: E402
 from costmodel.experiments.protocols import BASELINE, VARIANTS, get_protocol  # noqa: E402
@@ -38,7 +39,7 @@ from costmodel.experiments.scenarios import draw_scenarios  # noqa: E402
 def baselines(name: str, cases_recorded: list[dict], cache: Path) -> list[float]:
     """The baseline RMSE of every recorded case, in the recorded order."""
     protocol = get_protocol(name)
-    _, cases = plan_trainings(protocol, draw_scenarios(protocol, pools_of(protocol, cache, DEFAULT_PIONEER_DATA)), cache)
+    _, cases = plan_trainings(protocol, draw_scenarios(protocol, pools_of(protocol, cache, PIONEER_DATA)), cache)
     by_key = {(c.scenario, c.row.label, c.row.group): c for c in cases}
     matched = [by_key[(record["scenario"], record["row"], record["group"])] for record in cases_recorded]
     for case, record in zip(matched, cases_recorded):

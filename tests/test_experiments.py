@@ -191,3 +191,16 @@ def test_experiment_errors_are_one_line(tmp_path, capsys):
     assert main(["experiment", "pioneer", "--quick", "--pioneer-data", str(tmp_path / "none"),
                  "--cache", str(tmp_path / "cache"), "--out", str(tmp_path / "out")]) == 1
     assert "chavez2018" in capsys.readouterr().err
+    # --data-dir: the public data sets' folder, its chavez2018/ the Pioneer runs
+    assert main(["experiment", "pioneer", "--quick", "--data-dir", str(tmp_path / "elsewhere"),
+                 "--cache", str(tmp_path / "cache"), "--out", str(tmp_path / "out")]) == 1
+    assert str(tmp_path / "elsewhere" / "chavez2018") in capsys.readouterr().err
+
+
+def test_experiments_core_takes_the_pioneer_folder(tmp_path):
+    """The core reads no data folder of its own: a Pioneer protocol without one says what to pass."""
+    from costmodel.core.errors import TerrexError
+    from costmodel.experiments.experiment import pools_of
+
+    with pytest.raises(TerrexError, match="--pioneer-data or --data-dir"):
+        pools_of(get_protocol("pioneer", quick=True), tmp_path, None)

@@ -8,6 +8,8 @@ from pathlib import Path
 
 from app.cli.common import print_json
 
+# The public data sets beside the repository (DEVELOPERS.md: ../shared/data), unless --data-dir says otherwise.
+DEFAULT_DATA_DIR = Path(__file__).resolve().parents[3] / "shared" / "data"
 EXPERIMENTS = ("table1", "table2", "table3", "table4", "pioneer", "efficiency", "generalization")
 
 
@@ -29,8 +31,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                                  "with auto, HOST:PORT or ray://HOST:PORT, that cluster (docs/scale-out.md)")
     experiment.add_argument("--cache", type=Path, metavar="DIR",
                             help="where run pools and trained models are kept (default ~/.cache/terrex/experiments)")
+    experiment.add_argument("--data-dir", type=Path, metavar="DIR", default=DEFAULT_DATA_DIR,
+                            help="the public data sets' folder (default ../shared/data beside the repository)")
     experiment.add_argument("--pioneer-data", type=Path, metavar="DIR",
-                            help="the chavez2018 folder (default ../shared/data/chavez2018)")
+                            help="the chavez2018 folder (default DATA_DIR/chavez2018)")
     experiment.add_argument("--out", required=True, type=Path, metavar="DIR")
     experiment.set_defaults(func=experiment_command)
 
@@ -42,13 +46,14 @@ def experiment_command(args: argparse.Namespace) -> int:
 
     if args.workers < 1:
         raise TerrexError(f"--workers must be at least 1, got {args.workers}")
+    pioneer_data = args.pioneer_data or args.data_dir / "chavez2018"
     if args.name == "generalization":
         if args.scenarios is not None:
             raise TerrexError("--scenarios applies to the transfer protocols, not generalization")
         from costmodel.experiments.generalization import run_generalization
 
         line = run_generalization(args.out, quick=args.quick, workers=args.workers, cache=args.cache,
-                                  pioneer_data=args.pioneer_data, show_progress=True)
+                                  pioneer_data=pioneer_data, show_progress=True)
         if args.json:
             print_json(line)
         else:
@@ -59,7 +64,7 @@ def experiment_command(args: argparse.Namespace) -> int:
         return 0
     with ray_executor(args.ray) as executor:
         summary = run_experiment(args.name, args.out, quick=args.quick, workers=args.workers, cache=args.cache,
-                                 pioneer_data=args.pioneer_data, show_progress=True, executor=executor,
+                                 pioneer_data=pioneer_data, show_progress=True, executor=executor,
                                  scenarios=args.scenarios)
     if args.json:
         print_json(summary)

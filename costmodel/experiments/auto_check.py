@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from costmodel.experiments.experiment import DEFAULT_PIONEER_DATA, pools_of
+from costmodel.experiments.experiment import pools_of
 from costmodel.experiments.training_plan import TRANSFERS, plan_trainings
 from costmodel.experiments.pools import DEFAULT_CACHE, load_runs
 from costmodel.experiments.protocols import get_protocol
@@ -35,7 +35,7 @@ RULES = {"p95": {"confidence": 0.95, "min_blocks": 8, "margin": 0.0, "folds": DE
          "p99-fold0": {"confidence": 0.99, "min_blocks": 8, "margin": 0.0, "folds": 1}}
 
 
-def case_evidence(name: str, cache: Path, scenarios: int | None = None) -> list[dict]:
+def case_evidence(name: str, cache: Path, scenarios: int | None = None, pioneer_data: Path | None = None) -> list[dict]:
     """Per case with unused student draws: the unused runs' RMSE of each candidate and the
     validation predictions the rules decide on."""
     from costmodel.model.cost_model import load_model
@@ -44,7 +44,7 @@ def case_evidence(name: str, cache: Path, scenarios: int | None = None) -> list[
     protocol = get_protocol(name)
     if scenarios is not None:
         protocol = replace(protocol, scenarios=scenarios)
-    drawn = draw_scenarios(protocol, pools_of(protocol, cache, DEFAULT_PIONEER_DATA))
+    drawn = draw_scenarios(protocol, pools_of(protocol, cache, pioneer_data))
     _, cases = plan_trainings(protocol, drawn, cache)
     found = []
     for case in cases:
@@ -113,8 +113,9 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("name", choices=("pioneer", "efficiency"))
     parser.add_argument("--cache", type=Path, default=DEFAULT_CACHE)
     parser.add_argument("--scenarios", type=int)
+    parser.add_argument("--pioneer-data", type=Path, help="the chavez2018 folder (the pioneer protocol)")
     args = parser.parse_args(argv)
-    evidence = case_evidence(args.name, args.cache, args.scenarios)
+    evidence = case_evidence(args.name, args.cache, args.scenarios, args.pioneer_data)
     for label, rule in RULES.items():
         print(json.dumps({"protocol": args.name, "rule": label, **rule, **rule_figures(evidence, rule)}))
 

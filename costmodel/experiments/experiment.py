@@ -19,12 +19,10 @@ from costmodel.experiments.runner import run_tasks
 from costmodel.experiments.scenarios import draw_scenarios
 from costmodel.experiments.tables import HEADERS, column_stats, load_before, summary, write_table_md
 
-DEFAULT_PIONEER_DATA = Path(__file__).resolve().parents[3] / "shared" / "data" / "chavez2018"
-
-
-def pools_of(protocol: Protocol, cache: Path, pioneer_data: Path) -> dict[str, list[Path]]:
+def pools_of(protocol: Protocol, cache: Path, pioneer_data: Path | None) -> dict[str, list[Path]]:
     """Run files of every pool the protocol draws from (imported, then simulated, when missing:
-    a missing public data folder is reported before minutes of simulation)."""
+    a missing public data folder is reported before minutes of simulation). ``pioneer_data``:
+    the chavez2018 folder, needed only by a protocol that draws from the public Pioneer runs."""
     found = {name: pioneer_files(pioneer_data, cache) for name, spec in protocol.pools.items()
              if not isinstance(spec, PoolSpec)}
     found.update({name: pool_files(spec, cache) for name, spec in protocol.pools.items() if isinstance(spec, PoolSpec)})
@@ -99,6 +97,8 @@ def run_experiment(name: str, out: str | os.PathLike, *, quick: bool = False, wo
     ``out/TABLE.md``, ``out/results.json`` and the figures; returns the summary that
     ``terrex experiment --json`` prints (see :func:`costmodel.experiments.tables.summary`).
     ``cache``: where pools and trained models are kept (default ``~/.cache/terrex/experiments``).
+    ``pioneer_data``: the chavez2018 folder (``runs/``, ``heightmaps/``), for the protocols that
+    use the public Pioneer runs.
     ``executor``: where the trainings run instead of ``workers`` processes (a
     :class:`costmodel.experiments.ray_executor.RayExecutor`). ``scenarios``: run only the
     first that many of the protocol's scenarios (a reduced preset, which TABLE.md says)."""
@@ -117,7 +117,7 @@ def run_experiment(name: str, out: str | os.PathLike, *, quick: bool = False, wo
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     cache = Path(cache) if cache is not None else DEFAULT_CACHE
-    pools = pools_of(protocol, cache, Path(pioneer_data) if pioneer_data else DEFAULT_PIONEER_DATA)
+    pools = pools_of(protocol, cache, Path(pioneer_data) if pioneer_data else None)
     scenarios = draw_scenarios(protocol, pools)
     tasks, cases = plan_trainings(protocol, scenarios, cache)
     cached = sum((cache / "models" / key / "result.json").is_file() for key in tasks)

@@ -278,7 +278,7 @@ def member_tasks(folds: list[Fold], size: Sizes) -> dict[str, dict]:
 
 # --- running it ---------------------------------------------------------------------------------
 
-def dataset_files(dataset: Dataset, size: Sizes, cache: Path, pioneer_data: Path) -> list[Path]:
+def dataset_files(dataset: Dataset, size: Sizes, cache: Path, pioneer_data: Path | None) -> list[Path]:
     if dataset.pool is not None:
         return pool_files(dataset.pool, cache)
     files = pioneer_files(pioneer_data, cache)
@@ -291,15 +291,15 @@ def run_generalization(out: str | os.PathLike, *, quick: bool = False, workers: 
                        cache: str | os.PathLike | None = None, pioneer_data: str | os.PathLike | None = None,
                        show_progress: bool | None = None) -> dict:
     """Run the protocol (module docstring); write ``out/TABLE.md``, ``out/results.json`` and
-    the figures; return the ``--json`` line's dict."""
-    from costmodel.experiments.experiment import DEFAULT_PIONEER_DATA
+    the figures; return the ``--json`` line's dict. ``pioneer_data``: the chavez2018 folder
+    (needed when the protocol's datasets include the public Pioneer runs)."""
     from costmodel.experiments.generalization_report import aggregate, write_outputs
 
     started = time.perf_counter()
     size = sizes(quick)
     out, cache = Path(out), Path(cache) if cache is not None else DEFAULT_CACHE
     out.mkdir(parents=True, exist_ok=True)
-    pioneer_data = Path(pioneer_data) if pioneer_data else DEFAULT_PIONEER_DATA
+    pioneer_data = Path(pioneer_data) if pioneer_data else None
     datasets = {dataset: dataset_files(dataset, size, cache, pioneer_data) for dataset in size.datasets}
     runs: dict[Path, Run] = {path: run for paths in datasets.values() for path, run in zip(paths, load_runs(paths))}
     terrains = {path: terrain_of(run) for path, run in runs.items()}

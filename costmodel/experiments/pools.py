@@ -113,11 +113,13 @@ def pool_files(spec: PoolSpec, cache: Path) -> list[Path]:
     return paths
 
 
-def pioneer_files(data_dir: Path, cache: Path) -> list[Path]:
-    """Run files of the public Pioneer runs (imported into the cache once, keyed by the import
-    code and the heightmaps' heights), sorted by name."""
+def pioneer_files(data_dir: Path | None, cache: Path) -> list[Path]:
+    """Run files of the public Pioneer runs in ``data_dir`` (the chavez2018 folder; imported into
+    the cache once, keyed by the import code and the heightmaps' heights), sorted by name."""
     from costmodel.datasets.pioneer import import_pioneer
 
+    if data_dir is None:
+        raise TerrexError("this protocol uses the public Pioneer runs (chavez2018): pass --pioneer-data or --data-dir")
     if not (data_dir / "runs").is_dir():
         raise TerrexError(f"{data_dir}: the public Pioneer runs (chavez2018, with runs/ and heightmaps/) "
                           f"are not there; pass --pioneer-data")
