@@ -19,6 +19,7 @@ from costmodel.experiments.runner import run_tasks
 from costmodel.experiments.scenarios import draw_scenarios
 from costmodel.experiments.tables import HEADERS, column_stats, load_before, summary, write_table_md
 
+
 def pools_of(protocol: Protocol, cache: Path, pioneer_data: Path | None) -> dict[str, list[Path]]:
     """Run files of every pool the protocol draws from (imported, then simulated, when missing:
     a missing public data folder is reported before minutes of simulation). ``pioneer_data``:
