@@ -1,0 +1,66 @@
+"""The embedded store: SQLite (WAL) for metadata and jobs, files in a data folder.
+
+Layout of the data folder (docs/api.md, "Store layout")::
+
+    terrex.db                         SQLite: robots, maps, datasets, models, aliases,
+                                      costmaps, jobs, job_events
+    maps/<id[:2]>/<id>.h5             Terrex map files; id = sha256 of the map's content
+    datasets/<id[:2]>/<id>.h5         run files as uploaded; id = sha256 of the file bytes
+    costmaps/<id[:2]>/<id>.npy        float32 [H, W] (heading=min); id = sha256 of "map id|key",
+                                      key = name@version (or builtin:geometric/<robot>), plus
+                                      "|map-grid" when resampled back; <id>.sigma.npy σ;
+                                      <id>.all.npy, <id>.sigma.all.npy [K, H, W] (K heading bins)
+    models/<digest>/                  model.safetensors + card.json of one model version;
+                                      digest = sha256 of the two files as stored
+    tmp/                              uploads in flight (emptied at start)
+
+Every file is written to ``tmp/`` or beside its final name and renamed into place, and its
+row is committed after the rename, so a crash never leaves a row without its file; a row
+that cannot be committed (the database stays locked: :class:`app.db.StoreBusy`) takes its
+file away again, so nothing is left without a row either. Model versions are immutable
+integers, never reused, even after a delete.
+
+One module per aggregate, each a repository over its tables and files: :mod:`.robots`,
+:mod:`.maps`, :mod:`.datasets`, :mod:`.models`, :mod:`.costmaps` (jobs: :mod:`app.jobs`);
+:mod:`.schema` holds the SQL and :mod:`.base` what they share. :class:`Store` is the one
+object the service, the worker and the CLI hold: it opens the database and combines the
+repositories, whose public methods keep their names (``store.get_map(id)``,
+``store.add_costmap(...)``). The repositories call one another through it where aggregates
+meet (a robot's default model resolves against the models; deleting a map or a model version
+removes the costmaps cached from it).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from app.db import BUSY_TIMEOUT_S, Database
+from app.store.base import Conflict, NotFound, StripedLocks, now
+from app.store.costmaps import COSTMAP_LAYERS, ON_MAP_GRID, CostmapRepository
+from app.store.datasets import DatasetRepository, dataset_info
+from app.store.maps import MapRepository, map_digest, map_info
+from app.store.models import ModelRepository
+from app.store.robots import RobotRepository
+from app.store.schema import SCHEMA
+
+__all__ = ["COSTMAP_LAYERS", "ON_MAP_GRID", "Conflict", "NotFound", "Store", "StripedLocks",
+           "dataset_info", "map_digest", "map_info", "now"]
+
+
+class Store(RobotRepository, MapRepository, DatasetRepository, ModelRepository, CostmapRepository):
+    """Metadata in SQLite, content in files under ``data_dir`` (see the module docstring)."""
+
+    def __init__(self, data_dir: str | Path, *, busy_timeout_s: float = BUSY_TIMEOUT_S) -> None:
+        self.root = Path(data_dir)
+        self.root.mkdir(parents=True, exist_ok=True)
+        self.tmp = self.root / "tmp"
+        self.tmp.mkdir(exist_ok=True)
+        self.db = Database(self.root / "terrex.db", SCHEMA, busy_timeout_s=busy_timeout_s)
+        # Content-addressed files: two adds of one id in this process take turns, so that one
+        # add's clean-up never removes the file another add's row needs.
+        self._publishing = StripedLocks()
+        self._seed_robots()
+
+    def ping(self) -> None:
+        """Raise when the database cannot be read (readiness)."""
+        self.db.one("SELECT 1")

@@ -1,0 +1,111 @@
+"""Costmaps: a cache of ``.npy`` layers under ``costmaps/``, computed from a map and a model
+version (or a built-in cost)."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from pathlib import Path
+
+import numpy as np
+
+from app.files import move_into_place
+from app.refs import BuiltinRef, ModelRef
+from app.store.base import NotFound, Repository, now, sharded
+
+
+COSTMAP_LAYERS = ("mean", "sigma")   # a costmap's stored layers: the cost, and an ensemble's σ
+ON_MAP_GRID = "|map-grid"            # cache-key suffix of a resampled costmap moved back to its map's grid
+
+
+class CostmapRepository(Repository):
+    """The ``costmaps`` table and ``costmaps/``."""
+
+    @staticmethod
+    def costmap_id(map_id: str, key: str | ModelRef | BuiltinRef) -> str:
+        return hashlib.sha256(f"{map_id}|{key}".encode()).hexdigest()
+
+    def costmap_path(self, costmap_id: str, layer: str = "mean", *, oriented: bool = False) -> Path:
+        """The ``.npy`` of a costmap's layer: ``mean`` (the cost), or an ensemble's ``sigma``;
+        ``[H, W]`` (the least cost over the heading bins), or with ``oriented`` ``[K, H, W]``."""
+        suffix = ("" if layer == "mean" else f".{layer}") + (".all" if oriented else "")
+        return sharded(self.root / "costmaps", costmap_id, f"{suffix}.npy")
+
+    def remove_costmap_files(self, costmap_id: str) -> None:
+        for layer in COSTMAP_LAYERS:
+            for oriented in (False, True):
+                self.costmap_path(costmap_id, layer, oriented=oriented).unlink(missing_ok=True)
+
+    def find_costmap(self, map_id: str, key: str | ModelRef | BuiltinRef) -> dict | None:
+        """The cached costmap of ``map_id`` under cache key ``key`` (:meth:`add_costmap`), or None."""
+        row = self.db.one("SELECT info FROM costmaps WHERE map_id = ? AND model = ?", (map_id, str(key)))
+        return json.loads(row["info"]) if row else None
+
+    def add_costmap(self, map_id: str, model: ModelRef | BuiltinRef, costs: np.ndarray, extra: dict, *,
+                    key: str | None = None, sigma: np.ndarray | None = None,
+                    oriented: dict[str, np.ndarray | None] | None = None) -> dict:
+        """Cache ``costs`` (float32 [H, W], NaN unknown) for ``map_id`` under resolved ``model``
+        (cache key ``key``, default ``str(model)``), with an ensemble's ``sigma`` of the same
+        shape as a second layer and, for a model with K > 1 heading bins, ``oriented``
+        ``{"mean": [K, H, W], "sigma": [K, H, W] or None}``. ``extra``: the record's other fields
+        (robot, grid geometry, headings, seconds)."""
+        key = str(model) if key is None else key
+        costmap_id = self.costmap_id(map_id, key)
+        layers = {"mean": costs} if sigma is None else {"mean": costs, "sigma": sigma}
+        known = costs[np.isfinite(costs)]
+        info = {"id": costmap_id, "map_id": map_id, "model": model.model if isinstance(model, BuiltinRef)
+                else str(model), "shape": list(costs.shape), "layers": list(layers),
+                "stats": {"min": float(known.min()) if known.size else None,
+                          "max": float(known.max()) if known.size else None,
+                          "mean": float(known.mean()) if known.size else None,
+                          "unknown_fraction": float(1.0 - known.size / costs.size)},
+                **extra, "created": now()}
+        files = [(layer, False, values) for layer, values in layers.items()]
+        files += [(layer, True, values) for layer, values in (oriented or {}).items() if values is not None]
+        with self._publishing(costmap_id):
+            paths = [self._write_costmap_layer(self.costmap_path(costmap_id, layer, oriented=all_bins), values)
+                     for layer, all_bins, values in files]
+            with self._published(paths, lambda: self._has_costmap(costmap_id)), self.db.write() as conn:
+                if conn.execute("SELECT 1 FROM maps WHERE id = ?", (map_id,)).fetchone() is None:
+                    raise NotFound(f"no map {map_id!r} (deleted while its costmap was computed)")
+                if isinstance(model, ModelRef) and conn.execute(
+                        "SELECT 1 FROM models WHERE name = ? AND version = ?",
+                        (model.name, model.version)).fetchone() is None:
+                    raise NotFound(f"no model {model} (deleted while its costmap was computed)")
+                conn.execute("INSERT OR REPLACE INTO costmaps VALUES (?, ?, ?, ?, ?)",
+                             (costmap_id, map_id, key, json.dumps(info), info["created"]))
+        return info
+
+    def _write_costmap_layer(self, path: Path, values: np.ndarray) -> Path:
+        tmp = self.temp_file(".npy")
+        try:
+            np.save(tmp, np.ascontiguousarray(values, dtype=np.float32), allow_pickle=False)
+            return move_into_place(tmp, path)
+        finally:
+            tmp.unlink(missing_ok=True)
+
+    def _has_costmap(self, costmap_id: str) -> bool:
+        return self.db.one("SELECT 1 FROM costmaps WHERE id = ?", (costmap_id,)) is not None
+
+    def get_costmap(self, costmap_id: str) -> dict:
+        row = self.db.one("SELECT info FROM costmaps WHERE id = ?", (costmap_id,))
+        if row is None:
+            raise NotFound(f"no costmap {costmap_id!r}")
+        return json.loads(row["info"])
+
+    def list_costmaps(self) -> list[dict]:
+        return [json.loads(r["info"]) for r in self.db.query("SELECT info FROM costmaps ORDER BY created, id")]
+
+    def load_costmap(self, costmap_id: str, layer: str = "mean", *, oriented: bool = False) -> np.ndarray:
+        """A costmap layer's values (``oriented``: its ``[K, H, W]`` heading bins)."""
+        self.get_costmap(costmap_id)
+        try:
+            return np.load(self.costmap_path(costmap_id, layer, oriented=oriented), allow_pickle=False)
+        except FileNotFoundError:
+            raise NotFound(f"no costmap {costmap_id!r}") from None
+
+    def delete_costmap(self, costmap_id: str) -> None:
+        with self.db.write() as conn:
+            if conn.execute("DELETE FROM costmaps WHERE id = ?", (costmap_id,)).rowcount == 0:
+                raise NotFound(f"no costmap {costmap_id!r}")
+        self.remove_costmap_files(costmap_id)

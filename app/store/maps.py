@@ -1,0 +1,111 @@
+"""Maps: Terrex map files under ``maps/``, deduplicated by content."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from pathlib import Path
+
+import numpy as np
+
+from app.files import check_hdf5, move_into_place
+from app.store.base import NotFound, Repository, now, sharded
+from costmodel import TerrainMap, read_map, write_map
+from costmodel.core.errors import FormatError
+
+
+def map_digest(terrain: TerrainMap) -> str:
+    """sha256 of a map's content: geometry, layer names and little-endian float32 values
+    (NaN canonicalised), independent of how the map was encoded."""
+    digest = hashlib.sha256()
+    digest.update(json.dumps({"resolution": terrain.resolution, "origin": [terrain.origin_x, terrain.origin_y],
+                              "frame": terrain.frame, "shape": list(terrain.shape),
+                              "layers": terrain.channels}).encode())
+    for name in terrain.channels:
+        values = terrain.layers[name].astype("<f4")
+        digest.update(np.where(np.isnan(values), np.float32(np.nan), values).tobytes())
+    return digest.hexdigest()
+
+
+def _layer_stats(values: np.ndarray) -> dict:
+    known = values[np.isfinite(values)]
+    return {"min": float(known.min()) if known.size else None,
+            "max": float(known.max()) if known.size else None,
+            "unknown_fraction": float(1.0 - known.size / values.size)}
+
+
+def map_info(map_id: str, terrain: TerrainMap) -> dict:
+    """The JSON description of a stored map."""
+    width, height = terrain.size_m
+    return {"id": map_id, "shape": list(terrain.shape), "resolution": terrain.resolution,
+            "origin": [terrain.origin_x, terrain.origin_y], "frame": terrain.frame,
+            "size_m": [width, height], "channels": terrain.channels,
+            "layers": {name: _layer_stats(values) for name, values in terrain.layers.items()}}
+
+
+class MapRepository(Repository):
+    """The ``maps`` table and ``maps/``."""
+
+    def map_path(self, map_id: str) -> Path:
+        return sharded(self.root / "maps", map_id, ".h5")
+
+    def add_map(self, terrain: TerrainMap, source: str) -> tuple[dict, bool]:
+        """Store a map (deduplicated by content); returns (info, created). The map is checked
+        before anything is written: its description must be finite JSON and the map file
+        writable (a refused map leaves nothing behind)."""
+        map_id = map_digest(terrain)
+        info = map_info(map_id, terrain)
+        try:
+            encoded = json.dumps(info, allow_nan=False)
+        except ValueError:
+            raise FormatError(f"the map's geometry is out of range: {terrain.shape[0]} x {terrain.shape[1]} cells "
+                              f"of {terrain.resolution:g} m span {info['size_m'][0]:g} x {info['size_m'][1]:g} m "
+                              f"from origin ({terrain.origin_x:g}, {terrain.origin_y:g})") from None
+        with self._publishing(map_id):
+            if self._has_map(map_id):
+                return self.get_map(map_id), False
+            tmp = self.temp_file(".h5")
+            try:
+                try:
+                    write_map(tmp, terrain)
+                except (ValueError, TypeError) as exc:  # h5py refuses what it cannot store
+                    raise FormatError(f"the map cannot be stored: {exc}") from None
+                path = move_into_place(tmp, self.map_path(map_id))
+            finally:
+                tmp.unlink(missing_ok=True)
+            with self._published([path], lambda: self._has_map(map_id)), self.db.write() as conn:
+                conn.execute("INSERT OR IGNORE INTO maps VALUES (?, ?, ?, ?)", (map_id, encoded, source, now()))
+        return self.get_map(map_id), True
+
+    def _has_map(self, map_id: str) -> bool:
+        return self.db.one("SELECT 1 FROM maps WHERE id = ?", (map_id,)) is not None
+
+    def add_map_file(self, path: Path, source: str) -> tuple[dict, bool]:
+        """Store the map of an uploaded HDF5 map or run file."""
+        check_hdf5(path, "an uploaded map")
+        return self.add_map(read_map(path), source)
+
+    def get_map(self, map_id: str) -> dict:
+        row = self.db.one("SELECT info, source, created FROM maps WHERE id = ?", (map_id,))
+        if row is None:
+            raise NotFound(f"no map {map_id!r}")
+        return {**json.loads(row["info"]), "source": row["source"], "created": row["created"]}
+
+    def list_maps(self) -> list[dict]:
+        rows = self.db.query("SELECT info, source, created FROM maps ORDER BY created, id")
+        return [{**json.loads(r["info"]), "source": r["source"], "created": r["created"]} for r in rows]
+
+    def load_map(self, map_id: str) -> TerrainMap:
+        self.get_map(map_id)
+        return read_map(self.map_path(map_id))
+
+    def delete_map(self, map_id: str) -> list[str]:
+        """Delete a map and the costmaps computed from it; returns the costmaps' ids."""
+        with self.db.write() as conn:
+            costmaps = [r["id"] for r in conn.execute("SELECT id FROM costmaps WHERE map_id = ?", (map_id,))]
+            if conn.execute("DELETE FROM maps WHERE id = ?", (map_id,)).rowcount == 0:  # costmaps cascade
+                raise NotFound(f"no map {map_id!r}")
+        self.map_path(map_id).unlink(missing_ok=True)
+        for costmap_id in costmaps:
+            self.remove_costmap_files(costmap_id)
+        return costmaps
