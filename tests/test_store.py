@@ -32,22 +32,22 @@ def small_map(offset: float = 0.0) -> TerrainMap:
 
 def test_maps_are_addressed_by_content(store, tmp_path):
     info, created = store.add_map(small_map(), "json")
-    assert created and info["shape"] == [3, 4] and info["origin"] == [1.0, 2.0] and info["frame"] == "odom"
-    assert info["layers"]["elevation"]["unknown_fraction"] == pytest.approx(1 / 12)
+    assert created and info.shape == [3, 4] and info.origin == [1.0, 2.0] and info.frame == "odom"
+    assert info.layers["elevation"]["unknown_fraction"] == pytest.approx(1 / 12)
     again, created = store.add_map(small_map(), "json")
-    assert not created and again["id"] == info["id"]
+    assert not created and again.id == info.id
     other_nan = small_map()
     other_nan.layers["elevation"][0, 0] = np.float32(np.frombuffer(b"\x01\x00\xc0\x7f", "<f4")[0])  # another NaN
-    assert map_digest(other_nan) == info["id"]
-    assert store.add_map(small_map(1.0), "json")[0]["id"] != info["id"]
+    assert map_digest(other_nan) == info.id
+    assert store.add_map(small_map(1.0), "json")[0].id != info.id
     path = write_map(tmp_path / "m.h5", small_map())
-    assert store.add_map_file(path, "hdf5")[0]["id"] == info["id"]
-    loaded = store.load_map(info["id"])
+    assert store.add_map_file(path, "hdf5")[0].id == info.id
+    loaded = store.load_map(info.id)
     np.testing.assert_array_equal(loaded.layer("elevation"), small_map().layer("elevation"))
-    store.delete_map(info["id"])
+    store.delete_map(info.id)
     with pytest.raises(NotFound):
-        store.get_map(info["id"])
-    assert not store.map_path(info["id"]).exists()
+        store.get_map(info.id)
+    assert not store.map_path(info.id).exists()
 
 
 def test_datasets_are_validated_run_files(store, tmp_path, sim_run_files):  # noqa: F811
@@ -148,7 +148,7 @@ def test_a_locked_database_is_store_busy_and_leaves_no_file(tmp_path, sim_run_fi
     for folder in ("maps", "datasets"):
         assert not [p for p in (store.root / folder).rglob("*") if p.is_file()], folder
     info, created = store.add_map(small_map(), "json")
-    assert created and store.map_path(info["id"]).exists()
+    assert created and store.map_path(info.id).exists()
 
 
 def test_model_uploads_must_be_safetensors(store, model_dirs, tmp_path):  # noqa: F811
@@ -166,7 +166,7 @@ def test_model_uploads_must_be_safetensors(store, model_dirs, tmp_path):  # noqa
 
 
 def test_costmap_cache_follows_maps_and_models(store, model_dirs):  # noqa: F811
-    map_id = store.add_map(small_map(), "json")[0]["id"]
+    map_id = store.add_map(small_map(), "json")[0].id
     ref = ModelRef("spot", str(store.add_model_version("spot", model_dirs["spot"])["version"]))
     costs = np.full((3, 4), 2.5, dtype=np.float32)
     costs[1, 1] = np.nan
@@ -198,12 +198,12 @@ def test_robot_profiles_are_seeded_and_replaceable(store):
 
 def test_everything_survives_a_reopen(tmp_path, model_dirs):  # noqa: F811
     store = Store(tmp_path / "data")
-    map_id = store.add_map(small_map(), "json")[0]["id"]
+    map_id = store.add_map(small_map(), "json")[0].id
     store.add_model_version("spot", model_dirs["spot"])
     leftover = store.temp_file(".h5")
     store.db.close()
     reopened = Store(tmp_path / "data")
-    assert reopened.get_map(map_id)["id"] == map_id and str(reopened.resolve("spot")) == "spot@1"
+    assert reopened.get_map(map_id).id == map_id and str(reopened.resolve("spot")) == "spot@1"
     assert leftover.exists()
     reopened.clean_tmp()
     assert not leftover.exists()

@@ -207,7 +207,7 @@ class Scorer:
         from costmodel.core.resample import same_resolution
 
         terrain_info = self.store.get_map(map_id)
-        resampled = not same_resolution(terrain_info["resolution"], self.resolution(ref), resolution_tolerance(ref))
+        resampled = not same_resolution(terrain_info.resolution, self.resolution(ref), resolution_tolerance(ref))
         key = cache_key(ref, resample_back and resampled)
         info = self.store.find_costmap(map_id, key)
         if info is not None:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
@@ -12,6 +13,33 @@ from app.files import check_hdf5, move_into_place
 from app.store.base import NotFound, Repository, now, sharded
 from costmodel import TerrainMap, read_map, write_map
 from costmodel.core.errors import FormatError
+
+
+@dataclass(frozen=True)
+class MapRecord:
+    """A stored map's description (``GET /v1/maps/{id}``): ``shape`` [rows, cols], cell size
+    ``resolution`` (m), ``origin`` [x, y] (m) of the grid's corner in ``frame``, ``size_m``
+    [width, height], the layers' names (``channels``) and per-layer ``layers`` statistics
+    (min, max, unknown_fraction), the ``source`` it was read from and its ``created`` stamp."""
+
+    id: str
+    shape: list[int]
+    resolution: float
+    origin: list[float]
+    frame: str
+    size_m: list[float]
+    channels: list[str]
+    layers: dict[str, dict]
+    source: str
+    created: str
+
+    def to_dict(self) -> dict:
+        """The record as JSON (the service's MapOut)."""
+        return asdict(self)
+
+
+def _record(row) -> MapRecord:
+    return MapRecord(**json.loads(row["info"]), source=row["source"], created=row["created"])
 
 
 def map_digest(terrain: TerrainMap) -> str:
@@ -49,8 +77,8 @@ class MapRepository(Repository):
     def map_path(self, map_id: str) -> Path:
         return sharded(self.root / "maps", map_id, ".h5")
 
-    def add_map(self, terrain: TerrainMap, source: str) -> tuple[dict, bool]:
-        """Store a map (deduplicated by content); returns (info, created). The map is checked
+    def add_map(self, terrain: TerrainMap, source: str) -> tuple[MapRecord, bool]:
+        """Store a map (deduplicated by content); returns (record, created). The map is checked
         before anything is written: its description must be finite JSON and the map file
         writable (a refused map leaves nothing behind)."""
         map_id = map_digest(terrain)
@@ -80,20 +108,20 @@ class MapRepository(Repository):
     def _has_map(self, map_id: str) -> bool:
         return self.db.one("SELECT 1 FROM maps WHERE id = ?", (map_id,)) is not None
 
-    def add_map_file(self, path: Path, source: str) -> tuple[dict, bool]:
+    def add_map_file(self, path: Path, source: str) -> tuple[MapRecord, bool]:
         """Store the map of an uploaded HDF5 map or run file."""
         check_hdf5(path, "an uploaded map")
         return self.add_map(read_map(path), source)
 
-    def get_map(self, map_id: str) -> dict:
+    def get_map(self, map_id: str) -> MapRecord:
         row = self.db.one("SELECT info, source, created FROM maps WHERE id = ?", (map_id,))
         if row is None:
             raise NotFound(f"no map {map_id!r}")
-        return {**json.loads(row["info"]), "source": row["source"], "created": row["created"]}
+        return _record(row)
 
-    def list_maps(self) -> list[dict]:
-        rows = self.db.query("SELECT info, source, created FROM maps ORDER BY created, id")
-        return [{**json.loads(r["info"]), "source": r["source"], "created": r["created"]} for r in rows]
+    def list_maps(self) -> list[MapRecord]:
+        """Every stored map, oldest first."""
+        return [_record(r) for r in self.db.query("SELECT info, source, created FROM maps ORDER BY created, id")]
 
     def load_map(self, map_id: str) -> TerrainMap:
         self.get_map(map_id)

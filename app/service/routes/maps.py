@@ -56,7 +56,7 @@ def _store(ctx: Context, read, label: str | None, path=None) -> tuple[dict, bool
     with upload_errors(label, path):
         terrain, source = read()
     info, created = ctx.store.add_map(terrain, source)
-    return MapOut.model_validate(info).model_dump(mode="json"), created
+    return MapOut.model_validate(info.to_dict()).model_dump(mode="json"), created
 
 
 @router.post("", status_code=201, response_model=MapOut, openapi_extra=UPLOAD_BODY,
@@ -96,12 +96,12 @@ async def post_map(request: Request, ctx: Context = Depends(get_context)):
 
 @router.get("", response_model=MapList)
 def list_maps(ctx: Context = Depends(get_context)) -> dict:
-    return {"maps": ctx.store.list_maps()}
+    return {"maps": [record.to_dict() for record in ctx.store.list_maps()]}
 
 
 @router.get("/{map_id}", response_model=MapOut)
 def get_map(map_id: str = MapId, ctx: Context = Depends(get_context)) -> dict:
-    return ctx.store.get_map(map_id)
+    return ctx.store.get_map(map_id).to_dict()
 
 
 @router.get("/{map_id}/file", response_class=StreamingResponse, summary="The map as a Terrex map file (HDF5)",

@@ -19,6 +19,7 @@ from app.service import costmap_formats
 from app.service.context import Context
 from app.service.map_payloads import native_map
 from app.service.schemas import MapIn
+from app.store import MapRecord
 from costmodel import TerrainMap
 from costmodel.core.budget import BudgetError, check_output_values
 from costmodel.core.errors import TerrexError
@@ -37,8 +38,8 @@ def map_id_of(ctx: Context, map_id: str | None, inline: MapIn | None) -> str:
     if inline is None:
         ctx.store.get_map(map_id)
         return map_id
-    info, _ = ctx.store.add_map(native_map(inline), "json")
-    return info["id"]
+    record, _ = ctx.store.add_map(native_map(inline), "json")
+    return record.id
 
 
 def scoring_ref(ctx: Context, robot: str | None, model: str | None) -> ModelRef | BuiltinRef:
@@ -79,10 +80,10 @@ def describe(ctx: Context, info: dict, cached: bool, heading: str | int = "min")
             "links": {"self": link, **{fmt: f"{link}?format={fmt}{at}" for fmt in formats}}}
 
 
-def geometry_of(info: dict, map_info: dict) -> dict:
+def geometry_of(info: dict, terrain: MapRecord) -> dict:
     """The grid a costmap lies on: its own record's (a resampled map's costmap is on the
     model's grid), else its map's (records from before resampling)."""
-    return {key: info.get(key, map_info[key]) for key in ("resolution", "origin", "frame")}
+    return {key: info.get(key, getattr(terrain, key)) for key in ("resolution", "origin", "frame")}
 
 
 def costmap_for(ctx: Context, map_id: str, ref: ModelRef | BuiltinRef, *, resample_back: bool = False,
