@@ -171,11 +171,11 @@ def test_costmap_cache_follows_maps_and_models(store, model_dirs):  # noqa: F811
     costs = np.full((3, 4), 2.5, dtype=np.float32)
     costs[1, 1] = np.nan
     info = store.add_costmap(map_id, ref, costs, {"robot": "spot", "seconds": 0.1})
-    assert info["id"] == Store.costmap_id(map_id, ref) and store.find_costmap(map_id, ref)["id"] == info["id"]
-    assert info["stats"]["unknown_fraction"] == pytest.approx(1 / 12) and info["stats"]["mean"] == 2.5
-    np.testing.assert_array_equal(store.load_costmap(info["id"]), costs)
+    assert info.id == Store.costmap_id(map_id, ref) and store.find_costmap(map_id, ref).id == info.id
+    assert info.stats["unknown_fraction"] == pytest.approx(1 / 12) and info.stats["mean"] == 2.5
+    np.testing.assert_array_equal(store.load_costmap(info.id), costs)
     store.delete_model_version("spot", int(ref.tag))
-    assert store.find_costmap(map_id, ref) is None and not store.costmap_path(info["id"]).exists()
+    assert store.find_costmap(map_id, ref) is None and not store.costmap_path(info.id).exists()
     with pytest.raises(NotFound):
         store.add_costmap("0" * 64, ref, costs, {})
 

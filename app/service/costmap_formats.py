@@ -21,6 +21,7 @@ from collections.abc import Iterable, Iterator
 
 import numpy as np
 
+from app.store import CostmapRecord
 from costmodel import TerrainMap
 from costmodel.io.ros_outputs import FREE_COST, LETHAL_COST, occupancy_values
 PNG_MAX_SIDE = 1024
@@ -77,13 +78,13 @@ def occupancy_pieces(costs: np.ndarray, free: float = FREE_COST, lethal: float =
         yield json.dumps(occupancy_values(costs[start:start + ROWS_PER_CHUNK], free, lethal).ravel().tolist())[1:-1]
 
 
-def png_bytes(costs: np.ndarray, info: dict, title: str) -> bytes:
+def png_bytes(costs: np.ndarray, info: CostmapRecord, title: str) -> bytes:
     """The costmap drawn over the map's area (row 0 at the bottom) with a colour bar."""
     from costmodel import render
 
     step = max(1, math.ceil(max(costs.shape) / PNG_MAX_SIDE))  # nearest-neighbour, as imshow draws it
     shown = np.ascontiguousarray(costs[::step, ::step])
-    area = TerrainMap({"cost": shown}, info["resolution"] * step, info["origin"][0], info["origin"][1], info["frame"])
+    area = TerrainMap({"cost": shown}, info.resolution * step, info.origin[0], info.origin[1], info.frame)
     with _RENDER_LOCK:
         fig, (ax,) = render.panels(1)
         render.draw_grid(ax, shown, area, title, cmap="magma", label="cost")

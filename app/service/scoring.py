@@ -20,7 +20,7 @@ import numpy as np
 
 from app.refs import BuiltinRef, ModelRef, model_name
 from app.service import costmap_formats
-from app.store import ON_MAP_GRID, Store, StripedLocks
+from app.store import ON_MAP_GRID, CostmapRecord, Store, StripedLocks
 from costmodel import TerrainMap
 
 if TYPE_CHECKING:  # torch loads with the first model, not with the service
@@ -201,7 +201,8 @@ class Scorer:
             self.arrays.put(key, costs)
         return costs
 
-    def costmap(self, map_id: str, ref: ModelRef | BuiltinRef, *, resample_back: bool = False) -> tuple[dict, bool]:
+    def costmap(self, map_id: str, ref: ModelRef | BuiltinRef, *,
+                resample_back: bool = False) -> tuple[CostmapRecord, bool]:
         """(record, cached) of map ``map_id`` scored by model ``ref`` (resolved, or built-in),
         on the model's grid or, with ``resample_back``, on the map's (``Store.add_costmap``)."""
         from costmodel.core.resample import same_resolution
@@ -232,13 +233,13 @@ class Scorer:
             for layer, values, all_bins in (("mean", scored.mean, False), ("mean", scored.mean_all, True)):
                 if values is not None:
                     values.flags.writeable = False
-                    self.arrays.put(_layer_key(info["id"], layer, all_bins), values)
+                    self.arrays.put(_layer_key(info.id, layer, all_bins), values)
             return info, False
 
-    def png(self, info: dict, layer: str = "mean", heading: str | int = "min") -> tuple[bytes, bool]:
+    def png(self, info: CostmapRecord, layer: str = "mean", heading: str | int = "min") -> tuple[bytes, bool]:
         """(the PNG of costmap ``info``'s ``layer`` at ``heading`` — ``"min"`` or a bin —,
         whether it was rendered now rather than cached)."""
-        key = f"{_layer_key(info['id'], layer, False)}:{heading}"
+        key = f"{_layer_key(info.id, layer, False)}:{heading}"
         png = self.pngs.get(key)
         if png is not None:
             return png, False
@@ -246,22 +247,22 @@ class Scorer:
             png = self.pngs.get(key)
             if png is not None:
                 return png, False
-            title = f"{'σ of the ' if layer == 'sigma' else ''}costmap, {info['model']}"
+            title = f"{'σ of the ' if layer == 'sigma' else ''}costmap, {info.model}"
             if heading != "min":
-                title += f", heading bin {heading} of {info.get('headings', 1)}"
+                title += f", heading bin {heading} of {info.headings}"
             png = costmap_formats.png_bytes(self.selected(info, layer, heading), info, title)
             self.pngs.put(key, png)
             return png, True
 
-    def selected(self, info: dict, layer: str = "mean", heading: str | int = "min") -> np.ndarray:
+    def selected(self, info: CostmapRecord, layer: str = "mean", heading: str | int = "min") -> np.ndarray:
         """A costmap layer at a heading selection: ``"min"`` ``[H, W]``, bin ``k`` ``[H, W]``,
         ``"all"`` ``[K, H, W]`` (``[1, H, W]`` for an unoriented model)."""
-        count = info.get("headings", 1)
+        count = info.headings
         if heading == "min" or (count == 1 and heading == 0):
-            return self.array(info["id"], layer)
+            return self.array(info.id, layer)
         if count == 1:
-            return self.array(info["id"], layer)[None]
-        values = self.array(info["id"], layer, oriented=True)
+            return self.array(info.id, layer)[None]
+        values = self.array(info.id, layer, oriented=True)
         return values if heading == "all" else values[int(heading)]
 
     def forget_costmaps(self, costmap_ids: list[str]) -> None:

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
@@ -13,9 +14,39 @@ from app.files import move_into_place
 from app.refs import BuiltinRef, ModelRef
 from app.store.base import NotFound, Repository, now, sharded
 
-
 COSTMAP_LAYERS = ("mean", "sigma")   # a costmap's stored layers: the cost, and an ensemble's σ
 ON_MAP_GRID = "|map-grid"            # cache-key suffix of a resampled costmap moved back to its map's grid
+
+
+@dataclass(frozen=True)
+class CostmapRecord:
+    """A cached costmap: map ``map_id`` scored by ``model`` (``name@version`` or a built-in
+    cost), ``shape`` [rows, cols], its stored ``layers`` (``mean``, and ``sigma`` for an
+    ensemble), cost ``stats`` (min, max, mean, unknown_fraction), the ``robot`` and the
+    ``seconds`` the scoring took, ``headings`` K, and the grid it lies on: ``resolution`` (m),
+    ``origin`` [x, y] (m) and ``frame`` (None in records from before resampling: the map's),
+    ``resampled_from`` (the map's resolution when resampled to the model's) and
+    ``on_map_grid``."""
+
+    id: str
+    map_id: str
+    model: str
+    shape: list[int]
+    stats: dict[str, float | None]
+    created: str
+    layers: list[str] = ("mean",)
+    robot: str | None = None
+    seconds: float | None = None
+    headings: int = 1
+    resolution: float | None = None
+    origin: list[float] | None = None
+    frame: str | None = None
+    resampled_from: float | None = None
+    on_map_grid: bool = True
+
+    def to_dict(self) -> dict:
+        """The record as JSON (as stored)."""
+        return {**asdict(self), "layers": list(self.layers)}
 
 
 class CostmapRepository(Repository):
@@ -36,19 +67,19 @@ class CostmapRepository(Repository):
             for oriented in (False, True):
                 self.costmap_path(costmap_id, layer, oriented=oriented).unlink(missing_ok=True)
 
-    def find_costmap(self, map_id: str, key: str | ModelRef | BuiltinRef) -> dict | None:
+    def find_costmap(self, map_id: str, key: str | ModelRef | BuiltinRef) -> CostmapRecord | None:
         """The cached costmap of ``map_id`` under cache key ``key`` (:meth:`add_costmap`), or None."""
         row = self.db.one("SELECT info FROM costmaps WHERE map_id = ? AND model = ?", (map_id, str(key)))
-        return json.loads(row["info"]) if row else None
+        return CostmapRecord(**json.loads(row["info"])) if row else None
 
     def add_costmap(self, map_id: str, model: ModelRef | BuiltinRef, costs: np.ndarray, extra: dict, *,
                     key: str | None = None, sigma: np.ndarray | None = None,
-                    oriented: dict[str, np.ndarray | None] | None = None) -> dict:
+                    oriented: dict[str, np.ndarray | None] | None = None) -> CostmapRecord:
         """Cache ``costs`` (float32 [H, W], NaN unknown) for ``map_id`` under resolved ``model``
         (cache key ``key``, default ``str(model)``), with an ensemble's ``sigma`` of the same
         shape as a second layer and, for a model with K > 1 heading bins, ``oriented``
         ``{"mean": [K, H, W], "sigma": [K, H, W] or None}``. ``extra``: the record's other fields
-        (robot, grid geometry, headings, seconds)."""
+        (robot, grid geometry, headings, seconds: :class:`CostmapRecord`)."""
         key = str(model) if key is None else key
         costmap_id = self.costmap_id(map_id, key)
         layers = {"mean": costs} if sigma is None else {"mean": costs, "sigma": sigma}
@@ -60,6 +91,7 @@ class CostmapRepository(Repository):
                           "mean": float(known.mean()) if known.size else None,
                           "unknown_fraction": float(1.0 - known.size / costs.size)},
                 **extra, "created": now()}
+        record = CostmapRecord(**info)  # a field it does not know is a bug of the caller
         files = [(layer, False, values) for layer, values in layers.items()]
         files += [(layer, True, values) for layer, values in (oriented or {}).items() if values is not None]
         with self._publishing(costmap_id):
@@ -74,7 +106,7 @@ class CostmapRepository(Repository):
                     raise NotFound(f"no model {model} (deleted while its costmap was computed)")
                 conn.execute("INSERT OR REPLACE INTO costmaps VALUES (?, ?, ?, ?, ?)",
                              (costmap_id, map_id, key, json.dumps(info), info["created"]))
-        return info
+        return record
 
     def _write_costmap_layer(self, path: Path, values: np.ndarray) -> Path:
         tmp = self.temp_file(".npy")
@@ -87,14 +119,15 @@ class CostmapRepository(Repository):
     def _has_costmap(self, costmap_id: str) -> bool:
         return self.db.one("SELECT 1 FROM costmaps WHERE id = ?", (costmap_id,)) is not None
 
-    def get_costmap(self, costmap_id: str) -> dict:
+    def get_costmap(self, costmap_id: str) -> CostmapRecord:
         row = self.db.one("SELECT info FROM costmaps WHERE id = ?", (costmap_id,))
         if row is None:
             raise NotFound(f"no costmap {costmap_id!r}")
-        return json.loads(row["info"])
+        return CostmapRecord(**json.loads(row["info"]))
 
-    def list_costmaps(self) -> list[dict]:
-        return [json.loads(r["info"]) for r in self.db.query("SELECT info FROM costmaps ORDER BY created, id")]
+    def list_costmaps(self) -> list[CostmapRecord]:
+        """Every cached costmap, oldest first."""
+        return [CostmapRecord(**json.loads(r["info"])) for r in self.db.query("SELECT info FROM costmaps ORDER BY created, id")]
 
     def load_costmap(self, costmap_id: str, layer: str = "mean", *, oriented: bool = False) -> np.ndarray:
         """A costmap layer's values (``oriented``: its ``[K, H, W]`` heading bins)."""

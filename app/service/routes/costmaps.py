@@ -88,7 +88,7 @@ async def get_costmap(request: Request, costmap_id: str = CostmapId, format: For
     workflow.check_request(info, format.value, layer.value, selection)
     if format.value == "npy":
         suffix = ("" if layer is Layer.mean else f".{layer.value}") + ("" if heading == "min" else f".{heading}")
-        if selection == "min" or (info.get("headings", 1) == 1 and selection == 0):
+        if selection == "min" or (info.headings == 1 and selection == 0):
             return file_response(ctx.store.costmap_path(costmap_id, layer.value), "application/x-npy",
                                  f"{costmap_id}{suffix}.npy", f"costmap {costmap_id}")
         values = await ctx.work.run(request, ctx.scorer.selected, info, layer.value, selection)

@@ -19,7 +19,7 @@ from app.service import costmap_formats
 from app.service.context import Context
 from app.service.map_payloads import native_map
 from app.service.schemas import MapIn
-from app.store import MapRecord
+from app.store import CostmapRecord, MapRecord
 from costmodel import TerrainMap
 from costmodel.core.budget import BudgetError, check_output_values
 from costmodel.core.errors import TerrexError
@@ -60,30 +60,30 @@ def scoring_ref(ctx: Context, robot: str | None, model: str | None) -> ModelRef 
     return resolved
 
 
-def check_heading(info: dict, heading: str | int) -> None:
+def check_heading(info: CostmapRecord, heading: str | int) -> None:
     """A clear 422 for a heading bin the costmap does not have."""
-    count = info.get("headings", 1)
+    count = info.headings
     if isinstance(heading, int) and not 0 <= heading < count:
         kind = "it does not depend on the heading: bin 0" if count == 1 else f"bins 0..{count - 1}"
-        raise TerrexError(f"heading {heading}: costmap {info['id']} has {count} heading bin(s) ({kind})")
+        raise TerrexError(f"heading {heading}: costmap {info.id} has {count} heading bin(s) ({kind})")
 
 
-def describe(ctx: Context, info: dict, cached: bool, heading: str | int = "min") -> dict:
+def describe(ctx: Context, info: CostmapRecord, cached: bool, heading: str | int = "min") -> dict:
     """A costmap's description: cache record, grid geometry, links to its formats (at
     ``heading``)."""
-    geometry = ctx.store.get_map(info["map_id"])
-    link = f"/v1/costmaps/{info['id']}"
+    geometry = ctx.store.get_map(info.map_id)
+    link = f"/v1/costmaps/{info.id}"
     at = "" if heading == "min" else f"&heading={heading}"
     formats = ALL_HEADINGS if heading == "all" else FORMATS
-    return {**geometry_of(info, geometry), **info, "robot": info.get("robot"), "layers": info.get("layers", ["mean"]),
-            "headings": info.get("headings", 1), "heading": heading, "cached": cached,
+    return {**info.to_dict(), **geometry_of(info, geometry), "heading": heading, "cached": cached,
             "links": {"self": link, **{fmt: f"{link}?format={fmt}{at}" for fmt in formats}}}
 
 
-def geometry_of(info: dict, terrain: MapRecord) -> dict:
+def geometry_of(info: CostmapRecord, terrain: MapRecord) -> dict:
     """The grid a costmap lies on: its own record's (a resampled map's costmap is on the
     model's grid), else its map's (records from before resampling)."""
-    return {key: info.get(key, getattr(terrain, key)) for key in ("resolution", "origin", "frame")}
+    return {key: getattr(terrain, key) if getattr(info, key) is None else getattr(info, key)
+            for key in ("resolution", "origin", "frame")}
 
 
 def costmap_for(ctx: Context, map_id: str, ref: ModelRef | BuiltinRef, *, resample_back: bool = False,
@@ -94,15 +94,15 @@ def costmap_for(ctx: Context, map_id: str, ref: ModelRef | BuiltinRef, *, resamp
     return describe(ctx, info, cached, heading)
 
 
-def grid_of(ctx: Context, info: dict) -> TerrainMap:
+def grid_of(ctx: Context, info: CostmapRecord) -> TerrainMap:
     """The map a costmap lies on, with its layers: the stored map, or the map resampled to the
     model's grid (``costmodel.core.resample``: what the model scored)."""
     from costmodel.core.resample import resample
 
-    terrain = ctx.scorer.terrain(info["map_id"])
-    if info.get("on_map_grid", True):
+    terrain = ctx.scorer.terrain(info.map_id)
+    if info.on_map_grid:
         return terrain
-    return resample(terrain, info["resolution"], shape=tuple(info["shape"]))
+    return resample(terrain, info.resolution, shape=tuple(info.shape))
 
 
 @dataclass(frozen=True)
@@ -114,11 +114,11 @@ class Output:
     filename: str | None = None
 
 
-def check_request(info: dict, fmt: str, layer: str, heading: str | int) -> None:
+def check_request(info: CostmapRecord, fmt: str, layer: str, heading: str | int) -> None:
     """A clear 422 for a format, layer and heading that do not go together."""
     check_heading(info, heading)
-    if layer == "sigma" and "sigma" not in info["layers"]:
-        raise TerrexError(f"costmap {info['id']} has no sigma layer: model {info['model']} is a single network "
+    if layer == "sigma" and "sigma" not in info.layers:
+        raise TerrexError(f"costmap {info.id} has no sigma layer: model {info.model} is a single network "
                           f"(σ comes from an ensemble)")
     if layer == "sigma" and fmt not in SIGMA_LAYER:
         beside = " (it carries σ as its cost_sigma layer)" if fmt in SIGMA_BESIDE else ""
@@ -129,14 +129,14 @@ def check_request(info: dict, fmt: str, layer: str, heading: str | int) -> None:
                           f"or a bin for format={fmt}")
 
 
-def _check_size(values: int, info: dict, fmt: str) -> None:
+def _check_size(values: int, info: CostmapRecord, fmt: str) -> None:
     try:
-        check_output_values(values, f"a {info['shape'][0]} x {info['shape'][1]} costmap as format={fmt}")
+        check_output_values(values, f"a {info.shape[0]} x {info.shape[1]} costmap as format={fmt}")
     except BudgetError as exc:
         raise TerrexError(f"{exc}; use format=npy") from None
 
 
-def output(ctx: Context, info: dict, description: dict, fmt: str, *, layer: str = "mean",
+def output(ctx: Context, info: CostmapRecord, description: dict, fmt: str, *, layer: str = "mean",
            heading: str | int = "min", free: float = costmap_formats.FREE_COST,
            lethal: float = costmap_formats.LETHAL_COST, inflate: float | None = None) -> Output:
     """Costmap ``info`` (``description``: what :func:`describe` gives) as format ``fmt``
@@ -154,7 +154,7 @@ def output(ctx: Context, info: dict, description: dict, fmt: str, *, layer: str 
         return Output(costmap_formats.json_with_data(costmap_formats.occupancy_head(costs, description),
                                                      costmap_formats.occupancy_pieces(costs, free, lethal)),
                       "application/json")
-    sigma = ctx.scorer.selected(info, "sigma", heading) if "sigma" in info["layers"] else None
+    sigma = ctx.scorer.selected(info, "sigma", heading) if "sigma" in info.layers else None
     grid = grid_of(ctx, info)
     if fmt == "mcap":
         from costmodel.io.rosbag.writer import mcap_bytes, output_messages
@@ -162,7 +162,7 @@ def output(ctx: Context, info: dict, description: dict, fmt: str, *, layer: str 
         _check_size(costs.size * (len(grid.layers) + 4), info, fmt)
         body = mcap_bytes(output_messages(grid, costs, sigma=sigma, free=free,
                                           lethal=lethal, inflation_m=inflate))
-        return Output(body, "application/octet-stream", f"{info['id']}.mcap")
+        return Output(body, "application/octet-stream", f"{info.id}.mcap")
     _check_size(costs.size * (len(grid.layers) + 2), info, fmt)
     message = ros_outputs.costmap_message(fmt, costs, grid, sigma=sigma, free=free, lethal=lethal,
                                           inflation_m=inflate)
