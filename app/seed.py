@@ -95,7 +95,7 @@ def prepare_seed_job(store: Store, job: dict, progress: Callable[[dict], None]) 
     for run in runs:
         tmp = store.temp_file(".h5")
         write_run(tmp, run)
-        info, _ = store.add_dataset(tmp, filename=f"demo-{spec.robot}-{len(datasets)}.h5")
-        datasets.append(info["id"])
+        record, _ = store.add_dataset(tmp, filename=f"demo-{spec.robot}-{len(datasets)}.h5")
+        datasets.append(record.id)
     progress({"stage": "training", "datasets": len(datasets)})
     return {**job, "spec": spec.with_datasets(datasets).to_dict()}

@@ -100,7 +100,7 @@ def test_runner_runs_workers_one_at_a_time_and_records_their_failures(jobs):
 def _long_job(jobs: Jobs, run_file) -> dict:
     upload = jobs.store.temp_file(".h5")
     upload.write_bytes(run_file.read_bytes())
-    dataset = jobs.store.add_dataset(upload)[0]["id"]
+    dataset = jobs.store.add_dataset(upload)[0].id
     return jobs.submit("train", spec(datasets=[dataset], epochs=500, window=8, channels=["elevation", "a", "b"]))
 
 

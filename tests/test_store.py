@@ -55,9 +55,9 @@ def test_datasets_are_validated_run_files(store, tmp_path, sim_run_files):  # no
     upload = store.temp_file(".h5")
     upload.write_bytes(source.read_bytes())
     info, created = store.add_dataset(upload, "spot.h5")
-    assert created and info["id"] == hashlib.sha256(source.read_bytes()).hexdigest()
-    assert info["robot"] == "spot" and info["cost_methods"] == ["angle"] and info["poses"] > 0
-    assert store.load_run(info["id"]).robot == "spot"
+    assert created and info.id == hashlib.sha256(source.read_bytes()).hexdigest()
+    assert info.robot == "spot" and info.cost_methods == ["angle"] and info.poses > 0
+    assert store.load_run(info.id).robot == "spot"
     duplicate = store.temp_file(".h5")
     duplicate.write_bytes(source.read_bytes())
     assert store.add_dataset(duplicate)[1] is False and not duplicate.exists()
@@ -68,7 +68,7 @@ def test_datasets_are_validated_run_files(store, tmp_path, sim_run_files):  # no
     pickled.write_bytes(pickle.dumps({"x": 1}))
     with pytest.raises(FormatError, match="pickle"):
         store.add_dataset(pickled)
-    store.delete_dataset(info["id"])
+    store.delete_dataset(info.id)
     assert store.list_datasets() == []
 
 

@@ -37,13 +37,13 @@ from pathlib import Path
 from app.db import BUSY_TIMEOUT_S, Database
 from app.store.base import Conflict, NotFound, StripedLocks, now
 from app.store.costmaps import COSTMAP_LAYERS, ON_MAP_GRID, CostmapRecord, CostmapRepository
-from app.store.datasets import DatasetRepository, dataset_info
+from app.store.datasets import DatasetRecord, DatasetRepository, dataset_info
 from app.store.maps import MapRecord, MapRepository, map_digest, map_info
 from app.store.models import ModelRepository
 from app.store.robots import RobotRepository
 from app.store.schema import SCHEMA
 
-__all__ = ["COSTMAP_LAYERS", "ON_MAP_GRID", "Conflict", "CostmapRecord", "MapRecord", "NotFound", "Store", "StripedLocks",
+__all__ = ["COSTMAP_LAYERS", "ON_MAP_GRID", "Conflict", "CostmapRecord", "DatasetRecord", "MapRecord", "NotFound", "Store", "StripedLocks",
            "dataset_info", "map_digest", "map_info", "now"]
 
 

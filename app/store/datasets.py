@@ -3,11 +3,42 @@
 from __future__ import annotations
 
 import json
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 from app.files import check_hdf5, move_into_place, sha256_file
 from app.store.base import NotFound, Repository, now, sharded
 from costmodel import Run, read_run
+
+
+@dataclass(frozen=True)
+class DatasetRecord:
+    """A stored run file (``GET /v1/datasets/{id}``): its ``robot``, ``area`` and ``source``,
+    the uploaded ``filename`` and ``size_bytes``, the trajectory's ``poses`` and
+    ``duration_s``, the ``cost_methods`` it labels, and its map's ``channels``, ``map_shape``
+    [rows, cols] and ``resolution`` (m)."""
+
+    id: str
+    robot: str
+    area: str
+    source: str
+    filename: str | None
+    size_bytes: int
+    poses: int
+    duration_s: float
+    cost_methods: list[str]
+    channels: list[str]
+    map_shape: list[int]
+    resolution: float
+    created: str
+
+    def to_dict(self) -> dict:
+        """The record as JSON (the service's DatasetOut)."""
+        return asdict(self)
+
+
+def _record(row) -> DatasetRecord:
+    return DatasetRecord(**json.loads(row["info"]), created=row["created"])
 
 
 def dataset_info(dataset_id: str, run: Run, size: int, filename: str | None) -> dict:
@@ -25,8 +56,8 @@ class DatasetRepository(Repository):
     def dataset_path(self, dataset_id: str) -> Path:
         return sharded(self.root / "datasets", dataset_id, ".h5")
 
-    def add_dataset(self, path: Path, filename: str | None = None) -> tuple[dict, bool]:
-        """Validate run file ``path`` (moved into the store on success); returns (info, created)."""
+    def add_dataset(self, path: Path, filename: str | None = None) -> tuple[DatasetRecord, bool]:
+        """Validate run file ``path`` (moved into the store on success); returns (record, created)."""
         check_hdf5(path, "a dataset (run file)")
         run = read_run(path)
         dataset_id = sha256_file(path)
@@ -43,15 +74,15 @@ class DatasetRepository(Repository):
     def _has_dataset(self, dataset_id: str) -> bool:
         return self.db.one("SELECT 1 FROM datasets WHERE id = ?", (dataset_id,)) is not None
 
-    def get_dataset(self, dataset_id: str) -> dict:
+    def get_dataset(self, dataset_id: str) -> DatasetRecord:
         row = self.db.one("SELECT info, created FROM datasets WHERE id = ?", (dataset_id,))
         if row is None:
             raise NotFound(f"no dataset {dataset_id!r}")
-        return {**json.loads(row["info"]), "created": row["created"]}
+        return _record(row)
 
-    def list_datasets(self) -> list[dict]:
-        rows = self.db.query("SELECT info, created FROM datasets ORDER BY created, id")
-        return [{**json.loads(r["info"]), "created": r["created"]} for r in rows]
+    def list_datasets(self) -> list[DatasetRecord]:
+        """Every stored run file, oldest first."""
+        return [_record(r) for r in self.db.query("SELECT info, created FROM datasets ORDER BY created, id")]
 
     def load_run(self, dataset_id: str) -> Run:
         self.get_dataset(dataset_id)

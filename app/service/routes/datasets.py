@@ -43,18 +43,18 @@ async def post_datasets(request: Request, ctx: Context = Depends(get_context)):
         for path, _ in pending:
             path.unlink(missing_ok=True)
     created = any(new for _, new in results)
-    body = DatasetList.model_validate({"datasets": [info for info, _ in results]}).model_dump(mode="json")
+    body = DatasetList.model_validate({"datasets": [record.to_dict() for record, _ in results]}).model_dump(mode="json")
     return JSONResponse(body, status_code=201 if created else 200)
 
 
 @router.get("", response_model=DatasetList)
 def list_datasets(ctx: Context = Depends(get_context)) -> dict:
-    return {"datasets": ctx.store.list_datasets()}
+    return {"datasets": [record.to_dict() for record in ctx.store.list_datasets()]}
 
 
 @router.get("/{dataset_id}", response_model=DatasetOut)
 def get_dataset(dataset_id: str = DatasetId, ctx: Context = Depends(get_context)) -> dict:
-    return ctx.store.get_dataset(dataset_id)
+    return ctx.store.get_dataset(dataset_id).to_dict()
 
 
 @router.delete("/{dataset_id}", status_code=204)

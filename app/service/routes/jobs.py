@@ -50,11 +50,11 @@ def job_spec(ctx: Context, body: JobIn) -> JobSpec:
                           f"{', '.join(robot['cost_methods'])})")
     for dataset_id in body.datasets + body.val_datasets:
         dataset = ctx.store.get_dataset(dataset_id)
-        if cost not in dataset["cost_methods"]:
+        if cost not in dataset.cost_methods:
             raise TerrexError(f"dataset {dataset_id} has no {cost!r} costs (it has: "
-                              f"{', '.join(dataset['cost_methods'])})")
-        if dataset["robot"] != body.robot:
-            raise TerrexError(f"dataset {dataset_id} holds runs of robot {dataset['robot']!r}, not {body.robot!r}")
+                              f"{', '.join(dataset.cost_methods)})")
+        if dataset.robot != body.robot:
+            raise TerrexError(f"dataset {dataset_id} holds runs of robot {dataset.robot!r}, not {body.robot!r}")
     teacher = str(ctx.store.resolve(body.teacher)) if body.teacher else None
     if body.alias:
         check_alias(body.alias, settable=True)
