@@ -94,7 +94,7 @@ def test_model_versions_are_immutable_and_never_reused(store, model_dirs):  # no
         store.resolve("spot@default")
     store.set_alias("spot", "default", 1)
     assert str(store.resolve("spot@default")) == "spot@1"
-    assert store.get_robot("spot")["default_model_resolved"] == "spot@1"
+    assert store.get_robot("spot").default_model_resolved == "spot@1"
     assert store.model_made_by("j1")["version"] == 2 and store.model_made_by("j2") is None
     _, stored = store.model_dir("spot@1")
     from costmodel import load_model
@@ -126,7 +126,7 @@ def test_what_a_robots_default_resolves_to_is_not_deleted_without_force(store, m
     with pytest.raises(Conflict):
         store.delete_model_version("spot", 1)  # spot@latest resolves to it
     store.delete_model("spot", force=True)
-    assert store.list_models() == [] and store.get_robot("spot")["default_model_resolved"] is None
+    assert store.list_models() == [] and store.get_robot("spot").default_model_resolved is None
 
 
 def test_a_locked_database_is_store_busy_and_leaves_no_file(tmp_path, sim_run_files):  # noqa: F811
@@ -183,15 +183,15 @@ def test_costmap_cache_follows_maps_and_models(store, model_dirs):  # noqa: F811
 def test_robot_profiles_are_seeded_and_replaceable(store):
     from costmodel.io.profiles import profile_from_dict
 
-    assert [r["name"] for r in store.list_robots()] == ["pioneer3at", "scarab2", "spot"]
-    assert store.get_robot("spot")["builtin"] and store.get_robot("spot")["window"] == 16
+    assert [r.name for r in store.list_robots()] == ["pioneer3at", "scarab2", "spot"]
+    assert store.get_robot("spot").builtin and store.get_robot("spot").profile.window == 16
     husky = profile_from_dict("husky", {"window": "1.05m", "channels": ["elevation"], "cost_methods": ["slope"],
                                         "footprint": [0.99, 0.67], "window_frame": "robot", "window_ahead": 2})
     stored, created = store.put_robot(husky)
-    assert created and not stored["builtin"] and stored["default_model"] == "husky@default"
-    assert (stored["window"], stored["window_frame"], stored["window_ahead"]) == (14, "robot", 2)
+    assert created and not stored.builtin and stored.default_model == "husky@default"
+    assert (stored.profile.window, stored.profile.window_frame, stored.profile.window_ahead) == (14, "robot", 2)
     updated, created = store.put_robot(husky, "husky-v2@3")
-    assert not created and updated["default_model"] == "husky-v2@3"
+    assert not created and updated.default_model == "husky-v2@3"
     with pytest.raises(TerrexError, match="invalid"):
         store.put_robot(husky, "no such@ref")
 

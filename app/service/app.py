@@ -94,8 +94,8 @@ def warm_up(context: Context) -> None:
     try:
         warm_planner()
         for robot in context.store.list_robots():
-            if robot["default_model_resolved"]:
-                context.scorer.model(context.store.resolve(robot["default_model_resolved"]))
+            if robot.default_model_resolved:
+                context.scorer.model(context.store.resolve(robot.default_model_resolved))
     except Exception:  # a warm-up is an optimisation: the request that needs it will report
         log.exception("warm-up failed")
     gc.freeze()

@@ -40,10 +40,10 @@ from app.store.costmaps import COSTMAP_LAYERS, ON_MAP_GRID, CostmapRecord, Costm
 from app.store.datasets import DatasetRecord, DatasetRepository, dataset_info
 from app.store.maps import MapRecord, MapRepository, map_digest, map_info
 from app.store.models import ModelRepository
-from app.store.robots import RobotRepository
+from app.store.robots import RobotRecord, RobotRepository
 from app.store.schema import SCHEMA
 
-__all__ = ["COSTMAP_LAYERS", "ON_MAP_GRID", "Conflict", "CostmapRecord", "DatasetRecord", "MapRecord", "NotFound", "Store", "StripedLocks",
+__all__ = ["COSTMAP_LAYERS", "ON_MAP_GRID", "Conflict", "CostmapRecord", "DatasetRecord", "MapRecord", "NotFound", "RobotRecord", "Store", "StripedLocks",
            "dataset_info", "map_digest", "map_info", "now"]
 
 

@@ -39,15 +39,15 @@ def job_spec(ctx: Context, body: JobIn) -> JobSpec:
     the robot and datasets exist, the datasets are the robot's and have the cost, the teacher
     is pinned to a version, and the channels, window and (custom robot) profile come from the
     robot's stored profile."""
-    robot = ctx.store.get_robot(body.robot)
+    robot = ctx.store.get_robot(body.robot).profile
     datasets = len(set(body.datasets) | set(body.val_datasets))
     if datasets > ctx.settings.max_job_datasets:
         raise TerrexError(f"a job may read at most {ctx.settings.max_job_datasets} datasets, this one names "
                           f"{datasets} (TERREX_MAX_JOB_DATASETS)")
-    cost = body.cost or robot["default_cost"]
-    if cost not in robot["cost_methods"]:
+    cost = body.cost or robot.default_cost
+    if cost not in robot.cost_methods:
         raise TerrexError(f"cost: robot {body.robot!r} has no {cost!r} cost (its methods: "
-                          f"{', '.join(robot['cost_methods'])})")
+                          f"{', '.join(robot.cost_methods)})")
     for dataset_id in body.datasets + body.val_datasets:
         dataset = ctx.store.get_dataset(dataset_id)
         if cost not in dataset.cost_methods:
@@ -59,9 +59,10 @@ def job_spec(ctx: Context, body: JobIn) -> JobSpec:
     if body.alias:
         check_alias(body.alias, settable=True)
     custom = body.robot not in ROBOTS
-    profile = {key: robot[key] for key in PROFILE_FIELDS if key in robot} if custom else None
+    stored = robot.to_dict()
+    profile = {key: stored[key] for key in PROFILE_FIELDS if key in stored} if custom else None
     return JobSpec(robot=body.robot, cost=cost, name=body.name or body.robot,
-                   channels=list(body.channels or robot["channels"]), window=robot["window"], epochs=body.epochs,
+                   channels=list(body.channels or robot.channels), window=robot.window, epochs=body.epochs,
                    datasets=list(body.datasets), val_datasets=list(body.val_datasets), seed=body.seed,
                    teacher=teacher, frozen=body.frozen if body.kind == "transfer" else "auto", alias=body.alias,
                    ensemble=body.ensemble, recipe=body.recipe(), profile=profile)

@@ -38,16 +38,16 @@ def checked_profile(name: str, body: RobotIn) -> RobotProfile:
 
 @router.get("", response_model=RobotList)
 def list_robots(ctx: Context = Depends(get_context)) -> dict:
-    return {"robots": ctx.store.list_robots()}
+    return {"robots": [record.to_dict() for record in ctx.store.list_robots()]}
 
 
 @router.get("/{robot}", response_model=RobotOut)
 def get_robot(robot: str = RobotName, ctx: Context = Depends(get_context)) -> dict:
-    return ctx.store.get_robot(robot)
+    return ctx.store.get_robot(robot).to_dict()
 
 
 @router.put("/{robot}", response_model=RobotOut, responses={201: {"model": RobotOut}},
             summary="Create or replace a robot profile")
 def put_robot(body: RobotIn, robot: str = RobotName, ctx: Context = Depends(get_context)):
     profile, created = ctx.store.put_robot(checked_profile(robot, body), body.default_model)
-    return JSONResponse(RobotOut.model_validate(profile).model_dump(mode="json"), status_code=201 if created else 200)
+    return JSONResponse(RobotOut.model_validate(profile.to_dict()).model_dump(mode="json"), status_code=201 if created else 200)

@@ -47,7 +47,7 @@ def scoring_ref(ctx: Context, robot: str | None, model: str | None) -> ModelRef 
     ``robot``'s when both are given; ``builtin:geometric`` needs ``robot``), or ``robot``'s
     default model."""
     if model is None:
-        return ctx.store.resolve(ctx.store.get_robot(robot)["default_model"])
+        return ctx.store.resolve(ctx.store.get_robot(robot).default_model)
     if is_builtin(model):
         if robot is not None:
             ctx.store.get_robot(robot)          # an unknown robot is a 404
