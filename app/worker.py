@@ -19,7 +19,7 @@ import traceback
 
 from app.jobs import Jobs
 from app.jobspec import JobSpec
-from app.store import Store
+from app.store import ModelVersionRecord, Store
 from costmodel.core.errors import TerrexError
 from costmodel.learn.recipe import Progress
 from costmodel.core.robots import RobotProfile
@@ -43,7 +43,7 @@ def die_with_parent(parent_pid: int) -> None:
         sys.exit(3)
 
 
-def register_model(store: Store, job: dict, model, stage: Progress) -> dict:
+def register_model(store: Store, job: dict, model, stage: Progress) -> ModelVersionRecord:
     """Save ``model`` as the next version of the job's model name (and set its alias)."""
     spec = JobSpec.from_dict(job["spec"])
     folder = store.temp_folder()
@@ -53,15 +53,15 @@ def register_model(store: Store, job: dict, model, stage: Progress) -> dict:
     finally:
         shutil.rmtree(folder, ignore_errors=True)
     if spec.alias:
-        store.set_alias(spec.name, spec.alias, version["version"])
-    stage({"stage": "registered", "model": version["ref"]})
+        store.set_alias(spec.name, spec.alias, version.version)
+    stage({"stage": "registered", "model": version.ref})
     return version
 
 
-def result_of(version: dict) -> dict:
+def result_of(version: ModelVersionRecord) -> dict:
     """A job's result: the model reference and what its card says about the training."""
-    card = version["card"]
-    return {"model": version["ref"], "name": version["name"], "version": version["version"],
+    card = version.card
+    return {"model": version.ref, "name": version.name, "version": version.version,
             **{key: card[key] for key in ("metrics", "lineage", "negative_transfer") if key in card}}
 
 

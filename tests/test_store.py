@@ -88,14 +88,14 @@ def test_model_versions_are_immutable_and_never_reused(store, model_dirs):  # no
     folder = model_dirs["spot"]
     first = store.add_model_version("spot", folder)
     second = store.add_model_version("spot", folder, job="j1")
-    assert (first["version"], second["version"]) == (1, 2) and second["card"]["version"] == 2
+    assert (first.version, second.version) == (1, 2) and second.card["version"] == 2
     assert str(store.resolve("spot")) == "spot@2" and str(store.resolve("spot@1")) == "spot@1"
     with pytest.raises(NotFound):
         store.resolve("spot@default")
     store.set_alias("spot", "default", 1)
     assert str(store.resolve("spot@default")) == "spot@1"
     assert store.get_robot("spot").default_model_resolved == "spot@1"
-    assert store.model_made_by("j1")["version"] == 2 and store.model_made_by("j2") is None
+    assert store.model_made_by("j1").version == 2 and store.model_made_by("j2") is None
     _, stored = store.model_dir("spot@1")
     from costmodel import load_model
     assert load_model(stored).card["name"] == "spot"  # the stored card loads with registry fields
@@ -104,10 +104,10 @@ def test_model_versions_are_immutable_and_never_reused(store, model_dirs):  # no
     store.delete_model_version("spot", 1, force=True)
     with pytest.raises(NotFound):
         store.resolve("spot@default")  # the alias went with its version
-    assert store.add_model_version("spot", folder)["version"] == 3
+    assert store.add_model_version("spot", folder).version == 3
     store.delete_model("spot")  # no robot's default resolves to it any more
     assert store.list_models() == []
-    assert store.add_model_version("spot", folder)["version"] == 4
+    assert store.add_model_version("spot", folder).version == 4
 
 
 def test_what_a_robots_default_resolves_to_is_not_deleted_without_force(store, model_dirs):  # noqa: F811
@@ -120,7 +120,7 @@ def test_what_a_robots_default_resolves_to_is_not_deleted_without_force(store, m
         with pytest.raises(Conflict, match="spot"):
             delete()
     store.delete_model_version("spot", 2)  # not a default: its alias goes with it
-    assert store.get_model("spot")["aliases"] == {"default": 1}
+    assert store.get_model("spot").aliases == {"default": 1}
     store.put_robot(ROBOTS["spot"], "spot")  # = spot@latest
     store.delete_alias("spot", "default")
     with pytest.raises(Conflict):
@@ -167,7 +167,7 @@ def test_model_uploads_must_be_safetensors(store, model_dirs, tmp_path):  # noqa
 
 def test_costmap_cache_follows_maps_and_models(store, model_dirs):  # noqa: F811
     map_id = store.add_map(small_map(), "json")[0].id
-    ref = ModelRef("spot", str(store.add_model_version("spot", model_dirs["spot"])["version"]))
+    ref = ModelRef("spot", str(store.add_model_version("spot", model_dirs["spot"]).version))
     costs = np.full((3, 4), 2.5, dtype=np.float32)
     costs[1, 1] = np.nan
     info = store.add_costmap(map_id, ref, costs, {"robot": "spot", "seconds": 0.1})

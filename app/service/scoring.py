@@ -180,7 +180,7 @@ class Scorer:
             from costmodel.core.robots import get_robot
 
             return get_robot(ref.robot).resolution
-        return float(self.store.get_model_version(ref.name, ref.tag)["resolution"])
+        return float(self.store.get_model_version(ref.name, ref.tag).resolution)
 
     def terrain(self, map_id: str) -> TerrainMap:
         terrain = self.maps.get(map_id)

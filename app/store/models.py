@@ -5,6 +5,7 @@ from __future__ import annotations
 import hashlib
 import json
 import shutil
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 from app.files import check_safetensors, move_into_place, sha256_file
@@ -15,10 +16,50 @@ from costmodel.core.errors import ModelError
 from costmodel.io.model_files import CARD_FILE, WEIGHTS_FILE
 
 
+@dataclass(frozen=True)
+class ModelVersionRecord:
+    """One immutable model version (``GET /v1/models/{name}/versions/{tag}``): ``ref``
+    ``name@version``, its ``aliases``, ``size_bytes`` of the weights, what its card says it
+    scores (``robot``, ``cost_method``, ``channels``, ``window`` in cells, ``resolution`` in m)
+    and the ``card`` itself (None in a model's list of versions)."""
+
+    name: str
+    version: int
+    ref: str
+    aliases: list[str]
+    created: str
+    size_bytes: int
+    robot: str | None
+    cost_method: str | None
+    channels: list[str] | None
+    window: int | None
+    resolution: float | None
+    card: dict | None
+
+    def to_dict(self) -> dict:
+        """The record as JSON (the service's ModelVersionOut)."""
+        return asdict(self)
+
+
+@dataclass(frozen=True)
+class ModelRecord:
+    """A model name (``GET /v1/models/{name}``): its ``versions`` newest first (without
+    cards), the ``latest`` version and the ``aliases`` (alias -> version)."""
+
+    name: str
+    latest: int
+    versions: list[ModelVersionRecord]
+    aliases: dict[str, int]
+
+    def to_dict(self) -> dict:
+        """The record as JSON (the service's ModelOut)."""
+        return asdict(self)
+
+
 class ModelRepository(Repository):
     """The ``model_names``, ``models`` and ``aliases`` tables and ``models/``."""
 
-    def add_model_version(self, name: str, source_dir: Path, *, job: str | None = None) -> dict:
+    def add_model_version(self, name: str, source_dir: Path, *, job: str | None = None) -> ModelVersionRecord:
         """Validate MODEL_DIR ``source_dir`` (safetensors weights + card, loadable by
         ``costmodel.load_model``) and register it as the next version of ``name``.
         The stored card's ``name`` and ``version`` are set to the registry's; ``job`` records
@@ -53,7 +94,7 @@ class ModelRepository(Repository):
             shutil.rmtree(folder, ignore_errors=True)
         return self.get_model_version(name, str(version))
 
-    def model_made_by(self, job: str) -> dict | None:
+    def model_made_by(self, job: str) -> ModelVersionRecord | None:
         """The model version that job ``job`` registered, or None."""
         row = self.db.one("SELECT name, version FROM models WHERE job = ?", (job,))
         return self.get_model_version(row["name"], str(row["version"])) if row else None
@@ -85,15 +126,16 @@ class ModelRepository(Repository):
             by_version.setdefault(row["version"], []).append(row["alias"])
         return by_version
 
-    def _version_info(self, row, aliases: list[str]) -> dict:
+    def _version_info(self, row, aliases: list[str]) -> ModelVersionRecord:
         card = json.loads(row["card"])
-        return {"name": row["name"], "version": row["version"], "ref": f"{row['name']}@{row['version']}",
-                "aliases": aliases, "created": row["created"], "size_bytes": row["size"],
-                "robot": card.get("robot"), "cost_method": card.get("cost_method"),
-                "channels": card.get("channels"), "window": card.get("window"),
-                "resolution": card.get("resolution"), "card": card}
+        # The card's fields are optional (cards are uploaded data): a card without one shows None.
+        return ModelVersionRecord(
+            name=row["name"], version=row["version"], ref=f"{row['name']}@{row['version']}", aliases=aliases,
+            created=row["created"], size_bytes=row["size"], robot=card.get("robot"),
+            cost_method=card.get("cost_method"), channels=card.get("channels"), window=card.get("window"),
+            resolution=card.get("resolution"), card=card)
 
-    def get_model_version(self, name: str, tag: str) -> dict:
+    def get_model_version(self, name: str, tag: str) -> ModelVersionRecord:
         """One version (``tag``: number or alias) with its card."""
         resolved = self.resolve(f"{name}@{tag}")
         row = self.db.one("SELECT * FROM models WHERE name = ? AND version = ?", (resolved.name, resolved.version))
@@ -101,19 +143,17 @@ class ModelRepository(Repository):
             raise NotFound(f"no model {resolved}")
         return self._version_info(row, self._aliases(name).get(row["version"], []))
 
-    def get_model(self, name: str) -> dict:
+    def get_model(self, name: str) -> ModelRecord:
         """A model name: its versions (newest first, without cards) and aliases."""
         rows = self.db.query("SELECT * FROM models WHERE name = ? ORDER BY version DESC", (name,))
         if not rows:
             raise NotFound(f"no model {name!r}")
         aliases = self._aliases(name)
-        versions = [self._version_info(row, aliases.get(row["version"], [])) for row in rows]
-        for version in versions:
-            version.pop("card")
-        return {"name": name, "latest": versions[0]["version"], "versions": versions,
-                "aliases": {alias: v for v, names in aliases.items() for alias in names}}
+        versions = [replace(self._version_info(row, aliases.get(row["version"], [])), card=None) for row in rows]
+        return ModelRecord(name, versions[0].version, versions,
+                           {alias: v for v, names in aliases.items() for alias in names})
 
-    def list_models(self) -> list[dict]:
+    def list_models(self) -> list[ModelRecord]:
         names = [r["name"] for r in self.db.query("SELECT DISTINCT name FROM models ORDER BY name")]
         return [self.get_model(name) for name in names]
 

@@ -38,12 +38,12 @@ UPLOAD_BODY = {"requestBody": {"required": True, "content": {"multipart/form-dat
 
 @router.get("", response_model=ModelList)
 def list_models(ctx: Context = Depends(get_context)) -> dict:
-    return {"models": ctx.store.list_models()}
+    return {"models": [record.to_dict() for record in ctx.store.list_models()]}
 
 
 @router.get("/{name}", response_model=ModelOut)
 def get_model(name: str = ModelName, ctx: Context = Depends(get_context)) -> dict:
-    return ctx.store.get_model(name)
+    return ctx.store.get_model(name).to_dict()
 
 
 @router.delete("/{name}", status_code=204, responses={409: {"description": "a robot's default model"}},
@@ -72,13 +72,13 @@ async def post_version(request: Request, name: str = ModelName, ctx: Context = D
         version = await ctx.work.run(request, ctx.store.add_model_version, name, folder)
     finally:
         await run_in_threadpool(shutil.rmtree, folder, True)
-    return JSONResponse(ModelVersionOut.model_validate(version).model_dump(mode="json"), status_code=201,
-                        headers={"Location": f"/v1/models/{name}/versions/{version['version']}"})
+    return JSONResponse(ModelVersionOut.model_validate(version.to_dict()).model_dump(mode="json"), status_code=201,
+                        headers={"Location": f"/v1/models/{name}/versions/{version.version}"})
 
 
 @router.get("/{name}/versions/{tag}", response_model=ModelVersionOut)
 def get_version(name: str = ModelName, tag: str = Tag, ctx: Context = Depends(get_context)) -> dict:
-    return ctx.store.get_model_version(name, tag)
+    return ctx.store.get_model_version(name, tag).to_dict()
 
 
 @router.get("/{name}/versions/{tag}/weights", response_class=StreamingResponse,
@@ -91,7 +91,7 @@ def get_weights(name: str = ModelName, tag: str = Tag, ctx: Context = Depends(ge
 
 @router.get("/{name}/versions/{tag}/card", summary="The model card (JSON)")
 def get_card(name: str = ModelName, tag: str = Tag, ctx: Context = Depends(get_context)) -> dict:
-    return ctx.store.get_model_version(name, tag)["card"]
+    return ctx.store.get_model_version(name, tag).card
 
 
 @router.delete("/{name}/versions/{version}", status_code=204, responses={409: {"description": "a robot's default model"}},

@@ -54,7 +54,7 @@ def scoring_ref(ctx: Context, robot: str | None, model: str | None) -> ModelRef 
         return parse_builtin(model, robot)
     resolved = ctx.store.resolve(model)
     if robot is not None:
-        made_for = ctx.store.get_model_version(resolved.name, resolved.tag)["robot"]
+        made_for = ctx.store.get_model_version(resolved.name, resolved.tag).robot
         if made_for != robot:
             raise TerrexError(f"model {resolved} is for robot {made_for!r}, not {robot!r} (robot)")
     return resolved
