@@ -194,7 +194,7 @@ class RayJob:
 
         version = register_model(self.backend.store, self.job, SavedModel(files), stage)
         jobs.finish(job_id, attempt, "succeeded", result=result_of(version))
-        self.backend.log(job_id, f"succeeded: {version['ref']}")
+        self.backend.log(job_id, f"succeeded: {version.ref}")
         return 0
 
     def terminate(self) -> None:
