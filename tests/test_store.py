@@ -32,22 +32,22 @@ def small_map(offset: float = 0.0) -> TerrainMap:
 
 def test_maps_are_addressed_by_content(store, tmp_path):
     info, created = store.add_map(small_map(), "json")
-    assert created and info["shape"] == [3, 4] and info["origin"] == [1.0, 2.0] and info["frame"] == "odom"
-    assert info["layers"]["elevation"]["unknown_fraction"] == pytest.approx(1 / 12)
+    assert created and info.shape == [3, 4] and info.origin == [1.0, 2.0] and info.frame == "odom"
+    assert info.layers["elevation"]["unknown_fraction"] == pytest.approx(1 / 12)
     again, created = store.add_map(small_map(), "json")
-    assert not created and again["id"] == info["id"]
+    assert not created and again.id == info.id
     other_nan = small_map()
     other_nan.layers["elevation"][0, 0] = np.float32(np.frombuffer(b"\x01\x00\xc0\x7f", "<f4")[0])  # another NaN
-    assert map_digest(other_nan) == info["id"]
-    assert store.add_map(small_map(1.0), "json")[0]["id"] != info["id"]
+    assert map_digest(other_nan) == info.id
+    assert store.add_map(small_map(1.0), "json")[0].id != info.id
     path = write_map(tmp_path / "m.h5", small_map())
-    assert store.add_map_file(path, "hdf5")[0]["id"] == info["id"]
-    loaded = store.load_map(info["id"])
+    assert store.add_map_file(path, "hdf5")[0].id == info.id
+    loaded = store.load_map(info.id)
     np.testing.assert_array_equal(loaded.layer("elevation"), small_map().layer("elevation"))
-    store.delete_map(info["id"])
+    store.delete_map(info.id)
     with pytest.raises(NotFound):
-        store.get_map(info["id"])
-    assert not store.map_path(info["id"]).exists()
+        store.get_map(info.id)
+    assert not store.map_path(info.id).exists()
 
 
 def test_datasets_are_validated_run_files(store, tmp_path, sim_run_files):  # noqa: F811
@@ -55,9 +55,9 @@ def test_datasets_are_validated_run_files(store, tmp_path, sim_run_files):  # no
     upload = store.temp_file(".h5")
     upload.write_bytes(source.read_bytes())
     info, created = store.add_dataset(upload, "spot.h5")
-    assert created and info["id"] == hashlib.sha256(source.read_bytes()).hexdigest()
-    assert info["robot"] == "spot" and info["cost_methods"] == ["angle"] and info["poses"] > 0
-    assert store.load_run(info["id"]).robot == "spot"
+    assert created and info.id == hashlib.sha256(source.read_bytes()).hexdigest()
+    assert info.robot == "spot" and info.cost_methods == ["angle"] and info.poses > 0
+    assert store.load_run(info.id).robot == "spot"
     duplicate = store.temp_file(".h5")
     duplicate.write_bytes(source.read_bytes())
     assert store.add_dataset(duplicate)[1] is False and not duplicate.exists()
@@ -68,7 +68,7 @@ def test_datasets_are_validated_run_files(store, tmp_path, sim_run_files):  # no
     pickled.write_bytes(pickle.dumps({"x": 1}))
     with pytest.raises(FormatError, match="pickle"):
         store.add_dataset(pickled)
-    store.delete_dataset(info["id"])
+    store.delete_dataset(info.id)
     assert store.list_datasets() == []
 
 
@@ -88,14 +88,14 @@ def test_model_versions_are_immutable_and_never_reused(store, model_dirs):  # no
     folder = model_dirs["spot"]
     first = store.add_model_version("spot", folder)
     second = store.add_model_version("spot", folder, job="j1")
-    assert (first["version"], second["version"]) == (1, 2) and second["card"]["version"] == 2
+    assert (first.version, second.version) == (1, 2) and second.card["version"] == 2
     assert str(store.resolve("spot")) == "spot@2" and str(store.resolve("spot@1")) == "spot@1"
     with pytest.raises(NotFound):
         store.resolve("spot@default")
     store.set_alias("spot", "default", 1)
     assert str(store.resolve("spot@default")) == "spot@1"
-    assert store.get_robot("spot")["default_model_resolved"] == "spot@1"
-    assert store.model_made_by("j1")["version"] == 2 and store.model_made_by("j2") is None
+    assert store.get_robot("spot").default_model_resolved == "spot@1"
+    assert store.model_made_by("j1").version == 2 and store.model_made_by("j2") is None
     _, stored = store.model_dir("spot@1")
     from costmodel import load_model
     assert load_model(stored).card["name"] == "spot"  # the stored card loads with registry fields
@@ -104,10 +104,10 @@ def test_model_versions_are_immutable_and_never_reused(store, model_dirs):  # no
     store.delete_model_version("spot", 1, force=True)
     with pytest.raises(NotFound):
         store.resolve("spot@default")  # the alias went with its version
-    assert store.add_model_version("spot", folder)["version"] == 3
+    assert store.add_model_version("spot", folder).version == 3
     store.delete_model("spot")  # no robot's default resolves to it any more
     assert store.list_models() == []
-    assert store.add_model_version("spot", folder)["version"] == 4
+    assert store.add_model_version("spot", folder).version == 4
 
 
 def test_what_a_robots_default_resolves_to_is_not_deleted_without_force(store, model_dirs):  # noqa: F811
@@ -120,13 +120,13 @@ def test_what_a_robots_default_resolves_to_is_not_deleted_without_force(store, m
         with pytest.raises(Conflict, match="spot"):
             delete()
     store.delete_model_version("spot", 2)  # not a default: its alias goes with it
-    assert store.get_model("spot")["aliases"] == {"default": 1}
+    assert store.get_model("spot").aliases == {"default": 1}
     store.put_robot(ROBOTS["spot"], "spot")  # = spot@latest
     store.delete_alias("spot", "default")
     with pytest.raises(Conflict):
         store.delete_model_version("spot", 1)  # spot@latest resolves to it
     store.delete_model("spot", force=True)
-    assert store.list_models() == [] and store.get_robot("spot")["default_model_resolved"] is None
+    assert store.list_models() == [] and store.get_robot("spot").default_model_resolved is None
 
 
 def test_a_locked_database_is_store_busy_and_leaves_no_file(tmp_path, sim_run_files):  # noqa: F811
@@ -148,7 +148,7 @@ def test_a_locked_database_is_store_busy_and_leaves_no_file(tmp_path, sim_run_fi
     for folder in ("maps", "datasets"):
         assert not [p for p in (store.root / folder).rglob("*") if p.is_file()], folder
     info, created = store.add_map(small_map(), "json")
-    assert created and store.map_path(info["id"]).exists()
+    assert created and store.map_path(info.id).exists()
 
 
 def test_model_uploads_must_be_safetensors(store, model_dirs, tmp_path):  # noqa: F811
@@ -166,16 +166,16 @@ def test_model_uploads_must_be_safetensors(store, model_dirs, tmp_path):  # noqa
 
 
 def test_costmap_cache_follows_maps_and_models(store, model_dirs):  # noqa: F811
-    map_id = store.add_map(small_map(), "json")[0]["id"]
-    ref = ModelRef("spot", str(store.add_model_version("spot", model_dirs["spot"])["version"]))
+    map_id = store.add_map(small_map(), "json")[0].id
+    ref = ModelRef("spot", str(store.add_model_version("spot", model_dirs["spot"]).version))
     costs = np.full((3, 4), 2.5, dtype=np.float32)
     costs[1, 1] = np.nan
     info = store.add_costmap(map_id, ref, costs, {"robot": "spot", "seconds": 0.1})
-    assert info["id"] == Store.costmap_id(map_id, ref) and store.find_costmap(map_id, ref)["id"] == info["id"]
-    assert info["stats"]["unknown_fraction"] == pytest.approx(1 / 12) and info["stats"]["mean"] == 2.5
-    np.testing.assert_array_equal(store.load_costmap(info["id"]), costs)
+    assert info.id == Store.costmap_id(map_id, ref) and store.find_costmap(map_id, ref).id == info.id
+    assert info.stats["unknown_fraction"] == pytest.approx(1 / 12) and info.stats["mean"] == 2.5
+    np.testing.assert_array_equal(store.load_costmap(info.id), costs)
     store.delete_model_version("spot", int(ref.tag))
-    assert store.find_costmap(map_id, ref) is None and not store.costmap_path(info["id"]).exists()
+    assert store.find_costmap(map_id, ref) is None and not store.costmap_path(info.id).exists()
     with pytest.raises(NotFound):
         store.add_costmap("0" * 64, ref, costs, {})
 
@@ -183,27 +183,27 @@ def test_costmap_cache_follows_maps_and_models(store, model_dirs):  # noqa: F811
 def test_robot_profiles_are_seeded_and_replaceable(store):
     from costmodel.io.profiles import profile_from_dict
 
-    assert [r["name"] for r in store.list_robots()] == ["pioneer3at", "scarab2", "spot"]
-    assert store.get_robot("spot")["builtin"] and store.get_robot("spot")["window"] == 16
+    assert [r.name for r in store.list_robots()] == ["pioneer3at", "scarab2", "spot"]
+    assert store.get_robot("spot").builtin and store.get_robot("spot").profile.window == 16
     husky = profile_from_dict("husky", {"window": "1.05m", "channels": ["elevation"], "cost_methods": ["slope"],
                                         "footprint": [0.99, 0.67], "window_frame": "robot", "window_ahead": 2})
     stored, created = store.put_robot(husky)
-    assert created and not stored["builtin"] and stored["default_model"] == "husky@default"
-    assert (stored["window"], stored["window_frame"], stored["window_ahead"]) == (14, "robot", 2)
+    assert created and not stored.builtin and stored.default_model == "husky@default"
+    assert (stored.profile.window, stored.profile.window_frame, stored.profile.window_ahead) == (14, "robot", 2)
     updated, created = store.put_robot(husky, "husky-v2@3")
-    assert not created and updated["default_model"] == "husky-v2@3"
+    assert not created and updated.default_model == "husky-v2@3"
     with pytest.raises(TerrexError, match="invalid"):
         store.put_robot(husky, "no such@ref")
 
 
 def test_everything_survives_a_reopen(tmp_path, model_dirs):  # noqa: F811
     store = Store(tmp_path / "data")
-    map_id = store.add_map(small_map(), "json")[0]["id"]
+    map_id = store.add_map(small_map(), "json")[0].id
     store.add_model_version("spot", model_dirs["spot"])
     leftover = store.temp_file(".h5")
     store.db.close()
     reopened = Store(tmp_path / "data")
-    assert reopened.get_map(map_id)["id"] == map_id and str(reopened.resolve("spot")) == "spot@1"
+    assert reopened.get_map(map_id).id == map_id and str(reopened.resolve("spot")) == "spot@1"
     assert leftover.exists()
     reopened.clean_tmp()
     assert not leftover.exists()
