@@ -285,7 +285,7 @@ def costmap_command(args: argparse.Namespace) -> int:
     from costmodel.model.coverage import out_of_range
     from costmodel.core.errors import TerrexError
     from costmodel.io.importers import read_map_source
-    from costmodel.core.resample import model_costmap
+    from costmodel.core.resample import model_costmap, model_costmap_layers
 
     model = resolve_model(args.model, args.robot)
     terrain, run = read_map_source(args.map)
@@ -294,13 +294,15 @@ def costmap_command(args: argparse.Namespace) -> int:
         raise TerrexError(f"--heading all gives K x H x W costs, which only --format npy holds; "
                           f"choose --heading min or a bin for {args.format}")
     started = time.perf_counter()
-    costs, grid = model_costmap(model, terrain, resample_back=args.resample_back, device=args.device,
-                                heading=heading, layer=args.layer)
-    seconds = time.perf_counter() - started
     sigma = None
     if args.format in SIGMA_LAYER_FORMATS and args.layer == "mean" and model.members > 1:
-        sigma, _ = model_costmap(model, terrain, resample_back=args.resample_back, device=args.device,
-                                 heading=heading, layer="sigma")
+        layers, grid = model_costmap_layers(model, terrain, resample_back=args.resample_back, device=args.device,
+                                            heading=heading)   # mean and σ in one pass
+        costs, sigma = layers["mean"], layers["sigma"]
+    else:
+        costs, grid = model_costmap(model, terrain, resample_back=args.resample_back, device=args.device,
+                                    heading=heading, layer=args.layer)
+    seconds = time.perf_counter() - started
     write_costmap(args.out, args.format, costs, grid, free=args.free, lethal=args.lethal,
                   inflation_m=inflation_radius(args.inflate, model), sigma=sigma)
     scored = np.isfinite(costs)

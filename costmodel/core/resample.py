@@ -181,15 +181,29 @@ def model_costmap(model, terrain: TerrainMap, *, resample_back: bool = False, de
     ``costmap(terrain, heading=..., layer=..., device=...)``); ``heading`` and ``layer`` select
     as there (``[K, H, W]`` for ``heading="all"``, each bin resampled back on its own).
     """
+    layers, grid = model_costmap_layers(model, terrain, resample_back=resample_back, device=device, heading=heading,
+                                        score=lambda scored: {layer: model.costmap(scored, heading=heading, layer=layer,
+                                                                                   device=device)})
+    return layers[layer], grid
+
+
+def model_costmap_layers(model, terrain: TerrainMap, *, resample_back: bool = False, device: str | None = None,
+                         heading: str | int = "min", score=None) -> tuple[dict, TerrainMap]:
+    """:func:`model_costmap` of every layer at once: ``({"mean": ..., "sigma": ... or None},
+    grid)`` from one pass of ``model.costmap_layers`` (``score(scored_map)`` replaces that pass)."""
     from costmodel.model.cost_model import RESOLUTION_TOLERANCE
 
+    if score is None:
+        score = lambda scored: model.costmap_layers(scored, heading=heading, device=device)  # noqa: E731
     if same_resolution(terrain.resolution, model.resolution, RESOLUTION_TOLERANCE):
-        return model.costmap(terrain, heading=heading, layer=layer, device=device), terrain
+        return score(terrain), terrain
     scored = resample(terrain, model.resolution)
-    costs = model.costmap(scored, heading=heading, layer=layer, device=device)
+    layers = score(scored)
     if not resample_back:
-        return costs, scored
-    return resample_array(costs, scored.resolution, terrain.resolution, terrain.shape, how="mean"), terrain
+        return layers, scored
+    return ({name: None if values is None else
+             resample_array(values, scored.resolution, terrain.resolution, terrain.shape, how="mean")
+             for name, values in layers.items()}, terrain)
 
 
 def runs_at_resolution(runs: Sequence[Run], resolution: float) -> list[Run]:
