@@ -16,6 +16,7 @@ from costmodel.io.h5files import write_run
 from costmodel.sim import generate_terrain, simulate_run
 from costmodel.learn.transfer import (DIRECT, Selection, decide, fold_splits, make_student, prob_lower_rmse,
                                          student_network, student_split, train_variant, transfer)
+from costmodel.learn.transfer.selection import MARGIN
 
 ELEVATION = ("elevation",)
 COLOUR = ("elevation", "a", "b")
@@ -249,6 +250,12 @@ def test_decision_rule_needs_confidence_not_just_a_lower_rmse():
     assert prob_lower_rmse(noise * 0.5, noise, groups, blocks, resamples=200, seed=1) == 1.0
     # too few validation blocks decide nothing: direct, however clear the gap
     assert decide(clearly, measured, groups, blocks, confidence=0.95, resamples=500, seed=0, min_blocks=21)[0] == DIRECT
+    # a sure but small gain (5 % in every run) is not enough: the margin asks for 10 %
+    small = {"direct": measured + noise, "t4": measured + 0.95 * noise}
+    choice, best, prob = decide(small, measured, groups, blocks, confidence=0.95, resamples=500, seed=0, margin=MARGIN)
+    assert MARGIN == 0.10 and best == "t4" and prob == 1.0 and choice == DIRECT
+    assert decide(small, measured, groups, blocks, confidence=0.95, resamples=500, seed=0, margin=0.0)[0] == "t4"
+    assert decide(clearly, measured, groups, blocks, confidence=0.95, resamples=500, seed=0, margin=MARGIN)[0] == "t4"
 
 
 def test_bad_transfer_requests_are_clear_errors(spot_teacher, scarab_runs):

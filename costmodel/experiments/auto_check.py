@@ -31,6 +31,8 @@ from costmodel.learn.transfer.selection import _blocks, _pose_rate, validation_p
 RULES = {"p95": {"confidence": 0.95, "min_blocks": 8, "margin": 0.0, "folds": DEFAULT_FOLDS},
          "p99": {"confidence": 0.99, "min_blocks": 8, "margin": 0.0, "folds": DEFAULT_FOLDS},
          "p95-margin5": {"confidence": 0.95, "min_blocks": 8, "margin": 0.05, "folds": DEFAULT_FOLDS},
+         "p95-margin10": {"confidence": 0.95, "min_blocks": 8, "margin": 0.10, "folds": DEFAULT_FOLDS},
+         "p95-margin15": {"confidence": 0.95, "min_blocks": 8, "margin": 0.15, "folds": DEFAULT_FOLDS},
          "p95-fold0": {"confidence": 0.95, "min_blocks": 8, "margin": 0.0, "folds": 1},
          "p99-fold0": {"confidence": 0.99, "min_blocks": 8, "margin": 0.0, "folds": 1}}
 

@@ -3,10 +3,10 @@
 The rule (docs/transfer.md, "The automatic choice"): the candidates — direct, T0, T4, T8 — are
 trained with the same recipe on the fit runs of each cross-fitting fold
 (:mod:`costmodel.learn.transfer.folds`) and validated on its held-out runs; the best
-transfer (lowest RMSE over the pooled validation poses of all folds) is chosen only when a
-two-level (validation run, block) bootstrap of those poses says its RMSE is below direct's with
-probability ≥ ``confidence`` and the validation has at least ``min_blocks`` blocks; otherwise
-direct ("negative transfer"). The model returned is fold 0's candidate of that name: every
+transfer (lowest RMSE over the pooled validation poses of all folds) is chosen only when that
+RMSE is at least :data:`MARGIN` (10 %) below direct's, a two-level (validation run, block)
+bootstrap of those poses says it is below direct's with probability ≥ ``confidence``, and the
+validation has at least ``min_blocks`` blocks; otherwise direct ("negative transfer"). The model returned is fold 0's candidate of that name: every
 fold trains on as much data as it, so the comparison has no data-size gap — the gap between
 fold models and a final model retrained on more data made the earlier cross-validated rule
 lose up to 105 % to direct — and the evidence spans as many held-out terrains as folds.
@@ -27,9 +27,12 @@ from costmodel.learn.training import mape, rmse
 from costmodel.learn.transfer.student_network import teacher_reference
 from costmodel.learn.transfer.variants import DIRECT, Student
 
-MARGIN = 0.0   # the relative validation gain a transfer needs beyond the bootstrap (see decide)
-RULE = ("the best transfer if its RMSE over the validation poses of all cross-fitting folds is below direct's "
-        "with two-level (run, block) bootstrap probability >= confidence over at least min_blocks blocks; else "
+# The relative validation gain a transfer needs besides the bootstrap (see decide): held-out runs of the
+# student's own terrain overstate a small gain (docs/transfer.md, "Why a 10 % margin").
+MARGIN = 0.10
+RULE = ("the best transfer if its RMSE over the validation poses of all cross-fitting folds is at least 10 % below "
+        "direct's and below it with two-level (run, block) bootstrap probability >= confidence over at least "
+        "min_blocks blocks; else "
         "direct (negative transfer); every candidate of a fold trained on its fit runs with the same recipe; "
         "the model returned is fold 0's")
 
@@ -101,7 +104,8 @@ class Selection:
         """The card's ``lineage.auto`` entry."""
         return {"choice": self.choice, "negative_transfer": self.negative_transfer,
                 "best_transfer": self.best_transfer, "prob_better": round(self.prob_better, 4),
-                "confidence": self.confidence, "min_blocks": self.min_blocks, "validation": self.scores,
+                "confidence": self.confidence, "margin": MARGIN, "min_blocks": self.min_blocks,
+                "validation": self.scores,
                 "split": self.split, "validation_groups": self.validation_groups,
                 "validation_blocks": self.validation_blocks, "rule": RULE,
                 "folds": self.folds,
@@ -116,8 +120,8 @@ class Selection:
             verdict = (f"negative transfer: returning the direct model (only {self.validation_blocks} validation "
                        f"blocks, fewer than {self.min_blocks}: too little to prefer a transfer)")
         else:
-            verdict = (f"negative transfer: returning the direct model ({self.best_transfer} is not better "
-                       f"with probability >= {self.confidence:g})")
+            verdict = (f"negative transfer: returning the direct model ({self.best_transfer} is not "
+                       f"{MARGIN:.0%} better with probability >= {self.confidence:g})")
         return (f"{verdict}; validation RMSE {scores}; P({self.best_transfer} < direct) = {self.prob_better:.3f} "
                 f"over {self.validation_groups} held-out runs of {self.folds} folds, {self.validation_blocks} blocks "
                 f"({self.split})")
