@@ -25,8 +25,7 @@ from costmodel.core.terrain_map import TerrainMap  # noqa: E402
 
 def map_extent(terrain: TerrainMap) -> tuple[float, float, float, float]:
     """``(left, right, bottom, top)`` of the map in metres, for ``imshow(extent=...)``."""
-    width, height = terrain.size_m
-    return terrain.origin_x, terrain.origin_x + width, terrain.origin_y, terrain.origin_y + height
+    return terrain.geometry.extent(terrain.shape)
 
 
 def draw_grid(ax: Axes, values: np.ndarray, terrain: TerrainMap, title: str, cmap: str = "viridis",

@@ -1,15 +1,35 @@
 """Terrex planner: exact grid Dijkstra/A* (SPEC Eq. 2) and OMPL planners on costmaps, behind one
 interface in a registry (:mod:`planner.methods`; pick one by name with :func:`plan`'s ``method``).
 
-Arrays in, paths out — the planner knows costmaps, not cost models or terrain maps.
+Arrays in, paths out — the planner knows costmaps, not cost models or terrain maps. The search
+(numba-compiled) is imported on first use, so that :class:`GridGeometry` (the map convention
+``costmodel`` shares, :mod:`planner.geometry`) and :class:`PlanningError` come without it.
 """
 
+from importlib import import_module
+
 from planner.errors import PlanningError
-from planner.methods import PlannerMethod, get_method, method_names
-from planner.objectives import path_cost
-from planner.path import GridGeometry, PlannedPath
-from planner.planning import plan, warm_up
-from planner.world import WorldPath, plan_world
+from planner.geometry import GridGeometry
+
+# name -> module that defines it (numba-backed, imported lazily)
+_LAZY = {
+    "PlannedPath": "planner.path",
+    "PlannerMethod": "planner.methods",
+    "get_method": "planner.methods",
+    "method_names": "planner.methods",
+    "path_cost": "planner.objectives",
+    "plan": "planner.planning",
+    "warm_up": "planner.planning",
+    "WorldPath": "planner.world",
+    "plan_world": "planner.world",
+}
+
+
+def __getattr__(name: str):
+    if name in _LAZY:
+        return getattr(import_module(_LAZY[name]), name)
+    raise AttributeError(f"module 'planner' has no attribute {name!r}")
+
 
 __all__ = ["GridGeometry", "PlannedPath", "PlannerMethod", "PlanningError", "WorldPath", "get_method",
            "method_names", "path_cost", "plan", "plan_world", "warm_up"]

@@ -1,5 +1,5 @@
-"""Planning results: a path in cells (:class:`PlannedPath`), and the map geometry that places cells in
-the world (:class:`GridGeometry`)."""
+"""Planning results: a path in cells (:class:`PlannedPath`); :mod:`planner.geometry` places cells in
+the world."""
 
 from __future__ import annotations
 
@@ -7,7 +7,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from planner.errors import PlanningError
 
 
 @dataclass(frozen=True)
@@ -64,23 +63,3 @@ class PlannedPath:
             "points": np.asarray(self.points).tolist(),
         }
 
-
-@dataclass(frozen=True)
-class GridGeometry:
-    """Where a costmap lies in the world (Terrex map convention, SPEC §3).
-
-    Cell (0, 0) is the lower-left corner; rows grow with y, columns with x. The centre of cell
-    (row, col) is ``x = origin_x + (col + 0.5)·resolution``, ``y = origin_y + (row + 0.5)·resolution``
-    (metres, in ``frame``).
-    """
-
-    resolution: float
-    origin_x: float = 0.0
-    origin_y: float = 0.0
-    frame: str = "map"
-
-    def __post_init__(self) -> None:
-        if not (np.isfinite(self.resolution) and self.resolution > 0):
-            raise PlanningError(f"resolution must be a positive number of metres, got {self.resolution!r}")
-        if not (np.isfinite(self.origin_x) and np.isfinite(self.origin_y)):
-            raise PlanningError(f"origin must be finite, got ({self.origin_x!r}, {self.origin_y!r})")

@@ -1,4 +1,4 @@
-"""Planning between points in metres: cells ↔ world (Terrex map convention) and
+"""Planning between points in metres (cells ↔ world by :class:`planner.geometry.GridGeometry`) and
 ``nav_msgs/Path``-shaped results."""
 
 from __future__ import annotations
@@ -9,39 +9,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from planner.errors import PlanningError
+from planner.geometry import GridGeometry
 from planner.grid import as_array
 from planner.objectives import visited_costs
-from planner.path import GridGeometry, PlannedPath
+from planner.path import PlannedPath
 from planner.planning import plan
-
-
-def world_to_cell(geometry: GridGeometry, shape: tuple[int, int], x: float, y: float,
-                  name: str = "point") -> tuple[int, int]:
-    """The (row, col) of the cell holding world point (x, y) m; :class:`PlanningError` when it
-    is off the map. A point on a shared cell edge belongs to the cell above / to the right."""
-    try:
-        x, y = float(x), float(y)
-    except (TypeError, ValueError):
-        raise PlanningError(f"{name} must be two numbers (x, y) in metres, got {(x, y)!r}") from None
-    if not (math.isfinite(x) and math.isfinite(y)):
-        raise PlanningError(f"{name} ({x}, {y}) must be finite")
-    col = (x - geometry.origin_x) / geometry.resolution
-    row = (y - geometry.origin_y) / geometry.resolution
-    if not (0 <= row < shape[0] and 0 <= col < shape[1]):  # compared as floats: 1e308 / 0.075 is inf
-        width = shape[1] * geometry.resolution
-        height = shape[0] * geometry.resolution
-        raise PlanningError(
-            f"{name} ({x:g}, {y:g}) m is off the map, which spans x {geometry.origin_x:g}.."
-            f"{geometry.origin_x + width:g} m, y {geometry.origin_y:g}..{geometry.origin_y + height:g} m")
-    return math.floor(row), math.floor(col)
-
-
-def cell_points_to_world(geometry: GridGeometry, points: np.ndarray) -> np.ndarray:
-    """``[K, 2]`` (row, col) cell coordinates (cell centre = integer point) → ``[K, 2]`` (x, y) m."""
-    points = np.asarray(points, dtype=np.float64).reshape(-1, 2)
-    x = geometry.origin_x + (points[:, 1] + 0.5) * geometry.resolution
-    y = geometry.origin_y + (points[:, 0] + 0.5) * geometry.resolution
-    return np.stack([x, y], axis=1)
 
 
 def path_yaw(xy: np.ndarray) -> np.ndarray:
@@ -111,10 +83,10 @@ def plan_world(costmap: np.ndarray, geometry: GridGeometry, start_xy: tuple[floa
     """
     array = as_array(costmap)
     shape = array.shape[-2:]
-    start = world_to_cell(geometry, shape, *_pair(start_xy, "start"), name="start")
-    goal = world_to_cell(geometry, shape, *_pair(goal_xy, "goal"), name="goal")
+    start = geometry.cell_on_map(shape, *_pair(start_xy, "start"), name="start")
+    goal = geometry.cell_on_map(shape, *_pair(goal_xy, "goal"), name="goal")
     path = plan(array, start, goal, **plan_options)
-    xy = cell_points_to_world(geometry, path.points)
+    xy = geometry.cell_points_to_world(path.points)
     if array.ndim == 3:  # grid paths only: OMPL refuses oriented costmaps
         costs = visited_costs(array, path.cells) if path.found else np.empty(0)
     else:

@@ -1,5 +1,7 @@
-"""The package layout of costmodel/ (issue 12): core and io load no torch, each package imports
-only the layers below it, and `costmodel` keeps its public names."""
+"""The package layout of costmodel/ and planner/ (issue 12): core and io load no torch, each package
+imports only the layers below it, the two cores share one grid geometry (`planner.geometry`, the
+one planner module costmodel's layers may import; planner imports nothing of costmodel), and
+`costmodel` and `planner` keep their public names."""
 
 import ast
 import json
@@ -9,8 +11,10 @@ import sys
 from pathlib import Path
 
 import costmodel
+import planner
 
 PACKAGE = Path(costmodel.__file__).resolve().parent
+PLANNER = Path(planner.__file__).resolve().parent
 LAYERS = {
     'core': ['core'],
     'io': ['core', 'io'],
@@ -74,3 +78,57 @@ def test_public_names_still_resolve():
     for name in costmodel.__all__:
         assert getattr(costmodel, name) is not None
     assert callable(costmodel.train) and callable(costmodel.transfer) and callable(costmodel.load_model)
+
+
+def all_imports(path: Path) -> set[str]:
+    """Every module a file imports, at module level or inside functions (absolute imports)."""
+    found = set()
+    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+        if isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+            found.add(node.module)
+        elif isinstance(node, ast.Import):
+            found.update(alias.name for alias in node.names)
+    return found
+
+
+def test_costmodel_takes_only_the_grid_geometry_from_planner():
+    # the experiments sit above the cores and may plan (planner's public API); nothing below them
+    # may, beyond the one geometry both cores share
+    wrong = {}
+    for path in sorted(PACKAGE.rglob("*.py")):
+        if path.relative_to(PACKAGE).parts[0] == "experiments":
+            continue
+        taken = {name for name in all_imports(path) if name.split(".")[0] == "planner"}
+        if taken - {"planner.geometry"}:
+            wrong[str(path.relative_to(PACKAGE))] = sorted(taken)
+    assert wrong == {}
+
+
+def test_planner_imports_nothing_of_costmodel_nor_the_app():
+    wrong = {}
+    for path in sorted(PLANNER.rglob("*.py")):
+        taken = {name.split(".")[0] for name in all_imports(path)} & {"costmodel", "app", "torch", "h5py"}
+        if taken:
+            wrong[str(path.relative_to(PLANNER))] = sorted(taken)
+    assert wrong == {}
+
+
+def test_the_grid_geometry_loads_no_search_code():
+    heavy = "('numba', 'torch', 'h5py', 'ompl')"
+    code = ("import json, sys\n"
+            "import planner.geometry\n"
+            f"alone = sorted(m for m in sys.modules if m.split('.')[0] in {heavy} or m.startswith('planner'))\n"
+            "import costmodel.core.terrain_map\n"
+            "print(json.dumps([alone, sorted(m for m in sys.modules if m.split('.')[0] in ('numba', 'planner'))]))")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    alone, with_maps = json.loads(done.stdout)
+    assert alone == ["planner", "planner.errors", "planner.geometry"]
+    assert with_maps == alone, "a terrain map loaded planner's search code"
+
+
+def test_planner_public_names_still_resolve():
+    for name in planner.__all__:
+        assert getattr(planner, name) is not None
+    from planner.world import GridGeometry
+
+    assert GridGeometry is planner.GridGeometry

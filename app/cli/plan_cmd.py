@@ -8,7 +8,7 @@ import argparse
 from app.cli.common import print_json
 from costmodel.core.errors import TerrexError
 
-# planner.objectives.OBJECTIVES, repeated: importing planner loads numba, which `terrex --help` avoids
+# planner.objectives.OBJECTIVES, repeated: planner.objectives loads numba, which `terrex --help` avoids
 OBJECTIVES = ("cell_sum", "cost_distance")
 PATH_FORMATS = ("path", "path_ros1", "mcap")
 
@@ -105,9 +105,10 @@ def load_costmap(path: str, layer: str = "cost"):
 
 
 def _gridmap_costmap(path: str, layer: str):
+    from dataclasses import replace
+
     from costmodel.io.importers import gridmap_from_json
     from costmodel.io.json_input import parse_json
-    from costmodel.core.terrain_map import TerrainMap
 
     with open(path, "rb") as handle:
         message = parse_json(handle.read(), path)
@@ -117,7 +118,7 @@ def _gridmap_costmap(path: str, layer: str):
         raise TerrexError(f"{path}: {exc}") from None
     costs = terrain.layer(layer)
     others = {name: values for name, values in terrain.layers.items() if name not in (layer, f"{layer}_sigma")}
-    return costs, TerrainMap(others, terrain.resolution, terrain.origin_x, terrain.origin_y, terrain.frame)
+    return costs, replace(terrain, layers=others)
 
 
 def costs_to_plan(args: argparse.Namespace):
@@ -149,7 +150,7 @@ def plan_command(args: argparse.Namespace) -> int:
 
     import planner
     from costmodel import render
-    from planner.world import cell_points_to_world, path_yaw, world_to_cell
+    from planner.world import path_yaw
 
     costmap, sigma, grid, what = costs_to_plan(args)
     if (args.world or args.format) and grid is None:
@@ -157,12 +158,12 @@ def plan_command(args: argparse.Namespace) -> int:
                           f"its grid (terrex costmap --format grid_map, or --map with --model), not a bare .npy")
     if args.format and not args.out:
         raise TerrexError(f"--format {args.format} needs --out")
-    geometry = None if grid is None else planner.GridGeometry(grid.resolution, grid.origin_x, grid.origin_y, grid.frame)
+    geometry = None if grid is None else grid.geometry
     cells = costmap.shape[-2:]
     try:
         if args.world:
-            start = world_to_cell(geometry, cells, *args.start, name="start")
-            goal = world_to_cell(geometry, cells, *args.goal, name="goal")
+            start = geometry.cell_on_map(cells, *args.start, name="start")
+            goal = geometry.cell_on_map(cells, *args.goal, name="goal")
         else:
             start, goal = as_cell(args.start, "start"), as_cell(args.goal, "goal")
         path = planner.plan(costmap, start, goal, objective=args.objective,
@@ -175,7 +176,7 @@ def plan_command(args: argparse.Namespace) -> int:
     if args.png:
         render.paths_figure(costmap, [path], args.png)
     if args.format and path.found:
-        xy = cell_points_to_world(geometry, path.points)
+        xy = geometry.cell_points_to_world(path.points)
         write_path(args.out, args.format, xy, path_yaw(xy), grid, render.cheapest_heading(costmap))
     if args.json:
         print_json({**what, "start": list(start), "goal": list(goal), "risk": args.risk,

@@ -43,7 +43,7 @@ def plan_on(costmap: dict, costs: np.ndarray, sigma: np.ndarray | None, body: Pl
     """One plan on one costmap: (the answer's dict, the ``planner.WorldPath``)."""
     from planner import GridGeometry, plan_world
 
-    geometry = GridGeometry(costmap["resolution"], costmap["origin"][0], costmap["origin"][1], costmap["frame"])
+    geometry = GridGeometry(costmap["resolution"], *costmap["origin"], frame=costmap["frame"])
     options = {key: getattr(body, key) for key in PLAN_OPTIONS if getattr(body, key) is not None}
     world = plan_world(costs, geometry, (body.start.x, body.start.y), (body.goal.x, body.goal.y),
                        sigma=sigma, risk=body.risk, **options)

@@ -5,7 +5,8 @@ Conventions (SPEC §3, docs/formats.md):
 * arrays are ``[H, W]``, row-major, x (columns) fastest;
 * cell ``(row 0, col 0)`` is the lower-left corner of the map: rows grow with y, columns with x;
 * the centre of cell ``(row, col)`` is ``x = origin_x + (col + 0.5) * resolution``,
-  ``y = origin_y + (row + 0.5) * resolution`` (metres, in ``frame``);
+  ``y = origin_y + (row + 0.5) * resolution`` (metres, in ``frame``); the arithmetic is
+  :class:`planner.geometry.GridGeometry`'s (:attr:`TerrainMap.geometry`), the planner's too;
 * ``elevation`` is in metres, ``a`` and ``b`` are Lab colour channels; NaN means unknown.
 
 Every map is validated when it is built, whatever its source (docs/formats.md, "What a map
@@ -26,6 +27,7 @@ import numpy as np
 
 from costmodel.core.budget import check_map_cells
 from costmodel.core.errors import MapError
+from planner.geometry import GridGeometry  # the one planner module costmodel.core may import
 
 ELEVATION = "elevation"
 MIN_RESOLUTION, MAX_RESOLUTION = 1e-4, 1e3   # metres per cell: 0.1 mm to 1 km
@@ -129,24 +131,23 @@ class TerrainMap:
         """The listed layers as one float32 array ``[C, H, W]`` in the given order."""
         return np.stack([self.layer(name) for name in channels])
 
+    @property
+    def geometry(self) -> GridGeometry:
+        """Where the grid lies in the world (resolution, origin, frame): the one place the map
+        convention is written, shared with the planner (``planner.plan_world``)."""
+        return GridGeometry(self.resolution, self.origin_x, self.origin_y, self.frame)
+
     def cell_centers(self, rows: np.ndarray, cols: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """World ``(x, y)`` in metres of the centres of cells ``(rows, cols)``."""
-        rows = np.asarray(rows, dtype=np.float64)
-        cols = np.asarray(cols, dtype=np.float64)
-        return (self.origin_x + (cols + 0.5) * self.resolution,
-                self.origin_y + (rows + 0.5) * self.resolution)
+        return self.geometry.cell_centers(rows, cols)
 
     def world_to_cell(self, x: np.ndarray | float, y: np.ndarray | float) -> tuple[np.ndarray, np.ndarray]:
         """Integer ``(rows, cols)`` of the cells holding world points ``(x, y)``; may lie off the map."""
-        cols = np.floor((np.asarray(x, dtype=np.float64) - self.origin_x) / self.resolution).astype(np.int64)
-        rows = np.floor((np.asarray(y, dtype=np.float64) - self.origin_y) / self.resolution).astype(np.int64)
-        return rows, cols
+        return self.geometry.world_to_cell(x, y)
 
     def contains_cell(self, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
         """Boolean mask: which ``(rows, cols)`` lie on the map."""
-        rows = np.asarray(rows)
-        cols = np.asarray(cols)
-        return (rows >= 0) & (rows < self._shape[0]) & (cols >= 0) & (cols < self._shape[1])
+        return self.geometry.contains_cell(self._shape, rows, cols)
 
     def require_known(self, name: str = ELEVATION) -> None:
         """Raise when layer ``name`` is missing or holds no known cell at all."""
