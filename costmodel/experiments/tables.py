@@ -14,6 +14,7 @@ import numpy as np
 
 from costmodel.experiments.outcomes import Outcome
 from costmodel.experiments.protocols import BASELINE, VARIANTS, Protocol
+from costmodel.learn.transfer.selection import RULE as AUTO_RULE
 
 OVERALL = "Overall"
 COLUMNS = (*VARIANTS, BASELINE)
@@ -216,10 +217,8 @@ def write_table_md(path: Path, protocol: Protocol, found: list[Outcome], *, quic
               f"other fields `costmodel.learn.training.DEFAULT_RECIPE`'s; each model trains on the fit runs of "
               f"its runs' split (held-out terrain; the last fifth of a single run) with early stopping and "
               f"the shrinkage toward the constant decided on the held-out runs; training seed = scenario "
-              f"index; test RMSE per pose (Eq. 4). Auto: `costmodel.transfer(frozen=\"auto\")` — the best of "
-              f"T0, T4, T8 on the student's held-out runs, kept only when its RMSE there is lower than "
-              f"direct's with two-level (run, block) bootstrap probability ≥ 0.95 over at least 8 blocks, "
-              f"else direct (docs/transfer.md); never a test run. Mean: the constant baseline — the mean "
+              f"index; test RMSE per pose (Eq. 4). Auto: `costmodel.transfer(frozen=\"auto\")` — {AUTO_RULE} "
+              f"(confidence 0.95, min_blocks 8; docs/transfer.md); never a test run. Mean: the constant baseline — the mean "
               f"training target of the student's runs predicted at every test pose "
               f"(`costmodel.experiments.baseline`); a model not below it has learned nothing beyond the "
               f"student's average cost. Before: the previous run's figures (thesis recipe: fixed epochs, "
