@@ -210,10 +210,12 @@ def test_auto_candidates_as_parallel_tasks_give_the_same_model(session):
     for name, value in sequential.network.state_dict().items():
         assert (parallel.network.state_dict()[name] == value).all(), name
     # one progress entry per finished candidate (fold 0's is the model returned): a growing count
+    # over fold 0's four and, unless fold 0's screen stopped it, direct and the best transfer on fold 1
+    trained = 4 if parallel.card["lineage"]["auto"]["screened_out"] else 6
     stages = [entry["stage"] for entry in seen]
-    assert len(set(stages)) == len(stages) == 8                                    # 2 folds x 4 variants
+    assert len(set(stages)) == len(stages) == trained
     assert [entry["epoch"] for entry in seen] == sorted(entry["epoch"] for entry in seen)
-    assert seen[-1]["epoch"] == seen[-1]["epochs"] == 8 * 2
+    assert seen[-1]["epoch"] == trained * 2 and seen[-1]["epochs"] == 6 * 2
 
 
 def terrex(args: list[str], *, cwd: Path, env: dict | None = None) -> subprocess.Popen:
@@ -319,12 +321,15 @@ def test_transfer_job_on_ray_trains_auto_candidates_as_tasks(ray_server, sim_run
         events = sse_events(client, f"{response.headers['location']}/events")
         job = events[-1][1]
         assert job["state"] == "succeeded", job
-        stages = [data["stage"] for kind, data in events if kind == "progress" and "epoch" in data]
-        assert set(stages) == {f"fold{k}:{v}" for k in range(2) for v in ("direct", "t0", "t4", "t8")}
-        epochs = [data["epoch"] for kind, data in events if kind == "progress" and "epoch" in data]
-        assert epochs == sorted(epochs) and epochs[-1] == 8 * 2
         card = client.get("/v1/models/scarab2-from-spot/versions/1/card").json()
-        assert card["lineage"]["auto"]["choice"] in ("direct", "t0", "t4", "t8")
+        auto = card["lineage"]["auto"]
+        assert auto["choice"] in ("direct", "t0", "t4", "t8")
+        # fold 0's four candidates, then (unless its screen stopped) direct and its best transfer on fold 1
+        further = set() if auto["screened_out"] else {"fold1:direct", f"fold1:{auto['best_transfer']}"}
+        stages = [data["stage"] for kind, data in events if kind == "progress" and "epoch" in data]
+        assert set(stages) == {f"fold0:{v}" for v in ("direct", "t0", "t4", "t8")} | further
+        epochs = [data["epoch"] for kind, data in events if kind == "progress" and "epoch" in data]
+        assert epochs == sorted(epochs) and epochs[-1] == (4 + len(further)) * 2
 
 
 def test_cancel_of_a_job_on_ray_stops_its_task(ray_server, sim_run_files):  # noqa: F811

@@ -16,7 +16,7 @@ from costmodel.io.h5files import write_run
 from costmodel.sim import generate_terrain, simulate_run
 from costmodel.learn.transfer import (DIRECT, Selection, decide, fold_splits, make_student, prob_lower_rmse,
                                          student_network, student_split, train_variant, transfer)
-from costmodel.learn.transfer.selection import MARGIN
+from costmodel.learn.transfer.selection import MARGIN, decide_folds
 
 ELEVATION = ("elevation",)
 COLOUR = ("elevation", "a", "b")
@@ -158,9 +158,13 @@ def test_auto_keeps_a_transfer_that_helps(slope_teacher, scarab_runs):
     assert auto["validation"]["direct"]["n"] == costmodel.evaluate(model, scarab_runs[8:11])["n"]
     fit_runs = splits[0][0]
     assert {d["source"] for d in model.card["datasets"] if d["role"] == "train"} == {r.source for r in fit_runs}
-    # one epoch count over the twelve trainings (direct, t0, t4, t8 per fold), each stage named
-    assert [e["epoch"] for e in entries] == list(range(1, 37)) and entries[-1]["epochs"] == 36
-    assert [e["stage"] for e in entries[:12:3]] == ["fold0:direct", "fold0:t0", "fold0:t4", "fold0:t8"]
+    # one epoch count over the eight trainings: the four candidates on fold 0, then direct and
+    # fold 0's best transfer (it passed the screen) on folds 1 and 2, each stage named
+    assert auto["screened_out"] is False and auto["best_transfer"] == auto["choice"]
+    assert [e["epoch"] for e in entries] == list(range(1, 25)) and entries[-1]["epochs"] == 24
+    assert [e["stage"] for e in entries[::3]] == ["fold0:direct", "fold0:t0", "fold0:t4", "fold0:t8", "fold1:direct",
+                                                  f"fold1:{auto['choice']}", "fold2:direct", f"fold2:{auto['choice']}"]
+    assert set(auto["validation"]) == {"direct", auto["choice"]} and set(auto["fold0"]) == {"direct", "t0", "t4", "t8"}
 
 
 def test_auto_returns_direct_and_says_negative_transfer_for_a_useless_teacher(scarab_runs):
@@ -173,9 +177,14 @@ def test_auto_returns_direct_and_says_negative_transfer_for_a_useless_teacher(sc
         for parameter in useless.network.parameters():
             parameter.zero_()
     runs = scarab_runs[7:10]
-    model = transfer(useless, runs, robot="scarab2", cost="slope", frozen="auto", epochs=25, **FAST)
+    entries = []
+    model = transfer(useless, runs, robot="scarab2", cost="slope", frozen="auto", epochs=25, progress=entries.append,
+                     **FAST)
     card = model.card
     assert card["negative_transfer"] is True and card["lineage"]["auto"]["choice"] == DIRECT
+    # fold 0's screen stops it: no transfer is 10 % better there, so no further fold is trained
+    assert card["lineage"]["auto"]["screened_out"] is True and card["lineage"]["auto"]["folds"] == 1
+    assert {e["stage"].split(":")[0] for e in entries} == {"fold0"}
     assert card["lineage"]["teacher"] is None and card["lineage"]["rejected_teacher"]["ref"] == useless.card["name"] + "@1"
     # exactly the direct model of the same recipe on the same split, its fall-back toward the constant included
     fit_runs, val_runs, _ = student_split(runs, 0.2, 0)
@@ -250,6 +259,24 @@ def test_decision_rule_needs_confidence_not_just_a_lower_rmse():
     assert prob_lower_rmse(noise * 0.5, noise, groups, blocks, resamples=200, seed=1) == 1.0
     # too few validation blocks decide nothing: direct, however clear the gap
     assert decide(clearly, measured, groups, blocks, confidence=0.95, resamples=500, seed=0, min_blocks=21)[0] == DIRECT
+    # the two steps: fold 0 screens (a 5 % gain there stops it, whatever the other folds say),
+    # then its best transfer must hold the margin over all folds pooled
+    def fold(predictions, rows):
+        return ({name: values[rows] for name, values in predictions.items()}, measured[rows], groups[rows] % 2,
+                blocks[rows] - blocks[rows].min())
+    first, second = np.arange(200), np.arange(200, 400)
+    small_then_large = {"direct": measured + noise, "t4": measured + np.where(groups < 2, 0.95, 0.3) * noise,
+                        "t0": measured + noise * 1.2}
+    choice, best, _, screened = decide_folds([fold(small_then_large, first), fold(small_then_large, second)],
+                                             confidence=0.95, resamples=500, seed=0)
+    assert (choice, best, screened) == (DIRECT, "t4", True)
+    large_then_worse = {"direct": measured + noise, "t4": measured + np.where(groups < 2, 0.5, 1.6) * noise}
+    choice, best, _, screened = decide_folds([fold(large_then_worse, first), fold(large_then_worse, second)],
+                                             confidence=0.95, resamples=500, seed=0)
+    assert (choice, best, screened) == (DIRECT, "t4", False)
+    choice, _, prob, screened = decide_folds([fold(clearly, first), fold(clearly, second)], confidence=0.95,
+                                             resamples=500, seed=0)
+    assert (choice, screened) == ("t4", False) and prob >= 0.95
     # a sure but small gain (5 % in every run) is not enough: the margin asks for 10 %
     small = {"direct": measured + noise, "t4": measured + 0.95 * noise}
     choice, best, prob = decide(small, measured, groups, blocks, confidence=0.95, resamples=500, seed=0, margin=MARGIN)

@@ -26,15 +26,19 @@ from costmodel.experiments.protocols import get_protocol
 from costmodel.experiments.scenarios import draw_scenarios
 from costmodel.experiments.tasks import model_dir
 from costmodel.learn.transfer import DEFAULT_FOLDS, DIRECT, decide, fold_splits, make_student
-from costmodel.learn.transfer.selection import _blocks, _pose_rate, validation_predictions
+from costmodel.learn.transfer.selection import decide_folds, fold_evidence, pool
 
+# "sequential": the rule of costmodel.learn.transfer.selection (fold 0's screen, then its best transfer
+# confirmed on the pooled folds); otherwise the best of all candidates pooled over every fold
 RULES = {"p95": {"confidence": 0.95, "min_blocks": 8, "margin": 0.0, "folds": DEFAULT_FOLDS},
          "p99": {"confidence": 0.99, "min_blocks": 8, "margin": 0.0, "folds": DEFAULT_FOLDS},
          "p95-margin5": {"confidence": 0.95, "min_blocks": 8, "margin": 0.05, "folds": DEFAULT_FOLDS},
          "p95-margin10": {"confidence": 0.95, "min_blocks": 8, "margin": 0.10, "folds": DEFAULT_FOLDS},
          "p95-margin15": {"confidence": 0.95, "min_blocks": 8, "margin": 0.15, "folds": DEFAULT_FOLDS},
          "p95-fold0": {"confidence": 0.95, "min_blocks": 8, "margin": 0.0, "folds": 1},
-         "p99-fold0": {"confidence": 0.99, "min_blocks": 8, "margin": 0.0, "folds": 1}}
+         "p99-fold0": {"confidence": 0.99, "min_blocks": 8, "margin": 0.0, "folds": 1},
+         "sequential-p95-margin10 (the rule)": {"confidence": 0.95, "min_blocks": 8, "margin": 0.10,
+                                                "folds": DEFAULT_FOLDS, "sequential": True}}
 
 
 def case_evidence(name: str, cache: Path, scenarios: int | None = None, pioneer_data: Path | None = None) -> list[dict]:
@@ -67,27 +71,12 @@ def case_evidence(name: str, cache: Path, scenarios: int | None = None, pioneer_
         for k, (_, val_runs, _) in enumerate(splits):
             models = {v: load_model(model_dir(cache, case.tasks[v if k == 0 else f"fold{k}:{v}"]))
                       for v in (DIRECT, *TRANSFERS)}
-            predictions, y, runs_of_pose = validation_predictions(models, val_runs)
-            blocks = _blocks(runs_of_pose, max(1, int(round(student.opts["block_s"] * _pose_rate(val_runs)))))
-            folds.append((predictions, y, runs_of_pose, blocks))
+            folds.append(fold_evidence(models, val_runs, student))
             if k == 0:
                 unused_rmse = {v: evaluate(model, unused)["rmse"] for v, model in models.items()}
         found.append({"case": (case.scenario, case.row.label, case.row.group), "folds": folds, "seed": case.scenario,
                       "unused": unused_rmse})
     return found
-
-
-def pooled(folds: list[tuple]) -> tuple[dict, np.ndarray, np.ndarray, np.ndarray]:
-    """The folds' validation evidence as one: predictions, measured, groups and blocks, ids offset per fold."""
-    names = list(folds[0][0])
-    predictions = {name: np.concatenate([f[0][name] for f in folds]) for name in names}
-    y = np.concatenate([f[1] for f in folds])
-    groups, blocks, g0, b0 = [], [], 0, 0
-    for _, _, g, b in folds:
-        groups.append(g + g0)
-        blocks.append(b + b0)
-        g0, b0 = groups[-1].max() + 1, blocks[-1].max() + 1
-    return predictions, y, np.concatenate(groups), np.concatenate(blocks)
 
 
 def rule_figures(evidence: list[dict], rule: dict, resamples: int = 2000) -> dict:
@@ -96,10 +85,13 @@ def rule_figures(evidence: list[dict], rule: dict, resamples: int = 2000) -> dic
     the best transfer beats direct there by more than 5 %)."""
     excess, gains = [], []
     rule = dict(rule)
-    folds = rule.pop("folds")
+    folds, sequential = rule.pop("folds"), rule.pop("sequential", False)
     for case in evidence:
-        predictions, y, groups, blocks = pooled(case["folds"][:folds])
-        choice, _, _ = decide(predictions, y, groups, blocks, resamples=resamples, seed=case["seed"], **rule)
+        if sequential:
+            choice = decide_folds(case["folds"][:folds], resamples=resamples, seed=case["seed"], **rule)[0]
+        else:
+            predictions, y, groups, blocks = pool(case["folds"][:folds], list(case["folds"][0][0]))
+            choice = decide(predictions, y, groups, blocks, resamples=resamples, seed=case["seed"], **rule)[0]
         unused = case["unused"]
         excess.append(unused[choice] / unused[DIRECT] - 1.0)
         best = min(unused[v] for v in TRANSFERS)

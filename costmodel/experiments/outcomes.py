@@ -2,10 +2,12 @@
 baseline (``mean``, :mod:`costmodel.experiments.baseline`) beside them.
 
 The auto column is not a separate training: ``costmodel.transfer(frozen="auto")`` trains the
-four variants on each cross-fitting fold of the student's runs, chooses on all folds' held-out
-runs with :func:`costmodel.learn.transfer.choose` and returns fold 0's chosen one as trained
-— the table's column of that variant. Here the same functions run on the cached trainings, so the auto
-column is exactly what ``transfer`` returns.
+four variants on fold 0 of the student's runs and, when fold 0's best transfer passes the
+screen, direct and it on the further cross-fitting folds; it chooses with
+:func:`costmodel.learn.transfer.choose` and returns fold 0's chosen one as trained — the
+table's column of that variant. (The protocols train every variant on every fold, the
+tables need fold 0's only and ``choose`` reads what it needs.) Here the same functions run on
+the cached trainings, so the auto column is exactly what ``transfer`` returns.
 """
 
 from __future__ import annotations
@@ -42,10 +44,10 @@ def auto_selection(case: Case, cache: Path, recipe: dict, epochs: int) -> Select
     student = make_student(teacher, runs, robot=spec.robot, cost=spec.cost, channels=list(spec.channels),
                            epochs=epochs, seed=case.scenario, options={**recipe, "window": spec.window})
     splits = fold_splits(runs, student.opts["val_fraction"], case.scenario, DEFAULT_FOLDS)
-    names = (DIRECT, *TRANSFERS)
-    models = [{name: load_model(model_dir(cache, case.tasks[name if k == 0 else f"fold{k}:{name}"])) for name in names}
-              for k in range(len(splits))]
-    return choose(models, student, splits)
+    first = {name: load_model(model_dir(cache, case.tasks[name])) for name in (DIRECT, *TRANSFERS)}
+    return choose(first, student, splits,
+                  lambda best: [{name: load_model(model_dir(cache, case.tasks[f"fold{k}:{name}"]))
+                                 for name in (DIRECT, best)} for k in range(1, len(splits))])
 
 
 def outcomes(cases: list[Case], results: dict[str, dict], cache: Path, recipe: dict) -> list[Outcome]:

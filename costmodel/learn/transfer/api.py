@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 
 from costmodel.core.errors import TerrexError
 from costmodel.model.cost_model import CostModel
@@ -33,8 +33,11 @@ def check_frozen(frozen: int | str) -> int | str:
 
 
 def auto_stages(folds: int = DEFAULT_FOLDS) -> list[str]:
-    """The trainings of ``frozen="auto"`` with ``folds`` folds, in order: ``fold<k>:<candidate>``."""
-    return [f"fold{k}:{name}" for k in range(folds) for name in CANDIDATES]
+    """The most trainings of ``frozen="auto"`` with ``folds`` folds, in order: the four candidates
+    on fold 0, then direct and fold 0's best transfer (``best``) on each further fold — only
+    the first four when fold 0's screen stops (:mod:`~costmodel.learn.transfer.selection`)."""
+    return ([f"fold0:{name}" for name in CANDIDATES]
+            + [f"fold{k}:{name}" for k in range(1, folds) for name in (DIRECT, "best")])
 
 
 def transfer(teacher: CostModel, runs: list[Run], *, robot: str, cost: str, channels: list[str] | None = None,
@@ -50,11 +53,12 @@ def transfer(teacher: CostModel, runs: list[Run], *, robot: str, cost: str, chan
     (held-out terrain; a held-out stretch of a single run), ``epochs`` at most.
     ``frozen``: layers 1..l stay as the teacher had them (thesis numbering); ``"auto"``
     trains direct, T0, T4 and T8 on each of up to ``folds`` cross-fitting folds
-    (:mod:`~costmodel.learn.transfer.folds`; fold 0 is the split above) and returns fold 0's
-    best transfer only when its RMSE over all folds' held-out runs is below direct's with
-    bootstrap probability ``options["confidence"]`` (default 0.95), else fold 0's direct
-    model, its card saying ``"negative_transfer": true``
-    (:mod:`costmodel.learn.transfer.selection`). ``progress`` gets one dict per epoch as
+    (:mod:`~costmodel.learn.transfer.folds`; fold 0 is the split above): the four on fold 0,
+    then — unless no transfer is 10 % better than direct there — direct and fold 0's best
+    transfer on each further fold; it returns that transfer as fold 0 trained it only when its
+    RMSE over all folds' held-out runs is 10 % below direct's and below it with bootstrap
+    probability ``options["confidence"]`` (default 0.95), else fold 0's direct model, its card
+    saying ``"negative_transfer": true`` (:mod:`costmodel.learn.transfer.selection`). ``progress`` gets one dict per epoch as
     ``costmodel.train``'s, with ``epoch``/``epochs`` counted over every training the call does
     and ``stage`` naming the current one. ``options``: see
     :data:`~costmodel.learn.transfer.variants.TRANSFER_OPTIONS`.
@@ -77,26 +81,29 @@ def transfer(teacher: CostModel, runs: list[Run], *, robot: str, cost: str, chan
         raise TerrexError(f"folds must be a positive integer, got {folds!r}")
     splits = fold_splits(runs, student.opts["val_fraction"], seed, folds)
     report = _stage_reporter(progress, auto_stages(len(splits)), epochs)
-    fold_models = train_candidates(teacher, student, splits, name, report)
-    selection = choose(fold_models, student, splits)
-    return with_auto_record(fold_models[0][selection.choice], selection, teacher)
+    (first,) = train_candidates(teacher, student, splits[:1], name, report)
+    selection = choose(first, student, splits,
+                       lambda best: train_candidates(teacher, student, splits, name, report, (DIRECT, best), 1))
+    return with_auto_record(first[selection.choice], selection, teacher)
 
 
 def train_candidates(teacher: CostModel, student: Student, splits: list[tuple[list[Run], list[Run], str]], name: str,
-                     progress: Callable[[str, dict], None] | None = None) -> list[dict[str, CostModel]]:
-    """Direct, T0, T4 and T8 trained on each fold's fit runs (validated on its held-out runs):
-    per fold, the models by name. They are independent trainings: they go through
-    :func:`costmodel.learn.parallel.training_map` (one after another by default, in parallel worker
-    processes or on a cluster; a parallel map reports each finished candidate to ``progress``
-    instead of its epochs)."""
-    items = [(k, candidate) for k in range(len(splits)) for candidate in CANDIDATES]
+                     progress: Callable[[str, dict], None] | None = None, candidates: Sequence[str] = CANDIDATES,
+                     first_fold: int = 0) -> list[dict[str, CostModel]]:
+    """``candidates`` (default direct, T0, T4, T8) trained on the fit runs of each fold from
+    ``first_fold`` on (validated on its held-out runs): per fold, the models by name. They are
+    independent trainings: they go through :func:`costmodel.learn.parallel.training_map` (one
+    after another by default, in parallel worker processes or on a cluster; a parallel map
+    reports each finished candidate to ``progress`` instead of its epochs)."""
+    items = [(k, candidate) for k in range(first_fold, len(splits)) for candidate in candidates]
     mapper = training_map()
     per_epoch = progress if progress is not None and not mapper.parallel else None
     finished = ((lambda index, model: progress("fold{}:{}".format(*items[index]),
                                                {**final_entry(model), "finished": True}))
                 if progress is not None and mapper.parallel else None)
     trained = mapper.map(_train_candidate, (teacher, student, splits, per_epoch, name), items, on_done=finished)
-    return [dict(zip(CANDIDATES, trained[k * len(CANDIDATES):(k + 1) * len(CANDIDATES)])) for k in range(len(splits))]
+    size = len(candidates)
+    return [dict(zip(candidates, trained[k * size:(k + 1) * size])) for k in range(len(splits) - first_fold)]
 
 
 def _train_candidate(shared: tuple, item: tuple[int, str]) -> CostModel:

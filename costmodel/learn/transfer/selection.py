@@ -1,20 +1,29 @@
 """The automatic choice between direct training and the transfers (``frozen="auto"``).
 
-The rule (docs/transfer.md, "The automatic choice"): the candidates — direct, T0, T4, T8 — are
-trained with the same recipe on the fit runs of each cross-fitting fold
-(:mod:`costmodel.learn.transfer.folds`) and validated on its held-out runs; the best
-transfer (lowest RMSE over the pooled validation poses of all folds) is chosen only when that
-RMSE is at least :data:`MARGIN` (10 %) below direct's, a two-level (validation run, block)
-bootstrap of those poses says it is below direct's with probability ≥ ``confidence``, and the
-validation has at least ``min_blocks`` blocks; otherwise direct ("negative transfer"). The model returned is fold 0's candidate of that name: every
-fold trains on as much data as it, so the comparison has no data-size gap — the gap between
-fold models and a final model retrained on more data made the earlier cross-validated rule
-lose up to 105 % to direct — and the evidence spans as many held-out terrains as folds.
+The rule (docs/transfer.md, "The automatic choice"), in two steps over the cross-fitting folds
+(:mod:`costmodel.learn.transfer.folds`), every candidate trained with the same recipe on a
+fold's fit runs and validated on its held-out runs:
+
+1. **Screen on fold 0** (the split the returned model is trained on): direct, T0, T4 and T8;
+   the best transfer is the one with the lowest RMSE on fold 0's held-out runs. Unless it is at
+   least :data:`MARGIN` (10 %) below direct's there, direct is returned ("negative transfer")
+   and no further fold is trained.
+2. **Confirm on every fold**: direct and that transfer are trained on folds 1, 2, …; the
+   transfer is kept only when its RMSE over the pooled held-out poses of all folds is again at
+   least :data:`MARGIN` below direct's, a two-level (validation run, block) bootstrap of those
+   poses puts it below direct's with probability ≥ ``confidence``, and the validation has at
+   least ``min_blocks`` blocks; otherwise direct.
+
+The model returned is fold 0's candidate of that name: every fold trains on as much data as it,
+so the comparison has no data-size gap — the gap between fold models and a final model
+retrained on more data made an earlier cross-validated rule lose up to 105 % to direct — and
+the evidence spans as many held-out terrains as folds. Screening first trains 4 models where
+the transfer is hopeless and 4 + 2 per further fold otherwise, instead of 4 per fold.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -30,11 +39,13 @@ from costmodel.learn.transfer.variants import DIRECT, Student
 # The relative validation gain a transfer needs besides the bootstrap (see decide): held-out runs of the
 # student's own terrain overstate a small gain (docs/transfer.md, "Why a 10 % margin").
 MARGIN = 0.10
-RULE = ("the best transfer if its RMSE over the validation poses of all cross-fitting folds is at least 10 % below "
-        "direct's and below it with two-level (run, block) bootstrap probability >= confidence over at least "
-        "min_blocks blocks; else "
-        "direct (negative transfer); every candidate of a fold trained on its fit runs with the same recipe; "
-        "the model returned is fold 0's")
+RULE = ("fold 0's best transfer (lowest RMSE on its held-out runs) if it is at least 10 % below direct's there "
+        "and, with direct and it trained on the other cross-fitting folds, its RMSE over the held-out poses of "
+        "all folds is at least 10 % below direct's and below it with two-level (run, block) bootstrap "
+        "probability >= confidence over at least min_blocks blocks; else direct (negative transfer); every "
+        "candidate of a fold trained on its fit runs with the same recipe; the model returned is fold 0's")
+# per fold: (predictions by candidate, measured cost, validation run of each pose, block of each pose)
+FoldEvidence = tuple[dict[str, np.ndarray], np.ndarray, np.ndarray, np.ndarray]
 
 
 def _blocks(runs_of_pose: np.ndarray, block_poses: int) -> np.ndarray:
@@ -79,11 +90,14 @@ def prob_lower_rmse(errors_a: np.ndarray, errors_b: np.ndarray, groups: np.ndarr
 class Selection:
     """The outcome of the automatic choice (:func:`choose`).
 
-    ``scores``: validation RMSE, MAPE and poses of each candidate; ``best_transfer``: the
-    transfer with the lowest validation RMSE; ``prob_better``: bootstrap probability
-    (:func:`prob_lower_rmse`) that its RMSE is below direct's; ``choice``: that transfer when
-    the rule holds (module docstring), else ``"direct"``; ``negative_transfer``: the choice is
-    direct; ``split``: how the validation runs were held out."""
+    ``scores``: validation RMSE, MAPE and poses of each candidate scored on every fold used
+    (direct and the best transfer over all folds; all four when fold 0's screen stopped);
+    ``fold0``: the same for all four on fold 0's held-out runs; ``best_transfer``: fold 0's
+    best transfer; ``prob_better``: bootstrap probability (:func:`prob_lower_rmse`) that its
+    RMSE is below direct's over the folds used; ``screened_out``: fold 0 showed it less than
+    :data:`MARGIN` better, so no further fold was trained; ``choice``: that transfer when the
+    rule holds (module docstring), else ``"direct"``; ``folds``: the folds whose held-out runs
+    were scored; ``split``: how their validation runs were held out."""
 
     choice: str
     best_transfer: str
@@ -95,6 +109,8 @@ class Selection:
     validation_blocks: int
     min_blocks: int = 0
     folds: int = 1
+    fold0: dict[str, dict] | None = None
+    screened_out: bool = False
 
     @property
     def negative_transfer(self) -> bool:
@@ -105,7 +121,7 @@ class Selection:
         return {"choice": self.choice, "negative_transfer": self.negative_transfer,
                 "best_transfer": self.best_transfer, "prob_better": round(self.prob_better, 4),
                 "confidence": self.confidence, "margin": MARGIN, "min_blocks": self.min_blocks,
-                "validation": self.scores,
+                "screened_out": self.screened_out, "validation": self.scores, "fold0": self.fold0 or self.scores,
                 "split": self.split, "validation_groups": self.validation_groups,
                 "validation_blocks": self.validation_blocks, "rule": RULE,
                 "folds": self.folds,
@@ -116,6 +132,9 @@ class Selection:
         scores = ", ".join(f"{name} {score['rmse']:.3f}" for name, score in self.scores.items())
         if not self.negative_transfer:
             verdict = f"chose {self.choice}"
+        elif self.screened_out:
+            verdict = (f"negative transfer: returning the direct model ({self.best_transfer} is not {MARGIN:.0%} "
+                       f"better on fold 0's held-out runs: no further fold trained)")
         elif self.validation_blocks < self.min_blocks:
             verdict = (f"negative transfer: returning the direct model (only {self.validation_blocks} validation "
                        f"blocks, fewer than {self.min_blocks}: too little to prefer a transfer)")
@@ -165,38 +184,77 @@ def validation_predictions(models: dict[str, CostModel], val_runs: Sequence[Run]
     return predictions, measured, runs_of_pose
 
 
-def choose(fold_models: list[dict[str, CostModel]], student: Student, folds: Sequence[tuple[list[Run], list[Run], str]]
-           ) -> Selection:
-    """The choice among the candidates (``fold_models[k]``: ``"direct"`` and transfers trained on
-    fold k's fit runs) from their errors on every fold's validation runs (rule: the module
-    docstring)."""
+def fold_evidence(models: dict[str, CostModel], val_runs: Sequence[Run], student: Student) -> FoldEvidence:
+    """One fold's validation evidence: every candidate's per-pose predictions on ``val_runs``,
+    the measured costs, the run and the bootstrap block (``student.opts["block_s"]``) of each pose."""
+    predictions, measured, runs_of_pose = validation_predictions(models, val_runs)
+    block_poses = max(1, int(round(student.opts["block_s"] * _pose_rate(val_runs))))
+    return predictions, measured, runs_of_pose, _blocks(runs_of_pose, block_poses)
+
+
+def pool(folds: Sequence[FoldEvidence], names: Sequence[str]) -> tuple[dict[str, np.ndarray], np.ndarray,
+                                                                       np.ndarray, np.ndarray]:
+    """The folds' evidence for candidates ``names`` as one: predictions, measured costs, and
+    run and block ids made distinct across folds."""
+    groups, blocks, group0, block0 = [], [], 0, 0
+    for _, _, runs_of_pose, block in folds:
+        groups.append(runs_of_pose + group0)
+        blocks.append(block + block0)
+        group0, block0 = int(groups[-1].max()) + 1, int(blocks[-1].max()) + 1
+    predictions = {name: np.concatenate([fold[0][name] for fold in folds]) for name in names}
+    return predictions, np.concatenate([fold[1] for fold in folds]), np.concatenate(groups), np.concatenate(blocks)
+
+
+def screen(first: FoldEvidence, margin: float = MARGIN) -> tuple[str, bool]:
+    """``(best transfer, passes)`` on fold 0's evidence: the transfer with the lowest RMSE
+    there, and whether that RMSE is at least ``margin`` below direct's (step 1 of the rule)."""
+    predictions, measured = first[0], first[1]
+    errors = {name: rmse(pred, measured) for name, pred in predictions.items()}
+    best = min((name for name in predictions if name != DIRECT), key=lambda name: (errors[name], name))
+    return best, errors[best] < (1.0 - margin) * errors[DIRECT]
+
+
+def decide_folds(folds: Sequence[FoldEvidence], *, confidence: float, resamples: int, seed: int,
+                 min_blocks: int = 0, margin: float = MARGIN) -> tuple[str, str, float, bool]:
+    """``(choice, best transfer, probability, screened out)``: the two-step rule of the module
+    docstring on per-fold evidence (fold 0 first; further folds need only direct and fold 0's
+    best transfer). Screened out, the probability is fold 0's alone."""
+    best, passes = screen(folds[0], margin)
+    used = folds if passes else folds[:1]
+    choice, _, prob = decide(*pool(used, (DIRECT, best)), confidence=confidence, resamples=resamples, seed=seed,
+                             min_blocks=min_blocks, margin=margin)
+    return (choice if passes else DIRECT), best, prob, not passes
+
+
+def _scores(predictions: dict[str, np.ndarray], measured: np.ndarray) -> dict[str, dict]:
+    return {name: {"rmse": rmse(pred, measured), "mape": mape(pred, measured), "n": int(measured.size)}
+            for name, pred in predictions.items()}
+
+
+def choose(first: dict[str, CostModel], student: Student, folds: Sequence[tuple[list[Run], list[Run], str]],
+           further: Callable[[str], list[dict[str, CostModel]]]) -> Selection:
+    """The choice (rule: the module docstring) from ``first`` — direct and the transfers trained
+    on fold 0's fit runs — and, when fold 0's screen passes, ``further(best)``: direct and that
+    transfer trained on each further fold's fit runs (``folds[1:]``, in order)."""
     if not folds or not folds[0][1]:
         raise TerrexError("the automatic choice needs validation runs (val_fraction > 0)")
-    parts: dict[str, list[np.ndarray]] = {name: [] for name in fold_models[0]}
-    measured, groups, blocks = [], [], []
-    for (_, val_runs, _), models in zip(folds, fold_models):
-        predictions, y, runs_of_pose = validation_predictions(models, val_runs)
-        for name, predicted in predictions.items():
-            parts[name].append(predicted)
-        offset = groups[-1].max() + 1 if groups else 0
-        block_poses = max(1, int(round(student.opts["block_s"] * _pose_rate(val_runs))))
-        measured.append(y)
-        groups.append(runs_of_pose + offset)
-        blocks.append(_blocks(runs_of_pose, block_poses) + (blocks[-1].max() + 1 if blocks else 0))
-    y = np.concatenate(measured)
-    if y.size == 0:
+    evidence = [fold_evidence(first, folds[0][1], student)]
+    if evidence[0][1].size == 0:
         raise TerrexError("no validation pose of the student's runs can be scored")
-    predictions = {name: np.concatenate(values) for name, values in parts.items()}
-    group_ids, block_ids = np.concatenate(groups), np.concatenate(blocks)
+    best, passes = screen(evidence[0])
+    if passes and len(folds) > 1:
+        for models, (_, val_runs, _) in zip(further(best), folds[1:]):
+            evidence.append(fold_evidence({DIRECT: models[DIRECT], best: models[best]}, val_runs, student))
     opts = student.opts
-    choice, best, prob = decide(predictions, y, group_ids, block_ids, confidence=opts["confidence"],
-                                resamples=opts["bootstrap"], seed=student.seed, min_blocks=opts["min_blocks"],
-                                margin=MARGIN)
-    scores = {name: {"rmse": rmse(pred, y), "mape": mape(pred, y), "n": int(y.size)} for name, pred in predictions.items()}
+    choice, best, prob, screened_out = decide_folds(evidence, confidence=opts["confidence"],
+                                                    resamples=opts["bootstrap"], seed=student.seed,
+                                                    min_blocks=opts["min_blocks"])
+    predictions, y, group_ids, block_ids = pool(evidence, list(first) if len(evidence) == 1 else (DIRECT, best))
     return Selection(choice=choice, best_transfer=best, prob_better=prob, confidence=opts["confidence"],
-                     scores=scores, split="; ".join(how for *_, how in folds),
+                     scores=_scores(predictions, y), fold0=_scores(evidence[0][0], evidence[0][1]),
+                     split="; ".join(how for *_, how in folds[:len(evidence)]),
                      validation_groups=int(np.unique(group_ids).size), validation_blocks=int(np.unique(block_ids).size),
-                     min_blocks=opts["min_blocks"], folds=len(folds))
+                     min_blocks=opts["min_blocks"], folds=len(evidence), screened_out=screened_out)
 
 
 def with_auto_record(model: CostModel, selection: Selection, teacher: CostModel) -> CostModel:
