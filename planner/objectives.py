@@ -20,6 +20,9 @@ are sums of per-step terms (the start's steps carry the start cell), so the sear
 Heuristics (``c_min`` = cheapest passable cell, or direction entry): every step costs at least ``c_min`` times its
 length (cost_distance) or ``c_min`` (cell_sum), so ``c_min`` × the octile, Chebyshev or
 Manhattan distance to the goal never overestimates and is consistent.
+
+This module is numpy-only (:meth:`Objective.heuristic_kind` imports the compiled search), so
+``terrex plan`` takes its ``--objective`` choices, :data:`OBJECTIVES`, from here without loading numba.
 """
 
 from __future__ import annotations
@@ -28,7 +31,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from planner import search
 from planner.errors import PlanningError
 from planner.headings import move_bins, move_index
 
@@ -42,6 +44,8 @@ class Objective:
 
     def heuristic_kind(self, connectivity: int) -> int:
         """Distance the A* heuristic scales: 4-connected → Manhattan; 8 → octile or Chebyshev."""
+        from planner import search  # numba: here, not at module level (see the module docstring)
+
         if connectivity == 4:
             return search.MANHATTAN
         return search.OCTILE if self.geometric else search.CHEBYSHEV

@@ -132,3 +132,21 @@ def test_planner_public_names_still_resolve():
     from planner.world import GridGeometry
 
     assert GridGeometry is planner.GridGeometry
+
+
+def test_terrex_help_loads_no_search_code():
+    # `terrex --help` builds every command's parser: `terrex plan`'s (its --objective choices from
+    # planner.objectives) must load neither numba nor planner's search; the whole parser must
+    # load nothing of planner beyond the numpy-only modules
+    numpy_only = ["planner", "planner.errors", "planner.geometry", "planner.headings", "planner.objectives"]
+    code = ("import argparse, json, sys\n"
+            "import app.cli.plan_cmd\n"
+            "app.cli.plan_cmd.register(argparse.ArgumentParser().add_subparsers())\n"
+            "plan = sorted(m for m in sys.modules if m.split('.')[0] == 'numba' or m.startswith('planner'))\n"
+            "import app.cli.main\n"
+            "app.cli.main.build_parser()\n"
+            "print(json.dumps([plan, sorted(m for m in sys.modules if m.startswith('planner'))]))")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    plan, everything = json.loads(done.stdout)
+    assert plan == numpy_only, "terrex plan's parser loaded numba or planner's search"
+    assert everything == numpy_only, "terrex --help loaded planner's search"

@@ -68,8 +68,14 @@ def test_bad_input_is_one_error_line(tmp_path, capsys, make, args, message):
     assert len(err) == 1 and err[0].startswith("terrex: error: ") and message in err[0]
 
 
-def test_cli_objectives_are_the_planners():
-    from app.cli.plan_cmd import OBJECTIVES as cli
+def test_cli_offers_exactly_the_planners_objectives(costmap_file, capsys):
     from planner.objectives import OBJECTIVES
 
-    assert cli == OBJECTIVES
+    path, _ = costmap_file
+    for objective in OBJECTIVES:
+        assert main(["plan", "--costmap", str(path), "--start", "0,0", "--goal", "5,5",
+                     "--objective", objective, "--json"]) == 0
+        assert json.loads(capsys.readouterr().out)["objective"] == objective
+    with pytest.raises(SystemExit):
+        main(["plan", "--costmap", str(path), "--start", "0,0", "--goal", "5,5", "--objective", "length"])
+    assert "invalid choice: 'length'" in capsys.readouterr().err

@@ -7,9 +7,7 @@ import argparse
 
 from app.cli.common import print_json
 from costmodel.core.errors import TerrexError
-
-# planner.objectives.OBJECTIVES, repeated: planner.objectives loads numba, which `terrex --help` avoids
-OBJECTIVES = ("cell_sum", "cost_distance")
+from planner.objectives import OBJECTIVES  # numpy-only: `terrex --help` loads no search code
 PATH_FORMATS = ("path", "path_ros1", "mcap")
 
 
