@@ -5,13 +5,12 @@ one — what ``planner.plan`` takes (``costmap``, ``sigma``).
 
 from __future__ import annotations
 
-import inspect
 import os
 from dataclasses import dataclass
 
 import numpy as np
 
-from costmodel.core.errors import ModelError, TerrexError
+from costmodel.core.errors import TerrexError
 from costmodel.core.terrain_map import TerrainMap
 
 
@@ -44,14 +43,12 @@ def resolve_model(reference: str | os.PathLike, robot: str | None = None):
 
 def planning_costmap(model, terrain: TerrainMap, *, device: str | None = None) -> PlanningCostmap:
     """The costmap of ``terrain`` to plan on: every heading bin (``heading="all"``) when the
-    model is heading-aware (``model.headings`` is K), and σ (``layer="sigma"``) when the model
-    has one — picked up automatically from any model whose ``costmap`` takes ``layer``."""
-    options = {"heading": "all"} if getattr(model, "headings", None) else {}
-    mean = model.costmap(terrain, device=device, **options)
-    sigma = None
-    if "layer" in inspect.signature(model.costmap).parameters:
-        try:
-            sigma = model.costmap(terrain, device=device, layer="sigma", **options)
-        except ModelError:
-            sigma = None          # a model without uncertainty
-    return PlanningCostmap(mean=mean, sigma=sigma)
+    model is heading-aware (``model.headings`` is K), and its σ when it has one. A trained model
+    (:class:`~costmodel.model.cost_model.CostModel`) gives its mean and an ensemble's σ from one
+    pass of its networks (``costmap_layers``); a model without ``costmap_layers`` (the built-in
+    geometric one) gives its mean, σ None."""
+    heading = "all" if getattr(model, "headings", None) else "min"
+    if hasattr(model, "costmap_layers"):
+        layers = model.costmap_layers(terrain, heading=heading, device=device)
+        return PlanningCostmap(mean=layers["mean"], sigma=layers["sigma"])
+    return PlanningCostmap(mean=model.costmap(terrain, heading=heading, device=device), sigma=None)
