@@ -62,6 +62,16 @@ class GridGeometry:
         x, y = self.cell_centers(points[:, 0], points[:, 1])
         return np.stack([x, y], axis=1)
 
+    def world_to_cell_coordinates(self, x: np.ndarray | float,
+                                  y: np.ndarray | float) -> tuple[np.ndarray, np.ndarray]:
+        """Fractional ``(rows, cols)`` (float64) of world points ``(x, y)`` metres in cell
+        coordinates, the inverse of :meth:`cell_centers`: the centre of cell ``(r, c)`` is the point
+        ``(r, c)`` and the cell spans ``[r - 0.5, r + 0.5) × [c - 0.5, c + 0.5)`` (the indices
+        ``scipy.ndimage.map_coordinates`` interpolates a layer at; :meth:`world_to_cell` is their
+        ``floor(· + 0.5)``). The points may lie off any grid."""
+        rows, cols = self._cell_offsets(x, y)
+        return rows - 0.5, cols - 0.5
+
     def world_to_cell(self, x: np.ndarray | float, y: np.ndarray | float) -> tuple[np.ndarray, np.ndarray]:
         """Integer (int64) ``(rows, cols)`` of the cells holding world points ``(x, y)`` metres,
         ``floor`` of the offset in cells; they may lie off any grid (see :meth:`contains_cell`).

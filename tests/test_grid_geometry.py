@@ -67,6 +67,32 @@ def test_world_to_cell_agrees_and_round_trips(terrain):
                 geometry.cell_on_map(SHAPE, px, py, name="goal")
 
 
+def test_world_to_cell_coordinates_inverts_cell_centres(terrain):
+    geometry = terrain.geometry
+    rng = np.random.default_rng(5)
+    # fractional cell coordinates, off the grid too: the centre of cell (r, c) is the point (r, c)
+    rows = rng.uniform(-2.0, SHAPE[0] + 2.0, 400)
+    cols = rng.uniform(-2.0, SHAPE[1] + 2.0, 400)
+    back_rows, back_cols = geometry.world_to_cell_coordinates(*geometry.cell_centers(rows, cols))
+    np.testing.assert_allclose(back_rows, rows, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(back_cols, cols, rtol=0, atol=1e-12)
+    whole = np.indices(SHAPE)
+    centres = geometry.world_to_cell_coordinates(*terrain.cell_centers(*whole))
+    np.testing.assert_allclose(centres, whole, rtol=0, atol=1e-12)
+    # the cell holding a point is its coordinates rounded half up (cell edges at ±0.5)
+    x, y = geometry.cell_centers(rows, cols)
+    r, c = geometry.world_to_cell_coordinates(x, y)
+    assert np.array_equal(np.floor(r + 0.5), geometry.world_to_cell(x, y)[0])
+    assert np.array_equal(np.floor(c + 0.5), geometry.world_to_cell(x, y)[1])
+    # the lower-left corner of the grid is (-0.5, -0.5); a map layer sampled there by scipy
+    # (order 1) at a cell's centre is that cell's value
+    assert geometry.world_to_cell_coordinates(ORIGIN_X, ORIGIN_Y) == pytest.approx((-0.5, -0.5))
+    from scipy import ndimage
+
+    values = ndimage.map_coordinates(terrain.layer("elevation"), centres, order=1)
+    np.testing.assert_allclose(values, terrain.layer("elevation"), rtol=1e-6, atol=1e-9)
+
+
 def test_a_shared_edge_belongs_to_the_cell_above_and_to_the_right():
     geometry = GridGeometry(0.5, origin_x=-1.0, origin_y=2.0)
     rows, cols = geometry.world_to_cell(np.array([-0.5, -1.0]), np.array([3.0, 2.0]))

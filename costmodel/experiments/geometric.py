@@ -56,9 +56,7 @@ def _sample(run: Run, elevation: np.ndarray, along: np.ndarray, across: np.ndarr
     cos, sin = np.cos(t.yaw)[:, None], np.sin(t.yaw)[:, None]
     x = t.x[:, None] + cos * along - sin * across
     y = t.y[:, None] + sin * along + cos * across
-    terrain = run.map
-    rows = (y - terrain.origin_y) / terrain.resolution - 0.5
-    cols = (x - terrain.origin_x) / terrain.resolution - 0.5
+    rows, cols = run.map.geometry.world_to_cell_coordinates(x, y)
     return ndimage.map_coordinates(elevation, [rows.ravel(), cols.ravel()], order=1, mode="nearest").reshape(x.shape)
 
 
