@@ -5,6 +5,7 @@ for the module; the job backend's tests (through a real service) are in test_ray
 
 from __future__ import annotations
 
+import functools
 import json
 import os
 import shutil
@@ -42,8 +43,10 @@ def ray_address():
     """One local Ray instance (2 CPUs, no dashboard) for the module; its GCS address."""
     ray.init(address="local", num_cpus=2, include_dashboard=False, object_store_memory=256 << 20,
              logging_level="WARNING")
+    own_raylets()                       # found now, from the driver's thread, before any killer runs
     yield ray.get_runtime_context().gcs_address
     ray.shutdown()
+    own_raylets.cache_clear()
 
 
 @pytest.fixture()
@@ -52,19 +55,43 @@ def session(ray_address):
         yield session
 
 
-def ray_task_pids(prefix: str) -> dict[int, str]:
-    """Ray worker processes running a task whose name starts with ``prefix`` (their process
-    title is ``ray::<task name>``), with the task name."""
+def command_lines() -> dict[int, list[str]]:
+    """The command line of every process on the machine, by pid."""
     found = {}
     for entry in Path("/proc").iterdir():
         if entry.name.isdigit():
             try:
-                title = (entry / "cmdline").read_bytes().split(b"\0")[0].decode(errors="replace")
+                found[int(entry.name)] = (entry / "cmdline").read_bytes().decode(errors="replace").split("\0")
             except OSError:
-                continue
-            if title.startswith(f"ray::{prefix}"):
-                found[int(entry.name)] = title[len("ray::"):]
+                continue                           # gone meanwhile
     return found
+
+
+def parent_pid(pid: int) -> int | None:
+    """The parent of process ``pid`` (None once it is gone)."""
+    try:
+        return int(Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[1])
+    except (OSError, IndexError, ValueError):
+        return None
+
+
+@functools.lru_cache(maxsize=1)
+def own_raylets() -> frozenset[int]:
+    """The raylet processes of this module's Ray instance: those started with a raylet socket
+    that Ray reports for one of its nodes (``ray.nodes()``; each session has its own), so that
+    the workers of another Ray instance on the machine (another run, another helper) are not ours."""
+    sockets = {f"--raylet_socket_name={node['RayletSocketName']}" for node in ray.nodes() if node["Alive"]}
+    raylets = frozenset(pid for pid, args in command_lines().items() if sockets & set(args))
+    assert raylets, f"no raylet process started with {sorted(sockets)}"
+    return raylets
+
+
+def ray_task_pids(prefix: str) -> dict[int, str]:
+    """Workers of this module's Ray instance (children of its raylets) running a task whose name
+    starts with ``prefix`` (their process title is ``ray::<task name>``), with the task name."""
+    raylets = own_raylets()
+    return {pid: args[0][len("ray::"):] for pid, args in command_lines().items()
+            if args[0].startswith(f"ray::{prefix}") and parent_pid(pid) in raylets}
 
 
 class Killer(threading.Thread):
