@@ -1,12 +1,19 @@
-"""Request and response bodies (pydantic) of the HTTP API; docs/api.md shows examples."""
+"""Request and response bodies (pydantic) of the HTTP API; docs/api.md shows examples.
+
+A response that is a store record as it is (a map, a dataset, a model version) is that record's
+schema (:func:`record_schema`): its fields are declared once, on the record in
+:mod:`app.store`."""
 
 from __future__ import annotations
 
-from typing import Annotated, Any, Literal
+import dataclasses
+from typing import Annotated, Any, Literal, get_type_hints
 
-from pydantic import BaseModel, ConfigDict, Field, FiniteFloat, PlainValidator, WithJsonSchema, model_validator
+from pydantic import (BaseModel, ConfigDict, Field, FiniteFloat, PlainValidator, WithJsonSchema, create_model,
+                      model_validator)
 
 from app.refs import ALIAS_PATTERN, BUILTIN_PATTERN, NAME_PATTERN
+from app.store import DatasetRecord, MapRecord, ModelRecord, ModelVersionRecord
 from costmodel import COST_METHODS
 from costmodel.learn.recipe import DEFAULT_RECIPE, LOSSES
 
@@ -30,6 +37,22 @@ Positive = Annotated[float, Field(gt=0, allow_inf_nan=False)]
 
 class Strict(BaseModel):
     model_config = ConfigDict(extra="forbid")
+
+
+def record_schema(record: type, name: str, **types: Any) -> type[BaseModel]:
+    """The response model ``name`` (its name in the OpenAPI document) of the frozen dataclass
+    ``record``: its fields in order, each with its type (or the one ``types`` gives it, such
+    as a nested record's schema), its default and its description
+    (``app.store.base.described``)."""
+    hints = get_type_hints(record)
+    fields: dict[str, Any] = {}
+    for field in dataclasses.fields(record):
+        default: dict[str, Any] = ({"default_factory": field.default_factory}
+                                   if field.default_factory is not dataclasses.MISSING
+                                   else {"default": ... if field.default is dataclasses.MISSING else field.default})
+        fields[field.name] = (types.get(field.name, hints[field.name]),
+                              Field(description=field.metadata.get("description"), **default))
+    return create_model(name, __module__=__name__, **fields)
 
 
 # --- maps ------------------------------------------------------------------------------------
@@ -82,17 +105,7 @@ class LayerStats(BaseModel):
     unknown_fraction: float
 
 
-class MapOut(BaseModel):
-    id: str
-    shape: list[int] = Field(description="[H, W] cells")
-    resolution: float
-    origin: list[float]
-    frame: str
-    size_m: list[float] = Field(description="[width, height] in metres")
-    channels: list[str]
-    layers: dict[str, LayerStats]
-    source: str | None = None
-    created: str | None = None
+MapOut = record_schema(MapRecord, "MapOut", layers=dict[str, LayerStats])
 
 
 class MapList(BaseModel):
@@ -164,26 +177,8 @@ class RobotList(BaseModel):
 
 # --- models ----------------------------------------------------------------------------------
 
-class ModelVersionOut(BaseModel):
-    name: str
-    version: int
-    ref: str = Field(description="name@version")
-    aliases: list[str]
-    created: str
-    size_bytes: int
-    robot: str | None
-    cost_method: str | None
-    channels: list[str] | None
-    window: int | None
-    resolution: float | None
-    card: dict[str, Any] | None = None
-
-
-class ModelOut(BaseModel):
-    name: str
-    latest: int
-    versions: list[ModelVersionOut]
-    aliases: dict[str, int]
+ModelVersionOut = record_schema(ModelVersionRecord, "ModelVersionOut")
+ModelOut = record_schema(ModelRecord, "ModelOut", versions=list[ModelVersionOut])  # type: ignore[valid-type]
 
 
 class ModelList(BaseModel):
@@ -203,20 +198,7 @@ class AliasOut(BaseModel):
 
 # --- datasets --------------------------------------------------------------------------------
 
-class DatasetOut(BaseModel):
-    id: str
-    robot: str
-    area: str
-    source: str
-    filename: str | None
-    size_bytes: int
-    poses: int
-    duration_s: float
-    cost_methods: list[str]
-    channels: list[str]
-    map_shape: list[int]
-    resolution: float
-    created: str | None = None
+DatasetOut = record_schema(DatasetRecord, "DatasetOut")
 
 
 class DatasetList(BaseModel):

@@ -9,8 +9,10 @@ import threading
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
+from dataclasses import field
 from datetime import datetime, timezone
 from pathlib import Path
+from typing import Any
 
 from app.db import Database
 from app.files import temp_dir, temp_path
@@ -38,6 +40,12 @@ class StripedLocks:
 
 def _remove(path: Path) -> None:
     shutil.rmtree(path, ignore_errors=True) if path.is_dir() else path.unlink(missing_ok=True)
+
+
+def described(description: str, **options: Any) -> Any:
+    """A record's field with the ``description`` the service's schema of the record shows
+    (``app.service.schemas.record_schema``); ``options`` as ``dataclasses.field`` takes them."""
+    return field(metadata={"description": description}, **options)
 
 
 def now() -> str:

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from app.files import check_hdf5, move_into_place
-from app.store.base import NotFound, Repository, now, sharded
+from app.store.base import NotFound, Repository, described, now, sharded
 from costmodel import TerrainMap, read_map, write_map
 from costmodel.core.errors import FormatError
 
@@ -23,11 +23,11 @@ class MapRecord:
     (min, max, unknown_fraction), the ``source`` it was read from and its ``created`` stamp."""
 
     id: str
-    shape: list[int]
+    shape: list[int] = described("[H, W] cells")
     resolution: float
     origin: list[float]
     frame: str
-    size_m: list[float]
+    size_m: list[float] = described("[width, height] in metres")
     channels: list[str]
     layers: dict[str, dict]
     source: str

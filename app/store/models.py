@@ -10,7 +10,7 @@ from pathlib import Path
 
 from app.files import check_safetensors, move_into_place, sha256_file
 from app.refs import LATEST, ModelRef, check_alias, check_name, parse_ref
-from app.store.base import Conflict, NotFound, Repository, now
+from app.store.base import Conflict, NotFound, Repository, described, now
 from app.store.costmaps import ON_MAP_GRID
 from costmodel.core.errors import ModelError
 from costmodel.io.model_files import CARD_FILE, WEIGHTS_FILE
@@ -25,7 +25,7 @@ class ModelVersionRecord:
 
     name: str
     version: int
-    ref: str
+    ref: str = described("name@version")
     aliases: list[str]
     created: str
     size_bytes: int
