@@ -1,6 +1,6 @@
 """Request and response bodies (pydantic) of the HTTP API; docs/api.md shows examples.
 
-A response that is a store record as it is (a map, a dataset, a model version) is that record's
+A response that is a store record as it is (a map, a dataset, a model version, an alias) is that record's
 schema (:func:`record_schema`): its fields are declared once, on the record in
 :mod:`app.store`."""
 
@@ -13,7 +13,7 @@ from pydantic import (BaseModel, ConfigDict, Field, FiniteFloat, PlainValidator,
                       model_validator)
 
 from app.refs import ALIAS_PATTERN, BUILTIN_PATTERN, NAME_PATTERN
-from app.store import DatasetRecord, MapRecord, ModelRecord, ModelVersionRecord
+from app.store import AliasRecord, DatasetRecord, MapRecord, ModelRecord, ModelVersionRecord
 from costmodel import COST_METHODS
 from costmodel.learn.recipe import DEFAULT_RECIPE, LOSSES
 
@@ -189,11 +189,7 @@ class AliasIn(Strict):
     version: Annotated[int, Field(ge=1, le=999_999_999)]
 
 
-class AliasOut(BaseModel):
-    name: str
-    alias: str
-    version: int
-    ref: str
+AliasOut = record_schema(AliasRecord, "AliasOut")
 
 
 # --- datasets --------------------------------------------------------------------------------

@@ -39,11 +39,11 @@ from app.store.base import Conflict, NotFound, StripedLocks, now
 from app.store.costmaps import COSTMAP_LAYERS, ON_MAP_GRID, CostmapRecord, CostmapRepository
 from app.store.datasets import DatasetRecord, DatasetRepository, dataset_info
 from app.store.maps import MapRecord, MapRepository, map_digest, map_info
-from app.store.models import ModelRecord, ModelRepository, ModelVersionRecord
+from app.store.models import AliasRecord, ModelRecord, ModelRepository, ModelVersionRecord
 from app.store.robots import RobotRecord, RobotRepository
 from app.store.schema import SCHEMA
 
-__all__ = ["COSTMAP_LAYERS", "ON_MAP_GRID", "Conflict", "CostmapRecord", "DatasetRecord", "MapRecord", "ModelRecord", "ModelVersionRecord", "NotFound", "RobotRecord", "Store", "StripedLocks",
+__all__ = ["COSTMAP_LAYERS", "ON_MAP_GRID", "AliasRecord", "Conflict", "CostmapRecord", "DatasetRecord", "MapRecord", "ModelRecord", "ModelVersionRecord", "NotFound", "RobotRecord", "Store", "StripedLocks",
            "dataset_info", "map_digest", "map_info", "now"]
 
 

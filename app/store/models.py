@@ -56,6 +56,21 @@ class ModelRecord:
         return asdict(self)
 
 
+@dataclass(frozen=True)
+class AliasRecord:
+    """An alias of model ``name`` (``PUT /v1/models/{name}/aliases/{alias}``) and the
+    ``version`` it points at, ``ref`` ``name@version``."""
+
+    name: str
+    alias: str
+    version: int
+    ref: str = described("name@version")
+
+    def to_dict(self) -> dict:
+        """The record as JSON (the service's AliasOut)."""
+        return asdict(self)
+
+
 class ModelRepository(Repository):
     """The ``model_names``, ``models`` and ``aliases`` tables and ``models/``."""
 
@@ -182,12 +197,13 @@ class ModelRepository(Repository):
             raise Conflict(f"{what} is the default model of robot(s) {', '.join(robots)}; point their "
                            f"default_model elsewhere first, or delete with ?force=true")
 
-    def set_alias(self, name: str, alias: str, version: int) -> dict:
+    def set_alias(self, name: str, alias: str, version: int) -> AliasRecord:
+        """Point ``name@alias`` at an existing ``version`` (a new alias, or a moved one)."""
         check_alias(alias, settable=True)
         self.resolve(ModelRef(name, str(version)))
         with self.db.write() as conn:
             conn.execute("INSERT OR REPLACE INTO aliases VALUES (?, ?, ?)", (name, alias, version))
-        return {"name": name, "alias": alias, "version": version, "ref": f"{name}@{version}"}
+        return AliasRecord(name, alias, version, f"{name}@{version}")
 
     def delete_alias(self, name: str, alias: str, *, force: bool = False) -> None:
         """Delete an alias; refused (Conflict) while a robot's default model names it, unless ``force``."""

@@ -105,7 +105,7 @@ def delete_version(name: str = ModelName, version: int = VersionNumber, force: b
 
 @router.put("/{name}/aliases/{alias}", response_model=AliasOut, summary="Point an alias at a version")
 def put_alias(body: AliasIn, name: str = ModelName, alias: str = AliasName, ctx: Context = Depends(get_context)) -> dict:
-    return ctx.store.set_alias(name, alias, body.version)
+    return ctx.store.set_alias(name, alias, body.version).to_dict()
 
 
 @router.delete("/{name}/aliases/{alias}", status_code=204, responses={409: {"description": "a robot's default model"}})
