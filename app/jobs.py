@@ -20,17 +20,22 @@ import subprocess
 import sys
 import threading
 import uuid
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import Any, Literal, get_args
 
 from app.db import StoreBusy
+from app.jobspec import JobSpec
 from app.store import Conflict, NotFound, Store, now
+from app.store.base import described
 
 log = logging.getLogger("terrex.jobs")
 
-STATES = ("queued", "running", "succeeded", "failed", "cancelled")
-TERMINAL = frozenset({"succeeded", "failed", "cancelled"})
-KINDS = ("train", "transfer", "seed")
+JobState = Literal["queued", "running", "succeeded", "failed", "cancelled"]
+STATES: tuple[JobState, ...] = get_args(JobState)
+TERMINAL: frozenset[JobState] = frozenset({"succeeded", "failed", "cancelled"})
+JobKind = Literal["train", "transfer", "seed"]  # seed: demo seeding (app.seed), queued by the service itself
+KINDS: tuple[JobKind, ...] = get_args(JobKind)
 QUEUE_RETRY_AFTER_S = 30  # a queued job waits for minutes-long ones
 
 
@@ -38,6 +43,57 @@ class QueueFull(Exception):
     """The job queue holds its most jobs (the service answers 429 with ``Retry-After``)."""
 
     retry_after_s = QUEUE_RETRY_AFTER_S
+
+
+_PLAIN_COLUMNS = ("id", "kind", "state", "error", "attempt", "created", "started", "finished")
+
+
+@dataclass(frozen=True)
+class JobRecord:
+    """A job (``GET /v1/jobs/{id}``): its ``kind`` and ``spec``, its ``state`` (the lifecycle
+    in the module docstring), the ``progress`` and outcome (``result`` or ``error``) of its current ``attempt``
+    (0 while it never ran), whether a cancel was requested, and its time stamps (``started``:
+    the current attempt's)."""
+
+    id: str
+    kind: JobKind
+    state: JobState
+    spec: JobSpec
+    progress: dict[str, Any] | None = described("latest epoch, epochs, loss, val_loss, val_rmse, stage")
+    result: dict[str, Any] | None = described("on success: model (name@version) and its metrics")
+    error: str | None
+    attempt: int
+    cancel_requested: bool
+    created: str
+    started: str | None
+    finished: str | None
+
+    def to_dict(self) -> dict[str, Any]:
+        """The job as JSON (``spec``: :meth:`JobSpec.to_dict`), the table's plain columns first:
+        the key order the ``end`` event of ``/v1/jobs/{id}/events`` has always had."""
+        data = asdict(self)
+        return {**{key: data.pop(key) for key in _PLAIN_COLUMNS}, **data}
+
+
+@dataclass(frozen=True)
+class JobEvent:
+    """An entry of a job's event log: its sequence number ``seq`` (across all jobs), the
+    ``event`` (``state`` or ``progress``) and its ``data``."""
+
+    seq: int
+    event: str
+    data: dict[str, Any]
+    created: str
+
+
+def _record(row) -> JobRecord:
+    def decoded(column: str) -> dict | None:
+        return json.loads(row[column]) if row[column] else None
+
+    return JobRecord(id=row["id"], kind=row["kind"], state=row["state"], spec=JobSpec.from_dict(json.loads(row["spec"])),
+                     progress=decoded("progress"), result=decoded("result"), error=row["error"],
+                     attempt=row["attempt"], cancel_requested=bool(row["cancel_requested"]), created=row["created"],
+                     started=row["started"], finished=row["finished"])
 
 
 def _json_safe(value):
@@ -64,19 +120,11 @@ class Jobs:
         """The worker's stdout and stderr."""
         return self.store.root / "logs" / f"{job_id}.log"
 
-    def _record(self, row) -> dict:
-        job = {key: row[key] for key in ("id", "kind", "state", "error", "attempt", "created", "started", "finished")}
-        job["spec"] = json.loads(row["spec"])
-        job["progress"] = json.loads(row["progress"]) if row["progress"] else None
-        job["result"] = json.loads(row["result"]) if row["result"] else None
-        job["cancel_requested"] = bool(row["cancel_requested"])
-        return job
-
     def _event(self, conn, job_id: str, event: str, data: dict) -> None:
         conn.execute("INSERT INTO job_events (job_id, event, data, created) VALUES (?, ?, ?, ?)",
                      (job_id, event, json.dumps(_json_safe(data)), now()))
 
-    def submit(self, kind: str, spec: dict, *, max_queued: int | None = None) -> dict:
+    def submit(self, kind: JobKind, spec: JobSpec, *, max_queued: int | None = None) -> JobRecord:
         """Queue a job; returns its record. :class:`QueueFull` when ``max_queued`` jobs are
         queued already (counted in the same transaction)."""
         if kind not in KINDS:
@@ -89,17 +137,17 @@ class Jobs:
                     raise QueueFull(f"{queued} jobs are queued, the most this service holds "
                                     f"(TERREX_MAX_QUEUED_JOBS); retry when some have run")
             conn.execute("INSERT INTO jobs (id, kind, spec, state, created) VALUES (?, ?, ?, 'queued', ?)",
-                         (job_id, kind, json.dumps(spec), now()))
+                         (job_id, kind, json.dumps(spec.to_dict()), now()))
             self._event(conn, job_id, "state", {"state": "queued"})
         return self.get(job_id)
 
-    def get(self, job_id: str) -> dict:
+    def get(self, job_id: str) -> JobRecord:
         row = self.db.one("SELECT * FROM jobs WHERE id = ?", (job_id,))
         if row is None:
             raise NotFound(f"no job {job_id!r}")
-        return self._record(row)
+        return _record(row)
 
-    def list(self, state: str | None = None, kind: str | None = None, limit: int = 100) -> list[dict]:
+    def list(self, state: JobState | None = None, kind: JobKind | None = None, limit: int = 100) -> list[JobRecord]:
         """Newest first."""
         sql, params = "SELECT * FROM jobs WHERE 1 = 1", []
         if state:
@@ -107,7 +155,7 @@ class Jobs:
         if kind:
             sql, params = sql + " AND kind = ?", params + [kind]
         rows = self.db.query(sql + " ORDER BY rowid DESC LIMIT ?", (*params, limit))
-        return [self._record(row) for row in rows]
+        return [_record(row) for row in rows]
 
     def counts(self) -> dict[str, int]:
         """Number of jobs in each state (every state listed)."""
@@ -116,13 +164,12 @@ class Jobs:
             counts[row["state"]] = row["n"]
         return counts
 
-    def events(self, job_id: str, after: int = 0) -> list[dict]:
+    def events(self, job_id: str, after: int = 0) -> list[JobEvent]:
         """Events of a job with sequence number > ``after``, oldest first."""
         rows = self.db.query("SELECT * FROM job_events WHERE job_id = ? AND seq > ? ORDER BY seq", (job_id, after))
-        return [{"seq": r["seq"], "event": r["event"], "data": json.loads(r["data"]), "created": r["created"]}
-                for r in rows]
+        return [JobEvent(r["seq"], r["event"], json.loads(r["data"]), r["created"]) for r in rows]
 
-    def request_cancel(self, job_id: str) -> dict:
+    def request_cancel(self, job_id: str) -> JobRecord:
         """A queued job is cancelled at once; a running one when its runner stops the worker."""
         with self.db.write() as conn:
             row = conn.execute("SELECT state FROM jobs WHERE id = ?", (job_id,)).fetchone()
@@ -138,7 +185,7 @@ class Jobs:
                 conn.execute("UPDATE jobs SET cancel_requested = 1 WHERE id = ?", (job_id,))
         return self.get(job_id)
 
-    def claim_next(self) -> dict | None:
+    def claim_next(self) -> JobRecord | None:
         """Move the oldest queued job to running (a new attempt) and return it."""
         with self.db.write() as conn:
             # rowid: submission order (time stamps tie within a millisecond)
@@ -165,7 +212,7 @@ class Jobs:
                 self._event(conn, job_id, "progress", progress)
         return bool(updated)
 
-    def finish(self, job_id: str, attempt: int, state: str, *, result: dict | None = None,
+    def finish(self, job_id: str, attempt: int, state: JobState, *, result: dict | None = None,
                error: str | None = None) -> bool:
         """End ``attempt`` of a running job; False when it was not the current attempt."""
         if state not in TERMINAL:
@@ -276,26 +323,26 @@ class JobRunner:
             job = self.jobs.claim_next()
             if job is None:
                 break
-            self._active[job["id"]] = self._spawn(job)
+            self._active[job.id] = self._spawn(job)
 
-    def _spawn(self, job: dict) -> _Active:
-        if self.backend is not None and job["kind"] in self.backend.kinds:
-            log.info("job %s (%s) attempt %d: %s", job["id"], job["kind"], job["attempt"], type(self.backend).__name__)
-            return _Active(job["id"], job["attempt"], self.backend.start(job))
-        log_path = self.jobs.log_path(job["id"])
+    def _spawn(self, job: JobRecord) -> _Active:
+        if self.backend is not None and job.kind in self.backend.kinds:
+            log.info("job %s (%s) attempt %d: %s", job.id, job.kind, job.attempt, type(self.backend).__name__)
+            return _Active(job.id, job.attempt, self.backend.start(job))
+        log_path = self.jobs.log_path(job.id)
         log_path.parent.mkdir(parents=True, exist_ok=True)
-        command = [sys.executable, "-m", "app.worker", "--data-dir", str(self.store.root), "--job", job["id"],
-                   "--attempt", str(job["attempt"]), "--parent", str(os.getpid())]
+        command = [sys.executable, "-m", "app.worker", "--data-dir", str(self.store.root), "--job", job.id,
+                   "--attempt", str(job.attempt), "--parent", str(os.getpid())]
         with open(log_path, "ab") as out:
             process = subprocess.Popen(command, stdout=out, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
                                        env={**os.environ, **self.worker_env})
-        log.info("job %s (%s) attempt %d: worker pid %d", job["id"], job["kind"], job["attempt"], process.pid)
-        return _Active(job["id"], job["attempt"], process)
+        log.info("job %s (%s) attempt %d: worker pid %d", job.id, job.kind, job.attempt, process.pid)
+        return _Active(job.id, job.attempt, process)
 
     def _watch(self, active: _Active) -> None:
         status = active.process.poll()
         if status is None:
-            if not active.cancelling and self.jobs.get(active.job_id)["cancel_requested"]:
+            if not active.cancelling and self.jobs.get(active.job_id).cancel_requested:
                 active.cancelling = True
                 active.process.terminate()
             return

@@ -37,11 +37,10 @@ import time
 import traceback
 from pathlib import Path
 
-from app.jobs import Jobs
-from app.jobspec import JobSpec
+from app.jobs import JobRecord, Jobs
 from app.store import Store
 from costmodel.io.model_files import CARD_FILE, WEIGHTS_FILE
-from app.worker import register_model, result_of, run_train, run_transfer
+from app.worker import RUNNERS, register_model, result_of
 from costmodel import read_run
 from costmodel.core.errors import TerrexError
 from costmodel.learn.ray_support import (LOCAL, MAX_RETRIES, RaySession, check_address, connect, import_ray,
@@ -50,7 +49,6 @@ from costmodel.learn.ray_support import (LOCAL, MAX_RETRIES, RaySession, check_a
 log = logging.getLogger("terrex.jobs.ray")
 
 RAY_KINDS = frozenset({"train", "transfer"})
-RUNNERS = {"train": run_train, "transfer": run_transfer}
 
 
 def parse_jobs(value: str) -> str | None:
@@ -100,18 +98,18 @@ class ShippedInputs:
         return ref, self._write(self.root / "teacher", self.inputs["teacher"])
 
 
-def run_job_task(job: dict, inputs: dict, events, threads: int) -> dict[str, bytes]:
+def run_job_task(job: JobRecord, inputs: dict, events, threads: int) -> dict[str, bytes]:
     """In the Ray worker: one attempt of a train or transfer job; returns the model's files."""
     ray = import_ray()
     task_threads(threads)
-    key = f"{job['id']}/{job['attempt']}"
+    key = f"{job.id}/{job.attempt}"
     last = [events.put.remote(key, {"stage": "started", "host": socket.gethostname()})]
 
     def progress(entry: dict) -> None:
         last[0] = events.put.remote(key, dict(entry))
 
     with tempfile.TemporaryDirectory(prefix="terrex-job-") as tmp, parallel_trainings():
-        model = RUNNERS[job["kind"]](ShippedInputs(Path(tmp), inputs), job, progress)
+        model = RUNNERS[job.kind](ShippedInputs(Path(tmp), inputs), job.spec, progress)
         folder = model.save(Path(tmp) / "model")
         files = {name: (folder / name).read_bytes() for name in (WEIGHTS_FILE, CARD_FILE)}
     ray.get(last[0])  # actor calls run in order: every progress entry is in before the result
@@ -139,7 +137,7 @@ class RayJob:
     returns an exit status as a worker would: 0 when the job's end is recorded, negative for
     a cancelled task, 1 for a failure the runner should record."""
 
-    def __init__(self, backend: RayJobBackend, job: dict, ref) -> None:
+    def __init__(self, backend: RayJobBackend, job: JobRecord, ref) -> None:
         self.backend = backend
         self.job = job
         self.ref = ref
@@ -148,7 +146,7 @@ class RayJob:
 
     @property
     def key(self) -> str:
-        return f"{self.job['id']}/{self.job['attempt']}"
+        return f"{self.job.id}/{self.job.attempt}"
 
     def poll(self) -> int | None:
         if self.returncode is None and self.ref is not None:
@@ -164,16 +162,16 @@ class RayJob:
         try:
             entries = ray.get(self.backend.events.take.remote(self.key), timeout=30)
         except ray.exceptions.RayError as exc:  # progress is lost, the job is not
-            log.warning("job %s: progress not read from Ray: %s", self.job["id"], exc)
+            log.warning("job %s: progress not read from Ray: %s", self.job.id, exc)
             return
         for entry in entries:
-            if not jobs.report(self.job["id"], self.job["attempt"], entry):
+            if not jobs.report(self.job.id, self.job.attempt, entry):
                 self.terminate()  # cancelled, or no longer the current attempt
                 return
 
     def _record_outcome(self) -> int:
         ray, jobs = import_ray(), self.backend.jobs
-        job_id, attempt = self.job["id"], self.job["attempt"]
+        job_id, attempt = self.job.id, self.job.attempt
         try:
             files = ray.get(self.ref)
         except ray.exceptions.TaskCancelledError:
@@ -207,7 +205,7 @@ class RayJob:
         deadline = None if timeout is None else time.monotonic() + timeout
         while self.poll() is None:
             if deadline is not None and time.monotonic() > deadline:
-                raise subprocess.TimeoutExpired(f"ray task terrex-job-{self.job['id']}", timeout)
+                raise subprocess.TimeoutExpired(f"ray task terrex-job-{self.job.id}", timeout)
             time.sleep(0.05)
         return self.returncode
 
@@ -242,24 +240,24 @@ class RayJobBackend:
         with open(path, "a", encoding="utf-8") as out:
             out.write(f"{time.strftime('%Y-%m-%d %H:%M:%S')} ray: {line.rstrip()}\n")
 
-    def start(self, job: dict) -> RayJob:
+    def start(self, job: JobRecord) -> RayJob:
         """Submit one attempt of ``job``; its inputs go to the object store."""
         handle = RayJob(self, job, None)
-        done = self.store.model_made_by(job["id"])  # an earlier attempt registered it, then the service died
+        done = self.store.model_made_by(job.id)  # an earlier attempt registered it, then the service died
         if done is not None:
-            self.jobs.finish(job["id"], job["attempt"], "succeeded", result=result_of(done))
+            self.jobs.finish(job.id, job.attempt, "succeeded", result=result_of(done))
             handle.returncode = 0
             return handle
         ray = import_ray()
-        spec = JobSpec.from_dict(job["spec"])
+        spec = job.spec
         datasets = spec.datasets + spec.val_datasets
         inputs = {"datasets": {d: ray.put(self.store.dataset_path(d).read_bytes()) for d in datasets}, "teacher": None}
         if spec.teacher:
             _, folder = self.store.model_dir(spec.teacher)
             inputs["teacher"] = {name: ray.put((folder / name).read_bytes()) for name in (WEIGHTS_FILE, CARD_FILE)}
-        task = remote(run_job_task).options(name=f"terrex-job-{job['id']}", max_retries=self.max_retries)
+        task = remote(run_job_task).options(name=f"terrex-job-{job.id}", max_retries=self.max_retries)
         handle.ref = task.remote(job, inputs, self.events, self.threads)
-        self.log(job["id"], f"attempt {job['attempt']} submitted to Ray at {self.session.address}")
+        self.log(job.id, f"attempt {job.attempt} submitted to Ray at {self.session.address}")
         return handle
 
     def close(self) -> None:

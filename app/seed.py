@@ -12,7 +12,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from app.jobs import TERMINAL, Jobs
+from app.jobs import TERMINAL, JobRecord, Jobs
 from app.jobspec import JobSpec, Simulate
 from app.refs import DEFAULT_ALIAS
 from app.store import Store
@@ -32,11 +32,11 @@ class SeedConfig:
     seed: int = 0
 
 
-def _seed_jobs(jobs: Jobs) -> dict[str, dict]:
+def _seed_jobs(jobs: Jobs) -> dict[str, JobRecord]:
     """The newest seed job of each demo robot."""
-    newest: dict[str, dict] = {}
+    newest: dict[str, JobRecord] = {}
     for job in jobs.list(kind="seed", limit=1000):
-        newest.setdefault(job["spec"]["robot"], job)
+        newest.setdefault(job.spec.robot, job)
     return newest
 
 
@@ -48,19 +48,19 @@ def _has_default(store: Store, robot: str) -> bool:
     return True
 
 
-def ensure_seeded(store: Store, jobs: Jobs, config: SeedConfig) -> list[dict]:
+def ensure_seeded(store: Store, jobs: Jobs, config: SeedConfig) -> list[JobRecord]:
     """Queue a seed job for each demo robot that has no default model and no live seed job."""
     submitted = []
     newest = _seed_jobs(jobs)
     for robot in DEMO_ROBOTS:
         job = newest.get(robot)
-        if _has_default(store, robot) or (job is not None and job["state"] not in TERMINAL):
+        if _has_default(store, robot) or (job is not None and job.state not in TERMINAL):
             continue
         profile = get_robot(robot)
         spec = JobSpec(robot=robot, cost=profile.default_cost, name=robot, channels=list(profile.channels),
                        window=profile.window, epochs=config.epochs, seed=config.seed, alias=DEFAULT_ALIAS,
                        simulate=Simulate(runs=config.runs, size_m=config.size_m, seed=config.seed))
-        submitted.append(jobs.submit("seed", spec.to_dict()))
+        submitted.append(jobs.submit("seed", spec))
     return submitted
 
 
@@ -76,18 +76,17 @@ def seed_status(store: Store, jobs: Jobs) -> tuple[bool, dict]:
         if job is None:
             detail[robot] = {"state": "missing"}
         else:
-            detail[robot] = {"state": f"seeding {job['state']}", "job": job["id"],
-                             "progress": job["progress"], "error": job["error"]}
+            detail[robot] = {"state": f"seeding {job.state}", "job": job.id, "progress": job.progress,
+                             "error": job.error}
     return all(d["state"] == "ready" for d in detail.values()), detail
 
 
-def prepare_seed_job(store: Store, job: dict, progress: Callable[[dict], None]) -> dict:
-    """Simulate the demo runs of a seed job, store them as datasets, and return the job with
-    their ids in its spec (ready for training). Runs are deterministic for the seed, so a
-    re-run finds the datasets already stored."""
+def prepare_seed_job(store: Store, spec: JobSpec, progress: Callable[[dict], None]) -> JobSpec:
+    """Simulate the demo runs of a seed job's ``spec``, store them as datasets, and return the
+    spec reading them (ready for training). Runs are deterministic for the seed, so a re-run
+    finds the datasets already stored."""
     from costmodel.sim import simulate_runs
 
-    spec = JobSpec.from_dict(job["spec"])
     sim = spec.simulate
     progress({"stage": "simulating", "runs": sim.runs})
     runs = simulate_runs(spec.robot, sim.runs, sim.seed, size_m=sim.size_m)
@@ -98,4 +97,4 @@ def prepare_seed_job(store: Store, job: dict, progress: Callable[[dict], None]) 
         record, _ = store.add_dataset(tmp, filename=f"demo-{spec.robot}-{len(datasets)}.h5")
         datasets.append(record.id)
     progress({"stage": "training", "datasets": len(datasets)})
-    return {**job, "spec": spec.with_datasets(datasets).to_dict()}
+    return spec.with_datasets(datasets)

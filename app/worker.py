@@ -17,7 +17,7 @@ import signal
 import sys
 import traceback
 
-from app.jobs import Jobs
+from app.jobs import JobRecord, Jobs
 from app.jobspec import JobSpec
 from app.store import ModelVersionRecord, Store
 from costmodel.core.errors import TerrexError
@@ -43,13 +43,13 @@ def die_with_parent(parent_pid: int) -> None:
         sys.exit(3)
 
 
-def register_model(store: Store, job: dict, model, stage: Progress) -> ModelVersionRecord:
+def register_model(store: Store, job: JobRecord, model, stage: Progress) -> ModelVersionRecord:
     """Save ``model`` as the next version of the job's model name (and set its alias)."""
-    spec = JobSpec.from_dict(job["spec"])
+    spec = job.spec
     folder = store.temp_folder()
     try:
         model.save(folder)
-        version = store.add_model_version(spec.name, folder, job=job["id"])
+        version = store.add_model_version(spec.name, folder, job=job.id)
     finally:
         shutil.rmtree(folder, ignore_errors=True)
     if spec.alias:
@@ -80,13 +80,12 @@ def job_robot(spec: JobSpec) -> RobotProfile:
     return profile
 
 
-def run_train(store: Store, job: dict, progress: Progress) -> object:
-    """Train (``costmodel.train``, or an ensemble) as the spec says; the card records the
+def run_train(store: Store, spec: JobSpec, progress: Progress) -> object:
+    """Train (``costmodel.train``, or an ensemble) as ``spec`` says; the card records the
     robot's profile (``costmodel.io.profiles.with_profile``)."""
     from costmodel import train
     from costmodel.io.profiles import with_profile
 
-    spec = JobSpec.from_dict(job["spec"])
     profile = job_robot(spec)
     runs = [store.load_run(d) for d in spec.datasets]
     val_runs = [store.load_run(d) for d in spec.val_datasets] or None
@@ -103,11 +102,12 @@ def run_train(store: Store, job: dict, progress: Progress) -> object:
     return with_profile(model, profile)
 
 
-def run_transfer(store: Store, job: dict, progress: Progress) -> object:
+def run_transfer(store: Store, spec: JobSpec, progress: Progress) -> object:
+    """Transfer the spec's teacher (``costmodel.transfer``) to its robot; the card records the
+    robot's profile."""
     from costmodel import load_model, transfer
     from costmodel.io.profiles import with_profile
 
-    spec = JobSpec.from_dict(job["spec"])
     profile = job_robot(spec)
     _, teacher_dir = store.model_dir(spec.teacher)
     runs = [store.load_run(d) for d in spec.datasets]
@@ -116,23 +116,26 @@ def run_transfer(store: Store, job: dict, progress: Progress) -> object:
     return with_profile(model, profile)
 
 
-def run_job(store: Store, jobs: Jobs, job: dict) -> dict:
+# What a job of each kind runs on its spec (a seed job trains, once its runs are stored)
+RUNNERS = {"train": run_train, "transfer": run_transfer, "seed": run_train}
+
+
+def run_job(store: Store, jobs: Jobs, job: JobRecord) -> dict:
     """Run one attempt of ``job``; returns its result (raises on failure)."""
-    attempt = job["attempt"]
 
     def progress(update: dict) -> None:
-        if not jobs.report(job["id"], attempt, dict(update)):
+        if not jobs.report(job.id, job.attempt, dict(update)):
             raise Stopped()
 
-    done = store.model_made_by(job["id"])  # an earlier attempt registered it, then died
+    done = store.model_made_by(job.id)  # an earlier attempt registered it, then died
     if done is not None:
         return result_of(done)
-    if job["kind"] == "seed":
+    spec = job.spec
+    if job.kind == "seed":
         from app.seed import prepare_seed_job
 
-        job = prepare_seed_job(store, job, progress)
-    kind = "train" if job["kind"] == "seed" else job["kind"]
-    model = {"train": run_train, "transfer": run_transfer}[kind](store, job, progress)
+        spec = prepare_seed_job(store, spec, progress)
+    model = RUNNERS[job.kind](store, spec, progress)
     return result_of(register_model(store, job, model, progress))
 
 
@@ -153,11 +156,11 @@ def main(argv: list[str] | None = None) -> int:
     store = Store(args.data_dir)
     jobs = Jobs(store)
     job = jobs.get(args.job)
-    if job["state"] != "running" or job["attempt"] != args.attempt:
+    if job.state != "running" or job.attempt != args.attempt:
         log.info("job %s attempt %d is not current (%s, attempt %d); nothing to do",
-                 args.job, args.attempt, job["state"], job["attempt"])
+                 args.job, args.attempt, job.state, job.attempt)
         return 0
-    log.info("job %s (%s) attempt %d starts: %s", job["id"], job["kind"], args.attempt, job["spec"])
+    log.info("job %s (%s) attempt %d starts: %s", job.id, job.kind, args.attempt, job.spec.to_dict())
     try:
         result = run_job(store, jobs, job)
     except Stopped:

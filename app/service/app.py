@@ -161,7 +161,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         if settings.seed:
             queued = ensure_seeded(store, job_records, settings.seed_config)
             if queued:
-                log.info("seeding demo models: jobs %s", ", ".join(job["id"] for job in queued))
+                log.info("seeding demo models: jobs %s", ", ".join(job.id for job in queued))
             runner.wake()
         try:
             yield

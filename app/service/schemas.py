@@ -1,6 +1,6 @@
 """Request and response bodies (pydantic) of the HTTP API; docs/api.md shows examples.
 
-A response that is a store record as it is (a map, a dataset, a model version, an alias) is that record's
+A response that is a store record as it is (a map, a dataset, a model version, an alias, a job) is that record's
 schema (:func:`record_schema`): its fields are declared once, on the record in
 :mod:`app.store`."""
 
@@ -12,6 +12,7 @@ from typing import Annotated, Any, Literal, get_type_hints
 from pydantic import (BaseModel, ConfigDict, Field, FiniteFloat, PlainValidator, WithJsonSchema, create_model,
                       model_validator)
 
+from app.jobs import JobRecord
 from app.refs import ALIAS_PATTERN, BUILTIN_PATTERN, NAME_PATTERN
 from app.store import AliasRecord, DatasetRecord, MapRecord, ModelRecord, ModelVersionRecord
 from costmodel import COST_METHODS
@@ -409,20 +410,8 @@ class JobIn(Strict):
         return options
 
 
-class JobOut(BaseModel):
-    id: str
-    kind: str
-    state: Literal["queued", "running", "succeeded", "failed", "cancelled"]
-    spec: dict[str, Any]
-    progress: dict[str, Any] | None = Field(description="latest epoch, epochs, loss, val_loss, val_rmse, stage")
-    result: dict[str, Any] | None = Field(description="on success: model (name@version) and its metrics")
-    error: str | None
-    attempt: int
-    cancel_requested: bool
-    created: str
-    started: str | None
-    finished: str | None
-    links: dict[str, str]
+class JobOut(record_schema(JobRecord, "JobRecordOut", spec=dict[str, Any])):  # type: ignore[misc]
+    links: dict[str, str]  # the job's fields are app.jobs.JobRecord's
 
 
 class JobList(BaseModel):

@@ -10,7 +10,7 @@ from fastapi import APIRouter, Depends, Header, Path, Query, Request
 from fastapi.responses import JSONResponse, StreamingResponse
 from starlette.concurrency import run_in_threadpool
 
-from app.jobs import KINDS, STATES, TERMINAL
+from app.jobs import KINDS, STATES, TERMINAL, JobRecord
 from app.jobspec import JobSpec
 from app.refs import check_alias
 from app.service.context import Context, get_context
@@ -29,9 +29,10 @@ SSE_RETRY_AFTER_S = 5
 DIGITS = re.compile(r"[0-9]+")
 
 
-def with_links(job: dict) -> dict:
-    link = f"/v1/jobs/{job['id']}"
-    return {**job, "links": {"self": link, "events": f"{link}/events", "cancel": f"{link}/cancel"}}
+def with_links(job: JobRecord) -> dict:
+    """The job's JSON with its links (what ``JobOut`` shows)."""
+    link = f"/v1/jobs/{job.id}"
+    return {**job.to_dict(), "links": {"self": link, "events": f"{link}/events", "cancel": f"{link}/cancel"}}
 
 
 def job_spec(ctx: Context, body: JobIn) -> JobSpec:
@@ -70,11 +71,11 @@ def job_spec(ctx: Context, body: JobIn) -> JobSpec:
 
 @router.post("", status_code=202, response_model=JobOut, summary="Queue a training or transfer job")
 def post_job(body: JobIn, ctx: Context = Depends(get_context)) -> JSONResponse:
-    job = ctx.jobs.submit(body.kind, job_spec(ctx, body).to_dict(), max_queued=ctx.settings.max_queued_jobs)
+    job = ctx.jobs.submit(body.kind, job_spec(ctx, body), max_queued=ctx.settings.max_queued_jobs)
     if ctx.runner is not None:
         ctx.runner.wake()
     return JSONResponse(JobOut.model_validate(with_links(job)).model_dump(mode="json"), status_code=202,
-                        headers={"Location": f"/v1/jobs/{job['id']}"})
+                        headers={"Location": f"/v1/jobs/{job.id}"})
 
 
 @router.get("", response_model=JobList)
@@ -123,9 +124,9 @@ async def job_events(request: Request, job_id: str = JobId, after: int = Query(0
             job = await run_in_threadpool(ctx.jobs.get, job_id)
             events = await run_in_threadpool(ctx.jobs.events, job_id, seq)
             for event in events:
-                seq = event["seq"]
-                yield _sse(seq, event["event"], event["data"])
-            if job["state"] in TERMINAL:  # read before the events: every event it wrote is sent
+                seq = event.seq
+                yield _sse(seq, event.event, event.data)
+            if job.state in TERMINAL:  # read before the events: every event it wrote is sent
                 yield _sse(None, "end", with_links(job))
                 return
             quiet = 0.0 if events else quiet + POLL_S
