@@ -208,3 +208,13 @@ def test_everything_survives_a_reopen(tmp_path, model_dirs):  # noqa: F811
     reopened.clean_tmp()
     assert not leftover.exists()
     assert reopened.db.one("PRAGMA journal_mode")[0] == "wal"
+
+
+def test_no_two_repositories_define_one_name():
+    """Store combines its repositories as mixins: a name two of them defined would shadow one."""
+    from app.store.base import Repository
+
+    repositories = [cls for cls in Store.__mro__ if issubclass(cls, Repository) and cls not in (Store, Repository)]
+    assert len(repositories) == 5
+    names = [name for cls in repositories for name in vars(cls) if not name.startswith("__")]
+    assert sorted(name for name in set(names) if names.count(name) > 1) == []

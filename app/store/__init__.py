@@ -20,14 +20,20 @@ that cannot be committed (the database stays locked: :class:`app.db.StoreBusy`) 
 file away again, so nothing is left without a row either. Model versions are immutable
 integers, never reused, even after a delete.
 
-One module per aggregate, each a repository over its tables and files: :mod:`.robots`,
-:mod:`.maps`, :mod:`.datasets`, :mod:`.models`, :mod:`.costmaps` (jobs: :mod:`app.jobs`);
-:mod:`.schema` holds the SQL and :mod:`.base` what they share. :class:`Store` is the one
-object the service, the worker and the CLI hold: it opens the database and combines the
-repositories, whose public methods keep their names (``store.get_map(id)``,
-``store.add_costmap(...)``). The repositories call one another through it where aggregates
-meet (a robot's default model resolves against the models; deleting a map or a model version
-removes the costmaps cached from it).
+One module per aggregate, each a repository over its tables and files that returns frozen
+records (:mod:`.robots`, :mod:`.maps`, :mod:`.datasets`, :mod:`.models`, :mod:`.costmaps`;
+jobs: :mod:`app.jobs`); :mod:`.schema` holds the SQL and :mod:`.base` what they share.
+:class:`Store` is the one object the service, the worker, the Ray backend and the seed hold:
+it opens the database and combines the repositories as mixins, whose public methods name their
+aggregate (``store.get_map(id)``, ``store.add_costmap(...)``; no two repositories define one
+name: ``tests/test_store.py`` checks it). Why mixins, not ``store.maps.get(id)``: the
+repositories share one state (the folder, the database, the publishing locks), and where
+aggregates meet they call one another through it — a robot's default model resolves against
+the models, deleting a map or a model version removes the costmaps cached from it — each
+repository declaring, as an annotation, the one method of another that it calls. Composed
+repositories would need that wiring by hand and would rename every call site in the service,
+the jobs and the tests for no change of behaviour; each aggregate's code is in its own module
+either way.
 """
 
 from __future__ import annotations

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -73,6 +74,8 @@ def map_info(map_id: str, terrain: TerrainMap) -> dict:
 
 class MapRepository(Repository):
     """The ``maps`` table and ``maps/``."""
+
+    remove_costmap_files: Callable[[str], None]  # the costmaps' (CostmapRepository): a deleted map's costmaps
 
     def map_path(self, map_id: str) -> Path:
         return sharded(self.root / "maps", map_id, ".h5")

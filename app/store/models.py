@@ -5,6 +5,7 @@ from __future__ import annotations
 import hashlib
 import json
 import shutil
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
@@ -73,6 +74,8 @@ class AliasRecord:
 
 class ModelRepository(Repository):
     """The ``model_names``, ``models`` and ``aliases`` tables and ``models/``."""
+
+    remove_costmap_files: Callable[[str], None]  # the costmaps' (CostmapRepository): a deleted version's costmaps
 
     def add_model_version(self, name: str, source_dir: Path, *, job: str | None = None) -> ModelVersionRecord:
         """Validate MODEL_DIR ``source_dir`` (safetensors weights + card, loadable by

@@ -4,9 +4,10 @@ default model reference."""
 from __future__ import annotations
 
 import json
+from collections.abc import Callable
 from dataclasses import dataclass, fields
 
-from app.refs import DEFAULT_ALIAS, parse_ref, check_name
+from app.refs import DEFAULT_ALIAS, ModelRef, check_name, parse_ref
 from app.store.base import NotFound, Repository, now
 from costmodel import ROBOTS
 from costmodel.core.errors import TerrexError
@@ -46,6 +47,8 @@ def _profile(stored: dict) -> RobotProfile:
 
 class RobotRepository(Repository):
     """The ``robots`` table."""
+
+    resolve: Callable[[str], ModelRef]  # the models' (ModelRepository.resolve): a default model's version
 
     def _seed_robots(self) -> None:
         with self.db.write() as conn:
