@@ -51,9 +51,9 @@ _PLAIN_COLUMNS = ("id", "kind", "state", "error", "attempt", "created", "started
 @dataclass(frozen=True)
 class JobRecord:
     """A job (``GET /v1/jobs/{id}``): its ``kind`` and ``spec``, its ``state`` (the lifecycle
-    in the module docstring), the ``progress`` and outcome (``result`` or ``error``) of its current ``attempt``
-    (0 while it never ran), whether a cancel was requested, and its time stamps (``started``:
-    the current attempt's)."""
+    in the module docstring), the ``progress`` and outcome (``result`` or ``error``) of its
+    current ``attempt`` (0 while it never ran), whether a cancel was requested, and its time
+    stamps (``started``: the current attempt's)."""
 
     id: str
     kind: JobKind
@@ -90,9 +90,10 @@ def _record(row) -> JobRecord:
     def decoded(column: str) -> dict | None:
         return json.loads(row[column]) if row[column] else None
 
-    return JobRecord(id=row["id"], kind=row["kind"], state=row["state"], spec=JobSpec.from_dict(json.loads(row["spec"])),
-                     progress=decoded("progress"), result=decoded("result"), error=row["error"],
-                     attempt=row["attempt"], cancel_requested=bool(row["cancel_requested"]), created=row["created"],
+    return JobRecord(id=row["id"], kind=row["kind"], state=row["state"],
+                     spec=JobSpec.from_dict(json.loads(row["spec"])), progress=decoded("progress"),
+                     result=decoded("result"), error=row["error"], attempt=row["attempt"],
+                     cancel_requested=bool(row["cancel_requested"]), created=row["created"],
                      started=row["started"], finished=row["finished"])
 
 

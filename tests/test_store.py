@@ -92,7 +92,8 @@ def test_model_versions_are_immutable_and_never_reused(store, model_dirs):  # no
     assert str(store.resolve("spot")) == "spot@2" and str(store.resolve("spot@1")) == "spot@1"
     with pytest.raises(NotFound):
         store.resolve("spot@default")
-    assert store.set_alias("spot", "default", 1).to_dict() == {"name": "spot", "alias": "default", "version": 1, "ref": "spot@1"}
+    alias = store.set_alias("spot", "default", 1)
+    assert alias.to_dict() == {"name": "spot", "alias": "default", "version": 1, "ref": "spot@1"}
     assert str(store.resolve("spot@default")) == "spot@1"
     assert store.get_robot("spot").default_model_resolved == "spot@1"
     assert store.model_made_by("j1").version == 2 and store.model_made_by("j2") is None

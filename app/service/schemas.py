@@ -1,8 +1,8 @@
 """Request and response bodies (pydantic) of the HTTP API; docs/api.md shows examples.
 
-A response that is a store record as it is (a map, a dataset, a model version, an alias, a job) is that record's
-schema (:func:`record_schema`): its fields are declared once, on the record in
-:mod:`app.store`."""
+A response that is a record as it is (a map, a dataset, a model version or an alias of
+:mod:`app.store`, a job of :mod:`app.jobs`) is built from the record (:func:`record_schema`):
+its fields are declared once, on the record."""
 
 from __future__ import annotations
 
