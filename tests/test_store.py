@@ -92,7 +92,8 @@ def test_model_versions_are_immutable_and_never_reused(store, model_dirs):  # no
     assert str(store.resolve("spot")) == "spot@2" and str(store.resolve("spot@1")) == "spot@1"
     with pytest.raises(NotFound):
         store.resolve("spot@default")
-    store.set_alias("spot", "default", 1)
+    alias = store.set_alias("spot", "default", 1)
+    assert alias.to_dict() == {"name": "spot", "alias": "default", "version": 1, "ref": "spot@1"}
     assert str(store.resolve("spot@default")) == "spot@1"
     assert store.get_robot("spot").default_model_resolved == "spot@1"
     assert store.model_made_by("j1").version == 2 and store.model_made_by("j2") is None
@@ -208,3 +209,13 @@ def test_everything_survives_a_reopen(tmp_path, model_dirs):  # noqa: F811
     reopened.clean_tmp()
     assert not leftover.exists()
     assert reopened.db.one("PRAGMA journal_mode")[0] == "wal"
+
+
+def test_no_two_repositories_define_one_name():
+    """Store combines its repositories as mixins: a name two of them defined would shadow one."""
+    from app.store.base import Repository
+
+    repositories = [cls for cls in Store.__mro__ if issubclass(cls, Repository) and cls not in (Store, Repository)]
+    assert len(repositories) == 5
+    names = [name for cls in repositories for name in vars(cls) if not name.startswith("__")]
+    assert sorted(name for name in set(names) if names.count(name) > 1) == []

@@ -4,13 +4,14 @@ from __future__ import annotations
 
 import hashlib
 import json
+from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
 
 from app.files import check_hdf5, move_into_place
-from app.store.base import NotFound, Repository, now, sharded
+from app.store.base import NotFound, Repository, described, now, sharded
 from costmodel import TerrainMap, read_map, write_map
 from costmodel.core.errors import FormatError
 
@@ -23,11 +24,11 @@ class MapRecord:
     (min, max, unknown_fraction), the ``source`` it was read from and its ``created`` stamp."""
 
     id: str
-    shape: list[int]
+    shape: list[int] = described("[H, W] cells")
     resolution: float
     origin: list[float]
     frame: str
-    size_m: list[float]
+    size_m: list[float] = described("[width, height] in metres")
     channels: list[str]
     layers: dict[str, dict]
     source: str
@@ -73,6 +74,8 @@ def map_info(map_id: str, terrain: TerrainMap) -> dict:
 
 class MapRepository(Repository):
     """The ``maps`` table and ``maps/``."""
+
+    remove_costmap_files: Callable[[str], None]  # the costmaps' (CostmapRepository): a deleted map's costmaps
 
     def map_path(self, map_id: str) -> Path:
         return sharded(self.root / "maps", map_id, ".h5")

@@ -5,12 +5,13 @@ from __future__ import annotations
 import hashlib
 import json
 import shutil
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 from app.files import check_safetensors, move_into_place, sha256_file
 from app.refs import LATEST, ModelRef, check_alias, check_name, parse_ref
-from app.store.base import Conflict, NotFound, Repository, now
+from app.store.base import Conflict, NotFound, Repository, described, now
 from app.store.costmaps import ON_MAP_GRID
 from costmodel.core.errors import ModelError
 from costmodel.io.model_files import CARD_FILE, WEIGHTS_FILE
@@ -25,7 +26,7 @@ class ModelVersionRecord:
 
     name: str
     version: int
-    ref: str
+    ref: str = described("name@version")
     aliases: list[str]
     created: str
     size_bytes: int
@@ -56,8 +57,25 @@ class ModelRecord:
         return asdict(self)
 
 
+@dataclass(frozen=True)
+class AliasRecord:
+    """An alias of model ``name`` (``PUT /v1/models/{name}/aliases/{alias}``) and the
+    ``version`` it points at, ``ref`` ``name@version``."""
+
+    name: str
+    alias: str
+    version: int
+    ref: str = described("name@version")
+
+    def to_dict(self) -> dict:
+        """The record as JSON (the service's AliasOut)."""
+        return asdict(self)
+
+
 class ModelRepository(Repository):
     """The ``model_names``, ``models`` and ``aliases`` tables and ``models/``."""
+
+    remove_costmap_files: Callable[[str], None]  # the costmaps' (CostmapRepository): a deleted version's costmaps
 
     def add_model_version(self, name: str, source_dir: Path, *, job: str | None = None) -> ModelVersionRecord:
         """Validate MODEL_DIR ``source_dir`` (safetensors weights + card, loadable by
@@ -182,12 +200,13 @@ class ModelRepository(Repository):
             raise Conflict(f"{what} is the default model of robot(s) {', '.join(robots)}; point their "
                            f"default_model elsewhere first, or delete with ?force=true")
 
-    def set_alias(self, name: str, alias: str, version: int) -> dict:
+    def set_alias(self, name: str, alias: str, version: int) -> AliasRecord:
+        """Point ``name@alias`` at an existing ``version`` (a new alias, or a moved one)."""
         check_alias(alias, settable=True)
         self.resolve(ModelRef(name, str(version)))
         with self.db.write() as conn:
             conn.execute("INSERT OR REPLACE INTO aliases VALUES (?, ?, ?)", (name, alias, version))
-        return {"name": name, "alias": alias, "version": version, "ref": f"{name}@{version}"}
+        return AliasRecord(name, alias, version, f"{name}@{version}")
 
     def delete_alias(self, name: str, alias: str, *, force: bool = False) -> None:
         """Delete an alias; refused (Conflict) while a robot's default model names it, unless ``force``."""
