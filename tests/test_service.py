@@ -277,6 +277,9 @@ def test_plans_for_one_and_several_robots(client, sim_run_files):  # noqa: F811
     assert continuous.status_code == 200, continuous.text
     continuous = continuous.json()
     assert continuous["found"] and continuous["stats"]["objective"] == "cost_distance"  # no objective given
+    unknown = client.post("/v1/plans", json={"costmap_id": plan["costmap_id"], "start": start, "goal": goal,
+                                             "objective": "manhattan"})
+    assert unknown.status_code == 422 and "cell_sum" in unknown.text          # the planner's objective names
     several = client.post("/v1/plans", json={**request, "robot": None, "robots": ["scarab2", "spot"]})
     assert several.status_code == 200, several.text
     plans = several.json()["plans"]

@@ -17,6 +17,7 @@ from app.refs import ALIAS_PATTERN, BUILTIN_PATTERN, NAME_PATTERN
 from app.store import AliasRecord, DatasetRecord, MapRecord, ModelRecord, ModelVersionRecord
 from costmodel import COST_METHODS
 from costmodel.learn.recipe import DEFAULT_RECIPE, LOSSES
+from planner.objectives import OBJECTIVES
 
 Sha256 = Annotated[str, Field(pattern=r"^[0-9a-f]{64}$", description="sha256 hex id")]
 Name = Annotated[str, Field(pattern=f"^{NAME_PATTERN}$")]
@@ -33,6 +34,7 @@ Heading = Annotated[Literal["min", "all"] | Annotated[int, Field(ge=0, le=4095)]
                 "(heading 360k/K degrees from +x), or all ([K, H, W]: npy only)")]
 LayerName = Annotated[str, Field(pattern=r"^[A-Za-z_][A-Za-z0-9_.-]{0,63}$")]
 CostMethod = Literal[COST_METHODS]  # type: ignore[valid-type]
+ObjectiveName = Literal[OBJECTIVES]  # type: ignore[valid-type]
 Positive = Annotated[float, Field(gt=0, allow_inf_nan=False)]
 
 
@@ -286,7 +288,7 @@ class PlanIn(_MapSource):
     start: Point
     goal: Point
     method: str = Field("astar", max_length=64, examples=["astar", "dijkstra", "ompl:bitstar"])
-    objective: Literal["cell_sum", "cost_distance"] | None = Field(
+    objective: ObjectiveName | None = Field(
         None, description="default: cell_sum (SPEC Eq. 2) for grid methods, cost_distance for ompl:* methods")
     connectivity: Literal[4, 8] = 8
     corner_cutting: bool = True
