@@ -319,6 +319,12 @@ def test_cli_transfer_writes_the_student_and_prints_the_choice(spot_teacher, sca
     assert main(args + ["--frozen", "auto", "--workers", "1", "--json"]) == 0
     assert json.loads(capsys.readouterr().out.strip().splitlines()[-1])["choice"] == summary["choice"]
     assert (out / "model.safetensors").read_bytes() == weights
+    # without --json, the one line says the choice and why, as the card's record has it
+    assert main(args + ["--frozen", "auto", "--workers", "1"]) == 0
+    auto = json.loads((out / "card.json").read_text())["lineage"]["auto"]
+    line = next(text for text in capsys.readouterr().out.splitlines() if text.startswith(("chose", "negative")))
+    why = "no further fold trained" if auto["screened_out"] else f"over {auto['validation_groups']} held-out runs"
+    assert why in line and f"{auto['folds']} folds" in line
     assert main(args[:2] + [str(tmp_path / "nowhere")] + args[3:] + ["--frozen", "0"]) == 1
     assert "terrex: error:" in capsys.readouterr().err
     with pytest.raises(SystemExit):          # argparse: --frozen takes 0, 4, 8 or auto

@@ -16,8 +16,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         description="Initialise the student's regressor from the teacher's (a name-aware 1x1 adapter when the "
                     "channels differ), freeze the first l layers, retrain on the student's runs with the student's "
                     "window, with the training recipe of 'terrex train' (early stopping and the fall-back toward the "
-                    "constant on held-out runs). --frozen auto trains T0, T4, T8 and a direct model on the same runs "
-                    "and keeps the best transfer only when it is better than direct on the held-out runs with "
+                    "constant on held-out runs). --frozen auto trains T0, T4, T8 and a direct model on one fold of the "
+                    "runs and, when a transfer is 10 % better than direct there, direct and it on the other folds (--folds); it "
+                    "keeps that transfer only when it is 10 % better than direct over all folds' held-out runs with "
                     "--confidence; otherwise the direct model is written and 'negative transfer' is reported.")
     transfer.add_argument("--teacher", required=True, type=Path, metavar="MODEL_DIR", help="the teacher's model")
     transfer.add_argument("--data", required=True, nargs="+", metavar="RUN_OR_DIR",
@@ -143,7 +144,7 @@ def transfer_command(args: argparse.Namespace) -> int:
 
         print(Selection(**{key: auto[key] for key in ("choice", "best_transfer", "prob_better", "confidence", "split",
                                                       "validation_groups", "validation_blocks", "min_blocks",
-                                                      "folds")},
+                                                      "folds", "screened_out", "fold0")},
                         scores=auto["validation"]).summary())
     if lineage["teacher"] is not None:
         adapter = lineage["adapter"]

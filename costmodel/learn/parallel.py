@@ -1,8 +1,8 @@
 """Where independent trainings inside one call run: the training map.
 
 Some calls train several models that do not depend on each other — the cross-validation
-candidates of ``transfer(frozen="auto")`` (direct, T0, T4, T8 on every fold), the members of
-an ensemble. They hand them to :func:`training_map`'s ``map``: by default this process trains
+candidates of ``transfer(frozen="auto")`` (direct, T0, T4, T8 on fold 0, then two per further
+fold), the members of an ensemble. They hand them to :func:`training_map`'s ``map``: by default this process trains
 them one after another (:class:`Sequential`); a caller that has a cluster installs another
 map for the duration of a block (:func:`use_training_map`; ``costmodel.learn.ray_support.RayMap``
 runs each training as a Ray task). Every training seeds itself, so the models are the same
