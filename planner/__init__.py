@@ -11,7 +11,7 @@ from importlib import import_module
 from planner.errors import PlanningError
 from planner.geometry import GridGeometry
 
-# name -> module that defines it (numba-backed, imported lazily)
+# name -> module that defines it, imported on first use (most load the numba search code)
 _LAZY = {
     "PlannedPath": "planner.path",
     "PlannerMethod": "planner.methods",

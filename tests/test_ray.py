@@ -1,7 +1,7 @@
 """Trainings on Ray (issue 18): a quick protocol bit for bit the process pool's, a worker killed
 mid-training (retried, or a clear error with the cache intact), Ctrl-C, auto's candidates as
 parallel tasks, bad addresses and a cluster without terrex. One local Ray instance with 2 CPUs
-for the module; the job backend's tests (through a real service) are in test_ray_jobs.py."""
+for the module; the job backend's tests (through a real service) are at the end of this module."""
 
 from __future__ import annotations
 
