@@ -51,14 +51,14 @@ def transfer(teacher: CostModel, runs: list[Run], *, robot: str, cost: str, chan
     on held-out runs with best-epoch restore, augmentation, shrinkage toward the constant;
     ``options`` override it), on the fit runs of :func:`~costmodel.learn.transfer.split.student_split`
     (held-out terrain; a held-out stretch of a single run), ``epochs`` at most.
-    ``frozen``: layers 1..l stay as the teacher had them (thesis numbering); ``"auto"``
-    trains direct, T0, T4 and T8 on each of up to ``folds`` cross-fitting folds
-    (:mod:`~costmodel.learn.transfer.folds`; fold 0 is the split above): the four on fold 0,
-    then — unless no transfer is 10 % better than direct there — direct and fold 0's best
-    transfer on each further fold; it returns that transfer as fold 0 trained it only when its
-    RMSE over all folds' held-out runs is 10 % below direct's and below it with bootstrap
-    probability ``options["confidence"]`` (default 0.95), else fold 0's direct model, its card
-    saying ``"negative_transfer": true`` (:mod:`costmodel.learn.transfer.selection`). ``progress`` gets one dict per epoch as
+    ``frozen``: layers 1..l stay as the teacher had them (thesis numbering); ``"auto"`` uses
+    up to ``folds`` cross-fitting folds (:mod:`~costmodel.learn.transfer.folds`; fold 0 is the
+    split above): direct, T0, T4 and T8 on fold 0, then — unless no transfer is 10 % better than
+    direct there — direct and fold 0's best transfer on each further fold; it returns that
+    transfer as fold 0 trained it only when its RMSE over all folds' held-out runs is 10 % below
+    direct's and below it with bootstrap probability ``options["confidence"]`` (default 0.95),
+    else fold 0's direct model, its card saying ``"negative_transfer": true``
+    (:mod:`costmodel.learn.transfer.selection`). ``progress`` gets one dict per epoch as
     ``costmodel.train``'s, with ``epoch``/``epochs`` counted over every training the call does
     and ``stage`` naming the current one. ``options``: see
     :data:`~costmodel.learn.transfer.variants.TRANSFER_OPTIONS`.
