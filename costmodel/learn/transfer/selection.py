@@ -200,7 +200,8 @@ def pool(folds: Sequence[FoldEvidence], names: Sequence[str]) -> tuple[dict[str,
     for _, _, runs_of_pose, block in folds:
         groups.append(runs_of_pose + group0)
         blocks.append(block + block0)
-        group0, block0 = int(groups[-1].max()) + 1, int(blocks[-1].max()) + 1
+        if block.size:     # a fold whose held-out runs have no scorable pose adds nothing
+            group0, block0 = int(groups[-1].max()) + 1, int(blocks[-1].max()) + 1
     predictions = {name: np.concatenate([fold[0][name] for fold in folds]) for name in names}
     return predictions, np.concatenate([fold[1] for fold in folds]), np.concatenate(groups), np.concatenate(blocks)
 
