@@ -175,6 +175,14 @@ def test_costmap_cache_follows_maps_and_models(store, model_dirs):  # noqa: F811
     assert info.id == Store.costmap_id(map_id, ref) and store.find_costmap(map_id, ref).id == info.id
     assert info.stats["unknown_fraction"] == pytest.approx(1 / 12) and info.stats["mean"] == 2.5
     np.testing.assert_array_equal(store.load_costmap(info.id), costs)
+    # a layer file changed on disk is read only as what its record says: a header claiming
+    # more is refused before anything of that size is allocated
+    stored = store.costmap_path(info.id)
+    kept = stored.read_bytes()
+    np.save(stored, np.zeros((3, 5), dtype=np.float32))
+    with pytest.raises(FormatError, match=r"its record says \(3, 4\)"):
+        store.load_costmap(info.id)
+    stored.write_bytes(kept)
     store.delete_model_version("spot", int(ref.tag))
     assert store.find_costmap(map_id, ref) is None and not store.costmap_path(info.id).exists()
     with pytest.raises(NotFound):

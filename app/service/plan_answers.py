@@ -12,6 +12,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from app.service.schemas import MultiPlanOut, PlanIn, PlanOut
+from app.store.costmaps import layer_shape
+from costmodel.io.npyfile import read_stored_npy
 from costmodel.io.ros_outputs import PATH_FORMATS
 
 PLAN_OPTIONS = ("method", "objective", "connectivity", "corner_cutting", "unknown_cost", "lethal", "time_limit",
@@ -20,14 +22,20 @@ PLAN_OPTIONS = ("method", "objective", "connectivity", "corner_cutting", "unknow
 
 @dataclass(frozen=True)
 class Target:
-    """One costmap to plan on: its description, where its values are (``[H, W]``, or the
-    ``[K, H, W]`` heading bins of an oriented costmap), where its σ is when the plan has a
-    risk, and the robot the answer names (None: the costmap's)."""
+    """One costmap to plan on: its description, where its values are (``[H, W]``, or with
+    ``oriented`` the ``[K, H, W]`` heading bins), where its σ is when the plan has a risk, and
+    the robot the answer names (None: the costmap's)."""
 
     costmap: dict
     path: str
     sigma_path: str | None
     robot: str | None
+    oriented: bool = False
+
+    @property
+    def shape(self) -> tuple[int, ...]:
+        """The shape of the arrays at ``path`` and ``sigma_path``, as the costmap's record says."""
+        return layer_shape(self.costmap["shape"], self.costmap["headings"], self.oriented)
 
 
 @dataclass(frozen=True)
@@ -81,7 +89,7 @@ def answer(body: PlanIn, loaded: list[Loaded], fmt: str | None = None) -> bytes:
 def answer_from_files(body_json: str, targets: list[Target], fmt: str | None = None) -> bytes:
     """:func:`answer` with each costmap read from its store files (in an OMPL worker process;
     a costmap deleted meanwhile raises FileNotFoundError)."""
-    loaded = [Loaded(target, np.load(target.path, allow_pickle=False),
-                     None if target.sigma_path is None else np.load(target.sigma_path, allow_pickle=False))
+    loaded = [Loaded(target, read_stored_npy(target.path, target.shape),
+                     None if target.sigma_path is None else read_stored_npy(target.sigma_path, target.shape))
               for target in targets]
     return answer(PlanIn.model_validate_json(body_json), loaded, fmt)

@@ -13,6 +13,7 @@ import numpy as np
 from app.files import move_into_place
 from app.refs import BuiltinRef, ModelRef
 from app.store.base import NotFound, Repository, now, sharded
+from costmodel.io.npyfile import read_stored_npy
 
 COSTMAP_LAYERS = ("mean", "sigma")   # a costmap's stored layers: the cost, and an ensemble's σ
 ON_MAP_GRID = "|map-grid"            # cache-key suffix of a resampled costmap moved back to its map's grid
@@ -47,6 +48,16 @@ class CostmapRecord:
     def to_dict(self) -> dict:
         """The record as JSON (as stored)."""
         return {**asdict(self), "layers": list(self.layers)}
+
+    def layer_shape(self, oriented: bool = False) -> tuple[int, ...]:
+        """The shape of a stored layer (:func:`layer_shape`)."""
+        return layer_shape(self.shape, self.headings, oriented)
+
+
+def layer_shape(shape: list[int], headings: int, oriented: bool) -> tuple[int, ...]:
+    """A stored costmap layer's array shape: ``shape`` [H, W], or with ``oriented`` its heading
+    bins ``[headings, H, W]`` — what reading it back checks (``read_stored_npy``)."""
+    return (int(headings), *map(int, shape)) if oriented else tuple(map(int, shape))
 
 
 class CostmapRepository(Repository):
@@ -131,9 +142,9 @@ class CostmapRepository(Repository):
 
     def load_costmap(self, costmap_id: str, layer: str = "mean", *, oriented: bool = False) -> np.ndarray:
         """A costmap layer's values (``oriented``: its ``[K, H, W]`` heading bins)."""
-        self.get_costmap(costmap_id)
+        record = self.get_costmap(costmap_id)
         try:
-            return np.load(self.costmap_path(costmap_id, layer, oriented=oriented), allow_pickle=False)
+            return read_stored_npy(self.costmap_path(costmap_id, layer, oriented=oriented), record.layer_shape(oriented))
         except FileNotFoundError:
             raise NotFound(f"no costmap {costmap_id!r}") from None
 

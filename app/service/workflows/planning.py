@@ -32,7 +32,7 @@ def target_of(ctx: Context, costmap: dict, robot: str | None, body: PlanIn) -> T
                               f"has none (a single network: σ comes from an ensemble, jobs' ensemble >= 2); "
                               f"give risk 0")
         sigma = str(ctx.store.costmap_path(costmap["id"], "sigma", oriented=oriented))
-    return Target(costmap, str(ctx.store.costmap_path(costmap["id"], oriented=oriented)), sigma, robot)
+    return Target(costmap, str(ctx.store.costmap_path(costmap["id"], oriented=oriented)), sigma, robot, oriented)
 
 
 def targets_of(ctx: Context, body: PlanIn) -> list[Target]:
@@ -58,7 +58,6 @@ def plan_or_prepare(ctx: Context, body: PlanIn, fmt: str | None) -> bytes | tupl
 
 def load(ctx: Context, target: Target) -> Loaded:
     """A target's values from the scorer's caches."""
-    info = target.costmap
-    oriented = info["headings"] > 1
-    sigma = ctx.scorer.array(info["id"], "sigma", oriented=oriented) if target.sigma_path is not None else None
-    return Loaded(target, ctx.scorer.array(info["id"], oriented=oriented), sigma)
+    costmap_id, oriented = target.costmap["id"], target.oriented
+    sigma = ctx.scorer.array(costmap_id, "sigma", oriented=oriented) if target.sigma_path is not None else None
+    return Loaded(target, ctx.scorer.array(costmap_id, oriented=oriented), sigma)
