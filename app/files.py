@@ -16,7 +16,6 @@ import struct
 import tempfile
 from pathlib import Path
 
-from costmodel.io.atomic import temp_file
 from costmodel.core.errors import FormatError
 from costmodel.io.importers.sniff import HDF5_SIGNATURE, HEAD_BYTES, describe
 
@@ -30,11 +29,6 @@ def sha256_file(path: Path) -> str:
         for chunk in iter(lambda: handle.read(CHUNK), b""):
             digest.update(chunk)
     return digest.hexdigest()
-
-
-def temp_path(directory: Path, suffix: str = "") -> Path:
-    """A fresh empty file in ``directory`` (the caller moves or deletes it)."""
-    return temp_file(directory, suffix=suffix)
 
 
 def temp_dir(directory: Path) -> Path:

@@ -9,7 +9,7 @@ the robot's profile does not change a queued job.
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass, field, fields, replace
 from typing import Any
 
 
@@ -63,4 +63,4 @@ class JobSpec:
 
     def with_datasets(self, datasets: list[str]) -> JobSpec:
         """This spec reading ``datasets`` (a seed job, once its runs are stored)."""
-        return JobSpec.from_dict({**self.to_dict(), "datasets": list(datasets)})
+        return replace(self, datasets=list(datasets))

@@ -170,13 +170,14 @@ def train_models(settings: Settings, cache: Path | None, log) -> dict:
     import costmodel
     from costmodel.model.ensemble import train_ensemble
     from costmodel.experiments.pools import source_digest
+    from costmodel.experiments.tasks import training_digest
     from costmodel.core.robots import get_robot
     from costmodel.model.samples import extract_samples
     from costmodel.learn.training import TRAIN_OPTIONS
 
     package = ROOT / "costmodel"
-    code = source_digest([package / name for name in ("learn/training.py", "model/network.py", "model/samples.py", "model/features.py",
-                                                       "model/cost_model.py", "model/dense.py", "model/artifact.py", "model/ensemble.py")])
+    # what a trained model depends on (the experiments' digest), and the costmap scoring the bench uses
+    code = training_digest() + source_digest([package / name for name in ("model/dense.py", "model/artifact.py")])
     defaults = {name: p.default for name, p in inspect.signature(costmodel.train).parameters.items()
                 if p.default is not inspect.Parameter.empty}
     runs = {robot: training_runs(robot, settings) for robot in sorted({robot for robot, _ in settings.cases})}

@@ -9,7 +9,7 @@ import numpy as np
 
 from planner.errors import PlanningError
 from planner.grid import Grid, as_cell, prepare
-from planner.methods import SearchOptions, get_method
+from planner.methods import SearchOptions, get_method, oriented_method_names
 from planner.objectives import get_objective
 from planner.path import PlannedPath
 
@@ -67,8 +67,8 @@ def plan(costmap: np.ndarray, start: tuple[int, int], goal: tuple[int, int], *,
     grid = prepare(costmap, unknown_cost=unknown_cost, lethal=lethal, sigma=sigma, risk=risk)
     if grid.headings is not None and not planner_method.oriented:
         raise PlanningError(f"{method} takes an unoriented [H, W] costmap; this one is oriented "
-                            f"{np.shape(costmap)} (its state has no heading): plan it with astar or dijkstra, "
-                            "or pass one heading's layer")
+                            f"{np.shape(costmap)} (its state has no heading): plan it with "
+                            f"{' or '.join(oriented_method_names())}, or pass one heading's layer")
     start = as_cell("start", start, grid.shape)
     goal = as_cell("goal", goal, grid.shape)
     for name, cell in (("start", start), ("goal", goal)):

@@ -33,7 +33,7 @@ def wait_state(jobs: Jobs, job_id: str, states: set[str], timeout_s: float = 120
         if job.state in states:
             return job
         time.sleep(0.1)
-    raise AssertionError(f"job {job_id} stayed {jobs.get(job_id)['state']}")
+    raise AssertionError(f"job {job_id} stayed {jobs.get(job_id).state}")
 
 
 def test_attempts_fence_stale_workers(jobs):

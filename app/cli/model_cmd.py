@@ -7,8 +7,10 @@ from pathlib import Path
 
 from app.cli.common import parse_csv_list, print_json
 from app.cli.robot_cmd import add_profiles_option, robot_profile
+from costmodel.io import ros_outputs
+from costmodel.io.ros_outputs import SIGMA_LAYER_FORMATS
 
-COSTMAP_FORMATS = ("npy", "grid_map", "grid_map_ros1", "nav2_costmap", "occupancy_grid", "mcap")
+COSTMAP_FORMATS = ("npy", *ros_outputs.COSTMAP_FORMATS, "mcap")
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -351,7 +353,6 @@ def inflation_radius(option: str | None, model) -> float | None:
     return min(profile["footprint"]) / 2.0
 
 
-SIGMA_LAYER_FORMATS = ("grid_map", "grid_map_ros1", "mcap")   # formats with a cost_sigma layer beside cost
 
 
 def write_costmap(path: Path, fmt: str, costs, grid, *, free: float, lethal: float,

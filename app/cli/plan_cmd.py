@@ -7,8 +7,10 @@ import argparse
 
 from app.cli.common import print_json
 from costmodel.core.errors import TerrexError
+from costmodel.io import ros_outputs
 from planner.objectives import OBJECTIVES  # numpy-only: `terrex --help` loads no search code
-PATH_FORMATS = ("path", "path_ros1", "mcap")
+
+PATH_FORMATS = (*ros_outputs.PATH_FORMATS, "mcap")
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -190,15 +192,12 @@ def plan_command(args: argparse.Namespace) -> int:
     return 0
 
 
-
-
 def write_path(out: str, fmt: str, xy, yaw, grid, costmap) -> None:
     """The path (poses ``xy`` m, headings ``yaw``) as nav_msgs/Path JSON or, for ``mcap``, a
     ROS 2 bag with the map, the costmap and the path."""
     import json
     from pathlib import Path
 
-    from costmodel.io import ros_outputs
 
     target = Path(out)
     target.parent.mkdir(parents=True, exist_ok=True)
@@ -209,5 +208,3 @@ def write_path(out: str, fmt: str, xy, yaw, grid, costmap) -> None:
         return
     message = ros_outputs.path_message(xy, yaw, grid.frame, ros=1 if fmt == "path_ros1" else 2)
     target.write_text(json.dumps(message, separators=(",", ":")) + "\n", encoding="utf-8")
-
-

@@ -14,7 +14,6 @@ import numpy as np
 from app.service.schemas import MultiPlanOut, PlanIn, PlanOut
 from app.store.costmaps import layer_shape
 from costmodel.io.npyfile import read_stored_npy
-from costmodel.io.ros_outputs import PATH_FORMATS
 
 PLAN_OPTIONS = ("method", "objective", "connectivity", "corner_cutting", "unknown_cost", "lethal", "time_limit",
                 "seed")
@@ -69,7 +68,7 @@ def plan_on(costmap: dict, costs: np.ndarray, sigma: np.ndarray | None, body: Pl
 
 def answer(body: PlanIn, loaded: list[Loaded], fmt: str | None = None) -> bytes:
     """The JSON answer: one plan (PlanOut), or one per robot (MultiPlanOut) for ``robots``;
-    with ``fmt`` (:data:`PATH_FORMATS`) the one plan's path as a ``nav_msgs/Path`` (ROS 2 or
+    with ``fmt`` (``costmodel.io.ros_outputs.PATH_FORMATS``) the one plan's path as a ``nav_msgs/Path`` (ROS 2 or
     ROS 1 field names; headings from the path's direction; no poses when no path was found)."""
     from costmodel.io import ros_outputs
 

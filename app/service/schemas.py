@@ -16,7 +16,7 @@ from app.jobs import JobRecord
 from app.refs import ALIAS_PATTERN, BUILTIN_PATTERN, NAME_PATTERN
 from app.store import AliasRecord, DatasetRecord, MapRecord, ModelRecord, ModelVersionRecord
 from costmodel import COST_METHODS
-from costmodel.learn.recipe import DEFAULT_RECIPE, LOSSES
+from costmodel.learn.recipe import DEFAULT_RECIPE, FALLBACKS, LOSSES
 from planner.objectives import OBJECTIVES
 
 Sha256 = Annotated[str, Field(pattern=r"^[0-9a-f]{64}$", description="sha256 hex id")]
@@ -379,7 +379,7 @@ class JobIn(Strict):
                                                   "(the best epoch kept); 0: every epoch")
     augmentation: bool = Field(DEFAULT_RECIPE.augmentation is not None,
                                description="train: mirrored/rotated windows (the robot's symmetries)")
-    fallback: Literal["constant", "shrink", "none"] = Field(
+    fallback: Literal[(*FALLBACKS, "none")] = Field(  # type: ignore[valid-type]
         DEFAULT_RECIPE.fallback or "none", description="train: toward the constant when the validation terrains "
                                                        "say so")
     val_fraction: Annotated[float, Field(ge=0, lt=1, allow_inf_nan=False)] = Field(

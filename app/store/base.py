@@ -15,8 +15,9 @@ from pathlib import Path
 from typing import Any
 
 from app.db import Database
-from app.files import temp_dir, temp_path
+from app.files import temp_dir
 from costmodel.core.errors import TerrexError
+from costmodel.io.atomic import temp_file
 
 
 class NotFound(TerrexError):
@@ -68,7 +69,7 @@ class Repository:
 
     def temp_file(self, suffix: str = "") -> Path:
         """A fresh file under ``tmp/`` for an upload in flight."""
-        return temp_path(self.tmp, suffix)
+        return temp_file(self.tmp, suffix=suffix)
 
     def temp_folder(self) -> Path:
         """A fresh folder under ``tmp/``."""

@@ -75,7 +75,13 @@ def _registry() -> dict[str, PlannerMethod]:
 
 def method_names() -> tuple[str, ...]:
     """Every registered method's name: the grid methods first, then the rest in name order."""
-    return tuple(sorted(_registry(), key=lambda name: (get_method(name).continuous, name)))
+    methods = _registry()
+    return tuple(sorted(methods, key=lambda name: (methods[name].continuous, name)))
+
+
+def oriented_method_names() -> tuple[str, ...]:
+    """The methods that plan on a costmap's heading bins (``oriented``), in :func:`method_names` order."""
+    return tuple(name for name in method_names() if _registry()[name].oriented)
 
 
 def get_method(name: str) -> PlannerMethod:

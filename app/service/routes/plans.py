@@ -15,7 +15,8 @@ from fastapi import APIRouter, Depends, Query, Request, Response
 
 from app.service.bodies import json_body_schema, parse_json
 from app.service.context import Context, get_context
-from app.service.plan_answers import PATH_FORMATS, answer_from_files
+from app.service.plan_answers import answer_from_files
+from costmodel.io.ros_outputs import PATH_FORMATS
 from app.service.problems import unsupported_media_type
 from app.service.schemas import MultiPlanOut, PlanIn, PlanOut
 from app.service.uploads import is_json_type, media_type

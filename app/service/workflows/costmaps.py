@@ -23,12 +23,11 @@ from app.store import CostmapRecord, MapRecord
 from costmodel import TerrainMap
 from costmodel.core.budget import BudgetError, check_output_values
 from costmodel.core.errors import TerrexError
-from costmodel.io.ros_outputs import COSTMAP_FORMATS
+from costmodel.io.ros_outputs import COSTMAP_FORMATS, SIGMA_LAYER_FORMATS
 
 FORMATS = ("json", "npy", "png", *COSTMAP_FORMATS, "mcap")
 ALL_HEADINGS = ("npy",)                               # formats that hold [K, H, W]
 SIGMA_LAYER = ("json", "npy", "png")                   # formats that give the σ layer on its own
-SIGMA_BESIDE = ("grid_map", "grid_map_ros1", "mcap")   # formats that carry σ as a cost_sigma layer
 MESSAGES = {"occupancy_grid": "a nav_msgs/OccupancyGrid", "nav2_costmap": "a nav2_msgs/Costmap",
             "grid_map": "a grid_map_msgs/GridMap", "grid_map_ros1": "a grid_map_msgs/GridMap", "mcap": "a ROS 2 bag"}
 
@@ -121,7 +120,7 @@ def check_request(info: CostmapRecord, fmt: str, layer: str, heading: str | int)
         raise TerrexError(f"costmap {info.id} has no sigma layer: model {info.model} is a single network "
                           f"(σ comes from an ensemble)")
     if layer == "sigma" and fmt not in SIGMA_LAYER:
-        beside = " (it carries σ as its cost_sigma layer)" if fmt in SIGMA_BESIDE else ""
+        beside = " (it carries σ as its cost_sigma layer)" if fmt in SIGMA_LAYER_FORMATS else ""
         raise TerrexError(f"format={fmt}: {MESSAGES[fmt]} holds the cost (layer=mean){beside}; ask for the "
                           f"sigma layer as json, npy or png")
     if heading == "all" and fmt not in ALL_HEADINGS:

@@ -14,7 +14,7 @@ from app.service.plan_answers import Loaded, Target, answer
 from app.service.schemas import PlanIn
 from app.service.workflows.costmaps import costmap_for, describe, map_id_of, scoring_ref
 from costmodel.core.errors import TerrexError
-from planner.methods import get_method
+from planner.methods import get_method, oriented_method_names
 
 
 def target_of(ctx: Context, costmap: dict, robot: str | None, body: PlanIn) -> Target:
@@ -24,7 +24,7 @@ def target_of(ctx: Context, costmap: dict, robot: str | None, body: PlanIn) -> T
     if oriented and not get_method(body.method).oriented:
         raise TerrexError(f"method {body.method} takes an unoriented costmap, and costmap "
                           f"{costmap['id']} of {costmap['model']} has {costmap['headings']} heading bins (their "
-                          f"state has no heading): plan it with astar or dijkstra")
+                          f"state has no heading): plan it with {' or '.join(oriented_method_names())}")
     sigma = None
     if body.risk > 0:
         if "sigma" not in costmap["layers"]:
