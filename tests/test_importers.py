@@ -15,7 +15,7 @@ from conftest import shared_data
 from costmodel.core.budget import BudgetError
 from costmodel.core.errors import FormatError, MapError, TerrexError
 from costmodel.io.importers import (bin_max, gridmap_from_bag, gridmap_from_json, heightmap_from_png, import_map,
-                                 pointcloud_to_map, read_pcd, resample_max)
+                                 pointcloud_to_map, read_map_source, read_pcd, resample_max)
 from costmodel.io.importers.gridmap import message_to_dict
 from costmodel.io.importers.pointcloud import lzf_decompress
 from costmodel.core.terrain_map import TerrainMap
@@ -354,6 +354,10 @@ def test_import_map_dispatch_and_errors(tmp_path):
     (tmp_path / "m.json").write_text("{not json")
     with pytest.raises(FormatError, match="m.json: not valid JSON"):
         import_map(tmp_path / "m.json")
+    (tmp_path / "deep.json").write_text("[" * 200_000)      # a RecursionError in json, a FormatError here
+    for read in (import_map, read_map_source):
+        with pytest.raises(FormatError, match="deep.json: JSON nested deeper than"):
+            read(tmp_path / "deep.json")
 
 
 def assert_same_map(a: TerrainMap, b: TerrainMap) -> None:

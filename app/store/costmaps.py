@@ -144,7 +144,8 @@ class CostmapRepository(Repository):
         """A costmap layer's values (``oriented``: its ``[K, H, W]`` heading bins)."""
         record = self.get_costmap(costmap_id)
         try:
-            return read_stored_npy(self.costmap_path(costmap_id, layer, oriented=oriented), record.layer_shape(oriented))
+            path = self.costmap_path(costmap_id, layer, oriented=oriented)
+            return read_stored_npy(path, record.layer_shape(oriented))
         except FileNotFoundError:
             raise NotFound(f"no costmap {costmap_id!r}") from None
 

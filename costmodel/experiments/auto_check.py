@@ -25,8 +25,8 @@ from costmodel.experiments.pools import DEFAULT_CACHE, load_runs
 from costmodel.experiments.protocols import get_protocol
 from costmodel.experiments.scenarios import draw_scenarios
 from costmodel.experiments.tasks import model_dir
-from costmodel.learn.transfer import DEFAULT_FOLDS, DIRECT, decide, fold_splits, make_student
-from costmodel.learn.transfer.selection import decide_folds, fold_evidence, pool
+from costmodel.learn.transfer import DEFAULT_FOLDS, DIRECT, TRANSFER_OPTIONS, decide, fold_splits, make_student
+from costmodel.learn.transfer.selection import MARGIN, decide_folds, fold_evidence, pool
 
 # "sequential": the rule of costmodel.learn.transfer.selection (fold 0's screen, then its best transfer
 # confirmed on the pooled folds); otherwise the best of all candidates pooled over every fold
@@ -37,7 +37,8 @@ RULES = {"p95": {"confidence": 0.95, "min_blocks": 8, "margin": 0.0, "folds": DE
          "p95-margin15": {"confidence": 0.95, "min_blocks": 8, "margin": 0.15, "folds": DEFAULT_FOLDS},
          "p95-fold0": {"confidence": 0.95, "min_blocks": 8, "margin": 0.0, "folds": 1},
          "p99-fold0": {"confidence": 0.99, "min_blocks": 8, "margin": 0.0, "folds": 1},
-         "sequential-p95-margin10 (the rule)": {"confidence": 0.95, "min_blocks": 8, "margin": 0.10,
+         "sequential-p95-margin10 (the rule)": {"confidence": TRANSFER_OPTIONS["confidence"],
+                                                "min_blocks": TRANSFER_OPTIONS["min_blocks"], "margin": MARGIN,
                                                 "folds": DEFAULT_FOLDS, "sequential": True}}
 
 

@@ -18,6 +18,7 @@ from costmodel.experiments.protocols import Protocol, get_protocol
 from costmodel.experiments.runner import run_tasks
 from costmodel.experiments.scenarios import draw_scenarios
 from costmodel.experiments.tables import HEADERS, column_stats, load_before, summary, write_table_md
+from costmodel.experiments.tasks import RESULT_FILE, model_dir
 
 
 def pools_of(protocol: Protocol, cache: Path, pioneer_data: Path | None) -> dict[str, list[Path]]:
@@ -121,7 +122,7 @@ def run_experiment(name: str, out: str | os.PathLike, *, quick: bool = False, wo
     pools = pools_of(protocol, cache, Path(pioneer_data) if pioneer_data else None)
     scenarios = draw_scenarios(protocol, pools)
     tasks, cases = plan_trainings(protocol, scenarios, cache)
-    cached = sum((cache / "models" / key / "result.json").is_file() for key in tasks)
+    cached = sum((model_dir(cache, key) / RESULT_FILE).is_file() for key in tasks)
     results = run_tasks(tasks, cache, workers=workers, desc=f"{name} trainings", show=show_progress,
                         executor=executor)
     found = outcomes(cases, results, cache, protocol.recipe)

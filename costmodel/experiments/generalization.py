@@ -41,7 +41,7 @@ import numpy as np
 
 from costmodel.experiments.pools import DEFAULT_CACHE, PoolSpec, load_runs, pioneer_files, pool_files
 from costmodel.experiments.runner import run_tasks
-from costmodel.experiments.tasks import model_dir, task_key
+from costmodel.experiments.tasks import RESULT_FILE, model_dir, task_key
 from costmodel.core.run import Run
 from costmodel.learn.training import terrain_of
 
@@ -304,7 +304,7 @@ def run_generalization(out: str | os.PathLike, *, quick: bool = False, workers: 
     runs: dict[Path, Run] = {path: run for paths in datasets.values() for path, run in zip(paths, load_runs(paths))}
     terrains = {path: terrain_of(run) for path, run in runs.items()}
     folds, inner = plan_folds(datasets, terrains, size, cache)
-    cached = sum((model_dir(cache, key) / "result.json").is_file() for key in inner)
+    cached = sum((model_dir(cache, key) / RESULT_FILE).is_file() for key in inner)
     results = run_tasks({key: _task(key, spec) for key, spec in inner.items()}, cache, workers=workers,
                         desc="generalization: inner trainings", show=show_progress)
     for fold in folds:
@@ -312,7 +312,7 @@ def run_generalization(out: str | os.PathLike, *, quick: bool = False, workers: 
                     if run.robot == fold.dataset.robot}
         choose(fold, cache, measured)
     members = member_tasks(folds, size)
-    cached += sum((model_dir(cache, key) / "result.json").is_file() for key in members)
+    cached += sum((model_dir(cache, key) / RESULT_FILE).is_file() for key in members)
     results.update(run_tasks({key: _task(key, spec) for key, spec in members.items()}, cache, workers=workers,
                              desc="generalization: models", show=show_progress))
     found = aggregate(folds, runs, cache, pioneer_data, results)

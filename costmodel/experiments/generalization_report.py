@@ -13,6 +13,7 @@ from costmodel.experiments.generalization import (PIONEER, Fold, Sizes, load_pre
 from costmodel.experiments.geometric import LinearGeometric, pose_features
 from costmodel.experiments.scores import coverage, predictor_scores
 from costmodel.experiments.tasks import model_dir
+from costmodel.io.model_files import CARD_FILE
 from costmodel.core.robots import get_robot
 from costmodel.core.run import Run
 from costmodel.model.samples import (DEFAULT_MAX_UNKNOWN_FRACTION, max_unknown_cells, unknown_counts, window_start,
@@ -104,7 +105,7 @@ def member_record(cache: Path, key: str, result: dict) -> dict:
     the saved card), the epoch kept and the epochs run."""
     import json
 
-    card = json.loads((model_dir(cache, key) / "card.json").read_text())
+    card = json.loads((model_dir(cache, key) / CARD_FILE).read_text())
     fallback = card["training"].get("fallback") or {}
     return {**{name: result[name] for name in ("val", "fallback", "best_epoch", "epochs_run")},
             "alpha": fallback.get("alpha"), "validation_split": card["training"].get("validation_split")}

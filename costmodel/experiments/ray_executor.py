@@ -22,7 +22,7 @@ from concurrent.futures import Executor, Future, InvalidStateError, ThreadPoolEx
 from contextlib import contextmanager
 from pathlib import Path
 
-from costmodel.model.artifact import CARD_FILE, WEIGHTS_FILE
+from costmodel.io.model_files import CARD_FILE, WEIGHTS_FILE
 from costmodel.experiments.tasks import model_dir, write_model_files
 from costmodel.learn.ray_support import MAX_RETRIES, RaySession, connect, import_ray, remote, task_error, task_threads
 

@@ -14,6 +14,7 @@ import numpy as np
 
 from costmodel.experiments.outcomes import Outcome
 from costmodel.experiments.protocols import BASELINE, VARIANTS, Protocol
+from costmodel.learn.transfer import TRANSFER_OPTIONS
 from costmodel.learn.transfer.selection import RULE as AUTO_RULE
 
 OVERALL = "Overall"
@@ -218,7 +219,8 @@ def write_table_md(path: Path, protocol: Protocol, found: list[Outcome], *, quic
               f"its runs' split (held-out terrain; the last fifth of a single run) with early stopping and "
               f"the shrinkage toward the constant decided on the held-out runs; training seed = scenario "
               f"index; test RMSE per pose (Eq. 4). Auto: `costmodel.transfer(frozen=\"auto\")` — {AUTO_RULE} "
-              f"(confidence 0.95, min_blocks 8; docs/transfer.md); never a test run. Mean: the constant baseline — the mean "
+              f"(confidence {TRANSFER_OPTIONS['confidence']:g}, min_blocks {TRANSFER_OPTIONS['min_blocks']}; "
+              f"docs/transfer.md); never a test run. Mean: the constant baseline — the mean "
               f"training target of the student's runs predicted at every test pose "
               f"(`costmodel.experiments.baseline`); a model not below it has learned nothing beyond the "
               f"student's average cost. Before: the previous run's figures (thesis recipe: fixed epochs, "

@@ -31,6 +31,8 @@ from costmodel.core.terrain_map import TerrainMap
 
 COSTMAP_FORMATS = ("grid_map", "grid_map_ros1", "nav2_costmap", "occupancy_grid")
 PATH_FORMATS = ("path", "path_ros1")
+# formats that carry an ensemble's σ as a cost_sigma layer beside cost (mcap: its GridMap messages)
+SIGMA_LAYER_FORMATS = ("grid_map", "grid_map_ros1", "mcap")
 FREE_COST = 1.0     # the cost of easy terrain (thesis Eq. 6-10): free space
 LETHAL_COST = C_MAX  # the Eq. 9 bound: no learned cost reaches it
 NAV2_FREE, NAV2_MAX_COST, NAV2_INSCRIBED, NAV2_LETHAL, NAV2_UNKNOWN = 0, 252, 253, 254, 255

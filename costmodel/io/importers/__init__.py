@@ -8,7 +8,6 @@ conversion's conventions.
 
 from __future__ import annotations
 
-import json
 import math
 import os
 from pathlib import Path
@@ -23,13 +22,14 @@ from costmodel.io.importers.heightmap import heightmap_from_png
 from costmodel.io.importers.native import is_native_map, native_map, native_map_from_json
 from costmodel.io.importers.pointcloud import pointcloud_to_map, read_pcd
 from costmodel.io.importers.sniff import FORMAT_SUFFIXES, SUFFIX_FORMATS, read_head, sniff
+from costmodel.io.json_input import parse_json
 from costmodel.io.npyfile import read_npy
 from costmodel.core.robots import DEFAULT_RESOLUTION
 from costmodel.core.run import Run
 from costmodel.core.terrain_map import TerrainMap
 
 FORMATS = tuple(FORMAT_SUFFIXES)
-SUFFIXES = (".bag", ".json", ".pcd", ".npy", ".png", ".h5", ".hdf5")
+SUFFIXES = tuple(SUFFIX_FORMATS)
 
 
 def map_format(path: str | os.PathLike) -> str:
@@ -127,12 +127,10 @@ def map_from_json(payload: object) -> TerrainMap:
                       "or a grid_map_msgs/GridMap message")
 
 
-def _read_json(path: Path) -> dict:
-    try:
-        message = json.loads(path.read_text(encoding="utf-8"))
-    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise FormatError(f"not valid JSON ({exc})") from None
-    return message
+def _read_json(path: Path) -> object:
+    """The JSON value of ``path`` (``parse_json``: a FormatError naming it for invalid or too
+    deeply nested JSON, never a RecursionError)."""
+    return parse_json(path.read_bytes(), str(path))
 
 
 def _check_points_shape(shape: tuple[int, ...]) -> None:

@@ -37,12 +37,12 @@ from costmodel.learn.transfer.student_network import teacher_reference
 from costmodel.learn.transfer.variants import DIRECT, Student
 
 # The relative validation gain a transfer needs besides the bootstrap (see decide): held-out runs of the
-# student's own terrain overstate a small gain (docs/transfer.md, "Why a 10 % margin").
+# student's own terrain overstate a small gain (docs/transfer.md, "Why this rule").
 MARGIN = 0.10
-RULE = ("fold 0's best transfer (lowest RMSE on its held-out runs) if it is at least 10 % below direct's there "
-        "and, with direct and it trained on the other cross-fitting folds, its RMSE over the held-out poses of "
-        "all folds is at least 10 % below direct's and below it with two-level (run, block) bootstrap "
-        "probability >= confidence over at least min_blocks blocks; else direct (negative transfer); every "
+RULE = (f"fold 0's best transfer (lowest RMSE on its held-out runs) if it is at least {MARGIN * 100:g} % below "
+        f"direct's there and, with direct and it trained on the other cross-fitting folds, its RMSE over the "
+        f"held-out poses of all folds is at least {MARGIN * 100:g} % below direct's and below it with two-level "
+        "(run, block) bootstrap probability >= confidence over at least min_blocks blocks; else direct (negative transfer); every "
         "candidate of a fold trained on its fit runs with the same recipe; the model returned is fold 0's")
 # per fold: (predictions by candidate, measured cost, validation run of each pose, block of each pose)
 FoldEvidence = tuple[dict[str, np.ndarray], np.ndarray, np.ndarray, np.ndarray]
