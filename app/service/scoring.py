@@ -207,9 +207,10 @@ class Scorer:
         on the model's grid or, with ``resample_back``, on the map's (``Store.add_costmap``)."""
         from costmodel.core.resample import same_resolution
 
-        terrain_info = self.store.get_map(map_id)
-        resampled = not same_resolution(terrain_info.resolution, self.resolution(ref), resolution_tolerance(ref))
-        key = cache_key(ref, resample_back and resampled)
+        # only a resampled-back costmap's cache key depends on the grids (a cache hit reads no card)
+        back = resample_back and not same_resolution(self.store.get_map(map_id).resolution, self.resolution(ref),
+                                                     resolution_tolerance(ref))
+        key = cache_key(ref, back)
         info = self.store.find_costmap(map_id, key)
         if info is not None:
             return info, True
@@ -219,6 +220,7 @@ class Scorer:
                 return info, True
             terrain = self.terrain(map_id)
             model = self.model(ref)
+            resampled = not same_resolution(terrain.resolution, model.resolution, resolution_tolerance(model))
             start = time.perf_counter()
             scored = score_map(model, terrain, resample_back=resample_back)
             seconds = time.perf_counter() - start
