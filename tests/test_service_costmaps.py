@@ -4,13 +4,12 @@ builtin:geometric, heading bins (min, a bin, all), maps at another resolution th
 
 from __future__ import annotations
 
-import io
 import json
 
 import numpy as np
 import pytest
 from test_service import assert_problem
-from test_service_harness import Server, client, map_json, sim_run_files  # noqa: F401
+from test_service_harness import Server, client, map_json, npy, sim_run_files  # noqa: F401
 
 from costmodel import read_map
 from costmodel.model.geometric import GeometricModel
@@ -32,11 +31,6 @@ def spot_map(sim_run_files):  # noqa: F811
     """A simulated terrain cut to 120 x 140 cells (keeps 16 heading bins quick)."""
     terrain = read_map(sim_run_files["spot"][0])
     return terrain.layer("elevation")[:120, :140].copy()
-
-
-def npy(response) -> np.ndarray:
-    assert response.status_code == 200, response.text
-    return np.load(io.BytesIO(response.content), allow_pickle=False)
 
 
 def post_map(client, elevation, resolution=0.075) -> str:  # noqa: F811

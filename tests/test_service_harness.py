@@ -4,6 +4,7 @@ too), driven over HTTP with httpx, and the service tests' shared fixtures (no te
 
 from __future__ import annotations
 
+import io
 import json
 import sys
 import time
@@ -30,6 +31,12 @@ def wait_for_job(client: httpx.Client, location: str, timeout_s: float = 300.0,
             return job
         time.sleep(0.2)
     raise AssertionError(f"job {location} did not reach {states} in {timeout_s} s: {job}")
+
+
+def npy(response: httpx.Response) -> np.ndarray:
+    """The array of a 200 answer in .npy format."""
+    assert response.status_code == 200, response.text
+    return np.load(io.BytesIO(response.content), allow_pickle=False)
 
 
 def map_json(elevation: np.ndarray, resolution: float = 0.075, **layers: np.ndarray) -> dict:

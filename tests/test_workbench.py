@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import base64
 import gzip
-import io
 import json
 import os
 import re
@@ -21,7 +20,7 @@ import numpy as np
 import pytest
 
 from browser import DESKTOP, PHONE, Browser, browser_paths
-from test_service_harness import Server, map_json, model_dirs, sim_run_files, upload_model  # noqa: F401
+from test_service_harness import Server, map_json, model_dirs, npy, sim_run_files, upload_model  # noqa: F401
 
 FIGURES = os.environ.get("TERREX_WORKBENCH_FIGURES")
 PAGE_WEIGHT_LIMIT = 300 * 1024  # bytes, gzip-compressed, libraries included
@@ -35,11 +34,6 @@ def bump_map(size: int = 64) -> dict:
     centre = size * 0.075 / 2
     z = 0.3 * np.exp(-((x - centre) ** 2 + (y - centre) ** 2) / 0.5)
     return map_json(z, a=np.zeros_like(z), b=np.zeros_like(z))
-
-
-def npy(response: httpx.Response) -> np.ndarray:
-    assert response.status_code == 200, response.text
-    return np.load(io.BytesIO(response.content), allow_pickle=False)
 
 
 @pytest.fixture(scope="module")
