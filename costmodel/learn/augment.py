@@ -16,7 +16,14 @@ the features of the mirrored cells are the mirrored features with signs changed 
 * flip of y (rows reversed):    ``dx → dx``, ``dy → -dy``, ``dxy → -dxy``;
 * transposition (x ↔ y):        ``dx ↔ dy``, ``dxy → dxy``;
 
-other layers (colour) are only moved. For even windows the pose's cell is not the window's
+other layers (colour) are only moved. A heading θ (radians from +x, counter-clockwise) that
+the window is scored at — a heading-aware model's (``costmodel.model.fourier``) — moves with
+its window: its direction ``(cos θ, sin θ)`` transforms like the slope ``(dx, dy)``, so
+
+* flip of x: θ → π − θ;   flip of y: θ → −θ;   transposition: θ → π/2 − θ
+
+(:func:`transform_yaw`, applied in the same order as the window's: transposition first).
+For even windows the pose's cell is not the window's
 centre (``costmodel.model.samples``: the upper-right of the four middle cells), so a mirrored
 window is centred half a cell to either side of the original: a shift of 3.75 cm at
 0.075 m, well inside the uncertainty of where in its cell a pose lies.
@@ -24,6 +31,7 @@ window is centred half a cell to either side of the original: a shift of 3.75 cm
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
 import torch
@@ -70,13 +78,41 @@ def transform(x: torch.Tensor, channels: Sequence[str], transpose: bool, flip_x:
     return y * sign.view(1, -1, 1, 1)
 
 
+def transform_yaw(yaw: torch.Tensor, transpose: bool, flip_x: bool, flip_y: bool) -> torch.Tensor:
+    """Headings ``yaw`` (radians) of windows transformed as :func:`transform` transforms them:
+    transposed (θ → π/2 − θ), then flipped along x (θ → π − θ) and y (θ → −θ)."""
+    out = yaw.clone()
+    if transpose:
+        out = math.pi / 2 - out
+    if flip_x:
+        out = math.pi - out
+    if flip_y:
+        out = -out
+    return out
+
+
+def _elements(count: int, group: str, generator: torch.Generator) -> torch.Tensor:
+    """An element index of ``group`` per window, drawn uniformly."""
+    return torch.randint(len(GROUPS[group]), (count,), generator=generator)
+
+
 def augment(x: torch.Tensor, channels: Sequence[str], group: str, generator: torch.Generator) -> torch.Tensor:
     """Each window of ``x`` under an element of ``group`` drawn uniformly (``generator``)."""
+    return augment_with_yaw(x, None, channels, group, generator)[0]
+
+
+def augment_with_yaw(x: torch.Tensor, yaw: torch.Tensor | None, channels: Sequence[str], group: str,
+                     generator: torch.Generator) -> tuple[torch.Tensor, torch.Tensor | None]:
+    """:func:`augment`, each window's heading ``yaw`` ``[N]`` (radians; None: none) moved with
+    it (:func:`transform_yaw`); the same draws as :func:`augment` for the same generator."""
     elements = GROUPS[group]
-    choice = torch.randint(len(elements), (x.shape[0],), generator=generator)
+    choice = _elements(x.shape[0], group, generator)
     out = x.clone()
+    turned = None if yaw is None else yaw.clone()
     for index, element in enumerate(elements[1:], start=1):
         where = choice == index
         if where.any():
             out[where] = transform(x[where], channels, *element)
-    return out
+            if turned is not None and yaw is not None:
+                turned[where] = transform_yaw(yaw[where], *element)
+    return out, turned

@@ -18,6 +18,7 @@ import math
 import os
 import struct
 from pathlib import Path
+from typing import cast
 
 import torch
 from safetensors import SafetensorError
@@ -28,7 +29,8 @@ from costmodel.io.atomic import write_atomically
 from costmodel.core.errors import MapError, ModelError
 from costmodel.model.features import ELEVATION_FEATURES, FEATURES_ID, feature_channels, normalisation
 from costmodel.io.json_input import parse_json
-from costmodel.model.network import ARCHITECTURE_ID, LAYERS, Architecture, CostNet, check_window
+from costmodel.model.fourier import FOURIER_ID, FOURIER_OUTPUT, FourierArchitecture, FourierNet
+from costmodel.model.network import ARCHITECTURE_ID, LAYERS, Architecture, CostNet, TrunkNet, check_window
 from costmodel.model.oriented import DEFAULT_HEADINGS, MAX_HEADINGS
 from costmodel.core.robots import check_frame
 from costmodel.core.terrain_map import MAX_RESOLUTION, MIN_RESOLUTION, check_name
@@ -49,11 +51,16 @@ MAX_FEATURES = len(ELEVATION_FEATURES) * MAX_CHANNELS   # an adapter's output ch
 MAX_SCALE = 1e6
 MAX_VERSION = 2**31 - 1
 MAX_HEADER_BYTES = 1024 * 1024   # a safetensors header of this network holds ~20 entries (~2 KB)
+# the architectures a card may name: id → (widths, network, output formula)
+ARCHITECTURES: dict[str, tuple[type[Architecture], type[TrunkNet], str]] = {
+    ARCHITECTURE_ID: (Architecture, CostNet, "c_max*tanh(exp(z)/c_max)"),
+    FOURIER_ID: (FourierArchitecture, FourierNet, FOURIER_OUTPUT),
+}
 SAFETENSORS_DTYPES = {torch.float32: "F32", torch.float64: "F64", torch.float16: "F16", torch.bfloat16: "BF16",
                       torch.int64: "I64", torch.int32: "I32"}
 
 
-def weights_bytes(network: CostNet) -> bytes:
+def weights_bytes(network: TrunkNet) -> bytes:
     """The network's state as safetensors bytes (deterministic for equal weights)."""
     return save_safetensors({name: tensor.detach().cpu().contiguous() for name, tensor in network.state_dict().items()})
 
@@ -93,9 +100,10 @@ def validate_card(card: object) -> dict:
         raise ModelError(f"not a Terrex model card (format {card['format']!r} version {card['format_version']!r}; "
                          f"expected {CARD_FORMAT!r} version {CARD_FORMAT_VERSION})")
     architecture = card["architecture"]
-    if architecture.get("id") != ARCHITECTURE_ID:
-        raise ModelError(f"unknown architecture id {architecture.get('id')!r} (this Terrex knows {ARCHITECTURE_ID!r})")
-    Architecture.from_dict(architecture.get("layers"))
+    if architecture.get("id") not in ARCHITECTURES:
+        raise ModelError(f"unknown architecture id {architecture.get('id')!r} "
+                         f"(this Terrex knows {', '.join(map(repr, ARCHITECTURES))})")
+    widths = architecture_of(card)
     channels = card["channels"]
     if not channels or not all(isinstance(name, str) for name in channels):
         raise ModelError("model card channels must be a non-empty list of layer names")
@@ -108,6 +116,9 @@ def validate_card(card: object) -> dict:
         raise ModelError(str(exc)) from None
     _number(card, "version", 1, MAX_VERSION)
     check_window(card["window"])
+    if isinstance(widths, FourierArchitecture) and card["window"] < widths.min_window():
+        raise ModelError(f"model card window {card['window']} is too narrow for {widths.sectors} sectors "
+                         f"(at least {widths.min_window()} cells)")
     _number(card, "resolution", MIN_RESOLUTION, MAX_RESOLUTION)
     _number(card, "max_unknown_fraction", 0.0, 1.0)
     norm = card["normalisation"]
@@ -129,15 +140,28 @@ def validate_card(card: object) -> dict:
 
 def window_geometry(card: dict) -> tuple[str, int, int]:
     """``(window_frame, window_ahead, headings)`` of a card; cards without them (older ones)
-    are map-frame models with one heading bin. A clear ModelError for values that do not fit."""
+    are map-frame models with one heading bin. A ``terrex-fourier-v1`` model's windows are on
+    the map's grid and its costmaps have ``headings`` bins (default :data:`DEFAULT_HEADINGS`).
+    A clear ModelError for values that do not fit."""
+    fourier = card["architecture"].get("id") == FOURIER_ID
     frame, ahead = card.get("window_frame", "map"), card.get("window_ahead", 0)
-    headings = card.get("headings", 1 if frame == "map" else DEFAULT_HEADINGS)
+    headings = card.get("headings", 1 if frame == "map" and not fourier else DEFAULT_HEADINGS)
     check_frame(frame, ahead, card["window"])
     if isinstance(headings, bool) or not isinstance(headings, int) or not 1 <= headings <= MAX_HEADINGS:
         raise ModelError(f"model card headings must be an integer in 1..{MAX_HEADINGS}, got {headings!r}")
-    if frame == "map" and headings != 1:
+    if fourier and frame != "map":
+        raise ModelError(f"a {FOURIER_ID} model sees every heading from map-frame windows: its card's "
+                         "window_frame must be 'map'")
+    if frame == "map" and headings != 1 and not fourier:
         raise ModelError("a map-frame model's costs do not depend on the heading: its card's headings must be 1")
     return frame, ahead, headings
+
+
+def architecture_of(card: dict) -> Architecture:
+    """The widths a card's ``architecture`` declares, as its id's dataclass (bounded:
+    ``costmodel.model.network``, ``costmodel.model.fourier``)."""
+    widths, _, _ = ARCHITECTURES[card["architecture"]["id"]]
+    return widths.from_dict(card["architecture"].get("layers"))
 
 
 MAX_ENSEMBLE_MEMBERS = 64
@@ -149,6 +173,9 @@ def _ensemble_members(card: dict) -> int | None:
     ensemble = card.get("ensemble")
     if ensemble is None:
         return None
+    if card["architecture"]["id"] != ARCHITECTURE_ID:
+        raise ModelError(f"model card ensemble: ensembles of {card['architecture']['id']} networks are not "
+                         "supported yet")
     members = ensemble.get("members") if isinstance(ensemble, dict) else None
     if isinstance(members, bool) or not isinstance(members, int) or not 2 <= members <= MAX_ENSEMBLE_MEMBERS:
         raise ModelError(f"model card ensemble.members must be an integer in 2..{MAX_ENSEMBLE_MEMBERS}")
@@ -182,17 +209,18 @@ def _adapter(card: dict) -> dict | None:
     return adapter
 
 
-def build_network(card: dict, device: str | torch.device = "cpu") -> CostNet:
+def build_network(card: dict, device: str | torch.device = "cpu") -> TrunkNet:
     """The (untrained) network a validated card describes (an ensemble of such networks when
     the card has ``ensemble``); on ``device="meta"`` shapes only, nothing allocated."""
-    architecture = Architecture.from_dict(card["architecture"]["layers"])
+    architecture = architecture_of(card)
+    network_type = ARCHITECTURES[card["architecture"]["id"]][1]
     adapter = _adapter(card)
     members = _ensemble_members(card)
 
-    def single() -> CostNet:
+    def single() -> TrunkNet:
         if adapter is None:
-            return CostNet(feature_channels(card["channels"]), architecture)
-        return CostNet(adapter["to"], architecture, adapter_from=adapter["from"])
+            return network_type(feature_channels(card["channels"]), architecture)
+        return network_type(adapter["to"], architecture, adapter_from=adapter["from"])
 
     if members is not None:
         from costmodel.model.ensemble import EnsembleNet
@@ -230,7 +258,7 @@ def safetensors_header(weights: bytes) -> dict[str, tuple[str, tuple[int, ...]]]
     return tensors
 
 
-def _check_tensors(declared: dict[str, tuple[str, tuple[int, ...]]], network: CostNet) -> None:
+def _check_tensors(declared: dict[str, tuple[str, tuple[int, ...]]], network: torch.nn.Module) -> None:
     """The declared tensors must be exactly ``network``'s (names, dtypes, shapes)."""
     expected = {name: (SAFETENSORS_DTYPES.get(t.dtype, str(t.dtype)), tuple(t.shape))
                 for name, t in network.state_dict().items()}
@@ -245,13 +273,26 @@ def _check_tensors(declared: dict[str, tuple[str, tuple[int, ...]]], network: Co
 
 
 def network_from_bytes(weights: bytes, card: object) -> tuple[CostNet, dict]:
+    """:func:`load_network` of a ``terrex-cnn-v1`` card (what ``CostModel`` scores)."""
+    network, card = load_network(weights, card, (ARCHITECTURE_ID,))
+    return cast(CostNet, network), card
+
+
+def load_network(weights: bytes, card: object, architectures: tuple[str, ...]) -> tuple[torch.nn.Module, dict]:
     """Validate ``card`` and ``weights`` (safetensors bytes) against each other; the loaded
-    network in inference mode and the card. Anything that does not match is a ModelError.
+    network in inference mode and the card. Anything that does not match is a ModelError, so
+    is a card of an architecture not in ``architectures`` (the caller's: ``CostModel`` scores
+    ``terrex-cnn-v1``, ``costmodel.model.heading_model`` ``terrex-fourier-v1``).
 
     Nothing of the size the card or the weights declare is allocated before both are
     checked: the card's bounds, the header's tensor shapes against the card's network
     (built on the meta device), the sha256."""
     card = validate_card(card)
+    if card["architecture"]["id"] not in architectures:
+        raise ModelError(f"model card architecture {card['architecture']['id']!r} is not "
+                         f"{' or '.join(map(repr, architectures))}"
+                         + (" (a heading-aware model: load it with costmodel.model.heading_model)"
+                            if card["architecture"]["id"] == FOURIER_ID else ""))
     declared = safetensors_header(weights)
     if sha256(weights) != card["weights_sha256"]:
         raise ModelError("model weights do not match the card's weights_sha256 (tampered or mismatched files)")
@@ -269,7 +310,15 @@ def network_from_bytes(weights: bytes, card: object) -> tuple[CostNet, dict]:
 
 
 def read_artifact(directory: str | os.PathLike) -> tuple[CostNet, dict]:
-    """Load and validate ``directory/model.safetensors`` + ``directory/card.json``."""
+    """Load and validate ``directory/model.safetensors`` + ``directory/card.json`` of a
+    ``terrex-cnn-v1`` model."""
+    network, card = read_network(directory, (ARCHITECTURE_ID,))
+    return cast(CostNet, network), card
+
+
+def read_network(directory: str | os.PathLike, architectures: tuple[str, ...]) -> tuple[torch.nn.Module, dict]:
+    """Load and validate ``directory/model.safetensors`` + ``directory/card.json`` (a card of one
+    of ``architectures``, as :func:`load_network`)."""
     directory = Path(directory)
     if not directory.is_dir():
         raise ModelError(f"{directory}: not a model directory (expected {WEIGHTS_FILE} and {CARD_FILE} in it)")
@@ -280,10 +329,10 @@ def read_artifact(directory: str | os.PathLike) -> tuple[CostNet, dict]:
     if card_path.stat().st_size > MAX_CARD_BYTES:
         raise ModelError(f"{card_path}: {card_path.stat().st_size} bytes, more than a card may have ({MAX_CARD_BYTES})")
     card = parse_card(card_path.read_bytes(), str(card_path))
-    return network_from_bytes((directory / WEIGHTS_FILE).read_bytes(), card)
+    return load_network((directory / WEIGHTS_FILE).read_bytes(), card, architectures)
 
 
-def write_artifact(directory: str | os.PathLike, network: CostNet, card: dict) -> tuple[Path, dict]:
+def write_artifact(directory: str | os.PathLike, network: TrunkNet, card: dict) -> tuple[Path, dict]:
     """Write weights and card (with the weights' sha256 filled in) atomically; returns the
     directory and the card as written."""
     directory = Path(directory)
@@ -313,21 +362,26 @@ def frameworks() -> dict[str, str]:
             "numpy": numpy.__version__, "safetensors": safetensors.__version__}
 
 
-def make_card(network: CostNet, *, name: str, robot: str, channels: list[str], window: int,
+def make_card(network: TrunkNet, *, name: str, robot: str, channels: list[str], window: int,
               resolution: float, cost_method: str, max_unknown_fraction: float,
               scales: dict[str, float] | None = None, lineage: dict | None = None, datasets: list[dict] | None = None,
               metrics: dict | None = None, learning_curve: dict | None = None,
               training: dict | None = None, version: int = 1, window_frame: str = "map",
               window_ahead: int = 0, headings: int | None = None) -> dict:
-    """A complete, validated card for ``network`` (its weights' sha256 included).
+    """A complete, validated card for ``network`` (its weights' sha256 included; its
+    architecture id from its type: ``terrex-cnn-v1`` or ``terrex-fourier-v1``).
 
     ``window_frame`` ``"map"`` or ``"robot"``, ``window_ahead`` (cells), ``headings`` K of its
-    oriented costmaps (default: 1 for a map-frame model, :data:`DEFAULT_HEADINGS` otherwise).
+    oriented costmaps (default: 1 for a map-frame ``terrex-cnn-v1`` model,
+    :data:`DEFAULT_HEADINGS` otherwise).
 
     ``lineage`` is None for a directly trained model; a transferred one gives
     ``{"teacher": {...}, "adapter": {"from": [...], "to": [...]} or None, "frozen_layers": l}``
     (further keys are kept). ``scales``: colour scales of the features (default: the fixed
     ones of ``costmodel.model.features``)."""
+    architecture_id = next(key for key, (_, kind, _) in ARCHITECTURES.items() if type(network) is kind)
+    if headings is None:
+        headings = 1 if window_frame == "map" and architecture_id == ARCHITECTURE_ID else DEFAULT_HEADINGS
     norm = normalisation(channels)
     if scales is not None:
         norm["scales"] = {name: float(scales[name]) for name in norm["scales"]}
@@ -336,13 +390,14 @@ def make_card(network: CostNet, *, name: str, robot: str, channels: list[str], w
         "format_version": CARD_FORMAT_VERSION,
         "name": name,
         "version": version,
-        "architecture": {"id": ARCHITECTURE_ID, "layers": network.architecture.to_dict(), "output": "c_max*tanh(exp(z)/c_max)"},
+        "architecture": {"id": architecture_id, "layers": network.architecture.to_dict(),
+                         "output": ARCHITECTURES[architecture_id][2]},
         "robot": robot,
         "channels": list(channels),
         "window": window,
         "window_frame": window_frame,
         "window_ahead": window_ahead,
-        "headings": headings if headings is not None else (1 if window_frame == "map" else DEFAULT_HEADINGS),
+        "headings": headings,
         "resolution": float(resolution),
         "normalisation": norm,
         "max_unknown_fraction": float(max_unknown_fraction),
@@ -358,7 +413,7 @@ def make_card(network: CostNet, *, name: str, robot: str, channels: list[str], w
     return validate_card(card)
 
 
-def make_card_like(network: CostNet, card: dict) -> dict:
+def make_card_like(network: torch.nn.Module, card: dict) -> dict:
     """``card`` (a complete card of another network) for ``network``: its weights' sha256
     filled in, validated."""
     return validate_card({**card, "weights_sha256": sha256(weights_bytes(network))})

@@ -41,9 +41,10 @@ import torch.nn.functional as F
 from torch import nn
 
 from costmodel.model.features import compute_features, unknown_cells
-from costmodel.model.network import LAYER_NAMES, CostNet, GlobalAveragePool
+from costmodel.model.fourier import SectorPool, sector_layout
+from costmodel.model.network import LAYER_NAMES, GlobalAveragePool, TrunkNet
 from costmodel.model.oriented import direction, gather, nearest_centre, pivot, sample_block, window_centres
-from costmodel.model.samples import unknown_counts
+from costmodel.model.samples import unknown_counts, window_start
 from costmodel.core.terrain_map import TerrainMap
 
 DEFAULT_TILE = 128        # output positions per tile side: one tile's activations stay in cache
@@ -65,13 +66,17 @@ class DenseScorer:
 
     :meth:`costs` maps corner features ``[C_in, H-1, W-1]`` of a whole map to costs
     ``[H-w+1, W-w+1]``, entry ``(i, j)`` for the window whose lower-left cell is ``(i, j)``.
+    A ``terrex-fourier-v1`` network (``costmodel.model.fourier``) gives its ``2M + 1``
+    coefficient maps instead, which a ``head`` of :meth:`outputs` turns into heading bins
+    tile by tile (``costmodel.model.heading_costmaps``).
     """
 
-    def __init__(self, network: CostNet, window: int, *, device: str | torch.device = "cpu",
+    def __init__(self, network: TrunkNet, window: int, *, device: str | torch.device = "cpu",
                  tile: int = DEFAULT_TILE) -> None:
         layers = dict(network.body.named_children())
-        if tuple(layers) != LAYER_NAMES or not isinstance(layers["gap"], GlobalAveragePool):
-            raise ValueError("DenseScorer converts terrex-cnn-v1 networks only")
+        sectors = layers["gap"].sectors if isinstance(layers["gap"], SectorPool) else 1
+        if tuple(layers) != LAYER_NAMES or not isinstance(layers["gap"], (GlobalAveragePool, SectorPool)):
+            raise ValueError("DenseScorer converts terrex-cnn-v1 and terrex-fourier-v1 networks only")
         self.window = window
         self.corners = window - 1                     # receptive field in corner features
         self.tile = tile
@@ -85,40 +90,75 @@ class DenseScorer:
             w1, b1 = _fold_batchnorm(w1, b1, layers["bn1"])
             w2, b2 = _fold_batchnorm(layers["conv2"].weight.detach(), layers["conv2"].bias.detach(), layers["bn2"])
             d1, d2 = layers["dense1"], layers["dense2"]
+            # dense1 per sector: its weight [d, conv2 · g²] (order channel, sector row, column) as
+            # g² stacked 1×1 convolutions [g² · d, conv2], sector (i, j) at block i·g + j
+            dense = d1.weight.shape[0]
+            w3 = d1.weight.detach().reshape(dense, -1, sectors, sectors).permute(2, 3, 0, 1).reshape(
+                sectors * sectors * dense, -1)
             params = {
                 "w1": w1, "b1": b1, "a1": layers["prelu1"].weight.detach(),
                 "w2": w2, "b2": b2, "a2": layers["prelu2"].weight.detach(),
-                "w3": d1.weight.detach()[:, :, None, None], "b3": d1.bias.detach(),
+                "w3": w3[:, :, None, None], "b3": d1.bias.detach(),
                 "a3": layers["prelu3"].weight.detach(),
                 "w4": d2.weight.detach()[:, :, None, None], "b4": d2.bias.detach(),
             }
         self.params = {name: (value.to(self.device, torch.float32).contiguous(memory_format=torch.channels_last)
                               if value.ndim == 4 else value.to(self.device, torch.float32).contiguous())
                        for name, value in params.items()}
-        self.pool_box = window - 5                    # spatial size that global average pooling sees
+        self.pool_box = window - 5                    # spatial size that the pooling layer sees
+        self.sectors = sectors
+        self.sector_side, self.sector_offsets = sector_layout(self.pool_box, sectors)
         self.adjust = network.architecture.adjust
         self.in_channels = int(w1.shape[1])
+        self.out_channels = int(d2.weight.shape[0])
 
     def flops_per_position(self) -> int:
         """Floating-point operations per output cell: 2 per multiply-add of the convolutions
-        and 1×1 layers, plus the additions of max-pool and the box average (elementwise
-        PReLU and exp are not counted)."""
+        and 1×1 layers, plus the additions of max-pool, the box averages and the sectors' sum
+        (elementwise PReLU and exp are not counted; nor is a ``head``)."""
         p = self.params
-        c1, c2, d = p["w1"].shape[0], p["w2"].shape[0], p["w3"].shape[0]
-        macs = p["w1"][0].numel() * c1 + p["w2"][0].numel() * c2 + c2 * d + d
-        return 2 * macs + 3 * c1 + 2 * self.pool_box * d
+        c1, c2, d = p["w1"].shape[0], p["w2"].shape[0], p["b3"].shape[0]
+        g2 = self.sectors ** 2
+        macs = p["w1"][0].numel() * c1 + p["w2"][0].numel() * c2 + g2 * c2 * d + d * self.out_channels
+        box = 2 * self.sector_side * min(c2, g2 * d) if self.sectors > 1 else 2 * self.pool_box * d
+        return 2 * macs + 3 * c1 + box + (g2 - 1) * d
 
     def _forward(self, x: torch.Tensor) -> torch.Tensor:
         p = self.params
         x = F.prelu(F.conv2d(x, p["w1"], p["b1"]), p["a1"])
         x = F.max_pool2d(x, kernel_size=2, stride=1)
         x = F.prelu(F.conv2d(x, p["w2"], p["b2"]), p["a2"])
-        x = F.prelu(_box_average(F.conv2d(x, p["w3"], p["b3"]), self.pool_box), p["a3"])
-        return F.conv2d(x, p["w4"], p["b4"])[:, 0]
+        if self.sectors == 1:
+            # dense1 and the average commute (both linear): average its narrower output
+            x = _box_average(F.conv2d(x, p["w3"], p["b3"]), self.pool_box)
+        else:
+            x = self._sector_dense(x)
+        x = F.prelu(x, p["a3"])
+        return F.conv2d(x, p["w4"], p["b4"])
 
-    def raw_log_costs(self, features: np.ndarray, *, needed: np.ndarray | None = None,
-                      parallel: bool = True) -> np.ndarray:
-        """Unadjusted log-costs of every window of a map from its corner features ``[C_in, H-1, W-1]``.
+    def _sector_dense(self, x: torch.Tensor) -> torch.Tensor:
+        """dense1 on the sector averages of every window: each sector's box average, as a
+        map, times its 1×1 block of dense1, summed over the sectors at their offsets."""
+        p, g, side = self.params, self.sectors, self.sector_side
+        dense = p["b3"].shape[0]
+        if x.shape[1] <= g * g * dense:       # average the narrower of dense1's input and output
+            y = F.conv2d(_box_average(x, side), p["w3"])
+        else:
+            y = _box_average(F.conv2d(x, p["w3"]), side)
+        rows, cols = x.shape[2] - self.pool_box + 1, x.shape[3] - self.pool_box + 1
+        out = p["b3"].view(1, -1, 1, 1).expand(x.shape[0], dense, rows, cols).clone()
+        for i, r in enumerate(self.sector_offsets):
+            for j, c in enumerate(self.sector_offsets):
+                block = (i * g + j) * dense
+                out += y[:, block:block + dense, r:r + rows, c:c + cols]
+        return out
+
+    def outputs(self, features: np.ndarray, *, needed: np.ndarray | None = None, parallel: bool = True,
+                head: Callable[[torch.Tensor], torch.Tensor] | None = None) -> np.ndarray:
+        """The network's outputs at every window of a map from its corner features
+        ``[C_in, H-1, W-1]``: float32 ``[L, H-w+1, W-w+1]``; without ``head`` layer 13's
+        (``L`` = its width), else ``head`` of them (``[B, J, h, w] → [B, L, h, w]``, run inside
+        each tile's task).
 
         ``needed``: optional boolean ``[H-w+1, W-w+1]``; tiles holding no needed position are
         skipped (NaN). ``parallel``: spread tiles over torch's threads
@@ -126,16 +166,16 @@ class DenseScorer:
         outer :func:`map_single_threaded` does."""
         channels, rows, cols = features.shape
         out_rows, out_cols = rows - self.corners + 1, cols - self.corners + 1
-        shape = (max(out_rows, 0), max(out_cols, 0))
-        out = np.empty(shape, dtype=np.float32) if needed is None else np.full(shape, np.nan, dtype=np.float32)
-        if out.size == 0:
-            return out
         source = torch.from_numpy(np.ascontiguousarray(features, dtype=np.float32))
-        tile_rows, tile_cols = min(self.tile, out_rows), min(self.tile, out_cols)
+        tile_rows, tile_cols = max(min(self.tile, out_rows), 1), max(min(self.tile, out_cols), 1)
         starts = [(r, c) for r in range(0, out_rows, tile_rows) for c in range(0, out_cols, tile_cols)
                   if needed is None or needed[r:r + tile_rows, c:c + tile_cols].any()]
         per_call = TILES_PER_BATCH.get(self.device.type, 1)
         groups = [starts[first:first + per_call] for first in range(0, len(starts), per_call)]
+        shape = (self._width(head), max(out_rows, 0), max(out_cols, 0))
+        out = np.empty(shape, dtype=np.float32) if needed is None else np.full(shape, np.nan, dtype=np.float32)
+        if out.size == 0 or not groups:
+            return out
 
         def score(group: list[tuple[int, int]]) -> None:
             sizes = [(min(tile_rows, out_rows - r), min(tile_cols, out_cols - c)) for r, c in group]
@@ -150,9 +190,11 @@ class DenseScorer:
                     batch[k, :, :block.shape[1], :block.shape[2]] = block
             with torch.inference_mode():
                 result = self._forward(batch.to(self.device).contiguous(memory_format=torch.channels_last))
+                if head is not None:
+                    result = head(result)
             result = result.float().cpu().numpy()
             for k, ((r, c), (h, w)) in enumerate(zip(group, sizes)):
-                out[r:r + h, c:c + w] = result[k, :h, :w]
+                out[:, r:r + h, c:c + w] = result[k, :, :h, :w]
 
         if self.device.type != "cpu":
             # cuDNN would use TF32 (10-bit mantissa) by default: keep fp32 so GPU costmaps stay exact
@@ -166,10 +208,42 @@ class DenseScorer:
                 score(group)
         return out
 
+    def _width(self, head: Callable[[torch.Tensor], torch.Tensor] | None) -> int:
+        """``L`` of :meth:`outputs` (what ``head`` makes of layer 13's channels)."""
+        if head is None:
+            return self.out_channels
+        with torch.inference_mode():
+            return int(head(torch.zeros((1, self.out_channels, 1, 1), device=self.device)).shape[1])
+
+    def raw_log_costs(self, features: np.ndarray, *, needed: np.ndarray | None = None,
+                      parallel: bool = True) -> np.ndarray:
+        """Unadjusted log-costs ``[H-w+1, W-w+1]`` of every window of a ``terrex-cnn-v1``
+        network (:meth:`outputs`' one channel)."""
+        return self.outputs(features, needed=needed, parallel=parallel)[0]
+
     def costs(self, features: np.ndarray, *, needed: np.ndarray | None = None, parallel: bool = True) -> np.ndarray:
         """Costs of every window: :meth:`raw_log_costs` adjusted as the network's output is."""
         raw = self.raw_log_costs(features, needed=needed, parallel=parallel)
         return self.adjust(torch.from_numpy(raw)).numpy()
+
+
+def map_frame_outputs(scorer: DenseScorer, cells: np.ndarray, terrain: TerrainMap, *, channels: Sequence[str],
+                      scales: dict[str, float], max_unknown: int,
+                      head: Callable[[torch.Tensor], torch.Tensor] | None = None) -> np.ndarray:
+    """:meth:`DenseScorer.outputs` of every cell's map-frame window (``costmodel.model.samples``'
+    centre convention) of ``terrain`` (layers ``cells`` ``[C, H, W]``): float32 ``[L, H, W]``,
+    NaN where the window leaves the map or holds more than ``max_unknown`` unknown cells."""
+    height, width = terrain.shape
+    w = scorer.window
+    if height < w or width < w:
+        return np.full((scorer._width(head), height, width), np.nan, dtype=np.float32)
+    features = compute_features(cells, channels, terrain.resolution, scales)
+    values = scorer.outputs(features, head=head)
+    values[:, unknown_counts(unknown_cells(cells), w) > max_unknown] = np.nan
+    out = np.full((values.shape[0], height, width), np.nan, dtype=np.float32)
+    r0 = -window_start(0, w)
+    out[:, r0:r0 + values.shape[1], r0:r0 + values.shape[2]] = values
+    return out
 
 
 # --- oriented costmaps ----------------------------------------------------------------------

@@ -131,15 +131,13 @@ def name_aware_adapter(from_channels: Sequence[str], to_channels: Sequence[str])
     return adapter
 
 
-class CostNet(nn.Module):
-    """The regressor for feature channels ``features`` (see the module docstring).
+class TrunkNet(nn.Module):
+    """What the cost networks share: the optional name-aware adapter, the 13 layers of the
+    table above (layer 9, the pooling, and the width of layer 13 are the subclass's), their
+    numbering for freezing, and the tensor inventory an artifact is checked against."""
 
-    ``adapter_from``: when given, the network takes these feature channels instead and a
-    name-aware 1 × 1 adapter (:func:`name_aware_adapter`) maps them to ``features``.
-    """
-
-    def __init__(self, features: Sequence[str], architecture: Architecture = Architecture(),
-                 adapter_from: Sequence[str] | None = None) -> None:
+    def __init__(self, features: Sequence[str], architecture: Architecture, adapter_from: Sequence[str] | None,
+                 *, pool: nn.Module, pooled: int, outputs: int) -> None:
         super().__init__()
         if not features:
             raise ModelError("a cost network needs at least one input feature channel")
@@ -158,11 +156,11 @@ class CostNet(nn.Module):
             nn.BatchNorm2d(a.conv2),
             nn.PReLU(a.conv2),
             nn.Dropout(a.dropout),
-            GlobalAveragePool(),
-            nn.Linear(a.conv2, a.dense),
+            pool,
+            nn.Linear(pooled, a.dense),
             nn.PReLU(a.dense),
             nn.Dropout(a.dropout),
-            nn.Linear(a.dense, 1),
+            nn.Linear(a.dense, outputs),
         ), strict=True)))
         self.frozen_layers = 0
 
@@ -171,15 +169,11 @@ class CostNet(nn.Module):
         """Feature channels the network takes, in order (the adapter's input when there is one)."""
         return list(self.adapter_from if self.adapter_from is not None else self.features)
 
-    def raw_log_cost(self, x: torch.Tensor) -> torch.Tensor:
-        """``[N, C_in, h, w]`` features → ``[N]`` unadjusted log-costs (the output of layer 13)."""
+    def outputs(self, x: torch.Tensor) -> torch.Tensor:
+        """``[N, C_in, h, w]`` features → ``[N, outputs]``, the output of layer 13."""
         if self.adapter is not None:
             x = self.adapter(x)
-        return self.body(x).squeeze(1)
-
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        """``[N, C_in, w-1, w-1]`` window features → ``[N]`` costs in ``(0, c_max)``."""
-        return self.architecture.adjust(self.raw_log_cost(x))
+        return self.body(x)
 
     def layer_list(self) -> list[tuple[int, str, nn.Module]]:
         """``(number, name, layer)`` for layers 1..13 in thesis/Keras numbering (no adapter)."""
@@ -198,7 +192,7 @@ class CostNet(nn.Module):
         self.frozen_layers = count
         self.train(self.training)
 
-    def train(self, mode: bool = True) -> CostNet:
+    def train(self, mode: bool = True) -> TrunkNet:
         super().train(mode)
         for number, _, layer in self.layer_list():
             if number <= self.frozen_layers and isinstance(layer, nn.BatchNorm2d):
@@ -208,6 +202,27 @@ class CostNet(nn.Module):
     def tensor_shapes(self) -> dict[str, tuple[int, ...]]:
         """Name → shape of every tensor in the state dict (what an artifact must hold)."""
         return {name: tuple(tensor.shape) for name, tensor in self.state_dict().items()}
+
+
+class CostNet(TrunkNet):
+    """The regressor for feature channels ``features`` (see the module docstring).
+
+    ``adapter_from``: when given, the network takes these feature channels instead and a
+    name-aware 1 × 1 adapter (:func:`name_aware_adapter`) maps them to ``features``.
+    """
+
+    def __init__(self, features: Sequence[str], architecture: Architecture = Architecture(),
+                 adapter_from: Sequence[str] | None = None) -> None:
+        super().__init__(features, architecture, adapter_from, pool=GlobalAveragePool(),
+                         pooled=architecture.conv2, outputs=1)
+
+    def raw_log_cost(self, x: torch.Tensor) -> torch.Tensor:
+        """``[N, C_in, h, w]`` features → ``[N]`` unadjusted log-costs (the output of layer 13)."""
+        return self.outputs(x).squeeze(1)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """``[N, C_in, w-1, w-1]`` window features → ``[N]`` costs in ``(0, c_max)``."""
+        return self.architecture.adjust(self.raw_log_cost(x))
 
 
 def check_window(window: int) -> int:

@@ -91,7 +91,10 @@ class SampleSet:
     ``features``: float32 ``[N, Cf, w-1, w-1]`` with channels ``channels``; ``costs``: float32
     ``[N]``; ``runs``: index of the run each sample came from; ``dropped``: poses left out, by
     reason (``off_map``: the window leaves the map; ``unknown``: too many unknown cells;
-    ``bad_cost``: a cost that is not a positive finite number).
+    ``bad_cost``: a cost that is not a positive finite number); ``yaw``: float64 ``[N]`` each
+    sample's heading in radians (the pose's measured yaw; with ``average_cells`` the circular
+    mean of the poses averaged), what a heading-aware model (``costmodel.model.fourier``) is
+    trained at; None for samples made without it.
     """
 
     features: np.ndarray
@@ -100,6 +103,7 @@ class SampleSet:
     channels: list[str]
     window: int
     dropped: dict[str, int] = field(default_factory=lambda: {"off_map": 0, "unknown": 0, "bad_cost": 0})
+    yaw: np.ndarray | None = None
 
     def __len__(self) -> int:
         return int(self.costs.shape[0])
@@ -107,17 +111,18 @@ class SampleSet:
     def subset(self, mask: np.ndarray) -> SampleSet:
         """The samples where ``mask`` is true (``dropped`` is kept as it was)."""
         return SampleSet(self.features[mask], self.costs[mask], self.runs[mask], list(self.channels),
-                         self.window, dict(self.dropped))
+                         self.window, dict(self.dropped), None if self.yaw is None else self.yaw[mask])
 
 
 def extract_samples(runs: Sequence[Run], *, channels: Sequence[str], window: int, cost: str,
                     max_unknown_fraction: float = DEFAULT_MAX_UNKNOWN_FRACTION,
                     average_cells: bool = False, scales: dict[str, float] | None = None,
-                    frame: str = "map", ahead: int = 0) -> SampleSet:
+                    frame: str = "map", ahead: int = 0, per_heading: bool = False) -> SampleSet:
     """Samples of ``runs``: for each pose, the window of ``window`` cells centred on the pose's
-    cell (centre convention above) → the pose's ``cost``. ``frame="robot"``: the window on the
-    grid rotated to the pose's yaw, ``ahead`` cells forward (``costmodel.model.oriented``). With
-    ``average_cells``, the poses of one run that fall in one cell (robot frame: one cell and one
+    cell (centre convention above) → the pose's ``cost``, with the pose's yaw (``SampleSet.yaw``).
+    ``frame="robot"``: the window on the grid rotated to the pose's yaw, ``ahead`` cells forward
+    (``costmodel.model.oriented``). With ``average_cells``, the poses of one run that fall in one
+    cell (robot frame, or ``per_heading`` for a heading-aware map-frame model: one cell and one
     of 16 heading bins, at the circular mean of their yaws) become one sample with their mean
     cost. Poses whose window leaves the map or holds too many unknown cells, or whose cost is
     not positive, are dropped and counted. Map frame: features (colour ``scales`` as in
@@ -129,7 +134,7 @@ def extract_samples(runs: Sequence[Run], *, channels: Sequence[str], window: int
     limit = max_unknown_cells(window, max_unknown_fraction)
     names = feature_channels(channels)
     dropped = {"off_map": 0, "unknown": 0, "bad_cost": 0}
-    parts: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
+    parts: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []
     for index, run in enumerate(runs):
         cells = run.map.stack(channels)
         rows, cols = run.pose_cells()
@@ -139,17 +144,17 @@ def extract_samples(runs: Sequence[Run], *, channels: Sequence[str], window: int
         dropped["bad_cost"] += int((~good_cost).sum())
         rows, cols, yaw, costs = rows[good_cost], cols[good_cost], yaw[good_cost], costs[good_cost]
         if average_cells:
-            rows, cols, yaw, costs = _average_per_cell(rows, cols, yaw if frame == "robot" else None, costs)
+            rows, cols, yaw, costs = _average_per_cell(rows, cols, yaw, costs, frame == "robot" or per_heading)
         if frame == "map":
             on_map = windows_on_map(rows, cols, run.map.shape, window)
             dropped["off_map"] += int((~on_map).sum())
-            rows, cols, costs = rows[on_map], cols[on_map], costs[on_map]
+            rows, cols, yaw, costs = rows[on_map], cols[on_map], yaw[on_map], costs[on_map]
             if rows.size == 0:
                 continue
             counts = unknown_counts(unknown_cells(cells), window)
             known = counts[window_start(rows, window), window_start(cols, window)] <= limit
             dropped["unknown"] += int((~known).sum())
-            rows, cols, costs = rows[known], cols[known], costs[known]
+            rows, cols, yaw, costs = rows[known], cols[known], yaw[known], costs[known]
             features = corner_windows(compute_features(cells, channels, run.map.resolution, scales),
                                       rows, cols, window)
         else:
@@ -158,32 +163,31 @@ def extract_samples(runs: Sequence[Run], *, channels: Sequence[str], window: int
             known = unknown_cells(windows).sum(axis=(1, 2)) <= limit
             dropped["off_map"] += int((~on_map).sum())
             dropped["unknown"] += int((on_map & ~known).sum())
-            costs = costs[on_map & known]
+            costs, yaw = costs[on_map & known], yaw[on_map & known]
             features = compute_features(windows[on_map & known], channels, run.map.resolution, scales)
-        parts.append((features, costs.astype(np.float32), np.full(costs.shape, index, dtype=np.int64)))
+        parts.append((features, costs.astype(np.float32), np.full(costs.shape, index, dtype=np.int64),
+                      np.asarray(yaw, dtype=np.float64)))
     if not parts:
         parts.append((np.zeros((0, len(names), window - 1, window - 1), dtype=np.float32),
-                      np.zeros(0, dtype=np.float32), np.zeros(0, dtype=np.int64)))
+                      np.zeros(0, dtype=np.float32), np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.float64)))
     features = np.concatenate([part[0] for part in parts])
     return SampleSet(features, np.concatenate([part[1] for part in parts]),
-                     np.concatenate([part[2] for part in parts]), names, window, dropped)
+                     np.concatenate([part[2] for part in parts]), names, window, dropped,
+                     np.concatenate([part[3] for part in parts]))
 
 
-def _average_per_cell(rows: np.ndarray, cols: np.ndarray, yaw: np.ndarray | None,
-                      costs: np.ndarray) -> tuple[np.ndarray, ...]:
-    """One entry per distinct cell (with ``yaw``: per cell and heading bin of
+def _average_per_cell(rows: np.ndarray, cols: np.ndarray, yaw: np.ndarray, costs: np.ndarray,
+                      per_heading: bool) -> tuple[np.ndarray, ...]:
+    """One entry per distinct cell (``per_heading``: per cell and heading bin of
     :data:`~costmodel.model.oriented.DEFAULT_HEADINGS`), with the mean cost of the poses in it and
-    the circular mean of their yaws (first-visit order; yaw None when not given)."""
+    the circular mean of their yaws (first-visit order)."""
     keys = [rows, cols]
-    if yaw is not None:
+    if per_heading:
         width = bin_heading(1, DEFAULT_HEADINGS)
         keys.append(np.floor(np.mod(yaw + width / 2, 2 * np.pi) / width).astype(np.int64) % DEFAULT_HEADINGS)
     unique, first, inverse = np.unique(np.stack(keys, axis=1), axis=0, return_index=True, return_inverse=True)
     inverse = inverse.reshape(-1)
     order = np.argsort(first)
     means = (np.bincount(inverse, weights=costs) / np.bincount(inverse))[order]
-    mean_yaw = None
-    if yaw is not None:
-        mean_yaw = np.arctan2(np.bincount(inverse, weights=np.sin(yaw)),
-                              np.bincount(inverse, weights=np.cos(yaw)))[order]
+    mean_yaw = np.arctan2(np.bincount(inverse, weights=np.sin(yaw)), np.bincount(inverse, weights=np.cos(yaw)))[order]
     return unique[order, 0], unique[order, 1], mean_yaw, means

@@ -111,18 +111,13 @@ def truth_fields(terrain: SimTerrain, robot: str, *, methods: Sequence[str] | No
     called with the fraction done.
     """
     body = get_body(robot)
-    profile = get_robot(robot)
-    methods = tuple(profile.cost_methods if methods is None else methods)
-    for method in methods:
-        if method not in profile.cost_methods:
-            raise TerrexError(f"{robot} has no {method!r} cost (its methods: {', '.join(profile.cost_methods)})")
+    methods = _methods(robot, methods)
     headings = _check_count("headings", headings, 1)
     draws = _check_count("draws", draws, 2)
     rng = stream(terrain.seed if seed is None else seed, "truth", robot)
     response = terrain_response(terrain, body)
     window = _window(body, methods)
     height, width = terrain.map.shape
-    res = terrain.map.resolution
     angles = heading_angles(headings)
     n_entries = headings * height * width
     means = np.empty(n_entries, dtype=np.float64)
@@ -133,11 +128,8 @@ def truth_fields(terrain: SimTerrain, robot: str, *, methods: Sequence[str] | No
         entries = np.arange(first, min(first + per_chunk, n_entries))
         k, cell = np.divmod(entries, height * width)
         row, col = np.divmod(cell, width)
-        phase = (np.tile(np.arange(draws), entries.size) + rng.uniform(size=entries.size * draws)) / draws
-        costs = _crossings(terrain, response, body, methods, rng, np.repeat((col + 0.5) * res, draws),
-                           np.repeat((row + 0.5) * res, draws), np.repeat(angles[k], draws), phase, window)
+        costs = _cell_crossings(terrain, response, body, methods, rng, row, col, angles[k], draws, window)
         for method, cost in costs.items():
-            cost = cost.reshape(-1, draws)
             values[method][0][entries] = cost.mean(axis=1)
             values[method][1][entries] = cost.std(axis=1, ddof=1) / math.sqrt(draws)
         if progress is not None:
@@ -146,6 +138,55 @@ def truth_fields(terrain: SimTerrain, robot: str, *, methods: Sequence[str] | No
     return {method: Truth(method=method, robot=robot, mean=mean.reshape(shape).astype(np.float32),
                           stderr=stderr.reshape(shape).astype(np.float32), draws=draws, v_cmd=body.v_cmd)
             for method, (mean, stderr) in values.items()}
+
+
+def pose_truth(terrain: SimTerrain, run, *, methods: Sequence[str] | None = None, draws: int = DEFAULT_DRAWS,
+               seed: int | None = None) -> dict[str, np.ndarray]:
+    """The truth at each pose of ``run`` (driven on ``terrain``): the expected measured cost of a
+    crossing of the pose's cell centre heading the pose's measured yaw — continuous, not binned:
+    the best a model of (cell, heading) can predict there. ``{method: float64 [N]}``, the mean of
+    ``draws`` crossings made exactly as :func:`truth_fields` makes them (own random streams:
+    ``seed`` default the terrain's, purpose ``"pose-truth"``). It costs ``draws`` crossings per
+    pose rather than per cell and heading bin, so a floor over many runs is cheap."""
+    body = get_body(run.robot)
+    methods = _methods(run.robot, methods)
+    draws = _check_count("draws", draws, 2)
+    rng = stream(terrain.seed if seed is None else seed, "pose-truth", run.robot)
+    response = terrain_response(terrain, body)
+    window = _window(body, methods)
+    rows, cols = run.pose_cells()
+    yaw = np.asarray(run.trajectory.yaw, dtype=np.float64)
+    out = {method: np.empty(yaw.shape[0], dtype=np.float64) for method in methods}
+    per_chunk = max(1, CHUNK_PARTICLES // draws)
+    for first in range(0, yaw.shape[0], per_chunk):
+        index = np.arange(first, min(first + per_chunk, yaw.shape[0]))
+        costs = _cell_crossings(terrain, response, body, methods, rng, rows[index], cols[index], yaw[index],
+                                draws, window)
+        for method, cost in costs.items():
+            out[method][index] = cost.mean(axis=1)
+    return out
+
+
+def _methods(robot: str, methods: Sequence[str] | None) -> tuple[str, ...]:
+    """``methods`` (default: all of the robot's), each one of the robot's cost methods."""
+    profile = get_robot(robot)
+    methods = tuple(profile.cost_methods if methods is None else methods)
+    for method in methods:
+        if method not in profile.cost_methods:
+            raise TerrexError(f"{robot} has no {method!r} cost (its methods: {', '.join(profile.cost_methods)})")
+    return methods
+
+
+def _cell_crossings(terrain: SimTerrain, response: TerrainResponse, body: Body, methods: Sequence[str],
+                    rng: np.random.Generator, rows: np.ndarray, cols: np.ndarray, yaw: np.ndarray, draws: int,
+                    window: tuple[int, int, int]) -> dict[str, np.ndarray]:
+    """``draws`` crossings of each cell centre ``(rows[n], cols[n])`` heading ``yaw[n]``, the gait
+    phase stratified (draw i in the i-th ``draws``-th of the cycle): costs ``{method: [n, draws]}``."""
+    res = terrain.map.resolution
+    phase = (np.tile(np.arange(draws), rows.size) + rng.uniform(size=rows.size * draws)) / draws
+    costs = _crossings(terrain, response, body, methods, rng, np.repeat((cols + 0.5) * res, draws),
+                       np.repeat((rows + 0.5) * res, draws), np.repeat(yaw, draws), phase, window)
+    return {method: cost.reshape(-1, draws) for method, cost in costs.items()}
 
 
 def _window(body: Body, methods: Sequence[str]) -> tuple[int, int, int]:

@@ -1,0 +1,236 @@
+"""A heading-aware cost model (``terrex-fourier-v1``, ``costmodel.model.fourier``): its network and
+card, and the two ways of scoring a map with it.
+
+``score_cells`` is the reference: each listed cell's map-frame window is cut from the map, its
+corner features computed from those cells alone, the network gives the window's Fourier
+coefficients of the log-cost in the heading, and they are evaluated at the given yaw —
+continuous, one per cell. ``costmap`` scores every cell at once (``costmodel.model.dense``:
+the trunk runs once over the map) and evaluates the coefficients at the K heading bins
+``2πk/K`` inside each tile; it equals ``score_cells`` at each bin's heading to 1e-4 relative.
+Both give NaN where the window leaves the map or holds more than the card's
+``max_unknown_fraction`` of unknown cells — a rule of the cell, not of the heading: a cell is
+scored in every bin or in none.
+
+Selections as for ``CostModel.costmap``: ``heading="min"`` (per cell the least cost over the K
+bins, ``[H, W]``; computed as the cost of the least log-cost, which is the same because the
+output adjustment is monotone, without holding K maps), a bin index ``k`` (that bin only), or
+``"all"`` (``[K, H, W]``, checked against the output budget first).
+"""
+
+from __future__ import annotations
+
+import copy
+import os
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from costmodel.core.budget import check_output_values
+from costmodel.core.errors import ModelError
+from costmodel.core.terrain_map import TerrainMap
+from costmodel.model.cost_model import RESOLUTION_TOLERANCE, _torch_device
+from costmodel.model.artifact import load_network, read_network, validate_card, window_geometry, write_artifact
+from costmodel.model.dense import DenseScorer, map_frame_outputs, map_single_threaded
+from costmodel.model.features import compute_features, unknown_cells
+from costmodel.model.fourier import FOURIER_ID, FourierNet, heading_basis
+from costmodel.model.oriented import MAX_HEADINGS, bin_heading, heading_bins
+from costmodel.model.samples import cell_windows, max_unknown_cells, windows_on_map
+
+SCORE_BATCH = 4096               # windows cut out and featurised at a time by score_cells
+PREDICT_POSITIONS = 24576        # corner positions per forward call (per worker thread)
+
+
+class HeadingModel:
+    """A ``terrex-fourier-v1`` network and the card that describes it (docs/model.md)."""
+
+    def __init__(self, network: FourierNet, card: dict) -> None:
+        card = validate_card(copy.deepcopy(card))
+        if card["architecture"]["id"] != FOURIER_ID or not isinstance(network, FourierNet):
+            raise ModelError(f"a HeadingModel holds a {FOURIER_ID} network and card")
+        self.network = network.eval()
+        self._card = card
+
+    @property
+    def card(self) -> dict:
+        """The model card (a copy)."""
+        return copy.deepcopy(self._card)
+
+    @property
+    def name(self) -> str:
+        return self._card["name"]
+
+    @property
+    def robot(self) -> str:
+        return self._card["robot"]
+
+    @property
+    def channels(self) -> list[str]:
+        """Map layers the model reads, in input order."""
+        return list(self._card["channels"])
+
+    @property
+    def window(self) -> int:
+        """Window width in cells (map frame; footprint and look-ahead margin together)."""
+        return self._card["window"]
+
+    @property
+    def headings(self) -> int:
+        """K, the heading bins of the model's costmaps by default (the card's ``headings``)."""
+        return window_geometry(self._card)[2]
+
+    @property
+    def harmonics(self) -> int:
+        """M, the highest harmonic of the heading in the log-cost."""
+        return self.network.architecture.harmonics
+
+    @property
+    def resolution(self) -> float:
+        return self._card["resolution"]
+
+    @property
+    def cost_method(self) -> str:
+        return self._card["cost_method"]
+
+    @property
+    def max_unknown_fraction(self) -> float:
+        return self._card["max_unknown_fraction"]
+
+    @property
+    def scales(self) -> dict[str, float]:
+        return dict(self._card["normalisation"]["scales"])
+
+    def check_map(self, terrain: TerrainMap) -> None:
+        """Raise ModelError naming what does not fit: missing channels or another resolution."""
+        missing = [name for name in self.channels if name not in terrain.layers]
+        if missing:
+            raise ModelError(f"model {self.name!r} needs map layer(s) {', '.join(missing)}; "
+                             f"the map has {', '.join(terrain.channels)}")
+        if abs(terrain.resolution - self.resolution) > RESOLUTION_TOLERANCE * self.resolution:
+            raise ModelError(f"map resolution {terrain.resolution:g} m does not fit model {self.name!r}, "
+                             f"trained at {self.resolution:g} m per cell (resample the map)")
+
+    # --- single windows: the reference ----------------------------------------------------
+
+    def predict(self, features: np.ndarray, yaw: np.ndarray | float) -> np.ndarray:
+        """Costs (float32 ``[N]``) of windows given as corner features ``[N, C_in, w-1, w-1]``
+        at headings ``yaw`` (radians, one per window or one for all), batches spread over
+        torch's threads."""
+        yaw = np.broadcast_to(np.asarray(yaw, dtype=np.float64), (features.shape[0],))
+        basis = torch.from_numpy(heading_basis(yaw, self.harmonics).astype(np.float32))
+        out = np.empty(features.shape[0], dtype=np.float32)
+        per_call = max(1, PREDICT_POSITIONS // (features.shape[-1] * features.shape[-2]))
+
+        def score(start: int) -> None:
+            batch = torch.from_numpy(np.ascontiguousarray(features[start:start + per_call], dtype=np.float32))
+            with torch.inference_mode():
+                out[start:start + batch.shape[0]] = self.network(
+                    batch.contiguous(memory_format=torch.channels_last), basis[start:start + batch.shape[0]]).numpy()
+
+        map_single_threaded(score, range(0, features.shape[0], per_call))
+        return out
+
+    def score_cells(self, terrain: TerrainMap, rows: np.ndarray, cols: np.ndarray,
+                    yaw: np.ndarray | float) -> np.ndarray:
+        """Cost of each cell ``(rows[k], cols[k])`` heading ``yaw`` (radians counter-clockwise
+        from +x, one per cell or one for all; continuous) from its window alone: float32 ``[N]``,
+        NaN where the window leaves the map or holds too many unknown cells."""
+        self.check_map(terrain)
+        rows, cols = np.asarray(rows), np.asarray(cols)
+        if rows.shape != cols.shape or rows.ndim != 1 or not (np.issubdtype(rows.dtype, np.integer)
+                                                             and np.issubdtype(cols.dtype, np.integer)):
+            raise ModelError("rows and cols must be 1-D integer arrays of one length")
+        try:
+            yaw = np.broadcast_to(np.asarray(yaw, dtype=np.float64), rows.shape)
+        except ValueError:
+            raise ModelError(f"yaw must be one heading or one per cell ({rows.size}), got shape "
+                             f"{np.shape(yaw)}") from None
+        if not np.isfinite(yaw).all():
+            raise ModelError("yaw must be finite radians")
+        cells = terrain.stack(self.channels)
+        limit = max_unknown_cells(self.window, self.max_unknown_fraction)
+        out = np.full(rows.shape, np.nan, dtype=np.float32)
+        candidates = np.flatnonzero(windows_on_map(rows, cols, terrain.shape, self.window))
+        for start in range(0, candidates.size, SCORE_BATCH):
+            index = candidates[start:start + SCORE_BATCH]
+            windows = cell_windows(cells, rows[index], cols[index], self.window)
+            accepted = unknown_cells(windows).sum(axis=(1, 2)) <= limit
+            features = compute_features(windows[accepted], self.channels, terrain.resolution, self.scales)
+            out[index[accepted]] = self.predict(features, yaw[index[accepted]])
+        return out
+
+    # --- whole maps ---------------------------------------------------------------------------
+
+    def coefficient_map(self, terrain: TerrainMap, *, device: str | None = None) -> np.ndarray:
+        """float32 ``[2M + 1, H, W]``: every cell's coefficients ``a0, a1, b1, …`` of its
+        unadjusted log-cost z(θ) (``costmodel.model.fourier``), NaN where not scored — a pose
+        at any yaw θ costs ``adjust(heading_basis(θ) · coefficients)``."""
+        self.check_map(terrain)
+        return self._outputs(terrain, None, device)
+
+    def costmap(self, terrain: TerrainMap, *, heading: str | int = "min", headings: int | None = None,
+                device: str | None = None) -> np.ndarray:
+        """Cost of every cell, float32, NaN where it cannot be scored, for K heading bins
+        (``headings``, default the card's; bin ``k`` at heading ``2πk/K``): ``heading="min"``
+        (default) per cell the least cost over the bins, ``[H, W]``; a bin index ``k``, that
+        bin's ``[H, W]``; ``"all"``, ``[K, H, W]``. ``device``: a torch device such as
+        ``"cuda"`` (default the CPU)."""
+        count = self._heading_count(headings)
+        bins = heading_bins(heading, count)
+        self.check_map(terrain)
+        if heading == "all":
+            check_output_values(count * terrain.shape[0] * terrain.shape[1], f"costmap of {count} headings")
+        basis = heading_basis(np.array([bin_heading(k, count) for k in bins]), self.harmonics)
+        values = self._outputs(terrain, _bins_head(basis, self.network.architecture.adjust, least=heading == "min"),
+                               device)
+        return values if heading == "all" else values[0]
+
+    def _heading_count(self, headings: int | None) -> int:
+        if headings is None:
+            return self.headings
+        if isinstance(headings, bool) or not isinstance(headings, (int, np.integer)) or not 1 <= headings <= MAX_HEADINGS:
+            raise ModelError(f"headings must be an integer in 1..{MAX_HEADINGS}, got {headings!r}")
+        return int(headings)
+
+    def _outputs(self, terrain: TerrainMap, head: Callable[[torch.Tensor], torch.Tensor] | None,
+                 device: str | None) -> np.ndarray:
+        scorer = DenseScorer(self.network, self.window, device=_torch_device(device))
+        return map_frame_outputs(scorer, terrain.stack(self.channels), terrain, channels=self.channels,
+                                 scales=self.scales, max_unknown=max_unknown_cells(self.window, self.max_unknown_fraction),
+                                 head=head)
+
+    # --- artifact -----------------------------------------------------------------------------
+
+    def save(self, directory: str | os.PathLike) -> Path:
+        """Write ``directory/model.safetensors`` and ``directory/card.json``; returns the directory."""
+        path, self._card = write_artifact(directory, self.network, self._card)
+        return path
+
+    @classmethod
+    def from_bytes(cls, weights: bytes, card: dict) -> HeadingModel:
+        """A model from safetensors bytes and a card dict, validated as :func:`load_heading_model` does."""
+        network, card = load_network(weights, card, (FOURIER_ID,))
+        return cls(network, card)  # type: ignore[arg-type]  # load_network built the card's FourierNet
+
+
+def load_heading_model(path: str | os.PathLike) -> HeadingModel:
+    """The ``terrex-fourier-v1`` model in directory ``path`` (``model.safetensors`` + ``card.json``),
+    validated (``costmodel.model.artifact``: bounds first, nothing built before they hold)."""
+    network, card = read_network(path, (FOURIER_ID,))
+    return HeadingModel(network, card)  # type: ignore[arg-type]  # read_network built the card's FourierNet
+
+
+def _bins_head(basis: np.ndarray, adjust: Callable[[torch.Tensor], torch.Tensor],
+               least: bool) -> Callable[[torch.Tensor], torch.Tensor]:
+    """A :meth:`DenseScorer.outputs` head: coefficient maps ``[B, 2M+1, h, w]`` → the costs at
+    the headings whose :func:`heading_basis` rows are ``basis`` ``[K, 2M+1]``, ``[B, K, h, w]``,
+    or with ``least`` their least ``[B, 1, h, w]`` (the least log-cost, adjusted once)."""
+    weight = torch.from_numpy(basis.astype(np.float32))[:, :, None, None]
+
+    def head(coefficients: torch.Tensor) -> torch.Tensor:
+        z = F.conv2d(coefficients, weight.to(coefficients.device))
+        return adjust(z.amin(dim=1, keepdim=True) if least else z)
+
+    return head
