@@ -90,15 +90,13 @@ class DenseScorer:
             w1, b1 = _fold_batchnorm(w1, b1, layers["bn1"])
             w2, b2 = _fold_batchnorm(layers["conv2"].weight.detach(), layers["conv2"].bias.detach(), layers["bn2"])
             d1, d2 = layers["dense1"], layers["dense2"]
-            # dense1 per sector: its weight [d, conv2 · g²] (order channel, sector row, column) as
-            # g² stacked 1×1 convolutions [g² · d, conv2], sector (i, j) at block i·g + j
-            dense = d1.weight.shape[0]
-            w3 = d1.weight.detach().reshape(dense, -1, sectors, sectors).permute(2, 3, 0, 1).reshape(
-                sectors * sectors * dense, -1)
+            # dense1 as a g × g convolution over the sectors (its weight [d, conv2 · g²] is
+            # ordered channel, sector row, sector column; g = 1: a 1 × 1 convolution)
+            w3 = d1.weight.detach().reshape(d1.weight.shape[0], -1, sectors, sectors)
             params = {
                 "w1": w1, "b1": b1, "a1": layers["prelu1"].weight.detach(),
                 "w2": w2, "b2": b2, "a2": layers["prelu2"].weight.detach(),
-                "w3": w3[:, :, None, None], "b3": d1.bias.detach(),
+                "w3": w3, "b3": d1.bias.detach(),
                 "a3": layers["prelu3"].weight.detach(),
                 "w4": d2.weight.detach()[:, :, None, None], "b4": d2.bias.detach(),
             }
@@ -107,21 +105,20 @@ class DenseScorer:
                        for name, value in params.items()}
         self.pool_box = window - 5                    # spatial size that the pooling layer sees
         self.sectors = sectors
-        self.sector_side, self.sector_offsets = sector_layout(self.pool_box, sectors)
+        self.sector_side, self.sector_step = sector_layout(self.pool_box, sectors)
         self.adjust = network.architecture.adjust
         self.in_channels = int(w1.shape[1])
         self.out_channels = int(d2.weight.shape[0])
 
     def flops_per_position(self) -> int:
         """Floating-point operations per output cell: 2 per multiply-add of the convolutions
-        and 1×1 layers, plus the additions of max-pool, the box averages and the sectors' sum
-        (elementwise PReLU and exp are not counted; nor is a ``head``)."""
+        and 1×1 layers, plus the additions of max-pool and the box average (elementwise PReLU
+        and exp are not counted; nor is a ``head``)."""
         p = self.params
         c1, c2, d = p["w1"].shape[0], p["w2"].shape[0], p["b3"].shape[0]
-        g2 = self.sectors ** 2
-        macs = p["w1"][0].numel() * c1 + p["w2"][0].numel() * c2 + g2 * c2 * d + d * self.out_channels
-        box = 2 * self.sector_side * min(c2, g2 * d) if self.sectors > 1 else 2 * self.pool_box * d
-        return 2 * macs + 3 * c1 + box + (g2 - 1) * d
+        macs = p["w1"][0].numel() * c1 + p["w2"][0].numel() * c2 + p["w3"][0].numel() * d + d * self.out_channels
+        box = 2 * self.pool_box * d if self.sectors == 1 else 2 * self.sector_side * c2
+        return 2 * macs + 3 * c1 + box
 
     def _forward(self, x: torch.Tensor) -> torch.Tensor:
         p = self.params
@@ -132,26 +129,10 @@ class DenseScorer:
             # dense1 and the average commute (both linear): average its narrower output
             x = _box_average(F.conv2d(x, p["w3"], p["b3"]), self.pool_box)
         else:
-            x = self._sector_dense(x)
+            # each sector's average as a map, dense1's g × g blocks applied at the sectors' step
+            x = F.conv2d(_box_average(x, self.sector_side), p["w3"], p["b3"], dilation=self.sector_step)
         x = F.prelu(x, p["a3"])
         return F.conv2d(x, p["w4"], p["b4"])
-
-    def _sector_dense(self, x: torch.Tensor) -> torch.Tensor:
-        """dense1 on the sector averages of every window: each sector's box average, as a
-        map, times its 1×1 block of dense1, summed over the sectors at their offsets."""
-        p, g, side = self.params, self.sectors, self.sector_side
-        dense = p["b3"].shape[0]
-        if x.shape[1] <= g * g * dense:       # average the narrower of dense1's input and output
-            y = F.conv2d(_box_average(x, side), p["w3"])
-        else:
-            y = _box_average(F.conv2d(x, p["w3"]), side)
-        rows, cols = x.shape[2] - self.pool_box + 1, x.shape[3] - self.pool_box + 1
-        out = p["b3"].view(1, -1, 1, 1).expand(x.shape[0], dense, rows, cols).clone()
-        for i, r in enumerate(self.sector_offsets):
-            for j, c in enumerate(self.sector_offsets):
-                block = (i * g + j) * dense
-                out += y[:, block:block + dense, r:r + rows, c:c + cols]
-        return out
 
     def outputs(self, features: np.ndarray, *, needed: np.ndarray | None = None, parallel: bool = True,
                 head: Callable[[torch.Tensor], torch.Tensor] | None = None) -> np.ndarray:

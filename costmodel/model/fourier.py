@@ -75,16 +75,17 @@ class FourierArchitecture(Architecture):
         return max(MIN_WINDOW, self.sectors + 5)
 
 
-def sector_layout(size: int, sectors: int) -> tuple[int, list[int]]:
-    """``(side, offsets)`` of ``sectors`` overlapping square sectors per axis of ``size``
-    positions: side ``ceil(size / sectors)``, the first at 0, the last ending at ``size``, the
-    others evenly between (rounded). One sector is the whole extent."""
+def sector_layout(size: int, sectors: int) -> tuple[int, int]:
+    """``(side, step)`` of ``sectors`` overlapping square sectors per axis of ``size``
+    positions: sector ``i`` covers positions ``i·step … i·step + side − 1``, with
+    ``step = ⌊size / sectors⌋`` and ``side = size − (sectors − 1)·step`` (≥ step), so the first
+    starts at 0 and the last ends at ``size``. Evenly spaced, so the whole-map form is a box
+    average followed by a convolution dilated by ``step`` (``costmodel.model.dense``). One
+    sector is the whole extent."""
     if not 1 <= sectors <= size:
         raise ModelError(f"{sectors} sectors do not fit {size} positions")
-    side = -(-size // sectors)
-    if sectors == 1:
-        return side, [0]
-    return side, [int(math.floor(i * (size - side) / (sectors - 1) + 0.5)) for i in range(sectors)]
+    step = size // sectors
+    return size - (sectors - 1) * step, step
 
 
 class SectorPool(nn.Module):
@@ -99,9 +100,9 @@ class SectorPool(nn.Module):
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         if self.sectors == 1:
             return x.mean(dim=(2, 3))
-        side, rows = sector_layout(x.shape[2], self.sectors)
-        cols = sector_layout(x.shape[3], self.sectors)[1] if x.shape[3] != x.shape[2] else rows
-        means = [x[:, :, r:r + side, c:c + side].mean(dim=(2, 3)) for r in rows for c in cols]
+        (rows, row_step), (cols, col_step) = (sector_layout(x.shape[axis], self.sectors) for axis in (2, 3))
+        means = [x[:, :, i * row_step:i * row_step + rows, j * col_step:j * col_step + cols].mean(dim=(2, 3))
+                 for i in range(self.sectors) for j in range(self.sectors)]
         return torch.stack(means, dim=2).flatten(1)
 
 

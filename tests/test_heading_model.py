@@ -1,0 +1,297 @@
+"""The heading-aware model terrex-fourier-v1: every heading bin of its costmap equals the
+model at that yaw on that cell alone, continuous yaws, its card, and the yaw under the
+window's symmetries."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from costmodel.core.errors import ModelError
+from costmodel.core.terrain_map import TerrainMap
+from costmodel.learn.augment import GROUPS, augment, augment_with_yaw, transform, transform_yaw
+from costmodel.model.artifact import make_card, validate_card
+from costmodel.model.cost_model import load_model
+from costmodel.model.features import compute_features, feature_channels
+from costmodel.model.fourier import FOURIER_ID, FourierArchitecture, FourierNet, SectorPool, heading_basis, sector_layout
+from costmodel.model.heading_model import HeadingModel, load_heading_model
+from costmodel.model.network import LAYER_NAMES
+from costmodel.model.oriented import bin_heading
+from costmodel.model.samples import corner_windows
+
+RESOLUTION = 0.075
+CHANNELS = ["elevation", "a", "b"]
+
+
+def random_heading_model(window: int = 12, harmonics: int = 4, sectors: int = 2, seed: int = 0,
+                         channels: list[str] = CHANNELS, adapter_from: list[str] | None = None,
+                         headings: int | None = None) -> HeadingModel:
+    """An untrained network with non-trivial normalisation statistics, PReLU slopes and a head
+    whose harmonics matter (costs vary several-fold with the heading)."""
+    torch.manual_seed(seed)
+    features = feature_channels(channels)
+    architecture = FourierArchitecture(harmonics=harmonics, sectors=sectors)
+    net = FourierNet(features, architecture,
+                     adapter_from=None if adapter_from is None else feature_channels(adapter_from))
+    with torch.no_grad():
+        for module in net.modules():
+            if isinstance(module, torch.nn.BatchNorm2d):
+                module.running_mean.uniform_(-0.5, 0.5)
+                module.running_var.uniform_(0.3, 2.0)
+                module.weight.uniform_(0.5, 1.5)
+                module.bias.uniform_(-0.3, 0.3)
+            if isinstance(module, torch.nn.PReLU):
+                module.weight.uniform_(-0.3, 0.6)
+        if net.adapter is not None:
+            net.adapter.weight.add_(0.3 * torch.randn_like(net.adapter.weight))
+            net.adapter.bias.uniform_(-0.2, 0.2)
+        net.body.dense2.weight.mul_(4.0)
+        net.body.dense2.bias.fill_(0.5)
+    lineage = None
+    if adapter_from is not None:
+        lineage = {"teacher": {"name": "teacher"}, "frozen_layers": 0,
+                   "adapter": {"from": feature_channels(adapter_from), "to": features}}
+    card = make_card(net, name="heading-test", robot="scarab2", channels=adapter_from or channels, window=window,
+                     resolution=RESOLUTION, cost_method="velocity", max_unknown_fraction=0.25, lineage=lineage,
+                     headings=headings)
+    return HeadingModel(net, card)
+
+
+def random_map(shape: tuple[int, int], channels: list[str] = CHANNELS, seed: int = 0) -> TerrainMap:
+    """A rough random-walk map with a block of unknown cells (windows over it are refused),
+    scattered single unknown elevations (filled) and an unknown colour cell."""
+    rng = np.random.default_rng(seed)
+    layers = {"elevation": (np.cumsum(rng.normal(0.0, 0.01, shape), axis=1)
+                            + 0.05 * rng.normal(size=shape)).astype(np.float32) + 3.0}
+    for name in channels:
+        if name != "elevation":
+            layers[name] = rng.normal(0.0, 20.0, shape).astype(np.float32)
+    layers["elevation"][20:27, 30:37] = np.nan
+    layers["elevation"][rng.integers(0, shape[0], 12), rng.integers(0, shape[1], 12)] = np.nan
+    if "a" in layers:
+        layers["a"][shape[0] // 2, shape[1] // 3] = np.nan
+    return TerrainMap(layers, RESOLUTION, origin_x=-2.3, origin_y=1.1)
+
+
+def relative_error(dense: np.ndarray, reference: np.ndarray) -> float:
+    assert np.array_equal(np.isnan(dense), np.isnan(reference)), "scored cells differ"
+    scored = np.isfinite(reference)
+    return float(np.max(np.abs(dense[scored] - reference[scored]) / reference[scored]))
+
+
+@pytest.mark.parametrize("window,harmonics,sectors,count", [(12, 4, 2, 16), (12, 4, 2, 1), (8, 2, 1, 5),
+                                                             (13, 8, 3, 5)])
+def test_every_bin_equals_the_model_at_its_heading_on_the_cell_alone(window, harmonics, sectors, count):
+    """Bin k of the costmap = score_cells at yaw 2πk/K on every cell: borders, unknown cells
+    and the seam of two 128-output tiles (the map has 142 rows) included."""
+    model = random_heading_model(window, harmonics, sectors)
+    terrain = random_map((142, 40))
+    stack = model.costmap(terrain, heading="all", headings=count)
+    assert stack.shape == (count, 142, 40) and stack.dtype == np.float32
+    rows, cols = (grid.ravel() for grid in np.indices(terrain.shape))
+    worst = 0.0
+    for k in range(count):
+        reference = model.score_cells(terrain, rows, cols, bin_heading(k, count)).reshape(terrain.shape)
+        worst = max(worst, relative_error(stack[k], reference))
+    assert worst <= 1e-4
+    scored = np.isfinite(stack[0])
+    assert scored.sum() > 0.5 * scored.size and not scored[22:25, 32:35].any()
+    # the NaN border of a map-frame window, on every side
+    lower, upper = window // 2, window - 1 - window // 2
+    assert not scored[:lower].any() and not scored[-upper:].any() and not scored[:, :lower].any()
+    assert scored[lower:-upper, lower:-upper].mean() > 0.6
+    if count > 1:     # the heading matters
+        spread = stack[:, scored].max(axis=0) / stack[:, scored].min(axis=0)
+        assert np.median(spread) > 1.5
+
+
+def test_sixty_four_bins_and_the_selections():
+    """K = 64: each cell checked at one of the bins (all bins used); "min" is the least of
+    "all" per cell, a bin index that bin, without scoring the others differently."""
+    model = random_heading_model()
+    terrain = random_map((142, 40), seed=3)
+    stack = model.costmap(terrain, heading="all", headings=64)
+    rows, cols = (grid.ravel() for grid in np.indices(terrain.shape))
+    k = (rows * 7 + cols * 3) % 64
+    reference = model.score_cells(terrain, rows, cols, 2 * math.pi * k / 64)
+    assert relative_error(stack[k, rows, cols], reference) <= 1e-4
+    least = model.costmap(terrain, headings=64)
+    np.testing.assert_allclose(least, np.fmin.reduce(stack, axis=0), rtol=1e-6)
+    assert np.array_equal(np.isnan(least), np.isnan(stack[0]))
+    np.testing.assert_allclose(model.costmap(terrain, heading=9, headings=64), stack[9], rtol=1e-6)
+    assert model.costmap(terrain).shape == (142, 40)                 # the card's K = 16
+    np.testing.assert_array_equal(model.costmap(terrain, heading="all"),
+                                  model.costmap(terrain, heading="all", headings=16))
+
+
+def test_a_continuous_yaw_is_the_series_of_the_cell_and_turns_are_periodic():
+    model = random_heading_model(window=11, harmonics=3, sectors=2)
+    terrain = random_map((60, 60), seed=1)
+    rng = np.random.default_rng(2)
+    rows, cols = rng.integers(0, 60, 400), rng.integers(0, 60, 400)
+    yaw = rng.uniform(-4 * math.pi, 4 * math.pi, 400)
+    got = model.score_cells(terrain, rows, cols, yaw)
+    np.testing.assert_allclose(model.score_cells(terrain, rows, cols, yaw + 2 * math.pi), got, rtol=1e-5)
+    # the coefficient map holds the same series: evaluated at the yaw, adjusted
+    coefficients = model.coefficient_map(terrain)[:, rows, cols].T.astype(np.float64)
+    z = (coefficients * heading_basis(yaw, 3)).sum(axis=1)
+    expected = model.network.architecture.adjust(torch.from_numpy(z)).numpy()
+    scored = np.isfinite(got)
+    assert scored.sum() > 200 and np.array_equal(scored, np.isfinite(expected))
+    np.testing.assert_allclose(got[scored], expected[scored], rtol=1e-4)
+    # between two bins the cost moves smoothly from one to the other
+    cell = (np.array([30]), np.array([30]))
+    path = [float(model.score_cells(terrain, *cell, t)[0]) for t in np.linspace(0, 2 * math.pi / 16, 9)]
+    bins = model.costmap(terrain, heading="all")[:2, 30, 30]
+    np.testing.assert_allclose([path[0], path[-1]], bins, rtol=1e-4)
+    assert max(abs(b - a) for a, b in zip(path, path[1:])) <= abs(bins[1] - bins[0]) + 0.05 * max(path)
+
+
+def test_without_harmonics_the_cost_does_not_depend_on_the_heading():
+    model = random_heading_model(window=8, harmonics=0, sectors=1)
+    terrain = random_map((40, 40))
+    stack = model.costmap(terrain, heading="all", headings=5)
+    np.testing.assert_array_equal(stack[0], stack[3])
+
+
+def test_an_adapter_folds_into_the_trunk_exactly():
+    model = random_heading_model(window=10, harmonics=2, sectors=2, channels=["elevation", "a"],
+                                 adapter_from=["elevation", "b", "a"])
+    terrain = random_map((70, 50), channels=["elevation", "a", "b"])
+    stack = model.costmap(terrain, heading="all", headings=4)
+    rows, cols = (grid.ravel() for grid in np.indices(terrain.shape))
+    for k in range(4):
+        reference = model.score_cells(terrain, rows, cols, bin_heading(k, 4)).reshape(terrain.shape)
+        assert relative_error(stack[k], reference) <= 1e-4
+
+
+def test_sector_pooling_is_global_average_pooling_for_one_sector_and_even_sectors_otherwise():
+    x = torch.randn(3, 4, 7, 7)
+    torch.testing.assert_close(SectorPool(1)(x), x.mean(dim=(2, 3)))
+    assert sector_layout(7, 2) == (4, 3) and sector_layout(7, 3) == (3, 2) and sector_layout(11, 2) == (6, 5)
+    pooled = SectorPool(2)(x).view(3, 4, 2, 2)
+    torch.testing.assert_close(pooled[:, :, 1, 0], x[:, :, 3:7, 0:4].mean(dim=(2, 3)))
+    torch.testing.assert_close(pooled[:, :, 0, 1], x[:, :, 0:4, 3:7].mean(dim=(2, 3)))
+    with pytest.raises(ModelError, match="sectors"):
+        sector_layout(2, 3)
+
+
+def test_layers_are_numbered_as_the_thesis_counts_them_and_freeze():
+    net = random_heading_model().network
+    assert [name for _, name, _ in net.layer_list()] == list(LAYER_NAMES)
+    net.freeze_first(8)
+    frozen = {name for number, name, layer in net.layer_list() for p in layer.parameters() if not p.requires_grad}
+    assert frozen == {"conv1", "bn1", "prelu1", "conv2", "bn2", "prelu2"}
+    net.train()
+    assert not net.body.bn1.training and not net.body.bn2.training and net.body.dense1.training
+    net.freeze_first(4)
+    assert net.body.conv2.weight.requires_grad and not net.body.conv1.weight.requires_grad
+    assert net.body.dense2.out_features == 9          # a0 and 4 harmonics
+
+
+def test_the_card_round_trips_and_loads_only_as_a_heading_model(tmp_path):
+    model = random_heading_model(headings=24)
+    terrain = random_map((50, 40))
+    folder = model.save(tmp_path / "heading")
+    card = json.loads((folder / "card.json").read_text())
+    assert card["architecture"]["id"] == FOURIER_ID and card["architecture"]["layers"]["harmonics"] == 4
+    assert (card["window_frame"], card["window_ahead"], card["headings"]) == ("map", 0, 24)
+    loaded = load_heading_model(folder)
+    assert loaded.headings == 24 and loaded.harmonics == 4 and loaded.window == 12
+    np.testing.assert_array_equal(loaded.costmap(terrain, heading="all"), model.costmap(terrain, heading="all"))
+    again = HeadingModel.from_bytes((folder / "model.safetensors").read_bytes(), card)
+    np.testing.assert_array_equal(again.costmap(terrain), model.costmap(terrain))
+    with pytest.raises(ModelError, match="heading_model"):
+        load_model(folder)                       # CostModel scores terrex-cnn-v1 only
+
+
+@pytest.mark.parametrize("change,message", [
+    (lambda c: c["architecture"]["layers"].update(harmonics=17), "harmonics"),
+    (lambda c: c["architecture"]["layers"].update(harmonics=10**12), "harmonics"),
+    (lambda c: c["architecture"]["layers"].update(sectors=0), "sectors"),
+    (lambda c: c["architecture"]["layers"].update(sectors=True), "sectors"),
+    (lambda c: c["architecture"]["layers"].pop("sectors"), "layers"),
+    (lambda c: c.update(window=8, architecture={**c["architecture"],
+                                                "layers": {**c["architecture"]["layers"], "sectors": 4}}), "narrow"),
+    (lambda c: c.update(window_frame="robot"), "window_frame"),
+    (lambda c: c.update(headings=0), "headings"),
+    (lambda c: c.update(headings=361), "headings"),
+    (lambda c: c.update(ensemble={"members": 2, "sigma_floor": 0.1}), "ensemble"),
+    (lambda c: c["architecture"].update(id="terrex-fourier-v2"), "unknown architecture"),
+])
+def test_cards_that_do_not_fit_are_refused_before_anything_is_built(change, message):
+    card = random_heading_model().card
+    change(card)
+    with pytest.raises(ModelError, match=message):
+        validate_card(card)
+
+
+def test_weights_of_another_shape_are_refused(tmp_path):
+    folder = random_heading_model(harmonics=4).save(tmp_path / "m")
+    card = json.loads((folder / "card.json").read_text())
+    card["architecture"]["layers"]["harmonics"] = 3
+    with pytest.raises(ModelError, match="dense2"):
+        HeadingModel.from_bytes((folder / "model.safetensors").read_bytes(), card)
+    with pytest.raises(ModelError, match="yaw must be one heading or one per cell"):
+        random_heading_model().score_cells(random_map((30, 30)), np.arange(3), np.arange(3), np.zeros(2))
+
+
+# --- the yaw under the window's symmetries --------------------------------------------------
+
+def along_heading_slope(features: torch.Tensor, yaw: torch.Tensor) -> torch.Tensor:
+    """Mean slope of each window along its heading, ``dx cos θ + dy sin θ``."""
+    dx, dy = features[:, 0].mean(dim=(1, 2)), features[:, 1].mean(dim=(1, 2))
+    return dx * torch.cos(yaw) + dy * torch.sin(yaw)
+
+
+@pytest.mark.parametrize("element", GROUPS["dihedral"])
+def test_the_yaw_moves_with_its_window(element):
+    """What lies ahead stays ahead: the slope along the heading of a transformed window at the
+    transformed yaw is the original's, and a heading that lies along a window axis maps to the
+    axis the transformed window has there."""
+    rng = np.random.default_rng(4)
+    cells = np.cumsum(rng.normal(size=(64, 3, 9, 9)), axis=3).astype(np.float32)
+    features = torch.from_numpy(compute_features(cells, CHANNELS, RESOLUTION))
+    yaw = torch.from_numpy(rng.uniform(-math.pi, math.pi, 64))
+    moved = transform(features, feature_channels(CHANNELS), *element)
+    turned = transform_yaw(yaw, *element)
+    torch.testing.assert_close(along_heading_slope(moved, turned), along_heading_slope(features, yaw),
+                               rtol=1e-5, atol=1e-5)
+    # and the same for the window's own content: the mirrored map's window at the mirrored cell
+    transpose, flip_x, flip_y = element
+    east = torch.zeros(1, dtype=torch.float64)
+    direction = (math.cos(float(transform_yaw(east, *element))), math.sin(float(transform_yaw(east, *element))))
+    expected = (0.0, 1.0) if transpose else (1.0, 0.0)
+    expected = (-expected[0] if flip_x else expected[0], -expected[1] if flip_y else expected[1])
+    np.testing.assert_allclose(direction, expected, atol=1e-12)
+
+
+def test_mirrored_world_gives_the_augmented_sample():
+    """An odd window of a map flipped along x, at the mirrored cell, has the features the
+    augmentation makes of the original window; the augmented yaw is the mirrored heading."""
+    terrain = random_map((40, 40), seed=5)
+    model = random_heading_model(window=11, harmonics=3, sectors=2)
+    flipped = TerrainMap({name: np.ascontiguousarray(layer[:, ::-1]) for name, layer in terrain.layers.items()},
+                         RESOLUTION)
+    rows, cols, yaw = np.array([15, 30, 33]), np.array([12, 20, 27]), np.array([0.3, -2.0, 1.2])
+    features = corner_windows(compute_features(terrain.stack(CHANNELS), CHANNELS, RESOLUTION), rows, cols, 11)
+    moved = transform(torch.from_numpy(features), feature_channels(CHANNELS), False, True, False).numpy()
+    turned = transform_yaw(torch.from_numpy(yaw), False, True, False).numpy()
+    np.testing.assert_allclose(model.predict(moved, turned),
+                               model.score_cells(flipped, rows, 39 - cols, math.pi - yaw), rtol=1e-5)
+
+
+def test_augmenting_with_yaw_draws_as_augmenting_does():
+    x = torch.randn(200, 5, 7, 7)
+    yaw = torch.rand(200, dtype=torch.float64) * 6.0
+    names = feature_channels(CHANNELS)
+    plain = augment(x, names, "dihedral", torch.Generator().manual_seed(3))
+    with_yaw, turned = augment_with_yaw(x, yaw, names, "dihedral", torch.Generator().manual_seed(3))
+    torch.testing.assert_close(with_yaw, plain)
+    torch.testing.assert_close(along_heading_slope(with_yaw, turned), along_heading_slope(x, yaw),
+                               rtol=1e-5, atol=1e-5)
+    assert (turned != yaw).float().mean() > 0.7
