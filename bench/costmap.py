@@ -20,19 +20,31 @@ it alone, batched) and ``CostModel.costmap`` (the fully convolutional form), for
   networks (``costmodel.model.ensemble``: mean and σ, ``CostModel.costmap_layers``) over the costmap
   of one of them, interleaved (5 rounds of one each; medians ``seconds_1024_single`` and
   ``seconds_1024_ensemble5``);
-* ``oriented_k16_over_unoriented``: an oriented costmap of a 1024² map (robot-frame windows,
-  K = 16 heading bins, the default ``heading="min"``: every bin scored) over the unoriented
-  costmap of the same network (map-frame windows), measured interleaved (5 rounds of one
-  each, medians ``seconds_1024_unoriented`` and ``seconds_1024_oriented_k16``;
-  ``oriented_k16_over_unoriented_cpu``: the same in CPU seconds, median of 3 calls and 1);
+* ``oriented_k16_over_unoriented``, ``oriented_k64_over_unoriented``: the oriented costmap
+  (the default ``heading="min"`` over K = 16 and K = 64 bins) of a 1024² map by the
+  heading-aware ``terrex-fourier-v1`` model (``costmodel.model.heading_model``) with scarab2's
+  design (``costmodel.model.fourier.heading_design``) over the unoriented costmap of the
+  ``terrex-cnn-v1`` network with scarab2's map-frame window (what a default costmap costs
+  today), interleaved (5 rounds of one each; medians ``seconds_1024_unoriented``,
+  ``seconds_1024_heading_k1``, ``seconds_1024_heading_k16``, ``seconds_1024_heading_k64``,
+  ``seconds_1024_heading_k16_all`` for ``heading="all"``); ``heading_k16_over_k1`` and
+  ``heading_k64_over_k1``: over the same model's own one-bin costmap (its trunk alone);
+* ``oriented_k16_over_unoriented_robot_frame``: the same for robot-frame ``terrex-cnn-v1``
+  windows (the map resampled and the network rerun per bin; medians
+  ``seconds_1024_oriented_k16``; ``..._cpu``: in CPU seconds, median of 3 calls and 1);
   ``seconds_1024_oriented_one_bin``: one bin at 45° (``heading=2``);
-* ``max_rel_diff_oriented``: the largest relative difference between the oriented costmap
-  (every bin) and ``CostModel.score_cells`` at each bin's heading on any scored cell of a
-  96 × 90 map with unknown cells (w = 8, K = 16; w = 16, K = 6, 3 cells ahead);
+* ``max_rel_diff_heading``: the largest relative difference between the heading-aware costmap
+  (every bin of K = 1, 5, 16, 64) and ``HeadingModel.score_cells`` at each bin's heading on
+  any scored cell of a 142 × 90 map with unknown cells and a tile seam (K = 64: each cell
+  at one bin); ``max_rel_diff_oriented`` the same for robot-frame ``terrex-cnn-v1`` windows
+  (96 × 90 map; w = 8, K = 16; w = 16, K = 6, 3 cells ahead);
 * ``seconds_1024_default``: the default costmap (``model.costmap(map)``) of a 1024² map by a
   model with each robot's default profile (channels, window, frame, as ``costmodel.train``
-  builds it), the largest over the robots; ``seconds_1024_default_by_robot`` each (median of 3;
-  ``cpu_seconds_1024_default_by_robot`` in CPU seconds);
+  builds it; the architecture of :data:`DEFAULT_ARCHITECTURE`, ``--default-architecture``),
+  the largest over the robots; ``seconds_1024_default_by_robot`` each (median of 3;
+  ``cpu_seconds_1024_default_by_robot`` in CPU seconds); ``seconds_1024_default_heading``
+  and ``..._by_robot``: the same with each robot's heading-aware model (its card's K bins,
+  ``heading="min"``), what the default costs once it switches;
 * ``cpu_seconds_1024_w8``, ``frac_of_matmul_w8_cpu``: the same from CPU seconds of this
   process (all threads) instead of wall seconds — on a machine shared with other work, wall
   times are inflated by waiting for a core, CPU seconds much less;
@@ -69,6 +81,8 @@ from costmodel.model.network import CostNet
 from costmodel.core.terrain_map import TerrainMap
 
 ROBOTS = {"w8": ("scarab2", ["elevation", "a", "b"], 8), "w16": ("spot", ["elevation"], 16)}
+ARCHITECTURES = ("terrex-cnn-v1", "terrex-fourier-v1")
+DEFAULT_ARCHITECTURE = "terrex-cnn-v1"     # what costmodel.train builds today (phase 2 switches it)
 
 
 def bench_model(key: str, frame: str = "map", ahead: int = 0, headings: int | None = None) -> CostModel:
@@ -85,6 +99,68 @@ def untrained_model(robot: str, channels: list[str], window: int, frame: str = "
                      resolution=0.075, cost_method="velocity", max_unknown_fraction=0.25,
                      window_frame=frame, window_ahead=ahead, headings=headings)
     return CostModel(net, card)
+
+
+def heading_model(robot: str, channels: list[str] | None = None):
+    """A seeded untrained ``terrex-fourier-v1`` model with ``robot``'s heading-aware design
+    (window, harmonics, sectors: ``costmodel.model.fourier.heading_design``) and its card."""
+    from costmodel.core.robots import get_robot
+    from costmodel.model.fourier import FourierNet, heading_design
+    from costmodel.model.heading_model import HeadingModel
+
+    profile = get_robot(robot)
+    channels = list(profile.channels) if channels is None else channels
+    window, architecture = heading_design(profile)
+    torch.manual_seed(0)
+    net = FourierNet(feature_channels(channels), architecture)
+    card = make_card(net, name=f"bench-{robot}-heading", robot=robot, channels=channels, window=window,
+                     resolution=profile.resolution, cost_method=profile.cost_methods[0], max_unknown_fraction=0.25)
+    return HeadingModel(net, card)
+
+
+def heading_figures(big: TerrainMap, device: str) -> dict[str, float]:
+    """The heading-aware model's oriented costmaps of ``big`` (K = 1, 16, 64) against the
+    unoriented terrex-cnn-v1 costmap, interleaved; and its exactness against single windows."""
+    unoriented, model = bench_model("w8"), heading_model("scarab2")
+    calls = {"unoriented": lambda: unoriented.costmap(big, device=device),
+             "heading_k1": lambda: model.costmap(big, headings=1, device=device),
+             "heading_k16": lambda: model.costmap(big, headings=16, device=device),
+             "heading_k64": lambda: model.costmap(big, headings=64, device=device),
+             "heading_k16_all": lambda: model.costmap(big, heading="all", headings=16, device=device)}
+    for call in calls.values():
+        call()                                                   # warm-up: oneDNN shapes
+    rounds = [{name: timed(call)[0] for name, call in calls.items()} for _ in range(5)]
+    seconds = {name: float(np.median([entry[name] for entry in rounds])) for name in calls}
+    return {**{f"seconds_1024_{name}": round(value, 4) for name, value in seconds.items()},
+            "oriented_k16_over_unoriented": round(seconds["heading_k16"] / seconds["unoriented"], 2),
+            "oriented_k64_over_unoriented": round(seconds["heading_k64"] / seconds["unoriented"], 2),
+            "heading_k16_over_k1": round(seconds["heading_k16"] / seconds["heading_k1"], 2),
+            "heading_k64_over_k1": round(seconds["heading_k64"] / seconds["heading_k1"], 2),
+            "heading_design": model.card["architecture"]["layers"] | {"window": model.window},
+            "max_rel_diff_heading": heading_exactness(model, device)}
+
+
+def heading_exactness(model, device: str) -> float:
+    """Largest relative difference between every bin of the heading-aware costmap and the
+    model on each window alone at the bin's heading (K = 1, 5, 16; K = 64: each cell at one
+    bin), on a map with unknown cells and a tile seam; inf when the scored cells differ."""
+    from costmodel.model.oriented import bin_heading
+
+    small = terrain_with_holes(142, 90, model.channels)
+    rows, cols = (grid.ravel() for grid in np.indices(small.shape))
+    worst = 0.0
+    for count in (1, 5, 16, 64):
+        stack = model.costmap(small, heading="all", headings=count, device=device)
+        pairs = ([(k, None) for k in range(count)] if count < 64 else [(None, (rows * 7 + cols * 3) % count)])
+        for k, per_cell in pairs:
+            bins = np.full(rows.shape, k) if per_cell is None else per_cell
+            reference = model.score_cells(small, rows, cols, yaw=2 * np.pi * bins / count)
+            dense = stack[bins, rows, cols]
+            if not np.array_equal(np.isnan(reference), np.isnan(dense)):
+                return float("inf")
+            scored = np.isfinite(reference)
+            worst = max(worst, float(np.max(np.abs(dense[scored] - reference[scored]) / reference[scored])))
+    return worst
 
 
 def ensemble_figures(big: TerrainMap, device: str, members: int = 5) -> dict[str, float]:
@@ -133,9 +209,9 @@ def oriented_figures(big: TerrainMap, device: str) -> dict[str, float]:
                 return {"max_rel_diff_oriented": float("inf")}
             scored = np.isfinite(reference)
             max_rel = max(max_rel, float(np.max(np.abs(stack[k][scored] - reference[scored]) / reference[scored])))
-    return {"seconds_1024_unoriented": round(flat_s, 4), "seconds_1024_oriented_k16": round(oriented_s, 4),
-            "oriented_k16_over_unoriented": round(oriented_s / flat_s, 2),
-            "oriented_k16_over_unoriented_cpu": round(oriented_cpu / flat_cpu, 2),
+    return {"seconds_1024_oriented_k16": round(oriented_s, 4),
+            "oriented_k16_over_unoriented_robot_frame": round(oriented_s / flat_s, 2),
+            "oriented_k16_over_unoriented_robot_frame_cpu": round(oriented_cpu / flat_cpu, 2),
             "seconds_1024_oriented_one_bin": round(one_bin_s, 4), "max_rel_diff_oriented": max_rel}
 
 
@@ -149,20 +225,30 @@ def terrain_with_holes(rows: int, cols: int, channels: list[str]) -> TerrainMap:
     return TerrainMap(layers, 0.075, origin_x=-2.3, origin_y=1.1)
 
 
-def default_figures(big: TerrainMap, device: str) -> dict[str, object]:
-    """The default costmap of ``big`` by a model of each robot's default profile."""
+def default_figures(big: TerrainMap, device: str, architecture: str = DEFAULT_ARCHITECTURE) -> dict[str, object]:
+    """The default costmap of ``big`` by a model of each robot's default profile, with the
+    default ``architecture``; and with each robot's heading-aware model."""
     from costmodel.core.robots import ROBOTS as PROFILES
 
-    seconds, cpu_seconds = {}, {}
-    for name, profile in PROFILES.items():
-        model = untrained_model(name, list(profile.channels), profile.window, profile.window_frame,
-                                profile.window_ahead if profile.window_frame == "robot" else 0)
-        layered = TerrainMap({channel: big.layer(channel) for channel in profile.channels}, big.resolution)
-        model.costmap(layered, device=device)
-        seconds[name] = round(median_of(3, lambda: model.costmap(layered, device=device))[0], 4)
-        cpu_seconds[name] = round(median_cpu_of(3, lambda: model.costmap(layered, device=device)), 4)
-    return {"seconds_1024_default": max(seconds.values()), "seconds_1024_default_by_robot": seconds,
-            "cpu_seconds_1024_default_by_robot": cpu_seconds}
+    figures: dict[str, object] = {"default_architecture": architecture}
+    for kind, suffix in (("terrex-cnn-v1", ""), ("terrex-fourier-v1", "_heading")):
+        seconds, cpu_seconds = {}, {}
+        for name, profile in PROFILES.items():
+            layered = TerrainMap({channel: big.layer(channel) for channel in profile.channels}, big.resolution)
+            model = (heading_model(name) if kind == "terrex-fourier-v1" else
+                     untrained_model(name, list(profile.channels), profile.window, profile.window_frame,
+                                     profile.window_ahead if profile.window_frame == "robot" else 0))
+            model.costmap(layered, device=device)
+            seconds[name] = round(median_of(3, lambda: model.costmap(layered, device=device))[0], 4)
+            cpu_seconds[name] = round(median_cpu_of(3, lambda: model.costmap(layered, device=device)), 4)
+        figures[f"seconds_1024_default{suffix}"] = max(seconds.values())
+        figures[f"seconds_1024_default{suffix}_by_robot"] = seconds
+        figures[f"cpu_seconds_1024_default{suffix}_by_robot"] = cpu_seconds
+    if architecture == "terrex-fourier-v1":
+        for key in ("", "_by_robot"):
+            figures[f"seconds_1024_default{key}"] = figures[f"seconds_1024_default_heading{key}"]
+        figures["cpu_seconds_1024_default_by_robot"] = figures["cpu_seconds_1024_default_heading_by_robot"]
+    return figures
 
 
 def timed(call) -> tuple[float, object]:
@@ -292,6 +378,9 @@ def main() -> None:
     parser.add_argument("--device", default="cpu", help="torch device for whole-map scoring (default cpu)")
     parser.add_argument("--size", type=int, default=512, help="map side in cells (default 512)")
     parser.add_argument("--figures", metavar="DIR", help="only draw the docs figures model_*.png into DIR")
+    parser.add_argument("--default-architecture", choices=ARCHITECTURES, default=DEFAULT_ARCHITECTURE,
+                        help=f"the architecture seconds_1024_default measures (default {DEFAULT_ARCHITECTURE})")
+    parser.add_argument("--only", choices=("heading",), help="only the heading-aware figures (and the default's)")
     parser.add_argument("--peak-child", type=int, help=argparse.SUPPRESS)
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
@@ -304,6 +393,13 @@ def main() -> None:
 
     figures: dict[str, object] = {"threads": args.threads, "device": args.device, "map_cells": args.size}
     load_before = os.getloadavg()[0]
+    if args.only == "heading":
+        big = terrain(1024)
+        figures.update(heading_figures(big, args.device))
+        figures.update(default_figures(big, args.device, args.default_architecture))
+        figures["load_avg"] = [round(load_before, 2), round(os.getloadavg()[0], 2)]
+        print(json.dumps(figures))
+        return
     matmul_wall, matmul_cpu = matmul_gflops()
     figures["gflops_matmul"] = round(matmul_wall, 2)
     terrain_map = terrain(args.size)
@@ -334,8 +430,9 @@ def main() -> None:
     figures["seconds_1024_w8"] = round(median_of(3, lambda: model.costmap(big, device=args.device))[0], 4)
     figures["cpu_seconds_1024_w8"] = round(median_cpu_of(3, lambda: model.costmap(big, device=args.device)), 4)
     figures.update(ensemble_figures(big, args.device))
+    figures.update(heading_figures(big, args.device))
     figures.update(oriented_figures(big, args.device))
-    figures.update(default_figures(big, args.device))
+    figures.update(default_figures(big, args.device, args.default_architecture))
 
     child = subprocess.run([sys.executable, __file__, "--peak-child", "2048", "--threads", str(args.threads),
                             "--device", args.device], capture_output=True, text=True, check=True)

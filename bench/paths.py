@@ -35,9 +35,18 @@ geometric, shortest``), aggregated over all robots, methods, terrains and pairs;
 planner), ``seconds``; ``sigma`` (whether σ was available); ``cases``: per robot × method the
 same figures plus ``train_seconds`` (null when loaded from the cache) and ``rmse`` on the test
 runs (one 90 s run per terrain, on the poses a model scores: ``costmodel.sim.truth.
-scored_poses``) of the learned model (on the mapped terrain), the constant (the training mean)
-and the truth (the floor, as ``costmodel.sim.floor_rmse``);
+scored_poses``) of the learned model (on the mapped terrain, each pose's window alone at the
+pose's yaw: ``score_cells``), the constant (the training mean), the truth binned as the
+oracle plans on it (``floor``, as ``costmodel.sim.floor_rmse``: the pose's cell and the
+nearest of the 8 bins) and the truth at the pose's own yaw (``floor_pose``,
+``costmodel.sim.truth.pose_truth``, 16 draws: the floor of a model of cell and continuous
+heading); ``floor_gap`` = (learned − floor) / (constant − floor), 0 as good as the truth, 1
+no better than the constant, and ``floor_gap_pose`` the same on ``floor_pose``;
 ``geometric_seconds_1024``: one ``builtin:geometric`` costmap of a 1024² map per robot.
+
+``--floor-only`` prints just the per-case RMSE figures (``cases``: robot, cost, ``rmse``,
+``floor_gap``, ``floor_gap_pose``), without planning; :func:`floor_figures` computes them
+for any models (e.g. heading-aware ones, ``costmodel.model.heading_model``).
 
 Trained models are cached in ``--cache`` (default ~/.cache/terrex/bench-paths) under a digest of
 the training code, its defaults and the training runs' seeds: a changed recipe retrains.
@@ -66,6 +75,7 @@ from costmodel.model.geometric import GeometricModel  # noqa: E402
 from planner.headings import move_bins, move_index  # noqa: E402
 
 DEFAULT_SEEDS = (1401, 1402, 1403, 1404, 1405, 1406)   # no other code or test uses these seeds
+POSE_TRUTH_DRAWS = 16
 TRAIN_SEED = 1400
 TRAIN_RUNS = 20
 MEMBERS = 3            # the learned model's ensemble size: σ for learned_k1
@@ -213,8 +223,8 @@ def train_models(settings: Settings, cache: Path | None, log) -> dict:
 def run_bench(settings: Settings, *, cache: Path | None = DEFAULT_CACHE, figures: Path | None = None,
               log=lambda text: None) -> dict:
     """Every figure of the module docstring, as a dict."""
-    from costmodel.sim import generate_terrain, pose_values, simulate_run, stuck_mask, truth_fields
-    from costmodel.sim.truth import scored_poses
+    from costmodel.sim import generate_terrain, simulate_run, stuck_mask, truth_fields
+    from costmodel.sim.truth import pose_truth
 
     began = time.perf_counter()
     overlap = set(train_terrain_seeds(settings)) & set(settings.seeds)
@@ -224,7 +234,7 @@ def run_bench(settings: Settings, *, cache: Path | None = DEFAULT_CACHE, figures
     robots = sorted({robot for robot, _ in settings.cases})
     records = {case: {name: {"regret": [], "stuck": []} for name in PLANNERS + ("oracle",)}
                for case in settings.cases}
-    rmse_parts = {case: {"learned": [], "constant": [], "floor": []} for case in settings.cases}
+    rmse_parts: dict = {case: {} for case in settings.cases}
     sigma_available = {case: False for case in settings.cases}
     drawn = []
     for seed in settings.seeds:
@@ -236,6 +246,7 @@ def run_bench(settings: Settings, *, cache: Path | None = DEFAULT_CACHE, figures
             stuck = stuck_mask(terrain, robot, settings.truth_headings)
             observed = mapped(terrain, robot, seed)
             run = simulate_run(terrain, robot, seed)
+            pose_truths = pose_truth(terrain, run, methods=[cost for _, cost in cases], draws=POSE_TRUTH_DRAWS)
             geometric = planning_costmap(GeometricModel(robot), observed).mean
             learned = {case: planning_costmap(models[case][0], observed) for case in cases}
             eligible = np.isfinite(geometric if geometric.ndim == 2 else geometric.min(axis=0))
@@ -268,22 +279,74 @@ def run_bench(settings: Settings, *, cache: Path | None = DEFAULT_CACHE, figures
                     if figures is not None and seed == settings.seeds[0] and (start, goal) == pairs[0]:
                         drawn.append(draw_pair(figures, case, seed, terrain, truth, paths, start, goal))
                 model, constant, _ = models[case]
-                keep = scored_poses(run, case[1], model.window)
-                measured = run.cost(case[1])[keep]
-                for key, predicted in (("learned", pose_values(model_costs.mean, run)[keep]),
-                                       ("constant", constant), ("floor", pose_values(truth, run)[keep])):
-                    rmse_parts[case][key].append((predicted - measured) ** 2)
+                for key, errors in squared_errors(model, constant, observed, run, truth, pose_truths).items():
+                    rmse_parts[case].setdefault(key, []).append(errors)
             log(f"terrain {seed} {robot}: {len(pairs)} pairs")
     result = aggregate(records, settings, sigma_available)
     for entry in result["cases"]:
         case = (entry["robot"], entry["cost"])
-        entry["rmse"] = {key: float(np.sqrt(np.mean(np.concatenate(values)))) for key, values in rmse_parts[case].items()}
+        entry.update(floor_entry(rmse_parts[case]))
         entry["train_seconds"] = models[case][2]   # None: loaded from the cache
     result["geometric_seconds_1024"] = geometric_seconds(robots)
     result["seconds"] = time.perf_counter() - began
     if figures is not None:
         result["figures"] = [str(path) for path in drawn]
     return result
+
+
+def squared_errors(model, constant: float, observed, run, truth: np.ndarray, pose_truths: dict) -> dict:
+    """Per scored pose of ``run`` (``costmodel.sim.truth.scored_poses``) the squared error of
+    the model (``model.score_cells`` on the ``observed`` map at the pose's cell and yaw), the
+    constant, the binned truth ``truth`` [K, H, W] and the truth at the pose's yaw
+    (``pose_truths``, ``costmodel.sim.truth.pose_truth``)."""
+    from costmodel.sim import pose_values
+    from costmodel.sim.truth import scored_poses
+
+    method = model.cost_method
+    keep = scored_poses(run, method, model.window)
+    measured = run.cost(method)[keep]
+    rows, cols = run.pose_cells()
+    learned = model.score_cells(observed, rows[keep], cols[keep], yaw=run.trajectory.yaw[keep])
+    return {key: (predicted - measured) ** 2 for key, predicted in (
+        ("learned", learned), ("constant", constant), ("floor", pose_values(truth, run)[keep]),
+        ("floor_pose", pose_truths[method][keep]))}
+
+
+def floor_entry(parts: dict) -> dict:
+    """``rmse`` (learned, constant, floor, floor_pose) and ``floor_gap``, ``floor_gap_pose``
+    from the squared errors of :func:`squared_errors` (lists of arrays per key)."""
+    rmse = {key: float(np.sqrt(np.mean(np.concatenate(values)))) for key, values in parts.items()}
+
+    def gap(floor: float) -> float:
+        return (rmse["learned"] - floor) / (rmse["constant"] - floor)
+
+    return {"rmse": rmse, "floor_gap": gap(rmse["floor"]), "floor_gap_pose": gap(rmse["floor_pose"])}
+
+
+def floor_figures(models: dict, settings: Settings, log=lambda text: None) -> list[dict]:
+    """Per case of ``models`` (``{(robot, cost): (model, constant)}``, any model with
+    ``score_cells``, ``window`` and ``cost_method``) the RMSE figures of :func:`floor_entry`
+    on the test terrains' runs, without planning."""
+    from costmodel.sim import generate_terrain, simulate_run, truth_fields
+    from costmodel.sim.truth import pose_truth
+
+    parts: dict = {case: {} for case in models}
+    for seed in settings.seeds:
+        terrain = generate_terrain(seed, size_m=settings.size_m)
+        for robot in sorted({robot for robot, _ in models}):
+            methods = [cost for r, cost in models if r == robot]
+            truths = truth_fields(terrain, robot, methods=methods, headings=settings.truth_headings,
+                                  draws=settings.truth_draws)
+            observed = mapped(terrain, robot, seed)
+            run = simulate_run(terrain, robot, seed)
+            pose_truths = pose_truth(terrain, run, methods=methods, draws=POSE_TRUTH_DRAWS)
+            for cost in methods:
+                model, constant = models[(robot, cost)]
+                errors = squared_errors(model, constant, observed, run, truths[cost].mean, pose_truths)
+                for key, values in errors.items():
+                    parts[(robot, cost)].setdefault(key, []).append(values)
+            log(f"terrain {seed} {robot}: floor figures")
+    return [{"robot": robot, "cost": cost, **floor_entry(parts[(robot, cost)])} for robot, cost in models]
 
 
 def aggregate(records: dict, settings: Settings, sigma_available: dict) -> dict:
@@ -382,11 +445,22 @@ def main() -> None:
     parser.add_argument("--figures", type=Path, metavar="DIR", help="draw paths_<robot>_<cost>.png into DIR")
     parser.add_argument("--cache", type=Path, default=DEFAULT_CACHE, help=f"trained models (default {DEFAULT_CACHE})")
     parser.add_argument("--no-cache", action="store_true", help="train every model afresh")
+    parser.add_argument("--floor-only", action="store_true",
+                        help="print only the per-case RMSE figures and floor gaps (no planning)")
     args = parser.parse_args()
     seeds = tuple(int(s) for s in args.seeds.split(",")) if args.seeds else DEFAULT_SEEDS
     settings = Settings(seeds=seeds, pairs=args.pairs, members=args.members)
-    result = run_bench(settings, cache=None if args.no_cache else args.cache, figures=args.figures,
-                       log=lambda text: print(text, file=sys.stderr, flush=True))
+    def log(text: str) -> None:
+        print(text, file=sys.stderr, flush=True)
+
+    cache = None if args.no_cache else args.cache
+    if args.floor_only:
+        began = time.perf_counter()
+        models = {case: (model, constant) for case, (model, constant, _) in train_models(settings, cache, log).items()}
+        result = {"cases": floor_figures(models, settings, log), "terrains": list(seeds),
+                  "seconds": time.perf_counter() - began}
+    else:
+        result = run_bench(settings, cache=cache, figures=args.figures, log=log)
     print(json.dumps(result, separators=(",", ":")))
 
 

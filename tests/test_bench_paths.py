@@ -46,6 +46,27 @@ def test_a_tiny_bench_run_is_well_formed(bench, tmp_path):
         assert case["paths"] == 3
         for name in ("learned", "geometric", "shortest"):
             assert case["regret_median"][name] >= -1e-9 and case["regret_p90"][name] >= case["regret_median"][name]
-        assert set(case["rmse"]) == {"learned", "constant", "floor"}
+        assert set(case["rmse"]) == {"learned", "constant", "floor", "floor_pose"}
+        rmse = case["rmse"]
+        assert case["floor_gap"] == pytest.approx((rmse["learned"] - rmse["floor"]) / (rmse["constant"] - rmse["floor"]))
+        assert rmse["floor_pose"] < rmse["constant"]          # the truth knows more than the mean
     assert all(Path(path).exists() for path in result["figures"])
     assert len(list((tmp_path / "cache").iterdir())) == 2   # one trained model per case, cached
+
+
+def test_floor_figures_score_any_model_at_each_pose_s_yaw(bench):
+    """floor_figures takes models with score_cells (a constant one here): its RMSE is the
+    constant's, its floor gap 1."""
+    from costmodel.core.robots import get_robot
+
+    class Constant:
+        cost_method, window = "angle", get_robot("spot").window
+
+        def score_cells(self, terrain, rows, cols, yaw):
+            assert np.shape(yaw) == np.shape(rows)
+            return np.full(rows.shape, 1.2, dtype=np.float32)
+
+    settings = bench.Settings(seeds=(7,), size_m=8.0, truth_draws=2)
+    (case,) = bench.floor_figures({("spot", "angle"): (Constant(), 1.2)}, settings)
+    assert case["rmse"]["learned"] == pytest.approx(case["rmse"]["constant"], rel=1e-5)
+    assert case["floor_gap"] == pytest.approx(1.0, abs=1e-4) and case["floor_gap_pose"] == pytest.approx(1.0, abs=1e-4)

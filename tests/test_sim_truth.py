@@ -13,7 +13,7 @@ from costmodel.core.costs import C_MAX, adjust
 from costmodel.core.errors import TerrexError
 from costmodel.io.h5files import read_run, read_truth, write_run
 from costmodel.sim import generate_terrain, simulate_run
-from costmodel.sim.truth import floor_rmse, pose_values, stuck_mask, truth_fields
+from costmodel.sim.truth import floor_rmse, pose_truth, pose_values, stuck_mask, truth_fields
 from tests.test_sim import uniform_terrain
 
 
@@ -65,6 +65,29 @@ def test_truth_is_the_field_the_measured_costs_sample():
         assert np.corrcoef(predicted[ok], measured[ok])[0, 1] > 0.8
         floor = floor_rmse(runs, [truth[method].mean] * 2, method, window=8)
         assert floor["rmse"] < 0.6 * measured[ok].std() and floor["n"] > 1000
+
+
+def test_the_truth_at_a_run_s_poses_is_the_field_at_their_cell_and_yaw():
+    """pose_truth at poses put on cell centres heading along bins equals the field there (within
+    the Monte-Carlo error), beats the binned field against the measured costs of a run, and
+    refuses a method the robot does not have."""
+    terrain = generate_terrain(9, size_m=6)
+    run = simulate_run(terrain, "spot", 3)
+    field = truth_fields(terrain, "spot", headings=8, draws=16)["angle"]
+    rows, cols = run.pose_cells()
+    k = np.arange(rows.size) % 8
+    trajectory = run.trajectory
+    trajectory.yaw = 2 * np.pi * k / 8                   # the poses turned onto the bins' headings
+    trajectory.x, trajectory.y = (cols + 0.5) * 0.075, (rows + 0.5) * 0.075
+    at_bins = pose_truth(terrain, run, draws=16)["angle"]
+    difference = at_bins - field.mean[k, rows, cols]
+    assert np.all(np.abs(difference) < 6 * np.hypot(field.stderr[k, rows, cols], field.stderr[k, rows, cols]) + 1e-3)
+    measured = simulate_run(terrain, "spot", 3)
+    own = pose_truth(terrain, measured, draws=16)["angle"] - measured.cost("angle")
+    binned = pose_values(field.mean, measured) - measured.cost("angle")
+    assert np.sqrt(np.mean(own ** 2)) <= np.sqrt(np.mean(binned ** 2)) + 0.002
+    with pytest.raises(TerrexError, match="no 'velocity' cost"):
+        pose_truth(terrain, measured, methods=["velocity"])
 
 
 def test_truth_is_deterministic_and_checks_its_arguments():

@@ -117,6 +117,35 @@ def heading_basis(yaw: np.ndarray | float, harmonics: int) -> np.ndarray:
     return np.stack(columns, axis=-1)
 
 
+@dataclass(frozen=True)
+class HeadingDesign:
+    """A robot's heading-aware model: its map-frame window is the robot's footprint window
+    (``RobotProfile.window_m``) widened by ``margin_m`` on every side, so that what lies ahead
+    at any heading is in it; ``harmonics`` and ``sectors`` as :class:`FourierArchitecture`."""
+
+    margin_m: float
+    harmonics: int
+    sectors: int
+
+
+# Chosen by leave-terrain-out cross-validation on design pools of simulated terrain that no
+# protocol or bench uses (docs/model.md, "The heading-aware model"); other robots get DEFAULT_DESIGN.
+HEADING_DESIGNS = {
+    "scarab2": HeadingDesign(margin_m=0.15, harmonics=4, sectors=2),
+    "spot": HeadingDesign(margin_m=0.15, harmonics=4, sectors=2),
+}
+DEFAULT_DESIGN = HeadingDesign(margin_m=0.15, harmonics=4, sectors=2)
+
+
+def heading_design(profile) -> tuple[int, FourierArchitecture]:
+    """``(window in cells, architecture)`` of the heading-aware model of ``profile`` (a
+    ``costmodel.core.robots.RobotProfile``): its design of :data:`HEADING_DESIGNS`."""
+    design = HEADING_DESIGNS.get(profile.name, DEFAULT_DESIGN)
+    architecture = FourierArchitecture(harmonics=design.harmonics, sectors=design.sectors)
+    window = profile.window + 2 * round(design.margin_m / profile.resolution)
+    return max(window, architecture.min_window()), architecture
+
+
 class FourierNet(TrunkNet):
     """The heading-aware regressor for feature channels ``features`` (module docstring);
     ``adapter_from`` as in :class:`~costmodel.model.network.CostNet`."""
