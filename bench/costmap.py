@@ -144,8 +144,6 @@ def heading_exactness(model, device: str) -> float:
     """Largest relative difference between every bin of the heading-aware costmap and the
     model on each window alone at the bin's heading (K = 1, 5, 16; K = 64: each cell at one
     bin), on a map with unknown cells and a tile seam; inf when the scored cells differ."""
-    from costmodel.model.oriented import bin_heading
-
     small = terrain_with_holes(142, 90, model.channels)
     rows, cols = (grid.ravel() for grid in np.indices(small.shape))
     worst = 0.0

@@ -48,7 +48,8 @@ def test_a_tiny_bench_run_is_well_formed(bench, tmp_path):
             assert case["regret_median"][name] >= -1e-9 and case["regret_p90"][name] >= case["regret_median"][name]
         assert set(case["rmse"]) == {"learned", "constant", "floor", "floor_pose"}
         rmse = case["rmse"]
-        assert case["floor_gap"] == pytest.approx((rmse["learned"] - rmse["floor"]) / (rmse["constant"] - rmse["floor"]))
+        gap = (rmse["learned"] - rmse["floor"]) / (rmse["constant"] - rmse["floor"])
+        assert case["floor_gap"] == pytest.approx(gap)
         assert rmse["floor_pose"] < rmse["constant"]          # the truth knows more than the mean
     assert all(Path(path).exists() for path in result["figures"])
     assert len(list((tmp_path / "cache").iterdir())) == 2   # one trained model per case, cached

@@ -17,7 +17,8 @@ from costmodel.learn.augment import GROUPS, augment, augment_with_yaw, transform
 from costmodel.model.artifact import make_card, validate_card
 from costmodel.model.cost_model import load_model
 from costmodel.model.features import compute_features, feature_channels
-from costmodel.model.fourier import FOURIER_ID, FourierArchitecture, FourierNet, SectorPool, heading_basis, sector_layout
+from costmodel.model.fourier import (FOURIER_ID, FourierArchitecture, FourierNet, SectorPool, heading_basis,
+                                     sector_layout)
 from costmodel.model.heading_model import HeadingModel, load_heading_model
 from costmodel.model.network import LAYER_NAMES
 from costmodel.model.oriented import bin_heading

@@ -17,6 +17,7 @@ import json
 import math
 import os
 import struct
+from collections.abc import Callable
 from pathlib import Path
 from typing import cast
 
@@ -52,7 +53,7 @@ MAX_SCALE = 1e6
 MAX_VERSION = 2**31 - 1
 MAX_HEADER_BYTES = 1024 * 1024   # a safetensors header of this network holds ~20 entries (~2 KB)
 # the architectures a card may name: id → (widths, network, output formula)
-ARCHITECTURES: dict[str, tuple[type[Architecture], type[TrunkNet], str]] = {
+ARCHITECTURES: dict[str, tuple[type[Architecture], Callable[..., TrunkNet], str]] = {
     ARCHITECTURE_ID: (Architecture, CostNet, "c_max*tanh(exp(z)/c_max)"),
     FOURIER_ID: (FourierArchitecture, FourierNet, FOURIER_OUTPUT),
 }
@@ -60,7 +61,7 @@ SAFETENSORS_DTYPES = {torch.float32: "F32", torch.float64: "F64", torch.float16:
                       torch.int64: "I64", torch.int32: "I32"}
 
 
-def weights_bytes(network: TrunkNet) -> bytes:
+def weights_bytes(network: torch.nn.Module) -> bytes:
     """The network's state as safetensors bytes (deterministic for equal weights)."""
     return save_safetensors({name: tensor.detach().cpu().contiguous() for name, tensor in network.state_dict().items()})
 
@@ -209,7 +210,7 @@ def _adapter(card: dict) -> dict | None:
     return adapter
 
 
-def build_network(card: dict, device: str | torch.device = "cpu") -> TrunkNet:
+def build_network(card: dict, device: str | torch.device = "cpu") -> torch.nn.Module:
     """The (untrained) network a validated card describes (an ensemble of such networks when
     the card has ``ensemble``); on ``device="meta"`` shapes only, nothing allocated."""
     architecture = architecture_of(card)

@@ -31,7 +31,6 @@ direction ``(cos θ, sin θ)`` transforms like the slope ``(dx, dy)``.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 

@@ -190,16 +190,17 @@ class HeadingModel:
     def _heading_count(self, headings: int | None) -> int:
         if headings is None:
             return self.headings
-        if isinstance(headings, bool) or not isinstance(headings, (int, np.integer)) or not 1 <= headings <= MAX_HEADINGS:
+        if (isinstance(headings, bool) or not isinstance(headings, (int, np.integer))
+                or not 1 <= headings <= MAX_HEADINGS):
             raise ModelError(f"headings must be an integer in 1..{MAX_HEADINGS}, got {headings!r}")
         return int(headings)
 
     def _outputs(self, terrain: TerrainMap, head: Callable[[torch.Tensor], torch.Tensor] | None,
                  device: str | None) -> np.ndarray:
         scorer = DenseScorer(self.network, self.window, device=_torch_device(device))
+        limit = max_unknown_cells(self.window, self.max_unknown_fraction)
         return map_frame_outputs(scorer, terrain.stack(self.channels), terrain, channels=self.channels,
-                                 scales=self.scales, max_unknown=max_unknown_cells(self.window, self.max_unknown_fraction),
-                                 head=head)
+                                 scales=self.scales, max_unknown=limit, head=head)
 
     # --- artifact -----------------------------------------------------------------------------
 
