@@ -103,7 +103,7 @@ def untrained_model(robot: str, channels: list[str], window: int, frame: str = "
 
 def heading_model(robot: str, channels: list[str] | None = None):
     """A seeded untrained ``terrex-fourier-v1`` model with ``robot``'s heading-aware design
-    (window, harmonics, sectors: ``costmodel.model.fourier.heading_design``) and its card."""
+    (window, harmonics, reach: ``costmodel.model.fourier.heading_design``) and its card."""
     from costmodel.core.robots import get_robot
     from costmodel.model.fourier import FourierNet, heading_design
     from costmodel.model.heading_model import HeadingModel

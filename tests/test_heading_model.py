@@ -17,8 +17,8 @@ from costmodel.learn.augment import GROUPS, augment, augment_with_yaw, transform
 from costmodel.model.artifact import make_card, validate_card
 from costmodel.model.cost_model import load_model
 from costmodel.model.features import compute_features, feature_channels
-from costmodel.model.fourier import (FOURIER_ID, FourierArchitecture, FourierNet, SectorPool, heading_basis,
-                                     sector_layout)
+from costmodel.model.fourier import (FOURIER_ID, FourierArchitecture, FourierNet, heading_basis,
+                                     readout_kernels)
 from costmodel.model.heading_model import HeadingModel, load_heading_model
 from costmodel.model.network import LAYER_NAMES
 from costmodel.model.oriented import bin_heading
@@ -28,14 +28,14 @@ RESOLUTION = 0.075
 CHANNELS = ["elevation", "a", "b"]
 
 
-def random_heading_model(window: int = 12, harmonics: int = 4, sectors: int = 2, seed: int = 0,
+def random_heading_model(window: int = 14, harmonics: int = 4, reach: int = 3, seed: int = 0,
                          channels: list[str] = CHANNELS, adapter_from: list[str] | None = None,
                          headings: int | None = None) -> HeadingModel:
     """An untrained network with non-trivial normalisation statistics, PReLU slopes and a head
     whose harmonics matter (costs vary several-fold with the heading)."""
     torch.manual_seed(seed)
     features = feature_channels(channels)
-    architecture = FourierArchitecture(harmonics=harmonics, sectors=sectors)
+    architecture = FourierArchitecture(harmonics=harmonics, reach=reach)
     net = FourierNet(features, architecture,
                      adapter_from=None if adapter_from is None else feature_channels(adapter_from))
     with torch.no_grad():
@@ -71,7 +71,7 @@ def random_map(shape: tuple[int, int], channels: list[str] = CHANNELS, seed: int
     for name in channels:
         if name != "elevation":
             layers[name] = rng.normal(0.0, 20.0, shape).astype(np.float32)
-    layers["elevation"][20:27, 30:37] = np.nan
+    layers["elevation"][20:28, 30:38] = np.nan
     layers["elevation"][rng.integers(0, shape[0], 12), rng.integers(0, shape[1], 12)] = np.nan
     if "a" in layers:
         layers["a"][shape[0] // 2, shape[1] // 3] = np.nan
@@ -84,12 +84,12 @@ def relative_error(dense: np.ndarray, reference: np.ndarray) -> float:
     return float(np.max(np.abs(dense[scored] - reference[scored]) / reference[scored]))
 
 
-@pytest.mark.parametrize("window,harmonics,sectors,count", [(12, 4, 2, 16), (12, 4, 2, 1), (8, 2, 1, 5),
-                                                             (13, 8, 3, 5)])
-def test_every_bin_equals_the_model_at_its_heading_on_the_cell_alone(window, harmonics, sectors, count):
+@pytest.mark.parametrize("window,harmonics,reach,count", [(14, 4, 3, 16), (14, 4, 3, 1), (8, 2, 0, 5),
+                                                           (13, 8, 2, 5)])
+def test_every_bin_equals_the_model_at_its_heading_on_the_cell_alone(window, harmonics, reach, count):
     """Bin k of the costmap = score_cells at yaw 2πk/K on every cell: borders, unknown cells
     and the seam of two 128-output tiles (the map has 142 rows) included."""
-    model = random_heading_model(window, harmonics, sectors)
+    model = random_heading_model(window, harmonics, reach)
     terrain = random_map((142, 40))
     stack = model.costmap(terrain, heading="all", headings=count)
     assert stack.shape == (count, 142, 40) and stack.dtype == np.float32
@@ -100,7 +100,7 @@ def test_every_bin_equals_the_model_at_its_heading_on_the_cell_alone(window, har
         worst = max(worst, relative_error(stack[k], reference))
     assert worst <= 1e-4
     scored = np.isfinite(stack[0])
-    assert scored.sum() > 0.5 * scored.size and not scored[22:25, 32:35].any()
+    assert scored.sum() > 0.5 * scored.size and not scored[23:25, 33:35].any()
     # the NaN border of a map-frame window, on every side
     lower, upper = window // 2, window - 1 - window // 2
     assert not scored[:lower].any() and not scored[-upper:].any() and not scored[:, :lower].any()
@@ -130,7 +130,7 @@ def test_sixty_four_bins_and_the_selections():
 
 
 def test_a_continuous_yaw_is_the_series_of_the_cell_and_turns_are_periodic():
-    model = random_heading_model(window=11, harmonics=3, sectors=2)
+    model = random_heading_model(window=11, harmonics=3, reach=2)
     terrain = random_map((60, 60), seed=1)
     rng = np.random.default_rng(2)
     rows, cols = rng.integers(0, 60, 400), rng.integers(0, 60, 400)
@@ -153,14 +153,14 @@ def test_a_continuous_yaw_is_the_series_of_the_cell_and_turns_are_periodic():
 
 
 def test_without_harmonics_the_cost_does_not_depend_on_the_heading():
-    model = random_heading_model(window=8, harmonics=0, sectors=1)
+    model = random_heading_model(window=8, harmonics=0, reach=1)
     terrain = random_map((40, 40))
     stack = model.costmap(terrain, heading="all", headings=5)
     np.testing.assert_array_equal(stack[0], stack[3])
 
 
 def test_an_adapter_folds_into_the_trunk_exactly():
-    model = random_heading_model(window=10, harmonics=2, sectors=2, channels=["elevation", "a"],
+    model = random_heading_model(window=10, harmonics=2, reach=2, channels=["elevation", "a"],
                                  adapter_from=["elevation", "b", "a"])
     terrain = random_map((70, 50), channels=["elevation", "a", "b"])
     stack = model.costmap(terrain, heading="all", headings=4)
@@ -170,15 +170,45 @@ def test_an_adapter_folds_into_the_trunk_exactly():
         assert relative_error(stack[k], reference) <= 1e-4
 
 
-def test_sector_pooling_is_global_average_pooling_for_one_sector_and_even_sectors_otherwise():
-    x = torch.randn(3, 4, 7, 7)
-    torch.testing.assert_close(SectorPool(1)(x), x.mean(dim=(2, 3)))
-    assert sector_layout(7, 2) == (4, 3) and sector_layout(7, 3) == (3, 2) and sector_layout(11, 2) == (6, 5)
-    pooled = SectorPool(2)(x).view(3, 4, 2, 2)
-    torch.testing.assert_close(pooled[:, :, 1, 0], x[:, :, 3:7, 0:4].mean(dim=(2, 3)))
-    torch.testing.assert_close(pooled[:, :, 0, 1], x[:, :, 0:4, 3:7].mean(dim=(2, 3)))
-    with pytest.raises(ModelError, match="sectors"):
-        sector_layout(2, 3)
+def test_the_readout_circles_project_what_lies_ahead_on_the_heading():
+    """A readout map that is a plane, h = p·x + q·y (+ its bilinear-exact twist), is read at
+    g·(cos θ, sin θ) by its circle's coefficients exactly, at any heading."""
+    kernels = readout_kernels(3, 4)
+    rows, cols = np.mgrid[-3:4, -3:4].astype(np.float64)
+    h = 0.3 * cols - 0.2 * rows + 0.05 * cols * rows
+    for g in (1, 2, 3):
+        coefficients = np.einsum("jab,ab->j", kernels[:, g - 1], h)
+        for theta in np.linspace(0.0, 2 * np.pi, 13):
+            x, y = g * np.cos(theta), g * np.sin(theta)
+            assert coefficients @ heading_basis(theta, 4) == pytest.approx(0.3 * x - 0.2 * y + 0.05 * x * y, abs=1e-9)
+    # the mean of a constant map is the constant, and nothing outside radius g is read
+    assert np.einsum("jab,ab->j", kernels[:, 1], np.ones((7, 7)))[0] == pytest.approx(1.0)
+    assert not kernels[:, 0, [0, 1, 5, 6], :].any() and not kernels[:, 0, :, [0, 1, 5, 6]].any()
+
+
+def test_the_window_network_is_the_footprint_network_at_every_position_around_the_cell():
+    """The readout's trunk at each of the (2G+1)² positions around the cell is the footprint
+    window's own network: the coefficients of a wide window equal the centre's own plus the
+    stencil over the footprint windows scored alone."""
+    model = random_heading_model(window=12, harmonics=2, reach=2)
+    net = model.network
+    x = torch.randn(3, 5, 11, 11)
+
+    def footprint(window: torch.Tensor) -> torch.Tensor:
+        """The 13 layers on one footprint window (7 × 7 corners), as terrex-cnn-v1 runs them."""
+        y = net.body[:8](window).mean(dim=(2, 3))
+        for layer in net.body[9:]:
+            y = layer(y)
+        return y
+
+    with torch.inference_mode():
+        every = net.outputs(x)                                     # [3, 5 + 2, 5, 5]
+        alone = torch.stack([torch.stack([footprint(x[:, :, a:a + 7, b:b + 7]) for b in range(5)], -1)
+                             for a in range(5)], -2)
+        torch.testing.assert_close(every, alone, rtol=1e-5, atol=1e-5)
+        own = every[:, :5, 2, 2]
+        readout = torch.einsum("ngab,jgab->nj", every[:, 5:], torch.from_numpy(readout_kernels(2, 2)).float())
+        torch.testing.assert_close(net.coefficients(x), own + readout)
 
 
 def test_layers_are_numbered_as_the_thesis_counts_them_and_freeze():
@@ -191,7 +221,8 @@ def test_layers_are_numbered_as_the_thesis_counts_them_and_freeze():
     assert not net.body.bn1.training and not net.body.bn2.training and net.body.dense1.training
     net.freeze_first(4)
     assert net.body.conv2.weight.requires_grad and not net.body.conv1.weight.requires_grad
-    assert net.body.dense2.out_features == 9          # a0 and 4 harmonics
+    assert net.body.dense2.out_features == 9 + 3      # a0 and 4 harmonics, 3 readout maps
+    assert "kernels" not in net.state_dict()          # a fixed stencil, not a weight of the artifact
 
 
 def test_the_card_round_trips_and_loads_only_as_a_heading_model(tmp_path):
@@ -200,9 +231,10 @@ def test_the_card_round_trips_and_loads_only_as_a_heading_model(tmp_path):
     folder = model.save(tmp_path / "heading")
     card = json.loads((folder / "card.json").read_text())
     assert card["architecture"]["id"] == FOURIER_ID and card["architecture"]["layers"]["harmonics"] == 4
+    assert card["architecture"]["layers"]["reach"] == 3
     assert (card["window_frame"], card["window_ahead"], card["headings"]) == ("map", 0, 24)
     loaded = load_heading_model(folder)
-    assert loaded.headings == 24 and loaded.harmonics == 4 and loaded.window == 12
+    assert loaded.headings == 24 and loaded.harmonics == 4 and loaded.window == 14
     np.testing.assert_array_equal(loaded.costmap(terrain, heading="all"), model.costmap(terrain, heading="all"))
     again = HeadingModel.from_bytes((folder / "model.safetensors").read_bytes(), card)
     np.testing.assert_array_equal(again.costmap(terrain), model.costmap(terrain))
@@ -213,11 +245,10 @@ def test_the_card_round_trips_and_loads_only_as_a_heading_model(tmp_path):
 @pytest.mark.parametrize("change,message", [
     (lambda c: c["architecture"]["layers"].update(harmonics=17), "harmonics"),
     (lambda c: c["architecture"]["layers"].update(harmonics=10**12), "harmonics"),
-    (lambda c: c["architecture"]["layers"].update(sectors=0), "sectors"),
-    (lambda c: c["architecture"]["layers"].update(sectors=True), "sectors"),
-    (lambda c: c["architecture"]["layers"].pop("sectors"), "layers"),
-    (lambda c: c.update(window=8, architecture={**c["architecture"],
-                                                "layers": {**c["architecture"]["layers"], "sectors": 4}}), "narrow"),
+    (lambda c: c["architecture"]["layers"].update(reach=9), "reach"),
+    (lambda c: c["architecture"]["layers"].update(reach=True), "reach"),
+    (lambda c: c["architecture"]["layers"].pop("reach"), "layers"),
+    (lambda c: c.update(window=11), "narrow"),
     (lambda c: c.update(window_frame="robot"), "window_frame"),
     (lambda c: c.update(headings=0), "headings"),
     (lambda c: c.update(headings=361), "headings"),
@@ -275,7 +306,7 @@ def test_mirrored_world_gives_the_augmented_sample():
     """An odd window of a map flipped along x, at the mirrored cell, has the features the
     augmentation makes of the original window; the augmented yaw is the mirrored heading."""
     terrain = random_map((40, 40), seed=5)
-    model = random_heading_model(window=11, harmonics=3, sectors=2)
+    model = random_heading_model(window=11, harmonics=3, reach=2)
     flipped = TerrainMap({name: np.ascontiguousarray(layer[:, ::-1]) for name, layer in terrain.layers.items()},
                          RESOLUTION)
     rows, cols, yaw = np.array([15, 30, 33]), np.array([12, 20, 27]), np.array([0.3, -2.0, 1.2])

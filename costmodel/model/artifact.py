@@ -118,8 +118,8 @@ def validate_card(card: object) -> dict:
     _number(card, "version", 1, MAX_VERSION)
     check_window(card["window"])
     if isinstance(widths, FourierArchitecture) and card["window"] < widths.min_window():
-        raise ModelError(f"model card window {card['window']} is too narrow for {widths.sectors} sectors "
-                         f"(at least {widths.min_window()} cells)")
+        raise ModelError(f"model card window {card['window']} is too narrow for a readout reach of {widths.reach} "
+                         f"cells (at least {widths.min_window()} cells)")
     _number(card, "resolution", MIN_RESOLUTION, MAX_RESOLUTION)
     _number(card, "max_unknown_fraction", 0.0, 1.0)
     norm = card["normalisation"]

@@ -41,7 +41,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from costmodel.model.features import compute_features, unknown_cells
-from costmodel.model.fourier import SectorPool, sector_layout
+from costmodel.model.fourier import BoxAverage, FourierNet
 from costmodel.model.network import LAYER_NAMES, GlobalAveragePool, TrunkNet
 from costmodel.model.oriented import direction, gather, nearest_centre, pivot, sample_block, window_centres
 from costmodel.model.samples import unknown_counts, window_start
@@ -74,13 +74,14 @@ class DenseScorer:
     def __init__(self, network: TrunkNet, window: int, *, device: str | torch.device = "cpu",
                  tile: int = DEFAULT_TILE) -> None:
         layers = dict(network.body.named_children())
-        sectors = layers["gap"].sectors if isinstance(layers["gap"], SectorPool) else 1
-        if tuple(layers) != LAYER_NAMES or not isinstance(layers["gap"], (GlobalAveragePool, SectorPool)):
+        if tuple(layers) != LAYER_NAMES or not isinstance(layers["gap"], (GlobalAveragePool, BoxAverage)):
             raise ValueError("DenseScorer converts terrex-cnn-v1 and terrex-fourier-v1 networks only")
         self.window = window
         self.corners = window - 1                     # receptive field in corner features
         self.tile = tile
         self.device = torch.device(device)
+        # terrex-fourier-v1: layer 13 gives 2M+1 own coefficients and G readout maps per position
+        self.reach = network.architecture.reach if isinstance(network, FourierNet) else 0
         with torch.no_grad():
             w1, b1 = layers["conv1"].weight.detach(), layers["conv1"].bias.detach()
             if network.adapter is not None:
@@ -90,49 +91,49 @@ class DenseScorer:
             w1, b1 = _fold_batchnorm(w1, b1, layers["bn1"])
             w2, b2 = _fold_batchnorm(layers["conv2"].weight.detach(), layers["conv2"].bias.detach(), layers["bn2"])
             d1, d2 = layers["dense1"], layers["dense2"]
-            # dense1 as a g × g convolution over the sectors (its weight [d, conv2 · g²] is
-            # ordered channel, sector row, sector column; g = 1: a 1 × 1 convolution)
-            w3 = d1.weight.detach().reshape(d1.weight.shape[0], -1, sectors, sectors)
             params = {
                 "w1": w1, "b1": b1, "a1": layers["prelu1"].weight.detach(),
                 "w2": w2, "b2": b2, "a2": layers["prelu2"].weight.detach(),
-                "w3": w3, "b3": d1.bias.detach(),
+                "w3": d1.weight.detach()[:, :, None, None], "b3": d1.bias.detach(),
                 "a3": layers["prelu3"].weight.detach(),
                 "w4": d2.weight.detach()[:, :, None, None], "b4": d2.bias.detach(),
             }
+            if self.reach:
+                params["w5"] = network.kernels.detach()
         self.params = {name: (value.to(self.device, torch.float32).contiguous(memory_format=torch.channels_last)
                               if value.ndim == 4 else value.to(self.device, torch.float32).contiguous())
                        for name, value in params.items()}
-        self.pool_box = window - 5                    # spatial size that the pooling layer sees
-        self.sectors = sectors
-        self.sector_side, self.sector_step = sector_layout(self.pool_box, sectors)
+        self.pool_box = window - 5 - 2 * self.reach   # spatial size that global average pooling sees
         self.adjust = network.architecture.adjust
         self.in_channels = int(w1.shape[1])
-        self.out_channels = int(d2.weight.shape[0])
+        self.out_channels = int(d2.weight.shape[0]) - self.reach
 
     def flops_per_position(self) -> int:
         """Floating-point operations per output cell: 2 per multiply-add of the convolutions
         and 1×1 layers, plus the additions of max-pool and the box average (elementwise PReLU
         and exp are not counted; nor is a ``head``)."""
         p = self.params
-        c1, c2, d = p["w1"].shape[0], p["w2"].shape[0], p["b3"].shape[0]
-        macs = p["w1"][0].numel() * c1 + p["w2"][0].numel() * c2 + p["w3"][0].numel() * d + d * self.out_channels
-        box = 2 * self.pool_box * d if self.sectors == 1 else 2 * self.sector_side * c2
-        return 2 * macs + 3 * c1 + box
+        c1, c2, d = p["w1"].shape[0], p["w2"].shape[0], p["w3"].shape[0]
+        macs = p["w1"][0].numel() * c1 + p["w2"][0].numel() * c2 + c2 * d + d * p["w4"].shape[0]
+        if self.reach:
+            macs += p["w5"].numel()
+        return 2 * macs + 3 * c1 + 2 * self.pool_box * d
 
     def _forward(self, x: torch.Tensor) -> torch.Tensor:
         p = self.params
         x = F.prelu(F.conv2d(x, p["w1"], p["b1"]), p["a1"])
         x = F.max_pool2d(x, kernel_size=2, stride=1)
         x = F.prelu(F.conv2d(x, p["w2"], p["b2"]), p["a2"])
-        if self.sectors == 1:
-            # dense1 and the average commute (both linear): average its narrower output
-            x = _box_average(F.conv2d(x, p["w3"], p["b3"]), self.pool_box)
-        else:
-            # each sector's average as a map, dense1's g × g blocks applied at the sectors' step
-            x = F.conv2d(_box_average(x, self.sector_side), p["w3"], p["b3"], dilation=self.sector_step)
-        x = F.prelu(x, p["a3"])
-        return F.conv2d(x, p["w4"], p["b4"])
+        # dense1 and the average commute (both linear): average its narrower output
+        x = F.prelu(_box_average(F.conv2d(x, p["w3"], p["b3"]), self.pool_box), p["a3"])
+        x = F.conv2d(x, p["w4"], p["b4"])
+        if not self.reach:
+            return x
+        # the readout circles: the G readout maps through their fixed stencil, added to the
+        # own coefficients of the centre (unpadded, so each output is its window's alone)
+        count, g = self.out_channels, self.reach
+        own = x[:, :count, g:x.shape[2] - g, g:x.shape[3] - g]
+        return own + F.conv2d(x[:, count:], p["w5"])
 
     def outputs(self, features: np.ndarray, *, needed: np.ndarray | None = None, parallel: bool = True,
                 head: Callable[[torch.Tensor], torch.Tensor] | None = None) -> np.ndarray:

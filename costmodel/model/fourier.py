@@ -1,28 +1,31 @@
 """The heading-aware regressor ``terrex-fourier-v1``: a map-frame trunk whose head gives, per
-window, a Fourier series of the log-cost in the robot's heading.
+cell, a Fourier series of the log-cost in the robot's heading, with a look-ahead readout.
 
 The window is cut on the map's own grid (``costmodel.model.samples``: no resampling, so the
-whole-map form of ``costmodel.model.dense`` carries over exactly); its corner features pass
-through the layers of ``terrex-cnn-v1`` (``costmodel.model.network``: conv1 … drop2), then
+whole-map form of ``costmodel.model.dense`` carries over exactly). Its width is the robot's
+footprint window ``w`` plus the look-ahead **reach** ``G`` cells on every side. Inside it:
 
-* layer 9, **sector pooling** (:class:`SectorPool`): the conv2 positions are averaged over a
-  ``g × g`` grid of overlapping square sectors instead of over the whole window, so the head
-  knows *where* in the window a feature lies — what is ahead of the robot for one heading is
-  behind it for the opposite one (``g = 1`` is global average pooling);
-* layers 10-12 as in ``terrex-cnn-v1`` (dense1 on the ``conv2 · g²`` sector averages);
-* layer 13, dense2 → ``2M + 1`` **coefficients** ``a0, a1, b1, …, aM, bM`` of the unadjusted
-  log-cost as a function of the heading θ (radians, counter-clockwise from +x):
+* layers 1-8 of ``terrex-cnn-v1`` (``costmodel.model.network``: conv1 … drop2), unpadded;
+* layer 9 ``gap``, a box average over the ``(w − 5)²`` conv2 positions of each footprint
+  window (:class:`BoxAverage`): the trunk of ``terrex-cnn-v1`` run at every one of the
+  ``(2G + 1)²`` footprint windows within ``G`` cells of the cell;
+* layers 10-12 as in ``terrex-cnn-v1``, at each of those positions;
+* layer 13, dense2 → ``2M + 1 + G`` channels per position: the centre's ``2M + 1`` own
+  coefficients ``a0, a1, b1, …, aM, bM`` and ``G`` **readout** maps ``h_1 … h_G``.
 
-      z(θ) = a0 + Σ_{m=1..M} (a_m cos mθ + b_m sin mθ)
+The coefficients of the cell are the centre's own plus, for each ``g``, the degree-M Fourier
+projection of ``h_g`` around the circle of radius ``g`` cells (bilinear on the positions'
+grid, :func:`readout_kernels`: a fixed linear stencil), so that
 
-  and the cost at heading θ is ``c_max · tanh(exp(z(θ)) / c_max)`` (Eq. 9, as in
-  ``terrex-cnn-v1``).
+    z(θ) = a0 + Σ_{m=1..M} (a_m cos mθ + b_m sin mθ)
+         ≈ own(θ) + Σ_g h_g(cell + g·(cos θ, sin θ))
 
-So one pass of the network per cell gives every heading: a costmap of K heading bins costs
-the trunk once and ``K · (2M + 1)`` multiply-adds per cell, and a single pose at a continuous
-yaw is the same formula (:func:`heading_basis`). The map-frame window sees every direction,
-so a window wider than the footprint (the footprint plus a look-ahead margin on every side)
-shows the head what lies ahead at any heading.
+— what lies ``g`` cells ahead along the heading θ (radians, counter-clockwise from +x) reads
+into the cost at θ, as in a robot-frame window, while every heading comes from one pass of
+the trunk. The cost at θ is ``c_max · tanh(exp(z(θ)) / c_max)`` (Eq. 9, as in
+``terrex-cnn-v1``). A costmap of K heading bins costs the trunk once, a fixed ``J × G ×
+(2G + 1)²`` readout stencil and ``K · (2M + 1)`` multiply-adds per cell; a single pose at a
+continuous yaw is the same formula (:func:`heading_basis`).
 
 The window's symmetries act on the heading exactly (``costmodel.learn.augment``): a
 transposition maps θ to π/2 − θ, a flip of x to π − θ, a flip of y to −θ — the heading's
@@ -43,66 +46,37 @@ from costmodel.model.network import MIN_WINDOW, Architecture, TrunkNet
 
 FOURIER_ID = "terrex-fourier-v1"
 MAX_HARMONICS = 16
-MAX_SECTORS = 4
-FOURIER_OUTPUT = "c_max*tanh(exp(z(yaw))/c_max), z(yaw) = a0 + sum_m a_m cos(m yaw) + b_m sin(m yaw)"
+MAX_REACH = 8
+READOUT_SAMPLES = 64            # points on each readout circle the projection integrates over
+AXIS_EPSILON = 1e-12            # as costmodel.model.oriented: quarter turns sample grid points exactly
+FOURIER_OUTPUT = ("c_max*tanh(exp(z(yaw))/c_max), z(yaw) = a0 + sum_m a_m cos(m yaw) + b_m sin(m yaw), "
+                  "coefficients = own + readout circles of radius 1..reach")
 
 
 @dataclass(frozen=True)
 class FourierArchitecture(Architecture):
     """The widths of ``terrex-cnn-v1`` plus ``harmonics`` M (0 … :data:`MAX_HARMONICS`: the
-    head's 2M + 1 coefficients; M = 0 does not depend on the heading) and ``sectors`` g
-    (1 … :data:`MAX_SECTORS`: layer 9 averages a g × g grid of sectors)."""
+    2M + 1 coefficients of z(θ); M = 0 does not depend on the heading) and ``reach`` G
+    (0 … :data:`MAX_REACH` cells: the readout circles of radius 1 … G)."""
 
     harmonics: int = 4
-    sectors: int = 2
+    reach: int = 3
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        for name, high in (("harmonics", MAX_HARMONICS), ("sectors", MAX_SECTORS)):
+        for name, high in (("harmonics", MAX_HARMONICS), ("reach", MAX_REACH)):
             value = getattr(self, name)
-            low = 0 if name == "harmonics" else 1
-            if isinstance(value, bool) or not isinstance(value, int) or not low <= value <= high:
-                raise ModelError(f"architecture {name} must be an integer in {low}..{high}, got {value!r}")
+            if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value <= high:
+                raise ModelError(f"architecture {name} must be an integer in 0..{high}, got {value!r}")
 
     @property
     def coefficients(self) -> int:
-        """2M + 1, the head's outputs per window."""
+        """J = 2M + 1, the coefficients of z(θ) per cell."""
         return 2 * self.harmonics + 1
 
     def min_window(self) -> int:
-        """The narrowest window whose conv2 output holds ``sectors`` positions per side."""
-        return max(MIN_WINDOW, self.sectors + 5)
-
-
-def sector_layout(size: int, sectors: int) -> tuple[int, int]:
-    """``(side, step)`` of ``sectors`` overlapping square sectors per axis of ``size``
-    positions: sector ``i`` covers positions ``i·step … i·step + side − 1``, with
-    ``step = ⌊size / sectors⌋`` and ``side = size − (sectors − 1)·step`` (≥ step), so the first
-    starts at 0 and the last ends at ``size``. Evenly spaced, so the whole-map form is a box
-    average followed by a convolution dilated by ``step`` (``costmodel.model.dense``). One
-    sector is the whole extent."""
-    if not 1 <= sectors <= size:
-        raise ModelError(f"{sectors} sectors do not fit {size} positions")
-    step = size // sectors
-    return size - (sectors - 1) * step, step
-
-
-class SectorPool(nn.Module):
-    """``[N, C, h, w] → [N, C · g²]``: the mean of each channel over each sector of
-    :func:`sector_layout` (order: channel, sector row, sector column — as ``[N, C, g, g]``
-    flattened). With g = 1 it is global average pooling. Size-free, like it."""
-
-    def __init__(self, sectors: int) -> None:
-        super().__init__()
-        self.sectors = sectors
-
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        if self.sectors == 1:
-            return x.mean(dim=(2, 3))
-        (rows, row_step), (cols, col_step) = (sector_layout(x.shape[axis], self.sectors) for axis in (2, 3))
-        means = [x[:, :, i * row_step:i * row_step + rows, j * col_step:j * col_step + cols].mean(dim=(2, 3))
-                 for i in range(self.sectors) for j in range(self.sectors)]
-        return torch.stack(means, dim=2).flatten(1)
+        """The narrowest window: a footprint window of :data:`MIN_WINDOW` cells plus the reach."""
+        return MIN_WINDOW + 2 * self.reach
 
 
 def heading_basis(yaw: np.ndarray | float, harmonics: int) -> np.ndarray:
@@ -116,33 +90,45 @@ def heading_basis(yaw: np.ndarray | float, harmonics: int) -> np.ndarray:
     return np.stack(columns, axis=-1)
 
 
-@dataclass(frozen=True)
-class HeadingDesign:
-    """A robot's heading-aware model: its map-frame window is the robot's footprint window
-    (``RobotProfile.window_m``) widened by ``margin_m`` on every side, so that what lies ahead
-    at any heading is in it; ``harmonics`` and ``sectors`` as :class:`FourierArchitecture`."""
+def readout_kernels(reach: int, harmonics: int) -> np.ndarray:
+    """float64 ``[2M + 1, G, 2G + 1, 2G + 1]``: kernel ``[j, g - 1]`` maps readout ``h_g`` on the
+    ``(2G + 1)²`` positions around a cell (row offset first, ``G`` the centre) to coefficient
+    ``j`` of its degree-M Fourier series around the circle of radius ``g``: the mean over
+    :data:`READOUT_SAMPLES` equally spaced headings φ of ``h_g`` at ``g·(cos φ, sin φ)``
+    (bilinear over the positions around it; only those of positive weight take part) times
+    ``heading_basis(φ)`` (× 2 for the harmonics m ≥ 1)."""
+    count = 2 * harmonics + 1
+    kernels = np.zeros((count, reach, 2 * reach + 1, 2 * reach + 1))
+    weights = np.array([1.0] + [2.0] * (count - 1)) / READOUT_SAMPLES
+    for g in range(1, reach + 1):
+        for n in range(READOUT_SAMPLES):
+            phi = 2.0 * np.pi * n / READOUT_SAMPLES
+            c, s = np.cos(phi), np.sin(phi)
+            row, col = g * (0.0 if abs(s) < AXIS_EPSILON else s), g * (0.0 if abs(c) < AXIS_EPSILON else c)
+            r0, c0 = int(np.floor(row)), int(np.floor(col))
+            t, u = row - r0, col - c0
+            basis = heading_basis(phi, harmonics) * weights
+            for dr, dc, weight in ((0, 0, (1 - t) * (1 - u)), (0, 1, (1 - t) * u), (1, 0, t * (1 - u)), (1, 1, t * u)):
+                if weight > 0:
+                    kernels[:, g - 1, reach + r0 + dr, reach + c0 + dc] += weight * basis
+    return kernels
 
-    margin_m: float
-    harmonics: int
-    sectors: int
 
+class BoxAverage(nn.Module):
+    """Layer 9: ``[N, C, h, w] → [N, C, 2G + 1, 2G + 1]``, the mean of each channel over each
+    ``(h − 2G) × (w − 2G)`` box (stride 1): the global average pooling of every footprint
+    window within ``G`` positions of the centre. ``G = 0`` is global average pooling."""
 
-# Chosen by leave-terrain-out cross-validation on design pools of simulated terrain that no
-# protocol or bench uses (docs/model.md, "The heading-aware model"); other robots get DEFAULT_DESIGN.
-HEADING_DESIGNS = {
-    "scarab2": HeadingDesign(margin_m=0.15, harmonics=4, sectors=2),
-    "spot": HeadingDesign(margin_m=0.15, harmonics=4, sectors=2),
-}
-DEFAULT_DESIGN = HeadingDesign(margin_m=0.15, harmonics=4, sectors=2)
+    def __init__(self, reach: int) -> None:
+        super().__init__()
+        self.reach = reach
 
-
-def heading_design(profile) -> tuple[int, FourierArchitecture]:
-    """``(window in cells, architecture)`` of the heading-aware model of ``profile`` (a
-    ``costmodel.core.robots.RobotProfile``): its design of :data:`HEADING_DESIGNS`."""
-    design = HEADING_DESIGNS.get(profile.name, DEFAULT_DESIGN)
-    architecture = FourierArchitecture(harmonics=design.harmonics, sectors=design.sectors)
-    window = profile.window + 2 * round(design.margin_m / profile.resolution)
-    return max(window, architecture.min_window()), architecture
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        rows, cols = x.shape[2] - 2 * self.reach, x.shape[3] - 2 * self.reach
+        if rows < 1 or cols < 1:
+            raise ModelError(f"a window of {x.shape[2]} × {x.shape[3]} conv2 positions is too small for reach "
+                             f"{self.reach}")
+        return nn.functional.avg_pool2d(x, (rows, cols), stride=1)
 
 
 class FourierNet(TrunkNet):
@@ -150,17 +136,39 @@ class FourierNet(TrunkNet):
     ``adapter_from`` as in :class:`~costmodel.model.network.CostNet`."""
 
     architecture: FourierArchitecture
+    kernels: torch.Tensor
 
     def __init__(self, features: Sequence[str], architecture: FourierArchitecture = FourierArchitecture(),
                  adapter_from: Sequence[str] | None = None) -> None:
         if not isinstance(architecture, FourierArchitecture):
             raise ModelError("a Fourier network needs a FourierArchitecture")
-        super().__init__(features, architecture, adapter_from, pool=SectorPool(architecture.sectors),
-                         pooled=architecture.conv2 * architecture.sectors ** 2, outputs=architecture.coefficients)
+        a = architecture
+        super().__init__(features, a, adapter_from, pool=BoxAverage(a.reach), pooled=a.conv2,
+                         outputs=a.coefficients + a.reach)
+        # a fixed stencil, not a weight: not in the state dict (the artifact holds weights only)
+        self.register_buffer("kernels", torch.from_numpy(readout_kernels(a.reach, a.harmonics)).float(),
+                             persistent=False)
+
+    def outputs(self, x: torch.Tensor) -> torch.Tensor:
+        """``[N, C_in, w-1, w-1]`` window features → ``[N, 2M + 1 + G, 2G + 1, 2G + 1]``, layer 13
+        at every footprint window within ``G`` cells of the centre."""
+        if self.adapter is not None:
+            x = self.adapter(x)
+        for _, _, layer in self.layer_list():
+            # the dense layers act on each position's channels: as 1 × 1 convolutions
+            x = (nn.functional.conv2d(x, layer.weight[:, :, None, None], layer.bias) if isinstance(layer, nn.Linear)
+                 else layer(x))
+        return x
 
     def coefficients(self, x: torch.Tensor) -> torch.Tensor:
-        """``[N, C_in, w-1, w-1]`` window features → ``[N, 2M + 1]`` coefficients of z(θ)."""
-        return self.outputs(x)
+        """``[N, C_in, w-1, w-1]`` window features → ``[N, 2M + 1]`` coefficients of z(θ): the
+        centre's own plus the readout circles'."""
+        out = self.outputs(x)
+        count, reach = self.architecture.coefficients, self.architecture.reach
+        own = out[:, :count, reach, reach]
+        if reach == 0:
+            return own
+        return own + torch.einsum("ngab,jgab->nj", out[:, count:], self.kernels)
 
     def raw_log_cost(self, x: torch.Tensor, basis: torch.Tensor) -> torch.Tensor:
         """Unadjusted log-costs ``[N]`` of windows ``x`` at the headings whose
@@ -170,3 +178,30 @@ class FourierNet(TrunkNet):
     def forward(self, x: torch.Tensor, basis: torch.Tensor) -> torch.Tensor:
         """Costs ``[N]`` in ``(0, c_max)`` of windows ``x`` at headings given by ``basis``."""
         return self.architecture.adjust(self.raw_log_cost(x, basis))
+
+
+@dataclass(frozen=True)
+class HeadingDesign:
+    """A robot's heading-aware model: its footprint window (``RobotProfile.window_m``), widened
+    by ``reach_m`` on every side for the readout, ``harmonics`` as :class:`FourierArchitecture`."""
+
+    reach_m: float
+    harmonics: int
+
+
+# Chosen by leave-terrain-out cross-validation on design pools of simulated terrain that no
+# protocol or bench uses (docs/model.md, "The heading-aware regressor"); others: DEFAULT_DESIGN.
+HEADING_DESIGNS = {
+    "scarab2": HeadingDesign(reach_m=0.225, harmonics=4),
+    "spot": HeadingDesign(reach_m=0.225, harmonics=4),
+}
+DEFAULT_DESIGN = HeadingDesign(reach_m=0.225, harmonics=4)
+
+
+def heading_design(profile) -> tuple[int, FourierArchitecture]:
+    """``(window in cells, architecture)`` of the heading-aware model of ``profile`` (a
+    ``costmodel.core.robots.RobotProfile``): its design of :data:`HEADING_DESIGNS`."""
+    design = HEADING_DESIGNS.get(profile.name, DEFAULT_DESIGN)
+    reach = min(MAX_REACH, round(design.reach_m / profile.resolution))
+    architecture = FourierArchitecture(harmonics=design.harmonics, reach=reach)
+    return max(profile.window, MIN_WINDOW) + 2 * reach, architecture
