@@ -27,7 +27,8 @@ it alone, batched) and ``CostModel.costmap`` (the fully convolutional form), for
   ``terrex-cnn-v1`` network with scarab2's map-frame window (what a default costmap costs
   today), interleaved (5 rounds of one each; medians ``seconds_1024_unoriented``,
   ``seconds_1024_heading_k1``, ``seconds_1024_heading_k16``, ``seconds_1024_heading_k64``,
-  ``seconds_1024_heading_k16_all`` for ``heading="all"``); ``heading_k16_over_k1`` and
+  ``seconds_1024_heading_k16_all`` for ``heading="all"``; ``..._cpu``: in CPU seconds of the
+  process, median of 3 calls); ``heading_k16_over_k1`` and
   ``heading_k64_over_k1``: over the same model's own one-bin costmap (its trunk alone);
 * ``oriented_k16_over_unoriented_robot_frame``: the same for robot-frame ``terrex-cnn-v1``
   windows (the map resampled and the network rerun per bin; medians
@@ -131,7 +132,10 @@ def heading_figures(big: TerrainMap, device: str) -> dict[str, float]:
         call()                                                   # warm-up: oneDNN shapes
     rounds = [{name: timed(call)[0] for name, call in calls.items()} for _ in range(5)]
     seconds = {name: float(np.median([entry[name] for entry in rounds])) for name in calls}
+    cpu = {name: median_cpu_of(3, calls[name]) for name in ("unoriented", "heading_k16", "heading_k64")}
     return {**{f"seconds_1024_{name}": round(value, 4) for name, value in seconds.items()},
+            "oriented_k16_over_unoriented_cpu": round(cpu["heading_k16"] / cpu["unoriented"], 2),
+            "oriented_k64_over_unoriented_cpu": round(cpu["heading_k64"] / cpu["unoriented"], 2),
             "oriented_k16_over_unoriented": round(seconds["heading_k16"] / seconds["unoriented"], 2),
             "oriented_k64_over_unoriented": round(seconds["heading_k64"] / seconds["unoriented"], 2),
             "heading_k16_over_k1": round(seconds["heading_k16"] / seconds["heading_k1"], 2),
