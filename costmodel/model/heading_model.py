@@ -31,7 +31,8 @@ import torch.nn.functional as F
 from costmodel.core.budget import check_output_values
 from costmodel.core.errors import ModelError
 from costmodel.core.terrain_map import TerrainMap
-from costmodel.model.cost_model import RESOLUTION_TOLERANCE, _torch_device
+from costmodel.model.card_view import CardView
+from costmodel.model.cost_model import _torch_device
 from costmodel.model.artifact import load_network, read_network, validate_card, window_geometry, write_artifact
 from costmodel.model.dense import DenseScorer, map_frame_outputs, map_single_threaded
 from costmodel.model.features import compute_features, unknown_cells
@@ -43,8 +44,9 @@ SCORE_BATCH = 4096               # windows cut out and featurised at a time by s
 PREDICT_POSITIONS = 24576        # corner positions per forward call (per worker thread)
 
 
-class HeadingModel:
-    """A ``terrex-fourier-v1`` network and the card that describes it (docs/model.md)."""
+class HeadingModel(CardView):
+    """A ``terrex-fourier-v1`` network and the card that describes it (docs/model.md); its
+    card's fields as :class:`~costmodel.model.card_view.CardView` reads them."""
 
     def __init__(self, network: FourierNet, card: dict) -> None:
         card = validate_card(copy.deepcopy(card))
@@ -52,29 +54,6 @@ class HeadingModel:
             raise ModelError(f"a HeadingModel holds a {FOURIER_ID} network and card")
         self.network = network.eval()
         self._card = card
-
-    @property
-    def card(self) -> dict:
-        """The model card (a copy)."""
-        return copy.deepcopy(self._card)
-
-    @property
-    def name(self) -> str:
-        return self._card["name"]
-
-    @property
-    def robot(self) -> str:
-        return self._card["robot"]
-
-    @property
-    def channels(self) -> list[str]:
-        """Map layers the model reads, in input order."""
-        return list(self._card["channels"])
-
-    @property
-    def window(self) -> int:
-        """Window width in cells (map frame; footprint and look-ahead margin together)."""
-        return self._card["window"]
 
     @property
     def headings(self) -> int:
@@ -85,32 +64,6 @@ class HeadingModel:
     def harmonics(self) -> int:
         """M, the highest harmonic of the heading in the log-cost."""
         return self.network.architecture.harmonics
-
-    @property
-    def resolution(self) -> float:
-        return self._card["resolution"]
-
-    @property
-    def cost_method(self) -> str:
-        return self._card["cost_method"]
-
-    @property
-    def max_unknown_fraction(self) -> float:
-        return self._card["max_unknown_fraction"]
-
-    @property
-    def scales(self) -> dict[str, float]:
-        return dict(self._card["normalisation"]["scales"])
-
-    def check_map(self, terrain: TerrainMap) -> None:
-        """Raise ModelError naming what does not fit: missing channels or another resolution."""
-        missing = [name for name in self.channels if name not in terrain.layers]
-        if missing:
-            raise ModelError(f"model {self.name!r} needs map layer(s) {', '.join(missing)}; "
-                             f"the map has {', '.join(terrain.channels)}")
-        if abs(terrain.resolution - self.resolution) > RESOLUTION_TOLERANCE * self.resolution:
-            raise ModelError(f"map resolution {terrain.resolution:g} m does not fit model {self.name!r}, "
-                             f"trained at {self.resolution:g} m per cell (resample the map)")
 
     # --- single windows: the reference ----------------------------------------------------
 

@@ -1,0 +1,72 @@
+"""What a scored model reads from its card: name, robot, channels, window, resolution, cost
+method, the unknown-cell rule, the colour scales, and whether a map fits it.
+
+``HeadingModel`` (``costmodel.model.heading_model``) reads its card through this; ``CostModel``
+keeps its own copy of the same properties until the scoring path is unified (issue 24), when
+both can share it."""
+
+from __future__ import annotations
+
+import copy
+
+from costmodel.core.errors import ModelError
+from costmodel.core.terrain_map import TerrainMap
+# one tolerance for "the same grid" (issue 24 moves it to the one place that decides it)
+from costmodel.model.cost_model import RESOLUTION_TOLERANCE
+
+
+class CardView:
+    """Read-only properties of ``self._card`` (a validated model card)."""
+
+    _card: dict
+
+    @property
+    def card(self) -> dict:
+        """The model card (a copy)."""
+        return copy.deepcopy(self._card)
+
+    @property
+    def name(self) -> str:
+        return self._card["name"]
+
+    @property
+    def robot(self) -> str:
+        return self._card["robot"]
+
+    @property
+    def channels(self) -> list[str]:
+        """Map layers the model reads, in input order."""
+        return list(self._card["channels"])
+
+    @property
+    def window(self) -> int:
+        """Window width in cells."""
+        return self._card["window"]
+
+    @property
+    def resolution(self) -> float:
+        """Cell size in metres of the maps the model was trained on."""
+        return self._card["resolution"]
+
+    @property
+    def cost_method(self) -> str:
+        return self._card["cost_method"]
+
+    @property
+    def max_unknown_fraction(self) -> float:
+        return self._card["max_unknown_fraction"]
+
+    @property
+    def scales(self) -> dict[str, float]:
+        """Fixed scales of the non-elevation feature channels (card ``normalisation.scales``)."""
+        return dict(self._card["normalisation"]["scales"])
+
+    def check_map(self, terrain: TerrainMap) -> None:
+        """Raise ModelError naming what does not fit: missing channels or another resolution."""
+        missing = [name for name in self.channels if name not in terrain.layers]
+        if missing:
+            raise ModelError(f"model {self.name!r} needs map layer(s) {', '.join(missing)}; "
+                             f"the map has {', '.join(terrain.channels)}")
+        if abs(terrain.resolution - self.resolution) > RESOLUTION_TOLERANCE * self.resolution:
+            raise ModelError(f"map resolution {terrain.resolution:g} m does not fit model {self.name!r}, "
+                             f"trained at {self.resolution:g} m per cell (resample the map)")
