@@ -1,18 +1,19 @@
-"""A costmap made ready for search: validated, blocked cells marked, padded with a blocked border.
+"""A costmap made ready for search: validated once, never copied.
 
-The padding (one blocked cell all round) lets the compiled search step to any neighbour of a
-flat index without bounds checks. Flat index of cell (row, col) is ``(row + 1)·W + col + 1``
-with ``W = width + 2``.
+The compiled search (:mod:`planner.search`) reads the caller's ``[H, W]`` costmap in place
+(raveled, flat index ``row·W + col``), applying the unknown and lethal rules at each read; the
+only per-call pass over the map is :func:`_scan`, one read of every cell that checks the costs
+(> 0) and finds the cheapest passable one (the A* heuristic's scale).
 
-An oriented costmap ``[K, H, W]`` becomes a *direction table*: for every padded cell the 8
-costs of moving in each of the 8 move directions (``planner.headings``: the heading bin of the
-move, or the mean of two bins at a tie), stored side by side (``cost[8·i + k]``), so that a
-search step reads one entry as for an unoriented map and the 8 entries of a cell share a cache
-line or two.
+An oriented costmap ``[K, H, W]`` becomes a *direction table*: for every cell the 8 costs of
+moving in each of the 8 move directions (``planner.headings``: the heading bin of the move, or
+the mean of two bins at a tie), stored side by side (``cost[8·i + k]``), so that a search step
+reads one entry as for an unoriented map and the 8 entries of a cell share a cache line.
 
 Risk (``risk = κ > 0`` with a ``sigma`` of the costmap's shape): every entry becomes
 ``mean + κ·σ`` before anything else; an entry whose mean or σ is unknown (NaN) is unknown, and
-the unknown-cell policy applies to it as to any NaN cell.
+the unknown-cell policy applies to it as to any NaN cell. Failure-aware options (``p_stuck``)
+transform the entries likewise (:mod:`planner.failure`).
 """
 
 from __future__ import annotations
@@ -25,6 +26,7 @@ import numpy as np
 from numba import njit
 
 from planner.errors import PlanningError
+from planner.search import entry
 
 # Indices are int32 in the compiled search.
 MAX_CELLS = 2**31 - 1
@@ -32,13 +34,14 @@ MAX_CELLS = 2**31 - 1
 
 @dataclass(frozen=True)
 class Grid:
-    """A validated costmap: ``cost`` is float64 (float32 for a float32 costmap), flat, padded;
-    ``inf`` marks a blocked cell (or, oriented, a blocked move direction).
+    """A validated costmap. ``cost`` is flat: the ``[H, W]`` costmap's own entries (float32
+    or float64, the unknown and lethal rules applied when read: see :meth:`entry`), or an
+    oriented costmap's direction table (8 entries per cell, the rules already applied).
 
-    ``headings`` is K for an oriented costmap (``cost`` then holds 8 move-direction entries per
-    cell, and ``source`` is the ``[K, H, W]`` costmap they came from, with ``unknown_cost`` and
-    ``lethal`` the rules applied), else None. ``min_cost`` is the cheapest passable entry of
-    ``cost``."""
+    ``headings`` is K for an oriented costmap (``source`` is then the ``[K, H, W]`` costmap the
+    table came from), else None. ``unknown_cost`` is what a NaN entry costs (inf: blocked),
+    ``lethal`` the cost from which an entry is blocked (inf: none). ``min_cost`` is the cheapest
+    passable entry."""
 
     cost: np.ndarray
     shape: tuple[int, int]
@@ -50,8 +53,12 @@ class Grid:
 
     @property
     def width(self) -> int:
-        """Padded row length ``W``."""
-        return self.shape[1] + 2
+        """Row length ``W`` of the flat index."""
+        return self.shape[1]
+
+    @property
+    def cell_count(self) -> int:
+        return self.shape[0] * self.shape[1]
 
     @property
     def stride(self) -> int:
@@ -59,13 +66,20 @@ class Grid:
         return 1 if self.headings is None else 8
 
     def index(self, cell: tuple[int, int]) -> int:
-        """Flat padded index of (row, col)."""
-        return (cell[0] + 1) * self.width + cell[1] + 1
+        """Flat index of (row, col)."""
+        return cell[0] * self.width + cell[1]
 
     def cells(self, indices: np.ndarray) -> np.ndarray:
-        """``[K, 2]`` (row, col) of flat padded indices."""
+        """``[K, 2]`` (row, col) of flat indices."""
         rows, cols = np.divmod(np.asarray(indices, dtype=np.int64), self.width)
-        return np.stack([rows - 1, cols - 1], axis=1)
+        return np.stack([rows, cols], axis=1)
+
+    def entry(self, value: float) -> float:
+        """A raw costmap value after the unknown and lethal rules (inf: blocked)."""
+        value = float(value)
+        if math.isnan(value):
+            value = self.unknown_cost
+        return math.inf if value >= self.lethal else value
 
     def blocked(self, cell: tuple[int, int]) -> bool:
         """True when the cell is blocked in every heading bin."""
@@ -75,11 +89,17 @@ class Grid:
         """The cell's cost for a robot that does not move: its cost, or (oriented) the cheapest
         over its K heading bins after the unknown and lethal rules; inf when blocked."""
         if self.source is None:
-            return float(self.cost[self.index(cell)])
-        values = self.source[:, cell[0], cell[1]].astype(np.float64)
-        values[np.isnan(values)] = self.unknown_cost
-        values[values >= self.lethal] = np.inf
-        return float(values.min())
+            return self.entry(self.cost[self.index(cell)])
+        return min(self.entry(v) for v in self.source[:, cell[0], cell[1]])
+
+    def padded(self) -> np.ndarray:
+        """``[H + 2, W + 2]`` float64: the (unoriented) costs after the unknown and lethal rules,
+        inf (blocked) around the map — the array :mod:`planner.traversal` integrates over."""
+        out = np.full((self.shape[0] + 2, self.shape[1] + 2), np.inf)
+        inner = self.cost.reshape(self.shape).astype(np.float64)
+        inner = np.where(np.isnan(inner), self.unknown_cost, inner)
+        out[1:-1, 1:-1] = np.where(inner >= self.lethal, np.inf, inner)
+        return out
 
 
 def as_array(costmap, name: str = "costmap") -> np.ndarray:
@@ -96,7 +116,7 @@ def as_array(costmap, name: str = "costmap") -> np.ndarray:
     if not (np.issubdtype(array.dtype, np.floating) or np.issubdtype(array.dtype, np.integer)
             or array.dtype == np.bool_):
         raise PlanningError(f"{name} must hold real numbers, got dtype {array.dtype}")
-    if (array.shape[-2] + 2) * (array.shape[-1] + 2) * (8 if array.ndim == 3 else 1) > MAX_CELLS:
+    if array.shape[-2] * array.shape[-1] * (8 if array.ndim == 3 else 1) > MAX_CELLS:
         raise PlanningError(f"{name} of shape {array.shape} is too large (at most {MAX_CELLS} entries)")
     return array
 
@@ -152,26 +172,22 @@ def prepare(costmap, *, unknown_cost=None, lethal=None, sigma=None, risk=None) -
     lethal = _option_cost("lethal", lethal)
     if array.dtype not in (np.float32, np.float64):
         array = array.astype(np.float64)
-    array = risk_costs(array, sigma, risk)
-    # A float32 costmap (what cost models produce) stays float32 — half the memory, same
-    # sums, since the search adds in float64 — unless unknown_cost needs more precision.
-    exact32 = unknown_cost is None or float(np.float32(unknown_cost)) == unknown_cost
-    dtype = np.float32 if array.dtype == np.float32 and exact32 else np.float64
+    array = np.ascontiguousarray(risk_costs(array, sigma, risk))
+    unknown = np.inf if unknown_cost is None else unknown_cost
+    limit = np.inf if lethal is None else lethal
     if array.ndim == 3:
-        return _prepare_oriented(np.ascontiguousarray(array), dtype, unknown_cost, lethal)
-    padded = np.empty((array.shape[0] + 2, array.shape[1] + 2), dtype=dtype)
-    min_cost, n_bad, first_bad = _fill_padded(
-        np.ascontiguousarray(array), padded, np.inf if unknown_cost is None else unknown_cost,
-        np.inf if lethal is None else lethal)
+        return _prepare_oriented(array, unknown_cost, unknown, limit)
+    flat = array.reshape(-1)
+    min_cost, n_bad, first_bad = _scan(flat, unknown, limit)
     if n_bad:
         row, col = divmod(first_bad, array.shape[1])
         raise PlanningError(f"costmap has {n_bad} cells with cost <= 0 (first at row {row}, "
                             f"col {col}: {array[row, col]}); costs must be positive")
-    return Grid(cost=padded.reshape(-1), shape=(int(array.shape[0]), int(array.shape[1])),
-                min_cost=min_cost)
+    return Grid(cost=flat, shape=(int(array.shape[0]), int(array.shape[1])), min_cost=min_cost,
+                unknown_cost=unknown, lethal=limit)
 
 
-def _prepare_oriented(array: np.ndarray, dtype, unknown_cost: float | None, lethal: float | None) -> Grid:
+def _prepare_oriented(array: np.ndarray, unknown_cost: float | None, unknown: float, limit: float) -> Grid:
     """The direction table of an oriented costmap ``[K, H, W]`` (see the module docstring)."""
     from planner.headings import move_bins
 
@@ -182,76 +198,49 @@ def _prepare_oriented(array: np.ndarray, dtype, unknown_cost: float | None, leth
         k, row, col = np.unravel_index(int(np.argmax(bad)), bad.shape)
         raise PlanningError(f"costmap has {int(bad.sum())} entries with cost <= 0 (first at heading bin {k}, "
                             f"row {row}, col {col}: {array[k, row, col]}); costs must be positive")
-    unknown = np.inf if unknown_cost is None else unknown_cost
-    limit = np.inf if lethal is None else lethal
     bins_a, bins_b = move_bins(headings)
-    if np.any(bins_a != bins_b):
-        dtype = np.float64  # the mean of two float32 bins need not be a float32
-    table = np.empty((height + 2) * (width + 2) * 8, dtype=dtype)
+    # A float32 costmap's table stays float32 (the search adds in float64 either way) unless an
+    # entry needs more: the mean of two bins at a tie, or an unknown_cost that is no float32.
+    exact32 = unknown_cost is None or float(np.float32(unknown_cost)) == unknown_cost
+    dtype = np.float32 if array.dtype == np.float32 and exact32 and np.all(bins_a == bins_b) else np.float64
+    table = np.empty(height * width * 8, dtype=dtype)
     min_cost = _fill_directions(array, table, bins_a, bins_b, unknown, limit)
     return Grid(cost=table, shape=(int(height), int(width)), min_cost=min_cost, headings=int(headings),
                 source=array, unknown_cost=unknown, lethal=limit)
 
 
-@njit(cache=True, nogil=True, inline="always")
-def _entry(value, unknown_cost, lethal):
-    """One costmap entry after the unknown and lethal rules (inf: blocked). Written as selects,
-    not branches: NaN and lethal cells can be scattered at random."""
-    value = np.float64(value)
-    value = unknown_cost if np.isnan(value) else value
-    return np.inf if value >= lethal else value
-
-
 @njit(cache=True, nogil=True)
 def _fill_directions(array, table, bins_a, bins_b, unknown_cost, lethal):
-    """``table`` [(H+2)·(W+2)·8] ← the cost of each move direction of each padded cell (inf on
-    the border); returns the cheapest passable entry (inf if none)."""
+    """``table`` [H·W·8] ← the cost of each move direction of each cell after the unknown and
+    lethal rules; returns the cheapest passable entry (inf if none)."""
     _, height, width = array.shape
-    padded_width = width + 2
     min_cost = np.inf
-    for i in range(padded_width * 8):
-        table[i] = np.inf
-        table[(height + 1) * padded_width * 8 + i] = np.inf
     for row in range(height):
-        base = (row + 1) * padded_width * 8
-        for k in range(8):
-            table[base + k] = np.inf
-            table[base + (width + 1) * 8 + k] = np.inf
         for col in range(width):
-            cell = base + (col + 1) * 8
+            cell = (row * width + col) * 8
             for k in range(8):
-                a = _entry(array[bins_a[k], row, col], unknown_cost, lethal)
+                a = entry(array[bins_a[k], row, col], unknown_cost, lethal)
                 if bins_b[k] != bins_a[k]:
-                    a = 0.5 * (a + _entry(array[bins_b[k], row, col], unknown_cost, lethal))
+                    a = 0.5 * (a + entry(array[bins_b[k], row, col], unknown_cost, lethal))
                 table[cell + k] = a  # exact: float32 only when every value is a float32
                 min_cost = min(min_cost, a)
     return min_cost
 
 
-@njit(cache=True, nogil=True)
-def _fill_padded(array, padded, unknown_cost, lethal):
-    """``padded`` [H+2, W+2] ← ``array`` [H, W] with an inf border, NaN → unknown_cost,
-    ≥ lethal → inf, in one pass. Returns the cheapest passable cost (inf if none), the number
-    of cells ≤ 0 and the first one's flat index in ``array``."""
-    height, width = array.shape
-    padded[0, :] = np.inf
-    padded[height + 1, :] = np.inf
-    min_cost = np.inf
-    n_bad = 0
-    first_bad = -1
-    for row in range(height):
-        line = padded[row + 1]
-        source = array[row]
-        line[0] = np.inf
-        line[width + 1] = np.inf
-        for col in range(width):
-            value = _entry(source[col], unknown_cost, lethal)
-            line[col + 1] = value  # exact: float32 only when every value is a float32
-            min_cost = min(min_cost, value)
-            n_bad += value <= 0.0
-    if n_bad:
-        first_bad = int(np.argmax(padded[1:-1, 1:-1].ravel() <= 0.0))
-    return min_cost, n_bad, first_bad
+def _scan(flat: np.ndarray, unknown: float, lethal: float) -> tuple[float, int, int]:
+    """The cheapest passable cost of ``flat`` after the unknown and lethal rules (inf if none),
+    the number of entries <= 0 and the first one's index (-1 if none). One SIMD reduction in
+    the common case (numpy's NaN-skipping minimum); the entries are read again only when a
+    cost is <= 0 (the error's details) or NaN cells could be the cheapest ones."""
+    lowest = float(np.fmin.reduce(flat))  # NaN only when every entry is
+    if lowest <= 0:
+        with np.errstate(invalid="ignore"):
+            bad = flat <= 0
+        return lowest, int(bad.sum()), int(np.argmax(bad))
+    cheapest = lowest if lowest < lethal else math.inf
+    if unknown < min(cheapest, lethal) and (math.isnan(lowest) or np.isnan(flat).any()):
+        cheapest = unknown
+    return cheapest, 0, -1
 
 
 def as_cell(name: str, value, shape: tuple[int, int]) -> tuple[int, int]:

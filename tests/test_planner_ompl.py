@@ -16,7 +16,7 @@ from planner.traversal import point_free, polyline_cells, polyline_cost, segment
 
 def padded(costmap):
     grid = prepare(costmap)
-    return grid.cost.reshape(grid.shape[0] + 2, grid.shape[1] + 2)
+    return grid.padded()
 
 
 def crossing_reference(costmap, p0, p1):

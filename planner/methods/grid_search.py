@@ -1,5 +1,12 @@
-"""The exact grid methods ``astar`` and ``dijkstra`` (same optimum; A* expands fewer nodes): the
-time-limited drive of the compiled kernel (:mod:`planner.search`) and the path it found."""
+"""The exact grid methods ``astar`` and ``dijkstra`` (same optimum): the time-limited drive of the
+compiled kernels (:mod:`planner.search`) and the path they found.
+
+``astar`` is bidirectional A* with the average potential (Ikeda et al. 1994): a forward search
+from the start and a backward one from the goal over the reversed moves, keyed ``g ± (h_goal −
+h_start)/2``, stopping when the two next keys add up to the best path met. ``dijkstra`` is the
+plain one-directional Dijkstra from the start (the reference the tests compare with).
+``unidirectional_astar`` (not a method; bench/plan.py measures it) is one-directional A*.
+"""
 
 from __future__ import annotations
 
@@ -8,73 +15,73 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from planner import search
+from planner import buffers, search
 from planner.grid import Grid
-from planner.objectives import Objective
 from planner.methods import SearchOptions
+from planner.objectives import Objective
 from planner.path import PlannedPath
+from planner.problem import GridProblem
 
 # Expansions per kernel call when a time limit is set: about 10-30 ms of work, so the limit is
 # honoured to within that and the clock is read rarely.
 BUDGET_CHUNK = 1 << 18
+NO_BUDGET = 1 << 62
 
-# The heuristic is shrunk by this factor so that float rounding in the accumulated costs can
-# never make it exceed the true cost-to-go (it stays admissible and consistent in floats).
-HEURISTIC_SAFETY = 1.0 - 1e-12
+DIJKSTRA, ASTAR, BIDIRECTIONAL = "dijkstra", "unidirectional_astar", "astar"
 
 
 def grid_search(grid: Grid, start: tuple[int, int], goal: tuple[int, int], objective: Objective,
-                connectivity: int, corner_cutting: bool, astar: bool,
-                time_limit: float | None) -> PlannedPath:
-    """Optimal path from ``start`` to ``goal`` on ``grid``; both are in-map, unblocked cells."""
-    method = "astar" if astar else "dijkstra"
+                connectivity: int, corner_cutting: bool, mode: str = BIDIRECTIONAL,
+                time_limit: float | None = None) -> PlannedPath:
+    """Optimal path from ``start`` to ``goal`` (in-map, unblocked cells of ``grid``) by ``mode``:
+    :data:`BIDIRECTIONAL` (the ``astar`` method), :data:`ASTAR` or :data:`DIJKSTRA`."""
+    method = "dijkstra" if mode == DIJKSTRA else "astar"
     began = time.perf_counter()
-    n = grid.cost.size // grid.stride
-    s, g = grid.index(start), grid.index(goal)
-    oriented = grid.headings is not None
-    # cell_sum counts the start cell: unoriented at once, oriented on the first move (its bin)
-    start_term = oriented and not objective.geometric
-    dist = np.full(n, np.inf)
-    dist[s] = 0.0 if objective.geometric or oriented else grid.cost[s]
-    step_in = np.empty(n, dtype=np.int8)
-    pos = np.empty(n, dtype=np.int32)
-    heap_node = np.empty(n, dtype=np.int32)
-    heap_key = np.empty(n, dtype=np.float64)
-    state = np.zeros(3, dtype=np.int64)
-    h_scale = grid.min_cost * HEURISTIC_SAFETY if astar else 0.0
-    h_kind = objective.heuristic_kind(connectivity)
-    budget = BUDGET_CHUNK if time_limit is not None else np.iinfo(np.int64).max
-    while True:
-        search.best_first(grid.cost, grid.width, s, g, connectivity, corner_cutting,
-                          objective.geometric, h_kind, h_scale, dist, step_in, pos, heap_node,
-                          heap_key, state, budget, oriented, start_term)
-        elapsed = time.perf_counter() - began
-        if state[search.STATUS] != search.RUNNING:
-            break
-        if elapsed >= time_limit:
-            return PlannedPath.not_found(f"time limit of {time_limit:g} s reached after "
-                                  f"{int(state[search.EXPANDED])} expansions",
-                                  expanded=int(state[search.EXPANDED]), seconds=elapsed,
-                                  objective=objective.name, method=method)
-    if state[search.STATUS] == search.EXHAUSTED:
+    problem = GridProblem(grid, objective, connectivity, corner_cutting)
+    if start == goal:
+        return PlannedPath(cells=np.array([start], dtype=np.int64), cost=problem.one_cell_cost(start),
+                           expanded=0, seconds=time.perf_counter() - began, objective=objective.name,
+                           method=method)
+    s, t = grid.index(start), grid.index(goal)
+    n = grid.cell_count
+    budget = BUDGET_CHUNK if time_limit is not None else NO_BUDGET
+    best = np.array([np.inf, -1.0, 0.0])
+    if mode == BIDIRECTIONAL:
+        kernel_mode, h_scale, wt, wo = search.BOTH, problem.heuristic_scale, 0.5, 0.5
+    else:
+        kernel_mode, wt, wo = search.FORWARD, 1.0, 0.0
+        h_scale = problem.heuristic_scale if mode == ASTAR else 0.0
+    with buffers.borrowed(n * (2 if kernel_mode == search.BOTH else 1)) as state:
+        first = True
+        while True:
+            cells = problem.drive(state, kernel_mode, s, t, first, best, budget, h_scale, wt, wo)
+            first = False
+            elapsed = time.perf_counter() - began
+            status = int(state.info[0, search.STATUS])
+            expanded = int(state.info[0, search.EXPANDED] + state.info[1, search.EXPANDED])
+            if status != search.RUNNING:
+                break
+            if elapsed >= time_limit:
+                return PlannedPath.not_found(f"time limit of {time_limit:g} s reached after {expanded} "
+                                             "expansions", expanded=expanded, seconds=elapsed,
+                                             objective=objective.name, method=method)
+    if status == search.EXHAUSTED:
         return PlannedPath.not_found(f"no path: the goal {goal} is not reachable from the start {start} "
-                              f"({connectivity}-connected, corner cutting "
-                              f"{'allowed' if corner_cutting else 'forbidden'})",
-                              expanded=int(state[search.EXPANDED]), seconds=elapsed,
-                              objective=objective.name, method=method)
-    cells = grid.cells(search.trace(step_in, grid.width, s, g))
-    cost = float(dist[g]) if s != g or objective.geometric else grid.standing_cost(start)
-    return PlannedPath(cells=cells, cost=cost, expanded=int(state[search.EXPANDED]),
-                seconds=elapsed, objective=objective.name, method=method)
-
+                                     f"({connectivity}-connected, corner cutting "
+                                     f"{'allowed' if corner_cutting else 'forbidden'})",
+                                     expanded=expanded, seconds=elapsed, objective=objective.name,
+                                     method=method)
+    cost = float(best[0])
+    return PlannedPath(cells=cells, cost=cost, expanded=expanded,
+                       seconds=time.perf_counter() - began, objective=objective.name, method=method)
 
 
 @dataclass(frozen=True)
 class GridMethod:
-    """Dijkstra (``astar=False``) or A* on the 4- or 8-connected grid; plans oriented costmaps."""
+    """One exact grid search (``mode``) on the 4- or 8-connected grid; plans oriented costmaps."""
 
     name: str
-    astar: bool
+    mode: str
     default_objective: str = "cell_sum"
     oriented: bool = True
     continuous: bool = False
@@ -82,7 +89,7 @@ class GridMethod:
     def search(self, grid: Grid, start: tuple[int, int], goal: tuple[int, int],
                objective: Objective, options: SearchOptions) -> PlannedPath:
         return grid_search(grid, start, goal, objective, options.connectivity, options.corner_cutting,
-                           astar=self.astar, time_limit=options.time_limit)
+                           self.mode, options.time_limit)
 
 
-METHODS = (GridMethod("astar", astar=True), GridMethod("dijkstra", astar=False))
+METHODS = (GridMethod("astar", BIDIRECTIONAL), GridMethod("dijkstra", DIJKSTRA))

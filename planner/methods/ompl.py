@@ -117,7 +117,7 @@ class _Metric:
     and then ask its cost, so each segment is traversed once."""
 
     def __init__(self, grid: Grid):
-        self.cost = grid.cost.reshape(grid.shape[0] + 2, grid.shape[1] + 2)
+        self.cost = grid.padded()
         self.min_cost = grid.min_cost
         self._last_key: tuple = ()
         self._last_value = 0.0
@@ -146,7 +146,7 @@ def ompl_search(grid: Grid, start: tuple[int, int], goal: tuple[int, int], name:
                             "pass objective='cost_distance' (cell_sum counts grid cells)")
     method = f"ompl:{name}"
     began = time.perf_counter()
-    reachable = grid_search(grid, start, goal, objective, 4, False, astar=True, time_limit=None)
+    reachable = grid_search(grid, start, goal, objective, 4, False)
     if not reachable.found:
         # A continuous path crosses a 4-connected chain of free cells (it may pass a corner
         # only when all four cells there are free), so none exists: say so now rather than

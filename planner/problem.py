@@ -1,0 +1,86 @@
+"""One grid search problem — a prepared costmap, an objective and the move rules — as the
+compiled kernels (:mod:`planner.search`) take it, and the paths read back from their state."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from planner import search
+from planner.buffers import SearchState
+from planner.grid import Grid
+from planner.objectives import Objective
+
+# The heuristic is shrunk by this factor so that float rounding in the accumulated costs can
+# never make it exceed the true cost-to-go (it stays admissible and consistent in floats).
+HEURISTIC_SAFETY = 1.0 - 1e-12
+
+# A bidirectional search stays on one side until the other's next key is lower by this many
+# times the cheapest cost: long stretches on one side measured faster than strict alternation.
+SIDE_SLACK = 64.0
+
+
+@dataclass(frozen=True)
+class GridProblem:
+    """``grid`` searched under ``objective`` with ``connectivity`` 4 or 8 moves and
+    ``corner_cutting`` (a diagonal move needs only its target passable, else both axial cells
+    it passes too)."""
+
+    grid: Grid
+    objective: Objective
+    connectivity: int
+    corner_cutting: bool
+
+    @property
+    def rules(self) -> tuple:
+        """The kernels' leading arguments: cost, stride, height, width, moves, corner cutting,
+        geometric, unknown cost, lethal."""
+        grid = self.grid
+        return (grid.cost, grid.stride, grid.shape[0], grid.shape[1], self.connectivity,
+                self.corner_cutting, self.objective.geometric, grid.unknown_cost, grid.lethal)
+
+    @property
+    def virtual_start(self) -> bool:
+        """Oriented cell_sum: the start's cost depends on the first move (see :mod:`planner.search`)."""
+        return self.grid.headings is not None and not self.objective.geometric
+
+    def start_term(self, start: int) -> float:
+        """What a path pays for its start cell before any move: c[s] (unoriented cell_sum), else 0
+        (cost_distance; oriented cell_sum pays it on the first move)."""
+        if self.objective.geometric or self.virtual_start:
+            return 0.0
+        return self.grid.entry(self.grid.cost[start])
+
+    @property
+    def heuristic_kind(self) -> int:
+        return self.objective.heuristic_kind(self.connectivity)
+
+    @property
+    def heuristic_scale(self) -> float:
+        """``c_min`` (shrunk by :data:`HEURISTIC_SAFETY`): every move costs at least that per
+        unit of the heuristic distance."""
+        return self.grid.min_cost * HEURISTIC_SAFETY
+
+    def one_cell_cost(self, cell: tuple[int, int]) -> float:
+        """The cost of the path that stays at ``cell``: its cheapest bin (cell_sum), 0 (cost_distance)."""
+        return 0.0 if self.objective.geometric else self.grid.standing_cost(cell)
+
+    def drive(self, state: SearchState, mode: int, start: int, goal: int, first: bool, best: np.ndarray,
+              budget: int, h_scale: float = 0.0, wt: float = 0.0, wo: float = 0.0) -> np.ndarray:
+        """:func:`planner.search.drive` on ``state``: up to ``budget`` expansions (opening the search
+        when ``first``); the path's ``[K, 2]`` cells once found (forward and bidirectional modes)."""
+        grid = self.grid
+        return search.drive(grid.cost, grid.stride, grid.shape[0], grid.shape[1], self.connectivity,
+                            self.corner_cutting, self.objective.geometric, grid.unknown_cost, grid.lethal,
+                            mode, start, goal, self.virtual_start, self.start_term(start), first, state.gen,
+                            state.g, state.pos, state.step, state.hnode, state.hkey, state.info,
+                            self.heuristic_kind, h_scale, wt, wo, SIDE_SLACK * grid.min_cost, best, budget)
+
+    def forward_cells(self, state: SearchState, cell: int, start: int) -> np.ndarray:
+        """Flat cells of the forward search's (side 0) path from the start to ``cell``."""
+        return search.chain_to(state.step, self.grid.width, cell, start)
+
+    def backward_cells(self, state: SearchState, base: int, cell: int) -> np.ndarray:
+        """Flat cells of the backward search's (side at ``base``) path from ``cell`` to the goal."""
+        return search.chain_from(state.step[base:], self.grid.width, cell)
