@@ -20,12 +20,13 @@ from __future__ import annotations
 
 import math
 import operator
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from numba import njit
 
 from planner.errors import PlanningError
+from planner.failure import FailureRule, failure_rule
 from planner.search import entry
 
 # Indices are int32 in the compiled search.
@@ -41,7 +42,8 @@ class Grid:
     ``headings`` is K for an oriented costmap (``source`` is then the ``[K, H, W]`` costmap the
     table came from), else None. ``unknown_cost`` is what a NaN entry costs (inf: blocked),
     ``lethal`` the cost from which an entry is blocked (inf: none). ``min_cost`` is the cheapest
-    passable entry."""
+    passable entry. ``failure`` is the ``p_stuck`` rule the costs were made with
+    (:mod:`planner.failure`), if any, and ``base`` the costs before it."""
 
     cost: np.ndarray
     shape: tuple[int, int]
@@ -50,6 +52,8 @@ class Grid:
     source: np.ndarray | None = None
     unknown_cost: float = math.inf
     lethal: float = math.inf
+    failure: FailureRule | None = None
+    base: np.ndarray | None = None
 
     @property
     def width(self) -> int:
@@ -91,6 +95,28 @@ class Grid:
         if self.source is None:
             return self.entry(self.cost[self.index(cell)])
         return min(self.entry(v) for v in self.source[:, cell[0], cell[1]])
+
+    def blocked_mask(self) -> np.ndarray:
+        """``[H, W]`` bool: the cells blocked in every heading bin (no move enters or leaves them)."""
+        with np.errstate(invalid="ignore"):
+            if self.headings is not None:
+                return np.isinf(self.cost.reshape(-1, 8)).all(axis=1).reshape(self.shape)
+            costs = np.where(np.isnan(self.cost), self.unknown_cost, self.cost)
+            return ((costs >= self.lethal) | np.isinf(costs)).reshape(self.shape)
+
+    def blocked_reason(self, cell: tuple[int, int]) -> str:
+        """Why a blocked ``cell`` is blocked: the chance constraint, unknown, or its (lowest) cost
+        at least lethal or infinite."""
+        every = " in every heading bin" if self.headings is not None else ""
+        p_lowest = self.failure.constrains(cell) if self.failure is not None else None
+        if p_lowest is not None:
+            return (f"infeasible under p_max = {self.failure.p_max:g}: its P(stuck) is {p_lowest:g}{every} "
+                    f"(> p_max)")
+        values = (self.cost[self.index(cell)].reshape(-1) if self.source is None
+                  else self.source[:, cell[0], cell[1]]).astype(np.float64)
+        if np.isnan(values).all():
+            return f"unknown (NaN){every}"
+        return f"impassable (cost {float(np.nanmin(values))}{every})"
 
     def padded(self) -> np.ndarray:
         """``[H + 2, W + 2]`` float64: the (unoriented) costs after the unknown and lethal rules,
@@ -159,32 +185,53 @@ def _option_cost(name: str, value) -> float | None:
     return value
 
 
-def prepare(costmap, *, unknown_cost=None, lethal=None, sigma=None, risk=None) -> Grid:
+def prepare(costmap, *, unknown_cost=None, lethal=None, sigma=None, risk=None, p_stuck=None, p_max=None,
+            failure_cost=None) -> Grid:
     """Validate ``costmap`` [H, W] or oriented [K, H, W] and mark its blocked cells.
 
-    With ``risk = κ > 0`` every entry is first ``mean + κ·sigma`` (:func:`risk_costs`). NaN
-    entries take ``unknown_cost`` when given, else they are blocked; then every entry whose
-    cost is ``>= lethal`` (when given) or ``+inf`` is blocked. Every remaining entry must have
-    a positive cost, else :class:`PlanningError` names the first offending cell.
+    With ``risk = κ > 0`` every entry is first ``mean + κ·sigma`` (:func:`risk_costs`), then
+    the failure-aware options on ``p_stuck`` apply (``p_max``, ``failure_cost``:
+    :mod:`planner.failure`). NaN entries take ``unknown_cost`` when given, else they are
+    blocked; then every entry whose cost is ``>= lethal`` (when given) or ``+inf`` is blocked.
+    Every remaining entry must have a positive cost, else :class:`PlanningError` names the first
+    offending cell.
     """
     array = as_array(costmap)
     unknown_cost = _option_cost("unknown_cost", unknown_cost)
     lethal = _option_cost("lethal", lethal)
+    failure = failure_rule(p_stuck, array.shape, p_max, failure_cost)
     if array.dtype not in (np.float32, np.float64):
         array = array.astype(np.float64)
-    array = np.ascontiguousarray(risk_costs(array, sigma, risk))
+    return _grid_of(np.ascontiguousarray(risk_costs(array, sigma, risk)), unknown_cost, lethal, failure)
+
+
+def _grid_of(array: np.ndarray, unknown_cost: float | None, lethal: float | None,
+             failure: FailureRule | None) -> Grid:
+    """The grid of ``array`` (mean + κσ already) after the failure rule (if any)."""
     unknown = np.inf if unknown_cost is None else unknown_cost
     limit = np.inf if lethal is None else lethal
-    if array.ndim == 3:
-        return _prepare_oriented(array, unknown_cost, unknown, limit)
-    flat = array.reshape(-1)
-    min_cost, n_bad, first_bad = _scan(flat, unknown, limit)
-    if n_bad:
-        row, col = divmod(first_bad, array.shape[1])
-        raise PlanningError(f"costmap has {n_bad} cells with cost <= 0 (first at row {row}, "
-                            f"col {col}: {array[row, col]}); costs must be positive")
-    return Grid(cost=flat, shape=(int(array.shape[0]), int(array.shape[1])), min_cost=min_cost,
-                unknown_cost=unknown, lethal=limit)
+    costs = np.ascontiguousarray(failure.costs(array)) if failure is not None else array
+    if costs.ndim == 3:
+        grid = _prepare_oriented(costs, unknown_cost, unknown, limit)
+    else:
+        flat = costs.reshape(-1)
+        min_cost, n_bad, first_bad = _scan(flat, unknown, limit)
+        if n_bad:
+            row, col = divmod(first_bad, costs.shape[1])
+            raise PlanningError(f"costmap has {n_bad} cells with cost <= 0 (first at row {row}, "
+                                f"col {col}: {costs[row, col]}); costs must be positive")
+        grid = Grid(cost=flat, shape=(int(costs.shape[0]), int(costs.shape[1])), min_cost=min_cost,
+                    unknown_cost=unknown, lethal=limit)
+    return replace(grid, failure=failure, base=array if failure is not None else None)
+
+
+def without_constraint(grid: Grid) -> Grid:
+    """``grid`` as it would be without its chance constraint ``p_max`` (the failure price kept):
+    what tells a pair the constraint makes infeasible from one that has no path at all."""
+    assert grid.failure is not None and grid.base is not None
+    # p_max = 1 blocks nothing but keeps the rule acting: unknown P stays unknown
+    return _grid_of(grid.base, None if math.isinf(grid.unknown_cost) else grid.unknown_cost,
+                    None if math.isinf(grid.lethal) else grid.lethal, replace(grid.failure, p_max=1.0))
 
 
 def _prepare_oriented(array: np.ndarray, unknown_cost: float | None, unknown: float, limit: float) -> Grid:
@@ -260,3 +307,13 @@ def as_cell(name: str, value, shape: tuple[int, int]) -> tuple[int, int]:
         raise PlanningError(f"{name} ({row}, {col}) is off the map (rows 0..{shape[0] - 1}, "
                             f"cols 0..{shape[1] - 1})")
     return row, col
+
+
+def endpoints(grid: Grid, start, goal) -> tuple[tuple[int, int], tuple[int, int]]:
+    """``start`` and ``goal`` as in-map (row, col) cells that are not blocked in every bin,
+    else :class:`PlanningError` saying which and why."""
+    cells = as_cell("start", start, grid.shape), as_cell("goal", goal, grid.shape)
+    for name, cell in zip(("start", "goal"), cells):
+        if grid.blocked(cell):
+            raise PlanningError(f"{name} {cell} is on a blocked cell: {grid.blocked_reason(cell)}")
+    return cells

@@ -8,7 +8,6 @@ from dataclasses import dataclass, field
 import numpy as np
 
 
-
 @dataclass(frozen=True)
 class PlannedPath:
     """A planned path on a costmap, start to goal.
@@ -22,6 +21,14 @@ class PlannedPath:
     number of nodes the search expanded (grid) or of motions it measured (OMPL);
     ``seconds`` the wall time of the search. ``found`` is False when there is no path (or the
     time limit ran out first); ``message`` says why.
+
+    ``cost_to_go`` says where the path came from: None (a search for this start and goal),
+    ``"computed"`` (walked down the goal's cost-to-go field, computed or extended for this
+    request: :mod:`planner.fields`) or ``"cached"`` (walked down a field that was already in the
+    cache; ``expanded`` is what this request added to it, 0 when the field already answered).
+    ``p_through`` is the probability of getting through (:mod:`planner.failure`: the product of
+    the path's cells' 1 − P(stuck)) when a ``p_stuck`` layer was given, else None;
+    ``p_unknown`` the number of the path's cells whose P(stuck) is unknown (left out of it).
     """
 
     cells: np.ndarray
@@ -33,6 +40,9 @@ class PlannedPath:
     objective: str = "cell_sum"
     method: str = "astar"
     points: np.ndarray = field(default=None)  # type: ignore[assignment]
+    cost_to_go: str | None = None
+    p_through: float | None = None
+    p_unknown: int = 0
 
     def __post_init__(self) -> None:
         if self.points is None:
@@ -50,7 +60,13 @@ class PlannedPath:
         return len(self.cells)
 
     def to_dict(self) -> dict:
-        """JSON-ready summary: cells as ``[[row, col], ...]``, cost, statistics."""
+        """JSON-ready summary: cells as ``[[row, col], ...]``, cost, statistics; ``cost_to_go``
+        only for a path walked down a field, ``p_through`` and ``p_unknown`` only with p_stuck."""
+        extra: dict = {}
+        if self.cost_to_go is not None:
+            extra["cost_to_go"] = self.cost_to_go
+        if self.p_through is not None:
+            extra.update(p_through=float(self.p_through), p_unknown=int(self.p_unknown))
         return {
             "found": self.found,
             "message": self.message,
@@ -61,5 +77,6 @@ class PlannedPath:
             "seconds": float(self.seconds),
             "cells": np.asarray(self.cells).tolist(),
             "points": np.asarray(self.points).tolist(),
+            **extra,
         }
 

@@ -8,7 +8,7 @@ import operator
 import numpy as np
 
 from planner.errors import PlanningError
-from planner.grid import Grid, as_cell, prepare
+from planner.grid import endpoints, prepare
 from planner.methods import SearchOptions, get_method, oriented_method_names
 from planner.objectives import get_objective
 from planner.path import PlannedPath
@@ -18,7 +18,9 @@ def plan(costmap: np.ndarray, start: tuple[int, int], goal: tuple[int, int], *,
          objective: str | None = None, connectivity: int = 8, method: str = "astar",
          corner_cutting: bool = True, unknown_cost: float | None = None,
          lethal: float | None = None, time_limit: float | None = None,
-         seed: int | None = None, sigma: np.ndarray | None = None, risk: float = 0.0) -> PlannedPath:
+         seed: int | None = None, sigma: np.ndarray | None = None, risk: float = 0.0,
+         p_stuck: np.ndarray | None = None, p_max: float | None = None,
+         failure_cost: float | None = None) -> PlannedPath:
     """Minimal-cost path on ``costmap`` [H, W] (or oriented [K, H, W]) from ``start`` to ``goal``
     (row, col cells).
 
@@ -30,7 +32,9 @@ def plan(costmap: np.ndarray, start: tuple[int, int], goal: tuple[int, int], *,
     cell_sum, the start cell in the first move's bin; both halves for cost_distance); OMPL
     planners refuse oriented costmaps.
     ``risk`` = κ >= 0: plan on ``costmap + κ·sigma`` (``sigma`` of the costmap's shape; an
-    entry whose mean or σ is NaN is unknown, under the unknown-cell rule below).
+    entry whose mean or σ is NaN is unknown, under the unknown-cell rule below). ``p_stuck``
+    (the costmap's shape, P(stuck) in [0, 1]) bounds each entry's P by ``p_max`` and/or adds
+    ``failure_cost·P/(1 − P)`` (:mod:`planner.failure`); the path then states ``p_through``.
     ``connectivity`` 4 or 8; with ``corner_cutting=False`` a diagonal step needs both axial
     cells it passes to be passable. NaN cells cost ``unknown_cost``, or are blocked when it is
     None; cells ``>= lethal`` and ``+inf`` cells are blocked; other costs must be > 0.
@@ -64,31 +68,16 @@ def plan(costmap: np.ndarray, start: tuple[int, int], goal: tuple[int, int], *,
     if objective is None:
         objective = planner_method.default_objective
     spec = get_objective(objective)
-    grid = prepare(costmap, unknown_cost=unknown_cost, lethal=lethal, sigma=sigma, risk=risk)
+    grid = prepare(costmap, unknown_cost=unknown_cost, lethal=lethal, sigma=sigma, risk=risk,
+                   p_stuck=p_stuck, p_max=p_max, failure_cost=failure_cost)
     if grid.headings is not None and not planner_method.oriented:
         raise PlanningError(f"{method} takes an unoriented [H, W] costmap; this one is oriented "
                             f"{np.shape(costmap)} (its state has no heading): plan it with "
                             f"{' or '.join(oriented_method_names())}, or pass one heading's layer")
-    start = as_cell("start", start, grid.shape)
-    goal = as_cell("goal", goal, grid.shape)
-    for name, cell in (("start", start), ("goal", goal)):
-        if grid.blocked(cell):
-            raise PlanningError(f"{name} {cell} is on a blocked cell: {_blocked_reason(grid, costmap, sigma, risk, cell)}")
+    start, goal = endpoints(grid, start, goal)
     options = SearchOptions(connectivity=connectivity, corner_cutting=bool(corner_cutting),
                             time_limit=time_limit, seed=seed)
     return planner_method.search(grid, start, goal, spec, options)
-
-
-def _blocked_reason(grid: Grid, costmap, sigma, risk, cell: tuple[int, int]) -> str:
-    """Why ``cell`` is blocked: unknown, or its (lowest) cost is at least lethal or infinite."""
-    values = np.asarray(costmap, dtype=np.float64)[..., cell[0], cell[1]].reshape(-1)
-    if sigma is not None and risk:
-        values = values + float(risk) * np.asarray(sigma, dtype=np.float64)[..., cell[0], cell[1]].reshape(-1)
-    every = " in every heading bin" if grid.headings is not None else ""
-    if np.isnan(values).all():
-        return f"unknown (NaN){every}"
-    known = values[~np.isnan(values)]
-    return f"impassable (cost {float(known.min()) if every else float(known[0])}{every})"
 
 
 def warm_up() -> float:

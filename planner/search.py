@@ -168,6 +168,21 @@ def labelled(pos, at, gen):
     return (pos[at] >> 32) == gen
 
 
+@njit(cache=True, nogil=True)
+def first_move(cost, stride, width, corner_cutting, unknown, lethal, move_dr, move_dc, start, k):
+    """What the virtual start's move k costs (oriented cell_sum): ``c_k[s] + c_k[v]``, v the cell
+    it enters (in the map: the caller checks), or inf when the move is blocked."""
+    sr = start // width
+    sc = start - sr * width
+    if k >= 4 and not corner_cutting:
+        if (np.isinf(entry(cost[((sr + move_dr[k]) * width + sc) * stride + k], unknown, lethal))
+                or np.isinf(entry(cost[(sr * width + sc + move_dc[k]) * stride + k], unknown, lethal))):
+            return np.inf
+    v = (sr + move_dr[k]) * width + sc + move_dc[k]
+    return (entry(cost[start * stride + (k & (stride - 1))], unknown, lethal)
+            + entry(cost[v * stride + (k & (stride - 1))], unknown, lethal))
+
+
 # --- seeding and searching ---------------------------------------------------------------------
 
 @njit(cache=True, nogil=True)
@@ -202,14 +217,8 @@ def seed(rules, forward, base, start, goal, start_term, virtual_start, gen, stat
         nc = sc + move_dc[k]
         if nr < 0 or nr >= height or nc < 0 or nc >= width:
             continue
-        if k >= 4 and not corner_cutting:
-            if (np.isinf(entry(cost[((sr + move_dr[k]) * width + sc) * stride + (k & (stride - 1))], unknown, lethal))
-                    or np.isinf(entry(cost[(sr * width + sc + move_dc[k]) * stride + (k & (stride - 1))],
-                                      unknown, lethal))):
-                continue
         v = nr * width + nc
-        new_g = (entry(cost[start * stride + (k & (stride - 1))], unknown, lethal)
-                 + entry(cost[v * stride + (k & (stride - 1))], unknown, lethal))
+        new_g = first_move(cost, stride, width, corner_cutting, unknown, lethal, move_dr, move_dc, start, k)
         if not new_g < np.inf or ((pos[base + v] >> 32) == gen and not new_g < g[base + v]):
             continue
         g[base + v] = new_g
@@ -257,6 +266,21 @@ def search(rules, mode, start, goal, virtual_start, gen, state, kind, h_scale, w
     side_now = 0
     status = RUNNING
     done = 0
+    if mode == BACKWARD and start >= 0:  # a watched start may be answered already
+        if watch_virtual:
+            for k in range(n_moves):
+                v = start + offset[k]
+                if (0 <= sr + move_dr[k] < height and 0 <= sc + move_dc[k] < width
+                        and pos[v] == (tag | CLOSED_SLOT)):
+                    through = first_move(cost, stride, width, corner_cutting, unknown, lethal, move_dr,
+                                         move_dc, start, k) + g[v]
+                    if through < best[0]:
+                        best[0] = through
+                        best[1] = v
+                        best[2] = 1
+        elif pos[start] == (tag | CLOSED_SLOT):
+            done = budget
+            status = STOPPED
     while done < budget:
         side = 0
         if mode == BOTH:
@@ -304,8 +328,12 @@ def search(rules, mode, start, goal, virtual_start, gen, state, kind, h_scale, w
             at = base + v
             meta = pos[at]
             seen = (meta >> 32) == gen
-            if seen and (meta & CLOSED_SLOT) == CLOSED_SLOT:
-                continue  # expanded: it holds its optimum (rounding-level offers under A* too)
+            # expanded: it holds its optimum (rounding-level offers under A* too); but a move
+            # into u from the start still makes the virtual start's candidate
+            closed = seen and (meta & CLOSED_SLOT) == CLOSED_SLOT
+            into_from_start = virtual_start and not forward and v == start
+            if closed and not into_from_start:
+                continue
             a = u if forward else v  # the move runs a → b
             b = v if forward else u
             w = entry(cost[b * stride + (k & (stride - 1))], unknown, lethal)
@@ -322,13 +350,13 @@ def search(rules, mode, start, goal, virtual_start, gen, state, kind, h_scale, w
                                           unknown, lethal))):
                     continue
             new_g = gu + w
-            if virtual_start and not forward and v == start:
+            if into_from_start:
                 through = entry(cost[start * stride + (k & (stride - 1))], unknown, lethal) + new_g
                 if through < best[0]:  # the virtual start's move k into u, start term included
                     best[0] = through
                     best[1] = u
                     best[2] = 1
-            if seen and not new_g < g[at]:
+            if closed or (seen and not new_g < g[at]):
                 continue
             g[at] = new_g
             step[at] = k
@@ -376,7 +404,10 @@ def drive(cost, stride, height, width, n_moves, corner_cutting, geometric, unkno
             seed(rules, False, n if mode == BOTH else 0, start, goal, start_term, virtual_start, gen,
                  state, kind, h_scale, wt, wo)
     search(rules, mode, start, goal, virtual_start, gen, state, kind, h_scale, wt, wo, slack, best, budget)
-    if info[0, STATUS] != FOUND or mode == BACKWARD:
+    if mode == BACKWARD:
+        return _field_answer(g, pos, step, info, np.int64(gen) << 32, width, start, start_term,
+                             virtual_start, best)
+    if info[0, STATUS] != FOUND:
         return cells_of(np.empty(0, dtype=np.int64), width)
     if mode == FORWARD:
         best[0] = g[goal]
@@ -391,6 +422,64 @@ def drive(cost, stride, height, width, n_moves, corner_cutting, geometric, unkno
     path[:before.size] = before
     path[before.size:] = after
     return cells_of(path, width)
+
+
+@njit(cache=True, nogil=True)
+def walk(cost, stride, height, width, n_moves, corner_cutting, unknown, lethal, costs, steps, start,
+         start_term, virtual_start, best):
+    """The path from ``start`` down a complete cost-to-go field (``costs`` to go, inf where
+    unreachable, and ``steps``: each cell's first move); ``best[0]`` its cost (inf: no path).
+    With a virtual start, the best first move k (``c_k[s] + c_k[v]`` + v's cost to go)."""
+    move_dr, move_dc, _ = moves()
+    if not virtual_start:
+        if not costs[start] < np.inf:
+            return cells_of(np.empty(0, dtype=np.int64), width)
+        best[0] = start_term + costs[start]
+        return cells_of(chain_from(steps, width, start), width)
+    sr = start // width
+    sc = start - sr * width
+    for k in range(n_moves):
+        if not (0 <= sr + move_dr[k] < height and 0 <= sc + move_dc[k] < width):
+            continue
+        v = start + move_dr[k] * width + move_dc[k]
+        through = first_move(cost, stride, width, corner_cutting, unknown, lethal, move_dr, move_dc, start, k) + costs[v]
+        if through < best[0]:
+            best[0] = through
+            best[1] = v
+    if not best[0] < np.inf:
+        return cells_of(np.empty(0, dtype=np.int64), width)
+    after = chain_from(steps, width, np.int64(best[1]))
+    path = np.empty(after.size + 1, dtype=np.int64)
+    path[0] = start
+    path[1:] = after
+    return cells_of(path, width)
+
+
+@njit(cache=True, nogil=True)
+def _field_answer(g, pos, step, info, tag, width, start, start_term, virtual_start, best):
+    """A watched start's answer from a backward search (a cost-to-go field) that has STOPPED or
+    run dry: FOUND with ``best[0]`` its cost and the path returned, or EXHAUSTED (no path); a
+    field still RUNNING (out of budget) answers nothing yet."""
+    status = info[0, STATUS]
+    empty = cells_of(np.empty(0, dtype=np.int64), width)
+    if status == RUNNING:
+        return empty
+    if virtual_start:
+        if not best[0] < np.inf:
+            info[0, STATUS] = EXHAUSTED
+            return empty
+        after = chain_from(step, width, np.int64(best[1]))
+        path = np.empty(after.size + 1, dtype=np.int64)
+        path[0] = start
+        path[1:] = after
+        info[0, STATUS] = FOUND
+        return cells_of(path, width)
+    if pos[start] != (tag | CLOSED_SLOT):
+        info[0, STATUS] = EXHAUSTED
+        return empty
+    best[0] = start_term + g[start]
+    info[0, STATUS] = FOUND
+    return cells_of(chain_from(step, width, start), width)
 
 
 @njit(cache=True, nogil=True)

@@ -249,3 +249,25 @@ def test_unknown_sigma_follows_the_unknown_cell_policy():
 def test_bad_risk_options_are_clear_errors(options, message):
     with pytest.raises(planner.PlanningError, match=message):
         planner.plan(np.ones((3, 3)), (0, 0), (2, 2), **options)
+
+
+@pytest.mark.parametrize("method", ["astar", "dijkstra", "field"])
+def test_a_path_may_come_back_through_its_start(method):
+    """cell_sum charges the start in the first move's bin but a cell entered later in the bin of
+    the move entering it: when facing the goal from the start is dear, stepping away and coming
+    back in is cheaper (the start is a virtual node, the cell an ordinary one)."""
+    from planner.fields import plan_to_goal
+
+    costmap = np.full((8, 3, 3), np.nan)
+    costmap[:, 1, 1] = costmap[:, 1, 2] = costmap[:, 2, 1] = 1.0  # start (1, 1), east (1, 2), goal (2, 1)
+    costmap[2, 1, 1] = 30.0                                       # leaving the start towards +row is dear
+    options = dict(objective="cell_sum", corner_cutting=False)
+    expected = reference(costmap, (1, 1), (2, 1), **options)
+    assert expected == 4.0                                        # east, back west, then up: 1 + 1 + 1 + 1
+    if method == "field":
+        path = plan_to_goal(costmap, [(1, 1)], (2, 1), **options)[0]
+    else:
+        path = planner.plan(costmap, (1, 1), (2, 1), method=method, **options)
+    assert path.cost == expected
+    assert path.cells.tolist() == [[1, 1], [1, 2], [1, 1], [2, 1]]
+    assert path_cost(costmap, path.cells, "cell_sum") == expected

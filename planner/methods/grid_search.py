@@ -17,6 +17,7 @@ import numpy as np
 
 from planner import buffers, search
 from planner.grid import Grid
+from planner.failure import account
 from planner.methods import SearchOptions
 from planner.objectives import Objective
 from planner.path import PlannedPath
@@ -34,14 +35,27 @@ def grid_search(grid: Grid, start: tuple[int, int], goal: tuple[int, int], objec
                 connectivity: int, corner_cutting: bool, mode: str = BIDIRECTIONAL,
                 time_limit: float | None = None) -> PlannedPath:
     """Optimal path from ``start`` to ``goal`` (in-map, unblocked cells of ``grid``) by ``mode``:
-    :data:`BIDIRECTIONAL` (the ``astar`` method), :data:`ASTAR` or :data:`DIJKSTRA`."""
+    :data:`BIDIRECTIONAL` (the ``astar`` method), :data:`ASTAR` or :data:`DIJKSTRA`; with a
+    ``p_stuck`` layer, its ``p_through`` (and the infeasibility check: :func:`planner.failure.account`)."""
+    path, exhausted = _search(grid, start, goal, objective, connectivity, corner_cutting, mode, time_limit)
+
+    def reachable(unconstrained: Grid) -> bool:
+        return _search(unconstrained, start, goal, objective, connectivity, corner_cutting, mode, None)[0].found
+
+    return account(grid, path, start, goal, exhausted, reachable)
+
+
+def _search(grid: Grid, start: tuple[int, int], goal: tuple[int, int], objective: Objective,
+            connectivity: int, corner_cutting: bool, mode: str,
+            time_limit: float | None) -> tuple[PlannedPath, bool]:
+    """The search of :func:`grid_search`, and whether it ran dry (no path)."""
     method = "dijkstra" if mode == DIJKSTRA else "astar"
     began = time.perf_counter()
     problem = GridProblem(grid, objective, connectivity, corner_cutting)
     if start == goal:
         return PlannedPath(cells=np.array([start], dtype=np.int64), cost=problem.one_cell_cost(start),
                            expanded=0, seconds=time.perf_counter() - began, objective=objective.name,
-                           method=method)
+                           method=method), False
     s, t = grid.index(start), grid.index(goal)
     n = grid.cell_count
     budget = BUDGET_CHUNK if time_limit is not None else NO_BUDGET
@@ -64,16 +78,15 @@ def grid_search(grid: Grid, start: tuple[int, int], goal: tuple[int, int], objec
             if elapsed >= time_limit:
                 return PlannedPath.not_found(f"time limit of {time_limit:g} s reached after {expanded} "
                                              "expansions", expanded=expanded, seconds=elapsed,
-                                             objective=objective.name, method=method)
+                                             objective=objective.name, method=method), False
     if status == search.EXHAUSTED:
         return PlannedPath.not_found(f"no path: the goal {goal} is not reachable from the start {start} "
                                      f"({connectivity}-connected, corner cutting "
                                      f"{'allowed' if corner_cutting else 'forbidden'})",
                                      expanded=expanded, seconds=elapsed, objective=objective.name,
-                                     method=method)
-    cost = float(best[0])
-    return PlannedPath(cells=cells, cost=cost, expanded=expanded,
-                       seconds=time.perf_counter() - began, objective=objective.name, method=method)
+                                     method=method), True
+    return PlannedPath(cells=cells, cost=float(best[0]), expanded=expanded,
+                       seconds=time.perf_counter() - began, objective=objective.name, method=method), False
 
 
 @dataclass(frozen=True)

@@ -36,6 +36,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from planner.errors import PlanningError
+from planner.failure import account
 from planner.grid import Grid
 from planner.methods import SearchOptions
 from planner.methods.grid_search import grid_search
@@ -205,8 +206,9 @@ def ompl_search(grid: Grid, start: tuple[int, int], goal: tuple[int, int], name:
         return PlannedPath.not_found("; ".join(m for m in (message, note) if m), expanded=added,
                               seconds=seconds, objective=objective.name, method=method)
     cost = float(polyline_cost(metric.cost, points))
-    return PlannedPath(cells=polyline_cells(points), cost=cost, expanded=added, seconds=seconds,
-                message=note, objective=objective.name, method=method, points=points)
+    path = PlannedPath(cells=polyline_cells(points), cost=cost, expanded=added, seconds=seconds,
+                       message=note, objective=objective.name, method=method, points=points)
+    return account(grid, path, start, goal, False, None)
 
 
 @dataclass(frozen=True)
