@@ -113,21 +113,22 @@ def assert_never_touches_blocked(costmap, path):
     assert np.isfinite(costmap[path.cells[:, 0], path.cells[:, 1]]).all()
 
 
-@pytest.mark.parametrize("method", ["ompl:bitstar", "ompl:rrtstar"])
-def test_ompl_within_3_percent_of_the_grid_optimum_in_5_s(method):
+@pytest.mark.parametrize("method", ["ompl:bitstar", "ompl:rrtstar", "ompl:informedrrtstar", "ompl:sorrtstar"])
+def test_ompl_stops_once_it_beats_the_grid_optimum(method):
     costmap = smooth_costmap(256)
     start, goal = (5, 5), (250, 250)
     grid = planner.plan(costmap, start, goal, objective="cost_distance", corner_cutting=False)
     path = planner.plan(costmap, start, goal, objective="cost_distance", method=method,
-                        time_limit=5.0, seed=1)
+                        time_limit=10.0, seed=1)
     assert path.found and path.method == method
     assert tuple(path.cells[0]) == start and tuple(path.cells[-1]) == goal
     gap = path.cost / grid.cost - 1.0
-    print(f"{method}: cost {path.cost:.2f}, grid optimum {grid.cost:.2f}, gap {100 * gap:+.2f} %")
-    assert gap <= 0.03
+    print(f"{method}: cost {path.cost:.2f}, grid optimum {grid.cost:.2f}, gap {100 * gap:+.2f} % "
+          f"in {path.seconds:.2f} s")
+    assert gap <= 1e-9                    # no dearer than the grid's path: where it stops
+    assert path.seconds < 9.0             # long before the time limit (about 0.2-1 s here)
     assert path.cost == pytest.approx(polyline_cost(padded(costmap), path.points), rel=1e-12)
     assert_never_touches_blocked(costmap, path)
-    assert 4.9 <= path.seconds < 7.0
 
 
 def test_ompl_reports_no_path_at_once():

@@ -57,6 +57,15 @@ PLANNERS = {
 
 DEFAULT_TIME_LIMIT = 1.0  # seconds, when a request sets none
 
+# Planners given the objective in units of the cheapest cell (C++ heuristics and informed
+# sampling); BIT* (and SORRT*, FMT*: measured) keep a Python heuristic — with the path-length
+# objective BIT* found no path at all in the ompl 2.0.1 wheel.
+LENGTH_UNITS = frozenset({"rrtstar", "informedrrtstar"})
+
+# The planners stop once their path costs at most this times the grid optimum (the relative
+# 1e-9 lets a path exactly as dear as the grid's count: OMPL's threshold test is strict).
+STOP_AT = 1.0 + 1e-9
+
 _seed_lock = threading.Lock()
 _process_seed: dict[str, int | None] = {"seed": None, "used": False}
 
@@ -95,14 +104,15 @@ def _classes():
             return math.isfinite(self.metric.segment(s1, s2))
 
     class CostmapObjective(ob.OptimizationObjective):
-        """Integral of the costmap along motions (cost_distance metric, cell units)."""
+        """Integral of the costmap along motions (cost_distance metric, cell units), with the
+        admissible heuristic ``c_min`` × Euclidean length (a Python call each)."""
 
         def __init__(self, si, metric):
             super().__init__(si)
             self.metric = metric
 
         def stateCost(self, s):
-            return ob.Cost(self.metric.cell_cost(s))
+            return ob.Cost(0.0)
 
         def motionCost(self, s1, s2):
             return ob.Cost(self.metric.segment(s1, s2))
@@ -110,7 +120,22 @@ def _classes():
         def motionCostHeuristic(self, s1, s2):
             return ob.Cost(self.metric.min_cost * math.hypot(s1[0] - s2[0], s1[1] - s2[1]))
 
-    return CostmapMotionValidator, CostmapObjective
+    class LengthUnitsObjective(ob.PathLengthOptimizationObjective):
+        """The same integral in units of the cheapest cell cost: then no motion costs less than
+        its length, so the path-length objective's own heuristics (C++: Euclidean distance, the
+        informed samplers' ellipse) stay admissible and cost no Python call; only
+        ``motionCost`` is ours."""
+
+        def __init__(self, si, metric):
+            super().__init__(si)
+            self.metric = metric
+
+        def motionCost(self, s1, s2):
+            return ob.Cost(self.metric.segment(s1, s2) / self.metric.min_cost)
+
+    return CostmapMotionValidator, {False: CostmapObjective, True: LengthUnitsObjective}
+
+
 
 
 class _Metric:
@@ -135,9 +160,6 @@ class _Metric:
     def valid(self, s) -> bool:
         return point_free(self.cost, s[0], s[1])
 
-    def cell_cost(self, s) -> float:
-        return float(self.cost[int(math.floor(s[0] + 1.5)), int(math.floor(s[1] + 1.5))])
-
 
 def ompl_search(grid: Grid, start: tuple[int, int], goal: tuple[int, int], name: str,
                 objective: Objective, *, time_limit: float, seed: int | None) -> PlannedPath:
@@ -147,14 +169,14 @@ def ompl_search(grid: Grid, start: tuple[int, int], goal: tuple[int, int], name:
                             "pass objective='cost_distance' (cell_sum counts grid cells)")
     method = f"ompl:{name}"
     began = time.perf_counter()
-    reachable = grid_search(grid, start, goal, objective, 4, False)
-    if not reachable.found:
+    grid_optimum = grid_search(grid, start, goal, objective, 8, False)
+    if not grid_optimum.found:
         # A continuous path crosses a 4-connected chain of free cells (it may pass a corner
-        # only when all four cells there are free), so none exists: say so now rather than
-        # after the whole time limit.
+        # only when all four cells there are free) — which is what the 8-connected moves without
+        # corner cutting reach — so none exists: say so now rather than after the time limit.
         return PlannedPath.not_found(f"no path: the goal {goal} is not reachable from the start {start}",
-                              expanded=reachable.expanded, seconds=time.perf_counter() - began,
-                              objective=objective.name, method=method)
+                                     expanded=grid_optimum.expanded, seconds=time.perf_counter() - began,
+                                     objective=objective.name, method=method)
     if start == goal:
         return PlannedPath(cells=np.array([start], dtype=np.int64), cost=0.0, expanded=0,
                     seconds=time.perf_counter() - began, objective=objective.name, method=method)
@@ -165,7 +187,8 @@ def ompl_search(grid: Grid, start: tuple[int, int], goal: tuple[int, int], name:
     ou.setLogLevel(ou.LOG_ERROR)
     note = _apply_seed(seed)
     metric = _Metric(grid)
-    validator_class, objective_class = _classes()
+    validator_class, objective_classes = _classes()
+    in_length_units = name in LENGTH_UNITS
     height, width = grid.shape
     space = ob.RealVectorStateSpace(2)
     bounds = ob.RealVectorBounds(2)
@@ -186,7 +209,12 @@ def ompl_search(grid: Grid, start: tuple[int, int], goal: tuple[int, int], name:
     start_state[0], start_state[1] = float(start[0]), float(start[1])
     goal_state[0], goal_state[1] = float(goal[0]), float(goal[1])
     problem.setStartAndGoalStates(start_state, goal_state)
-    problem.setOptimizationObjective(objective_class(si, metric))
+    costmap_objective = objective_classes[in_length_units](si, metric)
+    # Good enough: a path no dearer than the exact grid optimum without corner cutting (a
+    # polyline OMPL could return itself); the planner stops there, or at its time limit.
+    units = metric.min_cost if in_length_units else 1.0
+    costmap_objective.setCostThreshold(ob.Cost(grid_optimum.cost * STOP_AT / units))
+    problem.setOptimizationObjective(costmap_objective)
     planner = getattr(og, PLANNERS[name])(si)
     planner.setProblemDefinition(problem)
     planner.setup()
