@@ -1,6 +1,6 @@
 """Planner speed and memory against the usual Python choices, measured side by side in one run.
 
-    python bench/plan.py --json
+    python bench/plan.py --json [--repeat 5] [--skip-4096] [--skip-ompl] [--figures DIR]
 
 Prints ONE JSON line. Each timing is the median of ``--repeat`` runs of the whole call
 (input checks and path included), ours and the baseline interleaved so machine load hits
@@ -11,13 +11,22 @@ both alike. Cases (corner to corner, 8-connected):
   with our ``objective="cost_distance"``; vs pyastar2d (``allow_diagonal=True``), whose
   objective is the sum of the costs of the cells entered, a diagonal step costing its cell
   like an axial one — our ``cell_sum`` minus the start cell — with our ``cell_sum`` on the
-  same float32 costs.
+  same float32 costs. ``variants``: our searches one by one on the same calls
+  (``unidirectional_astar``, ``bidirectional_dijkstra``; ``astar`` is bidirectional A*).
 - ``open_1024``: cost 1 with discs of cost 50 covering 1 % of the map, vs the same two.
 - ``oriented_1024``: an oriented costmap [16, 1024, 1024] (float32, every bin uniform in
   [1, 10)) against an unoriented [1024, 1024] one of the same kind, both objectives, A*;
-  ``oriented_over_unoriented_1024`` is the cost_distance ratio (target ≤ 2).
-- ``4096``: a 4096² random costmap planned in a fresh process: its peak resident memory
-  (whole process: Python, numba, the costmap) and the planner's own peak allocation.
+  ``oriented_over_unoriented_1024`` is the cost_distance ratio.
+- ``fields``: cost-to-go fields (``planner.plan_to_goal``). ``cached_goal_ms``: a plan from
+  a random start to a goal whose field is cached (after one plan from the far corner),
+  median over ``--repeat`` × 4 starts, beside ``planner.plan`` for the same pairs;
+  ``starts_100_over_one_plan``: 100 random starts to one goal in one call (no cache) over one
+  ``planner.plan`` from the far corner, on the random and the open map.
+- ``4096``: a 4096² float32 random costmap planned in a fresh process: its peak resident
+  memory (whole process: Python, numba, the costmap) and the planner's part of it.
+- ``ompl``: a 512² smooth costmap, (10, 10) → (500, 500): per-plan seconds, cost against the
+  grid optimum and motions measured per second, now (stop at the grid optimum, RRT* in
+  length units) and as before (the planner runs its whole default 1 s, Python heuristic).
 - Compile cost: first call in a fresh process with an empty numba cache (compile) and with
   the cache this checkout already has (load).
 """
@@ -40,12 +49,12 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 import planner  # noqa: E402
-from planner.synthetic import open_costmap, random_costmap  # noqa: E402
+from planner.synthetic import open_costmap, random_costmap, smooth_costmap  # noqa: E402
 
 
-def side_by_side(fns: dict, repeat: int) -> dict:
+def side_by_side(fns: dict, repeat: int) -> tuple[dict, dict]:
     """Median seconds of each callable, interleaved round by round; plus each last result."""
-    times = {name: [] for name in fns}
+    times: dict = {name: [] for name in fns}
     results = {}
     for _ in range(repeat):
         for name, fn in fns.items():
@@ -53,6 +62,15 @@ def side_by_side(fns: dict, repeat: int) -> dict:
             results[name] = fn()
             times[name].append(time.perf_counter() - began)
     return {name: statistics.median(t) for name, t in times.items()}, results
+
+
+def mode_plan(costmap: np.ndarray, goal: tuple[int, int], objective: str, mode: str):
+    """One of our searches (planner.methods.grid_search modes) on the same call as planner.plan."""
+    from planner.grid import prepare
+    from planner.methods.grid_search import grid_search
+    from planner.objectives import get_objective
+
+    return lambda: grid_search(prepare(costmap), (0, 0), goal, get_objective(objective), 8, True, mode)
 
 
 def compare(costmap: np.ndarray, repeat: int) -> dict:
@@ -68,6 +86,8 @@ def compare(costmap: np.ndarray, repeat: int) -> dict:
         "rta": lambda: route_through_array(costmap, (0, 0), goal, fully_connected=True, geometric=True),
         "ours_cell_sum_f32": lambda: planner.plan(as32, (0, 0), goal, objective="cell_sum"),
         "pyastar2d": lambda: pyastar2d.astar_path(as32, (0, 0), goal, allow_diagonal=True),
+        "unidirectional_astar_cell_sum_f32": mode_plan(as32, goal, "cell_sum", "unidirectional_astar"),
+        "bidirectional_dijkstra_cell_sum_f32": mode_plan(as32, goal, "cell_sum", "bidirectional_dijkstra"),
     }
     seconds, results = side_by_side(fns, repeat)
     ours_cd = results["ours_cost_distance"]
@@ -79,13 +99,18 @@ def compare(costmap: np.ndarray, repeat: int) -> dict:
         "seconds": seconds,
         "expanded_cost_distance": ours_cd.expanded,
         "expanded_cell_sum": ours_cs.expanded,
+        "expanded_variants": {name: results[name].expanded for name in fns if name.endswith("_cell_sum_f32")
+                              and not name.startswith("ours")},
         "cost_ours_cost_distance": ours_cd.cost,
         "cost_rta": rta_cost,
         "cost_ours_cell_sum": ours_cs.cost,
         "cost_pyastar2d_plus_start": py_cost,
+        # both sum in float64 but in different orders (a bidirectional search adds its halves)
         "same_optimum_rta": abs(ours_cd.cost - rta_cost) <= 1e-9 * rta_cost,
         # pyastar2d sums in float32, so its path can only be as good as ours, never better
         "ours_le_pyastar2d": ours_cs.cost <= py_cost * (1 + 1e-12),
+        "variants_same_optimum": all(abs(results[name].cost - ours_cs.cost) <= 1e-9 * ours_cs.cost
+                                     for name in fns if name.endswith("_cell_sum_f32")),
     }
 
 
@@ -105,24 +130,92 @@ def oriented_case(repeat: int) -> dict:
             "expanded_oriented_cost_distance": results["oriented_cost_distance"].expanded}
 
 
+def fields_case(costmap: np.ndarray, repeat: int) -> dict:
+    """A cached goal's second plans, and 100 starts in one call, each beside planner.plan."""
+    from planner.fields import FieldCache, plan_to_goal
+
+    goal = (costmap.shape[0] - 1, costmap.shape[1] - 1)
+    rng = np.random.default_rng(25)
+    starts = [tuple(int(v) for v in rng.integers(0, costmap.shape[0], size=2)) for _ in range(100)]
+    cache = FieldCache()
+    began = time.perf_counter()
+    first = plan_to_goal(costmap, [(0, 0)], goal, cache=cache, costmap_key="bench")[0]
+    first_s = time.perf_counter() - began
+    pairs = starts[:4 * repeat]
+    cached, direct, same = [], [], True
+    for start in pairs:
+        began = time.perf_counter()
+        walked = plan_to_goal(costmap, [start], goal, cache=cache, costmap_key="bench")[0]
+        cached.append(time.perf_counter() - began)
+        began = time.perf_counter()
+        searched = planner.plan(costmap, start, goal)
+        direct.append(time.perf_counter() - began)
+        same &= walked.cost_to_go == "cached" and abs(walked.cost - searched.cost) <= 1e-9 * searched.cost
+    seconds, results = side_by_side({
+        "starts_100": lambda: plan_to_goal(costmap, starts, goal),
+        "one_plan": lambda: planner.plan(costmap, (0, 0), goal),
+    }, repeat)
+    return {"cached_goal_ms": 1000 * statistics.median(cached), "plan_same_pairs_ms": 1000 * statistics.median(direct),
+            "first_field_s": first_s, "first_field_expanded": first.expanded, "cached_same_optimum": same,
+            "seconds": seconds, "starts_100_over_one_plan": seconds["starts_100"] / seconds["one_plan"],
+            "expanded_100_starts": sum(p.expanded for p in results["starts_100"]),
+            "expanded_one_plan": results["one_plan"].expanded}
+
+
+def ompl_case(repeat: int) -> dict:
+    """OMPL per plan, now and as before (see the module docstring), interleaved."""
+    import planner.methods.ompl as ompl
+
+    costmap = smooth_costmap(512)
+    start, goal = (10, 10), (500, 500)
+    grid = planner.plan(costmap, start, goal, objective="cost_distance", corner_cutting=False)
+    now_rules = (ompl.STOP_AT, ompl.LENGTH_UNITS)
+    before_rules = (0.0, frozenset())  # threshold 0 is never met: the whole time limit, as before
+
+    def run(method: str, rules: tuple, time_limit: float):
+        def call():
+            ompl.STOP_AT, ompl.LENGTH_UNITS = rules
+            try:
+                return planner.plan(costmap, start, goal, method=method, time_limit=time_limit)
+            finally:
+                ompl.STOP_AT, ompl.LENGTH_UNITS = now_rules
+        return call
+
+    planner.plan(costmap, start, goal, method="ompl:rrtstar", time_limit=0.2)  # load OMPL
+    fns = {f"{name}_{when}": run(f"ompl:{name}", rules, limit)
+           for name in ("rrtstar", "bitstar")
+           for when, rules, limit in (("now", now_rules, 10.0), ("before", before_rules, ompl.DEFAULT_TIME_LIMIT))}
+    times: dict = {name: [] for name in fns}
+    gaps: dict = {name: [] for name in fns}
+    rates: dict = {name: [] for name in fns}
+    for _ in range(repeat):
+        for name, fn in fns.items():
+            path = fn()
+            times[name].append(path.seconds)
+            gaps[name].append(path.cost / grid.cost - 1.0 if path.found else float("inf"))
+            rates[name].append(path.expanded / path.seconds)
+    return {"grid_optimum": grid.cost, "seconds": {k: statistics.median(v) for k, v in times.items()},
+            "gap_to_grid_optimum": {k: statistics.median(v) for k, v in gaps.items()},
+            "motions_per_s": {k: statistics.median(v) for k, v in rates.items()}}
+
+
 CHILD_4096 = """
-import resource, sys, time, tracemalloc, json
+import resource, sys, time, json
 import numpy as np
 sys.path.insert(0, {root!r})
 import planner
-costmap = np.random.default_rng(0).uniform(1.0, 10.0, size=(4096, 4096)).astype(np.float32)
+costmap = (1.0 + 9.0 * np.random.default_rng(0).random((4096, 4096), dtype=np.float32))
 planner.plan(costmap[:8, :8], (0, 0), (7, 7))
-base = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-tracemalloc.start()
+def rss_mb():
+    with open("/proc/self/statm") as f:
+        return int(f.read().split()[1]) * resource.getpagesize() / 2**20
+before = rss_mb()
 began = time.perf_counter()
 path = planner.plan(costmap, (0, 0), (4095, 4095), objective="cost_distance")
 seconds = time.perf_counter() - began
-_, peak = tracemalloc.get_traced_memory()
-tracemalloc.stop()
-rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
 print(json.dumps({{"seconds": seconds, "found": path.found, "expanded": path.expanded,
-                  "peak_rss_mb": rss / 1024, "rss_before_mb": base / 1024,
-                  "planner_alloc_peak_mb": peak / 2**20}}))
+                  "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+                  "rss_before_mb": before, "rss_after_mb": rss_mb()}}))
 """
 
 CHILD_FIRST_CALL = """
@@ -154,9 +247,8 @@ def first_call_seconds() -> dict:
 
 
 def draw_figures(folder: Path) -> list[str]:
-    """A* on the open map; the grid optimum beside BIT* and RRT* (5 s) on a smooth map."""
+    """A* on the open map; the grid optimum beside BIT* and RRT* on a smooth map."""
     from costmodel.render import paths_figure
-    from planner.synthetic import smooth_costmap
 
     costmap = open_costmap(1024)
     astar = planner.plan(costmap, (0, 0), (1023, 1023), objective="cost_distance")
@@ -169,7 +261,7 @@ def draw_figures(folder: Path) -> list[str]:
         paths.append(planner.plan(costmap, (5, 5), (250, 250), objective="cost_distance",
                                   method=method, time_limit=5.0, seed=1))
     smooth_png = folder / "plan_smooth_256.png"
-    paths_figure(costmap, paths, smooth_png, "8-connected optimum (no corner cutting) vs OMPL, 5 s")
+    paths_figure(costmap, paths, smooth_png, "8-connected optimum (no corner cutting) vs OMPL")
     return [str(open_png), str(smooth_png)]
 
 
@@ -178,14 +270,16 @@ def main() -> None:
     parser.add_argument("--json", action="store_true", help="print one JSON line (the default)")
     parser.add_argument("--repeat", type=int, default=5, help="repetitions per timing (median)")
     parser.add_argument("--skip-4096", action="store_true", help="skip the 4096² memory run")
+    parser.add_argument("--skip-ompl", action="store_true", help="skip the OMPL plans")
     parser.add_argument("--figures", metavar="DIR", help="also draw plan_*.png figures into DIR")
     args = parser.parse_args()
 
-    planner.plan(np.ones((4, 4)), (0, 0), (3, 3))  # compile / load outside the timings
-    random_case = compare(random_costmap(1024), args.repeat)
-    open_case = compare(open_costmap(1024), args.repeat)
-    planner.plan(np.ones((16, 4, 4), dtype=np.float32), (0, 0), (3, 3))
+    planner.warm_up()  # compile / load outside the timings
+    random_map, open_map = random_costmap(1024), open_costmap(1024)
+    random_case = compare(random_map, args.repeat)
+    open_case = compare(open_map, args.repeat)
     oriented = oriented_case(args.repeat)
+    fields = {"random_1024": fields_case(random_map, args.repeat), "open_1024": fields_case(open_map, args.repeat)}
     rs, os_ = random_case["seconds"], open_case["seconds"]
     figures = {
         "speedup_vs_rta_random_1024": rs["rta"] / rs["ours_cost_distance"],
@@ -194,16 +288,23 @@ def main() -> None:
         "speedup_vs_pyastar2d_open_1024": os_["pyastar2d"] / os_["ours_cell_sum_f32"],
         "speedup_vs_rta_random_1024_dijkstra": rs["rta"] / rs["ours_cost_distance_dijkstra"],
         "oriented_over_unoriented_1024": oriented["ratio_cost_distance"],
+        "cached_goal_ms": fields["random_1024"]["cached_goal_ms"],
+        "starts_100_over_one_plan": fields["random_1024"]["starts_100_over_one_plan"],
         "repeat": args.repeat,
+        "load_average": os.getloadavg(),
         "random_1024": random_case,
         "open_1024": open_case,
         "oriented_1024": oriented,
+        "fields": fields,
     }
+    if not args.skip_ompl:
+        figures["ompl_512"] = ompl_case(max(3, args.repeat // 2))
     if not args.skip_4096:
         figures["plan_4096"] = json.loads(run_child(CHILD_4096.format(root=str(ROOT))))
     figures.update(first_call_seconds())
     if args.figures:
         figures["figures"] = draw_figures(Path(args.figures))
+    figures["load_average_end"] = os.getloadavg()
     print(json.dumps(figures, separators=(",", ":")))
 
 

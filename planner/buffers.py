@@ -1,10 +1,10 @@
 """Search state reused across calls: no per-call set-up proportional to the map.
 
 A :class:`SearchState` holds one search direction's arrays for up to ``capacity`` cells. Its
-entries are valid only where ``pos`` carries the search's generation (:mod:`planner.search`), so
-starting a new search is a counter increment, not a clear; a fresh state's arrays come from the
-allocator untouched (``pos`` zeroed lazily by the OS: generation 0 is never used), so only the
-pages a search touches become resident.
+entries are valid only where ``meta`` carries the search's generation (:mod:`planner.search`),
+so starting a new search is a counter increment, not a clear (once every 2047 searches, a clear
+of ``meta``); a fresh state's arrays come from the allocator untouched (``meta`` zeroed lazily
+by the OS: generation 0 is never used), so only the pages a search touches become resident.
 
 :func:`acquire` / :func:`release` keep finished states in a small pool for the next call
 (thread-safe: the searches release the GIL and the service plans from several threads). The
@@ -13,50 +13,69 @@ pool holds at most :data:`POOL_BYTES` of states; a larger state is freed after i
 
 from __future__ import annotations
 
+import mmap
 import threading
 from contextlib import contextmanager
 from typing import Iterator
 
 import numpy as np
 
-# Bytes of (virtual) state the pool keeps between calls: enough for a few concurrent 1024²
-# bidirectional searches (2 × 28 MB each); a 4096² state (450 MB) is never kept.
+from planner import search
+
+HUGE_PAGE_BYTES = 2 * 2**20
+
+# Bytes of (virtual) state the pool keeps between calls: enough for several concurrent 1024²
+# bidirectional searches (21 MB each); a 4096² one (340 MB) is not kept.
 POOL_BYTES = 256 * 2**20
 
-# generations live in the upper half of an int64
-_MAX_GEN = 2**31 - 1
 
 
 class SearchState:
-    """Search arrays for ``capacity`` entries — one side of n cells, or two (n = capacity/2):
-    ``g`` float64, ``pos`` int64 (generation | heap slot), ``step`` int8, the heaps' ``hnode``
-    int32 / ``hkey`` float64, and ``info`` [2, 3] (per side: open list size, expanded, status)."""
+    """Search arrays for ``capacity`` cells — one side of n cells, or two (n = capacity/2):
+    ``g`` float64 and ``meta`` uint16 per cell (:mod:`planner.search`), the open lists'
+    ``hnode`` int32 / ``hkey`` float64 (two halves, grown by the kernel when full), and
+    ``info`` [2, 3] (per side: open list size, expanded, status)."""
 
-    __slots__ = ("capacity", "g", "pos", "step", "hnode", "hkey", "info", "gen", "nbytes")
+    __slots__ = ("capacity", "g", "meta", "hnode", "hkey", "info", "gen")
 
     def __init__(self, capacity: int):
         self.capacity = int(capacity)
-        self.g = np.empty(capacity, dtype=np.float64)
-        self.pos = np.zeros(capacity, dtype=np.int64)
-        self.step = np.empty(capacity, dtype=np.int8)
-        self.hnode = np.empty(capacity, dtype=np.int32)
-        self.hkey = np.empty(capacity, dtype=np.float64)
+        self.g = _lazy_array(capacity, np.float64)
+        self.meta = _lazy_array(capacity, np.uint16)
+        heap = max(64, capacity // 128)
+        self.hnode = np.empty(2 * heap, dtype=np.int32)
+        self.hkey = np.empty(2 * heap, dtype=np.float64)
         self.info = np.zeros((2, 3), dtype=np.int64)
         self.gen = 0
-        self.nbytes = sum(a.nbytes for a in (self.g, self.pos, self.step, self.hnode, self.hkey))
+
+    @property
+    def nbytes(self) -> int:
+        return self.g.nbytes + self.meta.nbytes + self.hnode.nbytes + self.hkey.nbytes
 
     def begin(self) -> int:
-        """Start a new search on this state; returns its generation (the tag of valid entries)."""
+        """Start a new search on this state; returns its generation (the mark of valid entries)."""
         self.gen += 1
-        if self.gen > _MAX_GEN:
-            self.pos[:] = 0
+        if self.gen > search.MAX_GEN:
+            self.meta[:] = 0
             self.gen = 1
         self.info[:] = 0
         return self.gen
 
-    def arrays(self) -> tuple:
-        """The ``state`` tuple the kernels take."""
-        return self.g, self.pos, self.step, self.hnode, self.hkey, self.info
+    def keep_heap(self, hnode: np.ndarray, hkey: np.ndarray) -> None:
+        """Keep the open lists' arrays a kernel returned (it grows them when they fill up)."""
+        self.hnode, self.hkey = hnode, hkey
+
+
+def _lazy_array(size: int, dtype) -> np.ndarray:
+    """A zeroed array whose pages become resident only where written or read, in small pages:
+    numpy asks the OS for huge pages for large arrays, and a search that touches a scattered
+    part of a large map would then hold whole 2 MB pages for a few cells each."""
+    nbytes = max(int(size) * np.dtype(dtype).itemsize, 1)
+    if nbytes < HUGE_PAGE_BYTES:
+        return np.zeros(size, dtype=dtype)
+    region = mmap.mmap(-1, nbytes)
+    region.madvise(mmap.MADV_NOHUGEPAGE)
+    return np.frombuffer(region, dtype=dtype, count=size)
 
 
 _lock = threading.Lock()

@@ -164,9 +164,9 @@ class CostToGo:
         """The search ran dry: keep only the final costs and moves (9 bytes a cell)."""
         state = self._state
         assert state is not None
-        reached = (state.pos >> 32) == state.gen
+        reached = (state.meta >> search.GEN_SHIFT) == state.gen
         self._costs = np.where(reached, state.g, np.inf)
-        self._steps = state.step.copy()
+        self._steps = (state.meta & search.CODE).astype(np.uint8)
         self._expanded_total = int(state.info[0, search.EXPANDED])
         self._state = None
 
@@ -177,7 +177,7 @@ class CostToGo:
         grid = problem.grid
         cells = search.walk(grid.cost, grid.stride, grid.shape[0], grid.shape[1], problem.connectivity,
                             problem.corner_cutting, grid.unknown_cost, grid.lethal, self._costs, self._steps,
-                            start, problem.start_term(start), problem.virtual_start, best)
+                            start, self._goal_index, problem.start_term(start), problem.virtual_start, best)
         return cells, (search.FOUND if best[0] < np.inf else search.EXHAUSTED)
 
 
@@ -265,24 +265,25 @@ def plan_to_goal(costmap: np.ndarray, starts: Sequence[tuple[int, int]], goal: t
         raise PlanningError("a field cache needs the costmap's key (costmap_key), and a key a cache")
     if connectivity not in (4, 8):
         raise PlanningError(f"connectivity must be 4 or 8, got {connectivity!r}")
+    if time_limit is not None and not (isinstance(time_limit, (int, float)) and 0 < time_limit < float("inf")):
+        raise PlanningError(f"time_limit must be positive and finite, got {time_limit!r}")
     spec = get_objective("cell_sum" if objective is None else objective)
-    grid = prepare(costmap, unknown_cost=unknown_cost, lethal=lethal, sigma=sigma, risk=risk, p_stuck=p_stuck,
-                   p_max=p_max, failure_cost=failure_cost)
-    goal = as_cell("goal", goal, grid.shape)
-    cells = [endpoints(grid, start, goal)[0] for start in starts]
     corner_cutting = bool(corner_cutting)
 
     def make() -> CostToGo:
-        return CostToGo(grid, goal, spec, connectivity, corner_cutting)
+        grid = prepare(costmap, unknown_cost=unknown_cost, lethal=lethal, sigma=sigma, risk=risk, p_stuck=p_stuck,
+                       p_max=p_max, failure_cost=failure_cost)
+        return CostToGo(grid, as_cell("goal", goal, grid.shape), spec, connectivity, corner_cutting)
 
     if cache is not None:
-        key = (costmap_key, grid.shape, grid.headings, goal, spec.name, connectivity, corner_cutting,
-               grid.unknown_cost, grid.lethal, float(risk or 0.0), p_max, failure_cost)
+        # the options as given: a hit skips preparing the costmap (the key stands for it and
+        # its layers), and options that do not prepare are never stored under a key
+        key = (costmap_key, np.shape(costmap), tuple(goal), spec.name, connectivity, corner_cutting, unknown_cost,
+               lethal, risk, p_max, failure_cost)
         field, cached = cache.get(key, make)
     else:
         field, cached = make(), False
-    if time_limit is not None and not (isinstance(time_limit, (int, float)) and 0 < time_limit < float("inf")):
-        raise PlanningError(f"time_limit must be positive and finite, got {time_limit!r}")
+    cells = [endpoints(field.problem.grid, start, field.goal)[0] for start in starts]
     deadline = None if time_limit is None else time.perf_counter() + float(time_limit)
     results = []
     try:

@@ -71,16 +71,12 @@ class GridProblem:
         """:func:`planner.search.drive` on ``state``: up to ``budget`` expansions (opening the search
         when ``first``); the path's ``[K, 2]`` cells once found (forward and bidirectional modes)."""
         grid = self.grid
-        return search.drive(grid.cost, grid.stride, grid.shape[0], grid.shape[1], self.connectivity,
-                            self.corner_cutting, self.objective.geometric, grid.unknown_cost, grid.lethal,
-                            mode, start, goal, self.virtual_start, self.start_term(start), first, state.gen,
-                            state.g, state.pos, state.step, state.hnode, state.hkey, state.info,
-                            self.heuristic_kind, h_scale, wt, wo, SIDE_SLACK * grid.min_cost, best, budget)
-
-    def forward_cells(self, state: SearchState, cell: int, start: int) -> np.ndarray:
-        """Flat cells of the forward search's (side 0) path from the start to ``cell``."""
-        return search.chain_to(state.step, self.grid.width, cell, start)
-
-    def backward_cells(self, state: SearchState, base: int, cell: int) -> np.ndarray:
-        """Flat cells of the backward search's (side at ``base``) path from ``cell`` to the goal."""
-        return search.chain_from(state.step[base:], self.grid.width, cell)
+        used = grid.cell_count * (2 if mode == search.BOTH else 1)  # a pooled state may be larger
+        cells, hnode, hkey = search.drive(
+            grid.cost, grid.stride, grid.shape[0], grid.shape[1], self.connectivity, self.corner_cutting,
+            self.objective.geometric, grid.unknown_cost, grid.lethal, mode, start, goal, self.virtual_start,
+            self.start_term(start), first, state.gen, state.g[:used], state.meta[:used], state.hnode, state.hkey,
+            state.info,
+            self.heuristic_kind, h_scale, wt, wo, SIDE_SLACK * grid.min_cost, best, budget)
+        state.keep_heap(hnode, hkey)
+        return cells

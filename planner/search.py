@@ -14,20 +14,23 @@ cell ``s`` itself is an ordinary node a path may come back through (only ever us
 oriented ``cell_sum`` costmap, where entering ``s`` may cost less than leaving it first in a
 dear bin).
 
-Search state (:class:`planner.buffers.SearchState`) is lazy: an entry of ``g``/``step`` is
-valid only where the upper half of ``pos`` is the search's generation ``gen``, so a state is
-reused across calls without clearing it. A state holds one or two *sides* of ``n`` cells each
-(side 1 at offset ``n``: a bidirectional search's backward half). The lower half of ``pos[v]``
-is v's slot in its side's open list, or ``CLOSED_SLOT`` once expanded; ``step[v]`` the move by which v was labelled (``ORIGIN`` at the search's origin,
-``FROM_START + k`` for a cell labelled by the virtual start's move k). Each open list is a
-d-ary min-heap with decrease-key (at most one entry per cell).
+State (:class:`planner.buffers.SearchState`): per cell and *side* (a search direction; side 1
+of a bidirectional search) ``g`` float64 (side 1 at offset ``n``) and ``meta`` uint16 (at
+``v·sides + side``: a cell's two marks side by side, so that a search meeting the other
+side's labels reads the cache line it already has) — 10 bytes. A
+``meta`` holds the search's generation (bits 5-15), a closed bit (4) and the move code (0-3)
+by which the cell was labelled (``k``, or ``FROM_START + k`` for the virtual start's move k);
+``g`` is valid only where the generation is the search's, so a state is reused across calls
+without clearing it. Each side's open list is a d-ary min-heap with lazy deletion (an improved
+cell is pushed again; a popped cell already closed is skipped), in ``hnode``/``hkey`` (side 1
+from the middle), grown when full.
 
 A *forward* search labels paths from the start (``g`` = cost so far, start term included); a
 *backward* one labels paths to the goal over the reversed moves (``g`` = cost to go, no start
-term): the goal's cost-to-go field (:mod:`planner.fields`) is a backward search run to the end.
-Keys are ``g + wt·h(v, target) − wo·h(v, origin)`` with ``h`` = ``h_scale`` × the heuristic
-distance: Dijkstra (0, 0), A* (1, 0), bidirectional A* with the average potential (½, ½) —
-for which the searches stop once ``top_forward + top_backward ≥ μ``, μ the best path met.
+term): the goal's cost-to-go field (:mod:`planner.fields`) is a backward search run as far as
+its starts need. Keys are ``g + wt·h(v, target) − wo·h(v, origin)`` with ``h`` = ``h_scale`` ×
+the heuristic distance: Dijkstra (0, 0), A* (1, 0), bidirectional A* with the average potential
+(½, ½) — for which the searches stop once ``top_forward + top_backward ≥ μ``, μ the best path met.
 
 The kernel is resumable: it stops after ``budget`` expansions with status ``RUNNING`` and
 continues when called again on the same state (the caller checks the clock in between). It is
@@ -40,9 +43,12 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-CLOSED_SLOT = 0xFFFFFFFF
-ORIGIN = -1
+# meta bits: generation << GEN_SHIFT | CLOSED | move code
+GEN_SHIFT = 5
+CLOSED = 16
+CODE = 15
 FROM_START = 8
+MAX_GEN = 2**11 - 1  # then the state's meta is cleared (buffers.SearchState.begin)
 
 # info[side, ·] slots of a SearchState; the status is info[0, STATUS]
 SIZE, EXPANDED, STATUS = 0, 1, 2
@@ -63,9 +69,9 @@ MANHATTAN, CHEBYSHEV, OCTILE = 0, 1, 2
 SQRT2 = np.sqrt(2.0)
 
 # Children per heap node: the open list stays small (about the search front), so a wide heap
-# has few levels and its children side by side in memory (bench: 4 measured best, see
-# docs/performance.md).
+# has few levels and its children side by side in memory (8 measured faster than 2 and 4).
 ARITY = 8
+
 
 @njit(cache=True, nogil=True)
 def moves():
@@ -106,33 +112,29 @@ def _potential(row, col, tr, tc, orow, ocol, kind, h_scale, wt, wo):
     return key
 
 
-# --- the open lists (side ``base``: offset 0 or n) -----------------------------------------------
-# ``pos[v]`` = ``tag | slot`` with ``tag = gen << 32``: v is labelled in this search iff its
-# upper half is ``gen``; the lower half is its heap slot, or CLOSED_SLOT once expanded.
+# --- the open lists: side ``base`` (0, or the middle of hnode/hkey) ----------------------------
 
 @njit(cache=True, nogil=True, inline="always")
-def _sift_up(hnode, hkey, pos, base, tag, slot, node, key):
-    """Place ``node`` with ``key`` at ``slot`` or above (insert, or decrease-key)."""
+def _push(hnode, hkey, base, size, node, key):
+    """Insert ``node`` with ``key``; returns the new size (the caller made room)."""
+    slot = size
     while slot > 0:
         parent = (slot - 1) // ARITY
         parent_key = hkey[base + parent]
         if parent_key <= key:
             break
-        moved = hnode[base + parent]
-        hnode[base + slot] = moved
+        hnode[base + slot] = hnode[base + parent]
         hkey[base + slot] = parent_key
-        pos[base + moved] = tag | slot
         slot = parent
     hnode[base + slot] = node
     hkey[base + slot] = key
-    pos[base + node] = tag | slot
+    return size + 1
 
 
 @njit(cache=True, nogil=True, inline="always")
-def _pop(hnode, hkey, pos, base, tag, size):
-    """Remove the minimum, mark it closed; returns it and the new size."""
+def _pop(hnode, hkey, base, size):
+    """Remove the minimum; returns it and the new size."""
     top = hnode[base]
-    pos[base + top] = tag | CLOSED_SLOT
     size -= 1
     if size > 0:
         node = hnode[base + size]
@@ -151,22 +153,34 @@ def _pop(hnode, hkey, pos, base, tag, size):
                     best = child
             if key <= best_key:
                 break
-            moved = hnode[base + best]
-            hnode[base + slot] = moved
+            hnode[base + slot] = hnode[base + best]
             hkey[base + slot] = best_key
-            pos[base + moved] = tag | slot
             slot = best
         hnode[base + slot] = node
         hkey[base + slot] = key
-        pos[base + node] = tag | slot
     return top, size
 
 
 @njit(cache=True, nogil=True)
-def labelled(pos, at, gen):
-    """Whether entry ``at`` of a state carries a label of search ``gen``."""
-    return (pos[at] >> 32) == gen
+def grown(hnode, hkey, size_0, size_1):
+    """The open lists in arrays twice as large (side 1 moved to the new middle)."""
+    half = hnode.size // 2
+    nodes = np.empty(4 * half, dtype=np.int32)
+    keys = np.empty(4 * half, dtype=np.float64)
+    nodes[:size_0] = hnode[:size_0]
+    keys[:size_0] = hkey[:size_0]
+    nodes[2 * half:2 * half + size_1] = hnode[half:half + size_1]
+    keys[2 * half:2 * half + size_1] = hkey[half:half + size_1]
+    return nodes, keys
 
+
+@njit(cache=True, nogil=True, inline="always")
+def _closed(meta, at, gen):
+    m = np.int64(meta[at])
+    return (m >> GEN_SHIFT) == gen and (m & CLOSED) != 0
+
+
+# --- seeding and searching ---------------------------------------------------------------------
 
 @njit(cache=True, nogil=True)
 def first_move(cost, stride, width, corner_cutting, unknown, lethal, move_dr, move_dc, start, k):
@@ -183,20 +197,20 @@ def first_move(cost, stride, width, corner_cutting, unknown, lethal, move_dr, mo
             + entry(cost[v * stride + (k & (stride - 1))], unknown, lethal))
 
 
-# --- seeding and searching ---------------------------------------------------------------------
-
 @njit(cache=True, nogil=True)
-def seed(rules, forward, base, start, goal, start_term, virtual_start, gen, state, kind, h_scale,
-         wt, wo):
-    """Open one side: forward at the start (labelled ``start_term``; with a virtual start —
+def seed(rules, forward, side, start, goal, start_term, virtual_start, gen, g, meta, hnode, hkey, info,
+         kind, h_scale, wt, wo):
+    """Open one side (0 or 1; ``meta`` holds one mark per cell per side): forward at the start (labelled ``start_term``; with a virtual start —
     oriented cell_sum — every first move k instead, the cell v it enters labelled
-    ``c_k[s] + c_k[v]`` with step ``FROM_START + k``, s itself unlabelled), or backward at the
-    goal (cost to go 0). ``base`` is the side's offset; keys as in the module docstring."""
+    ``c_k[s] + c_k[v]`` with code ``FROM_START + k``, s itself unlabelled), or backward at the
+    goal (cost to go 0). Keys as in the module docstring; the heap has room for 8 entries."""
     cost, stride, height, width, n_moves, corner_cutting, _, unknown, lethal = rules
-    g, pos, step, hnode, hkey, info = state
     move_dr, move_dc, _ = moves()
-    tag = np.int64(gen) << 32
-    side = 0 if base == 0 else 1
+    n = height * width
+    base = side * n
+    sides = meta.size // n
+    heap = side * (hnode.size // 2)
+    tag = gen << GEN_SHIFT
     sr = start // width
     sc = start - sr * width
     tr = goal // width
@@ -207,9 +221,8 @@ def seed(rules, forward, base, start, goal, start_term, virtual_start, gen, stat
         key = label + _potential(orow, ocol, tr if forward else sr, tc if forward else sc,
                                  orow, ocol, kind, h_scale, wt, wo)
         g[base + origin] = label
-        step[base + origin] = ORIGIN
-        _sift_up(hnode, hkey, pos, base, tag, 0, origin, key)
-        info[side, SIZE] = 1
+        meta[origin * sides + side] = tag
+        info[side, SIZE] = _push(hnode, hkey, heap, 0, origin, key)
         return
     size = 0
     for k in range(n_moves):
@@ -219,45 +232,43 @@ def seed(rules, forward, base, start, goal, start_term, virtual_start, gen, stat
             continue
         v = nr * width + nc
         new_g = first_move(cost, stride, width, corner_cutting, unknown, lethal, move_dr, move_dc, start, k)
-        if not new_g < np.inf or ((pos[base + v] >> 32) == gen and not new_g < g[base + v]):
+        if not new_g < np.inf:
             continue
         g[base + v] = new_g
-        step[base + v] = FROM_START + k
-        key = new_g + _potential(nr, nc, tr, tc, sr, sc, kind, h_scale, wt, wo)
-        if (pos[base + v] >> 32) == gen:
-            _sift_up(hnode, hkey, pos, base, tag, pos[base + v] & CLOSED_SLOT, v, key)
-        else:
-            _sift_up(hnode, hkey, pos, base, tag, size, v, key)
-            size += 1
+        meta[v * sides + side] = tag | (FROM_START + k)
+        size = _push(hnode, hkey, heap, size, v, new_g + _potential(nr, nc, tr, tc, sr, sc, kind, h_scale, wt, wo))
     info[side, SIZE] = size
 
 
 @njit(cache=True, nogil=True)
-def search(rules, mode, start, goal, virtual_start, gen, state, kind, h_scale, wt, wo, slack, best, budget):
-    """Expand up to ``budget`` cells (status in ``info[0, STATUS]``).
+def search(rules, mode, start, goal, virtual_start, gen, g, meta, hnode, hkey, info, kind, h_scale, wt, wo,
+           slack, best, budget):
+    """Expand up to ``budget`` cells (status in ``info[0, STATUS]``); returns the open lists'
+    arrays (grown if they filled up).
 
     ``FORWARD``: side 0 from the start, FOUND when the goal is expanded. ``BACKWARD``: side 0
     from the goal; ``start`` is a watched start (-1: none, run to EXHAUSTED), STOPPED once its
     answer is final — the start expanded or, with a virtual start, the next key (a cost to go)
-    reaching ``best[0]``. ``BOTH``: side 0 forward, side 1 backward, the side with the lower
-    next key expanded, FOUND once ``top_0 + top_1 ≥ μ`` or a side runs dry with a path met
-    (EXHAUSTED without one). ``best`` [3] = (μ, cell, kind) records the best path met: kind 0,
-    through ``cell`` (forward chain to it, backward chain from it); kind 1, the virtual
-    start's move into ``cell`` then its backward chain. Keys: ``g + wt·h(target) − wo·h(origin)``
-    forward, the same with start and goal swapped backward."""
+    reaching ``best[0]``. ``BOTH``: side 0 forward, side 1 backward, FOUND once ``top_0 + top_1
+    ≥ μ`` or a side runs dry with a path met (EXHAUSTED without one); a side is expanded until
+    its next key leads the other's by ``slack``. ``best`` [3] = (μ, cell, kind) records the
+    best path met: kind 0, through ``cell`` (forward chain to it, backward chain from it); kind
+    1, the virtual start's move into ``cell``, then its backward chain. Keys: ``g + wt·h(target)
+    − wo·h(origin)`` forward, start and goal swapped backward."""
     cost, stride, height, width, n_moves, corner_cutting, geometric, unknown, lethal = rules
-    g, pos, step, hnode, hkey, info = state
     move_dr, move_dc, move_length = moves()
     offset = move_dr * width + move_dc
-    tag = np.int64(gen) << 32
+    tag = gen << GEN_SHIFT
     n = height * width
+    sides = meta.size // n  # meta[v·sides + side]: both sides' marks of a cell side by side
+    half = hnode.size // 2
     sr = start // width
     sc = start - sr * width
     tr = goal // width
     tc = goal - tr * width
     size_0 = info[0, SIZE]
-    size_1 = info[1, SIZE] if mode == BOTH else 0
-    if mode == BOTH and info[0, EXPANDED] + info[1, EXPANDED] == 0 and (pos[goal] >> 32) == gen:
+    size_1 = info[1, SIZE]
+    if mode == BOTH and info[0, EXPANDED] + info[1, EXPANDED] == 0 and (meta[goal * sides] >> GEN_SHIFT) == gen:
         if g[goal] < best[0]:  # a virtual start's first move reached the goal
             best[0] = g[goal]
             best[1] = goal
@@ -271,30 +282,32 @@ def search(rules, mode, start, goal, virtual_start, gen, state, kind, h_scale, w
             for k in range(n_moves):
                 v = start + offset[k]
                 if (0 <= sr + move_dr[k] < height and 0 <= sc + move_dc[k] < width
-                        and pos[v] == (tag | CLOSED_SLOT)):
+                        and _closed(meta, v, gen)):
                     through = first_move(cost, stride, width, corner_cutting, unknown, lethal, move_dr,
                                          move_dc, start, k) + g[v]
                     if through < best[0]:
                         best[0] = through
                         best[1] = v
                         best[2] = 1
-        elif pos[start] == (tag | CLOSED_SLOT):
+        elif _closed(meta, start, gen):
             done = budget
             status = STOPPED
+    expanded_0 = info[0, EXPANDED]
+    expanded_1 = info[1, EXPANDED]
     while done < budget:
         side = 0
         if mode == BOTH:
             if size_0 == 0 or size_1 == 0:
                 status = FOUND if best[0] < np.inf else EXHAUSTED
                 break
-            if hkey[0] + hkey[n] >= best[0] * STOP_MARGIN:
+            if hkey[0] + hkey[half] >= best[0] * STOP_MARGIN:
                 status = FOUND
                 break
             # stay on a side until its next key leads the other's by ``slack``: the two sides
             # then run in long stretches (each side's own branches predictable), not alternating
-            if side_now == 0 and hkey[0] > hkey[n] + slack:
+            if side_now == 0 and hkey[0] > hkey[half] + slack:
                 side_now = 1
-            elif side_now == 1 and hkey[n] > hkey[0] + slack:
+            elif side_now == 1 and hkey[half] > hkey[0] + slack:
                 side_now = 0
             side = side_now
         elif size_0 == 0:
@@ -304,10 +317,21 @@ def search(rules, mode, start, goal, virtual_start, gen, state, kind, h_scale, w
             status = STOPPED
             break
         base = side * n
+        heap = side * half
         forward = mode == FORWARD or (mode == BOTH and side == 0)
         size = size_0 if side == 0 else size_1
-        u, size = _pop(hnode, hkey, pos, base, tag, size)
-        info[side, EXPANDED] += 1
+        u, size = _pop(hnode, hkey, heap, size)
+        if _closed(meta, u * sides + side, gen):  # an entry left by an improvement (lazy deletion)
+            if side == 0:
+                size_0 = size
+            else:
+                size_1 = size
+            continue
+        meta[u * sides + side] |= CLOSED
+        if side == 0:
+            expanded_0 += 1
+        else:
+            expanded_1 += 1
         done += 1
         if mode == FORWARD and u == goal:
             size_0 = size
@@ -326,11 +350,11 @@ def search(rules, mode, start, goal, virtual_start, gen, state, kind, h_scale, w
                 continue
             v = u + sign * offset[k]
             at = base + v
-            meta = pos[at]
-            seen = (meta >> 32) == gen
+            m = np.int64(meta[v * sides + side])
+            seen = (m >> GEN_SHIFT) == gen
             # expanded: it holds its optimum (rounding-level offers under A* too); but a move
             # into u from the start still makes the virtual start's candidate
-            closed = seen and (meta & CLOSED_SLOT) == CLOSED_SLOT
+            closed = seen and (m & CLOSED) != 0
             into_from_start = virtual_start and not forward and v == start
             if closed and not into_from_start:
                 continue
@@ -359,14 +383,17 @@ def search(rules, mode, start, goal, virtual_start, gen, state, kind, h_scale, w
             if closed or (seen and not new_g < g[at]):
                 continue
             g[at] = new_g
-            step[at] = k
-            key = new_g + _potential(nr, nc, aim_r, aim_c, from_r, from_c, kind, h_scale, wt, wo)
-            if seen:
-                _sift_up(hnode, hkey, pos, base, tag, meta & CLOSED_SLOT, v, key)
-            else:
-                _sift_up(hnode, hkey, pos, base, tag, size, v, key)
-                size += 1
-            if mode == BOTH and (pos[n - base + v] >> 32) == gen:
+            meta[v * sides + side] = tag | k
+            if size == half:
+                if side == 0:
+                    hnode, hkey = grown(hnode, hkey, size, size_1)
+                else:
+                    hnode, hkey = grown(hnode, hkey, size_0, size)
+                half = hnode.size // 2
+                heap = side * half
+            size = _push(hnode, hkey, heap, size, v,
+                         new_g + _potential(nr, nc, aim_r, aim_c, from_r, from_c, kind, h_scale, wt, wo))
+            if mode == BOTH and (np.int64(meta[v * sides + 1 - side]) >> GEN_SHIFT) == gen:
                 through = new_g + g[n - base + v]
                 if through < best[0]:
                     best[0] = through
@@ -380,62 +407,64 @@ def search(rules, mode, start, goal, virtual_start, gen, state, kind, h_scale, w
             status = STOPPED
             break
     info[0, SIZE] = size_0
-    if mode == BOTH:
-        info[1, SIZE] = size_1
+    info[1, SIZE] = size_1
+    info[0, EXPANDED] = expanded_0
+    info[1, EXPANDED] = expanded_1
     info[0, STATUS] = status
+    return hnode, hkey
 
 
 @njit(cache=True, nogil=True)
 def drive(cost, stride, height, width, n_moves, corner_cutting, geometric, unknown, lethal,
-          mode, start, goal, virtual_start, start_term, first, gen, g, pos, step, hnode, hkey, info,
+          mode, start, goal, virtual_start, start_term, first, gen, g, meta, hnode, hkey, info,
           kind, h_scale, wt, wo, slack, best, budget):
     """A plan's one call per chunk of ``budget`` expansions (arguments one by one: numba types
     arrays passed alone fastest). ``first``: open the sides first (:func:`seed`). Runs
-    :func:`search`; once FOUND, ``best[0]`` is the path's cost and the path is returned as
-    ``[K, 2]`` (row, col) cells (forward and bidirectional modes; else, and while not found,
-    ``[0, 2]``)."""
+    :func:`search`; returns the path, ``[K, 2]`` (row, col) cells ([0, 2] while not found; the
+    cost in ``best[0]``), and the open lists' arrays (grown if they filled up). A backward
+    search with a watched start answers that start (:func:`_field_answer`)."""
     rules = (cost, stride, height, width, n_moves, corner_cutting, geometric, unknown, lethal)
-    state = (g, pos, step, hnode, hkey, info)
     n = height * width
     if first:
         if mode != BACKWARD:
-            seed(rules, True, 0, start, goal, start_term, virtual_start, gen, state, kind, h_scale, wt, wo)
+            seed(rules, True, 0, start, goal, start_term, virtual_start, gen, g, meta, hnode, hkey, info,
+                 kind, h_scale, wt, wo)
         if mode != FORWARD:
-            seed(rules, False, n if mode == BOTH else 0, start, goal, start_term, virtual_start, gen,
-                 state, kind, h_scale, wt, wo)
-    search(rules, mode, start, goal, virtual_start, gen, state, kind, h_scale, wt, wo, slack, best, budget)
+            seed(rules, False, 1 if mode == BOTH else 0, start, goal, start_term, virtual_start, gen, g, meta,
+                 hnode, hkey, info, kind, h_scale, wt, wo)
+    hnode, hkey = search(rules, mode, start, goal, virtual_start, gen, g, meta, hnode, hkey, info, kind, h_scale,
+                         wt, wo, slack, best, budget)
     if mode == BACKWARD:
-        return _field_answer(g, pos, step, info, np.int64(gen) << 32, width, start, start_term,
-                             virtual_start, best)
+        return _field_answer(g, meta, info, gen, width, start, goal, start_term, virtual_start, best), hnode, hkey
     if info[0, STATUS] != FOUND:
-        return cells_of(np.empty(0, dtype=np.int64), width)
+        return cells_of(np.empty(0, dtype=np.int64), width), hnode, hkey
     if mode == FORWARD:
         best[0] = g[goal]
-        return cells_of(chain_to(step, width, goal, start), width)
+        return cells_of(chain_to(meta, width, goal, start, virtual_start), width), hnode, hkey
     cell = np.int64(best[1])
     if best[2] == 1:  # the virtual start's first move into cell, then the backward chain
         before = np.array([start])
     else:
-        before = chain_to(step, width, cell, start)[:-1]
-    after = chain_from(step[n:], width, cell)
+        before = chain_to(meta[0::2], width, cell, start, virtual_start)[:-1]
+    after = chain_from(meta[1::2], width, cell, goal)
     path = np.empty(before.size + after.size, dtype=np.int64)
     path[:before.size] = before
     path[before.size:] = after
-    return cells_of(path, width)
+    return cells_of(path, width), hnode, hkey
 
 
 @njit(cache=True, nogil=True)
-def walk(cost, stride, height, width, n_moves, corner_cutting, unknown, lethal, costs, steps, start,
+def walk(cost, stride, height, width, n_moves, corner_cutting, unknown, lethal, costs, codes, start, goal,
          start_term, virtual_start, best):
     """The path from ``start`` down a complete cost-to-go field (``costs`` to go, inf where
-    unreachable, and ``steps``: each cell's first move); ``best[0]`` its cost (inf: no path).
+    unreachable, and ``codes``: each cell's first move); ``best[0]`` its cost (inf: no path).
     With a virtual start, the best first move k (``c_k[s] + c_k[v]`` + v's cost to go)."""
     move_dr, move_dc, _ = moves()
     if not virtual_start:
         if not costs[start] < np.inf:
             return cells_of(np.empty(0, dtype=np.int64), width)
         best[0] = start_term + costs[start]
-        return cells_of(chain_from(steps, width, start), width)
+        return cells_of(chain_from(codes, width, start, goal), width)
     sr = start // width
     sc = start - sr * width
     for k in range(n_moves):
@@ -448,38 +477,39 @@ def walk(cost, stride, height, width, n_moves, corner_cutting, unknown, lethal, 
             best[1] = v
     if not best[0] < np.inf:
         return cells_of(np.empty(0, dtype=np.int64), width)
-    after = chain_from(steps, width, np.int64(best[1]))
-    path = np.empty(after.size + 1, dtype=np.int64)
-    path[0] = start
-    path[1:] = after
-    return cells_of(path, width)
+    return cells_of(_after_start(start, chain_from(codes, width, np.int64(best[1]), goal)), width)
 
 
 @njit(cache=True, nogil=True)
-def _field_answer(g, pos, step, info, tag, width, start, start_term, virtual_start, best):
+def _field_answer(g, meta, info, gen, width, start, goal, start_term, virtual_start, best):
     """A watched start's answer from a backward search (a cost-to-go field) that has STOPPED or
     run dry: FOUND with ``best[0]`` its cost and the path returned, or EXHAUSTED (no path); a
     field still RUNNING (out of budget) answers nothing yet."""
-    status = info[0, STATUS]
     empty = cells_of(np.empty(0, dtype=np.int64), width)
-    if status == RUNNING:
+    if info[0, STATUS] == RUNNING or start < 0:  # still running, or no start watched
         return empty
     if virtual_start:
         if not best[0] < np.inf:
             info[0, STATUS] = EXHAUSTED
             return empty
-        after = chain_from(step, width, np.int64(best[1]))
-        path = np.empty(after.size + 1, dtype=np.int64)
-        path[0] = start
-        path[1:] = after
         info[0, STATUS] = FOUND
-        return cells_of(path, width)
-    if pos[start] != (tag | CLOSED_SLOT):
+        return cells_of(_after_start(start, chain_from(meta, width, np.int64(best[1]), goal)), width)
+    if not _closed(meta, start, gen):
         info[0, STATUS] = EXHAUSTED
         return empty
     best[0] = start_term + g[start]
     info[0, STATUS] = FOUND
-    return cells_of(chain_from(step, width, start), width)
+    return cells_of(chain_from(meta, width, start, goal), width)
+
+
+# --- paths ---------------------------------------------------------------------------------------
+
+@njit(cache=True, nogil=True)
+def _after_start(start, after):
+    path = np.empty(after.size + 1, dtype=np.int64)
+    path[0] = start
+    path[1:] = after
+    return path
 
 
 @njit(cache=True, nogil=True)
@@ -492,18 +522,16 @@ def cells_of(flat, width):
     return out
 
 
-# --- paths ---------------------------------------------------------------------------------------
-
 @njit(cache=True, nogil=True)
-def chain_to(step, width, cell, start):
-    """Flat cells from the origin of a forward search to ``cell``, following ``step`` back."""
+def chain_to(codes, width, cell, start, virtual_start):
+    """Flat cells from the start of a forward search to ``cell``, following the move codes back
+    (to the start cell; with a virtual start, to the first code ``FROM_START + k``: the start
+    cell may come again later)."""
     move_dr, move_dc, _ = moves()
     count = 1
     node = cell
-    while True:
-        k = step[node]
-        if k == ORIGIN:
-            break
+    while virtual_start or node != start:
+        k = codes[node] & CODE
         count += 1
         if k >= FROM_START:
             break
@@ -513,20 +541,20 @@ def chain_to(step, width, cell, start):
     for i in range(count - 1, -1, -1):
         out[i] = node
         if i:
-            k = step[node]
+            k = codes[node] & CODE
             node = start if k >= FROM_START else node - (move_dr[k] * width + move_dc[k])
     return out
 
 
 @njit(cache=True, nogil=True)
-def chain_from(step, width, cell):
-    """Flat cells from ``cell`` to the origin of a backward search (the goal), along ``step``
-    (the side's own slice of a state's ``step``)."""
+def chain_from(codes, width, cell, goal):
+    """Flat cells from ``cell`` to the goal of a backward search, along the move codes (the
+    side's own slice of a state's ``meta``, or a field's codes)."""
     move_dr, move_dc, _ = moves()
     count = 1
     node = cell
-    while step[node] != ORIGIN:
-        k = step[node]
+    while node != goal:
+        k = codes[node] & CODE
         node += move_dr[k] * width + move_dc[k]
         count += 1
     out = np.empty(count, dtype=np.int64)
@@ -534,6 +562,6 @@ def chain_from(step, width, cell):
     for i in range(count):
         out[i] = node
         if i < count - 1:
-            k = step[node]
+            k = codes[node] & CODE
             node += move_dr[k] * width + move_dc[k]
     return out

@@ -5,7 +5,8 @@ compiled kernels (:mod:`planner.search`) and the path they found.
 from the start and a backward one from the goal over the reversed moves, keyed ``g ± (h_goal −
 h_start)/2``, stopping when the two next keys add up to the best path met. ``dijkstra`` is the
 plain one-directional Dijkstra from the start (the reference the tests compare with).
-``unidirectional_astar`` (not a method; bench/plan.py measures it) is one-directional A*.
+``unidirectional_astar`` and ``bidirectional_dijkstra`` (not methods; bench/plan.py measures
+them) are what their names say.
 """
 
 from __future__ import annotations
@@ -29,6 +30,7 @@ BUDGET_CHUNK = 1 << 18
 NO_BUDGET = 1 << 62
 
 DIJKSTRA, ASTAR, BIDIRECTIONAL = "dijkstra", "unidirectional_astar", "astar"
+BIDIRECTIONAL_DIJKSTRA = "bidirectional_dijkstra"  # not a method either: bench/plan.py measures it
 
 
 def grid_search(grid: Grid, start: tuple[int, int], goal: tuple[int, int], objective: Objective,
@@ -60,8 +62,9 @@ def _search(grid: Grid, start: tuple[int, int], goal: tuple[int, int], objective
     n = grid.cell_count
     budget = BUDGET_CHUNK if time_limit is not None else NO_BUDGET
     best = np.array([np.inf, -1.0, 0.0])
-    if mode == BIDIRECTIONAL:
-        kernel_mode, h_scale, wt, wo = search.BOTH, problem.heuristic_scale, 0.5, 0.5
+    if mode in (BIDIRECTIONAL, BIDIRECTIONAL_DIJKSTRA):
+        kernel_mode, wt, wo = search.BOTH, 0.5, 0.5
+        h_scale = problem.heuristic_scale if mode == BIDIRECTIONAL else 0.0
     else:
         kernel_mode, wt, wo = search.FORWARD, 1.0, 0.0
         h_scale = problem.heuristic_scale if mode == ASTAR else 0.0
