@@ -211,18 +211,17 @@ def _grid_of(array: np.ndarray, unknown_cost: float | None, lethal: float | None
     unknown = np.inf if unknown_cost is None else unknown_cost
     limit = np.inf if lethal is None else lethal
     costs = np.ascontiguousarray(failure.costs(array)) if failure is not None else array
+    base = array if failure is not None else None
     if costs.ndim == 3:
-        grid = _prepare_oriented(costs, unknown_cost, unknown, limit)
-    else:
-        flat = costs.reshape(-1)
-        min_cost, n_bad, first_bad = _scan(flat, unknown, limit)
-        if n_bad:
-            row, col = divmod(first_bad, costs.shape[1])
-            raise PlanningError(f"costmap has {n_bad} cells with cost <= 0 (first at row {row}, "
-                                f"col {col}: {costs[row, col]}); costs must be positive")
-        grid = Grid(cost=flat, shape=(int(costs.shape[0]), int(costs.shape[1])), min_cost=min_cost,
-                    unknown_cost=unknown, lethal=limit)
-    return replace(grid, failure=failure, base=array if failure is not None else None)
+        return _prepare_oriented(costs, unknown_cost, unknown, limit, failure, base)
+    flat = costs.reshape(-1)
+    min_cost, n_bad, first_bad = _scan(flat, unknown, limit)
+    if n_bad:
+        row, col = divmod(first_bad, costs.shape[1])
+        raise PlanningError(f"costmap has {n_bad} cells with cost <= 0 (first at row {row}, "
+                            f"col {col}: {costs[row, col]}); costs must be positive")
+    return Grid(cost=flat, shape=(int(costs.shape[0]), int(costs.shape[1])), min_cost=min_cost,
+                unknown_cost=unknown, lethal=limit, failure=failure, base=base)
 
 
 def without_constraint(grid: Grid) -> Grid:
@@ -234,7 +233,8 @@ def without_constraint(grid: Grid) -> Grid:
                     None if math.isinf(grid.lethal) else grid.lethal, replace(grid.failure, p_max=1.0))
 
 
-def _prepare_oriented(array: np.ndarray, unknown_cost: float | None, unknown: float, limit: float) -> Grid:
+def _prepare_oriented(array: np.ndarray, unknown_cost: float | None, unknown: float, limit: float,
+                      failure: FailureRule | None, base: np.ndarray | None) -> Grid:
     """The direction table of an oriented costmap ``[K, H, W]`` (see the module docstring)."""
     from planner.headings import move_bins
 
@@ -253,7 +253,7 @@ def _prepare_oriented(array: np.ndarray, unknown_cost: float | None, unknown: fl
     table = np.empty(height * width * 8, dtype=dtype)
     min_cost = _fill_directions(array, table, bins_a, bins_b, unknown, limit)
     return Grid(cost=table, shape=(int(height), int(width)), min_cost=min_cost, headings=int(headings),
-                source=array, unknown_cost=unknown, lethal=limit)
+                source=array, unknown_cost=unknown, lethal=limit, failure=failure, base=base)
 
 
 @njit(cache=True, nogil=True)
