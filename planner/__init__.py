@@ -13,6 +13,10 @@ from planner.geometry import GridGeometry
 
 # name -> module that defines it, imported on first use (most load the numba search code)
 _LAZY = {
+    "CostToGo": "planner.fields",
+    "FieldCache": "planner.fields",
+    "costmap_digest": "planner.fields",
+    "plan_to_goal": "planner.fields",
     "PlannedPath": "planner.path",
     "PlannerMethod": "planner.methods",
     "get_method": "planner.methods",
@@ -31,5 +35,6 @@ def __getattr__(name: str):
     raise AttributeError(f"module 'planner' has no attribute {name!r}")
 
 
-__all__ = ["GridGeometry", "PlannedPath", "PlannerMethod", "PlanningError", "WorldPath", "get_method",
-           "method_names", "path_cost", "plan", "plan_world", "warm_up"]
+__all__ = ["CostToGo", "FieldCache", "GridGeometry", "PlannedPath", "PlannerMethod", "PlanningError", "WorldPath",
+           "costmap_digest", "get_method", "method_names", "path_cost", "plan", "plan_to_goal", "plan_world",
+           "warm_up"]

@@ -200,9 +200,10 @@ def first_move(cost, stride, width, corner_cutting, unknown, lethal, move_dr, mo
 @njit(cache=True, nogil=True)
 def seed(rules, forward, side, start, goal, start_term, virtual_start, gen, g, meta, hnode, hkey, info,
          kind, h_scale, wt, wo):
-    """Open one side (0 or 1; ``meta`` holds one mark per cell per side): forward at the start (labelled ``start_term``; with a virtual start —
-    oriented cell_sum — every first move k instead, the cell v it enters labelled
-    ``c_k[s] + c_k[v]`` with code ``FROM_START + k``, s itself unlabelled), or backward at the
+    """Open one side (0 or 1; ``meta`` holds one mark per cell per side): forward at the start
+    (labelled ``start_term``; with a virtual start — oriented cell_sum — every first move k
+    instead, the cell v it enters labelled ``c_k[s] + c_k[v]`` with code ``FROM_START + k``, s
+    itself unlabelled), or backward at the
     goal (cost to go 0). Keys as in the module docstring; the heap has room for 8 entries."""
     cost, stride, height, width, n_moves, corner_cutting, _, unknown, lethal = rules
     move_dr, move_dc, _ = moves()
@@ -424,7 +425,6 @@ def drive(cost, stride, height, width, n_moves, corner_cutting, geometric, unkno
     cost in ``best[0]``), and the open lists' arrays (grown if they filled up). A backward
     search with a watched start answers that start (:func:`_field_answer`)."""
     rules = (cost, stride, height, width, n_moves, corner_cutting, geometric, unknown, lethal)
-    n = height * width
     if first:
         if mode != BACKWARD:
             seed(rules, True, 0, start, goal, start_term, virtual_start, gen, g, meta, hnode, hkey, info,
@@ -471,7 +471,8 @@ def walk(cost, stride, height, width, n_moves, corner_cutting, unknown, lethal, 
         if not (0 <= sr + move_dr[k] < height and 0 <= sc + move_dc[k] < width):
             continue
         v = start + move_dr[k] * width + move_dc[k]
-        through = first_move(cost, stride, width, corner_cutting, unknown, lethal, move_dr, move_dc, start, k) + costs[v]
+        through = costs[v] + first_move(cost, stride, width, corner_cutting, unknown, lethal, move_dr, move_dc,
+                                        start, k)
         if through < best[0]:
             best[0] = through
             best[1] = v
