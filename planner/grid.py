@@ -108,10 +108,10 @@ class Grid:
         """Why a blocked ``cell`` is blocked: the chance constraint, unknown, or its (lowest) cost
         at least lethal or infinite."""
         every = " in every heading bin" if self.headings is not None else ""
-        p_lowest = self.failure.constrains(cell) if self.failure is not None else None
-        if p_lowest is not None:
-            return (f"infeasible under p_max = {self.failure.p_max:g}: its P(stuck) is {p_lowest:g}{every} "
-                    f"(> p_max)")
+        rule = self.failure
+        p_lowest = rule.constrains(cell) if rule is not None else None
+        if rule is not None and p_lowest is not None:
+            return f"infeasible under p_max = {rule.p_max:g}: its P(stuck) is {p_lowest:g}{every} (> p_max)"
         values = (self.cost[self.index(cell)].reshape(-1) if self.source is None
                   else self.source[:, cell[0], cell[1]]).astype(np.float64)
         if np.isnan(values).all():

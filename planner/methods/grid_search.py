@@ -78,7 +78,7 @@ def _search(grid: Grid, start: tuple[int, int], goal: tuple[int, int], objective
             expanded = int(state.info[0, search.EXPANDED] + state.info[1, search.EXPANDED])
             if status != search.RUNNING:
                 break
-            if elapsed >= time_limit:
+            if time_limit is not None and elapsed >= time_limit:
                 return PlannedPath.not_found(f"time limit of {time_limit:g} s reached after {expanded} "
                                              "expansions", expanded=expanded, seconds=elapsed,
                                              objective=objective.name, method=method), False
