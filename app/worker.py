@@ -25,6 +25,7 @@ from costmodel.learn.recipe import Progress
 from costmodel.core.robots import RobotProfile
 
 log = logging.getLogger("terrex.worker")
+DEFAULT_ENSEMBLE_WORKERS = 2
 
 
 class Stopped(Exception):
@@ -66,37 +67,39 @@ def result_of(version: ModelVersionRecord) -> dict:
 
 
 def job_robot(spec: JobSpec) -> RobotProfile:
-    """The job's robot: built in, or its pinned custom profile, made known to training and
-    transfer in this process (``costmodel.core.robots.register_robot``)."""
+    """The job's robot: built in, or its pinned custom profile (passed to training and transfer
+    as a value: ``robot=profile``)."""
+    from costmodel.core.robots import ROBOTS
     from costmodel.io.profiles import profile_from_dict
-    from costmodel.core.robots import ROBOTS, register_robot
 
     if spec.robot in ROBOTS:
         return ROBOTS[spec.robot]
     if spec.profile is None:
         raise TerrexError(f"robot {spec.robot!r} is not built in and the job records no profile for it")
-    profile = profile_from_dict(spec.robot, spec.profile)
-    register_robot(profile)
-    return profile
+    return profile_from_dict(spec.robot, spec.profile)
+
+
+def ensemble_workers(members: int) -> int:
+    """Processes an ensemble job trains its members in: ``TERREX_ENSEMBLE_WORKERS`` (default 2,
+    as ``terrex train --workers``), at most one per member."""
+    return max(1, min(members, int(os.environ.get("TERREX_ENSEMBLE_WORKERS", DEFAULT_ENSEMBLE_WORKERS))))
 
 
 def run_train(store: Store, spec: JobSpec, progress: Progress) -> object:
-    """Train (``costmodel.train``, or an ensemble) as ``spec`` says; the card records the
-    robot's profile (``costmodel.io.profiles.with_profile``)."""
+    """Train (``costmodel.train``, or an ensemble whose members train in parallel processes) as
+    ``spec`` says; the card records the robot's profile (``costmodel.io.profiles.with_profile``)."""
     from costmodel import train
     from costmodel.io.profiles import with_profile
 
     profile = job_robot(spec)
     runs = [store.load_run(d) for d in spec.datasets]
     val_runs = [store.load_run(d) for d in spec.val_datasets] or None
-    common = dict(robot=spec.robot, cost=spec.cost, channels=spec.channels, epochs=spec.epochs, seed=spec.seed,
+    common = dict(robot=profile, cost=spec.cost, channels=spec.channels, epochs=spec.epochs, seed=spec.seed,
                   progress=progress, window=spec.window, **spec.recipe)
     if spec.ensemble > 1:
-        from costmodel.model.ensemble import train_ensemble
+        from costmodel.learn.ensembles import train_ensemble
 
-        # members one after another in this worker: a job holds one core (TERREX_JOB_THREADS),
-        # and a custom robot's profile is registered in this process only
-        model = train_ensemble(runs, members=spec.ensemble, workers=1, **common)
+        model = train_ensemble(runs, members=spec.ensemble, workers=ensemble_workers(spec.ensemble), **common)
     else:
         model = train(runs, val_runs=val_runs, **common)
     return with_profile(model, profile)
@@ -111,7 +114,7 @@ def run_transfer(store: Store, spec: JobSpec, progress: Progress) -> object:
     profile = job_robot(spec)
     _, teacher_dir = store.model_dir(spec.teacher)
     runs = [store.load_run(d) for d in spec.datasets]
-    model = transfer(load_model(teacher_dir), runs, robot=spec.robot, cost=spec.cost, channels=spec.channels,
+    model = transfer(load_model(teacher_dir), runs, robot=profile, cost=spec.cost, channels=spec.channels,
                      frozen=spec.frozen, epochs=spec.epochs, seed=spec.seed, progress=progress, **spec.recipe)
     return with_profile(model, profile)
 

@@ -247,7 +247,7 @@ def training_figures() -> dict[str, float]:
     """Epoch time of training on the samples of 20 simulated scarab2 runs."""
     from costmodel.model.samples import extract_samples
     from costmodel.sim import simulate_runs
-    from costmodel.learn.training import fit
+    from costmodel.learn.fit import fit
 
     runs = simulate_runs("scarab2", 20, 0)
     started = time.perf_counter()
@@ -268,7 +268,8 @@ def write_figures(folder: str) -> None:
     oriented costmap (4 of K = 16 heading bins) of the same recipe with robot-frame windows."""
     from costmodel.render import costmap_figure, heading_costmaps_figure
     from costmodel.sim import simulate_runs
-    from costmodel.learn.training import plot_learning_curve, train
+    from costmodel.learn.training import train
+    from costmodel.render import plot_learning_curve
 
     runs = simulate_runs("scarab2", 18, 0)
     model = train(runs[:16], robot="scarab2", cost="velocity", epochs=60, seed=0, val_runs=runs[16:17])

@@ -168,12 +168,12 @@ def train_models(settings: Settings, cache: Path | None, log) -> dict:
     from the cache: seconds None) and the constant predictor (the mean cost of its training
     samples)."""
     import costmodel
-    from costmodel.model.ensemble import train_ensemble
+    from costmodel.learn.ensembles import train_ensemble
     from costmodel.experiments.pools import source_digest
     from costmodel.experiments.tasks import training_digest
     from costmodel.core.robots import get_robot
     from costmodel.model.samples import extract_samples
-    from costmodel.learn.training import TRAIN_OPTIONS
+    from costmodel.learn.recipe import TRAIN_OPTIONS
 
     package = ROOT / "costmodel"
     # what a trained model depends on (the experiments' digest), and the costmap scoring the bench uses

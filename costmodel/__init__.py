@@ -18,7 +18,7 @@ _LAZY = {
     "CostModel": "costmodel.model.cost_model",
     "load_model": "costmodel.model.cost_model",
     "train": "costmodel.learn.training",
-    "evaluate": "costmodel.learn.training",
+    "evaluate": "costmodel.learn.evaluation",
     "transfer": "costmodel.learn.transfer",
 }
 

@@ -1,6 +1,6 @@
-"""PNG figures of maps, costmaps and paths (matplotlib, headless): the drawing primitives and
-the figures the CLI and the benchmarks write (a costmap beside its height map, one panel per
-heading bin, planned paths over a costmap).
+"""PNG figures of maps, costmaps, paths and trainings (matplotlib, headless): the drawing
+primitives and the figures the CLI and the benchmarks write (a costmap beside its height map,
+one panel per heading bin, planned paths over a costmap, a model card's learning curve).
 
 Every panel is drawn in world coordinates with the map's lower-left origin (SPEC §3), so
 height maps, costmaps and driven or planned paths line up across figures.
@@ -169,3 +169,18 @@ def heading_costmaps_figure(terrain: TerrainMap, costs: np.ndarray, model, path:
     fig.savefig(path, dpi=110)  # not save(): constrained layout, no tight_layout
     plt.close(fig)
     return path
+
+
+def plot_learning_curve(curve: dict, path: str | os.PathLike, title: str = "learning curve") -> Path:
+    """A model card's ``learning_curve``: training and validation MAPE per epoch (left) and
+    validation RMSE (right), as PNG."""
+    fig, (loss_ax, rmse_ax) = panels(2)
+    epochs = curve["epoch"]
+    loss_ax.plot(epochs, curve["loss"], label="training MAPE")
+    if any(value is not None for value in curve["val_loss"]):
+        loss_ax.plot(epochs, curve["val_loss"], label="validation MAPE")
+        rmse_ax.plot(epochs, curve["val_rmse"], color="tab:green")
+    loss_ax.set(title=title, xlabel="epoch", ylabel="MAPE [%]")
+    loss_ax.legend()
+    rmse_ax.set(title="validation RMSE", xlabel="epoch", ylabel="RMSE [cost]")
+    return save(fig, path)

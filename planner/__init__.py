@@ -13,6 +13,7 @@ from planner.geometry import GridGeometry
 
 # name -> module that defines it, imported on first use (most load the numba search code)
 _LAZY = {
+    "PlanOptions": "planner.options",
     "PlannedPath": "planner.path",
     "PlannerMethod": "planner.methods",
     "get_method": "planner.methods",
@@ -31,5 +32,5 @@ def __getattr__(name: str):
     raise AttributeError(f"module 'planner' has no attribute {name!r}")
 
 
-__all__ = ["GridGeometry", "PlannedPath", "PlannerMethod", "PlanningError", "WorldPath", "get_method",
+__all__ = ["GridGeometry", "PlanOptions", "PlannedPath", "PlannerMethod", "PlanningError", "WorldPath", "get_method",
            "method_names", "path_cost", "plan", "plan_world", "warm_up"]

@@ -1,9 +1,10 @@
-"""``planner.plan``: one entry point for every planner method (:mod:`planner.methods`)."""
+"""``planner.plan``: one entry point for every planner method (:mod:`planner.methods`), with the
+options of :class:`planner.options.PlanOptions`."""
 
 from __future__ import annotations
 
-import math
-import operator
+from dataclasses import replace
+from typing import Any
 
 import numpy as np
 
@@ -11,16 +12,15 @@ from planner.errors import PlanningError
 from planner.grid import Grid, as_cell, prepare
 from planner.methods import SearchOptions, get_method, oriented_method_names
 from planner.objectives import get_objective
+from planner.options import PlanOptions
 from planner.path import PlannedPath
 
 
-def plan(costmap: np.ndarray, start: tuple[int, int], goal: tuple[int, int], *,
-         objective: str | None = None, connectivity: int = 8, method: str = "astar",
-         corner_cutting: bool = True, unknown_cost: float | None = None,
-         lethal: float | None = None, time_limit: float | None = None,
-         seed: int | None = None, sigma: np.ndarray | None = None, risk: float = 0.0) -> PlannedPath:
+def plan(costmap: np.ndarray, start: tuple[int, int], goal: tuple[int, int], *, sigma: np.ndarray | None = None,
+         options: PlanOptions | None = None, **fields: Any) -> PlannedPath:
     """Minimal-cost path on ``costmap`` [H, W] (or oriented [K, H, W]) from ``start`` to ``goal``
-    (row, col cells).
+    (row, col cells), planned with ``options`` (:class:`~planner.options.PlanOptions`; default
+    its defaults), any of its fields given as keywords replacing the options' ones.
 
     ``objective``: ``"cell_sum"`` (SPEC Eq. 2, sum of visited cells' costs, start and goal
     included) or ``"cost_distance"`` (step length × mean of its two cells' costs); None: the
@@ -44,29 +44,14 @@ def plan(costmap: np.ndarray, start: tuple[int, int], goal: tuple[int, int], *,
     time ran out. Raises :class:`PlanningError` for a bad costmap or option, or a start or goal
     that is off the map or on a blocked cell.
     """
-    if connectivity not in (4, 8):
-        raise PlanningError(f"connectivity must be 4 or 8, got {connectivity!r}")
-    if time_limit is not None:
-        try:
-            time_limit = float(time_limit)
-        except (TypeError, ValueError):
-            raise PlanningError(f"time_limit must be a number of seconds, got {time_limit!r}") from None
-        if not (0 < time_limit < math.inf):
-            raise PlanningError(f"time_limit must be positive and finite, got {time_limit}")
-    if seed is not None:
-        try:
-            seed = operator.index(seed)
-        except TypeError:
-            raise PlanningError(f"seed must be a non-negative integer, got {seed!r}") from None
-        if seed < 0:
-            raise PlanningError(f"seed must be a non-negative integer, got {seed}")
-    planner_method = get_method(method)
-    if objective is None:
-        objective = planner_method.default_objective
+    options = replace(options or PlanOptions(), **fields)
+    planner_method = get_method(options.method)
+    objective = options.objective if options.objective is not None else planner_method.default_objective
     spec = get_objective(objective)
-    grid = prepare(costmap, unknown_cost=unknown_cost, lethal=lethal, sigma=sigma, risk=risk)
+    risk = options.risk
+    grid = prepare(costmap, unknown_cost=options.unknown_cost, lethal=options.lethal, sigma=sigma, risk=risk)
     if grid.headings is not None and not planner_method.oriented:
-        raise PlanningError(f"{method} takes an unoriented [H, W] costmap; this one is oriented "
+        raise PlanningError(f"{options.method} takes an unoriented [H, W] costmap; this one is oriented "
                             f"{np.shape(costmap)} (its state has no heading): plan it with "
                             f"{' or '.join(oriented_method_names())}, or pass one heading's layer")
     start = as_cell("start", start, grid.shape)
@@ -74,9 +59,9 @@ def plan(costmap: np.ndarray, start: tuple[int, int], goal: tuple[int, int], *,
     for name, cell in (("start", start), ("goal", goal)):
         if grid.blocked(cell):
             raise PlanningError(f"{name} {cell} is on a blocked cell: {_blocked_reason(grid, costmap, sigma, risk, cell)}")
-    options = SearchOptions(connectivity=connectivity, corner_cutting=bool(corner_cutting),
-                            time_limit=time_limit, seed=seed)
-    return planner_method.search(grid, start, goal, spec, options)
+    search_options = SearchOptions(connectivity=options.connectivity, corner_cutting=options.corner_cutting,
+                                   time_limit=options.time_limit, seed=options.seed)
+    return planner_method.search(grid, start, goal, spec, search_options)
 
 
 def _blocked_reason(grid: Grid, costmap, sigma, risk, cell: tuple[int, int]) -> str:

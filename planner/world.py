@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -72,10 +73,11 @@ class WorldPath:
 
 
 def plan_world(costmap: np.ndarray, geometry: GridGeometry, start_xy: tuple[float, float],
-               goal_xy: tuple[float, float], **plan_options) -> WorldPath:
+               goal_xy: tuple[float, float], **plan_options: Any) -> WorldPath:
     """Plan from ``start_xy`` to ``goal_xy`` (metres, map frame) on ``costmap`` laid out by
-    ``geometry``; ``plan_options`` are :func:`planner.plan`'s keyword options (``sigma`` and
-    ``risk`` included). ``costmap`` is ``[H, W]`` or oriented ``[K, H, W]``.
+    ``geometry``; ``plan_options`` are :func:`planner.plan`'s keywords (``sigma``, ``options``:
+    a :class:`~planner.options.PlanOptions`, and its fields). ``costmap`` is ``[H, W]`` or
+    oriented ``[K, H, W]``.
 
     The points select their cells (off the map → :class:`PlanningError`); the poses are the
     path's cell centres (grid methods) or polyline vertices (OMPL), so the first and last pose

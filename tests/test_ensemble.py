@@ -9,9 +9,11 @@ from test_training import synthetic_run
 
 import costmodel
 from costmodel.model.coverage import out_of_range
-from costmodel.model.ensemble import member_models, pose_predictions_sigma, sigma, train_ensemble
+from costmodel.learn.ensembles import train_ensemble
+from costmodel.model.ensemble import sigma
+from costmodel.model.members import member_models
+from costmodel.model.predictions import pose_predictions, pose_predictions_sigma
 from costmodel.core.errors import ModelError, TerrexError
-from costmodel.learn.training import pose_predictions
 
 
 @pytest.fixture(scope="module")
@@ -83,7 +85,7 @@ def test_mean_and_sigma_layers_and_the_artifact(runs, ensemble, tmp_path):
     np.testing.assert_allclose(mean, layers["mean"][rows, cols], rtol=1e-5)
     np.testing.assert_allclose(spread, layers["sigma"][rows, cols], rtol=1e-5)
     np.testing.assert_allclose(pose_predictions(again, runs[4]), mean, rtol=1e-5)
-    assert costmodel.train(runs[:2], robot="scarab2", cost="velocity", epochs=1).costmap_layers(terrain)["sigma"] is None
+    assert "sigma" not in costmodel.train(runs[:2], robot="scarab2", cost="velocity", epochs=1).costmap_layers(terrain)
     card = again.card
     for bad in ({"members": 1, "sigma_floor": 0.1}, {"members": 65, "sigma_floor": 0.1},
                 {"members": 3, "sigma_floor": -1.0}, {"members": 3}):

@@ -21,7 +21,8 @@ from costmodel.model.oriented import bin_heading, heading_windows
 from costmodel.core.robots import RobotProfile
 from costmodel.model.samples import extract_samples
 from costmodel.core.terrain_map import TerrainMap
-from costmodel.learn.training import evaluate, train
+from costmodel.learn.evaluation import evaluate
+from costmodel.learn.training import train
 
 
 def oriented_model(channels: list[str], window: int, *, frame: str = "robot", ahead: int = 0,

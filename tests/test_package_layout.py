@@ -1,7 +1,9 @@
-"""The package layout of costmodel/ and planner/ (issue 12): core and io load no torch, each package
-imports only the layers below it, the two cores share one grid geometry (`planner.geometry`, the
-one planner module costmodel's layers may import; planner imports nothing of costmodel), and
-`costmodel` and `planner` keep their public names."""
+"""The package layout of costmodel/ and planner/ (issues 12 and 24): costmodel's packages form one
+order, ``core → io → model → learn → sim, datasets, render → experiments``, and no import
+statement anywhere — at module level or inside a function — runs against it; no module imports
+itself back through others (no import circles); core and io load no torch; the two cores share
+one grid geometry (`planner.geometry`, the one planner module costmodel's layers may import;
+planner imports nothing of costmodel); `costmodel` and `planner` keep their public names."""
 
 import ast
 import json
@@ -15,12 +17,129 @@ import planner
 
 PACKAGE = Path(costmodel.__file__).resolve().parent
 PLANNER = Path(planner.__file__).resolve().parent
-LAYERS = {
-    'core': ['core'],
-    'io': ['core', 'io'],
-    'model': ['core', 'io', 'model'],
-    'learn': ['core', 'io', 'learn', 'model'],
-}
+# costmodel's layers, lowest first: a module may import its own layer and the ones before it
+ORDER = (("core",), ("io",), ("model",), ("learn",), ("sim", "datasets", "render"), ("experiments",))
+RANK = {part: rank for rank, parts in enumerate(ORDER) for part in parts}
+FACADE = "costmodel"   # costmodel/__init__.py: the public names, imported lazily (it is above every layer)
+
+
+def module_name(path: Path, root: Path = PACKAGE) -> str:
+    """The dotted name of a source file of the package at ``root``."""
+    parts = (root.name, *path.relative_to(root).with_suffix("").parts)
+    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+
+
+def package_modules(root: Path = PACKAGE) -> dict[str, Path]:
+    return {module_name(path, root): path for path in sorted(root.rglob("*.py"))}
+
+
+def imported_modules(path: Path, modules: dict[str, Path]) -> set[str]:
+    """The modules of ``modules`` a file imports, by any import statement at any depth: for
+    ``from a.b import c``, ``a.b.c`` when it is a module, else ``a.b`` (relative imports
+    resolved against the file's package)."""
+    name = module_name(path, next(p for p in path.parents if p.name == "costmodel"))
+    package = name if path.name == "__init__.py" else name.rpartition(".")[0]
+    found = set()
+    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+        if isinstance(node, ast.ImportFrom):
+            base = node.module or ""
+            if node.level:
+                base = ".".join(package.split(".")[:len(package.split(".")) - node.level + 1] + ([base] if base else []))
+            targets = [f"{base}.{alias.name}" if f"{base}.{alias.name}" in modules else base for alias in node.names]
+        elif isinstance(node, ast.Import):
+            targets = [alias.name for alias in node.names]
+        else:
+            continue
+        for target in targets:
+            while target and target not in modules:
+                target = target.rpartition(".")[0]
+            if target and target != name:
+                found.add(target)
+    return found
+
+
+def layer_of(module: str) -> str | None:
+    """The layer of a costmodel module (``costmodel.model.dense`` → ``model``); None for the facade."""
+    parts = module.split(".")
+    return None if len(parts) == 1 else parts[1]
+
+
+def layer_violations(root: Path = PACKAGE) -> dict[str, list[str]]:
+    """Every costmodel module importing one of a later layer (or the facade), by module."""
+    modules = package_modules(root)
+    wrong = {}
+    for name, path in modules.items():
+        if name == FACADE:
+            continue
+        rank = RANK[layer_of(name)]
+        against = sorted(target for target in imported_modules(path, modules)
+                         if target == FACADE or RANK[layer_of(target)] > rank)
+        if against:
+            wrong[name] = against
+    return wrong
+
+
+def import_circles(root: Path = PACKAGE) -> list[list[str]]:
+    """The strongly connected components of more than one module of costmodel's import graph
+    (every import statement at any depth), each sorted (Tarjan's algorithm)."""
+    modules = package_modules(root)
+    edges = {name: sorted(imported_modules(path, modules)) for name, path in modules.items()}
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    on_stack: set[str] = set()
+    circles = []
+
+    def visit(node: str) -> None:
+        index[node] = low[node] = len(index)
+        stack.append(node)
+        on_stack.add(node)
+        for target in edges[node]:
+            if target not in index:
+                visit(target)
+                low[node] = min(low[node], low[target])
+            elif target in on_stack:
+                low[node] = min(low[node], index[target])
+        if low[node] == index[node]:
+            component = []
+            while True:
+                member = stack.pop()
+                on_stack.discard(member)
+                component.append(member)
+                if member == node:
+                    break
+            if len(component) > 1:
+                circles.append(sorted(component))
+
+    sys.setrecursionlimit(max(sys.getrecursionlimit(), 10 * len(modules)))
+    for name in edges:
+        if name not in index:
+            visit(name)
+    return sorted(circles)
+
+
+def test_every_layer_is_in_the_order():
+    assert {layer_of(name) for name in package_modules()} - {None} == set(RANK)
+
+
+def test_no_import_runs_against_the_order_at_any_depth():
+    assert layer_violations() == {}
+
+
+def test_no_import_circles():
+    assert import_circles() == []
+
+
+def test_the_layout_checks_find_what_they_look_for(tmp_path):
+    root = tmp_path / "costmodel"
+    for layer in ("core", "model"):
+        (root / layer).mkdir(parents=True)
+        (root / layer / "__init__.py").write_text('"""x"""\n')
+    (root / "__init__.py").write_text('"""facade"""\n')
+    (root / "core" / "low.py").write_text("def f():\n    from costmodel.model.high import g\n    return g\n")
+    (root / "model" / "high.py").write_text("from costmodel.core import low\n\ndef g():\n    return low\n")
+    assert layer_violations(root) == {"costmodel.core.low": ["costmodel.model.high"]}
+    assert import_circles(root) == [["costmodel.core.low", "costmodel.model.high"]]
 
 
 def modules_of(package: str) -> list[str]:
@@ -40,38 +159,20 @@ def test_core_and_io_import_without_torch():
     assert len(names) > 10
 
 
-def top_level_imports(path: Path) -> set[str]:
-    """The costmodel sub-packages a module imports at module level (not inside functions)."""
-    tree = ast.parse(path.read_text(encoding="utf-8"))
-    found = set()
-    for node in tree.body:
-        names = []
-        if isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
-            names = [node.module] + [f"{node.module}.{alias.name}" for alias in node.names]
-        elif isinstance(node, ast.Import):
-            names = [alias.name for alias in node.names]
-        for name in names:
-            parts = name.split(".")
-            if parts[0] == "costmodel" and len(parts) > 1:
-                found.add(parts[1])
-    return found
-
-
-def test_each_package_imports_only_the_layers_below():
-    wrong = {}
-    for package, allowed in LAYERS.items():
-        for path in sorted((PACKAGE / package).rglob("*.py")):
-            # names imported from `costmodel` itself that are not sub-packages are its public API
-            outside = {name for name in top_level_imports(path) - set(allowed) if (PACKAGE / name).is_dir()}
-            if outside:
-                wrong[str(path.relative_to(PACKAGE))] = sorted(outside)
-    assert wrong == {}
+def test_reading_a_robot_profile_loads_no_torch():
+    code = ("import json, sys\n"
+            "from costmodel.io.profiles import profile_from_dict\n"
+            "profile = profile_from_dict('rover', {'channels': ['elevation'], 'cost_methods': ['velocity'],"
+            " 'footprint': [0.5, 0.4]})\n"
+            "print(json.dumps([profile.window, 'torch' in sys.modules]))")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert json.loads(done.stdout) == [7, False]
 
 
 def test_every_package_says_what_it_is_for():
-    for package in LAYERS:
+    for package in (*RANK.keys() - {"render"},):
         init = PACKAGE / package / "__init__.py"
-        assert ast.get_docstring(ast.parse(init.read_text(encoding="utf-8")))
+        assert ast.get_docstring(ast.parse(init.read_text(encoding="utf-8"))), package
 
 
 def test_public_names_still_resolve():
@@ -138,7 +239,8 @@ def test_terrex_help_loads_no_search_code():
     # `terrex --help` builds every command's parser: `terrex plan`'s (its --objective choices from
     # planner.objectives) must load neither numba nor planner's search; the whole parser must
     # load nothing of planner beyond the numpy-only modules
-    numpy_only = ["planner", "planner.errors", "planner.geometry", "planner.headings", "planner.objectives"]
+    numpy_only = ["planner", "planner.errors", "planner.geometry", "planner.headings", "planner.objectives",
+                  "planner.options"]
     code = ("import argparse, json, sys\n"
             "import app.cli.plan_cmd\n"
             "app.cli.plan_cmd.register(argparse.ArgumentParser().add_subparsers())\n"

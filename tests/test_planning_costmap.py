@@ -11,7 +11,7 @@ from test_oriented import oriented_model
 from costmodel.core.terrain_map import TerrainMap
 from costmodel.model import dense
 from costmodel.model.costmaps import planning_costmap
-from costmodel.model.ensemble import combine
+from costmodel.model.members import combine
 from costmodel.model.geometric import GeometricModel
 
 CHANNELS = ["elevation"]

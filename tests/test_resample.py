@@ -9,7 +9,8 @@ from test_training import synthetic_run
 
 import costmodel
 from costmodel.core.budget import BudgetError, max_cells, set_max_cells
-from costmodel.core.resample import model_costmap, resample, resample_array, runs_at_resolution
+from costmodel.core.resample import resample, resample_array, runs_at_resolution
+from costmodel.model.costmaps import score
 from costmodel.core.terrain_map import TerrainMap
 
 
@@ -92,15 +93,16 @@ def test_costmap_of_a_map_at_another_resolution(model):
                       0.0375, 0.3, -0.2, "odom")                       # the same terrain at half the cell size
     with pytest.raises(costmodel.ModelError, match="resample"):
         model.costmap(fine)                                            # the model itself refuses it
-    costs, grid = model_costmap(model, fine)
+    scored = score(model, fine)
+    costs, grid = scored.mean, scored.grid
     assert grid.resolution == model.resolution and (grid.origin_x, grid.origin_y, grid.frame) == (0.3, -0.2, "odom")
-    assert costs.shape == grid.shape == (48, 48)
+    assert costs.shape == scored.shape == (48, 48) and scored.resampled_from == 0.0375 and not scored.on_map_grid
     np.testing.assert_array_equal(costs, model.costmap(resample(fine, model.resolution)))
-    back, on = model_costmap(model, fine, resample_back=True)
-    assert on is fine and back.shape == fine.shape
-    np.testing.assert_array_equal(back, np.kron(costs, np.ones((2, 2))))   # each fine cell: its coarse cell
-    same, grid_same = model_costmap(model, synthetic_run(5, size=48).map)
-    assert grid_same.resolution == model.resolution and same.shape == (48, 48)
+    back = score(model, fine, resample_back=True)
+    assert back.terrain is fine and back.mean.shape == fine.shape and back.on_map_grid
+    np.testing.assert_array_equal(back.mean, np.kron(costs, np.ones((2, 2))))   # each fine cell: its coarse cell
+    same = score(model, synthetic_run(5, size=48).map)
+    assert same.grid.resolution == model.resolution and same.shape == (48, 48) and not same.resampled
 
 
 def test_training_and_transfer_resample_runs_to_the_robots_grid(model):

@@ -14,7 +14,8 @@ from test_service_harness import Server, client, map_json, npy, sim_run_files  #
 from costmodel import read_map
 from costmodel.model.geometric import GeometricModel
 from costmodel.io.importers import gridmap_from_json
-from costmodel.core.resample import model_costmap, resample
+from costmodel.core.resample import resample
+from costmodel.model.costmaps import score
 
 GEOMETRIC = "builtin:geometric"
 
@@ -90,7 +91,8 @@ def test_a_map_at_another_resolution_is_resampled(client, spot_map):  # noqa: F8
     model = GeometricModel("scarab2")
     body = {"map_id": map_id, "model": GEOMETRIC, "robot": "scarab2"}
     on_model = client.post("/v1/costmaps", json=body).json()
-    expected, grid = model_costmap(model, fine)
+    scored = score(model, fine)
+    expected, grid = scored.mean, scored.terrain
     assert on_model["resolution"] == pytest.approx(0.075) and on_model["resampled_from"] == pytest.approx(0.05)
     assert on_model["shape"] == list(grid.shape) and not on_model["on_map_grid"]
     np.testing.assert_array_equal(npy(client.get(on_model["links"]["npy"])), expected)
@@ -98,7 +100,7 @@ def test_a_map_at_another_resolution_is_resampled(client, spot_map):  # noqa: F8
     assert back["id"] != on_model["id"] and back["on_map_grid"] and back["shape"] == list(fine.shape)
     assert back["resolution"] == pytest.approx(0.05)
     np.testing.assert_allclose(npy(client.get(back["links"]["npy"])),
-                               model_costmap(model, fine, resample_back=True)[0], rtol=1e-6, equal_nan=True)
+                               score(model, fine, resample_back=True).mean, rtol=1e-6, equal_nan=True)
     # the grid_map of a resampled costmap carries the resampled map's layers beside the cost
     message = client.get(on_model["links"]["grid_map"]).json()
     read = gridmap_from_json(message)

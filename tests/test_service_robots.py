@@ -13,7 +13,7 @@ from test_service_harness import (Server, model_dirs, sim_run_files, upload_mode
                                   wait_for_job)
 
 from costmodel import read_run, write_run
-from costmodel.learn.training import DEFAULT_RECIPE
+from costmodel.learn.recipe import DEFAULT_RECIPE
 
 HUSKY = {"kind": "wheeled", "window": "0.6m", "channels": ["elevation"], "cost_methods": ["velocity", "slope"],
          "default_cost": "velocity", "footprint": [0.55, 0.45], "mass": 50.0, "resolution": 0.075,

@@ -10,7 +10,8 @@ import pytest
 from test_service_harness import Server, map_json, upload_model
 from test_training import synthetic_run
 
-from costmodel.model.ensemble import member_models, train_ensemble
+from costmodel.learn.ensembles import train_ensemble
+from costmodel.model.members import member_models
 
 
 @pytest.fixture(scope="module")

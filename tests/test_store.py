@@ -166,12 +166,21 @@ def test_model_uploads_must_be_safetensors(store, model_dirs, tmp_path):  # noqa
     assert store.list_models() == [] and not list(store.tmp.iterdir())
 
 
+def scored(costs: np.ndarray, terrain):
+    """``costs`` as the result of scoring ``terrain`` (what ``Store.add_costmap`` takes)."""
+    from costmodel.model.costmaps import ScoredCostmap
+
+    return ScoredCostmap(grid=terrain.geometry, shape=costs.shape, terrain=terrain, headings=1, heading="min",
+                         layers={"mean": costs}, least={"mean": costs}, resampled_from=None, on_map_grid=True,
+                         model="spot", robot="spot")
+
+
 def test_costmap_cache_follows_maps_and_models(store, model_dirs):  # noqa: F811
     map_id = store.add_map(small_map(), "json")[0].id
     ref = ModelRef("spot", str(store.add_model_version("spot", model_dirs["spot"]).version))
     costs = np.full((3, 4), 2.5, dtype=np.float32)
     costs[1, 1] = np.nan
-    info = store.add_costmap(map_id, ref, costs, {"robot": "spot", "seconds": 0.1})
+    info = store.add_costmap(map_id, ref, scored(costs, small_map()), seconds=0.1)
     assert info.id == Store.costmap_id(map_id, ref) and store.find_costmap(map_id, ref).id == info.id
     assert info.stats["unknown_fraction"] == pytest.approx(1 / 12) and info.stats["mean"] == 2.5
     np.testing.assert_array_equal(store.load_costmap(info.id), costs)
@@ -186,7 +195,7 @@ def test_costmap_cache_follows_maps_and_models(store, model_dirs):  # noqa: F811
     store.delete_model_version("spot", int(ref.tag))
     assert store.find_costmap(map_id, ref) is None and not store.costmap_path(info.id).exists()
     with pytest.raises(NotFound):
-        store.add_costmap("0" * 64, ref, costs, {})
+        store.add_costmap("0" * 64, ref, scored(costs, small_map()))
 
 
 def test_robot_profiles_are_seeded_and_replaceable(store):

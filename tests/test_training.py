@@ -16,8 +16,12 @@ from costmodel.model.samples import extract_samples
 from costmodel.core.terrain_map import TerrainMap
 from costmodel.learn.augment import GROUPS, transform
 from costmodel.model.features import compute_features
-from costmodel.learn.training import (DEFAULT_RECIPE, THESIS_RECIPE, TRAIN_OPTIONS, fit, plot_learning_curve, rmse,
-                                run_digest, split_runs, terrain_of, validation_split)
+from costmodel.learn.cards import run_digest
+from costmodel.learn.fit import fit
+from costmodel.learn.metrics import rmse
+from costmodel.learn.recipe import DEFAULT_RECIPE, THESIS_RECIPE, TRAIN_OPTIONS
+from costmodel.learn.splits import split_runs, terrain_of, validation_split
+from costmodel.render import plot_learning_curve
 
 RESOLUTION = 0.075
 

@@ -283,7 +283,7 @@ def readout_at(browser, row: int, col: int) -> float:
 
 def test_sigma_and_heading_views_where_the_model_has_them(page, live, model_dirs, tmp_path):  # noqa: F811
     from costmodel import load_model
-    from costmodel.model.ensemble import combine
+    from costmodel.model.members import combine
 
     members = [load_model(model_dirs["scarab2"]) for _ in range(2)]   # equal members: σ is their floor
     folder = combine(members, seeds=[0, 1]).save(tmp_path / "ensemble")

@@ -50,7 +50,7 @@ def experiment_command(args: argparse.Namespace) -> int:
     if args.name == "generalization":
         if args.scenarios is not None:
             raise TerrexError("--scenarios applies to the transfer protocols, not generalization")
-        from costmodel.experiments.generalization import run_generalization
+        from costmodel.experiments.generalization_run import run_generalization
 
         line = run_generalization(args.out, quick=args.quick, workers=args.workers, cache=args.cache,
                                   pioneer_data=pioneer_data, show_progress=True)

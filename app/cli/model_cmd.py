@@ -170,7 +170,7 @@ def train_command(args: argparse.Namespace) -> int:
     import costmodel
     from costmodel.core.errors import TerrexError
     from costmodel.io.profiles import with_profile
-    from costmodel.learn.training import plot_learning_curve
+    from costmodel.render import plot_learning_curve
 
     if args.ensemble < 1 or args.workers < 1:
         raise TerrexError(f"--ensemble and --workers must be at least 1, got {args.ensemble} and {args.workers}")
@@ -183,10 +183,10 @@ def train_command(args: argparse.Namespace) -> int:
     if args.no_augmentation:
         options["augmentation"] = None
     options["fallback"] = None if args.fallback == "none" else args.fallback
-    common = dict(robot=args.robot, cost=cost, channels=parse_csv_list(args.channels), epochs=args.epochs,
+    common = dict(robot=profile, cost=cost, channels=parse_csv_list(args.channels), epochs=args.epochs,
                   seed=args.seed, **options)
     if args.ensemble > 1:
-        from costmodel.model.ensemble import train_ensemble
+        from costmodel.learn.ensembles import train_ensemble
 
         with EpochBar(args.epochs * args.ensemble, f"train {args.robot} {cost} x{args.ensemble}") as progress:
             model = train_ensemble(runs, members=args.ensemble, workers=args.workers, progress=progress, **common)
@@ -259,7 +259,7 @@ def write_predictions(path: Path, model, paths: list[Path], runs: list) -> Path:
 
     import numpy as np
 
-    from costmodel.model.ensemble import pose_predictions_sigma
+    from costmodel.model.predictions import pose_predictions_sigma
 
     def text(value: float) -> str:
         return repr(float(value)) if np.isfinite(value) else ""
@@ -283,11 +283,10 @@ def costmap_command(args: argparse.Namespace) -> int:
 
     import numpy as np
 
-    from costmodel.model.costmaps import resolve_model
-    from costmodel.model.coverage import out_of_range
     from costmodel.core.errors import TerrexError
     from costmodel.io.importers import read_map_source
-    from costmodel.core.resample import model_costmap, model_costmap_layers
+    from costmodel.model.costmaps import resolve_model, score
+    from costmodel.model.coverage import out_of_range
 
     model = resolve_model(args.model, args.robot)
     terrain, run = read_map_source(args.map)
@@ -295,22 +294,19 @@ def costmap_command(args: argparse.Namespace) -> int:
     if heading == "all" and args.format != "npy":
         raise TerrexError(f"--heading all gives K x H x W costs, which only --format npy holds; "
                           f"choose --heading min or a bin for {args.format}")
+    # mean and σ from one pass where the format carries both
+    both = args.format in SIGMA_LAYER_FORMATS and args.layer == "mean" and "sigma" in model.layer_names
     started = time.perf_counter()
-    sigma = None
-    if args.format in SIGMA_LAYER_FORMATS and args.layer == "mean" and model.members > 1:
-        layers, grid = model_costmap_layers(model, terrain, resample_back=args.resample_back, device=args.device,
-                                            heading=heading)   # mean and σ in one pass
-        costs, sigma = layers["mean"], layers["sigma"]
-    else:
-        costs, grid = model_costmap(model, terrain, resample_back=args.resample_back, device=args.device,
-                                    heading=heading, layer=args.layer)
+    costmap = score(model, terrain, heading=heading, layers=("mean", "sigma") if both else (args.layer,),
+                    resample_back=args.resample_back, device=args.device)
     seconds = time.perf_counter() - started
+    costs, sigma, grid = costmap.layers[args.layer], costmap.sigma if both else None, costmap.terrain
     write_costmap(args.out, args.format, costs, grid, free=args.free, lethal=args.lethal,
                   inflation_m=inflation_radius(args.inflate, model), sigma=sigma)
     scored = np.isfinite(costs)
     summary = {"costmap": str(args.out), "format": args.format, "shape": list(costs.shape),
                "resolution": grid.resolution, "origin": [grid.origin_x, grid.origin_y], "frame": grid.frame,
-               "resampled_from": terrain.resolution if grid is not terrain else None,
+               "resampled_from": costmap.resampled_from if not costmap.on_map_grid else None,
                "headings": model.headings, "heading": heading, "layer": args.layer,
                "scored_cells": int(scored.sum()), "seconds": round(seconds, 3)}
     if scored.any():

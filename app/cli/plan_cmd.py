@@ -8,7 +8,7 @@ import argparse
 from app.cli.common import print_json
 from costmodel.core.errors import TerrexError
 from costmodel.io import ros_outputs
-from planner.objectives import OBJECTIVES  # numpy-only: `terrex --help` loads no search code
+from planner.options import OptionSpec, PlanOptions, option_specs  # numpy-only: `terrex --help` loads no search code
 
 PATH_FORMATS = (*ros_outputs.PATH_FORMATS, "mcap")
 
@@ -32,26 +32,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--model", metavar="MODEL_DIR", help="with --map: a model folder or builtin:geometric")
     parser.add_argument("--robot", help="with --map: the robot (needed by builtin:geometric)")
     parser.add_argument("--sigma", metavar="SIGMA.npy", help="σ of a .npy --costmap, same shape (for --risk)")
-    parser.add_argument("--risk", type=float, default=0.0, metavar="KAPPA",
-                        help="plan on mean + KAPPA x sigma (default 0; sigma from --sigma or the model)")
     parser.add_argument("--start", required=True, metavar="R,C", type=pair_arg, help="start cell (X,Y with --world)")
     parser.add_argument("--goal", required=True, metavar="R,C", type=pair_arg, help="goal cell (X,Y with --world)")
     parser.add_argument("--world", action="store_true",
                         help="START and GOAL are x,y in metres in the costmap's frame (a grid_map costmap or --map)")
-    parser.add_argument("--objective", choices=OBJECTIVES, default=None,
-                        help="cell_sum: sum of the visited cells' costs (SPEC Eq. 2, default for grid "
-                             "methods); cost_distance: step length x mean cost of its two cells (default "
-                             "for ompl:* methods)")
-    parser.add_argument("--method", default="astar", metavar="METHOD",
-                        help="astar (default), dijkstra, or ompl:bitstar, ompl:rrtstar, ... (continuous)")
-    parser.add_argument("--connectivity", type=int, choices=(4, 8), default=8, help="grid neighbours (default 8)")
-    parser.add_argument("--no-corner-cutting", dest="corner_cutting", action="store_false",
-                        help="forbid a diagonal step past a blocked axial neighbour")
-    parser.add_argument("--lethal", type=float, metavar="X", help="cells costing X or more are impassable")
-    parser.add_argument("--unknown-cost", type=float, metavar="X", help="cost of NaN cells (default: impassable)")
-    parser.add_argument("--time-limit", type=float, metavar="S",
-                        help="seconds the search may take (OMPL default 1; grid: none)")
-    parser.add_argument("--seed", type=int, help="random seed of OMPL planners")
+    for spec in option_specs():
+        add_option(parser, spec)
     parser.add_argument("--json", action="store_true", help="print the path as one JSON line")
     parser.add_argument("--png", metavar="OUT.png", help="draw the path over the costmap")
     parser.add_argument("--format", choices=PATH_FORMATS, metavar="FORMAT",
@@ -60,6 +46,24 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                              "costmap and path); needs a grid_map costmap")
     parser.add_argument("--out", metavar="OUT", help="where --format writes (a .json file, or the bag folder)")
     parser.set_defaults(func=plan_command)
+
+
+def add_option(parser: argparse.ArgumentParser, spec: OptionSpec) -> None:
+    """The flag of a plan option (``planner.options.PlanOptions``): ``--name`` (``--no-name`` for a
+    switch that is on by default), its type, choices, default and help."""
+    flag = "--" + spec.name.replace("_", "-")
+    if spec.kind is bool:
+        negated = flag.replace("--", "--no-", 1) if spec.default else flag
+        parser.add_argument(negated, dest=spec.name, action="store_false" if spec.default else "store_true",
+                            help=("do not " if spec.default else "") + spec.help)
+        return
+    parser.add_argument(flag, type=spec.kind, default=spec.default, choices=spec.choices, metavar=spec.metavar,
+                        help=spec.help)
+
+
+def plan_options(args: argparse.Namespace) -> PlanOptions:
+    """The plan options the command line gives (:func:`add_option`'s flags)."""
+    return PlanOptions(**{spec.name: getattr(args, spec.name) for spec in option_specs()})
 
 
 def pair_arg(text: str) -> tuple[float, float]:
@@ -122,8 +126,9 @@ def _gridmap_costmap(path: str, layer: str):
 
 
 def costs_to_plan(args: argparse.Namespace):
-    """``(costmap, sigma, grid, what)``: from --costmap (and --sigma), or --map scored by --model;
-    ``grid`` the map whose cells the costmap covers (None for a bare .npy)."""
+    """``(costmap, sigma, grid, what)``: from --costmap (and --sigma), or --map scored by --model
+    (at the model's resolution: ``costmodel.model.costmaps.planning_costmap``); ``grid`` the map
+    whose cells the costmap covers (None for a bare .npy)."""
     if args.costmap is not None:
         if args.model is not None or args.robot is not None:
             raise TerrexError("--model and --robot go with --map, not --costmap")
@@ -134,15 +139,15 @@ def costs_to_plan(args: argparse.Namespace):
         raise TerrexError("--map needs --model (a model folder, or builtin:geometric with --robot)")
     if args.sigma is not None:
         raise TerrexError("--sigma goes with --costmap; with --map the model gives σ when it has one")
-    from costmodel.model.costmaps import planning_costmap, resolve_model
     from costmodel.io.importers import read_map_source
+    from costmodel.model.costmaps import planning_costmap, resolve_model
 
     model = resolve_model(args.model, args.robot)
     terrain, _ = read_map_source(args.map)
     costs = planning_costmap(model, terrain)
     if args.risk and costs.sigma is None:
         raise TerrexError(f"--risk {args.risk:g} needs σ, and model {model.name} gives none")
-    return costs.mean, costs.sigma, terrain, {"map": args.map, "model": model.name, "robot": model.robot}
+    return costs.mean, costs.sigma, costs.terrain, {"map": args.map, "model": model.name, "robot": model.robot}
 
 
 def plan_command(args: argparse.Namespace) -> int:
@@ -166,11 +171,7 @@ def plan_command(args: argparse.Namespace) -> int:
             goal = geometry.cell_on_map(cells, *args.goal, name="goal")
         else:
             start, goal = as_cell(args.start, "start"), as_cell(args.goal, "goal")
-        path = planner.plan(costmap, start, goal, objective=args.objective,
-                            connectivity=args.connectivity, method=args.method,
-                            corner_cutting=args.corner_cutting, unknown_cost=args.unknown_cost,
-                            lethal=args.lethal, time_limit=args.time_limit, seed=args.seed,
-                            sigma=sigma, risk=args.risk)
+        path = planner.plan(costmap, start, goal, sigma=sigma, options=plan_options(args))
     except planner.PlanningError as exc:
         raise TerrexError(str(exc)) from None
     if args.png:

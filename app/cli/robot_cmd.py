@@ -20,10 +20,11 @@ def add_profiles_option(parser: argparse.ArgumentParser) -> None:
 
 
 def robot_profile(name: str, profiles: Path | None):
-    """Robot ``name``: built in, or from the profiles folder (then known to training)."""
-    from costmodel.io.profiles import use_robot
+    """Robot ``name``'s profile: built in, or from the profiles folder (what training and
+    transfer take as ``robot``)."""
+    from costmodel.io.profiles import find_robot
 
-    return use_robot(name, profiles)
+    return find_robot(name, profiles)
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:

@@ -50,39 +50,6 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     transfer.set_defaults(func=transfer_command)
 
 
-class ProcessMap:
-    """A training map (``costmodel.learn.parallel``) over ``workers`` spawned processes with one torch
-    thread each: auto's four candidates are independent trainings, and on two cores two at a
-    time take about half the wall time of one after another (the models are the same: every
-    training seeds itself)."""
-
-    parallel = True
-
-    def __init__(self, workers: int) -> None:
-        self.workers = workers
-
-    def map(self, fn, shared, items, on_done=None) -> list:
-        import multiprocessing
-        from concurrent.futures import ProcessPoolExecutor, as_completed
-
-        with ProcessPoolExecutor(max_workers=min(self.workers, len(items)),
-                                 mp_context=multiprocessing.get_context("spawn"), initializer=_one_thread) as pool:
-            futures = {pool.submit(fn, shared, item): index for index, item in enumerate(items)}
-            results: list = [None] * len(items)
-            for future in as_completed(futures):
-                index = futures[future]
-                results[index] = future.result()
-                if on_done is not None:
-                    on_done(index, results[index])
-        return results
-
-
-def _one_thread() -> None:
-    import torch
-
-    torch.set_num_threads(1)
-
-
 class StageBar(EpochBar):
     """The epoch bar over every training of the call, its description naming the current one
     (auto runs four); it stands at the entry's epoch count (a training that stops early moves
@@ -105,9 +72,9 @@ class StageBar(EpochBar):
 def transfer_command(args: argparse.Namespace) -> int:
     import costmodel
     from costmodel.core.errors import TerrexError
-    from costmodel.learn.parallel import Sequential, use_training_map
+    from costmodel.learn.parallel import ProcessMap, Sequential, use_training_map
     from costmodel.io.profiles import with_profile
-    from costmodel.learn.training import plot_learning_curve
+    from costmodel.render import plot_learning_curve
     from costmodel.learn.transfer import auto_stages
 
     profile = robot_profile(args.robot, args.profiles)
@@ -121,7 +88,7 @@ def transfer_command(args: argparse.Namespace) -> int:
     mapper = ProcessMap(args.workers) if frozen == "auto" and args.workers > 1 else Sequential()
     with StageBar(args.epochs * trainings, f"transfer {teacher.name} → {args.robot} {cost}") as progress, \
             use_training_map(mapper):
-        model = costmodel.transfer(teacher, runs, robot=args.robot, cost=cost,
+        model = costmodel.transfer(teacher, runs, robot=profile, cost=cost,
                                    channels=parse_csv_list(args.channels), frozen=frozen, epochs=args.epochs,
                                    seed=args.seed, progress=progress, folds=args.folds, lr=args.lr,
                                    batch_size=args.batch_size, average_cells=args.average_cells, confidence=args.confidence, name=args.name)

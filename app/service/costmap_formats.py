@@ -21,9 +21,10 @@ from collections.abc import Iterable, Iterator
 
 import numpy as np
 
-from app.store import CostmapRecord
 from costmodel import TerrainMap
 from costmodel.io.ros_outputs import FREE_COST, LETHAL_COST, occupancy_values
+from planner.geometry import GridGeometry
+
 PNG_MAX_SIDE = 1024
 ROWS_PER_CHUNK = 64
 _RENDER_LOCK = threading.Lock()  # pyplot keeps global state: one figure at a time
@@ -61,14 +62,14 @@ def npy_bytes(costs: np.ndarray) -> bytes:
     return buffer.getvalue()
 
 
-def occupancy_head(costs: np.ndarray, info: dict) -> dict:
-    """A nav_msgs/OccupancyGrid message as rosbridge JSON, without ``data`` (the fields of
-    ``costmodel.io.ros_outputs.occupancy_grid_message``)."""
+def occupancy_head(costs: np.ndarray, grid: GridGeometry) -> dict:
+    """A nav_msgs/OccupancyGrid message of ``costs`` on ``grid`` as rosbridge JSON, without
+    ``data`` (the fields of ``costmodel.io.ros_outputs.occupancy_grid_message``)."""
     height, width = costs.shape
-    return {"header": {"stamp": {"sec": 0, "nanosec": 0}, "frame_id": info["frame"]},
-            "info": {"map_load_time": {"sec": 0, "nanosec": 0}, "resolution": info["resolution"],
+    return {"header": {"stamp": {"sec": 0, "nanosec": 0}, "frame_id": grid.frame},
+            "info": {"map_load_time": {"sec": 0, "nanosec": 0}, "resolution": grid.resolution,
                      "width": width, "height": height,
-                     "origin": {"position": {"x": info["origin"][0], "y": info["origin"][1], "z": 0.0},
+                     "origin": {"position": {"x": grid.origin_x, "y": grid.origin_y, "z": 0.0},
                                 "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}}}}
 
 
@@ -78,13 +79,13 @@ def occupancy_pieces(costs: np.ndarray, free: float = FREE_COST, lethal: float =
         yield json.dumps(occupancy_values(costs[start:start + ROWS_PER_CHUNK], free, lethal).ravel().tolist())[1:-1]
 
 
-def png_bytes(costs: np.ndarray, info: CostmapRecord, title: str) -> bytes:
-    """The costmap drawn over the map's area (row 0 at the bottom) with a colour bar."""
+def png_bytes(costs: np.ndarray, grid: GridGeometry, title: str) -> bytes:
+    """The costmap drawn over its grid's area (row 0 at the bottom) with a colour bar."""
     from costmodel import render
 
     step = max(1, math.ceil(max(costs.shape) / PNG_MAX_SIDE))  # nearest-neighbour, as imshow draws it
     shown = np.ascontiguousarray(costs[::step, ::step])
-    area = TerrainMap({"cost": shown}, info.resolution * step, info.origin[0], info.origin[1], info.frame)
+    area = TerrainMap({"cost": shown}, grid.resolution * step, grid.origin_x, grid.origin_y, grid.frame)
     with _RENDER_LOCK:
         fig, (ax,) = render.panels(1)
         render.draw_grid(ax, shown, area, title, cmap="magma", label="cost")

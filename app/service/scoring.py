@@ -1,4 +1,5 @@
-"""Costmaps on demand: resolve a model, score a stored map with it, cache the result.
+"""Costmaps on demand: resolve a model, score a stored map with it (``costmodel.model.costmaps.score``),
+cache the result.
 
 Costmaps are cached twice: on disk in the store (keyed by map id and ``name@version``, or
 ``builtin:geometric/<robot>``, and whether a resampled map's costmap was moved back onto its
@@ -12,9 +13,8 @@ from __future__ import annotations
 import threading
 import time
 from collections import OrderedDict
-from dataclasses import dataclass
 from collections.abc import Callable
-from typing import TYPE_CHECKING, Generic, TypeVar, Union
+from typing import Generic, TypeVar
 
 import numpy as np
 
@@ -22,10 +22,8 @@ from app.refs import BuiltinRef, ModelRef, model_name
 from app.service import costmap_formats
 from app.store import ON_MAP_GRID, CostmapRecord, Store, StripedLocks
 from costmodel import TerrainMap
-
-if TYPE_CHECKING:  # torch loads with the first model, not with the service
-    from costmodel.model.geometric import GeometricModel
-    from costmodel.model.cost_model import CostModel
+from costmodel.model.costmaps import ScoringModel   # a stored model version, or builtin:geometric
+from planner.geometry import GridGeometry
 
 K = TypeVar("K")
 V = TypeVar("V")
@@ -62,72 +60,6 @@ class LRU(Generic[K, V]):
         with self._lock:
             for key in [k for k in self._items if predicate(k)]:
                 self._total -= self.weight(self._items.pop(key))
-
-
-ScoringModel = Union["CostModel", "GeometricModel"]   # a stored model version, or builtin:geometric
-
-
-@dataclass(frozen=True)
-class Scored:
-    """A map scored by a model, on the grid the costs lie on: ``mean`` and ``sigma`` ``[H, W]``
-    (the least-cost heading; σ None for a model without uncertainty), and for a model with
-    K > 1 heading bins ``mean_all`` and ``sigma_all`` ``[K, H, W]``."""
-
-    grid: TerrainMap
-    headings: int
-    mean: np.ndarray
-    sigma: np.ndarray | None
-    mean_all: np.ndarray | None
-    sigma_all: np.ndarray | None
-
-
-def score_map(model: ScoringModel, terrain: TerrainMap, *, resample_back: bool = False) -> Scored:
-    """Every layer the service keeps of ``terrain`` scored by ``model``, in one pass of the
-    model: a map at another resolution is resampled to the model's (``costmodel.core.resample``)
-    and, with ``resample_back``, each layer moved back onto the map's grid — the values
-    ``costmodel.core.resample.model_costmap`` gives for each ``heading`` and ``layer``."""
-    from costmodel.model.costmaps import planning_costmap
-    from costmodel.model.geometric import GeometricModel
-    from costmodel.model.oriented import select_heading
-    from costmodel.core.resample import resample, resample_array, same_resolution
-
-    same = same_resolution(terrain.resolution, model.resolution, resolution_tolerance(model))
-    scored = terrain if same else resample(terrain, model.resolution)
-    count = model.headings or 1
-    if isinstance(model, GeometricModel):
-        planned = planning_costmap(model, scored)
-        mean, sigma = planned.mean, planned.sigma
-    else:   # a CostModel: one pass for the mean and an ensemble's σ
-        layers = model.costmap_layers(scored, heading="all" if count > 1 else "min")
-        mean, sigma = layers["mean"], layers["sigma"]
-    mean_all = sigma_all = None
-    if count > 1:
-        mean_all, sigma_all = mean, sigma
-        per_bin = (np.stack([mean_all[k]] + ([] if sigma_all is None else [sigma_all[k]])) for k in range(count))
-        least = select_heading(per_bin, "min", count)
-        mean, sigma = least[0], (least[1] if sigma_all is not None else None)
-    grid = scored
-    if resample_back and not same:
-        def back(values):
-            return None if values is None else resample_array(values, scored.resolution, terrain.resolution,
-                                                              terrain.shape, how="mean")
-        mean, sigma, mean_all, sigma_all = back(mean), back(sigma), back(mean_all), back(sigma_all)
-        grid = terrain
-    as32 = (lambda v: None if v is None else np.ascontiguousarray(v, dtype=np.float32))
-    return Scored(grid, count, as32(mean), as32(sigma), as32(mean_all), as32(sigma_all))
-
-
-def resolution_tolerance(model: ScoringModel | BuiltinRef | ModelRef) -> float:
-    """The relative resolution difference a model scores a map at as it is (beyond it, the map
-    is resampled): the built-in's, or ``costmodel.model.cost_model``'s (which loads torch: a trained
-    model needs it anyway)."""
-    from costmodel.model.geometric import GeometricModel
-
-    if isinstance(model, (BuiltinRef, GeometricModel)):
-        from costmodel.model.geometric import RESOLUTION_TOLERANCE
-    else:
-        from costmodel.model.cost_model import RESOLUTION_TOLERANCE
-    return RESOLUTION_TOLERANCE
 
 
 def cache_key(ref: ModelRef | BuiltinRef, resampled_back: bool) -> str:
@@ -204,12 +136,13 @@ class Scorer:
     def costmap(self, map_id: str, ref: ModelRef | BuiltinRef, *,
                 resample_back: bool = False) -> tuple[CostmapRecord, bool]:
         """(record, cached) of map ``map_id`` scored by model ``ref`` (resolved, or built-in),
-        on the model's grid or, with ``resample_back``, on the map's (``Store.add_costmap``)."""
-        from costmodel.core.resample import same_resolution
+        on the model's grid or, with ``resample_back``, on the map's (``Store.add_costmap``): the
+        least-cost heading, and every heading bin of a model with K > 1 of them."""
+        from costmodel.core.resample import same_grid
+        from costmodel.model.costmaps import score
 
         # only a resampled-back costmap's cache key depends on the grids (a cache hit reads no card)
-        back = resample_back and not same_resolution(self.store.get_map(map_id).resolution, self.resolution(ref),
-                                                     resolution_tolerance(ref))
+        back = resample_back and not same_grid(self.store.get_map(map_id).resolution, self.resolution(ref))
         key = cache_key(ref, back)
         info = self.store.find_costmap(map_id, key)
         if info is not None:
@@ -220,27 +153,20 @@ class Scorer:
                 return info, True
             terrain = self.terrain(map_id)
             model = self.model(ref)
-            resampled = not same_resolution(terrain.resolution, model.resolution, resolution_tolerance(model))
             start = time.perf_counter()
-            scored = score_map(model, terrain, resample_back=resample_back)
-            seconds = time.perf_counter() - start
-            grid = scored.grid
-            extra = {"robot": model.robot, "seconds": seconds, "headings": scored.headings,
-                     "resolution": grid.resolution, "origin": [grid.origin_x, grid.origin_y], "frame": grid.frame,
-                     "resampled_from": terrain.resolution if resampled else None,
-                     "on_map_grid": not resampled or resample_back}
-            oriented = None if scored.mean_all is None else {"mean": scored.mean_all, "sigma": scored.sigma_all}
-            info = self.store.add_costmap(map_id, ref, scored.mean, extra, key=key, sigma=scored.sigma,
-                                          oriented=oriented)
-            for layer, values, all_bins in (("mean", scored.mean, False), ("mean", scored.mean_all, True)):
-                if values is not None:
-                    values.flags.writeable = False
-                    self.arrays.put(_layer_key(info.id, layer, all_bins), values)
+            scored = score(model, terrain, heading="all" if (model.headings or 1) > 1 else "min",
+                           resample_back=resample_back)
+            info = self.store.add_costmap(map_id, ref, scored, key=key, seconds=time.perf_counter() - start)
+            cached_layers = [(scored.least["mean"], False)] + ([(scored.mean, True)] if scored.heading == "all" else [])
+            for values, all_bins in cached_layers:
+                values.flags.writeable = False
+                self.arrays.put(_layer_key(info.id, "mean", all_bins), values)
             return info, False
 
-    def png(self, info: CostmapRecord, layer: str = "mean", heading: str | int = "min") -> tuple[bytes, bool]:
-        """(the PNG of costmap ``info``'s ``layer`` at ``heading`` — ``"min"`` or a bin —,
-        whether it was rendered now rather than cached)."""
+    def png(self, info: CostmapRecord, grid: GridGeometry, layer: str = "mean",
+            heading: str | int = "min") -> tuple[bytes, bool]:
+        """(the PNG of costmap ``info`` (on ``grid``)'s ``layer`` at ``heading`` — ``"min"`` or a
+        bin —, whether it was rendered now rather than cached)."""
         key = f"{_layer_key(info.id, layer, False)}:{heading}"
         png = self.pngs.get(key)
         if png is not None:
@@ -252,7 +178,7 @@ class Scorer:
             title = f"{'σ of the ' if layer == 'sigma' else ''}costmap, {info.model}"
             if heading != "min":
                 title += f", heading bin {heading} of {info.headings}"
-            png = costmap_formats.png_bytes(self.selected(info, layer, heading), info, title)
+            png = costmap_formats.png_bytes(self.selected(info, layer, heading), grid, title)
             self.pngs.put(key, png)
             return png, True
 

@@ -7,6 +7,7 @@ import hashlib
 import json
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -14,6 +15,9 @@ from app.files import move_into_place
 from app.refs import BuiltinRef, ModelRef
 from app.store.base import NotFound, Repository, now, sharded
 from costmodel.io.npyfile import read_stored_npy
+
+if TYPE_CHECKING:
+    from costmodel.model.costmaps import ScoredCostmap
 
 COSTMAP_LAYERS = ("mean", "sigma")   # a costmap's stored layers: the cost, and an ensemble's σ
 ON_MAP_GRID = "|map-grid"            # cache-key suffix of a resampled costmap moved back to its map's grid
@@ -83,28 +87,32 @@ class CostmapRepository(Repository):
         row = self.db.one("SELECT info FROM costmaps WHERE map_id = ? AND model = ?", (map_id, str(key)))
         return CostmapRecord(**json.loads(row["info"])) if row else None
 
-    def add_costmap(self, map_id: str, model: ModelRef | BuiltinRef, costs: np.ndarray, extra: dict, *,
-                    key: str | None = None, sigma: np.ndarray | None = None,
-                    oriented: dict[str, np.ndarray | None] | None = None) -> CostmapRecord:
-        """Cache ``costs`` (float32 [H, W], NaN unknown) for ``map_id`` under resolved ``model``
-        (cache key ``key``, default ``str(model)``), with an ensemble's ``sigma`` of the same
-        shape as a second layer and, for a model with K > 1 heading bins, ``oriented``
-        ``{"mean": [K, H, W], "sigma": [K, H, W] or None}``. ``extra``: the record's other fields
-        (robot, grid geometry, headings, seconds: :class:`CostmapRecord`)."""
+    def add_costmap(self, map_id: str, model: ModelRef | BuiltinRef, costmap: ScoredCostmap, *, key: str | None = None,
+                    seconds: float | None = None) -> CostmapRecord:
+        """Cache ``costmap`` (``costmodel.model.costmaps.score``'s result) for ``map_id`` under
+        resolved ``model`` (cache key ``key``, default ``str(model)``): its least-cost layers
+        ``[H, W]`` (``mean``, an ensemble's ``sigma``), and with ``heading="all"`` of a model with
+        K > 1 heading bins every bin ``[K, H, W]``; the record takes the grid, K, what was
+        resampled and the ``seconds`` the scoring took from it."""
         key = str(model) if key is None else key
         costmap_id = self.costmap_id(map_id, key)
-        layers = {"mean": costs} if sigma is None else {"mean": costs, "sigma": sigma}
+        layers = dict(costmap.least or {})
+        costs = layers["mean"]
         known = costs[np.isfinite(costs)]
+        grid = costmap.grid
         info = {"id": costmap_id, "map_id": map_id, "model": model.model if isinstance(model, BuiltinRef)
                 else str(model), "shape": list(costs.shape), "layers": list(layers),
                 "stats": {"min": float(known.min()) if known.size else None,
                           "max": float(known.max()) if known.size else None,
                           "mean": float(known.mean()) if known.size else None,
                           "unknown_fraction": float(1.0 - known.size / costs.size)},
-                **extra, "created": now()}
+                "robot": costmap.robot, "seconds": seconds, "headings": costmap.headings,
+                "resolution": grid.resolution, "origin": [grid.origin_x, grid.origin_y], "frame": grid.frame,
+                "resampled_from": costmap.resampled_from, "on_map_grid": costmap.on_map_grid, "created": now()}
+        oriented = costmap.layers if costmap.heading == "all" and costmap.headings > 1 else {}
         record = CostmapRecord(**info)  # a field it does not know is a bug of the caller
         files = [(layer, False, values) for layer, values in layers.items()]
-        files += [(layer, True, values) for layer, values in (oriented or {}).items() if values is not None]
+        files += [(layer, True, values) for layer, values in oriented.items()]
         with self._publishing(costmap_id):
             paths = [self._write_costmap_layer(self.costmap_path(costmap_id, layer, oriented=all_bins), values)
                      for layer, all_bins, values in files]

@@ -17,8 +17,10 @@ The rules (docs/formats.md, "Resampling"), per axis and so per cell:
 * point clouds are not resampled but binned directly at the wanted resolution
   (``costmodel.io.importers.pointcloud_to_map``: maximal z, colour of the highest point).
 
-:func:`model_costmap` scores a map at any resolution with a model trained at another, and
-:func:`runs_at_resolution` brings training runs to a robot's grid.
+:func:`same_grid` is the one rule of when two cell sizes are one grid (within
+:data:`RESOLUTION_TOLERANCE`): nothing is resampled then, and a model scores the map as it is.
+:func:`runs_at_resolution` brings training runs to a robot's grid; ``costmodel.model.costmaps.score``
+scores a map at any resolution with a model trained at another.
 """
 
 from __future__ import annotations
@@ -34,11 +36,18 @@ from costmodel.core.errors import MapError
 from costmodel.core.run import Run
 from costmodel.core.terrain_map import ELEVATION, TerrainMap
 
-# Relative difference below which two resolutions are the same grid (what resample() leaves
-# as it is); scoring and training accept the wider costmodel.model.cost_model.RESOLUTION_TOLERANCE.
-SAME_RESOLUTION = 1e-9
+# Two cell sizes this close (relative) are one grid: the float round-off of importers, not a
+# different grid (a 1 % change would shift a 16-cell window by 0.16 cells). The only such rule.
+RESOLUTION_TOLERANCE = 1e-3
 _EDGE = 1e-9       # a source centre this close (in target cells) to an edge goes to the upper cell
 _COVER = 1e-6      # extent / resolution this close to a whole number of cells is that number
+
+
+def same_grid(resolution: float, other: float) -> bool:
+    """Whether cell sizes ``resolution`` and ``other`` (m) are one grid: they differ by at most
+    :data:`RESOLUTION_TOLERANCE` of the smaller. Maps, runs and models on one grid are used as
+    they are; anything else is resampled (or, where that is not allowed, refused)."""
+    return abs(resolution - other) <= RESOLUTION_TOLERANCE * min(resolution, other)
 
 
 def covering_cells(cells: int, resolution: float, new_resolution: float) -> int:
@@ -97,7 +106,7 @@ def resample_array(values: np.ndarray, resolution: float, new_resolution: float,
     out = np.empty((flat.shape[0], rows, cols), dtype=np.float32)
     ratio = new_resolution / resolution
     for k, layer in enumerate(flat):
-        if abs(ratio - 1.0) <= SAME_RESOLUTION:
+        if same_grid(resolution, new_resolution):
             out[k] = _crop_or_pad(layer, rows, cols)
         elif ratio < 1.0:
             out[k] = _refine(layer, rows, cols, ratio)
@@ -146,13 +155,16 @@ def resample(terrain: TerrainMap, resolution: float, *, shape: tuple[int, int] |
              max_layers: Iterable[str] = (ELEVATION,)) -> TerrainMap:
     """``terrain`` on a grid of ``resolution`` m cells anchored at its origin (module rules).
 
-    ``shape``: the target grid's ``(rows, cols)`` (default: the fewest cells covering the map);
-    ``max_layers``: layers aggregated by their maximum when coarsening (default elevation; all
-    others by their mean). The same resolution gives a copy. The target size is checked
-    against the cell budget before anything is allocated.
+    ``shape``: the target grid's ``(rows, cols)`` (default: the fewest cells covering the map;
+    the map's own on the same grid); ``max_layers``: layers aggregated by their maximum when
+    coarsening (default elevation; all others by their mean). The same grid (:func:`same_grid`)
+    gives a copy, cropped or padded to ``shape``. The target size is checked against the cell
+    budget before anything is allocated.
     """
     resolution = _check_resolution(resolution)
-    if shape is None:
+    if shape is None and same_grid(terrain.resolution, resolution):
+        shape = terrain.shape
+    elif shape is None:
         shape = (covering_cells(terrain.shape[0], terrain.resolution, resolution),
                  covering_cells(terrain.shape[1], terrain.resolution, resolution))
     maxima = set(max_layers)
@@ -162,56 +174,9 @@ def resample(terrain: TerrainMap, resolution: float, *, shape: tuple[int, int] |
     return TerrainMap(layers, resolution, terrain.origin_x, terrain.origin_y, terrain.frame)
 
 
-def same_resolution(a: float, b: float, tolerance: float) -> bool:
-    """Whether resolutions ``a`` and ``b`` differ by at most ``tolerance`` relative to ``b``."""
-    return abs(a - b) <= tolerance * b
-
-
-def model_costmap(model, terrain: TerrainMap, *, resample_back: bool = False, device: str | None = None,
-                  heading: str | int = "min", layer: str = "mean") -> tuple[np.ndarray, TerrainMap]:
-    """Score ``terrain`` with ``model`` whatever the map's resolution: ``(costs, grid)``.
-
-    A map at the model's resolution (within ``costmodel.model.cost_model.RESOLUTION_TOLERANCE``) is
-    scored as it is. Otherwise it is resampled to the model's resolution (:func:`resample`,
-    anchored at the map's origin, in its frame) and the costmap comes back on that grid;
-    with ``resample_back`` it is moved back onto the map's own grid (nearest cell when the map
-    is finer than the model, the mean when coarser; the module's rules). ``grid`` is the map
-    the costs lie on (its layers on that grid): what outputs put the cost layer beside.
-    ``model`` is a :class:`costmodel.model.cost_model.CostModel` (anything with ``resolution`` and
-    ``costmap(terrain, heading=..., layer=..., device=...)``); ``heading`` and ``layer`` select
-    as there (``[K, H, W]`` for ``heading="all"``, each bin resampled back on its own).
-    """
-    layers, grid = model_costmap_layers(model, terrain, resample_back=resample_back, device=device, heading=heading,
-                                        score=lambda scored: {layer: model.costmap(scored, heading=heading, layer=layer,
-                                                                                   device=device)})
-    return layers[layer], grid
-
-
-def model_costmap_layers(model, terrain: TerrainMap, *, resample_back: bool = False, device: str | None = None,
-                         heading: str | int = "min", score=None) -> tuple[dict, TerrainMap]:
-    """:func:`model_costmap` of every layer at once: ``({"mean": ..., "sigma": ... or None},
-    grid)`` from one pass of ``model.costmap_layers`` (``score(scored_map)`` replaces that pass)."""
-    from costmodel.model.cost_model import RESOLUTION_TOLERANCE
-
-    if score is None:
-        score = lambda scored: model.costmap_layers(scored, heading=heading, device=device)  # noqa: E731
-    if same_resolution(terrain.resolution, model.resolution, RESOLUTION_TOLERANCE):
-        return score(terrain), terrain
-    scored = resample(terrain, model.resolution)
-    layers = score(scored)
-    if not resample_back:
-        return layers, scored
-    return ({name: None if values is None else
-             resample_array(values, scored.resolution, terrain.resolution, terrain.shape, how="mean")
-             for name, values in layers.items()}, terrain)
-
-
 def runs_at_resolution(runs: Sequence[Run], resolution: float) -> list[Run]:
-    """``runs`` with every map whose resolution differs from ``resolution`` (beyond
-    ``costmodel.model.cost_model.RESOLUTION_TOLERANCE``) resampled to it (:func:`resample`); trajectories
-    and costs are world quantities and stay as they are. Runs already on the grid are kept
-    (the same objects)."""
-    from costmodel.model.cost_model import RESOLUTION_TOLERANCE
-
-    return [run if same_resolution(run.map.resolution, resolution, RESOLUTION_TOLERANCE)
-            else replace(run, map=resample(run.map, resolution)) for run in runs]
+    """``runs`` with every map not on the grid of ``resolution`` (:func:`same_grid`) resampled to
+    it (:func:`resample`); trajectories and costs are world quantities and stay as they are.
+    Runs already on the grid are kept (the same objects)."""
+    return [run if same_grid(run.map.resolution, resolution) else replace(run, map=resample(run.map, resolution))
+            for run in runs]

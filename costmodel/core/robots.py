@@ -8,9 +8,11 @@ heading (``robot``, ``costmodel.model.oriented``), and ``window_ahead_m`` how fa
 window's centre lies ahead of the robot (0: centred on it). A model trained for a robot is
 scored with that robot's window; the card records it.
 
-Besides the built-in robots, custom profiles (``costmodel.io.profiles``: the CLI's profiles
-folder, the service's stored profiles) become known to :func:`get_robot`, and so to training
-and transfer, once :func:`register_robot` is called with them.
+Besides the built-in robots (:data:`ROBOTS`, found by name with :func:`get_robot`), a custom
+robot is its profile, passed as a value (``costmodel.io.profiles`` reads them from the CLI's
+profiles folder and the service's stored profiles): training, transfer and the experiments
+take a robot as a built-in name or a :class:`RobotProfile` (:func:`robot_profile`), and
+nothing is registered in the process.
 """
 
 from __future__ import annotations
@@ -20,6 +22,7 @@ from dataclasses import asdict, dataclass
 from costmodel.core.errors import ModelError, TerrexError
 
 DEFAULT_RESOLUTION = 0.075  # m per cell (thesis §5.1)
+MIN_WINDOW = 6              # cells: the smallest window a profile may have (the CNN's convolutions need it)
 WINDOW_FRAMES = ("map", "robot")
 
 
@@ -88,21 +91,15 @@ ROBOTS: dict[str, RobotProfile] = {
 }
 
 
-# custom profiles made known with register_robot (process-wide, like the cell budget)
-_REGISTERED: dict[str, RobotProfile] = {}
-
-
-def register_robot(profile: RobotProfile) -> None:
-    """Make custom ``profile`` known to :func:`get_robot` under its name (replacing an earlier
-    registration); a built-in robot cannot be replaced."""
-    if profile.name in ROBOTS:
-        raise TerrexError(f"{profile.name!r} is a built-in robot; choose another name for a custom profile")
-    _REGISTERED[profile.name] = profile
-
-
 def get_robot(name: str) -> RobotProfile:
-    """The profile of robot ``name`` (built-in or registered); a clear error lists the known robots."""
-    profile = ROBOTS.get(name) or _REGISTERED.get(name)
+    """The profile of built-in robot ``name``; a clear error lists them (a custom robot is
+    passed as its :class:`RobotProfile`)."""
+    profile = ROBOTS.get(name)
     if profile is None:
-        raise TerrexError(f"unknown robot {name!r} (known: {', '.join([*ROBOTS, *_REGISTERED])})")
+        raise TerrexError(f"unknown robot {name!r} (known: {', '.join(ROBOTS)})")
     return profile
+
+
+def robot_profile(robot: str | RobotProfile) -> RobotProfile:
+    """``robot`` as a profile: a :class:`RobotProfile` as it is, a name as the built-in robot's."""
+    return robot if isinstance(robot, RobotProfile) else get_robot(robot)

@@ -46,7 +46,7 @@ def case_evidence(name: str, cache: Path, scenarios: int | None = None, pioneer_
     """Per case with unused student draws: the unused runs' RMSE of each candidate and the
     validation predictions the rules decide on."""
     from costmodel.model.cost_model import load_model
-    from costmodel.learn.training import evaluate
+    from costmodel.learn.evaluation import evaluate
 
     protocol = get_protocol(name)
     if scenarios is not None:

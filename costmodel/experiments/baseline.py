@@ -20,7 +20,8 @@ from costmodel.experiments.pools import load_runs
 from costmodel.experiments.protocols import ModelSpec
 from costmodel.core.run import Run
 from costmodel.model.samples import extract_samples
-from costmodel.learn.training import TRAIN_OPTIONS, mape, rmse
+from costmodel.learn.metrics import mape, rmse
+from costmodel.learn.recipe import TRAIN_OPTIONS
 
 
 def constant_baseline(student_runs: Sequence[Run], test_runs: Sequence[Run], spec: ModelSpec,

@@ -27,25 +27,23 @@ Pioneer, the AUC against the source paper's traversability label (``pioneer.pose
 the single training run (member 0) per fold against the constant; the share of poses within
 ±2σ. ``--json`` prints ``{"pioneer": {"velocity": {"model": {...}, "constant": {...},
 "linear_geometric": {...}}, ...}, "scarab2": {...}, "spot": {...}}``.
+
+This module holds the protocol's data sets, sizes and folds; ``generalization_run`` runs it
+(:func:`~costmodel.experiments.generalization_run.run_generalization`), ``generalization_report``
+scores and writes it.
 """
 
 from __future__ import annotations
 
 import json
-import os
-import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from costmodel.experiments.pools import DEFAULT_CACHE, PoolSpec, load_runs, pioneer_files, pool_files
-from costmodel.experiments.runner import run_tasks
-from costmodel.experiments.tasks import RESULT_FILE, model_dir, task_key
-from costmodel.core.run import Run
-from costmodel.learn.training import terrain_of
+from costmodel.experiments.pools import PoolSpec
+from costmodel.experiments.tasks import load_predictions, task_key
 
-PREDICTIONS_FILE = "predictions.npz"
 PIONEER = "pioneer"
 
 
@@ -158,36 +156,6 @@ def training_spec(*, dataset: Dataset, cost: str, runs: list[str], predict: list
             "options": {"patience": patience, **candidate.options}}
 
 
-def execute_training(spec: dict, key: str, cache: Path) -> dict:
-    """Train (``costmodel.train`` with the spec's options), save the model, and store the
-    per-pose predictions of the ``predict`` runs (``predictions.npz``, one array per run
-    file stem). Returns ``{"seconds", "val", "fallback", "best_epoch", "epochs_run"}``."""
-    from costmodel.experiments.tasks import write_result
-    from costmodel.learn.training import pose_predictions, train
-
-    runs = load_runs([cache / path for path in spec["runs"]])
-    started = time.perf_counter()
-    model = train(runs, robot=spec["robot"], cost=spec["cost"], channels=spec["channels"], epochs=spec["epochs"],
-                  seed=spec["seed"], name=f"{spec['robot']}-{spec['cost']}", **spec["options"])
-    seconds = time.perf_counter() - started
-    folder = model_dir(cache, key)
-    model.save(folder)
-    predictions = {Path(path).stem: pose_predictions(model, run)
-                   for path, run in zip(spec["predict"], load_runs([cache / p for p in spec["predict"]]))}
-    np.savez_compressed(folder / PREDICTIONS_FILE, **predictions)
-    training = model.card["training"]
-    result = {"seconds": round(seconds, 3), "val": model.card["metrics"]["val"],
-              "fallback": training["fallback"]["used"], "level": training["fallback"]["level"],
-              "best_epoch": training["best_epoch"], "epochs_run": training["epochs_run"]}
-    write_result(folder, spec, result)
-    return result
-
-
-def load_predictions(cache: Path, key: str) -> dict[str, np.ndarray]:
-    with np.load(model_dir(cache, key) / PREDICTIONS_FILE) as data:
-        return {name: data[name] for name in data.files}
-
-
 # --- the plan ----------------------------------------------------------------------------------
 
 @dataclass
@@ -276,63 +244,7 @@ def member_tasks(folds: list[Fold], size: Sizes) -> dict[str, dict]:
     return tasks
 
 
-# --- running it ---------------------------------------------------------------------------------
-
-def dataset_files(dataset: Dataset, size: Sizes, cache: Path, pioneer_data: Path | None) -> list[Path]:
-    if dataset.pool is not None:
-        return pool_files(dataset.pool, cache)
-    files = pioneer_files(pioneer_data, cache)
-    if size.pioneer_runs is not None:
-        files = [path for path in files if path.stem in size.pioneer_runs]
-    return files
-
-
-def run_generalization(out: str | os.PathLike, *, quick: bool = False, workers: int = 2,
-                       cache: str | os.PathLike | None = None, pioneer_data: str | os.PathLike | None = None,
-                       show_progress: bool | None = None) -> dict:
-    """Run the protocol (module docstring); write ``out/TABLE.md``, ``out/results.json`` and
-    the figures; return the ``--json`` line's dict. ``pioneer_data``: the chavez2018 folder
-    (needed when the protocol's datasets include the public Pioneer runs)."""
-    from costmodel.experiments.generalization_report import aggregate, write_outputs
-
-    started = time.perf_counter()
-    size = sizes(quick)
-    out, cache = Path(out), Path(cache) if cache is not None else DEFAULT_CACHE
-    out.mkdir(parents=True, exist_ok=True)
-    pioneer_data = Path(pioneer_data) if pioneer_data else None
-    datasets = {dataset: dataset_files(dataset, size, cache, pioneer_data) for dataset in size.datasets}
-    runs: dict[Path, Run] = {path: run for paths in datasets.values() for path, run in zip(paths, load_runs(paths))}
-    terrains = {path: terrain_of(run) for path, run in runs.items()}
-    folds, inner = plan_folds(datasets, terrains, size, cache)
-    cached = sum((model_dir(cache, key) / RESULT_FILE).is_file() for key in inner)
-    results = run_tasks({key: _task(key, spec) for key, spec in inner.items()}, cache, workers=workers,
-                        desc="generalization: inner trainings", show=show_progress)
-    for fold in folds:
-        measured = {str(path.relative_to(cache)): run.cost(fold.cost) for path, run in runs.items()
-                    if run.robot == fold.dataset.robot}
-        choose(fold, cache, measured)
-    members = member_tasks(folds, size)
-    cached += sum((model_dir(cache, key) / RESULT_FILE).is_file() for key in members)
-    results.update(run_tasks({key: _task(key, spec) for key, spec in members.items()}, cache, workers=workers,
-                             desc="generalization: models", show=show_progress))
-    found = aggregate(folds, runs, cache, pioneer_data, results)
-    seconds = time.perf_counter() - started
-    train_seconds = sum(result["seconds"] for result in results.values())
-    run_info = {"command": f"terrex experiment generalization{' --quick' if quick else ''} --workers {workers} "
-                           f"--out {out}",
-                "wall time": f"{seconds:.0f} s",
-                "trainings": f"{len(inner) + len(members)} ({cached} reused from the cache)",
-                "training time summed over trainings": f"{train_seconds:.0f} s",
-                "pools": ", ".join(f"{d.name}: {len(p)} runs on {len({terrains[x] for x in p})} terrains"
-                                   for d, p in datasets.items())}
-    return write_outputs(out, found, folds, size, run_info, runs, cache)
-
-
-def _task(key: str, spec: dict):
-    from costmodel.experiments.training_plan import Task
-
-    return Task(key, spec, (), float(len(spec["runs"]) * spec["epochs"]))
-
+# --- answers ------------------------------------------------------------------------------------
 
 def summary_line(found: dict) -> dict:
     """The ``--json`` line: per data set and cost, the scores of model, constant and linear."""

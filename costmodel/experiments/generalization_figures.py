@@ -95,7 +95,7 @@ def held_out_costmaps(path: Path, found: dict, runs: dict, cache: Path) -> Path:
     heading bins) and its σ — what a user of a model that never saw the terrain gets."""
     import matplotlib.pyplot as plt
 
-    from costmodel.model.ensemble import combine
+    from costmodel.model.members import combine
     from costmodel.experiments.tasks import model_dir
     from costmodel.model.cost_model import load_model
 

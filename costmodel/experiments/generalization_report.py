@@ -8,17 +8,16 @@ from pathlib import Path
 import numpy as np
 
 from costmodel.model.ensemble import sigma, sigma_floor
-from costmodel.experiments.generalization import (PIONEER, Fold, Sizes, load_predictions, summary_line,
-                                                  write_json)
+from costmodel.experiments.generalization import PIONEER, Fold, Sizes, summary_line, write_json
 from costmodel.experiments.geometric import LinearGeometric, pose_features
 from costmodel.experiments.scores import coverage, predictor_scores
-from costmodel.experiments.tasks import model_dir
+from costmodel.experiments.tasks import load_predictions, model_dir
 from costmodel.io.model_files import CARD_FILE
 from costmodel.core.robots import get_robot
 from costmodel.core.run import Run
 from costmodel.model.samples import (DEFAULT_MAX_UNKNOWN_FRACTION, max_unknown_cells, unknown_counts, window_start,
                                windows_on_map)
-from costmodel.learn.training import rmse
+from costmodel.learn.metrics import rmse
 
 PREDICTORS = ("model", "constant", "linear_geometric")
 # the targets of issue 13 on the ratio to the constant (pooled held-out poses)

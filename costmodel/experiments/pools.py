@@ -12,7 +12,6 @@ into ``CACHE/pools/pioneer3at-chavez2018-<code>/``.
 
 from __future__ import annotations
 
-import ast
 import hashlib
 import os
 from collections.abc import Sequence
@@ -22,42 +21,21 @@ from pathlib import Path
 import numpy as np
 
 from costmodel.core.errors import TerrexError
-from costmodel.io.h5files import read_run, write_run
 from costmodel.core.run import Run
+from costmodel.io.h5files import read_run, write_run
+from costmodel.learn.provenance import PACKAGE, source_digest
 
 DEFAULT_CACHE = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "terrex" / "experiments"
-_PACKAGE = Path(__file__).resolve().parents[1]
-
-
-def _code_only(source: str) -> str:
-    """The code of a module without comments and docstrings (its AST), so that editing
-    documentation does not invalidate cached pools and models."""
-    tree = ast.parse(source)
-    for node in ast.walk(tree):
-        body = getattr(node, "body", None)
-        if (isinstance(body, list) and body and isinstance(body[0], ast.Expr)
-                and isinstance(body[0].value, ast.Constant) and isinstance(body[0].value.value, str)):
-            node.body = body[1:] or [ast.Pass()]
-    return ast.dump(tree)
-
-
-def source_digest(paths: Sequence[Path]) -> str:
-    """12 hex digits of sha256 over the code of Python source files (sorted by path)."""
-    digest = hashlib.sha256()
-    for path in sorted(paths):
-        digest.update(path.relative_to(_PACKAGE).as_posix().encode() + b"\0"
-                      + _code_only(path.read_text(encoding="utf-8")).encode())
-    return digest.hexdigest()[:12]
 
 
 def simulator_digest() -> str:
     """Digest of the code that makes a simulated run: ``costmodel/sim`` and the cost methods."""
-    return source_digest(list((_PACKAGE / "sim").glob("*.py")) + [_PACKAGE / "core/costs.py", _PACKAGE / "core/run.py"])
+    return source_digest(list((PACKAGE / "sim").glob("*.py")) + [PACKAGE / "core/costs.py", PACKAGE / "core/run.py"])
 
 
 def pioneer_digest() -> str:
     """Digest of the code that imports the public Pioneer runs."""
-    return source_digest([_PACKAGE / "datasets/pioneer.py", _PACKAGE / "core/costs.py", _PACKAGE / "io/importers/binning.py"])
+    return source_digest([PACKAGE / "datasets/pioneer.py", PACKAGE / "core/costs.py", PACKAGE / "io/importers/binning.py"])
 
 
 @dataclass(frozen=True)

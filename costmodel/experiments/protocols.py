@@ -15,7 +15,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field, replace
 
 from costmodel.experiments.pools import PoolSpec
-from costmodel.learn.training import DEFAULT_RECIPE
+from costmodel.learn.recipe import DEFAULT_RECIPE
 
 # The training recipe: one for every model of every protocol, direct and transferred alike —
 # costmodel.train's generalizing recipe (MSE, AdamW, early stopping on held-out runs with

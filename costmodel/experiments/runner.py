@@ -12,8 +12,7 @@ import multiprocessing
 from concurrent.futures import FIRST_COMPLETED, Executor, Future, ProcessPoolExecutor, wait
 from pathlib import Path
 
-from costmodel.experiments.training_plan import Task
-from costmodel.experiments.tasks import cached_result, execute
+from costmodel.experiments.tasks import Task, cached_result, execute
 
 
 def _init_worker() -> None:

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 from scipy import stats
 
-from costmodel.learn.training import rmse
+from costmodel.learn.metrics import rmse
 
 
 def spearman(predicted: np.ndarray, measured: np.ndarray) -> float | None:

@@ -1,4 +1,5 @@
-"""One training of an experiment, as a cached, picklable task a worker process can run.
+"""One training of an experiment, as a cached, picklable task a worker process can run
+(:class:`Task`; :func:`execute` runs one).
 
 A task spec is plain JSON: the variant (``direct``, ``t0``, ``t4``, ``t8``), trained on the
 fit runs of the split of its runs and validated on the held-out ones, exactly as
@@ -7,7 +8,10 @@ automatic choice's cross-fitting, ``costmodel.learn.transfer.folds``), the model
 channels, window), its runs and test runs (paths relative to the cache), epochs, seed, recipe, and the key of its teacher's task. The key of a task is a digest of the
 spec and of the source of the training code, so a result is reused only by the same training
 with the same code (Table 2 reuses Table 1's 300-epoch models, a rerun after a crash resumes).
-Results live in ``CACHE/models/<key>/``: the model artifact and ``result.json``.
+Results live in ``CACHE/models/<key>/``: the model artifact and ``result.json``. A
+generalization training (spec ``kind`` ``"generalization"``, ``costmodel.experiments.generalization``)
+trains with ``costmodel.train`` and stores its per-pose predictions of the held-out runs beside it
+(``predictions.npz``).
 """
 
 from __future__ import annotations
@@ -15,28 +19,28 @@ from __future__ import annotations
 import hashlib
 import json
 import time
-from functools import lru_cache
+from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
+
 from costmodel.core.errors import TerrexError
+from costmodel.experiments.pools import load_runs
 from costmodel.io.atomic import write_atomically
-from costmodel.experiments.pools import _PACKAGE, load_runs, source_digest
+from costmodel.learn.provenance import training_digest
 
-# The code a trained model depends on (saving and loading are checked by loading: an
-# incompatible artifact change fails loudly rather than silently reusing stale results). The
-# automatic choice (learn/transfer/selection.py) is computed from the cached models, not
-# stored: changing it retrains nothing.
-TRAINING_SOURCES = ("model/network.py", "model/features.py", "model/samples.py", "learn/recipe.py", "learn/training.py", "learn/augment.py", "model/cost_model.py",
-                    "model/ensemble.py", "core/run.py",
-                    *(f"learn/transfer/{name}.py" for name in ("calibration", "split", "student_network",
-                                                                  "variants")))
 RESULT_FILE = "result.json"
+PREDICTIONS_FILE = "predictions.npz"
 
 
-@lru_cache(maxsize=1)
-def training_digest() -> str:
-    """Digest of the code a training result depends on."""
-    return source_digest([_PACKAGE / name for name in TRAINING_SOURCES])
+@dataclass(frozen=True)
+class Task:
+    """One training: its spec, key, the task keys it needs first, and a rough cost for ordering."""
+
+    key: str
+    spec: dict
+    deps: tuple[str, ...]
+    weight: float
 
 
 def task_key(spec: dict) -> str:
@@ -66,9 +70,9 @@ def execute(spec: dict, key: str, cache: str) -> dict:
     ``{"seconds": training wall time, "test": evaluate(...) on the test runs or None}``."""
     import torch
 
-    from costmodel.model.cost_model import load_model
-    from costmodel.learn.training import evaluate
+    from costmodel.learn.evaluation import evaluate
     from costmodel.learn.transfer import fold_splits, make_student, student_split, train_variant
+    from costmodel.model.cost_model import load_model
 
     cache = Path(cache)
     done = cached_result(cache, key)
@@ -76,8 +80,6 @@ def execute(spec: dict, key: str, cache: str) -> dict:
         return done
     torch.set_num_threads(1)
     if spec.get("kind") == "generalization":
-        from costmodel.experiments.generalization import execute_training
-
         return execute_training(spec, key, cache)
     runs = load_runs([cache / path for path in spec["runs"]])
     teacher = load_model(model_dir(cache, spec["teacher"])) if spec["teacher"] else None
@@ -101,6 +103,37 @@ def execute(spec: dict, key: str, cache: str) -> dict:
     trained.save(folder)
     write_result(folder, spec, result)
     return result
+
+
+def execute_training(spec: dict, key: str, cache: Path) -> dict:
+    """A generalization training: ``costmodel.train`` with the spec's options, the model saved
+    and its per-pose predictions of the ``predict`` runs stored (``predictions.npz``, one array
+    per run file stem). Returns ``{"seconds", "val", "fallback", "best_epoch", "epochs_run"}``."""
+    from costmodel.learn.training import train
+    from costmodel.model.predictions import pose_predictions
+
+    runs = load_runs([cache / path for path in spec["runs"]])
+    started = time.perf_counter()
+    model = train(runs, robot=spec["robot"], cost=spec["cost"], channels=spec["channels"], epochs=spec["epochs"],
+                  seed=spec["seed"], name=f"{spec['robot']}-{spec['cost']}", **spec["options"])
+    seconds = time.perf_counter() - started
+    folder = model_dir(cache, key)
+    model.save(folder)
+    predictions = {Path(path).stem: pose_predictions(model, run)
+                   for path, run in zip(spec["predict"], load_runs([cache / p for p in spec["predict"]]))}
+    np.savez_compressed(folder / PREDICTIONS_FILE, **predictions)
+    training = model.card["training"]
+    result = {"seconds": round(seconds, 3), "val": model.card["metrics"]["val"],
+              "fallback": training["fallback"]["used"], "level": training["fallback"]["level"],
+              "best_epoch": training["best_epoch"], "epochs_run": training["epochs_run"]}
+    write_result(folder, spec, result)
+    return result
+
+
+def load_predictions(cache: Path, key: str) -> dict[str, np.ndarray]:
+    """The per-pose predictions a generalization training stored, by run file stem."""
+    with np.load(model_dir(cache, key) / PREDICTIONS_FILE) as data:
+        return {name: data[name] for name in data.files}
 
 
 def write_result(folder: Path, spec: dict, result: dict) -> None:

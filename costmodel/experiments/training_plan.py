@@ -15,21 +15,11 @@ from pathlib import Path
 
 from costmodel.experiments.protocols import Protocol, Row
 from costmodel.experiments.scenarios import Scenario, terrain_of_file
-from costmodel.experiments.tasks import make_spec, task_key
+from costmodel.experiments.tasks import Task, make_spec, task_key
 from costmodel.learn.transfer import DEFAULT_FOLDS, DIRECT, FROZEN_CHOICES, variant_name
 from costmodel.learn.transfer.folds import fold_count
 
 TRANSFERS = tuple(variant_name(l) for l in FROZEN_CHOICES)
-
-
-@dataclass(frozen=True)
-class Task:
-    """One training: its spec, key, the task keys it needs first, and a rough cost for ordering."""
-
-    key: str
-    spec: dict
-    deps: tuple[str, ...]
-    weight: float
 
 
 @dataclass

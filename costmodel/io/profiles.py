@@ -12,9 +12,9 @@ service's ``PUT /v1/robots/{name}``, less ``default_model``)::
 and must agree with them.
 
 The CLI keeps one file per robot, ``NAME.json``, in a profiles folder (``--profiles DIR``,
-default :func:`default_profiles_dir`). :func:`use_robot` makes a profile known to training
-and transfer (``costmodel.core.robots.register_robot``); :func:`with_profile` records it in a
-model's card (``robot_profile``).
+default :func:`default_profiles_dir`); :func:`find_robot` gives a robot's profile, which
+training and transfer take as a value (``robot=profile``); :func:`with_profile` records it in
+a model's card (``robot_profile``).
 """
 
 from __future__ import annotations
@@ -29,7 +29,7 @@ from typing import Any
 
 from costmodel.io.atomic import write_atomically
 from costmodel.core.errors import TerrexError
-from costmodel.core.robots import DEFAULT_RESOLUTION, ROBOTS, RobotProfile, get_robot, register_robot
+from costmodel.core.robots import DEFAULT_RESOLUTION, MIN_WINDOW, ROBOTS, RobotProfile
 from costmodel.core.run import COST_METHODS
 
 # robot names: what the service's routes accept (app.refs.NAME_PATTERN), and safe as file names
@@ -102,8 +102,6 @@ def profile_from_dict(name: str, data: Mapping[str, Any]) -> RobotProfile:
     window must cover the footprint's longer side; ``default_cost`` defaults to the first
     cost method, ``resolution`` to 0.075 m, ``kind`` to ``"custom"``, ``mass`` to none.
     """
-    from costmodel.model.network import MIN_WINDOW
-
     check_name(name)
     if not isinstance(data, Mapping):
         raise ProfileError(f"robot {name!r}: a profile must be a JSON object")
@@ -243,14 +241,9 @@ class ProfileStore:
         return path
 
 
-def use_robot(name: str, folder: str | os.PathLike | None = None) -> RobotProfile:
-    """Robot ``name`` (built-in, or from the profiles ``folder``), made known to training and
-    transfer (:func:`costmodel.core.robots.register_robot`)."""
-    if name in ROBOTS:
-        return ROBOTS[name]
-    profile = ProfileStore(folder).get(name)
-    register_robot(profile)
-    return get_robot(name)
+def find_robot(name: str, folder: str | os.PathLike | None = None) -> RobotProfile:
+    """Robot ``name``'s profile: a built-in robot's, or the one in the profiles ``folder``."""
+    return ProfileStore(folder).get(name)
 
 
 def with_profile(model, profile: RobotProfile):

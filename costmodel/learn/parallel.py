@@ -6,12 +6,18 @@ fold), the members of an ensemble. They hand them to :func:`training_map`'s ``ma
 them one after another (:class:`Sequential`); a caller that has a cluster installs another
 map for the duration of a block (:func:`use_training_map`; ``costmodel.learn.ray_support.RayMap``
 runs each training as a Ray task). Every training seeds itself, so the models are the same
-whichever map trains them (tested bit for bit).
+whichever map trains them (tested bit for bit). :class:`ProcessMap` trains them in spawned
+worker processes of this machine (what ``terrex transfer --workers`` installs).
 """
 
 from __future__ import annotations
 
+import ctypes
+import multiprocessing
+import signal
+import sys
 from collections.abc import Callable, Iterator, Sequence
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from contextlib import contextmanager
 from contextvars import ContextVar
 from typing import Protocol, TypeVar
@@ -45,6 +51,45 @@ class Sequential:
             results.append(fn(shared, item))
             if on_done is not None:
                 on_done(index, results[-1])
+        return results
+
+
+def init_training_process() -> None:
+    """Set up a worker process that trains: one torch thread (the network is small and a
+    shared machine's cores stall thread barriers, ``costmodel.learn.fit``), and, on Linux, to
+    be killed when the process that started it ends (no training left running for nobody)."""
+    import torch
+
+    torch.set_num_threads(1)
+    torch.set_num_interop_threads(1)
+    if sys.platform.startswith("linux"):
+        try:
+            ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+        except OSError:
+            pass
+
+
+class ProcessMap:
+    """Trainings in ``workers`` spawned processes of this machine (:func:`init_training_process`):
+    on two cores two at a time take about half the wall time of one after another."""
+
+    parallel = True
+
+    def __init__(self, workers: int) -> None:
+        self.workers = workers
+
+    def map(self, fn: Callable[[S, T], R], shared: S, items: Sequence[T],
+            on_done: Callable[[int, R], None] | None = None) -> list[R]:
+        with ProcessPoolExecutor(max_workers=min(self.workers, len(items)),
+                                 mp_context=multiprocessing.get_context("spawn"),
+                                 initializer=init_training_process) as pool:
+            futures = {pool.submit(fn, shared, item): index for index, item in enumerate(items)}
+            results: list = [None] * len(items)
+            for future in as_completed(futures):
+                index = futures[future]
+                results[index] = future.result()
+                if on_done is not None:
+                    on_done(index, results[index])
         return results
 
 

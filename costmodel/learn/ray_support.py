@@ -166,7 +166,7 @@ def local_versions() -> dict:
 
     import torch
 
-    from costmodel.experiments.tasks import training_digest
+    from costmodel.learn.provenance import training_digest
 
     return {"terrex": version("terrex"), "training_code": training_digest(), "torch": torch.__version__}
 

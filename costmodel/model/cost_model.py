@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import copy
 import os
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -26,6 +26,7 @@ import torch
 
 from costmodel.model.artifact import network_from_bytes, read_artifact, validate_card, window_geometry, write_artifact
 from costmodel.core.budget import check_output_values
+from costmodel.core.resample import same_grid
 from costmodel.model.dense import DenseScorer, heading_costmap, map_single_threaded
 from costmodel.model.ensemble import EnsembleNet
 from costmodel.model.ensemble import sigma as ensemble_sigma
@@ -36,9 +37,6 @@ from costmodel.model.oriented import MAX_HEADINGS, bin_heading, heading_bins, he
 from costmodel.model.samples import cell_windows, max_unknown_cells, unknown_counts, window_start, windows_on_map
 from costmodel.core.terrain_map import TerrainMap
 
-# A map's resolution may differ from the card's by this fraction (float round-off of
-# importers, not a different grid: a 1 % change would shift a 16-cell window by 0.16 cells).
-RESOLUTION_TOLERANCE = 1e-3
 SCORE_BATCH = 4096         # windows cut out and featurised at a time by score_cells
 # corner positions per forward call (per worker thread): ~500 windows of 8 cells, ~110 of 16,
 # small enough to stay in cache (measured: 4096 windows per call were 2x slower for w = 16)
@@ -114,7 +112,7 @@ class CostModel:
         if missing:
             raise ModelError(f"model {self.name!r} needs map layer(s) {', '.join(missing)}; "
                              f"the map has {', '.join(terrain.channels)}")
-        if abs(terrain.resolution - self.resolution) > RESOLUTION_TOLERANCE * self.resolution:
+        if not same_grid(terrain.resolution, self.resolution):
             raise ModelError(f"map resolution {terrain.resolution:g} m does not fit model {self.name!r}, "
                              f"trained at {self.resolution:g} m per cell (resample the map)")
 
@@ -177,6 +175,11 @@ class CostModel:
         """Networks in the model: the ensemble's size (``costmodel.model.ensemble``), 1 for a single model."""
         return len(self.network.members) if isinstance(self.network, EnsembleNet) else 1
 
+    @property
+    def layer_names(self) -> tuple[str, ...]:
+        """The layers of the model's costmaps: ``"mean"`` (the cost), and an ensemble's ``"sigma"``."""
+        return ("mean", "sigma") if self.members > 1 else ("mean",)
+
     def costmap(self, terrain: TerrainMap, *, heading: str | int = "min", layer: str = "mean",
                 headings: int | None = None, device: str | None = None) -> np.ndarray:
         """Cost of every cell, float32, NaN where it cannot be scored; the whole map at once.
@@ -189,23 +192,20 @@ class CostModel:
         ``costmodel.model.ensemble.sigma``; with ``"min"``, the σ of each cell's least-cost bin).
         ``headings``: K (default the card's ``headings``; a map-frame model has only 1).
         ``device``: a torch device such as ``"cuda"`` (default the CPU)."""
-        if layer not in ("mean", "sigma") or (layer == "sigma" and self.members == 1):
-            raise no_layer(layer, self.name)
-        selected = self._selected(terrain, heading, headings, device, sigma=layer == "sigma")
-        index = 1 if layer == "sigma" else 0
-        return selected[:, index] if heading == "all" else selected[index]
+        return self.costmap_layers(terrain, heading=heading, layers=(layer,), headings=headings, device=device)[layer]
 
-    def costmap_layers(self, terrain: TerrainMap, *, heading: str | int = "min", headings: int | None = None,
-                       device: str | None = None, sigma: bool = True) -> dict:
-        """``{"mean": ..., "sigma": ...}`` of :meth:`costmap` from one pass (``"sigma"`` None for a
-        single model, absent without ``sigma``)."""
-        with_sigma = sigma and self.members > 1
+    def costmap_layers(self, terrain: TerrainMap, *, heading: str | int = "min", layers: Sequence[str] | None = None,
+                       headings: int | None = None, device: str | None = None) -> dict[str, np.ndarray]:
+        """The ``layers`` of :meth:`costmap` (default :attr:`layer_names`: the mean, and an
+        ensemble's σ) from one pass of the networks, by name."""
+        names = self.layer_names if layers is None else tuple(layers)
+        for name in names:
+            if name not in self.layer_names:
+                raise no_layer(name, self.name)
+        with_sigma = "sigma" in names
         selected = self._selected(terrain, heading, headings, device, sigma=with_sigma)
-        layers = selected[:, 0] if heading == "all" else selected[0]
-        found = {"mean": layers}
-        if sigma:
-            found["sigma"] = (selected[:, 1] if heading == "all" else selected[1]) if with_sigma else None
-        return found
+        index = {"mean": 0, "sigma": 1}
+        return {name: selected[:, index[name]] if heading == "all" else selected[index[name]] for name in names}
 
     def _selected(self, terrain: TerrainMap, heading: str | int, headings: int | None, device: str | None,
                   sigma: bool) -> np.ndarray:

@@ -44,6 +44,7 @@ from __future__ import annotations
 
 import copy
 import math
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 
 import numpy as np
@@ -51,6 +52,7 @@ from scipy import ndimage
 
 from costmodel.core.costs import C_MAX
 from costmodel.core.errors import ModelError
+from costmodel.core.resample import same_grid
 from costmodel.core.robots import RobotProfile, get_robot
 from costmodel.core.terrain_map import ELEVATION, TerrainMap
 
@@ -59,7 +61,6 @@ GEOMETRIC = "builtin:geometric"
 ELONGATED = 1.25                 # length / width from which a footprint is heading-aware
 DEFAULT_HEADINGS = 16
 MAX_UNKNOWN_FRACTION = 0.25
-RESOLUTION_TOLERANCE = 1e-3
 
 
 @dataclass(frozen=True)
@@ -141,6 +142,11 @@ class GeometricModel:
         return MAX_UNKNOWN_FRACTION
 
     @property
+    def layer_names(self) -> tuple[str, ...]:
+        """The layers of its costmaps: the cost (``"mean"``) alone, the model has no uncertainty."""
+        return ("mean",)
+
+    @property
     def card(self) -> dict:
         """What the model is, in the shape of a model card's main fields."""
         return copy.deepcopy({
@@ -156,7 +162,7 @@ class GeometricModel:
         """Raise ModelError when the map has no elevation or another resolution."""
         if ELEVATION not in terrain.layers:
             raise ModelError(f"{GEOMETRIC} needs an {ELEVATION!r} layer; the map has {', '.join(terrain.channels)}")
-        if abs(terrain.resolution - self.resolution) > RESOLUTION_TOLERANCE * self.resolution:
+        if not same_grid(terrain.resolution, self.resolution):
             raise ModelError(f"map resolution {terrain.resolution:g} m does not fit {GEOMETRIC} for "
                              f"{self.robot} ({self.resolution:g} m per cell; resample the map)")
 
@@ -167,8 +173,7 @@ class GeometricModel:
         costmap is the same for every heading: ``all`` gives ``[H, W]``). ``layer="sigma"`` is
         refused: the model has no uncertainty. ``device`` is accepted and ignored (NumPy)."""
         self.check_map(terrain)
-        if layer != "mean":
-            raise ModelError(f"{GEOMETRIC} has no {layer!r} layer (it has no uncertainty): layer must be 'mean'")
+        _check_layer(layer)
         costs = geometric_costs(terrain.layer(ELEVATION), terrain.resolution, self._profile, self.limits,
                                 self.headings)
         if costs.ndim == 2 or heading == "all":
@@ -179,6 +184,20 @@ class GeometricModel:
         if isinstance(heading, bool) or not isinstance(heading, (int, np.integer)) or not 0 <= heading < costs.shape[0]:
             raise ModelError(f"heading must be 'min', 'all' or a bin index 0..{costs.shape[0] - 1}, got {heading!r}")
         return costs[int(heading)]
+
+    def costmap_layers(self, terrain: TerrainMap, *, heading: str | int = "min", layers: Sequence[str] | None = None,
+                       device: str | None = None) -> dict[str, np.ndarray]:
+        """:meth:`costmap` as ``{"mean": ...}``, the interface ``costmodel.model.costmaps.score``
+        takes (``layers`` other than ``("mean",)`` are refused as :meth:`costmap` refuses them)."""
+        self.check_map(terrain)
+        for name in self.layer_names if layers is None else layers:
+            _check_layer(name)
+        return {"mean": self.costmap(terrain, heading=heading, device=device)}
+
+
+def _check_layer(layer: str) -> None:
+    if layer != "mean":
+        raise ModelError(f"{GEOMETRIC} has no {layer!r} layer (it has no uncertainty): layer must be 'mean'")
 
 
 def geometric_costs(elevation: np.ndarray, resolution: float, profile: RobotProfile, limits: Limits,

@@ -49,10 +49,10 @@ import torch
 from torch import nn
 
 from costmodel.core.errors import ModelError
+from costmodel.core.robots import MIN_WINDOW
 from costmodel.core.run import C_MAX
 
 ARCHITECTURE_ID = "terrex-cnn-v1"
-MIN_WINDOW = 6
 # Bounds on what a model card may declare (docs/model.md), checked before any network is
 # built: at the bounds the network holds ~6 M parameters (24 MB) and a window 128² cells.
 MAX_WINDOW = 128

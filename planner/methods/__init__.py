@@ -26,7 +26,8 @@ from planner.path import PlannedPath
 
 @dataclass(frozen=True)
 class SearchOptions:
-    """The options :func:`planner.plan` passes on to a method, already checked.
+    """What a method's search takes of the plan's options (:class:`planner.options.PlanOptions`),
+    already checked.
 
     ``connectivity`` 4 or 8 and ``corner_cutting`` apply to grid moves; ``time_limit`` seconds
     (None: the method's own default, none for the grid methods); ``seed`` a non-negative int or

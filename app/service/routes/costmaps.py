@@ -35,9 +35,9 @@ def heading_of(text: str) -> str | int:
 def _post(ctx: Context, body: bytes) -> dict:
     request = parse_json(CostmapIn, body)
     map_id = workflow.map_id_of(ctx, request.map_id, request.map)
-    info = workflow.costmap_for(ctx, map_id, workflow.scoring_ref(ctx, request.robot, request.model),
-                                resample_back=request.resample_back, heading=request.heading)
-    return CostmapOut.model_validate(info).model_dump(mode="json")
+    info, cached = workflow.costmap_for(ctx, map_id, workflow.scoring_ref(ctx, request.robot, request.model),
+                                        resample_back=request.resample_back, heading=request.heading)
+    return workflow.describe(ctx, info, cached, request.heading).model_dump(mode="json")
 
 
 @router.post("", response_model=CostmapOut, status_code=201, openapi_extra=json_body_schema(CostmapIn),
@@ -80,8 +80,7 @@ async def get_costmap(request: Request, costmap_id: str = CostmapId, format: For
         raise TerrexError(f"lethal ({lethal}) must be greater than free ({free})")
     selection = heading_of(heading)
     info = await ctx.work.run(request, ctx.store.get_costmap, costmap_id)
-    description = CostmapOut.model_validate(await ctx.work.run(request, workflow.describe, ctx, info, True,
-                                                               selection)).model_dump(mode="json")
+    description = (await ctx.work.run(request, workflow.describe, ctx, info, True, selection)).model_dump(mode="json")
     if format is None:
         workflow.check_heading(info, selection)
         return JSONResponse(description)
@@ -95,7 +94,8 @@ async def get_costmap(request: Request, costmap_id: str = CostmapId, format: For
         return Response(costmap_formats.npy_bytes(values), media_type="application/x-npy",
                         headers={"Content-Disposition": f'attachment; filename="{costmap_id}{suffix}.npy"'})
     if format.value == "png":
-        png, rendered = await ctx.work.run(request, ctx.scorer.png, info, layer.value, selection)
+        png, rendered = await ctx.work.run(
+            request, lambda: ctx.scorer.png(info, workflow.costmap_grid(ctx, info), layer.value, selection))
         if rendered:
             ctx.metrics.png_renders.inc()
         return Response(png, media_type="image/png")

@@ -18,12 +18,13 @@ from app.refs import BuiltinRef, ModelRef, is_builtin, parse_builtin
 from app.service import costmap_formats
 from app.service.context import Context
 from app.service.map_payloads import native_map
-from app.service.schemas import MapIn
-from app.store import CostmapRecord, MapRecord
+from app.service.schemas import CostmapOut, MapIn
+from app.store import CostmapRecord
 from costmodel import TerrainMap
 from costmodel.core.budget import BudgetError, check_output_values
 from costmodel.core.errors import TerrexError
 from costmodel.io.ros_outputs import COSTMAP_FORMATS, SIGMA_LAYER_FORMATS
+from planner.geometry import GridGeometry
 
 FORMATS = ("json", "npy", "png", *COSTMAP_FORMATS, "mcap")
 ALL_HEADINGS = ("npy",)                               # formats that hold [K, H, W]
@@ -67,30 +68,35 @@ def check_heading(info: CostmapRecord, heading: str | int) -> None:
         raise TerrexError(f"heading {heading}: costmap {info.id} has {count} heading bin(s) ({kind})")
 
 
-def describe(ctx: Context, info: CostmapRecord, cached: bool, heading: str | int = "min") -> dict:
+def costmap_grid(ctx: Context, info: CostmapRecord) -> GridGeometry:
+    """The grid a costmap lies on: its record's (a resampled map's costmap is on the model's
+    grid); a record from before resampling has none, and lies on its map's."""
+    if info.resolution is not None:
+        return GridGeometry(info.resolution, *info.origin, frame=info.frame)
+    terrain = ctx.store.get_map(info.map_id)
+    return GridGeometry(terrain.resolution, *terrain.origin, frame=terrain.frame)
+
+
+def describe(ctx: Context, info: CostmapRecord, cached: bool, heading: str | int = "min") -> CostmapOut:
     """A costmap's description: cache record, grid geometry, links to its formats (at
     ``heading``)."""
-    geometry = ctx.store.get_map(info.map_id)
+    grid = costmap_grid(ctx, info)
     link = f"/v1/costmaps/{info.id}"
     at = "" if heading == "min" else f"&heading={heading}"
     formats = ALL_HEADINGS if heading == "all" else FORMATS
-    return {**info.to_dict(), **geometry_of(info, geometry), "heading": heading, "cached": cached,
-            "links": {"self": link, **{fmt: f"{link}?format={fmt}{at}" for fmt in formats}}}
-
-
-def geometry_of(info: CostmapRecord, terrain: MapRecord) -> dict:
-    """The grid a costmap lies on: its own record's (a resampled map's costmap is on the
-    model's grid), else its map's (records from before resampling)."""
-    return {key: getattr(terrain, key) if getattr(info, key) is None else getattr(info, key)
-            for key in ("resolution", "origin", "frame")}
+    return CostmapOut.model_validate({
+        **info.to_dict(), "resolution": grid.resolution, "origin": [grid.origin_x, grid.origin_y],
+        "frame": grid.frame, "heading": heading, "cached": cached,
+        "links": {"self": link, **{fmt: f"{link}?format={fmt}{at}" for fmt in formats}}})
 
 
 def costmap_for(ctx: Context, map_id: str, ref: ModelRef | BuiltinRef, *, resample_back: bool = False,
-                heading: str | int = "min") -> dict:
-    """The description of map ``map_id`` scored by ``ref``, computing it when not cached."""
+                heading: str | int = "min") -> tuple[CostmapRecord, bool]:
+    """(record, cached) of map ``map_id`` scored by ``ref``, computing it when not cached; a 422
+    for a ``heading`` bin it does not have."""
     info, cached = ctx.scorer.costmap(map_id, ref, resample_back=resample_back)
     check_heading(info, heading)
-    return describe(ctx, info, cached, heading)
+    return info, cached
 
 
 def grid_of(ctx: Context, info: CostmapRecord) -> TerrainMap:
@@ -150,7 +156,7 @@ def output(ctx: Context, info: CostmapRecord, description: dict, fmt: str, *, la
                       "application/json")
     if fmt == "occupancy_grid":
         _check_size(costs.size, info, fmt)
-        return Output(costmap_formats.json_with_data(costmap_formats.occupancy_head(costs, description),
+        return Output(costmap_formats.json_with_data(costmap_formats.occupancy_head(costs, costmap_grid(ctx, info)),
                                                      costmap_formats.occupancy_pieces(costs, free, lethal)),
                       "application/json")
     sigma = ctx.scorer.selected(info, "sigma", heading) if "sigma" in info.layers else None

@@ -1,6 +1,7 @@
 """The planning workflow: the costmaps a plan request names (computed now when not cached),
 what each plan reads of them, and the grid plans' answer; OMPL plans are answered from the
-same targets in the OMPL pool (:func:`app.service.plan_answers.answer_from_files`).
+same targets in the OMPL pool (:func:`app.service.plan_answers.answer_from_files`), which gets
+the request's typed :class:`~app.service.plan_answers.PlanQuery`.
 
 A costmap with K > 1 heading bins is planned on as ``[K, H, W]`` (each move costs the bin of
 its direction, ``planner.plan``); ``risk`` κ > 0 plans on mean + κ·σ and needs a costmap with a
@@ -10,54 +11,58 @@ its direction, ``planner.plan``); ``risk`` κ > 0 plans on mean + κ·σ and nee
 from __future__ import annotations
 
 from app.service.context import Context
-from app.service.plan_answers import Loaded, Target, answer
+from app.service.plan_answers import Loaded, PlanQuery, Target, answer, query_of
 from app.service.schemas import PlanIn
-from app.service.workflows.costmaps import costmap_for, describe, map_id_of, scoring_ref
+from app.service.workflows.costmaps import costmap_for, costmap_grid, map_id_of, scoring_ref
+from app.store import CostmapRecord
 from costmodel.core.errors import TerrexError
 from planner.methods import get_method, oriented_method_names
 
 
-def target_of(ctx: Context, costmap: dict, robot: str | None, body: PlanIn) -> Target:
+def target_of(ctx: Context, costmap: CostmapRecord, robot: str | None, query: PlanQuery) -> Target:
     """What a plan on ``costmap`` reads: its heading bins when it has several, its σ for a
     risk; a 422 for a plan the costmap cannot take."""
-    oriented = costmap["headings"] > 1
-    if oriented and not get_method(body.method).oriented:
-        raise TerrexError(f"method {body.method} takes an unoriented costmap, and costmap "
-                          f"{costmap['id']} of {costmap['model']} has {costmap['headings']} heading bins (their "
+    options = query.options
+    oriented = costmap.headings > 1
+    if oriented and not get_method(options.method).oriented:
+        raise TerrexError(f"method {options.method} takes an unoriented costmap, and costmap "
+                          f"{costmap.id} of {costmap.model} has {costmap.headings} heading bins (their "
                           f"state has no heading): plan it with {' or '.join(oriented_method_names())}")
     sigma = None
-    if body.risk > 0:
-        if "sigma" not in costmap["layers"]:
-            raise TerrexError(f"risk {body.risk:g} needs σ, and costmap {costmap['id']} of model {costmap['model']} "
+    if options.risk > 0:
+        if "sigma" not in costmap.layers:
+            raise TerrexError(f"risk {options.risk:g} needs σ, and costmap {costmap.id} of model {costmap.model} "
                               f"has none (a single network: σ comes from an ensemble, jobs' ensemble >= 2); "
                               f"give risk 0")
-        sigma = str(ctx.store.costmap_path(costmap["id"], "sigma", oriented=oriented))
-    return Target(costmap, str(ctx.store.costmap_path(costmap["id"], oriented=oriented)), sigma, robot, oriented)
+        sigma = str(ctx.store.costmap_path(costmap.id, "sigma", oriented=oriented))
+    return Target(costmap, costmap_grid(ctx, costmap), str(ctx.store.costmap_path(costmap.id, oriented=oriented)),
+                  sigma, robot, oriented)
 
 
-def targets_of(ctx: Context, body: PlanIn) -> list[Target]:
+def targets_of(ctx: Context, body: PlanIn, query: PlanQuery) -> list[Target]:
     """The costmaps a request plans on (computed now if not cached), with the robot each
     answer names."""
     if body.costmap_id is not None:
-        return [target_of(ctx, describe(ctx, ctx.store.get_costmap(body.costmap_id), True), None, body)]
+        return [target_of(ctx, ctx.store.get_costmap(body.costmap_id), None, query)]
     map_id = map_id_of(ctx, body.map_id, body.map)
     robots = body.robots if body.robots is not None else [body.robot]
-    return [target_of(ctx, costmap_for(ctx, map_id, scoring_ref(ctx, robot, body.model)), robot, body)
+    return [target_of(ctx, costmap_for(ctx, map_id, scoring_ref(ctx, robot, body.model))[0], robot, query)
             for robot in robots]
 
 
-def plan_or_prepare(ctx: Context, body: PlanIn, fmt: str | None) -> bytes | tuple[str, list[Target]]:
+def plan_or_prepare(ctx: Context, body: PlanIn, fmt: str | None) -> bytes | tuple[PlanQuery, list[Target]]:
     """A grid plan's answer; for an OMPL plan, what its worker process needs."""
     if fmt is not None and body.robots is not None:
         raise TerrexError(f"format={fmt} is one nav_msgs/Path: plan one robot (robot), not robots")
-    targets = targets_of(ctx, body)
-    if get_method(body.method).continuous:     # an anytime search: in the OMPL worker processes
-        return body.model_dump_json(), targets
-    return answer(body, [load(ctx, target) for target in targets], fmt)
+    query = query_of(body)
+    targets = targets_of(ctx, body, query)
+    if get_method(query.options.method).continuous:     # an anytime search: in the OMPL worker processes
+        return query, targets
+    return answer(query, [load(ctx, target) for target in targets], fmt)
 
 
 def load(ctx: Context, target: Target) -> Loaded:
     """A target's values from the scorer's caches."""
-    costmap_id, oriented = target.costmap["id"], target.oriented
+    costmap_id, oriented = target.costmap.id, target.oriented
     sigma = ctx.scorer.array(costmap_id, "sigma", oriented=oriented) if target.sigma_path is not None else None
     return Loaded(target, ctx.scorer.array(costmap_id, oriented=oriented), sigma)

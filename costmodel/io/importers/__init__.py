@@ -16,6 +16,7 @@ import numpy as np
 
 from costmodel.core.budget import check_input_values
 from costmodel.core.errors import FormatError, TerrexError
+from costmodel.core.resample import same_grid
 from costmodel.io.importers.binning import bin_max, resample_max
 from costmodel.io.importers.gridmap import gridmap_from_bag, gridmap_from_json, is_gridmap_message
 from costmodel.io.importers.heightmap import heightmap_from_png
@@ -90,7 +91,7 @@ def _import(path: Path, kind: str, resolution: float | None, height_scale: float
     else:
         from costmodel.io.h5files import read_map
         terrain = read_map(path)
-    if resolution is not None and abs(resolution - terrain.resolution) > 1e-9 * terrain.resolution:
+    if resolution is not None and not same_grid(resolution, terrain.resolution):
         terrain = resample_max(terrain, resolution)
     return terrain
 

@@ -42,7 +42,7 @@ from costmodel.core.budget import check_map_cells
 from costmodel.core.costs import C_MAX, compute_costs, frame_speed
 from costmodel.core.errors import FormatError, TerrexError
 from costmodel.io.importers.gridmap import gridmap_from_json, message_to_dict
-from costmodel.core.resample import SAME_RESOLUTION, resample, same_resolution
+from costmodel.core.resample import resample, same_grid
 from costmodel.core.robots import RobotProfile
 from costmodel.io.rosbag import types
 from costmodel.io.rosbag.clouds import CloudAccumulator, cloud_points
@@ -133,7 +133,7 @@ def import_bag(path: str | os.PathLike, robot: RobotProfile, *, odom: str | None
             terrain = _gridmap(reader, map_topic, resolution, progress)
         elif terrain is None:
             terrain = _clouds(reader, cloud, signals, resolution, ignore_frames, progress)
-        elif not same_resolution(terrain.resolution, resolution, SAME_RESOLUTION):
+        elif not same_grid(terrain.resolution, resolution):
             terrain = resample(terrain, resolution)
     used = {"trajectory": odom or f"tf:{tf[0]}->{tf[1]}", "cmd": cmd, "imu": imu if signals.imu else None,
             "map": map_topic, "cloud": cloud}
@@ -262,7 +262,7 @@ def _gridmap(reader: Any, topic: str, resolution: float, progress: Progress | No
         terrain = gridmap_from_json(message)
     except TerrexError as exc:
         raise type(exc)(f"{topic}: {exc}") from None
-    if same_resolution(terrain.resolution, resolution, SAME_RESOLUTION):
+    if same_grid(terrain.resolution, resolution):
         return terrain
     return resample(terrain, resolution)
 

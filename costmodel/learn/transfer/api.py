@@ -5,11 +5,12 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 
 from costmodel.core.errors import TerrexError
-from costmodel.model.cost_model import CostModel
-from costmodel.learn.parallel import training_map
 from costmodel.core.resample import runs_at_resolution
-from costmodel.core.robots import get_robot
+from costmodel.core.robots import RobotProfile, robot_profile
 from costmodel.core.run import Run
+from costmodel.learn.cards import final_entry
+from costmodel.learn.parallel import training_map
+from costmodel.model.cost_model import CostModel
 from costmodel.learn.transfer.folds import DEFAULT_FOLDS, fold_splits
 from costmodel.learn.transfer.selection import choose, with_auto_record
 from costmodel.learn.transfer.split import student_split
@@ -40,14 +41,15 @@ def auto_stages(folds: int = DEFAULT_FOLDS) -> list[str]:
             + [f"fold{k}:{name}" for k in range(1, folds) for name in (DIRECT, "best")])
 
 
-def transfer(teacher: CostModel, runs: list[Run], *, robot: str, cost: str, channels: list[str] | None = None,
+def transfer(teacher: CostModel, runs: list[Run], *, robot: str | RobotProfile, cost: str, channels: list[str] | None = None,
              frozen: int | str = AUTO, epochs: int = 300, seed: int = 0, progress: Progress | None = None,
              folds: int = DEFAULT_FOLDS, **options) -> CostModel:
-    """The teacher's model transferred to ``robot``'s ``runs`` for cost method ``cost``.
+    """The teacher's model transferred to ``robot``'s ``runs`` for cost method ``cost``
+    (``robot``: a built-in robot's name or a custom robot's profile).
 
     ``channels``: the student's map layers (default: the robot's); the window is the
     student's (``options["window"]`` or the robot's). Every training uses the recipe of
-    ``costmodel.train`` (:data:`costmodel.learn.training.DEFAULT_RECIPE`: MSE, AdamW, early stopping
+    ``costmodel.train`` (:data:`costmodel.learn.recipe.DEFAULT_RECIPE`: MSE, AdamW, early stopping
     on held-out runs with best-epoch restore, augmentation, shrinkage toward the constant;
     ``options`` override it), on the fit runs of :func:`~costmodel.learn.transfer.split.student_split`
     (held-out terrain; a held-out stretch of a single run), ``epochs`` at most.
@@ -64,11 +66,12 @@ def transfer(teacher: CostModel, runs: list[Run], *, robot: str, cost: str, chan
     :data:`~costmodel.learn.transfer.variants.TRANSFER_OPTIONS`.
     """
     frozen = check_frozen(frozen)
+    profile = robot_profile(robot)
     # student runs at another resolution than the robot's are resampled to it (costmodel.core.resample)
-    runs = list(runs_at_resolution(runs, get_robot(robot).resolution))
-    student = make_student(teacher, runs, robot=robot, cost=cost, channels=channels, epochs=epochs, seed=seed,
+    runs = list(runs_at_resolution(runs, profile.resolution))
+    student = make_student(teacher, runs, robot=profile, cost=cost, channels=channels, epochs=epochs, seed=seed,
                            options=options)
-    name = student.opts["name"] or f"{robot}-{cost}-from-{teacher.name}"
+    name = student.opts["name"] or f"{profile.name}-{cost}-from-{teacher.name}"
     fit_runs, val_runs, how = student_split(runs, student.opts["val_fraction"], seed)
     if frozen != AUTO:
         stage = variant_name(frozen)
@@ -112,13 +115,6 @@ def _train_candidate(shared: tuple, item: tuple[int, str]) -> CostModel:
     fit_runs, val_runs, _ = splits[k]
     report = (lambda entry: progress(f"fold{k}:{candidate}", entry)) if progress else None
     return train_variant(teacher, student, candidate, fit_runs, val_runs, report, name)
-
-
-def final_entry(model: CostModel) -> dict:
-    """The last epoch's progress dict of a trained model (from its card's learning curve)."""
-    curve = model.card["learning_curve"]
-    return {"epoch": curve["epoch"][-1], "epochs": model.card["training"]["epochs"],
-            **{key: curve[key][-1] for key in ("loss", "val_loss", "val_rmse")}}
 
 
 def _stage_reporter(progress: Progress | None, stages: list[str], epochs: int) -> Callable[[str, dict], None] | None:

@@ -10,7 +10,7 @@ import torch
 
 from costmodel.model.network import CostNet
 from costmodel.model.samples import SampleSet
-from costmodel.learn.training import as_tensor
+from costmodel.learn.metrics import as_tensor
 
 
 def loss_optimal_shift(raw_log_costs: np.ndarray, measured: np.ndarray, adjust: Callable[[np.ndarray], np.ndarray],

@@ -16,7 +16,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from costmodel.core.run import Run
-from costmodel.learn.training import terrain_of
+from costmodel.learn.splits import terrain_of
 from costmodel.learn.transfer.split import chunk_run, student_split
 
 DEFAULT_FOLDS = 3
@@ -25,7 +25,7 @@ DEFAULT_FOLDS = 3
 def fold_count(terrains: Sequence[str], val_fraction: float, folds: int = DEFAULT_FOLDS) -> int:
     """How many folds :func:`fold_splits` makes of runs on ``terrains`` (one name per run):
     1 without validation; for one run, up to its ``round(1/val_fraction)`` chunks; else as
-    many disjoint held-out sets of ``costmodel.learn.training.validation_split``'s size as the
+    many disjoint held-out sets of ``costmodel.learn.splits.validation_split``'s size as the
     runs' terrains (their runs, when all share one) hold."""
     if len(terrains) == 1:
         return min(folds, max(2, round(1.0 / val_fraction))) if val_fraction > 0 else 1
@@ -53,7 +53,7 @@ def fold_splits(runs: Sequence[Run], val_fraction: float, seed: int,
             found.append(([p for i, p in enumerate(pieces) if i != held], [pieces[held]],
                           f"chunk {held + 1} of {len(pieces)} of the one run"))
         return found
-    # the grouping and order of costmodel.learn.training.validation_split, sliced further
+    # the grouping and order of costmodel.learn.splits.validation_split, sliced further
     terrains = list(dict.fromkeys(terrain_of(run) for run in runs))
     keys = [terrain_of(run) for run in runs] if len(terrains) >= 2 else list(range(len(runs)))
     groups = list(dict.fromkeys(keys))

@@ -32,7 +32,7 @@ from costmodel.core.errors import TerrexError
 from costmodel.model.cost_model import CostModel
 from costmodel.core.run import POSE_RATE_HZ, Run
 from costmodel.model.samples import extract_samples
-from costmodel.learn.training import mape, rmse
+from costmodel.learn.metrics import mape, rmse
 from costmodel.learn.transfer.student_network import teacher_reference
 from costmodel.learn.transfer.variants import DIRECT, Student
 

@@ -9,7 +9,7 @@ import numpy as np
 
 from costmodel.core.errors import TerrexError
 from costmodel.core.run import Run, Trajectory
-from costmodel.learn.training import validation_split
+from costmodel.learn.splits import validation_split
 
 
 def chunk_run(run: Run, chunks: int) -> list[Run]:
@@ -33,7 +33,7 @@ def student_split(runs: Sequence[Run], val_fraction: float, seed: int) -> tuple[
     """``(fit runs, validation runs, how)`` of the student's ``runs``, the same for every
     candidate (direct, T0, T4, T8) so that they are compared on equal terms.
 
-    Several runs: :func:`costmodel.learn.training.validation_split` — ``round(val_fraction · n)``
+    Several runs: :func:`costmodel.learn.splits.validation_split` — ``round(val_fraction · n)``
     of the runs' terrains (at least one) held out whole, drawn with ``seed``. One run: its
     last ``1/round(1/val_fraction)`` of time (the last of that many contiguous chunks) is the
     validation run, so early stopping, the fall-back toward the constant and the automatic

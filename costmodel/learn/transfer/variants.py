@@ -8,21 +8,27 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
-from costmodel.model.artifact import make_card
 from costmodel.core.errors import TerrexError
-from costmodel.model.features import DEFAULT_SCALES, feature_channels
-from costmodel.model.cost_model import RESOLUTION_TOLERANCE, CostModel
+from costmodel.core.resample import same_grid
+from costmodel.core.robots import RobotProfile, robot_profile
 from costmodel.core.run import Run
+from costmodel.learn.cards import card_datasets, card_metrics
+from costmodel.learn.fallback import fall_back
+from costmodel.learn.fit import best_epoch, fit, learning_curve
+from costmodel.learn.recipe import TRAIN_OPTIONS
+from costmodel.learn.splits import check_runs, common_c_max
+from costmodel.learn.training import resolve_augmentation, resolve_recipe, train
+from costmodel.model.artifact import make_card
+from costmodel.model.cost_model import CostModel
+from costmodel.model.features import DEFAULT_SCALES, feature_channels
 from costmodel.model.samples import SampleSet, extract_samples
-from costmodel.learn.training import (TRAIN_OPTIONS, card_datasets, card_metrics, check_runs, common_c_max, fall_back, fit,
-                                learning_curve, best_epoch, resolve_augmentation, resolve_recipe, train)
 from costmodel.learn.transfer.calibration import calibrate_output
 from costmodel.learn.transfer.student_network import student_network, teacher_reference
 
 Progress = Callable[[dict], None]
 FROZEN_CHOICES = (0, 4, 8)
 DIRECT = "direct"
-# The training recipe every candidate shares (costmodel.learn.training.DEFAULT_RECIPE's fields), and
+# The training recipe every candidate shares (costmodel.learn.recipe.DEFAULT_RECIPE's fields), and
 # the rule of the automatic choice (costmodel.learn.transfer.selection).
 RECIPE_KEYS = ("lr", "batch_size", "weight_decay", "loss", "patience", "augmentation", "fallback", "val_fraction",
                "average_cells", "max_unknown_fraction", "window", "name")
@@ -42,10 +48,10 @@ def variant_name(frozen: int | str) -> str:
 
 @dataclass
 class Student:
-    """Everything fixed about the student: robot, cost, channels, window, the training recipe
-    (``opts``, see :data:`TRANSFER_OPTIONS`), epochs and seed (:func:`make_student`)."""
+    """Everything fixed about the student: its robot's profile, cost, channels, window, the
+    training recipe (``opts``, see :data:`TRANSFER_OPTIONS`), epochs and seed (:func:`make_student`)."""
 
-    robot: str
+    profile: RobotProfile
     cost: str
     channels: list[str]
     window: int
@@ -55,6 +61,10 @@ class Student:
     epochs: int
     seed: int
 
+    @property
+    def robot(self) -> str:
+        return self.profile.name
+
     def samples(self, runs: Sequence[Run], *, for_training: bool = True) -> SampleSet:
         return extract_samples(runs, channels=self.channels, window=self.window, cost=self.cost,
                                max_unknown_fraction=self.opts["max_unknown_fraction"],
@@ -63,19 +73,20 @@ class Student:
     @property
     def augmentation(self) -> str | None:
         """The symmetry group of the recipe's augmentation for the student's map-frame windows."""
-        return resolve_augmentation(self.opts["augmentation"], self.robot, "map")
+        return resolve_augmentation(self.opts["augmentation"], self.profile, "map")
 
     def train_options(self) -> dict:
         """``costmodel.train`` options of the direct model: the student's recipe."""
         return {key: self.opts[key] for key in RECIPE_KEYS if key not in ("window", "name", "val_fraction")}
 
 
-def make_student(teacher: CostModel | None, runs: Sequence[Run], *, robot: str, cost: str,
+def make_student(teacher: CostModel | None, runs: Sequence[Run], *, robot: str | RobotProfile, cost: str,
                  channels: Sequence[str] | None, epochs: int, seed: int, options: dict) -> Student:
     """Check the arguments of :func:`costmodel.transfer` and fix the student's description
-    (``teacher`` None: for a direct model only)."""
-    opts, channels, window = resolve_recipe(options, TRANSFER_OPTIONS, robot=robot, cost=cost, channels=channels,
-                                            what="transfer")
+    (``robot``: a built-in robot's name or a profile; ``teacher`` None: for a direct model only)."""
+    profile = robot_profile(robot)
+    opts, channels, window = resolve_recipe(options, TRANSFER_OPTIONS, profile=profile, cost=cost,
+                                            channels=channels, what="transfer")
     if not 0.5 <= opts["confidence"] < 1.0:
         raise TerrexError(f"confidence must be in [0.5, 1), got {opts['confidence']!r}")
     if isinstance(epochs, bool) or not isinstance(epochs, int) or epochs < 1:
@@ -84,8 +95,8 @@ def make_student(teacher: CostModel | None, runs: Sequence[Run], *, robot: str, 
         raise TerrexError("transfer needs at least one student run")
     if teacher is not None and teacher.window_frame != "map":
         raise TerrexError(f"teacher {teacher.name!r} has robot-frame windows; transfer supports map-frame teachers only")
-    resolution = check_runs(runs, robot, "student")
-    if teacher is not None and abs(resolution - teacher.resolution) > RESOLUTION_TOLERANCE * teacher.resolution:
+    resolution = check_runs(runs, profile.name, "student")
+    if teacher is not None and not same_grid(resolution, teacher.resolution):
         raise TerrexError(f"the student's maps have {resolution:g} m cells, the teacher {teacher.name!r} was trained "
                           f"on {teacher.resolution:g} m cells; resample the runs to the teacher's grid")
     for run in runs:
@@ -95,7 +106,7 @@ def make_student(teacher: CostModel | None, runs: Sequence[Run], *, robot: str, 
                               f"(it has {', '.join(run.map.channels)}); pass --channels to choose others")
     teacher_scales = teacher.scales if teacher is not None else {}
     scales = {name: teacher_scales.get(name, DEFAULT_SCALES.get(name, 1.0)) for name in channels if name != "elevation"}
-    return Student(robot=robot, cost=cost, channels=channels, window=window, resolution=resolution, scales=scales,
+    return Student(profile=profile, cost=cost, channels=channels, window=window, resolution=resolution, scales=scales,
                    opts=opts, epochs=epochs, seed=seed)
 
 
@@ -147,7 +158,7 @@ def _train_direct(student: Student, runs: list[Run], val_runs: list[Run], progre
                   name: str) -> CostModel:
     """The student's model trained directly (``costmodel.train``) with the same recipe, on the
     same fit and validation runs, in the map frame like the transferred variants."""
-    return train(runs, robot=student.robot, cost=student.cost, channels=student.channels, epochs=student.epochs,
+    return train(runs, robot=student.profile, cost=student.cost, channels=student.channels, epochs=student.epochs,
                  seed=student.seed, val_runs=list(val_runs), progress=progress, window=student.window, name=name,
                  window_frame="map", **student.train_options())
 

@@ -1,0 +1,30 @@
+"""The session (login) and health bodies."""
+
+from __future__ import annotations
+
+from typing import Annotated, Any, Literal
+
+from pydantic import BaseModel, Field
+
+from app.service.schemas.common import Strict
+
+
+class SessionIn(Strict):
+    """A login: the service's token, exchanged for a session cookie."""
+
+    token: Annotated[str, Field(min_length=1, max_length=4096)]
+
+
+class SessionOut(BaseModel):
+    token_required: bool = Field(description="the service has a token: /v1 needs it or a session")
+    authenticated: bool = Field(description="this request may use /v1 (always true without a token)")
+
+
+class Live(BaseModel):
+    status: Literal["live"]
+
+
+class Ready(BaseModel):
+    ready: bool
+    seeding: dict[str, Any]
+    jobs: dict[str, int]

@@ -1,0 +1,70 @@
+"""The recipe's fall-back toward the constant: when the validation terrains say the network is
+no better than predicting the training mean everywhere, the network becomes that constant or
+is pulled toward it (folded into its output layer, so artifacts and costmaps do it exactly)."""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from costmodel.core.errors import TerrexError
+from costmodel.learn.metrics import as_tensor, rmse, scores
+from costmodel.learn.recipe import FALLBACKS
+from costmodel.model.network import CostNet
+from costmodel.model.samples import SampleSet
+
+SHRINK_STEP = 0.02        # the grid of shrinkage factors α: 0, 0.02, ..., 1
+
+
+def constant_network(network: CostNet, level: float) -> None:
+    """Make ``network`` predict ``level`` everywhere: the output layer's weights zero, its bias
+    the log-cost of ``level`` (the network, its card and its costmaps stay as they are)."""
+    with torch.no_grad():
+        network.body.dense2.weight.zero_()
+        network.body.dense2.bias.fill_(network.architecture.raw_log_cost(level))
+
+
+def shrink_network(network: CostNet, level: float, alpha: float) -> None:
+    """Pull ``network`` toward the constant ``level`` in log-cost: ``z → z₀ + α (z − z₀)`` with
+    ``z₀`` the log-cost of ``level`` (α = 1 keeps it, α = 0 is :func:`constant_network`),
+    folded into the output layer, so the artifact and its costmaps do it exactly."""
+    if alpha == 0:
+        constant_network(network, level)
+        return
+    z0 = network.architecture.raw_log_cost(level)
+    with torch.no_grad():
+        network.body.dense2.weight.mul_(alpha)
+        network.body.dense2.bias.mul_(alpha).add_((1.0 - alpha) * z0)
+
+
+def fall_back(network: CostNet, train_samples: SampleSet, val_samples: SampleSet | None,
+              rule: str = "constant") -> dict:
+    """The recipe's fall-back toward the constant — the training samples' mean cost, predicted
+    everywhere — decided on the validation samples. ``"constant"``: when the network's
+    validation RMSE is not below the constant's, the network becomes that constant
+    (:func:`constant_network`). ``"shrink"``: the network is pulled toward the constant by
+    the factor α of :func:`shrink_network` with the lowest validation RMSE (grid of
+    :data:`SHRINK_STEP`; the smallest of equals), α = 0 being the constant. Returns the card's
+    ``training.fallback`` record (``used``: the model is the constant)."""
+    if rule not in FALLBACKS:
+        raise TerrexError(f"unknown fall-back {rule!r} (known: {', '.join(FALLBACKS)}, or none)")
+    level = float(np.mean(train_samples.costs, dtype=np.float64))
+    if val_samples is None or len(val_samples) == 0:
+        return {"rule": rule, "used": False, "alpha": 1.0, "reason": "no validation samples", "level": level}
+    network_rmse = scores(network, val_samples)["rmse"]
+    constant_rmse = rmse(np.full(len(val_samples), level), val_samples.costs)
+    if rule == "constant":
+        alpha = 0.0 if not network_rmse < constant_rmse else 1.0
+    else:
+        network.eval()
+        with torch.inference_mode():
+            x = as_tensor(val_samples)
+            z = torch.cat([network.raw_log_cost(x[i:i + 4096]) for i in range(0, x.shape[0], 4096)]).double()
+        z0 = network.architecture.raw_log_cost(level)
+        alphas = np.round(np.arange(0.0, 1.0 + SHRINK_STEP / 2, SHRINK_STEP), 6)
+        errors = [rmse(network.architecture.adjust(z0 + a * (z - z0)).numpy(), val_samples.costs) for a in alphas]
+        alpha = float(alphas[int(np.argmin(errors))])
+    if alpha < 1.0:
+        shrink_network(network, level, alpha)
+    return {"rule": rule, "used": alpha == 0.0, "alpha": alpha, "level": level, "val_rmse_network": network_rmse,
+            "val_rmse_constant": constant_rmse, "val_rmse_kept": scores(network, val_samples)["rmse"]}

@@ -1,0 +1,147 @@
+"""The training loop: Adam(W) on MAPE (thesis Eq. 11) or MSE over window samples, with
+validation each epoch, early stopping and the window symmetries (``costmodel.learn.augment``).
+
+Determinism: for a seed, the order of batches, dropout and the augmentation draws are fixed,
+so a fit on the CPU repeats bit for bit (with the same torch build and thread count).
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+from collections.abc import Sequence
+
+import torch
+
+from costmodel.core.errors import TerrexError
+from costmodel.learn.augment import augment, check_group
+from costmodel.learn.metrics import as_tensor, mape, network_predictions, rmse
+from costmodel.learn.recipe import LOSSES, Progress
+from costmodel.model.dense import torch_threads
+from costmodel.model.network import CostNet, check_window
+from costmodel.model.samples import SampleSet
+
+
+def fit(network: CostNet, train_samples: SampleSet, val_samples: SampleSet | None = None, *, epochs: int,
+        lr: float = 1e-3, batch_size: int = 256, seed: int = 0, frozen_layers: int = 0,
+        progress: Progress | None = None, threads: int | None = 1, weight_decay: float = 0.0,
+        loss: str = "mape", patience: int | None = None, augmentation: str | None = None) -> list[dict]:
+    """Train ``network`` in place with Adam on MAPE; returns the history, one dict per epoch:
+    ``{"epoch": k (1-based), "epochs": E, "loss": mean training loss over the epoch's batches,
+    "val_loss": validation MAPE, "val_rmse": validation RMSE}`` (val keys None without
+    validation samples), also passed to ``progress`` after each epoch.
+
+    ``frozen_layers``: layers 1..l (thesis numbering, :meth:`CostNet.layer_list`) are frozen
+    for the whole fit; the adapter, when present, always trains. The samples' feature channels
+    must be the network's input channels, by name.
+
+    The defaults are the thesis's loop; :class:`Recipe` adds: ``weight_decay`` (AdamW's
+    decoupled decay; 0 is Adam), ``loss`` (``"mape"``, Eq. 11, or ``"mse"``), ``patience``
+    (with validation samples: stop after that many epochs without a lower validation RMSE and
+    restore the weights of the best epoch; the history ends at the last epoch run) and
+    ``augmentation`` (each epoch, every training window under a random element of that
+    symmetry group, ``costmodel.learn.augment``).
+
+    ``threads``: torch intra-op threads while fitting (None: torch's setting as it is). The
+    default is one: the network is small, every op of a batch ends in a thread barrier, and on
+    a machine shared with other work those barriers stall — measured on the 2-core VM under
+    load, an epoch over 20 simulated runs took 0.6 s with one thread and 1.5-30 s with two.
+    (Run several fits in parallel processes to use more cores.)
+    """
+    if list(train_samples.channels) != network.input_channels:
+        raise TerrexError(f"samples have feature channels {train_samples.channels}, "
+                          f"the network takes {network.input_channels}")
+    if val_samples is not None and list(val_samples.channels) != network.input_channels:
+        raise TerrexError(f"validation samples have feature channels {val_samples.channels}, "
+                          f"the network takes {network.input_channels}")
+    check_window(train_samples.window)
+    if isinstance(epochs, bool) or not isinstance(epochs, int) or epochs < 1:
+        raise TerrexError(f"epochs must be a positive integer, got {epochs!r}")
+    if isinstance(batch_size, bool) or not isinstance(batch_size, int) or batch_size < 2:
+        raise TerrexError(f"batch size must be an integer of at least 2, got {batch_size!r}")
+    if not (isinstance(lr, (int, float)) and math.isfinite(lr) and lr > 0):
+        raise TerrexError(f"learning rate must be a positive number, got {lr!r}")
+    if not (isinstance(weight_decay, (int, float)) and math.isfinite(weight_decay) and weight_decay >= 0):
+        raise TerrexError(f"weight decay must be a number of at least 0, got {weight_decay!r}")
+    if loss not in LOSSES:
+        raise TerrexError(f"unknown loss {loss!r} (known: {', '.join(LOSSES)})")
+    if patience is not None and (isinstance(patience, bool) or not isinstance(patience, int) or patience < 1):
+        raise TerrexError(f"patience must be a positive number of epochs or None, got {patience!r}")
+    check_group(augmentation)
+    if len(train_samples) < 2:
+        raise TerrexError(f"training needs at least 2 samples, got {len(train_samples)}")
+
+    with torch_threads(threads):
+        return _fit(network, train_samples, val_samples, epochs=epochs, lr=lr, batch_size=batch_size,
+                    seed=seed, frozen_layers=frozen_layers, progress=progress, weight_decay=weight_decay,
+                    loss=loss, patience=patience, augmentation=augmentation)
+
+
+def _loss(predicted: torch.Tensor, target: torch.Tensor, kind: str) -> torch.Tensor:
+    if kind == "mse":
+        return ((target - predicted) ** 2).mean()
+    return 100.0 * ((target - predicted).abs() / target).mean()
+
+
+def _fit(network: CostNet, train_samples: SampleSet, val_samples: SampleSet | None, *, epochs: int,
+         lr: float, batch_size: int, seed: int, frozen_layers: int, progress: Progress | None,
+         weight_decay: float, loss: str, patience: int | None, augmentation: str | None) -> list[dict]:
+    torch.manual_seed(seed)
+    shuffle = torch.Generator().manual_seed(seed)
+    mirrors = torch.Generator().manual_seed(seed + 1)
+    network.freeze_first(frozen_layers)
+    x_all, y_train = as_tensor(train_samples), torch.from_numpy(train_samples.costs)
+    has_val = val_samples is not None and len(val_samples) > 0
+    if has_val:
+        x_val = as_tensor(val_samples)
+    trainable = [p for p in network.parameters() if p.requires_grad]
+    optimizer = (torch.optim.AdamW(trainable, lr=lr, weight_decay=weight_decay) if weight_decay > 0
+                 else torch.optim.Adam(trainable, lr=lr))
+    count = len(train_samples)
+    history: list[dict] = []
+    best_rmse, best_state, since_best = math.inf, None, 0
+    for epoch in range(1, epochs + 1):
+        network.train()
+        x_train = augment(x_all, train_samples.channels, augmentation, mirrors) if augmentation else x_all
+        order = torch.randperm(count, generator=shuffle)
+        if count % batch_size == 1:
+            order = order[:-1]       # a batch of one sample has no batch statistics
+        total = 0.0
+        for start in range(0, order.shape[0], batch_size):
+            index = order[start:start + batch_size]
+            batch_loss = _loss(network(x_train[index]), y_train[index], loss)
+            optimizer.zero_grad(set_to_none=True)
+            batch_loss.backward()
+            optimizer.step()
+            total += float(batch_loss.detach()) * index.shape[0]
+        entry = {"epoch": epoch, "epochs": epochs, "loss": total / order.shape[0], "val_loss": None, "val_rmse": None}
+        if has_val:
+            predicted = network_predictions(network, x_val)
+            entry["val_loss"] = mape(predicted, val_samples.costs)
+            entry["val_rmse"] = rmse(predicted, val_samples.costs)
+        history.append(entry)
+        if progress is not None:
+            progress(dict(entry))
+        if patience is not None and has_val:
+            if entry["val_rmse"] < best_rmse:
+                best_rmse, best_state, since_best = entry["val_rmse"], copy.deepcopy(network.state_dict()), 0
+            else:
+                since_best += 1
+                if since_best >= patience:
+                    break
+    if best_state is not None:
+        network.load_state_dict(best_state)
+    network.eval()
+    return history
+
+
+def best_epoch(history: Sequence[dict]) -> int | None:
+    """The epoch with the lowest validation RMSE (the first of equals), None without validation:
+    the epoch whose weights :func:`fit` restores when it stops early."""
+    scored = [(entry["val_rmse"], entry["epoch"]) for entry in history if entry["val_rmse"] is not None]
+    return min(scored)[1] if scored else None
+
+
+def learning_curve(history: Sequence[dict]) -> dict[str, list]:
+    """A fit's history as the card's ``learning_curve``: parallel lists per key."""
+    return {key: [entry[key] for entry in history] for key in ("epoch", "loss", "val_loss", "val_rmse")}
