@@ -12,8 +12,9 @@ from costmodel.core.costs import adjust
 from costmodel.core.errors import FormatError
 from app.cli.main import main
 from costmodel.io.importers.heightmap import read_heightmap_image
-from costmodel.datasets.pioneer import (INFERRED_HEIGHT_SCALES_M, MAPPINGS, V_CMD, fit_height_scale, footprint_slopes,
-                               height_scales, import_pioneer, read_heightmap, read_run_csv, tilt_correlations)
+from costmodel.datasets.pioneer import (INFERRED_HEIGHT_SCALES_M, MAPPINGS, V_CMD, height_scales, import_pioneer,
+                                        read_heightmap, read_run_csv)
+from costmodel.datasets.pioneer_tilt import fit_height_scale, footprint_slopes, tilt_correlations
 from costmodel.core.terrain_map import TerrainMap
 
 # 4 runs on each of the 11 heightmaps: enough poses (~38,000) for a stable correlation, fast

@@ -73,7 +73,8 @@ def write_figures(data_dir: Path, run_files: list[Path], folder: Path, pattern: 
     import numpy as np
 
     from costmodel import read_run, render
-    from costmodel.datasets.pioneer import MAPPINGS, tilt_correlations, tilt_pairs
+    from costmodel.datasets.pioneer import MAPPINGS
+    from costmodel.datasets.pioneer_tilt import tilt_correlations, tilt_pairs
 
     correlations = tilt_correlations(data_dir, pattern=pattern)
     runs = [read_run(path) for path in run_files]

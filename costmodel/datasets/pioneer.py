@@ -6,9 +6,11 @@ centred on the simulation origin. The heightmap's pixels are height samples spac
 ``y = 5 - r * 10 / 512``: image row 0 is the highest y), 8-bit, ``height = grey / 255 · Z``
 m, with ``Z`` the height of a white pixel in the authors' Gazebo world of that heightmap
 (``heightmaps/height_scales.csv``; :func:`height_scales`).
-That mapping is the one the data supports: :func:`tilt_correlations` compares the body
-pitch and roll the robot measured with the slope of the heightmap under its footprint, for
-this mapping and its flips, transpositions and sign conventions (docs/pioneer.md).
+That mapping is the one the data supports: ``costmodel.datasets.pioneer_tilt`` compares the
+body pitch and roll the robot measured with the slope of the heightmap under its footprint,
+for this mapping and its flips, transpositions and sign conventions (docs/pioneer.md), and
+fits a heightmap's height from them. ``costmodel.datasets.pioneer_labels`` has the source
+paper's traversability label of each pose.
 
 A run file keeps the heightmap resampled to the maximal elevation per 0.075 m cell
 (:func:`costmodel.io.importers.resample_max`), the ``S_`` poses resampled to
@@ -27,7 +29,7 @@ from pathlib import Path
 import numpy as np
 from scipy import ndimage
 
-from costmodel.core.costs import compute_costs, tilt_deg
+from costmodel.core.costs import compute_costs
 from costmodel.core.errors import FormatError
 from costmodel.io.h5files import write_run
 from costmodel.io.importers.binning import resample_max
@@ -260,172 +262,3 @@ def import_pioneer(data_dir: str | os.PathLike, out_dir: str | os.PathLike, *, p
             continue
         written.append(write_run(out_dir / f"{csv_path.stem}.h5", run))
     return written
-
-
-# --- checking the mapping --------------------------------------------------------------------
-
-def footprint_slopes(terrain: TerrainMap, x: np.ndarray, y: np.ndarray, yaw: np.ndarray,
-                     footprint: tuple[float, float] | None = None,
-                     samples: int = 9) -> tuple[np.ndarray, np.ndarray]:
-    """Slopes (m/m) of the plane fitted to the terrain under a robot footprint at each pose.
-
-    ``footprint`` is (length, width) in metres (default: the Pioneer's); the plane is a
-    least-squares fit to ``samples × samples`` bilinear elevations on the footprint
-    rectangle, oriented by ``yaw``. Returns the rise per metre forward (along the heading)
-    and to the left. For a robot resting on that plane, ROS's ZYX angles are
-    ``pitch = -atan(forward)`` (nose down is positive) and ``roll = atan(left)``.
-    """
-    length, width = footprint or get_robot(ROBOT).footprint
-    along, across = np.meshgrid(np.linspace(-length / 2, length / 2, samples),
-                                np.linspace(-width / 2, width / 2, samples), indexing="ij")
-    along, across = along.ravel(), across.ravel()
-    cos, sin = np.cos(yaw)[:, None], np.sin(yaw)[:, None]
-    px = np.asarray(x)[:, None] + cos * along - sin * across
-    py = np.asarray(y)[:, None] + sin * along + cos * across
-    z = elevation_at(terrain, px, py)
-    return z @ along / (along @ along), z @ across / (across @ across)
-
-
-def tilt_pairs(data_dir: str | os.PathLike, *, pattern: str = "*.csv", mapping: str = "readme",
-               resolution: float | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """Predicted and measured body angles (rad) of the resting poses of ``runs/<pattern>``.
-
-    Returns two ``[2, n]`` arrays, rows (pitch, roll): the prediction from the terrain slope
-    under the footprint (:func:`footprint_slopes`, ROS signs) for heightmap ``mapping``, and
-    the CSV's measured angles. Poses tilted more than ``TIPPED_DEG`` (tipped over, no longer
-    resting on the terrain under them) are left out; so are runs shorter than
-    ``MIN_DURATION_S``. ``resolution`` None uses the full-resolution heightmap, otherwise
-    the max-resampled map that run files store.
-    """
-    return _tilt_pairs(Path(data_dir), _read_runs(Path(data_dir), pattern), mapping, resolution)
-
-
-def tilt_correlations(data_dir: str | os.PathLike, *, pattern: str = "*.csv",
-                      mappings: tuple[str, ...] = tuple(MAPPINGS),
-                      resolution: float | None = None) -> dict[str, dict[str, float]]:
-    """Pearson correlations of measured with predicted pitch and roll, per heightmap mapping.
-
-    See :func:`tilt_pairs`. A negative value means the data follow the opposite sign
-    convention. Returns ``{mapping: {"pitch", "roll", "pitch_vs_roll_column",
-    "roll_vs_pitch_column", "n"}}``; the two cross terms are for the reading in which the
-    CSV's roll and pitch columns are swapped.
-    """
-    data_dir = Path(data_dir)
-    runs = _read_runs(data_dir, pattern)
-    result: dict[str, dict[str, float]] = {}
-    for mapping in mappings:
-        predicted, measured = _tilt_pairs(data_dir, runs, mapping, resolution)
-        r = np.corrcoef(np.concatenate([predicted, measured]))
-        result[mapping] = {"pitch": float(r[0, 2]), "roll": float(r[1, 3]),
-                           "pitch_vs_roll_column": float(r[0, 3]), "roll_vs_pitch_column": float(r[1, 2]),
-                           "n": int(predicted.shape[1])}
-    return result
-
-
-def _read_runs(data_dir: Path, pattern: str) -> list[tuple[str, dict[str, np.ndarray]]]:
-    runs = []
-    for csv_path in sorted((data_dir / "runs").glob(pattern)):
-        columns = read_run_csv(csv_path)
-        if columns["t"].size >= 2 and np.ptp(columns["t"]) >= MIN_DURATION_S:
-            runs.append((area_of(csv_path), columns))
-    if not runs:
-        raise FormatError(f"{data_dir / 'runs'}: no run of at least {MIN_DURATION_S} s matches {pattern!r}")
-    return runs
-
-
-def _tilt_pairs(data_dir: Path, runs: list[tuple[str, dict[str, np.ndarray]]], mapping: str,
-                resolution: float | None) -> tuple[np.ndarray, np.ndarray]:
-    scales = height_scales(data_dir)
-    maps: dict[str, TerrainMap] = {}
-    predicted, measured = [], []
-    for area, c in runs:
-        if area not in maps:
-            terrain = read_heightmap(data_dir / "heightmaps" / f"{area}.png", scales[area]["z"], mapping)
-            maps[area] = terrain if resolution is None else resample_max(terrain, resolution)
-        forward, left = footprint_slopes(maps[area], c["x"], c["y"], c["yaw"])
-        resting = tilt_deg(c["roll"], c["pitch"]) < TIPPED_DEG
-        predicted.append(np.stack([-np.arctan(forward), np.arctan(left)])[:, resting])
-        measured.append(np.stack([c["pitch"], c["roll"]])[:, resting])
-    return np.concatenate(predicted, axis=1), np.concatenate(measured, axis=1)
-
-
-# --- a heightmap's height from the measured tilt ---------------------------------------------
-
-SCALE_CANDIDATES_M = tuple(round(0.05 * k, 2) for k in range(1, 61))   # 0.05 .. 3.0 m
-
-
-def fit_height_scale(data_dir: str | os.PathLike, area: str, *,
-                     candidates: tuple[float, ...] = SCALE_CANDIDATES_M, pattern: str | None = None) -> dict:
-    """How well each candidate height ``Z`` of heightmap ``area`` explains the body tilt its
-    runs measured: ``{"best": Z, "gain": g, "rms_deg": {Z: rms}, "n": poses}``.
-
-    A wheeled robot resting on the terrain pitches and rolls with the slope under its
-    footprint (:func:`footprint_slopes`), and that slope scales with ``Z``: the prediction for
-    height ``Z`` is ``pitch = -atan(Z · forward₁)``, ``roll = atan(Z · left₁)`` with the slopes
-    ``forward₁, left₁`` of the heightmap at ``Z`` = 1 m. ``rms_deg`` is the root mean square of
-    measured minus predicted pitch and roll (both angles pooled, degrees) over the resting
-    poses (tilt below ``TIPPED_DEG``) of the runs ``runs/<area>_*.csv`` (or ``pattern``);
-    ``best`` the candidate with the smallest; ``gain`` the least-squares factor ``g`` of
-    ``measured ≈ g · (-forward₁, left₁)`` (the height at which small tilts fit best).
-    Correlations cannot tell heights apart (they hardly change with a scale); the size of the
-    tilt can. On maps of thin obstacles (bars, rails, holes) both are biased, by a factor
-    that depends on the kind of map: docs/pioneer.md compares them with the known heights.
-    """
-    data_dir = Path(data_dir)
-    runs = _read_runs(data_dir, pattern or f"{area}_*.csv")
-    terrain = read_heightmap(data_dir / "heightmaps" / f"{area}.png", 1.0)
-    slopes, measured = [], []
-    for _, c in runs:
-        forward, left = footprint_slopes(terrain, c["x"], c["y"], c["yaw"])
-        resting = tilt_deg(c["roll"], c["pitch"]) < TIPPED_DEG
-        slopes.append(np.stack([-forward, left])[:, resting])
-        measured.append(np.stack([c["pitch"], c["roll"]])[:, resting])
-    unit, angles = np.concatenate(slopes, axis=1), np.concatenate(measured, axis=1)
-    rms = {float(z): float(np.degrees(np.sqrt(np.mean((angles - np.arctan(z * unit)) ** 2)))) for z in candidates}
-    gain = float(np.sum(unit * angles) / np.sum(unit * unit))
-    return {"best": min(rms, key=rms.get), "gain": gain, "rms_deg": rms, "n": int(unit.shape[1])}
-
-
-# --- the source paper's traversability label ------------------------------------------------
-
-LABEL_ROWS = 75          # the label looks this many CSV rows ahead (~1.9 s at the CSVs' ~25 ms rows)
-LABEL_ADVANCE_M = 0.10   # ... and calls a row traversable when the robot advanced more than this
-LABEL_TIME_S = (2.0, 18.0)   # rows outside this TIMESTAMP window are not labelled
-LABEL_MAX_ANGLE_RAD = 2.0    # nor rows with |roll| or |pitch| above this (flipped over)
-
-
-def paper_labels(columns: dict[str, np.ndarray]) -> np.ndarray:
-    """The label of Chavez-Garcia et al.'s dataset script for each CSV row (float ``[rows]``:
-    1 traversable, 0 not, NaN unlabelled).
-
-    A row is traversable when the robot's advance over the next :data:`LABEL_ROWS` rows,
-    projected on its heading at the row, exceeds :data:`LABEL_ADVANCE_M`. Rows with a
-    TIMESTAMP outside :data:`LABEL_TIME_S`, without that many rows ahead, or with |roll| or
-    |pitch| above :data:`LABEL_MAX_ANGLE_RAD` are unlabelled. ``columns``: :func:`read_run_csv`.
-    """
-    t, x, y, yaw = columns["t"], columns["x"], columns["y"], columns["yaw"]
-    labels = np.full(t.shape, np.nan)
-    n = t.size - LABEL_ROWS
-    if n <= 0:
-        return labels
-    advance = ((x[LABEL_ROWS:] - x[:n]) * np.cos(yaw[:n]) + (y[LABEL_ROWS:] - y[:n]) * np.sin(yaw[:n]))
-    keep = ((t[:n] >= LABEL_TIME_S[0]) & (t[:n] <= LABEL_TIME_S[1])
-            & (np.abs(columns["roll"][:n]) <= LABEL_MAX_ANGLE_RAD) & (np.abs(columns["pitch"][:n]) <= LABEL_MAX_ANGLE_RAD))
-    labels[:n][keep] = (advance[keep] > LABEL_ADVANCE_M).astype(float)
-    return labels
-
-
-def pose_labels(run: Run, data_dir: str | os.PathLike) -> np.ndarray:
-    """:func:`paper_labels` for each pose of an imported run (float ``[N]``): a pose takes
-    the label of the CSV row nearest in time (the run's ``t`` plus the CSV's first
-    TIMESTAMP). The CSV is ``data_dir/runs/<name>`` from the run's ``source``."""
-    name = run.source.removeprefix("chavez2018/")
-    if name == run.source:
-        raise FormatError(f"run {run.source!r} is not an imported chavez2018 run (source chavez2018/<csv name>)")
-    columns = read_run_csv(Path(data_dir) / "runs" / name)
-    t = columns["t"]
-    labels = paper_labels(columns)
-    query = run.trajectory.t + t[0]
-    right = np.clip(np.searchsorted(t, query), 1, t.size - 1)
-    nearest = np.where(np.abs(t[right - 1] - query) <= np.abs(t[right] - query), right - 1, right)
-    return labels[nearest]

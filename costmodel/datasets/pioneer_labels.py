@@ -1,0 +1,57 @@
+"""The traversability label of the source paper (Chavez-Garcia et al. 2018) for the public Pioneer
+runs: did the robot advance along its heading within a short horizon (``costmodel.datasets.pioneer``
+imports the runs)."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+
+from costmodel.core.errors import FormatError
+from costmodel.core.run import Run
+from costmodel.datasets.pioneer import read_run_csv
+
+
+LABEL_ROWS = 75          # the label looks this many CSV rows ahead (~1.9 s at the CSVs' ~25 ms rows)
+LABEL_ADVANCE_M = 0.10   # ... and calls a row traversable when the robot advanced more than this
+LABEL_TIME_S = (2.0, 18.0)   # rows outside this TIMESTAMP window are not labelled
+LABEL_MAX_ANGLE_RAD = 2.0    # nor rows with |roll| or |pitch| above this (flipped over)
+
+
+def paper_labels(columns: dict[str, np.ndarray]) -> np.ndarray:
+    """The label of Chavez-Garcia et al.'s dataset script for each CSV row (float ``[rows]``:
+    1 traversable, 0 not, NaN unlabelled).
+
+    A row is traversable when the robot's advance over the next :data:`LABEL_ROWS` rows,
+    projected on its heading at the row, exceeds :data:`LABEL_ADVANCE_M`. Rows with a
+    TIMESTAMP outside :data:`LABEL_TIME_S`, without that many rows ahead, or with |roll| or
+    |pitch| above :data:`LABEL_MAX_ANGLE_RAD` are unlabelled. ``columns``: :func:`read_run_csv`.
+    """
+    t, x, y, yaw = columns["t"], columns["x"], columns["y"], columns["yaw"]
+    labels = np.full(t.shape, np.nan)
+    n = t.size - LABEL_ROWS
+    if n <= 0:
+        return labels
+    advance = ((x[LABEL_ROWS:] - x[:n]) * np.cos(yaw[:n]) + (y[LABEL_ROWS:] - y[:n]) * np.sin(yaw[:n]))
+    keep = ((t[:n] >= LABEL_TIME_S[0]) & (t[:n] <= LABEL_TIME_S[1])
+            & (np.abs(columns["roll"][:n]) <= LABEL_MAX_ANGLE_RAD) & (np.abs(columns["pitch"][:n]) <= LABEL_MAX_ANGLE_RAD))
+    labels[:n][keep] = (advance[keep] > LABEL_ADVANCE_M).astype(float)
+    return labels
+
+
+def pose_labels(run: Run, data_dir: str | os.PathLike) -> np.ndarray:
+    """:func:`paper_labels` for each pose of an imported run (float ``[N]``): a pose takes
+    the label of the CSV row nearest in time (the run's ``t`` plus the CSV's first
+    TIMESTAMP). The CSV is ``data_dir/runs/<name>`` from the run's ``source``."""
+    name = run.source.removeprefix("chavez2018/")
+    if name == run.source:
+        raise FormatError(f"run {run.source!r} is not an imported chavez2018 run (source chavez2018/<csv name>)")
+    columns = read_run_csv(Path(data_dir) / "runs" / name)
+    t = columns["t"]
+    labels = paper_labels(columns)
+    query = run.trajectory.t + t[0]
+    right = np.clip(np.searchsorted(t, query), 1, t.size - 1)
+    nearest = np.where(np.abs(t[right - 1] - query) <= np.abs(t[right] - query), right - 1, right)
+    return labels[nearest]
