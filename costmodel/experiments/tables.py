@@ -215,7 +215,7 @@ def write_table_md(path: Path, protocol: Protocol, found: list[Outcome], *, quic
     if preset:
         lines += [f"**Reduced preset, not the full protocol:** {preset}", ""]
     lines += [f"Recipe for every model (direct, transferred and the teachers): {protocol.recipe} — the "
-              f"other fields `costmodel.learn.training.DEFAULT_RECIPE`'s; each model trains on the fit runs of "
+              f"other fields `costmodel.learn.recipe.DEFAULT_RECIPE`'s; each model trains on the fit runs of "
               f"its runs' split (held-out terrain; the last fifth of a single run) with early stopping and "
               f"the shrinkage toward the constant decided on the held-out runs; training seed = scenario "
               f"index; test RMSE per pose (Eq. 4). Auto: `costmodel.transfer(frozen=\"auto\")` — {AUTO_RULE} "
