@@ -31,7 +31,7 @@ def _code_only(source: str) -> str:
         body = getattr(node, "body", None)
         if (isinstance(body, list) and body and isinstance(body[0], ast.Expr)
                 and isinstance(body[0].value, ast.Constant) and isinstance(body[0].value.value, str)):
-            node.body = body[1:] or [ast.Pass()]
+            setattr(node, "body", body[1:] or [ast.Pass()])   # any node with a body (module, class, function)
     return ast.dump(tree)
 
 

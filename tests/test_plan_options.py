@@ -1,0 +1,74 @@
+"""`planner.options.PlanOptions`, written once: `planner.plan` takes it, and `terrex plan`'s flags
+and the request schema's option fields are derived from its fields (a new field appears in both)."""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+
+import numpy as np
+import pydantic
+import pytest
+
+import planner
+from app.cli.plan_cmd import add_option, plan_options
+from app.service.plan_answers import query_of
+from app.service.schemas import PlanIn
+from planner.options import PlanOptions, option_specs
+
+
+def test_plan_takes_the_options_or_their_fields():
+    costs = np.random.default_rng(0).uniform(1, 5, (20, 20))
+    options = PlanOptions(objective="cost_distance", connectivity=4)
+    by_options = planner.plan(costs, (0, 0), (19, 19), options=options)
+    by_fields = planner.plan(costs, (0, 0), (19, 19), objective="cost_distance", connectivity=4)
+    assert by_options.cost == by_fields.cost and by_options.objective == "cost_distance"
+    assert planner.plan(costs, (0, 0), (19, 19), options=options, connectivity=8).cost < by_options.cost
+
+
+@pytest.mark.parametrize("bad, message", [({"connectivity": 6}, "connectivity must be 4 or 8"),
+                                          ({"time_limit": -1.0}, "time_limit must be positive"),
+                                          ({"seed": -2}, "seed must be a non-negative integer"),
+                                          ({"seed": 1.5}, "seed must be a non-negative integer")])
+def test_bad_options_are_planning_errors(bad, message):
+    with pytest.raises(planner.PlanningError, match=message):
+        PlanOptions(**bad)
+
+
+def parser() -> argparse.ArgumentParser:
+    made = argparse.ArgumentParser()
+    for spec in option_specs():
+        add_option(made, spec)
+    return made
+
+
+def test_every_option_is_a_cli_flag_and_a_request_field():
+    names = [field.name for field in dataclasses.fields(PlanOptions)]
+    assert [spec.name for spec in option_specs()] == names
+    assert plan_options(parser().parse_args([])) == PlanOptions()
+    assert set(names) <= set(PlanIn.model_fields)
+    for spec in option_specs():
+        assert PlanIn.model_fields[spec.name].default == spec.default
+        assert PlanIn.model_fields[spec.name].description == spec.help
+
+
+def test_the_flags_and_the_request_give_the_same_options():
+    args = parser().parse_args(["--method", "dijkstra", "--objective", "cost_distance", "--connectivity", "4",
+                                "--no-corner-cutting", "--unknown-cost", "7", "--lethal", "9",
+                                "--time-limit", "2", "--seed", "3", "--risk", "0.5"])
+    body = PlanIn.model_validate({"map_id": "0" * 64, "robot": "scarab2", "start": {"x": 0, "y": 0},
+                                  "goal": {"x": 1, "y": 1}, "method": "dijkstra", "objective": "cost_distance",
+                                  "connectivity": 4, "corner_cutting": False, "unknown_cost": 7, "lethal": 9,
+                                  "time_limit": 2, "seed": 3, "risk": 0.5})
+    assert plan_options(args) == query_of(body).options == PlanOptions(
+        method="dijkstra", objective="cost_distance", connectivity=4, corner_cutting=False, unknown_cost=7.0,
+        lethal=9.0, time_limit=2.0, seed=3, risk=0.5)
+    with pytest.raises(SystemExit):
+        parser().parse_args(["--connectivity", "6"])
+
+
+@pytest.mark.parametrize("bad", [{"connectivity": 6}, {"unknown_cost": 0}, {"time_limit": 61}, {"seed": -1},
+                                 {"risk": -1}, {"objective": "shortest"}, {"method": "x" * 65}])
+def test_the_request_refuses_what_the_options_and_the_service_do_not_allow(bad):
+    with pytest.raises(pydantic.ValidationError):
+        PlanIn.model_validate({"costmap_id": "0" * 64, "start": {"x": 0, "y": 0}, "goal": {"x": 1, "y": 1}, **bad})
