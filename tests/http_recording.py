@@ -83,14 +83,32 @@ class Server:
             time.sleep(0.1)
         raise RuntimeError(f"terrex serve did not come up in {START_TIMEOUT_S} s")
 
+    def children(self) -> list[int]:
+        """The server's child processes (its job workers and pools), from /proc."""
+        found = []
+        for task in Path(f"/proc/{self.process.pid}/task").glob("*"):
+            try:
+                found += [int(pid) for pid in (task / "children").read_text().split()]
+            except OSError:
+                continue
+        return found
+
     def stop(self) -> None:
+        """SIGTERM, and SIGKILL for any of its child processes still alive after it ended (its
+        OMPL pool's processes may outlive it: none may outlive the recording)."""
         if self.process.poll() is None:
+            children = self.children()
             self.process.send_signal(signal.SIGTERM)
             try:
                 self.process.wait(30)
             except subprocess.TimeoutExpired:
                 self.process.kill()
                 self.process.wait(10)
+            for pid in children:
+                try:
+                    os.kill(pid, signal.SIGKILL)
+                except ProcessLookupError:
+                    pass
 
 
 class Recorder:

@@ -99,7 +99,7 @@ def costmap_for(ctx: Context, map_id: str, ref: ModelRef | BuiltinRef, *, resamp
     return info, cached
 
 
-def grid_of(ctx: Context, info: CostmapRecord) -> TerrainMap:
+def map_on_grid(ctx: Context, info: CostmapRecord) -> TerrainMap:
     """The map a costmap lies on, with its layers: the stored map, or the map resampled to the
     model's grid (``costmodel.core.resample``: what the model scored)."""
     from costmodel.core.resample import resample
@@ -160,7 +160,7 @@ def output(ctx: Context, info: CostmapRecord, description: dict, fmt: str, *, la
                                                      costmap_formats.occupancy_pieces(costs, free, lethal)),
                       "application/json")
     sigma = ctx.scorer.selected(info, "sigma", heading) if "sigma" in info.layers else None
-    grid = grid_of(ctx, info)
+    grid = map_on_grid(ctx, info)
     if fmt == "mcap":
         from costmodel.io.rosbag.writer import mcap_bytes, output_messages
 
