@@ -1,8 +1,9 @@
 """Terrex cost-model core: maps, run files, cost methods, simulator, CNN, costmaps, transfer.
 
 No web code here; the service in `app` adapts this package. The learned-model API
-(`load_model`, `CostModel`, `train`, `evaluate`, `transfer`) is imported on first use, so that
-reading maps and run files does not pay for importing torch.
+(`load_model`, `CostModel`, `train`, `evaluate`, `transfer`) and the one scoring call (`score`,
+`ScoredCostmap`) are imported on first use, so that reading maps and run files does not pay for
+importing torch.
 """
 
 from importlib import import_module
@@ -20,6 +21,8 @@ _LAZY = {
     "train": "costmodel.learn.training",
     "evaluate": "costmodel.learn.evaluation",
     "transfer": "costmodel.learn.transfer",
+    "score": "costmodel.model.costmaps",
+    "ScoredCostmap": "costmodel.model.costmaps",
 }
 
 
@@ -31,6 +34,6 @@ def __getattr__(name: str):
 
 __all__ = [
     "COST_METHODS", "POSE_RATE_HZ", "ROBOTS", "CostModel", "FormatError", "MapError",
-    "ModelError", "RobotProfile", "Run", "TerrainMap", "TerrexError", "Trajectory", "evaluate",
-    "get_robot", "load_model", "read_map", "read_run", "train", "transfer", "write_map", "write_run",
+    "ModelError", "RobotProfile", "Run", "ScoredCostmap", "TerrainMap", "TerrexError", "Trajectory", "evaluate",
+    "get_robot", "load_model", "read_map", "read_run", "score", "train", "transfer", "write_map", "write_run",
 ]
