@@ -17,6 +17,7 @@ _LAZY = {
     "FieldCache": "planner.fields",
     "costmap_digest": "planner.fields",
     "plan_to_goal": "planner.fields",
+    "PlanOptions": "planner.options",
     "PlannedPath": "planner.path",
     "PlannerMethod": "planner.methods",
     "get_method": "planner.methods",
@@ -35,6 +36,6 @@ def __getattr__(name: str):
     raise AttributeError(f"module 'planner' has no attribute {name!r}")
 
 
-__all__ = ["CostToGo", "FieldCache", "GridGeometry", "PlannedPath", "PlannerMethod", "PlanningError", "WorldPath",
-           "costmap_digest", "get_method", "method_names", "path_cost", "plan", "plan_to_goal", "plan_world",
-           "warm_up"]
+__all__ = ["CostToGo", "FieldCache", "GridGeometry", "PlanOptions", "PlannedPath", "PlannerMethod", "PlanningError",
+           "WorldPath", "costmap_digest", "get_method", "method_names", "path_cost", "plan", "plan_to_goal",
+           "plan_world", "warm_up"]
