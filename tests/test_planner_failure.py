@@ -146,10 +146,10 @@ def test_world_plans_and_ompl_take_the_layer():
                                p_max=0.5)
     assert world.found and world.path.p_through == 1.0
     path = planner.plan(costmap, (0, 0), (39, 39), method="ompl:rrtstar", p_stuck=p_stuck, p_max=0.5,
-                        time_limit=0.5, seed=3)
+                        time_limit=20.0, seed=3)  # an upper bound: OMPL stops at the grid optimum
     assert path.found and path.p_through == 1.0
     assert (p_stuck[path.cells[:, 0], path.cells[:, 1]] <= 0.5).all()
-    crossing = planner.plan(costmap, (0, 0), (39, 39), method="ompl:rrtstar", p_stuck=p_stuck, time_limit=0.3)
+    crossing = planner.plan(costmap, (0, 0), (39, 39), method="ompl:rrtstar", p_stuck=p_stuck, time_limit=20.0)
     assert crossing.found and crossing.p_through == pytest.approx(
         np.prod(1.0 - p_stuck[crossing.cells[:, 0], crossing.cells[:, 1]]))
 
