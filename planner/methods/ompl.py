@@ -62,9 +62,11 @@ DEFAULT_TIME_LIMIT = 1.0  # seconds, when a request sets none
 # objective BIT* found no path at all in the ompl 2.0.1 wheel.
 LENGTH_UNITS = frozenset({"rrtstar", "informedrrtstar"})
 
-# The planners stop once their path costs at most this times the grid optimum (the relative
-# 1e-9 lets a path exactly as dear as the grid's count: OMPL's threshold test is strict).
-STOP_AT = 1.0 + 1e-9
+# The planners stop once their path costs at most this times the grid optimum. Not 1 exactly:
+# where the grid optimum is itself a straight line (an axis or a diagonal over uniform cost) no
+# polyline beats it, and its sampled line integral lands ~1e-5 above the grid's sum, so a strict
+# threshold would always run to the time limit.
+STOP_AT = 1.0 + 1e-3
 
 _seed_lock = threading.Lock()
 _process_seed: dict[str, int | None] = {"seed": None, "used": False}
