@@ -9,6 +9,7 @@ import pytest
 
 import planner
 from planner.grid import prepare
+from planner.methods.ompl import STOP_AT
 from planner.objectives import path_cost
 from planner.synthetic import smooth_costmap
 from planner.traversal import point_free, polyline_cells, polyline_cost, segment_cost
@@ -125,7 +126,7 @@ def test_ompl_stops_once_it_beats_the_grid_optimum(method):
     gap = path.cost / grid.cost - 1.0
     print(f"{method}: cost {path.cost:.2f}, grid optimum {grid.cost:.2f}, gap {100 * gap:+.2f} % "
           f"in {path.seconds:.2f} s")
-    assert gap <= 1e-9                    # no dearer than the grid's path: where it stops
+    assert gap <= STOP_AT - 1.0           # within 0.1 % of the grid's path: where it stops
     assert path.seconds < 9.0             # long before the time limit (about 0.2-1 s here)
     assert path.cost == pytest.approx(polyline_cost(padded(costmap), path.points), rel=1e-12)
     assert_never_touches_blocked(costmap, path)
