@@ -33,6 +33,7 @@ from costmodel.experiments.scenarios import draw_scenarios  # noqa: E402
 from costmodel.experiments.tasks import RESULT_FILE, make_spec, model_dir, task_key  # noqa: E402
 from costmodel.learn.ray_support import connect, parallel_trainings  # noqa: E402
 from test_training import synthetic_run  # noqa: E402
+from testkit.waiting import wait_until  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 TERREX = Path(sys.executable).with_name("terrex")
@@ -203,25 +204,34 @@ def test_a_worker_killed_without_retries_is_a_clear_error_and_the_cache_keeps_wh
 def test_ctrl_c_cancels_the_outstanding_tasks(session, tmp_path):
     cache = tmp_path / "cache"
     tasks = direct_tasks(cache, [2000, 2001, 2002])
+    names = {f"terrex-train-{key}" for key in tasks}
+
+    def running() -> set[str]:
+        return set(ray_task_pids("terrex-train-").values()) & names
+    main_thread = threading.main_thread().ident
     inside = threading.Event()
+    interrupted = threading.Event()
 
     def interrupt() -> None:
-        while not ray_task_pids("terrex-train-"):
-            time.sleep(0.05)
+        """Ctrl-C once this test's tasks run (not a stale worker's: matched by task name), sent
+        to the main thread itself so that its blocking wait is interrupted at once."""
+        try:
+            wait_until(lambda: running() or not inside.is_set(), 300, "this test's trainings to run on Ray")
+        except AssertionError:
+            return                                   # never ran: run_tasks' failure is the test's error
         if inside.is_set():
-            os.kill(os.getpid(), signal.SIGINT)
+            interrupted.set()
+            signal.pthread_kill(main_thread, signal.SIGINT)
 
+    inside.set()                                     # before the thread looks: no signal outside run_tasks
     threading.Thread(target=interrupt, daemon=True).start()
-    inside.set()
     with pytest.raises(KeyboardInterrupt):
         try:
             run_tasks(tasks, cache, executor=RayExecutor(session), show=False)
         finally:
             inside.clear()
-    deadline = time.monotonic() + 30
-    while ray_task_pids("terrex-train-") and time.monotonic() < deadline:
-        time.sleep(0.1)
-    assert not ray_task_pids("terrex-train-")                                     # cancelled, not finished
+    assert interrupted.is_set()
+    wait_until(lambda: not running(), 60, "the cancelled tasks' workers to stop")  # cancelled, not finished
     assert not any((model_dir(cache, key) / RESULT_FILE).exists() for key in tasks)
 
 
@@ -300,7 +310,6 @@ def test_a_cluster_whose_python_has_no_terrex_is_refused(ray_address, tmp_path):
 
 from test_service_harness import (Server, model_dirs, sim_run_files, sse_events, upload_model,  # noqa: E402,F401
                                   upload_runs, wait_for_job)
-from test_service_jobs import wait_until  # noqa: E402
 
 
 @pytest.fixture(scope="module")

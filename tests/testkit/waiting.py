@@ -1,0 +1,23 @@
+"""Waiting on conditions with deadlines (never on fixed sleeps): what every test that waits uses."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from typing import TypeVar
+
+T = TypeVar("T")
+
+
+def wait_until(predicate: Callable[[], T], timeout_s: float = 120.0, what: str = "condition",
+               interval_s: float = 0.05) -> T:
+    """Poll ``predicate()`` every ``interval_s`` until it is truthy and return its value; an
+    AssertionError naming ``what`` (and the last value) once ``timeout_s`` seconds have passed."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        value = predicate()
+        if value:
+            return value
+        if time.monotonic() > deadline:
+            raise AssertionError(f"timed out after {timeout_s} s waiting for {what} (last: {value!r})")
+        time.sleep(interval_s)
