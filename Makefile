@@ -3,7 +3,7 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.terrex-installed
 
-.PHONY: install browser run test bench clean
+.PHONY: install browser run lint types check test bench clean
 
 install: $(STAMP)
 
@@ -31,7 +31,23 @@ browser:
 	    || echo "make: apt-get could not install chromium and chromium-driver: the browser tests will skip"; \
 	else echo "make: no apt-get as root to install chromium and chromium-driver: the browser tests will skip"; fi
 
-test: install browser
+# The checked packages: ruff over them and the tests (rules in pyproject.toml), mypy over them.
+CHECKED := app costmodel planner bench
+FAST := not server and not browser and not ray and not training and not pool
+
+lint: install
+	$(VENV)/bin/ruff check $(CHECKED) tests
+
+types: install
+	$(VENV)/bin/mypy
+
+# Before every commit: lint, types and the fast tier (no server, browser, Ray, model training
+# or process pool; tests/conftest.py derives the tiers from what each test uses).
+check: lint types
+	$(PY) -m pytest -q -m "$(FAST)"
+
+# The whole suite, after lint and types: what CI runs.
+test: install browser lint types
 	$(PY) -m pytest -q
 
 bench: install

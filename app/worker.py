@@ -170,7 +170,7 @@ def main(argv: list[str] | None = None) -> int:
         jobs.finish(args.job, args.attempt, "failed", error=str(exc))
         log.info("job %s failed: %s", args.job, exc)
         return 0
-    except Exception as exc:  # a bug in a core: keep the reason on the job, the trace in the log
+    except Exception as exc:  # noqa: BLE001 - a bug in a core: keep the reason on the job, the trace in the log
         traceback.print_exc()
         jobs.finish(args.job, args.attempt, "failed", error=f"internal error: {type(exc).__name__}: {exc}")
         return 1

@@ -28,12 +28,12 @@ ROOT = Path(__file__).resolve().parents[1]
 PIONEER_DATA = ROOT.parent / "shared" / "data" / "chavez2018"
 sys.path.insert(0, str(ROOT))
 
-from costmodel.experiments.baseline import case_baselines  # noqa: E402
-from costmodel.experiments.experiment import pools_of  # noqa: E402
-from costmodel.experiments.training_plan import plan_trainings  # noqa: E402
-from costmodel.experiments.pools import DEFAULT_CACHE  # noqa: E402
-from costmodel.experiments.protocols import BASELINE, VARIANTS, get_protocol  # noqa: E402
-from costmodel.experiments.scenarios import draw_scenarios  # noqa: E402
+from costmodel.experiments.baseline import case_baselines  # noqa: E402 - after the sys.path line above
+from costmodel.experiments.experiment import pools_of  # noqa: E402 - after the sys.path line above
+from costmodel.experiments.training_plan import plan_trainings  # noqa: E402 - after the sys.path line above
+from costmodel.experiments.pools import DEFAULT_CACHE  # noqa: E402 - after the sys.path line above
+from costmodel.experiments.protocols import BASELINE, VARIANTS, get_protocol  # noqa: E402 - after the sys.path line above
+from costmodel.experiments.scenarios import draw_scenarios  # noqa: E402 - after the sys.path line above
 
 
 def baselines(name: str, cases_recorded: list[dict], cache: Path) -> list[float]:

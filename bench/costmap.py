@@ -159,8 +159,8 @@ def default_figures(big: TerrainMap, device: str) -> dict[str, object]:
                                 profile.window_ahead if profile.window_frame == "robot" else 0)
         layered = TerrainMap({channel: big.layer(channel) for channel in profile.channels}, big.resolution)
         model.costmap(layered, device=device)
-        seconds[name] = round(median_of(3, lambda: model.costmap(layered, device=device))[0], 4)
-        cpu_seconds[name] = round(median_cpu_of(3, lambda: model.costmap(layered, device=device)), 4)
+        seconds[name] = round(median_of(3, lambda: model.costmap(layered, device=device))[0], 4)  # noqa: B023 - called in this iteration
+        cpu_seconds[name] = round(median_cpu_of(3, lambda: model.costmap(layered, device=device)), 4)  # noqa: B023 - as above
     return {"seconds_1024_default": max(seconds.values()), "seconds_1024_default_by_robot": seconds,
             "cpu_seconds_1024_default_by_robot": cpu_seconds}
 
@@ -199,7 +199,7 @@ def side_by_side(model: CostModel, terrain_map: TerrainMap, device: str, chunks:
         seconds, dense = timed(lambda: model.costmap(terrain_map, device=device))
         dense_times.append(seconds)
         rows, cols = (grid.ravel() for grid in np.meshgrid(band, np.arange(width), indexing="ij"))
-        seconds, scored = timed(lambda: model.score_cells(terrain_map, rows, cols))
+        seconds, scored = timed(lambda: model.score_cells(terrain_map, rows, cols))  # noqa: B023 - called in this iteration
         window_s += seconds
         windows[band] = scored.reshape(band.size, width)
     return float(np.median(dense_times)), window_s, dense, windows

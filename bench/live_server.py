@@ -16,7 +16,7 @@ from pathlib import Path
 import httpx
 
 REPO = Path(__file__).resolve().parents[1]
-START_TIMEOUT_S = 90.0
+START_TIMEOUT_S = 240.0  # a deadline (it returns once up): a loaded 2-core machine can need minutes
 
 
 def free_port() -> int:
@@ -91,9 +91,10 @@ def upload_model(client: httpx.Client, name: str, model_dir: Path) -> httpx.Resp
     return client.post(f"/v1/models/{name}/versions", files=files)
 
 
-def probe_liveness(port: int, seconds: float, out) -> None:
+def probe_liveness(port: int, seconds: float, out, started=None) -> None:
     """Time GET /v2/health/live every 20 ms for ``seconds`` over one keep-alive connection,
-    as a liveness probe does (a process of its own: the test's threads do not slow it)."""
+    as a liveness probe does (a process of its own: the test's threads do not slow it);
+    ``started`` (an event, optional) is set once the first probe has been answered."""
     connection, latencies = http.client.HTTPConnection("127.0.0.1", port, timeout=30), []
     deadline = time.monotonic() + seconds
     while time.monotonic() < deadline:
@@ -102,6 +103,8 @@ def probe_liveness(port: int, seconds: float, out) -> None:
         response = connection.getresponse()
         response.read()
         latencies.append((time.perf_counter() - began) * 1000 if response.status == 200 else float("inf"))
+        if started is not None:
+            started.set()
         time.sleep(0.02)
     out.put(latencies)
 

@@ -60,10 +60,10 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-import planner  # noqa: E402
-from costmodel.model.costmaps import planning_costmap  # noqa: E402
-from costmodel.model.geometric import GeometricModel  # noqa: E402
-from planner.headings import move_bins, move_index  # noqa: E402
+import planner  # noqa: E402 - after the sys.path line above
+from costmodel.model.costmaps import planning_costmap  # noqa: E402 - after the sys.path line above
+from costmodel.model.geometric import GeometricModel  # noqa: E402 - after the sys.path line above
+from planner.headings import move_bins, move_index  # noqa: E402 - after the sys.path line above
 
 DEFAULT_SEEDS = (1401, 1402, 1403, 1404, 1405, 1406)   # no other code or test uses these seeds
 TRAIN_SEED = 1400

@@ -39,8 +39,8 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-import planner  # noqa: E402
-from planner.synthetic import open_costmap, random_costmap  # noqa: E402
+import planner  # noqa: E402 - after the sys.path line above
+from planner.synthetic import open_costmap, random_costmap  # noqa: E402 - after the sys.path line above
 
 
 def side_by_side(fns: dict, repeat: int) -> dict:

@@ -32,16 +32,16 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from costmodel import write_run  # noqa: E402
-from costmodel.experiments.experiment import pools_of  # noqa: E402
-from costmodel.experiments.training_plan import plan_trainings  # noqa: E402
-from costmodel.experiments.pools import PoolSpec, simulate_pool_run  # noqa: E402
-from costmodel.experiments.protocols import get_protocol  # noqa: E402
-from costmodel.experiments.ray_executor import RayExecutor  # noqa: E402
-from costmodel.experiments.runner import run_tasks  # noqa: E402
-from costmodel.experiments.scenarios import draw_scenarios  # noqa: E402
-from costmodel.experiments.tasks import RESULT_FILE, model_dir  # noqa: E402
-from costmodel.learn.ray_support import connect  # noqa: E402
+from costmodel import write_run  # noqa: E402 - after the sys.path line above
+from costmodel.experiments.experiment import pools_of  # noqa: E402 - after the sys.path line above
+from costmodel.experiments.training_plan import plan_trainings  # noqa: E402 - after the sys.path line above
+from costmodel.experiments.pools import PoolSpec, simulate_pool_run  # noqa: E402 - after the sys.path line above
+from costmodel.experiments.protocols import get_protocol  # noqa: E402 - after the sys.path line above
+from costmodel.experiments.ray_executor import RayExecutor  # noqa: E402 - after the sys.path line above
+from costmodel.experiments.runner import run_tasks  # noqa: E402 - after the sys.path line above
+from costmodel.experiments.scenarios import draw_scenarios  # noqa: E402 - after the sys.path line above
+from costmodel.experiments.tasks import RESULT_FILE, model_dir  # noqa: E402 - after the sys.path line above
+from costmodel.learn.ray_support import connect  # noqa: E402 - after the sys.path line above
 
 
 def load() -> list[float]:

@@ -47,7 +47,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from live_server import Server, probe_liveness, raw_post, read_answer, upload_model  # noqa: E402
+from live_server import Server, probe_liveness, raw_post, read_answer, upload_model  # noqa: E402 - after the sys.path line above
 
 SIZE = 512
 RESOLUTION = 0.075

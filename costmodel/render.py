@@ -15,12 +15,12 @@ from pathlib import Path
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-from matplotlib.axes import Axes  # noqa: E402
-from matplotlib.figure import Figure  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
+from matplotlib.axes import Axes
+from matplotlib.figure import Figure
 
-from costmodel.core.terrain_map import TerrainMap  # noqa: E402
+from costmodel.core.terrain_map import TerrainMap
 
 
 def map_extent(terrain: TerrainMap) -> tuple[float, float, float, float]:

@@ -86,7 +86,7 @@ def as_array(costmap, name: str = "costmap") -> np.ndarray:
     """``costmap`` as a real ``[H, W]`` or ``[K, H, W]`` array, else :class:`PlanningError`."""
     try:
         array = np.asarray(costmap)
-    except Exception as exc:  # ragged lists and the like
+    except Exception as exc:  # noqa: BLE001 - ragged lists and the like
         raise PlanningError(f"{name} is not an array: {exc}") from None
     if array.ndim not in (2, 3):
         raise PlanningError(f"{name} must be a 2-D array [H, W] or a 3-D array [K, H, W] (oriented), got "

@@ -32,7 +32,7 @@ class PlannedPath:
     message: str = ""
     objective: str = "cell_sum"
     method: str = "astar"
-    points: np.ndarray = field(default=None)  # type: ignore[assignment]
+    points: np.ndarray = field(default=None)  # type: ignore[arg-type]  # filled in by __post_init__
 
     def __post_init__(self) -> None:
         if self.points is None:

@@ -1,12 +1,41 @@
-"""Shared fixtures: the third-party data in ../shared/data, skipped with a clear message when absent."""
+"""The suite's tiers, its leftover-process check, and the fixtures every test module may use.
+
+Tiers (markers registered in pyproject.toml, derived here so that new tests are marked without
+edits): a test is marked ``server``, ``browser``, ``ray``, ``training`` or ``pool`` when it, or
+any fixture it uses (however indirectly), names what starts that kind of thing — ``Server``
+(a real ``terrex serve``), ``Browser`` (a headless Chromium), ``ray``, the training entry
+points, a ``workers=`` pool. ``make check`` runs the tests that are none of server, browser
+and ray (the fast tier); ``make test`` runs them all.
+
+No leftovers: every process started while the suite runs inherits ``TERREX_TEST_RUN``; when
+the session ends, any such process still alive (after a grace period for orderly shutdowns)
+fails the run, is listed with the test that was running when it started, and is killed.
+"""
 
 from __future__ import annotations
 
+import os
+import signal
+import time
+from collections.abc import Iterator
 from pathlib import Path
+from types import CodeType
 
 import pytest
 
 SHARED_DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
+RUN_MARK = "TERREX_TEST_RUN"
+LEFTOVER_GRACE_S = 30.0  # Ray's and Chromium's processes end a few seconds after their shutdown
+
+# tier → names whose use (in a test or in any fixture it needs) puts a test in that tier
+TIER_NAMES = {
+    "server": {"Server"},
+    "browser": {"Browser"},
+    "ray": {"ray", "ray_address", "RayExecutor", "parallel_trainings"},
+    "training": {"train", "transfer", "train_ensemble", "run_tasks"},
+    "pool": {"workers", "--workers", "processes", "ProcessPoolExecutor"},
+}
+FAST_EXCLUDES = ("server", "browser", "ray")
 
 
 def shared_data(name: str) -> Path:
@@ -15,3 +44,160 @@ def shared_data(name: str) -> Path:
     if not path.exists():
         pytest.skip(f"third-party data {path} is absent (see DEVELOPERS.md); skipping")
     return path
+
+
+# --- fixtures shared by the whole session (defined here only, so each is made once) ------------
+
+SIM_SEED = 7
+
+
+@pytest.fixture(scope="session")
+def sim_run_files(tmp_path_factory) -> dict[str, list[Path]]:
+    """Two simulated run files per demo robot (deterministic)."""
+    from costmodel import write_run
+    from costmodel.sim import simulate_runs
+
+    out = tmp_path_factory.mktemp("runs")
+    return {robot: [write_run(out / f"{robot}-{i}.h5", run) for i, run in enumerate(simulate_runs(robot, 2, SIM_SEED))]
+            for robot in ("scarab2", "spot")}
+
+
+@pytest.fixture(scope="session")
+def model_dirs(sim_run_files, tmp_path_factory) -> dict[str, Path]:
+    """A small trained model per demo robot (1 epoch: the service tests need real artifacts,
+    not good ones)."""
+    from costmodel import get_robot, read_run, train
+
+    out = tmp_path_factory.mktemp("models")
+    dirs = {}
+    for robot, paths in sim_run_files.items():
+        runs = [read_run(p) for p in paths]
+        model = train(runs[:1], robot=robot, cost=get_robot(robot).default_cost, epochs=1, val_runs=runs[1:])
+        dirs[robot] = model.save(out / robot)
+    return dirs
+
+
+@pytest.fixture()
+def client(server):
+    """An HTTP client of the module's ``server`` fixture."""
+    with server.client() as client:
+        yield client
+
+
+# --- tiers --------------------------------------------------------------------------------------
+
+def _code_names(code: CodeType) -> Iterator[str]:
+    """Global and attribute names, keyword names and string constants a function's code (and the
+    code of the functions and lambdas inside it) uses."""
+    yield from code.co_names
+    for const in code.co_consts:
+        if isinstance(const, CodeType):
+            yield from _code_names(const)
+        elif isinstance(const, str):
+            yield const
+        elif isinstance(const, tuple):  # keyword names of a call
+            yield from (c for c in const if isinstance(c, str))
+
+
+def _names_used(item: pytest.Function) -> set[str]:
+    functions = [item.obj]
+    for name in item.fixturenames:
+        for fixturedef in item._fixtureinfo.name2fixturedefs.get(name, ()):
+            functions.append(fixturedef.func)
+    names = set(item.fixturenames)
+    for function in functions:
+        code = getattr(function, "__code__", None)
+        if code is not None:
+            names.update(_code_names(code))
+    return names
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    for item in items:
+        if not isinstance(item, pytest.Function):
+            continue
+        names = _names_used(item)
+        for tier, triggers in TIER_NAMES.items():
+            if names & triggers:
+                item.add_marker(tier)
+
+
+# --- no leftovers -------------------------------------------------------------------------------
+
+def pytest_configure(config: pytest.Config) -> None:
+    # inherited by every process the suite starts (servers, their pools, Ray, Chromium...)
+    os.environ[RUN_MARK] = f"{os.getpid()}-{time.time_ns()}"
+
+
+def _environ(pid: int) -> dict[str, str]:
+    try:
+        raw = Path(f"/proc/{pid}/environ").read_bytes()
+    except OSError:
+        return {}
+    return dict(entry.split("=", 1) for entry in raw.decode(errors="replace").split("\0") if "=" in entry)
+
+
+def _parent(pid: int) -> int | None:
+    try:
+        return int(Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[1])
+    except (OSError, IndexError, ValueError):
+        return None
+
+
+def _alive(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except (OSError, IndexError):
+        return False
+    return state not in ("Z", "X")  # a zombie has ended (only its exit status is left)
+
+
+def started_by_this_run() -> dict[int, tuple[str, str]]:
+    """Live processes other than this one started during this run: pid → (command line, the
+    test that was running when it, or its first marked ancestor, started)."""
+    mark = os.environ.get(RUN_MARK)
+    if not mark or not Path("/proc").is_dir():
+        return {}
+    found = {}
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit() or int(entry.name) == os.getpid():
+            continue
+        environ = _environ(int(entry.name))
+        if environ.get(RUN_MARK) == mark and _alive(int(entry.name)):
+            try:
+                command = (entry / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace").strip()
+            except OSError:
+                continue
+            if "multiprocessing.resource_tracker" in command and _parent(int(entry.name)) == os.getpid():
+                continue  # this process's own tracker: it ends when this process does
+            found[int(entry.name)] = (command[:300], environ.get("PYTEST_CURRENT_TEST", "(no test running)"))
+    return found
+
+
+@pytest.hookimpl(trylast=True)
+def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> None:
+    if hasattr(session.config, "workerinput"):  # an xdist worker: its controller checks
+        return
+    deadline = time.monotonic() + LEFTOVER_GRACE_S
+    leftovers = started_by_this_run()
+    while leftovers and time.monotonic() < deadline:
+        time.sleep(0.5)
+        leftovers = started_by_this_run()
+    if not leftovers:
+        return
+    reporter = session.config.pluginmanager.get_plugin("terminalreporter")
+    lines = [f"{len(leftovers)} process(es) started by this test run are still alive "
+             f"{LEFTOVER_GRACE_S:.0f} s after it ended (now killed):"]
+    lines += [f"  pid {pid}: {command}  [started during: {test}]" for pid, (command, test) in sorted(leftovers.items())]
+    for pid in leftovers:
+        try:
+            os.kill(pid, signal.SIGKILL)
+        except OSError:
+            pass
+    if reporter is not None:
+        reporter.write_sep("=", "leftover processes", red=True)
+        for line in lines:
+            reporter.write_line(line)
+    else:
+        print("\n".join(lines))
+    session.exitstatus = pytest.ExitCode.TESTS_FAILED

@@ -260,8 +260,8 @@ def probe(calls: list[tuple[str, list, dict]], env: dict[str, str] | None = None
 def _run_probe(calls: list) -> None:
     import importlib
 
-    import costmodel.model.artifact  # noqa: F401  (import torch & co. before measuring)
-    import costmodel.io.importers  # noqa: F401
+    import costmodel.model.artifact  # (import torch & co. before measuring)
+    import costmodel.io.importers  # noqa: F401 - imported for its side effect, as above
 
     for target, args, kwargs in calls:
         module, name = target.split(":")

@@ -8,7 +8,6 @@ import json
 import numpy as np
 import pytest
 from conftest import shared_data
-from test_training import synthetic_run
 
 from app.cli.main import main
 from costmodel.experiments.generalization import QUICK, terrain_folds
@@ -73,9 +72,9 @@ def test_quick_protocol_end_to_end(tmp_path, capsys):
     assert set(line) == {"pioneer", "scarab2", "spot"}
     assert {name: set(costs) for name, costs in line.items()} == {d.name: set(d.costs) for d in QUICK.datasets}
     for name, costs in line.items():
-        for cost, entry in costs.items():
+        for entry in costs.values():
             assert set(entry) == {"model", "constant", "linear_geometric"}
-            for predictor, scores in entry.items():
+            for scores in entry.values():
                 assert {"rmse", "ratio_to_constant", "spearman"} <= set(scores)
                 assert ("auc" in scores) == (name == "pioneer")
                 assert scores["rmse"] > 0

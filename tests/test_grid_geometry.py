@@ -117,6 +117,6 @@ def test_plan_world_on_a_maps_geometry_gives_its_cell_centres(terrain):
 
 def test_geometry_refuses_what_is_not_a_grid():
     with pytest.raises(PlanningError, match="must be numbers"):
-        GridGeometry("0.1")  # type: ignore[arg-type]
+        GridGeometry("0.1")  # type: ignore[arg-type]  # a wrong type on purpose
     with pytest.raises(PlanningError, match="origin must be finite"):
         GridGeometry(0.1, origin_y=float("inf"))

@@ -498,7 +498,7 @@ def test_corrupt_files_give_terrex_errors(tmp_path, name, options):
 def test_malformed_json_structures_give_terrex_errors():
     rng = np.random.default_rng(3)
     replacements = [None, "x", -1, 1e308, float("inf"), [], {}, [1, 2], True, 2.5, 10**20]
-    for trial in range(300):
+    for _ in range(300):
         message = synthetic_message()
         node, key = message, None
         # walk down to a random node, then replace or remove it

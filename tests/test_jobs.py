@@ -13,7 +13,6 @@ import pytest
 from app.jobs import JobRecord, JobRunner, Jobs
 from app.jobspec import JobSpec
 from app.store import Conflict, NotFound, Store
-from test_service_harness import sim_run_files  # noqa: F401
 
 
 @pytest.fixture()
@@ -72,7 +71,7 @@ def test_cancel(jobs):
 
 def test_recovery_requeues_then_gives_up_with_a_reason(jobs):
     job = jobs.submit("train", spec())
-    for attempt in (1, 2):
+    for _attempt in (1, 2):
         jobs.claim_next()
         assert jobs.recover(max_attempts=3) == [job.id]
         assert jobs.get(job.id).state == "queued"
@@ -125,7 +124,7 @@ def _first_epoch(jobs: Jobs, job_id: str, timeout_s: float = 120.0) -> None:
         time.sleep(0.1)
 
 
-def test_a_worker_that_dies_fails_its_job_with_the_reason(jobs, sim_run_files):  # noqa: F811
+def test_a_worker_that_dies_fails_its_job_with_the_reason(jobs, sim_run_files):
     runner = JobRunner(jobs.store, poll_s=0.05)
     runner.start()
     try:
@@ -139,7 +138,7 @@ def test_a_worker_that_dies_fails_its_job_with_the_reason(jobs, sim_run_files): 
         runner.stop()
 
 
-def test_orderly_stop_puts_the_running_job_back_in_the_queue(jobs, sim_run_files):  # noqa: F811
+def test_orderly_stop_puts_the_running_job_back_in_the_queue(jobs, sim_run_files):
     runner = JobRunner(jobs.store, poll_s=0.05)
     runner.start()
     job = _long_job(jobs, sim_run_files["scarab2"][0])

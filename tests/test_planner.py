@@ -36,7 +36,7 @@ def assert_valid_path(path, costmap, start, goal, connectivity):
 @pytest.mark.parametrize("method", ["astar", "dijkstra"])
 def test_random_costmaps_match_scikit_image(objective, connectivity, method):
     rng = np.random.default_rng(connectivity + 10 * len(objective))
-    for trial in range(6):
+    for _ in range(6):
         shape = tuple(rng.integers(5, 60, size=2))
         costmap = rng.uniform(1.0, 10.0, size=shape)
         start = tuple(int(v) for v in rng.integers(0, shape))
@@ -55,7 +55,7 @@ def test_random_costmaps_match_scikit_image(objective, connectivity, method):
 def test_nan_and_lethal_cells_are_impassable_like_infinite_costs(objective, connectivity):
     rng = np.random.default_rng(7 + connectivity)
     checked = 0
-    for trial in range(12):
+    for _ in range(12):
         costmap = rng.uniform(1.0, 10.0, size=(40, 50))
         costmap[rng.random(costmap.shape) < 0.15] = np.nan
         costmap[rng.random(costmap.shape) < 0.10] = 200.0 + rng.random()

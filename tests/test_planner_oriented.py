@@ -82,7 +82,7 @@ def assert_path(path, costmap, start, goal, objective):
 def test_oriented_optima_match_an_explicit_graph(headings, objective, connectivity):
     rng = np.random.default_rng(headings * 10 + connectivity + len(objective))
     compared = 0
-    for trial in range(5):
+    for _ in range(5):
         shape = (headings, *rng.integers(4, 14, size=2))
         costmap = rng.uniform(1.0, 10.0, size=shape)
         costmap[rng.random(shape) < 0.1] = np.nan
@@ -121,7 +121,7 @@ def test_no_path_beats_the_search_on_a_brute_force_of_every_simple_path(objectiv
         def extend(path):
             nonlocal best
             if path[-1] == (2, 2):
-                best = min(best, path_cost(costmap, np.array(path), objective))
+                best = min(best, path_cost(costmap, np.array(path), objective))  # noqa: B023 - called within this iteration
                 return
             for cell in cells:
                 if cell not in path and max(abs(cell[0] - path[-1][0]), abs(cell[1] - path[-1][1])) == 1:

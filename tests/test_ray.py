@@ -19,21 +19,22 @@ from pathlib import Path
 import pytest
 
 ray = pytest.importorskip("ray", reason="Ray is not installed (pip install -e '.[ray]'): its tests skip")
+pytestmark = pytest.mark.ray  # all of them, the bad-address ones too: they start `terrex` clients of Ray
 
-import costmodel  # noqa: E402
-from app.cli.main import main  # noqa: E402
-from costmodel import write_run  # noqa: E402
-from costmodel.core.errors import TerrexError  # noqa: E402
-from costmodel.experiments.experiment import pools_of  # noqa: E402
-from costmodel.experiments.training_plan import Task, plan_trainings  # noqa: E402
-from costmodel.experiments.protocols import get_protocol  # noqa: E402
-from costmodel.experiments.ray_executor import RayExecutor  # noqa: E402
-from costmodel.experiments.runner import run_tasks  # noqa: E402
-from costmodel.experiments.scenarios import draw_scenarios  # noqa: E402
-from costmodel.experiments.tasks import RESULT_FILE, make_spec, model_dir, task_key  # noqa: E402
-from costmodel.learn.ray_support import connect, parallel_trainings  # noqa: E402
-from test_training import synthetic_run  # noqa: E402
-from testkit.waiting import wait_until  # noqa: E402
+import costmodel  # noqa: E402 - after the Ray import skip
+from app.cli.main import main  # noqa: E402 - after the Ray import skip
+from costmodel import write_run  # noqa: E402 - after the Ray import skip
+from costmodel.core.errors import TerrexError  # noqa: E402 - after the Ray import skip
+from costmodel.experiments.experiment import pools_of  # noqa: E402 - after the Ray import skip
+from costmodel.experiments.training_plan import Task, plan_trainings  # noqa: E402 - after the Ray import skip
+from costmodel.experiments.protocols import get_protocol  # noqa: E402 - after the Ray import skip
+from costmodel.experiments.ray_executor import RayExecutor  # noqa: E402 - after the Ray import skip
+from costmodel.experiments.runner import run_tasks  # noqa: E402 - after the Ray import skip
+from costmodel.experiments.scenarios import draw_scenarios  # noqa: E402 - after the Ray import skip
+from costmodel.experiments.tasks import RESULT_FILE, make_spec, model_dir, task_key  # noqa: E402 - after the Ray import skip
+from costmodel.learn.ray_support import connect, parallel_trainings  # noqa: E402 - after the Ray import skip
+from test_training import synthetic_run  # noqa: E402 - after the Ray import skip
+from testkit.waiting import wait_until  # noqa: E402 - after the Ray import skip
 
 REPO = Path(__file__).resolve().parents[1]
 TERREX = Path(sys.executable).with_name("terrex")
@@ -308,8 +309,7 @@ def test_a_cluster_whose_python_has_no_terrex_is_refused(ray_address, tmp_path):
 
 # --- jobs on Ray: terrex serve --jobs ray:ADDRESS --------------------------------------------
 
-from test_service_harness import (Server, model_dirs, sim_run_files, sse_events, upload_model,  # noqa: E402,F401
-                                  upload_runs, wait_for_job)
+from test_service_harness import Server, sse_events, upload_model, upload_runs, wait_for_job  # noqa: E402 - after the module's Ray skip
 
 
 @pytest.fixture(scope="module")
@@ -329,7 +329,7 @@ def job_task_pids(job_id: str) -> list[int]:
     return list(ray_task_pids(f"terrex-job-{job_id}"))
 
 
-def test_train_job_on_ray_reports_epochs_and_registers_the_model(ray_server, sim_run_files):  # noqa: F811
+def test_train_job_on_ray_reports_epochs_and_registers_the_model(ray_server, sim_run_files):
     with ray_server.client() as client:
         datasets = upload_runs(client, sim_run_files["scarab2"])
         response = client.post("/v1/jobs", json={"kind": "train", "robot": "scarab2", "datasets": datasets[:1],
@@ -347,7 +347,7 @@ def test_train_job_on_ray_reports_epochs_and_registers_the_model(ray_server, sim
         assert card["training"]["epochs"] == 2 and len(card["datasets"]) == 2
 
 
-def test_transfer_job_on_ray_trains_auto_candidates_as_tasks(ray_server, sim_run_files, model_dirs):  # noqa: F811
+def test_transfer_job_on_ray_trains_auto_candidates_as_tasks(ray_server, sim_run_files, model_dirs):
     with ray_server.client() as client:
         assert upload_model(client, "spot-teacher", model_dirs["spot"]).status_code == 201
         datasets = upload_runs(client, sim_run_files["scarab2"])
@@ -368,7 +368,7 @@ def test_transfer_job_on_ray_trains_auto_candidates_as_tasks(ray_server, sim_run
         assert epochs == sorted(epochs) and epochs[-1] == (4 + len(further)) * 2
 
 
-def test_cancel_of_a_job_on_ray_stops_its_task(ray_server, sim_run_files):  # noqa: F811
+def test_cancel_of_a_job_on_ray_stops_its_task(ray_server, sim_run_files):
     with ray_server.client() as client:
         datasets = upload_runs(client, sim_run_files["scarab2"])
         location = client.post("/v1/jobs", json={"kind": "train", "robot": "scarab2", "datasets": datasets,
@@ -387,7 +387,7 @@ def kill_job_worker(job_id: str) -> None:
     os.kill(pids[0], signal.SIGKILL)
 
 
-def test_a_killed_worker_is_retried_then_the_job_fails_saying_why(ray_server, sim_run_files):  # noqa: F811
+def test_a_killed_worker_is_retried_then_the_job_fails_saying_why(ray_server, sim_run_files):
     with ray_server.client() as client:
         datasets = upload_runs(client, sim_run_files["scarab2"])
         body = {"kind": "train", "robot": "scarab2", "datasets": datasets[:1], "epochs": 40}
@@ -414,7 +414,7 @@ def test_a_killed_worker_is_retried_then_the_job_fails_saying_why(ray_server, si
         assert client.get("/v1/models/never").status_code == 404
 
 
-def test_service_killed_during_a_ray_job_requeues_it_on_restart(ray_server, sim_run_files):  # noqa: F811
+def test_service_killed_during_a_ray_job_requeues_it_on_restart(ray_server, sim_run_files):
     with ray_server.client() as client:
         datasets = upload_runs(client, sim_run_files["scarab2"])
         location = client.post("/v1/jobs", json={"kind": "train", "robot": "scarab2", "datasets": datasets[:1],

@@ -15,14 +15,13 @@ import zipfile
 import numpy as np
 import pytest
 
-from test_service_harness import (Server, add_default_model, client, map_json, model_dirs,  # noqa: F401
-                                  sim_run_files, upload_model)
+from test_service_harness import Server, add_default_model, map_json, upload_model
 
 PROBLEM = "application/problem+json"
 
 
 @pytest.fixture(scope="module")
-def server(tmp_path_factory, model_dirs):  # noqa: F811
+def server(tmp_path_factory, model_dirs):
     server = Server(tmp_path_factory.mktemp("svc") / "data").start()
     with server.client() as client:
         for robot, folder in model_dirs.items():
@@ -83,7 +82,7 @@ def test_robot_profiles(client):
     assert_problem(client.get("/v1/robots/nobody"), 404, "not-found")
 
 
-def test_model_versions_are_immutable_and_uploads_are_data(client, model_dirs):  # noqa: F811
+def test_model_versions_are_immutable_and_uploads_are_data(client, model_dirs):
     folder = model_dirs["scarab2"]
     second = upload_model(client, "scarab2-test", folder)
     assert second.status_code == 201 and second.headers["location"] == "/v1/models/scarab2-test/versions/1"
@@ -116,7 +115,7 @@ def test_model_versions_are_immutable_and_uploads_are_data(client, model_dirs): 
     assert_problem(client.post("/v1/models/evil/versions", json={}), 415, "unsupported-media-type")
 
 
-def test_maps_in_every_encoding(client, sim_run_files):  # noqa: F811
+def test_maps_in_every_encoding(client, sim_run_files):
     from costmodel import read_map
 
     path = sim_run_files["scarab2"][0]
@@ -189,7 +188,7 @@ def test_point_cloud_upload_goes_through_the_importer(client, tmp_path):
                                data={"resolution": "0.1"}), 422, "invalid-input")
 
 
-def test_costmap_formats_match_the_model(client, sim_run_files, model_dirs):  # noqa: F811
+def test_costmap_formats_match_the_model(client, sim_run_files, model_dirs):
     from costmodel import load_model, read_map
 
     path = sim_run_files["scarab2"][0]
@@ -228,7 +227,7 @@ def test_costmap_formats_match_the_model(client, sim_run_files, model_dirs):  # 
     assert "a" in assert_problem(mismatch, 422, "invalid-input")["detail"]  # the model needs layers a, b
 
 
-def test_concurrent_requests_for_one_costmap_compute_it_once(server, sim_run_files):  # noqa: F811
+def test_concurrent_requests_for_one_costmap_compute_it_once(server, sim_run_files):
     from concurrent.futures import ThreadPoolExecutor
 
     path = sim_run_files["spot"][1]
@@ -245,7 +244,7 @@ def test_concurrent_requests_for_one_costmap_compute_it_once(server, sim_run_fil
     assert len({a.json()["id"] for a in answers}) == 1 and sum(not a.json()["cached"] for a in answers) == 1
 
 
-def test_plans_for_one_and_several_robots(client, sim_run_files):  # noqa: F811
+def test_plans_for_one_and_several_robots(client, sim_run_files):
     from costmodel import read_map
 
     path = sim_run_files["scarab2"][0]

@@ -16,9 +16,9 @@ import httpx
 import numpy as np
 import pytest
 
-from test_service_harness import (Server, map_json, model_dirs, probe_liveness, raw_post, read_answer,  # noqa: F401
-                                  sim_run_files, upload_model, upload_runs)
+from test_service_harness import Server, map_json, probe_liveness, raw_post, read_answer, upload_model, upload_runs
 from test_service_hardening import refused, rss_mb
+from testkit.waiting import wait_until
 
 TIMEOUT_S = 1.0   # header deadline and body window of the server under test
 MIN_BYTES = 1024  # per body window
@@ -109,7 +109,13 @@ def test_a_slow_but_moving_upload_completes(server, tmp_path):
     assert answer.startswith(b"HTTP/1.1 201"), answer[:300]
 
 
-def test_a_client_leaving_mid_body_is_not_an_error(server, model_dirs):  # noqa: F811
+def posts_counted(metrics: str) -> float:
+    """How many POST requests the server's metrics count as ended (any status)."""
+    return sum(float(line.rsplit(" ", 1)[1]) for line in metrics.splitlines()
+               if line.startswith('terrex_http_requests_total{method="POST"'))
+
+
+def test_a_client_leaving_mid_body_is_not_an_error(server, model_dirs):
     card = (model_dirs["spot"] / "card.json").read_bytes()
     parts = (b"--b\r\nContent-Disposition: form-data; name=\"card\"; filename=\"c\"\r\n\r\n" + card
              + b"\r\n--b\r\nContent-Disposition: form-data; name=\"weights\"; filename=\"w\"\r\n\r\n" + b"\0" * 50_000)
@@ -118,6 +124,7 @@ def test_a_client_leaving_mid_body_is_not_an_error(server, model_dirs):  # noqa:
                ("/v1/models/spot/versions", b"multipart/form-data; boundary=b", parts),
                ("/v1/datasets", b"application/x-hdf5", b"\x89HDF\r\n\x1a\n" + b"\0" * 50_000),
                ("/v1/plans", b"application/json", b'{"start": {"x": 1, "y": 1}, "goal": ')]
+    before = posts_counted(httpx.get(server.url("/metrics")).text)
     for path, kind, partial in uploads:
         for _ in range(3):
             sock = socket.create_connection(("127.0.0.1", server.port))
@@ -125,24 +132,25 @@ def test_a_client_leaving_mid_body_is_not_an_error(server, model_dirs):  # noqa:
                          + b"\r\nContent-Length: 10000000\r\n\r\n" + partial)
             time.sleep(0.05)
             sock.close()
-    time.sleep(0.5)
-    metrics = httpx.get(server.url("/metrics")).text
+    # every one of the 15 requests is counted once the server has seen its client go
+    def all_counted() -> str | None:
+        text = httpx.get(server.url("/metrics")).text
+        return text if posts_counted(text) >= before + 15 else None
+    metrics = wait_until(all_counted, 30, "the server to count every request whose client left")
     assert 'status="500"' not in metrics
     assert 'route="/v1/models/{name}/versions",status="499"' in metrics
     log = server.log.read_text()
     assert "Traceback" not in log and "Exception in ASGI" not in log and "ERROR" not in log, log[-3000:]
 
 
-def test_event_streams_and_queued_jobs_are_capped(server, sim_run_files):  # noqa: F811
+def test_event_streams_and_queued_jobs_are_capped(server, sim_run_files):
     with server.client() as client:
         datasets = upload_runs(client, sim_run_files["spot"][:1])
         job = {"kind": "train", "robot": "spot", "datasets": datasets, "epochs": 500}
         refused(client.post("/v1/jobs", json={**job, "datasets": datasets + ["0" * 64, "1" * 64, "2" * 64, "3" * 64]}),
                 422, "invalid-input")
         running = client.post("/v1/jobs", json=job).headers["location"]
-        deadline = time.monotonic() + 30
-        while client.get(running).json()["state"] != "running" and time.monotonic() < deadline:
-            time.sleep(0.1)
+        wait_until(lambda: client.get(running).json()["state"] == "running", 60, "the first job to run")
         queued = [client.post("/v1/jobs", json=job) for _ in range(2)]
         assert [answer.status_code for answer in queued] == [202, 202]
         full = client.post("/v1/jobs", json=job)
@@ -161,12 +169,12 @@ def test_event_streams_and_queued_jobs_are_capped(server, sim_run_files):  # noq
                 stream.__exit__(None, None, None)
         for location in [answer.headers["location"] for answer in queued] + [running]:
             client.post(f"{location}/cancel")
-        time.sleep(0.5)
-        assert client.get(stream_of).status_code == 200  # the closed streams gave their places back
+        # the closed streams gave their places back (the server notices a closed stream on its next write)
+        wait_until(lambda: client.get(stream_of).status_code == 200, 30, "a place for a new event stream")
 
 
 @pytest.fixture(scope="module")
-def costmap_id(server, model_dirs):  # noqa: F811
+def costmap_id(server, model_dirs):
     with server.client() as client:
         assert upload_model(client, "spot", model_dirs["spot"]).status_code == 201
         map_id = client.post("/v1/maps", json=map_json(np.random.default_rng(4).random((160, 160)))).json()["id"]
@@ -188,9 +196,10 @@ def test_liveness_stays_fast_while_45_ompl_plans_are_in_flight(server, costmap_i
     prober.start()
     idle = out.get(timeout=60)  # the same probe with nothing else to do: what this machine gives now
     prober.join()
-    prober = context.Process(target=probe_liveness, args=(server.port, 8.0, out))
+    started = context.Event()
+    prober = context.Process(target=probe_liveness, args=(server.port, 8.0, out, started))
     prober.start()
-    time.sleep(1.0)  # the prober is up
+    assert started.wait(60), "the prober's first probe"  # it probes while the plans are in flight
     sockets = [raw_post(server, "/v1/plans", plan) for _ in range(45)]
     answers = [read_answer(sock, 60) for sock in sockets]
     for sock in sockets:

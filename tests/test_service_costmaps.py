@@ -9,7 +9,7 @@ import json
 import numpy as np
 import pytest
 from test_service import assert_problem
-from test_service_harness import Server, client, map_json, npy, sim_run_files  # noqa: F401
+from test_service_harness import Server, map_json, npy
 
 from costmodel import read_map
 from costmodel.model.geometric import GeometricModel
@@ -27,19 +27,19 @@ def server(tmp_path_factory):
 
 
 @pytest.fixture(scope="module")
-def spot_map(sim_run_files):  # noqa: F811
+def spot_map(sim_run_files):
     """A simulated terrain cut to 120 x 140 cells (keeps 16 heading bins quick)."""
     terrain = read_map(sim_run_files["spot"][0])
     return terrain.layer("elevation")[:120, :140].copy()
 
 
-def post_map(client, elevation, resolution=0.075) -> str:  # noqa: F811
+def post_map(client, elevation, resolution=0.075) -> str:
     response = client.post("/v1/maps", json=map_json(elevation, resolution))
     assert response.status_code in (200, 201), response.text
     return response.json()["id"]
 
 
-def test_builtin_geometric_with_heading_bins(client, spot_map):  # noqa: F811
+def test_builtin_geometric_with_heading_bins(client, spot_map):
     from costmodel import TerrainMap
 
     terrain = TerrainMap({"elevation": spot_map}, 0.075)
@@ -82,7 +82,7 @@ def test_builtin_geometric_with_heading_bins(client, spot_map):  # noqa: F811
     assert npy(client.get(f"{scarab['links']['self']}?format=npy&heading=all")).shape == (1, *spot_map.shape)
 
 
-def test_a_map_at_another_resolution_is_resampled(client, spot_map):  # noqa: F811
+def test_a_map_at_another_resolution_is_resampled(client, spot_map):
     from costmodel import TerrainMap
 
     fine = resample(TerrainMap({"elevation": spot_map}, 0.075), 0.05)
@@ -107,7 +107,7 @@ def test_a_map_at_another_resolution_is_resampled(client, spot_map):  # noqa: F8
     np.testing.assert_allclose(read.layer("elevation"), grid.layer("elevation"), rtol=1e-6, equal_nan=True)
 
 
-def test_ros_formats(client, spot_map):  # noqa: F811
+def test_ros_formats(client, spot_map):
     from costmodel import TerrainMap
     from costmodel.io import ros_outputs
 
@@ -136,7 +136,7 @@ def test_ros_formats(client, spot_map):  # noqa: F811
     assert_problem(client.get(f"{link}?format=geotiff"), 422, "validation")
 
 
-def test_oriented_plans_and_paths(client, spot_map):  # noqa: F811
+def test_oriented_plans_and_paths(client, spot_map):
     import planner
     from costmodel import TerrainMap
     from planner.world import GridGeometry

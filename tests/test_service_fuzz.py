@@ -17,14 +17,14 @@ import pytest
 import schemathesis
 from hypothesis import HealthCheck, settings
 
-from test_service_harness import Server, map_json, model_dirs, sim_run_files, upload_model  # noqa: F401
+from test_service_harness import Server, map_json, upload_model
 
 # A deeper search: TERREX_FUZZ_EXAMPLES=200 python -m pytest tests/test_service_fuzz.py
 EXAMPLES_PER_OPERATION = int(os.environ.get("TERREX_FUZZ_EXAMPLES", 10))
 
 
 @pytest.fixture(scope="module")
-def live(tmp_path_factory, model_dirs):  # noqa: F811
+def live(tmp_path_factory, model_dirs):
     server = Server(tmp_path_factory.mktemp("fuzz") / "data").start()
     with server.client() as client:
         for robot, folder in model_dirs.items():

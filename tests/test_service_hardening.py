@@ -12,14 +12,12 @@ import json
 import re
 import socket
 import sqlite3
-import time
 
 import httpx
 import numpy as np
 import pytest
 
-from test_service_harness import (Server, add_default_model, client, map_json, model_dirs,  # noqa: F401
-                                  sim_run_files, upload_model)
+from test_service_harness import Server, add_default_model, map_json, upload_model
 
 PROBLEM = "application/problem+json"
 MAX_CELLS = 512 * 512  # a small cell budget: over-budget inputs are cheap to make
@@ -45,7 +43,7 @@ def refused(response: httpx.Response, status: int, slug: str | None = None) -> d
 
 
 @pytest.fixture(scope="module")
-def server(tmp_path_factory, model_dirs):  # noqa: F811
+def server(tmp_path_factory, model_dirs):
     server = Server(tmp_path_factory.mktemp("hardening") / "data",
                     env={"TERREX_MAX_CELLS": str(MAX_CELLS), "TERREX_DB_BUSY_TIMEOUT_S": str(BUSY_TIMEOUT_S)}).start()
     with server.client() as client:
@@ -63,7 +61,7 @@ def base64_layer(values: np.ndarray, shape=None) -> dict:
             "base64": base64.b64encode(values.astype("<f4").tobytes()).decode()}
 
 
-def test_hostile_requests_get_a_4xx_fast_and_nothing_is_stored(server, client, model_dirs):  # noqa: F811
+def test_hostile_requests_get_a_4xx_fast_and_nothing_is_stored(server, client, model_dirs):
     flat = map_json(np.zeros((80, 80)))
     map_id = client.post("/v1/maps", json=flat).json()["id"]
     plan = {"map_id": map_id, "robot": "spot", "start": {"x": 2.0, "y": 2.0}, "goal": {"x": 4.0, "y": 4.0}}
@@ -130,7 +128,7 @@ def test_a_locked_store_answers_503_and_leaves_no_file(server, client):
     assert client.post("/v1/maps", json=terrain).status_code == 201
 
 
-def test_deleting_a_version_takes_its_costmaps_and_defaults_need_force(server, client, model_dirs):  # noqa: F811
+def test_deleting_a_version_takes_its_costmaps_and_defaults_need_force(server, client, model_dirs):
     map_id = client.post("/v1/maps", json=map_json(np.random.default_rng(6).random((40, 40)))).json()["id"]
     assert upload_model(client, "spot", model_dirs["spot"]).json()["version"] == 2
     old = client.post("/v1/costmaps", json={"map_id": map_id, "model": "spot@1"}).json()

@@ -17,7 +17,7 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO / "bench"))
 
 # the server process and raw-socket clients, shared with the benchmarks
-from live_server import (START_TIMEOUT_S, Server, free_port, probe_liveness, raw_post, read_answer,  # noqa: E402,F401
+from live_server import (START_TIMEOUT_S, Server, free_port, probe_liveness, raw_post, read_answer,  # noqa: E402,F401 - re-exported after the path line
                          upload_model)
 
 
@@ -77,43 +77,3 @@ def sse_events(client: httpx.Client, path: str, timeout_s: float = 300.0) -> lis
                 events.append((event, json.loads("\n".join(data))))
                 event, data = None, []
     return events
-
-
-# --- shared fixtures (imported by the service test modules) -----------------------------------
-
-import pytest  # noqa: E402
-
-SIM_SEED = 7
-
-
-@pytest.fixture(scope="session")
-def sim_run_files(tmp_path_factory) -> dict[str, list[Path]]:
-    """Two simulated run files per demo robot (deterministic)."""
-    from costmodel import write_run
-    from costmodel.sim import simulate_runs
-
-    out = tmp_path_factory.mktemp("runs")
-    return {robot: [write_run(out / f"{robot}-{i}.h5", run) for i, run in enumerate(simulate_runs(robot, 2, SIM_SEED))]
-            for robot in ("scarab2", "spot")}
-
-
-@pytest.fixture(scope="session")
-def model_dirs(sim_run_files, tmp_path_factory) -> dict[str, Path]:
-    """A small trained model per demo robot (1 epoch: the service tests need real artifacts,
-    not good ones)."""
-    from costmodel import get_robot, read_run, train
-
-    out = tmp_path_factory.mktemp("models")
-    dirs = {}
-    for robot, paths in sim_run_files.items():
-        runs = [read_run(p) for p in paths]
-        model = train(runs[:1], robot=robot, cost=get_robot(robot).default_cost, epochs=1, val_runs=runs[1:])
-        dirs[robot] = model.save(out / robot)
-    return dirs
-
-
-@pytest.fixture()
-def client(server):
-    """An HTTP client of the module's ``server`` fixture."""
-    with server.client() as client:
-        yield client

@@ -9,7 +9,7 @@ import time
 from pathlib import Path
 
 import pytest
-from test_service_harness import Server, model_dirs, sim_run_files  # noqa: F401
+from test_service_harness import Server
 
 import hostile_files as hf
 from costmodel import write_run

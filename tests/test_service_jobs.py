@@ -8,8 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from test_service_harness import (Server, model_dirs, sim_run_files, sse_events, upload_model,  # noqa: F401
-                                  upload_runs, wait_for_job)
+from test_service_harness import Server, sse_events, upload_model, upload_runs, wait_for_job
 
 
 def worker_pids(job_id: str) -> list[int]:
@@ -49,7 +48,7 @@ def server(tmp_path_factory):
     server.stop()
 
 
-def test_train_job_reports_progress_and_registers_a_version(server, sim_run_files):  # noqa: F811
+def test_train_job_reports_progress_and_registers_a_version(server, sim_run_files):
     from costmodel import read_map
 
     with server.client() as client:
@@ -81,7 +80,7 @@ def test_train_job_reports_progress_and_registers_a_version(server, sim_run_file
         assert job["id"] in [j["id"] for j in client.get("/v1/jobs?state=succeeded").json()["jobs"]]
 
 
-def test_bad_jobs_are_refused_before_they_are_queued(server, sim_run_files):  # noqa: F811
+def test_bad_jobs_are_refused_before_they_are_queued(server, sim_run_files):
     with server.client() as client:
         datasets = upload_runs(client, sim_run_files["spot"][:1])
         base = {"kind": "train", "robot": "spot", "datasets": datasets, "epochs": 1}
@@ -100,7 +99,7 @@ def test_bad_jobs_are_refused_before_they_are_queued(server, sim_run_files):  # 
         assert job["state"] == "failed" and "no_such_layer" in job["error"]
 
 
-def test_cancel_stops_the_worker(server, sim_run_files):  # noqa: F811
+def test_cancel_stops_the_worker(server, sim_run_files):
     with server.client() as client:
         datasets = upload_runs(client, sim_run_files["scarab2"])
         location = client.post("/v1/jobs", json={"kind": "train", "robot": "scarab2", "datasets": datasets,
@@ -119,7 +118,7 @@ def test_cancel_stops_the_worker(server, sim_run_files):  # noqa: F811
         assert client.post(f"{location}/cancel").status_code == 409
 
 
-def test_sigkill_during_a_job_loses_nothing_and_the_job_finishes(tmp_path, sim_run_files, model_dirs):  # noqa: F811
+def test_sigkill_during_a_job_loses_nothing_and_the_job_finishes(tmp_path, sim_run_files, model_dirs):
     server = Server(tmp_path / "data").start()
     try:
         with server.client() as client:
@@ -150,7 +149,7 @@ def test_sigkill_during_a_job_loses_nothing_and_the_job_finishes(tmp_path, sim_r
         server.stop()
 
 
-def test_transfer_job_from_an_uploaded_teacher(server, sim_run_files, model_dirs):  # noqa: F811
+def test_transfer_job_from_an_uploaded_teacher(server, sim_run_files, model_dirs):
     from costmodel import read_map
 
     with server.client() as client:

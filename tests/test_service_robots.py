@@ -9,8 +9,7 @@ from dataclasses import replace
 
 import pytest
 from test_service import assert_problem
-from test_service_harness import (Server, model_dirs, sim_run_files, upload_model, upload_runs,  # noqa: F401
-                                  wait_for_job)
+from test_service_harness import Server, upload_model, upload_runs, wait_for_job
 
 from costmodel import read_run, write_run
 from costmodel.learn.training import DEFAULT_RECIPE
@@ -28,7 +27,7 @@ def server(tmp_path_factory):
 
 
 @pytest.fixture(scope="module")
-def husky_runs(sim_run_files, tmp_path_factory):  # noqa: F811
+def husky_runs(sim_run_files, tmp_path_factory):
     """Simulated scarab2 runs relabelled as the custom robot's own recordings."""
     out = tmp_path_factory.mktemp("husky")
     return [write_run(out / f"husky-{k}.h5", replace(read_run(path), robot="husky"))
@@ -62,7 +61,7 @@ def test_put_robot_checks_the_profile(server):
         assert "built-in" in fixed["detail"] and "window" in fixed["detail"]
 
 
-def test_custom_robot_trains_and_transfers_as_jobs(server, husky_runs, model_dirs, sim_run_files):  # noqa: F811
+def test_custom_robot_trains_and_transfers_as_jobs(server, husky_runs, model_dirs, sim_run_files):
     with server.client() as client:
         assert client.put("/v1/robots/husky", json=HUSKY).status_code in (200, 201)
         datasets = upload_runs(client, husky_runs)
@@ -110,7 +109,7 @@ def test_custom_robot_trains_and_transfers_as_jobs(server, husky_runs, model_dir
         assert_problem(client.post("/v1/jobs", json={**base, "loss": "huber"}), 422, "validation")
 
 
-def test_train_job_defaults_are_the_recipe_and_ensembles_give_sigma(server, sim_run_files):  # noqa: F811
+def test_train_job_defaults_are_the_recipe_and_ensembles_give_sigma(server, sim_run_files):
     with server.client() as client:
         datasets = upload_runs(client, sim_run_files["scarab2"])
         defaults = client.post("/v1/jobs", json={"kind": "train", "robot": "scarab2", "datasets": datasets})

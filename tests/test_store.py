@@ -16,7 +16,6 @@ from app.refs import ModelRef, parse_ref
 from app.store import Conflict, NotFound, Store, map_digest
 from costmodel import ROBOTS, TerrainMap, write_map
 from costmodel.core.errors import FormatError, ModelError, TerrexError
-from test_service_harness import model_dirs, sim_run_files  # noqa: F401
 
 
 @pytest.fixture()
@@ -50,7 +49,7 @@ def test_maps_are_addressed_by_content(store, tmp_path):
     assert not store.map_path(info.id).exists()
 
 
-def test_datasets_are_validated_run_files(store, tmp_path, sim_run_files):  # noqa: F811
+def test_datasets_are_validated_run_files(store, tmp_path, sim_run_files):
     source = sim_run_files["spot"][0]
     upload = store.temp_file(".h5")
     upload.write_bytes(source.read_bytes())
@@ -84,7 +83,7 @@ def test_bad_refs_are_clear_errors(text):
         parse_ref(text)
 
 
-def test_model_versions_are_immutable_and_never_reused(store, model_dirs):  # noqa: F811
+def test_model_versions_are_immutable_and_never_reused(store, model_dirs):
     folder = model_dirs["spot"]
     first = store.add_model_version("spot", folder)
     second = store.add_model_version("spot", folder, job="j1")
@@ -111,7 +110,7 @@ def test_model_versions_are_immutable_and_never_reused(store, model_dirs):  # no
     assert store.add_model_version("spot", folder).version == 4
 
 
-def test_what_a_robots_default_resolves_to_is_not_deleted_without_force(store, model_dirs):  # noqa: F811
+def test_what_a_robots_default_resolves_to_is_not_deleted_without_force(store, model_dirs):
     for _ in range(2):
         store.add_model_version("spot", model_dirs["spot"])
     store.set_alias("spot", "default", 1)
@@ -130,7 +129,7 @@ def test_what_a_robots_default_resolves_to_is_not_deleted_without_force(store, m
     assert store.list_models() == [] and store.get_robot("spot").default_model_resolved is None
 
 
-def test_a_locked_database_is_store_busy_and_leaves_no_file(tmp_path, sim_run_files):  # noqa: F811
+def test_a_locked_database_is_store_busy_and_leaves_no_file(tmp_path, sim_run_files):
     store = Store(tmp_path / "data", busy_timeout_s=0.2)
     holder = sqlite3.connect(store.db.path, isolation_level=None)
     holder.execute("BEGIN IMMEDIATE")  # another process's write transaction, as far as SQLite knows
@@ -152,7 +151,7 @@ def test_a_locked_database_is_store_busy_and_leaves_no_file(tmp_path, sim_run_fi
     assert created and store.map_path(info.id).exists()
 
 
-def test_model_uploads_must_be_safetensors(store, model_dirs, tmp_path):  # noqa: F811
+def test_model_uploads_must_be_safetensors(store, model_dirs, tmp_path):
     folder = tmp_path / "evil"
     folder.mkdir()
     (folder / "card.json").write_bytes((model_dirs["spot"] / "card.json").read_bytes())
@@ -166,7 +165,7 @@ def test_model_uploads_must_be_safetensors(store, model_dirs, tmp_path):  # noqa
     assert store.list_models() == [] and not list(store.tmp.iterdir())
 
 
-def test_costmap_cache_follows_maps_and_models(store, model_dirs):  # noqa: F811
+def test_costmap_cache_follows_maps_and_models(store, model_dirs):
     map_id = store.add_map(small_map(), "json")[0].id
     ref = ModelRef("spot", str(store.add_model_version("spot", model_dirs["spot"]).version))
     costs = np.full((3, 4), 2.5, dtype=np.float32)
@@ -205,7 +204,7 @@ def test_robot_profiles_are_seeded_and_replaceable(store):
         store.put_robot(husky, "no such@ref")
 
 
-def test_everything_survives_a_reopen(tmp_path, model_dirs):  # noqa: F811
+def test_everything_survives_a_reopen(tmp_path, model_dirs):
     store = Store(tmp_path / "data")
     map_id = store.add_map(small_map(), "json")[0].id
     store.add_model_version("spot", model_dirs["spot"])

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 import torch
@@ -193,7 +195,7 @@ def test_one_place_holds_every_default_of_the_recipe():
     assert DEFAULT_RECIPE.patience and DEFAULT_RECIPE.fallback and DEFAULT_RECIPE.augmentation == "auto"
     assert (THESIS_RECIPE.patience, THESIS_RECIPE.weight_decay, THESIS_RECIPE.augmentation,
             THESIS_RECIPE.fallback, THESIS_RECIPE.loss) == (None, 0.0, None, None, "mape")
-    with pytest.raises(Exception):
+    with pytest.raises(dataclasses.FrozenInstanceError):
         DEFAULT_RECIPE.lr = 1.0      # frozen: one recipe object, never changed in place
 
 

@@ -52,7 +52,7 @@ class DeadlineH11Protocol(H11Protocol):
     _phase: str | None = None   # "headers", "body" or None (no deadline: request in the app)
     _window_bytes = 0
 
-    def connection_made(self, transport: asyncio.Transport) -> None:  # type: ignore[override]
+    def connection_made(self, transport: asyncio.Transport) -> None:  # type: ignore[override]  # uvicorn's base takes a BaseTransport
         super().connection_made(transport)
         self._start("headers")
 
@@ -122,7 +122,7 @@ class DeadlineH11Protocol(H11Protocol):
         if detail is not None and not (in_app and cycle.response_started):
             self.transport.write(problem_bytes(408, "Request Timeout", "timeout", detail))
         if in_app:
-            cycle.scope[TIMED_OUT] = True  # type: ignore[typeddict-unknown-key]
+            cycle.scope[TIMED_OUT] = True  # type: ignore[literal-required]  # the scope carries this key of ours beside ASGI's
             cycle.disconnected = True       # the application's answer, if any, goes nowhere
             cycle.message_event.set()       # its pending receive() sees the disconnect
         self._stop()

@@ -33,8 +33,8 @@ Heading = Annotated[Literal["min", "all"] | Annotated[int, Field(ge=0, le=4095)]
     description="heading bins of a heading-aware model: min (the least cost over the bins), a bin index k "
                 "(heading 360k/K degrees from +x), or all ([K, H, W]: npy only)")]
 LayerName = Annotated[str, Field(pattern=r"^[A-Za-z_][A-Za-z0-9_.-]{0,63}$")]
-CostMethod = Literal[COST_METHODS]  # type: ignore[valid-type]
-ObjectiveName = Literal[OBJECTIVES]  # type: ignore[valid-type]
+CostMethod = Literal[COST_METHODS]  # type: ignore[valid-type]  # a Literal of a tuple constant, valid at run time
+ObjectiveName = Literal[OBJECTIVES]  # type: ignore[valid-type]  # a Literal of a tuple constant, valid at run time
 Positive = Annotated[float, Field(gt=0, allow_inf_nan=False)]
 
 
@@ -181,7 +181,7 @@ class RobotList(BaseModel):
 # --- models ----------------------------------------------------------------------------------
 
 ModelVersionOut = record_schema(ModelVersionRecord, "ModelVersionOut")
-ModelOut = record_schema(ModelRecord, "ModelOut", versions=list[ModelVersionOut])  # type: ignore[valid-type]
+ModelOut = record_schema(ModelRecord, "ModelOut", versions=list[ModelVersionOut])  # type: ignore[valid-type]  # a schema class built at run time
 
 
 class ModelList(BaseModel):
@@ -373,13 +373,13 @@ class JobIn(Strict):
     batch_size: Annotated[int, Field(ge=1, le=65536)] = DEFAULT_RECIPE.batch_size
     weight_decay: Annotated[float, Field(ge=0, le=1, allow_inf_nan=False)] = Field(
         DEFAULT_RECIPE.weight_decay, description="train: AdamW weight decay (0: Adam)")
-    loss: Literal[LOSSES] = Field(DEFAULT_RECIPE.loss, description="train: training loss")  # type: ignore[valid-type]
+    loss: Literal[LOSSES] = Field(DEFAULT_RECIPE.loss, description="train: training loss")  # type: ignore[valid-type]  # a Literal of a tuple constant, valid at run time
     patience: Annotated[int, Field(ge=0, le=5000)] = Field(
         DEFAULT_RECIPE.patience or 0, description="train: epochs without a better validation RMSE before stopping "
                                                   "(the best epoch kept); 0: every epoch")
     augmentation: bool = Field(DEFAULT_RECIPE.augmentation is not None,
                                description="train: mirrored/rotated windows (the robot's symmetries)")
-    fallback: Literal[(*FALLBACKS, "none")] = Field(  # type: ignore[valid-type]
+    fallback: Literal[(*FALLBACKS, "none")] = Field(  # type: ignore[valid-type]  # a Literal of a tuple constant, valid at run time
         DEFAULT_RECIPE.fallback or "none", description="train: toward the constant when the validation terrains "
                                                        "say so")
     val_fraction: Annotated[float, Field(ge=0, lt=1, allow_inf_nan=False)] = Field(
@@ -412,7 +412,7 @@ class JobIn(Strict):
         return options
 
 
-class JobOut(record_schema(JobRecord, "JobRecordOut", spec=dict[str, Any])):  # type: ignore[misc]
+class JobOut(record_schema(JobRecord, "JobRecordOut", spec=dict[str, Any])):  # type: ignore[misc]  # a base class built at run time
     links: dict[str, str]  # the job's fields are app.jobs.JobRecord's
 
 

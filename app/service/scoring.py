@@ -113,7 +113,7 @@ def score_map(model: ScoringModel, terrain: TerrainMap, *, resample_back: bool =
                                                               terrain.shape, how="mean")
         mean, sigma, mean_all, sigma_all = back(mean), back(sigma), back(mean_all), back(sigma_all)
         grid = terrain
-    as32 = (lambda v: None if v is None else np.ascontiguousarray(v, dtype=np.float32))
+    as32 = (lambda v: None if v is None else np.ascontiguousarray(v, dtype=np.float32))  # noqa: E731 - a one-line converter
     return Scored(grid, count, as32(mean), as32(sigma), as32(mean_all), as32(sigma_all))
 
 

@@ -20,6 +20,7 @@ import asyncio
 import multiprocessing
 import os
 import threading
+import time
 from collections.abc import Callable
 from concurrent.futures import Executor, Future, ProcessPoolExecutor, ThreadPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
@@ -31,8 +32,17 @@ T = TypeVar("T")
 WORKER_NICE = 5  # CPU priority of worker processes below the service's
 
 
-def _lower_priority() -> None:
+def _init_worker_process(parent: int) -> None:
+    """In each worker process: a lower priority, and an exit once ``parent`` (the service) is
+    gone, however it ended (a killed service's workers would otherwise wait for work forever)."""
     os.nice(WORKER_NICE)
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(1.0)
+        os._exit(0)
+
+    threading.Thread(target=watch, name="terrex-parent-watch", daemon=True).start()
 
 
 class Overloaded(Exception):
@@ -72,7 +82,7 @@ class WorkPool:
     def _new_executor(self) -> Executor:
         if self.processes:  # spawned, not forked: the service has threads
             return ProcessPoolExecutor(self.workers, mp_context=multiprocessing.get_context("spawn"),
-                                       initializer=_lower_priority)
+                                       initializer=_init_worker_process, initargs=(os.getpid(),))
         return ThreadPoolExecutor(self.workers, thread_name_prefix=f"terrex-{self.name}")
 
     def _replace(self, broken: Executor) -> None:
@@ -140,10 +150,12 @@ class WorkPool:
 
     def shutdown(self) -> None:
         """Drop waiting tasks; running threads finish, worker processes are stopped."""
-        processes = list(getattr(self._executor, "_processes", None) or {}.values())
+        processes = list((getattr(self._executor, "_processes", None) or {}).values())
         self._executor.shutdown(wait=False, cancel_futures=True)
         for process in processes:  # (no public way before Python 3.14's terminate_workers)
             process.terminate()
+        for process in processes:  # gone before the service is
+            process.join(5)
 
 
 async def _disconnected(request: Request) -> None:

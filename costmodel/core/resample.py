@@ -194,7 +194,7 @@ def model_costmap_layers(model, terrain: TerrainMap, *, resample_back: bool = Fa
     from costmodel.model.cost_model import RESOLUTION_TOLERANCE
 
     if score is None:
-        score = lambda scored: model.costmap_layers(scored, heading=heading, device=device)  # noqa: E731
+        score = lambda scored: model.costmap_layers(scored, heading=heading, device=device)  # noqa: E731 - a one-line scorer
     if same_resolution(terrain.resolution, model.resolution, RESOLUTION_TOLERANCE):
         return score(terrain), terrain
     scored = resample(terrain, model.resolution)

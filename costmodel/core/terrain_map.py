@@ -52,7 +52,7 @@ def _real(value: object, what: str) -> float:
     if isinstance(value, bool):
         raise MapError(f"{what} must be a number, got {value!r}")
     try:
-        return float(value)  # type: ignore[arg-type]
+        return float(value)  # type: ignore[arg-type]  # any object: what float() refuses is caught below
     except (TypeError, ValueError):
         raise MapError(f"{what} must be a number, got {value!r}") from None
 
@@ -103,7 +103,7 @@ class TerrainMap:
         self.layers = layers
         self.resolution = resolution
         self.origin_x, self.origin_y = origin
-        self._shape = shape  # type: ignore[assignment]
+        self._shape = shape
 
     @property
     def shape(self) -> tuple[int, int]:

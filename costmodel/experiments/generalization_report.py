@@ -120,7 +120,7 @@ def aggregate(folds: list[Fold], runs: dict[Path, Run], cache: Path, pioneer_dat
         entry["parts"].append(fold_poses(fold, runs, cache, pioneer_data, results, features))
         entry["folds"].append(fold)
     for name, costs in found.items():
-        for cost, entry in costs.items():
+        for _cost, entry in costs.items():
             parts = entry.pop("parts")
             joined = {key: np.concatenate([part[key] for part in parts])
                       for key in ("fold", "run", "t", "measured", "model", "sigma", "single", "constant", "linear",

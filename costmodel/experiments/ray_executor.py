@@ -96,7 +96,7 @@ class RayExecutor(Executor):
                 self._objects[path] = import_ray().put(path.read_bytes())
             return self._objects[path]
 
-    def submit(self, fn, spec: dict, key: str, cache: str) -> RayFuture:  # type: ignore[override]
+    def submit(self, fn, spec: dict, key: str, cache: str) -> RayFuture:  # type: ignore[override]  # the runner's narrower submit(fn, spec, key, cache)
         if self._shut:
             raise RuntimeError("cannot schedule new futures after shutdown")
         cache = Path(cache)

@@ -48,7 +48,7 @@ class Sequential:
         return results
 
 
-_CURRENT: ContextVar[TrainingMap] = ContextVar("terrex_training_map", default=Sequential())
+_CURRENT: ContextVar[TrainingMap] = ContextVar("terrex_training_map", default=Sequential())  # noqa: B039 - Sequential holds no state
 
 
 def training_map() -> TrainingMap:

@@ -37,7 +37,7 @@ from costmodel.core.resample import runs_at_resolution
 from costmodel.core.robots import check_frame, get_robot
 from costmodel.core.run import COST_METHODS, TRAJECTORY_FIELDS, Run
 # the recipe, re-exported here: training is where callers look for it
-from costmodel.learn.recipe import (AUTO, DEFAULT_RECIPE, FALLBACKS, LOSSES, THESIS_RECIPE,  # noqa: F401
+from costmodel.learn.recipe import (AUTO, DEFAULT_RECIPE, FALLBACKS, LOSSES, THESIS_RECIPE,  # noqa: F401 - re-exported, see the comment above
                               TRAIN_OPTIONS, Progress, Recipe)
 from costmodel.model.samples import SampleSet, extract_samples
 

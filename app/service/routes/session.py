@@ -16,7 +16,7 @@ router = APIRouter(prefix=SESSION_PATH, tags=["session"])
 def _set_cookie(response: Response, request: Request, value: str, max_age: int) -> None:
     # "Strict" as the contract (docs/api.md) spells it; attribute values are case-insensitive
     response.set_cookie(SESSION_COOKIE, value, max_age=max_age, path="/", httponly=True,
-                        samesite="Strict", secure=request.url.scheme == "https")  # type: ignore[arg-type]
+                        samesite="Strict", secure=request.url.scheme == "https")  # type: ignore[arg-type]  # starlette types it lower-case only
 
 
 @router.get("", response_model=SessionOut, summary="Whether a token is needed and this request has it (open)")
