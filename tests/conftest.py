@@ -23,7 +23,6 @@ from types import CodeType
 
 import pytest
 
-SHARED_DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
 RUN_MARK = "TERREX_TEST_RUN"
 LEFTOVER_GRACE_S = 30.0  # Ray's and Chromium's processes end a few seconds after their shutdown
 
@@ -36,14 +35,6 @@ TIER_NAMES = {
     "pool": {"workers", "--workers", "processes", "ProcessPoolExecutor"},
 }
 FAST_EXCLUDES = ("server", "browser", "ray")
-
-
-def shared_data(name: str) -> Path:
-    """``../shared/data/<name>``, or skip the test saying what is missing."""
-    path = SHARED_DATA / name
-    if not path.exists():
-        pytest.skip(f"third-party data {path} is absent (see DEVELOPERS.md); skipping")
-    return path
 
 
 # --- fixtures shared by the whole session (defined here only, so each is made once) ------------

@@ -1,2 +1,2 @@
-"""Helpers shared by the test modules (importable as ``testkit``: pytest puts ``tests/`` on the
-path for its ``conftest.py``); fixtures live in the ``conftest.py`` files."""
+"""Helpers shared by the test modules (``tests.testkit.*``); fixtures live in ``tests/conftest.py``.
+No test module imports another test module."""

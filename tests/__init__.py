@@ -1,0 +1,1 @@
+"""The test suite: folders mirror the packages; shared fixtures in conftest.py, helpers in testkit."""

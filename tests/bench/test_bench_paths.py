@@ -1,0 +1,51 @@
+"""bench/paths.py on a tiny setting: the figures it reports are well formed and honest (regret
+against the oracle on the truth is never negative; the oracle's own regret is 0)."""
+
+from __future__ import annotations
+
+import importlib.util
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+@pytest.fixture(scope="module")
+def bench():
+    spec = importlib.util.spec_from_file_location("bench_paths", ROOT / "bench" / "paths.py")
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module          # dataclasses look their module up
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_path_stuck_reads_the_step_s_heading_bin(bench):
+    stuck = np.zeros((8, 3, 3), dtype=bool)
+    stuck[0, 1, 1] = True                                    # stuck at the centre heading +x only
+    assert bench.path_stuck(stuck, np.array([[1, 0], [1, 1], [1, 2]]))       # along +x
+    assert not bench.path_stuck(stuck, np.array([[0, 1], [1, 1], [2, 1]]))   # along +y
+    assert not bench.path_stuck(stuck, np.array([[1, 2], [1, 1], [1, 0]]))   # along -x
+
+
+def test_a_tiny_bench_run_is_well_formed(bench, tmp_path):
+    settings = bench.Settings(seeds=(7,), pairs=3, size_m=8.0, min_pair_m=3.0, truth_draws=2, train_runs=2,
+                              train_duration_s=20.0, train_options={"epochs": 2}, members=2,
+                              cases=(("scarab2", "velocity"), ("spot", "angle")))
+    result = bench.run_bench(settings, cache=tmp_path / "cache", figures=tmp_path / "figures")
+    for key in ("regret_median", "regret_p90", "stuck_fraction"):
+        assert set(result[key]) == {"learned", "learned_k1", "geometric", "shortest"}
+    assert result["pairs"] == 3 and result["terrains"] == [7] and result["seconds"] > 0
+    assert result["oracle_regret_max"] == pytest.approx(0.0, abs=1e-9)
+    assert result["regret_median"]["learned_k1"] >= -1e-9                     # the ensemble's σ: κ = 1 planned
+    assert result["sigma"] == "available" and result["paths"]["learned_k1"] == 2 * 3
+    assert [(c["robot"], c["cost"]) for c in result["cases"]] == [("scarab2", "velocity"), ("spot", "angle")]
+    for case in result["cases"]:
+        assert case["paths"] == 3
+        for name in ("learned", "geometric", "shortest"):
+            assert case["regret_median"][name] >= -1e-9 and case["regret_p90"][name] >= case["regret_median"][name]
+        assert set(case["rmse"]) == {"learned", "constant", "floor"}
+    assert all(Path(path).exists() for path in result["figures"])
+    assert len(list((tmp_path / "cache").iterdir())) == 2   # one trained model per case, cached

@@ -1,0 +1,142 @@
+"""Whole-map costmaps equal per-window scoring, borders, unknown cells and tiles included."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from costmodel.model.dense import DenseScorer
+from costmodel.core.errors import ModelError
+from costmodel.model.features import compute_features
+from costmodel.model.cost_model import CostModel
+from costmodel.model.samples import max_unknown_cells
+from costmodel.core.terrain_map import TerrainMap
+from tests.testkit.dense import RESOLUTION, every_cell, random_map, random_model
+
+
+def assert_equal_to_reference(model: CostModel, terrain: TerrainMap, costmap: np.ndarray) -> None:
+    reference = model.score_cells(terrain, *every_cell(terrain)).reshape(terrain.shape)
+    np.testing.assert_array_equal(np.isnan(costmap), np.isnan(reference))
+    scored = ~np.isnan(reference)
+    assert scored.any()
+    relative = np.abs(costmap[scored] - reference[scored]) / np.abs(reference[scored])
+    assert relative.max() <= 1e-4
+
+
+@pytest.mark.parametrize("channels, window, shape", [(["elevation", "a", "b"], 8, (41, 37)),
+                                                     (["elevation"], 16, (45, 52)),
+                                                     (["elevation", "a"], 7, (20, 23)),
+                                                     (["elevation"], 6, (12, 9))])
+def test_costmap_equals_scoring_each_window_alone_on_every_cell(channels, window, shape):
+    model = random_model(channels, window)
+    terrain = random_map(shape, channels)
+    costmap = model.costmap(terrain)
+    assert costmap.shape == shape and costmap.dtype == np.float32
+    assert_equal_to_reference(model, terrain, costmap)
+    # border band: cells whose window leaves the map are NaN, the next ones are scored
+    low, high = window // 2, window - 1 - window // 2
+    assert np.isnan(costmap[:low]).all() and np.isnan(costmap[:, :low]).all()
+    assert np.isnan(costmap[shape[0] - high:]).all() and np.isnan(costmap[:, shape[1] - high:]).all()
+    inner = costmap[low:shape[0] - high, low:shape[1] - high]
+    assert np.isfinite(inner[:, 0]).any() and np.isfinite(inner[0]).any()
+    assert np.isfinite(inner[:, -1]).any() and np.isfinite(inner[-1]).any()
+
+
+def test_costmap_with_an_adapter_folded_in_equals_the_reference():
+    model = random_model(["elevation"], 8, adapter_from=["elevation", "a", "b"])
+    terrain = random_map((30, 33), ["elevation", "a", "b"])
+    assert_equal_to_reference(model, terrain, model.costmap(terrain))
+
+
+def test_windows_with_more_unknown_cells_than_allowed_are_nan():
+    window, fraction = 8, 0.1
+    limit = max_unknown_cells(window, fraction)           # 6 of 64 cells
+    model = random_model(["elevation"], window, max_unknown_fraction=fraction)
+    base = random_map((30, 30), ["elevation"], holes=False)
+    for unknown, expect_nan in ((limit, False), (limit + 1, True)):
+        elevation = base.layer("elevation").copy()
+        # put the unknown cells inside the window of cell (15, 15): rows 11..18, cols 11..18
+        for r, c in [(11 + k // 4, 11 + k % 4) for k in range(unknown)]:
+            elevation[r, c] = np.nan
+        terrain = TerrainMap({"elevation": elevation}, RESOLUTION)
+        costmap = model.costmap(terrain)
+        assert np.isnan(costmap[15, 15]) == expect_nan
+        assert np.isnan(model.score_cells(terrain, np.array([15]), np.array([15]))[0]) == expect_nan
+        assert_equal_to_reference(model, terrain, costmap)
+
+
+def test_unknown_cells_in_accepted_windows_are_filled_the_same_way_in_both_paths():
+    model = random_model(["elevation", "a", "b"], 8)
+    terrain = random_map((26, 26), ["elevation", "a", "b"], holes=False)
+    terrain.layers["a"][12, 12] = np.nan
+    costmap = model.costmap(terrain)
+    assert np.isfinite(costmap[12, 12])
+    assert_equal_to_reference(model, terrain, costmap)
+
+
+@pytest.mark.parametrize("tile", [3, 7, 13])
+def test_tiles_join_without_seams(tile):
+    model = random_model(["elevation", "a", "b"], 8, seed=3)
+    terrain = random_map((47, 39), ["elevation", "a", "b"], seed=3)
+    features = compute_features(terrain.stack(model.channels), model.channels, RESOLUTION)
+    whole = DenseScorer(model.network, 8, tile=1024).raw_log_costs(features)
+    tiled = DenseScorer(model.network, 8, tile=tile).raw_log_costs(features)
+    assert whole.shape == (40, 32)
+    np.testing.assert_allclose(tiled, whole, rtol=0, atol=1e-5)
+
+
+def test_tiles_without_a_needed_position_are_skipped_and_the_rest_is_unchanged():
+    model = random_model(["elevation"], 8, seed=4)
+    terrain = random_map((60, 50), ["elevation"], seed=4)
+    features = compute_features(terrain.stack(model.channels), model.channels, RESOLUTION)
+    scorer = DenseScorer(model.network, 8, tile=16)
+    whole = scorer.raw_log_costs(features)
+    needed = np.zeros(whole.shape, dtype=bool)
+    needed[20, 30] = needed[50, 2] = True
+    part = scorer.raw_log_costs(features, needed=needed, parallel=False)
+    kept = np.isfinite(part)
+    assert whole.shape == (53, 43)
+    assert kept.sum() == 16 * 16 + 5 * 16              # the two tiles holding them (one cut by the edge)
+    np.testing.assert_allclose(part[kept], whole[kept], rtol=0, atol=1e-5)
+    assert kept[16:32, 16:32].all() and kept[48:, 0:16].all()
+
+
+def test_maps_smaller_than_the_window_are_all_nan():
+    model = random_model(["elevation"], 16)
+    terrain = random_map((15, 40), ["elevation"], holes=False)
+    assert np.isnan(model.costmap(terrain)).all()
+    assert np.isnan(model.score_cells(terrain, np.array([7]), np.array([20]))).all()
+
+
+def test_costmap_does_not_change_when_all_elevations_rise():
+    model = random_model(["elevation", "a", "b"], 8)
+    terrain = random_map((30, 30), ["elevation", "a", "b"], holes=False)
+    raised = TerrainMap({name: layer + (10.0 if name == "elevation" else 0.0) for name, layer in terrain.layers.items()},
+                        RESOLUTION)
+    np.testing.assert_allclose(model.costmap(raised), model.costmap(terrain), rtol=2e-3)
+
+
+def test_flop_count_follows_the_layer_shapes():
+    model = random_model(["elevation", "a", "b"], 8)
+    scorer = DenseScorer(model.network, 8)
+    macs = 9 * 5 * 32 + 4 * 32 * 64 + 64 * 32 + 32
+    assert scorer.flops_per_position() == 2 * macs + 3 * 32 + 2 * 3 * 32
+
+
+def test_an_unusable_device_is_a_clear_error():
+    model = random_model(["elevation"], 8)
+    terrain = random_map((20, 20), ["elevation"], holes=False)
+    with pytest.raises(ModelError, match="unknown torch device"):
+        model.costmap(terrain, device="warp-drive")
+    if not torch.cuda.is_available():
+        with pytest.raises(ModelError, match="no CUDA GPU"):
+            model.costmap(terrain, device="cuda")
+    np.testing.assert_array_equal(model.costmap(terrain, device="cpu"), model.costmap(terrain))
+
+
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="no CUDA GPU here")
+def test_gpu_costmap_equals_the_reference():
+    model = random_model(["elevation", "a", "b"], 8)
+    terrain = random_map((70, 90), ["elevation", "a", "b"])
+    assert_equal_to_reference(model, terrain, model.costmap(terrain, device="cuda"))

@@ -1,0 +1,100 @@
+"""The generalization protocol: terrain folds, scores, the linear geometric baseline, and the
+quick protocol end to end (nested choice, JSON line, table, figures, cache)."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from tests.testkit.data import shared_data
+
+from app.cli.main import main
+from costmodel.experiments.generalization import QUICK, terrain_folds
+from costmodel.experiments.geometric import FEATURES, LinearGeometric, pose_features
+from costmodel.experiments.scores import auc, coverage, predictor_scores, spearman
+from costmodel.core.run import Run, Trajectory
+from costmodel.core.terrain_map import TerrainMap
+
+
+def test_terrain_folds_hold_out_whole_terrains_once():
+    terrains = ["b", "a", "c", "a", "d", "e", "b"]
+    assert terrain_folds(terrains, None, seed=0) == [["a"], ["b"], ["c"], ["d"], ["e"]]
+    folds = terrain_folds(terrains, 2, seed=3)
+    assert sorted(t for fold in folds for t in fold) == ["a", "b", "c", "d", "e"] and len(folds) == 2
+    assert folds == terrain_folds(terrains, 2, seed=3) and {len(f) for f in folds} == {2, 3}
+
+
+def test_auc_spearman_and_coverage():
+    label = np.array([1, 1, 0, 0, np.nan])
+    assert auc(np.array([3.0, 2.0, 1.0, 0.0, 9.0]), label) == 1.0
+    assert auc(np.array([0.0, 1.0, 2.0, 3.0, 9.0]), label) == 0.0
+    assert auc(np.ones(5), label) == 0.5                     # ties count one half: a constant is chance
+    assert auc(np.ones(3), np.array([1.0, 1.0, 1.0])) is None
+    assert spearman(np.array([1.0, 2.0, 3.0]), np.array([10.0, 30.0, 20.0])) == pytest.approx(0.5)
+    assert spearman(np.ones(3), np.array([1.0, 2.0, 3.0])) is None
+    assert coverage(np.zeros(4), np.ones(4), np.array([0.5, -1.9, 2.5, 1.0])) == 0.75
+    scores = predictor_scores(np.array([2.0, 2.0]), np.array([1.0, 3.0]), 2.0, label=np.array([1.0, 0.0]))
+    assert scores == {"rmse": 1.0, "ratio_to_constant": 0.5, "spearman": None, "auc": 0.5}
+
+
+def plane_run(slope_x: float, yaw: float) -> Run:
+    rows, cols = np.indices((80, 80))
+    terrain = TerrainMap({"elevation": (slope_x * (cols + 0.5) * 0.075).astype(np.float32)}, 0.075)
+    n = 20
+    zeros = np.zeros(n)
+    trajectory = Trajectory(np.arange(n) / 10, np.full(n, 3.0), np.full(n, 3.0), zeros, zeros, zeros,
+                            np.full(n, yaw), np.full(n, 0.15))
+    return Run("pioneer3at", "plane", "test", terrain, trajectory, {"velocity": np.full(n, 2.0)})
+
+
+def test_geometric_features_in_the_robot_frame():
+    along = dict(zip(FEATURES, pose_features(plane_run(0.2, 0.0))[0]))
+    across = dict(zip(FEATURES, pose_features(plane_run(0.2, np.pi / 2))[0]))
+    # driving up a 0.2 slope: it pitches; driving across it: it rolls
+    assert along["pitch_slope"] == pytest.approx(0.2, abs=1e-4) and along["roll_slope"] == pytest.approx(0, abs=1e-4)
+    assert across["roll_slope"] == pytest.approx(0.2, abs=1e-4) and across["pitch_slope"] == pytest.approx(0, abs=1e-4)
+    assert along["roughness"] == pytest.approx(0, abs=1e-4) and along["step_up"] > 0.1 > across["step_up"]
+    # the fit recovers a linear cost of the features
+    features = np.random.default_rng(0).normal(size=(200, len(FEATURES)))
+    fitted = LinearGeometric(features, features @ np.arange(len(FEATURES)) + 1.5)
+    np.testing.assert_allclose(fitted.predict(features[:5]), features[:5] @ np.arange(len(FEATURES)) + 1.5)
+
+
+def test_quick_protocol_end_to_end(tmp_path, capsys):
+    data = shared_data("chavez2018")
+    out, cache = tmp_path / "out", tmp_path / "cache"
+    args = ["experiment", "generalization", "--quick", "--json", "--workers", "2", "--cache", str(cache),
+            "--pioneer-data", str(data), "--out", str(out)]
+    assert main(args) == 0
+    captured = capsys.readouterr()
+    line = json.loads(captured.out.strip().splitlines()[-1])
+    assert set(line) == {"pioneer", "scarab2", "spot"}
+    assert {name: set(costs) for name, costs in line.items()} == {d.name: set(d.costs) for d in QUICK.datasets}
+    for name, costs in line.items():
+        for entry in costs.values():
+            assert set(entry) == {"model", "constant", "linear_geometric"}
+            for scores in entry.values():
+                assert {"rmse", "ratio_to_constant", "spearman"} <= set(scores)
+                assert ("auc" in scores) == (name == "pioneer")
+                assert scores["rmse"] > 0
+            assert entry["constant"]["ratio_to_constant"] == 1.0
+            assert 0 <= entry["model"]["coverage_2sigma"] <= 1 and entry["model"]["single_run_max_ratio"] > 0
+    assert "generalization: models" in captured.err                     # the progress bars
+    table = (out / "TABLE.md").read_text()
+    assert "| pioneer | velocity |" in table and "## Outer folds" in table
+    for name in ("scatter", "calibration", "runs", "costmaps"):
+        assert (out / f"generalization_{name}.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    results = json.loads((out / "results.json").read_text())
+    folds = results["folds"]
+    # Pioneer: one outer fold per heightmap; the inner cross-validation never saw the held-out one
+    pioneer = [fold for fold in folds if fold["dataset"] == "pioneer"]
+    assert sorted(t for fold in pioneer for t in fold["test_terrains"]) == [
+        "chavez2018:custom1", "chavez2018:rails2", "chavez2018:steps2"]
+    for fold in folds:
+        assert fold["chosen"] == min(fold["inner_rmse"], key=fold["inner_rmse"].get)
+        assert len(fold["members"]) == QUICK.members
+    # a second run trains nothing and prints the same line
+    assert main(args) == 0
+    again = capsys.readouterr()
+    assert json.loads(again.out.strip().splitlines()[-1]) == line

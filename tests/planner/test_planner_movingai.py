@@ -1,0 +1,71 @@
+"""Every scenario of the Moving AI benchmark maps in ../shared/data/movingai reproduced.
+
+Rules of the benchmark: 8-connected, unit cell costs, axial step 1, diagonal √2, no corner
+cutting — i.e. ``objective="cost_distance"`` (a step costs its length × the mean of two unit
+costs), ``corner_cutting=False``. Stored optima are rounded, so agreement is to 1e-4 relative.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import planner
+from tests.testkit.data import shared_data
+
+PASSABLE = frozenset(".GS")
+
+
+def read_map(path: Path) -> np.ndarray:
+    """A ``.map`` file as a costmap: 1.0 passable, NaN blocked (row 0 = first map row)."""
+    lines = path.read_text().splitlines()
+    height = int(lines[1].split()[1])
+    width = int(lines[2].split()[1])
+    rows = lines[4:4 + height]
+    grid = np.array([[ch in PASSABLE for ch in row[:width]] for row in rows])
+    assert grid.shape == (height, width)
+    return np.where(grid, 1.0, np.nan)
+
+
+def read_scenarios(path: Path) -> list[tuple[tuple[int, int], tuple[int, int], float]]:
+    """(start, goal, optimal length) per scenario; x is the column, y the row."""
+    out = []
+    for line in path.read_text().splitlines()[1:]:
+        fields = line.split("\t")
+        if len(fields) < 9:
+            continue
+        sx, sy, gx, gy = (int(v) for v in fields[4:8])
+        out.append(((sy, sx), (gy, gx), float(fields[8])))
+    return out
+
+
+@pytest.mark.parametrize("name", ["Berlin_0_256.map", "Paris_0_512.map", "random512-10-0.map",
+                                  "random512-25-0.map"])
+def test_every_scenario_is_reproduced(name):
+    folder = shared_data("movingai")
+    if not (folder / name).exists():
+        pytest.skip(f"{folder / name} is absent")
+    costmap = read_map(folder / name)
+    scenarios = read_scenarios(folder / f"{name}.scen")
+    assert len(scenarios) > 100
+
+    def solve(scenario):
+        start, goal, optimum = scenario
+        path = planner.plan(costmap, start, goal, objective="cost_distance", connectivity=8,
+                            corner_cutting=False, method="astar")
+        if not path.found or abs(path.cost - optimum) > 1e-4 * max(optimum, 1.0):
+            return start, goal, optimum, path.cost, path.message
+        return None
+
+    # The compiled search releases the GIL: threads share the cores (and check thread safety).
+    began = time.perf_counter()
+    with ThreadPoolExecutor(max_workers=min(4, os.cpu_count() or 1)) as pool:
+        wrong = [result for result in pool.map(solve, scenarios) if result is not None]
+    seconds = time.perf_counter() - began
+    print(f"{name}: {len(scenarios)} scenarios in {seconds:.2f} s")
+    assert not wrong, f"{len(wrong)} of {len(scenarios)} scenarios differ, e.g. {wrong[:3]}"

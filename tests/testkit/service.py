@@ -1,0 +1,108 @@
+"""A real Terrex service for the service tests: ``terrex serve`` in a child process on a free
+loopback port over a temporary data folder (``bench.live_server``, which the benchmarks use
+too), driven over HTTP with httpx, and the checks of its answers the service tests share."""
+
+from __future__ import annotations
+
+import io
+import json
+import time
+from pathlib import Path
+import re
+
+import httpx
+import numpy as np
+
+# the server process and raw-socket clients, shared with the benchmarks (re-exported)
+from bench.live_server import (START_TIMEOUT_S, Server, free_port, probe_liveness, raw_post, read_answer,  # noqa: F401 - re-exported
+                               upload_model)
+
+
+def wait_for_job(client: httpx.Client, location: str, timeout_s: float = 300.0,
+                 states: tuple[str, ...] = ("succeeded", "failed", "cancelled")) -> dict:
+    """Poll a job until it reaches one of ``states``."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        job = client.get(location).json()
+        if job["state"] in states:
+            return job
+        time.sleep(0.2)
+    raise AssertionError(f"job {location} did not reach {states} in {timeout_s} s: {job}")
+
+
+def npy(response: httpx.Response) -> np.ndarray:
+    """The array of a 200 answer in .npy format."""
+    assert response.status_code == 200, response.text
+    return np.load(io.BytesIO(response.content), allow_pickle=False)
+
+
+def map_json(elevation: np.ndarray, resolution: float = 0.075, **layers: np.ndarray) -> dict:
+    """Native JSON map body (nested rows, NaN as null)."""
+    def rows(values: np.ndarray) -> list:
+        return [[None if np.isnan(v) else float(v) for v in row] for row in values]
+    return {"resolution": resolution, "origin": [0.0, 0.0], "frame": "map",
+            "layers": {"elevation": rows(elevation), **{name: rows(v) for name, v in layers.items()}}}
+
+
+def add_default_model(client: httpx.Client, robot: str, model_dir: Path) -> None:
+    """Upload ``model_dir`` as the next version of model ``robot`` and point ``robot@default`` at it."""
+    response = upload_model(client, robot, model_dir)
+    assert response.status_code == 201, response.text
+    alias = client.put(f"/v1/models/{robot}/aliases/default", json={"version": response.json()["version"]})
+    assert alias.status_code == 200, alias.text
+
+
+def upload_runs(client: httpx.Client, paths: list[Path]) -> list[str]:
+    files = [("file", (path.name, path.read_bytes(), "application/x-hdf5")) for path in paths]
+    response = client.post("/v1/datasets", files=files)
+    assert response.status_code in (200, 201), response.text
+    return [d["id"] for d in response.json()["datasets"]]
+
+
+def sse_events(client: httpx.Client, path: str, timeout_s: float = 300.0) -> list[tuple[str, dict]]:
+    """All server-sent events of a stream until it ends: (event, data) pairs."""
+    events, event, data = [], None, []
+    with client.stream("GET", path, timeout=timeout_s) as response:
+        assert response.status_code == 200
+        assert response.headers["content-type"].startswith("text/event-stream")
+        for line in response.iter_lines():
+            if line.startswith("event:"):
+                event = line.split(":", 1)[1].strip()
+            elif line.startswith("data:"):
+                data.append(line.split(":", 1)[1].strip())
+            elif line == "" and event:
+                events.append((event, json.loads("\n".join(data))))
+                event, data = None, []
+    return events
+
+
+PROBLEM = "application/problem+json"
+
+
+def assert_problem(response, status: int, slug: str | None = "any") -> dict:
+    """An RFC 9457 problem of ``status``; ``slug`` None means type about:blank."""
+    assert response.status_code == status, response.text
+    assert response.headers["content-type"].startswith(PROBLEM)
+    body = response.json()
+    assert body["status"] == status and body["title"]
+    if slug != "any":
+        assert body["type"] == (f"urn:terrex:problem:{slug}" if slug else "about:blank")
+    return body
+
+
+def refused(response: httpx.Response, status: int, slug: str | None = None) -> dict:
+    """An RFC 9457 problem of ``status`` that came back in under a second."""
+    assert response.status_code == status, response.text[:500]
+    assert response.headers["content-type"].startswith(PROBLEM)
+    assert response.elapsed.total_seconds() < 1.0, response.elapsed
+    body = response.json()
+    assert body["status"] == status and body["title"]
+    if slug:
+        assert body["type"] == f"urn:terrex:problem:{slug}", body
+    return body
+
+
+def rss_mb(server: Server) -> float:
+    """Resident memory of the server process (MB), from /proc."""
+    status = open(f"/proc/{server.process.pid}/status").read()
+    return int(re.search(r"VmRSS:\s+(\d+) kB", status).group(1)) / 1024
