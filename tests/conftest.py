@@ -4,8 +4,8 @@ Tiers (markers registered in pyproject.toml, derived here so that new tests are 
 edits): a test is marked ``server``, ``browser``, ``ray``, ``training`` or ``pool`` when it, or
 any fixture it uses (however indirectly), names what starts that kind of thing — ``Server``
 (a real ``terrex serve``), ``Browser`` (a headless Chromium), ``ray``, the training entry
-points, a ``workers=`` pool. ``make check`` runs the tests that are none of server, browser
-and ray (the fast tier); ``make test`` runs them all.
+points, a ``workers=`` pool. ``make check`` runs the tests that are none of these (the fast
+tier); ``make test`` runs them all.
 
 No leftovers: every process started while the suite runs inherits ``TERREX_TEST_RUN``; when
 the session ends, any such process still alive (after a grace period for orderly shutdowns)
@@ -34,7 +34,6 @@ TIER_NAMES = {
     "training": {"train", "transfer", "train_ensemble", "run_tasks"},
     "pool": {"workers", "--workers", "processes", "ProcessPoolExecutor"},
 }
-FAST_EXCLUDES = ("server", "browser", "ray")
 
 
 # --- fixtures shared by the whole session (defined here only, so each is made once) ------------
