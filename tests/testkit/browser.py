@@ -9,11 +9,12 @@ import io
 import os
 import shutil
 import tempfile
-import time
 from pathlib import Path
 
 import numpy as np
 import pytest
+
+from tests.testkit.waiting import wait_until
 
 CHROMIUM_FLAGS = ("--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
                   "--disable-background-networking", "--disable-component-update", "--disable-sync",
@@ -62,14 +63,7 @@ class Browser:
 
     def wait(self, condition, timeout_s: float = 30.0, what: str = "condition"):
         """Poll ``condition()`` until it is truthy; returns its value."""
-        deadline = time.monotonic() + timeout_s
-        while True:
-            value = condition()
-            if value:
-                return value
-            if time.monotonic() > deadline:
-                raise AssertionError(f"timed out after {timeout_s} s waiting for {what}")
-            time.sleep(0.05)
+        return wait_until(condition, timeout_s, what)
 
     def screenshot(self) -> np.ndarray:
         """The viewport as an RGB array [height, width, 3]."""
