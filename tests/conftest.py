@@ -32,7 +32,7 @@ TIER_NAMES = {
     "browser": {"Browser"},
     "ray": {"ray", "ray_address", "RayExecutor", "parallel_trainings"},
     "training": {"train", "transfer", "train_ensemble", "run_tasks"},
-    "pool": {"workers", "--workers", "processes", "ProcessPoolExecutor"},
+    "pool": {"workers", "--workers", "processes", "ProcessPoolExecutor", "JobRunner"},
 }
 
 

@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+pytestmark = pytest.mark.training  # bench/paths.py trains its models (loaded from its file: no name to derive it from)
 ROOT = Path(__file__).resolve().parents[2]
 
 
