@@ -33,7 +33,7 @@ browser:
 
 # The checked packages: ruff over them and the tests (rules in pyproject.toml), mypy over them.
 CHECKED := app costmodel planner bench
-FAST := not server and not browser and not ray and not training and not pool
+FAST := not server and not browser and not ray and not training and not pool and not subprocess
 
 lint: install
 	$(VENV)/bin/ruff check $(CHECKED) tests
@@ -41,8 +41,8 @@ lint: install
 types: install
 	$(VENV)/bin/mypy
 
-# Before every commit: lint, types and the fast tier (no server, browser, Ray, model training
-# or process pool; tests/conftest.py derives the tiers from what each test uses).
+# Before every commit: lint, types and the fast tier (no server, browser, Ray, model training,
+# process pool or child process; tests/conftest.py derives the tiers from what each test uses).
 check: lint types
 	$(PY) -m pytest -q -m "$(FAST)"
 

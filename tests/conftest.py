@@ -1,11 +1,11 @@
 """The suite's tiers, its leftover-process check, and the fixtures every test module may use.
 
 Tiers (markers registered in pyproject.toml, derived here so that new tests are marked without
-edits): a test is marked ``server``, ``browser``, ``ray``, ``training`` or ``pool`` when it, or
-any fixture it uses (however indirectly), names what starts that kind of thing — ``Server``
-(a real ``terrex serve``), ``Browser`` (a headless Chromium), ``ray``, the training entry
-points, a ``workers=`` pool. ``make check`` runs the tests that are none of these (the fast
-tier); ``make test`` runs them all.
+edits): a test is marked ``server``, ``browser``, ``ray``, ``training``, ``pool`` or
+``subprocess`` when it, any fixture it uses or any helper of the tests they call names what
+starts that kind of thing — ``Server`` (a real ``terrex serve``), ``Browser`` (a headless
+Chromium), ``ray``, the training entry points, a ``workers=`` pool, a child process.
+``make check`` runs the tests that are none of these (the fast tier); ``make test`` runs them all.
 
 No leftovers: every process started while the suite runs inherits ``TERREX_TEST_RUN``; when
 the session ends, any such process still alive (after a grace period for orderly shutdowns)
@@ -19,7 +19,7 @@ import signal
 import time
 from collections.abc import Iterator
 from pathlib import Path
-from types import CodeType
+from types import CodeType, ModuleType
 
 import pytest
 
@@ -33,6 +33,7 @@ TIER_NAMES = {
     "ray": {"ray", "ray_address", "RayExecutor", "parallel_trainings"},
     "training": {"train", "transfer", "train_ensemble", "run_tasks"},
     "pool": {"workers", "--workers", "processes", "ProcessPoolExecutor", "JobRunner"},
+    "subprocess": {"subprocess", "Popen"},
 }
 
 
@@ -90,15 +91,32 @@ def _code_names(code: CodeType) -> Iterator[str]:
 
 
 def _names_used(item: pytest.Function) -> set[str]:
+    """The names the test, its fixtures and the helper functions they call (functions of the
+    test's module or of ``tests.testkit``, followed through each other) use."""
     functions = [item.obj]
     for name in item.fixturenames:
         for fixturedef in item._fixtureinfo.name2fixturedefs.get(name, ()):
             functions.append(fixturedef.func)
     names = set(item.fixturenames)
-    for function in functions:
+    seen: set[CodeType] = set()
+    while functions:
+        function = functions.pop()
         code = getattr(function, "__code__", None)
-        if code is not None:
-            names.update(_code_names(code))
+        if code is None or code in seen:
+            continue
+        seen.add(code)
+        used = set(_code_names(code))
+        names |= used
+        scope = getattr(function, "__globals__", {})
+        # helpers it calls (by name, or as an attribute of a helper module): followed where
+        # they are test code
+        modules = [value for value in scope.values() if isinstance(value, ModuleType)
+                   and value.__name__.startswith("tests.")]
+        for name in used:
+            for helper in (scope.get(name), *(getattr(module, name, None) for module in modules)):
+                module = getattr(helper, "__module__", "") or ""
+                if callable(helper) and (module == item.module.__name__ or module.startswith("tests.")):
+                    functions.append(helper)
     return names
 
 
