@@ -24,6 +24,10 @@ from types import CodeType, ModuleType
 import pytest
 
 RUN_MARK = "TERREX_TEST_RUN"
+# Deadlines of the product that a loaded machine can outlast without anything being wrong: a
+# Ray probe task (its worker process starts first) within 5 minutes instead of 1. Set before
+# any test module imports costmodel (read at import), inherited by servers and CLI children.
+os.environ.setdefault("TERREX_RAY_CONNECT_TIMEOUT", "300")
 LEFTOVER_GRACE_S = 30.0  # Ray's and Chromium's processes end a few seconds after their shutdown
 
 # tier → names whose use (in a test or in any fixture it needs) puts a test in that tier

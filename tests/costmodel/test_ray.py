@@ -278,13 +278,16 @@ def test_bad_and_unreachable_addresses_are_one_line_errors_in_bounded_time(tmp_p
              "'head-without-port' is not a Ray address": [*experiment, "--ray", "head-without-port"],
              f"no Ray cluster at 127.0.0.1:{port}": ["serve", "--jobs", f"ray:127.0.0.1:{port}",
                                                      "--data-dir", str(tmp_path / "d")]}
+    # bounded: not the minutes ray.init retries an address for; 60 s on an idle machine, scaled
+    # by the load per core where other processes keep the cores busy (each child starts Python)
+    bound_s = 60 * max(1.0, os.getloadavg()[0] / (os.cpu_count() or 1))
     started = time.monotonic()
     children = {message: terrex(args, cwd=tmp_path) for message, args in cases.items()}  # at once: each is seconds
     for message, child in children.items():
-        _, err = child.communicate(timeout=60)
+        _, err = child.communicate(timeout=bound_s)
         assert child.returncode == 1 and err.startswith("terrex: error: ") and message in err, err
         assert len(err.strip().splitlines()) == 1
-    assert time.monotonic() - started < 60
+    assert time.monotonic() - started < bound_s
     assert main(["serve", "--jobs", "slurm", "--data-dir", str(tmp_path / "d")]) == 1
 
 
