@@ -20,7 +20,8 @@ from costmodel.model.oriented import bin_heading, heading_windows
 from costmodel.core.robots import RobotProfile
 from costmodel.model.samples import extract_samples
 from costmodel.core.terrain_map import TerrainMap
-from costmodel.learn.training import evaluate, train
+from costmodel.learn.evaluation import evaluate
+from costmodel.learn.training import train
 from tests.testkit.oriented import oriented_model
 
 

@@ -12,7 +12,7 @@ from tests.testkit.service import assert_problem
 from tests.testkit.service import Server, upload_model, upload_runs, wait_for_job
 
 from costmodel import read_run, write_run
-from costmodel.learn.training import DEFAULT_RECIPE
+from costmodel.learn.recipe import DEFAULT_RECIPE
 
 HUSKY = {"kind": "wheeled", "window": "0.6m", "channels": ["elevation"], "cost_methods": ["velocity", "slope"],
          "default_cost": "velocity", "footprint": [0.55, 0.45], "mass": 50.0, "resolution": 0.075,
