@@ -216,10 +216,10 @@ def test_ctrl_c_cancels_the_outstanding_tasks(session, tmp_path):
     def interrupt() -> None:
         """Ctrl-C once this test's tasks run (not a stale worker's: matched by task name), sent
         to the main thread itself so that its blocking wait is interrupted at once."""
-        try:
-            wait_until(lambda: running() or not inside.is_set(), 300, "this test's trainings to run on Ray")
-        except AssertionError:
-            return                                   # never ran: run_tasks' failure is the test's error
+        # no deadline of its own but the test's hang guard: on a loaded machine Ray can take many
+        # minutes to start the tasks' workers, and giving up here would let 2000 epochs run
+        while not (running() or not inside.is_set()):
+            time.sleep(0.05)
         if inside.is_set():
             interrupted.set()
             signal.pthread_kill(main_thread, signal.SIGINT)
