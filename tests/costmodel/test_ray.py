@@ -208,7 +208,9 @@ def test_ctrl_c_cancels_the_outstanding_tasks(session, tmp_path):
     names = {f"terrex-train-{key}" for key in tasks}
 
     def running() -> set[str]:
-        return set(ray_task_pids("terrex-train-").values()) & names
+        """This test's tasks that a worker runs now (a process title may carry more after the name)."""
+        titles = ray_task_pids("terrex-train-").values()
+        return {name for name in names if any(title.startswith(name) for title in titles)}
     main_thread = threading.main_thread().ident
     inside = threading.Event()
     interrupted = threading.Event()
@@ -224,13 +226,19 @@ def test_ctrl_c_cancels_the_outstanding_tasks(session, tmp_path):
             interrupted.set()
             signal.pthread_kill(main_thread, signal.SIGINT)
 
+    # Ctrl-C raises KeyboardInterrupt here whatever this process inherited (a suite started in
+    # the background by a non-interactive shell ignores SIGINT: the signal would be lost)
+    inherited = signal.signal(signal.SIGINT, signal.default_int_handler)
     inside.set()                                     # before the thread looks: no signal outside run_tasks
     threading.Thread(target=interrupt, daemon=True).start()
-    with pytest.raises(KeyboardInterrupt):
-        try:
-            run_tasks(tasks, cache, executor=RayExecutor(session), show=False)
-        finally:
-            inside.clear()
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            try:
+                run_tasks(tasks, cache, executor=RayExecutor(session), show=False)
+            finally:
+                inside.clear()
+    finally:
+        signal.signal(signal.SIGINT, inherited)
     assert interrupted.is_set()
     wait_until(lambda: not running(), 60, "the cancelled tasks' workers to stop")  # cancelled, not finished
     assert not any((model_dir(cache, key) / RESULT_FILE).exists() for key in tasks)
