@@ -48,8 +48,8 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-import planner  # noqa: E402
-from planner.synthetic import open_costmap, random_costmap, smooth_costmap  # noqa: E402
+import planner  # noqa: E402 - after the sys.path line above
+from planner.synthetic import open_costmap, random_costmap, smooth_costmap  # noqa: E402 - after the sys.path line above
 
 
 def side_by_side(fns: dict, repeat: int) -> tuple[dict, dict]:
@@ -136,7 +136,7 @@ def fields_case(costmap: np.ndarray, repeat: int) -> dict:
 
     goal = (costmap.shape[0] - 1, costmap.shape[1] - 1)
     rng = np.random.default_rng(25)
-    starts = [tuple(int(v) for v in rng.integers(0, costmap.shape[0], size=2)) for _ in range(100)]
+    starts = [(int(rng.integers(costmap.shape[0])), int(rng.integers(costmap.shape[1]))) for _ in range(100)]
     cache = FieldCache()
     began = time.perf_counter()
     first = plan_to_goal(costmap, [(0, 0)], goal, cache=cache, costmap_key="bench")[0]

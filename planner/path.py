@@ -39,7 +39,7 @@ class PlannedPath:
     message: str = ""
     objective: str = "cell_sum"
     method: str = "astar"
-    points: np.ndarray = field(default=None)  # type: ignore[assignment]
+    points: np.ndarray = field(default=None)  # type: ignore[arg-type]  # filled in by __post_init__
     cost_to_go: str | None = None
     p_through: float | None = None
     p_unknown: int = 0

@@ -93,7 +93,7 @@ class ProcessMap:
         return results
 
 
-_CURRENT: ContextVar[TrainingMap] = ContextVar("terrex_training_map", default=Sequential())
+_CURRENT: ContextVar[TrainingMap] = ContextVar("terrex_training_map", default=Sequential())  # noqa: B039 - Sequential holds no state
 
 
 def training_map() -> TrainingMap:

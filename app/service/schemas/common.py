@@ -25,7 +25,7 @@ Heading = Annotated[Literal["min", "all"] | Annotated[int, Field(ge=0, le=4095)]
     description="heading bins of a heading-aware model: min (the least cost over the bins), a bin index k "
                 "(heading 360k/K degrees from +x), or all ([K, H, W]: npy only)")]
 LayerName = Annotated[str, Field(pattern=r"^[A-Za-z_][A-Za-z0-9_.-]{0,63}$")]
-CostMethod = Literal[COST_METHODS]  # type: ignore[valid-type]
+CostMethod = Literal[COST_METHODS]  # type: ignore[valid-type]  # a Literal of a tuple constant, valid at run time
 Positive = Annotated[float, Field(gt=0, allow_inf_nan=False)]
 
 

@@ -11,7 +11,7 @@ from app.store import AliasRecord, DatasetRecord, ModelRecord, ModelVersionRecor
 
 
 ModelVersionOut = record_schema(ModelVersionRecord, "ModelVersionOut")
-ModelOut = record_schema(ModelRecord, "ModelOut", versions=list[ModelVersionOut])  # type: ignore[valid-type]
+ModelOut = record_schema(ModelRecord, "ModelOut", versions=list[ModelVersionOut])  # type: ignore[valid-type]  # a schema class built at run time
 
 
 class ModelList(BaseModel):
