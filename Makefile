@@ -3,6 +3,12 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.terrex-installed
 
+# Compiled bytecode is cached in the venv, outside the tree: where PYTHONDONTWRITEBYTECODE is set
+# (as on this project's machines) every run would compile the sources again and pytest would
+# rewrite every test module's asserts again (about 10 s of each run).
+export PYTHONPYCACHEPREFIX := $(abspath $(VENV))/pycache
+unexport PYTHONDONTWRITEBYTECODE
+
 .PHONY: install browser run lint types check test bench clean
 
 install: $(STAMP)
@@ -33,7 +39,7 @@ browser:
 
 # The checked packages: ruff over them and the tests (rules in pyproject.toml), mypy over them.
 CHECKED := app costmodel planner bench
-FAST := not server and not browser and not ray and not training and not pool and not subprocess
+FAST := not server and not browser and not ray and not training and not pool and not subprocess and not slow
 
 lint: install
 	$(VENV)/bin/ruff check $(CHECKED) tests
@@ -42,9 +48,10 @@ types: install
 	$(VENV)/bin/mypy
 
 # Before every commit: lint, types and the fast tier (no server, browser, Ray, model training,
-# process pool or child process; tests/conftest.py derives the tiers from what each test uses).
+# process pool, child process or slow work; tests/conftest.py derives the tiers from what each
+# test uses). tests/app/service holds the tests of a running service: not even collected here.
 check: lint types
-	$(PY) -m pytest -q -m "$(FAST)"
+	$(PY) -m pytest -q -m "$(FAST)" --ignore=tests/app/service
 
 # The whole suite, after lint and types: what CI runs.
 test: install browser lint types

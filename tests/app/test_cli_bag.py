@@ -114,6 +114,7 @@ def test_robot_names_and_built_ins(capsys):
     assert status == 1 and "exists already" in errors[0]
 
 
+@pytest.mark.slow  # hostile bags through the CLI (about 1 s)
 def test_bad_bags_are_one_error_line(tmp_path, capsys):
     run = sim_run()
     good = write_bag(tmp_path / "good", run_messages(run))

@@ -180,6 +180,7 @@ def test_pioneer_run_file_round_trip(tmp_path, capsys):
     assert coarse.shape == (68, 68) and coarse.origin_x == pytest.approx(-5.1)
 
 
+@pytest.mark.slow  # matplotlib's panels of every layer (about 1 s)
 def test_show_draws_colour_panels(tmp_path, capsys):
     from PIL import Image
 

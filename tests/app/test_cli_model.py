@@ -49,6 +49,7 @@ def test_train_eval_costmap(data, tmp_path, capsys):
     assert np.load(cost_file).shape == (40, 40)
 
 
+@pytest.mark.slow  # costmaps and plans of two map formats through the CLI (about 1 s)
 def test_costmap_and_plan_read_the_native_json_map(data, tmp_path, capsys):
     terrain = synthetic_run(11, size=40).map
     h5 = write_map(tmp_path / "map.h5", terrain)

@@ -9,6 +9,7 @@ import shlex
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from app.cli.main import main
 from costmodel.io.importers import gridmap_from_json
@@ -24,6 +25,7 @@ def tutorial_commands() -> list[list[str]]:
     return [shlex.split(line)[1:] for line in lines if line.startswith("terrex ")]
 
 
+@pytest.mark.training  # its `terrex train` (a name in the tutorial's text, not in this code)
 def test_the_tutorial_runs_as_written(tmp_path, monkeypatch, capsys):
     commands = tutorial_commands()
     assert 9 <= len(commands) <= 12 and commands[0][0] == "simulate"

@@ -104,6 +104,7 @@ def test_limits_of_simulated_robots_agree_with_their_bodies():
     assert LIMITS["spot"].max_step_m <= get_body("spot").max_obstacle   # the maker's figure, not more
 
 
+@pytest.mark.slow  # a 1024² costmap, timed (about 1 s)
 def test_a_1024_map_is_scored_fast():
     rng = np.random.default_rng(0)
     ground = terrain(rng.normal(0.0, 0.01, (1024, 1024)))

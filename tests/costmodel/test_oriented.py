@@ -182,6 +182,7 @@ def test_average_cells_in_the_robot_frame_groups_by_cell_and_heading():
     assert averaged.costs.mean() == pytest.approx(per_pose.costs.mean(), rel=0.2)
 
 
+@pytest.mark.slow  # oriented costmaps at several thread counts (about 2 s)
 def test_oriented_costmaps_are_deterministic_and_do_not_depend_on_the_thread_count():
     model = oriented_model(["elevation", "a", "b"], 8, headings=8)
     terrain = random_map((300, 280), ["elevation", "a", "b"])
@@ -303,6 +304,7 @@ def test_gpu_oriented_costmap_equals_the_reference():
         assert np.max(np.abs(stack[k][scored] - reference[scored]) / reference[scored]) <= 1e-4
 
 
+@pytest.mark.slow  # several oriented costmaps through the CLI (about 1.5 s)
 def test_cli_costmap_selects_headings_and_records_k(tmp_path, capsys):
     from app.cli.main import main
     from costmodel.io.h5files import write_run

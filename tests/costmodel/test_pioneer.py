@@ -92,6 +92,7 @@ def test_footprint_slopes_of_a_plane():
     np.testing.assert_allclose(left, [0.2, -0.1], atol=1e-6)
 
 
+@pytest.mark.slow  # every shared Pioneer run read and its tilt measured (about 2 s)
 def test_readme_mapping_supported_by_measured_tilt():
     correlations = tilt_correlations(shared_data("chavez2018"), pattern=SUBSET)
     readme = correlations["readme"]

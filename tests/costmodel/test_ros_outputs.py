@@ -113,6 +113,7 @@ def test_path_message_headings():
         ros_outputs.path_message(xy, yaw[:2], "map")
 
 
+@pytest.mark.slow  # an MCAP bag written and read back (about 1 s)
 def test_mcap_bag_holds_map_costmap_and_path(tmp_path):
     terrain = sample_map()
     costs = (1.0 + terrain.layer("b")).astype(np.float32)

@@ -267,6 +267,7 @@ def test_declared_sizes_are_checked_against_the_cell_budget(tmp_path):
         set_max_cells(before)
 
 
+@pytest.mark.slow  # a dozen hostile bags written and read (about 1.3 s)
 def test_bad_bags(tmp_path):
     run = sim_run()
     bag = write_bag(tmp_path / "ok", run_messages(run))

@@ -157,6 +157,7 @@ def test_vegetation_and_steps_matter_relative_to_body_size():
     assert at_edge["scarab2"] < 0.3 and at_edge["spot"] > 0.5 and at_edge["scarab2"] < 0.5 * at_edge["spot"]
 
 
+@pytest.mark.slow  # 38 simulated runs for a paired test at p < 0.01
 def test_grass_and_sand_slow_scarab2_far_more_than_spot():
     def mean_velocity_cost(robot: str, area: str, n: int) -> np.ndarray:
         # The same seed gives both robots the same terrains: the comparison is paired.
@@ -222,6 +223,7 @@ def test_cli_bad_input_gives_one_clear_error_line(tmp_path, capsys, args, messag
     assert not list(tmp_path.iterdir())
 
 
+@pytest.mark.slow  # the demo simulates 6 terrains per area and robot
 def test_demo_writes_pngs_and_run_files(tmp_path, capsys):
     assert main(["demo", "--out", str(tmp_path)]) == 0
     printed = capsys.readouterr().out

@@ -32,6 +32,7 @@ def test_a_stuck_robot_s_velocity_truth_is_near_c_max():
     assert stuck_mask(terrain, "scarab2", 4).all() and not stuck_mask(terrain, "spot", 4).any()
 
 
+@pytest.mark.slow  # the truth of a tilted plane in every heading (about 3 s)
 def test_slope_truth_on_an_inclined_plane_is_its_tilt_in_every_heading():
     terrain = uniform_terrain(plane(48, 12.0))
     truth = truth_fields(terrain, "scarab2", methods=["slope"], headings=8, draws=8)["slope"]
@@ -41,6 +42,7 @@ def test_slope_truth_on_an_inclined_plane_is_its_tilt_in_every_heading():
     assert np.all(np.abs(inner - adjust(13.0)) < 0.05 + 6 * truth.stderr[:, 12:-12, 12:-12])
 
 
+@pytest.mark.slow  # simulated drives up and down a slope (about 1 s)
 def test_velocity_truth_depends_on_the_heading_uphill_or_down():
     terrain = uniform_terrain(plane(64, 15.0))     # rising along +x
     truth = truth_fields(terrain, "spot", methods=None, headings=4, draws=4)
@@ -53,6 +55,7 @@ def test_velocity_truth_depends_on_the_heading_uphill_or_down():
     assert downhill == pytest.approx(adjust(1 / 0.853), rel=0.04)
 
 
+@pytest.mark.slow  # the truth of a whole 6 m terrain in 8 headings, against two runs
 def test_truth_is_the_field_the_measured_costs_sample():
     terrain = generate_terrain(9, size_m=6)
     runs = [simulate_run(terrain, "scarab2", seed) for seed in (1, 2)]
@@ -119,6 +122,7 @@ def test_truth_of_the_wrong_shape_is_refused(tmp_path):
         read_truth(good)
 
 
+@pytest.mark.slow  # truths of several terrains and robots (about 1 s)
 def test_c_max_bounds_every_truth():
     terrain = generate_terrain(3, size_m=6)
     for field in truth_fields(terrain, "scarab2", headings=2, draws=2).values():

@@ -120,6 +120,7 @@ def test_card_records_training(runs):
     assert card["frameworks"]["torch"] == torch.__version__
 
 
+@pytest.mark.training  # trains an adapter (about 6 s)
 def test_frozen_layers_do_not_change_and_the_adapter_trains(runs):
     samples = extract_samples(runs[:2], channels=["elevation", "a", "b"], window=8, cost="velocity")
     torch.manual_seed(0)

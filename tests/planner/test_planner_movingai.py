@@ -1,4 +1,6 @@
-"""Every scenario of the Moving AI benchmark maps in ../shared/data/movingai reproduced.
+"""Every scenario of the Moving AI benchmark maps in ../shared/data/movingai reproduced (the
+``slow`` tier: about 40 s of CPU); the fast tier reproduces every 20th scenario of each map, which
+spans every length bucket of its .scen file (they are sorted by length).
 
 Rules of the benchmark: 8-connected, unit cell costs, axial step 1, diagonal √2, no corner
 cutting — i.e. ``objective="cost_distance"`` (a step costs its length × the mean of two unit
@@ -44,15 +46,18 @@ def read_scenarios(path: Path) -> list[tuple[tuple[int, int], tuple[int, int], f
     return out
 
 
+@pytest.mark.parametrize("stride", [pytest.param(1, marks=pytest.mark.slow, id="every"),
+                                    pytest.param(20, id="every-20th")])
 @pytest.mark.parametrize("name", ["Berlin_0_256.map", "Paris_0_512.map", "random512-10-0.map",
                                   "random512-25-0.map"])
-def test_every_scenario_is_reproduced(name):
+def test_every_scenario_is_reproduced(name, stride):
     folder = shared_data("movingai")
     if not (folder / name).exists():
         pytest.skip(f"{folder / name} is absent")
     costmap = read_map(folder / name)
     scenarios = read_scenarios(folder / f"{name}.scen")
     assert len(scenarios) > 100
+    scenarios = scenarios[stride - 1::stride]
 
     def solve(scenario):
         start, goal, optimum = scenario

@@ -114,7 +114,9 @@ def assert_never_touches_blocked(costmap, path):
     assert np.isfinite(costmap[path.cells[:, 0], path.cells[:, 1]]).all()
 
 
-@pytest.mark.parametrize("method", ["ompl:bitstar", "ompl:rrtstar", "ompl:informedrrtstar", "ompl:sorrtstar"])
+# One planner in the fast tier; the others (about 3 s) in the slow one.
+@pytest.mark.parametrize("method", [pytest.param(m, marks=pytest.mark.slow) for m in ("ompl:bitstar", "ompl:informedrrtstar", "ompl:sorrtstar")]
+                         + ["ompl:rrtstar"])
 def test_ompl_stops_once_it_beats_the_grid_optimum(method):
     costmap = smooth_costmap(256)
     start, goal = (5, 5), (250, 250)
