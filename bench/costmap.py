@@ -241,8 +241,8 @@ def default_figures(big: TerrainMap, device: str, architecture: str = DEFAULT_AR
                      untrained_model(name, list(profile.channels), profile.window, profile.window_frame,
                                      profile.window_ahead if profile.window_frame == "robot" else 0))
             model.costmap(layered, device=device)
-            seconds[name] = round(median_of(3, lambda: model.costmap(layered, device=device))[0], 4)
-            cpu_seconds[name] = round(median_cpu_of(3, lambda: model.costmap(layered, device=device)), 4)
+            seconds[name] = round(median_of(3, lambda: model.costmap(layered, device=device))[0], 4)  # noqa: B023 - called in this iteration
+            cpu_seconds[name] = round(median_cpu_of(3, lambda: model.costmap(layered, device=device)), 4)  # noqa: B023 - as above
         figures[f"seconds_1024_default{suffix}"] = max(seconds.values())
         figures[f"seconds_1024_default{suffix}_by_robot"] = seconds
         figures[f"cpu_seconds_1024_default{suffix}_by_robot"] = cpu_seconds
@@ -287,7 +287,7 @@ def side_by_side(model: CostModel, terrain_map: TerrainMap, device: str, chunks:
         seconds, dense = timed(lambda: model.costmap(terrain_map, device=device))
         dense_times.append(seconds)
         rows, cols = (grid.ravel() for grid in np.meshgrid(band, np.arange(width), indexing="ij"))
-        seconds, scored = timed(lambda: model.score_cells(terrain_map, rows, cols))
+        seconds, scored = timed(lambda: model.score_cells(terrain_map, rows, cols))  # noqa: B023 - called in this iteration
         window_s += seconds
         windows[band] = scored.reshape(band.size, width)
     return float(np.median(dense_times)), window_s, dense, windows
@@ -335,7 +335,7 @@ def training_figures() -> dict[str, float]:
     """Epoch time of training on the samples of 20 simulated scarab2 runs."""
     from costmodel.model.samples import extract_samples
     from costmodel.sim import simulate_runs
-    from costmodel.learn.training import fit
+    from costmodel.learn.fit import fit
 
     runs = simulate_runs("scarab2", 20, 0)
     started = time.perf_counter()
@@ -356,7 +356,8 @@ def write_figures(folder: str) -> None:
     oriented costmap (4 of K = 16 heading bins) of the same recipe with robot-frame windows."""
     from costmodel.render import costmap_figure, heading_costmaps_figure
     from costmodel.sim import simulate_runs
-    from costmodel.learn.training import plot_learning_curve, train
+    from costmodel.learn.training import train
+    from costmodel.render import plot_learning_curve
 
     runs = simulate_runs("scarab2", 18, 0)
     model = train(runs[:16], robot="scarab2", cost="velocity", epochs=60, seed=0, val_runs=runs[16:17])

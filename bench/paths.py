@@ -69,10 +69,10 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-import planner  # noqa: E402
-from costmodel.model.costmaps import planning_costmap  # noqa: E402
-from costmodel.model.geometric import GeometricModel  # noqa: E402
-from planner.headings import move_bins, move_index  # noqa: E402
+import planner  # noqa: E402 - after the sys.path line above
+from costmodel.model.costmaps import planning_costmap  # noqa: E402 - after the sys.path line above
+from costmodel.model.geometric import GeometricModel  # noqa: E402 - after the sys.path line above
+from planner.headings import move_bins, move_index  # noqa: E402 - after the sys.path line above
 
 DEFAULT_SEEDS = (1401, 1402, 1403, 1404, 1405, 1406)   # no other code or test uses these seeds
 POSE_TRUTH_DRAWS = 16
@@ -178,12 +178,12 @@ def train_models(settings: Settings, cache: Path | None, log) -> dict:
     from the cache: seconds None) and the constant predictor (the mean cost of its training
     samples)."""
     import costmodel
-    from costmodel.model.ensemble import train_ensemble
+    from costmodel.learn.ensembles import train_ensemble
     from costmodel.experiments.pools import source_digest
     from costmodel.experiments.tasks import training_digest
     from costmodel.core.robots import get_robot
     from costmodel.model.samples import extract_samples
-    from costmodel.learn.training import TRAIN_OPTIONS
+    from costmodel.learn.recipe import TRAIN_OPTIONS
 
     package = ROOT / "costmodel"
     # what a trained model depends on (the experiments' digest), and the costmap scoring the bench uses

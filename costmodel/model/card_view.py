@@ -1,9 +1,7 @@
 """What a scored model reads from its card: name, robot, channels, window, resolution, cost
 method, the unknown-cell rule, the colour scales, and whether a map fits it.
 
-``HeadingModel`` (``costmodel.model.heading_model``) reads its card through this; ``CostModel``
-keeps its own copy of the same properties until the scoring path is unified (issue 24), when
-both can share it."""
+``HeadingModel`` (``costmodel.model.heading_model``) reads its card through this."""
 
 from __future__ import annotations
 
@@ -11,8 +9,7 @@ import copy
 
 from costmodel.core.errors import ModelError
 from costmodel.core.terrain_map import TerrainMap
-# one tolerance for "the same grid" (issue 24 moves it to the one place that decides it)
-from costmodel.model.cost_model import RESOLUTION_TOLERANCE
+from costmodel.core.resample import same_grid
 
 
 class CardView:
@@ -67,6 +64,6 @@ class CardView:
         if missing:
             raise ModelError(f"model {self.name!r} needs map layer(s) {', '.join(missing)}; "
                              f"the map has {', '.join(terrain.channels)}")
-        if abs(terrain.resolution - self.resolution) > RESOLUTION_TOLERANCE * self.resolution:
+        if not same_grid(terrain.resolution, self.resolution):
             raise ModelError(f"map resolution {terrain.resolution:g} m does not fit model {self.name!r}, "
                              f"trained at {self.resolution:g} m per cell (resample the map)")

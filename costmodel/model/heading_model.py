@@ -166,14 +166,14 @@ class HeadingModel(CardView):
     def from_bytes(cls, weights: bytes, card: dict) -> HeadingModel:
         """A model from safetensors bytes and a card dict, validated as :func:`load_heading_model` does."""
         network, card = load_network(weights, card, (FOURIER_ID,))
-        return cls(network, card)  # type: ignore[arg-type]  # load_network built the card's FourierNet
+        return cls(network, card)
 
 
 def load_heading_model(path: str | os.PathLike) -> HeadingModel:
     """The ``terrex-fourier-v1`` model in directory ``path`` (``model.safetensors`` + ``card.json``),
     validated (``costmodel.model.artifact``: bounds first, nothing built before they hold)."""
     network, card = read_network(path, (FOURIER_ID,))
-    return HeadingModel(network, card)  # type: ignore[arg-type]  # read_network built the card's FourierNet
+    return HeadingModel(network, card)
 
 
 def _bins_head(basis: np.ndarray, adjust: Callable[[torch.Tensor], torch.Tensor],
