@@ -17,7 +17,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     """Add the ``train``, ``eval`` and ``costmap`` commands."""
     from costmodel.io.ros_outputs import FREE_COST, LETHAL_COST
     from costmodel.learn.recipe import DEFAULT_RECIPE as recipe
-    from costmodel.learn.recipe import FALLBACKS, LOSSES
+    from costmodel.learn.recipe import ARCHITECTURE_IDS, DEFAULT_ARCHITECTURES, FALLBACKS, LOSSES
 
     train = subparsers.add_parser(
         "train", help="train a robot's cost model on run files",
@@ -53,6 +53,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                             f"RMSE) or none (default {recipe.fallback})")
     train.add_argument("--average-cells", action="store_true",
                        help="one sample per visited cell with the mean cost of its poses")
+    defaults = ", ".join(f"{robot}: {kind}" for robot, kind in sorted(DEFAULT_ARCHITECTURES.items()))
+    train.add_argument("--architecture", choices=ARCHITECTURE_IDS, default=None,
+                       help=f"network: {ARCHITECTURE_IDS[0]} (the thesis CNN) or {ARCHITECTURE_IDS[1]} (heading-aware: "
+                            "costmaps of any number of heading bins from one pass; docs/model.md); default the robot's"
+                            + (f" ({defaults}; others {ARCHITECTURE_IDS[0]})" if defaults else f" ({ARCHITECTURE_IDS[0]})")
+                            + f"; ensembles are built of {ARCHITECTURE_IDS[0]}")
     train.add_argument("--ensemble", type=int, default=1, metavar="M",
                        help="train M members (seeds SEED..SEED+M-1) for a mean and a σ per cell (default 1)")
     train.add_argument("--workers", type=int, default=2, help="parallel processes for ensemble members (default 2)")
@@ -104,7 +110,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                          help="also draw height map and costmap side by side (with the path of a run file)")
     costmap.add_argument("--device", help="torch device, e.g. cuda (default: the CPU)")
     costmap.add_argument("--heading", default="min", metavar="min|K|all",
-                         help="heading bins of a robot-frame model: min (default: the least cost over the "
+                         help="heading bins of a heading-aware or robot-frame model: min (default: the least cost over the "
                               "bins), a bin index k (heading 360k/K degrees), or all (K x H x W)")
     costmap.add_argument("--layer", default="mean", choices=("mean", "sigma"),
                          help="mean cost (default) or its sigma (ensembles)")
@@ -179,7 +185,7 @@ def train_command(args: argparse.Namespace) -> int:
     runs = load_runs(args.data)
     options = dict(lr=args.lr, batch_size=args.batch_size, val_fraction=args.val_fraction,
                    weight_decay=args.weight_decay, loss=args.loss, patience=args.patience or None,
-                   average_cells=args.average_cells, name=args.name)
+                   average_cells=args.average_cells, name=args.name, architecture_id=args.architecture)
     if args.no_augmentation:
         options["augmentation"] = None
     options["fallback"] = None if args.fallback == "none" else args.fallback

@@ -45,7 +45,7 @@ RULES = {"p95": {"confidence": 0.95, "min_blocks": 8, "margin": 0.0, "folds": DE
 def case_evidence(name: str, cache: Path, scenarios: int | None = None, pioneer_data: Path | None = None) -> list[dict]:
     """Per case with unused student draws: the unused runs' RMSE of each candidate and the
     validation predictions the rules decide on."""
-    from costmodel.model.cost_model import load_model
+    from costmodel.model.cost_model import load_cost_model
     from costmodel.learn.evaluation import evaluate
 
     protocol = get_protocol(name)
@@ -70,7 +70,7 @@ def case_evidence(name: str, cache: Path, scenarios: int | None = None, pioneer_
         splits = fold_splits(runs, student.opts["val_fraction"], case.scenario, DEFAULT_FOLDS)
         folds = []
         for k, (_, val_runs, _) in enumerate(splits):
-            models = {v: load_model(model_dir(cache, case.tasks[v if k == 0 else f"fold{k}:{v}"]))
+            models = {v: load_cost_model(model_dir(cache, case.tasks[v if k == 0 else f"fold{k}:{v}"]))
                       for v in (DIRECT, *TRANSFERS)}
             folds.append(fold_evidence(models, val_runs, student))
             if k == 0:

@@ -19,11 +19,11 @@ from costmodel.learn.transfer import DIRECT
 
 
 def _models(outcome: Outcome, cache: Path) -> tuple:
-    from costmodel.model.cost_model import load_model
+    from costmodel.model.cost_model import load_cost_model
 
     best = outcome.selection.best_transfer
-    return (load_model(model_dir(cache, outcome.case.tasks[DIRECT])),
-            load_model(model_dir(cache, outcome.case.tasks[best])), best.upper())
+    return (load_cost_model(model_dir(cache, outcome.case.tasks[DIRECT])),
+            load_cost_model(model_dir(cache, outcome.case.tasks[best])), best.upper())
 
 
 def learning_curves(path: Path, outcome: Outcome, cache: Path) -> Path:

@@ -72,7 +72,7 @@ def execute(spec: dict, key: str, cache: str) -> dict:
 
     from costmodel.learn.evaluation import evaluate
     from costmodel.learn.transfer import fold_splits, make_student, student_split, train_variant
-    from costmodel.model.cost_model import load_model
+    from costmodel.model.cost_model import load_cost_model
 
     cache = Path(cache)
     done = cached_result(cache, key)
@@ -82,7 +82,7 @@ def execute(spec: dict, key: str, cache: str) -> dict:
     if spec.get("kind") == "generalization":
         return execute_training(spec, key, cache)
     runs = load_runs([cache / path for path in spec["runs"]])
-    teacher = load_model(model_dir(cache, spec["teacher"])) if spec["teacher"] else None
+    teacher = load_cost_model(model_dir(cache, spec["teacher"])) if spec["teacher"] else None
     model = spec["model"]
     student = make_student(teacher, runs, robot=model["robot"], cost=model["cost"], channels=model["channels"],
                            epochs=spec["epochs"], seed=spec["seed"], options={**spec["recipe"], "window": model["window"]})
@@ -109,13 +109,15 @@ def execute_training(spec: dict, key: str, cache: Path) -> dict:
     """A generalization training: ``costmodel.train`` with the spec's options, the model saved
     and its per-pose predictions of the ``predict`` runs stored (``predictions.npz``, one array
     per run file stem). Returns ``{"seconds", "val", "fallback", "best_epoch", "epochs_run"}``."""
-    from costmodel.learn.training import train
+    from costmodel.learn.training import train_cost_model
     from costmodel.model.predictions import pose_predictions
 
     runs = load_runs([cache / path for path in spec["runs"]])
     started = time.perf_counter()
-    model = train(runs, robot=spec["robot"], cost=spec["cost"], channels=spec["channels"], epochs=spec["epochs"],
-                  seed=spec["seed"], name=f"{spec['robot']}-{spec['cost']}", **spec["options"])
+    # the protocols reproduce the thesis network, whatever the robot's default architecture
+    model = train_cost_model(runs, what="the protocols' models", robot=spec["robot"], cost=spec["cost"],
+                             channels=spec["channels"], epochs=spec["epochs"], seed=spec["seed"],
+                             name=f"{spec['robot']}-{spec['cost']}", **spec["options"])
     seconds = time.perf_counter() - started
     folder = model_dir(cache, key)
     model.save(folder)

@@ -10,7 +10,7 @@ import numpy as np
 
 from costmodel.core.run import TRAJECTORY_FIELDS, Run
 from costmodel.learn.metrics import scores
-from costmodel.model.network import CostNet
+from costmodel.model.network import TrunkNet
 from costmodel.model.samples import SampleSet
 
 
@@ -26,7 +26,7 @@ def card_training(*, epochs: int, seed: int, opts: dict, train_samples: SampleSe
             "seconds": round(seconds, 3)}
 
 
-def card_metrics(network: CostNet, train_samples: SampleSet, val_samples: SampleSet | None) -> dict:
+def card_metrics(network: TrunkNet, train_samples: SampleSet, val_samples: SampleSet | None) -> dict:
     """The card's ``metrics``: RMSE/MAPE on the training and (when any) validation samples."""
     return {"train": scores(network, train_samples),
             "val": scores(network, val_samples) if val_samples is not None and len(val_samples) else None}

@@ -20,7 +20,7 @@ from concurrent.futures import ProcessPoolExecutor
 from costmodel.core.errors import TerrexError
 from costmodel.learn.cards import final_entry
 from costmodel.learn.parallel import init_training_process, training_map
-from costmodel.learn.training import train
+from costmodel.learn.training import train_cost_model
 from costmodel.model.cost_model import CostModel
 from costmodel.model.members import combine
 
@@ -32,13 +32,13 @@ def _train_member(arguments: tuple) -> CostModel:
         if events is not None:
             events.put((member, entry))
 
-    return train(runs, progress=progress, **kwargs)
+    return train_cost_model(runs, what="ensemble members", progress=progress, **kwargs)
 
 
 def _train_seeded(shared: tuple, seed: int) -> CostModel:
     """One member, trained as a task of a parallel training map."""
     runs, kwargs = shared
-    return train(runs, seed=seed, **kwargs)
+    return train_cost_model(runs, what="ensemble members", seed=seed, **kwargs)
 
 
 def train_ensemble(runs: list, *, members: int, workers: int = 2, seed: int = 0,
@@ -62,8 +62,9 @@ def train_ensemble(runs: list, *, members: int, workers: int = 2, seed: int = 0,
         finished = (lambda k, model: progress({**final_entry(model), "member": k})) if progress else None
         trained = mapper.map(_train_seeded, (runs, train_kwargs), seeds, on_done=finished)
     elif workers == 1:
-        trained = [train(runs, seed=s, progress=(lambda e, k=k: progress({**e, "member": k})) if progress else None,
-                         **train_kwargs) for k, s in enumerate(seeds)]
+        trained = [train_cost_model(runs, what="ensemble members", seed=s,
+                                    progress=(lambda e, k=k: progress({**e, "member": k})) if progress else None,
+                                    **train_kwargs) for k, s in enumerate(seeds)]
     else:
         trained = _train_in_processes(runs, train_kwargs, seeds, min(workers, members), progress)
     return combine(trained, seeds=seeds, name=train_kwargs.get("name"))

@@ -8,23 +8,31 @@ import numpy as np
 import torch
 
 from costmodel.core.errors import TerrexError
-from costmodel.learn.metrics import as_tensor, rmse, scores
+from costmodel.learn.metrics import rmse, sample_predictions, scores
 from costmodel.learn.recipe import FALLBACKS
-from costmodel.model.network import CostNet
+from costmodel.model.network import TrunkNet
 from costmodel.model.samples import SampleSet
 
 SHRINK_STEP = 0.02        # the grid of shrinkage factors α: 0, 0.02, ..., 1
 
 
-def constant_network(network: CostNet, level: float) -> None:
+def constant_network(network: TrunkNet, level: float) -> None:
     """Make ``network`` predict ``level`` everywhere: the output layer's weights zero, its bias
     the log-cost of ``level`` (the network, its card and its costmaps stay as they are)."""
     with torch.no_grad():
         network.body.dense2.weight.zero_()
-        network.body.dense2.bias.fill_(network.architecture.raw_log_cost(level))
+        level_bias(network, network.architecture.raw_log_cost(level))
 
 
-def shrink_network(network: CostNet, level: float, alpha: float) -> None:
+def level_bias(network: TrunkNet, z0: float) -> None:
+    """The output layer's bias of a network whose log-cost is ``z0`` where its weights give 0:
+    the first output (``CostNet``'s one, a ``FourierNet``'s a0) ``z0``, every other 0."""
+    bias = network.body.dense2.bias
+    bias.zero_()
+    bias[0] = z0
+
+
+def shrink_network(network: TrunkNet, level: float, alpha: float) -> None:
     """Pull ``network`` toward the constant ``level`` in log-cost: ``z → z₀ + α (z − z₀)`` with
     ``z₀`` the log-cost of ``level`` (α = 1 keeps it, α = 0 is :func:`constant_network`),
     folded into the output layer, so the artifact and its costmaps do it exactly."""
@@ -34,10 +42,11 @@ def shrink_network(network: CostNet, level: float, alpha: float) -> None:
     z0 = network.architecture.raw_log_cost(level)
     with torch.no_grad():
         network.body.dense2.weight.mul_(alpha)
-        network.body.dense2.bias.mul_(alpha).add_((1.0 - alpha) * z0)
+        network.body.dense2.bias.mul_(alpha)
+        network.body.dense2.bias[0] += (1.0 - alpha) * z0
 
 
-def fall_back(network: CostNet, train_samples: SampleSet, val_samples: SampleSet | None,
+def fall_back(network: TrunkNet, train_samples: SampleSet, val_samples: SampleSet | None,
               rule: str = "constant") -> dict:
     """The recipe's fall-back toward the constant — the training samples' mean cost, predicted
     everywhere — decided on the validation samples. ``"constant"``: when the network's
@@ -56,10 +65,7 @@ def fall_back(network: CostNet, train_samples: SampleSet, val_samples: SampleSet
     if rule == "constant":
         alpha = 0.0 if not network_rmse < constant_rmse else 1.0
     else:
-        network.eval()
-        with torch.inference_mode():
-            x = as_tensor(val_samples)
-            z = torch.cat([network.raw_log_cost(x[i:i + 4096]) for i in range(0, x.shape[0], 4096)]).double()
+        z = torch.from_numpy(sample_predictions(network, val_samples, raw=True)).double()
         z0 = network.architecture.raw_log_cost(level)
         alphas = np.round(np.arange(0.0, 1.0 + SHRINK_STEP / 2, SHRINK_STEP), 6)
         errors = [rmse(network.architecture.adjust(z0 + a * (z - z0)).numpy(), val_samples.costs) for a in alphas]

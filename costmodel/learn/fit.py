@@ -14,15 +14,15 @@ from collections.abc import Sequence
 import torch
 
 from costmodel.core.errors import TerrexError
-from costmodel.learn.augment import augment, check_group
-from costmodel.learn.metrics import as_tensor, mape, network_predictions, rmse
+from costmodel.learn.augment import augment_with_yaw, check_group
+from costmodel.learn.metrics import as_tensor, heading_inputs, mape, network_costs, network_predictions, rmse
 from costmodel.learn.recipe import LOSSES, Progress
 from costmodel.model.dense import torch_threads
-from costmodel.model.network import CostNet, check_window
+from costmodel.model.network import TrunkNet, check_window
 from costmodel.model.samples import SampleSet
 
 
-def fit(network: CostNet, train_samples: SampleSet, val_samples: SampleSet | None = None, *, epochs: int,
+def fit(network: TrunkNet, train_samples: SampleSet, val_samples: SampleSet | None = None, *, epochs: int,
         lr: float = 1e-3, batch_size: int = 256, seed: int = 0, frozen_layers: int = 0,
         progress: Progress | None = None, threads: int | None = 1, weight_decay: float = 0.0,
         loss: str = "mape", patience: int | None = None, augmentation: str | None = None) -> list[dict]:
@@ -40,7 +40,8 @@ def fit(network: CostNet, train_samples: SampleSet, val_samples: SampleSet | Non
     (with validation samples: stop after that many epochs without a lower validation RMSE and
     restore the weights of the best epoch; the history ends at the last epoch run) and
     ``augmentation`` (each epoch, every training window under a random element of that
-    symmetry group, ``costmodel.learn.augment``).
+    symmetry group, ``costmodel.learn.augment``). A heading-aware network
+    (``costmodel.model.fourier``) is fit at each sample's yaw, moved with its window.
 
     ``threads``: torch intra-op threads while fitting (None: torch's setting as it is). The
     default is one: the network is small, every op of a batch ends in a thread barrier, and on
@@ -83,7 +84,7 @@ def _loss(predicted: torch.Tensor, target: torch.Tensor, kind: str) -> torch.Ten
     return 100.0 * ((target - predicted).abs() / target).mean()
 
 
-def _fit(network: CostNet, train_samples: SampleSet, val_samples: SampleSet | None, *, epochs: int,
+def _fit(network: TrunkNet, train_samples: SampleSet, val_samples: SampleSet | None, *, epochs: int,
          lr: float, batch_size: int, seed: int, frozen_layers: int, progress: Progress | None,
          weight_decay: float, loss: str, patience: int | None, augmentation: str | None) -> list[dict]:
     torch.manual_seed(seed)
@@ -91,9 +92,11 @@ def _fit(network: CostNet, train_samples: SampleSet, val_samples: SampleSet | No
     mirrors = torch.Generator().manual_seed(seed + 1)
     network.freeze_first(frozen_layers)
     x_all, y_train = as_tensor(train_samples), torch.from_numpy(train_samples.costs)
+    # the samples' headings, for a network that takes them (None otherwise)
+    yaw_all = None if heading_inputs(network, train_samples.yaw) is None else torch.from_numpy(train_samples.yaw)
     has_val = val_samples is not None and len(val_samples) > 0
     if has_val:
-        x_val = as_tensor(val_samples)
+        x_val, basis_val = as_tensor(val_samples), heading_inputs(network, val_samples.yaw)
     trainable = [p for p in network.parameters() if p.requires_grad]
     optimizer = (torch.optim.AdamW(trainable, lr=lr, weight_decay=weight_decay) if weight_decay > 0
                  else torch.optim.Adam(trainable, lr=lr))
@@ -102,21 +105,24 @@ def _fit(network: CostNet, train_samples: SampleSet, val_samples: SampleSet | No
     best_rmse, best_state, since_best = math.inf, None, 0
     for epoch in range(1, epochs + 1):
         network.train()
-        x_train = augment(x_all, train_samples.channels, augmentation, mirrors) if augmentation else x_all
+        x_train, yaw_train = (augment_with_yaw(x_all, yaw_all, train_samples.channels, augmentation, mirrors)
+                              if augmentation else (x_all, yaw_all))
+        basis = heading_inputs(network, yaw_train)
         order = torch.randperm(count, generator=shuffle)
         if count % batch_size == 1:
             order = order[:-1]       # a batch of one sample has no batch statistics
         total = 0.0
         for start in range(0, order.shape[0], batch_size):
             index = order[start:start + batch_size]
-            batch_loss = _loss(network(x_train[index]), y_train[index], loss)
+            batch_loss = _loss(network_costs(network, x_train[index], None if basis is None else basis[index]),
+                               y_train[index], loss)
             optimizer.zero_grad(set_to_none=True)
             batch_loss.backward()
             optimizer.step()
             total += float(batch_loss.detach()) * index.shape[0]
         entry = {"epoch": epoch, "epochs": epochs, "loss": total / order.shape[0], "val_loss": None, "val_rmse": None}
         if has_val:
-            predicted = network_predictions(network, x_val)
+            predicted = network_predictions(network, x_val, basis_val)
             entry["val_loss"] = mape(predicted, val_samples.costs)
             entry["val_rmse"] = rmse(predicted, val_samples.costs)
         history.append(entry)

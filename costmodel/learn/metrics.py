@@ -1,12 +1,16 @@
 """How good a network's costs are: MAPE (thesis Eq. 11, the training loss) and RMSE (Eq. 4, how
-models are judged), on window samples."""
+models are judged), on window samples; and how a network is asked for them — a heading-aware
+``FourierNet`` (``costmodel.model.fourier``) takes each window's heading beside it, as the
+:func:`heading_inputs` of the samples' yaw."""
 
 from __future__ import annotations
 
 import numpy as np
 import torch
 
-from costmodel.model.network import CostNet
+from costmodel.core.errors import TerrexError
+from costmodel.model.fourier import FourierNet, heading_basis
+from costmodel.model.network import TrunkNet
 from costmodel.model.samples import SampleSet
 
 PREDICT_BATCH = 4096      # windows per forward call when a network predicts samples
@@ -22,11 +26,36 @@ def rmse(predicted: np.ndarray, measured: np.ndarray) -> float:
     return float(np.sqrt(np.mean((predicted.astype(np.float64) - measured) ** 2)))
 
 
-def network_predictions(network: CostNet, features: torch.Tensor, batch_size: int = PREDICT_BATCH) -> np.ndarray:
-    """The network's costs of window features (an NCHW tensor, :func:`as_tensor`), in eval mode."""
+def heading_inputs(network: TrunkNet, yaw: np.ndarray | torch.Tensor | None) -> torch.Tensor | None:
+    """What ``network`` takes beside its windows: for a ``FourierNet`` the
+    :func:`~costmodel.model.fourier.heading_basis` rows of the windows' headings ``yaw``
+    (radians) ``[N, 2M + 1]``, float32; None for a network that does not see the heading."""
+    if not isinstance(network, FourierNet):
+        return None
+    if yaw is None:
+        raise TerrexError("a heading-aware network needs each sample's yaw")
+    values = yaw.numpy() if isinstance(yaw, torch.Tensor) else np.asarray(yaw)
+    return torch.from_numpy(heading_basis(values, network.architecture.harmonics).astype(np.float32))
+
+
+def network_costs(network: TrunkNet, features: torch.Tensor, basis: torch.Tensor | None,
+                  raw: bool = False) -> torch.Tensor:
+    """The network's costs ``[N]`` (with ``raw``: unadjusted log-costs) of window features at
+    the headings ``basis`` (:func:`heading_inputs`; None for a network without them)."""
+    if basis is None:
+        return network.raw_log_cost(features) if raw else network(features)
+    return network.raw_log_cost(features, basis) if raw else network(features, basis)
+
+
+def network_predictions(network: TrunkNet, features: torch.Tensor, basis: torch.Tensor | None = None,
+                        batch_size: int = PREDICT_BATCH, raw: bool = False) -> np.ndarray:
+    """The network's costs of window features (an NCHW tensor, :func:`as_tensor`) at the
+    headings ``basis`` (:func:`heading_inputs`), in eval mode; ``raw``: unadjusted log-costs."""
     network.eval()
     with torch.inference_mode():
-        return torch.cat([network(features[i:i + batch_size]) for i in range(0, features.shape[0], batch_size)]).numpy()
+        return torch.cat([network_costs(network, features[i:i + batch_size],
+                                        None if basis is None else basis[i:i + batch_size], raw)
+                          for i in range(0, features.shape[0], batch_size)]).numpy()
 
 
 def as_tensor(samples: SampleSet) -> torch.Tensor:
@@ -34,7 +63,12 @@ def as_tensor(samples: SampleSet) -> torch.Tensor:
     return torch.from_numpy(np.ascontiguousarray(samples.features.transpose(0, 2, 3, 1))).permute(0, 3, 1, 2)
 
 
-def scores(network: CostNet, samples: SampleSet) -> dict:
+def sample_predictions(network: TrunkNet, samples: SampleSet, raw: bool = False) -> np.ndarray:
+    """The network's costs of the samples (at their yaw for a heading-aware network)."""
+    return network_predictions(network, as_tensor(samples), heading_inputs(network, samples.yaw), raw=raw)
+
+
+def scores(network: TrunkNet, samples: SampleSet) -> dict:
     """RMSE and MAPE of the network on the samples, and their number ``n``."""
-    predicted = network_predictions(network, as_tensor(samples))
+    predicted = sample_predictions(network, samples)
     return {"rmse": rmse(predicted, samples.costs), "mape": mape(predicted, samples.costs), "n": len(samples)}

@@ -14,6 +14,13 @@ from dataclasses import asdict, dataclass, replace
 from costmodel.model.samples import DEFAULT_MAX_UNKNOWN_FRACTION
 
 Progress = Callable[[dict], None]
+# the networks a training builds (costmodel.learn.architectures): the thesis CNN and the
+# heading-aware one (costmodel.model.network.ARCHITECTURE_ID, costmodel.model.fourier.FOURIER_ID)
+ARCHITECTURE_IDS = ("terrex-cnn-v1", "terrex-fourier-v1")
+# robot → the architecture its trainings build when none is named (others: terrex-cnn-v1);
+# chosen by leave-terrain-out cross-validation on simulated training terrain (docs/model.md,
+# "The heading-aware regressor": which data informed it)
+DEFAULT_ARCHITECTURES: dict[str, str] = {}
 LOSSES = ("mape", "mse")
 AUTO = "auto"
 
@@ -43,6 +50,7 @@ class Recipe:
     window_ahead: int | None = None   # cells a robot-frame window looks ahead; default: the robot's
     name: str | None = None           # default: "<robot>-<cost>"
     architecture: dict | None = None  # Architecture widths/dropout; default: Architecture()
+    architecture_id: str | None = None  # one of ARCHITECTURE_IDS; None: the robot's (DEFAULT_ARCHITECTURES)
 
     def options(self) -> dict:
         """The recipe as ``costmodel.train`` options (everything but ``epochs``)."""

@@ -13,7 +13,8 @@ stored profile), passed on to every part that needs it — nothing is registered
 process, so trainings of custom robots run in worker processes and on a cluster alike.
 
 **A network architecture** plugs in here: :func:`train` builds the network
-(:class:`~costmodel.model.network.CostNet` of ``architecture``) and its card
+(``costmodel.learn.architectures``: ``terrex-cnn-v1`` or the heading-aware ``terrex-fourier-v1``,
+fit at each pose's yaw) and its card
 (``costmodel.model.artifact.make_card``); everything after it — the loop, scoring
 (``costmodel.model.costmaps.score``), artifacts — takes the network and card as they are.
 
@@ -26,13 +27,13 @@ from __future__ import annotations
 
 import time
 from collections.abc import Sequence
-
-import torch
+from typing import TYPE_CHECKING
 
 from costmodel.core.errors import TerrexError
 from costmodel.core.resample import runs_at_resolution, same_grid
 from costmodel.core.robots import RobotProfile, check_frame, robot_profile
 from costmodel.core.run import COST_METHODS, Run
+from costmodel.learn.architectures import plan_network
 from costmodel.learn.augment import check_group
 from costmodel.learn.cards import card_datasets, card_metrics, card_training
 from costmodel.learn.fallback import fall_back
@@ -43,8 +44,12 @@ from costmodel.model.artifact import make_card
 from costmodel.model.cost_model import CostModel
 from costmodel.model.coverage import feature_range
 from costmodel.model.features import feature_channels
-from costmodel.model.network import Architecture, CostNet, check_window
+from costmodel.model.fourier import FOURIER_ID
+from costmodel.model.network import ARCHITECTURE_ID, check_window
 from costmodel.model.samples import SampleSet, extract_samples
+
+if TYPE_CHECKING:
+    from costmodel.model.heading_model import HeadingModel
 
 
 def resolve_recipe(options: dict, known: dict, *, profile: RobotProfile, cost: str, channels: Sequence[str] | None,
@@ -79,7 +84,7 @@ def resolve_augmentation(value: str | None, profile: RobotProfile, frame: str = 
 
 def train(runs: list[Run], *, robot: str | RobotProfile, cost: str, channels: list[str] | None = None, epochs: int | None = None,
           seed: int = 0, val_runs: list[Run] | None = None, progress: Progress | None = None,
-          **options) -> CostModel:
+          **options) -> CostModel | HeadingModel:
     """Train a cost model for ``robot`` (a built-in robot's name or a custom robot's
     :class:`~costmodel.core.robots.RobotProfile`) directly on ``runs`` (thesis §5.2) with the
     recipe :data:`~costmodel.learn.recipe.DEFAULT_RECIPE` (``options`` override its fields;
@@ -113,7 +118,9 @@ def train(runs: list[Run], *, robot: str | RobotProfile, cost: str, channels: li
     runs = runs_at_resolution(runs, profile.resolution)
     val_runs = runs_at_resolution(val_runs, profile.resolution) if val_runs else val_runs
     c_max = common_c_max(list(runs) + list(val_runs or []))
-    architecture = Architecture(**{**(opts["architecture"] or {}), "c_max": c_max})
+    plan = plan_network(opts["architecture_id"], opts["architecture"], profile=profile, window=opts["window"],
+                        frame=frame, ahead=ahead, c_max=c_max)
+    window = plan.window
     split = "given"
     if val_runs is None:
         runs, val_runs, split = validation_split(runs, opts["val_fraction"], seed)
@@ -132,10 +139,7 @@ def train(runs: list[Run], *, robot: str | RobotProfile, cost: str, channels: li
                           f"(dropped: {train_samples.dropped}); check the maps cover the trajectories")
     val_samples = samples_of(val_runs) if val_runs else None
 
-    torch.manual_seed(seed)
-    network = CostNet(feature_channels(channels), architecture)
-    with torch.no_grad():
-        network.body.dense2.bias.fill_(architecture.raw_log_cost(float(train_samples.costs.mean())))
+    network = plan.build(feature_channels(channels), float(train_samples.costs.mean()), seed)
     started = time.perf_counter()
     history = fit(network, train_samples, val_samples, epochs=epochs, lr=opts["lr"],
                   batch_size=opts["batch_size"], seed=seed, progress=progress, weight_decay=opts["weight_decay"],
@@ -156,4 +160,21 @@ def train(runs: list[Run], *, robot: str | RobotProfile, cost: str, channels: li
             loss=opts["loss"], patience=opts["patience"], augmentation=augmentation, validation_split=split,
             epochs_run=len(history), best_epoch=best_epoch(history) if opts["patience"] else None,
             fallback=fallback, feature_range=feature_range(train_samples)))
+    if plan.kind == FOURIER_ID:
+        from costmodel.model.heading_model import HeadingModel
+
+        return HeadingModel(network, card)
     return CostModel(network, card)
+
+
+def train_cost_model(runs: list[Run], *, what: str, **kwargs) -> CostModel:
+    """:func:`train` of a ``terrex-cnn-v1`` network whatever the robot's default architecture:
+    what ``what`` (ensemble members, transfers' direct models) are built of. A clear error when
+    ``kwargs`` name another architecture."""
+    named = kwargs.pop("architecture_id", None)
+    if named not in (None, ARCHITECTURE_ID):
+        raise TerrexError(f"{what} are built of {ARCHITECTURE_ID} networks, not {named}")
+    model = train(runs, architecture_id=ARCHITECTURE_ID, **kwargs)
+    if not isinstance(model, CostModel):
+        raise TerrexError(f"{what}: training built a {type(model).__name__}, not a CostModel")
+    return model

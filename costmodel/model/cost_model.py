@@ -20,11 +20,12 @@ import copy
 import os
 from collections.abc import Iterator, Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import torch
 
-from costmodel.model.artifact import network_from_bytes, read_artifact, validate_card, window_geometry, write_artifact
+from costmodel.model.artifact import network_from_bytes, read_artifact, read_network, validate_card, window_geometry, write_artifact
 from costmodel.core.budget import check_output_values
 from costmodel.core.resample import same_grid
 from costmodel.model.dense import DenseScorer, heading_costmap, map_single_threaded
@@ -32,10 +33,14 @@ from costmodel.model.ensemble import EnsembleNet
 from costmodel.model.ensemble import sigma as ensemble_sigma
 from costmodel.core.errors import ModelError
 from costmodel.model.features import compute_features, unknown_cells
-from costmodel.model.network import CostNet
+from costmodel.model.fourier import FOURIER_ID
+from costmodel.model.network import ARCHITECTURE_ID, CostNet
 from costmodel.model.oriented import MAX_HEADINGS, bin_heading, heading_bins, heading_windows, no_layer, select_heading
 from costmodel.model.samples import cell_windows, max_unknown_cells, unknown_counts, window_start, windows_on_map
 from costmodel.core.terrain_map import TerrainMap
+
+if TYPE_CHECKING:
+    from costmodel.model.heading_model import HeadingModel
 
 SCORE_BATCH = 4096         # windows cut out and featurised at a time by score_cells
 # corner positions per forward call (per worker thread): ~500 windows of 8 cells, ~110 of 16,
@@ -298,6 +303,19 @@ def _torch_device(name: str | None) -> torch.device:
     return device
 
 
-def load_model(path: str | os.PathLike) -> CostModel:
-    """The model in directory ``path`` (``model.safetensors`` + ``card.json``), validated."""
+def load_model(path: str | os.PathLike) -> CostModel | HeadingModel:
+    """The model in directory ``path`` (``model.safetensors`` + ``card.json``), validated: a
+    :class:`CostModel` for a ``terrex-cnn-v1`` card, a
+    :class:`~costmodel.model.heading_model.HeadingModel` for a ``terrex-fourier-v1`` one."""
+    network, card = read_network(path, (ARCHITECTURE_ID, FOURIER_ID))
+    if isinstance(network, CostNet):
+        return CostModel(network, card)
+    from costmodel.model.heading_model import HeadingModel   # (imports this module)
+
+    return HeadingModel(network, card)
+
+
+def load_cost_model(path: str | os.PathLike) -> CostModel:
+    """The ``terrex-cnn-v1`` model in directory ``path``, validated; a ModelError for any other
+    architecture (what the thesis protocols and transfer read: their models are this network)."""
     return CostModel(*read_artifact(path))

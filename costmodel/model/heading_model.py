@@ -11,6 +11,10 @@ Both give NaN where the window leaves the map or holds more than the card's
 ``max_unknown_fraction`` of unknown cells — a rule of the cell, not of the heading: a cell is
 scored in every bin or in none.
 
+It is a ``costmodel.model.costmaps.ScoringModel``: ``score()``, the CLI, the service and
+oriented planning take it as they take a ``CostModel`` (``costmodel.load_model`` returns one
+for a ``terrex-fourier-v1`` card); its one layer is ``"mean"``.
+
 Selections as for ``CostModel.costmap``: ``heading="min"`` (per cell the least cost over the K
 bins, ``[H, W]``; computed as the cost of the least log-cost, which is the same because the
 output adjustment is monotone, without holding K maps), a bin index ``k`` (that bin only), or
@@ -21,7 +25,7 @@ from __future__ import annotations
 
 import copy
 import os
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -37,7 +41,7 @@ from costmodel.model.artifact import load_network, read_network, validate_card, 
 from costmodel.model.dense import DenseScorer, map_frame_outputs, map_single_threaded
 from costmodel.model.features import compute_features, unknown_cells
 from costmodel.model.fourier import FOURIER_ID, FourierNet, heading_basis
-from costmodel.model.oriented import MAX_HEADINGS, bin_heading, heading_bins
+from costmodel.model.oriented import MAX_HEADINGS, bin_heading, heading_bins, no_layer
 from costmodel.model.samples import cell_windows, max_unknown_cells, windows_on_map
 
 SCORE_BATCH = 4096               # windows cut out and featurised at a time by score_cells
@@ -59,6 +63,25 @@ class HeadingModel(CardView):
     def headings(self) -> int:
         """K, the heading bins of the model's costmaps by default (the card's ``headings``)."""
         return window_geometry(self._card)[2]
+
+    @property
+    def window_frame(self) -> str:
+        """``"map"``: the window is cut on the map's grid; the heading enters through the head."""
+        return "map"
+
+    @property
+    def window_ahead(self) -> int:
+        return 0
+
+    @property
+    def members(self) -> int:
+        """One network (ensembles of this architecture are not built yet)."""
+        return 1
+
+    @property
+    def layer_names(self) -> tuple[str, ...]:
+        """The layers of the model's costmaps: ``"mean"``, the cost."""
+        return ("mean",)
 
     @property
     def harmonics(self) -> int:
@@ -86,11 +109,13 @@ class HeadingModel(CardView):
         return out
 
     def score_cells(self, terrain: TerrainMap, rows: np.ndarray, cols: np.ndarray,
-                    yaw: np.ndarray | float) -> np.ndarray:
+                    yaw: np.ndarray | float | None = None) -> np.ndarray:
         """Cost of each cell ``(rows[k], cols[k])`` heading ``yaw`` (radians counter-clockwise
-        from +x, one per cell or one for all; continuous) from its window alone: float32 ``[N]``,
-        NaN where the window leaves the map or holds too many unknown cells."""
+        from +x, one per cell or one for all; continuous; required) from its window alone:
+        float32 ``[N]``, NaN where the window leaves the map or holds too many unknown cells."""
         self.check_map(terrain)
+        if yaw is None:
+            raise ModelError(f"model {self.name!r} is heading-aware: score_cells needs the yaw")
         rows, cols = np.asarray(rows), np.asarray(cols)
         if rows.shape != cols.shape or rows.ndim != 1 or not (np.issubdtype(rows.dtype, np.integer)
                                                              and np.issubdtype(cols.dtype, np.integer)):
@@ -123,13 +148,24 @@ class HeadingModel(CardView):
         self.check_map(terrain)
         return self._outputs(terrain, None, device)
 
-    def costmap(self, terrain: TerrainMap, *, heading: str | int = "min", headings: int | None = None,
-                device: str | None = None) -> np.ndarray:
+    def costmap_layers(self, terrain: TerrainMap, *, heading: str | int = "min", layers: Sequence[str] | None = None,
+                       headings: int | None = None, device: str | None = None) -> dict[str, np.ndarray]:
+        """The ``layers`` of :meth:`costmap` by name (only ``"mean"``), as ``score()`` asks them."""
+        names = self.layer_names if layers is None else tuple(layers)
+        for name in names:
+            if name not in self.layer_names:
+                raise no_layer(name, self.name)
+        return {name: self.costmap(terrain, heading=heading, headings=headings, device=device) for name in names[:1]}
+
+    def costmap(self, terrain: TerrainMap, *, heading: str | int = "min", layer: str = "mean",
+                headings: int | None = None, device: str | None = None) -> np.ndarray:
         """Cost of every cell, float32, NaN where it cannot be scored, for K heading bins
         (``headings``, default the card's; bin ``k`` at heading ``2πk/K``): ``heading="min"``
         (default) per cell the least cost over the bins, ``[H, W]``; a bin index ``k``, that
         bin's ``[H, W]``; ``"all"``, ``[K, H, W]``. ``device``: a torch device such as
-        ``"cuda"`` (default the CPU)."""
+        ``"cuda"`` (default the CPU). ``layer``: ``"mean"``, the only one."""
+        if layer not in self.layer_names:
+            raise no_layer(layer, self.name)
         count = self._heading_count(headings)
         bins = heading_bins(heading, count)
         self.check_map(terrain)

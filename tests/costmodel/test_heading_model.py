@@ -10,72 +10,19 @@ import math
 import numpy as np
 import pytest
 import torch
+from tests.testkit.heading import CHANNELS, RESOLUTION, random_heading_model, random_map
 
 from costmodel.core.errors import ModelError
 from costmodel.core.terrain_map import TerrainMap
 from costmodel.learn.augment import GROUPS, augment, augment_with_yaw, transform, transform_yaw
-from costmodel.model.artifact import make_card, validate_card
-from costmodel.model.cost_model import load_model
+from costmodel.model.artifact import validate_card
+from costmodel.model.cost_model import load_cost_model, load_model
 from costmodel.model.features import compute_features, feature_channels
-from costmodel.model.fourier import (FOURIER_ID, FourierArchitecture, FourierNet, heading_basis,
-                                     readout_kernels)
+from costmodel.model.fourier import FOURIER_ID, heading_basis, readout_kernels
 from costmodel.model.heading_model import HeadingModel, load_heading_model
 from costmodel.model.network import LAYER_NAMES
 from costmodel.model.oriented import bin_heading
 from costmodel.model.samples import corner_windows
-
-RESOLUTION = 0.075
-CHANNELS = ["elevation", "a", "b"]
-
-
-def random_heading_model(window: int = 14, harmonics: int = 4, reach: int = 3, seed: int = 0,
-                         channels: list[str] = CHANNELS, adapter_from: list[str] | None = None,
-                         headings: int | None = None) -> HeadingModel:
-    """An untrained network with non-trivial normalisation statistics, PReLU slopes and a head
-    whose harmonics matter (costs vary several-fold with the heading)."""
-    torch.manual_seed(seed)
-    features = feature_channels(channels)
-    architecture = FourierArchitecture(harmonics=harmonics, reach=reach)
-    net = FourierNet(features, architecture,
-                     adapter_from=None if adapter_from is None else feature_channels(adapter_from))
-    with torch.no_grad():
-        for module in net.modules():
-            if isinstance(module, torch.nn.BatchNorm2d):
-                module.running_mean.uniform_(-0.5, 0.5)
-                module.running_var.uniform_(0.3, 2.0)
-                module.weight.uniform_(0.5, 1.5)
-                module.bias.uniform_(-0.3, 0.3)
-            if isinstance(module, torch.nn.PReLU):
-                module.weight.uniform_(-0.3, 0.6)
-        if net.adapter is not None:
-            net.adapter.weight.add_(0.3 * torch.randn_like(net.adapter.weight))
-            net.adapter.bias.uniform_(-0.2, 0.2)
-        net.body.dense2.weight.mul_(4.0)
-        net.body.dense2.bias.fill_(0.5)
-    lineage = None
-    if adapter_from is not None:
-        lineage = {"teacher": {"name": "teacher"}, "frozen_layers": 0,
-                   "adapter": {"from": feature_channels(adapter_from), "to": features}}
-    card = make_card(net, name="heading-test", robot="scarab2", channels=adapter_from or channels, window=window,
-                     resolution=RESOLUTION, cost_method="velocity", max_unknown_fraction=0.25, lineage=lineage,
-                     headings=headings)
-    return HeadingModel(net, card)
-
-
-def random_map(shape: tuple[int, int], channels: list[str] = CHANNELS, seed: int = 0) -> TerrainMap:
-    """A rough random-walk map with a block of unknown cells (windows over it are refused),
-    scattered single unknown elevations (filled) and an unknown colour cell."""
-    rng = np.random.default_rng(seed)
-    layers = {"elevation": (np.cumsum(rng.normal(0.0, 0.01, shape), axis=1)
-                            + 0.05 * rng.normal(size=shape)).astype(np.float32) + 3.0}
-    for name in channels:
-        if name != "elevation":
-            layers[name] = rng.normal(0.0, 20.0, shape).astype(np.float32)
-    layers["elevation"][20:28, 30:38] = np.nan
-    layers["elevation"][rng.integers(0, shape[0], 12), rng.integers(0, shape[1], 12)] = np.nan
-    if "a" in layers:
-        layers["a"][shape[0] // 2, shape[1] // 3] = np.nan
-    return TerrainMap(layers, RESOLUTION, origin_x=-2.3, origin_y=1.1)
 
 
 def relative_error(dense: np.ndarray, reference: np.ndarray) -> float:
@@ -225,7 +172,7 @@ def test_layers_are_numbered_as_the_thesis_counts_them_and_freeze():
     assert "kernels" not in net.state_dict()          # a fixed stencil, not a weight of the artifact
 
 
-def test_the_card_round_trips_and_loads_only_as_a_heading_model(tmp_path):
+def test_the_card_round_trips_and_loads_as_a_heading_model(tmp_path):
     model = random_heading_model(headings=24)
     terrain = random_map((50, 40))
     folder = model.save(tmp_path / "heading")
@@ -238,8 +185,9 @@ def test_the_card_round_trips_and_loads_only_as_a_heading_model(tmp_path):
     np.testing.assert_array_equal(loaded.costmap(terrain, heading="all"), model.costmap(terrain, heading="all"))
     again = HeadingModel.from_bytes((folder / "model.safetensors").read_bytes(), card)
     np.testing.assert_array_equal(again.costmap(terrain), model.costmap(terrain))
+    assert isinstance(load_model(folder), HeadingModel)       # the one loader gives the card's kind
     with pytest.raises(ModelError, match="heading_model"):
-        load_model(folder)                       # CostModel scores terrex-cnn-v1 only
+        load_cost_model(folder)                                # CostModel scores terrex-cnn-v1 only
 
 
 @pytest.mark.parametrize("change,message", [

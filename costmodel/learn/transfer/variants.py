@@ -17,7 +17,7 @@ from costmodel.learn.fallback import fall_back
 from costmodel.learn.fit import best_epoch, fit, learning_curve
 from costmodel.learn.recipe import TRAIN_OPTIONS
 from costmodel.learn.splits import check_runs, common_c_max
-from costmodel.learn.training import resolve_augmentation, resolve_recipe, train
+from costmodel.learn.training import resolve_augmentation, resolve_recipe, train_cost_model
 from costmodel.model.artifact import make_card
 from costmodel.model.cost_model import CostModel
 from costmodel.model.features import DEFAULT_SCALES, feature_channels
@@ -158,9 +158,10 @@ def _train_direct(student: Student, runs: list[Run], val_runs: list[Run], progre
                   name: str) -> CostModel:
     """The student's model trained directly (``costmodel.train``) with the same recipe, on the
     same fit and validation runs, in the map frame like the transferred variants."""
-    return train(runs, robot=student.profile, cost=student.cost, channels=student.channels, epochs=student.epochs,
-                 seed=student.seed, val_runs=list(val_runs), progress=progress, window=student.window, name=name,
-                 window_frame="map", **student.train_options())
+    return train_cost_model(runs, what="transfers' direct models", robot=student.profile, cost=student.cost,
+                            channels=student.channels, epochs=student.epochs, seed=student.seed,
+                            val_runs=list(val_runs), progress=progress, window=student.window, name=name,
+                            window_frame="map", **student.train_options())
 
 
 def train_variant(teacher: CostModel | None, student: Student, variant: str, runs: list[Run], val_runs: list[Run],
