@@ -65,6 +65,9 @@ def transfer(teacher: CostModel, runs: list[Run], *, robot: str | RobotProfile, 
     and ``stage`` naming the current one. ``options``: see
     :data:`~costmodel.learn.transfer.variants.TRANSFER_OPTIONS`.
     """
+    if not isinstance(teacher, CostModel):   # a heading-aware teacher: not built yet (docs/model.md)
+        raise TerrexError(f"transfer takes a terrex-cnn-v1 teacher; {teacher.name!r} is "
+                          f"{teacher.card['architecture']['id']}")
     frozen = check_frozen(frozen)
     profile = robot_profile(robot)
     # student runs at another resolution than the robot's are resampled to it (costmodel.core.resample)

@@ -1,0 +1,60 @@
+"""`terrex train --architecture terrex-fourier-v1` → `terrex eval` → `terrex costmap --heading
+min|k|all`, and the one-line errors of options it cannot take."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from tests.testkit.synthetic import synthetic_run
+
+from app.cli.main import main
+from costmodel.io.h5files import write_run
+
+
+@pytest.fixture(scope="module")
+def data(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("runs")
+    paths = [write_run(folder / f"run{seed}.h5", synthetic_run(seed, size=48, poses=300)) for seed in range(3)]
+    return folder, paths
+
+
+def test_train_eval_and_costmaps_of_every_heading(data, tmp_path, capsys):
+    folder, paths = data
+    model_dir = tmp_path / "model"
+    assert main(["train", "--data", str(folder), "--robot", "scarab2", "--cost", "velocity", "--epochs", "2",
+                 "--architecture", "terrex-fourier-v1", "--val-fraction", "0.34", "--out", str(model_dir)]) == 0
+    assert "written to" in capsys.readouterr().out
+    card = json.loads((model_dir / "card.json").read_text())
+    assert card["architecture"]["id"] == "terrex-fourier-v1"
+    headings, window = card["headings"], card["window"]
+
+    assert main(["eval", "--model", str(model_dir), "--data", str(paths[0]), "--json"]) == 0
+    scores = json.loads(capsys.readouterr().out)
+    assert scores["n"] > 0 and scores["rmse"] > 0
+
+    costs = {}
+    for heading in ("all", "3", "min"):
+        out = tmp_path / f"cost_{heading}.npy"
+        assert main(["costmap", "--model", str(model_dir), "--map", str(paths[0]), "--heading", heading,
+                     "--out", str(out)]) == 0
+        summary = json.loads(capsys.readouterr().out)
+        assert summary["headings"] == headings
+        costs[heading] = np.load(out)
+    assert costs["all"].shape == (headings, 48, 48)
+    assert np.isfinite(costs["min"]).sum() == (48 - window + 1) ** 2
+    np.testing.assert_allclose(costs["3"], costs["all"][3], rtol=1e-6)
+    np.testing.assert_allclose(costs["min"], costs["all"].min(axis=0), rtol=1e-6)
+    assert not np.allclose(costs["all"][0], costs["all"][headings // 4], equal_nan=True)   # the heading matters
+
+
+@pytest.mark.parametrize("extra,message", [
+    (["--architecture", "terrex-fourier-v1", "--ensemble", "2"], "ensemble members are built of terrex-cnn-v1"),
+])
+def test_options_it_cannot_take_are_one_error_line(data, tmp_path, capsys, extra, message):
+    folder, _ = data
+    assert main(["train", "--data", str(folder), "--robot", "scarab2", "--cost", "velocity", "--epochs", "1",
+                 "--out", str(tmp_path / "m"), *extra]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("terrex: error:") and message in err[0]
