@@ -447,9 +447,12 @@ def main() -> None:
     parser.add_argument("--no-cache", action="store_true", help="train every model afresh")
     parser.add_argument("--floor-only", action="store_true",
                         help="print only the per-case RMSE figures and floor gaps (no planning)")
+    parser.add_argument("--architecture", help="the learned model's architecture_id (default the robot's; "
+                                               "ensembles are terrex-cnn-v1: use --members 1 for another)")
     args = parser.parse_args()
     seeds = tuple(int(s) for s in args.seeds.split(",")) if args.seeds else DEFAULT_SEEDS
-    settings = Settings(seeds=seeds, pairs=args.pairs, members=args.members)
+    settings = Settings(seeds=seeds, pairs=args.pairs, members=args.members,
+                        train_options={"architecture_id": args.architecture} if args.architecture else {})
     def log(text: str) -> None:
         print(text, file=sys.stderr, flush=True)
 

@@ -1,7 +1,8 @@
 """What a scored model reads from its card: name, robot, channels, window, resolution, cost
 method, the unknown-cell rule, the colour scales, and whether a map fits it.
 
-``HeadingModel`` (``costmodel.model.heading_model``) reads its card through this."""
+``CostModel`` (``costmodel.model.cost_model``) and ``HeadingModel``
+(``costmodel.model.heading_model``) read their cards through this."""
 
 from __future__ import annotations
 

@@ -27,7 +27,7 @@ import torch
 
 from costmodel.model.artifact import network_from_bytes, read_artifact, read_network, validate_card, window_geometry, write_artifact
 from costmodel.core.budget import check_output_values
-from costmodel.core.resample import same_grid
+from costmodel.model.card_view import CardView
 from costmodel.model.dense import DenseScorer, heading_costmap, map_single_threaded
 from costmodel.model.ensemble import EnsembleNet
 from costmodel.model.ensemble import sigma as ensemble_sigma
@@ -48,35 +48,13 @@ SCORE_BATCH = 4096         # windows cut out and featurised at a time by score_c
 PREDICT_POSITIONS = 24576
 
 
-class CostModel:
-    """A network and the card that describes it (see docs/model.md)."""
+class CostModel(CardView):
+    """A network and the card that describes it (see docs/model.md); its card's fields as
+    :class:`~costmodel.model.card_view.CardView` reads them."""
 
     def __init__(self, network: CostNet, card: dict) -> None:
         self.network = network.eval()
         self._card = validate_card(copy.deepcopy(card))
-
-    @property
-    def card(self) -> dict:
-        """The model card (a copy)."""
-        return copy.deepcopy(self._card)
-
-    @property
-    def name(self) -> str:
-        return self._card["name"]
-
-    @property
-    def robot(self) -> str:
-        return self._card["robot"]
-
-    @property
-    def channels(self) -> list[str]:
-        """Map layers the model reads, in input order."""
-        return list(self._card["channels"])
-
-    @property
-    def window(self) -> int:
-        """Window width in cells."""
-        return self._card["window"]
 
     @property
     def window_frame(self) -> str:
@@ -92,34 +70,6 @@ class CostModel:
     def headings(self) -> int:
         """K, the heading bins of the model's costmaps (1 for a map-frame model)."""
         return window_geometry(self._card)[2]
-
-    @property
-    def resolution(self) -> float:
-        """Cell size in metres of the maps the model was trained on."""
-        return self._card["resolution"]
-
-    @property
-    def cost_method(self) -> str:
-        return self._card["cost_method"]
-
-    @property
-    def max_unknown_fraction(self) -> float:
-        return self._card["max_unknown_fraction"]
-
-    @property
-    def scales(self) -> dict[str, float]:
-        """Fixed scales of the non-elevation feature channels (card ``normalisation.scales``)."""
-        return dict(self._card["normalisation"]["scales"])
-
-    def check_map(self, terrain: TerrainMap) -> None:
-        """Raise ModelError naming what does not fit: missing channels or another resolution."""
-        missing = [name for name in self.channels if name not in terrain.layers]
-        if missing:
-            raise ModelError(f"model {self.name!r} needs map layer(s) {', '.join(missing)}; "
-                             f"the map has {', '.join(terrain.channels)}")
-        if not same_grid(terrain.resolution, self.resolution):
-            raise ModelError(f"map resolution {terrain.resolution:g} m does not fit model {self.name!r}, "
-                             f"trained at {self.resolution:g} m per cell (resample the map)")
 
     def predict(self, features: np.ndarray) -> np.ndarray:
         """Costs of windows given as corner features ``[N, C_in, w-1, w-1]`` (float32 ``[N]``),
@@ -308,7 +258,7 @@ def load_model(path: str | os.PathLike) -> CostModel | HeadingModel:
     :class:`CostModel` for a ``terrex-cnn-v1`` card, a
     :class:`~costmodel.model.heading_model.HeadingModel` for a ``terrex-fourier-v1`` one."""
     network, card = read_network(path, (ARCHITECTURE_ID, FOURIER_ID))
-    if isinstance(network, CostNet):
+    if card["architecture"]["id"] == ARCHITECTURE_ID:       # a CostNet, or an ensemble of them
         return CostModel(network, card)
     from costmodel.model.heading_model import HeadingModel   # (imports this module)
 

@@ -189,13 +189,15 @@ class HeadingDesign:
     harmonics: int
 
 
-# Chosen by leave-terrain-out cross-validation on design pools of simulated terrain that no
-# protocol or bench uses (docs/model.md, "The heading-aware regressor"); others: DEFAULT_DESIGN.
+# Chosen by leave-terrain-out cross-validation on design pools of simulated training terrain
+# that no protocol or bench uses (docs/model.md, "The heading-aware regressor"): for scarab2's
+# velocity M = 2 with reach 3 cells measured 0.580 x the constant's RMSE, M = 4 with reach 4
+# 0.612 (and M = 2 beat M = 4 in the readout's earlier form too); spot and others take
+# scarab2's design (one spot configuration was cross-validated, with it).
 HEADING_DESIGNS = {
-    "scarab2": HeadingDesign(reach_m=0.225, harmonics=4),
-    "spot": HeadingDesign(reach_m=0.225, harmonics=4),
+    "scarab2": HeadingDesign(reach_m=0.225, harmonics=2),
 }
-DEFAULT_DESIGN = HeadingDesign(reach_m=0.225, harmonics=4)
+DEFAULT_DESIGN = HeadingDesign(reach_m=0.225, harmonics=2)
 
 
 def heading_design(profile) -> tuple[int, FourierArchitecture]:

@@ -10,18 +10,14 @@ from costmodel.core.terrain_map import TerrainMap
 from costmodel.model.artifact import make_card
 from costmodel.model.cost_model import CostModel
 from costmodel.model.features import feature_channels
-from costmodel.model.network import CostNet
+from costmodel.model.network import CostNet, TrunkNet
 
 RESOLUTION = 0.075
 
-def random_model(channels: list[str], window: int, seed: int = 0, adapter_from: list[str] | None = None,
-                 max_unknown_fraction: float = 0.25) -> CostModel:
-    """An untrained network with non-trivial batch-normalisation statistics and PReLU slopes,
-    so that folding them into the convolutions is exercised."""
-    torch.manual_seed(seed)
-    features = feature_channels(channels)
-    net = (CostNet(features) if adapter_from is None
-           else CostNet(features, adapter_from=feature_channels(adapter_from)))
+
+def randomise_statistics(net: TrunkNet) -> None:
+    """Non-trivial batch-normalisation statistics, PReLU slopes and adapter weights, drawn from
+    torch's generator, so that folding them into the convolutions is exercised."""
     with torch.no_grad():
         for module in net.modules():
             if isinstance(module, torch.nn.BatchNorm2d):
@@ -34,11 +30,28 @@ def random_model(channels: list[str], window: int, seed: int = 0, adapter_from: 
         if net.adapter is not None:
             net.adapter.weight.add_(0.3 * torch.randn_like(net.adapter.weight))
             net.adapter.bias.uniform_(-0.2, 0.2)
+
+
+def adapter_lineage(features: list[str], adapter_from: list[str] | None) -> dict | None:
+    """The card lineage of a network with a transfer adapter from ``adapter_from``'s features."""
+    if adapter_from is None:
+        return None
+    return {"teacher": {"name": "teacher"}, "frozen_layers": 0,
+            "adapter": {"from": feature_channels(adapter_from), "to": features}}
+
+
+def random_model(channels: list[str], window: int, seed: int = 0, adapter_from: list[str] | None = None,
+                 max_unknown_fraction: float = 0.25) -> CostModel:
+    """An untrained network with non-trivial batch-normalisation statistics and PReLU slopes,
+    so that folding them into the convolutions is exercised."""
+    torch.manual_seed(seed)
+    features = feature_channels(channels)
+    net = (CostNet(features) if adapter_from is None
+           else CostNet(features, adapter_from=feature_channels(adapter_from)))
+    randomise_statistics(net)
+    with torch.no_grad():
         net.body.dense2.bias.fill_(0.7)
-    lineage = None
-    if adapter_from is not None:
-        lineage = {"teacher": {"name": "teacher"}, "frozen_layers": 0,
-                   "adapter": {"from": feature_channels(adapter_from), "to": features}}
+    lineage = adapter_lineage(features, adapter_from)
     card = make_card(net, name="test", robot="scarab2", channels=adapter_from or channels, window=window,
                      resolution=RESOLUTION, cost_method="velocity", max_unknown_fraction=max_unknown_fraction,
                      lineage=lineage)

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 import torch
+from tests.testkit.dense import adapter_lineage, randomise_statistics
 
 from costmodel.core.terrain_map import TerrainMap
 from costmodel.model.artifact import make_card
@@ -26,24 +27,11 @@ def random_heading_model(window: int = 14, harmonics: int = 4, reach: int = 3, s
     architecture = FourierArchitecture(harmonics=harmonics, reach=reach)
     net = FourierNet(features, architecture,
                      adapter_from=None if adapter_from is None else feature_channels(adapter_from))
+    randomise_statistics(net)
     with torch.no_grad():
-        for module in net.modules():
-            if isinstance(module, torch.nn.BatchNorm2d):
-                module.running_mean.uniform_(-0.5, 0.5)
-                module.running_var.uniform_(0.3, 2.0)
-                module.weight.uniform_(0.5, 1.5)
-                module.bias.uniform_(-0.3, 0.3)
-            if isinstance(module, torch.nn.PReLU):
-                module.weight.uniform_(-0.3, 0.6)
-        if net.adapter is not None:
-            net.adapter.weight.add_(0.3 * torch.randn_like(net.adapter.weight))
-            net.adapter.bias.uniform_(-0.2, 0.2)
         net.body.dense2.weight.mul_(4.0)
         net.body.dense2.bias.fill_(0.5)
-    lineage = None
-    if adapter_from is not None:
-        lineage = {"teacher": {"name": "teacher"}, "frozen_layers": 0,
-                   "adapter": {"from": feature_channels(adapter_from), "to": features}}
+    lineage = adapter_lineage(features, adapter_from)
     card = make_card(net, name="heading-test", robot="scarab2", channels=adapter_from or channels, window=window,
                      resolution=RESOLUTION, cost_method="velocity", max_unknown_fraction=0.25, lineage=lineage,
                      headings=headings)
