@@ -74,6 +74,7 @@ import time
 import numpy as np
 import torch
 
+from costmodel.learn.recipe import ARCHITECTURE_IDS, DEFAULT_ARCHITECTURES
 from costmodel.model.artifact import make_card
 from costmodel.model.dense import DenseScorer
 from costmodel.model.features import feature_channels
@@ -82,8 +83,9 @@ from costmodel.model.network import CostNet
 from costmodel.core.terrain_map import TerrainMap
 
 ROBOTS = {"w8": ("scarab2", ["elevation", "a", "b"], 8), "w16": ("spot", ["elevation"], 16)}
-ARCHITECTURES = ("terrex-cnn-v1", "terrex-fourier-v1")
-DEFAULT_ARCHITECTURE = "terrex-cnn-v1"     # what costmodel.train builds today (phase 2 switches it)
+# what costmodel.train builds for the built-in robots (costmodel.learn.recipe.DEFAULT_ARCHITECTURES
+# is empty: terrex-cnn-v1 for each; docs/model.md says why the switch waits)
+DEFAULT_ARCHITECTURE = DEFAULT_ARCHITECTURES.get("scarab2", ARCHITECTURE_IDS[0])
 
 
 def bench_model(key: str, frame: str = "map", ahead: int = 0, headings: int | None = None) -> CostModel:
@@ -381,7 +383,7 @@ def main() -> None:
     parser.add_argument("--device", default="cpu", help="torch device for whole-map scoring (default cpu)")
     parser.add_argument("--size", type=int, default=512, help="map side in cells (default 512)")
     parser.add_argument("--figures", metavar="DIR", help="only draw the docs figures model_*.png into DIR")
-    parser.add_argument("--default-architecture", choices=ARCHITECTURES, default=DEFAULT_ARCHITECTURE,
+    parser.add_argument("--default-architecture", choices=ARCHITECTURE_IDS, default=DEFAULT_ARCHITECTURE,
                         help=f"the architecture seconds_1024_default measures (default {DEFAULT_ARCHITECTURE})")
     parser.add_argument("--only", choices=("heading",), help="only the heading-aware figures (and the default's)")
     parser.add_argument("--peak-child", type=int, help=argparse.SUPPRESS)
