@@ -447,11 +447,13 @@ def main() -> None:
     parser.add_argument("--no-cache", action="store_true", help="train every model afresh")
     parser.add_argument("--floor-only", action="store_true",
                         help="print only the per-case RMSE figures and floor gaps (no planning)")
+    parser.add_argument("--cases", help="comma list of robot:cost cases (default every one of CASES)")
     parser.add_argument("--architecture", help="the learned model's architecture_id (default the robot's; "
                                                "ensembles are terrex-cnn-v1: use --members 1 for another)")
     args = parser.parse_args()
     seeds = tuple(int(s) for s in args.seeds.split(",")) if args.seeds else DEFAULT_SEEDS
-    settings = Settings(seeds=seeds, pairs=args.pairs, members=args.members,
+    cases = tuple(tuple(case.split(":", 1)) for case in args.cases.split(",")) if args.cases else CASES
+    settings = Settings(seeds=seeds, pairs=args.pairs, members=args.members, cases=cases,
                         train_options={"architecture_id": args.architecture} if args.architecture else {})
     def log(text: str) -> None:
         print(text, file=sys.stderr, flush=True)

@@ -28,7 +28,7 @@ import torch
 from costmodel.model.artifact import network_from_bytes, read_artifact, read_network, validate_card, window_geometry, write_artifact
 from costmodel.core.budget import check_output_values
 from costmodel.model.card_view import CardView
-from costmodel.model.dense import DenseScorer, heading_costmap, map_single_threaded
+from costmodel.model.dense import DenseScorer, heading_costmap, map_single_threaded, torch_device
 from costmodel.model.ensemble import EnsembleNet
 from costmodel.model.ensemble import sigma as ensemble_sigma
 from costmodel.core.errors import ModelError
@@ -171,7 +171,7 @@ class CostModel(CardView):
         if heading == "all":
             check_output_values(count * terrain.shape[0] * terrain.shape[1] * (2 if sigma else 1),
                                 f"costmap of {count} headings")
-        per_bin = self._bin_costmaps(terrain, bins, count, _torch_device(device), sigma)
+        per_bin = self._bin_costmaps(terrain, bins, count, torch_device(device), sigma)
         return select_heading(per_bin, heading, count)              # [L, H, W] or [K, L, H, W]
 
     def _heading_count(self, headings: int | None) -> int:
@@ -238,19 +238,6 @@ class CostModel(CardView):
     def from_bytes(cls, weights: bytes, card: dict) -> CostModel:
         """A model from safetensors bytes and a card dict, validated as :func:`load_model` does."""
         return cls(*network_from_bytes(weights, card))
-
-
-def _torch_device(name: str | None) -> torch.device:
-    """``name`` as a torch device that is present here (default the CPU); ModelError otherwise."""
-    try:
-        device = torch.device(name or "cpu")
-    except (RuntimeError, TypeError):
-        raise ModelError(f"unknown torch device {name!r} (e.g. cpu, cuda, cuda:1)") from None
-    if device.type == "cuda" and not torch.cuda.is_available():
-        raise ModelError(f"device {name!r} asked for, but this torch build or machine has no CUDA GPU")
-    if device.type not in ("cpu", "cuda"):
-        raise ModelError(f"device {name!r} is not supported (cpu or cuda)")
-    return device
 
 
 def load_model(path: str | os.PathLike) -> CostModel | HeadingModel:

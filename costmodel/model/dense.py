@@ -40,6 +40,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from costmodel.core.errors import ModelError
 from costmodel.model.features import compute_features, unknown_cells
 from costmodel.model.fourier import BoxAverage, FourierNet
 from costmodel.model.network import LAYER_NAMES, GlobalAveragePool, TrunkNet
@@ -294,6 +295,19 @@ def heading_costmap(scorer: DenseScorer, cells: np.ndarray, terrain: TerrainMap,
 
 _THREADS = threading.RLock()
 T = TypeVar("T")
+
+
+def torch_device(name: str | None) -> torch.device:
+    """``name`` as a torch device that is present here (default the CPU); ModelError otherwise."""
+    try:
+        device = torch.device(name or "cpu")
+    except (RuntimeError, TypeError):
+        raise ModelError(f"unknown torch device {name!r} (e.g. cpu, cuda, cuda:1)") from None
+    if device.type == "cuda" and not torch.cuda.is_available():
+        raise ModelError(f"device {name!r} asked for, but this torch build or machine has no CUDA GPU")
+    if device.type not in ("cpu", "cuda"):
+        raise ModelError(f"device {name!r} is not supported (cpu or cuda)")
+    return device
 
 
 def map_single_threaded(function: Callable[[T], None], tasks: Sequence[T]) -> None:

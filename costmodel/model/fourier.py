@@ -193,7 +193,8 @@ class HeadingDesign:
 # that no protocol or bench uses (docs/model.md, "The heading-aware regressor"): for scarab2's
 # velocity M = 2 with reach 3 cells measured 0.580 x the constant's RMSE, M = 4 with reach 4
 # 0.612 (and M = 2 beat M = 4 in the readout's earlier form too); spot and others take
-# scarab2's design (one spot configuration was cross-validated, with it).
+# scarab2's design (spot's one cross-validated configuration: angle 0.582 x the constant,
+# worse than the map-frame terrex-cnn-v1's 0.496 x, so spot's default stays that).
 HEADING_DESIGNS = {
     "scarab2": HeadingDesign(reach_m=0.225, harmonics=2),
 }

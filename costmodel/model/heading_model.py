@@ -36,9 +36,8 @@ from costmodel.core.budget import check_output_values
 from costmodel.core.errors import ModelError
 from costmodel.core.terrain_map import TerrainMap
 from costmodel.model.card_view import CardView
-from costmodel.model.cost_model import _torch_device
 from costmodel.model.artifact import load_network, read_network, validate_card, window_geometry, write_artifact
-from costmodel.model.dense import DenseScorer, map_frame_outputs, map_single_threaded
+from costmodel.model.dense import DenseScorer, map_frame_outputs, map_single_threaded, torch_device
 from costmodel.model.features import compute_features, unknown_cells
 from costmodel.model.fourier import FOURIER_ID, FourierNet, heading_basis
 from costmodel.model.oriented import MAX_HEADINGS, bin_heading, heading_bins, no_layer
@@ -186,7 +185,7 @@ class HeadingModel(CardView):
 
     def _outputs(self, terrain: TerrainMap, head: Callable[[torch.Tensor], torch.Tensor] | None,
                  device: str | None) -> np.ndarray:
-        scorer = DenseScorer(self.network, self.window, device=_torch_device(device))
+        scorer = DenseScorer(self.network, self.window, device=torch_device(device))
         limit = max_unknown_cells(self.window, self.max_unknown_fraction)
         return map_frame_outputs(scorer, terrain.stack(self.channels), terrain, channels=self.channels,
                                  scales=self.scales, max_unknown=limit, head=head)
