@@ -10,6 +10,10 @@ shape) against the budget before they allocate or decompress anything of that si
 
 The budget in force is process-wide: ``TERREX_MAX_CELLS`` sets it at start-up, and the
 service (``--max-cells``) and the CLI (``--max-cells``) set it with :func:`set_max_cells`.
+
+A second number bounds the poses of one run (``TERREX_MAX_POSES``, default 1 000 000: 27.8 h
+at the 10 Hz pose rate), checked from what a run file's ``/trajectory/t`` declares or from
+the time a bag's trajectory spans, before anything of that length is allocated.
 """
 
 from __future__ import annotations
@@ -21,26 +25,30 @@ from costmodel.core.errors import TerrexError
 DEFAULT_MAX_CELLS = 4096 * 4096
 OUTPUT_FACTOR = 4
 ENV_VAR = "TERREX_MAX_CELLS"
+DEFAULT_MAX_POSES = 1_000_000
+POSES_ENV_VAR = "TERREX_MAX_POSES"
+VALUE_BYTES = 4  # a map value (float32): what the budget's values weigh as bytes
 
 
 class BudgetError(TerrexError):
     """An input or output larger than the cell budget allows."""
 
 
-def _from_env() -> int:
-    raw = os.environ.get(ENV_VAR)
+def _from_env(variable: str = ENV_VAR, default: int = DEFAULT_MAX_CELLS, unit: str = "cells") -> int:
+    raw = os.environ.get(variable)
     if raw is None or raw.strip() == "":
-        return DEFAULT_MAX_CELLS
+        return default
     try:
         value = int(raw)
     except ValueError:
-        raise TerrexError(f"{ENV_VAR} must be a positive integer number of cells, got {raw!r}") from None
+        raise TerrexError(f"{variable} must be a positive integer number of {unit}, got {raw!r}") from None
     if value <= 0:
-        raise TerrexError(f"{ENV_VAR} must be a positive integer number of cells, got {raw!r}")
+        raise TerrexError(f"{variable} must be a positive integer number of {unit}, got {raw!r}")
     return value
 
 
 _max_cells: int | None = None
+_max_poses: int | None = None
 
 
 def max_cells() -> int:
@@ -57,6 +65,27 @@ def set_max_cells(cells: int) -> None:
     if isinstance(cells, bool) or not isinstance(cells, int) or cells <= 0:
         raise TerrexError(f"the cell budget must be a positive integer, got {cells!r}")
     _max_cells = cells
+
+
+def max_poses() -> int:
+    """The most poses one run may hold (``TERREX_MAX_POSES``)."""
+    global _max_poses
+    if _max_poses is None:
+        _max_poses = _from_env(POSES_ENV_VAR, DEFAULT_MAX_POSES, "poses")
+    return _max_poses
+
+
+def max_input_bytes() -> int:
+    """The most bytes one decompressed piece of an input may hold: the input budget's values
+    (:data:`OUTPUT_FACTOR` × the cell budget) as float32 (268 MB at the default budget)."""
+    return OUTPUT_FACTOR * max_cells() * VALUE_BYTES
+
+
+def check_poses(poses: float, what: str) -> None:
+    """Refuse a run that declares more than :func:`max_poses` poses (also NaN or infinite)."""
+    limit = max_poses()
+    if not poses <= limit:
+        raise BudgetError(f"{what}: {poses:.6g} poses exceed the poses budget of {limit} ({POSES_ENV_VAR})")
 
 
 def check_map_cells(rows: float, cols: float, what: str, layers: int = 1) -> None:

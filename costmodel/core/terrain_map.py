@@ -19,7 +19,6 @@ float32's range becomes infinite in a float32 layer, so it is refused too; NaN i
 from __future__ import annotations
 
 import math
-import unicodedata
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
@@ -27,25 +26,19 @@ import numpy as np
 
 from costmodel.core.budget import check_map_cells
 from costmodel.core.errors import MapError
+from costmodel.core.text import MAX_LABEL, check_text
 from planner.geometry import GridGeometry  # the one planner module costmodel.core may import
 
 ELEVATION = "elevation"
 MIN_RESOLUTION, MAX_RESOLUTION = 1e-4, 1e3   # metres per cell: 0.1 mm to 1 km
 MAX_ABS_ORIGIN = 1e9                          # metres (the Earth's circumference is 4e7)
-MAX_NAME_LENGTH = 256                         # characters of a frame or layer name
+MAX_NAME_LENGTH = MAX_LABEL                   # characters of a frame or layer name
 
 
 def check_name(name: object, what: str) -> str:
     """``name`` as a str of 1-:data:`MAX_NAME_LENGTH` printable characters (no control
     characters such as NUL, which HDF5 cannot store, nor unpaired surrogates)."""
-    if not isinstance(name, str):
-        raise MapError(f"{what} must be text, got {type(name).__name__}")
-    if not 1 <= len(name) <= MAX_NAME_LENGTH:
-        raise MapError(f"{what} must have 1 to {MAX_NAME_LENGTH} characters, got {len(name)}")
-    bad = next((c for c in name if unicodedata.category(c) in ("Cc", "Cs")), None)
-    if bad is not None:
-        raise MapError(f"{what} {name[:40]!r} holds the control character U+{ord(bad):04X}")
-    return name
+    return check_text(name, what, MAX_NAME_LENGTH, min_length=1, error=MapError)
 
 
 def _real(value: object, what: str) -> float:

@@ -19,7 +19,7 @@ import h5py
 import numpy as np
 
 from costmodel.io.atomic import write_atomically
-from costmodel.core.budget import check_input_values, check_map_cells, check_output_values
+from costmodel.core.budget import check_input_values, check_map_cells, check_output_values, check_poses
 from costmodel.core.errors import FormatError, MapError
 from costmodel.io.h5safety import open_self_contained, read_array
 from costmodel.core.run import COST_METHODS, TRAJECTORY_FIELDS, Run, Trajectory
@@ -34,12 +34,17 @@ RUN_FORMAT = "terrex-run"
 
 def write_h5(path: str | os.PathLike, fill: Callable[[h5py.File], None]) -> Path:
     """Create HDF5 file ``path`` by calling ``fill`` on the open file, atomically
-    (:func:`costmodel.io.atomic.write_atomically`)."""
-    def create(tmp: Path) -> None:
-        with h5py.File(tmp, "w") as handle:
-            fill(handle)
+    (:func:`costmodel.io.atomic.write_atomically`).
 
-    return write_atomically(path, create)
+    The file is built in memory (HDF5's ``core`` driver, as fast as a file here) and its image
+    written with plain file I/O: a full disk is then an ``OSError`` of Python's ``write``, never
+    a failed write inside libhdf5, whose state after one (an HDF5 file object half-flushed) once
+    crashed the service at its next write."""
+    with h5py.File(f"{os.fspath(path)}.in-memory", "w", driver="core", backing_store=False) as handle:
+        fill(handle)
+        handle.flush()
+        image = handle.id.get_file_image()
+    return write_atomically(path, lambda tmp: tmp.write_bytes(image))
 
 
 def _attr(obj: h5py.Group | h5py.Dataset, name: str, where: str) -> object:
@@ -240,12 +245,15 @@ def read_run(path: str | os.PathLike) -> Run:
         cost_items = {method: _vector(costs_group, method, where) for method in costs_group}
         declared = [item.size for item in (*layers.values(), *fields.values(), *cost_items.values())]
         check_input_values(float(sum(declared) + (feet.size if feet is not None else 0)), where)
+        check_poses(float(fields["t"].shape[0]), f"{where}: /trajectory/t")
 
         terrain = read_map_group(map_group, where, layers)
         t = read_array(fields["t"], where).astype(np.float64)
         n = t.shape[0]
         if n == 0:
             raise FormatError(f"{where}: /trajectory/t is empty")
+        if not np.all(np.isfinite(t)):
+            raise FormatError(f"{where}: /trajectory/t must be finite (it holds NaN or infinite times)")
         if not np.all(np.diff(t) > 0):
             raise FormatError(f"{where}: /trajectory/t must be strictly increasing")
         values = {name: _read_vector(item, where, n) for name, item in fields.items() if name != "t"}
@@ -256,13 +264,11 @@ def read_run(path: str | os.PathLike) -> Run:
             feet_values = read_array(feet, where).astype(np.float64)
         costs = {method: _read_vector(item, where, n) for method, item in cost_items.items()}
         c_max = [_float_attr(item, "c_max", where) for item in cost_items.values()][-1]
-        return Run(
-            robot=attrs["robot"], area=attrs["area"], source=attrs["source"],
-            map=terrain,
-            trajectory=Trajectory(t=t, feet=feet_values, **values),
-            costs=costs,
-            c_max=float(c_max),
-        )
+        try:  # the finite rules and the text bounds of core.run
+            return Run(robot=attrs["robot"], area=attrs["area"], source=attrs["source"], map=terrain,
+                       trajectory=Trajectory(t=t, feet=feet_values, **values), costs=costs, c_max=float(c_max))
+        except FormatError as exc:
+            raise FormatError(f"{where}: {exc}") from None
 
 
 # --- ground truth (simulated runs only; never read by training) ------------------------------

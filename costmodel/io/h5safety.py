@@ -17,7 +17,8 @@ The file is opened with the ``sec2`` driver (family, split and multi files, whic
 files, are refused by HDF5 itself; a user block is harmless and allowed).
 
 :func:`read_array` then reads one dataset whose declared size the caller has checked against
-the budget (``costmodel.core.budget``): it bounds the chunk shape, the number of chunks, and what
+the budget (``costmodel.core.budget``): it bounds the chunk shape (to the budget, and to the
+dataset's own size unless that is below :data:`SMALL_CHUNK`), the number of chunks, and what
 each gzip chunk inflates to — HDF5's own deflate filter grows its buffer until the stream
 ends, so a 1 MB chunk of a 64 × 64 dataset can inflate to 1 GB. Gzip chunks are therefore
 inflated here, with their declared size as the bound.
@@ -41,6 +42,10 @@ from costmodel.core.errors import FormatError
 MAX_LINKS = 10_000     # links in one file (a Terrex run file has about 20)
 MAX_DEPTH = 32         # group nesting
 MAX_CHUNKS = 65_536    # chunks of one dataset that is read (a 4096² map in 64² chunks has 4096)
+# elements a chunk may hold beyond its dataset's (resizable datasets may have chunks larger than
+# their shape: h5py's guess for a short one is ~10⁴ elements; a 2 × 2 map in 4096² chunks made a
+# reader allocate 64 MB for each)
+SMALL_CHUNK = 1 << 20
 ALLOWED_FILTERS = {h5py.h5z.FILTER_DEFLATE: "gzip", h5py.h5z.FILTER_SHUFFLE: "shuffle",
                    h5py.h5z.FILTER_FLETCHER32: "fletcher32"}
 SELF_CONTAINED = "Terrex reads only self-contained HDF5 files"
@@ -170,6 +175,10 @@ def read_array(dataset: h5py.Dataset, where: str) -> np.ndarray:
         if elements > max_cells():
             raise FormatError(f"{where}: {dataset.name} declares chunks of {' x '.join(map(str, chunks))} elements, "
                               f"more than the cell budget of {max_cells()}")
+        if elements > max(math.prod(dataset.shape), SMALL_CHUNK):
+            raise FormatError(f"{where}: {dataset.name} of {' x '.join(map(str, dataset.shape))} elements declares "
+                              f"chunks of {' x '.join(map(str, chunks))}: a chunk may hold at most the dataset's "
+                              f"elements or {SMALL_CHUNK}")
         grid = math.prod(-(-size // chunk) for size, chunk in zip(dataset.shape, chunks))
         if grid > MAX_CHUNKS:
             raise FormatError(f"{where}: {dataset.name} is stored in {grid} chunks, more than {MAX_CHUNKS}")

@@ -33,7 +33,7 @@ from typing import Any
 import numpy as np
 
 from costmodel.core.budget import check_map_cells
-from costmodel.core.errors import FormatError
+from costmodel.core.errors import FormatError, TerrexError
 from costmodel.io.importers.colour import lab_ab, unpack_rgb
 from costmodel.core.terrain_map import ELEVATION, TerrainMap
 
@@ -135,18 +135,17 @@ def _as_bag_name(path: Path) -> Iterator[Path]:
 def gridmap_from_bag(path: str | os.PathLike, topic: str | None = None) -> TerrainMap:
     """The last ``grid_map_msgs/GridMap`` message of a ROS 1 bag (or ``topic`` only), as a map.
 
-    Read with ``rosbags`` (``AnyReader``, message definitions from the bag, Noetic typestore
-    as fallback), then converted exactly as :func:`gridmap_from_json`.
+    Read with ``rosbags`` (``costmodel.io.rosbag.reader.open_bag``: message definitions from the
+    bag, Terrex's Noetic typestore as fallback, declarations bounded), then converted exactly as
+    :func:`gridmap_from_json`.
     """
-    from rosbags.highlevel import AnyReader, AnyReaderError
-    from rosbags.rosbag1 import ReaderError
-    from rosbags.typesys import Stores, get_typestore
+    from costmodel.io.rosbag.reader import open_bag
 
     path = Path(path)
     if not path.is_file():
         raise FormatError(f"{path}: no such file")
     try:
-        with _as_bag_name(path) as bag, AnyReader([bag], default_typestore=get_typestore(Stores.ROS1_NOETIC)) as reader:
+        with _as_bag_name(path) as bag, open_bag(bag) as reader:
             connections = [c for c in reader.connections
                            if c.msgtype == GRIDMAP_MSGTYPE and (topic is None or c.topic == topic)]
             if not connections:
@@ -159,10 +158,8 @@ def gridmap_from_bag(path: str | os.PathLike, topic: str | None = None) -> Terra
             if last is None:
                 raise FormatError(f"{path}: the grid_map topic holds no message")
             message = reader.deserialize(last[1], last[0].msgtype)
-    except FormatError:
-        raise
-    except (AnyReaderError, ReaderError) as exc:
-        raise FormatError(f"{path}: not a readable ROS 1 bag ({exc})") from None
+    except TerrexError as exc:  # the bag named by its own path, not the link's
+        raise type(exc)(str(exc).replace(str(bag), str(path))) from None
     except Exception as exc:  # noqa: BLE001 - rosbags raises many kinds of error on corrupt bytes
         raise FormatError(f"{path}: not a readable ROS 1 bag ({type(exc).__name__}: {exc})") from None
     try:

@@ -38,7 +38,7 @@ from typing import Any
 
 import numpy as np
 
-from costmodel.core.budget import check_map_cells
+from costmodel.core.budget import check_map_cells, check_poses
 from costmodel.core.costs import C_MAX, compute_costs, frame_speed
 from costmodel.core.errors import FormatError, TerrexError
 from costmodel.io.importers.gridmap import gridmap_from_json, message_to_dict
@@ -222,7 +222,10 @@ def _read_signals(reader: Any, odom: str | None, tf: tuple[str, str] | None, cmd
         if not commands:
             raise FormatError(f"{cmd}: the command topic holds no message")
         stamps, values = (np.asarray(v) for v in zip(*sorted(commands)))
-        command_series = (stamps.astype(np.int64), values.astype(np.float64))
+        finite = np.isfinite(values)  # a NaN or infinite command is no command (as a bad pose is no pose)
+        if not finite.any():
+            raise FormatError(f"{cmd}: no command with a finite linear.x")
+        command_series = (stamps[finite].astype(np.int64), values[finite].astype(np.float64))
     frame = frames[0] if frames else (tf[0].lstrip("/") if tf else "")     # "": odometry without a frame_id
     return _Signals(trajectory, frame, command_series, imu_series, tree)
 
@@ -312,6 +315,8 @@ def _runs(bag: Path, robot: RobotProfile, signals: _Signals, terrain: TerrainMap
         first, last = span
     if last <= first:
         raise FormatError(f"{used['trajectory']}: the trajectory spans no time (one message)")
+    check_poses((last - first) // period + 1, f"{used['trajectory']}: the trajectory spans {(last - first) / _NS:.6g} s, "
+                                              f"at {POSE_RATE_HZ:g} Hz")
     times = first + period * np.arange((last - first) // period + 1, dtype=np.int64)
 
     if signals.trajectory is not None:

@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from costmodel.core.errors import FormatError, TerrexError
+from costmodel.io.rosbag.limits import guard
 from costmodel.io.rosbag.types import typestore
 
 Progress = Callable[[int], None]   # called with the number of messages just read
@@ -49,13 +50,15 @@ def bag_path(path: str | os.PathLike) -> Path:
 @contextmanager
 def open_bag(path: str | os.PathLike) -> Iterator[Any]:
     """An open ``AnyReader`` on the bag; message definitions from the bag, Terrex's typestores
-    (:func:`costmodel.io.rosbag.types.typestore`) for bags that carry none."""
+    (:func:`costmodel.io.rosbag.types.typestore`) for bags that carry none. What the bag
+    declares is bounded before it is parsed or inflated (:mod:`costmodel.io.rosbag.limits`)."""
     from rosbags.highlevel import AnyReader
 
     path = bag_path(path)
     ros = 1 if path.is_file() else 2
     try:
         reader = AnyReader([path], default_typestore=typestore(ros))
+        guard(reader)
         reader.open()
     except TerrexError:
         raise
