@@ -4,16 +4,20 @@ WAL lets readers run while one writer commits; write transactions start with
 ``BEGIN IMMEDIATE`` so that two processes never deadlock upgrading a read lock, and a busy
 timeout makes a writer wait its turn instead of failing at once. A writer that still finds
 the lock taken after the timeout gets :class:`StoreBusy` (the service answers 503 with
-``Retry-After``): the service waits seconds at most, a job worker longer.
+``Retry-After``): the service waits seconds at most, a job worker longer. A write that finds
+the disk full gets :class:`app.files.InsufficientStorage` (507); the transaction is rolled back.
 """
 
 from __future__ import annotations
 
+import shutil
 import sqlite3
 import threading
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
+
+from app.files import InsufficientStorage, is_disk_full, min_free_bytes
 
 BUSY_TIMEOUT_S = 30.0
 
@@ -59,7 +63,18 @@ class Database:
             if _busy(exc):
                 raise StoreBusy(f"the store's database is busy (locked by another writer for more than "
                                 f"{self.busy_timeout_s:g} s)") from None
+            if is_disk_full(exc) or ("disk i/o error" in str(exc).lower() and self._disk_low()):
+                raise InsufficientStorage("the disk is full: the store's database could not be written; retry "
+                                          "once space is freed") from None
             raise
+
+    def _disk_low(self) -> bool:
+        """Whether the database's disk has less than the free space writes must leave (an I/O
+        error of SQLite there is a full disk)."""
+        try:
+            return shutil.disk_usage(self.path.parent).free < min_free_bytes()
+        except OSError:
+            return False
 
     def query(self, sql: str, params: tuple | dict = ()) -> list[sqlite3.Row]:
         """All rows of one read statement."""

@@ -2,9 +2,10 @@
 
 Middleware, outermost first: metrics (every request is counted), the token gate (every
 ``/v1`` request when a token is set), body limits (while streaming), then FastAPI's routing
-with problem+json error handlers. The lifespan holds the data folder's lock, starts the job
-runner (which recovers jobs the last stop interrupted) and queues demo seeding when it is
-enabled and not yet done. Deadlines on the wire (slow clients) are the protocol's
+with problem+json error handlers. The lifespan holds the data folder's lock, removes the store files
+no row refers to (what a kill left), starts the parse workers and the job runner (which
+recovers jobs the last stop interrupted) and queues demo seeding when it is enabled and not
+yet done. Deadlines on the wire (slow clients) are the protocol's
 (app/service/protocol.py, given to uvicorn by ``terrex serve``).
 """
 
@@ -28,6 +29,7 @@ from app.service.auth import AuthMiddleware, Gate, Sessions, needs_auth
 from app.service.context import Context
 from app.service.limits import BodyLimitMiddleware
 from app.service.metrics import Metrics, MetricsMiddleware
+from app.service.parse_pool import ParseLimits, ParsePool
 from app.service.routes import costmaps, datasets, health, jobs, maps, models, plans, robots, session, ui
 from app.service.schemas import CostmapIn, PlanIn
 from app.service.scoring import Scorer
@@ -135,19 +137,25 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     job_records = Jobs(store)
     work = WorkPool("work", settings.work_threads, settings.work_queue, WORK_RETRY_AFTER_S)
     ompl = WorkPool("ompl", settings.ompl_processes, settings.ompl_queue, OMPL_RETRY_AFTER_S, processes=True)
+    parse = ParsePool(settings.parse_processes, settings.parse_queue,
+                      ParseLimits(cpu_s=settings.parse_cpu_s, timeout_s=settings.parse_timeout_s,
+                                  memory_bytes=settings.parse_memory_mib << 20), WORK_RETRY_AFTER_S)
     context = Context(settings=settings, store=store, jobs=job_records,
                       scorer=Scorer(store, model_cache_size=settings.model_cache_size,
                                     costmap_cache_bytes=settings.costmap_cache_bytes,
                                     png_cache_bytes=settings.png_cache_bytes),
-                      metrics=Metrics(job_records.counts, (work, ompl)),
+                      metrics=Metrics(job_records.counts, (work, ompl, parse)),
                       gate=Gate(settings.api_token, Sessions(settings.session_ttl_s), settings.open_metrics),
-                      work=work, ompl=ompl)
+                      work=work, ompl=ompl, parse=parse)
     lock = DataDirLock(store)
 
     @asynccontextmanager
     async def lifespan(_: FastAPI):
         lock.acquire()
-        store.clean_tmp()
+        removed = store.remove_orphans()  # what a kill left: files without rows, temporary files
+        if any(removed.values()):
+            log.warning("removed files no row refers to: %s", ", ".join(f"{n} in {k}/" for k, n in removed.items() if n))
+        await parse.started()
         backend = None
         if settings.jobs != "local":  # train and transfer jobs on Ray (imported only then)
             from app.ray_jobs import job_backend
@@ -168,6 +176,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         finally:
             work.shutdown()
             ompl.shutdown()
+            parse.shutdown()
             runner.stop()
             context.runner = None
             if backend is not None:

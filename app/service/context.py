@@ -1,5 +1,5 @@
 """What the route handlers share: settings, store, jobs, the costmap scorer, metrics, the
-token gate and the work pools."""
+token gate, the work pools and the parse workers."""
 
 from __future__ import annotations
 
@@ -10,6 +10,7 @@ from fastapi import Request
 from app.jobs import JobRunner, Jobs
 from app.service.auth import Gate
 from app.service.metrics import Metrics
+from app.service.parse_pool import ParsePool
 from app.service.scoring import Scorer
 from app.service.settings import Settings
 from app.service.work import WorkPool
@@ -26,6 +27,7 @@ class Context:
     gate: Gate
     work: WorkPool        # costmaps, grid plans, PNG renders, map and file imports
     ompl: WorkPool        # OMPL plans, in processes (each runs for its whole time limit)
+    parse: ParsePool      # uploads read and converted in worker processes, within limits
     runner: JobRunner | None = None
     sse_streams: int = 0  # open /v1/jobs/{id}/events streams (changed on the event loop only)
 

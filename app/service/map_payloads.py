@@ -13,15 +13,17 @@ import json
 from pathlib import Path
 from typing import Any
 
-from pydantic import ValidationError
+from typing import TYPE_CHECKING
 
 from app.files import check_hdf5
-from app.service.schemas import MapIn
 from costmodel import TerrainMap, read_map
 from costmodel.core.budget import BudgetError, max_cells
 from costmodel.core.errors import FormatError
 from costmodel.io.importers.native import native_map as core_native_map
 from costmodel.io.importers.sniff import SUFFIX_FORMATS, read_head, sniff
+
+if TYPE_CHECKING:  # (the service's schemas load the training recipes: parse workers need neither)
+    from app.service.schemas import MapIn
 
 # A JSON map body may hold at most this share of the cell budget as JSON values: nested rows
 # of up to 2048² cells at the default budget of 4096² (larger maps: base64 layers or HDF5).
@@ -59,21 +61,12 @@ def native_map(payload: MapIn) -> TerrainMap:
 
 
 def map_from_json(payload: Any) -> tuple[TerrainMap, str]:
-    """(map, source) from a decoded JSON body: native map or grid_map message."""
-    from costmodel.io.importers import gridmap_from_json, is_gridmap_message
+    """(map, source) from a decoded JSON body: native map or grid_map message, told apart and
+    checked field by field by the core (``costmodel.io.importers.map_from_json``)."""
+    from costmodel.io.importers import is_gridmap_message
+    from costmodel.io.importers import map_from_json as core_map_from_json
 
-    if is_gridmap_message(payload):
-        return gridmap_from_json(payload), "grid_map"
-    if not isinstance(payload, dict):
-        raise FormatError("a JSON map must be an object: a Terrex map {resolution, origin, frame, layers} "
-                          "or a grid_map_msgs/GridMap message")
-    try:
-        parsed = MapIn.model_validate(payload)
-    except ValidationError as exc:
-        first = exc.errors()[0]
-        where = ".".join(str(p) for p in first["loc"])
-        raise FormatError(f"not a valid Terrex map: {where}: {first['msg']}") from None
-    return native_map(parsed), "json"
+    return core_map_from_json(payload), "grid_map" if is_gridmap_message(payload) else "json"
 
 
 def map_from_json_bytes(body: bytes, what: str = "the JSON map") -> tuple[TerrainMap, str]:

@@ -17,7 +17,9 @@ from starlette.exceptions import HTTPException
 from starlette.responses import JSONResponse
 
 from app.db import StoreBusy
+from app.files import STORAGE_RETRY_AFTER_S, InsufficientStorage, is_disk_full
 from app.jobs import QueueFull
+from app.service.parse_pool import OverParseLimit
 from app.service.work import Overloaded, WorkerLost
 from app.store import Conflict, NotFound
 from costmodel.core.budget import BudgetError
@@ -85,6 +87,7 @@ OVER_BUDGET = ("over-budget", "Over the cell budget")  # (slug, title) of a Budg
 TERREX_ERRORS: tuple[tuple[type[Exception], int, str, str], ...] = (
     (NotFound, 404, "not-found", "Not found"),
     (Conflict, 409, "conflict", "Conflict"),
+    (OverParseLimit, 413, "over-budget", "Over a parse limit"),
     (BudgetError, 413, *OVER_BUDGET),
     (TerrexError, 422, "invalid-input", "Invalid input"),
     (PlanningError, 422, "invalid-input", "Invalid input"),
@@ -96,6 +99,7 @@ RETRY_ERRORS: tuple[tuple[type[Exception], int, str, str, int | None], ...] = (
     (WorkerLost, 503, "worker-lost", "Worker lost", None),
     (TooManyRequests, 429, "too-many", "Too many requests", None),
     (QueueFull, 429, "too-many", "Too many requests", None),
+    (InsufficientStorage, 507, "insufficient-storage", "Insufficient storage", None),
 )
 
 
@@ -128,6 +132,9 @@ def install(app: FastAPI) -> None:
         return handler
 
     async def internal_error(request: Request, exc: Exception) -> JSONResponse:
+        if is_disk_full(exc):  # a write no store code wraps (the framework's spooled uploads)
+            return await retry_error(507, "insufficient-storage", "Insufficient storage", STORAGE_RETRY_AFTER_S)(
+                request, InsufficientStorage(f"the disk is full: the request could not be written ({exc})"))
         log.exception("unhandled error on %s %s", request.method, request.url.path, exc_info=exc)
         return problem_response(500, "internal error (logged by the service)", slug="internal",
                                 instance=request.url.path)

@@ -52,6 +52,11 @@ class Settings:
     work_queue: int = 64                # ... waiting for a thread, past which: 503
     ompl_processes: int = 4             # OMPL plans (anytime: each runs its whole time_limit)
     ompl_queue: int = 32
+    parse_processes: int = 2            # uploads read in worker processes (app/service/parse_pool.py)
+    parse_queue: int = 16               # ... waiting for a worker, past which: 503
+    parse_cpu_s: float = 30.0           # CPU seconds one upload's parse may take (then 413)
+    parse_timeout_s: float = 60.0       # seconds of wall-clock time (then 413)
+    parse_memory_mib: int = 2048        # address space a parse may take beyond the worker's own (then 413)
     db_busy_timeout_s: float = 3.0      # a write waits this long for another's lock, then 503
     header_timeout_s: float = 10.0      # a request's headers must arrive within this
     body_timeout_s: float = 10.0        # a body must bring body_min_bytes per window of this
@@ -115,6 +120,11 @@ ENV: dict[str, tuple[str, type, float]] = {
     "work_queue": ("TERREX_WORK_QUEUE", int, 0),
     "ompl_processes": ("TERREX_OMPL_PROCESSES", int, 1),
     "ompl_queue": ("TERREX_OMPL_QUEUE", int, 0),
+    "parse_processes": ("TERREX_PARSE_PROCESSES", int, 1),
+    "parse_queue": ("TERREX_PARSE_QUEUE", int, 0),
+    "parse_cpu_s": ("TERREX_PARSE_CPU_S", float, 1),
+    "parse_timeout_s": ("TERREX_PARSE_TIMEOUT_S", float, 1),
+    "parse_memory_mib": ("TERREX_PARSE_MEMORY_MIB", int, 64),
     "db_busy_timeout_s": ("TERREX_DB_BUSY_TIMEOUT_S", float, 0.01),
     "header_timeout_s": ("TERREX_HEADER_TIMEOUT_S", float, 0.1),
     "body_timeout_s": ("TERREX_BODY_TIMEOUT_S", float, 0.1),

@@ -123,7 +123,7 @@ class WorkPool:
             future, executor = self.submit(fn, *args, **kwargs)
         work = asyncio.wrap_future(future)
         if request is not None:
-            gone = asyncio.ensure_future(_disconnected(request))
+            gone = asyncio.ensure_future(disconnected(request))
             try:
                 await asyncio.wait((work, gone), return_when=asyncio.FIRST_COMPLETED)
             finally:
@@ -146,7 +146,7 @@ class WorkPool:
             process.terminate()
 
 
-async def _disconnected(request: Request) -> None:
+async def disconnected(request: Request) -> None:
     """Returns when the client has gone (the body must already be read)."""
     while (await request.receive())["type"] != "http.disconnect":
         pass

@@ -14,6 +14,8 @@ Layout of the data folder (docs/api.md, "Store layout")::
                                       digest = sha256 of the two files as stored
     tmp/                              uploads in flight (emptied at start)
 
+At start the service also removes the files no row refers to (:mod:`.orphans`).
+
 Every file is written to ``tmp/`` or beside its final name and renamed into place, and its
 row is committed after the rename, so a crash never leaves a row without its file; a row
 that cannot be committed (the database stays locked: :class:`app.db.StoreBusy`) takes its
@@ -46,6 +48,7 @@ from app.store.costmaps import COSTMAP_LAYERS, ON_MAP_GRID, CostmapRecord, Costm
 from app.store.datasets import DatasetRecord, DatasetRepository, dataset_info
 from app.store.maps import MapRecord, MapRepository, map_digest, map_info
 from app.store.models import AliasRecord, ModelRecord, ModelRepository, ModelVersionRecord
+from app.store.orphans import remove_orphans
 from app.store.robots import RobotRecord, RobotRepository
 from app.store.schema import SCHEMA
 
@@ -66,6 +69,12 @@ class Store(RobotRepository, MapRepository, DatasetRepository, ModelRepository, 
         # add's clean-up never removes the file another add's row needs.
         self._publishing = StripedLocks()
         self._seed_robots()
+
+    def remove_orphans(self) -> dict[str, int]:
+        """Remove store files no row refers to and temporary files (:mod:`app.store.orphans`);
+        only while no other process writes the store (the service's start)."""
+        self.clean_tmp()
+        return remove_orphans(self.root, self.db)
 
     def ping(self) -> None:
         """Raise when the database cannot be read (readiness)."""

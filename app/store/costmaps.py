@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from app.files import move_into_place
+from app.files import check_free_space, disk_writes, move_into_place
 from app.refs import BuiltinRef, ModelRef
 from app.store.base import NotFound, Repository, now, sharded
 from costmodel.io.npyfile import read_stored_npy
@@ -120,9 +120,12 @@ class CostmapRepository(Repository):
         return record
 
     def _write_costmap_layer(self, path: Path, values: np.ndarray) -> Path:
+        layer = np.ascontiguousarray(values, dtype=np.float32)
+        check_free_space(self.tmp, layer.nbytes, f"costmap layer {path.name}")
         tmp = self.temp_file(".npy")
         try:
-            np.save(tmp, np.ascontiguousarray(values, dtype=np.float32), allow_pickle=False)
+            with disk_writes(f"costmap layer {path.name}"):
+                np.save(tmp, layer, allow_pickle=False)
             return move_into_place(tmp, path)
         finally:
             tmp.unlink(missing_ok=True)

@@ -9,6 +9,7 @@ from pathlib import Path
 from app.files import check_hdf5, move_into_place, sha256_file
 from app.store.base import NotFound, Repository, now, sharded
 from costmodel import Run, read_run
+from costmodel.core.text import MAX_LABEL, check_text
 
 
 @dataclass(frozen=True)
@@ -50,6 +51,17 @@ def dataset_info(dataset_id: str, run: Run, size: int, filename: str | None) -> 
             "map_shape": list(run.map.shape), "resolution": run.map.resolution}
 
 
+def describe_run_file(path: Path, filename: str | None = None) -> dict:
+    """Validate run file ``path`` (``costmodel.read_run``: the format, the budgets, finite
+    contents, bounded text) and describe it (:func:`dataset_info`, the id the sha256 of its
+    bytes); ``filename`` (the upload's) bounded too. What a parse worker does with an upload."""
+    check_hdf5(path, "a dataset (run file)")
+    if filename is not None:
+        check_text(filename, "the file name", MAX_LABEL)
+    run = read_run(path)
+    return dataset_info(sha256_file(path), run, path.stat().st_size, filename)
+
+
 class DatasetRepository(Repository):
     """The ``datasets`` table and ``datasets/``."""
 
@@ -58,10 +70,12 @@ class DatasetRepository(Repository):
 
     def add_dataset(self, path: Path, filename: str | None = None) -> tuple[DatasetRecord, bool]:
         """Validate run file ``path`` (moved into the store on success); returns (record, created)."""
-        check_hdf5(path, "a dataset (run file)")
-        run = read_run(path)
-        dataset_id = sha256_file(path)
-        info = dataset_info(dataset_id, run, path.stat().st_size, filename)
+        return self.publish_dataset(path, describe_run_file(path, filename))
+
+    def publish_dataset(self, path: Path, info: dict) -> tuple[DatasetRecord, bool]:
+        """Move run file ``path``, described by :func:`describe_run_file`, into the store and
+        commit its row (the file is taken: moved, or removed when the store holds it already)."""
+        dataset_id = info["id"]
         with self._publishing(dataset_id):
             if self._has_dataset(dataset_id):
                 path.unlink(missing_ok=True)

@@ -10,10 +10,11 @@ from pathlib import Path
 
 import numpy as np
 
-from app.files import check_hdf5, move_into_place
+from app.files import check_free_space, check_hdf5, disk_writes, move_into_place
 from app.store.base import NotFound, Repository, described, now, sharded
 from costmodel import TerrainMap, read_map, write_map
 from costmodel.core.errors import FormatError
+from costmodel.io.atomic import temp_file
 
 
 @dataclass(frozen=True)
@@ -72,6 +73,44 @@ def map_info(map_id: str, terrain: TerrainMap) -> dict:
             "layers": {name: _layer_stats(values) for name, values in terrain.layers.items()}}
 
 
+@dataclass(frozen=True)
+class PreparedMap:
+    """A map written as a map file under a temporary name (``path``), with its ``map_id``, the
+    JSON of its description (``info``) and its ``source``: what :meth:`MapRepository.publish_map`
+    moves into the store. A parse worker prepares it; only a small value crosses to the service."""
+
+    path: Path
+    map_id: str
+    info: str
+    source: str
+
+
+def prepare_map(terrain: TerrainMap, source: str, folder: Path) -> PreparedMap:
+    """Check ``terrain``'s description (finite JSON) and write it as a map file under a fresh
+    name in ``folder``, after checking the disk has room for its values; a refused map leaves
+    nothing behind."""
+    map_id = map_digest(terrain)
+    info = map_info(map_id, terrain)
+    try:
+        encoded = json.dumps(info, allow_nan=False)
+    except ValueError:
+        raise FormatError(f"the map's geometry is out of range: {terrain.shape[0]} x {terrain.shape[1]} cells "
+                          f"of {terrain.resolution:g} m span {info['size_m'][0]:g} x {info['size_m'][1]:g} m "
+                          f"from origin ({terrain.origin_x:g}, {terrain.origin_y:g})") from None
+    check_free_space(folder, sum(layer.nbytes for layer in terrain.layers.values()), f"map {map_id}")
+    tmp = temp_file(folder, suffix=".h5")
+    try:
+        with disk_writes(f"map {map_id}"):
+            write_map(tmp, terrain)
+    except (ValueError, TypeError) as exc:  # h5py refuses what it cannot store
+        tmp.unlink(missing_ok=True)
+        raise FormatError(f"the map cannot be stored: {exc}") from None
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    return PreparedMap(tmp, map_id, encoded, source)
+
+
 class MapRepository(Repository):
     """The ``maps`` table and ``maps/``."""
 
@@ -85,28 +124,25 @@ class MapRepository(Repository):
         before anything is written: its description must be finite JSON and the map file
         writable (a refused map leaves nothing behind)."""
         map_id = map_digest(terrain)
-        info = map_info(map_id, terrain)
-        try:
-            encoded = json.dumps(info, allow_nan=False)
-        except ValueError:
-            raise FormatError(f"the map's geometry is out of range: {terrain.shape[0]} x {terrain.shape[1]} cells "
-                              f"of {terrain.resolution:g} m span {info['size_m'][0]:g} x {info['size_m'][1]:g} m "
-                              f"from origin ({terrain.origin_x:g}, {terrain.origin_y:g})") from None
-        with self._publishing(map_id):
-            if self._has_map(map_id):
-                return self.get_map(map_id), False
-            tmp = self.temp_file(".h5")
+        if self._has_map(map_id):
+            return self.get_map(map_id), False
+        return self.publish_map(prepare_map(terrain, source, self.tmp))
+
+    def publish_map(self, prepared: PreparedMap) -> tuple[MapRecord, bool]:
+        """Move a prepared map file into the store and commit its row (the file is taken:
+        moved, or removed when the store already holds that map); returns (record, created)."""
+        with self._publishing(prepared.map_id):
+            if self._has_map(prepared.map_id):
+                prepared.path.unlink(missing_ok=True)
+                return self.get_map(prepared.map_id), False
             try:
-                try:
-                    write_map(tmp, terrain)
-                except (ValueError, TypeError) as exc:  # h5py refuses what it cannot store
-                    raise FormatError(f"the map cannot be stored: {exc}") from None
-                path = move_into_place(tmp, self.map_path(map_id))
+                path = move_into_place(prepared.path, self.map_path(prepared.map_id))
             finally:
-                tmp.unlink(missing_ok=True)
-            with self._published([path], lambda: self._has_map(map_id)), self.db.write() as conn:
-                conn.execute("INSERT OR IGNORE INTO maps VALUES (?, ?, ?, ?)", (map_id, encoded, source, now()))
-        return self.get_map(map_id), True
+                prepared.path.unlink(missing_ok=True)
+            with self._published([path], lambda: self._has_map(prepared.map_id)), self.db.write() as conn:
+                conn.execute("INSERT OR IGNORE INTO maps VALUES (?, ?, ?, ?)",
+                             (prepared.map_id, prepared.info, prepared.source, now()))
+        return self.get_map(prepared.map_id), True
 
     def _has_map(self, map_id: str) -> bool:
         return self.db.one("SELECT 1 FROM maps WHERE id = ?", (map_id,)) is not None

@@ -9,12 +9,16 @@ from collections.abc import Callable
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
-from app.files import check_safetensors, move_into_place, sha256_file
+from app.files import check_free_space, check_safetensors, disk_writes, move_into_place, sha256_file
 from app.refs import LATEST, ModelRef, check_alias, check_name, parse_ref
 from app.store.base import Conflict, NotFound, Repository, described, now
 from app.store.costmaps import ON_MAP_GRID
 from costmodel.core.errors import ModelError
+from costmodel.core.text import MAX_TEXT, check_text
 from costmodel.io.model_files import CARD_FILE, WEIGHTS_FILE
+
+
+MAX_CARD_BYTES = 1 << 20  # a model card's JSON (a card of 256 datasets is ~50 KB)
 
 
 @dataclass(frozen=True)
@@ -72,6 +76,23 @@ class AliasRecord:
         return asdict(self)
 
 
+def check_card_text(card: dict) -> None:
+    """Refuse (ModelError) a card holding a key or string longer than
+    ``costmodel.core.text.MAX_TEXT`` or with control characters (cards are stored, listed and
+    shown in the workbench)."""
+    pending: list[tuple[object, str]] = [(card, CARD_FILE)]
+    while pending:
+        value, where = pending.pop()
+        if isinstance(value, dict):
+            for key, item in value.items():
+                check_text(key, f"{where}: a key", MAX_TEXT, error=ModelError)
+                pending.append((item, f"{where}.{key[:40]}"))
+        elif isinstance(value, list):
+            pending.extend((item, f"{where}[{index}]") for index, item in enumerate(value))
+        elif isinstance(value, str):
+            check_text(value, where, MAX_TEXT, error=ModelError)
+
+
 class ModelRepository(Repository):
     """The ``model_names``, ``models`` and ``aliases`` tables and ``models/``."""
 
@@ -90,19 +111,25 @@ class ModelRepository(Repository):
         if not weights.is_file() or not card_path.is_file():
             raise ModelError(f"a model needs {WEIGHTS_FILE} and {CARD_FILE}")
         check_safetensors(weights)
+        if card_path.stat().st_size > MAX_CARD_BYTES:
+            raise ModelError(f"{CARD_FILE} has {card_path.stat().st_size} bytes, more than {MAX_CARD_BYTES}")
         card = parse_card(card_path.read_bytes(), CARD_FILE)
+        check_card_text(card)
         load_model(source_dir)  # raises ModelError naming what is wrong
+        check_free_space(self.tmp, weights.stat().st_size + card_path.stat().st_size, f"model {name}")
         folder = self.temp_folder()
         stored: list[Path] = []  # the folder once renamed into place, before its row commits
         try:
-            shutil.copyfile(weights, folder / WEIGHTS_FILE)
+            with disk_writes(f"model {name}"):
+                shutil.copyfile(weights, folder / WEIGHTS_FILE)
             # The digest covers the card, which holds name and version (never reused): no other
             # row can refer to this folder, so when the transaction fails the folder goes.
             with self._published(stored), self.db.write() as conn:
                 row = conn.execute("SELECT last_version FROM model_names WHERE name = ?", (name,)).fetchone()
                 version = (row["last_version"] if row else 0) + 1
                 card = {**card, "name": name, "version": version}
-                (folder / CARD_FILE).write_text(json.dumps(card, indent=2), encoding="utf-8")
+                with disk_writes(f"model {name}"):
+                    (folder / CARD_FILE).write_text(json.dumps(card, indent=2), encoding="utf-8")
                 digest = hashlib.sha256((sha256_file(folder / CARD_FILE) + sha256_file(folder / WEIGHTS_FILE)).encode()).hexdigest()
                 stored.append(move_into_place(folder, self.root / "models" / digest))
                 conn.execute("INSERT OR REPLACE INTO model_names VALUES (?, ?)", (name, version))

@@ -59,12 +59,16 @@ def max_cells() -> int:
     return _max_cells
 
 
+def _positive(value: int, what: str) -> int:
+    if isinstance(value, bool) or not isinstance(value, int) or value <= 0:
+        raise TerrexError(f"the {what} must be a positive integer, got {value!r}")
+    return value
+
+
 def set_max_cells(cells: int) -> None:
     """Set the process-wide budget (``--max-cells``)."""
     global _max_cells
-    if isinstance(cells, bool) or not isinstance(cells, int) or cells <= 0:
-        raise TerrexError(f"the cell budget must be a positive integer, got {cells!r}")
-    _max_cells = cells
+    _max_cells = _positive(cells, "cell budget")
 
 
 def max_poses() -> int:
@@ -73,6 +77,12 @@ def max_poses() -> int:
     if _max_poses is None:
         _max_poses = _from_env(POSES_ENV_VAR, DEFAULT_MAX_POSES, "poses")
     return _max_poses
+
+
+def set_max_poses(poses: int) -> None:
+    """Set the process-wide poses budget (a worker process inherits the service's)."""
+    global _max_poses
+    _max_poses = _positive(poses, "poses budget")
 
 
 def max_input_bytes() -> int:

@@ -1,4 +1,6 @@
-"""Datasets: robot run files (HDF5, SPEC §3), validated with ``costmodel.read_run`` on upload."""
+"""Datasets: robot run files (HDF5, SPEC §3), validated with ``costmodel.read_run`` on upload, in a
+parse worker process (app/service/parse_pool.py); a request's files are all checked before any
+is stored."""
 
 from __future__ import annotations
 
@@ -8,7 +10,8 @@ from fastapi.responses import JSONResponse
 from app.service.context import Context, get_context
 from app.service.schemas import DatasetList, DatasetOut
 from app.service.problems import unsupported_media_type
-from app.service.uploads import BINARY_TYPES, body_to_file, files_of, form, media_type, upload_errors, upload_to_file
+from app.service.parse_tasks import describe_dataset
+from app.service.uploads import BINARY_TYPES, body_to_file, files_of, form, media_type, upload_to_file
 from costmodel.core.errors import FormatError
 
 router = APIRouter(prefix="/v1/datasets", tags=["datasets"])
@@ -36,9 +39,10 @@ async def post_datasets(request: Request, ctx: Context = Depends(get_context)):
         return unsupported_media_type(media_type(request), ("multipart/form-data", *BINARY_TYPES))
     results = []
     try:
-        for path, filename in pending:
-            with upload_errors(filename, path):
-                results.append(await ctx.work.run(request, store.add_dataset, path, filename))
+        described = [await ctx.parse.run(request, describe_dataset, path, filename,
+                                         what=filename or "the run file") for path, filename in pending]
+        for (path, _), info in zip(pending, described):  # every file checked before any is stored
+            results.append(await ctx.work.run(None, store.publish_dataset, path, info))
     finally:
         for path, _ in pending:
             path.unlink(missing_ok=True)

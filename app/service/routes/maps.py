@@ -1,24 +1,30 @@
 """Maps: Terrex native JSON, grid_map JSON (rosbridge), or an uploaded file.
 
 Maps are stored as Terrex map files, addressed by the sha256 of their content: posting the
-same map twice gives the same id (``201`` the first time, ``200`` after).
+same map twice gives the same id (``201`` the first time, ``200`` after). Every upload, JSON
+bodies too, is streamed to a file and read in a parse worker process (app/service/parse_pool.py).
 """
 
 from __future__ import annotations
 
+import shutil
+from functools import partial
+from pathlib import Path as FilePath
+
 from fastapi import APIRouter, Depends, Path, Request, Response
 from fastapi.responses import JSONResponse, StreamingResponse
+from starlette.concurrency import run_in_threadpool
 
 from app.service.bodies import file_response
 from app.service.context import Context, get_context
 from app.service.costmap_formats import npy_bytes
-from app.service.map_payloads import map_from_file, map_from_json_bytes
+from app.service.parse_tasks import convert_map
 from app.service.schemas import GridMapIn, MapIn, MapList, MapOut
 from app.service.problems import unsupported_media_type
-from app.service.uploads import (BINARY_TYPES, body_to_file, files_of, form, is_json_type, media_type, upload_errors,
-                                 upload_to_file)
+from app.service.uploads import BINARY_TYPES, body_to_file, files_of, form, is_json_type, media_type, upload_to_file
 from app.store import NotFound
 from costmodel.core.errors import FormatError
+from costmodel.core.text import MAX_LABEL, check_text
 
 router = APIRouter(prefix="/v1/maps", tags=["maps"])
 MapId = Path(pattern=r"^[0-9a-f]{64}$")
@@ -51,12 +57,20 @@ def _positive(text: str | None, name: str) -> float | None:
     return value
 
 
-def _store(ctx: Context, read, label: str | None, path=None) -> tuple[dict, bool]:
-    """Read a map (``read()``: (map, source)) and store it; errors name the upload."""
-    with upload_errors(label, path):
-        terrain, source = read()
-    info, created = ctx.store.add_map(terrain, source)
-    return MapOut.model_validate(info.to_dict()).model_dump(mode="json"), created
+async def _convert_and_store(request: Request, ctx: Context, path: FilePath, label: str | None, **options) -> JSONResponse:
+    """Read the upload at ``path`` in a parse worker (:func:`app.service.parse_tasks.convert_map`)
+    into a folder of its own, then move the map file it wrote into the store; the upload and the
+    folder go whatever happens."""
+    folder = ctx.store.temp_folder()
+    try:
+        prepared = await ctx.parse.run(request, partial(convert_map, path, label, folder, **options),
+                                       what=label or ("the JSON map" if options.get("json_body") else "the map file"))
+        record, created = await ctx.work.run(None, ctx.store.publish_map, prepared)
+    finally:
+        path.unlink(missing_ok=True)
+        await run_in_threadpool(shutil.rmtree, folder, True)
+    info = MapOut.model_validate(record.to_dict()).model_dump(mode="json")
+    return JSONResponse(info, status_code=201 if created else 200, headers={"Location": f"/v1/maps/{info['id']}"})
 
 
 @router.post("", status_code=201, response_model=MapOut, openapi_extra=UPLOAD_BODY,
@@ -65,9 +79,9 @@ async def post_map(request: Request, ctx: Context = Depends(get_context)):
     store = ctx.store
     kind = media_type(request)
     if is_json_type(kind):
-        body = await request.body()
-        info, created = await ctx.work.run(request, _store, ctx, lambda: map_from_json_bytes(body), "map")
-    elif kind == "multipart/form-data":
+        return await _convert_and_store(request, ctx, await body_to_file(request, store, ".json"), None,
+                                        json_body=True)
+    if kind == "multipart/form-data":
         data = await form(request)
         uploads = files_of(data, "file")
         if len(uploads) != 1:
@@ -75,23 +89,12 @@ async def post_map(request: Request, ctx: Context = Depends(get_context)):
         resolution = _positive(data.get("resolution"), "resolution")
         height_scale = _positive(data.get("height_scale"), "height_scale")
         upload = uploads[0]
-        path = await upload_to_file(upload, store)
-        try:
-            info, created = await ctx.work.run(
-                request, _store, ctx,
-                lambda: map_from_file(path, upload.filename, resolution=resolution, height_scale=height_scale),
-                upload.filename, path)
-        finally:
-            path.unlink(missing_ok=True)
-    elif kind in BINARY_TYPES:
-        path = await body_to_file(request, store, ".h5")
-        try:
-            info, created = await ctx.work.run(request, _store, ctx, lambda: map_from_file(path, None), None, path)
-        finally:
-            path.unlink(missing_ok=True)
-    else:
-        return unsupported_media_type(kind, ("application/json", "multipart/form-data", *BINARY_TYPES))
-    return JSONResponse(info, status_code=201 if created else 200, headers={"Location": f"/v1/maps/{info['id']}"})
+        label = check_text(upload.filename, "the file name", MAX_LABEL) if upload.filename else None
+        return await _convert_and_store(request, ctx, await upload_to_file(upload, store), label,
+                                        resolution=resolution, height_scale=height_scale)
+    if kind in BINARY_TYPES:
+        return await _convert_and_store(request, ctx, await body_to_file(request, store, ".h5"), None)
+    return unsupported_media_type(kind, ("application/json", "multipart/form-data", *BINARY_TYPES))
 
 
 @router.get("", response_model=MapList)
