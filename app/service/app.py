@@ -85,15 +85,29 @@ class DataDirLock:
             self._handle = None
 
 
-def warm_up(context: Context) -> None:
-    """Load the compiled planner and the robots' default models before the first request
-    needs them (in a thread: liveness answers at once), then freeze the objects alive so far.
+def warm_routes(app: FastAPI) -> None:
+    """Build what FastAPI builds on an included router's first request (its routes' validators
+    and serialisers, ~200 ms on a loaded machine: a stall of the event loop during the first
+    upload after a start). FastAPI has no public call for it; without ``effective_candidates``
+    (another version) nothing is done."""
+    pending = list(app.router.routes)
+    while pending:
+        build = getattr(pending.pop(), "effective_candidates", None)
+        if callable(build):
+            pending.extend(build())
+
+
+def warm_up(context: Context, app: FastAPI) -> None:
+    """Load the compiled planner, the routes and the robots' default models before the first
+    request needs them (in a thread: liveness answers at once), then freeze the objects alive
+    so far.
 
     Freezing moves the ~10⁵ objects of the imported libraries out of the garbage collector's
     reach: a full collection over them took ~150 ms, a pause of every request in flight."""
     from planner import warm_up as warm_planner
 
     try:
+        warm_routes(app)
         warm_planner()
         for robot in context.store.list_robots():
             if robot.default_model_resolved:
@@ -150,7 +164,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     lock = DataDirLock(store)
 
     @asynccontextmanager
-    async def lifespan(_: FastAPI):
+    async def lifespan(app: FastAPI):
         lock.acquire()
         removed = store.remove_orphans()  # what a kill left: files without rows, temporary files
         if any(removed.values()):
@@ -165,7 +179,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                            backend=backend)
         runner.start()
         context.runner = runner
-        threading.Thread(target=warm_up, args=(context,), name="terrex-warm-up", daemon=True).start()
+        threading.Thread(target=warm_up, args=(context, app), name="terrex-warm-up", daemon=True).start()
         if settings.seed:
             queued = ensure_seeded(store, job_records, settings.seed_config)
             if queued:

@@ -2,8 +2,9 @@
 
 Whatever a parser does with an upload (rosbags' definition parser on 200 000 fields, a decoder
 on a bomb, a libhdf5 crash on a corrupt file), it does it in a :class:`ParsePool` worker: the
-service's event loop and its memory never see it. Each worker is a spawned process that runs
-one task at a time under ``resource.setrlimit`` limits it sets itself:
+service's event loop and its memory never see it. Each worker is a process forked from
+multiprocessing's forkserver (which imported the readers once: a worker is ready in tens of
+milliseconds) that runs one task at a time under ``resource.setrlimit`` limits it sets itself:
 
 * ``RLIMIT_CPU``: before each task, the CPU time used so far plus ``cpu_s``; past it the kernel
   stops the worker with SIGXCPU;
@@ -110,7 +111,7 @@ def _serve(conn: Connection, limits: ParseLimits, cells: int, poses: int) -> Non
     resource.setrlimit(resource.RLIMIT_CORE, (0, 0))
     budget.set_max_cells(cells)
     budget.set_max_poses(poses)
-    for module in PRELOAD:
+    for module in PRELOAD:  # (already there when forked from the forkserver)
         importlib.import_module(module)
     room = _address_space_bytes() + limits.memory_bytes
     resource.setrlimit(resource.RLIMIT_AS, (room, room))
@@ -143,7 +144,10 @@ class _Worker:
     """One worker process and the service's end of its pipe."""
 
     def __init__(self, limits: ParseLimits) -> None:
-        context = multiprocessing.get_context("spawn")  # the service has threads: never fork it
+        # Forked from the forkserver, which imported PRELOAD once (a replacement is ready in tens
+        # of ms); never from the service, which has threads.
+        context = multiprocessing.get_context("forkserver")
+        context.set_forkserver_preload(list(PRELOAD))
         self.conn, child = context.Pipe()
         self.process = context.Process(target=_serve, args=(child, limits, budget.max_cells(), budget.max_poses()),
                                        name="terrex-parse", daemon=True)

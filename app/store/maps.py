@@ -44,6 +44,9 @@ def _record(row) -> MapRecord:
     return MapRecord(**json.loads(row["info"]), source=row["source"], created=row["created"])
 
 
+DIGEST_ROWS = 256  # rows of a layer hashed at a time: a map is never copied whole
+
+
 def map_digest(terrain: TerrainMap) -> str:
     """sha256 of a map's content: geometry, layer names and little-endian float32 values
     (NaN canonicalised), independent of how the map was encoded."""
@@ -52,16 +55,19 @@ def map_digest(terrain: TerrainMap) -> str:
                               "frame": terrain.frame, "shape": list(terrain.shape),
                               "layers": terrain.channels}).encode())
     for name in terrain.channels:
-        values = terrain.layers[name].astype("<f4")
-        digest.update(np.where(np.isnan(values), np.float32(np.nan), values).tobytes())
+        layer = terrain.layers[name]
+        for start in range(0, layer.shape[0], DIGEST_ROWS):
+            values = np.ascontiguousarray(layer[start:start + DIGEST_ROWS], dtype="<f4")
+            unknown = np.isnan(values)
+            digest.update(np.where(unknown, np.float32(np.nan), values) if unknown.any() else values)
     return digest.hexdigest()
 
 
 def _layer_stats(values: np.ndarray) -> dict:
-    known = values[np.isfinite(values)]
-    return {"min": float(known.min()) if known.size else None,
-            "max": float(known.max()) if known.size else None,
-            "unknown_fraction": float(1.0 - known.size / values.size)}
+    known = values.size - int(np.count_nonzero(np.isnan(values)))  # (a map holds no infinite value)
+    return {"min": float(np.fmin.reduce(values, axis=None)) if known else None,
+            "max": float(np.fmax.reduce(values, axis=None)) if known else None,
+            "unknown_fraction": float(1.0 - known / values.size)}
 
 
 def map_info(map_id: str, terrain: TerrainMap) -> dict:

@@ -54,7 +54,10 @@ def _attr(obj: h5py.Group | h5py.Dataset, name: str, where: str) -> object:
     shape = obj.attrs.get_id(name).shape
     if shape is None or math.prod(shape) != 1:
         raise FormatError(f"{where}: attribute {obj.name}@{name} must be a single value, got shape {shape}")
-    return np.asarray(obj.attrs[name]).reshape(())[()]
+    value = obj.attrs[name]
+    if isinstance(value, (str, bytes)):  # as read: numpy would widen a long text to 4 bytes a character
+        return value
+    return np.asarray(value).reshape(())[()]
 
 
 def _attr_text(obj: h5py.Group | h5py.Dataset, name: str, where: str) -> str:

@@ -30,7 +30,7 @@ _SAMPLES = {0: 1, 2: 3, 3: 1, 4: 2, 6: 4}
 # Adam7 passes: (first column, first row, column step, row step)
 _ADAM7 = ((0, 0, 8, 8), (4, 0, 8, 8), (0, 4, 4, 8), (2, 0, 4, 4), (0, 2, 2, 4), (1, 0, 2, 2), (0, 1, 1, 2))
 _PIECE = 1 << 20      # bytes inflated at a time while counting
-STRIP_ROWS = 256      # image rows turned into heights at a time
+STRIP_ROWS = 64       # image rows turned into heights at a time
 
 
 def _declared_data_bytes(width: int, height: int, depth: int, colour: int, interlace: int) -> int:
@@ -111,19 +111,19 @@ def read_heightmap_image(path: str | os.PathLike, scale: float = 1.0, *, dtype: 
                 image = image.convert("RGBA")
             elif image.mode == "1":
                 image = image.convert("L")
+            image.load()
             mode = image.mode
-            pixels = np.asarray(image)
+            if mode not in _MODES:
+                raise FormatError(f"{path}: unsupported PNG pixel format {mode} (8-bit or 16-bit grey or colour only)")
+            out = np.empty((height, width), dtype=dtype)
+            target = out[::-1] if bottom_up else out
+            for start in range(0, height, STRIP_ROWS):  # the decoded image, then one strip at a time
+                pixels = np.asarray(image.crop((0, start, width, min(start + STRIP_ROWS, height))))
+                target[start:start + STRIP_ROWS] = _grey(pixels, _FULL_SCALE[pixels.dtype]) * scale
     except (UnidentifiedImageError, Image.DecompressionBombError) as exc:
         raise FormatError(f"{path}: not a readable PNG image ({exc})") from None
     except (OSError, SyntaxError, ValueError) as exc:  # truncated or corrupt data
         raise FormatError(f"{path}: not a readable PNG image ({type(exc).__name__}: {exc})") from None
-    full_scale = _FULL_SCALE.get(pixels.dtype)
-    if full_scale is None or mode not in _MODES:
-        raise FormatError(f"{path}: unsupported PNG pixel format {mode} (8-bit or 16-bit grey or colour only)")
-    out = np.empty((height, width), dtype=dtype)
-    target = out[::-1] if bottom_up else out
-    for start in range(0, height, STRIP_ROWS):
-        target[start:start + STRIP_ROWS] = _grey(pixels[start:start + STRIP_ROWS], full_scale) * scale
     return out
 
 

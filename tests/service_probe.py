@@ -1,0 +1,203 @@
+"""A real server measured while it answers one request (no tests here): the seconds to the
+answer, the peak RSS growth of the server process and of each of its worker processes, and the
+latency of ``GET /v2/health/live`` polled every 20 ms during it over a keep-alive connection
+from a process of its own (:func:`watching`).
+
+The peak is the kernel's ``VmHWM``, reset to the current RSS before the request by writing 5 to
+``/proc/PID/clear_refs`` (where that is not allowed, the growth is measured up to the
+all-time peak: an upper bound).
+"""
+
+from __future__ import annotations
+
+import http.client
+import multiprocessing
+import time
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import httpx
+import numpy as np
+
+# every hostile request of issue 26: answered within this, the server's memory kept within this
+MAX_SECONDS = 2.0
+MAX_REFUSED_GROWTH_MB = 300.0
+MAX_LIVE_P99_MS = 50.0
+
+
+def _status_kib(pid: int, name: str) -> int:
+    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+        if line.startswith(name + ":"):
+            return int(line.split()[1])
+    raise RuntimeError(f"no {name} for process {pid}")
+
+
+def descendants(pid: int) -> list[int]:
+    """The processes under ``pid`` (its workers), from ``/proc/PID/task/*/children``."""
+    found, pending = [], [pid]
+    while pending:
+        parent = pending.pop()
+        for task in Path(f"/proc/{parent}/task").glob("*"):
+            try:
+                children = [int(c) for c in (task / "children").read_text().split()]
+            except OSError:
+                continue
+            found += children
+            pending += children
+    return found
+
+
+def _reset_peak(pid: int) -> int:
+    """The RSS (KiB) of ``pid`` after resetting its peak to it."""
+    try:
+        Path(f"/proc/{pid}/clear_refs").write_text("5")
+    except OSError:
+        pass
+    return _status_kib(pid, "VmRSS")
+
+
+def _probe(port: int, samples, stop) -> None:
+    """``GET /v2/health/live`` every 20 ms until ``stop`` is set; puts ``(monotonic time at the
+    answer, latency ms)`` on ``samples`` (a failed probe: infinite)."""
+    connection = http.client.HTTPConnection("127.0.0.1", port, timeout=10)
+    while not stop.is_set():
+        began = time.perf_counter()
+        try:
+            connection.request("GET", "/v2/health/live")
+            response = connection.getresponse()
+            response.read()
+            ok = response.status == 200
+        except (OSError, http.client.HTTPException):
+            ok = False
+            connection.close()
+            connection = http.client.HTTPConnection("127.0.0.1", port, timeout=10)
+        samples.put((time.monotonic(), (time.perf_counter() - began) * 1000 if ok else float("inf")))
+        stop.wait(0.02)
+    connection.close()
+
+
+class LiveProbe:
+    """:func:`_probe` in a process of its own (a probe thread of the test process would wait for
+    the test's GIL while it encodes a large upload, and measure that)."""
+
+    def __init__(self, port: int) -> None:
+        context = multiprocessing.get_context("spawn")
+        self._samples = context.Queue()
+        self._stop = context.Event()
+        self._process = context.Process(target=_probe, args=(port, self._samples, self._stop), daemon=True)
+        self._kept: list[tuple[float, float]] = []
+
+    def start(self) -> "LiveProbe":
+        self._process.start()
+        self._kept.append(self._samples.get(timeout=60))  # it answers: it is running
+        return self
+
+    def between(self, first: float, last: float) -> list[float]:
+        """Latencies (ms) of the probes answered from ``first`` to ``last`` (monotonic seconds),
+        waiting for the one after ``last``."""
+        while not self._kept or self._kept[-1][0] <= last:
+            self._kept.append(self._samples.get(timeout=30))
+        window = [ms for at, ms in self._kept if first <= at]
+        self._kept = self._kept[-1:]
+        return window
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._process.join(15)
+        if self._process.is_alive():
+            self._process.kill()
+
+
+@contextmanager
+def watching(server) -> Iterator[LiveProbe]:
+    """A :class:`LiveProbe` on ``server`` for :func:`measure`, for the duration of the block."""
+    probe = LiveProbe(server.port).start()
+    server.live_probe = probe
+    try:
+        yield probe
+    finally:
+        probe.stop()
+        del server.live_probe
+
+
+def settle(server, quiet_ms: float = 20.0, probes: int = 10, timeout_s: float = 120.0) -> None:
+    """Wait until the server's start-up work (its warm-up thread compiles the planner) is done:
+    ``probes`` liveness answers in a row faster than ``quiet_ms``, within ``timeout_s``."""
+    deadline = time.monotonic() + timeout_s
+    connection = http.client.HTTPConnection("127.0.0.1", server.port, timeout=10)
+    quiet = 0
+    try:
+        while quiet < probes:
+            if time.monotonic() > deadline:
+                raise AssertionError(f"liveness did not settle under {quiet_ms} ms within {timeout_s} s")
+            began = time.perf_counter()
+            connection.request("GET", "/v2/health/live")
+            connection.getresponse().read()
+            quiet = quiet + 1 if (time.perf_counter() - began) * 1000 < quiet_ms else 0
+            time.sleep(0.05)
+    finally:
+        connection.close()
+
+
+@dataclass
+class Measured:
+    """One request's answer and what it cost the server."""
+
+    response: httpx.Response
+    seconds: float
+    server_mb: float                 # peak RSS growth of the server process
+    workers_mb: dict[int, float] = field(default_factory=dict)  # per worker process alive before and after
+    live_ms: list[float] = field(default_factory=list)
+
+    @property
+    def worker_mb(self) -> float:
+        return max(self.workers_mb.values(), default=0.0)
+
+    @property
+    def live_p99_ms(self) -> float:
+        return float(np.percentile(self.live_ms, 99)) if self.live_ms else float("nan")
+
+    def line(self) -> str:
+        return (f"{self.response.status_code} in {self.seconds * 1000:.0f} ms, server +{self.server_mb:.1f} MB, "
+                f"workers +{self.worker_mb:.1f} MB, live p99 {self.live_p99_ms:.1f} ms "
+                f"({len(self.live_ms)} probes)")
+
+
+def measure(server, send: Callable[[httpx.Client], httpx.Response], timeout_s: float = 60.0) -> Measured:
+    """``send(client)`` against ``server`` (``bench/live_server.Server``, under :func:`watching`),
+    measured."""
+    pid = server.process.pid
+    before = {p: _reset_peak(p) for p in [pid, *descendants(pid)]}
+    with httpx.Client(base_url=server.base, timeout=timeout_s) as client:
+        began = time.monotonic()
+        response = send(client)
+        ended = time.monotonic()
+    growth = {}
+    for p, rss in before.items():
+        try:
+            growth[p] = (_status_kib(p, "VmHWM") - rss) / 1024
+        except (OSError, RuntimeError):  # a worker replaced meanwhile
+            continue
+    server_mb = growth.pop(pid)
+    measured = Measured(response, ended - began, server_mb, growth, server.live_probe.between(began, ended))
+    print(f"\n{measured.line()}: {response.text[:160]}")
+    return measured
+
+
+def assert_refused(measured: Measured, status: int | tuple[int, ...], *words: str) -> dict:
+    """A problem+json answer of ``status`` whose detail holds ``words``, within the targets of
+    issue 26 (seconds, memory of the server and its workers, liveness during it)."""
+    response = measured.response
+    statuses = (status,) if isinstance(status, int) else status
+    assert response.status_code in statuses, (response.status_code, response.text[:500])
+    assert response.headers["content-type"].startswith("application/problem+json"), response.headers
+    problem = response.json()
+    assert problem["status"] == response.status_code and all(w in problem["detail"] for w in words), problem
+    if response.status_code in (503, 507):
+        assert int(response.headers["retry-after"]) >= 1
+    assert measured.seconds < MAX_SECONDS, measured.line()
+    assert measured.server_mb < MAX_REFUSED_GROWTH_MB and measured.worker_mb < MAX_REFUSED_GROWTH_MB, measured.line()
+    assert measured.live_p99_ms < MAX_LIVE_P99_MS, measured.line()
+    return problem
