@@ -49,13 +49,16 @@ def descendants(pid: int) -> list[int]:
     return found
 
 
-def _reset_peak(pid: int) -> int:
-    """The RSS (KiB) of ``pid`` after resetting its peak to it."""
+def _reset_peak(pid: int) -> int | None:
+    """The RSS (KiB) of ``pid`` after resetting its peak to it (None: it has ended)."""
     try:
         Path(f"/proc/{pid}/clear_refs").write_text("5")
     except OSError:
         pass
-    return _status_kib(pid, "VmRSS")
+    try:
+        return _status_kib(pid, "VmRSS")
+    except (OSError, RuntimeError):  # ended, or a zombie
+        return None
 
 
 def _probe(port: int, samples, stop) -> None:
@@ -169,7 +172,7 @@ def measure(server, send: Callable[[httpx.Client], httpx.Response], timeout_s: f
     """``send(client)`` against ``server`` (``bench/live_server.Server``, under :func:`watching`),
     measured."""
     pid = server.process.pid
-    before = {p: _reset_peak(p) for p in [pid, *descendants(pid)]}
+    before = {p: rss for p in [pid, *descendants(pid)] if (rss := _reset_peak(p)) is not None}
     with httpx.Client(base_url=server.base, timeout=timeout_s) as client:
         began = time.monotonic()
         response = send(client)
@@ -186,7 +189,8 @@ def measure(server, send: Callable[[httpx.Client], httpx.Response], timeout_s: f
     return measured
 
 
-def assert_refused(measured: Measured, status: int | tuple[int, ...], *words: str) -> dict:
+def assert_refused(measured: Measured, status: int | tuple[int, ...], *words: str,
+                   max_seconds: float = MAX_SECONDS) -> dict:
     """A problem+json answer of ``status`` whose detail holds ``words``, within the targets of
     issue 26 (seconds, memory of the server and its workers, liveness during it)."""
     response = measured.response
@@ -197,7 +201,7 @@ def assert_refused(measured: Measured, status: int | tuple[int, ...], *words: st
     assert problem["status"] == response.status_code and all(w in problem["detail"] for w in words), problem
     if response.status_code in (503, 507):
         assert int(response.headers["retry-after"]) >= 1
-    assert measured.seconds < MAX_SECONDS, measured.line()
+    assert measured.seconds < max_seconds, measured.line()
     assert measured.server_mb < MAX_REFUSED_GROWTH_MB and measured.worker_mb < MAX_REFUSED_GROWTH_MB, measured.line()
     assert measured.live_p99_ms < MAX_LIVE_P99_MS, measured.line()
     return problem

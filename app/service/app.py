@@ -21,6 +21,7 @@ from importlib.metadata import PackageNotFoundError, version
 
 from fastapi import FastAPI
 from fastapi.openapi.utils import get_openapi
+from starlette.concurrency import run_in_threadpool
 
 from app.jobs import JobRunner, Jobs
 from app.seed import ensure_seeded
@@ -170,6 +171,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         if any(removed.values()):
             log.warning("removed files no row refers to: %s", ", ".join(f"{n} in {k}/" for k, n in removed.items() if n))
         await parse.started()
+        await run_in_threadpool(gc.collect)  # (the first call imports anyio's thread machinery: not in a request)
         backend = None
         if settings.jobs != "local":  # train and transfer jobs on Ray (imported only then)
             from app.ray_jobs import job_backend

@@ -224,21 +224,41 @@ class ParsePool:
             raise Overloaded(self.name, self.capacity, self.retry_after_s)
         self.in_flight += 1
         try:
+            return await self._run_on(await self._sent(fn, args), request, what)
+        finally:
+            self.in_flight -= 1
+
+    async def _sent(self, fn: Callable[..., Any], args: tuple) -> _Worker:
+        """An idle worker that took the task ``fn(*args)``; one that died while idle (it was
+        given nothing) is replaced and the next one taken."""
+        while True:
             if len(self._workers) + self._starting < self.processes:
                 self.start()
             try:
                 worker = await asyncio.wait_for(self._queue().get(), START_TIMEOUT_S)
             except asyncio.TimeoutError:
                 raise Overloaded(self.name, self.capacity, self.retry_after_s) from None
-            return await self._run_on(worker, request, fn, args, what)
-        finally:
-            self.in_flight -= 1
+            try:
+                if worker.process.is_alive():
+                    worker.conn.send((fn, args))
+                    return worker
+            except OSError:  # (its pipe closed: it died after the check)
+                pass
+            self._retire(worker)
 
-    async def _run_on(self, worker: _Worker, request: Request | None, fn: Callable[..., Any], args: tuple,
-                      what: str) -> Any:
+    def _retire(self, worker: _Worker) -> None:
+        """Stop using ``worker`` (killed if alive) and start its replacement."""
+        self._workers.discard(worker)
+        worker.kill("replaced")
+        asyncio.get_running_loop().run_in_executor(None, worker.close)
+        if not self._closed:
+            self.start()
+
+    async def _run_on(self, worker: _Worker, request: Request | None, what: str) -> Any:
+        """The outcome of the task ``worker`` took; it goes back to the idle ones unless it is
+        leaving, died, was killed or passed a limit."""
         healthy = False
         try:
-            worker.conn.send((fn, args))
             answer = asyncio.ensure_future(self._answer(worker, self.limits.timeout_s))
             gone = asyncio.ensure_future(disconnected(request)) if request is not None else None
             try:
@@ -258,11 +278,7 @@ class ParsePool:
             if healthy and not self._closed:
                 self._queue().put_nowait(worker)
             else:
-                self._workers.discard(worker)
-                worker.kill("replaced")
-                asyncio.get_running_loop().run_in_executor(None, worker.close)
-                if not self._closed:
-                    self.start()
+                self._retire(worker)
 
     async def _answer(self, worker: _Worker, timeout_s: float) -> tuple[str, Any, bool]:
         """The worker's next message ``(kind, value, leaving)``, ``("died", exitcode, True)``

@@ -1,0 +1,156 @@
+"""The parse workers' limits against a real ``terrex serve`` with small ones: an upload that takes
+more CPU time, more memory or more wall-clock time than a parse may is a 413 naming it, a
+worker that dies under an upload is a 422, and each time the worker is replaced and the next
+upload is stored as if nothing happened; the server's own memory and liveness are untouched."""
+
+from __future__ import annotations
+
+import base64
+import json
+import os
+import signal
+import time
+from concurrent.futures import ThreadPoolExecutor
+
+import numpy as np
+import pytest
+from test_service_harness import Server, map_json
+
+from service_probe import assert_refused, descendants, measure, settle, watching
+
+SMALL_MAP = map_json(np.arange(64, dtype=float).reshape(8, 8) * 0.01)
+
+
+def nested_rows(side: int) -> bytes:
+    """A native JSON map of ``side``² nested values (under the 4 M a JSON map may hold: costly to
+    parse, legitimate)."""
+    row = "[" + ",".join(f"{0.001 * k:.3f}" for k in range(side)) + "]"
+    return ('{"resolution": 0.1, "layers": {"elevation": [' + ",".join([row] * side) + "]}}").encode()
+
+
+def post_json(body: bytes):
+    return lambda client: client.post("/v1/maps", content=body, headers={"Content-Type": "application/json"})
+
+
+def parse_workers(server: Server) -> list[int]:
+    """The server's parse workers (children of its forkserver, named by their command line)."""
+    workers = []
+    for pid in descendants(server.process.pid):
+        try:
+            status = open(f"/proc/{pid}/status").read()
+        except OSError:
+            continue
+        if "\nPPid:" in status and int(status.split("\nPPid:")[1].split()[0]) != server.process.pid:
+            workers.append(pid)
+    return workers
+
+
+def wait_for_workers(server: Server, count: int, timeout_s: float = 60.0) -> list[int]:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        workers = parse_workers(server)
+        if len(workers) >= count:
+            return workers
+        time.sleep(0.1)
+    raise AssertionError(f"no {count} parse workers within {timeout_s} s")
+
+
+def stored_after(server: Server) -> None:
+    """An ordinary upload right after: a fresh worker stores it."""
+    measured = measure(server, post_json(json.dumps(SMALL_MAP).encode()))
+    assert measured.response.status_code in (200, 201), measured.response.text
+
+
+def limited(tmp_path_factory, name: str, **env: str):
+    server = Server(tmp_path_factory.mktemp(name) / "data", env={"TERREX_PARSE_PROCESSES": "1", **env}).start()
+    settle(server)
+    return server
+
+
+@pytest.fixture(scope="module")
+def tight(tmp_path_factory):
+    """One parse worker of 1 s of CPU time per upload (and 60 s of wall-clock time: CPU time
+    comes slowly on a loaded machine)."""
+    server = limited(tmp_path_factory, "tight", TERREX_PARSE_CPU_S="1", TERREX_PARSE_TIMEOUT_S="60")
+    with watching(server):
+        yield server
+    server.stop()
+
+
+@pytest.fixture(scope="module")
+def stalling(tmp_path_factory):
+    """One parse worker of 2 s of wall-clock time per upload."""
+    server = limited(tmp_path_factory, "stalling", TERREX_PARSE_TIMEOUT_S="2")
+    with watching(server):
+        yield server
+    server.stop()
+
+
+@pytest.fixture(scope="module")
+def small(tmp_path_factory):
+    """One parse worker of 64 MiB of address space per upload."""
+    server = limited(tmp_path_factory, "small", TERREX_PARSE_MEMORY_MIB="64")
+    with watching(server):
+        yield server
+    server.stop()
+
+
+def in_flight(server: Server) -> float:
+    with server.client() as client:
+        line = next(line for line in client.get("/metrics").text.splitlines()
+                    if line.startswith('terrex_work_in_flight{pool="parse"}'))
+    return float(line.split()[-1])
+
+
+def test_past_the_cpu_limit_the_upload_is_a_413_and_the_worker_is_replaced(tight):
+    body = nested_rows(2000)  # legal (4 M values) but seconds of CPU time to parse
+    measured = measure(tight, post_json(body))
+    problem = assert_refused(measured, 413, "the JSON map", "CPU time", "TERREX_PARSE_CPU_S", max_seconds=60)
+    assert problem["type"] == "urn:terrex:problem:over-budget"
+    stored_after(tight)
+
+
+def test_a_stalled_worker_is_killed_at_the_deadline(stalling):
+    (worker,) = wait_for_workers(stalling, 1)
+    os.kill(worker, signal.SIGSTOP)  # it takes the next upload and never answers
+    try:
+        measured = measure(stalling, post_json(json.dumps(SMALL_MAP).encode()))
+    finally:
+        if os.path.exists(f"/proc/{worker}"):
+            os.kill(worker, signal.SIGKILL)
+    assert_refused(measured, 413, "the JSON map", "longer than a parse may take (2 s", max_seconds=5)
+    assert measured.seconds >= 2.0
+    stored_after(stalling)
+
+
+def test_a_worker_that_dies_under_an_upload_is_a_422(stalling):
+    (worker,) = wait_for_workers(stalling, 1)
+    os.kill(worker, signal.SIGSTOP)  # it takes the next upload, then dies as a crashing reader would
+    with ThreadPoolExecutor(1) as pool:
+        answer = pool.submit(measure, stalling, post_json(json.dumps(SMALL_MAP).encode()))
+        deadline = time.monotonic() + 30
+        while in_flight(stalling) < 1 and time.monotonic() < deadline:
+            time.sleep(0.02)
+        os.kill(worker, signal.SIGKILL)
+        measured = answer.result(60)
+    assert_refused(measured, 422, "the JSON map", "the reader crashed on it", "SIGKILL")
+    stored_after(stalling)
+
+
+def test_a_worker_that_died_idle_is_replaced_unnoticed(stalling):
+    (worker,) = wait_for_workers(stalling, 1)
+    os.kill(worker, signal.SIGKILL)
+    stored_after(stalling)
+
+
+def test_past_the_memory_limit_the_upload_is_a_413(small):
+    side = 1024
+    layers = {name: {"dtype": "float64", "shape": [side, side],
+                     "base64": base64.b64encode(np.zeros((side, side)).tobytes()).decode()}
+              for name in ("elevation", "a", "b")}  # 3 x 8 MiB as float64, decoded and copied
+    body = json.dumps({"resolution": 0.1, "layers": layers}).encode()
+    measured = measure(small, post_json(body))
+    assert_refused(measured, 413, "the JSON map", "more memory than a parse may take", "TERREX_PARSE_MEMORY_MIB",
+                   max_seconds=10)  # (44 MB to send and parse: the limit is met on the way)
+    assert measured.server_mb < 100, measured.line()  # the body streams to a file: not held by the server
+    stored_after(small)
