@@ -58,7 +58,7 @@ def is_disk_full(exc: BaseException) -> bool:
     """Whether ``exc`` says a write found no room (errno, or libhdf5's and SQLite's words)."""
     if isinstance(exc, OSError) and exc.errno in DISK_FULL:
         return True
-    return isinstance(exc, (OSError, RuntimeError)) and any(word in str(exc) for word in DISK_FULL_WORDS)
+    return any(word in str(exc) for word in DISK_FULL_WORDS)
 
 
 def check_free_space(folder: Path, needed: int, what: str) -> None:

@@ -11,6 +11,7 @@ import socket
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import httpx
@@ -28,10 +29,12 @@ def free_port() -> int:
 class Server:
     """``terrex serve --no-seed`` (unless ``seed``) as a child process; ``env`` adds variables."""
 
-    def __init__(self, data_dir: Path, *, seed: bool = False, env: dict[str, str] | None = None) -> None:
+    def __init__(self, data_dir: Path, *, seed: bool = False, env: dict[str, str] | None = None,
+                 preexec_fn: Callable[[], None] | None = None) -> None:
         self.data_dir = Path(data_dir)
         self.seed = seed
         self.env = env or {}
+        self.preexec_fn = preexec_fn  # run in the child before it starts (e.g. a resource limit)
         self.port = 0
         self.process: subprocess.Popen | None = None
         self.log = self.data_dir.parent / f"{self.data_dir.name}-server.log"
@@ -51,7 +54,8 @@ class Server:
             command.append("--no-seed")
         env = {**os.environ, "TERREX_JOB_THREADS": "1", **self.env}
         with open(self.log, "ab") as log:
-            self.process = subprocess.Popen(command, cwd=REPO, env=env, stdout=log, stderr=subprocess.STDOUT)
+            self.process = subprocess.Popen(command, cwd=REPO, env=env, stdout=log, stderr=subprocess.STDOUT,
+                                            preexec_fn=self.preexec_fn)
         deadline = time.monotonic() + START_TIMEOUT_S
         while time.monotonic() < deadline:
             if self.process.poll() is not None:

@@ -21,6 +21,25 @@ from pathlib import Path
 import httpx
 import numpy as np
 
+REPO = Path(__file__).resolve().parents[1]
+
+
+def _live_server():
+    """``bench/live_server.py`` (the server process the benchmarks drive), loaded by its path."""
+    import importlib.util
+    import sys
+
+    if "live_server" in sys.modules:  # (already imported through the service tests' harness)
+        return sys.modules["live_server"]
+    spec = importlib.util.spec_from_file_location("live_server", REPO / "bench" / "live_server.py")
+    module = importlib.util.module_from_spec(spec)
+    sys.modules["live_server"] = module
+    spec.loader.exec_module(module)
+    return module
+
+
+Server = _live_server().Server
+
 # every hostile request of issue 26: answered within this, the server's memory kept within this
 MAX_SECONDS = 2.0
 MAX_REFUSED_GROWTH_MB = 300.0
@@ -205,3 +224,20 @@ def assert_refused(measured: Measured, status: int | tuple[int, ...], *words: st
     assert measured.server_mb < MAX_REFUSED_GROWTH_MB and measured.worker_mb < MAX_REFUSED_GROWTH_MB, measured.line()
     assert measured.live_p99_ms < MAX_LIVE_P99_MS, measured.line()
     return problem
+
+
+def store_orphans(data_dir: Path) -> list[str]:
+    """Files of a store's data folder that no row of its database refers to, and files left in
+    ``tmp/`` or under a temporary name (the store's promise: none, whatever happened)."""
+    import sqlite3
+
+    with sqlite3.connect(f"file:{data_dir / 'terrex.db'}?mode=ro", uri=True) as db:
+        known = {table: {row[0] for row in db.execute(f"SELECT {column} FROM {table}")}
+                 for table, column in (("maps", "id"), ("datasets", "id"), ("costmaps", "id"), ("models", "digest"))}
+    found = [str(path.relative_to(data_dir)) for path in (data_dir / "tmp").rglob("*")]
+    for folder in ("maps", "datasets", "costmaps"):
+        found += [str(path.relative_to(data_dir)) for path in (data_dir / folder).rglob("*")
+                  if path.is_file() and (path.name.startswith(".") or path.name.split(".")[0] not in known[folder])]
+    found += [str(path.relative_to(data_dir)) for path in (data_dir / "models").glob("*")
+              if path.name not in known["models"]]
+    return sorted(found)

@@ -10,10 +10,9 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
-from test_service_harness import Server
 
 import hostile_bags as hb
-from service_probe import assert_refused, measure, settle, watching
+from service_probe import Server, assert_refused, measure, settle, watching
 
 TOKEN = "hostile-bags-token"
 

@@ -11,10 +11,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from test_service_harness import Server
 
 import hostile_uploads as hu
-from service_probe import assert_refused, measure, settle, watching
+from service_probe import Server, assert_refused, measure, settle, watching
 
 
 @pytest.fixture(scope="module")

@@ -14,11 +14,10 @@ from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 import pytest
-from test_service_harness import Server, map_json
 
-from service_probe import assert_refused, descendants, measure, settle, watching
+from service_probe import Server, assert_refused, descendants, measure, settle, watching
 
-SMALL_MAP = map_json(np.arange(64, dtype=float).reshape(8, 8) * 0.01)
+SMALL_MAP = {"resolution": 0.075, "layers": {"elevation": (np.arange(64).reshape(8, 8) * 0.01).tolist()}}
 
 
 def nested_rows(side: int) -> bytes:
