@@ -78,7 +78,7 @@ def test_import_bag_refuses_an_mcap_zstd_bomb(bags, tmp_path):
 
     write_map(terrain, hb.small_map())
     assert_one_error_line(measured("import-bag", str(bags["zstd"]), "--robot", "scarab2", "--map-file", str(terrain),
-                                   "--out", str(tmp_path / "runs")), "MCAP zstd chunk", "decompression bomb")
+                                   "--out", str(tmp_path / "runs")), "zstd: an MCAP chunk (zstd)", "decompression bomb")
 
 
 def test_import_bag_refuses_odometry_spanning_1e8_seconds(bags, tmp_path):

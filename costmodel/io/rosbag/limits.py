@@ -34,6 +34,7 @@ MAX_DEFINITION_BYTES = 1 << 18       # characters of one connection's definition
 MAX_DEFINITION_FIELDS = 1024         # field lines of one connection's definition
 MAX_BAG_DEFINITION_FIELDS = 16384    # field lines of all definitions of one bag together
 MAX_METADATA_BYTES = 1 << 20         # a ROS 2 bag's metadata.yaml
+MCAP_CHUNK = "an MCAP chunk"         # how errors of MCAP chunks begin (open_bag adds the bag's path)
 # measured: rosbags parses and registers ~4000 field lines a second on this project's machine
 
 
@@ -134,7 +135,7 @@ def _bound_rosbag1_chunks(sub: Any, where: str) -> None:
 
 
 def _mcap_chunk(codec: str, data: bytes, size: int) -> bytes:
-    return decompress_bounded(data, codec, size, f"an MCAP {codec} chunk")
+    return decompress_bounded(data, codec, size, f"{MCAP_CHUNK} ({codec})")
 
 
 def _bound_mcap_chunks() -> None:

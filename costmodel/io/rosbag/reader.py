@@ -16,7 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from costmodel.core.errors import FormatError, TerrexError
-from costmodel.io.rosbag.limits import guard
+from costmodel.io.rosbag.limits import MCAP_CHUNK, guard
 from costmodel.io.rosbag.types import typestore
 
 Progress = Callable[[int], None]   # called with the number of messages just read
@@ -66,6 +66,10 @@ def open_bag(path: str | os.PathLike) -> Iterator[Any]:
         raise FormatError(f"{path}: not a readable ROS {ros} bag ({type(exc).__name__}: {exc})") from None
     try:
         yield reader
+    except TerrexError as exc:  # rosbags' MCAP decompressors are module-wide: they cannot name the bag
+        if str(exc).startswith(MCAP_CHUNK):
+            raise type(exc)(f"{path}: {exc}") from None
+        raise
     finally:
         reader.close()
 

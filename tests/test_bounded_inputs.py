@@ -1,0 +1,138 @@
+"""The bounds of issue 26 in the core, one by one: compressed data inflated up to what they
+declare (bz2, lz4, zstd), bag declarations counted before rosbags parses them, compressed ROS 2
+bags refused, PNG data checked against their header, chunks bounded to their dataset, text
+bounded, and the poses budget read from the environment."""
+
+from __future__ import annotations
+
+import bz2
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from PIL import Image
+
+import hostile_uploads as hu
+from costmodel.core import budget
+from costmodel.core.budget import BudgetError
+from costmodel.core.errors import FormatError
+from costmodel.core.text import check_text
+from costmodel.io.decompress import decompress_bounded
+from costmodel.io.h5files import read_map
+from costmodel.io.importers import import_map
+from costmodel.io.importers.heightmap import check_png_data, read_heightmap_image
+from costmodel.io.rosbag.limits import check_ros2_metadata, field_lines
+from costmodel.io.rosbag.writer import write_bag
+
+RAW = os.urandom(3000) + bytes(200_000)
+
+
+def compressors():
+    import lz4.frame
+
+    try:
+        from compression import zstd  # type: ignore[import-not-found]
+    except ImportError:
+        from backports import zstd  # type: ignore[no-redef]
+    return {"bz2": bz2.compress, "lz4": lz4.frame.compress, "zstd": zstd.compress}
+
+
+@pytest.mark.parametrize("codec", ["bz2", "lz4", "zstd"])
+def test_decompression_gives_exactly_what_is_declared(codec):
+    data = compressors()[codec](RAW)
+    assert decompress_bounded(data, codec, len(RAW), "chunk") == RAW
+    assert decompress_bounded(data + data, codec, 2 * len(RAW), "chunk") == RAW + RAW  # concatenated streams
+    with pytest.raises(FormatError, match="inflate beyond the 202999 bytes declared"):
+        decompress_bounded(data, codec, len(RAW) - 1, "chunk")
+    with pytest.raises(FormatError, match="hold 203000 bytes, 203005 declared"):
+        decompress_bounded(data, codec, len(RAW) + 5, "chunk")
+    with pytest.raises(FormatError, match="chunk: (truncated|corrupt)"):
+        decompress_bounded(data[: len(data) // 2], codec, len(RAW), "chunk")
+    with pytest.raises(FormatError, match="chunk: corrupt"):
+        decompress_bounded(b"not compressed at all" * 8, codec, len(RAW), "chunk")
+
+
+def test_a_declaration_over_the_input_budget_is_refused_before_inflating(budget_of):
+    budget_of(1000)  # 16 000 bytes of input
+    with pytest.raises(BudgetError, match="declares 16001 bytes once decompressed, more than the input budget of 16000"):
+        decompress_bounded(b"", "bz2", 16_001, "chunk")
+
+
+@pytest.fixture()
+def budget_of():
+    saved = budget.max_cells()
+    yield budget.set_max_cells
+    budget.set_max_cells(saved)
+
+
+def test_field_lines_count_what_a_definition_declares():
+    definition = ("# a comment\nstd_msgs/Header header\n\nfloat64 x  # trailing\nuint8 A=1\n" + "=" * 80 +
+                  "\nMSG: std_msgs/Header\nuint32 seq\ntime stamp\n")
+    assert field_lines(definition) == 5
+
+
+def test_a_ros2_bag_compressed_as_a_whole_is_refused(tmp_path):
+    bag = write_bag(tmp_path / "bag", [("/odom", "nav_msgs/msg/Odometry", 10**18, {})], ros=2, storage="sqlite3")
+    check_ros2_metadata(bag)  # uncompressed: fine
+    text = (bag / "metadata.yaml").read_text()
+    (bag / "metadata.yaml").write_text(text.replace("compression_mode: ''", "compression_mode: file")
+                                       .replace("compression_format: ''", "compression_format: zstd"))
+    with pytest.raises(FormatError, match="compression_mode file.*inflate without a declared size"):
+        check_ros2_metadata(bag)
+
+
+@pytest.mark.parametrize("mode, shape", [("L", (37, 53)), ("RGB", (37, 53, 3)), ("RGBA", (37, 53, 4)),
+                                         ("LA", (37, 53, 2)), ("I;16", (37, 53))])
+@pytest.mark.parametrize("interlace", [0, 1])
+def test_well_formed_pngs_pass_the_data_check(tmp_path, mode, shape, interlace):
+    rng = np.random.default_rng(1)
+    pixels = rng.integers(0, 65535 if mode == "I;16" else 255, shape).astype(np.uint16 if mode == "I;16" else np.uint8)
+    path = tmp_path / "image.png"
+    (Image.fromarray(pixels) if mode == "I;16" else Image.fromarray(pixels, mode=mode)).save(path, interlace=interlace)
+    check_png_data(path)
+    grey = read_heightmap_image(path)
+    assert grey.shape == (37, 53) and np.isfinite(grey).all()
+    # rows in map order are the image's upside down
+    assert np.array_equal(read_heightmap_image(path, bottom_up=True, dtype=np.float64), grey[::-1])
+
+
+@pytest.mark.parametrize("build, words", [
+    (lambda p: hu.png(p, 4096, 4096, rows=3), "truncated PNG: its image data hold 12291 of the 16781312 bytes"),
+    (lambda p: hu.png(p, 64, 64, rows=65), "inflate beyond the 4160 bytes"),
+    (lambda p: p.write_bytes(hu.png(p, 64, 64).read_bytes()[:60]), "truncated PNG"),
+], ids=["short-data", "padded-data", "cut-file"])
+def test_a_png_that_does_not_hold_what_it_declares_is_refused(tmp_path, build, words):
+    path = tmp_path / "bad.png"
+    build(path)
+    with pytest.raises(FormatError, match=words):
+        import_map(path, resolution=0.1)
+
+
+def test_chunks_are_bounded_to_their_dataset(tmp_path):
+    with pytest.raises(FormatError, match="2 x 2 elements declares chunks of 4096 x 4096"):
+        read_map(hu.chunked_map_h5(tmp_path / "chunky.h5"))
+    fine = hu.chunked_map_h5(tmp_path / "fine.h5", shape=(2, 2), chunks=(512, 512))  # under SMALL_CHUNK: allowed
+    assert read_map(fine).shape == (2, 2)
+
+
+def test_text_is_bounded_and_printable():
+    assert check_text("hall", "area", 4) == "hall"
+    for bad, words in (("hall!", "must have 0 to 4 characters"), ("a\nb", r"U\+000A"), ("\ud800", r"U\+D800"),
+                       (3, "must be text")):
+        with pytest.raises(FormatError, match=words):
+            check_text(bad, "area", 4)
+
+
+def test_the_poses_budget_comes_from_the_environment(tmp_path):
+    path = hu.run_file(tmp_path / "run.h5", n=40)
+    code = ("import sys; from costmodel.io.h5files import read_run\n"
+            "try: read_run(sys.argv[1])\nexcept Exception as exc: print(type(exc).__name__, exc)")
+    done = subprocess.run([sys.executable, "-c", code, str(path)], capture_output=True, text=True, timeout=120,
+                          env={**os.environ, "TERREX_MAX_POSES": "39"})
+    assert "BudgetError" in done.stdout and "40 poses exceed the poses budget of 39" in done.stdout, done
+    bad = subprocess.run([sys.executable, "-c", "from costmodel.core.budget import max_poses; max_poses()"],
+                         capture_output=True, text=True, timeout=120, env={**os.environ, "TERREX_MAX_POSES": "x"})
+    assert "TERREX_MAX_POSES must be a positive integer number of poses" in bad.stderr
