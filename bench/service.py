@@ -26,8 +26,15 @@ Prints ONE JSON line:
 
 The model is a scarab2 model (w = 8, elevation + a + b) trained for one epoch on one
 simulated run: scoring and planning speed do not depend on how well it was trained.
+- ``live_p99_ms_under_mixed_load`` (and p50, max, ``mixed_ms`` per operation, ``mixed_5xx``):
+  liveness while ``--mixed-clients`` (16) client processes mix reads and writes for
+  ``--mixed-seconds`` (30): lists, a map, a layer and a costmap as .npy, plans, new maps, run
+  files and costmaps (``bench/mixed_load.py``); baseline, side by side:
+  ``live_p99_ms_before_mixed``, the same probe idle for 5 s before. ``--only-mixed`` runs that
+  scenario alone.
+
 Targets: plan p99 < 250 ms, cold costmap < 1 s (issue 6); plan p99 < 100 ms at 8 clients,
-live p99 < 50 ms under 45 OMPL plans (issue 11).
+live p99 < 50 ms under 45 OMPL plans (issue 11); live p99 < 50 ms under the mixed load (issue 26).
 """
 
 from __future__ import annotations
@@ -48,6 +55,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from live_server import Server, probe_liveness, raw_post, read_answer, upload_model  # noqa: E402
+from mixed_load import mixed_load  # noqa: E402
 
 SIZE = 512
 RESOLUTION = 0.075
@@ -180,6 +188,9 @@ def main() -> int:
     parser.add_argument("--seconds", type=float, default=30.0)
     parser.add_argument("--ompl-plans", type=int, default=45)
     parser.add_argument("--ompl-seconds", type=float, default=20.0)
+    parser.add_argument("--mixed-clients", type=int, default=16)
+    parser.add_argument("--mixed-seconds", type=float, default=30.0)
+    parser.add_argument("--only-mixed", action="store_true", help="run the mixed-load scenario alone")
     args = parser.parse_args()
 
     from costmodel import load_model
@@ -215,6 +226,11 @@ def main() -> int:
                     client.post("/v1/plans", json={"map_id": map_ids[-1], "robot": "scarab2", "start": start, "goal": goal})
                     single.append((time.perf_counter() - began) * 1000)
 
+            under_mixed = mixed_load(server, {"map": map_ids[-1], "costmap": costmap_id}, pairs, args.mixed_clients,
+                                     args.mixed_seconds)
+            if args.only_mixed:
+                print(json.dumps(under_mixed) if args.json else under_mixed)
+                return 0
             latencies, errors = load_run(server.base, map_ids[-1], pairs, args.clients, args.seconds)
             under_ompl = ompl_load(server, costmap_id, pairs, args.ompl_plans, args.ompl_seconds)
         finally:
@@ -246,9 +262,9 @@ def main() -> int:
         "plan_overhead_p50_ms": round(percentile(single, 50) - percentile(planner_ms[:40], 50), 2),
         "cold_costmap_ms": round(statistics.median(cold), 1), "cold_costmap_max_ms": round(max(cold), 1),
         "costmap_in_process_ms": round(statistics.median(in_process), 1),
-        **under_ompl,
+        **under_ompl, **under_mixed,
         "map": [SIZE, SIZE], "targets": {"plan_p99_ms": 100, "cold_costmap_ms": 1000,
-                                         "live_p99_ms_under_ompl_load": 50},
+                                         "live_p99_ms_under_ompl_load": 50, "live_p99_ms_under_mixed_load": 50},
     }
     if args.json:
         print(json.dumps(result))

@@ -120,7 +120,7 @@ def get_map_file(map_id: str = MapId, ctx: Context = Depends(get_context)) -> St
 async def get_map_layer(request: Request, map_id: str = MapId, layer: str = LayerName,
                         ctx: Context = Depends(get_context)) -> Response:
     def encode() -> bytes:
-        terrain = ctx.store.load_map(map_id)
+        terrain = ctx.scorer.terrain(map_id)  # (cached: a map is immutable, and reading one costs the GIL)
         if layer not in terrain.layers:
             raise NotFound(f"map {map_id} has no layer {layer!r} (it has: {', '.join(terrain.layers)})")
         return npy_bytes(terrain.layers[layer])
