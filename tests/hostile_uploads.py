@@ -88,7 +88,8 @@ def many_poses_run(path: Path, poses: int) -> Path:
     value: a few KB; issue 26's had 7.4 M poses in 960 KB and cost the server 396 MB)."""
     run_file(path)
     with h5py.File(path, "a") as handle:
-        for group, names in (("trajectory", ("t", "x", "y", "z", "roll", "pitch", "yaw", "v_cmd")), ("costs", ("angle",))):
+        fields = ("t", "x", "y", "z", "roll", "pitch", "yaw", "v_cmd")
+        for group, names in (("trajectory", fields), ("costs", ("angle",))):
             for name in names:
                 del handle[group][name]
                 dataset = handle[group].create_dataset(name, shape=(poses,), dtype="f8", chunks=(1 << 16,),

@@ -113,7 +113,8 @@ def writes(tmp: Path, map_id: str) -> dict[str, Callable]:
                                                                data={"resolution": "0.1"}),
         "dataset multipart": lambda c: c.post("/v1/datasets", files=[("file", ("run.h5", run, "application/x-hdf5"))]),
         "dataset raw": lambda c: c.post("/v1/datasets", content=run, headers={"Content-Type": "application/x-hdf5"}),
-        "model": lambda c: c.post("/v1/models/m/versions", files={"weights": ("w", b"\0" * 4096), "card": ("c", b"{}")}),
+        "model": lambda c: c.post("/v1/models/m/versions",
+                                  files={"weights": ("w", b"\0" * 4096), "card": ("c", b"{}")}),
         "costmap": lambda c: c.post("/v1/costmaps", json={"map_id": map_id, "robot": "spot",
                                                            "model": "builtin:geometric"}),
         "plan with an inline map": lambda c: c.post("/v1/plans", json={
@@ -175,7 +176,8 @@ def test_a_full_disk_is_a_507_and_writes_work_once_space_is_freed(server, disk, 
     for name in ("big map json", "big dataset", "map json", "map multipart", "map png (the worker writes 16 MB)",
                  "dataset multipart", "costmap", "plan with an inline map", "robot"):
         assert again[name].status_code in (200, 201), (name, again[name].text)
-    assert again["model"].status_code == 422, again["model"].text  # (the write went through; the weights are not safetensors)
+    # (the write went through; the weights are not safetensors)
+    assert again["model"].status_code == 422, again["model"].text
 
 
 def test_a_body_that_fills_the_disk_while_it_streams_is_a_507(server, disk):

@@ -74,7 +74,8 @@ def test_no_orphans_after_kills_during_a_write_storm(tmp_path, files):
     try:
         for kill in range(KILLS):
             stop = threading.Event()
-            writers = [threading.Thread(target=storm, args=(server, files, stop, 100 * kill + k)) for k in range(WRITERS)]
+            writers = [threading.Thread(target=storm, args=(server, files, stop, 100 * kill + k))
+                       for k in range(WRITERS)]
             for writer in writers:
                 writer.start()
             time.sleep(rng.uniform(1.5, 4.0))  # (a random moment in the storm is the point: not a wait for a state)
@@ -95,8 +96,8 @@ def test_no_orphans_after_kills_during_a_write_storm(tmp_path, files):
             assert rows_without_files(data) == [], f"after kill {kill + 1}"
         with server.client() as client:
             assert client.get("/v1/maps").status_code == 200
-            assert client.post("/v1/maps", json={"resolution": 0.1, "layers": {"elevation": [[0.0, 1.0]]}}).status_code \
-                in (200, 201)
+            again = client.post("/v1/maps", json={"resolution": 0.1, "layers": {"elevation": [[0.0, 1.0]]}})
+            assert again.status_code in (200, 201), again.text
         assert "removed files no row refers to" in server.log.read_text()
     finally:
         server.stop()

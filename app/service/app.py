@@ -169,7 +169,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         lock.acquire()
         removed = store.remove_orphans()  # what a kill left: files without rows, temporary files
         if any(removed.values()):
-            log.warning("removed files no row refers to: %s", ", ".join(f"{n} in {k}/" for k, n in removed.items() if n))
+            log.warning("removed files no row refers to: %s",
+                        ", ".join(f"{n} in {folder}/" for folder, n in removed.items() if n))
         await parse.started()
         await run_in_threadpool(gc.collect)  # (the first call imports anyio's thread machinery: not in a request)
         backend = None

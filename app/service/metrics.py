@@ -17,6 +17,7 @@ from starlette.requests import ClientDisconnect
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from app.service.protocol import TIMED_OUT
+from app.service.parse_pool import ParsePool
 from app.service.work import WorkPool
 
 METHODS = frozenset({"GET", "HEAD", "OPTIONS", "POST", "PUT", "PATCH", "DELETE"})
@@ -39,7 +40,7 @@ class JobsCollector:
 class PoolsCollector:
     """``terrex_work_in_flight{pool}`` and ``terrex_work_refused_total{pool}`` of the work pools."""
 
-    def __init__(self, pools: Iterable[WorkPool]) -> None:
+    def __init__(self, pools: Iterable[WorkPool | ParsePool]) -> None:
         self.pools = list(pools)
 
     def collect(self):
@@ -57,7 +58,7 @@ class PoolsCollector:
 class Metrics:
     """One registry per app (tests build several apps in one process)."""
 
-    def __init__(self, job_counts: Callable[[], dict[str, int]], pools: Iterable[WorkPool] = ()) -> None:
+    def __init__(self, job_counts: Callable[[], dict[str, int]], pools: Iterable[WorkPool | ParsePool] = ()) -> None:
         self.registry = CollectorRegistry()
         self.requests = Counter("terrex_http_requests", "HTTP requests by method, route template and status",
                                 ["method", "route", "status"], registry=self.registry)

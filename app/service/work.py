@@ -1,7 +1,8 @@
 """CPU-bound work off the event loop, in bounded pools with bounded queues.
 
 The event loop only parses requests and writes answers; scoring a map, planning, rendering a
-PNG and reading an uploaded map run in a :class:`WorkPool`: a fixed number of workers and a
+PNG and publishing a parsed upload run in a :class:`WorkPool` (uploads are read in the parse
+workers of app/service/parse_pool.py): a fixed number of workers and a
 queue of fixed length. A request that finds both full is refused at once with
 :class:`Overloaded` (503 + ``Retry-After``) instead of waiting without bound, and the health
 routes never go through a pool, so liveness answers however busy the pools are. A request

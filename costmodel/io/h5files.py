@@ -44,7 +44,11 @@ def write_h5(path: str | os.PathLike, fill: Callable[[h5py.File], None]) -> Path
         fill(handle)
         handle.flush()
         image = handle.id.get_file_image()
-    return write_atomically(path, lambda tmp: tmp.write_bytes(image))
+
+    def write(tmp: Path) -> None:
+        tmp.write_bytes(image)
+
+    return write_atomically(path, write)
 
 
 def _attr(obj: h5py.Group | h5py.Dataset, name: str, where: str) -> object:

@@ -57,7 +57,8 @@ def _positive(text: str | None, name: str) -> float | None:
     return value
 
 
-async def _convert_and_store(request: Request, ctx: Context, path: FilePath, label: str | None, **options) -> JSONResponse:
+async def _convert_and_store(request: Request, ctx: Context, path: FilePath, label: str | None,
+                             **options) -> JSONResponse:
     """Read the upload at ``path`` in a parse worker (:func:`app.service.parse_tasks.convert_map`)
     into a folder of its own, then move the map file it wrote into the store; the upload and the
     folder go whatever happens."""

@@ -315,8 +315,8 @@ def _runs(bag: Path, robot: RobotProfile, signals: _Signals, terrain: TerrainMap
         first, last = span
     if last <= first:
         raise FormatError(f"{used['trajectory']}: the trajectory spans no time (one message)")
-    check_poses((last - first) // period + 1, f"{used['trajectory']}: the trajectory spans {(last - first) / _NS:.6g} s, "
-                                              f"at {POSE_RATE_HZ:g} Hz")
+    spans = f"{used['trajectory']}: the trajectory spans {(last - first) / _NS:.6g} s, at {POSE_RATE_HZ:g} Hz"
+    check_poses((last - first) // period + 1, spans)
     times = first + period * np.arange((last - first) // period + 1, dtype=np.int64)
 
     if signals.trajectory is not None:
