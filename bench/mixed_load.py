@@ -1,7 +1,8 @@
 """Liveness while many clients mix reads and writes (``bench/service.py``'s
 ``live_p99_ms_under_mixed_load``).
 
-``clients`` client processes (16), each with its own keep-alive connection, run the operations
+``clients`` client processes (16, at ``nice`` 19: :data:`CLIENT_NICE`), each with its own
+keep-alive connection, run the operations
 of :data:`OPERATIONS` in turn (each starting at its own place) for ``seconds`` from the moment
 all are ready: reads of lists,
 a map, a map layer and a costmap as ``.npy``, plans on a cached costmap; writes of new maps
@@ -22,6 +23,10 @@ import httpx
 import numpy as np
 
 RUN_POSES = 200  # a run file of ~25 KB
+# The clients stand for remote robots and users: on this 2-core machine they run at the lowest
+# CPU priority, so that what is measured is the service, not its share of the CPU against 16
+# load generators (the liveness probe keeps the normal priority, as an orchestrator's would).
+CLIENT_NICE = 19
 
 
 def _new_map(rng: random.Random, side: int = 64) -> dict:
@@ -85,6 +90,9 @@ OPERATIONS = ("list_maps", "get_map", "map_layer_npy", "costmap_npy", "plan", "p
 def _client(base: str, ids: dict, pairs: list, runs: list[bytes], index: int, start, seconds: float, out) -> None:
     """One client process: the operations in turn from ``index`` on, from when every client is
     ready (``start``, a barrier) for ``seconds``."""
+    import os
+
+    os.nice(CLIENT_NICE)
     rng = random.Random(index)
     latencies: dict[str, list[float]] = {name: [] for name in OPERATIONS}
     statuses: Counter = Counter()
@@ -123,7 +131,7 @@ def mixed_load(server, ids: dict, pairs: list, clients: int, seconds: float) -> 
     idle.join()
     out, live_out = context.Queue(), context.Queue()
     start = context.Barrier(clients + 1)  # every client imported and connected, then the clock runs
-    runs = run_files(clients * 64)  # (a client posts one every 8 operations: more than it can in 60 s)
+    runs = run_files(clients * 16)  # (a client posts one every 8 operations: more than it does in 60 s here)
     procs = [context.Process(target=_client, args=(server.base, ids, pairs, runs[i::clients], i, start, seconds, out))
              for i in range(clients)]
     for proc in procs:

@@ -15,6 +15,7 @@ import fcntl
 import gc
 import logging
 import os
+import sys
 import threading
 from contextlib import asynccontextmanager
 from importlib.metadata import PackageNotFoundError, version
@@ -35,7 +36,7 @@ from app.service.routes import costmaps, datasets, health, jobs, maps, models, p
 from app.service.schemas import CostmapIn, PlanIn
 from app.service.scoring import Scorer
 from app.service.settings import Settings
-from app.service.work import WorkPool
+from app.service.work import WorkPool, lower_thread_priority
 from app.store import Store
 from costmodel.core.budget import max_cells, set_max_cells
 from costmodel.core.errors import TerrexError
@@ -51,6 +52,7 @@ Guide: docs/api.md."""
 # milliseconds, an OMPL plan its time limit.
 WORK_RETRY_AFTER_S = 1
 OMPL_RETRY_AFTER_S = 10
+GIL_SWITCH_S = 0.001
 
 
 def _version() -> str:
@@ -107,6 +109,7 @@ def warm_up(context: Context, app: FastAPI) -> None:
     reach: a full collection over them took ~150 ms, a pause of every request in flight."""
     from planner import warm_up as warm_planner
 
+    lower_thread_priority()  # (and the torch and numba thread pools it may start)
     try:
         warm_routes(app)
         warm_planner()
@@ -171,6 +174,10 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         if any(removed.values()):
             log.warning("removed files no row refers to: %s",
                         ", ".join(f"{n} in {folder}/" for folder, n in removed.items() if n))
+        # A thread that wants the GIL asks for it after this long: the event loop waits at most
+        # about that for one Python-bound work thread (5 ms by default; liveness under the mixed load
+        # improved with 1 ms, bench/service.py, docs/api.md "Availability").
+        sys.setswitchinterval(GIL_SWITCH_S)
         await parse.started()
         await run_in_threadpool(gc.collect)  # (the first call imports anyio's thread machinery: not in a request)
         backend = None

@@ -153,10 +153,8 @@ class _Worker:
                                        name="terrex-parse", daemon=True)
         self.process.start()
         child.close()
-        self.killed: str | None = None  # why the service killed it
 
-    def kill(self, why: str) -> None:
-        self.killed = why
+    def kill(self) -> None:
         if self.process.is_alive():
             self.process.kill()
 
@@ -179,6 +177,7 @@ class ParsePool:
         self._idle: asyncio.Queue[_Worker] | None = None
         self._workers: set[_Worker] = set()
         self._starting = 0
+        self._starts: set[asyncio.Task] = set()  # (held: the event loop keeps only weak references to tasks)
         self._closed = False
 
     def _queue(self) -> asyncio.Queue[_Worker]:
@@ -191,7 +190,10 @@ class ParsePool:
         tasks = []
         for _ in range(self.processes - len(self._workers) - self._starting):
             self._starting += 1
-            tasks.append(asyncio.get_running_loop().create_task(self._add_worker()))
+            task = asyncio.get_running_loop().create_task(self._add_worker())
+            self._starts.add(task)
+            task.add_done_callback(self._starts.discard)
+            tasks.append(task)
         return tasks
 
     async def started(self) -> None:
@@ -206,7 +208,7 @@ class ParsePool:
             worker = await asyncio.to_thread(_Worker, self.limits)  # a spawn takes tens of ms
             ready = await self._answer(worker, START_TIMEOUT_S)
             if ready[0] != "ready" or self._closed:
-                worker.kill("not ready")
+                worker.kill()
                 await asyncio.to_thread(worker.close)
                 return
             self._workers.add(worker)
@@ -249,7 +251,7 @@ class ParsePool:
     def _retire(self, worker: _Worker) -> None:
         """Stop using ``worker`` (killed if alive) and start its replacement."""
         self._workers.discard(worker)
-        worker.kill("replaced")
+        worker.kill()
         asyncio.get_running_loop().run_in_executor(None, worker.close)
         if not self._closed:
             self.start()
@@ -268,7 +270,7 @@ class ParsePool:
                 if gone is not None and not gone.done():
                     gone.cancel()
             if not answer.done():
-                worker.kill("client gone")
+                worker.kill()
                 await asyncio.wait([answer])
                 raise ClientDisconnect()
             kind, value, leaving = answer.result()
@@ -296,7 +298,7 @@ class ParsePool:
         try:
             await asyncio.wait_for(ready, timeout_s)
         except asyncio.TimeoutError:
-            worker.kill("timeout")
+            worker.kill()
             return ("timeout", None, True)
         finally:
             for fd in fds:
@@ -330,6 +332,6 @@ class ParsePool:
         """Stop every worker (the service's shutdown)."""
         self._closed = True
         for worker in list(self._workers):
-            worker.kill("shutdown")
+            worker.kill()
             worker.close()
         self._workers.clear()

@@ -12,7 +12,8 @@ Workers are threads where the costly parts release the GIL (the numba grid plann
 h5py's reads), and processes for OMPL plans: OMPL calls its Python validity and cost
 callbacks for every motion and holds the GIL for each, and 45 such plans in threads made the
 event loop wait for the GIL (measured in docs/performance.md). The processes run at a lower
-CPU priority (``nice`` +5), so that the service's own process keeps its share of the CPU.
+CPU priority (``nice`` +5), so that the service's own process keeps its share of the CPU, and so
+do the threads (a nice value per thread, Linux): the event loop's thread keeps the CPU first.
 """
 
 from __future__ import annotations
@@ -34,6 +35,17 @@ WORKER_NICE = 5  # CPU priority of worker processes below the service's
 
 def _lower_priority() -> None:
     os.nice(WORKER_NICE)
+
+
+def lower_thread_priority() -> None:
+    """Lower the calling thread's CPU priority by :data:`WORKER_NICE` (Linux: a nice value per
+    thread, inherited by the threads it starts, torch's and numba's pools among them): the
+    service's own work threads then yield the CPU to its event loop."""
+    thread = threading.get_native_id()
+    try:
+        os.setpriority(os.PRIO_PROCESS, thread, os.getpriority(os.PRIO_PROCESS, thread) + WORKER_NICE)
+    except (AttributeError, OSError):  # (not Linux: the process's priority is shared by its threads)
+        pass
 
 
 class Overloaded(Exception):
@@ -74,7 +86,8 @@ class WorkPool:
         if self.processes:  # spawned, not forked: the service has threads
             return ProcessPoolExecutor(self.workers, mp_context=multiprocessing.get_context("spawn"),
                                        initializer=_lower_priority)
-        return ThreadPoolExecutor(self.workers, thread_name_prefix=f"terrex-{self.name}")
+        return ThreadPoolExecutor(self.workers, thread_name_prefix=f"terrex-{self.name}",
+                                  initializer=lower_thread_priority)
 
     def _replace(self, broken: Executor) -> None:
         """After a worker process died, the executor refuses all work: a new one takes over."""
