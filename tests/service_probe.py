@@ -163,6 +163,19 @@ def settle(server, quiet_ms: float = 20.0, probes: int = 10, timeout_s: float = 
         connection.close()
 
 
+@contextmanager
+def serving(data_dir: Path, **options) -> Iterator:
+    """A started :data:`Server` (``options`` as it takes them), settled (:func:`settle`) and
+    watched (:func:`watching`) for the block, then stopped."""
+    server = Server(data_dir, **options).start()
+    try:
+        settle(server)
+        with watching(server):
+            yield server
+    finally:
+        server.stop()
+
+
 @dataclass
 class Measured:
     """One request's answer and what it cost the server."""

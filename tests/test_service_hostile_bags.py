@@ -12,18 +12,15 @@ from pathlib import Path
 import pytest
 
 import hostile_bags as hb
-from service_probe import Server, assert_refused, measure, settle, watching
+from service_probe import Server, assert_refused, measure, serving
 
 TOKEN = "hostile-bags-token"
 
 
 @pytest.fixture(scope="module")
 def server(tmp_path_factory):
-    server = Server(tmp_path_factory.mktemp("hostile-bags") / "data", env={"TERREX_API_TOKEN": TOKEN}).start()
-    settle(server)
-    with watching(server):
+    with serving(tmp_path_factory.mktemp("hostile-bags") / "data", env={"TERREX_API_TOKEN": TOKEN}) as server:
         yield server
-    server.stop()
 
 
 @pytest.fixture(scope="module")

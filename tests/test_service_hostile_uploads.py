@@ -13,16 +13,13 @@ import numpy as np
 import pytest
 
 import hostile_uploads as hu
-from service_probe import Server, assert_refused, measure, settle, watching
+from service_probe import Server, assert_refused, measure, serving
 
 
 @pytest.fixture(scope="module")
 def server(tmp_path_factory):
-    server = Server(tmp_path_factory.mktemp("hostile-uploads") / "data").start()
-    settle(server)
-    with watching(server):
+    with serving(tmp_path_factory.mktemp("hostile-uploads") / "data") as server:
         yield server
-    server.stop()
 
 
 def post_map(path: Path, **fields):

@@ -15,7 +15,7 @@ from concurrent.futures import ThreadPoolExecutor
 import numpy as np
 import pytest
 
-from service_probe import Server, assert_refused, descendants, measure, settle, watching
+from service_probe import Server, assert_refused, descendants, measure, serving
 
 SMALL_MAP = {"resolution": 0.075, "layers": {"elevation": (np.arange(64).reshape(8, 8) * 0.01).tolist()}}
 
@@ -61,37 +61,30 @@ def stored_after(server: Server) -> None:
 
 
 def limited(tmp_path_factory, name: str, **env: str):
-    server = Server(tmp_path_factory.mktemp(name) / "data", env={"TERREX_PARSE_PROCESSES": "1", **env}).start()
-    settle(server)
-    return server
+    """A server of one parse worker and the limits ``env``, for the block."""
+    return serving(tmp_path_factory.mktemp(name) / "data", env={"TERREX_PARSE_PROCESSES": "1", **env})
 
 
 @pytest.fixture(scope="module")
 def tight(tmp_path_factory):
     """One parse worker of 1 s of CPU time per upload (and 60 s of wall-clock time: CPU time
     comes slowly on a loaded machine)."""
-    server = limited(tmp_path_factory, "tight", TERREX_PARSE_CPU_S="1", TERREX_PARSE_TIMEOUT_S="60")
-    with watching(server):
+    with limited(tmp_path_factory, "tight", TERREX_PARSE_CPU_S="1", TERREX_PARSE_TIMEOUT_S="60") as server:
         yield server
-    server.stop()
 
 
 @pytest.fixture(scope="module")
 def stalling(tmp_path_factory):
     """One parse worker of 2 s of wall-clock time per upload."""
-    server = limited(tmp_path_factory, "stalling", TERREX_PARSE_TIMEOUT_S="2")
-    with watching(server):
+    with limited(tmp_path_factory, "stalling", TERREX_PARSE_TIMEOUT_S="2") as server:
         yield server
-    server.stop()
 
 
 @pytest.fixture(scope="module")
 def small(tmp_path_factory):
     """One parse worker of 64 MiB of address space per upload."""
-    server = limited(tmp_path_factory, "small", TERREX_PARSE_MEMORY_MIB="64")
-    with watching(server):
+    with limited(tmp_path_factory, "small", TERREX_PARSE_MEMORY_MIB="64") as server:
         yield server
-    server.stop()
 
 
 def in_flight(server: Server) -> float:
