@@ -8,7 +8,8 @@ all are ready: reads of lists,
 a map, a map layer and a costmap as ``.npy``, plans on a cached costmap; writes of new maps
 (JSON), run files and costmaps of new maps. ``GET /v2/health/live`` is probed every 20 ms from a
 process of its own meanwhile (``live_server.probe_liveness``), and for 5 s before, idle, as the
-baseline. Reported: the probe's p50/p99/max, each operation's p50/p99, the answers by class
+baseline; a second probe meanwhile asks a bare asyncio server that does nothing else
+(``control_live_*``): the floor the machine's scheduler sets for any probe at that moment. Reported: the probe's p50/p99/max, each operation's p50/p99, the answers by class
 (5xx counted apart) and transport errors.
 """
 
@@ -119,6 +120,26 @@ def _percentile(values: list[float], q: float) -> float:
     return round(float(np.percentile(values, q)), 2) if values else float("nan")
 
 
+def _control_server(port: int, ready) -> None:
+    """The floor of any liveness probe on this machine: a bare asyncio HTTP server in a process
+    of its own (the service's priority, nothing else to do) that answers every request at once."""
+    import asyncio
+
+    answer = b"HTTP/1.1 200 OK\r\nContent-Type: application/json\r\nContent-Length: 17\r\n\r\n" + b'{"status":"live"}'
+
+    async def handle(reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
+        while await reader.readuntil(b"\r\n\r\n"):
+            writer.write(answer)
+            await writer.drain()
+
+    async def main() -> None:
+        server = await asyncio.start_server(handle, "127.0.0.1", port)
+        ready.set()
+        await server.serve_forever()
+
+    asyncio.run(main())
+
+
 def mixed_load(server, ids: dict, pairs: list, clients: int, seconds: float) -> dict:
     """Liveness before and during ``clients`` clients of mixed reads and writes (module docstring)."""
     from live_server import probe_liveness
@@ -136,19 +157,31 @@ def mixed_load(server, ids: dict, pairs: list, clients: int, seconds: float) -> 
              for i in range(clients)]
     for proc in procs:
         proc.start()
+    from live_server import free_port
+
+    control_port, control_ready, control_out = free_port(), context.Event(), context.Queue()
+    control = context.Process(target=_control_server, args=(control_port, control_ready), daemon=True)
+    control.start()
+    control_ready.wait(60)
     start.wait()
     probe = context.Process(target=probe_liveness, args=(server.port, seconds, live_out))
+    control_probe = context.Process(target=probe_liveness, args=(control_port, seconds, control_out))
     probe.start()
+    control_probe.start()
     results = [out.get() for _ in procs]
-    live = live_out.get()
-    for proc in (*procs, probe):
+    live, floor = live_out.get(), control_out.get()
+    for proc in (*procs, probe, control_probe):
         proc.join()
+    control.kill()
+    control.join()
     latencies = {name: [ms for result in results for ms in result[0][name]] for name in OPERATIONS}
     statuses = sum((Counter(result[1]) for result in results), Counter())
     return {"live_p50_ms_under_mixed_load": _percentile(live, 50),
             "live_p99_ms_under_mixed_load": _percentile(live, 99),
             "live_max_ms_under_mixed_load": round(max(live), 2), "live_probes_mixed": len(live),
             "live_p99_ms_before_mixed": _percentile(idle_latencies, 99),
+            "control_live_p50_ms_under_mixed_load": _percentile(floor, 50),
+            "control_live_p99_ms_under_mixed_load": _percentile(floor, 99),
             "mixed_clients": clients, "mixed_seconds": seconds,
             "mixed_requests": sum(len(v) for v in latencies.values()),
             "mixed_answers": {f"{k}xx": v for k, v in sorted(statuses.items())},

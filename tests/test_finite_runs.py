@@ -46,9 +46,11 @@ def test_positions_and_feet_are_bounded():
 def test_costs_are_finite_or_unknown():
     terrain = hu.run().map
     for bad in (np.inf, -np.inf):
-        with pytest.raises(FormatError, match="cost 'angle' must be finite \\(or NaN\\)"):
+        with pytest.raises(FormatError, match=r"cost 'angle' must be finite and within ±3.40282e\+38 \(or NaN\)"):
             Run("spot", "a", "s", terrain, Trajectory(**trajectory()), {"angle": np.array([1, 1, bad, 1, 1])})
     Run("spot", "a", "s", terrain, Trajectory(**trajectory()), {"angle": np.array([1, np.nan, 1, 1, 1])})
+    with pytest.raises(FormatError, match=r"cost 'angle' must be finite and within ±3.40282e\+38 \(or NaN\): 1e\+300"):
+        Run("spot", "a", "s", terrain, Trajectory(**trajectory()), {"angle": np.array([1, 1e300, 1, 1, 1])})
     with pytest.raises(FormatError, match="c_max must be a positive finite number"):
         Run("spot", "a", "s", terrain, Trajectory(**trajectory()), {"angle": np.ones(5)}, c_max=np.inf)
 
@@ -91,7 +93,7 @@ VARIANTS = {
     "some-costs-unknown": _set("costs/angle", lambda v: np.where(np.arange(v.size) % 3 == 0, np.nan, v)),
     "every-cost-unknown": _set("costs/angle", lambda v: np.full_like(v, np.nan)),
     "costs-zero-or-negative": _set("costs/angle", lambda v: -v),
-    "costs-huge": _set("costs/angle", lambda v: np.full_like(v, 1e300)),
+    "costs-huge": _set("costs/angle", lambda v: np.full_like(v, 1e30)),  # (finite in float32: 1e300 is refused)
     "poses-off-the-map": _set("trajectory/x", lambda v: v + 1e6),
     "poses-at-the-bound": _set("trajectory/y", lambda v: np.full_like(v, -MAX_ABS_POSITION)),
     "attitude-huge": _set("trajectory/yaw", lambda v: np.full_like(v, 1e300)),

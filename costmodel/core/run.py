@@ -3,7 +3,7 @@
 Every run is finite wherever it is built (a run file read, a bag imported, a simulation):
 times, positions, attitudes, commands and feet are finite numbers, positions within
 :data:`MAX_ABS_POSITION` of the origin (farther, a map cell index would overflow), each
-cost is finite or NaN (unknown: the velocity cost where no speed was commanded), ``c_max``
+cost is finite in float32 or NaN (unknown: the velocity cost where no speed was commanded), ``c_max``
 positive and finite, and the text fields bounded (``costmodel.core.text``). docs/formats.md
 lists the rules.
 """
@@ -31,6 +31,9 @@ C_MAX = 10.0
 # metres: the farthest a pose may be from the world origin (maps' origins have the same bound)
 MAX_ABS_POSITION = 1e9
 POSITION_FIELDS = ("x", "y", "z")
+# the largest cost magnitude: float32's (training and costmaps hold costs as float32: a larger
+# cost, finite in a run file's float64, would become infinite there)
+MAX_COST = float(np.finfo(np.float32).max)
 
 
 def _first_bad(values: np.ndarray, bad: np.ndarray) -> str:
@@ -113,7 +116,7 @@ class Run:
             values = np.ascontiguousarray(values, dtype=np.float64)
             if values.shape != (len(self.trajectory),):
                 raise FormatError(f"cost {method!r} has shape {values.shape}, expected ({len(self.trajectory)},)")
-            check_finite(values, f"cost {method!r}", nan=True)
+            check_finite(values, f"cost {method!r}", limit=MAX_COST, nan=True)
             self.costs[method] = values
 
     def cost(self, method: str) -> np.ndarray:
