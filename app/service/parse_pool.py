@@ -213,7 +213,7 @@ class ParsePool:
                 return
             self._workers.add(worker)
             self._queue().put_nowait(worker)
-        except Exception:  # noqa: BLE001 - a worker that cannot start: the next task starts another
+        except Exception:  # a worker that cannot start: the next task starts another
             log.exception("a parse worker did not start")
         finally:
             self._starting -= 1

@@ -59,7 +59,7 @@ def map_digest(terrain: TerrainMap) -> str:
         for start in range(0, layer.shape[0], DIGEST_ROWS):
             values = np.ascontiguousarray(layer[start:start + DIGEST_ROWS], dtype="<f4")
             unknown = np.isnan(values)
-            digest.update(np.where(unknown, np.float32(np.nan), values) if unknown.any() else values)
+            digest.update((np.where(unknown, np.float32(np.nan), values) if unknown.any() else values).data)
     return digest.hexdigest()
 
 

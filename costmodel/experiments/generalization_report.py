@@ -8,17 +8,16 @@ from pathlib import Path
 import numpy as np
 
 from costmodel.model.ensemble import sigma, sigma_floor
-from costmodel.experiments.generalization import (PIONEER, Fold, Sizes, load_predictions, summary_line,
-                                                  write_json)
+from costmodel.experiments.generalization import PIONEER, Fold, Sizes, summary_line, write_json
 from costmodel.experiments.geometric import LinearGeometric, pose_features
 from costmodel.experiments.scores import coverage, predictor_scores
-from costmodel.experiments.tasks import model_dir
+from costmodel.experiments.tasks import load_predictions, model_dir
 from costmodel.io.model_files import CARD_FILE
 from costmodel.core.robots import get_robot
 from costmodel.core.run import Run
 from costmodel.model.samples import (DEFAULT_MAX_UNKNOWN_FRACTION, max_unknown_cells, unknown_counts, window_start,
                                windows_on_map)
-from costmodel.learn.training import rmse
+from costmodel.learn.metrics import rmse
 
 PREDICTORS = ("model", "constant", "linear_geometric")
 # the targets of issue 13 on the ratio to the constant (pooled held-out poses)
@@ -61,7 +60,7 @@ class Poses:
 def fold_poses(fold: Fold, runs: dict[Path, Run], cache: Path, pioneer_data: Path, results: dict,
                features: dict[Path, np.ndarray]) -> dict[str, np.ndarray]:
     """The held-out poses of one outer fold with every predictor's cost."""
-    from costmodel.datasets.pioneer import pose_labels
+    from costmodel.datasets.pioneer_labels import pose_labels
 
     window = get_robot(fold.dataset.robot).window
     train = [runs[cache / p] for p in fold.train_runs]
@@ -120,7 +119,7 @@ def aggregate(folds: list[Fold], runs: dict[Path, Run], cache: Path, pioneer_dat
         entry["parts"].append(fold_poses(fold, runs, cache, pioneer_data, results, features))
         entry["folds"].append(fold)
     for name, costs in found.items():
-        for cost, entry in costs.items():
+        for _cost, entry in costs.items():
             parts = entry.pop("parts")
             joined = {key: np.concatenate([part[key] for part in parts])
                       for key in ("fold", "run", "t", "measured", "model", "sigma", "single", "constant", "linear",

@@ -27,9 +27,9 @@ def _decompressor(codec: str) -> Any:
         return LZ4FrameDecompressor()
     if codec == "zstd":
         try:
-            from compression import zstd  # type: ignore[import-not-found]  # (Python 3.14)
+            from compression import zstd  # (Python 3.14)
         except ImportError:
-            from backports import zstd  # type: ignore[no-redef]  # (rosbags' dependency before 3.14)
+            from backports import zstd  # (rosbags' dependency before 3.14)
         return zstd.ZstdDecompressor()
     raise FormatError(f"unknown compression {codec!r} (known: {', '.join(CODECS)})")
 
