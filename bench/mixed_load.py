@@ -120,7 +120,7 @@ def _percentile(values: list[float], q: float) -> float:
     return round(float(np.percentile(values, q)), 2) if values else float("nan")
 
 
-def _control_server(port: int, ready) -> None:
+def control_server(port: int, ready) -> None:
     """The floor of any liveness probe on this machine: a bare asyncio HTTP server in a process
     of its own (the service's priority, nothing else to do) that answers every request at once."""
     import asyncio
@@ -128,9 +128,12 @@ def _control_server(port: int, ready) -> None:
     answer = b"HTTP/1.1 200 OK\r\nContent-Type: application/json\r\nContent-Length: 17\r\n\r\n" + b'{"status":"live"}'
 
     async def handle(reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
-        while await reader.readuntil(b"\r\n\r\n"):
-            writer.write(answer)
-            await writer.drain()
+        try:
+            while await reader.readuntil(b"\r\n\r\n"):
+                writer.write(answer)
+                await writer.drain()
+        except (asyncio.IncompleteReadError, ConnectionError):  # the probe closed its connection
+            writer.close()
 
     async def main() -> None:
         server = await asyncio.start_server(handle, "127.0.0.1", port)
@@ -160,7 +163,7 @@ def mixed_load(server, ids: dict, pairs: list, clients: int, seconds: float) -> 
     from live_server import free_port
 
     control_port, control_ready, control_out = free_port(), context.Event(), context.Queue()
-    control = context.Process(target=_control_server, args=(control_port, control_ready), daemon=True)
+    control = context.Process(target=control_server, args=(control_port, control_ready), daemon=True)
     control.start()
     control_ready.wait(60)
     start.wait()

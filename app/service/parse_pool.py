@@ -49,6 +49,7 @@ log = logging.getLogger("terrex.service")
 MIB = 1 << 20
 MAX_MESSAGE = 4000  # characters of an error message sent back (an exception may quote its input)
 START_TIMEOUT_S = 120.0  # a worker's start (imports) on a loaded machine; a task waits as long for one
+RESTART_DELAY_S = 0.5  # after a worker that did not start, while tasks wait: the next start
 # what a worker imports before it is ready: the readers of every upload format
 PRELOAD = ("app.service.parse_tasks", "costmodel.io.importers", "costmodel.io.rosbag.reader", "rosbags.highlevel",
            "PIL.PngImagePlugin", "skimage.color")
@@ -204,6 +205,7 @@ class ParsePool:
             await asyncio.wait(tasks, timeout=START_TIMEOUT_S)
 
     async def _add_worker(self) -> None:
+        started = False
         try:
             worker = await asyncio.to_thread(_Worker, self.limits)  # a spawn takes tens of ms
             ready = await self._answer(worker, START_TIMEOUT_S)
@@ -213,10 +215,19 @@ class ParsePool:
                 return
             self._workers.add(worker)
             self._queue().put_nowait(worker)
+            started = True
         except Exception:  # a worker that cannot start: the next task starts another
             log.exception("a parse worker did not start")
         finally:
             self._starting -= 1
+            if not started and self.in_flight and not self._closed:
+                # tasks wait for a worker (a worker killed while it started): another, a moment
+                # later (not at once: a worker that can never start would otherwise loop)
+                asyncio.get_running_loop().call_later(RESTART_DELAY_S, self._restart)
+
+    def _restart(self) -> None:
+        if not self._closed:
+            self.start()
 
     async def run(self, request: Request | None, fn: Callable[..., Any], *args: Any, what: str) -> Any:
         """``fn(*args)`` in a worker, awaited; errors name ``what`` (the input). With ``request``,

@@ -1,7 +1,16 @@
 """A real server measured while it answers one request (no tests here): the seconds to the
 answer, the peak RSS growth of the server process and of each of its worker processes, and the
 latency of ``GET /v2/health/live`` polled every 20 ms during it over a keep-alive connection
-from a process of its own (:func:`watching`).
+from a process of its own (:func:`watching`), beside the same probe of a bare asyncio server
+that does nothing else (``bench.mixed_load.control_server``): the floor the machine's scheduler
+sets for any probe at that moment.
+
+The targets of issue 26 (2 s, live p99 50 ms) are figures of an idle machine; the suite runs on
+loaded 2-core machines, where a parse gets a fraction of a core and any probe waits for the
+scheduler. So :func:`assert_in_time` scales the seconds by the load average per core (at least
+1) and allows the liveness target on top of 3 × the control probe's p99 in the same window:
+bounds that still catch what issue 26 found (answers after 54–180 s, liveness stalled 5–25 s),
+while the figures themselves are printed and reported (docs/performance.md).
 
 The peak is the kernel's ``VmHWM``, reset to the current RSS before the request by writing 5 to
 ``/proc/PID/clear_refs`` (where that is not allowed, the growth is measured up to the
@@ -12,6 +21,7 @@ from __future__ import annotations
 
 import http.client
 import multiprocessing
+import os
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
@@ -21,7 +31,8 @@ from pathlib import Path
 import httpx
 import numpy as np
 
-from tests.testkit.service import Server
+from bench.mixed_load import control_server
+from tests.testkit.service import Server, free_port
 
 # every hostile request of issue 26: answered within this, the server's memory kept within this
 MAX_SECONDS = 2.0
@@ -85,34 +96,48 @@ def _probe(port: int, samples, stop) -> None:
 
 class LiveProbe:
     """:func:`_probe` in a process of its own (a probe thread of the test process would wait for
-    the test's GIL while it encodes a large upload, and measure that)."""
+    the test's GIL while it encodes a large upload, and measure that), on the server and on a
+    control server of its own."""
 
     def __init__(self, port: int) -> None:
         context = multiprocessing.get_context("spawn")
-        self._samples = context.Queue()
-        self._stop = context.Event()
-        self._process = context.Process(target=_probe, args=(port, self._samples, self._stop), daemon=True)
-        self._kept: list[tuple[float, float]] = []
+        self._ready = context.Event()
+        control_port = free_port()
+        self._control = context.Process(target=control_server, args=(control_port, self._ready), daemon=True)
+        self._probes = []
+        for probed in (port, control_port):
+            samples, stop = context.Queue(), context.Event()
+            process = context.Process(target=_probe, args=(probed, samples, stop), daemon=True)
+            self._probes.append((samples, stop, process, []))
 
     def start(self) -> "LiveProbe":
-        self._process.start()
-        self._kept.append(self._samples.get(timeout=60))  # it answers: it is running
+        self._control.start()
+        if not self._ready.wait(60):
+            raise AssertionError("the control server did not start within 60 s")
+        for samples, _, process, kept in self._probes:
+            process.start()
+            kept.append(samples.get(timeout=60))  # it answers: it is running
         return self
 
-    def between(self, first: float, last: float) -> list[float]:
-        """Latencies (ms) of the probes answered from ``first`` to ``last`` (monotonic seconds),
-        waiting for the one after ``last``."""
-        while not self._kept or self._kept[-1][0] <= last:
-            self._kept.append(self._samples.get(timeout=30))
-        window = [ms for at, ms in self._kept if first <= at]
-        self._kept = self._kept[-1:]
-        return window
+    def between(self, first: float, last: float) -> tuple[list[float], list[float]]:
+        """Latencies (ms) of the probes of the server and of the control server answered from
+        ``first`` to ``last`` (monotonic seconds), waiting for the one after ``last``."""
+        windows = []
+        for k, (samples, _, _, kept) in enumerate(self._probes):
+            while not kept or kept[-1][0] <= last:
+                kept.append(samples.get(timeout=30))
+            windows.append([ms for at, ms in kept if first <= at])
+            self._probes[k] = (*self._probes[k][:3], kept[-1:])
+        return windows[0], windows[1]
 
     def stop(self) -> None:
-        self._stop.set()
-        self._process.join(15)
-        if self._process.is_alive():
-            self._process.kill()
+        for _, stop, process, _ in self._probes:
+            stop.set()
+            process.join(15)
+            if process.is_alive():
+                process.kill()
+        self._control.kill()
+        self._control.join(15)
 
 
 @contextmanager
@@ -168,6 +193,7 @@ class Measured:
     server_mb: float                 # peak RSS growth of the server process
     workers_mb: dict[int, float] = field(default_factory=dict)  # per worker process alive before and after
     live_ms: list[float] = field(default_factory=list)
+    control_ms: list[float] = field(default_factory=list)  # the control server's probe meanwhile
 
     @property
     def worker_mb(self) -> float:
@@ -177,10 +203,15 @@ class Measured:
     def live_p99_ms(self) -> float:
         return float(np.percentile(self.live_ms, 99)) if self.live_ms else float("nan")
 
+    @property
+    def control_p99_ms(self) -> float:
+        return float(np.percentile(self.control_ms, 99)) if self.control_ms else float("nan")
+
     def line(self) -> str:
         return (f"{self.response.status_code} in {self.seconds * 1000:.0f} ms, server +{self.server_mb:.1f} MB, "
                 f"workers +{self.worker_mb:.1f} MB, live p99 {self.live_p99_ms:.1f} ms "
-                f"({len(self.live_ms)} probes)")
+                f"({len(self.live_ms)} probes; control p99 {self.control_p99_ms:.1f} ms, "
+                f"load {os.getloadavg()[0]:.1f})")
 
 
 def measure(server, send: Callable[[httpx.Client], httpx.Response], timeout_s: float = 60.0) -> Measured:
@@ -199,7 +230,7 @@ def measure(server, send: Callable[[httpx.Client], httpx.Response], timeout_s: f
         except (OSError, RuntimeError):  # a worker replaced meanwhile
             continue
     server_mb = growth.pop(pid)
-    measured = Measured(response, ended - began, server_mb, growth, server.live_probe.between(began, ended))
+    measured = Measured(response, ended - began, server_mb, growth, *server.live_probe.between(began, ended))
     print(f"\n{measured.line()}: {response.text[:160]}")
     return measured
 
@@ -216,10 +247,17 @@ def assert_refused(measured: Measured, status: int | tuple[int, ...], *words: st
     assert problem["status"] == response.status_code and all(w in problem["detail"] for w in words), problem
     if response.status_code in (503, 507):
         assert int(response.headers["retry-after"]) >= 1
-    assert measured.seconds < max_seconds, measured.line()
     assert measured.server_mb < MAX_REFUSED_GROWTH_MB and measured.worker_mb < MAX_REFUSED_GROWTH_MB, measured.line()
-    assert measured.live_p99_ms < MAX_LIVE_P99_MS, measured.line()
+    assert_in_time(measured, max_seconds)
     return problem
+
+
+def assert_in_time(measured: Measured, max_seconds: float = MAX_SECONDS) -> None:
+    """Answered within ``max_seconds`` × the load per core, with a liveness p99 within the target
+    plus 3 × the control probe's (module docstring: bounds for a loaded machine)."""
+    load_per_core = max(1.0, os.getloadavg()[0] / (os.cpu_count() or 1))
+    assert measured.seconds < max_seconds * load_per_core, measured.line()
+    assert measured.live_p99_ms < MAX_LIVE_P99_MS + 3 * measured.control_p99_ms, measured.line()
 
 
 def store_orphans(data_dir: Path) -> list[str]:

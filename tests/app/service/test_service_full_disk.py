@@ -24,7 +24,7 @@ import pytest
 
 from tests.testkit import hostile_files as hf
 from tests.testkit import hostile_uploads as hu
-from tests.testkit.measured import Server, descendants, measure, settle, store_orphans, watching
+from tests.testkit.measured import Server, assert_in_time, descendants, measure, settle, store_orphans, watching
 
 MIB = 1 << 20
 DISK_MB = 64
@@ -135,7 +135,7 @@ def assert_507_or_done(measured, name: str) -> None:
         assert int(response.headers["retry-after"]) >= 1, response.headers
     else:  # a write small enough to complete (a database row): it completed
         assert response.status_code in (200, 201, 202), (name, response.status_code, response.text)
-    assert measured.seconds < 2.0 and measured.live_p99_ms < 50, (name, measured.line())
+    assert_in_time(measured)
 
 
 def test_a_full_disk_is_a_507_and_writes_work_once_space_is_freed(server, disk, tmp_path):

@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 
 from tests.testkit import hostile_bags as hb
-from tests.testkit.measured import Server, assert_refused, measure, serving
+from tests.testkit.measured import Server, assert_in_time, assert_refused, measure, serving
 
 TOKEN = "hostile-bags-token"
 
@@ -79,6 +79,6 @@ def test_honest_compressed_bags_are_stored(server, bags, name):
     measured = measure(server, upload(bags[name]))
     assert measured.response.status_code in (200, 201), measured.response.text
     assert measured.response.json()["shape"] == [8, 8] and measured.response.json()["source"] == "bag"
-    assert measured.seconds < 2.0 and measured.live_p99_ms < 50.0, measured.line()
+    assert_in_time(measured)
     # an 8 x 8 map decodes to 256 bytes: the growth is the noise floor of any request (a few MB)
     assert measured.server_mb < 32 and measured.worker_mb < 32, measured.line()

@@ -14,7 +14,7 @@ import pytest
 
 from tests.testkit import hostile_files as hf
 from tests.testkit import hostile_uploads as hu
-from tests.testkit.measured import Server, assert_refused, measure, serving
+from tests.testkit.measured import Server, assert_in_time, assert_refused, measure, serving
 
 
 @pytest.fixture(scope="module")
@@ -55,7 +55,7 @@ def test_a_large_rgba_png_costs_a_small_multiple_of_its_decoded_size(server, tmp
     assert measured.response.json()["shape"] == [4096, 4096]
     decoded_mb = 4096 * 4096 * 4 / 2**20  # RGBA bytes (and the map's float32 heights): 64 MiB
     assert measured.server_mb < 4 * decoded_mb and measured.worker_mb < 4 * decoded_mb, measured.line()
-    assert measured.live_p99_ms < 50, measured.line()
+    assert_in_time(measured)
 
 
 def test_a_small_map_in_huge_chunks_is_refused(server, tmp_path):
@@ -86,7 +86,7 @@ def test_unknown_costs_are_nan_and_accepted(server, tmp_path):
     path = hu.changed_run(tmp_path / "unknown.h5", "costs/angle", 4, np.nan)
     measured = measure(server, post_runs(path))
     assert measured.response.status_code == 201, measured.response.text
-    assert measured.live_p99_ms < 50 and measured.seconds < 2, measured.line()
+    assert_in_time(measured)
     with server.client() as client:
         assert client.delete(f"/v1/datasets/{measured.response.json()['datasets'][0]['id']}").status_code == 204
 

@@ -21,8 +21,7 @@ SMALL_MAP = {"resolution": 0.075, "layers": {"elevation": (np.arange(64).reshape
 
 
 def nested_rows(side: int) -> bytes:
-    """A native JSON map of ``side``² nested values (under the 4 M a JSON map may hold: costly to
-    parse, legitimate)."""
+    """A native JSON map of ``side``² nested values (costly to parse, legitimate)."""
     row = "[" + ",".join(f"{0.001 * k:.3f}" for k in range(side)) + "]"
     return ('{"resolution": 0.1, "layers": {"elevation": [' + ",".join([row] * side) + "]}}").encode()
 
@@ -42,6 +41,14 @@ def parse_workers(server: Server) -> list[int]:
         if "\nPPid:" in status and int(status.split("\nPPid:")[1].split()[0]) != server.process.pid:
             workers.append(pid)
     return workers
+
+
+def ready_worker(server: Server) -> int:
+    """The server's one parse worker, once it has served an ordinary upload (so it is ready: a
+    worker that is still starting takes no task)."""
+    stored_after(server)
+    (worker,) = wait_for_workers(server, 1)
+    return worker
 
 
 def wait_for_workers(server: Server, count: int, timeout_s: float = 60.0) -> list[int]:
@@ -65,8 +72,9 @@ def limited(tmp_path_factory, name: str, **env: str):
 @pytest.fixture(scope="module")
 def tight(tmp_path_factory):
     """One parse worker of 1 s of CPU time per upload (and 60 s of wall-clock time: CPU time
-    comes slowly on a loaded machine)."""
-    with limited(tmp_path_factory, "tight", TERREX_PARSE_CPU_S="1", TERREX_PARSE_TIMEOUT_S="60") as server:
+    comes slowly on a loaded machine), and a cell budget that lets a JSON map hold 10 M values."""
+    with limited(tmp_path_factory, "tight", TERREX_PARSE_CPU_S="1", TERREX_PARSE_TIMEOUT_S="60",
+                 TERREX_MAX_CELLS="40000000") as server:
         yield server
 
 
@@ -92,7 +100,9 @@ def in_flight(server: Server) -> float:
 
 
 def test_past_the_cpu_limit_the_upload_is_a_413_and_the_worker_is_replaced(tight):
-    body = nested_rows(2000)  # legal (4 M values) but seconds of CPU time to parse
+    # legal (9 M values) but ~2.5 s of CPU time to parse: past what a limit of 1 s allows, 1 to
+    # 2 s (RLIMIT_CPU counts whole seconds; 4 M values took 1.1 s and were sometimes stored)
+    body = nested_rows(3000)
     measured = measure(tight, post_json(body))
     problem = assert_refused(measured, 413, "the JSON map", "CPU time", "TERREX_PARSE_CPU_S", max_seconds=60)
     assert problem["type"] == "urn:terrex:problem:over-budget"
@@ -100,7 +110,7 @@ def test_past_the_cpu_limit_the_upload_is_a_413_and_the_worker_is_replaced(tight
 
 
 def test_a_stalled_worker_is_killed_at_the_deadline(stalling):
-    (worker,) = wait_for_workers(stalling, 1)
+    worker = ready_worker(stalling)
     os.kill(worker, signal.SIGSTOP)  # it takes the next upload and never answers
     try:
         measured = measure(stalling, post_json(json.dumps(SMALL_MAP).encode()))
@@ -113,7 +123,7 @@ def test_a_stalled_worker_is_killed_at_the_deadline(stalling):
 
 
 def test_a_worker_that_dies_under_an_upload_is_a_422(stalling):
-    (worker,) = wait_for_workers(stalling, 1)
+    worker = ready_worker(stalling)
     os.kill(worker, signal.SIGSTOP)  # it takes the next upload, then dies as a crashing reader would
     with ThreadPoolExecutor(1) as pool:
         answer = pool.submit(measure, stalling, post_json(json.dumps(SMALL_MAP).encode()))
@@ -125,7 +135,7 @@ def test_a_worker_that_dies_under_an_upload_is_a_422(stalling):
 
 
 def test_a_worker_that_died_idle_is_replaced_unnoticed(stalling):
-    (worker,) = wait_for_workers(stalling, 1)
+    worker = ready_worker(stalling)
     os.kill(worker, signal.SIGKILL)
     stored_after(stalling)
 
