@@ -19,6 +19,7 @@ from costmodel.io.importers import (bin_max, gridmap_from_bag, gridmap_from_json
 from costmodel.io.importers.gridmap import message_to_dict
 from costmodel.io.importers.pointcloud import lzf_decompress
 from costmodel.core.terrain_map import TerrainMap
+from tests.testkit.timing import loaded_limit
 
 
 # --- grid_map ----------------------------------------------------------------------------------
@@ -241,7 +242,7 @@ def test_real_pcd_binned_to_max_elevation():
     start = time.perf_counter()
     terrain = pointcloud_to_map(points, 0.05)
     seconds = time.perf_counter() - start
-    assert seconds < 1.0, f"binning 56,423 points took {seconds:.3f} s"
+    assert seconds < loaded_limit(1.0), f"binning 56,423 points took {seconds:.3f} s"
     # independent per-point reference
     reference: dict[tuple[int, int], float] = {}
     for x, y, z in points:

@@ -35,6 +35,7 @@ from costmodel.experiments.tasks import RESULT_FILE, make_spec, model_dir, task_
 from costmodel.learn.ray_support import connect, parallel_trainings  # noqa: E402 - after the Ray import skip
 from tests.testkit.synthetic import synthetic_run  # noqa: E402 - after the Ray import skip
 from tests.testkit.waiting import wait_until  # noqa: E402 - after the Ray import skip
+from tests.testkit.timing import loaded_limit  # noqa: E402 - after the Ray import skip
 
 REPO = Path(__file__).resolve().parents[2]
 TERREX = Path(sys.executable).with_name("terrex")
@@ -288,7 +289,7 @@ def test_bad_and_unreachable_addresses_are_one_line_errors_in_bounded_time(tmp_p
                                                      "--data-dir", str(tmp_path / "d")]}
     # bounded: not the minutes ray.init retries an address for; 60 s on an idle machine, scaled
     # by the load per core where other processes keep the cores busy (each child starts Python)
-    bound_s = 60 * max(1.0, os.getloadavg()[0] / (os.cpu_count() or 1))
+    bound_s = loaded_limit(60)
     started = time.monotonic()
     children = {message: terrex(args, cwd=tmp_path) for message, args in cases.items()}  # at once: each is seconds
     for message, child in children.items():

@@ -18,6 +18,7 @@ from costmodel.sim import AREA_NAMES, generate_terrain, get_body, simulate_run, 
 from costmodel.sim.physics import terrain_response
 from costmodel.sim.terrain import SimTerrain
 from tests.testkit.simulated import uniform_terrain
+from tests.testkit.timing import loaded_limit
 
 
 def arrays_of(run) -> dict[str, np.ndarray]:
@@ -117,7 +118,7 @@ def test_one_run_takes_well_under_a_second():
     for robot in ("scarab2", "spot"):
         start = time.perf_counter()
         simulate_runs(robot, 1, 1)        # terrain generation included
-        assert time.perf_counter() - start < 1.0
+        assert time.perf_counter() - start < loaded_limit(1.0)
 
 
 # --- sensors ----------------------------------------------------------------------------------

@@ -21,6 +21,7 @@ import pytest
 
 from tests.testkit.browser import DESKTOP, PHONE, Browser, browser_paths
 from tests.testkit.service import Server, map_json, npy, upload_model
+from tests.testkit.timing import load_per_core
 
 FIGURES = os.environ.get("TERREX_WORKBENCH_FIGURES")
 PAGE_WEIGHT_LIMIT = 300 * 1024  # bytes, gzip-compressed, libraries included
@@ -474,7 +475,7 @@ def test_an_already_computed_1024_costmap_is_drawn_within_a_second(page, live):
     # The limit holds on an idle machine; where other processes keep the cores busy (a shared
     # CI machine, the suite's load test), the page gets its share of them: the limit scales by
     # the load per core over the last minute, never below 1 s.
-    load = max(1.0, os.getloadavg()[0] / (os.cpu_count() or 1))
+    load = load_per_core()
     print(f"\n1024² costmap (with its elevation) drawn {milliseconds:.0f} ms after its request (load per core {load:.1f})")
     assert page.js("return [document.getElementById('costmap-canvas').width, document.getElementById('costmap-canvas').height]") == [1024, 1024]
     assert milliseconds < DRAW_LIMIT_MS * load
