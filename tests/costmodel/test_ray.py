@@ -313,7 +313,7 @@ def test_a_cluster_whose_python_has_no_terrex_is_refused(ray_address, tmp_path):
     env = {"RAY_JOB_CONFIG_JSON_ENV_VAR": json.dumps({"runtime_env": {"py_executable": str(bare / "bin" / "python")}})}
     child = terrex(["experiment", "table2", "--quick", "--ray", ray_address, "--cache", str(tmp_path / "c"),
                     "--out", str(tmp_path / "o")], cwd=tmp_path, env=env)
-    _, err = child.communicate(timeout=120)
+    _, err = child.communicate(timeout=loaded_limit(120))  # a hang guard
     assert child.returncode == 1 and f"the Ray cluster at {ray_address} cannot import terrex" in err, err
     assert "No module named 'costmodel'" in err and "install terrex" in err
     assert not (tmp_path / "c").exists()                                          # refused before any work

@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from tests.testkit.timing import loaded_limit
 from tests.testkit.waiting import wait_until
 
 CHROMIUM_FLAGS = ("--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
@@ -62,8 +63,9 @@ class Browser:
         return self.driver.execute_script(script, *args)
 
     def wait(self, condition, timeout_s: float = 30.0, what: str = "condition"):
-        """Poll ``condition()`` until it is truthy; returns its value."""
-        return wait_until(condition, timeout_s, what)
+        """Poll ``condition()`` until it is truthy; returns its value. ``timeout_s`` is the idle
+        machine's hang guard, scaled by the load per core (tests.testkit.timing)."""
+        return wait_until(condition, loaded_limit(timeout_s), what)
 
     def screenshot(self) -> np.ndarray:
         """The viewport as an RGB array [height, width, 3]."""
