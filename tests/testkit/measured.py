@@ -7,8 +7,8 @@ sets for any probe at that moment.
 
 The targets of issue 26 (2 s, live p99 50 ms) are figures of an idle machine; the suite runs on
 loaded 2-core machines, where a parse gets a fraction of a core and any probe waits for the
-scheduler. So :func:`assert_in_time` scales the seconds by the load average per core (at least
-1) and allows the liveness target on top of 3 × the control probe's p99 in the same window:
+scheduler. So :func:`assert_in_time` scales the seconds by the load average per core
+(``tests.testkit.timing.loaded_limit``) and allows the liveness target on top of 3 × the control probe's p99 in the same window:
 bounds that still catch what issue 26 found (answers after 54–180 s, liveness stalled 5–25 s),
 while the figures themselves are printed and reported (docs/performance.md).
 
@@ -33,6 +33,7 @@ import numpy as np
 
 from bench.mixed_load import control_server
 from tests.testkit.service import Server, free_port
+from tests.testkit.timing import loaded_limit
 
 # every hostile request of issue 26: answered within this, the server's memory kept within this
 MAX_SECONDS = 2.0
@@ -255,8 +256,7 @@ def assert_refused(measured: Measured, status: int | tuple[int, ...], *words: st
 def assert_in_time(measured: Measured, max_seconds: float = MAX_SECONDS) -> None:
     """Answered within ``max_seconds`` × the load per core, with a liveness p99 within the target
     plus 3 × the control probe's (module docstring: bounds for a loaded machine)."""
-    load_per_core = max(1.0, os.getloadavg()[0] / (os.cpu_count() or 1))
-    assert measured.seconds < max_seconds * load_per_core, measured.line()
+    assert measured.seconds < loaded_limit(max_seconds), measured.line()
     assert measured.live_p99_ms < MAX_LIVE_P99_MS + 3 * measured.control_p99_ms, measured.line()
 
 
