@@ -34,9 +34,9 @@ def compressors():
     import lz4.frame
 
     try:
-        from compression import zstd  # type: ignore[import-not-found]
+        from compression import zstd  # type: ignore[import-not-found]  # Python 3.14 only
     except ImportError:
-        from backports import zstd  # type: ignore[no-redef]
+        from backports import zstd  # type: ignore[no-redef]  # the backport, same name
     return {"bz2": bz2.compress, "lz4": lz4.frame.compress, "zstd": zstd.compress}
 
 
