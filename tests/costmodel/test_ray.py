@@ -35,6 +35,7 @@ from costmodel.experiments.tasks import RESULT_FILE, make_spec, model_dir, task_
 from costmodel.learn.ray_support import connect, parallel_trainings  # noqa: E402 - after the Ray import skip
 from tests.testkit.synthetic import synthetic_run  # noqa: E402 - after the Ray import skip
 from tests.testkit.waiting import wait_until  # noqa: E402 - after the Ray import skip
+from tests.testkit.timing import loaded_limit  # noqa: E402 - after the Ray import skip
 
 REPO = Path(__file__).resolve().parents[2]
 TERREX = Path(sys.executable).with_name("terrex")
@@ -288,7 +289,7 @@ def test_bad_and_unreachable_addresses_are_one_line_errors_in_bounded_time(tmp_p
                                                      "--data-dir", str(tmp_path / "d")]}
     # bounded: not the minutes ray.init retries an address for; 60 s on an idle machine, scaled
     # by the load per core where other processes keep the cores busy (each child starts Python)
-    bound_s = 60 * max(1.0, os.getloadavg()[0] / (os.cpu_count() or 1))
+    bound_s = loaded_limit(60)
     started = time.monotonic()
     children = {message: terrex(args, cwd=tmp_path) for message, args in cases.items()}  # at once: each is seconds
     for message, child in children.items():
@@ -312,7 +313,7 @@ def test_a_cluster_whose_python_has_no_terrex_is_refused(ray_address, tmp_path):
     env = {"RAY_JOB_CONFIG_JSON_ENV_VAR": json.dumps({"runtime_env": {"py_executable": str(bare / "bin" / "python")}})}
     child = terrex(["experiment", "table2", "--quick", "--ray", ray_address, "--cache", str(tmp_path / "c"),
                     "--out", str(tmp_path / "o")], cwd=tmp_path, env=env)
-    _, err = child.communicate(timeout=120)
+    _, err = child.communicate(timeout=loaded_limit(120))  # a hang guard
     assert child.returncode == 1 and f"the Ray cluster at {ray_address} cannot import terrex" in err, err
     assert "No module named 'costmodel'" in err and "install terrex" in err
     assert not (tmp_path / "c").exists()                                          # refused before any work
