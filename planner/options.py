@@ -24,8 +24,8 @@ from planner.objectives import OBJECTIVES
 class OptionSpec:
     """How an option is given: its ``name``, Python ``kind`` (``str``, ``int``, ``float``,
     ``bool``), ``default``, ``choices`` (None: any), lower bound ``minimum`` (exclusive with
-    ``above``; None: none), ``help`` text (for people: CLI help, API description) and
-    ``metavar`` (how the CLI shows its value)."""
+    ``above``; None: none), upper bound ``maximum`` (inclusive; None: none), ``help`` text (for
+    people: CLI help, API description) and ``metavar`` (how the CLI shows its value)."""
 
     name: str
     kind: type
@@ -35,6 +35,7 @@ class OptionSpec:
     minimum: float | None = None
     above: bool = False
     metavar: str | None = None
+    maximum: float | None = None
 
     @property
     def optional(self) -> bool:
@@ -43,10 +44,10 @@ class OptionSpec:
 
 
 def option(default: Any, help: str, *, kind: type, choices: tuple | None = None, minimum: float | None = None,
-           above: bool = False, metavar: str | None = None) -> Any:
+           above: bool = False, metavar: str | None = None, maximum: float | None = None) -> Any:
     """A :class:`PlanOptions` field with its :class:`OptionSpec` (see there)."""
     return field(default=default, metadata={"spec": dict(kind=kind, help=help, choices=choices, minimum=minimum,
-                                                         above=above, metavar=metavar)})
+                                                         above=above, metavar=metavar, maximum=maximum)})
 
 
 @dataclass(frozen=True)
@@ -70,6 +71,12 @@ class PlanOptions:
     seed: int | None = option(None, "random seed of OMPL planners", kind=int, minimum=0)
     risk: float = option(0.0, "κ: plan on mean + κ·σ (needs the costmap's σ: an ensemble model)", kind=float,
                          minimum=0, metavar="KAPPA")
+    p_max: float | None = option(None, "chance constraint: block every cell (heading bin) whose P(stuck) exceeds P "
+                                       "(needs the costmap's p_stuck layer)", kind=float, minimum=0, maximum=1,
+                                 metavar="P")
+    failure_cost: float = option(0.0, "λ: every cell costs cost + λ·P/(1 − P), the expected cost of failing there "
+                                      "(needs the costmap's p_stuck layer; default 0: none)", kind=float, minimum=0,
+                                 metavar="LAMBDA")
 
     def __post_init__(self) -> None:
         if self.connectivity not in (4, 8):
@@ -91,6 +98,11 @@ class PlanOptions:
                 raise PlanningError(f"seed must be a non-negative integer, got {seed}")
             object.__setattr__(self, "seed", seed)
         object.__setattr__(self, "corner_cutting", bool(self.corner_cutting))
+
+    @property
+    def needs_p_stuck(self) -> bool:
+        """Whether a plan with these options reads the costmap's ``p_stuck`` layer to act on it."""
+        return self.p_max is not None or bool(self.failure_cost)
 
 
 def option_specs() -> tuple[OptionSpec, ...]:

@@ -17,8 +17,7 @@ from planner.path import PlannedPath
 
 
 def plan(costmap: np.ndarray, start: tuple[int, int], goal: tuple[int, int], *, sigma: np.ndarray | None = None,
-         p_stuck: np.ndarray | None = None, p_max: float | None = None, failure_cost: float | None = None,
-         options: PlanOptions | None = None, **fields: Any) -> PlannedPath:
+         p_stuck: np.ndarray | None = None, options: PlanOptions | None = None, **fields: Any) -> PlannedPath:
     """Minimal-cost path on ``costmap`` [H, W] (or oriented [K, H, W]) from ``start`` to ``goal``
     (row, col cells), planned with ``options`` (:class:`~planner.options.PlanOptions`; default
     its defaults), any of its fields given as keywords replacing the options' ones.
@@ -32,8 +31,9 @@ def plan(costmap: np.ndarray, start: tuple[int, int], goal: tuple[int, int], *, 
     planners refuse oriented costmaps.
     ``risk`` = κ >= 0: plan on ``costmap + κ·sigma`` (``sigma`` of the costmap's shape; an
     entry whose mean or σ is NaN is unknown, under the unknown-cell rule below). ``p_stuck``
-    (the costmap's shape, P(stuck) in [0, 1]) bounds each entry's P by ``p_max`` and/or adds
-    ``failure_cost·P/(1 − P)`` (:mod:`planner.failure`); the path then states ``p_through``.
+    (the costmap's shape, P(stuck) in [0, 1]) bounds each entry's P by the option ``p_max``
+    and/or adds ``failure_cost·P/(1 − P)`` (:mod:`planner.failure`); the path then states
+    ``p_through``.
     ``connectivity`` 4 or 8; with ``corner_cutting=False`` a diagonal step needs both axial
     cells it passes to be passable. NaN cells cost ``unknown_cost``, or are blocked when it is
     None; cells ``>= lethal`` and ``+inf`` cells are blocked; other costs must be > 0.
@@ -52,7 +52,7 @@ def plan(costmap: np.ndarray, start: tuple[int, int], goal: tuple[int, int], *, 
     objective = options.objective if options.objective is not None else planner_method.default_objective
     spec = get_objective(objective)
     grid = prepare(costmap, unknown_cost=options.unknown_cost, lethal=options.lethal, sigma=sigma, risk=options.risk,
-                   p_stuck=p_stuck, p_max=p_max, failure_cost=failure_cost)
+                   p_stuck=p_stuck, p_max=options.p_max, failure_cost=options.failure_cost)
     if grid.headings is not None and not planner_method.oriented:
         raise PlanningError(f"{options.method} takes an unoriented [H, W] costmap; this one is oriented "
                             f"{np.shape(costmap)} (its state has no heading): plan it with "

@@ -87,7 +87,14 @@ def plan_world(costmap: np.ndarray, geometry: GridGeometry, start_xy: tuple[floa
     shape = array.shape[-2:]
     start = geometry.cell_on_map(shape, *_pair(start_xy, "start"), name="start")
     goal = geometry.cell_on_map(shape, *_pair(goal_xy, "goal"), name="goal")
-    path = plan(array, start, goal, **plan_options)
+    return world_path(plan(array, start, goal, **plan_options), array, geometry)
+
+
+def world_path(path: PlannedPath, costmap: np.ndarray, geometry: GridGeometry) -> WorldPath:
+    """``path``, planned on ``costmap`` ([H, W] or oriented [K, H, W]) laid out by ``geometry``,
+    as a :class:`WorldPath` (poses, headings, the costmap's values under them)."""
+    array = as_array(costmap)
+    shape = array.shape[-2:]
     xy = geometry.cell_points_to_world(path.points)
     if array.ndim == 3:  # grid paths only: OMPL refuses oriented costmaps
         costs = visited_costs(array, path.cells) if path.found else np.empty(0)

@@ -4,6 +4,9 @@ world, or a map scored by a model), as JSON, a nav_msgs/Path, a ROS 2 bag and/or
 from __future__ import annotations
 
 import argparse
+from typing import NamedTuple
+
+import numpy as np
 
 from app.cli.common import print_json
 from costmodel.core.errors import TerrexError
@@ -17,13 +20,17 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     """Add the ``plan`` command."""
     parser = subparsers.add_parser(
         "plan", help="plan a minimal-cost path on a costmap",
-        description="Plan from START to GOAL (row,col cells; row 0 is the bottom row) on a costmap: a .npy saved "
+        description="Plan from START (one or several: --start given again) to GOAL (row,col cells; row 0 is the "
+                    "bottom row) on a costmap: a .npy saved "
                     "with numpy.save ([H, W], or [K, H, W] for K heading bins), a grid_map JSON written by terrex "
                     "costmap --format grid_map (its cost layer), or a map scored by a model (--map with --model, "
                     "e.g. builtin:geometric --robot spot). The last two carry the map's grid, so START and GOAL "
                     "may be given in metres with --world and the path written as nav_msgs/Path or a ROS 2 bag. "
                     "NaN cells are unknown (blocked unless --unknown-cost). Exit status 0 when a path is found, 1 "
-                    "on bad input or when there is no path. Semantics: docs/planner.md.")
+                    "on bad input or when there is no path (for any start). With several starts the goal's "
+                    "cost-to-go field is computed once and each start walks down it (grid methods); one path "
+                    "per start is printed. --p-max / --failure-cost act on the costmap's p_stuck layer (--p-stuck "
+                    "for a .npy, the grid_map's p_stuck layer, or the model's). Semantics: docs/planner.md.")
     source = parser.add_mutually_exclusive_group(required=True)
     source.add_argument("--costmap", metavar="COST",
                         help="costmap: .npy ([H, W] or oriented [K, H, W]) or grid_map .json")
@@ -32,7 +39,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--model", metavar="MODEL_DIR", help="with --map: a model folder or builtin:geometric")
     parser.add_argument("--robot", help="with --map: the robot (needed by builtin:geometric)")
     parser.add_argument("--sigma", metavar="SIGMA.npy", help="σ of a .npy --costmap, same shape (for --risk)")
-    parser.add_argument("--start", required=True, metavar="R,C", type=pair_arg, help="start cell (X,Y with --world)")
+    parser.add_argument("--p-stuck", metavar="P.npy", dest="p_stuck",
+                        help="P(stuck) of a .npy --costmap, same shape, in [0, 1] (for --p-max, --failure-cost; "
+                             "the plan then states p_through)")
+    parser.add_argument("--start", required=True, metavar="R,C", type=pair_arg, action="append",
+                        help="start cell (X,Y with --world); give it again for several starts to one goal")
     parser.add_argument("--goal", required=True, metavar="R,C", type=pair_arg, help="goal cell (X,Y with --world)")
     parser.add_argument("--world", action="store_true",
                         help="START and GOAL are x,y in metres in the costmap's frame (a grid_map costmap or --map)")
@@ -122,23 +133,43 @@ def _gridmap_costmap(path: str, layer: str):
         raise TerrexError(f"{path}: {exc}") from None
     costs = terrain.layer(layer)
     others = {name: values for name, values in terrain.layers.items() if name not in (layer, f"{layer}_sigma")}
+    # p_stuck stays among them: it is the layer --p-max and --failure-cost act on
     return costs, replace(terrain, layers=others)
 
 
-def costs_to_plan(args: argparse.Namespace):
-    """``(costmap, sigma, grid, what)``: from --costmap (and --sigma), or --map scored by --model
-    (at the model's resolution: ``costmodel.model.costmaps.planning_costmap``); ``grid`` the map
-    whose cells the costmap covers (None for a bare .npy)."""
+class PlanInput(NamedTuple):
+    """What ``terrex plan`` plans on: the costmap, its σ and ``p_stuck`` layers (None: absent),
+    the map whose cells it covers (None for a bare .npy), and what names it in the JSON."""
+
+    costmap: np.ndarray
+    sigma: np.ndarray | None
+    p_stuck: np.ndarray | None
+    grid: object
+    what: dict
+
+
+def costs_to_plan(args: argparse.Namespace) -> PlanInput:
+    """The :class:`PlanInput` from --costmap (and --sigma, --p-stuck; a grid_map's ``p_stuck``
+    layer), or --map scored by --model (at the model's resolution:
+    ``costmodel.model.costmaps.planning_costmap``; its ``p_stuck`` layer when it has one)."""
     if args.costmap is not None:
         if args.model is not None or args.robot is not None:
             raise TerrexError("--model and --robot go with --map, not --costmap")
         costmap, grid = load_costmap(args.costmap, args.layer)
         sigma = load_costmap(args.sigma)[0] if args.sigma is not None else None
-        return costmap, sigma, grid, {"costmap": args.costmap}
+        p_stuck = None
+        if args.p_stuck is not None:
+            if grid is not None:
+                raise TerrexError("--p-stuck goes with a .npy --costmap; a grid_map JSON carries its p_stuck layer")
+            p_stuck = load_costmap(args.p_stuck)[0]
+        elif grid is not None and "p_stuck" in grid.layers:
+            p_stuck = grid.layers["p_stuck"]
+        return PlanInput(costmap, sigma, p_stuck, grid, {"costmap": args.costmap})
     if args.model is None:
         raise TerrexError("--map needs --model (a model folder, or builtin:geometric with --robot)")
-    if args.sigma is not None:
-        raise TerrexError("--sigma goes with --costmap; with --map the model gives σ when it has one")
+    if args.sigma is not None or args.p_stuck is not None:
+        raise TerrexError(f"{'--sigma' if args.sigma is not None else '--p-stuck'} goes with --costmap; with --map "
+                          "the model gives the layers it has")
     from costmodel.io.importers import read_map_source
     from costmodel.model.costmaps import planning_costmap, resolve_model
 
@@ -147,7 +178,33 @@ def costs_to_plan(args: argparse.Namespace):
     costs = planning_costmap(model, terrain)
     if args.risk and costs.sigma is None:
         raise TerrexError(f"--risk {args.risk:g} needs σ, and model {model.name} gives none")
-    return costs.mean, costs.sigma, costs.terrain, {"map": args.map, "model": model.name, "robot": model.robot}
+    return PlanInput(costs.mean, costs.sigma, costs.layers.get("p_stuck"), costs.terrain,
+                     {"map": args.map, "model": model.name, "robot": model.robot})
+
+
+def check_failure_options(options: PlanOptions, source: PlanInput, args: argparse.Namespace) -> None:
+    """--p-max / --failure-cost without a ``p_stuck`` layer: one error line saying where it comes from."""
+    if options.needs_p_stuck and source.p_stuck is None:
+        flag = "--p-max" if options.p_max is not None else "--failure-cost"
+        where = (f"model {source.what['model']} gives no p_stuck layer" if args.costmap is None else
+                 f"{args.costmap} has no p_stuck layer" if source.grid is not None else
+                 "give the P(stuck) array with --p-stuck P.npy")
+        raise TerrexError(f"{flag} acts on the costmap's p_stuck layer (P(not traversable)): {where}")
+
+
+def plan_paths(source: PlanInput, starts: list[tuple[int, int]], goal: tuple[int, int], options: PlanOptions) -> list:
+    """One path per start: :func:`planner.plan`, or for several starts with a grid method the
+    goal's cost-to-go field computed once (:func:`planner.plan_to_goal`)."""
+    import planner
+
+    if len(starts) > 1 and not planner.get_method(options.method).continuous:
+        return planner.plan_to_goal(
+            source.costmap, starts, goal, objective=options.objective, connectivity=options.connectivity,
+            corner_cutting=options.corner_cutting, unknown_cost=options.unknown_cost, lethal=options.lethal,
+            sigma=source.sigma, risk=options.risk, p_stuck=source.p_stuck, p_max=options.p_max,
+            failure_cost=options.failure_cost, time_limit=options.time_limit)
+    return [planner.plan(source.costmap, start, goal, sigma=source.sigma, p_stuck=source.p_stuck, options=options)
+            for start in starts]
 
 
 def plan_command(args: argparse.Namespace) -> int:
@@ -157,40 +214,47 @@ def plan_command(args: argparse.Namespace) -> int:
     from costmodel import render
     from planner.world import path_yaw
 
-    costmap, sigma, grid, what = costs_to_plan(args)
+    source = costs_to_plan(args)
+    costmap, grid = source.costmap, source.grid
     if (args.world or args.format) and grid is None:
         raise TerrexError(f"{args.costmap}: {'--world' if args.world else '--format'} needs a costmap that carries "
                           f"its grid (terrex costmap --format grid_map, or --map with --model), not a bare .npy")
     if args.format and not args.out:
         raise TerrexError(f"--format {args.format} needs --out")
+    if args.format and len(args.start) > 1:
+        raise TerrexError(f"--format {args.format} writes one path: give one --start")
+    options = plan_options(args)
+    check_failure_options(options, source, args)
     geometry = None if grid is None else grid.geometry
     cells = costmap.shape[-2:]
     try:
         if args.world:
-            start = geometry.cell_on_map(cells, *args.start, name="start")
+            starts = [geometry.cell_on_map(cells, *start, name="start") for start in args.start]
             goal = geometry.cell_on_map(cells, *args.goal, name="goal")
         else:
-            start, goal = as_cell(args.start, "start"), as_cell(args.goal, "goal")
-        path = planner.plan(costmap, start, goal, sigma=sigma, options=plan_options(args))
+            starts, goal = [as_cell(start, "start") for start in args.start], as_cell(args.goal, "goal")
+        paths = plan_paths(source, starts, goal, options)
     except planner.PlanningError as exc:
         raise TerrexError(str(exc)) from None
     if args.png:
-        render.paths_figure(costmap, [path], args.png)
+        render.paths_figure(costmap, paths, args.png)
+    path = paths[0]
     if args.format and path.found:
         xy = geometry.cell_points_to_world(path.points)
         write_path(args.out, args.format, xy, path_yaw(xy), grid, render.cheapest_heading(costmap))
-    if args.json:
-        print_json({**what, "start": list(start), "goal": list(goal), "risk": args.risk,
-                    "headings": int(costmap.shape[0]) if costmap.ndim == 3 else None,
-                    **path.to_dict(), **({"png": args.png} if args.png else {}),
-                    **({"format": args.format, "out": args.out} if args.format and path.found else {})})
-    elif path.found:
-        print(f"path of {len(path.cells)} cells, {path.objective} cost {path.cost:.6g}, "
-              f"{path.expanded} expanded, {path.seconds:.3f} s ({path.method})")
-    if not path.found:
-        print(f"terrex: {path.message}", file=sys.stderr)
-        return 1
-    return 0
+    for start, path in zip(starts, paths):
+        if args.json:
+            print_json({**source.what, "start": list(start), "goal": list(goal), "risk": args.risk,
+                        "headings": int(costmap.shape[0]) if costmap.ndim == 3 else None,
+                        **path.to_dict(), **({"png": args.png} if args.png else {}),
+                        **({"format": args.format, "out": args.out} if args.format and path.found else {})})
+        elif path.found:
+            through = "" if path.p_through is None else f", p_through {path.p_through:.4g}"
+            print(f"path of {len(path.cells)} cells, {path.objective} cost {path.cost:.6g}{through}, "
+                  f"{path.expanded} expanded, {path.seconds:.3f} s ({path.method})")
+        if not path.found:
+            print(f"terrex: {path.message}", file=sys.stderr)
+    return 0 if all(path.found for path in paths) else 1
 
 
 def write_path(out: str, fmt: str, xy, yaw, grid, costmap) -> None:

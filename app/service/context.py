@@ -4,6 +4,7 @@ token gate and the work pools."""
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 from fastapi import Request
 
@@ -14,6 +15,9 @@ from app.service.scoring import Scorer
 from app.service.settings import Settings
 from app.service.work import WorkPool
 from app.store import Store
+
+if TYPE_CHECKING:
+    from planner.fields import FieldCache
 
 
 @dataclass
@@ -27,6 +31,7 @@ class Context:
     work: WorkPool        # costmaps, grid plans, PNG renders, map and file imports
     ompl: WorkPool        # OMPL plans, in processes (each runs for its whole time limit)
     runner: JobRunner | None = None
+    fields: FieldCache | None = None  # grid plans' cost-to-go fields by goal (None: each plan searches)
     sse_streams: int = 0  # open /v1/jobs/{id}/events streams (changed on the event loop only)
 
 

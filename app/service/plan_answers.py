@@ -12,6 +12,7 @@ from __future__ import annotations
 import json
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -20,6 +21,17 @@ from app.store import CostmapRecord
 from costmodel.io.npyfile import read_stored_npy
 from planner.geometry import GridGeometry
 from planner.options import PlanOptions, option_specs
+
+if TYPE_CHECKING:
+    from planner.fields import FieldCache   # the search code: imported where a plan runs
+
+
+def field_cache(max_bytes: int) -> FieldCache | None:
+    """The service's cost-to-go fields, at most ``max_bytes`` (``TERREX_FIELD_CACHE_BYTES``;
+    0: None, every grid plan searches)."""
+    from planner.fields import FieldCache
+
+    return FieldCache(max_bytes) if max_bytes > 0 else None
 
 
 @dataclass(frozen=True)
@@ -45,7 +57,8 @@ def query_of(body: PlanIn) -> PlanQuery:
 class Target:
     """One costmap to plan on: its ``costmap`` record and the ``grid`` it lies on, where its
     values are (``[H, W]``, or with ``oriented`` the ``[K, H, W]`` heading bins), where its σ is
-    when the plan has a risk, and the robot the answer names (None: the costmap's)."""
+    when the plan has a risk, the robot the answer names (None: the costmap's), and where its
+    ``p_stuck`` layer is when it has one (the answer then states ``p_through``)."""
 
     costmap: CostmapRecord
     grid: GridGeometry
@@ -53,6 +66,7 @@ class Target:
     sigma_path: str | None
     robot: str | None
     oriented: bool = False
+    p_stuck_path: str | None = None
 
     @property
     def shape(self) -> tuple[int, ...]:
@@ -67,15 +81,16 @@ class Loaded:
     target: Target
     costs: np.ndarray
     sigma: np.ndarray | None
+    p_stuck: np.ndarray | None = None
 
 
-def plan_on(target: Target, costs: np.ndarray, sigma: np.ndarray | None, query: PlanQuery):
-    """One plan on one costmap: (the answer's dict, the ``planner.WorldPath``)."""
-    from planner import plan_world
-
-    world = plan_world(costs, target.grid, query.start, query.goal, sigma=sigma, options=query.options)
+def plan_on(item: Loaded, query: PlanQuery, fields: FieldCache | None = None):
+    """One plan on one costmap: (the answer's dict, the ``planner.WorldPath``); through the
+    goal's cost-to-go field in ``fields`` for a grid method (:func:`planned`)."""
+    world = planned(item, query, fields)
     path = world.path
     found = bool(world.found)
+    target, costs = item.target, item.costs
     record = target.costmap
     return {"robot": target.robot or record.robot, "model": record.model, "costmap_id": record.id,
             "map_id": record.map_id, "headings": int(costs.shape[0]) if costs.ndim == 3 else 1,
@@ -83,19 +98,51 @@ def plan_on(target: Target, costs: np.ndarray, sigma: np.ndarray | None, query: 
             "path": world.to_dict(), "cost": float(world.cost) if found and math.isfinite(world.cost) else None,
             "costs": [c if math.isfinite(c) else None for c in world.costs.tolist()],
             "cells": np.asarray(path.cells).tolist(),
+            "p_through": path.p_through if found else None, "p_unknown": path.p_unknown,
             "stats": {"expanded": int(path.expanded), "seconds": float(path.seconds), "method": path.method,
-                      "objective": path.objective, "poses": len(world.xy), "length_m": world.length_m}}, world
+                      "objective": path.objective, "poses": len(world.xy), "length_m": world.length_m,
+                      "cached_field": path.cost_to_go == "cached"}}, world
 
 
-def answer(query: PlanQuery, loaded: list[Loaded], fmt: str | None = None) -> bytes:
+def planned(item: Loaded, query: PlanQuery, fields: FieldCache | None):
+    """The ``planner.WorldPath`` of ``query`` on ``item``: ``planner.plan_world``; with a field
+    cache and a grid method, from the second plan to a goal on, walked down the goal's
+    cost-to-go field kept in ``fields`` (the exact grid optimum, as A* finds it)."""
+    from planner import get_method, plan_to_goal, plan_world
+    from planner.fields import goal_key
+    from planner.world import world_path
+
+    options = query.options
+    target = item.target
+    if fields is not None and not get_method(options.method).continuous:
+        shape = item.costs.shape[-2:]
+        start = target.grid.cell_on_map(shape, *query.start, name="start")
+        goal = target.grid.cell_on_map(shape, *query.goal, name="goal")
+        objective = options.objective or "cell_sum"
+        # a costmap id stands for its values: its map and model version; its files never change
+        costmap_key = (target.costmap.id, target.oriented, item.sigma is not None, item.p_stuck is not None)
+        grid_options = dict(connectivity=options.connectivity, corner_cutting=options.corner_cutting,
+                            unknown_cost=options.unknown_cost, lethal=options.lethal, risk=options.risk,
+                            p_max=options.p_max, failure_cost=options.failure_cost)
+        if fields.wanted(goal_key(costmap_key, item.costs.shape, goal, objective, **grid_options)):
+            path, = plan_to_goal(item.costs, [start], goal, objective=objective, sigma=item.sigma,
+                                 p_stuck=item.p_stuck, time_limit=options.time_limit, cache=fields,
+                                 costmap_key=costmap_key, **grid_options)
+            return world_path(path, item.costs, target.grid)
+    return plan_world(item.costs, target.grid, query.start, query.goal, sigma=item.sigma, p_stuck=item.p_stuck,
+                      options=options)
+
+
+def answer(query: PlanQuery, loaded: list[Loaded], fmt: str | None = None, fields: FieldCache | None = None) -> bytes:
     """The JSON answer: one plan (PlanOut), or one per robot (MultiPlanOut) for ``several``;
     with ``fmt`` (``costmodel.io.ros_outputs.PATH_FORMATS``) the one plan's path as a ``nav_msgs/Path`` (ROS 2 or
-    ROS 1 field names; headings from the path's direction; no poses when no path was found)."""
+    ROS 1 field names; headings from the path's direction; no poses when no path was found).
+    ``fields``: the service's cost-to-go fields (grid methods; None: search each plan)."""
     from costmodel.io import ros_outputs
 
     plans = []
     for item in loaded:
-        plan, world = plan_on(item.target, item.costs, item.sigma, query)
+        plan, world = plan_on(item, query, fields)
         plans.append(plan)
     if fmt is not None:
         message = ros_outputs.path_message(world.xy, world.yaw, item.target.grid.frame,
@@ -109,7 +156,9 @@ def answer(query: PlanQuery, loaded: list[Loaded], fmt: str | None = None) -> by
 def answer_from_files(query: PlanQuery, targets: list[Target], fmt: str | None = None) -> bytes:
     """:func:`answer` with each costmap read from its store files (in an OMPL worker process;
     a costmap deleted meanwhile raises FileNotFoundError)."""
-    loaded = [Loaded(target, read_stored_npy(target.path, target.shape),
-                     None if target.sigma_path is None else read_stored_npy(target.sigma_path, target.shape))
-              for target in targets]
+    def layer(path: str | None, shape: tuple[int, ...]) -> np.ndarray | None:
+        return None if path is None else read_stored_npy(path, shape)
+
+    loaded = [Loaded(target, read_stored_npy(target.path, target.shape), layer(target.sigma_path, target.shape),
+                     layer(target.p_stuck_path, target.shape)) for target in targets]
     return answer(query, loaded, fmt)

@@ -60,6 +60,7 @@ class Settings:
     model_cache_size: int = 8
     costmap_cache_bytes: int = 512 * MIB
     png_cache_bytes: int = 64 * MIB
+    field_cache_bytes: int = 256 * MIB  # grid plans' cost-to-go fields by goal (0: none, each plan searches)
 
     @classmethod
     def from_env(cls, **overrides) -> "Settings":
@@ -120,4 +121,5 @@ ENV: dict[str, tuple[str, type, float]] = {
     "body_timeout_s": ("TERREX_BODY_TIMEOUT_S", float, 0.1),
     "body_min_bytes": ("TERREX_BODY_MIN_BYTES", int, 1),
     "png_cache_bytes": ("TERREX_PNG_CACHE_BYTES", int, 0),
+    "field_cache_bytes": ("TERREX_FIELD_CACHE_BYTES", int, 0),
 }

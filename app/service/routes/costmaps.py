@@ -25,6 +25,7 @@ Format = enum.Enum("Format", {name: name for name in workflow.FORMATS}, type=str
 class Layer(str, enum.Enum):
     mean = "mean"
     sigma = "sigma"
+    p_stuck = "p_stuck"
 
 
 def heading_of(text: str) -> str | int:
@@ -70,8 +71,9 @@ async def get_costmap(request: Request, costmap_id: str = CostmapId, format: For
                       inflate: float | None = Query(None, ge=0, le=100, allow_inf_nan=False,
                                                     description="nav2_costmap, mcap: metres around a lethal cell "
                                                                 "marked 253 (inscribed)"),
-                      layer: Layer = Query(Layer.mean, description="mean (the cost) or sigma (an ensemble's σ; "
-                                                                   "json, npy, png)"),
+                      layer: Layer = Query(Layer.mean, description="mean (the cost), sigma (an ensemble's σ; "
+                                                                   "json, npy, png) or p_stuck (P(not traversable), "
+                                                                   "npy, png)"),
                       heading: str = Query("min", pattern=r"^(min|all|[0-9]{1,4})$",
                                            description="min (least cost over the heading bins), a bin k, or all "
                                                        "([K, H, W], npy only)"),

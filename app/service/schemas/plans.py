@@ -29,6 +29,8 @@ def option_field(spec: OptionSpec) -> tuple[Any, Any]:
     bounds = dict(REQUEST_BOUNDS.get(spec.name, {}))
     if spec.minimum is not None:
         bounds["gt" if spec.above else "ge"] = spec.minimum
+    if spec.maximum is not None:
+        bounds["le"] = spec.maximum
     if spec.kind is float:
         bounds["allow_inf_nan"] = False
     kind: Any = Literal[spec.choices] if spec.choices else (Annotated[spec.kind, Field(**bounds)] if bounds
@@ -76,6 +78,9 @@ class PlanStats(BaseModel):
     objective: str
     poses: int
     length_m: float
+    cached_field: bool = Field(False, description="the path was walked down a cost-to-go field of this goal "
+                                                  "already in the service's cache (expanded: what this plan "
+                                                  "added to it)")
 
 
 class PlanOut(BaseModel):
@@ -91,6 +96,10 @@ class PlanOut(BaseModel):
     cost: float | None = Field(description="total cost under the objective (null when no path)")
     costs: list[float | None] = Field(description="costmap value at each pose")
     cells: list[list[int]] = Field(description="[row, col] of each pose's cell")
+    p_through: float | None = Field(None, description="with a costmap that has a p_stuck layer: the path's "
+                                                      "probability of getting through, the product of its steps' "
+                                                      "1 − P(stuck) (null: no such layer, or no path)")
+    p_unknown: int = Field(0, description="the path's cells whose P(stuck) is unknown (left out of p_through)")
     stats: PlanStats
 
 

@@ -12,7 +12,7 @@ const ACTIVE = new Set(["queued", "running"]);
 
 const state = {
   session: null,
-  features: { risk: false, heading: false, layer: false },
+  features: { risk: false, heading: false, layer: false, failure: false, pStuck: false },
   maps: [], costmaps: [], models: [], datasets: [], robots: [], jobs: [],
   cards: new Map(),       // name@version → model version (with card)
   elevations: new Map(),  // map id → {values, shade} | null
@@ -117,7 +117,8 @@ $("sign-out").addEventListener("click", async () => {
   await refreshSession();
 });
 
-/** Which optional API features this service has (OpenAPI): planner risk κ, oriented and σ costmaps. */
+/** Which optional API features this service has (OpenAPI): planner risk κ, oriented and σ costmaps,
+ * failure-aware plans (p_max, failure_cost on a costmap's p_stuck layer). */
 async function detectFeatures() {
   try {
     const response = await fetch("/openapi.json", { credentials: "same-origin" });
@@ -125,7 +126,8 @@ async function detectFeatures() {
     const doc = await response.json();
     const plan = doc.components?.schemas?.PlanIn?.properties ?? {};
     const params = (doc.paths?.["/v1/costmaps/{costmap_id}"]?.get?.parameters ?? []).map((p) => p.name);
-    state.features = { risk: "risk" in plan, heading: params.includes("heading"), layer: params.includes("layer") };
+    state.features = { risk: "risk" in plan, heading: params.includes("heading"), layer: params.includes("layer"),
+      failure: "p_max" in plan };
   } catch {
     // no document: the controls every service has
   }
@@ -337,9 +339,21 @@ async function configureControls(costmap) {
     fillSelect($("view-heading"), [["min", "cheapest heading"],
       ...Array.from({ length: headings }, (_, k) => [String(k), `${Math.round((360 * k) / headings)}°`])]);
   }
-  const sigma = (costmap.layers ?? ["mean"]).includes("sigma");
-  $("view-layer-label").hidden = !(state.features.layer && sigma);
-  if (!sigma) $("view-layer").value = "mean";
+  const layers = costmap.layers ?? ["mean"];
+  const sigma = layers.includes("sigma");
+  const pStuck = layers.includes("p_stuck");
+  $("view-layer").querySelector('option[value="sigma"]').hidden = !sigma;
+  $("view-layer").querySelector('option[value="p_stuck"]').hidden = !pStuck;
+  $("view-layer-label").hidden = !(state.features.layer && (sigma || pStuck));
+  if (!layers.includes($("view-layer").value)) $("view-layer").value = "mean";
+  // the failure options act on the p_stuck layer: offered where the costmap has one
+  state.features.pStuck = pStuck;
+  for (const id of ["plan-p-max-label", "plan-failure-cost-label"]) $(id).hidden = !(state.features.failure && pStuck);
+}
+
+/** How the legend and the readout name a layer. */
+function layerName(layer) {
+  return { sigma: "σ", p_stuck: "P(stuck)" }[layer] ?? "cost";
 }
 
 /** Fetch a computed costmap's values and the map's elevation and draw them; records the time
@@ -360,7 +374,7 @@ async function showCostmap(costmap, t0 = performance.now()) {
   state.view = { map, costmap, grid, elevation, layer };
   $("viewer-empty").hidden = true;
   viewer.show(grid);
-  drawColourBar(grid.range, layer === "sigma" ? "σ" : "cost");
+  drawColourBar(grid.range, layerName(layer));
   await nextFrame();
   const canvas = $("costmap-canvas");
   canvas.dataset.drawMs = (performance.now() - t0).toFixed(1);
@@ -431,7 +445,7 @@ function hover(cell) {
   const { grid, elevation, layer } = state.view;
   const value = grid.values[cell.index];
   const z = elevation ? elevation.values[cell.index] : NaN;
-  const name = layer === "sigma" ? "σ" : "cost";
+  const name = layerName(layer);
   readout.textContent = `x ${cell.x.toFixed(3)} m, y ${cell.y.toFixed(3)} m · row ${cell.row}, col ${cell.col}` +
     ` · elevation ${Number.isNaN(z) ? "unknown" : `${z.toFixed(4)} m`} · ${name} ${Number.isNaN(value) ? "unknown" : value.toFixed(4)}`;
   Object.assign(readout.dataset, { row: cell.row, col: cell.col, value: Number.isNaN(value) ? "NaN" : value });
@@ -486,6 +500,10 @@ async function plan() {
     const options = { start, goal, method: $("plan-method").value };
     if ($("plan-objective").value) options.objective = $("plan-objective").value;
     if (state.features.risk) options.risk = Number($("plan-risk").value) || 0;
+    if (state.features.failure && state.features.pStuck) {
+      if ($("plan-p-max").value !== "") options.p_max = Number($("plan-p-max").value);
+      options.failure_cost = Number($("plan-failure-cost").value) || 0;
+    }
     const results = await Promise.all(scorers.map((scorer) => {
       return api("POST", "/v1/plans", { json: { map_id: state.view.map.id, ...scorerBody(scorer), ...options } })
         .then((result) => ({ scorer, result }), (error) => ({ scorer, error }));
@@ -503,7 +521,9 @@ async function plan() {
         el("span", { class: "swatch", "aria-hidden": "true" }),
         el("strong", {}, `${name} (${result.model})`),
         ` cost ${result.cost.toFixed(3)} (${s.objective}) · ${s.length_m.toFixed(2)} m · ${s.poses} poses · ` +
-        `${s.expanded} expanded · ${(s.seconds * 1000).toFixed(1)} ms`);
+        `${s.expanded} expanded · ${(s.seconds * 1000).toFixed(1)} ms` +
+        (result.p_through == null ? "" : ` · P(through) ${result.p_through.toFixed(3)}`) +
+        (s.cached_field ? " · cached field" : ""));
     }));
     $("plan-results").querySelectorAll(".swatch").forEach((swatch, i) => { swatch.style.background = paths[i]?.color; });
     viewer.setPaths(paths);

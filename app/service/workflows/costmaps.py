@@ -125,6 +125,11 @@ def check_request(info: CostmapRecord, fmt: str, layer: str, heading: str | int)
     if layer == "sigma" and "sigma" not in info.layers:
         raise TerrexError(f"costmap {info.id} has no sigma layer: model {info.model} is a single network "
                           f"(σ comes from an ensemble)")
+    if layer == "p_stuck" and "p_stuck" not in info.layers:
+        raise TerrexError(f"costmap {info.id} has no p_stuck layer: model {info.model} does not model "
+                          f"traversability")
+    if layer == "p_stuck" and fmt not in ("npy", "png"):
+        raise TerrexError(f"format={fmt}: ask for the p_stuck layer as npy or png")
     if layer == "sigma" and fmt not in SIGMA_LAYER:
         beside = " (it carries σ as its cost_sigma layer)" if fmt in SIGMA_LAYER_FORMATS else ""
         raise TerrexError(f"format={fmt}: {MESSAGES[fmt]} holds the cost (layer=mean){beside}; ask for the "

@@ -5,7 +5,10 @@ the request's typed :class:`~app.service.plan_answers.PlanQuery`.
 
 A costmap with K > 1 heading bins is planned on as ``[K, H, W]`` (each move costs the bin of
 its direction, ``planner.plan``); ``risk`` κ > 0 plans on mean + κ·σ and needs a costmap with a
-σ layer (an ensemble model), else a 422 says so. OMPL plans take an unoriented costmap.
+σ layer (an ensemble model), else a 422 says so; ``p_max`` and ``failure_cost`` need a costmap
+with a ``p_stuck`` layer (likewise), and a costmap that has one gets ``p_through`` in every
+answer. OMPL plans take an unoriented costmap. Grid plans go through the service's cost-to-go
+fields (``ctx.fields``: a repeated goal is a walk down its cached field).
 """
 
 from __future__ import annotations
@@ -35,8 +38,15 @@ def target_of(ctx: Context, costmap: CostmapRecord, robot: str | None, query: Pl
                               f"has none (a single network: σ comes from an ensemble, jobs' ensemble >= 2); "
                               f"give risk 0")
         sigma = str(ctx.store.costmap_path(costmap.id, "sigma", oriented=oriented))
+    has_p_stuck = "p_stuck" in costmap.layers
+    if options.needs_p_stuck and not has_p_stuck:
+        given = "p_max" if options.p_max is not None else "failure_cost"
+        raise TerrexError(f"{given} acts on the costmap's p_stuck layer (P(not traversable)), and costmap "
+                          f"{costmap.id} of model {costmap.model} has none (a model of traversability gives "
+                          f"it); leave out p_max and failure_cost")
+    p_stuck = str(ctx.store.costmap_path(costmap.id, "p_stuck", oriented=oriented)) if has_p_stuck else None
     return Target(costmap, costmap_grid(ctx, costmap), str(ctx.store.costmap_path(costmap.id, oriented=oriented)),
-                  sigma, robot, oriented)
+                  sigma, robot, oriented, p_stuck)
 
 
 def targets_of(ctx: Context, body: PlanIn, query: PlanQuery) -> list[Target]:
@@ -58,11 +68,15 @@ def plan_or_prepare(ctx: Context, body: PlanIn, fmt: str | None) -> bytes | tupl
     targets = targets_of(ctx, body, query)
     if get_method(query.options.method).continuous:     # an anytime search: in the OMPL worker processes
         return query, targets
-    return answer(query, [load(ctx, target) for target in targets], fmt)
+    return answer(query, [load(ctx, target) for target in targets], fmt, ctx.fields)
 
 
 def load(ctx: Context, target: Target) -> Loaded:
     """A target's values from the scorer's caches."""
     costmap_id, oriented = target.costmap.id, target.oriented
-    sigma = ctx.scorer.array(costmap_id, "sigma", oriented=oriented) if target.sigma_path is not None else None
-    return Loaded(target, ctx.scorer.array(costmap_id, oriented=oriented), sigma)
+
+    def layer(name: str, path: str | None):
+        return ctx.scorer.array(costmap_id, name, oriented=oriented) if path is not None else None
+
+    return Loaded(target, ctx.scorer.array(costmap_id, oriented=oriented), layer("sigma", target.sigma_path),
+                  layer("p_stuck", target.p_stuck_path))

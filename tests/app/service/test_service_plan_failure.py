@@ -1,0 +1,109 @@
+"""Plans in a real ``terrex serve`` on a stored costmap with a ``p_stuck`` layer: the chance
+constraint ``p_max`` and the failure price ``failure_cost``, the answer's ``p_through``, the
+422s when a costmap has no such layer, and answers walked down a cached cost-to-go field."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from tests.testkit.service import Server, assert_problem
+
+import planner
+from app.refs import BuiltinRef
+from app.store import Store
+from costmodel.core.terrain_map import TerrainMap
+from costmodel.model.costmaps import ScoredCostmap
+
+RESOLUTION = 0.5
+
+
+def layers() -> tuple[np.ndarray, np.ndarray]:
+    """A cheap middle row (row 2) where the robot is likely to get stuck, and P(stuck) small elsewhere."""
+    costs = np.full((5, 9), 2.0, dtype=np.float32)
+    costs[2, :] = 1.0
+    p_stuck = np.full(costs.shape, 0.05, dtype=np.float32)
+    p_stuck[2, 1:-1] = 0.6
+    return costs, p_stuck
+
+
+def stored(store: Store, map_id: str, robot: str, values: dict[str, np.ndarray]) -> str:
+    """A costmap record of ``map_id`` with the given layers, as a model that outputs them stores it."""
+    terrain = TerrainMap(layers={"elevation": np.zeros(values["mean"].shape, dtype=np.float32)},
+                         resolution=RESOLUTION)
+    scored = ScoredCostmap(grid=terrain.geometry, shape=terrain.shape, terrain=terrain, headings=1, heading="min",
+                           layers=values, least=values, resampled_from=None, on_map_grid=True,
+                           model="builtin:geometric", robot=robot)
+    return store.add_costmap(map_id, BuiltinRef("builtin:geometric", robot), scored).id
+
+
+@pytest.fixture(scope="module")
+def server(tmp_path_factory):
+    data = tmp_path_factory.mktemp("svc") / "data"
+    store = Store(data)
+    costs, p_stuck = layers()
+    map_id = store.add_map(TerrainMap(layers={"elevation": np.zeros(costs.shape, dtype=np.float32)},
+                                      resolution=RESOLUTION), "json")[0].id
+    ids = {"with": stored(store, map_id, "spot", {"mean": costs, "p_stuck": p_stuck}),
+           "without": stored(store, map_id, "scarab2", {"mean": costs})}
+    del store  # the server opens the store itself
+    server = Server(data).start()
+    server.ids = ids
+    yield server
+    server.stop()
+
+
+def cell(row: int, col: int) -> dict:
+    """The centre of a cell, in metres (x along columns, y along rows)."""
+    return {"x": (col + 0.5) * RESOLUTION, "y": (row + 0.5) * RESOLUTION}
+
+
+def plan(client, costmap_id: str, **options):
+    return client.post("/v1/plans", json={"costmap_id": costmap_id, "start": cell(2, 0), "goal": cell(2, 8),
+                                          **options})
+
+
+def test_p_max_and_failure_cost_act_on_the_p_stuck_layer(server, client):
+    costs, p_stuck = layers()
+    free = plan(client, server.ids["with"]).json()
+    assert all(row == 2 for row, _ in free["cells"]) and free["p_through"] == pytest.approx(0.95 ** 2 * 0.4 ** 7)
+    safe = plan(client, server.ids["with"], p_max=0.5).json()
+    expected = planner.plan(costs, (2, 0), (2, 8), p_stuck=p_stuck, p_max=0.5)
+    assert safe["cost"] == pytest.approx(expected.cost) and safe["cost"] > free["cost"]
+    assert not any(p_stuck[r, c] > 0.5 for r, c in safe["cells"])
+    assert safe["p_through"] == pytest.approx(expected.p_through)
+    priced = plan(client, server.ids["with"], failure_cost=10.0).json()
+    assert priced["cost"] == pytest.approx(planner.plan(costs, (2, 0), (2, 8), p_stuck=p_stuck,
+                                                        failure_cost=10.0).cost)
+    without = plan(client, server.ids["without"]).json()
+    assert without["found"] and without["p_through"] is None
+
+
+def test_failure_options_need_the_layer_and_a_probability(server, client):
+    for options, needle in (({"p_max": 0.3}, "p_max acts on the costmap's p_stuck layer"),
+                            ({"failure_cost": 2.0}, "failure_cost acts on the costmap's p_stuck layer")):
+        response = plan(client, server.ids["without"], **options)
+        assert_problem(response, 422)
+        assert needle in response.json()["detail"]
+    for bad in ({"p_max": 1.5}, {"p_max": -0.1}, {"failure_cost": -1.0}):
+        assert_problem(plan(client, server.ids["with"], **bad), 422)
+    infeasible = client.post("/v1/plans", json={"costmap_id": server.ids["with"], "start": cell(2, 0),
+                                                "goal": cell(2, 4), "p_max": 0.5})
+    assert_problem(infeasible, 422)
+    assert "infeasible under p_max" in infeasible.json()["detail"]
+
+
+def test_a_repeated_goal_is_answered_from_its_cached_field(server, client):
+    costs, _ = layers()
+
+    def to_goal(start, **options) -> dict:
+        answer = client.post("/v1/plans", json={"costmap_id": server.ids["with"], "start": cell(*start),
+                                                "goal": cell(4, 7), **options}).json()
+        assert answer["cost"] == pytest.approx(planner.plan(costs, start, (4, 7), **options).cost)
+        return answer["stats"]
+
+    # the first plan to a goal searches, the second makes its field, the later ones walk it
+    first, second, third = to_goal((0, 1)), to_goal((0, 0)), to_goal((1, 1))  # (1, 1) is nearer than (0, 0)
+    assert (first["method"], first["cached_field"]) == ("astar", False)
+    assert (second["method"], second["cached_field"]) == ("dijkstra", False)
+    assert (third["method"], third["cached_field"], third["expanded"]) == ("dijkstra", True, 0)
+    assert not to_goal((0, 1), connectivity=4)["cached_field"]   # another field
