@@ -9,7 +9,11 @@ Prints ONE JSON line:
   seed); ``requests`` and ``errors`` (non-200 answers or transport errors) of that run.
   Baseline, side by side: ``planner_p50_ms`` / ``planner_p99_ms``, the same queries through
   ``planner.plan_world`` in this process, one at a time (the planner's own cost), and
-  ``plan_overhead_p50_ms`` = service p50 − planner p50 under no load.
+  ``plan_overhead_p50_ms`` = service p50 − planner p50 under no load. Every pair has its own
+  goal, so no plan is answered from a cached cost-to-go field.
+- ``fleet_*``: ``FLEET_STARTS`` (50) plans to one shared goal, one request each: the service
+  (``fleet_service_p50_ms`` over the plans after the first two, ``fleet_cached_answers``:
+  answers from a cached field) against A* in this process on the same pairs.
 - ``cold_costmap_ms``: ``POST /v1/costmaps`` for a 512² map not scored before (median of 3
   fresh maps; the model is loaded, its costmap is not cached), against
   ``costmap_in_process_ms``, ``CostModel.costmap`` on the same maps in this process.
@@ -52,6 +56,8 @@ from live_server import Server, probe_liveness, raw_post, read_answer, upload_mo
 SIZE = 512
 RESOLUTION = 0.075
 OMPL_WORKERS = 4  # the service's default TERREX_OMPL_PROCESSES
+LOAD_PAIRS = 20000  # more than a 30 s load run posts: no goal repeats
+FLEET_STARTS = 50
 
 
 def synthetic_map(seed: int) -> dict:
@@ -123,6 +129,39 @@ def load_run(base: str, map_id: str, pairs: list, clients: int, seconds: float) 
     for proc in procs:
         proc.join()
     return [ms for latencies, _ in results for ms in latencies], sum(errors for _, errors in results)
+
+
+def fleet_plans(base: str, map_id: str, costs: np.ndarray) -> dict:
+    """Plans of ``FLEET_STARTS`` robots to one shared goal, one request each, one at a time:
+    the first searches (A*), the second makes the goal's cost-to-go field, the rest walk it
+    (``stats.cached_field``). Baseline, side by side: the same pairs through
+    ``planner.plan_world`` (A*) in this process."""
+    from planner import GridGeometry, plan_world, warm_up
+
+    rng = np.random.default_rng(7)
+    span = SIZE * RESOLUTION
+    goal = {"x": 0.5 * span, "y": 0.5 * span}
+    starts = [{"x": x, "y": y} for x, y in rng.uniform(0.05 * span, 0.95 * span, size=(FLEET_STARTS, 2)).tolist()]
+    service_ms, cached = [], 0
+    with httpx.Client(base_url=base, timeout=60) as client:
+        for start in starts:
+            began = time.perf_counter()
+            answer = client.post("/v1/plans", json={"map_id": map_id, "robot": "scarab2", "start": start,
+                                                    "goal": goal}).json()
+            service_ms.append((time.perf_counter() - began) * 1000)
+            cached += bool(answer["stats"]["cached_field"])
+    warm_up()
+    geometry = GridGeometry(RESOLUTION)
+    planner_ms = []
+    for start in starts:
+        began = time.perf_counter()
+        plan_world(costs, geometry, (start["x"], start["y"]), (goal["x"], goal["y"]))
+        planner_ms.append((time.perf_counter() - began) * 1000)
+    return {"fleet_starts": FLEET_STARTS, "fleet_cached_answers": cached,
+            "fleet_service_p50_ms": round(percentile(service_ms[2:], 50), 2),
+            "fleet_service_total_ms": round(sum(service_ms), 1),
+            "fleet_astar_in_process_p50_ms": round(percentile(planner_ms[2:], 50), 2),
+            "fleet_astar_in_process_total_ms": round(sum(planner_ms), 1)}
 
 
 def live_probe(port: int, seconds: float):
@@ -206,7 +245,9 @@ def main() -> int:
                 costmap_id = response.json()["id"]
                 costs = np.load(__import__("io").BytesIO(client.get(f"/v1/costmaps/{costmap_id}?format=npy").content))
 
-                pairs = queries(200, seed=1)
+                # every pair its own goal: no plan of the load run is answered from a cached field
+                # (the baseline searches each pair; fleet_plans measures the cache)
+                pairs = queries(LOAD_PAIRS, seed=1)
                 for start, goal in pairs[:5]:  # warm connections and caches
                     client.post("/v1/plans", json={"map_id": map_ids[0], "robot": "scarab2", "start": start, "goal": goal})
                 single = []
@@ -216,6 +257,7 @@ def main() -> int:
                     single.append((time.perf_counter() - began) * 1000)
 
             latencies, errors = load_run(server.base, map_ids[-1], pairs, args.clients, args.seconds)
+            fleet = fleet_plans(server.base, map_ids[-1], costs)
             under_ompl = ompl_load(server, costmap_id, pairs, args.ompl_plans, args.ompl_seconds)
         finally:
             server.stop()
@@ -232,7 +274,7 @@ def main() -> int:
         warm_up()
         geometry = GridGeometry(RESOLUTION)
         planner_ms = []
-        for start, goal in pairs:
+        for start, goal in pairs[:200]:
             began = time.perf_counter()
             plan_world(costs, geometry, (start["x"], start["y"]), (goal["x"], goal["y"]))
             planner_ms.append((time.perf_counter() - began) * 1000)
@@ -246,6 +288,7 @@ def main() -> int:
         "plan_overhead_p50_ms": round(percentile(single, 50) - percentile(planner_ms[:40], 50), 2),
         "cold_costmap_ms": round(statistics.median(cold), 1), "cold_costmap_max_ms": round(max(cold), 1),
         "costmap_in_process_ms": round(statistics.median(in_process), 1),
+        **fleet,
         **under_ompl,
         "map": [SIZE, SIZE], "targets": {"plan_p99_ms": 100, "cold_costmap_ms": 1000,
                                          "live_p99_ms_under_ompl_load": 50},

@@ -62,11 +62,11 @@ def visited_costs(costmap: np.ndarray, cells: np.ndarray) -> np.ndarray:
     [N, 2] — its value, or on an oriented costmap [K, H, W] its value in the bin of the step
     entering it (the start: of the first step; a one-cell path: its cheapest bin)."""
     cells = np.asarray(cells, dtype=np.int64).reshape(-1, 2)
-    costmap = np.asarray(costmap, dtype=np.float64)
+    costmap = np.asarray(costmap)  # read where the path goes, converted there: no copy of the whole map
     if costmap.ndim == 2:
-        return costmap[cells[:, 0], cells[:, 1]]
+        return costmap[cells[:, 0], cells[:, 1]].astype(np.float64)
     if len(cells) == 1:
-        return costmap[:, cells[0, 0], cells[0, 1]].min(keepdims=True)
+        return costmap[:, cells[0, 0], cells[0, 1]].astype(np.float64).min(keepdims=True)
     entered, left = _step_costs(costmap, cells)
     return np.concatenate([left[:1], entered])
 
@@ -79,8 +79,8 @@ def _step_costs(costmap: np.ndarray, cells: np.ndarray) -> tuple[np.ndarray, np.
     move = move_index(steps[:, 0], steps[:, 1])
 
     def at(points: np.ndarray) -> np.ndarray:
-        return 0.5 * (costmap[bins_a[move], points[:, 0], points[:, 1]]
-                      + costmap[bins_b[move], points[:, 0], points[:, 1]])
+        return 0.5 * (costmap[bins_a[move], points[:, 0], points[:, 1]].astype(np.float64)
+                      + costmap[bins_b[move], points[:, 0], points[:, 1]].astype(np.float64))
 
     return at(cells[1:]), at(cells[:-1])
 

@@ -9,6 +9,7 @@ its grid, where its values are), so that an OMPL worker gets exactly these, not 
 
 from __future__ import annotations
 
+import io
 import json
 import math
 from dataclasses import dataclass
@@ -16,7 +17,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from app.service.schemas import MultiPlanOut, PlanIn, PlanOut
+from app.service.schemas import PlanIn
 from app.store import CostmapRecord
 from costmodel.io.npyfile import read_stored_npy
 from planner.geometry import GridGeometry
@@ -85,8 +86,8 @@ class Loaded:
 
 
 def plan_on(item: Loaded, query: PlanQuery, fields: FieldCache | None = None):
-    """One plan on one costmap: (the answer's dict, the ``planner.WorldPath``); through the
-    goal's cost-to-go field in ``fields`` for a grid method (:func:`planned`)."""
+    """One plan on one costmap: (the answer's fields but ``path``, the ``planner.WorldPath``);
+    through the goal's cost-to-go field in ``fields`` for a grid method (:func:`planned`)."""
     world = planned(item, query, fields)
     path = world.path
     found = bool(world.found)
@@ -95,13 +96,36 @@ def plan_on(item: Loaded, query: PlanQuery, fields: FieldCache | None = None):
     return {"robot": target.robot or record.robot, "model": record.model, "costmap_id": record.id,
             "map_id": record.map_id, "headings": int(costs.shape[0]) if costs.ndim == 3 else 1,
             "risk": query.options.risk, "found": found, "message": path.message,
-            "path": world.to_dict(), "cost": float(world.cost) if found and math.isfinite(world.cost) else None,
+            "cost": float(world.cost) if found and math.isfinite(world.cost) else None,
             "costs": [c if math.isfinite(c) else None for c in world.costs.tolist()],
             "cells": np.asarray(path.cells).tolist(),
             "p_through": path.p_through if found else None, "p_unknown": path.p_unknown,
             "stats": {"expanded": int(path.expanded), "seconds": float(path.seconds), "method": path.method,
                       "objective": path.objective, "poses": len(world.xy), "length_m": world.length_m,
                       "cached_field": path.cost_to_go == "cached"}}, world
+
+
+def plan_json(plan: dict, world) -> bytes:
+    """A PlanOut as JSON: ``plan`` (:func:`plan_on`'s fields) with the path's ``nav_msgs/Path``
+    (``planner.WorldPath.to_dict``'s shape), written straight from the arrays: the answer is
+    made of our own values, so it is not validated again (tests check it against PlanOut)."""
+    import pydantic_core
+
+    head = pydantic_core.to_json(plan)
+    return b"".join((head[:-1], b',"path":', poses_json(world), b"}"))
+
+
+def poses_json(world) -> bytes:
+    """``world.to_dict()`` as JSON bytes, formatted pose by pose from the arrays (with
+    :func:`plan_json` a third of the time of building the dicts and serialising them through
+    the schema, measured for 600 poses)."""
+    frame = json.dumps(world.geometry.frame)
+    header = '{"frame_id":%s}' % frame
+    half = 0.5 * world.yaw
+    pose = '{"header":%s,"pose":{"position":{"x":%%r,"y":%%r,"z":0.0},"orientation":{"x":0.0,"y":0.0,"z":%%r,"w":%%r}}}' \
+        % header
+    rows = zip(world.xy[:, 0].tolist(), world.xy[:, 1].tolist(), np.sin(half).tolist(), np.cos(half).tolist())
+    return ('{"header":%s,"poses":[%s]}' % (header, ",".join([pose % row for row in rows]))).encode()
 
 
 def planned(item: Loaded, query: PlanQuery, fields: FieldCache | None):
@@ -133,27 +157,49 @@ def planned(item: Loaded, query: PlanQuery, fields: FieldCache | None):
                       options=options)
 
 
-def answer(query: PlanQuery, loaded: list[Loaded], fmt: str | None = None, fields: FieldCache | None = None) -> bytes:
+@dataclass(frozen=True)
+class Answer:
+    """A plan request's answer: its ``body``, ``media_type`` and, for a binary answer, the
+    plan's fields but the path as JSON (``plan``, the ``Terrex-Plan`` header)."""
+
+    body: bytes
+    media_type: str = "application/json"
+    plan: str | None = None
+
+
+NPY = "npy"   # the answer format of Accept: application/x-npy
+NPY_COLUMNS = ("x", "y", "yaw", "cost")
+
+
+def answer(query: PlanQuery, loaded: list[Loaded], fmt: str | None = None,
+           fields: FieldCache | None = None) -> Answer:
     """The JSON answer: one plan (PlanOut), or one per robot (MultiPlanOut) for ``several``;
     with ``fmt`` (``costmodel.io.ros_outputs.PATH_FORMATS``) the one plan's path as a ``nav_msgs/Path`` (ROS 2 or
-    ROS 1 field names; headings from the path's direction; no poses when no path was found).
-    ``fields``: the service's cost-to-go fields (grid methods; None: search each plan)."""
+    ROS 1 field names; headings from the path's direction; no poses when no path was found);
+    with ``fmt`` :data:`NPY` the one plan's poses as a float64 ``[N, 4]`` .npy (columns
+    :data:`NPY_COLUMNS`: m, m, rad, the costmap's value) and its other fields as JSON in
+    ``Answer.plan``. ``fields``: the service's cost-to-go fields (grid methods; None: search each plan)."""
     from costmodel.io import ros_outputs
 
-    plans = []
-    for item in loaded:
-        plan, world = plan_on(item, query, fields)
-        plans.append(plan)
+    plans = [plan_on(item, query, fields) for item in loaded]
+    if fmt == NPY:
+        plan, world = plans[-1]
+        poses = np.column_stack([world.xy, world.yaw, world.costs]).astype(np.float64).reshape(-1, 4)
+        buffer = io.BytesIO()
+        np.save(buffer, poses, allow_pickle=False)
+        head = {name: value for name, value in plan.items() if name not in ("costs", "cells")}
+        return Answer(buffer.getvalue(), "application/x-npy", json.dumps(head, separators=(",", ":")))
     if fmt is not None:
-        message = ros_outputs.path_message(world.xy, world.yaw, item.target.grid.frame,
+        world = plans[-1][1]
+        message = ros_outputs.path_message(world.xy, world.yaw, loaded[-1].target.grid.frame,
                                            ros=1 if fmt == "path_ros1" else 2)
-        return json.dumps(message, separators=(",", ":")).encode()
+        return Answer(json.dumps(message, separators=(",", ":")).encode())
     if query.several:
-        return MultiPlanOut.model_validate({"plans": plans}).model_dump_json().encode()
-    return PlanOut.model_validate(plans[0]).model_dump_json().encode()
+        return Answer(b'{"plans":[' + b",".join(plan_json(plan, world) for plan, world in plans) + b"]}")
+    return Answer(plan_json(*plans[0]))
 
 
-def answer_from_files(query: PlanQuery, targets: list[Target], fmt: str | None = None) -> bytes:
+def answer_from_files(query: PlanQuery, targets: list[Target], fmt: str | None = None) -> Answer:
     """:func:`answer` with each costmap read from its store files (in an OMPL worker process;
     a costmap deleted meanwhile raises FileNotFoundError)."""
     def layer(path: str | None, shape: tuple[int, ...]) -> np.ndarray | None:

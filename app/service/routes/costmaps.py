@@ -11,6 +11,7 @@ from fastapi.responses import JSONResponse, StreamingResponse
 from app.service import costmap_formats
 from app.service.bodies import file_response, json_body_schema, parse_json
 from app.service.context import Context, get_context
+from app.service.negotiation import accepts_npy
 from app.service.problems import unsupported_media_type
 from app.service.schemas import CostmapIn, CostmapList, CostmapOut
 from app.service.uploads import is_json_type, media_type
@@ -80,6 +81,8 @@ async def get_costmap(request: Request, costmap_id: str = CostmapId, format: For
                       ctx: Context = Depends(get_context)):
     if format is not None and format.value in ("occupancy_grid", "nav2_costmap", "mcap") and not lethal > free:
         raise TerrexError(f"lethal ({lethal}) must be greater than free ({free})")
+    if format is None and accepts_npy(request):  # Accept: application/x-npy is format=npy
+        format = Format.npy
     selection = heading_of(heading)
     info = await ctx.work.run(request, ctx.store.get_costmap, costmap_id)
     description = (await ctx.work.run(request, workflow.describe, ctx, info, True, selection)).model_dump(mode="json")

@@ -15,7 +15,8 @@ from fastapi import APIRouter, Depends, Query, Request, Response
 
 from app.service.bodies import json_body_schema, parse_json
 from app.service.context import Context, get_context
-from app.service.plan_answers import answer_from_files
+from app.service.negotiation import accepts_npy
+from app.service.plan_answers import NPY, answer_from_files
 from costmodel.io.ros_outputs import PATH_FORMATS
 from app.service.problems import unsupported_media_type
 from app.service.schemas import MultiPlanOut, PlanIn, PlanOut
@@ -30,14 +31,18 @@ PathFormat = enum.Enum("PathFormat", {name: name for name in PATH_FORMATS}, type
 @router.post("", response_model=PlanOut | MultiPlanOut, openapi_extra=json_body_schema(PlanIn),
              summary="Plan a minimal-cost path (one or several robots)",
              responses={200: {"description": "PlanOut; with `robots`, MultiPlanOut (one plan per robot); with "
-                                             "format=path or path_ros1, a nav_msgs/Path (rosbridge JSON). "
-                                             "No path is not an error: found=false and a message."}})
+                                             "format=path or path_ros1, a nav_msgs/Path (rosbridge JSON); "
+                                             "with Accept: application/x-npy, the poses as a float64 [N, 4] "
+                                             ".npy (x, y, yaw, cost) and the plan's other fields as JSON in "
+                                             "the Terrex-Plan header. No path is not an error: found=false "
+                                             "and a message.",
+                                  "content": {"application/json": {}, "application/x-npy": {}}}})
 async def post_plan(request: Request, format: PathFormat | None = Query(None, description="path or path_ros1: "
                                                                          "the path as nav_msgs/Path"),
                     ctx: Context = Depends(get_context)) -> Response:
     if not is_json_type(media_type(request)):
         return unsupported_media_type(media_type(request), ("application/json",))
-    fmt = None if format is None else format.value
+    fmt = format.value if format is not None else NPY if accepts_npy(request) else None
     raw = await request.body()
     result = await ctx.work.run(request, lambda: plan_or_prepare(ctx, parse_json(PlanIn, raw), fmt))
     if isinstance(result, tuple):
@@ -45,4 +50,6 @@ async def post_plan(request: Request, format: PathFormat | None = Query(None, de
             result = await ctx.ompl.run(request, answer_from_files, *result, fmt)
         except FileNotFoundError:
             raise NotFound("the costmap was deleted while the plan waited") from None
-    return Response(result, media_type="application/json")
+    return Response(result.body, media_type=result.media_type,
+                    headers=None if result.plan is None else {"Terrex-Plan": result.plan})
+

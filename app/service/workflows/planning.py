@@ -14,7 +14,7 @@ fields (``ctx.fields``: a repeated goal is a walk down its cached field).
 from __future__ import annotations
 
 from app.service.context import Context
-from app.service.plan_answers import Loaded, PlanQuery, Target, answer, query_of
+from app.service.plan_answers import NPY, Answer, Loaded, PlanQuery, Target, answer, query_of
 from app.service.schemas import PlanIn
 from app.service.workflows.costmaps import costmap_for, costmap_grid, map_id_of, scoring_ref
 from app.store import CostmapRecord
@@ -60,8 +60,11 @@ def targets_of(ctx: Context, body: PlanIn, query: PlanQuery) -> list[Target]:
             for robot in robots]
 
 
-def plan_or_prepare(ctx: Context, body: PlanIn, fmt: str | None) -> bytes | tuple[PlanQuery, list[Target]]:
+def plan_or_prepare(ctx: Context, body: PlanIn, fmt: str | None) -> Answer | tuple[PlanQuery, list[Target]]:
     """A grid plan's answer; for an OMPL plan, what its worker process needs."""
+    if fmt == NPY and body.robots is not None:
+        raise TerrexError("an application/x-npy answer is one path: plan one robot (robot), not robots, or "
+                          "accept application/json")
     if fmt is not None and body.robots is not None:
         raise TerrexError(f"format={fmt} is one nav_msgs/Path: plan one robot (robot), not robots")
     query = query_of(body)

@@ -33,7 +33,7 @@ def stored(store: Store, map_id: str, robot: str, values: dict[str, np.ndarray])
     scored = ScoredCostmap(grid=terrain.geometry, shape=terrain.shape, terrain=terrain, headings=1, heading="min",
                            layers=values, least=values, resampled_from=None, on_map_grid=True,
                            model="builtin:geometric", robot=robot)
-    return store.add_costmap(map_id, BuiltinRef("builtin:geometric", robot), scored).id
+    return store.add_costmap(map_id, BuiltinRef("builtin:geometric", robot), scored, seconds=0.01).id
 
 
 @pytest.fixture(scope="module")
@@ -107,3 +107,29 @@ def test_a_repeated_goal_is_answered_from_its_cached_field(server, client):
     assert (second["method"], second["cached_field"]) == ("dijkstra", False)
     assert (third["method"], third["cached_field"], third["expanded"]) == ("dijkstra", True, 0)
     assert not to_goal((0, 1), connectivity=4)["cached_field"]   # another field
+
+
+def test_binary_answers_for_paths_and_costmaps(server, client):
+    import io
+    import json
+
+    from app.service.schemas import PlanOut
+
+    as_json = plan(client, server.ids["with"])
+    PlanOut.model_validate(as_json.json())  # the answer, written straight from the arrays, is a PlanOut
+    response = client.post("/v1/plans", headers={"Accept": "application/x-npy"},
+                           json={"costmap_id": server.ids["with"], "start": cell(2, 0), "goal": cell(2, 8)})
+    assert response.status_code == 200 and response.headers["content-type"] == "application/x-npy"
+    poses = np.load(io.BytesIO(response.content), allow_pickle=False)
+    expected = as_json.json()
+    xy = [[p["pose"]["position"]["x"], p["pose"]["position"]["y"]] for p in expected["path"]["poses"]]
+    assert poses.shape == (len(xy), 4) and poses.dtype == np.float64
+    np.testing.assert_allclose(poses[:, :2], xy)
+    np.testing.assert_allclose(poses[:, 3], expected["costs"])
+    head = json.loads(response.headers["terrex-plan"])
+    assert head["cost"] == expected["cost"] and head["p_through"] == expected["p_through"] and "path" not in head
+    costmap = client.get(f"/v1/costmaps/{server.ids['with']}", headers={"Accept": "application/x-npy"})
+    assert costmap.headers["content-type"] == "application/x-npy"
+    np.testing.assert_array_equal(np.load(io.BytesIO(costmap.content)), layers()[0])
+    p_stuck = client.get(f"/v1/costmaps/{server.ids['with']}?format=npy&layer=p_stuck")
+    np.testing.assert_array_equal(np.load(io.BytesIO(p_stuck.content)), layers()[1])
