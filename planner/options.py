@@ -11,6 +11,7 @@ Numpy-only (no search code), so that ``terrex --help`` builds its parser without
 
 from __future__ import annotations
 
+import functools
 import math
 import operator
 from dataclasses import dataclass, field, fields
@@ -105,6 +106,7 @@ class PlanOptions:
         return self.p_max is not None or bool(self.failure_cost)
 
 
+@functools.cache  # read for every request the service plans
 def option_specs() -> tuple[OptionSpec, ...]:
     """Every :class:`PlanOptions` field's :class:`OptionSpec`, in field order."""
     return tuple(OptionSpec(name=f.name, default=f.default, **f.metadata["spec"]) for f in fields(PlanOptions))

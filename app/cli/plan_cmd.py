@@ -4,7 +4,7 @@ world, or a map scored by a model), as JSON, a nav_msgs/Path, a ROS 2 bag and/or
 from __future__ import annotations
 
 import argparse
-from typing import NamedTuple
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 
@@ -12,6 +12,9 @@ from app.cli.common import print_json
 from costmodel.core.errors import TerrexError
 from costmodel.io import ros_outputs
 from planner.options import OptionSpec, PlanOptions, option_specs  # numpy-only: `terrex --help` loads no search code
+
+if TYPE_CHECKING:
+    from costmodel.core.terrain_map import TerrainMap
 
 PATH_FORMATS = (*ros_outputs.PATH_FORMATS, "mcap")
 
@@ -144,7 +147,7 @@ class PlanInput(NamedTuple):
     costmap: np.ndarray
     sigma: np.ndarray | None
     p_stuck: np.ndarray | None
-    grid: object
+    grid: TerrainMap | None
     what: dict
 
 
@@ -229,8 +232,9 @@ def plan_command(args: argparse.Namespace) -> int:
     cells = costmap.shape[-2:]
     try:
         if args.world:
-            starts = [geometry.cell_on_map(cells, *start, name="start") for start in args.start]
-            goal = geometry.cell_on_map(cells, *args.goal, name="goal")
+            assert geometry is not None  # --world needs a grid (checked above)
+            starts = [geometry.cell_on_map(cells, x, y, name="start") for x, y in args.start]
+            goal = geometry.cell_on_map(cells, args.goal[0], args.goal[1], name="goal")
         else:
             starts, goal = [as_cell(start, "start") for start in args.start], as_cell(args.goal, "goal")
         paths = plan_paths(source, starts, goal, options)

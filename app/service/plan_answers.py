@@ -13,7 +13,7 @@ import io
 import json
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -145,7 +145,7 @@ def planned(item: Loaded, query: PlanQuery, fields: FieldCache | None):
         objective = options.objective or "cell_sum"
         # a costmap id stands for its values: its map and model version; its files never change
         costmap_key = (target.costmap.id, target.oriented, item.sigma is not None, item.p_stuck is not None)
-        grid_options = dict(connectivity=options.connectivity, corner_cutting=options.corner_cutting,
+        grid_options: dict[str, Any] = dict(connectivity=options.connectivity, corner_cutting=options.corner_cutting,
                             unknown_cost=options.unknown_cost, lethal=options.lethal, risk=options.risk,
                             p_max=options.p_max, failure_cost=options.failure_cost)
         if fields.wanted(goal_key(costmap_key, item.costs.shape, goal, objective, **grid_options)):

@@ -82,7 +82,7 @@ async def get_costmap(request: Request, costmap_id: str = CostmapId, format: For
     if format is not None and format.value in ("occupancy_grid", "nav2_costmap", "mcap") and not lethal > free:
         raise TerrexError(f"lethal ({lethal}) must be greater than free ({free})")
     if format is None and accepts_npy(request):  # Accept: application/x-npy is format=npy
-        format = Format.npy
+        format = Format("npy")
     selection = heading_of(heading)
     info = await ctx.work.run(request, ctx.store.get_costmap, costmap_id)
     description = (await ctx.work.run(request, workflow.describe, ctx, info, True, selection)).model_dump(mode="json")
