@@ -9,7 +9,7 @@ from typing import Any
 import numpy as np
 
 from planner.errors import PlanningError
-from planner.grid import endpoints, prepare
+from planner.grid import Grid, endpoints, prepare
 from planner.methods import SearchOptions, get_method, oriented_method_names
 from planner.objectives import get_objective
 from planner.options import PlanOptions
@@ -48,14 +48,30 @@ def plan(costmap: np.ndarray, start: tuple[int, int], goal: tuple[int, int], *, 
     that is off the map or on a blocked cell.
     """
     options = replace(options or PlanOptions(), **fields)
+    get_method(options.method)  # an unknown method is refused before the costmap is read
+    return plan_prepared(prepared(costmap, sigma=sigma, p_stuck=p_stuck, options=options), start, goal, options)
+
+
+def prepared(costmap: np.ndarray, *, sigma: np.ndarray | None = None, p_stuck: np.ndarray | None = None,
+             options: PlanOptions | None = None) -> Grid:
+    """``costmap`` (and its ``sigma`` / ``p_stuck`` layers) checked and prepared under the
+    ``options`` that act on its values (``unknown_cost``, ``lethal``, ``risk``, ``p_max``,
+    ``failure_cost``): what :func:`plan_prepared` plans on, and what a caller planning many
+    times on one costmap keeps (an oriented costmap's direction table is one O(8·H·W) pass)."""
+    options = options or PlanOptions()
+    return prepare(costmap, unknown_cost=options.unknown_cost, lethal=options.lethal, sigma=sigma, risk=options.risk,
+                   p_stuck=p_stuck, p_max=options.p_max, failure_cost=options.failure_cost)
+
+
+def plan_prepared(grid: Grid, start: tuple[int, int], goal: tuple[int, int], options: PlanOptions) -> PlannedPath:
+    """:func:`plan` on a grid :func:`prepared` under the same ``options`` (their value options
+    are not read again: the grid already holds them)."""
     planner_method = get_method(options.method)
     objective = options.objective if options.objective is not None else planner_method.default_objective
     spec = get_objective(objective)
-    grid = prepare(costmap, unknown_cost=options.unknown_cost, lethal=options.lethal, sigma=sigma, risk=options.risk,
-                   p_stuck=p_stuck, p_max=options.p_max, failure_cost=options.failure_cost)
     if grid.headings is not None and not planner_method.oriented:
         raise PlanningError(f"{options.method} takes an unoriented [H, W] costmap; this one is oriented "
-                            f"{np.shape(costmap)} (its state has no heading): plan it with "
+                            f"{(grid.headings, *grid.shape)} (its state has no heading): plan it with "
                             f"{' or '.join(oriented_method_names())}, or pass one heading's layer")
     start, goal = endpoints(grid, start, goal)
     search_options = SearchOptions(connectivity=options.connectivity, corner_cutting=options.corner_cutting,

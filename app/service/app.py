@@ -28,7 +28,7 @@ from app.service.auth import AuthMiddleware, Gate, Sessions, needs_auth
 from app.service.context import Context
 from app.service.limits import BodyLimitMiddleware
 from app.service.metrics import Metrics, MetricsMiddleware
-from app.service.plan_answers import field_cache
+from app.service.plan_answers import plan_caches
 from app.service.routes import costmaps, datasets, health, jobs, maps, models, plans, robots, session, ui
 from app.service.schemas import CostmapIn, PlanIn
 from app.service.scoring import Scorer
@@ -142,7 +142,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                                     png_cache_bytes=settings.png_cache_bytes),
                       metrics=Metrics(job_records.counts, (work, ompl)),
                       gate=Gate(settings.api_token, Sessions(settings.session_ttl_s), settings.open_metrics),
-                      work=work, ompl=ompl, fields=field_cache(settings.field_cache_bytes))
+                      work=work, ompl=ompl, plan_caches=plan_caches(settings.field_cache_bytes, settings.grid_cache_bytes))
     lock = DataDirLock(store)
 
     @asynccontextmanager

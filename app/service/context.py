@@ -17,7 +17,7 @@ from app.service.work import WorkPool
 from app.store import Store
 
 if TYPE_CHECKING:
-    from planner.fields import FieldCache
+    from app.service.plan_answers import PlanCaches
 
 
 @dataclass
@@ -31,7 +31,7 @@ class Context:
     work: WorkPool        # costmaps, grid plans, PNG renders, map and file imports
     ompl: WorkPool        # OMPL plans, in processes (each runs for its whole time limit)
     runner: JobRunner | None = None
-    fields: FieldCache | None = None  # grid plans' cost-to-go fields by goal (None: each plan searches)
+    plan_caches: PlanCaches | None = None  # grid plans' prepared costmaps and goals' fields (None: none)
     sse_streams: int = 0  # open /v1/jobs/{id}/events streams (changed on the event loop only)
 
 

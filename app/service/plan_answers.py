@@ -23,16 +23,28 @@ from costmodel.io.npyfile import read_stored_npy
 from planner.geometry import GridGeometry
 from planner.options import PlanOptions, option_specs
 
-if TYPE_CHECKING:
-    from planner.fields import FieldCache   # the search code: imported where a plan runs
-
-
-def field_cache(max_bytes: int) -> FieldCache | None:
-    """The service's cost-to-go fields, at most ``max_bytes`` (``TERREX_FIELD_CACHE_BYTES``;
-    0: None, every grid plan searches)."""
+if TYPE_CHECKING:  # the search code: imported where a plan runs
     from planner.fields import FieldCache
+    from planner.grid_cache import GridCache
 
-    return FieldCache(max_bytes) if max_bytes > 0 else None
+
+@dataclass(frozen=True)
+class PlanCaches:
+    """What the service keeps between grid plans: goals' cost-to-go ``fields`` and ``grids``,
+    the costmaps prepared for planning (None: not kept)."""
+
+    fields: FieldCache | None
+    grids: GridCache | None
+
+
+def plan_caches(field_bytes: int, grid_bytes: int) -> PlanCaches:
+    """The service's caches, at most ``field_bytes`` of fields (``TERREX_FIELD_CACHE_BYTES``) and
+    ``grid_bytes`` of prepared grids (``TERREX_GRID_CACHE_BYTES``); 0: none of that kind."""
+    from planner.fields import FieldCache
+    from planner.grid_cache import GridCache
+
+    return PlanCaches(FieldCache(field_bytes) if field_bytes > 0 else None,
+                      GridCache(grid_bytes) if grid_bytes > 0 else None)
 
 
 @dataclass(frozen=True)
@@ -85,10 +97,10 @@ class Loaded:
     p_stuck: np.ndarray | None = None
 
 
-def plan_on(item: Loaded, query: PlanQuery, fields: FieldCache | None = None):
+def plan_on(item: Loaded, query: PlanQuery, caches: PlanCaches | None = None):
     """One plan on one costmap: (the answer's fields but ``path``, the ``planner.WorldPath``);
-    through the goal's cost-to-go field in ``fields`` for a grid method (:func:`planned`)."""
-    world = planned(item, query, fields)
+    through the service's ``caches`` for a grid method (:func:`planned`)."""
+    world = planned(item, query, caches)
     path = world.path
     found = bool(world.found)
     target, costs = item.target, item.costs
@@ -128,33 +140,42 @@ def poses_json(world) -> bytes:
     return ('{"header":%s,"poses":[%s]}' % (header, ",".join([pose % row for row in rows]))).encode()
 
 
-def planned(item: Loaded, query: PlanQuery, fields: FieldCache | None):
-    """The ``planner.WorldPath`` of ``query`` on ``item``: ``planner.plan_world``; with a field
-    cache and a grid method, from the second plan to a goal on, walked down the goal's
-    cost-to-go field kept in ``fields`` (the exact grid optimum, as A* finds it)."""
+def planned(item: Loaded, query: PlanQuery, caches: PlanCaches | None):
+    """The ``planner.WorldPath`` of ``query`` on ``item``: ``planner.plan_world``; with the
+    service's ``caches`` and a grid method, on the costmap's kept prepared grid, and from the
+    second plan to a goal on walked down the goal's cost-to-go field kept there (the exact grid
+    optimum, as A* finds it)."""
     from planner import get_method, plan_to_goal, plan_world
     from planner.fields import goal_key
+    from planner.planning import plan_prepared, prepared
     from planner.world import world_path
 
     options = query.options
     target = item.target
-    if fields is not None and not get_method(options.method).continuous:
-        shape = item.costs.shape[-2:]
-        start = target.grid.cell_on_map(shape, *query.start, name="start")
-        goal = target.grid.cell_on_map(shape, *query.goal, name="goal")
-        objective = options.objective or "cell_sum"
-        # a costmap id stands for its values: its map and model version; its files never change
-        costmap_key = (target.costmap.id, target.oriented, item.sigma is not None, item.p_stuck is not None)
-        grid_options: dict[str, Any] = dict(connectivity=options.connectivity, corner_cutting=options.corner_cutting,
-                            unknown_cost=options.unknown_cost, lethal=options.lethal, risk=options.risk,
-                            p_max=options.p_max, failure_cost=options.failure_cost)
-        if fields.wanted(goal_key(costmap_key, item.costs.shape, goal, objective, **grid_options)):
-            path, = plan_to_goal(item.costs, [start], goal, objective=objective, sigma=item.sigma,
-                                 p_stuck=item.p_stuck, time_limit=options.time_limit, cache=fields,
-                                 costmap_key=costmap_key, **grid_options)
-            return world_path(path, item.costs, target.grid)
-    return plan_world(item.costs, target.grid, query.start, query.goal, sigma=item.sigma, p_stuck=item.p_stuck,
-                      options=options)
+    if caches is None or get_method(options.method).continuous:
+        return plan_world(item.costs, target.grid, query.start, query.goal, sigma=item.sigma, p_stuck=item.p_stuck,
+                          options=options)
+    shape = item.costs.shape[-2:]
+    start = target.grid.cell_on_map(shape, *query.start, name="start")
+    goal = target.grid.cell_on_map(shape, *query.goal, name="goal")
+    # a costmap id stands for its values: its map and model version; its files never change
+    costmap_key = (target.costmap.id, target.oriented, item.sigma is not None, item.p_stuck is not None)
+    values: dict[str, Any] = dict(unknown_cost=options.unknown_cost, lethal=options.lethal, risk=options.risk,
+                                  p_max=options.p_max, failure_cost=options.failure_cost)
+    objective = options.objective or "cell_sum"
+    fields = caches.fields
+    if fields is not None and fields.wanted(goal_key(costmap_key, item.costs.shape, goal, objective,
+                                                     options.connectivity, options.corner_cutting, **values)):
+        path, = plan_to_goal(item.costs, [start], goal, objective=objective, connectivity=options.connectivity,
+                             corner_cutting=options.corner_cutting, sigma=item.sigma, p_stuck=item.p_stuck,
+                             time_limit=options.time_limit, cache=fields, costmap_key=costmap_key, **values)
+    else:
+        def make():
+            return prepared(item.costs, sigma=item.sigma, p_stuck=item.p_stuck, options=options)
+
+        grid = make() if caches.grids is None else caches.grids.get((costmap_key, *values.values()), make)
+        path = plan_prepared(grid, start, goal, options)
+    return world_path(path, item.costs, target.grid)
 
 
 @dataclass(frozen=True)
@@ -172,16 +193,16 @@ NPY_COLUMNS = ("x", "y", "yaw", "cost")
 
 
 def answer(query: PlanQuery, loaded: list[Loaded], fmt: str | None = None,
-           fields: FieldCache | None = None) -> Answer:
+           caches: PlanCaches | None = None) -> Answer:
     """The JSON answer: one plan (PlanOut), or one per robot (MultiPlanOut) for ``several``;
     with ``fmt`` (``costmodel.io.ros_outputs.PATH_FORMATS``) the one plan's path as a ``nav_msgs/Path`` (ROS 2 or
     ROS 1 field names; headings from the path's direction; no poses when no path was found);
     with ``fmt`` :data:`NPY` the one plan's poses as a float64 ``[N, 4]`` .npy (columns
     :data:`NPY_COLUMNS`: m, m, rad, the costmap's value) and its other fields as JSON in
-    ``Answer.plan``. ``fields``: the service's cost-to-go fields (grid methods; None: search each plan)."""
+    ``Answer.plan``. ``caches``: the service's (grid methods; None: prepare and search each plan)."""
     from costmodel.io import ros_outputs
 
-    plans = [plan_on(item, query, fields) for item in loaded]
+    plans = [plan_on(item, query, caches) for item in loaded]
     if fmt == NPY:
         plan, world = plans[-1]
         poses = np.column_stack([world.xy, world.yaw, world.costs]).astype(np.float64).reshape(-1, 4)

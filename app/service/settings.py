@@ -61,6 +61,7 @@ class Settings:
     costmap_cache_bytes: int = 512 * MIB
     png_cache_bytes: int = 64 * MIB
     field_cache_bytes: int = 256 * MIB  # grid plans' cost-to-go fields by goal (0: none, each plan searches)
+    grid_cache_bytes: int = 128 * MIB   # costmaps prepared for grid plans (0: none, each plan prepares)
 
     @classmethod
     def from_env(cls, **overrides) -> "Settings":
@@ -122,4 +123,5 @@ ENV: dict[str, tuple[str, type, float]] = {
     "body_min_bytes": ("TERREX_BODY_MIN_BYTES", int, 1),
     "png_cache_bytes": ("TERREX_PNG_CACHE_BYTES", int, 0),
     "field_cache_bytes": ("TERREX_FIELD_CACHE_BYTES", int, 0),
+    "grid_cache_bytes": ("TERREX_GRID_CACHE_BYTES", int, 0),
 }

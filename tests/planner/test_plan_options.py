@@ -72,3 +72,29 @@ def test_the_flags_and_the_request_give_the_same_options():
 def test_the_request_refuses_what_the_options_and_the_service_do_not_allow(bad):
     with pytest.raises(pydantic.ValidationError):
         PlanIn.model_validate({"costmap_id": "0" * 64, "start": {"x": 0, "y": 0}, "goal": {"x": 1, "y": 1}, **bad})
+
+
+def test_a_kept_prepared_grid_plans_as_plan_does():
+    from planner.grid_cache import GridCache
+    from planner.planning import plan_prepared, prepared
+
+    rng = np.random.default_rng(3)
+    costs = rng.uniform(1, 5, (8, 30, 30))
+    p_stuck = rng.uniform(0, 0.5, costs.shape)
+    options = PlanOptions(p_max=0.4, failure_cost=2.0, unknown_cost=3.0)
+    cache = GridCache(max_bytes=costs.size * 8)   # room for one oriented table of 8 directions
+    made = []
+
+    def make():
+        made.append(1)
+        return prepared(costs, p_stuck=p_stuck, options=options)
+
+    for start in ((0, 0), (29, 0), (5, 20)):
+        grid = cache.get("costmap", make)
+        kept = plan_prepared(grid, start, (29, 29), options)
+        fresh = planner.plan(costs, start, (29, 29), p_stuck=p_stuck, options=options)
+        assert kept.cost == fresh.cost and kept.p_through == fresh.p_through
+        np.testing.assert_array_equal(kept.cells, fresh.cells)
+    assert len(made) == 1 and len(cache) == 1
+    cache.get("another", make)   # over the bound: the older grid goes
+    assert len(cache) == 1 and len(made) == 2

@@ -7,8 +7,9 @@ A costmap with K > 1 heading bins is planned on as ``[K, H, W]`` (each move cost
 its direction, ``planner.plan``); ``risk`` κ > 0 plans on mean + κ·σ and needs a costmap with a
 σ layer (an ensemble model), else a 422 says so; ``p_max`` and ``failure_cost`` need a costmap
 with a ``p_stuck`` layer (likewise), and a costmap that has one gets ``p_through`` in every
-answer. OMPL plans take an unoriented costmap. Grid plans go through the service's cost-to-go
-fields (``ctx.fields``: a repeated goal is a walk down its cached field).
+answer. OMPL plans take an unoriented costmap. Grid plans go through the service's caches
+(``ctx.plan_caches``: prepared costmaps, and goals' cost-to-go fields: a repeated goal is a
+walk down its cached field).
 """
 
 from __future__ import annotations
@@ -71,7 +72,7 @@ def plan_or_prepare(ctx: Context, body: PlanIn, fmt: str | None) -> Answer | tup
     targets = targets_of(ctx, body, query)
     if get_method(query.options.method).continuous:     # an anytime search: in the OMPL worker processes
         return query, targets
-    return answer(query, [load(ctx, target) for target in targets], fmt, ctx.fields)
+    return answer(query, [load(ctx, target) for target in targets], fmt, ctx.plan_caches)
 
 
 def load(ctx: Context, target: Target) -> Loaded:
