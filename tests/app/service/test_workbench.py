@@ -558,3 +558,53 @@ def test_without_a_session_route_the_token_is_sent_as_a_bearer_header(browser, t
     with httpx.Client(base_url=token_server.base) as client:
         assert len(client.get("/v1/maps").json()["maps"]) == 1
     browser.script_errors()
+
+
+def test_p_stuck_is_drawn_and_the_plan_form_offers_the_failure_options(page, live):
+    """A costmap with a p_stuck layer (stored as a traversability model would store it): the
+    viewer draws P(stuck) like any layer, and a plan with a chance constraint keeps off the
+    likely-stuck cheap row and states its probability of getting through."""
+    from app.refs import BuiltinRef
+    from app.store import Store
+    from costmodel.core.terrain_map import TerrainMap
+    from costmodel.model.costmaps import ScoredCostmap
+
+    size = 48
+    with live.client() as client:
+        map_id = client.post("/v1/maps", json=bump_map(size)).json()["id"]
+    costs = np.full((size, size), 2.0, dtype=np.float32)
+    costs[24, :] = 1.0
+    p_stuck = np.full((size, size), 0.02, dtype=np.float32)
+    p_stuck[24, 2:-2] = 0.7
+    layers = {"mean": costs, "p_stuck": p_stuck}
+    store = Store(live.data_dir)
+    flat = TerrainMap(layers={"elevation": np.zeros((size, size), dtype=np.float32)}, resolution=0.075)
+    store.add_costmap(map_id, BuiltinRef("builtin:geometric", "spot"),
+                      ScoredCostmap(grid=flat.geometry, shape=flat.shape, terrain=flat, headings=1, heading="min",
+                                    layers=layers, least=layers, resampled_from=None, on_map_grid=True,
+                                    model="builtin:geometric", robot="spot"), seconds=0.01)
+    del store
+    page.driver.get(live.url("/"))  # a fresh page lists the new map
+    page.wait(lambda: page.js("return document.body.dataset.ready"), what="the page to load its lists")
+    show_costmap(page, map_id, "geometric:spot")
+    assert by_id(page, "view-layer-label").is_displayed() and by_id(page, "plan-p-max-label").is_displayed()
+    redraw(page, "view-layer", "p_stuck")
+    assert by_id(page, "colourbar-label").text == "P(stuck)"
+    assert readout_at(page, 24, 20) == pytest.approx(0.7, rel=1e-6)
+    start, goal = (24.5 * 0.075, 0.5 * 0.075), (24.5 * 0.075, 47.5 * 0.075)   # (y, x): row 24's first and last cells
+    for which, (x, y) in (("start", (start[1], start[0])), ("goal", (goal[1], goal[0]))):
+        page.js(f"document.getElementById('{which}-x').value = arguments[0];"
+                f"document.getElementById('{which}-y').value = arguments[1]", x, y)
+    page.js("document.getElementById('plan-p-max').value = '0.5'")
+    by_id(page, "plan-form").find_element("css selector", "button[type=submit]").click()
+    page.wait(lambda: page.js("return document.querySelectorAll('polyline.path').length") == 1
+              or by_id(page, "plan-error").text, what="the path")
+    assert by_id(page, "plan-error").text == ""
+    with live.client() as client:
+        expected = client.post("/v1/plans", json={"map_id": map_id, "model": "builtin:geometric", "robot": "spot",
+                                                  "start": {"x": start[1], "y": start[0]},
+                                                  "goal": {"x": goal[1], "y": goal[0]}, "p_max": 0.5}).json()
+    assert expected["found"] and not any(p_stuck[r, c] > 0.5 for r, c in expected["cells"])
+    shown = float(page.js("return document.querySelector('polyline.path').dataset.cost"))
+    assert shown == pytest.approx(expected["cost"])
+    assert f"P(through) {expected['p_through']:.3f}" in by_id(page, "plan-results").text
