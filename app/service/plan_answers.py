@@ -12,7 +12,7 @@ from __future__ import annotations
 import io
 import json
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -50,20 +50,24 @@ def plan_caches(field_bytes: int, grid_bytes: int) -> PlanCaches:
 @dataclass(frozen=True)
 class PlanQuery:
     """What a plan request asks, apart from its costmaps: ``start`` and ``goal`` (x, y) in metres
-    in the costmaps' frame, the plan ``options``, and whether it asked for ``several`` plans
-    (``robots``: one per robot, MultiPlanOut)."""
+    in the costmaps' frame, the plan ``options``, whether it asked for ``several`` plans
+    (``robots``: one per robot, MultiPlanOut), and ``starts``: several starts to the goal on
+    one costmap, one plan each (MultiPlanOut; ``start`` is then the first)."""
 
     start: tuple[float, float]
     goal: tuple[float, float]
     options: PlanOptions
     several: bool = False
+    starts: tuple[tuple[float, float], ...] = ()
 
 
 def query_of(body: PlanIn) -> PlanQuery:
     """The :class:`PlanQuery` of a validated request (its plan options: ``planner.PlanOptions``'
     fields, as ``PlanIn`` has them)."""
     options = PlanOptions(**{spec.name: getattr(body, spec.name) for spec in option_specs()})
-    return PlanQuery((body.start.x, body.start.y), (body.goal.x, body.goal.y), options, body.robots is not None)
+    starts = tuple((point.x, point.y) for point in body.starts or ())
+    start = (body.start.x, body.start.y) if body.start is not None else starts[0]
+    return PlanQuery(start, (body.goal.x, body.goal.y), options, body.robots is not None or bool(starts), starts)
 
 
 @dataclass(frozen=True)
@@ -194,7 +198,7 @@ NPY_COLUMNS = ("x", "y", "yaw", "cost")
 
 def answer(query: PlanQuery, loaded: list[Loaded], fmt: str | None = None,
            caches: PlanCaches | None = None) -> Answer:
-    """The JSON answer: one plan (PlanOut), or one per robot (MultiPlanOut) for ``several``;
+    """The JSON answer: one plan (PlanOut), or one per robot or start (MultiPlanOut) for ``several``;
     with ``fmt`` (``costmodel.io.ros_outputs.PATH_FORMATS``) the one plan's path as a ``nav_msgs/Path`` (ROS 2 or
     ROS 1 field names; headings from the path's direction; no poses when no path was found);
     with ``fmt`` :data:`NPY` the one plan's poses as a float64 ``[N, 4]`` .npy (columns
@@ -202,7 +206,10 @@ def answer(query: PlanQuery, loaded: list[Loaded], fmt: str | None = None,
     ``Answer.plan``. ``caches``: the service's (grid methods; None: prepare and search each plan)."""
     from costmodel.io import ros_outputs
 
-    plans = [plan_on(item, query, caches) for item in loaded]
+    if query.starts:  # one costmap, each start in turn: from the second on, down the goal's field
+        plans = [plan_on(loaded[0], replace(query, start=start), caches) for start in query.starts]
+    else:
+        plans = [plan_on(item, query, caches) for item in loaded]
     if fmt == NPY:
         plan, world = plans[-1]
         poses = np.column_stack([world.xy, world.yaw, world.costs]).astype(np.float64).reshape(-1, 4)

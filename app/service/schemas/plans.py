@@ -17,6 +17,7 @@ from planner.options import OptionSpec, option_specs
 REQUEST_BOUNDS: dict[str, dict[str, Any]] = {"method": {"max_length": 64}, "time_limit": {"le": 60},
                                              "seed": {"le": 2**31 - 1}, "risk": {"le": 1e6}}
 EXAMPLES: dict[str, list] = {"method": ["astar", "dijkstra", "ompl:bitstar"]}
+MAX_STARTS = 256   # starts in one request
 
 
 class Point(Strict):
@@ -49,11 +50,18 @@ class PlanSource(MapSource):
     robots: Annotated[list[Name], Field(min_length=1, max_length=16)] | None = None
     model: ModelSource | None = Field(None, description="with robot or robots: that robot's model (builtin:geometric "
                                                         "for each robot)")
-    start: Point
+    start: Point | None = Field(None, description="where the robot starts (give start or starts)")
+    starts: Annotated[list[Point], Field(min_length=1, max_length=MAX_STARTS)] | None = Field(
+        None, description="several robots' starts to the one goal: one plan each (MultiPlanOut), the goal's "
+                          "cost-to-go field computed once for them (grid methods)")
     goal: Point
 
     @model_validator(mode="after")
     def _sources(self) -> "PlanSource":
+        if (self.start is None) == (self.starts is None):
+            raise ValueError("give start or starts (several robots to the goal), one of them")
+        if self.starts is not None and self.robots is not None:
+            raise ValueError("give starts with one costmap (costmap_id, or robot or model), not robots")
         scorers = [v for v in (self.robot, self.robots, self.model) if v is not None]
         if self.costmap_id is not None:
             if self.map_id is not None or self.map is not None or scorers:

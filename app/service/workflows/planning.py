@@ -63,11 +63,13 @@ def targets_of(ctx: Context, body: PlanIn, query: PlanQuery) -> list[Target]:
 
 def plan_or_prepare(ctx: Context, body: PlanIn, fmt: str | None) -> Answer | tuple[PlanQuery, list[Target]]:
     """A grid plan's answer; for an OMPL plan, what its worker process needs."""
-    if fmt == NPY and body.robots is not None:
-        raise TerrexError("an application/x-npy answer is one path: plan one robot (robot), not robots, or "
-                          "accept application/json")
-    if fmt is not None and body.robots is not None:
-        raise TerrexError(f"format={fmt} is one nav_msgs/Path: plan one robot (robot), not robots")
+    if body.robots is not None or body.starts is not None:
+        several = "robots" if body.robots is not None else "starts"
+        if fmt == NPY:
+            raise TerrexError(f"an application/x-npy answer is one path: plan one robot from one start, not "
+                              f"{several}, or accept application/json")
+        if fmt is not None:
+            raise TerrexError(f"format={fmt} is one nav_msgs/Path: plan one robot from one start, not {several}")
     query = query_of(body)
     targets = targets_of(ctx, body, query)
     if get_method(query.options.method).continuous:     # an anytime search: in the OMPL worker processes

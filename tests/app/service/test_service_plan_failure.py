@@ -133,3 +133,23 @@ def test_binary_answers_for_paths_and_costmaps(server, client):
     np.testing.assert_array_equal(np.load(io.BytesIO(costmap.content)), layers()[0])
     p_stuck = client.get(f"/v1/costmaps/{server.ids['with']}?format=npy&layer=p_stuck")
     np.testing.assert_array_equal(np.load(io.BytesIO(p_stuck.content)), layers()[1])
+
+
+def test_several_starts_in_one_request_share_the_goals_field(server, client):
+    costs, _ = layers()   # a goal no other test plans to
+    starts = [(0, 0), (4, 0), (0, 3), (4, 2)]
+    response = client.post("/v1/plans", json={"costmap_id": server.ids["without"], "goal": cell(3, 7),
+                                              "starts": [cell(*start) for start in starts]})
+    plans = response.json()["plans"]
+    assert [plan["cells"][0] for plan in plans] == [list(start) for start in starts]
+    for start, answer in zip(starts, plans):
+        assert answer["cost"] == pytest.approx(planner.plan(costs, start, (3, 7)).cost)
+    # the first searches, the second makes the goal's field, the later ones walk it
+    assert [plan["stats"]["cached_field"] for plan in plans] == [False, False, True, True]
+    for bad in ({"start": cell(0, 0), "starts": [cell(0, 1)]}, {}, {"starts": []}):
+        assert_problem(client.post("/v1/plans", json={"costmap_id": server.ids["without"], "goal": cell(3, 7),
+                                                      **bad}), 422)
+    one_path = client.post("/v1/plans?format=path", json={"costmap_id": server.ids["without"], "goal": cell(3, 7),
+                                                          "starts": [cell(0, 0), cell(4, 0)]})
+    assert_problem(one_path, 422)
+    assert "not starts" in one_path.json()["detail"]
