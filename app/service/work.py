@@ -1,7 +1,8 @@
 """CPU-bound work off the event loop, in bounded pools with bounded queues.
 
 The event loop only parses requests and writes answers; scoring a map, planning, rendering a
-PNG and reading an uploaded map run in a :class:`WorkPool`: a fixed number of workers and a
+PNG and publishing a parsed upload run in a :class:`WorkPool` (uploads are read in the parse
+workers of app/service/parse_pool.py): a fixed number of workers and a
 queue of fixed length. A request that finds both full is refused at once with
 :class:`Overloaded` (503 + ``Retry-After``) instead of waiting without bound, and the health
 routes never go through a pool, so liveness answers however busy the pools are. A request
@@ -11,7 +12,8 @@ Workers are threads where the costly parts release the GIL (the numba grid plann
 h5py's reads), and processes for OMPL plans: OMPL calls its Python validity and cost
 callbacks for every motion and holds the GIL for each, and 45 such plans in threads made the
 event loop wait for the GIL (measured in docs/performance.md). The processes run at a lower
-CPU priority (``nice`` +5), so that the service's own process keeps its share of the CPU.
+CPU priority (``nice`` +5), so that the service's own process keeps its share of the CPU, and so
+do the threads (a nice value per thread, Linux): the event loop's thread keeps the CPU first.
 """
 
 from __future__ import annotations
@@ -43,6 +45,17 @@ def _init_worker_process(parent: int) -> None:
         os._exit(0)
 
     threading.Thread(target=watch, name="terrex-parent-watch", daemon=True).start()
+
+
+def lower_thread_priority() -> None:
+    """Lower the calling thread's CPU priority by :data:`WORKER_NICE` (Linux: a nice value per
+    thread, inherited by the threads it starts, torch's and numba's pools among them): the
+    service's own work threads then yield the CPU to its event loop."""
+    thread = threading.get_native_id()
+    try:
+        os.setpriority(os.PRIO_PROCESS, thread, os.getpriority(os.PRIO_PROCESS, thread) + WORKER_NICE)
+    except (AttributeError, OSError):  # (not Linux: the process's priority is shared by its threads)
+        pass
 
 
 class Overloaded(Exception):
@@ -83,7 +96,8 @@ class WorkPool:
         if self.processes:  # spawned, not forked: the service has threads
             return ProcessPoolExecutor(self.workers, mp_context=multiprocessing.get_context("spawn"),
                                        initializer=_init_worker_process, initargs=(os.getpid(),))
-        return ThreadPoolExecutor(self.workers, thread_name_prefix=f"terrex-{self.name}")
+        return ThreadPoolExecutor(self.workers, thread_name_prefix=f"terrex-{self.name}",
+                                  initializer=lower_thread_priority)
 
     def _replace(self, broken: Executor) -> None:
         """After a worker process died, the executor refuses all work: a new one takes over."""
@@ -133,7 +147,7 @@ class WorkPool:
             future, executor = self.submit(fn, *args, **kwargs)
         work = asyncio.wrap_future(future)
         if request is not None:
-            gone = asyncio.ensure_future(_disconnected(request))
+            gone = asyncio.ensure_future(disconnected(request))
             try:
                 await asyncio.wait((work, gone), return_when=asyncio.FIRST_COMPLETED)
             finally:
@@ -158,7 +172,7 @@ class WorkPool:
             process.join(5)
 
 
-async def _disconnected(request: Request) -> None:
+async def disconnected(request: Request) -> None:
     """Returns when the client has gone (the body must already be read)."""
     while (await request.receive())["type"] != "http.disconnect":
         pass

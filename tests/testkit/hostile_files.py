@@ -171,19 +171,27 @@ def read_with_h5py(path: str, name: str = "map/elevation") -> None:
 
 # --- images, point clouds, arrays, JSON --------------------------------------------------------
 
-def _png_chunk(kind: bytes, data: bytes) -> bytes:
+def png_chunk(kind: bytes, data: bytes) -> bytes:
     return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data))
 
 
-def grey_png(path: Path, width: int, height: int) -> Path:
-    """An 8-bit grey PNG of zeros, compressed row by row (the image is never in memory)."""
+def png(path: Path, width: int, height: int, colour: int = 0, rows: int | None = None) -> Path:
+    """An 8-bit PNG of zeros (``colour`` 0 grey, 2 RGB, 6 RGBA) whose image data hold ``rows`` of
+    its ``height`` rows (all by default: a complete image), compressed row by row (the image is
+    never in memory)."""
+    samples = {0: 1, 2: 3, 6: 4}[colour]
     compressor = zlib.compressobj(9)
-    row = bytes(width + 1)  # filter byte 0, then the pixels
-    data = b"".join(compressor.compress(row) for _ in range(height)) + compressor.flush()
-    header = struct.pack(">IIBBBBB", width, height, 8, 0, 0, 0, 0)
-    path.write_bytes(b"\x89PNG\r\n\x1a\n" + _png_chunk(b"IHDR", header) + _png_chunk(b"IDAT", data)
-                     + _png_chunk(b"IEND", b""))
+    row = bytes(width * samples + 1)  # filter byte 0, then the pixels
+    data = b"".join(compressor.compress(row) for _ in range(height if rows is None else rows)) + compressor.flush()
+    header = struct.pack(">IIBBBBB", width, height, 8, colour, 0, 0, 0)
+    path.write_bytes(b"\x89PNG\r\n\x1a\n" + png_chunk(b"IHDR", header) + png_chunk(b"IDAT", data)
+                     + png_chunk(b"IEND", b""))
     return path
+
+
+def grey_png(path: Path, width: int, height: int) -> Path:
+    """A complete 8-bit grey PNG of zeros."""
+    return png(path, width, height)
 
 
 def _pcd_header(points: int, data: str) -> str:
