@@ -4,6 +4,7 @@ token gate, the work pools and the parse workers."""
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 from fastapi import Request
 
@@ -15,6 +16,9 @@ from app.service.scoring import Scorer
 from app.service.settings import Settings
 from app.service.work import WorkPool
 from app.store import Store
+
+if TYPE_CHECKING:
+    from app.service.plan_answers import PlanCaches
 
 
 @dataclass
@@ -29,6 +33,7 @@ class Context:
     ompl: WorkPool        # OMPL plans, in processes (each runs for its whole time limit)
     parse: ParsePool      # uploads read and converted in worker processes, within limits
     runner: JobRunner | None = None
+    plan_caches: PlanCaches | None = None  # grid plans' prepared costmaps and goals' fields (None: none)
     sse_streams: int = 0  # open /v1/jobs/{id}/events streams (changed on the event loop only)
 
 
