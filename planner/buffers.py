@@ -20,7 +20,7 @@ from typing import Iterator
 
 import numpy as np
 
-from planner import search
+from planner import search_rules
 
 HUGE_PAGE_BYTES = 2 * 2**20
 
@@ -55,7 +55,7 @@ class SearchState:
     def begin(self) -> int:
         """Start a new search on this state; returns its generation (the mark of valid entries)."""
         self.gen += 1
-        if self.gen > search.MAX_GEN:
+        if self.gen > search_rules.MAX_GEN:
             self.meta[:] = 0
             self.gen = 1
         self.info[:] = 0

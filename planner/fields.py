@@ -27,7 +27,7 @@ from typing import Callable
 
 import numpy as np
 
-from planner import search
+from planner import search, search_rules
 from planner.buffers import SearchState
 from planner.failure import account
 from planner.grid import Grid, as_cell, endpoints, prepare
@@ -125,13 +125,13 @@ class CostToGo:
                     cells, status = self._extend(s, budget, best)
                 elapsed = time.perf_counter() - began
                 expanded = self.expanded - expanded_before
-                if status != search.RUNNING:
+                if status != search_rules.RUNNING:
                     break
                 if time_limit is not None and elapsed >= time_limit:
                     return PlannedPath.not_found(f"time limit of {time_limit:g} s reached after {expanded} "
                                                  "expansions of the goal's cost-to-go field", expanded=expanded,
                                                  seconds=elapsed, objective=objective, method=method), False
-        if status != search.FOUND:
+        if status != search_rules.FOUND:
             return replace(PlannedPath.not_found(
                 f"no path: the goal {self.goal} is not reachable from the start {start} "
                 f"({problem.connectivity}-connected, corner cutting "
@@ -145,7 +145,7 @@ class CostToGo:
         """Cells the field's search has expanded so far."""
         if self._state is None:
             return self._expanded_total
-        return int(self._state.info[0, search.EXPANDED])
+        return int(self._state.info[0, search_rules.EXPANDED])
 
     def _extend(self, start: int, budget: int, best: np.ndarray) -> tuple[np.ndarray, int]:
         """Resume the search for ``start`` (-1: to the end); its cells and status (FOUND,
@@ -153,10 +153,10 @@ class CostToGo:
         state = self._state
         assert state is not None
         problem = self.problem
-        cells = problem.drive(state, search.BACKWARD, start, self._goal_index, not self._opened, best, budget)
+        cells = problem.drive(state, search_rules.BACKWARD, start, self._goal_index, not self._opened, best, budget)
         self._opened = True
-        status = int(state.info[0, search.STATUS])
-        if state.info[0, search.SIZE] == 0:
+        status = int(state.info[0, search_rules.STATUS])
+        if state.info[0, search_rules.SIZE] == 0:
             self._finish()
         return cells, status
 
@@ -164,10 +164,10 @@ class CostToGo:
         """The search ran dry: keep only the final costs and moves (9 bytes a cell)."""
         state = self._state
         assert state is not None
-        reached = (state.meta >> search.GEN_SHIFT) == state.gen
+        reached = (state.meta >> search_rules.GEN_SHIFT) == state.gen
         self._costs = np.where(reached, state.g, np.inf)
-        self._steps = (state.meta & search.CODE).astype(np.uint8)
-        self._expanded_total = int(state.info[0, search.EXPANDED])
+        self._steps = (state.meta & search_rules.CODE).astype(np.uint8)
+        self._expanded_total = int(state.info[0, search_rules.EXPANDED])
         self._state = None
 
     def _walk(self, start: int, best: np.ndarray) -> tuple[np.ndarray, int]:
@@ -178,7 +178,7 @@ class CostToGo:
         cells = search.walk(grid.cost, grid.stride, grid.shape[0], grid.shape[1], problem.connectivity,
                             problem.corner_cutting, grid.unknown_cost, grid.lethal, self._costs, self._steps,
                             start, self._goal_index, problem.start_term(start), problem.virtual_start, best)
-        return cells, (search.FOUND if best[0] < np.inf else search.EXHAUSTED)
+        return cells, (search_rules.FOUND if best[0] < np.inf else search_rules.EXHAUSTED)
 
 
 def costmap_digest(*arrays: np.ndarray | None) -> str:

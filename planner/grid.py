@@ -27,7 +27,7 @@ from numba import njit
 
 from planner.errors import PlanningError
 from planner.failure import FailureRule, failure_rule
-from planner.search import entry
+from planner.search_rules import entry
 
 # Indices are int32 in the compiled search.
 MAX_CELLS = 2**31 - 1

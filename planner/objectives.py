@@ -44,11 +44,11 @@ class Objective:
 
     def heuristic_kind(self, connectivity: int) -> int:
         """Distance the A* heuristic scales: 4-connected → Manhattan; 8 → octile or Chebyshev."""
-        from planner import search  # numba: here, not at module level (see the module docstring)
+        from planner import search_rules  # numba: here, not at module level (see the module docstring)
 
         if connectivity == 4:
-            return search.MANHATTAN
-        return search.OCTILE if self.geometric else search.CHEBYSHEV
+            return search_rules.MANHATTAN
+        return search_rules.OCTILE if self.geometric else search_rules.CHEBYSHEV
 
 
 def get_objective(name: str) -> Objective:

@@ -7,7 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from planner import search
+from planner import search, search_rules
 from planner.buffers import SearchState
 from planner.grid import Grid
 from planner.objectives import Objective
@@ -71,7 +71,7 @@ class GridProblem:
         """:func:`planner.search.drive` on ``state``: up to ``budget`` expansions (opening the search
         when ``first``); the path's ``[K, 2]`` cells once found (forward and bidirectional modes)."""
         grid = self.grid
-        used = grid.cell_count * (2 if mode == search.BOTH else 1)  # a pooled state may be larger
+        used = grid.cell_count * (2 if mode == search_rules.BOTH else 1)  # a pooled state may be larger
         cells, hnode, hkey = search.drive(
             grid.cost, grid.stride, grid.shape[0], grid.shape[1], self.connectivity, self.corner_cutting,
             self.objective.geometric, grid.unknown_cost, grid.lethal, mode, start, goal, self.virtual_start,

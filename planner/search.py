@@ -43,64 +43,15 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-# meta bits: generation << GEN_SHIFT | CLOSED | move code
-GEN_SHIFT = 5
-CLOSED = 16
-CODE = 15
-FROM_START = 8
-MAX_GEN = 2**11 - 1  # then the state's meta is cleared (buffers.SearchState.begin)
-
-# info[side, ·] slots of a SearchState; the status is info[0, STATUS]
-SIZE, EXPANDED, STATUS = 0, 1, 2
-RUNNING, FOUND, EXHAUSTED, STOPPED = 0, 1, 2, 3
-
-# search modes: from the start to the goal; from the goal over the reversed moves (a cost-to-go
-# field, side 0); both at once (side 0 forward, side 1 backward)
-FORWARD, BACKWARD, BOTH = 0, 1, 2
+from planner.chains import after_start, cells_of, chain_from, chain_to
+from planner.heap import grown, pop, push
+from planner.search_rules import (BACKWARD, BOTH, CLOSED, EXHAUSTED, EXPANDED, FORWARD, FOUND, FROM_START, GEN_SHIFT,
+                                  RUNNING, SIZE, STATUS, STOPPED, distance, entry, moves)
 
 # A bidirectional search stops once its two next keys add up to the best path met, less this
 # relative margin: the heuristic is shrunk by 1e-12 against rounding (planner.problem), so on a
 # plateau of equal keys (open terrain) the keys' sum would stay a hair below μ for ever.
 STOP_MARGIN = 1.0 - 4e-12
-
-# heuristic distance kinds
-MANHATTAN, CHEBYSHEV, OCTILE = 0, 1, 2
-
-SQRT2 = np.sqrt(2.0)
-
-# Children per heap node: the open list stays small (about the search front), so a wide heap
-# has few levels and its children side by side in memory (8 measured faster than 2 and 4).
-ARITY = 8
-
-
-@njit(cache=True, nogil=True)
-def moves():
-    """(row steps, column steps, lengths) of the 8 moves, as arrays local to a kernel (a global
-    array read in a loop costs a reference count per read)."""
-    return (np.array([-1, 1, 0, 0, -1, -1, 1, 1]), np.array([0, 0, -1, 1, -1, 1, -1, 1]),
-            np.array([1.0, 1.0, 1.0, 1.0, SQRT2, SQRT2, SQRT2, SQRT2]))
-
-
-@njit(cache=True, nogil=True, inline="always")
-def entry(value, unknown, lethal):
-    """A costmap entry after the unknown and lethal rules (inf: blocked). Selects, not
-    branches: unknown and lethal cells can lie anywhere."""
-    x = np.float64(value)
-    x = unknown if np.isnan(x) else x
-    return np.inf if x >= lethal else x
-
-
-@njit(cache=True, nogil=True, inline="always")
-def distance(dr, dc, kind):
-    """Heuristic distance of a cell ``dr`` rows and ``dc`` columns (both >= 0) away."""
-    if kind == MANHATTAN:
-        return np.float64(dr + dc)
-    lo = min(dr, dc)
-    hi = max(dr, dc)
-    if kind == CHEBYSHEV:
-        return np.float64(hi)
-    return hi + (SQRT2 - 1.0) * lo
-
 
 @njit(cache=True, nogil=True, inline="always")
 def _potential(row, col, tr, tc, orow, ocol, kind, h_scale, wt, wo):
@@ -110,68 +61,6 @@ def _potential(row, col, tr, tc, orow, ocol, kind, h_scale, wt, wo):
     if wo != 0.0:
         key -= wo * h_scale * distance(abs(row - orow), abs(col - ocol), kind)
     return key
-
-
-# --- the open lists: side ``base`` (0, or the middle of hnode/hkey) ----------------------------
-
-@njit(cache=True, nogil=True, inline="always")
-def _push(hnode, hkey, base, size, node, key):
-    """Insert ``node`` with ``key``; returns the new size (the caller made room)."""
-    slot = size
-    while slot > 0:
-        parent = (slot - 1) // ARITY
-        parent_key = hkey[base + parent]
-        if parent_key <= key:
-            break
-        hnode[base + slot] = hnode[base + parent]
-        hkey[base + slot] = parent_key
-        slot = parent
-    hnode[base + slot] = node
-    hkey[base + slot] = key
-    return size + 1
-
-
-@njit(cache=True, nogil=True, inline="always")
-def _pop(hnode, hkey, base, size):
-    """Remove the minimum; returns it and the new size."""
-    top = hnode[base]
-    size -= 1
-    if size > 0:
-        node = hnode[base + size]
-        key = hkey[base + size]
-        slot = 0
-        while True:
-            first = ARITY * slot + 1
-            if first >= size:
-                break
-            best = first
-            best_key = hkey[base + first]
-            for child in range(first + 1, min(first + ARITY, size)):
-                child_key = hkey[base + child]
-                if child_key < best_key:
-                    best_key = child_key
-                    best = child
-            if key <= best_key:
-                break
-            hnode[base + slot] = hnode[base + best]
-            hkey[base + slot] = best_key
-            slot = best
-        hnode[base + slot] = node
-        hkey[base + slot] = key
-    return top, size
-
-
-@njit(cache=True, nogil=True)
-def grown(hnode, hkey, size_0, size_1):
-    """The open lists in arrays twice as large (side 1 moved to the new middle)."""
-    half = hnode.size // 2
-    nodes = np.empty(4 * half, dtype=np.int32)
-    keys = np.empty(4 * half, dtype=np.float64)
-    nodes[:size_0] = hnode[:size_0]
-    keys[:size_0] = hkey[:size_0]
-    nodes[2 * half:2 * half + size_1] = hnode[half:half + size_1]
-    keys[2 * half:2 * half + size_1] = hkey[half:half + size_1]
-    return nodes, keys
 
 
 @njit(cache=True, nogil=True, inline="always")
@@ -223,7 +112,7 @@ def seed(rules, forward, side, start, goal, start_term, virtual_start, gen, g, m
                                  orow, ocol, kind, h_scale, wt, wo)
         g[base + origin] = label
         meta[origin * sides + side] = tag
-        info[side, SIZE] = _push(hnode, hkey, heap, 0, origin, key)
+        info[side, SIZE] = push(hnode, hkey, heap, 0, origin, key)
         return
     size = 0
     for k in range(n_moves):
@@ -237,7 +126,7 @@ def seed(rules, forward, side, start, goal, start_term, virtual_start, gen, g, m
             continue
         g[base + v] = new_g
         meta[v * sides + side] = tag | (FROM_START + k)
-        size = _push(hnode, hkey, heap, size, v, new_g + _potential(nr, nc, tr, tc, sr, sc, kind, h_scale, wt, wo))
+        size = push(hnode, hkey, heap, size, v, new_g + _potential(nr, nc, tr, tc, sr, sc, kind, h_scale, wt, wo))
     info[side, SIZE] = size
 
 
@@ -321,7 +210,7 @@ def search(rules, mode, start, goal, virtual_start, gen, g, meta, hnode, hkey, i
         heap = side * half
         forward = mode == FORWARD or (mode == BOTH and side == 0)
         size = size_0 if side == 0 else size_1
-        u, size = _pop(hnode, hkey, heap, size)
+        u, size = pop(hnode, hkey, heap, size)
         if _closed(meta, u * sides + side, gen):  # an entry left by an improvement (lazy deletion)
             if side == 0:
                 size_0 = size
@@ -392,7 +281,7 @@ def search(rules, mode, start, goal, virtual_start, gen, g, meta, hnode, hkey, i
                     hnode, hkey = grown(hnode, hkey, size_0, size)
                 half = hnode.size // 2
                 heap = side * half
-            size = _push(hnode, hkey, heap, size, v,
+            size = push(hnode, hkey, heap, size, v,
                          new_g + _potential(nr, nc, aim_r, aim_c, from_r, from_c, kind, h_scale, wt, wo))
             if mode == BOTH and (np.int64(meta[v * sides + 1 - side]) >> GEN_SHIFT) == gen:
                 through = new_g + g[n - base + v]
@@ -478,7 +367,7 @@ def walk(cost, stride, height, width, n_moves, corner_cutting, unknown, lethal, 
             best[1] = v
     if not best[0] < np.inf:
         return cells_of(np.empty(0, dtype=np.int64), width)
-    return cells_of(_after_start(start, chain_from(codes, width, np.int64(best[1]), goal)), width)
+    return cells_of(after_start(start, chain_from(codes, width, np.int64(best[1]), goal)), width)
 
 
 @njit(cache=True, nogil=True)
@@ -494,75 +383,10 @@ def _field_answer(g, meta, info, gen, width, start, goal, start_term, virtual_st
             info[0, STATUS] = EXHAUSTED
             return empty
         info[0, STATUS] = FOUND
-        return cells_of(_after_start(start, chain_from(meta, width, np.int64(best[1]), goal)), width)
+        return cells_of(after_start(start, chain_from(meta, width, np.int64(best[1]), goal)), width)
     if not _closed(meta, start, gen):
         info[0, STATUS] = EXHAUSTED
         return empty
     best[0] = start_term + g[start]
     info[0, STATUS] = FOUND
     return cells_of(chain_from(meta, width, start, goal), width)
-
-
-# --- paths ---------------------------------------------------------------------------------------
-
-@njit(cache=True, nogil=True)
-def _after_start(start, after):
-    path = np.empty(after.size + 1, dtype=np.int64)
-    path[0] = start
-    path[1:] = after
-    return path
-
-
-@njit(cache=True, nogil=True)
-def cells_of(flat, width):
-    """``[K, 2]`` int64 (row, col) of flat cell indices."""
-    out = np.empty((flat.size, 2), dtype=np.int64)
-    for i in range(flat.size):
-        out[i, 0] = flat[i] // width
-        out[i, 1] = flat[i] - out[i, 0] * width
-    return out
-
-
-@njit(cache=True, nogil=True)
-def chain_to(codes, width, cell, start, virtual_start):
-    """Flat cells from the start of a forward search to ``cell``, following the move codes back
-    (to the start cell; with a virtual start, to the first code ``FROM_START + k``: the start
-    cell may come again later)."""
-    move_dr, move_dc, _ = moves()
-    count = 1
-    node = cell
-    while virtual_start or node != start:
-        k = codes[node] & CODE
-        count += 1
-        if k >= FROM_START:
-            break
-        node -= move_dr[k] * width + move_dc[k]
-    out = np.empty(count, dtype=np.int64)
-    node = cell
-    for i in range(count - 1, -1, -1):
-        out[i] = node
-        if i:
-            k = codes[node] & CODE
-            node = start if k >= FROM_START else node - (move_dr[k] * width + move_dc[k])
-    return out
-
-
-@njit(cache=True, nogil=True)
-def chain_from(codes, width, cell, goal):
-    """Flat cells from ``cell`` to the goal of a backward search, along the move codes (the
-    side's own slice of a state's ``meta``, or a field's codes)."""
-    move_dr, move_dc, _ = moves()
-    count = 1
-    node = cell
-    while node != goal:
-        k = codes[node] & CODE
-        node += move_dr[k] * width + move_dc[k]
-        count += 1
-    out = np.empty(count, dtype=np.int64)
-    node = cell
-    for i in range(count):
-        out[i] = node
-        if i < count - 1:
-            k = codes[node] & CODE
-            node += move_dr[k] * width + move_dc[k]
-    return out

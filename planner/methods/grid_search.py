@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from planner import buffers, search
+from planner import buffers, search_rules
 from planner.grid import Grid
 from planner.failure import account
 from planner.methods import SearchOptions
@@ -63,26 +63,26 @@ def _search(grid: Grid, start: tuple[int, int], goal: tuple[int, int], objective
     budget = BUDGET_CHUNK if time_limit is not None else NO_BUDGET
     best = np.array([np.inf, -1.0, 0.0])
     if mode in (BIDIRECTIONAL, BIDIRECTIONAL_DIJKSTRA):
-        kernel_mode, wt, wo = search.BOTH, 0.5, 0.5
+        kernel_mode, wt, wo = search_rules.BOTH, 0.5, 0.5
         h_scale = problem.heuristic_scale if mode == BIDIRECTIONAL else 0.0
     else:
-        kernel_mode, wt, wo = search.FORWARD, 1.0, 0.0
+        kernel_mode, wt, wo = search_rules.FORWARD, 1.0, 0.0
         h_scale = problem.heuristic_scale if mode == ASTAR else 0.0
-    with buffers.borrowed(n * (2 if kernel_mode == search.BOTH else 1)) as state:
+    with buffers.borrowed(n * (2 if kernel_mode == search_rules.BOTH else 1)) as state:
         first = True
         while True:
             cells = problem.drive(state, kernel_mode, s, t, first, best, budget, h_scale, wt, wo)
             first = False
             elapsed = time.perf_counter() - began
-            status = int(state.info[0, search.STATUS])
-            expanded = int(state.info[0, search.EXPANDED] + state.info[1, search.EXPANDED])
-            if status != search.RUNNING:
+            status = int(state.info[0, search_rules.STATUS])
+            expanded = int(state.info[0, search_rules.EXPANDED] + state.info[1, search_rules.EXPANDED])
+            if status != search_rules.RUNNING:
                 break
             if time_limit is not None and elapsed >= time_limit:
                 return PlannedPath.not_found(f"time limit of {time_limit:g} s reached after {expanded} "
                                              "expansions", expanded=expanded, seconds=elapsed,
                                              objective=objective.name, method=method), False
-    if status == search.EXHAUSTED:
+    if status == search_rules.EXHAUSTED:
         return PlannedPath.not_found(f"no path: the goal {goal} is not reachable from the start {start} "
                                      f"({connectivity}-connected, corner cutting "
                                      f"{'allowed' if corner_cutting else 'forbidden'})",

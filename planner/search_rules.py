@@ -1,0 +1,56 @@
+"""The search kernel's shared rules (:mod:`planner.search`): the layout of a state's ``meta``
+bits and ``info`` slots, statuses and modes, the 8 moves, the unknown and lethal rule of an
+entry, and the heuristic distances."""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+# meta bits: generation << GEN_SHIFT | CLOSED | move code
+GEN_SHIFT = 5
+CLOSED = 16
+CODE = 15
+FROM_START = 8
+MAX_GEN = 2**11 - 1  # then the state's meta is cleared (buffers.SearchState.begin)
+
+# info[side, ·] slots of a SearchState; the status is info[0, STATUS]
+SIZE, EXPANDED, STATUS = 0, 1, 2
+RUNNING, FOUND, EXHAUSTED, STOPPED = 0, 1, 2, 3
+
+# search modes: from the start to the goal; from the goal over the reversed moves (a cost-to-go
+# field, side 0); both at once (side 0 forward, side 1 backward)
+FORWARD, BACKWARD, BOTH = 0, 1, 2
+
+# heuristic distance kinds
+MANHATTAN, CHEBYSHEV, OCTILE = 0, 1, 2
+
+SQRT2 = np.sqrt(2.0)
+
+@njit(cache=True, nogil=True)
+def moves():
+    """(row steps, column steps, lengths) of the 8 moves, as arrays local to a kernel (a global
+    array read in a loop costs a reference count per read)."""
+    return (np.array([-1, 1, 0, 0, -1, -1, 1, 1]), np.array([0, 0, -1, 1, -1, 1, -1, 1]),
+            np.array([1.0, 1.0, 1.0, 1.0, SQRT2, SQRT2, SQRT2, SQRT2]))
+
+
+@njit(cache=True, nogil=True, inline="always")
+def entry(value, unknown, lethal):
+    """A costmap entry after the unknown and lethal rules (inf: blocked). Selects, not
+    branches: unknown and lethal cells can lie anywhere."""
+    x = np.float64(value)
+    x = unknown if np.isnan(x) else x
+    return np.inf if x >= lethal else x
+
+
+@njit(cache=True, nogil=True, inline="always")
+def distance(dr, dc, kind):
+    """Heuristic distance of a cell ``dr`` rows and ``dc`` columns (both >= 0) away."""
+    if kind == MANHATTAN:
+        return np.float64(dr + dc)
+    lo = min(dr, dc)
+    hi = max(dr, dc)
+    if kind == CHEBYSHEV:
+        return np.float64(hi)
+    return hi + (SQRT2 - 1.0) * lo
