@@ -34,9 +34,9 @@ def compressors():
     import lz4.frame
 
     try:
-        from compression import zstd  # type: ignore[import-not-found]
+        from compression import zstd  # (Python 3.14)
     except ImportError:
-        from backports import zstd  # type: ignore[no-redef]
+        from backports import zstd  # (rosbags' dependency before 3.14)
     return {"bz2": bz2.compress, "lz4": lz4.frame.compress, "zstd": zstd.compress}
 
 
