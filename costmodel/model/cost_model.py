@@ -20,22 +20,27 @@ import copy
 import os
 from collections.abc import Iterator, Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import torch
 
-from costmodel.model.artifact import network_from_bytes, read_artifact, validate_card, window_geometry, write_artifact
+from costmodel.model.artifact import network_from_bytes, read_artifact, read_network, validate_card, window_geometry, write_artifact
 from costmodel.core.budget import check_output_values
-from costmodel.core.resample import same_grid
-from costmodel.model.dense import DenseScorer, heading_costmap, map_single_threaded
+from costmodel.model.card_view import CardView
+from costmodel.model.dense import DenseScorer, heading_costmap, map_single_threaded, torch_device
 from costmodel.model.ensemble import EnsembleNet
 from costmodel.model.ensemble import sigma as ensemble_sigma
 from costmodel.core.errors import ModelError
 from costmodel.model.features import compute_features, unknown_cells
-from costmodel.model.network import CostNet
+from costmodel.model.fourier import FOURIER_ID
+from costmodel.model.network import ARCHITECTURE_ID, CostNet
 from costmodel.model.oriented import MAX_HEADINGS, bin_heading, heading_bins, heading_windows, no_layer, select_heading
 from costmodel.model.samples import cell_windows, max_unknown_cells, unknown_counts, window_start, windows_on_map
 from costmodel.core.terrain_map import TerrainMap
+
+if TYPE_CHECKING:
+    from costmodel.model.heading_model import HeadingModel
 
 SCORE_BATCH = 4096         # windows cut out and featurised at a time by score_cells
 # corner positions per forward call (per worker thread): ~500 windows of 8 cells, ~110 of 16,
@@ -43,35 +48,13 @@ SCORE_BATCH = 4096         # windows cut out and featurised at a time by score_c
 PREDICT_POSITIONS = 24576
 
 
-class CostModel:
-    """A network and the card that describes it (see docs/model.md)."""
+class CostModel(CardView):
+    """A network and the card that describes it (see docs/model.md); its card's fields as
+    :class:`~costmodel.model.card_view.CardView` reads them."""
 
     def __init__(self, network: CostNet, card: dict) -> None:
         self.network = network.eval()
         self._card = validate_card(copy.deepcopy(card))
-
-    @property
-    def card(self) -> dict:
-        """The model card (a copy)."""
-        return copy.deepcopy(self._card)
-
-    @property
-    def name(self) -> str:
-        return self._card["name"]
-
-    @property
-    def robot(self) -> str:
-        return self._card["robot"]
-
-    @property
-    def channels(self) -> list[str]:
-        """Map layers the model reads, in input order."""
-        return list(self._card["channels"])
-
-    @property
-    def window(self) -> int:
-        """Window width in cells."""
-        return self._card["window"]
 
     @property
     def window_frame(self) -> str:
@@ -87,34 +70,6 @@ class CostModel:
     def headings(self) -> int:
         """K, the heading bins of the model's costmaps (1 for a map-frame model)."""
         return window_geometry(self._card)[2]
-
-    @property
-    def resolution(self) -> float:
-        """Cell size in metres of the maps the model was trained on."""
-        return self._card["resolution"]
-
-    @property
-    def cost_method(self) -> str:
-        return self._card["cost_method"]
-
-    @property
-    def max_unknown_fraction(self) -> float:
-        return self._card["max_unknown_fraction"]
-
-    @property
-    def scales(self) -> dict[str, float]:
-        """Fixed scales of the non-elevation feature channels (card ``normalisation.scales``)."""
-        return dict(self._card["normalisation"]["scales"])
-
-    def check_map(self, terrain: TerrainMap) -> None:
-        """Raise ModelError naming what does not fit: missing channels or another resolution."""
-        missing = [name for name in self.channels if name not in terrain.layers]
-        if missing:
-            raise ModelError(f"model {self.name!r} needs map layer(s) {', '.join(missing)}; "
-                             f"the map has {', '.join(terrain.channels)}")
-        if not same_grid(terrain.resolution, self.resolution):
-            raise ModelError(f"map resolution {terrain.resolution:g} m does not fit model {self.name!r}, "
-                             f"trained at {self.resolution:g} m per cell (resample the map)")
 
     def predict(self, features: np.ndarray) -> np.ndarray:
         """Costs of windows given as corner features ``[N, C_in, w-1, w-1]`` (float32 ``[N]``),
@@ -216,7 +171,7 @@ class CostModel:
         if heading == "all":
             check_output_values(count * terrain.shape[0] * terrain.shape[1] * (2 if sigma else 1),
                                 f"costmap of {count} headings")
-        per_bin = self._bin_costmaps(terrain, bins, count, _torch_device(device), sigma)
+        per_bin = self._bin_costmaps(terrain, bins, count, torch_device(device), sigma)
         return select_heading(per_bin, heading, count)              # [L, H, W] or [K, L, H, W]
 
     def _heading_count(self, headings: int | None) -> int:
@@ -285,19 +240,19 @@ class CostModel:
         return cls(*network_from_bytes(weights, card))
 
 
-def _torch_device(name: str | None) -> torch.device:
-    """``name`` as a torch device that is present here (default the CPU); ModelError otherwise."""
-    try:
-        device = torch.device(name or "cpu")
-    except (RuntimeError, TypeError):
-        raise ModelError(f"unknown torch device {name!r} (e.g. cpu, cuda, cuda:1)") from None
-    if device.type == "cuda" and not torch.cuda.is_available():
-        raise ModelError(f"device {name!r} asked for, but this torch build or machine has no CUDA GPU")
-    if device.type not in ("cpu", "cuda"):
-        raise ModelError(f"device {name!r} is not supported (cpu or cuda)")
-    return device
+def load_model(path: str | os.PathLike) -> CostModel | HeadingModel:
+    """The model in directory ``path`` (``model.safetensors`` + ``card.json``), validated: a
+    :class:`CostModel` for a ``terrex-cnn-v1`` card, a
+    :class:`~costmodel.model.heading_model.HeadingModel` for a ``terrex-fourier-v1`` one."""
+    network, card = read_network(path, (ARCHITECTURE_ID, FOURIER_ID))
+    if card["architecture"]["id"] == ARCHITECTURE_ID:       # a CostNet, or an ensemble of them
+        return CostModel(network, card)
+    from costmodel.model.heading_model import HeadingModel   # (imports this module)
+
+    return HeadingModel(network, card)
 
 
-def load_model(path: str | os.PathLike) -> CostModel:
-    """The model in directory ``path`` (``model.safetensors`` + ``card.json``), validated."""
+def load_cost_model(path: str | os.PathLike) -> CostModel:
+    """The ``terrex-cnn-v1`` model in directory ``path``, validated; a ModelError for any other
+    architecture (what the thesis protocols and transfer read: their models are this network)."""
     return CostModel(*read_artifact(path))

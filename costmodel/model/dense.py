@@ -40,10 +40,12 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from costmodel.core.errors import ModelError
 from costmodel.model.features import compute_features, unknown_cells
-from costmodel.model.network import LAYER_NAMES, CostNet, GlobalAveragePool
+from costmodel.model.fourier import BoxAverage, FourierNet
+from costmodel.model.network import LAYER_NAMES, GlobalAveragePool, TrunkNet
 from costmodel.model.oriented import direction, gather, nearest_centre, pivot, sample_block, window_centres
-from costmodel.model.samples import unknown_counts
+from costmodel.model.samples import unknown_counts, window_start
 from costmodel.core.terrain_map import TerrainMap
 
 DEFAULT_TILE = 128        # output positions per tile side: one tile's activations stay in cache
@@ -65,17 +67,22 @@ class DenseScorer:
 
     :meth:`costs` maps corner features ``[C_in, H-1, W-1]`` of a whole map to costs
     ``[H-w+1, W-w+1]``, entry ``(i, j)`` for the window whose lower-left cell is ``(i, j)``.
+    A ``terrex-fourier-v1`` network (``costmodel.model.fourier``) gives its ``2M + 1``
+    coefficient maps instead, which a ``head`` of :meth:`outputs` turns into heading bins
+    tile by tile (``costmodel.model.heading_costmaps``).
     """
 
-    def __init__(self, network: CostNet, window: int, *, device: str | torch.device = "cpu",
+    def __init__(self, network: TrunkNet, window: int, *, device: str | torch.device = "cpu",
                  tile: int = DEFAULT_TILE) -> None:
         layers = dict(network.body.named_children())
-        if tuple(layers) != LAYER_NAMES or not isinstance(layers["gap"], GlobalAveragePool):
-            raise ValueError("DenseScorer converts terrex-cnn-v1 networks only")
+        if tuple(layers) != LAYER_NAMES or not isinstance(layers["gap"], (GlobalAveragePool, BoxAverage)):
+            raise ValueError("DenseScorer converts terrex-cnn-v1 and terrex-fourier-v1 networks only")
         self.window = window
         self.corners = window - 1                     # receptive field in corner features
         self.tile = tile
         self.device = torch.device(device)
+        # terrex-fourier-v1: layer 13 gives 2M+1 own coefficients and G readout maps per position
+        self.reach = network.architecture.reach if isinstance(network, FourierNet) else 0
         with torch.no_grad():
             w1, b1 = layers["conv1"].weight.detach(), layers["conv1"].bias.detach()
             if network.adapter is not None:
@@ -92,20 +99,25 @@ class DenseScorer:
                 "a3": layers["prelu3"].weight.detach(),
                 "w4": d2.weight.detach()[:, :, None, None], "b4": d2.bias.detach(),
             }
+            if self.reach:
+                params["w5"] = network.kernels.detach()
         self.params = {name: (value.to(self.device, torch.float32).contiguous(memory_format=torch.channels_last)
                               if value.ndim == 4 else value.to(self.device, torch.float32).contiguous())
                        for name, value in params.items()}
-        self.pool_box = window - 5                    # spatial size that global average pooling sees
+        self.pool_box = window - 5 - 2 * self.reach   # spatial size that global average pooling sees
         self.adjust = network.architecture.adjust
         self.in_channels = int(w1.shape[1])
+        self.out_channels = int(d2.weight.shape[0]) - self.reach
 
     def flops_per_position(self) -> int:
         """Floating-point operations per output cell: 2 per multiply-add of the convolutions
-        and 1×1 layers, plus the additions of max-pool and the box average (elementwise
-        PReLU and exp are not counted)."""
+        and 1×1 layers, plus the additions of max-pool and the box average (elementwise PReLU
+        and exp are not counted; nor is a ``head``)."""
         p = self.params
         c1, c2, d = p["w1"].shape[0], p["w2"].shape[0], p["w3"].shape[0]
-        macs = p["w1"][0].numel() * c1 + p["w2"][0].numel() * c2 + c2 * d + d
+        macs = p["w1"][0].numel() * c1 + p["w2"][0].numel() * c2 + c2 * d + d * p["w4"].shape[0]
+        if self.reach:
+            macs += p["w5"].numel()
         return 2 * macs + 3 * c1 + 2 * self.pool_box * d
 
     def _forward(self, x: torch.Tensor) -> torch.Tensor:
@@ -113,12 +125,23 @@ class DenseScorer:
         x = F.prelu(F.conv2d(x, p["w1"], p["b1"]), p["a1"])
         x = F.max_pool2d(x, kernel_size=2, stride=1)
         x = F.prelu(F.conv2d(x, p["w2"], p["b2"]), p["a2"])
+        # dense1 and the average commute (both linear): average its narrower output
         x = F.prelu(_box_average(F.conv2d(x, p["w3"], p["b3"]), self.pool_box), p["a3"])
-        return F.conv2d(x, p["w4"], p["b4"])[:, 0]
+        x = F.conv2d(x, p["w4"], p["b4"])
+        if not self.reach:
+            return x
+        # the readout circles: the G readout maps through their fixed stencil, added to the
+        # own coefficients of the centre (unpadded, so each output is its window's alone)
+        count, g = self.out_channels, self.reach
+        own = x[:, :count, g:x.shape[2] - g, g:x.shape[3] - g]
+        return own + F.conv2d(x[:, count:], p["w5"])
 
-    def raw_log_costs(self, features: np.ndarray, *, needed: np.ndarray | None = None,
-                      parallel: bool = True) -> np.ndarray:
-        """Unadjusted log-costs of every window of a map from its corner features ``[C_in, H-1, W-1]``.
+    def outputs(self, features: np.ndarray, *, needed: np.ndarray | None = None, parallel: bool = True,
+                head: Callable[[torch.Tensor], torch.Tensor] | None = None) -> np.ndarray:
+        """The network's outputs at every window of a map from its corner features
+        ``[C_in, H-1, W-1]``: float32 ``[L, H-w+1, W-w+1]``; without ``head`` layer 13's
+        (``L`` = its width), else ``head`` of them (``[B, J, h, w] → [B, L, h, w]``, run inside
+        each tile's task).
 
         ``needed``: optional boolean ``[H-w+1, W-w+1]``; tiles holding no needed position are
         skipped (NaN). ``parallel``: spread tiles over torch's threads
@@ -126,16 +149,16 @@ class DenseScorer:
         outer :func:`map_single_threaded` does."""
         channels, rows, cols = features.shape
         out_rows, out_cols = rows - self.corners + 1, cols - self.corners + 1
-        shape = (max(out_rows, 0), max(out_cols, 0))
-        out = np.empty(shape, dtype=np.float32) if needed is None else np.full(shape, np.nan, dtype=np.float32)
-        if out.size == 0:
-            return out
         source = torch.from_numpy(np.ascontiguousarray(features, dtype=np.float32))
-        tile_rows, tile_cols = min(self.tile, out_rows), min(self.tile, out_cols)
+        tile_rows, tile_cols = max(min(self.tile, out_rows), 1), max(min(self.tile, out_cols), 1)
         starts = [(r, c) for r in range(0, out_rows, tile_rows) for c in range(0, out_cols, tile_cols)
                   if needed is None or needed[r:r + tile_rows, c:c + tile_cols].any()]
         per_call = TILES_PER_BATCH.get(self.device.type, 1)
         groups = [starts[first:first + per_call] for first in range(0, len(starts), per_call)]
+        shape = (self._width(head), max(out_rows, 0), max(out_cols, 0))
+        out = np.empty(shape, dtype=np.float32) if needed is None else np.full(shape, np.nan, dtype=np.float32)
+        if out.size == 0 or not groups:
+            return out
 
         def score(group: list[tuple[int, int]]) -> None:
             sizes = [(min(tile_rows, out_rows - r), min(tile_cols, out_cols - c)) for r, c in group]
@@ -150,9 +173,11 @@ class DenseScorer:
                     batch[k, :, :block.shape[1], :block.shape[2]] = block
             with torch.inference_mode():
                 result = self._forward(batch.to(self.device).contiguous(memory_format=torch.channels_last))
+                if head is not None:
+                    result = head(result)
             result = result.float().cpu().numpy()
             for k, ((r, c), (h, w)) in enumerate(zip(group, sizes)):
-                out[r:r + h, c:c + w] = result[k, :h, :w]
+                out[:, r:r + h, c:c + w] = result[k, :, :h, :w]
 
         if self.device.type != "cpu":
             # cuDNN would use TF32 (10-bit mantissa) by default: keep fp32 so GPU costmaps stay exact
@@ -166,10 +191,42 @@ class DenseScorer:
                 score(group)
         return out
 
+    def _width(self, head: Callable[[torch.Tensor], torch.Tensor] | None) -> int:
+        """``L`` of :meth:`outputs` (what ``head`` makes of layer 13's channels)."""
+        if head is None:
+            return self.out_channels
+        with torch.inference_mode():
+            return int(head(torch.zeros((1, self.out_channels, 1, 1), device=self.device)).shape[1])
+
+    def raw_log_costs(self, features: np.ndarray, *, needed: np.ndarray | None = None,
+                      parallel: bool = True) -> np.ndarray:
+        """Unadjusted log-costs ``[H-w+1, W-w+1]`` of every window of a ``terrex-cnn-v1``
+        network (:meth:`outputs`' one channel)."""
+        return self.outputs(features, needed=needed, parallel=parallel)[0]
+
     def costs(self, features: np.ndarray, *, needed: np.ndarray | None = None, parallel: bool = True) -> np.ndarray:
         """Costs of every window: :meth:`raw_log_costs` adjusted as the network's output is."""
         raw = self.raw_log_costs(features, needed=needed, parallel=parallel)
         return self.adjust(torch.from_numpy(raw)).numpy()
+
+
+def map_frame_outputs(scorer: DenseScorer, cells: np.ndarray, terrain: TerrainMap, *, channels: Sequence[str],
+                      scales: dict[str, float], max_unknown: int,
+                      head: Callable[[torch.Tensor], torch.Tensor] | None = None) -> np.ndarray:
+    """:meth:`DenseScorer.outputs` of every cell's map-frame window (``costmodel.model.samples``'
+    centre convention) of ``terrain`` (layers ``cells`` ``[C, H, W]``): float32 ``[L, H, W]``,
+    NaN where the window leaves the map or holds more than ``max_unknown`` unknown cells."""
+    height, width = terrain.shape
+    w = scorer.window
+    if height < w or width < w:
+        return np.full((scorer._width(head), height, width), np.nan, dtype=np.float32)
+    features = compute_features(cells, channels, terrain.resolution, scales)
+    values = scorer.outputs(features, head=head)
+    values[:, unknown_counts(unknown_cells(cells), w) > max_unknown] = np.nan
+    out = np.full((values.shape[0], height, width), np.nan, dtype=np.float32)
+    r0 = -window_start(0, w)
+    out[:, r0:r0 + values.shape[1], r0:r0 + values.shape[2]] = values
+    return out
 
 
 # --- oriented costmaps ----------------------------------------------------------------------
@@ -238,6 +295,19 @@ def heading_costmap(scorer: DenseScorer, cells: np.ndarray, terrain: TerrainMap,
 
 _THREADS = threading.RLock()
 T = TypeVar("T")
+
+
+def torch_device(name: str | None) -> torch.device:
+    """``name`` as a torch device that is present here (default the CPU); ModelError otherwise."""
+    try:
+        device = torch.device(name or "cpu")
+    except (RuntimeError, TypeError):
+        raise ModelError(f"unknown torch device {name!r} (e.g. cpu, cuda, cuda:1)") from None
+    if device.type == "cuda" and not torch.cuda.is_available():
+        raise ModelError(f"device {name!r} asked for, but this torch build or machine has no CUDA GPU")
+    if device.type not in ("cpu", "cuda"):
+        raise ModelError(f"device {name!r} is not supported (cpu or cuda)")
+    return device
 
 
 def map_single_threaded(function: Callable[[T], None], tasks: Sequence[T]) -> None:
