@@ -27,7 +27,7 @@ from typing import Callable
 
 import numpy as np
 
-from planner import search
+from planner import search, search_rules
 from planner.buffers import SearchState
 from planner.failure import account
 from planner.grid import Grid, as_cell, endpoints, prepare
@@ -125,13 +125,13 @@ class CostToGo:
                     cells, status = self._extend(s, budget, best)
                 elapsed = time.perf_counter() - began
                 expanded = self.expanded - expanded_before
-                if status != search.RUNNING:
+                if status != search_rules.RUNNING:
                     break
                 if time_limit is not None and elapsed >= time_limit:
                     return PlannedPath.not_found(f"time limit of {time_limit:g} s reached after {expanded} "
                                                  "expansions of the goal's cost-to-go field", expanded=expanded,
                                                  seconds=elapsed, objective=objective, method=method), False
-        if status != search.FOUND:
+        if status != search_rules.FOUND:
             return replace(PlannedPath.not_found(
                 f"no path: the goal {self.goal} is not reachable from the start {start} "
                 f"({problem.connectivity}-connected, corner cutting "
@@ -145,7 +145,7 @@ class CostToGo:
         """Cells the field's search has expanded so far."""
         if self._state is None:
             return self._expanded_total
-        return int(self._state.info[0, search.EXPANDED])
+        return int(self._state.info[0, search_rules.EXPANDED])
 
     def _extend(self, start: int, budget: int, best: np.ndarray) -> tuple[np.ndarray, int]:
         """Resume the search for ``start`` (-1: to the end); its cells and status (FOUND,
@@ -153,10 +153,10 @@ class CostToGo:
         state = self._state
         assert state is not None
         problem = self.problem
-        cells = problem.drive(state, search.BACKWARD, start, self._goal_index, not self._opened, best, budget)
+        cells = problem.drive(state, search_rules.BACKWARD, start, self._goal_index, not self._opened, best, budget)
         self._opened = True
-        status = int(state.info[0, search.STATUS])
-        if state.info[0, search.SIZE] == 0:
+        status = int(state.info[0, search_rules.STATUS])
+        if state.info[0, search_rules.SIZE] == 0:
             self._finish()
         return cells, status
 
@@ -164,10 +164,10 @@ class CostToGo:
         """The search ran dry: keep only the final costs and moves (9 bytes a cell)."""
         state = self._state
         assert state is not None
-        reached = (state.meta >> search.GEN_SHIFT) == state.gen
+        reached = (state.meta >> search_rules.GEN_SHIFT) == state.gen
         self._costs = np.where(reached, state.g, np.inf)
-        self._steps = (state.meta & search.CODE).astype(np.uint8)
-        self._expanded_total = int(state.info[0, search.EXPANDED])
+        self._steps = (state.meta & search_rules.CODE).astype(np.uint8)
+        self._expanded_total = int(state.info[0, search_rules.EXPANDED])
         self._state = None
 
     def _walk(self, start: int, best: np.ndarray) -> tuple[np.ndarray, int]:
@@ -178,7 +178,7 @@ class CostToGo:
         cells = search.walk(grid.cost, grid.stride, grid.shape[0], grid.shape[1], problem.connectivity,
                             problem.corner_cutting, grid.unknown_cost, grid.lethal, self._costs, self._steps,
                             start, self._goal_index, problem.start_term(start), problem.virtual_start, best)
-        return cells, (search.FOUND if best[0] < np.inf else search.EXHAUSTED)
+        return cells, (search_rules.FOUND if best[0] < np.inf else search_rules.EXHAUSTED)
 
 
 def costmap_digest(*arrays: np.ndarray | None) -> str:
@@ -196,6 +196,10 @@ def costmap_digest(*arrays: np.ndarray | None) -> str:
     return digest.hexdigest()
 
 
+# Goals a cache remembers having been asked for (:meth:`FieldCache.wanted`), beyond its fields.
+REMEMBERED_GOALS = 4096
+
+
 class FieldCache:
     """Cost-to-go fields by key, least recently used dropped first once they hold more than
     ``max_bytes`` (a field larger than that is computed but not kept). Thread-safe."""
@@ -203,9 +207,23 @@ class FieldCache:
     def __init__(self, max_bytes: int = DEFAULT_CACHE_BYTES):
         self.max_bytes = int(max_bytes)
         self._fields: OrderedDict[Hashable, CostToGo] = OrderedDict()
+        self._asked: OrderedDict[Hashable, None] = OrderedDict()
         self._lock = threading.Lock()
         self.hits = 0
         self.misses = 0
+
+    def wanted(self, key: Hashable) -> bool:
+        """Whether a field under ``key`` (:func:`goal_key`) is worth using: it is cached, or its
+        goal was asked for before (the last :data:`REMEMBERED_GOALS` asked). A first plan to a
+        goal is cheaper as a search (a lazy field expands all that is closer to the goal than the
+        start: about 4 × A*'s work, measured on 512² maps); from the second on the field pays."""
+        with self._lock:
+            if key in self._fields or key in self._asked:
+                return True
+            self._asked[key] = None
+            if len(self._asked) > REMEMBERED_GOALS:
+                self._asked.popitem(last=False)
+            return False
 
     def __len__(self) -> int:
         return len(self._fields)
@@ -244,6 +262,16 @@ class FieldCache:
             self._fields.clear()
 
 
+def goal_key(costmap_key: Hashable, shape: tuple[int, ...], goal: tuple[int, int], objective: str,
+             connectivity: int, corner_cutting: bool, unknown_cost: float | None, lethal: float | None,
+             risk: float, p_max: float | None, failure_cost: float | None) -> tuple:
+    """The :class:`FieldCache` key of a goal's field: the costmap's key and shape, the goal and
+    every option the field depends on, as given (a hit skips preparing the costmap — the key
+    stands for it and its layers —, and options that do not prepare are never stored)."""
+    return (costmap_key, tuple(shape), tuple(goal), objective, connectivity, bool(corner_cutting), unknown_cost,
+            lethal, risk, p_max, failure_cost)
+
+
 def plan_to_goal(costmap: np.ndarray, starts: Sequence[tuple[int, int]], goal: tuple[int, int], *,
                  objective: str | None = None, connectivity: int = 8, corner_cutting: bool = True,
                  unknown_cost: float | None = None, lethal: float | None = None, sigma: np.ndarray | None = None,
@@ -276,10 +304,8 @@ def plan_to_goal(costmap: np.ndarray, starts: Sequence[tuple[int, int]], goal: t
         return CostToGo(grid, as_cell("goal", goal, grid.shape), spec, connectivity, corner_cutting)
 
     if cache is not None:
-        # the options as given: a hit skips preparing the costmap (the key stands for it and
-        # its layers), and options that do not prepare are never stored under a key
-        key = (costmap_key, np.shape(costmap), tuple(goal), spec.name, connectivity, corner_cutting, unknown_cost,
-               lethal, risk, p_max, failure_cost)
+        key = goal_key(costmap_key, np.shape(costmap), goal, spec.name, connectivity, corner_cutting, unknown_cost,
+                       lethal, risk, p_max, failure_cost)
         field, cached = cache.get(key, make)
     else:
         field, cached = make(), False
