@@ -8,7 +8,8 @@ from pathlib import Path
 from app.cli.common import parse_csv_list, print_json
 from app.cli.robot_cmd import add_profiles_option, robot_profile
 from costmodel.io import ros_outputs
-from costmodel.io.ros_outputs import SIGMA_LAYER_FORMATS
+from costmodel.core.traversability import TRAVERSABLE
+from costmodel.io.ros_outputs import P_STUCK, SIGMA_LAYER_FORMATS
 
 COSTMAP_FORMATS = ("npy", *ros_outputs.COSTMAP_FORMATS, "mcap")
 
@@ -64,10 +65,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     evaluate = subparsers.add_parser(
         "eval", help="RMSE and MAPE of a cost model on run files",
         description="Score the poses of run files with a model and compare with their measured costs "
-                    "(RMSE, Eq. 4; MAPE, Eq. 11).")
+                    "(RMSE, Eq. 4; MAPE, Eq. 11); a traversability model with the traversable label (AUC, "
+                    "Brier score, ECE over 10 bins; predicted = P(not traversable), measured = 1 not "
+                    "traversable, 0 traversable, empty where unlabelled).")
     evaluate.add_argument("--model", required=True, type=Path, metavar="MODEL_DIR")
     evaluate.add_argument("--data", required=True, nargs="+", metavar="RUN_OR_DIR", help="run files or folders")
-    evaluate.add_argument("--json", action="store_true", help='print {"rmse": .., "mape": .., "n": ..}')
+    evaluate.add_argument("--json", action="store_true",
+                          help='print {"rmse": .., "mape": .., "n": ..} (a traversability model: auc, brier, ece, n)')
     evaluate.add_argument("--predictions", type=Path, metavar="FILE.csv",
                           help="also write one row per pose: run,t,x,y,yaw,measured,predicted,sigma "
                                "(predicted empty where a pose cannot be scored, sigma where the model has none)")
@@ -92,10 +96,18 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     costmap.add_argument("--format", choices=COSTMAP_FORMATS, default="npy", help="output format (default npy)")
     costmap.add_argument("--resample-back", action="store_true",
                          help="return the costmap on the map's grid when the map was resampled to the model's")
-    costmap.add_argument("--free", type=float, default=FREE_COST, metavar="C",
-                         help=f"nav2_costmap, occupancy_grid, mcap: the cost that is free space (default {FREE_COST:g})")
-    costmap.add_argument("--lethal", type=float, default=LETHAL_COST, metavar="C",
-                         help=f"nav2_costmap, occupancy_grid, mcap: the cost that is lethal (default {LETHAL_COST:g} "
+    costmap.add_argument("--free", type=float, metavar="C",
+                         help=f"nav2_costmap, occupancy_grid, mcap: the cost that is free space (default {FREE_COST:g}; "
+                              f"a traversability model's P: 0)")
+    costmap.add_argument("--lethal-p", type=float, metavar="P",
+                         help="nav2_costmap, occupancy_grid, mcap: cells whose P(not traversable) is above P are "
+                              "lethal (254 / 100); needs a traversability model, as --model or --stuck-model")
+    costmap.add_argument("--stuck-model", type=Path, metavar="MODEL_DIR",
+                         help="a traversability model (terrex train --cost traversable) whose p_stuck layer rides "
+                              "along: a grid_map layer, and with --lethal-p the lethal cells")
+    costmap.add_argument("--lethal", type=float, metavar="C",
+                         help=f"nav2_costmap, occupancy_grid, mcap: the cost that is lethal (a traversability "
+                              f"model's P: 1; default {LETHAL_COST:g} "
                               "= c_max)")
     costmap.add_argument("--inflate", nargs="?", const="footprint", metavar="M",
                          help="nav2_costmap, mcap: mark cells within M metres of a lethal cell 253 (inscribed); "
@@ -235,17 +247,28 @@ def recipe_notes(card: dict) -> list[str]:
 def eval_command(args: argparse.Namespace) -> int:
     import costmodel
 
+    from costmodel.core.traversability import with_label
+
     model = costmodel.load_model(args.model)
     paths = run_files(args.data)
     runs = load_runs([str(path) for path in paths])
+    if model.cost_method == TRAVERSABLE:
+        runs = [with_label(run) for run in runs]    # run files written before the label existed
     scores = costmodel.evaluate(model, runs)
     if args.predictions:
         write_predictions(args.predictions, model, paths, runs)
     if args.json:
         print_json(scores)
+    elif model.cost_method == TRAVERSABLE:
+        print(f"auc {_number(scores['auc'])}  brier {_number(scores['brier'])}  ece {_number(scores['ece'])}  "
+              f"not traversable {_number(scores['positive_rate'])}  n {scores['n']}")
     else:
         print(f"rmse {scores['rmse']:.4f}  mape {scores['mape']:.2f} %  n {scores['n']}")
     return 0
+
+
+def _number(value: float | None) -> str:
+    return "—" if value is None else f"{value:.4f}"
 
 
 PREDICTION_COLUMNS = ("run", "t", "x", "y", "yaw", "measured", "predicted", "sigma")
@@ -285,6 +308,7 @@ def costmap_command(args: argparse.Namespace) -> int:
 
     from costmodel.core.errors import TerrexError
     from costmodel.io.importers import read_map_source
+    from costmodel.io.ros_outputs import FREE_COST, LETHAL_COST
     from costmodel.model.costmaps import resolve_model, score
     from costmodel.model.coverage import out_of_range
 
@@ -301,13 +325,19 @@ def costmap_command(args: argparse.Namespace) -> int:
                     resample_back=args.resample_back, device=args.device)
     seconds = time.perf_counter() - started
     costs, sigma, grid = costmap.layers[args.layer], costmap.sigma if both else None, costmap.terrain
-    write_costmap(args.out, args.format, costs, grid, free=args.free, lethal=args.lethal,
-                  inflation_m=inflation_radius(args.inflate, model), sigma=sigma)
+    classifier = model.cost_method == TRAVERSABLE
+    p_stuck = (costs if classifier and args.layer == "mean" else
+               stuck_layer(args, terrain, costmap, heading) if args.stuck_model else None)
+    free = args.free if args.free is not None else 0.0 if classifier else FREE_COST
+    lethal = args.lethal if args.lethal is not None else 1.0 if classifier else LETHAL_COST
+    write_costmap(args.out, args.format, costs, grid, free=free, lethal=lethal,
+                  inflation_m=inflation_radius(args.inflate, model), sigma=sigma, p_stuck=p_stuck,
+                  lethal_p=args.lethal_p, cost_layer=P_STUCK if classifier else "cost")
     scored = np.isfinite(costs)
     summary = {"costmap": str(args.out), "format": args.format, "shape": list(costs.shape),
                "resolution": grid.resolution, "origin": [grid.origin_x, grid.origin_y], "frame": grid.frame,
                "resampled_from": costmap.resampled_from if not costmap.on_map_grid else None,
-               "headings": model.headings, "heading": heading, "layer": args.layer,
+               "headings": model.headings, "heading": heading, "layer": P_STUCK if classifier else args.layer,
                "scored_cells": int(scored.sum()), "seconds": round(seconds, 3)}
     if scored.any():
         summary.update(min=float(costs[scored].min()), mean=float(costs[scored].mean()), max=float(costs[scored].max()))
@@ -327,6 +357,24 @@ def costmap_command(args: argparse.Namespace) -> int:
                              else render.costmap_figure(grid, costs, model, args.png, run, heading=heading))
     print_json(summary)
     return 0
+
+
+def stuck_layer(args: argparse.Namespace, terrain, costmap, heading):
+    """``--stuck-model``'s P(not traversable) on the cells of ``costmap`` (same map, same heading
+    selection); a clear error for a model that is not a traversability model or lies on another grid."""
+    from costmodel.core.errors import TerrexError
+    from costmodel.model.costmaps import resolve_model, score
+
+    stuck = resolve_model(args.stuck_model, args.robot)
+    if getattr(stuck, "cost_method", None) != TRAVERSABLE:
+        raise TerrexError(f"--stuck-model {args.stuck_model}: not a traversability model "
+                          f"(terrex train --cost traversable)")
+    found = score(stuck, terrain, heading=heading,
+                  layers=("mean",), resample_back=args.resample_back, device=args.device)
+    if found.shape != costmap.shape or found.grid != costmap.grid:
+        raise TerrexError(f"--stuck-model {args.stuck_model}: its p_stuck layer lies on another grid than the "
+                          f"costmap (resolution {found.terrain.resolution:g} m, not {costmap.terrain.resolution:g} m)")
+    return found.mean
 
 
 def inflation_radius(option: str | None, model) -> float | None:
@@ -352,9 +400,11 @@ def inflation_radius(option: str | None, model) -> float | None:
 
 
 def write_costmap(path: Path, fmt: str, costs, grid, *, free: float, lethal: float,
-                  inflation_m: float | None, sigma=None) -> Path:
+                  inflation_m: float | None, sigma=None, p_stuck=None, lethal_p: float | None = None,
+                  cost_layer: str = "cost") -> Path:
     """``costs`` on ``grid`` written as format ``fmt`` (:data:`COSTMAP_FORMATS`); an ensemble's
-    ``sigma`` (same shape) rides along as ``cost_sigma`` in :data:`SIGMA_LAYER_FORMATS`."""
+    ``sigma`` (same shape) rides along as ``cost_sigma`` in :data:`SIGMA_LAYER_FORMATS`, and a
+    ``p_stuck`` layer (with ``lethal_p``, its lethal cells: ``ros_outputs.costmap_message``)."""
     import json
 
     import numpy as np
@@ -363,14 +413,17 @@ def write_costmap(path: Path, fmt: str, costs, grid, *, free: float, lethal: flo
 
     path.parent.mkdir(parents=True, exist_ok=True)
     if fmt == "npy":
+        ros_outputs.lethal_cells(p_stuck, lethal_p)     # a bad --lethal-p is an error in every format
         np.save(path, costs)
     elif fmt == "mcap":
         from costmodel.io.rosbag.writer import output_messages, write_bag
 
-        write_bag(path, output_messages(grid, costs, sigma=sigma, free=free, lethal=lethal, inflation_m=inflation_m),
+        write_bag(path, output_messages(grid, costs, sigma=sigma, free=free, lethal=lethal, inflation_m=inflation_m,
+                                        p_stuck=p_stuck, lethal_p=lethal_p, cost_layer=cost_layer),
                   ros=2, storage="mcap")
     else:
         message = ros_outputs.costmap_message(fmt, costs, grid, sigma=sigma, free=free, lethal=lethal,
-                                              inflation_m=inflation_m)
+                                              inflation_m=inflation_m, p_stuck=p_stuck, lethal_p=lethal_p,
+                                              cost_layer=cost_layer)
         path.write_text(json.dumps(message, separators=(",", ":")) + "\n", encoding="utf-8")
     return path

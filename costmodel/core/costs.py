@@ -10,6 +10,7 @@ import numpy as np
 
 from costmodel.core.errors import TerrexError
 from costmodel.core.run import C_MAX, Trajectory
+from costmodel.core.traversability import TRAVERSABLE, label_rule, traversable_labels
 
 VELOCITY_FRAME_S = 1.0
 # A robot slower than this fraction of its command counts as stuck: c_v is capped at its
@@ -103,10 +104,14 @@ def angle_raw(feet: np.ndarray, diagonals: tuple[tuple[int, int], ...] = ((0, 3)
 
 
 def compute_costs(trajectory: Trajectory, methods: tuple[str, ...] | list[str],
-                  c_max: float = C_MAX) -> dict[str, np.ndarray]:
-    """Adjusted (Eq. 9) per-pose costs of ``trajectory`` for each of ``methods``."""
+                  c_max: float = C_MAX, robot: str = "") -> dict[str, np.ndarray]:
+    """Adjusted (Eq. 9) per-pose costs of ``trajectory`` for each of ``methods``; ``traversable``
+    is the label of ``robot``'s rule (``costmodel.core.traversability``), not adjusted."""
     out: dict[str, np.ndarray] = {}
     for method in methods:
+        if method == TRAVERSABLE:
+            out[method] = traversable_labels(trajectory, label_rule(robot))
+            continue
         if method == "velocity":
             raw = velocity_raw(trajectory.t, trajectory.x, trajectory.y, trajectory.v_cmd)
         elif method == "slope":

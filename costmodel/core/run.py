@@ -9,8 +9,9 @@ import numpy as np
 from costmodel.core.errors import FormatError
 from costmodel.core.terrain_map import TerrainMap
 
-# Cost methods of the thesis (Eq. 6-10); docs/formats.md documents each.
-COST_METHODS = ("velocity", "slope", "difference", "angle")
+# Cost methods of the thesis (Eq. 6-10) and the traversability label (costmodel.core.traversability:
+# 1 not traversable, 0 traversable, NaN unlabelled; not adjusted by Eq. 9); docs/formats.md documents each.
+COST_METHODS = ("velocity", "slope", "difference", "angle", "traversable")
 # Pose rate of Terrex's run files (simulated and imported). The difference cost (Eq. 8)
 # compares subsequent poses, so runs of one robot must share a rate to be comparable.
 POSE_RATE_HZ = 10.0

@@ -15,7 +15,8 @@ paper's traversability label of each pose.
 A run file keeps the heightmap resampled to the maximal elevation per 0.075 m cell
 (:func:`costmodel.io.importers.resample_max`), the ``S_`` poses resampled to
 :data:`costmodel.core.run.POSE_RATE_HZ`, ``v_cmd = 0.15`` m/s, and the costs of
-:func:`costmodel.core.costs.compute_costs` for the robot's methods.
+:func:`costmodel.core.costs.compute_costs` for the robot's methods, and as its ``traversable``
+label the source paper's (``costmodel.datasets.pioneer_labels``).
 """
 
 from __future__ import annotations
@@ -30,6 +31,7 @@ import numpy as np
 from scipy import ndimage
 
 from costmodel.core.costs import compute_costs
+from costmodel.core.traversability import TRAVERSABLE
 from costmodel.core.errors import FormatError
 from costmodel.io.h5files import write_run
 from costmodel.io.importers.binning import resample_max
@@ -206,10 +208,15 @@ def pioneer_run(csv_path: str | os.PathLike, heightmap: TerrainMap, grid: Terrai
         return None
     if not all(np.isfinite(values).all() for values in columns.values()):
         raise FormatError(f"{csv_path}: the trajectory columns hold a non-numeric value")
+    from costmodel.datasets.pioneer_labels import labels_at
+
     trajectory = pioneer_trajectory(columns, heightmap, v_cmd=v_cmd)
     robot = get_robot(ROBOT)
+    costs = compute_costs(trajectory, robot.cost_methods)
+    # the paper's own label (1 traversable) as the traversable label (1 not traversable)
+    costs[TRAVERSABLE] = 1.0 - labels_at(columns, trajectory.t)
     return Run(robot=ROBOT, area=area_of(csv_path), source=f"chavez2018/{Path(csv_path).name}",
-               map=grid, trajectory=trajectory, costs=compute_costs(trajectory, robot.cost_methods))
+               map=grid, trajectory=trajectory, costs=costs)
 
 
 def import_pioneer(data_dir: str | os.PathLike, out_dir: str | os.PathLike, *, pattern: str = "*.csv",

@@ -1,6 +1,8 @@
 """The traversability label of the source paper (Chavez-Garcia et al. 2018) for the public Pioneer
 runs: did the robot advance along its heading within a short horizon (``costmodel.datasets.pioneer``
-imports the runs)."""
+imports the runs and stores this label as their ``traversable`` label, inverted: 1 not
+traversable). The rule is ``costmodel.core.traversability``'s, on the CSV's rows as the paper's
+script applies it, with the script's exclusions."""
 
 from __future__ import annotations
 
@@ -11,6 +13,7 @@ import numpy as np
 
 from costmodel.core.errors import FormatError
 from costmodel.core.run import Run
+from costmodel.core.traversability import heading_advance
 from costmodel.datasets.pioneer import read_run_csv
 
 
@@ -34,7 +37,7 @@ def paper_labels(columns: dict[str, np.ndarray]) -> np.ndarray:
     n = t.size - LABEL_ROWS
     if n <= 0:
         return labels
-    advance = ((x[LABEL_ROWS:] - x[:n]) * np.cos(yaw[:n]) + (y[LABEL_ROWS:] - y[:n]) * np.sin(yaw[:n]))
+    advance = heading_advance(x[:n], y[:n], yaw[:n], x[LABEL_ROWS:], y[LABEL_ROWS:])
     keep = ((t[:n] >= LABEL_TIME_S[0]) & (t[:n] <= LABEL_TIME_S[1])
             & (np.abs(columns["roll"][:n]) <= LABEL_MAX_ANGLE_RAD) & (np.abs(columns["pitch"][:n]) <= LABEL_MAX_ANGLE_RAD))
     labels[:n][keep] = (advance[keep] > LABEL_ADVANCE_M).astype(float)
@@ -48,10 +51,15 @@ def pose_labels(run: Run, data_dir: str | os.PathLike) -> np.ndarray:
     name = run.source.removeprefix("chavez2018/")
     if name == run.source:
         raise FormatError(f"run {run.source!r} is not an imported chavez2018 run (source chavez2018/<csv name>)")
-    columns = read_run_csv(Path(data_dir) / "runs" / name)
+    return labels_at(read_run_csv(Path(data_dir) / "runs" / name), run.trajectory.t)
+
+
+def labels_at(columns: dict[str, np.ndarray], t_run: np.ndarray) -> np.ndarray:
+    """:func:`paper_labels` of the CSV ``columns`` at the times ``t_run`` of the run imported
+    from it (s from its first row): each takes the label of the row nearest in time."""
     t = columns["t"]
     labels = paper_labels(columns)
-    query = run.trajectory.t + t[0]
+    query = t_run + t[0]
     right = np.clip(np.searchsorted(t, query), 1, t.size - 1)
     nearest = np.where(np.abs(t[right - 1] - query) <= np.abs(t[right] - query), right - 1, right)
     return labels[nearest]

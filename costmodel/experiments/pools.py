@@ -30,12 +30,15 @@ DEFAULT_CACHE = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) /
 
 def simulator_digest() -> str:
     """Digest of the code that makes a simulated run: ``costmodel/sim`` and the cost methods."""
-    return source_digest(list((PACKAGE / "sim").glob("*.py")) + [PACKAGE / "core/costs.py", PACKAGE / "core/run.py"])
+    return source_digest(list((PACKAGE / "sim").glob("*.py")) + [PACKAGE / "core/costs.py", PACKAGE / "core/run.py",
+                                                                PACKAGE / "core/traversability.py"])
 
 
 def pioneer_digest() -> str:
     """Digest of the code that imports the public Pioneer runs."""
-    return source_digest([PACKAGE / "datasets/pioneer.py", PACKAGE / "core/costs.py", PACKAGE / "io/importers/binning.py"])
+    return source_digest([PACKAGE / "datasets/pioneer.py", PACKAGE / "datasets/pioneer_labels.py",
+                          PACKAGE / "core/costs.py", PACKAGE / "core/traversability.py",
+                          PACKAGE / "io/importers/binning.py"])
 
 
 @dataclass(frozen=True)

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 from scipy import stats
 
-from costmodel.learn.metrics import rmse
+from costmodel.learn.metrics import auc, rmse
 
 
 def spearman(predicted: np.ndarray, measured: np.ndarray) -> float | None:
@@ -14,20 +14,6 @@ def spearman(predicted: np.ndarray, measured: np.ndarray) -> float | None:
     if np.ptp(predicted) == 0 or np.ptp(measured) == 0:
         return None
     return float(stats.spearmanr(predicted, measured).statistic)
-
-
-def auc(score: np.ndarray, label: np.ndarray) -> float | None:
-    """Area under the ROC curve of ``score`` for ``label`` (1 positive, 0 negative; NaN labels
-    left out): the probability that a random positive scores above a random negative, ties
-    counting one half (Mann-Whitney U). None without both classes."""
-    keep = np.isfinite(label)
-    score, label = np.asarray(score, np.float64)[keep], label[keep]
-    positives = int(label.sum())
-    negatives = label.size - positives
-    if positives == 0 or negatives == 0:
-        return None
-    ranks = stats.rankdata(score)
-    return float((ranks[label == 1].sum() - positives * (positives + 1) / 2) / (positives * negatives))
 
 
 def predictor_scores(predicted: np.ndarray, measured: np.ndarray, constant_rmse: float,

@@ -36,6 +36,20 @@ SIGMA_LAYER_FORMATS = ("grid_map", "grid_map_ros1", "mcap")
 FREE_COST = 1.0     # the cost of easy terrain (thesis Eq. 6-10): free space
 LETHAL_COST = C_MAX  # the Eq. 9 bound: no learned cost reaches it
 NAV2_FREE, NAV2_MAX_COST, NAV2_INSCRIBED, NAV2_LETHAL, NAV2_UNKNOWN = 0, 252, 253, 254, 255
+P_STUCK = "p_stuck"   # the layer of a traversability model's P(not traversable) (costmodel.learn.classify)
+
+
+def lethal_cells(p_stuck: np.ndarray | None, lethal_p: float | None) -> np.ndarray | None:
+    """Cells whose P(not traversable) is above ``lethal_p`` (``--lethal-p``; NaN cells are not),
+    None without both; a clear error for a ``lethal_p`` outside 0…1 or without a ``p_stuck`` layer."""
+    if lethal_p is None:
+        return None
+    if not (isinstance(lethal_p, (int, float)) and 0.0 <= lethal_p <= 1.0):
+        raise MapError(f"lethal-p must be a probability in 0..1, got {lethal_p!r}")
+    if p_stuck is None:
+        raise MapError("lethal-p needs a p_stuck layer: a traversability model (terrex train --cost traversable)")
+    with np.errstate(invalid="ignore"):
+        return np.asarray(p_stuck, dtype=np.float64) > lethal_p
 
 
 # --- headers ---------------------------------------------------------------------------------
@@ -126,7 +140,7 @@ def _scaled(costs: np.ndarray, free: float, lethal: float, top: int) -> np.ndarr
 
 
 def nav2_costmap_values(costs: np.ndarray, free: float = FREE_COST, lethal: float = LETHAL_COST, *,
-                        inflation_cells: float | None = None) -> np.ndarray:
+                        inflation_cells: float | None = None, stuck: np.ndarray | None = None) -> np.ndarray:
     """uint8 nav2 costs of Terrex costs ``[H, W]`` (NaN unknown).
 
     ``v = round(252 · (c − free) / (lethal − free))`` clipped to 0…252 for ``c < lethal``
@@ -134,10 +148,13 @@ def nav2_costmap_values(costs: np.ndarray, free: float = FREE_COST, lethal: floa
     information). With ``inflation_cells`` (the robot's inscribed radius in cells), a known,
     non-lethal cell whose centre lies within that distance of a lethal cell's centre is 253
     (inscribed-inflated, as nav2's inflation layer marks it); without it 253 never occurs.
+    ``stuck``: cells lethal besides (:func:`lethal_cells`, P(not traversable) above ``--lethal-p``).
     """
     costs = np.asarray(costs, dtype=np.float64)
     out = _scaled(costs, free, lethal, NAV2_MAX_COST)
     lethal_cells = costs >= lethal
+    if stuck is not None:
+        lethal_cells |= stuck
     if inflation_cells is not None:
         if not (math.isfinite(inflation_cells) and inflation_cells >= 0):
             raise MapError(f"inflation radius must be a non-negative number of cells, got {inflation_cells}")
@@ -153,10 +170,11 @@ def nav2_costmap_values(costs: np.ndarray, free: float = FREE_COST, lethal: floa
 
 def nav2_costmap_message(costs: np.ndarray, grid: TerrainMap, *, free: float = FREE_COST,
                          lethal: float = LETHAL_COST, inflation_m: float | None = None,
-                         stamp_ns: int = 0, layer: str = "terrex") -> dict:
+                         stamp_ns: int = 0, layer: str = "terrex", stuck: np.ndarray | None = None) -> dict:
     """A ``nav2_msgs/Costmap`` dict of ``costs`` on ``grid``'s cells (its resolution, origin,
     frame): data row-major from the origin cell (x fastest), as nav2 stores it.
-    ``inflation_m``: the inscribed radius in metres that turns cells near lethal ones to 253."""
+    ``inflation_m``: the inscribed radius in metres that turns cells near lethal ones to 253;
+    ``stuck``: cells lethal besides (:func:`lethal_cells`)."""
     costs = _costs_on(grid, costs, "costmap")
     cells = None if inflation_m is None else float(inflation_m) / grid.resolution
     height, width = costs.shape
@@ -165,18 +183,22 @@ def nav2_costmap_message(costs: np.ndarray, grid: TerrainMap, *, free: float = F
             "metadata": {"map_load_time": when, "update_time": when, "layer": layer,
                          "resolution": grid.resolution, "size_x": width, "size_y": height,
                          "origin": _pose(grid.origin_x, grid.origin_y)},
-            "data": nav2_costmap_values(costs, free, lethal, inflation_cells=cells).ravel().tolist()}
+            "data": nav2_costmap_values(costs, free, lethal, inflation_cells=cells, stuck=stuck).ravel().tolist()}
 
 
-def occupancy_values(costs: np.ndarray, free: float = FREE_COST, lethal: float = LETHAL_COST) -> np.ndarray:
+def occupancy_values(costs: np.ndarray, free: float = FREE_COST, lethal: float = LETHAL_COST,
+                     stuck: np.ndarray | None = None) -> np.ndarray:
     """int8 occupancy of Terrex costs: ``round(100 · (c − free) / (lethal − free))`` clipped to
-    0…100; NaN is −1 (unknown)."""
+    0…100, and 100 where ``stuck`` (:func:`lethal_cells`); NaN is −1 (unknown)."""
     scaled = _scaled(costs, free, lethal, 100)
+    if stuck is not None:
+        scaled[stuck] = 100
     return np.where(np.isnan(np.asarray(costs, dtype=np.float64)), -1, scaled).astype(np.int8)
 
 
 def occupancy_grid_message(costs: np.ndarray, grid: TerrainMap, *, free: float = FREE_COST,
-                           lethal: float = LETHAL_COST, stamp_ns: int = 0, ros: int = 2) -> dict:
+                           lethal: float = LETHAL_COST, stamp_ns: int = 0, ros: int = 2,
+                           stuck: np.ndarray | None = None) -> dict:
     """A ``nav_msgs/OccupancyGrid`` dict of ``costs`` on ``grid``'s cells (row-major from the
     origin, the lower-left corner)."""
     ros = _check_ros(ros)
@@ -185,7 +207,7 @@ def occupancy_grid_message(costs: np.ndarray, grid: TerrainMap, *, free: float =
     return {"header": header(grid.frame, stamp_ns, ros),
             "info": {"map_load_time": stamp(stamp_ns, ros), "resolution": grid.resolution, "width": width,
                      "height": height, "origin": _pose(grid.origin_x, grid.origin_y)},
-            "data": occupancy_values(costs, free, lethal).ravel().tolist()}
+            "data": occupancy_values(costs, free, lethal, stuck).ravel().tolist()}
 
 
 # --- nav_msgs/Path ---------------------------------------------------------------------------
@@ -204,16 +226,30 @@ def path_message(xy: np.ndarray, yaw: np.ndarray, frame: str, *, stamp_ns: int =
                                       for (x, y), angle in zip(xy.tolist(), yaw.tolist())]}
 
 
+def output_layers(costs: np.ndarray, sigma: np.ndarray | None = None, p_stuck: np.ndarray | None = None,
+                  cost_layer: str = "cost") -> dict[str, np.ndarray]:
+    """The layers a grid_map carries beside the map's: ``cost_layer`` (``cost``, or ``p_stuck``
+    for a traversability model's costmap), its ``_sigma`` (given), and a ``p_stuck`` layer (given)."""
+    extra = {cost_layer: costs, **({f"{cost_layer}_sigma": sigma} if sigma is not None else {})}
+    if p_stuck is not None and cost_layer != P_STUCK:
+        extra[P_STUCK] = p_stuck
+    return extra
+
+
 def costmap_message(fmt: str, costs: np.ndarray, grid: TerrainMap, *, sigma: np.ndarray | None = None,
                     free: float = FREE_COST, lethal: float = LETHAL_COST, inflation_m: float | None = None,
-                    stamp_ns: int = 0) -> dict:
+                    stamp_ns: int = 0, p_stuck: np.ndarray | None = None, lethal_p: float | None = None,
+                    cost_layer: str = "cost") -> dict:
     """The costmap ``costs`` on ``grid`` in format ``fmt`` (one of :data:`COSTMAP_FORMATS`):
-    the grid_map formats carry ``grid``'s layers, ``cost`` and (given) ``cost_sigma``."""
+    the grid_map formats carry ``grid``'s layers and :func:`output_layers`; nav2_costmap and
+    occupancy_grid mark lethal the cells whose ``p_stuck`` is above ``lethal_p`` (given)."""
+    stuck = lethal_cells(p_stuck, lethal_p)
     if fmt in ("grid_map", "grid_map_ros1"):
-        extra = {"cost": costs, **({"cost_sigma": sigma} if sigma is not None else {})}
-        return gridmap_message(grid, extra, ros=1 if fmt == "grid_map_ros1" else 2, stamp_ns=stamp_ns)
+        return gridmap_message(grid, output_layers(costs, sigma, p_stuck, cost_layer),
+                               ros=1 if fmt == "grid_map_ros1" else 2, stamp_ns=stamp_ns)
     if fmt == "nav2_costmap":
-        return nav2_costmap_message(costs, grid, free=free, lethal=lethal, inflation_m=inflation_m, stamp_ns=stamp_ns)
+        return nav2_costmap_message(costs, grid, free=free, lethal=lethal, inflation_m=inflation_m, stamp_ns=stamp_ns,
+                                    stuck=stuck)
     if fmt == "occupancy_grid":
-        return occupancy_grid_message(costs, grid, free=free, lethal=lethal, stamp_ns=stamp_ns)
+        return occupancy_grid_message(costs, grid, free=free, lethal=lethal, stamp_ns=stamp_ns, stuck=stuck)
     raise MapError(f"unknown costmap format {fmt!r} (known: {', '.join(COSTMAP_FORMATS)})")

@@ -26,10 +26,12 @@ def card_training(*, epochs: int, seed: int, opts: dict, train_samples: SampleSe
             "seconds": round(seconds, 3)}
 
 
-def card_metrics(network: CostNet, train_samples: SampleSet, val_samples: SampleSet | None) -> dict:
-    """The card's ``metrics``: RMSE/MAPE on the training and (when any) validation samples."""
-    return {"train": scores(network, train_samples),
-            "val": scores(network, val_samples) if val_samples is not None and len(val_samples) else None}
+def card_metrics(network: CostNet, train_samples: SampleSet, val_samples: SampleSet | None,
+                 classifier: bool = False) -> dict:
+    """The card's ``metrics``: RMSE/MAPE (a ``classifier``'s: AUC, Brier, ECE) on the training
+    and (when any) validation samples."""
+    return {"train": scores(network, train_samples, classifier),
+            "val": scores(network, val_samples, classifier) if val_samples is not None and len(val_samples) else None}
 
 
 def card_datasets(runs: Sequence[Run], val_runs: Sequence[Run]) -> list[dict]:

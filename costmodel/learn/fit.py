@@ -36,7 +36,8 @@ def fit(network: CostNet, train_samples: SampleSet, val_samples: SampleSet | Non
     must be the network's input channels, by name.
 
     The defaults are the thesis's loop; :class:`Recipe` adds: ``weight_decay`` (AdamW's
-    decoupled decay; 0 is Adam), ``loss`` (``"mape"``, Eq. 11, or ``"mse"``), ``patience``
+    decoupled decay; 0 is Adam), ``loss`` (``"mape"``, Eq. 11, ``"mse"``, or ``"bce"`` for a
+    classifier's probabilities against 0/1 labels: its validation RMSE is the Brier score's root), ``patience``
     (with validation samples: stop after that many epochs without a lower validation RMSE and
     restore the weights of the best epoch; the history ends at the last epoch run) and
     ``augmentation`` (each epoch, every training window under a random element of that
@@ -78,9 +79,17 @@ def fit(network: CostNet, train_samples: SampleSet, val_samples: SampleSet | Non
 
 
 def _loss(predicted: torch.Tensor, target: torch.Tensor, kind: str) -> torch.Tensor:
+    if kind == "bce":
+        return bce(predicted, target)
     if kind == "mse":
         return ((target - predicted) ** 2).mean()
     return 100.0 * ((target - predicted).abs() / target).mean()
+
+
+def bce(probability: torch.Tensor, label: torch.Tensor) -> torch.Tensor:
+    """Binary cross-entropy of probabilities (a network with ``c_max`` 1) against 0/1 labels,
+    the probabilities clipped to [1e-6, 1 - 1e-6] so that a confident miss stays finite."""
+    return torch.nn.functional.binary_cross_entropy(probability.clamp(1e-6, 1.0 - 1e-6), label)
 
 
 def _fit(network: CostNet, train_samples: SampleSet, val_samples: SampleSet | None, *, epochs: int,
@@ -117,7 +126,8 @@ def _fit(network: CostNet, train_samples: SampleSet, val_samples: SampleSet | No
         entry = {"epoch": epoch, "epochs": epochs, "loss": total / order.shape[0], "val_loss": None, "val_rmse": None}
         if has_val:
             predicted = network_predictions(network, x_val)
-            entry["val_loss"] = mape(predicted, val_samples.costs)
+            entry["val_loss"] = (float(bce(torch.from_numpy(predicted), torch.from_numpy(val_samples.costs)))
+                                 if loss == "bce" else mape(predicted, val_samples.costs))
             entry["val_rmse"] = rmse(predicted, val_samples.costs)
         history.append(entry)
         if progress is not None:

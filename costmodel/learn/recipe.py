@@ -14,7 +14,7 @@ from dataclasses import asdict, dataclass, replace
 from costmodel.model.samples import DEFAULT_MAX_UNKNOWN_FRACTION
 
 Progress = Callable[[dict], None]
-LOSSES = ("mape", "mse")
+LOSSES = ("mape", "mse", "bce")   # bce: the traversability classifier's (costmodel.learn.classify)
 AUTO = "auto"
 
 

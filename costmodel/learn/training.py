@@ -33,7 +33,9 @@ from costmodel.core.errors import TerrexError
 from costmodel.core.resample import runs_at_resolution, same_grid
 from costmodel.core.robots import RobotProfile, check_frame, robot_profile
 from costmodel.core.run import COST_METHODS, Run
+from costmodel.core.traversability import TRAVERSABLE, with_label
 from costmodel.learn.augment import check_group
+from costmodel.learn.classify import CLASSIFIER_OPTIONS, PROBABILITY_CEILING, calibrate
 from costmodel.learn.cards import card_datasets, card_metrics, card_training
 from costmodel.learn.fallback import fall_back
 from costmodel.learn.fit import best_epoch, fit, learning_curve
@@ -97,8 +99,14 @@ def train(runs: list[Run], *, robot: str | RobotProfile, cost: str, channels: li
     ``costmodel.model.oriented``), ``name``,
     ``architecture`` (widths and dropout; the output ceiling ``c_max`` is the runs' own).
     ``progress`` gets one dict per epoch (see :func:`~costmodel.learn.fit.fit`).
+    ``cost="traversable"`` trains the traversability classifier (``costmodel.learn.classify``):
+    P(not traversable), BCE, calibrated on the validation runs.
     """
     profile = robot_profile(robot)
+    classifier = cost == TRAVERSABLE
+    if classifier:
+        # P(not traversable): BCE, no fall-back, outputs in (0, 1) (costmodel.learn.classify)
+        options = {**options, **CLASSIFIER_OPTIONS}
     opts, channels, window = resolve_recipe(options, TRAIN_OPTIONS, profile=profile, cost=cost, channels=channels,
                                             what="training")
     epochs = DEFAULT_RECIPE.epochs if epochs is None else epochs
@@ -112,7 +120,10 @@ def train(runs: list[Run], *, robot: str | RobotProfile, cost: str, channels: li
     # runs at another resolution than the robot's are resampled to it (costmodel.core.resample)
     runs = runs_at_resolution(runs, profile.resolution)
     val_runs = runs_at_resolution(val_runs, profile.resolution) if val_runs else val_runs
-    c_max = common_c_max(list(runs) + list(val_runs or []))
+    if classifier:
+        runs = [with_label(run) for run in runs]
+        val_runs = None if val_runs is None else [with_label(run) for run in val_runs]
+    c_max = PROBABILITY_CEILING if classifier else common_c_max(list(runs) + list(val_runs or []))
     architecture = Architecture(**{**(opts["architecture"] or {}), "c_max": c_max})
     split = "given"
     if val_runs is None:
@@ -135,15 +146,17 @@ def train(runs: list[Run], *, robot: str | RobotProfile, cost: str, channels: li
     torch.manual_seed(seed)
     network = CostNet(feature_channels(channels), architecture)
     with torch.no_grad():
-        network.body.dense2.bias.fill_(architecture.raw_log_cost(float(train_samples.costs.mean())))
+        # (a classifier's base rate kept off 0, whose log-cost is -inf)
+        network.body.dense2.bias.fill_(architecture.raw_log_cost(max(float(train_samples.costs.mean()), 1e-3)))
     started = time.perf_counter()
     history = fit(network, train_samples, val_samples, epochs=epochs, lr=opts["lr"],
                   batch_size=opts["batch_size"], seed=seed, progress=progress, weight_decay=opts["weight_decay"],
                   loss=opts["loss"], patience=opts["patience"], augmentation=augmentation)
     fallback = (fall_back(network, train_samples, val_samples, opts["fallback"]) if opts["fallback"]
                 else {"rule": None, "used": False, "alpha": 1.0, "reason": "off"})
+    calibration = {"calibration": calibrate(network, val_samples)} if classifier else {}
     seconds = time.perf_counter() - started
-    metrics = card_metrics(network, train_samples, val_samples)
+    metrics = card_metrics(network, train_samples, val_samples, classifier)
     datasets = card_datasets(runs, val_runs or [])
     card = make_card(
         network, name=opts["name"] or f"{profile.name}-{cost}", robot=profile.name, channels=channels, window=window,
@@ -155,5 +168,5 @@ def train(runs: list[Run], *, robot: str | RobotProfile, cost: str, channels: li
             seconds=seconds, val_fraction=opts["val_fraction"], weight_decay=opts["weight_decay"],
             loss=opts["loss"], patience=opts["patience"], augmentation=augmentation, validation_split=split,
             epochs_run=len(history), best_epoch=best_epoch(history) if opts["patience"] else None,
-            fallback=fallback, feature_range=feature_range(train_samples)))
+            fallback=fallback, feature_range=feature_range(train_samples), **calibration))
     return CostModel(network, card)

@@ -26,6 +26,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.lib.stride_tricks import sliding_window_view
 
+from costmodel.core.traversability import TRAVERSABLE
 from costmodel.core.errors import TerrexError
 from costmodel.model.features import compute_features, feature_channels, unknown_cells
 from costmodel.model.oriented import DEFAULT_HEADINGS, bin_heading, heading_windows
@@ -91,7 +92,8 @@ class SampleSet:
     ``features``: float32 ``[N, Cf, w-1, w-1]`` with channels ``channels``; ``costs``: float32
     ``[N]``; ``runs``: index of the run each sample came from; ``dropped``: poses left out, by
     reason (``off_map``: the window leaves the map; ``unknown``: too many unknown cells;
-    ``bad_cost``: a cost that is not a positive finite number).
+    ``bad_cost``: a cost that is not a positive finite number, or an unlabelled pose of the
+    ``traversable`` label).
     """
 
     features: np.ndarray
@@ -135,7 +137,8 @@ def extract_samples(runs: Sequence[Run], *, channels: Sequence[str], window: int
         rows, cols = run.pose_cells()
         yaw = run.trajectory.yaw
         costs = run.cost(cost)
-        good_cost = np.isfinite(costs) & (costs > 0)
+        # a cost is positive; the traversability label is 0 (traversable) or 1
+        good_cost = np.isfinite(costs) & ((costs > 0) if cost != TRAVERSABLE else (costs >= 0))
         dropped["bad_cost"] += int((~good_cost).sum())
         rows, cols, yaw, costs = rows[good_cost], cols[good_cost], yaw[good_cost], costs[good_cost]
         if average_cells:

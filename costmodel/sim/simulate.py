@@ -10,6 +10,7 @@ from costmodel.core.costs import C_MAX, compute_costs
 from costmodel.core.errors import TerrexError
 from costmodel.core.robots import DEFAULT_RESOLUTION, get_robot
 from costmodel.core.run import POSE_RATE_HZ, Run
+from costmodel.core.traversability import TRAVERSABLE
 from costmodel.sim.bodies import get_body
 from costmodel.sim.physics import body_pose, foot_contacts, terrain_response
 from costmodel.sim.seeds import check_seed, derived_seed, stream
@@ -35,7 +36,7 @@ def simulate_run(terrain: SimTerrain, robot: str, seed: int, *,
     """Drive ``robot`` (scarab2 or spot) over ``terrain`` for ``duration_s`` at the pose rate.
 
     The run holds the map the robot's sensors observed (its channels, with sensor noise),
-    the noisy trajectory with foot positions, and every cost method of the robot computed from
+    the noisy trajectory with foot positions, and every cost method of the robot and the traversability label computed from
     those signals (``costmodel.core.costs.compute_costs``, adjusted by Eq. 9). Same inputs → identical
     arrays.
     """
@@ -55,7 +56,7 @@ def simulate_run(terrain: SimTerrain, robot: str, seed: int, *,
                source=f"sim:seed={seed};terrain_seed={terrain.seed};areas={','.join(terrain.areas)};"
                       f"size_m={terrain.size_m:g}",
                map=observed, trajectory=trajectory,
-               costs=compute_costs(trajectory, profile.cost_methods, C_MAX), c_max=C_MAX)
+               costs=compute_costs(trajectory, (*profile.cost_methods, TRAVERSABLE), C_MAX, robot), c_max=C_MAX)
 
 
 def iter_runs(robot: str, n_runs: int, seed: int, *, areas: Sequence[str] | None = None,

@@ -40,6 +40,7 @@ import numpy as np
 
 from costmodel.core.budget import check_map_cells
 from costmodel.core.costs import C_MAX, compute_costs, frame_speed
+from costmodel.core.traversability import TRAVERSABLE
 from costmodel.core.errors import FormatError, TerrexError
 from costmodel.io.importers.gridmap import gridmap_from_json, message_to_dict
 from costmodel.core.resample import resample, same_grid
@@ -360,7 +361,8 @@ def _runs(bag: Path, robot: RobotProfile, signals: _Signals, terrain: TerrainMap
         result.runs.append(Run(robot=robot.name, area=name, map=terrain, trajectory=trajectory,
                                source=f"rosbag:{bag.name};trajectory={used['trajectory']};"
                                       f"t0={times[start] / _NS:.9f};t1={times[stop - 1] / _NS:.9f}",
-                               costs=compute_costs(trajectory, robot.cost_methods, C_MAX), c_max=C_MAX))
+                               costs=compute_costs(trajectory, (*robot.cost_methods, TRAVERSABLE), C_MAX,
+                                                   robot.name), c_max=C_MAX))
     if not result.runs:
         raise FormatError(f"{used['trajectory']}: no stretch of at least {MIN_RUN_S:g} s of poses between gaps "
                           f"(messages more than {GAP_S:g} s apart; {result.gaps} found) and stops "

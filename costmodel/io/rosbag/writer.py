@@ -85,18 +85,22 @@ def mcap_bytes(messages: Iterable[Message]) -> bytes:
 def output_messages(terrain: TerrainMap, costs: np.ndarray, *, sigma: np.ndarray | None = None,
                     path_xy: np.ndarray | None = None, path_yaw: np.ndarray | None = None,
                     stamp_ns: int = DEFAULT_START_NS, free: float = ros_outputs.FREE_COST,
-                    lethal: float = ros_outputs.LETHAL_COST, inflation_m: float | None = None) -> list[Message]:
-    """The map with ``cost`` (and ``cost_sigma``) layers, the costmap as OccupancyGrid and as
-    nav2 Costmap, and (given) the path, all at ``stamp_ns``, on :data:`OUTPUT_TOPICS`."""
-    extra = {"cost": costs, **({"cost_sigma": sigma} if sigma is not None else {})}
+                    lethal: float = ros_outputs.LETHAL_COST, inflation_m: float | None = None,
+                    p_stuck: np.ndarray | None = None, lethal_p: float | None = None,
+                    cost_layer: str = "cost") -> list[Message]:
+    """The map with ``cost`` (and ``cost_sigma``, ``p_stuck``: ``ros_outputs.output_layers``)
+    layers, the costmap as OccupancyGrid and as nav2 Costmap (cells whose ``p_stuck`` is above
+    ``lethal_p`` lethal), and (given) the path, all at ``stamp_ns``, on :data:`OUTPUT_TOPICS`."""
+    extra = ros_outputs.output_layers(costs, sigma, p_stuck, cost_layer)
+    stuck = ros_outputs.lethal_cells(p_stuck, lethal_p)
     messages = [
         (OUTPUT_TOPICS["map"], types.GRIDMAP, stamp_ns,
          ros_outputs.gridmap_message(terrain, extra, stamp_ns=stamp_ns, as_arrays=True)),
         (OUTPUT_TOPICS["costmap"], types.OCCUPANCY_GRID, stamp_ns,
-         ros_outputs.occupancy_grid_message(costs, terrain, free=free, lethal=lethal, stamp_ns=stamp_ns)),
+         ros_outputs.occupancy_grid_message(costs, terrain, free=free, lethal=lethal, stamp_ns=stamp_ns, stuck=stuck)),
         (OUTPUT_TOPICS["nav2_costmap"], types.NAV2_COSTMAP, stamp_ns,
          ros_outputs.nav2_costmap_message(costs, terrain, free=free, lethal=lethal, inflation_m=inflation_m,
-                                          stamp_ns=stamp_ns)),
+                                          stamp_ns=stamp_ns, stuck=stuck)),
     ]
     if path_xy is not None:
         messages.append((OUTPUT_TOPICS["path"], types.PATH, stamp_ns,

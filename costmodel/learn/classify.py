@@ -1,0 +1,68 @@
+"""The traversability classifier: ``costmodel.train(..., cost="traversable")`` trains a
+``terrex-cnn-v1`` network whose output, with ``c_max = 1``, is P(not traversable) of the
+window (``p = tanh(exp(z))``, z the network's last linear layer), on the BCE loss against the
+label of ``costmodel.core.traversability``; then calibrates it on the validation terrains.
+
+**Calibration** (Platt scaling in the network's own link): ``z → z / T + b``, ``T`` (the
+temperature) and ``b`` (a shift) minimising the validation poses' BCE, folded into the last
+layer's weights, so that the saved network's output is the calibrated probability and every
+scoring path (costmaps of every format, per-pose predictions, ensembles) gives it as it is.
+The card's ``training.calibration`` records ``T``, ``b`` and the validation BCE and ECE before
+and after; without validation poses of both classes the network is kept as trained (T = 1).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+from scipy import optimize
+
+from costmodel.learn.metrics import as_tensor, ece
+from costmodel.model.network import MAX_LOG_COST, MIN_LOG_COST, CostNet
+from costmodel.model.samples import SampleSet
+
+# what a classifier training sets over the recipe: probabilities in (0, 1), the BCE loss, and no
+# fall-back toward the constant (calibration on the validation terrains takes its place)
+CLASSIFIER_OPTIONS = {"loss": "bce", "fallback": None}
+PROBABILITY_CEILING = 1.0
+
+
+def _probability(z: np.ndarray) -> np.ndarray:
+    """The network's output of scores ``z`` at ``c_max`` 1 (``Architecture.adjust``)."""
+    return np.tanh(np.exp(np.clip(z, MIN_LOG_COST, MAX_LOG_COST)))
+
+
+def _bce(p: np.ndarray, y: np.ndarray) -> float:
+    p = np.clip(p, 1e-6, 1.0 - 1e-6)
+    return float(-np.mean(y * np.log(p) + (1.0 - y) * np.log1p(-p)))
+
+
+def scores_z(network: CostNet, samples: SampleSet) -> np.ndarray:
+    """The network's last-layer scores z of the samples' windows (eval mode)."""
+    network.eval()
+    x = as_tensor(samples)
+    with torch.inference_mode():
+        return torch.cat([network.raw_log_cost(x[i:i + 4096]) for i in range(0, x.shape[0], 4096)]).double().numpy()
+
+
+def calibrate(network: CostNet, val_samples: SampleSet | None) -> dict:
+    """Fit ``T`` and ``b`` on ``val_samples`` (module docstring) and fold them into ``network``'s
+    last layer in place; the card's ``calibration`` record."""
+    if val_samples is None or len(val_samples) == 0 or np.unique(val_samples.costs).size < 2:
+        return {"method": "none", "temperature": 1.0, "shift": 0.0,
+                "reason": "no validation poses of both classes"}
+    z, y = scores_z(network, val_samples), val_samples.costs.astype(np.float64)
+
+    def loss(params: np.ndarray) -> float:
+        return _bce(_probability(z / np.exp(params[0]) + params[1]), y)
+
+    found = optimize.minimize(loss, np.zeros(2), method="Nelder-Mead", options={"xatol": 1e-4, "fatol": 1e-7})
+    temperature, shift = float(np.exp(found.x[0])), float(found.x[1])
+    before, after = _probability(z), _probability(z / temperature + shift)
+    dense = network.body.dense2
+    with torch.no_grad():
+        dense.weight.div_(temperature)
+        dense.bias.div_(temperature).add_(shift)
+    return {"method": "platt", "temperature": temperature, "shift": shift, "val_poses": int(y.size),
+            "val_bce_before": _bce(before, y), "val_bce_after": _bce(after, y),
+            "val_ece_before": ece(before, y), "val_ece_after": ece(after, y)}
