@@ -41,6 +41,7 @@ from pathlib import Path
 
 import numpy as np
 
+from costmodel.core.traversability import TRAVERSABLE
 from costmodel.experiments.pools import PoolSpec
 from costmodel.experiments.tasks import load_predictions, task_key
 
@@ -106,19 +107,19 @@ class Sizes:
 
 FULL = Sizes(
     datasets=(
-        Dataset(PIONEER, "pioneer3at", ("velocity", "slope", "difference"), None, 6,
+        Dataset(PIONEER, "pioneer3at", ("velocity", "slope", "difference", TRAVERSABLE), None, 6,
                 candidates=PIONEER_CANDIDATES),
-        Dataset("scarab2", "scarab2", ("velocity", "slope", "difference"),
+        Dataset("scarab2", "scarab2", ("velocity", "slope", "difference", TRAVERSABLE),
                 PoolSpec("scarab2", seed=11, runs=48, duration_s=60.0, size_m=16.0, runs_per_terrain=2), 4,
                 ("elevation", "a", "b")),
-        Dataset("spot", "spot", ("angle",),
+        Dataset("spot", "spot", ("angle", TRAVERSABLE),
                 PoolSpec("spot", seed=12, runs=32, duration_s=45.0, size_m=16.0, runs_per_terrain=2), 4,
                 candidates=SPOT_CANDIDATES),
     ),
     inner_folds=2, members=3, epochs=150, patience=10)
 QUICK = Sizes(
     datasets=(
-        Dataset(PIONEER, "pioneer3at", ("velocity",), None, None, candidates=PIONEER_CANDIDATES),
+        Dataset(PIONEER, "pioneer3at", ("velocity", TRAVERSABLE), None, None, candidates=PIONEER_CANDIDATES),
         Dataset("scarab2", "scarab2", ("velocity",),
                 PoolSpec("scarab2", seed=11, runs=8, duration_s=20.0, size_m=8.0, runs_per_terrain=2), 2,
                 ("elevation", "a", "b")),
@@ -222,7 +223,7 @@ def choose(fold: Fold, cache: Path, measured: dict[str, np.ndarray]) -> None:
             predictions = load_predictions(cache, key)
             for path in check:
                 y, p = measured[path], predictions[Path(path).stem]
-                keep = np.isfinite(y) & (y > 0) & np.isfinite(p)
+                keep = np.isfinite(y) & ((y > 0) | (fold.cost == TRAVERSABLE)) & np.isfinite(p)
                 errors.append((p[keep] - y[keep]) ** 2)
         fold.inner_rmse[candidate.name] = float(np.sqrt(np.mean(np.concatenate(errors))))
     fold.chosen = min(candidates, key=lambda c: (fold.inner_rmse[c.name], candidates.index(c))).name

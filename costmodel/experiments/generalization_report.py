@@ -7,6 +7,8 @@ from pathlib import Path
 
 import numpy as np
 
+from costmodel.core.traversability import TRAVERSABLE
+from costmodel.experiments import generalization_classify as classify
 from costmodel.model.ensemble import sigma, sigma_floor
 from costmodel.experiments.generalization import PIONEER, Fold, Sizes, summary_line, write_json
 from costmodel.experiments.geometric import LinearGeometric, pose_features
@@ -99,6 +101,34 @@ def fold_poses(fold: Fold, runs: dict[Path, Run], cache: Path, pioneer_data: Pat
     return found
 
 
+def label_fold_poses(fold: Fold, runs: dict[Path, Run], cache: Path, results: dict,
+                     features: dict[Path, np.ndarray]) -> dict[str, np.ndarray]:
+    """The held-out poses of one outer fold of the traversable label, with each predictor's
+    P(not traversable) (``costmodel.experiments.generalization_classify``)."""
+    window = get_robot(fold.dataset.robot).window
+    train_paths = [cache / p for p in fold.train_runs]
+    usable = [scorable(runs[p], window) & np.isfinite(runs[p].cost(fold.cost)) for p in train_paths]
+    baselines = classify.Baselines.fit(np.concatenate([features[p][ok] for p, ok in zip(train_paths, usable)]),
+                                       np.concatenate([runs[p].cost(fold.cost)[ok] for p, ok in zip(train_paths, usable)]))
+    member_predictions = [load_predictions(cache, key) for key in fold.members]
+    floor = sigma_floor([{"metrics": {"val": results[key]["val"]}} for key in fold.members])
+    parts: list[dict] = []
+    for rel in fold.test_runs:
+        path = cache / rel
+        members = np.stack([found[path.stem] for found in member_predictions]).astype(np.float64)
+        y = runs[path].cost(fold.cost)
+        keep = np.isfinite(y) & np.isfinite(members).all(axis=0)
+        spread = sigma(members, floor)[keep] if members.shape[0] > 1 else np.full(int(keep.sum()), np.nan)
+        parts.append({"measured": y[keep], **classify.fold_part(baselines, features[path][keep],
+                                                                 members.mean(axis=0)[keep], spread)})
+    fold.record = {"dataset": fold.dataset.name, "cost": fold.cost, "fold": fold.index,
+                   "test_terrains": fold.test_terrains, "test_runs": [Path(p).stem for p in fold.test_runs],
+                   "train_runs": len(fold.train_runs), "chosen": fold.chosen, "inner_rmse": fold.inner_rmse,
+                   "sigma_floor": floor, **baselines.record(),
+                   "members": [member_record(cache, key, results[key]) for key in fold.members]}
+    return {key: np.concatenate([part[key] for part in parts]) for key in parts[0]}
+
+
 def member_record(cache: Path, key: str, result: dict) -> dict:
     """What a member's training decided: validation scores, fall-back (and its shrinkage α, from
     the saved card), the epoch kept and the epochs run."""
@@ -116,11 +146,17 @@ def aggregate(folds: list[Fold], runs: dict[Path, Run], cache: Path, pioneer_dat
     found: dict[str, dict] = {}
     for fold in folds:
         entry = found.setdefault(fold.dataset.name, {}).setdefault(fold.cost, {"parts": [], "folds": []})
-        entry["parts"].append(fold_poses(fold, runs, cache, pioneer_data, results, features))
+        entry["parts"].append(label_fold_poses(fold, runs, cache, results, features) if classify.is_label(fold.cost)
+                              else fold_poses(fold, runs, cache, pioneer_data, results, features))
         entry["folds"].append(fold)
     for name, costs in found.items():
-        for _cost, entry in costs.items():
+        for cost, entry in costs.items():
             parts = entry.pop("parts")
+            if classify.is_label(cost):
+                entry["joined"] = {key: np.concatenate([part[key] for part in parts]) for key in parts[0]}
+                entry["scores"] = classify.label_scores(entry["joined"])
+                entry["baselines"] = [fold.record for fold in entry["folds"]]
+                continue
             joined = {key: np.concatenate([part[key] for part in parts])
                       for key in ("fold", "run", "t", "measured", "model", "sigma", "single", "constant", "linear",
                                   "label")}
@@ -214,11 +250,17 @@ def write_outputs(out: Path, found: dict, folds: list[Fold], size: Sizes, run_in
     from costmodel.experiments import generalization_figures as figures
 
     line = summary_line(found)
+    labels = {name: costs.pop(TRAVERSABLE) for name, costs in found.items() if TRAVERSABLE in costs}
+    found = {name: costs for name, costs in found.items() if costs}
     paths = [figures.scatter(out / "generalization_scatter.png", found),
              figures.calibration(out / "generalization_calibration.png", found),
              figures.along_runs(out / "generalization_runs.png", found),
-             figures.held_out_costmaps(out / "generalization_costmaps.png", found, runs, cache)]
-    lines = table_lines(found, folds, size, run_info)
+             figures.held_out_costmaps(out / "generalization_costmaps.png", found, runs, cache)] if found else []
+    if labels:
+        paths.append(classify.reliability_diagram(out / "generalization_reliability.png", labels))
+    regression = [fold for fold in folds if not classify.is_label(fold.cost)]
+    lines = table_lines(found, regression, size, run_info)
+    lines[lines.index("## Outer folds") - 1:lines.index("## Outer folds") - 1] = classify.table_lines(labels)
     lines += ["## Figures", ""] + [f"![{p.stem}]({p.name})" for p in paths] + [""]
     (out / "TABLE.md").write_text("\n".join(lines))
     write_json(out / "results.json", {"summary": line, "folds": [fold.record for fold in folds], "run": run_info,

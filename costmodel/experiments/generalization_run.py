@@ -27,12 +27,13 @@ def dataset_files(dataset: Dataset, size: Sizes, cache: Path, pioneer_data: Path
 
 def run_generalization(out: str | os.PathLike, *, quick: bool = False, workers: int = 2,
                        cache: str | os.PathLike | None = None, pioneer_data: str | os.PathLike | None = None,
-                       show_progress: bool | None = None) -> dict:
+                       show_progress: bool | None = None, size: Sizes | None = None) -> dict:
     """Run the protocol (module docstring); write ``out/TABLE.md``, ``out/results.json`` and
     the figures; return the ``--json`` line's dict. ``pioneer_data``: the chavez2018 folder
-    (needed when the protocol's datasets include the public Pioneer runs)."""
+    (needed when the protocol's datasets include the public Pioneer runs); ``size``: other
+    sizes than ``quick``'s or the full protocol's (a part of it)."""
     started = time.perf_counter()
-    size = sizes(quick)
+    size = size or sizes(quick)
     out, cache = Path(out), Path(cache) if cache is not None else DEFAULT_CACHE
     out.mkdir(parents=True, exist_ok=True)
     pioneer_data = Path(pioneer_data) if pioneer_data else None

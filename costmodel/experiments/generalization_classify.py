@@ -1,0 +1,130 @@
+"""The generalization protocol's rows for the traversability label (``costmodel.core.traversability``):
+the classifier's P(not traversable) on held-out terrain beside two baselines fitted on the same
+folds' training terrains — the **best single geometric feature** (of
+``costmodel.experiments.geometric.FEATURES``, the one with the highest training-pose AUC, mapped
+to a probability by a one-feature logistic fit) and a **logistic regression** on all of them —
+and the constant (the training poses' rate). Scores pool the held-out poses of every outer fold:
+AUC, Brier score, ECE over 10 bins (``costmodel.learn.metrics.classification_scores``); a
+reliability diagram per data set."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from scipy import optimize
+
+from costmodel.core.traversability import TRAVERSABLE
+from costmodel.experiments.geometric import FEATURES
+from costmodel.learn.metrics import ECE_BINS, auc, classification_scores
+
+PREDICTORS = ("model", "best_feature", "logistic", "constant")
+L2 = 1e-3   # a small ridge on the logistic weights (standardised features): separable folds stay finite
+
+
+class Logistic:
+    """``P = σ(w · (f − μ) / s + b)`` by maximum likelihood (L-BFGS) on training poses."""
+
+    def __init__(self, features: np.ndarray, labels: np.ndarray) -> None:
+        self.mean, self.scale = features.mean(axis=0), features.std(axis=0) + 1e-12
+        x = np.column_stack([(features - self.mean) / self.scale, np.ones(features.shape[0])])
+
+        def loss(w: np.ndarray) -> tuple[float, np.ndarray]:
+            z = x @ w
+            value = np.mean(np.logaddexp(0.0, z) - labels * z) + L2 * np.sum(w[:-1] ** 2)
+            grad = x.T @ (1.0 / (1.0 + np.exp(-z)) - labels) / labels.size
+            grad[:-1] += 2 * L2 * w[:-1]
+            return float(value), grad
+
+        self.coef = optimize.minimize(loss, np.zeros(x.shape[1]), jac=True, method="L-BFGS-B").x
+
+    def predict(self, features: np.ndarray) -> np.ndarray:
+        z = ((features - self.mean) / self.scale) @ self.coef[:-1] + self.coef[-1]
+        return 1.0 / (1.0 + np.exp(-z))
+
+
+@dataclass
+class Baselines:
+    """The baselines fitted on one fold's training poses."""
+
+    feature: int
+    single: Logistic
+    logistic: Logistic
+    rate: float
+
+    @classmethod
+    def fit(cls, features: np.ndarray, labels: np.ndarray) -> Baselines:
+        aucs = [auc(features[:, k], labels) or 0.5 for k in range(features.shape[1])]
+        best = int(np.argmax(np.abs(np.asarray(aucs) - 0.5)))   # either sign ranks: the logistic fit orients it
+        return cls(best, Logistic(features[:, [best]], labels), Logistic(features, labels), float(labels.mean()))
+
+    def record(self) -> dict:
+        return {"best_feature": FEATURES[self.feature], "rate": self.rate}
+
+
+def is_label(cost: str) -> bool:
+    return cost == TRAVERSABLE
+
+
+def fold_part(baselines: Baselines, features: np.ndarray, model: np.ndarray, sigma: np.ndarray) -> dict:
+    """Each predictor's P(not traversable) at held-out poses (features ``[N, F]``)."""
+    return {"model": model, "sigma": sigma, "best_feature": baselines.single.predict(features[:, [baselines.feature]]),
+            "logistic": baselines.logistic.predict(features), "constant": np.full(model.shape, baselines.rate)}
+
+
+def label_scores(joined: dict[str, np.ndarray]) -> dict[str, dict]:
+    """Scores of every predictor over all held-out poses (``joined["measured"]``: the label)."""
+    out = {name: classification_scores(joined[name], joined["measured"]) for name in PREDICTORS}
+    out["model"]["poses"] = int(joined["measured"].size)
+    return out
+
+
+def table_lines(found: dict) -> list[str]:
+    """The label's rows of TABLE.md (``found``: data set → its traversable entry)."""
+    lines = ["", "## The traversable label: P(not traversable) on held-out terrain", "",
+             "Label 1: the robot advanced less than d along its heading within T s while commanded forward "
+             "(costmodel/core/traversability.py; the Pioneer's: the source paper's). Model: the calibrated "
+             "classifier (mean of the members); best feature: the geometric feature with the highest training AUC, "
+             "through a one-feature logistic fit; logistic: logistic regression on all the geometric features; "
+             f"constant: the training rate. ECE over {ECE_BINS} bins.", "",
+             "| data set | poses | not traversable | AUC model / best feature / logistic | Brier model / best feature / "
+             "logistic / constant | ECE model / best feature / logistic | best features (folds) |",
+             "|" + "---|" * 7]
+    for name, entry in found.items():
+        s = entry["scores"]
+
+        def row(key: str, names: tuple[str, ...]) -> str:
+            return " / ".join("—" if s[n][key] is None else f"{s[n][key]:.3f}" for n in names)
+
+        features = ", ".join(sorted({f["best_feature"] for f in entry["baselines"]}))
+        lines.append(f"| {name} | {s['model']['n']} | {s['model']['positive_rate']:.3f} | "
+                     f"**{row('auc', PREDICTORS[:3])}** | {row('brier', PREDICTORS)} | "
+                     f"**{row('ece', PREDICTORS[:3])}** | {features} |")
+    return lines + [""]
+
+
+def reliability_diagram(path: Path, found: dict) -> Path:
+    """Observed rate of "not traversable" against the predicted P in 10 bins, per data set and
+    predictor, with the poses per bin."""
+    import matplotlib.pyplot as plt
+
+    from costmodel import render
+
+    fig, axes = plt.subplots(1, len(found), figsize=(4.6 * len(found), 4.2), squeeze=False)
+    edges = np.linspace(0, 1, ECE_BINS + 1)
+    for ax, (name, entry) in zip(axes[0], found.items()):
+        joined = entry["joined"]
+        for key in PREDICTORS[:3]:
+            which = np.clip((joined[key] * ECE_BINS).astype(int), 0, ECE_BINS - 1)
+            count = np.bincount(which, minlength=ECE_BINS)
+            seen = count > 0
+            rate = np.bincount(which, weights=joined["measured"], minlength=ECE_BINS)[seen] / count[seen]
+            mean_p = np.bincount(which, weights=joined[key], minlength=ECE_BINS)[seen] / count[seen]
+            ax.plot(mean_p, rate, marker="o", label=f"{key} (ECE {entry['scores'][key]['ece']:.3f})")
+        ax.plot(edges, edges, color="grey", linestyle=":")
+        ax.set_title(f"{name}: {entry['scores']['model']['n']} held-out poses", fontsize=9)
+        ax.set_xlabel("predicted P(not traversable)")
+        ax.set_ylabel("observed share not traversable")
+        ax.legend(fontsize=7)
+    return render.save(fig, path)

@@ -1,0 +1,77 @@
+"""`terrex train --cost traversable` → `terrex eval` (AUC, Brier, ECE; --predictions) →
+`terrex costmap` with the p_stuck layer and --lethal-p in every format."""
+
+from __future__ import annotations
+
+import csv
+import json
+
+import numpy as np
+import pytest
+
+from app.cli.main import main
+from costmodel.core.traversability import TRAVERSABLE
+from costmodel.io.h5files import read_run
+
+
+@pytest.fixture(scope="module")
+def stuck_model(sim_run_files, tmp_path_factory):
+    model_dir = tmp_path_factory.mktemp("stuck") / "model"
+    paths = sim_run_files["scarab2"]
+    assert main(["train", "--data", *map(str, paths), "--robot", "scarab2", "--cost", TRAVERSABLE, "--epochs", "4",
+                 "--val-fraction", "0.5", "--ensemble", "2", "--workers", "1", "--out", str(model_dir)]) == 0
+    return model_dir, paths
+
+
+def test_a_calibrated_probability_of_not_getting_through(stuck_model, tmp_path, capsys):
+    model_dir, paths = stuck_model
+    card = json.loads((model_dir / "card.json").read_text())
+    assert card["cost_method"] == TRAVERSABLE and card["ensemble"]["members"] == 2
+    member = json.loads(next((model_dir / "members").glob("*/card.json")).read_text()) if (
+        model_dir / "members").is_dir() else card
+    assert member["training"]["loss"] == "bce"
+    capsys.readouterr()
+    assert main(["eval", "--model", str(model_dir), "--data", *map(str, paths), "--json",
+                 "--predictions", str(tmp_path / "p.csv")]) == 0
+    scores = json.loads(capsys.readouterr().out)
+    assert {"auc", "brier", "ece", "n"} <= set(scores) and scores["n"] > 100
+    assert 0 <= scores["brier"] <= 1 and 0 <= scores["ece"] <= 1
+    with (tmp_path / "p.csv").open() as handle:
+        rows = list(csv.DictReader(handle))
+    labels = np.concatenate([read_run(p).cost(TRAVERSABLE) for p in paths])
+    measured = [row["measured"] for row in rows]
+    assert len(rows) == labels.size
+    assert {m for m in measured if m} <= {"0.0", "1.0"} and sum(not m for m in measured) == np.isnan(labels).sum()
+    predicted = np.array([float(row["predicted"]) for row in rows if row["predicted"]])
+    assert predicted.size > 100 and ((predicted > 0) & (predicted < 1)).all()
+
+
+def test_p_stuck_layer_and_lethal_p_in_every_format(stuck_model, tmp_path, capsys):
+    model_dir, paths = stuck_model
+    capsys.readouterr()
+    npy = tmp_path / "p.npy"
+    assert main(["costmap", "--model", str(model_dir), "--map", str(paths[0]), "--out", str(npy)]) == 0
+    assert json.loads(capsys.readouterr().out)["layer"] == "p_stuck"
+    p = np.load(npy)
+    known = np.isfinite(p)
+    lethal_p = float(np.quantile(p[known], 0.8))
+    out = tmp_path / "nav2.json"
+    assert main(["costmap", "--model", str(model_dir), "--map", str(paths[0]), "--out", str(out),
+                 "--format", "nav2_costmap", "--lethal-p", str(lethal_p)]) == 0
+    nav2 = np.array(json.loads(out.read_text())["data"]).reshape(p.shape)
+    np.testing.assert_array_equal(nav2 == 254, known & (p > lethal_p))
+    assert (nav2[known & (p <= lethal_p)] <= 252).all() and (nav2[~known] == 255).all()
+    out = tmp_path / "occupancy.json"
+    assert main(["costmap", "--model", str(model_dir), "--map", str(paths[0]), "--out", str(out),
+                 "--format", "occupancy_grid", "--lethal-p", str(lethal_p)]) == 0
+    occupancy = np.array(json.loads(out.read_text())["data"]).reshape(p.shape)
+    assert (occupancy[known & (p > lethal_p)] == 100).all() and (occupancy[~known] == -1).all()
+    out = tmp_path / "grid_map.json"
+    assert main(["costmap", "--model", str(model_dir), "--map", str(paths[0]), "--out", str(out),
+                 "--format", "grid_map"]) == 0
+    assert {"p_stuck", "p_stuck_sigma"} <= set(json.loads(out.read_text())["layers"])
+    capsys.readouterr()
+    # --lethal-p out of range, or without a traversability model: one error line
+    assert main(["costmap", "--model", str(model_dir), "--map", str(paths[0]), "--out", str(npy),
+                 "--lethal-p", "1.5"]) == 1
+    assert "lethal-p must be a probability" in capsys.readouterr().err
