@@ -120,7 +120,7 @@ FULL = Sizes(
 QUICK = Sizes(
     datasets=(
         Dataset(PIONEER, "pioneer3at", ("velocity", TRAVERSABLE), None, None, candidates=PIONEER_CANDIDATES),
-        Dataset("scarab2", "scarab2", ("velocity",),
+        Dataset("scarab2", "scarab2", ("velocity", TRAVERSABLE),
                 PoolSpec("scarab2", seed=11, runs=8, duration_s=20.0, size_m=8.0, runs_per_terrain=2), 2,
                 ("elevation", "a", "b")),
         Dataset("spot", "spot", ("angle",),

@@ -5,16 +5,21 @@ folds' training terrains — the **best single geometric feature** (of
 to a probability by a one-feature logistic fit) and a **logistic regression** on all of them —
 and the constant (the training poses' rate). Scores pool the held-out poses of every outer fold:
 AUC, Brier score, ECE over 10 bins (``costmodel.learn.metrics.classification_scores``); a
-reliability diagram per data set."""
+reliability diagram per data set. Simulated runs are also scored against the simulator's truth,
+``costmodel.sim.truth.stuck_mask`` at each pose's cell and heading bin (the terrain regenerated
+from the run's source), with AUC and ECE."""
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass
+from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
 from scipy import optimize
 
+from costmodel.core.run import Run
 from costmodel.core.traversability import TRAVERSABLE
 from costmodel.experiments.geometric import FEATURES
 from costmodel.learn.metrics import ECE_BINS, auc, classification_scores
@@ -67,16 +72,46 @@ def is_label(cost: str) -> bool:
     return cost == TRAVERSABLE
 
 
-def fold_part(baselines: Baselines, features: np.ndarray, model: np.ndarray, sigma: np.ndarray) -> dict:
-    """Each predictor's P(not traversable) at held-out poses (features ``[N, F]``)."""
-    return {"model": model, "sigma": sigma, "best_feature": baselines.single.predict(features[:, [baselines.feature]]),
+def fold_part(baselines: Baselines, features: np.ndarray, model: np.ndarray, sigma: np.ndarray,
+              truth: np.ndarray) -> dict:
+    """Each predictor's P(not traversable) at held-out poses (features ``[N, F]``), with the
+    simulator's truth (:func:`stuck_truth`)."""
+    return {"model": model, "sigma": sigma, "truth": truth, "best_feature": baselines.single.predict(features[:, [baselines.feature]]),
             "logistic": baselines.logistic.predict(features), "constant": np.full(model.shape, baselines.rate)}
 
 
+@lru_cache(maxsize=8)
+def _stuck_mask(robot: str, source: str) -> np.ndarray:
+    from costmodel.sim import generate_terrain
+    from costmodel.sim.truth import stuck_mask
+
+    fields = dict(part.split("=", 1) for part in source.removeprefix("sim:").split(";"))
+    terrain = generate_terrain(int(fields["terrain_seed"]), areas=tuple(fields["areas"].split(",")),
+                               size_m=float(fields["size_m"]))
+    return stuck_mask(terrain, robot).astype(np.float64)
+
+
+def stuck_truth(run: Run) -> np.ndarray:
+    """The simulator's truth at each pose of a simulated run (1 the robot makes no headway at its
+    cell and heading bin, ``stuck_mask``), NaN for a run that is not simulated."""
+    from costmodel.sim.truth import pose_values
+
+    if not run.source.startswith("sim:"):
+        return np.full(len(run.trajectory), np.nan)
+    terrain_key = re.sub(r"^sim:seed=\d+;", "sim:", run.source)    # runs on one terrain share its mask
+    return pose_values(_stuck_mask(run.robot, terrain_key), run)
+
+
 def label_scores(joined: dict[str, np.ndarray]) -> dict[str, dict]:
-    """Scores of every predictor over all held-out poses (``joined["measured"]``: the label)."""
+    """Scores of every predictor over all held-out poses (``joined["measured"]``: the label), and
+    on simulated poses their AUC and ECE against ``stuck_mask`` (``vs_stuck_mask``)."""
     out = {name: classification_scores(joined[name], joined["measured"]) for name in PREDICTORS}
     out["model"]["poses"] = int(joined["measured"].size)
+    if np.isfinite(joined["truth"]).any():
+        for name in PREDICTORS[:3]:
+            found = classification_scores(joined[name], joined["truth"])
+            out[name]["vs_stuck_mask"] = {"auc": found["auc"], "ece": found["ece"], "stuck_rate": found["positive_rate"],
+                                          "n": found["n"]}
     return out
 
 
@@ -89,8 +124,9 @@ def table_lines(found: dict) -> list[str]:
              "through a one-feature logistic fit; logistic: logistic regression on all the geometric features; "
              f"constant: the training rate. ECE over {ECE_BINS} bins.", "",
              "| data set | poses | not traversable | AUC model / best feature / logistic | Brier model / best feature / "
-             "logistic / constant | ECE model / best feature / logistic | best features (folds) |",
-             "|" + "---|" * 7]
+             "logistic / constant | ECE model / best feature / logistic | vs stuck_mask: AUC model / best feature / "
+             "logistic, ECE model | best features (folds) |",
+             "|" + "---|" * 8]
     for name, entry in found.items():
         s = entry["scores"]
 
@@ -98,10 +134,16 @@ def table_lines(found: dict) -> list[str]:
             return " / ".join("—" if s[n][key] is None else f"{s[n][key]:.3f}" for n in names)
 
         features = ", ".join(sorted({f["best_feature"] for f in entry["baselines"]}))
+        truth = (" / ".join(_f(s[n]["vs_stuck_mask"]["auc"]) for n in PREDICTORS[:3])
+                 + f", {_f(s['model']['vs_stuck_mask']['ece'])}" if "vs_stuck_mask" in s["model"] else "—")
         lines.append(f"| {name} | {s['model']['n']} | {s['model']['positive_rate']:.3f} | "
                      f"**{row('auc', PREDICTORS[:3])}** | {row('brier', PREDICTORS)} | "
-                     f"**{row('ece', PREDICTORS[:3])}** | {features} |")
+                     f"**{row('ece', PREDICTORS[:3])}** | {truth} | {features} |")
     return lines + [""]
+
+
+def _f(value: float | None) -> str:
+    return "—" if value is None else f"{value:.3f}"
 
 
 def reliability_diagram(path: Path, found: dict) -> Path:

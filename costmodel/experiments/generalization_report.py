@@ -120,7 +120,8 @@ def label_fold_poses(fold: Fold, runs: dict[Path, Run], cache: Path, results: di
         keep = np.isfinite(y) & np.isfinite(members).all(axis=0)
         spread = sigma(members, floor)[keep] if members.shape[0] > 1 else np.full(int(keep.sum()), np.nan)
         parts.append({"measured": y[keep], **classify.fold_part(baselines, features[path][keep],
-                                                                 members.mean(axis=0)[keep], spread)})
+                                                                 members.mean(axis=0)[keep], spread,
+                                                                 classify.stuck_truth(runs[path])[keep])})
     fold.record = {"dataset": fold.dataset.name, "cost": fold.cost, "fold": fold.index,
                    "test_terrains": fold.test_terrains, "test_runs": [Path(p).stem for p in fold.test_runs],
                    "train_runs": len(fold.train_runs), "chosen": fold.chosen, "inner_rmse": fold.inner_rmse,

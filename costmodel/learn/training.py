@@ -153,7 +153,8 @@ def train(runs: list[Run], *, robot: str | RobotProfile, cost: str, channels: li
                   batch_size=opts["batch_size"], seed=seed, progress=progress, weight_decay=opts["weight_decay"],
                   loss=opts["loss"], patience=opts["patience"], augmentation=augmentation)
     fallback = (fall_back(network, train_samples, val_samples, opts["fallback"]) if opts["fallback"]
-                else {"rule": None, "used": False, "alpha": 1.0, "reason": "off"})
+                else {"rule": None, "used": False, "alpha": 1.0, "reason": "off",
+                      "level": float(train_samples.costs.mean())})
     calibration = {"calibration": calibrate(network, val_samples)} if classifier else {}
     seconds = time.perf_counter() - started
     metrics = card_metrics(network, train_samples, val_samples, classifier)

@@ -10,7 +10,11 @@ import pytest
 from tests.testkit.data import shared_data
 
 from app.cli.main import main
+from costmodel.core.traversability import TRAVERSABLE
 from costmodel.experiments.generalization import QUICK, terrain_folds
+from costmodel.experiments.generalization_classify import PREDICTORS as LABEL_PREDICTORS
+from costmodel.experiments.generalization_classify import Baselines
+from costmodel.learn.metrics import ece
 from costmodel.experiments.geometric import FEATURES, LinearGeometric, pose_features
 from costmodel.experiments.scores import auc, coverage, predictor_scores, spearman
 from costmodel.core.run import Run, Trajectory
@@ -61,6 +65,19 @@ def test_geometric_features_in_the_robot_frame():
     np.testing.assert_allclose(fitted.predict(features[:5]), features[:5] @ np.arange(len(FEATURES)) + 1.5)
 
 
+def test_label_baselines_and_calibration_error():
+    rng = np.random.default_rng(0)
+    features = rng.normal(size=(4000, len(FEATURES)))
+    labels = (rng.uniform(size=4000) < 1 / (1 + np.exp(-2.0 * features[:, 2]))).astype(float)
+    fitted = Baselines.fit(features, labels)
+    assert FEATURES[fitted.feature] == "roughness"              # the one feature the label depends on
+    p = fitted.single.predict(features[:, [2]])
+    assert ece(p, labels) < 0.03 and abs(p.mean() - labels.mean()) < 0.01
+    assert auc(fitted.logistic.predict(features), labels) > 0.8
+    assert ece(np.full(10, 0.2), np.array([1.0, 1] + [0] * 8)) == pytest.approx(0.0)
+    assert ece(np.full(10, 0.9), np.zeros(10)) == pytest.approx(0.9)
+
+
 def test_quick_protocol_end_to_end(tmp_path, capsys):
     data = shared_data("chavez2018")
     out, cache = tmp_path / "out", tmp_path / "cache"
@@ -72,7 +89,13 @@ def test_quick_protocol_end_to_end(tmp_path, capsys):
     assert set(line) == {"pioneer", "scarab2", "spot"}
     assert {name: set(costs) for name, costs in line.items()} == {d.name: set(d.costs) for d in QUICK.datasets}
     for name, costs in line.items():
-        for entry in costs.values():
+        for cost, entry in costs.items():
+            if cost == TRAVERSABLE:      # the label's rows: P(not traversable) beside its baselines
+                assert set(entry) == set(LABEL_PREDICTORS)
+                for scores in entry.values():
+                    assert {"auc", "brier", "ece", "n"} <= set(scores) and 0 <= scores["ece"] <= 1
+                assert ("vs_stuck_mask" in entry["model"]) == (name != "pioneer")
+                continue
             assert set(entry) == {"model", "constant", "linear_geometric"}
             for scores in entry.values():
                 assert {"rmse", "ratio_to_constant", "spearman"} <= set(scores)
@@ -83,12 +106,13 @@ def test_quick_protocol_end_to_end(tmp_path, capsys):
     assert "generalization: models" in captured.err                     # the progress bars
     table = (out / "TABLE.md").read_text()
     assert "| pioneer | velocity |" in table and "## Outer folds" in table
-    for name in ("scatter", "calibration", "runs", "costmaps"):
+    assert "## The traversable label" in table
+    for name in ("scatter", "calibration", "runs", "costmaps", "reliability"):
         assert (out / f"generalization_{name}.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     results = json.loads((out / "results.json").read_text())
     folds = results["folds"]
     # Pioneer: one outer fold per heightmap; the inner cross-validation never saw the held-out one
-    pioneer = [fold for fold in folds if fold["dataset"] == "pioneer"]
+    pioneer = [fold for fold in folds if fold["dataset"] == "pioneer" and fold["cost"] == "velocity"]
     assert sorted(t for fold in pioneer for t in fold["test_terrains"]) == [
         "chavez2018:custom1", "chavez2018:rails2", "chavez2018:steps2"]
     for fold in folds:
