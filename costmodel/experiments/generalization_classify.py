@@ -130,20 +130,22 @@ def table_lines(found: dict) -> list[str]:
     for name, entry in found.items():
         s = entry["scores"]
 
-        def row(key: str, names: tuple[str, ...]) -> str:
-            return " / ".join("—" if s[n][key] is None else f"{s[n][key]:.3f}" for n in names)
 
         features = ", ".join(sorted({f["best_feature"] for f in entry["baselines"]}))
         truth = (" / ".join(_f(s[n]["vs_stuck_mask"]["auc"]) for n in PREDICTORS[:3])
                  + f", {_f(s['model']['vs_stuck_mask']['ece'])}" if "vs_stuck_mask" in s["model"] else "—")
         lines.append(f"| {name} | {s['model']['n']} | {s['model']['positive_rate']:.3f} | "
-                     f"**{row('auc', PREDICTORS[:3])}** | {row('brier', PREDICTORS)} | "
-                     f"**{row('ece', PREDICTORS[:3])}** | {truth} | {features} |")
+                     f"**{_row(s, 'auc', PREDICTORS[:3])}** | {_row(s, 'brier', PREDICTORS)} | "
+                     f"**{_row(s, 'ece', PREDICTORS[:3])}** | {truth} | {features} |")
     return lines + [""]
 
 
 def _f(value: float | None) -> str:
     return "—" if value is None else f"{value:.3f}"
+
+
+def _row(scores: dict, key: str, names: tuple[str, ...]) -> str:
+    return " / ".join(_f(scores[name][key]) for name in names)
 
 
 def reliability_diagram(path: Path, found: dict) -> Path:

@@ -150,3 +150,24 @@ def test_mcap_bytes_are_the_bags_file(tmp_path):
     data = mcap_bytes(messages)
     assert data[:8] == data[-8:] == b"\x89MCAP0\r\n"
     assert data == (write_bag(tmp_path / "terrex", messages) / "terrex.mcap").read_bytes()   # deterministic
+
+
+def test_lethal_p_marks_cells_above_it_lethal_in_nav2_and_occupancy():
+    from costmodel.io.ros_outputs import lethal_cells, nav2_costmap_values, occupancy_values, output_layers
+
+    p = np.array([[0.1, 0.5, 0.9], [np.nan, 0.3, 0.51]])
+    stuck = lethal_cells(p, 0.5)
+    np.testing.assert_array_equal(stuck, [[False, False, True], [False, False, True]])
+    nav2 = nav2_costmap_values(p, 0.0, 1.0, stuck=stuck, inflation_cells=1.0)
+    assert nav2[0, 2] == nav2[1, 2] == 254 and nav2[1, 0] == 255
+    assert nav2[0, 1] == 253 and nav2[0, 0] == round(252 * 0.1)     # inflated next to a stuck cell; scaled P
+    occupancy = occupancy_values(p, 0.0, 1.0, stuck)
+    assert occupancy.tolist() == [[10, 50, 100], [-1, 30, 100]]
+    assert lethal_cells(p, None) is None
+    assert set(output_layers(p, p, p)) == {"cost", "cost_sigma", "p_stuck"}
+    assert set(output_layers(p, p, p, cost_layer="p_stuck")) == {"p_stuck", "p_stuck_sigma"}
+    for bad in (1.5, -0.1):
+        with pytest.raises(MapError, match="probability"):
+            lethal_cells(p, bad)
+    with pytest.raises(MapError, match="traversability model"):
+        lethal_cells(None, 0.5)
