@@ -32,6 +32,7 @@ from scipy import ndimage
 
 from costmodel.core.costs import compute_costs
 from costmodel.core.traversability import TRAVERSABLE
+from costmodel.datasets.pioneer_labels import labels_at
 from costmodel.core.errors import FormatError
 from costmodel.io.h5files import write_run
 from costmodel.io.importers.binning import resample_max
@@ -208,8 +209,6 @@ def pioneer_run(csv_path: str | os.PathLike, heightmap: TerrainMap, grid: Terrai
         return None
     if not all(np.isfinite(values).all() for values in columns.values()):
         raise FormatError(f"{csv_path}: the trajectory columns hold a non-numeric value")
-    from costmodel.datasets.pioneer_labels import labels_at
-
     trajectory = pioneer_trajectory(columns, heightmap, v_cmd=v_cmd)
     robot = get_robot(ROBOT)
     costs = compute_costs(trajectory, robot.cost_methods)
@@ -217,6 +216,16 @@ def pioneer_run(csv_path: str | os.PathLike, heightmap: TerrainMap, grid: Terrai
     costs[TRAVERSABLE] = 1.0 - labels_at(columns, trajectory.t)
     return Run(robot=ROBOT, area=area_of(csv_path), source=f"chavez2018/{Path(csv_path).name}",
                map=grid, trajectory=trajectory, costs=costs)
+
+
+def pose_labels(run: Run, data_dir: str | os.PathLike) -> np.ndarray:
+    """The source paper's label (``pioneer_labels.paper_labels``: 1 traversable) for each pose of
+    an imported run (float ``[N]``): a pose takes the label of the CSV row nearest in time (the run's ``t`` plus the CSV's first
+    TIMESTAMP). The CSV is ``data_dir/runs/<name>`` from the run's ``source``."""
+    name = run.source.removeprefix("chavez2018/")
+    if name == run.source:
+        raise FormatError(f"run {run.source!r} is not an imported chavez2018 run (source chavez2018/<csv name>)")
+    return labels_at(read_run_csv(Path(data_dir) / "runs" / name), run.trajectory.t)
 
 
 def import_pioneer(data_dir: str | os.PathLike, out_dir: str | os.PathLike, *, pattern: str = "*.csv",

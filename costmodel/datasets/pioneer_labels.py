@@ -1,20 +1,14 @@
 """The traversability label of the source paper (Chavez-Garcia et al. 2018) for the public Pioneer
 runs: did the robot advance along its heading within a short horizon (``costmodel.datasets.pioneer``
-imports the runs and stores this label as their ``traversable`` label, inverted: 1 not
-traversable). The rule is ``costmodel.core.traversability``'s, on the CSV's rows as the paper's
+imports the runs, its ``pose_labels`` maps this label to their poses, and the import stores it as
+their ``traversable`` label, inverted: 1 not traversable). The rule is ``costmodel.core.traversability``'s, on the CSV's rows as the paper's
 script applies it, with the script's exclusions."""
 
 from __future__ import annotations
 
-import os
-from pathlib import Path
-
 import numpy as np
 
-from costmodel.core.errors import FormatError
-from costmodel.core.run import Run
 from costmodel.core.traversability import heading_advance
-from costmodel.datasets.pioneer import read_run_csv
 
 
 LABEL_ROWS = 75          # the label looks this many CSV rows ahead (~1.9 s at the CSVs' ~25 ms rows)
@@ -30,7 +24,7 @@ def paper_labels(columns: dict[str, np.ndarray]) -> np.ndarray:
     A row is traversable when the robot's advance over the next :data:`LABEL_ROWS` rows,
     projected on its heading at the row, exceeds :data:`LABEL_ADVANCE_M`. Rows with a
     TIMESTAMP outside :data:`LABEL_TIME_S`, without that many rows ahead, or with |roll| or
-    |pitch| above :data:`LABEL_MAX_ANGLE_RAD` are unlabelled. ``columns``: :func:`read_run_csv`.
+    |pitch| above :data:`LABEL_MAX_ANGLE_RAD` are unlabelled. ``columns``: ``pioneer.read_run_csv``.
     """
     t, x, y, yaw = columns["t"], columns["x"], columns["y"], columns["yaw"]
     labels = np.full(t.shape, np.nan)
@@ -42,16 +36,6 @@ def paper_labels(columns: dict[str, np.ndarray]) -> np.ndarray:
             & (np.abs(columns["roll"][:n]) <= LABEL_MAX_ANGLE_RAD) & (np.abs(columns["pitch"][:n]) <= LABEL_MAX_ANGLE_RAD))
     labels[:n][keep] = (advance[keep] > LABEL_ADVANCE_M).astype(float)
     return labels
-
-
-def pose_labels(run: Run, data_dir: str | os.PathLike) -> np.ndarray:
-    """:func:`paper_labels` for each pose of an imported run (float ``[N]``): a pose takes
-    the label of the CSV row nearest in time (the run's ``t`` plus the CSV's first
-    TIMESTAMP). The CSV is ``data_dir/runs/<name>`` from the run's ``source``."""
-    name = run.source.removeprefix("chavez2018/")
-    if name == run.source:
-        raise FormatError(f"run {run.source!r} is not an imported chavez2018 run (source chavez2018/<csv name>)")
-    return labels_at(read_run_csv(Path(data_dir) / "runs" / name), run.trajectory.t)
 
 
 def labels_at(columns: dict[str, np.ndarray], t_run: np.ndarray) -> np.ndarray:

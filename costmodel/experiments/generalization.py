@@ -23,7 +23,7 @@ fold's terrains are held out while everything is learnt from the others:
 
 Scores pool every held-out pose over the outer folds (each predicted once, by models that
 never saw its terrain): RMSE, ratio to the constant's RMSE, Spearman correlation and, for the
-Pioneer, the AUC against the source paper's traversability label (``pioneer_labels.pose_labels``);
+Pioneer, the AUC against the source paper's traversability label (``pioneer.pose_labels``);
 the single training run (member 0) per fold against the constant; the share of poses within
 ±2σ. ``--json`` prints ``{"pioneer": {"velocity": {"model": {...}, "constant": {...},
 "linear_geometric": {...}}, ...}, "scarab2": {...}, "spot": {...}}``.

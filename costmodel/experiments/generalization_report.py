@@ -62,7 +62,7 @@ class Poses:
 def fold_poses(fold: Fold, runs: dict[Path, Run], cache: Path, pioneer_data: Path, results: dict,
                features: dict[Path, np.ndarray]) -> dict[str, np.ndarray]:
     """The held-out poses of one outer fold with every predictor's cost."""
-    from costmodel.datasets.pioneer_labels import pose_labels
+    from costmodel.datasets.pioneer import pose_labels
 
     window = get_robot(fold.dataset.robot).window
     train = [runs[cache / p] for p in fold.train_runs]

@@ -48,7 +48,7 @@ def test_export_then_import_a_ros2_bag(tmp_path, capsys):
     summary = json.loads(out)
     assert status == 0 and summary["topics"]["cloud"] == "/cloud" and summary["runs"][0]["poses"] == 200
     run = read_run(tmp_path / "runs" / "bag_000.h5")
-    assert run.robot == "scarab2" and set(run.costs) == {"velocity", "slope", "difference"}
+    assert run.robot == "scarab2" and set(run.costs) == {"velocity", "slope", "difference", "traversable"}
     np.testing.assert_allclose(run.trajectory.x, sim_run().trajectory.x, atol=1e-9)
 
 

@@ -55,7 +55,7 @@ def test_datasets_are_validated_run_files(store, tmp_path, sim_run_files):
     upload.write_bytes(source.read_bytes())
     info, created = store.add_dataset(upload, "spot.h5")
     assert created and info.id == hashlib.sha256(source.read_bytes()).hexdigest()
-    assert info.robot == "spot" and info.cost_methods == ["angle"] and info.poses > 0
+    assert info.robot == "spot" and info.cost_methods == ["angle", "traversable"] and info.poses > 0
     assert store.load_run(info.id).robot == "spot"
     duplicate = store.temp_file(".h5")
     duplicate.write_bytes(source.read_bytes())

@@ -44,10 +44,10 @@ def test_import_a_few_runs(tmp_path):
     yaw = np.interp(traj.t + t[0], t, np.unwrap(columns["yaw"][first]))
     np.testing.assert_allclose(np.angle(np.exp(1j * (traj.yaw - yaw))), 0.0, atol=1e-9)
     assert traj.t[-1] == pytest.approx(np.floor((t[-1] - t[0]) * 10) / 10)
-    assert set(run.costs) == {"velocity", "slope", "difference"}
+    assert set(run.costs) == {"velocity", "slope", "difference", "traversable"}
     easiest = adjust(np.array(1.0))  # Eq. 9 of a raw cost of 1
-    for values in run.costs.values():
-        assert np.all((values >= easiest - 1e-12) & (values < 10.0))
+    for method in ("velocity", "slope", "difference"):
+        assert np.all((run.costs[method] >= easiest - 1e-12) & (run.costs[method] < 10.0))
     # the map keeps the maximal elevation: resampling never raises or lowers the top
     full = read_heightmap(data / "heightmaps" / "custom1.png", 1.0)   # custom1: 1 m (height_scales.csv)
     assert np.nanmax(terrain.layer("elevation")) == np.nanmax(full.layer("elevation"))

@@ -50,7 +50,7 @@ def test_same_seed_is_bit_identical_and_other_seeds_differ(terrain, runs):
         first, second = arrays_of(run), arrays_of(simulate_run(again, robot, 7))
         assert first.keys() == second.keys()
         for key in first:
-            assert np.array_equal(first[key], second[key]), f"{robot} {key} differs for the same seed"
+            assert np.array_equal(first[key], second[key], equal_nan=True), f"{robot} {key} differs for the same seed"
     assert not np.array_equal(generate_terrain(8).map.layer("elevation"), terrain.map.layer("elevation"))
     other = simulate_run(terrain, "scarab2", 8)
     assert not np.array_equal(other.trajectory.x, runs["scarab2"].trajectory.x)
@@ -76,7 +76,7 @@ def test_runs_have_the_robots_channels_feet_costs_and_pose_rate(runs):
         assert n >= 600
         assert np.allclose(np.diff(run.trajectory.t), 1.0 / POSE_RATE_HZ)
         assert tuple(run.map.channels) == profile.channels
-        assert set(run.costs) == set(profile.cost_methods)
+        assert set(run.costs) == {*profile.cost_methods, "traversable"}
         assert run.trajectory.feet.shape == (n, len(get_body(robot).foot_names), 3)
         assert run.map.resolution == pytest.approx(0.075)
         assert run.map.shape == (267, 267)
@@ -84,8 +84,11 @@ def test_runs_have_the_robots_channels_feet_costs_and_pose_rate(runs):
         listed = run.area.split(",")
         assert listed and all(name in AREA_NAMES for name in listed)
         floor = adjust(1.0)      # a raw cost of 1 (easy terrain) after Eq. 9
-        for values in run.costs.values():
+        for method in profile.cost_methods:
+            values = run.costs[method]
             assert np.all(np.isfinite(values)) and np.all(values >= floor - 1e-12) and np.all(values < C_MAX)
+        label = run.costs["traversable"]        # 1 not traversable, 0 traversable, NaN unlabelled
+        assert set(np.unique(label[np.isfinite(label)])) <= {0.0, 1.0} and np.isfinite(label).mean() > 0.5
 
 
 def test_paths_stay_on_the_map_and_cover_several_areas(terrain, runs):

@@ -62,8 +62,7 @@ def test_simulated_runs_store_the_label_beside_the_costs():
 
 def test_paper_rule_and_imported_pioneer_runs(tmp_path):
     data = shared_data("chavez2018")
-    from costmodel.datasets.pioneer import import_pioneer, read_run_csv
-    from costmodel.datasets.pioneer_labels import pose_labels
+    from costmodel.datasets.pioneer import import_pioneer, pose_labels, read_run_csv
     from costmodel.io.h5files import read_run
 
     [path] = import_pioneer(data, tmp_path, pattern="custom1_training_1.csv", progress=False)
