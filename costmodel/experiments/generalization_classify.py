@@ -5,9 +5,11 @@ folds' training terrains — the **best single geometric feature** (of
 to a probability by a one-feature logistic fit) and a **logistic regression** on all of them —
 and the constant (the training poses' rate). Scores pool the held-out poses of every outer fold:
 AUC, Brier score, ECE over 10 bins (``costmodel.learn.metrics.classification_scores``); a
-reliability diagram per data set. Simulated runs are also scored against the simulator's truth,
-``costmodel.sim.truth.stuck_mask`` at each pose's cell and heading bin (the terrain regenerated
-from the run's source), with AUC and ECE."""
+reliability diagram per data set. On simulated terrain the model's whole costmap is also scored
+against the simulator's truth: the members' mean P of every cell and heading bin of each
+held-out terrain's map (``heading="all"``) against ``costmodel.sim.truth.stuck_mask`` there (1:
+the robot makes no headway; the terrain regenerated from the run's source), AUC and ECE over
+every scored cell and bin — the robots' own poses seldom stand on such cells."""
 
 from __future__ import annotations
 
@@ -72,46 +74,53 @@ def is_label(cost: str) -> bool:
     return cost == TRAVERSABLE
 
 
-def fold_part(baselines: Baselines, features: np.ndarray, model: np.ndarray, sigma: np.ndarray,
-              truth: np.ndarray) -> dict:
-    """Each predictor's P(not traversable) at held-out poses (features ``[N, F]``), with the
-    simulator's truth (:func:`stuck_truth`)."""
-    return {"model": model, "sigma": sigma, "truth": truth, "best_feature": baselines.single.predict(features[:, [baselines.feature]]),
+def fold_part(baselines: Baselines, features: np.ndarray, model: np.ndarray, sigma: np.ndarray) -> dict:
+    """Each predictor's P(not traversable) at held-out poses (features ``[N, F]``)."""
+    return {"model": model, "sigma": sigma, "best_feature": baselines.single.predict(features[:, [baselines.feature]]),
             "logistic": baselines.logistic.predict(features), "constant": np.full(model.shape, baselines.rate)}
 
 
 @lru_cache(maxsize=8)
-def _stuck_mask(robot: str, source: str) -> np.ndarray:
+def _stuck_mask(robot: str, source: str, headings: int) -> np.ndarray:
     from costmodel.sim import generate_terrain
     from costmodel.sim.truth import stuck_mask
 
     fields = dict(part.split("=", 1) for part in source.removeprefix("sim:").split(";"))
     terrain = generate_terrain(int(fields["terrain_seed"]), areas=tuple(fields["areas"].split(",")),
                                size_m=float(fields["size_m"]))
-    return stuck_mask(terrain, robot).astype(np.float64)
+    return stuck_mask(terrain, robot, headings).astype(np.float64)
 
 
-def stuck_truth(run: Run) -> np.ndarray:
-    """The simulator's truth at each pose of a simulated run (1 the robot makes no headway at its
-    cell and heading bin, ``stuck_mask``), NaN for a run that is not simulated."""
-    from costmodel.sim.truth import pose_values
+def costmap_truth(models: list, runs: list[Run]) -> dict[str, np.ndarray]:
+    """``{"p": mean P, "truth": stuck_mask}`` over every scored cell and heading bin of the maps of
+    the held-out simulated ``runs`` (each terrain once), by the members ``models``; empty arrays
+    for runs that are not simulated."""
+    from costmodel.model.costmaps import score
 
-    if not run.source.startswith("sim:"):
-        return np.full(len(run.trajectory), np.nan)
-    terrain_key = re.sub(r"^sim:seed=\d+;", "sim:", run.source)    # runs on one terrain share its mask
-    return pose_values(_stuck_mask(run.robot, terrain_key), run)
+    seen: dict[str, Run] = {}
+    for run in runs:
+        if run.source.startswith("sim:"):
+            seen.setdefault(re.sub(r"^sim:seed=\d+;", "sim:", run.source), run)   # runs on one terrain: once
+    p, truth = [np.empty(0)], [np.empty(0)]
+    for key, run in seen.items():
+        mean = np.mean([score(model, run.map, heading="all").mean for model in models], axis=0)
+        stuck = _stuck_mask(run.robot, key, mean.shape[0])
+        keep = np.isfinite(mean)
+        p.append(mean[keep])
+        truth.append(stuck[keep])
+    return {"p": np.concatenate(p), "truth": np.concatenate(truth)}
 
 
-def label_scores(joined: dict[str, np.ndarray]) -> dict[str, dict]:
+def label_scores(joined: dict[str, np.ndarray], maps: dict[str, np.ndarray]) -> dict[str, dict]:
     """Scores of every predictor over all held-out poses (``joined["measured"]``: the label), and
-    on simulated poses their AUC and ECE against ``stuck_mask`` (``vs_stuck_mask``)."""
+    the model's costmaps against ``stuck_mask`` (``maps``: :func:`costmap_truth` pooled;
+    ``vs_stuck_mask``: AUC, ECE, the share of stuck cells and bins, their number)."""
     out = {name: classification_scores(joined[name], joined["measured"]) for name in PREDICTORS}
     out["model"]["poses"] = int(joined["measured"].size)
-    if np.isfinite(joined["truth"]).any():
-        for name in PREDICTORS[:3]:
-            found = classification_scores(joined[name], joined["truth"])
-            out[name]["vs_stuck_mask"] = {"auc": found["auc"], "ece": found["ece"], "stuck_rate": found["positive_rate"],
-                                          "n": found["n"]}
+    if maps["truth"].size:
+        found = classification_scores(maps["p"], maps["truth"])
+        out["model"]["vs_stuck_mask"] = {"auc": found["auc"], "ece": found["ece"], "stuck_rate": found["positive_rate"],
+                                         "cells": found["n"]}
     return out
 
 
@@ -124,16 +133,16 @@ def table_lines(found: dict) -> list[str]:
              "through a one-feature logistic fit; logistic: logistic regression on all the geometric features; "
              f"constant: the training rate. ECE over {ECE_BINS} bins.", "",
              "| data set | poses | not traversable | AUC model / best feature / logistic | Brier model / best feature / "
-             "logistic / constant | ECE model / best feature / logistic | vs stuck_mask: AUC model / best feature / "
-             "logistic, ECE model | best features (folds) |",
+             "logistic / constant | ECE model / best feature / logistic | model's costmaps vs stuck_mask: AUC, ECE "
+             "(stuck share of cells × bins) | best features (folds) |",
              "|" + "---|" * 8]
     for name, entry in found.items():
         s = entry["scores"]
 
 
         features = ", ".join(sorted({f["best_feature"] for f in entry["baselines"]}))
-        truth = (" / ".join(_f(s[n]["vs_stuck_mask"]["auc"]) for n in PREDICTORS[:3])
-                 + f", {_f(s['model']['vs_stuck_mask']['ece'])}" if "vs_stuck_mask" in s["model"] else "—")
+        truth = s["model"].get("vs_stuck_mask")
+        truth = f"{_f(truth['auc'])}, {_f(truth['ece'])} ({truth['stuck_rate']:.3f})" if truth else "—"
         lines.append(f"| {name} | {s['model']['n']} | {s['model']['positive_rate']:.3f} | "
                      f"**{_row(s, 'auc', PREDICTORS[:3])}** | {_row(s, 'brier', PREDICTORS)} | "
                      f"**{_row(s, 'ece', PREDICTORS[:3])}** | {truth} | {features} |")

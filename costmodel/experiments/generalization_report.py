@@ -104,7 +104,10 @@ def fold_poses(fold: Fold, runs: dict[Path, Run], cache: Path, pioneer_data: Pat
 def label_fold_poses(fold: Fold, runs: dict[Path, Run], cache: Path, results: dict,
                      features: dict[Path, np.ndarray]) -> dict[str, np.ndarray]:
     """The held-out poses of one outer fold of the traversable label, with each predictor's
-    P(not traversable) (``costmodel.experiments.generalization_classify``)."""
+    P(not traversable) (``costmodel.experiments.generalization_classify``); ``fold.maps``: the
+    members' costmaps of its simulated terrains against ``stuck_mask``."""
+    from costmodel.model.cost_model import load_model
+
     window = get_robot(fold.dataset.robot).window
     train_paths = [cache / p for p in fold.train_runs]
     usable = [scorable(runs[p], window) & np.isfinite(runs[p].cost(fold.cost)) for p in train_paths]
@@ -120,8 +123,9 @@ def label_fold_poses(fold: Fold, runs: dict[Path, Run], cache: Path, results: di
         keep = np.isfinite(y) & np.isfinite(members).all(axis=0)
         spread = sigma(members, floor)[keep] if members.shape[0] > 1 else np.full(int(keep.sum()), np.nan)
         parts.append({"measured": y[keep], **classify.fold_part(baselines, features[path][keep],
-                                                                 members.mean(axis=0)[keep], spread,
-                                                                 classify.stuck_truth(runs[path])[keep])})
+                                                                 members.mean(axis=0)[keep], spread)})
+    fold.maps = classify.costmap_truth([load_model(model_dir(cache, key)) for key in fold.members],
+                                       [runs[cache / rel] for rel in fold.test_runs])
     fold.record = {"dataset": fold.dataset.name, "cost": fold.cost, "fold": fold.index,
                    "test_terrains": fold.test_terrains, "test_runs": [Path(p).stem for p in fold.test_runs],
                    "train_runs": len(fold.train_runs), "chosen": fold.chosen, "inner_rmse": fold.inner_rmse,
@@ -155,7 +159,8 @@ def aggregate(folds: list[Fold], runs: dict[Path, Run], cache: Path, pioneer_dat
             parts = entry.pop("parts")
             if classify.is_label(cost):
                 entry["joined"] = {key: np.concatenate([part[key] for part in parts]) for key in parts[0]}
-                entry["scores"] = classify.label_scores(entry["joined"])
+                entry["scores"] = classify.label_scores(entry["joined"], {
+                    key: np.concatenate([fold.maps[key] for fold in entry["folds"]]) for key in ("p", "truth")})
                 entry["baselines"] = [fold.record for fold in entry["folds"]]
                 continue
             joined = {key: np.concatenate([part[key] for part in parts])

@@ -19,6 +19,7 @@ from app.service.schemas import JobIn, JobList, JobOut
 from costmodel import ROBOTS
 from costmodel.io.profiles import FIELDS as PROFILE_FIELDS
 from costmodel.core.errors import TerrexError
+from costmodel.core.traversability import TRAVERSABLE
 
 router = APIRouter(prefix="/v1/jobs", tags=["jobs"])
 JobId = Path(pattern=r"^[0-9a-f]{32}$")
@@ -46,9 +47,9 @@ def job_spec(ctx: Context, body: JobIn) -> JobSpec:
         raise TerrexError(f"a job may read at most {ctx.settings.max_job_datasets} datasets, this one names "
                           f"{datasets} (TERREX_MAX_JOB_DATASETS)")
     cost = body.cost or robot.default_cost
-    if cost not in robot.cost_methods:
+    if cost not in robot.cost_methods and cost != TRAVERSABLE:     # every robot has the traversability label
         raise TerrexError(f"cost: robot {body.robot!r} has no {cost!r} cost (its methods: "
-                          f"{', '.join(robot.cost_methods)})")
+                          f"{', '.join(robot.cost_methods)}, and traversable)")
     for dataset_id in body.datasets + body.val_datasets:
         dataset = ctx.store.get_dataset(dataset_id)
         if cost not in dataset.cost_methods:
