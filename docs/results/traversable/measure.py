@@ -1,0 +1,40 @@
+"""The traversable label's rows of the generalization protocol at reduced sizes, for docs/results.md:
+
+    python docs/results/traversable/measure.py EPOCHS OUT pioneer,scarab2,spot RUNS_PER_MAP [CACHE]
+
+The Pioneer chooses between its two candidate windows by inner cross-validation; the simulated
+robots take their robot-frame candidate (fixed in advance); every candidate with one sample per
+visited cell and heading bin."""
+import json
+import sys
+
+from costmodel.core.traversability import TRAVERSABLE
+from costmodel.experiments.generalization import (PIONEER, PIONEER_CANDIDATES, SCARAB_CANDIDATES, SPOT_CANDIDATES,
+                                                  Candidate, Dataset, Sizes)
+from costmodel.experiments.generalization_run import run_generalization
+from costmodel.experiments.pools import PoolSpec
+
+AREAS = ("bars1", "bars3", "bumps1", "bumps2", "custom1", "holes1", "rails1", "rails2", "slope_rocks1", "steps1",
+         "steps2")
+
+
+def cells(*candidates: Candidate) -> tuple[Candidate, ...]:
+    return tuple(Candidate(c.name + "-cells", {**c.options, "average_cells": True}) for c in candidates)
+
+
+if __name__ == "__main__":
+    epochs, out, which = int(sys.argv[1]), sys.argv[2], sys.argv[3].split(",")
+    datasets = {
+        "pioneer": Dataset(PIONEER, "pioneer3at", (TRAVERSABLE,), None, 6, candidates=cells(*PIONEER_CANDIDATES)),
+        "scarab2": Dataset("scarab2", "scarab2", (TRAVERSABLE,),
+                           PoolSpec("scarab2", seed=11, runs=16, duration_s=40.0, size_m=12.0, runs_per_terrain=2), 4,
+                           ("elevation", "a", "b"), candidates=cells(SCARAB_CANDIDATES[1])),
+        "spot": Dataset("spot", "spot", (TRAVERSABLE,),
+                        PoolSpec("spot", seed=12, runs=16, duration_s=40.0, size_m=12.0, runs_per_terrain=2), 4,
+                        candidates=cells(SPOT_CANDIDATES[1])),
+    }
+    size = Sizes(datasets=tuple(datasets[name] for name in which), inner_folds=2, members=2, epochs=epochs, patience=6,
+                 pioneer_runs=tuple(f"{area}_training_{k}" for area in AREAS for k in range(1, int(sys.argv[4]) + 1)))
+    line = run_generalization(out, workers=2, cache=sys.argv[5] if len(sys.argv) > 5 else None,
+                              pioneer_data="../shared/data/chavez2018", size=size, show_progress=True)
+    print(json.dumps(line))
