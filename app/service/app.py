@@ -2,9 +2,10 @@
 
 Middleware, outermost first: metrics (every request is counted), the token gate (every
 ``/v1`` request when a token is set), body limits (while streaming), then FastAPI's routing
-with problem+json error handlers. The lifespan holds the data folder's lock, starts the job
-runner (which recovers jobs the last stop interrupted) and queues demo seeding when it is
-enabled and not yet done. Deadlines on the wire (slow clients) are the protocol's
+with problem+json error handlers. The lifespan holds the data folder's lock, removes the store files
+no row refers to (what a kill left), starts the parse workers and the job runner (which
+recovers jobs the last stop interrupted) and queues demo seeding when it is enabled and not
+yet done. Deadlines on the wire (slow clients) are the protocol's
 (app/service/protocol.py, given to uvicorn by ``terrex serve``).
 """
 
@@ -14,12 +15,14 @@ import fcntl
 import gc
 import logging
 import os
+import sys
 import threading
 from contextlib import asynccontextmanager
 from importlib.metadata import PackageNotFoundError, version
 
 from fastapi import FastAPI
 from fastapi.openapi.utils import get_openapi
+from starlette.concurrency import run_in_threadpool
 
 from app.jobs import JobRunner, Jobs
 from app.seed import ensure_seeded
@@ -28,11 +31,12 @@ from app.service.auth import AuthMiddleware, Gate, Sessions, needs_auth
 from app.service.context import Context
 from app.service.limits import BodyLimitMiddleware
 from app.service.metrics import Metrics, MetricsMiddleware
+from app.service.parse_pool import ParseLimits, ParsePool
 from app.service.routes import costmaps, datasets, health, jobs, maps, models, plans, robots, session, ui
 from app.service.schemas import CostmapIn, PlanIn
 from app.service.scoring import Scorer
 from app.service.settings import Settings
-from app.service.work import WorkPool
+from app.service.work import WorkPool, lower_thread_priority
 from app.store import Store
 from costmodel.core.budget import max_cells, set_max_cells
 from costmodel.core.errors import TerrexError
@@ -48,6 +52,7 @@ Guide: docs/api.md."""
 # milliseconds, an OMPL plan its time limit.
 WORK_RETRY_AFTER_S = 1
 OMPL_RETRY_AFTER_S = 10
+GIL_SWITCH_S = 0.001
 
 
 def _version() -> str:
@@ -83,15 +88,30 @@ class DataDirLock:
             self._handle = None
 
 
-def warm_up(context: Context) -> None:
-    """Load the compiled planner and the robots' default models before the first request
-    needs them (in a thread: liveness answers at once), then freeze the objects alive so far.
+def warm_routes(app: FastAPI) -> None:
+    """Build what FastAPI builds on an included router's first request (its routes' validators
+    and serialisers, ~200 ms on a loaded machine: a stall of the event loop during the first
+    upload after a start). FastAPI has no public call for it; without ``effective_candidates``
+    (another version) nothing is done."""
+    pending = list(app.router.routes)
+    while pending:
+        build = getattr(pending.pop(), "effective_candidates", None)
+        if callable(build):
+            pending.extend(build())
+
+
+def warm_up(context: Context, app: FastAPI) -> None:
+    """Load the compiled planner, the routes and the robots' default models before the first
+    request needs them (in a thread: liveness answers at once), then freeze the objects alive
+    so far.
 
     Freezing moves the ~10⁵ objects of the imported libraries out of the garbage collector's
     reach: a full collection over them took ~150 ms, a pause of every request in flight."""
     from planner import warm_up as warm_planner
 
+    lower_thread_priority()  # (and the torch and numba thread pools it may start)
     try:
+        warm_routes(app)
         warm_planner()
         for robot in context.store.list_robots():
             if robot.default_model_resolved:
@@ -135,19 +155,31 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     job_records = Jobs(store)
     work = WorkPool("work", settings.work_threads, settings.work_queue, WORK_RETRY_AFTER_S)
     ompl = WorkPool("ompl", settings.ompl_processes, settings.ompl_queue, OMPL_RETRY_AFTER_S, processes=True)
+    parse = ParsePool(settings.parse_processes, settings.parse_queue,
+                      ParseLimits(cpu_s=settings.parse_cpu_s, timeout_s=settings.parse_timeout_s,
+                                  memory_bytes=settings.parse_memory_mib << 20), WORK_RETRY_AFTER_S)
     context = Context(settings=settings, store=store, jobs=job_records,
                       scorer=Scorer(store, model_cache_size=settings.model_cache_size,
                                     costmap_cache_bytes=settings.costmap_cache_bytes,
                                     png_cache_bytes=settings.png_cache_bytes),
-                      metrics=Metrics(job_records.counts, (work, ompl)),
+                      metrics=Metrics(job_records.counts, (work, ompl, parse)),
                       gate=Gate(settings.api_token, Sessions(settings.session_ttl_s), settings.open_metrics),
-                      work=work, ompl=ompl)
+                      work=work, ompl=ompl, parse=parse)
     lock = DataDirLock(store)
 
     @asynccontextmanager
-    async def lifespan(_: FastAPI):
+    async def lifespan(app: FastAPI):
         lock.acquire()
-        store.clean_tmp()
+        removed = store.remove_orphans()  # what a kill left: files without rows, temporary files
+        if any(removed.values()):
+            log.warning("removed files no row refers to: %s",
+                        ", ".join(f"{n} in {folder}/" for folder, n in removed.items() if n))
+        # A thread that wants the GIL asks for it after this long: the event loop waits at most
+        # about that for one Python-bound work thread (5 ms by default; liveness under the mixed load
+        # improved with 1 ms, bench/service.py, docs/api.md "Availability").
+        sys.setswitchinterval(GIL_SWITCH_S)
+        await parse.started()
+        await run_in_threadpool(gc.collect)  # (the first call imports anyio's thread machinery: not in a request)
         backend = None
         if settings.jobs != "local":  # train and transfer jobs on Ray (imported only then)
             from app.ray_jobs import job_backend
@@ -157,7 +189,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                            backend=backend)
         runner.start()
         context.runner = runner
-        threading.Thread(target=warm_up, args=(context,), name="terrex-warm-up", daemon=True).start()
+        threading.Thread(target=warm_up, args=(context, app), name="terrex-warm-up", daemon=True).start()
         if settings.seed:
             queued = ensure_seeded(store, job_records, settings.seed_config)
             if queued:
@@ -168,6 +200,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         finally:
             work.shutdown()
             ompl.shutdown()
+            parse.shutdown()
             runner.stop()
             context.runner = None
             if backend is not None:

@@ -10,7 +10,7 @@ import numpy as np
 
 from costmodel.core.run import TRAJECTORY_FIELDS, Run
 from costmodel.learn.metrics import scores
-from costmodel.model.network import CostNet
+from costmodel.model.network import TrunkNet
 from costmodel.model.samples import SampleSet
 
 
@@ -26,7 +26,7 @@ def card_training(*, epochs: int, seed: int, opts: dict, train_samples: SampleSe
             "seconds": round(seconds, 3)}
 
 
-def card_metrics(network: CostNet, train_samples: SampleSet, val_samples: SampleSet | None,
+def card_metrics(network: TrunkNet, train_samples: SampleSet, val_samples: SampleSet | None,
                  classifier: bool = False) -> dict:
     """The card's ``metrics``: RMSE/MAPE (a ``classifier``'s: AUC, Brier, ECE) on the training
     and (when any) validation samples."""
