@@ -75,3 +75,27 @@ def test_p_stuck_layer_and_lethal_p_in_every_format(stuck_model, tmp_path, capsy
     assert main(["costmap", "--model", str(model_dir), "--map", str(paths[0]), "--out", str(npy),
                  "--lethal-p", "1.5"]) == 1
     assert "lethal-p must be a probability" in capsys.readouterr().err
+
+
+def test_stuck_model_beside_a_cost_model(stuck_model, tmp_path, capsys):
+    model_dir, paths = stuck_model
+    p_file, out = tmp_path / "p.npy", tmp_path / "nav2.json"
+    assert main(["costmap", "--model", str(model_dir), "--map", str(paths[0]), "--out", str(p_file)]) == 0
+    p = np.load(p_file)
+    lethal_p = float(np.nanquantile(p, 0.9))
+    common = ["costmap", "--model", "builtin:geometric", "--robot", "scarab2", "--map", str(paths[0]),
+              "--stuck-model", str(model_dir)]
+    assert main([*common, "--out", str(out), "--format", "nav2_costmap", "--lethal-p", str(lethal_p)]) == 0
+    nav2 = np.array(json.loads(out.read_text())["data"]).reshape(p.shape)
+    stuck = np.isfinite(p) & (p > lethal_p)
+    assert stuck.any() and (nav2[stuck] == 254).all()          # lethal wherever P is above --lethal-p
+    assert main([*common, "--out", str(out), "--format", "grid_map"]) == 0
+    layers = json.loads(out.read_text())["layers"]
+    assert "cost" in layers and "p_stuck" in layers
+    capsys.readouterr()
+    assert main(["costmap", "--model", "builtin:geometric", "--robot", "scarab2", "--map", str(paths[0]),
+                 "--stuck-model", "builtin:geometric", "--out", str(out)]) == 1
+    assert "not a traversability model" in capsys.readouterr().err
+    assert main(["costmap", "--model", "builtin:geometric", "--robot", "scarab2", "--map", str(paths[0]),
+                 "--format", "nav2_costmap", "--lethal-p", "0.5", "--out", str(out)]) == 1
+    assert "needs a p_stuck layer" in capsys.readouterr().err
