@@ -11,6 +11,7 @@ from fastapi.responses import JSONResponse, StreamingResponse
 from app.service import costmap_formats
 from app.service.bodies import file_response, json_body_schema, parse_json
 from app.service.context import Context, get_context
+from app.service.negotiation import accepts_npy
 from app.service.problems import unsupported_media_type
 from app.service.schemas import CostmapIn, CostmapList, CostmapOut
 from app.service.uploads import is_json_type, media_type
@@ -25,6 +26,7 @@ Format = enum.Enum("Format", {name: name for name in workflow.FORMATS}, type=str
 class Layer(str, enum.Enum):
     mean = "mean"
     sigma = "sigma"
+    p_stuck = "p_stuck"
 
 
 def heading_of(text: str) -> str | int:
@@ -70,14 +72,17 @@ async def get_costmap(request: Request, costmap_id: str = CostmapId, format: For
                       inflate: float | None = Query(None, ge=0, le=100, allow_inf_nan=False,
                                                     description="nav2_costmap, mcap: metres around a lethal cell "
                                                                 "marked 253 (inscribed)"),
-                      layer: Layer = Query(Layer.mean, description="mean (the cost) or sigma (an ensemble's σ; "
-                                                                   "json, npy, png)"),
+                      layer: Layer = Query(Layer.mean, description="mean (the cost), sigma (an ensemble's σ; "
+                                                                   "json, npy, png) or p_stuck (P(not traversable), "
+                                                                   "npy, png)"),
                       heading: str = Query("min", pattern=r"^(min|all|[0-9]{1,4})$",
                                            description="min (least cost over the heading bins), a bin k, or all "
                                                        "([K, H, W], npy only)"),
                       ctx: Context = Depends(get_context)):
     if format is not None and format.value in ("occupancy_grid", "nav2_costmap", "mcap") and not lethal > free:
         raise TerrexError(f"lethal ({lethal}) must be greater than free ({free})")
+    if format is None and accepts_npy(request):  # Accept: application/x-npy is format=npy
+        format = Format("npy")
     selection = heading_of(heading)
     info = await ctx.work.run(request, ctx.store.get_costmap, costmap_id)
     description = (await ctx.work.run(request, workflow.describe, ctx, info, True, selection)).model_dump(mode="json")

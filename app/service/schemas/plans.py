@@ -17,6 +17,7 @@ from planner.options import OptionSpec, option_specs
 REQUEST_BOUNDS: dict[str, dict[str, Any]] = {"method": {"max_length": 64}, "time_limit": {"le": 60},
                                              "seed": {"le": 2**31 - 1}, "risk": {"le": 1e6}}
 EXAMPLES: dict[str, list] = {"method": ["astar", "dijkstra", "ompl:bitstar"]}
+MAX_STARTS = 256   # starts in one request
 
 
 class Point(Strict):
@@ -29,6 +30,8 @@ def option_field(spec: OptionSpec) -> tuple[Any, Any]:
     bounds = dict(REQUEST_BOUNDS.get(spec.name, {}))
     if spec.minimum is not None:
         bounds["gt" if spec.above else "ge"] = spec.minimum
+    if spec.maximum is not None:
+        bounds["le"] = spec.maximum
     if spec.kind is float:
         bounds["allow_inf_nan"] = False
     kind: Any = Literal[spec.choices] if spec.choices else (Annotated[spec.kind, Field(**bounds)] if bounds
@@ -47,11 +50,18 @@ class PlanSource(MapSource):
     robots: Annotated[list[Name], Field(min_length=1, max_length=16)] | None = None
     model: ModelSource | None = Field(None, description="with robot or robots: that robot's model (builtin:geometric "
                                                         "for each robot)")
-    start: Point
+    start: Point | None = Field(None, description="where the robot starts (give start or starts)")
+    starts: Annotated[list[Point], Field(min_length=1, max_length=MAX_STARTS)] | None = Field(
+        None, description="several robots' starts to the one goal: one plan each (MultiPlanOut), the goal's "
+                          "cost-to-go field computed once for them (grid methods)")
     goal: Point
 
     @model_validator(mode="after")
     def _sources(self) -> "PlanSource":
+        if (self.start is None) == (self.starts is None):
+            raise ValueError("give start or starts (several robots to the goal), one of them")
+        if self.starts is not None and self.robots is not None:
+            raise ValueError("give starts with one costmap (costmap_id, or robot or model), not robots")
         scorers = [v for v in (self.robot, self.robots, self.model) if v is not None]
         if self.costmap_id is not None:
             if self.map_id is not None or self.map is not None or scorers:
@@ -76,6 +86,9 @@ class PlanStats(BaseModel):
     objective: str
     poses: int
     length_m: float
+    cached_field: bool = Field(False, description="the path was walked down a cost-to-go field of this goal "
+                                                  "already in the service's cache (expanded: what this plan "
+                                                  "added to it)")
 
 
 class PlanOut(BaseModel):
@@ -91,6 +104,10 @@ class PlanOut(BaseModel):
     cost: float | None = Field(description="total cost under the objective (null when no path)")
     costs: list[float | None] = Field(description="costmap value at each pose")
     cells: list[list[int]] = Field(description="[row, col] of each pose's cell")
+    p_through: float | None = Field(None, description="with a costmap that has a p_stuck layer: the path's "
+                                                      "probability of getting through, the product of its steps' "
+                                                      "1 − P(stuck) (null: no such layer, or no path)")
+    p_unknown: int = Field(0, description="the path's cells whose P(stuck) is unknown (left out of p_through)")
     stats: PlanStats
 
 
