@@ -21,7 +21,7 @@ ARCHITECTURE_IDS = ("terrex-cnn-v1", "terrex-fourier-v1")
 # chosen by leave-terrain-out cross-validation on simulated training terrain (docs/model.md,
 # "The heading-aware regressor": which data informed it)
 DEFAULT_ARCHITECTURES: dict[str, str] = {}
-LOSSES = ("mape", "mse")
+LOSSES = ("mape", "mse", "bce")   # bce: the traversability classifier's (costmodel.learn.classify)
 AUTO = "auto"
 
 
