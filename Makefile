@@ -49,9 +49,10 @@ types: install
 
 # Before every commit: lint, types and the fast tier (no server, browser, Ray, model training,
 # process pool, child process or slow work; tests/conftest.py derives the tiers from what each
-# test uses). tests/app/service holds the tests of a running service: not even collected here.
+# test uses). tests/app/service holds the tests of a running service: not even collected here,
+# and the fuzzing plugins only they use are not loaded (1 s).
 check: lint types
-	$(PY) -m pytest -q -m "$(FAST)" --ignore=tests/app/service
+	$(PY) -m pytest -q -m "$(FAST)" --ignore=tests/app/service -p no:schemathesis -p no:hypothesispytest
 
 # The whole suite, after lint and types: what CI runs.
 test: install browser lint types
