@@ -31,8 +31,9 @@ def relative_error(dense: np.ndarray, reference: np.ndarray) -> float:
     return float(np.max(np.abs(dense[scored] - reference[scored]) / reference[scored]))
 
 
-@pytest.mark.parametrize("window,harmonics,reach,count", [(14, 4, 3, 16), (14, 4, 3, 1), (8, 2, 0, 5),
-                                                           (13, 8, 2, 5)])
+# K = 16 and the widest design (about 6 s) in the slow tier; K = 1 and 5 in the fast one.
+@pytest.mark.parametrize("window,harmonics,reach,count", [pytest.param(14, 4, 3, 16, marks=pytest.mark.slow), (14, 4, 3, 1),
+                                                           (8, 2, 0, 5), pytest.param(13, 8, 2, 5, marks=pytest.mark.slow)])
 def test_every_bin_equals_the_model_at_its_heading_on_the_cell_alone(window, harmonics, reach, count):
     """Bin k of the costmap = score_cells at yaw 2πk/K on every cell: borders, unknown cells
     and the seam of two 128-output tiles (the map has 142 rows) included."""
@@ -133,6 +134,7 @@ def test_the_readout_circles_project_what_lies_ahead_on_the_heading():
     assert not kernels[:, 0, [0, 1, 5, 6], :].any() and not kernels[:, 0, :, [0, 1, 5, 6]].any()
 
 
+@pytest.mark.slow  # the window network at every footprint position (about 2 s)
 def test_the_window_network_is_the_footprint_network_at_every_position_around_the_cell():
     """The readout's trunk at each of the (2G+1)² positions around the cell is the footprint
     window's own network: the coefficients of a wide window equal the centre's own plus the

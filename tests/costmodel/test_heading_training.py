@@ -107,6 +107,7 @@ def test_training_builds_the_heading_model_at_each_poses_yaw(runs, trained, tmp_
                                                                   val_runs[0].trajectory.yaw[scored]))
 
 
+@pytest.mark.slow  # small trainings of three kinds (about 1 s)
 def test_ensembles_transfers_and_protocols_keep_the_thesis_network(runs, monkeypatch):
     monkeypatch.setitem(architectures_module.DEFAULT_ARCHITECTURES, "scarab2", FOURIER_ID)
     assert architectures_module.default_architecture(get_robot("scarab2")) == FOURIER_ID

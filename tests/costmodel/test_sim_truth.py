@@ -70,6 +70,7 @@ def test_truth_is_the_field_the_measured_costs_sample():
         assert floor["rmse"] < 0.6 * measured[ok].std() and floor["n"] > 1000
 
 
+@pytest.mark.slow  # a run's poses against the truth field (about 1 s)
 def test_the_truth_at_a_run_s_poses_is_the_field_at_their_cell_and_yaw():
     """pose_truth at poses put on cell centres heading along bins equals the field there (within
     the Monte-Carlo error), beats the binned field against the measured costs of a run, and
