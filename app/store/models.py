@@ -104,7 +104,7 @@ class ModelRepository(Repository):
         The stored card's ``name`` and ``version`` are set to the registry's; ``job`` records
         the job that produced it (a re-run of that job finds it instead of training again)."""
         from costmodel import load_model
-        from costmodel.model.artifact import parse_card
+        from costmodel.model.card_checks import parse_card
 
         check_name(name)
         weights, card_path = source_dir / WEIGHTS_FILE, source_dir / CARD_FILE

@@ -25,7 +25,8 @@ from typing import TYPE_CHECKING
 import numpy as np
 import torch
 
-from costmodel.model.artifact import network_from_bytes, read_artifact, read_network, validate_card, window_geometry, write_artifact
+from costmodel.model.artifact import network_from_bytes, read_artifact, read_network, write_artifact
+from costmodel.model.card_checks import validate_card, window_geometry
 from costmodel.core.budget import check_output_values
 from costmodel.model.card_view import CardView
 from costmodel.model.dense import DenseScorer, heading_costmap, map_single_threaded, torch_device

@@ -36,7 +36,8 @@ from costmodel.core.budget import check_output_values
 from costmodel.core.errors import ModelError
 from costmodel.core.terrain_map import TerrainMap
 from costmodel.model.card_view import CardView
-from costmodel.model.artifact import load_network, read_network, validate_card, window_geometry, write_artifact
+from costmodel.model.artifact import load_network, read_network, write_artifact
+from costmodel.model.card_checks import validate_card, window_geometry
 from costmodel.model.dense import DenseScorer, map_frame_outputs, map_single_threaded, torch_device
 from costmodel.model.features import compute_features, unknown_cells
 from costmodel.model.fourier import FOURIER_ID, FourierNet, heading_basis

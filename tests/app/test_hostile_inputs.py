@@ -23,7 +23,8 @@ from tests.testkit.dense import random_model
 
 from tests.testkit import hostile_files as hf
 from costmodel.core import budget
-from costmodel.model.artifact import CARD_FILE, WEIGHTS_FILE, network_from_bytes, parse_card, read_artifact, sha256
+from costmodel.model.artifact import CARD_FILE, WEIGHTS_FILE, network_from_bytes, read_artifact, sha256
+from costmodel.model.card_checks import parse_card
 from costmodel.core.budget import BudgetError
 from costmodel.core.errors import FormatError, MapError, ModelError
 from costmodel.io.h5files import file_format, read_map, read_run, write_map, write_run

@@ -15,7 +15,7 @@ from tests.testkit.heading import CHANNELS, RESOLUTION, random_heading_model, ra
 from costmodel.core.errors import ModelError
 from costmodel.core.terrain_map import TerrainMap
 from costmodel.learn.augment import GROUPS, augment, augment_with_yaw, transform, transform_yaw
-from costmodel.model.artifact import validate_card
+from costmodel.model.card_checks import validate_card
 from costmodel.model.cost_model import load_cost_model, load_model
 from costmodel.model.features import compute_features, feature_channels
 from costmodel.model.fourier import FOURIER_ID, heading_basis, readout_kernels
