@@ -72,7 +72,9 @@ sys.path.insert(0, str(ROOT))
 import planner  # noqa: E402 - after the sys.path line above
 from costmodel.model.costmaps import planning_costmap  # noqa: E402 - after the sys.path line above
 from costmodel.model.geometric import GeometricModel  # noqa: E402 - after the sys.path line above
-from planner.headings import move_bins, move_index  # noqa: E402 - after the sys.path line above
+from bench.floor import floor_entry, squared_errors  # noqa: E402 - after the sys.path line above
+from bench.pairs import choose_pairs, path_stuck  # noqa: E402 - after the sys.path line above
+from bench.path_figures import draw_pair  # noqa: E402 - after the sys.path line above
 
 DEFAULT_SEEDS = (1401, 1402, 1403, 1404, 1405, 1406)   # no other code or test uses these seeds
 POSE_TRUTH_DRAWS = 16
@@ -104,34 +106,6 @@ class Settings:
 
 
 # --- paths on the truth -------------------------------------------------------------------------
-
-def path_stuck(stuck: np.ndarray, cells: np.ndarray) -> bool:
-    """True when a step of the grid path ``cells`` [N, 2] crosses a stuck (heading bin, cell) of
-    ``stuck`` [K, H, W]: the cell it leaves or enters, in the step's bin (either bin at a tie)."""
-    cells = np.asarray(cells)
-    if len(cells) < 2:
-        return bool(stuck[:, cells[0, 0], cells[0, 1]].all())
-    steps = np.diff(cells, axis=0)
-    bins_a, bins_b = move_bins(stuck.shape[0])
-    move = move_index(steps[:, 0], steps[:, 1])
-    for bins in (bins_a[move], bins_b[move]):
-        if stuck[bins, cells[1:, 0], cells[1:, 1]].any() or stuck[bins, cells[:-1, 0], cells[:-1, 1]].any():
-            return True
-    return False
-
-
-def choose_pairs(eligible: np.ndarray, count: int, min_cells: float, rng: np.random.Generator) -> list:
-    """Up to ``count`` (start, goal) cells of ``eligible`` [H, W] at least ``min_cells`` apart."""
-    rows, cols = np.nonzero(eligible)
-    pairs = []
-    for _ in range(200 * count):
-        if len(pairs) == count or rows.size == 0:
-            break
-        i, j = rng.integers(0, rows.size, size=2)
-        if np.hypot(rows[i] - rows[j], cols[i] - cols[j]) >= min_cells:
-            pairs.append(((int(rows[i]), int(cols[i])), (int(rows[j]), int(cols[j]))))
-    return pairs
-
 
 def plan_pair(costs: dict, start, goal) -> dict:
     """Each planner's path (cells) between start and goal; None where it has no costmap."""
@@ -277,7 +251,7 @@ def run_bench(settings: Settings, *, cache: Path | None = DEFAULT_CACHE, figures
                         records[case][name]["regret"].append(value / best - 1.0)
                         records[case][name]["stuck"].append(path_stuck(stuck, cells))
                     if figures is not None and seed == settings.seeds[0] and (start, goal) == pairs[0]:
-                        drawn.append(draw_pair(figures, case, seed, terrain, truth, paths, start, goal))
+                        drawn.append(draw_pair(figures, case, seed, terrain, truth, paths, start, goal, OBJECTIVE))
                 model, constant, _ = models[case]
                 for key, errors in squared_errors(model, constant, observed, run, truth, pose_truths).items():
                     rmse_parts[case].setdefault(key, []).append(errors)
@@ -292,35 +266,6 @@ def run_bench(settings: Settings, *, cache: Path | None = DEFAULT_CACHE, figures
     if figures is not None:
         result["figures"] = [str(path) for path in drawn]
     return result
-
-
-def squared_errors(model, constant: float, observed, run, truth: np.ndarray, pose_truths: dict) -> dict:
-    """Per scored pose of ``run`` (``costmodel.sim.truth.scored_poses``) the squared error of
-    the model (``model.score_cells`` on the ``observed`` map at the pose's cell and yaw), the
-    constant, the binned truth ``truth`` [K, H, W] and the truth at the pose's yaw
-    (``pose_truths``, ``costmodel.sim.truth.pose_truth``)."""
-    from costmodel.sim import pose_values
-    from costmodel.sim.truth import scored_poses
-
-    method = model.cost_method
-    keep = scored_poses(run, method, model.window)
-    measured = run.cost(method)[keep]
-    rows, cols = run.pose_cells()
-    learned = model.score_cells(observed, rows[keep], cols[keep], yaw=run.trajectory.yaw[keep])
-    return {key: (predicted - measured) ** 2 for key, predicted in (
-        ("learned", learned), ("constant", constant), ("floor", pose_values(truth, run)[keep]),
-        ("floor_pose", pose_truths[method][keep]))}
-
-
-def floor_entry(parts: dict) -> dict:
-    """``rmse`` (learned, constant, floor, floor_pose) and ``floor_gap``, ``floor_gap_pose``
-    from the squared errors of :func:`squared_errors` (lists of arrays per key)."""
-    rmse = {key: float(np.sqrt(np.mean(np.concatenate(values)))) for key, values in parts.items()}
-
-    def gap(floor: float) -> float:
-        return (rmse["learned"] - floor) / (rmse["constant"] - floor)
-
-    return {"rmse": rmse, "floor_gap": gap(rmse["floor"]), "floor_gap_pose": gap(rmse["floor_pose"])}
 
 
 def floor_figures(models: dict, settings: Settings, log=lambda text: None) -> list[dict]:
@@ -408,31 +353,6 @@ def geometric_seconds(robots: list[str]) -> dict:
             times.append(time.perf_counter() - began)
         out[robot] = min(times)
     return out
-
-
-def draw_pair(folder: Path, case: tuple[str, str], seed: int, terrain, truth: np.ndarray, paths: dict,
-              start, goal) -> Path:
-    """The truth (cheapest heading) with the five paths of one pair."""
-    from costmodel import render
-
-    fig, (ax,) = render.panels(1, size=7.0)
-    values = np.fmin.reduce(truth, axis=0) if truth.ndim == 3 else truth
-    render.draw_grid(ax, values, terrain.map, f"{case[0]} {case[1]}: truth (cheapest heading), terrain {seed}",
-                     cmap="magma", label="expected cost")
-    colours = {"oracle": "white", "learned": "deepskyblue", "learned_k1": "lime", "geometric": "orange",
-               "shortest": "red"}
-    res = terrain.map.resolution
-    for name, cells in paths.items():
-        if cells is None:
-            continue
-        cost = planner.path_cost(truth, cells, OBJECTIVE)
-        ax.plot((cells[:, 1] + 0.5) * res, (cells[:, 0] + 0.5) * res, color=colours[name], linewidth=1.6,
-                label=f"{name}: {cost * res:.1f}")
-    ax.plot((start[1] + 0.5) * res, (start[0] + 0.5) * res, "o", color="white", markeredgecolor="black")
-    ax.plot((goal[1] + 0.5) * res, (goal[0] + 0.5) * res, "*", color="white", markeredgecolor="black",
-            markersize=12)
-    ax.legend(loc="upper left", fontsize=8, title="truth cost x m")
-    return render.save(fig, folder / f"paths_{case[0]}_{case[1]}.png")
 
 
 def main() -> None:
