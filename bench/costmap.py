@@ -70,17 +70,22 @@ import os
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import torch
 
 from costmodel.learn.recipe import ARCHITECTURE_IDS, DEFAULT_ARCHITECTURES
-from costmodel.model.artifact import make_card
 from costmodel.model.dense import DenseScorer
 from costmodel.model.features import feature_channels
 from costmodel.model.cost_model import CostModel
 from costmodel.model.network import CostNet
 from costmodel.core.terrain_map import TerrainMap
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))  # the bench package's helpers, when run as a script
+from bench.timing import matmul_gflops, median_cpu_of, median_of, memory_mb, timed  # noqa: E402 - after the sys.path line above
+from bench.untrained import heading_model, untrained_model  # noqa: E402 - after the sys.path line above
 
 ROBOTS = {"w8": ("scarab2", ["elevation", "a", "b"], 8), "w16": ("spot", ["elevation"], 16)}
 # what costmodel.train builds for the built-in robots (costmodel.learn.recipe.DEFAULT_ARCHITECTURES
@@ -91,34 +96,6 @@ DEFAULT_ARCHITECTURE = DEFAULT_ARCHITECTURES.get("scarab2", ARCHITECTURE_IDS[0])
 def bench_model(key: str, frame: str = "map", ahead: int = 0, headings: int | None = None) -> CostModel:
     robot, channels, window = ROBOTS[key]
     return untrained_model(robot, channels, window, frame, ahead, headings)
-
-
-def untrained_model(robot: str, channels: list[str], window: int, frame: str = "map", ahead: int = 0,
-                    headings: int | None = None) -> CostModel:
-    """A seeded untrained network (timing does not depend on the weights) with its card."""
-    torch.manual_seed(0)
-    net = CostNet(feature_channels(channels))
-    card = make_card(net, name=f"bench-{robot}", robot=robot, channels=channels, window=window,
-                     resolution=0.075, cost_method="velocity", max_unknown_fraction=0.25,
-                     window_frame=frame, window_ahead=ahead, headings=headings)
-    return CostModel(net, card)
-
-
-def heading_model(robot: str, channels: list[str] | None = None):
-    """A seeded untrained ``terrex-fourier-v1`` model with ``robot``'s heading-aware design
-    (window, harmonics, reach: ``costmodel.model.fourier.heading_design``) and its card."""
-    from costmodel.core.robots import get_robot
-    from costmodel.model.fourier import FourierNet, heading_design
-    from costmodel.model.heading_model import HeadingModel
-
-    profile = get_robot(robot)
-    channels = list(profile.channels) if channels is None else channels
-    window, architecture = heading_design(profile)
-    torch.manual_seed(0)
-    net = FourierNet(feature_channels(channels), architecture)
-    card = make_card(net, name=f"bench-{robot}-heading", robot=robot, channels=channels, window=window,
-                     resolution=profile.resolution, cost_method=profile.cost_methods[0], max_unknown_fraction=0.25)
-    return HeadingModel(net, card)
 
 
 def heading_figures(big: TerrainMap, device: str) -> dict[str, float]:
@@ -255,28 +232,6 @@ def default_figures(big: TerrainMap, device: str, architecture: str = DEFAULT_AR
     return figures
 
 
-def timed(call) -> tuple[float, object]:
-    started = time.perf_counter()
-    result = call()
-    return time.perf_counter() - started, result
-
-
-def median_of(repeats: int, call) -> tuple[float, object]:
-    runs = [timed(call) for _ in range(repeats)]
-    return float(np.median([seconds for seconds, _ in runs])), runs[-1][1]
-
-
-def median_cpu_of(repeats: int, call) -> float:
-    """Median CPU seconds of this process (all threads) per call: less inflated than wall time
-    when other processes compete for the cores."""
-    times = []
-    for _ in range(repeats):
-        started = time.process_time()
-        call()
-        times.append(time.process_time() - started)
-    return float(np.median(times))
-
-
 def side_by_side(model: CostModel, terrain_map: TerrainMap, device: str, chunks: int = 8):
     """Per-window scoring of every cell, in ``chunks`` bands of rows, each band preceded by one
     whole-map scoring, so both see the same machine load. Returns (median whole-map seconds,
@@ -293,14 +248,6 @@ def side_by_side(model: CostModel, terrain_map: TerrainMap, device: str, chunks:
         window_s += seconds
         windows[band] = scored.reshape(band.size, width)
     return float(np.median(dense_times)), window_s, dense, windows
-
-
-def matmul_gflops(size: int = 2048) -> tuple[float, float]:
-    """fp32 matmul rate: GFLOP per wall second, and per CPU second."""
-    a, b = torch.randn(size, size), torch.randn(size, size)
-    a @ b
-    seconds, _ = median_of(5, lambda: a @ b)
-    return 2 * size**3 / seconds / 1e9, 2 * size**3 / median_cpu_of(5, lambda: a @ b) / 1e9
 
 
 def terrain(cells: int) -> TerrainMap:
@@ -321,16 +268,6 @@ def peak_child(cells: int, device: str) -> None:
     before = memory_mb("VmHWM")
     model.costmap(terrain_map, device=device)
     print(json.dumps({"before": before, "peak": memory_mb("VmHWM")}))
-
-
-def memory_mb(field: str) -> float:
-    """``VmHWM`` (peak resident set) or ``VmRSS`` of this process in MB, from /proc (unlike
-    ``ru_maxrss``, the peak starts afresh at exec, not at the parent's size)."""
-    with open("/proc/self/status") as status:
-        for line in status:
-            if line.startswith(field + ":"):
-                return int(line.split()[1]) / 1024
-    raise RuntimeError(f"{field} not in /proc/self/status")
 
 
 def training_figures() -> dict[str, float]:
