@@ -199,7 +199,7 @@ def fixtures(folder: Path) -> dict:
 
 
 def gridmap_message(terrain) -> dict:
-    from costmodel.io import ros_outputs
+    from costmodel.ros import outputs as ros_outputs
 
     return ros_outputs.costmap_message("grid_map", terrain.layer("elevation"), terrain)
 

@@ -1,7 +1,8 @@
 """The package layout of costmodel/ and planner/ (issues 12 and 24): costmodel's packages form one
-order, ``core → io → model → learn → sim, datasets, render → experiments``, and no import
+order, ``core → io, ros → model → learn → sim, datasets, render → experiments``, and no import
 statement anywhere — at module level or inside a function — runs against it; no module imports
-itself back through others (no import circles); core and io load no torch; the two cores share
+itself back through others (no import circles); io reaches ROS shapes (``ros``) only through its
+map importer; core, io and ros load no torch; the two cores share
 one grid geometry (`planner.geometry`, the one planner module costmodel's layers may import;
 planner imports nothing of costmodel); `costmodel` and `planner` keep their public names."""
 
@@ -18,7 +19,7 @@ import planner
 PACKAGE = Path(costmodel.__file__).resolve().parent
 PLANNER = Path(planner.__file__).resolve().parent
 # costmodel's layers, lowest first: a module may import its own layer and the ones before it
-ORDER = (("core",), ("io",), ("model",), ("learn",), ("sim", "datasets", "render"), ("experiments",))
+ORDER = (("core",), ("io", "ros"), ("model",), ("learn",), ("sim", "datasets", "render"), ("experiments",))
 RANK = {part: rank for rank, parts in enumerate(ORDER) for part in parts}
 FACADE = "costmodel"   # costmodel/__init__.py: the public names, imported lazily (it is above every layer)
 
@@ -142,6 +143,15 @@ def test_the_layout_checks_find_what_they_look_for(tmp_path):
     assert import_circles(root) == [["costmodel.core.low", "costmodel.model.high"]]
 
 
+def test_io_reaches_ros_only_through_its_map_importer():
+    # ros shares io's layer (it bins clouds with io's binning; io's importer reads grid_map sources
+    # through it); the rest of io stays free of ROS shapes, as grid_map_core is of ROS
+    modules = package_modules()
+    reaching = {name for name, path in modules.items() if layer_of(name) == "io"
+                and any(layer_of(target) == "ros" for target in imported_modules(path, modules))}
+    assert reaching == {"costmodel.io.importers"}
+
+
 def modules_of(package: str) -> list[str]:
     """Every module of costmodel.<package>, by dotted name."""
     path = PACKAGE / package
@@ -149,13 +159,18 @@ def modules_of(package: str) -> list[str]:
                                        for info in pkgutil.walk_packages([str(path)], prefix="")]
 
 
-def test_core_and_io_import_without_torch():
-    names = modules_of("core") + modules_of("io")
+def test_core_io_and_ros_import_on_their_own_without_torch():
+    # each module imported first, no costmodel module loaded before it: no import order that happens
+    # to work can hide a package left half-loaded by its __init__ (io.importers and ros share a layer)
+    names = modules_of("core") + modules_of("io") + modules_of("ros")
     code = ("import importlib, json, sys\n"
-            f"for name in {names!r}: importlib.import_module(name)\n"
+            f"for name in {names!r}:\n"
+            "    for loaded in [m for m in sys.modules if m.split('.')[0] == 'costmodel']: del sys.modules[loaded]\n"
+            "    importlib.import_module(name)\n"
             "print(json.dumps(sorted(m for m in sys.modules if m == 'torch' or m.startswith('torch.'))))")
-    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    assert json.loads(done.stdout) == [], "costmodel.core / costmodel.io imported torch"
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert json.loads(done.stdout) == [], "costmodel.core / costmodel.io / costmodel.ros imported torch"
     assert len(names) > 10
 
 

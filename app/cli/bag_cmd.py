@@ -56,7 +56,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 def import_bag_command(args: argparse.Namespace) -> int:
     from costmodel.core.errors import TerrexError
-    from costmodel.io.rosbag import list_topics
+    from costmodel.ros.bags import list_topics
 
     if args.list:
         topics = list_topics(args.bag)
@@ -101,7 +101,7 @@ def import_bag_command(args: argparse.Namespace) -> int:
 def _import(args: argparse.Namespace, robot, tf, feet, terrain):
     from tqdm import tqdm
 
-    from costmodel.io.rosbag import import_bag
+    from costmodel.ros.bags import import_bag
 
     bars: list = []
 
@@ -131,7 +131,7 @@ def _pair(text: str, option: str, what: str) -> tuple[str, str]:
 
 def export_bag_command(args: argparse.Namespace) -> int:
     from costmodel.io.h5files import read_run
-    from costmodel.io.rosbag.writer import run_messages, write_bag
+    from costmodel.ros.bags.writer import run_messages, write_bag
     from costmodel.sim import BODIES
 
     run = read_run(args.run)

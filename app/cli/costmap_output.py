@@ -64,14 +64,14 @@ def write_costmap(path: Path, fmt: str, costs, grid, *, free: float, lethal: flo
 
     import numpy as np
 
-    from costmodel.io import ros_outputs
+    from costmodel.ros import outputs as ros_outputs
 
     path.parent.mkdir(parents=True, exist_ok=True)
     if fmt == "npy":
         ros_outputs.lethal_cells(p_stuck, lethal_p)     # a bad --lethal-p is an error in every format
         np.save(path, costs)
     elif fmt == "mcap":
-        from costmodel.io.rosbag.writer import output_messages, write_bag
+        from costmodel.ros.bags.writer import output_messages, write_bag
 
         write_bag(path, output_messages(grid, costs, sigma=sigma, free=free, lethal=lethal, inflation_m=inflation_m,
                                         p_stuck=p_stuck, lethal_p=lethal_p, cost_layer=cost_layer),

@@ -7,16 +7,16 @@ from pathlib import Path
 
 from app.cli.common import parse_csv_list, print_json
 from app.cli.robot_cmd import add_profiles_option, robot_profile
-from costmodel.io import ros_outputs
+from costmodel.ros import outputs as ros_outputs
 from costmodel.core.traversability import TRAVERSABLE
-from costmodel.io.ros_outputs import P_STUCK, SIGMA_LAYER_FORMATS
+from costmodel.ros.outputs import P_STUCK, SIGMA_LAYER_FORMATS
 
 COSTMAP_FORMATS = ("npy", *ros_outputs.COSTMAP_FORMATS, "mcap")
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     """Add the ``train``, ``eval`` and ``costmap`` commands."""
-    from costmodel.io.ros_outputs import FREE_COST, LETHAL_COST
+    from costmodel.ros.outputs import FREE_COST, LETHAL_COST
     from costmodel.learn.recipe import DEFAULT_RECIPE as recipe
     from costmodel.learn.recipe import ARCHITECTURE_IDS, DEFAULT_ARCHITECTURES, FALLBACKS, LOSSES
 
@@ -314,7 +314,7 @@ def costmap_command(args: argparse.Namespace) -> int:
 
     from costmodel.core.errors import TerrexError
     from costmodel.io.importers import read_map_source
-    from costmodel.io.ros_outputs import FREE_COST, LETHAL_COST
+    from costmodel.ros.outputs import FREE_COST, LETHAL_COST
     from app.cli.costmap_output import inflation_radius, stuck_layer, write_costmap
     from costmodel.model.costmaps import resolve_model, score
     from costmodel.model.coverage import out_of_range

@@ -10,7 +10,7 @@ import numpy as np
 
 from app.cli.common import print_json
 from costmodel.core.errors import TerrexError
-from costmodel.io import ros_outputs
+from costmodel.ros import outputs as ros_outputs
 from planner.options import OptionSpec, PlanOptions, option_specs  # numpy-only: `terrex --help` loads no search code
 
 if TYPE_CHECKING:
@@ -125,7 +125,7 @@ def load_costmap(path: str, layer: str = "cost"):
 def _gridmap_costmap(path: str, layer: str):
     from dataclasses import replace
 
-    from costmodel.io.importers import gridmap_from_json
+    from costmodel.ros.gridmap import gridmap_from_json
     from costmodel.io.json_input import parse_json
 
     with open(path, "rb") as handle:
@@ -271,7 +271,7 @@ def write_path(out: str, fmt: str, xy, yaw, grid, costmap) -> None:
     target = Path(out)
     target.parent.mkdir(parents=True, exist_ok=True)
     if fmt == "mcap":
-        from costmodel.io.rosbag.writer import output_messages, write_bag
+        from costmodel.ros.bags.writer import output_messages, write_bag
 
         write_bag(target, output_messages(grid, costmap, path_xy=xy, path_yaw=yaw), ros=2, storage="mcap")
         return

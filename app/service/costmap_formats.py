@@ -1,10 +1,10 @@
 """A costmap as JSON, ``.npy``, PNG, or a streamed ``nav_msgs/OccupancyGrid``.
 
-OccupancyGrid scaling: ``costmodel.io.ros_outputs.occupancy_values`` (docs/api.md), with
+OccupancyGrid scaling: ``costmodel.ros.outputs.occupancy_values`` (docs/api.md), with
 ``free = 1`` (the lowest cost of easy terrain, thesis Eq. 6-10) and ``lethal = c_max = 10``
 (the Eq. 9 bound) by default; unknown (NaN) cells become −1. Rows run from the bottom row
 up, x fastest, the same order as OccupancyGrid's ``data`` from its origin (the lower-left
-corner). The other ROS formats are ``costmodel.io.ros_outputs``' messages as they are.
+corner). The other ROS formats are ``costmodel.ros.outputs``' messages as they are.
 
 The JSON formats are written a block of rows at a time (:func:`json_with_data`), so a large
 costmap never exists as one Python list or one JSON string; a PNG draws at most
@@ -22,7 +22,7 @@ from collections.abc import Iterable, Iterator
 import numpy as np
 
 from costmodel import TerrainMap
-from costmodel.io.ros_outputs import FREE_COST, LETHAL_COST, occupancy_values
+from costmodel.ros.outputs import FREE_COST, LETHAL_COST, occupancy_values
 from planner.geometry import GridGeometry
 
 PNG_MAX_SIDE = 1024
@@ -64,7 +64,7 @@ def npy_bytes(costs: np.ndarray) -> bytes:
 
 def occupancy_head(costs: np.ndarray, grid: GridGeometry) -> dict:
     """A nav_msgs/OccupancyGrid message of ``costs`` on ``grid`` as rosbridge JSON, without
-    ``data`` (the fields of ``costmodel.io.ros_outputs.occupancy_grid_message``)."""
+    ``data`` (the fields of ``costmodel.ros.outputs.occupancy_grid_message``)."""
     height, width = costs.shape
     return {"header": {"stamp": {"sec": 0, "nanosec": 0}, "frame_id": grid.frame},
             "info": {"map_load_time": {"sec": 0, "nanosec": 0}, "resolution": grid.resolution,

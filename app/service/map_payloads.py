@@ -63,7 +63,7 @@ def native_map(payload: MapIn) -> TerrainMap:
 def map_from_json(payload: Any) -> tuple[TerrainMap, str]:
     """(map, source) from a decoded JSON body: native map or grid_map message, told apart and
     checked field by field by the core (``costmodel.io.importers.map_from_json``)."""
-    from costmodel.io.importers import is_gridmap_message
+    from costmodel.ros.gridmap import is_gridmap_message
     from costmodel.io.importers import map_from_json as core_map_from_json
 
     return core_map_from_json(payload), "grid_map" if is_gridmap_message(payload) else "json"

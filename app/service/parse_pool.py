@@ -51,7 +51,7 @@ MAX_MESSAGE = 4000  # characters of an error message sent back (an exception may
 START_TIMEOUT_S = 120.0  # a worker's start (imports) on a loaded machine; a task waits as long for one
 RESTART_DELAY_S = 0.5  # after a worker that did not start, while tasks wait: the next start
 # what a worker imports before it is ready: the readers of every upload format
-PRELOAD = ("app.service.parse_tasks", "costmodel.io.importers", "costmodel.io.rosbag.reader", "rosbags.highlevel",
+PRELOAD = ("app.service.parse_tasks", "costmodel.io.importers", "costmodel.ros.bags.reader", "rosbags.highlevel",
            "PIL.PngImagePlugin", "skimage.color")
 
 

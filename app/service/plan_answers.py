@@ -199,12 +199,12 @@ NPY_COLUMNS = ("x", "y", "yaw", "cost")
 def answer(query: PlanQuery, loaded: list[Loaded], fmt: str | None = None,
            caches: PlanCaches | None = None) -> Answer:
     """The JSON answer: one plan (PlanOut), or one per robot or start (MultiPlanOut) for ``several``;
-    with ``fmt`` (``costmodel.io.ros_outputs.PATH_FORMATS``) the one plan's path as a ``nav_msgs/Path`` (ROS 2 or
+    with ``fmt`` (``costmodel.ros.outputs.PATH_FORMATS``) the one plan's path as a ``nav_msgs/Path`` (ROS 2 or
     ROS 1 field names; headings from the path's direction; no poses when no path was found);
     with ``fmt`` :data:`NPY` the one plan's poses as a float64 ``[N, 4]`` .npy (columns
     :data:`NPY_COLUMNS`: m, m, rad, the costmap's value) and its other fields as JSON in
     ``Answer.plan``. ``caches``: the service's (grid methods; None: prepare and search each plan)."""
-    from costmodel.io import ros_outputs
+    from costmodel.ros import outputs as ros_outputs
 
     if query.starts:  # one costmap, each start in turn: from the second on, down the goal's field
         plans = [plan_on(loaded[0], replace(query, start=start), caches) for start in query.starts]

@@ -13,9 +13,9 @@ from tests.testkit.synthetic import synthetic_run
 
 from app.cli.main import main
 from costmodel.io.h5files import read_map, read_run, write_map, write_run
-from costmodel.io.importers import gridmap_from_json
-from costmodel.io.rosbag.types import POINTCLOUD2
-from costmodel.io.rosbag.writer import DEFAULT_START_NS, cloud_message, odometry_messages, run_messages, write_bag
+from costmodel.ros.bags.types import POINTCLOUD2
+from costmodel.ros.bags.writer import DEFAULT_START_NS, cloud_message, odometry_messages, run_messages, write_bag
+from costmodel.ros.gridmap import gridmap_from_json
 from costmodel.core.terrain_map import TerrainMap
 
 

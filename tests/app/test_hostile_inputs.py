@@ -28,8 +28,9 @@ from costmodel.core.budget import BudgetError
 from costmodel.core.errors import FormatError, MapError, ModelError
 from costmodel.io.h5files import file_format, read_map, read_run, write_map, write_run
 from costmodel.io.h5safety import MAX_DEPTH
-from costmodel.io.importers import gridmap_from_json, import_map
+from costmodel.io.importers import import_map
 from costmodel.io.json_input import parse_json
+from costmodel.ros.gridmap import gridmap_from_json
 from costmodel.core.terrain_map import TerrainMap
 from tests.testkit.files import make_run
 

@@ -85,7 +85,7 @@ def failure_layers(tmp_path):
     """A costmap whose cheap middle row is likely to get the robot stuck, as .npy files and as a
     grid_map JSON with a ``p_stuck`` layer beside ``cost``."""
     from costmodel.core.terrain_map import TerrainMap
-    from costmodel.io.ros_outputs import gridmap_message
+    from costmodel.ros.outputs import gridmap_message
 
     costmap = np.full((5, 9), 2.0)
     costmap[2, :] = 1.0

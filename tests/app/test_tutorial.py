@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 
 from app.cli.main import main
-from costmodel.io.importers import gridmap_from_json
-from costmodel.io.rosbag import list_topics
+from costmodel.ros.gridmap import gridmap_from_json
+from costmodel.ros.bags import list_topics
 
 TUTORIAL = Path(__file__).resolve().parents[2] / "docs" / "tutorial-your-robot.md"
 

@@ -24,8 +24,8 @@ from costmodel.io.decompress import decompress_bounded
 from costmodel.io.h5files import read_map
 from costmodel.io.importers import import_map
 from costmodel.io.importers.heightmap import check_png_data, read_heightmap_image
-from costmodel.io.rosbag.limits import check_ros2_metadata, field_lines
-from costmodel.io.rosbag.writer import write_bag
+from costmodel.ros.bags.limits import check_ros2_metadata, field_lines
+from costmodel.ros.bags.writer import write_bag
 
 RAW = os.urandom(3000) + bytes(200_000)
 

@@ -14,9 +14,9 @@ from skimage.color import rgb2lab
 from tests.testkit.data import shared_data
 from costmodel.core.budget import BudgetError
 from costmodel.core.errors import FormatError, MapError, TerrexError
-from costmodel.io.importers import (bin_max, gridmap_from_bag, gridmap_from_json, heightmap_from_png, import_map,
-                                 pointcloud_to_map, read_map_source, read_pcd, resample_max)
-from costmodel.io.importers.gridmap import message_to_dict
+from costmodel.io.importers import (bin_max, heightmap_from_png, import_map, pointcloud_to_map, read_map_source, read_pcd,
+                                 resample_max)
+from costmodel.ros.gridmap import gridmap_from_bag, gridmap_from_json, message_to_dict
 from costmodel.io.importers.pointcloud import lzf_decompress
 from costmodel.core.terrain_map import TerrainMap
 from tests.testkit.timing import loaded_limit

@@ -9,11 +9,11 @@ import numpy as np
 import pytest
 from tests.testkit.data import shared_data
 
-from costmodel.io import ros_outputs
+from costmodel.ros import outputs as ros_outputs
 from costmodel.core.errors import MapError
-from costmodel.io.importers import gridmap_from_bag, gridmap_from_json
-from costmodel.io.rosbag.reader import list_topics, open_bag
-from costmodel.io.rosbag.writer import OUTPUT_TOPICS, mcap_bytes, output_messages, write_bag
+from costmodel.ros.bags.reader import list_topics, open_bag
+from costmodel.ros.bags.writer import OUTPUT_TOPICS, mcap_bytes, output_messages, write_bag
+from costmodel.ros.gridmap import gridmap_from_bag, gridmap_from_json
 from costmodel.core.terrain_map import TerrainMap
 
 
@@ -126,7 +126,7 @@ def test_mcap_bag_holds_map_costmap_and_path(tmp_path):
                       OUTPUT_TOPICS["costmap"]: ("nav_msgs/msg/OccupancyGrid", 1),
                       OUTPUT_TOPICS["nav2_costmap"]: ("nav2_msgs/msg/Costmap", 1),
                       OUTPUT_TOPICS["path"]: ("nav_msgs/msg/Path", 1)}
-    from costmodel.io.importers.gridmap import message_to_dict
+    from costmodel.ros.gridmap import message_to_dict
 
     with open_bag(bag) as reader:
         messages = {c.topic: reader.deserialize(raw, c.msgtype) for c, _, raw in reader.messages()}
@@ -153,7 +153,7 @@ def test_mcap_bytes_are_the_bags_file(tmp_path):
 
 
 def test_lethal_p_marks_cells_above_it_lethal_in_nav2_and_occupancy():
-    from costmodel.io.ros_outputs import lethal_cells, nav2_costmap_values, occupancy_values, output_layers
+    from costmodel.ros.outputs import lethal_cells, nav2_costmap_values, occupancy_values, output_layers
 
     p = np.array([[0.1, 0.5, 0.9], [np.nan, 0.3, 0.51]])
     stuck = lethal_cells(p, 0.5)

@@ -1,4 +1,4 @@
-"""Runs from ROS bags (costmodel.io.rosbag): simulated runs written with rosbags' own writers
+"""Runs from ROS bags (costmodel.ros.bags): simulated runs written with rosbags' own writers
 (ROS 1, ROS 2 sqlite3 and MCAP) and read back by import_bag; the resampling tolerance; tf,
 feet and point clouds; gaps and stops; the real grid_map bag; budgets on declared sizes."""
 
@@ -12,15 +12,15 @@ from scipy.interpolate import CubicSpline
 
 from costmodel.core.budget import BudgetError, max_cells, set_max_cells
 from costmodel.core.errors import FormatError, TerrexError
-from costmodel.io.importers import gridmap_from_bag
 from costmodel.core.resample import resample
 from costmodel.core.robots import get_robot
-from costmodel.io.rosbag import import_bag, list_topics
-from costmodel.io.rosbag.experience import CMD_TIMEOUT_S, GAP_S, STOP_S
-from costmodel.io.rosbag.types import ODOMETRY, POINTCLOUD2, TF_TYPES, typestore
-from costmodel.io.rosbag.writer import (DEFAULT_START_NS, cloud_message, command_messages, imu_messages,
+from costmodel.ros.bags import import_bag, list_topics
+from costmodel.ros.bags.experience import CMD_TIMEOUT_S, GAP_S, STOP_S
+from costmodel.ros.bags.types import ODOMETRY, POINTCLOUD2, TF_TYPES, typestore
+from costmodel.ros.bags.writer import (DEFAULT_START_NS, cloud_message, command_messages, imu_messages,
                                      odometry_messages, run_messages, stamps_ns, write_bag)
 from costmodel.core.run import Run, Trajectory
+from costmodel.ros.gridmap import gridmap_from_bag
 from tests.testkit.simulated import sim_run
 
 FEET = ("FL", "FR", "RL", "RR")
@@ -150,7 +150,7 @@ def test_coloured_cloud_in_a_sensor_frame_placed_by_tf(tmp_path):
 def test_trajectory_from_tf(tmp_path):
     run = sim_run()
     tr = run.trajectory
-    from costmodel.io.rosbag.writer import quaternions
+    from costmodel.ros.bags.writer import quaternions
 
     transforms = [("/tf", TF_TYPES[0], int(stamp), {"transforms": [{
         "header": {"stamp": {"sec": int(stamp) // 10**9, "nanosec": int(stamp) % 10**9}, "frame_id": "odom"},
@@ -224,8 +224,8 @@ def test_real_grid_map_bag_as_the_map_of_a_drive(tmp_path):
                        pitch=np.zeros_like(t), yaw=np.full_like(t, np.pi / 2), v_cmd=np.full_like(t, 0.2))
     bag = tmp_path / "drive.bag"
     store = typestore(1)
-    from costmodel.io.rosbag.reader import open_bag
-    from costmodel.io.rosbag.types import build_message
+    from costmodel.ros.bags.reader import open_bag
+    from costmodel.ros.bags.types import build_message
 
     with open_bag(source) as reader:
         (connection, _, raw), = list(reader.messages())

@@ -15,9 +15,9 @@ from pathlib import Path
 import numpy as np
 
 from costmodel.core.terrain_map import TerrainMap
-from costmodel.io import ros_outputs
-from costmodel.io.rosbag import types
-from costmodel.io.rosbag.writer import write_bag
+from costmodel.ros import outputs as ros_outputs
+from costmodel.ros.bags import types
+from costmodel.ros.bags.writer import write_bag
 
 MIB = 1 << 20
 

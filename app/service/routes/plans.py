@@ -17,7 +17,7 @@ from app.service.bodies import json_body_schema, parse_json
 from app.service.context import Context, get_context
 from app.service.negotiation import accepts_npy
 from app.service.plan_answers import NPY, answer_from_files
-from costmodel.io.ros_outputs import PATH_FORMATS
+from costmodel.ros.outputs import PATH_FORMATS
 from app.service.problems import unsupported_media_type
 from app.service.schemas import MultiPlanOut, PlanIn, PlanOut
 from app.service.uploads import is_json_type, media_type

@@ -23,7 +23,7 @@ from app.store import CostmapRecord
 from costmodel import TerrainMap
 from costmodel.core.budget import BudgetError, check_output_values
 from costmodel.core.errors import TerrexError
-from costmodel.io.ros_outputs import COSTMAP_FORMATS, SIGMA_LAYER_FORMATS
+from costmodel.ros.outputs import COSTMAP_FORMATS, SIGMA_LAYER_FORMATS
 from planner.geometry import GridGeometry
 
 FORMATS = ("json", "npy", "png", *COSTMAP_FORMATS, "mcap")
@@ -151,7 +151,7 @@ def output(ctx: Context, info: CostmapRecord, description: dict, fmt: str, *, la
            lethal: float = costmap_formats.LETHAL_COST, inflate: float | None = None) -> Output:
     """Costmap ``info`` (``description``: what :func:`describe` gives) as format ``fmt``
     (npy and png are answered by the route: a store file, the PNG cache)."""
-    from costmodel.io import ros_outputs
+    from costmodel.ros import outputs as ros_outputs
 
     check_request(info, fmt, layer, heading)
     costs = ctx.scorer.selected(info, layer, heading)
@@ -167,7 +167,7 @@ def output(ctx: Context, info: CostmapRecord, description: dict, fmt: str, *, la
     sigma = ctx.scorer.selected(info, "sigma", heading) if "sigma" in info.layers else None
     grid = map_on_grid(ctx, info)
     if fmt == "mcap":
-        from costmodel.io.rosbag.writer import mcap_bytes, output_messages
+        from costmodel.ros.bags.writer import mcap_bytes, output_messages
 
         _check_size(costs.size * (len(grid.layers) + 4), info, fmt)
         body = mcap_bytes(output_messages(grid, costs, sigma=sigma, free=free,

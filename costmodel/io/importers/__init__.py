@@ -18,7 +18,6 @@ from costmodel.core.budget import check_input_values
 from costmodel.core.errors import FormatError, TerrexError
 from costmodel.core.resample import same_grid
 from costmodel.io.importers.binning import bin_max, resample_max
-from costmodel.io.importers.gridmap import gridmap_from_bag, gridmap_from_json, is_gridmap_message
 from costmodel.io.importers.heightmap import heightmap_from_png
 from costmodel.io.importers.native import is_native_map, native_map, native_map_from_json
 from costmodel.io.importers.pointcloud import pointcloud_to_map, read_pcd
@@ -85,6 +84,7 @@ def _import(path: Path, kind: str, resolution: float | None, height_scale: float
         return pointcloud_to_map(points, DEFAULT_RESOLUTION if resolution is None else resolution,
                                  rgb_scale=rgb_scale)
     if kind == "bag":
+        from costmodel.ros.gridmap import gridmap_from_bag  # (imported here: see map_from_json)
         terrain = gridmap_from_bag(path)
     elif kind == "json":
         terrain = map_from_json(_read_json(path))
@@ -120,6 +120,10 @@ def read_map_source(path: str | os.PathLike) -> tuple[TerrainMap, Run | None]:
 def map_from_json(payload: object) -> TerrainMap:
     """A map from a decoded JSON value: a rosbridge ``grid_map_msgs/GridMap`` (bare or in its
     envelope) or a Terrex native map, told apart by their fields."""
+    # costmodel.ros (this layer) reads this package's colour and binning helpers, which runs this
+    # __init__ first: importing it at module level would leave costmodel.ros.gridmap half-loaded
+    from costmodel.ros.gridmap import gridmap_from_json, is_gridmap_message
+
     if is_gridmap_message(payload):
         return gridmap_from_json(payload)
     if is_native_map(payload):
@@ -147,6 +151,6 @@ def _read_points_npy(path: Path) -> np.ndarray:
     return read_npy(path, _check_points_shape)
 
 
-__all__ = ["FORMATS", "SUFFIXES", "bin_max", "gridmap_from_bag", "gridmap_from_json", "heightmap_from_png",
-           "import_map", "is_gridmap_message", "is_native_map", "map_format", "map_from_json", "native_map",
-           "native_map_from_json", "pointcloud_to_map", "read_map_source", "read_pcd", "resample_max"]
+__all__ = ["FORMATS", "SUFFIXES", "bin_max", "heightmap_from_png", "import_map", "is_native_map", "map_format",
+           "map_from_json", "native_map", "native_map_from_json", "pointcloud_to_map", "read_map_source", "read_pcd",
+           "resample_max"]

@@ -141,7 +141,8 @@ def test_maps_in_every_encoding(client, sim_run_files):
 
 
 def test_grid_map_json(client):
-    importers = pytest.importorskip("costmodel.io.importers", reason="map importers not landed")
+    from costmodel.ros.gridmap import gridmap_from_json
+
     # A 4 x 3 cell grid_map; the importer owns the conventions, this checks the hand-over.
     message = {"header": {"frame_id": "odom"}, "info": {"resolution": 0.1, "length_x": 0.4, "length_y": 0.3,
                "pose": {"position": {"x": 0.0, "y": 0.0, "z": 0.0},
@@ -151,7 +152,7 @@ def test_grid_map_json(client):
                                             {"label": "row_index", "size": 4, "stride": 4}], "data_offset": 0},
                          "data": [float(i) for i in range(12)]}],
                "outer_start_index": 0, "inner_start_index": 0}
-    expected = importers.gridmap_from_json(message)
+    expected = gridmap_from_json(message)
     response = client.post("/v1/maps", json=message)
     assert response.status_code == 201, response.text
     info = response.json()

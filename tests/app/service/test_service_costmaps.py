@@ -13,7 +13,7 @@ from tests.testkit.service import Server, map_json, npy
 
 from costmodel import read_map
 from costmodel.model.geometric import GeometricModel
-from costmodel.io.importers import gridmap_from_json
+from costmodel.ros.gridmap import gridmap_from_json
 from costmodel.core.resample import resample
 from costmodel.model.costmaps import score
 
@@ -111,7 +111,7 @@ def test_a_map_at_another_resolution_is_resampled(client, spot_map):
 
 def test_ros_formats(client, spot_map):
     from costmodel import TerrainMap
-    from costmodel.io import ros_outputs
+    from costmodel.ros import outputs as ros_outputs
 
     terrain = TerrainMap({"elevation": spot_map}, 0.075)
     map_id = post_map(client, spot_map)

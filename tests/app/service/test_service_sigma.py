@@ -46,7 +46,7 @@ def test_sigma_layer_in_every_format_but_the_occupancy_grid(served):
         grid = client.get(f"{link}?format=occupancy_grid").json()
         assert len(grid["data"]) == mean.size
         # the GridMap carries σ as its cost_sigma layer beside the cost
-        from costmodel.io.importers import gridmap_from_json
+        from costmodel.ros.gridmap import gridmap_from_json
 
         gridmap = gridmap_from_json(client.get(f"{link}?format=grid_map").json())
         assert gridmap.channels[-2:] == ["cost", "cost_sigma"]

@@ -2,14 +2,14 @@
 
 Every function is pure (no ROS, no I/O): the dicts are what rosbridge sends (NaN as ``None``,
 i.e. JSON ``null``), with ROS 2 field names unless ``ros=1`` is asked for, and
-:mod:`costmodel.io.rosbag.writer` turns the same dicts into bag messages. docs/formats.md
+:mod:`costmodel.ros.bags.writer` turns the same dicts into bag messages. docs/formats.md
 ("ROS outputs") documents each mapping; the ``FORMATS`` names are those of the CLI's
 ``--format`` and the service's ``?format=``.
 
 * ``grid_map`` / ``grid_map_ros1``: ``grid_map_msgs/GridMap``, the map's layers with the
   ``cost`` (and ``cost_sigma``) layers beside them, laid out as grid_map's ``toMessage``
   writes it (column-major, ``column_index`` first, start indices 0, no basic layers); the
-  inverse of :func:`costmodel.io.importers.gridmap_from_json`, which reads it back exactly;
+  inverse of :func:`costmodel.ros.gridmap.gridmap_from_json`, which reads it back exactly;
 * ``nav2_costmap``: ``nav2_msgs/Costmap`` (uint8: 0 free … 252, 253 inscribed, 254 lethal,
   255 unknown), see :func:`nav2_costmap_values`;
 * ``occupancy_grid``: ``nav_msgs/OccupancyGrid`` (int8 0…100, −1 unknown), see

@@ -1,13 +1,13 @@
 """ROS bags in and out, read and written with rosbags (no ROS installation needed).
 
 * :func:`import_bag` — a robot's runs (trajectory, commands, attitude, map) from a ROS 1 or
-  ROS 2 bag (:mod:`costmodel.io.rosbag.experience`);
+  ROS 2 bag (:mod:`costmodel.ros.bags.experience`);
 * :func:`list_topics` — a bag's topics, types and message counts;
-* :mod:`costmodel.io.rosbag.writer` — bags of Terrex's outputs (map, costmap, path) and of run
+* :mod:`costmodel.ros.bags.writer` — bags of Terrex's outputs (map, costmap, path) and of run
   files.
 """
 
-from costmodel.io.rosbag.experience import BagImport, import_bag
-from costmodel.io.rosbag.reader import Topic, list_topics
+from costmodel.ros.bags.experience import BagImport, import_bag
+from costmodel.ros.bags.reader import Topic, list_topics
 
 __all__ = ["BagImport", "Topic", "import_bag", "list_topics"]

@@ -135,11 +135,11 @@ def _as_bag_name(path: Path) -> Iterator[Path]:
 def gridmap_from_bag(path: str | os.PathLike, topic: str | None = None) -> TerrainMap:
     """The last ``grid_map_msgs/GridMap`` message of a ROS 1 bag (or ``topic`` only), as a map.
 
-    Read with ``rosbags`` (``costmodel.io.rosbag.reader.open_bag``: message definitions from the
+    Read with ``rosbags`` (``costmodel.ros.bags.reader.open_bag``: message definitions from the
     bag, Terrex's Noetic typestore as fallback, declarations bounded), then converted exactly as
     :func:`gridmap_from_json`.
     """
-    from costmodel.io.rosbag.reader import open_bag
+    from costmodel.ros.bags.reader import open_bag
 
     path = Path(path)
     if not path.is_file():

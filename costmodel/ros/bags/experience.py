@@ -12,12 +12,12 @@ What is read (docs/formats.md, "Runs from ROS bags", documents it in full):
   not to the map); without an IMU all three from the trajectory's orientation;
 * **foot positions** (legged robots, the ``angle`` cost) from tf frames;
 * the **map** from the last ``grid_map_msgs/GridMap`` message or from every
-  ``sensor_msgs/PointCloud2`` message (binned together, :mod:`costmodel.io.rosbag.clouds`), or a
+  ``sensor_msgs/PointCloud2`` message (binned together, :mod:`costmodel.ros.bags.clouds`), or a
   map file given instead.
 
 Resampling: poses are placed on the grid ``t_k = t_0 + k / POSE_RATE_HZ`` (``t_0`` the
 first trajectory message) in integer nanoseconds; each pose is interpolated between the two
-trajectory messages around it (:mod:`costmodel.io.rosbag.series`: position linearly, orientation
+trajectory messages around it (:mod:`costmodel.ros.bags.series`: position linearly, orientation
 by slerp), so a pose at a message's stamp is that message, and between messages ``Δ`` s apart
 the position differs from the true one by at most ``Δ² · max|a| / 8`` (the linear
 interpolation bound, ``a`` the acceleration). Runs are split where a pose has no value: in a
@@ -42,14 +42,14 @@ from costmodel.core.budget import check_map_cells, check_poses
 from costmodel.core.costs import C_MAX, compute_costs, frame_speed
 from costmodel.core.traversability import TRAVERSABLE
 from costmodel.core.errors import FormatError, TerrexError
-from costmodel.io.importers.gridmap import gridmap_from_json, message_to_dict
+from costmodel.ros.gridmap import gridmap_from_json, message_to_dict
 from costmodel.core.resample import resample, same_grid
 from costmodel.core.robots import RobotProfile
-from costmodel.io.rosbag import types
-from costmodel.io.rosbag.clouds import CloudAccumulator, cloud_points
-from costmodel.io.rosbag.reader import (Progress, Topic, bag_path, choose_topic, header_stamp, open_bag, read_messages,
+from costmodel.ros.bags import types
+from costmodel.ros.bags.clouds import CloudAccumulator, cloud_points
+from costmodel.ros.bags.reader import (Progress, Topic, bag_path, choose_topic, header_stamp, open_bag, read_messages,
                                      topics_of)
-from costmodel.io.rosbag.series import PoseSeries, TfTree
+from costmodel.ros.bags.series import PoseSeries, TfTree
 from costmodel.core.run import POSE_RATE_HZ, Run, Trajectory
 from costmodel.core.terrain_map import TerrainMap
 

@@ -16,8 +16,8 @@ from pathlib import Path
 from typing import Any
 
 from costmodel.core.errors import FormatError, TerrexError
-from costmodel.io.rosbag.limits import MCAP_CHUNK, guard
-from costmodel.io.rosbag.types import typestore
+from costmodel.ros.bags.limits import MCAP_CHUNK, guard
+from costmodel.ros.bags.types import typestore
 
 Progress = Callable[[int], None]   # called with the number of messages just read
 
@@ -50,8 +50,8 @@ def bag_path(path: str | os.PathLike) -> Path:
 @contextmanager
 def open_bag(path: str | os.PathLike) -> Iterator[Any]:
     """An open ``AnyReader`` on the bag; message definitions from the bag, Terrex's typestores
-    (:func:`costmodel.io.rosbag.types.typestore`) for bags that carry none. What the bag
-    declares is bounded before it is parsed or inflated (:mod:`costmodel.io.rosbag.limits`)."""
+    (:func:`costmodel.ros.bags.types.typestore`) for bags that carry none. What the bag
+    declares is bounded before it is parsed or inflated (:mod:`costmodel.ros.bags.limits`)."""
     from rosbags.highlevel import AnyReader
 
     path = bag_path(path)

@@ -1,7 +1,7 @@
 """Bags written with rosbags: Terrex's outputs for Foxglove or RViz, and run files as bags.
 
 * :func:`write_bag` — messages (``(topic, msgtype, stamp_ns, dict)``, the dicts of
-  :mod:`costmodel.io.ros_outputs`) to a ROS 1 ``.bag`` or a ROS 2 bag (``sqlite3`` or ``mcap``
+  :mod:`costmodel.ros.outputs`) to a ROS 1 ``.bag`` or a ROS 2 bag (``sqlite3`` or ``mcap``
   storage);
 * :func:`output_messages` — a map with its costmap and a path as the topics
   ``/terrex/map`` (``grid_map_msgs/GridMap``: the map's layers and ``cost``),
@@ -21,9 +21,9 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from costmodel.io import ros_outputs
+from costmodel.ros import outputs as ros_outputs
 from costmodel.core.errors import TerrexError
-from costmodel.io.rosbag import types
+from costmodel.ros.bags import types
 from costmodel.core.run import Run, Trajectory
 from costmodel.core.terrain_map import ELEVATION, TerrainMap
 
