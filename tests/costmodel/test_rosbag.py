@@ -15,7 +15,7 @@ from costmodel.core.errors import FormatError, TerrexError
 from costmodel.core.resample import resample
 from costmodel.core.robots import get_robot
 from costmodel.ros.bags import import_bag, list_topics
-from costmodel.ros.bags.experience import CMD_TIMEOUT_S, GAP_S, STOP_S
+from costmodel.ros.bags.runs import CMD_TIMEOUT_S, GAP_S, STOP_S
 from costmodel.ros.bags.types import ODOMETRY, POINTCLOUD2, TF_TYPES, typestore
 from costmodel.ros.bags.writer import (DEFAULT_START_NS, cloud_message, command_messages, imu_messages,
                                      odometry_messages, run_messages, stamps_ns, write_bag)

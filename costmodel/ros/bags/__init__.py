@@ -7,7 +7,8 @@
   files.
 """
 
-from costmodel.ros.bags.experience import BagImport, import_bag
+from costmodel.ros.bags.experience import import_bag
 from costmodel.ros.bags.reader import Topic, list_topics
+from costmodel.ros.bags.runs import BagImport
 
 __all__ = ["BagImport", "Topic", "import_bag", "list_topics"]

@@ -26,62 +26,33 @@ time span; and at **stops**: at least :data:`STOP_S` of poses with no forward co
 speed (over the velocity cost's 1 s frame) below :data:`STOP_SPEED`; stopped poses are
 dropped. Pieces shorter than :data:`MIN_RUN_S` are dropped. Each run gets the robot's cost
 methods (``costmodel.core.costs.compute_costs``) on its own poses.
+
+This module chooses the topics and reads the map; the first pass over the bag is
+:mod:`costmodel.ros.bags.signals`, the cutting into runs (and the thresholds above)
+:mod:`costmodel.ros.bags.runs`.
 """
 
 from __future__ import annotations
 
 import os
 from collections.abc import Callable
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from costmodel.core.budget import check_map_cells, check_poses
-from costmodel.core.costs import C_MAX, compute_costs, frame_speed
-from costmodel.core.traversability import TRAVERSABLE
+from costmodel.core.budget import check_map_cells
 from costmodel.core.errors import FormatError, TerrexError
-from costmodel.ros.gridmap import gridmap_from_json, message_to_dict
 from costmodel.core.resample import resample, same_grid
 from costmodel.core.robots import RobotProfile
+from costmodel.core.terrain_map import TerrainMap
 from costmodel.ros.bags import types
 from costmodel.ros.bags.clouds import CloudAccumulator, cloud_points
 from costmodel.ros.bags.reader import (Progress, Topic, bag_path, choose_topic, header_stamp, open_bag, read_messages,
                                      topics_of)
-from costmodel.ros.bags.series import PoseSeries, TfTree
-from costmodel.core.run import POSE_RATE_HZ, Run, Trajectory
-from costmodel.core.terrain_map import TerrainMap
-
-GAP_S = 0.5          # messages further apart than this leave a gap: the run is split there
-CMD_TIMEOUT_S = 1.0  # a command older than this no longer holds (v_cmd = 0), as drivers' watchdogs do
-STOP_S = 2.0         # a stop lasts at least this long ...
-STOP_SPEED = 0.05    # ... with no forward command and the body slower than this (m/s)
-MIN_RUN_S = 2.0      # shorter pieces are dropped
-_NS = 1_000_000_000
-
-
-@dataclass
-class BagImport:
-    """What :func:`import_bag` made: the runs, the topics used, and the pieces left out
-    (``{"start": s, "end": s, "reason": ...}``, seconds since the first pose)."""
-
-    runs: list[Run]
-    topics: dict[str, str | None]
-    dropped: list[dict] = field(default_factory=list)
-    gaps: int = 0
-    stops: int = 0
-
-
-@dataclass(frozen=True)
-class _Signals:
-    """Everything read from the bag's first pass (``frame``: the trajectory's, "" when unnamed)."""
-
-    trajectory: PoseSeries | None
-    frame: str
-    commands: tuple[np.ndarray, np.ndarray] | None
-    imu: PoseSeries | None
-    tf: TfTree
+from costmodel.ros.bags.runs import GAP_S, NS, BagImport, runs_from_signals
+from costmodel.ros.bags.signals import Signals, read_signals
+from costmodel.ros.gridmap import gridmap_from_json, message_to_dict
 
 
 def import_bag(path: str | os.PathLike, robot: RobotProfile, *, odom: str | None = None,
@@ -129,7 +100,7 @@ def import_bag(path: str | os.PathLike, robot: RobotProfile, *, odom: str | None
         first = [name for name in (odom, cmd, imu) if name] + tf_topics
         if total is not None:
             total(sum(t.count for t in topics if t.name in first + [map_topic, cloud]))
-        signals = _read_signals(reader, odom, tf, cmd, imu, imu_named, tf_topics, progress, str(bag))
+        signals = read_signals(reader, odom, tf, cmd, imu, imu_named, tf_topics, progress, str(bag))
         if terrain is None and map_topic is not None:
             terrain = _gridmap(reader, map_topic, resolution, progress)
         elif terrain is None:
@@ -138,7 +109,7 @@ def import_bag(path: str | os.PathLike, robot: RobotProfile, *, odom: str | None
             terrain = resample(terrain, resolution)
     used = {"trajectory": odom or f"tf:{tf[0]}->{tf[1]}", "cmd": cmd, "imu": imu if signals.imu else None,
             "map": map_topic, "cloud": cloud}
-    return _runs(bag, robot, signals, terrain, used, tf, feet, area, ignore_frames)
+    return runs_from_signals(bag, robot, signals, terrain, used, tf, feet, area, ignore_frames)
 
 
 def _names(topics: list[Topic]) -> str:
@@ -163,80 +134,6 @@ def _map_topics(topics: list[Topic], map_topic: str | None, cloud: str | None, h
         raise FormatError(f"{bag}: no map: the bag has no {types.GRIDMAP} or {types.POINTCLOUD2} topic "
                           f"(topics: {_names(topics)}); pass --map-file MAP")
     return None, found
-
-
-def _read_signals(reader: Any, odom: str | None, tf: tuple[str, str] | None, cmd: str | None, imu: str | None,
-                  imu_named: bool, tf_topics: list[str], progress: Progress | None, where: str) -> _Signals:
-    """The first pass over the bag. An IMU found by type (not named) that gives no orientation
-    is left out: the attitude then comes from the trajectory."""
-    poses: list[tuple[int, tuple, tuple]] = []
-    frames: list[str] = []
-    commands: list[tuple[int, float]] = []
-    attitudes: list[tuple[int, tuple]] = []
-    imu_orientation = [0]
-    tree = TfTree()
-
-    def handle(topic: str, record_ns: int, message: Any) -> None:
-        if topic == odom:
-            pose = message.pose.pose
-            poses.append((header_stamp(message, record_ns), _xyz(pose.position), _xyzw(pose.orientation)))
-            if not frames and message.header.frame_id:
-                frames.append(message.header.frame_id.lstrip("/"))
-        elif topic == cmd:
-            twist = getattr(message, "twist", None)
-            linear = (twist if twist is not None else message).linear
-            commands.append((header_stamp(message, record_ns) if twist is not None else record_ns, float(linear.x)))
-        elif topic == imu:
-            # orientation_covariance[0] = -1: the IMU gives no orientation (sensor_msgs/Imu)
-            if float(message.orientation_covariance[0]) != -1.0:
-                imu_orientation[0] += 1
-            attitudes.append((header_stamp(message, record_ns), _xyzw(message.orientation)))
-        else:
-            static = topic.rstrip("/").endswith("tf_static")
-            for transform in message.transforms:
-                tree.add(transform.header.frame_id, transform.child_frame_id,
-                         header_stamp(transform, record_ns), _xyz(transform.transform.translation),
-                         _xyzw(transform.transform.rotation), static=static)
-
-    read_messages(reader, [name for name in (odom, cmd, imu) if name] + tf_topics, handle,
-                  progress=progress, where=where)
-    trajectory = None
-    if odom is not None:
-        if not poses:
-            raise FormatError(f"{odom}: the odometry topic holds no message")
-        stamps, positions, quats = zip(*poses)
-        trajectory = PoseSeries.from_samples(odom, stamps, positions, quats)
-    elif tf[0].lstrip("/") not in tree.frames or tf[1].lstrip("/") not in tree.frames:
-        missing = tf[0] if tf[0].lstrip("/") not in tree.frames else tf[1]
-        raise FormatError(f"--tf: no transform names frame {missing!r} (frames: {', '.join(sorted(tree.frames))})")
-    imu_series = None
-    if imu is not None and (imu_named or imu_orientation[0]):
-        if not attitudes:
-            raise FormatError(f"{imu}: the IMU topic holds no message")
-        if imu_orientation[0] == 0:
-            raise FormatError(f"{imu}: the IMU gives no orientation (orientation_covariance[0] is -1); "
-                              f"pass --imu none to take the attitude from the trajectory")
-        stamps, quats = zip(*attitudes)
-        imu_series = PoseSeries.from_samples(imu, stamps, np.zeros((len(stamps), 3)), quats)
-    command_series = None
-    if cmd is not None:
-        if not commands:
-            raise FormatError(f"{cmd}: the command topic holds no message")
-        stamps, values = (np.asarray(v) for v in zip(*sorted(commands)))
-        finite = np.isfinite(values)  # a NaN or infinite command is no command (as a bad pose is no pose)
-        if not finite.any():
-            raise FormatError(f"{cmd}: no command with a finite linear.x")
-        command_series = (stamps[finite].astype(np.int64), values[finite].astype(np.float64))
-    frame = frames[0] if frames else (tf[0].lstrip("/") if tf else "")     # "": odometry without a frame_id
-    return _Signals(trajectory, frame, command_series, imu_series, tree)
-
-
-def _xyz(vector: Any) -> tuple[float, float, float]:
-    return float(vector.x), float(vector.y), float(vector.z)
-
-
-def _xyzw(quat: Any) -> tuple[float, float, float, float]:
-    return float(quat.x), float(quat.y), float(quat.z), float(quat.w)
 
 
 # --- maps ------------------------------------------------------------------------------------
@@ -271,7 +168,7 @@ def _gridmap(reader: Any, topic: str, resolution: float, progress: Progress | No
     return resample(terrain, resolution)
 
 
-def _clouds(reader: Any, topic: str, signals: _Signals, resolution: float, ignore_frames: bool,
+def _clouds(reader: Any, topic: str, signals: Signals, resolution: float, ignore_frames: bool,
             progress: Progress | None) -> TerrainMap:
     """Every cloud of ``topic``, moved into the trajectory's frame (tf), binned together."""
     world = signals.frame     # "" (odometry without a frame_id): the clouds are taken as they are
@@ -286,7 +183,7 @@ def _clouds(reader: Any, topic: str, signals: _Signals, resolution: float, ignor
                 raise FormatError(f"{topic}: the cloud is in frame {frame!r}, the trajectory in {world!r}, and the "
                                   f"bag's tf does not connect them (pass --ignore-frames if they coincide)")
             offset, rotation, ok = signals.tf.lookup(world, frame, np.array([header_stamp(message, record_ns)]),
-                                                     int(GAP_S * _NS))
+                                                     int(GAP_S * NS))
             if not ok[0]:
                 unplaced.append(frame)
                 return
@@ -300,113 +197,3 @@ def _clouds(reader: Any, topic: str, signals: _Signals, resolution: float, ignor
     return gathered.map(world or "map")
 
 
-# --- runs ------------------------------------------------------------------------------------
-
-def _runs(bag: Path, robot: RobotProfile, signals: _Signals, terrain: TerrainMap, used: dict,
-          tf_frames: tuple[str, str] | None, feet: tuple[str, ...] | None, area: str | None,
-          ignore_frames: bool) -> BagImport:
-    gap = int(GAP_S * _NS)
-    period = int(round(_NS / POSE_RATE_HZ))
-    if signals.trajectory is not None:
-        first, last = int(signals.trajectory.stamps[0]), int(signals.trajectory.stamps[-1])
-    else:
-        span = signals.tf.span(*tf_frames)
-        if span is None:
-            raise FormatError(f"--tf {tf_frames[0]},{tf_frames[1]}: only static transforms link these frames")
-        first, last = span
-    if last <= first:
-        raise FormatError(f"{used['trajectory']}: the trajectory spans no time (one message)")
-    spans = f"{used['trajectory']}: the trajectory spans {(last - first) / _NS:.6g} s, at {POSE_RATE_HZ:g} Hz"
-    check_poses((last - first) // period + 1, spans)
-    times = first + period * np.arange((last - first) // period + 1, dtype=np.int64)
-
-    if signals.trajectory is not None:
-        valid = signals.trajectory.valid(times, gap)
-        position, rotation = signals.trajectory.at(times)
-    else:
-        position, rotation, valid = signals.tf.lookup(tf_frames[0], tf_frames[1], times, gap)
-    frame = signals.frame or terrain.frame.lstrip("/")    # odometry without a frame_id: the map's
-    target = frame if ignore_frames else terrain.frame      # the frame the run's poses are in
-    if terrain.frame.lstrip("/") != frame and not ignore_frames:
-        if not signals.tf.connects(terrain.frame, frame):
-            raise FormatError(f"the map is in frame {terrain.frame!r}, the trajectory ({used['trajectory']}) in "
-                              f"{frame!r}, and the bag's tf does not connect them (pass --ignore-frames if they coincide)")
-        offset, turn, ok = signals.tf.lookup(terrain.frame, frame, times, gap)
-        position, rotation, valid = turn.apply(position) + offset, turn * rotation, valid & ok
-    yaw, pitch, roll = rotation.as_euler("ZYX").T
-    if signals.imu is not None:
-        valid &= signals.imu.valid(times, gap)
-        _, attitude = signals.imu.at(times)
-        _, pitch, roll = attitude.as_euler("ZYX").T
-    foot_positions = None
-    if feet:
-        foot_positions = np.empty((times.size, len(feet), 3))
-        for k, foot in enumerate(feet):
-            if foot.lstrip("/") not in signals.tf.frames:
-                raise FormatError(f"--feet: no transform names frame {foot!r} "
-                                  f"(frames: {', '.join(sorted(signals.tf.frames))})")
-            foot_positions[:, k], _, ok = signals.tf.lookup(target, foot, times, gap)
-            valid &= ok
-    v_cmd = _held_commands(signals.commands, times)
-    t = (times - first) * 1e-9
-
-    result = BagImport(runs=[], topics=used)
-    min_poses = int(round(MIN_RUN_S * POSE_RATE_HZ))
-    pieces = _split(valid, t, position, v_cmd, result)
-    name = area or bag.stem
-    for start, stop in pieces:
-        if stop - start < min_poses:
-            result.dropped.append({"start": float(t[start]), "end": float(t[stop - 1]),
-                                   "reason": f"shorter than {MIN_RUN_S:g} s"})
-            continue
-        part = slice(start, stop)
-        trajectory = Trajectory(t=t[part], x=position[part, 0], y=position[part, 1], z=position[part, 2],
-                                roll=roll[part], pitch=pitch[part], yaw=yaw[part], v_cmd=v_cmd[part],
-                                feet=None if foot_positions is None else foot_positions[part])
-        result.runs.append(Run(robot=robot.name, area=name, map=terrain, trajectory=trajectory,
-                               source=f"rosbag:{bag.name};trajectory={used['trajectory']};"
-                                      f"t0={times[start] / _NS:.9f};t1={times[stop - 1] / _NS:.9f}",
-                               costs=compute_costs(trajectory, (*robot.cost_methods, TRAVERSABLE), C_MAX,
-                                                   robot.name), c_max=C_MAX))
-    if not result.runs:
-        raise FormatError(f"{used['trajectory']}: no stretch of at least {MIN_RUN_S:g} s of poses between gaps "
-                          f"(messages more than {GAP_S:g} s apart; {result.gaps} found) and stops "
-                          f"({result.stops} found)")
-    return result
-
-
-def _held_commands(commands: tuple[np.ndarray, np.ndarray] | None, times: np.ndarray) -> np.ndarray:
-    """The forward command in force at each time: the latest one at or before it, for at most
-    ``CMD_TIMEOUT_S``; 0 (no command) otherwise."""
-    if commands is None:
-        return np.zeros(times.size)
-    stamps, values = commands
-    latest = np.searchsorted(stamps, times, side="right") - 1
-    fresh = (latest >= 0) & (times - stamps[np.maximum(latest, 0)] <= int(CMD_TIMEOUT_S * _NS))
-    return np.where(fresh, values[np.maximum(latest, 0)], 0.0)
-
-
-def _stretches(mask: np.ndarray) -> list[tuple[int, int]]:
-    """``(start, stop)`` index ranges of the runs of True in ``mask``."""
-    edges = np.flatnonzero(np.diff(np.concatenate([[0], mask.astype(np.int8), [0]])))
-    return list(zip(edges[::2].tolist(), edges[1::2].tolist()))
-
-
-def _split(valid: np.ndarray, t: np.ndarray, position: np.ndarray, v_cmd: np.ndarray,
-           result: BagImport) -> list[tuple[int, int]]:
-    """The pieces between gaps (invalid poses) and stops; counts both in ``result``."""
-    stop_poses = int(round(STOP_S * POSE_RATE_HZ))
-    pieces = []
-    stretches = _stretches(valid)
-    result.gaps = max(0, len(stretches) - 1)
-    for start, stop in stretches:
-        part = slice(start, stop)
-        speed = frame_speed(t[part], position[part, 0], position[part, 1]) if stop - start > 1 else np.zeros(1)
-        moving = ~((v_cmd[part] <= 0) & (np.nan_to_num(speed, nan=0.0) < STOP_SPEED))
-        keep = np.ones(stop - start, dtype=bool)
-        for a, b in _stretches(~moving):
-            if b - a >= stop_poses:
-                keep[a:b] = False
-                result.stops += 1
-        pieces += [(start + a, start + b) for a, b in _stretches(keep)]
-    return pieces
