@@ -58,6 +58,16 @@ def sim_run_files(tmp_path_factory) -> dict[str, list[Path]]:
 
 
 @pytest.fixture(scope="session")
+def synthetic_run_folder(tmp_path_factory) -> tuple[Path, list[Path]]:
+    """A folder of three synthetic scarab2-like run files (48² maps, 300 poses; read only)."""
+    from costmodel.io.h5files import write_run
+    from tests.testkit.synthetic import synthetic_run
+
+    folder = tmp_path_factory.mktemp("synthetic-runs")
+    return folder, [write_run(folder / f"run{seed}.h5", synthetic_run(seed, size=48, poses=300)) for seed in range(3)]
+
+
+@pytest.fixture(scope="session")
 def model_dirs(sim_run_files, tmp_path_factory) -> dict[str, Path]:
     """A small trained model per demo robot (1 epoch: the service tests need real artifacts,
     not good ones)."""

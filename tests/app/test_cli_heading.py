@@ -7,21 +7,12 @@ import json
 
 import numpy as np
 import pytest
-from tests.testkit.synthetic import synthetic_run
 
 from app.cli.main import main
-from costmodel.io.h5files import write_run
 
 
-@pytest.fixture(scope="module")
-def data(tmp_path_factory):
-    folder = tmp_path_factory.mktemp("runs")
-    paths = [write_run(folder / f"run{seed}.h5", synthetic_run(seed, size=48, poses=300)) for seed in range(3)]
-    return folder, paths
-
-
-def test_train_eval_and_costmaps_of_every_heading(data, tmp_path, capsys):
-    folder, paths = data
+def test_train_eval_and_costmaps_of_every_heading(synthetic_run_folder, tmp_path, capsys):
+    folder, paths = synthetic_run_folder
     model_dir = tmp_path / "model"
     assert main(["train", "--data", str(folder), "--robot", "scarab2", "--cost", "velocity", "--epochs", "2",
                  "--architecture", "terrex-fourier-v1", "--val-fraction", "0.34", "--out", str(model_dir)]) == 0
@@ -52,8 +43,8 @@ def test_train_eval_and_costmaps_of_every_heading(data, tmp_path, capsys):
 @pytest.mark.parametrize("extra,message", [
     (["--architecture", "terrex-fourier-v1", "--ensemble", "2"], "ensemble members are built of terrex-cnn-v1"),
 ])
-def test_options_it_cannot_take_are_one_error_line(data, tmp_path, capsys, extra, message):
-    folder, _ = data
+def test_options_it_cannot_take_are_one_error_line(synthetic_run_folder, tmp_path, capsys, extra, message):
+    folder, _ = synthetic_run_folder
     assert main(["train", "--data", str(folder), "--robot", "scarab2", "--cost", "velocity", "--epochs", "1",
                  "--out", str(tmp_path / "m"), *extra]) == 1
     err = capsys.readouterr().err.strip().splitlines()

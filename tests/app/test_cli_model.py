@@ -12,15 +12,8 @@ from app.cli.main import main
 from costmodel.io.h5files import write_map, write_run
 
 
-@pytest.fixture(scope="module")
-def data(tmp_path_factory):
-    folder = tmp_path_factory.mktemp("runs")
-    paths = [write_run(folder / f"run{seed}.h5", synthetic_run(seed, size=48, poses=300)) for seed in range(3)]
-    return folder, paths
-
-
-def test_train_eval_costmap(data, tmp_path, capsys):
-    folder, paths = data
+def test_train_eval_costmap(synthetic_run_folder, tmp_path, capsys):
+    folder, paths = synthetic_run_folder
     model_dir = tmp_path / "model"
     assert main(["train", "--data", str(folder), "--robot", "scarab2", "--cost", "velocity", "--epochs", "3",
                  "--seed", "1", "--val-fraction", "0.34", "--out", str(model_dir)]) == 0
@@ -50,7 +43,7 @@ def test_train_eval_costmap(data, tmp_path, capsys):
 
 
 @pytest.mark.slow  # costmaps and plans of two map formats through the CLI (about 1 s)
-def test_costmap_and_plan_read_the_native_json_map(data, tmp_path, capsys):
+def test_costmap_and_plan_read_the_native_json_map(synthetic_run_folder, tmp_path, capsys):
     terrain = synthetic_run(11, size=40).map
     h5 = write_map(tmp_path / "map.h5", terrain)
     layers = {name: [[None if np.isnan(v) else float(v) for v in row] for row in terrain.layer(name)]
@@ -87,18 +80,18 @@ def test_costmap_and_plan_read_the_native_json_map(data, tmp_path, capsys):
     (["train", "--data", "RUNS", "--robot", "scarab2", "--cost", "velocity", "--channels", "elevation,c",
       "--epochs", "1", "--out", "x"], "no layer 'c'"),
 ])
-def test_bad_input_is_one_error_line(data, tmp_path, capsys, argv, message):
-    folder, _ = data
+def test_bad_input_is_one_error_line(synthetic_run_folder, tmp_path, capsys, argv, message):
+    folder, _ = synthetic_run_folder
     argv = [str(folder) if item == "RUNS" else item for item in argv]
     assert main(argv) == 1
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("terrex: error:") and message in err[0]
 
 
-def test_recipe_ensemble_sigma_predictions_and_out_of_range(data, tmp_path, capsys):
+def test_recipe_ensemble_sigma_predictions_and_out_of_range(synthetic_run_folder, tmp_path, capsys):
     import csv
 
-    folder, paths = data
+    folder, paths = synthetic_run_folder
     model_dir = tmp_path / "ensemble"
     assert main(["train", "--data", str(folder), "--robot", "scarab2", "--cost", "velocity", "--epochs", "2",
                  "--ensemble", "2", "--workers", "1", "--loss", "mse", "--out", str(model_dir)]) == 0
