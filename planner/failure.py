@@ -112,25 +112,3 @@ def probability_through(p_stuck: np.ndarray, cells: np.ndarray) -> tuple[float, 
     p = visited_costs(p_stuck, cells)
     known = ~np.isnan(p)
     return float(np.prod(1.0 - p[known])), int((~known).sum())
-
-
-def account(grid, path, start: tuple[int, int], goal: tuple[int, int], exhausted: bool, reachable):
-    """``path`` with its ``p_through`` when ``grid`` carries a ``p_stuck`` rule. When the search
-    ran dry (``exhausted``) under a chance constraint and ``reachable(grid)`` finds a path on the
-    grid without it, the pair is infeasible under ``p_max``: :class:`PlanningError` says so
-    (such a pair is never answered with a path, nor as a plain "no path")."""
-    from dataclasses import replace
-
-    from planner.grid import without_constraint
-
-    rule = grid.failure
-    if rule is None:
-        return path
-    if path.found:
-        p, unknown = probability_through(rule.p_stuck, path.cells)
-        return replace(path, p_through=p, p_unknown=unknown)
-    if exhausted and rule.p_max is not None and reachable(without_constraint(grid)):
-        raise PlanningError(f"the pair {start} → {goal} is infeasible under p_max = {rule.p_max:g}: no path "
-                            "between them keeps every step's P(stuck) <= p_max (there is one without the "
-                            "constraint)")
-    return path

@@ -29,7 +29,7 @@ import numpy as np
 
 from planner import search, search_rules
 from planner.buffers import SearchState
-from planner.failure import account
+from planner.feasibility import account
 from planner.grid import Grid, as_cell, endpoints, prepare
 from planner.methods.grid_search import BUDGET_CHUNK, NO_BUDGET, grid_search
 from planner.objectives import Objective, get_objective
@@ -91,7 +91,7 @@ class CostToGo:
         path is not found if that runs out). ``cost_to_go`` of the result is ``"cached"`` when
         ``cached`` (the caller found this field in a cache), else ``"computed"``; ``method`` is
         ``"dijkstra"`` (the field's search). With a ``p_stuck`` layer: ``p_through``, and a
-        :class:`PlanningError` for a pair infeasible under ``p_max`` (:func:`planner.failure.account`)."""
+        :class:`PlanningError` for a pair infeasible under ``p_max`` (:func:`planner.feasibility.account`)."""
         path, exhausted = self._answer(start, time_limit, cached)
         problem = self.problem
         grid = problem.grid

@@ -18,7 +18,7 @@ import numpy as np
 
 from planner import buffers, search_rules
 from planner.grid import Grid
-from planner.failure import account
+from planner.feasibility import account
 from planner.methods import SearchOptions
 from planner.objectives import Objective
 from planner.path import PlannedPath
@@ -38,7 +38,7 @@ def grid_search(grid: Grid, start: tuple[int, int], goal: tuple[int, int], objec
                 time_limit: float | None = None) -> PlannedPath:
     """Optimal path from ``start`` to ``goal`` (in-map, unblocked cells of ``grid``) by ``mode``:
     :data:`BIDIRECTIONAL` (the ``astar`` method), :data:`ASTAR` or :data:`DIJKSTRA`; with a
-    ``p_stuck`` layer, its ``p_through`` (and the infeasibility check: :func:`planner.failure.account`)."""
+    ``p_stuck`` layer, its ``p_through`` (and the infeasibility check: :func:`planner.feasibility.account`)."""
     path, exhausted = _search(grid, start, goal, objective, connectivity, corner_cutting, mode, time_limit)
 
     def reachable(unconstrained: Grid) -> bool:

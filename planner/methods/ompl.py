@@ -36,7 +36,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from planner.errors import PlanningError
-from planner.failure import account
+from planner.feasibility import account
 from planner.grid import Grid
 from planner.methods import SearchOptions
 from planner.methods.grid_search import grid_search
