@@ -55,7 +55,11 @@ def test_a_large_rgba_png_costs_a_small_multiple_of_its_decoded_size(server, tmp
     assert measured.response.json()["shape"] == [4096, 4096]
     decoded_mb = 4096 * 4096 * 4 / 2**20  # RGBA bytes (and the map's float32 heights): 64 MiB
     assert measured.server_mb < 4 * decoded_mb and measured.worker_mb < 4 * decoded_mb, measured.line()
-    assert_in_time(measured)
+    # Accepted, not refused: decoding, the heights, the digest and the HDF5 write of 64 MiB are
+    # about a second of CPU idle (4.6 s at load 14-21; over 2 s once beside two busy loops
+    # started with the suite, before the load average had caught up): a 6 s hang guard, the
+    # 2 s target being the refusals'.
+    assert_in_time(measured, max_seconds=6.0)
 
 
 def test_a_small_map_in_huge_chunks_is_refused(server, tmp_path):
