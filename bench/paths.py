@@ -75,6 +75,7 @@ from costmodel.model.geometric import GeometricModel  # noqa: E402 - after the s
 from bench.floor import floor_entry, squared_errors  # noqa: E402 - after the sys.path line above
 from bench.pairs import choose_pairs, path_stuck  # noqa: E402 - after the sys.path line above
 from bench.path_figures import draw_pair  # noqa: E402 - after the sys.path line above
+from bench.timing import timed  # noqa: E402 - after the sys.path line above
 
 DEFAULT_SEEDS = (1401, 1402, 1403, 1404, 1405, 1406)   # no other code or test uses these seeds
 POSE_TRUTH_DRAWS = 16
@@ -346,12 +347,7 @@ def geometric_seconds(robots: list[str]) -> dict:
     out = {}
     for robot in robots:
         model = GeometricModel(robot)
-        times = []
-        for _ in range(3):
-            began = time.perf_counter()
-            model.costmap(terrain)
-            times.append(time.perf_counter() - began)
-        out[robot] = min(times)
+        out[robot] = min(timed(lambda: model.costmap(terrain))[0] for _ in range(3))  # noqa: B023 - called in this iteration
     return out
 
 
