@@ -1,0 +1,48 @@
+"""The load-scaled time limits of tests (tests/testkit/timing.py): the load per core is the larger
+of the last minute's load average and the processes runnable now, so a load that has just
+started counts at once (issue 27: a timed bound failed beside two busy loops started with the
+suite, before the load average had caught up)."""
+
+import subprocess
+import sys
+
+import pytest
+
+from tests.testkit.timing import load_per_core, loaded_limit, runnable_now
+from tests.testkit.waiting import wait_until
+
+
+def test_the_runnable_count_is_the_fourth_field_of_proc_loadavg():
+    assert runnable_now("0.52 1.10 1.83 3/812 4242\n") == 3
+    assert runnable_now("0.52 1.10 1.83 17/812 4242\n") == 17
+    assert runnable_now("") == 0 and runnable_now("0.5 1.0 1.5 x/812 1") == 0
+
+
+def test_the_load_per_core_is_the_larger_reading_and_never_below_one():
+    # a load that has just started: the average still low, the runnable count already high
+    assert load_per_core(load_average=0.6, runnable=5, cores=2) == 2.5
+    # a load that has just ended: the average still counts it (a bound errs on the lenient side)
+    assert load_per_core(load_average=6.0, runnable=1, cores=2) == 3.0
+    assert load_per_core(load_average=0.1, runnable=1, cores=2) == 1.0
+
+
+def test_this_machines_readings_count_this_process():
+    if sys.platform != "linux":
+        pytest.skip("/proc/loadavg is Linux's")
+    assert runnable_now() >= 1  # the reading process is running
+    assert loaded_limit(2.0) >= 2.0
+
+
+def test_two_busy_loops_count_at_once():
+    if sys.platform != "linux":
+        pytest.skip("/proc/loadavg is Linux's")
+    loops = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(2)]
+    try:
+        # the two loops and this process runnable together: seen within seconds, where the
+        # 1-minute average would take about a minute to reach 3
+        wait_until(lambda: runnable_now() >= 3, 10.0, "the two busy loops in the runnable count")
+        assert load_per_core(load_average=0.0, cores=2) >= 1.5
+    finally:
+        for loop in loops:
+            loop.kill()
+            loop.wait()
