@@ -28,6 +28,12 @@ RUN_MARK = "TERREX_TEST_RUN"
 # Ray probe task (its worker process starts first) within 5 minutes instead of 1. Set before
 # any test module imports costmodel (read at import), inherited by servers and CLI children.
 os.environ.setdefault("TERREX_RAY_CONNECT_TIMEOUT", "300")
+# One OpenMP thread per process (torch's intra-op pool, OpenBLAS): the suite's networks are small,
+# and where the cores are busy (other processes, the suite's own servers and workers) a second
+# thread spin-waits for a core at every barrier: a 3-epoch training took 5.6 s with two threads
+# against 0.8 s with one at load 11 on 2 cores (docs/testing.md). Set before torch is imported,
+# inherited by every server, CLI child and worker; a test that needs a thread count sets it.
+os.environ.setdefault("OMP_NUM_THREADS", "1")
 LEFTOVER_GRACE_S = 30.0  # Ray's and Chromium's processes end a few seconds after their shutdown
 
 # tier → names whose use (in a test or in any fixture it needs) puts a test in that tier

@@ -3,6 +3,7 @@ of the last minute's load average and the processes runnable now, so a load that
 started counts at once (issue 27: a timed bound failed beside two busy loops started with the
 suite, before the load average had caught up)."""
 
+import os
 import subprocess
 import sys
 
@@ -46,3 +47,12 @@ def test_two_busy_loops_count_at_once():
         for loop in loops:
             loop.kill()
             loop.wait()
+
+
+def test_the_suite_runs_torch_on_one_thread_unless_told_otherwise():
+    # tests/conftest.py sets OMP_NUM_THREADS before anything imports torch (two threads per
+    # process spin-wait for busy cores: several times slower under load); a value given from
+    # outside is kept
+    import torch
+
+    assert torch.get_num_threads() == int(os.environ["OMP_NUM_THREADS"])
