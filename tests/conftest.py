@@ -14,6 +14,7 @@ fails the run, is listed with the test that was running when it started, and is 
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import time
@@ -34,6 +35,7 @@ os.environ.setdefault("TERREX_RAY_CONNECT_TIMEOUT", "300")
 # against 0.8 s with one at load 11 on 2 cores (docs/testing.md). Set before torch is imported,
 # inherited by every server, CLI child and worker; a test that needs a thread count sets it.
 os.environ.setdefault("OMP_NUM_THREADS", "1")
+TIMES = "TERREX_TEST_TIMES"  # a file to append each test phase's time to (tests/testkit/durations.py)
 LEFTOVER_GRACE_S = 30.0  # Ray's and Chromium's processes end a few seconds after their shutdown
 
 # tier → names whose use (in a test or in any fixture it needs) puts a test in that tier
@@ -148,6 +150,20 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
         for tier, triggers in TIER_NAMES.items():
             if names & triggers:
                 item.add_marker(tier)
+
+
+# --- where the time goes -----------------------------------------------------------------------
+
+def pytest_runtest_logreport(report: pytest.TestReport) -> None:
+    """With ``TERREX_TEST_TIMES=FILE``: one JSON line per test phase (set-up, call, teardown) as
+    it ends, with the test's tiers, so that a run stopped early still says where its time went."""
+    path = os.environ.get(TIMES)
+    if path:
+        tiers = sorted((set(TIER_NAMES) | {"slow"}) & set(report.keywords))
+        line = {"test": report.nodeid, "when": report.when, "seconds": round(report.duration, 3),
+                "outcome": report.outcome, "tiers": tiers}
+        with open(path, "a") as out:
+            out.write(json.dumps(line) + "\n")
 
 
 # --- no leftovers -------------------------------------------------------------------------------

@@ -9,6 +9,7 @@ import sys
 
 import pytest
 
+from tests.testkit.durations import kind, summary
 from tests.testkit.timing import load_per_core, loaded_limit, runnable_now
 from tests.testkit.waiting import wait_until
 
@@ -56,3 +57,16 @@ def test_the_suite_runs_torch_on_one_thread_unless_told_otherwise():
     import torch
 
     assert torch.get_num_threads() == int(os.environ["OMP_NUM_THREADS"])
+
+
+def test_the_durations_summary_sums_per_kind_and_module():
+    lines = [{"test": "tests/a.py::t1", "when": "setup", "seconds": 4.0, "outcome": "passed", "tiers": ["server"]},
+             {"test": "tests/a.py::t1", "when": "call", "seconds": 1.0, "outcome": "passed", "tiers": ["server"]},
+             {"test": "tests/a.py::t2", "when": "call", "seconds": 2.0, "outcome": "passed",
+              "tiers": ["browser", "server"]},
+             {"test": "tests/b.py::t3", "when": "call", "seconds": 0.5, "outcome": "passed", "tiers": []}]
+    assert kind(["server", "browser"]) == "browser" and kind([]) == "fast"
+    text = summary(lines)
+    assert text.startswith("3 tests, 8 s in all")
+    assert "server          1         4       1           0        5" in text
+    assert "         7         4  tests/a.py" in text
