@@ -14,6 +14,7 @@ fails the run, is listed with the test that was running when it started, and is 
 
 from __future__ import annotations
 
+import inspect
 import json
 import os
 import signal
@@ -90,6 +91,20 @@ def model_dirs(sim_run_files, tmp_path_factory) -> dict[str, Path]:
     return dirs
 
 
+@pytest.fixture(scope="session")
+def shared_server(tmp_path_factory):
+    """One ``terrex serve`` with the default settings and no models, for the modules whose tests
+    only write under names of their own (maps, costmaps, their own model names) and never read
+    a listing of what others stored: a server start costs about 3 s of CPU (tens of seconds on a
+    loaded machine). A module that lists, counts, changes a built-in robot or needs other
+    settings starts its own."""
+    from tests.testkit.service import Server
+
+    server = Server(tmp_path_factory.mktemp("shared") / "data").start()
+    yield server
+    server.stop()
+
+
 @pytest.fixture()
 def client(server):
     """An HTTP client of the module's ``server`` fixture."""
@@ -122,7 +137,8 @@ def _names_used(item: pytest.Function) -> set[str]:
     names = set(item.fixturenames)
     seen: set[CodeType] = set()
     while functions:
-        function = functions.pop()
+        # a decorated helper (a @contextmanager's ``serving``, ``limited``): the function it wraps
+        function = inspect.unwrap(functions.pop())
         code = getattr(function, "__code__", None)
         if code is None or code in seen:
             continue

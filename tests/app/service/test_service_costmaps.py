@@ -9,7 +9,7 @@ import json
 import numpy as np
 import pytest
 from tests.testkit.service import assert_problem
-from tests.testkit.service import Server, map_json, npy
+from tests.testkit.service import map_json, npy
 
 from costmodel import read_map
 from costmodel.model.geometric import GeometricModel
@@ -21,10 +21,10 @@ GEOMETRIC = "builtin:geometric"
 
 
 @pytest.fixture(scope="module")
-def server(tmp_path_factory):
-    server = Server(tmp_path_factory.mktemp("svc") / "data").start()
-    yield server
-    server.stop()
+def server(shared_server):
+    """The session's shared service (tests/conftest.py): these tests store maps and costmaps of
+    their own and read nothing else back."""
+    return shared_server
 
 
 @pytest.fixture(scope="module")

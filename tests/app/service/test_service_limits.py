@@ -15,10 +15,10 @@ MIB = 1 << 20
 
 
 @pytest.fixture(scope="module")
-def open_server(tmp_path_factory):
-    server = Server(tmp_path_factory.mktemp("limits") / "data").start()
-    yield server
-    server.stop()
+def open_server(shared_server):
+    """The session's shared service (tests/conftest.py): these requests are refused, nothing is
+    stored."""
+    return shared_server
 
 
 def _response_head(sock: socket.socket, timeout_s: float = 10.0) -> str:

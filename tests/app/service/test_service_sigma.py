@@ -7,7 +7,7 @@ import io
 
 import numpy as np
 import pytest
-from tests.testkit.service import Server, map_json, upload_model
+from tests.testkit.service import map_json, upload_model
 from tests.testkit.synthetic import synthetic_run
 
 from costmodel.learn.ensembles import train_ensemble
@@ -15,13 +15,13 @@ from costmodel.model.members import member_models
 
 
 @pytest.fixture(scope="module")
-def served(tmp_path_factory):
+def served(tmp_path_factory, shared_server):
     runs = [synthetic_run(seed, size=40, poses=200) for seed in range(4)]
     ensemble = train_ensemble(runs[:3], members=2, workers=1, robot="scarab2", cost="velocity", epochs=2)
     folder = ensemble.save(tmp_path_factory.mktemp("ensemble") / "model")
-    server = Server(tmp_path_factory.mktemp("svc") / "data").start()
-    yield server, ensemble, runs[3].map, folder
-    server.stop()
+    # the session's shared service (tests/conftest.py): the models are stored under names of
+    # this module's own (s2-ensemble, s2-single), nothing else is read back
+    return shared_server, ensemble, runs[3].map, folder
 
 
 def test_sigma_layer_in_every_format_but_the_occupancy_grid(served):

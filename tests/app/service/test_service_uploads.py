@@ -8,7 +8,6 @@ import json
 
 import numpy as np
 import pytest
-from tests.testkit.service import Server
 
 from tests.testkit.data import shared_data
 from costmodel import TerrainMap, write_map
@@ -18,11 +17,11 @@ PROBLEM = "application/problem+json"
 
 
 @pytest.fixture(scope="module")
-def client(tmp_path_factory):
-    server = Server(tmp_path_factory.mktemp("uploads") / "data").start()
-    with server.client() as client:
+def client(shared_server):
+    """A client of the session's shared service (tests/conftest.py): these tests store maps of
+    their own and read only those back."""
+    with shared_server.client() as client:
         yield client
-    server.stop()
 
 
 def _stored(response, source: str, expected: TerrainMap) -> None:
