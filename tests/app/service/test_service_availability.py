@@ -18,6 +18,7 @@ import pytest
 
 from tests.testkit.service import Server, map_json, probe_liveness, raw_post, read_answer, upload_model, upload_runs
 from tests.testkit.service import refused, rss_mb
+from tests.testkit.timing import loaded_limit
 from tests.testkit.waiting import wait_until
 
 TIMEOUT_S = 1.0   # header deadline and body window of the server under test
@@ -78,14 +79,16 @@ def test_slow_clients_are_cut_off(server):
     for sock in loris + trickle + idle:
         sock.close()
     assert len(closed) == len(loris) + len(trickle) + len(idle), f"{len(closed)} closed"
-    assert max(closed.values()) < 4 * TIMEOUT_S + 2  # (loaded CI: generous against a 1 s deadline)
+    # (loaded CI: generous against a 1 s deadline; scaled by the load per core where other
+    # processes keep the cores busy: the server gets its share of them)
+    assert max(closed.values()) < loaded_limit(4 * TIMEOUT_S + 2)
     for sock in loris + trickle:  # a begun request gets its answer before the close
         assert answers[sock].startswith(b"HTTP/1.1 408"), answers.get(sock, b"")[:200]
         assert b"application/problem+json" in answers[sock] and b"urn:terrex:problem:timeout" in answers[sock]
     # The first probe queues behind the accept of 620 connections opened at once (0.4 s on an
     # idle 2-core machine, 2.1 s seen on loaded CI): it is bounded by its own 5 s timeout. The
     # claim is about the time the slow clients are held: every later probe.
-    assert len(live) >= 2 and max(live[1:]) < 1000 and rss_mb(server) - rss_before < 200
+    assert len(live) >= 2 and max(live[1:]) < loaded_limit(1000) and rss_mb(server) - rss_before < 200
     metrics = httpx.get(server.url("/metrics")).text
     assert 'route="/v1/maps",status="408"' in metrics and 'status="500"' not in metrics
 
