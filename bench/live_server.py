@@ -27,11 +27,14 @@ def free_port() -> int:
 
 
 class Server:
-    """``terrex serve --no-seed`` (unless ``seed``) as a child process; ``env`` adds variables."""
+    """``terrex serve --no-seed`` (unless ``seed``) as a child process; ``env`` adds variables;
+    ``repo`` and ``python``: another checkout's service (a baseline run side by side)."""
 
     def __init__(self, data_dir: Path, *, seed: bool = False, env: dict[str, str] | None = None,
-                 preexec_fn: Callable[[], None] | None = None) -> None:
+                 preexec_fn: Callable[[], None] | None = None, repo: Path = REPO, python: str = sys.executable) -> None:
         self.data_dir = Path(data_dir)
+        self.repo = Path(repo)
+        self.python = python
         self.seed = seed
         self.env = env or {}
         self.preexec_fn = preexec_fn  # run in the child before it starts (e.g. a resource limit)
@@ -48,13 +51,13 @@ class Server:
 
     def start(self) -> "Server":
         self.port = free_port()
-        command = [sys.executable, "-m", "app.cli.main", "serve", "--port", str(self.port),
+        command = [self.python, "-m", "app.cli.main", "serve", "--port", str(self.port),
                    "--data-dir", str(self.data_dir), "--log-level", "warning"]
         if not self.seed:
             command.append("--no-seed")
         env = {**os.environ, "TERREX_JOB_THREADS": "1", **self.env}
         with open(self.log, "ab") as log:
-            self.process = subprocess.Popen(command, cwd=REPO, env=env, stdout=log, stderr=subprocess.STDOUT,
+            self.process = subprocess.Popen(command, cwd=self.repo, env=env, stdout=log, stderr=subprocess.STDOUT,
                                             preexec_fn=self.preexec_fn)
         deadline = time.monotonic() + START_TIMEOUT_S
         while time.monotonic() < deadline:

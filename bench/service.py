@@ -230,6 +230,9 @@ def main() -> int:
     parser.add_argument("--mixed-clients", type=int, default=16)
     parser.add_argument("--mixed-seconds", type=float, default=30.0)
     parser.add_argument("--only-mixed", action="store_true", help="run the mixed-load scenario alone")
+    parser.add_argument("--loop-watch", type=Path, metavar="FILE",
+                        help="the server samples what delays its event loop and writes it to FILE at its stop "
+                             "(TERREX_LOOP_WATCH_FILE, app/service/loop_watch.py)")
     args = parser.parse_args()
 
     from costmodel import load_model
@@ -238,7 +241,8 @@ def main() -> int:
     with tempfile.TemporaryDirectory() as folder:
         folder = Path(folder)
         model_dir = train_model(folder / "model")
-        server = Server(folder / "data").start()
+        server = Server(folder / "data", env={"TERREX_LOOP_WATCH_FILE": str(args.loop_watch.resolve())}
+                        if args.loop_watch else None).start()
         try:
             with httpx.Client(base_url=server.base, timeout=120) as client:
                 assert upload_model(client, "scarab2", model_dir).status_code == 201

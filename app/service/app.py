@@ -19,6 +19,7 @@ import sys
 import threading
 from contextlib import asynccontextmanager
 from importlib.metadata import PackageNotFoundError, version
+from pathlib import Path
 
 from fastapi import FastAPI
 from fastapi.openapi.utils import get_openapi
@@ -30,6 +31,7 @@ from app.service import problems
 from app.service.auth import AuthMiddleware, Gate, Sessions, needs_auth
 from app.service.context import Context
 from app.service.limits import BodyLimitMiddleware
+from app.service.loop_watch import LoopWatch
 from app.service.metrics import Metrics, MetricsMiddleware
 from app.service.parse_pool import ParseLimits, ParsePool
 from app.service.plan_answers import plan_caches
@@ -180,6 +182,9 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         # about that for one Python-bound work thread (5 ms by default; liveness under the mixed load
         # improved with 1 ms, bench/service.py, docs/api.md "Availability").
         sys.setswitchinterval(GIL_SWITCH_S)
+        watch = LoopWatch(Path(settings.loop_watch_file)) if settings.loop_watch_file else None
+        if watch is not None:
+            watch.start()
         await parse.started()
         await run_in_threadpool(gc.collect)  # (the first call imports anyio's thread machinery: not in a request)
         backend = None
@@ -208,6 +213,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             if backend is not None:
                 backend.close()
             lock.release()
+            if watch is not None:
+                watch.stop()
 
     app = FastAPI(title="Terrex", version=_version(), description=DESCRIPTION, lifespan=lifespan)
     app.state.context = context

@@ -13,12 +13,14 @@ from typing import TypeVar
 
 from fastapi.exceptions import RequestValidationError
 from pydantic import BaseModel, ValidationError
-from starlette.responses import StreamingResponse
+from starlette.responses import Response, StreamingResponse
 
 from app.store import NotFound
 
 M = TypeVar("M", bound=BaseModel)
-CHUNK = 1 << 16
+# A file answer's pieces: each costs the event loop a hand-off to a thread and back and a write,
+# so a 512² costmap (1 MiB) goes in one (16 of 64 KiB made the loop wait for the GIL 16 times).
+CHUNK = 1 << 20
 
 
 def json_body_schema(model: type[BaseModel]) -> dict:
@@ -34,6 +36,13 @@ def parse_json(model: type[M], body: bytes) -> M:
     except ValidationError as exc:
         errors = [{**error, "loc": ("body", *error.get("loc", ()))} for error in exc.errors(include_url=False, include_input=False)]
         raise RequestValidationError(errors) from None
+
+
+def json_answer(model: type[BaseModel], data: dict, status_code: int = 200) -> Response:
+    """``data`` validated as ``model`` and written as JSON bytes here (in a work thread): FastAPI
+    would validate a route's answer in a thread and then serialise it on the event loop."""
+    return Response(model.model_validate(data).model_dump_json().encode(), status_code=status_code,
+                    media_type="application/json")
 
 
 def file_response(path: Path, media_type: str, filename: str, what: str) -> StreamingResponse:

@@ -17,6 +17,7 @@ from starlette.requests import ClientDisconnect
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from app.service.protocol import TIMED_OUT
+from app.service.timing import BEGAN
 from app.service.parse_pool import ParsePool
 from app.service.work import WorkPool
 
@@ -87,6 +88,7 @@ class MetricsMiddleware:
             return
         status, started = 500, False
         gone = False  # the client left before the answer began
+        scope[BEGAN] = time.perf_counter_ns()
         start = time.perf_counter()
 
         async def tracking_receive() -> Message:

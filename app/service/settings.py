@@ -15,6 +15,7 @@ from app.seed import SeedConfig
 from costmodel.core.errors import TerrexError
 
 MIB = 1 << 20
+EVENT_LOOPS = ("auto", "uvloop", "asyncio")
 # A 4096 x 4096 map of 3 float32 layers, base64-encoded in JSON (4/3 of its bytes), plus
 # room for the JSON or HDF5 around it.
 MAP_BYTES = 4096 * 4096 * 3 * 4 * 4 // 3 + MIB
@@ -67,6 +68,9 @@ class Settings:
     png_cache_bytes: int = 64 * MIB
     field_cache_bytes: int = 256 * MIB  # grid plans' cost-to-go fields by goal (0: none, each plan searches)
     grid_cache_bytes: int = 128 * MIB   # costmaps prepared for grid plans (0: none, each plan prepares)
+    event_loop: str = "auto"            # uvicorn's: auto (uvloop where installed), uvloop or asyncio
+    loop_watch_file: str | None = None  # diagnosis: what delays the event loop, written here at shutdown
+    server_timing: bool = False         # diagnosis: a plan's spans in a Server-Timing header
 
     @classmethod
     def from_env(cls, **overrides) -> "Settings":
@@ -80,7 +84,10 @@ class Settings:
         defaults = {f.name: f.default for f in dataclasses.fields(cls)}
         for name, (variable, kind, minimum) in ENV.items():
             values[name] = _parse(variable, env.get(variable), kind, minimum, defaults[name])
-        return cls(**{**values, **overrides})
+        settings = cls(**{**values, **overrides})
+        if settings.event_loop not in EVENT_LOOPS:
+            raise TerrexError(f"TERREX_EVENT_LOOP must be one of {', '.join(EVENT_LOOPS)}, got {settings.event_loop!r}")
+        return settings
 
 
 def _flag(text: str) -> bool:
@@ -134,4 +141,7 @@ ENV: dict[str, tuple[str, type, float]] = {
     "png_cache_bytes": ("TERREX_PNG_CACHE_BYTES", int, 0),
     "field_cache_bytes": ("TERREX_FIELD_CACHE_BYTES", int, 0),
     "grid_cache_bytes": ("TERREX_GRID_CACHE_BYTES", int, 0),
+    "event_loop": ("TERREX_EVENT_LOOP", str, 0),
+    "loop_watch_file": ("TERREX_LOOP_WATCH_FILE", str, 0),
+    "server_timing": ("TERREX_SERVER_TIMING", bool, 0),
 }

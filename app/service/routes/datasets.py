@@ -7,6 +7,7 @@ from __future__ import annotations
 from fastapi import APIRouter, Depends, Path, Request, Response
 from fastapi.responses import JSONResponse
 
+from app.service.bodies import json_answer
 from app.service.context import Context, get_context
 from app.service.schemas import DatasetList, DatasetOut
 from app.service.problems import unsupported_media_type
@@ -52,13 +53,14 @@ async def post_datasets(request: Request, ctx: Context = Depends(get_context)):
 
 
 @router.get("", response_model=DatasetList)
-def list_datasets(ctx: Context = Depends(get_context)) -> dict:
-    return {"datasets": [record.to_dict() for record in ctx.store.list_datasets()]}
+async def list_datasets(request: Request, ctx: Context = Depends(get_context)) -> Response:
+    return await ctx.work.run(request, lambda: json_answer(
+        DatasetList, {"datasets": [record.to_dict() for record in ctx.store.list_datasets()]}))
 
 
 @router.get("/{dataset_id}", response_model=DatasetOut)
-def get_dataset(dataset_id: str = DatasetId, ctx: Context = Depends(get_context)) -> dict:
-    return ctx.store.get_dataset(dataset_id).to_dict()
+async def get_dataset(request: Request, dataset_id: str = DatasetId, ctx: Context = Depends(get_context)) -> Response:
+    return await ctx.work.run(request, lambda: json_answer(DatasetOut, ctx.store.get_dataset(dataset_id).to_dict()))
 
 
 @router.delete("/{dataset_id}", status_code=204)

@@ -15,7 +15,7 @@ from fastapi import APIRouter, Depends, Path, Request, Response
 from fastapi.responses import JSONResponse, StreamingResponse
 from starlette.concurrency import run_in_threadpool
 
-from app.service.bodies import file_response
+from app.service.bodies import file_response, json_answer
 from app.service.context import Context, get_context
 from app.service.costmap_formats import npy_bytes
 from app.service.parse_tasks import convert_map
@@ -99,13 +99,14 @@ async def post_map(request: Request, ctx: Context = Depends(get_context)):
 
 
 @router.get("", response_model=MapList)
-def list_maps(ctx: Context = Depends(get_context)) -> dict:
-    return {"maps": [record.to_dict() for record in ctx.store.list_maps()]}
+async def list_maps(request: Request, ctx: Context = Depends(get_context)) -> Response:
+    return await ctx.work.run(request, lambda: json_answer(
+        MapList, {"maps": [record.to_dict() for record in ctx.store.list_maps()]}))
 
 
 @router.get("/{map_id}", response_model=MapOut)
-def get_map(map_id: str = MapId, ctx: Context = Depends(get_context)) -> dict:
-    return ctx.store.get_map(map_id).to_dict()
+async def get_map(request: Request, map_id: str = MapId, ctx: Context = Depends(get_context)) -> Response:
+    return await ctx.work.run(request, lambda: json_answer(MapOut, ctx.store.get_map(map_id).to_dict()))
 
 
 @router.get("/{map_id}/file", response_class=StreamingResponse, summary="The map as a Terrex map file (HDF5)",

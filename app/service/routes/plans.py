@@ -16,10 +16,11 @@ from fastapi import APIRouter, Depends, Query, Request, Response
 from app.service.bodies import json_body_schema, parse_json
 from app.service.context import Context, get_context
 from app.service.negotiation import accepts_npy
-from app.service.plan_answers import NPY, answer_from_files
+from app.service.plan_answers import NPY, Answer, answer_from_files
 from costmodel.ros.outputs import PATH_FORMATS
 from app.service.problems import unsupported_media_type
 from app.service.schemas import MultiPlanOut, PlanIn, PlanOut
+from app.service.timing import mark, spans_for
 from app.service.uploads import is_json_type, media_type
 from app.service.workflows.planning import plan_or_prepare
 from app.store import NotFound
@@ -40,16 +41,29 @@ PathFormat = enum.Enum("PathFormat", {name: name for name in PATH_FORMATS}, type
 async def post_plan(request: Request, format: PathFormat | None = Query(None, description="path or path_ros1: "
                                                                          "the path as nav_msgs/Path"),
                     ctx: Context = Depends(get_context)) -> Response:
+    spans = spans_for(ctx.settings.server_timing, request.scope)
+    mark(spans, "app")  # the middleware, routing and the context
     if not is_json_type(media_type(request)):
         return unsupported_media_type(media_type(request), ("application/json",))
     fmt = format.value if format is not None else NPY if accepts_npy(request) else None
     raw = await request.body()
-    result = await ctx.work.run(request, lambda: plan_or_prepare(ctx, parse_json(PlanIn, raw), fmt))
+    mark(spans, "body")
+
+    def plan() -> Answer | tuple:
+        mark(spans, "to_thread")  # queued for a work thread, and its start
+        body = parse_json(PlanIn, raw)
+        mark(spans, "parse")
+        return plan_or_prepare(ctx, body, fmt, spans)
+
+    result = await ctx.work.run(request, plan)
+    mark(spans, "to_loop")  # the thread's end to the event loop's resuming the route
     if isinstance(result, tuple):
         try:
             result = await ctx.ompl.run(request, answer_from_files, *result, fmt)
         except FileNotFoundError:
             raise NotFound("the costmap was deleted while the plan waited") from None
-    return Response(result.body, media_type=result.media_type,
-                    headers=None if result.plan is None else {"Terrex-Plan": result.plan})
+    headers = {} if result.plan is None else {"Terrex-Plan": result.plan}
+    if spans is not None:
+        headers["Server-Timing"] = spans.header()
+    return Response(result.body, media_type=result.media_type, headers=headers)
 

@@ -17,6 +17,7 @@ from __future__ import annotations
 from app.service.context import Context
 from app.service.plan_answers import NPY, Answer, Loaded, PlanQuery, Target, answer, query_of
 from app.service.schemas import PlanIn
+from app.service.timing import Spans, mark
 from app.service.workflows.costmaps import costmap_for, costmap_grid, map_id_of, scoring_ref
 from app.store import CostmapRecord
 from costmodel.core.errors import TerrexError
@@ -61,8 +62,11 @@ def targets_of(ctx: Context, body: PlanIn, query: PlanQuery) -> list[Target]:
             for robot in robots]
 
 
-def plan_or_prepare(ctx: Context, body: PlanIn, fmt: str | None) -> Answer | tuple[PlanQuery, list[Target]]:
-    """A grid plan's answer; for an OMPL plan, what its worker process needs."""
+def plan_or_prepare(ctx: Context, body: PlanIn, fmt: str | None,
+                    spans: Spans | None = None) -> Answer | tuple[PlanQuery, list[Target]]:
+    """A grid plan's answer; for an OMPL plan, what its worker process needs. ``spans``: marked
+    after the store's look-ups (``lookups``), the caches' arrays (``load``) and the answer
+    (``answer``: the search and the answer's bytes)."""
     if body.robots is not None or body.starts is not None:
         several = "robots" if body.robots is not None else "starts"
         if fmt == NPY:
@@ -72,9 +76,14 @@ def plan_or_prepare(ctx: Context, body: PlanIn, fmt: str | None) -> Answer | tup
             raise TerrexError(f"format={fmt} is one nav_msgs/Path: plan one robot from one start, not {several}")
     query = query_of(body)
     targets = targets_of(ctx, body, query)
+    mark(spans, "lookups")
     if get_method(query.options.method).continuous:     # an anytime search: in the OMPL worker processes
         return query, targets
-    return answer(query, [load(ctx, target) for target in targets], fmt, ctx.plan_caches)
+    loaded = [load(ctx, target) for target in targets]
+    mark(spans, "load")
+    result = answer(query, loaded, fmt, ctx.plan_caches)
+    mark(spans, "answer")
+    return result
 
 
 def load(ctx: Context, target: Target) -> Loaded:
