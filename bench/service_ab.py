@@ -143,8 +143,8 @@ def main() -> int:
     args = parser.parse_args()
     variants = [parse_variant(text) for text in args.variant]
 
-    with tempfile.TemporaryDirectory() as folder:
-        folder = Path(folder)
+    with tempfile.TemporaryDirectory() as temporary:
+        folder = Path(temporary)
         model_dir = train_model(folder / "model")
         servers: dict[str, Server] = {}
         try:

@@ -108,7 +108,7 @@ class _Callbacks:
                 entry[2] += cpu
                 entry[3] = max(entry[3], wall)
 
-        asyncio.events.Handle._run = timed  # type: ignore[method-assign]
+        asyncio.events.Handle._run = timed  # type: ignore[method-assign,assignment]
 
     def remove(self) -> None:
         asyncio.events.Handle._run = self._original  # type: ignore[method-assign]

@@ -11,6 +11,8 @@ latency minus the spans' sum. Off by default: nothing is measured then.
 from __future__ import annotations
 
 import time
+from collections.abc import Mapping
+from typing import Any
 
 BEGAN = "terrex.began_ns"  # ASGI scope key: perf_counter_ns() when the request reached the app
 
@@ -33,7 +35,7 @@ class Spans:
         return ", ".join(f"{name};dur={ns / 1e6:.3f}" for name, ns in self.parts)
 
 
-def spans_for(enabled: bool, scope: dict) -> Spans | None:
+def spans_for(enabled: bool, scope: Mapping[str, Any]) -> Spans | None:
     """A request's spans when ``enabled`` (from when it reached the app), else None."""
     return Spans(scope.get(BEGAN)) if enabled else None
 
