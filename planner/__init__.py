@@ -32,7 +32,9 @@ _LAZY = {
 
 def __getattr__(name: str):
     if name in _LAZY:
-        return getattr(import_module(_LAZY[name]), name)
+        value = getattr(import_module(_LAZY[name]), name)
+        globals()[name] = value  # later reads find it here, not through this hook (~2 µs a call)
+        return value
     raise AttributeError(f"module 'planner' has no attribute {name!r}")
 
 

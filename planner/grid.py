@@ -139,8 +139,7 @@ def as_array(costmap, name: str = "costmap") -> np.ndarray:
                             f"{array.ndim}-D with shape {array.shape}")
     if array.size == 0:
         raise PlanningError(f"{name} is empty (shape {array.shape})")
-    if not (np.issubdtype(array.dtype, np.floating) or np.issubdtype(array.dtype, np.integer)
-            or array.dtype == np.bool_):
+    if array.dtype.kind not in "fiub":  # float, signed or unsigned integer, bool
         raise PlanningError(f"{name} must hold real numbers, got dtype {array.dtype}")
     if array.shape[-2] * array.shape[-1] * (8 if array.ndim == 3 else 1) > MAX_CELLS:
         raise PlanningError(f"{name} of shape {array.shape} is too large (at most {MAX_CELLS} entries)")

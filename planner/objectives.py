@@ -51,10 +51,13 @@ class Objective:
         return search_rules.OCTILE if self.geometric else search_rules.CHEBYSHEV
 
 
+_BY_NAME = {name: Objective(name=name, geometric=name == "cost_distance") for name in OBJECTIVES}
+
+
 def get_objective(name: str) -> Objective:
-    if name not in OBJECTIVES:
+    if not isinstance(name, str) or name not in _BY_NAME:
         raise PlanningError(f"unknown objective {name!r}; choose one of {', '.join(OBJECTIVES)}")
-    return Objective(name=name, geometric=name == "cost_distance")
+    return _BY_NAME[name]
 
 
 def visited_costs(costmap: np.ndarray, cells: np.ndarray) -> np.ndarray:

@@ -3,8 +3,10 @@ options of :class:`planner.options.PlanOptions`."""
 
 from __future__ import annotations
 
+import functools
 from dataclasses import replace
-from typing import Any
+from collections.abc import Hashable
+from typing import Any, cast
 
 import numpy as np
 
@@ -47,9 +49,31 @@ def plan(costmap: np.ndarray, start: tuple[int, int], goal: tuple[int, int], *, 
     time ran out. Raises :class:`PlanningError` for a bad costmap or option, or a start or goal
     that is off the map or on a blocked cell.
     """
-    options = replace(options or PlanOptions(), **fields)
+    options = _with_fields(options or DEFAULT_OPTIONS, fields)
     get_method(options.method)  # an unknown method is refused before the costmap is read
     return plan_prepared(prepared(costmap, sigma=sigma, p_stuck=p_stuck, options=options), start, goal, options)
+
+
+DEFAULT_OPTIONS = PlanOptions()
+
+
+def _with_fields(options: PlanOptions, fields: dict[str, Any]) -> PlanOptions:
+    """``options`` with ``fields`` replaced; the same request's options made once (a
+    ``dataclasses.replace`` and its checks cost ~15 µs, a fifth of a small plan's time)."""
+    if not fields:
+        return options
+    key = cast(Hashable, (options, tuple((name, type(value), value) for name, value in sorted(fields.items()))))
+    try:
+        hash(key)
+    except TypeError:  # an unhashable value: made every time (and refused by the checks, if bad)
+        return replace(options, **fields)
+    return _replaced(key)
+
+
+@functools.lru_cache(maxsize=256)
+def _replaced(key: Hashable) -> PlanOptions:
+    options, fields = cast(tuple, key)
+    return replace(options, **{name: value for name, _, value in fields})
 
 
 def prepared(costmap: np.ndarray, *, sigma: np.ndarray | None = None, p_stuck: np.ndarray | None = None,

@@ -35,6 +35,24 @@ def test_bad_options_are_planning_errors(bad, message):
         PlanOptions(**bad)
 
 
+@pytest.mark.parametrize("bad, message", [({"connectivity": 6}, "connectivity must be 4 or 8"),
+                                          ({"seed": [1]}, "seed must be a non-negative integer")])
+def test_bad_option_fields_of_a_plan_are_refused_every_time(bad, message):
+    # plan() keeps the options a set of fields made (an LRU cache): a refusal is not kept
+    for _ in range(2):
+        with pytest.raises(planner.PlanningError, match=message):
+            planner.plan(np.ones((3, 3)), (0, 0), (2, 2), **bad)
+
+
+def test_option_fields_equal_in_value_but_not_in_type_make_their_own_options():
+    from planner.planning import _with_fields
+
+    assert type(_with_fields(PlanOptions(), {"connectivity": 8.0}).connectivity) is float
+    assert type(_with_fields(PlanOptions(), {"connectivity": 8}).connectivity) is int  # 8 == 8.0: not the kept one
+    assert _with_fields(PlanOptions(), {"seed": 1, "objective": "cost_distance"}) == PlanOptions(
+        seed=1, objective="cost_distance")
+
+
 def parser() -> argparse.ArgumentParser:
     made = argparse.ArgumentParser()
     for spec in option_specs():

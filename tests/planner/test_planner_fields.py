@@ -89,10 +89,16 @@ def test_a_complete_field_keeps_nine_bytes_a_cell_and_its_costs():
 
 def test_the_cache_is_bounded_by_bytes_least_recently_used_first():
     costmap = np.ones((64, 64))
-    one_field = CostToGo(prepare(costmap), (0, 0), get_objective("cell_sum"), 8, True).nbytes  # while computed
-    cache = FieldCache(max_bytes=2 * one_field)
     corner = (63, 63)
-    for goal in ((0, 0), (0, 1), (0, 2)):
+    goals = ((0, 0), (0, 1), (0, 2))
+    sizes = []  # each field's bytes once it has answered the corner (its open list grows with the search)
+    for goal in goals:
+        field = CostToGo(prepare(costmap), goal, get_objective("cell_sum"), 8, True)
+        field.plan(corner)
+        sizes.append(field.nbytes)
+    cache = FieldCache(max_bytes=2 * max(sizes))
+    assert sum(sizes) > cache.max_bytes  # the three cannot all stay
+    for goal in goals:
         plan_to_goal(costmap, [corner], goal, cache=cache, costmap_key="ones")
     assert len(cache) == 2 and cache.nbytes <= cache.max_bytes
     assert plan_to_goal(costmap, [corner], (0, 0), cache=cache, costmap_key="ones")[0].cost_to_go == "computed"
