@@ -37,33 +37,28 @@ def pop(hnode, hkey, base, size):
     top = hnode[base]
     size -= 1
     if size > 0:
-        replace_top(hnode, hkey, base, size, hnode[base + size], hkey[base + size])
+        node = hnode[base + size]
+        key = hkey[base + size]
+        slot = 0
+        while True:
+            first = ARITY * slot + 1
+            if first >= size:
+                break
+            best = first
+            best_key = hkey[base + first]
+            for child in range(first + 1, min(first + ARITY, size)):
+                child_key = hkey[base + child]
+                if child_key < best_key:
+                    best_key = child_key
+                    best = child
+            if key <= best_key:
+                break
+            hnode[base + slot] = hnode[base + best]
+            hkey[base + slot] = best_key
+            slot = best
+        hnode[base + slot] = node
+        hkey[base + slot] = key
     return top, size
-
-
-@njit(cache=True, nogil=True, inline="always")
-def replace_top(hnode, hkey, base, size, node, key):
-    """Remove the minimum and insert ``node`` with ``key`` in one pass down the heap (``size``
-    unchanged): an expansion's first push takes the place of the popped cell."""
-    slot = 0
-    while True:
-        first = ARITY * slot + 1
-        if first >= size:
-            break
-        best = first
-        best_key = hkey[base + first]
-        for child in range(first + 1, min(first + ARITY, size)):
-            child_key = hkey[base + child]
-            if child_key < best_key:
-                best_key = child_key
-                best = child
-        if key <= best_key:
-            break
-        hnode[base + slot] = hnode[base + best]
-        hkey[base + slot] = best_key
-        slot = best
-    hnode[base + slot] = node
-    hkey[base + slot] = key
 
 
 @njit(cache=True, nogil=True)

@@ -44,7 +44,7 @@ import numpy as np
 from numba import njit
 
 from planner.chains import after_start, cells_of, chain_from, chain_to
-from planner.heap import grown, pop, push, replace_top
+from planner.heap import grown, pop, push
 from planner.search_rules import (BACKWARD, BOTH, CLOSED, EXHAUSTED, EXPANDED, FORWARD, FOUND, FROM_START, GEN_SHIFT,
                                   RUNNING, SIZE, STATUS, STOPPED, distance, entry, moves)
 
@@ -210,9 +210,8 @@ def search(rules, mode, start, goal, virtual_start, gen, g, meta, hnode, hkey, i
         heap = side * half
         forward = mode == FORWARD or (mode == BOTH and side == 0)
         size = size_0 if side == 0 else size_1
-        u = hnode[heap]
+        u, size = pop(hnode, hkey, heap, size)
         if _closed(meta, u * sides + side, gen):  # an entry left by an improvement (lazy deletion)
-            u, size = pop(hnode, hkey, heap, size)
             if side == 0:
                 size_0 = size
             else:
@@ -225,14 +224,13 @@ def search(rules, mode, start, goal, virtual_start, gen, g, meta, hnode, hkey, i
             expanded_1 += 1
         done += 1
         if mode == FORWARD and u == goal:
-            _, size_0 = pop(hnode, hkey, heap, size)
+            size_0 = size
             status = FOUND
             break
         ur = u // width
         uc = u - ur * width
         interior = 0 < ur < height - 1 and 0 < uc < width - 1  # no move leaves the map
         gu = g[base + u]
-        pending = True  # u stays on top of its open list until its first push takes its place
         sign = 1 if forward else -1
         aim_r, aim_c, from_r, from_c = (tr, tc, sr, sc) if forward else (sr, sc, tr, tc)
         for k in range(n_moves):
@@ -276,27 +274,21 @@ def search(rules, mode, start, goal, virtual_start, gen, g, meta, hnode, hkey, i
                 continue
             g[at] = new_g
             meta[v * sides + side] = tag | k
-            key = new_g + _potential(nr, nc, aim_r, aim_c, from_r, from_c, kind, h_scale, wt, wo)
-            if pending:
-                replace_top(hnode, hkey, heap, size, v, key)
-                pending = False
-            else:
-                if size == half:
-                    if side == 0:
-                        hnode, hkey = grown(hnode, hkey, size, size_1)
-                    else:
-                        hnode, hkey = grown(hnode, hkey, size_0, size)
-                    half = hnode.size // 2
-                    heap = side * half
-                size = push(hnode, hkey, heap, size, v, key)
+            if size == half:
+                if side == 0:
+                    hnode, hkey = grown(hnode, hkey, size, size_1)
+                else:
+                    hnode, hkey = grown(hnode, hkey, size_0, size)
+                half = hnode.size // 2
+                heap = side * half
+            size = push(hnode, hkey, heap, size, v,
+                         new_g + _potential(nr, nc, aim_r, aim_c, from_r, from_c, kind, h_scale, wt, wo))
             if mode == BOTH and (np.int64(meta[v * sides + 1 - side]) >> GEN_SHIFT) == gen:
                 through = new_g + g[n - base + v]
                 if through < best[0]:
                     best[0] = through
                     best[1] = v
                     best[2] = 0
-        if pending:
-            _, size = pop(hnode, hkey, heap, size)
         if side == 0:
             size_0 = size
         else:
