@@ -2,8 +2,8 @@
 
 A :class:`SearchState` holds one search direction's arrays for up to ``capacity`` cells. Its
 entries are valid only where ``meta`` carries the search's generation (:mod:`planner.search`),
-so starting a new search is a counter increment, not a clear (once every 2047 searches, a clear
-of ``meta``); a fresh state's arrays come from the allocator untouched (``meta`` zeroed lazily
+so starting a new search is a counter increment, not a clear (once every 7 searches — ``meta``
+is one byte a cell — a clear of the part of ``meta`` those searches could have written); a fresh state's arrays come from the allocator untouched (``meta`` zeroed lazily
 by the OS: generation 0 is never used), so only the pages a search touches become resident.
 
 :func:`acquire` / :func:`release` keep finished states in a small pool for the next call
@@ -25,39 +25,43 @@ from planner import search_rules
 HUGE_PAGE_BYTES = 2 * 2**20
 
 # Bytes of (virtual) state the pool keeps between calls: enough for several concurrent 1024²
-# bidirectional searches (21 MB each); a 4096² one (340 MB) is not kept.
+# bidirectional searches (19 MB each); a 4096² one (about 300 MB) is not kept.
 POOL_BYTES = 256 * 2**20
 
 
 
 class SearchState:
     """Search arrays for ``capacity`` cells — one side of n cells, or two (n = capacity/2):
-    ``g`` float64 and ``meta`` uint16 per cell (:mod:`planner.search`), the open lists'
+    ``g`` float64 and ``meta`` uint8 per cell (:mod:`planner.search`), the open lists'
     ``hnode`` int32 / ``hkey`` float64 (two halves, grown by the kernel when full), and
     ``info`` [2, 3] (per side: open list size, expanded, status)."""
 
-    __slots__ = ("capacity", "g", "meta", "hnode", "hkey", "info", "gen")
+    __slots__ = ("capacity", "g", "meta", "hnode", "hkey", "info", "gen", "written")
 
     def __init__(self, capacity: int):
         self.capacity = int(capacity)
         self.g = _lazy_array(capacity, np.float64)
-        self.meta = _lazy_array(capacity, np.uint16)
+        self.meta = _lazy_array(capacity, np.uint8)
         heap = max(64, capacity // 128)
         self.hnode = np.empty(2 * heap, dtype=np.int32)
         self.hkey = np.empty(2 * heap, dtype=np.float64)
         self.info = np.zeros((2, 3), dtype=np.int64)
         self.gen = 0
+        self.written = 0  # entries of meta the searches since the last clear could have written
 
     @property
     def nbytes(self) -> int:
         return self.g.nbytes + self.meta.nbytes + self.hnode.nbytes + self.hkey.nbytes
 
-    def begin(self) -> int:
-        """Start a new search on this state; returns its generation (the mark of valid entries)."""
+    def begin(self, extent: int | None = None) -> int:
+        """Start a new search on this state that may write its first ``extent`` entries (default:
+        all); returns its generation (the mark of valid entries)."""
         self.gen += 1
         if self.gen > search_rules.MAX_GEN:
-            self.meta[:] = 0
+            self.meta[:self.written] = 0
+            self.written = 0
             self.gen = 1
+        self.written = max(self.written, self.capacity if extent is None else int(extent))
         self.info[:] = 0
         return self.gen
 
@@ -115,7 +119,7 @@ def borrowed(capacity: int) -> Iterator[SearchState]:
     """A begun state of at least ``capacity`` entries for one search, given back afterwards."""
     state = acquire(capacity)
     try:
-        state.begin()
+        state.begin(capacity)
         yield state
     finally:
         release(state)

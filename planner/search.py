@@ -15,10 +15,10 @@ oriented ``cell_sum`` costmap, where entering ``s`` may cost less than leaving i
 dear bin).
 
 State (:class:`planner.buffers.SearchState`): per cell and *side* (a search direction; side 1
-of a bidirectional search) ``g`` float64 (side 1 at offset ``n``) and ``meta`` uint16 (at
+of a bidirectional search) ``g`` float64 (side 1 at offset ``n``) and ``meta`` uint8 (at
 ``v·sides + side``: a cell's two marks side by side, so that a search meeting the other
-side's labels reads the cache line it already has) — 10 bytes. A
-``meta`` holds the search's generation (bits 5-15), a closed bit (4) and the move code (0-3)
+side's labels reads the cache line it already has) — 9 bytes. A
+``meta`` holds the search's generation (bits 5-7), a closed bit (4) and the move code (0-3)
 by which the cell was labelled (``k``, or ``FROM_START + k`` for the virtual start's move k);
 ``g`` is valid only where the generation is the search's, so a state is reused across calls
 without clearing it. Each side's open list is a d-ary min-heap with lazy deletion (an improved

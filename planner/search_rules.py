@@ -12,7 +12,7 @@ GEN_SHIFT = 5
 CLOSED = 16
 CODE = 15
 FROM_START = 8
-MAX_GEN = 2**11 - 1  # then the state's meta is cleared (buffers.SearchState.begin)
+MAX_GEN = 2**3 - 1  # meta is uint8: then the state's meta is cleared (buffers.SearchState.begin)
 
 # info[side, ·] slots of a SearchState; the status is info[0, STATUS]
 SIZE, EXPANDED, STATUS = 0, 1, 2

@@ -86,6 +86,22 @@ def test_unknown_cost_makes_nan_cells_passable():
     assert not planner.plan(costmap, (1, 0), (1, 4), unknown_cost=7.0, lethal=5.0).found
 
 
+def test_a_reused_search_state_stays_exact_across_its_generation_wraps():
+    # one pooled state serves a large map's and a small map's searches in turn, wrapping its
+    # one-byte generation (planner.search_rules.MAX_GEN) several times: no stale mark may count
+    from planner.search_rules import MAX_GEN
+
+    rng = np.random.default_rng(7)
+    maps = [rng.uniform(1, 9, (40, 40)), rng.uniform(1, 9, (5, 7))]
+    for i in range(3 * (MAX_GEN + 1)):
+        costmap = maps[i % 2]
+        start = tuple(int(x) for x in rng.integers(0, costmap.shape))
+        goal = tuple(int(x) for x in rng.integers(0, costmap.shape))
+        for objective in ("cell_sum", "cost_distance"):
+            path = planner.plan(costmap, start, goal, objective=objective)
+            assert path.cost == pytest.approx(reference_cost(costmap, start, goal, objective, 8), rel=1e-12)
+
+
 def test_astar_finds_dijkstras_optimum_with_fewer_expansions_on_open_maps():
     rng = np.random.default_rng(3)
     costmap = np.ones((200, 200))
