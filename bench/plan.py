@@ -209,12 +209,17 @@ planner.plan(costmap[:8, :8], (0, 0), (7, 7))
 def rss_mb():
     with open("/proc/self/statm") as f:
         return int(f.read().split()[1]) * resource.getpagesize() / 2**20
+def peak_rss_mb():
+    # this process's own high-water mark: getrusage's ru_maxrss keeps the parent's across the
+    # fork and exec that started it (the bench's process, larger than this one by then)
+    with open("/proc/self/status") as f:
+        return next(int(line.split()[1]) for line in f if line.startswith("VmHWM:")) / 1024
 before = rss_mb()
 began = time.perf_counter()
 path = planner.plan(costmap, (0, 0), (4095, 4095), objective="cost_distance")
 seconds = time.perf_counter() - began
 print(json.dumps({{"seconds": seconds, "found": path.found, "expanded": path.expanded,
-                  "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+                  "peak_rss_mb": peak_rss_mb(),
                   "rss_before_mb": before, "rss_after_mb": rss_mb()}}))
 """
 
