@@ -200,27 +200,20 @@ def ompl_case(repeat: int) -> dict:
 
 
 CHILD_4096 = """
-import resource, sys, time, json
+import sys, time, json
 import numpy as np
 sys.path.insert(0, {root!r})
 import planner
+from bench.timing import memory_mb  # VmHWM, not ru_maxrss: that keeps the bench process's peak across fork and exec
 costmap = (1.0 + 9.0 * np.random.default_rng(0).random((4096, 4096), dtype=np.float32))
 planner.plan(costmap[:8, :8], (0, 0), (7, 7))
-def rss_mb():
-    with open("/proc/self/statm") as f:
-        return int(f.read().split()[1]) * resource.getpagesize() / 2**20
-def peak_rss_mb():
-    # this process's own high-water mark: getrusage's ru_maxrss keeps the parent's across the
-    # fork and exec that started it (the bench's process, larger than this one by then)
-    with open("/proc/self/status") as f:
-        return next(int(line.split()[1]) for line in f if line.startswith("VmHWM:")) / 1024
-before = rss_mb()
+before = memory_mb("VmRSS")
 began = time.perf_counter()
 path = planner.plan(costmap, (0, 0), (4095, 4095), objective="cost_distance")
 seconds = time.perf_counter() - began
 print(json.dumps({{"seconds": seconds, "found": path.found, "expanded": path.expanded,
-                  "peak_rss_mb": peak_rss_mb(),
-                  "rss_before_mb": before, "rss_after_mb": rss_mb()}}))
+                  "peak_rss_mb": memory_mb("VmHWM"),
+                  "rss_before_mb": before, "rss_after_mb": memory_mb("VmRSS")}}))
 """
 
 CHILD_FIRST_CALL = """

@@ -6,7 +6,6 @@ from __future__ import annotations
 import time
 
 import numpy as np
-import torch
 
 
 def timed(call) -> tuple[float, object]:
@@ -33,6 +32,8 @@ def median_cpu_of(repeats: int, call) -> float:
 
 def matmul_gflops(size: int = 2048) -> tuple[float, float]:
     """fp32 matmul rate: GFLOP per wall second, and per CPU second."""
+    import torch  # here: the memory helpers below serve benches that must not load torch (bench/plan.py)
+
     a, b = torch.randn(size, size), torch.randn(size, size)
     a @ b
     seconds, _ = median_of(5, lambda: a @ b)
