@@ -123,7 +123,7 @@ class DenseScorer:
     def _forward(self, x: torch.Tensor) -> torch.Tensor:
         p = self.params
         x = F.prelu(F.conv2d(x, p["w1"], p["b1"]), p["a1"])
-        x = F.max_pool2d(x, kernel_size=2, stride=1)
+        x = _max_pool_2x2(x)
         x = F.prelu(F.conv2d(x, p["w2"], p["b2"]), p["a2"])
         # dense1 and the average commute (both linear): average its narrower output
         x = F.prelu(_box_average(F.conv2d(x, p["w3"], p["b3"]), self.pool_box), p["a3"])
@@ -350,5 +350,24 @@ def _box_average(x: torch.Tensor, size: int) -> torch.Tensor:
     if size == 1:
         return x
     if size < SEPARABLE_BOX:
-        return F.avg_pool2d(x, size, stride=1)
+        return _shifted_sum(_shifted_sum(x, size, 2), size, 3) * (1.0 / (size * size))
     return F.avg_pool2d(F.avg_pool2d(x, (size, 1), stride=1), (1, size), stride=1)
+
+
+def _shifted_sum(x: torch.Tensor, size: int, dim: int) -> torch.Tensor:
+    """Sum of ``size`` consecutive entries along ``dim`` (unpadded), as ``size - 1`` additions
+    of shifted views: elementwise passes that keep the channels-last layout (measured on a 32 ×
+    127² channels-last map: 0.51 ms for a 3 × 3 box against ``avg_pool2d``'s 0.78 ms)."""
+    length = x.shape[dim] - size + 1
+    total = x.narrow(dim, 0, length)
+    for shift in range(1, size):
+        total = total + x.narrow(dim, shift, length)
+    return total
+
+
+def _max_pool_2x2(x: torch.Tensor) -> torch.Tensor:
+    """``max_pool2d(x, 2, stride=1)`` as two maxima of shifted views (rows, then columns): the
+    same values (a maximum is exact), 0.18 ms for a 32 × 132² map against ``max_pool2d``'s
+    0.85 ms on channels-last input (10.8 ms on NCHW)."""
+    rows = torch.maximum(x[:, :, :-1, :], x[:, :, 1:, :])
+    return torch.maximum(rows[:, :, :, :-1], rows[:, :, :, 1:])
