@@ -38,8 +38,8 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from live_server import Server, upload_model  # noqa: E402 - after the sys.path line above
-from mixed_load import mixed_load  # noqa: E402
-from service import LOAD_PAIRS, load_run, percentile, queries, synthetic_map, train_model  # noqa: E402
+from mixed_load import mixed_load  # noqa: E402 - after the sys.path line above
+from service import LOAD_PAIRS, load_run, percentile, queries, synthetic_map, train_model  # noqa: E402 - after the sys.path line above
 
 
 def parse_variant(text: str) -> tuple[str, Path, dict[str, str]]:

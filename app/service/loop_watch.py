@@ -77,7 +77,7 @@ class _Compiles(numba_event.Listener):
 
 
 def _callback_name(handle: asyncio.Handle) -> str:
-    callback = handle._callback  # type: ignore[attr-defined]
+    callback = handle._callback  # type: ignore[attr-defined]  # asyncio's private field: the callback a handle runs
     owner = getattr(callback, "__self__", None)
     if isinstance(owner, asyncio.Task):
         coro = owner.get_coro()
@@ -108,10 +108,10 @@ class _Callbacks:
                 entry[2] += cpu
                 entry[3] = max(entry[3], wall)
 
-        asyncio.events.Handle._run = timed  # type: ignore[method-assign,assignment]
+        asyncio.events.Handle._run = timed  # type: ignore[method-assign,assignment]  # timed while watching, put back at the stop
 
     def remove(self) -> None:
-        asyncio.events.Handle._run = self._original  # type: ignore[method-assign]
+        asyncio.events.Handle._run = self._original  # type: ignore[method-assign]  # asyncio's own, back
 
     def top(self) -> list:
         rows = sorted(self.seen.items(), key=lambda item: -item[1][1])[:TOP]
