@@ -5,7 +5,9 @@ A task on the event loop notes the time every :data:`BEAT_S`; a thread of its ow
 (running a long callback, or waiting for the GIL or the CPU), and each look samples the stacks
 of every thread (``sys._current_frames``): the loop thread's innermost frames say what the loop
 is doing, the other threads' say who else was running Python. At shutdown the counts go to the
-file as JSON: stalls, their lengths, and the frames seen most, by thread kind.
+file as JSON: stalls, their lengths, the frames seen most by thread kind, the loop thread's CPU
+time and its time runnable but waiting for a CPU (``/proc/self/task/TID/schedstat``), numba's
+compile events and, on asyncio's loop, each kind of callback's count, wall and CPU time.
 
 The sampler itself takes the GIL once per look (microseconds): it is for measuring, not for
 production. Threads waiting on a lock, a queue or a selector are not counted as busy.
@@ -21,8 +23,6 @@ import time
 import traceback
 from collections import Counter
 from pathlib import Path
-
-from numba.core import event as numba_event
 
 BEAT_S = 0.001   # the loop's note and the thread's look, seconds
 STALL_S = 0.005  # a note older than this: the loop is late
@@ -58,22 +58,29 @@ def _idle(frame) -> bool:
     return frame.f_code.co_filename.endswith(IDLE)
 
 
-class _Compiles(numba_event.Listener):
-    """numba's compile events (a numba listener): function → [count, seconds]."""
+def _compiles():
+    """A numba listener of compile events: ``seen`` maps function → [count, seconds]. (numba
+    is imported only when the loop is watched.)"""
+    from numba.core import event
 
-    def __init__(self) -> None:
-        self.seen: dict[str, list[float]] = {}
-        self._began: dict[int, float] = {}
+    class Compiles(event.Listener):
+        def __init__(self) -> None:
+            self.seen: dict[str, list[float]] = {}
+            self._began: dict[int, float] = {}
 
-    def on_start(self, event) -> None:
-        self._began[threading.get_ident()] = time.perf_counter()
+        def on_start(self, event) -> None:
+            self._began[threading.get_ident()] = time.perf_counter()
 
-    def on_end(self, event) -> None:
-        dispatcher = event.data.get("dispatcher") if isinstance(event.data, dict) else None
-        name = getattr(getattr(dispatcher, "py_func", None), "__qualname__", "?")
-        entry = self.seen.setdefault(name, [0, 0.0])
-        entry[0] += 1
-        entry[1] += time.perf_counter() - self._began.pop(threading.get_ident(), time.perf_counter())
+        def on_end(self, event) -> None:
+            dispatcher = event.data.get("dispatcher") if isinstance(event.data, dict) else None
+            name = getattr(getattr(dispatcher, "py_func", None), "__qualname__", "?")
+            entry = self.seen.setdefault(name, [0, 0.0])
+            entry[0] += 1
+            entry[1] += time.perf_counter() - self._began.pop(threading.get_ident(), time.perf_counter())
+
+    listener = Compiles()
+    event.register("numba:compile", listener)
+    return listener
 
 
 def _callback_name(handle: asyncio.Handle) -> str:
@@ -136,7 +143,7 @@ class LoopWatch:
         self.watch_late = 0.0
         self.watch_tid = 0
         self.watch_sched_began = self.watch_sched_ended = (0, 0)
-        self.compiles = _Compiles()
+        self.compiles_seen: dict[str, list[float]] = {}
         self.callbacks = _Callbacks()
         self.timed = False
         self.loop_kind = ""
@@ -158,7 +165,7 @@ class LoopWatch:
         loop = asyncio.get_running_loop()
         self._task = loop.create_task(self._note())
         self._thread.start()
-        numba_event.register("numba:compile", self.compiles)
+        self.compiles_seen = _compiles().seen
         self.loop_kind = f"{type(loop).__module__}.{type(loop).__name__}"
         self.timed = isinstance(loop, asyncio.BaseEventLoop)  # (uvloop's callbacks are not Python objects)
         if self.timed:
@@ -215,5 +222,5 @@ class LoopWatch:
                   "other_threads_busy": self.busy_frames.most_common(TOP),
                   "event_loop": self.loop_kind,
                   "loop_callbacks_n_wall_cpu_longest_ms": self.callbacks.top() if self.timed else None,
-                  "numba_compiles": {name: [n, round(seconds, 3)] for name, (n, seconds) in self.compiles.seen.items()}}
+                  "numba_compiles": {name: [n, round(seconds, 3)] for name, (n, seconds) in self.compiles_seen.items()}}
         self.path.write_text(json.dumps(report, indent=1))
