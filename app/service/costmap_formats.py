@@ -73,10 +73,14 @@ def occupancy_head(costs: np.ndarray, grid: GridGeometry) -> dict:
                                 "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}}}}
 
 
-def occupancy_pieces(costs: np.ndarray, free: float = FREE_COST, lethal: float = LETHAL_COST) -> Iterator[str]:
-    """OccupancyGrid ``data`` (bottom row first, x fastest) as JSON, a block of rows at a time."""
+def occupancy_pieces(costs: np.ndarray, free: float = FREE_COST, lethal: float = LETHAL_COST,
+                     stuck: np.ndarray | None = None) -> Iterator[str]:
+    """OccupancyGrid ``data`` (bottom row first, x fastest) as JSON, a block of rows at a time;
+    ``stuck`` [H, W]: cells lethal (100) besides (``lethal_p``'s, ``costmodel.ros.outputs.lethal_cells``)."""
     for start in range(0, costs.shape[0], ROWS_PER_CHUNK):
-        yield json.dumps(occupancy_values(costs[start:start + ROWS_PER_CHUNK], free, lethal).ravel().tolist())[1:-1]
+        rows = slice(start, start + ROWS_PER_CHUNK)
+        values = occupancy_values(costs[rows], free, lethal, None if stuck is None else stuck[rows])
+        yield json.dumps(values.ravel().tolist())[1:-1]
 
 
 def png_bytes(costs: np.ndarray, grid: GridGeometry, title: str) -> bytes:

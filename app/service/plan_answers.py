@@ -162,8 +162,11 @@ def planned(item: Loaded, query: PlanQuery, caches: PlanCaches | None):
     shape = item.costs.shape[-2:]
     start = target.grid.cell_on_map(shape, *query.start, name="start")
     goal = target.grid.cell_on_map(shape, *query.goal, name="goal")
-    # a costmap id stands for its values: its map and model version; its files never change
-    costmap_key = (target.costmap.id, target.oriented, item.sigma is not None, item.p_stuck is not None)
+    # a costmap's files never change while it exists, but a deleted one can be computed again
+    # under its id with other values (a robot's profile or a model version replaced): the key
+    # is the record's creation too, so an old field or grid is never used for the new one
+    record = target.costmap
+    costmap_key = (record.id, record.created, target.oriented, item.sigma is not None, item.p_stuck is not None)
     values: dict[str, Any] = dict(unknown_cost=options.unknown_cost, lethal=options.lethal, risk=options.risk,
                                   p_max=options.p_max, failure_cost=options.failure_cost)
     objective = options.objective or "cell_sum"

@@ -19,7 +19,7 @@ from costmodel.io.npyfile import read_stored_npy
 if TYPE_CHECKING:
     from costmodel.model.costmaps import ScoredCostmap
 
-COSTMAP_LAYERS = ("mean", "sigma")   # a costmap's stored layers: the cost, and an ensemble's σ
+COSTMAP_LAYERS = ("mean", "sigma", "p_stuck")   # the cost, an ensemble's σ, a traversability model's P
 ON_MAP_GRID = "|map-grid"            # cache-key suffix of a resampled costmap moved back to its map's grid
 
 
@@ -78,9 +78,11 @@ class CostmapRepository(Repository):
         return sharded(self.root / "costmaps", costmap_id, f"{suffix}.npy")
 
     def remove_costmap_files(self, costmap_id: str) -> None:
-        for layer in COSTMAP_LAYERS:
-            for oriented in (False, True):
-                self.costmap_path(costmap_id, layer, oriented=oriented).unlink(missing_ok=True)
+        """Every stored layer of a costmap (``<id>.npy``, ``<id>.<layer>[.all].npy``: whatever
+        layers its model gave, not only :data:`COSTMAP_LAYERS`)."""
+        shard = self.costmap_path(costmap_id).parent
+        for path in shard.glob(f"{costmap_id}.*npy"):   # the id is hex: no glob pattern in it
+            path.unlink(missing_ok=True)
 
     def find_costmap(self, map_id: str, key: str | ModelRef | BuiltinRef) -> CostmapRecord | None:
         """The cached costmap of ``map_id`` under cache key ``key`` (:meth:`add_costmap`), or None."""

@@ -197,6 +197,39 @@ def test_costmap_cache_follows_maps_and_models(store, model_dirs):
         store.add_costmap("0" * 64, ref, scored(costs, small_map()))
 
 
+def oriented_with_p_stuck(terrain):
+    """A two-bin costmap of ``terrain`` with σ and P(not traversable), every bin and the least
+    cost kept (what a traversability model's ensemble stores)."""
+    from costmodel.model.costmaps import ScoredCostmap
+
+    rng = np.random.default_rng(3)
+    bins = {name: rng.uniform(0.1, 0.9, size=(2, *terrain.shape)).astype(np.float32)
+            for name in ("mean", "sigma", "p_stuck")}
+    least = {name: values.min(axis=0) for name, values in bins.items()}
+    return ScoredCostmap(grid=terrain.geometry, shape=terrain.shape, terrain=terrain, headings=2, heading="all",
+                         layers=bins, least=least, resampled_from=None, on_map_grid=True, model="spot", robot="spot")
+
+
+@pytest.mark.parametrize("remove", ["costmap", "map", "model version"])
+def test_removing_a_costmap_leaves_none_of_its_layers(store, model_dirs, remove):
+    """Every layer file (mean, σ, p_stuck; least cost and every heading bin) goes with the
+    costmap, whichever delete removes it."""
+    map_id = store.add_map(small_map(), "json")[0].id
+    ref = ModelRef("spot", str(store.add_model_version("spot", model_dirs["spot"]).version))
+    info = store.add_costmap(map_id, ref, oriented_with_p_stuck(small_map()))
+    assert set(info.layers) == {"mean", "sigma", "p_stuck"}
+    folder = store.costmap_path(info.id).parent
+    assert len(list(folder.glob(f"{info.id}*"))) == 6
+    assert store.load_costmap(info.id, "p_stuck", oriented=True).shape == (2, 3, 4)
+    if remove == "costmap":
+        store.delete_costmap(info.id)
+    elif remove == "map":
+        store.delete_map(map_id)
+    else:
+        store.delete_model_version("spot", int(ref.tag))
+    assert list(folder.glob("*")) == [] and store.find_costmap(map_id, ref) is None
+
+
 def test_robot_profiles_are_seeded_and_replaceable(store):
     from costmodel.io.profiles import profile_from_dict
 

@@ -4,10 +4,12 @@
 from __future__ import annotations
 
 import enum
+from typing import TYPE_CHECKING
 
 from fastapi import APIRouter, Depends, Path, Query, Request, Response
 from fastapi.responses import JSONResponse, StreamingResponse
 
+from app.refs import is_builtin, parse_ref
 from app.service import costmap_formats
 from app.service.bodies import file_response, json_body_schema, parse_json
 from app.service.context import Context, get_context
@@ -16,7 +18,12 @@ from app.service.problems import unsupported_media_type
 from app.service.schemas import CostmapIn, CostmapList, CostmapOut
 from app.service.uploads import is_json_type, media_type
 from app.service.workflows import costmaps as workflow
+from app.store import CostmapRecord
 from costmodel.core.errors import TerrexError
+from costmodel.core.traversability import TRAVERSABLE
+
+if TYPE_CHECKING:
+    import numpy as np
 
 router = APIRouter(prefix="/v1/costmaps", tags=["costmaps"])
 CostmapId = Path(pattern=r"^[0-9a-f]{64}$")
@@ -29,9 +36,27 @@ class Layer(str, enum.Enum):
     p_stuck = "p_stuck"
 
 
+LETHAL_P_FORMATS = ("occupancy_grid", "nav2_costmap", "mcap")   # the formats that mark lethal cells
+
+
 def heading_of(text: str) -> str | int:
     """The ``heading`` query: ``min``, ``all`` or a bin index."""
     return int(text) if text.isdigit() else text
+
+
+def p_stuck_of(ctx: Context, info: CostmapRecord, heading: str | int) -> np.ndarray:
+    """A costmap's P(not traversable) at ``heading``, for ``lethal_p``: its ``p_stuck`` layer, or
+    the values themselves when a traversability model scored it (as ``terrex costmap --lethal-p``
+    reads them); a 422 for a costmap that has neither."""
+    if "p_stuck" in info.layers:
+        return ctx.scorer.selected(info, "p_stuck", heading)
+    if not is_builtin(info.model):
+        ref = parse_ref(info.model)
+        if ctx.store.get_model_version(ref.name, ref.tag).cost_method == TRAVERSABLE:
+            return ctx.scorer.selected(info, "mean", heading)
+    raise TerrexError(f"lethal_p acts on a p_stuck layer (P(not traversable)), and costmap {info.id} of model "
+                      f"{info.model} has none: score the map with a traversability model (a train job's cost "
+                      f"traversable), or leave out lethal_p")
 
 
 def _post(ctx: Context, body: bytes) -> dict:
@@ -72,6 +97,10 @@ async def get_costmap(request: Request, costmap_id: str = CostmapId, format: For
                       inflate: float | None = Query(None, ge=0, le=100, allow_inf_nan=False,
                                                     description="nav2_costmap, mcap: metres around a lethal cell "
                                                                 "marked 253 (inscribed)"),
+                      lethal_p: float | None = Query(None, ge=0, le=1, allow_inf_nan=False,
+                                                     description="occupancy_grid, nav2_costmap, mcap: cells whose "
+                                                                 "P(not traversable) is above it are lethal "
+                                                                 "(100 / 254); needs a p_stuck layer"),
                       layer: Layer = Query(Layer.mean, description="mean (the cost), sigma (an ensemble's σ; "
                                                                    "json, npy, png) or p_stuck (P(not traversable), "
                                                                    "npy, png)"),
@@ -83,6 +112,9 @@ async def get_costmap(request: Request, costmap_id: str = CostmapId, format: For
         raise TerrexError(f"lethal ({lethal}) must be greater than free ({free})")
     if format is None and accepts_npy(request):  # Accept: application/x-npy is format=npy
         format = Format("npy")
+    if lethal_p is not None and (format is None or format.value not in LETHAL_P_FORMATS):
+        raise TerrexError(f"lethal_p marks lethal cells of {', '.join(LETHAL_P_FORMATS)}; "
+                          f"format={'(none)' if format is None else format.value} has none")
     selection = heading_of(heading)
     info = await ctx.work.run(request, ctx.store.get_costmap, costmap_id)
     description = (await ctx.work.run(request, workflow.describe, ctx, info, True, selection)).model_dump(mode="json")
@@ -104,9 +136,12 @@ async def get_costmap(request: Request, costmap_id: str = CostmapId, format: For
         if rendered:
             ctx.metrics.png_renders.inc()
         return Response(png, media_type="image/png")
-    out = await ctx.work.run(request, lambda: workflow.output(ctx, info, description, format.value, layer=layer.value,
-                                                              heading=selection, free=free, lethal=lethal,
-                                                              inflate=inflate))
+    def formatted() -> workflow.Output:
+        p_stuck = p_stuck_of(ctx, info, selection) if lethal_p is not None else None
+        return workflow.output(ctx, info, description, format.value, layer=layer.value, heading=selection,
+                               free=free, lethal=lethal, inflate=inflate, p_stuck=p_stuck, lethal_p=lethal_p)
+
+    out = await ctx.work.run(request, formatted)
     headers = {"Content-Disposition": f'attachment; filename="{out.filename}"'} if out.filename else None
     if isinstance(out.chunks, bytes):
         return Response(out.chunks, media_type=out.media_type, headers=headers)

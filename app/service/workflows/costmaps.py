@@ -13,6 +13,7 @@ from __future__ import annotations
 import json
 from collections.abc import Iterator
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 from app.refs import BuiltinRef, ModelRef, is_builtin, parse_builtin
 from app.service import costmap_formats
@@ -25,6 +26,9 @@ from costmodel.core.budget import BudgetError, check_output_values
 from costmodel.core.errors import TerrexError
 from costmodel.ros.outputs import COSTMAP_FORMATS, SIGMA_LAYER_FORMATS
 from planner.geometry import GridGeometry
+
+if TYPE_CHECKING:
+    import numpy as np
 
 FORMATS = ("json", "npy", "png", *COSTMAP_FORMATS, "mcap")
 ALL_HEADINGS = ("npy",)                               # formats that hold [K, H, W]
@@ -148,9 +152,11 @@ def _check_size(values: int, info: CostmapRecord, fmt: str) -> None:
 
 def output(ctx: Context, info: CostmapRecord, description: dict, fmt: str, *, layer: str = "mean",
            heading: str | int = "min", free: float = costmap_formats.FREE_COST,
-           lethal: float = costmap_formats.LETHAL_COST, inflate: float | None = None) -> Output:
+           lethal: float = costmap_formats.LETHAL_COST, inflate: float | None = None,
+           p_stuck: np.ndarray | None = None, lethal_p: float | None = None) -> Output:
     """Costmap ``info`` (``description``: what :func:`describe` gives) as format ``fmt``
-    (npy and png are answered by the route: a store file, the PNG cache)."""
+    (npy and png are answered by the route: a store file, the PNG cache); the cells whose
+    ``p_stuck`` is above ``lethal_p`` (both given) lethal in the OccupancyGrid and nav2 Costmap."""
     from costmodel.ros import outputs as ros_outputs
 
     check_request(info, fmt, layer, heading)
@@ -162,7 +168,8 @@ def output(ctx: Context, info: CostmapRecord, description: dict, fmt: str, *, la
     if fmt == "occupancy_grid":
         _check_size(costs.size, info, fmt)
         return Output(costmap_formats.json_with_data(costmap_formats.occupancy_head(costs, costmap_grid(ctx, info)),
-                                                     costmap_formats.occupancy_pieces(costs, free, lethal)),
+                                                     costmap_formats.occupancy_pieces(
+                                                         costs, free, lethal, ros_outputs.lethal_cells(p_stuck, lethal_p))),
                       "application/json")
     sigma = ctx.scorer.selected(info, "sigma", heading) if "sigma" in info.layers else None
     grid = map_on_grid(ctx, info)
@@ -170,10 +177,10 @@ def output(ctx: Context, info: CostmapRecord, description: dict, fmt: str, *, la
         from costmodel.ros.bags.writer import mcap_bytes, output_messages
 
         _check_size(costs.size * (len(grid.layers) + 4), info, fmt)
-        body = mcap_bytes(output_messages(grid, costs, sigma=sigma, free=free,
-                                          lethal=lethal, inflation_m=inflate))
+        body = mcap_bytes(output_messages(grid, costs, sigma=sigma, free=free, lethal=lethal, inflation_m=inflate,
+                                          p_stuck=p_stuck, lethal_p=lethal_p))
         return Output(body, "application/octet-stream", f"{info.id}.mcap")
     _check_size(costs.size * (len(grid.layers) + 2), info, fmt)
     message = ros_outputs.costmap_message(fmt, costs, grid, sigma=sigma, free=free, lethal=lethal,
-                                          inflation_m=inflate)
+                                          inflation_m=inflate, p_stuck=p_stuck, lethal_p=lethal_p)
     return Output(json.dumps(message, separators=(",", ":")).encode(), "application/json")

@@ -1,0 +1,117 @@
+"""A real ``terrex serve`` on costmaps with a ``p_stuck`` layer: ``lethal_p`` in the costmap
+formats that mark lethal cells (as ``terrex costmap --lethal-p``), its refusals, and a plan
+after a costmap was deleted and computed again under the same id with other values."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from tests.testkit.service import Server, assert_problem
+
+import planner
+from app.refs import BuiltinRef
+from app.store import Store
+from costmodel.core.terrain_map import TerrainMap
+from costmodel.model.costmaps import ScoredCostmap
+from costmodel.ros import outputs as ros_outputs
+
+RESOLUTION = 0.5
+SHAPE = (5, 9)
+
+
+def costs_and_p_stuck() -> tuple[np.ndarray, np.ndarray]:
+    """Costs 1…3 and a row (row 2) where P(not traversable) is 0.6, 0.05 elsewhere."""
+    costs = np.linspace(1.0, 3.0, SHAPE[0] * SHAPE[1], dtype=np.float32).reshape(SHAPE)
+    p_stuck = np.full(SHAPE, 0.05, dtype=np.float32)
+    p_stuck[2, 1:-1] = 0.6
+    return costs, p_stuck
+
+
+def terrain() -> TerrainMap:
+    return TerrainMap(layers={"elevation": np.zeros(SHAPE, dtype=np.float32)}, resolution=RESOLUTION)
+
+
+def store_costmap(store: Store, map_id: str, robot: str, values: dict[str, np.ndarray]) -> str:
+    """A costmap record of ``map_id`` with the given layers, as a model that outputs them stores it."""
+    scored = ScoredCostmap(grid=terrain().geometry, shape=SHAPE, terrain=terrain(), headings=1, heading="min",
+                           layers=values, least=values, resampled_from=None, on_map_grid=True,
+                           model="builtin:geometric", robot=robot)
+    return store.add_costmap(map_id, BuiltinRef("builtin:geometric", robot), scored, seconds=0.01).id
+
+
+@pytest.fixture(scope="module")
+def server(tmp_path_factory):
+    data = tmp_path_factory.mktemp("svc") / "data"
+    store = Store(data)
+    costs, p_stuck = costs_and_p_stuck()
+    map_id = store.add_map(terrain(), "json")[0].id
+    ids = {"with": store_costmap(store, map_id, "spot", {"mean": costs, "p_stuck": p_stuck}),
+           "without": store_costmap(store, map_id, "scarab2", {"mean": costs})}
+    del store  # the server opens the store itself
+    server = Server(data).start()
+    server.ids, server.map_id, server.data = ids, map_id, data
+    yield server
+    server.stop()
+
+
+def test_lethal_p_makes_the_likely_stuck_cells_lethal(server, client):
+    costs, p_stuck = costs_and_p_stuck()
+    link = f"/v1/costmaps/{server.ids['with']}"
+    stuck = p_stuck > 0.5
+    plain = client.get(f"{link}?format=occupancy_grid").json()["data"]
+    marked = client.get(f"{link}?format=occupancy_grid&lethal_p=0.5").json()["data"]
+    assert marked == ros_outputs.occupancy_values(costs, stuck=stuck).ravel().tolist()
+    assert [m for m, s in zip(marked, stuck.ravel()) if s] == [100] * int(stuck.sum())
+    assert [m for m, p, s in zip(marked, plain, stuck.ravel()) if not s] == \
+        [p for p, s in zip(plain, stuck.ravel()) if not s]
+    nav2 = client.get(f"{link}?format=nav2_costmap&lethal_p=0.5&inflate=0.5").json()["data"]
+    expected = ros_outputs.nav2_costmap_values(costs, inflation_cells=1.0, stuck=stuck)
+    assert nav2 == expected.ravel().tolist() and 254 in nav2 and 253 in nav2
+    assert 254 not in client.get(f"{link}?format=nav2_costmap").json()["data"]
+    assert 254 not in client.get(f"{link}?format=nav2_costmap&lethal_p=0.7").json()["data"]
+    bag = client.get(f"{link}?format=mcap&lethal_p=0.5")
+    assert bag.status_code == 200 and bag.content[:5] == b"\x89MCAP"
+    assert bag.content != client.get(f"{link}?format=mcap").content
+
+
+def test_lethal_p_is_refused_where_it_cannot_act(server, client):
+    with_layer, without = (f"/v1/costmaps/{server.ids[name]}" for name in ("with", "without"))
+    detail = assert_problem(client.get(f"{without}?format=nav2_costmap&lethal_p=0.5"), 422)["detail"]
+    assert "lethal_p acts on a p_stuck layer" in detail and "has none" in detail
+    for fmt in ("json", "npy", "png", "grid_map"):
+        detail = assert_problem(client.get(f"{with_layer}?format={fmt}&lethal_p=0.5"), 422)["detail"]
+        assert f"format={fmt} has none" in detail
+    assert_problem(client.get(f"{with_layer}?lethal_p=0.5"), 422)
+    for bad in ("1.5", "-0.1", "nan", "half"):
+        assert_problem(client.get(f"{with_layer}?format=occupancy_grid&lethal_p={bad}"), 422, "validation")
+
+
+def test_a_costmap_computed_again_under_its_id_is_planned_on_its_new_values(server, client):
+    """A deleted costmap computed again under the same id (its robot's profile or its model
+    version replaced) is planned on its new values: no field or prepared grid of the old one."""
+    costs, p_stuck = costs_and_p_stuck()
+    costmap_id = server.ids["with"]
+    start, goal = (2, 0), (2, 8)
+    request = {"costmap_id": costmap_id, "start": {"x": 0.25, "y": 1.25}, "goal": {"x": 4.25, "y": 1.25},
+               "p_max": 0.5}
+
+    def planned() -> dict:
+        answer = client.post("/v1/plans", json=request)
+        assert answer.status_code == 200, answer.text
+        return answer.json()
+
+    before = [planned() for _ in range(3)]   # the third walks the goal's cached field
+    assert before[2]["stats"]["cached_field"]
+    old = planner.plan(costs, start, goal, p_stuck=p_stuck, p_max=0.5)
+    assert before[2]["cost"] == pytest.approx(old.cost)
+    assert client.delete(f"/v1/costmaps/{costmap_id}").status_code == 204
+    cheap_middle = np.where(np.arange(SHAPE[0])[:, None] == 2, 1.0, 5.0) * np.ones(SHAPE, np.float32)
+    safe = np.full(SHAPE, 0.05, dtype=np.float32)
+    writer = Store(server.data)    # another process of the store (a worker, the CLI) computes it again
+    again = store_costmap(writer, server.map_id, "spot", {"mean": cheap_middle, "p_stuck": safe})
+    writer.db.close()
+    assert again == costmap_id
+    new = planner.plan(cheap_middle, start, goal, p_stuck=safe, p_max=0.5)
+    assert new.cost != pytest.approx(old.cost)
+    for answer in (planned(), planned(), planned()):
+        assert answer["cost"] == pytest.approx(new.cost) and answer["cells"] == new.cells.tolist()
