@@ -74,6 +74,8 @@ from costmodel.model.costmaps import planning_costmap  # noqa: E402 - after the 
 from costmodel.model.geometric import GeometricModel  # noqa: E402 - after the sys.path line above
 from bench.floor import floor_entry, squared_errors  # noqa: E402 - after the sys.path line above
 from bench.pairs import choose_pairs, path_stuck  # noqa: E402 - after the sys.path line above
+from bench.stuck_paths import (ConstrainedRecords, p_stuck_layer, plan_constrained,  # noqa: E402 - after the sys.path line above
+                               train_classifiers)
 from bench.path_figures import draw_pair  # noqa: E402 - after the sys.path line above
 from bench.timing import timed  # noqa: E402 - after the sys.path line above
 
@@ -207,6 +209,8 @@ def run_bench(settings: Settings, *, cache: Path | None = DEFAULT_CACHE, figures
         raise SystemExit(f"test terrain seeds {sorted(overlap)} are training terrains")
     models = train_models(settings, cache, log)
     robots = sorted({robot for robot, _ in settings.cases})
+    classifiers = train_classifiers(settings, robots, lambda robot: training_runs(robot, settings), cache, log)
+    constrained = ConstrainedRecords()
     records = {case: {name: {"regret": [], "stuck": []} for name in PLANNERS + ("oracle",)}
                for case in settings.cases}
     rmse_parts: dict = {case: {} for case in settings.cases}
@@ -224,6 +228,7 @@ def run_bench(settings: Settings, *, cache: Path | None = DEFAULT_CACHE, figures
             pose_truths = pose_truth(terrain, run, methods=[cost for _, cost in cases], draws=POSE_TRUTH_DRAWS)
             geometric = planning_costmap(GeometricModel(robot), observed).mean
             learned = {case: planning_costmap(models[case][0], observed) for case in cases}
+            p_stuck = p_stuck_layer(classifiers[robot][0], observed)
             eligible = np.isfinite(geometric if geometric.ndim == 2 else geometric.min(axis=0))
             eligible &= ~stuck.any(axis=0)
             for costs in learned.values():
@@ -251,6 +256,8 @@ def run_bench(settings: Settings, *, cache: Path | None = DEFAULT_CACHE, figures
                         value = planner.path_cost(truth, cells, OBJECTIVE)
                         records[case][name]["regret"].append(value / best - 1.0)
                         records[case][name]["stuck"].append(path_stuck(stuck, cells))
+                    constrained.add(case, plan_constrained(model_costs.mean, p_stuck, start, goal, OBJECTIVE), truth,
+                                    stuck, paths["oracle"], paths["learned"], OBJECTIVE)
                     if figures is not None and seed == settings.seeds[0] and (start, goal) == pairs[0]:
                         drawn.append(draw_pair(figures, case, seed, terrain, truth, paths, start, goal, OBJECTIVE))
                 model, constant, _ = models[case]
@@ -258,6 +265,8 @@ def run_bench(settings: Settings, *, cache: Path | None = DEFAULT_CACHE, figures
                     rmse_parts[case].setdefault(key, []).append(errors)
             log(f"terrain {seed} {robot}: {len(pairs)} pairs")
     result = aggregate(records, settings, sigma_available)
+    constrained.merge_into(result)
+    result["classifier_train_seconds"] = {robot: seconds for robot, (_, seconds) in classifiers.items()}
     for entry in result["cases"]:
         case = (entry["robot"], entry["cost"])
         entry.update(floor_entry(rmse_parts[case]))

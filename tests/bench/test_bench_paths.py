@@ -37,7 +37,11 @@ def test_a_tiny_bench_run_is_well_formed(bench, tmp_path):
                               cases=(("scarab2", "velocity"), ("spot", "angle")))
     result = bench.run_bench(settings, cache=tmp_path / "cache", figures=tmp_path / "figures")
     for key in ("regret_median", "regret_p90", "stuck_fraction"):
-        assert set(result[key]) == {"learned", "learned_k1", "geometric", "shortest"}
+        assert set(result[key]) == {"learned", "learned_k1", "geometric", "shortest", "learned_pmax"}
+    constrained = result["learned_pmax"]        # bench/stuck_paths.py: every pair planned or refused
+    assert constrained["pairs"] == 2 * 3 and constrained["p_max"] == 0.5
+    assert result["refused_fraction"]["learned_pmax"] == constrained["refused"] / 6
+    assert 0 <= constrained["refused_where_oracle_stuck"] <= constrained["refused"]
     assert result["pairs"] == 3 and result["terrains"] == [7] and result["seconds"] > 0
     assert result["oracle_regret_max"] == pytest.approx(0.0, abs=1e-9)
     assert result["regret_median"]["learned_k1"] >= -1e-9                     # the ensemble's σ: κ = 1 planned
@@ -53,7 +57,7 @@ def test_a_tiny_bench_run_is_well_formed(bench, tmp_path):
         assert case["floor_gap"] == pytest.approx(gap)
         assert rmse["floor_pose"] < rmse["constant"]          # the truth knows more than the mean
     assert all(Path(path).exists() for path in result["figures"])
-    assert len(list((tmp_path / "cache").iterdir())) == 2   # one trained model per case, cached
+    assert len(list((tmp_path / "cache").iterdir())) == 2 + 2   # a model per case, a classifier per robot
 
 
 def test_floor_figures_score_any_model_at_each_pose_s_yaw(bench):

@@ -1,0 +1,149 @@
+"""The chance-constrained learned plan of bench/paths.py, ``learned_pmax``: the learned costmap
+planned with ``p_max`` = :data:`P_MAX` on the ``p_stuck`` layer of a traversability classifier
+(``costmodel.train(..., cost="traversable")``, ``costmodel.learn.classify``: one model, the
+default recipe, on the same training runs as the learned cost models), on the same pairs.
+
+A pair the constrained planner refuses as infeasible (``planner.PlanningError``: no path keeps
+every step's P(stuck) ≤ p_max, or the start or goal is blocked) is counted apart, in
+``refused_fraction``, and checked against the oracle's path on the same pair
+(``refused_where_oracle_stuck``: how many of the refused pairs the oracle's path is stuck on —
+a refusal is right only there). ``stuck_fraction`` and the regrets of ``learned_pmax`` are over
+the pairs it planned; ``learned_regret_median_same_pairs`` is the unconstrained learned plan's
+median regret on those same pairs.
+
+:data:`P_MAX` = 0.5 is fixed, not tuned on any terrain: with a calibrated P, a step more likely
+to fail than to succeed is refused.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+import planner
+from bench.pairs import path_stuck
+
+P_MAX = 0.5
+NAME = "learned_pmax"
+
+
+def train_classifiers(settings, robots: list[str], runs_of: Callable[[str], list], cache: Path | None,
+                      log: Callable[[str], None]) -> dict:
+    """``{robot: (classifier, seconds)}``: a traversability classifier per robot on
+    ``runs_of(robot)`` (bench/paths.py's training runs), trained or loaded from ``cache`` (seconds
+    None) under a digest of the training code, the classifier's code and the runs' settings."""
+    import costmodel
+    from costmodel.core.traversability import TRAVERSABLE
+    from costmodel.learn.provenance import PACKAGE, source_digest, training_digest
+
+    code = training_digest() + source_digest([PACKAGE / "learn/classify.py", PACKAGE / "core/traversability.py"])
+    out = {}
+    for robot in robots:
+        recipe = json.dumps({"code": code, "robot": robot, "overrides": settings.train_options,
+                             "runs": [settings.train_runs, settings.train_duration_s]}, sort_keys=True, default=str)
+        folder = None if cache is None else cache / f"{robot}-{TRAVERSABLE}-{hashlib.sha256(recipe.encode()).hexdigest()[:12]}"
+        if folder is not None and (folder / "card.json").exists():
+            out[robot] = (costmodel.load_model(folder), None)
+            log(f"loaded the {robot} traversability classifier from {folder}")
+            continue
+        import time
+
+        began = time.perf_counter()
+        model = costmodel.train(runs_of(robot), robot=robot, cost=TRAVERSABLE, **settings.train_options)
+        seconds = time.perf_counter() - began
+        log(f"trained the {robot} traversability classifier in {seconds:.0f} s")
+        if folder is not None:
+            model.save(folder)
+        out[robot] = (model, seconds)
+    return out
+
+
+def p_stuck_layer(classifier, observed) -> np.ndarray:
+    """The classifier's P(not traversable) on the observed map (its planning costmap's mean)."""
+    from costmodel.model.costmaps import planning_costmap
+
+    return planning_costmap(classifier, observed).mean
+
+
+def plan_constrained(costs: np.ndarray, p_stuck: np.ndarray, start, goal, objective: str):
+    """The cells of the plan on ``costs`` under ``p_max`` = :data:`P_MAX`, or None when the
+    planner refuses the pair as infeasible. A heading-free layer is given every heading bin of an
+    oriented costmap (and the reverse), so that the shapes match."""
+    if p_stuck.ndim == 2 and costs.ndim == 3:
+        p_stuck = np.broadcast_to(p_stuck, costs.shape)
+    elif p_stuck.ndim == 3 and costs.ndim == 2:
+        costs = np.broadcast_to(costs, p_stuck.shape)
+    try:
+        path = planner.plan(costs, start, goal, objective=objective, p_stuck=p_stuck, p_max=P_MAX)
+    except planner.PlanningError as exc:
+        if "infeasible" not in str(exc):
+            raise
+        return None
+    return path.cells if path.found else None
+
+
+@dataclass
+class ConstrainedRecords:
+    """Per case: the regrets and stuck flags of ``learned_pmax``'s planned pairs, the learned
+    plan's regret on the same pairs, and the refused pairs' oracle stuck flags."""
+
+    regret: dict = field(default_factory=dict)
+    stuck: dict = field(default_factory=dict)
+    learned_regret: dict = field(default_factory=dict)
+    refused_oracle_stuck: dict = field(default_factory=dict)
+
+    def add(self, case, cells, truth: np.ndarray, stuck: np.ndarray, oracle_cells, learned_cells,
+            objective: str) -> None:
+        """One pair of ``case``: ``cells`` the constrained plan (None: refused), judged on
+        ``truth`` and ``stuck`` beside the oracle's and the learned plan's cells."""
+        for part in (self.regret, self.stuck, self.learned_regret, self.refused_oracle_stuck):
+            part.setdefault(case, [])
+        if cells is None:
+            self.refused_oracle_stuck[case].append(path_stuck(stuck, oracle_cells))
+            return
+        best = planner.path_cost(truth, oracle_cells, objective)
+        self.regret[case].append(planner.path_cost(truth, cells, objective) / best - 1.0)
+        self.stuck[case].append(path_stuck(stuck, cells))
+        if learned_cells is not None:
+            self.learned_regret[case].append(planner.path_cost(truth, learned_cells, objective) / best - 1.0)
+
+    def figures(self, cases: list | None = None) -> dict:
+        """The figures over ``cases`` (default every one)."""
+        cases = list(self.regret) if cases is None else cases
+
+        def pooled(part: dict) -> list:
+            return [value for case in cases for value in part.get(case, [])]
+
+        def median(values: list) -> float | None:
+            return float(np.median(values)) if values else None
+
+        regret, refused = pooled(self.regret), pooled(self.refused_oracle_stuck)
+        planned = len(regret) + len(refused)
+        return {"p_max": P_MAX, "pairs": planned,
+                "stuck_fraction": float(np.mean(pooled(self.stuck))) if regret else None,
+                "regret_median": median(regret),
+                "regret_p90": float(np.percentile(regret, 90)) if regret else None,
+                "learned_regret_median_same_pairs": median(pooled(self.learned_regret)),
+                "refused_fraction": len(refused) / planned if planned else None,
+                "refused": len(refused), "refused_where_oracle_stuck": int(sum(refused))}
+
+    def merge_into(self, result: dict) -> None:
+        """Put the figures into bench/paths.py's result: ``learned_pmax`` in its
+        ``stuck_fraction``, ``regret_median`` and ``regret_p90``, ``refused_fraction``
+        (``{"learned_pmax": …}``), the whole of them as ``learned_pmax``, and per case."""
+        pooled = self.figures()
+        for key in ("stuck_fraction", "regret_median", "regret_p90"):
+            result[key][NAME] = pooled[key]
+        result["refused_fraction"] = {NAME: pooled["refused_fraction"]}
+        result[NAME] = pooled
+        for entry in result["cases"]:
+            figures = self.figures([(entry["robot"], entry["cost"])])
+            for key in ("stuck_fraction", "regret_median", "regret_p90"):
+                entry[key][NAME] = figures[key]
+            entry["refused_fraction"] = {NAME: figures["refused_fraction"]}
+            entry[NAME] = figures

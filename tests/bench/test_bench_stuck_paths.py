@@ -1,0 +1,45 @@
+"""bench/stuck_paths.py: the chance-constrained plan of bench/paths.py refuses an infeasible
+pair instead of crossing the likely-stuck cells, and its figures count refusals apart."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from bench.stuck_paths import P_MAX, ConstrainedRecords, plan_constrained
+
+
+def wall() -> tuple[np.ndarray, np.ndarray]:
+    """Unit costs and a column (col 3) of P(stuck) 0.9 with one gap (row 4) of 0.1."""
+    costs = np.ones((5, 7))
+    p_stuck = np.full(costs.shape, 0.1)
+    p_stuck[:4, 3] = 0.9
+    return costs, p_stuck
+
+
+def test_the_constrained_plan_goes_round_or_is_refused():
+    costs, p_stuck = wall()
+    cells = plan_constrained(costs, p_stuck, (0, 0), (0, 6), "cost_distance")
+    assert cells is not None and all(p_stuck[r, c] <= P_MAX for r, c in cells) and (4, 3) in map(tuple, cells)
+    p_stuck[4, 3] = 0.9                                             # the gap closed: infeasible
+    assert plan_constrained(costs, p_stuck, (0, 0), (0, 6), "cost_distance") is None
+    oriented = plan_constrained(np.broadcast_to(costs, (8, *costs.shape)), wall()[1], (0, 0), (0, 6), "cost_distance")
+    np.testing.assert_array_equal(oriented, cells)               # a heading-free P on an oriented costmap
+
+
+def test_refused_pairs_are_counted_apart():
+    costs, p_stuck = wall()
+    truth = np.ones((8, *costs.shape))
+    stuck = np.zeros(truth.shape, dtype=bool)
+    stuck[:, 1, 3] = True
+    straight = np.array([[0, c] for c in range(7)])
+    through = np.array([[0, 0], [1, 1], [1, 2], [1, 3], [1, 4], [1, 5], [0, 6]])
+    records = ConstrainedRecords()
+    case = ("scarab2", "velocity")
+    records.add(case, through, truth, stuck, straight, straight, "cost_distance")   # planned, stuck
+    records.add(case, None, truth, stuck, through, straight, "cost_distance")       # refused, oracle stuck
+    records.add(case, None, truth, stuck, straight, straight, "cost_distance")      # refused, oracle not
+    figures = records.figures()
+    assert figures["pairs"] == 3 and figures["refused"] == 2 and figures["refused_where_oracle_stuck"] == 1
+    assert figures["refused_fraction"] == pytest.approx(2 / 3) and figures["stuck_fraction"] == 1.0
+    assert figures["regret_median"] > 0 and figures["learned_regret_median_same_pairs"] == 0.0
