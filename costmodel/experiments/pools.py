@@ -45,7 +45,9 @@ def pioneer_digest() -> str:
 class PoolSpec:
     """A pool of simulated runs (see the module docstring); ``duration_s``/``size_m`` per run.
     ``runs_per_terrain``: consecutive runs share one terrain (each with its own start and
-    noise), so a terrain seed is a group of runs (the generalization protocol)."""
+    noise), so a terrain seed is a group of runs (the generalization protocol).
+    ``extra_areas``: areas every terrain of the pool has besides its drawn ones (the opt-in
+    ``boulders``: terrain where Spot, too, gets stuck)."""
 
     robot: str
     seed: int
@@ -54,11 +56,13 @@ class PoolSpec:
     duration_s: float = 90.0
     size_m: float = 20.0
     runs_per_terrain: int = 1
+    extra_areas: tuple[str, ...] = ()
 
     def folder(self, cache: Path) -> Path:
         shared = f"-r{self.runs_per_terrain}" if self.runs_per_terrain > 1 else ""
+        extra = "".join(f"-x{name}" for name in self.extra_areas)
         return (cache / "pools" / f"{self.robot}-seed{self.seed}-n{self.runs}-a{self.areas_per_run}"
-                f"-d{self.duration_s:g}-s{self.size_m:g}{shared}-{simulator_digest()}")
+                f"-d{self.duration_s:g}-s{self.size_m:g}{shared}{extra}-{simulator_digest()}")
 
 
 def run_areas(seed: int, index: int, count: int) -> list[str]:
@@ -79,8 +83,8 @@ def simulate_pool_run(spec: PoolSpec, index: int) -> Run:
     terrain_index = index // spec.runs_per_terrain
     terrain_seed = derived_seed(spec.seed, "pool", terrain_index)
     seed = terrain_seed if spec.runs_per_terrain == 1 else derived_seed(spec.seed, "pool-run", index)
-    terrain = generate_terrain(terrain_seed, areas=run_areas(spec.seed, terrain_index, spec.areas_per_run),
-                               size_m=spec.size_m)
+    areas = run_areas(spec.seed, terrain_index, spec.areas_per_run) + list(spec.extra_areas)
+    terrain = generate_terrain(terrain_seed, areas=areas, size_m=spec.size_m)
     return simulate_run(terrain, spec.robot, seed, duration_s=spec.duration_s)
 
 

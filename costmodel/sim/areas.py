@@ -149,6 +149,21 @@ def _steps(grid: PatchGrid) -> AreaFields:
                       softness=grid.full(0.0), friction=grid.full(0.7), a=a, b=b)
 
 
+def _boulders(grid: PatchGrid) -> AreaFields:
+    # a boulder field (riprap, glacial debris): rocks of 0.3-0.9 m radius standing 0.1-0.8 m
+    # (half-ellipsoids, a rock's height 0.35-0.9 of its radius), 0.35 per m^2, on gravel
+    rng = grid.rng
+    stones, which = rocks(rng, grid.x, grid.y, density_per_m2=0.35, radius_range_m=(0.3, 0.9),
+                          height_ratio=(0.35, 0.9))
+    a, b = _colour(grid, 1.0, 6.0, 2.0)
+    tints = rng.normal((0.0, -2.0), 2.0, (max(int(which.max()) + 1, 1), 2)).astype(np.float32)
+    on = which >= 0
+    a[on] += tints[which[on], 0]
+    b[on] += tints[which[on], 1]
+    return AreaFields(height=0.02 * grid.noise(0.3) + stones, vegetation=grid.full(0.0),
+                      softness=grid.full(0.02), friction=grid.full(0.6), a=a, b=b)
+
+
 AREAS: dict[str, Area] = {area.name: area for area in (
     Area("hall", False, "hard-packed level floor, smooth, grey", _hall),
     Area("room", False, "hard-packed floor with indoor clutter (boxes, cables, 2-15 cm tall), brownish", _room),
@@ -157,5 +172,12 @@ AREAS: dict[str, Area] = {area.name: area for area in (
     Area("grass", True, "turf with vegetation 4-28 cm tall (per patch), green", _grass),
     Area("slope", True, "packed soil rising at 8-25 degrees to a plateau (or a hollow), brown", _slope),
     Area("steps", False, "concrete terraces with 5-20 cm risers, up or down, grey", _steps),
+    Area("boulders", True, "a boulder field: rocks of 0.3-0.9 m radius standing 0.1-0.8 m, grey (opt-in)",
+         _boulders),
 )}
-AREA_NAMES: tuple[str, ...] = tuple(AREAS)
+# the areas a terrain draws from by default; the opt-in ones only where asked for by name (a
+# boulder field stops every simulated robot, Spot too: its 0.35 m highest obstacle), so that
+# the default terrains, and every figure measured on them, stay as they were
+OPT_IN_AREAS: tuple[str, ...] = ("boulders",)
+AREA_NAMES: tuple[str, ...] = tuple(name for name in AREAS if name not in OPT_IN_AREAS)
+ALL_AREA_NAMES: tuple[str, ...] = AREA_NAMES + OPT_IN_AREAS   # the order of SimTerrain.area_id

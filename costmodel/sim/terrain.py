@@ -19,7 +19,7 @@ from scipy.spatial import cKDTree
 
 from costmodel.core.errors import TerrexError
 from costmodel.core.robots import DEFAULT_RESOLUTION
-from costmodel.sim.areas import AREA_NAMES, AREAS, PatchGrid
+from costmodel.sim.areas import ALL_AREA_NAMES, AREA_NAMES, AREAS, PatchGrid
 from costmodel.sim.geometry import smooth_noise
 from costmodel.sim.seeds import check_seed, stream
 from costmodel.core.terrain_map import TerrainMap
@@ -54,7 +54,7 @@ class SimTerrain:
     seed: int
     areas: tuple[str, ...]
     size_m: float
-    area_names: tuple[str, ...] = AREA_NAMES
+    area_names: tuple[str, ...] = ALL_AREA_NAMES
 
     @property
     def ground(self) -> np.ndarray:
@@ -73,17 +73,18 @@ class SimTerrain:
 
 
 def check_areas(areas: Sequence[str] | None) -> tuple[str, ...]:
-    """The allowed areas (all when None), validated; a clear error names an unknown one."""
+    """The allowed areas (the default ones, ``AREA_NAMES``, when None; an opt-in one such as
+    ``boulders`` only by name), validated; a clear error names an unknown one."""
     if areas is None:
         return AREA_NAMES
     if isinstance(areas, str):
         areas = [areas]
     chosen = tuple(dict.fromkeys(str(name).strip() for name in areas))
     if not chosen:
-        raise TerrexError(f"no area given (known: {', '.join(AREA_NAMES)})")
+        raise TerrexError(f"no area given (known: {', '.join(ALL_AREA_NAMES)})")
     for name in chosen:
         if name not in AREAS:
-            raise TerrexError(f"unknown area {name!r} (known: {', '.join(AREA_NAMES)})")
+            raise TerrexError(f"unknown area {name!r} (known: {', '.join(ALL_AREA_NAMES)})")
     return chosen
 
 
@@ -119,7 +120,7 @@ def generate_terrain(seed: int, *, areas: Sequence[str] | None = None, size_m: f
     """A square terrain ``size_m`` on a side at ``resolution`` m/cell, origin (0, 0), frame "map".
 
     ``areas`` restricts which areas appear (default: all of hall, room, chiffon, stones, grass,
-    slope, steps). Same arguments → bit-identical arrays.
+    slope, steps; the opt-in ``boulders`` only when named). Same arguments → bit-identical arrays.
     """
     seed = check_seed(seed)
     allowed = check_areas(areas)
@@ -156,7 +157,7 @@ def generate_terrain(seed: int, *, areas: Sequence[str] | None = None, size_m: f
     blended = {name: total[name] / weight_sum for name in FIELDS}
     undulation = UNDULATION_M * smooth_noise(stream(seed, "terrain", "undulation"), (n, n), 3.0, resolution)
     elevation = blended["height"] + natural_weight / weight_sum * undulation
-    area_of_patch = np.array([AREA_NAMES.index(name) for name in patch_areas], dtype=np.int8)
+    area_of_patch = np.array([ALL_AREA_NAMES.index(name) for name in patch_areas], dtype=np.int8)
     terrain_map = TerrainMap({"elevation": elevation, "a": blended["a"], "b": blended["b"]},
                              resolution=resolution, origin_x=0.0, origin_y=0.0, frame="map")
     return SimTerrain(

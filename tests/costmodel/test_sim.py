@@ -106,6 +106,23 @@ def test_paths_stay_on_the_map_and_cover_several_areas(terrain, runs):
     assert np.ptp(np.unwrap(spot.trajectory.yaw)) > np.pi / 2
 
 
+@pytest.mark.slow  # two terrains' stuck masks
+def test_boulders_are_opt_in_and_stop_spot():
+    """The opt-in boulder field appears only when named, and Spot, which no default area stops,
+    is stuck on it (its rocks stand above Spot's highest climbable obstacle)."""
+    from costmodel.sim import stuck_mask
+    from costmodel.sim.areas import ALL_AREA_NAMES
+
+    assert "boulders" not in AREA_NAMES and ALL_AREA_NAMES[:len(AREA_NAMES)] == AREA_NAMES
+    default = generate_terrain(3, size_m=8.0)
+    assert ALL_AREA_NAMES.index("boulders") not in np.unique(default.area_id)
+    assert not stuck_mask(default, "spot", 4).any()
+    field = generate_terrain(3, areas=["hall", "boulders"], size_m=8.0)
+    on_boulders = field.area_id == ALL_AREA_NAMES.index("boulders")
+    stuck = stuck_mask(field, "spot", 4).any(axis=0)
+    assert on_boulders.any() and stuck[on_boulders].mean() > 0.1
+
+
 def test_area_restriction_and_all_areas_by_default():
     restricted = generate_terrain(1, areas=["hall", "grass"])
     assert set(np.unique(restricted.area_id)) == {AREA_NAMES.index("hall"), AREA_NAMES.index("grass")}

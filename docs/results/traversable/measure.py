@@ -2,9 +2,14 @@
 
     python docs/results/traversable/measure.py EPOCHS OUT pioneer,scarab2,spot RUNS_PER_MAP [CACHE]
 
-The Pioneer chooses between its two candidate windows by inner cross-validation; the simulated
-robots take their robot-frame candidate (fixed in advance); every candidate with one sample per
-visited cell and heading bin."""
+Every data set chooses between its two candidate windows by inner cross-validation on the outer
+fold's training terrains only: the Pioneer map-frame or robot-frame 5 cells ahead (as in the
+first round); Scarab II robot-frame 2 or 4 cells ahead (0.15 m, the middle of the label's 0.3 m
+look-ahead, or 0.3 m, where the robot is commanded to be after T); Spot robot-frame 0 or 5 cells
+ahead (0.375 m, the middle of its 0.75 m look-ahead). Every candidate with one sample per visited
+cell and heading bin. Spot's terrains each hold a boulder field besides their two drawn areas
+(``PoolSpec.extra_areas``, the opt-in ``boulders`` area of costmodel/sim/areas.py): on the default
+areas Spot is never stuck (``stuck_mask`` is empty), so its target could not be measured."""
 import json
 import sys
 
@@ -18,6 +23,11 @@ AREAS = ("bars1", "bars3", "bumps1", "bumps2", "custom1", "holes1", "rails1", "r
          "steps2")
 
 
+def ahead(candidate: Candidate, cells_ahead: int) -> Candidate:
+    """A robot-frame candidate with its window centred ``cells_ahead`` cells ahead instead."""
+    return Candidate(f"robot-ahead{cells_ahead}", {**candidate.options, "window_ahead": cells_ahead})
+
+
 def cells(*candidates: Candidate) -> tuple[Candidate, ...]:
     return tuple(Candidate(c.name + "-cells", {**c.options, "average_cells": True}) for c in candidates)
 
@@ -28,10 +38,11 @@ if __name__ == "__main__":
         "pioneer": Dataset(PIONEER, "pioneer3at", (TRAVERSABLE,), None, 6, candidates=cells(*PIONEER_CANDIDATES)),
         "scarab2": Dataset("scarab2", "scarab2", (TRAVERSABLE,),
                            PoolSpec("scarab2", seed=11, runs=16, duration_s=40.0, size_m=12.0, runs_per_terrain=2), 4,
-                           ("elevation", "a", "b"), candidates=cells(SCARAB_CANDIDATES[1])),
+                           ("elevation", "a", "b"), candidates=cells(SCARAB_CANDIDATES[1], ahead(SCARAB_CANDIDATES[1], 4))),
         "spot": Dataset("spot", "spot", (TRAVERSABLE,),
-                        PoolSpec("spot", seed=12, runs=16, duration_s=40.0, size_m=12.0, runs_per_terrain=2), 4,
-                        candidates=cells(SPOT_CANDIDATES[1])),
+                        PoolSpec("spot", seed=12, runs=16, duration_s=40.0, size_m=12.0, runs_per_terrain=2,
+                                 extra_areas=("boulders",)), 4,
+                        candidates=cells(SPOT_CANDIDATES[1], ahead(SPOT_CANDIDATES[1], 5))),
     }
     size = Sizes(datasets=tuple(datasets[name] for name in which), inner_folds=2, members=2, epochs=epochs, patience=6,
                  pioneer_runs=tuple(f"{area}_training_{k}" for area in AREAS for k in range(1, int(sys.argv[4]) + 1)))
