@@ -115,3 +115,39 @@ def test_a_costmap_computed_again_under_its_id_is_planned_on_its_new_values(serv
     assert new.cost != pytest.approx(old.cost)
     for answer in (planned(), planned(), planned()):
         assert answer["cost"] == pytest.approx(new.cost) and answer["cells"] == new.cells.tolist()
+
+
+@pytest.fixture(scope="module")
+def stuck_model_dir(sim_run_files, tmp_path_factory):
+    """A small traversability classifier of Scarab II (2 epochs: a real artifact, not a good one)."""
+    from costmodel import read_run, train
+    from costmodel.core.traversability import TRAVERSABLE
+
+    runs = [read_run(path) for path in sim_run_files["scarab2"]]
+    model = train(runs[:1], robot="scarab2", cost=TRAVERSABLE, epochs=2, val_runs=runs[1:])
+    return model.save(tmp_path_factory.mktemp("stuck") / "model")
+
+
+def test_lethal_p_on_a_traversability_model_s_own_costmap(server, client, stuck_model_dir, sim_run_files):
+    """A costmap the classifier scored holds P itself (no p_stuck layer beside it): lethal_p reads
+    those values, as ``terrex costmap --model CLASSIFIER --lethal-p`` does."""
+    import io
+
+    from costmodel import read_map
+    from tests.testkit.service import map_json, upload_model
+
+    assert upload_model(client, "stuck-scarab2", stuck_model_dir).status_code == 201
+    terrain = read_map(sim_run_files["scarab2"][0])
+    cut = {name: terrain.layer(name)[:60, :60] for name in ("elevation", "a", "b")}
+    posted = client.post("/v1/maps", json=map_json(cut.pop("elevation"), **cut))
+    assert posted.status_code in (200, 201), posted.text
+    map_id = posted.json()["id"]
+    made = client.post("/v1/costmaps", json={"map_id": map_id, "model": "stuck-scarab2"})
+    assert made.status_code == 201, made.text
+    link = made.json()["links"]["self"]
+    p_stuck = np.load(io.BytesIO(client.get(f"{link}?format=npy").content))
+    threshold = float(np.nanmedian(p_stuck))            # half the scored cells above it
+    occupancy = np.asarray(client.get(f"{link}?format=occupancy_grid&lethal_p={threshold}").json()["data"])
+    stuck = p_stuck > threshold
+    assert stuck.any() and (occupancy[stuck.ravel()] == 100).all()
+    np.testing.assert_array_equal(occupancy, ros_outputs.occupancy_values(p_stuck, stuck=stuck).ravel())
