@@ -31,7 +31,9 @@ not stuck in any heading.
 
 Keys: ``regret_median``, ``regret_p90``, ``stuck_fraction`` (dicts over ``learned, learned_k1,
 geometric, shortest``), aggregated over all robots, methods, terrains and pairs;
-``oracle_stuck_fraction``; ``pairs`` (per terrain), ``terrains`` (seeds), ``paths`` (per
+``oracle_stuck_fraction``; ``learned_pmax`` in ``stuck_fraction`` and the regrets, with
+``refused_fraction`` and the whole of its figures under ``learned_pmax`` (the learned plan under
+a chance constraint on a traversability classifier's P: bench/stuck_paths.py); ``pairs`` (per terrain), ``terrains`` (seeds), ``paths`` (per
 planner), ``seconds``; ``sigma`` (whether σ was available); ``cases``: per robot × method the
 same figures plus ``train_seconds`` (null when loaded from the cache) and ``rmse`` on the test
 runs (one 90 s run per terrain, on the poses a model scores: ``costmodel.sim.truth.

@@ -6,13 +6,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from tests.testkit.costmaps import store_with_p_stuck, stored_costmap
 from tests.testkit.service import Server, assert_problem
 
 import planner
-from app.refs import BuiltinRef
 from app.store import Store
-from costmodel.core.terrain_map import TerrainMap
-from costmodel.model.costmaps import ScoredCostmap
 from costmodel.ros import outputs as ros_outputs
 
 RESOLUTION = 0.5
@@ -27,27 +25,10 @@ def costs_and_p_stuck() -> tuple[np.ndarray, np.ndarray]:
     return costs, p_stuck
 
 
-def terrain() -> TerrainMap:
-    return TerrainMap(layers={"elevation": np.zeros(SHAPE, dtype=np.float32)}, resolution=RESOLUTION)
-
-
-def store_costmap(store: Store, map_id: str, robot: str, values: dict[str, np.ndarray]) -> str:
-    """A costmap record of ``map_id`` with the given layers, as a model that outputs them stores it."""
-    scored = ScoredCostmap(grid=terrain().geometry, shape=SHAPE, terrain=terrain(), headings=1, heading="min",
-                           layers=values, least=values, resampled_from=None, on_map_grid=True,
-                           model="builtin:geometric", robot=robot)
-    return store.add_costmap(map_id, BuiltinRef("builtin:geometric", robot), scored, seconds=0.01).id
-
-
 @pytest.fixture(scope="module")
 def server(tmp_path_factory):
     data = tmp_path_factory.mktemp("svc") / "data"
-    store = Store(data)
-    costs, p_stuck = costs_and_p_stuck()
-    map_id = store.add_map(terrain(), "json")[0].id
-    ids = {"with": store_costmap(store, map_id, "spot", {"mean": costs, "p_stuck": p_stuck}),
-           "without": store_costmap(store, map_id, "scarab2", {"mean": costs})}
-    del store  # the server opens the store itself
+    map_id, ids = store_with_p_stuck(data, *costs_and_p_stuck(), RESOLUTION)
     server = Server(data).start()
     server.ids, server.map_id, server.data = ids, map_id, data
     yield server
@@ -108,7 +89,7 @@ def test_a_costmap_computed_again_under_its_id_is_planned_on_its_new_values(serv
     cheap_middle = np.where(np.arange(SHAPE[0])[:, None] == 2, 1.0, 5.0) * np.ones(SHAPE, np.float32)
     safe = np.full(SHAPE, 0.05, dtype=np.float32)
     writer = Store(server.data)    # another process of the store (a worker, the CLI) computes it again
-    again = store_costmap(writer, server.map_id, "spot", {"mean": cheap_middle, "p_stuck": safe})
+    again = stored_costmap(writer, server.map_id, "spot", {"mean": cheap_middle, "p_stuck": safe}, RESOLUTION)
     writer.db.close()
     assert again == costmap_id
     new = planner.plan(cheap_middle, start, goal, p_stuck=safe, p_max=0.5)

@@ -6,13 +6,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from tests.testkit.costmaps import store_with_p_stuck
 from tests.testkit.service import Server, assert_problem
 
 import planner
-from app.refs import BuiltinRef
-from app.store import Store
-from costmodel.core.terrain_map import TerrainMap
-from costmodel.model.costmaps import ScoredCostmap
 
 RESOLUTION = 0.5
 
@@ -26,26 +23,10 @@ def layers() -> tuple[np.ndarray, np.ndarray]:
     return costs, p_stuck
 
 
-def stored(store: Store, map_id: str, robot: str, values: dict[str, np.ndarray]) -> str:
-    """A costmap record of ``map_id`` with the given layers, as a model that outputs them stores it."""
-    terrain = TerrainMap(layers={"elevation": np.zeros(values["mean"].shape, dtype=np.float32)},
-                         resolution=RESOLUTION)
-    scored = ScoredCostmap(grid=terrain.geometry, shape=terrain.shape, terrain=terrain, headings=1, heading="min",
-                           layers=values, least=values, resampled_from=None, on_map_grid=True,
-                           model="builtin:geometric", robot=robot)
-    return store.add_costmap(map_id, BuiltinRef("builtin:geometric", robot), scored, seconds=0.01).id
-
-
 @pytest.fixture(scope="module")
 def server(tmp_path_factory):
     data = tmp_path_factory.mktemp("svc") / "data"
-    store = Store(data)
-    costs, p_stuck = layers()
-    map_id = store.add_map(TerrainMap(layers={"elevation": np.zeros(costs.shape, dtype=np.float32)},
-                                      resolution=RESOLUTION), "json")[0].id
-    ids = {"with": stored(store, map_id, "spot", {"mean": costs, "p_stuck": p_stuck}),
-           "without": stored(store, map_id, "scarab2", {"mean": costs})}
-    del store  # the server opens the store itself
+    _, ids = store_with_p_stuck(data, *layers(), RESOLUTION)
     server = Server(data).start()
     server.ids = ids
     yield server
