@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
@@ -42,7 +43,7 @@ def train_classifiers(settings, robots: list[str], runs_of: Callable[[str], list
     from costmodel.learn.provenance import PACKAGE, source_digest, training_digest
 
     code = training_digest() + source_digest([PACKAGE / "learn/classify.py", PACKAGE / "core/traversability.py"])
-    out = {}
+    out: dict[str, tuple[object, float | None]] = {}
     for robot in robots:
         recipe = json.dumps({"code": code, "robot": robot, "overrides": settings.train_options,
                              "runs": [settings.train_runs, settings.train_duration_s]}, sort_keys=True, default=str)
@@ -51,8 +52,6 @@ def train_classifiers(settings, robots: list[str], runs_of: Callable[[str], list
             out[robot] = (costmodel.load_model(folder), None)
             log(f"loaded the {robot} traversability classifier from {folder}")
             continue
-        import time
-
         began = time.perf_counter()
         model = costmodel.train(runs_of(robot), robot=robot, cost=TRAVERSABLE, **settings.train_options)
         seconds = time.perf_counter() - began
