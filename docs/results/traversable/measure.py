@@ -2,9 +2,10 @@
 
     python docs/results/traversable/measure.py EPOCHS OUT pioneer,scarab2,spot RUNS_PER_MAP [CACHE]
 
-Every data set chooses between its two candidate windows by inner cross-validation on the outer
-fold's training terrains only: the Pioneer map-frame or robot-frame 5 cells ahead (as in the
-first round); Scarab II robot-frame 2 or 4 cells ahead (0.15 m, the middle of the label's 0.3 m
+Every data set chooses among its candidate windows by inner cross-validation on the outer
+fold's training terrains only: the Pioneer among map-frame, robot-frame 16 cells 5 ahead (the
+first round's two) and the same 2 cells ahead (0.15 m: the label's look-ahead is 0.10 m of a
+commanded 0.225 m); Scarab II robot-frame 2 or 4 cells ahead (0.15 m, the middle of the label's 0.3 m
 look-ahead, or 0.3 m, where the robot is commanded to be after T); Spot robot-frame 0 or 5 cells
 ahead (0.375 m, the middle of its 0.75 m look-ahead). Every candidate with one sample per visited
 cell and heading bin. Spot's terrains each hold a boulder field besides their two drawn areas
@@ -35,7 +36,8 @@ def cells(*candidates: Candidate) -> tuple[Candidate, ...]:
 if __name__ == "__main__":
     epochs, out, which = int(sys.argv[1]), sys.argv[2], sys.argv[3].split(",")
     datasets = {
-        "pioneer": Dataset(PIONEER, "pioneer3at", (TRAVERSABLE,), None, 6, candidates=cells(*PIONEER_CANDIDATES)),
+        "pioneer": Dataset(PIONEER, "pioneer3at", (TRAVERSABLE,), None, 6,
+                           candidates=cells(*PIONEER_CANDIDATES, ahead(PIONEER_CANDIDATES[1], 2))),
         "scarab2": Dataset("scarab2", "scarab2", (TRAVERSABLE,),
                            PoolSpec("scarab2", seed=11, runs=16, duration_s=40.0, size_m=12.0, runs_per_terrain=2), 4,
                            ("elevation", "a", "b"), candidates=cells(SCARAB_CANDIDATES[1], ahead(SCARAB_CANDIDATES[1], 4))),
