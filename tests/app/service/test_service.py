@@ -262,8 +262,10 @@ def test_plans_for_one_and_several_robots(client, sim_run_files):
     dijkstra = client.post("/v1/plans", json={"costmap_id": plan["costmap_id"], "start": start, "goal": goal,
                                               "method": "dijkstra"}).json()
     assert dijkstra["cost"] == pytest.approx(plan["cost"], rel=1e-9)
+    # RRT-Connect stops at its first solution: the limit is a hang guard (0.5 s of wall time
+    # ran out at load 14 before a solution)
     continuous = client.post("/v1/plans", json={"costmap_id": plan["costmap_id"], "start": start, "goal": goal,
-                                                "method": "ompl:rrtconnect", "time_limit": 0.5, "seed": 3})
+                                                "method": "ompl:rrtconnect", "time_limit": 20.0, "seed": 3})
     assert continuous.status_code == 200, continuous.text
     continuous = continuous.json()
     assert continuous["found"] and continuous["stats"]["objective"] == "cost_distance"  # no objective given
