@@ -25,17 +25,21 @@ from types import CodeType, ModuleType
 
 import pytest
 
+from tests.testkit.timing import load_per_core
+
 RUN_MARK = "TERREX_TEST_RUN"
 # Deadlines of the product that a loaded machine can outlast without anything being wrong: a
 # Ray probe task (its worker process starts first) within 5 minutes instead of 1. Set before
 # any test module imports costmodel (read at import), inherited by servers and CLI children.
 os.environ.setdefault("TERREX_RAY_CONNECT_TIMEOUT", "300")
-# One OpenMP thread per process (torch's intra-op pool, OpenBLAS): the suite's networks are small,
-# and where the cores are busy (other processes, the suite's own servers and workers) a second
-# thread spin-waits for a core at every barrier: a 3-epoch training took 5.6 s with two threads
-# against 0.8 s with one at load 11 on 2 cores (docs/testing.md). Set before torch is imported,
-# inherited by every server, CLI child and worker; a test that needs a thread count sets it.
-os.environ.setdefault("OMP_NUM_THREADS", "1")
+# One OpenMP thread per process (torch's intra-op pool, OpenBLAS) where the cores are busy when
+# the run starts: a second thread then spin-waits for a core at every barrier (a 3-epoch training
+# 5.6 s with two threads against 0.8 s with one at load 11 on 2 cores), while on an idle machine
+# two threads are quicker (the fast tier 35 s against 42 s). Set before torch is imported,
+# inherited by every server, CLI child and worker; a value set from outside is kept, and a test
+# that needs a thread count sets it (docs/testing.md).
+if load_per_core() > 1:
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
 TIMES = "TERREX_TEST_TIMES"  # a file to append each test phase's time to (tests/testkit/durations.py)
 LEFTOVER_GRACE_S = 30.0  # Ray's and Chromium's processes end a few seconds after their shutdown
 

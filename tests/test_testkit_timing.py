@@ -50,12 +50,14 @@ def test_two_busy_loops_count_at_once():
             loop.wait()
 
 
-def test_the_suite_runs_torch_on_one_thread_unless_told_otherwise():
-    # tests/conftest.py sets OMP_NUM_THREADS before anything imports torch (two threads per
-    # process spin-wait for busy cores: several times slower under load); a value given from
-    # outside is kept
+def test_the_suite_runs_torch_on_the_threads_it_was_told():
+    # tests/conftest.py sets OMP_NUM_THREADS=1 before anything imports torch when the cores are
+    # busy at the start (two threads per process spin-wait for busy cores: several times slower
+    # under load); a value given from outside is kept
     import torch
 
+    if "OMP_NUM_THREADS" not in os.environ:
+        pytest.skip("an idle machine at the start: torch's own thread count")
     assert torch.get_num_threads() == int(os.environ["OMP_NUM_THREADS"])
 
 
