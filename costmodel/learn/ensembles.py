@@ -1,6 +1,9 @@
 """Training an ensemble (``costmodel.model.ensemble``): ``M`` trainings of one recipe, member
 ``k`` with seed ``seed + k`` — its own initialisation, batch order and, above all, its own
 validation terrains (``costmodel.learn.splits.validation_split`` draws them with the seed).
+The members are of the architecture the recipe names (``architecture_id``; None: the robot's
+default, ``costmodel.learn.architectures``): ``terrex-cnn-v1`` members make a ``CostModel``,
+``terrex-fourier-v1`` ones a ``HeadingModel`` with σ per heading bin.
 
 The members are independent trainings: they run in parallel worker processes (one torch
 thread each), or as tasks of a parallel training map where one is in force
@@ -20,29 +23,28 @@ from concurrent.futures import ProcessPoolExecutor
 from costmodel.core.errors import TerrexError
 from costmodel.learn.cards import final_entry
 from costmodel.learn.parallel import init_training_process, training_map
-from costmodel.learn.training import train_cost_model
-from costmodel.model.cost_model import CostModel
+from costmodel.learn.training import TrainedModel, train
 from costmodel.model.members import combine
 
 
-def _train_member(arguments: tuple) -> CostModel:
+def _train_member(arguments: tuple) -> TrainedModel:
     runs, kwargs, member, events = arguments
 
     def progress(entry: dict) -> None:
         if events is not None:
             events.put((member, entry))
 
-    return train_cost_model(runs, what="ensemble members", progress=progress, **kwargs)
+    return train(runs, progress=progress, **kwargs)
 
 
-def _train_seeded(shared: tuple, seed: int) -> CostModel:
+def _train_seeded(shared: tuple, seed: int) -> TrainedModel:
     """One member, trained as a task of a parallel training map."""
     runs, kwargs = shared
-    return train_cost_model(runs, what="ensemble members", seed=seed, **kwargs)
+    return train(runs, seed=seed, **kwargs)
 
 
 def train_ensemble(runs: list, *, members: int, workers: int = 2, seed: int = 0,
-                   progress: Callable[[dict], None] | None = None, **train_kwargs) -> CostModel:
+                   progress: Callable[[dict], None] | None = None, **train_kwargs) -> TrainedModel:
     """An ensemble of ``members`` models trained by ``costmodel.train(runs, seed=seed + k,
     **train_kwargs)``, ``workers`` at a time in worker processes (1: in this process); where a
     parallel training map is in force (``costmodel.learn.parallel``: a Ray cluster), each member
@@ -62,16 +64,15 @@ def train_ensemble(runs: list, *, members: int, workers: int = 2, seed: int = 0,
         finished = (lambda k, model: progress({**final_entry(model), "member": k})) if progress else None
         trained = mapper.map(_train_seeded, (runs, train_kwargs), seeds, on_done=finished)
     elif workers == 1:
-        trained = [train_cost_model(runs, what="ensemble members", seed=s,
-                                    progress=(lambda e, k=k: progress({**e, "member": k})) if progress else None,
-                                    **train_kwargs) for k, s in enumerate(seeds)]
+        trained = [train(runs, seed=s, progress=(lambda e, k=k: progress({**e, "member": k})) if progress else None,
+                         **train_kwargs) for k, s in enumerate(seeds)]
     else:
         trained = _train_in_processes(runs, train_kwargs, seeds, min(workers, members), progress)
     return combine(trained, seeds=seeds, name=train_kwargs.get("name"))
 
 
 def _train_in_processes(runs: list, train_kwargs: dict, seeds: list[int], workers: int,
-                        progress: Callable[[dict], None] | None) -> list[CostModel]:
+                        progress: Callable[[dict], None] | None) -> list[TrainedModel]:
     """The members in ``workers`` spawned processes, their epochs relayed to ``progress`` in
     this process (the first exception ``progress`` raises is raised after the members end)."""
     context = multiprocessing.get_context("spawn")

@@ -27,7 +27,6 @@ from __future__ import annotations
 
 import time
 from collections.abc import Sequence
-from typing import TYPE_CHECKING
 
 from costmodel.core.errors import TerrexError
 from costmodel.core.resample import runs_at_resolution, same_grid
@@ -47,11 +46,12 @@ from costmodel.model.cost_model import CostModel
 from costmodel.model.coverage import feature_range
 from costmodel.model.features import feature_channels
 from costmodel.model.fourier import FOURIER_ID
-from costmodel.model.network import ARCHITECTURE_ID, check_window
+from costmodel.model.heading_model import HeadingModel
+from costmodel.model.network import ARCHITECTURE_ID, TrunkNet, check_window
 from costmodel.model.samples import SampleSet, extract_samples
 
-if TYPE_CHECKING:
-    from costmodel.model.heading_model import HeadingModel
+# what a training builds: a terrex-cnn-v1 model or a heading-aware terrex-fourier-v1 one
+TrainedModel = CostModel | HeadingModel
 
 
 def resolve_recipe(options: dict, known: dict, *, profile: RobotProfile, cost: str, channels: Sequence[str] | None,
@@ -86,7 +86,7 @@ def resolve_augmentation(value: str | None, profile: RobotProfile, frame: str = 
 
 def train(runs: list[Run], *, robot: str | RobotProfile, cost: str, channels: list[str] | None = None, epochs: int | None = None,
           seed: int = 0, val_runs: list[Run] | None = None, progress: Progress | None = None,
-          **options) -> CostModel | HeadingModel:
+          **options) -> TrainedModel:
     """Train a cost model for ``robot`` (a built-in robot's name or a custom robot's
     :class:`~costmodel.core.robots.RobotProfile`) directly on ``runs`` (thesis §5.2) with the
     recipe :data:`~costmodel.learn.recipe.DEFAULT_RECIPE` (``options`` override its fields;
@@ -105,7 +105,8 @@ def train(runs: list[Run], *, robot: str | RobotProfile, cost: str, channels: li
     ``architecture`` (widths and dropout; the output ceiling ``c_max`` is the runs' own).
     ``progress`` gets one dict per epoch (see :func:`~costmodel.learn.fit.fit`).
     ``cost="traversable"`` trains the traversability classifier (``costmodel.learn.classify``):
-    P(not traversable), BCE, calibrated on the validation runs.
+    P(not traversable), BCE, calibrated on the validation runs; it is a ``terrex-cnn-v1``
+    network whatever the robot's default architecture.
     """
     profile = robot_profile(robot)
     classifier = cost == TRAVERSABLE
@@ -129,8 +130,8 @@ def train(runs: list[Run], *, robot: str | RobotProfile, cost: str, channels: li
         runs = [with_label(run) for run in runs]
         val_runs = None if val_runs is None else [with_label(run) for run in val_runs]
     c_max = PROBABILITY_CEILING if classifier else common_c_max(list(runs) + list(val_runs or []))
-    plan = plan_network(opts["architecture_id"], opts["architecture"], profile=profile, window=opts["window"],
-                        frame=frame, ahead=ahead, c_max=c_max)
+    plan = plan_network(opts["architecture_id"] or (ARCHITECTURE_ID if classifier else None), opts["architecture"],
+                        profile=profile, window=opts["window"], frame=frame, ahead=ahead, c_max=c_max)
     if classifier and plan.kind != ARCHITECTURE_ID:
         raise TerrexError(f"the traversability classifier is built of {ARCHITECTURE_ID} networks, not {plan.kind}")
     window = plan.window
@@ -144,7 +145,8 @@ def train(runs: list[Run], *, robot: str | RobotProfile, cost: str, channels: li
     def samples_of(some: Sequence[Run]) -> SampleSet:
         return extract_samples(some, channels=channels, window=window, cost=cost,
                                max_unknown_fraction=opts["max_unknown_fraction"],
-                               average_cells=opts["average_cells"], frame=frame, ahead=ahead)
+                               average_cells=opts["average_cells"], frame=frame, ahead=ahead,
+                               per_heading=plan.kind == FOURIER_ID)
 
     train_samples = samples_of(runs)
     if len(train_samples) < 2:
@@ -177,11 +179,15 @@ def train(runs: list[Run], *, robot: str | RobotProfile, cost: str, channels: li
             loss=opts["loss"], patience=opts["patience"], augmentation=augmentation, validation_split=split,
             epochs_run=len(history), best_epoch=best_epoch(history) if opts["patience"] else None,
             fallback=fallback, feature_range=feature_range(train_samples), **calibration))
-    if plan.kind == FOURIER_ID:
-        from costmodel.model.heading_model import HeadingModel
+    return model_of(network, card)
 
-        return HeadingModel(network, card)
-    return CostModel(network, card)
+
+def model_of(network: TrunkNet, card: dict) -> TrainedModel:
+    """The model of a trained single ``network`` and its card: a ``HeadingModel`` for a
+    ``terrex-fourier-v1`` network, a ``CostModel`` for a ``terrex-cnn-v1`` one."""
+    if card["architecture"]["id"] == FOURIER_ID:
+        return HeadingModel(network, card)   # type: ignore[arg-type]  # the card's id is the network's
+    return CostModel(network, card)   # type: ignore[arg-type]
 
 
 def train_cost_model(runs: list[Run], *, what: str, **kwargs) -> CostModel:

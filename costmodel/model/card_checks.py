@@ -142,9 +142,6 @@ def ensemble_members(card: dict) -> int | None:
     ensemble = card.get("ensemble")
     if ensemble is None:
         return None
-    if card["architecture"]["id"] != ARCHITECTURE_ID:
-        raise ModelError(f"model card ensemble: ensembles of {card['architecture']['id']} networks are not "
-                         "supported yet")
     members = ensemble.get("members") if isinstance(ensemble, dict) else None
     if isinstance(members, bool) or not isinstance(members, int) or not 2 <= members <= MAX_ENSEMBLE_MEMBERS:
         raise ModelError(f"model card ensemble.members must be an integer in 2..{MAX_ENSEMBLE_MEMBERS}")

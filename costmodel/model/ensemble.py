@@ -65,17 +65,22 @@ class EnsembleNet(nn.Module):
     def adapter_from(self):
         return self.members[0].adapter_from
 
-    def member_costs(self, x: torch.Tensor) -> torch.Tensor:
-        """``[M, N]`` costs of each member."""
-        return torch.stack([member(x) for member in self.members])
+    def member_costs(self, x: torch.Tensor, *heading: torch.Tensor) -> torch.Tensor:
+        """``[M, N]`` costs of each member (``heading``: a heading-aware member's basis rows,
+        ``costmodel.learn.metrics.heading_inputs``)."""
+        return torch.stack([member(x, *heading) for member in self.members])
 
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return self.member_costs(x).mean(dim=0)
+    def forward(self, x: torch.Tensor, *heading: torch.Tensor) -> torch.Tensor:
+        return self.member_costs(x, *heading).mean(dim=0)
 
 
 def sigma(member_costs: np.ndarray, floor: float) -> np.ndarray:
     """σ of an ensemble from its members' costs ``[M, ...]`` (module docstring), float32."""
-    spread = np.var(np.asarray(member_costs, dtype=np.float64), axis=0, ddof=1)
+    return sigma_of_spread(np.var(np.asarray(member_costs, dtype=np.float64), axis=0, ddof=1), floor)
+
+
+def sigma_of_spread(spread: np.ndarray, floor: float) -> np.ndarray:
+    """σ from the members' sample variance ``spread`` (``ddof = 1``) and the ``floor``, float32."""
     return np.sqrt(spread + floor * floor).astype(np.float32)
 
 

@@ -13,7 +13,8 @@ scored in every bin or in none.
 
 It is a ``costmodel.model.costmaps.ScoringModel``: ``score()``, the CLI, the service and
 oriented planning take it as they take a ``CostModel`` (``costmodel.load_model`` returns one
-for a ``terrex-fourier-v1`` card); its one layer is ``"mean"``.
+for a ``terrex-fourier-v1`` card); its layer is ``"mean"``, and an ensemble's
+(``costmodel.model.ensemble``: members of this architecture) also ``"sigma"``, per heading bin.
 
 Selections as for ``CostModel.costmap``: ``heading="min"`` (per cell the least cost over the K
 bins, ``[H, W]``; computed as the cost of the least log-cost, which is the same because the
@@ -39,6 +40,7 @@ from costmodel.model.card_view import CardView
 from costmodel.model.artifact import load_network, read_network, write_artifact
 from costmodel.model.card_checks import validate_card, window_geometry
 from costmodel.model.dense import DenseScorer, map_frame_outputs, map_single_threaded, torch_device
+from costmodel.model.ensemble import EnsembleNet, sigma_of_spread
 from costmodel.model.features import compute_features, unknown_cells
 from costmodel.model.fourier import FOURIER_ID, FourierNet, heading_basis
 from costmodel.model.oriented import MAX_HEADINGS, bin_heading, heading_bins, no_layer
@@ -49,14 +51,18 @@ PREDICT_POSITIONS = 24576        # corner positions per forward call (per worker
 
 
 class HeadingModel(CardView):
-    """A ``terrex-fourier-v1`` network and the card that describes it (docs/model.md); its
-    card's fields as :class:`~costmodel.model.card_view.CardView` reads them."""
+    """A ``terrex-fourier-v1`` network (or an ensemble of them) and the card that describes it
+    (docs/model.md); its card's fields as :class:`~costmodel.model.card_view.CardView` reads them."""
 
-    def __init__(self, network: FourierNet, card: dict) -> None:
+    def __init__(self, network: FourierNet | EnsembleNet, card: dict) -> None:
         card = validate_card(copy.deepcopy(card))
-        if card["architecture"]["id"] != FOURIER_ID or not isinstance(network, FourierNet):
-            raise ModelError(f"a HeadingModel holds a {FOURIER_ID} network and card")
+        nets = list(network.members) if isinstance(network, EnsembleNet) else [network]
+        if card["architecture"]["id"] != FOURIER_ID or not all(isinstance(net, FourierNet) for net in nets):
+            raise ModelError(f"a HeadingModel holds a {FOURIER_ID} network (or an ensemble of them) and card")
+        if (len(nets) > 1) != ("ensemble" in card):
+            raise ModelError("an ensemble's card has an ensemble block, a single network's none")
         self.network = network.eval()
+        self._nets: list[FourierNet] = nets
         self._card = card
 
     @property
@@ -75,13 +81,19 @@ class HeadingModel(CardView):
 
     @property
     def members(self) -> int:
-        """One network (ensembles of this architecture are not built yet)."""
-        return 1
+        """Networks in the model: the ensemble's size, 1 for a single network."""
+        return len(self._nets)
+
+    @property
+    def member_networks(self) -> list[FourierNet]:
+        """The model's networks (one for a single model)."""
+        return list(self._nets)
 
     @property
     def layer_names(self) -> tuple[str, ...]:
-        """The layers of the model's costmaps: ``"mean"``, the cost."""
-        return ("mean",)
+        """The layers of the model's costmaps: ``"mean"`` (the cost; an ensemble's: its members'
+        mean) and an ensemble's ``"sigma"``."""
+        return ("mean", "sigma") if self.members > 1 else ("mean",)
 
     @property
     def harmonics(self) -> int:
@@ -144,18 +156,42 @@ class HeadingModel(CardView):
     def coefficient_map(self, terrain: TerrainMap, *, device: str | None = None) -> np.ndarray:
         """float32 ``[2M + 1, H, W]``: every cell's coefficients ``a0, a1, b1, …`` of its
         unadjusted log-cost z(θ) (``costmodel.model.fourier``), NaN where not scored — a pose
-        at any yaw θ costs ``adjust(heading_basis(θ) · coefficients)``."""
+        at any yaw θ costs ``adjust(heading_basis(θ) · coefficients)``. A single network's only:
+        an ensemble's mean cost is no one Fourier series."""
         self.check_map(terrain)
-        return self._outputs(terrain, None, device)
+        if self.members > 1:
+            raise ModelError(f"model {self.name!r} is an ensemble of {self.members}: its mean cost has no "
+                             "coefficient map (score it with costmap)")
+        return self._outputs(self._nets[0], terrain, None, device)
 
     def costmap_layers(self, terrain: TerrainMap, *, heading: str | int = "min", layers: Sequence[str] | None = None,
                        headings: int | None = None, device: str | None = None) -> dict[str, np.ndarray]:
-        """The ``layers`` of :meth:`costmap` by name (only ``"mean"``), as ``score()`` asks them."""
+        """The ``layers`` of :meth:`costmap` by name (``"mean"``, an ensemble's ``"sigma"``) from
+        one pass of the networks, as ``score()`` asks them."""
         names = self.layer_names if layers is None else tuple(layers)
         for name in names:
             if name not in self.layer_names:
                 raise no_layer(name, self.name)
-        return {name: self.costmap(terrain, heading=heading, headings=headings, device=device) for name in names[:1]}
+        count = self._heading_count(headings)
+        bins = heading_bins(heading, count)
+        self.check_map(terrain)
+        sigma = "sigma" in names
+        if heading == "all":
+            check_output_values(count * terrain.shape[0] * terrain.shape[1] * (2 if sigma else 1),
+                                f"costmap of {count} headings")
+        basis = heading_basis(np.array([bin_heading(k, count) for k in bins]), self.harmonics)
+        adjust = self.network.architecture.adjust
+        if self.members == 1:
+            values = self._outputs(self._nets[0], terrain, _bins_head(basis, adjust, least=heading == "min"), device)
+            return {"mean": values if heading == "all" else values[0]}
+        mean, spread = self._member_moments(terrain, _bins_head(basis, adjust, least=False), device)
+        selected = {"mean": mean, "sigma": sigma_of_spread(spread, self._card["ensemble"]["sigma_floor"])}
+        if heading == "min":
+            # σ of each cell's least-cost bin (as CostModel's), a cell scored in every bin or none
+            scored = np.isfinite(mean[0])
+            least = np.where(scored, np.argmin(np.where(np.isfinite(mean), mean, np.inf), axis=0), 0)[None]
+            selected = {name: np.take_along_axis(layer, least, axis=0) for name, layer in selected.items()}
+        return {name: selected[name] if heading == "all" else selected[name][0] for name in names}
 
     def costmap(self, terrain: TerrainMap, *, heading: str | int = "min", layer: str = "mean",
                 headings: int | None = None, device: str | None = None) -> np.ndarray:
@@ -163,18 +199,25 @@ class HeadingModel(CardView):
         (``headings``, default the card's; bin ``k`` at heading ``2πk/K``): ``heading="min"``
         (default) per cell the least cost over the bins, ``[H, W]``; a bin index ``k``, that
         bin's ``[H, W]``; ``"all"``, ``[K, H, W]``. ``device``: a torch device such as
-        ``"cuda"`` (default the CPU). ``layer``: ``"mean"``, the only one."""
-        if layer not in self.layer_names:
-            raise no_layer(layer, self.name)
-        count = self._heading_count(headings)
-        bins = heading_bins(heading, count)
-        self.check_map(terrain)
-        if heading == "all":
-            check_output_values(count * terrain.shape[0] * terrain.shape[1], f"costmap of {count} headings")
-        basis = heading_basis(np.array([bin_heading(k, count) for k in bins]), self.harmonics)
-        values = self._outputs(terrain, _bins_head(basis, self.network.architecture.adjust, least=heading == "min"),
-                               device)
-        return values if heading == "all" else values[0]
+        ``"cuda"`` (default the CPU). ``layer``: ``"mean"`` or an ensemble's ``"sigma"``
+        (``costmodel.model.ensemble.sigma`` per bin; with ``"min"``, the σ of each cell's
+        least-cost bin)."""
+        return self.costmap_layers(terrain, heading=heading, layers=(layer,), headings=headings,
+                                   device=device)[layer]
+
+    def _member_moments(self, terrain: TerrainMap, head: Callable[[torch.Tensor], torch.Tensor],
+                        device: str | None) -> tuple[np.ndarray, np.ndarray]:
+        """The members' mean cost ``[K, H, W]`` (float32) per bin of ``head`` and their sample
+        variance (float64, ``ddof = 1``), one member's costmap held at a time."""
+        total = squares = None
+        for net in self._nets:
+            values = self._outputs(net, terrain, head, device).astype(np.float64)
+            total = values if total is None else total + values
+            squares = values * values if squares is None else squares + values * values
+        assert total is not None and squares is not None
+        count = len(self._nets)
+        spread = np.maximum(squares - total * total / count, 0.0) / (count - 1)
+        return (total / count).astype(np.float32), spread
 
     def _heading_count(self, headings: int | None) -> int:
         if headings is None:
@@ -184,9 +227,9 @@ class HeadingModel(CardView):
             raise ModelError(f"headings must be an integer in 1..{MAX_HEADINGS}, got {headings!r}")
         return int(headings)
 
-    def _outputs(self, terrain: TerrainMap, head: Callable[[torch.Tensor], torch.Tensor] | None,
+    def _outputs(self, network: FourierNet, terrain: TerrainMap, head: Callable[[torch.Tensor], torch.Tensor] | None,
                  device: str | None) -> np.ndarray:
-        scorer = DenseScorer(self.network, self.window, device=torch_device(device))
+        scorer = DenseScorer(network, self.window, device=torch_device(device))
         limit = max_unknown_cells(self.window, self.max_unknown_fraction)
         return map_frame_outputs(scorer, terrain.stack(self.channels), terrain, channels=self.channels,
                                  scales=self.scales, max_unknown=limit, head=head)

@@ -1,24 +1,34 @@
-"""An ensemble's members as one :class:`~costmodel.model.cost_model.CostModel` and back
-(``costmodel.model.ensemble``: the network, its mean and σ)."""
+"""An ensemble's members as one model and back (``costmodel.model.ensemble``: the network, its
+mean and σ): a :class:`~costmodel.model.cost_model.CostModel` of ``terrex-cnn-v1`` members, a
+:class:`~costmodel.model.heading_model.HeadingModel` of ``terrex-fourier-v1`` ones (σ per
+heading bin)."""
 
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import TypeVar
 
 from costmodel.core.errors import TerrexError
 from costmodel.model.artifact import make_card_like
 from costmodel.model.cost_model import CostModel
 from costmodel.model.ensemble import SIGMA_RULE, EnsembleNet, sigma_floor
+from costmodel.model.heading_model import HeadingModel
+
+Model = TypeVar("Model", CostModel, HeadingModel)
 
 # what every member of one ensemble must share
 SHARED = ("robot", "channels", "window", "window_frame", "window_ahead", "headings", "resolution", "cost_method",
           "architecture", "max_unknown_fraction")
 
 
-def combine(members: Sequence[CostModel], *, seeds: Sequence[int], name: str | None = None) -> CostModel:
+def combine(members: Sequence[Model], *, seeds: Sequence[int], name: str | None = None) -> Model:
     """One ensemble model of trained member models (of one robot, cost, channels, window and
-    architecture, :data:`SHARED`); its card is the first member's with the ``ensemble`` field
-    (``costmodel.model.ensemble``) and the union of the members' datasets."""
+    architecture, :data:`SHARED`; of one type, ``CostModel`` or ``HeadingModel``); its card is
+    the first member's with the ``ensemble`` field (``costmodel.model.ensemble``) and the union
+    of the members' datasets."""
+    kind = type(members[0])
+    if any(type(member) is not kind for member in members):
+        raise TerrexError("ensemble members are models of one architecture")
     first = members[0].card
     for member in members[1:]:
         card = member.card
@@ -40,12 +50,12 @@ def combine(members: Sequence[CostModel], *, seeds: Sequence[int], name: str | N
                 datasets.append({**entry, "role": "train"})
     card["datasets"] = datasets
     network = EnsembleNet([member.network for member in members])
-    return CostModel(network, make_card_like(network, card))
+    return kind(network, make_card_like(network, card))
 
 
-def member_models(model: CostModel) -> list[CostModel]:
+def member_models(model: Model) -> list[Model]:
     """The members of an ensemble model as single models (one model: itself)."""
     if model.members == 1:
         return [model]
     card = {key: value for key, value in model.card.items() if key != "ensemble"}
-    return [CostModel(net, card) for net in model.network.members]
+    return [type(model)(net, card) for net in model.network.members]

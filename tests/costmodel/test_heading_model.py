@@ -202,7 +202,7 @@ def test_the_card_round_trips_and_loads_as_a_heading_model(tmp_path):
     (lambda c: c.update(window_frame="robot"), "window_frame"),
     (lambda c: c.update(headings=0), "headings"),
     (lambda c: c.update(headings=361), "headings"),
-    (lambda c: c.update(ensemble={"members": 2, "sigma_floor": 0.1}), "ensemble"),
+    (lambda c: c.update(ensemble={"members": 1, "sigma_floor": 0.1}), "ensemble.members"),   # ensembles: 2 or more
     (lambda c: c["architecture"].update(id="terrex-fourier-v2"), "unknown architecture"),
 ])
 def test_cards_that_do_not_fit_are_refused_before_anything_is_built(change, message):

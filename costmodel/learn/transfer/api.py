@@ -10,7 +10,7 @@ from costmodel.core.robots import RobotProfile, robot_profile
 from costmodel.core.run import Run
 from costmodel.learn.cards import final_entry
 from costmodel.learn.parallel import training_map
-from costmodel.model.cost_model import CostModel
+from costmodel.learn.training import TrainedModel
 from costmodel.learn.transfer.folds import DEFAULT_FOLDS, fold_splits
 from costmodel.learn.transfer.selection import choose, with_auto_record
 from costmodel.learn.transfer.split import student_split
@@ -41,9 +41,9 @@ def auto_stages(folds: int = DEFAULT_FOLDS) -> list[str]:
             + [f"fold{k}:{name}" for k in range(1, folds) for name in (DIRECT, "best")])
 
 
-def transfer(teacher: CostModel, runs: list[Run], *, robot: str | RobotProfile, cost: str, channels: list[str] | None = None,
+def transfer(teacher: TrainedModel, runs: list[Run], *, robot: str | RobotProfile, cost: str, channels: list[str] | None = None,
              frozen: int | str = AUTO, epochs: int = 300, seed: int = 0, progress: Progress | None = None,
-             folds: int = DEFAULT_FOLDS, **options) -> CostModel:
+             folds: int = DEFAULT_FOLDS, **options) -> TrainedModel:
     """The teacher's model transferred to ``robot``'s ``runs`` for cost method ``cost``
     (``robot``: a built-in robot's name or a custom robot's profile).
 
@@ -65,9 +65,8 @@ def transfer(teacher: CostModel, runs: list[Run], *, robot: str | RobotProfile, 
     and ``stage`` naming the current one. ``options``: see
     :data:`~costmodel.learn.transfer.variants.TRANSFER_OPTIONS`.
     """
-    if not isinstance(teacher, CostModel):   # a heading-aware teacher: not built yet (docs/model.md)
-        raise TerrexError(f"transfer takes a terrex-cnn-v1 teacher; {teacher.name!r} is "
-                          f"{teacher.card['architecture']['id']}")
+    if not isinstance(teacher, TrainedModel):
+        raise TerrexError(f"transfer takes a trained cost model as its teacher, not {type(teacher).__name__}")
     frozen = check_frozen(frozen)
     profile = robot_profile(robot)
     # student runs at another resolution than the robot's are resampled to it (costmodel.core.resample)
@@ -93,9 +92,9 @@ def transfer(teacher: CostModel, runs: list[Run], *, robot: str | RobotProfile, 
     return with_auto_record(first[selection.choice], selection, teacher)
 
 
-def train_candidates(teacher: CostModel, student: Student, splits: list[tuple[list[Run], list[Run], str]], name: str,
+def train_candidates(teacher: TrainedModel, student: Student, splits: list[tuple[list[Run], list[Run], str]], name: str,
                      progress: Callable[[str, dict], None] | None = None, candidates: Sequence[str] = CANDIDATES,
-                     first_fold: int = 0) -> list[dict[str, CostModel]]:
+                     first_fold: int = 0) -> list[dict[str, TrainedModel]]:
     """``candidates`` (default direct, T0, T4, T8) trained on the fit runs of each fold from
     ``first_fold`` on (validated on its held-out runs): per fold, the models by name. They are
     independent trainings: they go through :func:`costmodel.learn.parallel.training_map` (one
@@ -112,7 +111,7 @@ def train_candidates(teacher: CostModel, student: Student, splits: list[tuple[li
     return [dict(zip(candidates, trained[k * size:(k + 1) * size])) for k in range(len(splits) - first_fold)]
 
 
-def _train_candidate(shared: tuple, item: tuple[int, str]) -> CostModel:
+def _train_candidate(shared: tuple, item: tuple[int, str]) -> TrainedModel:
     teacher, student, splits, progress, name = shared
     k, candidate = item
     fit_runs, val_runs, _ = splits[k]

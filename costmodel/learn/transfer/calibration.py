@@ -8,9 +8,9 @@ from collections.abc import Callable
 import numpy as np
 import torch
 
-from costmodel.model.network import CostNet
+from costmodel.model.network import TrunkNet
 from costmodel.model.samples import SampleSet
-from costmodel.learn.metrics import as_tensor
+from costmodel.learn.metrics import sample_predictions
 
 
 def loss_optimal_shift(raw_log_costs: np.ndarray, measured: np.ndarray, adjust: Callable[[np.ndarray], np.ndarray],
@@ -31,18 +31,17 @@ def loss_optimal_shift(raw_log_costs: np.ndarray, measured: np.ndarray, adjust: 
     return float(shifts[int(np.argmin(value))])
 
 
-def calibrate_output(network: CostNet, samples: SampleSet, loss: str = "mape") -> float:
-    """Shift the output layer's bias (layer 13, never frozen) to the value that minimises the
+def calibrate_output(network: TrunkNet, samples: SampleSet, loss: str = "mape") -> float:
+    """Shift the output layer's bias of the log-cost (layer 13, never frozen: a
+    ``terrex-cnn-v1`` network's one output, a heading-aware one's ``a0``, so every heading
+    moves alike) to the value that minimises the
     training ``loss`` of the teacher's predictions on the student's ``samples``
     (:func:`loss_optimal_shift`). A teacher's costs may live on another scale (Spot's angle
     cost is about 1.1, Scarab II's slope cost about 6); moving the bias there by gradient
     steps of about ``lr`` each would spend thousands of steps and distort the rest of the
     network meanwhile. Direct training starts its bias at the student's mean cost: both start
     at the student's scale. Returns the shift."""
-    network.eval()
-    with torch.inference_mode():
-        x = as_tensor(samples)
-        z = torch.cat([network.raw_log_cost(x[i:i + 4096]) for i in range(0, x.shape[0], 4096)]).numpy()
+    z = sample_predictions(network, samples, raw=True)    # at each sample's yaw for a heading-aware one
     architecture = network.architecture
 
     def adjust(values: np.ndarray) -> np.ndarray:
@@ -50,5 +49,5 @@ def calibrate_output(network: CostNet, samples: SampleSet, loss: str = "mape") -
 
     shift = loss_optimal_shift(z, samples.costs, adjust, loss=loss)
     with torch.no_grad():
-        network.body.dense2.bias.add_(shift)
+        network.body.dense2.bias[0] += shift
     return shift

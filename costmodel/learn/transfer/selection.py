@@ -29,7 +29,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from costmodel.core.errors import TerrexError
-from costmodel.model.cost_model import CostModel
+from costmodel.learn.training import TrainedModel
+from costmodel.model.heading_model import HeadingModel
 from costmodel.core.run import POSE_RATE_HZ, Run
 from costmodel.model.samples import extract_samples
 from costmodel.learn.metrics import mape, rmse
@@ -169,7 +170,7 @@ def _pose_rate(runs: Sequence[Run]) -> float:
     return float((len(t) - 1) / (t[-1] - t[0])) if len(t) > 1 and t[-1] > t[0] else POSE_RATE_HZ
 
 
-def validation_predictions(models: dict[str, CostModel], val_runs: Sequence[Run]) -> tuple[dict[str, np.ndarray],
+def validation_predictions(models: dict[str, TrainedModel], val_runs: Sequence[Run]) -> tuple[dict[str, np.ndarray],
                                                                                           np.ndarray, np.ndarray]:
     """``(predictions by candidate, measured costs, run index)`` of every validation pose all
     candidates score (one sample per pose; each candidate reads the windows with its own
@@ -180,11 +181,14 @@ def validation_predictions(models: dict[str, CostModel], val_runs: Sequence[Run]
                                   max_unknown_fraction=model.max_unknown_fraction, scales=model.scales)
         if measured is not None and not np.array_equal(samples.costs, measured):
             raise TerrexError("the candidates score different validation poses; they must share window and rules")
-        predictions[name], measured, runs_of_pose = model.predict(samples.features), samples.costs, samples.runs
+        # a heading-aware candidate at each pose's own yaw
+        predicted = (model.predict(samples.features, samples.yaw) if isinstance(model, HeadingModel)
+                     else model.predict(samples.features))
+        predictions[name], measured, runs_of_pose = predicted, samples.costs, samples.runs
     return predictions, measured, runs_of_pose
 
 
-def fold_evidence(models: dict[str, CostModel], val_runs: Sequence[Run], student: Student) -> FoldEvidence:
+def fold_evidence(models: dict[str, TrainedModel], val_runs: Sequence[Run], student: Student) -> FoldEvidence:
     """One fold's validation evidence: every candidate's per-pose predictions on ``val_runs``,
     the measured costs, the run and the bootstrap block (``student.opts["block_s"]``) of each pose."""
     predictions, measured, runs_of_pose = validation_predictions(models, val_runs)
@@ -232,8 +236,8 @@ def _scores(predictions: dict[str, np.ndarray], measured: np.ndarray) -> dict[st
             for name, pred in predictions.items()}
 
 
-def choose(first: dict[str, CostModel], student: Student, folds: Sequence[tuple[list[Run], list[Run], str]],
-           further: Callable[[str], list[dict[str, CostModel]]]) -> Selection:
+def choose(first: dict[str, TrainedModel], student: Student, folds: Sequence[tuple[list[Run], list[Run], str]],
+           further: Callable[[str], list[dict[str, TrainedModel]]]) -> Selection:
     """The choice (rule: the module docstring) from ``first`` — direct and the transfers trained
     on fold 0's fit runs — and, when fold 0's screen passes, ``further(best)``: direct and that
     transfer trained on each further fold's fit runs (``folds[1:]``, in order)."""
@@ -258,7 +262,7 @@ def choose(first: dict[str, CostModel], student: Student, folds: Sequence[tuple[
                      min_blocks=opts["min_blocks"], folds=len(evidence), screened_out=screened_out)
 
 
-def with_auto_record(model: CostModel, selection: Selection, teacher: CostModel) -> CostModel:
+def with_auto_record(model: TrainedModel, selection: Selection, teacher: TrainedModel) -> TrainedModel:
     """``model`` (the chosen candidate) with the choice in its card: ``lineage.auto`` and a
     top-level ``negative_transfer``. A direct model keeps no teacher in its lineage (it was
     not initialised from one); the rejected teacher is named."""
@@ -268,4 +272,4 @@ def with_auto_record(model: CostModel, selection: Selection, teacher: CostModel)
                            "rejected_teacher": teacher_reference(teacher)}
     card["lineage"]["auto"] = selection.record()
     card["negative_transfer"] = selection.negative_transfer
-    return CostModel(model.network, card)
+    return type(model)(model.network, card)   # type: ignore[arg-type]  # the model's own network

@@ -1,5 +1,6 @@
-"""The student's network: a copy of the teacher's, with a name-aware 1 × 1 adapter in front
-when the student observes other feature channels (thesis §5.3, docs/transfer.md)."""
+"""The student's network: a copy of the teacher's (``terrex-cnn-v1`` or the heading-aware
+``terrex-fourier-v1``: the student is the teacher's architecture), with a name-aware 1 × 1
+adapter in front when the student observes other feature channels (thesis §5.3, docs/transfer.md)."""
 
 from __future__ import annotations
 
@@ -8,11 +9,12 @@ from dataclasses import replace
 
 import torch
 
-from costmodel.model.cost_model import CostModel
-from costmodel.model.network import CostNet, name_aware_adapter
+from costmodel.core.errors import TerrexError
+from costmodel.learn.training import TrainedModel
+from costmodel.model.network import TrunkNet, name_aware_adapter
 
 
-def teacher_reference(teacher: CostModel) -> dict:
+def teacher_reference(teacher: TrainedModel) -> dict:
     """What a student's card records of its teacher: ``name@version``, weights digest, and
     what the teacher was (robot, cost, channels, window)."""
     card = teacher.card
@@ -21,8 +23,8 @@ def teacher_reference(teacher: CostModel) -> dict:
             "channels": card["channels"], "window": card["window"]}
 
 
-def student_network(teacher: CostModel, student_features: Sequence[str], c_max: float | None = None) -> CostNet:
-    """A copy of the teacher's network that takes ``student_features``.
+def student_network(teacher: TrainedModel, student_features: Sequence[str], c_max: float | None = None) -> TrunkNet:
+    """A copy of the teacher's network (of its type) that takes ``student_features``.
 
     The body (layers 1-13, batch-norm statistics included) is the teacher's. When the student's
     feature channels are not exactly the ones the teacher's body takes, a 1 × 1 adapter
@@ -32,15 +34,19 @@ def student_network(teacher: CostModel, student_features: Sequence[str], c_max: 
     exactly the teacher's function on the channels they share. ``c_max``: the output ceiling
     (Eq. 9) of the student's costs, when it differs from the teacher's.
     """
+    if teacher.members > 1:
+        raise TerrexError(f"teacher {teacher.name!r} is an ensemble of {teacher.members}; transfer from one "
+                          "network (train the teacher without --ensemble)")
     source = teacher.network
+    kind = type(source)
     body_features = list(source.features)
     student_features = list(student_features)
     architecture = source.architecture if c_max is None else replace(source.architecture, c_max=c_max)
     if student_features == body_features and source.adapter is None:
-        network = CostNet(body_features, architecture)
+        network = kind(body_features, architecture)
         network.load_state_dict(source.state_dict())
         return network
-    network = CostNet(body_features, architecture, adapter_from=student_features)
+    network = kind(body_features, architecture, adapter_from=student_features)
     network.body.load_state_dict(source.body.state_dict())
     names = name_aware_adapter(student_features, source.input_channels)
     with torch.no_grad():

@@ -1,6 +1,9 @@
 """The candidates a transfer chooses among, each trained with the same recipe on the same
 runs: ``"direct"`` (``costmodel.train``) and ``"t<l>"``, the teacher retrained with layers
-1..l frozen."""
+1..l frozen. Every candidate is of the teacher's architecture: a ``terrex-fourier-v1``
+teacher's student and direct model are heading-aware too, with the teacher's harmonics and
+reach on the student's footprint window widened by that reach (so all candidates score the
+same poses)."""
 
 from __future__ import annotations
 
@@ -17,10 +20,11 @@ from costmodel.learn.fallback import fall_back
 from costmodel.learn.fit import best_epoch, fit, learning_curve
 from costmodel.learn.recipe import TRAIN_OPTIONS
 from costmodel.learn.splits import check_runs, common_c_max
-from costmodel.learn.training import resolve_augmentation, resolve_recipe, train_cost_model
+from costmodel.learn.training import TrainedModel, model_of, resolve_augmentation, resolve_recipe, train
 from costmodel.model.artifact import make_card
-from costmodel.model.cost_model import CostModel
 from costmodel.model.features import DEFAULT_SCALES, feature_channels
+from costmodel.model.fourier import FOURIER_ID, FourierArchitecture
+from costmodel.model.network import ARCHITECTURE_ID, MIN_WINDOW, check_window
 from costmodel.model.samples import SampleSet, extract_samples
 from costmodel.learn.transfer.calibration import calibrate_output
 from costmodel.learn.transfer.student_network import student_network, teacher_reference
@@ -60,6 +64,8 @@ class Student:
     opts: dict
     epochs: int
     seed: int
+    architecture_id: str = ARCHITECTURE_ID   # the teacher's, which every candidate shares
+    heading: dict | None = None              # a heading-aware teacher's {"harmonics", "reach"}
 
     @property
     def robot(self) -> str:
@@ -68,7 +74,8 @@ class Student:
     def samples(self, runs: Sequence[Run], *, for_training: bool = True) -> SampleSet:
         return extract_samples(runs, channels=self.channels, window=self.window, cost=self.cost,
                                max_unknown_fraction=self.opts["max_unknown_fraction"],
-                               average_cells=self.opts["average_cells"] and for_training, scales=self.scales)
+                               average_cells=self.opts["average_cells"] and for_training, scales=self.scales,
+                               per_heading=self.architecture_id == FOURIER_ID)
 
     @property
     def augmentation(self) -> str | None:
@@ -80,7 +87,7 @@ class Student:
         return {key: self.opts[key] for key in RECIPE_KEYS if key not in ("window", "name", "val_fraction")}
 
 
-def make_student(teacher: CostModel | None, runs: Sequence[Run], *, robot: str | RobotProfile, cost: str,
+def make_student(teacher: TrainedModel | None, runs: Sequence[Run], *, robot: str | RobotProfile, cost: str,
                  channels: Sequence[str] | None, epochs: int, seed: int, options: dict) -> Student:
     """Check the arguments of :func:`costmodel.transfer` and fix the student's description
     (``robot``: a built-in robot's name or a profile; ``teacher`` None: for a direct model only)."""
@@ -106,12 +113,23 @@ def make_student(teacher: CostModel | None, runs: Sequence[Run], *, robot: str |
                               f"(it has {', '.join(run.map.channels)}); pass --channels to choose others")
     teacher_scales = teacher.scales if teacher is not None else {}
     scales = {name: teacher_scales.get(name, DEFAULT_SCALES.get(name, 1.0)) for name in channels if name != "elevation"}
+    kind, heading = ARCHITECTURE_ID, None
+    if teacher is not None and teacher.card["architecture"]["id"] == FOURIER_ID:
+        architecture = teacher.network.architecture
+        assert isinstance(architecture, FourierArchitecture)
+        kind, heading = FOURIER_ID, {"harmonics": architecture.harmonics, "reach": architecture.reach}
+        # the student's footprint window widened by the teacher's reach (the readout's cells)
+        window = check_window(opts["window"] if opts["window"] is not None
+                              else max(profile.window, MIN_WINDOW) + 2 * architecture.reach)
+        if window < architecture.min_window():
+            raise TerrexError(f"teacher {teacher.name!r} is {FOURIER_ID} with reach {architecture.reach}: the "
+                              f"student's window must be at least {architecture.min_window()} cells, got {window}")
     return Student(profile=profile, cost=cost, channels=channels, window=window, resolution=resolution, scales=scales,
-                   opts=opts, epochs=epochs, seed=seed)
+                   opts=opts, epochs=epochs, seed=seed, architecture_id=kind, heading=heading)
 
 
-def _transfer_fixed(teacher: CostModel, student: Student, runs: list[Run], val_runs: list[Run], frozen: int,
-                    progress: Progress | None, name: str) -> CostModel:
+def _transfer_fixed(teacher: TrainedModel, student: Student, runs: list[Run], val_runs: list[Run], frozen: int,
+                    progress: Progress | None, name: str) -> TrainedModel:
     """The teacher retrained on ``runs`` with layers 1..``frozen`` frozen, with the student's
     recipe: early stopping on ``val_runs`` and the fall-back toward the constant decided on them
     (without validation runs: all epochs, no fall-back)."""
@@ -142,6 +160,7 @@ def _transfer_fixed(teacher: CostModel, student: Student, runs: list[Run], val_r
         lineage={"teacher": teacher_reference(teacher), "adapter": adapter, "frozen_layers": frozen,
                  "output_shift": shift},
         datasets=card_datasets(runs, val_runs),
+        headings=teacher.headings if student.architecture_id == FOURIER_ID else None,
         metrics=card_metrics(network, train_samples, val_samples), learning_curve=learning_curve(history),
         training={"epochs": student.epochs, "lr": opts["lr"], "batch_size": opts["batch_size"],
                   "seed": student.seed, "average_cells": opts["average_cells"],
@@ -151,21 +170,22 @@ def _transfer_fixed(teacher: CostModel, student: Student, runs: list[Run], val_r
                   "samples": {"train": len(train_samples), "val": len(val_samples) if val_samples else 0},
                   "dropped": {"train": train_samples.dropped, "val": val_samples.dropped if val_samples else None},
                   "seconds": round(seconds, 3)})
-    return CostModel(network, card)
+    return model_of(network, card)
 
 
 def _train_direct(student: Student, runs: list[Run], val_runs: list[Run], progress: Progress | None,
-                  name: str) -> CostModel:
+                  name: str) -> TrainedModel:
     """The student's model trained directly (``costmodel.train``) with the same recipe, on the
-    same fit and validation runs, in the map frame like the transferred variants."""
-    return train_cost_model(runs, what="transfers' direct models", robot=student.profile, cost=student.cost,
-                            channels=student.channels, epochs=student.epochs, seed=student.seed,
-                            val_runs=list(val_runs), progress=progress, window=student.window, name=name,
-                            window_frame="map", **student.train_options())
+    same fit and validation runs, in the map frame like the transferred variants, of the
+    teacher's architecture (a heading-aware teacher's harmonics and reach)."""
+    return train(runs, robot=student.profile, cost=student.cost, channels=student.channels, epochs=student.epochs,
+                 seed=student.seed, val_runs=list(val_runs), progress=progress, window=student.window, name=name,
+                 window_frame="map", architecture_id=student.architecture_id, architecture=student.heading,
+                 **student.train_options())
 
 
-def train_variant(teacher: CostModel | None, student: Student, variant: str, runs: list[Run], val_runs: list[Run],
-                  progress: Progress | None, name: str) -> CostModel:
+def train_variant(teacher: TrainedModel | None, student: Student, variant: str, runs: list[Run], val_runs: list[Run],
+                  progress: Progress | None, name: str) -> TrainedModel:
     """``"direct"``, ``"t0"``, ``"t4"`` or ``"t8"`` trained on ``runs`` (validated on ``val_runs``)."""
     if variant == DIRECT:
         return _train_direct(student, runs, val_runs, progress, name)
