@@ -15,7 +15,8 @@ import torch
 
 from costmodel.core.errors import TerrexError
 from costmodel.learn.augment import augment_with_yaw, check_group
-from costmodel.learn.metrics import as_tensor, heading_inputs, mape, network_costs, network_predictions, rmse
+from costmodel.learn.metrics import (as_tensor, heading_inputs, mape, network_costs, network_predictions, rmse,
+                                     unique_windows)
 from costmodel.learn.recipe import LOSSES, Progress
 from costmodel.model.dense import torch_threads
 from costmodel.model.network import TrunkNet, check_window
@@ -106,6 +107,7 @@ def _fit(network: TrunkNet, train_samples: SampleSet, val_samples: SampleSet | N
     has_val = val_samples is not None and len(val_samples) > 0
     if has_val:
         x_val, basis_val = as_tensor(val_samples), heading_inputs(network, val_samples.yaw)
+        val_windows = unique_windows(x_val)     # found once, scored every epoch
     trainable = [p for p in network.parameters() if p.requires_grad]
     optimizer = (torch.optim.AdamW(trainable, lr=lr, weight_decay=weight_decay) if weight_decay > 0
                  else torch.optim.Adam(trainable, lr=lr))
@@ -131,7 +133,7 @@ def _fit(network: TrunkNet, train_samples: SampleSet, val_samples: SampleSet | N
             total += float(batch_loss.detach()) * index.shape[0]
         entry = {"epoch": epoch, "epochs": epochs, "loss": total / order.shape[0], "val_loss": None, "val_rmse": None}
         if has_val:
-            predicted = network_predictions(network, x_val, basis_val)
+            predicted = network_predictions(network, x_val, basis_val, windows=val_windows)
             entry["val_loss"] = (float(bce(torch.from_numpy(predicted), torch.from_numpy(val_samples.costs)))
                                  if loss == "bce" else mape(predicted, val_samples.costs))
             entry["val_rmse"] = rmse(predicted, val_samples.costs)

@@ -1,7 +1,15 @@
 """How good a network's costs are: MAPE (thesis Eq. 11, the training loss) and RMSE (Eq. 4, how
 models are judged), on window samples; and how a network is asked for them — a heading-aware
 ``FourierNet`` (``costmodel.model.fourier``) takes each window's heading beside it, as the
-:func:`heading_inputs` of the samples' yaw."""
+:func:`heading_inputs` of the samples' yaw.
+
+**Each distinct window once.** A robot's poses crowd its cells (on scarab2's simulated runs
+5400 poses fall in 954 distinct windows, 18 %), and a network in inference mode gives a window
+the same output whichever pose it came from: :func:`network_predictions` runs the network on
+the distinct windows (:func:`unique_windows`) and gives each sample its window's output — a
+heading-aware network's coefficients, evaluated at the sample's own heading. (Training cannot
+share them: each sample has its own augmentation draw and dropout mask, and the batch's
+normalisation statistics count every sample.)"""
 
 from __future__ import annotations
 
@@ -87,15 +95,46 @@ def network_costs(network: TrunkNet, features: torch.Tensor, basis: torch.Tensor
     return network.raw_log_cost(features, basis) if raw else network(features, basis)
 
 
+def unique_windows(features: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """``(distinct windows, index)``: the distinct windows of ``features`` ``[N, C, h, w]``
+    (bit for bit; channels-last strides, :func:`as_tensor`) and, per window of ``features``,
+    the row of its copy among them (int64 ``[N]``)."""
+    if features.shape[0] == 0:
+        return features, torch.zeros(0, dtype=torch.int64)
+    rows = np.ascontiguousarray(features.detach().permute(0, 2, 3, 1).numpy()).reshape(features.shape[0], -1)
+    keys = rows.view(np.dtype((np.void, rows.shape[1] * rows.itemsize))).ravel()
+    _, first, inverse = np.unique(keys, return_index=True, return_inverse=True)
+    return features[torch.from_numpy(first)], torch.from_numpy(inverse.reshape(-1).astype(np.int64))
+
+
 def network_predictions(network: TrunkNet, features: torch.Tensor, basis: torch.Tensor | None = None,
-                        batch_size: int = PREDICT_BATCH, raw: bool = False) -> np.ndarray:
+                        batch_size: int = PREDICT_BATCH, raw: bool = False,
+                        windows: tuple[torch.Tensor, torch.Tensor] | None = None) -> np.ndarray:
     """The network's costs of window features (an NCHW tensor, :func:`as_tensor`) at the
-    headings ``basis`` (:func:`heading_inputs`), in eval mode; ``raw``: unadjusted log-costs."""
+    headings ``basis`` (:func:`heading_inputs`), in eval mode; ``raw``: unadjusted log-costs.
+    Each distinct window runs through the network once (module docstring); ``windows``: the
+    :func:`unique_windows` of ``features`` when the caller keeps them (a validation set scored
+    every epoch). Equal to running every window (:func:`network_costs`) to float tolerance."""
     network.eval()
+    distinct, index = unique_windows(features) if windows is None else windows
+    if index.shape[0] == 0:
+        return np.zeros(0, dtype=np.float32)
     with torch.inference_mode():
-        return torch.cat([network_costs(network, features[i:i + batch_size],
-                                        None if basis is None else basis[i:i + batch_size], raw)
-                          for i in range(0, features.shape[0], batch_size)]).numpy()
+        if isinstance(network, FourierNet):
+            if basis is None:
+                raise TerrexError("a heading-aware network needs each sample's yaw")
+            per_window = [network.coefficients(distinct[i:i + batch_size])
+                          for i in range(0, distinct.shape[0], batch_size)]
+            z = (_rows(per_window, index) * basis.to(distinct.dtype)).sum(dim=1)
+        else:
+            z = _rows([network_costs(network, distinct[i:i + batch_size], None, raw=True)
+                       for i in range(0, distinct.shape[0], batch_size)], index)
+        return (z if raw else network.architecture.adjust(z)).numpy()
+
+
+def _rows(parts: list[torch.Tensor], index: torch.Tensor) -> torch.Tensor:
+    """The distinct windows' outputs (``parts``, in batches) at each sample's ``index``."""
+    return torch.cat(parts)[index]
 
 
 def as_tensor(samples: SampleSet) -> torch.Tensor:
