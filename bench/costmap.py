@@ -88,9 +88,8 @@ from bench.timing import matmul_gflops, median_cpu_of, median_of, memory_mb, tim
 from bench.untrained import heading_model, untrained_model  # noqa: E402 - after the sys.path line above
 
 ROBOTS = {"w8": ("scarab2", ["elevation", "a", "b"], 8), "w16": ("spot", ["elevation"], 16)}
-# what costmodel.train builds for the built-in robots (costmodel.learn.recipe.DEFAULT_ARCHITECTURES
-# is empty: terrex-cnn-v1 for each; docs/model.md says why the switch waits)
-DEFAULT_ARCHITECTURE = DEFAULT_ARCHITECTURES.get("scarab2", ARCHITECTURE_IDS[0])
+# what costmodel.train builds for scarab2's default cost (costmodel.learn.recipe.DEFAULT_ARCHITECTURES)
+DEFAULT_ARCHITECTURE = DEFAULT_ARCHITECTURES.get(("scarab2", "velocity"), ARCHITECTURE_IDS[0])
 
 
 def bench_model(key: str, frame: str = "map", ahead: int = 0, headings: int | None = None) -> CostModel:

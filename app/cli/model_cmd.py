@@ -54,12 +54,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                             f"RMSE) or none (default {recipe.fallback})")
     train.add_argument("--average-cells", action="store_true",
                        help="one sample per visited cell with the mean cost of its poses")
-    defaults = ", ".join(f"{robot}: {kind}" for robot, kind in sorted(DEFAULT_ARCHITECTURES.items()))
+    defaults = ", ".join(f"{robot} {cost}: {kind}" for (robot, cost), kind in sorted(DEFAULT_ARCHITECTURES.items()))
     train.add_argument("--architecture", choices=ARCHITECTURE_IDS, default=None,
                        help=f"network: {ARCHITECTURE_IDS[0]} (the thesis CNN) or {ARCHITECTURE_IDS[1]} (heading-aware: "
                             "costmaps of any number of heading bins from one pass; docs/model.md); default the robot's"
                             + (f" ({defaults}; others {ARCHITECTURE_IDS[0]})" if defaults else f" ({ARCHITECTURE_IDS[0]})")
-                            + f"; ensembles are built of {ARCHITECTURE_IDS[0]}")
+                            + "; an ensemble's members are of it too")
     train.add_argument("--ensemble", type=int, default=1, metavar="M",
                        help="train M members (seeds SEED..SEED+M-1) for a mean and a σ per cell (default 1)")
     train.add_argument("--workers", type=int, default=2, help="parallel processes for ensemble members (default 2)")

@@ -25,9 +25,9 @@ from costmodel.model.network import ARCHITECTURE_ID, Architecture, CostNet, Trun
 
 
 
-def default_architecture(profile: RobotProfile) -> str:
-    """The architecture id a training of ``profile``'s robot builds when none is named."""
-    return DEFAULT_ARCHITECTURES.get(profile.name, ARCHITECTURE_ID)
+def default_architecture(profile: RobotProfile, cost: str) -> str:
+    """The architecture id a training of ``profile``'s robot for ``cost`` builds when none is named."""
+    return DEFAULT_ARCHITECTURES.get((profile.name, cost), ARCHITECTURE_ID)
 
 
 @dataclass(frozen=True)
@@ -55,14 +55,16 @@ class NetworkPlan:
         return network
 
 
-def plan_network(architecture_id: str | None, widths: dict | None, *, profile: RobotProfile,
+def plan_network(architecture_id: str | None, widths: dict | None, *, profile: RobotProfile, cost: str,
                  window: int | None, frame: str, ahead: int, c_max: float) -> NetworkPlan:
     """The :class:`NetworkPlan` of a training's options: ``architecture_id`` (None: the robot's
-    default), ``widths`` (the recipe's ``architecture``; for ``terrex-fourier-v1`` also
+    default for ``cost``), ``widths`` (the recipe's ``architecture``; for ``terrex-fourier-v1`` also
     ``harmonics`` and ``reach``, default the robot's design), ``window`` (None: the robot's; a
-    heading-aware window is the footprint widened by the reach on every side), ``frame`` and
-    ``ahead`` as resolved. A clear error for an unknown id or a frame the network cannot take."""
-    kind = architecture_id or default_architecture(profile)
+    heading-aware window is the footprint widened by the reach on every side, and the robot's
+    footprint window itself — what the service and demo seeding pin — means that widened
+    window), ``frame`` and ``ahead`` as resolved. A clear error for an unknown id or a frame the
+    network cannot take."""
+    kind = architecture_id or default_architecture(profile, cost)
     if kind not in ARCHITECTURE_IDS:
         raise TerrexError(f"unknown architecture {kind!r} (known: {', '.join(ARCHITECTURE_IDS)})")
     options = {**(widths or {}), "c_max": c_max}
@@ -73,7 +75,7 @@ def plan_network(architecture_id: str | None, widths: dict | None, *, profile: R
                           "window_frame must be 'map'")
     design_window, design = heading_design(profile)
     architecture = FourierArchitecture(**{"harmonics": design.harmonics, "reach": design.reach, **options})
-    chosen = check_window(window or design_window)
+    chosen = check_window(design_window if window in (None, profile.window) else window)
     if chosen < architecture.min_window():
         raise TerrexError(f"{FOURIER_ID} with reach {architecture.reach} needs a window of at least "
                           f"{architecture.min_window()} cells, got {chosen}")

@@ -17,10 +17,15 @@ Progress = Callable[[dict], None]
 # the networks a training builds (costmodel.learn.architectures): the thesis CNN and the
 # heading-aware one (costmodel.model.network.ARCHITECTURE_ID, costmodel.model.fourier.FOURIER_ID)
 ARCHITECTURE_IDS = ("terrex-cnn-v1", "terrex-fourier-v1")
-# robot → the architecture its trainings build when none is named (others: terrex-cnn-v1);
-# chosen by leave-terrain-out cross-validation on simulated training terrain (docs/model.md,
-# "The heading-aware regressor": which data informed it)
-DEFAULT_ARCHITECTURES: dict[str, str] = {}
+# (robot, cost method) → the architecture its trainings build when none is named (others:
+# terrex-cnn-v1); the heading-aware one where leave-terrain-out cross-validation on simulated
+# training terrain does not measure it worse (docs/model.md, "The heading-aware regressor": which
+# data informed it; scarab2's difference cost and pioneer3at were not cross-validated, spot's
+# angle measured worse)
+DEFAULT_ARCHITECTURES: dict[tuple[str, str], str] = {
+    ("scarab2", "velocity"): "terrex-fourier-v1",
+    ("scarab2", "slope"): "terrex-fourier-v1",
+}
 LOSSES = ("mape", "mse", "bce")   # bce: the traversability classifier's (costmodel.learn.classify)
 AUTO = "auto"
 
@@ -50,7 +55,7 @@ class Recipe:
     window_ahead: int | None = None   # cells a robot-frame window looks ahead; default: the robot's
     name: str | None = None           # default: "<robot>-<cost>"
     architecture: dict | None = None  # Architecture widths/dropout; default: Architecture()
-    architecture_id: str | None = None  # one of ARCHITECTURE_IDS; None: the robot's (DEFAULT_ARCHITECTURES)
+    architecture_id: str | None = None  # one of ARCHITECTURE_IDS; None: the robot's for the cost (DEFAULT_ARCHITECTURES)
 
     def options(self) -> dict:
         """The recipe as ``costmodel.train`` options (everything but ``epochs``)."""

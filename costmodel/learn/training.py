@@ -131,7 +131,7 @@ def train(runs: list[Run], *, robot: str | RobotProfile, cost: str, channels: li
         val_runs = None if val_runs is None else [with_label(run) for run in val_runs]
     c_max = PROBABILITY_CEILING if classifier else common_c_max(list(runs) + list(val_runs or []))
     plan = plan_network(opts["architecture_id"] or (ARCHITECTURE_ID if classifier else None), opts["architecture"],
-                        profile=profile, window=opts["window"], frame=frame, ahead=ahead, c_max=c_max)
+                        profile=profile, cost=cost, window=opts["window"], frame=frame, ahead=ahead, c_max=c_max)
     if classifier and plan.kind != ARCHITECTURE_ID:
         raise TerrexError(f"the traversability classifier is built of {ARCHITECTURE_ID} networks, not {plan.kind}")
     window = plan.window

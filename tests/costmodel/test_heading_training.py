@@ -1,7 +1,7 @@
 """The heading-aware model in the one scoring path and in training: ``score()`` and planning
 take it as they take a ``CostModel``, ``costmodel.train`` builds it (each pose at its own yaw),
-the fall-back folds into its head exactly, and the thesis protocols, ensembles and transfers
-keep ``terrex-cnn-v1``."""
+the fall-back folds into its head exactly, and the thesis protocols and the traversability
+classifier keep ``terrex-cnn-v1`` whatever a robot's default."""
 
 from __future__ import annotations
 
@@ -107,15 +107,19 @@ def test_training_builds_the_heading_model_at_each_poses_yaw(runs, trained, tmp_
                                                                   val_runs[0].trajectory.yaw[scored]))
 
 
-@pytest.mark.slow  # small trainings of three kinds (about 1 s)
-def test_ensembles_transfers_and_protocols_keep_the_thesis_network(runs, monkeypatch):
-    monkeypatch.setitem(architectures_module.DEFAULT_ARCHITECTURES, "scarab2", FOURIER_ID)
-    assert architectures_module.default_architecture(get_robot("scarab2")) == FOURIER_ID
-    model = train_cost_model(runs, what="ensemble members", robot="scarab2", cost="velocity", epochs=1)
+@pytest.mark.slow  # small trainings of two kinds (about 1 s)
+def test_protocols_keep_the_thesis_network_and_classifiers_too(runs):
+    assert architectures_module.default_architecture(get_robot("scarab2"), "velocity") == FOURIER_ID
+    assert architectures_module.default_architecture(get_robot("scarab2"), "difference") == ARCHITECTURE_ID
+    assert architectures_module.default_architecture(get_robot("spot"), "angle") == ARCHITECTURE_ID
+    assert isinstance(train(runs, robot="scarab2", cost="velocity", epochs=1), HeadingModel)   # the default
+    model = train_cost_model(runs, what="the protocols' models", robot="scarab2", cost="velocity", epochs=1)
     assert isinstance(model, CostModel) and model.card["architecture"]["id"] == ARCHITECTURE_ID
-    with pytest.raises(TerrexError, match="ensemble members are built of terrex-cnn-v1"):
-        train_cost_model(runs, what="ensemble members", robot="scarab2", cost="velocity", epochs=1,
+    with pytest.raises(TerrexError, match="the protocols' models are built of terrex-cnn-v1"):
+        train_cost_model(runs, what="the protocols' models", robot="scarab2", cost="velocity", epochs=1,
                          architecture_id=FOURIER_ID)
+    classifier = train(runs, robot="scarab2", cost="traversable", epochs=1)
+    assert classifier.card["architecture"]["id"] == ARCHITECTURE_ID
 
 
 @pytest.mark.parametrize("options,message", [

@@ -119,7 +119,8 @@ def make_student(teacher: TrainedModel | None, runs: Sequence[Run], *, robot: st
         assert isinstance(architecture, FourierArchitecture)
         kind, heading = FOURIER_ID, {"harmonics": architecture.harmonics, "reach": architecture.reach}
         # the student's footprint window widened by the teacher's reach (the readout's cells)
-        window = check_window(opts["window"] if opts["window"] is not None
+        # (the robot's footprint window itself, as the service pins it, means the widened one)
+        window = check_window(opts["window"] if opts["window"] not in (None, profile.window)
                               else max(profile.window, MIN_WINDOW) + 2 * architecture.reach)
         if window < architecture.min_window():
             raise TerrexError(f"teacher {teacher.name!r} is {FOURIER_ID} with reach {architecture.reach}: the "
