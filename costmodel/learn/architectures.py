@@ -63,8 +63,8 @@ def plan_network(architecture_id: str | None, widths: dict | None, *, profile: R
     heading-aware window is the footprint widened by the reach on every side, and the robot's
     footprint window itself — what the service and demo seeding pin — means that widened
     window), ``frame`` and ``ahead`` as resolved. A clear error for an unknown id or a frame the
-    network cannot take."""
-    kind = architecture_id or default_architecture(profile, cost)
+    network cannot take. Robot-frame windows default to ``terrex-cnn-v1``, the network that takes them."""
+    kind = architecture_id or (default_architecture(profile, cost) if frame == "map" else ARCHITECTURE_ID)
     if kind not in ARCHITECTURE_IDS:
         raise TerrexError(f"unknown architecture {kind!r} (known: {', '.join(ARCHITECTURE_IDS)})")
     options = {**(widths or {}), "c_max": c_max}

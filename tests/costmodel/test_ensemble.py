@@ -14,6 +14,11 @@ from costmodel.model.ensemble import sigma
 from costmodel.model.members import member_models
 from costmodel.model.predictions import pose_predictions, pose_predictions_sigma
 from costmodel.core.errors import ModelError, TerrexError
+from costmodel.model.network import ARCHITECTURE_ID
+
+# ensembles of the thesis network (scarab2's default for velocity is heading-aware: those are
+# test_ensemble_heading.py's)
+THESIS = {"architecture_id": ARCHITECTURE_ID}
 
 
 @pytest.fixture(scope="module")
@@ -23,13 +28,13 @@ def runs():
 
 @pytest.fixture(scope="module")
 def ensemble(runs):
-    return train_ensemble(runs[:4], members=3, workers=1, robot="scarab2", cost="velocity", epochs=3, seed=7)
+    return train_ensemble(runs[:4], members=3, workers=1, robot="scarab2", cost="velocity", epochs=3, seed=7, **THESIS)
 
 
 def test_members_are_trainings_with_consecutive_seeds_and_their_own_validation(runs, ensemble):
     card = ensemble.card
     assert ensemble.members == 3 and card["ensemble"]["seeds"] == [7, 8, 9]
-    alone = costmodel.train(runs[:4], robot="scarab2", cost="velocity", epochs=3, seed=8)
+    alone = costmodel.train(runs[:4], robot="scarab2", cost="velocity", epochs=3, seed=8, **THESIS)
     member = member_models(ensemble)[1]
     assert all(torch.equal(a, b) for a, b in zip(member.network.state_dict().values(),
                                                  alone.network.state_dict().values()))
@@ -85,7 +90,8 @@ def test_mean_and_sigma_layers_and_the_artifact(runs, ensemble, tmp_path):
     np.testing.assert_allclose(mean, layers["mean"][rows, cols], rtol=1e-5)
     np.testing.assert_allclose(spread, layers["sigma"][rows, cols], rtol=1e-5)
     np.testing.assert_allclose(pose_predictions(again, runs[4]), mean, rtol=1e-5)
-    assert "sigma" not in costmodel.train(runs[:2], robot="scarab2", cost="velocity", epochs=1).costmap_layers(terrain)
+    assert "sigma" not in costmodel.train(runs[:2], robot="scarab2", cost="velocity", epochs=1,
+                                          **THESIS).costmap_layers(terrain)
     card = again.card
     for bad in ({"members": 1, "sigma_floor": 0.1}, {"members": 65, "sigma_floor": 0.1},
                 {"members": 3, "sigma_floor": -1.0}, {"members": 3}):

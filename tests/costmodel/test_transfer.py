@@ -12,6 +12,7 @@ import costmodel
 from app.cli.main import main
 from costmodel.core.errors import TerrexError
 from costmodel.model.features import feature_channels
+from costmodel.model.network import ARCHITECTURE_ID
 from costmodel.io.h5files import write_run
 from costmodel.sim import generate_terrain, simulate_run
 from costmodel.learn.transfer import (DIRECT, Selection, decide, fold_splits, make_student, prob_lower_rmse,
@@ -21,6 +22,9 @@ from costmodel.learn.transfer.selection import MARGIN, decide_folds
 ELEVATION = ("elevation",)
 COLOUR = ("elevation", "a", "b")
 FAST = {"batch_size": 64, "average_cells": True}
+# teachers of the thesis network (scarab2's default for velocity and slope is heading-aware:
+# transfer from one is test_transfer_heading.py's)
+THESIS = {"architecture_id": ARCHITECTURE_ID}
 
 
 def sim_runs(robot: str, seeds: range, duration_s: float = 30.0) -> list:
@@ -50,7 +54,7 @@ def spot_teacher(one_thread):
 @pytest.fixture(scope="module")
 def slope_teacher(scarab_runs):
     """A teacher that knows the student's task well: the same robot and cost, 8 runs, 40 epochs."""
-    return costmodel.train(scarab_runs[:8], robot="scarab2", cost="slope", epochs=40, seed=0, val_runs=[], **FAST)
+    return costmodel.train(scarab_runs[:8], robot="scarab2", cost="slope", epochs=40, seed=0, val_runs=[], **FAST, **THESIS)
 
 
 def state(network) -> dict[str, torch.Tensor]:
@@ -172,7 +176,7 @@ def test_auto_returns_direct_and_says_negative_transfer_for_a_useless_teacher(sc
     fitted to noise is not useless here: its random features, retrained, beat a direct model
     of 25 epochs on held-out terrain — measured — and auto rightly keeps such a transfer.)"""
     useless = costmodel.train(sim_runs("scarab2", range(300, 302)), robot="scarab2", cost="velocity", epochs=2,
-                              seed=0, val_runs=[], **FAST)
+                              seed=0, val_runs=[], **FAST, **THESIS)
     with torch.no_grad():
         for parameter in useless.network.parameters():
             parameter.zero_()
@@ -191,7 +195,7 @@ def test_auto_returns_direct_and_says_negative_transfer_for_a_useless_teacher(sc
     student = make_student(None, runs, robot="scarab2", cost="slope", channels=None, epochs=25, seed=0,
                            options=dict(FAST))
     direct = costmodel.train(fit_runs, robot="scarab2", cost="slope", epochs=25, seed=0, val_runs=val_runs,
-                             window_frame="map", **student.train_options())
+                             window_frame="map", **student.train_options(), **THESIS)
     assert direct.card["training"]["fallback"]["rule"] == "shrink"
     assert all(torch.equal(a, b) for a, b in zip(state(model.network).values(), state(direct.network).values()))
 
@@ -236,7 +240,7 @@ def test_the_split_holds_out_terrain_or_the_end_of_a_single_run(scarab_runs):
     held = [v[0].source for _, v, _ in fold_splits(scarab_runs[:5], 0.2, 0, 3)]
     assert len(set(held)) == 3
     with pytest.raises(TerrexError, match="val_fraction must be above 0"):
-        transfer(costmodel.train([run], robot="scarab2", cost="slope", epochs=1, val_runs=[], **FAST), [run],
+        transfer(costmodel.train([run], robot="scarab2", cost="slope", epochs=1, val_runs=[], **FAST, **THESIS), [run],
                  robot="scarab2", cost="slope", frozen="auto", epochs=1, val_fraction=0.0, **FAST)
 
 
