@@ -115,6 +115,6 @@ def test_training_and_transfer_resample_runs_to_the_robots_grid(model):
     assert all(run.map.resolution == 0.075 and run.map.shape == (40, 40) for run in moved)
     assert runs_at_resolution(runs, 0.075)[0] is runs[0]                   # already on the grid: untouched
     trained = costmodel.train(halved, robot="scarab2", cost="velocity", epochs=1, seed=0, val_fraction=0.0)
-    assert trained.resolution == 0.075 and trained.window == 8
+    assert trained.resolution == 0.075 and trained.window == 8 + 2 * 3     # the heading-aware default's window
     student = costmodel.transfer(model, halved, robot="scarab2", cost="velocity", frozen=4, epochs=1, seed=0)
     assert student.resolution == 0.075

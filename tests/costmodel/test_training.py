@@ -11,7 +11,7 @@ import torch
 import costmodel
 from costmodel.core.errors import TerrexError
 from costmodel.model.features import feature_channels
-from costmodel.model.network import CostNet
+from costmodel.model.network import ARCHITECTURE_ID, CostNet
 from costmodel.core.run import Run
 from costmodel.model.samples import extract_samples
 from costmodel.learn.augment import GROUPS, transform
@@ -93,7 +93,7 @@ def test_training_learns_a_learnable_cost(runs):
 
 
 def test_evaluate_agrees_with_scoring_the_pose_cells(runs):
-    model = costmodel.train(runs[:2], robot="scarab2", cost="velocity", epochs=1, seed=0)
+    model = costmodel.train(runs[:2], robot="scarab2", cost="velocity", epochs=1, seed=0, architecture_id=ARCHITECTURE_ID)
     run = runs[7]
     rows, cols = run.pose_cells()
     predicted = model.score_cells(run.map, rows, cols)
@@ -107,7 +107,7 @@ def test_evaluate_agrees_with_scoring_the_pose_cells(runs):
 
 def test_card_records_training(runs):
     model = costmodel.train(runs[:4], robot="scarab2", cost="slope", epochs=3, seed=1, val_fraction=0.25,
-                            batch_size=128, name="probe")
+                            batch_size=128, name="probe", architecture_id=ARCHITECTURE_ID)
     card = model.card
     assert card["name"] == "probe" and card["robot"] == "scarab2" and card["cost_method"] == "slope"
     assert card["channels"] == ["elevation", "a", "b"] and card["window"] == 8 and card["resolution"] == RESOLUTION
@@ -208,7 +208,8 @@ def test_unlearnable_cost_falls_back_to_the_constant(runs):
         cost = 2.0 + np.random.default_rng(k).exponential(1.0, len(run.trajectory))
         noisy.append(Run(run.robot, run.area, run.source, run.map, run.trajectory, {"velocity": cost}))
     model = costmodel.train(noisy[:4], robot="scarab2", cost="velocity", epochs=30, seed=0, val_runs=noisy[4:],
-                            lr=1e-2, patience=None, weight_decay=0.0, augmentation=None, fallback="constant")
+                            lr=1e-2, patience=None, weight_decay=0.0, augmentation=None, fallback="constant",
+                            architecture_id=ARCHITECTURE_ID)
     fallback = model.card["training"]["fallback"]
     assert fallback["used"] and fallback["val_rmse_network"] >= fallback["val_rmse_constant"]
     costs = model.costmap(runs[0].map)
@@ -216,7 +217,8 @@ def test_unlearnable_cost_falls_back_to_the_constant(runs):
     assert np.nanmax(np.abs(costs - level)) < 1e-4 * level and np.isfinite(costs).sum() > 0
     # off, the over-fitted network is kept
     kept = costmodel.train(noisy[:4], robot="scarab2", cost="velocity", epochs=30, seed=0, val_runs=noisy[4:],
-                           lr=1e-2, patience=None, weight_decay=0.0, augmentation=None, fallback=None)
+                           lr=1e-2, patience=None, weight_decay=0.0, augmentation=None, fallback=None,
+                           architecture_id=ARCHITECTURE_ID)
     assert not kept.card["training"]["fallback"]["used"] and np.nanstd(kept.costmap(runs[0].map)) > 0.01
 
 
@@ -239,7 +241,7 @@ def test_shrinkage_toward_the_constant_is_chosen_on_validation_and_folded_into_t
                  {"velocity": r.cost("velocity") + np.random.default_rng(k).exponential(1.5, len(r.trajectory))})
              for k, r in enumerate(runs[:6])]
     model = costmodel.train(noisy[:4], robot="scarab2", cost="velocity", epochs=20, seed=0, val_runs=noisy[4:],
-                            lr=1e-2, patience=None, fallback="shrink")
+                            lr=1e-2, patience=None, fallback="shrink", architecture_id=ARCHITECTURE_ID)
     record = model.card["training"]["fallback"]
     assert record["rule"] == "shrink" and 0.0 <= record["alpha"] <= 1.0
     # the grid holds α = 0 (the constant) and 1 (the network): the kept model is at least as good as both
