@@ -186,8 +186,8 @@ def model_of(network: TrunkNet, card: dict) -> TrainedModel:
     """The model of a trained single ``network`` and its card: a ``HeadingModel`` for a
     ``terrex-fourier-v1`` network, a ``CostModel`` for a ``terrex-cnn-v1`` one."""
     if card["architecture"]["id"] == FOURIER_ID:
-        return HeadingModel(network, card)   # type: ignore[arg-type]  # the card's id is the network's
-    return CostModel(network, card)   # type: ignore[arg-type]
+        return HeadingModel(network, card)
+    return CostModel(network, card)
 
 
 def train_cost_model(runs: list[Run], *, what: str, **kwargs) -> CostModel:

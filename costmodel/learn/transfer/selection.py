@@ -182,8 +182,12 @@ def validation_predictions(models: dict[str, TrainedModel], val_runs: Sequence[R
         if measured is not None and not np.array_equal(samples.costs, measured):
             raise TerrexError("the candidates score different validation poses; they must share window and rules")
         # a heading-aware candidate at each pose's own yaw
-        predicted = (model.predict(samples.features, samples.yaw) if isinstance(model, HeadingModel)
-                     else model.predict(samples.features))
+        if isinstance(model, HeadingModel):
+            if samples.yaw is None:
+                raise TerrexError("a heading-aware candidate needs each validation pose's yaw")
+            predicted = model.predict(samples.features, samples.yaw)
+        else:
+            predicted = model.predict(samples.features)
         predictions[name], measured, runs_of_pose = predicted, samples.costs, samples.runs
     return predictions, measured, runs_of_pose
 
@@ -272,4 +276,4 @@ def with_auto_record(model: TrainedModel, selection: Selection, teacher: Trained
                            "rejected_teacher": teacher_reference(teacher)}
     card["lineage"]["auto"] = selection.record()
     card["negative_transfer"] = selection.negative_transfer
-    return type(model)(model.network, card)   # type: ignore[arg-type]  # the model's own network
+    return type(model)(model.network, card)
