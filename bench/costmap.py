@@ -41,8 +41,9 @@ it alone, batched) and ``CostModel.costmap`` (the fully convolutional form), for
   (96 × 90 map; w = 8, K = 16; w = 16, K = 6, 3 cells ahead);
 * ``seconds_1024_default``: the default costmap (``model.costmap(map)``) of a 1024² map by a
   model with each robot's default profile (channels, window, frame, as ``costmodel.train``
-  builds it; the architecture of :data:`DEFAULT_ARCHITECTURE`, ``--default-architecture``),
-  the largest over the robots; ``seconds_1024_default_by_robot`` each (median of 3;
+  builds it; the architecture of its default cost, ``costmodel.learn.recipe.DEFAULT_ARCHITECTURES``
+  — scarab2's heading-aware, with ``heading="min"`` over its card's K bins — or
+  ``--default-architecture`` for every robot), the largest over the robots; ``seconds_1024_default_by_robot`` each (median of 3;
   ``cpu_seconds_1024_default_by_robot`` in CPU seconds); ``seconds_1024_default_heading``
   and ``..._by_robot``: the same with each robot's heading-aware model (its card's K bins,
   ``heading="min"``), what the default costs once it switches;
@@ -88,8 +89,9 @@ from bench.timing import matmul_gflops, median_cpu_of, median_of, memory_mb, tim
 from bench.untrained import heading_model, untrained_model  # noqa: E402 - after the sys.path line above
 
 ROBOTS = {"w8": ("scarab2", ["elevation", "a", "b"], 8), "w16": ("spot", ["elevation"], 16)}
-# what costmodel.train builds for scarab2's default cost (costmodel.learn.recipe.DEFAULT_ARCHITECTURES)
-DEFAULT_ARCHITECTURE = DEFAULT_ARCHITECTURES.get(("scarab2", "velocity"), ARCHITECTURE_IDS[0])
+def robot_default_architecture(robot: str, cost: str) -> str:
+    """What ``costmodel.train`` builds for ``robot``'s ``cost`` (``DEFAULT_ARCHITECTURES``)."""
+    return DEFAULT_ARCHITECTURES.get((robot, cost), ARCHITECTURE_IDS[0])
 
 
 def bench_model(key: str, frame: str = "map", ahead: int = 0, headings: int | None = None) -> CostModel:
@@ -205,13 +207,16 @@ def terrain_with_holes(rows: int, cols: int, channels: list[str]) -> TerrainMap:
     return TerrainMap(layers, 0.075, origin_x=-2.3, origin_y=1.1)
 
 
-def default_figures(big: TerrainMap, device: str, architecture: str = DEFAULT_ARCHITECTURE) -> dict[str, object]:
-    """The default costmap of ``big`` by a model of each robot's default profile, with the
-    default ``architecture``; and with each robot's heading-aware model."""
+def default_figures(big: TerrainMap, device: str, architecture: str | None = None) -> dict[str, object]:
+    """The default costmap of ``big`` by a model of each robot's default profile, with each
+    robot's default architecture (``architecture``: that one for every robot); and with
+    each robot's map-frame ``terrex-cnn-v1`` and heading-aware models."""
     from costmodel.core.robots import ROBOTS as PROFILES
 
-    figures: dict[str, object] = {"default_architecture": architecture}
-    for kind, suffix in (("terrex-cnn-v1", ""), ("terrex-fourier-v1", "_heading")):
+    chosen = {name: architecture or robot_default_architecture(name, profile.default_cost)
+              for name, profile in PROFILES.items()}
+    figures: dict[str, object] = {"default_architecture": chosen}
+    for kind, suffix in (("terrex-cnn-v1", "_thesis"), ("terrex-fourier-v1", "_default_heading")):
         seconds, cpu_seconds = {}, {}
         for name, profile in PROFILES.items():
             layered = TerrainMap({channel: big.layer(channel) for channel in profile.channels}, big.resolution)
@@ -221,13 +226,14 @@ def default_figures(big: TerrainMap, device: str, architecture: str = DEFAULT_AR
             model.costmap(layered, device=device)
             seconds[name] = round(median_of(3, lambda: model.costmap(layered, device=device))[0], 4)  # noqa: B023 - called in this iteration
             cpu_seconds[name] = round(median_cpu_of(3, lambda: model.costmap(layered, device=device)), 4)  # noqa: B023 - as above
-        figures[f"seconds_1024_default{suffix}"] = max(seconds.values())
-        figures[f"seconds_1024_default{suffix}_by_robot"] = seconds
-        figures[f"cpu_seconds_1024_default{suffix}_by_robot"] = cpu_seconds
-    if architecture == "terrex-fourier-v1":
-        for key in ("", "_by_robot"):
-            figures[f"seconds_1024_default{key}"] = figures[f"seconds_1024_default_heading{key}"]
-        figures["cpu_seconds_1024_default_by_robot"] = figures["cpu_seconds_1024_default_heading_by_robot"]
+        figures[f"seconds_1024{suffix}_by_robot"] = seconds
+        figures[f"cpu_seconds_1024{suffix}_by_robot"] = cpu_seconds
+    figures["seconds_1024_default_heading"] = max(figures["seconds_1024_default_heading_by_robot"].values())
+    for key in ("seconds", "cpu_seconds"):
+        figures[f"{key}_1024_default_by_robot"] = {
+            name: figures[f"{key}_1024{'_default_heading' if kind == 'terrex-fourier-v1' else '_thesis'}_by_robot"][name]
+            for name, kind in chosen.items()}
+    figures["seconds_1024_default"] = max(figures["seconds_1024_default_by_robot"].values())
     return figures
 
 
@@ -319,8 +325,9 @@ def main() -> None:
     parser.add_argument("--device", default="cpu", help="torch device for whole-map scoring (default cpu)")
     parser.add_argument("--size", type=int, default=512, help="map side in cells (default 512)")
     parser.add_argument("--figures", metavar="DIR", help="only draw the docs figures model_*.png into DIR")
-    parser.add_argument("--default-architecture", choices=ARCHITECTURE_IDS, default=DEFAULT_ARCHITECTURE,
-                        help=f"the architecture seconds_1024_default measures (default {DEFAULT_ARCHITECTURE})")
+    parser.add_argument("--default-architecture", choices=ARCHITECTURE_IDS, default=None,
+                        help="the architecture seconds_1024_default measures for every robot (default: each "
+                             "robot's for its default cost)")
     parser.add_argument("--only", choices=("heading",), help="only the heading-aware figures (and the default's)")
     parser.add_argument("--peak-child", type=int, help=argparse.SUPPRESS)
     args = parser.parse_args()
