@@ -208,14 +208,13 @@ def terrain_with_holes(rows: int, cols: int, channels: list[str]) -> TerrainMap:
 
 
 def default_figures(big: TerrainMap, device: str, architecture: str | None = None) -> dict[str, object]:
-    """The default costmap of ``big`` by a model of each robot's default profile, with each
-    robot's default architecture (``architecture``: that one for every robot); and with
-    each robot's map-frame ``terrex-cnn-v1`` and heading-aware models."""
+    """The default costmap of ``big`` by each robot's default model (``architecture``: that one
+    for every robot), with its map-frame ``terrex-cnn-v1`` and heading-aware models'."""
     from costmodel.core.robots import ROBOTS as PROFILES
 
-    chosen = {name: architecture or robot_default_architecture(name, profile.default_cost)
-              for name, profile in PROFILES.items()}
+    chosen = {name: architecture or robot_default_architecture(name, p.default_cost) for name, p in PROFILES.items()}
     figures: dict[str, object] = {"default_architecture": chosen}
+    by_robot: dict[str, dict[str, float]] = {}
     for kind, suffix in (("terrex-cnn-v1", "_thesis"), ("terrex-fourier-v1", "_default_heading")):
         seconds, cpu_seconds = {}, {}
         for name, profile in PROFILES.items():
@@ -226,14 +225,15 @@ def default_figures(big: TerrainMap, device: str, architecture: str | None = Non
             model.costmap(layered, device=device)
             seconds[name] = round(median_of(3, lambda: model.costmap(layered, device=device))[0], 4)  # noqa: B023 - called in this iteration
             cpu_seconds[name] = round(median_cpu_of(3, lambda: model.costmap(layered, device=device)), 4)  # noqa: B023 - as above
-        figures[f"seconds_1024{suffix}_by_robot"] = seconds
-        figures[f"cpu_seconds_1024{suffix}_by_robot"] = cpu_seconds
-    figures["seconds_1024_default_heading"] = max(figures["seconds_1024_default_heading_by_robot"].values())
+        by_robot[f"seconds_1024{suffix}_by_robot"] = seconds
+        by_robot[f"cpu_seconds_1024{suffix}_by_robot"] = cpu_seconds
     for key in ("seconds", "cpu_seconds"):
-        figures[f"{key}_1024_default_by_robot"] = {
-            name: figures[f"{key}_1024{'_default_heading' if kind == 'terrex-fourier-v1' else '_thesis'}_by_robot"][name]
+        by_robot[f"{key}_1024_default_by_robot"] = {
+            name: by_robot[f"{key}_1024{'_default_heading' if kind == 'terrex-fourier-v1' else '_thesis'}_by_robot"][name]
             for name, kind in chosen.items()}
-    figures["seconds_1024_default"] = max(figures["seconds_1024_default_by_robot"].values())
+    figures.update(by_robot)
+    figures["seconds_1024_default_heading"] = max(by_robot["seconds_1024_default_heading_by_robot"].values())
+    figures["seconds_1024_default"] = max(by_robot["seconds_1024_default_by_robot"].values())
     return figures
 
 

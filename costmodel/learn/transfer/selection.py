@@ -23,7 +23,7 @@ the transfer is hopeless and 4 + 2 per further fold otherwise, instead of 4 per 
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -170,7 +170,7 @@ def _pose_rate(runs: Sequence[Run]) -> float:
     return float((len(t) - 1) / (t[-1] - t[0])) if len(t) > 1 and t[-1] > t[0] else POSE_RATE_HZ
 
 
-def validation_predictions(models: dict[str, TrainedModel], val_runs: Sequence[Run]) -> tuple[dict[str, np.ndarray],
+def validation_predictions(models: Mapping[str, TrainedModel], val_runs: Sequence[Run]) -> tuple[dict[str, np.ndarray],
                                                                                           np.ndarray, np.ndarray]:
     """``(predictions by candidate, measured costs, run index)`` of every validation pose all
     candidates score (one sample per pose; each candidate reads the windows with its own
@@ -192,7 +192,7 @@ def validation_predictions(models: dict[str, TrainedModel], val_runs: Sequence[R
     return predictions, measured, runs_of_pose
 
 
-def fold_evidence(models: dict[str, TrainedModel], val_runs: Sequence[Run], student: Student) -> FoldEvidence:
+def fold_evidence(models: Mapping[str, TrainedModel], val_runs: Sequence[Run], student: Student) -> FoldEvidence:
     """One fold's validation evidence: every candidate's per-pose predictions on ``val_runs``,
     the measured costs, the run and the bootstrap block (``student.opts["block_s"]``) of each pose."""
     predictions, measured, runs_of_pose = validation_predictions(models, val_runs)
