@@ -18,6 +18,7 @@ import torch
 from scipy import stats
 
 from costmodel.core.errors import TerrexError
+from costmodel.model.ensemble import EnsembleNet
 from costmodel.model.fourier import FourierNet, heading_basis
 from costmodel.model.network import TrunkNet
 from costmodel.model.samples import SampleSet
@@ -75,15 +76,16 @@ def classification_scores(probability: np.ndarray, label: np.ndarray) -> dict:
 
 
 def heading_inputs(network: TrunkNet, yaw: np.ndarray | torch.Tensor | None) -> torch.Tensor | None:
-    """What ``network`` takes beside its windows: for a ``FourierNet`` the
+    """What ``network`` takes beside its windows: for a ``FourierNet`` (or an ensemble of them) the
     :func:`~costmodel.model.fourier.heading_basis` rows of the windows' headings ``yaw``
     (radians) ``[N, 2M + 1]``, float32; None for a network that does not see the heading."""
-    if not isinstance(network, FourierNet):
+    members = list(network.members) if isinstance(network, EnsembleNet) else [network]
+    if not isinstance(members[0], FourierNet):
         return None
     if yaw is None:
         raise TerrexError("a heading-aware network needs each sample's yaw")
     values = yaw.numpy() if isinstance(yaw, torch.Tensor) else np.asarray(yaw)
-    return torch.from_numpy(heading_basis(values, network.architecture.harmonics).astype(np.float32))
+    return torch.from_numpy(heading_basis(values, members[0].architecture.harmonics).astype(np.float32))
 
 
 def network_costs(network: TrunkNet, features: torch.Tensor, basis: torch.Tensor | None,
@@ -116,19 +118,22 @@ def network_predictions(network: TrunkNet, features: torch.Tensor, basis: torch.
     :func:`unique_windows` of ``features`` when the caller keeps them (a validation set scored
     every epoch). Equal to running every window (:func:`network_costs`) to float tolerance."""
     network.eval()
+    if basis is not None and not isinstance(network, FourierNet):
+        # an ensemble of heading-aware networks: its mean cost is no one series; every window runs
+        with torch.inference_mode():
+            return torch.cat([network_costs(network, features[i:i + batch_size], basis[i:i + batch_size], raw)
+                              for i in range(0, features.shape[0], batch_size)]).numpy()
     distinct, index = unique_windows(features) if windows is None else windows
     if index.shape[0] == 0:
         return np.zeros(0, dtype=np.float32)
     with torch.inference_mode():
-        if isinstance(network, FourierNet):
-            if basis is None:
-                raise TerrexError("a heading-aware network needs each sample's yaw")
-            per_window = [network.coefficients(distinct[i:i + batch_size])
-                          for i in range(0, distinct.shape[0], batch_size)]
-            z = (_rows(per_window, index) * basis.to(distinct.dtype)).sum(dim=1)
-        else:
-            z = _rows([network_costs(network, distinct[i:i + batch_size], None, raw=True)
-                       for i in range(0, distinct.shape[0], batch_size)], index)
+        if not isinstance(network, FourierNet):
+            return _rows([network_costs(network, distinct[i:i + batch_size], None, raw)
+                          for i in range(0, distinct.shape[0], batch_size)], index).numpy()
+        if basis is None:
+            raise TerrexError("a heading-aware network needs each sample's yaw")
+        per_window = [network.coefficients(distinct[i:i + batch_size]) for i in range(0, distinct.shape[0], batch_size)]
+        z = (_rows(per_window, index) * basis.to(distinct.dtype)).sum(dim=1)
         return (z if raw else network.architecture.adjust(z)).numpy()
 
 

@@ -41,7 +41,7 @@ def test_train_eval_and_costmaps_of_every_heading(synthetic_run_folder, tmp_path
 
 
 @pytest.mark.parametrize("extra,message", [
-    (["--architecture", "terrex-fourier-v1", "--ensemble", "2"], "ensemble members are built of terrex-cnn-v1"),
+    (["--architecture", "terrex-fourier-v1", "--cost", "traversable"], "classifier is built of terrex-cnn-v1"),
 ])
 def test_options_it_cannot_take_are_one_error_line(synthetic_run_folder, tmp_path, capsys, extra, message):
     folder, _ = synthetic_run_folder

@@ -34,7 +34,8 @@ def test_train_eval_costmap(synthetic_run_folder, tmp_path, capsys):
     summary = json.loads(capsys.readouterr().out)
     costs = np.load(cost_file)
     assert costs.shape == (48, 48) and costs.dtype == np.float32
-    assert summary["scored_cells"] == int(np.isfinite(costs).sum()) == (48 - 7) ** 2
+    # scarab2's velocity default is heading-aware: its window is the footprint 8 + 2 × 3 cells of reach
+    assert summary["scored_cells"] == int(np.isfinite(costs).sum()) == (48 - 13) ** 2
     assert png.stat().st_size > 10_000
 
     map_file = write_map(tmp_path / "map.h5", synthetic_run(9, size=40).map)

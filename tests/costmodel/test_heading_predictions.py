@@ -11,6 +11,7 @@ from tests.testkit.dense import randomise_statistics
 from tests.testkit.heading import random_heading_model
 
 from costmodel.learn.metrics import heading_inputs, network_costs, network_predictions, unique_windows
+from costmodel.model.ensemble import EnsembleNet
 from costmodel.model.features import feature_channels
 from costmodel.model.network import CostNet
 
@@ -60,3 +61,16 @@ def test_the_heading_network_gives_each_sample_its_own_heading(raw):
     np.testing.assert_allclose(network_predictions(network, x, basis, raw=raw, windows=kept), expected,
                                rtol=1e-5, atol=1e-6)
     assert np.unique(np.round(expected, 4)).size > 30          # the heading reaches each copy's cost
+
+
+def test_ensembles_of_either_network_give_their_members_mean():
+    heading = [random_heading_model(seed=k).network for k in range(2)]
+    torch.manual_seed(3)
+    thesis = [CostNet(feature_channels(["elevation", "a", "b"])) for _ in range(2)]
+    for members, window in ((heading, 14), (thesis, 8)):
+        for member in members:
+            randomise_statistics(member)
+        x = crowded_windows(window, len(members[0].input_channels))
+        basis = heading_inputs(EnsembleNet(members), np.linspace(-3.0, 3.0, x.shape[0]))
+        expected = np.mean([every_window(member, x, basis, False) for member in members], axis=0)
+        np.testing.assert_allclose(network_predictions(EnsembleNet(members), x, basis), expected, rtol=1e-5)
