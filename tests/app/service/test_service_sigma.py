@@ -17,7 +17,8 @@ from costmodel.model.members import member_models
 @pytest.fixture(scope="module")
 def served(tmp_path_factory):
     runs = [synthetic_run(seed, size=40, poses=200) for seed in range(4)]
-    ensemble = train_ensemble(runs[:3], members=2, workers=1, robot="scarab2", cost="velocity", epochs=2)
+    ensemble = train_ensemble(runs[:3], members=2, workers=1, robot="scarab2", cost="velocity", epochs=2,
+                              architecture_id="terrex-cnn-v1")   # single-bin σ (heading-aware: test_ensemble_heading.py)
     folder = ensemble.save(tmp_path_factory.mktemp("ensemble") / "model")
     server = Server(tmp_path_factory.mktemp("svc") / "data").start()
     yield server, ensemble, runs[3].map, folder
