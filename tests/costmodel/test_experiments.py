@@ -123,7 +123,8 @@ def scored_costs(model, runs) -> list[tuple[int, int, int, float]]:
 def test_constant_baseline_is_the_training_mean_scored_on_the_models_poses():
     student, test = [synthetic_run(1), synthetic_run(2)], [synthetic_run(3), synthetic_run(4)]
     spec = ModelSpec("scarab2", "velocity", ("elevation",), 8)
-    model = costmodel.train(student, robot="scarab2", cost="velocity", channels=["elevation"], epochs=1, seed=0)
+    model = costmodel.train(student, robot="scarab2", cost="velocity", channels=["elevation"], epochs=1, seed=0,
+                            architecture_id="terrex-cnn-v1")   # a protocol's network (the spec's window 8)
     measured = np.array([y for *_, y in scored_costs(model, test)])
     per_pose = constant_baseline(student, test, spec, {"average_cells": False})
     level = np.mean([y for *_, y in scored_costs(model, student)])
