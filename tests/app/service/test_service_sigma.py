@@ -17,7 +17,8 @@ from costmodel.model.members import member_models
 @pytest.fixture(scope="module")
 def served(tmp_path_factory, shared_server):
     runs = [synthetic_run(seed, size=40, poses=200) for seed in range(4)]
-    ensemble = train_ensemble(runs[:3], members=2, workers=1, robot="scarab2", cost="velocity", epochs=2)
+    ensemble = train_ensemble(runs[:3], members=2, workers=1, robot="scarab2", cost="velocity", epochs=2,
+                              architecture_id="terrex-cnn-v1")   # single-bin σ (heading-aware: test_ensemble_heading.py)
     folder = ensemble.save(tmp_path_factory.mktemp("ensemble") / "model")
     # the session's shared service (tests/conftest.py): the models are stored under names of
     # this module's own (s2-ensemble, s2-single), nothing else is read back
