@@ -28,7 +28,8 @@ Prints ONE JSON line:
   (their clients then leave, which drops them). The plans' clients are raw sockets connected
   beforehand: a client library in 45 threads of this process would slow the probe's machine.
 
-The model is a scarab2 model (w = 8, elevation + a + b) trained for one epoch on one
+The model is a scarab2 terrex-cnn-v1 model (w = 8, elevation + a + b; pinned: scarab2's default is
+heading-aware, whose 16-bin costmap OMPL does not plan on) trained for one epoch on one
 simulated run: scoring and planning speed do not depend on how well it was trained.
 - ``live_p99_ms_under_mixed_load`` (and p50, max, ``mixed_ms`` per operation, ``mixed_5xx``):
   liveness while ``--mixed-clients`` (16) client processes mix reads and writes for
@@ -87,7 +88,9 @@ def train_model(folder: Path) -> Path:
     from costmodel.sim import simulate_runs
 
     runs = simulate_runs("scarab2", 2, 0)
-    return train(runs[:1], robot="scarab2", cost="velocity", epochs=1, val_runs=runs[1:]).save(folder)
+    # the thesis network: its costmap has one bin, as the OMPL and plan figures of earlier runs had
+    return train(runs[:1], robot="scarab2", cost="velocity", epochs=1, val_runs=runs[1:],
+                 architecture_id="terrex-cnn-v1").save(folder)
 
 
 def queries(n: int, seed: int) -> list[tuple[dict, dict]]:
