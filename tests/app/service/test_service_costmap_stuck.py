@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from tests.testkit.costmaps import store_with_p_stuck, stored_costmap
-from tests.testkit.service import Server, assert_problem
+from tests.testkit.service import Server, assert_problem, npy
 
 import planner
 from app.store import Store
@@ -112,8 +112,6 @@ def stuck_model_dir(sim_run_files, tmp_path_factory):
 def test_lethal_p_on_a_traversability_model_s_own_costmap(server, client, stuck_model_dir, sim_run_files):
     """A costmap the classifier scored holds P itself (no p_stuck layer beside it): lethal_p reads
     those values, as ``terrex costmap --model CLASSIFIER --lethal-p`` does."""
-    import io
-
     from costmodel import read_map
     from tests.testkit.service import map_json, upload_model
 
@@ -126,7 +124,7 @@ def test_lethal_p_on_a_traversability_model_s_own_costmap(server, client, stuck_
     made = client.post("/v1/costmaps", json={"map_id": map_id, "model": "stuck-scarab2"})
     assert made.status_code == 201, made.text
     link = made.json()["links"]["self"]
-    p_stuck = np.load(io.BytesIO(client.get(f"{link}?format=npy").content))
+    p_stuck = npy(client.get(f"{link}?format=npy"))
     threshold = float(np.nanmedian(p_stuck))            # half the scored cells above it
     occupancy = np.asarray(client.get(f"{link}?format=occupancy_grid&lethal_p={threshold}").json()["data"])
     stuck = p_stuck > threshold

@@ -5,10 +5,9 @@ on its bins."""
 
 from __future__ import annotations
 
-import io
 
 import numpy as np
-from tests.testkit.service import Server
+from tests.testkit.service import Server, npy
 from tests.testkit.waiting import wait_until
 
 from costmodel.model.fourier import FOURIER_ID
@@ -31,14 +30,14 @@ def test_a_heading_aware_default_model_serves_costmaps_and_plans(tmp_path, sim_r
             info = made.json()
             assert info["model"] == "scarab2@1" and info["headings"] == 16
             link = f"/v1/costmaps/{info['id']}"
-            every = np.load(io.BytesIO(client.get(f"{link}?format=npy&heading=all").content), allow_pickle=False)
-            least = np.load(io.BytesIO(client.get(f"{link}?format=npy").content), allow_pickle=False)
+            every = npy(client.get(f"{link}?format=npy&heading=all"))
+            least = npy(client.get(f"{link}?format=npy"))
             assert every.shape == (16, *least.shape)
             scored = np.isfinite(least)
             assert scored.mean() > 0.5
             np.testing.assert_allclose(least[scored], every.min(axis=0)[scored], rtol=1e-6)
             assert not np.allclose(every[0][scored], every[4][scored])      # the costs see the heading
-            one = np.load(io.BytesIO(client.get(f"{link}?format=npy&heading=4").content), allow_pickle=False)
+            one = npy(client.get(f"{link}?format=npy&heading=4"))
             np.testing.assert_allclose(one, every[4], rtol=1e-6)
             rows, cols = np.nonzero(scored)
             pick = np.random.default_rng(0).choice(rows.size, 2, replace=False)
