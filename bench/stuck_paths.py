@@ -72,13 +72,9 @@ def p_stuck_layer(classifier, observed) -> np.ndarray:
 def plan_constrained(costs: np.ndarray, p_stuck: np.ndarray, start, goal, objective: str):
     """The cells of the plan on ``costs`` under ``p_max`` = :data:`P_MAX`, or None when the
     planner refuses the pair as infeasible. A heading-free layer is given every heading bin of an
-    oriented costmap (and the reverse), so that the shapes match; one bin ``[1, H, W]`` is
-    heading-free."""
-    p_stuck = p_stuck[0] if p_stuck.ndim == 3 and p_stuck.shape[0] == 1 else p_stuck
-    costs = costs[0] if costs.ndim == 3 and costs.shape[0] == 1 else costs
-    if p_stuck.ndim == 2 and costs.ndim == 3:
-        p_stuck = np.broadcast_to(p_stuck, costs.shape)
-    elif p_stuck.ndim == 3 and costs.ndim == 2:
+    oriented costmap (the planner's rule), and a heading-free costmap every bin of an oriented
+    layer."""
+    if p_stuck.ndim == 3 and p_stuck.shape[0] > 1 and costs.ndim == 2:
         costs = np.broadcast_to(costs, p_stuck.shape)
     try:
         path = planner.plan(costs, start, goal, objective=objective, p_stuck=p_stuck, p_max=P_MAX)

@@ -1,7 +1,8 @@
 """Failure-aware planning: a ``p_stuck`` layer — P(the robot does not get through), per cell
 and heading bin — bounds or prices what a plan risks.
 
-``p_stuck`` has the costmap's shape (``[H, W]`` or oriented ``[K, H, W]``), values in [0, 1],
+``p_stuck`` has the costmap's shape (``[H, W]`` or oriented ``[K, H, W]``; a heading-free ``[H, W]`` or
+``[1, H, W]`` layer holds for every bin of an oriented costmap), values in [0, 1],
 NaN where unknown. Two options act on it, entry by entry, before the unknown and lethal rules
 (so every reading rule of docs/planner.md applies unchanged, as it does to ``lethal``):
 
@@ -90,6 +91,10 @@ def failure_rule(p_stuck, shape: tuple[int, ...], p_max=None, failure_cost=None)
         p = np.asarray(p_stuck, dtype=np.float64)
     except (TypeError, ValueError):
         raise PlanningError("p_stuck must be an array of probabilities (NaN where unknown)") from None
+    heading_free = p.ndim == 2 or (p.ndim == 3 and p.shape[0] == 1)
+    if heading_free and p.shape[-2:] == tuple(shape)[-2:]:
+        # one P per cell holds for every heading of an oriented costmap (a map-frame classifier's)
+        p = np.ascontiguousarray(np.broadcast_to(p.reshape(p.shape[-2:]), tuple(shape)))
     if p.shape != tuple(shape):
         raise PlanningError(f"p_stuck has shape {p.shape}, the costmap {tuple(shape)}; they must match")
     with np.errstate(invalid="ignore"):

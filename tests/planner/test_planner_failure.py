@@ -141,6 +141,18 @@ def test_oriented_layers_constrain_each_heading():
     assert west.cells.tolist() == [[1, 2], [1, 1], [1, 0]]
 
 
+def test_a_heading_free_layer_holds_for_every_bin_of_an_oriented_costmap():
+    rng = np.random.default_rng(5)
+    costmap = 1.0 + rng.random((8, 6, 7))
+    p_cells = rng.random((6, 7)) * 0.6
+    every_bin = planner.plan(costmap, (0, 0), (5, 6), p_stuck=np.broadcast_to(p_cells, costmap.shape), p_max=0.5)
+    for layer in (p_cells, p_cells[None]):
+        free = planner.plan(costmap, (0, 0), (5, 6), p_stuck=layer, p_max=0.5)
+        assert free.cells.tolist() == every_bin.cells.tolist() and free.cost == every_bin.cost
+    with pytest.raises(planner.PlanningError, match="must match"):
+        planner.plan(costmap, (0, 0), (5, 6), p_stuck=p_cells[:5], p_max=0.5)
+
+
 def test_world_plans_and_ompl_take_the_layer():
     costmap = np.ones((40, 40))
     p_stuck = np.zeros((40, 40))
