@@ -20,6 +20,7 @@ import hashlib
 import json
 import time
 from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -109,15 +110,17 @@ def execute_training(spec: dict, key: str, cache: Path) -> dict:
     """A generalization training: ``costmodel.train`` with the spec's options, the model saved
     and its per-pose predictions of the ``predict`` runs stored (``predictions.npz``, one array
     per run file stem). Returns ``{"seconds", "val", "fallback", "best_epoch", "epochs_run"}``."""
-    from costmodel.learn.training import train_cost_model
+    from costmodel.learn.training import train, train_cost_model
     from costmodel.model.predictions import pose_predictions
 
     runs = load_runs([cache / path for path in spec["runs"]])
     started = time.perf_counter()
-    # the protocols reproduce the thesis network, whatever the robot's default architecture
-    model = train_cost_model(runs, what="the protocols' models", robot=spec["robot"], cost=spec["cost"],
-                             channels=spec["channels"], epochs=spec["epochs"], seed=spec["seed"],
-                             name=f"{spec['robot']}-{spec['cost']}", **spec["options"])
+    # the protocols reproduce the thesis network, whatever the robot's default architecture,
+    # unless a candidate names its architecture (the heading-aware traversability classifier)
+    trainer = train if "architecture_id" in spec["options"] else partial(train_cost_model,
+                                                                          what="the protocols' models")
+    model = trainer(runs, robot=spec["robot"], cost=spec["cost"], channels=spec["channels"], epochs=spec["epochs"],
+                    seed=spec["seed"], name=f"{spec['robot']}-{spec['cost']}", **spec["options"])
     seconds = time.perf_counter() - started
     folder = model_dir(cache, key)
     model.save(folder)

@@ -1,12 +1,20 @@
 """The traversability classifier: ``costmodel.train(..., cost="traversable")`` trains a
-``terrex-cnn-v1`` network whose output, with ``c_max = 1``, is P(not traversable) of the
-window (``p = tanh(exp(z))``, z the network's last linear layer), on the BCE loss against the
-label of ``costmodel.core.traversability``; then calibrates it on the validation terrains.
+network whose output, with ``c_max = 1``, is P(not traversable) of the window
+(``p = tanh(exp(z))``), on the BCE loss against the label of ``costmodel.core.traversability``;
+then calibrates it on the validation terrains. Either architecture: ``terrex-cnn-v1`` (z the
+last linear layer's one output: one P per window, whatever the heading) or the heading-aware
+``terrex-fourier-v1`` (``architecture_id``; z(θ) its Fourier series in the heading, each pose
+fit at its own yaw: P per heading, a costmap's ``p_stuck`` per heading bin ``[K, H, W]``).
 
 **Calibration** (Platt scaling in the network's own link): ``z → z / T + b``, ``T`` (the
-temperature) and ``b`` (a shift) minimising the validation poses' BCE, folded into the last
-layer's weights, so that the saved network's output is the calibrated probability and every
-scoring path (costmaps of every format, per-pose predictions, ensembles) gives it as it is.
+temperature) and ``b`` (a shift) minimising the validation poses' BCE (each at its own yaw
+for a heading-aware network), folded into the last layer (``dense2``) so that the saved
+network's output is the calibrated probability and every scoring path (costmaps of every
+format, per-pose predictions, ensembles) gives it as it is. z is linear in dense2's outputs
+for both networks (the Fourier head's z(θ) is the heading basis times the centre's own
+coefficients plus fixed readout stencils of the others), so dividing dense2 by ``T`` divides
+z by ``T`` at every heading, and ``b`` goes to the bias of the output whose basis function is
+the constant 1: the single output, or the Fourier head's own ``a0``.
 The card's ``training.calibration`` records ``T``, ``b`` and the validation BCE and ECE before
 and after; without validation poses of both classes the network is kept as trained (T = 1).
 """
@@ -17,8 +25,8 @@ import numpy as np
 import torch
 from scipy import optimize
 
-from costmodel.learn.metrics import as_tensor, ece
-from costmodel.model.network import MAX_LOG_COST, MIN_LOG_COST, CostNet
+from costmodel.learn.metrics import ece, sample_predictions
+from costmodel.model.network import MAX_LOG_COST, MIN_LOG_COST, TrunkNet
 from costmodel.model.samples import SampleSet
 
 # what a classifier training sets over the recipe: probabilities in (0, 1), the BCE loss, and no
@@ -37,15 +45,13 @@ def _bce(p: np.ndarray, y: np.ndarray) -> float:
     return float(-np.mean(y * np.log(p) + (1.0 - y) * np.log1p(-p)))
 
 
-def scores_z(network: CostNet, samples: SampleSet) -> np.ndarray:
-    """The network's last-layer scores z of the samples' windows (eval mode)."""
-    network.eval()
-    x = as_tensor(samples)
-    with torch.inference_mode():
-        return torch.cat([network.raw_log_cost(x[i:i + 4096]) for i in range(0, x.shape[0], 4096)]).double().numpy()
+def scores_z(network: TrunkNet, samples: SampleSet) -> np.ndarray:
+    """The network's unadjusted scores z of the samples' windows (at their yaw for a
+    heading-aware network; eval mode)."""
+    return sample_predictions(network, samples, raw=True).astype(np.float64)
 
 
-def calibrate(network: CostNet, val_samples: SampleSet | None) -> dict:
+def calibrate(network: TrunkNet, val_samples: SampleSet | None) -> dict:
     """Fit ``T`` and ``b`` on ``val_samples`` (module docstring) and fold them into ``network``'s
     last layer in place; the card's ``calibration`` record."""
     if val_samples is None or len(val_samples) == 0 or np.unique(val_samples.costs).size < 2:
@@ -62,7 +68,8 @@ def calibrate(network: CostNet, val_samples: SampleSet | None) -> dict:
     dense = network.body.dense2
     with torch.no_grad():
         dense.weight.div_(temperature)
-        dense.bias.div_(temperature).add_(shift)
+        dense.bias.div_(temperature)
+        dense.bias[0] += shift      # the output whose heading basis function is 1 (module docstring)
     return {"method": "platt", "temperature": temperature, "shift": shift, "val_poses": int(y.size),
             "val_bce_before": _bce(before, y), "val_bce_after": _bce(after, y),
             "val_ece_before": ece(before, y), "val_ece_after": ece(after, y)}

@@ -105,8 +105,9 @@ def train(runs: list[Run], *, robot: str | RobotProfile, cost: str, channels: li
     ``architecture`` (widths and dropout; the output ceiling ``c_max`` is the runs' own).
     ``progress`` gets one dict per epoch (see :func:`~costmodel.learn.fit.fit`).
     ``cost="traversable"`` trains the traversability classifier (``costmodel.learn.classify``):
-    P(not traversable), BCE, calibrated on the validation runs; it is a ``terrex-cnn-v1``
-    network whatever the robot's default architecture.
+    P(not traversable), BCE, calibrated on the validation runs; a ``terrex-cnn-v1`` network
+    whatever the robot's default architecture, or the heading-aware ``terrex-fourier-v1`` where
+    ``architecture_id`` names it (P per heading).
     """
     profile = robot_profile(robot)
     classifier = cost == TRAVERSABLE
@@ -132,8 +133,6 @@ def train(runs: list[Run], *, robot: str | RobotProfile, cost: str, channels: li
     c_max = PROBABILITY_CEILING if classifier else common_c_max(list(runs) + list(val_runs or []))
     plan = plan_network(opts["architecture_id"] or (ARCHITECTURE_ID if classifier else None), opts["architecture"],
                         profile=profile, cost=cost, window=opts["window"], frame=frame, ahead=ahead, c_max=c_max)
-    if classifier and plan.kind != ARCHITECTURE_ID:
-        raise TerrexError(f"the traversability classifier is built of {ARCHITECTURE_ID} networks, not {plan.kind}")
     window = plan.window
     split = "given"
     if val_runs is None:

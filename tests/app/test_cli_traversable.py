@@ -99,3 +99,36 @@ def test_stuck_model_beside_a_cost_model(stuck_model, tmp_path, capsys):
     assert main(["costmap", "--model", "builtin:geometric", "--robot", "scarab2", "--map", str(paths[0]),
                  "--format", "nav2_costmap", "--lethal-p", "0.5", "--out", str(out)]) == 1
     assert "needs a p_stuck layer" in capsys.readouterr().err
+
+
+def test_heading_aware_classifier_gives_p_stuck_per_heading_bin(sim_run_files, tmp_path, capsys):
+    paths = sim_run_files["scarab2"]
+    model_dir = tmp_path / "model"
+    assert main(["train", "--data", *map(str, paths), "--robot", "scarab2", "--cost", TRAVERSABLE, "--epochs", "2",
+                 "--val-fraction", "0.5", "--architecture", "terrex-fourier-v1", "--ensemble", "2", "--workers", "1",
+                 "--out", str(model_dir)]) == 0
+    card = json.loads((model_dir / "card.json").read_text())
+    assert card["architecture"]["id"] == "terrex-fourier-v1" and card["training"]["calibration"]["method"] == "platt"
+    capsys.readouterr()
+    every = tmp_path / "p.npy"
+    assert main(["costmap", "--model", str(model_dir), "--map", str(paths[0]), "--out", str(every),
+                 "--heading", "all"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    p = np.load(every)
+    assert summary["layer"] == "p_stuck" and p.ndim == 3 and p.shape[0] == summary["headings"] > 1
+    least = p.min(axis=0)       # NaN where unscored: a cell is scored in every bin or in none
+    lethal_p = float(np.nanquantile(least, 0.8))
+    out = tmp_path / "nav2.json"
+    assert main(["costmap", "--model", str(model_dir), "--map", str(paths[0]), "--out", str(out),
+                 "--format", "nav2_costmap", "--lethal-p", str(lethal_p)]) == 0
+    nav2 = np.array(json.loads(out.read_text())["data"]).reshape(least.shape)
+    # a heading-free format holds the least P over the bins: lethal where no heading gets P ≤ --lethal-p
+    np.testing.assert_array_equal(nav2 == 254, np.isfinite(least) & (least > lethal_p))
+    one = tmp_path / "p3.npy"
+    assert main(["costmap", "--model", str(model_dir), "--map", str(paths[0]), "--out", str(one),
+                 "--heading", "3"]) == 0
+    np.testing.assert_allclose(np.load(one), p[3], rtol=1e-5, atol=1e-6)
+    out = tmp_path / "grid_map.json"
+    assert main(["costmap", "--model", str(model_dir), "--map", str(paths[0]), "--out", str(out),
+                 "--format", "grid_map", "--heading", "3"]) == 0
+    assert {"p_stuck", "p_stuck_sigma"} <= set(json.loads(out.read_text())["layers"])
