@@ -33,7 +33,8 @@ Keys: ``regret_median``, ``regret_p90``, ``stuck_fraction`` (dicts over ``learne
 geometric, shortest``), aggregated over all robots, methods, terrains and pairs;
 ``oracle_stuck_fraction``; ``learned_pmax`` in ``stuck_fraction`` and the regrets, with
 ``refused_fraction`` and the whole of its figures under ``learned_pmax`` (the learned plan under
-a chance constraint on a traversability classifier's P: bench/stuck_paths.py); ``pairs`` (per terrain), ``terrains`` (seeds), ``paths`` (per
+a chance constraint on a traversability classifier's P: bench/stuck_paths.py; ``p_max_choice``: per
+robot the p_max it used, chosen on the training terrains, bench/p_max_choice.py); ``pairs`` (per terrain), ``terrains`` (seeds), ``paths`` (per
 planner), ``seconds``; ``sigma`` (whether σ was available); ``cases``: per robot × method the
 same figures plus ``train_seconds`` (null when loaded from the cache) and ``rmse`` on the test
 runs (one 90 s run per terrain, on the poses a model scores: ``costmodel.sim.truth.
@@ -78,6 +79,7 @@ from bench.floor import floor_entry, squared_errors  # noqa: E402 - after the sy
 from bench.pairs import choose_pairs, path_stuck  # noqa: E402 - after the sys.path line above
 from bench.stuck_paths import (ConstrainedRecords, p_stuck_layer, plan_constrained,  # noqa: E402 - after the sys.path line above
                                train_classifiers)
+from bench.p_max_choice import choose_p_max  # noqa: E402 - after the sys.path line above
 from bench.path_figures import draw_pair  # noqa: E402 - after the sys.path line above
 from bench.timing import timed  # noqa: E402 - after the sys.path line above
 
@@ -212,7 +214,9 @@ def run_bench(settings: Settings, *, cache: Path | None = DEFAULT_CACHE, figures
     models = train_models(settings, cache, log)
     robots = sorted({robot for robot, _ in settings.cases})
     classifiers = train_classifiers(settings, robots, lambda robot: training_runs(robot, settings), cache, log)
-    constrained = ConstrainedRecords()
+    choices = {robot: choose_p_max(settings, robot, lambda r=robot: training_runs(r, settings),
+                                   train_terrain_seeds(settings), cache, mapped, log) for robot in robots}
+    constrained = ConstrainedRecords(p_max={robot: choice["p_max"] for robot, choice in choices.items()})
     records = {case: {name: {"regret": [], "stuck": []} for name in PLANNERS + ("oracle",)}
                for case in settings.cases}
     rmse_parts: dict = {case: {} for case in settings.cases}
@@ -258,8 +262,9 @@ def run_bench(settings: Settings, *, cache: Path | None = DEFAULT_CACHE, figures
                         value = planner.path_cost(truth, cells, OBJECTIVE)
                         records[case][name]["regret"].append(value / best - 1.0)
                         records[case][name]["stuck"].append(path_stuck(stuck, cells))
-                    constrained.add(case, plan_constrained(model_costs.mean, p_stuck, start, goal, OBJECTIVE), truth,
-                                    stuck, paths["oracle"], paths["learned"], OBJECTIVE)
+                    constrained.add(case, plan_constrained(model_costs.mean, p_stuck, start, goal, OBJECTIVE,
+                                                           constrained.p_max[robot]),
+                                    truth, stuck, paths["oracle"], paths["learned"], OBJECTIVE)
                     if figures is not None and seed == settings.seeds[0] and (start, goal) == pairs[0]:
                         drawn.append(draw_pair(figures, case, seed, terrain, truth, paths, start, goal, OBJECTIVE))
                 model, constant, _ = models[case]
@@ -269,6 +274,7 @@ def run_bench(settings: Settings, *, cache: Path | None = DEFAULT_CACHE, figures
     result = aggregate(records, settings, sigma_available)
     constrained.merge_into(result)
     result["classifier_train_seconds"] = {robot: seconds for robot, (_, seconds) in classifiers.items()}
+    result["p_max_choice"] = choices
     for entry in result["cases"]:
         case = (entry["robot"], entry["cost"])
         entry.update(floor_entry(rmse_parts[case]))

@@ -1,5 +1,5 @@
 """The chance-constrained learned plan of bench/paths.py, ``learned_pmax``: the learned costmap
-planned with ``p_max`` = :data:`P_MAX` on the ``p_stuck`` layer of a traversability classifier
+planned with a ``p_max`` on the ``p_stuck`` layer of a traversability classifier
 (``costmodel.train(..., cost="traversable")``, ``costmodel.learn.classify``: one model, the
 default recipe, on the same training runs as the learned cost models), on the same pairs.
 
@@ -11,8 +11,15 @@ a refusal is right only there). ``stuck_fraction`` and the regrets of ``learned_
 the pairs it planned; ``learned_regret_median_same_pairs`` is the unconstrained learned plan's
 median regret on those same pairs.
 
-:data:`P_MAX` = 0.5 is fixed, not tuned on any terrain: with a calibrated P, a step more likely
-to fail than to succeed is refused.
+**p_max is chosen per robot on the training terrains only** (:func:`choose_p_max`), never on
+the test terrains: cross-fitted — a classifier trained on half of the training runs gives P on
+the other half's terrain seeds (unseen by it; at the bench's size, observed as the bench
+observes its terrains), and the bench's rule picks start/goal pairs there. A refusal of a pair
+that some path avoiding every stuck cell (``stuck_mask``, per heading bin) connects is *wrong*;
+the chosen ``p_max`` is the smallest of :data:`P_MAX_GRID` with no wrong refusal (none: the one
+with the fewest). Why 0.5 was not it: the label the classifier is calibrated to counts slow
+turns and stalls of less than T (27.9 % of Scarab II's poses, against 3.5 % of stuck cells ×
+bins), so a calibrated P(label) above 0.5 lies on much ground the robot does cross, slowly.
 """
 
 from __future__ import annotations
@@ -29,7 +36,8 @@ import numpy as np
 import planner
 from bench.pairs import path_stuck
 
-P_MAX = 0.5
+P_MAX = 0.5            # the grid's lowest: with a calibrated P, a step more likely to fail than not
+P_MAX_GRID = (0.5, 0.6, 0.7, 0.8, 0.9, 0.95)
 NAME = "learned_pmax"
 
 
@@ -40,14 +48,10 @@ def train_classifiers(settings, robots: list[str], runs_of: Callable[[str], list
     None) under a digest of the training code, the classifier's code and the runs' settings."""
     import costmodel
     from costmodel.core.traversability import TRAVERSABLE
-    from costmodel.learn.provenance import PACKAGE, source_digest, training_digest
 
-    code = training_digest() + source_digest([PACKAGE / "learn/classify.py", PACKAGE / "core/traversability.py"])
     out: dict[str, tuple[object, float | None]] = {}
     for robot in robots:
-        recipe = json.dumps({"code": code, "robot": robot, "overrides": settings.train_options,
-                             "runs": [settings.train_runs, settings.train_duration_s]}, sort_keys=True, default=str)
-        folder = None if cache is None else cache / f"{robot}-{TRAVERSABLE}-{hashlib.sha256(recipe.encode()).hexdigest()[:12]}"
+        folder = None if cache is None else cache / f"{robot}-{TRAVERSABLE}-{classifier_key(settings, robot)}"
         if folder is not None and (folder / "card.json").exists():
             out[robot] = (costmodel.load_model(folder), None)
             log(f"loaded the {robot} traversability classifier from {folder}")
@@ -62,6 +66,17 @@ def train_classifiers(settings, robots: list[str], runs_of: Callable[[str], list
     return out
 
 
+def classifier_key(settings, robot: str) -> str:
+    """12 hex digits naming ``robot``'s classifier of bench/paths.py's ``settings``: the training
+    and classifier code, the recipe's overrides and the training runs."""
+    from costmodel.learn.provenance import PACKAGE, source_digest, training_digest
+
+    code = training_digest() + source_digest([PACKAGE / "learn/classify.py", PACKAGE / "core/traversability.py"])
+    recipe = json.dumps({"code": code, "robot": robot, "overrides": settings.train_options,
+                         "runs": [settings.train_runs, settings.train_duration_s]}, sort_keys=True, default=str)
+    return hashlib.sha256(recipe.encode()).hexdigest()[:12]
+
+
 def p_stuck_layer(classifier, observed) -> np.ndarray:
     """The classifier's P(not traversable) on the observed map (its planning costmap's mean)."""
     from costmodel.model.costmaps import planning_costmap
@@ -69,15 +84,14 @@ def p_stuck_layer(classifier, observed) -> np.ndarray:
     return planning_costmap(classifier, observed).mean
 
 
-def plan_constrained(costs: np.ndarray, p_stuck: np.ndarray, start, goal, objective: str):
-    """The cells of the plan on ``costs`` under ``p_max`` = :data:`P_MAX`, or None when the
-    planner refuses the pair as infeasible. A heading-free layer is given every heading bin of an
-    oriented costmap (the planner's rule), and a heading-free costmap every bin of an oriented
-    layer."""
+def plan_constrained(costs: np.ndarray, p_stuck: np.ndarray, start, goal, objective: str, p_max: float = P_MAX):
+    """The cells of the plan on ``costs`` under ``p_max``, or None when the planner refuses the
+    pair as infeasible. A heading-free layer is given every heading bin of an oriented costmap
+    (the planner's rule), and a heading-free costmap every bin of an oriented layer."""
     if p_stuck.ndim == 3 and p_stuck.shape[0] > 1 and costs.ndim == 2:
         costs = np.broadcast_to(costs, p_stuck.shape)
     try:
-        path = planner.plan(costs, start, goal, objective=objective, p_stuck=p_stuck, p_max=P_MAX)
+        path = planner.plan(costs, start, goal, objective=objective, p_stuck=p_stuck, p_max=p_max)
     except planner.PlanningError as exc:
         if "infeasible" not in str(exc):
             raise
@@ -88,8 +102,10 @@ def plan_constrained(costs: np.ndarray, p_stuck: np.ndarray, start, goal, object
 @dataclass
 class ConstrainedRecords:
     """Per case: the regrets and stuck flags of ``learned_pmax``'s planned pairs, the learned
-    plan's regret on the same pairs, and the refused pairs' oracle stuck flags."""
+    plan's regret on the same pairs, and the refused pairs' oracle stuck flags; per robot the
+    p_max its plans used (default :data:`P_MAX`)."""
 
+    p_max: dict = field(default_factory=dict)     # robot → the p_max its plans use
     regret: dict = field(default_factory=dict)
     stuck: dict = field(default_factory=dict)
     learned_regret: dict = field(default_factory=dict)
@@ -122,7 +138,8 @@ class ConstrainedRecords:
 
         regret, refused = pooled(self.regret), pooled(self.refused_oracle_stuck)
         planned = len(regret) + len(refused)
-        return {"p_max": P_MAX, "pairs": planned,
+        robots = sorted({robot for robot, _ in cases})
+        return {"p_max": {robot: self.p_max.get(robot, P_MAX) for robot in robots}, "pairs": planned,
                 "stuck_fraction": float(np.mean(pooled(self.stuck))) if regret else None,
                 "regret_median": median(regret),
                 "regret_p90": float(np.percentile(regret, 90)) if regret else None,

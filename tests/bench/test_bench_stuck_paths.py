@@ -43,3 +43,21 @@ def test_refused_pairs_are_counted_apart():
     assert figures["pairs"] == 3 and figures["refused"] == 2 and figures["refused_where_oracle_stuck"] == 1
     assert figures["refused_fraction"] == pytest.approx(2 / 3) and figures["stuck_fraction"] == 1.0
     assert figures["regret_median"] > 0 and figures["learned_regret_median_same_pairs"] == 0.0
+
+
+def test_p_max_is_the_smallest_that_refuses_no_pair_a_stuck_free_path_connects():
+    from bench.p_max_choice import connected_without_stuck, pick
+    from bench.stuck_paths import P_MAX_GRID
+
+    stuck = np.zeros((8, 5, 7), dtype=bool)
+    stuck[:, :4, 3] = True                                          # a wall with a gap at row 4
+    assert connected_without_stuck(stuck, (0, 0), (0, 6))
+    stuck[:, 4, 3] = True
+    assert not connected_without_stuck(stuck, (0, 0), (0, 6))
+    stuck[:, 4, 3] = False
+    stuck[2, 4, 3] = True                 # stuck heading one way only (bin 2: along +y): still crossable along x
+    assert connected_without_stuck(stuck, (0, 0), (0, 6))
+    counts = {p: {"wrong_refusals": max(0, 3 - k)} for k, p in enumerate(P_MAX_GRID)}
+    assert pick(counts) == P_MAX_GRID[3]
+    counts = {p: {"wrong_refusals": 2 if p < 0.9 else 1} for p in P_MAX_GRID}
+    assert pick(counts) == 0.9                                      # none clean: the fewest, the smallest of them

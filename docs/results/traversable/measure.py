@@ -1,16 +1,21 @@
 """The traversable label's rows of the generalization protocol at reduced sizes, for docs/results.md:
 
-    python docs/results/traversable/measure.py EPOCHS OUT pioneer,scarab2,spot RUNS_PER_MAP [CACHE]
+    python docs/results/traversable/measure.py EPOCHS OUT DATASETS RUNS_PER_MAP [CACHE [SCARAB_RUNS]]
 
-Every data set chooses among its candidate windows by inner cross-validation on the outer
-fold's training terrains only: the Pioneer among map-frame, robot-frame 16 cells 5 ahead (the
-first round's two) and the same 2 cells ahead (0.15 m: the label's look-ahead is 0.10 m of a
-commanded 0.225 m); Scarab II robot-frame 2 or 4 cells ahead (0.15 m, the middle of the label's 0.3 m
-look-ahead, or 0.3 m, where the robot is commanded to be after T); Spot robot-frame 0 or 5 cells
-ahead (0.375 m, the middle of its 0.75 m look-ahead). Every candidate with one sample per visited
-cell and heading bin. Spot's terrains each hold a boulder field besides their two drawn areas
-(``PoolSpec.extra_areas``, the opt-in ``boulders`` area of costmodel/sim/areas.py): on the default
-areas Spot is never stuck (``stuck_mask`` is empty), so its target could not be measured."""
+DATASETS: a comma-separated subset of pioneer, scarab2, spot; RUNS_PER_MAP: the Pioneer runs per
+heightmap; SCARAB_RUNS: Scarab II's simulated runs (default 16, two per terrain; round 3: 32).
+
+Every data set chooses among its candidates by inner cross-validation on the outer fold's
+training terrains only. Round 3 adds to each robot's windows the **heading-aware classifier**
+(``terrex-fourier-v1``, the robot's heading design, each pose at its own yaw: its P per
+heading; JSON name ``fourier-cells``). The windows are round 2's: the Pioneer map-frame,
+robot-frame 16 cells 5 ahead and 2 ahead (0.15 m: the label's look-ahead is 0.10 m of a
+commanded 0.225 m); Scarab II robot-frame 2 or 4 cells ahead (0.15 m, the middle of the label's
+0.3 m look-ahead, or 0.3 m, where the robot is commanded to be after T); Spot robot-frame 0 or 5
+cells ahead (0.375 m, the middle of its 0.75 m look-ahead). Every candidate with one sample per
+visited cell and heading bin. Spot's terrains each hold a boulder field besides their two drawn
+areas (``PoolSpec.extra_areas``, the opt-in ``boulders`` area of costmodel/sim/areas.py): on the
+default areas Spot is never stuck (``stuck_mask`` is empty), so its target could not be measured."""
 import json
 import sys
 
@@ -19,9 +24,12 @@ from costmodel.experiments.generalization import (PIONEER, PIONEER_CANDIDATES, S
                                                   Candidate, Dataset, Sizes)
 from costmodel.experiments.generalization_run import run_generalization
 from costmodel.experiments.pools import PoolSpec
+from costmodel.model.fourier import FOURIER_ID
 
 AREAS = ("bars1", "bars3", "bumps1", "bumps2", "custom1", "holes1", "rails1", "rails2", "slope_rocks1", "steps1",
          "steps2")
+# the heading-aware classifier: a map-frame window widened by the robot's readout reach
+FOURIER = Candidate("fourier", {"architecture_id": FOURIER_ID, "window_frame": "map", "window_ahead": 0})
 
 
 def ahead(candidate: Candidate, cells_ahead: int) -> Candidate:
@@ -35,16 +43,19 @@ def cells(*candidates: Candidate) -> tuple[Candidate, ...]:
 
 if __name__ == "__main__":
     epochs, out, which = int(sys.argv[1]), sys.argv[2], sys.argv[3].split(",")
+    scarab_runs = int(sys.argv[6]) if len(sys.argv) > 6 else 16
     datasets = {
         "pioneer": Dataset(PIONEER, "pioneer3at", (TRAVERSABLE,), None, 6,
-                           candidates=cells(*PIONEER_CANDIDATES, ahead(PIONEER_CANDIDATES[1], 2))),
+                           candidates=cells(*PIONEER_CANDIDATES, ahead(PIONEER_CANDIDATES[1], 2), FOURIER)),
         "scarab2": Dataset("scarab2", "scarab2", (TRAVERSABLE,),
-                           PoolSpec("scarab2", seed=11, runs=16, duration_s=40.0, size_m=12.0, runs_per_terrain=2), 4,
-                           ("elevation", "a", "b"), candidates=cells(SCARAB_CANDIDATES[1], ahead(SCARAB_CANDIDATES[1], 4))),
+                           PoolSpec("scarab2", seed=11, runs=scarab_runs, duration_s=40.0, size_m=12.0,
+                                    runs_per_terrain=2), 4,
+                           ("elevation", "a", "b"),
+                           candidates=cells(SCARAB_CANDIDATES[1], ahead(SCARAB_CANDIDATES[1], 4), FOURIER)),
         "spot": Dataset("spot", "spot", (TRAVERSABLE,),
                         PoolSpec("spot", seed=12, runs=16, duration_s=40.0, size_m=12.0, runs_per_terrain=2,
                                  extra_areas=("boulders",)), 4,
-                        candidates=cells(SPOT_CANDIDATES[1], ahead(SPOT_CANDIDATES[1], 5))),
+                        candidates=cells(SPOT_CANDIDATES[1], ahead(SPOT_CANDIDATES[1], 5), FOURIER)),
     }
     size = Sizes(datasets=tuple(datasets[name] for name in which), inner_folds=2, members=2, epochs=epochs, patience=6,
                  pioneer_runs=tuple(f"{area}_training_{k}" for area in AREAS for k in range(1, int(sys.argv[4]) + 1)))

@@ -1,0 +1,96 @@
+"""The default ``p_max`` of bench/paths.py's ``learned_pmax``, chosen per robot on its training
+terrains only (bench/stuck_paths.py's docstring says why and how): cross-fitted classifiers
+give P on training terrain seeds they never saw, and the smallest ``p_max`` of
+:data:`~bench.stuck_paths.P_MAX_GRID` that refuses no pair a stuck-free path connects is kept."""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+from bench.pairs import choose_pairs
+from bench.stuck_paths import P_MAX_GRID, classifier_key, p_stuck_layer, plan_constrained
+
+HALVES = 2           # the cross-fitting's parts of the training runs (every other run)
+OBJECTIVE = "cost_distance"
+
+
+def connected_without_stuck(stuck: np.ndarray, start, goal) -> bool:
+    """Whether a path from ``start`` to ``goal`` avoids every stuck (bin, cell) of ``stuck``
+    ``[K, H, W]`` (the planner's per-step reading of an oriented layer)."""
+    layer = stuck.astype(np.float64)
+    return plan_constrained(np.ones(stuck.shape), layer, start, goal, OBJECTIVE, p_max=0.5) is not None
+
+
+def pick(counts: dict[float, dict]) -> float:
+    """The smallest ``p_max`` with no wrong refusal, else the one with the fewest."""
+    clean = [p for p in P_MAX_GRID if counts[p]["wrong_refusals"] == 0]
+    return clean[0] if clean else min(P_MAX_GRID, key=lambda p: (counts[p]["wrong_refusals"], p))
+
+
+def terrain_counts(classifier, robot: str, seed: int, settings, observe: Callable) -> dict[float, dict]:
+    """Per ``p_max`` of the grid, on the terrain of ``seed`` at the bench's size: the pairs
+    (the bench's rule), those refused, those refused wrongly (a stuck-free path connects them)
+    and those whose constrained shortest path is stuck."""
+    from bench.pairs import path_stuck
+    from costmodel.sim import generate_terrain, stuck_mask
+
+    terrain = generate_terrain(seed, size_m=settings.size_m)
+    stuck = stuck_mask(terrain, robot, settings.truth_headings)
+    p_stuck = p_stuck_layer(classifier, observe(terrain, robot, seed))
+    eligible = np.isfinite(p_stuck if p_stuck.ndim == 2 else p_stuck.min(axis=0)) & ~stuck.any(axis=0)
+    edge = int(np.ceil(settings.edge_m / terrain.map.resolution))
+    eligible[:edge] = eligible[-edge:] = False
+    eligible[:, :edge] = eligible[:, -edge:] = False
+    pairs = choose_pairs(eligible, settings.pairs, settings.min_pair_m / terrain.map.resolution,
+                         np.random.default_rng([seed, len(robot)]))
+    ones = np.ones(terrain.map.shape)
+    counts = {p: {"pairs": len(pairs), "refused": 0, "wrong_refusals": 0, "stuck": 0} for p in P_MAX_GRID}
+    for start, goal in pairs:
+        connected = connected_without_stuck(stuck, start, goal)
+        for p_max in P_MAX_GRID:
+            cells = plan_constrained(ones, p_stuck, start, goal, OBJECTIVE, p_max=p_max)
+            entry = counts[p_max]
+            if cells is None:
+                entry["refused"] += 1
+                entry["wrong_refusals"] += int(connected)
+            else:
+                entry["stuck"] += int(path_stuck(stuck, cells))
+    return counts
+
+
+def choose_p_max(settings, robot: str, runs_of: Callable[[], list], seeds: list[int], cache: Path | None,
+                 observe: Callable, log: Callable[[str], None]) -> dict:
+    """``robot``'s p_max (module docstring) from its training runs ``runs_of()`` (run i on terrain
+    seed ``seeds[i]``; ``observe(terrain, robot, seed)``: the bench's observed map), with the
+    counts per p_max that decided it; cached beside the classifiers."""
+    import costmodel
+    from costmodel.core.traversability import TRAVERSABLE
+
+    file = None if cache is None else cache / f"{robot}-p_max-{classifier_key(settings, robot)}-{settings.size_m:g}.json"
+    if file is not None and file.exists():
+        return json.loads(file.read_text())
+    began = time.perf_counter()
+    runs = runs_of()
+    totals = {p: {"pairs": 0, "refused": 0, "wrong_refusals": 0, "stuck": 0} for p in P_MAX_GRID}
+    for half in range(HALVES):
+        fit = [run for i, run in enumerate(runs) if i % HALVES != half]
+        classifier = costmodel.train(fit, robot=robot, cost=TRAVERSABLE, **settings.train_options)
+        for seed in seeds[half::HALVES]:
+            for p_max, entry in terrain_counts(classifier, robot, seed, settings, observe).items():
+                for key, value in entry.items():
+                    totals[p_max][key] += value
+    chosen = {"p_max": pick(totals), "counts": {str(p): totals[p] for p in P_MAX_GRID},
+              "rule": "smallest p_max of the grid refusing no pair a stuck-free path connects, on training "
+                      "terrain seeds unseen by a classifier of the other half of the training runs",
+              "seconds": round(time.perf_counter() - began, 1)}
+    log(f"{robot}: p_max {chosen['p_max']} chosen on the training terrains ({chosen['seconds']:.0f} s)")
+    if file is not None:
+        file.parent.mkdir(parents=True, exist_ok=True)
+        file.write_text(json.dumps(chosen))
+    return chosen
+
