@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from bench.pairs import choose_pairs
+from bench.pairs import bench_pairs
 from bench.stuck_paths import P_MAX_GRID, classifier_key, p_stuck_layer, plan_constrained
 
 HALVES = 2           # the cross-fitting's parts of the training runs (every other run)
@@ -43,11 +43,7 @@ def terrain_counts(classifier, robot: str, seed: int, settings, observe: Callabl
     stuck = stuck_mask(terrain, robot, settings.truth_headings)
     p_stuck = p_stuck_layer(classifier, observe(terrain, robot, seed))
     eligible = np.isfinite(p_stuck if p_stuck.ndim == 2 else p_stuck.min(axis=0)) & ~stuck.any(axis=0)
-    edge = int(np.ceil(settings.edge_m / terrain.map.resolution))
-    eligible[:edge] = eligible[-edge:] = False
-    eligible[:, :edge] = eligible[:, -edge:] = False
-    pairs = choose_pairs(eligible, settings.pairs, settings.min_pair_m / terrain.map.resolution,
-                         np.random.default_rng([seed, len(robot)]))
+    pairs = bench_pairs(eligible, terrain.map.resolution, settings, seed, robot)
     ones = np.ones(terrain.map.shape)
     counts = {p: {"pairs": len(pairs), "refused": 0, "wrong_refusals": 0, "stuck": 0} for p in P_MAX_GRID}
     for start, goal in pairs:

@@ -34,3 +34,15 @@ def choose_pairs(eligible: np.ndarray, count: int, min_cells: float, rng: np.ran
         if np.hypot(rows[i] - rows[j], cols[i] - cols[j]) >= min_cells:
             pairs.append(((int(rows[i]), int(cols[i])), (int(rows[j]), int(cols[j]))))
     return pairs
+
+
+def bench_pairs(eligible: np.ndarray, resolution: float, settings, seed: int, robot: str) -> list:
+    """bench/paths.py's pairs of a terrain: :func:`choose_pairs` on ``eligible`` [H, W] less a
+    ``settings.edge_m`` border, ``settings.min_pair_m`` apart (cells of ``resolution`` m), drawn
+    with the terrain's and robot's own generator."""
+    eligible = eligible.copy()
+    edge = int(np.ceil(settings.edge_m / resolution))
+    eligible[:edge] = eligible[-edge:] = False
+    eligible[:, :edge] = eligible[:, -edge:] = False
+    return choose_pairs(eligible, settings.pairs, settings.min_pair_m / resolution,
+                        np.random.default_rng([seed, len(robot)]))

@@ -76,7 +76,7 @@ import planner  # noqa: E402 - after the sys.path line above
 from costmodel.model.costmaps import planning_costmap  # noqa: E402 - after the sys.path line above
 from costmodel.model.geometric import GeometricModel  # noqa: E402 - after the sys.path line above
 from bench.floor import floor_entry, squared_errors  # noqa: E402 - after the sys.path line above
-from bench.pairs import choose_pairs, path_stuck  # noqa: E402 - after the sys.path line above
+from bench.pairs import bench_pairs, path_stuck  # noqa: E402 - after the sys.path line above
 from bench.stuck_paths import (ConstrainedRecords, p_stuck_layer, plan_constrained,  # noqa: E402 - after the sys.path line above
                                train_classifiers)
 from bench.p_max_choice import choose_p_max  # noqa: E402 - after the sys.path line above
@@ -239,11 +239,7 @@ def run_bench(settings: Settings, *, cache: Path | None = DEFAULT_CACHE, figures
             eligible &= ~stuck.any(axis=0)
             for costs in learned.values():
                 eligible &= np.isfinite(costs.mean if costs.mean.ndim == 2 else costs.mean.min(axis=0))
-            edge = int(np.ceil(settings.edge_m / terrain.map.resolution))
-            eligible[:edge] = eligible[-edge:] = False
-            eligible[:, :edge] = eligible[:, -edge:] = False
-            pairs = choose_pairs(eligible, settings.pairs, settings.min_pair_m / terrain.map.resolution,
-                                 np.random.default_rng([seed, len(robot)]))
+            pairs = bench_pairs(eligible, terrain.map.resolution, settings, seed, robot)
             shortest = np.ones(terrain.map.shape)
             for case in cases:
                 truth = truths[case[1]].mean
