@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from bench.pairs import bench_pairs
-from bench.stuck_paths import P_MAX_GRID, classifier_key, p_stuck_layer, plan_constrained
+from bench.stuck_paths import P_MAX_GRID, classifier_key, classifier_options, p_stuck_layer, plan_constrained
 
 HALVES = 2           # the cross-fitting's parts of the training runs (every other run)
 OBJECTIVE = "cost_distance"
@@ -75,7 +75,7 @@ def choose_p_max(settings, robot: str, runs_of: Callable[[], list], seeds: list[
     totals = {p: {"pairs": 0, "refused": 0, "wrong_refusals": 0, "stuck": 0} for p in P_MAX_GRID}
     for half in range(HALVES):
         fit = [run for i, run in enumerate(runs) if i % HALVES != half]
-        classifier = costmodel.train(fit, robot=robot, cost=TRAVERSABLE, **settings.train_options)
+        classifier = costmodel.train(fit, robot=robot, cost=TRAVERSABLE, **classifier_options(settings, robot))
         for seed in seeds[half::HALVES]:
             for p_max, entry in terrain_counts(classifier, robot, seed, settings, observe).items():
                 for key, value in entry.items():

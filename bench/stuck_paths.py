@@ -1,7 +1,8 @@
 """The chance-constrained learned plan of bench/paths.py, ``learned_pmax``: the learned costmap
 planned with a ``p_max`` on the ``p_stuck`` layer of a traversability classifier
 (``costmodel.train(..., cost="traversable")``, ``costmodel.learn.classify``: one model, the
-default recipe, on the same training runs as the learned cost models), on the same pairs.
+default recipe with the robot's window of :data:`CLASSIFIER_RECIPES`, on the same training runs
+as the learned cost models), on the same pairs.
 
 A pair the constrained planner refuses as infeasible (``planner.PlanningError``: no path keeps
 every step's P(stuck) ≤ p_max, or the start or goal is blocked) is counted apart, in
@@ -39,6 +40,11 @@ from bench.pairs import path_stuck
 P_MAX = 0.5            # the grid's lowest: with a calibrated P, a step more likely to fail than not
 P_MAX_GRID = (0.5, 0.6, 0.7, 0.8, 0.9, 0.95)
 NAME = "learned_pmax"
+# The classifier's window per robot over the default recipe: the candidate the traversability
+# label's inner cross-validation chose most often on the generalization pools' training terrains
+# (docs/results.md "Round 3": Scarab II robot-frame 4 cells ahead in 2 of 4 outer folds, 2 ahead
+# and the heading-aware network in 1 each); pools whose terrain seeds the bench never uses.
+CLASSIFIER_RECIPES = {"scarab2": {"window_frame": "robot", "window_ahead": 4, "average_cells": True}}
 
 
 def train_classifiers(settings, robots: list[str], runs_of: Callable[[str], list], cache: Path | None,
@@ -57,7 +63,7 @@ def train_classifiers(settings, robots: list[str], runs_of: Callable[[str], list
             log(f"loaded the {robot} traversability classifier from {folder}")
             continue
         began = time.perf_counter()
-        model = costmodel.train(runs_of(robot), robot=robot, cost=TRAVERSABLE, **settings.train_options)
+        model = costmodel.train(runs_of(robot), robot=robot, cost=TRAVERSABLE, **classifier_options(settings, robot))
         seconds = time.perf_counter() - began
         log(f"trained the {robot} traversability classifier in {seconds:.0f} s")
         if folder is not None:
@@ -66,13 +72,19 @@ def train_classifiers(settings, robots: list[str], runs_of: Callable[[str], list
     return out
 
 
+def classifier_options(settings, robot: str) -> dict:
+    """The options of ``robot``'s classifier: bench/paths.py's ``settings.train_options`` and
+    the robot's :data:`CLASSIFIER_RECIPES`."""
+    return {**settings.train_options, **CLASSIFIER_RECIPES.get(robot, {})}
+
+
 def classifier_key(settings, robot: str) -> str:
     """12 hex digits naming ``robot``'s classifier of bench/paths.py's ``settings``: the training
     and classifier code, the recipe's overrides and the training runs."""
     from costmodel.learn.provenance import PACKAGE, source_digest, training_digest
 
     code = training_digest() + source_digest([PACKAGE / "learn/classify.py", PACKAGE / "core/traversability.py"])
-    recipe = json.dumps({"code": code, "robot": robot, "overrides": settings.train_options,
+    recipe = json.dumps({"code": code, "robot": robot, "overrides": classifier_options(settings, robot),
                          "runs": [settings.train_runs, settings.train_duration_s]}, sort_keys=True, default=str)
     return hashlib.sha256(recipe.encode()).hexdigest()[:12]
 
