@@ -33,6 +33,17 @@ from costmodel.model.samples import SampleSet
 # fall-back toward the constant (calibration on the validation terrains takes its place)
 CLASSIFIER_OPTIONS = {"loss": "bce", "fallback": None}
 PROBABILITY_CEILING = 1.0
+# A robot's classifier architecture when the training names none (others: terrex-cnn-v1): the
+# inner cross-validation of the label's generalization rows chose the heading-aware network for
+# the Pioneer in 5 of 6 outer folds, on each fold's training heightmaps only (docs/results.md
+# "Round 3"); for Scarab II a robot-frame terrex-cnn-v1 window ahead in 3 of 4.
+CLASSIFIER_ARCHITECTURES = {"pioneer3at": "terrex-fourier-v1"}
+
+
+def classifier_architecture(robot: str) -> str | None:
+    """The classifier architecture of ``robot`` (:data:`CLASSIFIER_ARCHITECTURES`; None: the
+    caller's default, ``terrex-cnn-v1``)."""
+    return CLASSIFIER_ARCHITECTURES.get(robot)
 
 
 def _probability(z: np.ndarray) -> np.ndarray:

@@ -35,7 +35,7 @@ from costmodel.core.run import COST_METHODS, Run
 from costmodel.core.traversability import TRAVERSABLE, with_label
 from costmodel.learn.architectures import plan_network
 from costmodel.learn.augment import check_group
-from costmodel.learn.classify import CLASSIFIER_OPTIONS, PROBABILITY_CEILING, calibrate
+from costmodel.learn.classify import CLASSIFIER_OPTIONS, PROBABILITY_CEILING, calibrate, classifier_architecture
 from costmodel.learn.cards import card_datasets, card_metrics, card_training
 from costmodel.learn.fallback import fall_back
 from costmodel.learn.fit import best_epoch, fit, learning_curve
@@ -107,7 +107,8 @@ def train(runs: list[Run], *, robot: str | RobotProfile, cost: str, channels: li
     ``cost="traversable"`` trains the traversability classifier (``costmodel.learn.classify``):
     P(not traversable), BCE, calibrated on the validation runs; a ``terrex-cnn-v1`` network
     whatever the robot's default architecture, or the heading-aware ``terrex-fourier-v1`` where
-    ``architecture_id`` names it (P per heading).
+    ``architecture_id`` names it (P per heading) or the robot's classifier default is it
+    (``costmodel.learn.classify.CLASSIFIER_ARCHITECTURES``: the Pioneer's).
     """
     profile = robot_profile(robot)
     classifier = cost == TRAVERSABLE
@@ -131,7 +132,9 @@ def train(runs: list[Run], *, robot: str | RobotProfile, cost: str, channels: li
         runs = [with_label(run) for run in runs]
         val_runs = None if val_runs is None else [with_label(run) for run in val_runs]
     c_max = PROBABILITY_CEILING if classifier else common_c_max(list(runs) + list(val_runs or []))
-    plan = plan_network(opts["architecture_id"] or (ARCHITECTURE_ID if classifier else None), opts["architecture"],
+    named = opts["architecture_id"] or ((classifier_architecture(profile.name) or ARCHITECTURE_ID) if classifier
+                                        else None)
+    plan = plan_network(named, opts["architecture"],
                         profile=profile, cost=cost, window=opts["window"], frame=frame, ahead=ahead, c_max=c_max)
     window = plan.window
     split = "given"

@@ -9,7 +9,7 @@ import pytest
 import torch
 
 from costmodel.core.traversability import TRAVERSABLE
-from costmodel.learn.classify import _probability, calibrate, scores_z
+from costmodel.learn.classify import _probability, calibrate, classifier_architecture, scores_z
 from costmodel.learn.metrics import network_costs
 from costmodel.model.features import feature_channels
 from costmodel.model.fourier import FOURIER_ID, FourierArchitecture, FourierNet, heading_basis
@@ -77,3 +77,10 @@ def test_a_heading_aware_classifier_gives_p_stuck_per_heading_bin(sim_run_files)
     cells = known.all(axis=0)        # a cell is scored in every bin or in none
     assert (known.any(axis=0) == cells).all()
     assert np.ptp(every.mean[:, cells], axis=0).max() > 1e-4
+
+
+def test_the_pioneer_classifier_is_heading_aware_by_default_the_others_not():
+    # the inner cross-validation's choice (docs/results.md "Round 3"); training reads it when no
+    # architecture is named
+    assert classifier_architecture("pioneer3at") == FOURIER_ID
+    assert classifier_architecture("scarab2") is None and classifier_architecture("spot") is None
