@@ -65,6 +65,7 @@ import os
 import sys
 import time
 from dataclasses import dataclass, field
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -214,7 +215,7 @@ def run_bench(settings: Settings, *, cache: Path | None = DEFAULT_CACHE, figures
     models = train_models(settings, cache, log)
     robots = sorted({robot for robot, _ in settings.cases})
     classifiers = train_classifiers(settings, robots, lambda robot: training_runs(robot, settings), cache, log)
-    choices = {robot: choose_p_max(settings, robot, lambda r=robot: training_runs(r, settings),
+    choices = {robot: choose_p_max(settings, robot, partial(training_runs, robot, settings),
                                    train_terrain_seeds(settings), cache, mapped, log) for robot in robots}
     constrained = ConstrainedRecords(p_max={robot: choice["p_max"] for robot, choice in choices.items()})
     records = {case: {name: {"regret": [], "stuck": []} for name in PLANNERS + ("oracle",)}
