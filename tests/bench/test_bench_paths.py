@@ -39,7 +39,14 @@ def test_a_tiny_bench_run_is_well_formed(bench, tmp_path):
     for key in ("regret_median", "regret_p90", "stuck_fraction"):
         assert set(result[key]) == {"learned", "learned_k1", "geometric", "shortest", "learned_pmax"}
     constrained = result["learned_pmax"]        # bench/stuck_paths.py: every pair planned or refused
-    assert constrained["pairs"] == 2 * 3 and constrained["p_max"] == 0.5
+    assert constrained["pairs"] == 2 * 3
+    for robot in ("scarab2", "spot"):        # p_max chosen on the training terrains (bench/p_max_choice.py)
+        choice = result["p_max_choice"][robot]
+        assert constrained["p_max"][robot] == choice["p_max"] in (0.5, 0.6, 0.7, 0.8, 0.9, 0.95)
+        for counts in choice["counts"].values():
+            assert 0 <= counts["wrong_refusals"] <= counts["refused"] <= counts["pairs"]
+        clean = [float(p) for p, counts in choice["counts"].items() if counts["wrong_refusals"] == 0]
+        assert not clean or choice["p_max"] == min(clean)
     assert result["refused_fraction"]["learned_pmax"] == constrained["refused"] / 6
     assert 0 <= constrained["refused_where_oracle_stuck"] <= constrained["refused"]
     assert result["pairs"] == 3 and result["terrains"] == [7] and result["seconds"] > 0
@@ -57,7 +64,8 @@ def test_a_tiny_bench_run_is_well_formed(bench, tmp_path):
         assert case["floor_gap"] == pytest.approx(gap)
         assert rmse["floor_pose"] < rmse["constant"]          # the truth knows more than the mean
     assert all(Path(path).exists() for path in result["figures"])
-    assert len(list((tmp_path / "cache").iterdir())) == 2 + 2   # a model per case, a classifier per robot
+    # a model per case, a classifier and its p_max choice per robot
+    assert len(list((tmp_path / "cache").iterdir())) == 2 + 2 + 2
 
 
 def test_floor_figures_score_any_model_at_each_pose_s_yaw(bench):
