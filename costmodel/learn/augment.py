@@ -91,8 +91,8 @@ def transform_yaw(yaw: torch.Tensor, transpose: bool, flip_x: bool, flip_y: bool
     return out
 
 
-def _elements(count: int, group: str, generator: torch.Generator) -> torch.Tensor:
-    """An element index of ``group`` per window, drawn uniformly."""
+def group_elements(count: int, group: str, generator: torch.Generator) -> torch.Tensor:
+    """``count`` element indices of ``group`` (into :data:`GROUPS`), drawn uniformly."""
     return torch.randint(len(GROUPS[group]), (count,), generator=generator)
 
 
@@ -102,11 +102,17 @@ def augment(x: torch.Tensor, channels: Sequence[str], group: str, generator: tor
 
 
 def augment_with_yaw(x: torch.Tensor, yaw: torch.Tensor | None, channels: Sequence[str], group: str,
-                     generator: torch.Generator) -> tuple[torch.Tensor, torch.Tensor | None]:
+                     generator: torch.Generator | None,
+                     choice: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor | None]:
     """:func:`augment`, each window's heading ``yaw`` ``[N]`` (radians; None: none) moved with
-    it (:func:`transform_yaw`); the same draws as :func:`augment` for the same generator."""
+    it (:func:`transform_yaw`); the same draws as :func:`augment` for the same generator.
+    ``choice``: the element index of ``group`` of each window, drawn by the caller (then
+    ``generator`` is not used)."""
     elements = GROUPS[group]
-    choice = _elements(x.shape[0], group, generator)
+    if choice is None:
+        if generator is None:
+            raise TerrexError("augment_with_yaw needs a generator or each window's element")
+        choice = group_elements(x.shape[0], group, generator)
     out = x.clone()
     turned = None if yaw is None else yaw.clone()
     for index, element in enumerate(elements[1:], start=1):

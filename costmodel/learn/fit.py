@@ -15,10 +15,12 @@ import torch
 
 from costmodel.core.errors import TerrexError
 from costmodel.learn.augment import augment_with_yaw, check_group
+from costmodel.learn.crops import GROUP_POSES, crop_batch, crop_costs, crop_ready, epoch_groups, group_choice
 from costmodel.learn.metrics import (as_tensor, heading_inputs, mape, network_costs, network_predictions, rmse,
                                      unique_windows)
 from costmodel.learn.recipe import LOSSES, Progress
 from costmodel.model.dense import torch_threads
+from costmodel.model.fourier import FourierNet
 from costmodel.model.network import TrunkNet, check_window
 from costmodel.model.samples import SampleSet
 
@@ -26,7 +28,8 @@ from costmodel.model.samples import SampleSet
 def fit(network: TrunkNet, train_samples: SampleSet, val_samples: SampleSet | None = None, *, epochs: int,
         lr: float = 1e-3, batch_size: int = 256, seed: int = 0, frozen_layers: int = 0,
         progress: Progress | None = None, threads: int | None = 1, weight_decay: float = 0.0,
-        loss: str = "mape", patience: int | None = None, augmentation: str | None = None) -> list[dict]:
+        loss: str = "mape", patience: int | None = None, augmentation: str | None = None,
+        crop_group: int | None = GROUP_POSES) -> list[dict]:
     """Train ``network`` in place with Adam on MAPE; returns the history, one dict per epoch:
     ``{"epoch": k (1-based), "epochs": E, "loss": mean training loss over the epoch's batches,
     "val_loss": validation MAPE, "val_rmse": validation RMSE}`` (val keys None without
@@ -43,7 +46,10 @@ def fit(network: TrunkNet, train_samples: SampleSet, val_samples: SampleSet | No
     restore the weights of the best epoch; the history ends at the last epoch run) and
     ``augmentation`` (each epoch, every training window under a random element of that
     symmetry group, ``costmodel.learn.augment``). A heading-aware network
-    (``costmodel.model.fourier``) is fit at each sample's yaw, moved with its window.
+    (``costmodel.model.fourier``) is fit at each sample's yaw, moved with its window, and on
+    map-frame samples that know their cells its trunk runs on map crops
+    (``costmodel.learn.crops``): batches of groups of ``crop_group`` consecutive samples of one
+    run, the symmetry drawn per group (None: every window alone, in random batches).
 
     ``threads``: torch intra-op threads while fitting (None: torch's setting as it is). The
     default is one: the network is small, every op of a batch ends in a thread barrier, and on
@@ -73,11 +79,14 @@ def fit(network: TrunkNet, train_samples: SampleSet, val_samples: SampleSet | No
     check_group(augmentation)
     if len(train_samples) < 2:
         raise TerrexError(f"training needs at least 2 samples, got {len(train_samples)}")
+    if crop_group is not None and (isinstance(crop_group, bool) or not isinstance(crop_group, int) or crop_group < 1):
+        raise TerrexError(f"crop group must be a positive number of samples or None, got {crop_group!r}")
 
     with torch_threads(threads):
         return _fit(network, train_samples, val_samples, epochs=epochs, lr=lr, batch_size=batch_size,
                     seed=seed, frozen_layers=frozen_layers, progress=progress, weight_decay=weight_decay,
-                    loss=loss, patience=patience, augmentation=augmentation)
+                    loss=loss, patience=patience, augmentation=augmentation,
+                    crop_group=crop_group if crop_ready(network, train_samples) else None)
 
 
 def _loss(predicted: torch.Tensor, target: torch.Tensor, kind: str) -> torch.Tensor:
@@ -96,7 +105,8 @@ def bce(probability: torch.Tensor, label: torch.Tensor) -> torch.Tensor:
 
 def _fit(network: TrunkNet, train_samples: SampleSet, val_samples: SampleSet | None, *, epochs: int,
          lr: float, batch_size: int, seed: int, frozen_layers: int, progress: Progress | None,
-         weight_decay: float, loss: str, patience: int | None, augmentation: str | None) -> list[dict]:
+         weight_decay: float, loss: str, patience: int | None, augmentation: str | None,
+         crop_group: int | None) -> list[dict]:
     torch.manual_seed(seed)
     shuffle = torch.Generator().manual_seed(seed)
     mirrors = torch.Generator().manual_seed(seed + 1)
@@ -116,17 +126,27 @@ def _fit(network: TrunkNet, train_samples: SampleSet, val_samples: SampleSet | N
     best_rmse, best_state, since_best = math.inf, None, 0
     for epoch in range(1, epochs + 1):
         network.train()
-        x_train, yaw_train = (augment_with_yaw(x_all, yaw_all, train_samples.channels, augmentation, mirrors)
-                              if augmentation else (x_all, yaw_all))
+        if crop_group is None:
+            order, choice = torch.randperm(count, generator=shuffle), None
+        else:
+            order, group = epoch_groups(train_samples.runs, crop_group, shuffle)
+            choice = group_choice(group, augmentation, mirrors) if augmentation else None
+        x_train, yaw_train = (augment_with_yaw(x_all, yaw_all, train_samples.channels, augmentation, mirrors,
+                                               choice=choice) if augmentation else (x_all, yaw_all))
         basis = heading_inputs(network, yaw_train)
-        order = torch.randperm(count, generator=shuffle)
         if count % batch_size == 1:
             order = order[:-1]       # a batch of one sample has no batch statistics
         total = 0.0
         for start in range(0, order.shape[0], batch_size):
             index = order[start:start + batch_size]
-            batch_loss = _loss(network_costs(network, x_train[index], None if basis is None else basis[index]),
-                               y_train[index], loss)
+            if crop_group is None:
+                costs = network_costs(network, x_train[index], None if basis is None else basis[index])
+            else:
+                assert isinstance(network, FourierNet) and basis is not None and train_samples.cells is not None
+                batch = crop_batch(x_train[index], train_samples.cells[index.numpy()], group[index].numpy(),
+                                   None if choice is None else choice[index].numpy(), augmentation)
+                costs = crop_costs(network, batch, basis[index])
+            batch_loss = _loss(costs, y_train[index], loss)
             optimizer.zero_grad(set_to_none=True)
             batch_loss.backward()
             optimizer.step()

@@ -96,7 +96,10 @@ class SampleSet:
     ``traversable`` label); ``yaw``: float64 ``[N]`` each
     sample's heading in radians (the pose's measured yaw; with ``average_cells`` the circular
     mean of the poses averaged), what a heading-aware model (``costmodel.model.fourier``) is
-    trained at; None for samples made without it.
+    trained at; None for samples made without it. ``cells``: int64 ``[N, 2]``, the first row and
+    column of each map-frame sample's window on its run's map (so that the windows of one run
+    can be put back together into the map's crop they overlap in, ``costmodel.learn.crops``);
+    None for robot-frame samples and samples made without it.
     """
 
     features: np.ndarray
@@ -106,6 +109,7 @@ class SampleSet:
     window: int
     dropped: dict[str, int] = field(default_factory=lambda: {"off_map": 0, "unknown": 0, "bad_cost": 0})
     yaw: np.ndarray | None = None
+    cells: np.ndarray | None = None
 
     def __len__(self) -> int:
         return int(self.costs.shape[0])
@@ -113,7 +117,8 @@ class SampleSet:
     def subset(self, mask: np.ndarray) -> SampleSet:
         """The samples where ``mask`` is true (``dropped`` is kept as it was)."""
         return SampleSet(self.features[mask], self.costs[mask], self.runs[mask], list(self.channels),
-                         self.window, dict(self.dropped), None if self.yaw is None else self.yaw[mask])
+                         self.window, dict(self.dropped), None if self.yaw is None else self.yaw[mask],
+                         None if self.cells is None else self.cells[mask])
 
 
 def extract_samples(runs: Sequence[Run], *, channels: Sequence[str], window: int, cost: str,
@@ -136,7 +141,7 @@ def extract_samples(runs: Sequence[Run], *, channels: Sequence[str], window: int
     limit = max_unknown_cells(window, max_unknown_fraction)
     names = feature_channels(channels)
     dropped = {"off_map": 0, "unknown": 0, "bad_cost": 0}
-    parts: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []
+    parts: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []
     for index, run in enumerate(runs):
         cells = run.map.stack(channels)
         rows, cols = run.pose_cells()
@@ -160,6 +165,7 @@ def extract_samples(runs: Sequence[Run], *, channels: Sequence[str], window: int
             rows, cols, yaw, costs = rows[known], cols[known], yaw[known], costs[known]
             features = corner_windows(compute_features(cells, channels, run.map.resolution, scales),
                                       rows, cols, window)
+            starts = np.stack([window_start(rows, window), window_start(cols, window)], axis=1)
         else:
             windows, outside = heading_windows(cells, run.map, rows, cols, yaw, window, ahead)
             on_map = ~outside.any(axis=(1, 2))
@@ -168,15 +174,18 @@ def extract_samples(runs: Sequence[Run], *, channels: Sequence[str], window: int
             dropped["unknown"] += int((on_map & ~known).sum())
             costs, yaw = costs[on_map & known], yaw[on_map & known]
             features = compute_features(windows[on_map & known], channels, run.map.resolution, scales)
+            starts = np.full((costs.size, 2), -1)
         parts.append((features, costs.astype(np.float32), np.full(costs.shape, index, dtype=np.int64),
-                      np.asarray(yaw, dtype=np.float64)))
+                      np.asarray(yaw, dtype=np.float64), np.asarray(starts, dtype=np.int64)))
     if not parts:
         parts.append((np.zeros((0, len(names), window - 1, window - 1), dtype=np.float32),
-                      np.zeros(0, dtype=np.float32), np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.float64)))
+                      np.zeros(0, dtype=np.float32), np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.float64),
+                      np.zeros((0, 2), dtype=np.int64)))
     features = np.concatenate([part[0] for part in parts])
     return SampleSet(features, np.concatenate([part[1] for part in parts]),
                      np.concatenate([part[2] for part in parts]), names, window, dropped,
-                     np.concatenate([part[3] for part in parts]))
+                     np.concatenate([part[3] for part in parts]),
+                     np.concatenate([part[4] for part in parts]) if frame == "map" else None)
 
 
 def _average_per_cell(rows: np.ndarray, cols: np.ndarray, yaw: np.ndarray, costs: np.ndarray,
