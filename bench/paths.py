@@ -1,7 +1,8 @@
 """Paths that pay: the regret of planning on learned, geometric and constant costmaps, measured on
 the simulator's truth, side by side in one run; prints one JSON line.
 
-    python bench/paths.py --json [--seeds S1,S2,...] [--pairs N] [--members M] [--figures DIR] [--cache DIR]
+    python bench/paths.py --json [--seeds S1,S2,...] [--pairs N] [--members M] [--train-runs N] [--figures DIR]
+                                 [--cache DIR]
 
 On simulated terrains no model trained on (terrain seeds ``--seeds``, default
 :data:`DEFAULT_SEEDS`, 12 m squares of every area), for scarab2 (velocity, slope, difference)
@@ -50,20 +51,18 @@ no better than the constant, and ``floor_gap_pose`` the same on ``floor_pose``;
 ``floor_gap``, ``floor_gap_pose``), without planning; :func:`floor_figures` computes them
 for any models (e.g. heading-aware ones, ``costmodel.model.heading_model``).
 
-Trained models are cached in ``--cache`` (default ~/.cache/terrex/bench-paths) under a digest of
+The models and their settings are bench/path_models.py's, the figures from the records
+bench/path_stats.py's. Trained models are cached in ``--cache`` (default ~/.cache/terrex/bench-paths) under a digest of
 the training code, its defaults and the training runs' seeds: a changed recipe retrains.
 """
 
 from __future__ import annotations
 
 import argparse
-import hashlib
-import inspect
 import json
 import os
 import sys
 import time
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -80,34 +79,12 @@ from bench.stuck_paths import (ConstrainedRecords, p_stuck_layer, plan_constrain
                                train_classifiers)
 from bench.path_figures import draw_pair  # noqa: E402 - after the sys.path line above
 from bench.timing import timed  # noqa: E402 - after the sys.path line above
+from bench.path_models import (CASES, DEFAULT_SEEDS, MEMBERS, TRAIN_RUNS, Settings,  # noqa: E402 - after the sys.path line above
+                               train_models, train_terrain_seeds, training_runs)
+from bench.path_stats import OBJECTIVE, PLANNERS, aggregate  # noqa: E402 - after the sys.path line above
 
-DEFAULT_SEEDS = (1401, 1402, 1403, 1404, 1405, 1406)   # no other code or test uses these seeds
 POSE_TRUTH_DRAWS = 16
-TRAIN_SEED = 1400
-TRAIN_RUNS = 20
-MEMBERS = 3            # the learned model's ensemble size: σ for learned_k1
-CASES = (("scarab2", "velocity"), ("scarab2", "slope"), ("scarab2", "difference"), ("spot", "angle"))
-PLANNERS = ("learned", "learned_k1", "geometric", "shortest")
-OBJECTIVE = "cost_distance"
 DEFAULT_CACHE = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "terrex" / "bench-paths"
-
-
-@dataclass(frozen=True)
-class Settings:
-    """What the bench measures on; :func:`main`'s defaults, smaller ones for tests."""
-
-    seeds: tuple[int, ...] = DEFAULT_SEEDS
-    pairs: int = 10
-    size_m: float = 12.0
-    min_pair_m: float = 5.0
-    edge_m: float = 1.0
-    truth_headings: int = 8
-    truth_draws: int = 8
-    train_runs: int = TRAIN_RUNS
-    train_duration_s: float = 90.0                      # the simulator's default run
-    train_options: dict = field(default_factory=dict)   # {} = the default recipe
-    members: int = MEMBERS                              # 1: a single model (no σ, no learned_k1)
-    cases: tuple[tuple[str, str], ...] = CASES
 
 
 # --- paths on the truth -------------------------------------------------------------------------
@@ -135,68 +112,6 @@ def mapped(terrain, robot: str, seed: int):
     grid = np.arange(0.5, size, 1.0)
     x, y = np.meshgrid(grid, grid)
     return observe_map(terrain, robot, x.ravel(), y.ravel(), stream(seed, "bench-paths", robot, "map"))
-
-
-def training_runs(robot: str, settings: Settings) -> list:
-    """The training runs: ``simulate_runs(robot, train_runs, TRAIN_SEED)`` (run i on the 20 m
-    terrain of seed ``derived_seed(TRAIN_SEED, "runs", i)``), of ``train_duration_s``."""
-    from costmodel.sim import generate_terrain, simulate_run
-
-    return [simulate_run(generate_terrain(seed, size_m=20.0), robot, seed, duration_s=settings.train_duration_s)
-            for seed in train_terrain_seeds(settings)]
-
-
-def train_terrain_seeds(settings: Settings) -> list[int]:
-    from costmodel.sim.seeds import derived_seed
-
-    return [derived_seed(TRAIN_SEED, "runs", i) for i in range(settings.train_runs)]
-
-
-def train_models(settings: Settings, cache: Path | None, log) -> dict:
-    """``{case: (model, constant, seconds)}``: the learned model of each case (trained, or loaded
-    from the cache: seconds None) and the constant predictor (the mean cost of its training
-    samples)."""
-    import costmodel
-    from costmodel.learn.ensembles import train_ensemble
-    from costmodel.experiments.pools import source_digest
-    from costmodel.experiments.tasks import training_digest
-    from costmodel.core.robots import get_robot
-    from costmodel.model.samples import extract_samples
-    from costmodel.learn.recipe import TRAIN_OPTIONS
-
-    package = ROOT / "costmodel"
-    # what a trained model depends on (the experiments' digest), and the costmap scoring the bench uses
-    code = training_digest() + source_digest([package / name for name in ("model/dense.py", "model/artifact.py")])
-    defaults = {name: p.default for name, p in inspect.signature(costmodel.train).parameters.items()
-                if p.default is not inspect.Parameter.empty}
-    runs = {robot: training_runs(robot, settings) for robot in sorted({robot for robot, _ in settings.cases})}
-    out = {}
-    for robot, cost in settings.cases:
-        profile = get_robot(robot)
-        constant = float(extract_samples(runs[robot], channels=profile.channels, window=profile.window,
-                                         cost=cost).costs.mean())
-        recipe = json.dumps({"code": code, "defaults": defaults, "options": TRAIN_OPTIONS,
-                             "overrides": settings.train_options, "robot": robot, "cost": cost,
-                             "runs": [settings.train_runs, TRAIN_SEED, settings.train_duration_s],
-                             "members": settings.members},
-                            sort_keys=True, default=str)
-        folder = None if cache is None else cache / f"{robot}-{cost}-{hashlib.sha256(recipe.encode()).hexdigest()[:12]}"
-        if folder is not None and (folder / "card.json").exists():
-            out[(robot, cost)] = (costmodel.load_model(folder), constant, None)
-            log(f"loaded the {robot} {cost} model from {folder}")
-            continue
-        began = time.perf_counter()
-        if settings.members > 1:
-            model = train_ensemble(runs[robot], members=settings.members, workers=min(2, settings.members),
-                                   robot=robot, cost=cost, **settings.train_options)
-        else:
-            model = costmodel.train(runs[robot], robot=robot, cost=cost, **settings.train_options)
-        seconds = time.perf_counter() - began
-        log(f"trained the {robot} {cost} model in {seconds:.0f} s")
-        if folder is not None:
-            model.save(folder)
-        out[(robot, cost)] = (model, constant, seconds)
-    return out
 
 
 def run_bench(settings: Settings, *, cache: Path | None = DEFAULT_CACHE, figures: Path | None = None,
@@ -306,46 +221,6 @@ def floor_figures(models: dict, settings: Settings, log=lambda text: None) -> li
     return [{"robot": robot, "cost": cost, **floor_entry(parts[(robot, cost)])} for robot, cost in models]
 
 
-def aggregate(records: dict, settings: Settings, sigma_available: dict) -> dict:
-    """The JSON figures from the per-case regret and stuck records."""
-    def stats(values: list) -> tuple:
-        if not values:
-            return None, None
-        return float(np.median(values)), float(np.percentile(values, 90))
-
-    pooled = {name: {"regret": [], "stuck": []} for name in PLANNERS + ("oracle",)}
-    cases = []
-    for (robot, cost), per_planner in records.items():
-        entry = {"robot": robot, "cost": cost, "paths": len(per_planner["oracle"]["regret"]),
-                 "regret_median": {}, "regret_p90": {}, "stuck_fraction": {}}
-        for name, values in per_planner.items():
-            pooled[name]["regret"] += values["regret"]
-            pooled[name]["stuck"] += values["stuck"]
-            if name == "oracle":
-                entry["oracle_stuck_fraction"] = float(np.mean(values["stuck"])) if values["stuck"] else None
-                continue
-            entry["regret_median"][name], entry["regret_p90"][name] = stats(values["regret"])
-            entry["stuck_fraction"][name] = float(np.mean(values["stuck"])) if values["stuck"] else None
-        cases.append(entry)
-    result = {"regret_median": {}, "regret_p90": {}, "stuck_fraction": {}}
-    for name in PLANNERS:
-        result["regret_median"][name], result["regret_p90"][name] = stats(pooled[name]["regret"])
-        result["stuck_fraction"][name] = float(np.mean(pooled[name]["stuck"])) if pooled[name]["stuck"] else None
-    oracle = pooled["oracle"]
-    result["oracle_stuck_fraction"] = float(np.mean(oracle["stuck"])) if oracle["stuck"] else None
-    result["oracle_regret_max"] = float(np.max(oracle["regret"])) if oracle["regret"] else None
-    result["pairs"] = settings.pairs
-    result["terrains"] = list(settings.seeds)
-    result["paths"] = {name: len(pooled[name]["regret"]) for name in PLANNERS}
-    result["objective"] = OBJECTIVE
-    result["truth"] = {"headings": settings.truth_headings, "draws": settings.truth_draws,
-                       "size_m": settings.size_m}
-    result["sigma"] = ("available" if all(sigma_available.values()) else
-                       "unavailable: the learned models give no σ (--members 1), so learned_k1 is null")
-    result["cases"] = cases
-    return result
-
-
 def geometric_seconds(robots: list[str]) -> dict:
     """Seconds of one builtin:geometric costmap of a 1024² map, per robot (best of 3)."""
     from scipy import ndimage
@@ -375,12 +250,14 @@ def main() -> None:
     parser.add_argument("--floor-only", action="store_true",
                         help="print only the per-case RMSE figures and floor gaps (no planning)")
     parser.add_argument("--cases", help="comma list of robot:cost cases (default every one of CASES)")
-    parser.add_argument("--architecture", help="the learned model's architecture_id (default the robot's; "
-                                               "ensembles are terrex-cnn-v1: use --members 1 for another)")
+    parser.add_argument("--architecture", help="the learned model's architecture_id (default the robot's for "
+                                               "the cost: costmodel.learn.recipe.DEFAULT_ARCHITECTURES)")
+    parser.add_argument("--train-runs", type=int, default=TRAIN_RUNS,
+                        help=f"simulated training runs per robot (default {TRAIN_RUNS}; fewer: a reduced bench)")
     args = parser.parse_args()
     seeds = tuple(int(s) for s in args.seeds.split(",")) if args.seeds else DEFAULT_SEEDS
     cases = tuple(tuple(case.split(":", 1)) for case in args.cases.split(",")) if args.cases else CASES
-    settings = Settings(seeds=seeds, pairs=args.pairs, members=args.members, cases=cases,
+    settings = Settings(seeds=seeds, pairs=args.pairs, members=args.members, cases=cases, train_runs=args.train_runs,
                         train_options={"architecture_id": args.architecture} if args.architecture else {})
     def log(text: str) -> None:
         print(text, file=sys.stderr, flush=True)
