@@ -7,9 +7,8 @@ models are judged), on window samples; and how a network is asked for them — a
 5400 poses fall in 954 distinct windows, 18 %), and a network in inference mode gives a window
 the same output whichever pose it came from: :func:`network_predictions` runs the network on
 the distinct windows (:func:`unique_windows`) and gives each sample its window's output — a
-heading-aware network's coefficients, evaluated at the sample's own heading. (Training cannot
-share them: each sample has its own augmentation draw and dropout mask, and the batch's
-normalisation statistics count every sample.)"""
+heading-aware network's coefficients, evaluated at the sample's own heading. (Training shares
+work another way, the trunk over map crops of overlapping windows: ``costmodel.learn.crops``.)"""
 
 from __future__ import annotations
 
