@@ -71,7 +71,7 @@ def train_models(settings: Settings, cache: Path | None, log) -> dict:
     defaults = {name: p.default for name, p in inspect.signature(costmodel.train).parameters.items()
                 if p.default is not inspect.Parameter.empty}
     runs = {robot: training_runs(robot, settings) for robot in sorted({robot for robot, _ in settings.cases})}
-    out = {}
+    out: dict = {}
     for robot, cost in settings.cases:
         profile = get_robot(robot)
         constant = float(extract_samples(runs[robot], channels=profile.channels, window=profile.window,

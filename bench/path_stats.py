@@ -3,6 +3,8 @@ and 90th percentile and the stuck fraction of each planner."""
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 from bench.path_models import Settings
@@ -18,7 +20,7 @@ def aggregate(records: dict, settings: Settings, sigma_available: dict) -> dict:
             return None, None
         return float(np.median(values)), float(np.percentile(values, 90))
 
-    pooled = {name: {"regret": [], "stuck": []} for name in PLANNERS + ("oracle",)}
+    pooled: dict[str, dict[str, list]] = {name: {"regret": [], "stuck": []} for name in PLANNERS + ("oracle",)}
     cases = []
     for (robot, cost), per_planner in records.items():
         entry = {"robot": robot, "cost": cost, "paths": len(per_planner["oracle"]["regret"]),
@@ -32,7 +34,7 @@ def aggregate(records: dict, settings: Settings, sigma_available: dict) -> dict:
             entry["regret_median"][name], entry["regret_p90"][name] = stats(values["regret"])
             entry["stuck_fraction"][name] = float(np.mean(values["stuck"])) if values["stuck"] else None
         cases.append(entry)
-    result = {"regret_median": {}, "regret_p90": {}, "stuck_fraction": {}}
+    result: dict[str, Any] = {"regret_median": {}, "regret_p90": {}, "stuck_fraction": {}}
     for name in PLANNERS:
         result["regret_median"][name], result["regret_p90"][name] = stats(pooled[name]["regret"])
         result["stuck_fraction"][name] = float(np.mean(pooled[name]["stuck"])) if pooled[name]["stuck"] else None
