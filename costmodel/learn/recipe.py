@@ -20,8 +20,8 @@ ARCHITECTURE_IDS = ("terrex-cnn-v1", "terrex-fourier-v1")
 # (robot, cost method) → the architecture its trainings build when none is named (others:
 # terrex-cnn-v1); the heading-aware one where leave-terrain-out cross-validation on simulated
 # training terrain does not measure it worse (docs/model.md, "The heading-aware regressor": which
-# data informed it; scarab2's difference cost and pioneer3at were not cross-validated, spot's
-# angle measured worse)
+# data informed it; pioneer3at was not cross-validated, spot's angle and scarab2's difference
+# cost measured worse)
 DEFAULT_ARCHITECTURES: dict[tuple[str, str], str] = {
     ("scarab2", "velocity"): "terrex-fourier-v1",
     ("scarab2", "slope"): "terrex-fourier-v1",
