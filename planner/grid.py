@@ -127,6 +127,22 @@ class Grid:
         out[1:-1, 1:-1] = np.where(inner >= self.lethal, np.inf, inner)
         return out
 
+    def padded_layers(self) -> np.ndarray:
+        """``[K, H + 2, W + 2]``: every heading bin's costs after the unknown and lethal rules, inf
+        around the map (an unoriented grid: its :meth:`padded` costs as the one bin) — what
+        :func:`planner.traversal.oriented_segment_cost` integrates over. float32 when the
+        oriented costmap is float32 and ``unknown_cost`` is a float32 value (the same numbers)."""
+        if self.source is None:
+            return self.padded()[None]
+        exact32 = math.isinf(self.unknown_cost) or float(np.float32(self.unknown_cost)) == self.unknown_cost
+        dtype = np.float32 if self.source.dtype == np.float32 and exact32 else np.float64
+        headings, height, width = self.source.shape
+        out = np.full((headings, height + 2, width + 2), np.inf, dtype=dtype)
+        with np.errstate(invalid="ignore"):
+            inner = np.where(np.isnan(self.source), dtype(self.unknown_cost), self.source)
+            out[:, 1:-1, 1:-1] = np.where(inner >= self.lethal, np.inf, inner)
+        return out
+
 
 def as_array(costmap, name: str = "costmap") -> np.ndarray:
     """``costmap`` as a real ``[H, W]`` or ``[K, H, W]`` array, else :class:`PlanningError`."""

@@ -29,8 +29,8 @@ def plan(costmap: np.ndarray, start: tuple[int, int], goal: tuple[int, int], *, 
     method's natural one, ``cell_sum`` for grid methods and ``cost_distance`` for OMPL (which
     integrates along motions and refuses ``cell_sum``). On an oriented costmap every move reads
     its cells' costs in the heading bin of its direction (docs/planner.md: the entered cell for
-    cell_sum, the start cell in the first move's bin; both halves for cost_distance); OMPL
-    planners refuse oriented costmaps.
+    cell_sum, the start cell in the first move's bin; both halves for cost_distance); an OMPL
+    motion reads the bin of its own heading.
     ``risk`` = κ >= 0: plan on ``costmap + κ·sigma`` (``sigma`` of the costmap's shape; an
     entry whose mean or σ is NaN is unknown, under the unknown-cell rule below). ``p_stuck``
     (the costmap's shape, P(stuck) in [0, 1]) bounds each entry's P by the option ``p_max``

@@ -15,6 +15,12 @@ corners (it may not pass through the corner point between two blocked diagonal c
 along a blocked cell's edge, nor end on one) — on grid steps this is ``corner_cutting=False``.
 The inf border of the padded grid (:mod:`planner.grid`) blocks everything off the map. A
 segment that is not free costs ``inf``.
+
+**Oriented costmaps** (``layers`` ``[K, H + 2, W + 2]``, :meth:`planner.grid.Grid.padded_layers`):
+a segment runs in one heading, ``atan2(d_row, d_col)``, and is integrated over the layer of its
+heading bin (:mod:`planner.headings`' rule: the nearest bin centre, the mean of the two bins at
+a tie; blocked when either is). A segment between two neighbouring cell centres then costs what
+the grid ``cost_distance`` move costs. An unoriented costmap is the case K = 1.
 """
 
 from __future__ import annotations
@@ -23,6 +29,8 @@ import math
 
 import numpy as np
 from numba import njit
+
+from planner.headings import TIE_TOLERANCE
 
 # Parameter tolerance for "the segment passes exactly through a grid vertex / along an edge":
 # within it the segment is taken to touch both neighbouring cells (the conservative reading).
@@ -124,11 +132,70 @@ def polyline_cost(cost, points):
 
 
 @njit(cache=True, nogil=True)
+def segment_bins(d_row, d_col, headings):
+    """The heading bin (twice) of the direction ``(d_row, d_col)`` among ``headings`` bins, or
+    the two bins it lies exactly between: :func:`planner.headings.heading_bins`, compiled."""
+    tau = 2.0 * math.pi
+    position = (math.atan2(d_row, d_col) % tau) * headings / tau
+    low = math.floor(position)
+    if abs(position - low - 0.5) <= TIE_TOLERANCE:
+        return int(low) % headings, int(low + 1) % headings
+    nearest = int(round(position)) % headings
+    return nearest, nearest
+
+
+@njit(cache=True, nogil=True)
+def oriented_segment_cost(layers, r0, c0, r1, c1):
+    """Integral along (r0, c0) → (r1, c1) of the padded layer of the segment's heading bin
+    (``layers`` [K, H + 2, W + 2]; the mean of two layers at a tie); inf if not free there."""
+    a, b = segment_bins(r1 - r0, c1 - c0, layers.shape[0])
+    total = segment_cost(layers[a], r0, c0, r1, c1)
+    if b != a:
+        total = 0.5 * (total + segment_cost(layers[b], r0, c0, r1, c1))
+    return total
+
+
+@njit(cache=True, nogil=True)
+def oriented_polyline_cost(layers, points):
+    """Sum of :func:`oriented_segment_cost` over consecutive ``points`` [K, 2] (row, col)."""
+    total = 0.0
+    for i in range(points.shape[0] - 1):
+        total += oriented_segment_cost(layers, points[i, 0], points[i, 1], points[i + 1, 0], points[i + 1, 1])
+    return total
+
+
+def crossed_values(layers: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """float64 ``[N]``: for each cell of :func:`polyline_cells` (``points`` [M, 2], M >= 2), the
+    value of ``layers`` (``[K, H, W]``, unpadded) there in the heading bin of the first segment
+    that crosses it (:func:`binned_values`)."""
+    cells, segment = polyline_crossings(points)
+    return binned_values(layers, cells, np.diff(points, axis=0)[segment])
+
+
+def binned_values(layers: np.ndarray, cells: np.ndarray, steps: np.ndarray) -> np.ndarray:
+    """float64 ``[N]``: ``layers`` (``[K, H, W]``) at ``cells`` [N, 2], each in the heading bin of
+    its direction ``steps`` [N, 2] (d_row, d_col) — the mean of two bins at a tie; K = 1 reads
+    the one layer."""
+    bins = np.array([segment_bins(float(d_row), float(d_col), layers.shape[0]) for d_row, d_col in steps],
+                    dtype=np.int64).reshape(-1, 2)
+    return 0.5 * (layers[bins[:, 0], cells[:, 0], cells[:, 1]].astype(np.float64)
+                  + layers[bins[:, 1], cells[:, 0], cells[:, 1]].astype(np.float64))
+
+
+@njit(cache=True, nogil=True)
 def polyline_cells(points):
     """The (row, col) cells a polyline crosses with positive length, in order, [K, 2] int64.
 
     (Cells touched only at a corner or along an edge are not listed.)"""
+    return polyline_crossings(points)[0]
+
+
+@njit(cache=True, nogil=True)
+def polyline_crossings(points):
+    """:func:`polyline_cells` and, for each, the index of the first segment crossing it [K] int64
+    (a one-point or zero-length polyline: its point's cell, segment 0)."""
     out = []
+    segment = []
     for i in range(points.shape[0] - 1):
         r0, c0, r1, c1 = points[i, 0], points[i, 1], points[i + 1, 0], points[i + 1, 1]
         length = math.hypot(r1 - r0, c1 - c0)
@@ -152,10 +219,14 @@ def polyline_cells(points):
             col = int(math.floor(c0 + tm * (c1 - c0) + 0.5))
             if not out or out[-1][0] != row or out[-1][1] != col:
                 out.append((row, col))
+                segment.append(i)
     if not out and points.shape[0] > 0:
         out.append((int(math.floor(points[0, 0] + 0.5)), int(math.floor(points[0, 1] + 0.5))))
+        segment.append(0)
     result = np.empty((len(out), 2), dtype=np.int64)
+    first = np.empty(len(out), dtype=np.int64)
     for i in range(len(out)):
         result[i, 0] = out[i][0]
         result[i, 1] = out[i][1]
-    return result
+        first[i] = segment[i]
+    return result, first

@@ -15,6 +15,7 @@ from planner.grid import as_array
 from planner.objectives import visited_costs
 from planner.path import PlannedPath
 from planner.planning import plan
+from planner.traversal import binned_values
 
 
 def path_yaw(xy: np.ndarray) -> np.ndarray:
@@ -34,8 +35,8 @@ class WorldPath:
 
     ``xy`` [K, 2] m: the cell centres of a grid path, or the polyline vertices of an OMPL path.
     ``yaw`` [K] rad from the path direction. ``costs`` [K]: the costmap value of the cell
-    under each pose (oriented costmaps: in the heading bin of the step entering it, the start
-    in the first step's; a risk plan still reports the mean costmap's values). ``cost`` is
+    under each pose (oriented costmaps: in the heading bin of the step — grid move or OMPL
+    motion — entering it, the start in the first step's; a risk plan still reports the mean costmap's values). ``cost`` is
     ``path.cost`` (objective units, not metres).
     """
 
@@ -96,11 +97,16 @@ def world_path(path: PlannedPath, costmap: np.ndarray, geometry: GridGeometry) -
     array = as_array(costmap)
     shape = array.shape[-2:]
     xy = geometry.cell_points_to_world(path.points)
-    if array.ndim == 3:  # grid paths only: OMPL refuses oriented costmaps
-        costs = visited_costs(array, path.cells) if path.found else np.empty(0)
-    else:
-        cells = np.clip(np.floor(path.points + 0.5).astype(np.int64), 0, np.array(shape) - 1)
+    cells = np.clip(np.floor(path.points + 0.5).astype(np.int64), 0, np.array(shape) - 1)
+    if array.ndim == 2:
         costs = array[cells[:, 0], cells[:, 1]].astype(np.float64)
+    elif len(cells) < 2:  # no path, or a one-cell one: its cheapest bin
+        costs = visited_costs(array, cells) if path.found else np.empty(0)
+    else:
+        # each pose in the bin of the step entering it, the start in its first step's: for a grid
+        # path what cell_sum charges, for an OMPL polyline the bin of the motion arriving there
+        steps = np.diff(path.points, axis=0)
+        costs = binned_values(array, cells, np.concatenate([steps[:1], steps]))
     return WorldPath(path=path, geometry=geometry, xy=xy, yaw=path_yaw(xy), costs=costs)
 
 

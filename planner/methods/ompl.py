@@ -7,6 +7,12 @@ along each straight motion — so the cost of an OMPL path and of a grid ``cost_
 are directly comparable. A motion is valid only if it touches no blocked cell, corners and
 edges included; a state only if no blocked cell's closed square contains it.
 
+On an oriented costmap ``[K, H, W]`` a straight motion runs in one heading, its direction, so
+its cost is the integral over that heading's bin (and it is blocked where that bin is); a state
+is free where some bin is. The robot turns in place at a vertex for nothing, as a grid path
+does between moves, so the plane needs no heading coordinate: the cost of a path is a sum over
+its motions of what each costs on its own.
+
 Quirks of the ``ompl`` 2.0.1 wheel this module works around (measured):
 
 - a Python objective must subclass ``ob.OptimizationObjective`` and override ``motionCost``,
@@ -31,18 +37,18 @@ import functools
 import math
 import threading
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from planner.errors import PlanningError
-from planner.feasibility import account
 from planner.grid import Grid
 from planner.methods import SearchOptions
 from planner.methods.grid_search import grid_search
 from planner.objectives import Objective
 from planner.path import PlannedPath
-from planner.traversal import point_free, polyline_cells, polyline_cost, segment_cost
+from planner.traversal import (crossed_values, oriented_polyline_cost, oriented_segment_cost, point_free,
+                               polyline_cells)
 
 # method suffix → OMPL geometric planner class (asymptotically optimal ones, plus RRTConnect
 # for a fast first feasible path)
@@ -59,7 +65,12 @@ DEFAULT_TIME_LIMIT = 1.0  # seconds, when a request sets none
 
 # Planners given the objective in units of the cheapest cell (C++ heuristics and informed
 # sampling); BIT* (and SORRT*, FMT*: measured) keep a Python heuristic — with the path-length
-# objective BIT* found no path at all in the ompl 2.0.1 wheel.
+# objective BIT* found no path at all in the ompl 2.0.1 wheel. Only where a motion costs the
+# same both ways: RRT* and its kin reuse a motion's cost for its reverse when the objective
+# says it is symmetric, and the path-length objective's isSymmetric cannot be overridden from
+# Python (the generic one's can), so on an oriented costmap whose opposite headings differ they
+# take the generic objective (with the path-length one they stopped within 0.05 s at paths
+# 3-6 × the optimum of a one-way map, their trees believing the reverse costs; measured).
 LENGTH_UNITS = frozenset({"rrtstar", "informedrrtstar"})
 
 # The planners stop once their path costs at most this times the grid optimum. Not 1 exactly:
@@ -116,6 +127,10 @@ def _classes():
         def stateCost(self, s):
             return ob.Cost(0.0)
 
+        def isSymmetric(self):
+            # RRT* and its kin reuse a motion's cost for its reverse when this is True
+            return self.metric.symmetric
+
         def motionCost(self, s1, s2):
             return ob.Cost(self.metric.segment(s1, s2))
 
@@ -142,11 +157,21 @@ def _classes():
 
 class _Metric:
     """Segment costs on one costmap, with the last result remembered: planners check a motion
-    and then ask its cost, so each segment is traversed once."""
+    and then ask its cost, so each segment is traversed once. An oriented costmap's segment is
+    integrated over the bin of its heading (:func:`planner.traversal.oriented_segment_cost`);
+    an unoriented one is the single bin."""
 
     def __init__(self, grid: Grid):
-        self.cost = grid.padded()
-        self.min_cost = grid.min_cost
+        self.layers = grid.padded_layers()
+        # a point is free where the robot may stand in some heading: each cell's cheapest bin
+        self.standing = self.layers.min(axis=0) if len(self.layers) > 1 else self.layers[0]
+        # the cheapest entry of any bin (not only the 8 grid moves' bins: a segment may run in
+        # any heading), so that no segment costs less than min_cost per cell of length
+        self.min_cost = float(self.standing.min())
+        # a motion costs the same both ways only when opposite headings read equal costs (LENGTH_UNITS)
+        headings = len(self.layers)
+        self.symmetric = bool(np.all(self.layers == self.layers[:1])) or (
+            headings % 2 == 0 and np.array_equal(self.layers, np.roll(self.layers, headings // 2, axis=0)))
         self._last_key: tuple = ()
         self._last_value = 0.0
         self.segments = 0  # segments traversed: the planner's work, reported as PlannedPath.expanded
@@ -155,12 +180,24 @@ class _Metric:
         key = (s1[0], s1[1], s2[0], s2[1])
         if key != self._last_key:
             self.segments += 1
-            self._last_value = segment_cost(self.cost, *key)
+            self._last_value = oriented_segment_cost(self.layers, *key)
             self._last_key = key
         return self._last_value
 
     def valid(self, s) -> bool:
-        return point_free(self.cost, s[0], s[1])
+        return point_free(self.standing, s[0], s[1])
+
+
+def _with_p_through(grid: Grid, path: PlannedPath) -> PlannedPath:
+    """``path`` with its probability of getting through when ``grid`` has a ``p_stuck`` rule:
+    Π (1 − P) over the cells its polyline crosses, each read in the heading bin of the segment
+    crossing it (docs/planner.md); unknown P left out and counted."""
+    rule = grid.failure
+    if rule is None:
+        return path
+    p = crossed_values(rule.p_stuck.reshape(-1, *grid.shape), path.points)
+    known = ~np.isnan(p)
+    return replace(path, p_through=float(np.prod(1.0 - p[known])), p_unknown=int((~known).sum()))
 
 
 def ompl_search(grid: Grid, start: tuple[int, int], goal: tuple[int, int], name: str,
@@ -190,7 +227,8 @@ def ompl_search(grid: Grid, start: tuple[int, int], goal: tuple[int, int], name:
     note = _apply_seed(seed)
     metric = _Metric(grid)
     validator_class, objective_classes = _classes()
-    in_length_units = name in LENGTH_UNITS
+    # (heading-dependent costs that differ both ways: the generic objective, see LENGTH_UNITS)
+    in_length_units = name in LENGTH_UNITS and metric.symmetric
     height, width = grid.shape
     space = ob.RealVectorStateSpace(2)
     bounds = ob.RealVectorBounds(2)
@@ -235,20 +273,21 @@ def ompl_search(grid: Grid, start: tuple[int, int], goal: tuple[int, int], name:
         message = f"no path found within {time_limit:g} s (OMPL status: {status})"
         return PlannedPath.not_found("; ".join(m for m in (message, note) if m), expanded=added,
                               seconds=seconds, objective=objective.name, method=method)
-    cost = float(polyline_cost(metric.cost, points))
+    cost = float(oriented_polyline_cost(metric.layers, points))
     path = PlannedPath(cells=polyline_cells(points), cost=cost, expanded=added, seconds=seconds,
                        message=note, objective=objective.name, method=method, points=points)
-    return account(grid, path, start, goal, False, None)
+    return _with_p_through(grid, path)
 
 
 @dataclass(frozen=True)
 class OmplMethod:
     """``ompl:<planner>``: OMPL planner ``planner`` (a key of :data:`PLANNERS`) on the costmap's
-    plane, measured with the exact cost_distance metric; unoriented costmaps only."""
+    plane, measured with the exact cost_distance metric; on an oriented costmap each motion in
+    the heading bin of its direction."""
 
     planner: str
     default_objective: str = "cost_distance"
-    oriented: bool = False
+    oriented: bool = True
     continuous: bool = True
 
     @property

@@ -178,11 +178,6 @@ def test_a_cell_blocked_in_some_headings_is_passable_in_the_others():
         planner.plan(costmap, (1, 1), (0, 0))
 
 
-def test_ompl_refuses_oriented_costmaps():
-    with pytest.raises(planner.PlanningError, match="ompl:rrtstar takes an unoriented"):
-        planner.plan(np.ones((16, 5, 5)), (0, 0), (4, 4), method="ompl:rrtstar")
-
-
 def test_bad_oriented_costmaps_are_clear_errors():
     costmap = np.ones((8, 3, 3))
     costmap[5, 2, 1] = 0.0

@@ -166,9 +166,8 @@ def test_oriented_plans_and_paths(client, spot_map):
     # two robots' geometric paths on one map
     both = client.post("/v1/plans", json={**request, "robot": None, "robots": ["spot", "scarab2"]}).json()["plans"]
     assert [p["headings"] for p in both] == [16, 1] and both[0]["cost"] == pytest.approx(plan["cost"])
-    # refused: OMPL on heading bins, risk without σ, a path format for several robots
-    ompl = assert_problem(client.post("/v1/plans", json={**request, "method": "ompl:rrtconnect"}), 422)
-    assert "unoriented" in ompl["detail"]
+    # refused: risk without σ, a path format for several robots (OMPL on heading bins plans:
+    # tests/app/service/test_service_ompl_oriented.py)
     risky = assert_problem(client.post("/v1/plans", json={**request, "risk": 1.0}), 422)
     assert "needs σ" in risky["detail"]
     assert_problem(client.post("/v1/plans", json={**request, "risk": -1}), 422, "validation")
