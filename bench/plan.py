@@ -27,6 +27,9 @@ both alike. Cases (corner to corner, 8-connected):
 - ``ompl``: a 512² smooth costmap, (10, 10) → (500, 500): per-plan seconds, cost against the
   grid optimum and motions measured per second, now (stop at the grid optimum, RRT* in
   length units) and as before (the planner runs its whole default 1 s, Python heuristic).
+- ``ompl_oriented``: the same plans on ``[16, 512, 512]``, the smooth map × (1 + ½ cos(θ_k − 45°))
+  (dearer uphill along +row+col, cheaper downhill: opposite headings differ), beside the
+  unoriented map, interleaved; each against its own grid optimum.
 - Compile cost: first call in a fresh process with an empty numba cache (compile) and with
   the cache this checkout already has (load).
 """
@@ -35,6 +38,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import statistics
 import subprocess
@@ -199,6 +203,46 @@ def ompl_case(repeat: int) -> dict:
             "motions_per_s": {k: statistics.median(v) for k, v in rates.items()}}
 
 
+def heading_costmap(costmap: np.ndarray, headings: int = 16, amplitude: float = 0.5,
+                    uphill: float = math.pi / 4) -> np.ndarray:
+    """``[headings, H, W]``: ``costmap`` × (1 + amplitude·cos(θ_k − uphill)) — dearer heading
+    towards ``uphill`` (rad, from +col towards +row), cheaper away from it: a costmap whose
+    opposite headings differ, as a slope's do (NaN stays NaN)."""
+    angles = 2.0 * math.pi * np.arange(headings) / headings
+    return costmap[None] * (1.0 + amplitude * np.cos(angles - uphill))[:, None, None]
+
+
+def ompl_oriented_case(repeat: int) -> dict:
+    """OMPL on an oriented [16, 512, 512] costmap (:func:`heading_costmap` of the smooth map),
+    beside the same plans on the unoriented smooth map, interleaved: per-plan seconds, gap to
+    each one's own grid optimum (oriented: 8-connected, the moves' bins) and motions per second.
+    From the far corner towards the start the oriented map is uphill (dearer)."""
+    flat = smooth_costmap(512)
+    maps = {"unoriented": flat, "oriented": heading_costmap(flat)}
+    start, goal = (10, 10), (500, 500)
+    optimum = {kind: planner.plan(c, start, goal, objective="cost_distance", corner_cutting=False).cost
+               for kind, c in maps.items()}
+    planner.plan(flat, start, goal, method="ompl:rrtstar", time_limit=0.2)  # load OMPL
+    fns = {f"{name}_{kind}": (lambda c=c, name=name: planner.plan(c, start, goal, method=f"ompl:{name}",
+                                                                   time_limit=10.0))
+           for name in ("rrtstar", "bitstar") for kind, c in maps.items()}
+    times: dict = {name: [] for name in fns}
+    gaps: dict = {name: [] for name in fns}
+    rates: dict = {name: [] for name in fns}
+    for _ in range(repeat):
+        for name, fn in fns.items():
+            path = fn()
+            times[name].append(path.seconds)
+            gaps[name].append(path.cost / optimum[name.split("_")[1]] - 1.0 if path.found else float("inf"))
+            rates[name].append(path.expanded / path.seconds)
+    seconds = {k: statistics.median(v) for k, v in times.items()}
+    return {"grid_optimum": optimum, "seconds": seconds,
+            "oriented_over_unoriented": {name: seconds[f"{name}_oriented"] / seconds[f"{name}_unoriented"]
+                                         for name in ("rrtstar", "bitstar")},
+            "gap_to_grid_optimum": {k: statistics.median(v) for k, v in gaps.items()},
+            "motions_per_s": {k: statistics.median(v) for k, v in rates.items()}}
+
+
 CHILD_4096 = """
 import sys, time, json
 import numpy as np
@@ -297,6 +341,7 @@ def main() -> None:
     }
     if not args.skip_ompl:
         figures["ompl_512"] = ompl_case(max(3, args.repeat // 2))
+        figures["ompl_oriented_512"] = ompl_oriented_case(max(3, args.repeat // 2))
     if not args.skip_4096:
         figures["plan_4096"] = json.loads(run_child(CHILD_4096.format(root=str(ROOT))))
     figures.update(first_call_seconds())
