@@ -22,8 +22,10 @@ both alike. Cases (corner to corner, 8-connected):
   median over ``--repeat`` × 4 starts, beside ``planner.plan`` for the same pairs;
   ``starts_100_over_one_plan``: 100 random starts to one goal in one call (no cache) over one
   ``planner.plan`` from the far corner, on the random and the open map.
-- ``4096``: a 4096² float32 random costmap planned in a fresh process: its peak resident
-  memory (whole process: Python, numba, the costmap) and the planner's part of it.
+- ``4096``: a 4096² float32 random costmap planned in a fresh process (twice, the faster
+  reported, both listed), before the OMPL plans: wall and CPU seconds of the plan, its minor
+  page faults, the peak resident memory (whole process: Python, numba, the costmap) and the
+  planner's part of it.
 - ``ompl``: a 512² smooth costmap, (10, 10) → (500, 500): per-plan seconds, cost against the
   grid optimum and motions measured per second, now (stop at the grid optimum, RRT* in
   length units) and as before (the planner runs its whole default 1 s, Python heuristic).
@@ -251,11 +253,15 @@ import planner
 from bench.timing import memory_mb  # VmHWM, not ru_maxrss: that keeps the bench process's peak across fork and exec
 costmap = (1.0 + 9.0 * np.random.default_rng(0).random((4096, 4096), dtype=np.float32))
 planner.plan(costmap[:8, :8], (0, 0), (7, 7))
+import resource
 before = memory_mb("VmRSS")
-began = time.perf_counter()
+faults = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
+cpu, began = time.thread_time(), time.perf_counter()
 path = planner.plan(costmap, (0, 0), (4095, 4095), objective="cost_distance")
-seconds = time.perf_counter() - began
-print(json.dumps({{"seconds": seconds, "found": path.found, "expanded": path.expanded,
+seconds, cpu_seconds = time.perf_counter() - began, time.thread_time() - cpu
+faults = resource.getrusage(resource.RUSAGE_SELF).ru_minflt - faults
+print(json.dumps({{"seconds": seconds, "cpu_seconds": cpu_seconds, "minor_faults": faults,
+                  "found": path.found, "expanded": path.expanded,
                   "peak_rss_mb": memory_mb("VmHWM"),
                   "rss_before_mb": before, "rss_after_mb": memory_mb("VmRSS")}}))
 """
@@ -339,11 +345,14 @@ def main() -> None:
         "oriented_1024": oriented,
         "fields": fields,
     }
+    if not args.skip_4096:
+        # before the OMPL plans (docs/performance.md: a child run after them was slower, in wall
+        # time); twice, and the CPU time of the plan beside its wall time, which other load inflates
+        runs = [json.loads(run_child(CHILD_4096.format(root=str(ROOT)))) for _ in range(2)]
+        figures["plan_4096"] = {**min(runs, key=lambda run: run["seconds"]), "runs": runs}
     if not args.skip_ompl:
         figures["ompl_512"] = ompl_case(max(3, args.repeat // 2))
         figures["ompl_oriented_512"] = ompl_oriented_case(max(3, args.repeat // 2))
-    if not args.skip_4096:
-        figures["plan_4096"] = json.loads(run_child(CHILD_4096.format(root=str(ROOT))))
     figures.update(first_call_seconds())
     if args.figures:
         figures["figures"] = draw_figures(Path(args.figures))
