@@ -11,7 +11,9 @@ bucket of the highest bit in which it differs from the last popped key, so it on
 to lower buckets). The two runs are interleaved round by round and timed in CPU time
 (``time.thread_time``: the machine is shared); each reports its optimum (they must agree),
 expansions, pops and, for the radix heap, how often an entry was moved between buckets.
-The question it answers: would a radix heap make the kernel's queue cheaper on these keys?
+A third run uses **Dinitz's buckets** (width just under the cheapest edge: every entry of the
+lowest bucket is final, in any order; exact for Dijkstra, not for A*, whose reduced edge costs
+can be 0). The question it answers: would either make the kernel's queue cheaper on these keys?
 """
 
 from __future__ import annotations
@@ -159,6 +161,62 @@ def dijkstra_radix(cost, width, start, goal):
     return np.inf, expanded, pops, moves
 
 
+@njit(cache=True, nogil=True)
+def dijkstra_buckets(cost, width, start, goal, low, high):
+    """Dijkstra with Dinitz's buckets: bucket k holds keys in [k·Δ, (k + 1)·Δ), Δ just under the
+    cheapest edge ``low``, in a ring of ⌈high/Δ⌉ + 2 buckets (``high``: the dearest edge). No
+    edge leads from a key in bucket k to one in k, so every entry of the lowest non-empty bucket
+    is final when it is reached, in any order (here last in, first out); (cost, expanded, pops)."""
+    n = cost.size
+    height = n // width
+    g = np.full(n, np.inf)
+    closed = np.zeros(n, dtype=np.bool_)
+    delta = low * (1.0 - 1e-9)
+    ring = int(math.ceil(high / delta)) + 2
+    cap = 1 << 12
+    bnode = np.empty((ring, cap), dtype=np.int32)
+    bsize = np.zeros(ring, dtype=np.int64)
+    g[start] = np.float64(cost[start])
+    current = int(g[start] / delta)
+    bnode[current % ring, 0], bsize[current % ring] = start, 1
+    total = 1
+    expanded = pops = 0
+    while total > 0:
+        slot = current % ring
+        if bsize[slot] == 0:
+            current += 1
+            continue
+        bsize[slot] -= 1
+        total -= 1
+        u = bnode[slot, bsize[slot]]
+        pops += 1
+        if closed[u]:
+            continue
+        closed[u] = True
+        expanded += 1
+        if u == goal:
+            return g[u], expanded, pops
+        r, c = u // width, u % width
+        for dr in range(-1, 2):
+            for dc in range(-1, 2):
+                nr, nc = r + dr, c + dc
+                if (dr == 0 and dc == 0) or nr < 0 or nc < 0 or nr >= height or nc >= width:
+                    continue
+                v = nr * width + nc
+                new = g[u] + np.float64(cost[v])
+                if new < g[v]:
+                    g[v] = new
+                    b = int(new / delta) % ring
+                    if bsize[b] == cap:
+                        wider = np.empty((ring, 2 * cap), dtype=np.int32)
+                        wider[:, :cap] = bnode
+                        bnode, cap = wider, 2 * cap
+                    bnode[b, bsize[b]] = v
+                    bsize[b] += 1
+                    total += 1
+    return np.inf, expanded, pops
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--size", type=int, default=1024)
@@ -167,7 +225,8 @@ def main() -> None:
     cost = np.random.default_rng(0).uniform(1.0, 10.0, size=(args.size, args.size)).astype(np.float32).reshape(-1)
     goal = cost.size - 1
     runs = {"heap8": lambda: dijkstra_heap(cost, args.size, 0, goal),
-            "radix": lambda: dijkstra_radix(cost, args.size, 0, goal)}
+            "radix": lambda: dijkstra_radix(cost, args.size, 0, goal),
+            "buckets": lambda: dijkstra_buckets(cost, args.size, 0, goal, float(cost.min()), float(cost.max()))}
     for fn in runs.values():
         fn()  # compile / load
     cpu: dict = {name: [] for name in runs}
@@ -181,8 +240,10 @@ def main() -> None:
     seconds = {name: statistics.median(times) for name, times in cpu.items()}
     print(json.dumps({
         "size": args.size, "cpu_seconds": seconds, "radix_over_heap8": seconds["radix"] / seconds["heap8"],
+        "buckets_over_heap8": seconds["buckets"] / seconds["heap8"],
         "cost": {name: float(result[0]) for name, result in results.items()},
-        "same_optimum": abs(results["heap8"][0] - results["radix"][0]) <= 1e-12 * results["heap8"][0],
+        "same_optimum": all(abs(results["heap8"][0] - result[0]) <= 1e-12 * results["heap8"][0]
+                            for result in results.values()),
         "expanded": int(results["heap8"][1]), "pops": {name: int(result[2]) for name, result in results.items()},
         "radix_moves_per_pop": results["radix"][3] / results["radix"][2],
         "load_average": load, "load_average_end": os.getloadavg()}))
