@@ -191,6 +191,12 @@ def ompl_case(repeat: int) -> dict:
     fns = {f"{name}_{when}": run(f"ompl:{name}", rules, limit)
            for name in ("rrtstar", "bitstar")
            for when, rules, limit in (("now", now_rules, 10.0), ("before", before_rules, ompl.DEFAULT_TIME_LIMIT))}
+    return {"grid_optimum": grid.cost, **continuous_plans(fns, {name: grid.cost for name in fns}, repeat)}
+
+
+def continuous_plans(fns: dict, optimum: dict, repeat: int) -> dict:
+    """OMPL plans ``fns`` interleaved round by round: median seconds (the plans' own), gap to
+    each one's grid ``optimum`` and motions measured per second."""
     times: dict = {name: [] for name in fns}
     gaps: dict = {name: [] for name in fns}
     rates: dict = {name: [] for name in fns}
@@ -198,9 +204,9 @@ def ompl_case(repeat: int) -> dict:
         for name, fn in fns.items():
             path = fn()
             times[name].append(path.seconds)
-            gaps[name].append(path.cost / grid.cost - 1.0 if path.found else float("inf"))
+            gaps[name].append(path.cost / optimum[name] - 1.0 if path.found else float("inf"))
             rates[name].append(path.expanded / path.seconds)
-    return {"grid_optimum": grid.cost, "seconds": {k: statistics.median(v) for k, v in times.items()},
+    return {"seconds": {k: statistics.median(v) for k, v in times.items()},
             "gap_to_grid_optimum": {k: statistics.median(v) for k, v in gaps.items()},
             "motions_per_s": {k: statistics.median(v) for k, v in rates.items()}}
 
@@ -228,21 +234,11 @@ def ompl_oriented_case(repeat: int) -> dict:
     fns = {f"{name}_{kind}": (lambda c=c, name=name: planner.plan(c, start, goal, method=f"ompl:{name}",
                                                                    time_limit=10.0))
            for name in ("rrtstar", "bitstar") for kind, c in maps.items()}
-    times: dict = {name: [] for name in fns}
-    gaps: dict = {name: [] for name in fns}
-    rates: dict = {name: [] for name in fns}
-    for _ in range(repeat):
-        for name, fn in fns.items():
-            path = fn()
-            times[name].append(path.seconds)
-            gaps[name].append(path.cost / optimum[name.split("_")[1]] - 1.0 if path.found else float("inf"))
-            rates[name].append(path.expanded / path.seconds)
-    seconds = {k: statistics.median(v) for k, v in times.items()}
-    return {"grid_optimum": optimum, "seconds": seconds,
+    timed = continuous_plans(fns, {name: optimum[name.split("_")[1]] for name in fns}, repeat)
+    seconds = timed["seconds"]
+    return {"grid_optimum": optimum, **timed,
             "oriented_over_unoriented": {name: seconds[f"{name}_oriented"] / seconds[f"{name}_unoriented"]
-                                         for name in ("rrtstar", "bitstar")},
-            "gap_to_grid_optimum": {k: statistics.median(v) for k, v in gaps.items()},
-            "motions_per_s": {k: statistics.median(v) for k, v in rates.items()}}
+                                         for name in ("rrtstar", "bitstar")}}
 
 
 CHILD_4096 = """

@@ -124,11 +124,9 @@ def segment_cost(cost, r0, c0, r1, c1):
 
 @njit(cache=True, nogil=True)
 def polyline_cost(cost, points):
-    """Sum of :func:`segment_cost` over consecutive ``points`` [K, 2] (row, col)."""
-    total = 0.0
-    for i in range(points.shape[0] - 1):
-        total += segment_cost(cost, points[i, 0], points[i, 1], points[i + 1, 0], points[i + 1, 1])
-    return total
+    """Sum of :func:`segment_cost` over consecutive ``points`` [K, 2] (row, col) on a 2-D padded
+    ``cost``: :func:`oriented_polyline_cost` with its one bin."""
+    return oriented_polyline_cost(cost.reshape((1, cost.shape[0], cost.shape[1])), points)
 
 
 @njit(cache=True, nogil=True)

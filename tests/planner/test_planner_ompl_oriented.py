@@ -17,17 +17,7 @@ from planner.methods.ompl import _Metric
 from planner.traversal import (oriented_polyline_cost, oriented_segment_cost, polyline_cost,
                                polyline_crossings, segment_cost)
 from planner.world import world_path
-
-
-def heading_layer(layers: np.ndarray, d_row: float, d_col: float) -> np.ndarray:
-    """The padded layer a motion (d_row, d_col) reads — the nearest bin, the mean of two at a tie
-    (written out here, independently of planner.traversal)."""
-    headings = layers.shape[0]
-    position = (math.atan2(d_row, d_col) % (2 * math.pi)) * headings / (2 * math.pi)
-    low = math.floor(position)
-    if abs(position - low - 0.5) < 1e-9:
-        return 0.5 * (layers[low % headings] + layers[(low + 1) % headings])
-    return layers[round(position) % headings]
+from tests.planner.reference_bins import heading_layer
 
 
 @pytest.mark.parametrize("headings", [1, 4, 16])

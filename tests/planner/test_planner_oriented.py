@@ -13,17 +13,7 @@ from scipy.sparse.csgraph import dijkstra
 
 import planner
 from planner.objectives import path_cost, visited_costs
-
-
-def move_layer(costs: np.ndarray, d_row: int, d_col: int) -> np.ndarray:
-    """[H, W]: what a move (d_row, d_col) reads — the bin nearest its heading, the mean of two at a tie
-    (written out here, independently of planner.headings)."""
-    headings = costs.shape[0]
-    position = (math.atan2(d_row, d_col) % (2 * math.pi)) * headings / (2 * math.pi)
-    low = math.floor(position)
-    if abs(position - low - 0.5) < 1e-9:
-        return 0.5 * (costs[low % headings] + costs[(low + 1) % headings])
-    return costs[round(position) % headings]
+from tests.planner.reference_bins import heading_layer
 
 
 def reference(costmap, start, goal, objective, connectivity=8, corner_cutting=True, unknown_cost=None,
@@ -44,7 +34,7 @@ def reference(costmap, start, goal, objective, connectivity=8, corner_cutting=Tr
     moves = [(dr, dc) for dr in (-1, 0, 1) for dc in (-1, 0, 1)
              if (dr, dc) != (0, 0) and (connectivity == 8 or dr == 0 or dc == 0)]
     for dr, dc in moves:
-        layer = move_layer(costs, dr, dc)
+        layer = heading_layer(costs, dr, dc)
         for r, c in itertools.product(range(height), range(width)):
             vr, vc = r + dr, c + dc
             if not (0 <= vr < height and 0 <= vc < width):
