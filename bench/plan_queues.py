@@ -28,6 +28,7 @@ import os
 import statistics
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -225,12 +226,6 @@ def search_buckets(cost, width, start, goal, h_scale, low, high):
     return np.inf, counts[1], counts[0]
 
 
-@njit(cache=True, nogil=True, inline="always")
-def _h(v, goal, width, h_scale):
-    """``h_scale`` × the Chebyshev distance to the goal (cell_sum, 8-connected: a move costs a cell)."""
-    return h_scale * max(abs(v // width - goal // width), abs(v % width - goal % width))
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--size", type=int, default=1024)
@@ -240,13 +235,16 @@ def main() -> None:
     goal = cost.size - 1
     low, high = float(cost.min()), float(cost.max())
     scale = low * (1.0 - 1e-12)  # A*'s heuristic scale, as the kernel's (c_min, shrunk against rounding)
-    runs = {"dijkstra_heap8": lambda: search_heap(cost, args.size, 0, goal, 0.0),
-            "dijkstra_radix": lambda: search_radix(cost, args.size, 0, goal, 0.0),
-            "dijkstra_buckets": lambda: search_buckets(cost, args.size, 0, goal, 0.0, low, high),
-            "astar_heap8": lambda: search_heap(cost, args.size, 0, goal, scale)}
-    for alpha in ALPHAS:  # A* with its heuristic shrunk to alpha·c_min: buckets of (1 − alpha)·c_min
-        runs[f"astar_buckets_{alpha:g}"] = (lambda a=alpha: search_buckets(cost, args.size, 0, goal, a * low,
-                                                                           low, high))
+    def shrunk(alpha: float) -> Callable[[], tuple]:
+        """A* with its heuristic shrunk to alpha·c_min, on buckets of (1 − alpha)·c_min."""
+        return lambda: search_buckets(cost, args.size, 0, goal, alpha * low, low, high)
+
+    runs: dict[str, Callable[[], tuple]] = {
+        "dijkstra_heap8": lambda: search_heap(cost, args.size, 0, goal, 0.0),
+        "dijkstra_radix": lambda: search_radix(cost, args.size, 0, goal, 0.0),
+        "dijkstra_buckets": lambda: search_buckets(cost, args.size, 0, goal, 0.0, low, high),
+        "astar_heap8": lambda: search_heap(cost, args.size, 0, goal, scale),
+        **{f"astar_buckets_{alpha:g}": shrunk(alpha) for alpha in ALPHAS}}
     for fn in runs.values():
         fn()  # compile / load
     cpu: dict = {name: [] for name in runs}
