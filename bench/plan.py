@@ -233,12 +233,12 @@ def ompl_oriented_case(repeat: int) -> dict:
     planner.plan(flat, start, goal, method="ompl:rrtstar", time_limit=0.2)  # load OMPL
     fns = {f"{name}_{kind}": (lambda c=c, name=name: planner.plan(c, start, goal, method=f"ompl:{name}",
                                                                    time_limit=10.0))
-           for name in ("rrtstar", "bitstar") for kind, c in maps.items()}
+           for name in ("rrtstar", "sorrtstar") for kind, c in maps.items()}  # (BIT*: not on oriented maps)
     timed = continuous_plans(fns, {name: optimum[name.split("_")[1]] for name in fns}, repeat)
     seconds = timed["seconds"]
     return {"grid_optimum": optimum, **timed,
             "oriented_over_unoriented": {name: seconds[f"{name}_oriented"] / seconds[f"{name}_unoriented"]
-                                         for name in ("rrtstar", "bitstar")}}
+                                         for name in ("rrtstar", "sorrtstar")}}
 
 
 CHILD_4096 = """

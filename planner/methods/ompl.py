@@ -63,6 +63,10 @@ PLANNERS = {
 
 DEFAULT_TIME_LIMIT = 1.0  # seconds, when a request sets none
 
+# Planners refused on oriented costmaps (OmplMethod.oriented): BIT* did not return from its solve
+# on an asymmetric one (measured, see docs/planner.md).
+UNORIENTED = frozenset({"bitstar"})
+
 # Planners given the objective in units of the cheapest cell (C++ heuristics and informed
 # sampling); BIT* (and SORRT*, FMT*: measured) keep a Python heuristic — with the path-length
 # objective BIT* found no path at all in the ompl 2.0.1 wheel. Only where a motion costs the
@@ -282,13 +286,19 @@ def ompl_search(grid: Grid, start: tuple[int, int], goal: tuple[int, int], name:
 @dataclass(frozen=True)
 class OmplMethod:
     """``ompl:<planner>``: OMPL planner ``planner`` (a key of :data:`PLANNERS`) on the costmap's
-    plane, measured with the exact cost_distance metric; on an oriented costmap each motion in
-    the heading bin of its direction."""
+    plane, measured with the exact cost_distance metric; on an oriented costmap (all but
+    :data:`UNORIENTED`) each motion in the heading bin of its direction."""
 
     planner: str
     default_objective: str = "cost_distance"
-    oriented: bool = True
     continuous: bool = True
+
+    @property
+    def oriented(self) -> bool:
+        """Every planner but BIT*: on an oriented costmap whose opposite headings differ BIT* ran
+        on inside its solve far past its time limit (over 200 s for 3 s, in the test suite),
+        so it is not offered there."""
+        return self.planner not in UNORIENTED
 
     @property
     def name(self) -> str:

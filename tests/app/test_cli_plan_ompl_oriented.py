@@ -16,14 +16,14 @@ def test_ompl_plans_an_oriented_npy_by_its_heading_bins(tmp_path, capsys):
     costmap = np.ones((16, 30, 40))
     costmap[5:12, :15, :] = 8.0  # headings within 67.5° of −col are dear in rows 0..14
     np.save(tmp_path / "one_way.npy", costmap)
-    base = ["plan", "--costmap", str(tmp_path / "one_way.npy"), "--method", "ompl:bitstar", "--time-limit", "3",
+    base = ["plan", "--costmap", str(tmp_path / "one_way.npy"), "--method", "ompl:sorrtstar", "--time-limit", "3",
             "--json"]
     assert main([*base, "--start", "5,3", "--goal", "5,36"]) == 0
     out = json.loads(capsys.readouterr().out)
     assert main([*base, "--start", "5,36", "--goal", "5,3"]) == 0
     back = json.loads(capsys.readouterr().out)
     assert out["found"] and back["found"] and out["headings"] == back["headings"] == 16
-    assert out["method"] == "ompl:bitstar" and out["objective"] == "cost_distance"
+    assert out["method"] == "ompl:sorrtstar" and out["objective"] == "cost_distance"
     # the straight way out at cost 1; the way back around the dear band (the grid's: 53), not
     # straight through it (264): a heading-free costmap would cost the same both ways
     assert out["cost"] == pytest.approx(33.0, rel=1e-2) and 1.2 * out["cost"] < back["cost"] < 66.0

@@ -58,8 +58,8 @@ def one_way_costmap() -> np.ndarray:
 def test_the_path_follows_the_cheap_heading():
     costmap = one_way_costmap()
     east, west = (5, 3), (5, 36)
-    westward = planner.plan(costmap, west, east, method="ompl:bitstar", time_limit=3.0, seed=4)
-    eastward = planner.plan(costmap, east, west, method="ompl:bitstar", time_limit=3.0, seed=4)
+    westward = planner.plan(costmap, west, east, method="ompl:sorrtstar", time_limit=3.0, seed=4)
+    eastward = planner.plan(costmap, east, west, method="ompl:sorrtstar", time_limit=3.0, seed=4)
     print(f"westward {westward.cost:.3f} in {westward.seconds:.2f} s, eastward {eastward.cost:.3f} in "
           f"{eastward.seconds:.2f} s")
     assert westward.found and eastward.found
@@ -76,12 +76,19 @@ def test_the_path_follows_the_cheap_heading():
         assert path.cost <= grid.cost * 1.01  # at (or below) the oriented grid optimum, to 1 %
 
 
+def test_bitstar_is_refused_on_oriented_costmaps():
+    with pytest.raises(planner.PlanningError, match=r"ompl:bitstar takes an unoriented \[H, W\] costmap"):
+        planner.plan(one_way_costmap(), (5, 36), (5, 3), method="ompl:bitstar")
+    assert "ompl:bitstar" not in planner.methods.oriented_method_names()
+    assert "ompl:sorrtstar" in planner.methods.oriented_method_names()
+
+
 def test_a_cell_passable_in_one_heading_is_crossed_only_that_way():
     costmap = np.ones((4, 15, 15))
     costmap[[0, 2, 3], 7, :] = np.nan  # row 7: only motions towards +row (bin 1: headings 45°..135°)
-    up = planner.plan(costmap, (2, 7), (12, 7), method="ompl:bitstar", time_limit=5.0)
+    up = planner.plan(costmap, (2, 7), (12, 7), method="ompl:sorrtstar", time_limit=5.0)
     assert up.found and up.cost == pytest.approx(10.0, rel=2e-3)
-    down = planner.plan(costmap, (12, 7), (2, 7), method="ompl:bitstar", time_limit=5.0)
+    down = planner.plan(costmap, (12, 7), (2, 7), method="ompl:sorrtstar", time_limit=5.0)
     assert not down.found and "no path" in down.message and down.seconds < 1.0
 
 

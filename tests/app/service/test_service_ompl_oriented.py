@@ -27,11 +27,11 @@ def test_ompl_plans_on_the_heading_bins_of_a_costmap(client, sim_run_files):
     assert response.status_code in (200, 201), response.text
     start, goal = {"x": 10 * 0.075, "y": 8 * 0.075}, {"x": 80 * 0.075, "y": 70 * 0.075}
     request = {"map_id": response.json()["id"], "model": "builtin:geometric", "robot": "spot", "start": start,
-               "goal": goal, "unknown_cost": 10, "method": "ompl:bitstar", "time_limit": 2.0, "seed": 5}
+               "goal": goal, "unknown_cost": 10, "method": "ompl:sorrtstar", "time_limit": 2.0, "seed": 5}
     answer = client.post("/v1/plans", json=request)
     assert answer.status_code == 200, answer.text
     plan = answer.json()
-    assert plan["found"] and plan["headings"] == 16 and plan["stats"]["method"] == "ompl:bitstar"
+    assert plan["found"] and plan["headings"] == 16 and plan["stats"]["method"] == "ompl:sorrtstar"
     assert len(plan["costs"]) == len(plan["path"]["poses"]) == plan["stats"]["poses"]
     # its cost is the oriented metric of its own polyline, on the model's 16 bins
     oriented = GeometricModel("spot").costmap(TerrainMap({"elevation": elevation}, 0.075), heading="all")
