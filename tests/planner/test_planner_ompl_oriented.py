@@ -55,6 +55,7 @@ def one_way_costmap() -> np.ndarray:
     return costmap
 
 
+@pytest.mark.slow  # two anytime plans of up to 3 s (4 s in the fast tier at load 8)
 def test_the_path_follows_the_cheap_heading():
     costmap = one_way_costmap()
     east, west = (5, 3), (5, 36)
