@@ -29,7 +29,8 @@ from app.jobs import JobRunner, Jobs
 from app.seed import ensure_seeded
 from app.service import problems
 from app.service.auth import AuthMiddleware, Gate, Sessions, needs_auth
-from app.service.context import Context
+from app.service.compute import Compute
+from app.service.context import Context, Core
 from app.service.limits import BodyLimitMiddleware
 from app.service.loop_watch import LoopWatch
 from app.service.metrics import Metrics, MetricsMiddleware
@@ -105,8 +106,8 @@ def warm_routes(app: FastAPI) -> None:
 
 def warm_up(context: Context, app: FastAPI) -> None:
     """Load the compiled planner, the routes and the robots' default models before the first
-    request needs them (in a thread: liveness answers at once), then freeze the objects alive
-    so far.
+    request needs them, and start the compute worker processes (in a thread: liveness answers
+    at once), then freeze the objects alive so far.
 
     Freezing moves the ~10⁵ objects of the imported libraries out of the garbage collector's
     reach: a full collection over them took ~150 ms, a pause of every request in flight."""
@@ -119,6 +120,7 @@ def warm_up(context: Context, app: FastAPI) -> None:
         for robot in context.store.list_robots():
             if robot.default_model_resolved:
                 context.scorer.model(context.store.resolve(robot.default_model_resolved))
+        context.compute.start()
     except Exception:  # a warm-up is an optimisation: the request that needs it will report
         log.exception("warm-up failed")
     gc.freeze()
@@ -161,13 +163,15 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     parse = ParsePool(settings.parse_processes, settings.parse_queue,
                       ParseLimits(cpu_s=settings.parse_cpu_s, timeout_s=settings.parse_timeout_s,
                                   memory_bytes=settings.parse_memory_mib << 20), WORK_RETRY_AFTER_S)
-    context = Context(settings=settings, store=store, jobs=job_records,
-                      scorer=Scorer(store, model_cache_size=settings.model_cache_size,
-                                    costmap_cache_bytes=settings.costmap_cache_bytes,
-                                    png_cache_bytes=settings.png_cache_bytes),
-                      metrics=Metrics(job_records.counts, (work, ompl, parse)),
+    scorer = Scorer(store, model_cache_size=settings.model_cache_size,
+                    costmap_cache_bytes=settings.costmap_cache_bytes, png_cache_bytes=settings.png_cache_bytes)
+    compute = Compute(Core(settings, store, scorer), work, settings.compute_processes, settings.work_queue,
+                      WORK_RETRY_AFTER_S)
+    pools = (work, ompl, parse) if compute.pool is None else (work, compute.pool, ompl, parse)
+    context = Context(settings=settings, store=store, jobs=job_records, scorer=scorer,
+                      metrics=Metrics(job_records.counts, pools),
                       gate=Gate(settings.api_token, Sessions(settings.session_ttl_s), settings.open_metrics),
-                      work=work, ompl=ompl, parse=parse,
+                      work=work, ompl=ompl, parse=parse, compute=compute,
                       plan_caches=plan_caches(settings.field_cache_bytes, settings.grid_cache_bytes))
     lock = DataDirLock(store)
 
@@ -206,6 +210,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             yield
         finally:
             work.shutdown()
+            compute.shutdown()
             ompl.shutdown()
             parse.shutdown()
             runner.stop()

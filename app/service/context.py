@@ -1,5 +1,6 @@
 """What the route handlers share: settings, store, jobs, the costmap scorer, metrics, the
-token gate, the work pools and the parse workers."""
+token gate, the work pools and the parse workers; and :class:`Core`, the part the costmap
+workflows need, which a compute worker process has too (app/service/compute.py)."""
 
 from __future__ import annotations
 
@@ -18,20 +19,28 @@ from app.service.work import WorkPool
 from app.store import Store
 
 if TYPE_CHECKING:
+    from app.service.compute import Compute
     from app.service.plan_answers import PlanCaches
 
 
 @dataclass
-class Context:
+class Core:
+    """The settings, the store and a costmap scorer: the service's, or a compute worker's own."""
+
     settings: Settings
     store: Store
-    jobs: Jobs
     scorer: Scorer
+
+
+@dataclass
+class Context(Core):
+    jobs: Jobs
     metrics: Metrics
     gate: Gate
     work: WorkPool        # costmaps, grid plans, PNG renders, map and file imports
     ompl: WorkPool        # OMPL plans, in processes (each runs for its whole time limit)
     parse: ParsePool      # uploads read and converted in worker processes, within limits
+    compute: Compute      # scoring and PNG renders, in worker processes (or the work pool's threads)
     runner: JobRunner | None = None
     plan_caches: PlanCaches | None = None  # grid plans' prepared costmaps and goals' fields (None: none)
     sse_streams: int = 0  # open /v1/jobs/{id}/events streams (changed on the event loop only)

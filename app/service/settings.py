@@ -51,6 +51,7 @@ class Settings:
     max_sse_streams: int = 64           # concurrent /v1/jobs/{id}/events streams
     work_threads: int = 4               # CPU-bound work: costmaps, grid plans, renders, imports
     work_queue: int = 64                # ... waiting for a thread, past which: 503
+    compute_processes: int = 2          # scoring and PNG renders in processes (0: in the work threads)
     ompl_processes: int = 4             # OMPL plans (anytime: each runs its whole time_limit)
     ompl_queue: int = 32
     parse_processes: int = 2            # uploads read in worker processes (app/service/parse_pool.py)
@@ -127,6 +128,7 @@ ENV: dict[str, tuple[str, type, float]] = {
     "max_sse_streams": ("TERREX_MAX_SSE_STREAMS", int, 1),
     "work_threads": ("TERREX_WORK_THREADS", int, 1),
     "work_queue": ("TERREX_WORK_QUEUE", int, 0),
+    "compute_processes": ("TERREX_COMPUTE_PROCESSES", int, 0),
     "ompl_processes": ("TERREX_OMPL_PROCESSES", int, 1),
     "ompl_queue": ("TERREX_OMPL_QUEUE", int, 0),
     "parse_processes": ("TERREX_PARSE_PROCESSES", int, 1),

@@ -34,7 +34,7 @@ T = TypeVar("T")
 WORKER_NICE = 5  # CPU priority of worker processes below the service's
 
 
-def _init_worker_process(parent: int) -> None:
+def init_worker_process(parent: int) -> None:
     """In each worker process: a lower priority, and an exit once ``parent`` (the service) is
     gone, however it ended (a killed service's workers would otherwise wait for work forever)."""
     os.nice(WORKER_NICE)
@@ -79,14 +79,19 @@ class WorkerLost(Exception):
 
 class WorkPool:
     """``workers`` worker threads (or processes, started on demand) and up to ``queue``
-    waiting tasks; more are refused. A process pool's tasks must be picklable."""
+    waiting tasks; more are refused. A process pool's tasks must be picklable; each of its
+    processes runs ``initializer(service pid, *initargs)`` first (default:
+    :func:`init_worker_process`)."""
 
-    def __init__(self, name: str, workers: int, queue: int, retry_after_s: int, *, processes: bool = False) -> None:
+    def __init__(self, name: str, workers: int, queue: int, retry_after_s: int, *, processes: bool = False,
+                 initializer: Callable[..., None] = init_worker_process, initargs: tuple = ()) -> None:
         self.name = name
         self.workers = workers
         self.capacity = workers + queue
         self.retry_after_s = retry_after_s
         self.processes = processes
+        self._initializer = initializer
+        self._initargs = initargs
         self._executor = self._new_executor()
         self._lock = threading.Lock()
         self._in_flight = 0  # submitted and not yet finished (running or waiting)
@@ -95,7 +100,7 @@ class WorkPool:
     def _new_executor(self) -> Executor:
         if self.processes:  # spawned, not forked: the service has threads
             return ProcessPoolExecutor(self.workers, mp_context=multiprocessing.get_context("spawn"),
-                                       initializer=_init_worker_process, initargs=(os.getpid(),))
+                                       initializer=self._initializer, initargs=(os.getpid(), *self._initargs))
         return ThreadPoolExecutor(self.workers, thread_name_prefix=f"terrex-{self.name}",
                                   initializer=lower_thread_priority)
 

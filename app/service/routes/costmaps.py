@@ -1,5 +1,6 @@
 """Costmaps: a map scored by a robot's default model, a model version or builtin:geometric
-(cached); the work is :mod:`app.service.workflows.costmaps`."""
+(cached); the work is :mod:`app.service.workflows.costmaps`, scoring and PNG renders in the
+compute workers (:mod:`app.service.compute`)."""
 
 from __future__ import annotations
 
@@ -10,8 +11,8 @@ from fastapi import APIRouter, Depends, Path, Query, Request, Response
 from fastapi.responses import JSONResponse, StreamingResponse
 
 from app.refs import is_builtin, parse_ref
-from app.service import costmap_formats
-from app.service.bodies import file_response, json_body_schema, parse_json
+from app.service import compute, costmap_formats
+from app.service.bodies import file_response, json_body_schema
 from app.service.context import Context, get_context
 from app.service.negotiation import accepts_npy
 from app.service.problems import unsupported_media_type
@@ -59,21 +60,13 @@ def p_stuck_of(ctx: Context, info: CostmapRecord, heading: str | int) -> np.ndar
                       f"traversable), or leave out lethal_p")
 
 
-def _post(ctx: Context, body: bytes) -> dict:
-    request = parse_json(CostmapIn, body)
-    map_id = workflow.map_id_of(ctx, request.map_id, request.map)
-    info, cached = workflow.costmap_for(ctx, map_id, workflow.scoring_ref(ctx, request.robot, request.model),
-                                        resample_back=request.resample_back, heading=request.heading)
-    return workflow.describe(ctx, info, cached, request.heading).model_dump(mode="json")
-
-
 @router.post("", response_model=CostmapOut, status_code=201, openapi_extra=json_body_schema(CostmapIn),
              responses={200: {"model": CostmapOut, "description": "already computed (cached)"}},
              summary="Score a map with a robot's or a model's costs")
 async def post_costmap(request: Request, ctx: Context = Depends(get_context)):
     if not is_json_type(media_type(request)):
         return unsupported_media_type(media_type(request), ("application/json",))
-    info = await ctx.work.run(request, _post, ctx, await request.body())
+    info = await ctx.compute.run(request, compute.costmap, await request.body())
     return JSONResponse(info, status_code=200 if info["cached"] else 201, headers={"Location": info["links"]["self"]})
 
 
@@ -131,8 +124,7 @@ async def get_costmap(request: Request, costmap_id: str = CostmapId, format: For
         return Response(costmap_formats.npy_bytes(values), media_type="application/x-npy",
                         headers={"Content-Disposition": f'attachment; filename="{costmap_id}{suffix}.npy"'})
     if format.value == "png":
-        png, rendered = await ctx.work.run(
-            request, lambda: ctx.scorer.png(info, workflow.costmap_grid(ctx, info), layer.value, selection))
+        png, rendered = await ctx.compute.run(request, compute.png, info, layer.value, selection)
         if rendered:
             ctx.metrics.png_renders.inc()
         return Response(png, media_type="image/png")

@@ -17,7 +17,7 @@ from typing import TYPE_CHECKING
 
 from app.refs import BuiltinRef, ModelRef, is_builtin, parse_builtin
 from app.service import costmap_formats
-from app.service.context import Context
+from app.service.context import Core
 from app.service.map_payloads import native_map
 from app.service.schemas import CostmapOut, MapIn
 from app.store import CostmapRecord
@@ -37,7 +37,7 @@ MESSAGES = {"occupancy_grid": "a nav_msgs/OccupancyGrid", "nav2_costmap": "a nav
             "grid_map": "a grid_map_msgs/GridMap", "grid_map_ros1": "a grid_map_msgs/GridMap", "mcap": "a ROS 2 bag"}
 
 
-def map_id_of(ctx: Context, map_id: str | None, inline: MapIn | None) -> str:
+def map_id_of(ctx: Core, map_id: str | None, inline: MapIn | None) -> str:
     """The id of a stored map, or of an inline map after storing it."""
     if inline is None:
         ctx.store.get_map(map_id)
@@ -46,7 +46,7 @@ def map_id_of(ctx: Context, map_id: str | None, inline: MapIn | None) -> str:
     return record.id
 
 
-def scoring_ref(ctx: Context, robot: str | None, model: str | None) -> ModelRef | BuiltinRef:
+def scoring_ref(ctx: Core, robot: str | None, model: str | None) -> ModelRef | BuiltinRef:
     """The model a request scores with: ``model`` resolved (a stored version must be
     ``robot``'s when both are given; ``builtin:geometric`` needs ``robot``), or ``robot``'s
     default model."""
@@ -72,7 +72,7 @@ def check_heading(info: CostmapRecord, heading: str | int) -> None:
         raise TerrexError(f"heading {heading}: costmap {info.id} has {count} heading bin(s) ({kind})")
 
 
-def costmap_grid(ctx: Context, info: CostmapRecord) -> GridGeometry:
+def costmap_grid(ctx: Core, info: CostmapRecord) -> GridGeometry:
     """The grid a costmap lies on: its record's (a resampled map's costmap is on the model's
     grid); a record from before resampling has none, and lies on its map's."""
     if info.resolution is not None:
@@ -81,7 +81,7 @@ def costmap_grid(ctx: Context, info: CostmapRecord) -> GridGeometry:
     return GridGeometry(terrain.resolution, *terrain.origin, frame=terrain.frame)
 
 
-def describe(ctx: Context, info: CostmapRecord, cached: bool, heading: str | int = "min") -> CostmapOut:
+def describe(ctx: Core, info: CostmapRecord, cached: bool, heading: str | int = "min") -> CostmapOut:
     """A costmap's description: cache record, grid geometry, links to its formats (at
     ``heading``)."""
     grid = costmap_grid(ctx, info)
@@ -94,7 +94,7 @@ def describe(ctx: Context, info: CostmapRecord, cached: bool, heading: str | int
         "links": {"self": link, **{fmt: f"{link}?format={fmt}{at}" for fmt in formats}}})
 
 
-def costmap_for(ctx: Context, map_id: str, ref: ModelRef | BuiltinRef, *, resample_back: bool = False,
+def costmap_for(ctx: Core, map_id: str, ref: ModelRef | BuiltinRef, *, resample_back: bool = False,
                 heading: str | int = "min") -> tuple[CostmapRecord, bool]:
     """(record, cached) of map ``map_id`` scored by ``ref``, computing it when not cached; a 422
     for a ``heading`` bin it does not have."""
@@ -103,7 +103,7 @@ def costmap_for(ctx: Context, map_id: str, ref: ModelRef | BuiltinRef, *, resamp
     return info, cached
 
 
-def map_on_grid(ctx: Context, info: CostmapRecord) -> TerrainMap:
+def map_on_grid(ctx: Core, info: CostmapRecord) -> TerrainMap:
     """The map a costmap lies on, with its layers: the stored map, or the map resampled to the
     model's grid (``costmodel.core.resample``: what the model scored)."""
     from costmodel.core.resample import resample
@@ -150,7 +150,7 @@ def _check_size(values: int, info: CostmapRecord, fmt: str) -> None:
         raise TerrexError(f"{exc}; use format=npy") from None
 
 
-def output(ctx: Context, info: CostmapRecord, description: dict, fmt: str, *, layer: str = "mean",
+def output(ctx: Core, info: CostmapRecord, description: dict, fmt: str, *, layer: str = "mean",
            heading: str | int = "min", free: float = costmap_formats.FREE_COST,
            lethal: float = costmap_formats.LETHAL_COST, inflate: float | None = None,
            p_stuck: np.ndarray | None = None, lethal_p: float | None = None) -> Output:

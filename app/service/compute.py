@@ -1,0 +1,124 @@
+"""Scoring maps and drawing costmap PNGs in worker processes, so that the service's own process
+holds the GIL for little more than its event loop.
+
+Scoring a map (its HDF5 read, where h5py holds the GIL; the CNN's Python between torch's
+kernels; the layers' writes) and matplotlib's renders hold the GIL for much of their time: in the
+service's work threads they made its event loop wait for it (docs/performance.md, "Liveness
+under mixed load"). :class:`Compute` runs them in a :class:`~app.service.work.WorkPool` of
+``TERREX_COMPUTE_PROCESSES`` spawned processes (2; 0: in the work pool's threads instead), each
+with a :class:`~app.service.context.Core` of its own: a Store over the service's data folder and
+a Scorer (models and maps cached per process; costmaps and maps are content-addressed and model
+versions never reused, so nothing a worker caches goes stale). A task is a function of this
+module, ``task(core, *args)``, with small arguments (a request's body, a record) and small
+results (a costmap's JSON description, PNG bytes). Its errors cross as raised, so they become
+the same problem details as from a thread; a worker that dies is replaced (503 ``worker-lost``).
+"""
+
+from __future__ import annotations
+
+import pickle
+from collections.abc import Callable
+from typing import TypeVar
+
+from starlette.requests import Request
+
+from app.service.bodies import parse_json
+from app.service.context import Core
+from app.service.schemas import CostmapIn
+from app.service.settings import Settings
+from app.service.work import WorkPool, init_worker_process
+from app.store import CostmapRecord
+
+T = TypeVar("T")
+# A worker's in-memory arrays and maps: what it scored last. The service's own cache holds what
+# plans read; a worker re-reads a costmap only to draw it.
+WORKER_CACHE_BYTES = 64 << 20
+_core: Core | None = None  # a worker process's own (init_worker)
+
+
+def init_worker(parent: int, settings: Settings) -> None:
+    """In each worker process: the pools' defaults (``nice``, an exit with the service), then
+    its own store and scorer."""
+    global _core
+    from app.service.scoring import Scorer
+    from app.store import Store
+    from costmodel.core.budget import set_max_cells
+
+    init_worker_process(parent)
+    if settings.max_cells is not None:
+        set_max_cells(settings.max_cells)
+    store = Store(settings.data_dir, busy_timeout_s=settings.db_busy_timeout_s)
+    _core = Core(settings, store, Scorer(store, model_cache_size=settings.model_cache_size,
+                                         costmap_cache_bytes=WORKER_CACHE_BYTES,
+                                         png_cache_bytes=settings.png_cache_bytes))
+
+
+def _in_worker(task: Callable[..., T], *args) -> T:
+    """``task(core, *args)`` in a worker. An error that would not rebuild in the service becomes
+    a RuntimeError with its text: the executor could not deliver it, and would break."""
+    assert _core is not None, "a compute task outside a compute worker"
+    try:
+        return task(_core, *args)
+    except Exception as exc:
+        try:
+            pickle.loads(pickle.dumps(exc))
+        except Exception:  # noqa: BLE001 - any failure to rebuild
+            raise RuntimeError(f"{type(exc).__name__}: {exc}") from None
+        raise
+
+
+# --- the tasks --------------------------------------------------------------------------------
+
+def costmap(core: Core, body: bytes) -> dict:
+    """``POST /v1/costmaps``: the request's map scored (or found cached), as its JSON description."""
+    from app.service.workflows import costmaps as workflow
+
+    request = parse_json(CostmapIn, body)
+    map_id = workflow.map_id_of(core, request.map_id, request.map)
+    info, cached = workflow.costmap_for(core, map_id, workflow.scoring_ref(core, request.robot, request.model),
+                                        resample_back=request.resample_back, heading=request.heading)
+    return workflow.describe(core, info, cached, request.heading).model_dump(mode="json")
+
+
+def png(core: Core, info: CostmapRecord, layer: str, heading: str | int) -> tuple[bytes, bool]:
+    """A costmap's PNG (:meth:`app.service.scoring.Scorer.png`): (bytes, whether drawn now)."""
+    from app.service.workflows.costmaps import costmap_grid
+
+    return core.scorer.png(info, costmap_grid(core, info), layer, heading)
+
+
+def warm(core: Core) -> None:
+    """Load the robots' default models (a worker's first costmap then scores at once)."""
+    for robot in core.store.list_robots():
+        if robot.default_model_resolved:
+            core.scorer.model(core.store.resolve(robot.default_model_resolved))
+
+
+# --- the service's side -----------------------------------------------------------------------
+
+class Compute:
+    """Where the tasks above run: ``processes`` worker processes with up to ``queue`` tasks
+    waiting (more: 503), or with ``processes`` 0 the service's ``threads`` pool on its own core."""
+
+    def __init__(self, core: Core, threads: WorkPool, processes: int, queue: int, retry_after_s: int) -> None:
+        self.core = core
+        self.threads = threads
+        self.pool = WorkPool("compute", processes, queue, retry_after_s, processes=True, initializer=init_worker,
+                             initargs=(core.settings,)) if processes else None
+
+    async def run(self, request: Request | None, task: Callable[..., T], *args) -> T:
+        """``task(core, *args)``, awaited (:meth:`app.service.work.WorkPool.run`)."""
+        if self.pool is None:
+            return await self.threads.run(request, task, self.core, *args)
+        return await self.pool.run(request, _in_worker, task, *args)
+
+    def start(self) -> None:
+        """Start every worker process now, each loading the default models (blocks until
+        they are up: call it from a thread)."""
+        if self.pool is not None:
+            for future, _ in [self.pool.submit(_in_worker, warm) for _ in range(self.pool.workers)]:
+                future.result()
+
+    def shutdown(self) -> None:
+        if self.pool is not None:
+            self.pool.shutdown()
