@@ -38,6 +38,7 @@ class Database:
         self.path = Path(path)
         self.busy_timeout_s = busy_timeout_s
         self._local = threading.local()
+        self._commits = 0  # write transactions this object committed (any thread)
         # CREATE ... IF NOT EXISTS statements: safe when several processes open the file at once.
         with self._busy_as_store_busy():
             self._connection().executescript(schema)
@@ -96,10 +97,20 @@ class Database:
             try:
                 yield conn
                 conn.execute("COMMIT")
+                self._commits += 1
             except BaseException:
                 if conn.in_transaction:
                     conn.execute("ROLLBACK")
                 raise
+
+    def generation(self) -> tuple[int, int]:
+        """A value that changes whenever the database may have changed, as this thread sees it:
+        SQLite's ``data_version`` of this thread's connection (which moves with every commit of
+        another connection, in any process) and the commits made through this object (which
+        include this connection's own)."""
+        commits = self._commits  # (read first: a commit after it shows in the next generation)
+        with self._busy_as_store_busy():
+            return self._connection().execute("PRAGMA data_version").fetchone()[0], commits
 
     def close(self) -> None:
         """Close this thread's connection (others close when their threads end)."""

@@ -49,6 +49,7 @@ from app.store.datasets import DatasetRecord, DatasetRepository, dataset_info
 from app.store.maps import MapRecord, MapRepository, map_digest, map_info
 from app.store.models import AliasRecord, ModelRecord, ModelRepository, ModelVersionRecord
 from app.store.orphans import remove_orphans
+from app.store.reads import ReadCache
 from app.store.robots import RobotRecord, RobotRepository
 from app.store.schema import SCHEMA
 
@@ -68,6 +69,7 @@ class Store(RobotRepository, MapRepository, DatasetRepository, ModelRepository, 
         # Content-addressed files: two adds of one id in this process take turns, so that one
         # add's clean-up never removes the file another add's row needs.
         self._publishing = StripedLocks()
+        self._reads = ReadCache(self.db)
         self._seed_robots()
 
     def remove_orphans(self) -> dict[str, int]:

@@ -16,6 +16,7 @@ from typing import Any
 
 from app.db import Database
 from app.files import temp_dir
+from app.store.reads import ReadCache
 from costmodel.core.errors import TerrexError
 from costmodel.io.atomic import temp_file
 
@@ -66,6 +67,7 @@ class Repository:
     tmp: Path
     db: Database
     _publishing: StripedLocks
+    _reads: ReadCache  # the records the hot reads (``cached_read``) keep while the database is unchanged
 
     def temp_file(self, suffix: str = "") -> Path:
         """A fresh file under ``tmp/`` for an upload in flight."""

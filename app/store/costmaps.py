@@ -14,6 +14,7 @@ import numpy as np
 from app.files import check_free_space, disk_writes, move_into_place
 from app.refs import BuiltinRef, ModelRef
 from app.store.base import NotFound, Repository, now, sharded
+from app.store.reads import cached_read
 from costmodel.io.npyfile import read_stored_npy
 
 if TYPE_CHECKING:
@@ -84,6 +85,7 @@ class CostmapRepository(Repository):
         for path in shard.glob(f"{costmap_id}.*npy"):   # the id is hex: no glob pattern in it
             path.unlink(missing_ok=True)
 
+    @cached_read
     def find_costmap(self, map_id: str, key: str | ModelRef | BuiltinRef) -> CostmapRecord | None:
         """The cached costmap of ``map_id`` under cache key ``key`` (:meth:`add_costmap`), or None."""
         row = self.db.one("SELECT info FROM costmaps WHERE map_id = ? AND model = ?", (map_id, str(key)))
@@ -143,6 +145,7 @@ class CostmapRepository(Repository):
     def _has_costmap(self, costmap_id: str) -> bool:
         return self.db.one("SELECT 1 FROM costmaps WHERE id = ?", (costmap_id,)) is not None
 
+    @cached_read
     def get_costmap(self, costmap_id: str) -> CostmapRecord:
         row = self.db.one("SELECT info FROM costmaps WHERE id = ?", (costmap_id,))
         if row is None:

@@ -12,6 +12,7 @@ import numpy as np
 
 from app.files import check_free_space, check_hdf5, disk_writes, move_into_place
 from app.store.base import NotFound, Repository, described, now, sharded
+from app.store.reads import cached_read
 from costmodel import TerrainMap, read_map, write_map
 from costmodel.core.errors import FormatError
 from costmodel.io.atomic import temp_file
@@ -158,6 +159,7 @@ class MapRepository(Repository):
         check_hdf5(path, "an uploaded map")
         return self.add_map(read_map(path), source)
 
+    @cached_read
     def get_map(self, map_id: str) -> MapRecord:
         row = self.db.one("SELECT info, source, created FROM maps WHERE id = ?", (map_id,))
         if row is None:

@@ -12,6 +12,7 @@ from pathlib import Path
 from app.files import check_free_space, check_safetensors, disk_writes, move_into_place, sha256_file
 from app.refs import LATEST, ModelRef, check_alias, check_name, parse_ref
 from app.store.base import Conflict, NotFound, Repository, described, now
+from app.store.reads import cached_read
 from app.store.costmaps import ON_MAP_GRID
 from costmodel.core.errors import ModelError
 from costmodel.core.text import MAX_TEXT, check_text
@@ -144,6 +145,7 @@ class ModelRepository(Repository):
         row = self.db.one("SELECT name, version FROM models WHERE job = ?", (job,))
         return self.get_model_version(row["name"], str(row["version"])) if row else None
 
+    @cached_read
     def resolve(self, ref: str | ModelRef) -> ModelRef:
         """``name@version`` of the version a reference points at; NotFound when none."""
         ref = parse_ref(ref) if isinstance(ref, str) else ref
@@ -180,6 +182,7 @@ class ModelRepository(Repository):
             cost_method=card.get("cost_method"), channels=card.get("channels"), window=card.get("window"),
             resolution=card.get("resolution"), card=card)
 
+    @cached_read
     def get_model_version(self, name: str, tag: str) -> ModelVersionRecord:
         """One version (``tag``: number or alias) with its card."""
         resolved = self.resolve(f"{name}@{tag}")

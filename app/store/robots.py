@@ -9,6 +9,7 @@ from dataclasses import dataclass, fields
 
 from app.refs import DEFAULT_ALIAS, ModelRef, check_name, parse_ref
 from app.store.base import NotFound, Repository, now
+from app.store.reads import cached_read
 from costmodel import ROBOTS
 from costmodel.core.errors import TerrexError
 from costmodel.core.robots import RobotProfile
@@ -60,6 +61,7 @@ class RobotRepository(Repository):
         """Every robot profile, by name."""
         return [self._robot(row) for row in self.db.query("SELECT * FROM robots ORDER BY name")]
 
+    @cached_read
     def get_robot(self, name: str) -> RobotRecord:
         """One robot profile, with ``default_model`` (a reference) and ``default_model_resolved``."""
         row = self.db.one("SELECT * FROM robots WHERE name = ?", (name,))
