@@ -16,6 +16,7 @@ the same problem details as from a thread; a worker that dies is replaced (503 `
 
 from __future__ import annotations
 
+import importlib
 import pickle
 from collections.abc import Callable
 from typing import TypeVar
@@ -33,6 +34,8 @@ T = TypeVar("T")
 # A worker's in-memory arrays and maps: what it scored last. The service's own cache holds what
 # plans read; a worker re-reads a costmap only to draw it.
 WORKER_CACHE_BYTES = 64 << 20
+WARM_MODULES = ("app.service.workflows.costmaps", "costmodel.model.costmaps", "costmodel.model.cost_model",
+                "costmodel.model.dense")
 _core: Core | None = None  # a worker process's own (init_worker)
 
 
@@ -88,7 +91,11 @@ def png(core: Core, info: CostmapRecord, layer: str, heading: str | int) -> tupl
 
 
 def warm(core: Core) -> None:
-    """Load the robots' default models (a worker's first costmap then scores at once)."""
+    """Import what scoring needs (torch among it) and load the robots' default models: a
+    worker's first costmap then scores at once, and a model uploaded later loads in
+    milliseconds."""
+    for module in WARM_MODULES:
+        importlib.import_module(module)
     for robot in core.store.list_robots():
         if robot.default_model_resolved:
             core.scorer.model(core.store.resolve(robot.default_model_resolved))
