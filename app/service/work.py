@@ -151,7 +151,9 @@ class WorkPool:
         else:
             future, executor = self.submit(fn, *args, **kwargs)
         work = asyncio.wrap_future(future)
-        if request is not None:
+        # A task that found a free worker has started: a disconnect could no longer cancel it,
+        # so it is not watched for (the watch is a task, a wait and a cancel on the loop per request).
+        if request is not None and self._in_flight > self.workers:
             gone = asyncio.ensure_future(disconnected(request))
             try:
                 await asyncio.wait((work, gone), return_when=asyncio.FIRST_COMPLETED)
