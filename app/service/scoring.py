@@ -10,10 +10,15 @@ Their PNG renderings are cached in memory too (bounded in bytes): a costmap is d
 
 from __future__ import annotations
 
+import fcntl
+import os
 import threading
 import time
+import zlib
 from collections import OrderedDict
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from pathlib import Path
 from typing import Generic, TypeVar
 
 import numpy as np
@@ -62,6 +67,34 @@ class LRU(Generic[K, V]):
                 self._total -= self.weight(self._items.pop(key))
 
 
+class SharedLocks:
+    """Striped locks over a data folder that exclude the other threads of this process and the
+    other processes on the folder (a thread lock, then ``fcntl.flock`` on the stripe's file under
+    ``folder``): a costmap asked for at once in two compute workers, or in one and a work thread,
+    is computed once. A stripe is picked by a hash stable across processes."""
+
+    def __init__(self, folder: Path, stripes: int = 64) -> None:
+        self.folder = folder
+        self._threads = StripedLocks(stripes)
+        self._stripes = stripes
+        self._files: dict[int, int] = {}  # stripe -> this process's descriptor of its file
+
+    @contextmanager
+    def __call__(self, key: object) -> Iterator[None]:
+        stripe = zlib.crc32(repr(key).encode()) % self._stripes
+        with self._threads(stripe):
+            descriptor = self._files.get(stripe)
+            if descriptor is None:
+                self.folder.mkdir(exist_ok=True)
+                descriptor = self._files[stripe] = os.open(self.folder / f"costmap-{stripe}.lock",
+                                                           os.O_RDWR | os.O_CREAT, 0o644)
+            fcntl.flock(descriptor, fcntl.LOCK_EX)
+            try:
+                yield
+            finally:
+                fcntl.flock(descriptor, fcntl.LOCK_UN)
+
+
 def cache_key(ref: ModelRef | BuiltinRef, resampled_back: bool) -> str:
     """A costmap's cache key (``Store.add_costmap``): the model's, and whether it was moved back
     onto its map's grid."""
@@ -80,9 +113,10 @@ class Scorer:
                                               weight=lambda m: sum(v.nbytes for v in m.layers.values()))
         self.pngs: LRU[str, bytes] = LRU(png_cache_bytes, weight=len)
         # Separate stripes: a costmap computation takes a model lock inside its own, never
-        # the other way round, so the two sets cannot deadlock.
+        # the other way round, so the two sets cannot deadlock. A costmap's lock is the data
+        # folder's: compute workers and the work threads score into one store.
         self._model_locks = StripedLocks()
-        self._costmap_locks = StripedLocks()
+        self._costmap_locks = SharedLocks(store.root / "locks")
         self._png_locks = StripedLocks()
 
     def model(self, ref: ModelRef | BuiltinRef) -> ScoringModel:
