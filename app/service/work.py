@@ -8,10 +8,11 @@ queue of fixed length. A request that finds both full is refused at once with
 routes never go through a pool, so liveness answers however busy the pools are. A request
 whose client goes away while its work still waits in the queue is dropped before it runs.
 
-Workers are threads where the costly parts release the GIL (the numba grid planners, torch,
-h5py's reads), and processes for OMPL plans: OMPL calls its Python validity and cost
-callbacks for every motion and holds the GIL for each, and 45 such plans in threads made the
-event loop wait for the GIL (measured in docs/performance.md). The processes run at a lower
+Workers are threads where the costly parts release the GIL (the numba grid planners, the
+store's reads), processes for scoring and renders (app/service/compute.py: h5py, the network's
+Python around torch and matplotlib hold the GIL), and processes for OMPL plans: OMPL calls
+its Python validity and cost callbacks for every motion and holds the GIL for each, and 45
+such plans in threads made the event loop wait for the GIL (measured in docs/performance.md). The processes run at a lower
 CPU priority (``nice`` +5), so that the service's own process keeps its share of the CPU, and so
 do the threads (a nice value per thread, Linux): the event loop's thread keeps the CPU first.
 """
