@@ -19,6 +19,8 @@ from __future__ import annotations
 import importlib
 import pickle
 from collections.abc import Callable
+from concurrent.futures import CancelledError
+from concurrent.futures.process import BrokenProcessPool
 from typing import TypeVar
 
 from starlette.requests import Request
@@ -124,7 +126,10 @@ class Compute:
         they are up: call it from a thread)."""
         if self.pool is not None:
             for future, _ in [self.pool.submit(_in_worker, warm) for _ in range(self.pool.workers)]:
-                future.result()
+                try:
+                    future.result()
+                except (CancelledError, BrokenProcessPool):  # the service stopped meanwhile
+                    return
 
     def shutdown(self) -> None:
         if self.pool is not None:
