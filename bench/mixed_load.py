@@ -88,14 +88,15 @@ OPERATIONS = ("list_maps", "get_map", "map_layer_npy", "costmap_npy", "plan", "p
               "costmap_of_a_new_map")
 
 
-def _client(base: str, ids: dict, pairs: list, runs: list[bytes], index: int, start, seconds: float, out) -> None:
-    """One client process: the operations in turn from ``index`` on, from when every client is
-    ready (``start``, a barrier) for ``seconds``."""
+def _client(base: str, ids: dict, pairs: list, runs: list[bytes], index: int, start, seconds: float, out,
+            names: tuple[str, ...] = OPERATIONS) -> None:
+    """One client process: the operations ``names`` in turn from ``index`` on, from when every
+    client is ready (``start``, a barrier) for ``seconds``."""
     import os
 
     os.nice(CLIENT_NICE)
     rng = random.Random(index)
-    latencies: dict[str, list[float]] = {name: [] for name in OPERATIONS}
+    latencies: dict[str, list[float]] = {name: [] for name in names}
     statuses: Counter = Counter()
     errors = 0
     with httpx.Client(base_url=base, timeout=60) as client:
@@ -104,7 +105,7 @@ def _client(base: str, ids: dict, pairs: list, runs: list[bytes], index: int, st
         start.wait()
         stop_at = time.monotonic() + seconds
         while time.monotonic() < stop_at:
-            name = OPERATIONS[k % len(OPERATIONS)]
+            name = names[k % len(names)]
             k += 1
             began = time.perf_counter()
             try:
@@ -143,8 +144,10 @@ def control_server(port: int, ready) -> None:
     asyncio.run(main())
 
 
-def mixed_load(server, ids: dict, pairs: list, clients: int, seconds: float) -> dict:
-    """Liveness before and during ``clients`` clients of mixed reads and writes (module docstring)."""
+def mixed_load(server, ids: dict, pairs: list, clients: int, seconds: float,
+               names: tuple[str, ...] = OPERATIONS) -> dict:
+    """Liveness before and during ``clients`` clients of mixed reads and writes (module
+    docstring); ``names``: the operations of :data:`OPERATIONS` the clients run (all)."""
     from live_server import probe_liveness
 
     context = multiprocessing.get_context("spawn")
@@ -156,7 +159,7 @@ def mixed_load(server, ids: dict, pairs: list, clients: int, seconds: float) -> 
     out, live_out = context.Queue(), context.Queue()
     start = context.Barrier(clients + 1)  # every client imported and connected, then the clock runs
     runs = run_files(clients * 16)  # (a client posts one every 8 operations: more than it does in 60 s here)
-    procs = [context.Process(target=_client, args=(server.base, ids, pairs, runs[i::clients], i, start, seconds, out))
+    procs = [context.Process(target=_client, args=(server.base, ids, pairs, runs[i::clients], i, start, seconds, out, names))
              for i in range(clients)]
     for proc in procs:
         proc.start()
@@ -177,7 +180,7 @@ def mixed_load(server, ids: dict, pairs: list, clients: int, seconds: float) -> 
         proc.join()
     control.kill()
     control.join()
-    latencies = {name: [ms for result in results for ms in result[0][name]] for name in OPERATIONS}
+    latencies = {name: [ms for result in results for ms in result[0][name]] for name in names}
     statuses = sum((Counter(result[1]) for result in results), Counter())
     return {"live_p50_ms_under_mixed_load": _percentile(live, 50),
             "live_p99_ms_under_mixed_load": _percentile(live, 99),

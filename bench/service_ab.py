@@ -7,7 +7,8 @@ A variant is ``NAME:REPO[:KEY=VALUE,...]``: ``terrex serve`` of the checkout ``R
 same model (trained once), maps and costmap (bench/service.py's), then, round after round, each
 variant in turn (the order reversed every other round, so that none always goes first):
 
-- ``mixed``: bench/mixed_load.py's 16 clients of mixed reads and writes for ``--mixed-seconds``,
+- ``mixed``: bench/mixed_load.py's 16 clients of mixed reads and writes for ``--mixed-seconds``
+  (``--operations``: only those of its operations, e.g. ``costmap_of_a_new_map``),
   with its liveness probe and its bare-asyncio control probe: ``live_p99_ms_under_mixed_load``
   and the control's p99, per variant and round;
 - ``spans``: where a plan's time goes (the variants need ``TERREX_SERVER_TIMING=1``): ``--single``
@@ -38,7 +39,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from live_server import Server, upload_model  # noqa: E402 - after the sys.path line above
-from mixed_load import mixed_load  # noqa: E402 - after the sys.path line above
+from mixed_load import OPERATIONS, mixed_load  # noqa: E402 - after the sys.path line above
 from service import LOAD_PAIRS, load_run, percentile, queries, synthetic_map, train_model  # noqa: E402 - after the sys.path line above
 
 
@@ -137,6 +138,8 @@ def main() -> int:
     parser.add_argument("--rounds", type=int, default=2)
     parser.add_argument("--mixed-clients", type=int, default=16)
     parser.add_argument("--mixed-seconds", type=float, default=30.0)
+    parser.add_argument("--operations", default=",".join(OPERATIONS),
+                        help="mixed: the operations the clients run, comma-separated (bench/mixed_load.py's)")
     parser.add_argument("--single", type=int, default=200, help="plans one at a time per variant and round")
     parser.add_argument("--clients", type=int, default=8)
     parser.add_argument("--seconds", type=float, default=15.0)
@@ -167,7 +170,8 @@ def main() -> int:
                                        servers[name], ids[name]["map"], pairs[8000 + 2000 * round_:], args.clients,
                                        args.seconds).items()}}
                     elif args.scenario == "mixed":
-                        figures = mixed_load(servers[name], ids[name], pairs, args.mixed_clients, args.mixed_seconds)
+                        figures = mixed_load(servers[name], ids[name], pairs, args.mixed_clients, args.mixed_seconds,
+                                             tuple(args.operations.split(",")))
                         figures = {key: value for key, value in figures.items() if key != "mixed_ms"}
                     else:
                         latencies, errors = load_run(servers[name].base, ids[name]["map"],
