@@ -16,6 +16,7 @@ the same problem details as from a thread; a worker that dies is replaced (503 `
 
 from __future__ import annotations
 
+import gc
 import importlib
 import pickle
 from collections.abc import Callable
@@ -95,12 +96,14 @@ def png(core: Core, info: CostmapRecord, layer: str, heading: str | int) -> tupl
 def warm(core: Core) -> None:
     """Import what scoring needs (torch among it) and load the robots' default models: a
     worker's first costmap then scores at once, and a model uploaded later loads in
-    milliseconds."""
+    milliseconds. Then freeze the objects alive so far, as the service does (a full garbage
+    collection over the libraries' ~10⁵ objects pauses a task for ~150 ms)."""
     for module in WARM_MODULES:
         importlib.import_module(module)
     for robot in core.store.list_robots():
         if robot.default_model_resolved:
             core.scorer.model(core.store.resolve(robot.default_model_resolved))
+    gc.freeze()
 
 
 # --- the service's side -----------------------------------------------------------------------
