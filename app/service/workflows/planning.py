@@ -7,7 +7,8 @@ A costmap with K > 1 heading bins is planned on as ``[K, H, W]`` (each move cost
 its direction, ``planner.plan``); ``risk`` κ > 0 plans on mean + κ·σ and needs a costmap with a
 σ layer (an ensemble model), else a 422 says so; ``p_max`` and ``failure_cost`` need a costmap
 with a ``p_stuck`` layer (likewise), and a costmap that has one gets ``p_through`` in every
-answer. OMPL plans take an unoriented costmap. Grid plans go through the service's caches
+answer. OMPL plans take either (every OMPL method but BIT*: docs/planner.md, "OMPL on oriented
+costmaps"). Grid plans go through the service's caches
 (``ctx.plan_caches``: prepared costmaps, and goals' cost-to-go fields: a repeated goal is a
 walk down its cached field).
 """
