@@ -22,11 +22,16 @@ both alike. Cases (corner to corner, 8-connected):
   median over ``--repeat`` × 4 starts, beside ``planner.plan`` for the same pairs;
   ``starts_100_over_one_plan``: 100 random starts to one goal in one call (no cache) over one
   ``planner.plan`` from the far corner, on the random and the open map.
-- ``4096``: a 4096² float32 random costmap planned in a fresh process: its peak resident
-  memory (whole process: Python, numba, the costmap) and the planner's part of it.
+- ``4096``: a 4096² float32 random costmap planned in a fresh process (twice, the faster
+  reported, both listed), before the OMPL plans: wall and CPU seconds of the plan, its minor
+  page faults, the peak resident memory (whole process: Python, numba, the costmap) and the
+  planner's part of it.
 - ``ompl``: a 512² smooth costmap, (10, 10) → (500, 500): per-plan seconds, cost against the
   grid optimum and motions measured per second, now (stop at the grid optimum, RRT* in
   length units) and as before (the planner runs its whole default 1 s, Python heuristic).
+- ``ompl_oriented``: the same plans on ``[16, 512, 512]``, the smooth map × (1 + ½ cos(θ_k − 45°))
+  (dearer uphill along +row+col, cheaper downhill: opposite headings differ), beside the
+  unoriented map, interleaved; each against its own grid optimum.
 - Compile cost: first call in a fresh process with an empty numba cache (compile) and with
   the cache this checkout already has (load).
 """
@@ -35,6 +40,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import statistics
 import subprocess
@@ -185,6 +191,12 @@ def ompl_case(repeat: int) -> dict:
     fns = {f"{name}_{when}": run(f"ompl:{name}", rules, limit)
            for name in ("rrtstar", "bitstar")
            for when, rules, limit in (("now", now_rules, 10.0), ("before", before_rules, ompl.DEFAULT_TIME_LIMIT))}
+    return {"grid_optimum": grid.cost, **continuous_plans(fns, {name: grid.cost for name in fns}, repeat)}
+
+
+def continuous_plans(fns: dict, optimum: dict, repeat: int) -> dict:
+    """OMPL plans ``fns`` interleaved round by round: median seconds (the plans' own), gap to
+    each one's grid ``optimum`` and motions measured per second."""
     times: dict = {name: [] for name in fns}
     gaps: dict = {name: [] for name in fns}
     rates: dict = {name: [] for name in fns}
@@ -192,11 +204,41 @@ def ompl_case(repeat: int) -> dict:
         for name, fn in fns.items():
             path = fn()
             times[name].append(path.seconds)
-            gaps[name].append(path.cost / grid.cost - 1.0 if path.found else float("inf"))
+            gaps[name].append(path.cost / optimum[name] - 1.0 if path.found else float("inf"))
             rates[name].append(path.expanded / path.seconds)
-    return {"grid_optimum": grid.cost, "seconds": {k: statistics.median(v) for k, v in times.items()},
+    return {"seconds": {k: statistics.median(v) for k, v in times.items()},
             "gap_to_grid_optimum": {k: statistics.median(v) for k, v in gaps.items()},
             "motions_per_s": {k: statistics.median(v) for k, v in rates.items()}}
+
+
+def heading_costmap(costmap: np.ndarray, headings: int = 16, amplitude: float = 0.5,
+                    uphill: float = math.pi / 4) -> np.ndarray:
+    """``[headings, H, W]``: ``costmap`` × (1 + amplitude·cos(θ_k − uphill)) — dearer heading
+    towards ``uphill`` (rad, from +col towards +row), cheaper away from it: a costmap whose
+    opposite headings differ, as a slope's do (NaN stays NaN)."""
+    angles = 2.0 * math.pi * np.arange(headings) / headings
+    return costmap[None] * (1.0 + amplitude * np.cos(angles - uphill))[:, None, None]
+
+
+def ompl_oriented_case(repeat: int) -> dict:
+    """OMPL on an oriented [16, 512, 512] costmap (:func:`heading_costmap` of the smooth map),
+    beside the same plans on the unoriented smooth map, interleaved: per-plan seconds, gap to
+    each one's own grid optimum (oriented: 8-connected, the moves' bins) and motions per second.
+    From the far corner towards the start the oriented map is uphill (dearer)."""
+    flat = smooth_costmap(512)
+    maps = {"unoriented": flat, "oriented": heading_costmap(flat)}
+    start, goal = (10, 10), (500, 500)
+    optimum = {kind: planner.plan(c, start, goal, objective="cost_distance", corner_cutting=False).cost
+               for kind, c in maps.items()}
+    planner.plan(flat, start, goal, method="ompl:rrtstar", time_limit=0.2)  # load OMPL
+    fns = {f"{name}_{kind}": (lambda c=c, name=name: planner.plan(c, start, goal, method=f"ompl:{name}",
+                                                                   time_limit=10.0))
+           for name in ("rrtstar", "sorrtstar") for kind, c in maps.items()}  # (BIT*: not on oriented maps)
+    timed = continuous_plans(fns, {name: optimum[name.split("_")[1]] for name in fns}, repeat)
+    seconds = timed["seconds"]
+    return {"grid_optimum": optimum, **timed,
+            "oriented_over_unoriented": {name: seconds[f"{name}_oriented"] / seconds[f"{name}_unoriented"]
+                                         for name in ("rrtstar", "sorrtstar")}}
 
 
 CHILD_4096 = """
@@ -207,11 +249,15 @@ import planner
 from bench.timing import memory_mb  # VmHWM, not ru_maxrss: that keeps the bench process's peak across fork and exec
 costmap = (1.0 + 9.0 * np.random.default_rng(0).random((4096, 4096), dtype=np.float32))
 planner.plan(costmap[:8, :8], (0, 0), (7, 7))
+import resource
 before = memory_mb("VmRSS")
-began = time.perf_counter()
+faults = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
+cpu, began = time.thread_time(), time.perf_counter()
 path = planner.plan(costmap, (0, 0), (4095, 4095), objective="cost_distance")
-seconds = time.perf_counter() - began
-print(json.dumps({{"seconds": seconds, "found": path.found, "expanded": path.expanded,
+seconds, cpu_seconds = time.perf_counter() - began, time.thread_time() - cpu
+faults = resource.getrusage(resource.RUSAGE_SELF).ru_minflt - faults
+print(json.dumps({{"seconds": seconds, "cpu_seconds": cpu_seconds, "minor_faults": faults,
+                  "found": path.found, "expanded": path.expanded,
                   "peak_rss_mb": memory_mb("VmHWM"),
                   "rss_before_mb": before, "rss_after_mb": memory_mb("VmRSS")}}))
 """
@@ -295,10 +341,14 @@ def main() -> None:
         "oriented_1024": oriented,
         "fields": fields,
     }
+    if not args.skip_4096:
+        # before the OMPL plans (docs/performance.md: a child run after them was slower, in wall
+        # time); twice, and the CPU time of the plan beside its wall time, which other load inflates
+        runs = [json.loads(run_child(CHILD_4096.format(root=str(ROOT)))) for _ in range(2)]
+        figures["plan_4096"] = {**min(runs, key=lambda run: run["seconds"]), "runs": runs}
     if not args.skip_ompl:
         figures["ompl_512"] = ompl_case(max(3, args.repeat // 2))
-    if not args.skip_4096:
-        figures["plan_4096"] = json.loads(run_child(CHILD_4096.format(root=str(ROOT))))
+        figures["ompl_oriented_512"] = ompl_oriented_case(max(3, args.repeat // 2))
     figures.update(first_call_seconds())
     if args.figures:
         figures["figures"] = draw_figures(Path(args.figures))
