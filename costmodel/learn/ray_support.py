@@ -38,6 +38,18 @@ AUTO = "auto"
 MAX_RETRIES = int(os.environ.get("TERREX_RAY_MAX_RETRIES", 3))
 CONNECT_TIMEOUT_S = float(os.environ.get("TERREX_RAY_CONNECT_TIMEOUT", 60))
 TASK_THREADS = 1  # torch threads per task: what a pool worker of the experiments uses
+# Ray lowers its task workers' priority by 15 nice levels (its `worker_niceness`), so beside
+# other busy processes of the same user a training gets a few per cent of a core (an experiment
+# or job beside two busy loops barely ran). A local instance's workers run at the priority of the
+# process that started it, as the process pool's workers do; a cluster keeps its own setting
+# (`RAY_worker_niceness=0 ray start ...` does the same there).
+WORKER_NICENESS = 0
+
+
+def local_system_config() -> dict:
+    """Ray's ``_system_config`` for a local instance: its task workers not niced. A new dict
+    each time: ``ray.init`` adds the session's own entries (its spilling folder) to the one given."""
+    return {"worker_niceness": WORKER_NICENESS}
 
 
 def import_ray():
@@ -105,6 +117,7 @@ def connect(address: str = LOCAL, *, num_cpus: int | None = None, timeout_s: flo
     if owns:
         if address == LOCAL:
             # address "local": a new instance, even where `ray start` left a cluster running
+            init_options.setdefault("_system_config", local_system_config())
             ray.init(address="local", num_cpus=num_cpus, include_dashboard=False, logging_level=logging.WARNING,
                      **init_options)
         else:

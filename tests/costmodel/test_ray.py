@@ -32,7 +32,7 @@ from costmodel.experiments.ray_executor import RayExecutor  # noqa: E402 - after
 from costmodel.experiments.runner import run_tasks  # noqa: E402 - after the Ray import skip
 from costmodel.experiments.scenarios import draw_scenarios  # noqa: E402 - after the Ray import skip
 from costmodel.experiments.tasks import RESULT_FILE, make_spec, model_dir, task_key  # noqa: E402 - after the Ray import skip
-from costmodel.learn.ray_support import connect, parallel_trainings  # noqa: E402 - after the Ray import skip
+from costmodel.learn.ray_support import connect, local_system_config, parallel_trainings  # noqa: E402 - after the Ray import skip
 from tests.testkit.synthetic import synthetic_run  # noqa: E402 - after the Ray import skip
 from tests.testkit.waiting import wait_until  # noqa: E402 - after the Ray import skip
 from tests.testkit.timing import loaded_limit  # noqa: E402 - after the Ray import skip
@@ -43,9 +43,11 @@ TERREX = Path(sys.executable).with_name("terrex")
 
 @pytest.fixture(scope="module")
 def ray_address():
-    """One local Ray instance (2 CPUs, no dashboard) for the module; its GCS address."""
+    """One local Ray instance (2 CPUs, no dashboard) for the module; its GCS address. Its task
+    workers at this process's priority, as ``connect("local")`` starts them (Ray's default
+    lowers it by 15: beside two busy loops a task got ~3 % of a core)."""
     ray.init(address="local", num_cpus=2, include_dashboard=False, object_store_memory=256 << 20,
-             logging_level="WARNING")
+             logging_level="WARNING", _system_config=local_system_config())
     own_raylets()                       # found now, from the driver's thread, before any killer runs
     yield ray.get_runtime_context().gcs_address
     ray.shutdown()
@@ -243,6 +245,15 @@ def test_ctrl_c_cancels_the_outstanding_tasks(session, tmp_path):
     assert interrupted.is_set()
     wait_until(lambda: not running(), 60, "the cancelled tasks' workers to stop")  # cancelled, not finished
     assert not any((model_dir(cache, key) / RESULT_FILE).exists() for key in tasks)
+
+
+def test_task_workers_run_at_the_priority_of_the_process_that_started_ray(session):
+    # Ray's default nice(15) for its workers left a task ~3 % of a core beside two busy loops
+    @ray.remote(num_cpus=1)
+    def niceness() -> int:
+        return os.nice(0)
+
+    assert ray.get([niceness.remote() for _ in range(2)]) == [os.nice(0)] * 2
 
 
 def test_auto_candidates_as_parallel_tasks_give_the_same_model(session):
