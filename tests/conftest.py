@@ -38,7 +38,9 @@ os.environ.setdefault("TERREX_RAY_CONNECT_TIMEOUT", "300")
 # two threads are quicker (the fast tier 35 s against 42 s). Set before torch is imported,
 # inherited by every server, CLI child and worker; a value set from outside is kept, and a test
 # that needs a thread count sets it (docs/testing.md).
-if load_per_core() > 1:
+# Under pytest-xdist (``-n N``) with a worker per core or more, the workers alone fill the cores.
+XDIST_WORKERS = int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1"))
+if load_per_core() > 1 or XDIST_WORKERS >= (os.cpu_count() or 1):
     os.environ.setdefault("OMP_NUM_THREADS", "1")
 TIMES = "TERREX_TEST_TIMES"  # a file to append each test phase's time to (tests/testkit/durations.py)
 LEFTOVER_GRACE_S = 30.0  # Ray's and Chromium's processes end a few seconds after their shutdown
@@ -181,10 +183,11 @@ def pytest_runtest_logreport(report: pytest.TestReport) -> None:
     """With ``TERREX_TEST_TIMES=FILE``: one JSON line per test phase (set-up, call, teardown) as
     it ends, with the test's tiers, so that a run stopped early still says where its time went."""
     path = os.environ.get(TIMES)
-    if path:
+    # under xdist the worker that ran the test writes its line (its controller gets a copy: ``node``)
+    if path and getattr(report, "node", None) is None:
         tiers = sorted((set(TIER_NAMES) | {"slow"}) & set(report.keywords))
         line = {"test": report.nodeid, "when": report.when, "seconds": round(report.duration, 3),
-                "outcome": report.outcome, "tiers": tiers}
+                "outcome": report.outcome, "tiers": tiers, "worker": os.environ.get("PYTEST_XDIST_WORKER", "")}
         with open(path, "a") as out:
             out.write(json.dumps(line) + "\n")
 
@@ -192,8 +195,10 @@ def pytest_runtest_logreport(report: pytest.TestReport) -> None:
 # --- no leftovers -------------------------------------------------------------------------------
 
 def pytest_configure(config: pytest.Config) -> None:
-    # inherited by every process the suite starts (servers, their pools, Ray, Chromium...)
-    os.environ[RUN_MARK] = f"{os.getpid()}-{time.time_ns()}"
+    # inherited by every process the suite starts (servers, their pools, Ray, Chromium...); an
+    # xdist worker keeps its controller's, so that the controller's check at the end sees its processes
+    if not hasattr(config, "workerinput"):
+        os.environ[RUN_MARK] = f"{os.getpid()}-{time.time_ns()}"
 
 
 def _environ(pid: int) -> dict[str, str]:

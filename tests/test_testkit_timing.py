@@ -72,3 +72,6 @@ def test_the_durations_summary_sums_per_kind_and_module():
     assert text.startswith("3 tests, 8 s in all")
     assert "server          1         4       1           0        5" in text
     assert "         7         4  tests/a.py" in text
+    assert "per worker" not in text
+    workers = summary([{**line, "worker": f"gw{i % 2}"} for i, line in enumerate(lines)])
+    assert "\nper worker: gw0 6 s, gw1 2 s\n" in workers

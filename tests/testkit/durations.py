@@ -1,5 +1,6 @@
 """Where a suite run's time went: the lines ``TERREX_TEST_TIMES=FILE pytest ...`` wrote
-(tests/conftest.py), summed per module, per kind of test and per set-up.
+(tests/conftest.py), summed per module, per kind of test, per set-up and, in a pytest-xdist run,
+per worker.
 
 ``python -m tests.testkit.durations FILE [TOP]``. A test's kind is the first of its tiers in
 ``KINDS`` (a browser test also starts a server; its time counts as the browser's); a module
@@ -36,8 +37,13 @@ def summary(lines: list[dict], top: int = 25) -> str:
             setups.append((line["seconds"], line["test"]))
     total = sum(line["seconds"] for line in lines)
     tests = len({line["test"] for line in lines})
-    out = [f"{tests} tests, {total:.0f} s in all (set-up + call + teardown)", "",
-           "kind        tests  set-up s  call s  teardown s  total s"]
+    out = [f"{tests} tests, {total:.0f} s in all (set-up + call + teardown)"]
+    by_worker: dict[str, float] = defaultdict(float)
+    for line in lines:
+        by_worker[line.get("worker", "")] += line["seconds"]
+    if set(by_worker) - {""}:  # a pytest-xdist run (-n N): the workers' test phases side by side
+        out.append("per worker: " + ", ".join(f"{worker} {seconds:.0f} s" for worker, seconds in sorted(by_worker.items())))
+    out += ["", "kind        tests  set-up s  call s  teardown s  total s"]
     for name, phases in sorted(by_kind.items(), key=lambda item: -sum(item[1].values())):
         out.append(f"{name:<11} {len(tests_of_kind[name]):>5} {phases['setup']:>9.0f} {phases['call']:>7.0f} "
                    f"{phases['teardown']:>11.0f} {sum(phases.values()):>8.0f}")
