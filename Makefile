@@ -54,9 +54,11 @@ types: install
 check: lint types
 	$(PY) -m pytest -q -m "$(FAST)" --ignore=tests/app/service -p no:schemathesis -p no:hypothesispytest
 
-# The whole suite, after lint and types: what CI runs.
+# The whole suite, after lint and types: what CI runs. TEST_WORKERS pytest-xdist workers, each
+# test module on one worker (its module fixtures, a server or Ray, are started once); 0: one process.
+TEST_WORKERS ?= 2
 test: install browser lint types
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q $(if $(filter 0,$(TEST_WORKERS)),,-n $(TEST_WORKERS) --dist loadfile)
 
 bench: install
 	$(PY) bench/costmap.py --json

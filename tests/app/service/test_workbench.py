@@ -71,9 +71,22 @@ def by_id(browser, element_id: str):
 
 
 def select(browser, element_id: str, value: str) -> None:
+    """Choose ``value`` in the select ``element_id`` as a user would, once it offers it. The page
+    rebuilds a select's options whenever its lists refresh (after an upload, a job's end): an
+    option found just before a rebuild is stale (a StaleElementReferenceException of the train
+    job test, beside two busy loops), so the choice is tried again until it holds; a rebuild keeps
+    the value chosen."""
+    from selenium.common.exceptions import NoSuchElementException, StaleElementReferenceException
     from selenium.webdriver.support.ui import Select
 
-    Select(by_id(browser, element_id)).select_by_value(value)
+    def chosen() -> bool:
+        try:
+            Select(by_id(browser, element_id)).select_by_value(value)
+            return by_id(browser, element_id).get_attribute("value") == value
+        except (NoSuchElementException, StaleElementReferenceException):
+            return False
+
+    browser.wait(chosen, what=f"{value!r} chosen in #{element_id}")
 
 
 def tab(browser, name: str) -> None:
@@ -336,11 +349,10 @@ def test_train_job_progress_is_live_and_its_card_shows_the_learning_curve(page, 
     assert upload_outcome(page, "run-upload") == ("stored 2 runs: spot-0.h5, spot-1.h5", "")
     select(page, "job-kind", "train")
     select(page, "job-robot", "spot")
-    selects = page.driver.find_elements("css selector", "#job-datasets select")
-    assert len(selects) == 2
-    from selenium.webdriver.support.ui import Select
-
-    Select(selects[1]).select_by_value("val")
+    # the two runs' selects (job-ds-0, job-ds-1) once the page's lists have the upload
+    page.wait(lambda: len(page.driver.find_elements("css selector", "#job-datasets select")) == 2,
+              what="a select for each of the 2 uploaded runs")
+    select(page, "job-ds-1", "val")
     epochs_input = by_id(page, "job-epochs")
     epochs_input.clear()
     epochs_input.send_keys(str(epochs))
