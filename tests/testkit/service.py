@@ -14,8 +14,23 @@ import httpx
 import numpy as np
 
 # the server process and raw-socket clients, shared with the benchmarks (re-exported)
-from bench.live_server import (START_TIMEOUT_S, Server, free_port, probe_liveness, raw_post, read_answer,  # noqa: F401 - re-exported
+from bench import live_server
+from bench.live_server import (START_TIMEOUT_S, free_port, probe_liveness, raw_post, read_answer,  # noqa: F401 - re-exported
                                upload_model)
+from tests.testkit.timing import loaded_limit
+
+CLIENT_TIMEOUT_S = 60.0  # a hang guard on one answer, on an idle machine
+
+
+class Server(live_server.Server):
+    """The benchmarks' live server, whose clients wait for an answer up to
+    :data:`CLIENT_TIMEOUT_S` scaled by the load per core: beside two busy loops a 16-bin
+    robot-frame costmap took over 60 s to answer (tests/app/service/test_service_robots.py)."""
+
+    def client(self, token: str | None = None) -> httpx.Client:
+        client = super().client(token)
+        client.timeout = httpx.Timeout(loaded_limit(CLIENT_TIMEOUT_S))
+        return client
 
 
 def wait_for_job(client: httpx.Client, location: str, timeout_s: float = 300.0,
