@@ -34,9 +34,10 @@ from costmodel.io.json_input import parse_json
 from costmodel.ros.gridmap import gridmap_from_json
 from costmodel.core.terrain_map import TerrainMap
 from tests.testkit.files import make_run
+from tests.testkit.timing import loaded_limit
 
 TERREX = Path(sys.executable).with_name("terrex")
-MAX_SECONDS = 1.0
+MAX_SECONDS = 1.0  # on an idle machine; scaled by the load per core (a refused PCD line took 1.02 s beside two busy loops)
 MAX_GROWTH_MB = 200.0
 
 
@@ -196,10 +197,11 @@ def test_hostile_inputs_fail_fast_and_small(hostile):
     control = [("numpy:ones", [40_000_000], {}),                              # 320 MB: the probe sees memory
                ("hostile_files:read_with_h5py", [str(hostile["small_bomb"])], {})]  # h5py alone inflates it
     reports = hf.probe(calls + control)
+    max_seconds = loaded_limit(MAX_SECONDS)
     failures = []
     for (name, _, _, error, words), report in zip(CASES, reports):
         if (report["error"] != error or words not in (report["message"] or "")
-                or report["seconds"] >= MAX_SECONDS or report["rss_growth_mb"] >= MAX_GROWTH_MB):
+                or report["seconds"] >= max_seconds or report["rss_growth_mb"] >= MAX_GROWTH_MB):
             failures.append((name, report))
     assert not failures, failures
     print("\n" + "\n".join(f"{name:12s} {r['seconds'] * 1000:7.1f} ms {r['rss_growth_mb']:6.1f} MB  {r['message'][:90]}"
