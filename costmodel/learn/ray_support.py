@@ -39,7 +39,7 @@ MAX_RETRIES = int(os.environ.get("TERREX_RAY_MAX_RETRIES", 3))
 CONNECT_TIMEOUT_S = float(os.environ.get("TERREX_RAY_CONNECT_TIMEOUT", 60))
 TASK_THREADS = 1  # torch threads per task: what a pool worker of the experiments uses
 # Ray lowers its task workers' priority by 15 nice levels (its `worker_niceness`), so beside
-# other busy processes of the same user a training gets a few per cent of a core (an experiment
+# other busy processes of the same session a training gets a few per cent of a core (an experiment
 # or job beside two busy loops barely ran). A local instance's workers run at the priority of the
 # process that started it, as the process pool's workers do; a cluster keeps its own setting
 # (`RAY_worker_niceness=0 ray start ...` does the same there).
