@@ -8,10 +8,11 @@ queue of fixed length. A request that finds both full is refused at once with
 routes never go through a pool, so liveness answers however busy the pools are. A request
 whose client goes away while its work still waits in the queue is dropped before it runs.
 
-Workers are threads where the costly parts release the GIL (the numba grid planners, torch,
-h5py's reads), and processes for OMPL plans: OMPL calls its Python validity and cost
-callbacks for every motion and holds the GIL for each, and 45 such plans in threads made the
-event loop wait for the GIL (measured in docs/performance.md). The processes run at a lower
+Workers are threads where the costly parts release the GIL (the numba grid planners, the
+store's reads), processes for scoring and renders (app/service/compute.py: h5py, the network's
+Python around torch and matplotlib hold the GIL), and processes for OMPL plans: OMPL calls
+its Python validity and cost callbacks for every motion and holds the GIL for each, and 45
+such plans in threads made the event loop wait for the GIL (measured in docs/performance.md). The processes run at a lower
 CPU priority (``nice`` +5), so that the service's own process keeps its share of the CPU, and so
 do the threads (a nice value per thread, Linux): the event loop's thread keeps the CPU first.
 """
@@ -34,7 +35,7 @@ T = TypeVar("T")
 WORKER_NICE = 5  # CPU priority of worker processes below the service's
 
 
-def _init_worker_process(parent: int) -> None:
+def init_worker_process(parent: int) -> None:
     """In each worker process: a lower priority, and an exit once ``parent`` (the service) is
     gone, however it ended (a killed service's workers would otherwise wait for work forever)."""
     os.nice(WORKER_NICE)
@@ -79,14 +80,19 @@ class WorkerLost(Exception):
 
 class WorkPool:
     """``workers`` worker threads (or processes, started on demand) and up to ``queue``
-    waiting tasks; more are refused. A process pool's tasks must be picklable."""
+    waiting tasks; more are refused. A process pool's tasks must be picklable; each of its
+    processes runs ``initializer(service pid, *initargs)`` first (default:
+    :func:`init_worker_process`)."""
 
-    def __init__(self, name: str, workers: int, queue: int, retry_after_s: int, *, processes: bool = False) -> None:
+    def __init__(self, name: str, workers: int, queue: int, retry_after_s: int, *, processes: bool = False,
+                 initializer: Callable[..., None] = init_worker_process, initargs: tuple = ()) -> None:
         self.name = name
         self.workers = workers
         self.capacity = workers + queue
         self.retry_after_s = retry_after_s
         self.processes = processes
+        self._initializer = initializer
+        self._initargs = initargs
         self._executor = self._new_executor()
         self._lock = threading.Lock()
         self._in_flight = 0  # submitted and not yet finished (running or waiting)
@@ -95,7 +101,7 @@ class WorkPool:
     def _new_executor(self) -> Executor:
         if self.processes:  # spawned, not forked: the service has threads
             return ProcessPoolExecutor(self.workers, mp_context=multiprocessing.get_context("spawn"),
-                                       initializer=_init_worker_process, initargs=(os.getpid(),))
+                                       initializer=self._initializer, initargs=(os.getpid(), *self._initargs))
         return ThreadPoolExecutor(self.workers, thread_name_prefix=f"terrex-{self.name}",
                                   initializer=lower_thread_priority)
 
@@ -146,7 +152,9 @@ class WorkPool:
         else:
             future, executor = self.submit(fn, *args, **kwargs)
         work = asyncio.wrap_future(future)
-        if request is not None:
+        # A task that found a free worker has started: a disconnect could no longer cancel it,
+        # so it is not watched for (the watch is a task, a wait and a cancel on the loop per request).
+        if request is not None and self._in_flight > self.workers:
             gone = asyncio.ensure_future(disconnected(request))
             try:
                 await asyncio.wait((work, gone), return_when=asyncio.FIRST_COMPLETED)
