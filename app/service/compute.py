@@ -9,7 +9,7 @@ under mixed load"). :class:`Compute` runs them in a :class:`~app.service.work.Wo
 with a :class:`~app.service.context.Core` of its own: a Store over the service's data folder and
 a Scorer (models and maps cached per process; costmaps and maps are content-addressed and model
 versions never reused, so nothing a worker caches goes stale). A task is a function of this
-module, ``task(core, *args)``, with small arguments (a request's body, a record) and small
+module, ``task(core, *args)``, with small arguments (a validated request, a record) and small
 results (a costmap's JSON description, PNG bytes). Its errors cross as raised, so they become
 the same problem details as from a thread; a worker that dies is replaced (503 ``worker-lost``).
 """
@@ -26,7 +26,6 @@ from typing import TypeVar
 
 from starlette.requests import Request
 
-from app.service.bodies import parse_json
 from app.service.context import Core
 from app.service.schemas import CostmapIn
 from app.service.settings import Settings
@@ -75,11 +74,11 @@ def _in_worker(task: Callable[..., T], *args) -> T:
 
 # --- the tasks --------------------------------------------------------------------------------
 
-def costmap(core: Core, body: bytes) -> dict:
-    """``POST /v1/costmaps``: the request's map scored (or found cached), as its JSON description."""
+def costmap(core: Core, request: CostmapIn) -> dict:
+    """``POST /v1/costmaps``: the (validated) request's map scored (or found cached), as its JSON
+    description."""
     from app.service.workflows import costmaps as workflow
 
-    request = parse_json(CostmapIn, body)
     map_id = workflow.map_id_of(core, request.map_id, request.map)
     info, cached = workflow.costmap_for(core, map_id, workflow.scoring_ref(core, request.robot, request.model),
                                         resample_back=request.resample_back, heading=request.heading)

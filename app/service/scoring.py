@@ -95,6 +95,10 @@ class SharedLocks:
                 fcntl.flock(descriptor, fcntl.LOCK_UN)
 
 
+def _png_key(info: CostmapRecord, layer: str, heading: str | int) -> str:
+    return f"{_layer_key(info.id, layer, False)}:{heading}"
+
+
 def cache_key(ref: ModelRef | BuiltinRef, resampled_back: bool) -> str:
     """A costmap's cache key (``Store.add_costmap``): the model's, and whether it was moved back
     onto its map's grid."""
@@ -201,7 +205,7 @@ class Scorer:
             heading: str | int = "min") -> tuple[bytes, bool]:
         """(the PNG of costmap ``info`` (on ``grid``)'s ``layer`` at ``heading`` — ``"min"`` or a
         bin —, whether it was rendered now rather than cached)."""
-        key = f"{_layer_key(info.id, layer, False)}:{heading}"
+        key = _png_key(info, layer, heading)
         png = self.pngs.get(key)
         if png is not None:
             return png, False
@@ -215,6 +219,15 @@ class Scorer:
             png = costmap_formats.png_bytes(self.selected(info, layer, heading), grid, title)
             self.pngs.put(key, png)
             return png, True
+
+    def cached_png(self, info: CostmapRecord, layer: str, heading: str | int) -> bytes | None:
+        """The PNG :meth:`png` drew of these, if this process still holds it."""
+        return self.pngs.get(_png_key(info, layer, heading))
+
+    def keep_png(self, info: CostmapRecord, layer: str, heading: str | int, png: bytes) -> None:
+        """Hold a PNG drawn elsewhere (a compute worker) for :meth:`cached_png`: whichever worker
+        drew it, a costmap's PNG is drawn once while it stays in this process's cache."""
+        self.pngs.put(_png_key(info, layer, heading), png)
 
     def selected(self, info: CostmapRecord, layer: str = "mean", heading: str | int = "min") -> np.ndarray:
         """A costmap layer at a heading selection: ``"min"`` ``[H, W]``, bin ``k`` ``[H, W]``,

@@ -1,12 +1,11 @@
 """`terrex train --architecture terrex-fourier-v1` → `terrex eval` → `terrex costmap --heading
-min|k|all`, and the one-line errors of options it cannot take."""
+min|k|all` (its traversability classifier: tests/app/test_cli_traversable.py)."""
 
 from __future__ import annotations
 
 import json
 
 import numpy as np
-import pytest
 
 from app.cli.main import main
 
@@ -38,14 +37,3 @@ def test_train_eval_and_costmaps_of_every_heading(synthetic_run_folder, tmp_path
     np.testing.assert_allclose(costs["3"], costs["all"][3], rtol=1e-6)
     np.testing.assert_allclose(costs["min"], costs["all"].min(axis=0), rtol=1e-6)
     assert not np.allclose(costs["all"][0], costs["all"][headings // 4], equal_nan=True)   # the heading matters
-
-
-@pytest.mark.parametrize("extra,message", [
-    (["--architecture", "terrex-fourier-v1", "--cost", "traversable"], "classifier is built of terrex-cnn-v1"),
-])
-def test_options_it_cannot_take_are_one_error_line(synthetic_run_folder, tmp_path, capsys, extra, message):
-    folder, _ = synthetic_run_folder
-    assert main(["train", "--data", str(folder), "--robot", "scarab2", "--cost", "velocity", "--epochs", "1",
-                 "--out", str(tmp_path / "m"), *extra]) == 1
-    err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and err[0].startswith("terrex: error:") and message in err[0]

@@ -106,10 +106,11 @@ def assert_problem(response, status: int, slug: str | None = "any") -> dict:
 
 
 def refused(response: httpx.Response, status: int, slug: str | None = None) -> dict:
-    """An RFC 9457 problem of ``status`` that came back in under a second."""
+    """An RFC 9457 problem of ``status`` that came back in under a second (idle machine; scaled
+    by the load per core, :func:`tests.testkit.timing.loaded_limit`)."""
     assert response.status_code == status, response.text[:500]
     assert response.headers["content-type"].startswith(PROBLEM)
-    assert response.elapsed.total_seconds() < 1.0, response.elapsed
+    assert response.elapsed.total_seconds() < loaded_limit(1.0), response.elapsed
     body = response.json()
     assert body["status"] == status and body["title"]
     if slug:

@@ -66,7 +66,8 @@ def p_stuck_of(ctx: Context, info: CostmapRecord, heading: str | int) -> np.ndar
 async def post_costmap(request: Request, ctx: Context = Depends(get_context)):
     if not is_json_type(media_type(request)):
         return unsupported_media_type(media_type(request), ("application/json",))
-    info = await ctx.compute.run(request, compute.costmap, await request.body())
+    body = await ctx.work.run(request, workflow.stored_request, ctx, await request.body())
+    info = await ctx.compute.run(request, compute.costmap, body)
     return JSONResponse(info, status_code=200 if info["cached"] else 201, headers={"Location": info["links"]["self"]})
 
 
@@ -124,9 +125,12 @@ async def get_costmap(request: Request, costmap_id: str = CostmapId, format: For
         return Response(costmap_formats.npy_bytes(values), media_type="application/x-npy",
                         headers={"Content-Disposition": f'attachment; filename="{costmap_id}{suffix}.npy"'})
     if format.value == "png":
-        png, rendered = await ctx.compute.run(request, compute.png, info, layer.value, selection)
-        if rendered:
-            ctx.metrics.png_renders.inc()
+        png = ctx.scorer.cached_png(info, layer.value, selection)
+        if png is None:  # drawn in a compute worker, whose cache the next request may not reach
+            png, rendered = await ctx.compute.run(request, compute.png, info, layer.value, selection)
+            if rendered:
+                ctx.metrics.png_renders.inc()
+            ctx.scorer.keep_png(info, layer.value, selection, png)
         return Response(png, media_type="image/png")
     def formatted() -> workflow.Output:
         p_stuck = p_stuck_of(ctx, info, selection) if lethal_p is not None else None

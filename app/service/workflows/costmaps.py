@@ -19,7 +19,8 @@ from app.refs import BuiltinRef, ModelRef, is_builtin, parse_builtin
 from app.service import costmap_formats
 from app.service.context import Core
 from app.service.map_payloads import native_map
-from app.service.schemas import CostmapOut, MapIn
+from app.service.bodies import parse_json
+from app.service.schemas import CostmapIn, CostmapOut, MapIn
 from app.store import CostmapRecord
 from costmodel import TerrainMap
 from costmodel.core.budget import BudgetError, check_output_values
@@ -44,6 +45,16 @@ def map_id_of(ctx: Core, map_id: str | None, inline: MapIn | None) -> str:
         return map_id
     record, _ = ctx.store.add_map(native_map(inline), "json")
     return record.id
+
+
+def stored_request(ctx: Core, body: bytes) -> CostmapIn:
+    """``POST /v1/costmaps``'s body validated and its inline map stored (then named by
+    ``map_id``): done in the service's process, so that a refusal (a 422, an over-budget 413)
+    never waits for a compute worker."""
+    request = parse_json(CostmapIn, body)
+    if request.map is None:
+        return request
+    return request.model_copy(update={"map_id": map_id_of(ctx, None, request.map), "map": None})
 
 
 def scoring_ref(ctx: Core, robot: str | None, model: str | None) -> ModelRef | BuiltinRef:

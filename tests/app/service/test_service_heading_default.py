@@ -14,7 +14,7 @@ from costmodel.model.fourier import FOURIER_ID
 
 
 def test_a_heading_aware_default_model_serves_costmaps_and_plans(tmp_path, sim_run_files):
-    tiny = {"TERREX_SEED_RUNS": "2", "TERREX_SEED_EPOCHS": "1"}
+    tiny = {"TERREX_SEED_RUNS": "2", "TERREX_SEED_EPOCHS": "12"}  # fewer: no better than the constant, kept as it
     server = Server(tmp_path / "data", seed=True, env=tiny).start()
     try:
         with server.client() as client:

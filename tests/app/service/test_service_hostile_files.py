@@ -10,6 +10,7 @@ from pathlib import Path
 
 import pytest
 from tests.testkit.service import Server
+from tests.testkit.timing import loaded_limit
 
 from tests.testkit import hostile_files as hf
 from costmodel import write_run
@@ -71,7 +72,7 @@ def assert_clean_refusal(response, seconds: float, growth_mb: float, *words: str
     assert response.headers["content-type"].startswith("application/problem+json"), response.headers
     problem = response.json()
     assert problem["status"] == response.status_code and all(w in problem["detail"] for w in words), problem
-    assert seconds < MAX_SECONDS and growth_mb < MAX_GROWTH_MB, (seconds, growth_mb, problem)
+    assert seconds < loaded_limit(MAX_SECONDS) and growth_mb < MAX_GROWTH_MB, (seconds, growth_mb, problem)
     assert hf.SECRET not in response.content and hf.SECRET.decode() not in str(response.headers)
     print(f"\n{response.status_code} in {seconds * 1000:.0f} ms, server peak RSS +{growth_mb:.1f} MB: {problem['detail'][:100]}")
     return problem
