@@ -52,7 +52,7 @@ def init_worker(parent: int, settings: Settings) -> None:
     init_worker_process(parent)
     if settings.max_cells is not None:
         set_max_cells(settings.max_cells)
-    store = Store(settings.data_dir, busy_timeout_s=settings.db_busy_timeout_s)
+    store = Store(settings.data_dir, busy_timeout_s=settings.db_busy_timeout_s, seed_robots=False)
     _core = Core(settings, store, Scorer(store, model_cache_size=settings.model_cache_size,
                                          costmap_cache_bytes=WORKER_CACHE_BYTES,
                                          png_cache_bytes=settings.png_cache_bytes))

@@ -60,7 +60,11 @@ __all__ = ["COSTMAP_LAYERS", "ON_MAP_GRID", "AliasRecord", "Conflict", "CostmapR
 class Store(RobotRepository, MapRepository, DatasetRepository, ModelRepository, CostmapRepository):
     """Metadata in SQLite, content in files under ``data_dir`` (see the module docstring)."""
 
-    def __init__(self, data_dir: str | Path, *, busy_timeout_s: float = BUSY_TIMEOUT_S) -> None:
+    def __init__(self, data_dir: str | Path, *, busy_timeout_s: float = BUSY_TIMEOUT_S,
+                 seed_robots: bool = True) -> None:
+        """``seed_robots``: add the built-in robots missing from the table (a write); False for a
+        process that opens the store of a running service (its compute workers), which must
+        not fail to start when another writer holds the database."""
         self.root = Path(data_dir)
         self.root.mkdir(parents=True, exist_ok=True)
         self.tmp = self.root / "tmp"
@@ -70,7 +74,8 @@ class Store(RobotRepository, MapRepository, DatasetRepository, ModelRepository, 
         # add's clean-up never removes the file another add's row needs.
         self._publishing = StripedLocks()
         self._reads = ReadCache(self.db)
-        self._seed_robots()
+        if seed_robots:
+            self._seed_robots()
 
     def remove_orphans(self) -> dict[str, int]:
         """Remove store files no row refers to and temporary files (:mod:`app.store.orphans`);

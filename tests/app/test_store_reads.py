@@ -51,3 +51,23 @@ def test_changes_by_another_process_or_thread_are_seen_at_once(tmp_path):
     store.put_robot(husky("1.05m"), "husky@3")           # this thread's own write
     assert store.get_robot("husky").default_model == "husky@3"
     assert store.find_costmap(record.id, "husky@3") is None
+
+
+def test_a_process_that_opens_a_running_store_does_not_write_to_open_it(tmp_path):
+    """A compute worker opens the service's store (``seed_robots=False``) while another writer
+    may hold the database: it must open and read, where seeding the robots (a write) is busy."""
+    import sqlite3
+
+    from app.db import StoreBusy
+
+    Store(tmp_path)  # the service's first open seeds the robots
+    writer = sqlite3.connect(tmp_path / "terrex.db", isolation_level=None)
+    writer.execute("BEGIN IMMEDIATE")  # holds the write lock
+    try:
+        with pytest.raises(StoreBusy):
+            Store(tmp_path, busy_timeout_s=0.1)
+        attached = Store(tmp_path, busy_timeout_s=0.1, seed_robots=False)
+        assert "spot" in {robot.name for robot in attached.list_robots()}
+    finally:
+        writer.execute("ROLLBACK")
+        writer.close()
