@@ -30,7 +30,8 @@ from app.seed import ensure_seeded
 from app.service import problems
 from app.service.auth import AuthMiddleware, Gate, Sessions, needs_auth
 from app.service.compute import Compute
-from app.service.context import Context, Core
+from app.service.context import Context
+from app.service.core import Core
 from app.service.limits import BodyLimitMiddleware
 from app.service.loop_watch import LoopWatch
 from app.service.metrics import Metrics, MetricsMiddleware

@@ -6,7 +6,7 @@ kernels; the layers' writes) and matplotlib's renders hold the GIL for much of t
 service's work threads they made its event loop wait for it (docs/performance.md, "Liveness
 under mixed load"). :class:`Compute` runs them in a :class:`~app.service.work.WorkPool` of
 ``TERREX_COMPUTE_PROCESSES`` spawned processes (2; 0: in the work pool's threads instead), each
-with a :class:`~app.service.context.Core` of its own: a Store over the service's data folder and
+with a :class:`~app.service.core.Core` of its own: a Store over the service's data folder and
 a Scorer (models and maps cached per process; costmaps and maps are content-addressed and model
 versions never reused, so nothing a worker caches goes stale). A task is a function of this
 module, ``task(core, *args)``, with small arguments (a validated request, a record) and small
@@ -26,7 +26,7 @@ from typing import TypeVar
 
 from starlette.requests import Request
 
-from app.service.context import Core
+from app.service.core import Core
 from app.service.schemas import CostmapIn
 from app.service.settings import Settings
 from app.service.work import WorkPool, init_worker_process

@@ -1,6 +1,7 @@
 """What the route handlers share: settings, store, jobs, the costmap scorer, metrics, the
-token gate, the work pools and the parse workers; and :class:`Core`, the part the costmap
-workflows need, which a compute worker process has too (app/service/compute.py)."""
+token gate, the work pools and the parse workers: :class:`Context`, which extends
+:class:`app.service.core.Core` (the part the costmap workflows need, which a compute worker
+process has too)."""
 
 from __future__ import annotations
 
@@ -11,25 +12,14 @@ from fastapi import Request
 
 from app.jobs import JobRunner, Jobs
 from app.service.auth import Gate
+from app.service.core import Core
 from app.service.metrics import Metrics
 from app.service.parse_pool import ParsePool
-from app.service.scoring import Scorer
-from app.service.settings import Settings
 from app.service.work import WorkPool
-from app.store import Store
 
 if TYPE_CHECKING:
     from app.service.compute import Compute
     from app.service.plan_answers import PlanCaches
-
-
-@dataclass
-class Core:
-    """The settings, the store and a costmap scorer: the service's, or a compute worker's own."""
-
-    settings: Settings
-    store: Store
-    scorer: Scorer
 
 
 @dataclass

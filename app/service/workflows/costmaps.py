@@ -17,7 +17,7 @@ from typing import TYPE_CHECKING
 
 from app.refs import BuiltinRef, ModelRef, is_builtin, parse_builtin
 from app.service import costmap_formats
-from app.service.context import Core
+from app.service.core import Core
 from app.service.map_payloads import native_map
 from app.service.bodies import parse_json
 from app.service.schemas import CostmapIn, CostmapOut, MapIn
