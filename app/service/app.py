@@ -125,6 +125,7 @@ def warm_up(context: Context, app: FastAPI) -> None:
     except Exception:  # a warm-up is an optimisation: the request that needs it will report
         log.exception("warm-up failed")
     gc.freeze()
+    context.warmed.set()
 
 
 def _openapi(app: FastAPI, extra_schemas, open_metrics: bool) -> dict:

@@ -5,7 +5,8 @@ process has too)."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import threading
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 from fastapi import Request
@@ -34,6 +35,7 @@ class Context(Core):
     runner: JobRunner | None = None
     plan_caches: PlanCaches | None = None  # grid plans' prepared costmaps and goals' fields (None: none)
     sse_streams: int = 0  # open /v1/jobs/{id}/events streams (changed on the event loop only)
+    warmed: threading.Event = field(default_factory=threading.Event)  # set when the warm-up thread ended
 
 
 async def get_context(request: Request) -> Context:

@@ -20,6 +20,7 @@ all-time peak: an upper bound).
 from __future__ import annotations
 
 import http.client
+import json
 import multiprocessing
 import os
 import time
@@ -154,12 +155,21 @@ def watching(server) -> Iterator[LiveProbe]:
 
 
 def settle(server, quiet_ms: float = 20.0, probes: int = 10, timeout_s: float = 120.0) -> None:
-    """Wait until the server's start-up work (its warm-up thread compiles the planner) is done:
-    ``probes`` liveness answers in a row faster than ``quiet_ms``, within ``timeout_s``."""
+    """Wait until the server's start-up work is done: readiness says ``warm`` (the warm-up
+    thread compiled the planner and the compute workers loaded their models: their memory
+    then no longer grows during a measured request), then ``probes`` liveness answers in a
+    row faster than ``quiet_ms``, all within ``timeout_s``."""
     deadline = time.monotonic() + timeout_s
     connection = http.client.HTTPConnection("127.0.0.1", server.port, timeout=10)
     quiet = 0
     try:
+        while True:
+            connection.request("GET", "/v2/health/ready")
+            if json.loads(connection.getresponse().read()).get("warm"):
+                break
+            if time.monotonic() > deadline:
+                raise AssertionError(f"the server's warm-up did not end within {timeout_s} s")
+            time.sleep(0.05)
         while quiet < probes:
             if time.monotonic() > deadline:
                 raise AssertionError(f"liveness did not settle under {quiet_ms} ms within {timeout_s} s")

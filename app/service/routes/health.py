@@ -31,7 +31,7 @@ def _readiness(ctx: Context) -> tuple[dict, bool]:
         ok, seeding = seed_status(ctx.store, ctx.jobs)
     else:
         ok, seeding = True, {"disabled": True}
-    return {"ready": ok, "seeding": seeding, "jobs": ctx.jobs.counts()}, ok
+    return {"ready": ok, "warm": ctx.warmed.is_set(), "seeding": seeding, "jobs": ctx.jobs.counts()}, ok
 
 
 @router.get("/v2/health/ready", response_model=Ready, summary="Ready for traffic: store readable, demo models seeded",

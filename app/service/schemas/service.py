@@ -26,5 +26,7 @@ class Live(BaseModel):
 
 class Ready(BaseModel):
     ready: bool
+    warm: bool = Field(description="the start-up warm-up has ended (planner compiled, default models loaded, "
+                                   "compute workers up): until then a first costmap waits for it")
     seeding: dict[str, Any]
     jobs: dict[str, int]

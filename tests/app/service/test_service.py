@@ -17,6 +17,8 @@ import pytest
 
 from tests.testkit.service import Server, add_default_model, map_json, upload_model
 from tests.testkit.service import assert_problem
+from tests.testkit.timing import loaded_limit
+from tests.testkit.waiting import wait_until
 
 
 
@@ -41,6 +43,8 @@ def test_health_docs_and_metrics(client):
     assert client.get("/v2/health/live").json() == {"status": "live"}
     ready = client.get("/v2/health/ready")
     assert ready.status_code == 200 and ready.json()["ready"] is True
+    # the warm-up thread ends (planner, default models, compute workers): readiness says so
+    wait_until(lambda: client.get("/v2/health/ready").json()["warm"], timeout_s=loaded_limit(120), what="warm-up")
     assert "swagger" in client.get("/docs").text.lower()
     paths = client.get("/openapi.json").json()["paths"]
     assert {"/v1/maps", "/v1/costmaps", "/v1/plans", "/v1/jobs", "/v1/models/{name}/versions"} <= set(paths)
