@@ -58,24 +58,31 @@ class Candidate:
 
 
 SMALL = {"conv1": 16, "conv2": 32, "dense": 16, "dropout": 0.3}
+# The heading-aware network on the map's grid (costmodel.model.fourier), the robot's design
+# (window: footprint + 2 × reach); named by id so that this module loads no torch
+FOURIER = Candidate("fourier", {"architecture_id": "terrex-fourier-v1", "window_frame": "map", "window_ahead": 0})
 # The recipes the inner cross-validation chooses between, per robot, over the default recipe
 # (docs/model.md "Generalization" says which data informed these lists): the thesis's
 # map-frame window, or the robot's own frame — Scarab II looking 2 cells (0.15 m) ahead, Spot
 # centred (its cost is the feet under it), the Pioneer a 1.2 m window whose centre lies
 # 0.375 m ahead (from 0.225 m behind the robot's centre to 0.975 m ahead of it), with the
-# smaller network its 15 × 15 corners can afford.
+# smaller network its 15 × 15 corners can afford — or the heading-aware network, every robot's
+# third candidate (the default architecture where cross-validation does not measure it worse).
 SCARAB_CANDIDATES = (
     Candidate("map", {}),
     Candidate("robot-ahead2", {"window_frame": "robot", "window_ahead": 2}),
+    FOURIER,
 )
 SPOT_CANDIDATES = (
     Candidate("map", {}),
     Candidate("robot", {"window_frame": "robot", "window_ahead": 0}),
+    FOURIER,
 )
 PIONEER_CANDIDATES = (
     Candidate("map", {}),
     Candidate("robot16-ahead5-small", {"weight_decay": 1e-3, "architecture": SMALL, "window": 16,
                                         "window_frame": "robot", "window_ahead": 5}),
+    FOURIER,
 )
 
 
@@ -211,21 +218,26 @@ def plan_folds(datasets: dict[Dataset, list[Path]], terrains: dict[Path, str], s
 
 
 def choose(fold: Fold, cache: Path, measured: dict[str, np.ndarray]) -> None:
-    """The candidate with the lowest RMSE over every inner validation pose (the first of
-    equals), from the inner tasks' predictions."""
+    """The candidate with the lowest RMSE over the inner validation poses every candidate
+    scores (the first of equals), from the inner tasks' predictions. Candidates of different
+    windows score different poses (a wider window leaves more of the border out): each is
+    judged on the same poses, those all of them score."""
     candidates = fold.dataset.candidates
     if not fold.inner:
         fold.chosen = candidates[0].name
         return
-    for candidate in candidates:
-        errors = []
-        for key, check in zip(fold.inner[candidate.name], fold.inner_validation):
-            predictions = load_predictions(cache, key)
-            for path in check:
-                y, p = measured[path], predictions[Path(path).stem]
-                keep = np.isfinite(y) & ((y > 0) | (fold.cost == TRAVERSABLE)) & np.isfinite(p)
-                errors.append((p[keep] - y[keep]) ** 2)
-        fold.inner_rmse[candidate.name] = float(np.sqrt(np.mean(np.concatenate(errors))))
+    predicted = {c.name: [load_predictions(cache, key) for key in fold.inner[c.name]] for c in candidates}
+    errors: dict[str, list[np.ndarray]] = {c.name: [] for c in candidates}
+    for inner, check in enumerate(fold.inner_validation):
+        for path in check:
+            y = measured[path]
+            costs = {name: found[inner][Path(path).stem] for name, found in predicted.items()}
+            keep = np.isfinite(y) & ((y > 0) | (fold.cost == TRAVERSABLE))
+            keep &= np.logical_and.reduce([np.isfinite(p) for p in costs.values()])
+            for name, p in costs.items():
+                errors[name].append((p[keep] - y[keep]) ** 2)
+    for name, parts in errors.items():
+        fold.inner_rmse[name] = float(np.sqrt(np.mean(np.concatenate(parts))))
     fold.chosen = min(candidates, key=lambda c: (fold.inner_rmse[c.name], candidates.index(c))).name
 
 
