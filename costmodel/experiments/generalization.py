@@ -126,13 +126,14 @@ FULL = Sizes(
     inner_folds=2, members=3, epochs=150, patience=10)
 QUICK = Sizes(
     datasets=(
-        Dataset(PIONEER, "pioneer3at", ("velocity", TRAVERSABLE), None, None, candidates=PIONEER_CANDIDATES),
+        # the heading-aware candidate in Scarab II's rows only: a quick run stays quick
+        Dataset(PIONEER, "pioneer3at", ("velocity", TRAVERSABLE), None, None, candidates=PIONEER_CANDIDATES[:2]),
         Dataset("scarab2", "scarab2", ("velocity", TRAVERSABLE),
                 PoolSpec("scarab2", seed=11, runs=8, duration_s=20.0, size_m=8.0, runs_per_terrain=2), 2,
                 ("elevation", "a", "b")),
         Dataset("spot", "spot", ("angle",),
                 PoolSpec("spot", seed=12, runs=8, duration_s=20.0, size_m=8.0, runs_per_terrain=2), 2,
-                candidates=SPOT_CANDIDATES),
+                candidates=SPOT_CANDIDATES[:2]),
     ),
     inner_folds=2, members=2, epochs=6, patience=3,
     pioneer_runs=tuple(f"{area}_training_{k}" for area in ("custom1", "rails2", "steps2") for k in (2, 3)))

@@ -11,7 +11,9 @@ from tests.testkit.data import shared_data
 
 from app.cli.main import main
 from costmodel.core.traversability import TRAVERSABLE
-from costmodel.experiments.generalization import QUICK, terrain_folds
+from costmodel.experiments.generalization import (QUICK, SCARAB_CANDIDATES, Candidate, Dataset, Fold, choose,
+                                                  terrain_folds)
+from costmodel.experiments.tasks import PREDICTIONS_FILE, model_dir
 from costmodel.experiments.generalization_classify import PREDICTORS as LABEL_PREDICTORS
 from costmodel.experiments.generalization_classify import Baselines
 from costmodel.learn.metrics import ece
@@ -27,6 +29,29 @@ def test_terrain_folds_hold_out_whole_terrains_once():
     folds = terrain_folds(terrains, 2, seed=3)
     assert sorted(t for fold in folds for t in fold) == ["a", "b", "c", "d", "e"] and len(folds) == 2
     assert folds == terrain_folds(terrains, 2, seed=3) and {len(f) for f in folds} == {2, 3}
+
+
+def test_every_robot_has_the_heading_aware_candidate():
+    assert SCARAB_CANDIDATES[-1].options["architecture_id"] == "terrex-fourier-v1"
+    assert any(c.options.get("architecture_id") == "terrex-fourier-v1" for d in QUICK.datasets for c in d.candidates)
+
+
+def test_the_inner_choice_scores_every_candidate_on_the_same_poses(tmp_path):
+    # "wide" scores only the inner poses (its window leaves the border out) and is better there;
+    # "narrow" is perfect on the border poses only "narrow" scores: judged on all of its own
+    # poses it would win, on the poses both score it loses
+    measured = np.array([1.0, 2.0, 3.0, 4.0, 5.0, 6.0])
+    costs = {"narrow": measured + [0, 0.13, 0.13, 0.13, 0.13, 0],      # on its own poses: RMSE 0.106
+             "wide": np.array([np.nan, 2.12, 3.12, 4.12, 5.12, np.nan])}
+    dataset = Dataset("d", "scarab2", ("velocity",), None, None, candidates=(Candidate("narrow"), Candidate("wide")))
+    fold = Fold(dataset, "velocity", 0, ["t0"], [], [], inner_validation=[["pool/run_a.h5"]])
+    for name, cost in costs.items():
+        model_dir(tmp_path, name).mkdir(parents=True)
+        np.savez(model_dir(tmp_path, name) / PREDICTIONS_FILE, run_a=cost)
+        fold.inner[name] = [name]
+    choose(fold, tmp_path, {"pool/run_a.h5": measured})
+    assert fold.chosen == "wide"
+    assert fold.inner_rmse == pytest.approx({"narrow": 0.13, "wide": 0.12})
 
 
 def test_auc_spearman_and_coverage():
