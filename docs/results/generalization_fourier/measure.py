@@ -1,0 +1,47 @@
+"""The generalization protocol's regression rows at reduced sizes (issue 23): with the heading-aware
+candidate (the protocol's candidates: map frame, robot frame, ``terrex-fourier-v1``), without it
+(the protocol before it: map and robot frame), and the heading-aware network alone (no inner
+choice), on the same pools and outer folds, one cache (shared trainings run once).
+
+    python docs/results/generalization_fourier/measure.py DATASET MODE OUT CACHE [PIONEER_RUNS_PER_AREA]
+
+DATASET: scarab2, spot or pioneer; MODE: fourier (with it), today (without it), only (it alone).
+Sizes: Scarab II and Spot 32 runs of 40 s on 16 terrains of 12 m (pool seeds 11 and 12, 2 runs a
+terrain), 4 outer folds; the Pioneer the first 4 runs of each of the 11 heightmaps, 3 outer
+folds; 2 inner folds, 1 member, at most 60 epochs, patience 8.
+"""
+import json
+import sys
+
+from costmodel.experiments.generalization import (PIONEER, PIONEER_CANDIDATES, SCARAB_CANDIDATES, SPOT_CANDIDATES,
+                                                  Dataset, Sizes)
+from costmodel.experiments.generalization_run import run_generalization
+from costmodel.experiments.pools import PoolSpec
+
+AREAS = ("bars1", "bars3", "bumps1", "bumps2", "custom1", "holes1", "rails1", "rails2", "slope_rocks1", "steps1",
+         "steps2")
+
+
+def candidates(full, mode):
+    """fourier: the protocol's candidates; today: without the heading-aware one (the last); only: it alone"""
+    return {"fourier": full, "today": full[:2], "only": full[2:]}[mode]
+
+
+if __name__ == "__main__":
+    name, mode, out, cache = sys.argv[1:5]
+    runs_per_area = int(sys.argv[5]) if len(sys.argv) > 5 else 4
+    datasets = {
+        "scarab2": Dataset("scarab2", "scarab2", ("velocity", "slope"),
+                           PoolSpec("scarab2", seed=11, runs=32, duration_s=40.0, size_m=12.0, runs_per_terrain=2), 4,
+                           ("elevation", "a", "b"), candidates=candidates(SCARAB_CANDIDATES, mode)),
+        "spot": Dataset("spot", "spot", ("angle",),
+                        PoolSpec("spot", seed=12, runs=32, duration_s=40.0, size_m=12.0, runs_per_terrain=2), 4,
+                        candidates=candidates(SPOT_CANDIDATES, mode)),
+        "pioneer": Dataset(PIONEER, "pioneer3at", ("velocity", "difference"), None, 3,
+                           candidates=candidates(PIONEER_CANDIDATES, mode)),
+    }
+    size = Sizes(datasets=(datasets[name],), inner_folds=2, members=1, epochs=60, patience=8,
+                 pioneer_runs=tuple(f"{area}_training_{k}" for area in AREAS for k in range(1, runs_per_area + 1)))
+    line = run_generalization(out, workers=2, cache=cache, pioneer_data="../shared/data/chavez2018", size=size,
+                              show_progress=True)
+    print(json.dumps(line))
