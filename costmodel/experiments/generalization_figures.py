@@ -91,19 +91,19 @@ def along_runs(path: Path, found: dict) -> Path:
 
 def held_out_costmaps(path: Path, found: dict, runs: dict, cache: Path) -> Path:
     """For each data set (its first cost, outer fold 0): the held-out terrain's map with the
-    runs driven on it, the fold's ensemble costmap (a robot-frame model: the least cost over its
-    heading bins) and its σ — what a user of a model that never saw the terrain gets."""
+    runs driven on it, the fold's ensemble costmap (a robot-frame or heading-aware model: the
+    least cost over its heading bins) and its σ — what a user of a model that never saw the terrain gets."""
     import matplotlib.pyplot as plt
 
     from costmodel.model.members import combine
     from costmodel.experiments.tasks import model_dir
-    from costmodel.model.cost_model import load_cost_model
+    from costmodel.model.cost_model import load_model
 
     shown = [(name, *next(iter(costs.items()))) for name, costs in found.items()]
     fig, axes = plt.subplots(len(shown), 3, figsize=(15, 4.6 * len(shown)), squeeze=False)
     for row, (name, cost, entry) in zip(axes, shown):
         fold = entry["folds"][0]
-        members = [load_cost_model(model_dir(cache, key)) for key in fold.members]
+        members = [load_model(model_dir(cache, key)) for key in fold.members]   # either architecture
         model = combine(members, seeds=list(range(len(members)))) if len(members) > 1 else members[0]
         held = [runs[cache / rel] for rel in fold.test_runs]
         terrain = held[0].map

@@ -5,7 +5,8 @@ choice), on the same pools and outer folds, one cache (shared trainings run once
 
     python docs/results/generalization_fourier/measure.py DATASET MODE OUT CACHE [PIONEER_RUNS_PER_AREA]
 
-DATASET: scarab2, spot or pioneer; MODE: fourier (with it), today (without it), only (it alone).
+DATASET: scarab2, spot or pioneer; MODE: fourier (with it), today (without it), only (it alone),
+map (the map-frame terrex-cnn-v1 alone).
 Sizes: Scarab II and Spot 32 runs of 40 s on 16 terrains of 12 m (pool seeds 11 and 12, 2 runs a
 terrain), 4 outer folds; the Pioneer the first 4 runs of each of the 11 heightmaps, 3 outer
 folds; 2 inner folds, 1 member, at most 60 epochs, patience 8.
@@ -23,8 +24,9 @@ AREAS = ("bars1", "bars3", "bumps1", "bumps2", "custom1", "holes1", "rails1", "r
 
 
 def candidates(full, mode):
-    """fourier: the protocol's candidates; today: without the heading-aware one (the last); only: it alone"""
-    return {"fourier": full, "today": full[:2], "only": full[2:]}[mode]
+    """fourier: the protocol's candidates; today: without the heading-aware one (the last); only: it
+    alone; map: the map-frame terrex-cnn-v1 alone"""
+    return {"fourier": full, "today": full[:2], "only": full[2:], "map": full[:1]}[mode]
 
 
 if __name__ == "__main__":
