@@ -54,6 +54,25 @@ def test_the_inner_choice_scores_every_candidate_on_the_same_poses(tmp_path):
     assert fold.inner_rmse == pytest.approx({"narrow": 0.13, "wide": 0.12})
 
 
+def test_held_out_costmaps_of_a_heading_aware_fold_model(tmp_path):
+    from tests.testkit.heading import random_heading_model, random_map
+
+    from costmodel.experiments.generalization_figures import held_out_costmaps
+
+    for seed in (0, 1):
+        random_heading_model(seed=seed, headings=8).save(model_dir(tmp_path, f"m{seed}"))
+    n = 20
+    zeros = np.zeros(n)
+    trajectory = Trajectory(np.arange(n) / 10, np.linspace(-1.0, 0.5, n), np.full(n, 3.0), zeros, zeros, zeros, zeros,
+                            np.full(n, 0.15))
+    run = Run("scarab2", "rough", "test", random_map((48, 56)), trajectory, {"velocity": np.full(n, 2.0)})
+    dataset = Dataset("scarab2", "scarab2", ("velocity",), None, None, candidates=SCARAB_CANDIDATES)
+    fold = Fold(dataset, "velocity", 0, ["t0"], [], ["run.h5"], members=["m0", "m1"])
+    path = held_out_costmaps(tmp_path / "costmaps.png", {"scarab2": {"velocity": {"folds": [fold]}}},
+                             {tmp_path / "run.h5": run}, tmp_path)
+    assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
 def test_auc_spearman_and_coverage():
     label = np.array([1, 1, 0, 0, np.nan])
     assert auc(np.array([3.0, 2.0, 1.0, 0.0, 9.0]), label) == 1.0
