@@ -33,10 +33,11 @@ POOL_BYTES = 256 * 2**20
 class SearchState:
     """Search arrays for ``capacity`` cells — one side of n cells, or two (n = capacity/2):
     ``g`` float64 and ``meta`` uint8 per cell (:mod:`planner.search`), the open lists'
-    ``hnode`` int32 / ``hkey`` float64 (two halves, grown by the kernel when full), and
-    ``info`` [2, 3] (per side: open list size, expanded, status)."""
+    ``hnode`` int32 / ``hkey`` float64 (two halves, grown by the kernel when full; with a
+    bucket queue ``hnode`` is its pool of slots, :mod:`planner.buckets`), the buckets' ``heads``
+    and ``info`` [2, 5] (per side: open list size, expanded, status, lowest bucket, pool)."""
 
-    __slots__ = ("capacity", "g", "meta", "hnode", "hkey", "info", "gen", "written")
+    __slots__ = ("capacity", "g", "meta", "hnode", "hkey", "heads", "info", "gen", "written")
 
     def __init__(self, capacity: int):
         self.capacity = int(capacity)
@@ -45,7 +46,8 @@ class SearchState:
         heap = max(64, capacity // 128)
         self.hnode = np.empty(2 * heap, dtype=np.int32)
         self.hkey = np.empty(2 * heap, dtype=np.float64)
-        self.info = np.zeros((2, 3), dtype=np.int64)
+        self.heads = np.empty(0, dtype=np.int32)
+        self.info = np.zeros((2, 5), dtype=np.int64)
         self.gen = 0
         self.written = 0  # entries of meta the searches since the last clear could have written
 
@@ -64,6 +66,13 @@ class SearchState:
         self.written = max(self.written, self.capacity if extent is None else int(extent))
         self.info[:] = 0
         return self.gen
+
+    def bucket_heads(self, ring: int) -> np.ndarray:
+        """Both sides' bucket heads for a ring of ``ring`` buckets (``[2·ring]``; the kernel
+        empties them when it opens a search)."""
+        if self.heads.size < 2 * ring:
+            self.heads = np.empty(2 * ring, dtype=np.int32)
+        return self.heads[:2 * ring]
 
     def keep_heap(self, hnode: np.ndarray, hkey: np.ndarray) -> None:
         """Keep the open lists' arrays a kernel returned (it grows them when they fill up)."""

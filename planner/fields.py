@@ -27,7 +27,7 @@ from typing import Callable
 
 import numpy as np
 
-from planner import search, search_rules
+from planner import field_walk, search_rules
 from planner.buffers import SearchState
 from planner.feasibility import account
 from planner.grid import Grid, as_cell, endpoints, prepare
@@ -54,6 +54,7 @@ class CostToGo:
         self._state: SearchState | None = SearchState(grid.cell_count)
         self._state.begin()
         self._opened = False
+        self._queue = self.problem.queue(heuristic=False)  # every resumed call of the search uses it
         self._lock = threading.Lock()
         # once the search has run dry: the final costs to go (inf where unreachable) and moves
         self._costs: np.ndarray | None = None
@@ -153,7 +154,8 @@ class CostToGo:
         state = self._state
         assert state is not None
         problem = self.problem
-        cells = problem.drive(state, search_rules.BACKWARD, start, self._goal_index, not self._opened, best, budget)
+        cells = problem.drive(state, search_rules.BACKWARD, start, self._goal_index, not self._opened, best, budget,
+                              self._queue)
         self._opened = True
         status = int(state.info[0, search_rules.STATUS])
         if state.info[0, search_rules.SIZE] == 0:
@@ -175,7 +177,7 @@ class CostToGo:
         assert self._costs is not None and self._steps is not None
         problem = self.problem
         grid = problem.grid
-        cells = search.walk(grid.cost, grid.stride, grid.shape[0], grid.shape[1], problem.connectivity,
+        cells = field_walk.walk(grid.cost, grid.stride, grid.shape[0], grid.shape[1], problem.connectivity,
                             problem.corner_cutting, grid.unknown_cost, grid.lethal, self._costs, self._steps,
                             start, self._goal_index, problem.start_term(start), problem.virtual_start, best)
         return cells, (search_rules.FOUND if best[0] < np.inf else search_rules.EXHAUSTED)

@@ -21,6 +21,7 @@ from __future__ import annotations
 import math
 import operator
 from dataclasses import dataclass, replace
+from functools import cached_property
 
 import numpy as np
 from numba import njit
@@ -31,6 +32,11 @@ from planner.search_rules import entry
 
 # Indices are int32 in the compiled search.
 MAX_CELLS = 2**31 - 1
+
+# :meth:`Grid.share_above` samples this many runs of this many consecutive entries: runs, not
+# single entries, so that the sample reads few cache lines (4 096 scattered reads of a 1024²
+# map took 0.26 ms, as long as the whole search on open terrain).
+SAMPLE_RUNS, SAMPLE_RUN = 64, 16
 
 
 @dataclass(frozen=True)
@@ -63,6 +69,23 @@ class Grid:
     @property
     def cell_count(self) -> int:
         return self.shape[0] * self.shape[1]
+
+    @cached_property
+    def max_cost(self) -> float:
+        """At least the dearest passable entry (after the unknown and lethal rules; -inf if
+        none), made once per grid: a bucket queue's ring size. One SIMD reduction when every
+        entry is below ``lethal`` (a finite ``unknown_cost`` counted as if present), else one
+        compiled pass."""
+        top = float(np.fmax.reduce(self.cost))
+        if not (top < self.lethal):  # inf or lethal entries (or every entry NaN): skip them
+            return float(_passable_max(self.cost, self.unknown_cost, self.lethal))
+        return max(top, self.unknown_cost) if self.unknown_cost < self.lethal else top
+
+    def share_above(self, level: float) -> float:
+        """The share of passable entries at least ``level``, estimated from
+        :data:`SAMPLE_RUNS` evenly spread runs of entries (no pass over the map; 0 if the sample
+        has no passable entry)."""
+        return float(_sampled_share(self.cost, self.unknown_cost, self.lethal, level, SAMPLE_RUNS, SAMPLE_RUN))
 
     @property
     def stride(self) -> int:
@@ -287,6 +310,33 @@ def _fill_directions(array, table, bins_a, bins_b, unknown_cost, lethal):
                 table[cell + k] = a  # exact: float32 only when every value is a float32
                 min_cost = min(min_cost, a)
     return min_cost
+
+
+@njit(cache=True, nogil=True)
+def _passable_max(flat, unknown_cost, lethal):
+    """The largest entry of ``flat`` after the unknown and lethal rules that is not blocked."""
+    top = -np.inf
+    for value in flat:
+        x = entry(value, unknown_cost, lethal)
+        if x < np.inf and x > top:
+            top = x
+    return top
+
+
+@njit(cache=True, nogil=True)
+def _sampled_share(flat, unknown_cost, lethal, level, runs, run):
+    """The share of passable entries >= ``level`` among ``runs`` evenly spaced runs of ``run``
+    consecutive entries of ``flat`` (after the unknown and lethal rules)."""
+    step = max(flat.size // runs, 1)
+    passable = 0
+    above = 0
+    for first in range(0, flat.size, step):
+        for i in range(first, min(first + run, flat.size)):
+            x = entry(flat[i], unknown_cost, lethal)
+            if x < np.inf:
+                passable += 1
+                above += x >= level
+    return above / passable if passable else 0.0
 
 
 def _scan(flat: np.ndarray, unknown: float, lethal: float) -> tuple[float, int, int]:

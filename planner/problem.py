@@ -8,6 +8,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from planner import search, search_rules
+from planner.buckets import ring_size
 from planner.buffers import SearchState
 from planner.grid import Grid
 from planner.objectives import Objective
@@ -19,6 +20,30 @@ HEURISTIC_SAFETY = 1.0 - 1e-12
 # A bidirectional search stays on one side until the other's next key is lower by this many
 # times the cheapest cost: long stretches on one side measured faster than strict alternation.
 SIDE_SLACK = 64.0
+
+# Dinitz buckets (planner.buckets) are exact when every reduced move cost is at least their
+# width: a move costs at least c_min per unit of heuristic distance, the potential (weights
+# summing to 1 in every mode) changes by at most h_scale per unit, so buckets of
+# (c_min − h_scale) less this relative margin (against rounding in keys up to ~1e6 widths).
+BUCKET_MARGIN = 1.0 - 1e-6
+# A* on buckets scales its heuristic to this fraction of c_min (buckets of the rest)...
+ALPHA = 0.5
+# ...where the typical (median, sampled) cost is at least this many times c_min: there the full
+# heuristic prunes little (random 1024² in [1, 10): 0.4 % of the cells), while on open terrain
+# (median = c_min) it is nearly exact and A* keeps it, on the heap.
+SPREAD = 2.0
+# Buckets a side's ring may have (costs spread over more than ~1 000 × c_min: the heap).
+MAX_RING = 1 << 12
+
+
+@dataclass(frozen=True)
+class Queue:
+    """A search's open lists: the heuristic's scale ``h_scale`` and, for buckets, their width
+    ``delta`` (0: heaps) and ``ring`` (buckets per side)."""
+
+    h_scale: float
+    delta: float = 0.0
+    ring: int = 1
 
 
 @dataclass(frozen=True)
@@ -62,21 +87,38 @@ class GridProblem:
         unit of the heuristic distance."""
         return self.grid.min_cost * HEURISTIC_SAFETY
 
+    def queue(self, heuristic: bool, buckets: bool = True) -> Queue:
+        """The open lists of a search with (A*) or without (Dijkstra) the heuristic: buckets
+        where they are exact and the ring is small, the heuristic shrunk to :data:`ALPHA` for
+        them on costs spread above ``c_min`` (:data:`SPREAD`), else (or not ``buckets``) heaps
+        and the full heuristic."""
+        grid = self.grid
+        full = self.heuristic_scale if heuristic else 0.0
+        if not buckets or (heuristic and grid.share_above(SPREAD * grid.min_cost) < 0.5):
+            return Queue(full)
+        h_scale = ALPHA * full
+        delta = (grid.min_cost - h_scale) * BUCKET_MARGIN
+        # a side's open keys span one move (a seed: two cells) and the potential's change
+        spread = 2.0 * search_rules.SQRT2 * (grid.max_cost + h_scale) + delta
+        ring = ring_size(spread, delta) if delta > 0 and np.isfinite(spread) else MAX_RING + 1
+        return Queue(h_scale, delta, ring) if ring <= MAX_RING else Queue(full)
+
     def one_cell_cost(self, cell: tuple[int, int]) -> float:
         """The cost of the path that stays at ``cell``: its cheapest bin (cell_sum), 0 (cost_distance)."""
         return 0.0 if self.objective.geometric else self.grid.standing_cost(cell)
 
     def drive(self, state: SearchState, mode: int, start: int, goal: int, first: bool, best: np.ndarray,
-              budget: int, h_scale: float = 0.0, wt: float = 0.0, wo: float = 0.0) -> np.ndarray:
+              budget: int, queue: Queue, wt: float = 0.0, wo: float = 0.0) -> np.ndarray:
         """:func:`planner.search.drive` on ``state``: up to ``budget`` expansions (opening the search
-        when ``first``); the path's ``[K, 2]`` cells once found (forward and bidirectional modes)."""
+        when ``first``; ``queue`` the same in every call of one search); the path's ``[K, 2]``
+        cells once found (forward and bidirectional modes)."""
         grid = self.grid
         used = grid.cell_count * (2 if mode == search_rules.BOTH else 1)  # a pooled state may be larger
         cells, hnode, hkey = search.drive(
             grid.cost, grid.stride, grid.shape[0], grid.shape[1], self.connectivity, self.corner_cutting,
             self.objective.geometric, grid.unknown_cost, grid.lethal, mode, start, goal, self.virtual_start,
             self.start_term(start), first, state.gen, state.g[:used], state.meta[:used], state.hnode, state.hkey,
-            state.info,
-            self.heuristic_kind, h_scale, wt, wo, SIDE_SLACK * grid.min_cost, best, budget)
+            state.bucket_heads(queue.ring), state.info,
+            self.heuristic_kind, queue.h_scale, wt, wo, SIDE_SLACK * grid.min_cost, best, budget, queue.delta)
         state.keep_heap(hnode, hkey)
         return cells

@@ -43,10 +43,13 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from planner.chains import after_start, cells_of, chain_from, chain_to
+from planner.buckets import lowest, put, slots_grown, take
+from planner.chains import cells_of, chain_from, chain_to
+from planner.field_walk import field_answer
 from planner.heap import grown, pop, push
 from planner.search_rules import (BACKWARD, BOTH, CLOSED, EXHAUSTED, EXPANDED, FORWARD, FOUND, FROM_START, GEN_SHIFT,
-                                  RUNNING, SIZE, STATUS, STOPPED, distance, entry, moves)
+                                  LOW, RUNNING, SIZE, SLOTS, STATUS, STOPPED, closed_at, distance, entry,
+                                  first_move, moves)
 
 # A bidirectional search stops once its two next keys add up to the best path met, less this
 # relative margin: the heuristic is shrunk by 1e-12 against rounding (planner.problem), so on a
@@ -64,36 +67,36 @@ def _potential(row, col, tr, tc, orow, ocol, kind, h_scale, wt, wo):
 
 
 @njit(cache=True, nogil=True, inline="always")
-def _closed(meta, at, gen):
-    m = np.int64(meta[at])
-    return (m >> GEN_SHIFT) == gen and (m & CLOSED) != 0
+def _enter(hnode, hkey, heap, heads, info, side, size, node, key, delta):
+    """Put a seed on a side's open list (``size`` entries; ``heap`` its offset): the heap, or
+    with ``delta`` > 0 its bucket (:mod:`planner.buckets`); returns the new size."""
+    if delta == 0.0:
+        return push(hnode, hkey, heap, size, node, key)
+    ring = heads.size // 2
+    index = max(np.int64(key / delta), 0)
+    if size == 0 or index < info[side, LOW]:
+        info[side, LOW] = index
+    free, used = put(hnode, heads, side * ring + (index & (ring - 1)), info[0, SLOTS], info[1, SLOTS], node)
+    info[0, SLOTS] = free
+    info[1, SLOTS] = used
+    return size + 1
+
+
 
 
 # --- seeding and searching ---------------------------------------------------------------------
 
-@njit(cache=True, nogil=True)
-def first_move(cost, stride, width, corner_cutting, unknown, lethal, move_dr, move_dc, start, k):
-    """What the virtual start's move k costs (oriented cell_sum): ``c_k[s] + c_k[v]``, v the cell
-    it enters (in the map: the caller checks), or inf when the move is blocked."""
-    sr = start // width
-    sc = start - sr * width
-    if k >= 4 and not corner_cutting:
-        if (np.isinf(entry(cost[((sr + move_dr[k]) * width + sc) * stride + k], unknown, lethal))
-                or np.isinf(entry(cost[(sr * width + sc + move_dc[k]) * stride + k], unknown, lethal))):
-            return np.inf
-    v = (sr + move_dr[k]) * width + sc + move_dc[k]
-    return (entry(cost[start * stride + (k & (stride - 1))], unknown, lethal)
-            + entry(cost[v * stride + (k & (stride - 1))], unknown, lethal))
 
 
 @njit(cache=True, nogil=True)
-def seed(rules, forward, side, start, goal, start_term, virtual_start, gen, g, meta, hnode, hkey, info,
-         kind, h_scale, wt, wo):
+def seed(rules, forward, side, start, goal, start_term, virtual_start, gen, g, meta, hnode, hkey, heads, info,
+         kind, h_scale, wt, wo, delta):
     """Open one side (0 or 1; ``meta`` holds one mark per cell per side): forward at the start
     (labelled ``start_term``; with a virtual start — oriented cell_sum — every first move k
     instead, the cell v it enters labelled ``c_k[s] + c_k[v]`` with code ``FROM_START + k``, s
     itself unlabelled), or backward at the
-    goal (cost to go 0). Keys as in the module docstring; the heap has room for 8 entries."""
+    goal (cost to go 0). Keys as in the module docstring; the open list (heap, or buckets of
+    width ``delta`` > 0) has room for 8 entries."""
     cost, stride, height, width, n_moves, corner_cutting, _, unknown, lethal = rules
     move_dr, move_dc, _ = moves()
     n = height * width
@@ -112,7 +115,7 @@ def seed(rules, forward, side, start, goal, start_term, virtual_start, gen, g, m
                                  orow, ocol, kind, h_scale, wt, wo)
         g[base + origin] = label
         meta[origin * sides + side] = tag
-        info[side, SIZE] = push(hnode, hkey, heap, 0, origin, key)
+        info[side, SIZE] = _enter(hnode, hkey, heap, heads, info, side, 0, origin, key, delta)
         return
     size = 0
     for k in range(n_moves):
@@ -126,13 +129,14 @@ def seed(rules, forward, side, start, goal, start_term, virtual_start, gen, g, m
             continue
         g[base + v] = new_g
         meta[v * sides + side] = tag | (FROM_START + k)
-        size = push(hnode, hkey, heap, size, v, new_g + _potential(nr, nc, tr, tc, sr, sc, kind, h_scale, wt, wo))
+        size = _enter(hnode, hkey, heap, heads, info, side, size, v,
+                      new_g + _potential(nr, nc, tr, tc, sr, sc, kind, h_scale, wt, wo), delta)
     info[side, SIZE] = size
 
 
 @njit(cache=True, nogil=True)
-def search(rules, mode, start, goal, virtual_start, gen, g, meta, hnode, hkey, info, kind, h_scale, wt, wo,
-           slack, best, budget):
+def search(rules, mode, start, goal, virtual_start, gen, g, meta, hnode, hkey, heads, info, kind, h_scale, wt, wo,
+           slack, best, budget, delta):
     """Expand up to ``budget`` cells (status in ``info[0, STATUS]``); returns the open lists'
     arrays (grown if they filled up).
 
@@ -144,7 +148,9 @@ def search(rules, mode, start, goal, virtual_start, gen, g, meta, hnode, hkey, i
     its next key leads the other's by ``slack``. ``best`` [3] = (μ, cell, kind) records the
     best path met: kind 0, through ``cell`` (forward chain to it, backward chain from it); kind
     1, the virtual start's move into ``cell``, then its backward chain. Keys: ``g + wt·h(target)
-    − wo·h(origin)`` forward, start and goal swapped backward."""
+    − wo·h(origin)`` forward, start and goal swapped backward. The open lists are heaps, or with
+    ``delta`` > 0 buckets of that width (every reduced move cost at least ``delta``): the stop
+    rules then read a side's lowest bucket's lower bound instead of its next key."""
     cost, stride, height, width, n_moves, corner_cutting, geometric, unknown, lethal = rules
     move_dr, move_dc, move_length = moves()
     offset = move_dr * width + move_dc
@@ -158,6 +164,14 @@ def search(rules, mode, start, goal, virtual_start, gen, g, meta, hnode, hkey, i
     tc = goal - tr * width
     size_0 = info[0, SIZE]
     size_1 = info[1, SIZE]
+    buckets = delta > 0.0
+    inv_delta = 1.0 / delta if buckets else 0.0
+    ring = heads.size // 2
+    mask = ring - 1
+    low_0 = info[0, LOW]
+    low_1 = info[1, LOW]
+    free = info[0, SLOTS]
+    used = info[1, SLOTS]
     if mode == BOTH and info[0, EXPANDED] + info[1, EXPANDED] == 0 and (meta[goal * sides] >> GEN_SHIFT) == gen:
         if g[goal] < best[0]:  # a virtual start's first move reached the goal
             best[0] = g[goal]
@@ -172,14 +186,14 @@ def search(rules, mode, start, goal, virtual_start, gen, g, meta, hnode, hkey, i
             for k in range(n_moves):
                 v = start + offset[k]
                 if (0 <= sr + move_dr[k] < height and 0 <= sc + move_dc[k] < width
-                        and _closed(meta, v, gen)):
+                        and closed_at(meta, v, gen)):
                     through = first_move(cost, stride, width, corner_cutting, unknown, lethal, move_dr,
                                          move_dc, start, k) + g[v]
                     if through < best[0]:
                         best[0] = through
                         best[1] = v
                         best[2] = 1
-        elif _closed(meta, start, gen):
+        elif closed_at(meta, start, gen):
             done = budget
             status = STOPPED
     expanded_0 = info[0, EXPANDED]
@@ -190,28 +204,49 @@ def search(rules, mode, start, goal, virtual_start, gen, g, meta, hnode, hkey, i
             if size_0 == 0 or size_1 == 0:
                 status = FOUND if best[0] < np.inf else EXHAUSTED
                 break
-            if hkey[0] + hkey[half] >= best[0] * STOP_MARGIN:
+            if buckets:
+                low_0 = lowest(heads, 0, mask, low_0)
+                low_1 = lowest(heads, ring, mask, low_1)
+                top_0 = low_0 * delta
+                top_1 = low_1 * delta
+            else:
+                top_0 = hkey[0]
+                top_1 = hkey[half]
+            if top_0 + top_1 >= best[0] * STOP_MARGIN:
                 status = FOUND
                 break
             # stay on a side until its next key leads the other's by ``slack``: the two sides
             # then run in long stretches (each side's own branches predictable), not alternating
-            if side_now == 0 and hkey[0] > hkey[half] + slack:
+            if side_now == 0 and top_0 > top_1 + slack:
                 side_now = 1
-            elif side_now == 1 and hkey[half] > hkey[0] + slack:
+            elif side_now == 1 and top_1 > top_0 + slack:
                 side_now = 0
             side = side_now
         elif size_0 == 0:
             status = EXHAUSTED
             break
-        elif watch_virtual and hkey[0] >= best[0]:
-            status = STOPPED
-            break
+        elif watch_virtual:
+            if buckets:
+                low_0 = lowest(heads, 0, mask, low_0)
+            if (low_0 * delta if buckets else hkey[0]) >= best[0]:
+                status = STOPPED
+                break
         base = side * n
         heap = side * half
         forward = mode == FORWARD or (mode == BOTH and side == 0)
         size = size_0 if side == 0 else size_1
-        u, size = pop(hnode, hkey, heap, size)
-        if _closed(meta, u * sides + side, gen):  # an entry left by an improvement (lazy deletion)
+        if buckets:  # any entry of the lowest bucket: it is final
+            low = lowest(heads, side * ring, mask, low_0 if side == 0 else low_1)
+            if side == 0:
+                low_0 = low
+            else:
+                low_1 = low
+            u, free = take(hnode, heads, side * ring + (low & mask), free)
+            size -= 1
+        else:
+            low = 0
+            u, size = pop(hnode, hkey, heap, size)
+        if closed_at(meta, u * sides + side, gen):  # an entry left by an improvement (lazy deletion)
             if side == 0:
                 size_0 = size
             else:
@@ -274,15 +309,22 @@ def search(rules, mode, start, goal, virtual_start, gen, g, meta, hnode, hkey, i
                 continue
             g[at] = new_g
             meta[v * sides + side] = tag | k
-            if size == half:
-                if side == 0:
-                    hnode, hkey = grown(hnode, hkey, size, size_1)
-                else:
-                    hnode, hkey = grown(hnode, hkey, size_0, size)
-                half = hnode.size // 2
-                heap = side * half
-            size = push(hnode, hkey, heap, size, v,
-                         new_g + _potential(nr, nc, aim_r, aim_c, from_r, from_c, kind, h_scale, wt, wo))
+            key = new_g + _potential(nr, nc, aim_r, aim_c, from_r, from_c, kind, h_scale, wt, wo)
+            if buckets:
+                if free < 0 and 2 * used == hnode.size:
+                    hnode, hkey = slots_grown(hnode, hkey, used)
+                index = max(np.int64(key * inv_delta), low)  # never below: rounding only
+                free, used = put(hnode, heads, side * ring + (index & mask), free, used, v)
+                size += 1
+            else:
+                if size == half:
+                    if side == 0:
+                        hnode, hkey = grown(hnode, hkey, size, size_1)
+                    else:
+                        hnode, hkey = grown(hnode, hkey, size_0, size)
+                    half = hnode.size // 2
+                    heap = side * half
+                size = push(hnode, hkey, heap, size, v, key)
             if mode == BOTH and (np.int64(meta[v * sides + 1 - side]) >> GEN_SHIFT) == gen:
                 through = new_g + g[n - base + v]
                 if through < best[0]:
@@ -301,30 +343,38 @@ def search(rules, mode, start, goal, virtual_start, gen, g, meta, hnode, hkey, i
     info[0, EXPANDED] = expanded_0
     info[1, EXPANDED] = expanded_1
     info[0, STATUS] = status
+    info[0, LOW] = low_0
+    info[1, LOW] = low_1
+    info[0, SLOTS] = free
+    info[1, SLOTS] = used
     return hnode, hkey
 
 
 @njit(cache=True, nogil=True)
 def drive(cost, stride, height, width, n_moves, corner_cutting, geometric, unknown, lethal,
-          mode, start, goal, virtual_start, start_term, first, gen, g, meta, hnode, hkey, info,
-          kind, h_scale, wt, wo, slack, best, budget):
+          mode, start, goal, virtual_start, start_term, first, gen, g, meta, hnode, hkey, heads, info,
+          kind, h_scale, wt, wo, slack, best, budget, delta):
     """A plan's one call per chunk of ``budget`` expansions (arguments one by one: numba types
-    arrays passed alone fastest). ``first``: open the sides first (:func:`seed`). Runs
+    arrays passed alone fastest). ``first``: open the sides first (:func:`seed`; with buckets,
+    ``delta`` > 0, emptying ``heads`` and the pool). Runs
     :func:`search`; returns the path, ``[K, 2]`` (row, col) cells ([0, 2] while not found; the
     cost in ``best[0]``), and the open lists' arrays (grown if they filled up). A backward
-    search with a watched start answers that start (:func:`_field_answer`)."""
+    search with a watched start answers that start (:func:`planner.field_walk.field_answer`)."""
     rules = (cost, stride, height, width, n_moves, corner_cutting, geometric, unknown, lethal)
     if first:
+        heads[:] = -1
+        info[0, SLOTS] = -1
+        info[1, SLOTS] = 0
         if mode != BACKWARD:
-            seed(rules, True, 0, start, goal, start_term, virtual_start, gen, g, meta, hnode, hkey, info,
-                 kind, h_scale, wt, wo)
+            seed(rules, True, 0, start, goal, start_term, virtual_start, gen, g, meta, hnode, hkey, heads, info,
+                 kind, h_scale, wt, wo, delta)
         if mode != FORWARD:
             seed(rules, False, 1 if mode == BOTH else 0, start, goal, start_term, virtual_start, gen, g, meta,
-                 hnode, hkey, info, kind, h_scale, wt, wo)
-    hnode, hkey = search(rules, mode, start, goal, virtual_start, gen, g, meta, hnode, hkey, info, kind, h_scale,
-                         wt, wo, slack, best, budget)
+                 hnode, hkey, heads, info, kind, h_scale, wt, wo, delta)
+    hnode, hkey = search(rules, mode, start, goal, virtual_start, gen, g, meta, hnode, hkey, heads, info, kind,
+                         h_scale, wt, wo, slack, best, budget, delta)
     if mode == BACKWARD:
-        return _field_answer(g, meta, info, gen, width, start, goal, start_term, virtual_start, best), hnode, hkey
+        return field_answer(g, meta, info, gen, width, start, goal, start_term, virtual_start, best), hnode, hkey
     if info[0, STATUS] != FOUND:
         return cells_of(np.empty(0, dtype=np.int64), width), hnode, hkey
     if mode == FORWARD:
@@ -340,53 +390,3 @@ def drive(cost, stride, height, width, n_moves, corner_cutting, geometric, unkno
     path[:before.size] = before
     path[before.size:] = after
     return cells_of(path, width), hnode, hkey
-
-
-@njit(cache=True, nogil=True)
-def walk(cost, stride, height, width, n_moves, corner_cutting, unknown, lethal, costs, codes, start, goal,
-         start_term, virtual_start, best):
-    """The path from ``start`` down a complete cost-to-go field (``costs`` to go, inf where
-    unreachable, and ``codes``: each cell's first move); ``best[0]`` its cost (inf: no path).
-    With a virtual start, the best first move k (``c_k[s] + c_k[v]`` + v's cost to go)."""
-    move_dr, move_dc, _ = moves()
-    if not virtual_start:
-        if not costs[start] < np.inf:
-            return cells_of(np.empty(0, dtype=np.int64), width)
-        best[0] = start_term + costs[start]
-        return cells_of(chain_from(codes, width, start, goal), width)
-    sr = start // width
-    sc = start - sr * width
-    for k in range(n_moves):
-        if not (0 <= sr + move_dr[k] < height and 0 <= sc + move_dc[k] < width):
-            continue
-        v = start + move_dr[k] * width + move_dc[k]
-        through = costs[v] + first_move(cost, stride, width, corner_cutting, unknown, lethal, move_dr, move_dc,
-                                        start, k)
-        if through < best[0]:
-            best[0] = through
-            best[1] = v
-    if not best[0] < np.inf:
-        return cells_of(np.empty(0, dtype=np.int64), width)
-    return cells_of(after_start(start, chain_from(codes, width, np.int64(best[1]), goal)), width)
-
-
-@njit(cache=True, nogil=True)
-def _field_answer(g, meta, info, gen, width, start, goal, start_term, virtual_start, best):
-    """A watched start's answer from a backward search (a cost-to-go field) that has STOPPED or
-    run dry: FOUND with ``best[0]`` its cost and the path returned, or EXHAUSTED (no path); a
-    field still RUNNING (out of budget) answers nothing yet."""
-    empty = cells_of(np.empty(0, dtype=np.int64), width)
-    if info[0, STATUS] == RUNNING or start < 0:  # still running, or no start watched
-        return empty
-    if virtual_start:
-        if not best[0] < np.inf:
-            info[0, STATUS] = EXHAUSTED
-            return empty
-        info[0, STATUS] = FOUND
-        return cells_of(after_start(start, chain_from(meta, width, np.int64(best[1]), goal)), width)
-    if not _closed(meta, start, gen):
-        info[0, STATUS] = EXHAUSTED
-        return empty
-    best[0] = start_term + g[start]
-    info[0, STATUS] = FOUND
-    return cells_of(chain_from(meta, width, start, goal), width)

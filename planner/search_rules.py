@@ -14,8 +14,10 @@ CODE = 15
 FROM_START = 8
 MAX_GEN = 2**3 - 1  # meta is uint8: then the state's meta is cleared (buffers.SearchState.begin)
 
-# info[side, ·] slots of a SearchState; the status is info[0, STATUS]
-SIZE, EXPANDED, STATUS = 0, 1, 2
+# info[side, ·] slots of a SearchState; the status is info[0, STATUS]. With buckets
+# (planner.buckets): LOW, each side's lowest possibly non-empty bucket; SLOTS, the pool's free
+# list head (info[0, SLOTS], -1: none) and slots used (info[1, SLOTS])
+SIZE, EXPANDED, STATUS, LOW, SLOTS = 0, 1, 2, 3, 4
 RUNNING, FOUND, EXHAUSTED, STOPPED = 0, 1, 2, 3
 
 # search modes: from the start to the goal; from the goal over the reversed moves (a cost-to-go
@@ -54,3 +56,25 @@ def distance(dr, dc, kind):
     if kind == CHEBYSHEV:
         return np.float64(hi)
     return hi + (SQRT2 - 1.0) * lo
+
+
+@njit(cache=True, nogil=True, inline="always")
+def closed_at(meta, at, gen):
+    """Whether the mark ``meta[at]`` is this generation's and closed."""
+    m = np.int64(meta[at])
+    return (m >> GEN_SHIFT) == gen and (m & CLOSED) != 0
+
+
+@njit(cache=True, nogil=True)
+def first_move(cost, stride, width, corner_cutting, unknown, lethal, move_dr, move_dc, start, k):
+    """What the virtual start's move k costs (oriented cell_sum): ``c_k[s] + c_k[v]``, v the cell
+    it enters (in the map: the caller checks), or inf when the move is blocked."""
+    sr = start // width
+    sc = start - sr * width
+    if k >= 4 and not corner_cutting:
+        if (np.isinf(entry(cost[((sr + move_dr[k]) * width + sc) * stride + k], unknown, lethal))
+                or np.isinf(entry(cost[(sr * width + sc + move_dc[k]) * stride + k], unknown, lethal))):
+            return np.inf
+    v = (sr + move_dr[k]) * width + sc + move_dc[k]
+    return (entry(cost[start * stride + (k & (stride - 1))], unknown, lethal)
+            + entry(cost[v * stride + (k & (stride - 1))], unknown, lethal))

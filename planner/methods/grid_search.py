@@ -35,21 +35,24 @@ BIDIRECTIONAL_DIJKSTRA = "bidirectional_dijkstra"  # not a method either: bench/
 
 def grid_search(grid: Grid, start: tuple[int, int], goal: tuple[int, int], objective: Objective,
                 connectivity: int, corner_cutting: bool, mode: str = BIDIRECTIONAL,
-                time_limit: float | None = None) -> PlannedPath:
+                time_limit: float | None = None, buckets: bool = True) -> PlannedPath:
     """Optimal path from ``start`` to ``goal`` (in-map, unblocked cells of ``grid``) by ``mode``:
     :data:`BIDIRECTIONAL` (the ``astar`` method), :data:`ASTAR` or :data:`DIJKSTRA`; with a
-    ``p_stuck`` layer, its ``p_through`` (and the infeasibility check: :func:`planner.feasibility.account`)."""
-    path, exhausted = _search(grid, start, goal, objective, connectivity, corner_cutting, mode, time_limit)
+    ``p_stuck`` layer, its ``p_through`` (and the infeasibility check: :func:`planner.feasibility.account`).
+    ``buckets``: bucket queues where they suit the costs (:meth:`GridProblem.queue`), else heaps
+    (the same optimum; bench/plan.py times both)."""
+    path, exhausted = _search(grid, start, goal, objective, connectivity, corner_cutting, mode, time_limit, buckets)
 
     def reachable(unconstrained: Grid) -> bool:
-        return _search(unconstrained, start, goal, objective, connectivity, corner_cutting, mode, None)[0].found
+        return _search(unconstrained, start, goal, objective, connectivity, corner_cutting, mode, None,
+                       buckets)[0].found
 
     return account(grid, path, start, goal, exhausted, reachable)
 
 
 def _search(grid: Grid, start: tuple[int, int], goal: tuple[int, int], objective: Objective,
             connectivity: int, corner_cutting: bool, mode: str,
-            time_limit: float | None) -> tuple[PlannedPath, bool]:
+            time_limit: float | None, buckets: bool) -> tuple[PlannedPath, bool]:
     """The search of :func:`grid_search`, and whether it ran dry (no path)."""
     method = "dijkstra" if mode == DIJKSTRA else "astar"
     began = time.perf_counter()
@@ -64,14 +67,13 @@ def _search(grid: Grid, start: tuple[int, int], goal: tuple[int, int], objective
     best = np.array([np.inf, -1.0, 0.0])
     if mode in (BIDIRECTIONAL, BIDIRECTIONAL_DIJKSTRA):
         kernel_mode, wt, wo = search_rules.BOTH, 0.5, 0.5
-        h_scale = problem.heuristic_scale if mode == BIDIRECTIONAL else 0.0
     else:
         kernel_mode, wt, wo = search_rules.FORWARD, 1.0, 0.0
-        h_scale = problem.heuristic_scale if mode == ASTAR else 0.0
+    queue = problem.queue(mode in (BIDIRECTIONAL, ASTAR), buckets)
     with buffers.borrowed(n * (2 if kernel_mode == search_rules.BOTH else 1)) as state:
         first = True
         while True:
-            cells = problem.drive(state, kernel_mode, s, t, first, best, budget, h_scale, wt, wo)
+            cells = problem.drive(state, kernel_mode, s, t, first, best, budget, queue, wt, wo)
             first = False
             elapsed = time.perf_counter() - began
             status = int(state.info[0, search_rules.STATUS])
