@@ -1,0 +1,82 @@
+"""The search kernel's two open lists, Dinitz buckets and heaps: the same optimum in every mode,
+and the choice between them made from the costs (planner.problem.GridProblem.queue)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from skimage.graph import MCP, MCP_Geometric
+
+from planner.grid import prepare
+from planner.methods.grid_search import grid_search
+from planner.objectives import get_objective
+from planner.problem import MAX_RING, GridProblem
+from planner.synthetic import open_costmap, random_costmap
+
+MODES = ("astar", "unidirectional_astar", "dijkstra", "bidirectional_dijkstra")
+
+
+def both_queues(grid, start, goal, objective, connectivity=8, corner_cutting=True, time_limit=None, modes=MODES):
+    """The same searches on buckets and on heaps."""
+    spec = get_objective(objective)
+    return [grid_search(grid, start, goal, spec, connectivity, corner_cutting, mode, time_limit, buckets)
+            for mode in modes for buckets in (True, False)]
+
+
+@pytest.mark.parametrize("objective", ["cell_sum", "cost_distance"])
+@pytest.mark.parametrize("connectivity", [4, 8])
+def test_buckets_find_the_heaps_and_scikit_images_optimum(objective, connectivity):
+    rng = np.random.default_rng(connectivity + len(objective))
+    for _ in range(4):
+        shape = tuple(int(v) for v in rng.integers(20, 50, size=2))
+        costmap = rng.uniform(1.0, 10.0, size=shape)
+        costmap[rng.random(shape) < 0.1] = np.inf
+        start, goal = (0, 0), (shape[0] - 1, shape[1] - 1)
+        costmap[start] = costmap[goal] = 2.0
+        grid = prepare(costmap)
+        assert GridProblem(grid, get_objective(objective), connectivity, True).queue(True).delta > 0
+        mcp = (MCP_Geometric if objective == "cost_distance" else MCP)(costmap, fully_connected=connectivity == 8)
+        expected = float(mcp.find_costs([start], [goal])[0][goal])
+        for path in both_queues(grid, start, goal, objective, connectivity):
+            if np.isinf(expected):
+                assert not path.found
+            else:
+                assert path.cost == pytest.approx(expected, rel=1e-9)
+
+
+@pytest.mark.parametrize("objective", ["cell_sum", "cost_distance"])
+def test_buckets_plan_oriented_costmaps_with_unknown_cells_like_heaps(objective):
+    rng = np.random.default_rng(5)
+    costmap = rng.uniform(1.0, 10.0, size=(8, 30, 40))
+    costmap[:, rng.random((30, 40)) < 0.1] = np.nan
+    costmap[:, 0, 0] = costmap[:, 29, 39] = 3.0
+    for options in ({}, {"unknown_cost": 30.0}, {"lethal": 9.0}):
+        paths = both_queues(prepare(costmap, **options), (0, 0), (29, 39), objective, corner_cutting=False)
+        assert all(p.found for p in paths)
+        assert [p.cost for p in paths] == pytest.approx([paths[1].cost] * len(paths), rel=1e-9)
+
+
+def test_a_search_resumed_over_budget_chunks_on_buckets_is_exact():
+    # a time limit makes the kernel stop every BUDGET_CHUNK expansions and resume on its state
+    costmap = random_costmap(600, seed=2)[:, :480]
+    paths = both_queues(prepare(costmap), (0, 0), (599, 479), "cell_sum", time_limit=600.0, modes=("dijkstra",))
+    assert max(p.expanded for p in paths) > 2**18
+    assert [p.cost for p in paths] == pytest.approx([paths[1].cost] * len(paths), rel=1e-9)
+
+
+def test_the_queue_follows_the_costs():
+    cell_sum = get_objective("cell_sum")
+    open_map = GridProblem(prepare(open_costmap(128)), cell_sum, 8, True)
+    random_map = GridProblem(prepare(random_costmap(128)), cell_sum, 8, True)
+    # open terrain: A* keeps its full heuristic on heaps; Dijkstra takes buckets of ~c_min
+    assert open_map.queue(True).delta == 0 and open_map.queue(True).h_scale == open_map.heuristic_scale
+    assert open_map.queue(False).delta == pytest.approx(1.0, rel=1e-5)
+    # spread costs: A* on buckets with half the heuristic and buckets of the other half
+    spread = random_map.queue(True)
+    assert spread.h_scale == pytest.approx(0.5 * random_map.heuristic_scale)
+    assert spread.delta == pytest.approx(0.5 * random_map.grid.min_cost, rel=1e-5)
+    assert spread.ring & (spread.ring - 1) == 0 and spread.ring * spread.delta > 2 * random_map.grid.max_cost
+    assert random_map.queue(True, buckets=False).delta == 0
+    # costs over five decades would need a ring too large: heaps
+    wide = GridProblem(prepare(np.geomspace(1e-2, 1e3, 400).reshape(20, 20)), cell_sum, 8, True)
+    assert wide.grid.max_cost / wide.grid.min_cost > MAX_RING and wide.queue(False).delta == 0
