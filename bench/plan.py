@@ -12,7 +12,10 @@ both alike. Cases (corner to corner, 8-connected):
   objective is the sum of the costs of the cells entered, a diagonal step costing its cell
   like an axial one — our ``cell_sum`` minus the start cell — with our ``cell_sum`` on the
   same float32 costs. ``variants``: our searches one by one on the same calls
-  (``unidirectional_astar``, ``bidirectional_dijkstra``; ``astar`` is bidirectional A*).
+  (``unidirectional_astar``, ``bidirectional_dijkstra``; ``astar`` is bidirectional A*), and
+  ``astar`` / ``dijkstra`` through the same call with the open lists chosen from the costs
+  (``*_auto_*``: Dinitz buckets where they suit, :meth:`planner.problem.GridProblem.queue`) and
+  with heaps only (``*_heap_*``), interleaved: ``buckets_over_heap`` their time ratios.
 - ``open_1024``: cost 1 with discs of cost 50 covering 1 % of the map, vs the same two.
 - ``oriented_1024``: an oriented costmap [16, 1024, 1024] (float32, every bin uniform in
   [1, 10)) against an unoriented [1024, 1024] one of the same kind, both objectives, A*;
@@ -25,7 +28,8 @@ both alike. Cases (corner to corner, 8-connected):
 - ``4096``: a 4096² float32 random costmap planned in a fresh process (twice, the faster
   reported, both listed), before the OMPL plans: wall and CPU seconds of the plan, its minor
   page faults, the peak resident memory (whole process: Python, numba, the costmap) and the
-  planner's part of it.
+  planner's part of it; ``plan_4096_heap`` the same plan on heaps only, its runs alternating
+  with those.
 - ``ompl``: a 512² smooth costmap, (10, 10) → (500, 500): per-plan seconds, cost against the
   grid optimum and motions measured per second, now (stop at the grid optimum, RRT* in
   length units) and as before (the planner runs its whole default 1 s, Python heuristic).
@@ -70,13 +74,15 @@ def side_by_side(fns: dict, repeat: int) -> tuple[dict, dict]:
     return {name: statistics.median(t) for name, t in times.items()}, results
 
 
-def mode_plan(costmap: np.ndarray, goal: tuple[int, int], objective: str, mode: str):
-    """One of our searches (planner.methods.grid_search modes) on the same call as planner.plan."""
+def mode_plan(costmap: np.ndarray, goal: tuple[int, int], objective: str, mode: str, buckets: bool = True):
+    """One of our searches (planner.methods.grid_search modes) on the same call as planner.plan;
+    ``buckets`` False: on heaps only."""
     from planner.grid import prepare
     from planner.methods.grid_search import grid_search
     from planner.objectives import get_objective
 
-    return lambda: grid_search(prepare(costmap), (0, 0), goal, get_objective(objective), 8, True, mode)
+    return lambda: grid_search(prepare(costmap), (0, 0), goal, get_objective(objective), 8, True, mode,
+                               buckets=buckets)
 
 
 def compare(costmap: np.ndarray, repeat: int) -> dict:
@@ -95,7 +101,11 @@ def compare(costmap: np.ndarray, repeat: int) -> dict:
         "unidirectional_astar_cell_sum_f32": mode_plan(as32, goal, "cell_sum", "unidirectional_astar"),
         "bidirectional_dijkstra_cell_sum_f32": mode_plan(as32, goal, "cell_sum", "bidirectional_dijkstra"),
     }
-    seconds, results = side_by_side(fns, repeat)
+    queues = {f"{mode}_{queue}_{objective}": mode_plan(as32 if objective == "cell_sum" else costmap, goal,
+                                                       objective, mode, queue == "auto")
+              for mode in ("astar", "dijkstra") for objective in ("cell_sum", "cost_distance")
+              for queue in ("auto", "heap")}
+    seconds, results = side_by_side({**fns, **queues}, repeat)
     ours_cd = results["ours_cost_distance"]
     ours_cs = results["ours_cell_sum_f32"]
     rta_cost = float(results["rta"][1])
@@ -117,6 +127,12 @@ def compare(costmap: np.ndarray, repeat: int) -> dict:
         "ours_le_pyastar2d": ours_cs.cost <= py_cost * (1 + 1e-12),
         "variants_same_optimum": all(abs(results[name].cost - ours_cs.cost) <= 1e-9 * ours_cs.cost
                                      for name in fns if name.endswith("_cell_sum_f32")),
+        "buckets_over_heap": {name.replace("_auto", ""): seconds[name] / seconds[name.replace("auto", "heap")]
+                              for name in queues if "_auto_" in name},
+        "expanded_queues": {name: results[name].expanded for name in queues},
+        "queues_same_optimum": all(
+            abs(results[name].cost - results[name.replace("auto", "heap")].cost)
+            <= 1e-9 * results[name.replace("auto", "heap")].cost for name in queues if "_auto_" in name),
     }
 
 
@@ -253,7 +269,14 @@ import resource
 before = memory_mb("VmRSS")
 faults = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
 cpu, began = time.thread_time(), time.perf_counter()
-path = planner.plan(costmap, (0, 0), (4095, 4095), objective="cost_distance")
+if {buckets}:
+    path = planner.plan(costmap, (0, 0), (4095, 4095), objective="cost_distance")
+else:
+    from planner.grid import prepare
+    from planner.methods.grid_search import grid_search
+    from planner.objectives import get_objective
+    path = grid_search(prepare(costmap), (0, 0), (4095, 4095), get_objective("cost_distance"), 8, True,
+                       buckets=False)
 seconds, cpu_seconds = time.perf_counter() - began, time.thread_time() - cpu
 faults = resource.getrusage(resource.RUSAGE_SELF).ru_minflt - faults
 print(json.dumps({{"seconds": seconds, "cpu_seconds": cpu_seconds, "minor_faults": faults,
@@ -331,6 +354,8 @@ def main() -> None:
         "speedup_vs_rta_open_1024": os_["rta"] / os_["ours_cost_distance"],
         "speedup_vs_pyastar2d_open_1024": os_["pyastar2d"] / os_["ours_cell_sum_f32"],
         "speedup_vs_rta_random_1024_dijkstra": rs["rta"] / rs["ours_cost_distance_dijkstra"],
+        "buckets_over_heap_random_1024": random_case["buckets_over_heap"],
+        "buckets_over_heap_open_1024": open_case["buckets_over_heap"],
         "oriented_over_unoriented_1024": oriented["ratio_cost_distance"],
         "cached_goal_ms": fields["random_1024"]["cached_goal_ms"],
         "starts_100_over_one_plan": fields["random_1024"]["starts_100_over_one_plan"],
@@ -344,8 +369,14 @@ def main() -> None:
     if not args.skip_4096:
         # before the OMPL plans (docs/performance.md: a child run after them was slower, in wall
         # time); twice, and the CPU time of the plan beside its wall time, which other load inflates
-        runs = [json.loads(run_child(CHILD_4096.format(root=str(ROOT)))) for _ in range(2)]
-        figures["plan_4096"] = {**min(runs, key=lambda run: run["seconds"]), "runs": runs}
+        runs: dict = {True: [], False: []}
+        for _ in range(2):
+            for buckets in (True, False):
+                runs[buckets].append(json.loads(run_child(CHILD_4096.format(root=str(ROOT), buckets=buckets))))
+        for buckets, key in ((True, "plan_4096"), (False, "plan_4096_heap")):
+            figures[key] = {**min(runs[buckets], key=lambda run: run["seconds"]), "runs": runs[buckets]}
+        figures["buckets_over_heap_4096_cpu"] = (figures["plan_4096"]["cpu_seconds"]
+                                                 / figures["plan_4096_heap"]["cpu_seconds"])
     if not args.skip_ompl:
         figures["ompl_512"] = ompl_case(max(3, args.repeat // 2))
         figures["ompl_oriented_512"] = ompl_oriented_case(max(3, args.repeat // 2))
