@@ -18,8 +18,12 @@ from planner.objectives import Objective
 HEURISTIC_SAFETY = 1.0 - 1e-12
 
 # A bidirectional search stays on one side until the other's next key is lower by this many
-# times the cheapest cost: long stretches on one side measured faster than strict alternation.
+# times the cheapest cost. On buckets (spread costs) long stretches on one side measured a few
+# per cent faster than strict alternation (the sides' branches predictable); on heaps, which
+# A* keeps for open terrain, strict alternation expands 2-7 × fewer cells there
+# (docs/performance.md), so heaps alternate by key.
 SIDE_SLACK = 64.0
+HEAP_SLACK = 0.0
 
 # Dinitz buckets (planner.buckets) are exact when every reduced move cost is at least their
 # width: a move costs at least c_min per unit of heuristic distance, the potential (weights
@@ -38,12 +42,14 @@ MAX_RING = 1 << 12
 
 @dataclass(frozen=True)
 class Queue:
-    """A search's open lists: the heuristic's scale ``h_scale`` and, for buckets, their width
-    ``delta`` (0: heaps) and ``ring`` (buckets per side)."""
+    """A search's open lists: the heuristic's scale ``h_scale``, for buckets their width
+    ``delta`` (0: heaps) and ``ring`` (buckets per side), and the bidirectional side ``slack``
+    in units of ``c_min``."""
 
     h_scale: float
     delta: float = 0.0
     ring: int = 1
+    slack: float = HEAP_SLACK
 
 
 @dataclass(frozen=True)
@@ -90,18 +96,21 @@ class GridProblem:
     def queue(self, heuristic: bool, buckets: bool = True) -> Queue:
         """The open lists of a search with (A*) or without (Dijkstra) the heuristic: buckets
         where they are exact and the ring is small, the heuristic shrunk to :data:`ALPHA` for
-        them on costs spread above ``c_min`` (:data:`SPREAD`), else (or not ``buckets``) heaps
-        and the full heuristic."""
+        them on costs spread above ``c_min`` (:data:`SPREAD`), else heaps and the full heuristic,
+        sides alternating by key. Not ``buckets``: the heap kernel as it was before buckets (long
+        stretches per side), the baseline bench/plan.py times."""
         grid = self.grid
         full = self.heuristic_scale if heuristic else 0.0
-        if not buckets or (heuristic and grid.share_above(SPREAD * grid.min_cost) < 0.5):
+        if not buckets:
+            return Queue(full, slack=SIDE_SLACK)
+        if heuristic and grid.share_above(SPREAD * grid.min_cost) < 0.5:
             return Queue(full)
         h_scale = ALPHA * full
         delta = (grid.min_cost - h_scale) * BUCKET_MARGIN
         # a side's open keys span one move (a seed: two cells) and the potential's change
         spread = 2.0 * search_rules.SQRT2 * (grid.max_cost + h_scale) + delta
         ring = ring_size(spread, delta) if delta > 0 and np.isfinite(spread) else MAX_RING + 1
-        return Queue(h_scale, delta, ring) if ring <= MAX_RING else Queue(full)
+        return Queue(h_scale, delta, ring, SIDE_SLACK) if ring <= MAX_RING else Queue(full)
 
     def one_cell_cost(self, cell: tuple[int, int]) -> float:
         """The cost of the path that stays at ``cell``: its cheapest bin (cell_sum), 0 (cost_distance)."""
@@ -119,6 +128,6 @@ class GridProblem:
             self.objective.geometric, grid.unknown_cost, grid.lethal, mode, start, goal, self.virtual_start,
             self.start_term(start), first, state.gen, state.g[:used], state.meta[:used], state.hnode, state.hkey,
             state.bucket_heads(queue.ring), state.info,
-            self.heuristic_kind, queue.h_scale, wt, wo, SIDE_SLACK * grid.min_cost, best, budget, queue.delta)
+            self.heuristic_kind, queue.h_scale, wt, wo, queue.slack * grid.min_cost, best, budget, queue.delta)
         state.keep_heap(hnode, hkey)
         return cells
