@@ -21,9 +21,10 @@ side's labels reads the cache line it already has) — 9 bytes. A
 ``meta`` holds the search's generation (bits 5-7), a closed bit (4) and the move code (0-3)
 by which the cell was labelled (``k``, or ``FROM_START + k`` for the virtual start's move k);
 ``g`` is valid only where the generation is the search's, so a state is reused across calls
-without clearing it. Each side's open list is a d-ary min-heap with lazy deletion (an improved
-cell is pushed again; a popped cell already closed is skipped), in ``hnode``/``hkey`` (side 1
-from the middle), grown when full.
+without clearing it. Each side's open list has lazy deletion (an improved cell is entered
+again; a popped cell already closed is skipped): a d-ary min-heap in ``hnode``/``hkey`` (side 1
+from the middle), or, with a bucket width ``delta`` > 0, Dinitz buckets (:mod:`planner.buckets`:
+``heads`` and a pool of slots in ``hnode`` shared by both sides), grown when full.
 
 A *forward* search labels paths from the start (``g`` = cost so far, start term included); a
 *backward* one labels paths to the goal over the reversed moves (``g`` = cost to go, no start
