@@ -4,7 +4,7 @@
 
 Prints ONE JSON line. Each timing is the median of ``--repeat`` runs of the whole call
 (input checks and path included), ours and the baseline interleaved so machine load hits
-both alike. Cases (corner to corner, 8-connected):
+both alike; the 1024² cases also in CPU time (``cpu_seconds``, ``cpu_speedup_*``). Cases (corner to corner, 8-connected):
 
 - ``random_1024``: 1024² costs uniform in [1, 10).
   vs ``skimage.graph.route_through_array`` (default ``geometric=True`` = MCP_Geometric)
@@ -62,15 +62,21 @@ import planner  # noqa: E402 - after the sys.path line above
 from planner.synthetic import open_costmap, random_costmap, smooth_costmap  # noqa: E402 - after the sys.path line above
 
 
-def side_by_side(fns: dict, repeat: int) -> tuple[dict, dict]:
-    """Median seconds of each callable, interleaved round by round; plus each last result."""
+def side_by_side(fns: dict, repeat: int, cpu: dict | None = None) -> tuple[dict, dict]:
+    """Median seconds of each callable, interleaved round by round; plus each last result. With
+    ``cpu`` (a dict): also the median CPU seconds of this thread (``time.thread_time``, which other
+    processes' load inflates less than wall time), put into it."""
     times: dict = {name: [] for name in fns}
+    cpu_times: dict = {name: [] for name in fns}
     results = {}
     for _ in range(repeat):
         for name, fn in fns.items():
-            began = time.perf_counter()
+            began, cpu_began = time.perf_counter(), time.thread_time()
             results[name] = fn()
             times[name].append(time.perf_counter() - began)
+            cpu_times[name].append(time.thread_time() - cpu_began)
+    if cpu is not None:
+        cpu.update({name: statistics.median(t) for name, t in cpu_times.items()})
     return {name: statistics.median(t) for name, t in times.items()}, results
 
 
@@ -105,7 +111,8 @@ def compare(costmap: np.ndarray, repeat: int) -> dict:
                                                        objective, mode, queue == "auto")
               for mode in ("astar", "dijkstra") for objective in ("cell_sum", "cost_distance")
               for queue in ("auto", "heap")}
-    seconds, results = side_by_side({**fns, **queues}, repeat)
+    cpu: dict = {}
+    seconds, results = side_by_side({**fns, **queues}, repeat, cpu)
     ours_cd = results["ours_cost_distance"]
     ours_cs = results["ours_cell_sum_f32"]
     rta_cost = float(results["rta"][1])
@@ -113,6 +120,7 @@ def compare(costmap: np.ndarray, repeat: int) -> dict:
     py_cost = float(as32[py_path[:, 0], py_path[:, 1]].astype(np.float64).sum())
     return {
         "seconds": seconds,
+        "cpu_seconds": cpu,
         "expanded_cost_distance": ours_cd.expanded,
         "expanded_cell_sum": ours_cs.expanded,
         "expanded_variants": {name: results[name].expanded for name in fns if name.endswith("_cell_sum_f32")
@@ -129,6 +137,8 @@ def compare(costmap: np.ndarray, repeat: int) -> dict:
                                      for name in fns if name.endswith("_cell_sum_f32")),
         "buckets_over_heap": {name.replace("_auto", ""): seconds[name] / seconds[name.replace("auto", "heap")]
                               for name in queues if "_auto_" in name},
+        "buckets_over_heap_cpu": {name.replace("_auto", ""): cpu[name] / cpu[name.replace("auto", "heap")]
+                                  for name in queues if "_auto_" in name},
         "expanded_queues": {name: results[name].expanded for name in queues},
         "queues_same_optimum": all(
             abs(results[name].cost - results[name.replace("auto", "heap")].cost)
@@ -348,11 +358,16 @@ def main() -> None:
     oriented = oriented_case(args.repeat)
     fields = {"random_1024": fields_case(random_map, args.repeat), "open_1024": fields_case(open_map, args.repeat)}
     rs, os_ = random_case["seconds"], open_case["seconds"]
+    rc, oc = random_case["cpu_seconds"], open_case["cpu_seconds"]
     figures = {
         "speedup_vs_rta_random_1024": rs["rta"] / rs["ours_cost_distance"],
         "speedup_vs_pyastar2d_random_1024": rs["pyastar2d"] / rs["ours_cell_sum_f32"],
         "speedup_vs_rta_open_1024": os_["rta"] / os_["ours_cost_distance"],
         "speedup_vs_pyastar2d_open_1024": os_["pyastar2d"] / os_["ours_cell_sum_f32"],
+        # the same ratios in CPU time (other processes' load inflates wall time unevenly)
+        "cpu_speedup_vs_rta_random_1024": rc["rta"] / rc["ours_cost_distance"],
+        "cpu_speedup_vs_pyastar2d_random_1024": rc["pyastar2d"] / rc["ours_cell_sum_f32"],
+        "cpu_speedup_vs_pyastar2d_open_1024": oc["pyastar2d"] / oc["ours_cell_sum_f32"],
         "speedup_vs_rta_random_1024_dijkstra": rs["rta"] / rs["ours_cost_distance_dijkstra"],
         "buckets_over_heap_random_1024": random_case["buckets_over_heap"],
         "buckets_over_heap_open_1024": open_case["buckets_over_heap"],
