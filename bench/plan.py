@@ -4,7 +4,9 @@
 
 Prints ONE JSON line. Each timing is the median of ``--repeat`` runs of the whole call
 (input checks and path included), ours and the baseline interleaved so machine load hits
-both alike; the 1024² cases also in CPU time (``cpu_seconds``, ``cpu_speedup_*``). Cases (corner to corner, 8-connected):
+both alike, and each call starting from caches overwritten with 64 MB (:func:`evict_caches`:
+otherwise a call after a baseline that allocates much starts colder than one after ours); the
+1024² cases also in CPU time (``cpu_seconds``, ``cpu_speedup_*``). Cases (corner to corner, 8-connected):
 
 - ``random_1024``: 1024² costs uniform in [1, 10).
   vs ``skimage.graph.route_through_array`` (default ``geometric=True`` = MCP_Geometric)
@@ -62,15 +64,30 @@ import planner  # noqa: E402 - after the sys.path line above
 from planner.synthetic import open_costmap, random_costmap, smooth_costmap  # noqa: E402 - after the sys.path line above
 
 
+# Bytes written before each timed call of side_by_side (twice the 32 MB L3 cache): every call
+# starts from the same cold caches, whichever call ran before it (a plan on the open 1024² map
+# measured 1.05 ms warm, 1.18 ms after pyastar2d and 1.39 ms after route_through_array, whose
+# allocations evict its state: the call order decided the ratio).
+EVICT_BYTES = 64 * 2**20
+_evict_buffer = np.zeros(EVICT_BYTES // 8)
+
+
+def evict_caches() -> None:
+    """Overwrite :data:`EVICT_BYTES` of memory: what a timed call finds cached is the same for all."""
+    _evict_buffer[:] += 1.0
+
+
 def side_by_side(fns: dict, repeat: int, cpu: dict | None = None) -> tuple[dict, dict]:
-    """Median seconds of each callable, interleaved round by round; plus each last result. With
-    ``cpu`` (a dict): also the median CPU seconds of this thread (``time.thread_time``, which other
-    processes' load inflates less than wall time), put into it."""
+    """Median seconds of each callable, interleaved round by round, each from cold caches
+    (:func:`evict_caches`, untimed); plus each last result. With ``cpu`` (a dict): also the
+    median CPU seconds of this thread (``time.thread_time``, which other processes' load
+    inflates less than wall time), put into it."""
     times: dict = {name: [] for name in fns}
     cpu_times: dict = {name: [] for name in fns}
     results = {}
     for _ in range(repeat):
         for name, fn in fns.items():
+            evict_caches()
             began, cpu_began = time.perf_counter(), time.thread_time()
             results[name] = fn()
             times[name].append(time.perf_counter() - began)
