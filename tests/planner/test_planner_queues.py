@@ -80,3 +80,25 @@ def test_the_queue_follows_the_costs():
     # costs over five decades would need a ring too large: heaps
     wide = GridProblem(prepare(np.geomspace(1e-2, 1e3, 400).reshape(20, 20)), cell_sum, 8, True)
     assert wide.grid.max_cost / wide.grid.min_cost > MAX_RING and wide.queue(False).delta == 0
+
+
+@pytest.mark.parametrize("low, high", [(1, 2), (1, 10), (0.5, 600), (1e-3, 1)])
+def test_buckets_and_heaps_agree_whatever_the_cost_spread(low, high):
+    # narrow spreads (A* on heaps), wide ones (A* on heaps, Dijkstra on a ring of thousands of
+    # buckets), oriented or not, unknown cells blocked or priced, every mode and move rule
+    rng = np.random.default_rng(int(high))
+    for trial in range(8):
+        oriented = trial % 2 == 0
+        shape = tuple(int(v) for v in rng.integers(2, 30, size=2))
+        costmap = rng.uniform(low, high, size=((8,) if oriented else ()) + shape)
+        costmap[..., rng.random(shape) < 0.15] = np.nan
+        start, goal = (tuple(int(v) for v in rng.integers(0, shape)) for _ in range(2))
+        costmap[..., start[0], start[1]] = costmap[..., goal[0], goal[1]] = low
+        grid = prepare(costmap, unknown_cost=2 * high if trial % 4 < 2 else None)
+        for objective in ("cell_sum", "cost_distance"):
+            for connectivity in (4, 8):
+                paths = both_queues(grid, start, goal, objective, connectivity, corner_cutting=trial % 3 == 0)
+                for on_buckets, on_heaps in zip(paths[::2], paths[1::2]):
+                    assert on_buckets.found == on_heaps.found
+                    if on_heaps.found:
+                        assert on_buckets.cost == pytest.approx(on_heaps.cost, rel=1e-9)
