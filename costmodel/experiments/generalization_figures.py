@@ -103,7 +103,8 @@ def held_out_costmaps(path: Path, found: dict, runs: dict, cache: Path) -> Path:
     fig, axes = plt.subplots(len(shown), 3, figsize=(15, 4.6 * len(shown)), squeeze=False)
     for row, (name, cost, entry) in zip(axes, shown):
         fold = entry["folds"][0]
-        members = [load_model(model_dir(cache, key)) for key in fold.members]   # either architecture
+        # either architecture, one per fold (combine refuses a mix, so the list's type is left open)
+        members: list = [load_model(model_dir(cache, key)) for key in fold.members]
         model = combine(members, seeds=list(range(len(members)))) if len(members) > 1 else members[0]
         held = [runs[cache / rel] for rel in fold.test_runs]
         terrain = held[0].map
