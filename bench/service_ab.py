@@ -65,6 +65,7 @@ def single_plans(servers: dict, ids: dict, pairs: list, n: int) -> dict:
     """``n`` plans one at a time, the variants taking turns on each pair."""
     latency: dict[str, list[float]] = {name: [] for name in servers}
     own: dict[str, list[float]] = {name: [] for name in servers}
+    search: dict[str, list[float]] = {name: [] for name in servers}
     clients = {name: httpx.Client(base_url=server.base, timeout=60) for name, server in servers.items()}
     try:
         for k, (start, goal) in enumerate(pairs[:n]):
@@ -76,13 +77,15 @@ def single_plans(servers: dict, ids: dict, pairs: list, n: int) -> dict:
                 ms = (time.perf_counter() - began) * 1000
                 answer.raise_for_status()
                 latency[name].append(ms)
-                own[name].append(ms - 1000 * answer.json()["stats"]["seconds"])
+                search[name].append(1000 * answer.json()["stats"]["seconds"])
+                own[name].append(ms - search[name][-1])
     finally:
         for client in clients.values():
             client.close()
     return {name: {"plan_p50_ms": round(percentile(latency[name], 50), 2),
                    "plan_p99_ms": round(percentile(latency[name], 99), 2),
-                   "service_own_p50_ms": round(percentile(own[name], 50), 2)} for name in servers}
+                   "service_own_p50_ms": round(percentile(own[name], 50), 2),
+                   "search_p50_ms": round(percentile(search[name], 50), 2)} for name in servers}
 
 
 def plan_spans(server: Server, map_id: str, pairs: list) -> dict:

@@ -113,12 +113,19 @@ def plan_on(item: Loaded, query: PlanQuery, caches: PlanCaches | None = None):
             "map_id": record.map_id, "headings": int(costs.shape[0]) if costs.ndim == 3 else 1,
             "risk": query.options.risk, "found": found, "message": path.message,
             "cost": float(world.cost) if found and math.isfinite(world.cost) else None,
-            "costs": [c if math.isfinite(c) else None for c in world.costs.tolist()],
+            "costs": finite_or_none(world.costs),
             "cells": np.asarray(path.cells).tolist(),
             "p_through": path.p_through if found else None, "p_unknown": path.p_unknown,
             "stats": {"expanded": int(path.expanded), "seconds": float(path.seconds), "method": path.method,
                       "objective": path.objective, "poses": len(world.xy), "length_m": world.length_m,
                       "cached_field": path.cost_to_go == "cached"}}, world
+
+
+def finite_or_none(values: np.ndarray) -> list[float | None]:
+    """``values`` as a list for JSON, a non-finite value as None (null)."""
+    if np.isfinite(values).all():
+        return values.tolist()
+    return [value if math.isfinite(value) else None for value in values.tolist()]
 
 
 def plan_json(plan: dict, world) -> bytes:
@@ -132,16 +139,22 @@ def plan_json(plan: dict, world) -> bytes:
 
 
 def poses_json(world) -> bytes:
-    """``world.to_dict()`` as JSON bytes, formatted pose by pose from the arrays (with
-    :func:`plan_json` a third of the time of building the dicts and serialising them through
-    the schema, measured for 600 poses)."""
-    frame = json.dumps(world.geometry.frame)
-    header = '{"frame_id":%s}' % frame
-    half = 0.5 * world.yaw
-    pose = '{"header":%s,"pose":{"position":{"x":%%r,"y":%%r,"z":0.0},"orientation":{"x":0.0,"y":0.0,"z":%%r,"w":%%r}}}' \
-        % header
-    rows = zip(world.xy[:, 0].tolist(), world.xy[:, 1].tolist(), np.sin(half).tolist(), np.cos(half).tolist())
-    return ('{"header":%s,"poses":[%s]}' % (header, ",".join([pose % row for row in rows]))).encode()
+    """``world.to_dict()`` as JSON bytes, written from the arrays: the 4 numbers of every pose
+    (x, y, and the yaw's quaternion z, w) formatted at once by pydantic-core's serialiser, then
+    put into one template of all the poses (≈ 5 × faster than formatting pose by pose with
+    Python's ``%r``, 333 poses measured; ``bench/service.py``'s plans)."""
+    import pydantic_core
+
+    header = ('{"frame_id":%s}' % json.dumps(world.geometry.frame)).encode()
+    poses = b""
+    if len(world.xy):
+        half = 0.5 * world.yaw
+        numbers = np.column_stack([world.xy[:, 0], world.xy[:, 1], np.sin(half), np.cos(half)])
+        texts = pydantic_core.to_json(numbers.ravel().tolist())[1:-1].split(b",")
+        pose = (b'{"header":%s,"pose":{"position":{"x":%%s,"y":%%s,"z":0.0},"orientation":{"x":0.0,"y":0.0,'
+                b'"z":%%s,"w":%%s}}}' % header.replace(b"%", b"%%"))
+        poses = b",".join([pose] * len(world.xy)) % tuple(texts)
+    return b'{"header":%s,"poses":[%s]}' % (header, poses)
 
 
 def planned(item: Loaded, query: PlanQuery, caches: PlanCaches | None):
