@@ -116,6 +116,14 @@ def probe_liveness(port: int, seconds: float, out, started=None) -> None:
     out.put(latencies)
 
 
+def post_json(connection: http.client.HTTPConnection, path: str, body: dict) -> tuple[int, bytes]:
+    """(status, body) of a JSON POST over a keep-alive ``http.client`` connection: the lean
+    client of the benches' overhead figures (httpx spends ~0.7 ms of CPU on each request)."""
+    connection.request("POST", path, json.dumps(body).encode(), {"Content-Type": "application/json"})
+    response = connection.getresponse()
+    return response.status, response.read()
+
+
 def raw_post(server: Server, path: str, body: dict) -> socket.socket:
     """A connected socket with a whole POST sent (cheap for the test: no client library)."""
     data = json.dumps(body).encode()

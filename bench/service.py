@@ -9,7 +9,11 @@ Prints ONE JSON line:
   seed); ``requests`` and ``errors`` (non-200 answers or transport errors) of that run.
   Baseline, side by side: ``planner_p50_ms`` / ``planner_p99_ms``, the same queries through
   ``planner.plan_world`` in this process, one at a time (the planner's own cost), and
-  ``plan_overhead_p50_ms`` = service p50 − planner p50 under no load. Every pair has its own
+  ``plan_overhead_p50_ms`` = service p50 − planner p50 under no load (``SINGLE`` plans one at a
+  time through httpx, ``plan_unloaded_p50_ms``); ``plan_overhead_lean_p50_ms``: the same for
+  ``SINGLE`` further plans through a lean client (``http.client``, keep-alive), and
+  ``live_httpx_client_p50_ms`` / ``live_lean_client_p50_ms``: ``GET /v2/health/live`` through
+  each, alternating (the clients' own share of every latency). Every pair has its own
   goal, so no plan is answered from a cached cost-to-go field.
 - ``fleet_*``: ``FLEET_STARTS`` (50) plans to one shared goal, one request each: the service
   (``fleet_service_p50_ms`` over the plans after the first two, ``fleet_cached_answers``:
@@ -46,6 +50,7 @@ from __future__ import annotations
 
 import argparse
 import base64
+import http.client
 import json
 import statistics
 import sys
@@ -59,7 +64,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from live_server import Server, probe_liveness, raw_post, read_answer, upload_model  # noqa: E402 - after the sys.path line above
+from live_server import Server, post_json, probe_liveness, raw_post, read_answer, upload_model  # noqa: E402 - after the sys.path line above
 from mixed_load import mixed_load  # noqa: E402 - after the sys.path line above
 
 SIZE = 512
@@ -67,6 +72,7 @@ RESOLUTION = 0.075
 OMPL_WORKERS = 4  # the service's default TERREX_OMPL_PROCESSES
 LOAD_PAIRS = 20000  # more than a 30 s load run posts: no goal repeats
 FLEET_STARTS = 50
+SINGLE = 60  # plans one at a time per client (httpx, then the lean one), each its own goal
 
 
 def synthetic_map(seed: int) -> dict:
@@ -140,6 +146,21 @@ def load_run(base: str, map_id: str, pairs: list, clients: int, seconds: float) 
     for proc in procs:
         proc.join()
     return [ms for latencies, _ in results for ms in latencies], sum(errors for _, errors in results)
+
+
+def client_cost(client: httpx.Client, connection: http.client.HTTPConnection, n: int = 200) -> dict:
+    """p50 latency of ``GET /v2/health/live`` (no work behind it) through ``client`` (httpx) and
+    through ``connection`` (``http.client``), alternating: what each client adds to a request."""
+    times: dict[str, list[float]] = {"httpx": [], "lean": []}
+    for _ in range(n):
+        began = time.perf_counter()
+        client.get("/v2/health/live")
+        times["httpx"].append((time.perf_counter() - began) * 1000)
+        began = time.perf_counter()
+        connection.request("GET", "/v2/health/live")
+        connection.getresponse().read()
+        times["lean"].append((time.perf_counter() - began) * 1000)
+    return {f"live_{name}_client_p50_ms": round(percentile(values, 50), 3) for name, values in times.items()}
 
 
 def fleet_plans(base: str, map_id: str, costs: np.ndarray) -> dict:
@@ -268,11 +289,19 @@ def main() -> int:
                 pairs = queries(LOAD_PAIRS, seed=1)
                 for start, goal in pairs[:5]:  # warm connections and caches
                     client.post("/v1/plans", json={"map_id": map_ids[0], "robot": "scarab2", "start": start, "goal": goal})
-                single = []
-                for start, goal in pairs[:40]:
+                single, lean = [], []
+                for start, goal in pairs[:SINGLE]:
                     began = time.perf_counter()
                     client.post("/v1/plans", json={"map_id": map_ids[-1], "robot": "scarab2", "start": start, "goal": goal})
                     single.append((time.perf_counter() - began) * 1000)
+                connection = http.client.HTTPConnection("127.0.0.1", server.port, timeout=60)
+                for start, goal in pairs[SINGLE:2 * SINGLE]:
+                    began = time.perf_counter()
+                    post_json(connection, "/v1/plans", {"map_id": map_ids[-1], "robot": "scarab2", "start": start,
+                                                        "goal": goal})
+                    lean.append((time.perf_counter() - began) * 1000)
+                clients_ms = client_cost(client, connection)
+                connection.close()
 
             under_mixed = mixed_load(server, {"map": map_ids[-1], "costmap": costmap_id}, pairs, args.mixed_clients,
                                      args.mixed_seconds)
@@ -308,7 +337,10 @@ def main() -> int:
         "plan_rps": round(len(latencies) / args.seconds, 1),
         "planner_p50_ms": round(percentile(planner_ms, 50), 2), "planner_p99_ms": round(percentile(planner_ms, 99), 2),
         "plan_unloaded_p50_ms": round(percentile(single, 50), 2),
-        "plan_overhead_p50_ms": round(percentile(single, 50) - percentile(planner_ms[:40], 50), 2),
+        "plan_overhead_p50_ms": round(percentile(single, 50) - percentile(planner_ms[:SINGLE], 50), 2),
+        "plan_unloaded_lean_p50_ms": round(percentile(lean, 50), 2),
+        "plan_overhead_lean_p50_ms": round(percentile(lean, 50) - percentile(planner_ms[SINGLE:2 * SINGLE], 50), 2),
+        **clients_ms,
         "cold_costmap_ms": round(statistics.median(cold), 1), "cold_costmap_max_ms": round(max(cold), 1),
         "costmap_in_process_ms": round(statistics.median(in_process), 1),
         **fleet, **under_ompl, **under_mixed,

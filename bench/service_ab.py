@@ -15,9 +15,10 @@ variant in turn (the order reversed every other round, so that none always goes 
   plans by ``map_id`` + ``robot`` one at a time, then the same while ``--clients`` client processes
   post plans: the medians of each ``Server-Timing`` span, of the latency, and of the latency
   outside the spans (the socket, h11 and uvicorn, the client);
-- ``plans``: ``--single`` plans by ``map_id`` + ``robot``, one at a time, the variants taking
-  turns plan by plan (the same pair to each): latency p50 / p99 and the service's own time
-  (latency − the answer's ``stats.seconds``, the search), then bench/service.py's 8-client load
+- ``plans``: ``--single`` plans by ``map_id`` + ``robot``, one at a time through a lean client
+  (``http.client``, keep-alive), the variants taking turns plan by plan (the same pair to each):
+  latency p50 / p99, the search's p50 and the service's own time (latency − the answer's
+  ``stats.seconds``, the search), then bench/service.py's 8-client load
   for ``--seconds``: plan p50 / p99.
 
 Prints ONE JSON line: per variant, the figures of each round and their medians.
@@ -26,6 +27,7 @@ Prints ONE JSON line: per variant, the figures of each round and their medians.
 from __future__ import annotations
 
 import argparse
+import http.client
 import json
 import statistics
 import sys
@@ -38,7 +40,7 @@ import httpx
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from live_server import Server, upload_model  # noqa: E402 - after the sys.path line above
+from live_server import Server, post_json, upload_model  # noqa: E402 - after the sys.path line above
 from mixed_load import OPERATIONS, mixed_load  # noqa: E402 - after the sys.path line above
 from service import LOAD_PAIRS, load_run, percentile, queries, synthetic_map, train_model  # noqa: E402 - after the sys.path line above
 
@@ -66,18 +68,19 @@ def single_plans(servers: dict, ids: dict, pairs: list, n: int) -> dict:
     latency: dict[str, list[float]] = {name: [] for name in servers}
     own: dict[str, list[float]] = {name: [] for name in servers}
     search: dict[str, list[float]] = {name: [] for name in servers}
-    clients = {name: httpx.Client(base_url=server.base, timeout=60) for name, server in servers.items()}
+    clients = {name: http.client.HTTPConnection("127.0.0.1", server.port, timeout=60)
+               for name, server in servers.items()}
     try:
         for k, (start, goal) in enumerate(pairs[:n]):
             names = list(servers) if k % 2 == 0 else list(reversed(servers))
             for name in names:
                 began = time.perf_counter()
-                answer = clients[name].post("/v1/plans", json={"map_id": ids[name]["map"], "robot": "scarab2",
-                                                               "start": start, "goal": goal})
+                status, body = post_json(clients[name], "/v1/plans", {"map_id": ids[name]["map"], "robot": "scarab2",
+                                                                      "start": start, "goal": goal})
                 ms = (time.perf_counter() - began) * 1000
-                answer.raise_for_status()
+                assert status == 200, body[:300]
                 latency[name].append(ms)
-                search[name].append(1000 * answer.json()["stats"]["seconds"])
+                search[name].append(1000 * json.loads(body)["stats"]["seconds"])
                 own[name].append(ms - search[name][-1])
     finally:
         for client in clients.values():
