@@ -3,7 +3,7 @@
 Middleware, outermost first: metrics (every request is counted), the token gate (every
 ``/v1`` request when a token is set), body limits (while streaming), then FastAPI's routing
 with problem+json error handlers. The lifespan holds the data folder's lock, removes the store files
-no row refers to (what a kill left), starts the parse workers and the job runner (which
+no row refers to (what a kill left), starts the parse workers (in the background) and the job runner (which
 recovers jobs the last stop interrupted) and queues demo seeding when it is enabled and not
 yet done. Deadlines on the wire (slow clients) are the protocol's
 (app/service/protocol.py, given to uvicorn by ``terrex serve``).
@@ -35,7 +35,7 @@ from app.service.core import Core
 from app.service.limits import BodyLimitMiddleware
 from app.service.loop_watch import LoopWatch
 from app.service.metrics import Metrics, MetricsMiddleware
-from app.service.parse_pool import ParseLimits, ParsePool
+from app.service.parse_pool import START_TIMEOUT_S, ParseLimits, ParsePool
 from app.service.plan_answers import plan_caches
 from app.service.routes import costmaps, datasets, health, jobs, maps, models, plans, robots, session, ui
 from app.service.schemas import CostmapIn, PlanIn
@@ -105,10 +105,11 @@ def warm_routes(app: FastAPI) -> None:
             pending.extend(build())
 
 
-def warm_up(context: Context, app: FastAPI) -> None:
+def warm_up(context: Context, app: FastAPI, parse_up: threading.Event) -> None:
     """Load the compiled planner, the routes and the robots' default models before the first
     request needs them, and start the compute worker processes (in a thread: liveness answers
-    at once), then freeze the objects alive so far.
+    at once), then freeze the objects alive so far; warm once the parse workers are up too
+    (``parse_up``).
 
     Freezing moves the ~10⁵ objects of the imported libraries out of the garbage collector's
     reach: a full collection over them took ~150 ms, a pause of every request in flight."""
@@ -125,6 +126,7 @@ def warm_up(context: Context, app: FastAPI) -> None:
     except Exception:  # a warm-up is an optimisation: the request that needs it will report
         log.exception("warm-up failed")
     gc.freeze()
+    parse_up.wait(START_TIMEOUT_S)
     context.warmed.set()
 
 
@@ -191,7 +193,11 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         watch = LoopWatch(Path(settings.loop_watch_file)) if settings.loop_watch_file else None
         if watch is not None:
             watch.start()
-        await parse.started()
+        # the parse workers start meanwhile, not before the service answers: the forkserver they
+        # come from first imports their readers and the compute workers' torch (seconds; an
+        # upload that comes earlier waits for a worker)
+        parse_up = threading.Event()
+        parse.started_event(parse_up)
         await run_in_threadpool(gc.collect)  # (the first call imports anyio's thread machinery: not in a request)
         backend = None
         if settings.jobs != "local":  # train and transfer jobs on Ray (imported only then)
@@ -202,7 +208,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                            backend=backend)
         runner.start()
         context.runner = runner
-        threading.Thread(target=warm_up, args=(context, app), name="terrex-warm-up", daemon=True).start()
+        threading.Thread(target=warm_up, args=(context, app, parse_up), name="terrex-warm-up", daemon=True).start()
         if settings.seed:
             queued = ensure_seeded(store, job_records, settings.seed_config)
             if queued:

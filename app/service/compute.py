@@ -5,7 +5,8 @@ Scoring a map (its HDF5 read, where h5py holds the GIL; the CNN's Python between
 kernels; the layers' writes) and matplotlib's renders hold the GIL for much of their time: in the
 service's work threads they made its event loop wait for it (docs/performance.md, "Liveness
 under mixed load"). :class:`Compute` runs them in a :class:`~app.service.work.WorkPool` of
-``TERREX_COMPUTE_PROCESSES`` spawned processes (2; 0: in the work pool's threads instead), each
+``TERREX_COMPUTE_PROCESSES`` processes (2; 0: in the work pool's threads instead) forked from
+multiprocessing's forkserver, which imported torch and the scoring modules once (:data:`PRELOAD`), each
 with a :class:`~app.service.core.Core` of its own: a Store over the service's data folder and
 a Scorer (models and maps cached per process; costmaps and maps are content-addressed and model
 versions never reused, so nothing a worker caches goes stale). A task is a function of this
@@ -29,19 +30,23 @@ from starlette.requests import Request
 from app.service.core import Core
 from app.service.schemas import CostmapIn
 from app.service.settings import Settings
-from app.service.work import WorkPool, init_worker_process
+from app.service.work import WorkPool, init_worker_process, preload_in_forkserver
 from app.store import CostmapRecord
 
 T = TypeVar("T")
 # A worker's in-memory arrays and maps: what it scored last. The service's own cache holds what
 # plans read; a worker re-reads a costmap only to draw it.
 WORKER_CACHE_BYTES = 64 << 20
-WARM_MODULES = ("app.service.workflows.costmaps", "costmodel.model.costmaps", "costmodel.model.cost_model",
-                "costmodel.model.dense")
+# What the forkserver imports once for every worker it forks (torch among it: ~2 s quiet, tens of
+# seconds beside busy loops, and ~150 MB of pages the workers then share instead of each
+# importing its own): a worker is ready in ~0.1 s, and one that died is replaced as fast.
+PRELOAD = ("app.service.compute", "app.service.workflows.costmaps", "costmodel.model.costmaps",
+           "costmodel.model.cost_model", "costmodel.model.dense")
+PROCESS_NAME = "terrex-compute"  # a worker's name in ps and top (/proc/PID/comm)
 _core: Core | None = None  # a worker process's own (init_worker)
 
 
-def init_worker(parent: int, settings: Settings) -> None:
+def init_worker(settings: Settings) -> None:
     """In each worker process: the pools' defaults (``nice``, an exit with the service), then
     its own store and scorer."""
     global _core
@@ -49,7 +54,7 @@ def init_worker(parent: int, settings: Settings) -> None:
     from app.store import Store
     from costmodel.core.budget import set_max_cells
 
-    init_worker_process(parent)
+    init_worker_process(PROCESS_NAME)
     if settings.max_cells is not None:
         set_max_cells(settings.max_cells)
     store = Store(settings.data_dir, busy_timeout_s=settings.db_busy_timeout_s, seed_robots=False)
@@ -93,11 +98,12 @@ def png(core: Core, info: CostmapRecord, layer: str, heading: str | int) -> tupl
 
 
 def warm(core: Core) -> None:
-    """Import what scoring needs (torch among it) and load the robots' default models: a
-    worker's first costmap then scores at once, and a model uploaded later loads in
-    milliseconds. Then freeze the objects alive so far, as the service does (a full garbage
-    collection over the libraries' ~10⁵ objects pauses a task for ~150 ms)."""
-    for module in WARM_MODULES:
+    """Import what scoring needs (torch among it: already there when forked from the
+    forkserver) and load the robots' default models: a worker's first costmap then scores at
+    once, and a model uploaded later loads in milliseconds. Then freeze the objects alive so
+    far, as the service does (a full garbage collection over the libraries' ~10⁵ objects pauses
+    a task for ~150 ms)."""
+    for module in PRELOAD:
         importlib.import_module(module)
     for robot in core.store.list_robots():
         if robot.default_model_resolved:
@@ -114,8 +120,11 @@ class Compute:
     def __init__(self, core: Core, threads: WorkPool, processes: int, queue: int, retry_after_s: int) -> None:
         self.core = core
         self.threads = threads
-        self.pool = WorkPool("compute", processes, queue, retry_after_s, processes=True, initializer=init_worker,
-                             initargs=(core.settings,)) if processes else None
+        self.pool = None
+        if processes:
+            preload_in_forkserver(PRELOAD)
+            self.pool = WorkPool("compute", processes, queue, retry_after_s, processes=True, start_method="forkserver",
+                                 initializer=init_worker, initargs=(core.settings,))
 
     async def run(self, request: Request | None, task: Callable[..., T], *args) -> T:
         """``task(core, *args)``, awaited (:meth:`app.service.work.WorkPool.run`)."""

@@ -40,7 +40,7 @@ from typing import Any
 
 from starlette.requests import ClientDisconnect, Request
 
-from app.service.work import WORKER_NICE, Overloaded, disconnected
+from app.service.work import WORKER_NICE, Overloaded, disconnected, preload_in_forkserver
 from costmodel.core import budget
 from costmodel.core.budget import BudgetError
 from costmodel.core.errors import FormatError
@@ -145,10 +145,9 @@ class _Worker:
     """One worker process and the service's end of its pipe."""
 
     def __init__(self, limits: ParseLimits) -> None:
-        # Forked from the forkserver, which imported PRELOAD once (a replacement is ready in tens
-        # of ms); never from the service, which has threads.
+        # Forked from the forkserver, which imported PRELOAD once (ParsePool: a replacement is
+        # ready in tens of ms); never from the service, which has threads.
         context = multiprocessing.get_context("forkserver")
-        context.set_forkserver_preload(list(PRELOAD))
         self.conn, child = context.Pipe()
         self.process = context.Process(target=_serve, args=(child, limits, budget.max_cells(), budget.max_poses()),
                                        name="terrex-parse", daemon=True)
@@ -168,6 +167,7 @@ class ParsePool:
     """``processes`` workers (started on demand, kept warm) and up to ``queue`` waiting tasks."""
 
     def __init__(self, processes: int, queue: int, limits: ParseLimits, retry_after_s: int = 1) -> None:
+        preload_in_forkserver(PRELOAD)
         self.name = "parse"
         self.processes = processes
         self.capacity = processes + queue
@@ -197,12 +197,14 @@ class ParsePool:
             tasks.append(task)
         return tasks
 
-    async def started(self) -> None:
-        """Start the workers and wait until they are ready (the service's start: the first
-        uploads then find them warm)."""
+    def started_event(self, event: threading.Event) -> None:
+        """Start the workers in the background; ``event`` is set once they are ready (or failed
+        to start)."""
         tasks = self.start()
         if tasks:
-            await asyncio.wait(tasks, timeout=START_TIMEOUT_S)
+            asyncio.gather(*tasks).add_done_callback(lambda _: event.set())
+        else:
+            event.set()
 
     async def _add_worker(self) -> None:
         started = False

@@ -96,7 +96,7 @@ class SharedLocks:
 
 
 def _png_key(info: CostmapRecord, layer: str, heading: str | int) -> str:
-    return f"{_layer_key(info.id, layer, False)}:{heading}"
+    return f"{_layer_key(info, layer, False)}:{heading}"
 
 
 def cache_key(ref: ModelRef | BuiltinRef, resampled_back: bool) -> str:
@@ -159,14 +159,14 @@ class Scorer:
             self.maps.put(map_id, terrain)
         return terrain
 
-    def array(self, costmap_id: str, layer: str = "mean", *, oriented: bool = False) -> np.ndarray:
+    def array(self, info: CostmapRecord, layer: str = "mean", *, oriented: bool = False) -> np.ndarray:
         """A cached costmap's values, float32 (read-only: shared between requests): the cost,
         or with ``layer="sigma"`` an ensemble's σ; ``[H, W]`` (the least-cost heading), or with
         ``oriented`` its ``[K, H, W]`` heading bins."""
-        key = _layer_key(costmap_id, layer, oriented)
+        key = _layer_key(info, layer, oriented)
         costs = self.arrays.get(key)
         if costs is None:
-            costs = self.store.load_costmap(costmap_id, layer, oriented=oriented)
+            costs = self.store.load_costmap(info.id, layer, oriented=oriented)
             costs.flags.writeable = False
             self.arrays.put(key, costs)
         return costs
@@ -198,7 +198,7 @@ class Scorer:
             cached_layers = [(scored.least["mean"], False)] + ([(scored.mean, True)] if scored.heading == "all" else [])
             for values, all_bins in cached_layers:
                 values.flags.writeable = False
-                self.arrays.put(_layer_key(info.id, "mean", all_bins), values)
+                self.arrays.put(_layer_key(info, "mean", all_bins), values)
             return info, False
 
     def png(self, info: CostmapRecord, grid: GridGeometry, layer: str = "mean",
@@ -234,10 +234,10 @@ class Scorer:
         ``"all"`` ``[K, H, W]`` (``[1, H, W]`` for an unoriented model)."""
         count = info.headings
         if heading == "min" or (count == 1 and heading == 0):
-            return self.array(info.id, layer)
+            return self.array(info, layer)
         if count == 1:
-            return self.array(info.id, layer)[None]
-        values = self.array(info.id, layer, oriented=True)
+            return self.array(info, layer)[None]
+        values = self.array(info, layer, oriented=True)
         return values if heading == "all" else values[int(heading)]
 
     def forget_costmaps(self, costmap_ids: list[str]) -> None:
@@ -253,6 +253,9 @@ class Scorer:
         self.models.discard(lambda key: model_name(key) == name)
 
 
-def _layer_key(costmap_id: str, layer: str, oriented: bool) -> str:
-    """The in-memory cache key of a costmap's layer (the ``[H, W]`` mean's is the costmap id)."""
-    return costmap_id + ("" if layer == "mean" else f":{layer}") + (":all" if oriented else "")
+def _layer_key(info: CostmapRecord, layer: str, oriented: bool) -> str:
+    """The in-memory cache key of a costmap's layer: its id first (:meth:`Scorer.forget_costmaps`),
+    then its creation: a costmap deleted and computed again under its id (a robot's profile or a
+    model version replaced) is read and drawn anew, also by a compute worker that never heard
+    of the delete."""
+    return f"{info.id}:{info.created}" + ("" if layer == "mean" else f":{layer}") + (":all" if oriented else "")

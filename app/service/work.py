@@ -35,10 +35,28 @@ T = TypeVar("T")
 WORKER_NICE = 5  # CPU priority of worker processes below the service's
 
 
-def init_worker_process(parent: int) -> None:
-    """In each worker process: a lower priority, and an exit once ``parent`` (the service) is
-    gone, however it ended (a killed service's workers would otherwise wait for work forever)."""
+_FORKSERVER_PRELOAD: list[str] = []
+
+
+def preload_in_forkserver(modules: tuple[str, ...]) -> None:
+    """Have multiprocessing's forkserver import ``modules`` once, at its start (before its
+    first child: call this first), for every process forked from it. A process has one
+    forkserver; the parse workers and the compute workers share it, so each adds its own."""
+    for module in modules:
+        if module not in _FORKSERVER_PRELOAD:
+            _FORKSERVER_PRELOAD.append(module)
+    multiprocessing.get_context("forkserver").set_forkserver_preload(list(_FORKSERVER_PRELOAD))
+
+
+def init_worker_process(name: str | None = None) -> None:
+    """In each worker process: a lower priority, and an exit once the process that started it
+    is gone, however it ended (a killed service's workers would otherwise wait for work
+    forever): the service, or for a forkserver's child the forkserver, which ends with the
+    service. ``name``: the process's name as ``ps`` and ``top`` show it (Linux, 15 bytes)."""
+    parent = os.getppid()
     os.nice(WORKER_NICE)
+    if name is not None:
+        name_process(name)
 
     def watch() -> None:
         while os.getppid() == parent:
@@ -46,6 +64,17 @@ def init_worker_process(parent: int) -> None:
         os._exit(0)
 
     threading.Thread(target=watch, name="terrex-parent-watch", daemon=True).start()
+
+
+def name_process(name: str) -> None:
+    """Set the calling process's name (``/proc/PID/comm``; Linux's ``prctl(PR_SET_NAME)``,
+    elsewhere nothing)."""
+    try:
+        import ctypes
+
+        ctypes.CDLL(None).prctl(15, name.encode()[:15], 0, 0, 0)  # 15: PR_SET_NAME
+    except (OSError, AttributeError):
+        pass
 
 
 def lower_thread_priority() -> None:
@@ -81,16 +110,18 @@ class WorkerLost(Exception):
 class WorkPool:
     """``workers`` worker threads (or processes, started on demand) and up to ``queue``
     waiting tasks; more are refused. A process pool's tasks must be picklable; each of its
-    processes runs ``initializer(service pid, *initargs)`` first (default:
-    :func:`init_worker_process`)."""
+    processes (``start_method``: spawned, or forked from the forkserver) runs
+    ``initializer(*initargs)`` first (default: :func:`init_worker_process`)."""
 
     def __init__(self, name: str, workers: int, queue: int, retry_after_s: int, *, processes: bool = False,
-                 initializer: Callable[..., None] = init_worker_process, initargs: tuple = ()) -> None:
+                 start_method: str = "spawn", initializer: Callable[..., None] = init_worker_process,
+                 initargs: tuple = ()) -> None:
         self.name = name
         self.workers = workers
         self.capacity = workers + queue
         self.retry_after_s = retry_after_s
         self.processes = processes
+        self._start_method = start_method
         self._initializer = initializer
         self._initargs = initargs
         self._executor = self._new_executor()
@@ -99,9 +130,9 @@ class WorkPool:
         self.refused = 0
 
     def _new_executor(self) -> Executor:
-        if self.processes:  # spawned, not forked: the service has threads
-            return ProcessPoolExecutor(self.workers, mp_context=multiprocessing.get_context("spawn"),
-                                       initializer=self._initializer, initargs=(os.getpid(), *self._initargs))
+        if self.processes:  # spawned or from the forkserver, never forked from the service: it has threads
+            return ProcessPoolExecutor(self.workers, mp_context=multiprocessing.get_context(self._start_method),
+                                       initializer=self._initializer, initargs=self._initargs)
         return ThreadPoolExecutor(self.workers, thread_name_prefix=f"terrex-{self.name}",
                                   initializer=lower_thread_priority)
 

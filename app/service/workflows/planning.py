@@ -89,10 +89,10 @@ def plan_or_prepare(ctx: Context, body: PlanIn, fmt: str | None,
 
 def load(ctx: Context, target: Target) -> Loaded:
     """A target's values from the scorer's caches."""
-    costmap_id, oriented = target.costmap.id, target.oriented
+    record, oriented = target.costmap, target.oriented
 
     def layer(name: str, path: str | None):
-        return ctx.scorer.array(costmap_id, name, oriented=oriented) if path is not None else None
+        return ctx.scorer.array(record, name, oriented=oriented) if path is not None else None
 
-    return Loaded(target, ctx.scorer.array(costmap_id, oriented=oriented), layer("sigma", target.sigma_path),
+    return Loaded(target, ctx.scorer.array(record, oriented=oriented), layer("sigma", target.sigma_path),
                   layer("p_stuck", target.p_stuck_path))

@@ -16,24 +16,37 @@ from tests.testkit.service import Server, assert_problem, map_json, npy
 from tests.testkit.timing import loaded_limit
 from tests.testkit.waiting import wait_until
 
+from app.service.compute import PROCESS_NAME
 from costmodel import TerrainMap
 from costmodel.model.geometric import GeometricModel
 
 GEOMETRIC = {"model": "builtin:geometric", "robot": "spot"}
 
 
+def descendants(pid: int) -> list[int]:
+    """Every process below ``pid`` (children, theirs, ...) still running."""
+    found = []
+    try:
+        for task in Path(f"/proc/{pid}/task").iterdir():
+            for child in (task / "children").read_text().split():
+                found += [int(child), *descendants(int(child))]
+    except OSError:  # (gone meanwhile)
+        pass
+    return found
+
+
 def spawned_children(pid: int) -> list[int]:
-    """The processes ``pid`` spawned through multiprocessing (its compute workers here: OMPL's
-    start with the first OMPL plan, the parse workers are the forkserver's children)."""
-    children = []
-    for task in Path(f"/proc/{pid}/task").iterdir():
-        for child in (task / "children").read_text().split():
-            try:
-                if b"spawn_main" in Path(f"/proc/{child}/cmdline").read_bytes():
-                    children.append(int(child))
-            except OSError:  # (gone meanwhile)
-                pass
-    return children
+    """The service's compute workers: the processes below ``pid`` named ``terrex-compute``
+    (forked from the forkserver, whose other children are the parse workers; OMPL's workers
+    start with the first OMPL plan)."""
+    workers = []
+    for child in descendants(pid):
+        try:
+            if Path(f"/proc/{child}/comm").read_text().strip() == PROCESS_NAME:
+                workers.append(child)
+        except OSError:  # (gone meanwhile)
+            pass
+    return workers
 
 
 def cpu_s(pid: int) -> float:
@@ -132,5 +145,38 @@ def test_without_compute_processes_the_work_threads_score(tmp_path):
             assert_problem(client.post("/v1/costmaps", json={"map_id": "0" * 64, **GEOMETRIC}), 404, "not-found")
         assert spawned_children(server.process.pid) == []
         assert has_matplotlib(server.process.pid)
+    finally:
+        server.stop()
+
+
+def test_a_costmap_computed_again_under_its_id_is_drawn_anew(tmp_path):
+    """A costmap deleted and computed again under its id with other values (a robot's profile
+    or a model version replaced; here another process of the store) gets a new PNG: the worker
+    that drew the old one, which never heard of the delete, holds it under the old creation."""
+    import httpx
+    from tests.testkit.costmaps import stored_costmap
+
+    from app.store import Store
+
+    shape = (40, 60)
+    store = Store(tmp_path / "data")
+    map_id = store.add_map(TerrainMap({"elevation": np.zeros(shape, dtype=np.float32)}, 0.1), "json")[0].id
+    rising = np.linspace(1.0, 3.0, shape[0] * shape[1], dtype=np.float32).reshape(shape)
+    costmap_id = stored_costmap(store, map_id, "spot", {"mean": rising}, 0.1)
+    store.db.close()
+    server = Server(tmp_path / "data", env={"TERREX_COMPUTE_PROCESSES": "1"}).start()  # one worker draws both
+    try:
+        with httpx.Client(base_url=server.base, timeout=loaded_limit(120)) as client:
+            png = f"/v1/costmaps/{costmap_id}?format=png"
+            first = client.get(png)
+            assert first.status_code == 200 and first.content.startswith(b"\x89PNG")
+            assert client.delete(f"/v1/costmaps/{costmap_id}").status_code == 204
+            writer = Store(tmp_path / "data")
+            assert stored_costmap(writer, map_id, "spot", {"mean": rising[::-1].copy()}, 0.1) == costmap_id
+            writer.db.close()
+            again = client.get(png)
+            assert again.status_code == 200 and again.content.startswith(b"\x89PNG")
+            assert again.content != first.content
+            assert client.get(png).content == again.content  # and kept
     finally:
         server.stop()
