@@ -6,17 +6,22 @@ last linear layer's one output: one P per window, whatever the heading) or the h
 ``terrex-fourier-v1`` (``architecture_id``; z(θ) its Fourier series in the heading, each pose
 fit at its own yaw: P per heading, a costmap's ``p_stuck`` per heading bin ``[K, H, W]``).
 
-**Calibration** (Platt scaling in the network's own link): ``z → z / T + b``, ``T`` (the
-temperature) and ``b`` (a shift) minimising the validation poses' BCE (each at its own yaw
-for a heading-aware network), folded into the last layer (``dense2``) so that the saved
-network's output is the calibrated probability and every scoring path (costmaps of every
-format, per-pose predictions, ensembles) gives it as it is. z is linear in dense2's outputs
-for both networks (the Fourier head's z(θ) is the heading basis times the centre's own
-coefficients plus fixed readout stencils of the others), so dividing dense2 by ``T`` divides
-z by ``T`` at every heading, and ``b`` goes to the bias of the output whose basis function is
-the constant 1: the single output, or the Fourier head's own ``a0``.
-The card's ``training.calibration`` records ``T``, ``b`` and the validation BCE and ECE before
-and after; without validation poses of both classes the network is kept as trained (T = 1).
+**Calibration** (in the network's own link): ``z → z / T + b`` ("platt": the temperature ``T``
+and a shift ``b``; "temperature": ``T`` alone, ``b`` = 0) minimising the BCE of the validation
+terrains' samples ("samples": as the recipe extracts them, one cell mean per visited cell and
+heading bin with ``average_cells``; "poses": every validation pose with its 0/1 label, the unit
+the held-out scores count), each at its own yaw for a heading-aware network, folded into the
+last layer (``dense2``) so that the saved network's output is the calibrated probability and
+every scoring path (costmaps of every format, per-pose predictions, ensembles) gives it as it
+is. z is linear in dense2's outputs for both networks (the Fourier head's z(θ) is the heading
+basis times the centre's own coefficients plus fixed readout stencils of the others), so
+dividing dense2 by ``T`` divides z by ``T`` at every heading, and ``b`` goes to the bias of the
+output whose basis function is the constant 1: the single output, or the Fourier head's own
+``a0``. (An isotonic map would not fold into a linear layer, so it would be code at every
+scoring path or data each path must apply: not offered.)
+The card's ``training.calibration`` records the method, the samples, ``T``, ``b`` and the
+validation BCE and ECE before and after; without validation poses of both classes the network
+is kept as trained (T = 1).
 """
 
 from __future__ import annotations
@@ -25,7 +30,9 @@ import numpy as np
 import torch
 from scipy import optimize
 
+from costmodel.core.errors import TerrexError
 from costmodel.learn.metrics import ece, sample_predictions
+from costmodel.learn.recipe import CALIBRATION_SAMPLES, CALIBRATIONS
 from costmodel.model.network import MAX_LOG_COST, MIN_LOG_COST, TrunkNet
 from costmodel.model.samples import SampleSet
 
@@ -62,25 +69,33 @@ def scores_z(network: TrunkNet, samples: SampleSet) -> np.ndarray:
     return sample_predictions(network, samples, raw=True).astype(np.float64)
 
 
-def calibrate(network: TrunkNet, val_samples: SampleSet | None) -> dict:
-    """Fit ``T`` and ``b`` on ``val_samples`` (module docstring) and fold them into ``network``'s
-    last layer in place; the card's ``calibration`` record."""
+def calibrate(network: TrunkNet, val_samples: SampleSet | None, method: str = "platt",
+              samples: str = "samples") -> dict:
+    """Fit ``T`` (and ``b`` for ``method`` "platt") on ``val_samples`` (module docstring;
+    ``samples`` names what they are, for the record) and fold them into ``network``'s last
+    layer in place; the card's ``calibration`` record."""
+    if method not in CALIBRATIONS:
+        raise TerrexError(f"unknown calibration {method!r} (known: {', '.join(CALIBRATIONS)})")
+    if samples not in CALIBRATION_SAMPLES:
+        raise TerrexError(f"unknown calibration samples {samples!r} (known: {', '.join(CALIBRATION_SAMPLES)})")
     if val_samples is None or len(val_samples) == 0 or np.unique(val_samples.costs).size < 2:
         return {"method": "none", "temperature": 1.0, "shift": 0.0,
                 "reason": "no validation poses of both classes"}
     z, y = scores_z(network, val_samples), val_samples.costs.astype(np.float64)
+    shifted = method == "platt"
 
     def loss(params: np.ndarray) -> float:
-        return _bce(_probability(z / np.exp(params[0]) + params[1]), y)
+        return _bce(_probability(z / np.exp(params[0]) + (params[1] if shifted else 0.0)), y)
 
-    found = optimize.minimize(loss, np.zeros(2), method="Nelder-Mead", options={"xatol": 1e-4, "fatol": 1e-7})
-    temperature, shift = float(np.exp(found.x[0])), float(found.x[1])
+    found = optimize.minimize(loss, np.zeros(2 if shifted else 1), method="Nelder-Mead",
+                              options={"xatol": 1e-4, "fatol": 1e-7})
+    temperature, shift = float(np.exp(found.x[0])), float(found.x[1]) if shifted else 0.0
     before, after = _probability(z), _probability(z / temperature + shift)
     dense = network.body.dense2
     with torch.no_grad():
         dense.weight.div_(temperature)
         dense.bias.div_(temperature)
         dense.bias[0] += shift      # the output whose heading basis function is 1 (module docstring)
-    return {"method": "platt", "temperature": temperature, "shift": shift, "val_poses": int(y.size),
-            "val_bce_before": _bce(before, y), "val_bce_after": _bce(after, y),
+    return {"method": method, "samples": samples, "temperature": temperature, "shift": shift,
+            "val_poses": int(y.size), "val_bce_before": _bce(before, y), "val_bce_after": _bce(after, y),
             "val_ece_before": ece(before, y), "val_ece_after": ece(after, y)}

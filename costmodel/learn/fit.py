@@ -29,7 +29,7 @@ def fit(network: TrunkNet, train_samples: SampleSet, val_samples: SampleSet | No
         lr: float = 1e-3, batch_size: int = 256, seed: int = 0, frozen_layers: int = 0,
         progress: Progress | None = None, threads: int | None = 1, weight_decay: float = 0.0,
         loss: str = "mape", patience: int | None = None, augmentation: str | None = None,
-        crop_group: int | None = GROUP_POSES) -> list[dict]:
+        crop_group: int | None = GROUP_POSES, positive_weight: float = 1.0) -> list[dict]:
     """Train ``network`` in place with Adam on MAPE; returns the history, one dict per epoch:
     ``{"epoch": k (1-based), "epochs": E, "loss": mean training loss over the epoch's batches,
     "val_loss": validation MAPE, "val_rmse": validation RMSE}`` (val keys None without
@@ -77,6 +77,8 @@ def fit(network: TrunkNet, train_samples: SampleSet, val_samples: SampleSet | No
     if patience is not None and (isinstance(patience, bool) or not isinstance(patience, int) or patience < 1):
         raise TerrexError(f"patience must be a positive number of epochs or None, got {patience!r}")
     check_group(augmentation)
+    if not (isinstance(positive_weight, (int, float)) and math.isfinite(positive_weight) and positive_weight > 0):
+        raise TerrexError(f"positive weight must be a positive number, got {positive_weight!r}")
     if len(train_samples) < 2:
         raise TerrexError(f"training needs at least 2 samples, got {len(train_samples)}")
     if crop_group is not None and (isinstance(crop_group, bool) or not isinstance(crop_group, int) or crop_group < 1):
@@ -86,27 +88,33 @@ def fit(network: TrunkNet, train_samples: SampleSet, val_samples: SampleSet | No
         return _fit(network, train_samples, val_samples, epochs=epochs, lr=lr, batch_size=batch_size,
                     seed=seed, frozen_layers=frozen_layers, progress=progress, weight_decay=weight_decay,
                     loss=loss, patience=patience, augmentation=augmentation,
-                    crop_group=crop_group if crop_ready(network, train_samples) else None)
+                    crop_group=crop_group if crop_ready(network, train_samples) else None,
+                    positive_weight=float(positive_weight))
 
 
-def _loss(predicted: torch.Tensor, target: torch.Tensor, kind: str) -> torch.Tensor:
+def _loss(predicted: torch.Tensor, target: torch.Tensor, kind: str, positive_weight: float) -> torch.Tensor:
     if kind == "bce":
-        return bce(predicted, target)
+        return bce(predicted, target, positive_weight)
     if kind == "mse":
         return ((target - predicted) ** 2).mean()
     return 100.0 * ((target - predicted).abs() / target).mean()
 
 
-def bce(probability: torch.Tensor, label: torch.Tensor) -> torch.Tensor:
-    """Binary cross-entropy of probabilities (a network with ``c_max`` 1) against 0/1 labels,
-    the probabilities clipped to [1e-6, 1 - 1e-6] so that a confident miss stays finite."""
-    return torch.nn.functional.binary_cross_entropy(probability.clamp(1e-6, 1.0 - 1e-6), label)
+def bce(probability: torch.Tensor, label: torch.Tensor, positive_weight: float = 1.0) -> torch.Tensor:
+    """Binary cross-entropy of probabilities (a network with ``c_max`` 1) against labels in
+    [0, 1] (cell means of 0/1 labels), the positive term ``label · log p`` weighted by
+    ``positive_weight``; the probabilities clipped to [1e-6, 1 - 1e-6] so that a confident miss
+    stays finite."""
+    p = probability.clamp(1e-6, 1.0 - 1e-6)
+    if positive_weight == 1.0:
+        return torch.nn.functional.binary_cross_entropy(p, label)
+    return -(positive_weight * label * torch.log(p) + (1.0 - label) * torch.log1p(-p)).mean()
 
 
 def _fit(network: TrunkNet, train_samples: SampleSet, val_samples: SampleSet | None, *, epochs: int,
          lr: float, batch_size: int, seed: int, frozen_layers: int, progress: Progress | None,
          weight_decay: float, loss: str, patience: int | None, augmentation: str | None,
-         crop_group: int | None) -> list[dict]:
+         crop_group: int | None, positive_weight: float) -> list[dict]:
     torch.manual_seed(seed)
     shuffle = torch.Generator().manual_seed(seed)
     mirrors = torch.Generator().manual_seed(seed + 1)
@@ -146,7 +154,7 @@ def _fit(network: TrunkNet, train_samples: SampleSet, val_samples: SampleSet | N
                 batch = crop_batch(x_train[index], train_samples.cells[index.numpy()], group[index].numpy(),
                                    None if choice is None else choice[index].numpy(), augmentation)
                 costs = crop_costs(network, batch, basis[index])
-            batch_loss = _loss(costs, y_train[index], loss)
+            batch_loss = _loss(costs, y_train[index], loss, positive_weight)
             optimizer.zero_grad(set_to_none=True)
             batch_loss.backward()
             optimizer.step()

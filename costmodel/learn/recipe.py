@@ -26,7 +26,11 @@ DEFAULT_ARCHITECTURES: dict[tuple[str, str], str] = {
     ("scarab2", "velocity"): "terrex-fourier-v1",
     ("scarab2", "slope"): "terrex-fourier-v1",
 }
-LOSSES = ("mape", "mse", "bce")   # bce: the traversability classifier's (costmodel.learn.classify)
+LOSSES = ("mape", "mse", "bce")
+CALIBRATIONS = ("platt", "temperature")   # z/T + b, or z/T alone (costmodel.learn.classify)
+# "samples": the validation samples as the recipe extracts them (cell means with average_cells);
+# "poses": every validation pose with its own 0/1 label
+CALIBRATION_SAMPLES = ("samples", "poses")   # bce: the traversability classifier's (costmodel.learn.classify)
 AUTO = "auto"
 
 
@@ -56,6 +60,11 @@ class Recipe:
     name: str | None = None           # default: "<robot>-<cost>"
     architecture: dict | None = None  # Architecture widths/dropout; default: Architecture()
     architecture_id: str | None = None  # one of ARCHITECTURE_IDS; None: the robot's for the cost (DEFAULT_ARCHITECTURES)
+    # the traversability classifier's only (costmodel.learn.classify): the BCE's weight of the
+    # not-traversable term, the calibration map and the validation samples it is fitted on
+    positive_weight: float = 1.0
+    calibration: str = "platt"         # one of CALIBRATIONS
+    calibrate_on: str = "samples"      # one of CALIBRATION_SAMPLES
 
     def options(self) -> dict:
         """The recipe as ``costmodel.train`` options (everything but ``epochs``)."""

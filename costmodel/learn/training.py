@@ -105,7 +105,8 @@ def train(runs: list[Run], *, robot: str | RobotProfile, cost: str, channels: li
     ``architecture`` (widths and dropout; the output ceiling ``c_max`` is the runs' own).
     ``progress`` gets one dict per epoch (see :func:`~costmodel.learn.fit.fit`).
     ``cost="traversable"`` trains the traversability classifier (``costmodel.learn.classify``):
-    P(not traversable), BCE, calibrated on the validation runs; a ``terrex-cnn-v1`` network
+    P(not traversable), BCE (``positive_weight``), calibrated on the validation runs
+    (``calibration``, ``calibrate_on``); a ``terrex-cnn-v1`` network
     whatever the robot's default architecture, or the heading-aware ``terrex-fourier-v1`` where
     ``architecture_id`` names it (P per heading) or the robot's classifier default is it
     (``costmodel.learn.classify.CLASSIFIER_ARCHITECTURES``: the Pioneer's).
@@ -144,10 +145,10 @@ def train(runs: list[Run], *, robot: str | RobotProfile, cost: str, channels: li
     if val_runs and not same_grid(check_runs(val_runs, profile.name, "validation"), resolution):
         raise TerrexError("validation runs are on another map resolution than the training runs")
 
-    def samples_of(some: Sequence[Run]) -> SampleSet:
+    def samples_of(some: Sequence[Run], average_cells: bool = opts["average_cells"]) -> SampleSet:
         return extract_samples(some, channels=channels, window=window, cost=cost,
                                max_unknown_fraction=opts["max_unknown_fraction"],
-                               average_cells=opts["average_cells"], frame=frame, ahead=ahead,
+                               average_cells=average_cells, frame=frame, ahead=ahead,
                                per_heading=plan.kind == FOURIER_ID)
 
     train_samples = samples_of(runs)
@@ -162,11 +163,17 @@ def train(runs: list[Run], *, robot: str | RobotProfile, cost: str, channels: li
     started = time.perf_counter()
     history = fit(network, train_samples, val_samples, epochs=epochs, lr=opts["lr"],
                   batch_size=opts["batch_size"], seed=seed, progress=progress, weight_decay=opts["weight_decay"],
-                  loss=opts["loss"], patience=opts["patience"], augmentation=augmentation)
+                  loss=opts["loss"], patience=opts["patience"], augmentation=augmentation,
+                  positive_weight=opts["positive_weight"])
     fallback = (fall_back(network, train_samples, val_samples, opts["fallback"]) if opts["fallback"]
                 else {"rule": None, "used": False, "alpha": 1.0, "reason": "off",
                       "level": float(train_samples.costs.mean())})
-    calibration = {"calibration": calibrate(network, val_samples)} if classifier else {}
+    calibration = {}
+    if classifier:
+        on = (samples_of(val_runs, average_cells=False) if val_runs and opts["calibrate_on"] == "poses"
+              else val_samples)
+        calibration = {"calibration": calibrate(network, on, opts["calibration"], opts["calibrate_on"]),
+                       "positive_weight": opts["positive_weight"]}
     seconds = time.perf_counter() - started
     metrics = card_metrics(network, train_samples, val_samples, classifier)
     datasets = card_datasets(runs, val_runs or [])

@@ -1,5 +1,5 @@
 """The heading-aware traversability classifier (costmodel.learn.classify on terrex-fourier-v1):
-Platt calibration folds into the Fourier head exactly at every heading, and a trained
+Platt and temperature calibration fold into the Fourier head exactly at every heading, and a trained
 classifier gives P(not traversable) per heading bin."""
 
 from __future__ import annotations
@@ -35,7 +35,8 @@ def labelled_windows(network: FourierNet, count: int, seed: int) -> SampleSet:
     return samples
 
 
-def test_platt_calibration_folds_into_the_fourier_head_at_every_heading():
+@pytest.mark.parametrize("method", ["platt", "temperature"])
+def test_calibration_folds_into_the_fourier_head_at_every_heading(method):
     torch.manual_seed(0)
     network = FourierNet(feature_channels(CHANNELS), FourierArchitecture(harmonics=2, reach=2, c_max=1.0))
     with torch.no_grad():
@@ -47,9 +48,13 @@ def test_platt_calibration_folds_into_the_fourier_head_at_every_heading():
     network.eval()
     with torch.inference_mode():
         before = [network_costs(network, x, basis, raw=True).double().numpy() for basis in bases]
-    record = calibrate(network, samples)
-    assert record["method"] == "platt" and record["val_bce_after"] < record["val_bce_before"]
-    assert record["temperature"] != pytest.approx(1.0, abs=0.05) and record["shift"] != pytest.approx(0.0, abs=0.05)
+    record = calibrate(network, samples, method)
+    assert record["method"] == method and record["val_bce_after"] < record["val_bce_before"]
+    assert record["temperature"] != pytest.approx(1.0, abs=0.05)
+    if method == "platt":
+        assert record["shift"] != pytest.approx(0.0, abs=0.05)
+    else:
+        assert record["shift"] == 0.0     # the temperature alone: the ranking's scale, no shift
     with torch.inference_mode():
         for z, basis in zip(before, bases):
             # the network's own output is the calibrated probability, per heading

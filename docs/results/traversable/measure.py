@@ -37,6 +37,14 @@ def ahead(candidate: Candidate, cells_ahead: int) -> Candidate:
     return Candidate(f"robot-ahead{cells_ahead}", {**candidate.options, "window_ahead": cells_ahead})
 
 
+def calibrated(candidate: Candidate, **options: object) -> Candidate:
+    """``candidate`` with the classifier options ``options`` (round 4: calibration on the
+    validation poses, temperature alone, a positive-class weight), named after them."""
+    suffix = {"calibrate_on": "", "calibration": "", "positive_weight": "w"}
+    name = "-".join([candidate.name, *(f"{suffix[k]}{v}" for k, v in options.items())])
+    return Candidate(name, {**candidate.options, **options})
+
+
 def cells(*candidates: Candidate) -> tuple[Candidate, ...]:
     return tuple(Candidate(c.name + "-cells", {**c.options, "average_cells": True}) for c in candidates)
 
@@ -47,6 +55,11 @@ if __name__ == "__main__":
     datasets = {
         "pioneer": Dataset(PIONEER, "pioneer3at", (TRAVERSABLE,), None, 6,
                            candidates=cells(*PIONEER_CANDIDATES, ahead(PIONEER_CANDIDATES[1], 2), FOURIER)),
+        # round 4: the heading-aware classifier alone, its calibration and loss chosen by the inner CV
+        "pioneer4": Dataset(PIONEER, "pioneer3at", (TRAVERSABLE,), None, 6,
+                            candidates=cells(FOURIER, calibrated(FOURIER, calibrate_on="poses"),
+                                             calibrated(FOURIER, calibrate_on="poses", calibration="temperature"),
+                                             calibrated(FOURIER, calibrate_on="poses", positive_weight=2.0))),
         "scarab2": Dataset("scarab2", "scarab2", (TRAVERSABLE,),
                            PoolSpec("scarab2", seed=11, runs=scarab_runs, duration_s=40.0, size_m=12.0,
                                     runs_per_terrain=2), 4,
