@@ -1,7 +1,8 @@
 """The default ``p_max`` of bench/paths.py's ``learned_pmax``, chosen per robot on its training
 terrains only (bench/stuck_paths.py's docstring says why and how): cross-fitted classifiers
-give P on training terrain seeds they never saw, and the smallest ``p_max`` of
-:data:`~bench.stuck_paths.P_MAX_GRID` that refuses no pair a stuck-free path connects is kept."""
+give P on training terrain seeds they never saw, and the ``p_max`` of
+:data:`~bench.stuck_paths.P_MAX_GRID` with the fewest failed pairs is kept: a pair a stuck-free
+path connects refused, or a constrained path stuck."""
 
 from __future__ import annotations
 
@@ -27,9 +28,8 @@ def connected_without_stuck(stuck: np.ndarray, start, goal) -> bool:
 
 
 def pick(counts: dict[float, dict]) -> float:
-    """The smallest ``p_max`` with no wrong refusal, else the one with the fewest."""
-    clean = [p for p in P_MAX_GRID if counts[p]["wrong_refusals"] == 0]
-    return clean[0] if clean else min(P_MAX_GRID, key=lambda p: (counts[p]["wrong_refusals"], p))
+    """The ``p_max`` with the fewest failures (wrong refusals + stuck paths); ties: the largest."""
+    return min(P_MAX_GRID, key=lambda p: (counts[p]["wrong_refusals"] + counts[p]["stuck"], -p))
 
 
 def terrain_counts(classifier, robot: str, seed: int, settings, observe: Callable) -> dict[float, dict]:
@@ -81,8 +81,9 @@ def choose_p_max(settings, robot: str, runs_of: Callable[[], list], seeds: list[
                 for key, value in entry.items():
                     totals[p_max][key] += value
     chosen = {"p_max": pick(totals), "counts": {str(p): totals[p] for p in P_MAX_GRID},
-              "rule": "smallest p_max of the grid refusing no pair a stuck-free path connects, on training "
-                      "terrain seeds unseen by a classifier of the other half of the training runs",
+              "rule": "p_max of the grid with the fewest pairs failed (refused though a stuck-free path connects "
+                      "them, or the constrained shortest path stuck; ties: the largest), on training terrain "
+                      "seeds unseen by a classifier of the other half of the training runs",
               "seconds": round(time.perf_counter() - began, 1)}
     log(f"{robot}: p_max {chosen['p_max']} chosen on the training terrains ({chosen['seconds']:.0f} s)")
     if file is not None:

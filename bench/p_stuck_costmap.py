@@ -1,9 +1,12 @@
 """A 1024² ``p_stuck`` costmap against its cost costmap, side by side in one run; one JSON line.
 
-    python bench/p_stuck_costmap.py [--frame map|robot] [--rounds 5]
+    python bench/p_stuck_costmap.py [--frame map|robot] [--architecture terrex-cnn-v1|terrex-fourier-v1]
+                                    [--rounds 5]
 
-Two models of scarab2 with the same recipe (terrex-cnn-v1, the robot's default window; ``--frame
-robot``: robot-frame windows, K = 16 heading bins, ``heading="min"``), trained one epoch on the
+Two models of scarab2 with the same recipe (``--architecture``, default terrex-cnn-v1; the robot's
+default window; ``--frame robot``: robot-frame windows, K = 16 heading bins, ``heading="min"``;
+terrex-fourier-v1: the heading-aware network, the Pioneer's default classifier, map frame, its
+costmap the minimum over its heading bins as ``score`` gives it), trained one epoch on the
 same simulated runs (the time does not depend on the weights): the cost model (``velocity``)
 and the traversability classifier (``traversable``, ``costmodel.learn.classify``). Each scores
 a simulated 1024 × 1024 map through ``costmodel.model.costmaps.score`` in turn, ``rounds``
@@ -22,6 +25,7 @@ import time
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--frame", choices=("map", "robot"), default="map")
+    parser.add_argument("--architecture", choices=("terrex-cnn-v1", "terrex-fourier-v1"), default="terrex-cnn-v1")
     parser.add_argument("--rounds", type=int, default=5)
     args = parser.parse_args()
 
@@ -30,7 +34,7 @@ def main() -> None:
     from costmodel.sim import generate_terrain, simulate_runs
 
     runs = simulate_runs("scarab2", 2, 5, size_m=10.0)
-    options = {"window_frame": args.frame, "patience": None, "fallback": None}
+    options = {"window_frame": args.frame, "patience": None, "fallback": None, "architecture_id": args.architecture}
     models = {name: costmodel.train(runs, robot="scarab2", cost=cost, epochs=1, **options)
               for name, cost in (("cost", "velocity"), ("p_stuck", "traversable"))}
     terrain = generate_terrain(9, size_m=1024 * 0.075).map
@@ -45,7 +49,7 @@ def main() -> None:
             assert found.mean.shape == terrain.shape
     med = {name: statistics.median(values) for name, values in wall.items()}
     med_cpu = {name: statistics.median(values) for name, values in cpu.items()}
-    print(json.dumps({"frame": args.frame, "shape": list(terrain.shape), "rounds": args.rounds,
+    print(json.dumps({"frame": args.frame, "architecture": args.architecture, "shape": list(terrain.shape), "rounds": args.rounds,
                       "seconds_cost": round(med["cost"], 4), "seconds_p_stuck": round(med["p_stuck"], 4),
                       "p_stuck_over_cost": round(med["p_stuck"] / med["cost"], 3),
                       "cpu_p_stuck_over_cost": round(med_cpu["p_stuck"] / med_cpu["cost"], 3)}))

@@ -17,10 +17,14 @@ the test terrains: cross-fitted — a classifier trained on half of the training
 the other half's terrain seeds (unseen by it; at the bench's size, observed as the bench
 observes its terrains), and the bench's rule picks start/goal pairs there. A refusal of a pair
 that some path avoiding every stuck cell (``stuck_mask``, per heading bin) connects is *wrong*;
-the chosen ``p_max`` is the smallest of :data:`P_MAX_GRID` with no wrong refusal (none: the one
-with the fewest). Why 0.5 was not it: the label the classifier is calibrated to counts slow
-turns and stalls of less than T (27.9 % of Scarab II's poses, against 3.5 % of stuck cells ×
-bins), so a calibrated P(label) above 0.5 lies on much ground the robot does cross, slowly.
+a constrained shortest path that crosses a stuck cell fails too. The chosen ``p_max`` is the one
+of :data:`P_MAX_GRID` with the fewest failures of either kind (ties: the largest, the least
+constraint). Round 3's rule (the smallest without a wrong refusal, on a grid from 0.5) counted
+refusals only, and chose 0.8, where the constraint changed no test path: the classifier's P on
+stuck cells is low (a median of 0.07 on a test terrain, docs/results.md "Round 4"), since the
+label it is calibrated to is mostly slow turns and short stalls on ground the robot does cross,
+while ``stuck_mask``'s cells are ground the training runs seldom stand on; so the grid reaches
+down to 0.05.
 """
 
 from __future__ import annotations
@@ -37,8 +41,8 @@ import numpy as np
 import planner
 from bench.pairs import path_stuck
 
-P_MAX = 0.5            # the grid's lowest: with a calibrated P, a step more likely to fail than not
-P_MAX_GRID = (0.5, 0.6, 0.7, 0.8, 0.9, 0.95)
+P_MAX = 0.5            # without a choice: with a calibrated P, a step more likely to fail than not
+P_MAX_GRID = (0.05, 0.1, 0.2, 0.3, 0.5, 0.6, 0.7, 0.8, 0.9, 0.95)
 NAME = "learned_pmax"
 # The classifier's window per robot over the default recipe: the candidate the traversability
 # label's inner cross-validation chose most often on the generalization pools' training terrains

@@ -32,6 +32,8 @@ def test_path_stuck_reads_the_step_s_heading_bin(bench):
 
 
 def test_a_tiny_bench_run_is_well_formed(bench, tmp_path):
+    from bench.stuck_paths import P_MAX_GRID
+
     settings = bench.Settings(seeds=(7,), pairs=3, size_m=8.0, min_pair_m=3.0, truth_draws=2, train_runs=2,
                               train_duration_s=20.0, train_options={"epochs": 2}, members=2,
                               cases=(("scarab2", "velocity"), ("spot", "angle")))
@@ -42,11 +44,12 @@ def test_a_tiny_bench_run_is_well_formed(bench, tmp_path):
     assert constrained["pairs"] == 2 * 3
     for robot in ("scarab2", "spot"):        # p_max chosen on the training terrains (bench/p_max_choice.py)
         choice = result["p_max_choice"][robot]
-        assert constrained["p_max"][robot] == choice["p_max"] in (0.5, 0.6, 0.7, 0.8, 0.9, 0.95)
+        assert constrained["p_max"][robot] == choice["p_max"] in P_MAX_GRID
         for counts in choice["counts"].values():
             assert 0 <= counts["wrong_refusals"] <= counts["refused"] <= counts["pairs"]
-        clean = [float(p) for p, counts in choice["counts"].items() if counts["wrong_refusals"] == 0]
-        assert not clean or choice["p_max"] == min(clean)
+            assert counts["refused"] + counts["stuck"] <= counts["pairs"]
+        failed = {float(p): counts["wrong_refusals"] + counts["stuck"] for p, counts in choice["counts"].items()}
+        assert failed[choice["p_max"]] == min(failed.values())
     assert result["refused_fraction"]["learned_pmax"] == constrained["refused"] / 6
     assert 0 <= constrained["refused_where_oracle_stuck"] <= constrained["refused"]
     assert result["pairs"] == 3 and result["terrains"] == [7] and result["seconds"] > 0

@@ -45,7 +45,7 @@ def test_refused_pairs_are_counted_apart():
     assert figures["regret_median"] > 0 and figures["learned_regret_median_same_pairs"] == 0.0
 
 
-def test_p_max_is_the_smallest_that_refuses_no_pair_a_stuck_free_path_connects():
+def test_p_max_is_the_one_with_the_fewest_wrong_refusals_and_stuck_paths():
     from bench.p_max_choice import connected_without_stuck, pick
     from bench.stuck_paths import P_MAX_GRID
 
@@ -57,7 +57,8 @@ def test_p_max_is_the_smallest_that_refuses_no_pair_a_stuck_free_path_connects()
     stuck[:, 4, 3] = False
     stuck[2, 4, 3] = True                 # stuck heading one way only (bin 2: along +y): still crossable along x
     assert connected_without_stuck(stuck, (0, 0), (0, 6))
-    counts = {p: {"wrong_refusals": max(0, 3 - k)} for k, p in enumerate(P_MAX_GRID)}
-    assert pick(counts) == P_MAX_GRID[3]
-    counts = {p: {"wrong_refusals": 2 if p < 0.9 else 1} for p in P_MAX_GRID}
-    assert pick(counts) == 0.9                                      # none clean: the fewest, the smallest of them
+    # low p_max: more wrong refusals; high: more stuck paths; the fewest failures of both wins
+    counts = {p: {"wrong_refusals": max(0, 4 - 2 * k), "stuck": k} for k, p in enumerate(P_MAX_GRID)}
+    assert pick(counts) == P_MAX_GRID[2]                            # 0 + 2 failures, against 4 + 0 and 3 + 1
+    counts = {p: {"wrong_refusals": 0, "stuck": 2 if p < 0.9 else 1} for p in P_MAX_GRID}
+    assert pick(counts) == 0.95                                     # ties: the largest, the least constraint
