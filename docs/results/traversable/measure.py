@@ -40,7 +40,7 @@ def ahead(candidate: Candidate, cells_ahead: int) -> Candidate:
 def calibrated(candidate: Candidate, **options: object) -> Candidate:
     """``candidate`` with the classifier options ``options`` (round 4: calibration on the
     validation poses, temperature alone, a positive-class weight), named after them."""
-    suffix = {"calibrate_on": "", "calibration": "", "positive_weight": "w"}
+    suffix = {"calibrate_on": "", "calibration": "", "positive_weight": "w", "val_fraction": "val"}
     name = "-".join([candidate.name, *(f"{suffix[k]}{v}" for k, v in options.items())])
     return Candidate(name, {**candidate.options, **options})
 
@@ -60,6 +60,17 @@ if __name__ == "__main__":
                             candidates=cells(FOURIER, calibrated(FOURIER, calibrate_on="poses"),
                                              calibrated(FOURIER, calibrate_on="poses", calibration="temperature"),
                                              calibrated(FOURIER, calibrate_on="poses", positive_weight=2.0))),
+        # round 4, second run: the calibration on twice the validation terrain (4 of 9 held out, not 2)
+        "pioneer4b": Dataset(PIONEER, "pioneer3at", (TRAVERSABLE,), None, 6,
+                             candidates=cells(FOURIER, calibrated(FOURIER, val_fraction=0.4))),
+        # round 4: round 3's most chosen window (4 cells ahead), its calibration and loss chosen by the inner CV
+        "scarab2-4": Dataset("scarab2", "scarab2", (TRAVERSABLE,),
+                             PoolSpec("scarab2", seed=11, runs=scarab_runs, duration_s=40.0, size_m=12.0,
+                                      runs_per_terrain=2), 4,
+                             ("elevation", "a", "b"),
+                             candidates=cells(*(calibrated(ahead(SCARAB_CANDIDATES[1], 4), **options) for options in (
+                                 {}, {"calibrate_on": "poses"}, {"calibrate_on": "poses", "calibration": "temperature"},
+                                 {"calibrate_on": "poses", "positive_weight": 2.0})))),
         "scarab2": Dataset("scarab2", "scarab2", (TRAVERSABLE,),
                            PoolSpec("scarab2", seed=11, runs=scarab_runs, duration_s=40.0, size_m=12.0,
                                     runs_per_terrain=2), 4,
