@@ -9,7 +9,8 @@ classifier's P(not traversable) on the observed map (``bench.stuck_paths.p_stuck
 simulator's stuck (heading bin, cell)s (``stuck_mask``, 8 bins) against the other scored ones
 (quantiles, the share above each p_max of ``bench.stuck_paths.P_MAX_GRID``, AUC); then PAIRS
 pairs per terrain by the bench's rule, each planned on the cost model's costmap unconstrained
-and under every p_max of the grid: how many paths cross a stuck cell, how many are refused, and
+and under every p_max of the grid: how many paths cross a stuck cell, how many are refused, how
+many differ from the unconstrained path, and
 on the unconstrained paths that get stuck the largest P their stuck steps read. Prints one JSON
 line. Nothing is trained: the models are the ones the bench planned with."""
 import json
@@ -52,7 +53,7 @@ if __name__ == "__main__":
     settings = replace(Settings(), seeds=seeds, pairs=int(sys.argv[3]))
     at_stuck, elsewhere = [], []
     counts = {"pairs": 0, "learned_stuck": 0, "learned_stuck_p": [],
-              **{str(p): {"stuck": 0, "refused": 0, "avoided_learned_stuck": 0} for p in P_MAX_GRID}}
+              **{str(p): {"stuck": 0, "refused": 0, "changed": 0, "avoided_learned_stuck": 0} for p in P_MAX_GRID}}
     for seed in settings.seeds:
         terrain = generate_terrain(seed, size_m=settings.size_m)
         stuck = stuck_mask(terrain, ROBOT, settings.truth_headings)
@@ -79,7 +80,9 @@ if __name__ == "__main__":
                 entry = counts[str(p_max)]
                 if cells is None:
                     entry["refused"] += 1
-                elif path_stuck(stuck, cells):
+                    continue
+                entry["changed"] += int(not np.array_equal(cells, learned))
+                if path_stuck(stuck, cells):
                     entry["stuck"] += 1
                 elif learned_stuck:
                     entry["avoided_learned_stuck"] += 1
