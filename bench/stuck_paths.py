@@ -21,7 +21,7 @@ a constrained shortest path that crosses a stuck cell fails too. The chosen ``p_
 of :data:`P_MAX_GRID` with the fewest failures of either kind (ties: the largest, the least
 constraint). Round 3's rule (the smallest without a wrong refusal, on a grid from 0.5) counted
 refusals only, and chose 0.8, where the constraint changed no test path: the classifier's P on
-stuck cells is low (a median of 0.07 on a test terrain, docs/results.md "Round 4"), since the
+stuck cells is low (a median of 0.072 on the test terrains, docs/results.md "Round 4"), since the
 label it is calibrated to is mostly slow turns and short stalls on ground the robot does cross,
 while ``stuck_mask``'s cells are ground the training runs seldom stand on; so the grid reaches
 down to 0.05.
