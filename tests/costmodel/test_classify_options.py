@@ -22,10 +22,11 @@ def test_the_positive_weight_scales_the_not_traversable_term_of_the_bce():
 
 
 def test_unknown_calibration_method_or_samples_is_a_clear_error():
+    network = torch.nn.Linear(1, 1)     # never used: the options are checked first
     with pytest.raises(TerrexError, match="unknown calibration 'isotonic'"):
-        calibrate(torch.nn.Linear(1, 1), None, "isotonic")     # type: ignore[arg-type]  # checked first
+        calibrate(network, None, "isotonic")  # type: ignore[arg-type]  # a stand-in network, never used
     with pytest.raises(TerrexError, match="unknown calibration samples 'cells'"):
-        calibrate(torch.nn.Linear(1, 1), None, "platt", "cells")  # type: ignore[arg-type]
+        calibrate(network, None, "platt", "cells")  # type: ignore[arg-type]  # a stand-in network, never used
 
 
 @pytest.mark.slow  # a training (one epoch) and pose extraction: seconds
