@@ -69,8 +69,7 @@ if __name__ == "__main__":
                                       runs_per_terrain=2), 4,
                              ("elevation", "a", "b"),
                              candidates=cells(*(calibrated(ahead(SCARAB_CANDIDATES[1], 4), **options) for options in (
-                                 {}, {"calibrate_on": "poses"}, {"calibrate_on": "poses", "calibration": "temperature"},
-                                 {"calibrate_on": "poses", "positive_weight": 2.0})))),
+                                 {}, {"calibrate_on": "poses"}, {"calibrate_on": "poses", "positive_weight": 2.0})))),
         "scarab2": Dataset("scarab2", "scarab2", (TRAVERSABLE,),
                            PoolSpec("scarab2", seed=11, runs=scarab_runs, duration_s=40.0, size_m=12.0,
                                     runs_per_terrain=2), 4,
