@@ -54,7 +54,7 @@ if __name__ == "__main__":
     scarab_runs = int(sys.argv[6]) if len(sys.argv) > 6 else 16
     datasets = {
         "pioneer": Dataset(PIONEER, "pioneer3at", (TRAVERSABLE,), None, 6,
-                           candidates=cells(*PIONEER_CANDIDATES, ahead(PIONEER_CANDIDATES[1], 2), FOURIER)),
+                           candidates=cells(*PIONEER_CANDIDATES[:2], ahead(PIONEER_CANDIDATES[1], 2), FOURIER)),
         # round 4: the heading-aware classifier alone, its calibration and loss chosen by the inner CV
         "pioneer4": Dataset(PIONEER, "pioneer3at", (TRAVERSABLE,), None, 6,
                             candidates=cells(FOURIER, calibrated(FOURIER, calibrate_on="poses"),
