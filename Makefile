@@ -41,6 +41,10 @@ browser:
 CHECKED := app costmodel planner bench
 FAST := not server and not browser and not ray and not training and not pool and not subprocess and not slow
 
+# pytest-xdist's options for $(1) workers, each test module on one worker (its module fixtures
+# start once); none for 0 (one process).
+workers = $(if $(filter 0,$(1)),,-n $(1) --dist loadfile)
+
 lint: install
 	$(VENV)/bin/ruff check $(CHECKED) tests
 
@@ -50,15 +54,19 @@ types: install
 # Before every commit: lint, types and the fast tier (no server, browser, Ray, model training,
 # process pool, child process or slow work; tests/conftest.py derives the tiers from what each
 # test uses). tests/app/service holds the tests of a running service: not even collected here,
-# and the fuzzing plugins only they use are not loaded (1 s).
+# and the fuzzing plugins only they use are not loaded (1 s). CHECK_WORKERS pytest-xdist workers
+# (the tier's 630 tests are small and many: two workers take about 0.6 of one process's time on
+# 2 cores, docs/testing.md); 0: one process.
+CHECK_WORKERS ?= 2
 check: lint types
-	$(PY) -m pytest -q -m "$(FAST)" --ignore=tests/app/service -p no:schemathesis -p no:hypothesispytest
+	$(PY) -m pytest -q -m "$(FAST)" --ignore=tests/app/service -p no:schemathesis -p no:hypothesispytest \
+	  $(call workers,$(CHECK_WORKERS))
 
 # The whole suite, after lint and types: what CI runs. TEST_WORKERS pytest-xdist workers, each
 # test module on one worker (its module fixtures, a server or Ray, are started once); 0: one process.
 TEST_WORKERS ?= 2
 test: install browser lint types
-	$(PY) -m pytest -q $(if $(filter 0,$(TEST_WORKERS)),,-n $(TEST_WORKERS) --dist loadfile)
+	$(PY) -m pytest -q $(call workers,$(TEST_WORKERS))
 
 bench: install
 	$(PY) bench/costmap.py --json
