@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import io
 import json
+import os
 import time
 from pathlib import Path
 import re
@@ -23,9 +24,23 @@ CLIENT_TIMEOUT_S = 60.0  # a hang guard on one answer, on an idle machine
 
 
 class Server(live_server.Server):
-    """The benchmarks' live server, whose clients wait for an answer up to
-    :data:`CLIENT_TIMEOUT_S` scaled by the load per core: beside two busy loops a 16-bin
-    robot-frame costmap took over 60 s to answer (tests/app/service/test_service_robots.py)."""
+    """The benchmarks' live server, scoring in the service's work threads unless
+    ``compute_workers`` (the product's compute worker processes, app/service/compute.py), and
+    whose clients wait for an answer up to :data:`CLIENT_TIMEOUT_S` scaled by the load per core:
+    beside two busy loops a 16-bin robot-frame costmap took over 60 s to answer
+    (tests/app/service/test_service_robots.py).
+
+    Each compute worker imports torch and loads the default models as the service starts: a
+    start with the product's two cost 9-11 CPU-seconds against 2.5 without (at load 9-10), for
+    every one of the suite's ~40 servers. Only the modules that test those processes, or the
+    memory and liveness bounds that depend on scoring outside the service's process, need them
+    (docs/testing.md); ``TERREX_COMPUTE_PROCESSES`` set from outside is kept."""
+
+    def __init__(self, data_dir: Path, *, compute_workers: bool = False, **options) -> None:
+        super().__init__(data_dir, **options)
+        if not compute_workers:
+            threads = {"TERREX_COMPUTE_PROCESSES": os.environ.get("TERREX_COMPUTE_PROCESSES", "0")}
+            self.env = {**threads, **self.env}
 
     def client(self, token: str | None = None) -> httpx.Client:
         client = super().client(token)

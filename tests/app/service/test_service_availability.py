@@ -30,7 +30,7 @@ LIMITS = {"TERREX_HEADER_TIMEOUT_S": str(TIMEOUT_S), "TERREX_BODY_TIMEOUT_S": st
 
 @pytest.fixture(scope="module")
 def server(tmp_path_factory):
-    server = Server(tmp_path_factory.mktemp("availability") / "data", env=LIMITS).start()
+    server = Server(tmp_path_factory.mktemp("availability") / "data", env=LIMITS, compute_workers=True).start()
     yield server
     server.stop()
 

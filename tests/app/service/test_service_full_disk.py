@@ -70,7 +70,8 @@ def server(disk):
     kind, folder = disk
     limit = None if kind == "tmpfs" else lambda: resource.setrlimit(resource.RLIMIT_FSIZE,
                                                                        (FSIZE_LIMIT, resource.RLIM_INFINITY))
-    server = Server(folder / "data", env={"TERREX_MIN_FREE_BYTES": str(MIN_FREE)}, preexec_fn=limit)
+    server = Server(folder / "data", env={"TERREX_MIN_FREE_BYTES": str(MIN_FREE)}, preexec_fn=limit,
+                    compute_workers=True)
     server.log = folder.parent / "server.log"  # (not on the disk it fills)
     server.start()
     settle(server)

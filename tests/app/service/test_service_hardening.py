@@ -27,7 +27,8 @@ BUSY_TIMEOUT_S = 0.5
 @pytest.fixture(scope="module")
 def server(tmp_path_factory, model_dirs):
     server = Server(tmp_path_factory.mktemp("hardening") / "data",
-                    env={"TERREX_MAX_CELLS": str(MAX_CELLS), "TERREX_DB_BUSY_TIMEOUT_S": str(BUSY_TIMEOUT_S)}).start()
+                    env={"TERREX_MAX_CELLS": str(MAX_CELLS), "TERREX_DB_BUSY_TIMEOUT_S": str(BUSY_TIMEOUT_S)},
+                    compute_workers=True).start()
     with server.client() as client:
         add_default_model(client, "spot", model_dirs["spot"])
     yield server
