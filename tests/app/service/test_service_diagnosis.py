@@ -61,15 +61,12 @@ def test_a_plans_spans_are_in_its_server_timing_header(watched):
     assert spans["answer"] >= 1000 * answer.json()["stats"]["seconds"] * 0.99  # the search is inside the answer
 
 
-def test_without_the_setting_there_is_no_server_timing(tmp_path):
-    server = Server(tmp_path / "data").start()
-    try:
-        with server.client() as client:
-            answer = client.post("/v1/plans", json=plan_body())
-        assert answer.status_code == 200, answer.text
-        assert "server-timing" not in answer.headers
-    finally:
-        server.stop()
+def test_without_the_setting_there_is_no_server_timing(shared_server):
+    # the session's shared service has the default settings; the plan's map is inline (nothing stored)
+    with shared_server.client() as client:
+        answer = client.post("/v1/plans", json=plan_body())
+    assert answer.status_code == 200, answer.text
+    assert "server-timing" not in answer.headers
 
 
 def test_lists_and_records_answer_as_their_schemas(watched):
