@@ -7,6 +7,7 @@ one grid geometry (`planner.geometry`, the one planner module costmodel's layers
 planner imports nothing of costmodel); `costmodel` and `planner` keep their public names."""
 
 import ast
+import functools
 import json
 import pkgutil
 import subprocess
@@ -34,6 +35,14 @@ def package_modules(root: Path = PACKAGE) -> dict[str, Path]:
     return {module_name(path, root): path for path in sorted(root.rglob("*.py"))}
 
 
+@functools.lru_cache(maxsize=None)
+def import_statements(path: Path) -> tuple[ast.Import | ast.ImportFrom, ...]:
+    """The import statements of a file at any depth, parsed once for the session's checks (each
+    walks every module of the package: 1.5 s of the fast tier when each parsed them again)."""
+    tree = ast.parse(path.read_text(encoding="utf-8"))
+    return tuple(node for node in ast.walk(tree) if isinstance(node, ast.Import | ast.ImportFrom))
+
+
 def imported_modules(path: Path, modules: dict[str, Path]) -> set[str]:
     """The modules of ``modules`` a file imports, by any import statement at any depth: for
     ``from a.b import c``, ``a.b.c`` when it is a module, else ``a.b`` (relative imports
@@ -41,16 +50,14 @@ def imported_modules(path: Path, modules: dict[str, Path]) -> set[str]:
     name = module_name(path, next(p for p in path.parents if p.name == "costmodel"))
     package = name if path.name == "__init__.py" else name.rpartition(".")[0]
     found = set()
-    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+    for node in import_statements(path):
         if isinstance(node, ast.ImportFrom):
             base = node.module or ""
             if node.level:
                 base = ".".join(package.split(".")[:len(package.split(".")) - node.level + 1] + ([base] if base else []))
             targets = [f"{base}.{alias.name}" if f"{base}.{alias.name}" in modules else base for alias in node.names]
-        elif isinstance(node, ast.Import):
-            targets = [alias.name for alias in node.names]
         else:
-            continue
+            targets = [alias.name for alias in node.names]
         for target in targets:
             while target and target not in modules:
                 target = target.rpartition(".")[0]
@@ -199,7 +206,7 @@ def test_public_names_still_resolve():
 def all_imports(path: Path) -> set[str]:
     """Every module a file imports, at module level or inside functions (absolute imports)."""
     found = set()
-    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+    for node in import_statements(path):
         if isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
             found.add(node.module)
         elif isinstance(node, ast.Import):
