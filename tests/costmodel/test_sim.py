@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import time
 
 import numpy as np
@@ -14,7 +15,7 @@ from costmodel.core.costs import C_MAX, adjust, compute_costs, tilt_deg
 from costmodel.core.errors import TerrexError
 from costmodel.core.robots import get_robot
 from costmodel.core.run import POSE_RATE_HZ
-from costmodel.sim import AREA_NAMES, generate_terrain, get_body, simulate_run, simulate_runs
+from costmodel.sim import AREA_NAMES, demo, generate_terrain, get_body, simulate_run, simulate_runs
 from costmodel.sim.physics import terrain_response
 from costmodel.sim.terrain import SimTerrain
 from tests.testkit.simulated import uniform_terrain
@@ -244,8 +245,12 @@ def test_cli_bad_input_gives_one_clear_error_line(tmp_path, capsys, args, messag
     assert not list(tmp_path.iterdir())
 
 
-@pytest.mark.slow  # the demo simulates 6 terrains per area and robot
-def test_demo_writes_pngs_and_run_files(tmp_path, capsys):
+@pytest.mark.slow  # the demo simulates terrains per area and robot
+def test_demo_writes_pngs_and_run_files(tmp_path, capsys, monkeypatch):
+    # the command's files, not its statistics, are tested: 2 single-area terrains per area and
+    # robot instead of the command's 6 (the fewest a standard error needs; the test took 191 s
+    # of the whole suite beside two busy loops with 6)
+    monkeypatch.setattr(demo, "write_demo", functools.partial(demo.write_demo, terrains=2))
     assert main(["demo", "--out", str(tmp_path)]) == 0
     printed = capsys.readouterr().out
     for name in ("sim_map.png", "sim_area_costs.png", "sim_area_costs.json", "sim_scarab2.h5", "sim_spot.h5"):
