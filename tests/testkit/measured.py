@@ -158,7 +158,9 @@ def settle(server, quiet_ms: float = 20.0, probes: int = 10, timeout_s: float = 
     """Wait until the server's start-up work is done: readiness says ``warm`` (the warm-up
     thread compiled the planner and the compute workers loaded their models: their memory
     then no longer grows during a measured request), then ``probes`` liveness answers in a
-    row faster than ``quiet_ms``, all within ``timeout_s``."""
+    row faster than ``quiet_ms``, all within ``timeout_s`` scaled by the load per core (a hang
+    guard: at load 14-18 on 2 cores the two compute workers' warm-up outlasted a fixed 120 s)."""
+    timeout_s = loaded_limit(timeout_s)
     deadline = time.monotonic() + timeout_s
     connection = http.client.HTTPConnection("127.0.0.1", server.port, timeout=10)
     quiet = 0
