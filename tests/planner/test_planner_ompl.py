@@ -13,6 +13,7 @@ from planner.methods.ompl import STOP_AT
 from planner.objectives import path_cost
 from planner.synthetic import smooth_costmap
 from planner.traversal import point_free, polyline_cells, polyline_cost, segment_cost
+from tests.testkit.timing import loaded_limit
 
 
 def padded(costmap):
@@ -121,15 +122,16 @@ def test_ompl_stops_once_it_beats_the_grid_optimum(method):
     costmap = smooth_costmap(256)
     start, goal = (5, 5), (250, 250)
     grid = planner.plan(costmap, start, goal, objective="cost_distance", corner_cutting=False)
+    # the time limit is wall-clock time: scaled by the load per core, as the suite's other bounds
     path = planner.plan(costmap, start, goal, objective="cost_distance", method=method,
-                        time_limit=10.0, seed=1)
+                        time_limit=loaded_limit(10.0), seed=1)
     assert path.found and path.method == method
     assert tuple(path.cells[0]) == start and tuple(path.cells[-1]) == goal
     gap = path.cost / grid.cost - 1.0
     print(f"{method}: cost {path.cost:.2f}, grid optimum {grid.cost:.2f}, gap {100 * gap:+.2f} % "
           f"in {path.seconds:.2f} s")
     assert gap <= STOP_AT - 1.0           # within 0.1 % of the grid's path: where it stops
-    assert path.seconds < 9.0             # long before the time limit (about 0.2-1 s here)
+    assert path.seconds < loaded_limit(9.0)  # long before the time limit (about 0.2-1 s here, idle)
     assert path.cost == pytest.approx(polyline_cost(padded(costmap), path.points), rel=1e-12)
     assert_never_touches_blocked(costmap, path)
 

@@ -18,6 +18,7 @@ from planner.traversal import (oriented_polyline_cost, oriented_segment_cost, po
                                polyline_crossings, segment_cost)
 from planner.world import world_path
 from tests.planner.reference_bins import heading_layer
+from tests.testkit.timing import loaded_limit
 
 
 @pytest.mark.parametrize("headings", [1, 4, 16])
@@ -118,8 +119,9 @@ def test_identical_bins_plan_like_the_unoriented_costmap(headings):
     costmap = identical_bins_costmap()
     layers = costmap if headings is None else np.repeat(costmap[None], headings, axis=0)
     grid = planner.plan(layers, (2, 2), (37, 47), objective="cost_distance", corner_cutting=False)
-    path = planner.plan(layers, (2, 2), (37, 47), method="ompl:rrtstar", time_limit=2.0)
-    # (random costs: RRT* gets within a few per cent in 2 s, with or without bins alike)
+    path = planner.plan(layers, (2, 2), (37, 47), method="ompl:rrtstar", time_limit=loaded_limit(2.0))
+    # (random costs: RRT* gets within a few per cent in 2 s of an idle machine's wall-clock time,
+    # with or without bins alike)
     assert path.found and path.cost <= grid.cost * 1.1
     assert path.cost == pytest.approx(polyline_cost(prepare(costmap).padded(), path.points), rel=1e-12)
 
