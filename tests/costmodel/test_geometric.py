@@ -16,6 +16,7 @@ from costmodel.core.errors import ModelError, TerrexError
 from costmodel.model.geometric import GEOMETRIC, LIMITS, GeometricModel, builtin_model, is_builtin
 from costmodel.io.h5files import write_map
 from costmodel.core.terrain_map import TerrainMap
+from tests.testkit.timing import loaded_limit
 
 RES = 0.075
 
@@ -112,8 +113,9 @@ def test_a_1024_map_is_scored_fast():
         model = GeometricModel(robot)
         began = time.perf_counter()
         model.costmap(ground)
-        # well under a second unloaded (bench/paths.py records it); generous for a shared CI machine
-        assert time.perf_counter() - began < 4.0
+        # well under a second unloaded (bench/paths.py records it); generous for a shared CI machine,
+        # and scaled by the load per core as the suite's other bounds (9.6 s at load ~18)
+        assert time.perf_counter() - began < loaded_limit(4.0)
 
 
 def test_sim_terrain_costs_more_on_steps_and_stones_than_on_the_hall():
