@@ -54,10 +54,10 @@ types: install
 # Before every commit: lint, types and the fast tier (no server, browser, Ray, model training,
 # process pool, child process or slow work; tests/conftest.py derives the tiers from what each
 # test uses). tests/app/service holds the tests of a running service: not even collected here,
-# and the fuzzing plugins only they use are not loaded (1 s). CHECK_WORKERS pytest-xdist workers
-# (the tier's 630 tests are small and many: two workers take about 0.6 of one process's time on
-# 2 cores, docs/testing.md); 0: one process.
-CHECK_WORKERS ?= 2
+# and the fuzzing plugins only they use are not loaded (1 s). CHECK_WORKERS pytest-xdist workers;
+# 0, the default, one process: on the shared 2-core machine two workers (each collecting the
+# whole tier) were slower in 2 of 3 side-by-side pairs (docs/testing.md).
+CHECK_WORKERS ?= 0
 check: lint types
 	$(PY) -m pytest -q -m "$(FAST)" --ignore=tests/app/service -p no:schemathesis -p no:hypothesispytest \
 	  $(call workers,$(CHECK_WORKERS))
