@@ -30,9 +30,10 @@ class Server(live_server.Server):
     beside two busy loops a 16-bin robot-frame costmap took over 60 s to answer
     (tests/app/service/test_service_robots.py).
 
-    Each compute worker imports torch and loads the default models as the service starts: a
-    start with the product's two cost 9-11 CPU-seconds against 2.5 without (at load 9-10), for
-    every one of the suite's ~40 servers. Only the modules that test those processes, or the
+    The compute workers import torch and load the default models as the service starts: the
+    server's process tree 30 s after a start used 4.9 CPU-seconds with the product's two against
+    2.7 without (forkserver workers; 9-11 against 2.5 before them), for each of the suite's ~40
+    servers. Only the modules that test those processes, or the
     memory and liveness bounds that depend on scoring outside the service's process, need them
     (docs/testing.md); ``TERREX_COMPUTE_PROCESSES`` set from outside is kept."""
 
