@@ -344,8 +344,9 @@ def main() -> int:
         "cold_costmap_ms": round(statistics.median(cold), 1), "cold_costmap_max_ms": round(max(cold), 1),
         "costmap_in_process_ms": round(statistics.median(in_process), 1),
         **fleet, **under_ompl, **under_mixed,
-        "map": [SIZE, SIZE], "targets": {"plan_p99_ms": 100, "cold_costmap_ms": 1000,
-                                         "live_p99_ms_under_ompl_load": 50, "live_p99_ms_under_mixed_load": 50},
+        "map": [SIZE, SIZE], "targets": {  # issue 25's (plan p99 was < 100 before it) and issue 26's
+            "plan_p99_ms": 25, "plan_overhead_p50_ms": 1, "cold_costmap_ms": 1000,
+            "live_p99_ms_under_ompl_load": 50, "live_p99_ms_under_mixed_load": 50, "ompl_answered_200": 30},
     }
     if args.json:
         print(json.dumps(result))
