@@ -4,10 +4,13 @@ too), driven over HTTP with httpx, and the checks of its answers the service tes
 
 from __future__ import annotations
 
+import ctypes
 import io
 import json
 import os
+import signal
 import time
+from collections.abc import Callable
 from pathlib import Path
 import re
 
@@ -38,6 +41,7 @@ class Server(live_server.Server):
     (docs/testing.md); ``TERREX_COMPUTE_PROCESSES`` set from outside is kept."""
 
     def __init__(self, data_dir: Path, *, compute_workers: bool = False, **options) -> None:
+        options["preexec_fn"] = ending_with_parent(options.get("preexec_fn"))
         super().__init__(data_dir, **options)
         if not compute_workers:
             threads = {"TERREX_COMPUTE_PROCESSES": os.environ.get("TERREX_COMPUTE_PROCESSES", "0")}
@@ -47,6 +51,23 @@ class Server(live_server.Server):
         client = super().client(token)
         client.timeout = httpx.Timeout(loaded_limit(CLIENT_TIMEOUT_S))
         return client
+
+
+def ending_with_parent(then: Callable[[], None] | None = None) -> Callable[[], None]:
+    """A ``preexec_fn`` that has the child sent SIGTERM when the thread that started it ends
+    (Linux ``prctl(PR_SET_PDEATHSIG)``; elsewhere nothing), then runs ``then``: the servers of a
+    test process that was killed (an xdist worker ended by SIGTERM or SIGKILL) stop with it
+    instead of living on under init. SIGTERM: the service's own shutdown, which ends its pools."""
+
+    def preexec() -> None:
+        try:
+            ctypes.CDLL(None).prctl(1, signal.SIGTERM, 0, 0, 0)  # 1: PR_SET_PDEATHSIG
+        except (OSError, AttributeError):
+            pass
+        if then is not None:
+            then()
+
+    return preexec
 
 
 def wait_for_job(client: httpx.Client, location: str, timeout_s: float = 300.0,
