@@ -56,6 +56,7 @@ import statistics
 import sys
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import httpx
@@ -146,6 +147,16 @@ def load_run(base: str, map_id: str, pairs: list, clients: int, seconds: float) 
     for proc in procs:
         proc.join()
     return [ms for latencies, _ in results for ms in latencies], sum(errors for _, errors in results)
+
+
+def one_at_a_time(post: Callable[[dict], object], bodies: list[dict]) -> list[float]:
+    """The latency, ms, of ``post(body)`` for each of ``bodies``, one at a time."""
+    latencies = []
+    for body in bodies:
+        began = time.perf_counter()
+        post(body)
+        latencies.append((time.perf_counter() - began) * 1000)
+    return latencies
 
 
 def client_cost(client: httpx.Client, connection: http.client.HTTPConnection, n: int = 200) -> dict:
@@ -289,17 +300,11 @@ def main() -> int:
                 pairs = queries(LOAD_PAIRS, seed=1)
                 for start, goal in pairs[:5]:  # warm connections and caches
                     client.post("/v1/plans", json={"map_id": map_ids[0], "robot": "scarab2", "start": start, "goal": goal})
-                single, lean = [], []
-                for start, goal in pairs[:SINGLE]:
-                    began = time.perf_counter()
-                    client.post("/v1/plans", json={"map_id": map_ids[-1], "robot": "scarab2", "start": start, "goal": goal})
-                    single.append((time.perf_counter() - began) * 1000)
+                plans = [{"map_id": map_ids[-1], "robot": "scarab2", "start": start, "goal": goal}
+                         for start, goal in pairs[:2 * SINGLE]]
+                single = one_at_a_time(lambda body: client.post("/v1/plans", json=body), plans[:SINGLE])
                 connection = http.client.HTTPConnection("127.0.0.1", server.port, timeout=60)
-                for start, goal in pairs[SINGLE:2 * SINGLE]:
-                    began = time.perf_counter()
-                    post_json(connection, "/v1/plans", {"map_id": map_ids[-1], "robot": "scarab2", "start": start,
-                                                        "goal": goal})
-                    lean.append((time.perf_counter() - began) * 1000)
+                lean = one_at_a_time(lambda body: post_json(connection, "/v1/plans", body), plans[SINGLE:])
                 clients_ms = client_cost(client, connection)
                 connection.close()
 

@@ -83,8 +83,6 @@ def _enter(hnode, hkey, heap, heads, info, side, size, node, key, delta):
     return size + 1
 
 
-
-
 # --- seeding and searching ---------------------------------------------------------------------
 
 

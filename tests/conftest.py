@@ -25,6 +25,7 @@ from types import CodeType, ModuleType
 
 import pytest
 
+from tests.testkit.processes import alive, parent
 from tests.testkit.timing import load_per_core
 
 RUN_MARK = "TERREX_TEST_RUN"
@@ -209,21 +210,6 @@ def _environ(pid: int) -> dict[str, str]:
     return dict(entry.split("=", 1) for entry in raw.decode(errors="replace").split("\0") if "=" in entry)
 
 
-def _parent(pid: int) -> int | None:
-    try:
-        return int(Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[1])
-    except (OSError, IndexError, ValueError):
-        return None
-
-
-def _alive(pid: int) -> bool:
-    try:
-        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
-    except (OSError, IndexError):
-        return False
-    return state not in ("Z", "X")  # a zombie has ended (only its exit status is left)
-
-
 def started_by_this_run() -> dict[int, tuple[str, str]]:
     """Live processes other than this one started during this run: pid → (command line, the
     test that was running when it, or its first marked ancestor, started)."""
@@ -235,12 +221,12 @@ def started_by_this_run() -> dict[int, tuple[str, str]]:
         if not entry.name.isdigit() or int(entry.name) == os.getpid():
             continue
         environ = _environ(int(entry.name))
-        if environ.get(RUN_MARK) == mark and _alive(int(entry.name)):
+        if environ.get(RUN_MARK) == mark and alive(int(entry.name)):
             try:
                 command = (entry / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace").strip()
             except OSError:
                 continue
-            if "multiprocessing.resource_tracker" in command and _parent(int(entry.name)) == os.getpid():
+            if "multiprocessing.resource_tracker" in command and parent(int(entry.name)) == os.getpid():
                 continue  # this process's own tracker: it ends when this process does
             found[int(entry.name)] = (command[:300], environ.get("PYTEST_CURRENT_TEST", "(no test running)"))
     return found

@@ -100,6 +100,18 @@ class Dataset:
     candidates: tuple[Candidate, ...] = SCARAB_CANDIDATES
 
 
+# The heightmaps of the shared Pioneer data (../shared/data/chavez2018): reduced runs of the
+# protocol take the first few runs of each (:func:`first_pioneer_runs`)
+PIONEER_AREAS = ("bars1", "bars3", "bumps1", "bumps2", "custom1", "holes1", "rails1", "rails2", "slope_rocks1",
+                 "steps1", "steps2")
+
+
+def first_pioneer_runs(per_area: int) -> tuple[str, ...]:
+    """The run file stems of the first ``per_area`` training runs of every Pioneer heightmap
+    (:attr:`Sizes.pioneer_runs`)."""
+    return tuple(f"{area}_training_{k}" for area in PIONEER_AREAS for k in range(1, per_area + 1))
+
+
 @dataclass(frozen=True)
 class Sizes:
     """What differs between the full protocol and ``--quick``."""

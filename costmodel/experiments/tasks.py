@@ -25,9 +25,11 @@ from pathlib import Path
 
 import numpy as np
 
-from costmodel.core.errors import TerrexError
+from costmodel.core.budget import check_input_values, check_poses
+from costmodel.core.errors import FormatError, TerrexError
 from costmodel.experiments.pools import load_runs
 from costmodel.io.atomic import write_atomically
+from costmodel.io.npyfile import read_npz
 from costmodel.learn.provenance import training_digest
 
 RESULT_FILE = "result.json"
@@ -136,9 +138,24 @@ def execute_training(spec: dict, key: str, cache: Path) -> dict:
 
 
 def load_predictions(cache: Path, key: str) -> dict[str, np.ndarray]:
-    """The per-pose predictions a generalization training stored, by run file stem."""
-    with np.load(model_dir(cache, key) / PREDICTIONS_FILE) as data:
-        return {name: data[name] for name in data.files}
+    """The per-pose predictions a generalization training stored, by run file stem: one
+    ``[poses]`` array per run, each within the poses budget and all together within the input
+    budget, checked before anything is read (a cache folder is a user's path)."""
+    path = model_dir(cache, key) / PREDICTIONS_FILE
+    total = 0
+
+    def check(name: str, shape: tuple[int, ...]) -> None:
+        nonlocal total
+        if len(shape) != 1:
+            raise FormatError(f"the predictions of {name!r} have shape {shape}, not one value per pose")
+        check_poses(shape[0], f"{path} ({name})")
+        total += shape[0]
+        check_input_values(total, str(path))
+
+    try:
+        return read_npz(path, check)
+    except FormatError as exc:
+        raise FormatError(f"{path}: {exc}") from None
 
 
 def write_result(folder: Path, spec: dict, result: dict) -> None:

@@ -1,16 +1,22 @@
-""".npy files from outside: the header (version, dtype, shape) is read and checked before the data.
+""".npy and .npz files from outside: the header (version, dtype, shape) is read and checked before the data.
 
 ``np.load`` allocates whatever the header declares: a tiny file claiming shape (1e11, 3) asks
 for 2.4 TB. :func:`read_npy` parses the header with numpy's own reader, lets the caller check
-the shape (against the cell budget) and the file's length, and only then reads the data.
+the shape (against the cell budget) and the file's length, and only then reads the data;
+:func:`read_npz` does the same for each array of an .npz archive (compressed or not), reading
+no more of a member than its checked header needs (a deflate bomb inflates no further).
 """
 
 from __future__ import annotations
 
+import io
 import math
 import os
 import tokenize
+import zipfile
+import zlib
 from collections.abc import Callable, Sequence
+from functools import partial
 from typing import BinaryIO
 
 import numpy as np
@@ -59,7 +65,35 @@ def _not_npy(exc: BaseException) -> FormatError:
     return FormatError(f"not a plain numeric .npy array ({type(exc).__name__}: {exc})")
 
 
-def _read_checked(handle: BinaryIO, check_shape: Callable[[tuple[int, ...]], None]) -> np.ndarray:
+def read_npz(path: str | os.PathLike, check_shape: Callable[[str, tuple[int, ...]], None]) -> dict[str, np.ndarray]:
+    """The arrays of .npz file ``path`` by name, each as :func:`read_npy` reads one:
+    ``check_shape(name, shape)`` raises for an array the caller refuses, before its data is
+    read. FormatErrors name what is wrong (without the path: callers add it)."""
+    arrays = {}
+    try:
+        with zipfile.ZipFile(path) as archive:
+            for info in archive.infolist():
+                name = info.filename.removesuffix(".npy")
+                if name == info.filename:
+                    raise FormatError(f"not an .npz of arrays: member {info.filename!r}")
+                with archive.open(info) as member:
+                    assert isinstance(member, io.BufferedIOBase)  # (zipfile's ZipExtFile)
+                    shape, fortran_order, dtype = _checked_header(member, partial(check_shape, name), info.file_size)
+                    data = bytearray(math.prod(shape) * dtype.itemsize)
+                    if member.readinto(data) < len(data):
+                        raise FormatError(f"truncated array {name!r} in the .npz")
+                arrays[name] = np.frombuffer(data, dtype=dtype).reshape(shape, order="F" if fortran_order else "C")
+    except (zipfile.BadZipFile, zlib.error, NotImplementedError) as exc:  # (NotImplemented: a compression zipfile lacks)
+        raise FormatError(f"not a readable .npz archive ({type(exc).__name__}: {exc})") from None
+    except _NOT_NPY as exc:
+        raise _not_npy(exc) from None
+    return arrays
+
+
+def _checked_header(handle: BinaryIO | io.BufferedIOBase, check_shape: Callable[[tuple[int, ...]], None],
+                    size: int) -> tuple[tuple[int, ...], bool, np.dtype]:
+    """The header of the .npy at ``handle`` (``size`` bytes in all), checked: plain numbers,
+    ``check_shape(shape)``, and data enough for the shape."""
     version = npy_format.read_magic(handle)
     if version not in _HEADER_READERS:
         raise FormatError(f"unsupported .npy format version {version[0]}.{version[1]}")
@@ -67,10 +101,14 @@ def _read_checked(handle: BinaryIO, check_shape: Callable[[tuple[int, ...]], Non
     if dtype.hasobject or dtype.kind not in "iuf" or dtype.shape:
         raise FormatError(f"not a plain numeric .npy array (dtype {dtype})")
     check_shape(shape)
-    count = math.prod(shape)
-    available = os.fstat(handle.fileno()).st_size - handle.tell()
-    if available < count * dtype.itemsize:
-        raise FormatError(f"truncated .npy: shape {shape} needs {count * dtype.itemsize} bytes of data, "
-                          f"the file has {available}")
-    values = np.fromfile(handle, dtype=dtype, count=count)
+    needed = math.prod(shape) * dtype.itemsize
+    available = size - handle.tell()
+    if available < needed:
+        raise FormatError(f"truncated .npy: shape {shape} needs {needed} bytes of data, the file has {available}")
+    return shape, fortran_order, dtype
+
+
+def _read_checked(handle: BinaryIO, check_shape: Callable[[tuple[int, ...]], None]) -> np.ndarray:
+    shape, fortran_order, dtype = _checked_header(handle, check_shape, os.fstat(handle.fileno()).st_size)
+    values = np.fromfile(handle, dtype=dtype, count=math.prod(shape))
     return values.reshape(shape, order="F" if fortran_order else "C")

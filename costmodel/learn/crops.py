@@ -37,7 +37,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from costmodel.learn.augment import GROUPS, group_elements
-from costmodel.model.fourier import FourierNet
+from costmodel.model.fourier import BoxAverage, FourierNet
 from costmodel.model.samples import SampleSet
 
 GROUP_POSES = 32      # consecutive samples of one run whose windows share a crop
@@ -177,14 +177,18 @@ def weighted_batch_norm(x: torch.Tensor, weight: torch.Tensor, bn: nn.BatchNorm2
 def crop_coefficients(network: FourierNet, batch: CropBatch) -> torch.Tensor:
     """The ``[N, 2M + 1]`` coefficients of z(θ) of each window of ``batch``: what
     ``network.coefficients`` gives for the windows one by one (module docstring)."""
-    layers = dict(network.body.named_children())
     a, patch = network.architecture, batch.patch
     x = batch.crops if network.adapter is None else network.adapter(batch.crops)
-    x = weighted_batch_norm(layers["conv1"](x), batch.cover(patch - 2), layers["bn1"])
-    x = layers["conv2"](layers["pool1"](layers["prelu1"](x)))
-    x = layers["drop2"](layers["prelu2"](weighted_batch_norm(x, batch.cover(patch - 4), layers["bn2"])))
-    x = F.avg_pool2d(x, patch - 4 - 2 * a.reach, stride=1)
-    x = _dense(layers["dense2"], layers["drop3"](layers["prelu3"](_dense(layers["dense1"], x))))
+    for _, _, layer in network.layer_list():  # the network's own layers, three acting on the crop's grid
+        block = patch - (batch.crops.shape[2] - x.shape[2])  # the window block each position of x stands for
+        if isinstance(layer, nn.BatchNorm2d):
+            x = weighted_batch_norm(x, batch.cover(block), layer)
+        elif isinstance(layer, BoxAverage):  # each window's box of (block − 2G)² positions, at every position
+            x = F.avg_pool2d(x, block - 2 * a.reach, stride=1)
+        elif isinstance(layer, nn.Linear):
+            x = _dense(layer, x)
+        else:
+            x = layer(x)
     # each window's coefficients: the centre's own plus the readout stencil over its (2G + 1)² positions
     own = x[:, :a.coefficients, a.reach:x.shape[2] - a.reach, a.reach:x.shape[3] - a.reach]
     coefficients = own if a.reach == 0 else own + F.conv2d(x[:, a.coefficients:], network.kernels)

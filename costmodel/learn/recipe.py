@@ -26,11 +26,11 @@ DEFAULT_ARCHITECTURES: dict[tuple[str, str], str] = {
     ("scarab2", "velocity"): "terrex-fourier-v1",
     ("scarab2", "slope"): "terrex-fourier-v1",
 }
-LOSSES = ("mape", "mse", "bce")
+LOSSES = ("mape", "mse", "bce")   # bce: the traversability classifier's (costmodel.learn.classify)
 CALIBRATIONS = ("platt", "temperature")   # z/T + b, or z/T alone (costmodel.learn.classify)
 # "samples": the validation samples as the recipe extracts them (cell means with average_cells);
 # "poses": every validation pose with its own 0/1 label
-CALIBRATION_SAMPLES = ("samples", "poses")   # bce: the traversability classifier's (costmodel.learn.classify)
+CALIBRATION_SAMPLES = ("samples", "poses")
 AUTO = "auto"
 
 

@@ -12,6 +12,7 @@ import pytest
 from app.cli.main import main
 from costmodel.core.traversability import TRAVERSABLE
 from costmodel.io.h5files import read_run
+from tests.testkit.files import read_costmap_npy
 
 
 @pytest.fixture(scope="module")
@@ -52,7 +53,7 @@ def test_p_stuck_layer_and_lethal_p_in_every_format(stuck_model, tmp_path, capsy
     npy = tmp_path / "p.npy"
     assert main(["costmap", "--model", str(model_dir), "--map", str(paths[0]), "--out", str(npy)]) == 0
     assert json.loads(capsys.readouterr().out)["layer"] == "p_stuck"
-    p = np.load(npy)
+    p = read_costmap_npy(npy)
     known = np.isfinite(p)
     lethal_p = float(np.quantile(p[known], 0.8))
     out = tmp_path / "nav2.json"
@@ -81,7 +82,7 @@ def test_stuck_model_beside_a_cost_model(stuck_model, tmp_path, capsys):
     model_dir, paths = stuck_model
     p_file, out = tmp_path / "p.npy", tmp_path / "nav2.json"
     assert main(["costmap", "--model", str(model_dir), "--map", str(paths[0]), "--out", str(p_file)]) == 0
-    p = np.load(p_file)
+    p = read_costmap_npy(p_file)
     lethal_p = float(np.nanquantile(p, 0.9))
     common = ["costmap", "--model", "builtin:geometric", "--robot", "scarab2", "--map", str(paths[0]),
               "--stuck-model", str(model_dir)]
@@ -114,7 +115,7 @@ def test_heading_aware_classifier_gives_p_stuck_per_heading_bin(sim_run_files, t
     assert main(["costmap", "--model", str(model_dir), "--map", str(paths[0]), "--out", str(every),
                  "--heading", "all"]) == 0
     summary = json.loads(capsys.readouterr().out)
-    p = np.load(every)
+    p = read_costmap_npy(every)
     assert summary["layer"] == "p_stuck" and p.ndim == 3 and p.shape[0] == summary["headings"] > 1
     least = p.min(axis=0)       # NaN where unscored: a cell is scored in every bin or in none
     lethal_p = float(np.nanquantile(least, 0.8))
@@ -127,7 +128,7 @@ def test_heading_aware_classifier_gives_p_stuck_per_heading_bin(sim_run_files, t
     one = tmp_path / "p3.npy"
     assert main(["costmap", "--model", str(model_dir), "--map", str(paths[0]), "--out", str(one),
                  "--heading", "3"]) == 0
-    np.testing.assert_allclose(np.load(one), p[3], rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(read_costmap_npy(one), p[3], rtol=1e-5, atol=1e-6)
     out = tmp_path / "grid_map.json"
     assert main(["costmap", "--model", str(model_dir), "--map", str(paths[0]), "--out", str(out),
                  "--format", "grid_map", "--heading", "3"]) == 0

@@ -6,9 +6,11 @@ bounded, and the poses budget read from the environment."""
 from __future__ import annotations
 
 import bz2
+import io
 import os
 import subprocess
 import sys
+import zipfile
 
 import numpy as np
 import pytest
@@ -21,6 +23,7 @@ from costmodel.core.budget import BudgetError
 from costmodel.core.errors import FormatError
 from costmodel.core.text import check_text
 from costmodel.io.decompress import decompress_bounded
+from costmodel.experiments.tasks import PREDICTIONS_FILE, load_predictions, model_dir
 from costmodel.io.h5files import read_map
 from costmodel.io.importers import import_map
 from costmodel.io.importers.heightmap import check_png_data, read_heightmap_image
@@ -136,3 +139,52 @@ def test_the_poses_budget_comes_from_the_environment(tmp_path):
     bad = subprocess.run([sys.executable, "-c", "from costmodel.core.budget import max_poses; max_poses()"],
                          capture_output=True, text=True, timeout=120, env={**os.environ, "TERREX_MAX_POSES": "x"})
     assert "TERREX_MAX_POSES must be a positive integer number of poses" in bad.stderr
+
+
+def _npz(path, members: dict[str, bytes], compression=zipfile.ZIP_DEFLATED):
+    with zipfile.ZipFile(path, "w", compression) as archive:
+        for name, data in members.items():
+            archive.writestr(name, data)
+    return path
+
+
+def _npy_bytes(shape, data: bytes = b"", dtype: str = "<f4") -> bytes:
+    handle = io.BytesIO()
+    np.lib.format.write_array_header_1_0(handle, {"descr": dtype, "fortran_order": False, "shape": shape})
+    return handle.getvalue() + data
+
+
+def test_stored_predictions_are_read_within_the_budgets(tmp_path):
+    """An experiment cache is a user's folder: its predictions.npz is read as outside input, each
+    array's header checked (one value per pose, the poses budget, the input budget) before its
+    data; a member holding less than it declares is refused, however its zip entry inflates."""
+    folder = model_dir(tmp_path, "k")
+    folder.mkdir(parents=True)
+    stored = {"run_a": np.linspace(0.0, 1.0, 7, dtype=np.float32), "run_b": np.arange(3, dtype=np.float64)}
+    np.savez_compressed(folder / PREDICTIONS_FILE, **stored)
+    found = load_predictions(tmp_path, "k")
+    assert found.keys() == stored.keys()
+    for name, values in stored.items():
+        np.testing.assert_array_equal(found[name], values)
+        assert found[name].dtype == values.dtype and found[name].flags.writeable
+    _npz(folder / PREDICTIONS_FILE, {"huge.npy": _npy_bytes((budget.max_poses() + 1,))})
+    with pytest.raises(BudgetError, match=r"\(huge\).*poses budget"):
+        load_predictions(tmp_path, "k")
+    _npz(folder / PREDICTIONS_FILE, {"short.npy": _npy_bytes((1000,), b"\0" * 40)})
+    with pytest.raises(FormatError, match="truncated"):
+        load_predictions(tmp_path, "k")
+    _npz(folder / PREDICTIONS_FILE, {"flat.npy": _npy_bytes((2, 2), b"\0" * 16)})
+    with pytest.raises(FormatError, match="not one value per pose"):
+        load_predictions(tmp_path, "k")
+    _npz(folder / PREDICTIONS_FILE, {"code.pkl": b"not an array"})
+    with pytest.raises(FormatError, match="not an .npz of arrays"):
+        load_predictions(tmp_path, "k")
+    np.savez_compressed(folder / PREDICTIONS_FILE, run_a=np.random.default_rng(0).random(5000))
+    damaged = bytearray((folder / PREDICTIONS_FILE).read_bytes())
+    damaged[4000:4060] = bytes(60)  # inside the data's deflate stream: zlib's error or the CRC check's
+    (folder / PREDICTIONS_FILE).write_bytes(bytes(damaged))
+    with pytest.raises(FormatError, match="not a readable .npz"):
+        load_predictions(tmp_path, "k")
+    (folder / PREDICTIONS_FILE).write_bytes(b"PK\x03\x04 broken")
+    with pytest.raises(FormatError, match="not a readable .npz"):
+        load_predictions(tmp_path, "k")

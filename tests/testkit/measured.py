@@ -33,6 +33,7 @@ import httpx
 import numpy as np
 
 from bench.mixed_load import control_server
+from tests.testkit.processes import descendants
 from tests.testkit.service import Server, free_port
 from tests.testkit.timing import loaded_limit
 
@@ -47,21 +48,6 @@ def _status_kib(pid: int, name: str) -> int:
         if line.startswith(name + ":"):
             return int(line.split()[1])
     raise RuntimeError(f"no {name} for process {pid}")
-
-
-def descendants(pid: int) -> list[int]:
-    """The processes under ``pid`` (its workers), from ``/proc/PID/task/*/children``."""
-    found, pending = [], [pid]
-    while pending:
-        parent = pending.pop()
-        for task in Path(f"/proc/{parent}/task").glob("*"):
-            try:
-                children = [int(c) for c in (task / "children").read_text().split()]
-            except OSError:
-                continue
-            found += children
-            pending += children
-    return found
 
 
 def _reset_peak(pid: int) -> int | None:

@@ -15,12 +15,9 @@ import json
 import sys
 
 from costmodel.experiments.generalization import (PIONEER, PIONEER_CANDIDATES, SCARAB_CANDIDATES, SPOT_CANDIDATES,
-                                                  Dataset, Sizes)
+                                                  Dataset, Sizes, first_pioneer_runs)
 from costmodel.experiments.generalization_run import run_generalization
 from costmodel.experiments.pools import PoolSpec
-
-AREAS = ("bars1", "bars3", "bumps1", "bumps2", "custom1", "holes1", "rails1", "rails2", "slope_rocks1", "steps1",
-         "steps2")
 
 
 def candidates(full, mode):
@@ -43,7 +40,7 @@ if __name__ == "__main__":
                            candidates=candidates(PIONEER_CANDIDATES, mode)),
     }
     size = Sizes(datasets=(datasets[name],), inner_folds=2, members=1, epochs=60, patience=8,
-                 pioneer_runs=tuple(f"{area}_training_{k}" for area in AREAS for k in range(1, runs_per_area + 1)))
+                 pioneer_runs=first_pioneer_runs(runs_per_area))
     line = run_generalization(out, workers=2, cache=cache, pioneer_data="../shared/data/chavez2018", size=size,
                               show_progress=True)
     print(json.dumps(line))

@@ -20,16 +20,10 @@ import json
 import sys
 
 from costmodel.core.traversability import TRAVERSABLE
-from costmodel.experiments.generalization import (PIONEER, PIONEER_CANDIDATES, SCARAB_CANDIDATES, SPOT_CANDIDATES,
-                                                  Candidate, Dataset, Sizes)
+from costmodel.experiments.generalization import (FOURIER, PIONEER, PIONEER_CANDIDATES, SCARAB_CANDIDATES,
+                                                  SPOT_CANDIDATES, Candidate, Dataset, Sizes, first_pioneer_runs)
 from costmodel.experiments.generalization_run import run_generalization
 from costmodel.experiments.pools import PoolSpec
-from costmodel.model.fourier import FOURIER_ID
-
-AREAS = ("bars1", "bars3", "bumps1", "bumps2", "custom1", "holes1", "rails1", "rails2", "slope_rocks1", "steps1",
-         "steps2")
-# the heading-aware classifier: a map-frame window widened by the robot's readout reach
-FOURIER = Candidate("fourier", {"architecture_id": FOURIER_ID, "window_frame": "map", "window_ahead": 0})
 
 
 def ahead(candidate: Candidate, cells_ahead: int) -> Candidate:
@@ -81,7 +75,7 @@ if __name__ == "__main__":
                         candidates=cells(SPOT_CANDIDATES[1], ahead(SPOT_CANDIDATES[1], 5), FOURIER)),
     }
     size = Sizes(datasets=tuple(datasets[name] for name in which), inner_folds=2, members=2, epochs=epochs, patience=6,
-                 pioneer_runs=tuple(f"{area}_training_{k}" for area in AREAS for k in range(1, int(sys.argv[4]) + 1)))
+                 pioneer_runs=first_pioneer_runs(int(sys.argv[4])))
     line = run_generalization(out, workers=2, cache=sys.argv[5] if len(sys.argv) > 5 else None,
                               pioneer_data="../shared/data/chavez2018", size=size, show_progress=True)
     print(json.dumps(line))

@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from costmodel.core.traversability import TRAVERSABLE
-from costmodel.experiments.tasks import task_key
+from costmodel.experiments.tasks import load_predictions, task_key
 from costmodel.io.h5files import read_run
 from costmodel.learn.metrics import auc, ece
 
@@ -41,7 +41,7 @@ if __name__ == "__main__":
         dirs = member_dirs(cache, fold["test_runs"], options[fold["chosen"]])
         if len(dirs) != len(fold["members"]):
             raise SystemExit(f"fold {fold['fold']}: {len(dirs)} members found in {cache}, not {len(fold['members'])}")
-        predictions = [np.load(dirs[seed] / "predictions.npz") for seed in sorted(dirs)]
+        predictions = [load_predictions(cache, dirs[seed].name) for seed in sorted(dirs)]
         spec = json.loads((dirs[0] / "spec.json").read_text())
         for rel in spec["predict"]:
             y = read_run(cache / rel).cost(TRAVERSABLE)

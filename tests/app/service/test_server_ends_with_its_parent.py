@@ -9,6 +9,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+from tests.testkit.processes import alive
 from tests.testkit.timing import loaded_limit
 from tests.testkit.waiting import wait_until
 
@@ -21,14 +22,6 @@ server = Server(Path(sys.argv[1])).start()
 print(server.process.pid, flush=True)
 time.sleep(600)
 """
-
-
-def alive(pid: int) -> bool:
-    try:
-        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
-    except FileNotFoundError:
-        return False
-    return state != "Z"
 
 
 def test_a_killed_test_process_takes_its_server_with_it(tmp_path):

@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from scipy.ndimage import gaussian_filter
+from tests.testkit.processes import descendants, name
 from tests.testkit.service import Server, assert_problem, map_json, npy
 from tests.testkit.timing import loaded_limit
 from tests.testkit.waiting import wait_until
@@ -23,30 +24,11 @@ from costmodel.model.geometric import GeometricModel
 GEOMETRIC = {"model": "builtin:geometric", "robot": "spot"}
 
 
-def descendants(pid: int) -> list[int]:
-    """Every process below ``pid`` (children, theirs, ...) still running."""
-    found = []
-    try:
-        for task in Path(f"/proc/{pid}/task").iterdir():
-            for child in (task / "children").read_text().split():
-                found += [int(child), *descendants(int(child))]
-    except OSError:  # (gone meanwhile)
-        pass
-    return found
-
-
 def spawned_children(pid: int) -> list[int]:
     """The service's compute workers: the processes below ``pid`` named ``terrex-compute``
     (forked from the forkserver, whose other children are the parse workers; OMPL's workers
     start with the first OMPL plan)."""
-    workers = []
-    for child in descendants(pid):
-        try:
-            if Path(f"/proc/{child}/comm").read_text().strip() == PROCESS_NAME:
-                workers.append(child)
-        except OSError:  # (gone meanwhile)
-            pass
-    return workers
+    return [child for child in descendants(pid) if name(child) == PROCESS_NAME]
 
 
 def cpu_s(pid: int) -> float:

@@ -24,7 +24,8 @@ import pytest
 
 from tests.testkit import hostile_files as hf
 from tests.testkit import hostile_uploads as hu
-from tests.testkit.measured import Server, assert_in_time, descendants, measure, settle, store_orphans, watching
+from tests.testkit.measured import Server, assert_in_time, measure, settle, store_orphans, watching
+from tests.testkit.processes import descendants
 
 MIB = 1 << 20
 DISK_MB = 64

@@ -16,7 +16,8 @@ import pytest
 
 from tests.testkit.timing import loaded_limit
 from tests.testkit.waiting import wait_until
-from tests.testkit.measured import Server, assert_refused, descendants, measure, serving
+from tests.testkit.measured import Server, assert_refused, measure, serving
+from tests.testkit.processes import alive, descendants, name, parent
 
 from app.service.compute import PROCESS_NAME
 
@@ -36,16 +37,8 @@ def post_json(body: bytes):
 def parse_workers(server: Server) -> list[int]:
     """The server's parse workers: the children of its forkserver but its compute workers
     (named ``terrex-compute``)."""
-    workers = []
-    for pid in descendants(server.process.pid):
-        try:
-            status = open(f"/proc/{pid}/status").read()
-        except OSError:
-            continue
-        if "\nPPid:" in status and int(status.split("\nPPid:")[1].split()[0]) != server.process.pid \
-                and status.split("\n", 1)[0].split()[-1] != PROCESS_NAME:
-            workers.append(pid)
-    return workers
+    return [pid for pid in descendants(server.process.pid)
+            if parent(pid) not in (None, server.process.pid) and name(pid) not in (None, PROCESS_NAME)]
 
 
 def ready_worker(server: Server) -> int:
@@ -139,20 +132,12 @@ def test_a_worker_that_dies_under_an_upload_is_a_422(stalling):
     stored_after(stalling)
 
 
-def exited(pid: int) -> bool:
-    """Whether process ``pid`` has ended (reaped, or a zombie: its pipes are closed)."""
-    try:
-        return open(f"/proc/{pid}/stat").read().rsplit(")", 1)[1].split()[0] == "Z"
-    except OSError:
-        return True
-
-
 def test_a_worker_that_died_idle_is_replaced_unnoticed(stalling):
     worker = ready_worker(stalling)
     os.kill(worker, signal.SIGKILL)
     # dead, not dying: a process killed while an upload is handed to it takes that upload with it
     # (the kernel's teardown of a worker with torch's pages mapped, from the forkserver, takes a while)
-    wait_until(lambda: exited(worker), loaded_limit(10), "the killed worker's end", interval_s=0.02)
+    wait_until(lambda: not alive(worker), loaded_limit(10), "the killed worker's end", interval_s=0.02)
     stored_after(stalling)
 
 

@@ -11,16 +11,10 @@ import textwrap
 from pathlib import Path
 
 from app.service.work import WorkPool
+from tests.testkit.processes import alive
 from tests.testkit.waiting import wait_until
 
 REPO = Path(__file__).resolve().parents[3]
-
-
-def alive(pid: int) -> bool:
-    try:
-        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] not in ("Z", "X")
-    except (OSError, IndexError):
-        return False
 
 
 def test_shutdown_ends_the_worker_processes():

@@ -1,0 +1,50 @@
+"""The processes a test watches, read from Linux's ``/proc``: whether one is still running, its
+parent and name, the processes below it. A process that ends meanwhile reads as gone."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+
+def _stat_fields(pid: int) -> list[str] | None:
+    """``/proc/PID/stat`` after the command name (state first), None when the process is gone."""
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except (OSError, IndexError):
+        return None
+
+
+def alive(pid: int) -> bool:
+    """Whether process ``pid`` is running: not gone and not a zombie (an ended process whose exit
+    status is all that is left)."""
+    fields = _stat_fields(pid)
+    return fields is not None and fields[0] not in ("Z", "X")
+
+
+def parent(pid: int) -> int | None:
+    """The parent of process ``pid`` (None: gone)."""
+    fields = _stat_fields(pid)
+    return None if fields is None else int(fields[1])
+
+
+def name(pid: int) -> str | None:
+    """Process ``pid``'s name as ``ps`` shows it (``/proc/PID/comm``; None: gone)."""
+    try:
+        return Path(f"/proc/{pid}/comm").read_text().strip()
+    except OSError:
+        return None
+
+
+def descendants(pid: int) -> list[int]:
+    """The processes under ``pid`` (its workers, theirs, ...), from ``/proc/PID/task/*/children``."""
+    found, pending = [], [pid]
+    while pending:
+        above = pending.pop()
+        for task in Path(f"/proc/{above}/task").glob("*"):
+            try:
+                children = [int(c) for c in (task / "children").read_text().split()]
+            except OSError:
+                continue
+            found += children
+            pending += children
+    return found
