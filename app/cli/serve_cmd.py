@@ -65,7 +65,7 @@ def serve(args: argparse.Namespace) -> int:
     protocol = protocol_with_deadlines(settings.header_timeout_s, settings.body_timeout_s, settings.body_min_bytes)
     try:
         uvicorn.run(app, host=args.host, port=args.port, log_level=args.log_level, timeout_graceful_shutdown=10,
-                    http=protocol, loop=settings.event_loop)
+                    http=protocol, ws="none", loop=settings.event_loop)  # no WebSocket routes: an Upgrade is a plain request
     finally:
         if ray_session is not None:
             ray_session.close()

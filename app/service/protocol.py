@@ -1,12 +1,15 @@
-"""Deadlines on the wire: uvicorn's h11 protocol with a header deadline and a body rate floor.
+"""Deadlines on the wire: uvicorn's httptools protocol (llhttp, a C parser) with a header
+deadline, a header size limit and a body rate floor.
 
 uvicorn closes idle keep-alive connections (``timeout_keep_alive``) but waits forever for a
 request's headers or body, so a few hundred slow clients (slow-loris: headers a byte at a
 time; a body trickled at 1 byte/s) hold connections open for as long as they like. This
-protocol adds two rules, both in the event loop and cheap:
+protocol adds three rules, all in the event loop and cheap:
 
 - **headers**: a request's headers must be complete ``header_timeout_s`` after the connection
-  opened or the previous response ended (a total deadline: headers are small);
+  opened or the previous response ended (a total deadline: headers are small), and hold at
+  most :data:`MAX_HEADER_BYTES` (request line included; llhttp itself has no limit and its
+  binding buffers a header value until it ends);
 - **body**: while a body is arriving, every window of ``body_timeout_s`` must bring at least
   ``body_min_bytes`` (or the body's end). A slow but moving upload (a 500 MB file at any
   rate a real link has) goes on for as long as it takes; a trickle does not. Time in which
@@ -15,9 +18,15 @@ protocol adds two rules, both in the event loop and cheap:
 
 A request that misses a deadline gets ``408 Request Timeout`` (when a response can still be
 sent) and the connection is closed; the application sees a client disconnect, and the
-request counts under status 408 in the metrics (``scope["terrex.timed_out"]``). A request
-that is not HTTP at all (h11 refuses it: a malformed request line, headers over 16 KiB, a
-bad ``Content-Length``) gets uvicorn's 400, as RFC 9457 problem details like every error.
+request counts under status 408 in the metrics (``scope["terrex.timed_out"]``). Headers over
+the limit get ``431``. A request that is not HTTP at all (llhttp refuses it: a malformed
+request line, an unknown method, a bad ``Content-Length``) gets ``400``; both as RFC 9457
+problem details like every error.
+
+The wire's state comes from the parser's callbacks (``on_message_begin`` →
+``on_headers_complete`` → ``on_message_complete``) and the response's end: between the last
+two the body is arriving, between a message's end and its response's end the request is the
+application's and no deadline runs.
 """
 
 from __future__ import annotations
@@ -25,10 +34,10 @@ from __future__ import annotations
 import asyncio
 import json
 
-import h11
-from uvicorn.protocols.http.h11_impl import H11Protocol
+from uvicorn.protocols.http.httptools_impl import HttpToolsProtocol
 
 TIMED_OUT = "terrex.timed_out"
+MAX_HEADER_BYTES = 16 * 1024  # h11's default (uvicorn's other protocol): request line and header fields
 RESPONSE = (b"HTTP/1.1 %d %s\r\ncontent-type: application/problem+json\r\nconnection: close\r\n"
             b"content-length: %d\r\n\r\n%s")
 
@@ -40,9 +49,13 @@ def problem_bytes(status: int, reason: str, slug: str | None, detail: str) -> by
     return RESPONSE % (status, reason.encode(), len(body), body)
 
 
-class DeadlineH11Protocol(H11Protocol):
-    """H11Protocol with the header deadline and body rate floor (class attributes, set by
-    :func:`protocol_with_deadlines`)."""
+class HeadersTooLarge(Exception):
+    """Raised in a parser callback: llhttp stops, uvicorn answers through :meth:`send_400_response`."""
+
+
+class DeadlineProtocol(HttpToolsProtocol):
+    """HttpToolsProtocol with the header deadline and size limit and the body rate floor (class
+    attributes, set by :func:`protocol_with_deadlines`)."""
 
     header_timeout_s = 10.0
     body_timeout_s = 10.0
@@ -50,7 +63,11 @@ class DeadlineH11Protocol(H11Protocol):
 
     _timer: asyncio.TimerHandle | None = None
     _phase: str | None = None   # "headers", "body" or None (no deadline: request in the app)
-    _window_bytes = 0
+    _window_bytes = 0           # bytes received since the phase (or the body window) began
+    _header_bytes = 0           # request line and header fields of the message being parsed
+    _message_open = False       # between on_message_begin and on_message_complete
+    _headers_done = False       # the open message's headers are complete
+    _too_large = False
 
     def connection_made(self, transport: asyncio.Transport) -> None:  # type: ignore[override]  # uvicorn's base takes a BaseTransport
         super().connection_made(transport)
@@ -64,29 +81,70 @@ class DeadlineH11Protocol(H11Protocol):
         super().data_received(data)
         self._window_bytes += len(data)
         self._follow()
+        # A header value arriving in pieces reaches on_header only at its end: bound what waits.
+        if self._phase == "headers" and self._window_bytes > MAX_HEADER_BYTES and not self.transport.is_closing():
+            self._refuse_headers()
+
+    def on_message_begin(self) -> None:
+        super().on_message_begin()
+        self._message_open, self._headers_done, self._header_bytes = True, False, 0
+
+    def on_url(self, url: bytes) -> None:
+        self._count_header_bytes(len(url))
+        super().on_url(url)
+
+    def on_header(self, name: bytes, value: bytes) -> None:
+        self._count_header_bytes(len(name) + len(value) + 4)
+        super().on_header(name, value)
+
+    def on_headers_complete(self) -> None:
+        self._headers_done = True
+        super().on_headers_complete()
+
+    def on_message_complete(self) -> None:
+        self._message_open = False
+        super().on_message_complete()
 
     def on_response_complete(self) -> None:
         super().on_response_complete()
         self._follow()
 
     def send_400_response(self, msg: str) -> None:
+        if self._too_large:
+            self._refuse_headers()
+            return
         self.transport.write(problem_bytes(400, "Bad Request", None, msg))
         self.transport.close()
+
+    def _count_header_bytes(self, count: int) -> None:
+        self._header_bytes += count
+        if self._header_bytes > MAX_HEADER_BYTES:
+            self._too_large = True
+            raise HeadersTooLarge
+
+    def _refuse_headers(self) -> None:
+        self._stop()
+        self.transport.write(problem_bytes(431, "Request Header Fields Too Large", "too-large",
+                                           f"the request line and headers exceed {MAX_HEADER_BYTES} bytes"))
+        self.transport.close()
+
+    def _wire_phase(self) -> str | None:
+        """What the connection waits for from the client now: "headers", "body" or nothing."""
+        if self._message_open:
+            return "body" if self._headers_done else "headers"
+        cycle = self.cycle
+        return "headers" if cycle is None or cycle.response_complete else None
 
     def _follow(self) -> None:
         """Start, keep or stop the deadline for the state the request is in now."""
         if self.transport.is_closing():
             self._stop()
             return
-        state = self.conn.their_state
-        if state is h11.IDLE:
-            if self._phase != "headers":
-                self._start("headers")
-        elif state is h11.SEND_BODY:
-            if self._phase != "body":
-                self._start("body")
-        else:
+        phase = self._wire_phase()
+        if phase is None:
             self._stop()
+        elif phase != self._phase:
+            self._start(phase)
 
     def _start(self, phase: str) -> None:
         self._stop()
@@ -112,7 +170,7 @@ class DeadlineH11Protocol(H11Protocol):
             self._close(f"the request body arrived slower than {self.body_min_bytes} bytes per "
                         f"{self.body_timeout_s:g} s")
         elif self._phase == "headers":
-            started = bool(self.conn.trailing_data[0])
+            started = self._message_open or self._window_bytes > 0
             self._close(f"the request headers did not arrive within {self.header_timeout_s:g} s" if started else None)
 
     def _close(self, detail: str | None) -> None:
@@ -130,7 +188,7 @@ class DeadlineH11Protocol(H11Protocol):
 
 
 def protocol_with_deadlines(header_timeout_s: float, body_timeout_s: float, body_min_bytes: int) -> type:
-    """A :class:`DeadlineH11Protocol` subclass with these limits, for ``uvicorn.run(http=...)``."""
-    return type("TerrexH11Protocol", (DeadlineH11Protocol,),
+    """A :class:`DeadlineProtocol` subclass with these limits, for ``uvicorn.run(http=...)``."""
+    return type("TerrexHttpProtocol", (DeadlineProtocol,),
                 {"header_timeout_s": header_timeout_s, "body_timeout_s": body_timeout_s,
                  "body_min_bytes": body_min_bytes})
