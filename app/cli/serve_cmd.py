@@ -43,6 +43,7 @@ def serve(args: argparse.Namespace) -> int:
 
     from app.service import Settings, create_app
     from app.service.protocol import protocol_with_deadlines
+    from app.service.routes.health import LIVE, LIVE_PATH
 
     logging.basicConfig(level=args.log_level.upper(), format="%(asctime)s %(name)s %(levelname)s %(message)s")
     settings = Settings.from_env(data_dir=args.data_dir, seed=not args.no_seed, max_cells=args.max_cells,
@@ -62,7 +63,9 @@ def serve(args: argparse.Namespace) -> int:
     if settings.seed:
         print(f"Demo models train in the background; ready when {base}/v2/health/ready says so.", flush=True)
     print(f"Try: {example_request(base)}", flush=True)
-    protocol = protocol_with_deadlines(settings.header_timeout_s, settings.body_timeout_s, settings.body_min_bytes)
+    live = (LIVE_PATH, LIVE, app.state.context.metrics.recorder("GET", LIVE_PATH, 200))
+    protocol = protocol_with_deadlines(settings.header_timeout_s, settings.body_timeout_s, settings.body_min_bytes,
+                                       live=live if settings.live_on_wire else None)
     try:
         uvicorn.run(app, host=args.host, port=args.port, log_level=args.log_level, timeout_graceful_shutdown=10,
                     http=protocol, ws="none", loop=settings.event_loop)  # no WebSocket routes: an Upgrade is a plain request

@@ -70,6 +70,17 @@ class Metrics:
         self.png_renders = Counter("terrex_png_renders", "Costmap PNGs rendered (not served from the PNG cache)",
                                    registry=self.registry)
 
+    def recorder(self, method: str, route: str, status: int) -> Callable[[float], None]:
+        """Count and time (seconds) a request answered outside the application (the liveness
+        GET answered on the wire), under these labels."""
+        requests, latency = self.requests.labels(method, route, str(status)), self.latency.labels(method, route)
+
+        def record(seconds: float) -> None:
+            requests.inc()
+            latency.observe(seconds)
+
+        return record
+
     def exposition(self) -> tuple[bytes, str]:
         """The text exposition format and its content type."""
         return generate_latest(self.registry), CONTENT_TYPE_LATEST

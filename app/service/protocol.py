@@ -23,6 +23,15 @@ the limit get ``431``. A request that is not HTTP at all (llhttp refuses it: a m
 request line, an unknown method, a bad ``Content-Length``) gets ``400``; both as RFC 9457
 problem details like every error.
 
+**Liveness on the wire.** ``GET`` of :attr:`DeadlineProtocol.live_path` (``/v2/health/live``),
+when no earlier request of the connection is still being answered, is answered here, in the
+parser's callback, with the liveness route's own body: it still comes from the event loop
+(which is what it attests), but it does not queue as a task behind the other requests'
+callbacks of the loop's turn nor pass the framework's middleware and routing (~0.25 ms of the
+loop's CPU each). It is counted in the metrics like any request (``on_live``). Any other
+form of the route (a query string, ``HEAD``, a pipelined request behind an unanswered one)
+goes to the application.
+
 The wire's state comes from the parser's callbacks (``on_message_begin`` →
 ``on_headers_complete`` → ``on_message_complete``) and the response's end: between the last
 two the body is arriving, between a message's end and its response's end the request is the
@@ -33,6 +42,8 @@ from __future__ import annotations
 
 import asyncio
 import json
+import time
+from collections.abc import Callable
 
 from uvicorn.protocols.http.httptools_impl import HttpToolsProtocol
 
@@ -68,6 +79,10 @@ class DeadlineProtocol(HttpToolsProtocol):
     _message_open = False       # between on_message_begin and on_message_complete
     _headers_done = False       # the open message's headers are complete
     _too_large = False
+    _inline = False             # the open message is answered here (liveness), not by the application
+    live_path: bytes | None = None
+    live_body = b""
+    on_live: Callable[[float], None] | None = None  # metrics: (seconds from the headers to the answer)
 
     def connection_made(self, transport: asyncio.Transport) -> None:  # type: ignore[override]  # uvicorn's base takes a BaseTransport
         super().connection_made(transport)
@@ -78,8 +93,8 @@ class DeadlineProtocol(HttpToolsProtocol):
         super().connection_lost(exc)
 
     def data_received(self, data: bytes) -> None:
+        self._window_bytes += len(data)  # (before the parse: an answer written in it opens a new window)
         super().data_received(data)
-        self._window_bytes += len(data)
         self._follow()
         # A header value arriving in pieces reaches on_header only at its end: bound what waits.
         if self._phase == "headers" and self._window_bytes > MAX_HEADER_BYTES and not self.transport.is_closing():
@@ -99,11 +114,40 @@ class DeadlineProtocol(HttpToolsProtocol):
 
     def on_headers_complete(self) -> None:
         self._headers_done = True
+        if self.url == self.live_path and self.parser.get_method() == b"GET" and not self.pipeline \
+                and (self.cycle is None or self.cycle.response_complete):
+            self._answer_live()
+            return
         super().on_headers_complete()
+
+    def on_body(self, body: bytes) -> None:
+        if not self._inline:  # (a body sent with the liveness GET is read and dropped)
+            super().on_body(body)
 
     def on_message_complete(self) -> None:
         self._message_open = False
+        if self._inline:
+            self._inline = False
+            if not self.transport.is_closing():
+                self.on_response_complete()
+            return
         super().on_message_complete()
+
+    def _answer_live(self) -> None:
+        """The liveness answer, written now (module docstring)."""
+        began = time.perf_counter()
+        self._inline = True
+        keep_alive = self.parser.should_keep_alive() and time.monotonic() < self.deadline
+        head = [b"HTTP/1.1 200 OK\r\n"]
+        head.extend(b"%s: %s\r\n" % pair for pair in self.server_state.default_headers)
+        head.append(b"content-type: application/json\r\ncontent-length: %d\r\n" % len(self.live_body))
+        if not keep_alive:
+            head.append(b"connection: close\r\n")
+        self.transport.write(b"".join(head) + b"\r\n" + self.live_body)
+        if not keep_alive:
+            self.transport.close()
+        if self.on_live is not None:
+            self.on_live(time.perf_counter() - began)
 
     def on_response_complete(self) -> None:
         super().on_response_complete()
@@ -187,8 +231,12 @@ class DeadlineProtocol(HttpToolsProtocol):
         self.transport.close()
 
 
-def protocol_with_deadlines(header_timeout_s: float, body_timeout_s: float, body_min_bytes: int) -> type:
-    """A :class:`DeadlineProtocol` subclass with these limits, for ``uvicorn.run(http=...)``."""
-    return type("TerrexHttpProtocol", (DeadlineProtocol,),
-                {"header_timeout_s": header_timeout_s, "body_timeout_s": body_timeout_s,
-                 "body_min_bytes": body_min_bytes})
+def protocol_with_deadlines(header_timeout_s: float, body_timeout_s: float, body_min_bytes: int,
+                            live: tuple[str, bytes, Callable[[float], None]] | None = None) -> type:
+    """A :class:`DeadlineProtocol` subclass with these limits, for ``uvicorn.run(http=...)``;
+    ``live``: (path, body, metrics callback) of the liveness route answered on the wire."""
+    attributes: dict = {"header_timeout_s": header_timeout_s, "body_timeout_s": body_timeout_s,
+                        "body_min_bytes": body_min_bytes}
+    if live is not None:
+        attributes.update(live_path=live[0].encode(), live_body=live[1], on_live=staticmethod(live[2]))
+    return type("TerrexHttpProtocol", (DeadlineProtocol,), attributes)

@@ -72,6 +72,7 @@ class Settings:
     event_loop: str = "auto"            # uvicorn's: auto (uvloop where installed), uvloop or asyncio
     loop_watch_file: str | None = None  # diagnosis: what delays the event loop, written here at shutdown
     server_timing: bool = False         # diagnosis: a plan's spans in a Server-Timing header
+    live_on_wire: bool = True           # terrex serve answers GET /v2/health/live in its HTTP protocol (0: the app)
 
     @classmethod
     def from_env(cls, **overrides) -> "Settings":
@@ -146,4 +147,5 @@ ENV: dict[str, tuple[str, type, float]] = {
     "event_loop": ("TERREX_EVENT_LOOP", str, 0),
     "loop_watch_file": ("TERREX_LOOP_WATCH_FILE", str, 0),
     "server_timing": ("TERREX_SERVER_TIMING", bool, 0),
+    "live_on_wire": ("TERREX_LIVE_ON_WIRE", bool, 0),
 }

@@ -1,7 +1,7 @@
 """Liveness, readiness and Prometheus metrics.
 
 None of them goes through a work pool or FastAPI's thread pool for synchronous routes:
-liveness answers on the event loop, readiness and metrics read the database in a thread of
+liveness answers on the event loop (under ``terrex serve``, in the HTTP protocol itself), readiness and metrics read the database in a thread of
 their own (``asyncio.to_thread``), so a service busy to its limits still answers them.
 """
 
@@ -18,9 +18,10 @@ from app.service.schemas import Live, Ready
 
 router = APIRouter(tags=["health"])
 LIVE = b'{"status":"live"}'
+LIVE_PATH = "/v2/health/live"  # (``terrex serve`` answers a plain GET of it on the wire: app/service/protocol.py)
 
 
-@router.get("/v2/health/live", response_model=Live, summary="The process serves requests")
+@router.get(LIVE_PATH, response_model=Live, summary="The process serves requests")
 async def live() -> Response:
     return Response(LIVE, media_type="application/json")
 

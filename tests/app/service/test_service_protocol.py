@@ -76,3 +76,37 @@ def test_an_upgrade_request_is_answered_as_a_plain_request(shared_server):
     (head, body), = answers(shared_server, raw)
     assert head.startswith(b"HTTP/1.1 200"), head
     assert json.loads(body)
+
+
+def live_count(server: Server) -> float:
+    """How many GET /v2/health/live the server's metrics count with status 200."""
+    import httpx
+
+    text = httpx.get(server.url("/metrics"), timeout=10).text
+    return sum(float(line.rsplit(" ", 1)[1]) for line in text.splitlines()
+               if line.startswith('terrex_http_requests_total{method="GET",route="/v2/health/live",status="200"}'))
+
+
+def test_liveness_is_answered_on_the_wire_and_counted(shared_server):
+    before = live_count(shared_server)
+    ask = b"GET /v2/health/live HTTP/1.1\r\nHost: x\r\n\r\n"
+    with_body = b"GET /v2/health/live HTTP/1.1\r\nHost: x\r\nContent-Length: 5\r\n\r\nhello"
+    query = b"GET /v2/health/live?x=1 HTTP/1.1\r\nHost: x\r\n\r\n"  # (another form: the application's)
+    got = answers(shared_server, ask + with_body + query + ask, count=4)
+    assert [head.split(b" ")[1] for head, _ in got] == [b"200"] * 4, got
+    assert all(json.loads(body) == {"status": "live"} for _, body in got)
+    assert all(b"content-type: application/json" in head.lower() and b"date:" in head.lower() for head, _ in got)
+    assert live_count(shared_server) - before == 4
+    # HTTP/1.0 (no keep-alive): answered, then the connection closes.
+    (head, body), = answers(shared_server, b"GET /v2/health/live HTTP/1.0\r\n\r\n", count=2)
+    assert head.startswith(b"HTTP/1.1 200") and b"connection: close" in head.lower(), head
+
+
+def test_a_liveness_probe_behind_a_slow_request_keeps_its_place(shared_server):
+    """Pipelined behind a request still being answered, the probe is answered after it (in order)."""
+    with shared_server.client() as client:
+        assert client.get("/v1/maps").status_code == 200
+    ask = b"GET /v2/health/live HTTP/1.1\r\nHost: x\r\n\r\n"
+    got = answers(shared_server, b"GET /v1/maps HTTP/1.1\r\nHost: x\r\n\r\n" + ask, count=2)
+    assert [head.split(b" ")[1] for head, _ in got] == [b"200", b"200"]
+    assert "maps" in json.loads(got[0][1]) and json.loads(got[1][1]) == {"status": "live"}
