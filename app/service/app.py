@@ -108,26 +108,34 @@ def warm_routes(app: FastAPI) -> None:
 def warm_up(context: Context, app: FastAPI, parse_up: threading.Event) -> None:
     """Load the compiled planner, the routes and the robots' default models before the first
     request needs them, and start the compute worker processes (in a thread: liveness answers
-    at once), then freeze the objects alive so far; warm once the parse workers are up too
-    (``parse_up``).
+    at once), then freeze the objects alive so far; ended once the parse workers are up too
+    (``parse_up``). Each step is one of ``context.warming`` (readiness says which are pending);
+    a step that fails is logged and the next one runs.
 
     Freezing moves the ~10⁵ objects of the imported libraries out of the garbage collector's
     reach: a full collection over them took ~150 ms, a pause of every request in flight."""
     from planner import warm_up as warm_planner
 
-    lower_thread_priority()  # (and the torch and numba thread pools it may start)
-    try:
-        warm_routes(app)
-        warm_planner()
+    def default_models() -> None:
         for robot in context.store.list_robots():
             if robot.default_model_resolved:
                 context.scorer.model(context.store.resolve(robot.default_model_resolved))
-        context.compute.start()
-    except Exception:  # a warm-up is an optimisation: the request that needs it will report
-        log.exception("warm-up failed")
-    gc.freeze()
-    parse_up.wait(START_TIMEOUT_S)
-    context.warmed.set()
+
+    def parse_workers() -> None:
+        if not parse_up.wait(START_TIMEOUT_S):
+            raise TimeoutError(f"the parse workers were not up within {START_TIMEOUT_S:g} s")
+
+    lower_thread_priority()  # (and the torch and numba thread pools it may start)
+    warming = context.warming
+    for name, step in (("routes", lambda: warm_routes(app)), ("planner", warm_planner),
+                       ("default models", default_models), ("compute workers", context.compute.start),
+                       ("garbage collector freeze", gc.freeze), ("parse workers", parse_workers)):
+        try:
+            with warming.step(name):
+                step()
+        except Exception:  # a warm-up is an optimisation: the request that needs it will report
+            log.exception("warm-up step %r failed", name)
+    warming.done.set()
 
 
 def _openapi(app: FastAPI, extra_schemas, open_metrics: bool) -> dict:

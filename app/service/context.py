@@ -5,7 +5,6 @@ process has too)."""
 
 from __future__ import annotations
 
-import threading
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
@@ -16,6 +15,7 @@ from app.service.auth import Gate
 from app.service.core import Core
 from app.service.metrics import Metrics
 from app.service.parse_pool import ParsePool
+from app.service.warming import Warming
 from app.service.work import WorkPool
 
 if TYPE_CHECKING:
@@ -35,7 +35,7 @@ class Context(Core):
     runner: JobRunner | None = None
     plan_caches: PlanCaches | None = None  # grid plans' prepared costmaps and goals' fields (None: none)
     sse_streams: int = 0  # open /v1/jobs/{id}/events streams (changed on the event loop only)
-    warmed: threading.Event = field(default_factory=threading.Event)  # set when the warm-up thread ended
+    warming: Warming = field(default_factory=Warming)  # the start-up warm-up's steps (readiness's warm, warming)
 
 
 async def get_context(request: Request) -> Context:

@@ -32,7 +32,8 @@ def _readiness(ctx: Context) -> tuple[dict, bool]:
         ok, seeding = seed_status(ctx.store, ctx.jobs)
     else:
         ok, seeding = True, {"disabled": True}
-    return {"ready": ok, "warm": ctx.warmed.is_set(), "seeding": seeding, "jobs": ctx.jobs.counts()}, ok
+    return {"ready": ok, "warm": ctx.warming.warm, "warming": ctx.warming.state(), "seeding": seeding,
+            "jobs": ctx.jobs.counts()}, ok
 
 
 @router.get("/v2/health/ready", response_model=Ready, summary="Ready for traffic: store readable, demo models seeded",

@@ -27,6 +27,10 @@ class Live(BaseModel):
 class Ready(BaseModel):
     ready: bool
     warm: bool = Field(description="the start-up warm-up has ended (planner compiled, default models loaded, "
-                                   "compute workers up): until then a first costmap waits for it")
+                                   "compute and parse workers up) or run past its deadline (300 s; then "
+                                   "`warming` says what is pending): until then a first costmap waits for it")
+    warming: dict[str, Any] | None = Field(None, description="null once the warm-up has ended with every step "
+                                           "done; else `seconds` since the start, `pending` (step: seconds it has "
+                                           "run), `failed` (steps), `late` (past the deadline)")
     seeding: dict[str, Any]
     jobs: dict[str, int]

@@ -45,6 +45,8 @@ def test_health_docs_and_metrics(client):
     assert ready.status_code == 200 and ready.json()["ready"] is True
     # the warm-up thread ends (planner, default models, compute workers): readiness says so
     wait_until(lambda: client.get("/v2/health/ready").json()["warm"], timeout_s=loaded_limit(120), what="warm-up")
+    warming = client.get("/v2/health/ready").json()["warming"]  # every step done (not a deadline passed)
+    assert warming is None, warming
     assert "swagger" in client.get("/docs").text.lower()
     paths = client.get("/openapi.json").json()["paths"]
     assert {"/v1/maps", "/v1/costmaps", "/v1/plans", "/v1/jobs", "/v1/models/{name}/versions"} <= set(paths)
