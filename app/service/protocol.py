@@ -129,6 +129,7 @@ class DeadlineProtocol(HttpToolsProtocol):
         if self._inline:
             self._inline = False
             if not self.transport.is_closing():
+                self._stop()  # the next request's header deadline runs from this answer's end
                 self.on_response_complete()
             return
         super().on_message_complete()

@@ -74,9 +74,12 @@ def test_liveness_is_answered_by_the_protocol_alone(wire):
     head, _, body = transport.written.partition(b"\r\n\r\n")
     assert head.startswith(b"HTTP/1.1 200 OK") and body == b'{"status":"live"}' and b"content-length: 17" in head
     assert calls == [] and len(counted) == 1 and not transport.closed  # no task, kept alive
+    deadline = protocol._timer
+    protocol.data_received(b"GET /v2/health/live HTTP/1.1\r\nHost: x\r\n\r\n")
+    assert protocol._timer is not deadline  # each answer starts the next request's header deadline anew
     protocol.data_received(b"GET /v2/health/live?full=1 HTTP/1.1\r\nHost: x\r\n\r\n")  # another form: the app's
-    loop.run_until_complete(asyncio.wait_for(until(lambda: transport.written.count(b"HTTP/1.1 ") == 2), 10))
-    assert calls == ["/v2/health/live"] and transport.written.count(b"HTTP/1.1 ") == 2
+    loop.run_until_complete(asyncio.wait_for(until(lambda: transport.written.count(b"HTTP/1.1 ") == 3), 10))
+    assert calls == ["/v2/health/live"] and transport.written.count(b"HTTP/1.1 ") == 3
 
 
 def test_headers_over_the_limit_are_refused_before_they_end(wire):
