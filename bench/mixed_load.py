@@ -174,8 +174,9 @@ def mixed_load(server, ids: dict, pairs: list, clients: int, seconds: float,
     control_probe = context.Process(target=probe_liveness, args=(control_port, seconds, control_out))
     probe.start()
     control_probe.start()
-    results = [out.get() for _ in procs]
-    live, floor = live_out.get(), control_out.get()
+    wait_s = seconds + 300  # a client or probe that died puts nothing: an error, not a wait without end
+    results = [out.get(timeout=wait_s) for _ in procs]
+    live, floor = live_out.get(timeout=wait_s), control_out.get(timeout=wait_s)
     for proc in (*procs, probe, control_probe):
         proc.join()
     control.kill()
