@@ -90,8 +90,8 @@ def test_the_loop_watch_writes_what_delayed_the_loop_at_the_stop(tmp_path):
     server = Server(tmp_path / "data", env={"TERREX_LOOP_WATCH_FILE": str(report),
                                             "TERREX_EVENT_LOOP": "asyncio"}).start()
     try:
-        for _ in range(20):
-            assert httpx.get(server.url("/v2/health/live"), timeout=30).status_code == 200
+        for _ in range(20):  # (a request of the application: liveness is answered by the protocol, no task)
+            assert httpx.get(server.url("/v1/session"), timeout=30).status_code == 200
     finally:
         server.stop()
     watch = json.loads(report.read_text())

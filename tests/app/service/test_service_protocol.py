@@ -71,11 +71,11 @@ def test_pipelined_and_keep_alive_requests_are_answered_in_order(shared_server):
 
 
 def test_an_upgrade_request_is_answered_as_a_plain_request(shared_server):
-    raw = (b"GET /v2/health/live HTTP/1.1\r\nHost: x\r\nConnection: Upgrade\r\nUpgrade: websocket\r\n"
+    raw = (b"GET /v1/session HTTP/1.1\r\nHost: x\r\nConnection: Upgrade\r\nUpgrade: websocket\r\n"
            b"Sec-WebSocket-Version: 13\r\nSec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ==\r\n\r\n")
     (head, body), = answers(shared_server, raw)
     assert head.startswith(b"HTTP/1.1 200"), head
-    assert json.loads(body)
+    assert json.loads(body)["token_required"] is False  # the application's answer
 
 
 def live_count(server: Server) -> float:
