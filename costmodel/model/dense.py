@@ -41,6 +41,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from costmodel.core.errors import ModelError
+from costmodel.model.dense_kernels import box_prelu_dense, prelu_in_place, prelu_max_pool
 from costmodel.model.features import compute_features, unknown_cells
 from costmodel.model.fourier import BoxAverage, FourierNet
 from costmodel.model.network import LAYER_NAMES, GlobalAveragePool, TrunkNet
@@ -104,6 +105,11 @@ class DenseScorer:
         self.params = {name: (value.to(self.device, torch.float32).contiguous(memory_format=torch.channels_last)
                               if value.ndim == 4 else value.to(self.device, torch.float32).contiguous())
                        for name, value in params.items()}
+        # the fused CPU layers' operands: dense1 as a [C_conv2, D] matmul, the rest as arrays
+        self.params["w3_rows"] = self.params["w3"][:, :, 0, 0].t().contiguous()
+        self.kernel_params = {name: self.params[name].cpu().numpy().reshape(shape)
+                              for name, shape in (("a1", -1), ("a2", -1), ("b3", -1), ("a3", -1),
+                                                  ("w4", self.params["w4"].shape[:2]), ("b4", -1))}
         self.pool_box = window - 5 - 2 * self.reach   # spatial size that global average pooling sees
         self.adjust = network.architecture.adjust
         self.in_channels = int(w1.shape[1])
@@ -122,12 +128,15 @@ class DenseScorer:
 
     def _forward(self, x: torch.Tensor) -> torch.Tensor:
         p = self.params
-        x = F.prelu(F.conv2d(x, p["w1"], p["b1"]), p["a1"])
-        x = _max_pool_2x2(x)
-        x = F.prelu(F.conv2d(x, p["w2"], p["b2"]), p["a2"])
-        # dense1 and the average commute (both linear): average its narrower output
-        x = F.prelu(_box_average(F.conv2d(x, p["w3"], p["b3"]), self.pool_box), p["a3"])
-        x = F.conv2d(x, p["w4"], p["b4"])
+        if x.device.type == "cpu" and x.shape[0] == 1:
+            x = self._fused_layers(x)
+        else:
+            x = F.prelu(F.conv2d(x, p["w1"], p["b1"]), p["a1"])
+            x = _max_pool_2x2(x)
+            x = F.prelu(F.conv2d(x, p["w2"], p["b2"]), p["a2"])
+            # dense1 and the average commute (both linear): average its narrower output
+            x = F.prelu(_box_average(F.conv2d(x, p["w3"], p["b3"]), self.pool_box), p["a3"])
+            x = F.conv2d(x, p["w4"], p["b4"])
         if not self.reach:
             return x
         # the readout circles: the G readout maps through their fixed stencil, added to the
@@ -135,6 +144,23 @@ class DenseScorer:
         count, g = self.out_channels, self.reach
         own = x[:, :count, g:x.shape[2] - g, g:x.shape[3] - g]
         return own + F.conv2d(x[:, count:], p["w5"])
+
+    def _fused_layers(self, x: torch.Tensor) -> torch.Tensor:
+        """Layers up to dense2 of one CPU tile ``[1, C, h, w]`` (channels-last): the
+        convolutions on oneDNN, dense1 as a matmul over the positions, the elementwise layers
+        fused into them (``costmodel.model.dense_kernels``), every map channels-last."""
+        p, k = self.params, self.kernel_params
+        first = _channels_last(F.conv2d(x, p["w1"], p["b1"]))
+        pooled = np.empty((first.shape[0] - 1, first.shape[1] - 1, first.shape[2]), dtype=np.float32)
+        prelu_max_pool(first, k["a1"], pooled)
+        second = _channels_last(F.conv2d(torch.from_numpy(pooled)[None].permute(0, 3, 1, 2), p["w2"], p["b2"]))
+        rows, cols, width = second.shape
+        prelu_in_place(second.reshape(rows * cols, width), k["a2"])
+        hidden = torch.mm(torch.from_numpy(second).view(rows * cols, width), p["w3_rows"]).numpy()
+        size = self.pool_box
+        out = np.empty((rows - size + 1, cols - size + 1, k["w4"].shape[0]), dtype=np.float32)
+        box_prelu_dense(hidden.reshape(rows, cols, -1), size, k["b3"], k["a3"], k["w4"], k["b4"], out)
+        return torch.from_numpy(out)[None].permute(0, 3, 1, 2)
 
     def outputs(self, features: np.ndarray, *, needed: np.ndarray | None = None, parallel: bool = True,
                 head: Callable[[torch.Tensor], torch.Tensor] | None = None) -> np.ndarray:
@@ -341,6 +367,12 @@ def torch_threads(count: int | None) -> Iterator[int]:
             yield before
         finally:
             torch.set_num_threads(before)
+
+
+def _channels_last(x: torch.Tensor) -> np.ndarray:
+    """The one map of ``x`` ``[1, C, H, W]`` as a C-contiguous ``[H, W, C]`` array (a view of
+    a channels-last tensor's memory)."""
+    return np.ascontiguousarray(x.contiguous(memory_format=torch.channels_last)[0].permute(1, 2, 0).numpy())
 
 
 def _box_average(x: torch.Tensor, size: int) -> torch.Tensor:
