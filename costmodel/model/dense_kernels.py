@@ -53,8 +53,8 @@ def prelu_in_place(values: np.ndarray, slope: np.ndarray) -> None:
     for n in range(positions):
         for c in range(channels):
             v = values[n, c]
-            if v <= 0:
-                values[n, c] = slope[c] * v
+            # a store of every value: a conditional one keeps LLVM from vectorising (5x slower)
+            values[n, c] = v if v > 0 else slope[c] * v
 
 
 @njit(cache=True, nogil=True, fastmath=_SUMS)
