@@ -8,11 +8,13 @@ import torch
 
 from costmodel.model.dense import DenseScorer
 from costmodel.core.errors import ModelError
-from costmodel.model.features import compute_features
+from costmodel.model.features import compute_features, feature_channels
+from costmodel.model.fourier import FourierArchitecture, FourierNet
 from costmodel.model.cost_model import CostModel
+from costmodel.model.network import CostNet
 from costmodel.model.samples import max_unknown_cells
 from costmodel.core.terrain_map import TerrainMap
-from tests.testkit.dense import RESOLUTION, every_cell, random_map, random_model
+from tests.testkit.dense import RESOLUTION, every_cell, random_map, random_model, randomise_statistics
 
 
 def assert_equal_to_reference(model: CostModel, terrain: TerrainMap, costmap: np.ndarray) -> None:
@@ -115,6 +117,26 @@ def test_costmap_does_not_change_when_all_elevations_rise():
     raised = TerrainMap({name: layer + (10.0 if name == "elevation" else 0.0) for name, layer in terrain.layers.items()},
                         RESOLUTION)
     np.testing.assert_allclose(model.costmap(raised), model.costmap(terrain), rtol=2e-3)
+
+
+@pytest.mark.parametrize("window, fourier", [(8, False), (16, False), (14, True)])
+def test_fused_cpu_layers_equal_the_torch_layers(window, fourier):
+    # a CPU tile of one runs the fused kernels (costmodel.model.dense_kernels), a batch of two
+    # the torch layers: the same outputs, PReLU slopes of either sign and above 1 included
+    torch.manual_seed(5)
+    features = feature_channels(["elevation", "a"])
+    net = FourierNet(features, FourierArchitecture(harmonics=1, reach=3)) if fourier else CostNet(features)
+    randomise_statistics(net)
+    with torch.no_grad():
+        for name in ("prelu1", "prelu2", "prelu3"):
+            getattr(net.body, name).weight.uniform_(-1.5, 1.5)
+    scorer = DenseScorer(net, window)
+    tile = torch.randn(1, len(features), 37, 29).contiguous(memory_format=torch.channels_last)
+    with torch.inference_mode():
+        fused = scorer._forward(tile)
+        layered = scorer._forward(torch.cat([tile, tile]))[:1]
+    assert fused.shape == layered.shape == (1, scorer.out_channels, 39 - window, 31 - window)
+    np.testing.assert_allclose(fused.numpy(), layered.numpy(), rtol=1e-5, atol=1e-6)
 
 
 def test_flop_count_follows_the_layer_shapes():
