@@ -105,8 +105,7 @@ class DenseScorer:
         self.params = {name: (value.to(self.device, torch.float32).contiguous(memory_format=torch.channels_last)
                               if value.ndim == 4 else value.to(self.device, torch.float32).contiguous())
                        for name, value in params.items()}
-        # the fused CPU layers' operands: dense1 as a [C_conv2, D] matmul, the rest as arrays
-        self.params["w3_rows"] = self.params["w3"][:, :, 0, 0].t().contiguous()
+        # the fused CPU layers' elementwise operands, as arrays
         self.kernel_params = {name: self.params[name].cpu().numpy().reshape(shape)
                               for name, shape in (("a1", -1), ("a2", -1), ("b3", -1), ("a3", -1),
                                                   ("w4", self.params["w4"].shape[:2]), ("b4", -1))}
@@ -128,7 +127,7 @@ class DenseScorer:
 
     def _forward(self, x: torch.Tensor) -> torch.Tensor:
         p = self.params
-        if x.device.type == "cpu" and x.shape[0] == 1:
+        if x.device.type == "cpu" and x.shape[0] == 1 and torch.backends.mkldnn.is_available():
             x = self._fused_layers(x)
         else:
             x = F.prelu(F.conv2d(x, p["w1"], p["b1"]), p["a1"])
@@ -147,8 +146,11 @@ class DenseScorer:
 
     def _fused_layers(self, x: torch.Tensor) -> torch.Tensor:
         """Layers up to dense2 of one CPU tile ``[1, C, h, w]`` (channels-last): the
-        convolutions on oneDNN, dense1 as a matmul over the positions, the elementwise layers
-        fused into them (``costmodel.model.dense_kernels``), every map channels-last."""
+        convolutions on oneDNN, the elementwise layers fused into them
+        (``costmodel.model.dense_kernels``), every map channels-last. dense1 runs as oneDNN's
+        own pointwise convolution, without its bias (added after the box average): measured
+        0.84 ms for a 64 → 32 layer over 130² positions against 1.35 ms for ``F.conv2d`` and
+        1.46 ms for ``torch.mm``."""
         p, k = self.params, self.kernel_params
         first = _channels_last(F.conv2d(x, p["w1"], p["b1"]))
         pooled = np.empty((first.shape[0] - 1, first.shape[1] - 1, first.shape[2]), dtype=np.float32)
@@ -156,10 +158,12 @@ class DenseScorer:
         second = _channels_last(F.conv2d(torch.from_numpy(pooled)[None].permute(0, 3, 1, 2), p["w2"], p["b2"]))
         rows, cols, width = second.shape
         prelu_in_place(second.reshape(rows * cols, width), k["a2"])
-        hidden = torch.mm(torch.from_numpy(second).view(rows * cols, width), p["w3_rows"]).numpy()
+        hidden = _channels_last(torch.ops.mkldnn._convolution_pointwise(
+            torch.from_numpy(second)[None].permute(0, 3, 1, 2), p["w3"], None, [0, 0], [1, 1], [1, 1], 1,
+            "none", [], ""))
         size = self.pool_box
         out = np.empty((rows - size + 1, cols - size + 1, k["w4"].shape[0]), dtype=np.float32)
-        box_prelu_dense(hidden.reshape(rows, cols, -1), size, k["b3"], k["a3"], k["w4"], k["b4"], out)
+        box_prelu_dense(hidden, size, k["b3"], k["a3"], k["w4"], k["b4"], out)
         return torch.from_numpy(out)[None].permute(0, 3, 1, 2)
 
     def outputs(self, features: np.ndarray, *, needed: np.ndarray | None = None, parallel: bool = True,
