@@ -235,9 +235,9 @@ class DenseScorer:
         return self.outputs(features, needed=needed, parallel=parallel)[0]
 
     def costs(self, features: np.ndarray, *, needed: np.ndarray | None = None, parallel: bool = True) -> np.ndarray:
-        """Costs of every window: :meth:`raw_log_costs` adjusted as the network's output is
-        (in each tile's task, so the adjustment runs on every thread)."""
-        return self.outputs(features, needed=needed, parallel=parallel, head=self.adjust)[0]
+        """Costs of every window: :meth:`raw_log_costs` adjusted as the network's output is."""
+        raw = self.raw_log_costs(features, needed=needed, parallel=parallel)
+        return self.adjust(torch.from_numpy(raw)).numpy()
 
 
 def map_frame_outputs(scorer: DenseScorer, cells: np.ndarray, terrain: TerrainMap, *, channels: Sequence[str],
