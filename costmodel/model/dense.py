@@ -49,7 +49,9 @@ from costmodel.model.oriented import direction, gather, nearest_centre, pivot, s
 from costmodel.model.samples import unknown_counts, window_start
 from costmodel.core.terrain_map import TerrainMap
 
-DEFAULT_TILE = 128        # output positions per tile side: one tile's activations stay in cache
+# output positions per tile side: with the fused CPU layers 192 took 0.91-0.92x the CPU time of 128
+# (512² and 1024² maps, 2 threads, interleaved; 256: 0.97x and 0.89x); the overlap of w - 2 corners costs less
+DEFAULT_TILE = 192
 # tiles per forward call: on the CPU one (each worker thread keeps its tile hot in its cache),
 # on a GPU many (large launches amortise kernel overhead)
 TILES_PER_BATCH = {"cpu": 1, "cuda": 16}
