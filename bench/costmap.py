@@ -125,6 +125,18 @@ def heading_figures(big: TerrainMap, device: str) -> dict[str, float]:
 
 
 def heading_exactness(model, device: str) -> float:
+    """:func:`heading_exactness_on_tiles` with the scorer's tiles 128 outputs a side, so that
+    its 142-row map holds a seam of two (the default tile is larger)."""
+    from costmodel.model import dense as dense_scoring
+
+    tile, dense_scoring.DEFAULT_TILE = dense_scoring.DEFAULT_TILE, 128
+    try:
+        return heading_exactness_on_tiles(model, device)
+    finally:
+        dense_scoring.DEFAULT_TILE = tile
+
+
+def heading_exactness_on_tiles(model, device: str) -> float:
     """Largest relative difference between every bin of the heading-aware costmap and the
     model on each window alone at the bin's heading (K = 1, 5, 16; K = 64: each cell at one
     bin), on a map with unknown cells and a tile seam; inf when the scored cells differ."""

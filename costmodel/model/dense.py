@@ -68,7 +68,8 @@ def _fold_batchnorm(weight: torch.Tensor, bias: torch.Tensor, bn: nn.BatchNorm2d
 class DenseScorer:
     """Fully convolutional form of ``network`` for windows of ``window`` cells.
 
-    :meth:`costs` maps corner features ``[C_in, H-1, W-1]`` of a whole map to costs
+    ``tile``: output positions per tile side (default :data:`DEFAULT_TILE`, read when the
+    scorer is made). :meth:`costs` maps corner features ``[C_in, H-1, W-1]`` of a whole map to costs
     ``[H-w+1, W-w+1]``, entry ``(i, j)`` for the window whose lower-left cell is ``(i, j)``.
     A ``terrex-fourier-v1`` network (``costmodel.model.fourier``) gives its ``2M + 1``
     coefficient maps instead, which a ``head`` of :meth:`outputs` turns into heading bins
@@ -76,13 +77,13 @@ class DenseScorer:
     """
 
     def __init__(self, network: TrunkNet, window: int, *, device: str | torch.device = "cpu",
-                 tile: int = DEFAULT_TILE) -> None:
+                 tile: int | None = None) -> None:
         layers = dict(network.body.named_children())
         if tuple(layers) != LAYER_NAMES or not isinstance(layers["gap"], (GlobalAveragePool, BoxAverage)):
             raise ValueError("DenseScorer converts terrex-cnn-v1 and terrex-fourier-v1 networks only")
         self.window = window
         self.corners = window - 1                     # receptive field in corner features
-        self.tile = tile
+        self.tile = DEFAULT_TILE if tile is None else tile
         self.device = torch.device(device)
         # terrex-fourier-v1: layer 13 gives 2M+1 own coefficients and G readout maps per position
         self.reach = network.architecture.reach if isinstance(network, FourierNet) else 0

@@ -88,6 +88,18 @@ def test_tiles_join_without_seams(tile):
     np.testing.assert_allclose(tiled, whole, rtol=0, atol=1e-5)
 
 
+def test_tiles_of_a_fourier_network_join_without_seams():
+    torch.manual_seed(6)
+    features = feature_channels(["elevation", "a"])
+    net = FourierNet(features, FourierArchitecture(harmonics=1, reach=2))
+    randomise_statistics(net)
+    corners = np.random.default_rng(6).normal(size=(len(features), 47, 39)).astype(np.float32)
+    whole = DenseScorer(net, 12, tile=1024).outputs(corners)
+    tiled = DenseScorer(net, 12, tile=9).outputs(corners)
+    assert whole.shape == (3, 37, 29)
+    np.testing.assert_allclose(tiled, whole, rtol=0, atol=1e-5)
+
+
 def test_tiles_without_a_needed_position_are_skipped_and_the_rest_is_unchanged():
     model = random_model(["elevation"], 8, seed=4)
     terrain = random_map((60, 50), ["elevation"], seed=4)

@@ -31,6 +31,15 @@ def relative_error(dense: np.ndarray, reference: np.ndarray) -> float:
     return float(np.max(np.abs(dense[scored] - reference[scored]) / reference[scored]))
 
 
+@pytest.fixture(autouse=True)
+def tiles_of_128(monkeypatch):
+    """Tiles of 128 outputs a side (the default is larger), so that the 142-row maps below hold
+    a seam of two."""
+    import costmodel.model.dense
+
+    monkeypatch.setattr(costmodel.model.dense, "DEFAULT_TILE", 128)
+
+
 # K = 16 and the widest design (about 6 s) in the slow tier; K = 1 and 5 in the fast one.
 @pytest.mark.parametrize("window,harmonics,reach,count", [pytest.param(14, 4, 3, 16, marks=pytest.mark.slow), (14, 4, 3, 1),
                                                            (8, 2, 0, 5), pytest.param(13, 8, 2, 5, marks=pytest.mark.slow)])
