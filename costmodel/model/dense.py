@@ -7,7 +7,8 @@ once, computing every layer once per map position:
 
 * the transfer adapter (a 1 × 1 convolution) is folded into conv1, and each batch
   normalisation (in inference mode) into the convolution before it;
-* PReLU, max-pool (stride 1 in the network, so no dilation is needed) stay as they are;
+* PReLU, max-pool (stride 1 in the network, so no dilation is needed) stay as they are
+  (on the CPU fused into the convolutions' outputs, ``costmodel.model.dense_kernels``);
   dropout is the identity at inference;
 * global average pooling over the final ``(w-5) × (w-5)`` positions becomes a box average;
   it commutes with dense1 (both linear), so dense1 runs first as a 1 × 1 convolution and the
@@ -41,7 +42,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from costmodel.core.errors import ModelError
-from costmodel.model.dense_kernels import box_prelu_dense, prelu_in_place, prelu_max_pool
+from costmodel.model.dense_kernels import fused_layers
 from costmodel.model.features import compute_features, unknown_cells
 from costmodel.model.fourier import BoxAverage, FourierNet
 from costmodel.model.network import LAYER_NAMES, GlobalAveragePool, TrunkNet
@@ -131,7 +132,7 @@ class DenseScorer:
     def _forward(self, x: torch.Tensor) -> torch.Tensor:
         p = self.params
         if x.device.type == "cpu" and x.shape[0] == 1 and torch.backends.mkldnn.is_available():
-            x = self._fused_layers(x)
+            x = fused_layers(x, self.params, self.kernel_params, self.pool_box)
         else:
             x = F.prelu(F.conv2d(x, p["w1"], p["b1"]), p["a1"])
             x = _max_pool_2x2(x)
@@ -146,28 +147,6 @@ class DenseScorer:
         count, g = self.out_channels, self.reach
         own = x[:, :count, g:x.shape[2] - g, g:x.shape[3] - g]
         return own + F.conv2d(x[:, count:], p["w5"])
-
-    def _fused_layers(self, x: torch.Tensor) -> torch.Tensor:
-        """Layers up to dense2 of one CPU tile ``[1, C, h, w]`` (channels-last): the
-        convolutions on oneDNN, the elementwise layers fused into them
-        (``costmodel.model.dense_kernels``), every map channels-last. dense1 runs as oneDNN's
-        own pointwise convolution, without its bias (added after the box average): measured
-        0.84 ms for a 64 → 32 layer over 130² positions against 1.35 ms for ``F.conv2d`` and
-        1.46 ms for ``torch.mm``."""
-        p, k = self.params, self.kernel_params
-        first = _channels_last(F.conv2d(x, p["w1"], p["b1"]))
-        pooled = np.empty((first.shape[0] - 1, first.shape[1] - 1, first.shape[2]), dtype=np.float32)
-        prelu_max_pool(first, k["a1"], pooled)
-        second = _channels_last(F.conv2d(torch.from_numpy(pooled)[None].permute(0, 3, 1, 2), p["w2"], p["b2"]))
-        rows, cols, width = second.shape
-        prelu_in_place(second.reshape(rows * cols, width), k["a2"])
-        hidden = _channels_last(torch.ops.mkldnn._convolution_pointwise(
-            torch.from_numpy(second)[None].permute(0, 3, 1, 2), p["w3"], None, [0, 0], [1, 1], [1, 1], 1,
-            "none", [], ""))
-        size = self.pool_box
-        out = np.empty((rows - size + 1, cols - size + 1, k["w4"].shape[0]), dtype=np.float32)
-        box_prelu_dense(hidden, size, k["b3"], k["a3"], k["w4"], k["b4"], out)
-        return torch.from_numpy(out)[None].permute(0, 3, 1, 2)
 
     def outputs(self, features: np.ndarray, *, needed: np.ndarray | None = None, parallel: bool = True,
                 head: Callable[[torch.Tensor], torch.Tensor] | None = None) -> np.ndarray:
@@ -374,12 +353,6 @@ def torch_threads(count: int | None) -> Iterator[int]:
             yield before
         finally:
             torch.set_num_threads(before)
-
-
-def _channels_last(x: torch.Tensor) -> np.ndarray:
-    """The one map of ``x`` ``[1, C, H, W]`` as a C-contiguous ``[H, W, C]`` array (a view of
-    a channels-last tensor's memory)."""
-    return np.ascontiguousarray(x.contiguous(memory_format=torch.channels_last)[0].permute(1, 2, 0).numpy())
 
 
 def _box_average(x: torch.Tensor, size: int) -> torch.Tensor:

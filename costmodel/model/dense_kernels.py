@@ -10,7 +10,9 @@ calling thread (``nogil``: tiles run as parallel single-threaded tasks):
 * :func:`prelu_in_place`: PReLU over the conv output itself, no second map;
 * :func:`box_prelu_dense`: dense1's bias, the box average, PReLU and the last 1 × 1 layer
   per output position from a row of column sums kept in L1, so neither the averaged map
-  nor a second layer's input is ever written.
+  nor a second layer's input is ever written;
+
+and :func:`fused_layers` runs a tile's layers with them between oneDNN's convolutions.
 
 PReLU here is ``x if x > 0 else a·x`` (per channel ``a``, any sign), max-pool the exact
 maximum, the box average the sum of ``size²`` values times ``1 / size²``: the same arithmetic
@@ -20,6 +22,8 @@ as the torch layers up to the order of float additions (relative ~1e-7).
 from __future__ import annotations
 
 import numpy as np
+import torch
+import torch.nn.functional as F
 from numba import njit
 
 # reassociation lets LLVM vectorise the dot products' sums over channels (their order changes
@@ -89,3 +93,31 @@ def box_prelu_dense(values: np.ndarray, size: int, bias: np.ndarray, slope: np.n
                 for c in range(channels):
                     total += weight[m, c] * hidden[c]
                 out[i, j, m] = total + bias_out[m]
+
+
+def fused_layers(x: torch.Tensor, params: dict[str, torch.Tensor], arrays: dict[str, np.ndarray],
+                 box: int) -> torch.Tensor:
+    """Layers conv1 to dense2 of one CPU tile ``x`` ``[1, C, R, Q]`` of corner features
+    (channels-last) → ``[1, L, R - w + 2, Q - w + 2]`` for windows of ``w`` cells: ``params`` the folded layers of ``DenseScorer.params``,
+    ``arrays`` their PReLU slopes, dense1's bias and dense2 as arrays, ``box`` the average's
+    side. Every map stays channels-last. dense1 runs as oneDNN's own pointwise convolution,
+    without its bias (added after the box average): measured 0.84 ms for a 64 → 32 layer over
+    130² positions against 1.35 ms for ``F.conv2d`` and 1.46 ms for ``torch.mm``."""
+    first = _channels_last(F.conv2d(x, params["w1"], params["b1"]))
+    pooled = np.empty((first.shape[0] - 1, first.shape[1] - 1, first.shape[2]), dtype=np.float32)
+    prelu_max_pool(first, arrays["a1"], pooled)
+    second = _channels_last(F.conv2d(torch.from_numpy(pooled)[None].permute(0, 3, 1, 2), params["w2"], params["b2"]))
+    rows, cols, width = second.shape
+    prelu_in_place(second.reshape(rows * cols, width), arrays["a2"])
+    hidden = _channels_last(torch.ops.mkldnn._convolution_pointwise(
+        torch.from_numpy(second)[None].permute(0, 3, 1, 2), params["w3"], None, [0, 0], [1, 1], [1, 1], 1,
+        "none", [], ""))
+    out = np.empty((rows - box + 1, cols - box + 1, arrays["w4"].shape[0]), dtype=np.float32)
+    box_prelu_dense(hidden, box, arrays["b3"], arrays["a3"], arrays["w4"], arrays["b4"], out)
+    return torch.from_numpy(out)[None].permute(0, 3, 1, 2)
+
+
+def _channels_last(x: torch.Tensor) -> np.ndarray:
+    """The one map of ``x`` ``[1, C, H, W]`` as a C-contiguous ``[H, W, C]`` array (a view of
+    a channels-last tensor's memory)."""
+    return np.ascontiguousarray(x.contiguous(memory_format=torch.channels_last)[0].permute(1, 2, 0).numpy())
