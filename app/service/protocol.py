@@ -76,6 +76,8 @@ class DeadlineProtocol(HttpToolsProtocol):
     _phase: str | None = None   # "headers", "body" or None (no deadline: request in the app)
     _window_bytes = 0           # bytes received since the phase (or the body window) began
     _header_bytes = 0           # request line and header fields of the message being parsed
+    _partial_header_bytes = 0   # bytes of the reads that were all headers of the message being parsed
+    _messages = 0               # messages begun on this connection
     _message_open = False       # between on_message_begin and on_message_complete
     _headers_done = False       # the open message's headers are complete
     _too_large = False
@@ -94,15 +96,22 @@ class DeadlineProtocol(HttpToolsProtocol):
 
     def data_received(self, data: bytes) -> None:
         self._window_bytes += len(data)  # (before the parse: an answer written in it opens a new window)
+        in_headers, message = self._message_open and not self._headers_done, self._messages
         super().data_received(data)
         self._follow()
-        # A header value arriving in pieces reaches on_header only at its end: bound what waits.
-        if self._phase == "headers" and self._window_bytes > MAX_HEADER_BYTES and not self.transport.is_closing():
-            self._refuse_headers()
+        # A header value arriving in pieces reaches on_header only at its end, so the pieces that
+        # were all headers of one message are counted too (the piece it began in is not: a
+        # header may pass the limit by one read, at most 256 KiB, before it is refused).
+        if in_headers and message == self._messages and self._message_open and not self._headers_done:
+            self._partial_header_bytes += len(data)
+            if self._partial_header_bytes > MAX_HEADER_BYTES and not self.transport.is_closing():
+                self._refuse_headers()
 
     def on_message_begin(self) -> None:
         super().on_message_begin()
         self._message_open, self._headers_done, self._header_bytes = True, False, 0
+        self._messages += 1
+        self._partial_header_bytes = 0
 
     def on_url(self, url: bytes) -> None:
         self._count_header_bytes(len(url))

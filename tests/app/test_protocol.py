@@ -88,3 +88,15 @@ def test_headers_over_the_limit_are_refused_before_they_end(wire):
     for _ in range(MAX_HEADER_BYTES // 1000 + 1):
         protocol.data_received(b"a" * 1000)
     assert transport.written.startswith(b"HTTP/1.1 431") and transport.closed and calls == []
+
+
+def test_a_large_body_before_a_pipelined_request_is_not_taken_for_its_headers(wire):
+    protocol, transport, calls, _, loop = wire
+    body = b"b" * (4 * MAX_HEADER_BYTES)
+    protocol.data_received(b"POST /upload HTTP/1.1\r\nHost: x\r\nContent-Length: %d\r\n\r\n" % len(body) + body
+                           + b"GET /v2/health/live HTTP/1.1\r\nHost: x\r\n")  # (the next request's headers begun)
+    protocol.data_received(b"X-A: a\r\n")
+    assert b" 431 " not in transport.written and not transport.closed
+    protocol.data_received(b"\r\n")
+    loop.run_until_complete(asyncio.wait_for(until(lambda: transport.written.count(b"HTTP/1.1 ") == 2), 10))
+    assert calls == ["/upload", "/v2/health/live"] and b" 431 " not in transport.written

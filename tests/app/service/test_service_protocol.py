@@ -6,6 +6,7 @@ is answered as a plain request. (The deadlines themselves: test_service_availabi
 from __future__ import annotations
 
 import json
+import select
 import socket
 
 from app.service.protocol import MAX_HEADER_BYTES
@@ -38,17 +39,33 @@ def answers(server: Server, raw: bytes, count: int = 1, timeout_s: float = 10.0)
     return got
 
 
+def endless_header(server: Server) -> tuple[bytes, bytes]:
+    """The answer to a header value sent 4 KB at a time until the server answers (at most 1 MB)."""
+    with socket.create_connection(("127.0.0.1", server.port)) as sock:
+        sock.sendall(b"GET /v2/health/live HTTP/1.1\r\nHost: x\r\nX-A: ")
+        for _ in range(256):
+            if select.select([sock], [], [], 0)[0]:
+                break
+            try:
+                sock.sendall(b"a" * 4096)
+            except (BrokenPipeError, ConnectionResetError):
+                break
+        sock.settimeout(10)
+        head, _, body = sock.recv(65536).partition(b"\r\n\r\n")
+    return head, body
+
+
 def test_headers_over_the_limit_get_a_431_however_they_arrive(shared_server):
     line = b"GET /v2/health/live HTTP/1.1\r\nHost: x\r\n"
     over = MAX_HEADER_BYTES + 1024
     variants = {"one long value": line + b"X-A: " + b"a" * over + b"\r\n\r\n",
-                "a value not yet ended": line + b"X-A: " + b"a" * (2 * over),
                 "many fields": line + b"".join(b"X-%05d: aaaa\r\n" % i for i in range(over // 12)) + b"\r\n",
                 "a long URL": b"GET /v2/health/live?" + b"q" * over + b" HTTP/1.1\r\nHost: x\r\n\r\n"}
-    for name, raw in variants.items():
-        got = answers(shared_server, raw)
-        assert got, name
-        head, body = got[0]
+    got = {name: answers(shared_server, raw) for name, raw in variants.items()}
+    got["a value that never ends"] = [endless_header(shared_server)]
+    for name, answered in got.items():
+        assert answered, name
+        head, body = answered[0]
         assert head.startswith(b"HTTP/1.1 431") and b"application/problem+json" in head, (name, head)
         assert json.loads(body)["type"] == "urn:terrex:problem:too-large", name
     # Just under the limit is an ordinary request.
