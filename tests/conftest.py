@@ -25,7 +25,7 @@ from types import CodeType, ModuleType
 
 import pytest
 
-from tests.testkit.processes import alive, parent
+from tests.testkit.processes import alive, parent, tree_cpu_seconds
 from tests.testkit.timing import load_per_core
 
 RUN_MARK = "TERREX_TEST_RUN"
@@ -180,15 +180,31 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
 
 # --- where the time goes -----------------------------------------------------------------------
 
+# this test process tree's CPU-seconds when the last phase ended (each phase begins as the one
+# before it ends; the first, once the tests are collected)
+_cpu_at_last_report = {"seconds": 0.0}
+
+
+def pytest_collection_finish(session: pytest.Session) -> None:
+    if os.environ.get(TIMES):
+        _cpu_at_last_report["seconds"] = tree_cpu_seconds(os.getpid())
+
+
 def pytest_runtest_logreport(report: pytest.TestReport) -> None:
     """With ``TERREX_TEST_TIMES=FILE``: one JSON line per test phase (set-up, call, teardown) as
-    it ends, with the test's tiers, so that a run stopped early still says where its time went."""
+    it ends, with the test's tiers, its wall seconds and the CPU-seconds this test process and
+    the processes under it used meanwhile (servers, pools, Ray: ``tree_cpu_seconds``; on a
+    loaded machine the figure to compare), so that a run stopped early still says where its
+    time went."""
     path = os.environ.get(TIMES)
     # under xdist the worker that ran the test writes its line (its controller gets a copy: ``node``)
     if path and getattr(report, "node", None) is None:
         tiers = sorted((set(TIER_NAMES) | {"slow"}) & set(report.keywords))
+        now = tree_cpu_seconds(os.getpid())
+        cpu, _cpu_at_last_report["seconds"] = now - _cpu_at_last_report["seconds"], now
         line = {"test": report.nodeid, "when": report.when, "seconds": round(report.duration, 3),
-                "outcome": report.outcome, "tiers": tiers, "worker": os.environ.get("PYTEST_XDIST_WORKER", "")}
+                "cpu": round(cpu, 2), "outcome": report.outcome, "tiers": tiers,
+                "worker": os.environ.get("PYTEST_XDIST_WORKER", "")}
         with open(path, "a") as out:
             out.write(json.dumps(line) + "\n")
 

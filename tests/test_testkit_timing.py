@@ -62,16 +62,27 @@ def test_the_suite_runs_torch_on_the_threads_it_was_told():
 
 
 def test_the_durations_summary_sums_per_kind_and_module():
-    lines = [{"test": "tests/a.py::t1", "when": "setup", "seconds": 4.0, "outcome": "passed", "tiers": ["server"]},
-             {"test": "tests/a.py::t1", "when": "call", "seconds": 1.0, "outcome": "passed", "tiers": ["server"]},
+    lines = [{"test": "tests/a.py::t1", "when": "setup", "seconds": 4.0, "cpu": 2.5, "outcome": "passed",
+              "tiers": ["server"]},
+             {"test": "tests/a.py::t1", "when": "call", "seconds": 1.0, "cpu": 0.75, "outcome": "passed",
+              "tiers": ["server"]},
              {"test": "tests/a.py::t2", "when": "call", "seconds": 2.0, "outcome": "passed",
               "tiers": ["browser", "server"]},
              {"test": "tests/b.py::t3", "when": "call", "seconds": 0.5, "outcome": "passed", "tiers": []}]
     assert kind(["server", "browser"]) == "browser" and kind([]) == "fast"
     text = summary(lines)
-    assert text.startswith("3 tests, 8 s in all")
-    assert "server          1         4       1           0        5" in text
-    assert "         7         4  tests/a.py" in text
+    assert text.startswith("3 tests, 8 s in all (set-up + call + teardown), 3 CPU-s")
+    assert "server          1         4       1           0        5        3" in text
+    assert "         7         4        3  tests/a.py" in text   # a line without "cpu" adds none
     assert "per worker" not in text
     workers = summary([{**line, "worker": f"gw{i % 2}"} for i, line in enumerate(lines)])
     assert "\nper worker: gw0 6 s, gw1 2 s\n" in workers
+
+
+def test_the_cpu_of_a_process_tree_counts_the_children_it_waited_for():
+    from tests.testkit.processes import tree_cpu_seconds
+
+    before = tree_cpu_seconds(os.getpid())
+    spin = "import time\nend = time.process_time() + 0.3\nwhile time.process_time() < end: pass"
+    subprocess.run([sys.executable, "-c", spin], check=True)
+    assert tree_cpu_seconds(os.getpid()) - before >= 0.3

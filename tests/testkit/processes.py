@@ -3,7 +3,10 @@ parent and name, the processes below it. A process that ends meanwhile reads as 
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
+
+CLOCK_TICKS = os.sysconf("SC_CLK_TCK")
 
 
 def _stat_fields(pid: int) -> list[str] | None:
@@ -48,3 +51,15 @@ def descendants(pid: int) -> list[int]:
             found += children
             pending += children
     return found
+
+
+def tree_cpu_seconds(pid: int) -> float:
+    """CPU-seconds (user + system) used so far by ``pid`` and the processes under it, the ended
+    ones they waited for included (``/proc/PID/stat``: utime, stime, cutime, cstime). An ended
+    process whose parent did not wait for it (an orphan reaped by init) is not counted."""
+    total = 0
+    for each in (pid, *descendants(pid)):
+        fields = _stat_fields(each)
+        if fields is not None:
+            total += sum(int(value) for value in fields[11:15])
+    return total / CLOCK_TICKS
