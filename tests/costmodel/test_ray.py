@@ -14,6 +14,7 @@ import subprocess
 import sys
 import threading
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import pytest
@@ -141,17 +142,20 @@ def test_quick_protocol_on_ray_equals_the_process_pool_bit_for_bit_with_a_worker
     ray_cache, pool_cache = tmp_path / "ray-cache", tmp_path / "pool-cache"
     killer = Killer("terrex-train-")
     killer.start()
-    args = ["experiment", "table2", "--quick", "--json", "--ray", "--cache", str(ray_cache), "--out", str(tmp_path / "out")]
+    # the first of the quick protocol's scenarios (its 18 trainings of 54): every kind of training
+    # is in each scenario, and the equality below is per training
+    args = ["experiment", "table2", "--quick", "--scenarios", "1", "--json", "--ray", "--cache", str(ray_cache),
+            "--out", str(tmp_path / "out")]
     assert main(args) == 0
     killer.stop.set()
     captured = capsys.readouterr()
     line = json.loads(captured.out.strip().splitlines()[-1])
-    assert "table2 trainings" in captured.err and "54/54" in captured.err       # the bar, by task completions
+    assert "table2 trainings" in captured.err and "18/18" in captured.err       # the bar, by task completions
     assert killer.killed, "no training task was seen running"                    # Ray ran that task again
     assert "--ray local" in (tmp_path / "out" / "TABLE.md").read_text()
 
     # The driver wrote every training into its cache, the killed one too.
-    protocol = get_protocol("table2", quick=True)
+    protocol = replace(get_protocol("table2", quick=True), scenarios=1)
     tasks, _ = plan_trainings(protocol, draw_scenarios(protocol, pools_of(protocol, ray_cache, REPO)), ray_cache)
     assert all((model_dir(ray_cache, key) / RESULT_FILE).is_file() for key in tasks)
     killed = killer.killed[0].removeprefix("terrex-train-")
