@@ -294,12 +294,11 @@ def free_port() -> int:
         return sock.getsockname()[1]
 
 
-def test_bad_and_unreachable_addresses_are_one_line_errors_in_bounded_time(tmp_path):
+def test_bad_and_unreachable_addresses_are_one_line_errors_in_bounded_time(tmp_path, capsys):
     port = free_port()
     experiment = ["experiment", "table2", "--quick", "--cache", str(tmp_path / "c"), "--out", str(tmp_path / "o")]
     cases = {f"no Ray cluster at 127.0.0.1:{port}: cannot connect": [*experiment, "--ray", f"127.0.0.1:{port}"],
              f"no Ray cluster at ray://127.0.0.1:{port}: cannot connect": [*experiment, "--ray", f"ray://127.0.0.1:{port}"],
-             "'head-without-port' is not a Ray address": [*experiment, "--ray", "head-without-port"],
              f"no Ray cluster at 127.0.0.1:{port}": ["serve", "--jobs", f"ray:127.0.0.1:{port}",
                                                      "--data-dir", str(tmp_path / "d")]}
     # bounded: not the minutes ray.init retries an address for; 60 s on an idle machine, scaled
@@ -312,6 +311,12 @@ def test_bad_and_unreachable_addresses_are_one_line_errors_in_bounded_time(tmp_p
         assert child.returncode == 1 and err.startswith("terrex: error: ") and message in err, err
         assert len(err.strip().splitlines()) == 1
     assert time.monotonic() - started < bound_s
+    # refused before any connection is tried: here, in this process (a child costs ~5 CPU-s of imports)
+    capsys.readouterr()
+    assert main([*experiment, "--ray", "head-without-port"]) == 1
+    err = capsys.readouterr().err
+    assert err.startswith("terrex: error: ") and "'head-without-port' is not a Ray address" in err, err
+    assert len(err.strip().splitlines()) == 1
     assert main(["serve", "--jobs", "slurm", "--data-dir", str(tmp_path / "d")]) == 1
 
 
