@@ -218,6 +218,11 @@ def pytest_configure(config: pytest.Config) -> None:
         os.environ[RUN_MARK] = f"{os.getpid()}-{time.time_ns()}"
 
 
+# multiprocessing's resource tracker and forkserver (the training pools fork from it:
+# costmodel/processes.py), which a process keeps for its lifetime
+OWN_HELPERS = ("multiprocessing.resource_tracker", "multiprocessing.forkserver")
+
+
 def _environ(pid: int) -> dict[str, str]:
     try:
         raw = Path(f"/proc/{pid}/environ").read_bytes()
@@ -242,8 +247,8 @@ def started_by_this_run() -> dict[int, tuple[str, str]]:
                 command = (entry / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace").strip()
             except OSError:
                 continue
-            if "multiprocessing.resource_tracker" in command and parent(int(entry.name)) == os.getpid():
-                continue  # this process's own tracker: it ends when this process does
+            if parent(int(entry.name)) == os.getpid() and any(helper in command for helper in OWN_HELPERS):
+                continue  # this process's own multiprocessing helper: it ends when this process does
             found[int(entry.name)] = (command[:300], environ.get("PYTEST_CURRENT_TEST", "(no test running)"))
     return found
 

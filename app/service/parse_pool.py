@@ -40,10 +40,11 @@ from typing import Any
 
 from starlette.requests import ClientDisconnect, Request
 
-from app.service.work import WORKER_NICE, Overloaded, disconnected, preload_in_forkserver
+from app.service.work import WORKER_NICE, Overloaded, disconnected
 from costmodel.core import budget
 from costmodel.core.budget import BudgetError
 from costmodel.core.errors import FormatError
+from costmodel.processes import preload_in_forkserver
 
 log = logging.getLogger("terrex.service")
 MIB = 1 << 20

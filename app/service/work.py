@@ -35,19 +35,6 @@ T = TypeVar("T")
 WORKER_NICE = 5  # CPU priority of worker processes below the service's
 
 
-_FORKSERVER_PRELOAD: list[str] = []
-
-
-def preload_in_forkserver(modules: tuple[str, ...]) -> None:
-    """Have multiprocessing's forkserver import ``modules`` once, at its start (before its
-    first child: call this first), for every process forked from it. A process has one
-    forkserver; the parse workers and the compute workers share it, so each adds its own."""
-    for module in modules:
-        if module not in _FORKSERVER_PRELOAD:
-            _FORKSERVER_PRELOAD.append(module)
-    multiprocessing.get_context("forkserver").set_forkserver_preload(list(_FORKSERVER_PRELOAD))
-
-
 def init_worker_process(name: str | None = None) -> None:
     """In each worker process: a lower priority, and an exit once the process that started it
     is gone, however it ended (a killed service's workers would otherwise wait for work

@@ -8,18 +8,12 @@ students waiting for them, so the cores stay busy to the end.
 
 from __future__ import annotations
 
-import multiprocessing
 from concurrent.futures import FIRST_COMPLETED, Executor, Future, ProcessPoolExecutor, wait
 from pathlib import Path
 
 from costmodel.experiments.tasks import Task, cached_result, execute
-
-
-def _init_worker() -> None:
-    import torch
-
-    torch.set_num_threads(1)
-    torch.set_num_interop_threads(1)
+from costmodel.learn.parallel import init_training_process
+from costmodel.processes import TRAINING_PRELOAD, forkserver_context
 
 
 def run_tasks(tasks: dict[str, Task], cache: Path, *, workers: int = 2, desc: str = "trainings",
@@ -48,8 +42,8 @@ def run_tasks(tasks: dict[str, Task], cache: Path, *, workers: int = 2, desc: st
         elif workers <= 1:
             _run_inline(pending, results, ready, cache, bar)
         else:
-            pool = ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"),
-                                       initializer=_init_worker)
+            pool = ProcessPoolExecutor(max_workers=workers, mp_context=forkserver_context(TRAINING_PRELOAD),
+                                       initializer=init_training_process)
             _run_pool(pending, results, ready, cache, bar, workers, pool)
     finally:
         bar.close()

@@ -6,14 +6,14 @@ fold), the members of an ensemble. They hand them to :func:`training_map`'s ``ma
 them one after another (:class:`Sequential`); a caller that has a cluster installs another
 map for the duration of a block (:func:`use_training_map`; ``costmodel.learn.ray_support.RayMap``
 runs each training as a Ray task). Every training seeds itself, so the models are the same
-whichever map trains them (tested bit for bit). :class:`ProcessMap` trains them in spawned
-worker processes of this machine (what ``terrex transfer --workers`` installs).
+whichever map trains them (tested bit for bit). :class:`ProcessMap` trains them in worker
+processes of this machine forked from its forkserver (costmodel/processes.py; what ``terrex
+transfer --workers`` installs).
 """
 
 from __future__ import annotations
 
 import ctypes
-import multiprocessing
 import signal
 import sys
 from collections.abc import Callable, Iterator, Sequence
@@ -21,6 +21,8 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 from contextlib import contextmanager
 from contextvars import ContextVar
 from typing import Protocol, TypeVar
+
+from costmodel.processes import TRAINING_PRELOAD, forkserver_context
 
 S = TypeVar("S")
 T = TypeVar("T")
@@ -57,7 +59,8 @@ class Sequential:
 def init_training_process() -> None:
     """Set up a worker process that trains: one torch thread (the network is small and a
     shared machine's cores stall thread barriers, ``costmodel.learn.fit``), and, on Linux, to
-    be killed when the process that started it ends (no training left running for nobody)."""
+    be killed when its parent ends — the forkserver, which ends with the process that started it
+    (no training left running for nobody)."""
     import torch
 
     torch.set_num_threads(1)
@@ -70,8 +73,9 @@ def init_training_process() -> None:
 
 
 class ProcessMap:
-    """Trainings in ``workers`` spawned processes of this machine (:func:`init_training_process`):
-    on two cores two at a time take about half the wall time of one after another."""
+    """Trainings in ``workers`` processes of this machine forked from its forkserver
+    (:func:`init_training_process`): on two cores two at a time take about half the wall time
+    of one after another."""
 
     parallel = True
 
@@ -81,7 +85,7 @@ class ProcessMap:
     def map(self, fn: Callable[[S, T], R], shared: S, items: Sequence[T],
             on_done: Callable[[int, R], None] | None = None) -> list[R]:
         with ProcessPoolExecutor(max_workers=min(self.workers, len(items)),
-                                 mp_context=multiprocessing.get_context("spawn"),
+                                 mp_context=forkserver_context(TRAINING_PRELOAD),
                                  initializer=init_training_process) as pool:
             futures = {pool.submit(fn, shared, item): index for index, item in enumerate(items)}
             results: list = [None] * len(items)
