@@ -1,10 +1,12 @@
 """Search state reused across calls: no per-call set-up proportional to the map.
 
 A :class:`SearchState` holds one search direction's arrays for up to ``capacity`` cells. Its
-entries are valid only where ``meta`` carries the search's generation (:mod:`planner.search`),
-so starting a new search is a counter increment, not a clear (once every 7 searches — ``meta``
-is one byte a cell — a clear of the part of ``meta`` those searches could have written); a fresh state's arrays come from the allocator untouched (``meta`` zeroed lazily
-by the OS: generation 0 is never used), so only the pages a search touches become resident.
+records are valid only where their mark carries the search's generation (:mod:`planner.search`),
+so starting a new search is a counter increment, not a clear (once every 7 searches — the mark
+has 3 generation bits — the pages those searches could have written are handed back to the OS,
+which zeroes them when next touched); a fresh state's arrays come from the allocator untouched
+(zeroed lazily by the OS: generation 0 is never used), so only the pages a search touches
+become resident.
 
 :func:`acquire` / :func:`release` keep finished states in a small pool for the next call
 (thread-safe: the searches release the GIL and the service plans from several threads). The
@@ -25,24 +27,25 @@ from planner import search_rules
 HUGE_PAGE_BYTES = 2 * 2**20
 
 # Bytes of (virtual) state the pool keeps between calls: enough for several concurrent 1024²
-# bidirectional searches (19 MB each); a 4096² one (about 300 MB) is not kept.
+# bidirectional searches (17 MB each); a 4096² one (about 270 MB) is not kept.
 POOL_BYTES = 256 * 2**20
 
 
 
 class SearchState:
     """Search arrays for ``capacity`` cells — one side of n cells, or two (n = capacity/2):
-    ``g`` float64 and ``meta`` uint8 per cell (:mod:`planner.search`), the open lists'
-    ``hnode`` int32 / ``hkey`` float64 (two halves, grown by the kernel when full; with a
+    one int64 ``records`` entry per cell (label and mark, :mod:`planner.search_rules`) and a
+    ``pages`` flag per page of them (:mod:`planner.search`), the open
+    lists' ``hnode`` int32 / ``hkey`` float64 (two halves, grown by the kernel when full; with a
     bucket queue ``hnode`` is its pool of slots, :mod:`planner.buckets`), the buckets' ``heads``
     and ``info`` [2, 5] (per side: open list size, expanded, status, lowest bucket, pool)."""
 
-    __slots__ = ("capacity", "g", "meta", "hnode", "hkey", "heads", "info", "gen", "written")
+    __slots__ = ("capacity", "records", "region", "pages", "hnode", "hkey", "heads", "info", "gen", "written")
 
     def __init__(self, capacity: int):
         self.capacity = int(capacity)
-        self.g = _lazy_array(capacity, np.float64)
-        self.meta = _lazy_array(capacity, np.uint8)
+        self.records, self.region = _lazy_array(capacity, np.int64)
+        self.pages = np.zeros((self.capacity >> search_rules.PAGE_SHIFT) + 1, dtype=np.uint8)
         heap = max(64, capacity // 128)
         self.hnode = np.empty(2 * heap, dtype=np.int32)
         self.hkey = np.empty(2 * heap, dtype=np.float64)
@@ -53,14 +56,18 @@ class SearchState:
 
     @property
     def nbytes(self) -> int:
-        return self.g.nbytes + self.meta.nbytes + self.hnode.nbytes + self.hkey.nbytes
+        return self.records.nbytes + self.pages.nbytes + self.hnode.nbytes + self.hkey.nbytes
 
     def begin(self, extent: int | None = None) -> int:
         """Start a new search on this state that may write its first ``extent`` entries (default:
         all); returns its generation (the mark of valid entries)."""
         self.gen += 1
         if self.gen > search_rules.MAX_GEN:
-            self.meta[:self.written] = 0
+            if self.region is None:
+                self.records[:self.written] = 0
+            else:  # the OS zeroes the pages when they are next touched: no pass over them here
+                self.region.madvise(mmap.MADV_DONTNEED, 0, self.written * self.records.itemsize)
+            self.pages[:] = 0
             self.written = 0
             self.gen = 1
         self.written = max(self.written, self.capacity if extent is None else int(extent))
@@ -79,16 +86,18 @@ class SearchState:
         self.hnode, self.hkey = hnode, hkey
 
 
-def _lazy_array(size: int, dtype) -> np.ndarray:
-    """A zeroed array whose pages become resident only where written or read, in small pages:
-    numpy asks the OS for huge pages for large arrays, and a search that touches a scattered
-    part of a large map would then hold whole 2 MB pages for a few cells each."""
+def _lazy_array(size: int, dtype) -> tuple[np.ndarray, mmap.mmap | None]:
+    """A zeroed array whose pages become resident only where written, in small pages (numpy
+    asks the OS for huge pages for large arrays, and a search that touches a scattered part of a
+    large map would then hold whole 2 MB pages for a few cells each), and its memory mapping
+    (None: a small array of numpy's own)."""
     nbytes = max(int(size) * np.dtype(dtype).itemsize, 1)
     if nbytes < HUGE_PAGE_BYTES:
-        return np.zeros(size, dtype=dtype)
-    region = mmap.mmap(-1, nbytes)
+        return np.zeros(size, dtype=dtype), None
+    # private: MADV_DONTNEED then zero-fills (on a shared mapping it would give the old contents back)
+    region = mmap.mmap(-1, nbytes, flags=mmap.MAP_PRIVATE)
     region.madvise(mmap.MADV_NOHUGEPAGE)
-    return np.frombuffer(region, dtype=dtype, count=size)
+    return np.frombuffer(region, dtype=dtype, count=size), region
 
 
 _lock = threading.Lock()

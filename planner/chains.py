@@ -56,7 +56,7 @@ def chain_to(codes, width, cell, start, virtual_start):
 @njit(cache=True, nogil=True)
 def chain_from(codes, width, cell, goal):
     """Flat cells from ``cell`` to the goal of a backward search, along the move codes (the
-    side's own slice of a state's ``meta``, or a field's codes)."""
+    side's own part of a state's records, or a field's codes)."""
     move_dr, move_dc, _ = moves()
     count = 1
     node = cell

@@ -8,7 +8,7 @@ import numpy as np
 from numba import njit
 
 from planner.chains import after_start, cells_of, chain_from
-from planner.search_rules import EXHAUSTED, FOUND, RUNNING, STATUS, closed_at, first_move, moves
+from planner.search_rules import EXHAUSTED, FOUND, RUNNING, STATUS, closed_at, first_move, label_of, moves
 
 
 @njit(cache=True, nogil=True)
@@ -40,7 +40,7 @@ def walk(cost, stride, height, width, n_moves, corner_cutting, unknown, lethal, 
 
 
 @njit(cache=True, nogil=True)
-def field_answer(g, meta, info, gen, width, start, goal, start_term, virtual_start, best):
+def field_answer(rec, info, gen, width, start, goal, start_term, virtual_start, best):
     """A watched start's answer from a backward search (a cost-to-go field) that has STOPPED or
     run dry: FOUND with ``best[0]`` its cost and the path returned, or EXHAUSTED (no path); a
     field still RUNNING (out of budget) answers nothing yet."""
@@ -52,10 +52,10 @@ def field_answer(g, meta, info, gen, width, start, goal, start_term, virtual_sta
             info[0, STATUS] = EXHAUSTED
             return empty
         info[0, STATUS] = FOUND
-        return cells_of(after_start(start, chain_from(meta, width, np.int64(best[1]), goal)), width)
-    if not closed_at(meta, start, gen):
+        return cells_of(after_start(start, chain_from(rec, width, np.int64(best[1]), goal)), width)
+    if not closed_at(rec, start, gen):
         info[0, STATUS] = EXHAUSTED
         return empty
-    best[0] = start_term + g[start]
+    best[0] = start_term + label_of(rec[start])
     info[0, STATUS] = FOUND
-    return cells_of(chain_from(meta, width, start, goal), width)
+    return cells_of(chain_from(rec, width, start, goal), width)

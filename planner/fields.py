@@ -166,9 +166,10 @@ class CostToGo:
         """The search ran dry: keep only the final costs and moves (9 bytes a cell)."""
         state = self._state
         assert state is not None
-        reached = (state.meta >> search_rules.GEN_SHIFT) == state.gen
-        self._costs = np.where(reached, state.g, np.inf)
-        self._steps = (state.meta & search_rules.CODE).astype(np.uint8)
+        records = state.records
+        reached = ((records & search_rules.MARK) >> search_rules.GEN_SHIFT) == state.gen
+        self._costs = np.where(reached, (records & search_rules.LABEL).view(np.float64), np.inf)
+        self._steps = (records & search_rules.CODE).astype(np.uint8)
         self._expanded_total = int(state.info[0, search_rules.EXPANDED])
         self._state = None
 

@@ -15,12 +15,14 @@ oriented ``cell_sum`` costmap, where entering ``s`` may cost less than leaving i
 dear bin).
 
 State (:class:`planner.buffers.SearchState`): per cell and *side* (a search direction; side 1
-of a bidirectional search) ``g`` float64 (side 1 at offset ``n``) and ``meta`` uint8 (at
-``v·sides + side``: a cell's two marks side by side, so that a search meeting the other
-side's labels reads the cache line it already has) — 9 bytes. A
-``meta`` holds the search's generation (bits 5-7), a closed bit (4) and the move code (0-3)
-by which the cell was labelled (``k``, or ``FROM_START + k`` for the virtual start's move k);
-``g`` is valid only where the generation is the search's, so a state is reused across calls
+of a bidirectional search, at offset ``n``) one int64 *record* (:mod:`planner.search_rules`):
+the label ``g`` with the mark in its lowest byte — 8 bytes, one cache line per neighbour read —
+and ``pages``, one byte per :data:`~planner.search_rules.PAGE_SHIFT` page of records: the
+generation of the last search that wrote it (a bidirectional search reads the other side's
+record of a cell only where that side has written its page).
+A mark holds the search's generation (bits 5-7), a closed bit (4) and the move code (0-3) by
+which the cell was labelled (``k``, or ``FROM_START + k`` for the virtual start's move k); a
+record is valid only where the generation is the search's, so a state is reused across calls
 without clearing it. Each side's open list has lazy deletion (an improved cell is entered
 again; a popped cell already closed is skipped): a d-ary min-heap in ``hnode``/``hkey`` (side 1
 from the middle), or, with a bucket width ``delta`` > 0, Dinitz buckets (:mod:`planner.buckets`:
@@ -49,8 +51,8 @@ from planner.chains import cells_of, chain_from, chain_to
 from planner.field_walk import field_answer
 from planner.heap import grown, pop, push
 from planner.search_rules import (BACKWARD, BOTH, CLOSED, EXHAUSTED, EXPANDED, FORWARD, FOUND, FROM_START, GEN_SHIFT,
-                                  LOW, RUNNING, SIZE, SLOTS, STATUS, STOPPED, closed_at, distance, entry,
-                                  first_move, moves)
+                                  LABEL, LOW, PAGE_SHIFT, RUNNING, SIZE, SLOTS, STATUS, STOPPED, closed_at, distance, entry,
+                                  first_move, label_of, moves, record, seen_in)
 
 # A bidirectional search stops once its two next keys add up to the best path met, less this
 # relative margin: the heuristic is shrunk by 1e-12 against rounding (planner.problem), so on a
@@ -88,9 +90,9 @@ def _enter(hnode, hkey, heap, heads, info, side, size, node, key, delta):
 
 
 @njit(cache=True, nogil=True)
-def seed(rules, forward, side, start, goal, start_term, virtual_start, gen, g, meta, hnode, hkey, heads, info,
+def seed(rules, forward, side, start, goal, start_term, virtual_start, gen, rec, pages, hnode, hkey, heads, info,
          kind, h_scale, wt, wo, delta):
-    """Open one side (0 or 1; ``meta`` holds one mark per cell per side): forward at the start
+    """Open one side (0 or 1; ``rec`` holds one record per cell per side): forward at the start
     (labelled ``start_term``; with a virtual start — oriented cell_sum — every first move k
     instead, the cell v it enters labelled ``c_k[s] + c_k[v]`` with code ``FROM_START + k``, s
     itself unlabelled), or backward at the
@@ -100,7 +102,6 @@ def seed(rules, forward, side, start, goal, start_term, virtual_start, gen, g, m
     move_dr, move_dc, _ = moves()
     n = height * width
     base = side * n
-    sides = meta.size // n
     heap = side * (hnode.size // 2)
     tag = gen << GEN_SHIFT
     sr = start // width
@@ -112,8 +113,8 @@ def seed(rules, forward, side, start, goal, start_term, virtual_start, gen, g, m
         orow, ocol = (sr, sc) if forward else (tr, tc)
         key = label + _potential(orow, ocol, tr if forward else sr, tc if forward else sc,
                                  orow, ocol, kind, h_scale, wt, wo)
-        g[base + origin] = label
-        meta[origin * sides + side] = tag
+        rec[base + origin] = record(label, tag)
+        pages[(base + origin) >> PAGE_SHIFT] = gen
         info[side, SIZE] = _enter(hnode, hkey, heap, heads, info, side, 0, origin, key, delta)
         return
     size = 0
@@ -126,15 +127,15 @@ def seed(rules, forward, side, start, goal, start_term, virtual_start, gen, g, m
         new_g = first_move(cost, stride, width, corner_cutting, unknown, lethal, move_dr, move_dc, start, k)
         if not new_g < np.inf:
             continue
-        g[base + v] = new_g
-        meta[v * sides + side] = tag | (FROM_START + k)
+        rec[base + v] = record(new_g, tag | (FROM_START + k))
+        pages[(base + v) >> PAGE_SHIFT] = gen
         size = _enter(hnode, hkey, heap, heads, info, side, size, v,
                       new_g + _potential(nr, nc, tr, tc, sr, sc, kind, h_scale, wt, wo), delta)
     info[side, SIZE] = size
 
 
 @njit(cache=True, nogil=True)
-def search(rules, mode, start, goal, virtual_start, gen, g, meta, hnode, hkey, heads, info, kind, h_scale, wt, wo,
+def search(rules, mode, start, goal, virtual_start, gen, rec, pages, hnode, hkey, heads, info, kind, h_scale, wt, wo,
            slack, best, budget, delta):
     """Expand up to ``budget`` cells (status in ``info[0, STATUS]``); returns the open lists'
     arrays (grown if they filled up).
@@ -155,7 +156,6 @@ def search(rules, mode, start, goal, virtual_start, gen, g, meta, hnode, hkey, h
     offset = move_dr * width + move_dc
     tag = gen << GEN_SHIFT
     n = height * width
-    sides = meta.size // n  # meta[v·sides + side]: both sides' marks of a cell side by side
     half = hnode.size // 2
     sr = start // width
     sc = start - sr * width
@@ -171,9 +171,9 @@ def search(rules, mode, start, goal, virtual_start, gen, g, meta, hnode, hkey, h
     low_1 = info[1, LOW]
     free = info[0, SLOTS]
     used = info[1, SLOTS]
-    if mode == BOTH and info[0, EXPANDED] + info[1, EXPANDED] == 0 and (meta[goal * sides] >> GEN_SHIFT) == gen:
-        if g[goal] < best[0]:  # a virtual start's first move reached the goal
-            best[0] = g[goal]
+    if mode == BOTH and info[0, EXPANDED] + info[1, EXPANDED] == 0 and seen_in(rec[goal], gen):
+        if label_of(rec[goal]) < best[0]:  # a virtual start's first move reached the goal
+            best[0] = label_of(rec[goal])
             best[1] = goal
             best[2] = 0
     watch_virtual = mode == BACKWARD and virtual_start and start >= 0
@@ -185,14 +185,14 @@ def search(rules, mode, start, goal, virtual_start, gen, g, meta, hnode, hkey, h
             for k in range(n_moves):
                 v = start + offset[k]
                 if (0 <= sr + move_dr[k] < height and 0 <= sc + move_dc[k] < width
-                        and closed_at(meta, v, gen)):
+                        and closed_at(rec, v, gen)):
                     through = first_move(cost, stride, width, corner_cutting, unknown, lethal, move_dr,
-                                         move_dc, start, k) + g[v]
+                                         move_dc, start, k) + label_of(rec[v])
                     if through < best[0]:
                         best[0] = through
                         best[1] = v
                         best[2] = 1
-        elif closed_at(meta, start, gen):
+        elif closed_at(rec, start, gen):
             done = budget
             status = STOPPED
     expanded_0 = info[0, EXPANDED]
@@ -245,13 +245,13 @@ def search(rules, mode, start, goal, virtual_start, gen, g, meta, hnode, hkey, h
         else:
             low = 0
             u, size = pop(hnode, hkey, heap, size)
-        if closed_at(meta, u * sides + side, gen):  # an entry left by an improvement (lazy deletion)
+        if closed_at(rec, base + u, gen):  # an entry left by an improvement (lazy deletion)
             if side == 0:
                 size_0 = size
             else:
                 size_1 = size
             continue
-        meta[u * sides + side] |= CLOSED
+        rec[base + u] |= CLOSED
         if side == 0:
             expanded_0 += 1
         else:
@@ -264,7 +264,7 @@ def search(rules, mode, start, goal, virtual_start, gen, g, meta, hnode, hkey, h
         ur = u // width
         uc = u - ur * width
         interior = 0 < ur < height - 1 and 0 < uc < width - 1  # no move leaves the map
-        gu = g[base + u]
+        gu = label_of(rec[base + u])
         sign = 1 if forward else -1
         aim_r, aim_c, from_r, from_c = (tr, tc, sr, sc) if forward else (sr, sc, tr, tc)
         for k in range(n_moves):
@@ -274,8 +274,8 @@ def search(rules, mode, start, goal, virtual_start, gen, g, meta, hnode, hkey, h
                 continue
             v = u + sign * offset[k]
             at = base + v
-            m = np.int64(meta[v * sides + side])
-            seen = (m >> GEN_SHIFT) == gen
+            m = rec[at]
+            seen = seen_in(m, gen)
             # expanded: it holds its optimum (rounding-level offers under A* too); but a move
             # into u from the start still makes the virtual start's candidate
             closed = seen and (m & CLOSED) != 0
@@ -297,17 +297,18 @@ def search(rules, mode, start, goal, virtual_start, gen, g, meta, hnode, hkey, h
                         or np.isinf(entry(cost[(ar * width + ac + move_dc[k]) * stride + (k & (stride - 1))],
                                           unknown, lethal))):
                     continue
-            new_g = gu + w
+            bits = record(gu + w, 0)
+            new_g = label_of(bits)
             if into_from_start:
                 through = entry(cost[start * stride + (k & (stride - 1))], unknown, lethal) + new_g
                 if through < best[0]:  # the virtual start's move k into u, start term included
                     best[0] = through
                     best[1] = u
                     best[2] = 1
-            if closed or (seen and not new_g < g[at]):
+            if closed or (seen and not bits < (m & LABEL)):  # labels >= 0 order like their bits
                 continue
-            g[at] = new_g
-            meta[v * sides + side] = tag | k
+            rec[at] = bits | tag | k
+            pages[at >> PAGE_SHIFT] = gen
             key = new_g + _potential(nr, nc, aim_r, aim_c, from_r, from_c, kind, h_scale, wt, wo)
             if buckets:
                 if free < 0 and 2 * used == hnode.size:
@@ -324,8 +325,10 @@ def search(rules, mode, start, goal, virtual_start, gen, g, meta, hnode, hkey, h
                     half = hnode.size // 2
                     heap = side * half
                 size = push(hnode, hkey, heap, size, v, key)
-            if mode == BOTH and (np.int64(meta[v * sides + 1 - side]) >> GEN_SHIFT) == gen:
-                through = new_g + g[n - base + v]
+            # the other side's record only where it has written its page: reading a page no
+            # search wrote maps it (the zero page), and counts in the resident memory
+            if mode == BOTH and pages[(n - base + v) >> PAGE_SHIFT] == gen and seen_in(rec[n - base + v], gen):
+                through = new_g + label_of(rec[n - base + v])
                 if through < best[0]:
                     best[0] = through
                     best[1] = v
@@ -351,7 +354,7 @@ def search(rules, mode, start, goal, virtual_start, gen, g, meta, hnode, hkey, h
 
 @njit(cache=True, nogil=True)
 def drive(cost, stride, height, width, n_moves, corner_cutting, geometric, unknown, lethal,
-          mode, start, goal, virtual_start, start_term, first, gen, g, meta, hnode, hkey, heads, info,
+          mode, start, goal, virtual_start, start_term, first, gen, rec, pages, hnode, hkey, heads, info,
           kind, h_scale, wt, wo, slack, best, budget, delta):
     """A plan's one call per chunk of ``budget`` expansions (arguments one by one: numba types
     arrays passed alone fastest). ``first``: open the sides first (:func:`seed`; with buckets,
@@ -365,26 +368,26 @@ def drive(cost, stride, height, width, n_moves, corner_cutting, geometric, unkno
         info[0, SLOTS] = -1
         info[1, SLOTS] = 0
         if mode != BACKWARD:
-            seed(rules, True, 0, start, goal, start_term, virtual_start, gen, g, meta, hnode, hkey, heads, info,
+            seed(rules, True, 0, start, goal, start_term, virtual_start, gen, rec, pages, hnode, hkey, heads, info,
                  kind, h_scale, wt, wo, delta)
         if mode != FORWARD:
-            seed(rules, False, 1 if mode == BOTH else 0, start, goal, start_term, virtual_start, gen, g, meta,
+            seed(rules, False, 1 if mode == BOTH else 0, start, goal, start_term, virtual_start, gen, rec, pages,
                  hnode, hkey, heads, info, kind, h_scale, wt, wo, delta)
-    hnode, hkey = search(rules, mode, start, goal, virtual_start, gen, g, meta, hnode, hkey, heads, info, kind,
+    hnode, hkey = search(rules, mode, start, goal, virtual_start, gen, rec, pages, hnode, hkey, heads, info, kind,
                          h_scale, wt, wo, slack, best, budget, delta)
     if mode == BACKWARD:
-        return field_answer(g, meta, info, gen, width, start, goal, start_term, virtual_start, best), hnode, hkey
+        return field_answer(rec, info, gen, width, start, goal, start_term, virtual_start, best), hnode, hkey
     if info[0, STATUS] != FOUND:
         return cells_of(np.empty(0, dtype=np.int64), width), hnode, hkey
     if mode == FORWARD:
-        best[0] = g[goal]
-        return cells_of(chain_to(meta, width, goal, start, virtual_start), width), hnode, hkey
+        best[0] = label_of(rec[goal])
+        return cells_of(chain_to(rec, width, goal, start, virtual_start), width), hnode, hkey
     cell = np.int64(best[1])
     if best[2] == 1:  # the virtual start's first move into cell, then the backward chain
         before = np.array([start])
     else:
-        before = chain_to(meta[0::2], width, cell, start, virtual_start)[:-1]
-    after = chain_from(meta[1::2], width, cell, goal)
+        before = chain_to(rec[:height * width], width, cell, start, virtual_start)[:-1]
+    after = chain_from(rec[height * width:], width, cell, goal)
     path = np.empty(before.size + after.size, dtype=np.int64)
     path[:before.size] = before
     path[before.size:] = after

@@ -1,18 +1,31 @@
-"""The search kernel's shared rules (:mod:`planner.search`): the layout of a state's ``meta``
-bits and ``info`` slots, statuses and modes, the 8 moves, the unknown and lethal rule of an
-entry, and the heuristic distances."""
+"""The search kernel's shared rules (:mod:`planner.search`): the layout of a state's
+records and ``info`` slots, statuses and modes, the 8 moves, the unknown and lethal rule of an
+entry, and the heuristic distances.
+
+A *record* is one int64 per cell and side: the bits of the label ``g`` (a float64 >= 0, whose
+bit pattern orders like its value) with its lowest :data:`MARK_BITS` bits replaced by the mark
+(generation << GEN_SHIFT | CLOSED | move code). So a neighbour's label and mark are one read of
+one cache line; ``g`` keeps 44 of its 52 mantissa bits (each label truncated by less than
+2^-44 of itself: a path of K moves is labelled within K·2^-44 of its cost, far inside the 1e-9
+relative the tests hold the optimum to)."""
 
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+from numba import njit, types
+from numba.extending import intrinsic
 
-# meta bits: generation << GEN_SHIFT | CLOSED | move code
+# mark bits (the record's low byte): generation << GEN_SHIFT | CLOSED | move code
+MARK_BITS = 8
+MARK = (1 << MARK_BITS) - 1
+LABEL = ~MARK
 GEN_SHIFT = 5
 CLOSED = 16
 CODE = 15
 FROM_START = 8
-MAX_GEN = 2**3 - 1  # meta is uint8: then the state's meta is cleared (buffers.SearchState.begin)
+MAX_GEN = 2**3 - 1  # then the state's records are cleared (buffers.SearchState.begin)
+# records per page flag (planner.search: 512 int64 = one 4 KiB page)
+PAGE_SHIFT = 9
 
 # info[side, ·] slots of a SearchState; the status is info[0, STATUS]. With buckets
 # (planner.buckets): LOW, each side's lowest possibly non-empty bucket; SLOTS, the pool's free
@@ -58,11 +71,45 @@ def distance(dr, dc, kind):
     return hi + (SQRT2 - 1.0) * lo
 
 
+@intrinsic
+def _float_bits(typingctx, value):
+    """The bit pattern of a float64 as an int64 (a register move)."""
+    def codegen(context, builder, signature, args):
+        return builder.bitcast(args[0], context.get_value_type(types.int64))
+    return types.int64(types.float64), codegen
+
+
+@intrinsic
+def _bits_float(typingctx, bits):
+    """The float64 whose bit pattern is an int64."""
+    def codegen(context, builder, signature, args):
+        return builder.bitcast(args[0], context.get_value_type(types.float64))
+    return types.float64(types.int64), codegen
+
+
 @njit(cache=True, nogil=True, inline="always")
-def closed_at(meta, at, gen):
-    """Whether the mark ``meta[at]`` is this generation's and closed."""
-    m = np.int64(meta[at])
-    return (m >> GEN_SHIFT) == gen and (m & CLOSED) != 0
+def record(label, mark):
+    """The record of ``label`` (a float64 >= 0, truncated to its :data:`LABEL` bits) and ``mark``."""
+    return (_float_bits(np.float64(label)) & LABEL) | mark
+
+
+@njit(cache=True, nogil=True, inline="always")
+def label_of(rec):
+    """A record's label ``g`` (its mark bits zero)."""
+    return _bits_float(rec & LABEL)
+
+
+@njit(cache=True, nogil=True, inline="always")
+def seen_in(rec, gen):
+    """Whether a record is labelled by the search of generation ``gen``."""
+    return ((rec & MARK) >> GEN_SHIFT) == gen
+
+
+@njit(cache=True, nogil=True, inline="always")
+def closed_at(records, at, gen):
+    """Whether the record ``records[at]`` is this generation's and closed."""
+    rec = records[at]
+    return seen_in(rec, gen) and (rec & CLOSED) != 0
 
 
 @njit(cache=True, nogil=True)
