@@ -33,9 +33,9 @@ from planner.search_rules import entry
 # Indices are int32 in the compiled search.
 MAX_CELLS = 2**31 - 1
 
-# :meth:`Grid.share_above` samples this many runs of this many consecutive entries: runs, not
-# single entries, so that the sample reads few cache lines (4 096 scattered reads of a 1024²
-# map took 0.26 ms, as long as the whole search on open terrain).
+# :attr:`Grid.sample` takes this many runs of this many consecutive entries: runs, not single
+# entries, so that the sample reads few cache lines (4 096 scattered reads of a 1024² map took
+# 0.26 ms, as long as the whole search on open terrain).
 SAMPLE_RUNS, SAMPLE_RUN = 64, 16
 
 
@@ -81,11 +81,24 @@ class Grid:
             return float(_passable_max(self.cost, self.unknown_cost, self.lethal))
         return max(top, self.unknown_cost) if self.unknown_cost < self.lethal else top
 
+    @cached_property
+    def sample(self) -> np.ndarray:
+        """The passable entries (after the unknown and lethal rules) of :data:`SAMPLE_RUNS`
+        evenly spread runs of :data:`SAMPLE_RUN` entries, sorted: the costs' spread without a
+        pass over the map, made once per grid."""
+        return np.sort(_sampled(self.cost, self.unknown_cost, self.lethal, SAMPLE_RUNS, SAMPLE_RUN))
+
     def share_above(self, level: float) -> float:
-        """The share of passable entries at least ``level``, estimated from
-        :data:`SAMPLE_RUNS` evenly spread runs of entries (no pass over the map; 0 if the sample
-        has no passable entry)."""
-        return float(_sampled_share(self.cost, self.unknown_cost, self.lethal, level, SAMPLE_RUNS, SAMPLE_RUN))
+        """The share of passable entries at least ``level``, estimated from :attr:`sample` (0 if
+        it has no passable entry)."""
+        sample = self.sample
+        return float(sample.size - np.searchsorted(sample, level)) / sample.size if sample.size else 0.0
+
+    def quantile(self, q: float) -> float:
+        """The ``q`` quantile (0..1) of the passable entries, estimated from :attr:`sample` (the
+        lower of the two entries around it; inf if it has no passable entry)."""
+        sample = self.sample
+        return float(sample[int(q * (sample.size - 1))]) if sample.size else math.inf
 
     @property
     def stride(self) -> int:
@@ -324,19 +337,19 @@ def _passable_max(flat, unknown_cost, lethal):
 
 
 @njit(cache=True, nogil=True)
-def _sampled_share(flat, unknown_cost, lethal, level, runs, run):
-    """The share of passable entries >= ``level`` among ``runs`` evenly spaced runs of ``run``
-    consecutive entries of ``flat`` (after the unknown and lethal rules)."""
+def _sampled(flat, unknown_cost, lethal, runs, run):
+    """The passable entries (after the unknown and lethal rules) among ``runs`` evenly spaced
+    runs of ``run`` consecutive entries of ``flat``."""
     step = max(flat.size // runs, 1)
+    out = np.empty((flat.size + step - 1) // step * run, dtype=np.float64)
     passable = 0
-    above = 0
     for first in range(0, flat.size, step):
         for i in range(first, min(first + run, flat.size)):
             x = entry(flat[i], unknown_cost, lethal)
             if x < np.inf:
+                out[passable] = x
                 passable += 1
-                above += x >= level
-    return above / passable if passable else 0.0
+    return out[:passable]
 
 
 def _scan(flat: np.ndarray, unknown: float, lethal: float) -> tuple[float, int, int]:

@@ -30,14 +30,27 @@ HEAP_SLACK = 0.0
 # summing to 1 in every mode) changes by at most h_scale per unit, so buckets of
 # (c_min − h_scale) less this relative margin (against rounding in keys up to ~1e6 widths).
 BUCKET_MARGIN = 1.0 - 1e-6
-# A* on buckets scales its heuristic to this fraction of c_min (buckets of the rest)...
-ALPHA = 0.5
-# ...where the typical (median, sampled) cost is at least this many times c_min: there the full
-# heuristic prunes little (random 1024² in [1, 10): 0.4 % of the cells), while on open terrain
-# (median = c_min) it is nearly exact and A* keeps it, on the heap.
-SPREAD = 2.0
+# A* keeps the full heuristic, on heaps, on open terrain: where at least this share of the
+# (sampled) entries cost c_min the heuristic is nearly exact and a search expands little more
+# than its path. Elsewhere it takes buckets (docs/performance.md: on random costs in [2, 5) or
+# [1, 1.5) heaps took 1.4-2.6 × the buckets' time, on open terrain 10-20 × less).
+PLATEAU = 0.9
+# On buckets A* scales its heuristic to α·c_min (buckets of the rest), α = c_min over the
+# costs' sampled low quantile QUANTILE, within [ALPHA_MIN, ALPHA_MAX]: the closer the cheap
+# cells a path runs through are to c_min, the more of the cost to go the heuristic sees
+# (docs/performance.md: chosen on 1024² maps other than the bench's).
+QUANTILE = 0.1
+# an entry "costs c_min" up to this factor (float32 entries against their float64 minimum)
+PLATEAU_MARGIN = 1.0 + 1e-9
+ALPHA_MIN, ALPHA_MAX = 0.5, 0.8
 # Buckets a side's ring may have (costs spread over more than ~1 000 × c_min: the heap).
 MAX_RING = 1 << 12
+
+
+def alpha(grid: Grid) -> float:
+    """The share of ``c_min`` A*'s heuristic keeps on buckets: ``c_min`` over the sampled
+    :data:`QUANTILE` of the costs, within [:data:`ALPHA_MIN`, :data:`ALPHA_MAX`]."""
+    return min(ALPHA_MAX, max(ALPHA_MIN, grid.min_cost / grid.quantile(QUANTILE)))
 
 
 @dataclass(frozen=True)
@@ -95,22 +108,25 @@ class GridProblem:
 
     def queue(self, heuristic: bool, buckets: bool = True) -> Queue:
         """The open lists of a search with (A*) or without (Dijkstra) the heuristic: buckets
-        where they are exact and the ring is small, the heuristic shrunk to :data:`ALPHA` for
-        them on costs spread above ``c_min`` (:data:`SPREAD`), else heaps and the full heuristic,
+        where they are exact and the ring is small, the heuristic shrunk to :func:`alpha` for
+        them, except A* on open terrain (:data:`PLATEAU`): there heaps and the full heuristic,
         sides alternating by key. Not ``buckets``: the heap kernel as it was before buckets (long
         stretches per side), the baseline bench/plan.py times."""
         grid = self.grid
         full = self.heuristic_scale if heuristic else 0.0
         if not buckets:
             return Queue(full, slack=SIDE_SLACK)
-        if heuristic and grid.share_above(SPREAD * grid.min_cost) < 0.5:
+        if heuristic and 1.0 - grid.share_above(grid.min_cost * PLATEAU_MARGIN) >= PLATEAU:
             return Queue(full)
-        h_scale = ALPHA * full
-        delta = (grid.min_cost - h_scale) * BUCKET_MARGIN
-        # a side's open keys span one move (a seed: two cells) and the potential's change
-        spread = 2.0 * search_rules.SQRT2 * (grid.max_cost + h_scale) + delta
-        ring = ring_size(spread, delta) if delta > 0 and np.isfinite(spread) else MAX_RING + 1
-        return Queue(h_scale, delta, ring, SIDE_SLACK) if ring <= MAX_RING else Queue(full)
+        for share in (alpha(grid), ALPHA_MIN):  # the narrower buckets of a large α may need too long a ring
+            h_scale = share * full
+            delta = (grid.min_cost - h_scale) * BUCKET_MARGIN
+            # a side's open keys span one move (a seed: two cells) and the potential's change
+            spread = 2.0 * search_rules.SQRT2 * (grid.max_cost + h_scale) + delta
+            ring = ring_size(spread, delta) if delta > 0 and np.isfinite(spread) else MAX_RING + 1
+            if ring <= MAX_RING:
+                return Queue(h_scale, delta, ring, SIDE_SLACK)
+        return Queue(full)
 
     def one_cell_cost(self, cell: tuple[int, int]) -> float:
         """The cost of the path that stays at ``cell``: its cheapest bin (cell_sum), 0 (cost_distance)."""

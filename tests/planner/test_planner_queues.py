@@ -10,7 +10,7 @@ from skimage.graph import MCP, MCP_Geometric
 from planner.grid import prepare
 from planner.methods.grid_search import grid_search
 from planner.objectives import get_objective
-from planner.problem import MAX_RING, GridProblem
+from planner.problem import ALPHA_MAX, ALPHA_MIN, HEURISTIC_SAFETY, MAX_RING, QUANTILE, GridProblem, alpha
 from planner.synthetic import open_costmap, random_costmap
 
 MODES = ("astar", "unidirectional_astar", "dijkstra", "bidirectional_dijkstra")
@@ -71,12 +71,24 @@ def test_the_queue_follows_the_costs():
     # open terrain: A* keeps its full heuristic on heaps; Dijkstra takes buckets of ~c_min
     assert open_map.queue(True).delta == 0 and open_map.queue(True).h_scale == open_map.heuristic_scale
     assert open_map.queue(False).delta == pytest.approx(1.0, rel=1e-5)
-    # spread costs: A* on buckets with half the heuristic and buckets of the other half
+    # spread costs: A* on buckets with α = c_min / (sampled 10 % quantile) of the heuristic
+    # (within [0.5, 0.8]: in [1, 10) about 0.53) and buckets of the rest
     spread = random_map.queue(True)
-    assert spread.h_scale == pytest.approx(0.5 * random_map.heuristic_scale)
-    assert spread.delta == pytest.approx(0.5 * random_map.grid.min_cost, rel=1e-5)
+    share = random_map.grid.min_cost / random_map.grid.quantile(QUANTILE)
+    assert ALPHA_MIN < share < ALPHA_MAX and alpha(random_map.grid) == share
+    assert spread.h_scale == pytest.approx(share * random_map.heuristic_scale)
+    assert spread.delta == pytest.approx((1 - share) * random_map.grid.min_cost, rel=1e-5)
     assert spread.ring & (spread.ring - 1) == 0 and spread.ring * spread.delta > 2 * random_map.grid.max_cost
     assert random_map.queue(True, buckets=False).delta == 0
+    # narrow costs (none at c_min: not open terrain): buckets, the heuristic at ALPHA_MAX
+    narrow = GridProblem(prepare(random_costmap(128, low=1.0, high=1.5)), cell_sum, 8, True)
+    assert narrow.queue(True).h_scale == pytest.approx(ALPHA_MAX * narrow.heuristic_scale)
+    # near c_min with a few dear cells: ALPHA_MAX's narrow buckets would need a ring over
+    # MAX_RING, half the heuristic's fit
+    dear = random_costmap(128, low=1.0, high=1.1)
+    dear[::40, ::40] = 500.0
+    ring_fit = GridProblem(prepare(dear), cell_sum, 8, True).queue(True)
+    assert ring_fit.delta > 0 and ring_fit.h_scale == pytest.approx(ALPHA_MIN * prepare(dear).min_cost * HEURISTIC_SAFETY)
     # costs over five decades would need a ring too large: heaps
     wide = GridProblem(prepare(np.geomspace(1e-2, 1e3, 400).reshape(20, 20)), cell_sum, 8, True)
     assert wide.grid.max_cost / wide.grid.min_cost > MAX_RING and wide.queue(False).delta == 0
