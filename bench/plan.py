@@ -19,6 +19,9 @@ otherwise a call after a baseline that allocates much starts colder than one aft
   (``*_auto_*``: Dinitz buckets where they suit, :meth:`planner.problem.GridProblem.queue`) and
   with heaps only (``*_heap_*``), interleaved: ``buckets_over_heap`` their time ratios.
 - ``open_1024``: cost 1 with discs of cost 50 covering 1 % of the map, vs the same two.
+- ``*_prepared``: our ``cell_sum`` plan on a grid prepared once (``planner.planning.prepared``
+  then ``plan_prepared``: no per-call check of the costs) beside the same calls — not the
+  like-for-like figure (pyastar2d checks and copies its map on every call), reported beside it.
 - ``oriented_1024``: an oriented costmap [16, 1024, 1024] (float32, every bin uniform in
   [1, 10)) against an unoriented [1024, 1024] one of the same kind, both objectives, A*;
   ``oriented_over_unoriented_1024`` is the cost_distance ratio.
@@ -111,9 +114,15 @@ def mode_plan(costmap: np.ndarray, goal: tuple[int, int], objective: str, mode: 
 def compare(costmap: np.ndarray, repeat: int) -> dict:
     from skimage.graph import route_through_array
     import pyastar2d
+    from planner.planning import plan_prepared, prepared
 
     goal = (costmap.shape[0] - 1, costmap.shape[1] - 1)
     as32 = costmap.astype(np.float32)
+    # a grid prepared once (costs checked), as a caller planning many times on one costmap keeps
+    # it: not the work pyastar2d does (its minimum and a copy of the map every call), so timed
+    # beside the like-for-like call, never instead of it
+    grid32 = prepared(as32)
+    cell_sum_options = planner.PlanOptions(objective="cell_sum")
     fns = {
         "ours_cost_distance": lambda: planner.plan(costmap, (0, 0), goal, objective="cost_distance"),
         "ours_cost_distance_dijkstra": lambda: planner.plan(costmap, (0, 0), goal,
@@ -121,6 +130,7 @@ def compare(costmap: np.ndarray, repeat: int) -> dict:
         "rta": lambda: route_through_array(costmap, (0, 0), goal, fully_connected=True, geometric=True),
         "ours_cell_sum_f32": lambda: planner.plan(as32, (0, 0), goal, objective="cell_sum"),
         "pyastar2d": lambda: pyastar2d.astar_path(as32, (0, 0), goal, allow_diagonal=True),
+        "ours_cell_sum_f32_prepared": lambda: plan_prepared(grid32, (0, 0), goal, cell_sum_options),
         "unidirectional_astar_cell_sum_f32": mode_plan(as32, goal, "cell_sum", "unidirectional_astar"),
         "bidirectional_dijkstra_cell_sum_f32": mode_plan(as32, goal, "cell_sum", "bidirectional_dijkstra"),
     }
@@ -312,6 +322,9 @@ def main() -> None:
         "cpu_speedup_vs_rta_random_1024": rc["rta"] / rc["ours_cost_distance"],
         "cpu_speedup_vs_pyastar2d_random_1024": rc["pyastar2d"] / rc["ours_cell_sum_f32"],
         "cpu_speedup_vs_pyastar2d_open_1024": oc["pyastar2d"] / oc["ours_cell_sum_f32"],
+        # on a grid prepared once (no per-call costs check; pyastar2d still checks and copies)
+        "cpu_speedup_vs_pyastar2d_open_1024_prepared": oc["pyastar2d"] / oc["ours_cell_sum_f32_prepared"],
+        "cpu_speedup_vs_pyastar2d_random_1024_prepared": rc["pyastar2d"] / rc["ours_cell_sum_f32_prepared"],
         "speedup_vs_rta_random_1024_dijkstra": rs["rta"] / rs["ours_cost_distance_dijkstra"],
         "buckets_over_heap_random_1024": random_case["buckets_over_heap"],
         "buckets_over_heap_open_1024": open_case["buckets_over_heap"],
