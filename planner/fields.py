@@ -36,8 +36,8 @@ from planner.objectives import Objective, get_objective
 from planner.path import PlannedPath
 from planner.problem import GridProblem
 
-# Bytes of fields a cache keeps by default: a 1024² field takes 30 MB while it is being
-# computed and 9 MB once complete.
+# Bytes of fields a cache keeps by default: a 1024² field takes 8.6 MB while it is being
+# computed and 9.4 MB once complete.
 DEFAULT_CACHE_BYTES = 512 * 2**20
 
 

@@ -116,3 +116,17 @@ def test_a_kept_prepared_grid_plans_as_plan_does():
     assert len(made) == 1 and len(cache) == 1
     cache.get("another", make)   # over the bound: the older grid goes
     assert len(cache) == 1 and len(made) == 2
+
+
+def test_a_prepared_grid_reads_the_callers_costmap_in_place():
+    # the documented reason a kept grid must be prepared again after its costmap changes
+    from planner.planning import plan_prepared, prepared
+
+    costs = np.ones((20, 20), dtype=np.float32)
+    grid = prepared(costs)
+    assert np.shares_memory(grid.cost, costs) and grid.min_cost == 1.0
+    assert plan_prepared(grid, (0, 0), (19, 19), PlanOptions()).cost == 20.0
+    costs[5:15, 5:15] = 3.0   # the grid sees the new costs, but its cost summary is the old one's
+    assert plan_prepared(grid, (0, 0), (19, 19), PlanOptions()).cost == planner.plan(costs, (0, 0), (19, 19)).cost
+    costs[:] = 0.5            # below the c_min the grid was prepared with: only prepare sees it
+    assert prepared(costs).min_cost == 0.5 and grid.min_cost == 1.0
