@@ -3,10 +3,9 @@
 A :class:`SearchState` holds one search direction's arrays for up to ``capacity`` cells. Its
 records are valid only where their mark carries the search's generation (:mod:`planner.search`),
 so starting a new search is a counter increment, not a clear (once every 7 searches — the mark
-has 3 generation bits — the pages those searches could have written are handed back to the OS,
-which zeroes them when next touched); a fresh state's arrays come from the allocator untouched
-(zeroed lazily by the OS: generation 0 is never used), so only the pages a search touches
-become resident.
+has 3 generation bits — a clear of the blocks of records those searches wrote, which the block
+flags tell); a fresh state's arrays come from the allocator untouched (zeroed lazily by the
+OS: generation 0 is never used), so only the pages a search touches become resident.
 
 :func:`acquire` / :func:`release` keep finished states in a small pool for the next call
 (thread-safe: the searches release the GIL and the service plans from several threads). The
@@ -22,6 +21,8 @@ from typing import Iterator
 
 import numpy as np
 
+from numba import njit
+
 from planner import search_rules
 
 HUGE_PAGE_BYTES = 2 * 2**20
@@ -35,42 +36,34 @@ POOL_BYTES = 256 * 2**20
 class SearchState:
     """Search arrays for ``capacity`` cells — one side of n cells, or two (n = capacity/2):
     one int64 ``records`` entry per cell (label and mark, :mod:`planner.search_rules`) and a
-    ``pages`` flag per page of them (:mod:`planner.search`), the open
+    ``blocks`` flag per block of them (:mod:`planner.search`), the open
     lists' ``hnode`` int32 / ``hkey`` float64 (two halves, grown by the kernel when full; with a
     bucket queue ``hnode`` is its pool of slots, :mod:`planner.buckets`), the buckets' ``heads``
     and ``info`` [2, 5] (per side: open list size, expanded, status, lowest bucket, pool)."""
 
-    __slots__ = ("capacity", "records", "region", "pages", "hnode", "hkey", "heads", "info", "gen", "written")
+    __slots__ = ("capacity", "records", "blocks", "hnode", "hkey", "heads", "info", "gen")
 
     def __init__(self, capacity: int):
         self.capacity = int(capacity)
-        self.records, self.region = _lazy_array(capacity, np.int64)
-        self.pages = np.zeros((self.capacity >> search_rules.PAGE_SHIFT) + 1, dtype=np.uint8)
+        self.records = _lazy_array(capacity, np.int64)
+        self.blocks = np.zeros((self.capacity >> search_rules.BLOCK_SHIFT) + 1, dtype=np.uint8)
         heap = max(64, capacity // 128)
         self.hnode = np.empty(2 * heap, dtype=np.int32)
         self.hkey = np.empty(2 * heap, dtype=np.float64)
         self.heads = np.empty(0, dtype=np.int32)
         self.info = np.zeros((2, 5), dtype=np.int64)
         self.gen = 0
-        self.written = 0  # entries of meta the searches since the last clear could have written
 
     @property
     def nbytes(self) -> int:
-        return self.records.nbytes + self.pages.nbytes + self.hnode.nbytes + self.hkey.nbytes
+        return self.records.nbytes + self.blocks.nbytes + self.hnode.nbytes + self.hkey.nbytes
 
-    def begin(self, extent: int | None = None) -> int:
-        """Start a new search on this state that may write its first ``extent`` entries (default:
-        all); returns its generation (the mark of valid entries)."""
+    def begin(self) -> int:
+        """Start a new search on this state; returns its generation (the mark of valid records)."""
         self.gen += 1
         if self.gen > search_rules.MAX_GEN:
-            if self.region is None:
-                self.records[:self.written] = 0
-            else:  # the OS zeroes the pages when they are next touched: no pass over them here
-                self.region.madvise(mmap.MADV_DONTNEED, 0, self.written * self.records.itemsize)
-            self.pages[:] = 0
-            self.written = 0
+            clear_blocks(self.records, self.blocks, search_rules.BLOCK_SHIFT)
             self.gen = 1
-        self.written = max(self.written, self.capacity if extent is None else int(extent))
         self.info[:] = 0
         return self.gen
 
@@ -86,18 +79,26 @@ class SearchState:
         self.hnode, self.hkey = hnode, hkey
 
 
-def _lazy_array(size: int, dtype) -> tuple[np.ndarray, mmap.mmap | None]:
-    """A zeroed array whose pages become resident only where written, in small pages (numpy
-    asks the OS for huge pages for large arrays, and a search that touches a scattered part of a
-    large map would then hold whole 2 MB pages for a few cells each), and its memory mapping
-    (None: a small array of numpy's own)."""
+def _lazy_array(size: int, dtype) -> np.ndarray:
+    """A zeroed array whose pages become resident only where written, in small pages: numpy
+    asks the OS for huge pages for large arrays, and a search that touches a scattered part of
+    a large map would then hold whole 2 MB pages for a few cells each."""
     nbytes = max(int(size) * np.dtype(dtype).itemsize, 1)
     if nbytes < HUGE_PAGE_BYTES:
-        return np.zeros(size, dtype=dtype), None
-    # private: MADV_DONTNEED then zero-fills (on a shared mapping it would give the old contents back)
-    region = mmap.mmap(-1, nbytes, flags=mmap.MAP_PRIVATE)
+        return np.zeros(size, dtype=dtype)
+    region = mmap.mmap(-1, nbytes)
     region.madvise(mmap.MADV_NOHUGEPAGE)
-    return np.frombuffer(region, dtype=dtype, count=size), region
+    return np.frombuffer(region, dtype=dtype, count=size)
+
+
+@njit(cache=True, nogil=True)
+def clear_blocks(records, blocks, shift):
+    """Zero the blocks of ``2**shift`` records whose flag is set, and the flags: only what the
+    searches since the last clear wrote (a 1024² open-terrain plan writes a few hundred blocks)."""
+    for b in range(blocks.size):
+        if blocks[b] != 0:
+            records[b << shift:(b + 1) << shift] = 0
+            blocks[b] = 0
 
 
 _lock = threading.Lock()
@@ -137,7 +138,7 @@ def borrowed(capacity: int) -> Iterator[SearchState]:
     """A begun state of at least ``capacity`` entries for one search, given back afterwards."""
     state = acquire(capacity)
     try:
-        state.begin(capacity)
+        state.begin()
         yield state
     finally:
         release(state)

@@ -142,7 +142,7 @@ class GridProblem:
         cells, hnode, hkey = search.drive(
             grid.cost, grid.stride, grid.shape[0], grid.shape[1], self.connectivity, self.corner_cutting,
             self.objective.geometric, grid.unknown_cost, grid.lethal, mode, start, goal, self.virtual_start,
-            self.start_term(start), first, state.gen, state.records[:used], state.pages, state.hnode, state.hkey,
+            self.start_term(start), first, state.gen, state.records[:used], state.blocks, state.hnode, state.hkey,
             state.bucket_heads(queue.ring), state.info,
             self.heuristic_kind, queue.h_scale, wt, wo, queue.slack * grid.min_cost, best, budget, queue.delta)
         state.keep_heap(hnode, hkey)

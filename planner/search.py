@@ -17,9 +17,9 @@ dear bin).
 State (:class:`planner.buffers.SearchState`): per cell and *side* (a search direction; side 1
 of a bidirectional search, at offset ``n``) one int64 *record* (:mod:`planner.search_rules`):
 the label ``g`` with the mark in its lowest byte — 8 bytes, one cache line per neighbour read —
-and ``pages``, one byte per :data:`~planner.search_rules.PAGE_SHIFT` page of records: the
-generation of the last search that wrote it (a bidirectional search reads the other side's
-record of a cell only where that side has written its page).
+and ``blocks``, one byte per block of 2^:data:`~planner.search_rules.BLOCK_SHIFT` records: the
+generation of the last search that wrote in it (a bidirectional search reads the other side's
+record of a cell only where that side has written its block; a clear zeroes only flagged blocks).
 A mark holds the search's generation (bits 5-7), a closed bit (4) and the move code (0-3) by
 which the cell was labelled (``k``, or ``FROM_START + k`` for the virtual start's move k); a
 record is valid only where the generation is the search's, so a state is reused across calls
@@ -51,7 +51,7 @@ from planner.chains import cells_of, chain_from, chain_to
 from planner.field_walk import field_answer
 from planner.heap import grown, pop, push
 from planner.search_rules import (BACKWARD, BOTH, CLOSED, EXHAUSTED, EXPANDED, FORWARD, FOUND, FROM_START, GEN_SHIFT,
-                                  LABEL, LOW, PAGE_SHIFT, RUNNING, SIZE, SLOTS, STATUS, STOPPED, closed_at, distance, entry,
+                                  BLOCK_SHIFT, LABEL, LOW, RUNNING, SIZE, SLOTS, STATUS, STOPPED, closed_at, distance, entry,
                                   first_move, label_of, moves, record, seen_in)
 
 # A bidirectional search stops once its two next keys add up to the best path met, less this
@@ -90,7 +90,7 @@ def _enter(hnode, hkey, heap, heads, info, side, size, node, key, delta):
 
 
 @njit(cache=True, nogil=True)
-def seed(rules, forward, side, start, goal, start_term, virtual_start, gen, rec, pages, hnode, hkey, heads, info,
+def seed(rules, forward, side, start, goal, start_term, virtual_start, gen, rec, blocks, hnode, hkey, heads, info,
          kind, h_scale, wt, wo, delta):
     """Open one side (0 or 1; ``rec`` holds one record per cell per side): forward at the start
     (labelled ``start_term``; with a virtual start — oriented cell_sum — every first move k
@@ -114,7 +114,7 @@ def seed(rules, forward, side, start, goal, start_term, virtual_start, gen, rec,
         key = label + _potential(orow, ocol, tr if forward else sr, tc if forward else sc,
                                  orow, ocol, kind, h_scale, wt, wo)
         rec[base + origin] = record(label, tag)
-        pages[(base + origin) >> PAGE_SHIFT] = gen
+        blocks[(base + origin) >> BLOCK_SHIFT] = gen
         info[side, SIZE] = _enter(hnode, hkey, heap, heads, info, side, 0, origin, key, delta)
         return
     size = 0
@@ -128,14 +128,14 @@ def seed(rules, forward, side, start, goal, start_term, virtual_start, gen, rec,
         if not new_g < np.inf:
             continue
         rec[base + v] = record(new_g, tag | (FROM_START + k))
-        pages[(base + v) >> PAGE_SHIFT] = gen
+        blocks[(base + v) >> BLOCK_SHIFT] = gen
         size = _enter(hnode, hkey, heap, heads, info, side, size, v,
                       new_g + _potential(nr, nc, tr, tc, sr, sc, kind, h_scale, wt, wo), delta)
     info[side, SIZE] = size
 
 
 @njit(cache=True, nogil=True)
-def search(rules, mode, start, goal, virtual_start, gen, rec, pages, hnode, hkey, heads, info, kind, h_scale, wt, wo,
+def search(rules, mode, start, goal, virtual_start, gen, rec, blocks, hnode, hkey, heads, info, kind, h_scale, wt, wo,
            slack, best, budget, delta):
     """Expand up to ``budget`` cells (status in ``info[0, STATUS]``); returns the open lists'
     arrays (grown if they filled up).
@@ -308,7 +308,7 @@ def search(rules, mode, start, goal, virtual_start, gen, rec, pages, hnode, hkey
             if closed or (seen and not bits < (m & LABEL)):  # labels >= 0 order like their bits
                 continue
             rec[at] = bits | tag | k
-            pages[at >> PAGE_SHIFT] = gen
+            blocks[at >> BLOCK_SHIFT] = gen
             key = new_g + _potential(nr, nc, aim_r, aim_c, from_r, from_c, kind, h_scale, wt, wo)
             if buckets:
                 if free < 0 and 2 * used == hnode.size:
@@ -325,9 +325,9 @@ def search(rules, mode, start, goal, virtual_start, gen, rec, pages, hnode, hkey
                     half = hnode.size // 2
                     heap = side * half
                 size = push(hnode, hkey, heap, size, v, key)
-            # the other side's record only where it has written its page: reading a page no
+            # the other side's record only where it has written its block: reading a page no
             # search wrote maps it (the zero page), and counts in the resident memory
-            if mode == BOTH and pages[(n - base + v) >> PAGE_SHIFT] == gen and seen_in(rec[n - base + v], gen):
+            if mode == BOTH and blocks[(n - base + v) >> BLOCK_SHIFT] == gen and seen_in(rec[n - base + v], gen):
                 through = new_g + label_of(rec[n - base + v])
                 if through < best[0]:
                     best[0] = through
@@ -354,7 +354,7 @@ def search(rules, mode, start, goal, virtual_start, gen, rec, pages, hnode, hkey
 
 @njit(cache=True, nogil=True)
 def drive(cost, stride, height, width, n_moves, corner_cutting, geometric, unknown, lethal,
-          mode, start, goal, virtual_start, start_term, first, gen, rec, pages, hnode, hkey, heads, info,
+          mode, start, goal, virtual_start, start_term, first, gen, rec, blocks, hnode, hkey, heads, info,
           kind, h_scale, wt, wo, slack, best, budget, delta):
     """A plan's one call per chunk of ``budget`` expansions (arguments one by one: numba types
     arrays passed alone fastest). ``first``: open the sides first (:func:`seed`; with buckets,
@@ -368,12 +368,12 @@ def drive(cost, stride, height, width, n_moves, corner_cutting, geometric, unkno
         info[0, SLOTS] = -1
         info[1, SLOTS] = 0
         if mode != BACKWARD:
-            seed(rules, True, 0, start, goal, start_term, virtual_start, gen, rec, pages, hnode, hkey, heads, info,
+            seed(rules, True, 0, start, goal, start_term, virtual_start, gen, rec, blocks, hnode, hkey, heads, info,
                  kind, h_scale, wt, wo, delta)
         if mode != FORWARD:
-            seed(rules, False, 1 if mode == BOTH else 0, start, goal, start_term, virtual_start, gen, rec, pages,
+            seed(rules, False, 1 if mode == BOTH else 0, start, goal, start_term, virtual_start, gen, rec, blocks,
                  hnode, hkey, heads, info, kind, h_scale, wt, wo, delta)
-    hnode, hkey = search(rules, mode, start, goal, virtual_start, gen, rec, pages, hnode, hkey, heads, info, kind,
+    hnode, hkey = search(rules, mode, start, goal, virtual_start, gen, rec, blocks, hnode, hkey, heads, info, kind,
                          h_scale, wt, wo, slack, best, budget, delta)
     if mode == BACKWARD:
         return field_answer(rec, info, gen, width, start, goal, start_term, virtual_start, best), hnode, hkey

@@ -24,8 +24,8 @@ CLOSED = 16
 CODE = 15
 FROM_START = 8
 MAX_GEN = 2**3 - 1  # then the state's records are cleared (buffers.SearchState.begin)
-# records per page flag (planner.search: 512 int64 = one 4 KiB page)
-PAGE_SHIFT = 9
+# records per block flag (planner.search, buffers.clear_blocks: 64 int64 = 8 cache lines)
+BLOCK_SHIFT = 6
 
 # info[side, ·] slots of a SearchState; the status is info[0, STATUS]. With buckets
 # (planner.buckets): LOW, each side's lowest possibly non-empty bucket; SLOTS, the pool's free
