@@ -7,7 +7,8 @@ once, computing every layer once per map position:
 
 * the transfer adapter (a 1 × 1 convolution) is folded into conv1, and each batch
   normalisation (in inference mode) into the convolution before it;
-* PReLU, max-pool (stride 1 in the network, so no dilation is needed) stay as they are;
+* PReLU, max-pool (stride 1 in the network, so no dilation is needed) stay as they are
+  (on the CPU fused into the convolutions' outputs, ``costmodel.model.dense_kernels``);
   dropout is the identity at inference;
 * global average pooling over the final ``(w-5) × (w-5)`` positions becomes a box average;
   it commutes with dense1 (both linear), so dense1 runs first as a 1 × 1 convolution and the
@@ -41,6 +42,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from costmodel.core.errors import ModelError
+from costmodel.model.dense_kernels import fused_layers
 from costmodel.model.features import compute_features, unknown_cells
 from costmodel.model.fourier import BoxAverage, FourierNet
 from costmodel.model.network import LAYER_NAMES, GlobalAveragePool, TrunkNet
@@ -48,7 +50,9 @@ from costmodel.model.oriented import direction, gather, nearest_centre, pivot, s
 from costmodel.model.samples import unknown_counts, window_start
 from costmodel.core.terrain_map import TerrainMap
 
-DEFAULT_TILE = 128        # output positions per tile side: one tile's activations stay in cache
+# output positions per tile side: with the fused CPU layers 192 took 0.91-0.92x the CPU time of 128
+# (512² and 1024² maps, 2 threads, interleaved; 256: 0.97x and 0.89x); the overlap of w - 2 corners costs less
+DEFAULT_TILE = 192
 # tiles per forward call: on the CPU one (each worker thread keeps its tile hot in its cache),
 # on a GPU many (large launches amortise kernel overhead)
 TILES_PER_BATCH = {"cpu": 1, "cuda": 16}
@@ -65,7 +69,8 @@ def _fold_batchnorm(weight: torch.Tensor, bias: torch.Tensor, bn: nn.BatchNorm2d
 class DenseScorer:
     """Fully convolutional form of ``network`` for windows of ``window`` cells.
 
-    :meth:`costs` maps corner features ``[C_in, H-1, W-1]`` of a whole map to costs
+    ``tile``: output positions per tile side (default :data:`DEFAULT_TILE`, read when the
+    scorer is made). :meth:`costs` maps corner features ``[C_in, H-1, W-1]`` of a whole map to costs
     ``[H-w+1, W-w+1]``, entry ``(i, j)`` for the window whose lower-left cell is ``(i, j)``.
     A ``terrex-fourier-v1`` network (``costmodel.model.fourier``) gives its ``2M + 1``
     coefficient maps instead, which a ``head`` of :meth:`outputs` turns into heading bins
@@ -73,13 +78,13 @@ class DenseScorer:
     """
 
     def __init__(self, network: TrunkNet, window: int, *, device: str | torch.device = "cpu",
-                 tile: int = DEFAULT_TILE) -> None:
+                 tile: int | None = None) -> None:
         layers = dict(network.body.named_children())
         if tuple(layers) != LAYER_NAMES or not isinstance(layers["gap"], (GlobalAveragePool, BoxAverage)):
             raise ValueError("DenseScorer converts terrex-cnn-v1 and terrex-fourier-v1 networks only")
         self.window = window
         self.corners = window - 1                     # receptive field in corner features
-        self.tile = tile
+        self.tile = DEFAULT_TILE if tile is None else tile
         self.device = torch.device(device)
         # terrex-fourier-v1: layer 13 gives 2M+1 own coefficients and G readout maps per position
         self.reach = network.architecture.reach if isinstance(network, FourierNet) else 0
@@ -104,6 +109,10 @@ class DenseScorer:
         self.params = {name: (value.to(self.device, torch.float32).contiguous(memory_format=torch.channels_last)
                               if value.ndim == 4 else value.to(self.device, torch.float32).contiguous())
                        for name, value in params.items()}
+        # the fused CPU layers' elementwise operands, as arrays
+        self.kernel_params = {name: self.params[name].cpu().numpy().reshape(shape)
+                              for name, shape in (("a1", -1), ("a2", -1), ("b3", -1), ("a3", -1),
+                                                  ("w4", self.params["w4"].shape[:2]), ("b4", -1))}
         self.pool_box = window - 5 - 2 * self.reach   # spatial size that global average pooling sees
         self.adjust = network.architecture.adjust
         self.in_channels = int(w1.shape[1])
@@ -122,12 +131,15 @@ class DenseScorer:
 
     def _forward(self, x: torch.Tensor) -> torch.Tensor:
         p = self.params
-        x = F.prelu(F.conv2d(x, p["w1"], p["b1"]), p["a1"])
-        x = _max_pool_2x2(x)
-        x = F.prelu(F.conv2d(x, p["w2"], p["b2"]), p["a2"])
-        # dense1 and the average commute (both linear): average its narrower output
-        x = F.prelu(_box_average(F.conv2d(x, p["w3"], p["b3"]), self.pool_box), p["a3"])
-        x = F.conv2d(x, p["w4"], p["b4"])
+        if x.device.type == "cpu" and x.shape[0] == 1 and torch.backends.mkldnn.is_available():
+            x = fused_layers(x, self.params, self.kernel_params, self.pool_box)
+        else:
+            x = F.prelu(F.conv2d(x, p["w1"], p["b1"]), p["a1"])
+            x = _max_pool_2x2(x)
+            x = F.prelu(F.conv2d(x, p["w2"], p["b2"]), p["a2"])
+            # dense1 and the average commute (both linear): average its narrower output
+            x = F.prelu(_box_average(F.conv2d(x, p["w3"], p["b3"]), self.pool_box), p["a3"])
+            x = F.conv2d(x, p["w4"], p["b4"])
         if not self.reach:
             return x
         # the readout circles: the G readout maps through their fixed stencil, added to the
