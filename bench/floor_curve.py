@@ -1,0 +1,171 @@
+"""The gap to the floor by inner cross-validation on bench/paths.py's *training* terrain only:
+a learning curve (training-set sizes) and a comparison of recipes, with the fitted linear
+geometric baseline on the same poses; prints one JSON line per (case, size, label).
+
+    python bench/floor_curve.py --cases scarab2:velocity,spot:angle [--sizes 8,16,32] [--val 4]
+                                [--epochs 100] [--options JSON] [--label NAME]
+    python bench/floor_curve.py --plot RESULTS.jsonl --out FIGURE.png
+
+The terrains are bench/paths.py's training family (``derived_seed(1400, "runs", i)``, 20 m, one
+90 s run each; never its test seeds 1401-1406): runs ``0 .. val-1`` are the validation fold,
+runs ``val .. val+n-1`` the training set of size ``n`` (so a smaller set is part of a larger
+one). Each case trains ``costmodel.train`` (the default recipe and the robot's default
+architecture, with ``--epochs`` at most and ``--options`` on top) and is scored on the
+validation runs' poses (``costmodel.sim.truth.scored_poses`` of :data:`SCORED_WINDOW` cells,
+the same for every model), each window alone at the pose's yaw (``score_cells``). The
+floor is the truth at each pose's own yaw (``costmodel.sim.truth.pose_truth``, 16 draws; the
+binned ``truth_fields`` of a 20 m scarab2 terrain costs minutes) and the constant is the
+training samples' mean cost, so ``floor_gap = (model − floor) / (constant − floor)`` is
+bench/paths.py's ``floor_gap_pose``. ``linear_gap`` is the same for the fitted linear
+geometric baseline (``costmodel.experiments.geometric``, least squares on the training poses).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from bench.path_models import TRAIN_SEED  # noqa: E402 - after the sys.path line above
+
+POSE_TRUTH_DRAWS = 16
+# every model is scored on the poses whose window of this many cells lies on the map: the widest
+# design (spot's heading-aware 16 + 2 × 3), so that records of any architecture share their poses
+SCORED_WINDOW = 22
+RUN_SECONDS = 90.0
+
+
+def terrain_run(robot: str, index: int):
+    """``(terrain, run)`` of training terrain ``index`` of bench/paths.py's family."""
+    from costmodel.sim import generate_terrain, simulate_run
+    from costmodel.sim.seeds import derived_seed
+
+    seed = derived_seed(TRAIN_SEED, "runs", index)
+    terrain = generate_terrain(seed, size_m=20.0)
+    return terrain, simulate_run(terrain, robot, seed, duration_s=RUN_SECONDS)
+
+
+def linear_baseline(train_runs: list, cost: str):
+    """The fitted linear geometric baseline of ``cost`` on the training runs' poses."""
+    from costmodel.experiments.geometric import LinearGeometric, pose_features
+
+    features = np.concatenate([pose_features(run) for run in train_runs])
+    costs = np.concatenate([run.cost(cost) for run in train_runs])
+    keep = np.isfinite(costs) & (costs > 0) & np.isfinite(features).all(axis=1)
+    return LinearGeometric(features[keep], costs[keep])
+
+
+def gaps(model, baseline, constant: float, validation: list, cost: str) -> dict:
+    """RMSE of the model, the baseline, the constant and the floor on the validation poses, and
+    the gaps to the floor (module docstring)."""
+    from costmodel.experiments.geometric import pose_features
+    from costmodel.sim.truth import scored_poses
+
+    errors: dict[str, list[np.ndarray]] = {"model": [], "linear": [], "constant": [], "floor": []}
+    for run, truth in validation:
+        keep = scored_poses(run, cost, max(model.window, SCORED_WINDOW))
+        measured = run.cost(cost)[keep]
+        rows, cols = run.pose_cells()
+        predicted = model.score_cells(run.map, rows[keep], cols[keep], yaw=run.trajectory.yaw[keep])
+        errors["model"].append(predicted - measured)
+        errors["linear"].append(baseline.predict(pose_features(run)[keep]) - measured)
+        errors["constant"].append(constant - measured)
+        errors["floor"].append(truth[cost][keep] - measured)
+    rmse = {key: float(np.sqrt(np.mean(np.concatenate(values) ** 2))) for key, values in errors.items()}
+    span = rmse["constant"] - rmse["floor"]
+    return {"rmse": rmse, "n": int(sum(part.size for part in errors["model"])),
+            "floor_gap": (rmse["model"] - rmse["floor"]) / span,
+            "linear_gap": (rmse["linear"] - rmse["floor"]) / span}
+
+
+def measure(robot: str, cost: str, sizes: list[int], val: int, epochs: int, options: dict, label: str,
+            log=lambda text: None):
+    """Yield one record per training-set size (module docstring)."""
+    import costmodel
+    from costmodel.core.robots import get_robot
+    from costmodel.model.samples import extract_samples
+    from costmodel.sim.truth import pose_truth
+
+    validation = []
+    for index in range(val):
+        terrain, run = terrain_run(robot, index)
+        validation.append((run, pose_truth(terrain, run, methods=[cost], draws=POSE_TRUTH_DRAWS)))
+    profile = get_robot(robot)
+    pool = [terrain_run(robot, val + i)[1] for i in range(max(sizes))]
+    for size in sizes:
+        train_runs = pool[:size]
+        constant = float(extract_samples(train_runs, channels=profile.channels, window=profile.window,
+                                         cost=cost).costs.mean())
+        began = time.perf_counter()
+        model = costmodel.train(train_runs, robot=robot, cost=cost, epochs=epochs, **options)
+        seconds = time.perf_counter() - began
+        training = model.card["training"]
+        record = {"robot": robot, "cost": cost, "label": label, "runs": size, "val_runs": val,
+                  "architecture": model.card["architecture"]["id"], "options": options, "epochs": epochs,
+                  "epochs_run": training.get("epochs_run"), "best_epoch": training.get("best_epoch"),
+                  "alpha": training.get("fallback", {}).get("alpha"), "train_seconds": round(seconds, 1),
+                  **gaps(model, linear_baseline(train_runs, cost), constant, validation, cost)}
+        log(f"{robot} {cost} {label} {size} runs: gap {record['floor_gap']:.3f} ({seconds:.0f} s)")
+        yield record
+
+
+def plot(results: Path, out: Path) -> None:
+    """floor_gap against the training-set size, one line per case and label, with the linear
+    baseline dashed."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    records = [json.loads(line) for line in results.read_text().splitlines() if line.strip()]
+    figure, axis = plt.subplots(figsize=(6.4, 4.2))
+    series: dict[tuple[str, str, str], list[dict]] = {}
+    for record in records:
+        series.setdefault((record["robot"], record["cost"], record["label"]), []).append(record)
+    for (robot, cost, label), points in sorted(series.items()):
+        points.sort(key=lambda r: r["runs"])
+        runs = [r["runs"] for r in points]
+        line, = axis.plot(runs, [r["floor_gap"] for r in points], "o-",
+                          label=f"{robot} {cost} ({points[0]['architecture'].removeprefix('terrex-')}, {label})")
+        axis.plot(runs, [r["linear_gap"] for r in points], "--", color=line.get_color(), alpha=0.6)
+    axis.axhline(0.25, color="grey", linewidth=0.8)
+    axis.text(axis.get_xlim()[0], 0.26, "target 0.25", color="grey", fontsize=8)
+    axis.set_xscale("log", base=2)
+    axis.set_xlabel("training runs (90 s, one 20 m terrain each)")
+    axis.set_ylabel("floor_gap on validation terrain (dashed: linear baseline)")
+    axis.legend(fontsize=7)
+    figure.tight_layout()
+    figure.savefig(out, dpi=120)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--cases", default="scarab2:velocity,scarab2:slope,spot:angle", help="robot:cost list")
+    parser.add_argument("--sizes", default="8,16,32", help="training-set sizes (runs)")
+    parser.add_argument("--val", type=int, default=4, help="validation terrains (runs 0 .. val-1)")
+    parser.add_argument("--epochs", type=int, default=100, help="most epochs (early stopping as the recipe)")
+    parser.add_argument("--options", default="{}", help="costmodel.train options as JSON")
+    parser.add_argument("--label", default="default", help="the records' label")
+    parser.add_argument("--plot", type=Path, metavar="RESULTS", help="draw RESULTS (JSON lines) to --out")
+    parser.add_argument("--out", type=Path, help="the figure (with --plot)")
+    args = parser.parse_args()
+    if args.plot:
+        plot(args.plot, args.out)
+        return
+    sizes = [int(size) for size in args.sizes.split(",")]
+    for case in args.cases.split(","):
+        robot, cost = case.split(":", 1)
+        for record in measure(robot, cost, sizes, args.val, args.epochs, json.loads(args.options), args.label,
+                              log=lambda text: print(text, file=sys.stderr, flush=True)):
+            print(json.dumps(record), flush=True)
+
+
+if __name__ == "__main__":
+    main()
