@@ -18,7 +18,7 @@ from costmodel.learn.augment import augment_with_yaw, check_group
 from costmodel.learn.crops import GROUP_POSES, crop_batch, crop_costs, crop_ready, epoch_groups, group_choice
 from costmodel.learn.metrics import (as_tensor, heading_inputs, mape, network_costs, network_predictions, rmse,
                                      unique_windows)
-from costmodel.learn.recipe import LOSSES, Progress
+from costmodel.learn.recipe import HUBER_DELTA, LOSSES, Progress
 from costmodel.model.dense import torch_threads
 from costmodel.model.fourier import FourierNet
 from costmodel.model.network import TrunkNet, check_window
@@ -40,7 +40,8 @@ def fit(network: TrunkNet, train_samples: SampleSet, val_samples: SampleSet | No
     must be the network's input channels, by name.
 
     The defaults are the thesis's loop; :class:`Recipe` adds: ``weight_decay`` (AdamW's
-    decoupled decay; 0 is Adam), ``loss`` (``"mape"``, Eq. 11, ``"mse"``, or ``"bce"`` for a
+    decoupled decay; 0 is Adam), ``loss`` (``"mape"``, Eq. 11, ``"mse"``, ``"huber"`` (squared
+    below ``HUBER_DELTA`` cost units, linear above), or ``"bce"`` for a
     classifier's probabilities against 0/1 labels: its validation RMSE is the Brier score's root), ``patience``
     (with validation samples: stop after that many epochs without a lower validation RMSE and
     restore the weights of the best epoch; the history ends at the last epoch run) and
@@ -97,6 +98,8 @@ def _loss(predicted: torch.Tensor, target: torch.Tensor, kind: str, positive_wei
         return bce(predicted, target, positive_weight)
     if kind == "mse":
         return ((target - predicted) ** 2).mean()
+    if kind == "huber":
+        return torch.nn.functional.huber_loss(predicted, target, delta=HUBER_DELTA)
     return 100.0 * ((target - predicted).abs() / target).mean()
 
 

@@ -26,7 +26,10 @@ DEFAULT_ARCHITECTURES: dict[tuple[str, str], str] = {
     ("scarab2", "velocity"): "terrex-fourier-v1",
     ("scarab2", "slope"): "terrex-fourier-v1",
 }
-LOSSES = ("mape", "mse", "bce")   # bce: the traversability classifier's (costmodel.learn.classify)
+# huber: squared below HUBER_DELTA cost units, linear above (a stall's outlier weighs less than under
+# mse); bce: the traversability classifier's (costmodel.learn.classify)
+LOSSES = ("mape", "mse", "huber", "bce")
+HUBER_DELTA = 1.0
 CALIBRATIONS = ("platt", "temperature")   # z/T + b, or z/T alone (costmodel.learn.classify)
 # "samples": the validation samples as the recipe extracts them (cell means with average_cells);
 # "poses": every validation pose with its own 0/1 label
@@ -45,7 +48,7 @@ class Recipe:
     lr: float = 1e-3                  # Adam(W) learning rate
     batch_size: int = 256
     weight_decay: float = 1e-4        # AdamW's decoupled weight decay (0: plain Adam)
-    loss: str = "mse"                 # "mse" or "mape" (Eq. 11)
+    loss: str = "mse"                 # "mse", "huber" (HUBER_DELTA) or "mape" (Eq. 11)
     patience: int | None = 20         # epochs without a lower validation RMSE before stopping (the best
                                       # epoch's weights are restored); None: train all epochs
     augmentation: str | None = AUTO   # window symmetries (costmodel.learn.augment); "auto": the robot's

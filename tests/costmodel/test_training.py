@@ -154,6 +154,18 @@ def test_bad_training_requests_are_clear_errors(runs):
         costmodel.train(runs[:2], robot="scarab2", cost="velocity", epochs=0)
 
 
+def test_huber_loss_is_squared_near_the_cost_and_linear_for_outliers():
+    from costmodel.learn.fit import _loss
+    from costmodel.learn.recipe import HUBER_DELTA
+
+    target = torch.tensor([2.0, 2.0])
+    near, far = torch.tensor([2.0 + HUBER_DELTA / 2, 2.0]), torch.tensor([2.0, 2.0 + 4 * HUBER_DELTA])
+    assert float(_loss(near, target, "huber", 1.0)) == pytest.approx((HUBER_DELTA / 2) ** 2 / 2 / 2)
+    # an outlier of 4 δ weighs δ (4 δ − δ/2) — linear — where the squared error would give 16 δ²
+    assert float(_loss(far, target, "huber", 1.0)) == pytest.approx(HUBER_DELTA * 3.5 * HUBER_DELTA / 2)
+    assert float(_loss(far, target, "mse", 1.0)) == pytest.approx(16 * HUBER_DELTA ** 2 / 2)
+
+
 def test_learning_curve_png(runs, tmp_path):
     import matplotlib.image
 
