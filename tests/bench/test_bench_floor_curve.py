@@ -1,0 +1,39 @@
+"""bench/floor_curve.py's gaps: a model that predicts the constant is at gap 1, one that predicts
+the truth at each pose's own yaw at gap 0, and the linear baseline is scored on the same poses."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from bench import floor_curve
+from costmodel.sim.truth import pose_truth, scored_poses
+
+
+class Fixed:
+    """A model with ``score_cells`` returning given values on the scored poses of one run."""
+
+    window = 16
+
+    def __init__(self, values: np.ndarray) -> None:
+        self.values = values
+
+    def score_cells(self, terrain, rows, cols, yaw):
+        assert np.shape(yaw) == np.shape(rows)
+        return self.values
+
+
+@pytest.mark.slow  # a 90 s run on a 20 m terrain, its pose truth and linear features: ~3-10 s
+def test_the_constant_is_at_gap_1_and_the_truth_at_gap_0():
+    terrain, run = floor_curve.terrain_run("spot", 0)
+    truth = pose_truth(terrain, run, methods=["angle"], draws=floor_curve.POSE_TRUTH_DRAWS)
+    keep = scored_poses(run, "angle", floor_curve.SCORED_WINDOW)
+    baseline = floor_curve.linear_baseline([run], "angle")
+    level = float(run.cost("angle")[keep].mean())
+
+    constant = floor_curve.gaps(Fixed(np.full(keep.sum(), level)), baseline, level, [(run, truth)], "angle")
+    assert constant["floor_gap"] == pytest.approx(1.0, abs=1e-6) and constant["n"] == keep.sum()
+    exact = floor_curve.gaps(Fixed(truth["angle"][keep]), baseline, level, [(run, truth)], "angle")
+    assert exact["floor_gap"] == pytest.approx(0.0, abs=1e-6)
+    # fitted on these very poses, the linear fit is no worse than their mean
+    assert exact["rmse"]["linear"] <= exact["rmse"]["constant"] and exact["linear_gap"] <= 1.0
