@@ -1,7 +1,9 @@
 """Step 2 prototype (not product code): the network as a residual over the fitted linear
 geometric baseline, measured by the same inner cross-validation as bench/floor_curve.py.
 
-    python residual.py ROBOT COST SIZES [OPTIONS_JSON] [LABEL]
+    python docs/results/floor_curve/residual_prototype.py ROBOT COST SIZES [OPTIONS_JSON] [LABEL]
+
+(VAL, EPOCHS in the environment: validation terrains, most epochs; default 4, 100.)
 
 The linear baseline is fitted on the training runs' poses; the network (costmodel.train, the
 default recipe + OPTIONS) is trained on the shifted residual r = y − lin(pose) + level (level: the
@@ -12,23 +14,24 @@ One JSON line per size, the same keys as bench/floor_curve.py (label "residual")
 """
 import dataclasses
 import json
+import os
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, "/work/wt/fourier3")
-import costmodel  # noqa: E402
-from bench import floor_curve as fc  # noqa: E402
-from costmodel.core.robots import get_robot  # noqa: E402
-from costmodel.experiments.geometric import pose_features  # noqa: E402
-from costmodel.model.samples import extract_samples  # noqa: E402
-from costmodel.sim.truth import pose_truth, scored_poses  # noqa: E402
+sys.path.insert(0, str(Path(__file__).resolve().parents[3]))   # the repository root
+import costmodel
+from bench import floor_curve as fc
+from costmodel.core.robots import get_robot
+from costmodel.experiments.geometric import pose_features
+from costmodel.model.samples import extract_samples
+from costmodel.sim.truth import pose_truth, scored_poses
 
 robot, cost, sizes = sys.argv[1], sys.argv[2], [int(s) for s in sys.argv[3].split(",")]
 options = json.loads(sys.argv[4]) if len(sys.argv) > 4 else {}
 label = sys.argv[5] if len(sys.argv) > 5 else "residual"
-import os
 val, epochs = int(os.environ.get("VAL", 4)), int(os.environ.get("EPOCHS", 100))
 validation = []
 for index in range(val):
