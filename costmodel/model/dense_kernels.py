@@ -1,0 +1,123 @@
+"""Fused elementwise layers of whole-map scoring on the CPU (``costmodel.model.dense``).
+
+Between its convolutions a ``terrex-cnn-v1`` tile runs PReLU, a 2 × 2 max-pool, a box average
+and a last 1 × 1 layer: memory-bound passes that, as separate torch ops, each read and write
+a whole activation map (2-4 MB a tile, beyond a core's L2). These kernels do them in one pass
+each, on channels-last ``[rows, cols, channels]`` float32 arrays (one tile, batch 1), in the
+calling thread (``nogil``: tiles run as parallel single-threaded tasks):
+
+* :func:`prelu_max_pool`: PReLU, then the stride-1 2 × 2 max-pool, one read and one write;
+* :func:`prelu_in_place`: PReLU over the conv output itself, no second map;
+* :func:`box_prelu_dense`: dense1's bias, the box average, PReLU and the last 1 × 1 layer
+  per output position from a row of column sums kept in L1, so neither the averaged map
+  nor a second layer's input is ever written;
+
+and :func:`fused_layers` runs a tile's layers with them between oneDNN's convolutions.
+
+PReLU here is ``x if x > 0 else a·x`` (per channel ``a``, any sign), max-pool the exact
+maximum, the box average the sum of ``size²`` values times ``1 / size²``: the same arithmetic
+as the torch layers up to the order of float additions (relative ~1e-7).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from numba import njit
+
+# reassociation lets LLVM vectorise the dot products' sums over channels (their order changes
+# the result by float rounding only); no other fast-math flag: NaN and inf keep their meaning
+_SUMS = {"reassoc"}
+
+
+@njit(cache=True, nogil=True)
+def prelu_max_pool(values: np.ndarray, slope: np.ndarray, out: np.ndarray) -> None:
+    """``out[i, j, c]`` = the maximum of PReLU(``values``) over rows ``i, i+1`` and columns
+    ``j, j+1``: ``values`` ``[R, C, K]`` → ``out`` ``[R-1, C-1, K]``, ``slope`` ``[K]``."""
+    rows, cols, channels = values.shape
+    column = np.empty((cols, channels), dtype=np.float32)     # max over the two rows
+    for i in range(rows - 1):
+        for j in range(cols):
+            for c in range(channels):
+                top, bottom = values[i, j, c], values[i + 1, j, c]
+                top = top if top > 0 else slope[c] * top
+                bottom = bottom if bottom > 0 else slope[c] * bottom
+                column[j, c] = top if top > bottom else bottom
+        for j in range(cols - 1):
+            for c in range(channels):
+                left, right = column[j, c], column[j + 1, c]
+                out[i, j, c] = left if left > right else right
+
+
+@njit(cache=True, nogil=True)
+def prelu_in_place(values: np.ndarray, slope: np.ndarray) -> None:
+    """PReLU of ``values`` ``[N, K]`` (positions × channels) in place, ``slope`` ``[K]``."""
+    positions, channels = values.shape
+    for n in range(positions):
+        for c in range(channels):
+            v = values[n, c]
+            # a store of every value: a conditional one keeps LLVM from vectorising (5x slower)
+            values[n, c] = v if v > 0 else slope[c] * v
+
+
+@njit(cache=True, nogil=True, fastmath=_SUMS)
+def box_prelu_dense(values: np.ndarray, size: int, bias: np.ndarray, slope: np.ndarray,
+                    weight: np.ndarray, bias_out: np.ndarray, out: np.ndarray) -> None:
+    """``out[i, j]`` = ``weight · PReLU(bias + mean of values[i:i+size, j:j+size]) + bias_out``:
+    ``values`` ``[R, C, K]`` (a linear layer's output before its ``bias`` ``[K]``), ``slope``
+    ``[K]``, ``weight`` ``[L, K]``, ``bias_out`` ``[L]`` → ``out`` ``[R-size+1, C-size+1, L]``."""
+    rows, cols, channels = values.shape
+    outputs = weight.shape[0]
+    scale = np.float32(1.0) / np.float32(size * size)
+    column = np.empty((cols, channels), dtype=np.float32)     # sums over ``size`` rows
+    hidden = np.empty(channels, dtype=np.float32)
+    for i in range(rows - size + 1):
+        for j in range(cols):
+            for c in range(channels):
+                column[j, c] = values[i, j, c]
+            for k in range(1, size):
+                for c in range(channels):
+                    column[j, c] += values[i + k, j, c]
+        for j in range(cols - size + 1):
+            for c in range(channels):
+                hidden[c] = column[j, c]
+            for k in range(1, size):
+                for c in range(channels):
+                    hidden[c] += column[j + k, c]
+            for c in range(channels):
+                h = hidden[c] * scale + bias[c]
+                hidden[c] = h if h > 0 else slope[c] * h
+            for m in range(outputs):
+                total = np.float32(0.0)
+                for c in range(channels):
+                    total += weight[m, c] * hidden[c]
+                out[i, j, m] = total + bias_out[m]
+
+
+def fused_layers(x: torch.Tensor, params: dict[str, torch.Tensor], arrays: dict[str, np.ndarray],
+                 box: int) -> torch.Tensor:
+    """Layers conv1 to dense2 of one CPU tile ``x`` ``[1, C, R, Q]`` of corner features
+    (channels-last) → ``[1, L, R - w + 2, Q - w + 2]`` for windows of ``w`` cells: ``params`` the folded layers of ``DenseScorer.params``,
+    ``arrays`` their PReLU slopes, dense1's bias and dense2 as arrays, ``box`` the average's
+    side. Every map stays channels-last. dense1 runs as oneDNN's own pointwise convolution,
+    without its bias (added after the box average): measured 0.84 ms for a 64 → 32 layer over
+    130² positions against 1.35 ms for ``F.conv2d`` and 1.46 ms for ``torch.mm``."""
+    first = _channels_last(F.conv2d(x, params["w1"], params["b1"]))
+    pooled = np.empty((first.shape[0] - 1, first.shape[1] - 1, first.shape[2]), dtype=np.float32)
+    prelu_max_pool(first, arrays["a1"], pooled)
+    second = _channels_last(F.conv2d(torch.from_numpy(pooled)[None].permute(0, 3, 1, 2), params["w2"], params["b2"]))
+    rows, cols, width = second.shape
+    prelu_in_place(second.reshape(rows * cols, width), arrays["a2"])
+    hidden = _channels_last(torch.ops.mkldnn._convolution_pointwise(
+        torch.from_numpy(second)[None].permute(0, 3, 1, 2), params["w3"], None, [0, 0], [1, 1], [1, 1], 1,
+        "none", [], ""))
+    out = np.empty((rows - box + 1, cols - box + 1, arrays["w4"].shape[0]), dtype=np.float32)
+    box_prelu_dense(hidden, box, arrays["b3"], arrays["a3"], arrays["w4"], arrays["b4"], out)
+    return torch.from_numpy(out)[None].permute(0, 3, 1, 2)
+
+
+def _channels_last(x: torch.Tensor) -> np.ndarray:
+    """The one map of ``x`` ``[1, C, H, W]`` as a C-contiguous ``[H, W, C]`` array (a view of
+    a channels-last tensor's memory)."""
+    return np.ascontiguousarray(x.contiguous(memory_format=torch.channels_last)[0].permute(1, 2, 0).numpy())
