@@ -9,11 +9,20 @@ reliability diagram per data set. On simulated terrain the model's whole costmap
 against the simulator's truth: the members' mean P of every cell and heading bin of each
 held-out terrain's map (``heading="all"``) against ``costmodel.sim.truth.stuck_mask`` there (1:
 the robot makes no headway; the terrain regenerated from the run's source), AUC and ECE over
-every scored cell and bin — the robots' own poses seldom stand on such cells."""
+every scored cell and bin — the robots' own poses seldom stand on such cells.
+
+**Calibration** (issue 28): each fold's members come calibrated each on its own validation
+terrains; beside that, one map fitted on the members' pooled out-of-fold validation poses
+(``costmodel.learn.pooled_calibration``), folded into copies of the members. Which of the two
+the fold's model uses is chosen on its training terrain only (``pooled_calibration.cross_validated``:
+leave one of the members' validation terrains out, lower Brier score); the held-out scores of
+both are reported beside the chosen one's."""
 
 from __future__ import annotations
 
+import json
 import re
+from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
@@ -24,9 +33,12 @@ from scipy import optimize
 from costmodel.core.run import Run
 from costmodel.core.traversability import TRAVERSABLE
 from costmodel.experiments.geometric import FEATURES
+from costmodel.experiments.tasks import model_dir
 from costmodel.learn.metrics import ECE_BINS, auc, classification_scores
+from costmodel.learn.recipe import DEFAULT_RECIPE
 
 PREDICTORS = ("model", "best_feature", "logistic", "constant")
+CALIBRATION_SCOPES = ("member", "pooled")   # each member's own calibration, or one pooled over them
 L2 = 1e-3   # a small ridge on the logistic weights (standardised features): separable folds stay finite
 
 
@@ -80,6 +92,29 @@ def fold_part(baselines: Baselines, features: np.ndarray, model: np.ndarray, sig
             "logistic": baselines.logistic.predict(features), "constant": np.full(model.shape, baselines.rate)}
 
 
+def member_val_runs(cache: Path, key: str, runs: dict[Path, Run]) -> list[Run]:
+    """The validation runs member ``key``'s training drew (``validation_split`` with its seed and
+    ``val_fraction`` over its training runs, as ``costmodel.train`` does)."""
+    from costmodel.learn.splits import split_runs
+
+    spec = json.loads((model_dir(cache, key) / "spec.json").read_text())
+    fraction = spec["options"].get("val_fraction", DEFAULT_RECIPE.val_fraction)
+    return split_runs([runs[cache / path] for path in spec["runs"]], fraction, spec["seed"])[1]
+
+
+def calibration_variants(models: Sequence, val_runs: Sequence[Sequence[Run]]) -> tuple[dict[str, list], dict]:
+    """The fold's members as trained (``"member"``: each calibrated on its own validation
+    terrains) and with the pooled map (``"pooled"``), and the record: the pooled map, the
+    cross-validated comparison on the training terrain and the scope it chose (``chosen``)."""
+    from costmodel.learn.pooled_calibration import calibrate_pooled, cross_validated, out_of_fold
+
+    parts = [out_of_fold(model, runs) for model, runs in zip(models, val_runs)]
+    pooled = calibrate_pooled(models, parts)
+    check = cross_validated(parts)
+    record = {key: value for key, value in pooled[0].card["training"]["calibration"].items() if key != "member"}
+    return {"member": list(models), "pooled": pooled}, {"chosen": check["better"], "check": check, "pooled": record}
+
+
 @lru_cache(maxsize=8)
 def _stuck_mask(robot: str, source: str, headings: int) -> np.ndarray:
     from costmodel.sim import generate_terrain
@@ -117,6 +152,8 @@ def label_scores(joined: dict[str, np.ndarray], maps: dict[str, np.ndarray]) -> 
     ``vs_stuck_mask``: AUC, ECE, the share of stuck cells and bins, their number)."""
     out = {name: classification_scores(joined[name], joined["measured"]) for name in PREDICTORS}
     out["model"]["poses"] = int(joined["measured"].size)
+    out["model"]["calibrations"] = {scope: classification_scores(joined[f"model_{scope}"], joined["measured"])
+                                    for scope in CALIBRATION_SCOPES}
     if maps["truth"].size:
         found = classification_scores(maps["p"], maps["truth"])
         out["model"]["vs_stuck_mask"] = {"auc": found["auc"], "ece": found["ece"], "stuck_rate": found["positive_rate"],
@@ -146,6 +183,18 @@ def table_lines(found: dict) -> list[str]:
         lines.append(f"| {name} | {s['model']['n']} | {s['model']['positive_rate']:.3f} | "
                      f"**{_row(s, 'auc', PREDICTORS[:3])}** | {_row(s, 'brier', PREDICTORS)} | "
                      f"**{_row(s, 'ece', PREDICTORS[:3])}** | {truth} | {features} |")
+    lines += ["", "Calibration of the model, chosen per outer fold on its training terrain (leave one of the members' "
+              "validation terrains out, lower Brier score): each member's own map, or one map fitted on the members' "
+              "pooled out-of-fold validation poses (costmodel/learn/pooled_calibration.py). Held-out scores of either "
+              "used in every fold:", "",
+              "| data set | chosen (folds) | AUC / Brier / ECE, members' own | AUC / Brier / ECE, pooled |", "|---|---|---|---|"]
+    for name, entry in found.items():
+        by_scope = entry["scores"]["model"]["calibrations"]
+        chosen = [f["calibration"]["chosen"] for f in entry["baselines"]]
+        counts = ", ".join(f"{scope} in {chosen.count(scope)}" for scope in CALIBRATION_SCOPES)
+        lines.append(f"| {name} | {counts} | " + " | ".join(
+            " / ".join(_f(by_scope[scope][key]) for key in ("auc", "brier", "ece")) for scope in CALIBRATION_SCOPES)
+            + " |")
     return lines + [""]
 
 

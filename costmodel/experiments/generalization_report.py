@@ -104,32 +104,39 @@ def fold_poses(fold: Fold, runs: dict[Path, Run], cache: Path, pioneer_data: Pat
 def label_fold_poses(fold: Fold, runs: dict[Path, Run], cache: Path, results: dict,
                      features: dict[Path, np.ndarray]) -> dict[str, np.ndarray]:
     """The held-out poses of one outer fold of the traversable label, with each predictor's
-    P(not traversable) (``costmodel.experiments.generalization_classify``); ``fold.maps``: the
-    members' costmaps of its simulated terrains against ``stuck_mask``."""
+    P(not traversable) (``costmodel.experiments.generalization_classify``), the members' mean
+    under the calibration the fold chose and under either (``model_member``, ``model_pooled``);
+    ``fold.maps``: the chosen members' costmaps of its simulated terrains against ``stuck_mask``."""
     from costmodel.model.cost_model import load_model
+    from costmodel.model.predictions import pose_predictions
 
     window = get_robot(fold.dataset.robot).window
     train_paths = [cache / p for p in fold.train_runs]
     usable = [scorable(runs[p], window) & np.isfinite(runs[p].cost(fold.cost)) for p in train_paths]
     baselines = classify.Baselines.fit(np.concatenate([features[p][ok] for p, ok in zip(train_paths, usable)]),
                                        np.concatenate([runs[p].cost(fold.cost)[ok] for p, ok in zip(train_paths, usable)]))
-    member_predictions = [load_predictions(cache, key) for key in fold.members]
+    models, calibration = classify.calibration_variants(
+        [load_model(model_dir(cache, key)) for key in fold.members],
+        [classify.member_val_runs(cache, key, runs) for key in fold.members])
     floor = sigma_floor([{"metrics": {"val": results[key]["val"]}} for key in fold.members])
     parts: list[dict] = []
     for rel in fold.test_runs:
         path = cache / rel
-        members = np.stack([found[path.stem] for found in member_predictions]).astype(np.float64)
-        y = runs[path].cost(fold.cost)
-        keep = np.isfinite(y) & np.isfinite(members).all(axis=0)
-        spread = sigma(members, floor)[keep] if members.shape[0] > 1 else np.full(int(keep.sum()), np.nan)
+        run = runs[path]
+        members = {scope: np.stack([pose_predictions(model, run) for model in models[scope]]).astype(np.float64)
+                   for scope in classify.CALIBRATION_SCOPES}
+        y = run.cost(fold.cost)
+        keep = np.isfinite(y) & np.logical_and.reduce([np.isfinite(m).all(axis=0) for m in members.values()])
+        chosen = members[calibration["chosen"]]
+        spread = sigma(chosen, floor)[keep] if chosen.shape[0] > 1 else np.full(int(keep.sum()), np.nan)
         parts.append({"measured": y[keep], **classify.fold_part(baselines, features[path][keep],
-                                                                 members.mean(axis=0)[keep], spread)})
-    fold.maps = classify.costmap_truth([load_model(model_dir(cache, key)) for key in fold.members],
-                                       [runs[cache / rel] for rel in fold.test_runs])
+                                                                 chosen.mean(axis=0)[keep], spread),
+                      **{f"model_{scope}": m.mean(axis=0)[keep] for scope, m in members.items()}})
+    fold.maps = classify.costmap_truth(models[calibration["chosen"]], [runs[cache / rel] for rel in fold.test_runs])
     fold.record = {"dataset": fold.dataset.name, "cost": fold.cost, "fold": fold.index,
                    "test_terrains": fold.test_terrains, "test_runs": [Path(p).stem for p in fold.test_runs],
                    "train_runs": len(fold.train_runs), "chosen": fold.chosen, "inner_rmse": fold.inner_rmse,
-                   "sigma_floor": floor, **baselines.record(),
+                   "sigma_floor": floor, **baselines.record(), "calibration": calibration,
                    "members": [member_record(cache, key, results[key]) for key in fold.members]}
     return {key: np.concatenate([part[key] for part in parts]) for key in parts[0]}
 

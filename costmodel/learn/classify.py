@@ -53,12 +53,12 @@ def classifier_architecture(robot: str) -> str | None:
     return CLASSIFIER_ARCHITECTURES.get(robot)
 
 
-def _probability(z: np.ndarray) -> np.ndarray:
+def probability(z: np.ndarray) -> np.ndarray:
     """The network's output of scores ``z`` at ``c_max`` 1 (``Architecture.adjust``)."""
     return np.tanh(np.exp(np.clip(z, MIN_LOG_COST, MAX_LOG_COST)))
 
 
-def _bce(p: np.ndarray, y: np.ndarray) -> float:
+def log_loss(p: np.ndarray, y: np.ndarray) -> float:
     p = np.clip(p, 1e-6, 1.0 - 1e-6)
     return float(-np.mean(y * np.log(p) + (1.0 - y) * np.log1p(-p)))
 
@@ -82,20 +82,32 @@ def calibrate(network: TrunkNet, val_samples: SampleSet | None, method: str = "p
         return {"method": "none", "temperature": 1.0, "shift": 0.0,
                 "reason": "no validation poses of both classes"}
     z, y = scores_z(network, val_samples), val_samples.costs.astype(np.float64)
+    temperature, shift = fit_calibration(z, y, method)
+    before, after = probability(z), probability(z / temperature + shift)
+    fold_calibration(network, temperature, shift)
+    return {"method": method, "samples": samples, "temperature": temperature, "shift": shift,
+            "val_poses": int(y.size), "val_bce_before": log_loss(before, y), "val_bce_after": log_loss(after, y),
+            "val_ece_before": ece(before, y), "val_ece_after": ece(after, y)}
+
+
+def fit_calibration(z: np.ndarray, y: np.ndarray, method: str = "platt") -> tuple[float, float]:
+    """``(T, b)`` of the map ``z → z / T + b`` (``b`` = 0 for "temperature") minimising the BCE
+    of scores ``z`` against labels ``y`` (0/1, or cell means in [0, 1])."""
     shifted = method == "platt"
 
     def loss(params: np.ndarray) -> float:
-        return _bce(_probability(z / np.exp(params[0]) + (params[1] if shifted else 0.0)), y)
+        return log_loss(probability(z / np.exp(params[0]) + (params[1] if shifted else 0.0)), y)
 
     found = optimize.minimize(loss, np.zeros(2 if shifted else 1), method="Nelder-Mead",
                               options={"xatol": 1e-4, "fatol": 1e-7})
-    temperature, shift = float(np.exp(found.x[0])), float(found.x[1]) if shifted else 0.0
-    before, after = _probability(z), _probability(z / temperature + shift)
+    return float(np.exp(found.x[0])), float(found.x[1]) if shifted else 0.0
+
+
+def fold_calibration(network: TrunkNet, temperature: float, shift: float) -> None:
+    """Make ``network``'s scores ``z → z / temperature + shift`` at every heading, in place, in
+    its last layer (module docstring: z is linear in dense2's outputs)."""
     dense = network.body.dense2
     with torch.no_grad():
         dense.weight.div_(temperature)
         dense.bias.div_(temperature)
         dense.bias[0] += shift      # the output whose heading basis function is 1 (module docstring)
-    return {"method": method, "samples": samples, "temperature": temperature, "shift": shift,
-            "val_poses": int(y.size), "val_bce_before": _bce(before, y), "val_bce_after": _bce(after, y),
-            "val_ece_before": ece(before, y), "val_ece_after": ece(after, y)}

@@ -9,7 +9,7 @@ import pytest
 import torch
 
 from costmodel.core.traversability import TRAVERSABLE
-from costmodel.learn.classify import _probability, calibrate, classifier_architecture, scores_z
+from costmodel.learn.classify import calibrate, classifier_architecture, probability, scores_z
 from costmodel.learn.metrics import network_costs
 from costmodel.model.features import feature_channels
 from costmodel.model.fourier import FOURIER_ID, FourierArchitecture, FourierNet, heading_basis
@@ -30,7 +30,7 @@ def labelled_windows(network: FourierNet, count: int, seed: int) -> SampleSet:
     samples = SampleSet(features=features, costs=np.zeros(count, np.float32), runs=np.zeros(count, np.int64),
                         channels=list(network.features), window=width, yaw=yaw)
     z = scores_z(network, samples)
-    truth = _probability(2.5 * (z - z.mean()) + np.log(np.arctanh(0.3)))
+    truth = probability(2.5 * (z - z.mean()) + np.log(np.arctanh(0.3)))
     samples.costs = (rng.uniform(size=count) < truth).astype(np.float32)
     return samples
 
@@ -59,7 +59,7 @@ def test_calibration_folds_into_the_fourier_head_at_every_heading(method):
         for z, basis in zip(before, bases):
             # the network's own output is the calibrated probability, per heading
             np.testing.assert_allclose(network(x, basis).double().numpy(),
-                                       _probability(z / record["temperature"] + record["shift"]), rtol=1e-4,
+                                       probability(z / record["temperature"] + record["shift"]), rtol=1e-4,
                                        atol=1e-6)
 
 

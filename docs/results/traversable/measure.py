@@ -57,6 +57,9 @@ if __name__ == "__main__":
         # round 4, second run: the calibration on twice the validation terrain (4 of 9 held out, not 2)
         "pioneer4b": Dataset(PIONEER, "pioneer3at", (TRAVERSABLE,), None, 6,
                              candidates=cells(FOURIER, calibrated(FOURIER, val_fraction=0.4))),
+        # round 6: round 3's recipe alone (no inner trainings); the label rows choose per fold between
+        # each member's own calibration and one pooled over the members (pooled_calibration.py)
+        "pioneer6": Dataset(PIONEER, "pioneer3at", (TRAVERSABLE,), None, 6, candidates=cells(FOURIER)),
         # round 4: round 3's most chosen window (4 cells ahead), its calibration and loss chosen by the inner CV
         "scarab2-4": Dataset("scarab2", "scarab2", (TRAVERSABLE,),
                              PoolSpec("scarab2", seed=11, runs=scarab_runs, duration_s=40.0, size_m=12.0,
