@@ -32,7 +32,7 @@ from scipy import optimize
 
 from costmodel.core.errors import TerrexError
 from costmodel.learn.metrics import ece, sample_predictions
-from costmodel.learn.recipe import CALIBRATION_SAMPLES, CALIBRATIONS
+from costmodel.learn.recipe import CALIBRATION_SAMPLES, CALIBRATION_SCOPES, CALIBRATIONS
 from costmodel.model.network import MAX_LOG_COST, MIN_LOG_COST, TrunkNet
 from costmodel.model.samples import SampleSet
 
@@ -70,14 +70,18 @@ def scores_z(network: TrunkNet, samples: SampleSet) -> np.ndarray:
 
 
 def calibrate(network: TrunkNet, val_samples: SampleSet | None, method: str = "platt",
-              samples: str = "samples") -> dict:
+              samples: str = "samples", scope: str = "member") -> dict:
     """Fit ``T`` (and ``b`` for ``method`` "platt") on ``val_samples`` (module docstring;
     ``samples`` names what they are, for the record) and fold them into ``network``'s last
-    layer in place; the card's ``calibration`` record."""
+    layer in place; the card's ``calibration`` record. ``scope`` (checked here, where a training
+    calibrates): "ensemble" asks an ensemble to replace this map by one over its members
+    (``costmodel.learn.pooled_calibration``)."""
     if method not in CALIBRATIONS:
         raise TerrexError(f"unknown calibration {method!r} (known: {', '.join(CALIBRATIONS)})")
     if samples not in CALIBRATION_SAMPLES:
         raise TerrexError(f"unknown calibration samples {samples!r} (known: {', '.join(CALIBRATION_SAMPLES)})")
+    if scope not in CALIBRATION_SCOPES:
+        raise TerrexError(f"unknown calibration scope {scope!r} (known: {', '.join(CALIBRATION_SCOPES)})")
     if val_samples is None or len(val_samples) == 0 or np.unique(val_samples.costs).size < 2:
         return {"method": "none", "temperature": 1.0, "shift": 0.0,
                 "reason": "no validation poses of both classes"}

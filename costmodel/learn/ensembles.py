@@ -21,8 +21,11 @@ from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
 
 from costmodel.core.errors import TerrexError
+from costmodel.core.traversability import TRAVERSABLE
 from costmodel.learn.cards import final_entry
 from costmodel.learn.parallel import init_training_process, training_map
+from costmodel.learn.pooled_calibration import pool_members
+from costmodel.learn.recipe import DEFAULT_RECIPE
 from costmodel.learn.training import TrainedModel, train
 from costmodel.model.members import combine
 
@@ -68,6 +71,9 @@ def train_ensemble(runs: list, *, members: int, workers: int = 2, seed: int = 0,
                          **train_kwargs) for k, s in enumerate(seeds)]
     else:
         trained = _train_in_processes(runs, train_kwargs, seeds, min(workers, members), progress)
+    if train_kwargs.get("cost") == TRAVERSABLE and train_kwargs.get("calibration_scope") == "ensemble":
+        trained = pool_members(trained, runs, seeds, train_kwargs.get("val_fraction", DEFAULT_RECIPE.val_fraction),
+                               train_kwargs.get("calibration", DEFAULT_RECIPE.calibration))
     return combine(trained, seeds=seeds, name=train_kwargs.get("name"))
 
 

@@ -28,10 +28,10 @@ import numpy as np
 
 from costmodel.core.resample import runs_at_resolution
 from costmodel.core.run import Run
-from costmodel.core.traversability import TRAVERSABLE
+from costmodel.core.traversability import TRAVERSABLE, with_label
 from costmodel.learn.classify import log_loss, probability, fit_calibration, fold_calibration, scores_z
 from costmodel.learn.metrics import ece
-from costmodel.learn.splits import terrain_of
+from costmodel.learn.splits import split_runs, terrain_of
 from costmodel.model.samples import extract_samples
 
 IDENTITY = (1.0, 0.0)   # (T, b) of no calibration
@@ -49,7 +49,10 @@ class OutOfFold:
 
 def out_of_fold(model, val_runs: Sequence[Run]) -> OutOfFold:
     """``model``'s (a traversability classifier, calibrated or not) :class:`OutOfFold` scores
-    at every labelled pose of ``val_runs`` its window can score, at each pose's yaw."""
+    at every labelled pose of ``val_runs`` its window can score, at each pose's yaw. The
+    member's own map is undone from its float32 output: exact for any trained network's
+    ``T`` (1–3 in the measured ensembles), lost to rounding only for a near-constant network
+    whose fit ran ``T`` away."""
     runs = runs_at_resolution(list(val_runs), model.resolution)
     samples = extract_samples(runs, channels=model.channels, window=model.window, cost=TRAVERSABLE,
                               max_unknown_fraction=model.max_unknown_fraction, scales=model.scales,
@@ -95,6 +98,16 @@ def calibrate_pooled(models: Sequence, parts: Sequence[OutOfFold], method: str =
         card["training"]["calibration"] = {**record, "member": card["training"].get("calibration")}
         calibrated.append(type(model)(network, card))
     return calibrated
+
+
+def pool_members(models: Sequence, runs: Sequence[Run], seeds: Sequence[int], val_fraction: float,
+                 method: str = "platt") -> list:
+    """:func:`calibrate_pooled` of an ensemble's ``models`` trained on ``runs``, member ``k``
+    with seed ``seeds[k]``: its validation runs the ones its training drew
+    (``split_runs(runs, val_fraction, seed)``, as ``costmodel.train`` draws them)."""
+    labelled = [with_label(run) for run in runs]
+    parts = [out_of_fold(model, split_runs(labelled, val_fraction, seed)[1]) for model, seed in zip(models, seeds)]
+    return calibrate_pooled(models, parts, method)
 
 
 def cross_validated(parts: Sequence[OutOfFold], method: str = "platt") -> dict:

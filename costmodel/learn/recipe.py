@@ -31,6 +31,9 @@ CALIBRATIONS = ("platt", "temperature")   # z/T + b, or z/T alone (costmodel.lea
 # "samples": the validation samples as the recipe extracts them (cell means with average_cells);
 # "poses": every validation pose with its own 0/1 label
 CALIBRATION_SAMPLES = ("samples", "poses")
+# an ensemble's members each calibrated on their own validation terrains, or one map fitted on
+# their pooled validation poses and folded into each (costmodel.learn.pooled_calibration)
+CALIBRATION_SCOPES = ("member", "ensemble")
 AUTO = "auto"
 
 
@@ -65,6 +68,7 @@ class Recipe:
     positive_weight: float = 1.0
     calibration: str = "platt"         # one of CALIBRATIONS
     calibrate_on: str = "samples"      # one of CALIBRATION_SAMPLES
+    calibration_scope: str = "member"  # one of CALIBRATION_SCOPES (a single training: its own)
 
     def options(self) -> dict:
         """The recipe as ``costmodel.train`` options (everything but ``epochs``)."""

@@ -106,7 +106,8 @@ def train(runs: list[Run], *, robot: str | RobotProfile, cost: str, channels: li
     ``progress`` gets one dict per epoch (see :func:`~costmodel.learn.fit.fit`).
     ``cost="traversable"`` trains the traversability classifier (``costmodel.learn.classify``):
     P(not traversable), BCE (``positive_weight``), calibrated on the validation runs
-    (``calibration``, ``calibrate_on``); a ``terrex-cnn-v1`` network
+    (``calibration``, ``calibrate_on``; ``calibration_scope`` "ensemble" is for an ensemble's
+    members, ``costmodel.learn.ensembles``); a ``terrex-cnn-v1`` network
     whatever the robot's default architecture, or the heading-aware ``terrex-fourier-v1`` where
     ``architecture_id`` names it (P per heading) or the robot's classifier default is it
     (``costmodel.learn.classify.CLASSIFIER_ARCHITECTURES``: the Pioneer's).
@@ -172,7 +173,8 @@ def train(runs: list[Run], *, robot: str | RobotProfile, cost: str, channels: li
     if classifier:
         on = (samples_of(val_runs, average_cells=False) if val_runs and opts["calibrate_on"] == "poses"
               else val_samples)
-        calibration = {"calibration": calibrate(network, on, opts["calibration"], opts["calibrate_on"]),
+        calibration = {"calibration": calibrate(network, on, opts["calibration"], opts["calibrate_on"],
+                                                opts["calibration_scope"]),
                        "positive_weight": opts["positive_weight"]}
     seconds = time.perf_counter() - started
     metrics = card_metrics(network, train_samples, val_samples, classifier)

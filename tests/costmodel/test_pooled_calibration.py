@@ -84,3 +84,28 @@ def test_the_pooled_map_folds_into_the_members_and_calibrates_their_mean_out_of_
     pooled = np.concatenate([probability(part.z / record["temperature"] + record["shift"]) for part in parts])
     assert ece(pooled, y) < ece(raw, y)
     assert record["val_ece_after"] == pytest.approx(ece(pooled, y))
+
+
+@pytest.mark.slow  # a two-member classifier ensemble (one epoch each): seconds
+def test_an_ensemble_calibrated_as_one_shares_its_map(sim_run_files):
+    from costmodel import read_run
+    from costmodel.learn.ensembles import train_ensemble
+    from costmodel.model.members import member_models
+
+    runs = [read_run(p) for p in sim_run_files["scarab2"]]
+    model = train_ensemble(runs, members=2, workers=1, robot="scarab2", cost=TRAVERSABLE, epochs=1,
+                           average_cells=True, architecture_id="terrex-cnn-v1", calibration_scope="ensemble")
+    records = [member.card["training"]["calibration"] for member in member_models(model)]
+    assert all(record["scope"] == "ensemble" for record in records)
+    assert {(r["temperature"], r["shift"]) for r in records} == {(records[0]["temperature"], records[0]["shift"])}
+    assert records[0]["member"]["method"] in ("platt", "none")     # the member's own fit, kept for the record
+
+
+def test_an_unknown_calibration_scope_is_a_clear_error():
+    import torch
+
+    from costmodel.core.errors import TerrexError
+    from costmodel.learn.classify import calibrate
+
+    with pytest.raises(TerrexError, match="unknown calibration scope 'fold'"):
+        calibrate(torch.nn.Linear(1, 1), None, "platt", "samples", "fold")  # type: ignore[arg-type]  # a stand-in network, never used

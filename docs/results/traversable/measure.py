@@ -39,6 +39,13 @@ def calibrated(candidate: Candidate, **options: object) -> Candidate:
     return Candidate(name, {**candidate.options, **options})
 
 
+def reach(candidate: Candidate, cells: int) -> Candidate:
+    """The heading-aware ``candidate`` with readout circles out to ``cells`` cells, its window the
+    Pioneer's footprint window (8 cells) widened by the reach on every side."""
+    return Candidate(f"{candidate.name}-reach{cells}",
+                     {**candidate.options, "architecture": {"reach": cells}, "window": 8 + 2 * cells})
+
+
 def cells(*candidates: Candidate) -> tuple[Candidate, ...]:
     return tuple(Candidate(c.name + "-cells", {**c.options, "average_cells": True}) for c in candidates)
 
@@ -58,8 +65,12 @@ if __name__ == "__main__":
         "pioneer4b": Dataset(PIONEER, "pioneer3at", (TRAVERSABLE,), None, 6,
                              candidates=cells(FOURIER, calibrated(FOURIER, val_fraction=0.4))),
         # round 6: round 3's recipe alone (no inner trainings); the label rows choose per fold between
-        # each member's own calibration and one pooled over the members (pooled_calibration.py)
+        # each member's own calibration and one pooled over the members (costmodel/learn/pooled_calibration.py)
         "pioneer6": Dataset(PIONEER, "pioneer3at", (TRAVERSABLE,), None, 6, candidates=cells(FOURIER)),
+        # round 6, second run: against a reach of 5 cells (0.375 m: the readout circles look further
+        # along the heading than the 0.225 m a commanded 1.5 s covers), by the inner cross-validation
+        "pioneer6b": Dataset(PIONEER, "pioneer3at", (TRAVERSABLE,), None, 6,
+                             candidates=cells(FOURIER, reach(FOURIER, 5))),
         # round 4: round 3's most chosen window (4 cells ahead), its calibration and loss chosen by the inner CV
         "scarab2-4": Dataset("scarab2", "scarab2", (TRAVERSABLE,),
                              PoolSpec("scarab2", seed=11, runs=scarab_runs, duration_s=40.0, size_m=12.0,
