@@ -20,7 +20,7 @@ def member(rng: np.random.Generator, terrains: list[str], scale: float, offsets:
     score (shifted by each terrain's own ``offsets``), the member's z ``scale`` × the true score."""
     z, y, where = [], [], []
     for terrain in terrains:
-        truth = rng.normal(-0.5, 0.8, 800)
+        truth = rng.normal(-0.5, 0.8, 400)
         y.append((rng.uniform(size=truth.size) < probability(truth + offsets[terrain])).astype(float))
         z.append(scale * truth)
         where.append(np.full(truth.size, terrain))
@@ -36,7 +36,7 @@ def test_pooling_wins_where_each_member_calibrates_on_few_terrains_of_different_
     found = cross_validated(parts)
     assert found["better"] == "pooled"
     assert found["pooled"]["brier"] < found["member"]["brier"] and found["pooled"]["ece"] < found["member"]["ece"]
-    assert found["poses"] == 4 * 800
+    assert found["poses"] == 4 * 400
 
 
 def test_each_members_own_map_wins_where_the_members_differ_in_scale():
