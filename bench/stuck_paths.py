@@ -104,8 +104,9 @@ def plan_constrained(costs: np.ndarray, p_stuck: np.ndarray, start, goal, object
     """The cells of the plan on ``costs`` under ``p_max``, or None when the planner refuses the
     pair as infeasible. A heading-free layer is given every heading bin of an oriented costmap
     (the planner's rule), and a heading-free costmap every bin of an oriented layer."""
-    if p_stuck.ndim == 3 and p_stuck.shape[0] > 1 and costs.ndim == 2:
-        costs = np.broadcast_to(costs, p_stuck.shape)
+    if p_stuck.ndim == 3 and p_stuck.shape[0] > 1 and (costs.ndim == 2 or costs.shape[0] == 1):
+        # a map-frame cost model's costmap is [1, H, W] (or [H, W]): the same cost in every bin
+        costs = np.broadcast_to(costs.reshape(costs.shape[-2:]), p_stuck.shape)
     try:
         path = planner.plan(costs, start, goal, objective=objective, p_stuck=p_stuck, p_max=p_max)
     except planner.PlanningError as exc:

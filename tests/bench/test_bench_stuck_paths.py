@@ -25,6 +25,10 @@ def test_the_constrained_plan_goes_round_or_is_refused():
     assert plan_constrained(costs, p_stuck, (0, 0), (0, 6), "cost_distance") is None
     oriented = plan_constrained(np.broadcast_to(costs, (8, *costs.shape)), wall()[1], (0, 0), (0, 6), "cost_distance")
     np.testing.assert_array_equal(oriented, cells)               # a heading-free P on an oriented costmap
+    # a map-frame cost model's [1, H, W] costmap under an oriented P (a robot-frame classifier's)
+    single = plan_constrained(costs[None], np.broadcast_to(wall()[1], (8, *costs.shape)), (0, 0), (0, 6),
+                              "cost_distance")
+    np.testing.assert_array_equal(single, cells)
 
 
 def test_refused_pairs_are_counted_apart():
