@@ -15,7 +15,10 @@ commanded 0.225 m); Scarab II robot-frame 2 or 4 cells ahead (0.15 m, the middle
 cells ahead (0.375 m, the middle of its 0.75 m look-ahead). Every candidate with one sample per
 visited cell and heading bin. Spot's terrains each hold a boulder field besides their two drawn
 areas (``PoolSpec.extra_areas``, the opt-in ``boulders`` area of costmodel/sim/areas.py): on the
-default areas Spot is never stuck (``stuck_mask`` is empty), so its target could not be measured."""
+default areas Spot is never stuck (``stuck_mask`` is empty), so its target could not be measured.
+Round 6 (``pioneer6``, ``pioneer6b``): the heading-aware classifier alone, then against a readout
+reach of 5 cells; every label row also scores one calibration pooled over the members
+(costmodel/learn/pooled_calibration.py) beside each member's own."""
 import json
 import sys
 
