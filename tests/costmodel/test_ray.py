@@ -14,6 +14,7 @@ import subprocess
 import sys
 import threading
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import pytest
@@ -141,17 +142,20 @@ def test_quick_protocol_on_ray_equals_the_process_pool_bit_for_bit_with_a_worker
     ray_cache, pool_cache = tmp_path / "ray-cache", tmp_path / "pool-cache"
     killer = Killer("terrex-train-")
     killer.start()
-    args = ["experiment", "table2", "--quick", "--json", "--ray", "--cache", str(ray_cache), "--out", str(tmp_path / "out")]
+    # the first of the quick protocol's scenarios (its 18 trainings of 54): every kind of training
+    # is in each scenario, and the equality below is per training
+    args = ["experiment", "table2", "--quick", "--scenarios", "1", "--json", "--ray", "--cache", str(ray_cache),
+            "--out", str(tmp_path / "out")]
     assert main(args) == 0
     killer.stop.set()
     captured = capsys.readouterr()
     line = json.loads(captured.out.strip().splitlines()[-1])
-    assert "table2 trainings" in captured.err and "54/54" in captured.err       # the bar, by task completions
+    assert "table2 trainings" in captured.err and "18/18" in captured.err       # the bar, by task completions
     assert killer.killed, "no training task was seen running"                    # Ray ran that task again
     assert "--ray local" in (tmp_path / "out" / "TABLE.md").read_text()
 
     # The driver wrote every training into its cache, the killed one too.
-    protocol = get_protocol("table2", quick=True)
+    protocol = replace(get_protocol("table2", quick=True), scenarios=1)
     tasks, _ = plan_trainings(protocol, draw_scenarios(protocol, pools_of(protocol, ray_cache, REPO)), ray_cache)
     assert all((model_dir(ray_cache, key) / RESULT_FILE).is_file() for key in tasks)
     killed = killer.killed[0].removeprefix("terrex-train-")
@@ -290,12 +294,11 @@ def free_port() -> int:
         return sock.getsockname()[1]
 
 
-def test_bad_and_unreachable_addresses_are_one_line_errors_in_bounded_time(tmp_path):
+def test_bad_and_unreachable_addresses_are_one_line_errors_in_bounded_time(tmp_path, capsys):
     port = free_port()
     experiment = ["experiment", "table2", "--quick", "--cache", str(tmp_path / "c"), "--out", str(tmp_path / "o")]
     cases = {f"no Ray cluster at 127.0.0.1:{port}: cannot connect": [*experiment, "--ray", f"127.0.0.1:{port}"],
              f"no Ray cluster at ray://127.0.0.1:{port}: cannot connect": [*experiment, "--ray", f"ray://127.0.0.1:{port}"],
-             "'head-without-port' is not a Ray address": [*experiment, "--ray", "head-without-port"],
              f"no Ray cluster at 127.0.0.1:{port}": ["serve", "--jobs", f"ray:127.0.0.1:{port}",
                                                      "--data-dir", str(tmp_path / "d")]}
     # bounded: not the minutes ray.init retries an address for; 60 s on an idle machine, scaled
@@ -308,6 +311,12 @@ def test_bad_and_unreachable_addresses_are_one_line_errors_in_bounded_time(tmp_p
         assert child.returncode == 1 and err.startswith("terrex: error: ") and message in err, err
         assert len(err.strip().splitlines()) == 1
     assert time.monotonic() - started < bound_s
+    # refused before any connection is tried: here, in this process (a child costs ~5 CPU-s of imports)
+    capsys.readouterr()
+    assert main([*experiment, "--ray", "head-without-port"]) == 1
+    err = capsys.readouterr().err
+    assert err.startswith("terrex: error: ") and "'head-without-port' is not a Ray address" in err, err
+    assert len(err.strip().splitlines()) == 1
     assert main(["serve", "--jobs", "slurm", "--data-dir", str(tmp_path / "d")]) == 1
 
 
