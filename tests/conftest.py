@@ -219,7 +219,7 @@ def pytest_configure(config: pytest.Config) -> None:
 
 
 # multiprocessing's resource tracker and forkserver (the training pools fork from it:
-# costmodel/processes.py), which a process keeps for its lifetime
+# costmodel/core/processes.py), which a process keeps for its lifetime
 OWN_HELPERS = ("multiprocessing.resource_tracker", "multiprocessing.forkserver")
 
 

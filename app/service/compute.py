@@ -32,7 +32,7 @@ from app.service.schemas import CostmapIn
 from app.service.settings import Settings
 from app.service.work import WorkPool, init_worker_process
 from app.store import CostmapRecord
-from costmodel.processes import preload_in_forkserver
+from costmodel.core.processes import preload_in_forkserver
 
 T = TypeVar("T")
 # A worker's in-memory arrays and maps: what it scored last. The service's own cache holds what

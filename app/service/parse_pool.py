@@ -44,7 +44,7 @@ from app.service.work import WORKER_NICE, Overloaded, disconnected
 from costmodel.core import budget
 from costmodel.core.budget import BudgetError
 from costmodel.core.errors import FormatError
-from costmodel.processes import preload_in_forkserver
+from costmodel.core.processes import preload_in_forkserver
 
 log = logging.getLogger("terrex.service")
 MIB = 1 << 20

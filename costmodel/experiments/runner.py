@@ -13,7 +13,7 @@ from pathlib import Path
 
 from costmodel.experiments.tasks import Task, cached_result, execute
 from costmodel.learn.parallel import init_training_process
-from costmodel.processes import TRAINING_PRELOAD, forkserver_context
+from costmodel.core.processes import TRAINING_PRELOAD, forkserver_context
 
 
 def run_tasks(tasks: dict[str, Task], cache: Path, *, workers: int = 2, desc: str = "trainings",

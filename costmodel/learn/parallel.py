@@ -7,7 +7,7 @@ them one after another (:class:`Sequential`); a caller that has a cluster instal
 map for the duration of a block (:func:`use_training_map`; ``costmodel.learn.ray_support.RayMap``
 runs each training as a Ray task). Every training seeds itself, so the models are the same
 whichever map trains them (tested bit for bit). :class:`ProcessMap` trains them in worker
-processes of this machine forked from its forkserver (costmodel/processes.py; what ``terrex
+processes of this machine forked from its forkserver (costmodel/core/processes.py; what ``terrex
 transfer --workers`` installs).
 """
 
@@ -22,7 +22,7 @@ from contextlib import contextmanager
 from contextvars import ContextVar
 from typing import Protocol, TypeVar
 
-from costmodel.processes import TRAINING_PRELOAD, forkserver_context
+from costmodel.core.processes import TRAINING_PRELOAD, forkserver_context
 
 S = TypeVar("S")
 T = TypeVar("T")

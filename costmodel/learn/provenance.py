@@ -17,10 +17,12 @@ PACKAGE = Path(__file__).resolve().parents[1]   # costmodel/
 # models, not stored: changing it retrains nothing.
 TRAINING_SOURCES = ("model/network.py", "model/features.py", "model/samples.py", "model/cost_model.py",
                     "model/ensemble.py", "model/members.py", "core/run.py", "core/robots.py",
+                    "core/traversability.py",  # the traversable label a classifier learns
                     # the heading-aware network, its scoring and its crop training
                     "model/fourier.py", "model/heading_model.py",
                     *(f"learn/{name}.py" for name in ("recipe", "training", "fit", "metrics", "splits", "fallback",
-                                                       "cards", "augment", "ensembles", "architectures", "crops")),
+                                                       "cards", "augment", "ensembles", "architectures", "crops",
+                                                       "classify", "pooled_calibration")),
                     *(f"learn/transfer/{name}.py" for name in ("calibration", "split", "student_network",
                                                                   "variants")))
 
