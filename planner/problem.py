@@ -30,18 +30,17 @@ HEAP_SLACK = 0.0
 # summing to 1 in every mode) changes by at most h_scale per unit, so buckets of
 # (c_min − h_scale) less this relative margin (against rounding in keys up to ~1e6 widths).
 BUCKET_MARGIN = 1.0 - 1e-6
-# A* keeps the full heuristic, on heaps, on open terrain: where at least this share of the
-# (sampled) entries cost c_min the heuristic is nearly exact and a search expands little more
-# than its path. Elsewhere it takes buckets (docs/performance.md: on random costs in [2, 5) or
-# [1, 1.5) heaps took 1.4-2.6 × the buckets' time, on open terrain 10-20 × less).
-PLATEAU = 0.9
+# A* keeps the full heuristic, on heaps, where fewer than SPREAD_SHARE of the (sampled) entries
+# cost SPREAD × c_min or more (open terrain, and narrow costs such as a learned costmap's): there
+# the heuristic sees most of the cost to go and the shrunk one of buckets expands more than the
+# queue saves (docs/performance.md, round 6: 512² plans of up to 50 m, costs in [1, 1.3] 4.3
+# against 6.3 ms on buckets). Elsewhere it takes buckets.
+SPREAD, SPREAD_SHARE = 2.0, 0.5
 # On buckets A* scales its heuristic to α·c_min (buckets of the rest), α = c_min over the
 # costs' sampled low quantile QUANTILE, within [ALPHA_MIN, ALPHA_MAX]: the closer the cheap
 # cells a path runs through are to c_min, the more of the cost to go the heuristic sees
 # (docs/performance.md: chosen on 1024² maps other than the bench's).
 QUANTILE = 0.1
-# an entry "costs c_min" up to this factor (float32 entries against their float64 minimum)
-PLATEAU_MARGIN = 1.0 + 1e-9
 ALPHA_MIN, ALPHA_MAX = 0.5, 0.8
 # Buckets a side's ring may have (costs spread over more than ~1 000 × c_min: the heap).
 MAX_RING = 1 << 12
@@ -109,14 +108,14 @@ class GridProblem:
     def queue(self, heuristic: bool, buckets: bool = True) -> Queue:
         """The open lists of a search with (A*) or without (Dijkstra) the heuristic: buckets
         where they are exact and the ring is small, the heuristic shrunk to :func:`alpha` for
-        them, except A* on open terrain (:data:`PLATEAU`): there heaps and the full heuristic,
+        them, except A* on costs little spread above ``c_min`` (:data:`SPREAD`): there heaps and the full heuristic,
         sides alternating by key. Not ``buckets``: the heap kernel as it was before buckets (long
         stretches per side), the baseline bench/plan.py times."""
         grid = self.grid
         full = self.heuristic_scale if heuristic else 0.0
         if not buckets:
             return Queue(full, slack=SIDE_SLACK)
-        if heuristic and 1.0 - grid.share_above(grid.min_cost * PLATEAU_MARGIN) >= PLATEAU:
+        if heuristic and grid.share_above(SPREAD * grid.min_cost) < SPREAD_SHARE:
             return Queue(full)
         for share in (alpha(grid), ALPHA_MIN):  # the narrower buckets of a large α may need too long a ring
             h_scale = share * full

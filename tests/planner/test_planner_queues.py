@@ -80,13 +80,19 @@ def test_the_queue_follows_the_costs():
     assert spread.delta == pytest.approx((1 - share) * random_map.grid.min_cost, rel=1e-5)
     assert spread.ring & (spread.ring - 1) == 0 and spread.ring * spread.delta > 2 * random_map.grid.max_cost
     assert random_map.queue(True, buckets=False).delta == 0
-    # narrow costs (none at c_min: not open terrain): buckets, the heuristic at ALPHA_MAX
+    # narrow costs (none at c_min, none at twice it): heaps and the full heuristic, as on open terrain
     narrow = GridProblem(prepare(random_costmap(128, low=1.0, high=1.5)), cell_sum, 8, True)
-    assert narrow.queue(True).h_scale == pytest.approx(ALPHA_MAX * narrow.heuristic_scale)
-    # near c_min with a few dear cells: ALPHA_MAX's narrow buckets would need a ring over
-    # MAX_RING, half the heuristic's fit
-    dear = random_costmap(128, low=1.0, high=1.1)
-    dear[::40, ::40] = 500.0
+    assert narrow.queue(True).delta == 0 and narrow.queue(True).h_scale == narrow.heuristic_scale
+    # spread costs whose cheap cells sit near c_min: buckets, the heuristic at ALPHA_MAX
+    rng = np.random.default_rng(0)
+    cheap_and_dear = np.where(rng.random((128, 128)) < 0.45, rng.uniform(1.0, 1.1, (128, 128)),
+                              rng.uniform(2.5, 10.0, (128, 128))).astype(np.float32)
+    near = GridProblem(prepare(cheap_and_dear), cell_sum, 8, True)
+    assert near.queue(True).h_scale == pytest.approx(ALPHA_MAX * near.heuristic_scale)
+    # and a few very dear cells: ALPHA_MAX's narrow buckets would need a ring over MAX_RING,
+    # half the heuristic's fit
+    dear = cheap_and_dear.copy()
+    dear[::40, ::40] = 300.0
     ring_fit = GridProblem(prepare(dear), cell_sum, 8, True).queue(True)
     assert ring_fit.delta > 0 and ring_fit.h_scale == pytest.approx(ALPHA_MIN * prepare(dear).min_cost * HEURISTIC_SAFETY)
     # costs over five decades would need a ring too large: heaps
