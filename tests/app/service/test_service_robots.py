@@ -106,7 +106,7 @@ def test_custom_robot_trains_and_transfers_as_jobs(server, husky_runs, model_dir
             **base, "kind": "transfer", "teacher": "spot-teacher", "weight_decay": 0.1}).text
         assert_problem(client.post("/v1/jobs", json={**base, "ensemble": 17}), 422, "validation")
         assert_problem(client.post("/v1/jobs", json={**base, "ensemble": 2, "val_datasets": datasets[:1]}), 422)
-        assert_problem(client.post("/v1/jobs", json={**base, "loss": "huber"}), 422, "validation")
+        assert_problem(client.post("/v1/jobs", json={**base, "loss": "hinge"}), 422, "validation")
 
 
 def test_train_job_defaults_are_the_recipe_and_ensembles_give_sigma(server, sim_run_files):
