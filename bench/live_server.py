@@ -92,6 +92,24 @@ class Server:
                 self.kill()
 
 
+def process_cpu_seconds(pid: int) -> float:
+    """User + system CPU seconds of process ``pid`` so far (``/proc/PID/stat``; its children not counted)."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def descendants(pid: int) -> list[int]:
+    """Every process below ``pid`` (Linux: ``/proc/PID/task/*/children``)."""
+    found, pending = [], [pid]
+    while pending:
+        above = pending.pop()
+        for task in Path(f"/proc/{above}/task").iterdir():
+            children = [int(c) for c in (task / "children").read_text().split()]
+            found.extend(children)
+            pending.extend(children)
+    return found
+
+
 def upload_model(client: httpx.Client, name: str, model_dir: Path) -> httpx.Response:
     files = {"weights": ("model.safetensors", (model_dir / "model.safetensors").read_bytes(), "application/octet-stream"),
              "card": ("card.json", (model_dir / "card.json").read_bytes(), "application/json")}

@@ -18,7 +18,6 @@ from __future__ import annotations
 import argparse
 import http.client
 import json
-import os
 import statistics
 import sys
 import tempfile
@@ -30,16 +29,10 @@ import httpx
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from live_server import Server  # noqa: E402 - after the sys.path line above
+from live_server import Server, process_cpu_seconds  # noqa: E402 - after the sys.path line above
 from service_ab import parse_variant  # noqa: E402 - after the sys.path line above
 
 ROUTES = {"live": "/v2/health/live", "not_found": "/no-such-route"}
-
-
-def cpu_seconds(pid: int) -> float:
-    """User + system CPU seconds of one process (not its children)."""
-    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
 def wait_warm(server: Server, timeout_s: float = 600.0) -> None:
@@ -58,11 +51,11 @@ def cpu_per_request_us(server: Server, path: str, requests: int) -> float:
     try:
         connection.request("GET", path)  # the connection is open and the route warm before the clock
         connection.getresponse().read()
-        before = cpu_seconds(server.process.pid)
+        before = process_cpu_seconds(server.process.pid)
         for _ in range(requests):
             connection.request("GET", path)
             connection.getresponse().read()
-        return (cpu_seconds(server.process.pid) - before) / requests * 1e6
+        return (process_cpu_seconds(server.process.pid) - before) / requests * 1e6
     finally:
         connection.close()
 

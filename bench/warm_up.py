@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
 import tempfile
 import time
@@ -27,7 +26,7 @@ import httpx
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from live_server import Server  # noqa: E402 - after the sys.path line above
+from live_server import Server, descendants, process_cpu_seconds  # noqa: E402 - after the sys.path line above
 
 
 def process_cpu(pid: int) -> tuple[str, float]:
@@ -39,20 +38,7 @@ def process_cpu(pid: int) -> tuple[str, float]:
         if kind in command:
             name = f"{name} ({kind})"
             break
-    fields = text.rsplit(")", 1)[1].split()
-    return name, (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
-
-
-def descendants(pid: int) -> list[int]:
-    """Every process below ``pid`` (Linux: /proc/PID/task/*/children)."""
-    found, pending = [], [pid]
-    while pending:
-        parent = pending.pop()
-        for task in Path(f"/proc/{parent}/task").iterdir():
-            children = [int(c) for c in (task / "children").read_text().split()]
-            found.extend(children)
-            pending.extend(children)
-    return found
+    return name, process_cpu_seconds(pid)
 
 
 def main() -> int:

@@ -87,10 +87,16 @@ def calibrate(network: TrunkNet, val_samples: SampleSet | None, method: str = "p
                 "reason": "no validation poses of both classes"}
     z, y = scores_z(network, val_samples), val_samples.costs.astype(np.float64)
     temperature, shift = fit_calibration(z, y, method)
-    before, after = probability(z), probability(z / temperature + shift)
     fold_calibration(network, temperature, shift)
-    return {"method": method, "samples": samples, "temperature": temperature, "shift": shift,
-            "val_poses": int(y.size), "val_bce_before": log_loss(before, y), "val_bce_after": log_loss(after, y),
+    return {"method": method, "samples": samples, **calibration_record(z, y, temperature, shift)}
+
+
+def calibration_record(z: np.ndarray, y: np.ndarray, temperature: float, shift: float) -> dict:
+    """The card's record of the map ``z → z / temperature + shift`` fitted on scores ``z`` with
+    labels ``y``: the map, the number of validation poses, their BCE and ECE before and after."""
+    before, after = probability(z), probability(z / temperature + shift)
+    return {"temperature": temperature, "shift": shift, "val_poses": int(y.size),
+            "val_bce_before": log_loss(before, y), "val_bce_after": log_loss(after, y),
             "val_ece_before": ece(before, y), "val_ece_after": ece(after, y)}
 
 

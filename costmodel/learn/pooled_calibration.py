@@ -29,7 +29,7 @@ import numpy as np
 from costmodel.core.resample import runs_at_resolution
 from costmodel.core.run import Run
 from costmodel.core.traversability import TRAVERSABLE, with_label
-from costmodel.learn.classify import log_loss, probability, fit_calibration, fold_calibration, scores_z
+from costmodel.learn.classify import calibration_record, fit_calibration, fold_calibration, log_loss, probability, scores_z
 from costmodel.learn.metrics import ece
 from costmodel.learn.splits import split_runs, terrain_of
 from costmodel.model.samples import extract_samples
@@ -84,11 +84,8 @@ def calibrate_pooled(models: Sequence, parts: Sequence[OutOfFold], method: str =
     it as ``member``."""
     temperature, shift = pooled_fit(parts, method)
     z, y = np.concatenate([part.z for part in parts]), np.concatenate([part.y for part in parts])
-    before, after = probability(z), probability(z / temperature + shift)
-    record = {"method": method, "samples": "poses", "scope": "ensemble", "temperature": temperature, "shift": shift,
-              "val_poses": int(y.size), "val_terrains": len({t for part in parts for t in part.terrain.tolist()}),
-              "val_bce_before": log_loss(before, y), "val_bce_after": log_loss(after, y),
-              "val_ece_before": ece(before, y), "val_ece_after": ece(after, y)}
+    record = {"method": method, "samples": "poses", "scope": "ensemble", **calibration_record(z, y, temperature, shift),
+              "val_terrains": len({t for part in parts for t in part.terrain.tolist()})}
     calibrated = []
     for model in models:
         card, network = model.card, copy.deepcopy(model.network)
