@@ -63,12 +63,9 @@ class Server:
         while time.monotonic() < deadline:
             if self.process.poll() is not None:
                 raise RuntimeError(f"terrex serve exited with {self.process.returncode}: {self.log.read_text()[-2000:]}")
-            try:
-                if httpx.get(self.url("/v2/health/live"), timeout=1).status_code == 200:
-                    return self
-            except httpx.TransportError:
-                pass
-            time.sleep(0.1)
+            if answers_live(self.port):
+                return self
+            time.sleep(0.05)
         self.kill()
         raise RuntimeError(f"terrex serve did not come up in {START_TIMEOUT_S} s: {self.log.read_text()[-2000:]}")
 
@@ -90,6 +87,21 @@ class Server:
                 self.process.wait(30)
             except subprocess.TimeoutExpired:
                 self.kill()
+
+
+def answers_live(port: int) -> bool:
+    """Whether a server on loopback ``port`` answers GET /v2/health/live with 200. Over
+    ``http.client``: a try costs ~0.1 ms of CPU where ``httpx.get`` costs ~40 ms (it builds a
+    client and its TLS context each time), which the readiness poll of a start spent every 0.1 s
+    while the server it waited for needed the cores."""
+    connection = http.client.HTTPConnection("127.0.0.1", port, timeout=1)
+    try:
+        connection.request("GET", "/v2/health/live")
+        return connection.getresponse().status == 200
+    except (OSError, http.client.HTTPException):  # refused while it starts, a reset, a timeout
+        return False
+    finally:
+        connection.close()
 
 
 def process_cpu_seconds(pid: int) -> float:
