@@ -55,8 +55,10 @@ def ray_address():
     own_raylets.cache_clear()
 
 
-@pytest.fixture()
+@pytest.fixture(scope="module")
 def session(ray_address):
+    """The module's Ray instance as a session (probed once: a probe after the Ctrl-C test's
+    killed workers waited for a new worker's start)."""
     with connect(ray_address) as session:  # this process is connected already: no new connection
         yield session
 
@@ -73,14 +75,6 @@ def command_lines() -> dict[int, list[str]]:
     return found
 
 
-def parent_pid(pid: int) -> int | None:
-    """The parent of process ``pid`` (None once it is gone)."""
-    try:
-        return int(Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[1])
-    except (OSError, IndexError, ValueError):
-        return None
-
-
 @functools.lru_cache(maxsize=1)
 def own_raylets() -> frozenset[int]:
     """The raylet processes of this module's Ray instance: those started with a raylet socket
@@ -92,12 +86,29 @@ def own_raylets() -> frozenset[int]:
     return raylets
 
 
+def children(pid: int) -> list[int]:
+    """The child processes of ``pid`` (Linux: ``/proc/PID/task/*/children``; none once it is gone)."""
+    try:
+        return [int(child) for task in Path(f"/proc/{pid}/task").iterdir()
+                for child in (task / "children").read_text().split()]
+    except OSError:
+        return []
+
+
 def ray_task_pids(prefix: str) -> dict[int, str]:
     """Workers of this module's Ray instance (children of its raylets) running a task whose name
-    starts with ``prefix`` (their process title is ``ray::<task name>``), with the task name."""
-    raylets = own_raylets()
-    return {pid: args[0][len("ray::"):] for pid, args in command_lines().items()
-            if args[0].startswith(f"ray::{prefix}") and parent_pid(pid) in raylets}
+    starts with ``prefix`` (their process title is ``ray::<task name>``), with the task name.
+    Only the raylets' children are read: the waits and killers below call this every 50 ms, and
+    a scan of every process's command line cost ~3-4 ms of CPU each time."""
+    found = {}
+    for pid in (child for raylet in own_raylets() for child in children(raylet)):
+        try:
+            title = Path(f"/proc/{pid}/cmdline").read_bytes().decode(errors="replace").split("\0")[0]
+        except OSError:
+            continue                               # gone meanwhile
+        if title.startswith(f"ray::{prefix}"):
+            found[pid] = title[len("ray::"):]
+    return found
 
 
 class Killer(threading.Thread):
