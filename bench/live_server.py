@@ -71,7 +71,8 @@ class Server:
 
     def client(self, token: str | None = None) -> httpx.Client:
         headers = {"Authorization": f"Bearer {token}"} if token else {}
-        return httpx.Client(base_url=self.base, timeout=60, headers=headers)
+        # plain HTTP on loopback: no TLS context to build (certifi's ~47 ms of CPU per client)
+        return httpx.Client(base_url=self.base, timeout=60, headers=headers, verify=False)
 
     def kill(self) -> None:
         """SIGKILL: no shutdown code runs (a crash, a power cut of the process)."""
