@@ -139,10 +139,12 @@ def test_a_client_leaving_mid_body_is_not_an_error(server, model_dirs):
             time.sleep(0.05)
             sock.close()
     # every one of the 15 requests is counted once the server has seen its client go
-    def all_counted() -> str | None:
-        text = httpx.get(server.url("/metrics")).text
-        return text if posts_counted(text) >= before + 15 else None
-    metrics = wait_until(all_counted, 30, "the server to count every request whose client left")
+    # polled over one client: a client of its own per poll cost ~47 ms of CPU (its TLS context)
+    with server.client() as client:
+        def all_counted() -> str | None:
+            text = client.get("/metrics").text
+            return text if posts_counted(text) >= before + 15 else None
+        metrics = wait_until(all_counted, 30, "the server to count every request whose client left")
     assert 'status="500"' not in metrics
     assert 'route="/v1/models/{name}/versions",status="499"' in metrics
     log = server.log.read_text()
