@@ -93,13 +93,15 @@ def fold_part(baselines: Baselines, features: np.ndarray, model: np.ndarray, sig
 
 
 def member_val_runs(cache: Path, key: str, runs: dict[Path, Run]) -> list[Run]:
-    """The validation runs member ``key``'s training drew (``validation_split`` with its seed and
-    ``val_fraction`` over its training runs, as ``costmodel.train`` does)."""
-    from costmodel.learn.splits import split_runs
+    """The validation runs member ``key``'s training drew (``validation_split`` with its seed,
+    ``val_fraction`` and ``val_split`` over its training runs, as ``costmodel.train`` does)."""
+    from costmodel.core.traversability import with_label
+    from costmodel.learn.splits import matched_on, split_runs
 
     spec = json.loads((model_dir(cache, key) / "spec.json").read_text())
     fraction = spec["options"].get("val_fraction", DEFAULT_RECIPE.val_fraction)
-    return split_runs([runs[cache / path] for path in spec["runs"]], fraction, spec["seed"])[1]
+    matched = matched_on(spec["options"].get("val_split", DEFAULT_RECIPE.val_split), TRAVERSABLE)
+    return split_runs([with_label(runs[cache / path]) for path in spec["runs"]], fraction, spec["seed"], matched)[1]
 
 
 def calibration_variants(models: Sequence, val_runs: Sequence[Sequence[Run]]) -> tuple[dict[str, list], dict]:

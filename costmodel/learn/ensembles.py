@@ -73,7 +73,8 @@ def train_ensemble(runs: list, *, members: int, workers: int = 2, seed: int = 0,
         trained = _train_in_processes(runs, train_kwargs, seeds, min(workers, members), progress)
     if train_kwargs.get("cost") == TRAVERSABLE and train_kwargs.get("calibration_scope") == "ensemble":
         trained = pool_members(trained, runs, seeds, train_kwargs.get("val_fraction", DEFAULT_RECIPE.val_fraction),
-                               train_kwargs.get("calibration", DEFAULT_RECIPE.calibration))
+                               train_kwargs.get("calibration", DEFAULT_RECIPE.calibration),
+                               train_kwargs.get("val_split", DEFAULT_RECIPE.val_split))
     return combine(trained, seeds=seeds, name=train_kwargs.get("name"))
 
 

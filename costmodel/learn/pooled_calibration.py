@@ -31,7 +31,7 @@ from costmodel.core.run import Run
 from costmodel.core.traversability import TRAVERSABLE, with_label
 from costmodel.learn.classify import calibration_record, fit_calibration, fold_calibration, log_loss, probability, scores_z
 from costmodel.learn.metrics import ece
-from costmodel.learn.splits import split_runs, terrain_of
+from costmodel.learn.splits import matched_on, split_runs, terrain_of
 from costmodel.model.samples import extract_samples
 
 IDENTITY = (1.0, 0.0)   # (T, b) of no calibration
@@ -98,12 +98,15 @@ def calibrate_pooled(models: Sequence, parts: Sequence[OutOfFold], method: str =
 
 
 def pool_members(models: Sequence, runs: Sequence[Run], seeds: Sequence[int], val_fraction: float,
-                 method: str = "platt") -> list:
+                 method: str = "platt", val_split: str = "random") -> list:
     """:func:`calibrate_pooled` of an ensemble's ``models`` trained on ``runs``, member ``k``
     with seed ``seeds[k]``: its validation runs the ones its training drew
-    (``split_runs(runs, val_fraction, seed)``, as ``costmodel.train`` draws them)."""
+    (``split_runs(runs, val_fraction, seed, …)`` with the recipe's ``val_split``, as
+    ``costmodel.train`` draws them)."""
     labelled = [with_label(run) for run in runs]
-    parts = [out_of_fold(model, split_runs(labelled, val_fraction, seed)[1]) for model, seed in zip(models, seeds)]
+    matched = matched_on(val_split, TRAVERSABLE)
+    parts = [out_of_fold(model, split_runs(labelled, val_fraction, seed, matched)[1])
+             for model, seed in zip(models, seeds)]
     return calibrate_pooled(models, parts, method)
 
 

@@ -37,6 +37,9 @@ CALIBRATION_SAMPLES = ("samples", "poses")
 # an ensemble's members each calibrated on their own validation terrains, or one map fitted on
 # their pooled validation poses and folded into each (costmodel.learn.pooled_calibration)
 CALIBRATION_SCOPES = ("member", "ensemble")
+# "random": the validation terrains a seeded draw; "matched": of a few seeded draws, the one whose
+# mean training target is closest to all the runs' (costmodel.learn.splits.validation_split)
+VAL_SPLITS = ("random", "matched")
 AUTO = "auto"
 
 
@@ -58,6 +61,7 @@ class Recipe:
     fallback: str | None = "shrink"   # "constant": the constant when the validation terrains say the
                                       # network is worse; "shrink": toward it, by validation; None: off
     val_fraction: float = 0.2         # share of the terrains held out for validation (val_runs None)
+    val_split: str = "random"         # how they are drawn: one of VAL_SPLITS
     average_cells: bool = False       # one sample per visited cell (mean cost) instead of per pose
     max_unknown_fraction: float = DEFAULT_MAX_UNKNOWN_FRACTION
     window: int | None = None         # cells; default: the robot's

@@ -29,28 +29,68 @@ def terrain_of(run: Run) -> str:
     return f"map:{digest.hexdigest()[:16]}"
 
 
-def validation_split(runs: Sequence[Run], val_fraction: float, seed: int) -> tuple[list[Run], list[Run], str]:
+def validation_split(runs: Sequence[Run], val_fraction: float, seed: int,
+                     matched: str | None = None) -> tuple[list[Run], list[Run], str]:
     """``(training runs, validation runs, how)``: ``round(val_fraction · n)`` of the runs'
     ``n`` terrains (:func:`terrain_of`) held out whole, drawn with ``seed`` (at least one when
     the fraction is positive and there are two terrains or more), so validation measures the
     model on terrain it did not train on. Runs of a single terrain are split by run instead
-    (``how`` says which)."""
+    (``how`` says which).
+
+    ``matched`` (a cost method the runs carry, e.g. the training target): of
+    :data:`MATCHED_DRAWS` draws with ``seed`` (the first the unmatched draw), the one whose
+    validation poses' mean of that cost is closest to all the runs' (ties: the earlier draw), so
+    a validation set drawn from terrains of very different rates (the Pioneer's heightmaps are
+    12–61 % not traversable) carries about the rate of the whole."""
     if not 0.0 <= val_fraction < 1.0:
         raise TerrexError(f"validation fraction must be in [0, 1), got {val_fraction}")
     terrains = list(dict.fromkeys(terrain_of(run) for run in runs))
     keys = [terrain_of(run) for run in runs] if len(terrains) >= 2 else list(range(len(runs)))
     groups = list(dict.fromkeys(keys))
     n_val = 0 if val_fraction == 0 or len(groups) < 2 else min(len(groups) - 1, max(1, round(val_fraction * len(groups))))
-    held = {groups[i] for i in np.random.default_rng(seed).permutation(len(groups))[:n_val].tolist()}
+    rng = np.random.default_rng(seed)
+    draws = [rng.permutation(len(groups))[:n_val] for _ in range(MATCHED_DRAWS if matched and n_val else 1)]
+    chosen = _closest_draw(runs, keys, groups, draws, matched) if matched and n_val else draws[0]
+    held = {groups[i] for i in chosen.tolist()}
     how = (f"{n_val} of {len(groups)} terrains" if len(terrains) >= 2 else f"{n_val} of {len(groups)} runs of one terrain")
+    if matched and n_val:
+        how += f", matched on the mean {matched}"
     return ([run for run, key in zip(runs, keys) if key not in held],
             [run for run, key in zip(runs, keys) if key in held], how)
 
 
-def split_runs(runs: Sequence[Run], val_fraction: float, seed: int) -> tuple[list[Run], list[Run]]:
+MATCHED_DRAWS = 16   # validation_split's draws to match on; few enough that seeds still draw different sets
+
+
+def _closest_draw(runs: Sequence[Run], keys: list, groups: list, draws: list[np.ndarray], cost: str) -> np.ndarray:
+    """The draw of ``draws`` (indices into ``groups``) whose runs' mean ``cost`` over their
+    finite poses is closest to all runs' (ties: the first)."""
+    totals = np.zeros((len(groups), 2))   # per group: the sum of the cost, the poses
+    for run, key in zip(runs, keys):
+        values = np.asarray(run.cost(cost), dtype=np.float64)
+        values = values[np.isfinite(values)]
+        totals[groups.index(key)] += (values.sum(), values.size)
+    overall = totals[:, 0].sum() / max(totals[:, 1].sum(), 1.0)
+    gaps = [abs(totals[d, 0].sum() / max(totals[d, 1].sum(), 1.0) - overall) for d in draws]
+    return draws[int(np.argmin(gaps))]
+
+
+def matched_on(val_split: str, cost: str) -> str | None:
+    """The cost a ``val_split`` recipe option (``costmodel.learn.recipe.VAL_SPLITS``) matches the
+    validation terrains on: ``cost`` (the training target) for ``"matched"``, None for ``"random"``."""
+    from costmodel.learn.recipe import VAL_SPLITS
+
+    if val_split not in VAL_SPLITS:
+        raise TerrexError(f"unknown validation split {val_split!r} (known: {', '.join(VAL_SPLITS)})")
+    return cost if val_split == "matched" else None
+
+
+def split_runs(runs: Sequence[Run], val_fraction: float, seed: int,
+               matched: str | None = None) -> tuple[list[Run], list[Run]]:
     """:func:`validation_split` without its description: whole terrains held out (whole runs
-    when all runs share one terrain), ``round(val_fraction · n)`` of them, drawn with ``seed``."""
-    train_runs, val_runs, _ = validation_split(runs, val_fraction, seed)
+    when all runs share one terrain), ``round(val_fraction · n)`` of them, drawn with ``seed``
+    (``matched``: on that cost's mean)."""
+    train_runs, val_runs, _ = validation_split(runs, val_fraction, seed, matched)
     return train_runs, val_runs
 
 

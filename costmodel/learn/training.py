@@ -40,7 +40,7 @@ from costmodel.learn.cards import card_datasets, card_metrics, card_training
 from costmodel.learn.fallback import fall_back
 from costmodel.learn.fit import best_epoch, fit, learning_curve
 from costmodel.learn.recipe import AUTO, DEFAULT_RECIPE, TRAIN_OPTIONS, Progress
-from costmodel.learn.splits import check_runs, common_c_max, validation_split
+from costmodel.learn.splits import check_runs, common_c_max, matched_on, validation_split
 from costmodel.model.artifact import make_card
 from costmodel.model.cost_model import CostModel
 from costmodel.model.coverage import feature_range
@@ -99,7 +99,7 @@ def train(runs: list[Run], *, robot: str | RobotProfile, cost: str, channels: li
     constant (``fallback``, :func:`~costmodel.learn.fallback.fall_back`); without validation runs all epochs run and the
     network is kept. ``options``: the fields of :class:`Recipe` but ``epochs`` — ``lr``,
     ``batch_size``, ``weight_decay``, ``loss``, ``patience``, ``augmentation``, ``fallback``,
-    ``val_fraction``, ``average_cells``, ``max_unknown_fraction``, ``window``, ``window_frame``
+    ``val_fraction``, ``val_split``, ``average_cells``, ``max_unknown_fraction``, ``window``, ``window_frame``
     and ``window_ahead`` (the robot's by default; robot-frame samples take each pose's yaw,
     ``costmodel.model.oriented``), ``name``,
     ``architecture`` (widths and dropout; the output ceiling ``c_max`` is the runs' own).
@@ -141,7 +141,7 @@ def train(runs: list[Run], *, robot: str | RobotProfile, cost: str, channels: li
     window = plan.window
     split = "given"
     if val_runs is None:
-        runs, val_runs, split = validation_split(runs, opts["val_fraction"], seed)
+        runs, val_runs, split = validation_split(runs, opts["val_fraction"], seed, matched_on(opts["val_split"], cost))
     resolution = check_runs(runs, profile.name, "training")
     if val_runs and not same_grid(check_runs(val_runs, profile.name, "validation"), resolution):
         raise TerrexError("validation runs are on another map resolution than the training runs")
