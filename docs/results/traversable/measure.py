@@ -1,9 +1,10 @@
 """The traversable label's rows of the generalization protocol at reduced sizes, for docs/results.md:
 
-    python docs/results/traversable/measure.py EPOCHS OUT DATASETS RUNS_PER_MAP [CACHE [SCARAB_RUNS]]
+    python docs/results/traversable/measure.py EPOCHS OUT DATASETS RUNS_PER_MAP [CACHE [SCARAB_RUNS [MEMBERS]]]
 
 DATASETS: a comma-separated subset of pioneer, scarab2, spot; RUNS_PER_MAP: the Pioneer runs per
-heightmap; SCARAB_RUNS: Scarab II's simulated runs (default 16, two per terrain; round 3: 32).
+heightmap; SCARAB_RUNS: Scarab II's simulated runs (default 16, two per terrain; round 3: 32);
+MEMBERS: each outer fold's ensemble (default 2).
 
 Every data set chooses among its candidates by inner cross-validation on the outer fold's
 training terrains only. Round 3 adds to each robot's windows the **heading-aware classifier**
@@ -18,7 +19,10 @@ areas (``PoolSpec.extra_areas``, the opt-in ``boulders`` area of costmodel/sim/a
 default areas Spot is never stuck (``stuck_mask`` is empty), so its target could not be measured.
 Round 6 (``pioneer6``, ``pioneer6b``): the heading-aware classifier alone, then against a readout
 reach of 5 cells; every label row also scores one calibration pooled over the members
-(costmodel/learn/pooled_calibration.py) beside each member's own."""
+(costmodel/learn/pooled_calibration.py) beside each member's own. Round 7 (``scarab2-7``):
+Scarab II on bench/paths.py's terrain family (every area on each 20 m terrain, 90 s runs);
+(``pioneer7``): the validation terrains drawn at random or matched on their rate
+(``val_split``), chosen by the inner cross-validation."""
 import json
 import sys
 
@@ -27,6 +31,7 @@ from costmodel.experiments.generalization import (FOURIER, PIONEER, PIONEER_CAND
                                                   SPOT_CANDIDATES, Candidate, Dataset, Sizes, first_pioneer_runs)
 from costmodel.experiments.generalization_run import run_generalization
 from costmodel.experiments.pools import PoolSpec
+from costmodel.sim import AREA_NAMES
 
 
 def ahead(candidate: Candidate, cells_ahead: int) -> Candidate:
@@ -37,7 +42,7 @@ def ahead(candidate: Candidate, cells_ahead: int) -> Candidate:
 def calibrated(candidate: Candidate, **options: object) -> Candidate:
     """``candidate`` with the classifier options ``options`` (round 4: calibration on the
     validation poses, temperature alone, a positive-class weight), named after them."""
-    suffix = {"calibrate_on": "", "calibration": "", "positive_weight": "w", "val_fraction": "val"}
+    suffix = {"calibrate_on": "", "calibration": "", "positive_weight": "w", "val_fraction": "val", "val_split": ""}
     name = "-".join([candidate.name, *(f"{suffix[k]}{v}" for k, v in options.items())])
     return Candidate(name, {**candidate.options, **options})
 
@@ -72,6 +77,10 @@ if __name__ == "__main__":
         "pioneer6": Dataset(PIONEER, "pioneer3at", (TRAVERSABLE,), None, 6, candidates=cells(FOURIER)),
         # round 6, second run: against a reach of 5 cells (0.375 m: the readout circles look further
         # along the heading than the 0.225 m a commanded 1.5 s covers), by the inner cross-validation
+        # round 7: round 6's recipe against the validation terrains matched on their not-traversable
+        # rate (val_split "matched"), by the inner cross-validation; run with MEMBERS 3
+        "pioneer7": Dataset(PIONEER, "pioneer3at", (TRAVERSABLE,), None, 6,
+                            candidates=cells(FOURIER, calibrated(FOURIER, val_split="matched"))),
         "pioneer6b": Dataset(PIONEER, "pioneer3at", (TRAVERSABLE,), None, 6,
                              candidates=cells(FOURIER, reach(FOURIER, 5))),
         # round 4: round 3's most chosen window (4 cells ahead), its calibration and loss chosen by the inner CV
@@ -81,6 +90,15 @@ if __name__ == "__main__":
                              ("elevation", "a", "b"),
                              candidates=cells(*(calibrated(ahead(SCARAB_CANDIDATES[1], 4), **options) for options in (
                                  {}, {"calibrate_on": "poses"}, {"calibrate_on": "poses", "positive_weight": 2.0})))),
+        # round 7: the terrain family of bench/paths.py's training runs (every area on each 20 m
+        # terrain, 90 s runs, one run per terrain), SCARAB_RUNS of them; the window ahead, the
+        # positive-class weight and the heading-aware network chosen by the inner CV
+        "scarab2-7": Dataset("scarab2", "scarab2", (TRAVERSABLE,),
+                             PoolSpec("scarab2", seed=17, runs=scarab_runs, areas_per_run=len(AREA_NAMES)), 4,
+                             ("elevation", "a", "b"),
+                             candidates=cells(ahead(SCARAB_CANDIDATES[1], 4),
+                                              calibrated(ahead(SCARAB_CANDIDATES[1], 4), positive_weight=2.0),
+                                              FOURIER)),
         "scarab2": Dataset("scarab2", "scarab2", (TRAVERSABLE,),
                            PoolSpec("scarab2", seed=11, runs=scarab_runs, duration_s=40.0, size_m=12.0,
                                     runs_per_terrain=2), 4,
@@ -91,7 +109,8 @@ if __name__ == "__main__":
                                  extra_areas=("boulders",)), 4,
                         candidates=cells(SPOT_CANDIDATES[1], ahead(SPOT_CANDIDATES[1], 5), FOURIER)),
     }
-    size = Sizes(datasets=tuple(datasets[name] for name in which), inner_folds=2, members=2, epochs=epochs, patience=6,
+    members = int(sys.argv[7]) if len(sys.argv) > 7 else 2
+    size = Sizes(datasets=tuple(datasets[name] for name in which), inner_folds=2, members=members, epochs=epochs, patience=6,
                  pioneer_runs=first_pioneer_runs(int(sys.argv[4])))
     line = run_generalization(out, workers=2, cache=sys.argv[5] if len(sys.argv) > 5 else None,
                               pioneer_data="../shared/data/chavez2018", size=size, show_progress=True)
