@@ -6,8 +6,8 @@ generalization rows (measure.py), for docs/results.md (issue 28, round 4):
 For every outer fold of RESULTS_DIR/results.json, its members (found in CACHE by their training
 spec: the fold's held-out runs, the chosen candidate's options, seeds 0..M-1) and their
 predictions of the held-out runs (trained by this code: run it on the code that ran RESULTS_DIR); pooled over the folds: ECE (10 bins) and AUC of each member
-alone and of the members' mean, and the mean P against the rate of the label. Prints one JSON
-line; nothing is trained."""
+alone, of the members' mean and (three members or more) of the first k members' mean, and the
+mean P against the rate of the label. Prints one JSON line; nothing is trained."""
 import json
 import sys
 from pathlib import Path
@@ -51,6 +51,8 @@ if __name__ == "__main__":
             for k, p in enumerate(members):
                 pooled.setdefault(f"member {k}", []).append(p[keep])
             pooled.setdefault("mean", []).append(members.mean(axis=0)[keep])
+            for k in range(2, len(members)):   # fewer members: the first k of the same ensemble
+                pooled.setdefault(f"mean of the first {k}", []).append(members[:k].mean(axis=0)[keep])
     y = np.concatenate(pooled.pop("y"))
     out = {"poses": int(y.size), "rate": round(float(y.mean()), 4)}
     for name, parts in pooled.items():
