@@ -3,13 +3,15 @@ a learning curve (training-set sizes) and a comparison of recipes, with the fitt
 geometric baseline on the same poses; prints one JSON line per (case, size, label).
 
     python bench/floor_curve.py --cases scarab2:velocity,spot:angle [--sizes 8,16,32] [--val 4]
-                                [--epochs 100] [--options JSON] [--label NAME]
+                                [--val-start 0] [--epochs 100] [--options JSON] [--label NAME]
+                                [--cache DIR]
     python bench/floor_curve.py --plot RESULTS.jsonl --out FIGURE.png
 
 The terrains are bench/paths.py's training family (``derived_seed(1400, "runs", i)``, 20 m, one
-90 s run each; never its test seeds 1401-1406): runs ``0 .. val-1`` are the validation fold,
-runs ``val .. val+n-1`` the training set of size ``n`` (so a smaller set is part of a larger
-one). Each case trains ``costmodel.train`` (the default recipe and the robot's default
+90 s run each; never its test seeds 1401-1406): runs ``s .. s+val-1`` are the validation fold
+(``s`` = ``--val-start``, default 0), runs ``s+val .. s+val+n-1`` the training set of size ``n``
+(so a smaller set is part of a larger one). ``--cache DIR`` keeps the simulated runs and the
+validation poses' truth (deterministic for their seeds) so that later invocations skip them. Each case trains ``costmodel.train`` (the default recipe and the robot's default
 architecture, with ``--epochs`` at most and ``--options`` on top) and is scored on the
 validation runs' poses (``costmodel.sim.truth.scored_poses`` of :data:`SCORED_WINDOW` cells,
 the same for every model), each window alone at the pose's yaw (``score_cells``). The
@@ -52,6 +54,27 @@ def terrain_run(robot: str, index: int):
     return terrain, simulate_run(terrain, robot, seed, duration_s=RUN_SECONDS)
 
 
+def cached_run(robot: str, index: int, cache: Path | None, truth_of: str | None = None):
+    """``(run, truth)``: training terrain ``index``'s run and, with ``truth_of`` a cost method,
+    its poses' truth (``pose_truth``; else None), read from ``cache`` when there and written to it
+    when not."""
+    from costmodel import read_run, write_run
+    from costmodel.sim.truth import pose_truth
+
+    run_file = None if cache is None else cache / f"{robot}-{index}.h5"
+    truth_file = None if cache is None or truth_of is None else cache / f"{robot}-{index}-{truth_of}.npy"
+    if run_file is not None and run_file.exists() and (truth_file is None or truth_file.exists()):
+        return read_run(run_file), None if truth_file is None else {truth_of: np.load(truth_file)}
+    terrain, run = terrain_run(robot, index)
+    truth = None if truth_of is None else pose_truth(terrain, run, methods=[truth_of], draws=POSE_TRUTH_DRAWS)
+    if run_file is not None:
+        run_file.parent.mkdir(parents=True, exist_ok=True)
+        write_run(run_file, run)
+        if truth_file is not None and truth is not None:
+            np.save(truth_file, truth[truth_of])
+    return run, truth
+
+
 def linear_baseline(train_runs: list, cost: str):
     """The fitted linear geometric baseline of ``cost`` on the training runs' poses."""
     from costmodel.experiments.geometric import LinearGeometric, pose_features
@@ -86,19 +109,15 @@ def gaps(model, baseline, constant: float, validation: list, cost: str) -> dict:
 
 
 def measure(robot: str, cost: str, sizes: list[int], val: int, epochs: int, options: dict, label: str,
-            log=lambda text: None):
+            log=lambda text: None, *, val_start: int = 0, cache: Path | None = None):
     """Yield one record per training-set size (module docstring)."""
     import costmodel
     from costmodel.core.robots import get_robot
     from costmodel.model.samples import extract_samples
-    from costmodel.sim.truth import pose_truth
 
-    validation = []
-    for index in range(val):
-        terrain, run = terrain_run(robot, index)
-        validation.append((run, pose_truth(terrain, run, methods=[cost], draws=POSE_TRUTH_DRAWS)))
+    validation = [cached_run(robot, val_start + i, cache, truth_of=cost) for i in range(val)]
     profile = get_robot(robot)
-    pool = [terrain_run(robot, val + i)[1] for i in range(max(sizes))]
+    pool = [cached_run(robot, val_start + val + i, cache)[0] for i in range(max(sizes))]
     for size in sizes:
         train_runs = pool[:size]
         constant = float(extract_samples(train_runs, channels=profile.channels, window=profile.window,
@@ -108,6 +127,7 @@ def measure(robot: str, cost: str, sizes: list[int], val: int, epochs: int, opti
         seconds = time.perf_counter() - began
         training = model.card["training"]
         record = {"robot": robot, "cost": cost, "label": label, "runs": size, "val_runs": val,
+                  "val_start": val_start,
                   "architecture": model.card["architecture"]["id"], "options": options, "epochs": epochs,
                   "epochs_run": training.get("epochs_run"), "best_epoch": training.get("best_epoch"),
                   "alpha": training.get("fallback", {}).get("alpha"), "train_seconds": round(seconds, 1),
@@ -150,6 +170,8 @@ def main() -> None:
     parser.add_argument("--cases", default="scarab2:velocity,scarab2:slope,spot:angle", help="robot:cost list")
     parser.add_argument("--sizes", default="8,16,32", help="training-set sizes (runs)")
     parser.add_argument("--val", type=int, default=4, help="validation terrains (runs 0 .. val-1)")
+    parser.add_argument("--val-start", type=int, default=0, help="the validation fold's first run")
+    parser.add_argument("--cache", type=Path, help="keep the simulated runs and the validation truth here")
     parser.add_argument("--epochs", type=int, default=100, help="most epochs (early stopping as the recipe)")
     parser.add_argument("--options", default="{}", help="costmodel.train options as JSON")
     parser.add_argument("--label", default="default", help="the records' label")
@@ -163,7 +185,8 @@ def main() -> None:
     for case in args.cases.split(","):
         robot, cost = case.split(":", 1)
         for record in measure(robot, cost, sizes, args.val, args.epochs, json.loads(args.options), args.label,
-                              log=lambda text: print(text, file=sys.stderr, flush=True)):
+                              log=lambda text: print(text, file=sys.stderr, flush=True),
+                              val_start=args.val_start, cache=args.cache):
             print(json.dumps(record), flush=True)
 
 

@@ -37,3 +37,17 @@ def test_the_constant_is_at_gap_1_and_the_truth_at_gap_0():
     assert exact["floor_gap"] == pytest.approx(0.0, abs=1e-6)
     # fitted on these very poses, the linear fit is no worse than their mean
     assert exact["rmse"]["linear"] <= exact["rmse"]["constant"] and exact["linear_gap"] <= 1.0
+
+
+@pytest.mark.slow  # a 90 s run on a 20 m terrain and its pose truth: ~3-10 s
+def test_a_cached_run_and_truth_read_back_as_simulated(tmp_path):
+    fresh, fresh_truth = floor_curve.cached_run("scarab2", 1, None, truth_of="slope")
+    written, _ = floor_curve.cached_run("scarab2", 1, tmp_path, truth_of="slope")
+    assert sorted(path.name for path in tmp_path.iterdir()) == ["scarab2-1-slope.npy", "scarab2-1.h5"]
+    read, read_truth = floor_curve.cached_run("scarab2", 1, tmp_path, truth_of="slope")
+    # the terrain's name (the training's validation split) and every pose's cell, yaw and cost survive
+    assert read.source == fresh.source == written.source
+    np.testing.assert_array_equal(np.stack(read.pose_cells()), np.stack(fresh.pose_cells()))
+    np.testing.assert_array_equal(read.trajectory.yaw, fresh.trajectory.yaw)
+    np.testing.assert_array_equal(read.cost("slope"), fresh.cost("slope"))
+    np.testing.assert_array_equal(read_truth["slope"], fresh_truth["slope"])
