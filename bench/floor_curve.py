@@ -64,13 +64,15 @@ def cached_run(robot: str, index: int, cache: Path | None, truth_of: str | None 
     run_file = None if cache is None else cache / f"{robot}-{index}.h5"
     truth_file = None if cache is None or truth_of is None else cache / f"{robot}-{index}-{truth_of}.npy"
     if run_file is not None and run_file.exists() and (truth_file is None or truth_file.exists()):
-        return read_run(run_file), None if truth_file is None else {truth_of: np.load(truth_file)}
+        if truth_of is None or truth_file is None:
+            return read_run(run_file), None
+        return read_run(run_file), {truth_of: np.load(truth_file)}
     terrain, run = terrain_run(robot, index)
     truth = None if truth_of is None else pose_truth(terrain, run, methods=[truth_of], draws=POSE_TRUTH_DRAWS)
     if run_file is not None:
         run_file.parent.mkdir(parents=True, exist_ok=True)
         write_run(run_file, run)
-        if truth_file is not None and truth is not None:
+        if truth_file is not None and truth is not None and truth_of is not None:
             np.save(truth_file, truth[truth_of])
     return run, truth
 
