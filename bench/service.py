@@ -7,6 +7,10 @@ Prints ONE JSON line:
 - ``plan_p50_ms``, ``plan_p99_ms``: ``POST /v1/plans`` on a 512² map whose costmap is cached,
   ``--clients`` (8) concurrent clients for ``--seconds`` (30), random start/goal pairs (fixed
   seed); ``requests`` and ``errors`` (non-200 answers or transport errors) of that run.
+  ``plan_lean_p50_ms``, ``plan_lean_p99_ms``, ``requests_lean``, ``errors_lean``: the same load
+  run once more on the other half of the pairs (goals the first run did not ask: the same work,
+  no cached fields), its clients on ``http.client`` instead of httpx (~0.5 ms less of the 2
+  cores' CPU per request: the clients share the machine with the service).
   Baseline, side by side: ``planner_p50_ms`` / ``planner_p99_ms``, the same queries through
   ``planner.plan_world`` in this process, one at a time (the planner's own cost), and
   ``plan_overhead_p50_ms`` = service p50 − planner p50 under no load (``SINGLE`` plans one at a
@@ -111,27 +115,58 @@ def percentile(values: list[float], q: float) -> float:
     return float(np.percentile(np.asarray(values), q)) if values else float("nan")
 
 
-def client_process(base: str, map_id: str, pairs: list, index: int, clients: int, stop_at: float, out) -> None:
+def client_process(base: str, map_id: str, pairs: list, index: int, clients: int, stop_at: float, out,
+                   lean: bool = False) -> None:
     """One client: its own process and connection (like a separate robot or user), posting
-    plans until ``stop_at`` (time.time()); sends its latencies (ms) and error count."""
+    plans until ``stop_at`` (time.time()); sends its latencies (ms) and error count. ``lean``:
+    through ``http.client`` (keep-alive) instead of httpx, which spends ~0.5 ms more of the
+    machine's CPU on each request."""
     latencies, errors, k = [], 0, index
-    with httpx.Client(base_url=base, timeout=30) as client:
-        while time.time() < stop_at:
-            start, goal = pairs[k % len(pairs)]
-            k += clients
-            began = time.perf_counter()
-            try:
-                ok = client.post("/v1/plans", json={"map_id": map_id, "robot": "scarab2", "start": start,
-                                                    "goal": goal}).status_code == 200
-            except httpx.HTTPError:
-                ok = False
-            latencies.append((time.perf_counter() - began) * 1000)
-            errors += not ok
+    post = lean_poster(base) if lean else httpx_poster(base)
+    while time.time() < stop_at:
+        start, goal = pairs[k % len(pairs)]
+        k += clients
+        began = time.perf_counter()
+        ok = post({"map_id": map_id, "robot": "scarab2", "start": start, "goal": goal})
+        latencies.append((time.perf_counter() - began) * 1000)
+        errors += not ok
     out.put((latencies, errors))
 
 
-def load_run(base: str, map_id: str, pairs: list, clients: int, seconds: float) -> tuple[list[float], int]:
-    """``clients`` client processes posting plans for ``seconds``; (latencies in ms, errors).
+def httpx_poster(base: str) -> Callable[[dict], bool]:
+    """``post(body)``: whether ``POST /v1/plans`` answered 200, through an httpx client."""
+    client = httpx.Client(base_url=base, timeout=30)
+
+    def post(body: dict) -> bool:
+        try:
+            return client.post("/v1/plans", json=body).status_code == 200
+        except httpx.HTTPError:
+            return False
+
+    return post
+
+
+def lean_poster(base: str) -> Callable[[dict], bool]:
+    """:func:`httpx_poster` through ``http.client`` (a new connection after a transport error)."""
+    host, _, port = base.removeprefix("http://").partition(":")
+    connection = http.client.HTTPConnection(host, int(port), timeout=30)
+
+    def post(body: dict) -> bool:
+        nonlocal connection
+        try:
+            return post_json(connection, "/v1/plans", body)[0] == 200
+        except (OSError, http.client.HTTPException):
+            connection.close()
+            connection = http.client.HTTPConnection(host, int(port), timeout=30)
+            return False
+
+    return post
+
+
+def load_run(base: str, map_id: str, pairs: list, clients: int, seconds: float,
+             lean: bool = False) -> tuple[list[float], int]:
+    """``clients`` client processes posting plans for ``seconds``; (latencies in ms, errors);
+    ``lean``: :func:`client_process`'s.
     Processes, not threads: client threads in one interpreter would queue for its GIL and
     add that wait to the latencies they measure."""
     import multiprocessing
@@ -139,7 +174,7 @@ def load_run(base: str, map_id: str, pairs: list, clients: int, seconds: float) 
     context = multiprocessing.get_context("spawn")
     out = context.Queue()
     stop_at = time.time() + 3.0 + seconds  # spawn start-up before the clock runs
-    procs = [context.Process(target=client_process, args=(base, map_id, pairs, i, clients, stop_at, out))
+    procs = [context.Process(target=client_process, args=(base, map_id, pairs, i, clients, stop_at, out, lean))
              for i in range(clients)]
     for proc in procs:
         proc.start()
@@ -314,6 +349,8 @@ def main() -> int:
                 print(json.dumps(under_mixed) if args.json else under_mixed)
                 return 0
             latencies, errors = load_run(server.base, map_ids[-1], pairs, args.clients, args.seconds)
+            lean_latencies, lean_errors = load_run(server.base, map_ids[-1], pairs[LOAD_PAIRS // 2:], args.clients,
+                                                   args.seconds, lean=True)
             fleet = fleet_plans(server.base, map_ids[-1], costs)
             under_ompl = ompl_load(server, costmap_id, pairs, args.ompl_plans, args.ompl_seconds)
         finally:
@@ -340,6 +377,9 @@ def main() -> int:
         "plan_p50_ms": round(percentile(latencies, 50), 2), "plan_p99_ms": round(percentile(latencies, 99), 2),
         "requests": len(latencies), "errors": errors, "clients": args.clients, "seconds": args.seconds,
         "plan_rps": round(len(latencies) / args.seconds, 1),
+        "plan_lean_p50_ms": round(percentile(lean_latencies, 50), 2),
+        "plan_lean_p99_ms": round(percentile(lean_latencies, 99), 2),
+        "requests_lean": len(lean_latencies), "errors_lean": lean_errors,
         "planner_p50_ms": round(percentile(planner_ms, 50), 2), "planner_p99_ms": round(percentile(planner_ms, 99), 2),
         "plan_unloaded_p50_ms": round(percentile(single, 50), 2),
         "plan_overhead_p50_ms": round(percentile(single, 50) - percentile(planner_ms[:SINGLE], 50), 2),
