@@ -19,7 +19,7 @@ variant in turn (the order reversed every other round, so that none always goes 
   (``http.client``, keep-alive), the variants taking turns plan by plan (the same pair to each):
   latency p50 / p99, the search's p50 and the service's own time (latency − the answer's
   ``stats.seconds``, the search), then bench/service.py's 8-client load
-  for ``--seconds``: plan p50 / p99.
+  for ``--seconds``: plan p50 / p99 (``--lean-clients``: its clients on ``http.client``).
 
 Prints ONE JSON line: per variant, the figures of each round and their medians.
 """
@@ -149,6 +149,8 @@ def main() -> int:
     parser.add_argument("--single", type=int, default=200, help="plans one at a time per variant and round")
     parser.add_argument("--clients", type=int, default=8)
     parser.add_argument("--seconds", type=float, default=15.0)
+    parser.add_argument("--lean-clients", action="store_true",
+                        help="plans: the load's clients on http.client instead of httpx (bench/service.py's lean run)")
     args = parser.parse_args()
     variants = [parse_variant(text) for text in args.variant]
 
@@ -181,7 +183,8 @@ def main() -> int:
                         figures = {key: value for key, value in figures.items() if key != "mixed_ms"}
                     else:
                         latencies, errors = load_run(servers[name].base, ids[name]["map"],
-                                                     pairs[4000 + 5000 * round_:], args.clients, args.seconds)
+                                                     pairs[4000 + 5000 * round_:], args.clients, args.seconds,
+                                                     lean=args.lean_clients)
                         figures = {**single[name], "load_plan_p50_ms": round(percentile(latencies, 50), 2),
                                    "load_plan_p99_ms": round(percentile(latencies, 99), 2),
                                    "load_requests": len(latencies), "load_errors": errors}
