@@ -240,7 +240,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app = FastAPI(title="Terrex", version=_version(), description=DESCRIPTION, lifespan=lifespan)
     app.state.context = context
     problems.install(app)
-    for module in (plans, health, session, robots, models, datasets, maps, costmaps, jobs):
+    for module in (health, session, robots, models, datasets, maps, costmaps, plans, jobs):
         app.include_router(module.router)
     app.include_router(ui.router)
     app.add_middleware(BodyLimitMiddleware, limits=settings.limits)

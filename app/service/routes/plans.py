@@ -5,23 +5,13 @@ parse, costmap lookup or computation, search, the answer's JSON. An OMPL plan, w
 for its whole time limit with Python callbacks holding the GIL, is prepared there (costmaps
 found or computed) and planned in the OMPL pool's worker processes, which read the costmaps
 from the store's files. The work is :mod:`app.service.workflows.planning`.
-
-The route is a :class:`PlanRoute`: FastAPI calls it with the request alone, and it reads its
-``format`` itself, instead of solving the endpoint's parameters and dependencies per request
-(~0.2 ms of the event loop's CPU per plan, docs/performance.md); the endpoint's signature still
-documents them, and a bad ``format`` is the same 422 as FastAPI's.
 """
 
 from __future__ import annotations
 
 import enum
-from collections.abc import Callable, Coroutine
-from typing import Any
 
 from fastapi import APIRouter, Depends, Query, Request, Response
-from fastapi.exceptions import RequestValidationError
-from fastapi.routing import APIRoute
-from pydantic import TypeAdapter, ValidationError
 
 from app.service.bodies import json_body_schema, parse_json
 from app.service.context import Context, get_context
@@ -35,33 +25,8 @@ from app.service.uploads import is_json_type, media_type
 from app.service.workflows.planning import plan_or_prepare
 from app.store import NotFound
 
+router = APIRouter(prefix="/v1/plans", tags=["plans"])
 PathFormat = enum.Enum("PathFormat", {name: name for name in PATH_FORMATS}, type=str)
-_FORMAT = TypeAdapter(PathFormat)
-
-
-def path_format(request: Request) -> PathFormat | None:
-    """The request's ``format`` query parameter; a value not in ``PATH_FORMATS`` is a
-    :class:`RequestValidationError` (422), as FastAPI's own validation gives it."""
-    value = request.query_params.get("format")
-    if value is None:
-        return None
-    try:
-        return _FORMAT.validate_python(value)
-    except ValidationError as exc:
-        raise RequestValidationError([{**error, "loc": ("query", "format")} for error in exc.errors()]) from None
-
-
-class PlanRoute(APIRoute):
-    """The plans route, called with the request alone (see the module's docstring)."""
-
-    def get_route_handler(self) -> Callable[[Request], Coroutine[Any, Any, Response]]:
-        async def handler(request: Request) -> Response:
-            return await post_plan(request, path_format(request), request.app.state.context)
-
-        return handler
-
-
-router = APIRouter(prefix="/v1/plans", tags=["plans"], route_class=PlanRoute)
 
 
 @router.post("", response_model=PlanOut | MultiPlanOut, openapi_extra=json_body_schema(PlanIn),
