@@ -64,7 +64,7 @@ class SearchState:
         if self.gen > search_rules.MAX_GEN:
             clear_blocks(self.records, self.blocks, search_rules.BLOCK_SHIFT)
             self.gen = 1
-        self.info[:] = 0
+        self.info.fill(0)
         return self.gen
 
     def bucket_heads(self, ring: int) -> np.ndarray:
@@ -108,11 +108,9 @@ _pool: list[SearchState] = []
 def acquire(cells: int) -> SearchState:
     """A state for ``cells`` cells: the smallest pooled one that fits, else a new one."""
     with _lock:
-        fitting = [s for s in _pool if s.capacity >= cells]
-        if fitting:
-            state = min(fitting, key=lambda s: s.capacity)
-            _pool.remove(state)
-            return state
+        for at in range(len(_pool) - 1, -1, -1):  # the pool is sorted by capacity, largest first
+            if _pool[at].capacity >= cells:
+                return _pool.pop(at)
     return SearchState(cells)
 
 

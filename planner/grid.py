@@ -86,13 +86,13 @@ class Grid:
         """The passable entries (after the unknown and lethal rules) of :data:`SAMPLE_RUNS`
         evenly spread runs of :data:`SAMPLE_RUN` entries, sorted: the costs' spread without a
         pass over the map, made once per grid."""
-        return np.sort(_sampled(self.cost, self.unknown_cost, self.lethal, SAMPLE_RUNS, SAMPLE_RUN))
+        return _sampled(self.cost, self.unknown_cost, self.lethal, SAMPLE_RUNS, SAMPLE_RUN)
 
     def share_above(self, level: float) -> float:
         """The share of passable entries at least ``level``, estimated from :attr:`sample` (0 if
         it has no passable entry)."""
         sample = self.sample
-        return float(sample.size - np.searchsorted(sample, level)) / sample.size if sample.size else 0.0
+        return float(sample.size - sample.searchsorted(level)) / sample.size if sample.size else 0.0
 
     def quantile(self, q: float) -> float:
         """The ``q`` quantile (0..1) of the passable entries, estimated from :attr:`sample` (the
@@ -339,7 +339,7 @@ def _passable_max(flat, unknown_cost, lethal):
 @njit(cache=True, nogil=True)
 def _sampled(flat, unknown_cost, lethal, runs, run):
     """The passable entries (after the unknown and lethal rules) among ``runs`` evenly spaced
-    runs of ``run`` consecutive entries of ``flat``."""
+    runs of ``run`` consecutive entries of ``flat``, sorted (here: one call less per plan)."""
     step = max(flat.size // runs, 1)
     out = np.empty((flat.size + step - 1) // step * run, dtype=np.float64)
     passable = 0
@@ -349,7 +349,7 @@ def _sampled(flat, unknown_cost, lethal, runs, run):
             if x < np.inf:
                 out[passable] = x
                 passable += 1
-    return out[:passable]
+    return np.sort(out[:passable])
 
 
 def _scan(flat: np.ndarray, unknown: float, lethal: float) -> tuple[float, int, int]:

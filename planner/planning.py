@@ -62,7 +62,10 @@ def _with_fields(options: PlanOptions, fields: dict[str, Any]) -> PlanOptions:
     ``dataclasses.replace`` and its checks cost ~15 µs, a fifth of a small plan's time)."""
     if not fields:
         return options
-    key = cast(Hashable, (options, tuple((name, type(value), value) for name, value in sorted(fields.items()))))
+    # the default options are keyed by None: hashing a PlanOptions (all its fields) is most of
+    # the look-up's cost on a cold cache
+    key = cast(Hashable, (None if options is DEFAULT_OPTIONS else options,
+                          tuple((name, type(value), value) for name, value in sorted(fields.items()))))
     try:
         hash(key)
     except TypeError:  # an unhashable value: made every time (and refused by the checks, if bad)
@@ -73,7 +76,7 @@ def _with_fields(options: PlanOptions, fields: dict[str, Any]) -> PlanOptions:
 @functools.lru_cache(maxsize=256)
 def _replaced(key: Hashable) -> PlanOptions:
     options, fields = cast(tuple, key)
-    return replace(options, **{name: value for name, _, value in fields})
+    return replace(options or DEFAULT_OPTIONS, **{name: value for name, _, value in fields})
 
 
 def prepared(costmap: np.ndarray, *, sigma: np.ndarray | None = None, p_stuck: np.ndarray | None = None,

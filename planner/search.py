@@ -52,7 +52,7 @@ from planner.field_walk import field_answer
 from planner.heap import grown, pop, push
 from planner.search_rules import (BACKWARD, BOTH, CLOSED, EXHAUSTED, EXPANDED, FORWARD, FOUND, FROM_START, GEN_SHIFT,
                                   BLOCK_SHIFT, LABEL, LOW, RUNNING, SIZE, SLOTS, STATUS, STOPPED, closed_at, distance, entry,
-                                  first_move, label_of, moves, record, seen_in)
+                                  first_move, label_of, moves, prefetch, record, seen_in)
 
 # A bidirectional search stops once its two next keys add up to the best path met, less this
 # relative margin: the heuristic is shrunk by 1e-12 against rounding (planner.problem), so on a
@@ -267,6 +267,13 @@ def search(rules, mode, start, goal, virtual_start, gen, rec, blocks, hnode, hke
         gu = label_of(rec[base + u])
         sign = 1 if forward else -1
         aim_r, aim_c, from_r, from_c = (tr, tc, sr, sc) if forward else (sr, sc, tr, tc)
+        # the record and cost lines two rows on towards this side's aim, where the next
+        # expansions' neighbours lie: on a thin front (open terrain) each expansion reaches new
+        # rows, and their loads from memory, not the work, set its time
+        ahead = u + (2 * width if aim_r > ur else -2 * width)
+        if 0 <= ahead < n:
+            prefetch(rec, base + ahead)
+            prefetch(cost, ahead * stride)
         for k in range(n_moves):
             nr = ur + sign * move_dr[k]
             nc = uc + sign * move_dc[k]

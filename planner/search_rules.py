@@ -12,7 +12,9 @@ relative the tests hold the optimum to)."""
 from __future__ import annotations
 
 import numpy as np
+from llvmlite import ir
 from numba import njit, types
+from numba.core import cgutils
 from numba.extending import intrinsic
 
 # mark bits (the record's low byte): generation << GEN_SHIFT | CLOSED | move code
@@ -85,6 +87,21 @@ def _bits_float(typingctx, bits):
     def codegen(context, builder, signature, args):
         return builder.bitcast(args[0], context.get_value_type(types.float64))
     return types.float64(types.int64), codegen
+
+
+@intrinsic
+def prefetch(typingctx, array, index):
+    """Ask the CPU to start loading the cache line of ``array[index]`` (an in-bounds index; no
+    effect on any value: LLVM's ``llvm.prefetch``, read, high locality)."""
+    def codegen(context, builder, signature, args):
+        data = context.make_array(signature.args[0])(context, builder, args[0]).data
+        byte_pointer = ir.IntType(8).as_pointer()
+        function = cgutils.get_or_insert_function(
+            builder.module, ir.FunctionType(ir.VoidType(), [byte_pointer] + [ir.IntType(32)] * 3), "llvm.prefetch.p0i8")
+        read, locality, data_cache = (ir.Constant(ir.IntType(32), value) for value in (0, 3, 1))
+        builder.call(function, [builder.bitcast(builder.gep(data, [args[1]]), byte_pointer), read, locality, data_cache])
+        return context.get_dummy_value()
+    return types.none(array, index), codegen
 
 
 @njit(cache=True, nogil=True, inline="always")
