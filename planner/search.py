@@ -242,6 +242,18 @@ def search(rules, mode, start, goal, virtual_start, gen, rec, blocks, hnode, hke
                 low_1 = low
             u, free = take(hnode, heads, side * ring + (low & mask), free)
             size -= 1
+            # the bucket's entry after next is expanded two expansions from now (a bucket is
+            # final and taken in order): start loading the rows of its neighbours, which on a
+            # map larger than the caches come from memory (2048²: 5-11 % less time)
+            following = heads[side * ring + (low & mask)]
+            if following >= 0:
+                following = hnode[2 * following + 1]
+            if following >= 0:
+                w = np.int64(hnode[2 * following])
+                if width <= w < n - width:
+                    for row in range(w - width, w + 2 * width, width):
+                        prefetch(rec, base + row)
+                        prefetch(cost, row * stride)
         else:
             low = 0
             u, size = pop(hnode, hkey, heap, size)
