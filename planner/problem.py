@@ -36,6 +36,15 @@ BUCKET_MARGIN = 1.0 - 1e-6
 # queue saves (docs/performance.md, round 6: 512² plans of up to 50 m, costs in [1, 1.3] 4.3
 # against 6.3 ms on buckets). Elsewhere it takes buckets.
 SPREAD, SPREAD_SHARE = 2.0, 0.5
+# ... except for long plans (start and goal at least LONG_PLAN cells apart, Chebyshev) off open
+# terrain (fewer than OPEN_SHARE of the sampled entries at c_min): a search that long expands so
+# much that the buckets' saving per entry outweighs the extra expansions of their shrunk
+# heuristic (docs/performance.md, round 7: 1024² maps uniform [1, 1.5), [2, 5) and smooth
+# [1, 1.3], none of them the bench's; their summed time on buckets over heaps 0.92 (cell_sum)
+# and 0.93 (cost_distance) at 512 cells, 0.98-1.03 at 256-384, 1.2-1.9 under 256, 0.61-0.88
+# corner to corner). Open terrain keeps the heaps (there the full heuristic expands 10-20 ×
+# fewer cells).
+LONG_PLAN, OPEN_SHARE = 512, 0.9
 # On buckets A* scales its heuristic to α·c_min (buckets of the rest), α = c_min over the
 # costs' sampled low quantile QUANTILE, within [ALPHA_MIN, ALPHA_MAX]: the closer the cheap
 # cells a path runs through are to c_min, the more of the cost to go the heuristic sees
@@ -105,17 +114,20 @@ class GridProblem:
         unit of the heuristic distance."""
         return self.grid.min_cost * HEURISTIC_SAFETY
 
-    def queue(self, heuristic: bool, buckets: bool = True) -> Queue:
+    def queue(self, heuristic: bool, buckets: bool = True, reach: int = 0) -> Queue:
         """The open lists of a search with (A*) or without (Dijkstra) the heuristic: buckets
         where they are exact and the ring is small, the heuristic shrunk to :func:`alpha` for
-        them, except A* on costs little spread above ``c_min`` (:data:`SPREAD`): there heaps and the full heuristic,
-        sides alternating by key. Not ``buckets``: the heap kernel as it was before buckets (long
-        stretches per side), the baseline bench/plan.py times."""
+        them, except A* on costs little spread above ``c_min`` (:data:`SPREAD`) when the plan
+        is short (``reach``: the start–goal Chebyshev distance in cells, under
+        :data:`LONG_PLAN`) or the terrain open (:data:`OPEN_SHARE`): there heaps and the full
+        heuristic, sides alternating by key. Not ``buckets``: the heap kernel as it was before
+        buckets (long stretches per side), the baseline bench/plan.py times."""
         grid = self.grid
         full = self.heuristic_scale if heuristic else 0.0
         if not buckets:
             return Queue(full, slack=SIDE_SLACK)
-        if heuristic and grid.share_above(SPREAD * grid.min_cost) < SPREAD_SHARE:
+        if heuristic and grid.share_above(SPREAD * grid.min_cost) < SPREAD_SHARE and (
+                reach < LONG_PLAN or grid.share_above(grid.min_cost * (1 + 1e-9)) <= 1 - OPEN_SHARE):
             return Queue(full)
         for share in (alpha(grid), ALPHA_MIN):  # the narrower buckets of a large α may need too long a ring
             h_scale = share * full

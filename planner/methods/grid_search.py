@@ -69,7 +69,7 @@ def _search(grid: Grid, start: tuple[int, int], goal: tuple[int, int], objective
         kernel_mode, wt, wo = search_rules.BOTH, 0.5, 0.5
     else:
         kernel_mode, wt, wo = search_rules.FORWARD, 1.0, 0.0
-    queue = problem.queue(mode in (BIDIRECTIONAL, ASTAR), buckets)
+    queue = problem.queue(mode in (BIDIRECTIONAL, ASTAR), buckets, max(abs(start[0] - goal[0]), abs(start[1] - goal[1])))
     with buffers.borrowed(n * (2 if kernel_mode == search_rules.BOTH else 1)) as state:
         first = True
         while True:

@@ -10,7 +10,8 @@ from skimage.graph import MCP, MCP_Geometric
 from planner.grid import prepare
 from planner.methods.grid_search import grid_search
 from planner.objectives import get_objective
-from planner.problem import ALPHA_MAX, ALPHA_MIN, HEURISTIC_SAFETY, MAX_RING, QUANTILE, GridProblem, alpha
+from planner.problem import (ALPHA_MAX, ALPHA_MIN, HEURISTIC_SAFETY, LONG_PLAN, MAX_RING, QUANTILE, GridProblem,
+                             alpha)
 from planner.synthetic import open_costmap, random_costmap
 
 MODES = ("astar", "unidirectional_astar", "dijkstra", "bidirectional_dijkstra")
@@ -83,6 +84,9 @@ def test_the_queue_follows_the_costs():
     # narrow costs (none at c_min, none at twice it): heaps and the full heuristic, as on open terrain
     narrow = GridProblem(prepare(random_costmap(128, low=1.0, high=1.5)), cell_sum, 8, True)
     assert narrow.queue(True).delta == 0 and narrow.queue(True).h_scale == narrow.heuristic_scale
+    # ... unless the plan is long: buckets; open terrain keeps the heaps however long the plan
+    assert narrow.queue(True, reach=LONG_PLAN - 1).delta == 0 and narrow.queue(True, reach=LONG_PLAN).delta > 0
+    assert open_map.queue(True, reach=10 * LONG_PLAN).delta == 0
     # spread costs whose cheap cells sit near c_min: buckets, the heuristic at ALPHA_MAX
     rng = np.random.default_rng(0)
     cheap_and_dear = np.where(rng.random((128, 128)) < 0.45, rng.uniform(1.0, 1.1, (128, 128)),
@@ -98,6 +102,16 @@ def test_the_queue_follows_the_costs():
     # costs over five decades would need a ring too large: heaps
     wide = GridProblem(prepare(np.geomspace(1e-2, 1e3, 400).reshape(20, 20)), cell_sum, 8, True)
     assert wide.grid.max_cost / wide.grid.min_cost > MAX_RING and wide.queue(False).delta == 0
+
+
+def test_a_long_plan_on_narrow_costs_takes_buckets_and_the_heaps_optimum():
+    costmap = random_costmap(LONG_PLAN + 8, seed=3, low=1.0, high=1.5)[:, :40].astype(np.float32)
+    goal = (LONG_PLAN + 7, 39)
+    grid = prepare(costmap)
+    spec = get_objective("cell_sum")
+    assert GridProblem(grid, spec, 8, True).queue(True, reach=goal[0]).delta > 0
+    on_buckets, on_heaps = (grid_search(grid, (0, 0), goal, spec, 8, True, buckets=buckets) for buckets in (True, False))
+    assert on_buckets.cost == pytest.approx(on_heaps.cost, rel=1e-9)
 
 
 @pytest.mark.parametrize("low, high", [(1, 2), (1, 10), (0.5, 600), (1e-3, 1)])
