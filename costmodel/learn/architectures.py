@@ -1,6 +1,8 @@
 """Which network a training builds: ``terrex-cnn-v1`` (the thesis network, map- or robot-frame
-windows; ``costmodel.model.network``) or ``terrex-fourier-v1`` (heading-aware, every heading
-from one pass; ``costmodel.model.fourier``), with its widths and its window.
+windows; ``costmodel.model.network``), ``terrex-fourier-v1`` (heading-aware, every heading
+from one pass; ``costmodel.model.fourier``) or ``terrex-residual-v1`` (a map-frame
+``terrex-cnn-v1`` network over a heading-aware linear fit; ``costmodel.learn.residual``), with
+its widths and its window.
 
 The recipe's ``architecture_id`` names it; None is the robot's default,
 ``costmodel.learn.recipe.DEFAULT_ARCHITECTURES`` (docs/model.md, "The heading-aware regressor", says which
@@ -21,6 +23,7 @@ from costmodel.core.robots import RobotProfile
 from costmodel.learn.fallback import level_bias
 from costmodel.learn.recipe import ARCHITECTURE_IDS, DEFAULT_ARCHITECTURES
 from costmodel.model.fourier import FOURIER_ID, FourierArchitecture, FourierNet, heading_design
+from costmodel.model.linear_head import RESIDUAL_ID
 from costmodel.model.network import ARCHITECTURE_ID, Architecture, CostNet, TrunkNet, check_window
 
 
@@ -71,8 +74,10 @@ def plan_network(architecture_id: str | None, widths: dict | None, *, profile: R
     if kind == ARCHITECTURE_ID:
         return NetworkPlan(kind, Architecture(**options), check_window(window or profile.window), frame, ahead)
     if frame != "map":
-        raise TerrexError(f"{FOURIER_ID} cuts its window on the map's grid and takes the heading in its head: "
-                          "window_frame must be 'map'")
+        raise TerrexError(f"{kind} cuts its window on the map's grid and takes the heading in its "
+                          f"{'linear part' if kind == RESIDUAL_ID else 'head'}: window_frame must be 'map'")
+    if kind == RESIDUAL_ID:
+        return NetworkPlan(kind, Architecture(**options), check_window(window or profile.window), frame, 0)
     design_window, design = heading_design(profile)
     architecture = FourierArchitecture(**{"harmonics": design.harmonics, "reach": design.reach, **options})
     chosen = check_window(design_window if window in (None, profile.window) else window)

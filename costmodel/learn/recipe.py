@@ -14,9 +14,10 @@ from dataclasses import asdict, dataclass, replace
 from costmodel.model.samples import DEFAULT_MAX_UNKNOWN_FRACTION
 
 Progress = Callable[[dict], None]
-# the networks a training builds (costmodel.learn.architectures): the thesis CNN and the
+# the networks a training builds (costmodel.learn.architectures): the thesis CNN, the
 # heading-aware one (costmodel.model.network.ARCHITECTURE_ID, costmodel.model.fourier.FOURIER_ID)
-ARCHITECTURE_IDS = ("terrex-cnn-v1", "terrex-fourier-v1")
+# and the thesis CNN over a heading-aware linear fit (costmodel.model.linear_head.RESIDUAL_ID)
+ARCHITECTURE_IDS = ("terrex-cnn-v1", "terrex-fourier-v1", "terrex-residual-v1")
 # (robot, cost method) → the architecture its trainings build when none is named (others:
 # terrex-cnn-v1); the heading-aware one where leave-terrain-out cross-validation on simulated
 # training terrain does not measure it worse (docs/model.md, "The heading-aware regressor": which

@@ -40,6 +40,7 @@ from costmodel.learn.cards import card_datasets, card_metrics, card_training
 from costmodel.learn.fallback import fall_back
 from costmodel.learn.fit import best_epoch, fit, learning_curve
 from costmodel.learn.recipe import AUTO, DEFAULT_RECIPE, TRAIN_OPTIONS, Progress
+from costmodel.learn.residual import train_residual
 from costmodel.learn.splits import check_runs, common_c_max, validation_split
 from costmodel.model.artifact import make_card
 from costmodel.model.cost_model import CostModel
@@ -47,11 +48,14 @@ from costmodel.model.coverage import feature_range
 from costmodel.model.features import feature_channels
 from costmodel.model.fourier import FOURIER_ID
 from costmodel.model.heading_model import HeadingModel
+from costmodel.model.linear_head import RESIDUAL_ID
 from costmodel.model.network import ARCHITECTURE_ID, TrunkNet, check_window
+from costmodel.model.residual import ResidualModel
 from costmodel.model.samples import SampleSet, extract_samples
 
-# what a training builds: a terrex-cnn-v1 model or a heading-aware terrex-fourier-v1 one
-TrainedModel = CostModel | HeadingModel
+# what a training builds: a terrex-cnn-v1 model, a heading-aware terrex-fourier-v1 one, or a
+# terrex-cnn-v1 network over a heading-aware linear fit (terrex-residual-v1, costmodel.learn.residual)
+TrainedModel = CostModel | HeadingModel | ResidualModel
 
 
 def resolve_recipe(options: dict, known: dict, *, profile: RobotProfile, cost: str, channels: Sequence[str] | None,
@@ -138,6 +142,13 @@ def train(runs: list[Run], *, robot: str | RobotProfile, cost: str, channels: li
                                         else None)
     plan = plan_network(named, opts["architecture"],
                         profile=profile, cost=cost, window=opts["window"], frame=frame, ahead=ahead, c_max=c_max)
+    if plan.kind == RESIDUAL_ID:
+        if classifier:
+            raise TerrexError(f"{RESIDUAL_ID} is a cost regressor; the traversability classifier is "
+                              f"{ARCHITECTURE_ID} or terrex-fourier-v1")
+        return train_residual(runs, val_runs, profile=profile, cost=cost, train_network=train, robot=profile,
+                              channels=channels, epochs=epochs, seed=seed, progress=progress,
+                              **{key: value for key, value in options.items() if key != "architecture_id"})
     window = plan.window
     split = "given"
     if val_runs is None:
@@ -195,7 +206,10 @@ def train(runs: list[Run], *, robot: str | RobotProfile, cost: str, channels: li
 
 def model_of(network: TrunkNet, card: dict) -> TrainedModel:
     """The model of a trained single ``network`` and its card: a ``HeadingModel`` for a
-    ``terrex-fourier-v1`` network, a ``CostModel`` for a ``terrex-cnn-v1`` one."""
+    ``terrex-fourier-v1`` network, a ``ResidualModel`` for a ``terrex-residual-v1`` card, a
+    ``CostModel`` for a ``terrex-cnn-v1`` one."""
+    if card["architecture"]["id"] == RESIDUAL_ID:
+        return ResidualModel(network, card)
     if card["architecture"]["id"] == FOURIER_ID:
         return HeadingModel(network, card)
     return CostModel(network, card)

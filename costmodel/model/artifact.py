@@ -28,12 +28,11 @@ from costmodel.io.atomic import write_atomically
 from costmodel.core.errors import ModelError
 from costmodel.model.features import feature_channels, normalisation
 from costmodel.io.json_input import parse_json
-from costmodel.model.fourier import FOURIER_ID
 from costmodel.model.network import ARCHITECTURE_ID, CostNet, TrunkNet
 from costmodel.model.oriented import DEFAULT_HEADINGS
 from costmodel.io.model_files import CARD_FILE, WEIGHTS_FILE
-from costmodel.model.card_checks import (ARCHITECTURES, CARD_FORMAT, CARD_FORMAT_VERSION, MAX_CARD_BYTES, adapter_of,
-                                         architecture_of, ensemble_members, parse_card, validate_card)
+from costmodel.model.card_checks import (ARCHITECTURES, CARD_FORMAT, CARD_FORMAT_VERSION, HEADING_AWARE, MAX_CARD_BYTES,
+                                         adapter_of, architecture_of, ensemble_members, parse_card, validate_card)
 
 MAX_HEADER_BYTES = 1024 * 1024   # a safetensors header of this network holds ~20 entries (~2 KB)
 SAFETENSORS_DTYPES = {torch.float32: "F32", torch.float64: "F64", torch.float16: "F16", torch.bfloat16: "BF16",
@@ -131,8 +130,9 @@ def load_network(weights: bytes, card: object, architectures: tuple[str, ...]) -
     if card["architecture"]["id"] not in architectures:
         raise ModelError(f"model card architecture {card['architecture']['id']!r} is not "
                          f"{' or '.join(map(repr, architectures))}"
-                         + (" (a heading-aware model: load it with costmodel.model.heading_model)"
-                            if card["architecture"]["id"] == FOURIER_ID else ""))
+                         + (f" (a heading-aware model: load it with costmodel.load_model or "
+                            f"{HEADING_AWARE[card['architecture']['id']]})"
+                            if card["architecture"]["id"] in HEADING_AWARE else ""))
     declared = safetensors_header(weights)
     if sha256(weights) != card["weights_sha256"]:
         raise ModelError("model weights do not match the card's weights_sha256 (tampered or mismatched files)")

@@ -1,7 +1,8 @@
 """What a model card may declare (docs/model.md): its required fields and their types, the
 bounds on every number, the architectures it may name (``terrex-cnn-v1``,
-``terrex-fourier-v1``), window frames and heading bins, ensembles and adapters. Checked
-before any weight is read (:mod:`costmodel.model.artifact`)."""
+``terrex-fourier-v1``, ``terrex-residual-v1`` with its linear block:
+``costmodel.model.linear_head``), window frames and heading bins, ensembles and adapters.
+Checked before any weight is read (:mod:`costmodel.model.artifact`)."""
 
 from __future__ import annotations
 
@@ -14,6 +15,7 @@ from costmodel.core.terrain_map import MAX_RESOLUTION, MIN_RESOLUTION, check_nam
 from costmodel.io.json_input import parse_json
 from costmodel.model.features import ELEVATION_FEATURES, FEATURES_ID, feature_channels
 from costmodel.model.fourier import FOURIER_ID, FOURIER_OUTPUT, FourierArchitecture, FourierNet
+from costmodel.model.linear_head import RESIDUAL_ID, RESIDUAL_OUTPUT, LinearHead
 from costmodel.model.network import ARCHITECTURE_ID, LAYERS, Architecture, CostNet, TrunkNet, check_window
 from costmodel.model.oriented import DEFAULT_HEADINGS, MAX_HEADINGS
 
@@ -35,7 +37,10 @@ MAX_VERSION = 2**31 - 1
 ARCHITECTURES: dict[str, tuple[type[Architecture], Callable[..., TrunkNet], str]] = {
     ARCHITECTURE_ID: (Architecture, CostNet, "c_max*tanh(exp(z)/c_max)"),
     FOURIER_ID: (FourierArchitecture, FourierNet, FOURIER_OUTPUT),
+    RESIDUAL_ID: (Architecture, CostNet, RESIDUAL_OUTPUT),   # a terrex-cnn-v1 network + its linear block
 }
+# the architectures whose costmaps have K heading bins from map-frame windows → their model's module
+HEADING_AWARE = {FOURIER_ID: "costmodel.model.heading_model", RESIDUAL_ID: "costmodel.model.residual"}
 
 
 def parse_card(data: bytes | str, what: str = "model card") -> dict:
@@ -73,6 +78,8 @@ def validate_card(card: object) -> dict:
         raise ModelError(f"unknown architecture id {architecture.get('id')!r} "
                          f"(this Terrex knows {', '.join(map(repr, ARCHITECTURES))})")
     widths = architecture_of(card)
+    if architecture["id"] == RESIDUAL_ID:
+        LinearHead.from_card(card)
     channels = card["channels"]
     if not channels or not all(isinstance(name, str) for name in channels):
         raise ModelError("model card channels must be a non-empty list of layer names")
@@ -109,19 +116,20 @@ def validate_card(card: object) -> dict:
 
 def window_geometry(card: dict) -> tuple[str, int, int]:
     """``(window_frame, window_ahead, headings)`` of a card; cards without them (older ones)
-    are map-frame models with one heading bin. A ``terrex-fourier-v1`` model's windows are on
-    the map's grid and its costmaps have ``headings`` bins (default :data:`DEFAULT_HEADINGS`).
-    A clear ModelError for values that do not fit."""
-    fourier = card["architecture"].get("id") == FOURIER_ID
+    are map-frame models with one heading bin. A heading-aware model's (:data:`HEADING_AWARE`)
+    windows are on the map's grid and its costmaps have ``headings`` bins (default
+    :data:`DEFAULT_HEADINGS`). A clear ModelError for values that do not fit."""
+    kind = card["architecture"].get("id")
+    heading_aware = kind in HEADING_AWARE
     frame, ahead = card.get("window_frame", "map"), card.get("window_ahead", 0)
-    headings = card.get("headings", 1 if frame == "map" and not fourier else DEFAULT_HEADINGS)
+    headings = card.get("headings", 1 if frame == "map" and not heading_aware else DEFAULT_HEADINGS)
     check_frame(frame, ahead, card["window"])
     if isinstance(headings, bool) or not isinstance(headings, int) or not 1 <= headings <= MAX_HEADINGS:
         raise ModelError(f"model card headings must be an integer in 1..{MAX_HEADINGS}, got {headings!r}")
-    if fourier and frame != "map":
-        raise ModelError(f"a {FOURIER_ID} model sees every heading from map-frame windows: its card's "
+    if heading_aware and frame != "map":
+        raise ModelError(f"a {kind} model sees every heading from map-frame windows: its card's "
                          "window_frame must be 'map'")
-    if frame == "map" and headings != 1 and not fourier:
+    if frame == "map" and headings != 1 and not heading_aware:
         raise ModelError("a map-frame model's costs do not depend on the heading: its card's headings must be 1")
     return frame, ahead, headings
 

@@ -1,7 +1,8 @@
 """An ensemble's members as one model and back (``costmodel.model.ensemble``: the network, its
 mean and σ): a :class:`~costmodel.model.cost_model.CostModel` of ``terrex-cnn-v1`` members, a
 :class:`~costmodel.model.heading_model.HeadingModel` of ``terrex-fourier-v1`` ones (σ per
-heading bin)."""
+heading bin), a :class:`~costmodel.model.residual.ResidualModel` of ``terrex-residual-v1`` ones
+(one linear part, which every member must share: it is part of the card's ``architecture``)."""
 
 from __future__ import annotations
 
@@ -13,8 +14,9 @@ from costmodel.model.artifact import make_card_like
 from costmodel.model.cost_model import CostModel
 from costmodel.model.ensemble import SIGMA_RULE, EnsembleNet, sigma_floor
 from costmodel.model.heading_model import HeadingModel
+from costmodel.model.residual import ResidualModel
 
-Model = TypeVar("Model", CostModel, HeadingModel)
+Model = TypeVar("Model", CostModel, HeadingModel, ResidualModel)
 
 # what every member of one ensemble must share
 SHARED = ("robot", "channels", "window", "window_frame", "window_ahead", "headings", "resolution", "cost_method",

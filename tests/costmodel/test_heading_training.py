@@ -24,6 +24,7 @@ from costmodel.model.cost_model import CostModel, load_model
 from costmodel.model.costmaps import planning_costmap, score
 from costmodel.model.fourier import FOURIER_ID
 from costmodel.model.heading_model import HeadingModel
+from costmodel.model.linear_head import RESIDUAL_ID
 from costmodel.model.network import ARCHITECTURE_ID
 from costmodel.model.predictions import pose_predictions
 from costmodel.model.samples import extract_samples
@@ -134,4 +135,4 @@ def test_training_options_that_do_not_fit_are_clear_errors(runs, options, messag
 
 
 def test_the_recipe_names_the_architectures_the_networks_have():
-    assert ARCHITECTURE_IDS == (ARCHITECTURE_ID, FOURIER_ID)
+    assert ARCHITECTURE_IDS == (ARCHITECTURE_ID, FOURIER_ID, RESIDUAL_ID)

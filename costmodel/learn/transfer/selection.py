@@ -31,6 +31,7 @@ import numpy as np
 from costmodel.core.errors import TerrexError
 from costmodel.learn.training import TrainedModel
 from costmodel.model.heading_model import HeadingModel
+from costmodel.model.cost_model import CostModel
 from costmodel.core.run import POSE_RATE_HZ, Run
 from costmodel.model.samples import extract_samples
 from costmodel.learn.metrics import mape, rmse
@@ -186,8 +187,10 @@ def validation_predictions(models: Mapping[str, TrainedModel], val_runs: Sequenc
             if samples.yaw is None:
                 raise TerrexError("a heading-aware candidate needs each validation pose's yaw")
             predicted = model.predict(samples.features, samples.yaw)
-        else:
+        elif isinstance(model, CostModel):
             predicted = model.predict(samples.features)
+        else:   # transfer refuses terrex-residual-v1 teachers, so no candidate is one
+            raise TerrexError(f"a transfer candidate is terrex-cnn-v1 or terrex-fourier-v1, not {type(model).__name__}")
         predictions[name], measured, runs_of_pose = predicted, samples.costs, samples.runs
     return predictions, measured, runs_of_pose
 
