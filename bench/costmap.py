@@ -39,6 +39,14 @@ it alone, batched) and ``CostModel.costmap`` (the fully convolutional form), for
   any scored cell of a 142 × 90 map with unknown cells and a tile seam (K = 64: each cell
   at one bin); ``max_rel_diff_oriented`` the same for robot-frame ``terrex-cnn-v1`` windows
   (96 × 90 map; w = 8, K = 16; w = 16, K = 6, 3 cells ahead);
+* ``residual_k16_over_unoriented``, ``residual_k64_over_unoriented``: Spot's
+  ``terrex-residual-v1`` model (``costmodel.model.residual``: its map-frame network once, the
+  heading-aware linear part per bin; ``heading="min"`` over K = 16 and 64 bins) over the
+  unoriented ``terrex-cnn-v1`` costmap of the same 16-cell window, interleaved (5 rounds;
+  medians ``seconds_1024_spot_unoriented``, ``seconds_1024_residual_k16``, ``..._k64``,
+  ``..._k16_all``); ``residual_linear_k16_over_unoriented``: its linear part alone (the map's
+  fields and 16 bins, ``seconds_1024_residual_linear_k16``); ``max_rel_diff_residual``: its
+  exactness as ``max_rel_diff_heading`` (``--only residual``: these keys alone);
 * ``seconds_1024_default``: the default costmap (``model.costmap(map)``) of a 1024² map by a
   model with each robot's default profile (channels, window, frame, as ``costmodel.train``
   builds it; the architecture of its default cost, ``costmodel.learn.recipe.DEFAULT_ARCHITECTURES``
@@ -155,6 +163,45 @@ def heading_exactness_on_tiles(model, device: str) -> float:
             scored = np.isfinite(reference)
             worst = max(worst, float(np.max(np.abs(dense[scored] - reference[scored]) / reference[scored])))
     return worst
+
+
+def residual_model(robot: str = "spot"):
+    """A seeded untrained ``terrex-residual-v1`` model with ``robot``'s map-frame window and
+    footprint (timing does not depend on the weights: the linear part's are all 1)."""
+    from costmodel.core.robots import get_robot
+    from costmodel.model.heading_features import FEATURES
+    from costmodel.model.linear_head import LinearHead
+    from costmodel.model.residual import ResidualModel, residual_card
+
+    profile = get_robot(robot)
+    base = untrained_model(robot, list(profile.channels), profile.window)
+    head = LinearHead((1.0,) * len(FEATURES), 1.0, 1.0, profile.footprint)
+    return ResidualModel(base.network, residual_card(base.card, head, 16))
+
+
+def residual_figures(big: TerrainMap, device: str) -> dict[str, float]:
+    """Spot's residual model's costmaps of ``big`` (K = 16, 64; the linear part alone) against
+    the unoriented terrex-cnn-v1 costmap of the same window, interleaved; its exactness."""
+    from costmodel.core.robots import get_robot
+
+    spot = get_robot("spot")
+    layered = TerrainMap({channel: big.layer(channel) for channel in spot.channels}, big.resolution)
+    unoriented, model = bench_model("w16"), residual_model("spot")
+    head, bins16 = model.head, 2 * np.pi * np.arange(16) / 16
+    calls = {"spot_unoriented": lambda: unoriented.costmap(layered, device=device),
+             "residual_k16": lambda: model.costmap(layered, headings=16, device=device),
+             "residual_k64": lambda: model.costmap(layered, headings=64, device=device),
+             "residual_k16_all": lambda: model.costmap(layered, heading="all", headings=16, device=device),
+             "residual_linear_k16": lambda: head.bins(head.fields(layered), bins16)}
+    for call in calls.values():
+        call()                                                   # warm-up: oneDNN shapes, numba's cache
+    rounds = [{name: timed(call)[0] for name, call in calls.items()} for _ in range(5)]
+    seconds = {name: float(np.median([entry[name] for entry in rounds])) for name in calls}
+    return {**{f"seconds_1024_{name}": round(value, 4) for name, value in seconds.items()},
+            "residual_k16_over_unoriented": round(seconds["residual_k16"] / seconds["spot_unoriented"], 2),
+            "residual_k64_over_unoriented": round(seconds["residual_k64"] / seconds["spot_unoriented"], 2),
+            "residual_linear_k16_over_unoriented": round(seconds["residual_linear_k16"] / seconds["spot_unoriented"], 2),
+            "max_rel_diff_residual": heading_exactness(model, device)}
 
 
 def ensemble_figures(big: TerrainMap, device: str, members: int = 5) -> dict[str, float]:
@@ -340,7 +387,8 @@ def main() -> None:
     parser.add_argument("--default-architecture", choices=ARCHITECTURE_IDS, default=None,
                         help="the architecture seconds_1024_default measures for every robot (default: each "
                              "robot's for its default cost)")
-    parser.add_argument("--only", choices=("heading",), help="only the heading-aware figures (and the default's)")
+    parser.add_argument("--only", choices=("heading", "residual"),
+                        help="only the heading-aware figures (and the default's), or only the residual model's")
     parser.add_argument("--peak-child", type=int, help=argparse.SUPPRESS)
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
@@ -353,6 +401,11 @@ def main() -> None:
 
     figures: dict[str, object] = {"threads": args.threads, "device": args.device, "map_cells": args.size}
     load_before = os.getloadavg()[0]
+    if args.only == "residual":
+        figures.update(residual_figures(terrain(1024), args.device))
+        figures["load_avg"] = [round(load_before, 2), round(os.getloadavg()[0], 2)]
+        print(json.dumps(figures))
+        return
     if args.only == "heading":
         big = terrain(1024)
         figures.update(heading_figures(big, args.device))
