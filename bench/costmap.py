@@ -54,7 +54,8 @@ it alone, batched) and ``CostModel.costmap`` (the fully convolutional form), for
   ``--default-architecture`` for every robot), the largest over the robots; ``seconds_1024_default_by_robot`` each (median of 3;
   ``cpu_seconds_1024_default_by_robot`` in CPU seconds); ``seconds_1024_default_heading``
   and ``..._by_robot``: the same with each robot's heading-aware model (its card's K bins,
-  ``heading="min"``), what the default costs once it switches;
+  ``heading="min"``), what the default costs once it switches; ``seconds_1024_default_residual_by_robot``
+  the same with each robot's ``terrex-residual-v1`` model (16 bins, ``heading="min"``);
 * ``cpu_seconds_1024_w8``, ``frac_of_matmul_w8_cpu``: the same from CPU seconds of this
   process (all threads) instead of wall seconds — on a machine shared with other work, wall
   times are inflated by waiting for a core, CPU seconds much less;
@@ -266,19 +267,24 @@ def terrain_with_holes(rows: int, cols: int, channels: list[str]) -> TerrainMap:
     return TerrainMap(layers, 0.075, origin_x=-2.3, origin_y=1.1)
 
 
+DEFAULT_KINDS = {"terrex-cnn-v1": "_thesis", "terrex-fourier-v1": "_default_heading",
+                 "terrex-residual-v1": "_default_residual"}
+
+
 def default_figures(big: TerrainMap, device: str, architecture: str | None = None) -> dict[str, object]:
     """The default costmap of ``big`` by each robot's default model (``architecture``: that one
-    for every robot), with its map-frame ``terrex-cnn-v1`` and heading-aware models'."""
+    for every robot), with its map-frame ``terrex-cnn-v1``, heading-aware and residual models'."""
     from costmodel.core.robots import ROBOTS as PROFILES
 
     chosen = {name: architecture or robot_default_architecture(name, p.default_cost) for name, p in PROFILES.items()}
     figures: dict[str, object] = {"default_architecture": chosen}
     by_robot: dict[str, dict[str, float]] = {}
-    for kind, suffix in (("terrex-cnn-v1", "_thesis"), ("terrex-fourier-v1", "_default_heading")):
+    for kind, suffix in DEFAULT_KINDS.items():
         seconds, cpu_seconds = {}, {}
         for name, profile in PROFILES.items():
             layered = TerrainMap({channel: big.layer(channel) for channel in profile.channels}, big.resolution)
-            model = (heading_model(name) if kind == "terrex-fourier-v1" else
+            model = (heading_model(name) if kind == "terrex-fourier-v1" else residual_model(name)
+                     if kind == "terrex-residual-v1" else
                      untrained_model(name, list(profile.channels), profile.window, profile.window_frame,
                                      profile.window_ahead if profile.window_frame == "robot" else 0))
             model.costmap(layered, device=device)
@@ -288,8 +294,7 @@ def default_figures(big: TerrainMap, device: str, architecture: str | None = Non
         by_robot[f"cpu_seconds_1024{suffix}_by_robot"] = cpu_seconds
     for key in ("seconds", "cpu_seconds"):
         by_robot[f"{key}_1024_default_by_robot"] = {
-            name: by_robot[f"{key}_1024{'_default_heading' if kind == 'terrex-fourier-v1' else '_thesis'}_by_robot"][name]
-            for name, kind in chosen.items()}
+            name: by_robot[f"{key}_1024{DEFAULT_KINDS[kind]}_by_robot"][name] for name, kind in chosen.items()}
     figures.update(by_robot)
     figures["seconds_1024_default_heading"] = max(by_robot["seconds_1024_default_heading_by_robot"].values())
     figures["seconds_1024_default"] = max(by_robot["seconds_1024_default_by_robot"].values())
