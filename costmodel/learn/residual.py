@@ -25,7 +25,7 @@ from costmodel.core.errors import TerrexError
 from costmodel.core.robots import RobotProfile
 from costmodel.core.run import Run
 from costmodel.learn.cards import run_digest
-from costmodel.model.linear_head import RESIDUAL_ID, LinearHead
+from costmodel.model.linear_head import MAX_COEFFICIENT, RESIDUAL_ID, LinearHead
 from costmodel.model.network import ARCHITECTURE_ID
 from costmodel.model.oriented import DEFAULT_HEADINGS
 from costmodel.model.residual import ResidualModel, residual_card
@@ -53,10 +53,16 @@ def fit_linear_head(runs: Sequence[Run], cost: str, footprint: tuple[float, floa
     parts = [(pose_linear_features(run, footprint), run.cost(cost)) for run in runs]
     features = np.concatenate([f[on_map] for (f, on_map), _ in parts])
     costs = np.concatenate([y[on_map] for (_, on_map), y in parts])
-    keep = np.isfinite(costs) & (costs > 0)
+    keep = np.isfinite(costs) & (costs > 0) & np.isfinite(features).all(axis=1)
     if keep.sum() < 2:
         raise TerrexError(f"{RESIDUAL_ID}: no usable poses to fit the linear part on")
-    return LinearHead.fit(features[keep], costs[keep], footprint)
+    with np.errstate(all="ignore"):
+        head = LinearHead.fit(features[keep], costs[keep], footprint)
+    values = np.array([*head.weights, head.intercept, head.level])
+    if not (np.isfinite(values).all() and (np.abs(values) <= MAX_COEFFICIENT).all()):
+        raise TerrexError(f"{RESIDUAL_ID}: the linear part fitted on these runs is not finite or exceeds "
+                          f"±{MAX_COEFFICIENT:g} (check the maps' elevations)")
+    return head
 
 
 def shifted_run(run: Run, cost: str, head: LinearHead) -> Run:
