@@ -221,8 +221,10 @@ def _pose_kernel(padded, margin, rows, cols, cos, sin, ahead, middle, corners, o
 
 
 @njit(cache=True, nogil=True)
-def _dense_kernel(padded, margin, cos, sin, ahead, middle, corners, weights, intercept, out):
-    height, width = out.shape[1], out.shape[2]
+def _dense_kernel(padded, margin, row0, cos, sin, ahead, middle, corners, weights, intercept, offset, least, out):
+    """Rows ``row0 …`` of the map: ``float32(w · f + b) + offset`` per bin into ``out[k]``, or with
+    ``least`` the least over the bins into ``out[0]`` (strictly less: ties to the lower bin)."""
+    rows, width = out.shape[1], out.shape[2]
     n = ahead.size
     reads = np.empty((n + 7, width), dtype=np.float32)      # one map row's reads, read by read
     centre = np.empty((4, width), dtype=np.float32)
@@ -230,8 +232,8 @@ def _dense_kernel(padded, margin, cos, sin, ahead, middle, corners, weights, int
     total = np.empty(width)
     for k in range(cos.size):
         field, whole, frac = _plan(cos[k], sin[k], ahead, middle, corners)
-        for row in range(height):
-            r = row + margin
+        for row in range(rows):
+            r = row0 + row + margin
             for p in range(n + 7):
                 source = padded[field[p]]
                 i, j = r + whole[p, 0], margin + whole[p, 1]
@@ -244,7 +246,18 @@ def _dense_kernel(padded, margin, cos, sin, ahead, middle, corners, weights, int
             for f in range(weights.size):
                 for col in range(width):
                     total[col] += weights[f] * values[f, col]
-            out[k, row] = total
+            shift = offset[row0 + row]
+            if not least:
+                for col in range(width):
+                    out[k, row, col] = np.float32(total[col]) + shift[col]
+            elif k == 0:
+                for col in range(width):
+                    out[0, row, col] = np.float32(total[col]) + shift[col]
+            else:
+                for col in range(width):
+                    value = np.float32(total[col]) + shift[col]
+                    if value < out[0, row, col]:
+                        out[0, row, col] = value
 
 
 def pose_features(fields: FeatureFields, rows: np.ndarray, cols: np.ndarray, yaw: np.ndarray | float) -> np.ndarray:
@@ -268,15 +281,20 @@ def linear_value(features: np.ndarray, weights: np.ndarray, intercept: float) ->
     return total
 
 
-def dense_linear(fields: FeatureFields, headings: np.ndarray, weights: np.ndarray, intercept: float,
+def dense_linear(fields: FeatureFields, headings: np.ndarray, weights: np.ndarray, intercept: float, *,
+                 offset: np.ndarray | None = None, least: bool = False, rows: tuple[int, int] | None = None,
                  out: np.ndarray | None = None) -> np.ndarray:
     """``w · f(cell, θ_k) + b`` of every cell at each heading of ``headings`` (radians): float32
-    ``[K, H, W]`` (into ``out`` when given); equal to :func:`linear_value` of
-    :func:`pose_features` at ``θ_k`` (the features in float32, summed in float64, rounded once)."""
+    ``[K, H, W]``; equal to :func:`linear_value` of :func:`pose_features` at ``θ_k`` (the features
+    in float32, summed in float64, rounded once). ``offset`` (float32 ``[H, W]``, NaN where a cell
+    has no cost) is added after the rounding; ``least``: only the least over the bins,
+    ``[1, H, W]``; ``rows``: only map rows ``start … stop − 1``; ``out``: written into."""
     headings = np.asarray(headings, dtype=np.float64).reshape(-1)
     height, width = (size - 2 * fields.margin for size in fields.padded.shape[1:])
+    start, stop = rows if rows is not None else (0, height)
     if out is None:
-        out = np.empty((headings.size, height, width), dtype=np.float32)
-    _dense_kernel(fields.padded, fields.margin, np.cos(headings), np.sin(headings), fields.ahead, fields.middle,
-                  fields.corners, np.ascontiguousarray(weights, dtype=np.float64), float(intercept), out)
+        out = np.empty((1 if least else headings.size, stop - start, width), dtype=np.float32)
+    shift = np.zeros((height, width), dtype=np.float32) if offset is None else offset
+    _dense_kernel(fields.padded, fields.margin, start, np.cos(headings), np.sin(headings), fields.ahead, fields.middle,
+                  fields.corners, np.ascontiguousarray(weights, dtype=np.float64), float(intercept), shift, least, out)
     return out

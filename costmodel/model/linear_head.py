@@ -83,9 +83,10 @@ class LinearHead:
         """``w · f + b`` of cells on the map at headings ``yaw`` (radians): float64 ``[N]``."""
         return linear_value(pose_features(fields, rows, cols, yaw), np.asarray(self.weights), self.intercept)
 
-    def bins(self, fields: FeatureFields, headings: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
-        """``w · f + b`` of every cell at each of ``headings`` (radians): float32 ``[K, H, W]``."""
-        return dense_linear(fields, headings, np.asarray(self.weights), self.intercept, out=out)
+    def bins(self, fields: FeatureFields, headings: np.ndarray, **options) -> np.ndarray:
+        """``w · f + b`` of every cell at each of ``headings`` (radians): float32 ``[K, H, W]``
+        (``options``: those of :func:`~costmodel.model.heading_features.dense_linear`)."""
+        return dense_linear(fields, headings, np.asarray(self.weights), self.intercept, **options)
 
 
 def _bounded(value: object) -> bool:

@@ -13,15 +13,15 @@ An ensemble's members share the linear part (it is fitted on the runs the traini
 the same for every member: ``costmodel.learn.residual``); its ``"mean"`` is the linear part plus
 the members' mean network cost minus the level, its ``"sigma"`` the members' σ, which does not
 depend on the heading (the same in every bin). Selections as for ``CostModel.costmap``:
-``"min"`` (per cell the least-cost bin, ``[H, W]``), a bin ``k``, ``"all"`` (``[K, H, W]``, checked
-against the output budget first).
+``"min"`` (per cell the least-cost bin, ``[H, W]``, kept inside the kernel: one map, never K),
+a bin ``k``, ``"all"`` (``[K, H, W]``, checked against the output budget first).
 """
 
 from __future__ import annotations
 
 import copy
 import os
-from collections.abc import Iterator, Sequence
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -37,7 +37,7 @@ from costmodel.model.dense import map_single_threaded
 from costmodel.model.ensemble import EnsembleNet
 from costmodel.model.linear_head import RESIDUAL_ID, LinearHead
 from costmodel.model.network import ARCHITECTURE_ID, CostNet
-from costmodel.model.oriented import MAX_HEADINGS, bin_heading, heading_bins, no_layer, select_heading
+from costmodel.model.oriented import MAX_HEADINGS, bin_heading, heading_bins, no_layer
 
 
 def network_card(card: dict) -> dict:
@@ -138,28 +138,29 @@ class ResidualModel(CardView):
             check_output_values(count * terrain.shape[0] * terrain.shape[1] * (2 if sigma else 1),
                                 f"costmap of {count} headings")
         net = self.net_model.costmap_layers(terrain, layers=("mean", "sigma") if sigma else ("mean",), device=device)
-        selected = select_heading(self._bin_layers(terrain, bins, count, net), heading, count)
-        index = {"mean": 0, "sigma": 1}
-        return {name: selected[:, index[name]] if heading == "all" else selected[index[name]] for name in names}
+        mean = self._linear_bins(terrain, [bin_heading(k, count) for k in bins], _offset(net["mean"], self.head.level),
+                                 least=heading == "min")
+        selected = {"mean": mean if heading == "all" else mean[0]}
+        if sigma:   # the members' σ: the same in every bin
+            selected["sigma"] = np.repeat(net["sigma"][None], len(bins), axis=0) if heading == "all" else net["sigma"]
+        return {name: selected[name] for name in names}
 
-    def _bin_layers(self, terrain: TerrainMap, bins: list[int], count: int,
-                    net: dict[str, np.ndarray]) -> Iterator[np.ndarray]:
-        """``[L, H, W]`` per bin of ``bins`` (mean, and σ when ``net`` has it), the linear part of
-        as many bins at a time as torch has threads (each bin single-threaded)."""
+    def _linear_bins(self, terrain: TerrainMap, headings: list[float], offset: np.ndarray, least: bool) -> np.ndarray:
+        """The linear part at ``headings`` plus ``offset`` (the network's cost minus the level),
+        ``[K, H, W]`` or with ``least`` the least over them ``[1, H, W]``: bands of rows as
+        single-threaded tasks over torch's threads (``costmodel.model.dense.map_single_threaded``)."""
         fields = self.head.fields(terrain)
         height, width = terrain.shape
-        group = max(1, _threads())
-        for start in range(0, len(bins), group):
-            chosen = bins[start:start + group]
-            linear = np.empty((len(chosen), height, width), dtype=np.float32)
+        out = np.empty((1 if least else len(headings), height, width), dtype=np.float32)
+        step = max(1, -(-height // (4 * _threads())))
+        angles = np.asarray(headings, dtype=np.float64)
 
-            def one(i: int) -> None:
-                self.head.bins(fields, np.array([bin_heading(chosen[i], count)]), out=linear[i:i + 1])  # noqa: B023
+        def band(start: int) -> None:
+            stop = min(height, start + step)
+            self.head.bins(fields, angles, offset=offset, least=least, rows=(start, stop), out=out[:, start:stop])
 
-            map_single_threaded(one, list(range(len(chosen))))
-            for values in linear:
-                mean = _combined(values, net["mean"], self.head.level)
-                yield mean[None] if "sigma" not in net else np.stack([mean, net["sigma"]])
+        map_single_threaded(band, list(range(0, height, step)))
+        return out
 
     def _heading_count(self, headings: int | None) -> int:
         if headings is None:
@@ -187,9 +188,14 @@ def load_residual_model(path: str | os.PathLike) -> ResidualModel:
     return ResidualModel(network, card)
 
 
+def _offset(net: np.ndarray, level: float) -> np.ndarray:
+    """``net − level`` in float32 (NaN where the network is): what the linear part is added to."""
+    return (net - np.float32(level)).astype(np.float32)
+
+
 def _combined(linear: np.ndarray, net: np.ndarray, level: float) -> np.ndarray:
-    """``linear + net − level`` in float32 (NaN where the network is), one rule for every path."""
-    return (linear + (net - np.float32(level))).astype(np.float32)
+    """``linear + (net − level)`` in float32, as the costmap's kernel adds them."""
+    return (linear + _offset(net, level)).astype(np.float32)
 
 
 def _threads() -> int:
