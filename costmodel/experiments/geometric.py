@@ -27,21 +27,11 @@ from scipy import ndimage
 from costmodel.core.robots import get_robot
 from costmodel.core.run import Run
 from costmodel.core.terrain_map import ELEVATION
+from costmodel.model.heading_features import fill_unknown
 
 AHEAD_M = 1.0            # the strip ahead reaches this far in front of the pose
 SAMPLE_SPACING_M = 0.05  # spacing of the elevation samples on both rectangles
 FEATURES = ("pitch_slope", "roll_slope", "roughness", "step_up", "step_down", "slope_ahead", "roughness_ahead")
-
-
-def _filled(elevation: np.ndarray) -> np.ndarray:
-    """Unknown cells take the elevation of the nearest known cell (all unknown: zeros)."""
-    unknown = ~np.isfinite(elevation)
-    if not unknown.any():
-        return elevation
-    if unknown.all():
-        return np.zeros_like(elevation)
-    index = ndimage.distance_transform_edt(unknown, return_distances=False, return_indices=True)
-    return elevation[tuple(index)]
 
 
 def _grid(along: tuple[float, float], across: float) -> tuple[np.ndarray, np.ndarray]:
@@ -71,7 +61,7 @@ def _plane(z: np.ndarray, along: np.ndarray, across: np.ndarray) -> tuple[np.nda
 def pose_features(run: Run) -> np.ndarray:
     """The features of every pose of ``run``: float64 ``[N, len(FEATURES)]`` (module docstring)."""
     length, width = get_robot(run.robot).footprint
-    elevation = _filled(np.asarray(run.map.layer(ELEVATION), dtype=np.float64))
+    elevation = fill_unknown(np.asarray(run.map.layer(ELEVATION), dtype=np.float64))
     foot_a, foot_c = _grid((-length / 2, length / 2), width)
     ahead_a, ahead_c = _grid((length / 2, max(AHEAD_M, length / 2 + SAMPLE_SPACING_M)), width)
     foot = _sample(run, elevation, foot_a, foot_c)

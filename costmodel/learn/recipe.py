@@ -26,6 +26,9 @@ ARCHITECTURE_IDS = ("terrex-cnn-v1", "terrex-fourier-v1", "terrex-residual-v1")
 DEFAULT_ARCHITECTURES: dict[tuple[str, str], str] = {
     ("scarab2", "velocity"): "terrex-fourier-v1",
     ("scarab2", "slope"): "terrex-fourier-v1",
+    # by bench/floor_curve.py's inner cross-validation, two seeds (docs/model.md, "The residual
+    # regressor": floor_gap 0.329 / 0.398 against terrex-cnn-v1's 0.352 / 0.469)
+    ("spot", "angle"): "terrex-residual-v1",
 }
 # huber: squared below HUBER_DELTA cost units, linear above (a stall's outlier weighs less than under
 # mse); bce: the traversability classifier's (costmodel.learn.classify)

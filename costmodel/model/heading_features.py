@@ -70,9 +70,13 @@ class FeatureFields:
 
 
 def filled_elevation(terrain: TerrainMap) -> np.ndarray:
-    """The map's elevation (float64) with each unknown cell given the elevation of the nearest
-    known cell (all unknown: zeros)."""
-    elevation = np.asarray(terrain.layer(ELEVATION), dtype=np.float64)
+    """The map's elevation (float64), :func:`fill_unknown`."""
+    return fill_unknown(np.asarray(terrain.layer(ELEVATION), dtype=np.float64))
+
+
+def fill_unknown(elevation: np.ndarray) -> np.ndarray:
+    """``elevation`` with each unknown (non-finite) cell given the elevation of the nearest known
+    cell (all unknown: zeros); the fitted linear baseline's rule too."""
     unknown = ~np.isfinite(elevation)
     if not unknown.any():
         return elevation

@@ -112,7 +112,7 @@ def test_training_builds_the_heading_model_at_each_poses_yaw(runs, trained, tmp_
 def test_protocols_keep_the_thesis_network_and_classifiers_too(runs):
     assert architectures_module.default_architecture(get_robot("scarab2"), "velocity") == FOURIER_ID
     assert architectures_module.default_architecture(get_robot("scarab2"), "difference") == ARCHITECTURE_ID
-    assert architectures_module.default_architecture(get_robot("spot"), "angle") == ARCHITECTURE_ID
+    assert architectures_module.default_architecture(get_robot("spot"), "angle") == RESIDUAL_ID   # round 7
     assert isinstance(train(runs, robot="scarab2", cost="velocity", epochs=1), HeadingModel)   # the default
     model = train_cost_model(runs, what="the protocols' models", robot="scarab2", cost="velocity", epochs=1)
     assert isinstance(model, CostModel) and model.card["architecture"]["id"] == ARCHITECTURE_ID

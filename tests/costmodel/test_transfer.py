@@ -52,7 +52,7 @@ def scarab_runs(one_thread) -> list:
 @pytest.fixture(scope="module")
 def spot_teacher(one_thread):
     return costmodel.train(sim_runs("spot", range(200, 203)), robot="spot", cost="angle", epochs=3, seed=0,
-                           val_runs=[], **FAST)
+                           val_runs=[], architecture_id="terrex-cnn-v1", **FAST)   # (spot's default: residual)
 
 
 @pytest.fixture(scope="module")
