@@ -95,7 +95,7 @@ from costmodel.core.terrain_map import TerrainMap
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))  # the bench package's helpers, when run as a script
 from bench.timing import matmul_gflops, median_cpu_of, median_of, memory_mb, timed  # noqa: E402 - after the sys.path line above
-from bench.untrained import heading_model, untrained_model  # noqa: E402 - after the sys.path line above
+from bench.untrained import heading_model, residual_model, untrained_model  # noqa: E402 - after the sys.path line above
 
 ROBOTS = {"w8": ("scarab2", ["elevation", "a", "b"], 8), "w16": ("spot", ["elevation"], 16)}
 def robot_default_architecture(robot: str, cost: str) -> str:
@@ -164,20 +164,6 @@ def heading_exactness_on_tiles(model, device: str) -> float:
             scored = np.isfinite(reference)
             worst = max(worst, float(np.max(np.abs(dense[scored] - reference[scored]) / reference[scored])))
     return worst
-
-
-def residual_model(robot: str = "spot"):
-    """A seeded untrained ``terrex-residual-v1`` model with ``robot``'s map-frame window and
-    footprint (timing does not depend on the weights: the linear part's are all 1)."""
-    from costmodel.core.robots import get_robot
-    from costmodel.model.heading_features import FEATURES
-    from costmodel.model.linear_head import LinearHead
-    from costmodel.model.residual import ResidualModel, residual_card
-
-    profile = get_robot(robot)
-    base = untrained_model(robot, list(profile.channels), profile.window)
-    head = LinearHead((1.0,) * len(FEATURES), 1.0, 1.0, profile.footprint)
-    return ResidualModel(base.network, residual_card(base.card, head, 16))
 
 
 def residual_figures(big: TerrainMap, device: str) -> dict[str, float]:

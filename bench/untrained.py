@@ -1,5 +1,6 @@
 """Seeded untrained models for the benchmarks (timing does not depend on the weights), each
-with its card: the thesis network, and a robot's heading-aware ``terrex-fourier-v1`` model."""
+with its card: the thesis network, a robot's heading-aware ``terrex-fourier-v1`` model and its
+``terrex-residual-v1`` one."""
 
 from __future__ import annotations
 
@@ -37,3 +38,17 @@ def heading_model(robot: str, channels: list[str] | None = None):
     card = make_card(net, name=f"bench-{robot}-heading", robot=robot, channels=channels, window=window,
                      resolution=profile.resolution, cost_method=profile.cost_methods[0], max_unknown_fraction=0.25)
     return HeadingModel(net, card)
+
+
+def residual_model(robot: str = "spot"):
+    """A seeded untrained ``terrex-residual-v1`` model with ``robot``'s map-frame window and
+    footprint (timing does not depend on the weights: the linear part's are all 1)."""
+    from costmodel.core.robots import get_robot
+    from costmodel.model.heading_features import FEATURES
+    from costmodel.model.linear_head import LinearHead
+    from costmodel.model.residual import ResidualModel, residual_card
+
+    profile = get_robot(robot)
+    base = untrained_model(robot, list(profile.channels), profile.window)
+    head = LinearHead((1.0,) * len(FEATURES), 1.0, 1.0, profile.footprint)
+    return ResidualModel(base.network, residual_card(base.card, head, 16))

@@ -17,7 +17,7 @@ from costmodel.core.terrain_map import TerrainMap
 # name -> module that defines it (torch-backed, imported lazily)
 _LAZY = {
     "CostModel": "costmodel.model.cost_model",
-    "load_model": "costmodel.model.cost_model",
+    "load_model": "costmodel.model.loading",
     "train": "costmodel.learn.training",
     "evaluate": "costmodel.learn.evaluation",
     "transfer": "costmodel.learn.transfer",

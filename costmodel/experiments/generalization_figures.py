@@ -97,7 +97,7 @@ def held_out_costmaps(path: Path, found: dict, runs: dict, cache: Path) -> Path:
 
     from costmodel.model.members import combine
     from costmodel.experiments.tasks import model_dir
-    from costmodel.model.cost_model import load_model
+    from costmodel.model.loading import load_model
 
     shown = [(name, *next(iter(costs.items()))) for name, costs in found.items()]
     fig, axes = plt.subplots(len(shown), 3, figsize=(15, 4.6 * len(shown)), squeeze=False)

@@ -107,7 +107,7 @@ def label_fold_poses(fold: Fold, runs: dict[Path, Run], cache: Path, results: di
     P(not traversable) (``costmodel.experiments.generalization_classify``), the members' mean
     under the calibration the fold chose and under either (``model_member``, ``model_pooled``);
     ``fold.maps``: the chosen members' costmaps of its simulated terrains against ``stuck_mask``."""
-    from costmodel.model.cost_model import load_model
+    from costmodel.model.loading import load_model
     from costmodel.model.predictions import pose_predictions
 
     window = get_robot(fold.dataset.robot).window

@@ -20,12 +20,11 @@ import copy
 import os
 from collections.abc import Iterator, Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 import numpy as np
 import torch
 
-from costmodel.model.artifact import network_from_bytes, read_artifact, read_network, write_artifact
+from costmodel.model.artifact import network_from_bytes, read_artifact, write_artifact
 from costmodel.model.card_checks import validate_card, window_geometry
 from costmodel.core.budget import check_output_values
 from costmodel.model.card_view import CardView
@@ -34,16 +33,11 @@ from costmodel.model.ensemble import EnsembleNet
 from costmodel.model.ensemble import sigma as ensemble_sigma
 from costmodel.core.errors import ModelError
 from costmodel.model.features import compute_features, unknown_cells
-from costmodel.model.fourier import FOURIER_ID
-from costmodel.model.linear_head import RESIDUAL_ID
 from costmodel.model.network import ARCHITECTURE_ID, CostNet
 from costmodel.model.oriented import MAX_HEADINGS, bin_heading, heading_bins, heading_windows, no_layer, select_heading
 from costmodel.model.samples import cell_windows, max_unknown_cells, unknown_counts, window_start, windows_on_map
 from costmodel.core.terrain_map import TerrainMap
 
-if TYPE_CHECKING:
-    from costmodel.model.heading_model import HeadingModel
-    from costmodel.model.residual import ResidualModel
 
 SCORE_BATCH = 4096         # windows cut out and featurised at a time by score_cells
 # corner positions per forward call (per worker thread): ~500 windows of 8 cells, ~110 of 16,
@@ -244,23 +238,6 @@ class CostModel(CardView):
     def from_bytes(cls, weights: bytes, card: dict) -> CostModel:
         """A model from safetensors bytes and a card dict, validated as :func:`load_model` does."""
         return cls(*network_from_bytes(weights, card))
-
-
-def load_model(path: str | os.PathLike) -> CostModel | HeadingModel | ResidualModel:
-    """The model in directory ``path`` (``model.safetensors`` + ``card.json``), validated: a
-    :class:`CostModel` for a ``terrex-cnn-v1`` card, a
-    :class:`~costmodel.model.heading_model.HeadingModel` for a ``terrex-fourier-v1`` one, a
-    :class:`~costmodel.model.residual.ResidualModel` for a ``terrex-residual-v1`` one."""
-    network, card = read_network(path, (ARCHITECTURE_ID, FOURIER_ID, RESIDUAL_ID))
-    if card["architecture"]["id"] == ARCHITECTURE_ID:       # a CostNet, or an ensemble of them
-        return CostModel(network, card)
-    if card["architecture"]["id"] == RESIDUAL_ID:
-        from costmodel.model.residual import ResidualModel  # (imports this module)
-
-        return ResidualModel(network, card)
-    from costmodel.model.heading_model import HeadingModel   # (imports this module)
-
-    return HeadingModel(network, card)
 
 
 def load_cost_model(path: str | os.PathLike) -> CostModel:

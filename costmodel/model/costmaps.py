@@ -172,7 +172,7 @@ def resolve_model(reference: str | os.PathLike, robot: str | None = None) -> Sco
         if robot is None:
             raise TerrexError(f"{text} is built for a robot: name it (--robot scarab2, spot or pioneer3at)")
         return builtin_model(text, robot)
-    from costmodel.model.cost_model import load_model
+    from costmodel.model.loading import load_model
 
     model = load_model(text)
     if robot is not None and model.robot != robot:

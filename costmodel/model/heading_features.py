@@ -1,8 +1,8 @@
 """Heading-aware geometric features of (cell, heading θ), cheap on a whole map and exact per pose.
 
 The linear part of ``terrex-residual-v1`` (``costmodel.model.residual``) is ``w · f(cell, θ) + b``
-with the seven features of the fitted linear baseline (``costmodel.experiments.geometric``), here
-defined from **map-frame fields computed once per map** so that a pose at a continuous yaw and
+with the seven features of the fitted linear baseline (``costmodel.experiments.geometric``) and two
+of the footprint's diagonals, here defined from **map-frame fields computed once per map** so that a pose at a continuous yaw and
 every cell of a ``[K, H, W]`` costmap are a few bilinear reads and multiply-adds each:
 
 * the **footprint box**: a square of ``n_f`` cells (the odd count nearest the footprint's mean

@@ -16,7 +16,8 @@ from costmodel.core.errors import ModelError
 from costmodel.core.terrain_map import TerrainMap
 from costmodel.learn.augment import GROUPS, augment, augment_with_yaw, transform, transform_yaw
 from costmodel.model.card_checks import validate_card
-from costmodel.model.cost_model import load_cost_model, load_model
+from costmodel.model.cost_model import load_cost_model
+from costmodel.model.loading import load_model
 from costmodel.model.features import compute_features, feature_channels
 from costmodel.model.fourier import FOURIER_ID, heading_basis, readout_kernels
 from costmodel.model.heading_model import HeadingModel, load_heading_model

@@ -20,7 +20,8 @@ from costmodel.learn.fallback import constant_network, shrink_network
 from costmodel.learn.metrics import heading_inputs, network_predictions, rmse, sample_predictions
 from costmodel.learn.recipe import ARCHITECTURE_IDS
 from costmodel.learn.training import train, train_cost_model
-from costmodel.model.cost_model import CostModel, load_model
+from costmodel.model.cost_model import CostModel
+from costmodel.model.loading import load_model
 from costmodel.model.costmaps import planning_costmap, score
 from costmodel.model.fourier import FOURIER_ID
 from costmodel.model.heading_model import HeadingModel

@@ -14,7 +14,8 @@ from tests.testkit.synthetic import synthetic_run
 from costmodel.core.budget import BudgetError, max_cells, set_max_cells
 from costmodel.core.errors import ModelError
 from costmodel.model.features import compute_features, feature_channels
-from costmodel.model.cost_model import CostModel, load_model
+from costmodel.model.cost_model import CostModel
+from costmodel.model.loading import load_model
 from costmodel.model.network import CostNet
 from costmodel.model.oriented import bin_heading, heading_windows
 from costmodel.core.robots import RobotProfile

@@ -52,7 +52,7 @@ def test_each_members_own_map_wins_where_the_members_differ_in_scale():
 def test_the_pooled_map_folds_into_the_members_and_calibrates_their_mean_out_of_fold(sim_run_files, tmp_path):
     from costmodel import read_run, train
     from costmodel.learn.classify import fold_calibration
-    from costmodel.model.cost_model import load_model
+    from costmodel.model.loading import load_model
     from costmodel.model.predictions import pose_predictions
 
     runs = [read_run(p) for p in sim_run_files["scarab2"]]

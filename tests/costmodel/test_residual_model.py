@@ -13,7 +13,8 @@ from tests.testkit.heading import random_map
 from tests.testkit.residual import random_head, random_residual_model
 
 from costmodel.core.errors import ModelError
-from costmodel.model.cost_model import CostModel, load_cost_model, load_model
+from costmodel.model.cost_model import CostModel, load_cost_model
+from costmodel.model.loading import load_model
 from costmodel.model.costmaps import planning_costmap, score
 from costmodel.model.members import combine, member_models
 from costmodel.model.oriented import bin_heading

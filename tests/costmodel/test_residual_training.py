@@ -17,7 +17,7 @@ from costmodel.learn.metrics import rmse
 from costmodel.learn.residual import fit_linear_head
 from costmodel.learn.training import train
 from costmodel.learn.transfer.api import transfer
-from costmodel.model.cost_model import load_model
+from costmodel.model.loading import load_model
 from costmodel.model.linear_head import RESIDUAL_ID
 from costmodel.model.predictions import pose_predictions
 from costmodel.model.residual import ResidualModel
