@@ -22,7 +22,7 @@ ARCHITECTURE_IDS = ("terrex-cnn-v1", "terrex-fourier-v1", "terrex-residual-v1")
 # terrex-cnn-v1); the heading-aware one where leave-terrain-out cross-validation on simulated
 # training terrain does not measure it worse (docs/model.md, "The heading-aware regressor": which
 # data informed it; pioneer3at was not cross-validated, spot's angle and scarab2's difference
-# cost measured worse)
+# cost measured worse), and for spot's angle the thesis CNN over a heading-aware linear fit
 DEFAULT_ARCHITECTURES: dict[tuple[str, str], str] = {
     ("scarab2", "velocity"): "terrex-fourier-v1",
     ("scarab2", "slope"): "terrex-fourier-v1",
