@@ -39,6 +39,14 @@ it alone, batched) and ``CostModel.costmap`` (the fully convolutional form), for
   any scored cell of a 142 × 90 map with unknown cells and a tile seam (K = 64: each cell
   at one bin); ``max_rel_diff_oriented`` the same for robot-frame ``terrex-cnn-v1`` windows
   (96 × 90 map; w = 8, K = 16; w = 16, K = 6, 3 cells ahead);
+* ``residual_k16_over_unoriented``, ``residual_k64_over_unoriented``: Spot's
+  ``terrex-residual-v1`` model (``costmodel.model.residual``: its map-frame network once, the
+  heading-aware linear part per bin; ``heading="min"`` over K = 16 and 64 bins) over the
+  unoriented ``terrex-cnn-v1`` costmap of the same 16-cell window, interleaved (5 rounds;
+  medians ``seconds_1024_spot_unoriented``, ``seconds_1024_residual_k16``, ``..._k64``,
+  ``..._k16_all``); ``residual_linear_k16_over_unoriented``: its linear part alone (the map's
+  fields and 16 bins, ``seconds_1024_residual_linear_k16``); ``max_rel_diff_residual``: its
+  exactness as ``max_rel_diff_heading`` (``--only residual``: these keys alone);
 * ``seconds_1024_default``: the default costmap (``model.costmap(map)``) of a 1024² map by a
   model with each robot's default profile (channels, window, frame, as ``costmodel.train``
   builds it; the architecture of its default cost, ``costmodel.learn.recipe.DEFAULT_ARCHITECTURES``
@@ -46,7 +54,8 @@ it alone, batched) and ``CostModel.costmap`` (the fully convolutional form), for
   ``--default-architecture`` for every robot), the largest over the robots; ``seconds_1024_default_by_robot`` each (median of 3;
   ``cpu_seconds_1024_default_by_robot`` in CPU seconds); ``seconds_1024_default_heading``
   and ``..._by_robot``: the same with each robot's heading-aware model (its card's K bins,
-  ``heading="min"``), what the default costs once it switches;
+  ``heading="min"``), what the default costs once it switches; ``seconds_1024_default_residual_by_robot``
+  the same with each robot's ``terrex-residual-v1`` model (16 bins, ``heading="min"``);
 * ``cpu_seconds_1024_w8``, ``frac_of_matmul_w8_cpu``: the same from CPU seconds of this
   process (all threads) instead of wall seconds — on a machine shared with other work, wall
   times are inflated by waiting for a core, CPU seconds much less;
@@ -86,7 +95,7 @@ from costmodel.core.terrain_map import TerrainMap
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))  # the bench package's helpers, when run as a script
 from bench.timing import matmul_gflops, median_cpu_of, median_of, memory_mb, timed  # noqa: E402 - after the sys.path line above
-from bench.untrained import heading_model, untrained_model  # noqa: E402 - after the sys.path line above
+from bench.untrained import heading_model, residual_model, untrained_model  # noqa: E402 - after the sys.path line above
 
 ROBOTS = {"w8": ("scarab2", ["elevation", "a", "b"], 8), "w16": ("spot", ["elevation"], 16)}
 def robot_default_architecture(robot: str, cost: str) -> str:
@@ -157,6 +166,31 @@ def heading_exactness_on_tiles(model, device: str) -> float:
     return worst
 
 
+def residual_figures(big: TerrainMap, device: str) -> dict[str, float]:
+    """Spot's residual model's costmaps of ``big`` (K = 16, 64; the linear part alone) against
+    the unoriented terrex-cnn-v1 costmap of the same window, interleaved; its exactness."""
+    from costmodel.core.robots import get_robot
+
+    spot = get_robot("spot")
+    layered = TerrainMap({channel: big.layer(channel) for channel in spot.channels}, big.resolution)
+    unoriented, model = bench_model("w16"), residual_model("spot")
+    head, bins16 = model.head, 2 * np.pi * np.arange(16) / 16
+    calls = {"spot_unoriented": lambda: unoriented.costmap(layered, device=device),
+             "residual_k16": lambda: model.costmap(layered, headings=16, device=device),
+             "residual_k64": lambda: model.costmap(layered, headings=64, device=device),
+             "residual_k16_all": lambda: model.costmap(layered, heading="all", headings=16, device=device),
+             "residual_linear_k16": lambda: head.bins(head.fields(layered), bins16)}
+    for call in calls.values():
+        call()                                                   # warm-up: oneDNN shapes, numba's cache
+    rounds = [{name: timed(call)[0] for name, call in calls.items()} for _ in range(5)]
+    seconds = {name: float(np.median([entry[name] for entry in rounds])) for name in calls}
+    return {**{f"seconds_1024_{name}": round(value, 4) for name, value in seconds.items()},
+            "residual_k16_over_unoriented": round(seconds["residual_k16"] / seconds["spot_unoriented"], 2),
+            "residual_k64_over_unoriented": round(seconds["residual_k64"] / seconds["spot_unoriented"], 2),
+            "residual_linear_k16_over_unoriented": round(seconds["residual_linear_k16"] / seconds["spot_unoriented"], 2),
+            "max_rel_diff_residual": heading_exactness(model, device)}
+
+
 def ensemble_figures(big: TerrainMap, device: str, members: int = 5) -> dict[str, float]:
     """An ensemble's mean-and-σ costmap of ``big`` against one member's costmap, interleaved."""
     from costmodel.model.artifact import make_card_like
@@ -219,19 +253,24 @@ def terrain_with_holes(rows: int, cols: int, channels: list[str]) -> TerrainMap:
     return TerrainMap(layers, 0.075, origin_x=-2.3, origin_y=1.1)
 
 
+DEFAULT_KINDS = {"terrex-cnn-v1": "_thesis", "terrex-fourier-v1": "_default_heading",
+                 "terrex-residual-v1": "_default_residual"}
+
+
 def default_figures(big: TerrainMap, device: str, architecture: str | None = None) -> dict[str, object]:
     """The default costmap of ``big`` by each robot's default model (``architecture``: that one
-    for every robot), with its map-frame ``terrex-cnn-v1`` and heading-aware models'."""
+    for every robot), with its map-frame ``terrex-cnn-v1``, heading-aware and residual models'."""
     from costmodel.core.robots import ROBOTS as PROFILES
 
     chosen = {name: architecture or robot_default_architecture(name, p.default_cost) for name, p in PROFILES.items()}
     figures: dict[str, object] = {"default_architecture": chosen}
     by_robot: dict[str, dict[str, float]] = {}
-    for kind, suffix in (("terrex-cnn-v1", "_thesis"), ("terrex-fourier-v1", "_default_heading")):
+    for kind, suffix in DEFAULT_KINDS.items():
         seconds, cpu_seconds = {}, {}
         for name, profile in PROFILES.items():
             layered = TerrainMap({channel: big.layer(channel) for channel in profile.channels}, big.resolution)
-            model = (heading_model(name) if kind == "terrex-fourier-v1" else
+            model = (heading_model(name) if kind == "terrex-fourier-v1" else residual_model(name)
+                     if kind == "terrex-residual-v1" else
                      untrained_model(name, list(profile.channels), profile.window, profile.window_frame,
                                      profile.window_ahead if profile.window_frame == "robot" else 0))
             model.costmap(layered, device=device)
@@ -241,8 +280,7 @@ def default_figures(big: TerrainMap, device: str, architecture: str | None = Non
         by_robot[f"cpu_seconds_1024{suffix}_by_robot"] = cpu_seconds
     for key in ("seconds", "cpu_seconds"):
         by_robot[f"{key}_1024_default_by_robot"] = {
-            name: by_robot[f"{key}_1024{'_default_heading' if kind == 'terrex-fourier-v1' else '_thesis'}_by_robot"][name]
-            for name, kind in chosen.items()}
+            name: by_robot[f"{key}_1024{DEFAULT_KINDS[kind]}_by_robot"][name] for name, kind in chosen.items()}
     figures.update(by_robot)
     figures["seconds_1024_default_heading"] = max(by_robot["seconds_1024_default_heading_by_robot"].values())
     figures["seconds_1024_default"] = max(by_robot["seconds_1024_default_by_robot"].values())
@@ -340,7 +378,8 @@ def main() -> None:
     parser.add_argument("--default-architecture", choices=ARCHITECTURE_IDS, default=None,
                         help="the architecture seconds_1024_default measures for every robot (default: each "
                              "robot's for its default cost)")
-    parser.add_argument("--only", choices=("heading",), help="only the heading-aware figures (and the default's)")
+    parser.add_argument("--only", choices=("heading", "residual"),
+                        help="only the heading-aware figures (and the default's), or only the residual model's")
     parser.add_argument("--peak-child", type=int, help=argparse.SUPPRESS)
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
@@ -353,6 +392,11 @@ def main() -> None:
 
     figures: dict[str, object] = {"threads": args.threads, "device": args.device, "map_cells": args.size}
     load_before = os.getloadavg()[0]
+    if args.only == "residual":
+        figures.update(residual_figures(terrain(1024), args.device))
+        figures["load_avg"] = [round(load_before, 2), round(os.getloadavg()[0], 2)]
+        print(json.dumps(figures))
+        return
     if args.only == "heading":
         big = terrain(1024)
         figures.update(heading_figures(big, args.device))

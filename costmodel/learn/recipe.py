@@ -14,17 +14,21 @@ from dataclasses import asdict, dataclass, replace
 from costmodel.model.samples import DEFAULT_MAX_UNKNOWN_FRACTION
 
 Progress = Callable[[dict], None]
-# the networks a training builds (costmodel.learn.architectures): the thesis CNN and the
+# the networks a training builds (costmodel.learn.architectures): the thesis CNN, the
 # heading-aware one (costmodel.model.network.ARCHITECTURE_ID, costmodel.model.fourier.FOURIER_ID)
-ARCHITECTURE_IDS = ("terrex-cnn-v1", "terrex-fourier-v1")
+# and the thesis CNN over a heading-aware linear fit (costmodel.model.linear_head.RESIDUAL_ID)
+ARCHITECTURE_IDS = ("terrex-cnn-v1", "terrex-fourier-v1", "terrex-residual-v1")
 # (robot, cost method) → the architecture its trainings build when none is named (others:
 # terrex-cnn-v1); the heading-aware one where leave-terrain-out cross-validation on simulated
 # training terrain does not measure it worse (docs/model.md, "The heading-aware regressor": which
 # data informed it; pioneer3at was not cross-validated, spot's angle and scarab2's difference
-# cost measured worse)
+# cost measured worse), and for spot's angle the thesis CNN over a heading-aware linear fit
 DEFAULT_ARCHITECTURES: dict[tuple[str, str], str] = {
     ("scarab2", "velocity"): "terrex-fourier-v1",
     ("scarab2", "slope"): "terrex-fourier-v1",
+    # by bench/floor_curve.py's inner cross-validation, two seeds (docs/model.md, "The residual
+    # regressor": floor_gap 0.329 / 0.398 against terrex-cnn-v1's 0.352 / 0.469)
+    ("spot", "angle"): "terrex-residual-v1",
 }
 # huber: squared below HUBER_DELTA cost units, linear above (a stall's outlier weighs less than under
 # mse); bce: the traversability classifier's (costmodel.learn.classify)

@@ -24,7 +24,7 @@ from costmodel.experiments.generalization_classify import calibration_variants, 
 from costmodel.io.h5files import read_run
 from costmodel.learn.metrics import auc
 from costmodel.model.costmaps import score
-from costmodel.model.cost_model import load_model
+from costmodel.model.loading import load_model
 from costmodel.sim import generate_terrain, stuck_mask
 from member_calibration import member_dirs
 
