@@ -56,8 +56,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                        help="one sample per visited cell with the mean cost of its poses")
     defaults = ", ".join(f"{robot} {cost}: {kind}" for (robot, cost), kind in sorted(DEFAULT_ARCHITECTURES.items()))
     train.add_argument("--architecture", choices=ARCHITECTURE_IDS, default=None,
-                       help=f"network: {ARCHITECTURE_IDS[0]} (the thesis CNN) or {ARCHITECTURE_IDS[1]} (heading-aware: "
-                            "costmaps of any number of heading bins from one pass; docs/model.md); default the robot's"
+                       help=f"network: {ARCHITECTURE_IDS[0]} (the thesis CNN), {ARCHITECTURE_IDS[1]} (heading-aware: "
+                            f"costmaps of any number of heading bins from one pass) or {ARCHITECTURE_IDS[2]} (a "
+                            "map-frame CNN over a heading-aware linear fit; docs/model.md); default the robot's"
                             + (f" ({defaults}; others {ARCHITECTURE_IDS[0]})" if defaults else f" ({ARCHITECTURE_IDS[0]})")
                             + "; an ensemble's members are of it too")
     train.add_argument("--ensemble", type=int, default=1, metavar="M",
