@@ -14,17 +14,21 @@ from dataclasses import asdict, dataclass, replace
 from costmodel.model.samples import DEFAULT_MAX_UNKNOWN_FRACTION
 
 Progress = Callable[[dict], None]
-# the networks a training builds (costmodel.learn.architectures): the thesis CNN and the
+# the networks a training builds (costmodel.learn.architectures): the thesis CNN, the
 # heading-aware one (costmodel.model.network.ARCHITECTURE_ID, costmodel.model.fourier.FOURIER_ID)
-ARCHITECTURE_IDS = ("terrex-cnn-v1", "terrex-fourier-v1")
+# and the thesis CNN over a heading-aware linear fit (costmodel.model.linear_head.RESIDUAL_ID)
+ARCHITECTURE_IDS = ("terrex-cnn-v1", "terrex-fourier-v1", "terrex-residual-v1")
 # (robot, cost method) → the architecture its trainings build when none is named (others:
 # terrex-cnn-v1); the heading-aware one where leave-terrain-out cross-validation on simulated
 # training terrain does not measure it worse (docs/model.md, "The heading-aware regressor": which
 # data informed it; pioneer3at was not cross-validated, spot's angle and scarab2's difference
-# cost measured worse)
+# cost measured worse), and for spot's angle the thesis CNN over a heading-aware linear fit
 DEFAULT_ARCHITECTURES: dict[tuple[str, str], str] = {
     ("scarab2", "velocity"): "terrex-fourier-v1",
     ("scarab2", "slope"): "terrex-fourier-v1",
+    # by bench/floor_curve.py's inner cross-validation, two seeds (docs/model.md, "The residual
+    # regressor": floor_gap 0.329 / 0.398 against terrex-cnn-v1's 0.352 / 0.469)
+    ("spot", "angle"): "terrex-residual-v1",
 }
 # huber: squared below HUBER_DELTA cost units, linear above (a stall's outlier weighs less than under
 # mse); bce: the traversability classifier's (costmodel.learn.classify)
@@ -37,6 +41,9 @@ CALIBRATION_SAMPLES = ("samples", "poses")
 # an ensemble's members each calibrated on their own validation terrains, or one map fitted on
 # their pooled validation poses and folded into each (costmodel.learn.pooled_calibration)
 CALIBRATION_SCOPES = ("member", "ensemble")
+# "random": the validation terrains a seeded draw; "matched": of a few seeded draws, the one whose
+# mean training target is closest to all the runs' (costmodel.learn.splits.validation_split)
+VAL_SPLITS = ("random", "matched")
 AUTO = "auto"
 
 
@@ -58,6 +65,7 @@ class Recipe:
     fallback: str | None = "shrink"   # "constant": the constant when the validation terrains say the
                                       # network is worse; "shrink": toward it, by validation; None: off
     val_fraction: float = 0.2         # share of the terrains held out for validation (val_runs None)
+    val_split: str = "random"         # how they are drawn: one of VAL_SPLITS
     average_cells: bool = False       # one sample per visited cell (mean cost) instead of per pose
     max_unknown_fraction: float = DEFAULT_MAX_UNKNOWN_FRACTION
     window: int | None = None         # cells; default: the robot's

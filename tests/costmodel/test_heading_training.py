@@ -20,10 +20,12 @@ from costmodel.learn.fallback import constant_network, shrink_network
 from costmodel.learn.metrics import heading_inputs, network_predictions, rmse, sample_predictions
 from costmodel.learn.recipe import ARCHITECTURE_IDS
 from costmodel.learn.training import train, train_cost_model
-from costmodel.model.cost_model import CostModel, load_model
+from costmodel.model.cost_model import CostModel
+from costmodel.model.loading import load_model
 from costmodel.model.costmaps import planning_costmap, score
 from costmodel.model.fourier import FOURIER_ID
 from costmodel.model.heading_model import HeadingModel
+from costmodel.model.linear_head import RESIDUAL_ID
 from costmodel.model.network import ARCHITECTURE_ID
 from costmodel.model.predictions import pose_predictions
 from costmodel.model.samples import extract_samples
@@ -111,7 +113,7 @@ def test_training_builds_the_heading_model_at_each_poses_yaw(runs, trained, tmp_
 def test_protocols_keep_the_thesis_network_and_classifiers_too(runs):
     assert architectures_module.default_architecture(get_robot("scarab2"), "velocity") == FOURIER_ID
     assert architectures_module.default_architecture(get_robot("scarab2"), "difference") == ARCHITECTURE_ID
-    assert architectures_module.default_architecture(get_robot("spot"), "angle") == ARCHITECTURE_ID
+    assert architectures_module.default_architecture(get_robot("spot"), "angle") == RESIDUAL_ID   # round 7
     assert isinstance(train(runs, robot="scarab2", cost="velocity", epochs=1), HeadingModel)   # the default
     model = train_cost_model(runs, what="the protocols' models", robot="scarab2", cost="velocity", epochs=1)
     assert isinstance(model, CostModel) and model.card["architecture"]["id"] == ARCHITECTURE_ID
@@ -134,4 +136,4 @@ def test_training_options_that_do_not_fit_are_clear_errors(runs, options, messag
 
 
 def test_the_recipe_names_the_architectures_the_networks_have():
-    assert ARCHITECTURE_IDS == (ARCHITECTURE_ID, FOURIER_ID)
+    assert ARCHITECTURE_IDS == (ARCHITECTURE_ID, FOURIER_ID, RESIDUAL_ID)
