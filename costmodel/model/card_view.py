@@ -1,8 +1,9 @@
 """What a scored model reads from its card: name, robot, channels, window, resolution, cost
 method, the unknown-cell rule, the colour scales, and whether a map fits it.
 
-``CostModel`` (``costmodel.model.cost_model``) and ``HeadingModel``
-(``costmodel.model.heading_model``) read their cards through this."""
+``CostModel`` (``costmodel.model.cost_model``) reads its card through :class:`CardView`;
+``HeadingModel`` (``costmodel.model.heading_model``) and ``ResidualModel``
+(``costmodel.model.residual``) through :class:`MapFrameHeadingView`."""
 
 from __future__ import annotations
 
@@ -11,6 +12,7 @@ import copy
 from costmodel.core.errors import ModelError
 from costmodel.core.terrain_map import TerrainMap
 from costmodel.core.resample import same_grid
+from costmodel.model.card_checks import window_geometry
 
 
 class CardView:
@@ -68,3 +70,23 @@ class CardView:
         if not same_grid(terrain.resolution, self.resolution):
             raise ModelError(f"map resolution {terrain.resolution:g} m does not fit model {self.name!r}, "
                              f"trained at {self.resolution:g} m per cell (resample the map)")
+
+
+class MapFrameHeadingView(CardView):
+    """A heading-aware model whose windows are cut on the map's grid (``terrex-fourier-v1``,
+    ``terrex-residual-v1``): the heading enters after the window (the Fourier head, the linear
+    part), so nothing is cut ahead and K comes from the card."""
+
+    @property
+    def headings(self) -> int:
+        """K, the heading bins of the model's costmaps by default (the card's ``headings``)."""
+        return window_geometry(self._card)[2]
+
+    @property
+    def window_frame(self) -> str:
+        """``"map"``: the window is cut on the map's grid; the heading enters after it."""
+        return "map"
+
+    @property
+    def window_ahead(self) -> int:
+        return 0

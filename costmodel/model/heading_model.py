@@ -36,9 +36,9 @@ import torch.nn.functional as F
 from costmodel.core.budget import check_output_values
 from costmodel.core.errors import ModelError
 from costmodel.core.terrain_map import TerrainMap
-from costmodel.model.card_view import CardView
+from costmodel.model.card_view import MapFrameHeadingView
 from costmodel.model.artifact import load_network, read_network, write_artifact
-from costmodel.model.card_checks import validate_card, window_geometry
+from costmodel.model.card_checks import validate_card
 from costmodel.model.dense import DenseScorer, map_frame_outputs, map_single_threaded, torch_device
 from costmodel.model.ensemble import EnsembleNet, sigma_of_spread
 from costmodel.model.features import compute_features, unknown_cells
@@ -50,9 +50,9 @@ SCORE_BATCH = 4096               # windows cut out and featurised at a time by s
 PREDICT_POSITIONS = 24576        # corner positions per forward call (per worker thread)
 
 
-class HeadingModel(CardView):
+class HeadingModel(MapFrameHeadingView):
     """A ``terrex-fourier-v1`` network (or an ensemble of them) and the card that describes it
-    (docs/model.md); its card's fields as :class:`~costmodel.model.card_view.CardView` reads them."""
+    (docs/model.md); its card's fields as :class:`~costmodel.model.card_view.MapFrameHeadingView` reads them."""
 
     def __init__(self, network: FourierNet | EnsembleNet, card: dict) -> None:
         card = validate_card(copy.deepcopy(card))
@@ -64,20 +64,6 @@ class HeadingModel(CardView):
         self.network = network.eval()
         self._nets: list[FourierNet] = nets
         self._card = card
-
-    @property
-    def headings(self) -> int:
-        """K, the heading bins of the model's costmaps by default (the card's ``headings``)."""
-        return window_geometry(self._card)[2]
-
-    @property
-    def window_frame(self) -> str:
-        """``"map"``: the window is cut on the map's grid; the heading enters through the head."""
-        return "map"
-
-    @property
-    def window_ahead(self) -> int:
-        return 0
 
     @property
     def members(self) -> int:

@@ -30,8 +30,8 @@ from costmodel.core.budget import check_output_values
 from costmodel.core.errors import ModelError
 from costmodel.core.terrain_map import TerrainMap
 from costmodel.model.artifact import load_network, read_network, write_artifact
-from costmodel.model.card_checks import ARCHITECTURES, validate_card, window_geometry
-from costmodel.model.card_view import CardView
+from costmodel.model.card_checks import ARCHITECTURES, validate_card
+from costmodel.model.card_view import MapFrameHeadingView
 from costmodel.model.cost_model import CostModel
 from costmodel.model.dense import map_single_threaded
 from costmodel.model.ensemble import EnsembleNet
@@ -54,9 +54,9 @@ def residual_card(card: dict, head: LinearHead, headings: int) -> dict:
     return validate_card({**card, "architecture": architecture, "headings": headings})
 
 
-class ResidualModel(CardView):
+class ResidualModel(MapFrameHeadingView):
     """A ``terrex-cnn-v1`` network (or an ensemble of them) over a linear part, and its card
-    (docs/model.md, "The residual regressor"); the card's fields as :class:`CardView` reads them."""
+    (docs/model.md, "The residual regressor"); the card's fields as :class:`~costmodel.model.card_view.MapFrameHeadingView` reads them."""
 
     def __init__(self, network: CostNet | EnsembleNet, card: dict) -> None:
         card = validate_card(copy.deepcopy(card))
@@ -66,20 +66,6 @@ class ResidualModel(CardView):
         self.network = network.eval()
         self.net_model = CostModel(network, network_card(card))   # the network alone: map frame, one bin
         self._card = card
-
-    @property
-    def headings(self) -> int:
-        """K, the heading bins of the model's costmaps by default (the card's ``headings``)."""
-        return window_geometry(self._card)[2]
-
-    @property
-    def window_frame(self) -> str:
-        """``"map"``: the network's window is cut on the map's grid; the heading enters through the linear part."""
-        return "map"
-
-    @property
-    def window_ahead(self) -> int:
-        return 0
 
     @property
     def members(self) -> int:
