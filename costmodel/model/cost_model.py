@@ -34,7 +34,7 @@ from costmodel.model.ensemble import sigma as ensemble_sigma
 from costmodel.core.errors import ModelError
 from costmodel.model.features import compute_features, unknown_cells
 from costmodel.model.network import ARCHITECTURE_ID, CostNet
-from costmodel.model.oriented import MAX_HEADINGS, bin_heading, heading_bins, heading_windows, no_layer, select_heading
+from costmodel.model.oriented import bin_heading, heading_bins, heading_count, heading_windows, no_layer, select_heading
 from costmodel.model.samples import cell_windows, max_unknown_cells, unknown_counts, window_start, windows_on_map
 from costmodel.core.terrain_map import TerrainMap
 
@@ -175,14 +175,13 @@ class CostModel(CardView):
         return select_heading(per_bin, heading, count)              # [L, H, W] or [K, L, H, W]
 
     def _heading_count(self, headings: int | None) -> int:
+        count = heading_count(headings, self.headings)
         if headings is None:
-            return self.headings
-        if isinstance(headings, bool) or not isinstance(headings, (int, np.integer)) or not 1 <= headings <= MAX_HEADINGS:
-            raise ModelError(f"headings must be an integer in 1..{MAX_HEADINGS}, got {headings!r}")
-        if self.window_frame == "map" and headings != 1:
+            return count
+        if self.window_frame == "map" and count != 1:
             raise ModelError(f"model {self.name!r} has map-frame windows: its costs do not depend on the "
                              "heading, it has one heading bin (headings=1)")
-        return int(headings)
+        return count
 
     def _bin_costmaps(self, terrain: TerrainMap, bins: list[int], count: int, device: torch.device,
                       sigma: bool = False) -> Iterator[np.ndarray]:

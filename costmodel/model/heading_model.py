@@ -43,7 +43,7 @@ from costmodel.model.dense import DenseScorer, map_frame_outputs, map_single_thr
 from costmodel.model.ensemble import EnsembleNet, sigma_of_spread
 from costmodel.model.features import compute_features, unknown_cells
 from costmodel.model.fourier import FOURIER_ID, FourierNet, heading_basis
-from costmodel.model.oriented import MAX_HEADINGS, bin_heading, heading_bins, no_layer
+from costmodel.model.oriented import bin_heading, heading_bins, heading_count, no_layer
 from costmodel.model.samples import cell_windows, max_unknown_cells, windows_on_map
 
 SCORE_BATCH = 4096               # windows cut out and featurised at a time by score_cells
@@ -158,7 +158,7 @@ class HeadingModel(MapFrameHeadingView):
         for name in names:
             if name not in self.layer_names:
                 raise no_layer(name, self.name)
-        count = self._heading_count(headings)
+        count = heading_count(headings, self.headings)
         bins = heading_bins(heading, count)
         self.check_map(terrain)
         sigma = "sigma" in names
@@ -204,14 +204,6 @@ class HeadingModel(MapFrameHeadingView):
         count = len(self._nets)
         spread = np.maximum(squares - total * total / count, 0.0) / (count - 1)
         return (total / count).astype(np.float32), spread
-
-    def _heading_count(self, headings: int | None) -> int:
-        if headings is None:
-            return self.headings
-        if (isinstance(headings, bool) or not isinstance(headings, (int, np.integer))
-                or not 1 <= headings <= MAX_HEADINGS):
-            raise ModelError(f"headings must be an integer in 1..{MAX_HEADINGS}, got {headings!r}")
-        return int(headings)
 
     def _outputs(self, network: FourierNet, terrain: TerrainMap, head: Callable[[torch.Tensor], torch.Tensor] | None,
                  device: str | None) -> np.ndarray:

@@ -69,6 +69,16 @@ MAX_HEADINGS = 360
 AXIS_EPSILON = 1e-12         # |cos θ|, |sin θ| below this are 0: quarter turns are exact
 
 
+def heading_count(headings: int | None, default: int) -> int:
+    """K asked of a costmap call: ``default`` (the model's) for None, else an integer in
+    1..:data:`MAX_HEADINGS` — a clear error for anything else (a bool, a float, out of range)."""
+    if headings is None:
+        return default
+    if isinstance(headings, bool) or not isinstance(headings, (int, np.integer)) or not 1 <= headings <= MAX_HEADINGS:
+        raise ModelError(f"headings must be an integer in 1..{MAX_HEADINGS}, got {headings!r}")
+    return int(headings)
+
+
 def bin_heading(k: int, count: int) -> float:
     """Heading in radians at the centre of bin ``k`` of ``count``: ``2πk/count``."""
     return 2.0 * math.pi * k / count

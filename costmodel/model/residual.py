@@ -37,7 +37,7 @@ from costmodel.model.dense import map_single_threaded
 from costmodel.model.ensemble import EnsembleNet
 from costmodel.model.linear_head import RESIDUAL_ID, LinearHead
 from costmodel.model.network import ARCHITECTURE_ID, CostNet
-from costmodel.model.oriented import MAX_HEADINGS, bin_heading, heading_bins, no_layer
+from costmodel.model.oriented import bin_heading, heading_bins, heading_count, no_layer
 
 
 def network_card(card: dict) -> dict:
@@ -116,7 +116,7 @@ class ResidualModel(MapFrameHeadingView):
         for name in names:
             if name not in self.layer_names:
                 raise no_layer(name, self.name)
-        count = self._heading_count(headings)
+        count = heading_count(headings, self.headings)
         bins = heading_bins(heading, count)
         self.check_map(terrain)
         sigma = "sigma" in names
@@ -147,14 +147,6 @@ class ResidualModel(MapFrameHeadingView):
 
         map_single_threaded(band, list(range(0, height, step)))
         return out
-
-    def _heading_count(self, headings: int | None) -> int:
-        if headings is None:
-            return self.headings
-        if (isinstance(headings, bool) or not isinstance(headings, (int, np.integer))
-                or not 1 <= headings <= MAX_HEADINGS):
-            raise ModelError(f"headings must be an integer in 1..{MAX_HEADINGS}, got {headings!r}")
-        return int(headings)
 
     def save(self, directory: str | os.PathLike) -> Path:
         """Write ``directory/model.safetensors`` and ``directory/card.json``; returns the directory."""
