@@ -112,12 +112,21 @@ def process_cpu_seconds(pid: int) -> float:
 
 
 def descendants(pid: int) -> list[int]:
-    """Every process below ``pid`` (Linux: ``/proc/PID/task/*/children``)."""
-    found, pending = [], [pid]
+    """Every process below ``pid`` (Linux: ``/proc/PID/task/*/children``); a process or thread
+    that ends during the walk is passed over (its ``/proc`` folder goes with it)."""
+    found: list[int] = []
+    pending = [pid]
     while pending:
         above = pending.pop()
-        for task in Path(f"/proc/{above}/task").iterdir():
-            children = [int(c) for c in (task / "children").read_text().split()]
+        try:
+            tasks = list(Path(f"/proc/{above}/task").iterdir())
+        except OSError:
+            continue
+        for task in tasks:
+            try:
+                children = [int(c) for c in (task / "children").read_text().split()]
+            except OSError:
+                continue
             found.extend(children)
             pending.extend(children)
     return found

@@ -6,6 +6,8 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
+from bench.live_server import descendants   # the walk the benches use too; the tests import it from here
+
 CLOCK_TICKS = os.sysconf("SC_CLK_TCK")
 
 
@@ -36,21 +38,6 @@ def name(pid: int) -> str | None:
         return Path(f"/proc/{pid}/comm").read_text().strip()
     except OSError:
         return None
-
-
-def descendants(pid: int) -> list[int]:
-    """The processes under ``pid`` (its workers, theirs, ...), from ``/proc/PID/task/*/children``."""
-    found, pending = [], [pid]
-    while pending:
-        above = pending.pop()
-        for task in Path(f"/proc/{above}/task").glob("*"):
-            try:
-                children = [int(c) for c in (task / "children").read_text().split()]
-            except OSError:
-                continue
-            found += children
-            pending += children
-    return found
 
 
 def tree_cpu_seconds(pid: int) -> float:
