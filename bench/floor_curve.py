@@ -59,6 +59,7 @@ def cached_run(robot: str, index: int, cache: Path | None, truth_of: str | None 
     its poses' truth (``pose_truth``; else None), read from ``cache`` when there and written to it
     when not."""
     from costmodel import read_run, write_run
+    from costmodel.io.npyfile import read_stored_npy
     from costmodel.sim.truth import pose_truth
 
     run_file = None if cache is None else cache / f"{robot}-{index}.h5"
@@ -66,7 +67,9 @@ def cached_run(robot: str, index: int, cache: Path | None, truth_of: str | None 
     if run_file is not None and run_file.exists() and (truth_file is None or truth_file.exists()):
         if truth_of is None or truth_file is None:
             return read_run(run_file), None
-        return read_run(run_file), {truth_of: np.load(truth_file)}
+        run = read_run(run_file)
+        # checked as any .npy from disk is: exactly one value per pose of the run, before the data
+        return run, {truth_of: read_stored_npy(truth_file, (len(run.trajectory),))}
     terrain, run = terrain_run(robot, index)
     truth = None if truth_of is None else pose_truth(terrain, run, methods=[truth_of], draws=POSE_TRUTH_DRAWS)
     if run_file is not None:

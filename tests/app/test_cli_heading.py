@@ -5,7 +5,8 @@ from __future__ import annotations
 
 import json
 
-import numpy as np
+
+from tests.testkit.heading_checks import check_cli_heading_costmaps
 
 from app.cli.main import main
 
@@ -24,16 +25,4 @@ def test_train_eval_and_costmaps_of_every_heading(synthetic_run_folder, tmp_path
     scores = json.loads(capsys.readouterr().out)
     assert scores["n"] > 0 and scores["rmse"] > 0
 
-    costs = {}
-    for heading in ("all", "3", "min"):
-        out = tmp_path / f"cost_{heading}.npy"
-        assert main(["costmap", "--model", str(model_dir), "--map", str(paths[0]), "--heading", heading,
-                     "--out", str(out)]) == 0
-        summary = json.loads(capsys.readouterr().out)
-        assert summary["headings"] == headings
-        costs[heading] = np.load(out)
-    assert costs["all"].shape == (headings, 48, 48)
-    assert np.isfinite(costs["min"]).sum() == (48 - window + 1) ** 2
-    np.testing.assert_allclose(costs["3"], costs["all"][3], rtol=1e-6)
-    np.testing.assert_allclose(costs["min"], costs["all"].min(axis=0), rtol=1e-6)
-    assert not np.allclose(costs["all"][0], costs["all"][headings // 4], equal_nan=True)   # the heading matters
+    check_cli_heading_costmaps(model_dir, paths[0], tmp_path, capsys, headings, window)

@@ -5,8 +5,8 @@ them, and a plan runs on its bins."""
 
 from __future__ import annotations
 
-import numpy as np
-from tests.testkit.service import Server, npy, upload_runs, wait_for_job
+from tests.testkit.heading_checks import check_served_heading_default
+from tests.testkit.service import Server, upload_runs, wait_for_job
 
 from costmodel.model.linear_head import RESIDUAL_ID
 
@@ -24,27 +24,6 @@ def test_spots_default_model_serves_heading_costmaps_and_plans(tmp_path, sim_run
             version = client.get("/v1/models/spot/versions/1").json()
             card = version.get("card", version)
             assert card["architecture"]["id"] == RESIDUAL_ID and card["headings"] == 16
-            path = sim_run_files["spot"][0]
-            map_id = client.post("/v1/maps", files={"file": (path.name, path.read_bytes())}).json()["id"]
-            made = client.post("/v1/costmaps", json={"map_id": map_id, "robot": "spot"})
-            assert made.status_code == 201, made.text
-            info = made.json()
-            assert info["model"] == "spot@1" and info["headings"] == 16
-            link = f"/v1/costmaps/{info['id']}"
-            every = npy(client.get(f"{link}?format=npy&heading=all"))
-            least = npy(client.get(f"{link}?format=npy"))
-            assert every.shape == (16, *least.shape)
-            scored = np.isfinite(least)
-            assert scored.mean() > 0.5
-            np.testing.assert_allclose(least[scored], every.min(axis=0)[scored], rtol=1e-6)
-            assert not np.allclose(every[0][scored], every[4][scored])      # the costs see the heading
-            np.testing.assert_allclose(npy(client.get(f"{link}?format=npy&heading=4")), every[4], rtol=1e-6)
-            rows, cols = np.nonzero(scored)
-            pick = np.random.default_rng(0).choice(rows.size, 2, replace=False)
-            start, goal = ({"x": (cols[k] + 0.5) * 0.075, "y": (rows[k] + 0.5) * 0.075} for k in pick)
-            plan = client.post("/v1/plans", json={"map_id": map_id, "robot": "spot", "start": start, "goal": goal,
-                                                  "unknown_cost": 10})
-            assert plan.status_code == 200, plan.text
-            assert plan.json()["headings"] == 16 and plan.json()["model"] == "spot@1"
+            check_served_heading_default(client, "spot", sim_run_files["spot"][0])
     finally:
         server.stop()
