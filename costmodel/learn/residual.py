@@ -48,16 +48,20 @@ def pose_linear_features(run: Run, head_footprint: tuple[float, float]) -> tuple
     return features, on_map
 
 
-def fit_linear_head(runs: Sequence[Run], cost: str, footprint: tuple[float, float]) -> LinearHead:
-    """The linear part fitted on the poses of ``runs`` with a finite positive ``cost``."""
-    parts = [(pose_linear_features(run, footprint), run.cost(cost)) for run in runs]
-    features = np.concatenate([f[on_map] for (f, on_map), _ in parts])
+def fit_linear_head(runs: Sequence[Run], cost: str, footprint: tuple[float, float],
+                    features: Sequence[tuple[np.ndarray, np.ndarray]] | None = None) -> LinearHead:
+    """The linear part fitted on the poses of ``runs`` with a finite positive ``cost``
+    (``features``: each run's :func:`pose_linear_features`, when the caller has them already)."""
+    if features is None:
+        features = [pose_linear_features(run, footprint) for run in runs]
+    parts = [(pair, run.cost(cost)) for pair, run in zip(features, runs)]
+    on_poses = np.concatenate([f[on_map] for (f, on_map), _ in parts])
     costs = np.concatenate([y[on_map] for (_, on_map), y in parts])
-    keep = np.isfinite(costs) & (costs > 0) & np.isfinite(features).all(axis=1)
+    keep = np.isfinite(costs) & (costs > 0) & np.isfinite(on_poses).all(axis=1)
     if keep.sum() < 2:
         raise TerrexError(f"{RESIDUAL_ID}: no usable poses to fit the linear part on")
     with np.errstate(all="ignore"):
-        head = LinearHead.fit(features[keep], costs[keep], footprint)
+        head = LinearHead.fit(on_poses[keep], costs[keep], footprint)
     values = np.array([*head.weights, head.intercept, head.level])
     if not (np.isfinite(values).all() and (np.abs(values) <= MAX_COEFFICIENT).all()):
         raise TerrexError(f"{RESIDUAL_ID}: the linear part fitted on these runs is not finite or exceeds "
@@ -65,11 +69,13 @@ def fit_linear_head(runs: Sequence[Run], cost: str, footprint: tuple[float, floa
     return head
 
 
-def shifted_run(run: Run, cost: str, head: LinearHead) -> Run:
-    """``run`` with its ``cost`` replaced by the shifted residual (module docstring)."""
-    features, on_map = pose_linear_features(run, head.footprint)
+def shifted_run(run: Run, cost: str, head: LinearHead,
+                features: tuple[np.ndarray, np.ndarray] | None = None) -> Run:
+    """``run`` with its ``cost`` replaced by the shifted residual (module docstring); ``features``:
+    its :func:`pose_linear_features`, when the caller has them already."""
+    values, on_map = features if features is not None else pose_linear_features(run, head.footprint)
     y = run.cost(cost)
-    linear = np.where(on_map, features @ np.asarray(head.weights) + head.intercept, head.level)
+    linear = np.where(on_map, values @ np.asarray(head.weights) + head.intercept, head.level)
     usable = np.isfinite(y) & (y > 0)
     residual = np.where(usable, np.maximum(y - linear + head.level, MIN_RESIDUAL), y)
     return dataclasses.replace(run, costs={**run.costs, cost: residual.astype(y.dtype)})
@@ -80,8 +86,9 @@ def train_residual(runs: list[Run], val_runs: list[Run] | None, *, profile: Robo
     """A ``terrex-residual-v1`` model of ``profile``'s robot for ``cost`` (module docstring):
     ``train_network(runs, val_runs=..., architecture_id="terrex-cnn-v1", **kwargs)`` trains the
     network on the shifted runs (``costmodel.learn.training.train``)."""
-    head = fit_linear_head(runs, cost, profile.footprint)
-    shifted = [shifted_run(run, cost, head) for run in runs]
+    features = [pose_linear_features(run, profile.footprint) for run in runs]   # once: the fit and the shift read them
+    head = fit_linear_head(runs, cost, profile.footprint, features)
+    shifted = [shifted_run(run, cost, head, pair) for run, pair in zip(runs, features)]
     shifted_val = [shifted_run(run, cost, head) for run in val_runs] if val_runs else val_runs
     model = train_network(shifted, val_runs=shifted_val, cost=cost, architecture_id=ARCHITECTURE_ID, **kwargs)
     card = model.card
