@@ -41,7 +41,6 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 def experiment_command(args: argparse.Namespace) -> int:
     from costmodel.core.errors import TerrexError
-    from costmodel.experiments import run_experiment
     from costmodel.experiments.ray_executor import ray_executor
 
     if args.workers < 1:
@@ -63,6 +62,9 @@ def experiment_command(args: argparse.Namespace) -> int:
                 + f"; table {args.out / 'TABLE.md'}")
         return 0
     with ray_executor(args.ray) as executor:
+        # imported once Ray answers: a wrong --ray address is refused before the protocols' modules load
+        from costmodel.experiments import run_experiment
+
         summary = run_experiment(args.name, args.out, quick=args.quick, workers=args.workers, cache=args.cache,
                                  pioneer_data=pioneer_data, show_progress=True, executor=executor,
                                  scenarios=args.scenarios)

@@ -20,8 +20,7 @@ from __future__ import annotations
 import logging
 import os
 import socket
-import subprocess
-import sys
+import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from functools import cache
@@ -151,20 +150,34 @@ def _check_reachable(address: str, timeout_s: float) -> None:
 
 
 def _check_answers(address: str, timeout_s: float) -> None:
-    """Connect to ``address`` from a child process first, given up after ``timeout_s``:
+    """One gRPC request to ``address`` from this process, given up after ``timeout_s``:
     ``ray.init`` has no overall deadline (it retries a port that accepts but does not answer
-    for minutes) and must run in the thread that then uses Ray, so it cannot be abandoned."""
-    code = "import sys, ray; ray.init(sys.argv[1], logging_level='ERROR'); ray.shutdown()"
-    try:
-        done = subprocess.run([sys.executable, "-c", code, address], capture_output=True, text=True,
-                              timeout=timeout_s, stdin=subprocess.DEVNULL)
-    except subprocess.TimeoutExpired:
-        raise TerrexError(f"could not connect to the Ray cluster at {address} within {timeout_s:g} s "
-                          f"(TERREX_RAY_CONNECT_TIMEOUT sets the limit)") from None
-    if done.returncode != 0:
-        lines = [line for line in done.stderr.strip().splitlines() if line.strip()]
-        raise TerrexError(f"could not connect to the Ray cluster at {address}: "
-                          f"{lines[-1] if lines else f'exit status {done.returncode}'}")
+    for minutes) and must run in the thread that then uses Ray, so it cannot be abandoned.
+    A GCS address (``HOST:PORT``, ``auto``) is asked for its cluster id, the first request
+    ``ray.init`` makes; a Ray Client address must complete gRPC's handshake (Ray Client bounds
+    its own requests after that). Any answer will do, a refusal too: ``ray.init`` reports those."""
+    import grpc
+    from ray._private.services import canonicalize_bootstrap_address
+    from ray.core.generated import gcs_service_pb2, gcs_service_pb2_grpc
+
+    client = address.startswith("ray://")
+    target = "{}:{}".format(*host_port(address)) if client else canonicalize_bootstrap_address(address)
+    if target is None:                      # `auto` and no Ray instance on this machine: ray.init says so
+        return
+    deadline = time.monotonic() + timeout_s
+    with grpc.insecure_channel(target) as channel:
+        try:
+            grpc.channel_ready_future(channel).result(timeout=timeout_s)
+            if not client:
+                gcs_service_pb2_grpc.NodeInfoGcsServiceStub(channel).GetClusterId(
+                    gcs_service_pb2.GetClusterIdRequest(), timeout=max(deadline - time.monotonic(), 0.1))
+        except grpc.FutureTimeoutError:
+            raise TerrexError(f"could not connect to the Ray cluster at {address} within {timeout_s:g} s "
+                              f"(TERREX_RAY_CONNECT_TIMEOUT sets the limit)") from None
+        except grpc.RpcError as exc:
+            if exc.code() == grpc.StatusCode.DEADLINE_EXCEEDED:
+                raise TerrexError(f"the Ray cluster at {address} did not answer within {timeout_s:g} s "
+                                  f"(TERREX_RAY_CONNECT_TIMEOUT sets the limit)") from None
 
 
 def first_line(exc: BaseException) -> str:
