@@ -155,8 +155,10 @@ def _check_answers(address: str, timeout_s: float) -> None:
     for minutes) and must run in the thread that then uses Ray, so it cannot be abandoned.
     A GCS address (``HOST:PORT``, ``auto``) is asked for its cluster id, the first request
     ``ray.init`` makes; a Ray Client address must complete gRPC's handshake (Ray Client bounds
-    its own requests after that). Any answer will do, a refusal too: ``ray.init`` reports those."""
+    its own requests after that). Any answer will do, a refusal too: ``ray.init`` reports those.
+    The channel is Ray's own (``RAY_USE_TLS`` and token authentication as ``ray.init`` has them)."""
     import grpc
+    from ray._private.grpc_utils import init_grpc_channel
     from ray._private.services import canonicalize_bootstrap_address
     from ray.core.generated import gcs_service_pb2, gcs_service_pb2_grpc
 
@@ -165,7 +167,7 @@ def _check_answers(address: str, timeout_s: float) -> None:
     if target is None:                      # `auto` and no Ray instance on this machine: ray.init says so
         return
     deadline = time.monotonic() + timeout_s
-    with grpc.insecure_channel(target) as channel:
+    with init_grpc_channel(target) as channel:
         try:
             grpc.channel_ready_future(channel).result(timeout=timeout_s)
             if not client:
