@@ -10,9 +10,18 @@ the label is what a classifier's P(not traversable) (``p_stuck``) predicts.
 ``d`` and ``T`` are per robot (:func:`label_rule`): the Pioneer 3-AT's are the paper's 0.10 m in
 1.5 s; any other robot's default ``T`` is the same 1.5 s and ``d`` the same share of the distance
 its command asks for, :data:`ADVANCE_SHARE` · v_cmd · T (the paper's 0.10 m of the 0.15 m/s ·
-1.5 s = 0.225 m the Pioneer was commanded), so the rule scales with the robot's speed. The
-imported Pioneer runs carry the paper's own labelling script's label instead
-(``costmodel.datasets.pioneer_labels``, same rule on the CSV rows, with its exclusions).
+1.5 s = 0.225 m the Pioneer was commanded), so the rule scales with the robot's speed — except
+where a measurement set another (:data:`LABEL_RULES`). The simulated Scarab II's is
+:data:`SCARAB2_RULE`, a share of 0.20 within 2.0 s: on bench/paths.py's 20 training runs (terrain
+seeds no test uses) of the grid of shares 0.05–0.44 and horizons 1.0–4.5 s, the rule whose label
+ranks the simulator's truth at the poses (``stuck_mask`` at the pose's cell and heading bin) best,
+AUC 0.966 against the paper share's 0.898, with 7.0 % of the poses positive instead of 20.6 % and
+every stuck pose still positive (docs/results.md "Round 8";
+``docs/results/traversable/label_agreement.py``): the paper's share also marks the hexapod's gait
+stalls and soft-ground slowdowns, where it does get through. Spot keeps the speed-derived default:
+its training runs hold no stuck pose to measure a rule on. The imported Pioneer runs carry the
+paper's own labelling script's label instead (``costmodel.datasets.pioneer_labels``, same rule on
+the CSV rows, with its exclusions).
 """
 
 from __future__ import annotations
@@ -30,15 +39,17 @@ ADVANCE_SHARE = 0.10 / (0.15 * HORIZON_S)   # d / (v_cmd · T) of the paper's Pi
 
 @dataclass(frozen=True)
 class LabelRule:
-    """``advance_m`` d (None: :data:`ADVANCE_SHARE` of each pose's commanded distance
+    """``advance_m`` d (None: ``advance_share`` of each pose's commanded distance
     v_cmd · T) within ``horizon_s`` T."""
 
     horizon_s: float = HORIZON_S
     advance_m: float | None = None
+    advance_share: float = ADVANCE_SHARE
 
 
-# robots whose d is fixed by a source: the Pioneer's paper
-LABEL_RULES = {"pioneer3at": LabelRule(HORIZON_S, 0.10)}
+SCARAB2_RULE = LabelRule(2.0, None, 0.20)   # measured on the bench's training runs (module docstring)
+# robots whose rule is fixed by a source (the Pioneer's paper) or by a measurement (Scarab II's)
+LABEL_RULES = {"pioneer3at": LabelRule(HORIZON_S, 0.10), "scarab2": SCARAB2_RULE}
 
 
 def label_rule(robot: str) -> LabelRule:
@@ -61,7 +72,7 @@ def traversable_labels(trajectory: Trajectory, rule: LabelRule) -> np.ndarray:
     y_ahead = np.interp(ahead, t, trajectory.y)
     advance = heading_advance(trajectory.x, trajectory.y, trajectory.yaw, x_ahead, y_ahead)
     needed = (np.full(t.shape, rule.advance_m) if rule.advance_m is not None
-              else ADVANCE_SHARE * trajectory.v_cmd * rule.horizon_s)
+              else rule.advance_share * trajectory.v_cmd * rule.horizon_s)
     labelled = (trajectory.v_cmd > 0) & (ahead <= t[-1])
     return np.where(labelled, (advance < needed).astype(np.float64), np.nan)
 
