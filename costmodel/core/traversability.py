@@ -10,16 +10,14 @@ the label is what a classifier's P(not traversable) (``p_stuck``) predicts.
 ``d`` and ``T`` are per robot (:func:`label_rule`): the Pioneer 3-AT's are the paper's 0.10 m in
 1.5 s; any other robot's default ``T`` is the same 1.5 s and ``d`` the same share of the distance
 its command asks for, :data:`ADVANCE_SHARE` · v_cmd · T (the paper's 0.10 m of the 0.15 m/s ·
-1.5 s = 0.225 m the Pioneer was commanded), so the rule scales with the robot's speed — except
-where a measurement set another (:data:`LABEL_RULES`). The simulated Scarab II's is
-:data:`SCARAB2_RULE`, a share of 0.20 within 2.0 s: on bench/paths.py's 20 training runs (terrain
-seeds no test uses) of the grid of shares 0.05–0.44 and horizons 1.0–4.5 s, the rule whose label
-ranks the simulator's truth at the poses (``stuck_mask`` at the pose's cell and heading bin) best,
-AUC 0.966 against the paper share's 0.898, with 7.0 % of the poses positive instead of 20.6 % and
-every stuck pose still positive (docs/results.md "Round 8";
-``docs/results/traversable/label_agreement.py``): the paper's share also marks the hexapod's gait
-stalls and soft-ground slowdowns, where it does get through. Spot keeps the speed-derived default:
-its training runs hold no stuck pose to measure a rule on. The imported Pioneer runs carry the
+1.5 s = 0.225 m the Pioneer was commanded), so the rule scales with the robot's speed. A rule may
+ask another share (``LabelRule.advance_share``). Round 8 measured a smaller one for Scarab II on
+bench/paths.py's training runs only (docs/results.md "Round 8"): a share of 0.20 within 2.0 s marks
+the simulator's stuck poses better (AUC 0.966 against ``stuck_mask`` at the poses, the default's
+0.898), but classifiers trained on it rank the stuck cells of unseen training terrain far worse
+(0.58 against 0.90) and fail more of the cross-fitted constrained plans (46 of 200 against 37), so
+the default stays: the slowdowns the paper's share also marks are what a classifier learns the
+stuck geometry from. The imported Pioneer runs carry the
 paper's own labelling script's label instead (``costmodel.datasets.pioneer_labels``, same rule on
 the CSV rows, with its exclusions).
 """
@@ -47,9 +45,8 @@ class LabelRule:
     advance_share: float = ADVANCE_SHARE
 
 
-SCARAB2_RULE = LabelRule(2.0, None, 0.20)   # measured on the bench's training runs (module docstring)
-# robots whose rule is fixed by a source (the Pioneer's paper) or by a measurement (Scarab II's)
-LABEL_RULES = {"pioneer3at": LabelRule(HORIZON_S, 0.10), "scarab2": SCARAB2_RULE}
+# robots whose d is fixed by a source: the Pioneer's paper
+LABEL_RULES = {"pioneer3at": LabelRule(HORIZON_S, 0.10)}
 
 
 def label_rule(robot: str) -> LabelRule:

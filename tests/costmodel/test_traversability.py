@@ -42,8 +42,8 @@ def test_no_command_or_moving_backwards():
 
 def test_default_rule_scales_with_the_commanded_speed():
     assert label_rule("pioneer3at") == LabelRule(1.5, LABEL_ADVANCE_M)
-    assert label_rule("spot").advance_m is None and ADVANCE_SHARE == pytest.approx(0.10 / 0.225)
-    assert label_rule("spot") == label_rule("a-custom-robot") == LabelRule(1.5, None, ADVANCE_SHARE)
+    assert label_rule("scarab2").advance_m is None and ADVANCE_SHARE == pytest.approx(0.10 / 0.225)
+    assert label_rule("spot") == label_rule("scarab2") == label_rule("a-custom-robot") == LabelRule(1.5, None, ADVANCE_SHARE)
     # at 0.5 m/s commanded the default asks 0.44 · 0.75 m = 0.33 m in 1.5 s: 0.2 m/s (0.3 m) is not enough
     labels = traversable_labels(straight(np.full(40, 0.2), np.full(40, 0.5)), label_rule("spot"))
     assert np.all(labels[:25] == 1)
@@ -51,16 +51,14 @@ def test_default_rule_scales_with_the_commanded_speed():
     assert np.all(labels[:25] == 0)
 
 
-def test_scarab2_rule_asks_a_smaller_share_over_a_longer_horizon():
-    rule = label_rule("scarab2")
-    assert (rule.horizon_s, rule.advance_m, rule.advance_share) == (2.0, None, 0.20)
+def test_a_rule_may_ask_another_share_of_the_commanded_distance():
     # commanded 0.2 m/s, made 0.05 m/s: 0.10 m in 2 s, a quarter of the 0.4 m asked; the paper's share
-    # (0.44) calls it not traversable, Scarab II's (0.20) traversable: a slowdown, not stuck
+    # (0.44) calls it not traversable, a share of 0.20 traversable: a slowdown, not stuck
     slow = straight(np.full(60, 0.05), np.full(60, 0.2))
     assert np.all(traversable_labels(slow, LabelRule(2.0, None, ADVANCE_SHARE))[:30] == 1)
-    assert np.all(traversable_labels(slow, rule)[:30] == 0)
+    assert np.all(traversable_labels(slow, LabelRule(2.0, None, 0.20))[:30] == 0)
     stopped = straight(np.full(60, 0.02), np.full(60, 0.2))
-    assert np.all(traversable_labels(stopped, rule)[:30] == 1)
+    assert np.all(traversable_labels(stopped, LabelRule(2.0, None, 0.20))[:30] == 1)
 
 
 def test_simulated_runs_store_the_label_beside_the_costs():
