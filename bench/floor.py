@@ -26,12 +26,14 @@ def squared_errors(model, constant: float, observed, run, truth: np.ndarray, pos
         ("floor_pose", pose_truths[method][keep]))}
 
 
+def gap_to_floor(rmse: float, floor: float, constant: float) -> float:
+    """``(rmse − floor) / (constant − floor)``: 0 as good as the truth, 1 the constant."""
+    return (rmse - floor) / (constant - floor)
+
+
 def floor_entry(parts: dict) -> dict:
     """``rmse`` (learned, constant, floor, floor_pose) and ``floor_gap``, ``floor_gap_pose``
     from the squared errors of :func:`squared_errors` (lists of arrays per key)."""
     rmse = {key: float(np.sqrt(np.mean(np.concatenate(values)))) for key, values in parts.items()}
-
-    def gap(floor: float) -> float:
-        return (rmse["learned"] - floor) / (rmse["constant"] - floor)
-
-    return {"rmse": rmse, "floor_gap": gap(rmse["floor"]), "floor_gap_pose": gap(rmse["floor_pose"])}
+    return {"rmse": rmse, "floor_gap": gap_to_floor(rmse["learned"], rmse["floor"], rmse["constant"]),
+            "floor_gap_pose": gap_to_floor(rmse["learned"], rmse["floor_pose"], rmse["constant"])}

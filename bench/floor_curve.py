@@ -35,6 +35,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from bench.floor import gap_to_floor  # noqa: E402 - after the sys.path line above
 from bench.path_models import TRAIN_SEED  # noqa: E402 - after the sys.path line above
 
 POSE_TRUTH_DRAWS = 16
@@ -107,10 +108,9 @@ def gaps(model, baseline, constant: float, validation: list, cost: str) -> dict:
         errors["constant"].append(constant - measured)
         errors["floor"].append(truth[cost][keep] - measured)
     rmse = {key: float(np.sqrt(np.mean(np.concatenate(values) ** 2))) for key, values in errors.items()}
-    span = rmse["constant"] - rmse["floor"]
     return {"rmse": rmse, "n": int(sum(part.size for part in errors["model"])),
-            "floor_gap": (rmse["model"] - rmse["floor"]) / span,
-            "linear_gap": (rmse["linear"] - rmse["floor"]) / span}
+            "floor_gap": gap_to_floor(rmse["model"], rmse["floor"], rmse["constant"]),
+            "linear_gap": gap_to_floor(rmse["linear"], rmse["floor"], rmse["constant"])}
 
 
 def measure(robot: str, cost: str, sizes: list[int], val: int, epochs: int, options: dict, label: str,
