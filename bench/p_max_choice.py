@@ -59,19 +59,14 @@ def terrain_counts(classifier, robot: str, seed: int, settings, observe: Callabl
     return counts
 
 
-def choose_p_max(settings, robot: str, runs_of: Callable[[], list], seeds: list[int], cache: Path | None,
-                 observe: Callable, log: Callable[[str], None]) -> dict:
-    """``robot``'s p_max (module docstring) from its training runs ``runs_of()`` (run i on terrain
-    seed ``seeds[i]``; ``observe(terrain, robot, seed)``: the bench's observed map), with the
-    counts per p_max that decided it; cached beside the classifiers."""
+def cross_fitted_counts(settings, robot: str, runs: list, seeds: list[int], observe: Callable,
+                        visit: Callable | None = None) -> dict[float, dict]:
+    """:func:`terrain_counts` summed over the training terrains, each scored by a classifier of
+    the other half of ``runs`` (run i on terrain seed ``seeds[i]``); ``visit(classifier, seed)``,
+    when given, is called on each terrain too (e.g. to score the classifier's P there)."""
     import costmodel
     from costmodel.core.traversability import TRAVERSABLE
 
-    file = None if cache is None else cache / f"{robot}-p_max-{classifier_key(settings, robot)}-{settings.size_m:g}.json"
-    if file is not None and file.exists():
-        return json.loads(file.read_text())
-    began = time.perf_counter()
-    runs = runs_of()
     totals = {p: {"pairs": 0, "refused": 0, "wrong_refusals": 0, "stuck": 0} for p in P_MAX_GRID}
     for half in range(HALVES):
         fit = [run for i, run in enumerate(runs) if i % HALVES != half]
@@ -80,6 +75,21 @@ def choose_p_max(settings, robot: str, runs_of: Callable[[], list], seeds: list[
             for p_max, entry in terrain_counts(classifier, robot, seed, settings, observe).items():
                 for key, value in entry.items():
                     totals[p_max][key] += value
+            if visit is not None:
+                visit(classifier, seed)
+    return totals
+
+
+def choose_p_max(settings, robot: str, runs_of: Callable[[], list], seeds: list[int], cache: Path | None,
+                 observe: Callable, log: Callable[[str], None]) -> dict:
+    """``robot``'s p_max (module docstring) from its training runs ``runs_of()`` (run i on terrain
+    seed ``seeds[i]``; ``observe(terrain, robot, seed)``: the bench's observed map), with the
+    counts per p_max that decided it; cached beside the classifiers."""
+    file = None if cache is None else cache / f"{robot}-p_max-{classifier_key(settings, robot)}-{settings.size_m:g}.json"
+    if file is not None and file.exists():
+        return json.loads(file.read_text())
+    began = time.perf_counter()
+    totals = cross_fitted_counts(settings, robot, runs_of(), seeds, observe)
     chosen = {"p_max": pick(totals), "counts": {str(p): totals[p] for p in P_MAX_GRID},
               "rule": "p_max of the grid with the fewest pairs failed (refused though a stuck-free path connects "
                       "them, or the constrained shortest path stuck; ties: the largest), on training terrain "

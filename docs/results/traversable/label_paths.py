@@ -4,7 +4,7 @@
     python docs/results/traversable/label_paths.py ROBOT SHARE:T[,SHARE:T...]
 
 For each rule (d = SHARE · v_cmd · T within T s) the bench's 20 training runs are relabelled by it
-and ``bench.p_max_choice.choose_p_max`` runs on them as bench/paths.py runs it (cross-fitted
+and ``bench.p_max_choice.cross_fitted_counts`` (``choose_p_max``'s) runs on them as bench/paths.py does (cross-fitted
 classifiers of each half of the runs scoring the other half's terrain seeds, observed as the
 bench observes its terrains, 10 pairs each by the bench's rule): per p_max of
 ``bench.stuck_paths.P_MAX_GRID`` the pairs refused, refused wrongly (a stuck-free path connects
@@ -18,11 +18,10 @@ from dataclasses import replace
 
 import numpy as np
 
-import costmodel
 from bench.path_models import Settings, train_terrain_seeds, training_runs
-from bench.p_max_choice import HALVES, pick, terrain_counts
+from bench.p_max_choice import cross_fitted_counts, pick
 from bench.paths import mapped
-from bench.stuck_paths import P_MAX_GRID, classifier_options, p_stuck_layer
+from bench.stuck_paths import P_MAX_GRID, p_stuck_layer
 from costmodel.core.traversability import TRAVERSABLE, LabelRule, traversable_labels
 from costmodel.learn.metrics import auc
 from costmodel.sim import generate_terrain, stuck_mask
@@ -35,20 +34,16 @@ def relabelled(runs: list, rule: LabelRule) -> list:
 
 def rule_figures(runs: list, seeds: list[int], robot: str, settings: Settings) -> dict:
     """The cross-fitted counts per p_max and the P-vs-``stuck_mask`` AUC of ``runs`` (labelled)."""
-    totals = {p: {"pairs": 0, "refused": 0, "wrong_refusals": 0, "stuck": 0} for p in P_MAX_GRID}
     p_all, truth_all = [], []
-    for half in range(HALVES):
-        fit = [run for i, run in enumerate(runs) if i % HALVES != half]
-        classifier = costmodel.train(fit, robot=robot, cost=TRAVERSABLE, **classifier_options(settings, robot))
-        for seed in seeds[half::HALVES]:
-            for p_max, entry in terrain_counts(classifier, robot, seed, settings, mapped).items():
-                for key, value in entry.items():
-                    totals[p_max][key] += value
-            terrain = generate_terrain(seed, size_m=settings.size_m)
-            p = p_stuck_layer(classifier, mapped(terrain, robot, seed))
-            keep = np.isfinite(p)
-            p_all.append(p[keep])
-            truth_all.append(stuck_mask(terrain, robot, p.shape[0])[keep].astype(np.float64))
+
+    def score_p(classifier, seed: int) -> None:
+        terrain = generate_terrain(seed, size_m=settings.size_m)
+        p = p_stuck_layer(classifier, mapped(terrain, robot, seed))
+        keep = np.isfinite(p)
+        p_all.append(p[keep])
+        truth_all.append(stuck_mask(terrain, robot, p.shape[0])[keep].astype(np.float64))
+
+    totals = cross_fitted_counts(settings, robot, runs, seeds, mapped, score_p)
     chosen = pick(totals)
     return {"p_max": chosen, "failed": totals[chosen]["wrong_refusals"] + totals[chosen]["stuck"],
             "auc_vs_stuck_mask": auc(np.concatenate(p_all), np.concatenate(truth_all)),

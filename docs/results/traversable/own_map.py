@@ -22,14 +22,10 @@ from scipy import ndimage
 from bench.paths import mapped
 from costmodel.core.terrain_map import TerrainMap
 from costmodel.core.traversability import TRAVERSABLE
-from costmodel.experiments.generalization_classify import calibration_variants, member_val_runs
-from costmodel.io.h5files import read_run
 from costmodel.learn.metrics import auc
 from costmodel.model.costmaps import score
-from costmodel import load_model
 from costmodel.sim import stuck_mask
-from member_calibration import member_dirs
-from survey_auc import terrain_of_run
+from survey_auc import fold_variants, terrain_of_run
 
 BANDS_M = (0.0, 0.5, 1.0, 2.0, 3.5, np.inf)   # 3.5 m: where the depth noise reaches its 0.03 m cap
 MAPS = ("own", "noise_free", "surveyed")
@@ -74,11 +70,7 @@ if __name__ == "__main__":
     for fold in results["folds"]:
         if fold["cost"] != TRAVERSABLE:
             continue
-        dirs = member_dirs(cache, fold["test_runs"], options[fold["chosen"]])
-        specs = {seed: json.loads((folder / "spec.json").read_text()) for seed, folder in dirs.items()}
-        runs = {cache / path: read_run(cache / path) for spec in specs.values() for path in spec["runs"] + spec["predict"]}
-        models = [load_model(dirs[seed]) for seed in sorted(dirs)]
-        variants, _ = calibration_variants(models, [member_val_runs(cache, dirs[seed].name, runs) for seed in sorted(dirs)])
+        specs, runs, variants = fold_variants(cache, fold, options)
         members = variants[fold["calibration"]["chosen"]]
         found: dict[str, list] = {key: [] for key in (*MAPS, *(f"truth_{m}" for m in MAPS), "range", "unknown")}
         seen: set[int] = set()

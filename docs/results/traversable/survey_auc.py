@@ -36,6 +36,18 @@ def terrain_of_run(source: str):
     return generate_terrain(seed, areas=tuple(fields["areas"].split(",")), size_m=float(fields["size_m"])), seed
 
 
+def fold_variants(cache: Path, fold: dict, options: dict) -> tuple[dict, dict, dict]:
+    """An outer ``fold``'s member specs (seed → spec, found in ``cache`` by ``member_dirs``), the
+    runs they name (path → Run) and its members as trained and with the pooled map
+    (``calibration_variants``; ``options``: candidate name → its options)."""
+    dirs = member_dirs(cache, fold["test_runs"], options[fold["chosen"]])
+    specs = {seed: json.loads((folder / "spec.json").read_text()) for seed, folder in dirs.items()}
+    runs = {cache / path: read_run(cache / path) for spec in specs.values() for path in spec["runs"] + spec["predict"]}
+    models = [load_model(dirs[seed]) for seed in sorted(dirs)]
+    variants, _ = calibration_variants(models, [member_val_runs(cache, dirs[seed].name, runs) for seed in sorted(dirs)])
+    return specs, runs, variants
+
+
 if __name__ == "__main__":
     results, cache = json.loads((Path(sys.argv[1]) / "results.json").read_text()), Path(sys.argv[2])
     options = {c["name"]: c["options"] for cs in results["candidates"].values() for c in cs}
@@ -43,11 +55,7 @@ if __name__ == "__main__":
     for fold in results["folds"]:
         if fold["cost"] != TRAVERSABLE:
             continue
-        dirs = member_dirs(cache, fold["test_runs"], options[fold["chosen"]])
-        specs = {seed: json.loads((folder / "spec.json").read_text()) for seed, folder in dirs.items()}
-        runs = {cache / path: read_run(cache / path) for spec in specs.values() for path in spec["runs"] + spec["predict"]}
-        models = [load_model(dirs[seed]) for seed in sorted(dirs)]
-        variants, _ = calibration_variants(models, [member_val_runs(cache, dirs[seed].name, runs) for seed in sorted(dirs)])
+        specs, runs, variants = fold_variants(cache, fold, options)
         seen: dict[int, object] = {}
         for path in specs[min(specs)]["predict"]:
             terrain, seed = terrain_of_run(runs[cache / path].source)
