@@ -6,7 +6,7 @@ of the footprint's diagonals, here defined from **map-frame fields computed once
 every cell of a ``[K, H, W]`` costmap are a few bilinear reads and multiply-adds each:
 
 * the **footprint box**: a square of ``n_f`` cells (the odd count nearest the footprint's mean
-  side, (length + width) / 2) centred on the cell; over it the least-squares plane of the
+  side, (length + width) / 2, at least 3) centred on the cell; over it the least-squares plane of the
   elevation gives the map-frame gradient ``g = (g_x, g_y)`` (rise per metre along +x = columns,
   +y = rows), the box mean ``level`` and the RMS residual about the plane, ``roughness``;
 * the **strip field**: the elevation's mean over a square of ``n_w`` cells (the odd count nearest
@@ -34,9 +34,12 @@ clamped to its edge, and the box filters replicate the edge (``mode="nearest"``)
 borders have features like every other cell. **Unknown cells** (NaN elevation) take the
 elevation of the nearest known cell before anything else (as the linear baseline does; a map
 with no known cell: 0 m), so features are finite everywhere; a model that uses them scores NaN
-where its own window rule says so. One kernel, :func:`_features_at`, computes a (cell, θ) for
-both :func:`pose_features` (continuous yaw, one per cell) and :func:`dense_linear` (every cell
-at each of K headings, the linear combination taken in place so no ``[K, F, H, W]`` is held).
+where its own window rule says so. The fields are one pass of box sums over the map
+(``costmodel.model.heading_kernels.fields_band``: the plane fit's moments and the boxes at once,
+float64 sums stored as float32); the same read and feature arithmetic serves both
+:func:`pose_features` (continuous yaw, one per cell) and :func:`dense_linear` (every cell at each
+of K headings, the linear combination taken as each cell's features are made, so no
+``[K, F, H, W]`` is held).
 """
 
 from __future__ import annotations
@@ -45,10 +48,11 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
 from scipy import ndimage
 
 from costmodel.core.terrain_map import ELEVATION, TerrainMap
+from costmodel.model import heading_kernels as kernels
+from costmodel.model.heading_kernels import FIELD_COUNT, fields_band
 
 HEADING_FEATURES_ID = "terrex-heading-features-v1"
 FEATURES = ("pitch_slope", "roll_slope", "roughness", "step_up", "step_down", "slope_ahead", "roughness_ahead",
@@ -97,171 +101,23 @@ def feature_fields(terrain: TerrainMap, footprint: tuple[float, float]) -> Featu
     length, width = footprint
     z = filled_elevation(terrain)
     z = z - (float(z.mean()) if z.size else 0.0)   # centred: the roughness's variance loses no digits
-    n_f = _odd_cells((length + width) / 2, resolution)
-    offsets = (np.arange(n_f) - n_f // 2) * resolution             # metres, symmetric about 0
-    ramp_norm = float(np.sum(offsets ** 2))
-    mean = ndimage.uniform_filter(z, n_f, mode="nearest")
-    # Σ u·z over the box (ramp along one axis, box sum along the other) / Σ u² = the plane's slope
-    # (the box's coordinates are centred and orthogonal, so the three fits separate)
-    gx = ndimage.correlate1d(ndimage.uniform_filter1d(z, n_f, axis=0, mode="nearest"), offsets, axis=1,
-                             mode="nearest") / ramp_norm
-    gy = ndimage.correlate1d(ndimage.uniform_filter1d(z, n_f, axis=1, mode="nearest"), offsets, axis=0,
-                             mode="nearest") / ramp_norm
-    spread = ramp_norm / n_f                                         # mean of u² over the box
-    variance = ndimage.uniform_filter(z * z, n_f, mode="nearest") - mean ** 2 - (gx ** 2 + gy ** 2) * spread
-    roughness = np.sqrt(np.maximum(variance, 0.0))
-    strip = ndimage.uniform_filter(z, _odd_cells(width, resolution), mode="nearest")
+    n_f = max(3, _odd_cells((length + width) / 2, resolution))   # 3 at least: a plane needs a slope to fit
     start, end = length / 2 / resolution, max(AHEAD_M, length / 2 + resolution) / resolution
     ahead = np.arange(start, end + 1e-9, 1.0)
     # edge-padded by the farthest read (+ 2 cells), so every read lies on the padded fields
     reach = max(float(ahead[-1]), math.hypot(length, width) / 2 / resolution)
     margin = int(math.ceil(reach)) + 2
-    stack = np.pad(np.stack([gx, gy, roughness, mean, strip]), ((0, 0), (margin, margin), (margin, margin)),
-                   mode="edge")
+    height, cols = z.shape
+    padded = np.empty((FIELD_COUNT, height + 2 * margin, cols + 2 * margin), dtype=np.float32)
+    fields_band(z, n_f, _odd_cells(width, resolution), (np.arange(n_f) - n_f // 2) * resolution, 0, height, margin,
+                padded)
+    inner = slice(margin, margin + height)
+    padded[:, inner, :margin] = padded[:, inner, margin:margin + 1]
+    padded[:, inner, margin + cols:] = padded[:, inner, margin + cols - 1:margin + cols]
+    padded[:, :margin] = padded[:, margin:margin + 1]
+    padded[:, margin + height:] = padded[:, margin + height - 1:margin + height]
     corners = np.array([length / 2 / resolution, width / 2 / resolution, math.hypot(length, width)])
-    return FeatureFields(np.ascontiguousarray(stack, dtype=np.float32), margin, ahead, float((start + end) / 2), corners)
-
-
-# One read rule for both paths: a point at integer cell (r, c) plus an offset (dr, dc) cells is read
-# from the edge-padded field at r + floor(dr), c + floor(dc) with fractions dr − floor(dr),
-# dc − floor(dc) (edge padding + bilinear = clamping the point to the map, exactly), so a pose and
-# a costmap's cell at the same heading do the same arithmetic.
-
-@njit(cache=True, nogil=True)
-def _split(offset: float) -> tuple[int, float]:
-    whole = math.floor(offset)
-    return int(whole), offset - whole
-
-
-@njit(cache=True, nogil=True)
-def _read(field: np.ndarray, row: int, col: int, fr: np.float32, fc: np.float32) -> np.float32:
-    """The padded ``field`` between cells ``(row, col)`` and ``(row + 1, col + 1)`` (float32)."""
-    a, b = field[row, col], field[row, col + 1]
-    c, d = field[row + 1, col], field[row + 1, col + 1]
-    top = a + fc * (b - a)
-    bottom = c + fc * (d - c)
-    return top + fr * (bottom - top)
-
-
-@njit(cache=True, nogil=True)
-def _read_row(top_left: np.ndarray, top_right: np.ndarray, bottom_left: np.ndarray, bottom_right: np.ndarray,
-              fr: np.float32, fc: np.float32, out: np.ndarray) -> None:
-    """:func:`_read` along a row: the four corners' rows as views (same arithmetic, vectorised)."""
-    for col in range(out.size):
-        top = top_left[col] + fc * (top_right[col] - top_left[col])
-        bottom = bottom_left[col] + fc * (bottom_right[col] - bottom_left[col])
-        out[col] = top + fr * (bottom - top)
-
-
-@njit(cache=True, nogil=True)
-def _plan(cos: float, sin: float, ahead: np.ndarray, middle: float, corners: np.ndarray):
-    """The reads at heading ``(cos, sin)``: field index, whole and fractional row and column
-    offsets of each — the strip at the points ahead, g_x, g_y and the roughness at the middle
-    point, the level at the corners FL, FR, RL, RR."""
-    a, b = corners[0], corners[1]
-    n = ahead.size
-    field = np.empty(n + 7, dtype=np.int64)
-    offsets = np.empty((n + 7, 2))
-    for p in range(n):
-        field[p], offsets[p, 0], offsets[p, 1] = 4, ahead[p] * sin, ahead[p] * cos
-    for q in range(3):
-        field[n + q], offsets[n + q, 0], offsets[n + q, 1] = q, middle * sin, middle * cos
-    signs = ((1.0, 1.0), (1.0, -1.0), (-1.0, 1.0), (-1.0, -1.0))
-    for q in range(4):
-        along, left = signs[q][0] * a, signs[q][1] * b
-        field[n + 3 + q] = 3
-        offsets[n + 3 + q, 0], offsets[n + 3 + q, 1] = along * sin + left * cos, along * cos - left * sin
-    whole = np.empty((n + 7, 2), dtype=np.int64)
-    frac = np.empty((n + 7, 2), dtype=np.float32)
-    for p in range(n + 7):
-        for axis in range(2):
-            whole[p, axis], frac[p, axis] = _split(offsets[p, axis])
-    return field, whole, frac
-
-
-@njit(cache=True, nogil=True)
-def _combine(centre: np.ndarray, cos: np.float32, sin: np.float32, reads: np.ndarray, n: int, diagonal: float,
-             out: np.ndarray) -> None:
-    """The features (:data:`FEATURES`) ``out`` ``[F, L]`` of ``L`` cells at one heading from their
-    own fields ``centre`` ``[4, L]`` (g_x, g_y, roughness, level) and the reads ``[n + 7, L]`` of
-    :func:`_plan` (``n`` points ahead); one feature at a time over the cells (vectorised)."""
-    lanes = centre.shape[1]
-    for m in range(lanes):
-        out[3, m] = reads[0, m]
-        out[4, m] = reads[0, m]
-    for p in range(1, n):
-        for m in range(lanes):
-            out[3, m] = max(out[3, m], reads[p, m])
-            out[4, m] = min(out[4, m], reads[p, m])
-    for m in range(lanes):
-        gx, gy, level = centre[0, m], centre[1, m], centre[3, m]
-        fl, fr, rl, rr = reads[n + 3, m], reads[n + 4, m], reads[n + 5, m], reads[n + 6, m]
-        out[0, m] = abs(gx * cos + gy * sin)
-        out[1, m] = abs(-gx * sin + gy * cos)
-        out[2, m] = centre[2, m]
-        out[3, m] = out[3, m] - level
-        out[4, m] = level - out[4, m]
-        out[5, m] = abs(reads[n, m] * cos + reads[n + 1, m] * sin)
-        out[6, m] = reads[n + 2, m]
-        out[7, m] = max(abs(fl - rr), abs(fr - rl)) / diagonal
-        out[8, m] = abs(fl - fr - rl + rr) / diagonal
-
-
-@njit(cache=True, nogil=True)
-def _pose_kernel(padded, margin, rows, cols, cos, sin, ahead, middle, corners, out):
-    n = ahead.size
-    reads = np.empty((n + 7, 1), dtype=np.float32)
-    centre = np.empty((4, 1), dtype=np.float32)
-    values = np.empty((out.shape[1], 1), dtype=np.float32)
-    for m in range(rows.size):
-        field, whole, frac = _plan(cos[m], sin[m], ahead, middle, corners)
-        r, c = rows[m] + margin, cols[m] + margin
-        for p in range(n + 7):
-            reads[p, 0] = _read(padded[field[p]], r + whole[p, 0], c + whole[p, 1], frac[p, 0], frac[p, 1])
-        for f in range(4):
-            centre[f, 0] = padded[f, r, c]
-        _combine(centre, np.float32(cos[m]), np.float32(sin[m]), reads, n, np.float32(corners[2]), values)
-        out[m] = values[:, 0]
-
-
-@njit(cache=True, nogil=True)
-def _dense_kernel(padded, margin, row0, cos, sin, ahead, middle, corners, weights, intercept, offset, least, out):
-    """Rows ``row0 …`` of the map: ``float32(w · f + b) + offset`` per bin into ``out[k]``, or with
-    ``least`` the least over the bins into ``out[0]`` (strictly less: ties to the lower bin)."""
-    rows, width = out.shape[1], out.shape[2]
-    n = ahead.size
-    reads = np.empty((n + 7, width), dtype=np.float32)      # one map row's reads, read by read
-    centre = np.empty((4, width), dtype=np.float32)
-    values = np.empty((weights.size, width), dtype=np.float32)
-    total = np.empty(width)
-    for k in range(cos.size):
-        field, whole, frac = _plan(cos[k], sin[k], ahead, middle, corners)
-        for row in range(rows):
-            r = row0 + row + margin
-            for p in range(n + 7):
-                source = padded[field[p]]
-                i, j = r + whole[p, 0], margin + whole[p, 1]
-                _read_row(source[i, j:j + width], source[i, j + 1:j + 1 + width], source[i + 1, j:j + width],
-                          source[i + 1, j + 1:j + 1 + width], frac[p, 0], frac[p, 1], reads[p])
-            for f in range(4):
-                centre[f] = padded[f, r, margin:margin + width]
-            _combine(centre, np.float32(cos[k]), np.float32(sin[k]), reads, n, np.float32(corners[2]), values)
-            total[:] = intercept
-            for f in range(weights.size):
-                for col in range(width):
-                    total[col] += weights[f] * values[f, col]
-            shift = offset[row0 + row]
-            if not least:
-                for col in range(width):
-                    out[k, row, col] = np.float32(total[col]) + shift[col]
-            elif k == 0:
-                for col in range(width):
-                    out[0, row, col] = np.float32(total[col]) + shift[col]
-            else:
-                for col in range(width):
-                    value = np.float32(total[col]) + shift[col]
-                    if value < out[0, row, col]:
-                        out[0, row, col] = value
+    return FeatureFields(padded, margin, ahead, float((start + end) / 2), corners)
 
 
 def pose_features(fields: FeatureFields, rows: np.ndarray, cols: np.ndarray, yaw: np.ndarray | float) -> np.ndarray:
@@ -272,8 +128,8 @@ def pose_features(fields: FeatureFields, rows: np.ndarray, cols: np.ndarray, yaw
     cols = np.ascontiguousarray(cols, dtype=np.int64)
     yaw = np.broadcast_to(np.asarray(yaw, dtype=np.float64), rows.shape)
     out = np.empty((rows.size, len(FEATURES)), dtype=np.float64)
-    _pose_kernel(fields.padded, fields.margin, rows, cols, np.cos(yaw), np.sin(yaw), fields.ahead, fields.middle,
-                 fields.corners, out)
+    kernels.pose_features(fields.padded, fields.margin, rows, cols, np.cos(yaw), np.sin(yaw), fields.ahead,
+                          fields.middle, fields.corners, out)
     return out
 
 
@@ -299,6 +155,7 @@ def dense_linear(fields: FeatureFields, headings: np.ndarray, weights: np.ndarra
     if out is None:
         out = np.empty((1 if least else headings.size, stop - start, width), dtype=np.float32)
     shift = np.zeros((height, width), dtype=np.float32) if offset is None else offset
-    _dense_kernel(fields.padded, fields.margin, start, np.cos(headings), np.sin(headings), fields.ahead, fields.middle,
-                  fields.corners, np.ascontiguousarray(weights, dtype=np.float64), float(intercept), shift, least, out)
+    kernels.dense_band(fields.padded, fields.margin, start, np.cos(headings), np.sin(headings), fields.ahead,
+                       fields.middle, fields.corners, np.ascontiguousarray(weights, dtype=np.float64), float(intercept),
+                       shift, least, out)
     return out

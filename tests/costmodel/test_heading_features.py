@@ -6,6 +6,7 @@ import math
 
 import numpy as np
 import pytest
+from scipy import ndimage
 
 from costmodel.core.terrain_map import TerrainMap
 from costmodel.model import heading_features as hf
@@ -22,6 +23,33 @@ def rough_map(rows: int = 41, cols: int = 53, holes: bool = True) -> TerrainMap:
         elevation[10:16, 20:27] = np.nan
         elevation[rng.integers(0, rows, 25), rng.integers(0, cols, 25)] = np.nan
     return TerrainMap({"elevation": elevation.astype(np.float32)}, RESOLUTION)
+
+
+def scipy_fields(terrain: TerrainMap, n_f: int, n_w: int) -> np.ndarray:
+    """The fields by scipy's box filters (``mode="nearest"``): g_x, g_y, roughness, level, strip."""
+    z = hf.filled_elevation(terrain)
+    z = z - z.mean()
+    offsets = (np.arange(n_f) - n_f // 2) * terrain.resolution
+    norm = float(np.sum(offsets ** 2))
+    mean = ndimage.uniform_filter(z, n_f, mode="nearest")
+    gx = ndimage.correlate1d(ndimage.uniform_filter1d(z, n_f, axis=0, mode="nearest"), offsets, axis=1,
+                             mode="nearest") / norm
+    gy = ndimage.correlate1d(ndimage.uniform_filter1d(z, n_f, axis=1, mode="nearest"), offsets, axis=0,
+                             mode="nearest") / norm
+    variance = ndimage.uniform_filter(z * z, n_f, mode="nearest") - mean ** 2 - (gx ** 2 + gy ** 2) * norm / n_f
+    return np.stack([gx, gy, np.sqrt(np.maximum(variance, 0.0)), mean,
+                     ndimage.uniform_filter(z, n_w, mode="nearest")])
+
+
+@pytest.mark.parametrize(("footprint", "boxes"), [(FOOTPRINT, (11, 7)), ((0.3, 0.9), (9, 13)), ((0.05, 0.05), (3, 1))])
+def test_the_fields_are_the_box_filters_of_the_elevation(footprint, boxes):
+    """The one-pass fields equal scipy's filters, edge-padded (a robot wider than long: the strip's
+    box larger than the footprint's; a tiny one: the footprint's box 3 cells at least)."""
+    terrain = rough_map(23, 31)
+    fields = hf.feature_fields(terrain, footprint)
+    reference = np.pad(scipy_fields(terrain, *boxes), ((0, 0), (fields.margin,) * 2, (fields.margin,) * 2), mode="edge")
+    assert fields.padded.dtype == np.float32
+    np.testing.assert_allclose(fields.padded, reference, rtol=1e-5, atol=1e-6)
 
 
 @pytest.mark.parametrize("count", [1, 5, 16, 64])
