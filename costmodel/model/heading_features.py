@@ -45,6 +45,7 @@ of K headings, the linear combination taken as each cell's features are made, so
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -95,8 +96,12 @@ def _odd_cells(metres: float, resolution: float) -> int:
     return n if n % 2 else n + 1
 
 
-def feature_fields(terrain: TerrainMap, footprint: tuple[float, float]) -> FeatureFields:
-    """The fields of ``terrain`` for a robot of ``footprint`` (length, width) metres."""
+def feature_fields(terrain: TerrainMap, footprint: tuple[float, float], *,
+                   map_bands: Callable[[Callable[[int], None], list[int]], None] | None = None,
+                   bands: int = 1) -> FeatureFields:
+    """The fields of ``terrain`` for a robot of ``footprint`` (length, width) metres; computed in
+    ``bands`` bands of rows, handed to ``map_bands(function, starts)`` (default: one after the other;
+    the caller's thread pool, e.g. ``costmodel.model.dense.map_single_threaded``)."""
     resolution = terrain.resolution
     length, width = footprint
     z = filled_elevation(terrain)
@@ -109,8 +114,18 @@ def feature_fields(terrain: TerrainMap, footprint: tuple[float, float]) -> Featu
     margin = int(math.ceil(reach)) + 2
     height, cols = z.shape
     padded = np.empty((FIELD_COUNT, height + 2 * margin, cols + 2 * margin), dtype=np.float32)
-    fields_band(z, n_f, _odd_cells(width, resolution), (np.arange(n_f) - n_f // 2) * resolution, 0, height, margin,
-                padded)
+    n_w, ramp = _odd_cells(width, resolution), (np.arange(n_f) - n_f // 2) * resolution
+    step = max(1, -(-height // max(1, bands)))
+
+    def band(first: int) -> None:
+        fields_band(z, n_f, n_w, ramp, first, min(height, first + step), margin, padded)
+
+    firsts = list(range(0, height, step))
+    if map_bands is None:
+        for first in firsts:
+            band(first)
+    else:
+        map_bands(band, firsts)
     inner = slice(margin, margin + height)
     padded[:, inner, :margin] = padded[:, inner, margin:margin + 1]
     padded[:, inner, margin + cols:] = padded[:, inner, margin + cols - 1:margin + cols]

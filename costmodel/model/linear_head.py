@@ -75,9 +75,10 @@ class LinearHead:
         return {"features": HEADING_FEATURES_ID, "names": list(FEATURES), "weights": list(self.weights),
                 "intercept": self.intercept, "level": self.level, "footprint": list(self.footprint)}
 
-    def fields(self, terrain: TerrainMap) -> FeatureFields:
-        """The map-frame fields of ``terrain`` the features are read from (once per map)."""
-        return feature_fields(terrain, self.footprint)
+    def fields(self, terrain: TerrainMap, **options) -> FeatureFields:
+        """The map-frame fields of ``terrain`` the features are read from (once per map;
+        ``options``: those of :func:`~costmodel.model.heading_features.feature_fields`)."""
+        return feature_fields(terrain, self.footprint, **options)
 
     def at(self, fields: FeatureFields, rows: np.ndarray, cols: np.ndarray, yaw: np.ndarray | float) -> np.ndarray:
         """``w · f + b`` of cells on the map at headings ``yaw`` (radians): float64 ``[N]``."""

@@ -133,9 +133,10 @@ class ResidualModel(MapFrameHeadingView):
 
     def _linear_bins(self, terrain: TerrainMap, headings: list[float], offset: np.ndarray, least: bool) -> np.ndarray:
         """The linear part at ``headings`` plus ``offset`` (the network's cost minus the level),
-        ``[K, H, W]`` or with ``least`` the least over them ``[1, H, W]``: bands of rows as
-        single-threaded tasks over torch's threads (``costmodel.model.dense.map_single_threaded``)."""
-        fields = self.head.fields(terrain)
+        ``[K, H, W]`` or with ``least`` the least over them ``[1, H, W]``: the fields, then the bins,
+        each in bands of rows as single-threaded tasks over torch's threads
+        (``costmodel.model.dense.map_single_threaded``)."""
+        fields = self.head.fields(terrain, map_bands=map_single_threaded, bands=_threads())
         height, width = terrain.shape
         out = np.empty((1 if least else len(headings), height, width), dtype=np.float32)
         step = max(1, -(-height // (4 * _threads())))

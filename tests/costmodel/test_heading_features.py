@@ -50,6 +50,9 @@ def test_the_fields_are_the_box_filters_of_the_elevation(footprint, boxes):
     reference = np.pad(scipy_fields(terrain, *boxes), ((0, 0), (fields.margin,) * 2, (fields.margin,) * 2), mode="edge")
     assert fields.padded.dtype == np.float32
     np.testing.assert_allclose(fields.padded, reference, rtol=1e-5, atol=1e-6)
+    banded = hf.feature_fields(terrain, footprint, map_bands=lambda band, firsts: [band(f) for f in firsts[::-1]],
+                               bands=4)
+    np.testing.assert_array_equal(banded.padded, fields.padded)
 
 
 @pytest.mark.parametrize("count", [1, 5, 16, 64])
