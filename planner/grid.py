@@ -3,7 +3,8 @@
 The compiled search (:mod:`planner.search`) reads the caller's ``[H, W]`` costmap in place
 (raveled, flat index ``row·W + col``), applying the unknown and lethal rules at each read; the
 only per-call pass over the map is :func:`_scan`, one read of every cell that checks the costs
-(> 0) and finds the cheapest passable one (the A* heuristic's scale).
+(> 0) and finds the cheapest passable one (the A* heuristic's scale), taking the sample of the
+costs the search's queue is chosen by in the same compiled call (:mod:`planner.cost_scan`).
 
 An oriented costmap ``[K, H, W]`` becomes a *direction table*: for every cell the 8 costs of
 moving in each of the 8 move directions (``planner.headings``: the heading bin of the move, or
@@ -20,12 +21,13 @@ from __future__ import annotations
 
 import math
 import operator
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from functools import cached_property
 
 import numpy as np
 from numba import njit
 
+from planner.cost_scan import SIGNED, lowest_and_sample, passable_max, sampled
 from planner.errors import PlanningError
 from planner.failure import FailureRule, failure_rule
 from planner.search_rules import entry
@@ -49,7 +51,8 @@ class Grid:
     table came from), else None. ``unknown_cost`` is what a NaN entry costs (inf: blocked),
     ``lethal`` the cost from which an entry is blocked (inf: none). ``min_cost`` is the cheapest
     passable entry. ``failure`` is the ``p_stuck`` rule the costs were made with
-    (:mod:`planner.failure`), if any, and ``base`` the costs before it."""
+    (:mod:`planner.failure`), if any, and ``base`` the costs before it. ``taken_sample`` is
+    :attr:`sample` when the costs check took it (None: taken when first asked for)."""
 
     cost: np.ndarray
     shape: tuple[int, int]
@@ -60,6 +63,7 @@ class Grid:
     lethal: float = math.inf
     failure: FailureRule | None = None
     base: np.ndarray | None = None
+    taken_sample: np.ndarray | None = field(default=None, repr=False, compare=False)
 
     @property
     def width(self) -> int:
@@ -78,7 +82,7 @@ class Grid:
         compiled pass."""
         top = float(np.fmax.reduce(self.cost))
         if not (top < self.lethal):  # inf or lethal entries (or every entry NaN): skip them
-            return float(_passable_max(self.cost, self.unknown_cost, self.lethal))
+            return float(passable_max(self.cost, self.unknown_cost, self.lethal))
         return max(top, self.unknown_cost) if self.unknown_cost < self.lethal else top
 
     @cached_property
@@ -86,7 +90,9 @@ class Grid:
         """The passable entries (after the unknown and lethal rules) of :data:`SAMPLE_RUNS`
         evenly spread runs of :data:`SAMPLE_RUN` entries, sorted: the costs' spread without a
         pass over the map, made once per grid."""
-        return _sampled(self.cost, self.unknown_cost, self.lethal, SAMPLE_RUNS, SAMPLE_RUN)
+        if self.taken_sample is not None:
+            return self.taken_sample
+        return sampled(self.cost, self.unknown_cost, self.lethal, SAMPLE_RUNS, SAMPLE_RUN)
 
     def share_above(self, level: float) -> float:
         """The share of passable entries at least ``level``, estimated from :attr:`sample` (0 if
@@ -266,13 +272,13 @@ def _grid_of(array: np.ndarray, unknown_cost: float | None, lethal: float | None
     if costs.ndim == 3:
         return _prepare_oriented(costs, unknown_cost, unknown, limit, failure, base)
     flat = costs.reshape(-1)
-    min_cost, n_bad, first_bad = _scan(flat, unknown, limit)
+    min_cost, n_bad, first_bad, sample = _scan(flat, unknown, limit)
     if n_bad:
         row, col = divmod(first_bad, costs.shape[1])
         raise PlanningError(f"costmap has {n_bad} cells with cost <= 0 (first at row {row}, "
                             f"col {col}: {costs[row, col]}); costs must be positive")
     return Grid(cost=flat, shape=(int(costs.shape[0]), int(costs.shape[1])), min_cost=min_cost,
-                unknown_cost=unknown, lethal=limit, failure=failure, base=base)
+                unknown_cost=unknown, lethal=limit, failure=failure, base=base, taken_sample=sample)
 
 
 def without_constraint(grid: Grid) -> Grid:
@@ -325,47 +331,23 @@ def _fill_directions(array, table, bins_a, bins_b, unknown_cost, lethal):
     return min_cost
 
 
-@njit(cache=True, nogil=True)
-def _passable_max(flat, unknown_cost, lethal):
-    """The largest entry of ``flat`` after the unknown and lethal rules that is not blocked."""
-    top = -np.inf
-    for value in flat:
-        x = entry(value, unknown_cost, lethal)
-        if x < np.inf and x > top:
-            top = x
-    return top
-
-
-@njit(cache=True, nogil=True)
-def _sampled(flat, unknown_cost, lethal, runs, run):
-    """The passable entries (after the unknown and lethal rules) among ``runs`` evenly spaced
-    runs of ``run`` consecutive entries of ``flat``, sorted (here: one call less per plan)."""
-    step = max(flat.size // runs, 1)
-    out = np.empty((flat.size + step - 1) // step * run, dtype=np.float64)
-    passable = 0
-    for first in range(0, flat.size, step):
-        for i in range(first, min(first + run, flat.size)):
-            x = entry(flat[i], unknown_cost, lethal)
-            if x < np.inf:
-                out[passable] = x
-                passable += 1
-    return np.sort(out[:passable])
-
-
-def _scan(flat: np.ndarray, unknown: float, lethal: float) -> tuple[float, int, int]:
+def _scan(flat: np.ndarray, unknown: float, lethal: float) -> tuple[float, int, int, np.ndarray]:
     """The cheapest passable cost of ``flat`` after the unknown and lethal rules (inf if none),
-    the number of entries <= 0 and the first one's index (-1 if none). One SIMD reduction in
-    the common case (numpy's NaN-skipping minimum); the entries are read again only when a
-    cost is <= 0 (the error's details) or NaN cells could be the cheapest ones."""
-    lowest = float(np.fmin.reduce(flat))  # NaN only when every entry is
-    if lowest <= 0:
-        with np.errstate(invalid="ignore"):
-            bad = flat <= 0
-        return lowest, int(bad.sum()), int(np.argmax(bad))
+    the number of entries <= 0 and the first one's index (-1 if none), and :attr:`Grid.sample`'s
+    sample. One compiled pass in the common case (:func:`planner.cost_scan.lowest_and_sample`);
+    the entries are read again only when one has its sign bit set (a cost <= 0 — then the
+    error's details — or a NaN with the sign bit) or NaN cells could be the cheapest ones."""
+    lowest, sample = lowest_and_sample(flat, unknown, lethal, SAMPLE_RUNS, SAMPLE_RUN)
+    if lowest == SIGNED:
+        lowest = float(np.fmin.reduce(flat))  # NaN only when every entry is
+        if lowest <= 0:
+            with np.errstate(invalid="ignore"):
+                bad = flat <= 0
+            return lowest, int(bad.sum()), int(np.argmax(bad)), sample
     cheapest = lowest if lowest < lethal else math.inf
     if unknown < min(cheapest, lethal) and (math.isnan(lowest) or np.isnan(flat).any()):
         cheapest = unknown
-    return cheapest, 0, -1
+    return cheapest, 0, -1, sample
 
 
 def as_cell(name: str, value, shape: tuple[int, int]) -> tuple[int, int]:
