@@ -38,7 +38,9 @@ the heuristic distance: Dijkstra (0, 0), A* (1, 0), bidirectional A* with the av
 The kernel is resumable: it stops after ``budget`` expansions with status ``RUNNING`` and
 continues when called again on the same state (the caller checks the clock in between). It is
 one loop with the expansion written out in it: numba inlines helpers that take arrays only at a
-reference count per call, which measured twice as slow.
+reference count per call, which measured twice as slow; and no array is rebound in the loop
+(the open lists grow between calls, :func:`drive`), which cost two atomic reference counts at
+every merge of its branches.
 """
 
 from __future__ import annotations
@@ -50,7 +52,7 @@ from planner.buckets import lowest, put, slots_grown, take
 from planner.chains import cells_of, chain_from, chain_to
 from planner.field_walk import field_answer
 from planner.heap import grown, pop, push
-from planner.search_rules import (BACKWARD, BOTH, CLOSED, EXHAUSTED, EXPANDED, FORWARD, FOUND, FROM_START, GEN_SHIFT,
+from planner.search_rules import (BACKWARD, BOTH, CLOSED, EXHAUSTED, EXPANDED, FORWARD, FOUND, FROM_START, FULL, GEN_SHIFT,
                                   BLOCK_SHIFT, LABEL, LOW, RUNNING, SIZE, SLOTS, STATUS, STOPPED, closed_at, distance, entry,
                                   first_move, label_of, moves, prefetch, record, seen_in)
 
@@ -137,8 +139,8 @@ def seed(rules, forward, side, start, goal, start_term, virtual_start, gen, rec,
 @njit(cache=True, nogil=True)
 def search(rules, mode, start, goal, virtual_start, gen, rec, blocks, hnode, hkey, heads, info, kind, h_scale, wt, wo,
            slack, best, budget, delta):
-    """Expand up to ``budget`` cells (status in ``info[0, STATUS]``); returns the open lists'
-    arrays (grown if they filled up).
+    """Expand up to ``budget`` cells (status in ``info[0, STATUS]``; ``FULL`` before an expansion
+    whose entries might not fit in the open lists' arrays, which :func:`drive` then grows).
 
     ``FORWARD``: side 0 from the start, FOUND when the goal is expanded. ``BACKWARD``: side 0
     from the goal; ``start`` is a watched start (-1: none, run to EXHAUSTED), STOPPED once its
@@ -234,6 +236,12 @@ def search(rules, mode, start, goal, virtual_start, gen, rec, blocks, hnode, hke
         heap = side * half
         forward = mode == FORWARD or (mode == BOTH and side == 0)
         size = size_0 if side == 0 else size_1
+        # room for this expansion's entries, else back to drive, which grows the arrays: an
+        # array rebound in this loop would cost a reference count increment and decrement (an
+        # atomic each) at every merge of the loop's branches (33 % of an open-map plan, perf)
+        if (2 * (used + n_moves) > hnode.size) if buckets else (size + n_moves > half):
+            status = FULL
+            break
         if buckets:  # any entry of the lowest bucket: it is final
             low = lowest(heads, side * ring, mask, low_0 if side == 0 else low_1)
             if side == 0:
@@ -330,19 +338,10 @@ def search(rules, mode, start, goal, virtual_start, gen, rec, blocks, hnode, hke
             blocks[at >> BLOCK_SHIFT] = gen
             key = new_g + _potential(nr, nc, aim_r, aim_c, from_r, from_c, kind, h_scale, wt, wo)
             if buckets:
-                if free < 0 and 2 * used == hnode.size:
-                    hnode, hkey = slots_grown(hnode, hkey, used)
                 index = max(np.int64(key * inv_delta), low)  # never below: rounding only
                 free, used = put(hnode, heads, side * ring + (index & mask), free, used, v)
                 size += 1
             else:
-                if size == half:
-                    if side == 0:
-                        hnode, hkey = grown(hnode, hkey, size, size_1)
-                    else:
-                        hnode, hkey = grown(hnode, hkey, size_0, size)
-                    half = hnode.size // 2
-                    heap = side * half
                 size = push(hnode, hkey, heap, size, v, key)
             # the other side's record only where it has written its block: reading a page no
             # search wrote maps it (the zero page), and counts in the resident memory
@@ -368,7 +367,6 @@ def search(rules, mode, start, goal, virtual_start, gen, rec, blocks, hnode, hke
     info[1, LOW] = low_1
     info[0, SLOTS] = free
     info[1, SLOTS] = used
-    return hnode, hkey
 
 
 @njit(cache=True, nogil=True)
@@ -392,8 +390,16 @@ def drive(cost, stride, height, width, n_moves, corner_cutting, geometric, unkno
         if mode != FORWARD:
             seed(rules, False, 1 if mode == BOTH else 0, start, goal, start_term, virtual_start, gen, rec, blocks,
                  hnode, hkey, heads, info, kind, h_scale, wt, wo, delta)
-    hnode, hkey = search(rules, mode, start, goal, virtual_start, gen, rec, blocks, hnode, hkey, heads, info, kind,
-                         h_scale, wt, wo, slack, best, budget, delta)
+    spent = info[0, EXPANDED] + info[1, EXPANDED]
+    while True:
+        search(rules, mode, start, goal, virtual_start, gen, rec, blocks, hnode, hkey, heads, info, kind,
+               h_scale, wt, wo, slack, best, budget - (info[0, EXPANDED] + info[1, EXPANDED] - spent), delta)
+        if info[0, STATUS] != FULL:
+            break
+        if delta > 0.0:
+            hnode, hkey = slots_grown(hnode, hkey, info[1, SLOTS])
+        else:
+            hnode, hkey = grown(hnode, hkey, info[0, SIZE], info[1, SIZE])
     if mode == BACKWARD:
         return field_answer(rec, info, gen, width, start, goal, start_term, virtual_start, best), hnode, hkey
     if info[0, STATUS] != FOUND:

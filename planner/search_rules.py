@@ -33,7 +33,9 @@ BLOCK_SHIFT = 6
 # (planner.buckets): LOW, each side's lowest possibly non-empty bucket; SLOTS, the pool's free
 # list head (info[0, SLOTS], -1: none) and slots used (info[1, SLOTS])
 SIZE, EXPANDED, STATUS, LOW, SLOTS = 0, 1, 2, 3, 4
-RUNNING, FOUND, EXHAUSTED, STOPPED = 0, 1, 2, 3
+# FULL: the kernel stopped before an expansion for want of room in the open lists (planner.search:
+# its driver grows them and goes on; no caller sees it)
+RUNNING, FOUND, EXHAUSTED, STOPPED, FULL = 0, 1, 2, 3, 4
 
 # search modes: from the start to the goal; from the goal over the reversed moves (a cost-to-go
 # field, side 0); both at once (side 0 forward, side 1 backward)

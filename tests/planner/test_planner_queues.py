@@ -7,6 +7,8 @@ import numpy as np
 import pytest
 from skimage.graph import MCP, MCP_Geometric
 
+from planner import search_rules
+from planner.buffers import SearchState
 from planner.grid import prepare
 from planner.methods.grid_search import grid_search
 from planner.objectives import get_objective
@@ -63,6 +65,30 @@ def test_a_search_resumed_over_budget_chunks_on_buckets_is_exact():
     paths = both_queues(prepare(costmap), (0, 0), (599, 479), "cell_sum", time_limit=600.0, modes=("dijkstra",))
     assert max(p.expanded for p in paths) > 2**18
     assert [p.cost for p in paths] == pytest.approx([paths[1].cost] * len(paths), rel=1e-9)
+
+
+@pytest.mark.parametrize("buckets", [True, False])
+def test_open_lists_grown_from_a_few_entries_keep_the_optimum(buckets):
+    # the kernel stops (FULL) before an expansion whose entries might not fit, its driver grows
+    # the arrays and goes on: from 8 entries a side, grown many times, the same optimum as a
+    # search that never had to grow them
+    grid = prepare(random_costmap(90, seed=4))
+    problem = GridProblem(grid, get_objective("cost_distance"), 8, True)
+    queue = problem.queue(True, buckets, 89)
+    assert (queue.delta > 0) == buckets
+    n = grid.cell_count
+    costs, sizes = [], []
+    for entries in (8, 4 * n):
+        state = SearchState(2 * n)
+        state.hnode, state.hkey = np.empty(2 * entries, np.int32), np.empty(2 * entries)
+        state.begin()
+        best = np.array([np.inf, -1.0, 0.0])
+        cells = problem.drive(state, search_rules.BOTH, 0, n - 1, True, best, 1 << 62, queue, 0.5, 0.5)
+        assert state.info[0, search_rules.STATUS] == search_rules.FOUND and cells[-1].tolist() == [89, 89]
+        costs.append(best[0])
+        sizes.append(state.hnode.size)
+    assert sizes[0] >= 16 * 8 and sizes[1] == 8 * n  # grown at least 3 times; never
+    assert costs[0] == pytest.approx(costs[1], rel=1e-12)
 
 
 def test_the_queue_follows_the_costs():
