@@ -20,7 +20,7 @@ import numpy as np
 from numba import njit
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(cache=True, nogil=True)
 def lowest(heads, head, mask, low):
     """The lowest non-empty bucket at or above ``low`` of the side whose heads start at ``head``
     (the side has an entry)."""
@@ -29,7 +29,7 @@ def lowest(heads, head, mask, low):
     return low
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(cache=True, nogil=True)
 def take(slots, heads, at, free):
     """Remove the first entry of the bucket whose head is ``heads[at]``; returns (its cell, the
     new free list head)."""
@@ -39,7 +39,7 @@ def take(slots, heads, at, free):
     return slots[2 * slot], slot
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(cache=True, nogil=True)
 def put(slots, heads, at, free, used, node):
     """Add ``node`` to the bucket whose head is ``heads[at]`` (the caller made room: a free slot
     or ``used < slots.size // 2``); returns (free list head, slots used)."""

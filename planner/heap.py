@@ -14,7 +14,7 @@ ARITY = 8
 
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(cache=True, nogil=True)
 def push(hnode, hkey, base, size, node, key):
     """Insert ``node`` with ``key``; returns the new size (the caller made room)."""
     slot = size
@@ -31,7 +31,7 @@ def push(hnode, hkey, base, size, node, key):
     return size + 1
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(cache=True, nogil=True)
 def pop(hnode, hkey, base, size):
     """Remove the minimum; returns it and the new size."""
     top = hnode[base]

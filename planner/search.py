@@ -37,10 +37,12 @@ the heuristic distance: Dijkstra (0, 0), A* (1, 0), bidirectional A* with the av
 
 The kernel is resumable: it stops after ``budget`` expansions with status ``RUNNING`` and
 continues when called again on the same state (the caller checks the clock in between). It is
-one loop with the expansion written out in it: numba inlines helpers that take arrays only at a
-reference count per call, which measured twice as slow; and no array is rebound in the loop
-(the open lists grow between calls, :func:`drive`), which cost two atomic reference counts at
-every merge of its branches.
+one loop with the expansion written out in it, and no array is rebound in it (the open lists
+grow between calls, :func:`drive`): numba counts references to an array variable with an
+atomic increment and decrement wherever the loop's branches merge and wherever its own inlining
+(``inline="always"``) binds an argument — a third of an open-map plan's kernel time (perf). The
+queue helpers taking arrays are plain compiled functions, which LLVM inlines or calls without
+those counts.
 """
 
 from __future__ import annotations

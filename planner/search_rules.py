@@ -124,7 +124,7 @@ def seen_in(rec, gen):
     return ((rec & MARK) >> GEN_SHIFT) == gen
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(cache=True, nogil=True)
 def closed_at(records, at, gen):
     """Whether the record ``records[at]`` is this generation's and closed."""
     rec = records[at]
