@@ -302,7 +302,7 @@ def drive(cost, stride, height, width, n_moves, corner_cutting, geometric, unkno
           mode, start, goal, virtual_start, start_term, first, gen, rec, blocks, hnode, hkey, heads, info,
           kind, h_scale, wt, wo, slack, best, budget, delta):
     """A plan's one call per chunk of ``budget`` expansions (arguments one by one: numba types
-    arrays passed alone fastest). ``first``: open the sides first (:func:`seed`; with buckets,
+    arrays passed alone fastest). ``first``: open the sides first (:func:`planner.seeding.seed`; with buckets,
     ``delta`` > 0, emptying ``heads`` and the pool). Runs
     :func:`search`; returns the path, ``[K, 2]`` (row, col) cells ([0, 2] while not found; the
     cost in ``best[0]``), and the open lists' arrays (grown if they filled up). A backward
