@@ -37,8 +37,12 @@ the heuristic distance: Dijkstra (0, 0), A* (1, 0), bidirectional A* with the av
 
 The kernel is resumable: it stops after ``budget`` expansions with status ``RUNNING`` and
 continues when called again on the same state (the caller checks the clock in between). It is
-one loop with the expansion written out in it: numba inlines helpers that take arrays only at a
-reference count per call, which measured twice as slow.
+one loop with the expansion written out in it, and no array is rebound in it (the open lists
+grow between calls, :func:`drive`): numba counts references to an array variable with an
+atomic increment and decrement wherever the loop's branches merge and wherever its own inlining
+(``inline="always"``) binds an argument — a third of an open-map plan's kernel time (perf). The
+queue helpers taking arrays are plain compiled functions, which LLVM inlines or calls without
+those counts.
 """
 
 from __future__ import annotations
@@ -50,8 +54,9 @@ from planner.buckets import lowest, put, slots_grown, take
 from planner.chains import cells_of, chain_from, chain_to
 from planner.field_walk import field_answer
 from planner.heap import grown, pop, push
-from planner.search_rules import (BACKWARD, BOTH, CLOSED, EXHAUSTED, EXPANDED, FORWARD, FOUND, FROM_START, GEN_SHIFT,
-                                  BLOCK_SHIFT, LABEL, LOW, RUNNING, SIZE, SLOTS, STATUS, STOPPED, closed_at, distance, entry,
+from planner.seeding import potential, seed
+from planner.search_rules import (BACKWARD, BOTH, CLOSED, EXHAUSTED, EXPANDED, FORWARD, FOUND, FULL, GEN_SHIFT,
+                                  BLOCK_SHIFT, LABEL, LOW, RUNNING, SIZE, SLOTS, STATUS, STOPPED, closed_at, entry,
                                   first_move, label_of, moves, prefetch, record, seen_in)
 
 # A bidirectional search stops once its two next keys add up to the best path met, less this
@@ -59,86 +64,11 @@ from planner.search_rules import (BACKWARD, BOTH, CLOSED, EXHAUSTED, EXPANDED, F
 # plateau of equal keys (open terrain) the keys' sum would stay a hair below μ for ever.
 STOP_MARGIN = 1.0 - 4e-12
 
-@njit(cache=True, nogil=True, inline="always")
-def _potential(row, col, tr, tc, orow, ocol, kind, h_scale, wt, wo):
-    key = 0.0
-    if wt != 0.0:
-        key += wt * h_scale * distance(abs(row - tr), abs(col - tc), kind)
-    if wo != 0.0:
-        key -= wo * h_scale * distance(abs(row - orow), abs(col - ocol), kind)
-    return key
-
-
-@njit(cache=True, nogil=True, inline="always")
-def _enter(hnode, hkey, heap, heads, info, side, size, node, key, delta):
-    """Put a seed on a side's open list (``size`` entries; ``heap`` its offset): the heap, or
-    with ``delta`` > 0 its bucket (:mod:`planner.buckets`); returns the new size."""
-    if delta == 0.0:
-        return push(hnode, hkey, heap, size, node, key)
-    ring = heads.size // 2
-    index = max(np.int64(key / delta), 0)
-    if size == 0 or index < info[side, LOW]:
-        info[side, LOW] = index
-    free, used = put(hnode, heads, side * ring + (index & (ring - 1)), info[0, SLOTS], info[1, SLOTS], node)
-    info[0, SLOTS] = free
-    info[1, SLOTS] = used
-    return size + 1
-
-
-# --- seeding and searching ---------------------------------------------------------------------
-
-
-
-@njit(cache=True, nogil=True)
-def seed(rules, forward, side, start, goal, start_term, virtual_start, gen, rec, blocks, hnode, hkey, heads, info,
-         kind, h_scale, wt, wo, delta):
-    """Open one side (0 or 1; ``rec`` holds one record per cell per side): forward at the start
-    (labelled ``start_term``; with a virtual start — oriented cell_sum — every first move k
-    instead, the cell v it enters labelled ``c_k[s] + c_k[v]`` with code ``FROM_START + k``, s
-    itself unlabelled), or backward at the
-    goal (cost to go 0). Keys as in the module docstring; the open list (heap, or buckets of
-    width ``delta`` > 0) has room for 8 entries."""
-    cost, stride, height, width, n_moves, corner_cutting, _, unknown, lethal = rules
-    move_dr, move_dc, _ = moves()
-    n = height * width
-    base = side * n
-    heap = side * (hnode.size // 2)
-    tag = gen << GEN_SHIFT
-    sr = start // width
-    sc = start - sr * width
-    tr = goal // width
-    tc = goal - tr * width
-    if not forward or not virtual_start:
-        origin, label = (start, start_term) if forward else (goal, 0.0)
-        orow, ocol = (sr, sc) if forward else (tr, tc)
-        key = label + _potential(orow, ocol, tr if forward else sr, tc if forward else sc,
-                                 orow, ocol, kind, h_scale, wt, wo)
-        rec[base + origin] = record(label, tag)
-        blocks[(base + origin) >> BLOCK_SHIFT] = gen
-        info[side, SIZE] = _enter(hnode, hkey, heap, heads, info, side, 0, origin, key, delta)
-        return
-    size = 0
-    for k in range(n_moves):
-        nr = sr + move_dr[k]
-        nc = sc + move_dc[k]
-        if nr < 0 or nr >= height or nc < 0 or nc >= width:
-            continue
-        v = nr * width + nc
-        new_g = first_move(cost, stride, width, corner_cutting, unknown, lethal, move_dr, move_dc, start, k)
-        if not new_g < np.inf:
-            continue
-        rec[base + v] = record(new_g, tag | (FROM_START + k))
-        blocks[(base + v) >> BLOCK_SHIFT] = gen
-        size = _enter(hnode, hkey, heap, heads, info, side, size, v,
-                      new_g + _potential(nr, nc, tr, tc, sr, sc, kind, h_scale, wt, wo), delta)
-    info[side, SIZE] = size
-
-
 @njit(cache=True, nogil=True)
 def search(rules, mode, start, goal, virtual_start, gen, rec, blocks, hnode, hkey, heads, info, kind, h_scale, wt, wo,
            slack, best, budget, delta):
-    """Expand up to ``budget`` cells (status in ``info[0, STATUS]``); returns the open lists'
-    arrays (grown if they filled up).
+    """Expand up to ``budget`` cells (status in ``info[0, STATUS]``; ``FULL`` before an expansion
+    whose entries might not fit in the open lists' arrays, which :func:`drive` then grows).
 
     ``FORWARD``: side 0 from the start, FOUND when the goal is expanded. ``BACKWARD``: side 0
     from the goal; ``start`` is a watched start (-1: none, run to EXHAUSTED), STOPPED once its
@@ -234,6 +164,12 @@ def search(rules, mode, start, goal, virtual_start, gen, rec, blocks, hnode, hke
         heap = side * half
         forward = mode == FORWARD or (mode == BOTH and side == 0)
         size = size_0 if side == 0 else size_1
+        # room for this expansion's entries, else back to drive, which grows the arrays: an
+        # array rebound in this loop would cost a reference count increment and decrement (an
+        # atomic each) at every merge of the loop's branches (33 % of an open-map plan, perf)
+        if (2 * (used + n_moves) > hnode.size) if buckets else (size + n_moves > half):
+            status = FULL
+            break
         if buckets:  # any entry of the lowest bucket: it is final
             low = lowest(heads, side * ring, mask, low_0 if side == 0 else low_1)
             if side == 0:
@@ -328,21 +264,12 @@ def search(rules, mode, start, goal, virtual_start, gen, rec, blocks, hnode, hke
                 continue
             rec[at] = bits | tag | k
             blocks[at >> BLOCK_SHIFT] = gen
-            key = new_g + _potential(nr, nc, aim_r, aim_c, from_r, from_c, kind, h_scale, wt, wo)
+            key = new_g + potential(nr, nc, aim_r, aim_c, from_r, from_c, kind, h_scale, wt, wo)
             if buckets:
-                if free < 0 and 2 * used == hnode.size:
-                    hnode, hkey = slots_grown(hnode, hkey, used)
                 index = max(np.int64(key * inv_delta), low)  # never below: rounding only
                 free, used = put(hnode, heads, side * ring + (index & mask), free, used, v)
                 size += 1
             else:
-                if size == half:
-                    if side == 0:
-                        hnode, hkey = grown(hnode, hkey, size, size_1)
-                    else:
-                        hnode, hkey = grown(hnode, hkey, size_0, size)
-                    half = hnode.size // 2
-                    heap = side * half
                 size = push(hnode, hkey, heap, size, v, key)
             # the other side's record only where it has written its block: reading a page no
             # search wrote maps it (the zero page), and counts in the resident memory
@@ -368,7 +295,6 @@ def search(rules, mode, start, goal, virtual_start, gen, rec, blocks, hnode, hke
     info[1, LOW] = low_1
     info[0, SLOTS] = free
     info[1, SLOTS] = used
-    return hnode, hkey
 
 
 @njit(cache=True, nogil=True)
@@ -376,7 +302,7 @@ def drive(cost, stride, height, width, n_moves, corner_cutting, geometric, unkno
           mode, start, goal, virtual_start, start_term, first, gen, rec, blocks, hnode, hkey, heads, info,
           kind, h_scale, wt, wo, slack, best, budget, delta):
     """A plan's one call per chunk of ``budget`` expansions (arguments one by one: numba types
-    arrays passed alone fastest). ``first``: open the sides first (:func:`seed`; with buckets,
+    arrays passed alone fastest). ``first``: open the sides first (:func:`planner.seeding.seed`; with buckets,
     ``delta`` > 0, emptying ``heads`` and the pool). Runs
     :func:`search`; returns the path, ``[K, 2]`` (row, col) cells ([0, 2] while not found; the
     cost in ``best[0]``), and the open lists' arrays (grown if they filled up). A backward
@@ -392,8 +318,16 @@ def drive(cost, stride, height, width, n_moves, corner_cutting, geometric, unkno
         if mode != FORWARD:
             seed(rules, False, 1 if mode == BOTH else 0, start, goal, start_term, virtual_start, gen, rec, blocks,
                  hnode, hkey, heads, info, kind, h_scale, wt, wo, delta)
-    hnode, hkey = search(rules, mode, start, goal, virtual_start, gen, rec, blocks, hnode, hkey, heads, info, kind,
-                         h_scale, wt, wo, slack, best, budget, delta)
+    spent = info[0, EXPANDED] + info[1, EXPANDED]
+    while True:
+        search(rules, mode, start, goal, virtual_start, gen, rec, blocks, hnode, hkey, heads, info, kind,
+               h_scale, wt, wo, slack, best, budget - (info[0, EXPANDED] + info[1, EXPANDED] - spent), delta)
+        if info[0, STATUS] != FULL:
+            break
+        if delta > 0.0:
+            hnode, hkey = slots_grown(hnode, hkey, info[1, SLOTS])
+        else:
+            hnode, hkey = grown(hnode, hkey, info[0, SIZE], info[1, SIZE])
     if mode == BACKWARD:
         return field_answer(rec, info, gen, width, start, goal, start_term, virtual_start, best), hnode, hkey
     if info[0, STATUS] != FOUND:

@@ -10,9 +10,16 @@ the label is what a classifier's P(not traversable) (``p_stuck``) predicts.
 ``d`` and ``T`` are per robot (:func:`label_rule`): the Pioneer 3-AT's are the paper's 0.10 m in
 1.5 s; any other robot's default ``T`` is the same 1.5 s and ``d`` the same share of the distance
 its command asks for, :data:`ADVANCE_SHARE` · v_cmd · T (the paper's 0.10 m of the 0.15 m/s ·
-1.5 s = 0.225 m the Pioneer was commanded), so the rule scales with the robot's speed. The
-imported Pioneer runs carry the paper's own labelling script's label instead
-(``costmodel.datasets.pioneer_labels``, same rule on the CSV rows, with its exclusions).
+1.5 s = 0.225 m the Pioneer was commanded), so the rule scales with the robot's speed. A rule may
+ask another share (``LabelRule.advance_share``). Round 8 measured a smaller one for Scarab II on
+bench/paths.py's training runs only (docs/results.md "Round 8"): a share of 0.20 within 2.0 s marks
+the simulator's stuck poses better (AUC 0.966 against ``stuck_mask`` at the poses, the default's
+0.898), but classifiers trained on it rank the stuck cells of unseen training terrain far worse
+(0.58 against 0.90) and fail more of the cross-fitted constrained plans (46 of 200 against 37), so
+the default stays: the slowdowns the paper's share also marks are what a classifier learns the
+stuck geometry from. The imported Pioneer runs carry the
+paper's own labelling script's label instead (``costmodel.datasets.pioneer_labels``, same rule on
+the CSV rows, with its exclusions).
 """
 
 from __future__ import annotations
@@ -30,11 +37,12 @@ ADVANCE_SHARE = 0.10 / (0.15 * HORIZON_S)   # d / (v_cmd · T) of the paper's Pi
 
 @dataclass(frozen=True)
 class LabelRule:
-    """``advance_m`` d (None: :data:`ADVANCE_SHARE` of each pose's commanded distance
+    """``advance_m`` d (None: ``advance_share`` of each pose's commanded distance
     v_cmd · T) within ``horizon_s`` T."""
 
     horizon_s: float = HORIZON_S
     advance_m: float | None = None
+    advance_share: float = ADVANCE_SHARE
 
 
 # robots whose d is fixed by a source: the Pioneer's paper
@@ -61,7 +69,7 @@ def traversable_labels(trajectory: Trajectory, rule: LabelRule) -> np.ndarray:
     y_ahead = np.interp(ahead, t, trajectory.y)
     advance = heading_advance(trajectory.x, trajectory.y, trajectory.yaw, x_ahead, y_ahead)
     needed = (np.full(t.shape, rule.advance_m) if rule.advance_m is not None
-              else ADVANCE_SHARE * trajectory.v_cmd * rule.horizon_s)
+              else rule.advance_share * trajectory.v_cmd * rule.horizon_s)
     labelled = (trajectory.v_cmd > 0) & (ahead <= t[-1])
     return np.where(labelled, (advance < needed).astype(np.float64), np.nan)
 
