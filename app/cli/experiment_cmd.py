@@ -7,6 +7,7 @@ import argparse
 from pathlib import Path
 
 from app.cli.common import print_json
+from costmodel.learn.recipe import ARCHITECTURE_IDS
 
 # The public data sets beside the repository (DEVELOPERS.md: ../shared/data), unless --data-dir says otherwise.
 DEFAULT_DATA_DIR = Path(__file__).resolve().parents[3] / "shared" / "data"
@@ -35,6 +36,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                             help="the public data sets' folder (default ../shared/data beside the repository)")
     experiment.add_argument("--pioneer-data", type=Path, metavar="DIR",
                             help="the chavez2018 folder (default DATA_DIR/chavez2018)")
+    experiment.add_argument("--architecture", choices=(*ARCHITECTURE_IDS, "default"), default=None,
+                            help="the transfer protocols' models (teachers, direct students, transfers): "
+                                 f"default {ARCHITECTURE_IDS[0]}, the thesis network; 'default' is each robot's "
+                                 "default architecture (a row whose student's would be another kind of network "
+                                 "than its teacher's takes the teacher's; docs/results.md)")
+    experiment.add_argument("--beside", type=Path, metavar="RESULTS_JSON",
+                            help="another run's results.json of the same protocol (the thesis network's) that "
+                                 "TABLE.md compares this run with")
     experiment.add_argument("--out", required=True, type=Path, metavar="DIR")
     experiment.set_defaults(func=experiment_command)
 
@@ -48,8 +57,10 @@ def experiment_command(args: argparse.Namespace) -> int:
         raise TerrexError(f"--workers must be at least 1, got {args.workers}")
     pioneer_data = args.pioneer_data or args.data_dir / "chavez2018"
     if args.name == "generalization":
-        if args.scenarios is not None:
-            raise TerrexError("--scenarios applies to the transfer protocols, not generalization")
+        for flag, value in (("--scenarios", args.scenarios), ("--architecture", args.architecture),
+                            ("--beside", args.beside)):
+            if value is not None:
+                raise TerrexError(f"{flag} applies to the transfer protocols, not generalization")
         from costmodel.experiments.generalization_run import run_generalization
 
         line = run_generalization(args.out, quick=args.quick, workers=args.workers, cache=args.cache,
@@ -65,7 +76,7 @@ def experiment_command(args: argparse.Namespace) -> int:
     with ray_executor(args.ray) as executor:
         summary = run_experiment(args.name, args.out, quick=args.quick, workers=args.workers, cache=args.cache,
                                  pioneer_data=pioneer_data, show_progress=True, executor=executor,
-                                 scenarios=args.scenarios)
+                                 scenarios=args.scenarios, architecture=args.architecture, beside=args.beside)
     if args.json:
         print_json(summary)
         return 0

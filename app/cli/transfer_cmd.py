@@ -8,6 +8,7 @@ from pathlib import Path
 from app.cli.common import parse_csv_list, print_json
 from app.cli.model_cmd import EpochBar, load_runs
 from app.cli.robot_cmd import add_profiles_option, robot_profile
+from costmodel.learn.recipe import ARCHITECTURE_IDS
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     """Add the ``transfer`` command."""
@@ -43,6 +44,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                                "hold fewer)")
     transfer.add_argument("--workers", type=int, default=2,
                           help="auto: candidates trained at once in worker processes (default 2; 1: in this process)")
+    transfer.add_argument("--architecture", choices=ARCHITECTURE_IDS, default=None,
+                          help="the student's (every candidate's) architecture, built on the teacher's kind of "
+                               f"network: {ARCHITECTURE_IDS[0]} or {ARCHITECTURE_IDS[2]} from either of them, "
+                               f"{ARCHITECTURE_IDS[1]} from {ARCHITECTURE_IDS[1]} (default: the teacher's)")
     transfer.add_argument("--name", help="model name (default ROBOT-METHOD-from-TEACHER)")
     transfer.add_argument("--json", action="store_true", help="print one JSON line summing the result up")
     transfer.add_argument("--out", required=True, type=Path, metavar="MODEL_DIR", help="folder to write the model to")
@@ -91,7 +96,8 @@ def transfer_command(args: argparse.Namespace) -> int:
         model = costmodel.transfer(teacher, runs, robot=profile, cost=cost,
                                    channels=parse_csv_list(args.channels), frozen=frozen, epochs=args.epochs,
                                    seed=args.seed, progress=progress, folds=args.folds, lr=args.lr,
-                                   batch_size=args.batch_size, average_cells=args.average_cells, confidence=args.confidence, name=args.name)
+                                   batch_size=args.batch_size, average_cells=args.average_cells, confidence=args.confidence, name=args.name,
+                                   architecture_id=args.architecture)
     model = with_profile(model, profile)
     model.save(args.out)
     card = model.card

@@ -12,12 +12,13 @@ import numpy as np
 
 from costmodel.experiments import figures
 from costmodel.experiments.outcomes import Outcome, outcomes
-from costmodel.experiments.training_plan import plan_trainings
+from costmodel.experiments.training_plan import Case, plan_trainings, row_architectures
 from costmodel.experiments.pools import DEFAULT_CACHE, PoolSpec, pioneer_files, pool_files
 from costmodel.experiments.protocols import Protocol, get_protocol
 from costmodel.experiments.runner import run_tasks
 from costmodel.experiments.scenarios import draw_scenarios
-from costmodel.experiments.tables import HEADERS, column_stats, load_before, summary, write_table_md
+from costmodel.experiments.tables import (HEADERS, beside_lines, column_stats, load_before, read_results, summary,
+                                          write_table_md)
 from costmodel.experiments.tasks import RESULT_FILE, model_dir
 
 
@@ -94,7 +95,8 @@ def adapter_lines(found: list[Outcome]) -> list[str]:
 
 def run_experiment(name: str, out: str | os.PathLike, *, quick: bool = False, workers: int = 2,
                    cache: str | os.PathLike | None = None, pioneer_data: str | os.PathLike | None = None,
-                   show_progress: bool | None = None, executor=None, scenarios: int | None = None) -> dict:
+                   show_progress: bool | None = None, executor=None, scenarios: int | None = None,
+                   architecture: str | None = None, beside: str | os.PathLike | None = None) -> dict:
     """Run protocol ``name`` (``table1`` .. ``table4``, ``pioneer``, ``efficiency``) and write
     ``out/TABLE.md``, ``out/results.json`` and the figures; returns the summary that
     ``terrex experiment --json`` prints (see :func:`costmodel.experiments.tables.summary`).
@@ -103,9 +105,15 @@ def run_experiment(name: str, out: str | os.PathLike, *, quick: bool = False, wo
     use the public Pioneer runs.
     ``executor``: where the trainings run instead of ``workers`` processes (a
     :class:`costmodel.experiments.ray_executor.RayExecutor`). ``scenarios``: run only the
-    first that many of the protocol's scenarios (a reduced preset, which TABLE.md says)."""
+    first that many of the protocol's scenarios (a reduced preset, which TABLE.md says).
+    ``architecture``: every model's (None: the thesis network; see
+    :func:`costmodel.experiments.protocols.get_protocol`, per row
+    :func:`costmodel.experiments.training_plan.row_architectures`). ``beside``: another run's
+    ``results.json`` (the thesis network's) that TABLE.md compares this one with, per row and
+    overall (:func:`costmodel.experiments.tables.beside_lines`)."""
     started = time.perf_counter()
-    protocol = get_protocol(name, quick=quick)
+    protocol = get_protocol(name, quick=quick, architecture=architecture)
+    other = read_results(Path(beside)) if beside is not None else None
     preset = None
     if scenarios is not None and scenarios != protocol.scenarios:
         if not 1 <= scenarios <= protocol.scenarios:
@@ -129,9 +137,14 @@ def run_experiment(name: str, out: str | os.PathLike, *, quick: bool = False, wo
     paths = draw_figures(out, protocol, found, cache)
     seconds = time.perf_counter() - started
     extra = efficiency_lines(found) if name == "efficiency" else adapter_lines(found) if name == "table3" else []
+    if other is not None:
+        extra = beside_lines(found, other, str(beside)) + extra
     train_seconds = sum(results[key]["seconds"] for key in tasks)
     where = executor.description if executor is not None else f"--workers {workers}"
-    run_info = {"command": f"terrex experiment {name}{' --quick' if quick else ''}{reduced} {where} --out {out}",
+    named = f" --architecture {protocol.architecture}" if protocol.architecture else ""
+    named += f" --beside {beside}" if beside is not None else ""
+    run_info = {"command": f"terrex experiment {name}{' --quick' if quick else ''}{reduced}{named} {where} --out {out}",
+                "architecture": architecture_line(protocol, cases),
                 "wall time": f"{seconds:.0f} s", "trainings": f"{len(tasks)} ({cached} reused from the cache)",
                 "training time summed over trainings": f"{train_seconds:.0f} s",
                 "pools": ", ".join(f"{pool}: {len(paths_)} runs" for pool, paths_ in pools.items())}
@@ -141,6 +154,19 @@ def run_experiment(name: str, out: str | os.PathLike, *, quick: bool = False, wo
     (out / "results.json").write_text(json.dumps(
         {"summary": result, "cases": [_case_record(o) for o in found], "run": run_info}, indent=1, default=_plain))
     return result
+
+
+def architecture_line(protocol: Protocol, cases: list[Case]) -> str:
+    """Which architecture the run's models are: the thesis network, or per row its teacher's and
+    student's (``row_architectures``)."""
+    if protocol.architecture is None:
+        return "terrex-cnn-v1 (the thesis network) for every model"
+    rows: dict[str, str] = {}
+    for case in cases:
+        teacher, student = row_architectures(protocol.architecture, case.row)
+        rows.setdefault(f"{case.row.label} {case.row.group}".strip(),
+                        f"{teacher} → {student}" if teacher else f"{student} (direct only)")
+    return f"{protocol.architecture}: " + "; ".join(f"{row}: {kinds}" for row, kinds in rows.items())
 
 
 def _case_record(o: Outcome) -> dict:

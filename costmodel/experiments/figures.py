@@ -16,14 +16,15 @@ from costmodel.experiments.outcomes import Outcome
 from costmodel.experiments.tasks import model_dir
 from costmodel.io.h5files import read_run
 from costmodel.learn.transfer import DIRECT
+from costmodel.model.predictions import pose_predictions
 
 
 def _models(outcome: Outcome, cache: Path) -> tuple:
-    from costmodel.model.cost_model import load_cost_model
+    from costmodel.model.loading import load_model
 
     best = outcome.selection.best_transfer
-    return (load_cost_model(model_dir(cache, outcome.case.tasks[DIRECT])),
-            load_cost_model(model_dir(cache, outcome.case.tasks[best])), best.upper())
+    return (load_model(model_dir(cache, outcome.case.tasks[DIRECT])),
+            load_model(model_dir(cache, outcome.case.tasks[best])), best.upper())
 
 
 def learning_curves(path: Path, outcome: Outcome, cache: Path) -> Path:
@@ -47,11 +48,6 @@ def learning_curves(path: Path, outcome: Outcome, cache: Path) -> Path:
     return render.save(fig, path)
 
 
-def _pose_costs(model, run) -> np.ndarray:
-    rows, cols = run.pose_cells()
-    return model.score_cells(run.map, rows.astype(np.int64), cols.astype(np.int64))
-
-
 def predictions_along_run(path: Path, outcome: Outcome, cache: Path) -> Path:
     """Measured cost and both models' predictions along the first test run (Fig. 10, 13b)."""
     direct, transferred, name = _models(outcome, cache)
@@ -62,7 +58,7 @@ def predictions_along_run(path: Path, outcome: Outcome, cache: Path) -> Path:
     t = run.trajectory.t
     ax.plot(t, measured, color="black", linewidth=1.0, label="measured (ground truth)")
     for model, label, colour in ((direct, "direct", "tab:blue"), (transferred, f"transfer {name}", "tab:red")):
-        predicted = _pose_costs(model, run)
+        predicted = pose_predictions(model, run)   # at each pose's yaw for a heading-aware model
         known = np.isfinite(predicted)
         error = float(np.sqrt(np.mean((predicted[known] - measured[known]) ** 2)))
         ax.plot(t, predicted, color=colour, linewidth=1.2, label=f"{label} (RMSE {error:.2f})")
@@ -75,7 +71,7 @@ def predictions_along_run(path: Path, outcome: Outcome, cache: Path) -> Path:
 
 def costmaps(path: Path, outcome: Outcome, cache: Path) -> Path:
     """Height map and both models' whole-map costmaps of the first test run, with its driven
-    path in red (Fig. 11, 14)."""
+    path in red (Fig. 11, 14); a heading-aware model's: per cell its least-cost heading."""
     direct, transferred, name = _models(outcome, cache)
     run = read_run(outcome.case.test_runs[0])
     maps = [direct.costmap(run.map), transferred.costmap(run.map)]

@@ -34,19 +34,21 @@ class Outcome:
     selection: Selection | None
 
 
-def auto_selection(case: Case, cache: Path, recipe: dict, epochs: int) -> Selection:
-    """What ``frozen="auto"`` chooses for ``case``, from its cached selection trainings."""
-    from costmodel.model.cost_model import load_cost_model
+def auto_selection(case: Case, cache: Path, epochs: int) -> Selection:
+    """What ``frozen="auto"`` chooses for ``case``, from its cached selection trainings (of any
+    architecture: ``costmodel.load_model``)."""
+    from costmodel.model.loading import load_model
 
-    teacher = load_cost_model(model_dir(cache, case.teacher))
+    recipe = case.recipe
+    teacher = load_model(model_dir(cache, case.teacher))
     runs = load_runs(case.student_runs)
     spec = case.row.student
     student = make_student(teacher, runs, robot=spec.robot, cost=spec.cost, channels=list(spec.channels),
                            epochs=epochs, seed=case.scenario, options={**recipe, "window": spec.window})
     splits = fold_splits(runs, student.opts["val_fraction"], case.scenario, DEFAULT_FOLDS)
-    first = {name: load_cost_model(model_dir(cache, case.tasks[name])) for name in (DIRECT, *TRANSFERS)}
+    first = {name: load_model(model_dir(cache, case.tasks[name])) for name in (DIRECT, *TRANSFERS)}
     return choose(first, student, splits,
-                  lambda best: [{name: load_cost_model(model_dir(cache, case.tasks[f"fold{k}:{name}"]))
+                  lambda best: [{name: load_model(model_dir(cache, case.tasks[f"fold{k}:{name}"]))
                                  for name in (DIRECT, best)} for k in range(1, len(splits))])
 
 
@@ -59,7 +61,7 @@ def outcomes(cases: list[Case], results: dict[str, dict], cache: Path, recipe: d
         mape = {name: results[case.tasks[name]]["test"]["mape"] for name in columns}
         selection = None
         if case.teacher is not None:
-            selection = auto_selection(case, cache, recipe, case.row.epochs)
+            selection = auto_selection(case, cache, case.row.epochs)
             rmse["auto"], mape["auto"] = rmse[selection.choice], mape[selection.choice]
         rmse[BASELINE], mape[BASELINE] = baseline["rmse"], baseline["mape"]
         found.append(Outcome(case, rmse, mape, selection))

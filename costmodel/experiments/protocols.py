@@ -91,6 +91,10 @@ class Protocol:
     test_role: str = "test"
     figure_row: tuple[str, str] | None = None
     recipe: dict = field(default_factory=lambda: dict(RECIPE))
+    # None: every model is the thesis network (terrex-cnn-v1, the thesis's figures); else an id of
+    # costmodel.learn.recipe.ARCHITECTURE_IDS or "default" (each robot's), per row as
+    # costmodel.experiments.training_plan.row_architectures says
+    architecture: str | None = None
 
 
 def scarab_spec(cost: str, channels: tuple[str, ...] = ("elevation", "a", "b")) -> ModelSpec:
@@ -322,10 +326,22 @@ PROTOCOLS = {"table1": table1, "table2": table2, "table3": table3, "table4": tab
              "efficiency": efficiency}
 
 
-def get_protocol(name: str, *, quick: bool = False) -> Protocol:
-    """The protocol ``name`` (one of :data:`PROTOCOLS`), full or ``quick``."""
+ROBOT_DEFAULT = "default"   # --architecture default: each robot's (costmodel.learn.recipe.DEFAULT_ARCHITECTURES)
+THESIS_NETWORK = "terrex-cnn-v1"
+
+
+def get_protocol(name: str, *, quick: bool = False, architecture: str | None = None) -> Protocol:
+    """The protocol ``name`` (one of :data:`PROTOCOLS`), full or ``quick``; ``architecture``: the
+    models' (None or ``terrex-cnn-v1``: the thesis network; another id of
+    ``costmodel.learn.recipe.ARCHITECTURE_IDS``; ``"default"``: each robot's)."""
     from costmodel.core.errors import TerrexError
+    from costmodel.learn.recipe import ARCHITECTURE_IDS
 
     if name not in PROTOCOLS:
         raise TerrexError(f"unknown experiment {name!r} (known: {', '.join(PROTOCOLS)})")
-    return PROTOCOLS[name](QUICK if quick else FULL)
+    if architecture is not None and architecture not in (*ARCHITECTURE_IDS, ROBOT_DEFAULT):
+        raise TerrexError(f"unknown architecture {architecture!r} (known: {', '.join(ARCHITECTURE_IDS)}, "
+                          f"{ROBOT_DEFAULT})")
+    protocol = PROTOCOLS[name](QUICK if quick else FULL)
+    # the thesis network named is the protocols' own: the same trainings (task keys), the same cache
+    return protocol if architecture in (None, THESIS_NETWORK) else replace(protocol, architecture=architecture)

@@ -248,3 +248,66 @@ def write_table_md(path: Path, protocol: Protocol, found: list[Outcome], *, quic
     lines += ["## Run", ""] + [f"- {key}: {value}" for key, value in run_info.items()] + [""]
     path.write_text("\n".join(lines), encoding="utf-8")
     return path
+
+
+BESIDE_TARGET = 0.02   # issue 23: no protocol's direct or best-transfer mean worse than the thesis network's by more
+
+
+def read_results(path: Path) -> list[dict]:
+    """The cases (``{"row", "group", "rmse"}``) of another run's ``results.json``; a clear error
+    for a file that is not one."""
+    from costmodel.core.errors import FormatError
+
+    try:
+        cases = json.loads(Path(path).read_text())["cases"]
+        return [{"row": case["row"], "group": case["group"], "rmse": dict(case["rmse"])} for case in cases]
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise FormatError(f"{path} is not the results.json of a protocol run ({exc})") from None
+
+
+def _means(cases: list[dict]) -> dict[str, float | str]:
+    """Mean test RMSE of direct, of the best transfer column (t0/t4/t8: the lowest mean, named by
+    ``"best"``) and of auto over ``cases`` with transfers; ``{}`` for none."""
+    cases = [case for case in cases if "auto" in case["rmse"]]
+    if not cases:
+        return {}
+    means = {name: float(np.mean([case["rmse"][name] for case in cases])) for name in ("direct", "t0", "t4", "t8", "auto")}
+    best = min(("t0", "t4", "t8"), key=lambda name: means[name])
+    return {"direct": means["direct"], "best transfer": means[best], "auto": means["auto"], "best": best}
+
+
+def beside_lines(found: list[Outcome], other: list[dict], source: str) -> list[str]:
+    """This run's direct, best-transfer and auto mean test RMSE beside another run's (``other``:
+    :func:`read_results` of the thesis network's run on the same protocol and scenarios) per row and
+    overall, as ratios, and whether the overall direct and best-transfer means are within
+    :data:`BESIDE_TARGET` of it."""
+    ours: list[dict] = [{"row": o.case.row.label, "group": o.case.row.group, "rmse": o.rmse} for o in found]
+    keys: list[tuple[str, str]] = list(dict.fromkeys((case["row"], case["group"]) for case in ours))
+    lines = [f"## Beside the thesis network ({source})", "",
+             "Mean test RMSE of the cases with a teacher: this run / the other run (ratio); best transfer: the "
+             "transfer column with the lowest mean.", "",
+             "| row | group | Direct | best transfer | Auto |", "|---|---|---|---|---|"]
+
+    def cells(a: dict, b: dict) -> list[str]:
+        return [f"{_number(float(a[name]))} / {_number(float(b[name]))} ({float(a[name]) / float(b[name]):.3f})"
+                + (f" {str(a['best']).upper()} / {str(b['best']).upper()}" if name == "best transfer" else "")
+                for name in ("direct", "best transfer", "auto")]
+
+    for label, group in keys + [(OVERALL, "")]:
+        a, b = _means(_of_row(ours, label, group)), _means(_of_row(other, label, group))
+        if a and b:
+            name = f"**{label}**" if label == OVERALL else label
+            lines.append(f"| {name} | {group or '—'} | " + " | ".join(cells(a, b)) + " |")
+    a, b = _means(ours), _means(other)
+    if a and b:
+        verdict = {name: float(a[name]) / float(b[name]) - 1 for name in ("direct", "best transfer")}
+        lines += ["", "Target (issue 23: no direct or best-transfer mean worse than the thesis network's by more than "
+                  f"{BESIDE_TARGET:.0%}): " + ", ".join(
+                      f"{name} {value:+.1%} ({'met' if value <= BESIDE_TARGET else 'missed'})"
+                      for name, value in verdict.items())]
+    return lines + [""]
+
+
+def _of_row(cases: list[dict], label: str, group: str) -> list[dict]:
+    """The cases of row ``(label, group)``; every case for :data:`OVERALL`."""
+    return cases if label == OVERALL else [case for case in cases if (case["row"], case["group"]) == (label, group)]

@@ -75,7 +75,7 @@ def execute(spec: dict, key: str, cache: str) -> dict:
 
     from costmodel.learn.evaluation import evaluate
     from costmodel.learn.transfer import fold_splits, make_student, student_split, train_variant
-    from costmodel.model.cost_model import load_cost_model
+    from costmodel.model.loading import load_model
 
     cache = Path(cache)
     done = cached_result(cache, key)
@@ -85,7 +85,7 @@ def execute(spec: dict, key: str, cache: str) -> dict:
     if spec.get("kind") == "generalization":
         return execute_training(spec, key, cache)
     runs = load_runs([cache / path for path in spec["runs"]])
-    teacher = load_cost_model(model_dir(cache, spec["teacher"])) if spec["teacher"] else None
+    teacher = load_model(model_dir(cache, spec["teacher"])) if spec["teacher"] else None
     model = spec["model"]
     student = make_student(teacher, runs, robot=model["robot"], cost=model["cost"], channels=model["channels"],
                            epochs=spec["epochs"], seed=spec["seed"], options={**spec["recipe"], "window": model["window"]})

@@ -3,15 +3,20 @@ windows it can score (the per-pose predictions: ``costmodel.model.predictions``)
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
+import numpy as np
+
 from costmodel.core.errors import TerrexError
 from costmodel.core.run import Run
 from costmodel.core.traversability import TRAVERSABLE
-from costmodel.learn.metrics import scores
+from costmodel.learn.metrics import mape, rmse, scores
 from costmodel.model.cost_model import CostModel
+from costmodel.model.residual import ResidualModel
 from costmodel.model.samples import extract_samples
 
 
-def evaluate(model: CostModel, runs: list[Run]) -> dict:
+def evaluate(model: CostModel | ResidualModel, runs: list[Run]) -> dict:
     """RMSE (Eq. 4) and MAPE (Eq. 11) of ``model`` on the poses of ``runs`` whose windows it
     can score (the same rule as training); ``{"rmse": .., "mape": .., "n": poses scored}``; a
     traversability model's against the runs' ``traversable`` label:
@@ -25,4 +30,22 @@ def evaluate(model: CostModel, runs: list[Run]) -> dict:
                               frame=model.window_frame, ahead=model.window_ahead)
     if len(samples) == 0:
         raise TerrexError(f"no pose of the {len(runs)} run(s) can be scored (dropped: {samples.dropped})")
+    if isinstance(model, ResidualModel):   # its linear part is not in the network: scored per pose
+        predicted, measured, _ = pose_scores(model, runs)
+        return {"rmse": rmse(predicted, measured), "mape": mape(predicted, measured), "n": int(measured.size)}
     return scores(model.network, samples, classifier=model.cost_method == TRAVERSABLE)
+
+
+def pose_scores(model: ResidualModel, runs: Sequence[Run]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(predicted, measured, run index)`` of every pose of ``runs`` that ``model`` scores
+    (``ResidualModel.score_cells`` at the pose's cell and yaw: the window rule of training) and
+    whose cost is a positive finite number — the poses, in order, of the samples
+    ``extract_samples`` makes of them without ``average_cells``."""
+    parts = []
+    for index, run in enumerate(runs):
+        rows, cols = run.pose_cells()
+        predicted = model.score_cells(run.map, rows, cols, yaw=run.trajectory.yaw)
+        measured = run.cost(model.cost_method)
+        keep = np.isfinite(predicted) & np.isfinite(measured) & (measured > 0)
+        parts.append((predicted[keep], measured[keep].astype(np.float32), np.full(int(keep.sum()), index)))
+    return tuple(np.concatenate([part[k] for part in parts]) for k in range(3))   # type: ignore[return-value]

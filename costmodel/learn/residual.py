@@ -17,7 +17,7 @@ then a ``terrex-cnn-v1`` network trained on what it leaves.
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import numpy as np
 
@@ -25,6 +25,7 @@ from costmodel.core.errors import TerrexError
 from costmodel.core.robots import RobotProfile
 from costmodel.core.run import Run
 from costmodel.learn.cards import run_digest
+from costmodel.model.cost_model import CostModel
 from costmodel.model.linear_head import MAX_COEFFICIENT, RESIDUAL_ID, LinearHead
 from costmodel.model.network import ARCHITECTURE_ID
 from costmodel.model.oriented import DEFAULT_HEADINGS
@@ -86,11 +87,22 @@ def train_residual(runs: list[Run], val_runs: list[Run] | None, *, profile: Robo
     """A ``terrex-residual-v1`` model of ``profile``'s robot for ``cost`` (module docstring):
     ``train_network(runs, val_runs=..., architecture_id="terrex-cnn-v1", **kwargs)`` trains the
     network on the shifted runs (``costmodel.learn.training.train``)."""
-    features = [pose_linear_features(run, profile.footprint) for run in runs]   # once: the fit and the shift read them
-    head = fit_linear_head(runs, cost, profile.footprint, features)
+    return over_linear_fit(runs, val_runs, cost=cost, footprint=profile.footprint,
+                           train_network=lambda shifted, shifted_val: train_network(
+                               shifted, val_runs=shifted_val, cost=cost, architecture_id=ARCHITECTURE_ID, **kwargs))
+
+
+def over_linear_fit(runs: list[Run], val_runs: list[Run] | None, *, cost: str, footprint: tuple[float, float],
+                    train_network: Callable[[list[Run], list[Run] | None], CostModel]) -> ResidualModel:
+    """The linear part fitted on ``runs`` (a robot of ``footprint`` metres, ``cost``), and
+    ``train_network(shifted runs, shifted validation runs)`` — a direct training or a transfer
+    (``costmodel.learn.transfer``) of a ``terrex-cnn-v1`` network — made the residual model over it;
+    its card's datasets are the runs as given."""
+    features = [pose_linear_features(run, footprint) for run in runs]   # once: the fit and the shift read them
+    head = fit_linear_head(runs, cost, footprint, features)
     shifted = [shifted_run(run, cost, head, pair) for run, pair in zip(runs, features)]
     shifted_val = [shifted_run(run, cost, head) for run in val_runs] if val_runs else val_runs
-    model = train_network(shifted, val_runs=shifted_val, cost=cost, architecture_id=ARCHITECTURE_ID, **kwargs)
+    model = train_network(shifted, shifted_val)
     card = model.card
     # the datasets are the runs as given (their digests), not their shifted copies
     original = {run_digest(copy): run_digest(run)

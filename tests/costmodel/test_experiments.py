@@ -99,9 +99,9 @@ def selection(choice: str) -> Selection:
 def test_aggregation_mean_std_and_the_excess_of_auto_over_direct():
     protocol = get_protocol("table2", quick=True)
     rows = protocol.rows
-    found = [Outcome(Case(0, rows[0], {}, [], [], "k"), rmse={"direct": 2.0, "t0": 1.0, "t4": 1.5, "t8": 3.0, "auto": 2.1},
+    found = [Outcome(Case(0, rows[0], {}, [], [], "k", {}), rmse={"direct": 2.0, "t0": 1.0, "t4": 1.5, "t8": 3.0, "auto": 2.1},
                      mape={}, selection=selection("t8")),
-             Outcome(Case(0, rows[1], {}, [], [], "k"), rmse={"direct": 4.0, "t0": 3.0, "t4": 2.0, "t8": 5.0, "auto": 4.0},
+             Outcome(Case(0, rows[1], {}, [], [], "k", {}), rmse={"direct": 4.0, "t0": 3.0, "t4": 2.0, "t8": 5.0, "auto": 4.0},
                      mape={}, selection=selection("direct"))]
     assert mean_std([1.0, 3.0]) == [2.0, 1.0]
     assert excess(found[0]) == pytest.approx(0.05) and max_excess(found) == pytest.approx(0.05)

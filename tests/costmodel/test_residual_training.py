@@ -16,7 +16,6 @@ from costmodel.learn.ensembles import train_ensemble
 from costmodel.learn.metrics import rmse
 from costmodel.learn.residual import fit_linear_head
 from costmodel.learn.training import train
-from costmodel.learn.transfer.api import transfer
 from costmodel.model.loading import load_model
 from costmodel.model.linear_head import RESIDUAL_ID
 from costmodel.model.predictions import pose_predictions
@@ -76,8 +75,6 @@ def test_an_ensembles_members_share_the_linear_part(runs):
     assert ensemble.costmap(runs[0].map, layer="sigma").shape == runs[0].map.shape
 
 
-def test_what_a_residual_training_refuses(runs, trained):
+def test_what_a_residual_training_refuses(runs):
     with pytest.raises(TerrexError, match="window_frame must be 'map'"):
         train(runs, robot="spot", cost="angle", epochs=1, architecture_id=RESIDUAL_ID, window_frame="robot")
-    with pytest.raises(TerrexError, match="transfer takes terrex-cnn-v1 or terrex-fourier-v1 teachers"):
-        transfer(trained, runs, robot="spot", cost="angle", epochs=1)

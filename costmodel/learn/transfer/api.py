@@ -5,7 +5,6 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 
 from costmodel.core.errors import TerrexError
-from costmodel.model.linear_head import RESIDUAL_ID
 from costmodel.core.resample import runs_at_resolution
 from costmodel.core.robots import RobotProfile, robot_profile
 from costmodel.core.run import Run
@@ -64,14 +63,12 @@ def transfer(teacher: TrainedModel, runs: list[Run], *, robot: str | RobotProfil
     (:mod:`costmodel.learn.transfer.selection`). ``progress`` gets one dict per epoch as
     ``costmodel.train``'s, with ``epoch``/``epochs`` counted over every training the call does
     and ``stage`` naming the current one. ``options``: see
-    :data:`~costmodel.learn.transfer.variants.TRANSFER_OPTIONS`.
+    :data:`~costmodel.learn.transfer.variants.TRANSFER_OPTIONS`; ``architecture_id`` is the student's
+    (default the teacher's; :func:`~costmodel.learn.transfer.variants.make_student` says which a
+    teacher gives).
     """
     if not isinstance(teacher, TrainedModel):
         raise TerrexError(f"transfer takes a trained cost model as its teacher, not {type(teacher).__name__}")
-    if teacher.card["architecture"]["id"] == RESIDUAL_ID:
-        raise TerrexError(f"teacher {teacher.name!r} is {RESIDUAL_ID} (a network over a linear fit of its own "
-                          "robot's runs): transfer takes terrex-cnn-v1 or terrex-fourier-v1 teachers; train the "
-                          "student directly (costmodel.train with architecture_id=" + repr(RESIDUAL_ID) + ")")
     frozen = check_frozen(frozen)
     profile = robot_profile(robot)
     # student runs at another resolution than the robot's are resampled to it (costmodel.core.resample)

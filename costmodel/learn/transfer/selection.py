@@ -31,9 +31,10 @@ import numpy as np
 from costmodel.core.errors import TerrexError
 from costmodel.learn.training import TrainedModel
 from costmodel.model.heading_model import HeadingModel
-from costmodel.model.cost_model import CostModel
+from costmodel.model.residual import ResidualModel
 from costmodel.core.run import POSE_RATE_HZ, Run
 from costmodel.model.samples import extract_samples
+from costmodel.learn.evaluation import pose_scores
 from costmodel.learn.metrics import mape, rmse
 from costmodel.learn.transfer.student_network import teacher_reference
 from costmodel.learn.transfer.variants import DIRECT, Student
@@ -178,20 +179,22 @@ def validation_predictions(models: Mapping[str, TrainedModel], val_runs: Sequenc
     feature scales)."""
     predictions, measured, runs_of_pose = {}, None, None
     for name, model in models.items():
-        samples = extract_samples(val_runs, channels=model.channels, window=model.window, cost=model.cost_method,
-                                  max_unknown_fraction=model.max_unknown_fraction, scales=model.scales)
-        if measured is not None and not np.array_equal(samples.costs, measured):
+        if isinstance(model, ResidualModel):   # its linear part at each pose's cell and yaw
+            predicted, costs, runs = pose_scores(model, val_runs)
+        else:
+            samples = extract_samples(val_runs, channels=model.channels, window=model.window, cost=model.cost_method,
+                                      max_unknown_fraction=model.max_unknown_fraction, scales=model.scales)
+            costs, runs = samples.costs, samples.runs
+            # a heading-aware candidate at each pose's own yaw
+            if isinstance(model, HeadingModel):
+                if samples.yaw is None:
+                    raise TerrexError("a heading-aware candidate needs each validation pose's yaw")
+                predicted = model.predict(samples.features, samples.yaw)
+            else:
+                predicted = model.predict(samples.features)
+        if measured is not None and not np.array_equal(costs, measured):
             raise TerrexError("the candidates score different validation poses; they must share window and rules")
-        # a heading-aware candidate at each pose's own yaw
-        if isinstance(model, HeadingModel):
-            if samples.yaw is None:
-                raise TerrexError("a heading-aware candidate needs each validation pose's yaw")
-            predicted = model.predict(samples.features, samples.yaw)
-        elif isinstance(model, CostModel):
-            predicted = model.predict(samples.features)
-        else:   # transfer refuses terrex-residual-v1 teachers, so no candidate is one
-            raise TerrexError(f"a transfer candidate is terrex-cnn-v1 or terrex-fourier-v1, not {type(model).__name__}")
-        predictions[name], measured, runs_of_pose = predicted, samples.costs, samples.runs
+        predictions[name], measured, runs_of_pose = predicted, costs, runs
     return predictions, measured, runs_of_pose
 
 

@@ -1,6 +1,7 @@
-"""The student's network: a copy of the teacher's (``terrex-cnn-v1`` or the heading-aware
-``terrex-fourier-v1``: the student is the teacher's architecture), with a name-aware 1 × 1
-adapter in front when the student observes other feature channels (thesis §5.3, docs/transfer.md)."""
+"""The student's network: a copy of the teacher's (``terrex-cnn-v1``, the heading-aware
+``terrex-fourier-v1``, or a ``terrex-residual-v1`` teacher's ``terrex-cnn-v1`` network: the student's
+network is the teacher's kind), with a name-aware 1 × 1 adapter in front when the student
+observes other feature channels (thesis §5.3, docs/transfer.md)."""
 
 from __future__ import annotations
 
@@ -16,11 +17,11 @@ from costmodel.model.network import TrunkNet, name_aware_adapter
 
 def teacher_reference(teacher: TrainedModel) -> dict:
     """What a student's card records of its teacher: ``name@version``, weights digest, and
-    what the teacher was (robot, cost, channels, window)."""
+    what the teacher was (robot, cost, channels, window, architecture)."""
     card = teacher.card
     return {"ref": f"{card['name']}@{card['version']}", "name": card["name"], "version": card["version"],
             "weights_sha256": card["weights_sha256"], "robot": card["robot"], "cost_method": card["cost_method"],
-            "channels": card["channels"], "window": card["window"]}
+            "channels": card["channels"], "window": card["window"], "architecture": card["architecture"]["id"]}
 
 
 def student_network(teacher: TrainedModel, student_features: Sequence[str], c_max: float | None = None) -> TrunkNet:

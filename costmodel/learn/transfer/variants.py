@@ -1,9 +1,12 @@
 """The candidates a transfer chooses among, each trained with the same recipe on the same
 runs: ``"direct"`` (``costmodel.train``) and ``"t<l>"``, the teacher retrained with layers
-1..l frozen. Every candidate is of the teacher's architecture: a ``terrex-fourier-v1``
-teacher's student and direct model are heading-aware too, with the teacher's harmonics and
-reach on the student's footprint window widened by that reach (so all candidates score the
-same poses)."""
+1..l frozen. Every candidate is of the student's architecture (``architecture_id``; default the
+teacher's), whose network is the teacher's kind: a ``terrex-fourier-v1`` teacher's student and
+direct model are heading-aware too, with the teacher's harmonics and reach on the student's
+footprint window widened by that reach (so all candidates score the same poses); a
+``terrex-cnn-v1`` or ``terrex-residual-v1`` teacher (whose network is a ``terrex-cnn-v1`` one)
+gives either, a ``terrex-residual-v1`` student's linear part refitted on the student's own fit
+runs and its network transferred on the residual they leave (:func:`train_variant`)."""
 
 from __future__ import annotations
 
@@ -18,12 +21,15 @@ from costmodel.core.run import Run
 from costmodel.learn.cards import card_datasets, card_metrics
 from costmodel.learn.fallback import fall_back
 from costmodel.learn.fit import best_epoch, fit, learning_curve
-from costmodel.learn.recipe import TRAIN_OPTIONS
+from costmodel.learn.recipe import ARCHITECTURE_IDS, TRAIN_OPTIONS
+from costmodel.learn.residual import over_linear_fit
 from costmodel.learn.splits import check_runs, common_c_max
 from costmodel.learn.training import TrainedModel, model_of, resolve_augmentation, resolve_recipe, train
 from costmodel.model.artifact import make_card
+from costmodel.model.cost_model import CostModel
 from costmodel.model.features import DEFAULT_SCALES, feature_channels
 from costmodel.model.fourier import FOURIER_ID, FourierArchitecture
+from costmodel.model.linear_head import RESIDUAL_ID
 from costmodel.model.network import ARCHITECTURE_ID, MIN_WINDOW, check_window
 from costmodel.model.samples import SampleSet, extract_samples
 from costmodel.learn.transfer.calibration import calibrate_output
@@ -42,6 +48,7 @@ TRANSFER_OPTIONS = {
     "block_s": 2.0,         # auto: length of the bootstrap's blocks of validation poses, s
     "bootstrap": 2000,      # auto: bootstrap resamples
     "min_blocks": 8,        # auto: fewer validation blocks than this decide nothing: direct is kept
+    "architecture_id": None,  # the student's (every candidate's): None the teacher's; see make_student
 }
 
 
@@ -64,7 +71,7 @@ class Student:
     opts: dict
     epochs: int
     seed: int
-    architecture_id: str = ARCHITECTURE_ID   # the teacher's, which every candidate shares
+    architecture_id: str = ARCHITECTURE_ID   # the student's, which every candidate shares
     heading: dict | None = None              # a heading-aware teacher's {"harmonics", "reach"}
 
     @property
@@ -87,10 +94,20 @@ class Student:
         return {key: self.opts[key] for key in RECIPE_KEYS if key not in ("window", "name", "val_fraction")}
 
 
+def network_kind(architecture_id: str) -> str:
+    """The architecture of the network ``architecture_id`` is built on: a ``terrex-residual-v1``
+    model's is a ``terrex-cnn-v1`` network (over its linear part). Transfer keeps the network kind."""
+    return ARCHITECTURE_ID if architecture_id == RESIDUAL_ID else architecture_id
+
+
 def make_student(teacher: TrainedModel | None, runs: Sequence[Run], *, robot: str | RobotProfile, cost: str,
                  channels: Sequence[str] | None, epochs: int, seed: int, options: dict) -> Student:
     """Check the arguments of :func:`costmodel.transfer` and fix the student's description
-    (``robot``: a built-in robot's name or a profile; ``teacher`` None: for a direct model only)."""
+    (``robot``: a built-in robot's name or a profile; ``teacher`` None: for a direct model only).
+    ``options["architecture_id"]``: the student's architecture, default the teacher's
+    (``terrex-cnn-v1`` without a teacher); it must be built on the teacher's kind of network
+    (:func:`network_kind`): ``terrex-cnn-v1`` and ``terrex-residual-v1`` from either of them,
+    ``terrex-fourier-v1`` from ``terrex-fourier-v1``."""
     profile = robot_profile(robot)
     opts, channels, window = resolve_recipe(options, TRANSFER_OPTIONS, profile=profile, cost=cost,
                                             channels=channels, what="transfer")
@@ -113,8 +130,15 @@ def make_student(teacher: TrainedModel | None, runs: Sequence[Run], *, robot: st
                               f"(it has {', '.join(run.map.channels)}); pass --channels to choose others")
     teacher_scales = teacher.scales if teacher is not None else {}
     scales = {name: teacher_scales.get(name, DEFAULT_SCALES.get(name, 1.0)) for name in channels if name != "elevation"}
-    kind, heading = ARCHITECTURE_ID, None
-    if teacher is not None and teacher.card["architecture"]["id"] == FOURIER_ID:
+    teacher_kind = teacher.card["architecture"]["id"] if teacher is not None else ARCHITECTURE_ID
+    kind, heading = opts["architecture_id"] or teacher_kind, None
+    if kind not in ARCHITECTURE_IDS:
+        raise TerrexError(f"unknown architecture {kind!r} (known: {', '.join(ARCHITECTURE_IDS)})")
+    if teacher is not None and network_kind(kind) != network_kind(teacher_kind):
+        raise TerrexError(f"teacher {teacher.name!r} is {teacher_kind}: its network cannot become a {kind} "
+                          f"student's (transfer keeps the network: {ARCHITECTURE_ID} and {RESIDUAL_ID} students "
+                          f"from either of them, {FOURIER_ID} from {FOURIER_ID})")
+    if teacher is not None and kind == FOURIER_ID:
         architecture = teacher.network.architecture
         assert isinstance(architecture, FourierArchitecture)
         kind, heading = FOURIER_ID, {"harmonics": architecture.harmonics, "reach": architecture.reach}
@@ -187,9 +211,29 @@ def _train_direct(student: Student, runs: list[Run], val_runs: list[Run], progre
 
 def train_variant(teacher: TrainedModel | None, student: Student, variant: str, runs: list[Run], val_runs: list[Run],
                   progress: Progress | None, name: str) -> TrainedModel:
-    """``"direct"``, ``"t0"``, ``"t4"`` or ``"t8"`` trained on ``runs`` (validated on ``val_runs``)."""
+    """``"direct"``, ``"t0"``, ``"t4"`` or ``"t8"`` trained on ``runs`` (validated on ``val_runs``).
+    A ``terrex-residual-v1`` student's transfer: the linear part (over the student's footprint)
+    fitted by least squares on ``runs``' ``student.cost``, as a direct residual training fits it,
+    and the teacher's network transferred on the shifted residual of ``runs`` and ``val_runs``
+    (``costmodel.learn.residual.over_linear_fit``); the lineage says so."""
     if variant == DIRECT:
         return _train_direct(student, runs, val_runs, progress, name)
     if teacher is None:
         raise TerrexError(f"variant {variant} needs a teacher")
-    return _transfer_fixed(teacher, student, runs, val_runs, int(variant[1:]), progress, name)
+    frozen = int(variant[1:])
+    if student.architecture_id != RESIDUAL_ID:
+        return _transfer_fixed(teacher, student, runs, val_runs, frozen, progress, name)
+    model = over_linear_fit(runs, val_runs, cost=student.cost, footprint=student.profile.footprint,
+                            train_network=lambda shifted, shifted_val: _network_model(_transfer_fixed(
+                                teacher, student, shifted, shifted_val or [], frozen, progress, name)))
+    card = model.card
+    card["lineage"]["linear"] = {"refit": True, "on": "the student's fit runs", "cost_method": student.cost,
+                                 "footprint": list(student.profile.footprint)}
+    return type(model)(model.network, card)
+
+
+def _network_model(model: TrainedModel) -> CostModel:
+    """A residual student's transferred network as the ``CostModel`` it is (its teacher's kind)."""
+    if not isinstance(model, CostModel):
+        raise TerrexError(f"a {RESIDUAL_ID} student's network is {ARCHITECTURE_ID}, not {type(model).__name__}")
+    return model
