@@ -254,13 +254,14 @@ BESIDE_TARGET = 0.02   # issue 23: no protocol's direct or best-transfer mean wo
 
 
 def read_results(path: Path) -> list[dict]:
-    """The cases (``{"row", "group", "rmse"}``) of another run's ``results.json``; a clear error
-    for a file that is not one."""
+    """The cases (``{"scenario", "row", "group", "rmse"}``) of another run's ``results.json``; a
+    clear error for a file that is not one."""
     from costmodel.core.errors import FormatError
 
     try:
         cases = json.loads(Path(path).read_text())["cases"]
-        return [{"row": case["row"], "group": case["group"], "rmse": dict(case["rmse"])} for case in cases]
+        return [{"scenario": int(case["scenario"]), "row": case["row"], "group": case["group"],
+                 "rmse": dict(case["rmse"])} for case in cases]
     except (OSError, ValueError, KeyError, TypeError) as exc:
         raise FormatError(f"{path} is not the results.json of a protocol run ({exc})") from None
 
@@ -278,14 +279,17 @@ def _means(cases: list[dict]) -> dict[str, float | str]:
 
 def beside_lines(found: list[Outcome], other: list[dict], source: str) -> list[str]:
     """This run's direct, best-transfer and auto mean test RMSE beside another run's (``other``:
-    :func:`read_results` of the thesis network's run on the same protocol and scenarios) per row and
-    overall, as ratios, and whether the overall direct and best-transfer means are within
-    :data:`BESIDE_TARGET` of it."""
-    ours: list[dict] = [{"row": o.case.row.label, "group": o.case.row.group, "rmse": o.rmse} for o in found]
+    :func:`read_results` of the thesis network's run on the same protocol) per row and overall, on
+    the scenarios both ran (a reduced preset's first ones), as ratios, and whether the overall
+    direct and best-transfer means are within :data:`BESIDE_TARGET` of it."""
+    ours: list[dict] = [{"scenario": o.case.scenario, "row": o.case.row.label, "group": o.case.row.group,
+                         "rmse": o.rmse} for o in found]
+    common = {case["scenario"] for case in ours} & {case["scenario"] for case in other}
+    ours, other = ([case for case in cases if case["scenario"] in common] for cases in (ours, other))
     keys: list[tuple[str, str]] = list(dict.fromkeys((case["row"], case["group"]) for case in ours))
-    lines = [f"## Beside the thesis network ({source})", "",
-             "Mean test RMSE of the cases with a teacher: this run / the other run (ratio); best transfer: the "
-             "transfer column with the lowest mean.", "",
+    lines = [f"## Beside another run ({source})", "",
+             f"Mean test RMSE of the cases with a teacher in scenarios {sorted(common)} (those both runs have): "
+             "this run / the other run (ratio); best transfer: the transfer column with the lowest mean.", "",
              "| row | group | Direct | best transfer | Auto |", "|---|---|---|---|---|"]
 
     def cells(a: dict, b: dict) -> list[str]:
@@ -301,8 +305,8 @@ def beside_lines(found: list[Outcome], other: list[dict], source: str) -> list[s
     a, b = _means(ours), _means(other)
     if a and b:
         verdict = {name: float(a[name]) / float(b[name]) - 1 for name in ("direct", "best transfer")}
-        lines += ["", "Target (issue 23: no direct or best-transfer mean worse than the thesis network's by more than "
-                  f"{BESIDE_TARGET:.0%}): " + ", ".join(
+        lines += ["", "Target (issue 23, the other run being the thesis network's: no direct or best-transfer mean "
+                  f"worse than it by more than {BESIDE_TARGET:.0%}): " + ", ".join(
                       f"{name} {value:+.1%} ({'met' if value <= BESIDE_TARGET else 'missed'})"
                       for name, value in verdict.items())]
     return lines + [""]

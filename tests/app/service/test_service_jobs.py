@@ -139,6 +139,29 @@ def test_sigkill_during_a_job_loses_nothing_and_the_job_finishes(tmp_path, sim_r
         server.stop()
 
 
+def test_transfer_job_from_a_residual_teacher(server, sim_run_files, tmp_path):
+    """Spot's default (terrex-residual-v1) as the teacher: the student is a residual model whose
+    linear part is refitted on the student's runs (docs/transfer.md)."""
+    from costmodel import read_run, train
+
+    spot = [read_run(path) for path in sim_run_files["spot"]]
+    teacher = train(spot[:1], robot="spot", cost="angle", epochs=1, val_runs=spot[1:])
+    assert teacher.card["architecture"]["id"] == "terrex-residual-v1"
+    with server.client() as client:
+        assert upload_model(client, "spot-residual", teacher.save(tmp_path / "teacher")).status_code == 201
+        datasets = upload_runs(client, sim_run_files["scarab2"])
+        response = client.post("/v1/jobs", json={"kind": "transfer", "robot": "scarab2", "cost": "slope",
+                                                 "datasets": datasets, "teacher": "spot-residual", "frozen": 8,
+                                                 "epochs": 1, "name": "scarab2-from-residual"})
+        assert response.status_code == 202, response.text
+        job = wait_for_job(client, response.headers["location"], 300)
+        assert job["state"] == "succeeded", job
+        card = client.get("/v1/models/scarab2-from-residual/versions/1/card").json()
+        assert card["architecture"]["id"] == "terrex-residual-v1" and card["architecture"]["linear"]["footprint"] == [0.55, 0.55]
+        assert card["lineage"]["teacher"]["architecture"] == "terrex-residual-v1"
+        assert card["lineage"]["linear"]["cost_method"] == "slope" and card["lineage"]["frozen_layers"] == 8
+
+
 def test_transfer_job_from_an_uploaded_teacher(server, sim_run_files, model_dirs):
     from costmodel import read_map
 
