@@ -23,33 +23,25 @@ from costmodel.model.fourier import FOURIER_ID
 from costmodel.model.linear_head import RESIDUAL_ID
 from costmodel.model.network import ARCHITECTURE_ID
 from costmodel.model.residual import ResidualModel
-from costmodel.sim import generate_terrain, simulate_run
 from tests.testkit.data import shared_data
+from tests.testkit.simulated import sim_run
 
 pytestmark = pytest.mark.slow  # small trainings (a second or more each)
 
 FAST = {"batch_size": 64, "average_cells": True}
 
 
-def sim_runs(robot: str, seeds: range, duration_s: float = 20.0) -> list:
-    return [simulate_run(generate_terrain(seed, size_m=8.0), robot, seed, duration_s=duration_s) for seed in seeds]
-
-
-@pytest.fixture(autouse=True, scope="module")
-def one_thread():
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
+def sim_runs(robot: str, seeds: range) -> list:
+    return [sim_run(robot, seed, 20.0) for seed in seeds]
 
 
 @pytest.fixture(scope="module")
-def spot_runs(one_thread) -> list:
+def spot_runs() -> list:
     return sim_runs("spot", range(300, 303))
 
 
 @pytest.fixture(scope="module")
-def scarab_runs(one_thread) -> list:
+def scarab_runs() -> list:
     return sim_runs("scarab2", range(100, 103))
 
 
