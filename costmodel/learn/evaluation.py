@@ -48,4 +48,5 @@ def pose_scores(model: ResidualModel, runs: Sequence[Run]) -> tuple[np.ndarray, 
         measured = run.cost(model.cost_method)
         keep = np.isfinite(predicted) & np.isfinite(measured) & (measured > 0)
         parts.append((predicted[keep], measured[keep].astype(np.float32), np.full(int(keep.sum()), index)))
-    return tuple(np.concatenate([part[k] for part in parts]) for k in range(3))   # type: ignore[return-value]
+    predicted, measured, of_run = (np.concatenate([part[k] for part in parts]) for k in range(3))
+    return predicted, measured, of_run

@@ -13,6 +13,7 @@ from __future__ import annotations
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 from costmodel.core.errors import TerrexError
 from costmodel.core.resample import same_grid
@@ -42,7 +43,7 @@ DIRECT = "direct"
 # the rule of the automatic choice (costmodel.learn.transfer.selection).
 RECIPE_KEYS = ("lr", "batch_size", "weight_decay", "loss", "patience", "augmentation", "fallback", "val_fraction",
                "average_cells", "max_unknown_fraction", "window", "name")
-TRANSFER_OPTIONS = {
+TRANSFER_OPTIONS: dict[str, Any] = {
     **{key: TRAIN_OPTIONS[key] for key in RECIPE_KEYS},
     "confidence": 0.95,     # auto: bootstrap probability that the transfer's validation RMSE is lower
     "block_s": 2.0,         # auto: length of the bootstrap's blocks of validation poses, s
