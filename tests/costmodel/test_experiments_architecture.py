@@ -73,7 +73,7 @@ def test_cli_architecture_errors_are_one_line(tmp_path, capsys):
     assert capsys.readouterr().err.startswith(f"terrex: error: {bad} is not the results.json of a protocol run")
 
 
-@pytest.mark.slow  # a quick protocol's first scenario, heading-aware, twice (about a minute)
+@pytest.mark.slow  # a quick protocol's first scenario, thesis network then heading-aware (77 s at load 2)
 def test_quick_protocol_with_each_robots_default_beside_the_thesis_network(tmp_path, capsys):
     common = ["experiment", "table4", "--quick", "--scenarios", "1", "--json", "--workers", "1",
               "--cache", str(tmp_path / "cache")]
