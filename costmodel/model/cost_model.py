@@ -28,14 +28,15 @@ from costmodel.model.artifact import network_from_bytes, read_artifact, write_ar
 from costmodel.model.card_checks import validate_card, window_geometry
 from costmodel.core.budget import check_output_values
 from costmodel.model.card_view import CardView
-from costmodel.model.dense import DenseScorer, heading_costmap, map_single_threaded, torch_device
+from costmodel.model.dense import (DenseScorer, heading_costmap, map_frame_member_outputs, map_single_threaded,
+                                   torch_device)
 from costmodel.model.ensemble import EnsembleNet
 from costmodel.model.ensemble import sigma as ensemble_sigma
 from costmodel.core.errors import ModelError
 from costmodel.model.features import compute_features, unknown_cells
 from costmodel.model.network import ARCHITECTURE_ID, CostNet
 from costmodel.model.oriented import bin_heading, heading_bins, heading_count, heading_windows, no_layer, select_heading
-from costmodel.model.samples import cell_windows, max_unknown_cells, unknown_counts, window_start, windows_on_map
+from costmodel.model.samples import cell_windows, max_unknown_cells, windows_on_map
 from costmodel.core.terrain_map import TerrainMap
 
 
@@ -205,17 +206,9 @@ class CostModel(CardView):
                                                      channels=self.channels, scales=self.scales, max_unknown=limit,
                                                      ahead=self.window_ahead) for scorer in scorers], sigma)
             return
-        features = compute_features(cells, self.channels, terrain.resolution, self.scales)
-        unscored = unknown_counts(unknown_cells(cells), w) > limit
-        r0, c0 = -window_start(0, w), -window_start(0, w)
-        maps = []
-        for scorer in scorers:
-            costs = scorer.costs(features)
-            costs[unscored] = np.nan
-            out = np.full((height, width), np.nan, dtype=np.float32)
-            out[r0:r0 + costs.shape[0], c0:c0 + costs.shape[1]] = costs
-            maps.append(out)
-        yield self._combine(maps, sigma)
+        members = map_frame_member_outputs(scorers, cells, terrain, channels=self.channels, scales=self.scales,
+                                           max_unknown=limit, head=self.network.architecture.adjust)
+        yield self._combine(list(members[:, 0]), sigma)
 
     def _combine(self, member_maps: list[np.ndarray], sigma: bool) -> np.ndarray:
         """``[L, H, W]`` from the members' costmaps: their mean (one member: its costmap), and

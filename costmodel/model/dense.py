@@ -21,8 +21,8 @@ whose lower-left cell is ``(i, j)``, so the result equals per-window scoring up 
 rounding (tested to 1e-4 relative, borders included). Maps are cut into tiles of output
 positions, each tile with its ``w - 2`` corners of overlap, so memory stays bounded for any
 map size; tiles are batched, run channels-last (oneDNN convolutions), and on the CPU spread
-over torch's thread count as independent single-threaded tasks (see
-:func:`map_single_threaded`).
+over torch's thread count as independent single-threaded tasks (:func:`map_single_threaded`),
+a map-frame costmap's tiles from their own blocks of cells (:func:`map_frame_member_outputs`).
 
 :func:`heading_costmap` scores the same network on a map resampled on a grid rotated to a
 heading (robot-frame windows, ``costmodel.model.oriented``), for oriented costmaps.
@@ -42,7 +42,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from costmodel.core.errors import ModelError
-from costmodel.model.dense_kernels import fused_layers
+from costmodel.model.dense_kernels import box_average, fused_layers, max_pool_2x2
 from costmodel.model.features import compute_features, unknown_cells
 from costmodel.model.fourier import BoxAverage, FourierNet
 from costmodel.model.network import LAYER_NAMES, GlobalAveragePool, TrunkNet
@@ -56,7 +56,6 @@ DEFAULT_TILE = 192
 # tiles per forward call: on the CPU one (each worker thread keeps its tile hot in its cache),
 # on a GPU many (large launches amortise kernel overhead)
 TILES_PER_BATCH = {"cpu": 1, "cuda": 16}
-SEPARABLE_BOX = 7         # box averages of at least this many cells per side run as two 1-D passes
 BAND = 128                # oriented costmaps: window-centre rows resampled and scored per task
 SHAPE_STEP = 16           # oriented bands' sides are rounded up to this (fewer oneDNN shapes)
 
@@ -135,10 +134,10 @@ class DenseScorer:
             x = fused_layers(x, self.params, self.kernel_params, self.pool_box)
         else:
             x = F.prelu(F.conv2d(x, p["w1"], p["b1"]), p["a1"])
-            x = _max_pool_2x2(x)
+            x = max_pool_2x2(x)
             x = F.prelu(F.conv2d(x, p["w2"], p["b2"]), p["a2"])
             # dense1 and the average commute (both linear): average its narrower output
-            x = F.prelu(_box_average(F.conv2d(x, p["w3"], p["b3"]), self.pool_box), p["a3"])
+            x = F.prelu(box_average(F.conv2d(x, p["w3"], p["b3"]), self.pool_box), p["a3"])
             x = F.conv2d(x, p["w4"], p["b4"])
         if not self.reach:
             return x
@@ -228,17 +227,62 @@ def map_frame_outputs(scorer: DenseScorer, cells: np.ndarray, terrain: TerrainMa
     """:meth:`DenseScorer.outputs` of every cell's map-frame window (``costmodel.model.samples``'
     centre convention) of ``terrain`` (layers ``cells`` ``[C, H, W]``): float32 ``[L, H, W]``,
     NaN where the window leaves the map or holds more than ``max_unknown`` unknown cells."""
+    return map_frame_member_outputs([scorer], cells, terrain, channels=channels, scales=scales,
+                                    max_unknown=max_unknown, head=head)[0]
+
+
+def map_frame_member_outputs(scorers: Sequence[DenseScorer], cells: np.ndarray, terrain: TerrainMap, *,
+                             channels: Sequence[str], scales: dict[str, float], max_unknown: int,
+                             head: Callable[[torch.Tensor], torch.Tensor] | None = None) -> np.ndarray:
+    """:func:`map_frame_outputs` of each of ``scorers`` (an ensemble's members, one window):
+    float32 ``[M, L, H, W]``. On the CPU each tile is one task from its block of cells on
+    (corner features, unknown-cell counts, every member's layers, ``head``: all local, so a
+    block's equal those slices of the whole map's), nothing serial but the allocation; on a
+    GPU the whole map is one task (the scorer batches its tiles)."""
     height, width = terrain.shape
-    w = scorer.window
+    w = scorers[0].window
+    out = np.full((len(scorers), scorers[0]._width(head), height, width), np.nan, dtype=np.float32)
     if height < w or width < w:
-        return np.full((scorer._width(head), height, width), np.nan, dtype=np.float32)
-    features = compute_features(cells, channels, terrain.resolution, scales)
-    values = scorer.outputs(features, head=head)
-    values[:, unknown_counts(unknown_cells(cells), w) > max_unknown] = np.nan
-    out = np.full((values.shape[0], height, width), np.nan, dtype=np.float32)
+        return out
+    cells = np.ascontiguousarray(cells, dtype=np.float32)
     r0 = -window_start(0, w)
-    out[:, r0:r0 + values.shape[1], r0:r0 + values.shape[2]] = values
+
+    def score(tile: tuple[int, int, int, int]) -> None:
+        r, c, rows, cols = tile
+        block = cells[:, r:r + rows + w - 1, c:c + cols + w - 1]
+        features = compute_features(block, channels, terrain.resolution, scales)
+        unscored = unknown_counts(unknown_cells(block), w) > max_unknown
+        for member, scorer in zip(out, scorers):
+            values = scorer.outputs(features, head=head, parallel=False)
+            values[:, unscored] = np.nan
+            member[:, r0 + r:r0 + r + rows, r0 + c:r0 + c + cols] = values
+
+    out_rows, out_cols = height - w + 1, width - w + 1
+    if scorers[0].device.type != "cpu":
+        score((0, 0, out_rows, out_cols))
+    else:
+        map_single_threaded(score, tile_grid(out_rows, out_cols, scorers[0].tile, torch.get_num_threads()))
     return out
+
+
+def tile_grid(rows: int, cols: int, tile: int, workers: int) -> list[tuple[int, int, int, int]]:
+    """Tiles ``(row, col, rows, cols)`` covering ``rows × cols`` positions, at most ``tile`` a
+    side, sizes within one, and (up to ``workers`` more splits) a multiple of ``workers`` of
+    them, so parallel tasks end together (505²: 12 of ~127 × 169 for 2, not 9 of 192 or less)."""
+    down, across = -(-rows // tile), -(-cols // tile)
+    for _ in range(workers):
+        if down * across == 1 or down * across % workers == 0:
+            break
+        if rows / down >= cols / across and down < rows:      # split the side whose tiles are longer
+            down += 1
+        elif across < cols:
+            across += 1
+        else:
+            break
+    row_edges = [rows * k // down for k in range(down + 1)]
+    col_edges = [cols * k // across for k in range(across + 1)]
+    return [(r, c, r_end - r, c_end - c) for r, r_end in zip(row_edges, row_edges[1:])
+            for c, c_end in zip(col_edges, col_edges[1:])]
 
 
 # --- oriented costmaps ----------------------------------------------------------------------
@@ -353,33 +397,3 @@ def torch_threads(count: int | None) -> Iterator[int]:
             yield before
         finally:
             torch.set_num_threads(before)
-
-
-def _box_average(x: torch.Tensor, size: int) -> torch.Tensor:
-    """Mean over every ``size × size`` block (unpadded): one 2-D pass for small blocks, two
-    separable 1-D passes from ``SEPARABLE_BOX`` cells on (measured: at 3 × 3 the 2-D pass takes
-    a third of the time of two 1-D passes, at 11 × 11 twice their time)."""
-    if size == 1:
-        return x
-    if size < SEPARABLE_BOX:
-        return _shifted_sum(_shifted_sum(x, size, 2), size, 3) * (1.0 / (size * size))
-    return F.avg_pool2d(F.avg_pool2d(x, (size, 1), stride=1), (1, size), stride=1)
-
-
-def _shifted_sum(x: torch.Tensor, size: int, dim: int) -> torch.Tensor:
-    """Sum of ``size`` consecutive entries along ``dim`` (unpadded), as ``size - 1`` additions
-    of shifted views: elementwise passes that keep the channels-last layout (measured on a 32 ×
-    127² channels-last map: 0.51 ms for a 3 × 3 box against ``avg_pool2d``'s 0.78 ms)."""
-    length = x.shape[dim] - size + 1
-    total = x.narrow(dim, 0, length)
-    for shift in range(1, size):
-        total = total + x.narrow(dim, shift, length)
-    return total
-
-
-def _max_pool_2x2(x: torch.Tensor) -> torch.Tensor:
-    """``max_pool2d(x, 2, stride=1)`` as two maxima of shifted views (rows, then columns): the
-    same values (a maximum is exact), 0.18 ms for a 32 × 132² map against ``max_pool2d``'s
-    0.85 ms on channels-last input (10.8 ms on NCHW)."""
-    rows = torch.maximum(x[:, :, :-1, :], x[:, :, 1:, :])
-    return torch.maximum(rows[:, :, :, :-1], rows[:, :, :, 1:])

@@ -13,6 +13,8 @@ calling thread (``nogil``: tiles run as parallel single-threaded tasks):
   nor a second layer's input is ever written;
 
 and :func:`fused_layers` runs a tile's layers with them between oneDNN's convolutions.
+Batches of tiles (a GPU's) run the torch layers instead, :func:`max_pool_2x2` and
+:func:`box_average` the elementwise ones of them.
 
 PReLU here is ``x if x > 0 else a·x`` (per channel ``a``, any sign), max-pool the exact
 maximum, the box average the sum of ``size²`` values times ``1 / size²``: the same arithmetic
@@ -29,6 +31,7 @@ from numba import njit
 # reassociation lets LLVM vectorise the dot products' sums over channels (their order changes
 # the result by float rounding only); no other fast-math flag: NaN and inf keep their meaning
 _SUMS = {"reassoc"}
+SEPARABLE_BOX = 7         # box averages of at least this many cells per side run as two 1-D passes
 
 
 @njit(cache=True, nogil=True)
@@ -121,3 +124,35 @@ def _channels_last(x: torch.Tensor) -> np.ndarray:
     """The one map of ``x`` ``[1, C, H, W]`` as a C-contiguous ``[H, W, C]`` array (a view of
     a channels-last tensor's memory)."""
     return np.ascontiguousarray(x.contiguous(memory_format=torch.channels_last)[0].permute(1, 2, 0).numpy())
+
+
+# --- the torch layers (batches of tiles) ------------------------------------------------------
+
+def box_average(x: torch.Tensor, size: int) -> torch.Tensor:
+    """Mean over every ``size × size`` block (unpadded): one 2-D pass for small blocks, two
+    separable 1-D passes from ``SEPARABLE_BOX`` cells on (measured: at 3 × 3 the 2-D pass takes
+    a third of the time of two 1-D passes, at 11 × 11 twice their time)."""
+    if size == 1:
+        return x
+    if size < SEPARABLE_BOX:
+        return _shifted_sum(_shifted_sum(x, size, 2), size, 3) * (1.0 / (size * size))
+    return F.avg_pool2d(F.avg_pool2d(x, (size, 1), stride=1), (1, size), stride=1)
+
+
+def _shifted_sum(x: torch.Tensor, size: int, dim: int) -> torch.Tensor:
+    """Sum of ``size`` consecutive entries along ``dim`` (unpadded), as ``size - 1`` additions
+    of shifted views: elementwise passes that keep the channels-last layout (measured on a 32 ×
+    127² channels-last map: 0.51 ms for a 3 × 3 box against ``avg_pool2d``'s 0.78 ms)."""
+    length = x.shape[dim] - size + 1
+    total = x.narrow(dim, 0, length)
+    for shift in range(1, size):
+        total = total + x.narrow(dim, shift, length)
+    return total
+
+
+def max_pool_2x2(x: torch.Tensor) -> torch.Tensor:
+    """``max_pool2d(x, 2, stride=1)`` as two maxima of shifted views (rows, then columns): the
+    same values (a maximum is exact), 0.18 ms for a 32 × 132² map against ``max_pool2d``'s
+    0.85 ms on channels-last input (10.8 ms on NCHW)."""
+    rows = torch.maximum(x[:, :, :-1, :], x[:, :, 1:, :])
+    return torch.maximum(rows[:, :, :, :-1], rows[:, :, :, 1:])

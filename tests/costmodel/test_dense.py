@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 import torch
 
-from costmodel.model.dense import DenseScorer
+import costmodel.model.dense
+from costmodel.model.dense import DenseScorer, tile_grid
 from costmodel.core.errors import ModelError
 from costmodel.model.features import compute_features, feature_channels
 from costmodel.model.fourier import FourierArchitecture, FourierNet
@@ -86,6 +87,40 @@ def test_tiles_join_without_seams(tile):
     tiled = DenseScorer(model.network, 8, tile=tile).raw_log_costs(features)
     assert whole.shape == (40, 32)
     np.testing.assert_allclose(tiled, whole, rtol=0, atol=1e-5)
+
+
+@pytest.mark.parametrize("threads", [1, 2, 3])
+def test_costmap_tiles_cut_from_the_cells_join_without_seams(monkeypatch, threads):
+    # each CPU tile computes its own block's features and unknown-cell counts: small tiles put
+    # seams through the hole, the single unknown cells and the borders
+    model = random_model(["elevation", "a", "b"], 8, seed=3)
+    terrain = random_map((47, 39), ["elevation", "a", "b"], seed=3)
+    whole = model.costmap(terrain)
+    monkeypatch.setattr(costmodel.model.dense, "DEFAULT_TILE", 7)
+    previous = torch.get_num_threads()
+    torch.set_num_threads(threads)
+    try:
+        tiled = model.costmap(terrain)
+    finally:
+        torch.set_num_threads(previous)
+    np.testing.assert_array_equal(np.isnan(tiled), np.isnan(whole))
+    np.testing.assert_allclose(tiled, whole, rtol=1e-6, atol=0)
+    assert_equal_to_reference(model, terrain, tiled)
+
+
+@pytest.mark.parametrize("rows, cols, tile, workers, count", [(505, 505, 192, 2, 12), (1017, 1017, 192, 2, 36),
+                                                              (505, 505, 192, 1, 9), (100, 90, 192, 2, 1),
+                                                              (40, 32, 7, 3, 30), (3, 1, 1, 2, 3)])
+def test_tile_grid_covers_every_position_once_in_even_tiles(rows, cols, tile, workers, count):
+    tiles = tile_grid(rows, cols, tile, workers)
+    assert len(tiles) == count
+    covered = np.zeros((rows, cols), dtype=int)
+    for r, c, h, w in tiles:
+        covered[r:r + h, c:c + w] += 1
+        assert 1 <= h <= tile and 1 <= w <= tile
+    assert (covered == 1).all()
+    heights, widths = {h for _, _, h, _ in tiles}, {w for _, _, _, w in tiles}
+    assert max(heights) - min(heights) <= 1 and max(widths) - min(widths) <= 1
 
 
 def test_tiles_of_a_fourier_network_join_without_seams():
