@@ -227,8 +227,7 @@ def map_frame_outputs(scorer: DenseScorer, cells: np.ndarray, terrain: TerrainMa
     """:meth:`DenseScorer.outputs` of every cell's map-frame window (``costmodel.model.samples``'
     centre convention) of ``terrain`` (layers ``cells`` ``[C, H, W]``): float32 ``[L, H, W]``,
     NaN where the window leaves the map or holds more than ``max_unknown`` unknown cells."""
-    return map_frame_member_outputs([scorer], cells, terrain, channels=channels, scales=scales,
-                                    max_unknown=max_unknown, head=head)[0]
+    return map_frame_member_outputs([scorer], cells, terrain, channels=channels, scales=scales, max_unknown=max_unknown, head=head)[0]
 
 
 def map_frame_member_outputs(scorers: Sequence[DenseScorer], cells: np.ndarray, terrain: TerrainMap, *,
@@ -251,10 +250,12 @@ def map_frame_member_outputs(scorers: Sequence[DenseScorer], cells: np.ndarray, 
         r, c, rows, cols = tile
         block = cells[:, r:r + rows + w - 1, c:c + cols + w - 1]
         features = compute_features(block, channels, terrain.resolution, scales)
-        unscored = unknown_counts(unknown_cells(block), w) > max_unknown
+        unknown = unknown_cells(block)     # counted only where it can matter (two cumulative sums)
+        unscored = unknown_counts(unknown, w) > max_unknown if unknown.any() else None
         for member, scorer in zip(out, scorers):
             values = scorer.outputs(features, head=head, parallel=False)
-            values[:, unscored] = np.nan
+            if unscored is not None:
+                values[:, unscored] = np.nan
             member[:, r0 + r:r0 + r + rows, r0 + c:r0 + c + cols] = values
 
     out_rows, out_cols = height - w + 1, width - w + 1
