@@ -46,7 +46,8 @@ it alone, batched) and ``CostModel.costmap`` (the fully convolutional form), for
   medians ``seconds_1024_spot_unoriented``, ``seconds_1024_residual_k16``, ``..._k64``,
   ``..._k16_all``); ``residual_linear_k16_over_unoriented``: its linear part alone (the map's
   fields and 16 bins, ``seconds_1024_residual_linear_k16``); ``max_rel_diff_residual``: its
-  exactness as ``max_rel_diff_heading`` (``--only residual``: these keys alone);
+  exactness as ``max_rel_diff_heading`` (``--only residual``: these keys alone; ``--only dense``:
+  the keys from ``gflops_matmul`` to ``cpu_seconds_1024_w8`` alone);
 * ``seconds_1024_default``: the default costmap (``model.costmap(map)``) of a 1024² map by a
   model with each robot's default profile (channels, window, frame, as ``costmodel.train``
   builds it; the architecture of its default cost, ``costmodel.learn.recipe.DEFAULT_ARCHITECTURES``
@@ -378,8 +379,9 @@ def main() -> None:
     parser.add_argument("--default-architecture", choices=ARCHITECTURE_IDS, default=None,
                         help="the architecture seconds_1024_default measures for every robot (default: each "
                              "robot's for its default cost)")
-    parser.add_argument("--only", choices=("heading", "residual"),
-                        help="only the heading-aware figures (and the default's), or only the residual model's")
+    parser.add_argument("--only", choices=("heading", "residual", "dense"),
+                        help="only the heading-aware figures (and the default's), only the residual model's, or only "
+                             "the map-frame whole-map keys (up to cpu_seconds_1024_w8)")
     parser.add_argument("--peak-child", type=int, help=argparse.SUPPRESS)
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
@@ -433,6 +435,10 @@ def main() -> None:
     model.costmap(big, device=args.device)
     figures["seconds_1024_w8"] = round(median_of(3, lambda: model.costmap(big, device=args.device))[0], 4)
     figures["cpu_seconds_1024_w8"] = round(median_cpu_of(3, lambda: model.costmap(big, device=args.device)), 4)
+    if args.only == "dense":
+        figures["load_avg"] = [round(load_before, 2), round(os.getloadavg()[0], 2)]
+        print(json.dumps(figures))
+        return
     figures.update(ensemble_figures(big, args.device))
     figures.update(heading_figures(big, args.device))
     figures.update(oriented_figures(big, args.device))

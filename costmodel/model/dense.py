@@ -45,16 +45,15 @@ from costmodel.core.errors import ModelError
 from costmodel.model.dense_kernels import box_average, fused_layers, max_pool_2x2
 from costmodel.model.features import compute_features, unknown_cells
 from costmodel.model.fourier import BoxAverage, FourierNet
+from costmodel.model.heap import hold_tile_buffers
 from costmodel.model.network import LAYER_NAMES, GlobalAveragePool, TrunkNet
 from costmodel.model.oriented import direction, gather, nearest_centre, pivot, sample_block, window_centres
 from costmodel.model.samples import unknown_counts, window_start
 from costmodel.core.terrain_map import TerrainMap
 
-# output positions per tile side: with the fused CPU layers 192 took 0.91-0.92x the CPU time of 128
-# (512² and 1024² maps, 2 threads, interleaved; 256: 0.97x and 0.89x); the overlap of w - 2 corners costs less
+# the most output positions per tile side (tile_grid evens tiles out: 127-170 on 512²-1024² maps); a limit of 96 or 256 took 1.24 x / 1.27 x the CPU time of 192 (512², 2 threads, interleaved)
 DEFAULT_TILE = 192
-# tiles per forward call: on the CPU one (each worker thread keeps its tile hot in its cache),
-# on a GPU many (large launches amortise kernel overhead)
+# tiles per forward call: on the CPU one (each worker thread keeps its tile hot in its cache), on a GPU many (large launches amortise kernel overhead)
 TILES_PER_BATCH = {"cpu": 1, "cuda": 16}
 BAND = 128                # oriented costmaps: window-centre rows resampled and scored per task
 SHAPE_STEP = 16           # oriented bands' sides are rounded up to this (fewer oneDNN shapes)
@@ -85,6 +84,8 @@ class DenseScorer:
         self.corners = window - 1                     # receptive field in corner features
         self.tile = DEFAULT_TILE if tile is None else tile
         self.device = torch.device(device)
+        if self.device.type == "cpu":
+            hold_tile_buffers()                        # no page faults per tile (costmodel.model.heap)
         # terrex-fourier-v1: layer 13 gives 2M+1 own coefficients and G readout maps per position
         self.reach = network.architecture.reach if isinstance(network, FourierNet) else 0
         with torch.no_grad():
@@ -259,10 +260,9 @@ def map_frame_member_outputs(scorers: Sequence[DenseScorer], cells: np.ndarray, 
             member[:, r0 + r:r0 + r + rows, r0 + c:r0 + c + cols] = values
 
     out_rows, out_cols = height - w + 1, width - w + 1
-    if scorers[0].device.type != "cpu":
-        score((0, 0, out_rows, out_cols))
-    else:
-        map_single_threaded(score, tile_grid(out_rows, out_cols, scorers[0].tile, torch.get_num_threads()))
+    on_cpu = scorers[0].device.type == "cpu"
+    map_single_threaded(score, tile_grid(out_rows, out_cols, scorers[0].tile, torch.get_num_threads()) if on_cpu
+                        else [(0, 0, out_rows, out_cols)])
     return out
 
 
