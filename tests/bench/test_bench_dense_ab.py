@@ -12,11 +12,11 @@ ROOT = Path(__file__).resolve().parents[2]
 
 
 def test_a_tree_against_itself_gives_two_well_formed_runs():
-    child = subprocess.run([sys.executable, str(ROOT / "bench" / "dense_ab.py"), "--base", str(ROOT), "--size", "64",
+    child = subprocess.run([sys.executable, str(ROOT / "bench" / "dense_ab.py"), "--base", str(ROOT), "--size", "96",
                             "--rounds", "1", "--threads", "1"], capture_output=True, text=True, timeout=300, cwd=ROOT)
     assert child.returncode == 0, child.stderr[-2000:]
     line = json.loads(child.stdout.strip().splitlines()[-1])
-    assert (line["size"], line["threads"], line["rounds"]) == (64, 1, 1)
+    assert (line["size"], line["threads"], line["rounds"]) == (96, 1, 1)
     for name in ("base", "this"):
         run = line[name]
         assert run["seconds"] > 0 and run["cpu_seconds"] > 0 and run["gflops_matmul"] > 0
