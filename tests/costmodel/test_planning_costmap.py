@@ -24,15 +24,15 @@ def ensemble_of(frame: str, members: int = 3):
 
 @pytest.fixture
 def scoring_calls(monkeypatch):
-    """How many times a member network has scored (windows of) a map: every DenseScorer.costs call."""
+    """How many times a member network has scored (windows of) a map: every DenseScorer.outputs call."""
     calls = []
-    costs = dense.DenseScorer.costs
+    outputs = dense.DenseScorer.outputs
 
     def counted(self, *args, **kwargs):
         calls.append(1)
-        return costs(self, *args, **kwargs)
+        return outputs(self, *args, **kwargs)
 
-    monkeypatch.setattr(dense.DenseScorer, "costs", counted)
+    monkeypatch.setattr(dense.DenseScorer, "outputs", counted)
     return calls
 
 
