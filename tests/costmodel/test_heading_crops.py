@@ -132,6 +132,7 @@ def test_an_epochs_groups_are_consecutive_samples_of_one_run(samples):
     assert torch.equal(order, again)
 
 
+@pytest.mark.slow  # two short trainings of a heading-aware network (1.8 s)
 def test_fit_takes_crops_only_where_they_apply(samples):
     net = random_heading_model(harmonics=2, reach=3).network
     some_samples = samples.subset(np.arange(len(samples)) < 160)
