@@ -109,6 +109,12 @@ def bench_model(key: str, frame: str = "map", ahead: int = 0, headings: int | No
     return untrained_model(robot, channels, window, frame, ahead, headings)
 
 
+def costmap_flops(model: CostModel, cells: int) -> float:
+    """FLOPs of ``model``'s whole-map costmap of a ``cells``² map (one window per interior cell,
+    as ``DenseScorer.flops_per_position`` credits a window)."""
+    return DenseScorer(model.network, model.window).flops_per_position() * (cells - model.window + 1) ** 2
+
+
 def heading_figures(big: TerrainMap, device: str) -> dict[str, float]:
     """The heading-aware model's oriented costmaps of ``big`` (K = 1, 16, 64) against the
     unoriented terrex-cnn-v1 costmap, interleaved; and its exactness against single windows."""
@@ -417,8 +423,7 @@ def main() -> None:
             max_rel = float("inf")
         scored = np.isfinite(windows)
         max_rel = max(max_rel, float(np.max(np.abs(dense[scored] - windows[scored]) / np.abs(windows[scored]))))
-        positions = (args.size - model.window + 1) ** 2
-        flops = DenseScorer(model.network, model.window).flops_per_position() * positions
+        flops = costmap_flops(model, args.size)
         figures[f"seconds_dense_{key}"] = round(dense_s, 4)
         figures[f"seconds_window_{key}"] = round(window_s, 3)
         figures[f"speedup_{key}"] = round(window_s / dense_s, 2)
@@ -426,7 +431,7 @@ def main() -> None:
     figures["max_rel_diff"] = max_rel
     figures["frac_of_matmul_w8"] = round(figures["gflops_dense_w8"] / figures["gflops_matmul"], 3)
     model = bench_model("w8")
-    flops = DenseScorer(model.network, 8).flops_per_position() * (args.size - 7) ** 2
+    flops = costmap_flops(model, args.size)
     dense_cpu = median_cpu_of(3, lambda: model.costmap(terrain_map, device=args.device))
     figures["frac_of_matmul_w8_cpu"] = round(flops / dense_cpu / 1e9 / matmul_cpu, 3)
 

@@ -7,8 +7,7 @@ Each run is a fresh process importing ``costmodel`` from its tree (so process-wi
 as glibc's heap thresholds, is each tree's own): 2 warm-up calls, then 6 timed calls of
 ``model.costmap`` of the bench's w = 8 network on the bench's simulated map (wall and process
 CPU seconds, medians), and the fp32 2048² matmul rate of the same process; the fraction of the
-matmul rate as ``bench/costmap.py`` computes it (FLOPs credited by
-``DenseScorer.flops_per_position``). Runs alternate ``base, this, this, base, ...``; the line
+matmul rate as ``bench/costmap.py`` computes it (FLOPs: ``bench.costmap.costmap_flops``). Runs alternate ``base, this, this, base, ...``; the line
 holds each tree's medians over its runs and ``this_over_base`` ratios of wall and CPU seconds.
 """
 
@@ -37,9 +36,8 @@ def one_run(root: str, size: int, threads: int) -> dict[str, float]:
 
     if not str(Path(costmodel.__file__).resolve()).startswith(str(Path(root).resolve())):
         raise SystemExit(f"costmodel was imported from {costmodel.__file__}, not from {root}")
-    from bench.costmap import bench_model, terrain
+    from bench.costmap import bench_model, costmap_flops, terrain
     from bench.timing import matmul_gflops
-    from costmodel.model.dense import DenseScorer
 
     terrain_map, model = terrain(size), bench_model("w8")
     for _ in range(2):
@@ -51,7 +49,7 @@ def one_run(root: str, size: int, threads: int) -> dict[str, float]:
         walls.append(time.perf_counter() - wall)
         cpus.append(time.process_time() - cpu)
     matmul_wall, matmul_cpu = matmul_gflops()
-    flops = DenseScorer(model.network, 8).flops_per_position() * (size - 7) ** 2
+    flops = costmap_flops(model, size)
     wall_s, cpu_s = float(np.median(walls)), float(np.median(cpus))
     return {"seconds": wall_s, "cpu_seconds": cpu_s, "frac_of_matmul": flops / wall_s / 1e9 / matmul_wall,
             "frac_of_matmul_cpu": flops / cpu_s / 1e9 / matmul_cpu, "gflops_matmul": matmul_wall}

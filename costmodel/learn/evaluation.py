@@ -4,6 +4,7 @@ windows it can score (the per-pose predictions: ``costmodel.model.predictions``)
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import NoReturn
 
 import numpy as np
 
@@ -12,8 +13,9 @@ from costmodel.core.run import Run
 from costmodel.core.traversability import TRAVERSABLE
 from costmodel.learn.metrics import mape, rmse, scores
 from costmodel.model.cost_model import CostModel
+from costmodel.model.predictions import pose_predictions
 from costmodel.model.residual import ResidualModel
-from costmodel.model.samples import extract_samples
+from costmodel.model.samples import SampleSet, extract_samples
 
 
 def evaluate(model: CostModel | ResidualModel, runs: list[Run]) -> dict:
@@ -25,15 +27,28 @@ def evaluate(model: CostModel | ResidualModel, runs: list[Run]) -> dict:
         raise TerrexError("evaluation needs at least one run")
     for run in runs:
         model.check_map(run.map)
-    samples = extract_samples(runs, channels=model.channels, window=model.window, cost=model.cost_method,
-                              max_unknown_fraction=model.max_unknown_fraction, scales=model.scales,
-                              frame=model.window_frame, ahead=model.window_ahead)
-    if len(samples) == 0:
-        raise TerrexError(f"no pose of the {len(runs)} run(s) can be scored (dropped: {samples.dropped})")
     if isinstance(model, ResidualModel):   # its linear part is not in the network: scored per pose
         predicted, measured, _ = pose_scores(model, runs)
+        if measured.size == 0:
+            _no_poses(model, runs)
         return {"rmse": rmse(predicted, measured), "mape": mape(predicted, measured), "n": int(measured.size)}
+    samples = _samples(model, runs)
+    if len(samples) == 0:
+        _no_poses(model, runs, samples)
     return scores(model.network, samples, classifier=model.cost_method == TRAVERSABLE)
+
+
+def _samples(model: CostModel | ResidualModel, runs: list[Run]) -> SampleSet:
+    """The training rule's samples of ``runs`` for ``model``'s windows."""
+    return extract_samples(runs, channels=model.channels, window=model.window, cost=model.cost_method,
+                           max_unknown_fraction=model.max_unknown_fraction, scales=model.scales,
+                           frame=model.window_frame, ahead=model.window_ahead)
+
+
+def _no_poses(model: CostModel | ResidualModel, runs: list[Run], samples: SampleSet | None = None) -> NoReturn:
+    """The error of an evaluation that scores no pose (why: the samples' dropped counts)."""
+    dropped = (samples if samples is not None else _samples(model, runs)).dropped
+    raise TerrexError(f"no pose of the {len(runs)} run(s) can be scored (dropped: {dropped})")
 
 
 def pose_scores(model: ResidualModel, runs: Sequence[Run]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -43,8 +58,7 @@ def pose_scores(model: ResidualModel, runs: Sequence[Run]) -> tuple[np.ndarray, 
     ``extract_samples`` makes of them without ``average_cells``."""
     parts = []
     for index, run in enumerate(runs):
-        rows, cols = run.pose_cells()
-        predicted = model.score_cells(run.map, rows, cols, yaw=run.trajectory.yaw)
+        predicted = pose_predictions(model, run)
         measured = run.cost(model.cost_method)
         keep = np.isfinite(predicted) & np.isfinite(measured) & (measured > 0)
         parts.append((predicted[keep], measured[keep].astype(np.float32), np.full(int(keep.sum()), index)))

@@ -9,12 +9,13 @@ from costmodel.core.run import Run
 from costmodel.model.cost_model import CostModel
 from costmodel.model.ensemble import sigma
 from costmodel.model.members import member_models
+from costmodel.model.residual import ResidualModel
 
 
-def pose_predictions(model: CostModel, run: Run) -> np.ndarray:
-    """The model's cost at each pose of ``run`` (its window alone, ``CostModel.score_cells``
-    at the pose's cell and, for a robot-frame model, its yaw): float32 ``[N]``, NaN where the
-    window cannot be scored."""
+def pose_predictions(model: CostModel | ResidualModel, run: Run) -> np.ndarray:
+    """The model's cost at each pose of ``run`` (its window alone, ``score_cells`` at the
+    pose's cell and, for a robot-frame or heading-aware model, its yaw): float32 ``[N]``, NaN
+    where the window cannot be scored."""
     rows, cols = run.pose_cells()
     return model.score_cells(run.map, rows, cols, yaw=run.trajectory.yaw)
 
