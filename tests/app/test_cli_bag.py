@@ -40,6 +40,7 @@ def test_list_topics_of_the_real_grid_map_bag(capsys):
     assert json.loads(out)["topics"] == [{"name": "/grid_map", "type": "grid_map_msgs/msg/GridMap", "count": 1}]
 
 
+@pytest.mark.slow  # a simulated run written to an MCAP bag and imported back through the CLI (about 0.8 s of CPU)
 def test_export_then_import_a_ros2_bag(tmp_path, capsys):
     run_file = write_run(tmp_path / "sim.h5", sim_run())
     status, out, _ = run_cli(capsys, "export-bag", run_file, "--out", tmp_path / "bag", "--map-as", "cloud")

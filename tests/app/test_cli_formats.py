@@ -139,7 +139,8 @@ def test_console_script_error_has_no_traceback(tmp_path):
 @pytest.mark.parametrize("name, options, shape", [
     ("grid_map.bag", [], (120, 40)),
     ("input_cloud.pcd", ["--resolution", "0.05"], None),
-    ("terrain.png", ["--resolution", "0.02", "--height-scale", "0.3"], (500, 500)),
+    pytest.param("terrain.png", ["--resolution", "0.02", "--height-scale", "0.3"], (500, 500),
+                 marks=pytest.mark.slow),  # slow: a 500² map imported and drawn (0.5-0.8 s of CPU)
 ])
 def test_import_then_show(tmp_path, capsys, name, options, shape):
     source = shared_data("grid_map") / name

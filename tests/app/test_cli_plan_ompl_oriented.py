@@ -29,6 +29,7 @@ def test_ompl_plans_an_oriented_npy_by_its_heading_bins(tmp_path, capsys):
     assert out["cost"] == pytest.approx(33.0, rel=1e-2) and 1.2 * out["cost"] < back["cost"] < 66.0
 
 
+@pytest.mark.slow  # OMPL over a 16-heading costmap of simulated runs, and the session's simulated runs (about 2 s of CPU)
 def test_ompl_plans_a_heading_aware_models_costmap(sim_run_files, capsys):
     run = sim_run_files["spot"][0]
     base = ["plan", "--map", str(run), "--model", "builtin:geometric", "--robot", "spot", "--start", "10,10",

@@ -114,6 +114,7 @@ def test_a_png_that_does_not_hold_what_it_declares_is_refused(tmp_path, build, w
         import_map(path, resolution=0.1)
 
 
+@pytest.mark.slow  # h5py compresses a 4096² chunk to write the file (about 0.5 s of CPU)
 def test_chunks_are_bounded_to_their_dataset(tmp_path):
     with pytest.raises(FormatError, match="2 x 2 elements declares chunks of 4096 x 4096"):
         read_map(hu.chunked_map_h5(tmp_path / "chunky.h5"))

@@ -35,6 +35,7 @@ def labelled_windows(network: FourierNet, count: int, seed: int) -> SampleSet:
     return samples
 
 
+@pytest.mark.slow  # 600 labelled windows and a calibration fitted per method (0.4 s of CPU each; 8-9 s with two torch threads on a busy machine)
 @pytest.mark.parametrize("method", ["platt", "temperature"])
 def test_calibration_folds_into_the_fourier_head_at_every_heading(method):
     torch.manual_seed(0)

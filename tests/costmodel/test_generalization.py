@@ -54,6 +54,7 @@ def test_the_inner_choice_scores_every_candidate_on_the_same_poses(tmp_path):
     assert fold.inner_rmse == pytest.approx({"narrow": 0.13, "wide": 0.12})
 
 
+@pytest.mark.slow  # two heading-aware models' costmaps over every held-out fold (about 1.4 s of CPU)
 def test_held_out_costmaps_of_a_heading_aware_fold_model(tmp_path):
     from tests.testkit.heading import random_heading_model, random_map
 

@@ -68,6 +68,7 @@ def test_every_bin_equals_the_model_at_its_heading_on_the_cell_alone(window, har
         assert np.median(spread) > 1.5
 
 
+@pytest.mark.slow  # a 64-bin costmap of 142 × 40 cells and every cell scored alone (about 0.4 s of CPU)
 def test_sixty_four_bins_and_the_selections():
     """K = 64: each cell checked at one of the bins (all bins used); "min" is the least of
     "all" per cell, a bin index that bin, without scoring the others differently."""

@@ -63,7 +63,7 @@ def assert_dense_equals_reference(model: CostModel, terrain: TerrainMap, heading
 
 @pytest.mark.parametrize("channels, window, shape, ahead, headings", [
     (["elevation", "a", "b"], 8, (41, 37), 0, 16),
-    (["elevation"], 16, (45, 52), 3, 6),
+    pytest.param(["elevation"], 16, (45, 52), 3, 6, marks=pytest.mark.slow),  # slow: the widest window's 2340 cells × 6 headings one by one (0.7 s of CPU)
     (["elevation", "a"], 8, (30, 33), 2, 4),
     (["elevation"], 7, (26, 29), 0, 5),
 ])
@@ -72,6 +72,7 @@ def test_oriented_costmap_equals_scoring_each_rotated_window_alone(channels, win
     assert_dense_equals_reference(model, random_map(shape, channels), headings)
 
 
+@pytest.mark.slow  # every cell's rotated windows scored one by one against the dense costmap (about 0.7 s of CPU)
 def test_oriented_costmap_is_exact_far_from_the_frame_origin_and_across_band_seams(monkeypatch):
     import costmodel.model.dense
 

@@ -142,6 +142,7 @@ def test_a_heightmap_without_height_is_an_error_naming_it(tmp_path, capsys):
         assert err.startswith("terrex: error: ") and err.count("\n") == 1, err
 
 
+@pytest.mark.slow  # the tilt fit over 30 real runs (about 0.4 s of CPU)
 def test_bars3_height_decided_from_the_tilt_relative_to_bars1():
     """The tilt fit is biased on bar maps (bars1, known 0.3 m, fits far higher), by a factor
     of the kind of map; bars3 against bars1 gives the decided height (docs/pioneer.md)."""

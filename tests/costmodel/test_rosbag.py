@@ -82,6 +82,7 @@ def test_attitude_from_the_imu_yaw_from_the_odometry_and_stamped_commands(tmp_pa
     assert (flat.trajectory.roll == 0).all() and (flat.trajectory.pitch == 0).all()
 
 
+@pytest.mark.slow  # a 50 Hz odometry bag written and imported (about 0.4 s of CPU)
 def test_resampling_from_jittered_50_hz_odometry_stays_within_the_interpolation_bound(tmp_path):
     run = sim_run()
     tr = run.trajectory
@@ -170,6 +171,7 @@ def test_trajectory_from_tf(tmp_path):
     assert_same_costs(got, run)
 
 
+@pytest.mark.slow  # three bags written and imported (about 0.5 s of CPU)
 def test_runs_split_at_gaps_and_stops(tmp_path):
     run = sim_run()
     tr = run.trajectory
@@ -213,6 +215,7 @@ def test_commands_time_out(tmp_path):
     assert np.isnan(got.costs["velocity"][tr.t > 6.5]).all()
 
 
+@pytest.mark.slow  # the real grid_map bag read and a 151-pose ROS 1 bag written and imported (about 0.5 s of CPU)
 def test_real_grid_map_bag_as_the_map_of_a_drive(tmp_path):
     from rosbags.rosbag1 import Writer
 

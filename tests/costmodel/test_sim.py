@@ -42,6 +42,7 @@ def runs(terrain) -> dict:
 
 # --- determinism and shape --------------------------------------------------------------------
 
+@pytest.mark.slow  # three terrains generated and two runs simulated again (about 1.2 s of CPU)
 def test_same_seed_is_bit_identical_and_other_seeds_differ(terrain, runs):
     again = generate_terrain(7)
     for name in ("elevation", "a", "b"):
@@ -58,6 +59,7 @@ def test_same_seed_is_bit_identical_and_other_seeds_differ(terrain, runs):
     assert not np.array_equal(other.trajectory.x, runs["scarab2"].trajectory.x)
 
 
+@pytest.mark.slow  # six simulated runs on their terrains (about 0.6 s of CPU)
 def test_simulate_runs_is_deterministic_and_seeds_share_no_terrain():
     first = simulate_runs("spot", 2, 3, areas=["hall", "stones"], size_m=10)
     second = simulate_runs("spot", 2, 3, areas=["hall", "stones"], size_m=10)
@@ -134,6 +136,7 @@ def test_area_restriction_and_all_areas_by_default():
         simulate_run(restricted, "pioneer3at", 1)
 
 
+@pytest.mark.slow  # three simulated runs timed (about 0.5 s of CPU)
 def test_one_run_takes_well_under_a_second():
     simulate_runs("scarab2", 1, 0)       # warm caches and imports
     for robot in ("scarab2", "spot"):

@@ -339,7 +339,7 @@ def test_cli_transfer_writes_the_student_and_prints_the_choice(spot_teacher, sca
         main(args + ["--frozen", "3"])
 
 
-def test_selection_record_is_json(scarab_runs):
+def test_selection_record_is_json():
     selection = Selection(choice=DIRECT, best_transfer="t4", prob_better=0.5, confidence=0.95,
                           scores={"direct": {"rmse": 1.0, "mape": 10.0, "n": 3}}, split="by run", validation_groups=2,
                           validation_blocks=3, min_blocks=8)

@@ -85,6 +85,7 @@ def test_bitstar_is_refused_on_oriented_costmaps():
     assert "ompl:sorrtstar" in planner.methods.oriented_method_names()
 
 
+@pytest.mark.slow  # two SORRT* plans, the first refining until its time limit (about 0.7 s of CPU)
 def test_a_cell_passable_in_one_heading_is_crossed_only_that_way():
     costmap = np.ones((4, 15, 15))
     costmap[[0, 2, 3], 7, :] = np.nan  # row 7: only motions towards +row (bin 1: headings 45°..135°)
