@@ -22,13 +22,16 @@ def stored_costmap(store: Store, map_id: str, robot: str, values: dict[str, np.n
     return store.add_costmap(map_id, BuiltinRef("builtin:geometric", robot), scored, seconds=0.01).id
 
 
-def store_with_p_stuck(data, costs: np.ndarray, p_stuck: np.ndarray, resolution: float) -> tuple[str, dict[str, str]]:
-    """A store at ``data`` with a flat map and two costmaps of it: ``"with"`` (Spot's: ``costs``
-    and the ``p_stuck`` layer) and ``"without"`` (Scarab II's: ``costs`` alone). (map id, ids)."""
+def store_with_p_stuck(data, costs: np.ndarray, p_stuck: np.ndarray, resolution: float, *,
+                       ground: float = 0.0) -> tuple[str, dict[str, str]]:
+    """The store at ``data`` (a running server's too: the store is shared between processes, as
+    with its workers and the CLI) with a flat map at height ``ground`` (m: maps of the same shape
+    on one server need their own) and two costmaps of it: ``"with"`` (Spot's: ``costs`` and the
+    ``p_stuck`` layer) and ``"without"`` (Scarab II's: ``costs`` alone). (map id, ids)."""
     store = Store(data)
-    map_id = store.add_map(TerrainMap(layers={"elevation": np.zeros(costs.shape, dtype=np.float32)},
+    map_id = store.add_map(TerrainMap(layers={"elevation": np.full(costs.shape, ground, dtype=np.float32)},
                                       resolution=resolution), "json")[0].id
     ids = {"with": stored_costmap(store, map_id, "spot", {"mean": costs, "p_stuck": p_stuck}, resolution),
            "without": stored_costmap(store, map_id, "scarab2", {"mean": costs}, resolution)}
-    store.db.close()   # the server opens the store itself
+    store.db.close()   # the server has the store open itself
     return map_id, ids

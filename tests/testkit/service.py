@@ -4,6 +4,7 @@ too), driven over HTTP with httpx, and the checks of its answers the service tes
 
 from __future__ import annotations
 
+import copy
 import ctypes
 import io
 import json
@@ -51,6 +52,16 @@ class Server(live_server.Server):
         client = super().client(token)
         client.timeout = httpx.Timeout(loaded_limit(CLIENT_TIMEOUT_S))
         return client
+
+
+def view(server: Server, **attributes) -> Server:
+    """A copy of ``server`` (the same process: never stopped through the copy) that carries a
+    module's own ``attributes`` (its stored ids): a module fixture of the session's shared server
+    sets them there, not on the object every module shares."""
+    seen = copy.copy(server)
+    for name, value in attributes.items():
+        setattr(seen, name, value)
+    return seen
 
 
 def ending_with_parent(then: Callable[[], None] | None = None) -> Callable[[], None]:

@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from tests.testkit.costmaps import store_with_p_stuck, stored_costmap
-from tests.testkit.service import Server, assert_problem, npy
+from tests.testkit.service import assert_problem, npy, view
 
 import planner
 from app.store import Store
@@ -26,13 +26,11 @@ def costs_and_p_stuck() -> tuple[np.ndarray, np.ndarray]:
 
 
 @pytest.fixture(scope="module")
-def server(tmp_path_factory):
-    data = tmp_path_factory.mktemp("svc") / "data"
-    map_id, ids = store_with_p_stuck(data, *costs_and_p_stuck(), RESOLUTION)
-    server = Server(data).start()
-    server.ids, server.map_id, server.data = ids, map_id, data
-    yield server
-    server.stop()
+def server(shared_server):
+    """The session's shared server, this module's map and costmaps written into its store from
+    this process (read by id only: no server of its own)."""
+    map_id, ids = store_with_p_stuck(shared_server.data_dir, *costs_and_p_stuck(), RESOLUTION, ground=1.0)
+    return view(shared_server, ids=ids, map_id=map_id, data=shared_server.data_dir)
 
 
 def test_lethal_p_makes_the_likely_stuck_cells_lethal(server, client):

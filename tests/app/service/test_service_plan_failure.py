@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from tests.testkit.costmaps import store_with_p_stuck
-from tests.testkit.service import Server, assert_problem
+from tests.testkit.service import assert_problem, view
 
 import planner
 
@@ -24,13 +24,11 @@ def layers() -> tuple[np.ndarray, np.ndarray]:
 
 
 @pytest.fixture(scope="module")
-def server(tmp_path_factory):
-    data = tmp_path_factory.mktemp("svc") / "data"
-    _, ids = store_with_p_stuck(data, *layers(), RESOLUTION)
-    server = Server(data).start()
-    server.ids = ids
-    yield server
-    server.stop()
+def server(shared_server):
+    """The session's shared server, this module's map and costmaps written into its store from
+    this process (read by id only: no server of its own)."""
+    _, ids = store_with_p_stuck(shared_server.data_dir, *layers(), RESOLUTION, ground=2.0)
+    return view(shared_server, ids=ids)
 
 
 def cell(row: int, col: int) -> dict:
