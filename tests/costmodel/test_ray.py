@@ -111,6 +111,18 @@ def ray_task_pids(prefix: str) -> dict[int, str]:
     return found
 
 
+def worker_states(prefix: str) -> dict[int, tuple[str, str, float]]:
+    """pid → (task name, process state, CPU-seconds) of this module's workers running a task named ``prefix``..."""
+    states = {}
+    for pid, name in ray_task_pids(prefix).items():
+        try:
+            fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue                               # gone meanwhile
+        states[pid] = (name, fields[0], (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK"))
+    return states
+
+
 class Killer(threading.Thread):
     """Kills (SIGKILL) the worker of the first task named ``prefix``... that is still running it
     ``after_s`` later; ``when`` (optional) must hold first. ``killed``: the task names."""
@@ -258,7 +270,12 @@ def test_ctrl_c_cancels_the_outstanding_tasks(session, tmp_path):
     finally:
         signal.signal(signal.SIGINT, inherited)
     assert interrupted.is_set()
-    wait_until(lambda: not running(), 60, "the cancelled tasks' workers to stop")  # cancelled, not finished
+    # cancelled, not finished (no result below); a hang guard, scaled by the load per core as the
+    # suite's others: 60 s ran out once at load ~17-20 (round 9), while at load 11 the workers were
+    # gone within a second of the cancel in 4 runs (docs/testing.md); if they never stop, it says
+    # which still run and how
+    wait_until(lambda: not running(), loaded_limit(60), "the cancelled tasks' workers to stop",
+               describe=lambda: worker_states("terrex-train-"))
     assert not any((model_dir(cache, key) / RESULT_FILE).exists() for key in tasks)
 
 

@@ -10,14 +10,16 @@ T = TypeVar("T")
 
 
 def wait_until(predicate: Callable[[], T], timeout_s: float = 120.0, what: str = "condition",
-               interval_s: float = 0.05) -> T:
+               interval_s: float = 0.05, describe: Callable[[], object] | None = None) -> T:
     """Poll ``predicate()`` every ``interval_s`` until it is truthy and return its value; an
-    AssertionError naming ``what`` (and the last value) once ``timeout_s`` seconds have passed."""
+    AssertionError naming ``what`` (and the last value, and ``describe()``'s account of the state
+    where given) once ``timeout_s`` seconds have passed."""
     deadline = time.monotonic() + timeout_s
     while True:
         value = predicate()
         if value:
             return value
         if time.monotonic() > deadline:
-            raise AssertionError(f"timed out after {timeout_s} s waiting for {what} (last: {value!r})")
+            state = f"; {describe()}" if describe is not None else ""
+            raise AssertionError(f"timed out after {timeout_s:g} s waiting for {what} (last: {value!r}{state})")
         time.sleep(interval_s)
