@@ -4,7 +4,7 @@ geometric baseline on the same poses; prints one JSON line per (case, size, labe
 
     python bench/floor_curve.py --cases scarab2:velocity,spot:angle [--sizes 8,16,32] [--val 4]
                                 [--val-start 0] [--epochs 100] [--options JSON] [--label NAME]
-                                [--cache DIR]
+                                [--cache DIR] [--seeds 0,1,2]
     python bench/floor_curve.py --plot RESULTS.jsonl --out FIGURE.png
 
 The terrains are bench/paths.py's training family (``derived_seed(1400, "runs", i)``, 20 m, one
@@ -20,6 +20,10 @@ binned ``truth_fields`` of a 20 m scarab2 terrain costs minutes) and the constan
 training samples' mean cost, so ``floor_gap = (model − floor) / (constant − floor)`` is
 bench/paths.py's ``floor_gap_pose``. ``linear_gap`` is the same for the fitted linear
 geometric baseline (``costmodel.experiments.geometric``, least squares on the training poses).
+``--seeds`` trains one model per training seed (its own initialisation, batch order and
+validation terrains) and, with more than one, adds a record of their mean (``"seed": "mean"``):
+what an ensemble of those members (``costmodel.learn.ensembles``, member ``k`` seed ``seed + k``)
+predicts.
 """
 
 from __future__ import annotations
@@ -113,9 +117,21 @@ def gaps(model, baseline, constant: float, validation: list, cost: str) -> dict:
             "linear_gap": gap_to_floor(rmse["linear"], rmse["floor"], rmse["constant"])}
 
 
+class MeanOf:
+    """The mean prediction of several models (an ensemble of separately trained members)."""
+
+    def __init__(self, models: list) -> None:
+        self.models = models
+        self.window = max(model.window for model in models)
+
+    def score_cells(self, terrain, rows, cols, yaw) -> np.ndarray:
+        return np.mean([model.score_cells(terrain, rows, cols, yaw=yaw) for model in self.models], axis=0)
+
+
 def measure(robot: str, cost: str, sizes: list[int], val: int, epochs: int, options: dict, label: str,
-            log=lambda text: None, *, val_start: int = 0, cache: Path | None = None):
-    """Yield one record per training-set size (module docstring)."""
+            log=lambda text: None, *, val_start: int = 0, cache: Path | None = None, seeds: tuple[int, ...] = (0,)):
+    """Yield one record per training-set size and seed, and with several seeds one of their
+    mean (module docstring)."""
     import costmodel
     from costmodel.core.robots import get_robot
     from costmodel.model.samples import extract_samples
@@ -127,19 +143,29 @@ def measure(robot: str, cost: str, sizes: list[int], val: int, epochs: int, opti
         train_runs = pool[:size]
         constant = float(extract_samples(train_runs, channels=profile.channels, window=profile.window,
                                          cost=cost).costs.mean())
-        began = time.perf_counter()
-        model = costmodel.train(train_runs, robot=robot, cost=cost, epochs=epochs, **options)
-        seconds = time.perf_counter() - began
-        training = model.card["training"]
-        record = {"robot": robot, "cost": cost, "label": label, "runs": size, "val_runs": val,
-                  "val_start": val_start,
-                  "architecture": model.card["architecture"]["id"], "options": options, "epochs": epochs,
-                  "epochs_run": training.get("epochs_run"), "best_epoch": training.get("best_epoch"),
-                  "alpha": training.get("fallback", {}).get("alpha"), "train_seconds": round(seconds, 1),
-                  **gaps(model, linear_baseline(train_runs, cost), constant, validation, cost)}
-        log(f"{robot} {cost} {label} {size} runs: gap {record['floor_gap']:.3f} ({seconds:.0f} s)")
-        yield record
-
+        baseline = linear_baseline(train_runs, cost)
+        base = {"robot": robot, "cost": cost, "label": label, "runs": size, "val_runs": val, "val_start": val_start,
+                "options": options, "epochs": epochs}
+        models, seconds_all = [], []
+        for seed in seeds:
+            began = time.perf_counter()
+            model = costmodel.train(train_runs, robot=robot, cost=cost, epochs=epochs, seed=seed, **options)
+            seconds = time.perf_counter() - began
+            models.append(model)
+            seconds_all.append(seconds)
+            training = model.card["training"]
+            record = {**base, "seed": seed, "architecture": model.card["architecture"]["id"],
+                      "epochs_run": training.get("epochs_run"), "best_epoch": training.get("best_epoch"),
+                      "alpha": training.get("fallback", {}).get("alpha"), "train_seconds": round(seconds, 1),
+                      **gaps(model, baseline, constant, validation, cost)}
+            log(f"{robot} {cost} {label} {size} runs seed {seed}: gap {record['floor_gap']:.3f} ({seconds:.0f} s)")
+            yield record
+        if len(models) > 1:
+            record = {**base, "seed": "mean", "seeds": list(seeds), "architecture": models[0].card["architecture"]["id"],
+                      "train_seconds": round(sum(seconds_all), 1),
+                      **gaps(MeanOf(models), baseline, constant, validation, cost)}
+            log(f"{robot} {cost} {label} {size} runs, mean of {len(models)}: gap {record['floor_gap']:.3f}")
+            yield record
 
 def plot(results: Path, out: Path) -> None:
     """floor_gap against the training-set size, one line per case and label, with the linear
@@ -180,6 +206,7 @@ def main() -> None:
     parser.add_argument("--epochs", type=int, default=100, help="most epochs (early stopping as the recipe)")
     parser.add_argument("--options", default="{}", help="costmodel.train options as JSON")
     parser.add_argument("--label", default="default", help="the records' label")
+    parser.add_argument("--seeds", default="0", help="training seeds (several: also their mean's record)")
     parser.add_argument("--plot", type=Path, metavar="RESULTS", help="draw RESULTS (JSON lines) to --out")
     parser.add_argument("--out", type=Path, help="the figure (with --plot)")
     args = parser.parse_args()
@@ -191,7 +218,8 @@ def main() -> None:
         robot, cost = case.split(":", 1)
         for record in measure(robot, cost, sizes, args.val, args.epochs, json.loads(args.options), args.label,
                               log=lambda text: print(text, file=sys.stderr, flush=True),
-                              val_start=args.val_start, cache=args.cache):
+                              val_start=args.val_start, cache=args.cache,
+                              seeds=tuple(int(seed) for seed in args.seeds.split(","))):
             print(json.dumps(record), flush=True)
 
 

@@ -51,3 +51,11 @@ def test_a_cached_run_and_truth_read_back_as_simulated(tmp_path):
     np.testing.assert_array_equal(read.trajectory.yaw, fresh.trajectory.yaw)
     np.testing.assert_array_equal(read.cost("slope"), fresh.cost("slope"))
     np.testing.assert_array_equal(read_truth["slope"], fresh_truth["slope"])
+
+
+def test_the_mean_of_several_models_scores_their_mean_on_the_widest_window():
+    wide, narrow = Fixed(np.array([1.0, 4.0])), Fixed(np.array([3.0, 2.0]))
+    narrow.window = 10
+    mean = floor_curve.MeanOf([wide, narrow])
+    assert mean.window == 16
+    np.testing.assert_allclose(mean.score_cells(None, np.zeros(2), np.zeros(2), yaw=np.zeros(2)), [2.0, 3.0])
