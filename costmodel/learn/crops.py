@@ -177,6 +177,21 @@ def weighted_batch_norm(x: torch.Tensor, weight: torch.Tensor, bn: nn.BatchNorm2
 def crop_coefficients(network: FourierNet, batch: CropBatch) -> torch.Tensor:
     """The ``[N, 2M + 1]`` coefficients of z(θ) of each window of ``batch``: what
     ``network.coefficients`` gives for the windows one by one (module docstring)."""
+    return batch.gather(grid_coefficients(network, crop_outputs(network, batch)))
+
+
+def grid_coefficients(network: FourierNet, x: torch.Tensor) -> torch.Tensor:
+    """The coefficients of z(θ) ``[crops, 2M + 1, h − 2G, w − 2G]`` at every position of layer 13's
+    outputs ``x`` ``[crops, 2M + 1 + G, h, w]`` on the crops' grid: the centre's own plus the
+    readout stencil over its (2G + 1)² positions."""
+    a = network.architecture
+    own = x[:, :a.coefficients, a.reach:x.shape[2] - a.reach, a.reach:x.shape[3] - a.reach]
+    return own if a.reach == 0 else own + F.conv2d(x[:, a.coefficients:], network.kernels)
+
+
+def crop_outputs(network: FourierNet, batch: CropBatch) -> torch.Tensor:
+    """Layer 13's outputs ``[crops, 2M + 1 + G, h, w]`` on the crops' grid of positions, each
+    position what ``network.outputs`` gives there for a window alone (module docstring)."""
     a, patch = network.architecture, batch.patch
     x = batch.crops if network.adapter is None else network.adapter(batch.crops)
     for _, _, layer in network.layer_list():  # the network's own layers, three acting on the crop's grid
@@ -189,10 +204,7 @@ def crop_coefficients(network: FourierNet, batch: CropBatch) -> torch.Tensor:
             x = _dense(layer, x)
         else:
             x = layer(x)
-    # each window's coefficients: the centre's own plus the readout stencil over its (2G + 1)² positions
-    own = x[:, :a.coefficients, a.reach:x.shape[2] - a.reach, a.reach:x.shape[3] - a.reach]
-    coefficients = own if a.reach == 0 else own + F.conv2d(x[:, a.coefficients:], network.kernels)
-    return batch.gather(coefficients)
+    return x
 
 
 def _dense(layer: nn.Module, x: torch.Tensor) -> torch.Tensor:

@@ -12,13 +12,14 @@ import math
 from collections.abc import Sequence
 
 import torch
+from torch.optim.swa_utils import AveragedModel, get_ema_multi_avg_fn
 
 from costmodel.core.errors import TerrexError
 from costmodel.learn.augment import augment_with_yaw, check_group
 from costmodel.learn.crops import GROUP_POSES, crop_batch, crop_costs, crop_ready, epoch_groups, group_choice
 from costmodel.learn.metrics import (as_tensor, heading_inputs, mape, network_costs, network_predictions, rmse,
                                      unique_windows)
-from costmodel.learn.recipe import HUBER_DELTA, LOSSES, Progress
+from costmodel.learn.recipe import HUBER_DELTA, LOSSES, LR_SCHEDULES, PLATEAU_EPOCHS, Progress
 from costmodel.model.dense import torch_threads
 from costmodel.model.fourier import FourierNet
 from costmodel.model.network import TrunkNet, check_window
@@ -29,7 +30,8 @@ def fit(network: TrunkNet, train_samples: SampleSet, val_samples: SampleSet | No
         lr: float = 1e-3, batch_size: int = 256, seed: int = 0, frozen_layers: int = 0,
         progress: Progress | None = None, threads: int | None = 1, weight_decay: float = 0.0,
         loss: str = "mape", patience: int | None = None, augmentation: str | None = None,
-        crop_group: int | None = GROUP_POSES, positive_weight: float = 1.0) -> list[dict]:
+        crop_group: int | None = GROUP_POSES, positive_weight: float = 1.0, average_epochs: float | None = None,
+        lr_schedule: str | None = None) -> list[dict]:
     """Train ``network`` in place with Adam on MAPE; returns the history, one dict per epoch:
     ``{"epoch": k (1-based), "epochs": E, "loss": mean training loss over the epoch's batches,
     "val_loss": validation MAPE, "val_rmse": validation RMSE}`` (val keys None without
@@ -51,6 +53,12 @@ def fit(network: TrunkNet, train_samples: SampleSet, val_samples: SampleSet | No
     map-frame samples that know their cells its trunk runs on map crops
     (``costmodel.learn.crops``): batches of groups of ``crop_group`` consecutive samples of one
     run, the symmetry drawn per group (None: every window alone, in random batches).
+    ``average_epochs``: an exponential moving average of the weights (and the batch
+    normalisations' statistics) with a time constant of that many epochs
+    (``torch.optim.swa_utils.AveragedModel``) is the network that is validated, stopped on and
+    kept, so the noise of the last steps does not decide the model. ``lr_schedule``
+    ``"plateau"``: the learning rate halves after ``PLATEAU_EPOCHS`` epochs without a lower
+    validation RMSE (without validation samples it stays constant).
 
     ``threads``: torch intra-op threads while fitting (None: torch's setting as it is). The
     default is one: the network is small, every op of a batch ends in a thread barrier, and on
@@ -84,13 +92,18 @@ def fit(network: TrunkNet, train_samples: SampleSet, val_samples: SampleSet | No
         raise TerrexError(f"training needs at least 2 samples, got {len(train_samples)}")
     if crop_group is not None and (isinstance(crop_group, bool) or not isinstance(crop_group, int) or crop_group < 1):
         raise TerrexError(f"crop group must be a positive number of samples or None, got {crop_group!r}")
+    if average_epochs is not None and not (isinstance(average_epochs, (int, float)) and not isinstance(average_epochs, bool)
+                                           and math.isfinite(average_epochs) and average_epochs > 0):
+        raise TerrexError(f"average epochs must be a positive number of epochs or None, got {average_epochs!r}")
+    if lr_schedule is not None and lr_schedule not in LR_SCHEDULES:
+        raise TerrexError(f"unknown learning-rate schedule {lr_schedule!r} (known: {', '.join(LR_SCHEDULES)} or none)")
 
     with torch_threads(threads):
         return _fit(network, train_samples, val_samples, epochs=epochs, lr=lr, batch_size=batch_size,
                     seed=seed, frozen_layers=frozen_layers, progress=progress, weight_decay=weight_decay,
                     loss=loss, patience=patience, augmentation=augmentation,
                     crop_group=crop_group if crop_ready(network, train_samples) else None,
-                    positive_weight=float(positive_weight))
+                    positive_weight=float(positive_weight), average_epochs=average_epochs, lr_schedule=lr_schedule)
 
 
 def _loss(predicted: torch.Tensor, target: torch.Tensor, kind: str, positive_weight: float) -> torch.Tensor:
@@ -117,7 +130,8 @@ def bce(probability: torch.Tensor, label: torch.Tensor, positive_weight: float =
 def _fit(network: TrunkNet, train_samples: SampleSet, val_samples: SampleSet | None, *, epochs: int,
          lr: float, batch_size: int, seed: int, frozen_layers: int, progress: Progress | None,
          weight_decay: float, loss: str, patience: int | None, augmentation: str | None,
-         crop_group: int | None, positive_weight: float) -> list[dict]:
+         crop_group: int | None, positive_weight: float, average_epochs: float | None,
+         lr_schedule: str | None) -> list[dict]:
     torch.manual_seed(seed)
     shuffle = torch.Generator().manual_seed(seed)
     mirrors = torch.Generator().manual_seed(seed + 1)
@@ -133,6 +147,13 @@ def _fit(network: TrunkNet, train_samples: SampleSet, val_samples: SampleSet | N
     optimizer = (torch.optim.AdamW(trainable, lr=lr, weight_decay=weight_decay) if weight_decay > 0
                  else torch.optim.Adam(trainable, lr=lr))
     count = len(train_samples)
+    # the averaged weights: a decay per step whose time constant is average_epochs epochs of steps
+    averaged = None if average_epochs is None else AveragedModel(
+        network, multi_avg_fn=get_ema_multi_avg_fn(math.exp(-1.0 / (average_epochs * math.ceil(count / batch_size)))),
+        use_buffers=True)
+    judged: TrunkNet = network if averaged is None else averaged.module
+    scheduler = (torch.optim.lr_scheduler.ReduceLROnPlateau(optimizer, factor=0.5, patience=PLATEAU_EPOCHS)
+                 if lr_schedule == "plateau" and has_val else None)
     history: list[dict] = []
     best_rmse, best_state, since_best = math.inf, None, 0
     for epoch in range(1, epochs + 1):
@@ -161,23 +182,29 @@ def _fit(network: TrunkNet, train_samples: SampleSet, val_samples: SampleSet | N
             optimizer.zero_grad(set_to_none=True)
             batch_loss.backward()
             optimizer.step()
+            if averaged is not None:
+                averaged.update_parameters(network)
             total += float(batch_loss.detach()) * index.shape[0]
         entry = {"epoch": epoch, "epochs": epochs, "loss": total / order.shape[0], "val_loss": None, "val_rmse": None}
         if has_val:
-            predicted = network_predictions(network, x_val, basis_val, windows=val_windows)
+            predicted = network_predictions(judged, x_val, basis_val, windows=val_windows)
             entry["val_loss"] = (float(bce(torch.from_numpy(predicted), torch.from_numpy(val_samples.costs)))
                                  if loss == "bce" else mape(predicted, val_samples.costs))
             entry["val_rmse"] = rmse(predicted, val_samples.costs)
         history.append(entry)
         if progress is not None:
             progress(dict(entry))
+        if scheduler is not None:
+            scheduler.step(entry["val_rmse"])
         if patience is not None and has_val:
             if entry["val_rmse"] < best_rmse:
-                best_rmse, best_state, since_best = entry["val_rmse"], copy.deepcopy(network.state_dict()), 0
+                best_rmse, best_state, since_best = entry["val_rmse"], copy.deepcopy(judged.state_dict()), 0
             else:
                 since_best += 1
                 if since_best >= patience:
                     break
+    if best_state is None and averaged is not None:
+        best_state = averaged.module.state_dict()
     if best_state is not None:
         network.load_state_dict(best_state)
     network.eval()
