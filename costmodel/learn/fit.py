@@ -19,7 +19,7 @@ from costmodel.learn.augment import augment_with_yaw, check_group
 from costmodel.learn.crops import GROUP_POSES, crop_batch, crop_costs, crop_ready, epoch_groups, group_choice
 from costmodel.learn.metrics import (as_tensor, heading_inputs, mape, network_costs, network_predictions, rmse,
                                      unique_windows)
-from costmodel.learn.recipe import HUBER_DELTA, LOSSES, LR_SCHEDULES, PLATEAU_EPOCHS, Progress
+from costmodel.learn.recipe import HUBER_DELTA, LOSSES, Progress
 from costmodel.model.dense import torch_threads
 from costmodel.model.fourier import FourierNet
 from costmodel.model.network import TrunkNet, check_window
@@ -30,8 +30,8 @@ def fit(network: TrunkNet, train_samples: SampleSet, val_samples: SampleSet | No
         lr: float = 1e-3, batch_size: int = 256, seed: int = 0, frozen_layers: int = 0,
         progress: Progress | None = None, threads: int | None = 1, weight_decay: float = 0.0,
         loss: str = "mape", patience: int | None = None, augmentation: str | None = None,
-        crop_group: int | None = GROUP_POSES, positive_weight: float = 1.0, average_epochs: float | None = None,
-        lr_schedule: str | None = None) -> list[dict]:
+        crop_group: int | None = GROUP_POSES, positive_weight: float = 1.0,
+        average_epochs: float | None = None) -> list[dict]:
     """Train ``network`` in place with Adam on MAPE; returns the history, one dict per epoch:
     ``{"epoch": k (1-based), "epochs": E, "loss": mean training loss over the epoch's batches,
     "val_loss": validation MAPE, "val_rmse": validation RMSE}`` (val keys None without
@@ -56,9 +56,7 @@ def fit(network: TrunkNet, train_samples: SampleSet, val_samples: SampleSet | No
     ``average_epochs``: an exponential moving average of the weights (and the batch
     normalisations' statistics) with a time constant of that many epochs
     (``torch.optim.swa_utils.AveragedModel``) is the network that is validated, stopped on and
-    kept, so the noise of the last steps does not decide the model. ``lr_schedule``
-    ``"plateau"``: the learning rate halves after ``PLATEAU_EPOCHS`` epochs without a lower
-    validation RMSE (without validation samples it stays constant).
+    kept, so the noise of the last steps does not decide the model.
 
     ``threads``: torch intra-op threads while fitting (None: torch's setting as it is). The
     default is one: the network is small, every op of a batch ends in a thread barrier, and on
@@ -95,15 +93,13 @@ def fit(network: TrunkNet, train_samples: SampleSet, val_samples: SampleSet | No
     if average_epochs is not None and not (isinstance(average_epochs, (int, float)) and not isinstance(average_epochs, bool)
                                            and math.isfinite(average_epochs) and average_epochs > 0):
         raise TerrexError(f"average epochs must be a positive number of epochs or None, got {average_epochs!r}")
-    if lr_schedule is not None and lr_schedule not in LR_SCHEDULES:
-        raise TerrexError(f"unknown learning-rate schedule {lr_schedule!r} (known: {', '.join(LR_SCHEDULES)} or none)")
 
     with torch_threads(threads):
         return _fit(network, train_samples, val_samples, epochs=epochs, lr=lr, batch_size=batch_size,
                     seed=seed, frozen_layers=frozen_layers, progress=progress, weight_decay=weight_decay,
                     loss=loss, patience=patience, augmentation=augmentation,
                     crop_group=crop_group if crop_ready(network, train_samples) else None,
-                    positive_weight=float(positive_weight), average_epochs=average_epochs, lr_schedule=lr_schedule)
+                    positive_weight=float(positive_weight), average_epochs=average_epochs)
 
 
 def _loss(predicted: torch.Tensor, target: torch.Tensor, kind: str, positive_weight: float) -> torch.Tensor:
@@ -130,8 +126,8 @@ def bce(probability: torch.Tensor, label: torch.Tensor, positive_weight: float =
 def _fit(network: TrunkNet, train_samples: SampleSet, val_samples: SampleSet | None, *, epochs: int,
          lr: float, batch_size: int, seed: int, frozen_layers: int, progress: Progress | None,
          weight_decay: float, loss: str, patience: int | None, augmentation: str | None,
-         crop_group: int | None, positive_weight: float, average_epochs: float | None,
-         lr_schedule: str | None) -> list[dict]:
+         crop_group: int | None, positive_weight: float,
+         average_epochs: float | None) -> list[dict]:
     torch.manual_seed(seed)
     shuffle = torch.Generator().manual_seed(seed)
     mirrors = torch.Generator().manual_seed(seed + 1)
@@ -152,8 +148,6 @@ def _fit(network: TrunkNet, train_samples: SampleSet, val_samples: SampleSet | N
         network, multi_avg_fn=get_ema_multi_avg_fn(math.exp(-1.0 / (average_epochs * math.ceil(count / batch_size)))),
         use_buffers=True)
     judged: TrunkNet = network if averaged is None else averaged.module
-    scheduler = (torch.optim.lr_scheduler.ReduceLROnPlateau(optimizer, factor=0.5, patience=PLATEAU_EPOCHS)
-                 if lr_schedule == "plateau" and has_val else None)
     history: list[dict] = []
     best_rmse, best_state, since_best = math.inf, None, 0
     for epoch in range(1, epochs + 1):
@@ -194,8 +188,6 @@ def _fit(network: TrunkNet, train_samples: SampleSet, val_samples: SampleSet | N
         history.append(entry)
         if progress is not None:
             progress(dict(entry))
-        if scheduler is not None:
-            scheduler.step(entry["val_rmse"])
         if patience is not None and has_val:
             if entry["val_rmse"] < best_rmse:
                 best_rmse, best_state, since_best = entry["val_rmse"], copy.deepcopy(judged.state_dict()), 0

@@ -44,10 +44,6 @@ CALIBRATION_SCOPES = ("member", "ensemble")
 # "random": the validation terrains a seeded draw; "matched": of a few seeded draws, the one whose
 # mean training target is closest to all the runs' (costmodel.learn.splits.validation_split)
 VAL_SPLITS = ("random", "matched")
-# the learning rate over a training: constant (None), or halved after PLATEAU_EPOCHS epochs without a
-# lower validation RMSE ("plateau", torch's ReduceLROnPlateau)
-LR_SCHEDULES = ("plateau",)
-PLATEAU_EPOCHS = 5
 AUTO = "auto"
 
 
@@ -67,7 +63,6 @@ class Recipe:
                                       # epoch's weights are restored); None: train all epochs
     average_epochs: float | None = None  # an exponential moving average of the weights over about this many
                                       # epochs is what is validated, stopped on and kept; None: the weights
-    lr_schedule: str | None = None    # one of LR_SCHEDULES; None: a constant learning rate
     augmentation: str | None = AUTO   # window symmetries (costmodel.learn.augment); "auto": the robot's
     fallback: str | None = "shrink"   # "constant": the constant when the validation terrains say the
                                       # network is worse; "shrink": toward it, by validation; None: off

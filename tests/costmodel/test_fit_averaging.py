@@ -1,5 +1,5 @@
-"""The training loop's averaged weights (``average_epochs``) and learning-rate schedule
-(``lr_schedule``): what each keeps, checked against trainings of the plain loop."""
+"""The training loop's averaged weights (``average_epochs``): what it keeps, checked against
+trainings of the plain loop."""
 
 from __future__ import annotations
 
@@ -46,9 +46,7 @@ def test_a_short_time_constant_keeps_the_last_weights_and_a_long_one_the_first_s
     assert not torch.allclose(middle[weight], plain[weight]) and not torch.allclose(middle[weight], first_step[weight])
 
 
-def test_bad_averaging_and_schedule_options_are_clear_errors(samples):
+def test_a_bad_averaging_option_is_a_clear_error(samples):
     network = CostNet(feature_channels(CHANNELS))
     with pytest.raises(TerrexError, match="average epochs"):
         fit(network, samples, None, epochs=1, average_epochs=0)
-    with pytest.raises(TerrexError, match="learning-rate schedule"):
-        fit(network, samples, None, epochs=1, lr_schedule="cosine")
