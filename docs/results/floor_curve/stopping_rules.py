@@ -15,11 +15,12 @@ import numpy as np
 
 def patience_rule(patience: int, smooth: int = 1, min_epochs: int = 1):
     """Stop after ``patience`` epochs without a lower (``smooth``-epoch trailing mean of the)
-    validation RMSE, not before ``min_epochs``; keep the best epoch of the smoothed curve."""
+    validation RMSE, not before ``min_epochs``; keep the best epoch of the smoothed curve (the
+    first ``smooth`` - 1 epochs, without a full mean, are not candidates)."""
     def choose(val: np.ndarray) -> int:
         curve = np.array([val[max(0, k - smooth + 1):k + 1].mean() for k in range(val.size)])
-        best, since = 0, 0
-        for k in range(1, val.size):
+        best, since = smooth - 1, 0
+        for k in range(smooth, val.size):
             if curve[k] < curve[best]:
                 best, since = k, 0
             else:
@@ -40,7 +41,7 @@ RULES = {
     "patience 10": patience_rule(10),
     "patience 20, 5-epoch mean": patience_rule(20, smooth=5),
     "patience 20, 10-epoch mean": patience_rule(20, smooth=10),
-    **{f"fixed {e} epochs": fixed_rule(e) for e in (5, 10, 15, 20, 30, 50)},
+    **{f"fixed {e} epochs": fixed_rule(e) for e in (5, 10, 15, 20, 30, 40)},
 }
 
 curves: dict = defaultdict(list)
