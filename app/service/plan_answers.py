@@ -16,6 +16,7 @@ from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
+import orjson
 
 from app.service.schemas import PlanIn
 from app.store import CostmapRecord
@@ -103,7 +104,9 @@ class Loaded:
 
 def plan_on(item: Loaded, query: PlanQuery, caches: PlanCaches | None = None):
     """One plan on one costmap: (the answer's fields but ``path``, the ``planner.WorldPath``);
-    through the service's ``caches`` for a grid method (:func:`planned`)."""
+    through the service's ``caches`` for a grid method (:func:`planned`). ``costs`` and
+    ``cells`` are arrays (float64 ``[N]``, int64 ``[N, 2]``), which :func:`to_json` writes
+    without a list of Python numbers in between."""
     world = planned(item, query, caches)
     path = world.path
     found = bool(world.found)
@@ -113,44 +116,40 @@ def plan_on(item: Loaded, query: PlanQuery, caches: PlanCaches | None = None):
             "map_id": record.map_id, "headings": int(costs.shape[0]) if costs.ndim == 3 else 1,
             "risk": query.options.risk, "found": found, "message": path.message,
             "cost": float(world.cost) if found and math.isfinite(world.cost) else None,
-            "costs": finite_or_none(world.costs),
-            "cells": np.asarray(path.cells).tolist(),
+            "costs": np.ascontiguousarray(world.costs, dtype=np.float64),
+            "cells": np.ascontiguousarray(path.cells, dtype=np.int64).reshape(-1, 2),
             "p_through": path.p_through if found else None, "p_unknown": path.p_unknown,
             "stats": {"expanded": int(path.expanded), "seconds": float(path.seconds), "method": path.method,
                       "objective": path.objective, "poses": len(world.xy), "length_m": world.length_m,
                       "cached_field": path.cost_to_go == "cached"}}, world
 
 
-def finite_or_none(values: np.ndarray) -> list[float | None]:
-    """``values`` as a list for JSON, a non-finite value as None (null)."""
-    if np.isfinite(values).all():
-        return values.tolist()
-    return [value if math.isfinite(value) else None for value in values.tolist()]
+def to_json(value: Any) -> bytes:
+    """``value`` as compact JSON by orjson, numpy arrays (C-contiguous) written straight from
+    their memory; a non-finite float, in an array too, as null. Floats are written as the
+    shortest text that reads back as the same float64, as Python's ``repr`` does."""
+    return orjson.dumps(value, option=orjson.OPT_SERIALIZE_NUMPY)
 
 
 def plan_json(plan: dict, world) -> bytes:
     """A PlanOut as JSON: ``plan`` (:func:`plan_on`'s fields) with the path's ``nav_msgs/Path``
     (``planner.WorldPath.to_dict``'s shape), written straight from the arrays: the answer is
     made of our own values, so it is not validated again (tests check it against PlanOut)."""
-    import pydantic_core
-
-    head = pydantic_core.to_json(plan)
+    head = to_json(plan)
     return b"".join((head[:-1], b',"path":', poses_json(world), b"}"))
 
 
 def poses_json(world) -> bytes:
     """``world.to_dict()`` as JSON bytes, written from the arrays: the 4 numbers of every pose
-    (x, y, and the yaw's quaternion z, w) formatted at once by pydantic-core's serialiser, then
-    put into one template of all the poses (≈ 5 × faster than formatting pose by pose with
-    Python's ``%r``, 333 poses measured; ``bench/service.py``'s plans)."""
-    import pydantic_core
-
+    (x, y, and the yaw's quaternion z, w) formatted at once from a float64 array by
+    :func:`to_json`, then put into one template of all the poses (≈ 5 × faster than formatting
+    pose by pose with Python's ``%r``, 333 poses measured; ``bench/service.py``'s plans)."""
     header = ('{"frame_id":%s}' % json.dumps(world.geometry.frame)).encode()
     poses = b""
     if len(world.xy):
         half = 0.5 * world.yaw
         numbers = np.column_stack([world.xy[:, 0], world.xy[:, 1], np.sin(half), np.cos(half)])
-        texts = pydantic_core.to_json(numbers.ravel().tolist())[1:-1].split(b",")
+        texts = to_json(numbers.ravel())[1:-1].split(b",")
         pose = (b'{"header":%s,"pose":{"position":{"x":%%s,"y":%%s,"z":0.0},"orientation":{"x":0.0,"y":0.0,'
                 b'"z":%%s,"w":%%s}}}' % header.replace(b"%", b"%%"))
         poses = b",".join([pose] * len(world.xy)) % tuple(texts)

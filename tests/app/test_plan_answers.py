@@ -8,7 +8,7 @@ import json
 import numpy as np
 import pytest
 
-from app.service.plan_answers import finite_or_none, poses_json
+from app.service.plan_answers import poses_json, to_json
 from planner import GridGeometry, plan_world
 
 
@@ -29,6 +29,9 @@ def test_poses_json_without_poses():
     assert json.loads(poses_json(world)) == world.to_dict()
 
 
-def test_finite_or_none():
-    assert finite_or_none(np.array([1.5, 2.0])) == [1.5, 2.0]
-    assert finite_or_none(np.array([1.5, np.inf, np.nan])) == [1.5, None, None]
+def test_to_json_writes_arrays_as_python_reads_them():
+    values = np.array([1.5, 0.1 + 0.2, 1e-7, 12345678.9, np.float32(1.1), np.inf, -np.inf, np.nan])
+    assert to_json({"costs": values, "cells": np.arange(6, dtype=np.int64).reshape(3, 2)}) == (
+        b'{"costs":[1.5,0.30000000000000004,1e-7,12345678.9,1.100000023841858,null,null,null],'
+        b'"cells":[[0,1],[2,3],[4,5]]}')
+    assert json.loads(to_json(values[:5])) == values[:5].tolist()
