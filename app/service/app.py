@@ -58,6 +58,7 @@ Guide: docs/api.md."""
 WORK_RETRY_AFTER_S = 1
 OMPL_RETRY_AFTER_S = 10
 GIL_SWITCH_S = 0.001
+ROUTERS = (health, session, robots, models, datasets, maps, costmaps, plans, jobs, ui)  # as the API describes them
 
 
 def _version() -> str:
@@ -138,11 +139,20 @@ def warm_up(context: Context, app: FastAPI, parse_up: threading.Event) -> None:
     warming.done.set()
 
 
+def described_order(routes: list) -> list:
+    """``routes`` (the app's) in the API description's order: FastAPI's own routes, then the
+    included routers as :data:`ROUTERS` lists them (an entry FastAPI does not mark with the router
+    it includes keeps its place)."""
+    position = {id(module.router): k for k, module in enumerate(ROUTERS)}
+    return sorted(routes, key=lambda route: position.get(id(getattr(route, "original_router", None)), -1))
+
+
 def _openapi(app: FastAPI, extra_schemas, open_metrics: bool) -> dict:
     """The generated schema plus the schemas only hand-read bodies use, and the security
     (bearer or session cookie) of the operations that need the token."""
     if app.openapi_schema is None:
-        schema = get_openapi(title=app.title, version=app.version, description=app.description, routes=app.routes)
+        schema = get_openapi(title=app.title, version=app.version, description=app.description,
+                             routes=described_order(app.routes))
         components = schema.setdefault("components", {})
         defs = components.setdefault("schemas", {})
         for model in extra_schemas:
@@ -240,9 +250,14 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app = FastAPI(title="Terrex", version=_version(), description=DESCRIPTION, lifespan=lifespan)
     app.state.context = context
     problems.install(app)
-    for module in (health, session, robots, models, datasets, maps, costmaps, plans, jobs):
-        app.include_router(module.router)
-    app.include_router(ui.router)
+    # The plans router first: FastAPI tries the included routers in order and each route's
+    # pattern in turn, and a plan, the most frequent request, came after 35 other patterns
+    # (docs/performance.md); paths do not overlap, so the order decides nothing else. The API
+    # description keeps the order of ROUTERS.
+    app.include_router(plans.router)
+    for module in ROUTERS:
+        if module is not plans:
+            app.include_router(module.router)
     app.add_middleware(BodyLimitMiddleware, limits=settings.limits)
     app.add_middleware(AuthMiddleware, gate=context.gate)
     app.add_middleware(MetricsMiddleware, metrics=context.metrics)

@@ -11,10 +11,10 @@ from __future__ import annotations
 
 import enum
 
-from fastapi import APIRouter, Depends, Query, Request, Response
+from fastapi import APIRouter, Query, Request, Response
 
 from app.service.bodies import json_body_schema, parse_json
-from app.service.context import Context, get_context
+from app.service.context import Context
 from app.service.negotiation import accepts_npy
 from app.service.plan_answers import NPY, Answer, answer_from_files
 from costmodel.ros.outputs import PATH_FORMATS
@@ -39,8 +39,8 @@ PathFormat = enum.Enum("PathFormat", {name: name for name in PATH_FORMATS}, type
                                              "and a message.",
                                   "content": {"application/json": {}, "application/x-npy": {}}}})
 async def post_plan(request: Request, format: PathFormat | None = Query(None, description="path or path_ros1: "
-                                                                         "the path as nav_msgs/Path"),
-                    ctx: Context = Depends(get_context)) -> Response:
+                                                                         "the path as nav_msgs/Path")) -> Response:
+    ctx: Context = request.app.state.context  # (get_context's, without a dependency for FastAPI to solve)
     spans = spans_for(ctx.settings.server_timing, request.scope)
     mark(spans, "app")  # the middleware, routing and the context
     if not is_json_type(media_type(request)):

@@ -50,6 +50,9 @@ def test_health_docs_and_metrics(client):
     assert "swagger" in client.get("/docs").text.lower()
     paths = client.get("/openapi.json").json()["paths"]
     assert {"/v1/maps", "/v1/costmaps", "/v1/plans", "/v1/jobs", "/v1/models/{name}/versions"} <= set(paths)
+    # described in app.service.app.ROUTERS' order, though the plans router is included (matched) first
+    order = list(paths)
+    assert order[0] == "/v2/health/live" and order.index("/v1/costmaps") < order.index("/v1/plans") < order.index("/v1/jobs")
     metrics = client.get("/metrics")
     assert metrics.headers["content-type"].startswith("text/plain")
     assert 'terrex_http_requests_total{method="GET",route="/v2/health/live",status="200"}' in metrics.text
