@@ -111,6 +111,19 @@ def process_cpu_seconds(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
+def thread_cpu_ns(pid: int) -> dict[int, int]:
+    """Each thread of process ``pid``: its CPU time so far, ns (``/proc/PID/task/TID/schedstat``'s
+    time on a CPU: nanoseconds, where ``/proc/PID/stat`` counts 10-ms ticks); a thread that ends
+    during the walk is passed over."""
+    times = {}
+    for task in Path(f"/proc/{pid}/task").iterdir():
+        try:
+            times[int(task.name)] = int((task / "schedstat").read_text().split()[0])
+        except OSError:
+            continue
+    return times
+
+
 def descendants(pid: int) -> list[int]:
     """Every process below ``pid`` (Linux: ``/proc/PID/task/*/children``); a process or thread
     that ends during the walk is passed over (its ``/proc`` folder goes with it)."""

@@ -15,6 +15,13 @@ variant in turn (the order reversed every other round, so that none always goes 
   plans by ``map_id`` + ``robot`` one at a time, then the same while ``--clients`` client processes
   post plans: the medians of each ``Server-Timing`` span, of the latency, and of the latency
   outside the spans (the socket, h11 and uvicorn, the client);
+- ``cpu``: the server's CPU per plan (``/proc/PID/task/*/schedstat``, ns), split into the event
+  loop's thread (the protocol, the middleware, routing, the route) and the other threads (the
+  work pool: the parse, the store's reads, the search, the answer's JSON) and worker processes:
+  ``--single`` plans by ``map_id`` + ``robot`` through a lean client, the variants taking turns
+  plan by plan, with the search's own time (``stats.seconds``, one at a time ≈ its CPU) and the
+  service's own CPU (all of it − the search); then the same split per plan under bench/service.py's
+  8-client load for ``--seconds`` (each variant in turn, ``--lean-clients`` as for ``plans``);
 - ``plans``: ``--single`` plans by ``map_id`` + ``robot``, one at a time through a lean client
   (``http.client``, keep-alive), the variants taking turns plan by plan (the same pair to each):
   latency p50 / p99, the search's p50 and the service's own time (latency − the answer's
@@ -40,9 +47,12 @@ import httpx
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from live_server import Server, post_json, upload_model  # noqa: E402 - after the sys.path line above
+from live_server import Server, descendants, post_json, thread_cpu_ns, upload_model  # noqa: E402 - after the sys.path line above
 from mixed_load import OPERATIONS, mixed_load  # noqa: E402 - after the sys.path line above
 from service import LOAD_PAIRS, load_run, percentile, queries, synthetic_map, train_model  # noqa: E402 - after the sys.path line above
+
+
+WARM_PLANS = 20  # cpu: plans to each service before the measured ones
 
 
 def parse_variant(text: str) -> tuple[str, Path, dict[str, str]]:
@@ -89,6 +99,54 @@ def single_plans(servers: dict, ids: dict, pairs: list, n: int) -> dict:
                    "plan_p99_ms": round(percentile(latency[name], 99), 2),
                    "service_own_p50_ms": round(percentile(own[name], 50), 2),
                    "search_p50_ms": round(percentile(search[name], 50), 2)} for name in servers}
+
+
+def server_cpu_ns(server: Server) -> dict[str, int]:
+    """The server's CPU so far, ns: its event loop's thread (the process's main thread), its
+    other threads, and its worker processes (the forkserver's children included)."""
+    assert server.process is not None
+    pid = server.process.pid
+    threads = thread_cpu_ns(pid)
+    loop = threads.pop(pid, 0)
+    return {"loop": loop, "threads": sum(threads.values()),
+            "processes": sum(sum(thread_cpu_ns(child).values()) for child in descendants(pid)
+                             if Path(f"/proc/{child}").exists())}
+
+
+def cpu_per_plan(before: dict[str, int], after: dict[str, int], plans: int) -> dict[str, float]:
+    """µs of CPU per plan between two :func:`server_cpu_ns` readings."""
+    parts = {f"{part}_cpu_us": (after[part] - before[part]) / plans / 1000 for part in before}
+    return {**parts, "server_cpu_us": sum(parts.values())}
+
+
+def single_cpu(servers: dict, ids: dict, pairs: list, n: int) -> dict:
+    """``n`` plans one at a time, the variants taking turns on each pair: each server's CPU per
+    plan (:func:`cpu_per_plan`), the search's (``stats.seconds``) and the rest, the service's own."""
+    search_us = {name: 0.0 for name in servers}
+    clients = {name: http.client.HTTPConnection("127.0.0.1", server.port, timeout=60)
+               for name, server in servers.items()}
+    for name in servers:  # a served plan's state, not the first plans' (the costmap's grid prepared, the code loaded)
+        for start, goal in pairs[-WARM_PLANS:]:
+            post_json(clients[name], "/v1/plans", {"map_id": ids[name]["map"], "robot": "scarab2", "start": start,
+                                                   "goal": goal})
+    before = {name: server_cpu_ns(server) for name, server in servers.items()}
+    try:
+        for k, (start, goal) in enumerate(pairs[:n]):
+            for name in list(servers) if k % 2 == 0 else list(reversed(servers)):
+                status, body = post_json(clients[name], "/v1/plans", {"map_id": ids[name]["map"], "robot": "scarab2",
+                                                                      "start": start, "goal": goal})
+                assert status == 200, body[:300]
+                search_us[name] += 1e6 * json.loads(body)["stats"]["seconds"]
+    finally:
+        for client in clients.values():
+            client.close()
+    figures = {}
+    for name, server in servers.items():
+        per_plan = cpu_per_plan(before[name], server_cpu_ns(server), n)
+        figures[name] = {f"single_{key}": round(value, 1) for key, value in per_plan.items()}
+        figures[name]["single_search_us"] = round(search_us[name] / n, 1)
+        figures[name]["single_own_cpu_us"] = round(per_plan["server_cpu_us"] - search_us[name] / n, 1)
+    return figures
 
 
 def plan_spans(server: Server, map_id: str, pairs: list) -> dict:
@@ -140,7 +198,7 @@ def medians(rounds: list[dict]) -> dict:
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--variant", action="append", required=True, help="NAME:REPO[:KEY=VALUE,...]")
-    parser.add_argument("--scenario", choices=("mixed", "plans", "spans"), default="mixed")
+    parser.add_argument("--scenario", choices=("mixed", "plans", "spans", "cpu"), default="mixed")
     parser.add_argument("--rounds", type=int, default=2)
     parser.add_argument("--mixed-clients", type=int, default=16)
     parser.add_argument("--mixed-seconds", type=float, default=30.0)
@@ -163,6 +221,11 @@ def main() -> int:
                 python = repo / ".venv" / "bin" / "python"
                 servers[name] = Server(folder / f"data-{name}", env=env, repo=repo,
                                        python=str(python) if python.exists() else sys.executable).start()
+            if args.scenario == "cpu":
+                from protocol_cpu import wait_warm
+
+                for server in servers.values():  # the start-up's work (pools, forkserver preload) is behind them
+                    wait_warm(server)
             ids = {name: set_up(server, model_dir) for name, server in servers.items()}
             pairs = queries(LOAD_PAIRS, seed=1)
             results: dict[str, list[dict]] = {name: [] for name in servers}
@@ -170,6 +233,8 @@ def main() -> int:
                 order = list(servers) if round_ % 2 == 0 else list(reversed(servers))
                 if args.scenario == "plans":
                     single = single_plans(servers, ids, pairs[round_ * args.single:], args.single)
+                elif args.scenario == "cpu":
+                    single = single_cpu(servers, ids, pairs[round_ * args.single:], args.single)
                 for name in order:
                     if args.scenario == "spans":
                         figures = {**{f"one_client_{k}": v for k, v in plan_spans(
@@ -181,6 +246,16 @@ def main() -> int:
                         figures = mixed_load(servers[name], ids[name], pairs, args.mixed_clients, args.mixed_seconds,
                                              tuple(args.operations.split(",")))
                         figures = {key: value for key, value in figures.items() if key != "mixed_ms"}
+                    elif args.scenario == "cpu":
+                        before = server_cpu_ns(servers[name])
+                        latencies, errors = load_run(servers[name].base, ids[name]["map"],
+                                                     pairs[4000 + 5000 * round_:], args.clients, args.seconds,
+                                                     lean=args.lean_clients)
+                        loaded = cpu_per_plan(before, server_cpu_ns(servers[name]), max(1, len(latencies)))
+                        figures = {**single[name], **{f"load_{key}": round(value, 1) for key, value in loaded.items()},
+                                   "load_plan_p50_ms": round(percentile(latencies, 50), 2),
+                                   "load_plan_p99_ms": round(percentile(latencies, 99), 2),
+                                   "load_requests": len(latencies), "load_errors": errors}
                     else:
                         latencies, errors = load_run(servers[name].base, ids[name]["map"],
                                                      pairs[4000 + 5000 * round_:], args.clients, args.seconds,
