@@ -64,7 +64,8 @@ def parse_variant(text: str) -> tuple[str, Path, dict[str, str]]:
 
 def set_up(server: Server, model_dir: Path) -> dict:
     """The model as scarab2's default, bench/service.py's maps 0 and 3, map 3's costmap."""
-    with httpx.Client(base_url=server.base, timeout=120) as client:
+    # a deadline, not a wait: the upload's parse worker runs at nice +5, which a crowded machine can starve for minutes
+    with httpx.Client(base_url=server.base, timeout=600) as client:
         assert upload_model(client, "scarab2", model_dir).status_code == 201
         client.put("/v1/models/scarab2/aliases/default", json={"version": 1}).raise_for_status()
         map_id = client.post("/v1/maps", json=synthetic_map(3)).json()["id"]
