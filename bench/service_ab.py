@@ -19,7 +19,7 @@ variant in turn (the order reversed every other round, so that none always goes 
   loop's thread (the protocol, the middleware, routing, the route) and the other threads (the
   work pool: the parse, the store's reads, the search, the answer's JSON) and worker processes:
   ``--single`` plans by ``map_id`` + ``robot`` through a lean client, the variants taking turns
-  plan by plan, with the search's own time (``stats.seconds``, one at a time ≈ its CPU) and the
+  plan by plan, with the search's own time (``stats.seconds``: a wall time, ≈ its CPU on a quiet machine only) and the
   service's own CPU (all of it − the search); then the same split per plan under bench/service.py's
   8-client load for ``--seconds`` (each variant in turn, ``--lean-clients`` as for ``plans``);
 - ``plans``: ``--single`` plans by ``map_id`` + ``robot``, one at a time through a lean client
