@@ -169,13 +169,15 @@ def measure(robot: str, cost: str, sizes: list[int], val: int, epochs: int, opti
 
 def plot(results: Path, out: Path) -> None:
     """floor_gap against the training-set size, one line per case and label, with the linear
-    baseline dashed."""
+    baseline dashed (records of several seeds' mean left out)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    records = [json.loads(line) for line in results.read_text().splitlines() if line.strip()]
+    # one model's records (an ensemble's mean, seed "mean", is not a point of the curve)
+    records = [record for record in (json.loads(line) for line in results.read_text().splitlines() if line.strip())
+               if record.get("seed") != "mean"]
     figure, axis = plt.subplots(figsize=(6.4, 4.2))
     series: dict[tuple[str, str, str], list[dict]] = {}
     for record in records:
