@@ -61,6 +61,8 @@ class Recipe:
     loss: str = "mse"                 # "mse", "huber" (HUBER_DELTA) or "mape" (Eq. 11)
     patience: int | None = 20         # epochs without a lower validation RMSE before stopping (the best
                                       # epoch's weights are restored); None: train all epochs
+    average_epochs: float | None = None  # an exponential moving average of the weights over about this many
+                                      # epochs is what is validated, stopped on and kept; None: the weights
     augmentation: str | None = AUTO   # window symmetries (costmodel.learn.augment); "auto": the robot's
     fallback: str | None = "shrink"   # "constant": the constant when the validation terrains say the
                                       # network is worse; "shrink": toward it, by validation; None: off
