@@ -8,7 +8,7 @@ import os
 import subprocess
 import sys
 
-from tests.testkit.processes import descendants
+from tests.testkit.processes import descendants, state
 
 
 def test_an_ended_process_has_no_descendants_and_is_no_error():
@@ -24,3 +24,14 @@ def test_a_running_child_is_found_below_its_parent():
     finally:
         process.kill()
         process.wait()
+
+
+def test_a_process_state_is_its_letter_and_cpu_seconds_and_none_once_it_is_gone():
+    process = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(30)"])
+    try:
+        letter, cpu_s = state(process.pid)
+        assert letter in "RSD" and 0.0 <= cpu_s < 30.0
+    finally:
+        process.kill()
+        process.wait()
+    assert state(process.pid) is None   # reaped: its /proc folder is gone

@@ -35,6 +35,7 @@ from costmodel.experiments.scenarios import draw_scenarios  # noqa: E402 - after
 from costmodel.experiments.tasks import RESULT_FILE, make_spec, model_dir, task_key  # noqa: E402 - after the Ray import skip
 from costmodel.learn.ray_support import connect, local_system_config, parallel_trainings  # noqa: E402 - after the Ray import skip
 from tests.testkit.synthetic import synthetic_run  # noqa: E402 - after the Ray import skip
+from tests.testkit.processes import state  # noqa: E402 - after the Ray import skip
 from tests.testkit.waiting import wait_until  # noqa: E402 - after the Ray import skip
 from tests.testkit.timing import loaded_limit  # noqa: E402 - after the Ray import skip
 
@@ -111,16 +112,10 @@ def ray_task_pids(prefix: str) -> dict[int, str]:
     return found
 
 
-def worker_states(prefix: str) -> dict[int, tuple[str, str, float]]:
-    """pid → (task name, process state, CPU-seconds) of this module's workers running a task named ``prefix``..."""
-    states = {}
-    for pid, name in ray_task_pids(prefix).items():
-        try:
-            fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-        except OSError:
-            continue                               # gone meanwhile
-        states[pid] = (name, fields[0], (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK"))
-    return states
+def worker_states(prefix: str) -> dict[int, tuple[str, tuple[str, float] | None]]:
+    """pid → (task name, (process state, CPU-seconds)) of this module's workers running a task
+    named ``prefix``... (None: gone meanwhile)."""
+    return {pid: (name, state(pid)) for pid, name in ray_task_pids(prefix).items()}
 
 
 class Killer(threading.Thread):

@@ -32,6 +32,13 @@ def parent(pid: int) -> int | None:
     return None if fields is None else int(fields[1])
 
 
+def state(pid: int) -> tuple[str, float] | None:
+    """Process ``pid``'s state letter (``R`` running, ``S`` sleeping, ``Z`` zombie...) and the
+    CPU-seconds (user + system) it has used itself so far; None when it is gone."""
+    fields = _stat_fields(pid)
+    return None if fields is None else (fields[0], (int(fields[11]) + int(fields[12])) / CLOCK_TICKS)
+
+
 def name(pid: int) -> str | None:
     """Process ``pid``'s name as ``ps`` shows it (``/proc/PID/comm``; None: gone)."""
     try:
