@@ -99,7 +99,10 @@ def run_experiment(name: str, out: str | os.PathLike, *, quick: bool = False, wo
                    architecture: str | None = None, beside: str | os.PathLike | None = None) -> dict:
     """Run protocol ``name`` (``table1`` .. ``table4``, ``pioneer``, ``efficiency``) and write
     ``out/TABLE.md``, ``out/results.json`` and the figures; returns the summary that
-    ``terrex experiment --json`` prints (see :func:`costmodel.experiments.tables.summary`).
+    ``terrex experiment --json`` prints (see :func:`costmodel.experiments.tables.summary`). A case
+    one of whose trainings has no usable sample in its fit runs is skipped, not fatal: TABLE.md's
+    "Skipped" section and results.json's ``skipped`` say which and why (a further auto fold
+    skipped: the case's ``skipped_folds``).
     ``cache``: where pools and trained models are kept (default ``~/.cache/terrex/experiments``).
     ``pioneer_data``: the chavez2018 folder (``runs/``, ``heightmaps/``), for the protocols that
     use the public Pioneer runs.
@@ -133,7 +136,7 @@ def run_experiment(name: str, out: str | os.PathLike, *, quick: bool = False, wo
     cached = sum((model_dir(cache, key) / RESULT_FILE).is_file() for key in tasks)
     results = run_tasks(tasks, cache, workers=workers, desc=f"{name} trainings", show=show_progress,
                         executor=executor)
-    found = outcomes(cases, results, cache, protocol.recipe)
+    found, skips = outcomes(cases, results, cache, protocol.recipe)
     paths = draw_figures(out, protocol, found, cache)
     seconds = time.perf_counter() - started
     extra = efficiency_lines(found) if name == "efficiency" else adapter_lines(found) if name == "table3" else []
@@ -149,10 +152,11 @@ def run_experiment(name: str, out: str | os.PathLike, *, quick: bool = False, wo
                 "training time summed over trainings": f"{train_seconds:.0f} s",
                 "pools": ", ".join(f"{pool}: {len(paths_)} runs" for pool, paths_ in pools.items())}
     write_table_md(out / "TABLE.md", protocol, found, quick=quick, figures=paths, run_info=run_info, extra=extra,
-                   before=load_before(out), preset=preset)
-    result = summary(protocol, found, seconds=seconds)
+                   before=load_before(out), preset=preset, skips=skips)
+    result = summary(protocol, found, seconds=seconds, skips=skips)
     (out / "results.json").write_text(json.dumps(
-        {"summary": result, "cases": [_case_record(o) for o in found], "run": run_info}, indent=1, default=_plain))
+        {"summary": result, "cases": [_case_record(o) for o in found], "skipped": [s.record() for s in skips],
+         "run": run_info}, indent=1, default=_plain))
     return result
 
 
@@ -176,6 +180,7 @@ def _case_record(o: Outcome) -> dict:
               "test_runs": [Path(p).name for p in o.case.test_runs]}
     if o.selection is not None:
         record["auto"] = o.selection.record()
+        record["skipped_folds"] = {str(k): why for k, why in o.selection.skipped_folds.items()}
     return record
 
 

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from costmodel.experiments.outcomes import Outcome
+from costmodel.experiments.outcomes import Outcome, Skip
 from costmodel.experiments.protocols import BASELINE, VARIANTS, Protocol
 from costmodel.learn.transfer import TRANSFER_OPTIONS
 from costmodel.learn.transfer.selection import RULE as AUTO_RULE
@@ -80,12 +80,16 @@ def rows_of(protocol: Protocol, found: list[Outcome]) -> list[tuple[str, str, li
     return lines
 
 
-def summary(protocol: Protocol, found: list[Outcome], *, seconds: float | None = None) -> dict:
+def summary(protocol: Protocol, found: list[Outcome], *, seconds: float | None = None,
+            skips: list[Skip] | None = None) -> dict:
     """The one JSON line of ``terrex experiment --json``: the protocol's overall RMSE mean and
     std per column (the variants and the constant baseline ``mean``) over all cases, per group, and the worst relative excess of auto over
-    direct in any case (≤ 0: never worse)."""
+    direct in any case (≤ 0: never worse); ``skipped``: the cases skipped (no usable training sample),
+    ``skipped_folds``: the further auto folds left out of the cases that ran."""
     with_teacher = [o for o in found if o.selection is not None]
+    folds_left_out: int = sum(len(o.selection.skipped_folds) for o in with_teacher if o.selection is not None)
     out = {"table": protocol.name, "scenarios": protocol.scenarios, "cases": len(found),
+           "skipped": len(skips or []), "skipped_folds": folds_left_out,
            "rmse": column_stats(with_teacher or found),
            "auto_max_excess_over_direct": max_excess(found), "auto_gain_kept": gain_kept(found),
            "negative_transfer": sum(o.selection.negative_transfer for o in with_teacher),
@@ -203,12 +207,30 @@ def case_lines(found: list[Outcome]) -> list[str]:
     return lines
 
 
+def skip_lines(found: list[Outcome], skips: list[Skip]) -> list[str]:
+    """The "Skipped" section: every case skipped and every further auto fold left out, with why
+    (none: no section)."""
+    folds = [(o, k, why) for o in found if o.selection is not None for k, why in o.selection.skipped_folds.items()]
+    if not skips and not folds:
+        return []
+    lines = ["## Skipped", "", f"{len(skips)} case(s) skipped (a training of a table column, or its teacher, had no "
+             f"usable sample in its fit runs; not in the means above) and {len(folds)} further auto fold(s) left out "
+             "of the automatic choice of a case that ran (as `costmodel.transfer` leaves them out).", "",
+             "| scenario | row | group | what | why |", "|---|---|---|---|---|"]
+    lines += [f"| {s.case.scenario} | {s.case.row.label} | {s.case.row.group or '—'} | case ({s.column}) | {s.reason} |"
+              for s in skips]
+    lines += [f"| {o.case.scenario} | {o.case.row.label} | {o.case.row.group or '—'} | auto fold {k} | {why} |"
+              for o, k, why in folds]
+    return lines + [""]
+
+
 def write_table_md(path: Path, protocol: Protocol, found: list[Outcome], *, quick: bool, figures: list[Path],
                    run_info: dict, extra: list[str] | None = None, before: dict | None = None,
-                   preset: str | None = None) -> Path:
+                   preset: str | None = None, skips: list[Skip] | None = None) -> Path:
     """``TABLE.md``: the protocol, the table beside the thesis's (and the previous run's
-    figures, ``before``), ratios, auto, every case, figures. ``preset``: a line saying how
-    the run was reduced from the full protocol, when it was."""
+    figures, ``before``), ratios, auto, what was skipped (``skips``: :func:`skip_lines`), every
+    case, figures. ``preset``: a line saying how the run was reduced from the full protocol,
+    when it was."""
     x = max_excess(found)
     with_teacher = [o for o in found if o.selection is not None]
     lines = [f"# {protocol.title}{' (quick)' if quick else ''}", "", protocol.description, ""]
@@ -241,6 +263,7 @@ def write_table_md(path: Path, protocol: Protocol, found: list[Outcome], *, quic
                   f"RMSE gain {kept['best_gain']:.3f}, auto's {kept['auto_gain']:.3f}, a share of "
                   f"{kept['share']:.2f} (target ≥ 0.5)" if kept else
                   "- no case where the best transfer beats direct by more than 5 %", ""]
+    lines += skip_lines(found, skips or [])
     lines += extra or []
     if figures:
         lines += ["## Figures", ""] + [f"![{figure.stem}]({figure.name})" for figure in figures] + [""]
@@ -284,12 +307,19 @@ def beside_lines(found: list[Outcome], other: list[dict], source: str) -> list[s
     direct and best-transfer means are within :data:`BESIDE_TARGET` of it."""
     ours: list[dict] = [{"scenario": o.case.scenario, "row": o.case.row.label, "group": o.case.row.group,
                          "rmse": o.rmse} for o in found]
-    common = {case["scenario"] for case in ours} & {case["scenario"] for case in other}
-    ours, other = ([case for case in cases if case["scenario"] in common] for cases in (ours, other))
+
+    def key(case: dict) -> tuple[int, str, str]:
+        return case["scenario"], case["row"], case["group"]
+
+    # the cases both runs have (a reduced preset's first scenarios; neither's skipped cases)
+    common = {key(case) for case in ours} & {key(case) for case in other}
+    left_out = len({key(case) for case in [*ours, *other]} - common)
+    ours, other = ([case for case in cases if key(case) in common] for cases in (ours, other))
     keys: list[tuple[str, str]] = list(dict.fromkeys((case["row"], case["group"]) for case in ours))
     lines = [f"## Beside another run ({source})", "",
-             f"Mean test RMSE of the cases with a teacher in scenarios {sorted(common)} (those both runs have): "
-             "this run / the other run (ratio); best transfer: the transfer column with the lowest mean.", "",
+             f"Mean test RMSE of the cases with a teacher in scenarios {sorted({k[0] for k in common})} that both "
+             f"runs have ({left_out} case(s) only one of them has left out): this run / the other run (ratio); "
+             "best transfer: the transfer column with the lowest mean.", "",
              "| row | group | Direct | best transfer | Auto |", "|---|---|---|---|---|"]
 
     def cells(a: dict, b: dict) -> list[str]:

@@ -34,6 +34,9 @@ from costmodel.learn.provenance import training_digest
 
 RESULT_FILE = "result.json"
 PREDICTIONS_FILE = "predictions.npz"
+# a result's key when the task trained nothing, with the reason: its fit runs give the student's
+# window no usable sample, or its teacher trained nothing (:func:`skip`)
+SKIPPED = "skipped"
 
 
 @dataclass(frozen=True)
@@ -70,11 +73,14 @@ def make_spec(*, variant: str, mode: str, model: dict, runs: list[str], test: li
 
 def execute(spec: dict, key: str, cache: str) -> dict:
     """Run the task (in this process, one torch thread), store and return its result:
-    ``{"seconds": training wall time, "test": evaluate(...) on the test runs or None}``."""
+    ``{"seconds": training wall time, "test": evaluate(...) on the test runs or None}``; a
+    transfer task whose fit runs hold no usable sample, or whose teacher trained nothing, is
+    stored as skipped (:func:`skip`) instead of stopping the protocol."""
     import torch
 
     from costmodel.learn.evaluation import evaluate
     from costmodel.learn.transfer import fold_splits, make_student, student_split, train_variant
+    from costmodel.learn.transfer.variants import sample_shortage
     from costmodel.model.loading import load_model
 
     cache = Path(cache)
@@ -84,6 +90,8 @@ def execute(spec: dict, key: str, cache: str) -> dict:
     torch.set_num_threads(1)
     if spec.get("kind") == "generalization":
         return execute_training(spec, key, cache)
+    if spec["teacher"] and SKIPPED in (found := cached_result(cache, spec["teacher"]) or {}):
+        return skip(cache, key, spec, f"its teacher trained nothing ({found[SKIPPED]})")
     runs = load_runs([cache / path for path in spec["runs"]])
     teacher = load_model(model_dir(cache, spec["teacher"])) if spec["teacher"] else None
     model = spec["model"]
@@ -96,6 +104,9 @@ def execute(spec: dict, key: str, cache: str) -> dict:
         fit_runs, val_runs, _ = splits[spec["fold"]]
     else:
         fit_runs, val_runs, _ = student_split(runs, student.opts["val_fraction"], spec["seed"])
+    reason = sample_shortage(student, fit_runs)
+    if reason is not None:
+        return skip(cache, key, spec, reason)
     started = time.perf_counter()
     trained = train_variant(teacher, student, spec["variant"], fit_runs, val_runs, None,
                             f"{model['robot']}-{model['cost']}-{spec['variant']}")
@@ -105,6 +116,14 @@ def execute(spec: dict, key: str, cache: str) -> dict:
     folder = model_dir(cache, key)
     trained.save(folder)
     write_result(folder, spec, result)
+    return result
+
+
+def skip(cache: Path, key: str, spec: dict, reason: str) -> dict:
+    """Store and return the result of a task that trains nothing: ``{SKIPPED: reason}`` (no
+    model; the protocol counts the case or the fold it belongs to as skipped)."""
+    result = {"seconds": 0.0, "samples": {"train": 0, "val": 0}, "test": None, SKIPPED: reason}
+    write_result(model_dir(cache, key), spec, result)
     return result
 
 

@@ -20,6 +20,9 @@ TRAINING_SOURCES = ("model/network.py", "model/features.py", "model/samples.py",
                     "core/traversability.py",  # the traversable label a classifier learns
                     # the heading-aware network, its scoring and its crop training
                     "model/fourier.py", "model/heading_model.py",
+                    # the residual model's linear part, its features and its fit
+                    "model/linear_head.py", "model/heading_features.py", "model/heading_kernels.py",
+                    "learn/residual.py",
                     *(f"learn/{name}.py" for name in ("recipe", "training", "fit", "metrics", "splits", "fallback",
                                                        "cards", "augment", "ensembles", "architectures", "crops",
                                                        "classify", "pooled_calibration")),

@@ -37,15 +37,6 @@ class LinearHead:
     footprint: tuple[float, float]
 
     @classmethod
-    def fit(cls, features: np.ndarray, costs: np.ndarray, footprint: tuple[float, float]) -> LinearHead:
-        """Least squares of ``costs`` ``[N]`` on ``features`` ``[N, F]`` and a constant; the level is
-        their mean."""
-        design = np.column_stack([features, np.ones(features.shape[0])])
-        coef, *_ = np.linalg.lstsq(design, costs.astype(np.float64), rcond=None)
-        return cls(tuple(float(v) for v in coef[:-1]), float(coef[-1]), float(costs.mean()),
-                   (float(footprint[0]), float(footprint[1])))
-
-    @classmethod
     def from_card(cls, card: dict) -> LinearHead:
         """The head a card's ``architecture.linear`` declares; a clear ModelError for anything that
         does not fit (module docstring)."""

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
+from dataclasses import replace
 
 from costmodel.core.errors import TerrexError
 from costmodel.core.resample import runs_at_resolution
@@ -15,7 +16,7 @@ from costmodel.learn.transfer.folds import DEFAULT_FOLDS, fold_splits
 from costmodel.learn.transfer.selection import choose, with_auto_record
 from costmodel.learn.transfer.split import student_split
 from costmodel.learn.transfer.variants import (DIRECT, FROZEN_CHOICES, Progress, Student, make_student,
-                                                  train_variant, variant_name)
+                                                  sample_shortage, train_variant, variant_name)
 
 AUTO = "auto"
 CANDIDATES = (DIRECT, *(variant_name(l) for l in FROZEN_CHOICES))
@@ -86,12 +87,28 @@ def transfer(teacher: TrainedModel, runs: list[Run], *, robot: str | RobotProfil
         raise TerrexError("frozen='auto' compares the candidates on held-out runs: val_fraction must be above 0")
     if isinstance(folds, bool) or not isinstance(folds, int) or folds < 1:
         raise TerrexError(f"folds must be a positive integer, got {folds!r}")
-    splits = fold_splits(runs, student.opts["val_fraction"], seed, folds)
+    splits, skipped = usable_folds(student, fold_splits(runs, student.opts["val_fraction"], seed, folds))
     report = _stage_reporter(progress, auto_stages(len(splits)), epochs)
     (first,) = train_candidates(teacher, student, splits[:1], name, report)
     selection = choose(first, student, splits,
                        lambda best: train_candidates(teacher, student, splits, name, report, (DIRECT, best), 1))
-    return with_auto_record(first[selection.choice], selection, teacher)
+    return with_auto_record(first[selection.choice], replace(selection, skipped_folds=skipped), teacher)
+
+
+def usable_folds(student: Student, splits: list[tuple[list[Run], list[Run], str]]
+                 ) -> tuple[list[tuple[list[Run], list[Run], str]], dict[int, str]]:
+    """``(splits kept, why each other was dropped by fold number)``: a further fold (k ≥ 1) whose fit
+    runs give the student's window no usable sample (a short run's chunk whose poses all see
+    off the map) is left out of the choice rather than stopping it; fold 0 — the returned
+    model's — is always kept (its trainings say why they cannot run)."""
+    kept, skipped = splits[:1], {}
+    for k, split in enumerate(splits[1:], start=1):
+        reason = sample_shortage(student, split[0])
+        if reason is None:
+            kept.append(split)
+        else:
+            skipped[k] = reason
+    return kept, skipped
 
 
 def train_candidates(teacher: TrainedModel, student: Student, splits: list[tuple[list[Run], list[Run], str]], name: str,

@@ -24,7 +24,7 @@ the transfer is hopeless and 4 + 2 per further fold otherwise, instead of 4 per 
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -100,7 +100,8 @@ class Selection:
     RMSE is below direct's over the folds used; ``screened_out``: fold 0 showed it less than
     :data:`MARGIN` better, so no further fold was trained; ``choice``: that transfer when the
     rule holds (module docstring), else ``"direct"``; ``folds``: the folds whose held-out runs
-    were scored; ``split``: how their validation runs were held out."""
+    were scored; ``split``: how their validation runs were held out; ``skipped_folds``: the further
+    folds left out, by number, and why (``costmodel.learn.transfer.api.usable_folds``)."""
 
     choice: str
     best_transfer: str
@@ -114,6 +115,7 @@ class Selection:
     folds: int = 1
     fold0: dict[str, dict] | None = None
     screened_out: bool = False
+    skipped_folds: dict[int, str] = field(default_factory=dict)
 
     @property
     def negative_transfer(self) -> bool:
@@ -127,7 +129,7 @@ class Selection:
                 "screened_out": self.screened_out, "validation": self.scores, "fold0": self.fold0 or self.scores,
                 "split": self.split, "validation_groups": self.validation_groups,
                 "validation_blocks": self.validation_blocks, "rule": RULE,
-                "folds": self.folds,
+                "folds": self.folds, "skipped_folds": {str(k): why for k, why in self.skipped_folds.items()},
                 "final": "fold 0's candidate as trained (its fit runs; early stopping and fall-back on its held-out runs)"}
 
     def summary(self) -> str:

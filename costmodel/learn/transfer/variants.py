@@ -154,6 +154,16 @@ def make_student(teacher: TrainedModel | None, runs: Sequence[Run], *, robot: st
                    opts=opts, epochs=epochs, seed=seed, architecture_id=kind, heading=heading)
 
 
+def sample_shortage(student: Student, runs: Sequence[Run]) -> str | None:
+    """Why ``runs`` cannot train a candidate of ``student`` (fewer than two usable samples in its
+    window: the reason, with the poses dropped by kind), or None when they can."""
+    samples = student.samples(runs)
+    if len(samples) >= 2:
+        return None
+    return (f"no usable training samples in {len(runs)} student run(s) (dropped: {samples.dropped}); "
+            f"check the maps cover the trajectories")
+
+
 def _transfer_fixed(teacher: TrainedModel, student: Student, runs: list[Run], val_runs: list[Run], frozen: int,
                     progress: Progress | None, name: str) -> TrainedModel:
     """The teacher retrained on ``runs`` with layers 1..``frozen`` frozen, with the student's
