@@ -55,19 +55,25 @@ class Candidate:
 
     name: str
     options: dict = field(default_factory=dict, hash=False)
+    regressor_only: bool = False   # a cost regressor's architecture: not a candidate for the traversable label
 
 
 SMALL = {"conv1": 16, "conv2": 32, "dense": 16, "dropout": 0.3}
 # The heading-aware network on the map's grid (costmodel.model.fourier), the robot's design
 # (window: footprint + 2 × reach); named by id so that this module loads no torch
 FOURIER = Candidate("fourier", {"architecture_id": "terrex-fourier-v1", "window_frame": "map", "window_ahead": 0})
+# Spot's angle default (costmodel.learn.recipe.DEFAULT_ARCHITECTURES): the thesis network over a
+# heading-aware linear fit; a regressor, so not among the traversability classifier's candidates
+RESIDUAL = Candidate("residual", {"architecture_id": "terrex-residual-v1", "window_frame": "map", "window_ahead": 0},
+                     regressor_only=True)
 # The recipes the inner cross-validation chooses between, per robot, over the default recipe
 # (docs/model.md "Generalization" says which data informed these lists): the thesis's
 # map-frame window, or the robot's own frame — Scarab II looking 2 cells (0.15 m) ahead, Spot
 # centred (its cost is the feet under it), the Pioneer a 1.2 m window whose centre lies
 # 0.375 m ahead (from 0.225 m behind the robot's centre to 0.975 m ahead of it), with the
 # smaller network its 15 × 15 corners can afford — or the heading-aware network, every robot's
-# third candidate (the default architecture where cross-validation does not measure it worse).
+# third candidate (the default architecture where cross-validation does not measure it worse),
+# and each robot's default architecture where it is none of these (Spot's residual regressor).
 SCARAB_CANDIDATES = (
     Candidate("map", {}),
     Candidate("robot-ahead2", {"window_frame": "robot", "window_ahead": 2}),
@@ -77,6 +83,7 @@ SPOT_CANDIDATES = (
     Candidate("map", {}),
     Candidate("robot", {"window_frame": "robot", "window_ahead": 0}),
     FOURIER,
+    RESIDUAL,
 )
 PIONEER_CANDIDATES = (
     Candidate("map", {}),
@@ -98,6 +105,11 @@ class Dataset:
     outer_folds: int | None
     channels: tuple[str, ...] = ("elevation",)
     candidates: tuple[Candidate, ...] = SCARAB_CANDIDATES
+
+    def candidates_for(self, cost: str) -> tuple[Candidate, ...]:
+        """The candidates of ``cost``: every one for a cost regressor, the classifiers for the
+        traversable label."""
+        return tuple(c for c in self.candidates if cost != TRAVERSABLE or not c.regressor_only)
 
 
 # The heightmaps of the shared Pioneer data (../shared/data/chavez2018): reduced runs of the
@@ -213,13 +225,13 @@ def plan_folds(datasets: dict[Dataset, list[Path]], terrains: dict[Path, str], s
                 train_paths = [p for p in paths if terrains[p] not in test_terrains]
                 test_paths = [p for p in paths if terrains[p] in test_terrains]
                 fold = Fold(dataset, cost, index, test_terrains, rel(train_paths), rel(test_paths))
-                if len(dataset.candidates) > 1:
+                if len(dataset.candidates_for(cost)) > 1:
                     inner = terrain_folds([terrains[p] for p in train_paths], size.inner_folds, seed=index + 1)
                     for held in inner:
                         fit = [p for p in train_paths if terrains[p] not in held]
                         check = [p for p in train_paths if terrains[p] in held]
                         fold.inner_validation.append(rel(check))
-                        for candidate in dataset.candidates:
+                        for candidate in dataset.candidates_for(cost):
                             spec = training_spec(dataset=dataset, cost=cost, runs=rel(fit), predict=rel(check),
                                                  seed=0, candidate=candidate, epochs=size.epochs,
                                                  patience=size.patience)
@@ -235,7 +247,7 @@ def choose(fold: Fold, cache: Path, measured: dict[str, np.ndarray]) -> None:
     scores (the first of equals), from the inner tasks' predictions. Candidates of different
     windows score different poses (a wider window leaves more of the border out): each is
     judged on the same poses, those all of them score."""
-    candidates = fold.dataset.candidates
+    candidates = fold.dataset.candidates_for(fold.cost)
     if not fold.inner:
         fold.chosen = candidates[0].name
         return
@@ -258,7 +270,7 @@ def member_tasks(folds: list[Fold], size: Sizes) -> dict[str, dict]:
     """The members of every fold's model, of its chosen candidate (key → spec)."""
     tasks: dict[str, dict] = {}
     for fold in folds:
-        by_name = {c.name: c for c in fold.dataset.candidates}
+        by_name = {c.name: c for c in fold.dataset.candidates_for(fold.cost)}
         fold.members = []
         for member in range(size.members):
             spec = training_spec(dataset=fold.dataset, cost=fold.cost, runs=fold.train_runs, predict=fold.test_runs,

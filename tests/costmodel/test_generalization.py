@@ -11,7 +11,7 @@ from tests.testkit.data import shared_data
 
 from app.cli.main import main
 from costmodel.core.traversability import TRAVERSABLE
-from costmodel.experiments.generalization import (QUICK, SCARAB_CANDIDATES, Candidate, Dataset, Fold, choose,
+from costmodel.experiments.generalization import (FULL, QUICK, SCARAB_CANDIDATES, Candidate, Dataset, Fold, choose,
                                                   terrain_folds)
 from costmodel.experiments.tasks import PREDICTIONS_FILE, model_dir
 from costmodel.experiments.generalization_classify import PREDICTORS as LABEL_PREDICTORS
@@ -34,6 +34,20 @@ def test_terrain_folds_hold_out_whole_terrains_once():
 def test_every_robot_has_the_heading_aware_candidate():
     assert SCARAB_CANDIDATES[-1].options["architecture_id"] == "terrex-fourier-v1"
     assert any(c.options.get("architecture_id") == "terrex-fourier-v1" for d in QUICK.datasets for c in d.candidates)
+
+
+def test_every_robots_default_architecture_is_a_candidate_of_its_cost_and_regressors_only_of_costs():
+    from costmodel.learn.recipe import DEFAULT_ARCHITECTURES
+
+    for dataset in FULL.datasets:
+        for cost in dataset.costs:
+            named = {c.options.get("architecture_id", "terrex-cnn-v1") for c in dataset.candidates_for(cost)}
+            if cost != TRAVERSABLE:
+                assert DEFAULT_ARCHITECTURES.get((dataset.robot, cost), "terrex-cnn-v1") in named
+            else:
+                assert "terrex-residual-v1" not in named      # a cost regressor, not a classifier
+    spot = next(d for d in FULL.datasets if d.name == "spot")
+    assert [c.name for c in spot.candidates_for("angle")] == ["map", "robot", "fourier", "residual"]
 
 
 def test_the_inner_choice_scores_every_candidate_on_the_same_poses(tmp_path):
