@@ -43,6 +43,17 @@ def test_transfer_leaves_out_a_further_fold_without_usable_samples():
     assert usable_folds(student, splits[1:])[1] == {}
 
 
+def test_a_direct_heading_aware_students_samples_are_its_trainings():
+    from costmodel.core.robots import robot_profile
+    from costmodel.model.fourier import heading_design
+
+    run = synthetic_run(7, robot="pioneer3at", poses=60)
+    student = make_student(None, [run], robot="pioneer3at", cost="velocity", channels=["elevation"], epochs=1,
+                           seed=0, options={"window": 8, "architecture_id": "terrex-fourier-v1"})
+    # the footprint window widened by the design's reach, as the direct training widens it
+    assert student.window == heading_design(robot_profile("pioneer3at"))[0] > 8
+
+
 def test_a_task_with_no_usable_sample_is_stored_as_skipped_and_so_are_its_students(tmp_path):
     for name, run in (("border", at_the_border(synthetic_run(3, poses=60))), ("test", synthetic_run(4, poses=60))):
         write_run(tmp_path / "pools" / f"{name}.h5", run)

@@ -29,7 +29,7 @@ from costmodel.learn.training import TrainedModel, model_of, resolve_augmentatio
 from costmodel.model.artifact import make_card
 from costmodel.model.cost_model import CostModel
 from costmodel.model.features import DEFAULT_SCALES, feature_channels
-from costmodel.model.fourier import FOURIER_ID, FourierArchitecture
+from costmodel.model.fourier import FOURIER_ID, FourierArchitecture, heading_design
 from costmodel.model.linear_head import RESIDUAL_ID
 from costmodel.model.network import ARCHITECTURE_ID, MIN_WINDOW, check_window
 from costmodel.model.samples import SampleSet, extract_samples
@@ -150,6 +150,11 @@ def make_student(teacher: TrainedModel | None, runs: Sequence[Run], *, robot: st
         if window < architecture.min_window():
             raise TerrexError(f"teacher {teacher.name!r} is {FOURIER_ID} with reach {architecture.reach}: the "
                               f"student's window must be at least {architecture.min_window()} cells, got {window}")
+    if teacher is None and kind == FOURIER_ID:
+        # a direct heading-aware model's window, as its training widens it (the robot's design;
+        # costmodel.learn.architectures.plan_network), so the student's samples are the training's
+        design_window, _ = heading_design(profile)
+        window = check_window(design_window if opts["window"] in (None, profile.window) else opts["window"])
     return Student(profile=profile, cost=cost, channels=channels, window=window, resolution=resolution, scales=scales,
                    opts=opts, epochs=epochs, seed=seed, architecture_id=kind, heading=heading)
 

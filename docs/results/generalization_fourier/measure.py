@@ -8,7 +8,8 @@ choice), on the same pools and outer folds, one cache (shared trainings run once
 DATASET: scarab2, spot or pioneer; MODE: fourier (with it), today (without it), only (it alone),
 map (the map-frame terrex-cnn-v1 alone); round 9: protocol (the protocol's candidates now: Spot's
 with its default terrex-residual-v1), default (the robot's default architecture for the cost
-alone, no inner choice).
+alone, no inner choice), with-default (map, robot frame and the default: the protocol's list less
+the heading-aware candidate where the default is another).
 Sizes: Scarab II and Spot 32 runs of 40 s on 16 terrains of 12 m (pool seeds 11 and 12, 2 runs a
 terrain), 4 outer folds; the Pioneer the first 4 runs of each of the 11 heightmaps, 3 outer
 folds; 2 inner folds, 1 member, at most 60 epochs, patience 8.
@@ -25,9 +26,9 @@ from costmodel.experiments.pools import PoolSpec
 def candidates(full, mode, default):
     """fourier: map, robot frame and the heading-aware candidate; today: without the heading-aware
     one; only: it alone; map: the map-frame terrex-cnn-v1 alone; protocol: the protocol's list;
-    default: ``default`` alone"""
+    default: ``default`` alone; with-default: map, robot frame and ``default``"""
     return {"fourier": full[:2] + (FOURIER,), "today": full[:2], "only": (FOURIER,), "map": full[:1],
-            "protocol": full, "default": (default,)}[mode]
+            "protocol": full, "default": (default,), "with-default": full[:2] + (default,)}[mode]
 
 
 if __name__ == "__main__":
