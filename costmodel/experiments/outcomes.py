@@ -21,6 +21,7 @@ from costmodel.experiments.pools import load_runs
 from costmodel.experiments.protocols import BASELINE
 from costmodel.experiments.tasks import SKIPPED, model_dir
 from costmodel.learn.transfer import DEFAULT_FOLDS, DIRECT, Selection, choose, fold_splits, make_student
+from costmodel.learn.transfer.selection import NoValidationPoses
 
 
 @dataclass
@@ -36,8 +37,9 @@ class Outcome:
 
 @dataclass
 class Skip:
-    """A case with no outcome: one of its table columns' trainings (fold 0's, or its teacher's)
-    trained nothing, and why (``costmodel.experiments.tasks.skip``)."""
+    """A case with no outcome, and why: one of its table columns' trainings (fold 0's, or its
+    teacher's) trained nothing (``costmodel.experiments.tasks.skip``), or — ``column`` ``"auto"`` —
+    fold 0's held-out runs have no pose to choose on (``transfer(frozen="auto")``'s error)."""
 
     case: Case
     column: str
@@ -93,7 +95,11 @@ def outcomes(cases: list[Case], results: dict[str, dict], cache: Path, recipe: d
         mape = {name: results[case.tasks[name]]["test"]["mape"] for name in columns}
         selection = None
         if case.teacher is not None:
-            selection = auto_selection(case, cache, case.row.epochs, results)
+            try:
+                selection = auto_selection(case, cache, case.row.epochs, results)
+            except NoValidationPoses as exc:   # what transfer(frozen="auto") stops with: counted, not fatal
+                skips.append(Skip(case, "auto", str(exc)))
+                continue
             rmse["auto"], mape["auto"] = rmse[selection.choice], mape[selection.choice]
         rmse[BASELINE], mape[BASELINE] = baseline["rmse"], baseline["mape"]
         found.append(Outcome(case, rmse, mape, selection))

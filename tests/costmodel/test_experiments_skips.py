@@ -9,6 +9,7 @@ import json
 from pathlib import Path
 
 import numpy as np
+import pytest
 from tests.testkit.synthetic import synthetic_run
 
 from costmodel.core.run import Run
@@ -68,6 +69,33 @@ def test_a_task_with_no_usable_sample_is_stored_as_skipped_and_so_are_its_studen
     student = make_spec(variant="t0", mode="split", teacher=teacher_key, **common)
     follows = execute(student, task_key(student), str(tmp_path))
     assert follows[SKIPPED].startswith("its teacher trained nothing (no usable training samples")
+
+
+def test_a_choice_with_no_validation_pose_is_a_skipped_case_not_a_crash(tmp_path, monkeypatch):
+    from costmodel.experiments import outcomes as module
+    from tests.testkit.dense import random_model
+
+    from costmodel.learn.transfer.selection import NoValidationPoses, choose
+
+    # the choice itself: held-out runs whose every window leaves the map give nothing to choose on
+    border = at_the_border(synthetic_run(8, poses=60))
+    student = make_student(None, [border], robot="scarab2", cost="velocity", channels=["elevation"], epochs=1,
+                           seed=0, options={"window": 8})
+    model = random_model(["elevation"], 8)
+    candidates = {name: model for name in ("direct", "t0", "t4", "t8")}
+    with pytest.raises(NoValidationPoses, match="no validation pose"):
+        choose(candidates, student, [([border], [border], "fold 0")], lambda best: [])
+    # the protocol counts such a case as skipped (the auto column's) and goes on
+    row = get_protocol("pioneer", quick=True).rows[0]
+    case = Case(0, row, {"direct": "d"}, [], [], "teacher", {})
+
+    def no_poses(*_):
+        raise NoValidationPoses("no validation pose of the student's runs can be scored")
+
+    monkeypatch.setattr(module, "auto_selection", no_poses)
+    monkeypatch.setattr(module, "case_baselines", lambda cases, recipe: [{"rmse": 1.0, "mape": 1.0}] * len(cases))
+    found, skips = module.outcomes([case], {"d": {"test": {"rmse": 1.0, "mape": 0.1}}}, tmp_path, {})
+    assert found == [] and skips == [Skip(case, "auto", "no validation pose of the student's runs can be scored")]
 
 
 def outcome(scenario: int, row: Row, direct: float, skipped_folds: dict[int, str] | None = None) -> Outcome:

@@ -51,6 +51,10 @@ RULE = (f"fold 0's best transfer (lowest RMSE on its held-out runs) if it is at 
 FoldEvidence = tuple[dict[str, np.ndarray], np.ndarray, np.ndarray, np.ndarray]
 
 
+class NoValidationPoses(TerrexError):
+    """Fold 0's held-out runs have no pose the candidates can score: nothing to choose on."""
+
+
 def _blocks(runs_of_pose: np.ndarray, block_poses: int) -> np.ndarray:
     """Block index of each pose: consecutive poses of one run, ``block_poses`` long."""
     block = np.zeros(runs_of_pose.size, dtype=np.int64)
@@ -257,7 +261,8 @@ def choose(first: dict[str, TrainedModel], student: Student, folds: Sequence[tup
         raise TerrexError("the automatic choice needs validation runs (val_fraction > 0)")
     evidence = [fold_evidence(first, folds[0][1], student)]
     if evidence[0][1].size == 0:
-        raise TerrexError("no validation pose of the student's runs can be scored")
+        raise NoValidationPoses("no validation pose of the student's runs can be scored (every window of the "
+                                "held-out runs leaves the map or sees too many unknown cells)")
     best, passes = screen(evidence[0])
     if passes and len(folds) > 1:
         for models, (_, val_runs, _) in zip(further(best), folds[1:]):
