@@ -214,8 +214,9 @@ def skip_lines(found: list[Outcome], skips: list[Skip]) -> list[str]:
     if not skips and not folds:
         return []
     lines = ["## Skipped", "", f"{len(skips)} case(s) skipped (a training of a table column, or its teacher, had no "
-             f"usable sample in its fit runs; not in the means above) and {len(folds)} further auto fold(s) left out "
-             "of the automatic choice of a case that ran (as `costmodel.transfer` leaves them out).", "",
+             "usable sample in its fit runs, or — what: auto — fold 0's held-out runs had no pose to choose on; not "
+             f"in the means above) and {len(folds)} further auto fold(s) left out of the automatic choice of a case "
+             "that ran (as `costmodel.transfer` leaves them out).", "",
              "| scenario | row | group | what | why |", "|---|---|---|---|---|"]
     lines += [f"| {s.case.scenario} | {s.case.row.label} | {s.case.row.group or '—'} | case ({s.column}) | {s.reason} |"
               for s in skips]
