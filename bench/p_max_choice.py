@@ -59,24 +59,32 @@ def terrain_counts(classifier, robot: str, seed: int, settings, observe: Callabl
     return counts
 
 
-def cross_fitted_counts(settings, robot: str, runs: list, seeds: list[int], observe: Callable,
-                        visit: Callable | None = None) -> dict[float, dict]:
-    """:func:`terrain_counts` summed over the training terrains, each scored by a classifier of
-    the other half of ``runs`` (run i on terrain seed ``seeds[i]``); ``visit(classifier, seed)``,
-    when given, is called on each terrain too (e.g. to score the classifier's P there)."""
+def cross_fitted_classifiers(settings, robot: str, runs: list, seeds: list[int]):
+    """``(classifier, seed)`` for every training terrain seed (run i on terrain seed
+    ``seeds[i]``), the classifier trained on the other half of ``runs``: P on terrain it never
+    saw (the cross-fitting of every choice made here and in bench/lambda_choice.py)."""
     import costmodel
     from costmodel.core.traversability import TRAVERSABLE
 
-    totals = {p: {"pairs": 0, "refused": 0, "wrong_refusals": 0, "stuck": 0} for p in P_MAX_GRID}
     for half in range(HALVES):
         fit = [run for i, run in enumerate(runs) if i % HALVES != half]
         classifier = costmodel.train(fit, robot=robot, cost=TRAVERSABLE, **classifier_options(settings, robot))
         for seed in seeds[half::HALVES]:
-            for p_max, entry in terrain_counts(classifier, robot, seed, settings, observe).items():
-                for key, value in entry.items():
-                    totals[p_max][key] += value
-            if visit is not None:
-                visit(classifier, seed)
+            yield classifier, seed
+
+
+def cross_fitted_counts(settings, robot: str, runs: list, seeds: list[int], observe: Callable,
+                        visit: Callable | None = None) -> dict[float, dict]:
+    """:func:`terrain_counts` summed over the training terrains, each scored by a classifier of
+    the other half of ``runs`` (:func:`cross_fitted_classifiers`); ``visit(classifier, seed)``,
+    when given, is called on each terrain too (e.g. to score the classifier's P there)."""
+    totals = {p: {"pairs": 0, "refused": 0, "wrong_refusals": 0, "stuck": 0} for p in P_MAX_GRID}
+    for classifier, seed in cross_fitted_classifiers(settings, robot, runs, seeds):
+        for p_max, entry in terrain_counts(classifier, robot, seed, settings, observe).items():
+            for key, value in entry.items():
+                totals[p_max][key] += value
+        if visit is not None:
+            visit(classifier, seed)
     return totals
 
 

@@ -77,8 +77,9 @@ from costmodel.model.costmaps import planning_costmap  # noqa: E402 - after the 
 from costmodel.model.geometric import GeometricModel  # noqa: E402 - after the sys.path line above
 from bench.floor import floor_entry, squared_errors  # noqa: E402 - after the sys.path line above
 from bench.pairs import bench_pairs, path_stuck  # noqa: E402 - after the sys.path line above
-from bench.stuck_paths import (ConstrainedRecords, p_stuck_layer, plan_constrained,  # noqa: E402 - after the sys.path line above
-                               train_classifiers)
+from bench.stuck_paths import (PRICED, ConstrainedRecords, failure_lambda, p_stuck_layer,  # noqa: E402 - after the sys.path line above
+                               plan_constrained, train_classifiers)
+from bench.lambda_choice import choose_lambda  # noqa: E402 - after the sys.path line above
 from bench.p_max_choice import choose_p_max  # noqa: E402 - after the sys.path line above
 from bench.path_figures import draw_pair  # noqa: E402 - after the sys.path line above
 from bench.timing import timed  # noqa: E402 - after the sys.path line above
@@ -133,6 +134,10 @@ def run_bench(settings: Settings, *, cache: Path | None = DEFAULT_CACHE, figures
     choices = {robot: choose_p_max(settings, robot, partial(training_runs, robot, settings),
                                    train_terrain_seeds(settings), cache, mapped, log) for robot in robots}
     constrained = ConstrainedRecords(p_max={robot: choice["p_max"] for robot, choice in choices.items()})
+    lambdas = {case: choose_lambda(settings, case, partial(training_runs, case[0], settings),
+                                   train_terrain_seeds(settings), cache, mapped, log) for case in settings.cases}
+    priced = ConstrainedRecords(p_max={case: choice["factor"] for case, choice in lambdas.items()}, name=PRICED,
+                                option="failure_factor")
     records = {case: {name: {"regret": [], "stuck": []} for name in PLANNERS + ("oracle",)}
                for case in settings.cases}
     rmse_parts: dict = {case: {} for case in settings.cases}
@@ -177,6 +182,9 @@ def run_bench(settings: Settings, *, cache: Path | None = DEFAULT_CACHE, figures
                     constrained.add(case, plan_constrained(model_costs.mean, p_stuck, start, goal, OBJECTIVE,
                                                            constrained.p_max[robot]),
                                     truth, stuck, paths["oracle"], paths["learned"], OBJECTIVE)
+                    lam = failure_lambda(model_costs.mean, priced.p_max[case])
+                    priced.add(case, plan_constrained(model_costs.mean, p_stuck, start, goal, OBJECTIVE, None, lam),
+                               truth, stuck, paths["oracle"], paths["learned"], OBJECTIVE)
                     if figures is not None and seed == settings.seeds[0] and (start, goal) == pairs[0]:
                         drawn.append(draw_pair(figures, case, seed, terrain, truth, paths, start, goal, OBJECTIVE))
                 model, constant, _ = models[case]
@@ -185,8 +193,10 @@ def run_bench(settings: Settings, *, cache: Path | None = DEFAULT_CACHE, figures
             log(f"terrain {seed} {robot}: {len(pairs)} pairs")
     result = aggregate(records, settings, sigma_available)
     constrained.merge_into(result)
+    priced.merge_into(result)
     result["classifier_train_seconds"] = {robot: seconds for robot, (_, seconds) in classifiers.items()}
     result["p_max_choice"] = choices
+    result["lambda_choice"] = {f"{robot}:{cost}": choice for (robot, cost), choice in lambdas.items()}
     for entry in result["cases"]:
         case = (entry["robot"], entry["cost"])
         entry.update(floor_entry(rmse_parts[case]))

@@ -44,6 +44,7 @@ from bench.pairs import path_stuck
 P_MAX = 0.5            # without a choice: with a calibrated P, a step more likely to fail than not
 P_MAX_GRID = (0.05, 0.1, 0.2, 0.3, 0.5, 0.6, 0.7, 0.8, 0.9, 0.95)
 NAME = "learned_pmax"
+PRICED = "learned_lambda"   # the learned plan priced by the expected failure cost λ·P/(1 − P)
 # The classifier's window per robot over the default recipe: the candidate the traversability
 # label's inner cross-validation chose most often on the generalization pools' training terrains
 # (docs/results.md "Round 3": Scarab II robot-frame 4 cells ahead in 2 of 4 outer folds, 2 ahead
@@ -100,15 +101,21 @@ def p_stuck_layer(classifier, observed) -> np.ndarray:
     return planning_costmap(classifier, observed).mean
 
 
-def plan_constrained(costs: np.ndarray, p_stuck: np.ndarray, start, goal, objective: str, p_max: float = P_MAX):
-    """The cells of the plan on ``costs`` under ``p_max``, or None when the planner refuses the
-    pair as infeasible. A heading-free layer is given every heading bin of an oriented costmap
-    (the planner's rule), and a heading-free costmap every bin of an oriented layer."""
+def plan_constrained(costs: np.ndarray, p_stuck: np.ndarray, start, goal, objective: str,
+                     p_max: float | None = P_MAX, failure_cost: float = 0.0):
+    """The cells of the plan on ``costs`` under ``p_max`` (None: no constraint) and the
+    expected failure cost ``failure_cost`` (λ, planner/failure.py), or None when the planner
+    refuses the pair as infeasible. A heading-free layer is given every heading bin of an
+    oriented costmap (the planner's rule), a heading-free costmap every bin of an oriented
+    layer, and an oriented layer of more bins is read on the costmap's (:func:`on_bins`)."""
     if p_stuck.ndim == 3 and p_stuck.shape[0] > 1 and (costs.ndim == 2 or costs.shape[0] == 1):
         # a map-frame cost model's costmap is [1, H, W] (or [H, W]): the same cost in every bin
         costs = np.broadcast_to(costs.reshape(costs.shape[-2:]), p_stuck.shape)
+    elif p_stuck.ndim == 3 and costs.ndim == 3:
+        p_stuck = on_bins(p_stuck, costs.shape[0])     # e.g. a 16-bin classifier on the truth's 8 bins
     try:
-        path = planner.plan(costs, start, goal, objective=objective, p_stuck=p_stuck, p_max=p_max)
+        path = planner.plan(costs, start, goal, objective=objective, p_stuck=p_stuck, p_max=p_max,
+                            failure_cost=failure_cost)
     except planner.PlanningError as exc:
         if "infeasible" not in str(exc):
             raise
@@ -116,13 +123,35 @@ def plan_constrained(costs: np.ndarray, p_stuck: np.ndarray, start, goal, object
     return path.cells if path.found else None
 
 
+def on_bins(p_stuck: np.ndarray, bins: int) -> np.ndarray:
+    """``p_stuck`` ``[K, H, W]`` read on a costmap of ``bins`` heading bins (K a multiple of
+    ``bins``): every (K / bins)-th bin, the ones centred on the costmap's (a grid move reads the
+    same bin either way); a heading-free layer as it is."""
+    if p_stuck.ndim == 2 or p_stuck.shape[0] in (1, bins):
+        return p_stuck
+    if p_stuck.shape[0] % bins:
+        raise ValueError(f"a p_stuck of {p_stuck.shape[0]} heading bins cannot be read on {bins}")
+    return p_stuck[::p_stuck.shape[0] // bins]
+
+
+def failure_lambda(costs: np.ndarray, factor: float) -> float:
+    """λ of the priced plan on ``costs``: ``factor`` times the median of the costmap's finite
+    entries, so that one factor (chosen on training terrain, bench/lambda_choice.py) means the
+    same on the truth and on a learned costmap of another scale."""
+    finite = costs[np.isfinite(costs)]
+    return float(factor * np.median(finite)) if finite.size else 0.0
+
+
 @dataclass
 class ConstrainedRecords:
-    """Per case: the regrets and stuck flags of ``learned_pmax``'s planned pairs, the learned
-    plan's regret on the same pairs, and the refused pairs' oracle stuck flags; per robot the
-    p_max its plans used (default :data:`P_MAX`)."""
+    """Per case: the regrets and stuck flags of an entry's planned pairs (``name``:
+    ``learned_pmax``, or :data:`PRICED` for the learned plan priced by ``λ·P/(1 − P)``), the
+    learned plan's regret on the same pairs, and the refused pairs' oracle stuck flags; per robot
+    the setting its plans used (``option``: its p_max, default :data:`P_MAX`, or λ's factor)."""
 
-    p_max: dict = field(default_factory=dict)     # robot → the p_max its plans use
+    p_max: dict = field(default_factory=dict)     # robot → the p_max (or λ factor) its plans use
+    name: str = NAME
+    option: str = "p_max"
     regret: dict = field(default_factory=dict)
     stuck: dict = field(default_factory=dict)
     learned_regret: dict = field(default_factory=dict)
@@ -155,8 +184,7 @@ class ConstrainedRecords:
 
         regret, refused = pooled(self.regret), pooled(self.refused_oracle_stuck)
         planned = len(regret) + len(refused)
-        robots = sorted({robot for robot, _ in cases})
-        return {"p_max": {robot: self.p_max.get(robot, P_MAX) for robot in robots}, "pairs": planned,
+        return {self.option: self.settings(cases), "pairs": planned,
                 "stuck_fraction": float(np.mean(pooled(self.stuck))) if regret else None,
                 "regret_median": median(regret),
                 "regret_p90": float(np.percentile(regret, 90)) if regret else None,
@@ -164,18 +192,27 @@ class ConstrainedRecords:
                 "refused_fraction": len(refused) / planned if planned else None,
                 "refused": len(refused), "refused_where_oracle_stuck": int(sum(refused))}
 
+    def settings(self, cases: list) -> dict:
+        """The setting of each robot of ``cases`` (default :data:`P_MAX`), or of each case where
+        ``p_max`` is keyed by case (λ's factor: ``"robot:cost"``)."""
+        out = {}
+        for case in cases:
+            key, name = (case, ":".join(case)) if case in self.p_max else (case[0], case[0])
+            out[name] = self.p_max.get(key, P_MAX)
+        return dict(sorted(out.items()))
+
     def merge_into(self, result: dict) -> None:
-        """Put the figures into bench/paths.py's result: ``learned_pmax`` in its
-        ``stuck_fraction``, ``regret_median`` and ``regret_p90``, ``refused_fraction``
-        (``{"learned_pmax": …}``), the whole of them as ``learned_pmax``, and per case."""
+        """Put the figures into bench/paths.py's result: the entry's ``name`` in its
+        ``stuck_fraction``, ``regret_median``, ``regret_p90`` and ``refused_fraction``, the whole
+        of them under ``name``, and per case."""
         pooled = self.figures()
         for key in ("stuck_fraction", "regret_median", "regret_p90"):
-            result[key][NAME] = pooled[key]
-        result["refused_fraction"] = {NAME: pooled["refused_fraction"]}
-        result[NAME] = pooled
+            result[key][self.name] = pooled[key]
+        result.setdefault("refused_fraction", {})[self.name] = pooled["refused_fraction"]
+        result[self.name] = pooled
         for entry in result["cases"]:
             figures = self.figures([(entry["robot"], entry["cost"])])
             for key in ("stuck_fraction", "regret_median", "regret_p90"):
-                entry[key][NAME] = figures[key]
-            entry["refused_fraction"] = {NAME: figures["refused_fraction"]}
-            entry[NAME] = figures
+                entry[key][self.name] = figures[key]
+            entry.setdefault("refused_fraction", {})[self.name] = figures["refused_fraction"]
+            entry[self.name] = figures

@@ -39,7 +39,7 @@ def test_a_tiny_bench_run_is_well_formed(bench, tmp_path):
                               cases=(("scarab2", "velocity"), ("spot", "angle")))
     result = bench.run_bench(settings, cache=tmp_path / "cache", figures=tmp_path / "figures")
     for key in ("regret_median", "regret_p90", "stuck_fraction"):
-        assert set(result[key]) == {"learned", "learned_k1", "geometric", "shortest", "learned_pmax"}
+        assert set(result[key]) == {"learned", "learned_k1", "geometric", "shortest", "learned_pmax", "learned_lambda"}
     constrained = result["learned_pmax"]        # bench/stuck_paths.py: every pair planned or refused
     assert constrained["pairs"] == 2 * 3
     for robot in ("scarab2", "spot"):        # p_max chosen on the training terrains (bench/p_max_choice.py)
@@ -51,6 +51,11 @@ def test_a_tiny_bench_run_is_well_formed(bench, tmp_path):
         failed = {float(p): counts["wrong_refusals"] + counts["stuck"] for p, counts in choice["counts"].items()}
         assert failed[choice["p_max"]] == min(failed.values())
     assert result["refused_fraction"]["learned_pmax"] == constrained["refused"] / 6
+    priced = result["learned_lambda"]           # λ·P/(1 − P), λ's factor per case from bench/lambda_choice.py
+    assert priced["pairs"] == 2 * 3
+    for case, choice in result["lambda_choice"].items():
+        assert priced["failure_factor"][case] == choice["factor"]
+        assert all(counts["stuck"] <= counts["pairs"] for counts in choice["counts"].values())
     assert 0 <= constrained["refused_where_oracle_stuck"] <= constrained["refused"]
     assert result["pairs"] == 3 and result["terrains"] == [7] and result["seconds"] > 0
     assert result["oracle_regret_max"] == pytest.approx(0.0, abs=1e-9)
@@ -67,8 +72,8 @@ def test_a_tiny_bench_run_is_well_formed(bench, tmp_path):
         assert case["floor_gap"] == pytest.approx(gap)
         assert rmse["floor_pose"] < rmse["constant"]          # the truth knows more than the mean
     assert all(Path(path).exists() for path in result["figures"])
-    # a model per case, a classifier and its p_max choice per robot
-    assert len(list((tmp_path / "cache").iterdir())) == 2 + 2 + 2
+    # a model per case, a classifier and its p_max choice per robot, a λ choice per case
+    assert len(list((tmp_path / "cache").iterdir())) == 2 + 2 + 2 + 2
 
 
 def test_floor_figures_score_any_model_at_each_pose_s_yaw(bench):

@@ -66,3 +66,59 @@ def test_p_max_is_the_one_with_the_fewest_wrong_refusals_and_stuck_paths():
     assert pick(counts) == P_MAX_GRID[2]                            # 0 + 2 failures, against 4 + 0 and 3 + 1
     counts = {p: {"wrong_refusals": 0, "stuck": 2 if p < 0.9 else 1} for p in P_MAX_GRID}
     assert pick(counts) == 0.95                                     # ties: the largest, the least constraint
+
+
+def test_the_priced_plan_pays_to_go_round_likely_stuck_cells():
+    from bench.stuck_paths import failure_lambda
+
+    costs, p_stuck = wall()
+    straight = plan_constrained(costs, p_stuck, (0, 0), (0, 6), "cost_distance", p_max=None)
+    assert (0, 3) in map(tuple, straight)                           # no price: straight through the wall
+    assert failure_lambda(costs, 2.0) == 2.0                        # the factor times the costmap's median
+    priced = plan_constrained(costs, p_stuck, (0, 0), (0, 6), "cost_distance", p_max=None,
+                              failure_cost=failure_lambda(costs, 2.0))
+    assert (4, 3) in map(tuple, priced)         # λ·0.9/0.1 = 18 per wall cell: the gap is cheaper
+    assert not any(p_stuck[r, c] > 0.5 for r, c in priced)
+    p_stuck[:, 3] = 1.0                                             # P = 1 everywhere on col 3: blocked
+    assert plan_constrained(costs, p_stuck, (0, 0), (0, 6), "cost_distance", p_max=None, failure_cost=1.0) is None
+
+
+def test_the_priced_entry_merges_under_its_own_name():
+    from bench.stuck_paths import PRICED
+
+    costs, _ = wall()
+    truth = np.ones((8, *costs.shape))
+    stuck = np.zeros(truth.shape, dtype=bool)
+    straight = np.array([[0, c] for c in range(7)])
+    case = ("scarab2", "difference")
+    constrained, priced = ConstrainedRecords(), ConstrainedRecords({case: 3.0}, name=PRICED, option="failure_factor")
+    for records in (constrained, priced):
+        records.add(case, straight, truth, stuck, straight, straight, "cost_distance")
+    result = {"stuck_fraction": {}, "regret_median": {}, "regret_p90": {},
+              "cases": [{"robot": "scarab2", "cost": "difference", "stuck_fraction": {}, "regret_median": {},
+                         "regret_p90": {}}]}
+    constrained.merge_into(result)
+    priced.merge_into(result)
+    assert set(result["refused_fraction"]) == {"learned_pmax", PRICED} == set(result["cases"][0]["refused_fraction"])
+    assert result[PRICED]["failure_factor"] == {"scarab2:difference": 3.0}
+    assert result["learned_pmax"]["p_max"] == {"scarab2": P_MAX}
+
+
+def test_the_lambda_factor_is_the_fewest_stuck_within_the_regret_budget():
+    from bench.lambda_choice import FACTOR_GRID, REGRET_BUDGET, pick, summarise
+
+    outcomes = {f: {"regret": [0.0, 0.0, f / 1000], "stuck": [k < 3, False, False]} for k, f in enumerate(FACTOR_GRID)}
+    outcomes[FACTOR_GRID[-1]] = {"regret": [0.05, 0.05, None], "stuck": [False, False, True]}   # over budget, one refused
+    counts = summarise(outcomes)
+    assert counts[FACTOR_GRID[-1]] == {"pairs": 3, "refused": 1, "stuck": 1, "regret_median": 0.05}
+    assert counts[FACTOR_GRID[-1]]["regret_median"] > REGRET_BUDGET
+    assert pick(counts) == FACTOR_GRID[3]                           # stuck 0 from factor 3 on; ties: the smallest
+    assert pick({f: {"stuck": 0, "regret_median": None} for f in FACTOR_GRID}) == 0.0
+
+
+def test_a_layer_of_more_heading_bins_is_read_on_the_costmap_s():
+    costs, p_stuck = wall()
+    sixteen = np.broadcast_to(p_stuck, (16, *costs.shape)).copy()
+    sixteen[1::2] = 0.0                    # the odd bins, between the 8 bins' centres: never read
+    cells = plan_constrained(np.broadcast_to(costs, (8, *costs.shape)), sixteen, (0, 0), (0, 6), "cost_distance")
+    np.testing.assert_array_equal(cells, plan_constrained(costs, p_stuck, (0, 0), (0, 6), "cost_distance"))

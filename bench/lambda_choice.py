@@ -1,0 +1,108 @@
+"""λ of bench/paths.py's ``learned_lambda`` (the learned plan priced by the expected failure cost
+``cost + λ·P/(1 − P)``, planner/failure.py), chosen per case on the training terrains only, as
+bench/p_max_choice.py chooses p_max: the same cross-fitted classifiers (each scoring the
+training terrain seeds of the other half of the runs, observed as the bench observes its
+terrains) and the bench's pairs there.
+
+λ is a factor of the planned costmap's median (``bench.stuck_paths.failure_lambda``), so one
+factor means the same on the truth and on a learned costmap of another scale. On the training
+terrain the costs planned on are the case's **truth** (no cross-fitted cost model: the truth is
+what a learned cost model approximates, and it isolates what the price does): each pair is
+planned at every factor of :data:`FACTOR_GRID` and judged on the truth — its regret against the
+truth's own optimal path, and whether it crosses a stuck (bin, cell) of ``stuck_mask``. The rule:
+of the factors whose median regret over the pairs is within :data:`REGRET_BUDGET` (the issue's
+"within 1 percentage point"), the one with the fewest stuck paths (ties: the smallest factor, the
+least price); a pair a factor refuses (P = 1 on every route) counts as stuck for it."""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+import planner
+from bench.p_max_choice import OBJECTIVE, cross_fitted_classifiers
+from bench.pairs import bench_pairs, path_stuck
+from bench.stuck_paths import classifier_key, failure_lambda, p_stuck_layer, plan_constrained
+
+FACTOR_GRID = (0.0, 0.3, 1.0, 3.0, 10.0, 30.0, 100.0)
+REGRET_BUDGET = 0.01
+
+
+def terrain_outcomes(classifier, case: tuple[str, str], seed: int, settings, observe: Callable) -> dict[float, dict]:
+    """Per factor of the grid, on the training terrain of ``seed`` at the bench's size: each
+    pair's regret on the truth (None: refused) and whether its path is stuck."""
+    from costmodel.sim import generate_terrain, stuck_mask, truth_fields
+
+    robot, cost = case
+    terrain = generate_terrain(seed, size_m=settings.size_m)
+    truth = truth_fields(terrain, robot, methods=[cost], headings=settings.truth_headings,
+                         draws=settings.truth_draws)[cost].mean
+    stuck = stuck_mask(terrain, robot, settings.truth_headings)
+    p_stuck = p_stuck_layer(classifier, observe(terrain, robot, seed))
+    eligible = np.isfinite(p_stuck if p_stuck.ndim == 2 else p_stuck.min(axis=0)) & ~stuck.any(axis=0)
+    eligible &= np.isfinite(truth.min(axis=0))
+    out: dict[float, dict] = {factor: {"regret": [], "stuck": []} for factor in FACTOR_GRID}
+    for start, goal in bench_pairs(eligible, terrain.map.resolution, settings, seed, robot):
+        oracle = planner.plan(truth, start, goal, objective=OBJECTIVE)
+        if not oracle.found:
+            continue
+        best = planner.path_cost(truth, oracle.cells, OBJECTIVE)
+        for factor in FACTOR_GRID:
+            cells = plan_constrained(truth, p_stuck, start, goal, OBJECTIVE, p_max=None,
+                                     failure_cost=failure_lambda(truth, factor))
+            entry = out[factor]
+            entry["regret"].append(None if cells is None else planner.path_cost(truth, cells, OBJECTIVE) / best - 1.0)
+            entry["stuck"].append(True if cells is None else path_stuck(stuck, cells))
+    return out
+
+
+def pick(counts: dict[float, dict]) -> float:
+    """The factor of the fewest stuck pairs among those within the regret budget (ties: the
+    smallest); 0 (no price) when none is."""
+    within = [f for f in FACTOR_GRID if counts[f]["regret_median"] is not None
+              and counts[f]["regret_median"] <= REGRET_BUDGET]
+    return min(within, key=lambda f: (counts[f]["stuck"], f)) if within else 0.0
+
+
+def summarise(outcomes: dict[float, dict]) -> dict[float, dict]:
+    """Per factor: pairs, refused, stuck (refusals included) and the median regret of the planned."""
+    counts = {}
+    for factor, entry in outcomes.items():
+        regret = [r for r in entry["regret"] if r is not None]
+        counts[factor] = {"pairs": len(entry["stuck"]), "refused": len(entry["regret"]) - len(regret),
+                          "stuck": int(sum(entry["stuck"])),
+                          "regret_median": float(np.median(regret)) if regret else None}
+    return counts
+
+
+def choose_lambda(settings, case: tuple[str, str], runs_of: Callable[[], list], seeds: list[int],
+                  cache: Path | None, observe: Callable, log: Callable[[str], None]) -> dict:
+    """``case``'s (robot, cost) λ factor (module docstring) from the robot's training runs
+    ``runs_of()`` (run i on terrain seed ``seeds[i]``; ``observe``: the bench's observed map),
+    with the counts per factor that decided it; cached beside the classifiers."""
+    robot, cost = case
+    file = None if cache is None else cache / (f"{robot}-{cost}-lambda-{classifier_key(settings, robot)}"
+                                               f"-{settings.size_m:g}-{settings.truth_draws}.json")
+    if file is not None and file.exists():
+        return json.loads(file.read_text())
+    began = time.perf_counter()
+    outcomes: dict[float, dict] = {factor: {"regret": [], "stuck": []} for factor in FACTOR_GRID}
+    for classifier, seed in cross_fitted_classifiers(settings, robot, runs_of(), seeds):
+        for factor, entry in terrain_outcomes(classifier, case, seed, settings, observe).items():
+            for key, values in entry.items():
+                outcomes[factor][key] += values
+    counts = summarise(outcomes)
+    chosen = {"factor": pick(counts), "counts": {str(f): counts[f] for f in FACTOR_GRID},
+              "rule": f"λ = factor × the planned costmap's median; the factor with the fewest stuck pairs among those "
+                      f"whose median regret is within {REGRET_BUDGET} on the truth (ties: the smallest), on training "
+                      "terrain seeds unseen by a classifier of the other half of the training runs",
+              "seconds": round(time.perf_counter() - began, 1)}
+    log(f"{robot} {cost}: λ factor {chosen['factor']} chosen on the training terrains ({chosen['seconds']:.0f} s)")
+    if file is not None:
+        file.parent.mkdir(parents=True, exist_ok=True)
+        file.write_text(json.dumps(chosen))
+    return chosen
