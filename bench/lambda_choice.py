@@ -16,15 +16,13 @@ least price); a pair a factor refuses (P = 1 on every route) counts as stuck for
 
 from __future__ import annotations
 
-import json
-import time
 from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 
 import planner
-from bench.p_max_choice import OBJECTIVE, cross_fitted_classifiers
+from bench.p_max_choice import OBJECTIVE, cached_choice, cross_fitted_classifiers
 from bench.pairs import bench_pairs, path_stuck
 from bench.stuck_paths import classifier_key, failure_lambda, p_stuck_layer, plan_constrained
 
@@ -85,24 +83,20 @@ def choose_lambda(settings, case: tuple[str, str], runs_of: Callable[[], list], 
     ``runs_of()`` (run i on terrain seed ``seeds[i]``; ``observe``: the bench's observed map),
     with the counts per factor that decided it; cached beside the classifiers."""
     robot, cost = case
+
+    def choose() -> dict:
+        outcomes: dict[float, dict] = {factor: {"regret": [], "stuck": []} for factor in FACTOR_GRID}
+        for classifier, seed in cross_fitted_classifiers(settings, robot, runs_of(), seeds):
+            for factor, entry in terrain_outcomes(classifier, case, seed, settings, observe).items():
+                for key, values in entry.items():
+                    outcomes[factor][key] += values
+        counts = summarise(outcomes)
+        return {"factor": pick(counts), "counts": {str(f): counts[f] for f in FACTOR_GRID},
+                "rule": f"λ = factor × the planned costmap's median; the factor with the fewest stuck pairs among "
+                        f"those whose median regret is within {REGRET_BUDGET} on the truth (ties: the smallest), on "
+                        "training terrain seeds unseen by a classifier of the other half of the training runs"}
+
     file = None if cache is None else cache / (f"{robot}-{cost}-lambda-{classifier_key(settings, robot)}"
                                                f"-{settings.size_m:g}-{settings.truth_draws}.json")
-    if file is not None and file.exists():
-        return json.loads(file.read_text())
-    began = time.perf_counter()
-    outcomes: dict[float, dict] = {factor: {"regret": [], "stuck": []} for factor in FACTOR_GRID}
-    for classifier, seed in cross_fitted_classifiers(settings, robot, runs_of(), seeds):
-        for factor, entry in terrain_outcomes(classifier, case, seed, settings, observe).items():
-            for key, values in entry.items():
-                outcomes[factor][key] += values
-    counts = summarise(outcomes)
-    chosen = {"factor": pick(counts), "counts": {str(f): counts[f] for f in FACTOR_GRID},
-              "rule": f"λ = factor × the planned costmap's median; the factor with the fewest stuck pairs among those "
-                      f"whose median regret is within {REGRET_BUDGET} on the truth (ties: the smallest), on training "
-                      "terrain seeds unseen by a classifier of the other half of the training runs",
-              "seconds": round(time.perf_counter() - began, 1)}
-    log(f"{robot} {cost}: λ factor {chosen['factor']} chosen on the training terrains ({chosen['seconds']:.0f} s)")
-    if file is not None:
-        file.parent.mkdir(parents=True, exist_ok=True)
-        file.write_text(json.dumps(chosen))
-    return chosen
+    return cached_choice(file, choose, lambda chosen: f"{robot} {cost}: λ factor {chosen['factor']} chosen on the "
+                                                      f"training terrains ({chosen['seconds']:.0f} s)", log)

@@ -88,24 +88,33 @@ def cross_fitted_counts(settings, robot: str, runs: list, seeds: list[int], obse
     return totals
 
 
-def choose_p_max(settings, robot: str, runs_of: Callable[[], list], seeds: list[int], cache: Path | None,
-                 observe: Callable, log: Callable[[str], None]) -> dict:
-    """``robot``'s p_max (module docstring) from its training runs ``runs_of()`` (run i on terrain
-    seed ``seeds[i]``; ``observe(terrain, robot, seed)``: the bench's observed map), with the
-    counts per p_max that decided it; cached beside the classifiers."""
-    file = None if cache is None else cache / f"{robot}-p_max-{classifier_key(settings, robot)}-{settings.size_m:g}.json"
+def cached_choice(file: Path | None, choose: Callable[[], dict], say: Callable[[dict], str],
+                  log: Callable[[str], None]) -> dict:
+    """The choice stored in ``file`` when it exists; else ``choose()`` with its ``seconds``,
+    logged (``say(choice)``) and stored in ``file`` (None: not stored)."""
     if file is not None and file.exists():
         return json.loads(file.read_text())
     began = time.perf_counter()
-    totals = cross_fitted_counts(settings, robot, runs_of(), seeds, observe)
-    chosen = {"p_max": pick(totals), "counts": {str(p): totals[p] for p in P_MAX_GRID},
-              "rule": "p_max of the grid with the fewest pairs failed (refused though a stuck-free path connects "
-                      "them, or the constrained shortest path stuck; ties: the largest), on training terrain "
-                      "seeds unseen by a classifier of the other half of the training runs",
-              "seconds": round(time.perf_counter() - began, 1)}
-    log(f"{robot}: p_max {chosen['p_max']} chosen on the training terrains ({chosen['seconds']:.0f} s)")
+    chosen = {**choose(), "seconds": round(time.perf_counter() - began, 1)}
+    log(say(chosen))
     if file is not None:
         file.parent.mkdir(parents=True, exist_ok=True)
         file.write_text(json.dumps(chosen))
     return chosen
 
+
+def choose_p_max(settings, robot: str, runs_of: Callable[[], list], seeds: list[int], cache: Path | None,
+                 observe: Callable, log: Callable[[str], None]) -> dict:
+    """``robot``'s p_max (module docstring) from its training runs ``runs_of()`` (run i on terrain
+    seed ``seeds[i]``; ``observe(terrain, robot, seed)``: the bench's observed map), with the
+    counts per p_max that decided it; cached beside the classifiers."""
+    def choose() -> dict:
+        totals = cross_fitted_counts(settings, robot, runs_of(), seeds, observe)
+        return {"p_max": pick(totals), "counts": {str(p): totals[p] for p in P_MAX_GRID},
+                "rule": "p_max of the grid with the fewest pairs failed (refused though a stuck-free path connects "
+                        "them, or the constrained shortest path stuck; ties: the largest), on training terrain "
+                        "seeds unseen by a classifier of the other half of the training runs"}
+
+    file = None if cache is None else cache / f"{robot}-p_max-{classifier_key(settings, robot)}-{settings.size_m:g}.json"
+    return cached_choice(file, choose, lambda chosen: f"{robot}: p_max {chosen['p_max']} chosen on the training "
+                                                      f"terrains ({chosen['seconds']:.0f} s)", log)

@@ -35,7 +35,9 @@ geometric, shortest``), aggregated over all robots, methods, terrains and pairs;
 ``oracle_stuck_fraction``; ``learned_pmax`` in ``stuck_fraction`` and the regrets, with
 ``refused_fraction`` and the whole of its figures under ``learned_pmax`` (the learned plan under
 a chance constraint on a traversability classifier's P: bench/stuck_paths.py; ``p_max_choice``: per
-robot the p_max it used, chosen on the training terrains, bench/p_max_choice.py); ``pairs`` (per terrain), ``terrains`` (seeds), ``paths`` (per
+robot the p_max it used, chosen on the training terrains, bench/p_max_choice.py); ``learned_lambda`` the
+same way (the learned plan priced by ``λ·P/(1 − P)`` on that P, no constraint; ``lambda_choice``: per case
+λ's factor of the costmap's median, chosen on the training terrains, bench/lambda_choice.py); ``pairs`` (per terrain), ``terrains`` (seeds), ``paths`` (per
 planner), ``seconds``; ``sigma`` (whether σ was available); ``cases``: per robot × method the
 same figures plus ``train_seconds`` (null when loaded from the cache) and ``rmse`` on the test
 runs (one 90 s run per terrain, on the poses a model scores: ``costmodel.sim.truth.

@@ -33,6 +33,23 @@ def member_dirs(cache: Path, test_runs: list[str], options: dict) -> dict[int, P
     return found
 
 
+def fold_members(results: dict, cache: Path):
+    """For each outer fold of the label's ``results`` (a ``measure.py`` results.json): the fold,
+    its members' folders by seed (:func:`member_dirs`), every run its members' specs name (by
+    path), the members in seed order and the fold's held-out runs."""
+    from costmodel import load_model
+
+    options = {c["name"]: c["options"] for cs in results["candidates"].values() for c in cs}
+    for fold in results["folds"]:
+        if fold["cost"] != TRAVERSABLE:
+            continue
+        dirs = member_dirs(cache, fold["test_runs"], options[fold["chosen"]])
+        specs = {seed: json.loads((folder / "spec.json").read_text()) for seed, folder in dirs.items()}
+        runs = {cache / path: read_run(cache / path) for spec in specs.values() for path in spec["runs"] + spec["predict"]}
+        models = [load_model(dirs[seed]) for seed in sorted(dirs)]
+        yield fold, dirs, runs, models, [runs[cache / path] for path in specs[min(specs)]["predict"]]
+
+
 if __name__ == "__main__":
     results, cache = json.loads((Path(sys.argv[1]) / "results.json").read_text()), Path(sys.argv[2])
     options = {c["name"]: c["options"] for cs in results["candidates"].values() for c in cs}

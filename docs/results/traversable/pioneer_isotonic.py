@@ -22,12 +22,10 @@ import numpy as np
 from scipy.optimize import isotonic_regression
 
 from costmodel.experiments.generalization_classify import member_val_runs
-from costmodel.io.h5files import read_run
 from costmodel.learn.metrics import classification_scores
 from costmodel.learn.pooled_calibration import OutOfFold, out_of_fold, pooled_fit
 from costmodel.learn.classify import probability
-from costmodel import load_model
-from member_calibration import member_dirs
+from member_calibration import fold_members
 
 
 def isotonic_map(z: np.ndarray, y: np.ndarray):
@@ -66,18 +64,10 @@ def loto(parts: list[OutOfFold]) -> dict:
 
 if __name__ == "__main__":
     results, cache = json.loads((Path(sys.argv[1]) / "results.json").read_text()), Path(sys.argv[2])
-    options = {c["name"]: c["options"] for cs in results["candidates"].values() for c in cs}
     held: dict[str, list] = {**{name: [] for name in MAPS}, "chosen_by_loto": [], "y": []}
     folds = []
-    for fold in results["folds"]:
-        if fold["cost"] != "traversable":
-            continue
-        dirs = member_dirs(cache, fold["test_runs"], options[fold["chosen"]])
-        specs = {seed: json.loads((folder / "spec.json").read_text()) for seed, folder in dirs.items()}
-        runs = {cache / path: read_run(cache / path) for spec in specs.values() for path in spec["runs"] + spec["predict"]}
-        models = [load_model(dirs[seed]) for seed in sorted(dirs)]
+    for fold, dirs, runs, models, test_runs in fold_members(results, cache):
         parts = [out_of_fold(model, member_val_runs(cache, dirs[seed].name, runs)) for model, seed in zip(models, sorted(dirs))]
-        test_runs = [runs[cache / path] for path in specs[min(specs)]["predict"]]
         tests = [out_of_fold(model, test_runs) for model in models]
         z = np.concatenate([part.z for part in parts])
         y = np.concatenate([part.y for part in parts])

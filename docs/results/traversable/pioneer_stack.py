@@ -30,18 +30,16 @@ from pathlib import Path
 
 import numpy as np
 
-from costmodel import load_model
 from costmodel.core.resample import runs_at_resolution
 from costmodel.core.traversability import TRAVERSABLE
 from costmodel.experiments.generalization_classify import Logistic, member_val_runs
 from costmodel.experiments.geometric import FEATURES, pose_features
-from costmodel.io.h5files import read_run
 from costmodel.learn.classify import probability
 from costmodel.learn.metrics import classification_scores
 from costmodel.learn.pooled_calibration import OutOfFold, own_map, pooled_fit
 from costmodel.learn.splits import terrain_of
 from costmodel.model.predictions import pose_predictions
-from member_calibration import member_dirs
+from member_calibration import fold_members
 
 ROUGHNESS = FEATURES.index("roughness")
 
@@ -126,22 +124,14 @@ def loto(parts: list) -> dict:
 
 if __name__ == "__main__":
     results, cache = json.loads((Path(sys.argv[1]) / "results.json").read_text()), Path(sys.argv[2])
-    options = {c["name"]: c["options"] for cs in results["candidates"].values() for c in cs}
     held: dict[str, list] = {**{name: [] for name in MAPS}, "chosen_by_loto": [], "y": []}
     folds = []
-    for fold in results["folds"]:
-        if fold["cost"] != "traversable":
-            continue
-        dirs = member_dirs(cache, fold["test_runs"], options[fold["chosen"]])
-        specs = {seed: json.loads((folder / "spec.json").read_text()) for seed, folder in dirs.items()}
-        runs = {cache / path: read_run(cache / path) for spec in specs.values() for path in spec["runs"] + spec["predict"]}
-        models = [load_model(dirs[seed]) for seed in sorted(dirs)]
+    for fold, dirs, runs, models, test_runs in fold_members(results, cache):
         parts = []
         for model, seed in zip(models, sorted(dirs)):
             val_runs = member_val_runs(cache, dirs[seed].name, runs)
             z, f, y, t = member_poses(model, val_runs)
             parts.append((z, f, y, np.array([terrain_of(run) for run in val_runs])[t]))
-        test_runs = [runs[cache / path] for path in specs[min(specs)]["predict"]]
         tests = [member_poses(model, test_runs) for model in models]
         z, f, y = (np.concatenate([part[k] for part in parts]) for k in range(3))
         fitted = {name: fit(z, f, y) for name, fit in MAPS.items()}
