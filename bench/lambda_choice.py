@@ -1,18 +1,18 @@
 """λ of bench/paths.py's ``learned_lambda`` (the learned plan priced by the expected failure cost
-``cost + λ·P/(1 − P)``, planner/failure.py), chosen per case on the training terrains only, as
+``cost + λ·P/(1 − P)``, planner/failure.py), chosen per robot on the training terrains only, as
 bench/p_max_choice.py chooses p_max: the same cross-fitted classifiers (each scoring the
 training terrain seeds of the other half of the runs, observed as the bench observes its
-terrains) and the bench's pairs there.
+terrains), the bench's pairs there and, as there, **unit costs** (the shortest path): a truth per
+training terrain would cost minutes of Monte-Carlo crossings each, and the choice is of the
+price's weight against a path's length.
 
-λ is a factor of the planned costmap's median (``bench.stuck_paths.failure_lambda``), so one
-factor means the same on the truth and on a learned costmap of another scale. On the training
-terrain the costs planned on are the case's **truth** (no cross-fitted cost model: the truth is
-what a learned cost model approximates, and it isolates what the price does): each pair is
-planned at every factor of :data:`FACTOR_GRID` and judged on the truth — its regret against the
-truth's own optimal path, and whether it crosses a stuck (bin, cell) of ``stuck_mask``. The rule:
-of the factors whose median regret over the pairs is within :data:`REGRET_BUDGET` (the issue's
-"within 1 percentage point"), the one with the fewest stuck paths (ties: the smallest factor, the
-least price); a pair a factor refuses (P = 1 on every route) counts as stuck for it."""
+λ is a factor of the planned costmap's median (``bench.stuck_paths.failure_lambda``: on unit
+costs the factor itself), so one factor means the same on any costmap's scale. Each pair is
+planned at every factor of :data:`FACTOR_GRID`: its regret is its length over the shortest
+path's, less 1, and it fails when it crosses a stuck (bin, cell) of ``stuck_mask``. The rule: of
+the factors whose median regret over the pairs is within :data:`REGRET_BUDGET` (the issue's
+"within 1 percentage point"), the one with the fewest stuck paths (ties: the smallest factor,
+the least price); a pair a factor refuses (P = 1 on every route) counts as stuck for it."""
 
 from __future__ import annotations
 
@@ -30,30 +30,24 @@ FACTOR_GRID = (0.0, 0.3, 1.0, 3.0, 10.0, 30.0, 100.0)
 REGRET_BUDGET = 0.01
 
 
-def terrain_outcomes(classifier, case: tuple[str, str], seed: int, settings, observe: Callable) -> dict[float, dict]:
+def terrain_outcomes(classifier, robot: str, seed: int, settings, observe: Callable) -> dict[float, dict]:
     """Per factor of the grid, on the training terrain of ``seed`` at the bench's size: each
-    pair's regret on the truth (None: refused) and whether its path is stuck."""
-    from costmodel.sim import generate_terrain, stuck_mask, truth_fields
+    pair's regret in length (None: refused) and whether its path is stuck."""
+    from costmodel.sim import generate_terrain, stuck_mask
 
-    robot, cost = case
     terrain = generate_terrain(seed, size_m=settings.size_m)
-    truth = truth_fields(terrain, robot, methods=[cost], headings=settings.truth_headings,
-                         draws=settings.truth_draws)[cost].mean
     stuck = stuck_mask(terrain, robot, settings.truth_headings)
     p_stuck = p_stuck_layer(classifier, observe(terrain, robot, seed))
     eligible = np.isfinite(p_stuck if p_stuck.ndim == 2 else p_stuck.min(axis=0)) & ~stuck.any(axis=0)
-    eligible &= np.isfinite(truth.min(axis=0))
+    ones = np.ones(terrain.map.shape)
     out: dict[float, dict] = {factor: {"regret": [], "stuck": []} for factor in FACTOR_GRID}
     for start, goal in bench_pairs(eligible, terrain.map.resolution, settings, seed, robot):
-        oracle = planner.plan(truth, start, goal, objective=OBJECTIVE)
-        if not oracle.found:
-            continue
-        best = planner.path_cost(truth, oracle.cells, OBJECTIVE)
+        best = planner.path_cost(ones, planner.plan(ones, start, goal, objective=OBJECTIVE).cells, OBJECTIVE)
         for factor in FACTOR_GRID:
-            cells = plan_constrained(truth, p_stuck, start, goal, OBJECTIVE, p_max=None,
-                                     failure_cost=failure_lambda(truth, factor))
+            cells = plan_constrained(ones, p_stuck, start, goal, OBJECTIVE, p_max=None,
+                                     failure_cost=failure_lambda(ones, factor))
             entry = out[factor]
-            entry["regret"].append(None if cells is None else planner.path_cost(truth, cells, OBJECTIVE) / best - 1.0)
+            entry["regret"].append(None if cells is None else planner.path_cost(ones, cells, OBJECTIVE) / best - 1.0)
             entry["stuck"].append(True if cells is None else path_stuck(stuck, cells))
     return out
 
@@ -77,26 +71,24 @@ def summarise(outcomes: dict[float, dict]) -> dict[float, dict]:
     return counts
 
 
-def choose_lambda(settings, case: tuple[str, str], runs_of: Callable[[], list], seeds: list[int],
+def choose_lambda(settings, robot: str, runs_of: Callable[[], list], seeds: list[int],
                   cache: Path | None, observe: Callable, log: Callable[[str], None]) -> dict:
-    """``case``'s (robot, cost) λ factor (module docstring) from the robot's training runs
-    ``runs_of()`` (run i on terrain seed ``seeds[i]``; ``observe``: the bench's observed map),
-    with the counts per factor that decided it; cached beside the classifiers."""
-    robot, cost = case
-
+    """``robot``'s λ factor (module docstring) from its training runs ``runs_of()`` (run i on
+    terrain seed ``seeds[i]``; ``observe``: the bench's observed map), with the counts per factor
+    that decided it; cached beside the classifiers."""
     def choose() -> dict:
         outcomes: dict[float, dict] = {factor: {"regret": [], "stuck": []} for factor in FACTOR_GRID}
         for classifier, seed in cross_fitted_classifiers(settings, robot, runs_of(), seeds):
-            for factor, entry in terrain_outcomes(classifier, case, seed, settings, observe).items():
+            for factor, entry in terrain_outcomes(classifier, robot, seed, settings, observe).items():
                 for key, values in entry.items():
                     outcomes[factor][key] += values
         counts = summarise(outcomes)
         return {"factor": pick(counts), "counts": {str(f): counts[f] for f in FACTOR_GRID},
                 "rule": f"λ = factor × the planned costmap's median; the factor with the fewest stuck pairs among "
-                        f"those whose median regret is within {REGRET_BUDGET} on the truth (ties: the smallest), on "
-                        "training terrain seeds unseen by a classifier of the other half of the training runs"}
+                        f"those whose median regret is within {REGRET_BUDGET} (unit costs: in length; ties: the "
+                        "smallest), on training terrain seeds unseen by a classifier of the other half of the "
+                        "training runs"}
 
-    file = None if cache is None else cache / (f"{robot}-{cost}-lambda-{classifier_key(settings, robot)}"
-                                               f"-{settings.size_m:g}-{settings.truth_draws}.json")
-    return cached_choice(file, choose, lambda chosen: f"{robot} {cost}: λ factor {chosen['factor']} chosen on the "
+    file = None if cache is None else cache / f"{robot}-lambda-{classifier_key(settings, robot)}-{settings.size_m:g}.json"
+    return cached_choice(file, choose, lambda chosen: f"{robot}: λ factor {chosen['factor']} chosen on the "
                                                       f"training terrains ({chosen['seconds']:.0f} s)", log)

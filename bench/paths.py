@@ -36,7 +36,7 @@ geometric, shortest``), aggregated over all robots, methods, terrains and pairs;
 ``refused_fraction`` and the whole of its figures under ``learned_pmax`` (the learned plan under
 a chance constraint on a traversability classifier's P: bench/stuck_paths.py; ``p_max_choice``: per
 robot the p_max it used, chosen on the training terrains, bench/p_max_choice.py); ``learned_lambda`` the
-same way (the learned plan priced by ``λ·P/(1 − P)`` on that P, no constraint; ``lambda_choice``: per case
+same way (the learned plan priced by ``λ·P/(1 − P)`` on that P, no constraint; ``lambda_choice``: per robot
 λ's factor of the costmap's median, chosen on the training terrains, bench/lambda_choice.py); ``pairs`` (per terrain), ``terrains`` (seeds), ``paths`` (per
 planner), ``seconds``; ``sigma`` (whether σ was available); ``cases``: per robot × method the
 same figures plus ``train_seconds`` (null when loaded from the cache) and ``rmse`` on the test
@@ -136,9 +136,9 @@ def run_bench(settings: Settings, *, cache: Path | None = DEFAULT_CACHE, figures
     choices = {robot: choose_p_max(settings, robot, partial(training_runs, robot, settings),
                                    train_terrain_seeds(settings), cache, mapped, log) for robot in robots}
     constrained = ConstrainedRecords(p_max={robot: choice["p_max"] for robot, choice in choices.items()})
-    lambdas = {case: choose_lambda(settings, case, partial(training_runs, case[0], settings),
-                                   train_terrain_seeds(settings), cache, mapped, log) for case in settings.cases}
-    priced = ConstrainedRecords(p_max={case: choice["factor"] for case, choice in lambdas.items()}, name=PRICED,
+    lambdas = {robot: choose_lambda(settings, robot, partial(training_runs, robot, settings),
+                                    train_terrain_seeds(settings), cache, mapped, log) for robot in robots}
+    priced = ConstrainedRecords(p_max={robot: choice["factor"] for robot, choice in lambdas.items()}, name=PRICED,
                                 option="failure_factor")
     records = {case: {name: {"regret": [], "stuck": []} for name in PLANNERS + ("oracle",)}
                for case in settings.cases}
@@ -184,7 +184,7 @@ def run_bench(settings: Settings, *, cache: Path | None = DEFAULT_CACHE, figures
                     constrained.add(case, plan_constrained(model_costs.mean, p_stuck, start, goal, OBJECTIVE,
                                                            constrained.p_max[robot]),
                                     truth, stuck, paths["oracle"], paths["learned"], OBJECTIVE)
-                    lam = failure_lambda(model_costs.mean, priced.p_max[case])
+                    lam = failure_lambda(model_costs.mean, priced.p_max[robot])
                     priced.add(case, plan_constrained(model_costs.mean, p_stuck, start, goal, OBJECTIVE, None, lam),
                                truth, stuck, paths["oracle"], paths["learned"], OBJECTIVE)
                     if figures is not None and seed == settings.seeds[0] and (start, goal) == pairs[0]:
@@ -198,7 +198,7 @@ def run_bench(settings: Settings, *, cache: Path | None = DEFAULT_CACHE, figures
     priced.merge_into(result)
     result["classifier_train_seconds"] = {robot: seconds for robot, (_, seconds) in classifiers.items()}
     result["p_max_choice"] = choices
-    result["lambda_choice"] = {f"{robot}:{cost}": choice for (robot, cost), choice in lambdas.items()}
+    result["lambda_choice"] = lambdas
     for entry in result["cases"]:
         case = (entry["robot"], entry["cost"])
         entry.update(floor_entry(rmse_parts[case]))

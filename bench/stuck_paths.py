@@ -149,7 +149,7 @@ class ConstrainedRecords:
     learned plan's regret on the same pairs, and the refused pairs' oracle stuck flags; per robot
     the setting its plans used (``option``: its p_max, default :data:`P_MAX`, or λ's factor)."""
 
-    p_max: dict = field(default_factory=dict)     # robot → the p_max (or λ factor) its plans use
+    p_max: dict = field(default_factory=dict)     # robot → the p_max (or λ's factor) its plans use
     name: str = NAME
     option: str = "p_max"
     regret: dict = field(default_factory=dict)
@@ -184,22 +184,14 @@ class ConstrainedRecords:
 
         regret, refused = pooled(self.regret), pooled(self.refused_oracle_stuck)
         planned = len(regret) + len(refused)
-        return {self.option: self.settings(cases), "pairs": planned,
+        robots = sorted({robot for robot, _ in cases})
+        return {self.option: {robot: self.p_max.get(robot, P_MAX) for robot in robots}, "pairs": planned,
                 "stuck_fraction": float(np.mean(pooled(self.stuck))) if regret else None,
                 "regret_median": median(regret),
                 "regret_p90": float(np.percentile(regret, 90)) if regret else None,
                 "learned_regret_median_same_pairs": median(pooled(self.learned_regret)),
                 "refused_fraction": len(refused) / planned if planned else None,
                 "refused": len(refused), "refused_where_oracle_stuck": int(sum(refused))}
-
-    def settings(self, cases: list) -> dict:
-        """The setting of each robot of ``cases`` (default :data:`P_MAX`), or of each case where
-        ``p_max`` is keyed by case (λ's factor: ``"robot:cost"``)."""
-        out = {}
-        for case in cases:
-            key, name = (case, ":".join(case)) if case in self.p_max else (case[0], case[0])
-            out[name] = self.p_max.get(key, P_MAX)
-        return dict(sorted(out.items()))
 
     def merge_into(self, result: dict) -> None:
         """Put the figures into bench/paths.py's result: the entry's ``name`` in its

@@ -53,8 +53,8 @@ def test_a_tiny_bench_run_is_well_formed(bench, tmp_path):
     assert result["refused_fraction"]["learned_pmax"] == constrained["refused"] / 6
     priced = result["learned_lambda"]           # λ·P/(1 − P), λ's factor per case from bench/lambda_choice.py
     assert priced["pairs"] == 2 * 3
-    for case, choice in result["lambda_choice"].items():
-        assert priced["failure_factor"][case] == choice["factor"]
+    for robot, choice in result["lambda_choice"].items():
+        assert priced["failure_factor"][robot] == choice["factor"]
         assert all(counts["stuck"] <= counts["pairs"] for counts in choice["counts"].values())
     assert 0 <= constrained["refused_where_oracle_stuck"] <= constrained["refused"]
     assert result["pairs"] == 3 and result["terrains"] == [7] and result["seconds"] > 0
@@ -72,7 +72,7 @@ def test_a_tiny_bench_run_is_well_formed(bench, tmp_path):
         assert case["floor_gap"] == pytest.approx(gap)
         assert rmse["floor_pose"] < rmse["constant"]          # the truth knows more than the mean
     assert all(Path(path).exists() for path in result["figures"])
-    # a model per case, a classifier and its p_max choice per robot, a λ choice per case
+    # a model per case, a classifier, its p_max choice and its λ choice per robot
     assert len(list((tmp_path / "cache").iterdir())) == 2 + 2 + 2 + 2
 
 

@@ -91,7 +91,7 @@ def test_the_priced_entry_merges_under_its_own_name():
     stuck = np.zeros(truth.shape, dtype=bool)
     straight = np.array([[0, c] for c in range(7)])
     case = ("scarab2", "difference")
-    constrained, priced = ConstrainedRecords(), ConstrainedRecords({case: 3.0}, name=PRICED, option="failure_factor")
+    constrained, priced = ConstrainedRecords(), ConstrainedRecords({"scarab2": 3.0}, name=PRICED, option="failure_factor")
     for records in (constrained, priced):
         records.add(case, straight, truth, stuck, straight, straight, "cost_distance")
     result = {"stuck_fraction": {}, "regret_median": {}, "regret_p90": {},
@@ -100,7 +100,7 @@ def test_the_priced_entry_merges_under_its_own_name():
     constrained.merge_into(result)
     priced.merge_into(result)
     assert set(result["refused_fraction"]) == {"learned_pmax", PRICED} == set(result["cases"][0]["refused_fraction"])
-    assert result[PRICED]["failure_factor"] == {"scarab2:difference": 3.0}
+    assert result[PRICED]["failure_factor"] == {"scarab2": 3.0}
     assert result["learned_pmax"]["p_max"] == {"scarab2": P_MAX}
 
 
