@@ -72,3 +72,19 @@ def chain_from(codes, width, cell, goal):
             k = codes[node] & CODE
             node += move_dr[k] * width + move_dc[k]
     return out
+
+
+@njit(cache=True, nogil=True)
+def met_path(rec, n, width, cell, from_start, start, goal, virtual_start):
+    """Flat cells of the path a bidirectional search met at ``cell`` (``rec``: both sides' records,
+    side 1 from ``n``): the forward chain to it and the backward chain from it, or, with
+    ``from_start``, the virtual start's move into it and then the backward chain."""
+    if from_start:
+        before = np.array([start])
+    else:
+        before = chain_to(rec[:n], width, cell, start, virtual_start)[:-1]
+    after = chain_from(rec[n:], width, cell, goal)
+    path = np.empty(before.size + after.size, dtype=np.int64)
+    path[:before.size] = before
+    path[before.size:] = after
+    return path

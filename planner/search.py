@@ -51,13 +51,14 @@ import numpy as np
 from numba import njit
 
 from planner.buckets import lowest, put, slots_grown, take
-from planner.chains import cells_of, chain_from, chain_to
+from planner.chains import cells_of, chain_to, met_path
 from planner.field_walk import field_answer
 from planner.heap import grown, pop, push
 from planner.seeding import potential, seed
 from planner.search_rules import (BACKWARD, BOTH, CLOSED, EXHAUSTED, EXPANDED, FORWARD, FOUND, FULL, GEN_SHIFT,
-                                  BLOCK_SHIFT, LABEL, LOW, RUNNING, SIZE, SLOTS, STATUS, STOPPED, closed_at, entry,
-                                  first_move, label_of, moves, prefetch, record, seen_in)
+                                  BLOCK_SHIFT, LABEL, LOW, RUNNING, SHARED_BEST, SHARED_STOP, SHARED_TOP, SIZE,
+                                  SLOTS, STATUS, STOPPED, closed_at, entry, first_move, label_of, moves, prefetch,
+                                  record, relaxed_load, relaxed_store, seen_in)
 
 # A bidirectional search stops once its two next keys add up to the best path met, less this
 # relative margin: the heuristic is shrunk by 1e-12 against rounding (planner.problem), so on a
@@ -66,7 +67,7 @@ STOP_MARGIN = 1.0 - 4e-12
 
 @njit(cache=True, nogil=True)
 def search(rules, mode, start, goal, virtual_start, gen, rec, blocks, hnode, hkey, heads, info, kind, h_scale, wt, wo,
-           slack, best, budget, delta):
+           slack, best, budget, delta, only, shared):
     """Expand up to ``budget`` cells (status in ``info[0, STATUS]``; ``FULL`` before an expansion
     whose entries might not fit in the open lists' arrays, which :func:`drive` then grows).
 
@@ -80,7 +81,15 @@ def search(rules, mode, start, goal, virtual_start, gen, rec, blocks, hnode, hke
     1, the virtual start's move into ``cell``, then its backward chain. Keys: ``g + wt·h(target)
     − wo·h(origin)`` forward, start and goal swapped backward. The open lists are heaps, or with
     ``delta`` > 0 buckets of that width (every reduced move cost at least ``delta``): the stop
-    rules then read a side's lowest bucket's lower bound instead of its next key."""
+    rules then read a side's lowest bucket's lower bound instead of its next key.
+
+    ``only`` 0 or 1 (``BOTH`` on buckets, no virtual start): this thread runs that side alone, its
+    own pool in ``hnode`` and ``info``, while another thread runs the other side
+    (:mod:`planner.two_threads`): each publishes its lowest bucket's bound and its best path met in
+    ``shared``, reads the other's (relaxed atomics), and stops — setting the stop flag — once the
+    two bounds add up to the lower of the two bests (FOUND) or its own side runs dry (EXHAUSTED),
+    or when it finds the flag set (STOPPED); the caller then takes the best path met from the
+    labels (:func:`planner.two_threads.meeting`). ``only`` -1: both sides in this loop."""
     cost, stride, height, width, n_moves, corner_cutting, geometric, unknown, lethal = rules
     move_dr, move_dc, move_length = moves()
     offset = move_dr * width + move_dc
@@ -129,7 +138,22 @@ def search(rules, mode, start, goal, virtual_start, gen, rec, blocks, hnode, hke
     expanded_1 = info[1, EXPANDED]
     while done < budget:
         side = 0
-        if mode == BOTH:
+        if only >= 0:  # this thread's side; the other thread's bound and best read as they are written
+            side = only
+            own = size_0 if side == 0 else size_1
+            top = np.inf  # a side run dry publishes +inf
+            if own > 0:
+                top = lowest(heads, side * ring, mask, low_0 if side == 0 else low_1) * delta
+            relaxed_store(shared, SHARED_TOP + side, top)
+            if relaxed_load(shared, SHARED_STOP) != 0.0:
+                status = STOPPED
+                break
+            met = min(best[0], relaxed_load(shared, SHARED_BEST + 1 - side))
+            if own == 0 or top + relaxed_load(shared, SHARED_TOP + 1 - side) >= met * STOP_MARGIN:
+                status = FOUND if own > 0 else EXHAUSTED
+                relaxed_store(shared, SHARED_STOP, 1.0)
+                break
+        elif mode == BOTH:
             if size_0 == 0 or size_1 == 0:
                 status = FOUND if best[0] < np.inf else EXHAUSTED
                 break
@@ -199,7 +223,10 @@ def search(rules, mode, start, goal, virtual_start, gen, rec, blocks, hnode, hke
             else:
                 size_1 = size
             continue
-        rec[base + u] |= CLOSED
+        if only >= 0:
+            relaxed_store(rec, base + u, rec[base + u] | CLOSED)
+        else:
+            rec[base + u] |= CLOSED
         if side == 0:
             expanded_0 += 1
         else:
@@ -262,8 +289,12 @@ def search(rules, mode, start, goal, virtual_start, gen, rec, blocks, hnode, hke
                     best[2] = 1
             if closed or (seen and not bits < (m & LABEL)):  # labels >= 0 order like their bits
                 continue
-            rec[at] = bits | tag | k
-            blocks[at >> BLOCK_SHIFT] = gen
+            if only >= 0:  # the other thread may be reading them (atomic stores: plain moves, fewer optimisations)
+                relaxed_store(rec, at, bits | tag | k)
+                relaxed_store(blocks, at >> BLOCK_SHIFT, gen)
+            else:
+                rec[at] = bits | tag | k
+                blocks[at >> BLOCK_SHIFT] = gen
             key = new_g + potential(nr, nc, aim_r, aim_c, from_r, from_c, kind, h_scale, wt, wo)
             if buckets:
                 index = max(np.int64(key * inv_delta), low)  # never below: rounding only
@@ -273,12 +304,15 @@ def search(rules, mode, start, goal, virtual_start, gen, rec, blocks, hnode, hke
                 size = push(hnode, hkey, heap, size, v, key)
             # the other side's record only where it has written its block: reading a page no
             # search wrote maps it (the zero page), and counts in the resident memory
-            if mode == BOTH and blocks[(n - base + v) >> BLOCK_SHIFT] == gen and seen_in(rec[n - base + v], gen):
-                through = new_g + label_of(rec[n - base + v])
-                if through < best[0]:
+            if mode == BOTH and relaxed_load(blocks, (n - base + v) >> BLOCK_SHIFT) == gen:
+                other = relaxed_load(rec, n - base + v)
+                through = new_g + label_of(other)
+                if seen_in(other, gen) and through < best[0]:
                     best[0] = through
                     best[1] = v
                     best[2] = 0
+                    if only >= 0:
+                        relaxed_store(shared, SHARED_BEST + side, through)
         if side == 0:
             size_0 = size
         else:
@@ -321,7 +355,8 @@ def drive(cost, stride, height, width, n_moves, corner_cutting, geometric, unkno
     spent = info[0, EXPANDED] + info[1, EXPANDED]
     while True:
         search(rules, mode, start, goal, virtual_start, gen, rec, blocks, hnode, hkey, heads, info, kind,
-               h_scale, wt, wo, slack, best, budget - (info[0, EXPANDED] + info[1, EXPANDED] - spent), delta)
+               h_scale, wt, wo, slack, best, budget - (info[0, EXPANDED] + info[1, EXPANDED] - spent), delta,
+               -1, best)
         if info[0, STATUS] != FULL:
             break
         if delta > 0.0:
@@ -335,13 +370,5 @@ def drive(cost, stride, height, width, n_moves, corner_cutting, geometric, unkno
     if mode == FORWARD:
         best[0] = label_of(rec[goal])
         return cells_of(chain_to(rec, width, goal, start, virtual_start), width), hnode, hkey
-    cell = np.int64(best[1])
-    if best[2] == 1:  # the virtual start's first move into cell, then the backward chain
-        before = np.array([start])
-    else:
-        before = chain_to(rec[:height * width], width, cell, start, virtual_start)[:-1]
-    after = chain_from(rec[height * width:], width, cell, goal)
-    path = np.empty(before.size + after.size, dtype=np.int64)
-    path[:before.size] = before
-    path[before.size:] = after
+    path = met_path(rec, height * width, width, np.int64(best[1]), best[2] == 1, start, goal, virtual_start)
     return cells_of(path, width), hnode, hkey

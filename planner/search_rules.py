@@ -37,6 +37,10 @@ SIZE, EXPANDED, STATUS, LOW, SLOTS = 0, 1, 2, 3, 4
 # its driver grows them and goes on; no caller sees it)
 RUNNING, FOUND, EXHAUSTED, STOPPED, FULL = 0, 1, 2, 3, 4
 
+# ``shared`` slots of a search on two threads (planner.two_threads): each side's published lower
+# bound of its open keys, each side's best path met, and the stop flag (either side stopped)
+SHARED_TOP, SHARED_BEST, SHARED_STOP = 0, 2, 4
+
 # search modes: from the start to the goal; from the goal over the reversed moves (a cost-to-go
 # field, side 0); both at once (side 0 forward, side 1 backward)
 FORWARD, BACKWARD, BOTH = 0, 1, 2
@@ -104,6 +108,28 @@ def prefetch(typingctx, array, index):
         builder.call(function, [builder.bitcast(builder.gep(data, [args[1]]), byte_pointer), read, locality, data_cache])
         return context.get_dummy_value()
     return types.none(array, index), codegen
+
+
+@intrinsic
+def relaxed_load(typingctx, array, index):
+    """``array[index]`` (in bounds) read as one atomic load, relaxed (LLVM ``monotonic``: a plain
+    move on x86-64): a value another thread may be writing is read whole, old or new."""
+    def codegen(context, builder, signature, args):
+        data = context.make_array(signature.args[0])(context, builder, args[0]).data
+        return builder.load_atomic(builder.gep(data, [args[1]]), "monotonic", array.dtype.bitwidth // 8)
+    return array.dtype(array, index), codegen
+
+
+@intrinsic
+def relaxed_store(typingctx, array, index, value):
+    """``array[index] = value`` (in bounds; ``value`` cast to the array's type) as one atomic
+    store, relaxed: a thread reading it with :func:`relaxed_load` sees the old value or this one."""
+    def codegen(context, builder, signature, args):
+        data = context.make_array(signature.args[0])(context, builder, args[0]).data
+        item = context.cast(builder, args[2], signature.args[2], array.dtype)
+        builder.store_atomic(item, builder.gep(data, [args[1]]), "monotonic", array.dtype.bitwidth // 8)
+        return context.get_dummy_value()
+    return types.none(array, index, value), codegen
 
 
 @njit(cache=True, nogil=True, inline="always")

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from planner import buffers, search_rules
+from planner import buffers, search_rules, two_threads
 from planner.grid import Grid
 from planner.feasibility import account
 from planner.methods import SearchOptions
@@ -35,25 +35,37 @@ BIDIRECTIONAL_DIJKSTRA = "bidirectional_dijkstra"  # not a method either: bench/
 
 def grid_search(grid: Grid, start: tuple[int, int], goal: tuple[int, int], objective: Objective,
                 connectivity: int, corner_cutting: bool, mode: str = BIDIRECTIONAL,
-                time_limit: float | None = None, buckets: bool = True) -> PlannedPath:
+                time_limit: float | None = None, buckets: bool = True, threads: bool | None = None) -> PlannedPath:
     """Optimal path from ``start`` to ``goal`` (in-map, unblocked cells of ``grid``) by ``mode``:
     :data:`BIDIRECTIONAL` (the ``astar`` method), :data:`ASTAR` or :data:`DIJKSTRA`; with a
     ``p_stuck`` layer, its ``p_through`` (and the infeasibility check: :func:`planner.feasibility.account`).
     ``buckets``: bucket queues where they suit the costs (:meth:`GridProblem.queue`), else heaps
-    (the same optimum; bench/plan.py times both)."""
-    path, exhausted = _search(grid, start, goal, objective, connectivity, corner_cutting, mode, time_limit, buckets)
+    (the same optimum; bench/plan.py times both). ``threads``: a bidirectional search on buckets
+    runs its two sides on two threads (:mod:`planner.two_threads`) — None: where
+    :func:`planner.two_threads.wanted` says it pays, True: wherever it can, False: never."""
+    path, exhausted = _search(grid, start, goal, objective, connectivity, corner_cutting, mode, time_limit, buckets,
+                              threads)
 
     def reachable(unconstrained: Grid) -> bool:
         return _search(unconstrained, start, goal, objective, connectivity, corner_cutting, mode, None,
-                       buckets)[0].found
+                       buckets, threads)[0].found
 
     return account(grid, path, start, goal, exhausted, reachable)
 
 
 def _search(grid: Grid, start: tuple[int, int], goal: tuple[int, int], objective: Objective,
             connectivity: int, corner_cutting: bool, mode: str,
-            time_limit: float | None, buckets: bool) -> tuple[PlannedPath, bool]:
+            time_limit: float | None, buckets: bool, threads: bool | None) -> tuple[PlannedPath, bool]:
     """The search of :func:`grid_search`, and whether it ran dry (no path)."""
+    with two_threads.counted() as running:
+        return _counted_search(grid, start, goal, objective, connectivity, corner_cutting, mode, time_limit, buckets,
+                               threads, running)
+
+
+def _counted_search(grid: Grid, start: tuple[int, int], goal: tuple[int, int], objective: Objective,
+                    connectivity: int, corner_cutting: bool, mode: str, time_limit: float | None, buckets: bool,
+                    threads: bool | None, running: int) -> tuple[PlannedPath, bool]:
+    """:func:`_search`, ``running`` searches of this process in progress (this one included)."""
     method = "dijkstra" if mode == DIJKSTRA else "astar"
     began = time.perf_counter()
     problem = GridProblem(grid, objective, connectivity, corner_cutting)
@@ -69,21 +81,28 @@ def _search(grid: Grid, start: tuple[int, int], goal: tuple[int, int], objective
         kernel_mode, wt, wo = search_rules.BOTH, 0.5, 0.5
     else:
         kernel_mode, wt, wo = search_rules.FORWARD, 1.0, 0.0
-    queue = problem.queue(mode in (BIDIRECTIONAL, ASTAR), buckets, max(abs(start[0] - goal[0]), abs(start[1] - goal[1])))
+    reach = max(abs(start[0] - goal[0]), abs(start[1] - goal[1]))
+    queue = problem.queue(mode in (BIDIRECTIONAL, ASTAR), buckets, reach)
+    both = kernel_mode == search_rules.BOTH and queue.delta > 0.0 and not problem.virtual_start
     with buffers.borrowed(n * (2 if kernel_mode == search_rules.BOTH else 1)) as state:
-        first = True
-        while True:
-            cells = problem.drive(state, kernel_mode, s, t, first, best, budget, queue, wt, wo)
-            first = False
+        if both and (threads if threads is not None else two_threads.wanted(reach, running)):
+            cells, status, expanded, best = two_threads.search_both(
+                problem, state, s, t, queue, budget, None if time_limit is None else began + time_limit)
             elapsed = time.perf_counter() - began
-            status = int(state.info[0, search_rules.STATUS])
-            expanded = int(state.info[0, search_rules.EXPANDED] + state.info[1, search_rules.EXPANDED])
-            if status != search_rules.RUNNING:
-                break
-            if time_limit is not None and elapsed >= time_limit:
-                return PlannedPath.not_found(f"time limit of {time_limit:g} s reached after {expanded} "
-                                             "expansions", expanded=expanded, seconds=elapsed,
-                                             objective=objective.name, method=method), False
+        else:
+            first = True
+            while True:
+                cells = problem.drive(state, kernel_mode, s, t, first, best, budget, queue, wt, wo)
+                first = False
+                elapsed = time.perf_counter() - began
+                status = int(state.info[0, search_rules.STATUS])
+                expanded = int(state.info[0, search_rules.EXPANDED] + state.info[1, search_rules.EXPANDED])
+                if status != search_rules.RUNNING or (time_limit is not None and elapsed >= time_limit):
+                    break
+    if status == search_rules.RUNNING:
+        return PlannedPath.not_found(f"time limit of {time_limit:g} s reached after {expanded} expansions",
+                                     expanded=expanded, seconds=elapsed, objective=objective.name,
+                                     method=method), False
     if status == search_rules.EXHAUSTED:
         return PlannedPath.not_found(f"no path: the goal {goal} is not reachable from the start {start} "
                                      f"({connectivity}-connected, corner cutting "
