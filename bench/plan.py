@@ -30,11 +30,15 @@ otherwise a call after a baseline that allocates much starts colder than one aft
   median over ``--repeat`` × 4 starts, beside ``planner.plan`` for the same pairs;
   ``starts_100_over_one_plan``: 100 random starts to one goal in one call (no cache) over one
   ``planner.plan`` from the far corner, on the random and the open map.
+- ``two_threads_over_one``: bidirectional A* with its two sides on two threads
+  (:mod:`planner.two_threads`, forced) over the same search on one, interleaved, wall and CPU
+  time (the process's, both threads), on the random map, both objectives.
 - ``4096``: a 4096² float32 random costmap planned in a fresh process (twice, the faster
-  reported, both listed), before the OMPL plans: wall and CPU seconds of the plan, its minor
-  page faults, the peak resident memory (whole process: Python, numba, the costmap) and the
-  planner's part of it; ``plan_4096_heap`` the same plan on heaps only, its runs alternating
-  with those.
+  reported, both listed), before the OMPL plans: wall and CPU seconds of the plan (the
+  process's CPU: both threads of a two-thread plan), its minor page faults, the peak resident
+  memory (whole process: Python, numba, the costmap) and the planner's part of it;
+  ``plan_4096_one_thread`` the same search on one thread and ``plan_4096_heap`` on heaps only
+  (one thread), their runs alternating with those.
 - ``ompl``: a 512² smooth costmap, (10, 10) → (500, 500): per-plan seconds, cost against the
   grid optimum and motions measured per second, now (stop at the grid optimum, RRT* in
   length units) and as before (the planner runs its whole default 1 s, Python heuristic).
@@ -83,32 +87,34 @@ def evict_caches() -> None:
 def side_by_side(fns: dict, repeat: int, cpu: dict | None = None) -> tuple[dict, dict]:
     """Median seconds of each callable, interleaved round by round, each from cold caches
     (:func:`evict_caches`, untimed); plus each last result. With ``cpu`` (a dict): also the
-    median CPU seconds of this thread (``time.thread_time``, which other processes' load
-    inflates less than wall time), put into it."""
+    median CPU seconds of this process (``time.process_time``, which other processes' load
+    inflates less than wall time; all its threads: both sides of a plan on two threads), put
+    into it."""
     times: dict = {name: [] for name in fns}
     cpu_times: dict = {name: [] for name in fns}
     results = {}
     for _ in range(repeat):
         for name, fn in fns.items():
             evict_caches()
-            began, cpu_began = time.perf_counter(), time.thread_time()
+            began, cpu_began = time.perf_counter(), time.process_time()
             results[name] = fn()
             times[name].append(time.perf_counter() - began)
-            cpu_times[name].append(time.thread_time() - cpu_began)
+            cpu_times[name].append(time.process_time() - cpu_began)
     if cpu is not None:
         cpu.update({name: statistics.median(t) for name, t in cpu_times.items()})
     return {name: statistics.median(t) for name, t in times.items()}, results
 
 
-def mode_plan(costmap: np.ndarray, goal: tuple[int, int], objective: str, mode: str, buckets: bool = True):
+def mode_plan(costmap: np.ndarray, goal: tuple[int, int], objective: str, mode: str, buckets: bool = True,
+              threads: bool | None = None):
     """One of our searches (planner.methods.grid_search modes) on the same call as planner.plan;
-    ``buckets`` False: on heaps only."""
+    ``buckets`` False: on heaps only; ``threads``: grid_search's (None: where they pay)."""
     from planner.grid import prepare
     from planner.methods.grid_search import grid_search
     from planner.objectives import get_objective
 
     return lambda: grid_search(prepare(costmap), (0, 0), goal, get_objective(objective), 8, True, mode,
-                               buckets=buckets)
+                               buckets=buckets, threads=threads)
 
 
 def compare(costmap: np.ndarray, repeat: int) -> dict:
@@ -138,8 +144,12 @@ def compare(costmap: np.ndarray, repeat: int) -> dict:
                                                        objective, mode, queue == "auto")
               for mode in ("astar", "dijkstra") for objective in ("cell_sum", "cost_distance")
               for queue in ("auto", "heap")}
+    # bidirectional A* with its sides on two threads and on one (planner.two_threads), both forced
+    threads = {f"astar_{count}_{objective}": mode_plan(as32 if objective == "cell_sum" else costmap, goal,
+                                                       objective, "astar", threads=count == "two_threads")
+               for objective in ("cell_sum", "cost_distance") for count in ("two_threads", "one_thread")}
     cpu: dict = {}
-    seconds, results = side_by_side({**fns, **queues}, repeat, cpu)
+    seconds, results = side_by_side({**fns, **queues, **threads}, repeat, cpu)
     ours_cd = results["ours_cost_distance"]
     ours_cs = results["ours_cell_sum_f32"]
     rta_cost = float(results["rta"][1])
@@ -167,6 +177,12 @@ def compare(costmap: np.ndarray, repeat: int) -> dict:
         "buckets_over_heap_cpu": {name.replace("_auto", ""): cpu[name] / cpu[name.replace("auto", "heap")]
                                   for name in queues if "_auto_" in name},
         "expanded_queues": {name: results[name].expanded for name in queues},
+        "two_threads_over_one": {name.replace("_two_threads", ""): seconds[name] / seconds[name.replace("two", "one")]
+                                 for name in threads if "_two_" in name},
+        "two_threads_over_one_cpu": {name.replace("_two_threads", ""): cpu[name] / cpu[name.replace("two", "one")]
+                                     for name in threads if "_two_" in name},
+        "threads_same_optimum": all(abs(results[name].cost - results[name.replace("two", "one")].cost)
+                                    <= 1e-9 * results[name].cost for name in threads if "_two_" in name),
         "queues_same_optimum": all(
             abs(results[name].cost - results[name.replace("auto", "heap")].cost)
             <= 1e-9 * results[name.replace("auto", "heap")].cost for name in queues if "_auto_" in name),
@@ -232,16 +248,16 @@ planner.plan(costmap[:8, :8], (0, 0), (7, 7))
 import resource
 before = memory_mb("VmRSS")
 faults = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
-cpu, began = time.thread_time(), time.perf_counter()
-if {buckets}:
+cpu, began = time.process_time(), time.perf_counter()
+if {variant!r} == "plan":
     path = planner.plan(costmap, (0, 0), (4095, 4095), objective="cost_distance")
 else:
     from planner.grid import prepare
     from planner.methods.grid_search import grid_search
     from planner.objectives import get_objective
     path = grid_search(prepare(costmap), (0, 0), (4095, 4095), get_objective("cost_distance"), 8, True,
-                       buckets=False)
-seconds, cpu_seconds = time.perf_counter() - began, time.thread_time() - cpu
+                       buckets={variant!r} != "heap", threads=False)
+seconds, cpu_seconds = time.perf_counter() - began, time.process_time() - cpu
 faults = resource.getrusage(resource.RUSAGE_SELF).ru_minflt - faults
 print(json.dumps({{"seconds": seconds, "cpu_seconds": cpu_seconds, "minor_faults": faults,
                   "found": path.found, "expanded": path.expanded,
@@ -328,6 +344,8 @@ def main() -> None:
         "speedup_vs_rta_random_1024_dijkstra": rs["rta"] / rs["ours_cost_distance_dijkstra"],
         "buckets_over_heap_random_1024": random_case["buckets_over_heap"],
         "buckets_over_heap_open_1024": open_case["buckets_over_heap"],
+        "two_threads_over_one_random_1024": random_case["two_threads_over_one"],
+        "two_threads_over_one_random_1024_cpu": random_case["two_threads_over_one_cpu"],
         "oriented_over_unoriented_1024": oriented["ratio_cost_distance"],
         "cached_goal_ms": fields["random_1024"]["cached_goal_ms"],
         "starts_100_over_one_plan": fields["random_1024"]["starts_100_over_one_plan"],
@@ -341,14 +359,19 @@ def main() -> None:
     if not args.skip_4096:
         # before the OMPL plans (docs/performance.md: a child run after them was slower, in wall
         # time); twice, and the CPU time of the plan beside its wall time, which other load inflates
-        runs: dict = {True: [], False: []}
+        # planner.plan (two threads where they pay), one thread on buckets, one on heaps
+        variants = {"plan": "plan_4096", "one_thread": "plan_4096_one_thread", "heap": "plan_4096_heap"}
+        runs: dict = {variant: [] for variant in variants}
         for _ in range(2):
-            for buckets in (True, False):
-                runs[buckets].append(json.loads(run_child(CHILD_4096.format(root=str(ROOT), buckets=buckets))))
-        for buckets, key in ((True, "plan_4096"), (False, "plan_4096_heap")):
-            figures[key] = {**min(runs[buckets], key=lambda run: run["seconds"]), "runs": runs[buckets]}
-        figures["buckets_over_heap_4096_cpu"] = (figures["plan_4096"]["cpu_seconds"]
+            for variant in variants:
+                runs[variant].append(json.loads(run_child(CHILD_4096.format(root=str(ROOT), variant=variant))))
+        for variant, key in variants.items():
+            figures[key] = {**min(runs[variant], key=lambda run: run["seconds"]), "runs": runs[variant]}
+        figures["buckets_over_heap_4096_cpu"] = (figures["plan_4096_one_thread"]["cpu_seconds"]
                                                  / figures["plan_4096_heap"]["cpu_seconds"])
+        for unit in ("seconds", "cpu_seconds"):
+            figures[f"plan_4096_over_one_thread_{unit}"] = (figures["plan_4096"][unit]
+                                                             / figures["plan_4096_one_thread"][unit])
     if not args.skip_ompl:
         figures["ompl_512"] = ompl_case(max(3, args.repeat // 2))
         figures["ompl_oriented_512"] = ompl_oriented_case(max(3, args.repeat // 2))

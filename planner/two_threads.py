@@ -12,9 +12,11 @@ meeting checks need to see every label the other writes: once both have stopped,
 :func:`meeting` takes the best path met from the labels themselves — the least ``g_0 + g_1``
 over the cells both sides labelled. docs/planner.md proves that this is the optimum.
 
-Used where it pays (:func:`wanted`): long plans on buckets, when no other search of this process
-is running (the service plans from several threads at once: a second thread per plan would
-then only take a core from another plan) and the process may run on two cores.
+Used where it can pay (:func:`wanted`): long plans on buckets, when no other search of this
+process is running (the service plans from several threads at once: a second thread per plan
+would then only take a core from another plan), the process may run on two cores and the
+host's load leaves one idle (on a busy host the scheduler's fair shares give the process no
+more CPU for a second thread: measured 1.03-1.25 × the one-thread wall time at load 7-9).
 """
 
 from __future__ import annotations
@@ -40,6 +42,9 @@ from planner.seeding import seed
 # (Chebyshev) — docs/performance.md, round 9: below it a second thread's start and the sides'
 # hand-over cost more than half a plan of that length gains.
 MIN_REACH = 256
+# ... and while the host's 1-minute load average is below its cores less this (the calling
+# process itself counts about 1): a core is idle for the second side.
+LOAD_MARGIN = 0.5
 
 _lock = threading.Lock()
 _running = 0  # searches of this process in progress (planner.methods.grid_search)
@@ -64,11 +69,19 @@ def cores() -> int:
     return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
 
 
+def load() -> float:
+    """The host's 1-minute load average (runnable tasks)."""
+    return os.getloadavg()[0]
+
+
 def wanted(reach: int, running: int) -> bool:
     """Whether a bidirectional bucket search whose start and goal are ``reach`` cells apart
     (Chebyshev) should take two threads, ``running`` searches of this process in progress
-    (this one included)."""
-    return reach >= MIN_REACH and running == 1 and cores() >= 2
+    (this one included): long, alone in the process, and a core idle."""
+    if reach < MIN_REACH or running != 1:
+        return False
+    available = cores()
+    return available >= 2 and load() < available - LOAD_MARGIN
 
 
 @njit(cache=True, nogil=True)

@@ -101,14 +101,18 @@ def test_each_sides_pool_grown_from_a_few_entries_keeps_the_optimum(monkeypatch)
     assert best[0] == pytest.approx(one.cost, rel=1e-12)
 
 
-def test_two_threads_only_for_long_plans_while_no_other_search_runs(monkeypatch):
+def test_two_threads_only_for_long_plans_alone_in_the_process_with_a_core_idle(monkeypatch):
     monkeypatch.setattr(two_threads, "cores", lambda: 2)
+    monkeypatch.setattr(two_threads, "load", lambda: 1.2)  # this process and a little more
     assert two_threads.wanted(two_threads.MIN_REACH, 1)
     assert not two_threads.wanted(two_threads.MIN_REACH - 1, 1)
     assert not two_threads.wanted(two_threads.MIN_REACH, 2)  # another plan of this process running
     monkeypatch.setattr(two_threads, "cores", lambda: 1)
     assert not two_threads.wanted(two_threads.MIN_REACH, 1)
     monkeypatch.setattr(two_threads, "cores", lambda: 2)
+    monkeypatch.setattr(two_threads, "load", lambda: 1.6)  # no core idle
+    assert not two_threads.wanted(two_threads.MIN_REACH, 1)
+    monkeypatch.setattr(two_threads, "load", lambda: 1.2)
     used = []
     search_both = two_threads.search_both
     monkeypatch.setattr(two_threads, "search_both", lambda *args: used.append(1) or search_both(*args))
