@@ -177,11 +177,11 @@ def compare(costmap: np.ndarray, repeat: int) -> dict:
         "buckets_over_heap_cpu": {name.replace("_auto", ""): cpu[name] / cpu[name.replace("auto", "heap")]
                                   for name in queues if "_auto_" in name},
         "expanded_queues": {name: results[name].expanded for name in queues},
-        "two_threads_over_one": {name.replace("_two_threads", ""): seconds[name] / seconds[name.replace("two", "one")]
+        "two_threads_over_one": {name.replace("_two_threads", ""): seconds[name] / seconds[name.replace("two_threads", "one_thread")]
                                  for name in threads if "_two_" in name},
-        "two_threads_over_one_cpu": {name.replace("_two_threads", ""): cpu[name] / cpu[name.replace("two", "one")]
+        "two_threads_over_one_cpu": {name.replace("_two_threads", ""): cpu[name] / cpu[name.replace("two_threads", "one_thread")]
                                      for name in threads if "_two_" in name},
-        "threads_same_optimum": all(abs(results[name].cost - results[name.replace("two", "one")].cost)
+        "threads_same_optimum": all(abs(results[name].cost - results[name.replace("two_threads", "one_thread")].cost)
                                     <= 1e-9 * results[name].cost for name in threads if "_two_" in name),
         "queues_same_optimum": all(
             abs(results[name].cost - results[name.replace("auto", "heap")].cost)

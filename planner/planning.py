@@ -115,8 +115,12 @@ def warm_up() -> float:
     """
     import time
 
+    from planner.methods.grid_search import grid_search
+
     began = time.perf_counter()
     for dtype in (np.float32, np.float64):  # the two costmap types compiled for, unoriented and oriented
         plan(np.ones((3, 3), dtype=dtype), (0, 0), (2, 2))
         plan(np.ones((8, 3, 3), dtype=dtype), (0, 0), (2, 2))
+        spread = np.where(np.eye(3, dtype=bool), 1.0, 9.0).astype(dtype)  # buckets: the kernel on two threads
+        grid_search(prepare(spread), (0, 0), (2, 2), get_objective("cell_sum"), 8, True, threads=True)
     return time.perf_counter() - began
