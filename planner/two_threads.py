@@ -39,8 +39,9 @@ from planner.search_rules import BLOCK_SHIFT, FULL, RUNNING, SLOTS, STATUS, labe
 from planner.seeding import seed
 
 # A plan takes two threads when its start and goal are at least this many cells apart
-# (Chebyshev) — docs/performance.md, round 9: below it a second thread's start and the sides'
-# hand-over cost more than half a plan of that length gains.
+# (Chebyshev): the second thread's fixed cost — its pool, start and hand-over, 0.45 ms of CPU
+# (docs/performance.md, round 9) — is then a few per cent of the plan (a random 256² corner
+# to corner: 10 ms on one thread).
 MIN_REACH = 256
 # ... and while the host's 1-minute load average is below its cores less this (the calling
 # process itself counts about 1): a core is idle for the second side.
