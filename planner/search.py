@@ -356,7 +356,7 @@ def drive(cost, stride, height, width, n_moves, corner_cutting, geometric, unkno
     while True:
         search(rules, mode, start, goal, virtual_start, gen, rec, blocks, hnode, hkey, heads, info, kind,
                h_scale, wt, wo, slack, best, budget - (info[0, EXPANDED] + info[1, EXPANDED] - spent), delta,
-               -1, best)
+               -1, best)  # both sides in this thread: no ``shared`` slots read
         if info[0, STATUS] != FULL:
             break
         if delta > 0.0:
