@@ -69,6 +69,23 @@ def test_repeated_two_thread_plans_are_all_exact():
         assert costs == pytest.approx([one.cost] * len(costs), rel=1e-9)
 
 
+def test_an_oriented_cost_distance_plan_on_two_threads_is_exact(monkeypatch):
+    # the direction table (8 entries a cell) on two threads; oriented cell_sum keeps one thread
+    # (its virtual start)
+    used = []
+    search_both = two_threads.search_both
+    monkeypatch.setattr(two_threads, "search_both", lambda *args: used.append(1) or search_both(*args))
+    rng = np.random.default_rng(6)
+    costmap = rng.uniform(1.0, 10.0, size=(8, 90, 110))
+    costmap[rng.random(costmap.shape) < 0.05] = np.nan
+    costmap[:, 0, 0] = costmap[:, 89, 109] = 2.0
+    grid = prepare(costmap)
+    one = grid_search(grid, (0, 0), (89, 109), get_objective("cost_distance"), 8, True, threads=False)
+    two = grid_search(grid, (0, 0), (89, 109), get_objective("cost_distance"), 8, True, threads=True)
+    assert used == [1] and two.found and two.cost == pytest.approx(one.cost, rel=1e-9)
+    assert planner.path_cost(costmap, two.cells, "cost_distance") == pytest.approx(two.cost, rel=1e-9)
+
+
 def test_no_path_and_a_time_limit_on_two_threads(monkeypatch):
     costmap = random_costmap(80, seed=3)
     costmap[:, 40] = np.nan  # a wall: the sides run dry apart
