@@ -59,25 +59,48 @@ def terrain_counts(classifier, robot: str, seed: int, settings, observe: Callabl
     return counts
 
 
-def cross_fitted_counts(settings, robot: str, runs: list, seeds: list[int], observe: Callable,
-                        visit: Callable | None = None) -> dict[float, dict]:
-    """:func:`terrain_counts` summed over the training terrains, each scored by a classifier of
-    the other half of ``runs`` (run i on terrain seed ``seeds[i]``); ``visit(classifier, seed)``,
-    when given, is called on each terrain too (e.g. to score the classifier's P there)."""
+def cross_fitted_classifiers(settings, robot: str, runs: list, seeds: list[int]):
+    """``(classifier, seed)`` for every training terrain seed (run i on terrain seed
+    ``seeds[i]``), the classifier trained on the other half of ``runs``: P on terrain it never
+    saw (the cross-fitting of every choice made here and in bench/lambda_choice.py)."""
     import costmodel
     from costmodel.core.traversability import TRAVERSABLE
 
-    totals = {p: {"pairs": 0, "refused": 0, "wrong_refusals": 0, "stuck": 0} for p in P_MAX_GRID}
     for half in range(HALVES):
         fit = [run for i, run in enumerate(runs) if i % HALVES != half]
         classifier = costmodel.train(fit, robot=robot, cost=TRAVERSABLE, **classifier_options(settings, robot))
         for seed in seeds[half::HALVES]:
-            for p_max, entry in terrain_counts(classifier, robot, seed, settings, observe).items():
-                for key, value in entry.items():
-                    totals[p_max][key] += value
-            if visit is not None:
-                visit(classifier, seed)
+            yield classifier, seed
+
+
+def cross_fitted_counts(settings, robot: str, runs: list, seeds: list[int], observe: Callable,
+                        visit: Callable | None = None) -> dict[float, dict]:
+    """:func:`terrain_counts` summed over the training terrains, each scored by a classifier of
+    the other half of ``runs`` (:func:`cross_fitted_classifiers`); ``visit(classifier, seed)``,
+    when given, is called on each terrain too (e.g. to score the classifier's P there)."""
+    totals = {p: {"pairs": 0, "refused": 0, "wrong_refusals": 0, "stuck": 0} for p in P_MAX_GRID}
+    for classifier, seed in cross_fitted_classifiers(settings, robot, runs, seeds):
+        for p_max, entry in terrain_counts(classifier, robot, seed, settings, observe).items():
+            for key, value in entry.items():
+                totals[p_max][key] += value
+        if visit is not None:
+            visit(classifier, seed)
     return totals
+
+
+def cached_choice(file: Path | None, choose: Callable[[], dict], say: Callable[[dict], str],
+                  log: Callable[[str], None]) -> dict:
+    """The choice stored in ``file`` when it exists; else ``choose()`` with its ``seconds``,
+    logged (``say(choice)``) and stored in ``file`` (None: not stored)."""
+    if file is not None and file.exists():
+        return json.loads(file.read_text())
+    began = time.perf_counter()
+    chosen = {**choose(), "seconds": round(time.perf_counter() - began, 1)}
+    log(say(chosen))
+    if file is not None:
+        file.parent.mkdir(parents=True, exist_ok=True)
+        file.write_text(json.dumps(chosen))
+    return chosen
 
 
 def choose_p_max(settings, robot: str, runs_of: Callable[[], list], seeds: list[int], cache: Path | None,
@@ -85,19 +108,13 @@ def choose_p_max(settings, robot: str, runs_of: Callable[[], list], seeds: list[
     """``robot``'s p_max (module docstring) from its training runs ``runs_of()`` (run i on terrain
     seed ``seeds[i]``; ``observe(terrain, robot, seed)``: the bench's observed map), with the
     counts per p_max that decided it; cached beside the classifiers."""
-    file = None if cache is None else cache / f"{robot}-p_max-{classifier_key(settings, robot)}-{settings.size_m:g}.json"
-    if file is not None and file.exists():
-        return json.loads(file.read_text())
-    began = time.perf_counter()
-    totals = cross_fitted_counts(settings, robot, runs_of(), seeds, observe)
-    chosen = {"p_max": pick(totals), "counts": {str(p): totals[p] for p in P_MAX_GRID},
-              "rule": "p_max of the grid with the fewest pairs failed (refused though a stuck-free path connects "
-                      "them, or the constrained shortest path stuck; ties: the largest), on training terrain "
-                      "seeds unseen by a classifier of the other half of the training runs",
-              "seconds": round(time.perf_counter() - began, 1)}
-    log(f"{robot}: p_max {chosen['p_max']} chosen on the training terrains ({chosen['seconds']:.0f} s)")
-    if file is not None:
-        file.parent.mkdir(parents=True, exist_ok=True)
-        file.write_text(json.dumps(chosen))
-    return chosen
+    def choose() -> dict:
+        totals = cross_fitted_counts(settings, robot, runs_of(), seeds, observe)
+        return {"p_max": pick(totals), "counts": {str(p): totals[p] for p in P_MAX_GRID},
+                "rule": "p_max of the grid with the fewest pairs failed (refused though a stuck-free path connects "
+                        "them, or the constrained shortest path stuck; ties: the largest), on training terrain "
+                        "seeds unseen by a classifier of the other half of the training runs"}
 
+    file = None if cache is None else cache / f"{robot}-p_max-{classifier_key(settings, robot)}-{settings.size_m:g}.json"
+    return cached_choice(file, choose, lambda chosen: f"{robot}: p_max {chosen['p_max']} chosen on the training "
+                                                      f"terrains ({chosen['seconds']:.0f} s)", log)
