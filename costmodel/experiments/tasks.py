@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from costmodel.core.budget import check_input_values, check_poses
-from costmodel.core.errors import FormatError, TerrexError
+from costmodel.core.errors import FormatError, NoTrainingSamples, TerrexError
 from costmodel.experiments.pools import load_runs
 from costmodel.io.atomic import write_atomically
 from costmodel.io.npyfile import read_npz
@@ -80,7 +80,6 @@ def execute(spec: dict, key: str, cache: str) -> dict:
 
     from costmodel.learn.evaluation import evaluate
     from costmodel.learn.transfer import fold_splits, make_student, student_split, train_variant
-    from costmodel.learn.transfer.variants import sample_shortage
     from costmodel.model.loading import load_model
 
     cache = Path(cache)
@@ -104,12 +103,12 @@ def execute(spec: dict, key: str, cache: str) -> dict:
         fit_runs, val_runs, _ = splits[spec["fold"]]
     else:
         fit_runs, val_runs, _ = student_split(runs, student.opts["val_fraction"], spec["seed"])
-    reason = sample_shortage(student, fit_runs)
-    if reason is not None:
-        return skip(cache, key, spec, reason)
     started = time.perf_counter()
-    trained = train_variant(teacher, student, spec["variant"], fit_runs, val_runs, None,
-                            f"{model['robot']}-{model['cost']}-{spec['variant']}")
+    try:
+        trained = train_variant(teacher, student, spec["variant"], fit_runs, val_runs, None,
+                                f"{model['robot']}-{model['cost']}-{spec['variant']}")
+    except NoTrainingSamples as exc:   # the training's own check, not a second extraction before it
+        return skip(cache, key, spec, str(exc))
     seconds = time.perf_counter() - started
     result = {"seconds": round(seconds, 3), "samples": trained.card["training"]["samples"],
               "test": evaluate(trained, load_runs([cache / path for path in spec["test"]])) if spec["test"] else None}

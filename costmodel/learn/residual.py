@@ -26,7 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from costmodel.core.errors import TerrexError
+from costmodel.core.errors import NoTrainingSamples, TerrexError
 from costmodel.core.robots import RobotProfile
 from costmodel.core.run import Run
 from costmodel.learn.cards import run_digest
@@ -158,7 +158,7 @@ def linear_fit(runs: Sequence[Run], cost: str, footprint: tuple[float, float],
     on_poses = np.concatenate([f for f, _ in kept])
     costs = np.concatenate([y for _, y in kept])
     if costs.size < 2:
-        raise TerrexError(f"{RESIDUAL_ID}: no usable poses to fit the linear part on")
+        raise NoTrainingSamples(f"{RESIDUAL_ID}: no usable poses to fit the linear part on")
     groups = cv_groups(runs, [y.size for _, y in kept])
     penalty, scores = choose_penalty(on_poses, costs, groups) if np.unique(groups).size >= 2 else (0.0, {})
     with np.errstate(all="ignore"):

@@ -28,7 +28,7 @@ from __future__ import annotations
 import time
 from collections.abc import Sequence
 
-from costmodel.core.errors import TerrexError
+from costmodel.core.errors import TerrexError, no_training_samples
 from costmodel.core.resample import runs_at_resolution, same_grid
 from costmodel.core.robots import RobotProfile, check_frame, robot_profile
 from costmodel.core.run import COST_METHODS, Run
@@ -165,8 +165,7 @@ def train(runs: list[Run], *, robot: str | RobotProfile, cost: str, channels: li
 
     train_samples = samples_of(runs)
     if len(train_samples) < 2:
-        raise TerrexError(f"no usable training samples in {len(runs)} run(s) "
-                          f"(dropped: {train_samples.dropped}); check the maps cover the trajectories")
+        raise no_training_samples(len(runs), train_samples.dropped)
     val_samples = samples_of(val_runs) if val_runs else None
 
     level = float(train_samples.costs.mean())

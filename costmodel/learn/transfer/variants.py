@@ -15,7 +15,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from costmodel.core.errors import TerrexError
+from costmodel.core.errors import TerrexError, no_training_samples
 from costmodel.core.resample import same_grid
 from costmodel.core.robots import RobotProfile, robot_profile
 from costmodel.core.run import Run
@@ -163,10 +163,7 @@ def sample_shortage(student: Student, runs: Sequence[Run]) -> str | None:
     """Why ``runs`` cannot train a candidate of ``student`` (fewer than two usable samples in its
     window: the reason, with the poses dropped by kind), or None when they can."""
     samples = student.samples(runs)
-    if len(samples) >= 2:
-        return None
-    return (f"no usable training samples in {len(runs)} student run(s) (dropped: {samples.dropped}); "
-            f"check the maps cover the trajectories")
+    return None if len(samples) >= 2 else str(no_training_samples(len(runs), samples.dropped, "student run(s)"))
 
 
 def _transfer_fixed(teacher: TrainedModel, student: Student, runs: list[Run], val_runs: list[Run], frozen: int,
@@ -177,8 +174,7 @@ def _transfer_fixed(teacher: TrainedModel, student: Student, runs: list[Run], va
     opts = student.opts
     train_samples = student.samples(runs)
     if len(train_samples) < 2:
-        raise TerrexError(f"no usable training samples in {len(runs)} student run(s) "
-                          f"(dropped: {train_samples.dropped}); check the maps cover the trajectories")
+        raise no_training_samples(len(runs), train_samples.dropped, "student run(s)")
     val_samples = student.samples(val_runs) if val_runs else None
     network = student_network(teacher, feature_channels(student.channels), common_c_max(runs + val_runs))
     network.freeze_first(frozen)
