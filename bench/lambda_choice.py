@@ -22,9 +22,9 @@ from pathlib import Path
 import numpy as np
 
 import planner
-from bench.p_max_choice import OBJECTIVE, cached_choice, cross_fitted_classifiers
-from bench.pairs import bench_pairs, path_stuck
-from bench.stuck_paths import classifier_key, failure_lambda, p_stuck_layer, plan_constrained
+from bench.p_max_choice import OBJECTIVE, cached_choice, cross_fitted_classifiers, training_terrain
+from bench.pairs import path_stuck
+from bench.stuck_paths import classifier_key, failure_lambda, plan_constrained
 
 FACTOR_GRID = (0.0, 0.3, 1.0, 3.0, 10.0, 30.0, 100.0)
 REGRET_BUDGET = 0.01
@@ -33,15 +33,9 @@ REGRET_BUDGET = 0.01
 def terrain_outcomes(classifier, robot: str, seed: int, settings, observe: Callable) -> dict[float, dict]:
     """Per factor of the grid, on the training terrain of ``seed`` at the bench's size: each
     pair's regret in length (None: refused) and whether its path is stuck."""
-    from costmodel.sim import generate_terrain, stuck_mask
-
-    terrain = generate_terrain(seed, size_m=settings.size_m)
-    stuck = stuck_mask(terrain, robot, settings.truth_headings)
-    p_stuck = p_stuck_layer(classifier, observe(terrain, robot, seed))
-    eligible = np.isfinite(p_stuck if p_stuck.ndim == 2 else p_stuck.min(axis=0)) & ~stuck.any(axis=0)
-    ones = np.ones(terrain.map.shape)
+    stuck, p_stuck, pairs, ones = training_terrain(classifier, robot, seed, settings, observe)
     out: dict[float, dict] = {factor: {"regret": [], "stuck": []} for factor in FACTOR_GRID}
-    for start, goal in bench_pairs(eligible, terrain.map.resolution, settings, seed, robot):
+    for start, goal in pairs:
         best = planner.path_cost(ones, planner.plan(ones, start, goal, objective=OBJECTIVE).cells, OBJECTIVE)
         for factor in FACTOR_GRID:
             cells = plan_constrained(ones, p_stuck, start, goal, OBJECTIVE, p_max=None,

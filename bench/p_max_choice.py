@@ -32,19 +32,26 @@ def pick(counts: dict[float, dict]) -> float:
     return min(P_MAX_GRID, key=lambda p: (counts[p]["wrong_refusals"] + counts[p]["stuck"], -p))
 
 
-def terrain_counts(classifier, robot: str, seed: int, settings, observe: Callable) -> dict[float, dict]:
-    """Per ``p_max`` of the grid, on the terrain of ``seed`` at the bench's size: the pairs
-    (the bench's rule), those refused, those refused wrongly (a stuck-free path connects them)
-    and those whose constrained shortest path is stuck."""
-    from bench.pairs import path_stuck
+def training_terrain(classifier, robot: str, seed: int, settings, observe: Callable):
+    """``(stuck, p_stuck, pairs, ones)`` of the training terrain of ``seed`` at the bench's size:
+    its ``stuck_mask``, ``classifier``'s P on the map ``observe`` gives, the bench's pairs of
+    cells with a finite P and no stuck bin, and unit costs (what the choices plan on)."""
     from costmodel.sim import generate_terrain, stuck_mask
 
     terrain = generate_terrain(seed, size_m=settings.size_m)
     stuck = stuck_mask(terrain, robot, settings.truth_headings)
     p_stuck = p_stuck_layer(classifier, observe(terrain, robot, seed))
     eligible = np.isfinite(p_stuck if p_stuck.ndim == 2 else p_stuck.min(axis=0)) & ~stuck.any(axis=0)
-    pairs = bench_pairs(eligible, terrain.map.resolution, settings, seed, robot)
-    ones = np.ones(terrain.map.shape)
+    return stuck, p_stuck, bench_pairs(eligible, terrain.map.resolution, settings, seed, robot), np.ones(terrain.map.shape)
+
+
+def terrain_counts(classifier, robot: str, seed: int, settings, observe: Callable) -> dict[float, dict]:
+    """Per ``p_max`` of the grid, on the terrain of ``seed`` at the bench's size: the pairs
+    (the bench's rule), those refused, those refused wrongly (a stuck-free path connects them)
+    and those whose constrained shortest path is stuck."""
+    from bench.pairs import path_stuck
+
+    stuck, p_stuck, pairs, ones = training_terrain(classifier, robot, seed, settings, observe)
     counts = {p: {"pairs": len(pairs), "refused": 0, "wrong_refusals": 0, "stuck": 0} for p in P_MAX_GRID}
     for start, goal in pairs:
         connected = connected_without_stuck(stuck, start, goal)
