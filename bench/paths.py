@@ -135,10 +135,10 @@ def run_bench(settings: Settings, *, cache: Path | None = DEFAULT_CACHE, figures
     classifiers = train_classifiers(settings, robots, lambda robot: training_runs(robot, settings), cache, log)
     choices = {robot: choose_p_max(settings, robot, partial(training_runs, robot, settings),
                                    train_terrain_seeds(settings), cache, mapped, log) for robot in robots}
-    constrained = ConstrainedRecords(p_max={robot: choice["p_max"] for robot, choice in choices.items()})
+    constrained = ConstrainedRecords(setting={robot: choice["p_max"] for robot, choice in choices.items()})
     lambdas = {robot: choose_lambda(settings, robot, partial(training_runs, robot, settings),
                                     train_terrain_seeds(settings), cache, mapped, log) for robot in robots}
-    priced = ConstrainedRecords(p_max={robot: choice["factor"] for robot, choice in lambdas.items()}, name=PRICED,
+    priced = ConstrainedRecords(setting={robot: choice["factor"] for robot, choice in lambdas.items()}, name=PRICED,
                                 option="failure_factor")
     records = {case: {name: {"regret": [], "stuck": []} for name in PLANNERS + ("oracle",)}
                for case in settings.cases}
@@ -182,9 +182,9 @@ def run_bench(settings: Settings, *, cache: Path | None = DEFAULT_CACHE, figures
                         records[case][name]["regret"].append(value / best - 1.0)
                         records[case][name]["stuck"].append(path_stuck(stuck, cells))
                     constrained.add(case, plan_constrained(model_costs.mean, p_stuck, start, goal, OBJECTIVE,
-                                                           constrained.p_max[robot]),
+                                                           constrained.setting[robot]),
                                     truth, stuck, paths["oracle"], paths["learned"], OBJECTIVE)
-                    lam = failure_lambda(model_costs.mean, priced.p_max[robot])
+                    lam = failure_lambda(model_costs.mean, priced.setting[robot])
                     priced.add(case, plan_constrained(model_costs.mean, p_stuck, start, goal, OBJECTIVE, None, lam),
                                truth, stuck, paths["oracle"], paths["learned"], OBJECTIVE)
                     if figures is not None and seed == settings.seeds[0] and (start, goal) == pairs[0]:

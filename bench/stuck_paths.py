@@ -149,7 +149,7 @@ class ConstrainedRecords:
     learned plan's regret on the same pairs, and the refused pairs' oracle stuck flags; per robot
     the setting its plans used (``option``: its p_max, default :data:`P_MAX`, or λ's factor)."""
 
-    p_max: dict = field(default_factory=dict)     # robot → the p_max (or λ's factor) its plans use
+    setting: dict = field(default_factory=dict)   # robot → the entry's option value (its p_max, or λ's factor)
     name: str = NAME
     option: str = "p_max"
     regret: dict = field(default_factory=dict)
@@ -185,7 +185,7 @@ class ConstrainedRecords:
         regret, refused = pooled(self.regret), pooled(self.refused_oracle_stuck)
         planned = len(regret) + len(refused)
         robots = sorted({robot for robot, _ in cases})
-        return {self.option: {robot: self.p_max.get(robot, P_MAX) for robot in robots}, "pairs": planned,
+        return {self.option: {robot: self.setting.get(robot, P_MAX) for robot in robots}, "pairs": planned,
                 "stuck_fraction": float(np.mean(pooled(self.stuck))) if regret else None,
                 "regret_median": median(regret),
                 "regret_p90": float(np.percentile(regret, 90)) if regret else None,
