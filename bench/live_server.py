@@ -145,6 +145,24 @@ def descendants(pid: int) -> list[int]:
     return found
 
 
+def server_cpu_ns(server: Server) -> dict[str, int]:
+    """The server's CPU so far, ns: its event loop's thread (the process's main thread), its
+    other threads, and its worker processes (the forkserver's children included)."""
+    assert server.process is not None
+    pid = server.process.pid
+    threads = thread_cpu_ns(pid)
+    loop = threads.pop(pid, 0)
+    return {"loop": loop, "threads": sum(threads.values()),
+            "processes": sum(sum(thread_cpu_ns(child).values()) for child in descendants(pid)
+                             if Path(f"/proc/{child}").exists())}
+
+
+def cpu_per_plan(before: dict[str, int], after: dict[str, int], plans: int) -> dict[str, float]:
+    """µs of CPU per plan between two :func:`server_cpu_ns` readings."""
+    parts = {f"{part}_cpu_us": (after[part] - before[part]) / plans / 1000 for part in before}
+    return {**parts, "server_cpu_us": sum(parts.values())}
+
+
 def upload_model(client: httpx.Client, name: str, model_dir: Path) -> httpx.Response:
     files = {"weights": ("model.safetensors", (model_dir / "model.safetensors").read_bytes(), "application/octet-stream"),
              "card": ("card.json", (model_dir / "card.json").read_bytes(), "application/json")}

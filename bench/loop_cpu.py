@@ -92,7 +92,7 @@ def set_up(folder: Path) -> tuple[Path, dict]:
     service of this checkout); its ids."""
     sys.path.insert(0, str(BENCH))
     from live_server import Server
-    from service import train_model
+    from service_workload import train_model
     from service_ab import set_up as set_up_service
 
     data = folder / "data"
@@ -112,7 +112,7 @@ def main() -> int:
     parser.add_argument("--child", nargs=2, metavar=("DATA_DIR", "MAP_ID"), help=argparse.SUPPRESS)
     args = parser.parse_args()
     sys.path.insert(0, str(BENCH))
-    from service import LOAD_PAIRS, queries
+    from service_workload import LOAD_PAIRS, queries
 
     pairs = queries(LOAD_PAIRS, seed=1)
     if args.child:

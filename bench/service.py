@@ -11,6 +11,13 @@ Prints ONE JSON line:
   run once more on the other half of the pairs (goals the first run did not ask: the same work,
   no cached fields), its clients on ``http.client`` instead of httpx (~0.5 ms less of the 2
   cores' CPU per request: the clients share the machine with the service).
+  ``plan_mean_ms`` (``plan_lean_mean_ms``): the mean latency. What the load costs: the server's
+  CPU per plan (``server_cpu_ms_per_plan``: all its threads and worker processes,
+  ``/proc/PID/task/*/schedstat``) and the clients' (``client_cpu_ms_per_plan``: their
+  ``time.process_time`` while posting), and ``plan_mean_ms_if_only_queued`` = clients × (the
+  two) / cores: the mean latency of closed-loop clients whose plans only wait for the cores
+  (the same ``_lean`` keys for the second run). A measured mean above it is the rest of the
+  machine's load (or waits that are not CPU: the GIL, locks).
   Baseline, side by side: ``planner_p50_ms`` / ``planner_p99_ms``, the same queries through
   ``planner.plan_world`` in this process, one at a time (the planner's own cost), and
   ``plan_overhead_p50_ms`` = service p50 − planner p50 under no load (``SINGLE`` plans one at a
@@ -18,7 +25,11 @@ Prints ONE JSON line:
   ``SINGLE`` further plans through a lean client (``http.client``, keep-alive), and
   ``live_httpx_client_p50_ms`` / ``live_lean_client_p50_ms``: ``GET /v2/health/live`` through
   each, alternating (the clients' own share of every latency). Every pair has its own
-  goal, so no plan is answered from a cached cost-to-go field.
+  goal, so no plan is answered from a cached cost-to-go field. Like for like: every search of
+  the bench, the service's and the baselines in this process, runs on one thread
+  (``TERREX_PLAN_THREADS=1``, planner/two_threads.py; without it a baseline alone in this
+  process on a quiet host takes two threads for a long plan, where the service's plans under
+  load never do).
 - ``fleet_*``: ``FLEET_STARTS`` (50) plans to one shared goal, one request each: the service
   (``fleet_service_p50_ms`` over the plans after the first two, ``fleet_cached_answers``:
   answers from a cached field) against A* in this process on the same pairs.
@@ -53,14 +64,14 @@ live p99 < 50 ms under 45 OMPL plans (issue 11); live p99 < 50 ms under the mixe
 from __future__ import annotations
 
 import argparse
-import base64
 import http.client
+import io
 import json
+import os
 import statistics
 import sys
 import tempfile
 import time
-from collections.abc import Callable
 from pathlib import Path
 
 import httpx
@@ -69,225 +80,57 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from live_server import Server, post_json, probe_liveness, raw_post, read_answer, upload_model  # noqa: E402 - after the sys.path line above
+from live_server import Server, cpu_per_plan, post_json, server_cpu_ns, upload_model  # noqa: E402 - after the sys.path line above
 from mixed_load import mixed_load  # noqa: E402 - after the sys.path line above
+from service_clients import client_cost, load_run, one_at_a_time  # noqa: E402 - after the sys.path line above
+from service_scenarios import fleet_plans, ompl_load  # noqa: E402 - after the sys.path line above
+from service_workload import LOAD_PAIRS, RESOLUTION, SIZE, percentile, queries, synthetic_map, train_model  # noqa: E402 - after the sys.path line above
 
-SIZE = 512
-RESOLUTION = 0.075
-OMPL_WORKERS = 4  # the service's default TERREX_OMPL_PROCESSES
-LOAD_PAIRS = 20000  # more than a 30 s load run posts: no goal repeats
-FLEET_STARTS = 50
 SINGLE = 60  # plans one at a time per client (httpx, then the lean one), each its own goal
+# Every search of this bench on one thread, the served ones and the in-process baselines
+# (planner.two_threads): the overhead keys then compare like for like.
+ONE_THREAD = {"TERREX_PLAN_THREADS": "1"}
 
 
-def synthetic_map(seed: int) -> dict:
-    """A 512² map with smooth elevation (m) and colour (Lab a, b) layers, as base64 JSON."""
-    from scipy.ndimage import gaussian_filter
-
-    rng = np.random.default_rng(seed)
-    layers = {"elevation": gaussian_filter(rng.standard_normal((SIZE, SIZE)), 6) * 2.0,
-              "a": gaussian_filter(rng.standard_normal((SIZE, SIZE)), 10) * 40.0,
-              "b": gaussian_filter(rng.standard_normal((SIZE, SIZE)), 10) * 40.0}
-    return {"resolution": RESOLUTION, "origin": [0.0, 0.0], "frame": "map",
-            "layers": {name: {"dtype": "float32", "shape": [SIZE, SIZE],
-                              "base64": base64.b64encode(values.astype("<f4").tobytes()).decode()}
-                       for name, values in layers.items()}}
-
-
-def train_model(folder: Path) -> Path:
-    from costmodel import train
-    from costmodel.sim import simulate_runs
-
-    runs = simulate_runs("scarab2", 2, 0)
-    # the thesis network: its costmap has one bin, as the OMPL and plan figures of earlier runs had
-    return train(runs[:1], robot="scarab2", cost="velocity", epochs=1, val_runs=runs[1:],
-                 architecture_id="terrex-cnn-v1").save(folder)
+def measured_load(server: Server, map_id: str, pairs: list, clients: int, seconds: float, lean: bool,
+                  suffix: str) -> dict:
+    """:func:`service_clients.load_run` with the server's and the clients' CPU per plan: its
+    keys ``plan{suffix}_p50_ms`` ... (see the module docstring)."""
+    before = server_cpu_ns(server)
+    run = load_run(server.base, map_id, pairs, clients, seconds, lean=lean)
+    server_ms = cpu_per_plan(before, server_cpu_ns(server), max(1, len(run.latencies)))["server_cpu_us"] / 1000
+    client_ms = run.client_cpu_s * 1000 / max(1, len(run.latencies))
+    cores = len(os.sched_getaffinity(0))
+    return {f"plan{suffix}_p50_ms": round(percentile(run.latencies, 50), 2),
+            f"plan{suffix}_p99_ms": round(percentile(run.latencies, 99), 2),
+            f"plan{suffix}_mean_ms": round(float(np.mean(run.latencies)), 2) if run.latencies else float("nan"),
+            f"requests{suffix}": len(run.latencies), f"errors{suffix}": run.errors,
+            f"server_cpu{suffix}_ms_per_plan": round(server_ms, 3), f"client_cpu{suffix}_ms_per_plan": round(client_ms, 3),
+            f"plan{suffix}_mean_ms_if_only_queued": round(clients * (server_ms + client_ms) / cores, 2)}
 
 
-def queries(n: int, seed: int) -> list[tuple[dict, dict]]:
-    rng = np.random.default_rng(seed)
-    span = SIZE * RESOLUTION
-    points = rng.uniform(0.05 * span, 0.95 * span, size=(n, 4))
-    return [({"x": a, "y": b}, {"x": c, "y": d}) for a, b, c, d in points.tolist()]
-
-
-def percentile(values: list[float], q: float) -> float:
-    return float(np.percentile(np.asarray(values), q)) if values else float("nan")
-
-
-def client_process(base: str, map_id: str, pairs: list, index: int, clients: int, stop_at: float, out,
-                   lean: bool = False) -> None:
-    """One client: its own process and connection (like a separate robot or user), posting
-    plans until ``stop_at`` (time.time()); sends its latencies (ms) and error count. ``lean``:
-    through ``http.client`` (keep-alive) instead of httpx, which spends ~0.5 ms more of the
-    machine's CPU on each request."""
-    latencies, errors, k = [], 0, index
-    post = lean_poster(base) if lean else httpx_poster(base)
-    while time.time() < stop_at:
-        start, goal = pairs[k % len(pairs)]
-        k += clients
-        began = time.perf_counter()
-        ok = post({"map_id": map_id, "robot": "scarab2", "start": start, "goal": goal})
-        latencies.append((time.perf_counter() - began) * 1000)
-        errors += not ok
-    out.put((latencies, errors))
-
-
-def httpx_poster(base: str) -> Callable[[dict], bool]:
-    """``post(body)``: whether ``POST /v1/plans`` answered 200, through an httpx client."""
-    client = httpx.Client(base_url=base, timeout=30)
-
-    def post(body: dict) -> bool:
-        try:
-            return client.post("/v1/plans", json=body).status_code == 200
-        except httpx.HTTPError:
-            return False
-
-    return post
-
-
-def lean_poster(base: str) -> Callable[[dict], bool]:
-    """:func:`httpx_poster` through ``http.client`` (a new connection after a transport error)."""
-    host, _, port = base.removeprefix("http://").partition(":")
-    connection = http.client.HTTPConnection(host, int(port), timeout=30)
-
-    def post(body: dict) -> bool:
-        nonlocal connection
-        try:
-            return post_json(connection, "/v1/plans", body)[0] == 200
-        except (OSError, http.client.HTTPException):
-            connection.close()
-            connection = http.client.HTTPConnection(host, int(port), timeout=30)
-            return False
-
-    return post
-
-
-def load_run(base: str, map_id: str, pairs: list, clients: int, seconds: float,
-             lean: bool = False) -> tuple[list[float], int]:
-    """``clients`` client processes posting plans for ``seconds``; (latencies in ms, errors);
-    ``lean``: :func:`client_process`'s.
-    Processes, not threads: client threads in one interpreter would queue for its GIL and
-    add that wait to the latencies they measure."""
-    import multiprocessing
-
-    context = multiprocessing.get_context("spawn")
-    out = context.Queue()
-    stop_at = time.time() + 3.0 + seconds  # spawn start-up before the clock runs
-    procs = [context.Process(target=client_process, args=(base, map_id, pairs, i, clients, stop_at, out, lean))
-             for i in range(clients)]
-    for proc in procs:
-        proc.start()
-    results = [out.get() for _ in procs]
-    for proc in procs:
-        proc.join()
-    return [ms for latencies, _ in results for ms in latencies], sum(errors for _, errors in results)
-
-
-def one_at_a_time(post: Callable[[dict], object], bodies: list[dict]) -> list[float]:
-    """The latency, ms, of ``post(body)`` for each of ``bodies``, one at a time."""
-    latencies = []
-    for body in bodies:
-        began = time.perf_counter()
-        post(body)
-        latencies.append((time.perf_counter() - began) * 1000)
-    return latencies
-
-
-def client_cost(client: httpx.Client, connection: http.client.HTTPConnection, n: int = 200) -> dict:
-    """p50 latency of ``GET /v2/health/live`` (no work behind it) through ``client`` (httpx) and
-    through ``connection`` (``http.client``), alternating: what each client adds to a request."""
-    times: dict[str, list[float]] = {"httpx": [], "lean": []}
-    for _ in range(n):
-        began = time.perf_counter()
-        client.get("/v2/health/live")
-        times["httpx"].append((time.perf_counter() - began) * 1000)
-        began = time.perf_counter()
-        connection.request("GET", "/v2/health/live")
-        connection.getresponse().read()
-        times["lean"].append((time.perf_counter() - began) * 1000)
-    return {f"live_{name}_client_p50_ms": round(percentile(values, 50), 3) for name, values in times.items()}
-
-
-def fleet_plans(base: str, map_id: str, costs: np.ndarray) -> dict:
-    """Plans of ``FLEET_STARTS`` robots to one shared goal, one request each, one at a time:
-    the first searches (A*), the second makes the goal's cost-to-go field, the rest walk it
-    (``stats.cached_field``). Baseline, side by side: the same pairs through
-    ``planner.plan_world`` (A*) in this process."""
+def in_process(model_dir: Path, maps: list[dict], costs: np.ndarray, pairs: list) -> tuple[list[float], list[float]]:
+    """The baselines in this process: ``CostModel.costmap`` of ``maps`` and ``planner.plan_world``
+    of the first 200 ``pairs`` on ``costs``, one at a time (ms each)."""
+    from costmodel import load_model
+    from costmodel.io.importers import native_map_from_json
     from planner import GridGeometry, plan_world, warm_up
 
-    rng = np.random.default_rng(7)
-    span = SIZE * RESOLUTION
-    goal = {"x": 0.5 * span, "y": 0.5 * span}
-    starts = [{"x": x, "y": y} for x, y in rng.uniform(0.05 * span, 0.95 * span, size=(FLEET_STARTS, 2)).tolist()]
-    service_ms, cached = [], 0
-    with httpx.Client(base_url=base, timeout=60) as client:
-        for start in starts:
-            began = time.perf_counter()
-            answer = client.post("/v1/plans", json={"map_id": map_id, "robot": "scarab2", "start": start,
-                                                    "goal": goal}).json()
-            service_ms.append((time.perf_counter() - began) * 1000)
-            cached += bool(answer["stats"]["cached_field"])
+    model = load_model(model_dir)
+    costmap_ms = []
+    for payload in maps:
+        terrain = native_map_from_json(payload)
+        began = time.perf_counter()
+        model.costmap(terrain)
+        costmap_ms.append((time.perf_counter() - began) * 1000)
     warm_up()
     geometry = GridGeometry(RESOLUTION)
     planner_ms = []
-    for start in starts:
+    for start, goal in pairs[:200]:
         began = time.perf_counter()
         plan_world(costs, geometry, (start["x"], start["y"]), (goal["x"], goal["y"]))
         planner_ms.append((time.perf_counter() - began) * 1000)
-    return {"fleet_starts": FLEET_STARTS, "fleet_cached_answers": cached,
-            "fleet_service_p50_ms": round(percentile(service_ms[2:], 50), 2),
-            "fleet_service_total_ms": round(sum(service_ms), 1),
-            "fleet_astar_in_process_p50_ms": round(percentile(planner_ms[2:], 50), 2),
-            "fleet_astar_in_process_total_ms": round(sum(planner_ms), 1)}
-
-
-def live_probe(port: int, seconds: float):
-    """Start :func:`probe_liveness` in a process of its own; returns (process, queue)."""
-    import multiprocessing
-
-    context = multiprocessing.get_context("spawn")
-    out = context.Queue()
-    process = context.Process(target=probe_liveness, args=(port, seconds, out))
-    process.start()
-    return process, out
-
-
-def ompl_load(server: Server, costmap_id: str, pairs: list, plans: int, seconds: float) -> dict:
-    """Liveness while ``plans`` OMPL plans arrive at once (see the module docstring)."""
-    # Start the OMPL pool's worker processes first, as in a service that has planned before.
-    warm = [raw_post(server, "/v1/plans", {"costmap_id": costmap_id, "start": start, "goal": goal,
-                                           "method": "ompl:rrtstar", "time_limit": 0.5})
-            for start, goal in pairs[:OMPL_WORKERS]]
-    for sock in warm:
-        read_answer(sock, 120)
-        sock.close()
-    idle_probe, idle_out = live_probe(server.port, 5.0)
-    idle = idle_out.get()
-    idle_probe.join()
-    sockets = []
-    probe, out = live_probe(server.port, seconds)
-    time.sleep(1.0)  # the probe has started
-    for start, goal in pairs[:plans]:
-        sockets.append(raw_post(server, "/v1/plans", {"costmap_id": costmap_id, "start": start, "goal": goal,
-                                                      "method": "ompl:rrtstar", "time_limit": 12.0}))
-    began = time.monotonic()
-    answers = {"200": 0, "503": 0, "other": 0, "still_queued": 0}
-    for sock in sockets:
-        try:
-            status, _, _, _ = read_answer(sock, max(0.1, seconds - (time.monotonic() - began)))
-            answers[str(status) if status in (200, 503) else "other"] += 1
-        except OSError:  # (socket.timeout) still waiting for a process when the probe ended
-            answers["still_queued"] += 1
-    live = out.get()
-    probe.join()
-    for sock in sockets:
-        sock.close()
-    return {"live_p50_ms_under_ompl_load": round(percentile(live, 50), 2),
-            "live_p99_ms_under_ompl_load": round(percentile(live, 99), 2),
-            "live_max_ms_under_ompl_load": round(max(live), 2), "live_probes": len(live),
-            "live_p99_ms_idle": round(percentile(idle, 99), 2), "live_p50_ms_idle": round(percentile(idle, 50), 2),
-            "ompl_plans": plans, "ompl_seconds": seconds, "ompl_answers": answers}
+    return costmap_ms, planner_ms
 
 
 def main() -> int:
@@ -305,16 +148,14 @@ def main() -> int:
                              "(TERREX_LOOP_WATCH_FILE, app/service/loop_watch.py)")
     args = parser.parse_args()
 
-    from costmodel import load_model
-    from planner import GridGeometry, plan_world, warm_up
-
+    os.environ.update(ONE_THREAD)  # (read at each search: the in-process baselines below)
+    env = {**ONE_THREAD, **({"TERREX_LOOP_WATCH_FILE": str(args.loop_watch.resolve())} if args.loop_watch else {})}
     with tempfile.TemporaryDirectory() as folder:
         folder = Path(folder)
         model_dir = train_model(folder / "model")
-        server = Server(folder / "data", env={"TERREX_LOOP_WATCH_FILE": str(args.loop_watch.resolve())}
-                        if args.loop_watch else None).start()
+        server = Server(folder / "data", env=env).start()
         try:
-            with httpx.Client(base_url=server.base, timeout=120) as client:
+            with httpx.Client(base_url=server.base, timeout=600) as client:  # (a loaded machine: see service_ab.set_up)
                 assert upload_model(client, "scarab2", model_dir).status_code == 201
                 client.put("/v1/models/scarab2/aliases/default", json={"version": 1}).raise_for_status()
                 maps = [synthetic_map(seed) for seed in range(4)]
@@ -328,7 +169,7 @@ def main() -> int:
                     cold.append((time.perf_counter() - began) * 1000)
                     assert response.status_code == 201 and not response.json()["cached"], response.text
                 costmap_id = response.json()["id"]
-                costs = np.load(__import__("io").BytesIO(client.get(f"/v1/costmaps/{costmap_id}?format=npy").content))
+                costs = np.load(io.BytesIO(client.get(f"/v1/costmaps/{costmap_id}?format=npy").content))
 
                 # every pair its own goal: no plan of the load run is answered from a cached field
                 # (the baseline searches each pair; fleet_plans measures the cache)
@@ -348,38 +189,19 @@ def main() -> int:
             if args.only_mixed:
                 print(json.dumps(under_mixed) if args.json else under_mixed)
                 return 0
-            latencies, errors = load_run(server.base, map_ids[-1], pairs, args.clients, args.seconds)
-            lean_latencies, lean_errors = load_run(server.base, map_ids[-1], pairs[LOAD_PAIRS // 2:], args.clients,
-                                                   args.seconds, lean=True)
+            loads = {**measured_load(server, map_ids[-1], pairs, args.clients, args.seconds, False, ""),
+                     **measured_load(server, map_ids[-1], pairs[LOAD_PAIRS // 2:], args.clients, args.seconds, True,
+                                     "_lean")}
             fleet = fleet_plans(server.base, map_ids[-1], costs)
             under_ompl = ompl_load(server, costmap_id, pairs, args.ompl_plans, args.ompl_seconds)
         finally:
             server.stop()
 
-        model = load_model(model_dir)
-        from costmodel.io.importers import native_map_from_json
-
-        in_process = []
-        for payload in maps[1:]:
-            terrain = native_map_from_json(payload)
-            began = time.perf_counter()
-            model.costmap(terrain)
-            in_process.append((time.perf_counter() - began) * 1000)
-        warm_up()
-        geometry = GridGeometry(RESOLUTION)
-        planner_ms = []
-        for start, goal in pairs[:200]:
-            began = time.perf_counter()
-            plan_world(costs, geometry, (start["x"], start["y"]), (goal["x"], goal["y"]))
-            planner_ms.append((time.perf_counter() - began) * 1000)
+        costmap_ms, planner_ms = in_process(model_dir, maps[1:], costs, pairs)
 
     result = {
-        "plan_p50_ms": round(percentile(latencies, 50), 2), "plan_p99_ms": round(percentile(latencies, 99), 2),
-        "requests": len(latencies), "errors": errors, "clients": args.clients, "seconds": args.seconds,
-        "plan_rps": round(len(latencies) / args.seconds, 1),
-        "plan_lean_p50_ms": round(percentile(lean_latencies, 50), 2),
-        "plan_lean_p99_ms": round(percentile(lean_latencies, 99), 2),
-        "requests_lean": len(lean_latencies), "errors_lean": lean_errors,
+        **loads, "clients": args.clients, "seconds": args.seconds,
+        "plan_rps": round(loads["requests"] / args.seconds, 1),
         "planner_p50_ms": round(percentile(planner_ms, 50), 2), "planner_p99_ms": round(percentile(planner_ms, 99), 2),
         "plan_unloaded_p50_ms": round(percentile(single, 50), 2),
         "plan_overhead_p50_ms": round(percentile(single, 50) - percentile(planner_ms[:SINGLE], 50), 2),
@@ -387,7 +209,7 @@ def main() -> int:
         "plan_overhead_lean_p50_ms": round(percentile(lean, 50) - percentile(planner_ms[SINGLE:2 * SINGLE], 50), 2),
         **clients_ms,
         "cold_costmap_ms": round(statistics.median(cold), 1), "cold_costmap_max_ms": round(max(cold), 1),
-        "costmap_in_process_ms": round(statistics.median(in_process), 1),
+        "costmap_in_process_ms": round(statistics.median(costmap_ms), 1),
         **fleet, **under_ompl, **under_mixed,
         "map": [SIZE, SIZE], "targets": {  # issue 25's (plan p99 was < 100 before it) and issue 26's
             "plan_p99_ms": 25, "plan_overhead_p50_ms": 1, "cold_costmap_ms": 1000,

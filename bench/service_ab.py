@@ -47,9 +47,10 @@ import httpx
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from live_server import Server, descendants, post_json, thread_cpu_ns, upload_model  # noqa: E402 - after the sys.path line above
+from live_server import Server, cpu_per_plan, post_json, server_cpu_ns, upload_model  # noqa: E402 - after the sys.path line above
 from mixed_load import OPERATIONS, mixed_load  # noqa: E402 - after the sys.path line above
-from service import LOAD_PAIRS, load_run, percentile, queries, synthetic_map, train_model  # noqa: E402 - after the sys.path line above
+from service_clients import load_run  # noqa: E402 - after the sys.path line above
+from service_workload import LOAD_PAIRS, percentile, queries, synthetic_map, train_model  # noqa: E402 - after the sys.path line above
 
 
 WARM_PLANS = 20  # cpu: plans to each service before the measured ones
@@ -100,24 +101,6 @@ def single_plans(servers: dict, ids: dict, pairs: list, n: int) -> dict:
                    "plan_p99_ms": round(percentile(latency[name], 99), 2),
                    "service_own_p50_ms": round(percentile(own[name], 50), 2),
                    "search_p50_ms": round(percentile(search[name], 50), 2)} for name in servers}
-
-
-def server_cpu_ns(server: Server) -> dict[str, int]:
-    """The server's CPU so far, ns: its event loop's thread (the process's main thread), its
-    other threads, and its worker processes (the forkserver's children included)."""
-    assert server.process is not None
-    pid = server.process.pid
-    threads = thread_cpu_ns(pid)
-    loop = threads.pop(pid, 0)
-    return {"loop": loop, "threads": sum(threads.values()),
-            "processes": sum(sum(thread_cpu_ns(child).values()) for child in descendants(pid)
-                             if Path(f"/proc/{child}").exists())}
-
-
-def cpu_per_plan(before: dict[str, int], after: dict[str, int], plans: int) -> dict[str, float]:
-    """µs of CPU per plan between two :func:`server_cpu_ns` readings."""
-    parts = {f"{part}_cpu_us": (after[part] - before[part]) / plans / 1000 for part in before}
-    return {**parts, "server_cpu_us": sum(parts.values())}
 
 
 def single_cpu(servers: dict, ids: dict, pairs: list, n: int) -> dict:
@@ -249,7 +232,7 @@ def main() -> int:
                         figures = {key: value for key, value in figures.items() if key != "mixed_ms"}
                     elif args.scenario == "cpu":
                         before = server_cpu_ns(servers[name])
-                        latencies, errors = load_run(servers[name].base, ids[name]["map"],
+                        latencies, errors, _ = load_run(servers[name].base, ids[name]["map"],
                                                      pairs[4000 + 5000 * round_:], args.clients, args.seconds,
                                                      lean=args.lean_clients)
                         loaded = cpu_per_plan(before, server_cpu_ns(servers[name]), max(1, len(latencies)))
@@ -258,7 +241,7 @@ def main() -> int:
                                    "load_plan_p99_ms": round(percentile(latencies, 99), 2),
                                    "load_requests": len(latencies), "load_errors": errors}
                     else:
-                        latencies, errors = load_run(servers[name].base, ids[name]["map"],
+                        latencies, errors, _ = load_run(servers[name].base, ids[name]["map"],
                                                      pairs[4000 + 5000 * round_:], args.clients, args.seconds,
                                                      lean=args.lean_clients)
                         figures = {**single[name], "load_plan_p50_ms": round(percentile(latencies, 50), 2),

@@ -46,6 +46,9 @@ MIN_REACH = 256
 # ... and while the host's 1-minute load average is below its cores less this (the calling
 # process itself counts about 1): a core is idle for the second side.
 LOAD_MARGIN = 0.5
+# "1" in this environment variable: every search on one thread (read at each search; for a
+# process timed like for like against a one-thread baseline, bench/service.py)
+THREADS_VARIABLE = "TERREX_PLAN_THREADS"
 
 _lock = threading.Lock()
 _running = 0  # searches of this process in progress (planner.methods.grid_search)
@@ -78,8 +81,9 @@ def load() -> float:
 def wanted(reach: int, running: int) -> bool:
     """Whether a bidirectional bucket search whose start and goal are ``reach`` cells apart
     (Chebyshev) should take two threads, ``running`` searches of this process in progress
-    (this one included): long, alone in the process, and a core idle."""
-    if reach < MIN_REACH or running != 1:
+    (this one included): long, alone in the process, and a core idle; never with
+    :data:`THREADS_VARIABLE` set to 1."""
+    if reach < MIN_REACH or running != 1 or os.environ.get(THREADS_VARIABLE) == "1":
         return False
     available = cores()
     return available >= 2 and load() < available - LOAD_MARGIN

@@ -37,6 +37,7 @@ from app.service.loop_watch import LoopWatch
 from app.service.metrics import Metrics, MetricsMiddleware
 from app.service.parse_pool import START_TIMEOUT_S, ParseLimits, ParsePool
 from app.service.plan_answers import plan_caches
+from app.service.plan_shortcut import PlanShortcut
 from app.service.routes import costmaps, datasets, health, jobs, maps, models, plans, robots, session, ui
 from app.service.schemas import CostmapIn, PlanIn
 from app.service.scoring import Scorer
@@ -258,6 +259,9 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     for module in ROUTERS:
         if module is not plans:
             app.include_router(module.router)
+    # innermost of the app's middleware: a plan in its common form skips FastAPI's routing
+    app.add_middleware(PlanShortcut, route=next(route for route in plans.router.routes if getattr(route, "path", None) == plans.PATH),
+                       handlers=app.exception_handlers)
     app.add_middleware(BodyLimitMiddleware, limits=settings.limits)
     app.add_middleware(AuthMiddleware, gate=context.gate)
     app.add_middleware(MetricsMiddleware, metrics=context.metrics)

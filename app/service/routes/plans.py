@@ -20,12 +20,13 @@ from app.service.plan_answers import NPY, Answer, answer_from_files
 from costmodel.ros.outputs import PATH_FORMATS
 from app.service.problems import unsupported_media_type
 from app.service.schemas import MultiPlanOut, PlanIn, PlanOut
-from app.service.timing import mark, spans_for
+from app.service.timing import Spans, mark, spans_for
 from app.service.uploads import is_json_type, media_type
 from app.service.workflows.planning import plan_or_prepare
 from app.store import NotFound
 
-router = APIRouter(prefix="/v1/plans", tags=["plans"])
+PATH = "/v1/plans"
+router = APIRouter(prefix=PATH, tags=["plans"])
 PathFormat = enum.Enum("PathFormat", {name: name for name in PATH_FORMATS}, type=str)
 
 
@@ -46,6 +47,14 @@ async def post_plan(request: Request, format: PathFormat | None = Query(None, de
     if not is_json_type(media_type(request)):
         return unsupported_media_type(media_type(request), ("application/json",))
     fmt = format.value if format is not None else NPY if accepts_npy(request) else None
+    return await serve_plan(request, ctx, fmt, spans)
+
+
+async def serve_plan(request: Request, ctx: Context, fmt: str | None, spans: Spans | None) -> Response:
+    """The answer of a plan request whose media type and ``fmt`` (an answer format or None)
+    have been checked: its body read here, parsed and planned in the work pool (an OMPL plan
+    then in the OMPL pool). Errors are raised for the app's problem handlers. Shared by the
+    route and :class:`app.service.plan_shortcut.PlanShortcut`."""
     raw = await request.body()
     mark(spans, "body")
 
@@ -66,4 +75,3 @@ async def post_plan(request: Request, format: PathFormat | None = Query(None, de
     if spans is not None:
         headers["Server-Timing"] = spans.header()
     return Response(result.body, media_type=result.media_type, headers=headers)
-
