@@ -14,10 +14,13 @@ Prints ONE JSON line:
   ``plan_mean_ms`` (``plan_lean_mean_ms``): the mean latency. What the load costs: the server's
   CPU per plan (``server_cpu_ms_per_plan``: all its threads and worker processes,
   ``/proc/PID/task/*/schedstat``) and the clients' (``client_cpu_ms_per_plan``: their
-  ``time.process_time`` while posting), and ``plan_mean_ms_if_only_queued`` = clients × (the
-  two) / cores: the mean latency of closed-loop clients whose plans only wait for the cores
-  (the same ``_lean`` keys for the second run). A measured mean above it is the rest of the
-  machine's load (or waits that are not CPU: the GIL, locks).
+  ``time.process_time`` while posting), and what queueing alone explains:
+  ``plan_{p50,p99,mean}_ms_if_only_queued``, the latencies of the same closed loop simulated on
+  this machine's cores with nothing else running (bench/queueing.py: the work pool's 4 threads
+  sharing the cores, each plan's CPU the in-process search's of a pair, ``planner_cpu_mean_ms``
+  on average, plus what the load run measured beyond it); the same ``_lean`` keys for the second
+  run. A measured latency above them is the rest of the machine's load (or waits that are not
+  for a core: the GIL, locks).
   Baseline, side by side: ``planner_p50_ms`` / ``planner_p99_ms``, the same queries through
   ``planner.plan_world`` in this process, one at a time (the planner's own cost), and
   ``plan_overhead_p50_ms`` = service p50 − planner p50 under no load (``SINGLE`` plans one at a
@@ -82,10 +85,12 @@ sys.path.insert(0, str(ROOT))
 
 from live_server import Server, cpu_per_plan, post_json, server_cpu_ns, upload_model  # noqa: E402 - after the sys.path line above
 from mixed_load import mixed_load  # noqa: E402 - after the sys.path line above
+from queueing import closed_loop_latencies  # noqa: E402 - after the sys.path line above
 from service_clients import client_cost, load_run, one_at_a_time  # noqa: E402 - after the sys.path line above
 from service_scenarios import fleet_plans, ompl_load  # noqa: E402 - after the sys.path line above
 from service_workload import LOAD_PAIRS, RESOLUTION, SIZE, percentile, queries, synthetic_map, train_model  # noqa: E402 - after the sys.path line above
 
+WORK_THREADS = 4  # the service's default TERREX_WORK_THREADS
 SINGLE = 60  # plans one at a time per client (httpx, then the lean one), each its own goal
 # Every search of this bench on one thread, the served ones and the in-process baselines
 # (planner.two_threads): the overhead keys then compare like for like.
@@ -100,18 +105,32 @@ def measured_load(server: Server, map_id: str, pairs: list, clients: int, second
     run = load_run(server.base, map_id, pairs, clients, seconds, lean=lean)
     server_ms = cpu_per_plan(before, server_cpu_ns(server), max(1, len(run.latencies)))["server_cpu_us"] / 1000
     client_ms = run.client_cpu_s * 1000 / max(1, len(run.latencies))
-    cores = len(os.sched_getaffinity(0))
     return {f"plan{suffix}_p50_ms": round(percentile(run.latencies, 50), 2),
             f"plan{suffix}_p99_ms": round(percentile(run.latencies, 99), 2),
             f"plan{suffix}_mean_ms": round(float(np.mean(run.latencies)), 2) if run.latencies else float("nan"),
             f"requests{suffix}": len(run.latencies), f"errors{suffix}": run.errors,
-            f"server_cpu{suffix}_ms_per_plan": round(server_ms, 3), f"client_cpu{suffix}_ms_per_plan": round(client_ms, 3),
-            f"plan{suffix}_mean_ms_if_only_queued": round(clients * (server_ms + client_ms) / cores, 2)}
+            f"server_cpu{suffix}_ms_per_plan": round(server_ms, 3), f"client_cpu{suffix}_ms_per_plan": round(client_ms, 3)}
 
 
-def in_process(model_dir: Path, maps: list[dict], costs: np.ndarray, pairs: list) -> tuple[list[float], list[float]]:
+def only_queued(figures: dict, suffix: str, planner_cpu_ms: list[float], clients: int) -> dict:
+    """``plan{suffix}_{p50,p99,mean}_ms_if_only_queued``: :func:`queueing.closed_loop_latencies`
+    of ``clients`` on this machine's cores and the work pool's threads, each plan's CPU the
+    in-process search's of a pair (``planner_cpu_ms``, in turn) plus what the load run measured
+    beyond the searches' mean (the server's CPU per plan and the clients', less that mean)."""
+    rest = figures[f"server_cpu{suffix}_ms_per_plan"] + figures[f"client_cpu{suffix}_ms_per_plan"]
+    demands = np.asarray(planner_cpu_ms) + max(0.0, rest - float(np.mean(planner_cpu_ms)))
+    latencies = closed_loop_latencies(demands, clients, len(os.sched_getaffinity(0)), WORK_THREADS,
+                                      max(2000, figures[f"requests{suffix}"]))
+    return {f"plan{suffix}_{name}_ms_if_only_queued": round(value, 2)
+            for name, value in (("p50", percentile(list(latencies), 50)), ("p99", percentile(list(latencies), 99)),
+                                ("mean", float(np.mean(latencies))))}
+
+
+def in_process(model_dir: Path, maps: list[dict], costs: np.ndarray,
+               pairs: list) -> tuple[list[float], list[float], list[float]]:
     """The baselines in this process: ``CostModel.costmap`` of ``maps`` and ``planner.plan_world``
-    of the first 200 ``pairs`` on ``costs``, one at a time (ms each)."""
+    of the first 200 ``pairs`` on ``costs``, one at a time (ms each), and each plan's CPU (ms,
+    ``time.thread_time``)."""
     from costmodel import load_model
     from costmodel.io.importers import native_map_from_json
     from planner import GridGeometry, plan_world, warm_up
@@ -125,12 +144,13 @@ def in_process(model_dir: Path, maps: list[dict], costs: np.ndarray, pairs: list
         costmap_ms.append((time.perf_counter() - began) * 1000)
     warm_up()
     geometry = GridGeometry(RESOLUTION)
-    planner_ms = []
+    planner_ms, planner_cpu_ms = [], []
     for start, goal in pairs[:200]:
-        began = time.perf_counter()
+        began, began_cpu = time.perf_counter(), time.thread_time()
         plan_world(costs, geometry, (start["x"], start["y"]), (goal["x"], goal["y"]))
         planner_ms.append((time.perf_counter() - began) * 1000)
-    return costmap_ms, planner_ms
+        planner_cpu_ms.append((time.thread_time() - began_cpu) * 1000)
+    return costmap_ms, planner_ms, planner_cpu_ms
 
 
 def main() -> int:
@@ -197,11 +217,14 @@ def main() -> int:
         finally:
             server.stop()
 
-        costmap_ms, planner_ms = in_process(model_dir, maps[1:], costs, pairs)
+        costmap_ms, planner_ms, planner_cpu_ms = in_process(model_dir, maps[1:], costs, pairs)
+        for suffix in ("", "_lean"):
+            loads.update(only_queued(loads, suffix, planner_cpu_ms, args.clients))
 
     result = {
         **loads, "clients": args.clients, "seconds": args.seconds,
         "plan_rps": round(loads["requests"] / args.seconds, 1),
+        "planner_cpu_mean_ms": round(float(np.mean(planner_cpu_ms)), 2),
         "planner_p50_ms": round(percentile(planner_ms, 50), 2), "planner_p99_ms": round(percentile(planner_ms, 99), 2),
         "plan_unloaded_p50_ms": round(percentile(single, 50), 2),
         "plan_overhead_p50_ms": round(percentile(single, 50) - percentile(planner_ms[:SINGLE], 50), 2),
