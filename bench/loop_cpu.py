@@ -9,7 +9,9 @@ bench/service.py model, map 3 and its costmap, set up once through a real servic
 checkout), runs its lifespan, waits for its warm-up to end and posts ``--plans`` plans by ``map_id`` + ``robot`` one at a time
 as ASGI calls (no socket): the loop thread's CPU per call (``time.thread_time``; the loop is idle
 while the work thread plans, so this is the app's own work on the loop), and the call's latency
-minus the search (``stats.seconds``). Rounds alternate the variants' order. Prints ONE JSON
+minus the search (``stats.seconds``). ``--no-lifespan``: the app without its lifespan (its
+warm-up waits for the worker processes, which a loaded machine can delay past the limit), the
+garbage collector frozen as the warm-up would. Rounds alternate the variants' order. Prints ONE JSON
 line: per variant, each round's medians and the medians of the rounds.
 """
 
@@ -17,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import gc
 import json
 import shutil
 import statistics
@@ -61,28 +64,37 @@ async def call(app, body: bytes) -> list[dict]:
     return sent
 
 
-async def child_run(data_dir: Path, map_id: str, pairs: list, plans: int) -> dict:
-    """In the variant's process: the loop thread's CPU (µs) and the service's own time (ms) per plan."""
+async def child_run(data_dir: Path, map_id: str, pairs: list, plans: int, lifespan: bool) -> dict:
+    """In the variant's process: the loop thread's CPU (µs) and the service's own time (ms) per
+    plan; without ``lifespan``, on the app alone (see :func:`main`'s ``--no-lifespan``)."""
     from app.service.app import create_app
     from app.service.settings import Settings
 
     app = create_app(Settings.from_env(data_dir=data_dir, seed=False))
-    cpu_us, own_ms = [], []
+    if not lifespan:
+        gc.freeze()  # (what the warm-up's last step does)
+        return await planned(app, map_id, pairs, plans)
     async with app.router.lifespan_context(app):
         # the steady state a served plan meets: the warm-up (routes, planner, models, workers,
         # the garbage collector's freeze) has ended
         warming = app.state.context.warming
         if not await asyncio.to_thread(warming.done.wait, WARM_UP_LIMIT_S):
             raise SystemExit(f"the warm-up did not end within {WARM_UP_LIMIT_S} s")
-        for k, (start, goal) in enumerate(pairs[:WARM + plans]):
-            body = json.dumps({"map_id": map_id, "robot": "scarab2", "start": start, "goal": goal}).encode()
-            began, began_cpu = time.perf_counter(), time.thread_time()
-            sent = await call(app, body)
-            seconds, cpu = time.perf_counter() - began, time.thread_time() - began_cpu
-            assert sent[0]["status"] == 200, sent
-            if k >= WARM:
-                cpu_us.append(cpu * 1e6)
-                own_ms.append(1000 * (seconds - json.loads(sent[1]["body"])["stats"]["seconds"]))
+        return await planned(app, map_id, pairs, plans)
+
+
+async def planned(app, map_id: str, pairs: list, plans: int) -> dict:
+    """:data:`WARM` plans, then ``plans`` measured ones, one at a time as ASGI calls."""
+    cpu_us, own_ms = [], []
+    for k, (start, goal) in enumerate(pairs[:WARM + plans]):
+        body = json.dumps({"map_id": map_id, "robot": "scarab2", "start": start, "goal": goal}).encode()
+        began, began_cpu = time.perf_counter(), time.thread_time()
+        sent = await call(app, body)
+        seconds, cpu = time.perf_counter() - began, time.thread_time() - began_cpu
+        assert sent[0]["status"] == 200, sent
+        if k >= WARM:
+            cpu_us.append(cpu * 1e6)
+            own_ms.append(1000 * (seconds - json.loads(sent[1]["body"])["stats"]["seconds"]))
     return {"loop_cpu_p50_us": round(statistics.median(cpu_us), 1),
             "service_own_p50_ms": round(statistics.median(own_ms), 3)}
 
@@ -109,6 +121,10 @@ def main() -> int:
     parser.add_argument("--variant", action="append", help="NAME:REPO")
     parser.add_argument("--rounds", type=int, default=2)
     parser.add_argument("--plans", type=int, default=300)
+    parser.add_argument("--no-lifespan", action="store_true",
+                        help="the app without its lifespan (no warm-up, job runner or worker processes: on a "
+                             "loaded machine the warm-up can outlast its limit); the garbage collector frozen "
+                             "after the app is built, plans by map_id + robot on the stored costmap as before")
     parser.add_argument("--child", nargs=2, metavar=("DATA_DIR", "MAP_ID"), help=argparse.SUPPRESS)
     args = parser.parse_args()
     sys.path.insert(0, str(BENCH))
@@ -116,7 +132,8 @@ def main() -> int:
 
     pairs = queries(LOAD_PAIRS, seed=1)
     if args.child:
-        print(json.dumps(asyncio.run(child_run(Path(args.child[0]), args.child[1], pairs, args.plans))))
+        print(json.dumps(asyncio.run(child_run(Path(args.child[0]), args.child[1], pairs, args.plans,
+                                               not args.no_lifespan))))
         return 0
     variants = [(name, Path(repo or ".").resolve()) for name, _, repo in (text.partition(":") for text in args.variant)]
     results: dict[str, list[dict]] = {name: [] for name, _ in variants}
@@ -128,8 +145,10 @@ def main() -> int:
                 shutil.copytree(data, copy)
                 python = repo / ".venv" / "bin" / "python"
                 out = subprocess.run([str(python) if python.exists() else sys.executable, str(Path(__file__).resolve()),
-                                      "--plans", str(args.plans), "--child", str(copy), ids["map"]],
-                                     cwd=repo, capture_output=True, text=True, check=True)
+                                      "--plans", str(args.plans), *(["--no-lifespan"] if args.no_lifespan else []),
+                                      "--child", str(copy), ids["map"]], cwd=repo, capture_output=True, text=True)
+                if out.returncode != 0:
+                    raise SystemExit(f"variant {name}, round {round_}: exit {out.returncode}: {out.stderr[-2000:]}")
                 results[name].append(json.loads(out.stdout.strip().splitlines()[-1]))
     print(json.dumps({name: {"rounds": rounds, "median": {key: statistics.median(r[key] for r in rounds)
                                                           for key in rounds[0]}} for name, rounds in results.items()}))
