@@ -54,6 +54,9 @@ from service_workload import LOAD_PAIRS, percentile, queries, synthetic_map, tra
 
 
 WARM_PLANS = 20  # cpu: plans to each service before the measured ones
+# A plan's answer may take this long: a fresh server's first plans load the compiled planner,
+# which on a loaded machine took over a minute at the work threads' lower priority
+PLAN_TIMEOUT_S = 600
 
 
 def parse_variant(text: str) -> tuple[str, Path, dict[str, str]]:
@@ -80,7 +83,7 @@ def single_plans(servers: dict, ids: dict, pairs: list, n: int) -> dict:
     latency: dict[str, list[float]] = {name: [] for name in servers}
     own: dict[str, list[float]] = {name: [] for name in servers}
     search: dict[str, list[float]] = {name: [] for name in servers}
-    clients = {name: http.client.HTTPConnection("127.0.0.1", server.port, timeout=60)
+    clients = {name: http.client.HTTPConnection("127.0.0.1", server.port, timeout=PLAN_TIMEOUT_S)
                for name, server in servers.items()}
     try:
         for k, (start, goal) in enumerate(pairs[:n]):
@@ -107,7 +110,7 @@ def single_cpu(servers: dict, ids: dict, pairs: list, n: int) -> dict:
     """``n`` plans one at a time, the variants taking turns on each pair: each server's CPU per
     plan (:func:`cpu_per_plan`), the search's (``stats.seconds``) and the rest, the service's own."""
     search_us = {name: 0.0 for name in servers}
-    clients = {name: http.client.HTTPConnection("127.0.0.1", server.port, timeout=60)
+    clients = {name: http.client.HTTPConnection("127.0.0.1", server.port, timeout=PLAN_TIMEOUT_S)
                for name, server in servers.items()}
     for name in servers:  # a served plan's state, not the first plans' (the costmap's grid prepared, the code loaded)
         for start, goal in pairs[-WARM_PLANS:]:
@@ -137,7 +140,7 @@ def plan_spans(server: Server, map_id: str, pairs: list) -> dict:
     """Median ``Server-Timing`` spans (ms) of plans one at a time, and the client's latency."""
     spans: dict[str, list[float]] = {}
     latency = []
-    with httpx.Client(base_url=server.base, timeout=60) as client:
+    with httpx.Client(base_url=server.base, timeout=PLAN_TIMEOUT_S) as client:
         for start, goal in pairs:
             began = time.perf_counter()
             answer = client.post("/v1/plans", json={"map_id": map_id, "robot": "scarab2", "start": start, "goal": goal})
