@@ -212,6 +212,12 @@ def train_command(args: argparse.Namespace) -> int:
     else:
         with EpochBar(args.epochs, f"train {args.robot} {cost}") as progress:
             model = costmodel.train(runs, progress=progress, **common)
+    if cost == TRAVERSABLE:
+        from costmodel.learn.recipe import DEFAULT_RECIPE
+        from costmodel.learn.stacking import with_stack
+
+        model = with_stack(model, runs, seed=args.seed, val_fraction=args.val_fraction,
+                           val_split=DEFAULT_RECIPE.val_split, footprint=profile.footprint)
     model = with_profile(model, profile)
     model.save(args.out)
     card = model.card
@@ -242,6 +248,11 @@ def recipe_notes(card: dict) -> list[str]:
         notes.append(f"shrunk toward the constant {fallback['level']:.3f} by α = {fallback['alpha']:g} (validation RMSE "
                      f"network {fallback['val_rmse_network']:.3f}, constant {fallback['val_rmse_constant']:.3f}, "
                      f"kept {fallback['val_rmse_kept']:.3f})")
+    stack = (training.get("calibration") or {}).get("stack")
+    if stack:
+        brier = ", ".join(f"{name} {_number(value)}" for name, value in stack["left_out_brier"].items())
+        notes.append(f"calibration: {stack['chosen']} chosen on {stack['val_poses']} validation poses of "
+                     f"{stack['val_terrains']} terrain(s) (left-out Brier score: {brier})")
     ensemble = card.get("ensemble")
     if ensemble:
         fallen = sum(ensemble["member_fallback"])

@@ -13,10 +13,14 @@ every scored cell and bin — the robots' own poses seldom stand on such cells.
 
 **Calibration** (issue 28): each fold's members come calibrated each on its own validation
 terrains; beside that, one map fitted on the members' pooled out-of-fold validation poses
-(``costmodel.learn.pooled_calibration``), folded into copies of the members. Which of the two
-the fold's model uses is chosen on its training terrain only (``pooled_calibration.cross_validated``:
-leave one of the members' validation terrains out, lower Brier score); the held-out scores of
-both are reported beside the chosen one's."""
+(``costmodel.learn.pooled_calibration``), folded into copies of the members, and the logistic
+stacks of those pooled members' score and the geometric features (``costmodel.learn.stacking``:
+on roughness, on seven features; data in each card, as ``terrex train --cost traversable``
+stores them). Which the fold's model uses is chosen on its training terrain only, by leaving one
+of the members' validation terrains out at a time (lower Brier score): the stacks' choice against
+the pooled map first, and where that is the map, ``pooled_calibration.cross_validated``'s between
+each member's own and the pooled one; the held-out scores of every variant are reported beside
+the chosen one's."""
 
 from __future__ import annotations
 
@@ -28,39 +32,20 @@ from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
-from scipy import optimize
-
 from costmodel.core.run import Run
 from costmodel.core.traversability import TRAVERSABLE
 from costmodel.experiments.geometric import FEATURES
 from costmodel.experiments.tasks import model_dir
+from costmodel.learn.logistic import Logistic
 from costmodel.learn.metrics import ECE_BINS, auc, classification_scores
 from costmodel.learn.recipe import DEFAULT_RECIPE
 
 PREDICTORS = ("model", "best_feature", "logistic", "constant")
-CALIBRATION_SCOPES = ("member", "pooled")   # each member's own calibration, or one pooled over them
-L2 = 1e-3   # a small ridge on the logistic weights (standardised features): separable folds stay finite
-
-
-class Logistic:
-    """``P = σ(w · (f − μ) / s + b)`` by maximum likelihood (L-BFGS) on training poses."""
-
-    def __init__(self, features: np.ndarray, labels: np.ndarray) -> None:
-        self.mean, self.scale = features.mean(axis=0), features.std(axis=0) + 1e-12
-        x = np.column_stack([(features - self.mean) / self.scale, np.ones(features.shape[0])])
-
-        def loss(w: np.ndarray) -> tuple[float, np.ndarray]:
-            z = x @ w
-            value = np.mean(np.logaddexp(0.0, z) - labels * z) + L2 * np.sum(w[:-1] ** 2)
-            grad = x.T @ (1.0 / (1.0 + np.exp(-z)) - labels) / labels.size
-            grad[:-1] += 2 * L2 * w[:-1]
-            return float(value), grad
-
-        self.coef = optimize.minimize(loss, np.zeros(x.shape[1]), jac=True, method="L-BFGS-B").x
-
-    def predict(self, features: np.ndarray) -> np.ndarray:
-        z = ((features - self.mean) / self.scale) @ self.coef[:-1] + self.coef[-1]
-        return 1.0 / (1.0 + np.exp(-z))
+STACKS = ("stack_roughness", "stack")   # the stacks of costmodel.learn.stacking.CANDIDATES
+# each member's own calibration, one pooled over them, or a stack on the pooled members' score
+CALIBRATION_SCOPES = ("member", "pooled", *STACKS)
+SCOPE_NAMES = {"member": "members' own", "pooled": "pooled", "stack_roughness": "stack on roughness",
+               "stack": "stack on 7 features"}
 
 
 @dataclass
@@ -106,15 +91,31 @@ def member_val_runs(cache: Path, key: str, runs: dict[Path, Run]) -> list[Run]:
 
 def calibration_variants(models: Sequence, val_runs: Sequence[Sequence[Run]]) -> tuple[dict[str, list], dict]:
     """The fold's members as trained (``"member"``: each calibrated on its own validation
-    terrains) and with the pooled map (``"pooled"``), and the record: the pooled map, the
-    cross-validated comparison on the training terrain and the scope it chose (``chosen``)."""
+    terrains), with the pooled map (``"pooled"``) and with each stack on the pooled members
+    (``"stack_roughness"``, ``"stack"``: ``costmodel.learn.stacking``, fitted on the members'
+    out-of-fold validation poses; the pooled members where a network of one heading bin cannot
+    have it), and the record: the pooled map, the cross-validated comparisons on the training
+    terrain and the calibration they chose (``chosen``: a stack where the stack's leave-one-terrain-out
+    choice is one, else the lower Brier score of member and pooled)."""
+    from costmodel.core.robots import get_robot
     from costmodel.learn.pooled_calibration import calibrate_pooled, cross_validated, out_of_fold
+    from costmodel.learn.stacking import PLATT, candidates_for, choose_stack, fitted_head, stack_poses
+    from costmodel.model.stacked import stacked
 
     parts = [out_of_fold(model, runs) for model, runs in zip(models, val_runs)]
     pooled = calibrate_pooled(models, parts)
     check = cross_validated(parts)
     record = {key: value for key, value in pooled[0].card["training"]["calibration"].items() if key != "member"}
-    return {"member": list(models), "pooled": pooled}, {"chosen": check["better"], "check": check, "pooled": record}
+    footprint = get_robot(models[0].robot).footprint
+    poses = [stack_poses(model, runs, footprint) for model, runs in zip(pooled, val_runs)]
+    _, stack = choose_stack(poses, models[0].headings, footprint)
+    variants = {"member": list(models), "pooled": pooled}
+    for name in STACKS:
+        head = fitted_head(name, poses, footprint) if name in candidates_for(models[0].headings) else None
+        variants[name] = pooled if head is None else [stacked(model, head, {**stack, "variant": name})
+                                                      for model in pooled]
+    chosen = stack["chosen"] if stack["chosen"] != PLATT else check["better"]
+    return variants, {"chosen": chosen, "check": check, "pooled": record, "stack": stack}
 
 
 @lru_cache(maxsize=8)
@@ -186,10 +187,13 @@ def table_lines(found: dict) -> list[str]:
                      f"**{_row(s, 'auc', PREDICTORS[:3])}** | {_row(s, 'brier', PREDICTORS)} | "
                      f"**{_row(s, 'ece', PREDICTORS[:3])}** | {truth} | {features} |")
     lines += ["", "Calibration of the model, chosen per outer fold on its training terrain (leave one of the members' "
-              "validation terrains out, lower Brier score): each member's own map, or one map fitted on the members' "
-              "pooled out-of-fold validation poses (costmodel/learn/pooled_calibration.py). Held-out scores of either "
-              "used in every fold:", "",
-              "| data set | chosen (folds) | AUC / Brier / ECE, members' own | AUC / Brier / ECE, pooled |", "|---|---|---|---|"]
+              "validation terrains out, lower Brier score): each member's own map, one map fitted on the members' "
+              "pooled out-of-fold validation poses (costmodel/learn/pooled_calibration.py), or a logistic stack of "
+              "the pooled members' score and the geometric features, on roughness or on seven features "
+              "(costmodel/learn/stacking.py). Held-out scores of each used in every fold:", "",
+              "| data set | chosen (folds) | " + " | ".join(f"AUC / Brier / ECE, {SCOPE_NAMES[scope]}"
+                                                     for scope in CALIBRATION_SCOPES) + " |",
+              "|" + "---|" * (2 + len(CALIBRATION_SCOPES))]
     for name, entry in found.items():
         by_scope = entry["scores"]["model"]["calibrations"]
         chosen = [f["calibration"]["chosen"] for f in entry["baselines"]]

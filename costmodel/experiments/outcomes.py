@@ -13,6 +13,7 @@ the cached trainings, so the auto column is exactly what ``transfer`` returns.
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
+from typing import cast
 from pathlib import Path
 
 from costmodel.experiments.baseline import case_baselines
@@ -63,7 +64,11 @@ def auto_selection(case: Case, cache: Path, epochs: int, results: dict[str, dict
     architecture: ``costmodel.load_model``); a further fold whose trainings were skipped (no
     usable sample in its fit runs) is left out, as ``costmodel.learn.transfer.api.usable_folds``
     leaves it out of ``transfer``."""
+    from costmodel.learn.training import TrainedModel
     from costmodel.model.loading import load_model
+
+    def regressor(key: str) -> TrainedModel:   # the protocols' trainings: cost regressors, never a stacked classifier
+        return cast(TrainedModel, load_model(model_dir(cache, key)))
 
     recipe = case.recipe
     teacher = load_model(model_dir(cache, case.teacher))
@@ -75,9 +80,9 @@ def auto_selection(case: Case, cache: Path, epochs: int, results: dict[str, dict
     skipped = {k: results[case.tasks[f"fold{k}:{DIRECT}"]][SKIPPED] for k in range(1, len(splits))
                if SKIPPED in results[case.tasks[f"fold{k}:{DIRECT}"]]}
     kept = [k for k in range(len(splits)) if k not in skipped]
-    first = {name: load_model(model_dir(cache, case.tasks[name])) for name in (DIRECT, *TRANSFERS)}
+    first = {name: regressor(case.tasks[name]) for name in (DIRECT, *TRANSFERS)}
     selection = choose(first, student, [splits[k] for k in kept],
-                       lambda best: [{name: load_model(model_dir(cache, case.tasks[f"fold{k}:{name}"]))
+                       lambda best: [{name: regressor(case.tasks[f"fold{k}:{name}"])
                                       for name in (DIRECT, best)} for k in kept[1:]])
     return replace(selection, skipped_folds=skipped)
 

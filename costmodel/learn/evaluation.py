@@ -11,14 +11,15 @@ import numpy as np
 from costmodel.core.errors import TerrexError
 from costmodel.core.run import Run
 from costmodel.core.traversability import TRAVERSABLE
-from costmodel.learn.metrics import mape, rmse, scores
+from costmodel.learn.metrics import classification_scores, mape, rmse, scores
 from costmodel.model.cost_model import CostModel
 from costmodel.model.predictions import pose_predictions
 from costmodel.model.residual import ResidualModel
 from costmodel.model.samples import SampleSet, extract_samples
+from costmodel.model.stacked import StackedClassifier
 
 
-def evaluate(model: CostModel | ResidualModel, runs: list[Run]) -> dict:
+def evaluate(model: CostModel | ResidualModel | StackedClassifier, runs: list[Run]) -> dict:
     """RMSE (Eq. 4) and MAPE (Eq. 11) of ``model`` on the poses of ``runs`` whose windows it
     can score (the same rule as training); ``{"rmse": .., "mape": .., "n": poses scored}``; a
     traversability model's against the runs' ``traversable`` label:
@@ -32,20 +33,26 @@ def evaluate(model: CostModel | ResidualModel, runs: list[Run]) -> dict:
         if measured.size == 0:
             _no_poses(model, runs)
         return {"rmse": rmse(predicted, measured), "mape": mape(predicted, measured), "n": int(measured.size)}
+    if isinstance(model, StackedClassifier):   # its stack's features are not in the network: scored per pose
+        found = classification_scores(np.concatenate([pose_predictions(model, run) for run in runs]),
+                                      np.concatenate([run.cost(TRAVERSABLE) for run in runs]))
+        if found["n"] == 0:
+            _no_poses(model, runs)
+        return found
     samples = _samples(model, runs)
     if len(samples) == 0:
         _no_poses(model, runs, samples)
     return scores(model.network, samples, classifier=model.cost_method == TRAVERSABLE)
 
 
-def _samples(model: CostModel | ResidualModel, runs: list[Run]) -> SampleSet:
+def _samples(model: CostModel | ResidualModel | StackedClassifier, runs: list[Run]) -> SampleSet:
     """The training rule's samples of ``runs`` for ``model``'s windows."""
     return extract_samples(runs, channels=model.channels, window=model.window, cost=model.cost_method,
                            max_unknown_fraction=model.max_unknown_fraction, scales=model.scales,
                            frame=model.window_frame, ahead=model.window_ahead)
 
 
-def _no_poses(model: CostModel | ResidualModel, runs: list[Run], samples: SampleSet | None = None) -> NoReturn:
+def _no_poses(model: CostModel | ResidualModel | StackedClassifier, runs: list[Run], samples: SampleSet | None = None) -> NoReturn:
     """The error of an evaluation that scores no pose (why: the samples' dropped counts)."""
     dropped = (samples if samples is not None else _samples(model, runs)).dropped
     raise TerrexError(f"no pose of the {len(runs)} run(s) can be scored (dropped: {dropped})")

@@ -10,9 +10,10 @@ from costmodel.model.cost_model import CostModel
 from costmodel.model.ensemble import sigma
 from costmodel.model.members import member_models
 from costmodel.model.residual import ResidualModel
+from costmodel.model.stacked import StackedClassifier
 
 
-def pose_predictions(model: CostModel | ResidualModel, run: Run) -> np.ndarray:
+def pose_predictions(model: CostModel | ResidualModel | StackedClassifier, run: Run) -> np.ndarray:
     """The model's cost at each pose of ``run`` (its window alone, ``score_cells`` at the
     pose's cell and, for a robot-frame or heading-aware model, its yaw): float32 ``[N]``, NaN
     where the window cannot be scored."""

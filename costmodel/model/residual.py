@@ -124,30 +124,12 @@ class ResidualModel(MapFrameHeadingView):
             check_output_values(count * terrain.shape[0] * terrain.shape[1] * (2 if sigma else 1),
                                 f"costmap of {count} headings")
         net = self.net_model.costmap_layers(terrain, layers=("mean", "sigma") if sigma else ("mean",), device=device)
-        mean = self._linear_bins(terrain, [bin_heading(k, count) for k in bins], _offset(net["mean"], self.head.level),
-                                 least=heading == "min")
+        mean = linear_bins(self.head, terrain, [bin_heading(k, count) for k in bins],
+                           _offset(net["mean"], self.head.level), least=heading == "min")
         selected = {"mean": mean if heading == "all" else mean[0]}
         if sigma:   # the members' σ: the same in every bin
             selected["sigma"] = np.repeat(net["sigma"][None], len(bins), axis=0) if heading == "all" else net["sigma"]
         return {name: selected[name] for name in names}
-
-    def _linear_bins(self, terrain: TerrainMap, headings: list[float], offset: np.ndarray, least: bool) -> np.ndarray:
-        """The linear part at ``headings`` plus ``offset`` (the network's cost minus the level),
-        ``[K, H, W]`` or with ``least`` the least over them ``[1, H, W]``: the fields, then the bins,
-        each in bands of rows as single-threaded tasks over torch's threads
-        (``costmodel.model.dense.map_single_threaded``)."""
-        fields = self.head.fields(terrain, map_bands=map_single_threaded, bands=_threads())
-        height, width = terrain.shape
-        out = np.empty((1 if least else len(headings), height, width), dtype=np.float32)
-        step = max(1, -(-height // (4 * _threads())))
-        angles = np.asarray(headings, dtype=np.float64)
-
-        def band(start: int) -> None:
-            stop = min(height, start + step)
-            self.head.bins(fields, angles, offset=offset, least=least, rows=(start, stop), out=out[:, start:stop])
-
-        map_single_threaded(band, list(range(0, height, step)))
-        return out
 
     def save(self, directory: str | os.PathLike) -> Path:
         """Write ``directory/model.safetensors`` and ``directory/card.json``; returns the directory."""
@@ -159,6 +141,26 @@ class ResidualModel(MapFrameHeadingView):
         """A model from safetensors bytes and a card dict, validated as ``costmodel.load_model`` does."""
         network, card = load_network(weights, card, (RESIDUAL_ID,))
         return cls(network, card)
+
+
+def linear_bins(head: LinearHead, terrain: TerrainMap, headings: list[float], offset: np.ndarray | None = None,
+                least: bool = False) -> np.ndarray:
+    """``head``'s linear part at ``headings`` (radians) plus ``offset`` (float32 ``[H, W]``, e.g. the
+    network's cost minus the level; None: nothing added), ``[K, H, W]`` or with ``least`` the least
+    over them ``[1, H, W]``: the fields, then the bins, each in bands of rows as single-threaded
+    tasks over torch's threads (``costmodel.model.dense.map_single_threaded``)."""
+    fields = head.fields(terrain, map_bands=map_single_threaded, bands=_threads())
+    height, width = terrain.shape
+    out = np.empty((1 if least else len(headings), height, width), dtype=np.float32)
+    step = max(1, -(-height // (4 * _threads())))
+    angles = np.asarray(headings, dtype=np.float64)
+
+    def band(start: int) -> None:
+        stop = min(height, start + step)
+        head.bins(fields, angles, offset=offset, least=least, rows=(start, stop), out=out[:, start:stop])
+
+    map_single_threaded(band, list(range(0, height, step)))
+    return out
 
 
 def load_residual_model(path: str | os.PathLike) -> ResidualModel:

@@ -15,7 +15,7 @@ the members' P averaged:
 
 * ``platt``: ``z → z / T + b`` (``pooled_calibration.pooled_fit``: the pooled row of round 7);
 * ``stack_roughness``: logistic regression on ``[z, roughness]``;
-* ``stack``: logistic regression on ``[z, the 7 features]`` (``generalization_classify.Logistic``,
+* ``stack``: logistic regression on ``[z, the 7 features]`` (``costmodel.learn.logistic.Logistic``,
   standardised inputs, the same small ridge as the protocol's logistic baseline).
 
 Then on the members' validation terrain only, the leave-one-validation-heightmap-out Brier score
@@ -32,7 +32,8 @@ import numpy as np
 
 from costmodel.core.resample import runs_at_resolution
 from costmodel.core.traversability import TRAVERSABLE
-from costmodel.experiments.generalization_classify import Logistic, member_val_runs
+from costmodel.experiments.generalization_classify import member_val_runs
+from costmodel.learn.logistic import Logistic
 from costmodel.experiments.geometric import FEATURES, pose_features
 from costmodel.learn.classify import probability
 from costmodel.learn.metrics import classification_scores
