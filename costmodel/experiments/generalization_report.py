@@ -105,7 +105,7 @@ def label_fold_poses(fold: Fold, runs: dict[Path, Run], cache: Path, results: di
                      features: dict[Path, np.ndarray]) -> dict[str, np.ndarray]:
     """The held-out poses of one outer fold of the traversable label, with each predictor's
     P(not traversable) (``costmodel.experiments.generalization_classify``), the members' mean
-    under the calibration the fold chose and under either (``model_member``, ``model_pooled``);
+    under the calibration the fold chose and under each variant (``model_<scope>`` of ``CALIBRATION_SCOPES``);
     ``fold.maps``: the chosen members' costmaps of its simulated terrains against ``stuck_mask``."""
     from costmodel.model.loading import load_model
     from costmodel.model.predictions import pose_predictions

@@ -61,7 +61,8 @@ P_FLOOR, P_CEILING = 1e-30, 1.0 - 2.0 ** -24
 def network_score(p: np.ndarray) -> np.ndarray:
     """``z = log(artanh(p))`` of a classifier network's P (NaN stays NaN), in ``p``'s float type."""
     q = np.clip(p, P_FLOOR, P_CEILING)
-    return np.log(np.arctanh(q))
+    np.arctanh(q, out=q)
+    return np.log(q, out=q)
 
 
 @dataclass(frozen=True)
@@ -101,9 +102,18 @@ class StackHead:
         """Only :data:`HEADING_FREE` features have weight: the same P at every heading."""
         return all(w == 0 for name, w in zip(FEATURES, self.linear.weights) if name not in HEADING_FREE)
 
+    def logit(self, p: np.ndarray, linear: np.ndarray) -> np.ndarray:
+        """``a · z + w · f + b`` of network outputs ``p`` given the linear part ``linear``
+        (broadcast), in ``p``'s float type (one array, each step in place: a costmap's is large)."""
+        out = network_score(p)
+        out *= np.asarray(self.score_weight, dtype=out.dtype)
+        out += linear
+        return out
+
     def probability(self, p: np.ndarray, linear: np.ndarray) -> np.ndarray:
         """The stacked P of network outputs ``p`` given the linear part ``linear`` (broadcast)."""
-        return expit(np.asarray(self.score_weight, dtype=p.dtype) * network_score(p) + linear)
+        out = self.logit(p, linear)
+        return expit(out, out=out)
 
 
 def base_model(network, card: dict) -> CostModel | HeadingModel:
@@ -203,10 +213,16 @@ class StackedClassifier(CardView):
         angles = [0.0] * len(bins) if self.head.heading_free else [bin_heading(k, count) for k in bins]
         linear = linear_bins(self.head.linear, terrain, angles[:1] if self.head.heading_free else angles)
         base_heading = heading if isinstance(heading, int) and not isinstance(heading, bool) else "all"
-        member_p = [self.head.probability(member.costmap_layers(terrain, heading=base_heading, layers=("mean",),
-                                                                headings=headings, device=device)["mean"]
-                                          .reshape(len(bins), *terrain.shape), linear)
-                    for member in self._members]
+
+        def transformed(member, transform):
+            return transform(member.costmap_layers(terrain, heading=base_heading, layers=("mean",), headings=headings,
+                                                   device=device)["mean"].reshape(len(bins), *terrain.shape), linear)
+
+        if self.members == 1 and heading == "min":
+            # σ is monotone: the least P over the bins is σ of the least logit (NaN bins skipped)
+            least = np.fmin.reduce(transformed(self._members[0], self.head.logit), axis=0)
+            return {"mean": expit(least, out=least)}
+        member_p = [transformed(member, self.head.probability) for member in self._members]
         per_bin = [member_p[0] if len(member_p) == 1 else
                    np.stack(member_p).mean(axis=0, dtype=np.float64).astype(np.float32)]
         if "sigma" in names:

@@ -12,6 +12,7 @@ import pytest
 from app.cli.main import main
 from costmodel.core.traversability import TRAVERSABLE
 from costmodel.io.h5files import read_run
+from costmodel.learn.stacking import CANDIDATES
 from tests.testkit.files import read_costmap_npy
 
 
@@ -31,6 +32,10 @@ def test_a_calibrated_probability_of_not_getting_through(stuck_model, tmp_path, 
     member = json.loads(next((model_dir / "members").glob("*/card.json")).read_text()) if (
         model_dir / "members").is_dir() else card
     assert member["training"]["loss"] == "bce"
+    # the calibration it chose on the members' validation terrains: the Platt map, or a stack kept as data
+    choice = card["training"]["calibration"]["stack"]
+    assert choice["chosen"] in CANDIDATES and set(choice["left_out_brier"]) <= set(CANDIDATES)
+    assert ("stack" in card) == (choice["chosen"] != "platt")
     capsys.readouterr()
     assert main(["eval", "--model", str(model_dir), "--data", *map(str, paths), "--json",
                  "--predictions", str(tmp_path / "p.csv")]) == 0
@@ -133,3 +138,27 @@ def test_heading_aware_classifier_gives_p_stuck_per_heading_bin(sim_run_files, t
     assert main(["costmap", "--model", str(model_dir), "--map", str(paths[0]), "--out", str(out),
                  "--format", "grid_map", "--heading", "3"]) == 0
     assert {"p_stuck", "p_stuck_sigma"} <= set(json.loads(out.read_text())["layers"])
+
+
+def test_eval_and_predictions_of_a_stacked_classifier_are_its_pose_probabilities(sim_run_files, tmp_path, capsys):
+    from tests.testkit.stacked import random_classifier, stack_head
+
+    from costmodel.learn.metrics import classification_scores
+    from costmodel.model.stacked import stacked
+
+    model = stacked(random_classifier("fourier", members=2), stack_head({"roughness": 15.0, "step_down": -3.0}), {})
+    model_dir = model.save(tmp_path / "stacked")
+    paths = sim_run_files["scarab2"]
+    capsys.readouterr()
+    assert main(["eval", "--model", str(model_dir), "--data", *map(str, paths), "--json",
+                 "--predictions", str(tmp_path / "p.csv")]) == 0
+    scores = json.loads(capsys.readouterr().out)
+    runs = [read_run(p) for p in paths]
+    predicted = np.concatenate([model.score_cells(run.map, *run.pose_cells(), yaw=run.trajectory.yaw) for run in runs])
+    labels = np.concatenate([run.cost(TRAVERSABLE) for run in runs])
+    assert scores == pytest.approx(classification_scores(predicted, labels)) and scores["n"] > 100
+    with (tmp_path / "p.csv").open() as handle:
+        rows = list(csv.DictReader(handle))
+    written = np.array([float(row["predicted"]) if row["predicted"] else np.nan for row in rows])
+    np.testing.assert_allclose(written, predicted, rtol=1e-6)
+    assert all(row["sigma"] for row, p in zip(rows, predicted) if np.isfinite(p))   # the members' spread
