@@ -56,7 +56,7 @@ This equals scoring each window alone (tested to 1e-4 relative).
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable, Iterator
+from collections.abc import Iterable, Iterator, Sequence
 
 import numpy as np
 from numba import njit
@@ -269,6 +269,27 @@ def select_heading(per_bin: Iterable[np.ndarray], heading: str | int, count: int
         better |= np.isnan(best[0]) & ~np.isnan(values[0])
         best[:, better] = values[:, better]
     return best
+
+
+def costmap_request(model, terrain: TerrainMap, heading: str | int, layers: Sequence[str] | None,
+                    headings: int | None) -> tuple[tuple[str, ...], int, list[int]]:
+    """What a costmap call asks of a heading-aware ``model`` (its ``name``, ``layer_names``,
+    ``headings`` and ``check_map``): the layer names (default all; a clear error for one it lacks),
+    K and the bins of the ``heading`` selection; the map checked against the model, and an ``"all"``
+    selection (σ doubling it) against the output budget first."""
+    from costmodel.core.budget import check_output_values
+
+    names = tuple(model.layer_names) if layers is None else tuple(layers)
+    for name in names:
+        if name not in model.layer_names:
+            raise no_layer(name, model.name)
+    count = heading_count(headings, model.headings)
+    bins = heading_bins(heading, count)
+    model.check_map(terrain)
+    if heading == "all":
+        check_output_values(count * terrain.shape[0] * terrain.shape[1] * (2 if "sigma" in names else 1),
+                            f"costmap of {count} headings")
+    return names, count, bins
 
 
 def no_layer(layer: str, name: str) -> ModelError:

@@ -26,7 +26,6 @@ from pathlib import Path
 
 import numpy as np
 
-from costmodel.core.budget import check_output_values
 from costmodel.core.errors import ModelError
 from costmodel.core.terrain_map import TerrainMap
 from costmodel.model.artifact import load_network, read_network, write_artifact
@@ -37,7 +36,7 @@ from costmodel.model.dense import map_single_threaded
 from costmodel.model.ensemble import EnsembleNet
 from costmodel.model.linear_head import RESIDUAL_ID, LinearHead
 from costmodel.model.network import ARCHITECTURE_ID, CostNet
-from costmodel.model.oriented import bin_heading, heading_bins, heading_count, no_layer
+from costmodel.model.oriented import bin_heading, costmap_request
 
 
 def network_card(card: dict) -> dict:
@@ -112,17 +111,8 @@ class ResidualModel(MapFrameHeadingView):
     def costmap_layers(self, terrain: TerrainMap, *, heading: str | int = "min", layers: Sequence[str] | None = None,
                        headings: int | None = None, device: str | None = None) -> dict[str, np.ndarray]:
         """The ``layers`` of :meth:`costmap` by name, from one pass of the network(s)."""
-        names = self.layer_names if layers is None else tuple(layers)
-        for name in names:
-            if name not in self.layer_names:
-                raise no_layer(name, self.name)
-        count = heading_count(headings, self.headings)
-        bins = heading_bins(heading, count)
-        self.check_map(terrain)
+        names, count, bins = costmap_request(self, terrain, heading, layers, headings)
         sigma = "sigma" in names
-        if heading == "all":
-            check_output_values(count * terrain.shape[0] * terrain.shape[1] * (2 if sigma else 1),
-                                f"costmap of {count} headings")
         net = self.net_model.costmap_layers(terrain, layers=("mean", "sigma") if sigma else ("mean",), device=device)
         mean = linear_bins(self.head, terrain, [bin_heading(k, count) for k in bins],
                            _offset(net["mean"], self.head.level), least=heading == "min")

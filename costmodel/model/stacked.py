@@ -33,7 +33,6 @@ from pathlib import Path
 import numpy as np
 from scipy.special import expit
 
-from costmodel.core.budget import check_output_values
 from costmodel.core.errors import ModelError
 from costmodel.core.terrain_map import TerrainMap
 from costmodel.core.traversability import TRAVERSABLE
@@ -48,7 +47,7 @@ from costmodel.model.heading_model import HeadingModel
 from costmodel.model.linear_head import MAX_COEFFICIENT, LinearHead
 from costmodel.model.members import member_models
 from costmodel.model.network import ARCHITECTURE_ID
-from costmodel.model.oriented import bin_heading, heading_bins, heading_count, no_layer, select_heading
+from costmodel.model.oriented import bin_heading, costmap_request, select_heading
 from costmodel.model.residual import linear_bins
 
 STACK_ID = "terrex-stack-v1"
@@ -201,15 +200,7 @@ class StackedClassifier(CardView):
     def costmap_layers(self, terrain: TerrainMap, *, heading: str | int = "min", layers: Sequence[str] | None = None,
                        headings: int | None = None, device: str | None = None) -> dict[str, np.ndarray]:
         """The ``layers`` of :meth:`costmap` by name, from one pass of each member's network."""
-        names = self.layer_names if layers is None else tuple(layers)
-        for name in names:
-            if name not in self.layer_names:
-                raise no_layer(name, self.name)
-        count = heading_count(headings, self.headings)
-        bins = heading_bins(heading, count)
-        self.check_map(terrain)
-        if heading == "all":
-            check_output_values(count * terrain.shape[0] * terrain.shape[1] * len(names), f"costmap of {count} headings")
+        names, count, bins = costmap_request(self, terrain, heading, layers, headings)
         angles = [0.0] * len(bins) if self.head.heading_free else [bin_heading(k, count) for k in bins]
         linear = linear_bins(self.head.linear, terrain, angles[:1] if self.head.heading_free else angles)
         base_heading = heading if isinstance(heading, int) and not isinstance(heading, bool) else "all"
