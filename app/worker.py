@@ -21,6 +21,7 @@ from app.jobs import JobRecord, Jobs
 from app.jobspec import JobSpec
 from app.store import ModelVersionRecord, Store
 from costmodel.core.errors import TerrexError
+from costmodel.core.traversability import TRAVERSABLE
 from costmodel.learn.recipe import Progress
 from costmodel.core.robots import RobotProfile
 
@@ -102,6 +103,11 @@ def run_train(store: Store, spec: JobSpec, progress: Progress) -> object:
         model = train_ensemble(runs, members=spec.ensemble, workers=ensemble_workers(spec.ensemble), **common)
     else:
         model = train(runs, val_runs=val_runs, **common)
+    if spec.cost == TRAVERSABLE:   # the calibration terrex train chooses: Platt or a stack (costmodel.learn.stacking)
+        from costmodel.learn.stacking import with_stack
+
+        model = with_stack(model, runs, seed=spec.seed, footprint=profile.footprint, options=spec.recipe,
+                           val_runs=val_runs)
     return with_profile(model, profile)
 
 

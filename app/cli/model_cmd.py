@@ -213,11 +213,9 @@ def train_command(args: argparse.Namespace) -> int:
         with EpochBar(args.epochs, f"train {args.robot} {cost}") as progress:
             model = costmodel.train(runs, progress=progress, **common)
     if cost == TRAVERSABLE:
-        from costmodel.learn.recipe import DEFAULT_RECIPE
         from costmodel.learn.stacking import with_stack
 
-        model = with_stack(model, runs, seed=args.seed, val_fraction=args.val_fraction,
-                           val_split=DEFAULT_RECIPE.val_split, footprint=profile.footprint)
+        model = with_stack(model, runs, seed=args.seed, footprint=profile.footprint, options=options)
     model = with_profile(model, profile)
     model.save(args.out)
     card = model.card

@@ -166,14 +166,19 @@ def fitted_head(name: str, parts: Sequence[StackPoses], footprint: tuple[float, 
     return head
 
 
-def with_stack(model, runs: Sequence[Run], *, seed: int, val_fraction: float, val_split: str,
-               footprint: tuple[float, float], val_runs: Sequence[Run] | None = None):
+def with_stack(model, runs: Sequence[Run], *, seed: int, footprint: tuple[float, float], options: dict | None = None,
+               val_runs: Sequence[Run] | None = None):
     """A trained classifier (one network trained with ``seed``, or an ensemble, its members' seeds in
     its card) with the stack chosen on its members' validation runs — ``val_runs`` where the
     training was given them, else as each member's training drew them from ``runs``
-    (``split_runs(runs, val_fraction, seed, …)`` with the recipe's ``val_split``) — or as it is,
-    the record of the choice in its card's ``training.calibration.stack``, where ``platt`` wins;
-    ``footprint`` (m) the robot's, the features'."""
+    (``split_runs(runs, val_fraction, seed, …)`` with the training ``options``' ``val_fraction``
+    and ``val_split``, the recipe's by default) — or as it is, the record of the choice in its
+    card's ``training.calibration.stack``, where ``platt`` wins; ``footprint`` (m) the robot's,
+    the features'."""
+    from costmodel.learn.recipe import DEFAULT_RECIPE
+
+    recipe = {**DEFAULT_RECIPE.options(), **(options or {})}
+    val_fraction, val_split = recipe["val_fraction"], recipe["val_split"]
     card = model.card
     seeds = card["ensemble"]["seeds"] if "ensemble" in card else [seed]
     labelled = [with_label(run) for run in runs_at_resolution(list(runs), model.resolution)]   # as training splits them

@@ -154,8 +154,8 @@ def test_quick_protocol_end_to_end(tmp_path, capsys):
                 for scores in entry.values():
                     assert {"auc", "brier", "ece", "n"} <= set(scores) and 0 <= scores["ece"] <= 1
                 assert ("vs_stuck_mask" in entry["model"]) == (name != "pioneer")
-                # each member's own calibration and the pooled one, both scored on the held-out poses
-                assert set(entry["model"]["calibrations"]) == {"member", "pooled"}
+                # each member's own calibration, the pooled one and the stacks on it, all scored on the held-out poses
+                assert set(entry["model"]["calibrations"]) == {"member", "pooled", "stack_roughness", "stack"}
                 continue
             assert set(entry) == {"model", "constant", "linear_geometric"}
             for scores in entry.values():
@@ -178,9 +178,10 @@ def test_quick_protocol_end_to_end(tmp_path, capsys):
         "chavez2018:custom1", "chavez2018:rails2", "chavez2018:steps2"]
     for fold in folds:
         if fold["cost"] == TRAVERSABLE:     # the calibration chosen on the fold's training terrain
-            check = fold["calibration"]["check"]
+            check, stack = fold["calibration"]["check"], fold["calibration"]["stack"]
             better = check["poses"] > 0 and check["pooled"]["brier"] < check["member"]["brier"]
-            assert fold["calibration"]["chosen"] == ("pooled" if better else "member")
+            assert fold["calibration"]["chosen"] == (stack["chosen"] if stack["chosen"] != "platt"
+                                                     else "pooled" if better else "member")
         assert fold["chosen"] == min(fold["inner_rmse"], key=fold["inner_rmse"].get)
         assert len(fold["members"]) == QUICK.members
     # a second run trains nothing and prints the same line
