@@ -25,6 +25,7 @@ network's P as it is (``costmodel.model.loading``).
 from __future__ import annotations
 
 import copy
+import math
 import os
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -41,12 +42,12 @@ from costmodel.model.card_checks import validate_card
 from costmodel.model.card_view import CardView
 from costmodel.model.cost_model import CostModel
 from costmodel.model.ensemble import sigma as ensemble_sigma
-from costmodel.model.fourier import FOURIER_ID
+from costmodel.model.fourier import FOURIER_ID, heading_basis
 from costmodel.model.heading_features import FEATURES
 from costmodel.model.heading_model import HeadingModel
 from costmodel.model.linear_head import MAX_COEFFICIENT, LinearHead
 from costmodel.model.members import member_models
-from costmodel.model.network import ARCHITECTURE_ID
+from costmodel.model.network import ARCHITECTURE_ID, MIN_LOG_COST
 from costmodel.model.oriented import bin_heading, costmap_request, select_heading
 from costmodel.model.residual import linear_bins
 
@@ -55,6 +56,8 @@ SCORE = "log(artanh(p))"
 HEADING_FREE = ("roughness",)      # of FEATURES, the ones that do not depend on the heading
 # p is clipped into (0, 1) before its score is taken: the float32 output's extremes
 P_FLOOR, P_CEILING = 1e-30, 1.0 - 2.0 ** -24
+# the scores a network's float32 P gives: its output adjustment clamps z below, float32 rounds P to 1 above
+Z_FLOOR, Z_CEILING = MIN_LOG_COST, math.log(math.atanh(P_CEILING))
 
 
 def network_score(p: np.ndarray) -> np.ndarray:
@@ -101,18 +104,33 @@ class StackHead:
         """Only :data:`HEADING_FREE` features have weight: the same P at every heading."""
         return all(w == 0 for name, w in zip(FEATURES, self.linear.weights) if name not in HEADING_FREE)
 
-    def logit(self, p: np.ndarray, linear: np.ndarray) -> np.ndarray:
-        """``a · z + w · f + b`` of network outputs ``p`` given the linear part ``linear``
-        (broadcast), in ``p``'s float type (one array, each step in place: a costmap's is large)."""
-        out = network_score(p)
-        out *= np.asarray(self.score_weight, dtype=out.dtype)
-        out += linear
-        return out
+    def logit(self, score: np.ndarray, linear: np.ndarray) -> np.ndarray:
+        """``a · z + w · f + b`` of network scores ``z`` (:func:`network_score`; changed in place and
+        returned: a costmap's are large) given the linear part ``linear`` (broadcast)."""
+        score *= np.asarray(self.score_weight, dtype=score.dtype)
+        score += linear
+        return score
 
     def probability(self, p: np.ndarray, linear: np.ndarray) -> np.ndarray:
         """The stacked P of network outputs ``p`` given the linear part ``linear`` (broadcast)."""
-        out = self.logit(p, linear)
+        out = self.logit(network_score(p), linear)
         return expit(out, out=out)
+
+
+def member_scores(member: CostModel | HeadingModel, terrain: TerrainMap, bins: list[int], count: int,
+                  heading: str | int, device: str | None) -> np.ndarray:
+    """One network's scores ``z`` of every cell at the bins ``bins`` (of ``count``), float32 ``[B, H,
+    W]``, NaN where not scored: a heading-aware network's straight from its coefficient map (its
+    Fourier series at each bin's heading, clipped to the scores a float32 P gives: what the pose
+    path reads, without the output's adjustment and its inverse), another's :func:`network_score`
+    of its costmap at the ``heading`` selection's bins."""
+    if isinstance(member, HeadingModel):
+        basis = heading_basis(np.array([bin_heading(k, count) for k in bins]), member.harmonics).astype(np.float32)
+        z = np.tensordot(basis, member.coefficient_map(terrain, device=device), axes=1)
+        return np.clip(z, Z_FLOOR, Z_CEILING, out=z)
+    selection = heading if isinstance(heading, int) and not isinstance(heading, bool) else "all"
+    p = member.costmap_layers(terrain, heading=selection, layers=("mean",), headings=count, device=device)["mean"]
+    return network_score(p.reshape(len(bins), *terrain.shape))
 
 
 def base_model(network, card: dict) -> CostModel | HeadingModel:
@@ -203,17 +221,15 @@ class StackedClassifier(CardView):
         names, count, bins = costmap_request(self, terrain, heading, layers, headings)
         angles = [0.0] * len(bins) if self.head.heading_free else [bin_heading(k, count) for k in bins]
         linear = linear_bins(self.head.linear, terrain, angles[:1] if self.head.heading_free else angles)
-        base_heading = heading if isinstance(heading, int) and not isinstance(heading, bool) else "all"
 
-        def transformed(member, transform):
-            return transform(member.costmap_layers(terrain, heading=base_heading, layers=("mean",), headings=headings,
-                                                   device=device)["mean"].reshape(len(bins), *terrain.shape), linear)
+        def logits(member: CostModel | HeadingModel) -> np.ndarray:
+            return self.head.logit(member_scores(member, terrain, bins, count, heading, device), linear)
 
         if self.members == 1 and heading == "min":
             # σ is monotone: the least P over the bins is σ of the least logit (NaN bins skipped)
-            least = np.fmin.reduce(transformed(self._members[0], self.head.logit), axis=0)
+            least = np.fmin.reduce(logits(self._members[0]), axis=0)
             return {"mean": expit(least, out=least)}
-        member_p = [transformed(member, self.head.probability) for member in self._members]
+        member_p = [expit(z, out=z) for z in (logits(member) for member in self._members)]
         per_bin = [member_p[0] if len(member_p) == 1 else
                    np.stack(member_p).mean(axis=0, dtype=np.float64).astype(np.float32)]
         if "sigma" in names:
