@@ -49,6 +49,8 @@ def main() -> None:
         classifier, footprint = models["p_stuck"], get_robot("scarab2").footprint
         name = "stack" if classifier.headings > 1 else "stack_roughness"
         head = fitted_head(name, [stack_poses(classifier, runs, footprint)], footprint)
+        if head is None:
+            raise SystemExit(f"the {name} fit of the one-epoch classifier has weights no card can hold")
         models["p_stuck"] = stacked(classifier, head, {"chosen": name})
     terrain = generate_terrain(9, size_m=1024 * 0.075).map
     wall: dict[str, list[float]] = {name: [] for name in models}

@@ -37,7 +37,7 @@ from costmodel.learn.classify import fit_calibration, probability
 from costmodel.learn.logistic import Logistic
 from costmodel.learn.splits import matched_on, split_runs, terrain_of
 from costmodel.model.heading_features import FEATURES, feature_fields, pose_features
-from costmodel.model.linear_head import LinearHead
+from costmodel.model.linear_head import MAX_COEFFICIENT, LinearHead
 from costmodel.model.members import member_models
 from costmodel.model.predictions import pose_predictions
 from costmodel.model.stacked import HEADING_FREE, StackHead, network_score, stacked
@@ -94,10 +94,14 @@ class Fitted:
         return self.logistic.predict(np.column_stack([z, features[:, _columns(self.name)]]))
 
     def head(self, footprint: tuple[float, float]) -> StackHead | None:
-        """The stack of this fit on the unstandardised score and features (None for ``platt``)."""
+        """The stack of this fit on the unstandardised score and features (None for ``platt``, and
+        for a fit a card cannot hold: an input of almost no spread, e.g. a near-constant network's
+        score, unstandardised to a weight beyond ``linear_head.MAX_COEFFICIENT``)."""
         if self.logistic is None:
             return None
         weights, intercept = self.logistic.raw_weights()
+        if not (np.isfinite(weights).all() and np.abs(np.append(weights, intercept)).max() <= MAX_COEFFICIENT):
+            return None
         linear = np.zeros(len(FEATURES))
         linear[_columns(self.name)] = weights[1:]
         return StackHead(float(weights[0]), LinearHead(tuple(linear.tolist()), intercept, 0.0, footprint))
@@ -147,23 +151,28 @@ def choose_stack(parts: Sequence[StackPoses], headings: int,
     pooled poses and terrains."""
     names = candidates_for(headings)
     brier = left_out_brier(parts, names)
-    chosen = min(names, key=lambda name: (np.inf if brier[name] is None else brier[name], name != PLATT))
+    ranked = sorted(names, key=lambda name: (np.inf if brier[name] is None else brier[name], name != PLATT))
     if brier[PLATT] is None:
-        chosen = PLATT
+        ranked = [PLATT]
+    heads = {}
+    for name in ranked:     # the best that a card can hold (platt always)
+        heads[name] = None if name == PLATT else fitted_head(name, parts, footprint)
+        if name == PLATT or heads[name] is not None:
+            chosen = name
+            break
     record = {"rule": "leave one validation terrain out, lowest Brier score", "left_out_brier": brier,
               "chosen": chosen, "val_poses": int(sum(part.y.size for part in parts)),
               "val_terrains": len({t for part in parts for t in part.terrain.tolist()})}
     if chosen == PLATT:
         return None, record
-    return fitted_head(chosen, parts, footprint), {**record, "features": list(CANDIDATES[chosen] or ())}
+    return heads[chosen], {**record, "features": list(CANDIDATES[chosen] or ())}
 
 
-def fitted_head(name: str, parts: Sequence[StackPoses], footprint: tuple[float, float]) -> StackHead:
-    """Stack candidate ``name`` (not ``platt``) fitted on all the poses of ``parts``."""
+def fitted_head(name: str, parts: Sequence[StackPoses], footprint: tuple[float, float]) -> StackHead | None:
+    """Stack candidate ``name`` (not ``platt``) fitted on all the poses of ``parts`` (None: one a
+    card cannot hold, :meth:`Fitted.head`)."""
     z, features, y = (np.concatenate([getattr(part, key) for part in parts]) for key in ("z", "features", "y"))
-    head = fit(name, z, features, y).head(footprint)
-    assert head is not None
-    return head
+    return fit(name, z, features, y).head(footprint)
 
 
 def with_stack(model, runs: Sequence[Run], *, seed: int, footprint: tuple[float, float], options: dict | None = None,

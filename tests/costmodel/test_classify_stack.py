@@ -14,7 +14,7 @@ from tests.testkit.stacked import random_classifier, stack_head
 
 from costmodel.core.errors import ModelError
 from costmodel.learn.classify import probability
-from costmodel.learn.stacking import PLATT, StackPoses, choose_stack, candidates_for
+from costmodel.learn.stacking import PLATT, StackPoses, candidates_for, choose_stack
 from costmodel.model.cost_model import CostModel
 from costmodel.model.heading_features import FEATURES
 from costmodel.model.heading_model import HeadingModel
@@ -156,3 +156,16 @@ def test_platt_is_kept_where_the_features_add_nothing_or_one_terrain_cannot_say(
     assert head is None or record["left_out_brier"][record["chosen"]] <= record["left_out_brier"][PLATT]
     head, record = choose_stack([poses(rng, "a", 3.0)], 16, (0.55, 0.55))
     assert head is None and record["chosen"] == PLATT and record["left_out_brier"][PLATT] is None
+
+
+def test_a_near_constant_score_gives_no_stack_a_card_cannot_hold():
+    # a network that has not learnt (its score the same but for rounding) unstandardises to a
+    # weight beyond the card's bounds: that stack is passed over for the next (here Platt)
+    rng = np.random.default_rng(2)
+    parts = [poses(rng, name, 3.0) for name in "abc"]
+    flat = [StackPoses(np.full(part.z.size, -1.0) + rng.normal(0, 1e-9, part.z.size), part.features, part.y,
+                       part.terrain) for part in parts]
+    head, record = choose_stack(flat, 16, (0.55, 0.55))
+    assert min(record["left_out_brier"]["stack"], record["left_out_brier"]["stack_roughness"]) < \
+        record["left_out_brier"][PLATT]          # the stacks score better (the roughness carries the label) …
+    assert head is None and record["chosen"] == PLATT    # … but neither fits in a card
