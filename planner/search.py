@@ -47,6 +47,8 @@ those counts.
 
 from __future__ import annotations
 
+from types import FunctionType as types_function
+
 import numpy as np
 from numba import njit
 
@@ -56,7 +58,7 @@ from planner.field_walk import field_answer
 from planner.heap import grown, pop, push
 from planner.seeding import potential, seed
 from planner.search_rules import (BACKWARD, BOTH, CLOSED, EXHAUSTED, EXPANDED, FORWARD, FOUND, FULL, GEN_SHIFT,
-                                  BLOCK_SHIFT, LABEL, LOW, RUNNING, SHARED_BEST, SHARED_STOP, SHARED_TOP, SIZE,
+                                  BLOCK_SHIFT, CHEBYSHEV, LABEL, LOW, OCTILE, RUNNING, SHARED_BEST, SHARED_STOP, SHARED_TOP, SIZE,
                                   SLOTS, STATUS, STOPPED, closed_at, entry, first_move, label_of, moves, prefetch,
                                   record, relaxed_load, relaxed_store, seen_in)
 
@@ -65,9 +67,8 @@ from planner.search_rules import (BACKWARD, BOTH, CLOSED, EXHAUSTED, EXPANDED, F
 # plateau of equal keys (open terrain) the keys' sum would stay a hair below μ for ever.
 STOP_MARGIN = 1.0 - 4e-12
 
-@njit(cache=True, nogil=True)
-def search(rules, mode, start, goal, virtual_start, gen, rec, blocks, hnode, hkey, heads, info, kind, h_scale, wt, wo,
-           slack, best, budget, delta, only, shared):
+def _search(rules, mode, start, goal, virtual_start, gen, rec, blocks, hnode, hkey, heads, info, kind, h_scale, wt, wo,
+            slack, best, budget, delta, only, shared):
     """Expand up to ``budget`` cells (status in ``info[0, STATUS]``; ``FULL`` before an expansion
     whose entries might not fit in the open lists' arrays, which :func:`drive` then grows).
 
@@ -91,6 +92,9 @@ def search(rules, mode, start, goal, virtual_start, gen, rec, blocks, hnode, hke
     or when it finds the flag set (STOPPED); the caller then takes the best path met from the
     labels (:func:`planner.two_threads.meeting`). ``only`` -1: both sides in this loop."""
     cost, stride, height, width, n_moves, corner_cutting, geometric, unknown, lethal = rules
+    if PLAIN:  # constants of this compiled variant (:func:`plain`): LLVM drops every branch they decide
+        stride, n_moves, corner_cutting, virtual_start, unknown, lethal = 1, 8, True, False, np.inf, np.inf
+        mode, only, wt, wo, geometric, kind = BOTH, -1, 0.5, 0.5, PLAIN_GEOMETRIC, PLAIN_KIND
     move_dr, move_dc, move_length = moves()
     offset = move_dr * width + move_dc
     tag = gen << GEN_SHIFT
@@ -331,6 +335,37 @@ def search(rules, mode, start, goal, virtual_start, gen, rec, blocks, hnode, hke
     info[1, SLOTS] = used
 
 
+def _compiled(plain: bool, geometric: bool = False, kind: int = 0):
+    """:func:`_search` compiled, as it is (``plain`` False) or for the plain bidirectional search
+    of an objective (``geometric``, its 8-connected heuristic ``kind``): both sides on this
+    thread, an unoriented costmap (stride 1), 8 moves, corner cutting, no unknown or lethal
+    rule (a NaN entry then reads as blocked, ``not w < inf``), the average potential.
+    Those as constants leave the loop with only the branches the costs decide: 0.84-0.89 × the
+    general kernel's CPU time on a random 1024² plan (interleaved, load 19-25; no single constant
+    alone measured a gain). The same source each time: one closure per variant, its constants
+    frozen by numba (and cached by their values)."""
+    scope = dict(_search.__globals__, PLAIN=plain, PLAIN_GEOMETRIC=geometric, PLAIN_KIND=kind)
+    function = types_function(_search.__code__, scope, "search", _search.__defaults__, _search.__closure__)
+    function.__doc__ = _search.__doc__
+    function.__qualname__ = f"search_{'plain' if plain else 'general'}_{int(geometric)}{kind}"
+    return njit(cache=True, nogil=True)(function)
+
+
+PLAIN = False  # read by _search: the general kernel's value (its variants get their own, _compiled)
+PLAIN_GEOMETRIC, PLAIN_KIND = False, 0
+search = _compiled(False)
+plain_cell_sum = _compiled(True, False, CHEBYSHEV)
+plain_cost_distance = _compiled(True, True, OCTILE)
+
+
+@njit(cache=True, nogil=True)
+def plain(stride, n_moves, corner_cutting, geometric, unknown, lethal, mode, virtual_start, kind, wt, wo):
+    """Whether a search may run on a plain variant (:func:`_compiled`) of the kernel."""
+    return (mode == BOTH and stride == 1 and n_moves == 8 and corner_cutting and not virtual_start
+            and unknown == np.inf and lethal == np.inf and wt == 0.5 and wo == 0.5
+            and kind == (OCTILE if geometric else CHEBYSHEV))
+
+
 @njit(cache=True, nogil=True)
 def drive(cost, stride, height, width, n_moves, corner_cutting, geometric, unknown, lethal,
           mode, start, goal, virtual_start, start_term, first, gen, rec, blocks, hnode, hkey, heads, info,
@@ -353,10 +388,19 @@ def drive(cost, stride, height, width, n_moves, corner_cutting, geometric, unkno
             seed(rules, False, 1 if mode == BOTH else 0, start, goal, start_term, virtual_start, gen, rec, blocks,
                  hnode, hkey, heads, info, kind, h_scale, wt, wo, delta)
     spent = info[0, EXPANDED] + info[1, EXPANDED]
+    simple = plain(stride, n_moves, corner_cutting, geometric, unknown, lethal, mode, virtual_start, kind, wt, wo)
     while True:
-        search(rules, mode, start, goal, virtual_start, gen, rec, blocks, hnode, hkey, heads, info, kind,
-               h_scale, wt, wo, slack, best, budget - (info[0, EXPANDED] + info[1, EXPANDED] - spent), delta,
-               -1, best)  # both sides in this thread: no ``shared`` slots read
+        left = budget - (info[0, EXPANDED] + info[1, EXPANDED] - spent)
+        # both sides in this thread: no ``shared`` slots read (``best`` stands in)
+        if simple and geometric:
+            plain_cost_distance(rules, mode, start, goal, virtual_start, gen, rec, blocks, hnode, hkey, heads, info,
+                                kind, h_scale, wt, wo, slack, best, left, delta, -1, best)
+        elif simple:
+            plain_cell_sum(rules, mode, start, goal, virtual_start, gen, rec, blocks, hnode, hkey, heads, info,
+                           kind, h_scale, wt, wo, slack, best, left, delta, -1, best)
+        else:
+            search(rules, mode, start, goal, virtual_start, gen, rec, blocks, hnode, hkey, heads, info, kind,
+                   h_scale, wt, wo, slack, best, left, delta, -1, best)
         if info[0, STATUS] != FULL:
             break
         if delta > 0.0:
