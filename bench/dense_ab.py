@@ -7,7 +7,7 @@ Each run is a fresh process importing ``costmodel`` from its tree (so process-wi
 as glibc's heap thresholds, is each tree's own): 2 warm-up calls, then 6 timed calls of
 ``model.costmap`` of the bench's w = 8 network on the bench's simulated map (wall and process
 CPU seconds, medians), and the fp32 2048² matmul rate of the same process; the fraction of the
-matmul rate as ``bench/costmap.py`` computes it (FLOPs: ``bench.costmap.costmap_flops``). Runs alternate ``base, this, this, base, ...``; the line
+matmul rate as ``bench/costmap.py`` computes it (FLOPs: ``bench.costmap_models.costmap_flops``). Runs alternate ``base, this, this, base, ...``; the line
 holds each tree's medians over its runs and ``this_over_base`` ratios of wall and CPU seconds.
 """
 
@@ -36,7 +36,7 @@ def one_run(root: str, size: int, threads: int) -> dict[str, float]:
 
     if not str(Path(costmodel.__file__).resolve()).startswith(str(Path(root).resolve())):
         raise SystemExit(f"costmodel was imported from {costmodel.__file__}, not from {root}")
-    from bench.costmap import bench_model, costmap_flops, terrain
+    from bench.costmap_models import bench_model, costmap_flops, terrain
     from bench.timing import matmul_gflops
 
     terrain_map, model = terrain(size), bench_model("w8")
