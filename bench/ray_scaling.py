@@ -93,7 +93,7 @@ def timed_run(tasks, cache: Path, base: Path, **how) -> tuple[float, float]:
 
 
 def overhead(work: Path, reps: int) -> dict:
-    protocol = get_protocol("table1", quick=True)
+    protocol = get_protocol("table1", preset="quick")
     base = work / "base"
     tasks, _ = plan_trainings(protocol, draw_scenarios(protocol, pools_of(protocol, base, ROOT)), base)
     before = load()

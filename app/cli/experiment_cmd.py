@@ -22,7 +22,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                     "leave-terrain-out generalization protocol on simulated and public runs; write DIR/TABLE.md, "
                     "DIR/results.json and the figures (PNG).")
     experiment.add_argument("name", choices=EXPERIMENTS)
-    experiment.add_argument("--quick", action="store_true", help="small pools, few epochs, 3 scenarios (minutes)")
+    sizes = experiment.add_mutually_exclusive_group()
+    sizes.add_argument("--quick", dest="preset", action="store_const", const="quick", default="full",
+                       help="small pools, few epochs, 3 scenarios (minutes)")
+    sizes.add_argument("--smoke", dest="preset", action="store_const", const="smoke",
+                       help="the smallest run of every step: tiny pools, 2-4 epochs, 2 scenarios; a check of an "
+                            "install, not figures to quote")
     experiment.add_argument("--scenarios", type=int, metavar="N",
                             help="a reduced preset: only the first N scenarios (TABLE.md says so)")
     experiment.add_argument("--json", action="store_true", help="print one JSON line of overall figures")
@@ -62,7 +67,7 @@ def experiment_command(args: argparse.Namespace) -> int:
                 raise TerrexError(f"{flag} applies to the transfer protocols, not generalization")
         from costmodel.experiments.generalization_run import run_generalization
 
-        line = run_generalization(args.out, quick=args.quick, workers=args.workers, cache=args.cache,
+        line = run_generalization(args.out, preset=args.preset, workers=args.workers, cache=args.cache,
                                   pioneer_data=pioneer_data, show_progress=True)
         if args.json:
             print_json(line)
@@ -76,7 +81,7 @@ def experiment_command(args: argparse.Namespace) -> int:
         # imported once Ray answers: a wrong --ray address is refused before the protocols' modules load
         from costmodel.experiments import run_experiment
 
-        summary = run_experiment(args.name, args.out, quick=args.quick, workers=args.workers, cache=args.cache,
+        summary = run_experiment(args.name, args.out, preset=args.preset, workers=args.workers, cache=args.cache,
                                  pioneer_data=pioneer_data, show_progress=True, executor=executor,
                                  scenarios=args.scenarios, architecture=args.architecture, beside=args.beside)
     if args.json:

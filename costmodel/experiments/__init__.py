@@ -1,6 +1,6 @@
 """The thesis's experiments (SPEC §2) reproduced on simulated and public runs.
 
-``run_experiment(name, out, quick=..., workers=...)`` runs one protocol (``protocols``): it
+``run_experiment(name, out, preset=..., workers=...)`` runs one protocol (``protocols``): it
 simulates or imports the run pools (``pools``, cached as run files), draws the scenarios
 (``scenarios``), plans the trainings (``training_plan``, ``tasks``: cached models), runs them over the
 cores (``runner``), scores every case and the ``auto`` choice (``outcomes``), and writes

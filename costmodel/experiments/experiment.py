@@ -14,7 +14,7 @@ from costmodel.experiments import figures
 from costmodel.experiments.outcomes import Outcome, outcomes
 from costmodel.experiments.training_plan import Case, plan_trainings, row_architectures
 from costmodel.experiments.pools import DEFAULT_CACHE, PoolSpec, pioneer_files, pool_files
-from costmodel.experiments.protocols import Protocol, get_protocol
+from costmodel.experiments.protocols import Protocol, get_protocol, preset_flag
 from costmodel.experiments.runner import run_tasks
 from costmodel.experiments.scenarios import draw_scenarios
 from costmodel.experiments.tables import (HEADERS, beside_lines, column_stats, load_before, read_results, summary,
@@ -93,12 +93,13 @@ def adapter_lines(found: list[Outcome]) -> list[str]:
     return lines
 
 
-def run_experiment(name: str, out: str | os.PathLike, *, quick: bool = False, workers: int = 2,
+def run_experiment(name: str, out: str | os.PathLike, *, preset: str = "full", workers: int = 2,
                    cache: str | os.PathLike | None = None, pioneer_data: str | os.PathLike | None = None,
                    show_progress: bool | None = None, executor=None, scenarios: int | None = None,
                    architecture: str | None = None, beside: str | os.PathLike | None = None) -> dict:
     """Run protocol ``name`` (``table1`` .. ``table4``, ``pioneer``, ``efficiency``) and write
-    ``out/TABLE.md``, ``out/results.json`` and the figures; returns the summary that
+    ``out/TABLE.md``, ``out/results.json`` and the figures at the sizes of ``preset`` (``full``,
+    ``quick``, ``smoke``: :data:`costmodel.experiments.protocols.PRESETS`); returns the summary that
     ``terrex experiment --json`` prints (see :func:`costmodel.experiments.tables.summary`). A case
     one of whose trainings has no usable sample in its fit runs is skipped, not fatal: TABLE.md's
     "Skipped" section and results.json's ``skipped`` say which and why (a further auto fold
@@ -115,18 +116,18 @@ def run_experiment(name: str, out: str | os.PathLike, *, quick: bool = False, wo
     ``results.json`` (the thesis network's) that TABLE.md compares this one with, per row and
     overall (:func:`costmodel.experiments.tables.beside_lines`)."""
     started = time.perf_counter()
-    protocol = get_protocol(name, quick=quick, architecture=architecture)
+    protocol = get_protocol(name, preset=preset, architecture=architecture)
     other = read_results(Path(beside)) if beside is not None else None
-    preset = None
+    reduction = None
     if scenarios is not None and scenarios != protocol.scenarios:
         if not 1 <= scenarios <= protocol.scenarios:
             from costmodel.core.errors import TerrexError
 
             raise TerrexError(f"--scenarios must be in 1..{protocol.scenarios} for {name}, got {scenarios}")
-        preset = (f"the first {scenarios} of the protocol's {protocol.scenarios} scenarios (same draws, sizes and "
+        reduction = (f"the first {scenarios} of the protocol's {protocol.scenarios} scenarios (same draws, sizes and "
                   f"epochs; fewer scenarios to fit the time available)")
         protocol = replace(protocol, scenarios=scenarios)
-    reduced = f" --scenarios {scenarios}" if preset else ""
+    reduced = f" --scenarios {scenarios}" if reduction else ""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     cache = Path(cache) if cache is not None else DEFAULT_CACHE
@@ -146,13 +147,13 @@ def run_experiment(name: str, out: str | os.PathLike, *, quick: bool = False, wo
     where = executor.description if executor is not None else f"--workers {workers}"
     named = f" --architecture {protocol.architecture}" if protocol.architecture else ""
     named += f" --beside {beside}" if beside is not None else ""
-    run_info = {"command": f"terrex experiment {name}{' --quick' if quick else ''}{reduced}{named} {where} --out {out}",
+    run_info = {"command": f"terrex experiment {name}{preset_flag(preset)}{reduced}{named} {where} --out {out}",
                 "architecture": architecture_line(protocol, cases),
                 "wall time": f"{seconds:.0f} s", "trainings": f"{len(tasks)} ({cached} reused from the cache)",
                 "training time summed over trainings": f"{train_seconds:.0f} s",
                 "pools": ", ".join(f"{pool}: {len(paths_)} runs" for pool, paths_ in pools.items())}
-    write_table_md(out / "TABLE.md", protocol, found, quick=quick, figures=paths, run_info=run_info, extra=extra,
-                   before=load_before(out), preset=preset, skips=skips)
+    write_table_md(out / "TABLE.md", protocol, found, preset=preset, figures=paths, run_info=run_info, extra=extra,
+                   before=load_before(out), reduction=reduction, skips=skips)
     result = summary(protocol, found, seconds=seconds, skips=skips)
     (out / "results.json").write_text(json.dumps(
         {"summary": result, "cases": [_case_record(o) for o in found], "skipped": [s.record() for s in skips],

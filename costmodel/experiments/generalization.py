@@ -36,7 +36,7 @@ scores and writes it.
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -126,7 +126,7 @@ def first_pioneer_runs(per_area: int) -> tuple[str, ...]:
 
 @dataclass(frozen=True)
 class Sizes:
-    """What differs between the full protocol and ``--quick``."""
+    """What differs between the full protocol, ``--quick`` and ``--smoke``."""
 
     datasets: tuple[Dataset, ...]
     inner_folds: int
@@ -163,8 +163,19 @@ QUICK = Sizes(
     pioneer_runs=tuple(f"{area}_training_{k}" for area in ("custom1", "rails2", "steps2") for k in (2, 3)))
 
 
-def sizes(quick: bool) -> Sizes:
-    return QUICK if quick else FULL
+# Every step of the quick protocol (its data sets, costs, candidates, folds and members) at the
+# least training: 2 epochs (the test suite's size, or a check of an install).
+SMOKE = replace(QUICK, epochs=2, patience=2)
+PRESETS = {"full": FULL, "quick": QUICK, "smoke": SMOKE}
+
+
+def sizes(preset: str) -> Sizes:
+    """The sizes of ``preset`` (a name of :data:`PRESETS`)."""
+    from costmodel.core.errors import TerrexError
+
+    if preset not in PRESETS:
+        raise TerrexError(f"unknown preset {preset!r} (known: {', '.join(PRESETS)})")
+    return PRESETS[preset]
 
 
 # --- folds -------------------------------------------------------------------------------------

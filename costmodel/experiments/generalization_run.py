@@ -11,6 +11,7 @@ from costmodel.core.run import Run
 from costmodel.experiments.generalization import Dataset, Sizes, choose, member_tasks, plan_folds, sizes
 from costmodel.experiments.generalization_report import aggregate, write_outputs
 from costmodel.experiments.pools import DEFAULT_CACHE, load_runs, pioneer_files, pool_files
+from costmodel.experiments.protocols import preset_flag
 from costmodel.experiments.runner import run_tasks
 from costmodel.experiments.tasks import RESULT_FILE, Task, model_dir
 from costmodel.learn.splits import terrain_of
@@ -25,15 +26,16 @@ def dataset_files(dataset: Dataset, size: Sizes, cache: Path, pioneer_data: Path
     return files
 
 
-def run_generalization(out: str | os.PathLike, *, quick: bool = False, workers: int = 2,
+def run_generalization(out: str | os.PathLike, *, preset: str = "full", workers: int = 2,
                        cache: str | os.PathLike | None = None, pioneer_data: str | os.PathLike | None = None,
                        show_progress: bool | None = None, size: Sizes | None = None) -> dict:
     """Run the protocol (module docstring); write ``out/TABLE.md``, ``out/results.json`` and
-    the figures; return the ``--json`` line's dict. ``pioneer_data``: the chavez2018 folder
+    the figures at the sizes of ``preset`` (``full``, ``quick``, ``smoke``:
+    :data:`costmodel.experiments.generalization.PRESETS`); return the ``--json`` line's dict. ``pioneer_data``: the chavez2018 folder
     (needed when the protocol's datasets include the public Pioneer runs); ``size``: other
-    sizes than ``quick``'s or the full protocol's (a part of it)."""
+    sizes than the preset's (a part of it)."""
     started = time.perf_counter()
-    size = size or sizes(quick)
+    size = size or sizes(preset)
     out, cache = Path(out), Path(cache) if cache is not None else DEFAULT_CACHE
     out.mkdir(parents=True, exist_ok=True)
     pioneer_data = Path(pioneer_data) if pioneer_data else None
@@ -55,7 +57,7 @@ def run_generalization(out: str | os.PathLike, *, quick: bool = False, workers: 
     found = aggregate(folds, runs, cache, pioneer_data, results)
     seconds = time.perf_counter() - started
     train_seconds = sum(result["seconds"] for result in results.values())
-    run_info = {"command": f"terrex experiment generalization{' --quick' if quick else ''} --workers {workers} "
+    run_info = {"command": f"terrex experiment generalization{preset_flag(preset)} --workers {workers} "
                            f"--out {out}",
                 "wall time": f"{seconds:.0f} s",
                 "trainings": f"{len(inner) + len(members)} ({cached} reused from the cache)",

@@ -7,7 +7,8 @@ rows: a teacher (robot, cost, channels, window, which drawn runs train it) and a
 a direct student model, the transfers T0, T4, T8, and evaluates ``auto`` (the choice
 ``costmodel.transfer`` makes); all on the scenario's test runs. Full protocols follow the
 thesis's counts; ``--quick`` ones keep the structure with small pools, few epochs and three
-scenarios.
+scenarios; ``--smoke`` ones (:data:`PRESETS`) are the smallest that run every step of it: tiny
+pools, two to four epochs and two scenarios (the test suite's size, or a check of an install).
 """
 
 from __future__ import annotations
@@ -154,7 +155,7 @@ THESIS_TABLE4 = {
 
 @dataclass(frozen=True)
 class Sizes:
-    """The knobs that differ between a full protocol and its ``--quick`` form."""
+    """The knobs that differ between a full protocol and its ``--quick`` and ``--smoke`` forms."""
 
     scenarios: int
     scarab_pool: PoolSpec
@@ -197,6 +198,30 @@ QUICK = Sizes(
     efficiency_direct=(1, 2, 3, 4, 6),
     efficiency_transfer=(1, 2),
 )
+# Every step at the least work: two scenarios (a mean and a std, and a reduced --scenarios 1),
+# two student runs (auto's cross-fitting needs two validation groups), one test run, pools of
+# 20 s runs on 8 m terrains, 2-4 epochs (Table 2's two groups still differ).
+SMOKE = Sizes(
+    scenarios=2,
+    scarab_pool=PoolSpec(SCARAB, seed=1, runs=7, duration_s=20.0, size_m=8.0),
+    spot_pool=PoolSpec(SPOT, seed=2, runs=5, duration_s=20.0, size_m=8.0),
+    counts={"table1": {"test": 1, "teacher": 2, "student": 2},
+            "table3": {"teacher": 2, "student": 2, "test": 1},
+            "table4": {"teacher": 2, "student": 1, "test": 1},
+            "pioneer": {"teacher": 2, "teacher_spot": 2, "student": 2, "test": 2},
+            "efficiency": {"test": 1, "teacher": 2, "student": 2, "student_extra": 2}},
+    epochs={"table1": 2, "table2": 4, "table3": 2, "table4": 2, "pioneer": 2, "efficiency": 2},
+    pioneer_costs=("velocity",),
+    pioneer_k=(1, 2),
+    efficiency_direct=(1, 2, 4),
+    efficiency_transfer=(1, 2),
+)
+PRESETS = {"full": FULL, "quick": QUICK, "smoke": SMOKE}
+
+
+def preset_flag(preset: str) -> str:
+    """The ``terrex experiment`` option that selects ``preset`` (with its leading space; none for ``full``)."""
+    return "" if preset == "full" else f" --{preset}"
 
 
 def _draws(sizes: Sizes, name: str, pools: dict[str, str]) -> tuple[Draw, ...]:
@@ -330,18 +355,21 @@ ROBOT_DEFAULT = "default"   # --architecture default: each robot's (costmodel.le
 THESIS_NETWORK = "terrex-cnn-v1"
 
 
-def get_protocol(name: str, *, quick: bool = False, architecture: str | None = None) -> Protocol:
-    """The protocol ``name`` (one of :data:`PROTOCOLS`), full or ``quick``; ``architecture``: the
-    models' (None or ``terrex-cnn-v1``: the thesis network; another id of
-    ``costmodel.learn.recipe.ARCHITECTURE_IDS``; ``"default"``: each robot's)."""
+def get_protocol(name: str, *, preset: str = "full", architecture: str | None = None) -> Protocol:
+    """The protocol ``name`` (one of :data:`PROTOCOLS`) at the sizes of ``preset`` (a name of
+    :data:`PRESETS`: ``full``, ``quick``, ``smoke``); ``architecture``: the models' (None or
+    ``terrex-cnn-v1``: the thesis network; another id of ``costmodel.learn.recipe.ARCHITECTURE_IDS``;
+    ``"default"``: each robot's)."""
     from costmodel.core.errors import TerrexError
     from costmodel.learn.recipe import ARCHITECTURE_IDS
 
     if name not in PROTOCOLS:
         raise TerrexError(f"unknown experiment {name!r} (known: {', '.join(PROTOCOLS)})")
+    if preset not in PRESETS:
+        raise TerrexError(f"unknown preset {preset!r} (known: {', '.join(PRESETS)})")
     if architecture is not None and architecture not in (*ARCHITECTURE_IDS, ROBOT_DEFAULT):
         raise TerrexError(f"unknown architecture {architecture!r} (known: {', '.join(ARCHITECTURE_IDS)}, "
                           f"{ROBOT_DEFAULT})")
-    protocol = PROTOCOLS[name](QUICK if quick else FULL)
+    protocol = PROTOCOLS[name](PRESETS[preset])
     # the thesis network named is the protocols' own: the same trainings (task keys), the same cache
     return protocol if architecture in (None, THESIS_NETWORK) else replace(protocol, architecture=architecture)

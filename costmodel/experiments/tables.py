@@ -225,18 +225,19 @@ def skip_lines(found: list[Outcome], skips: list[Skip]) -> list[str]:
     return lines + [""]
 
 
-def write_table_md(path: Path, protocol: Protocol, found: list[Outcome], *, quick: bool, figures: list[Path],
+def write_table_md(path: Path, protocol: Protocol, found: list[Outcome], *, preset: str, figures: list[Path],
                    run_info: dict, extra: list[str] | None = None, before: dict | None = None,
-                   preset: str | None = None, skips: list[Skip] | None = None) -> Path:
+                   reduction: str | None = None, skips: list[Skip] | None = None) -> Path:
     """``TABLE.md``: the protocol, the table beside the thesis's (and the previous run's
     figures, ``before``), ratios, auto, what was skipped (``skips``: :func:`skip_lines`), every
-    case, figures. ``preset``: a line saying how the run was reduced from the full protocol,
+    case, figures. ``preset``: the sizes' name (``full``, ``quick``, ``smoke``; the title says any but
+    ``full``); ``reduction``: a line saying how the run was reduced from the preset's protocol,
     when it was."""
     x = max_excess(found)
     with_teacher = [o for o in found if o.selection is not None]
-    lines = [f"# {protocol.title}{' (quick)' if quick else ''}", "", protocol.description, ""]
-    if preset:
-        lines += [f"**Reduced preset, not the full protocol:** {preset}", ""]
+    lines = [f"# {protocol.title}{'' if preset == 'full' else f' ({preset})'}", "", protocol.description, ""]
+    if reduction:
+        lines += [f"**Reduced preset, not the full protocol:** {reduction}", ""]
     lines += [f"Recipe for every model (direct, transferred and the teachers): {protocol.recipe} — the "
               f"other fields `costmodel.learn.recipe.DEFAULT_RECIPE`'s; each model trains on the fit runs of "
               f"its runs' split (held-out terrain; the last fifth of a single run) with early stopping and "

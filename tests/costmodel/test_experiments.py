@@ -14,7 +14,7 @@ from app.cli.main import main
 from costmodel.experiments.baseline import constant_baseline
 from costmodel.experiments.outcomes import Outcome
 from costmodel.experiments.training_plan import Case, plan_trainings
-from costmodel.experiments.protocols import QUICK, ModelSpec, get_protocol
+from costmodel.experiments.protocols import SMOKE, ModelSpec, get_protocol
 from costmodel.experiments.scenarios import draw_scenarios, terrain_of_file
 from costmodel.experiments.tables import excess, max_excess, mean_std, summary
 from costmodel.learn.transfer import Selection
@@ -97,7 +97,7 @@ def selection(choice: str) -> Selection:
 
 
 def test_aggregation_mean_std_and_the_excess_of_auto_over_direct():
-    protocol = get_protocol("table2", quick=True)
+    protocol = get_protocol("table2", preset="quick")
     rows = protocol.rows
     found = [Outcome(Case(0, rows[0], {}, [], [], "k", {}), rmse={"direct": 2.0, "t0": 1.0, "t4": 1.5, "t8": 3.0, "auto": 2.1},
                      mape={}, selection=selection("t8")),
@@ -143,26 +143,29 @@ def test_constant_baseline_is_the_training_mean_scored_on_the_models_poses():
     assert per_pose["rmse"] >= measured.std() - 1e-9
 
 
-def test_quick_protocol_end_to_end_with_a_progress_bar_and_the_cache(tmp_path, capsys):
+def test_smoke_protocol_end_to_end_with_a_progress_bar_and_the_cache(tmp_path, capsys):
+    # the smoke preset: every step of a protocol (pools, draws, teachers, transfers, auto's folds,
+    # the table, figures, the cache, a reduced run) at the least training (costmodel.experiments.protocols)
     out, cache = tmp_path / "out", tmp_path / "cache"
-    args = ["experiment", "table2", "--quick", "--json", "--workers", "2", "--cache", str(cache), "--out", str(out)]
+    args = ["experiment", "table2", "--smoke", "--json", "--workers", "2", "--cache", str(cache), "--out", str(out)]
     assert main(args) == 0
     captured = capsys.readouterr()
     line = json.loads(captured.out.strip().splitlines()[-1])
-    assert line["table"] == "table2" and line["scenarios"] == QUICK.scenarios >= 3
+    assert line["table"] == "table2" and line["scenarios"] == SMOKE.scenarios >= 2
     assert set(line["rmse"]) == COLUMNS and all(len(v) == 2 for v in line["rmse"].values())
     assert isinstance(line["auto_max_excess_over_direct"], float)
     assert "trainings" in captured.err                      # the tqdm bar
     table = (out / "TABLE.md").read_text()
+    assert table.splitlines()[0].endswith("(smoke)") and "--smoke" in table
     assert "Direct thesis" in table and "3.76 (1.55)" in table and "c_v → c_s" in table
     for name in ("learning_curves", "prediction", "costmaps"):
         png = out / f"table2_{name}.png"
         assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     cases = json.loads((out / "results.json").read_text())["cases"]
-    assert len(cases) == line["cases"] == 2 * QUICK.scenarios
+    assert len(cases) == line["cases"] == 2 * SMOKE.scenarios
     assert all(case["auto"]["choice"] in VARIANTS - {"auto"} for case in cases)
     assert all(case["rmse"]["mean"] > 0 for case in cases) and "| Mean |" in table
-    assert len(list((cache / "pools").glob("*/*.h5"))) == QUICK.scarab_pool.runs
+    assert len(list((cache / "pools").glob("*/*.h5"))) == SMOKE.scarab_pool.runs
     # a second run trains nothing: every model comes from the cache, with the same results
     assert main(args) == 0
     again = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
@@ -171,16 +174,17 @@ def test_quick_protocol_end_to_end_with_a_progress_bar_and_the_cache(tmp_path, c
     # a reduced preset (the first scenario only, from the cache) says so, beside the previous figures
     reduced = tmp_path / "reduced"
     reduced.mkdir()
-    (reduced / "before.json").write_text(json.dumps({"rows": {"c_v → c_s|30 epochs": {
+    longer = get_protocol("table2", preset="smoke").rows[-1]           # the row of more epochs
+    (reduced / "before.json").write_text(json.dumps({"rows": {f"{longer.label}|{longer.group}": {
         "direct": 1.5, "best_transfer": 0.5, "auto": 1.0, "mean": 2.0}}}))
     assert main(args[:-1] + [str(reduced), "--scenarios", "1"]) == 0
     line = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert line["scenarios"] == 1 and line["cases"] == 2
     table = (reduced / "TABLE.md").read_text()
-    assert "Reduced preset, not the full protocol:" in table and "the first 1 of the protocol's 3" in table
+    assert "Reduced preset, not the full protocol:" in table and f"the first 1 of the protocol's {SMOKE.scenarios}" in table
     assert "--scenarios 1" in table and "D 1.50 · T 0.500 · A 1.00 · M 2.00" in table
     assert main(args + ["--scenarios", "9"]) == 1
-    assert "--scenarios must be in 1..3" in capsys.readouterr().err
+    assert f"--scenarios must be in 1..{SMOKE.scenarios}" in capsys.readouterr().err
 
 
 def test_experiment_errors_are_one_line(tmp_path, capsys):
@@ -204,4 +208,4 @@ def test_experiments_core_takes_the_pioneer_folder(tmp_path):
     from costmodel.experiments.experiment import pools_of
 
     with pytest.raises(TerrexError, match="--pioneer-data or --data-dir"):
-        pools_of(get_protocol("pioneer", quick=True), tmp_path, None)
+        pools_of(get_protocol("pioneer", preset="quick"), tmp_path, None)

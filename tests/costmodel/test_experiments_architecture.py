@@ -1,6 +1,6 @@
 """The transfer protocols with a heading-aware architecture (``terrex experiment --architecture``):
 which architecture each row's models are, that the thesis network stays the protocols' own (the
-same trainings), the comparison beside another run, and a quick protocol end to end."""
+same trainings), the comparison beside another run, and a smoke protocol end to end."""
 
 from __future__ import annotations
 
@@ -45,13 +45,13 @@ def test_each_robots_default_per_row_keeping_the_teachers_kind_of_network():
 
 
 def test_the_plan_trains_each_model_with_its_architecture_and_the_thesis_network_is_unchanged(tmp_path):
-    thesis = get_protocol("table4", quick=True)
+    thesis = get_protocol("table4", preset="quick")
     scenarios = draw_scenarios(thesis, fake_pools(thesis, tmp_path))
     plain_tasks, _ = plan_trainings(thesis, scenarios, tmp_path)
-    named_tasks, _ = plan_trainings(get_protocol("table4", quick=True, architecture=CNN), scenarios, tmp_path)
+    named_tasks, _ = plan_trainings(get_protocol("table4", preset="quick", architecture=CNN), scenarios, tmp_path)
     assert set(named_tasks) == set(plain_tasks)                  # the same trainings: the same cache
     assert all("architecture_id" not in task.spec["recipe"] for task in plain_tasks.values())
-    tasks, cases = plan_trainings(get_protocol("table4", quick=True, architecture="default"), scenarios, tmp_path)
+    tasks, cases = plan_trainings(get_protocol("table4", preset="quick", architecture="default"), scenarios, tmp_path)
     case = next(c for c in cases if c.scenario == 0 and c.row.label == "c_d → Spot" and c.row.group == "n=1")
     assert tasks[case.teacher].spec["recipe"]["architecture_id"] == CNN
     assert {tasks[key].spec["recipe"]["architecture_id"] for key in case.tasks.values()} == {RESIDUAL}
@@ -73,9 +73,9 @@ def test_cli_architecture_errors_are_one_line(tmp_path, capsys):
     assert capsys.readouterr().err.startswith(f"terrex: error: {bad} is not the results.json of a protocol run")
 
 
-@pytest.mark.slow  # a quick protocol's first scenario, thesis network then heading-aware (77 s at load 2)
-def test_quick_protocol_with_each_robots_default_beside_the_thesis_network(tmp_path, capsys):
-    common = ["experiment", "table4", "--quick", "--scenarios", "1", "--json", "--workers", "1",
+@pytest.mark.slow  # a smoke protocol's first scenario, thesis network then heading-aware (two runs' imports and figures)
+def test_smoke_protocol_with_each_robots_default_beside_the_thesis_network(tmp_path, capsys):
+    common = ["experiment", "table4", "--smoke", "--scenarios", "1", "--json", "--workers", "1",
               "--cache", str(tmp_path / "cache")]
     assert main(common + ["--out", str(tmp_path / "thesis")]) == 0
     thesis = json.loads(capsys.readouterr().out.strip().splitlines()[-1])

@@ -86,7 +86,7 @@ def test_a_choice_with_no_validation_pose_is_a_skipped_case_not_a_crash(tmp_path
     with pytest.raises(NoValidationPoses, match="no validation pose"):
         choose(candidates, student, [([border], [border], "fold 0")], lambda best: [])
     # the protocol counts such a case as skipped (the auto column's) and goes on
-    row = get_protocol("pioneer", quick=True).rows[0]
+    row = get_protocol("pioneer", preset="quick").rows[0]
     case = Case(0, row, {"direct": "d"}, [], [], "teacher", {})
 
     def no_poses(*_):
@@ -107,7 +107,7 @@ def outcome(scenario: int, row: Row, direct: float, skipped_folds: dict[int, str
 
 
 def test_skipped_cases_are_counted_in_the_table_and_left_out_of_the_comparison(tmp_path):
-    protocol = get_protocol("pioneer", quick=True)
+    protocol = get_protocol("pioneer", preset="quick")
     first, second = protocol.rows[0], protocol.rows[1]
     case = Case(1, second, {"direct": "d", "t0": "a"}, [], [], "teacher", {})
     results = {"d": {"test": {"rmse": 1.0}}, "a": {SKIPPED: "no usable training samples in 1 student run(s)"}}
@@ -118,7 +118,7 @@ def test_skipped_cases_are_counted_in_the_table_and_left_out_of_the_comparison(t
              outcome(1, first, 1.0)]
     line = summary(protocol, found, skips=[skip])
     assert line["cases"] == 3 and line["skipped"] == 1 and line["skipped_folds"] == 1
-    write_table_md(tmp_path / "TABLE.md", protocol, found, quick=True, figures=[], run_info={}, skips=[skip])
+    write_table_md(tmp_path / "TABLE.md", protocol, found, preset="quick", figures=[], run_info={}, skips=[skip])
     table = (tmp_path / "TABLE.md").read_text()
     section = table[table.index("## Skipped"):table.index("## Every case")]
     assert "1 case(s) skipped" in section and "1 further auto fold(s) left out" in section

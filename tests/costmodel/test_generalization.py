@@ -1,5 +1,5 @@
 """The generalization protocol: terrain folds, scores, the linear geometric baseline, and the
-quick protocol end to end (nested choice, JSON line, table, figures, cache)."""
+smoke protocol end to end (nested choice, JSON line, table, figures, cache)."""
 
 from __future__ import annotations
 
@@ -11,8 +11,8 @@ from tests.testkit.data import shared_data
 
 from app.cli.main import main
 from costmodel.core.traversability import TRAVERSABLE
-from costmodel.experiments.generalization import (FULL, QUICK, SCARAB_CANDIDATES, Candidate, Dataset, Fold, choose,
-                                                  terrain_folds)
+from costmodel.experiments.generalization import (FULL, QUICK, SCARAB_CANDIDATES, SMOKE, Candidate, Dataset, Fold,
+                                                  choose, terrain_folds)
 from costmodel.experiments.tasks import PREDICTIONS_FILE, model_dir
 from costmodel.experiments.generalization_classify import PREDICTORS as LABEL_PREDICTORS
 from costmodel.experiments.generalization_classify import Baselines
@@ -137,16 +137,18 @@ def test_label_baselines_and_calibration_error():
     assert ece(np.full(10, 0.9), np.zeros(10)) == pytest.approx(0.9)
 
 
-def test_quick_protocol_end_to_end(tmp_path, capsys):
+def test_smoke_protocol_end_to_end(tmp_path, capsys):
+    # the smoke preset: the quick protocol's data sets, candidates, folds and members at 2 epochs
+    assert SMOKE.datasets == QUICK.datasets and SMOKE.members == QUICK.members and SMOKE.epochs < QUICK.epochs
     data = shared_data("chavez2018")
     out, cache = tmp_path / "out", tmp_path / "cache"
-    args = ["experiment", "generalization", "--quick", "--json", "--workers", "2", "--cache", str(cache),
+    args = ["experiment", "generalization", "--smoke", "--json", "--workers", "2", "--cache", str(cache),
             "--pioneer-data", str(data), "--out", str(out)]
     assert main(args) == 0
     captured = capsys.readouterr()
     line = json.loads(captured.out.strip().splitlines()[-1])
     assert set(line) == {"pioneer", "scarab2", "spot"}
-    assert {name: set(costs) for name, costs in line.items()} == {d.name: set(d.costs) for d in QUICK.datasets}
+    assert {name: set(costs) for name, costs in line.items()} == {d.name: set(d.costs) for d in SMOKE.datasets}
     for name, costs in line.items():
         for cost, entry in costs.items():
             if cost == TRAVERSABLE:      # the label's rows: P(not traversable) beside its baselines
@@ -182,7 +184,7 @@ def test_quick_protocol_end_to_end(tmp_path, capsys):
             better = check["poses"] > 0 and check["pooled"]["brier"] < check["member"]["brier"]
             assert fold["calibration"]["chosen"] == ("pooled" if better else "member")
         assert fold["chosen"] == min(fold["inner_rmse"], key=fold["inner_rmse"].get)
-        assert len(fold["members"]) == QUICK.members
+        assert len(fold["members"]) == SMOKE.members
     # a second run trains nothing and prints the same line
     assert main(args) == 0
     again = capsys.readouterr()

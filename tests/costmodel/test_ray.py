@@ -173,7 +173,7 @@ def test_quick_protocol_on_ray_equals_the_process_pool_bit_for_bit_with_a_worker
     assert "--ray local" in (tmp_path / "out" / "TABLE.md").read_text()
 
     # The driver wrote every training into its cache, the killed one too.
-    protocol = replace(get_protocol("table2", quick=True), scenarios=1)
+    protocol = replace(get_protocol("table2", preset="quick"), scenarios=1)
     tasks, _ = plan_trainings(protocol, draw_scenarios(protocol, pools_of(protocol, ray_cache, REPO)), ray_cache)
     assert all((model_dir(ray_cache, key) / RESULT_FILE).is_file() for key in tasks)
     killed = killer.killed[0].removeprefix("terrex-train-")
