@@ -23,12 +23,15 @@ geometric baseline (``costmodel.experiments.geometric``, least squares on the tr
 ``--seeds`` trains one model per training seed (its own initialisation, batch order and
 validation terrains) and, with more than one, adds a record of their mean (``"seed": "mean"``):
 what an ensemble of those members (``costmodel.learn.ensembles``, member ``k`` seed ``seed + k``)
-predicts.
+predicts. Each record also scores the same training's network before its shrink fall-back
+(``no_fallback``: the recipe's ``fallback`` None, :func:`without_fallback`), so one training
+compares the two rules on the fold.
 """
 
 from __future__ import annotations
 
 import argparse
+import copy
 import json
 import sys
 import time
@@ -128,6 +131,31 @@ class MeanOf:
         return np.mean([model.score_cells(terrain, rows, cols, yaw=yaw) for model in self.models], axis=0)
 
 
+def without_fallback(model):
+    """The trained ``model`` as it was before its shrink fall-back (its network un-shrunk by the
+    card's α, ``costmodel.learn.fallback.unshrink_network``; a residual model keeps its linear
+    part), or None where the fall-back made it the constant (α = 0)."""
+    from costmodel.learn.fallback import unshrink_network
+
+    record = model.card["training"]["fallback"]
+    if record["alpha"] == 0:
+        return None
+    network = copy.deepcopy(model.network)
+    if record["alpha"] < 1:
+        unshrink_network(network, record["level"], record["alpha"])
+    return type(model)(network, model.card)
+
+
+def no_fallback_gaps(models: list, baseline, constant: float, validation: list, cost: str) -> dict | None:
+    """:func:`gaps`' RMSEs and ``floor_gap`` of the models' mean before their fall-backs (None
+    where one of them is the constant)."""
+    raw = [without_fallback(model) for model in models]
+    if any(model is None for model in raw):
+        return None
+    scored = gaps(raw[0] if len(raw) == 1 else MeanOf(raw), baseline, constant, validation, cost)
+    return {"rmse": scored["rmse"]["model"], "floor_gap": scored["floor_gap"]}
+
+
 def measure(robot: str, cost: str, sizes: list[int], val: int, epochs: int, options: dict, label: str,
             log=lambda text: None, *, val_start: int = 0, cache: Path | None = None, seeds: tuple[int, ...] = (0,)):
     """Yield one record per training-set size and seed, and with several seeds one of their
@@ -157,13 +185,17 @@ def measure(robot: str, cost: str, sizes: list[int], val: int, epochs: int, opti
             record = {**base, "seed": seed, "architecture": model.card["architecture"]["id"],
                       "epochs_run": training.get("epochs_run"), "best_epoch": training.get("best_epoch"),
                       "alpha": training.get("fallback", {}).get("alpha"), "train_seconds": round(seconds, 1),
-                      **gaps(model, baseline, constant, validation, cost)}
-            log(f"{robot} {cost} {label} {size} runs seed {seed}: gap {record['floor_gap']:.3f} ({seconds:.0f} s)")
+                      **gaps(model, baseline, constant, validation, cost),
+                      "no_fallback": no_fallback_gaps([model], baseline, constant, validation, cost)}
+            unshrunk = record["no_fallback"]["floor_gap"] if record["no_fallback"] else None
+            log(f"{robot} {cost} {label} {size} runs seed {seed}: gap {record['floor_gap']:.3f}, "
+                f"no fall-back {unshrunk} ({seconds:.0f} s)")
             yield record
         if len(models) > 1:
             record = {**base, "seed": "mean", "seeds": list(seeds), "architecture": models[0].card["architecture"]["id"],
                       "train_seconds": round(sum(seconds_all), 1),
-                      **gaps(MeanOf(models), baseline, constant, validation, cost)}
+                      **gaps(MeanOf(models), baseline, constant, validation, cost),
+                      "no_fallback": no_fallback_gaps(models, baseline, constant, validation, cost)}
             log(f"{robot} {cost} {label} {size} runs, mean of {len(models)}: gap {record['floor_gap']:.3f}")
             yield record
 

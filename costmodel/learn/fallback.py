@@ -46,6 +46,19 @@ def shrink_network(network: TrunkNet, level: float, alpha: float) -> None:
         network.body.dense2.bias[0] += (1.0 - alpha) * z0
 
 
+def unshrink_network(network: TrunkNet, level: float, alpha: float) -> None:
+    """Undo :func:`shrink_network` (``z → z₀ + (z − z₀) / α``, α > 0): the network as its fit
+    left it, before the fall-back — what the inner cross-validation scores a no-fall-back rule
+    on from the same training (bench/floor_curve.py)."""
+    if not alpha > 0:
+        raise TerrexError(f"a shrink by α = {alpha} cannot be undone (α = 0 is the constant)")
+    z0 = network.architecture.raw_log_cost(level)
+    with torch.no_grad():
+        network.body.dense2.bias[0] -= (1.0 - alpha) * z0
+        network.body.dense2.weight.div_(alpha)
+        network.body.dense2.bias.div_(alpha)
+
+
 def fall_back(network: TrunkNet, train_samples: SampleSet, val_samples: SampleSet | None,
               rule: str = "constant") -> dict:
     """The recipe's fall-back toward the constant — the training samples' mean cost, predicted

@@ -3,10 +3,14 @@ the truth at each pose's own yaw at gap 0, and the linear baseline is scored on 
 
 from __future__ import annotations
 
+import copy
+
 import numpy as np
 import pytest
+from tests.testkit.heading import random_heading_model, random_map
 
 from bench import floor_curve
+from costmodel.learn.fallback import shrink_network
 from costmodel.sim.truth import pose_truth, scored_poses
 
 
@@ -59,3 +63,23 @@ def test_the_mean_of_several_models_scores_their_mean_on_the_widest_window():
     mean = floor_curve.MeanOf([wide, narrow])
     assert mean.window == 16
     np.testing.assert_allclose(mean.score_cells(None, np.zeros(2), np.zeros(2), yaw=np.zeros(2)), [2.0, 3.0])
+
+
+@pytest.mark.parametrize("alpha", [0.3, 1.0])
+def test_a_model_without_its_fallback_scores_as_its_network_before_the_shrink(alpha):
+    fitted = random_heading_model()
+    shrunk = copy.deepcopy(fitted.network)
+    shrink_network(shrunk, 1.7, alpha)
+    card = copy.deepcopy(fitted.card)
+    card["training"] = {"fallback": {"rule": "shrink", "alpha": alpha, "level": 1.7}}
+    model = type(fitted)(shrunk, card)
+    terrain = random_map((60, 60))
+    rows, cols = np.meshgrid(np.arange(8, 50, 3), np.arange(40, 52, 3), indexing="ij")
+    yaw = np.linspace(-3.0, 3.0, rows.size)
+    args = (terrain, rows.ravel(), cols.ravel())
+    restored = floor_curve.without_fallback(model).score_cells(*args, yaw=yaw)
+    np.testing.assert_allclose(restored, fitted.score_cells(*args, yaw=yaw), rtol=1e-4, equal_nan=True)
+    assert np.isfinite(restored).sum() > 20
+    # the fall-back made it the constant: nothing to undo
+    card["training"]["fallback"]["alpha"] = 0.0
+    assert floor_curve.without_fallback(type(fitted)(shrunk, card)) is None
