@@ -18,7 +18,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     """Add the ``train``, ``eval`` and ``costmap`` commands."""
     from costmodel.ros.outputs import FREE_COST, LETHAL_COST
     from costmodel.learn.recipe import DEFAULT_RECIPE as recipe
-    from costmodel.learn.recipe import ARCHITECTURE_IDS, DEFAULT_ARCHITECTURES, FALLBACKS, LOSSES
+    from costmodel.learn.recipe import ARCHITECTURE_IDS, AUTO, DEFAULT_ARCHITECTURES, FALLBACKS, LOSSES
 
     train = subparsers.add_parser(
         "train", help="train a robot's cost model on run files",
@@ -48,10 +48,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                        help=f"stop after this many epochs without a better validation RMSE and keep the best "
                             f"epoch (default {recipe.patience}; 0: train every epoch)")
     train.add_argument("--no-augmentation", action="store_true", help="do not train on mirrored/rotated windows")
-    train.add_argument("--fallback", choices=(*FALLBACKS, "none"), default=recipe.fallback or "none",
+    train.add_argument("--fallback", choices=(*FALLBACKS, AUTO, "none"), default=recipe.fallback or "none",
                        help="toward the constant (the training mean) when the validation terrains say so: "
                             "constant (when the network is worse), shrink (by the factor with the lowest validation "
-                            f"RMSE) or none (default {recipe.fallback})")
+                            f"RMSE), none, or auto: the robot's for the cost (default {recipe.fallback})")
     train.add_argument("--average-cells", action="store_true",
                        help="one sample per visited cell with the mean cost of its poses")
     defaults = ", ".join(f"{robot} {cost}: {kind}" for (robot, cost), kind in sorted(DEFAULT_ARCHITECTURES.items()))

@@ -30,6 +30,13 @@ DEFAULT_ARCHITECTURES: dict[tuple[str, str], str] = {
     # regressor": floor_gap 0.329 / 0.398 against terrex-cnn-v1's 0.352 / 0.469)
     ("spot", "angle"): "terrex-residual-v1",
 }
+# (robot, cost method) → the fall-back its trainings use when the recipe's is "auto" (others:
+# "shrink"); by bench/floor_curve.py's inner cross-validation on bench/paths.py's training
+# terrain (docs/model.md, "The floor", rounds 9-10): the shrink lowers the rare stalls that
+# scarab2 velocity's RMSE is made of, so its networks are kept unless the constant beats them
+DEFAULT_FALLBACKS: dict[tuple[str, str], str] = {
+    ("scarab2", "velocity"): "constant",
+}
 # huber: squared below HUBER_DELTA cost units, linear above (a stall's outlier weighs less than under
 # mse); bce: the traversability classifier's (costmodel.learn.classify)
 LOSSES = ("mape", "mse", "huber", "bce")
@@ -45,6 +52,13 @@ CALIBRATION_SCOPES = ("member", "ensemble")
 # mean training target is closest to all the runs' (costmodel.learn.splits.validation_split)
 VAL_SPLITS = ("random", "matched")
 AUTO = "auto"
+FALLBACKS = ("constant", "shrink")
+
+
+def fallback_for(value: str | None, robot: str, cost: str) -> str | None:
+    """The fall-back rule of a ``fallback`` option for ``robot``'s ``cost``: ``"auto"`` is
+    :data:`DEFAULT_FALLBACKS`' (``"shrink"`` where it names none); anything else is kept."""
+    return DEFAULT_FALLBACKS.get((robot, cost), "shrink") if value == AUTO else value
 
 
 @dataclass(frozen=True)
@@ -64,8 +78,9 @@ class Recipe:
     average_epochs: float | None = None  # an exponential moving average of the weights over about this many
                                       # epochs is what is validated, stopped on and kept; None: the weights
     augmentation: str | None = AUTO   # window symmetries (costmodel.learn.augment); "auto": the robot's
-    fallback: str | None = "shrink"   # "constant": the constant when the validation terrains say the
-                                      # network is worse; "shrink": toward it, by validation; None: off
+    fallback: str | None = AUTO       # "constant": the constant when the validation terrains say the
+                                      # network is worse; "shrink": toward it, by validation; None: off;
+                                      # "auto": the robot's for the cost (DEFAULT_FALLBACKS, else "shrink")
     val_fraction: float = 0.2         # share of the terrains held out for validation (val_runs None)
     val_split: str = "random"         # how they are drawn: one of VAL_SPLITS
     average_cells: bool = False       # one sample per visited cell (mean cost) instead of per pose
@@ -91,5 +106,4 @@ class Recipe:
 DEFAULT_RECIPE = Recipe()
 THESIS_RECIPE = replace(DEFAULT_RECIPE, weight_decay=0.0, loss="mape", patience=None, augmentation=None,
                         fallback=None)
-FALLBACKS = ("constant", "shrink")
 TRAIN_OPTIONS = DEFAULT_RECIPE.options()

@@ -8,7 +8,7 @@ from pydantic import BaseModel, Field, model_validator
 
 from app.jobs import JobRecord
 from app.service.schemas.common import Alias, CostMethod, LayerName, Name, Positive, Ref, Sha256, Strict, record_schema
-from costmodel.learn.recipe import DEFAULT_RECIPE, FALLBACKS, LOSSES
+from costmodel.learn.recipe import AUTO, DEFAULT_RECIPE, FALLBACKS, LOSSES
 
 
 MAX_ENSEMBLE = 16   # members a job may train (each is a whole training)
@@ -47,9 +47,9 @@ class JobIn(Strict):
                                                   "(the best epoch kept); 0: every epoch")
     augmentation: bool = Field(DEFAULT_RECIPE.augmentation is not None,
                                description="train: mirrored/rotated windows (the robot's symmetries)")
-    fallback: Literal[(*FALLBACKS, "none")] = Field(  # type: ignore[valid-type]  # a Literal of a tuple constant, valid at run time
+    fallback: Literal[(*FALLBACKS, AUTO, "none")] = Field(  # type: ignore[valid-type]  # a Literal of a tuple constant, valid at run time
         DEFAULT_RECIPE.fallback or "none", description="train: toward the constant when the validation terrains "
-                                                       "say so")
+                                                       "say so; auto: the robot's for the cost")
     val_fraction: Annotated[float, Field(ge=0, lt=1, allow_inf_nan=False)] = Field(
         DEFAULT_RECIPE.val_fraction, description="share of the terrains held out for validation")
     average_cells: bool = Field(DEFAULT_RECIPE.average_cells, description="one sample per visited cell")
