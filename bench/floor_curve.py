@@ -146,6 +146,15 @@ def without_fallback(model):
     return type(model)(network, model.card)
 
 
+def network_beats_constant(training: dict) -> bool | None:
+    """Whether the training's network had a lower RMSE than the constant on its own validation
+    terrains (None without the record)."""
+    record = training.get("fallback", {})
+    if "val_rmse_network" not in record:
+        return None
+    return bool(record["val_rmse_network"] < record["val_rmse_constant"])
+
+
 def no_fallback_gaps(models: list, baseline, constant: float, validation: list, cost: str) -> dict | None:
     """:func:`gaps`' RMSEs and ``floor_gap`` of the models' mean before their fall-backs (None
     where one of them is the constant)."""
@@ -185,6 +194,9 @@ def measure(robot: str, cost: str, sizes: list[int], val: int, epochs: int, opti
             record = {**base, "seed": seed, "architecture": model.card["architecture"]["id"],
                       "epochs_run": training.get("epochs_run"), "best_epoch": training.get("best_epoch"),
                       "alpha": training.get("fallback", {}).get("alpha"), "train_seconds": round(seconds, 1),
+                      "fallback_rule": training.get("fallback", {}).get("rule"),
+                      # the "constant" rule keeps the network where it beats the constant here
+                      "network_beats_constant_on_validation": network_beats_constant(training),
                       **gaps(model, baseline, constant, validation, cost),
                       "no_fallback": no_fallback_gaps([model], baseline, constant, validation, cost)}
             unshrunk = record["no_fallback"]["floor_gap"] if record["no_fallback"] else None
