@@ -220,7 +220,8 @@ def test_transfers_train_with_the_generalizing_recipe(slope_teacher, scarab_runs
     training = model.card["training"]
     assert training["loss"] == "mse" and training["weight_decay"] == 1e-4 and training["augmentation"] == "dihedral"
     assert training["epochs_run"] < 60 and training["best_epoch"] == training["epochs_run"] - 3   # stopped early
-    assert training["fallback"]["rule"] == "shrink" and 0.0 <= training["fallback"]["alpha"] <= 1.0
+    # the recipe's fall-back for scarab2 velocity (recipe.DEFAULT_FALLBACKS): the network or the constant
+    assert training["fallback"]["rule"] == "constant" and training["fallback"]["alpha"] in (0.0, 1.0)
     assert training["samples"]["val"] > 0
 
 
