@@ -185,16 +185,17 @@ def measure(robot: str, cost: str, sizes: list[int], val: int, epochs: int, opti
                 "options": options, "epochs": epochs}
         models, seconds_all = [], []
         for seed in seeds:
-            began = time.perf_counter()
+            began, cpu_began = time.perf_counter(), time.process_time()
             model = costmodel.train(train_runs, robot=robot, cost=cost, epochs=epochs, seed=seed, **options)
-            seconds = time.perf_counter() - began
+            seconds, cpu_seconds = time.perf_counter() - began, time.process_time() - cpu_began
             models.append(model)
             seconds_all.append(seconds)
             training = model.card["training"]
             record = {**base, "seed": seed, "architecture": model.card["architecture"]["id"],
                       "epochs_run": training.get("epochs_run"), "best_epoch": training.get("best_epoch"),
                       "alpha": training.get("fallback", {}).get("alpha"), "train_seconds": round(seconds, 1),
-                      "fallback_rule": training.get("fallback", {}).get("rule"),
+                      # CPU seconds of this process: on a shared machine less inflated than the wall's
+                      "train_cpu_seconds": round(cpu_seconds, 1), "fallback_rule": training.get("fallback", {}).get("rule"),
                       # the "constant" rule keeps the network where it beats the constant here
                       "network_beats_constant_on_validation": network_beats_constant(training),
                       **gaps(model, baseline, constant, validation, cost),

@@ -16,6 +16,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[3]))   # the repository root
 import costmodel
+from costmodel.learn.ensembles import train_ensemble
 from bench import floor_curve as fc
 from bench.costmap import terrain
 from bench.timing import timed
@@ -38,8 +39,8 @@ def runs_of(robot: str) -> list:
 for robot, profile in ROBOTS.items():
     runs = runs_of(robot)
     single = costmodel.train(runs, robot=robot, cost=profile.default_cost, epochs=1, seed=0)
-    ensemble = costmodel.train_ensemble(runs, robot=robot, cost=profile.default_cost, epochs=1, members=members,
-                                        workers=1)
+    ensemble = train_ensemble(runs, robot=robot, cost=profile.default_cost, epochs=1, members=members,
+                              workers=1)
     layered = TerrainMap({channel: big.layer(channel) for channel in profile.channels}, big.resolution)
     single.costmap(layered), ensemble.costmap(layered)
     walls, cpus = {"single": [], "ensemble": []}, {"single": [], "ensemble": []}
