@@ -67,8 +67,12 @@ check: lint types
 
 # The whole suite, after lint and types: what CI runs. TEST_WORKERS pytest-xdist workers, each
 # test module on one worker (its module fixtures, a server or Ray, are started once); 0: one process.
+# The planner's kernels are compiled into numba's cache first, once: on a fresh clone every test
+# server's warm-up would otherwise compile them (25-90 CPU-s) while its liveness is measured, and a
+# server stopped before its compile ends writes no cache, so the next one compiles again.
 TEST_WORKERS ?= 2
 test: install browser lint types
+	$(PY) -c "from planner import warm_up; warm_up()"
 	$(PY) -m pytest -q $(call workers,$(TEST_WORKERS))
 
 bench: install
