@@ -1,7 +1,7 @@
 """λ of bench/paths.py's ``learned_lambda`` (the learned plan priced by the expected failure cost
 ``cost + λ·P/(1 − P)``, planner/failure.py), chosen per robot on the training terrains only, as
 bench/p_max_choice.py chooses p_max: the same cross-fitted classifiers (each scoring the
-training terrain seeds of the other half of the runs, observed as the bench observes its
+training terrain seeds of the fold its runs leave out, the same stored classifiers, observed as the bench observes its
 terrains), the bench's pairs there and, as there, **unit costs** (the shortest path): a truth per
 training terrain would cost minutes of Monte-Carlo crossings each, and the choice is of the
 price's weight against a path's length.
@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 import planner
-from bench.p_max_choice import OBJECTIVE, cached_choice, cross_fitted_classifiers, training_terrain
+from bench.p_max_choice import FOLDS, OBJECTIVE, cached_choice, cross_fitted_classifiers, training_terrain
 from bench.pairs import path_stuck
 from bench.stuck_paths import classifier_key, failure_lambda, plan_constrained
 
@@ -72,7 +72,7 @@ def choose_lambda(settings, robot: str, runs_of: Callable[[], list], seeds: list
     that decided it; cached beside the classifiers."""
     def choose() -> dict:
         outcomes: dict[float, dict] = {factor: {"regret": [], "stuck": []} for factor in FACTOR_GRID}
-        for classifier, seed in cross_fitted_classifiers(settings, robot, runs_of(), seeds):
+        for classifier, seed in cross_fitted_classifiers(settings, robot, runs_of(), seeds, cache, log):
             for factor, entry in terrain_outcomes(classifier, robot, seed, settings, observe).items():
                 for key, values in entry.items():
                     outcomes[factor][key] += values
@@ -80,9 +80,10 @@ def choose_lambda(settings, robot: str, runs_of: Callable[[], list], seeds: list
         return {"factor": pick(counts), "counts": {str(f): counts[f] for f in FACTOR_GRID},
                 "rule": f"λ = factor × the planned costmap's median; the factor with the fewest stuck pairs among "
                         f"those whose median regret is within {REGRET_BUDGET} (unit costs: in length; ties: the "
-                        "smallest), on training terrain seeds unseen by a classifier of the other half of the "
-                        "training runs"}
+                        f"smallest), on training terrain seeds unseen by a classifier of the other {FOLDS - 1} of "
+                        f"{FOLDS} parts of the training runs", "folds": FOLDS}
 
-    file = None if cache is None else cache / f"{robot}-lambda-{classifier_key(settings, robot)}-{settings.size_m:g}.json"
+    name = f"{robot}-lambda-{classifier_key(settings, robot)}-{settings.size_m:g}-k{FOLDS}.json"
+    file = None if cache is None else cache / name
     return cached_choice(file, choose, lambda chosen: f"{robot}: λ factor {chosen['factor']} chosen on the "
                                                       f"training terrains ({chosen['seconds']:.0f} s)", log)

@@ -2,21 +2,28 @@
 terrains only (bench/stuck_paths.py's docstring says why and how): cross-fitted classifiers
 give P on training terrain seeds they never saw, and the ``p_max`` of
 :data:`~bench.stuck_paths.P_MAX_GRID` with the fewest failed pairs is kept: a pair a stuck-free
-path connects refused, or a constrained path stuck."""
+path connects refused, or a constrained path stuck.
+
+The cross-fitting has :data:`FOLDS` folds: each classifier is trained on 4 of 5 parts of the
+runs, close to the bench's planning classifier (all of them). Two halves (rounds 3–9) gave
+classifiers on half the data whose P was far more alarmed than the planning one's (a median P
+of 0.34 on stuck cells against 0.071, docs/results/traversable/stuck_reading.py): the rule
+chose a p_max for a level of P the bench never planned with."""
 
 from __future__ import annotations
 
 import json
 import time
 from collections.abc import Callable
+from functools import partial
 from pathlib import Path
 
 import numpy as np
 
 from bench.pairs import bench_pairs
-from bench.stuck_paths import P_MAX_GRID, classifier_key, classifier_options, p_stuck_layer, plan_constrained
+from bench.stuck_paths import P_MAX_GRID, cached_classifier, classifier_key, p_stuck_layer, plan_constrained
 
-HALVES = 2           # the cross-fitting's parts of the training runs (every other run)
+FOLDS = 5            # the cross-fitting's parts of the training runs (run i in part i mod FOLDS)
 OBJECTIVE = "cost_distance"
 
 
@@ -66,27 +73,30 @@ def terrain_counts(classifier, robot: str, seed: int, settings, observe: Callabl
     return counts
 
 
-def cross_fitted_classifiers(settings, robot: str, runs: list, seeds: list[int]):
+def cross_fitted_classifiers(settings, robot: str, runs: list, seeds: list[int], cache: Path | None = None,
+                             log: Callable[[str], None] = lambda text: None):
     """``(classifier, seed)`` for every training terrain seed (run i on terrain seed
-    ``seeds[i]``), the classifier trained on the other half of ``runs``: P on terrain it never
-    saw (the cross-fitting of every choice made here and in bench/lambda_choice.py)."""
-    import costmodel
-    from costmodel.core.traversability import TRAVERSABLE
-
-    for half in range(HALVES):
-        fit = [run for i, run in enumerate(runs) if i % HALVES != half]
-        classifier = costmodel.train(fit, robot=robot, cost=TRAVERSABLE, **classifier_options(settings, robot))
-        for seed in seeds[half::HALVES]:
+    ``seeds[i]``), the classifier trained on the runs of the other :data:`FOLDS` − 1 parts: P on
+    terrain it never saw (the cross-fitting of every choice made here and in
+    bench/lambda_choice.py). With ``cache``, each fold's classifier is stored there (``runs``
+    must then be bench/paths.py's training runs: the folder is named by their settings)."""
+    for fold in range(FOLDS):
+        fit = [run for i, run in enumerate(runs) if i % FOLDS != fold]
+        classifier, _ = cached_classifier(settings, robot, partial(list, fit), cache, log,
+                                          part=f"-fold{fold}of{FOLDS}")
+        for seed in seeds[fold::FOLDS]:
             yield classifier, seed
 
 
 def cross_fitted_counts(settings, robot: str, runs: list, seeds: list[int], observe: Callable,
-                        visit: Callable | None = None) -> dict[float, dict]:
+                        visit: Callable | None = None, cache: Path | None = None,
+                        log: Callable[[str], None] = lambda text: None) -> dict[float, dict]:
     """:func:`terrain_counts` summed over the training terrains, each scored by a classifier of
-    the other half of ``runs`` (:func:`cross_fitted_classifiers`); ``visit(classifier, seed)``,
-    when given, is called on each terrain too (e.g. to score the classifier's P there)."""
+    the other parts of ``runs`` (:func:`cross_fitted_classifiers`, stored in ``cache``);
+    ``visit(classifier, seed)``, when given, is called on each terrain too (e.g. to score the
+    classifier's P there)."""
     totals = {p: {"pairs": 0, "refused": 0, "wrong_refusals": 0, "stuck": 0} for p in P_MAX_GRID}
-    for classifier, seed in cross_fitted_classifiers(settings, robot, runs, seeds):
+    for classifier, seed in cross_fitted_classifiers(settings, robot, runs, seeds, cache, log):
         for p_max, entry in terrain_counts(classifier, robot, seed, settings, observe).items():
             for key, value in entry.items():
                 totals[p_max][key] += value
@@ -116,12 +126,13 @@ def choose_p_max(settings, robot: str, runs_of: Callable[[], list], seeds: list[
     seed ``seeds[i]``; ``observe(terrain, robot, seed)``: the bench's observed map), with the
     counts per p_max that decided it; cached beside the classifiers."""
     def choose() -> dict:
-        totals = cross_fitted_counts(settings, robot, runs_of(), seeds, observe)
+        totals = cross_fitted_counts(settings, robot, runs_of(), seeds, observe, cache=cache, log=log)
         return {"p_max": pick(totals), "counts": {str(p): totals[p] for p in P_MAX_GRID},
                 "rule": "p_max of the grid with the fewest pairs failed (refused though a stuck-free path connects "
                         "them, or the constrained shortest path stuck; ties: the largest), on training terrain "
-                        "seeds unseen by a classifier of the other half of the training runs"}
+                        f"seeds unseen by a classifier of the other {FOLDS - 1} of {FOLDS} parts of the training runs",
+                "folds": FOLDS}
 
-    file = None if cache is None else cache / f"{robot}-p_max-{classifier_key(settings, robot)}-{settings.size_m:g}.json"
+    file = None if cache is None else cache / f"{robot}-p_max-{classifier_key(settings, robot)}-{settings.size_m:g}-k{FOLDS}.json"
     return cached_choice(file, choose, lambda chosen: f"{robot}: p_max {chosen['p_max']} chosen on the training "
                                                       f"terrains ({chosen['seconds']:.0f} s)", log)

@@ -13,9 +13,9 @@ the pairs it planned; ``learned_regret_median_same_pairs`` is the unconstrained 
 median regret on those same pairs.
 
 **p_max is chosen per robot on the training terrains only** (:func:`choose_p_max`), never on
-the test terrains: cross-fitted — a classifier trained on half of the training runs gives P on
-the other half's terrain seeds (unseen by it; at the bench's size, observed as the bench
-observes its terrains), and the bench's rule picks start/goal pairs there. A refusal of a pair
+the test terrains: cross-fitted — a classifier trained on 4 of 5 parts of the training runs
+gives P on the fifth part's terrain seeds (unseen by it; at the bench's size, observed as the
+bench observes its terrains), and the bench's rule picks start/goal pairs there. A refusal of a pair
 that some path avoiding every stuck cell (``stuck_mask``, per heading bin) connects is *wrong*;
 a constrained shortest path that crosses a stuck cell fails too. The chosen ``p_max`` is the one
 of :data:`P_MAX_GRID` with the fewest failures of either kind (ties: the largest, the least
@@ -33,6 +33,7 @@ import hashlib
 import json
 import time
 from dataclasses import dataclass, field
+from functools import partial
 from pathlib import Path
 from typing import Callable
 
@@ -57,24 +58,29 @@ def train_classifiers(settings, robots: list[str], runs_of: Callable[[str], list
     """``{robot: (classifier, seconds)}``: a traversability classifier per robot on
     ``runs_of(robot)`` (bench/paths.py's training runs), trained or loaded from ``cache`` (seconds
     None) under a digest of the training code, the classifier's code and the runs' settings."""
+    return {robot: cached_classifier(settings, robot, partial(runs_of, robot), cache, log) for robot in robots}
+
+
+def cached_classifier(settings, robot: str, runs_of: Callable[[], list], cache: Path | None,
+                      log: Callable[[str], None], part: str = "") -> tuple[object, float | None]:
+    """``(classifier, seconds)``: ``robot``'s traversability classifier on ``runs_of()``, loaded
+    from ``cache`` (seconds None) or trained and stored there; ``part`` names a subset of the
+    bench's training runs (e.g. a cross-fitting fold's, bench/p_max_choice.py) in the folder."""
     import costmodel
     from costmodel.core.traversability import TRAVERSABLE
 
-    out: dict[str, tuple[object, float | None]] = {}
-    for robot in robots:
-        folder = None if cache is None else cache / f"{robot}-{TRAVERSABLE}-{classifier_key(settings, robot)}"
-        if folder is not None and (folder / "card.json").exists():
-            out[robot] = (costmodel.load_model(folder), None)
-            log(f"loaded the {robot} traversability classifier from {folder}")
-            continue
-        began = time.perf_counter()
-        model = costmodel.train(runs_of(robot), robot=robot, cost=TRAVERSABLE, **classifier_options(settings, robot))
-        seconds = time.perf_counter() - began
-        log(f"trained the {robot} traversability classifier in {seconds:.0f} s")
-        if folder is not None:
-            model.save(folder)
-        out[robot] = (model, seconds)
-    return out
+    name = f"{robot}-{TRAVERSABLE}-{classifier_key(settings, robot)}{part}"
+    folder = None if cache is None else cache / name
+    if folder is not None and (folder / "card.json").exists():
+        log(f"loaded the {robot} traversability classifier from {folder}")
+        return costmodel.load_model(folder), None
+    began = time.perf_counter()
+    model = costmodel.train(runs_of(), robot=robot, cost=TRAVERSABLE, **classifier_options(settings, robot))
+    seconds = time.perf_counter() - began
+    log(f"trained the {robot} traversability classifier {name} in {seconds:.0f} s")
+    if folder is not None:
+        model.save(folder)
+    return model, seconds
 
 
 def classifier_options(settings, robot: str) -> dict:

@@ -122,3 +122,22 @@ def test_a_layer_of_more_heading_bins_is_read_on_the_costmap_s():
     sixteen[1::2] = 0.0                    # the odd bins, between the 8 bins' centres: never read
     cells = plan_constrained(np.broadcast_to(costs, (8, *costs.shape)), sixteen, (0, 0), (0, 6), "cost_distance")
     np.testing.assert_array_equal(cells, plan_constrained(costs, p_stuck, (0, 0), (0, 6), "cost_distance"))
+
+
+def test_each_training_terrain_is_scored_by_a_classifier_that_never_saw_its_run(monkeypatch):
+    import bench.p_max_choice as choice
+
+    fitted: dict[str, list] = {}
+
+    def fake_classifier(settings, robot, runs_of, cache, log, part=""):
+        fitted[part] = runs_of()
+        return part, None
+
+    monkeypatch.setattr(choice, "cached_classifier", fake_classifier)
+    runs, seeds = list(range(20)), [100 + i for i in range(20)]       # run i on terrain seed 100 + i
+    scored = list(choice.cross_fitted_classifiers(None, "scarab2", runs, seeds))
+    assert sorted(seed for _, seed in scored) == seeds                # every training terrain once
+    assert len(fitted) == choice.FOLDS >= 4
+    for part, seed in scored:
+        assert seed - 100 not in fitted[part]                         # its own run left out
+        assert len(fitted[part]) == len(runs) - len(runs) // choice.FOLDS   # the rest: most of the data
