@@ -1,11 +1,15 @@
 """Why is the classifier's P low on the steps where the planned paths get stuck? How the planner
 reads P against ``stuck_mask``, on bench/paths.py's training terrain only (issue 28, round 9):
 
-    python docs/results/traversable/stuck_reading.py ROBOT
+    python docs/results/traversable/stuck_reading.py ROBOT [--planning] [--cache DIR]
 
-The cross-fitted classifiers of bench/p_max_choice.py (each trained on half of the bench's
-training runs, scoring the other half's terrain seeds, observed as the bench observes its
-terrains) give P on every cell and heading bin; ``stuck_mask`` on the same bins is the truth.
+The cross-fitted classifiers of bench/p_max_choice.py (round 9: each trained on half of the
+bench's training runs; round 10: on 4 of 5 parts, scoring the fifth's terrain seeds; observed as
+the bench observes its terrains) give P on every cell and heading bin; ``stuck_mask`` on the same
+bins is the truth. ``--planning``: instead, the classifier bench/paths.py plans with (all 20
+training runs) on 20 further terrains of the training family (i = 20 … 39, which no classifier
+trained on; never a test seed) — the level of P the chosen p_max is applied to. ``--cache``:
+bench/paths.py's, to reuse its stored classifiers.
 Readings of P scored against it (AUC, P's quantiles on the stuck (bin, cell)s and elsewhere,
 the share of each above the p_max grid's values):
 
@@ -17,21 +21,23 @@ the share of each above the p_max grid's values):
   to the bin's heading) centred on the cell — the cells the robot covers there;
 * ``heading_max``: the largest P over the cell's bins.
 
-Prints one JSON line; never a test terrain; nothing is cached or chosen."""
+Prints one JSON line; never a test terrain; nothing is chosen."""
+import argparse
 import json
-import sys
 import time
+from pathlib import Path
 
 import numpy as np
 from scipy import ndimage
 
-from bench.path_models import Settings, train_terrain_seeds, training_runs
+from bench.path_models import TRAIN_SEED, Settings, train_terrain_seeds, training_runs
 from bench.p_max_choice import cross_fitted_classifiers
 from bench.paths import mapped
-from bench.stuck_paths import P_MAX_GRID, p_stuck_layer
+from bench.stuck_paths import P_MAX_GRID, cached_classifier, p_stuck_layer
 from costmodel.core.robots import get_robot
 from costmodel.learn.metrics import auc
 from costmodel.sim import generate_terrain, stuck_mask
+from costmodel.sim.seeds import derived_seed
 
 
 def footprint_kernel(length_m: float, width_m: float, heading: float, resolution: float) -> np.ndarray:
@@ -64,12 +70,30 @@ def figures(p: np.ndarray, truth: np.ndarray) -> dict:
                             for t in P_MAX_GRID}}
 
 
+def scored_terrains(robot: str, settings: Settings, planning: bool, cache: Path | None):
+    """``(classifier, seed)`` pairs: the cross-fitted ones of bench/p_max_choice.py, or with
+    ``planning`` the bench's planning classifier on the held-out training-family terrains."""
+    runs = training_runs(robot, settings)
+    if not planning:
+        yield from cross_fitted_classifiers(settings, robot, runs, train_terrain_seeds(settings), cache)
+        return
+    classifier, _ = cached_classifier(settings, robot, lambda: runs, cache, lambda text: None)
+    for i in range(settings.train_runs, 2 * settings.train_runs):
+        yield classifier, derived_seed(TRAIN_SEED, "runs", i)
+
+
 if __name__ == "__main__":
-    robot, settings, began = sys.argv[1], Settings(), time.perf_counter()
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("robot")
+    parser.add_argument("--planning", action="store_true")
+    parser.add_argument("--cache", type=Path)
+    args = parser.parse_args()
+    robot, settings, began = args.robot, Settings(), time.perf_counter()
+    if args.planning and set(settings.seeds) & {derived_seed(TRAIN_SEED, "runs", i) for i in range(20, 40)}:
+        raise SystemExit("a held-out training terrain is a test seed")
     readings: dict[str, list] = {}
     truths = []
-    for classifier, seed in cross_fitted_classifiers(settings, robot, training_runs(robot, settings),
-                                                     train_terrain_seeds(settings)):
+    for classifier, seed in scored_terrains(robot, settings, args.planning, args.cache):
         terrain = generate_terrain(seed, size_m=settings.size_m)
         p = p_stuck_layer(classifier, mapped(terrain, robot, seed))
         bins = p.shape[0]
@@ -80,6 +104,7 @@ if __name__ == "__main__":
         for name, value in variants.items():
             readings.setdefault(name, []).append(np.asarray(value).reshape(-1))
     truth = np.concatenate(truths)
-    print(json.dumps({"robot": robot, "cells_bins": int(truth.size), "stuck_share": round(float(truth.mean()), 4),
+    print(json.dumps({"robot": robot, "classifiers": "planning" if args.planning else "cross-fitted",
+                      "cells_bins": int(truth.size), "stuck_share": round(float(truth.mean()), 4),
                       **{name: figures(np.concatenate(parts), truth) for name, parts in readings.items()},
                       "seconds": round(time.perf_counter() - began, 1)}))
