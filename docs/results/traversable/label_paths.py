@@ -5,8 +5,9 @@
 
 For each rule (d = SHARE · v_cmd · T within T s) the bench's 20 training runs are relabelled by it
 and ``bench.p_max_choice.cross_fitted_counts`` (``choose_p_max``'s) runs on them as bench/paths.py does (cross-fitted
-classifiers of each half of the runs scoring the other half's terrain seeds, observed as the
-bench observes its terrains, 10 pairs each by the bench's rule): per p_max of
+classifiers, each scoring the terrain seeds its runs leave out — round 8: two halves; since
+round 10: ``bench.p_max_choice.FOLDS`` folds — observed as the bench observes its terrains, 10
+pairs each by the bench's rule): per p_max of
 ``bench.stuck_paths.P_MAX_GRID`` the pairs refused, refused wrongly (a stuck-free path connects
 them) and stuck, and the p_max the rule picks with its failures (``bench.p_max_choice.pick``);
 and the cross-fitted classifiers' P over every cell and heading bin of those terrains against
