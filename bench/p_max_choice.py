@@ -80,7 +80,7 @@ def cross_fitted_classifiers(settings, robot: str, runs: list, seeds: list[int],
     terrain it never saw (the cross-fitting of every choice made here and in
     bench/lambda_choice.py). With ``cache``, each fold's classifier is stored there (``runs``
     must then be bench/paths.py's training runs: the folder is named by their settings)."""
-    for fold in range(FOLDS):
+    for fold in range(min(FOLDS, len(seeds))):      # fewer runs than folds (tests): a fold per run
         fit = [run for i, run in enumerate(runs) if i % FOLDS != fold]
         classifier, _ = cached_classifier(settings, robot, partial(list, fit), cache, log,
                                           part=f"-fold{fold}of{FOLDS}")

@@ -72,8 +72,9 @@ def test_a_tiny_bench_run_is_well_formed(bench, tmp_path):
         assert case["floor_gap"] == pytest.approx(gap)
         assert rmse["floor_pose"] < rmse["constant"]          # the truth knows more than the mean
     assert all(Path(path).exists() for path in result["figures"])
-    # a model per case, a classifier, its p_max choice and its λ choice per robot
-    assert len(list((tmp_path / "cache").iterdir())) == 2 + 2 + 2 + 2
+    # a model per case; per robot a classifier, a cross-fitting classifier per training run (fewer runs
+    # than bench/p_max_choice.py's folds), its p_max choice and its λ choice
+    assert len(list((tmp_path / "cache").iterdir())) == 2 + 2 + 2 * 2 + 2 + 2
 
 
 def test_floor_figures_score_any_model_at_each_pose_s_yaw(bench):
