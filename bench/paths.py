@@ -66,7 +66,9 @@ import json
 import os
 import sys
 import time
+from concurrent.futures import ProcessPoolExecutor
 from functools import partial
+from multiprocessing import get_context
 from pathlib import Path
 
 import numpy as np
@@ -74,58 +76,25 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-import planner  # noqa: E402 - after the sys.path line above
-from costmodel.model.costmaps import planning_costmap  # noqa: E402 - after the sys.path line above
 from costmodel.model.geometric import GeometricModel  # noqa: E402 - after the sys.path line above
 from bench.floor import floor_entry, squared_errors  # noqa: E402 - after the sys.path line above
-from bench.pairs import bench_pairs, path_stuck  # noqa: E402 - after the sys.path line above
-from bench.stuck_paths import (PRICED, ConstrainedRecords, failure_lambda, p_stuck_layer,  # noqa: E402 - after the sys.path line above
-                               plan_constrained, train_classifiers)
+from bench.path_terrains import (POSE_TRUTH_DRAWS, TerrainRecords, log_to_stderr, mapped,  # noqa: E402 - after the sys.path line above
+                                 terrain_records)
+from bench.stuck_paths import train_classifiers  # noqa: E402 - after the sys.path line above
 from bench.lambda_choice import choose_lambda  # noqa: E402 - after the sys.path line above
 from bench.p_max_choice import choose_p_max  # noqa: E402 - after the sys.path line above
-from bench.path_figures import draw_pair  # noqa: E402 - after the sys.path line above
 from bench.timing import timed  # noqa: E402 - after the sys.path line above
 from bench.path_models import (CASES, DEFAULT_SEEDS, MEMBERS, TRAIN_RUNS, Settings,  # noqa: E402 - after the sys.path line above
                                train_models, train_terrain_seeds, training_runs)
-from bench.path_stats import OBJECTIVE, PLANNERS, aggregate  # noqa: E402 - after the sys.path line above
+from bench.path_stats import aggregate  # noqa: E402 - after the sys.path line above
 
-POSE_TRUTH_DRAWS = 16
 DEFAULT_CACHE = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "terrex" / "bench-paths"
 
 
-# --- paths on the truth -------------------------------------------------------------------------
-
-def plan_pair(costs: dict, start, goal) -> dict:
-    """Each planner's path (cells) between start and goal; None where it has no costmap."""
-    out = {}
-    for name, (mean, sigma, risk) in costs.items():
-        if mean is None:
-            out[name] = None
-            continue
-        path = planner.plan(mean, start, goal, objective=OBJECTIVE, sigma=sigma, risk=risk)
-        out[name] = path.cells if path.found else None
-    return out
-
-
-# --- the terrains ---------------------------------------------------------------------------------
-
-def mapped(terrain, robot: str, seed: int):
-    """The robot's observed map of the whole terrain, sensed from poses 1 m apart."""
-    from costmodel.sim.seeds import stream
-    from costmodel.sim.sensors import observe_map
-
-    size = terrain.map.size_m[0]
-    grid = np.arange(0.5, size, 1.0)
-    x, y = np.meshgrid(grid, grid)
-    return observe_map(terrain, robot, x.ravel(), y.ravel(), stream(seed, "bench-paths", robot, "map"))
-
-
 def run_bench(settings: Settings, *, cache: Path | None = DEFAULT_CACHE, figures: Path | None = None,
-              log=lambda text: None) -> dict:
-    """Every figure of the module docstring, as a dict."""
-    from costmodel.sim import generate_terrain, simulate_run, stuck_mask, truth_fields
-    from costmodel.sim.truth import pose_truth
-
+              log=lambda text: None, workers: int = 1) -> dict:
+    """Every figure of the module docstring, as a dict; the test terrains in ``workers``
+    processes (bench/path_terrains.py)."""
     began = time.perf_counter()
     overlap = set(train_terrain_seeds(settings)) & set(settings.seeds)
     if overlap:
@@ -135,64 +104,22 @@ def run_bench(settings: Settings, *, cache: Path | None = DEFAULT_CACHE, figures
     classifiers = train_classifiers(settings, robots, lambda robot: training_runs(robot, settings), cache, log)
     choices = {robot: choose_p_max(settings, robot, partial(training_runs, robot, settings),
                                    train_terrain_seeds(settings), cache, mapped, log) for robot in robots}
-    constrained = ConstrainedRecords(setting={robot: choice["p_max"] for robot, choice in choices.items()})
     lambdas = {robot: choose_lambda(settings, robot, partial(training_runs, robot, settings),
                                     train_terrain_seeds(settings), cache, mapped, log) for robot in robots}
-    priced = ConstrainedRecords(setting={robot: choice["factor"] for robot, choice in lambdas.items()}, name=PRICED,
-                                option="failure_factor")
-    records = {case: {name: {"regret": [], "stuck": []} for name in PLANNERS + ("oracle",)}
-               for case in settings.cases}
-    rmse_parts: dict = {case: {} for case in settings.cases}
-    sigma_available = {case: False for case in settings.cases}
-    drawn = []
-    for seed in settings.seeds:
-        terrain = generate_terrain(seed, size_m=settings.size_m)
-        for robot in robots:
-            cases = [case for case in settings.cases if case[0] == robot]
-            truths = truth_fields(terrain, robot, methods=[cost for _, cost in cases],
-                                  headings=settings.truth_headings, draws=settings.truth_draws)
-            stuck = stuck_mask(terrain, robot, settings.truth_headings)
-            observed = mapped(terrain, robot, seed)
-            run = simulate_run(terrain, robot, seed)
-            pose_truths = pose_truth(terrain, run, methods=[cost for _, cost in cases], draws=POSE_TRUTH_DRAWS)
-            geometric = planning_costmap(GeometricModel(robot), observed).mean
-            learned = {case: planning_costmap(models[case][0], observed) for case in cases}
-            p_stuck = p_stuck_layer(classifiers[robot][0], observed)
-            eligible = np.isfinite(geometric if geometric.ndim == 2 else geometric.min(axis=0))
-            eligible &= ~stuck.any(axis=0)
-            for costs in learned.values():
-                eligible &= np.isfinite(costs.mean if costs.mean.ndim == 2 else costs.mean.min(axis=0))
-            pairs = bench_pairs(eligible, terrain.map.resolution, settings, seed, robot)
-            shortest = np.ones(terrain.map.shape)
-            for case in cases:
-                truth = truths[case[1]].mean
-                model_costs = learned[case]
-                sigma_available[case] |= model_costs.sigma is not None
-                costs = {"oracle": (truth, None, 0.0), "learned": (model_costs.mean, None, 0.0),
-                         "learned_k1": (model_costs.mean if model_costs.sigma is not None else None,
-                                        model_costs.sigma, 1.0),
-                         "geometric": (geometric, None, 0.0), "shortest": (shortest, None, 0.0)}
-                for start, goal in pairs:
-                    paths = plan_pair(costs, start, goal)
-                    best = planner.path_cost(truth, paths["oracle"], OBJECTIVE)
-                    for name, cells in paths.items():
-                        if cells is None:
-                            continue
-                        value = planner.path_cost(truth, cells, OBJECTIVE)
-                        records[case][name]["regret"].append(value / best - 1.0)
-                        records[case][name]["stuck"].append(path_stuck(stuck, cells))
-                    constrained.add(case, plan_constrained(model_costs.mean, p_stuck, start, goal, OBJECTIVE,
-                                                           constrained.setting[robot]),
-                                    truth, stuck, paths["oracle"], paths["learned"], OBJECTIVE)
-                    lam = failure_lambda(model_costs.mean, priced.setting[robot])
-                    priced.add(case, plan_constrained(model_costs.mean, p_stuck, start, goal, OBJECTIVE, None, lam),
-                               truth, stuck, paths["oracle"], paths["learned"], OBJECTIVE)
-                    if figures is not None and seed == settings.seeds[0] and (start, goal) == pairs[0]:
-                        drawn.append(draw_pair(figures, case, seed, terrain, truth, paths, start, goal, OBJECTIVE))
-                model, constant, _ = models[case]
-                for key, errors in squared_errors(model, constant, observed, run, truth, pose_truths).items():
-                    rmse_parts[case].setdefault(key, []).append(errors)
-            log(f"terrain {seed} {robot}: {len(pairs)} pairs")
+    p_max = {robot: choice["p_max"] for robot, choice in choices.items()}
+    factors = {robot: choice["factor"] for robot, choice in lambdas.items()}
+    part = partial(terrain_records, settings=settings, models=models, classifiers=classifiers, p_max=p_max,
+                   factors=factors, figures=figures)
+    if workers > 1:
+        with ProcessPoolExecutor(workers, mp_context=get_context("spawn")) as pool:
+            parts = list(pool.map(partial(part, log=log_to_stderr), settings.seeds))
+    else:
+        parts = [part(seed, log=log) for seed in settings.seeds]
+    kept = TerrainRecords.empty(settings, p_max, factors)
+    for found in parts:
+        kept.extend(found)
+    records, constrained, priced = kept.records, kept.constrained, kept.priced
+    rmse_parts, sigma_available, drawn = kept.rmse_parts, kept.sigma_available, kept.drawn
     result = aggregate(records, settings, sigma_available)
     constrained.merge_into(result)
     priced.merge_into(result)
@@ -267,6 +194,8 @@ def main() -> None:
     parser.add_argument("--cases", help="comma list of robot:cost cases (default every one of CASES)")
     parser.add_argument("--architecture", help="the learned model's architecture_id (default the robot's for "
                                                "the cost: costmodel.learn.recipe.DEFAULT_ARCHITECTURES)")
+    parser.add_argument("--workers", type=int, default=1,
+                        help="processes for the test terrains (default 1; bench/path_terrains.py)")
     parser.add_argument("--train-runs", type=int, default=TRAIN_RUNS,
                         help=f"simulated training runs per robot (default {TRAIN_RUNS}; fewer: a reduced bench)")
     args = parser.parse_args()
@@ -284,7 +213,7 @@ def main() -> None:
         result = {"cases": floor_figures(models, settings, log), "terrains": list(seeds),
                   "seconds": time.perf_counter() - began}
     else:
-        result = run_bench(settings, cache=cache, figures=args.figures, log=log)
+        result = run_bench(settings, cache=cache, figures=args.figures, log=log, workers=args.workers)
     print(json.dumps(result, separators=(",", ":")))
 
 

@@ -178,6 +178,14 @@ class ConstrainedRecords:
         if learned_cells is not None:
             self.learned_regret[case].append(planner.path_cost(truth, learned_cells, objective) / best - 1.0)
 
+    def extend(self, other: ConstrainedRecords) -> None:
+        """Append ``other``'s pairs (the same entry's, on other terrains) to these."""
+        for mine, theirs in ((self.regret, other.regret), (self.stuck, other.stuck),
+                             (self.learned_regret, other.learned_regret),
+                             (self.refused_oracle_stuck, other.refused_oracle_stuck)):
+            for case, values in theirs.items():
+                mine.setdefault(case, []).extend(values)
+
     def figures(self, cases: list | None = None) -> dict:
         """The figures over ``cases`` (default every one)."""
         cases = list(self.regret) if cases is None else cases

@@ -23,12 +23,14 @@ def bench():
     return module
 
 
-def test_path_stuck_reads_the_step_s_heading_bin(bench):
+def test_path_stuck_reads_the_step_s_heading_bin():
+    from bench.pairs import path_stuck
+
     stuck = np.zeros((8, 3, 3), dtype=bool)
     stuck[0, 1, 1] = True                                    # stuck at the centre heading +x only
-    assert bench.path_stuck(stuck, np.array([[1, 0], [1, 1], [1, 2]]))       # along +x
-    assert not bench.path_stuck(stuck, np.array([[0, 1], [1, 1], [2, 1]]))   # along +y
-    assert not bench.path_stuck(stuck, np.array([[1, 2], [1, 1], [1, 0]]))   # along -x
+    assert path_stuck(stuck, np.array([[1, 0], [1, 1], [1, 2]]))       # along +x
+    assert not path_stuck(stuck, np.array([[0, 1], [1, 1], [2, 1]]))   # along +y
+    assert not path_stuck(stuck, np.array([[1, 2], [1, 1], [1, 0]]))   # along -x
 
 
 def test_a_tiny_bench_run_is_well_formed(bench, tmp_path):

@@ -141,3 +141,19 @@ def test_each_training_terrain_is_scored_by_a_classifier_that_never_saw_its_run(
     for part, seed in scored:
         assert seed - 100 not in fitted[part]                         # its own run left out
         assert len(fitted[part]) == len(runs) - len(runs) // choice.FOLDS   # the rest: most of the data
+
+
+def test_records_of_two_terrains_extend_to_those_of_both():
+    costs, _ = wall()
+    truth = np.ones((8, *costs.shape))
+    stuck = np.zeros(truth.shape, dtype=bool)
+    stuck[:, 1, 3] = True
+    straight = np.array([[0, c] for c in range(7)])
+    through = np.array([[0, 0], [1, 1], [1, 2], [1, 3], [1, 4], [1, 5], [0, 6]])
+    case = ("scarab2", "velocity")
+    both, first, second = ConstrainedRecords(), ConstrainedRecords(), ConstrainedRecords()
+    for records, cells, oracle in ((first, through, straight), (second, None, through)):
+        records.add(case, cells, truth, stuck, oracle, straight, "cost_distance")
+        both.add(case, cells, truth, stuck, oracle, straight, "cost_distance")
+    first.extend(second)
+    assert first.figures() == both.figures() and first.figures()["pairs"] == 2

@@ -1,10 +1,11 @@
 """Where does path regret come from? bench/paths.py's planning set-up taken apart on **training
 terrain** (issue 23, round 10):
 
-    PYTHONPATH=. python docs/results/regret/decompose.py [--cases scarab2:velocity,...] [--terrains N]
-                                                          [--pairs N] [--cache DIR] [--out FILE]
+    PYTHONPATH=. python docs/results/regret/decompose.py [--cases scarab2:velocity,...] [--first I]
+                                [--terrains N] [--pairs N] [--cache DIR] [--out FILE]
+    PYTHONPATH=. python docs/results/regret/decompose.py --summarise FILE [FILE ...]
 
-Terrains: the bench's training family (``derived_seed(1400, "runs", i)``) for i = 20 … 20 + N − 1,
+Terrains: the bench's training family (``derived_seed(1400, "runs", i)``) for i = I … I + N − 1 (I ≥ 20),
 12 m squares as the bench's: terrain no model here trained on (bench/paths.py's models train on
 i = 0 … 19) and never a test seed (1401–1406). Models: bench/paths.py's (its cache, one model,
 20 training runs). Pairs: the bench's rule. Every plan is A* with ``cost_distance`` on one
@@ -29,8 +30,10 @@ regret = its truth cost / the oracle's − 1.
 Per case the error figures too: RMSE of ``L`` (on 8 bins) and of ``L̄`` against ``T``/``T̄``,
 the spread of ``L̄`` over ``T̄``'s (``contrast``: < 1 a model that shrinks towards its mean), the
 Pearson correlation of ``L̄`` and ``T̄`` and the fit's ``a``, ``b``. Writes one JSON line per
-terrain × case (``--out``, default stdout) as it goes and one pooled line per case and for all
-cases (``"case": "all"``) at the end. Nothing is chosen here."""
+terrain × case (``--out``, default stdout) as it goes, with every pair's regret and stuck flag
+per plan (``pairs_regret``, ``pairs_stuck``); ``--summarise`` pools such lines (of several runs
+over disjoint terrains) into one line per case and one for all cases (``"case": "all"``).
+Nothing is chosen here."""
 import argparse
 import json
 import sys
@@ -143,17 +146,43 @@ def terrain_pairs(settings: Settings, seed: int, robot: str, cases: list, models
     return records
 
 
+def pooled_lines(lines: list[dict]) -> list[dict]:
+    """One line per case and one for all cases (``"case": "all"``) from per-terrain lines."""
+    def records(part: list[dict]) -> list[dict]:
+        return [{"regret": {name: line["pairs_regret"][name][i] for name in PLANS},
+                 "stuck": {name: line["pairs_stuck"][name][i] for name in PLANS}}
+                for line in part for i in range(len(line["pairs_regret"]["oracle"]))]
+
+    out = []
+    for robot, case in sorted({(line["robot"], line["case"]) for line in lines}):
+        part = [line for line in lines if (line["robot"], line["case"]) == (robot, case)]
+        errors = {key: float(np.mean([line["errors"][key] for line in part])) for key in part[0]["errors"]}
+        out.append({"robot": robot, "case": case, "terrains": sorted(line["seed"] for line in part),
+                    "errors_mean_over_terrains": errors, **summary(records(part))})
+    out.append({"case": "all", "terrains": sorted({line["seed"] for line in lines}), **summary(records(lines))})
+    return out
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--cases", default="scarab2:velocity,scarab2:slope,scarab2:difference")
+    parser.add_argument("--first", type=int, default=FIRST_HELD_OUT, help="the first terrain's index i (≥ 20)")
     parser.add_argument("--terrains", type=int, default=6, help="held-out training-family terrains (default 6)")
     parser.add_argument("--pairs", type=int, default=10)
     parser.add_argument("--cache", type=Path, help="bench/paths.py's model cache")
     parser.add_argument("--out", type=Path, help="JSON lines file (default stdout)")
+    parser.add_argument("--summarise", type=Path, nargs="+", metavar="FILE", help="pool the lines of FILEs")
     args = parser.parse_args()
+    if args.summarise:
+        lines = [json.loads(text) for file in args.summarise for text in file.read_text().splitlines() if text]
+        for line in pooled_lines([line for line in lines if "pairs_regret" in line]):
+            print(json.dumps(line))
+        return
+    if args.first < FIRST_HELD_OUT:
+        raise SystemExit(f"terrains below i = {FIRST_HELD_OUT} are the models' training terrains")
     cases = tuple(tuple(case.split(":", 1)) for case in args.cases.split(","))
     settings = Settings(pairs=args.pairs, members=1, cases=cases)
-    seeds = [derived_seed(TRAIN_SEED, "runs", i) for i in range(FIRST_HELD_OUT, FIRST_HELD_OUT + args.terrains)]
+    seeds = [derived_seed(TRAIN_SEED, "runs", i) for i in range(args.first, args.first + args.terrains)]
     if set(seeds) & set(settings.seeds):
         raise SystemExit("a held-out training terrain is a test seed")
     out = args.out.open("a") if args.out else sys.stdout
@@ -163,22 +192,16 @@ def main() -> None:
 
     began = time.perf_counter()
     models = train_models(settings, args.cache, log)
-    records: list[dict] = []
     for seed in seeds:
         for robot in sorted({robot for robot, _ in cases}):
             found = terrain_pairs(settings, seed, robot, [c for c in cases if c[0] == robot], models, log)
-            for case in {(r["robot"], r["cost"]) for r in found}:
+            for case in sorted({(r["robot"], r["cost"]) for r in found}):
                 part = [r for r in found if (r["robot"], r["cost"]) == case]
                 print(json.dumps({"robot": case[0], "case": case[1], "seed": seed, "errors": part[0]["errors"],
-                                  **summary(part)}), file=out, flush=True)
-            records += found
-    for case in cases:
-        part = [r for r in records if (r["robot"], r["cost"]) == case]
-        errors = {key: float(np.mean([r["errors"][key] for r in part])) for key in part[0]["errors"]} if part else {}
-        print(json.dumps({"robot": case[0], "case": case[1], "terrains": seeds, "errors_mean": errors,
-                          **summary(part)}), file=out, flush=True)
-    print(json.dumps({"case": "all", "terrains": seeds, **summary(records),
-                      "seconds": round(time.perf_counter() - began, 1)}), file=out, flush=True)
+                                  **summary(part),
+                                  "pairs_regret": {name: [r["regret"][name] for r in part] for name in PLANS},
+                                  "pairs_stuck": {name: [r["stuck"][name] for r in part] for name in PLANS},
+                                  "seconds": round(time.perf_counter() - began, 1)}), file=out, flush=True)
 
 
 if __name__ == "__main__":

@@ -19,7 +19,7 @@ import planner  # after the sys.path line above
 from bench.pairs import bench_pairs, path_stuck
 from bench.path_models import Settings, train_models
 from bench.path_stats import OBJECTIVE
-from bench.paths import mapped, plan_pair
+from bench.path_terrains import mapped, plan_pair
 from costmodel.model.costmaps import planning_costmap
 from costmodel.model.geometric import GeometricModel
 
