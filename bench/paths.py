@@ -2,7 +2,7 @@
 the simulator's truth, side by side in one run; prints one JSON line.
 
     python bench/paths.py --json [--seeds S1,S2,...] [--pairs N] [--members M] [--train-runs N] [--figures DIR]
-                                 [--cache DIR]
+                                 [--cache DIR] [--workers N]
 
 On simulated terrains no model trained on (terrain seeds ``--seeds``, default
 :data:`DEFAULT_SEEDS`, 12 m squares of every area), for scarab2 (velocity, slope, difference)
@@ -57,6 +57,7 @@ for any models (e.g. heading-aware ones, ``costmodel.model.heading_model``).
 The models and their settings are bench/path_models.py's, the figures from the records
 bench/path_stats.py's. Trained models are cached in ``--cache`` (default ~/.cache/terrex/bench-paths) under a digest of
 the training code, its defaults and the training runs' seeds: a changed recipe retrains.
+``--workers N`` plans the test terrains in N processes (bench/path_terrains.py; the same figures).
 """
 
 from __future__ import annotations
