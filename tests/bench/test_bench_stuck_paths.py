@@ -31,13 +31,19 @@ def test_the_constrained_plan_goes_round_or_is_refused():
     np.testing.assert_array_equal(single, cells)
 
 
-def test_refused_pairs_are_counted_apart():
-    costs, p_stuck = wall()
-    truth = np.ones((8, *costs.shape))
+def stuck_cell_paths() -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Unit truth on :func:`wall`'s grid, a stuck cell (1, 3) in every bin, a straight path along
+    row 0 and one through the stuck cell."""
+    truth = np.ones((8, *wall()[0].shape))
     stuck = np.zeros(truth.shape, dtype=bool)
     stuck[:, 1, 3] = True
     straight = np.array([[0, c] for c in range(7)])
     through = np.array([[0, 0], [1, 1], [1, 2], [1, 3], [1, 4], [1, 5], [0, 6]])
+    return truth, stuck, straight, through
+
+
+def test_refused_pairs_are_counted_apart():
+    truth, stuck, straight, through = stuck_cell_paths()
     records = ConstrainedRecords()
     case = ("scarab2", "velocity")
     records.add(case, through, truth, stuck, straight, straight, "cost_distance")   # planned, stuck
@@ -144,12 +150,7 @@ def test_each_training_terrain_is_scored_by_a_classifier_that_never_saw_its_run(
 
 
 def test_records_of_two_terrains_extend_to_those_of_both():
-    costs, _ = wall()
-    truth = np.ones((8, *costs.shape))
-    stuck = np.zeros(truth.shape, dtype=bool)
-    stuck[:, 1, 3] = True
-    straight = np.array([[0, c] for c in range(7)])
-    through = np.array([[0, 0], [1, 1], [1, 2], [1, 3], [1, 4], [1, 5], [0, 6]])
+    truth, stuck, straight, through = stuck_cell_paths()
     case = ("scarab2", "velocity")
     both, first, second = ConstrainedRecords(), ConstrainedRecords(), ConstrainedRecords()
     for records, cells, oracle in ((first, through, straight), (second, None, through)):
