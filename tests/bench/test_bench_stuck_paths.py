@@ -31,13 +31,19 @@ def test_the_constrained_plan_goes_round_or_is_refused():
     np.testing.assert_array_equal(single, cells)
 
 
-def test_refused_pairs_are_counted_apart():
-    costs, p_stuck = wall()
-    truth = np.ones((8, *costs.shape))
+def stuck_cell_paths() -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Unit truth on :func:`wall`'s grid, a stuck cell (1, 3) in every bin, a straight path along
+    row 0 and one through the stuck cell."""
+    truth = np.ones((8, *wall()[0].shape))
     stuck = np.zeros(truth.shape, dtype=bool)
     stuck[:, 1, 3] = True
     straight = np.array([[0, c] for c in range(7)])
     through = np.array([[0, 0], [1, 1], [1, 2], [1, 3], [1, 4], [1, 5], [0, 6]])
+    return truth, stuck, straight, through
+
+
+def test_refused_pairs_are_counted_apart():
+    truth, stuck, straight, through = stuck_cell_paths()
     records = ConstrainedRecords()
     case = ("scarab2", "velocity")
     records.add(case, through, truth, stuck, straight, straight, "cost_distance")   # planned, stuck
@@ -122,3 +128,33 @@ def test_a_layer_of_more_heading_bins_is_read_on_the_costmap_s():
     sixteen[1::2] = 0.0                    # the odd bins, between the 8 bins' centres: never read
     cells = plan_constrained(np.broadcast_to(costs, (8, *costs.shape)), sixteen, (0, 0), (0, 6), "cost_distance")
     np.testing.assert_array_equal(cells, plan_constrained(costs, p_stuck, (0, 0), (0, 6), "cost_distance"))
+
+
+def test_each_training_terrain_is_scored_by_a_classifier_that_never_saw_its_run(monkeypatch):
+    import bench.p_max_choice as choice
+
+    fitted: dict[str, list] = {}
+
+    def fake_classifier(settings, robot, runs_of, cache, log, part=""):
+        fitted[part] = runs_of()
+        return part, None
+
+    monkeypatch.setattr(choice, "cached_classifier", fake_classifier)
+    runs, seeds = list(range(20)), [100 + i for i in range(20)]       # run i on terrain seed 100 + i
+    scored = list(choice.cross_fitted_classifiers(None, "scarab2", runs, seeds))
+    assert sorted(seed for _, seed in scored) == seeds                # every training terrain once
+    assert len(fitted) == choice.FOLDS >= 4
+    for part, seed in scored:
+        assert seed - 100 not in fitted[part]                         # its own run left out
+        assert len(fitted[part]) == len(runs) - len(runs) // choice.FOLDS   # the rest: most of the data
+
+
+def test_records_of_two_terrains_extend_to_those_of_both():
+    truth, stuck, straight, through = stuck_cell_paths()
+    case = ("scarab2", "velocity")
+    both, first, second = ConstrainedRecords(), ConstrainedRecords(), ConstrainedRecords()
+    for records, cells, oracle in ((first, through, straight), (second, None, through)):
+        records.add(case, cells, truth, stuck, oracle, straight, "cost_distance")
+        both.add(case, cells, truth, stuck, oracle, straight, "cost_distance")
+    first.extend(second)
+    assert first.figures() == both.figures() and first.figures()["pairs"] == 2
