@@ -33,7 +33,6 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from costmodel.core.budget import check_output_values
 from costmodel.core.errors import ModelError
 from costmodel.core.terrain_map import TerrainMap
 from costmodel.model.card_view import MapFrameHeadingView
@@ -43,7 +42,7 @@ from costmodel.model.dense import DenseScorer, map_frame_outputs, map_single_thr
 from costmodel.model.ensemble import EnsembleNet, sigma_of_spread
 from costmodel.model.features import compute_features, unknown_cells
 from costmodel.model.fourier import FOURIER_ID, FourierNet, heading_basis
-from costmodel.model.oriented import bin_heading, heading_bins, heading_count, no_layer
+from costmodel.model.oriented import bin_heading, costmap_request
 from costmodel.model.samples import cell_windows, max_unknown_cells, windows_on_map
 
 SCORE_BATCH = 4096               # windows cut out and featurised at a time by score_cells
@@ -154,17 +153,7 @@ class HeadingModel(MapFrameHeadingView):
                        headings: int | None = None, device: str | None = None) -> dict[str, np.ndarray]:
         """The ``layers`` of :meth:`costmap` by name (``"mean"``, an ensemble's ``"sigma"``) from
         one pass of the networks, as ``score()`` asks them."""
-        names = self.layer_names if layers is None else tuple(layers)
-        for name in names:
-            if name not in self.layer_names:
-                raise no_layer(name, self.name)
-        count = heading_count(headings, self.headings)
-        bins = heading_bins(heading, count)
-        self.check_map(terrain)
-        sigma = "sigma" in names
-        if heading == "all":
-            check_output_values(count * terrain.shape[0] * terrain.shape[1] * (2 if sigma else 1),
-                                f"costmap of {count} headings")
+        names, count, bins = costmap_request(self, terrain, heading, layers, headings)
         basis = heading_basis(np.array([bin_heading(k, count) for k in bins]), self.harmonics)
         adjust = self.network.architecture.adjust
         if self.members == 1:
