@@ -68,8 +68,8 @@ from __future__ import annotations
 
 import argparse
 import http.client
-import io
 import json
+import math
 import os
 import statistics
 import sys
@@ -79,6 +79,9 @@ from pathlib import Path
 
 import httpx
 import numpy as np
+
+from costmodel.core.budget import check_map_cells
+from costmodel.io.npyfile import read_npy_bytes
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
@@ -189,7 +192,8 @@ def main() -> int:
                     cold.append((time.perf_counter() - began) * 1000)
                     assert response.status_code == 201 and not response.json()["cached"], response.text
                 costmap_id = response.json()["id"]
-                costs = np.load(io.BytesIO(client.get(f"/v1/costmaps/{costmap_id}?format=npy").content))
+                costs = read_npy_bytes(client.get(f"/v1/costmaps/{costmap_id}?format=npy").content,
+                                       lambda shape: check_map_cells(shape[-2], shape[-1], "costmap", math.prod(shape[:-2])))
 
                 # every pair its own goal: no plan of the load run is answered from a cached field
                 # (the baseline searches each pair; fleet_plans measures the cache)

@@ -43,6 +43,18 @@ def read_npy(path: str | os.PathLike, check_shape: Callable[[tuple[int, ...]], N
         raise _not_npy(exc) from None
 
 
+def read_npy_bytes(data: bytes, check_shape: Callable[[tuple[int, ...]], None]) -> np.ndarray:
+    """The array of the .npy held in ``data`` (an answer's body), checked as :func:`read_npy`
+    checks a file: ``check_shape(shape)`` raises before anything of that size is made."""
+    handle = io.BytesIO(data)
+    try:
+        shape, fortran_order, dtype = _checked_header(handle, check_shape, len(data))
+    except _NOT_NPY as exc:
+        raise _not_npy(exc) from None
+    values = np.frombuffer(data, dtype=dtype, count=math.prod(shape), offset=handle.tell()).copy()
+    return values.reshape(shape, order="F" if fortran_order else "C")
+
+
 def read_stored_npy(path: str | os.PathLike, shape: Sequence[int]) -> np.ndarray:
     """A .npy this service wrote (a stored costmap layer), read as :func:`read_npy` reads one
     from outside and refused (FormatError) unless its shape is exactly ``shape``, what its
