@@ -20,7 +20,10 @@ Prints ONE JSON line:
   sharing the cores, each plan's CPU the in-process search's of a pair, ``planner_cpu_mean_ms``
   on average, plus what the load run measured beyond it); the same ``_lean`` keys for the second
   run. A measured latency above them is the rest of the machine's load (or waits that are not
-  for a core: the GIL, locks).
+  for a core: the GIL, locks). ``..._if_only_queued_server``: the same with free clients (their
+  CPU left out); ``..._if_only_queued_search``: with a free service too (the searches alone on
+  the cores: the bound this machine sets on any service); the differences are the clients'
+  share and the service's own.
   Baseline, side by side: ``planner_p50_ms`` / ``planner_p99_ms``, the same queries through
   ``planner.plan_world`` in this process, one at a time (the planner's own cost), and
   ``plan_overhead_p50_ms`` = service p50 − planner p50 under no load (``SINGLE`` plans one at a
@@ -119,14 +122,24 @@ def only_queued(figures: dict, suffix: str, planner_cpu_ms: list[float], clients
     """``plan{suffix}_{p50,p99,mean}_ms_if_only_queued``: :func:`queueing.closed_loop_latencies`
     of ``clients`` on this machine's cores and the work pool's threads, each plan's CPU the
     in-process search's of a pair (``planner_cpu_ms``, in turn) plus what the load run measured
-    beyond the searches' mean (the server's CPU per plan and the clients', less that mean)."""
-    rest = figures[f"server_cpu{suffix}_ms_per_plan"] + figures[f"client_cpu{suffix}_ms_per_plan"]
-    demands = np.asarray(planner_cpu_ms) + max(0.0, rest - float(np.mean(planner_cpu_ms)))
-    latencies = closed_loop_latencies(demands, clients, len(os.sched_getaffinity(0)), WORK_THREADS,
-                                      max(2000, figures[f"requests{suffix}"]))
-    return {f"plan{suffix}_{name}_ms_if_only_queued": round(value, 2)
-            for name, value in (("p50", percentile(list(latencies), 50)), ("p99", percentile(list(latencies), 99)),
-                                ("mean", float(np.mean(latencies))))}
+    beyond the searches' mean (the server's CPU per plan and the clients', less that mean); the
+    same with the clients' CPU left out (``..._if_only_queued_server``: free clients) and with
+    only the searches' (``..._if_only_queued_search``: a free service and free clients, the
+    bound the machine's cores set). Their differences split a latency: the clients' share, the
+    service's own, the searches' queue, and (the measured one less the first) the rest of the
+    machine."""
+    search = np.asarray(planner_cpu_ms)
+    server_rest = max(0.0, figures[f"server_cpu{suffix}_ms_per_plan"] - float(np.mean(search)))
+    client = figures[f"client_cpu{suffix}_ms_per_plan"]
+    plans = max(2000, figures[f"requests{suffix}"])
+    out = {}
+    for name, demands in (("", search + server_rest + client), ("_server", search + server_rest),
+                          ("_search", search)):
+        latencies = list(closed_loop_latencies(demands, clients, len(os.sched_getaffinity(0)), WORK_THREADS, plans))
+        for stat, value in (("p50", percentile(latencies, 50)), ("p99", percentile(latencies, 99)),
+                            ("mean", float(np.mean(latencies)))):
+            out[f"plan{suffix}_{stat}_ms_if_only_queued{name}"] = round(value, 2)
+    return out
 
 
 def in_process(model_dir: Path, maps: list[dict], costs: np.ndarray,

@@ -32,6 +32,13 @@ loop's CPU each). It is counted in the metrics like any request (``on_live``). A
 form of the route (a query string, ``HEAD``, a pipelined request behind an unanswered one)
 goes to the application.
 
+**One write per answer.** uvicorn writes a response's head (status line and headers) as soon
+as the application sends ``http.response.start`` and its body at ``http.response.body``: two
+socket writes, two segments, and a client that may wake for the head alone. Each request's
+cycle writes through a :class:`JoinedHead`, which holds the head until the body's first
+piece (or the end of the event loop's turn, for a stream whose body comes later) and writes
+both at once.
+
 The wire's state comes from the parser's callbacks (``on_message_begin`` →
 ``on_headers_complete`` → ``on_message_complete``) and the response's end: between the last
 two the body is arriving, between a message's end and its response's end the request is the
@@ -58,6 +65,46 @@ def problem_bytes(status: int, reason: str, slug: str | None, detail: str) -> by
     body = json.dumps({"type": f"urn:terrex:problem:{slug}" if slug else "about:blank", "title": reason,
                        "status": status, "detail": detail}).encode()
     return RESPONSE % (status, reason.encode(), len(body), body)
+
+
+class JoinedHead:
+    """A request cycle's transport (uvicorn's ``RequestResponseCycle.transport``) that holds the
+    response's head, the cycle's first write once its response has started, until the next
+    write, which takes it along, or the end of the loop's turn (module docstring)."""
+
+    def __init__(self, cycle, transport: asyncio.Transport, loop: asyncio.AbstractEventLoop) -> None:
+        self._cycle = cycle
+        self._transport = transport
+        self._loop = loop
+        self._held: bytes | None = None
+        self._head_seen = False
+
+    def write(self, data: bytes) -> None:
+        if self._held is not None:
+            data, self._held = self._held + data, None
+        elif not self._head_seen and self._cycle.response_started:
+            self._head_seen = True
+            self._held = data
+            self._loop.call_soon(self.flush)
+            return
+        self._transport.write(data)
+
+    def flush(self) -> None:
+        """Write a head still held (a streamed answer's body had not come in the loop's turn)."""
+        if self._held is not None:
+            held, self._held = self._held, None
+            if not self._transport.is_closing():
+                self._transport.write(held)
+
+    def close(self) -> None:
+        self.flush()
+        self._transport.close()
+
+    def is_closing(self) -> bool:
+        return self._transport.is_closing()
+
+    def get_extra_info(self, name: str, default=None):
+        return self._transport.get_extra_info(name, default)
 
 
 class HeadersTooLarge(Exception):
@@ -127,7 +174,11 @@ class DeadlineProtocol(HttpToolsProtocol):
                 and (self.cycle is None or self.cycle.response_complete):
             self._answer_live()
             return
+        earlier = self.cycle
         super().on_headers_complete()
+        cycle = self.cycle
+        if cycle is not None and cycle is not earlier:  # (a request it refused started none)
+            cycle.transport = JoinedHead(cycle, self.transport, self.loop)  # type: ignore[assignment]  # the cycle only writes, closes and asks is_closing
 
     def on_body(self, body: bytes) -> None:
         if not self._inline:  # (a body sent with the liveness GET is read and dropped)
