@@ -80,9 +80,11 @@ class JoinedHead:
         self._head_seen = False
 
     def write(self, data: bytes) -> None:
-        if self._held is not None:
-            data, self._held = self._held + data, None
-        elif not self._head_seen and self._cycle.response_started:
+        if self._held is not None:  # one system call, without copying a large body (uvloop: writev)
+            held, self._held = self._held, None
+            self._transport.writelines((held, data))
+            return
+        if not self._head_seen and self._cycle.response_started:
             self._head_seen = True
             self._held = data
             self._loop.call_soon(self.flush)

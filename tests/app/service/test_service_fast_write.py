@@ -11,7 +11,7 @@ from app.service.protocol import JoinedHead
 
 
 class Wire:
-    """A transport that records its writes."""
+    """A transport that records its writes (a ``writelines`` as one)."""
 
     def __init__(self) -> None:
         self.writes: list[bytes] = []
@@ -19,6 +19,9 @@ class Wire:
 
     def write(self, data: bytes) -> None:
         self.writes.append(data)
+
+    def writelines(self, pieces) -> None:  # one system call (a transport's writev)
+        self.writes.append(b"".join(pieces))
 
     def close(self) -> None:
         self.closed = True
