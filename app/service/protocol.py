@@ -105,9 +105,6 @@ class JoinedHead:
     def is_closing(self) -> bool:
         return self._transport.is_closing()
 
-    def get_extra_info(self, name: str, default=None):
-        return self._transport.get_extra_info(name, default)
-
 
 class HeadersTooLarge(Exception):
     """Raised in a parser callback: llhttp stops, uvicorn answers through :meth:`send_400_response`."""
