@@ -1,7 +1,7 @@
 """λ of bench/paths.py's ``learned_lambda`` (the learned plan priced by the expected failure cost
-``cost + λ·P/(1 − P)``, planner/failure.py), chosen per robot on the training terrains only, as
-bench/p_max_choice.py chooses p_max: the same cross-fitted classifiers (each scoring the
-training terrain seeds of the fold its runs leave out, the same stored classifiers, observed as the bench observes its
+``cost + λ·P/(1 − P)``, planner/failure.py), chosen per robot on training terrain only, beside
+bench/p_max_choice.py's p_max and on the same terrains (bench/held_out_choice.py: the planning
+classifier's P on held-out terrains of the training family, observed as the bench observes its
 terrains), the bench's pairs there and, as there, **unit costs** (the shortest path): a truth per
 training terrain would cost minutes of Monte-Carlo crossings each, and the choice is of the
 price's weight against a path's length.
@@ -17,23 +17,27 @@ the least price); a pair a factor refuses (P = 1 on every route) counts as stuck
 from __future__ import annotations
 
 from collections.abc import Callable
-from pathlib import Path
 
 import numpy as np
 
 import planner
-from bench.p_max_choice import FOLDS, OBJECTIVE, cached_choice, cross_fitted_classifiers, training_terrain
+from bench.p_max_choice import OBJECTIVE, training_terrain
 from bench.pairs import path_stuck
-from bench.stuck_paths import classifier_key, failure_lambda, plan_constrained
+from bench.stuck_paths import failure_lambda, plan_constrained
 
 FACTOR_GRID = (0.0, 0.3, 1.0, 3.0, 10.0, 30.0, 100.0)
 REGRET_BUDGET = 0.01
 
 
 def terrain_outcomes(classifier, robot: str, seed: int, settings, observe: Callable) -> dict[float, dict]:
-    """Per factor of the grid, on the training terrain of ``seed`` at the bench's size: each
-    pair's regret in length (None: refused) and whether its path is stuck."""
-    stuck, p_stuck, pairs, ones = training_terrain(classifier, robot, seed, settings, observe)
+    """:func:`outcomes_on` the training terrain of ``seed`` (``training_terrain``)."""
+    return outcomes_on(training_terrain(classifier, robot, seed, settings, observe))
+
+
+def outcomes_on(terrain: tuple) -> dict[float, dict]:
+    """Per factor of the grid, on ``terrain`` (bench/p_max_choice.py's ``training_terrain``
+    tuple): each pair's regret in length (None: refused) and whether its path is stuck."""
+    stuck, p_stuck, pairs, ones = terrain
     out: dict[float, dict] = {factor: {"regret": [], "stuck": []} for factor in FACTOR_GRID}
     for start, goal in pairs:
         best = planner.path_cost(ones, planner.plan(ones, start, goal, objective=OBJECTIVE).cells, OBJECTIVE)
@@ -65,25 +69,7 @@ def summarise(outcomes: dict[float, dict]) -> dict[float, dict]:
     return counts
 
 
-def choose_lambda(settings, robot: str, runs_of: Callable[[], list], seeds: list[int],
-                  cache: Path | None, observe: Callable, log: Callable[[str], None]) -> dict:
-    """``robot``'s λ factor (module docstring) from its training runs ``runs_of()`` (run i on
-    terrain seed ``seeds[i]``; ``observe``: the bench's observed map), with the counts per factor
-    that decided it; cached beside the classifiers."""
-    def choose() -> dict:
-        outcomes: dict[float, dict] = {factor: {"regret": [], "stuck": []} for factor in FACTOR_GRID}
-        for classifier, seed in cross_fitted_classifiers(settings, robot, runs_of(), seeds, cache, log):
-            for factor, entry in terrain_outcomes(classifier, robot, seed, settings, observe).items():
-                for key, values in entry.items():
-                    outcomes[factor][key] += values
-        counts = summarise(outcomes)
-        return {"factor": pick(counts), "counts": {str(f): counts[f] for f in FACTOR_GRID},
-                "rule": f"λ = factor × the planned costmap's median; the factor with the fewest stuck pairs among "
-                        f"those whose median regret is within {REGRET_BUDGET} (unit costs: in length; ties: the "
-                        f"smallest), on training terrain seeds unseen by a classifier of the other {FOLDS - 1} of "
-                        f"{FOLDS} parts of the training runs", "folds": FOLDS}
-
-    name = f"{robot}-lambda-{classifier_key(settings, robot)}-{settings.size_m:g}-k{FOLDS}.json"
-    file = None if cache is None else cache / name
-    return cached_choice(file, choose, lambda chosen: f"{robot}: λ factor {chosen['factor']} chosen on the "
-                                                      f"training terrains ({chosen['seconds']:.0f} s)", log)
+def pooled(parts: list[dict[float, dict]]) -> dict[float, dict]:
+    """The per-factor outcomes of several terrains, their pairs' lists joined."""
+    return {factor: {key: [value for part in parts for value in part[factor][key]] for key in ("regret", "stuck")}
+            for factor in FACTOR_GRID}

@@ -1,14 +1,16 @@
-"""The default ``p_max`` of bench/paths.py's ``learned_pmax``, chosen per robot on its training
-terrains only (bench/stuck_paths.py's docstring says why and how): cross-fitted classifiers
-give P on training terrain seeds they never saw, and the ``p_max`` of
-:data:`~bench.stuck_paths.P_MAX_GRID` with the fewest failed pairs is kept: a pair a stuck-free
-path connects refused, or a constrained path stuck.
+"""The p_max rule of bench/paths.py's ``learned_pmax``, per robot on training terrain only: on
+each terrain, per p_max of :data:`~bench.stuck_paths.P_MAX_GRID`, the bench's pairs, those
+refused, those refused wrongly (a stuck-free path connects them) and those whose constrained
+shortest path is stuck (:func:`counts_on`); :func:`pick` keeps the p_max with the fewest failed
+pairs. Which classifier gives P and on which terrains is bench/held_out_choice.py's (round 11:
+the planning classifier itself, on held-out terrains of the training family).
 
-The cross-fitting has :data:`FOLDS` folds: each classifier is trained on 4 of 5 parts of the
-runs, close to the bench's planning classifier (all of them). Two halves (rounds 3–9) gave
-classifiers on half the data whose P was far more alarmed than the planning one's (a median P
-of 0.34 on stuck cells against 0.071, docs/results/traversable/stuck_reading.py): the rule
-chose a p_max for a level of P the bench never planned with."""
+:func:`cross_fitted_classifiers` and :func:`cross_fitted_counts` are rounds 9–10's rule (each
+training terrain scored by a classifier of the other :data:`FOLDS` − 1 parts of the runs), kept
+for docs/results/traversable's scripts that reproduce its figures: its classifiers put P on stuck
+cells at another level than the planning classifier (a median of 0.49 against 0.071,
+docs/results/traversable/stuck_reading.py), so a p_max chosen with them was applied to a P it
+was not chosen for."""
 
 from __future__ import annotations
 
@@ -21,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from bench.pairs import bench_pairs
-from bench.stuck_paths import P_MAX_GRID, cached_classifier, classifier_key, p_stuck_layer, plan_constrained
+from bench.stuck_paths import P_MAX_GRID, cached_classifier, p_stuck_layer, plan_constrained
 
 FOLDS = 5            # the cross-fitting's parts of the training runs (run i in part i mod FOLDS)
 OBJECTIVE = "cost_distance"
@@ -53,12 +55,17 @@ def training_terrain(classifier, robot: str, seed: int, settings, observe: Calla
 
 
 def terrain_counts(classifier, robot: str, seed: int, settings, observe: Callable) -> dict[float, dict]:
-    """Per ``p_max`` of the grid, on the terrain of ``seed`` at the bench's size: the pairs
-    (the bench's rule), those refused, those refused wrongly (a stuck-free path connects them)
-    and those whose constrained shortest path is stuck."""
+    """:func:`counts_on` the training terrain of ``seed`` (:func:`training_terrain`)."""
+    return counts_on(training_terrain(classifier, robot, seed, settings, observe))
+
+
+def counts_on(terrain: tuple) -> dict[float, dict]:
+    """Per ``p_max`` of the grid, on ``terrain`` (:func:`training_terrain`'s tuple): the pairs,
+    those refused, those refused wrongly (a stuck-free path connects them) and those whose
+    constrained shortest path is stuck."""
     from bench.pairs import path_stuck
 
-    stuck, p_stuck, pairs, ones = training_terrain(classifier, robot, seed, settings, observe)
+    stuck, p_stuck, pairs, ones = terrain
     counts = {p: {"pairs": len(pairs), "refused": 0, "wrong_refusals": 0, "stuck": 0} for p in P_MAX_GRID}
     for start, goal in pairs:
         connected = connected_without_stuck(stuck, start, goal)
@@ -71,6 +78,16 @@ def terrain_counts(classifier, robot: str, seed: int, settings, observe: Callabl
             else:
                 entry["stuck"] += int(path_stuck(stuck, cells))
     return counts
+
+
+def summed(parts: list[dict[float, dict]]) -> dict[float, dict]:
+    """The per-p_max counts of several terrains added up."""
+    totals = {p: {"pairs": 0, "refused": 0, "wrong_refusals": 0, "stuck": 0} for p in P_MAX_GRID}
+    for part in parts:
+        for p_max, entry in part.items():
+            for key, value in entry.items():
+                totals[p_max][key] += value
+    return totals
 
 
 def cross_fitted_classifiers(settings, robot: str, runs: list, seeds: list[int], cache: Path | None = None,
@@ -95,14 +112,12 @@ def cross_fitted_counts(settings, robot: str, runs: list, seeds: list[int], obse
     the other parts of ``runs`` (:func:`cross_fitted_classifiers`, stored in ``cache``);
     ``visit(classifier, seed)``, when given, is called on each terrain too (e.g. to score the
     classifier's P there)."""
-    totals = {p: {"pairs": 0, "refused": 0, "wrong_refusals": 0, "stuck": 0} for p in P_MAX_GRID}
+    parts = []
     for classifier, seed in cross_fitted_classifiers(settings, robot, runs, seeds, cache, log):
-        for p_max, entry in terrain_counts(classifier, robot, seed, settings, observe).items():
-            for key, value in entry.items():
-                totals[p_max][key] += value
+        parts.append(terrain_counts(classifier, robot, seed, settings, observe))
         if visit is not None:
             visit(classifier, seed)
-    return totals
+    return summed(parts)
 
 
 def cached_choice(file: Path | None, choose: Callable[[], dict], say: Callable[[dict], str],
@@ -118,21 +133,3 @@ def cached_choice(file: Path | None, choose: Callable[[], dict], say: Callable[[
         file.parent.mkdir(parents=True, exist_ok=True)
         file.write_text(json.dumps(chosen))
     return chosen
-
-
-def choose_p_max(settings, robot: str, runs_of: Callable[[], list], seeds: list[int], cache: Path | None,
-                 observe: Callable, log: Callable[[str], None]) -> dict:
-    """``robot``'s p_max (module docstring) from its training runs ``runs_of()`` (run i on terrain
-    seed ``seeds[i]``; ``observe(terrain, robot, seed)``: the bench's observed map), with the
-    counts per p_max that decided it; cached beside the classifiers."""
-    def choose() -> dict:
-        totals = cross_fitted_counts(settings, robot, runs_of(), seeds, observe, cache=cache, log=log)
-        return {"p_max": pick(totals), "counts": {str(p): totals[p] for p in P_MAX_GRID},
-                "rule": "p_max of the grid with the fewest pairs failed (refused though a stuck-free path connects "
-                        "them, or the constrained shortest path stuck; ties: the largest), on training terrain "
-                        f"seeds unseen by a classifier of the other {FOLDS - 1} of {FOLDS} parts of the training runs",
-                "folds": FOLDS}
-
-    file = None if cache is None else cache / f"{robot}-p_max-{classifier_key(settings, robot)}-{settings.size_m:g}-k{FOLDS}.json"
-    return cached_choice(file, choose, lambda chosen: f"{robot}: p_max {chosen['p_max']} chosen on the training "
-                                                      f"terrains ({chosen['seconds']:.0f} s)", log)

@@ -17,6 +17,7 @@ ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_SEEDS = (1401, 1402, 1403, 1404, 1405, 1406)   # no other code or test uses these seeds
 TRAIN_SEED = 1400
 TRAIN_RUNS = 20
+HELD_OUT_TERRAINS = 20  # further terrains of the training family the p_max and λ choices score (bench/held_out_choice.py)
 MEMBERS = 3            # the learned model's ensemble size: σ for learned_k1
 CASES = (("scarab2", "velocity"), ("scarab2", "slope"), ("scarab2", "difference"), ("spot", "angle"))
 
@@ -33,6 +34,7 @@ class Settings:
     truth_draws: int = 8
     train_runs: int = TRAIN_RUNS
     train_duration_s: float = 90.0                      # the simulator's default run
+    held_out_terrains: int = HELD_OUT_TERRAINS          # i = train_runs … + this − 1: no training run's terrain
     train_options: dict = field(default_factory=dict)   # {} = the default recipe
     members: int = MEMBERS                              # 1: a single model (no σ, no learned_k1)
     cases: tuple[tuple[str, str], ...] = CASES
@@ -48,9 +50,20 @@ def training_runs(robot: str, settings: Settings) -> list:
 
 
 def train_terrain_seeds(settings: Settings) -> list[int]:
+    """The training runs' terrain seeds, ``derived_seed(TRAIN_SEED, "runs", i)`` for i < ``train_runs``."""
     from costmodel.sim.seeds import derived_seed
 
     return [derived_seed(TRAIN_SEED, "runs", i) for i in range(settings.train_runs)]
+
+
+def held_out_seeds(settings: Settings) -> list[int]:
+    """Terrains of the training family no training run is on: ``derived_seed(TRAIN_SEED, "runs",
+    i)`` for i = ``train_runs`` … ``train_runs + held_out_terrains`` − 1 (the choices of
+    bench/held_out_choice.py; never a test terrain, bench/paths.py checks)."""
+    from costmodel.sim.seeds import derived_seed
+
+    return [derived_seed(TRAIN_SEED, "runs", i)
+            for i in range(settings.train_runs, settings.train_runs + settings.held_out_terrains)]
 
 
 def train_models(settings: Settings, cache: Path | None, log) -> dict:

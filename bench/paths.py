@@ -2,7 +2,7 @@
 the simulator's truth, side by side in one run; prints one JSON line.
 
     python bench/paths.py --json [--seeds S1,S2,...] [--pairs N] [--members M] [--train-runs N] [--figures DIR]
-                                 [--cache DIR] [--workers N]
+                                 [--cache DIR] [--workers N] [--held-out-terrains N]
 
 On simulated terrains no model trained on (terrain seeds ``--seeds``, default
 :data:`DEFAULT_SEEDS`, 12 m squares of every area), for scarab2 (velocity, slope, difference)
@@ -35,9 +35,10 @@ geometric, shortest``), aggregated over all robots, methods, terrains and pairs;
 ``oracle_stuck_fraction``; ``learned_pmax`` in ``stuck_fraction`` and the regrets, with
 ``refused_fraction`` and the whole of its figures under ``learned_pmax`` (the learned plan under
 a chance constraint on a traversability classifier's P: bench/stuck_paths.py; ``p_max_choice``: per
-robot the p_max it used, chosen on the training terrains, bench/p_max_choice.py); ``learned_lambda`` the
-same way (the learned plan priced by ``λ·P/(1 − P)`` on that P, no constraint; ``lambda_choice``: per robot
-λ's factor of the costmap's median, chosen on the training terrains, bench/lambda_choice.py); ``pairs`` (per terrain), ``terrains`` (seeds), ``paths`` (per
+robot the p_max it used, chosen with the planning classifier on held-out terrains of the training family,
+bench/held_out_choice.py, bench/p_max_choice.py); ``learned_lambda`` the same way (the learned plan priced by
+``λ·P/(1 − P)`` on that P, no constraint; ``lambda_choice``: per robot λ's factor of the costmap's median, chosen
+on the same terrains, bench/lambda_choice.py); ``held_out_terrains``: their seeds; ``pairs`` (per terrain), ``terrains`` (seeds), ``paths`` (per
 planner), ``seconds``; ``sigma`` (whether σ was available); ``cases``: per robot × method the
 same figures plus ``train_seconds`` (null when loaded from the cache) and ``rmse`` on the test
 runs (one 90 s run per terrain, on the poses a model scores: ``costmodel.sim.truth.
@@ -82,11 +83,10 @@ from bench.floor import floor_entry, squared_errors  # noqa: E402 - after the sy
 from bench.path_terrains import (POSE_TRUTH_DRAWS, TerrainRecords, log_to_stderr, mapped,  # noqa: E402 - after the sys.path line above
                                  terrain_records)
 from bench.stuck_paths import train_classifiers  # noqa: E402 - after the sys.path line above
-from bench.lambda_choice import choose_lambda  # noqa: E402 - after the sys.path line above
-from bench.p_max_choice import choose_p_max  # noqa: E402 - after the sys.path line above
+from bench.held_out_choice import choose_settings  # noqa: E402 - after the sys.path line above
 from bench.timing import timed  # noqa: E402 - after the sys.path line above
-from bench.path_models import (CASES, DEFAULT_SEEDS, MEMBERS, TRAIN_RUNS, Settings,  # noqa: E402 - after the sys.path line above
-                               train_models, train_terrain_seeds, training_runs)
+from bench.path_models import (CASES, DEFAULT_SEEDS, HELD_OUT_TERRAINS, MEMBERS, TRAIN_RUNS, Settings,  # noqa: E402 - after the sys.path line above
+                               held_out_seeds, train_models, train_terrain_seeds, training_runs)
 from bench.path_stats import aggregate  # noqa: E402 - after the sys.path line above
 
 DEFAULT_CACHE = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "terrex" / "bench-paths"
@@ -97,18 +97,17 @@ def run_bench(settings: Settings, *, cache: Path | None = DEFAULT_CACHE, figures
     """Every figure of the module docstring, as a dict; the test terrains in ``workers``
     processes (bench/path_terrains.py)."""
     began = time.perf_counter()
-    overlap = set(train_terrain_seeds(settings)) & set(settings.seeds)
+    held_out = held_out_seeds(settings)
+    overlap = set(train_terrain_seeds(settings) + held_out) & set(settings.seeds)
     if overlap:
-        raise SystemExit(f"test terrain seeds {sorted(overlap)} are training terrains")
+        raise SystemExit(f"test terrain seeds {sorted(overlap)} are training or held-out training terrains")
     models = train_models(settings, cache, log)
     robots = sorted({robot for robot, _ in settings.cases})
     classifiers = train_classifiers(settings, robots, lambda robot: training_runs(robot, settings), cache, log)
-    choices = {robot: choose_p_max(settings, robot, partial(training_runs, robot, settings),
-                                   train_terrain_seeds(settings), cache, mapped, log) for robot in robots}
-    lambdas = {robot: choose_lambda(settings, robot, partial(training_runs, robot, settings),
-                                    train_terrain_seeds(settings), cache, mapped, log) for robot in robots}
-    p_max = {robot: choice["p_max"] for robot, choice in choices.items()}
-    factors = {robot: choice["factor"] for robot, choice in lambdas.items()}
+    choices = {robot: choose_settings(settings, robot, classifiers[robot][0], held_out, cache, mapped, log, workers)
+               for robot in robots}
+    p_max = {robot: choice["p_max"]["p_max"] for robot, choice in choices.items()}
+    factors = {robot: choice["lambda"]["factor"] for robot, choice in choices.items()}
     part = partial(terrain_records, settings=settings, models=models, classifiers=classifiers, p_max=p_max,
                    factors=factors, figures=figures)
     if workers > 1:
@@ -125,8 +124,9 @@ def run_bench(settings: Settings, *, cache: Path | None = DEFAULT_CACHE, figures
     constrained.merge_into(result)
     priced.merge_into(result)
     result["classifier_train_seconds"] = {robot: seconds for robot, (_, seconds) in classifiers.items()}
-    result["p_max_choice"] = choices
-    result["lambda_choice"] = lambdas
+    result["p_max_choice"] = {robot: {**choice["p_max"], "seconds": choice["seconds"]} for robot, choice in choices.items()}
+    result["lambda_choice"] = {robot: choice["lambda"] for robot, choice in choices.items()}
+    result["held_out_terrains"] = held_out
     for entry in result["cases"]:
         case = (entry["robot"], entry["cost"])
         entry.update(floor_entry(rmse_parts[case]))
@@ -199,10 +199,13 @@ def main() -> None:
                         help="processes for the test terrains (default 1; bench/path_terrains.py)")
     parser.add_argument("--train-runs", type=int, default=TRAIN_RUNS,
                         help=f"simulated training runs per robot (default {TRAIN_RUNS}; fewer: a reduced bench)")
+    parser.add_argument("--held-out-terrains", type=int, default=HELD_OUT_TERRAINS,
+                        help=f"training-family terrains the p_max and λ choices score (default {HELD_OUT_TERRAINS})")
     args = parser.parse_args()
     seeds = tuple(int(s) for s in args.seeds.split(",")) if args.seeds else DEFAULT_SEEDS
     cases = tuple(tuple(case.split(":", 1)) for case in args.cases.split(",")) if args.cases else CASES
     settings = Settings(seeds=seeds, pairs=args.pairs, members=args.members, cases=cases, train_runs=args.train_runs,
+                        held_out_terrains=args.held_out_terrains,
                         train_options={"architecture_id": args.architecture} if args.architecture else {})
     def log(text: str) -> None:
         print(text, file=sys.stderr, flush=True)
