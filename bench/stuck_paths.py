@@ -12,10 +12,10 @@ a refusal is right only there). ``stuck_fraction`` and the regrets of ``learned_
 the pairs it planned; ``learned_regret_median_same_pairs`` is the unconstrained learned plan's
 median regret on those same pairs.
 
-**p_max is chosen per robot on the training terrains only** (:func:`choose_p_max`), never on
-the test terrains: cross-fitted — a classifier trained on 4 of 5 parts of the training runs
-gives P on the fifth part's terrain seeds (unseen by it; at the bench's size, observed as the
-bench observes its terrains), and the bench's rule picks start/goal pairs there. A refusal of a pair
+**p_max is chosen per robot on training terrain only** (bench/held_out_choice.py), never on
+the test terrains: the planning classifier itself gives P on held-out terrains of the training
+family (no training run's terrain; at the bench's size, observed as the bench observes its
+terrains), and the bench's rule picks start/goal pairs there. A refusal of a pair
 that some path avoiding every stuck cell (``stuck_mask``, per heading bin) connects is *wrong*;
 a constrained shortest path that crosses a stuck cell fails too. The chosen ``p_max`` is the one
 of :data:`P_MAX_GRID` with the fewest failures of either kind (ties: the largest, the least
