@@ -22,9 +22,15 @@ import numpy as np
 from bench import live_server
 from bench.live_server import (START_TIMEOUT_S, free_port, probe_liveness, raw_post, read_answer,  # noqa: F401 - re-exported
                                upload_model)
+from tests.testkit.processes import tree_cpu_seconds
 from tests.testkit.timing import loaded_limit
 
 CLIENT_TIMEOUT_S = 60.0  # a hang guard on one answer, on an idle machine
+# a file to append one JSON line per server to as it is stopped or killed: the test that started
+# it, its start's wall and CPU seconds, its whole process tree's CPU-seconds by then (its compute
+# workers and pools included: once it has ended, what its children used is lost to the test
+# process's count, which only sees the children it waited for)
+SERVER_TIMES = "TERREX_SERVER_TIMES"
 
 
 class Server(live_server.Server):
@@ -47,6 +53,34 @@ class Server(live_server.Server):
         if not compute_workers:
             threads = {"TERREX_COMPUTE_PROCESSES": os.environ.get("TERREX_COMPUTE_PROCESSES", "0")}
             self.env = {**threads, **self.env}
+
+    def start(self) -> "Server":
+        began = time.monotonic()
+        super().start()
+        self._started = {"test": os.environ.get("PYTEST_CURRENT_TEST", "").rsplit(" ", 1)[0],
+                         "start_s": round(time.monotonic() - began, 2),
+                         "start_cpu": round(tree_cpu_seconds(self.process.pid), 2), "began": time.monotonic()}
+        return self
+
+    def stop(self) -> None:
+        self._record("stop")
+        super().stop()
+
+    def kill(self) -> None:
+        self._record("kill")
+        super().kill()
+
+    def _record(self, how: str) -> None:
+        """With ``TERREX_SERVER_TIMES=FILE``: this server's line (:data:`SERVER_TIMES`), once."""
+        path, started = os.environ.get(SERVER_TIMES), getattr(self, "_started", None)
+        if not path or started is None or self.process is None or self.process.poll() is not None:
+            return
+        line = {**started, "how": how, "cpu": round(tree_cpu_seconds(self.process.pid), 2),
+                "lifetime_s": round(time.monotonic() - started.pop("began"), 1),
+                "workers": self.env.get("TERREX_COMPUTE_PROCESSES", "default"), "seed": self.seed}
+        self._started = None
+        with open(path, "a") as out:
+            out.write(json.dumps(line) + "\n")
 
     def client(self, token: str | None = None) -> httpx.Client:
         client = super().client(token)
