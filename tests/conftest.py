@@ -94,7 +94,7 @@ def model_dirs(sim_run_files, tmp_path_factory) -> dict[str, Path]:
     for robot, paths in sim_run_files.items():
         runs = [read_run(p) for p in paths]
         # the thesis network: these tests read single-bin costmaps (scarab2's default is heading-aware:
-        # tests/app/service/test_service_heading_default.py serves that one)
+        # tests/app/service/test_service_seed.py serves that one)
         model = train(runs[:1], robot=robot, cost=get_robot(robot).default_cost, epochs=1, val_runs=runs[1:],
                       architecture_id="terrex-cnn-v1")
         dirs[robot] = model.save(out / robot)

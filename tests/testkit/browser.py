@@ -64,8 +64,13 @@ class Browser:
 
     def wait(self, condition, timeout_s: float = 30.0, what: str = "condition"):
         """Poll ``condition()`` until it is truthy; returns its value. ``timeout_s`` is the idle
-        machine's hang guard, scaled by the load per core (tests.testkit.timing)."""
-        return wait_until(condition, loaded_limit(timeout_s), what)
+        machine's hang guard, scaled by the load per core (tests.testkit.timing). The polls
+        begin every 20 ms and slow to one every 0.5 s: each is a WebDriver request and a script
+        in the page, 8-9 ms of CPU across the test, chromedriver and Chromium (200 polls, load
+        32 on 2 cores), so polling every 50 ms, a minute's wait for a training job cost ~4 CPU-s;
+        a state that must not be missed between polls is recorded by the page itself (the train
+        job test's MutationObserver)."""
+        return wait_until(condition, loaded_limit(timeout_s), what, interval_s=0.02, max_interval_s=0.5)
 
     def screenshot(self) -> np.ndarray:
         """The viewport as an RGB array [height, width, 3]."""

@@ -75,8 +75,8 @@ class Server(live_server.Server):
         path, started = os.environ.get(SERVER_TIMES), getattr(self, "_started", None)
         if not path or started is None or self.process is None or self.process.poll() is not None:
             return
-        line = {**started, "how": how, "cpu": round(tree_cpu_seconds(self.process.pid), 2),
-                "lifetime_s": round(time.monotonic() - started.pop("began"), 1),
+        lifetime = time.monotonic() - started.pop("began")
+        line = {**started, "how": how, "cpu": round(tree_cpu_seconds(self.process.pid), 2), "lifetime_s": round(lifetime, 1),
                 "workers": self.env.get("TERREX_COMPUTE_PROCESSES", "default"), "seed": self.seed}
         self._started = None
         with open(path, "a") as out:
@@ -117,7 +117,9 @@ def ending_with_parent(then: Callable[[], None] | None = None) -> Callable[[], N
 
 def wait_for_job(client: httpx.Client, location: str, timeout_s: float = 300.0,
                  states: tuple[str, ...] = ("succeeded", "failed", "cancelled")) -> dict:
-    """Poll a job every 0.1 s (one keep-alive request: ~1 ms of CPU) until it reaches one of ``states``."""
+    """Poll a job every 0.1 s (one keep-alive request: ~1 ms of CPU) until it reaches one of
+    ``states``; ``timeout_s``, a hang guard on an idle machine, is scaled by the load per core."""
+    timeout_s = loaded_limit(timeout_s)
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
         job = client.get(location).json()

@@ -31,7 +31,8 @@ def problem(response: httpx.Response, status: int, slug: str) -> dict:
 
 
 def login(server: Server, token: str = TOKEN, **headers) -> httpx.Response:
-    return httpx.post(server.url("/v1/session"), json={"token": token}, headers=headers)
+    with server.client() as client:  # no stored cookies; its timeout scaled by the load (httpx's own is 5 s)
+        return client.post("/v1/session", json={"token": token}, headers=headers)
 
 
 def test_reads_and_writes_need_the_token(secured):
@@ -102,7 +103,8 @@ def test_a_login_gives_a_session_cookie_that_never_holds_the_token(secured):
 def test_metrics_can_be_left_open(tmp_path):
     server = Server(tmp_path / "data", env={"TERREX_API_TOKEN": TOKEN, "TERREX_OPEN_METRICS": "1"}).start()
     try:
-        assert httpx.get(server.url("/metrics")).status_code == 200
-        assert httpx.get(server.url("/v1/robots")).status_code == 401
+        with server.client() as client:
+            assert client.get("/metrics").status_code == 200
+            assert client.get("/v1/robots").status_code == 401
     finally:
         server.stop()

@@ -89,7 +89,8 @@ def test_slow_clients_are_cut_off(server):
     # idle 2-core machine, 2.1 s seen on loaded CI): it is bounded by its own 5 s timeout. The
     # claim is about the time the slow clients are held: every later probe.
     assert len(live) >= 2 and max(live[1:]) < loaded_limit(1000) and rss_mb(server) - rss_before < 200
-    metrics = httpx.get(server.url("/metrics")).text
+    with server.client() as client:  # its timeout scaled by the load (httpx's own is 5 s)
+        metrics = client.get("/metrics").text
     assert 'route="/v1/maps",status="408"' in metrics and 'status="500"' not in metrics
 
 
@@ -130,7 +131,8 @@ def test_a_client_leaving_mid_body_is_not_an_error(server, model_dirs):
                ("/v1/models/spot/versions", b"multipart/form-data; boundary=b", parts),
                ("/v1/datasets", b"application/x-hdf5", b"\x89HDF\r\n\x1a\n" + b"\0" * 50_000),
                ("/v1/plans", b"application/json", b'{"start": {"x": 1, "y": 1}, "goal": ')]
-    before = posts_counted(httpx.get(server.url("/metrics")).text)
+    with server.client() as client:
+        before = posts_counted(client.get("/metrics").text)
     for path, kind, partial in uploads:
         for _ in range(3):
             sock = socket.create_connection(("127.0.0.1", server.port))
@@ -144,7 +146,7 @@ def test_a_client_leaving_mid_body_is_not_an_error(server, model_dirs):
         def all_counted() -> str | None:
             text = client.get("/metrics").text
             return text if posts_counted(text) >= before + 15 else None
-        metrics = wait_until(all_counted, 30, "the server to count every request whose client left")
+        metrics = wait_until(all_counted, loaded_limit(30), "the server to count every request whose client left")
     assert 'status="500"' not in metrics
     assert 'route="/v1/models/{name}/versions",status="499"' in metrics
     log = server.log.read_text()
@@ -158,7 +160,7 @@ def test_event_streams_and_queued_jobs_are_capped(server, sim_run_files):
         refused(client.post("/v1/jobs", json={**job, "datasets": datasets + ["0" * 64, "1" * 64, "2" * 64, "3" * 64]}),
                 422, "invalid-input")
         running = client.post("/v1/jobs", json=job).headers["location"]
-        wait_until(lambda: client.get(running).json()["state"] == "running", 60, "the first job to run")
+        wait_until(lambda: client.get(running).json()["state"] == "running", loaded_limit(60), "the first job to run")
         queued = [client.post("/v1/jobs", json=job) for _ in range(2)]
         assert [answer.status_code for answer in queued] == [202, 202]
         full = client.post("/v1/jobs", json=job)
@@ -178,7 +180,7 @@ def test_event_streams_and_queued_jobs_are_capped(server, sim_run_files):
         for location in [answer.headers["location"] for answer in queued] + [running]:
             client.post(f"{location}/cancel")
         # the closed streams gave their places back (the server notices a closed stream on its next write)
-        wait_until(lambda: client.get(stream_of).status_code == 200, 30, "a place for a new event stream")
+        wait_until(lambda: client.get(stream_of).status_code == 200, loaded_limit(30), "a place for a new event stream")
 
 
 @pytest.fixture(scope="module")

@@ -19,7 +19,10 @@ TOKEN = "hostile-bags-token"
 
 @pytest.fixture(scope="module")
 def server(tmp_path_factory):
-    with serving(tmp_path_factory.mktemp("hostile-bags") / "data", env={"TERREX_API_TOKEN": TOKEN}) as server:
+    # no compute worker processes: bags are uploads, parsed in the parse workers (whose memory is
+    # measured), and never reach one
+    with serving(tmp_path_factory.mktemp("hostile-bags") / "data", env={"TERREX_API_TOKEN": TOKEN},
+                 compute_workers=False) as server:
         yield server
 
 

@@ -19,7 +19,9 @@ from tests.testkit.measured import Server, assert_in_time, assert_refused, measu
 
 @pytest.fixture(scope="module")
 def server(tmp_path_factory):
-    with serving(tmp_path_factory.mktemp("hostile-uploads") / "data") as server:
+    # no compute worker processes: these requests are uploads, parsed in the parse workers (whose
+    # memory is measured), and never reach one; each costs its start (forkserver, torch, models)
+    with serving(tmp_path_factory.mktemp("hostile-uploads") / "data", compute_workers=False) as server:
         yield server
 
 

@@ -8,6 +8,7 @@ from pathlib import Path
 import pytest
 
 from tests.testkit.service import Server, sse_events, upload_model, upload_runs, wait_for_job
+from tests.testkit.timing import loaded_limit
 from tests.testkit.waiting import wait_until
 
 
@@ -96,7 +97,7 @@ def test_cancel_stops_the_worker(server, sim_run_files):
                                                  "epochs": 500}).headers["location"]
         job_id = location.rsplit("/", 1)[1]
         queued = client.post("/v1/jobs", json={"kind": "train", "robot": "scarab2", "datasets": datasets, "epochs": 1})
-        wait_until(lambda: (client.get(location).json()["progress"] or {}).get("epoch"), what="first epoch")
+        wait_until(lambda: (client.get(location).json()["progress"] or {}).get("epoch"), timeout_s=loaded_limit(120), what="first epoch")
         assert client.get(queued.headers["location"]).json()["state"] == "queued"  # one job at a time
         assert client.post(f"{queued.headers['location']}/cancel").json()["state"] == "cancelled"
         assert worker_pids(job_id)
@@ -104,7 +105,7 @@ def test_cancel_stops_the_worker(server, sim_run_files):
         assert cancel.status_code == 202 and cancel.json()["cancel_requested"]
         job = wait_for_job(client, location, 60)
         assert job["state"] == "cancelled" and job["progress"]["epoch"] < 500
-        wait_until(lambda: not worker_pids(job_id), 30, "the worker to exit")
+        wait_until(lambda: not worker_pids(job_id), loaded_limit(30), "the worker to exit")
         assert client.post(f"{location}/cancel").status_code == 409
 
 
@@ -119,9 +120,9 @@ def test_sigkill_during_a_job_loses_nothing_and_the_job_finishes(tmp_path, sim_r
             location = client.post("/v1/jobs", json={"kind": "train", "robot": "scarab2", "datasets": datasets[:1],
                                                      "epochs": 40}).headers["location"]
             job_id = location.rsplit("/", 1)[1]
-            wait_until(lambda: (client.get(location).json()["progress"] or {}).get("epoch"), what="first epoch")
+            wait_until(lambda: (client.get(location).json()["progress"] or {}).get("epoch"), timeout_s=loaded_limit(120), what="first epoch")
         server.kill()
-        wait_until(lambda: not worker_pids(job_id), 30, "the orphaned worker to die with the service")
+        wait_until(lambda: not worker_pids(job_id), loaded_limit(30), "the orphaned worker to die with the service")
 
         server.start()
         with server.client() as client:

@@ -53,7 +53,7 @@ def wait_for_workers(server: Server, count: int, timeout_s: float = 60.0) -> lis
     def enough() -> list[int] | None:
         workers = parse_workers(server)
         return workers if len(workers) >= count else None
-    return wait_until(enough, timeout_s, f"{count} parse workers", interval_s=0.1)
+    return wait_until(enough, loaded_limit(timeout_s), f"{count} parse workers", interval_s=0.1)
 
 
 def stored_after(server: Server) -> None:
@@ -63,8 +63,10 @@ def stored_after(server: Server) -> None:
 
 
 def limited(tmp_path_factory, name: str, **env: str):
-    """A server of one parse worker and the limits ``env``, for the block."""
-    return serving(tmp_path_factory.mktemp(name) / "data", env={"TERREX_PARSE_PROCESSES": "1", **env})
+    """A server of one parse worker and the limits ``env``, for the block; no compute worker
+    processes (the uploads here never reach one, and each costs its start: three servers)."""
+    return serving(tmp_path_factory.mktemp(name) / "data", env={"TERREX_PARSE_PROCESSES": "1", **env},
+                   compute_workers=False)
 
 
 @pytest.fixture(scope="module")
@@ -125,7 +127,7 @@ def test_a_worker_that_dies_under_an_upload_is_a_422(stalling):
     os.kill(worker, signal.SIGSTOP)  # it takes the next upload, then dies as a crashing reader would
     with ThreadPoolExecutor(1) as pool:
         answer = pool.submit(measure, stalling, post_json(json.dumps(SMALL_MAP).encode()))
-        wait_until(lambda: in_flight(stalling) >= 1, 30, "the upload in flight", interval_s=0.02)
+        wait_until(lambda: in_flight(stalling) >= 1, loaded_limit(30), "the upload in flight", interval_s=0.02)
         os.kill(worker, signal.SIGKILL)
         measured = answer.result(60)
     assert_refused(measured, 422, "the JSON map", "the reader crashed on it", "SIGKILL")

@@ -21,7 +21,10 @@ HUSKY = {"kind": "wheeled", "window": "0.6m", "channels": ["elevation"], "cost_m
 
 @pytest.fixture(scope="module")
 def server(tmp_path_factory):
-    server = Server(tmp_path_factory.mktemp("robots") / "data").start()
+    # an ensemble job's members one after the other in its worker (the product's default trains
+    # them in two spawned processes, each importing torch: ~4 CPU-s apiece for two 1-epoch members;
+    # that pool is costmodel.learn.ensembles', tested in tests/costmodel/test_ensemble.py)
+    server = Server(tmp_path_factory.mktemp("robots") / "data", env={"TERREX_ENSEMBLE_WORKERS": "1"}).start()
     yield server
     server.stop()
 
@@ -112,15 +115,16 @@ def test_custom_robot_trains_and_transfers_as_jobs(server, husky_runs, model_dir
 def test_train_job_defaults_are_the_recipe_and_ensembles_give_sigma(server, sim_run_files):
     with server.client() as client:
         datasets = upload_runs(client, sim_run_files["scarab2"])
+        ensemble = client.post("/v1/jobs", json={"kind": "train", "robot": "scarab2", "datasets": datasets,
+                                                 "epochs": 1, "ensemble": 2, "name": "s2-ens"})
+        assert ensemble.status_code == 202, ensemble.text
+        # queued behind the ensemble (one job at a time), so cancelled before a worker starts for it
         defaults = client.post("/v1/jobs", json={"kind": "train", "robot": "scarab2", "datasets": datasets})
         assert defaults.status_code == 202
         spec = defaults.json()["spec"]
         assert spec["epochs"] == DEFAULT_RECIPE.epochs == 300 and spec["recipe"]["lr"] == DEFAULT_RECIPE.lr
         assert spec["recipe"]["weight_decay"] == DEFAULT_RECIPE.weight_decay
         assert client.post(f"/v1/jobs/{defaults.json()['id']}/cancel").status_code == 202
-        ensemble = client.post("/v1/jobs", json={"kind": "train", "robot": "scarab2", "datasets": datasets,
-                                                 "epochs": 1, "ensemble": 2, "name": "s2-ens"})
-        assert ensemble.status_code == 202, ensemble.text
         job = wait_for_job(client, ensemble.headers["location"], 300)
         assert job["state"] == "succeeded", job
         card = client.get("/v1/models/s2-ens/versions/1/card").json()

@@ -518,7 +518,8 @@ def token_server(tmp_path_factory):
 def has_session_route(server: Server) -> bool:
     """Whether POST /v1/session exists (the bearer header gets the request past a service's
     older write check, so a missing route answers 404 or 405 rather than 401)."""
-    response = httpx.post(server.url("/v1/session"), json={"token": TOKEN}, headers={"Authorization": f"Bearer {TOKEN}"})
+    with server.client(TOKEN) as client:  # its timeout scaled by the load (httpx's own is 5 s)
+        response = client.post("/v1/session", json={"token": TOKEN})
     return response.status_code not in (404, 405)
 
 
@@ -568,7 +569,7 @@ def test_without_a_session_route_the_token_is_sent_as_a_bearer_header(browser, t
     enter_token(browser, TOKEN)  # the write was refused (401): the page asks, then repeats it
     assert upload_outcome(browser, "map-upload")[1] == ""
     assert by_id(browser, "session-status").text == "signed in"
-    with httpx.Client(base_url=token_server.base) as client:
+    with token_server.client(TOKEN) as client:
         assert len(client.get("/v1/maps").json()["maps"]) == 1
     browser.script_errors()
 
