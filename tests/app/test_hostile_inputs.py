@@ -15,6 +15,7 @@ import struct
 import subprocess
 import sys
 from pathlib import Path
+from types import SimpleNamespace
 
 import h5py
 import numpy as np
@@ -35,6 +36,8 @@ from costmodel.ros.gridmap import gridmap_from_json
 from costmodel.core.terrain_map import TerrainMap
 from tests.testkit.files import make_run
 from tests.testkit.timing import loaded_limit
+
+from app.cli.main import main
 
 TERREX = Path(sys.executable).with_name("terrex")
 MAX_SECONDS = 1.0  # on an idle machine; scaled by the load per core (a refused PCD line took 1.02 s beside two busy loops)
@@ -384,11 +387,22 @@ def test_weight_shapes_are_checked_from_the_header_before_loading(artifact):
 # --- 5. the CLI --------------------------------------------------------------------------------------
 
 def terrex(*args, env: dict[str, str] | None = None) -> subprocess.CompletedProcess:
-    return subprocess.run([str(TERREX), *map(str, args)], capture_output=True, text=True, timeout=120,
+    # the timeout: a hang guard of an idle machine, scaled by the load per core
+    return subprocess.run([str(TERREX), *map(str, args)], capture_output=True, text=True, timeout=loaded_limit(120),
                           env={**os.environ, **(env or {})})
 
 
-def assert_one_error(result: subprocess.CompletedProcess, words: str) -> str:
+def terrex_here(capsys, *args) -> SimpleNamespace:
+    """``terrex ARGS`` run by :func:`app.cli.main.main` in this process, its output captured: the
+    same answer without a fresh Python's imports (~1.5 CPU-s a command). Not for ``--max-cells``,
+    which sets the process's budget (and its environment, for the processes it starts)."""
+    assert "--max-cells" not in args
+    returncode = main([str(arg) for arg in args])
+    out, err = capsys.readouterr()
+    return SimpleNamespace(returncode=returncode, stdout=out, stderr=err)
+
+
+def assert_one_error(result: subprocess.CompletedProcess | SimpleNamespace, words: str) -> str:
     lines = result.stderr.strip().splitlines()
     assert result.returncode == 1, (result.returncode, result.stderr)
     assert len(lines) == 1 and lines[0].startswith("terrex: error: ") and words in lines[0], result.stderr
@@ -422,17 +436,21 @@ def test_cli_cell_budget_option_and_variable(tmp_path):
                      "TERREX_MAX_CELLS must be a positive integer")
 
 
-def test_cli_refuses_declared_sizes_and_hostile_cards(tmp_path, hostile):
-    assert_one_error(terrex("map", "import", hostile["npy"], "--out", tmp_path / "x.h5"), "exceed the input budget")
-    assert_one_error(terrex("map", "import", hostile["fill"], "--out", tmp_path / "x.h5"), "exceed the cell budget")
+@pytest.mark.slow  # the module's hostile files (1.5 CPU-s to build) and six commands in this process
+def test_cli_refuses_declared_sizes_and_hostile_cards(tmp_path, hostile, capsys):
+    # in this process: the two tests above run the command itself (its exit status, stderr's one line)
+    assert_one_error(terrex_here(capsys, "map", "import", hostile["npy"], "--out", tmp_path / "x.h5"),
+                     "exceed the input budget")
+    assert_one_error(terrex_here(capsys, "map", "import", hostile["fill"], "--out", tmp_path / "x.h5"),
+                     "exceed the cell budget")
     terrain = write_map(tmp_path / "m.h5", TerrainMap({"elevation": np.zeros((20, 20))}, 0.075))
-    assert_one_error(terrex("costmap", "--model", hostile["nested_card"], "--map", terrain, "--out", tmp_path / "c.npy"),
-                     "nested deeper than 64")
+    assert_one_error(terrex_here(capsys, "costmap", "--model", hostile["nested_card"], "--map", terrain,
+                                 "--out", tmp_path / "c.npy"), "nested deeper than 64")
     assert not (tmp_path / "c.npy").exists()
     huge = hf.npy_header_only(tmp_path / "huge-cost.npy", (100000, 100000))
-    assert_one_error(terrex("plan", "--costmap", huge, "--start", "0,0", "--goal", "1,1"),
+    assert_one_error(terrex_here(capsys, "plan", "--costmap", huge, "--start", "0,0", "--goal", "1,1"),
                      "costmap: 100000 x 100000 cells exceed the cell budget")
     np.save(tmp_path / "blocked.npy", np.array([[1.0, np.inf], [1.0, 1.0]]))  # inf: a blocked cell, drawn blank
-    assert terrex("plan", "--costmap", tmp_path / "blocked.npy", "--start", "0,0", "--goal", "1,1",
-                  "--png", tmp_path / "p.png").returncode == 0
+    assert terrex_here(capsys, "plan", "--costmap", tmp_path / "blocked.npy", "--start", "0,0", "--goal", "1,1",
+                       "--png", tmp_path / "p.png").returncode == 0
 
