@@ -115,6 +115,18 @@ def ending_with_parent(then: Callable[[], None] | None = None) -> Callable[[], N
     return preexec
 
 
+def polled(client: httpx.Client, path: str) -> httpx.Response:
+    """``GET path`` for a poll, sent again once if the server closed the keep-alive connection as
+    it went out (``RemoteProtocolError``): the service closes a connection that sent no request
+    within ``TERREX_HEADER_TIMEOUT_S`` (10 s) of its last answer, and a poll that comes that late
+    on a loaded machine (the client or the service's event loop starved: the seed test at load
+    35 on 2 cores) races that close. A GET may be sent again (RFC 9110, idempotent methods)."""
+    try:
+        return client.get(path)
+    except httpx.RemoteProtocolError:
+        return client.get(path)
+
+
 def wait_for_job(client: httpx.Client, location: str, timeout_s: float = 300.0,
                  states: tuple[str, ...] = ("succeeded", "failed", "cancelled")) -> dict:
     """Poll a job every 0.1 s (one keep-alive request: ~1 ms of CPU) until it reaches one of
@@ -122,7 +134,7 @@ def wait_for_job(client: httpx.Client, location: str, timeout_s: float = 300.0,
     timeout_s = loaded_limit(timeout_s)
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
-        job = client.get(location).json()
+        job = polled(client, location).json()
         if job["state"] in states:
             return job
         time.sleep(0.1)

@@ -11,7 +11,8 @@ from __future__ import annotations
 import pytest
 
 from tests.testkit.heading_checks import check_served_heading_default
-from tests.testkit.service import Server
+from tests.testkit.service import Server, polled
+from tests.testkit.timing import loaded_limit
 from tests.testkit.waiting import wait_until
 
 from costmodel.model.fourier import FOURIER_ID
@@ -37,13 +38,14 @@ def wait_for_seeding(server: Server) -> None:
     """Until readiness says every demo robot has its default model; no seed job may fail meanwhile."""
     with server.client() as client:
         def seeded() -> bool:
-            if client.get("/v2/health/ready").status_code == 200:
+            if polled(client, "/v2/health/ready").status_code == 200:
                 return True
-            failed = [job for job in client.get("/v1/jobs?kind=seed").json()["jobs"] if job["state"] == "failed"]
+            failed = [job for job in polled(client, "/v1/jobs?kind=seed").json()["jobs"] if job["state"] == "failed"]
             assert not failed, failed
             return False
 
-        wait_until(seeded, 300, "demo seeding", interval_s=0.5, describe=lambda: client.get("/v2/health/ready").json())
+        wait_until(seeded, loaded_limit(300), "demo seeding", interval_s=0.5,
+                   describe=lambda: client.get("/v2/health/ready").json())
 
 
 def test_first_start_seeds_demo_models_second_start_is_instant(seeding):
