@@ -43,7 +43,8 @@ from torch import nn
 
 from costmodel.core.errors import ModelError
 from costmodel.model.dense_kernels import box_average, fused_layers, max_pool_2x2
-from costmodel.model.features import compute_features, unknown_cells
+from costmodel.model.dense_features import channels_last_features
+from costmodel.model.features import unknown_cells
 from costmodel.model.fourier import BoxAverage, FourierNet
 from costmodel.model.heap import hold_tile_buffers
 from costmodel.model.network import LAYER_NAMES, GlobalAveragePool, TrunkNet
@@ -151,7 +152,9 @@ class DenseScorer:
     def outputs(self, features: np.ndarray, *, needed: np.ndarray | None = None, parallel: bool = True,
                 head: Callable[[torch.Tensor], torch.Tensor] | None = None) -> np.ndarray:
         """The network's outputs at every window of a map from its corner features
-        ``[C_in, H-1, W-1]``: float32 ``[L, H-w+1, W-w+1]``; without ``head`` layer 13's
+        ``[C_in, H-1, W-1]`` (any strides: the transpose of a channels-last array, as
+        :func:`~costmodel.model.dense_features.channels_last_features` gives, is read as it
+        is): float32 ``[L, H-w+1, W-w+1]``; without ``head`` layer 13's
         (``L`` = its width), else ``head`` of them (``[B, J, h, w] → [B, L, h, w]``, run inside
         each tile's task).
 
@@ -161,7 +164,9 @@ class DenseScorer:
         outer :func:`map_single_threaded` does."""
         channels, rows, cols = features.shape
         out_rows, out_cols = rows - self.corners + 1, cols - self.corners + 1
-        source = torch.from_numpy(np.ascontiguousarray(features, dtype=np.float32))
+        # strides kept: a channels-last array's transpose (``channels_last_features``) is
+        # already the layout the convolutions read, so a tile of its own size is not copied
+        source = torch.from_numpy(np.asarray(features, dtype=np.float32))
         tile_rows, tile_cols = max(min(self.tile, out_rows), 1), max(min(self.tile, out_cols), 1)
         starts = [(r, c) for r in range(0, out_rows, tile_rows) for c in range(0, out_cols, tile_cols)
                   if needed is None or needed[r:r + tile_rows, c:c + tile_cols].any()]
@@ -250,7 +255,7 @@ def map_frame_member_outputs(scorers: Sequence[DenseScorer], cells: np.ndarray, 
     def score(tile: tuple[int, int, int, int]) -> None:
         r, c, rows, cols = tile
         block = cells[:, r:r + rows + w - 1, c:c + cols + w - 1]
-        features = compute_features(block, channels, terrain.resolution, scales)
+        features = channels_last_features(block, channels, terrain.resolution, scales).transpose(2, 0, 1)
         unknown = unknown_cells(block)     # counted only where it can matter (two cumulative sums)
         unscored = unknown_counts(unknown, w) > max_unknown if unknown.any() else None
         for member, scorer in zip(out, scorers):
@@ -329,7 +334,7 @@ def heading_costmap(scorer: DenseScorer, cells: np.ndarray, terrain: TerrainMap,
         scored = unknown_counts(weights, window) <= max_unknown
         if not scored.any():
             return
-        features = compute_features(values, channels, terrain.resolution, scales)
+        features = channels_last_features(values, channels, terrain.resolution, scales).transpose(2, 0, 1)
         costs = scorer.costs(features, needed=scored, parallel=False)
         costs[~scored] = np.nan
         h, w = min(rows, centre_rows - i0), min(cols, centre_cols - j0)

@@ -23,6 +23,8 @@ as the torch layers up to the order of float additions (relative ~1e-7).
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 import torch
 import torch.nn.functional as F
@@ -31,6 +33,8 @@ from numba import njit
 # reassociation lets LLVM vectorise the dot products' sums over channels (their order changes
 # the result by float rounding only); no other fast-math flag: NaN and inf keep their meaning
 _SUMS = {"reassoc"}
+# the steps of fused_layers, in order (its ``mark`` names)
+FUSED_STEPS = ("conv1", "prelu1_max_pool", "conv2", "prelu2", "dense1", "box_prelu3_dense2")
 SEPARABLE_BOX = 7         # box averages of at least this many cells per side run as two 1-D passes
 
 
@@ -99,25 +103,38 @@ def box_prelu_dense(values: np.ndarray, size: int, bias: np.ndarray, slope: np.n
 
 
 def fused_layers(x: torch.Tensor, params: dict[str, torch.Tensor], arrays: dict[str, np.ndarray],
-                 box: int) -> torch.Tensor:
+                 box: int, mark: Callable[[str], None] | None = None) -> torch.Tensor:
     """Layers conv1 to dense2 of one CPU tile ``x`` ``[1, C, R, Q]`` of corner features
     (channels-last) → ``[1, L, R - w + 2, Q - w + 2]`` for windows of ``w`` cells: ``params`` the folded layers of ``DenseScorer.params``,
     ``arrays`` their PReLU slopes, dense1's bias and dense2 as arrays, ``box`` the average's
     side. Every map stays channels-last. dense1 runs as oneDNN's own pointwise convolution,
     without its bias (added after the box average): measured 0.84 ms for a 64 → 32 layer over
-    130² positions against 1.35 ms for ``F.conv2d`` and 1.46 ms for ``torch.mm``."""
+    130² positions against 1.35 ms for ``F.conv2d`` and 1.46 ms for ``torch.mm``. ``mark``:
+    called with each step's name (:data:`FUSED_STEPS`) as it ends (``bench/dense_layers.py``
+    times the steps with it)."""
+    mark = mark or _no_mark
     first = _channels_last(F.conv2d(x, params["w1"], params["b1"]))
+    mark("conv1")
     pooled = np.empty((first.shape[0] - 1, first.shape[1] - 1, first.shape[2]), dtype=np.float32)
     prelu_max_pool(first, arrays["a1"], pooled)
+    mark("prelu1_max_pool")
     second = _channels_last(F.conv2d(torch.from_numpy(pooled)[None].permute(0, 3, 1, 2), params["w2"], params["b2"]))
+    mark("conv2")
     rows, cols, width = second.shape
     prelu_in_place(second.reshape(rows * cols, width), arrays["a2"])
+    mark("prelu2")
     hidden = _channels_last(torch.ops.mkldnn._convolution_pointwise(
         torch.from_numpy(second)[None].permute(0, 3, 1, 2), params["w3"], None, [0, 0], [1, 1], [1, 1], 1,
         "none", [], ""))
+    mark("dense1")
     out = np.empty((rows - box + 1, cols - box + 1, arrays["w4"].shape[0]), dtype=np.float32)
     box_prelu_dense(hidden, box, arrays["b3"], arrays["a3"], arrays["w4"], arrays["b4"], out)
+    mark("box_prelu3_dense2")
     return torch.from_numpy(out)[None].permute(0, 3, 1, 2)
+
+
+def _no_mark(step: str) -> None:
+    """:func:`fused_layers`' default ``mark``: nothing."""
 
 
 def _channels_last(x: torch.Tensor) -> np.ndarray:
