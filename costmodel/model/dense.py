@@ -22,7 +22,8 @@ rounding (tested to 1e-4 relative, borders included). Maps are cut into tiles of
 positions, each tile with its ``w - 2`` corners of overlap, so memory stays bounded for any
 map size; tiles are batched, run channels-last (oneDNN convolutions), and on the CPU spread
 over torch's thread count as independent single-threaded tasks (:func:`map_single_threaded`),
-a map-frame costmap's tiles from their own blocks of cells (:func:`map_frame_member_outputs`).
+a map-frame costmap's tiles from their own blocks of cells (:func:`map_frame_member_outputs`),
+their corner features written channels-last in one pass (``costmodel.model.dense_features``).
 
 :func:`heading_costmap` scores the same network on a map resampled on a grid rotated to a
 heading (robot-frame windows, ``costmodel.model.oriented``), for oriented costmaps.
