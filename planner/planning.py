@@ -113,14 +113,22 @@ def warm_up() -> float:
     them (about 0.3 s), the very first call after an install compiles them (about 2 s). A
     service calls this at start-up so that its first request does not pay that.
     """
+    import itertools
     import time
 
     from planner.methods.grid_search import grid_search
 
     began = time.perf_counter()
-    for dtype in (np.float32, np.float64):  # the two costmap types compiled for, unoriented and oriented
-        plan(np.ones((3, 3), dtype=dtype), (0, 0), (2, 2))
-        plan(np.ones((8, 3, 3), dtype=dtype), (0, 0), (2, 2))
-        spread = np.where(np.eye(3, dtype=bool), 1.0, 9.0).astype(dtype)  # buckets: the kernel on two threads
+    # Numba compiles one signature per array type, and a read-only costmap (the service's, read
+    # from its store without a copy) is another type than a writable one: both, or a server's
+    # first plans compile them while it answers (22.7 and 42.2 CPU-s in two test servers).
+    for dtype, writable in itertools.product((np.float32, np.float64), (True, False)):
+        def typed(values: np.ndarray, dtype: type = dtype, writable: bool = writable) -> np.ndarray:
+            values = values.astype(dtype)
+            values.flags.writeable = writable
+            return values
+        plan(typed(np.ones((3, 3))), (0, 0), (2, 2))
+        plan(typed(np.ones((8, 3, 3))), (0, 0), (2, 2))
+        spread = typed(np.where(np.eye(3, dtype=bool), 1.0, 9.0))  # buckets: the kernel on two threads
         grid_search(prepare(spread), (0, 0), (2, 2), get_objective("cell_sum"), 8, True, threads=True)
     return time.perf_counter() - began
