@@ -15,8 +15,10 @@ members' mean, an ensemble's σ their spread (``costmodel.model.ensemble``). ``a
 
 Both scoring paths do the same arithmetic: :meth:`StackedClassifier.score_cells` (a cell's
 window alone, the features at the pose's continuous yaw) and :meth:`StackedClassifier.costmap_layers`
-(every cell and heading bin at once: the members' dense ``[K, H, W]`` P, the features' linear
-part by ``costmodel.model.residual.linear_bins``), equal at each bin's heading to 1e-4 (tested).
+(every cell and heading bin at once: a heading-aware network's coefficient map and the features
+in one pass, ``costmodel.model.stack_dense``; a window network's dense ``[K, H, W]`` P and the
+features' linear part by ``costmodel.model.residual.linear_bins``), equal at each bin's heading
+to 1e-4 (tested).
 A network of one heading bin (a map-frame ``terrex-cnn-v1``) may only weigh heading-free features
 (:data:`HEADING_FREE`), so its costmap keeps its one bin. A card without a ``stack`` block is the
 network's P as it is (``costmodel.model.loading``).
@@ -27,7 +29,7 @@ from __future__ import annotations
 import copy
 import math
 import os
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -50,6 +52,7 @@ from costmodel.model.members import member_models
 from costmodel.model.network import ARCHITECTURE_ID, MIN_LOG_COST
 from costmodel.model.oriented import bin_heading, costmap_request, select_heading
 from costmodel.model.residual import linear_bins
+from costmodel.model.stack_dense import stack_fields, stack_logits
 
 STACK_ID = "terrex-stack-v1"
 SCORE = "log(artanh(p))"
@@ -117,17 +120,11 @@ class StackHead:
         return expit(out, out=out)
 
 
-def member_scores(member: CostModel | HeadingModel, terrain: TerrainMap, bins: list[int], count: int,
-                  heading: str | int, device: str | None) -> np.ndarray:
-    """One network's scores ``z`` of every cell at the bins ``bins`` (of ``count``), float32 ``[B, H,
-    W]``, NaN where not scored: a heading-aware network's straight from its coefficient map (its
-    Fourier series at each bin's heading, clipped to the scores a float32 P gives: what the pose
-    path reads, without the output's adjustment and its inverse), another's :func:`network_score`
-    of its costmap at the ``heading`` selection's bins."""
-    if isinstance(member, HeadingModel):
-        basis = heading_basis(np.array([bin_heading(k, count) for k in bins]), member.harmonics).astype(np.float32)
-        z = np.tensordot(basis, member.coefficient_map(terrain, device=device), axes=1)
-        return np.clip(z, Z_FLOOR, Z_CEILING, out=z)
+def member_scores(member: CostModel, terrain: TerrainMap, bins: list[int], count: int, heading: str | int,
+                  device: str | None) -> np.ndarray:
+    """A window network's scores ``z`` (:func:`network_score` of its costmap) of every cell at the
+    bins ``bins`` (of ``count``, as the ``heading`` selection asks them), float32 ``[B, H, W]``, NaN
+    where not scored."""
     selection = heading if isinstance(heading, int) and not isinstance(heading, bool) else "all"
     p = member.costmap_layers(terrain, heading=selection, layers=("mean",), headings=count, device=device)["mean"]
     return network_score(p.reshape(len(bins), *terrain.shape))
@@ -219,17 +216,11 @@ class StackedClassifier(CardView):
                        headings: int | None = None, device: str | None = None) -> dict[str, np.ndarray]:
         """The ``layers`` of :meth:`costmap` by name, from one pass of each member's network."""
         names, count, bins = costmap_request(self, terrain, heading, layers, headings)
-        angles = [0.0] * len(bins) if self.head.heading_free else [bin_heading(k, count) for k in bins]
-        linear = linear_bins(self.head.linear, terrain, angles[:1] if self.head.heading_free else angles)
-
-        def logits(member: CostModel | HeadingModel) -> np.ndarray:
-            return self.head.logit(member_scores(member, terrain, bins, count, heading, device), linear)
-
         if self.members == 1 and heading == "min":
             # σ is monotone: the least P over the bins is σ of the least logit (NaN bins skipped)
-            least = np.fmin.reduce(logits(self._members[0]), axis=0)
+            least = next(self._member_logits(terrain, bins, count, heading, True, device))[0]
             return {"mean": expit(least, out=least)}
-        member_p = [expit(z, out=z) for z in (logits(member) for member in self._members)]
+        member_p = [expit(z, out=z) for z in self._member_logits(terrain, bins, count, heading, False, device)]
         per_bin = [member_p[0] if len(member_p) == 1 else
                    np.stack(member_p).mean(axis=0, dtype=np.float64).astype(np.float32)]
         if "sigma" in names:
@@ -238,6 +229,29 @@ class StackedClassifier(CardView):
                                   count)
         index = {"mean": 0, "sigma": 1}
         return {name: selected[:, index[name]] if heading == "all" else selected[index[name]] for name in names}
+
+    def _member_logits(self, terrain: TerrainMap, bins: list[int], count: int, heading: str | int, least: bool,
+                       device: str | None) -> Iterator[np.ndarray]:
+        """Each member's stacked logits of every cell at the bins ``bins`` (of ``count``), float32
+        ``[B, H, W]``, or with ``least`` the least over the bins ``[1, H, W]``. A heading-aware
+        network's come from its coefficient map in one pass with the features
+        (``costmodel.model.stack_dense``: its Fourier series at each bin's heading clipped to the
+        scores a float32 P gives — what the pose path reads, without the output's adjustment and
+        its inverse); a window network's from its costmap's P and the features' linear part."""
+        angles = [bin_heading(k, count) for k in bins]
+        fields = linear = None   # made for the first member that needs them, shared by the others
+        for member in self._members:
+            if isinstance(member, HeadingModel):
+                fields = stack_fields(self.head.linear, terrain) if fields is None else fields
+                yield stack_logits(fields, self.head.linear, self.head.score_weight,
+                                   member.coefficient_map(terrain, device=device),
+                                   heading_basis(np.array(angles), member.harmonics), np.array(angles),
+                                   (Z_FLOOR, Z_CEILING), least=least)
+                continue
+            if linear is None:
+                linear = linear_bins(self.head.linear, terrain, angles[:1] if self.head.heading_free else angles)
+            z = self.head.logit(member_scores(member, terrain, bins, count, heading, device), linear)
+            yield np.fmin.reduce(z, axis=0, keepdims=True) if least else z
 
     def save(self, directory: str | os.PathLike) -> Path:
         """Write ``directory/model.safetensors`` and ``directory/card.json``; returns the directory."""
