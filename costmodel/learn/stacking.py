@@ -25,8 +25,9 @@ on the features the product computes densely.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 
@@ -79,6 +80,12 @@ def stack_poses(model, val_runs: Sequence[Run], footprint: tuple[float, float]) 
     return StackPoses(*(np.concatenate([part[k] for part in parts]) for k in range(4)))
 
 
+class Predictor(Protocol):
+    """A map fitted on poses: P(not traversable) of new poses' scores and features."""
+
+    def predict(self, z: np.ndarray, features: np.ndarray) -> np.ndarray: ...
+
+
 @dataclass(frozen=True)
 class Fitted:
     """One candidate fitted on pooled poses: P of new poses, and its stack (None: ``platt``)."""
@@ -124,9 +131,13 @@ def candidates_for(headings: int) -> list[str]:
             if headings > 1 or used is None or all(feature in HEADING_FREE for feature in used)]
 
 
-def left_out_brier(parts: Sequence[StackPoses], names: Sequence[str]) -> dict[str, float | None]:
+def left_out_brier(parts: Sequence[StackPoses], names: Sequence[str],
+                   fitter: Callable[[str, np.ndarray, np.ndarray, np.ndarray], Predictor] | None = None,
+                   ) -> dict[str, float | None]:
     """Each candidate's Brier score over the poses of every validation terrain left out in turn
-    (fitted on the others' poses; module docstring); None without two terrains of both classes."""
+    (fitted on the others' poses by ``fitter(name, z, features, y)``, default :func:`fit`; module
+    docstring); None without two terrains of both classes."""
+    fitter = fitter or fit
     z, features, y, terrain = (np.concatenate([getattr(part, key) for part in parts])
                                for key in ("z", "features", "y", "terrain"))
     predicted: dict[str, list[np.ndarray]] = {name: [] for name in names}
@@ -136,7 +147,7 @@ def left_out_brier(parts: Sequence[StackPoses], names: Sequence[str]) -> dict[st
         if np.unique(y[rest]).size < 2:
             continue
         for name in names:
-            predicted[name].append(fit(name, z[rest], features[rest], y[rest]).predict(z[at], features[at]))
+            predicted[name].append(fitter(name, z[rest], features[rest], y[rest]).predict(z[at], features[at]))
         labels.append(y[at])
     if len(labels) < 2:
         return {name: None for name in names}

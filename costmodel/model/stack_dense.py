@@ -10,15 +10,26 @@ import numpy as np
 import torch
 
 from costmodel.model.dense import map_single_threaded
-from costmodel.model.heading_features import FeatureFields
+from costmodel.model.heading_features import FEATURES, FeatureFields
 from costmodel.model.linear_head import LinearHead
 from costmodel.model.stack_kernels import stack_band
+
+ROUGHNESS_FIELD = 2   # of FeatureFields.padded: g_x, g_y, roughness, level, strip
 
 
 def stack_fields(linear: LinearHead, terrain) -> FeatureFields:
     """The features' map-frame fields of ``terrain`` for ``linear``'s footprint, in bands over
     torch's threads: once per costmap, shared by every member of an ensemble."""
     return linear.fields(terrain, map_bands=map_single_threaded, bands=torch.get_num_threads())
+
+
+def roughness_linear(fields: FeatureFields, linear: LinearHead) -> np.ndarray:
+    """The linear part ``w · f + b`` of a heading-free stack (weight on roughness alone, the one
+    heading-free feature) at every cell, float32 ``[1, H, W]``: the roughness field itself, with
+    no read at any heading (``heading_features``' arithmetic: the feature is the field's value)."""
+    margin = fields.margin
+    roughness = fields.padded[ROUGHNESS_FIELD, margin:-margin, margin:-margin].astype(np.float64)
+    return (roughness * linear.weights[FEATURES.index("roughness")] + linear.intercept).astype(np.float32)[None]
 
 
 def stack_logits(fields: FeatureFields, linear: LinearHead, score_weight: float, coefficients: np.ndarray,

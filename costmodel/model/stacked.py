@@ -52,7 +52,7 @@ from costmodel.model.members import member_models
 from costmodel.model.network import ARCHITECTURE_ID, MIN_LOG_COST
 from costmodel.model.oriented import bin_heading, costmap_request, select_heading
 from costmodel.model.residual import linear_bins
-from costmodel.model.stack_dense import stack_fields, stack_logits
+from costmodel.model.stack_dense import roughness_linear, stack_fields, stack_logits
 
 STACK_ID = "terrex-stack-v1"
 SCORE = "log(artanh(p))"
@@ -249,7 +249,8 @@ class StackedClassifier(CardView):
                                    (Z_FLOOR, Z_CEILING), least=least)
                 continue
             if linear is None:
-                linear = linear_bins(self.head.linear, terrain, angles[:1] if self.head.heading_free else angles)
+                linear = (roughness_linear(stack_fields(self.head.linear, terrain), self.head.linear)
+                          if self.head.heading_free else linear_bins(self.head.linear, terrain, angles))
             z = self.head.logit(member_scores(member, terrain, bins, count, heading, device), linear)
             yield np.fmin.reduce(z, axis=0, keepdims=True) if least else z
 

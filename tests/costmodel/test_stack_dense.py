@@ -2,7 +2,8 @@
 unfused arithmetic — the features' linear part of heading_features.dense_linear plus the weighted,
 clipped Fourier score — at every bin, with each group of features weighed or skipped, NaN where
 the coefficient map is, and the least over the bins; and a stacked heading-aware model weighing
-all nine features gives the pose's P in every costmap bin."""
+all nine features gives the pose's P in every costmap bin; a heading-free stack's linear part is
+the roughness field's."""
 
 from __future__ import annotations
 
@@ -14,7 +15,7 @@ from tests.testkit.stacked import random_classifier, stack_head
 from costmodel.model.fourier import heading_basis
 from costmodel.model.heading_features import FEATURES, dense_linear
 from costmodel.model.oriented import bin_heading
-from costmodel.model.stack_dense import stack_fields, stack_logits
+from costmodel.model.stack_dense import roughness_linear, stack_fields, stack_logits
 from costmodel.model.stacked import stacked
 
 EVERY_FEATURE = dict(zip(FEATURES, (0.8, -0.5, 12.0, 6.0, -4.0, 1.5, 3.0, -2.5, 2.0)))
@@ -64,3 +65,15 @@ def test_a_stacked_heading_aware_model_weighing_every_feature_is_the_pose_probab
     assert scored.sum() > 100 and np.array_equal(scored, np.isfinite(dense))
     np.testing.assert_allclose(dense[scored], pose[scored], rtol=1e-4, atol=1e-6)
     np.testing.assert_array_equal(model.costmap(terrain), np.min(every, axis=0))
+
+
+def test_a_heading_free_linear_part_is_the_features_at_any_heading():
+    terrain = random_map((33, 39))
+    head = stack_head({"roughness": 17.0}, intercept=0.3)
+    fields = stack_fields(head.linear, terrain)
+    found = roughness_linear(fields, head.linear)
+    assert found.shape == (1, *terrain.shape) and found.dtype == np.float32
+    for heading in (0.0, 2.1):
+        expected = dense_linear(fields, np.array([heading]), np.asarray(head.linear.weights), head.linear.intercept)
+        np.testing.assert_allclose(found, expected, rtol=1e-6, atol=1e-6)
+    assert np.ptp(found) > 0.1        # the roughness varies over the map
