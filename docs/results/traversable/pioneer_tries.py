@@ -2,7 +2,11 @@
 rank the Pioneer's held-out heightmaps better than the product's stack, each chosen on training
 terrain only?
 
-    python docs/results/traversable/pioneer_tries.py RESULTS_DIR CACHE OUT.json
+    python docs/results/traversable/pioneer_tries.py RESULTS_DIR CACHE OUT.json [FOLDS]
+    python docs/results/traversable/pioneer_tries.py --merge OUT.json PART.json ...
+
+FOLDS (e.g. ``0,1``): only those outer folds, their held-out P kept beside OUT.json in OUT.npz;
+``--merge`` pools such parts (the folds run as separate processes on a busy machine).
 
 RESULTS_DIR: a ``measure.py`` run (its results.json) whose members are in CACHE (run on the code
 that trained them). Per outer fold, as ``terrex train --cost traversable`` and the protocol do
@@ -22,7 +26,8 @@ each fitted on the pooled validation poses and applied to every member, the memb
 **Tries**: candidate sets, each chosen per fold by the product's rule — every validation heightmap
 left out in turn, lowest Brier score (``stacking.left_out_brier``; ties to ``platt``). Held-out
 AUC / Brier / ECE of every candidate in every fold and of every try as chosen, pooled over the
-folds; the held-out poses choose nothing. One JSON file; nothing is trained."""
+folds; the held-out poses choose nothing. One JSON file (and the held-out P in OUT.npz); nothing
+is trained."""
 import json
 import sys
 from pathlib import Path
@@ -86,13 +91,21 @@ def mean_p(parts: list) -> np.ndarray:
     return np.mean([np.tanh(np.exp(part.z)) for part in parts], axis=0)
 
 
-if __name__ == "__main__":
-    results, cache, out = json.loads((Path(sys.argv[1]) / "results.json").read_text()), Path(sys.argv[2]), sys.argv[3]
+def summary(folds: list, held: dict[str, list]) -> dict:
+    """The pooled held-out scores of every candidate and try (``held``: per fold P, and ``"y"``)."""
+    y = np.concatenate(held["y"])
+    return {"folds": folds, "pooled": {name: classification_scores(np.concatenate(v), y)
+                                       for name, v in held.items() if name != "y"}}
+
+
+def run(results: dict, cache: Path, only: set[int] | None) -> tuple[list, dict[str, list]]:
     footprint = get_robot("pioneer3at").footprint
     names = list(PRODUCT) + list(NEW)
     held: dict[str, list] = {**{name: [] for name in names}, **{f"chosen:{t}": [] for t in TRIES}, "y": []}
     folds = []
     for fold, dirs, runs, models, test_runs in fold_members(results, cache):
+        if only is not None and fold["fold"] not in only:
+            continue
         val_runs = [member_val_runs(cache, dirs[seed].name, runs) for seed in sorted(dirs)]
         # generalization_classify.calibration_variants' steps: the pooled map, its check against the members' own
         out_of_fold_parts = [out_of_fold(model, runs_) for model, runs_ in zip(models, val_runs)]
@@ -115,10 +128,31 @@ if __name__ == "__main__":
             held[f"chosen:{t}"].append(p[name])
         held["y"].append(y)
         folds.append({"fold": fold["fold"], "test_terrains": fold["test_terrains"], "val_poses": int(pooled(parts)[2].size),
-                      "left_out_brier": brier, "chosen": chosen, "platt_scope": platt_scope, "protocol_chosen": fold["calibration"]["chosen"],
+                      "left_out_brier": brier, "chosen": chosen, "platt_scope": platt_scope,
+                      "protocol_chosen": fold["calibration"]["chosen"],
                       "held_out": {name: classification_scores(p[name], y) for name in names}})
         print(json.dumps(folds[-1]["chosen"]), flush=True)
-    y = np.concatenate(held.pop("y"))
-    summary = {name: classification_scores(np.concatenate(v), y) for name, v in held.items()}
-    Path(out).write_text(json.dumps({"folds": folds, "pooled": summary}, indent=1))
-    print(json.dumps({name: {k: round(s[k], 3) for k in ("auc", "brier", "ece")} for name, s in summary.items()}))
+    return folds, held
+
+
+def write(out: str, folds: list, held: dict[str, list]) -> None:
+    found = summary(folds, held)
+    Path(out).write_text(json.dumps(found, indent=1))
+    np.savez_compressed(Path(out).with_suffix(".npz"), **{name: np.concatenate(v) for name, v in held.items()},
+                        sizes=np.array([len(v) for v in held["y"]]))
+    print(json.dumps({name: {k: round(s[k], 3) for k in ("auc", "brier", "ece")} for name, s in found["pooled"].items()}))
+
+
+if __name__ == "__main__":
+    if sys.argv[1] == "--merge":
+        folds, held = [], {}
+        for part in sys.argv[3:]:
+            folds += json.loads(Path(part).read_text())["folds"]
+            with np.load(Path(part).with_suffix(".npz")) as arrays:
+                for name in arrays.files:
+                    if name != "sizes":
+                        held.setdefault(name, []).append(arrays[name])
+        write(sys.argv[2], sorted(folds, key=lambda f: f["fold"]), held)
+    else:
+        only = {int(k) for k in sys.argv[4].split(",")} if len(sys.argv) > 4 else None
+        write(sys.argv[3], *run(json.loads((Path(sys.argv[1]) / "results.json").read_text()), Path(sys.argv[2]), only))
