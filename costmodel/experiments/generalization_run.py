@@ -20,10 +20,7 @@ from costmodel.learn.splits import terrain_of
 def dataset_files(dataset: Dataset, size: Sizes, cache: Path, pioneer_data: Path | None) -> list[Path]:
     if dataset.pool is not None:
         return pool_files(dataset.pool, cache)
-    files = pioneer_files(pioneer_data, cache)
-    if size.pioneer_runs is not None:
-        files = [path for path in files if path.stem in size.pioneer_runs]
-    return files
+    return pioneer_files(pioneer_data, cache, size.pioneer_runs)
 
 
 def run_generalization(out: str | os.PathLike, *, preset: str = "full", workers: int = 2,

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import hashlib
 import os
-from collections.abc import Sequence
+from collections.abc import Collection, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -98,9 +98,12 @@ def pool_files(spec: PoolSpec, cache: Path) -> list[Path]:
     return paths
 
 
-def pioneer_files(data_dir: Path | None, cache: Path) -> list[Path]:
+def pioneer_files(data_dir: Path | None, cache: Path, stems: Collection[str] | None = None) -> list[Path]:
     """Run files of the public Pioneer runs in ``data_dir`` (the chavez2018 folder; imported into
-    the cache once, keyed by the import code and the heightmaps' heights), sorted by name."""
+    the cache once, keyed by the import code and the heightmaps' heights), sorted by name: every
+    run, or those whose file stems are ``stems`` (a reduced protocol's few: only they are
+    imported, the quick protocol's 6 of 160). A whole import is marked ``.complete``, a part
+    ``.complete-<digest of its stems>``; each run file is written whole or not at all."""
     from costmodel.datasets.pioneer import import_pioneer
 
     if data_dir is None:
@@ -112,11 +115,14 @@ def pioneer_files(data_dir: Path | None, cache: Path) -> list[Path]:
 
     heights = hashlib.sha256(repr(sorted((k, v["z"]) for k, v in height_scales(data_dir).items())).encode())
     folder = cache / "pools" / f"pioneer3at-chavez2018-{pioneer_digest()}-h{heights.hexdigest()[:8]}"
-    done = folder / ".complete"
-    if not done.is_file():
-        import_pioneer(data_dir, folder, progress=False)
+    whole = folder / ".complete"
+    done = whole if stems is None else folder / f".complete-{hashlib.sha256(repr(sorted(stems)).encode()).hexdigest()[:12]}"
+    if not (whole.is_file() or done.is_file()):
+        for pattern in ["*.csv"] if stems is None else [f"{stem}.csv" for stem in sorted(stems)]:
+            import_pioneer(data_dir, folder, pattern=pattern, progress=False)
         done.write_text("imported\n")
-    return sorted(folder.glob("*.h5"))
+    files = sorted(folder.glob("*.h5"))
+    return files if stems is None else [path for path in files if path.stem in stems]
 
 
 def load_runs(paths: Sequence[Path]) -> list[Run]:

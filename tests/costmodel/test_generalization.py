@@ -10,9 +10,11 @@ import pytest
 from tests.testkit.data import shared_data
 
 from app.cli.main import main
+from costmodel.core.errors import FormatError
 from costmodel.core.traversability import TRAVERSABLE
 from costmodel.experiments.generalization import (FULL, QUICK, SCARAB_CANDIDATES, SMOKE, Candidate, Dataset, Fold,
                                                   choose, terrain_folds)
+from costmodel.experiments.pools import pioneer_files
 from costmodel.experiments.tasks import PREDICTIONS_FILE, model_dir
 from costmodel.experiments.generalization_classify import PREDICTORS as LABEL_PREDICTORS
 from costmodel.experiments.generalization_classify import Baselines
@@ -135,6 +137,20 @@ def test_label_baselines_and_calibration_error():
     assert auc(fitted.logistic.predict(features), labels) > 0.8
     assert ece(np.full(10, 0.2), np.array([1.0, 1] + [0] * 8)) == pytest.approx(0.0)
     assert ece(np.full(10, 0.9), np.zeros(10)) == pytest.approx(0.9)
+
+
+def test_a_reduced_protocol_imports_only_its_pioneer_runs(tmp_path):
+    data = shared_data("chavez2018")
+    stems = ("custom1_training_2", "rails2_training_3")
+    files = pioneer_files(data, tmp_path, stems)
+    assert [path.stem for path in files] == sorted(stems)
+    assert sorted(path.stem for path in files[0].parent.glob("*.h5")) == sorted(stems)   # the other 158 not imported
+    written = [path.stat().st_mtime_ns for path in files]
+    assert pioneer_files(data, tmp_path, stems[::-1]) == files                         # imported once
+    assert [path.stat().st_mtime_ns for path in files] == written
+    assert [path.stem for path in pioneer_files(data, tmp_path, stems[:1])] == [stems[0]]
+    with pytest.raises(FormatError, match="no run CSV matches 'nowhere_training_1.csv'"):
+        pioneer_files(data, tmp_path, ("nowhere_training_1",))
 
 
 def test_smoke_protocol_end_to_end(tmp_path, capsys):

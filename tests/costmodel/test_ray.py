@@ -1,4 +1,4 @@
-"""Trainings on Ray (issue 18): a quick protocol bit for bit the process pool's, a worker killed
+"""Trainings on Ray (issue 18): a smoke protocol bit for bit the process pool's, a worker killed
 mid-training (retried, or a clear error with the cache intact), Ctrl-C, auto's candidates as
 parallel tasks, bad addresses and a cluster without terrex. One local Ray instance with 2 CPUs
 for the module; the job backend's tests (through a real service) are at the end of this module."""
@@ -35,6 +35,7 @@ from costmodel.experiments.scenarios import draw_scenarios  # noqa: E402 - after
 from costmodel.experiments.tasks import RESULT_FILE, make_spec, model_dir, task_key  # noqa: E402 - after the Ray import skip
 from costmodel.learn.ray_support import connect, local_system_config, parallel_trainings  # noqa: E402 - after the Ray import skip
 from tests.testkit.synthetic import synthetic_run  # noqa: E402 - after the Ray import skip
+from tests.testkit.ray_start import start_local_ray  # noqa: E402 - after the Ray import skip
 from tests.testkit.processes import state  # noqa: E402 - after the Ray import skip
 from tests.testkit.waiting import wait_until  # noqa: E402 - after the Ray import skip
 from tests.testkit.timing import loaded_limit  # noqa: E402 - after the Ray import skip
@@ -47,11 +48,13 @@ TERREX = Path(sys.executable).with_name("terrex")
 def ray_address():
     """One local Ray instance (2 CPUs, no dashboard) for the module; its GCS address. Its task
     workers at this process's priority, as ``connect("local")`` starts them (Ray's default
-    lowers it by 15: beside two busy loops a task got ~3 % of a core)."""
-    ray.init(address="local", num_cpus=2, include_dashboard=False, object_store_memory=256 << 20,
-             logging_level="WARNING", _system_config=local_system_config())
+    lowers it by 15: beside two busy loops a task got ~3 % of a core). Started again where Ray's
+    fixed 30 s wait for its raylet ran out, what the failed start left ended first
+    (``tests.testkit.ray_start``: at a load of ~20 every Ray test had errored in set-up, round 9)."""
+    address = start_local_ray(num_cpus=2, include_dashboard=False, object_store_memory=256 << 20,
+                              logging_level="WARNING", _system_config=local_system_config())
     own_raylets()                       # found now, from the driver's thread, before any killer runs
-    yield ray.get_runtime_context().gcs_address
+    yield address
     ray.shutdown()
     own_raylets.cache_clear()
 
@@ -156,13 +159,15 @@ def with_deps(tasks: dict[str, Task], keys: list[str]) -> dict[str, Task]:
     return chosen
 
 
-def test_quick_protocol_on_ray_equals_the_process_pool_bit_for_bit_with_a_worker_killed(ray_address, tmp_path, capsys):
+def test_smoke_protocol_on_ray_equals_the_process_pool_bit_for_bit_with_a_worker_killed(ray_address, tmp_path, capsys):
     ray_cache, pool_cache = tmp_path / "ray-cache", tmp_path / "pool-cache"
     killer = Killer("terrex-train-")
     killer.start()
-    # the first of the quick protocol's scenarios (its 18 trainings of 54): every kind of training
-    # is in each scenario, and the equality below is per training
-    args = ["experiment", "table2", "--quick", "--scenarios", "1", "--json", "--ray", "--cache", str(ray_cache),
+    # the first of the smoke protocol's scenarios (its 18 trainings of 36): every kind of training
+    # is in each scenario, and the equality below is per training. The module's first test: its
+    # first tasks run on fresh workers, which import torch and the task's modules first (seconds
+    # even on an idle machine), so the killer finds a training still running 0.3 s after it started
+    args = ["experiment", "table2", "--smoke", "--scenarios", "1", "--json", "--ray", "--cache", str(ray_cache),
             "--out", str(tmp_path / "out")]
     assert main(args) == 0
     killer.stop.set()
@@ -173,7 +178,7 @@ def test_quick_protocol_on_ray_equals_the_process_pool_bit_for_bit_with_a_worker
     assert "--ray local" in (tmp_path / "out" / "TABLE.md").read_text()
 
     # The driver wrote every training into its cache, the killed one too.
-    protocol = replace(get_protocol("table2", preset="quick"), scenarios=1)
+    protocol = replace(get_protocol("table2", preset="smoke"), scenarios=1)
     tasks, _ = plan_trainings(protocol, draw_scenarios(protocol, pools_of(protocol, ray_cache, REPO)), ray_cache)
     assert all((model_dir(ray_cache, key) / RESULT_FILE).is_file() for key in tasks)
     killed = killer.killed[0].removeprefix("terrex-train-")
