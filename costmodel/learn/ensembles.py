@@ -14,13 +14,13 @@ passed as a value (a custom robot's profile travels to the workers with the othe
 
 from __future__ import annotations
 
-import multiprocessing
 import queue
 import threading
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
 
 from costmodel.core.errors import TerrexError
+from costmodel.core.processes import TRAINING_PRELOAD, forkserver_context
 from costmodel.core.traversability import TRAVERSABLE
 from costmodel.learn.cards import final_entry
 from costmodel.learn.parallel import init_training_process, training_map
@@ -80,9 +80,11 @@ def train_ensemble(runs: list, *, members: int, workers: int = 2, seed: int = 0,
 
 def _train_in_processes(runs: list, train_kwargs: dict, seeds: list[int], workers: int,
                         progress: Callable[[dict], None] | None) -> list[TrainedModel]:
-    """The members in ``workers`` spawned processes, their epochs relayed to ``progress`` in
-    this process (the first exception ``progress`` raises is raised after the members end)."""
-    context = multiprocessing.get_context("spawn")
+    """The members in ``workers`` processes forked from this process's forkserver (which imports
+    torch and the training modules once: ``costmodel.core.processes``; a spawned worker imported
+    them itself, 4-5 CPU-s each), their epochs relayed to ``progress`` in this process (the first
+    exception ``progress`` raises is raised after the members end)."""
+    context = forkserver_context(TRAINING_PRELOAD)
     failed: list[BaseException] = []
     with context.Manager() as manager:
         events = manager.Queue() if progress else None

@@ -44,16 +44,23 @@ def test_members_are_trainings_with_consecutive_seeds_and_their_own_validation(r
     assert len(card["datasets"]) == 4 and {d["role"] for d in card["datasets"]} == {"train"}
 
 
-def test_parallel_members_equal_members_trained_in_this_process(runs):
-    kwargs = dict(robot="scarab2", cost="velocity", epochs=1, seed=0)
-    inline = train_ensemble(runs[:3], members=2, workers=1, **kwargs)
+SMALL = dict(robot="scarab2", cost="velocity", epochs=1, seed=0)   # two members of 1 epoch on 3 runs
+
+
+@pytest.fixture(scope="module")
+def inline(runs):
+    """The SMALL ensemble trained in this process: what every other way of training it must equal."""
+    return train_ensemble(runs[:3], members=2, workers=1, **SMALL)
+
+
+def test_parallel_members_equal_members_trained_in_this_process(runs, inline):
     seen = []
-    parallel = train_ensemble(runs[:3], members=2, workers=2, progress=seen.append, **kwargs)
+    parallel = train_ensemble(runs[:3], members=2, workers=2, progress=seen.append, **SMALL)
     assert inline.card["weights_sha256"] == parallel.card["weights_sha256"]
     assert sorted(entry["member"] for entry in seen) == [0, 1]
 
 
-def test_a_parallel_training_map_trains_the_members_as_its_tasks(runs):
+def test_a_parallel_training_map_trains_the_members_as_its_tasks(runs, inline):
     from costmodel.learn.parallel import Sequential, use_training_map
 
     class Cluster(Sequential):          # a stand-in for Ray's map: records the tasks it ran
@@ -64,11 +71,9 @@ def test_a_parallel_training_map_trains_the_members_as_its_tasks(runs):
             self.tasks.extend(items)
             return super().map(fn, shared, items, on_done)
 
-    kwargs = dict(robot="scarab2", cost="velocity", epochs=1, seed=0)
-    inline = train_ensemble(runs[:3], members=2, workers=1, **kwargs)
     seen = []
     with use_training_map(Cluster()) as cluster:
-        mapped = train_ensemble(runs[:3], members=2, progress=seen.append, **kwargs)
+        mapped = train_ensemble(runs[:3], members=2, progress=seen.append, **SMALL)
     assert cluster.tasks == [0, 1] and inline.card["weights_sha256"] == mapped.card["weights_sha256"]
     assert [entry["member"] for entry in seen] == [0, 1] and all(entry["epoch"] == 1 for entry in seen)
 

@@ -62,8 +62,14 @@ def test_split_is_by_whole_runs_and_seeded(runs):
     assert split_runs(runs[:1], 0.25, seed=3) == (runs[:1], [])
 
 
-def test_training_is_deterministic_for_a_seed(runs):
-    first = costmodel.train(runs[:3], robot="scarab2", cost="velocity", epochs=2, seed=5)
+@pytest.fixture(scope="module")
+def short_training(runs):
+    """2 epochs of scarab2's default on 3 runs, seed 5 (read by the determinism and curve tests)."""
+    return costmodel.train(runs[:3], robot="scarab2", cost="velocity", epochs=2, seed=5)
+
+
+def test_training_is_deterministic_for_a_seed(runs, short_training):
+    first = short_training
     second = costmodel.train(runs[:3], robot="scarab2", cost="velocity", epochs=2, seed=5)
     other = costmodel.train(runs[:3], robot="scarab2", cost="velocity", epochs=2, seed=6)
     assert first.card["weights_sha256"] == second.card["weights_sha256"]
@@ -166,11 +172,10 @@ def test_huber_loss_is_squared_near_the_cost_and_linear_for_outliers():
     assert float(_loss(far, target, "mse", 1.0)) == pytest.approx(16 * HUBER_DELTA ** 2 / 2)
 
 
-def test_learning_curve_png(runs, tmp_path):
+def test_learning_curve_png(short_training, tmp_path):
     import matplotlib.image
 
-    model = costmodel.train(runs[:3], robot="scarab2", cost="velocity", epochs=3, seed=0)
-    path = plot_learning_curve(model.card["learning_curve"], tmp_path / "curve.png")
+    path = plot_learning_curve(short_training.card["learning_curve"], tmp_path / "curve.png")
     image = matplotlib.image.imread(path)
     assert image.shape[0] > 200 and image.shape[1] > 400
     assert image.std() > 0.01

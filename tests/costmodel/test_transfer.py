@@ -324,13 +324,12 @@ def test_cli_transfer_writes_the_student_and_prints_the_choice(spot_teacher, sca
     assert summary["choice"] in ("direct", "t0", "t4", "t8")
     assert summary["negative_transfer"] == (summary["choice"] == "direct")
     # the candidates trained in two worker processes (the default) or in this one: the same model
+    # (and without --json, the one line says the choice and why, as the card's record has it)
     weights = (out / "model.safetensors").read_bytes()
-    assert main(args + ["--frozen", "auto", "--workers", "1", "--json"]) == 0
-    assert json.loads(capsys.readouterr().out.strip().splitlines()[-1])["choice"] == summary["choice"]
-    assert (out / "model.safetensors").read_bytes() == weights
-    # without --json, the one line says the choice and why, as the card's record has it
     assert main(args + ["--frozen", "auto", "--workers", "1"]) == 0
+    assert (out / "model.safetensors").read_bytes() == weights
     auto = json.loads((out / "card.json").read_text())["lineage"]["auto"]
+    assert auto["choice"] == summary["choice"]
     line = next(text for text in capsys.readouterr().out.splitlines() if text.startswith(("chose", "negative")))
     why = "no further fold trained" if auto["screened_out"] else f"over {auto['validation_groups']} held-out runs"
     assert why in line and f"{auto['folds']} folds" in line

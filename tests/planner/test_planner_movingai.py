@@ -1,6 +1,8 @@
 """Every scenario of the Moving AI benchmark maps in ../shared/data/movingai reproduced (the
-``slow`` tier: about 40 s of CPU, and every 20th scenario of each map); the fast tier reproduces every
-20th scenario of the 256² map, which spans the lengths of its .scen file (they are sorted by length).
+``slow`` tier: about 30 s of CPU); the fast tier reproduces every 20th scenario of the 256² map,
+which spans the lengths of its .scen file (they are sorted by length). A 512² map's every 20th is
+not run: the slow tier runs each of its scenarios already, and the fast tier not at all (0.5-1.4 s
+of CPU each).
 
 Rules of the benchmark: 8-connected, unit cell costs, axial step 1, diagonal √2, no corner
 cutting — i.e. ``objective="cost_distance"`` (a step costs its length × the mean of two unit
@@ -47,13 +49,12 @@ def read_scenarios(path: Path) -> list[tuple[tuple[int, int], tuple[int, int], f
 
 
 MAPS = ["Berlin_0_256.map", "Paris_0_512.map", "random512-10-0.map", "random512-25-0.map"]
-FAST_MAP = "Berlin_0_256.map"  # the fast tier's map: each 512² map's every 20th is 0.5-1.4 s of CPU (slow tier)
+FAST_MAP = "Berlin_0_256.map"  # the fast tier's map (its every 20th)
 
 
 @pytest.mark.parametrize("name, stride", [
-    pytest.param(name, stride, id=f"{name}-{label}",
-                 marks=[] if stride == 20 and name == FAST_MAP else [pytest.mark.slow])
-    for name in MAPS for stride, label in ((1, "every"), (20, "every-20th"))])
+    *(pytest.param(name, 1, id=f"{name}-every", marks=[pytest.mark.slow]) for name in MAPS),
+    pytest.param(FAST_MAP, 20, id=f"{FAST_MAP}-every-20th")])
 def test_every_scenario_is_reproduced(name, stride):
     folder = shared_data("movingai")
     if not (folder / name).exists():
