@@ -358,7 +358,10 @@ def test_a_cluster_whose_python_has_no_terrex_is_refused(ray_address, tmp_path):
 
     (bare / "lib" / f"python{sys.version_info[0]}.{sys.version_info[1]}" / "site-packages" / "deps.pth").write_text(
         site.getsitepackages()[0] + "\n")
-    env = {"RAY_JOB_CONFIG_JSON_ENV_VAR": json.dumps({"runtime_env": {"py_executable": str(bare / "bin" / "python")}})}
+    # (no PYTHONPATH in the job's workers either: a suite run with the tree on it, as an A/B of two
+    # trees runs, would give the bare Python terrex, and the child would train the whole protocol)
+    runtime_env = {"py_executable": str(bare / "bin" / "python"), "env_vars": {"PYTHONPATH": ""}}
+    env = {"RAY_JOB_CONFIG_JSON_ENV_VAR": json.dumps({"runtime_env": runtime_env})}
     child = terrex(["experiment", "table2", "--quick", "--ray", ray_address, "--cache", str(tmp_path / "c"),
                     "--out", str(tmp_path / "o")], cwd=tmp_path, env=env)
     _, err = child.communicate(timeout=loaded_limit(120))  # a hang guard
