@@ -8,7 +8,7 @@ import sys
 import pytest
 
 from tests.testkit.processes import alive
-from tests.testkit.ray_start import STARTUP_TIMEOUT, start_retrying
+from tests.testkit.ray_start import STARTUP_TIMEOUT, patient_raylet_wait, start_retrying
 
 
 def sleeper() -> subprocess.Popen:
@@ -55,3 +55,22 @@ def test_another_error_or_the_last_try_s_is_raised_after_its_processes_are_ended
         for process in started:
             process.kill()
             process.wait()
+
+
+def test_ray_s_node_look_up_waits_for_the_node_within_the_deadline(monkeypatch):
+    services = pytest.importorskip("ray._private.services", reason="Ray is not installed")
+    misses = []
+
+    def get_node(gcs_address: str, node_id: str) -> dict:
+        if len(misses) < 3:                     # a raylet that registers on the fourth look-up
+            misses.append(node_id)
+            raise RuntimeError("node not found")
+        return {"NodeID": node_id}
+
+    monkeypatch.setattr(services, "get_node", get_node)
+    with patient_raylet_wait(30.0):
+        assert services.get_node("gcs", "n1") == {"NodeID": "n1"} and len(misses) == 3
+    assert services.get_node is get_node                                      # Ray's own again after
+    misses.clear()
+    with patient_raylet_wait(0.0), pytest.raises(RuntimeError, match="node not found"):
+        services.get_node("gcs", "n2")                                        # past the deadline: Ray's error

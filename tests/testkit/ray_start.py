@@ -6,22 +6,29 @@ in ``ray/_private/node.py``, no setting) and then raises "The current node timed
 startup"; on a loaded machine (round 10's decisive run: about 20 of them) the raylet takes
 longer. The failed start's ``Node`` is never made Ray's global one, so ``ray.shutdown()`` does
 not end the GCS, raylet and helpers it started: they are the processes below this one that the
-try started, and they are killed before the next try (or before the error is raised)."""
+try started, and they are killed before the next try (or before the error is raised). Retrying
+alone is not enough under a heavy load (at a 1-minute load of ~40 on 2 cores three tries in a
+row timed out, round 11), so Ray's wait is also made as long as the suite's other hang guards:
+30 s scaled by the load per core (:func:`patient_raylet_wait`)."""
 
 from __future__ import annotations
 
 import os
 import signal
-from collections.abc import Callable
+import time
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from typing import TypeVar
 
 from tests.testkit.processes import alive, descendants
+from tests.testkit.timing import loaded_limit
 from tests.testkit.waiting import wait_until
 
 T = TypeVar("T")
 
 STARTUP_TIMEOUT = "timed out during startup"   # Ray's message when its raylet did not register in time
 START_TRIES = 3
+RAYLET_WAIT_S = 30.0   # Ray's own, on an idle machine
 
 
 def end_processes_started_since(before: set[int], timeout_s: float = 30.0) -> list[int]:
@@ -53,14 +60,49 @@ def start_retrying(start: Callable[[], T], *, tries: int, retry_if: Callable[[Ex
     raise ValueError(f"tries must be at least 1, not {tries}")
 
 
+@contextmanager
+def patient_raylet_wait(seconds: float) -> Iterator[None]:
+    """Meanwhile, each of Ray's look-ups of a starting node (``ray._private.services.get_node``,
+    which its start calls in a loop that gives up 30 s after the first miss) itself polls until
+    the node has registered or ``seconds`` have passed. Where Ray has no such function, nothing
+    changes (the retries remain)."""
+    from ray._private import services
+
+    original = getattr(services, "get_node", None)
+    if original is None:
+        yield
+        return
+
+    def get_node(*args, **kwargs):
+        deadline = time.monotonic() + seconds
+        while True:
+            try:
+                return original(*args, **kwargs)
+            except RuntimeError:                   # not registered yet (Ray's own loop catches the same)
+                if time.monotonic() > deadline:
+                    raise
+                time.sleep(0.5)
+
+    services.get_node = get_node
+    try:
+        yield
+    finally:
+        services.get_node = original
+
+
 def start_local_ray(*, tries: int = START_TRIES, **options) -> str:
-    """``ray.init(address="local", **options)``, again (up to ``tries`` in all) where it timed out
-    during start-up; the instance's GCS address."""
+    """``ray.init(address="local", **options)`` with Ray's wait for its raylet scaled by the load
+    per core, and again (up to ``tries`` in all) where it still timed out during start-up; the
+    instance's GCS address."""
     import ray
 
     def timed_out(error: Exception) -> bool:
         ray.shutdown()                             # whatever global state the failed try set
         return STARTUP_TIMEOUT in str(error)
 
-    start_retrying(lambda: ray.init(address="local", **options), tries=tries, retry_if=timed_out)
+    def start() -> None:
+        with patient_raylet_wait(loaded_limit(RAYLET_WAIT_S)):
+            ray.init(address="local", **options)
+
+    start_retrying(start, tries=tries, retry_if=timed_out)
     return ray.get_runtime_context().gcs_address
