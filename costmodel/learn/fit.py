@@ -19,7 +19,7 @@ from costmodel.learn.augment import augment_with_yaw, check_group
 from costmodel.learn.crops import GROUP_POSES, crop_batch, crop_costs, crop_ready, epoch_groups, group_choice
 from costmodel.learn.metrics import (as_tensor, heading_inputs, mape, network_costs, network_predictions, rmse,
                                      unique_windows)
-from costmodel.learn.recipe import HUBER_DELTA, LOSSES, Progress
+from costmodel.learn.recipe import HUBER_DELTA, LOSSES, LR_PLATEAU_FACTOR, Progress
 from costmodel.model.dense import torch_threads
 from costmodel.model.fourier import FourierNet
 from costmodel.model.network import TrunkNet, check_window
@@ -31,7 +31,7 @@ def fit(network: TrunkNet, train_samples: SampleSet, val_samples: SampleSet | No
         progress: Progress | None = None, threads: int | None = 1, weight_decay: float = 0.0,
         loss: str = "mape", patience: int | None = None, augmentation: str | None = None,
         crop_group: int | None = GROUP_POSES, positive_weight: float = 1.0,
-        average_epochs: float | None = None) -> list[dict]:
+        average_epochs: float | None = None, lr_plateau: int | None = None) -> list[dict]:
     """Train ``network`` in place with Adam on MAPE; returns the history, one dict per epoch:
     ``{"epoch": k (1-based), "epochs": E, "loss": mean training loss over the epoch's batches,
     "val_loss": validation MAPE, "val_rmse": validation RMSE}`` (val keys None without
@@ -56,7 +56,12 @@ def fit(network: TrunkNet, train_samples: SampleSet, val_samples: SampleSet | No
     ``average_epochs``: an exponential moving average of the weights (and the batch
     normalisations' statistics) with a time constant of that many epochs
     (``torch.optim.swa_utils.AveragedModel``) is the network that is validated, stopped on and
-    kept, so the noise of the last steps does not decide the model.
+    kept, so the noise of the last steps does not decide the model. ``lr_plateau`` (with
+    validation samples): when more than that many epochs in a row have not lowered the
+    validation RMSE, the learning rate is cut to ``LR_PLATEAU_FACTOR`` of itself and the count
+    starts again (``torch.optim.lr_scheduler.ReduceLROnPlateau``, strictly lower as for ``patience``),
+    so that the steps shrink as the fit settles instead of kicking the weights at the rate of
+    the start (a rare stall's squared error moves a batch's gradient far).
 
     ``threads``: torch intra-op threads while fitting (None: torch's setting as it is). The
     default is one: the network is small, every op of a batch ends in a thread barrier, and on
@@ -93,13 +98,15 @@ def fit(network: TrunkNet, train_samples: SampleSet, val_samples: SampleSet | No
     if average_epochs is not None and not (isinstance(average_epochs, (int, float)) and not isinstance(average_epochs, bool)
                                            and math.isfinite(average_epochs) and average_epochs > 0):
         raise TerrexError(f"average epochs must be a positive number of epochs or None, got {average_epochs!r}")
+    if lr_plateau is not None and (isinstance(lr_plateau, bool) or not isinstance(lr_plateau, int) or lr_plateau < 1):
+        raise TerrexError(f"lr plateau must be a positive number of epochs or None, got {lr_plateau!r}")
 
     with torch_threads(threads):
         return _fit(network, train_samples, val_samples, epochs=epochs, lr=lr, batch_size=batch_size,
                     seed=seed, frozen_layers=frozen_layers, progress=progress, weight_decay=weight_decay,
                     loss=loss, patience=patience, augmentation=augmentation,
                     crop_group=crop_group if crop_ready(network, train_samples) else None,
-                    positive_weight=float(positive_weight), average_epochs=average_epochs)
+                    positive_weight=float(positive_weight), average_epochs=average_epochs, lr_plateau=lr_plateau)
 
 
 def _loss(predicted: torch.Tensor, target: torch.Tensor, kind: str, positive_weight: float) -> torch.Tensor:
@@ -127,7 +134,7 @@ def _fit(network: TrunkNet, train_samples: SampleSet, val_samples: SampleSet | N
          lr: float, batch_size: int, seed: int, frozen_layers: int, progress: Progress | None,
          weight_decay: float, loss: str, patience: int | None, augmentation: str | None,
          crop_group: int | None, positive_weight: float,
-         average_epochs: float | None) -> list[dict]:
+         average_epochs: float | None, lr_plateau: int | None) -> list[dict]:
     torch.manual_seed(seed)
     shuffle = torch.Generator().manual_seed(seed)
     mirrors = torch.Generator().manual_seed(seed + 1)
@@ -142,6 +149,9 @@ def _fit(network: TrunkNet, train_samples: SampleSet, val_samples: SampleSet | N
     trainable = [p for p in network.parameters() if p.requires_grad]
     optimizer = (torch.optim.AdamW(trainable, lr=lr, weight_decay=weight_decay) if weight_decay > 0
                  else torch.optim.Adam(trainable, lr=lr))
+    schedule = (torch.optim.lr_scheduler.ReduceLROnPlateau(optimizer, factor=LR_PLATEAU_FACTOR, patience=lr_plateau,
+                                                           threshold=0.0)
+                if lr_plateau is not None and has_val else None)
     count = len(train_samples)
     # the averaged weights: a decay per step whose time constant is average_epochs epochs of steps
     averaged = None if average_epochs is None else AveragedModel(
@@ -185,6 +195,8 @@ def _fit(network: TrunkNet, train_samples: SampleSet, val_samples: SampleSet | N
             entry["val_loss"] = (float(bce(torch.from_numpy(predicted), torch.from_numpy(val_samples.costs)))
                                  if loss == "bce" else mape(predicted, val_samples.costs))
             entry["val_rmse"] = rmse(predicted, val_samples.costs)
+            if schedule is not None:
+                schedule.step(entry["val_rmse"])
         history.append(entry)
         if progress is not None:
             progress(dict(entry))

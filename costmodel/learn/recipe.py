@@ -41,6 +41,8 @@ DEFAULT_FALLBACKS: dict[tuple[str, str], str] = {
 # mse); bce: the traversability classifier's (costmodel.learn.classify)
 LOSSES = ("mape", "mse", "huber", "bce")
 HUBER_DELTA = 1.0
+# the learning rate's cut after more than ``lr_plateau`` epochs without a lower validation RMSE
+LR_PLATEAU_FACTOR = 0.3
 CALIBRATIONS = ("platt", "temperature")   # z/T + b, or z/T alone (costmodel.learn.classify)
 # "samples": the validation samples as the recipe extracts them (cell means with average_cells);
 # "poses": every validation pose with its own 0/1 label
@@ -77,6 +79,8 @@ class Recipe:
                                       # epoch's weights are restored); None: train all epochs
     average_epochs: float | None = None  # an exponential moving average of the weights over about this many
                                       # epochs is what is validated, stopped on and kept; None: the weights
+    lr_plateau: int | None = None     # more epochs than this without a lower validation RMSE cut the learning
+                                      # rate to LR_PLATEAU_FACTOR of itself (and again after as many); None: constant
     augmentation: str | None = AUTO   # window symmetries (costmodel.learn.augment); "auto": the robot's
     fallback: str | None = AUTO       # "constant": the constant when the validation terrains say the
                                       # network is worse; "shrink": toward it, by validation; None: off;

@@ -1,0 +1,83 @@
+"""The training loop's learning-rate cut on a validation plateau (``lr_plateau``): when it cuts,
+read off the fit's own validation history, and that a plateau never reached changes nothing."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from costmodel.core.errors import TerrexError
+from costmodel.learn import fit as fit_module
+from costmodel.learn.fit import fit
+from costmodel.learn.recipe import LR_PLATEAU_FACTOR
+from costmodel.model.features import feature_channels
+from costmodel.model.network import CostNet
+from costmodel.model.samples import extract_samples
+from tests.testkit.synthetic import synthetic_run
+
+CHANNELS = ["elevation", "a", "b"]
+LR = 1e-2
+
+
+@pytest.fixture(scope="module")
+def samples():
+    def of(*seeds: int):
+        return extract_samples([synthetic_run(seed, poses=200) for seed in seeds], channels=CHANNELS, window=8,
+                               cost="velocity")
+    return of(0, 1), of(2)
+
+
+def trained(samples, epochs: int, **options) -> tuple[dict[str, torch.Tensor], list[dict]]:
+    torch.manual_seed(0)      # the same initial weights for every training
+    network = CostNet(feature_channels(CHANNELS))
+    train, val = samples
+    history = fit(network, train, val, epochs=epochs, batch_size=64, seed=3, lr=LR, loss="mse", **options)
+    return network.state_dict(), history
+
+
+def expected_rates(val_rmse: list[float], plateau: int) -> list[float]:
+    """The learning rate after each epoch's validation: cut once more than ``plateau`` epochs in
+    a row have not lowered the best validation RMSE so far, the count then starting again."""
+    rate, best, bad, rates = LR, float("inf"), 0, []
+    for value in val_rmse:
+        if value < best:
+            best, bad = value, 0
+        else:
+            bad += 1
+        if bad > plateau:
+            rate, bad = rate * LR_PLATEAU_FACTOR, 0
+        rates.append(rate)
+    return rates
+
+
+@pytest.mark.slow  # two small trainings of 12 epochs: about 2-4 s
+def test_the_rate_is_cut_after_each_plateau_of_the_validation_rmse(samples, monkeypatch):
+    seen: list[float] = []
+
+    class Recording(torch.optim.lr_scheduler.ReduceLROnPlateau):
+        def step(self, metrics, epoch=None):
+            super().step(metrics)
+            seen.append(self.optimizer.param_groups[0]["lr"])
+
+    monkeypatch.setattr(fit_module.torch.optim.lr_scheduler, "ReduceLROnPlateau", Recording)
+    state, history = trained(samples, 12, lr_plateau=1)
+    rates = expected_rates([entry["val_rmse"] for entry in history], plateau=1)
+    assert seen == pytest.approx(rates, rel=1e-12)
+    assert rates[-1] < LR        # the history did plateau, so the rule was exercised
+    monkeypatch.undo()
+    plain, _ = trained(samples, 12)
+    assert not torch.allclose(state["body.dense2.weight"], plain["body.dense2.weight"])
+
+
+@pytest.mark.slow  # two small trainings: about 1-2 s
+def test_a_plateau_never_reached_leaves_the_training_as_it_was(samples):
+    plain, plain_history = trained(samples, 4)
+    never, history = trained(samples, 4, lr_plateau=100)
+    assert history == plain_history
+    assert all(torch.equal(plain[key], value) for key, value in never.items())
+
+
+def test_a_bad_plateau_option_is_a_clear_error(samples):
+    network = CostNet(feature_channels(CHANNELS))
+    with pytest.raises(TerrexError, match="lr plateau"):
+        fit(network, samples[0], samples[1], epochs=1, lr_plateau=0)
