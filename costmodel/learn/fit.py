@@ -31,7 +31,8 @@ def fit(network: TrunkNet, train_samples: SampleSet, val_samples: SampleSet | No
         progress: Progress | None = None, threads: int | None = 1, weight_decay: float = 0.0,
         loss: str = "mape", patience: int | None = None, augmentation: str | None = None,
         crop_group: int | None = GROUP_POSES, positive_weight: float = 1.0,
-        average_epochs: float | None = None, lr_plateau: int | None = None) -> list[dict]:
+        average_epochs: float | None = None, lr_plateau: int | None = None,
+        stop_smoothing: int = 1) -> list[dict]:
     """Train ``network`` in place with Adam on MAPE; returns the history, one dict per epoch:
     ``{"epoch": k (1-based), "epochs": E, "loss": mean training loss over the epoch's batches,
     "val_loss": validation MAPE, "val_rmse": validation RMSE}`` (val keys None without
@@ -46,7 +47,10 @@ def fit(network: TrunkNet, train_samples: SampleSet, val_samples: SampleSet | No
     below ``HUBER_DELTA`` cost units, linear above), or ``"bce"`` for a
     classifier's probabilities against 0/1 labels: its validation RMSE is the Brier score's root), ``patience``
     (with validation samples: stop after that many epochs without a lower validation RMSE and
-    restore the weights of the best epoch; the history ends at the last epoch run) and
+    restore the weights of the best epoch; the history ends at the last epoch run; with
+    ``stop_smoothing`` k > 1 "lower" and "best" are of the mean validation RMSE of the last k
+    epochs, the first k - 1 epochs are no candidates, and the weights kept are those of the
+    epoch that ends the best such mean: :func:`best_epoch`) and
     ``augmentation`` (each epoch, every training window under a random element of that
     symmetry group, ``costmodel.learn.augment``). A heading-aware network
     (``costmodel.model.fourier``) is fit at each sample's yaw, moved with its window, and on
@@ -98,6 +102,8 @@ def fit(network: TrunkNet, train_samples: SampleSet, val_samples: SampleSet | No
     if average_epochs is not None and not (isinstance(average_epochs, (int, float)) and not isinstance(average_epochs, bool)
                                            and math.isfinite(average_epochs) and average_epochs > 0):
         raise TerrexError(f"average epochs must be a positive number of epochs or None, got {average_epochs!r}")
+    if isinstance(stop_smoothing, bool) or not isinstance(stop_smoothing, int) or stop_smoothing < 1:
+        raise TerrexError(f"stop smoothing must be a positive number of epochs, got {stop_smoothing!r}")
     if lr_plateau is not None and (isinstance(lr_plateau, bool) or not isinstance(lr_plateau, int) or lr_plateau < 1):
         raise TerrexError(f"lr plateau must be a positive number of epochs or None, got {lr_plateau!r}")
 
@@ -106,7 +112,8 @@ def fit(network: TrunkNet, train_samples: SampleSet, val_samples: SampleSet | No
                     seed=seed, frozen_layers=frozen_layers, progress=progress, weight_decay=weight_decay,
                     loss=loss, patience=patience, augmentation=augmentation,
                     crop_group=crop_group if crop_ready(network, train_samples) else None,
-                    positive_weight=float(positive_weight), average_epochs=average_epochs, lr_plateau=lr_plateau)
+                    positive_weight=float(positive_weight), average_epochs=average_epochs, lr_plateau=lr_plateau,
+                    stop_smoothing=stop_smoothing)
 
 
 def _loss(predicted: torch.Tensor, target: torch.Tensor, kind: str, positive_weight: float) -> torch.Tensor:
@@ -134,7 +141,7 @@ def _fit(network: TrunkNet, train_samples: SampleSet, val_samples: SampleSet | N
          lr: float, batch_size: int, seed: int, frozen_layers: int, progress: Progress | None,
          weight_decay: float, loss: str, patience: int | None, augmentation: str | None,
          crop_group: int | None, positive_weight: float,
-         average_epochs: float | None, lr_plateau: int | None) -> list[dict]:
+         average_epochs: float | None, lr_plateau: int | None, stop_smoothing: int) -> list[dict]:
     torch.manual_seed(seed)
     shuffle = torch.Generator().manual_seed(seed)
     mirrors = torch.Generator().manual_seed(seed + 1)
@@ -200,9 +207,10 @@ def _fit(network: TrunkNet, train_samples: SampleSet, val_samples: SampleSet | N
         history.append(entry)
         if progress is not None:
             progress(dict(entry))
-        if patience is not None and has_val:
-            if entry["val_rmse"] < best_rmse:
-                best_rmse, best_state, since_best = entry["val_rmse"], copy.deepcopy(judged.state_dict()), 0
+        if patience is not None and has_val and epoch >= stop_smoothing:
+            score = sum(e["val_rmse"] for e in history[-stop_smoothing:]) / stop_smoothing
+            if score < best_rmse:
+                best_rmse, best_state, since_best = score, copy.deepcopy(judged.state_dict()), 0
             else:
                 since_best += 1
                 if since_best >= patience:
@@ -215,11 +223,16 @@ def _fit(network: TrunkNet, train_samples: SampleSet, val_samples: SampleSet | N
     return history
 
 
-def best_epoch(history: Sequence[dict]) -> int | None:
-    """The epoch with the lowest validation RMSE (the first of equals), None without validation:
+def best_epoch(history: Sequence[dict], smoothing: int = 1) -> int | None:
+    """The epoch with the lowest validation RMSE (the first of equals) — with ``smoothing`` k, the
+    lowest mean over it and the k - 1 epochs before it, from epoch k on — None without validation:
     the epoch whose weights :func:`fit` restores when it stops early."""
-    scored = [(entry["val_rmse"], entry["epoch"]) for entry in history if entry["val_rmse"] is not None]
-    return min(scored)[1] if scored else None
+    values = [entry["val_rmse"] for entry in history]
+    if any(value is None for value in values) or len(values) < smoothing:
+        return None
+    scored = [(sum(values[end - smoothing:end]) / smoothing, history[end - 1]["epoch"])
+              for end in range(smoothing, len(values) + 1)]
+    return min(scored)[1]
 
 
 def learning_curve(history: Sequence[dict]) -> dict[str, list]:

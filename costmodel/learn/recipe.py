@@ -79,6 +79,8 @@ class Recipe:
                                       # epoch's weights are restored); None: train all epochs
     average_epochs: float | None = None  # an exponential moving average of the weights over about this many
                                       # epochs is what is validated, stopped on and kept; None: the weights
+    stop_smoothing: int = 1           # early stopping reads the mean validation RMSE of the last this many epochs
+                                      # (the weights kept: the epoch ending the best such mean); 1: each epoch's
     lr_plateau: int | None = None     # more epochs than this without a lower validation RMSE cut the learning
                                       # rate to LR_PLATEAU_FACTOR of itself (and again after as many); None: constant
     augmentation: str | None = AUTO   # window symmetries (costmodel.learn.augment); "auto": the robot's

@@ -178,7 +178,7 @@ def train(runs: list[Run], *, robot: str | RobotProfile, cost: str, channels: li
                   batch_size=opts["batch_size"], seed=seed, progress=progress, weight_decay=opts["weight_decay"],
                   loss=opts["loss"], patience=opts["patience"], augmentation=augmentation,
                   positive_weight=opts["positive_weight"], average_epochs=opts["average_epochs"],
-                  lr_plateau=opts["lr_plateau"])
+                  lr_plateau=opts["lr_plateau"], stop_smoothing=opts["stop_smoothing"])
     fallback = (fall_back(network, train_samples, val_samples, opts["fallback"]) if opts["fallback"]
                 else {"rule": None, "used": False, "alpha": 1.0, "reason": "off",
                       "level": float(train_samples.costs.mean())})
@@ -201,8 +201,8 @@ def train(runs: list[Run], *, robot: str | RobotProfile, cost: str, channels: li
             epochs=epochs, seed=seed, opts=opts, train_samples=train_samples, val_samples=val_samples,
             seconds=seconds, val_fraction=opts["val_fraction"], weight_decay=opts["weight_decay"],
             loss=opts["loss"], patience=opts["patience"], augmentation=augmentation, validation_split=split,
-            average_epochs=opts["average_epochs"], lr_plateau=opts["lr_plateau"],
-            epochs_run=len(history), best_epoch=best_epoch(history) if opts["patience"] else None,
+            average_epochs=opts["average_epochs"], lr_plateau=opts["lr_plateau"], stop_smoothing=opts["stop_smoothing"],
+            epochs_run=len(history), best_epoch=best_epoch(history, opts["stop_smoothing"]) if opts["patience"] else None,
             fallback=fallback, feature_range=feature_range(train_samples), **calibration))
     return model_of(network, card)
 

@@ -1,5 +1,7 @@
-"""The training loop's learning-rate cut on a validation plateau (``lr_plateau``): when it cuts,
-read off the fit's own validation history, and that a plateau never reached changes nothing."""
+"""Two rules of the training loop that read its validation history: the learning-rate cut on a
+plateau (``lr_plateau``: when it cuts, read off the history; a plateau never reached changes
+nothing) and early stopping on a trailing mean (``stop_smoothing``: the epoch it keeps and when
+it stops, read off the history; the kept weights are that epoch's)."""
 
 from __future__ import annotations
 
@@ -8,7 +10,7 @@ import torch
 
 from costmodel.core.errors import TerrexError
 from costmodel.learn import fit as fit_module
-from costmodel.learn.fit import fit
+from costmodel.learn.fit import best_epoch, fit
 from costmodel.learn.recipe import LR_PLATEAU_FACTOR
 from costmodel.model.features import feature_channels
 from costmodel.model.network import CostNet
@@ -77,7 +79,23 @@ def test_a_plateau_never_reached_leaves_the_training_as_it_was(samples):
     assert all(torch.equal(plain[key], value) for key, value in never.items())
 
 
-def test_a_bad_plateau_option_is_a_clear_error(samples):
+@pytest.mark.slow  # two small trainings of up to 40 epochs: about 3-6 s
+def test_smoothed_stopping_keeps_the_epoch_ending_the_best_mean_and_stops_patience_epochs_after_it(samples):
+    smoothing, patience = 3, 4
+    state, history = trained(samples, 40, patience=patience, stop_smoothing=smoothing)
+    values = [entry["val_rmse"] for entry in history]
+    means = {end: sum(values[end - smoothing:end]) / smoothing for end in range(smoothing, len(values) + 1)}
+    kept = min(means, key=lambda end: (means[end], end))
+    assert best_epoch(history, smoothing) == kept
+    assert len(history) == kept + patience < 40          # it did stop early, patience epochs after the best
+    # the trajectory up to there is the plain loop's: trained for exactly `kept` epochs it ends on the kept weights
+    replay, _ = trained(samples, kept)
+    assert all(torch.equal(replay[key], value) for key, value in state.items())
+
+
+def test_bad_stopping_options_are_clear_errors(samples):
     network = CostNet(feature_channels(CHANNELS))
     with pytest.raises(TerrexError, match="lr plateau"):
         fit(network, samples[0], samples[1], epochs=1, lr_plateau=0)
+    with pytest.raises(TerrexError, match="stop smoothing"):
+        fit(network, samples[0], samples[1], epochs=1, stop_smoothing=0)
