@@ -50,7 +50,7 @@ def fit(network: TrunkNet, train_samples: SampleSet, val_samples: SampleSet | No
     restore the weights of the best epoch; the history ends at the last epoch run; with
     ``stop_smoothing`` k > 1 "lower" and "best" are of the mean validation RMSE of the last k
     epochs, the first k - 1 epochs are no candidates, and the weights kept are those of the
-    epoch that ends the best such mean: :func:`best_epoch`) and
+    epoch that ends the best such mean: :func:`best_epoch`; k is at most ``epochs``) and
     ``augmentation`` (each epoch, every training window under a random element of that
     symmetry group, ``costmodel.learn.augment``). A heading-aware network
     (``costmodel.model.fourier``) is fit at each sample's yaw, moved with its window, and on
@@ -167,6 +167,7 @@ def _fit(network: TrunkNet, train_samples: SampleSet, val_samples: SampleSet | N
     judged: TrunkNet = network if averaged is None else averaged.module
     history: list[dict] = []
     best_rmse, best_state, since_best = math.inf, None, 0
+    smoothing = min(stop_smoothing, epochs)     # a training shorter than the window: the mean of all its epochs
     for epoch in range(1, epochs + 1):
         network.train()
         if crop_group is None:
@@ -207,8 +208,8 @@ def _fit(network: TrunkNet, train_samples: SampleSet, val_samples: SampleSet | N
         history.append(entry)
         if progress is not None:
             progress(dict(entry))
-        if patience is not None and has_val and epoch >= stop_smoothing:
-            score = sum(e["val_rmse"] for e in history[-stop_smoothing:]) / stop_smoothing
+        if patience is not None and has_val and epoch >= smoothing:
+            score = sum(e["val_rmse"] for e in history[-smoothing:]) / smoothing
             if score < best_rmse:
                 best_rmse, best_state, since_best = score, copy.deepcopy(judged.state_dict()), 0
             else:
@@ -225,11 +226,12 @@ def _fit(network: TrunkNet, train_samples: SampleSet, val_samples: SampleSet | N
 
 def best_epoch(history: Sequence[dict], smoothing: int = 1) -> int | None:
     """The epoch with the lowest validation RMSE (the first of equals) — with ``smoothing`` k, the
-    lowest mean over it and the k - 1 epochs before it, from epoch k on — None without validation:
-    the epoch whose weights :func:`fit` restores when it stops early."""
+    lowest mean over it and the k - 1 epochs before it, from epoch k on (k at most the epochs
+    run) — None without validation: the epoch whose weights :func:`fit` restores when it stops early."""
     values = [entry["val_rmse"] for entry in history]
-    if any(value is None for value in values) or len(values) < smoothing:
+    if not values or any(value is None for value in values):
         return None
+    smoothing = min(smoothing, len(values))
     scored = [(sum(values[end - smoothing:end]) / smoothing, history[end - 1]["epoch"])
               for end in range(smoothing, len(values) + 1)]
     return min(scored)[1]

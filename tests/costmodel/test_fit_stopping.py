@@ -91,6 +91,10 @@ def test_smoothed_stopping_keeps_the_epoch_ending_the_best_mean_and_stops_patien
     # the trajectory up to there is the plain loop's: trained for exactly `kept` epochs it ends on the kept weights
     replay, _ = trained(samples, kept)
     assert all(torch.equal(replay[key], value) for key, value in state.items())
+    # fewer epochs than the window: its mean over all of them, so the last epoch's weights
+    short, history = trained(samples, 2, patience=patience, stop_smoothing=smoothing)
+    assert best_epoch(history, smoothing) == 2
+    assert all(torch.equal(replay_value, short[key]) for key, replay_value in trained(samples, 2)[0].items())
 
 
 def test_bad_stopping_options_are_clear_errors(samples):
