@@ -37,6 +37,13 @@ DEFAULT_ARCHITECTURES: dict[tuple[str, str], str] = {
 DEFAULT_FALLBACKS: dict[tuple[str, str], str] = {
     ("scarab2", "velocity"): "constant",
 }
+# (robot, cost method) → the trailing window (epochs) its early stopping reads when the recipe's
+# stop_smoothing is "auto" (others: 1, each epoch's own validation RMSE); by bench/floor_curve.py's
+# inner cross-validation (docs/model.md, "The floor", round 11): scarab2 velocity's validation RMSE
+# on a few terrains jumps from epoch to epoch, and single early epochs were kept by chance
+DEFAULT_STOP_SMOOTHING: dict[tuple[str, str], int] = {
+    ("scarab2", "velocity"): 10,
+}
 # huber: squared below HUBER_DELTA cost units, linear above (a stall's outlier weighs less than under
 # mse); bce: the traversability classifier's (costmodel.learn.classify)
 LOSSES = ("mape", "mse", "huber", "bce")
@@ -63,6 +70,12 @@ def fallback_for(value: str | None, robot: str, cost: str) -> str | None:
     return DEFAULT_FALLBACKS.get((robot, cost), "shrink") if value == AUTO else value
 
 
+def stop_smoothing_for(value: int | str, robot: str, cost: str) -> int | str:
+    """The early-stopping window of a ``stop_smoothing`` option for ``robot``'s ``cost``: ``"auto"``
+    is :data:`DEFAULT_STOP_SMOOTHING`'s (1 where it names none); anything else is kept."""
+    return DEFAULT_STOP_SMOOTHING.get((robot, cost), 1) if value == AUTO else value
+
+
 @dataclass(frozen=True)
 class Recipe:
     """Every default of a training, in one place (docs/model.md "The recipe" says how each
@@ -79,8 +92,9 @@ class Recipe:
                                       # epoch's weights are restored); None: train all epochs
     average_epochs: float | None = None  # an exponential moving average of the weights over about this many
                                       # epochs is what is validated, stopped on and kept; None: the weights
-    stop_smoothing: int = 1           # early stopping reads the mean validation RMSE of the last this many epochs
-                                      # (the weights kept: the epoch ending the best such mean); 1: each epoch's
+    stop_smoothing: int | str = AUTO  # early stopping reads the mean validation RMSE of the last this many epochs
+                                      # (the weights kept: the epoch ending the best such mean); 1: each epoch's;
+                                      # "auto": the robot's for the cost (DEFAULT_STOP_SMOOTHING, else 1)
     lr_plateau: int | None = None     # more epochs than this without a lower validation RMSE cut the learning
                                       # rate to LR_PLATEAU_FACTOR of itself (and again after as many); None: constant
     augmentation: str | None = AUTO   # window symmetries (costmodel.learn.augment); "auto": the robot's

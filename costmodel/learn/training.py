@@ -39,7 +39,7 @@ from costmodel.learn.classify import CLASSIFIER_OPTIONS, PROBABILITY_CEILING, ca
 from costmodel.learn.cards import card_datasets, card_metrics, card_training
 from costmodel.learn.fallback import fall_back
 from costmodel.learn.fit import best_epoch, fit, learning_curve
-from costmodel.learn.recipe import AUTO, DEFAULT_RECIPE, TRAIN_OPTIONS, Progress, fallback_for
+from costmodel.learn.recipe import AUTO, DEFAULT_RECIPE, TRAIN_OPTIONS, Progress, fallback_for, stop_smoothing_for
 from costmodel.learn.residual import train_residual
 from costmodel.learn.splits import check_runs, common_c_max, matched_on, validation_split
 from costmodel.model.artifact import make_card
@@ -62,7 +62,8 @@ def resolve_recipe(options: dict, known: dict, *, profile: RobotProfile, cost: s
                    what: str) -> tuple[dict, list[str], int]:
     """``(options over the defaults in known, channels, window)`` for a training of the robot of
     ``profile`` for ``cost``: channels default to the robot's, the window to ``options["window"]`` or the
-    robot's, an ``"auto"`` fall-back to the robot's for the cost (``fallback_for``); a clear error for an unknown option, cost method, channel or window. ``what``
+    robot's, an ``"auto"`` fall-back and early-stopping window to the robot's for the cost
+    (``fallback_for``, ``stop_smoothing_for``); a clear error for an unknown option, cost method, channel or window. ``what``
     names the caller's options in the error."""
     unknown = sorted(set(options) - set(known))
     if unknown:
@@ -75,6 +76,8 @@ def resolve_recipe(options: dict, known: dict, *, profile: RobotProfile, cost: s
     window = check_window(opts["window"] if opts["window"] is not None else profile.window)
     if "fallback" in opts:
         opts["fallback"] = fallback_for(opts["fallback"], profile.name, cost)
+    if "stop_smoothing" in opts:
+        opts["stop_smoothing"] = stop_smoothing_for(opts["stop_smoothing"], profile.name, cost)
     return opts, channels, window
 
 

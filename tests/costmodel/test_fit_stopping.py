@@ -1,19 +1,22 @@
 """Two rules of the training loop that read its validation history: the learning-rate cut on a
 plateau (``lr_plateau``: when it cuts, read off the history; a plateau never reached changes
 nothing) and early stopping on a trailing mean (``stop_smoothing``: the epoch it keeps and when
-it stops, read off the history; the kept weights are that epoch's)."""
+it stops, read off the history; the kept weights are that epoch's), whose window is chosen per
+robot and cost by default (``recipe.DEFAULT_STOP_SMOOTHING``)."""
 
 from __future__ import annotations
 
 import pytest
 import torch
 
+import costmodel
 from costmodel.core.errors import TerrexError
 from costmodel.learn import fit as fit_module
 from costmodel.learn.fit import best_epoch, fit
-from costmodel.learn.recipe import LR_PLATEAU_FACTOR
+from costmodel.learn.recipe import (AUTO, DEFAULT_RECIPE, DEFAULT_STOP_SMOOTHING, LR_PLATEAU_FACTOR,
+                                   stop_smoothing_for)
 from costmodel.model.features import feature_channels
-from costmodel.model.network import CostNet
+from costmodel.model.network import ARCHITECTURE_ID, CostNet
 from costmodel.model.samples import extract_samples
 from tests.testkit.synthetic import synthetic_run
 
@@ -103,3 +106,19 @@ def test_bad_stopping_options_are_clear_errors(samples):
         fit(network, samples[0], samples[1], epochs=1, lr_plateau=0)
     with pytest.raises(TerrexError, match="stop smoothing"):
         fit(network, samples[0], samples[1], epochs=1, stop_smoothing=0)
+
+
+def test_auto_smoothing_is_the_robots_window_for_the_cost_and_a_named_one_is_kept():
+    assert DEFAULT_RECIPE.stop_smoothing == AUTO
+    assert stop_smoothing_for(AUTO, "scarab2", "velocity") == DEFAULT_STOP_SMOOTHING[("scarab2", "velocity")] == 10
+    assert stop_smoothing_for(AUTO, "scarab2", "slope") == stop_smoothing_for(AUTO, "my-custom-robot", "velocity") == 1
+    assert stop_smoothing_for(3, "scarab2", "velocity") == 3
+
+
+@pytest.mark.parametrize(("cost", "given", "window"), [("velocity", {}, 10), ("slope", {}, 1),
+                                                       ("velocity", {"stop_smoothing": 2}, 2)])
+def test_a_training_records_the_window_it_stopped_on(cost, given, window):
+    runs = [synthetic_run(seed, size=40, poses=200) for seed in range(5)]
+    model = costmodel.train(runs, robot="scarab2", cost=cost, epochs=1, seed=0, architecture_id=ARCHITECTURE_ID,
+                            **given)
+    assert model.card["training"]["stop_smoothing"] == window

@@ -76,8 +76,10 @@ def test_training_learns_a_learnable_cost(runs):
     # 20 epochs: scarab2's default, terrex-fourier-v1, trains on map crops with a window symmetry per
     # group of 32 consecutive samples (costmodel.learn.crops), slower per epoch on 6 runs this small
     # (after 12 epochs 0.45 x the constant's RMSE, after 20 0.33 x; every window alone: 0.32 x after 12)
+    # (stop_smoothing 1: the epoch kept is the one of the lowest validation RMSE; scarab2 velocity's
+    # default, a 10-epoch trailing mean, is tested in tests/costmodel/test_fit_stopping.py)
     model = costmodel.train(runs[:6], robot="scarab2", cost="velocity", epochs=20, seed=0, val_runs=runs[6:],
-                            progress=seen.append, lr=3e-3)
+                            progress=seen.append, lr=3e-3, stop_smoothing=1)
     curve = model.card["learning_curve"]
     assert [entry["epoch"] for entry in seen] == list(range(1, 21)) and seen[-1]["epochs"] == 20
     assert curve["loss"][-1] < 0.6 * curve["loss"][0]

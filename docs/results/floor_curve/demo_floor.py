@@ -7,8 +7,9 @@ app/worker.run_train calls it), scored as bench/floor_curve.py scores its valida
 bench's ``floor_gap_pose`` — beside the constant and the fitted linear geometric baseline). A
 measurement, not a choice: nothing is chosen on these terrains. One JSON line per case.
 
-    python docs/results/floor_curve/demo_floor.py CACHE [RUNS [EPOCHS [FAMILY [OPTIONS_JSON]]]]
-    (defaults: 4 runs, 8 epochs, family 0 — the demo's; CASES below)
+    python docs/results/floor_curve/demo_floor.py CACHE [RUNS [EPOCHS [FAMILY [OPTIONS_JSON [CASES]]]]]
+    (defaults: 4 runs, 8 epochs, family 0 — the demo's; every case of CASES below, or e.g.
+    scarab2:velocity; family 1400 with 20 runs and 300 epochs is bench/paths.py's own training)
 
 ``CACHE`` keeps each test run's pose truth (deterministic for its seed), so that a second
 model set is scored without recomputing it.
@@ -59,9 +60,10 @@ def main() -> None:
     cache = Path(sys.argv[1])
     runs_n, epochs, family = (int(sys.argv[i]) if len(sys.argv) > i else default for i, default in ((2, 4), (3, 8), (4, 0)))
     options = json.loads(sys.argv[5]) if len(sys.argv) > 5 else {}
-    for robot in sorted({robot for robot, _ in CASES}):
+    cases = [tuple(case.split(":", 1)) for case in sys.argv[6].split(",")] if len(sys.argv) > 6 else CASES
+    for robot in sorted({robot for robot, _ in cases}):
         profile = get_robot(robot)
-        methods = [cost for r, cost in CASES if r == robot]
+        methods = [cost for r, cost in cases if r == robot]
         validation = test_runs(robot, methods, cache)
         runs = simulate_runs(robot, runs_n, family, size_m=20.0)
         for cost in methods:
