@@ -19,7 +19,7 @@ from costmodel.learn.augment import augment_with_yaw, check_group
 from costmodel.learn.crops import GROUP_POSES, crop_batch, crop_costs, crop_ready, epoch_groups, group_choice
 from costmodel.learn.metrics import (as_tensor, heading_inputs, mape, network_costs, network_predictions, rmse,
                                      unique_windows)
-from costmodel.learn.recipe import HUBER_DELTA, LOSSES, Progress
+from costmodel.learn.recipe import HUBER_DELTA, LOSSES, LR_PLATEAU_FACTOR, Progress
 from costmodel.model.dense import torch_threads
 from costmodel.model.fourier import FourierNet
 from costmodel.model.network import TrunkNet, check_window
@@ -31,7 +31,8 @@ def fit(network: TrunkNet, train_samples: SampleSet, val_samples: SampleSet | No
         progress: Progress | None = None, threads: int | None = 1, weight_decay: float = 0.0,
         loss: str = "mape", patience: int | None = None, augmentation: str | None = None,
         crop_group: int | None = GROUP_POSES, positive_weight: float = 1.0,
-        average_epochs: float | None = None) -> list[dict]:
+        average_epochs: float | None = None, lr_plateau: int | None = None,
+        stop_smoothing: int = 1) -> list[dict]:
     """Train ``network`` in place with Adam on MAPE; returns the history, one dict per epoch:
     ``{"epoch": k (1-based), "epochs": E, "loss": mean training loss over the epoch's batches,
     "val_loss": validation MAPE, "val_rmse": validation RMSE}`` (val keys None without
@@ -46,7 +47,10 @@ def fit(network: TrunkNet, train_samples: SampleSet, val_samples: SampleSet | No
     below ``HUBER_DELTA`` cost units, linear above), or ``"bce"`` for a
     classifier's probabilities against 0/1 labels: its validation RMSE is the Brier score's root), ``patience``
     (with validation samples: stop after that many epochs without a lower validation RMSE and
-    restore the weights of the best epoch; the history ends at the last epoch run) and
+    restore the weights of the best epoch; the history ends at the last epoch run; with
+    ``stop_smoothing`` k > 1 "lower" and "best" are of the mean validation RMSE of the last k
+    epochs, the first k - 1 epochs are no candidates, and the weights kept are those of the
+    epoch that ends the best such mean: :func:`best_epoch`; k is at most ``epochs``) and
     ``augmentation`` (each epoch, every training window under a random element of that
     symmetry group, ``costmodel.learn.augment``). A heading-aware network
     (``costmodel.model.fourier``) is fit at each sample's yaw, moved with its window, and on
@@ -56,7 +60,12 @@ def fit(network: TrunkNet, train_samples: SampleSet, val_samples: SampleSet | No
     ``average_epochs``: an exponential moving average of the weights (and the batch
     normalisations' statistics) with a time constant of that many epochs
     (``torch.optim.swa_utils.AveragedModel``) is the network that is validated, stopped on and
-    kept, so the noise of the last steps does not decide the model.
+    kept, so the noise of the last steps does not decide the model. ``lr_plateau`` (with
+    validation samples): when more than that many epochs in a row have not lowered the
+    validation RMSE, the learning rate is cut to ``LR_PLATEAU_FACTOR`` of itself and the count
+    starts again (``torch.optim.lr_scheduler.ReduceLROnPlateau``, strictly lower as for ``patience``),
+    so that the steps shrink as the fit settles instead of kicking the weights at the rate of
+    the start (a rare stall's squared error moves a batch's gradient far).
 
     ``threads``: torch intra-op threads while fitting (None: torch's setting as it is). The
     default is one: the network is small, every op of a batch ends in a thread barrier, and on
@@ -93,13 +102,18 @@ def fit(network: TrunkNet, train_samples: SampleSet, val_samples: SampleSet | No
     if average_epochs is not None and not (isinstance(average_epochs, (int, float)) and not isinstance(average_epochs, bool)
                                            and math.isfinite(average_epochs) and average_epochs > 0):
         raise TerrexError(f"average epochs must be a positive number of epochs or None, got {average_epochs!r}")
+    if isinstance(stop_smoothing, bool) or not isinstance(stop_smoothing, int) or stop_smoothing < 1:
+        raise TerrexError(f"stop smoothing must be a positive number of epochs, got {stop_smoothing!r}")
+    if lr_plateau is not None and (isinstance(lr_plateau, bool) or not isinstance(lr_plateau, int) or lr_plateau < 1):
+        raise TerrexError(f"lr plateau must be a positive number of epochs or None, got {lr_plateau!r}")
 
     with torch_threads(threads):
         return _fit(network, train_samples, val_samples, epochs=epochs, lr=lr, batch_size=batch_size,
                     seed=seed, frozen_layers=frozen_layers, progress=progress, weight_decay=weight_decay,
                     loss=loss, patience=patience, augmentation=augmentation,
                     crop_group=crop_group if crop_ready(network, train_samples) else None,
-                    positive_weight=float(positive_weight), average_epochs=average_epochs)
+                    positive_weight=float(positive_weight), average_epochs=average_epochs, lr_plateau=lr_plateau,
+                    stop_smoothing=stop_smoothing)
 
 
 def _loss(predicted: torch.Tensor, target: torch.Tensor, kind: str, positive_weight: float) -> torch.Tensor:
@@ -127,7 +141,7 @@ def _fit(network: TrunkNet, train_samples: SampleSet, val_samples: SampleSet | N
          lr: float, batch_size: int, seed: int, frozen_layers: int, progress: Progress | None,
          weight_decay: float, loss: str, patience: int | None, augmentation: str | None,
          crop_group: int | None, positive_weight: float,
-         average_epochs: float | None) -> list[dict]:
+         average_epochs: float | None, lr_plateau: int | None, stop_smoothing: int) -> list[dict]:
     torch.manual_seed(seed)
     shuffle = torch.Generator().manual_seed(seed)
     mirrors = torch.Generator().manual_seed(seed + 1)
@@ -142,6 +156,9 @@ def _fit(network: TrunkNet, train_samples: SampleSet, val_samples: SampleSet | N
     trainable = [p for p in network.parameters() if p.requires_grad]
     optimizer = (torch.optim.AdamW(trainable, lr=lr, weight_decay=weight_decay) if weight_decay > 0
                  else torch.optim.Adam(trainable, lr=lr))
+    schedule = (torch.optim.lr_scheduler.ReduceLROnPlateau(optimizer, factor=LR_PLATEAU_FACTOR, patience=lr_plateau,
+                                                           threshold=0.0)
+                if lr_plateau is not None and has_val else None)
     count = len(train_samples)
     # the averaged weights: a decay per step whose time constant is average_epochs epochs of steps
     averaged = None if average_epochs is None else AveragedModel(
@@ -150,6 +167,7 @@ def _fit(network: TrunkNet, train_samples: SampleSet, val_samples: SampleSet | N
     judged: TrunkNet = network if averaged is None else averaged.module
     history: list[dict] = []
     best_rmse, best_state, since_best = math.inf, None, 0
+    smoothing = min(stop_smoothing, epochs)     # a training shorter than the window: the mean of all its epochs
     for epoch in range(1, epochs + 1):
         network.train()
         if crop_group is None:
@@ -185,12 +203,15 @@ def _fit(network: TrunkNet, train_samples: SampleSet, val_samples: SampleSet | N
             entry["val_loss"] = (float(bce(torch.from_numpy(predicted), torch.from_numpy(val_samples.costs)))
                                  if loss == "bce" else mape(predicted, val_samples.costs))
             entry["val_rmse"] = rmse(predicted, val_samples.costs)
+            if schedule is not None:
+                schedule.step(entry["val_rmse"])
         history.append(entry)
         if progress is not None:
             progress(dict(entry))
-        if patience is not None and has_val:
-            if entry["val_rmse"] < best_rmse:
-                best_rmse, best_state, since_best = entry["val_rmse"], copy.deepcopy(judged.state_dict()), 0
+        if patience is not None and has_val and epoch >= smoothing:
+            score = sum(e["val_rmse"] for e in history[-smoothing:]) / smoothing
+            if score < best_rmse:
+                best_rmse, best_state, since_best = score, copy.deepcopy(judged.state_dict()), 0
             else:
                 since_best += 1
                 if since_best >= patience:
@@ -203,11 +224,17 @@ def _fit(network: TrunkNet, train_samples: SampleSet, val_samples: SampleSet | N
     return history
 
 
-def best_epoch(history: Sequence[dict]) -> int | None:
-    """The epoch with the lowest validation RMSE (the first of equals), None without validation:
-    the epoch whose weights :func:`fit` restores when it stops early."""
-    scored = [(entry["val_rmse"], entry["epoch"]) for entry in history if entry["val_rmse"] is not None]
-    return min(scored)[1] if scored else None
+def best_epoch(history: Sequence[dict], smoothing: int = 1) -> int | None:
+    """The epoch with the lowest validation RMSE (the first of equals) — with ``smoothing`` k, the
+    lowest mean over it and the k - 1 epochs before it, from epoch k on (k at most the epochs
+    run) — None without validation: the epoch whose weights :func:`fit` restores when it stops early."""
+    values = [entry["val_rmse"] for entry in history]
+    if not values or any(value is None for value in values):
+        return None
+    smoothing = min(smoothing, len(values))
+    scored = [(sum(values[end - smoothing:end]) / smoothing, history[end - 1]["epoch"])
+              for end in range(smoothing, len(values) + 1)]
+    return min(scored)[1]
 
 
 def learning_curve(history: Sequence[dict]) -> dict[str, list]:
