@@ -31,6 +31,7 @@ CASES = (("scarab2", "velocity"), ("scarab2", "slope"), ("spot", "angle"))
 def test_runs(robot: str, methods: list[str], cache: Path) -> list:
     """``(run, {method: truth at each pose})`` of each test terrain's run, the truth from ``cache``
     when there."""
+    from costmodel.io.npyfile import read_stored_npy
     from costmodel.sim import generate_terrain, simulate_run
     from costmodel.sim.truth import pose_truth
 
@@ -44,7 +45,8 @@ def test_runs(robot: str, methods: list[str], cache: Path) -> list:
             cache.mkdir(parents=True, exist_ok=True)
             for method in methods:
                 np.save(files[method], truth[method])
-        out.append((run, {method: np.load(files[method]) for method in methods}))
+        # checked as bench/floor_curve.py reads its truth cache: one value per pose, nothing more
+        out.append((run, {method: read_stored_npy(files[method], (len(run.trajectory),)) for method in methods}))
         print(f"terrain {seed} {robot}: test run and truth", file=sys.stderr, flush=True)
     return out
 

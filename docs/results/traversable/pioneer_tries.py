@@ -36,8 +36,11 @@ import numpy as np
 from boosted_trees import BoostedTrees
 from member_calibration import fold_members
 
+from costmodel.core.budget import check_map_cells
+from costmodel.core.errors import FormatError
 from costmodel.core.robots import get_robot
 from costmodel.experiments.generalization_classify import member_val_runs
+from costmodel.io.npyfile import read_npz
 from costmodel.learn.logistic import Logistic
 from costmodel.learn.metrics import classification_scores
 from costmodel.learn.pooled_calibration import calibrate_pooled, cross_validated, out_of_fold
@@ -135,6 +138,14 @@ def run(results: dict, cache: Path, only: set[int] | None) -> tuple[list, dict[s
     return folds, held
 
 
+def held_poses_shape(name: str, shape: tuple[int, ...]) -> None:
+    """A part's arrays are one value per held-out pose (``sizes``: one per fold), within the cell
+    budget: checked before :func:`read_npz` allocates them."""
+    if len(shape) != 1:
+        raise FormatError(f"array {name!r} of shape {shape}: one value per pose expected")
+    check_map_cells(1, shape[0], f"array {name!r}")
+
+
 def write(out: str, folds: list, held: dict[str, list]) -> None:
     found = summary(folds, held)
     Path(out).write_text(json.dumps(found, indent=1))
@@ -148,10 +159,10 @@ if __name__ == "__main__":
         folds, held = [], {}
         for part in sys.argv[3:]:
             folds += json.loads(Path(part).read_text())["folds"]
-            with np.load(Path(part).with_suffix(".npz")) as arrays:
-                for name in arrays.files:
-                    if name != "sizes":
-                        held.setdefault(name, []).append(arrays[name])
+            arrays = read_npz(Path(part).with_suffix(".npz"), held_poses_shape)
+            for name, values in arrays.items():
+                if name != "sizes":
+                    held.setdefault(name, []).append(values)
         write(sys.argv[2], sorted(folds, key=lambda f: f["fold"]), held)
     else:
         only = {int(k) for k in sys.argv[4].split(",")} if len(sys.argv) > 4 else None
