@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import gc
 import importlib
+import logging
 import pickle
 from collections.abc import Callable
 from concurrent.futures import CancelledError
@@ -35,6 +36,11 @@ from app.store import CostmapRecord
 from costmodel.core.processes import preload_in_forkserver
 
 T = TypeVar("T")
+log = logging.getLogger("terrex.service")
+# A pool whose worker died while warming up (killed, or its initializer failed: the executor then
+# refuses all work and ends its other workers) is replaced and warmed again, this many times in all:
+# a service must not wait for its first request to find out it has no workers.
+START_TRIES = 3
 # A worker's in-memory arrays and maps: what it scored last. The service's own cache holds what
 # plans read; a worker re-reads a costmap only to draw it.
 WORKER_CACHE_BYTES = 64 << 20
@@ -122,6 +128,7 @@ class Compute:
         self.core = core
         self.threads = threads
         self.pool = None
+        self._stopped = False
         if processes:
             preload_in_forkserver(PRELOAD)
             self.pool = WorkPool("compute", processes, queue, retry_after_s, processes=True, start_method="forkserver",
@@ -135,14 +142,26 @@ class Compute:
 
     def start(self) -> None:
         """Start every worker process now, each loading the default models (blocks until
-        they are up: call it from a thread)."""
-        if self.pool is not None:
-            for future, _ in [self.pool.submit(_in_worker, warm) for _ in range(self.pool.workers)]:
-                try:
+        they are up: call it from a thread). A pool that broke meanwhile is replaced and
+        warmed again, up to :data:`START_TRIES` tries (then a RuntimeError)."""
+        if self.pool is None:
+            return
+        for attempt in range(1, START_TRIES + 1):
+            submitted = [self.pool.submit(_in_worker, warm) for _ in range(self.pool.workers)]
+            try:
+                for future, _ in submitted:
                     future.result()
-                except (CancelledError, BrokenProcessPool):  # the service stopped meanwhile
+                return
+            except CancelledError:  # the service stopped meanwhile
+                return
+            except BrokenProcessPool as broken:
+                if self._stopped:
                     return
+                log.warning("compute workers' warm-up, try %d of %d: %s", attempt, START_TRIES, broken)
+                self.pool.replace(submitted[0][1])
+        raise RuntimeError(f"the compute workers did not start in {START_TRIES} tries (the log says why)")
 
     def shutdown(self) -> None:
+        self._stopped = True
         if self.pool is not None:
             self.pool.shutdown()

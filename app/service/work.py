@@ -123,8 +123,9 @@ class WorkPool:
         return ThreadPoolExecutor(self.workers, thread_name_prefix=f"terrex-{self.name}",
                                   initializer=lower_thread_priority)
 
-    def _replace(self, broken: Executor) -> None:
-        """After a worker process died, the executor refuses all work: a new one takes over."""
+    def replace(self, broken: Executor) -> None:
+        """After a worker process died, the executor refuses all work: a new one takes over
+        (``broken``: the executor a task went to, :meth:`submit`'s second value)."""
         with self._lock:
             if self._executor is broken:
                 self._executor = self._new_executor()
@@ -151,7 +152,7 @@ class WorkPool:
             try:
                 future = executor.submit(fn, *args, **kwargs)
             except BrokenProcessPool:
-                self._replace(executor)
+                self.replace(executor)
                 executor = self._executor
                 future = executor.submit(fn, *args, **kwargs)
         except BaseException:
@@ -185,7 +186,7 @@ class WorkPool:
         try:
             return await work
         except BrokenProcessPool:
-            self._replace(executor)
+            self.replace(executor)
             raise WorkerLost(self.name) from None
 
     def shutdown(self) -> None:

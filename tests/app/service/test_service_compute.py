@@ -31,6 +31,15 @@ def spawned_children(pid: int) -> list[int]:
     return [child for child in descendants(pid) if name(child) == PROCESS_NAME]
 
 
+def start_state(server: Server) -> dict:
+    """What a start that does not come up shows: the processes below the service, its readiness
+    (the warm-up's pending and failed steps) and the end of its log."""
+    with server.client() as client:
+        ready = client.get("/v2/health/ready").json()
+    return {"processes": [(pid, name(pid)) for pid in descendants(server.process.pid)],
+            "ready": ready, "log": server.log.read_text()[-3000:]}
+
+
 def cpu_s(pid: int) -> float:
     """User + system CPU time of process ``pid`` so far, s."""
     fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
@@ -50,7 +59,7 @@ def server(tmp_path_factory):
     """A service of its own (a test kills one of its workers)."""
     server = Server(tmp_path_factory.mktemp("compute") / "data", env={"TERREX_COMPUTE_PROCESSES": "2"}).start()
     wait_until(lambda: len(spawned_children(server.process.pid)) == 2, loaded_limit(120),
-               "the service's two compute workers")
+               "the service's two compute workers", describe=lambda: start_state(server), max_interval_s=0.5)
     yield server
     server.stop()
 
