@@ -75,7 +75,10 @@ class SearchState:
         return self.heads[:2 * ring]
 
     def keep_heap(self, hnode: np.ndarray, hkey: np.ndarray) -> None:
-        """Keep the open lists' arrays a kernel returned (it grows them when they fill up)."""
+        """Keep the open lists' arrays a kernel returned (it grows them when they fill up); of
+        one size, as the heap kernel takes each one's halves to be the same."""
+        if hnode.size != hkey.size:
+            raise ValueError(f"open lists of {hnode.size} nodes and {hkey.size} keys")
         self.hnode, self.hkey = hnode, hkey
 
 

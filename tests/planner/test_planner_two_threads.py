@@ -114,8 +114,23 @@ def test_each_sides_pool_grown_from_a_few_entries_keeps_the_optimum(monkeypatch)
     cells, status, _, best = two_threads.search_both(problem, state, 0, n - 1, queue, 1 << 62, None)
     assert status == search_rules.FOUND and cells[0].tolist() == [0, 0] and cells[-1].tolist() == [89, 89]
     assert len(grown) >= 3  # 8 slots a side at first: grown to 64 or more on one side at least
+    assert state.hnode.size > 16 and state.hkey.size == state.hnode.size  # a heap search's halves next
     one = grid_search(grid, (0, 0), (89, 89), get_objective("cost_distance"), 8, True, threads=False)
     assert best[0] == pytest.approx(one.cost, rel=1e-12)
+
+
+def test_heap_searches_after_grown_two_thread_searches_on_pooled_states():
+    # plans of mixed sizes share the pooled states: a two-thread search that grew side 0's pool
+    # once left the state's heap keys at their old size, and a heap search after it wrote past
+    # them (heap corruption: aborts of the process a few thousand plans later)
+    rng = np.random.default_rng(2)
+    for _ in range(300):
+        side = int(rng.integers(3, 40))
+        costmap = rng.uniform(1.0, 10.0, (side, side))
+        grid = prepare(costmap)
+        two = grid_search(grid, (0, 0), (side - 1, side - 1), get_objective("cell_sum"), 8, True, threads=True)
+        one = grid_search(grid, (0, 0), (side - 1, side - 1), get_objective("cell_sum"), 8, True, threads=False)
+        assert two.cost == pytest.approx(one.cost, rel=1e-9)  # (the state's keep_heap refuses unequal arrays)
 
 
 def test_two_threads_only_for_long_plans_alone_in_the_process_with_a_core_idle(monkeypatch):
