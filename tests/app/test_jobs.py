@@ -10,6 +10,8 @@ from pathlib import Path
 
 import pytest
 
+from tests.testkit.timing import loaded_limit
+
 from app.jobs import JobRecord, JobRunner, Jobs
 from app.jobspec import JobSpec
 from app.store import Conflict, NotFound, Store
@@ -26,7 +28,9 @@ def spec(**extra) -> JobSpec:
 
 
 def wait_state(jobs: Jobs, job_id: str, states: set[str], timeout_s: float = 120.0) -> JobRecord:
-    deadline = time.monotonic() + timeout_s
+    """The job once in one of ``states``; ``timeout_s`` a hang guard on an idle machine, scaled
+    by the load per core (a worker is a fresh Python that imports torch first)."""
+    deadline = time.monotonic() + loaded_limit(timeout_s)
     while time.monotonic() < deadline:
         job = jobs.get(job_id)
         if job.state in states:
@@ -118,9 +122,11 @@ def _worker_pid(job_id: str) -> int | None:
 
 
 def _first_epoch(jobs: Jobs, job_id: str, timeout_s: float = 120.0) -> None:
-    deadline = time.monotonic() + timeout_s
-    while not (jobs.get(job_id).progress or {}).get("epoch"):
-        assert time.monotonic() < deadline, jobs.get(job_id)
+    """Until the job's worker reported an epoch: at once an error where the job ended first (its
+    record says why), and past ``timeout_s`` scaled by the load per core (a hang guard)."""
+    deadline = time.monotonic() + loaded_limit(timeout_s)
+    while not ((job := jobs.get(job_id)).progress or {}).get("epoch"):
+        assert job.state in ("queued", "running") and time.monotonic() < deadline, job
         time.sleep(0.1)
 
 

@@ -372,7 +372,8 @@ def test_a_cluster_whose_python_has_no_terrex_is_refused(ray_address, tmp_path):
 
 # --- jobs on Ray: terrex serve --jobs ray:ADDRESS --------------------------------------------
 
-from tests.testkit.service import Server, sse_events, upload_model, upload_runs, wait_for_job  # noqa: E402 - after the module's Ray skip
+from tests.testkit.service import (Server, first_epoch, sse_events, upload_model, upload_runs,  # noqa: E402 - after the module's Ray skip
+                                   wait_for_job, wait_for_job_to)
 
 
 @pytest.fixture(scope="module")
@@ -384,8 +385,9 @@ def ray_server(ray_address, tmp_path_factory):
     server.stop()
 
 
-def first_epoch(client, location: str) -> dict:
-    return wait_until(lambda: (client.get(location).json()["progress"] or {}).get("epoch"), what="the first epoch")
+def trained_an_epoch(client, location: str) -> dict:
+    """The job once its task reported an epoch (its state: a job that failed meanwhile says why)."""
+    return wait_for_job_to(client, location, first_epoch, "an epoch")
 
 
 def job_task_pids(job_id: str) -> list[int]:
@@ -437,16 +439,16 @@ def test_cancel_of_a_job_on_ray_stops_its_task(ray_server, sim_run_files):
         location = client.post("/v1/jobs", json={"kind": "train", "robot": "scarab2", "datasets": datasets,
                                                  "epochs": 500}).headers["location"]
         job_id = location.rsplit("/", 1)[1]
-        first_epoch(client, location)
+        trained_an_epoch(client, location)
         assert job_task_pids(job_id)
         assert client.post(f"{location}/cancel").status_code == 202
         job = wait_for_job(client, location, 60)
         assert job["state"] == "cancelled" and job["progress"]["epoch"] < 500
-        wait_until(lambda: not job_task_pids(job_id), 30, "the task's worker to stop")
+        wait_until(lambda: not job_task_pids(job_id), loaded_limit(30), "the task's worker to stop")
 
 
 def kill_job_worker(job_id: str) -> None:
-    pids = wait_until(lambda: job_task_pids(job_id), 60, "the job's task")
+    pids = wait_until(lambda: job_task_pids(job_id), loaded_limit(60), "the job's task")
     os.kill(pids[0], signal.SIGKILL)
 
 
@@ -457,7 +459,7 @@ def test_a_killed_worker_is_retried_then_the_job_fails_saying_why(ray_server, si
         # killed once: Ray runs the task again (TERREX_RAY_MAX_RETRIES=1), the job succeeds
         location = client.post("/v1/jobs", json=body).headers["location"]
         job_id = location.rsplit("/", 1)[1]
-        first_epoch(client, location)
+        trained_an_epoch(client, location)
         kill_job_worker(job_id)
         job = wait_for_job(client, location, 300)
         assert job["state"] == "succeeded" and job["attempt"] == 1, job
@@ -468,9 +470,9 @@ def test_a_killed_worker_is_retried_then_the_job_fails_saying_why(ray_server, si
         location = client.post("/v1/jobs", json={**body, "name": "never"}).headers["location"]
         job_id = location.rsplit("/", 1)[1]
         for _ in range(2):
-            first_epoch(client, location)
+            trained_an_epoch(client, location)
             kill_job_worker(job_id)
-            wait_until(lambda: not job_task_pids(job_id), 30, "the killed worker to go")
+            wait_until(lambda: not job_task_pids(job_id), loaded_limit(30), "the killed worker to go")
             client.get(location)
         job = wait_for_job(client, location, 120)
         assert job["state"] == "failed" and "the Ray worker running it died, 2 tries in all" in job["error"], job
@@ -483,9 +485,9 @@ def test_service_killed_during_a_ray_job_requeues_it_on_restart(ray_server, sim_
         location = client.post("/v1/jobs", json={"kind": "train", "robot": "scarab2", "datasets": datasets[:1],
                                                  "epochs": 40, "name": "restarted"}).headers["location"]
         job_id = location.rsplit("/", 1)[1]
-        first_epoch(client, location)
+        trained_an_epoch(client, location)
     ray_server.kill()
-    wait_until(lambda: not job_task_pids(job_id), 60, "Ray to end the task of the dead service")
+    wait_until(lambda: not job_task_pids(job_id), loaded_limit(60), "Ray to end the task of the dead service")
     ray_server.start()
     with ray_server.client() as client:
         job = wait_for_job(client, location, 300)

@@ -20,7 +20,6 @@ all-time peak: an upper bound).
 from __future__ import annotations
 
 import http.client
-import json
 import multiprocessing
 import os
 import time
@@ -34,6 +33,7 @@ import numpy as np
 
 from bench.mixed_load import control_server
 from tests.testkit.processes import descendants
+from tests.testkit.readiness import wait_warm
 from tests.testkit.service import Server, free_port
 from tests.testkit.timing import loaded_limit
 
@@ -62,11 +62,21 @@ def _reset_peak(pid: int) -> int | None:
         return None
 
 
-def _probe(port: int, samples, stop) -> None:
-    """``GET /v2/health/live`` every 20 ms until ``stop`` is set; puts ``(monotonic time at the
-    answer, latency ms)`` on ``samples`` (a failed probe: infinite)."""
-    connection = http.client.HTTPConnection("127.0.0.1", port, timeout=10)
+def _probe(port: int, samples, stop, active) -> None:
+    """``GET /v2/health/live`` every 20 ms while ``active`` is set, until ``stop`` is set; puts
+    ``(monotonic time at the answer, latency ms)`` on ``samples`` (a failed probe: infinite).
+    Idle, it waits for ``active`` without a connection (the service closes one that sends no
+    request within its header timeout; each active spell opens its own)."""
+    connection = None
     while not stop.is_set():
+        if not active.is_set():
+            if connection is not None:
+                connection.close()
+                connection = None
+            active.wait()
+            continue
+        if connection is None:
+            connection = http.client.HTTPConnection("127.0.0.1", port, timeout=10)
         began = time.perf_counter()
         try:
             connection.request("GET", "/v2/health/live")
@@ -79,37 +89,57 @@ def _probe(port: int, samples, stop) -> None:
             connection = http.client.HTTPConnection("127.0.0.1", port, timeout=10)
         samples.put((time.monotonic(), (time.perf_counter() - began) * 1000 if ok else float("inf")))
         stop.wait(0.02)
-    connection.close()
+    if connection is not None:
+        connection.close()
 
 
 class LiveProbe:
     """:func:`_probe` in a process of its own (a probe thread of the test process would wait for
     the test's GIL while it encodes a large upload, and measure that), on the server and on a
-    control server of its own."""
+    control server of its own, probing only inside :meth:`probing` (:func:`measure`'s request):
+    probing every 20 ms for a module's whole life cost 0.73-0.85 CPU-s per 20 s beside an idle
+    server (docs/testing.md, round 11)."""
 
     def __init__(self, port: int) -> None:
         context = multiprocessing.get_context("spawn")
         self._ready = context.Event()
+        self._active = context.Event()  # the probes probe while it is set
         control_port = free_port()
         self._control = context.Process(target=control_server, args=(control_port, self._ready), daemon=True)
         self._probes = []
         for probed in (port, control_port):
             samples, stop = context.Queue(), context.Event()
-            process = context.Process(target=_probe, args=(probed, samples, stop), daemon=True)
+            process = context.Process(target=_probe, args=(probed, samples, stop, self._active), daemon=True)
             self._probes.append((samples, stop, process, []))
 
     def start(self) -> "LiveProbe":
         self._control.start()
-        if not self._ready.wait(60):
-            raise AssertionError("the control server did not start within 60 s")
-        for samples, _, process, kept in self._probes:
+        if not self._ready.wait(loaded_limit(60)):
+            raise AssertionError(f"the control server did not start within {loaded_limit(60):g} s")
+        for _, _, process, _ in self._probes:
             process.start()
-            kept.append(samples.get(timeout=60))  # it answers: it is running
+        with self.probing():  # each answers: it is running
+            pass
         return self
+
+    @contextmanager
+    def probing(self) -> Iterator[None]:
+        """The probes probing for the block, from an answer of each after its start on (so a
+        stall at the block's start is seen)."""
+        since = time.monotonic()
+        self._active.set()
+        try:
+            for samples, _, _, kept in self._probes:
+                while not kept or kept[-1][0] <= since:
+                    kept.append(samples.get(timeout=loaded_limit(60)))
+            yield
+        finally:
+            self._active.clear()
 
     def between(self, first: float, last: float) -> tuple[list[float], list[float]]:
         """Latencies (ms) of the probes of the server and of the control server answered from
-        ``first`` to ``last`` (monotonic seconds), waiting for the one after ``last``."""
+        ``first`` to ``last`` (monotonic seconds), waiting for the one after ``last`` (call it
+        inside :meth:`probing`)."""
         windows = []
         for k, (samples, _, _, kept) in enumerate(self._probes):
             while not kept or kept[-1][0] <= last:
@@ -119,8 +149,10 @@ class LiveProbe:
         return windows[0], windows[1]
 
     def stop(self) -> None:
-        for _, stop, process, _ in self._probes:
+        for _, stop, _, _ in self._probes:
             stop.set()
+        self._active.set()  # (an idle probe waits for it)
+        for _, _, process, _ in self._probes:
             process.join(15)
             if process.is_alive():
                 process.kill()
@@ -141,23 +173,18 @@ def watching(server) -> Iterator[LiveProbe]:
 
 
 def settle(server, quiet_ms: float = 20.0, probes: int = 10, timeout_s: float = 120.0) -> None:
-    """Wait until the server's start-up work is done: readiness says ``warm`` (the warm-up
-    thread compiled the planner and the compute workers loaded their models: their memory
-    then no longer grows during a measured request), then ``probes`` liveness answers in a
-    row faster than ``quiet_ms``, all within ``timeout_s`` scaled by the load per core (a hang
-    guard: at load 14-18 on 2 cores the two compute workers' warm-up outlasted a fixed 120 s)."""
+    """Wait until the server's start-up work is done: its warm-up ended with every step done
+    (readiness's ``warming`` null, :func:`tests.testkit.readiness.wait_warm`: the planner
+    compiled, the compute workers' models loaded, so their memory no longer grows during a
+    measured request; a failed step fails at once, showing the start's state), then ``probes``
+    liveness answers in a row faster than ``quiet_ms`` within ``timeout_s`` scaled by the load
+    per core (a hang guard)."""
+    wait_warm(server)
     timeout_s = loaded_limit(timeout_s)
     deadline = time.monotonic() + timeout_s
     connection = http.client.HTTPConnection("127.0.0.1", server.port, timeout=10)
     quiet = 0
     try:
-        while True:
-            connection.request("GET", "/v2/health/ready")
-            if json.loads(connection.getresponse().read()).get("warm"):
-                break
-            if time.monotonic() > deadline:
-                raise AssertionError(f"the server's warm-up did not end within {timeout_s} s")
-            time.sleep(0.05)
         while quiet < probes:
             if time.monotonic() > deadline:
                 raise AssertionError(f"liveness did not settle under {quiet_ms} ms within {timeout_s} s")
@@ -219,10 +246,11 @@ def measure(server, send: Callable[[httpx.Client], httpx.Response], timeout_s: f
     measured."""
     pid = server.process.pid
     before = {p: rss for p in [pid, *descendants(pid)] if (rss := _reset_peak(p)) is not None}
-    with httpx.Client(base_url=server.base, timeout=timeout_s) as client:
+    with httpx.Client(base_url=server.base, timeout=timeout_s) as client, server.live_probe.probing():
         began = time.monotonic()
         response = send(client)
         ended = time.monotonic()
+        live_ms, control_ms = server.live_probe.between(began, ended)
     growth = {}
     for p, rss in before.items():
         try:
@@ -230,7 +258,7 @@ def measure(server, send: Callable[[httpx.Client], httpx.Response], timeout_s: f
         except (OSError, RuntimeError):  # a worker replaced meanwhile
             continue
     server_mb = growth.pop(pid)
-    measured = Measured(response, ended - began, server_mb, growth, *server.live_probe.between(began, ended))
+    measured = Measured(response, ended - began, server_mb, growth, live_ms, control_ms)
     print(f"\n{measured.line()}: {response.text[:160]}")
     return measured
 

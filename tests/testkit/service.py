@@ -141,6 +141,31 @@ def wait_for_job(client: httpx.Client, location: str, timeout_s: float = 300.0,
     raise AssertionError(f"job {location} did not reach {states} in {timeout_s} s: {job}")
 
 
+def wait_for_job_to(client: httpx.Client, location: str, reached: Callable[[dict], object], what: str,
+                    timeout_s: float = 300.0) -> dict:
+    """Poll a job until ``reached(job)`` is truthy (its first epoch, its ``running`` state) and
+    return the job: the job's own state, not a guess of how long its worker takes to start. An
+    AssertionError with the job at once where it ended without reaching it (a failed worker says
+    why), and once ``timeout_s`` (a hang guard on an idle machine, as :func:`wait_for_job`'s)
+    scaled by the load per core has passed."""
+    timeout_s = loaded_limit(timeout_s)
+    deadline = time.monotonic() + timeout_s
+    while True:
+        job = polled(client, location).json()
+        if reached(job):
+            return job
+        if job["state"] in ("succeeded", "failed", "cancelled"):
+            raise AssertionError(f"job {location} ended before {what}: {job}")
+        if time.monotonic() > deadline:
+            raise AssertionError(f"job {location} did not reach {what} in {timeout_s:g} s: {job}")
+        time.sleep(0.1)
+
+
+def first_epoch(job: dict) -> int | None:
+    """The job's last reported epoch (None before its first): :func:`wait_for_job_to`'s usual goal."""
+    return (job["progress"] or {}).get("epoch")
+
+
 def npy(response: httpx.Response) -> np.ndarray:
     """The array of a 200 answer in .npy format."""
     assert response.status_code == 200, response.text

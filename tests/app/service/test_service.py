@@ -17,8 +17,7 @@ import pytest
 
 from tests.testkit.service import Server, add_default_model, map_json, upload_model
 from tests.testkit.service import assert_problem
-from tests.testkit.timing import loaded_limit
-from tests.testkit.waiting import wait_until
+from tests.testkit.readiness import wait_warm
 
 
 
@@ -39,14 +38,14 @@ def test_serve_prints_its_url_and_a_request_to_paste(server):
     assert f"curl -s -X POST {server.base}/v1/plans" in printed
 
 
-def test_health_docs_and_metrics(client):
+def test_health_docs_and_metrics(server, client):
     assert client.get("/v2/health/live").json() == {"status": "live"}
     ready = client.get("/v2/health/ready")
     assert ready.status_code == 200 and ready.json()["ready"] is True
-    # the warm-up thread ends (planner, default models, compute workers): readiness says so
-    wait_until(lambda: client.get("/v2/health/ready").json()["warm"], timeout_s=loaded_limit(120), what="warm-up")
-    warming = client.get("/v2/health/ready").json()["warming"]  # every step done (not a deadline passed)
-    assert warming is None, warming
+    # the warm-up thread ends (planner, default models, compute workers), every step done (not a
+    # deadline passed): readiness says so (a failed step fails here at once, with the start's state)
+    wait_warm(server)
+    assert client.get("/v2/health/ready").json()["warm"] is True
     assert "swagger" in client.get("/docs").text.lower()
     paths = client.get("/openapi.json").json()["paths"]
     assert {"/v1/maps", "/v1/costmaps", "/v1/plans", "/v1/jobs", "/v1/models/{name}/versions"} <= set(paths)

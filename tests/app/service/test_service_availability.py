@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 from tests.testkit.service import Server, map_json, probe_liveness, raw_post, read_answer, upload_model, upload_runs
-from tests.testkit.service import refused, rss_mb
+from tests.testkit.service import refused, rss_mb, wait_for_job_to
 from tests.testkit.timing import loaded_limit
 from tests.testkit.waiting import wait_until
 
@@ -160,7 +160,7 @@ def test_event_streams_and_queued_jobs_are_capped(server, sim_run_files):
         refused(client.post("/v1/jobs", json={**job, "datasets": datasets + ["0" * 64, "1" * 64, "2" * 64, "3" * 64]}),
                 422, "invalid-input")
         running = client.post("/v1/jobs", json=job).headers["location"]
-        wait_until(lambda: client.get(running).json()["state"] == "running", loaded_limit(60), "the first job to run")
+        wait_for_job_to(client, running, lambda job: job["state"] == "running", "running")
         queued = [client.post("/v1/jobs", json=job) for _ in range(2)]
         assert [answer.status_code for answer in queued] == [202, 202]
         full = client.post("/v1/jobs", json=job)

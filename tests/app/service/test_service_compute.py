@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 from scipy.ndimage import gaussian_filter
 from tests.testkit.processes import descendants, name
+from tests.testkit.readiness import start_state, wait_warm
 from tests.testkit.service import Server, assert_problem, map_json, npy
 from tests.testkit.timing import loaded_limit
 from tests.testkit.waiting import wait_until
@@ -31,15 +32,6 @@ def spawned_children(pid: int) -> list[int]:
     return [child for child in descendants(pid) if name(child) == PROCESS_NAME]
 
 
-def start_state(server: Server) -> dict:
-    """What a start that does not come up shows: the processes below the service, its readiness
-    (the warm-up's pending and failed steps) and the end of its log."""
-    with server.client() as client:
-        ready = client.get("/v2/health/ready").json()
-    return {"processes": [(pid, name(pid)) for pid in descendants(server.process.pid)],
-            "ready": ready, "log": server.log.read_text()[-3000:]}
-
-
 def cpu_s(pid: int) -> float:
     """User + system CPU time of process ``pid`` so far, s."""
     fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
@@ -56,9 +48,13 @@ def elevation(seed: int, side: int = 300) -> np.ndarray:
 
 @pytest.fixture(scope="module")
 def server(tmp_path_factory):
-    """A service of its own (a test kills one of its workers)."""
+    """A service of its own (a test kills one of its workers), once its warm-up has ended (its
+    compute workers' start among its steps: readiness says when, or which step failed) and both
+    workers are there."""
     server = Server(tmp_path_factory.mktemp("compute") / "data", env={"TERREX_COMPUTE_PROCESSES": "2"}).start()
-    wait_until(lambda: len(spawned_children(server.process.pid)) == 2, loaded_limit(120),
+    wait_warm(server)
+    # (the warm-up's step returns once both workers have warmed: named, so seen at once)
+    wait_until(lambda: len(spawned_children(server.process.pid)) == 2, loaded_limit(10),
                "the service's two compute workers", describe=lambda: start_state(server), max_interval_s=0.5)
     yield server
     server.stop()

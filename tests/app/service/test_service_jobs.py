@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from tests.testkit.service import Server, sse_events, upload_model, upload_runs, wait_for_job
+from tests.testkit.service import Server, first_epoch, sse_events, upload_model, upload_runs, wait_for_job, wait_for_job_to
 from tests.testkit.timing import loaded_limit
 from tests.testkit.waiting import wait_until
 
@@ -97,7 +97,7 @@ def test_cancel_stops_the_worker(server, sim_run_files):
                                                  "epochs": 500}).headers["location"]
         job_id = location.rsplit("/", 1)[1]
         queued = client.post("/v1/jobs", json={"kind": "train", "robot": "scarab2", "datasets": datasets, "epochs": 1})
-        wait_until(lambda: (client.get(location).json()["progress"] or {}).get("epoch"), timeout_s=loaded_limit(120), what="first epoch")
+        wait_for_job_to(client, location, first_epoch, "its first epoch")
         assert client.get(queued.headers["location"]).json()["state"] == "queued"  # one job at a time
         assert client.post(f"{queued.headers['location']}/cancel").json()["state"] == "cancelled"
         assert worker_pids(job_id)
@@ -120,7 +120,7 @@ def test_sigkill_during_a_job_loses_nothing_and_the_job_finishes(tmp_path, sim_r
             location = client.post("/v1/jobs", json={"kind": "train", "robot": "scarab2", "datasets": datasets[:1],
                                                      "epochs": 40}).headers["location"]
             job_id = location.rsplit("/", 1)[1]
-            wait_until(lambda: (client.get(location).json()["progress"] or {}).get("epoch"), timeout_s=loaded_limit(120), what="first epoch")
+            wait_for_job_to(client, location, first_epoch, "its first epoch")
         server.kill()
         wait_until(lambda: not worker_pids(job_id), loaded_limit(30), "the orphaned worker to die with the service")
 

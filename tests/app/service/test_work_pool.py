@@ -12,6 +12,7 @@ from pathlib import Path
 
 from app.service.work import WorkPool
 from tests.testkit.processes import alive
+from tests.testkit.timing import loaded_limit
 from tests.testkit.waiting import wait_until
 
 REPO = Path(__file__).resolve().parents[3]
@@ -38,4 +39,4 @@ def test_workers_of_a_killed_service_exit_by_themselves(tmp_path):
     service = subprocess.run([sys.executable, str(script)], cwd=REPO, capture_output=True, text=True, timeout=180)
     assert service.returncode == -signal.SIGKILL, service.stderr
     worker = int(service.stdout.split()[0])
-    wait_until(lambda: not alive(worker), 30, f"the killed service's worker {worker} to exit")
+    wait_until(lambda: not alive(worker), loaded_limit(30), f"the killed service's worker {worker} to exit")
