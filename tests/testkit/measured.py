@@ -32,6 +32,7 @@ import httpx
 import numpy as np
 
 from bench.mixed_load import control_server
+from tests.testkit.live_probe import probe_every_20_ms
 from tests.testkit.processes import descendants
 from tests.testkit.readiness import wait_warm
 from tests.testkit.service import Server, free_port
@@ -62,39 +63,8 @@ def _reset_peak(pid: int) -> int | None:
         return None
 
 
-def _probe(port: int, samples, stop, active) -> None:
-    """``GET /v2/health/live`` every 20 ms while ``active`` is set, until ``stop`` is set; puts
-    ``(monotonic time at the answer, latency ms)`` on ``samples`` (a failed probe: infinite).
-    Idle, it waits for ``active`` without a connection (the service closes one that sends no
-    request within its header timeout; each active spell opens its own)."""
-    connection = None
-    while not stop.is_set():
-        if not active.is_set():
-            if connection is not None:
-                connection.close()
-                connection = None
-            active.wait()
-            continue
-        if connection is None:
-            connection = http.client.HTTPConnection("127.0.0.1", port, timeout=10)
-        began = time.perf_counter()
-        try:
-            connection.request("GET", "/v2/health/live")
-            response = connection.getresponse()
-            response.read()
-            ok = response.status == 200
-        except (OSError, http.client.HTTPException):
-            ok = False
-            connection.close()
-            connection = http.client.HTTPConnection("127.0.0.1", port, timeout=10)
-        samples.put((time.monotonic(), (time.perf_counter() - began) * 1000 if ok else float("inf")))
-        stop.wait(0.02)
-    if connection is not None:
-        connection.close()
-
-
 class LiveProbe:
-    """:func:`_probe` in a process of its own (a probe thread of the test process would wait for
+    """:func:`~tests.testkit.live_probe.probe_every_20_ms` in a process of its own (a probe thread of the test process would wait for
     the test's GIL while it encodes a large upload, and measure that), on the server and on a
     control server of its own, probing only inside :meth:`probing` (:func:`measure`'s request):
     probing every 20 ms for a module's whole life cost 0.73-0.85 CPU-s per 20 s beside an idle
@@ -109,7 +79,7 @@ class LiveProbe:
         self._probes = []
         for probed in (port, control_port):
             samples, stop = context.Queue(), context.Event()
-            process = context.Process(target=_probe, args=(probed, samples, stop, self._active), daemon=True)
+            process = context.Process(target=probe_every_20_ms, args=(probed, samples, stop, self._active), daemon=True)
             self._probes.append((samples, stop, process, []))
 
     def start(self) -> "LiveProbe":
