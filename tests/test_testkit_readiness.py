@@ -37,13 +37,14 @@ class FakeServer:
         log.write_text("terrex serve: warming up\n")
         self.answers = list(warmings)
         self.asked = 0
+        self.body = lambda warming: {"ready": True, "warm": warming is None, "warming": warming}
 
     def client(self) -> httpx.Client:
         def answer(request: httpx.Request) -> httpx.Response:
             assert request.url.path == "/v2/health/ready"
             warming = self.answers[min(self.asked, len(self.answers) - 1)]
             self.asked += 1
-            return httpx.Response(200, json={"ready": True, "warm": warming is None, "warming": warming})
+            return httpx.Response(200, json=self.body(warming))
 
         return httpx.Client(base_url="http://service", transport=httpx.MockTransport(answer))
 
@@ -67,6 +68,13 @@ def test_an_exited_service_fails_at_once(tmp_path):
     server = FakeServer(tmp_path / "log", PENDING)
     server.process.exited = 1
     with pytest.raises(AssertionError, match="exited during its warm-up"):
+        wait_warm(server, timeout_s=300)
+
+
+def test_an_answer_without_warming_fails_at_once(tmp_path):
+    server = FakeServer(tmp_path / "log", PENDING)
+    server.body = lambda warming: {"type": "urn:terrex:problem:unauthorized", "status": 401}
+    with pytest.raises(AssertionError, match="without its warming"):
         wait_warm(server, timeout_s=300)
 
 

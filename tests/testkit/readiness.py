@@ -46,10 +46,14 @@ def wait_warm(server: Server, timeout_s: float = DEADLINE_S) -> None:
         if server.process.poll() is not None:
             raise AssertionError(f"the service exited during its warm-up: {start_state(server)}")
         ready = readiness(client)
-        warming = ready.get("warming", {})
-        if warming is not None and warming.get("failed"):
+        if "error" in ready:  # not answering (yet): the hang guard's to judge
+            return False
+        if "warming" not in ready:  # another answer (a token asked for): never what is waited for
+            raise AssertionError(f"readiness answered without its warming: {ready}")
+        warming = ready["warming"]
+        if warming is not None and warming["failed"]:
             raise AssertionError(f"a warm-up step failed: {start_state(server)}")
-        return "error" not in ready and warming is None
+        return warming is None
 
     with server.client() as client:  # one client (a TLS context each), one keep-alive connection
         wait_until(ended, loaded_limit(timeout_s), "the service's warm-up (readiness's warming null)",
