@@ -16,6 +16,7 @@ from tests.testkit.data import shared_data
 from costmodel import TerrainMap, read_map, read_run, write_map
 from costmodel.datasets.pioneer import pioneer_run, read_heightmap
 from costmodel.io.importers import resample_max
+from tests.testkit.timing import loaded_limit
 
 REPO = Path(__file__).resolve().parents[2]
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
@@ -127,7 +128,7 @@ def test_console_script_error_has_no_traceback(tmp_path):
     (tmp_path / "x.unknown").write_bytes(b"LASF")
     result = subprocess.run([sys.executable, "-m", "app.cli.main", "map", "import", str(tmp_path / "x.unknown"),
                              "--out", str(tmp_path / "m.h5")], capture_output=True, text=True, cwd=REPO,
-                            env={**os.environ, "PYTHONPATH": str(REPO)}, timeout=120)
+                            env={**os.environ, "PYTHONPATH": str(REPO)}, timeout=loaded_limit(120))
     assert result.returncode == 1
     assert result.stderr.strip().splitlines() == [
         f"terrex: error: {tmp_path / 'x.unknown'}: unknown map format '.unknown' "

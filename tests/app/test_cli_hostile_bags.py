@@ -14,6 +14,7 @@ from pathlib import Path
 import pytest
 
 from tests.testkit import hostile_bags as hb
+from tests.testkit.timing import loaded_limit
 
 TERREX = Path(sys.executable).with_name("terrex")
 MAX_SECONDS = 2.0
@@ -32,7 +33,7 @@ BASELINE = [str(TERREX), "--help"]
 
 def measured(*args: str) -> dict:
     out = subprocess.run([sys.executable, "-c", MEASURE, str(TERREX), *args], capture_output=True, text=True,
-                         timeout=600)
+                         timeout=loaded_limit(600))
     return json.loads(out.stdout)
 
 

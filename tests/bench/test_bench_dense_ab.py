@@ -7,13 +7,14 @@ import json
 import subprocess
 import sys
 from pathlib import Path
+from tests.testkit.timing import loaded_limit
 
 ROOT = Path(__file__).resolve().parents[2]
 
 
 def test_a_tree_against_itself_gives_two_well_formed_runs():
     child = subprocess.run([sys.executable, str(ROOT / "bench" / "dense_ab.py"), "--base", str(ROOT), "--size", "96",
-                            "--rounds", "1", "--threads", "1"], capture_output=True, text=True, timeout=300, cwd=ROOT)
+                            "--rounds", "1", "--threads", "1"], capture_output=True, text=True, timeout=loaded_limit(300), cwd=ROOT)
     assert child.returncode == 0, child.stderr[-2000:]
     line = json.loads(child.stdout.strip().splitlines()[-1])
     assert (line["size"], line["threads"], line["rounds"]) == (96, 1, 1)

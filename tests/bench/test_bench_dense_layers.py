@@ -9,13 +9,14 @@ import sys
 from pathlib import Path
 
 from costmodel.model.dense_kernels import FUSED_STEPS
+from tests.testkit.timing import loaded_limit
 
 ROOT = Path(__file__).resolve().parents[2]
 
 
 def test_a_tiny_map_gives_every_step_on_one_thread_and_two():
     child = subprocess.run([sys.executable, str(ROOT / "bench" / "dense_layers.py"), "--size", "96", "--rounds", "1"],
-                           capture_output=True, text=True, timeout=300, cwd=ROOT)
+                           capture_output=True, text=True, timeout=loaded_limit(300), cwd=ROOT)
     assert child.returncode == 0, child.stderr[-2000:]
     line = json.loads(child.stdout.strip().splitlines()[-1])
     for name in ("one", "two"):

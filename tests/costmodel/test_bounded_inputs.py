@@ -29,6 +29,7 @@ from costmodel.io.importers import import_map
 from costmodel.io.importers.heightmap import check_png_data, read_heightmap_image
 from costmodel.ros.bags.limits import check_ros2_metadata, field_lines
 from costmodel.ros.bags.writer import write_bag
+from tests.testkit.timing import loaded_limit
 
 RAW = os.urandom(3000) + bytes(200_000)
 
@@ -134,11 +135,11 @@ def test_the_poses_budget_comes_from_the_environment(tmp_path):
     path = hu.run_file(tmp_path / "run.h5", n=40)
     code = ("import sys; from costmodel.io.h5files import read_run\n"
             "try: read_run(sys.argv[1])\nexcept Exception as exc: print(type(exc).__name__, exc)")
-    done = subprocess.run([sys.executable, "-c", code, str(path)], capture_output=True, text=True, timeout=120,
+    done = subprocess.run([sys.executable, "-c", code, str(path)], capture_output=True, text=True, timeout=loaded_limit(120),
                           env={**os.environ, "TERREX_MAX_POSES": "39"})
     assert "BudgetError" in done.stdout and "40 poses exceed the poses budget of 39" in done.stdout, done
     bad = subprocess.run([sys.executable, "-c", "from costmodel.core.budget import max_poses; max_poses()"],
-                         capture_output=True, text=True, timeout=120, env={**os.environ, "TERREX_MAX_POSES": "x"})
+                         capture_output=True, text=True, timeout=loaded_limit(120), env={**os.environ, "TERREX_MAX_POSES": "x"})
     assert "TERREX_MAX_POSES must be a positive integer number of poses" in bad.stderr
 
 

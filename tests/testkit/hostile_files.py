@@ -20,6 +20,7 @@ from pathlib import Path
 
 import h5py
 import numpy as np
+from tests.testkit.timing import loaded_limit
 
 REPO = Path(__file__).resolve().parents[2]
 SECRET = b"TERREX-TEST-SECRET-7f3c91d2"
@@ -259,7 +260,7 @@ def probe(calls: list[tuple[str, list, dict]], env: dict[str, str] | None = None
     import os
 
     result = subprocess.run([sys.executable, str(Path(__file__).resolve()), json.dumps(calls)], cwd=REPO,
-                            capture_output=True, text=True, timeout=300, env={**os.environ, **(env or {})})
+                            capture_output=True, text=True, timeout=loaded_limit(300), env={**os.environ, **(env or {})})
     if result.returncode != 0:
         raise RuntimeError(f"probe failed: {result.stderr[-3000:]}")
     return [json.loads(line) for line in result.stdout.splitlines()]

@@ -113,7 +113,7 @@ class LiveProbe:
         windows = []
         for k, (samples, _, _, kept) in enumerate(self._probes):
             while not kept or kept[-1][0] <= last:
-                kept.append(samples.get(timeout=30))
+                kept.append(samples.get(timeout=loaded_limit(30)))
             windows.append([ms for at, ms in kept if first <= at])
             self._probes[k] = (*self._probes[k][:3], kept[-1:])
         return windows[0], windows[1]

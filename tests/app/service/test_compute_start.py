@@ -18,6 +18,7 @@ from app.service.settings import Settings
 from app.service.work import WorkPool
 from app.store import Store
 from tests.testkit.processes import alive
+from tests.testkit.timing import loaded_limit
 
 
 def compute_for(workers_dir: Path, service_dir: Path) -> Compute:
@@ -57,7 +58,7 @@ def on_warning():
 
 def worker_pids(compute: Compute) -> list[int]:
     assert compute.pool is not None
-    return [compute.pool.submit(os.getpid)[0].result(timeout=120) for _ in range(4)]
+    return [compute.pool.submit(os.getpid)[0].result(timeout=loaded_limit(120)) for _ in range(4)]
 
 
 def test_a_pool_that_broke_while_warming_up_is_replaced(tmp_path, on_warning):

@@ -13,6 +13,7 @@ import textwrap
 from pathlib import Path
 
 from tests.testkit import hostile_uploads as hu
+from tests.testkit.timing import loaded_limit
 
 REPO = Path(__file__).resolve().parents[3]
 # the first worker is killed before it could say it is ready; the upload must still be read
@@ -53,7 +54,7 @@ SCENARIO = textwrap.dedent("""
 def test_a_worker_killed_while_it_starts_is_followed_by_another(tmp_path):
     path = hu.run_file(tmp_path / "run.h5")
     done = subprocess.run([sys.executable, "-c", SCENARIO, str(path)], cwd=REPO, capture_output=True, text=True,
-                          timeout=300)
+                          timeout=loaded_limit(300))
     assert done.returncode == 0, done.stderr[-2000:]
     outcome = json.loads(done.stdout.strip().splitlines()[-1])
     assert outcome["robot"] == "spot" and outcome["workers"] == 2, outcome

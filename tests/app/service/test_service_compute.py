@@ -126,7 +126,7 @@ def test_without_compute_processes_the_work_threads_score(tmp_path):
     try:
         import httpx
 
-        with httpx.Client(base_url=server.base, timeout=120) as client:
+        with httpx.Client(base_url=server.base, timeout=loaded_limit(120)) as client:
             (info,) = post_costmaps(client, [30])
             assert client.get(info["links"]["png"]).status_code == 200
             assert_problem(client.post("/v1/costmaps", json={"map_id": "0" * 64, **GEOMETRIC}), 404, "not-found")

@@ -15,6 +15,7 @@ import pytest
 from app.service.settings import Settings
 from costmodel.core.errors import TerrexError
 from tests.testkit.service import Server, map_json
+from tests.testkit.timing import loaded_limit
 
 SPANS = ("app", "body", "to_thread", "parse", "lookups", "load", "answer", "to_loop")
 
@@ -91,7 +92,7 @@ def test_the_loop_watch_writes_what_delayed_the_loop_at_the_stop(tmp_path):
                                             "TERREX_EVENT_LOOP": "asyncio"}).start()
     try:
         for _ in range(20):  # (a request of the application: liveness is answered by the protocol, no task)
-            assert httpx.get(server.url("/v1/session"), timeout=30).status_code == 200
+            assert httpx.get(server.url("/v1/session"), timeout=loaded_limit(30)).status_code == 200
     finally:
         server.stop()
     watch = json.loads(report.read_text())

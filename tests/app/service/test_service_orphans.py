@@ -20,6 +20,7 @@ import pytest
 from tests.testkit import hostile_files as hf
 from tests.testkit import hostile_uploads as hu
 from tests.testkit.measured import Server, store_orphans
+from tests.testkit.timing import loaded_limit
 
 KILLS = 3
 WRITERS = 6
@@ -40,7 +41,7 @@ def storm(server: Server, files: dict[str, bytes], stop: threading.Event, seed: 
     """One writer: maps, datasets and costmaps, as fast as the server takes them, until ``stop``
     (or the server is gone)."""
     rng = random.Random(seed)
-    with httpx.Client(base_url=server.base, timeout=30) as client:
+    with httpx.Client(base_url=server.base, timeout=loaded_limit(30)) as client:
         while not stop.is_set():
             values = np.random.default_rng(rng.randrange(1 << 30)).random((24, 24)).round(3).tolist()
             try:

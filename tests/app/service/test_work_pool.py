@@ -20,7 +20,7 @@ REPO = Path(__file__).resolve().parents[3]
 
 def test_shutdown_ends_the_worker_processes():
     pool = WorkPool("ompl", 2, 2, 1, processes=True)
-    workers = {pool.submit(os.getpid)[0].result(timeout=120) for _ in range(4)}
+    workers = {pool.submit(os.getpid)[0].result(timeout=loaded_limit(120)) for _ in range(4)}
     assert workers and os.getpid() not in workers
     pool.shutdown()
     assert not any(alive(pid) for pid in workers)
@@ -36,7 +36,7 @@ def test_workers_of_a_killed_service_exit_by_themselves(tmp_path):
             print(pool.submit(os.getpid)[0].result(timeout=120), flush=True)
             os.kill(os.getpid(), signal.SIGKILL)
     """))
-    service = subprocess.run([sys.executable, str(script)], cwd=REPO, capture_output=True, text=True, timeout=180)
+    service = subprocess.run([sys.executable, str(script)], cwd=REPO, capture_output=True, text=True, timeout=loaded_limit(180))
     assert service.returncode == -signal.SIGKILL, service.stderr
     worker = int(service.stdout.split()[0])
     wait_until(lambda: not alive(worker), loaded_limit(30), f"the killed service's worker {worker} to exit")
