@@ -20,7 +20,9 @@ import pytest
 from tests.testkit import hostile_files as hf
 from tests.testkit import hostile_uploads as hu
 from tests.testkit.measured import Server, store_orphans
+from tests.testkit.readiness import start_state
 from tests.testkit.timing import loaded_limit
+from tests.testkit.waiting import wait_until
 
 KILLS = 3
 WRITERS = 6
@@ -37,9 +39,10 @@ def rows_without_files(data_dir: Path) -> list[str]:
     return missing
 
 
-def storm(server: Server, files: dict[str, bytes], stop: threading.Event, seed: int) -> None:
+def storm(server: Server, files: dict[str, bytes], stop: threading.Event, seed: int, stored: list[int]) -> None:
     """One writer: maps, datasets and costmaps, as fast as the server takes them, until ``stop``
-    (or the server is gone)."""
+    (or the server is gone); each write the server answered 200 or 201 appends its status to
+    ``stored``."""
     rng = random.Random(seed)
     with httpx.Client(base_url=server.base, timeout=loaded_limit(30)) as client:
         while not stop.is_set():
@@ -47,16 +50,19 @@ def storm(server: Server, files: dict[str, bytes], stop: threading.Event, seed: 
             try:
                 kind = rng.randrange(4)
                 if kind == 0:
-                    client.post("/v1/maps", json={"resolution": 0.075, "layers": {"elevation": values}})
+                    answer = client.post("/v1/maps", json={"resolution": 0.075, "layers": {"elevation": values}})
                 elif kind == 1:
-                    client.post("/v1/maps", files={"file": ("m.png", files["png"])}, data={"resolution": "0.05"})
+                    answer = client.post("/v1/maps", files={"file": ("m.png", files["png"])},
+                                         data={"resolution": "0.05"})
                 elif kind == 2:
-                    client.post("/v1/datasets", files=[("file", ("r.h5", files[f"run{rng.randrange(4)}"]))])
+                    answer = client.post("/v1/datasets", files=[("file", ("r.h5", files[f"run{rng.randrange(4)}"]))])
                 else:
-                    made = client.post("/v1/maps", json={"resolution": 0.075, "layers": {"elevation": values}})
-                    if made.status_code in (200, 201):
-                        client.post("/v1/costmaps", json={"map_id": made.json()["id"], "robot": "spot",
-                                                          "model": "builtin:geometric"})
+                    answer = client.post("/v1/maps", json={"resolution": 0.075, "layers": {"elevation": values}})
+                    if answer.status_code in (200, 201):
+                        answer = client.post("/v1/costmaps", json={"map_id": answer.json()["id"], "robot": "spot",
+                                                                   "model": "builtin:geometric"})
+                if answer.status_code in (200, 201):
+                    stored.append(answer.status_code)
             except httpx.HTTPError:  # the kill
                 return
 
@@ -75,11 +81,15 @@ def test_no_orphans_after_kills_during_a_write_storm(tmp_path, files):
     server = Server(data).start()
     try:
         for kill in range(KILLS):
-            stop = threading.Event()
-            writers = [threading.Thread(target=storm, args=(server, files, stop, 100 * kill + k))
+            stop, stored = threading.Event(), []
+            writers = [threading.Thread(target=storm, args=(server, files, stop, 100 * kill + k, stored))
                        for k in range(WRITERS)]
             for writer in writers:
                 writer.start()
+            # the storm under way (a loaded machine's fresh server can take longer than the moment
+            # below to store its first write: a kill then found nothing in flight, nothing stored)
+            wait_until(lambda stored=stored: stored, loaded_limit(60), "the storm's first stored write",
+                       describe=lambda server=server: start_state(server))
             time.sleep(rng.uniform(1.5, 4.0))  # (a random moment in the storm is the point: not a wait for a state)
             server.kill()
             stop.set()
