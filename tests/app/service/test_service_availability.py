@@ -16,6 +16,7 @@ import httpx
 import numpy as np
 import pytest
 
+from tests.testkit.readiness import wait_warm
 from tests.testkit.service import Server, map_json, probe_liveness, raw_post, read_answer, upload_model, upload_runs
 from tests.testkit.service import refused, rss_mb, wait_for_job_to
 from tests.testkit.timing import loaded_limit
@@ -30,14 +31,17 @@ LIMITS = {"TERREX_HEADER_TIMEOUT_S": str(TIMEOUT_S), "TERREX_BODY_TIMEOUT_S": st
 
 @pytest.fixture(scope="module")
 def server(tmp_path_factory):
+    """A server of the module's limits, warmed up (its compute workers' start ended: the
+    liveness measured below is not the warm-up's)."""
     server = Server(tmp_path_factory.mktemp("availability") / "data", env=LIMITS, compute_workers=True).start()
+    wait_warm(server)
     yield server
     server.stop()
 
 
 def live_ms(server: Server) -> float:
     began = time.perf_counter()
-    assert httpx.get(server.url("/v2/health/live"), timeout=5).status_code == 200
+    assert httpx.get(server.url("/v2/health/live"), timeout=loaded_limit(5)).status_code == 200
     return (time.perf_counter() - began) * 1000
 
 
@@ -58,7 +62,8 @@ def test_slow_clients_are_cut_off(server):
     closed: dict[socket.socket, float] = {}
     answers: dict[socket.socket, bytes] = {}
     live = []
-    while len(closed) < len(loris) + len(trickle) + len(idle) and time.monotonic() - opened < 10 * TIMEOUT_S:
+    guard_s = loaded_limit(10 * TIMEOUT_S)  # a hang guard longer than the bound below at any load: both scaled
+    while len(closed) < len(loris) + len(trickle) + len(idle) and time.monotonic() - opened < guard_s:
         for sock in loris + trickle:  # one byte per socket, every 0.2 s (5 bytes/s: "moving")
             if sock not in closed:
                 try:
@@ -86,7 +91,7 @@ def test_slow_clients_are_cut_off(server):
         assert answers[sock].startswith(b"HTTP/1.1 408"), answers.get(sock, b"")[:200]
         assert b"application/problem+json" in answers[sock] and b"urn:terrex:problem:timeout" in answers[sock]
     # The first probe queues behind the accept of 620 connections opened at once (0.4 s on an
-    # idle 2-core machine, 2.1 s seen on loaded CI): it is bounded by its own 5 s timeout. The
+    # idle 2-core machine, 2.1 s seen on loaded CI): it is bounded by its own timeout (5 s, scaled). The
     # claim is about the time the slow clients are held: every later probe.
     assert len(live) >= 2 and max(live[1:]) < loaded_limit(1000) and rss_mb(server) - rss_before < 200
     with server.client() as client:  # its timeout scaled by the load (httpx's own is 5 s)
@@ -108,7 +113,7 @@ def test_a_slow_but_moving_upload_completes(server, tmp_path):
         for start in range(0, len(body), chunk):
             time.sleep(pause)
             sock.sendall(body[start:start + chunk])
-        sock.settimeout(30)
+        sock.settimeout(loaded_limit(30))
         answer = sock.recv(65536)
     finally:
         sock.close()

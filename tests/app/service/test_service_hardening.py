@@ -16,6 +16,7 @@ import httpx
 import numpy as np
 import pytest
 
+from tests.testkit.readiness import wait_warm
 from tests.testkit.service import Server, add_default_model, map_json, upload_model
 from tests.testkit.service import refused, rss_mb
 
@@ -29,6 +30,7 @@ def server(tmp_path_factory, model_dirs):
     server = Server(tmp_path_factory.mktemp("hardening") / "data",
                     env={"TERREX_MAX_CELLS": str(MAX_CELLS), "TERREX_DB_BUSY_TIMEOUT_S": str(BUSY_TIMEOUT_S)},
                     compute_workers=True).start()
+    wait_warm(server)  # (the warm-up's imports and model loads grow the memory measured below)
     with server.client() as client:
         add_default_model(client, "spot", model_dirs["spot"])
     yield server

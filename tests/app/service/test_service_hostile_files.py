@@ -9,6 +9,7 @@ import time
 from pathlib import Path
 
 import pytest
+from tests.testkit.readiness import wait_warm
 from tests.testkit.service import Server
 from tests.testkit.timing import loaded_limit
 
@@ -22,7 +23,10 @@ MAX_GROWTH_MB = 200.0
 
 @pytest.fixture(scope="module")
 def server(tmp_path_factory):
+    """A server whose warm-up has ended: the warm-up's own imports and model loads grow the
+    server's memory, which the tests below measure per request."""
     server = Server(tmp_path_factory.mktemp("hostile-files") / "data").start()
+    wait_warm(server)
     yield server
     server.stop()
 

@@ -18,6 +18,7 @@ from tests.testkit.timing import loaded_limit
 from tests.testkit.waiting import wait_until
 from tests.testkit.measured import Server, assert_refused, measure, serving
 from tests.testkit.processes import alive, descendants, name, parent
+from tests.testkit.readiness import start_state
 
 from app.service.compute import PROCESS_NAME
 
@@ -53,7 +54,8 @@ def wait_for_workers(server: Server, count: int, timeout_s: float = 60.0) -> lis
     def enough() -> list[int] | None:
         workers = parse_workers(server)
         return workers if len(workers) >= count else None
-    return wait_until(enough, loaded_limit(timeout_s), f"{count} parse workers", interval_s=0.1)
+    return wait_until(enough, loaded_limit(timeout_s), f"{count} parse workers", interval_s=0.1,
+                      describe=lambda: start_state(server))
 
 
 def stored_after(server: Server) -> None:
