@@ -64,11 +64,11 @@ def _reset_peak(pid: int) -> int | None:
 
 
 class LiveProbe:
-    """:func:`~tests.testkit.live_probe.probe_every_20_ms` in a process of its own (a probe thread of the test process would wait for
-    the test's GIL while it encodes a large upload, and measure that), on the server and on a
-    control server of its own, probing only inside :meth:`probing` (:func:`measure`'s request):
-    probing every 20 ms for a module's whole life cost 0.73-0.85 CPU-s per 20 s beside an idle
-    server (docs/testing.md, round 11)."""
+    """:func:`~tests.testkit.live_probe.probe_every_20_ms` in a process of its own (a probe
+    thread of the test process would wait for the test's GIL while it encodes a large upload,
+    and measure that), on the server and on a control server of its own, probing only inside
+    :meth:`probing` (:func:`measure`'s request): probing every 20 ms for a module's whole life
+    cost 0.73-0.95 CPU-s per 20 s beside an idle server (docs/testing.md, rounds 11 and 12)."""
 
     def __init__(self, port: int) -> None:
         context = multiprocessing.get_context("spawn")
