@@ -88,7 +88,9 @@ def test_no_orphans_after_kills_during_a_write_storm(tmp_path, files):
                 writer.start()
             # the storm under way (a loaded machine's fresh server can take longer than the moment
             # below to store its first write: a kill then found nothing in flight, nothing stored)
-            wait_until(lambda stored=stored: stored, loaded_limit(60), "the storm's first stored write",
+            # (and a map among what is stored: the last round plants a copy of one)
+            wait_until(lambda stored=stored: stored and next((data / "maps").rglob("*.h5"), None), loaded_limit(60),
+                       "the storm's first stored write and map",
                        describe=lambda server=server: start_state(server))
             time.sleep(rng.uniform(1.5, 4.0))  # (a random moment in the storm is the point: not a wait for a state)
             server.kill()
