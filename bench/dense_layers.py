@@ -92,6 +92,9 @@ def in_threads(count: int, call) -> list[dict[str, float]]:
     start = threading.Barrier(count)
 
     def run(k: int) -> None:
+        # a fresh thread's oneDNN calls take OpenMP's default team (2 here) until torch sets the
+        # thread's own count: measured 2 x the thread CPU time and 4 x the process's for a tile
+        torch.set_num_threads(1)
         start.wait()
         results[k] = call()
 

@@ -381,13 +381,19 @@ def map_single_threaded(function: Callable[[T], None], tasks: Sequence[T]) -> No
     a machine shared with other work a barrier waits for whichever thread was descheduled —
     measured on the 2-core VM under load: 2.4 s for a 1024² map with 2 intra-op threads, 0.5 s
     with independent single-threaded tiles. torch's thread count is process-wide, so
-    concurrent callers are serialised by a lock and the count is restored on the way out."""
+    concurrent callers are serialised by a lock and the count is restored on the way out.
+
+    Each worker sets its own OpenMP count to one as it starts: the count is per thread, and a
+    fresh thread's oneDNN calls took OpenMP's default (a team of all cores, whose threads then
+    spin between calls) until an ATen op of its own lowered it — measured on a 512² costmap
+    right after a 2-thread matmul, as ``bench/costmap.py`` times it: 0.94 × the CPU and the
+    wall time with the workers pinned (docs/performance.md, round 12)."""
     with torch_threads(1) as workers:
         if workers == 1 or len(tasks) == 1:
             for task in tasks:
                 function(task)
         else:
-            with ThreadPoolExecutor(workers) as pool:
+            with ThreadPoolExecutor(workers, initializer=torch.set_num_threads, initargs=(1,)) as pool:
                 list(pool.map(function, tasks))
 
 

@@ -2,6 +2,11 @@
 
 from __future__ import annotations
 
+import os
+import subprocess
+import sys
+from pathlib import Path
+
 import numpy as np
 import pytest
 import torch
@@ -184,6 +189,43 @@ def test_fused_cpu_layers_equal_the_torch_layers(window, fourier):
         layered = scorer._forward(torch.cat([tile, tile]))[:1]
     assert fused.shape == layered.shape == (1, scorer.out_channels, 39 - window, 31 - window)
     np.testing.assert_allclose(fused.numpy(), layered.numpy(), rtol=1e-5, atol=1e-6)
+
+
+# the check of the test below, in a process of its own: the suite may set OMP_NUM_THREADS=1,
+# which hides what a fresh thread's default team would be
+_OPENMP_TEAMS = """
+import os, threading
+import numpy as np, torch
+from costmodel.model.dense import map_single_threaded
+rng = np.random.default_rng(0)
+x = torch.from_numpy(rng.standard_normal((1, 150, 150, 5), dtype=np.float32)).permute(0, 3, 1, 2)  # channels-last
+weight = torch.from_numpy(rng.standard_normal((32, 5, 3, 3), dtype=np.float32)).contiguous(memory_format=torch.channels_last)
+both, lock, workers, seen = threading.Barrier(2, timeout=60), threading.Lock(), set(), set()
+def task(_):
+    both.wait()                                       # one task in each of the two workers
+    with torch.inference_mode():
+        torch.nn.functional.conv2d(x, weight, torch.zeros(32))
+    with lock:
+        workers.add(str(threading.get_native_id()))
+        seen.update(os.listdir("/proc/self/task"))
+torch.set_num_threads(2)
+before = set(os.listdir("/proc/self/task"))           # torch's own pool included
+map_single_threaded(task, [0, 1])
+print(len(workers), len(seen - before - workers))
+"""
+
+
+@pytest.mark.skipif((os.cpu_count() or 1) < 2 or not Path("/proc/self/task").is_dir(),
+                    reason="an OpenMP team needs two cores; threads are listed from Linux's /proc")
+def test_parallel_tasks_run_their_convolutions_on_one_openmp_thread():
+    # a fresh thread's oneDNN call on a channels-last tensor made from an array (conv1 of a
+    # tile-sized map, a CPU tile's first op; for small maps oneDNN opens no team) took OpenMP's
+    # default team of every core, one more spinning thread per worker, unless the worker set
+    # its count first
+    env = {name: value for name, value in os.environ.items() if name != "OMP_NUM_THREADS"}
+    done = subprocess.run([sys.executable, "-c", _OPENMP_TEAMS], env=env, capture_output=True, text=True,
+                          timeout=300, check=True)
+    assert done.stdout.split() == ["2", "0"]          # two workers, no OpenMP thread of theirs
 
 
 def test_flop_count_follows_the_layer_shapes():
