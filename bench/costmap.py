@@ -14,7 +14,8 @@ it alone, batched) and ``CostModel.costmap`` (the fully convolutional form), for
 * ``max_rel_diff``: the largest relative difference between the two on any scored cell;
 * ``gflops_dense_w8``: FLOPs of whole-map scoring (counted from the layer shapes, per scored
   cell) / its seconds; ``frac_of_matmul_w8``: the w = 8 costmap's FLOP rate over torch's fp32
-  2048² matmul rate, the two timed in the same 9 rounds (a matmul, then a costmap) and the
+  2048² matmul rate, the two timed in the same 9 rounds (a matmul, then a costmap once the
+  matmul's OpenMP threads have stopped spinning, ``settle_after_matmul``) and the
   key the median of the rounds' ratios (``frac_of_matmul_w8_rounds`` each, ``gflops_matmul``
   the median matmul rate): robust to the machine's moment, which moved the matmul rate by
   1.3 × between two quiet runs (:func:`matmul_fraction`);
@@ -98,7 +99,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))  # the bench package's helpers, when run as a script
 from bench.costmap_heading import (default_figures, ensemble_figures, heading_figures,  # noqa: E402 - after the sys.path line above
                                    oriented_figures, residual_figures)
-from bench.costmap_models import ROBOTS, bench_model, costmap_flops, terrain  # noqa: E402 - after the sys.path line above
+from bench.costmap_models import ROBOTS, bench_model, costmap_flops, settle_after_matmul, terrain  # noqa: E402 - after the sys.path line above
 from bench.timing import median_cpu_of, median_of, memory_mb, timed  # noqa: E402 - after the sys.path line above
 
 
@@ -125,7 +126,8 @@ def side_by_side(model: CostModel, terrain_map: TerrainMap, device: str, chunks:
 def matmul_fraction(model: CostModel, terrain_map: TerrainMap, device: str, rounds: int = 9,
                     size: int = 2048) -> dict[str, object]:
     """``model``'s whole-map FLOP rate on ``terrain_map`` over torch's fp32 ``size``² matmul rate,
-    the two timed in the same rounds (a matmul, then a costmap, ``rounds`` times): each round's
+    the two timed in the same rounds (a matmul, then a costmap once the matmul's threads are idle,
+    :func:`~bench.costmap_models.settle_after_matmul`; ``rounds`` times): each round's
     ratio sees one moment of the machine, and the keys are their medians (the matmul rate moved by
     1.3 × between round 9's two quiet runs while the costmap's time did not: medians taken apart
     made the fraction follow the reference). Wall and CPU seconds (this process's, all threads)."""
@@ -136,6 +138,7 @@ def matmul_fraction(model: CostModel, terrain_map: TerrainMap, device: str, roun
     wall, cpu, rates = [], [], []
     for _ in range(rounds):
         matmul_s, matmul_cpu = _wall_and_cpu(lambda: a @ b)
+        settle_after_matmul()
         dense_s, dense_cpu = _wall_and_cpu(lambda: model.costmap(terrain_map, device=device))
         wall.append(matmul_s / matmul_flops * flops / dense_s)
         cpu.append(matmul_cpu / matmul_flops * flops / dense_cpu)

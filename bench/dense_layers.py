@@ -41,7 +41,7 @@ from costmodel.model.dense_features import channels_last_features
 from costmodel.model.dense_kernels import FUSED_STEPS, fused_layers
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the bench package, when run as a script
-from bench.costmap_models import bench_model, costmap_flops, terrain
+from bench.costmap_models import bench_model, costmap_flops, settle_after_matmul, terrain
 
 LINEAR = ("conv1", "conv2", "dense1")
 
@@ -131,6 +131,7 @@ def figures(threads: int, size: int, rounds: int) -> dict[str, object]:
         rows_of_times = in_threads(threads, lambda: one_round(scorer, x, gemms)) if threads > 1 else [one_round(scorer, x, gemms)]
         torch.set_num_threads(threads)
         big_s = cpu_seconds(lambda: big[0] @ big[1])
+        settle_after_matmul()
         map_s = cpu_seconds(lambda: model.costmap(terrain_map))
         if k == 0:
             continue                                     # warm-up: oneDNN primitives, numba's start
