@@ -110,13 +110,24 @@ def prefetch(typingctx, array, index):
     return types.none(array, index), codegen
 
 
+def _item_pointer(context, builder, signature, args):
+    """The address of ``array[index]`` (a 1-D array, ``args`` (array, index)), index checked
+    against the array's length where numba checks bounds (``NUMBA_BOUNDSCHECK=1``: an
+    IndexError, as for a plain ``array[index]``; no check otherwise)."""
+    array_type, index_type = signature.args[0], signature.args[1]
+    array = context.make_array(array_type)(context, builder, args[0])
+    index = context.cast(builder, args[1], index_type, types.intp)
+    return cgutils.get_item_pointer(context, builder, array_type, array, [index], wraparound=False,
+                                    boundscheck=context.enable_boundscheck)
+
+
 @intrinsic
 def relaxed_load(typingctx, array, index):
     """``array[index]`` (in bounds) read as one atomic load, relaxed (LLVM ``monotonic``: a plain
     move on x86-64): a value another thread may be writing is read whole, old or new."""
     def codegen(context, builder, signature, args):
-        data = context.make_array(signature.args[0])(context, builder, args[0]).data
-        return builder.load_atomic(builder.gep(data, [args[1]]), "monotonic", array.dtype.bitwidth // 8)
+        pointer = _item_pointer(context, builder, signature, args)
+        return builder.load_atomic(pointer, "monotonic", array.dtype.bitwidth // 8)
     return array.dtype(array, index), codegen
 
 
@@ -125,9 +136,9 @@ def relaxed_store(typingctx, array, index, value):
     """``array[index] = value`` (in bounds; ``value`` cast to the array's type) as one atomic
     store, relaxed: a thread reading it with :func:`relaxed_load` sees the old value or this one."""
     def codegen(context, builder, signature, args):
-        data = context.make_array(signature.args[0])(context, builder, args[0]).data
+        pointer = _item_pointer(context, builder, signature, args)
         item = context.cast(builder, args[2], signature.args[2], array.dtype)
-        builder.store_atomic(item, builder.gep(data, [args[1]]), "monotonic", array.dtype.bitwidth // 8)
+        builder.store_atomic(item, pointer, "monotonic", array.dtype.bitwidth // 8)
         return context.get_dummy_value()
     return types.none(array, index, value), codegen
 

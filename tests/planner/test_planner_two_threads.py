@@ -101,9 +101,10 @@ def test_no_path_and_a_time_limit_on_two_threads(monkeypatch):
 def test_each_sides_pool_grown_from_a_few_entries_keeps_the_optimum(monkeypatch):
     # each side stops (FULL) before an expansion its own pool might not hold, its thread grows the
     # pool and goes on
-    grown = []
+    grown = []  # per growth, the side: side 0 grows the state's heap keys with its pool, side 1 none
     slots_grown = two_threads.slots_grown
-    monkeypatch.setattr(two_threads, "slots_grown", lambda *args: grown.append(1) or slots_grown(*args))
+    monkeypatch.setattr(two_threads, "slots_grown",
+                        lambda *args: grown.append(0 if args[1].size else 1) or slots_grown(*args))
     grid = prepare(random_costmap(90, seed=4))
     problem = GridProblem(grid, get_objective("cost_distance"), 8, True)
     queue = problem.queue(True, True, 89)
@@ -114,7 +115,10 @@ def test_each_sides_pool_grown_from_a_few_entries_keeps_the_optimum(monkeypatch)
     cells, status, _, best = two_threads.search_both(problem, state, 0, n - 1, queue, 1 << 62, None)
     assert status == search_rules.FOUND and cells[0].tolist() == [0, 0] and cells[-1].tolist() == [89, 89]
     assert len(grown) >= 3  # 8 slots a side at first: grown to 64 or more on one side at least
-    assert state.hnode.size > 16 and state.hkey.size == state.hnode.size  # a heap search's halves next
+    # which side expands how much is the threads' race (under load one side may do nearly all the
+    # work): side 0's pool is the state's once grown, and its heap keys always as large
+    assert (state.hnode.size > 16) == (0 in grown)
+    assert state.hkey.size == state.hnode.size  # a heap search's halves next
     one = grid_search(grid, (0, 0), (89, 89), get_objective("cost_distance"), 8, True, threads=False)
     assert best[0] == pytest.approx(one.cost, rel=1e-12)
 
