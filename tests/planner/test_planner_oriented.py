@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import itertools
 import math
+import warnings
 
 import numpy as np
 import pytest
@@ -166,6 +167,22 @@ def test_a_cell_blocked_in_some_headings_is_passable_in_the_others():
     costmap[0, 1, 1] = np.nan
     with pytest.raises(planner.PlanningError, match=r"start \(1, 1\) is on a blocked cell: unknown \(NaN\) in every heading bin"):
         planner.plan(costmap, (1, 1), (0, 0))
+
+
+@pytest.mark.parametrize("objective", ["cell_sum", "cost_distance"])
+def test_cells_passable_only_in_bins_no_move_reads_are_no_path_without_warnings(objective):
+    # K = 16: moves read the even bins only, so no move is passable and the cheapest entry a move
+    # reads is inf (the queue's heuristic and bucket widths once came out NaN, with warnings)
+    costmap = np.full((16, 5, 6), np.nan)
+    costmap[1::2] = 2.0
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        for method in ("astar", "dijkstra"):
+            path = planner.plan(costmap, (0, 0), (4, 5), objective=objective, method=method)
+            assert not path.found and path.message.startswith("no path")
+        assert not planner.plan_to_goal(costmap, [(0, 0), (2, 3)], (4, 5), objective=objective)[1].found
+        assert planner.plan(costmap, (1, 1), (1, 1), objective=objective).cost == (2.0 if objective == "cell_sum"
+                                                                                   else 0.0)
 
 
 def test_bad_oriented_costmaps_are_clear_errors():
