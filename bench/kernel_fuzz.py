@@ -22,6 +22,7 @@ IndexError: the flag is not part of numba's cache key); prints one JSON line.
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import math
 import threading
@@ -36,6 +37,7 @@ from scipy.sparse.csgraph import dijkstra
 MOVES = ((-1, 0), (1, 0), (0, -1), (0, 1), (-1, -1), (-1, 1), (1, -1), (1, 1))
 HEADINGS = (1, 2, 4, 5, 8, 12, 16)
 REL = 1e-9
+CASE_KEYS = itertools.count()
 
 
 @dataclass
@@ -263,7 +265,7 @@ def run_case(rng: np.random.Generator, case: Case, fields_cache) -> tuple[str, l
                 problems += answer_problems(case, start, path, expected[start], timed)
         else:
             label = "plan_to_goal"
-            key = id(case)
+            key = next(CASE_KEYS)  # the costmap's key in the shared cache: one per case, never reused
             if timed:  # a field stopped midway, then the same field (cached) extended for the same starts
                 for start, path in zip(case.starts, plan_to_goal(case.costmap, case.starts, case.goal,
                                                                  time_limit=time_limit, cache=fields_cache,

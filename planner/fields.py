@@ -68,8 +68,9 @@ class CostToGo:
 
     @property
     def nbytes(self) -> int:
-        if self._state is not None:
-            return self._state.nbytes
+        state = self._state  # read once: a cache's trim asks without this field's lock, as a query finishes it
+        if state is not None:
+            return state.nbytes
         assert self._costs is not None and self._steps is not None
         return self._costs.nbytes + self._steps.nbytes
 
