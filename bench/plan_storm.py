@@ -30,6 +30,7 @@ import sys
 import tempfile
 import threading
 import time
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -170,11 +171,8 @@ def storm(server: Server, pairs: list[tuple[dict, dict]], clients: int, seconds:
                         tally["examples"].append({"body": body, "problem": problem})
         connection.close()
 
-    threads = [threading.Thread(target=client, args=(i,)) for i in range(clients)]
-    for thread in threads:
-        thread.start()
-    for thread in threads:
-        thread.join()
+    with ThreadPoolExecutor(clients, thread_name_prefix="storm") as pool:
+        list(pool.map(client, range(clients)))
     return tally
 
 

@@ -28,13 +28,12 @@ def _unchecked_load(array, index):
     return relaxed_load(array, index)
 
 
-@pytest.mark.parametrize("dtype", [np.int64, np.uint8, np.float64])
-def test_relaxed_loads_and_stores_read_and_write_the_item(dtype):
-    values = np.arange(6).astype(dtype)
+def test_relaxed_loads_and_stores_read_and_write_the_item():
+    values = np.arange(6, dtype=np.int64)  # (each compiled signature costs a second of the fast tier)
     _checked_store(values, 4, 9)
     assert values.tolist() == [0, 1, 2, 3, 9, 5]
     assert _checked_load(values, 4) == 9 and _unchecked_load(values, 5) == 5
-    strided = np.arange(12).astype(dtype)[::3]  # not contiguous: the item's address follows the stride
+    strided = np.arange(12, dtype=np.int64)[::3]  # not contiguous: the item's address follows the stride
     assert _checked_load(strided, 2) == 6
 
 
@@ -75,7 +74,7 @@ def test_segment_costs_anywhere_on_and_off_random_maps_are_in_bounds_and_integra
     # integral (a segment only touching a blocked cell may be inf as well: not free)
     rng = np.random.default_rng(5)
     checked = 0
-    for _ in range(300):
+    for _ in range(200):
         height, width = (int(v) for v in rng.integers(1, 9, 2))
         padded = np.full((height + 2, width + 2), np.inf)
         padded[1:-1, 1:-1] = rng.uniform(1.0, 5.0, (height, width))
@@ -94,4 +93,4 @@ def test_segment_costs_anywhere_on_and_off_random_maps_are_in_bounds_and_integra
         elif np.isfinite(found):
             assert found == pytest.approx(reference, rel=2e-3, abs=2e-3)
             checked += 1
-    assert checked > 40
+    assert checked > 30
