@@ -12,8 +12,8 @@ bench/plan.py, corner to corner, 8-connected — ``random_1024`` (cell_sum and c
 ``open_1024`` (cell_sum), ``oriented_1024`` ([16, 1024, 1024] float32, cost_distance) and
 ``cached_goal`` (a plan from a random start to a goal whose field is cached) — each call's
 process CPU seconds (the figure a loaded machine disturbs least) and wall seconds, medians. Runs
-alternate ``base, this, this, base, ...``; the line holds each tree's medians over its runs and
-``this_over_base`` CPU and wall ratios per plan.
+alternate ``base, this, this, base, ...``; the line holds each tree's medians over its runs,
+``this_over_base`` CPU and wall ratios per plan, and each run's CPU milliseconds (the spread).
 """
 
 from __future__ import annotations
@@ -99,7 +99,10 @@ def main() -> None:
                for name, tree_runs in runs.items()}
     ratios = {plan: {f"{unit}_ratio": round(medians["this"][plan][unit] / medians["base"][plan][unit], 3)
                      for unit in ("cpu_s", "wall_s")} for plan in medians["this"]}
+    per_run = {name: [{plan: round(run[plan]["cpu_s"] * 1000, 3) for plan in run} for run in tree_runs]
+               for name, tree_runs in runs.items()}
     print(json.dumps({"rounds": args.rounds, "repeat": args.repeat, **medians, "this_over_base": ratios,
+                      "cpu_ms_per_run": per_run,
                       "seconds": round(time.perf_counter() - began, 1),
                       "loadavg_before_after": [load_before, open("/proc/loadavg").read().split()[:3]]}))
 

@@ -3,6 +3,7 @@ compiled kernels (:mod:`planner.search`) take it, and the paths read back from t
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -123,8 +124,8 @@ class GridProblem:
         heuristic, sides alternating by key. Not ``buckets``: the heap kernel as it was before
         buckets (long stretches per side), the baseline bench/plan.py times."""
         grid = self.grid
-        if not np.isfinite(grid.min_cost):  # no entry a move reads is passable (an oriented map passable
-            return Queue(0.0)               # only in bins no move reads): no move to order or estimate
+        if not math.isfinite(grid.min_cost):  # no entry a move reads is passable (an oriented map passable
+            return Queue(0.0)                 # only in bins no move reads): no move to order or estimate
         full = self.heuristic_scale if heuristic else 0.0
         if not buckets:
             return Queue(full, slack=SIDE_SLACK)
