@@ -25,7 +25,7 @@ TRAINING_SOURCES = ("model/network.py", "model/features.py", "model/samples.py",
                     "learn/residual.py",
                     *(f"learn/{name}.py" for name in ("recipe", "training", "fit", "metrics", "splits", "fallback",
                                                        "cards", "augment", "ensembles", "architectures", "crops",
-                                                       "classify", "pooled_calibration")),
+                                                       "classify", "pooled_calibration", "targets")),
                     *(f"learn/transfer/{name}.py" for name in ("calibration", "split", "student_network",
                                                                   "variants")))
 

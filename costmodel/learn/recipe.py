@@ -97,6 +97,8 @@ class Recipe:
                                       # "auto": the robot's for the cost (DEFAULT_STOP_SMOOTHING, else 1)
     lr_plateau: int | None = None     # more epochs than this without a lower validation RMSE cut the learning
                                       # rate to LR_PLATEAU_FACTOR of itself (and again after as many); None: constant
+    target_clip: float | None = None  # the fit's training targets above this quantile of themselves set to it (the
+                                      # stalls' tail; costmodel.learn.targets); None: the measured costs
     augmentation: str | None = AUTO   # window symmetries (costmodel.learn.augment); "auto": the robot's
     fallback: str | None = AUTO       # "constant": the constant when the validation terrains say the
                                       # network is worse; "shrink": toward it, by validation; None: off;

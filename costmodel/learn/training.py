@@ -42,6 +42,7 @@ from costmodel.learn.fit import best_epoch, fit, learning_curve
 from costmodel.learn.recipe import AUTO, DEFAULT_RECIPE, TRAIN_OPTIONS, Progress, fallback_for, stop_smoothing_for
 from costmodel.learn.residual import train_residual
 from costmodel.learn.splits import check_runs, common_c_max, matched_on, validation_split
+from costmodel.learn.targets import clip_targets
 from costmodel.model.artifact import make_card
 from costmodel.model.cost_model import CostModel
 from costmodel.model.coverage import feature_range
@@ -108,7 +109,7 @@ def train(runs: list[Run], *, robot: str | RobotProfile, cost: str, channels: li
     constant (``fallback``, :func:`~costmodel.learn.fallback.fall_back`); without validation runs all epochs run and the
     network is kept. ``options``: the fields of :class:`Recipe` but ``epochs`` — ``lr``,
     ``batch_size``, ``weight_decay``, ``loss``, ``patience``, ``augmentation``, ``fallback``,
-    ``val_fraction``, ``val_split``, ``average_cells``, ``max_unknown_fraction``, ``window``, ``window_frame``
+    ``val_fraction``, ``val_split``, ``target_clip``, ``average_cells``, ``max_unknown_fraction``, ``window``, ``window_frame``
     and ``window_ahead`` (the robot's by default; robot-frame samples take each pose's yaw,
     ``costmodel.model.oriented``), ``name``,
     ``architecture`` (widths and dropout; the output ceiling ``c_max`` is the runs' own).
@@ -173,11 +174,13 @@ def train(runs: list[Run], *, robot: str | RobotProfile, cost: str, channels: li
         raise no_training_samples(len(runs), train_samples.dropped)
     val_samples = samples_of(val_runs) if val_runs else None
 
+    # the fit's targets (clipped with target_clip); the fall-back and the card keep the measured costs
+    fit_samples, ceiling = clip_targets(train_samples, opts["target_clip"])
     level = float(train_samples.costs.mean())
     # (a classifier's base rate kept off 0, whose log-cost is -inf)
     network = plan.build(feature_channels(channels), max(level, 1e-3) if classifier else level, seed)
     started = time.perf_counter()
-    history = fit(network, train_samples, val_samples, epochs=epochs, lr=opts["lr"],
+    history = fit(network, fit_samples, val_samples, epochs=epochs, lr=opts["lr"],
                   batch_size=opts["batch_size"], seed=seed, progress=progress, weight_decay=opts["weight_decay"],
                   loss=opts["loss"], patience=opts["patience"], augmentation=augmentation,
                   positive_weight=opts["positive_weight"], average_epochs=opts["average_epochs"],
@@ -205,6 +208,7 @@ def train(runs: list[Run], *, robot: str | RobotProfile, cost: str, channels: li
             seconds=seconds, val_fraction=opts["val_fraction"], weight_decay=opts["weight_decay"],
             loss=opts["loss"], patience=opts["patience"], augmentation=augmentation, validation_split=split,
             average_epochs=opts["average_epochs"], lr_plateau=opts["lr_plateau"], stop_smoothing=opts["stop_smoothing"],
+            target_clip=None if ceiling is None else {"quantile": opts["target_clip"], "ceiling": ceiling},
             epochs_run=len(history), best_epoch=best_epoch(history, opts["stop_smoothing"]) if opts["patience"] else None,
             fallback=fallback, feature_range=feature_range(train_samples), **calibration))
     return model_of(network, card)
