@@ -19,7 +19,7 @@ from costmodel.learn.augment import augment_with_yaw, check_group
 from costmodel.learn.crops import GROUP_POSES, crop_batch, crop_costs, crop_ready, epoch_groups, group_choice
 from costmodel.learn.metrics import (as_tensor, heading_inputs, mape, network_costs, network_predictions, rmse,
                                      unique_windows)
-from costmodel.learn.recipe import HUBER_DELTA, LOSSES, LR_PLATEAU_FACTOR, Progress
+from costmodel.learn.recipe import HUBER_DELTA, LOSSES, LR_PLATEAU_FACTOR, STUDENT_T_DOF, Progress
 from costmodel.model.dense import torch_threads
 from costmodel.model.fourier import FourierNet
 from costmodel.model.network import TrunkNet, check_window
@@ -44,7 +44,9 @@ def fit(network: TrunkNet, train_samples: SampleSet, val_samples: SampleSet | No
 
     The defaults are the thesis's loop; :class:`Recipe` adds: ``weight_decay`` (AdamW's
     decoupled decay; 0 is Adam), ``loss`` (``"mape"``, Eq. 11, ``"mse"``, ``"huber"`` (squared
-    below ``HUBER_DELTA`` cost units, linear above), or ``"bce"`` for a
+    below ``HUBER_DELTA`` cost units, linear above), ``"student_t"`` (:func:`student_t_nll`, its
+    scale learned with the network from :func:`target_scale`, each epoch's in the history as
+    ``"scale"``), or ``"bce"`` for a
     classifier's probabilities against 0/1 labels: its validation RMSE is the Brier score's root), ``patience``
     (with validation samples: stop after that many epochs without a lower validation RMSE and
     restore the weights of the best epoch; the history ends at the last epoch run; with
@@ -116,14 +118,32 @@ def fit(network: TrunkNet, train_samples: SampleSet, val_samples: SampleSet | No
                     stop_smoothing=stop_smoothing)
 
 
-def _loss(predicted: torch.Tensor, target: torch.Tensor, kind: str, positive_weight: float) -> torch.Tensor:
+def _loss(predicted: torch.Tensor, target: torch.Tensor, kind: str, positive_weight: float,
+          log_scale: torch.Tensor | None = None) -> torch.Tensor:
     if kind == "bce":
         return bce(predicted, target, positive_weight)
+    if kind == "student_t":
+        assert log_scale is not None
+        return student_t_nll(predicted - target, log_scale)
     if kind == "mse":
         return ((target - predicted) ** 2).mean()
     if kind == "huber":
         return torch.nn.functional.huber_loss(predicted, target, delta=HUBER_DELTA)
     return 100.0 * ((target - predicted).abs() / target).mean()
+
+
+def student_t_nll(residual: torch.Tensor, log_scale: torch.Tensor, dof: float = STUDENT_T_DOF) -> torch.Tensor:
+    """The mean negative log-likelihood of ``residual`` (cost units) under a Student-t of ``dof``
+    degrees of freedom and scale ``exp(log_scale)``, without its constant terms: a residual of a few
+    scales weighs about as under the squared error, a far one only logarithmically."""
+    return (0.5 * (dof + 1.0) * torch.log1p((residual / log_scale.exp()) ** 2 / dof) + log_scale).mean()
+
+
+def target_scale(costs: torch.Tensor) -> float:
+    """A start for the Student-t's scale: the costs' median absolute deviation as a normal SD
+    (× 1.4826), at least 1e-3 of their mean magnitude."""
+    spread = 1.4826 * float((costs - costs.median()).abs().median())
+    return max(spread, 1e-3 * float(costs.abs().mean()), 1e-6)
 
 
 def bce(probability: torch.Tensor, label: torch.Tensor, positive_weight: float = 1.0) -> torch.Tensor:
@@ -154,8 +174,11 @@ def _fit(network: TrunkNet, train_samples: SampleSet, val_samples: SampleSet | N
         x_val, basis_val = as_tensor(val_samples), heading_inputs(network, val_samples.yaw)
         val_windows = unique_windows(x_val)     # found once, scored every epoch
     trainable = [p for p in network.parameters() if p.requires_grad]
-    optimizer = (torch.optim.AdamW(trainable, lr=lr, weight_decay=weight_decay) if weight_decay > 0
-                 else torch.optim.Adam(trainable, lr=lr))
+    # the Student-t's log-scale, learned with the network (no weight decay: decay would pull it to scale 1)
+    log_scale = torch.nn.Parameter(torch.tensor(math.log(target_scale(y_train)))) if loss == "student_t" else None
+    groups = [{"params": trainable}] + ([{"params": [log_scale], "weight_decay": 0.0}] if log_scale is not None else [])
+    optimizer = (torch.optim.AdamW(groups, lr=lr, weight_decay=weight_decay) if weight_decay > 0
+                 else torch.optim.Adam(groups, lr=lr))
     schedule = (torch.optim.lr_scheduler.ReduceLROnPlateau(optimizer, factor=LR_PLATEAU_FACTOR, patience=lr_plateau,
                                                            threshold=0.0)
                 if lr_plateau is not None and has_val else None)
@@ -190,7 +213,7 @@ def _fit(network: TrunkNet, train_samples: SampleSet, val_samples: SampleSet | N
                 batch = crop_batch(x_train[index], train_samples.cells[index.numpy()], group[index].numpy(),
                                    None if choice is None else choice[index].numpy(), augmentation)
                 costs = crop_costs(network, batch, basis[index])
-            batch_loss = _loss(costs, y_train[index], loss, positive_weight)
+            batch_loss = _loss(costs, y_train[index], loss, positive_weight, log_scale)
             optimizer.zero_grad(set_to_none=True)
             batch_loss.backward()
             optimizer.step()
@@ -198,6 +221,8 @@ def _fit(network: TrunkNet, train_samples: SampleSet, val_samples: SampleSet | N
                 averaged.update_parameters(network)
             total += float(batch_loss.detach()) * index.shape[0]
         entry = {"epoch": epoch, "epochs": epochs, "loss": total / order.shape[0], "val_loss": None, "val_rmse": None}
+        if log_scale is not None:
+            entry["scale"] = float(log_scale.detach().exp())
         if has_val:
             predicted = network_predictions(judged, x_val, basis_val, windows=val_windows)
             entry["val_loss"] = (float(bce(torch.from_numpy(predicted), torch.from_numpy(val_samples.costs)))

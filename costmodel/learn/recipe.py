@@ -45,9 +45,12 @@ DEFAULT_STOP_SMOOTHING: dict[tuple[str, str], int] = {
     ("scarab2", "velocity"): 10,
 }
 # huber: squared below HUBER_DELTA cost units, linear above (a stall's outlier weighs less than under
-# mse); bce: the traversability classifier's (costmodel.learn.classify)
-LOSSES = ("mape", "mse", "huber", "bce")
+# mse); student_t: the negative log-likelihood of a Student-t of STUDENT_T_DOF degrees of freedom
+# around the prediction, its scale learned with the network (heavy-tailed noise, docs/model.md "The
+# floor", round 12); bce: the traversability classifier's (costmodel.learn.classify)
+LOSSES = ("mape", "mse", "huber", "student_t", "bce")
 HUBER_DELTA = 1.0
+STUDENT_T_DOF = 4.0
 # the learning rate's cut after more than ``lr_plateau`` epochs without a lower validation RMSE
 LR_PLATEAU_FACTOR = 0.3
 CALIBRATIONS = ("platt", "temperature")   # z/T + b, or z/T alone (costmodel.learn.classify)
@@ -87,7 +90,7 @@ class Recipe:
     lr: float = 1e-3                  # Adam(W) learning rate
     batch_size: int = 256
     weight_decay: float = 1e-4        # AdamW's decoupled weight decay (0: plain Adam)
-    loss: str = "mse"                 # "mse", "huber" (HUBER_DELTA) or "mape" (Eq. 11)
+    loss: str = "mse"                 # "mse", "huber" (HUBER_DELTA), "student_t" (STUDENT_T_DOF) or "mape" (Eq. 11)
     patience: int | None = 20         # epochs without a lower validation RMSE before stopping (the best
                                       # epoch's weights are restored); None: train all epochs
     average_epochs: float | None = None  # an exponential moving average of the weights over about this many
