@@ -20,7 +20,6 @@ from pathlib import Path
 
 import h5py
 import numpy as np
-from tests.testkit.timing import loaded_limit
 
 REPO = Path(__file__).resolve().parents[2]
 SECRET = b"TERREX-TEST-SECRET-7f3c91d2"
@@ -258,6 +257,10 @@ def probe(calls: list[tuple[str, list, dict]], env: dict[str, str] | None = None
     after the other; per call: the exception's class and message (or None), the seconds it
     took and how far the process's peak RSS grew above the RSS before it (MB)."""
     import os
+
+    # (here, not at the top: the probe runs this file as a script, where ``tests`` is no package
+    # on the path of a fresh clone's install)
+    from tests.testkit.timing import loaded_limit
 
     result = subprocess.run([sys.executable, str(Path(__file__).resolve()), json.dumps(calls)], cwd=REPO,
                             capture_output=True, text=True, timeout=loaded_limit(300), env={**os.environ, **(env or {})})
