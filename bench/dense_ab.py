@@ -16,26 +16,18 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import subprocess
-import sys
 import time
-from pathlib import Path
 
 import numpy as np
-
-HERE = Path(__file__).resolve().parents[1]
+from tree_ab import alternating_runs, import_from
 
 
 def one_run(root: str, size: int, threads: int) -> dict[str, float]:
     """The timings of one process whose ``costmodel`` and ``bench`` come from ``root``."""
-    sys.path.insert(0, root)
     import torch
 
     torch.set_num_threads(threads)
-    import costmodel
-
-    if not str(Path(costmodel.__file__).resolve()).startswith(str(Path(root).resolve())):
-        raise SystemExit(f"costmodel was imported from {costmodel.__file__}, not from {root}")
+    import_from(root, "costmodel")
     from bench.costmap_models import bench_model, costmap_flops, terrain
     from bench.timing import matmul_gflops
 
@@ -66,15 +58,9 @@ def main() -> None:
     if args.run:
         print(json.dumps(one_run(args.run, args.size, args.threads)))
         return
-    trees = {"base": str(Path(args.base).resolve()), "this": str(HERE)}
-    runs: dict[str, list[dict[str, float]]] = {name: [] for name in trees}
     load_before = os.getloadavg()[0]
-    for k in range(args.rounds):
-        for name in (("base", "this") if k % 2 == 0 else ("this", "base")):
-            child = subprocess.run([sys.executable, __file__, "--base", args.base, "--size", str(args.size),
-                                    "--threads", str(args.threads), "--run", trees[name]],
-                                   capture_output=True, text=True, check=True, cwd=trees[name])
-            runs[name].append(json.loads(child.stdout.strip().splitlines()[-1]))
+    runs = alternating_runs(__file__, args.base, args.rounds, lambda tree: [
+        "--base", args.base, "--size", str(args.size), "--threads", str(args.threads), "--run", tree])
     medians = {name: {key: round(float(np.median([run[key] for run in rows])), 4) for key in rows[0]}
                for name, rows in runs.items()}
     print(json.dumps({"size": args.size, "threads": args.threads, "rounds": args.rounds, **medians,

@@ -105,12 +105,7 @@ def move_tables(case: Case) -> np.ndarray:
     bin nearest its heading, the mean of two bins at a tie — after the unknown and lethal rules
     (inf: blocked)."""
     source = case.costmap.astype(np.float64)
-    layers = source if source.ndim == 3 else source[None]
-    if case.unknown_cost is not None:
-        layers = np.where(np.isnan(layers), case.unknown_cost, layers)
-    layers = np.where(np.isnan(layers), np.inf, layers)
-    if case.lethal is not None:
-        layers = np.where(layers >= case.lethal, np.inf, layers)
+    layers = ruled(case, source if source.ndim == 3 else source[None])
     count = layers.shape[0]
     tables = []
     for dr, dc in MOVES:
@@ -179,15 +174,20 @@ def reference(case: Case) -> dict[tuple[int, int], float]:
     return out
 
 
-def move_layers_at(case: Case, cell: tuple[int, int]) -> np.ndarray:
-    """An oriented cell's K bins after the unknown and lethal rules (a one-cell path's choices)."""
-    values = case.costmap[:, cell[0], cell[1]].astype(np.float64)
+def ruled(case: Case, values: np.ndarray) -> np.ndarray:
+    """``values`` (float64 costs) after the unknown and lethal rules: NaN is ``unknown_cost``
+    where one is given, else blocked (inf); at or above ``lethal`` blocked."""
     if case.unknown_cost is not None:
         values = np.where(np.isnan(values), case.unknown_cost, values)
     values = np.where(np.isnan(values), np.inf, values)
     if case.lethal is not None:
         values = np.where(values >= case.lethal, np.inf, values)
     return values
+
+
+def move_layers_at(case: Case, cell: tuple[int, int]) -> np.ndarray:
+    """An oriented cell's K bins after the unknown and lethal rules (a one-cell path's choices)."""
+    return ruled(case, case.costmap[:, cell[0], cell[1]].astype(np.float64))
 
 
 def path_problems(case: Case, start: tuple[int, int], cells: np.ndarray, cost: float) -> list[str]:

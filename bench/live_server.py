@@ -13,8 +13,12 @@ import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import httpx
+
+if TYPE_CHECKING:
+    import numpy as np
 
 REPO = Path(__file__).resolve().parents[1]
 START_TIMEOUT_S = 240.0  # a deadline (it returns once up): a loaded 2-core machine can need minutes
@@ -161,6 +165,18 @@ def cpu_per_plan(before: dict[str, int], after: dict[str, int], plans: int) -> d
     """µs of CPU per plan between two :func:`server_cpu_ns` readings."""
     parts = {f"{part}_cpu_us": (after[part] - before[part]) / plans / 1000 for part in before}
     return {**parts, "server_cpu_us": sum(parts.values())}
+
+
+def costmap_values(body: bytes) -> "np.ndarray":
+    """A costmap answer's ``.npy`` body (``format=npy``: ``[H, W]`` or ``[K, H, W]``), read with
+    its header checked against the cell budget before anything of its size is made (what a
+    server answers is outside input to the bench)."""
+    import math
+
+    from costmodel.core.budget import check_map_cells
+    from costmodel.io.npyfile import read_npy_bytes
+
+    return read_npy_bytes(body, lambda shape: check_map_cells(shape[-2], shape[-1], "costmap", math.prod(shape[:-2])))
 
 
 def upload_model(client: httpx.Client, name: str, model_dir: Path) -> httpx.Response:

@@ -22,25 +22,19 @@ import argparse
 import json
 import os
 import statistics
-import subprocess
-import sys
 import tempfile
 import time
-from pathlib import Path
 
-HERE = Path(__file__).resolve().parents[1]
+from tree_ab import alternating_runs, import_from
 
 
 def one_run(root: str, repeat: int) -> dict[str, dict[str, float]]:
     """Median CPU and wall seconds of each key plan, ``planner`` imported from ``root``."""
-    sys.path.insert(0, root)
     import numpy as np
 
-    import planner
+    planner = import_from(root, "planner")
     from planner.synthetic import open_costmap, random_costmap
 
-    if not str(Path(planner.__file__).resolve()).startswith(str(Path(root).resolve())):
-        raise SystemExit(f"planner was imported from {planner.__file__}, not from {root}")
     size = 1024
     corner, far = (0, 0), (size - 1, size - 1)
     random_map = random_costmap(size, seed=0).astype(np.float32)
@@ -81,19 +75,13 @@ def main() -> None:
     if args.child:
         print(json.dumps(one_run(args.child, args.repeat)))
         return
-    trees = {"base": str(Path(args.base).resolve()), "this": str(HERE)}
-    order = [name for k in range(args.rounds) for name in (("base", "this") if k % 2 == 0 else ("this", "base"))]
-    runs: dict[str, list[dict]] = {"base": [], "this": []}
     began = time.perf_counter()
     load_before = open("/proc/loadavg").read().split()[:3]
     with tempfile.TemporaryDirectory(prefix="plan_ab_") as caches:
-        for name in order:
-            # each child imports its own tree only, its kernels compiled from that tree's sources
-            environment = dict(os.environ, PYTHONPATH="", NUMBA_CACHE_DIR=os.path.join(caches, name))
-            answer = subprocess.run([sys.executable, __file__, "--base", args.base, "--repeat", str(args.repeat),
-                                     "--child", trees[name]], capture_output=True, text=True, check=True,
-                                    cwd=trees[name], env=environment)
-            runs[name].append(json.loads(answer.stdout.strip().splitlines()[-1]))
+        # each child imports its own tree only, its kernels compiled from that tree's sources
+        runs = alternating_runs(__file__, args.base, args.rounds,
+                                lambda tree: ["--base", args.base, "--repeat", str(args.repeat), "--child", tree],
+                                lambda name: dict(os.environ, PYTHONPATH="", NUMBA_CACHE_DIR=os.path.join(caches, name)))
     medians = {name: {plan: {unit: statistics.median(run[plan][unit] for run in tree_runs)
                              for unit in ("cpu_s", "wall_s")} for plan in tree_runs[0]}
                for name, tree_runs in runs.items()}

@@ -23,7 +23,6 @@ from __future__ import annotations
 import argparse
 import base64
 import http.client
-import io
 import json
 import math
 import sys
@@ -38,7 +37,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from live_server import Server, answers_live, post_json  # noqa: E402 - after the sys.path line above
+from live_server import Server, answers_live, costmap_values, post_json  # noqa: E402 - after the sys.path line above
 from protocol_cpu import wait_warm  # noqa: E402 - after the sys.path line above
 
 RESOLUTION = 0.075
@@ -78,7 +77,7 @@ def costmaps(server: Server, sizes: list[int]) -> list[dict]:
                 description = record.json()
                 values = client.get(f"/v1/costmaps/{description['id']}", params={"format": "npy", "heading": "all"})
                 values.raise_for_status()
-                array = np.load(io.BytesIO(values.content), allow_pickle=False)
+                array = costmap_values(values.content)
                 out.append({"id": description["id"], "values": array[0] if array.shape[0] == 1 else array,
                             "resolution": description["resolution"], "origin": description["origin"],
                             "robot": robot, "size": size})

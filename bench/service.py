@@ -72,7 +72,6 @@ from __future__ import annotations
 import argparse
 import http.client
 import json
-import math
 import os
 import statistics
 import sys
@@ -83,13 +82,10 @@ from pathlib import Path
 import httpx
 import numpy as np
 
-from costmodel.core.budget import check_map_cells
-from costmodel.io.npyfile import read_npy_bytes
-
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from live_server import Server, cpu_per_plan, post_json, server_cpu_ns, upload_model  # noqa: E402 - after the sys.path line above
+from live_server import Server, costmap_values, cpu_per_plan, post_json, server_cpu_ns, upload_model  # noqa: E402 - after the sys.path line above
 from mixed_load import mixed_load  # noqa: E402 - after the sys.path line above
 from queueing import closed_loop_latencies  # noqa: E402 - after the sys.path line above
 from service_clients import client_cost, load_run, one_at_a_time  # noqa: E402 - after the sys.path line above
@@ -205,8 +201,7 @@ def main() -> int:
                     cold.append((time.perf_counter() - began) * 1000)
                     assert response.status_code == 201 and not response.json()["cached"], response.text
                 costmap_id = response.json()["id"]
-                costs = read_npy_bytes(client.get(f"/v1/costmaps/{costmap_id}?format=npy").content,
-                                       lambda shape: check_map_cells(shape[-2], shape[-1], "costmap", math.prod(shape[:-2])))
+                costs = costmap_values(client.get(f"/v1/costmaps/{costmap_id}?format=npy").content)
 
                 # every pair its own goal: no plan of the load run is answered from a cached field
                 # (the baseline searches each pair; fleet_plans measures the cache)

@@ -130,10 +130,10 @@ def search_both(problem, state: SearchState, start: int, goal: int, queue, budge
     pools = [state.hnode, np.empty_like(state.hnode)]
     infos = [np.zeros((2, 5), dtype=np.int64) for _ in range(2)]
     keys = state.hkey  # unused on buckets
-    # Side 0's pool becomes the state's: the state's heap keys grow with it (slots_grown), or a
-    # later heap search on the state would take the larger pool's half as the keys' (it wrote
-    # past their end: heap corruption after a grown two-thread search, then a heap search).
-    kept_keys = [keys]
+    # Each side's heap keys grow with its pool (slots_grown): side 0's pool becomes the state's,
+    # and a later heap search on the state takes the pool's half as the keys' (with the keys left
+    # short it wrote past their end: heap corruption after a grown two-thread search).
+    pool_keys = [keys, keys[:0]]
     for side, info in enumerate(infos):
         info[0, SLOTS] = -1  # each side's own pool: free list head, slots used
         seed(rules, side == 0, side, start, goal, problem.start_term(start), False, gen, rec, state.blocks,
@@ -149,10 +149,8 @@ def search_both(problem, state: SearchState, start: int, goal: int, queue, budge
                               heads, infos[side], problem.heuristic_kind, queue.h_scale, 0.5, 0.5, 0.0, bests[side],
                               budget, queue.delta, side, shared)
                 status = infos[side][0, STATUS]
-                if status == FULL and side == 0:
-                    pools[0], kept_keys[0] = slots_grown(pools[0], kept_keys[0], infos[0][1, SLOTS])
-                elif status == FULL:
-                    pools[1] = slots_grown(pools[1], keys[:0], infos[1][1, SLOTS])[0]
+                if status == FULL:
+                    pools[side], pool_keys[side] = slots_grown(pools[side], pool_keys[side], infos[side][1, SLOTS])
                 elif status != RUNNING:
                     return
                 elif deadline is not None and time.perf_counter() >= deadline:
@@ -169,7 +167,7 @@ def search_both(problem, state: SearchState, start: int, goal: int, queue, budge
             run(0)
         finally:
             backward.result()
-    state.keep_heap(pools[0], kept_keys[0])
+    state.keep_heap(pools[0], pool_keys[0])
     expanded = int(infos[0][0, search_rules.EXPANDED] + infos[1][1, search_rules.EXPANDED])
     best = np.array([np.inf, -1.0, 0.0])
     if any(timed_out):

@@ -82,9 +82,9 @@ def fit(network: TrunkNet, train_samples: SampleSet, val_samples: SampleSet | No
         raise TerrexError(f"validation samples have feature channels {val_samples.channels}, "
                           f"the network takes {network.input_channels}")
     check_window(train_samples.window)
-    if isinstance(epochs, bool) or not isinstance(epochs, int) or epochs < 1:
+    if not _is_count(epochs):
         raise TerrexError(f"epochs must be a positive integer, got {epochs!r}")
-    if isinstance(batch_size, bool) or not isinstance(batch_size, int) or batch_size < 2:
+    if not _is_count(batch_size, 2):
         raise TerrexError(f"batch size must be an integer of at least 2, got {batch_size!r}")
     if not (isinstance(lr, (int, float)) and math.isfinite(lr) and lr > 0):
         raise TerrexError(f"learning rate must be a positive number, got {lr!r}")
@@ -92,21 +92,21 @@ def fit(network: TrunkNet, train_samples: SampleSet, val_samples: SampleSet | No
         raise TerrexError(f"weight decay must be a number of at least 0, got {weight_decay!r}")
     if loss not in LOSSES:
         raise TerrexError(f"unknown loss {loss!r} (known: {', '.join(LOSSES)})")
-    if patience is not None and (isinstance(patience, bool) or not isinstance(patience, int) or patience < 1):
+    if patience is not None and not _is_count(patience):
         raise TerrexError(f"patience must be a positive number of epochs or None, got {patience!r}")
     check_group(augmentation)
     if not (isinstance(positive_weight, (int, float)) and math.isfinite(positive_weight) and positive_weight > 0):
         raise TerrexError(f"positive weight must be a positive number, got {positive_weight!r}")
     if len(train_samples) < 2:
         raise TerrexError(f"training needs at least 2 samples, got {len(train_samples)}")
-    if crop_group is not None and (isinstance(crop_group, bool) or not isinstance(crop_group, int) or crop_group < 1):
+    if crop_group is not None and not _is_count(crop_group):
         raise TerrexError(f"crop group must be a positive number of samples or None, got {crop_group!r}")
     if average_epochs is not None and not (isinstance(average_epochs, (int, float)) and not isinstance(average_epochs, bool)
                                            and math.isfinite(average_epochs) and average_epochs > 0):
         raise TerrexError(f"average epochs must be a positive number of epochs or None, got {average_epochs!r}")
-    if isinstance(stop_smoothing, bool) or not isinstance(stop_smoothing, int) or stop_smoothing < 1:
+    if not _is_count(stop_smoothing):
         raise TerrexError(f"stop smoothing must be a positive number of epochs, got {stop_smoothing!r}")
-    if lr_plateau is not None and (isinstance(lr_plateau, bool) or not isinstance(lr_plateau, int) or lr_plateau < 1):
+    if lr_plateau is not None and not _is_count(lr_plateau):
         raise TerrexError(f"lr plateau must be a positive number of epochs or None, got {lr_plateau!r}")
 
     with torch_threads(threads):
@@ -116,6 +116,11 @@ def fit(network: TrunkNet, train_samples: SampleSet, val_samples: SampleSet | No
                     crop_group=crop_group if crop_ready(network, train_samples) else None,
                     positive_weight=float(positive_weight), average_epochs=average_epochs, lr_plateau=lr_plateau,
                     stop_smoothing=stop_smoothing)
+
+
+def _is_count(value: object, least: int = 1) -> bool:
+    """Whether ``value`` is an integer (not a bool) of at least ``least``."""
+    return isinstance(value, int) and not isinstance(value, bool) and value >= least
 
 
 def _loss(predicted: torch.Tensor, target: torch.Tensor, kind: str, positive_weight: float,
