@@ -32,7 +32,7 @@ from scipy import ndimage
 
 from costmodel.core.costs import compute_costs
 from costmodel.core.traversability import TRAVERSABLE
-from costmodel.datasets.pioneer_labels import labels_at
+from costmodel.datasets.pioneer_labels import at_run_times, labels_at, paper_advance
 from costmodel.core.errors import FormatError
 from costmodel.io.h5files import write_run
 from costmodel.io.importers.binning import resample_max
@@ -218,14 +218,27 @@ def pioneer_run(csv_path: str | os.PathLike, heightmap: TerrainMap, grid: Terrai
                map=grid, trajectory=trajectory, costs=costs)
 
 
+def _source_csv(run: Run, data_dir: str | os.PathLike) -> dict[str, np.ndarray]:
+    """The CSV columns an imported run came from: ``data_dir/runs/<name>`` of its ``source``."""
+    name = run.source.removeprefix("chavez2018/")
+    if name == run.source:
+        raise FormatError(f"run {run.source!r} is not an imported chavez2018 run (source chavez2018/<csv name>)")
+    return read_run_csv(Path(data_dir) / "runs" / name)
+
+
 def pose_labels(run: Run, data_dir: str | os.PathLike) -> np.ndarray:
     """The source paper's label (``pioneer_labels.paper_labels``: 1 traversable) for each pose of
     an imported run (float ``[N]``): a pose takes the label of the CSV row nearest in time (the run's ``t`` plus the CSV's first
     TIMESTAMP). The CSV is ``data_dir/runs/<name>`` from the run's ``source``."""
-    name = run.source.removeprefix("chavez2018/")
-    if name == run.source:
-        raise FormatError(f"run {run.source!r} is not an imported chavez2018 run (source chavez2018/<csv name>)")
-    return labels_at(read_run_csv(Path(data_dir) / "runs" / name), run.trajectory.t)
+    return labels_at(_source_csv(run, data_dir), run.trajectory.t)
+
+
+def pose_advance(run: Run, data_dir: str | os.PathLike) -> np.ndarray:
+    """The advance (m) the source paper's label thresholds at 0.10 m (``pioneer_labels.paper_advance``)
+    for each pose of an imported run (float ``[N]``, NaN where unlabelled), matched to the CSV rows
+    as :func:`pose_labels` matches them."""
+    columns = _source_csv(run, data_dir)
+    return at_run_times(columns, paper_advance(columns), run.trajectory.t)
 
 
 def import_pioneer(data_dir: str | os.PathLike, out_dir: str | os.PathLike, *, pattern: str = "*.csv",
