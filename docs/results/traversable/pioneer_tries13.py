@@ -2,13 +2,14 @@
 0.10 m — or a steadier rule rank the held-out heightmaps better than the product's stack, each
 chosen on training terrain only?
 
-    python docs/results/traversable/pioneer_tries13.py RESULTS_DIR CACHE DATA_DIR OUT.json [FOLDS [SOFT_DIR]]
+    python docs/results/traversable/pioneer_tries13.py RESULTS_DIR CACHE DATA_DIR OUT.json [FOLDS [SOFT_DIR|- [COST_DIR]]]
     python docs/results/traversable/pioneer_tries.py --merge OUT.json PART.json ...
 
 RESULTS_DIR, CACHE: a ``measure.py`` run and its members (run on the code that trained them);
 DATA_DIR: the chavez2018 folder (each pose's advance, ``pioneer.pose_advance``); FOLDS (e.g.
-``0,1``; ``all``): the outer folds to run; SOFT_DIR: pioneer_soft.py's retrained members (the
-same folds, seeds and runs, trained on the soft label). Per outer fold, as pioneer_tries.py
+``0,1``; ``all``): the outer folds to run; SOFT_DIR: pioneer_members13.py's ``soft`` members (the
+same folds, seeds and runs, trained on the soft label); COST_DIR: its ``cost`` models (one per
+member, its runs and seed). Per outer fold, as pioneer_tries.py
 (round 11) does: the members' score ``z`` and the nine heading-aware features at every labelled
 pose of each member's own validation heightmaps (its out-of-fold poses, training terrain) and at
 the fold's held-out poses; the advance beside them at the validation poses only (the held-out
@@ -21,7 +22,9 @@ the pooled validation poses and applied to every member, the members' P averaged
 * ``stack_roughness_m02``, ``stack_m02``, ``stack_roughness_m05``, ``stack_m05``: the product's
   stacks with the poses within 0.02 / 0.05 m of the threshold down-weighted in the fit
   (``traversable_advance.margin_weights``), scored on the full label;
-* ``mean3``: the mean P of the product's three (no choice: the rule of least variance).
+* ``mean3``: the mean P of the product's three (no choice: the rule of least variance);
+* with COST_DIR, ``stack_roughness+cost``, ``stack+cost``: the product's stacks with the member's
+  cost model's prediction at the pose as one more input (validation poses: terrain it did not fit).
 
 Tries: candidate sets chosen per fold by the product's rule (every validation heightmap left out
 in turn, lowest Brier on the full label; ties to ``platt``); with SOFT_DIR, ``soft:…`` — the same
@@ -49,17 +52,27 @@ from costmodel.learn.traversable_advance import AdvanceStack, margin_weights
 from costmodel.model.heading_features import FEATURES
 
 ADVANCE = len(FEATURES)   # the column of the advance beside the features (validation poses only)
+COST = ADVANCE + 1        # ... and of the cost model's prediction (with COST_DIR)
 MARGINS = {"m02": 0.02, "m05": 0.05}
 
 
 class OnColumns:
-    """A fitted map of ``[z, features[:, columns]]`` as a ``stacking.Predictor``."""
+    """A logistic stack of ``[z, features[:, columns]]`` (pose weights ``weights``) as a
+    ``stacking.Predictor``; a NaN input (a pose the cost model's window cannot score) takes the
+    column's mean over the fitted poses."""
 
-    def __init__(self, learner, columns: list[int]) -> None:
-        self.learner, self.columns = learner, columns
+    def __init__(self, z: np.ndarray, features: np.ndarray, y: np.ndarray, columns: list[int],
+                 weights: np.ndarray | None = None) -> None:
+        self.columns = columns
+        self.fill = np.nanmean(features[:, columns], axis=0)
+        self.learner = Logistic(self._inputs(z, features), y, weights)
+
+    def _inputs(self, z: np.ndarray, features: np.ndarray) -> np.ndarray:
+        chosen = features[:, self.columns]
+        return np.column_stack([z, np.where(np.isnan(chosen), self.fill, chosen)])
 
     def predict(self, z: np.ndarray, features: np.ndarray) -> np.ndarray:
-        return self.learner.predict(np.column_stack([z, features[:, self.columns]]))
+        return self.learner.predict(self._inputs(z, features))
 
 
 class OnAdvance:
@@ -74,7 +87,8 @@ class OnAdvance:
 
 
 def columns_of(name: str) -> list[int]:
-    return [FEATURES.index(feature) for feature in CANDIDATES[name] or ()]
+    base = name.removesuffix("+cost")
+    return [FEATURES.index(feature) for feature in CANDIDATES[base] or ()] + ([COST] if base != name else [])
 
 
 def fitter(name: str, z: np.ndarray, features: np.ndarray, y: np.ndarray):
@@ -83,65 +97,94 @@ def fitter(name: str, z: np.ndarray, features: np.ndarray, y: np.ndarray):
         return fit(name, z, features[:, :ADVANCE], y)
     if name.startswith("advance"):
         return OnAdvance(z, features, y, columns_of("stack" + name.removeprefix("advance")))
+    if name.endswith("+cost"):
+        return OnColumns(z, features, y, columns_of(name))
     base, margin = name.rsplit("_", 1)
-    weights = margin_weights(features[:, ADVANCE], LABEL_ADVANCE_M, MARGINS[margin])
-    columns = columns_of(base)
-    return OnColumns(Logistic(np.column_stack([z, features[:, columns]]), y, weights), columns)
+    return OnColumns(z, features, y, columns_of(base), margin_weights(features[:, ADVANCE], LABEL_ADVANCE_M, MARGINS[margin]))
 
 
 FITTED = [*PRODUCT, "advance_roughness", "advance",
           *(f"{base}_{m}" for m in MARGINS for base in ("stack_roughness", "stack"))]
+WITH_COST = ["stack_roughness+cost", "stack+cost"]
 TRIES = {"product": PRODUCT, "product+advance": (*PRODUCT, "advance_roughness", "advance"),
          "product+margin": (*PRODUCT, *FITTED[5:]), "product+all": tuple(FITTED)}
+COST_TRIES = {"product+cost": (*PRODUCT, *WITH_COST), "product+all+cost": (*FITTED, *WITH_COST)}
 
 
-def with_advance(parts: list[StackPoses], advance: list[np.ndarray] | None) -> list[StackPoses]:
-    """The parts with the advance (or NaN) as one more feature column."""
-    return [replace(part, features=np.column_stack([part.features, a if advance else np.full(part.y.size, np.nan)]))
-            for part, a in zip(parts, advance or [None] * len(parts))]
+def poses_with(model, runs, footprint, extra: list[np.ndarray]) -> StackPoses:
+    """``stack_poses`` of ``runs`` with the per-pose columns ``extra`` (each ``[all poses of the
+    runs, in order]``) beside the features, at the same poses: the runs' label is swapped for
+    each pose's index among them (finite where the label is), read back and used to gather."""
+    swapped, labels, start = [], [], 0
+    for run in runs:
+        label = run.cost(TRAVERSABLE)
+        index = np.arange(start, start + label.size, dtype=np.float64)
+        swapped.append(replace(run, costs={**run.costs, TRAVERSABLE: np.where(np.isfinite(label), index, np.nan)}))
+        labels.append(label)
+        start += label.size
+    part = stack_poses(model, swapped, footprint)
+    at = part.y.astype(np.int64)
+    return replace(part, y=np.concatenate(labels)[at], features=np.column_stack([part.features, *(e[at] for e in extra)]))
 
 
-def poses_with_advance(model, runs, footprint, data: Path) -> tuple[StackPoses, np.ndarray]:
-    """``stack_poses`` of ``runs`` and the advance (m) at the same poses: the runs' label is
-    swapped for the advance (finite exactly where the label is), read back and thresholded."""
-    swapped = []
+def advance_of(runs, data: Path) -> np.ndarray:
+    """The advance (m) at every pose of ``runs`` (in order), checked against their stored label."""
+    found = []
     for run in runs:
         label, advance = run.cost(TRAVERSABLE), pose_advance(run, data)
         assert np.array_equal(np.isfinite(label), np.isfinite(advance))
         assert np.array_equal(label[np.isfinite(label)], (advance[np.isfinite(advance)] <= LABEL_ADVANCE_M))
-        swapped.append(replace(run, costs={**run.costs, TRAVERSABLE: advance}))
-    part = stack_poses(model, swapped, footprint)
-    return replace(part, y=(part.y <= LABEL_ADVANCE_M).astype(np.float64)), part.y
+        found.append(advance)
+    return np.concatenate(found)
 
 
-def candidates_p(models, val_runs, test_runs, footprint, data: Path) -> tuple[dict, dict, np.ndarray, dict]:
-    """One fold's members (``models``): every candidate's mean held-out P, the left-out Brier of
-    every candidate on the validation poses, the held-out labels and the Platt map's scope."""
+def candidates_p(models, val_runs, test_runs, footprint, data: Path, costs=None) -> tuple[dict, dict, np.ndarray, dict]:
+    """One fold's members (``models``; ``costs``: each member's cost model or None): every
+    candidate's mean held-out P, the left-out Brier of every candidate on the validation poses,
+    the held-out labels and the record (the Platt map's scope, the validation poses)."""
+    from costmodel.model.predictions import pose_predictions
+
+    def predicted(cost_model, runs) -> list[np.ndarray]:
+        return [] if cost_model is None else [np.concatenate([pose_predictions(cost_model, run) for run in runs])]
+
+    costs = costs or [None] * len(models)
     oof = [out_of_fold(model, runs) for model, runs in zip(models, val_runs)]
     pooled_models = calibrate_pooled(models, oof)
     platt_scope = cross_validated(oof)["better"]
-    found = [poses_with_advance(model, runs, footprint, data) for model, runs in zip(pooled_models, val_runs)]
-    parts = with_advance([part for part, _ in found], [advance for _, advance in found])
-    tests = with_advance([stack_poses(model, test_runs, footprint) for model in pooled_models], None)
+    parts = [poses_with(model, runs, footprint, [advance_of(runs, data), *predicted(cost, runs)])
+             for model, runs, cost in zip(pooled_models, val_runs, costs)]
+    unknown = np.full(sum(run.trajectory.t.size for run in test_runs), np.nan)   # no advance at held-out poses
+    tests = [poses_with(model, test_runs, footprint, [unknown, *predicted(cost, test_runs)])
+             for model, cost in zip(pooled_models, costs)]
     y = tests[0].y
     assert all(np.array_equal(test.y, y) for test in tests)
     own = tests if platt_scope == "pooled" else [stack_poses(m, test_runs, footprint) for m in models]
     p = {PLATT: mean_p(own)}
+    names = FITTED + (WITH_COST if costs[0] is not None else [])
     z, features, labels = (np.concatenate([getattr(part, key) for part in parts]) for key in ("z", "features", "y"))
-    for name in FITTED[1:]:
+    for name in names[1:]:
         fitted = fitter(name, z, features, labels)
         p[name] = np.mean([fitted.predict(test.z, test.features) for test in tests], axis=0)
     p["mean3"] = np.mean([p[name] for name in PRODUCT], axis=0)
-    return p, left_out_brier(parts, FITTED, fitter), y, {"platt_scope": platt_scope, "val_poses": int(labels.size)}
+    record = {"platt_scope": platt_scope, "val_poses": int(labels.size),
+              "cost_nan_val_poses": int(np.isnan(features[:, COST]).sum()) if costs[0] is not None else None}
+    return p, left_out_brier(parts, names, fitter), y, record
 
 
 def choose(brier: dict, names) -> str:
     return min(names, key=lambda n: (np.inf if brier[n] is None else brier[n], n != PLATT and n != f"soft:{PLATT}"))
 
 
-def run(results: dict, cache: Path, data: Path, only: set[int] | None, soft: Path | None):
+def checked_models(folders: list[Path], val_runs) -> list:
+    """The models in ``folders`` (pioneer_members13.py's), each validated on the terrains of its member."""
     from costmodel import load_model
 
+    for folder, runs_ in zip(folders, val_runs):
+        assert json.loads((folder / "spec.json").read_text())["val_stems"] == sorted(Path(r.source).stem for r in runs_)
+    return [load_model(folder) for folder in folders]
+
+
+def run(results: dict, cache: Path, data: Path, only: set[int] | None, soft: Path | None, cost_dir: Path | None):
     footprint = get_robot("pioneer3at").footprint
     held: dict[str, list] = {"y": []}
     folds = []
@@ -149,15 +192,14 @@ def run(results: dict, cache: Path, data: Path, only: set[int] | None, soft: Pat
         if only is not None and fold["fold"] not in only:
             continue
         val_runs = [member_val_runs(cache, dirs[seed].name, runs) for seed in sorted(dirs)]
-        p, brier, y, record = candidates_p(models, val_runs, test_runs, footprint, data)
-        chosen = {t: choose(brier, names) for t, names in TRIES.items()}
+        costs = None if cost_dir is None else checked_models(
+            [cost_dir / "models" / dirs[seed].name for seed in sorted(dirs)], val_runs)
+        p, brier, y, record = candidates_p(models, val_runs, test_runs, footprint, data, costs)
+        tries = {**TRIES, **(COST_TRIES if costs else {})}
+        chosen = {t: choose(brier, names) for t, names in tries.items()}
         if soft is not None:
-            soft_dirs = [soft / "models" / dirs[seed].name for seed in sorted(dirs)]
-            for folder, runs_ in zip(soft_dirs, val_runs):   # the soft training validated on the same terrains
-                assert json.loads((folder / "spec.json").read_text())["val_stems"] == sorted(
-                    Path(r.source).stem for r in runs_)
-            soft_p, soft_brier, soft_y, soft_record = candidates_p([load_model(f) for f in soft_dirs], val_runs,
-                                                                  test_runs, footprint, data)
+            soft_models = checked_models([soft / "models" / dirs[seed].name for seed in sorted(dirs)], val_runs)
+            soft_p, soft_brier, soft_y, soft_record = candidates_p(soft_models, val_runs, test_runs, footprint, data)
             assert np.array_equal(soft_y, y)
             p.update({f"soft:{k}": v for k, v in soft_p.items()})
             brier.update({f"soft:{k}": v for k, v in soft_brier.items()})
@@ -177,6 +219,7 @@ def run(results: dict, cache: Path, data: Path, only: set[int] | None, soft: Pat
 
 if __name__ == "__main__":
     only = None if len(sys.argv) <= 5 or sys.argv[5] == "all" else {int(k) for k in sys.argv[5].split(",")}
-    soft_dir = Path(sys.argv[6]) if len(sys.argv) > 6 else None
+    soft_dir = Path(sys.argv[6]) if len(sys.argv) > 6 and sys.argv[6] != "-" else None
+    cost_dir = Path(sys.argv[7]) if len(sys.argv) > 7 else None
     write(sys.argv[4], *run(json.loads((Path(sys.argv[1]) / "results.json").read_text()), Path(sys.argv[2]),
-                            Path(sys.argv[3]), only, soft_dir))
+                            Path(sys.argv[3]), only, soft_dir, cost_dir))
