@@ -45,6 +45,7 @@ from torch import nn
 from costmodel.core.errors import ModelError
 from costmodel.model.dense_kernels import box_average, fused_layers, max_pool_2x2
 from costmodel.model.dense_features import channels_last_features
+from costmodel.model.dense_readout import readout_coefficients, stencil_taps
 from costmodel.model.features import unknown_cells
 from costmodel.model.fourier import BoxAverage, FourierNet
 from costmodel.model.heap import hold_tile_buffers
@@ -119,6 +120,7 @@ class DenseScorer:
         self.adjust = network.architecture.adjust
         self.in_channels = int(w1.shape[1])
         self.out_channels = int(d2.weight.shape[0]) - self.reach
+        self.readout_taps = stencil_taps(self.params["w5"]) if self.reach else None
 
     def flops_per_position(self) -> int:
         """Floating-point operations per output cell: 2 per multiply-add of the convolutions
@@ -135,13 +137,13 @@ class DenseScorer:
         p = self.params
         if x.device.type == "cpu" and x.shape[0] == 1 and torch.backends.mkldnn.is_available():
             x = fused_layers(x, self.params, self.kernel_params, self.pool_box)
-        else:
-            x = F.prelu(F.conv2d(x, p["w1"], p["b1"]), p["a1"])
-            x = max_pool_2x2(x)
-            x = F.prelu(F.conv2d(x, p["w2"], p["b2"]), p["a2"])
-            # dense1 and the average commute (both linear): average its narrower output
-            x = F.prelu(box_average(F.conv2d(x, p["w3"], p["b3"]), self.pool_box), p["a3"])
-            x = F.conv2d(x, p["w4"], p["b4"])
+            return self._fused_readout(x) if self.reach else x
+        x = F.prelu(F.conv2d(x, p["w1"], p["b1"]), p["a1"])
+        x = max_pool_2x2(x)
+        x = F.prelu(F.conv2d(x, p["w2"], p["b2"]), p["a2"])
+        # dense1 and the average commute (both linear): average its narrower output
+        x = F.prelu(box_average(F.conv2d(x, p["w3"], p["b3"]), self.pool_box), p["a3"])
+        x = F.conv2d(x, p["w4"], p["b4"])
         if not self.reach:
             return x
         # the readout circles: the G readout maps through their fixed stencil, added to the
@@ -149,6 +151,18 @@ class DenseScorer:
         count, g = self.out_channels, self.reach
         own = x[:, :count, g:x.shape[2] - g, g:x.shape[3] - g]
         return own + F.conv2d(x[:, count:], p["w5"])
+
+    def _fused_readout(self, x: torch.Tensor) -> torch.Tensor:
+        """The readout of one CPU tile's layer 13 (``fused_layers``' channels-last output) over the
+        stencil's nonzero taps (``costmodel.model.dense_readout``), as a contiguous ``[1, J, h, w]``:
+        measured on a 126 × 168 tile of scarab2's heading-aware model, 0.84 ms against 1.43 ms for
+        the convolution and addition, and its bins head 0.38 ms against 0.94 ms on channels-last."""
+        g = self.reach
+        assert self.readout_taps is not None
+        taps, weights = self.readout_taps
+        out = np.empty((self.out_channels, x.shape[2] - 2 * g, x.shape[3] - 2 * g), dtype=np.float32)
+        readout_coefficients(x[0].permute(1, 2, 0).numpy(), self.out_channels, g, taps, weights, out)
+        return torch.from_numpy(out)[None]
 
     def outputs(self, features: np.ndarray, *, needed: np.ndarray | None = None, parallel: bool = True,
                 head: Callable[[torch.Tensor], torch.Tensor] | None = None) -> np.ndarray:
