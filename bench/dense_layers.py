@@ -15,7 +15,9 @@ threads running the same tile (or matmul) at once, torch single-threaded in each
 costmap's tiles run, and the 2048² matmul on two intra-op threads as ``bench/costmap.py``
 runs it. Per step: median thread CPU ms, its share of the tile, GFLOP per CPU second (FLOPs
 as ``DenseScorer.flops_per_position`` counts them, at the positions the layer computes), over
-the same-shape matmul's rate (``of_same_shape``) and over the 2048² rate (``of_matmul``);
+the same-shape matmul's rate (``of_same_shape``) and over the 2048² rate (``of_matmul``) — with
+the L2 strips (``costmodel.model.dense_gemm``) conv2, PReLU2 and dense1 are one step, its rate
+over both layers' FLOPs and both matmuls' time;
 ``tile_of_matmul`` the whole tile's credited FLOPs (its outputs only) over the 2048² rate;
 ``costmap_of_matmul`` the costmap's (CPU-second based; ``bench/costmap.py``'s
 ``frac_of_matmul_w8_cpu``) and ``tiles_share`` the share of its CPU seconds that its tiles'
@@ -27,6 +29,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import statistics
 import sys
@@ -38,7 +41,7 @@ import torch
 
 from costmodel.model.dense import DenseScorer, tile_grid
 from costmodel.model.dense_features import channels_last_features
-from costmodel.model.dense_kernels import FUSED_STEPS, fused_layers
+from costmodel.model.dense_kernels import fused_layers, fused_steps
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the bench package, when run as a script
 from bench.costmap_models import bench_model, costmap_flops, settle_after_matmul, terrain
@@ -144,12 +147,14 @@ def figures(threads: int, size: int, rounds: int) -> dict[str, object]:
     matmul_rate = 2 * 2048**3 / statistics.median(matmul) / 1e9          # GFLOP per CPU second
     tile_s = median["tile"]
     steps: dict[str, dict[str, float]] = {}
-    for step in FUSED_STEPS:
+    for step in fused_steps(scorer.kernel_params):
         entry = {"ms": round(median[step] * 1e3, 3), "share": round(median[step] / tile_s, 3)}
-        if step in LINEAR:
-            m, k, n = gemm_shapes[step]
-            rate = 2 * m * k * n / median[step] / 1e9
-            same = 2 * m * k * n / median[f"matmul_{step}"] / 1e9
+        # the linear layers a step holds (the L2 strips: conv2 and dense1 in one step)
+        layers = [name for name in step.split("_") if name in LINEAR]
+        if layers:
+            flops = sum(2 * math.prod(gemm_shapes[name]) for name in layers)
+            rate = flops / median[step] / 1e9
+            same = flops / sum(median[f"matmul_{name}"] for name in layers) / 1e9
             entry.update(gflops=round(rate, 1), same_shape_gflops=round(same, 1),
                          of_same_shape=round(rate / same, 3), of_matmul=round(rate / matmul_rate, 3))
         steps[step] = entry

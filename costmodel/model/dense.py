@@ -45,6 +45,7 @@ from torch import nn
 from costmodel.core.errors import ModelError
 from costmodel.model.dense_kernels import box_average, fused_layers, max_pool_2x2
 from costmodel.model.dense_features import channels_last_features
+from costmodel.model.dense_gemm import gemm_operands, sgemm_address
 from costmodel.model.dense_readout import readout_coefficients, stencil_taps
 from costmodel.model.features import unknown_cells
 from costmodel.model.fourier import BoxAverage, FourierNet
@@ -54,8 +55,11 @@ from costmodel.model.oriented import direction, gather, nearest_centre, pivot, s
 from costmodel.model.samples import unknown_counts, window_start
 from costmodel.core.terrain_map import TerrainMap
 
-# the most output positions per tile side (tile_grid evens tiles out: 127-170 on 512²-1024² maps); a limit of 96 or 256 took 1.24 x / 1.27 x the CPU time of 192 (512², 2 threads, interleaved)
-DEFAULT_TILE = 192
+# the most output positions per tile side (tile_grid evens tiles out). With conv2 to dense1 in L2
+# strips (dense_gemm) no 64-channel map is written, so larger tiles (less overlap) pay: 256 took
+# 0.87-0.98 x the CPU time of oneDNN's layers at 192 (512² w = 8 and scarab2's heading default at 1024²,
+# 2 threads, interleaved); oneDNN's layers keep 192 (96 or 256: 1.24 x / 1.27 x, and 256 again 0.97-1.16 x)
+DEFAULT_TILE = 256 if sgemm_address() is not None else 192
 # tiles per forward call: on the CPU one (each worker thread keeps its tile hot in its cache), on a GPU many (large launches amortise kernel overhead)
 TILES_PER_BATCH = {"cpu": 1, "cuda": 16}
 BAND = 128                # oriented costmaps: window-centre rows resampled and scored per task
@@ -114,8 +118,11 @@ class DenseScorer:
                        for name, value in params.items()}
         # the fused CPU layers' elementwise operands, as arrays
         self.kernel_params = {name: self.params[name].cpu().numpy().reshape(shape)
-                              for name, shape in (("a1", -1), ("a2", -1), ("b3", -1), ("a3", -1),
+                              for name, shape in (("a1", -1), ("a2", -1), ("b2", -1), ("b3", -1), ("a3", -1),
                                                   ("w4", self.params["w4"].shape[:2]), ("b4", -1))}
+        if sgemm_address() is not None:            # conv2 to dense1 in L2-sized strips (dense_gemm)
+            taps, dense1 = gemm_operands(self.params["w2"], self.params["w3"])
+            self.kernel_params.update(conv2_taps=taps, dense1=dense1)
         self.pool_box = window - 5 - 2 * self.reach   # spatial size that global average pooling sees
         self.adjust = network.architecture.adjust
         self.in_channels = int(w1.shape[1])

@@ -30,11 +30,14 @@ import torch
 import torch.nn.functional as F
 from numba import njit
 
+from costmodel.model.dense_gemm import STRIP_ROWS, conv2_dense1, gemm_scratch, sgemm_address
+
 # reassociation lets LLVM vectorise the dot products' sums over channels (their order changes
 # the result by float rounding only); no other fast-math flag: NaN and inf keep their meaning
 _SUMS = {"reassoc"}
-# the steps of fused_layers, in order (its ``mark`` names)
+# the steps of fused_layers, in order (its ``mark`` names): oneDNN's conv2 and dense1, or the strips
 FUSED_STEPS = ("conv1", "prelu1_max_pool", "conv2", "prelu2", "dense1", "box_prelu3_dense2")
+STRIP_STEPS = ("conv1", "prelu1_max_pool", "conv2_prelu2_dense1", "box_prelu3_dense2")
 SEPARABLE_BOX = 7         # box averages of at least this many cells per side run as two 1-D passes
 
 
@@ -73,8 +76,10 @@ def box_prelu_dense(values: np.ndarray, size: int, bias: np.ndarray, slope: np.n
                     weight: np.ndarray, bias_out: np.ndarray, out: np.ndarray) -> None:
     """``out[i, j]`` = ``weight · PReLU(bias + mean of values[i:i+size, j:j+size]) + bias_out``:
     ``values`` ``[R, C, K]`` (a linear layer's output before its ``bias`` ``[K]``), ``slope``
-    ``[K]``, ``weight`` ``[L, K]``, ``bias_out`` ``[L]`` → ``out`` ``[R-size+1, C-size+1, L]``."""
-    rows, cols, channels = values.shape
+    ``[K]``, ``weight`` ``[L, K]``, ``bias_out`` ``[L]`` → ``out`` ``[R-size+1, C'-size+1, L]``
+    for ``C' ≤ C`` (columns beyond ``C'`` are not read: ``conv2_dense1``'s wrapped ones)."""
+    channels = values.shape[2]
+    rows, cols = values.shape[0], out.shape[1] + size - 1
     outputs = weight.shape[0]
     scale = np.float32(1.0) / np.float32(size * size)
     column = np.empty((cols, channels), dtype=np.float32)     # sums over ``size`` rows
@@ -107,30 +112,49 @@ def fused_layers(x: torch.Tensor, params: dict[str, torch.Tensor], arrays: dict[
     """Layers conv1 to dense2 of one CPU tile ``x`` ``[1, C, R, Q]`` of corner features
     (channels-last) → ``[1, L, R - w + 2, Q - w + 2]`` for windows of ``w`` cells: ``params`` the folded layers of ``DenseScorer.params``,
     ``arrays`` their PReLU slopes, dense1's bias and dense2 as arrays, ``box`` the average's
-    side. Every map stays channels-last. dense1 runs as oneDNN's own pointwise convolution,
-    without its bias (added after the box average): measured 0.84 ms for a 64 → 32 layer over
-    130² positions against 1.35 ms for ``F.conv2d`` and 1.46 ms for ``torch.mm``. ``mark``:
-    called with each step's name (:data:`FUSED_STEPS`) as it ends (``bench/dense_layers.py``
-    times the steps with it)."""
+    side. Every map stays channels-last. With ``arrays["conv2_taps"]`` and ``["dense1"]``
+    (:func:`~costmodel.model.dense_gemm.gemm_operands`, where MKL's SGEMM is found) conv2,
+    PReLU2 and dense1 run in L2-sized row strips (``costmodel.model.dense_gemm``); without them
+    conv2 is oneDNN's convolution, PReLU2 a pass over its output, and dense1 oneDNN's own
+    pointwise convolution (0.84 ms for a 64 → 32 layer over 130² positions against 1.35 ms for
+    ``F.conv2d`` and 1.46 ms for ``torch.mm``); dense1's bias is added after the box average.
+    ``mark``: called with each step's name (:func:`fused_steps`) as it ends
+    (``bench/dense_layers.py`` times the steps with it)."""
     mark = mark or _no_mark
     first = _channels_last(F.conv2d(x, params["w1"], params["b1"]))
     mark("conv1")
     pooled = np.empty((first.shape[0] - 1, first.shape[1] - 1, first.shape[2]), dtype=np.float32)
     prelu_max_pool(first, arrays["a1"], pooled)
     mark("prelu1_max_pool")
-    second = _channels_last(F.conv2d(torch.from_numpy(pooled)[None].permute(0, 3, 1, 2), params["w2"], params["b2"]))
-    mark("conv2")
-    rows, cols, width = second.shape
-    prelu_in_place(second.reshape(rows * cols, width), arrays["a2"])
-    mark("prelu2")
-    hidden = _channels_last(torch.ops.mkldnn._convolution_pointwise(
-        torch.from_numpy(second)[None].permute(0, 3, 1, 2), params["w3"], None, [0, 0], [1, 1], [1, 1], 1,
-        "none", [], ""))
-    mark("dense1")
+    if "conv2_taps" in arrays:
+        taps = arrays["conv2_taps"]
+        hidden = np.empty((pooled.shape[0] - taps.shape[0] + 1, pooled.shape[1], arrays["dense1"].shape[1]),
+                          dtype=np.float32)
+        address = sgemm_address()
+        assert address is not None
+        conv2_dense1(address, pooled, taps, arrays["b2"], arrays["a2"], arrays["dense1"], STRIP_ROWS, hidden,
+                     *gemm_scratch())
+        rows, cols = hidden.shape[0], pooled.shape[1] - taps.shape[1] + 1      # without the wrapped columns
+        mark("conv2_prelu2_dense1")
+    else:
+        second = _channels_last(F.conv2d(torch.from_numpy(pooled)[None].permute(0, 3, 1, 2), params["w2"], params["b2"]))
+        mark("conv2")
+        rows, cols, width = second.shape
+        prelu_in_place(second.reshape(rows * cols, width), arrays["a2"])
+        mark("prelu2")
+        hidden = _channels_last(torch.ops.mkldnn._convolution_pointwise(
+            torch.from_numpy(second)[None].permute(0, 3, 1, 2), params["w3"], None, [0, 0], [1, 1], [1, 1], 1,
+            "none", [], ""))
+        mark("dense1")
     out = np.empty((rows - box + 1, cols - box + 1, arrays["w4"].shape[0]), dtype=np.float32)
     box_prelu_dense(hidden, box, arrays["b3"], arrays["a3"], arrays["w4"], arrays["b4"], out)
     mark("box_prelu3_dense2")
     return torch.from_numpy(out)[None].permute(0, 3, 1, 2)
+
+
+def fused_steps(arrays: dict[str, np.ndarray]) -> tuple[str, ...]:
+    """The steps :func:`fused_layers` marks with these ``arrays``, in order."""
+    return STRIP_STEPS if "conv2_taps" in arrays else FUSED_STEPS
 
 
 def _no_mark(step: str) -> None:

@@ -11,7 +11,7 @@ import torch
 from costmodel.core.errors import MapError
 from costmodel.model.dense import DenseScorer
 from costmodel.model.dense_features import channels_last_features
-from costmodel.model.dense_kernels import FUSED_STEPS, fused_layers
+from costmodel.model.dense_kernels import fused_layers, fused_steps
 from costmodel.model.features import compute_features
 from tests.testkit.dense import random_model
 
@@ -50,5 +50,5 @@ def test_fused_layers_mark_each_step_in_order():
     with torch.inference_mode():
         marked = fused_layers(tile, scorer.params, scorer.kernel_params, scorer.pool_box, marks.append)
         plain = fused_layers(tile, scorer.params, scorer.kernel_params, scorer.pool_box)
-    assert tuple(marks) == FUSED_STEPS
+    assert tuple(marks) == fused_steps(scorer.kernel_params)
     np.testing.assert_array_equal(marked.numpy(), plain.numpy())
