@@ -20,8 +20,9 @@ Unpadded layers make output position ``(i, j)`` a function of exactly the window
 whose lower-left cell is ``(i, j)``, so the result equals per-window scoring up to float
 rounding (tested to 1e-4 relative, borders included). Maps are cut into tiles of output
 positions, each tile with its ``w - 2`` corners of overlap, so memory stays bounded for any
-map size; tiles are batched, run channels-last (oneDNN convolutions), and on the CPU spread
-over torch's thread count as independent single-threaded tasks (:func:`map_single_threaded`),
+map size; tiles are batched, run channels-last (oneDNN convolutions; on the CPU conv2 to dense1
+in L2-sized row strips through MKL's GEMM where torch carries it, ``costmodel.model.dense_gemm``),
+and on the CPU spread over torch's thread count as independent single-threaded tasks (:func:`map_single_threaded`),
 a map-frame costmap's tiles from their own blocks of cells (:func:`map_frame_member_outputs`),
 their corner features written channels-last in one pass (``costmodel.model.dense_features``).
 
