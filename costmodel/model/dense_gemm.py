@@ -1,10 +1,11 @@
-"""conv2, PReLU2 and dense1 of a CPU tile in row strips that stay in a core's L2 (``costmodel.model.dense``).
+"""PReLU1 + max-pool, conv2, PReLU2 and dense1 of a CPU tile in row strips that stay in a core's L2
+(``costmodel.model.dense``).
 
-Between conv2 and dense1 sits PReLU2: done as separate oneDNN calls, conv2 writes its whole
-``[rows, cols, 64]`` output (5.6 MB for a 126 × 168 tile) to L3, the PReLU pass reads and writes it
-back, and dense1 reads it once more. :func:`conv2_dense1` computes a few output rows of conv2 at a
-time, applies its bias and PReLU while that strip is hot, and feeds it straight into dense1, so
-conv2's output never leaves L2. The GEMMs are MKL's ``SGEMM`` (the one torch's CPU library carries,
+Done as separate passes and oneDNN calls, the pooled map and conv2's whole ``[rows, cols, 64]``
+output (5.6 MB for a 126 × 168 tile, 16 MB at 252²) go out to L3 and back, PReLU2 reads and writes
+the latter once more, and dense1 reads it again. :func:`conv2_dense1` pools a few rows of conv1's
+output at a time, computes conv2's rows from them, applies its bias and PReLU while that strip is
+hot, and feeds it straight into dense1, so neither map leaves L2. The GEMMs are MKL's ``SGEMM`` (the one torch's CPU library carries,
 :func:`sgemm_address`), called from numba without the GIL:
 
 * conv2 as one GEMM per kernel tap over the tile's flattened rows: output row ``p`` of a strip
@@ -27,6 +28,8 @@ import torch
 from llvmlite import ir
 from numba import njit, types
 from numba.extending import intrinsic
+
+from costmodel.model.dense_pool import prelu_max_pool
 
 # conv2 output rows per strip: a 126 × 168 tile's strip of 8 rows (350 KB) and its 9 input rows
 # (197 KB) are about a Zen 3 core's 512 KB L2 (measured: strips of 4-16 rows within 2 % of each other)
@@ -80,26 +83,32 @@ def _gemm(address, a, b, c, beta, scratch, scalars):
 
 
 @njit(cache=True, nogil=True)
-def conv2_dense1(address, pooled, taps, bias, slope, dense, strip, hidden, scratch, scalars):
-    """dense1 (no bias) of PReLU(conv2(``pooled``) + ``bias``) at every conv2 position, in strips of
-    ``strip`` rows: ``pooled`` ``[R, C, K]`` (channels-last, C-contiguous), ``taps`` ``[kh, kw, K, N]``
-    (conv2's weight per tap), ``bias`` and ``slope`` ``[N]``, ``dense`` ``[N, D]`` → ``hidden``
-    ``[R − kh + 1, C, D]``, of which columns ``C − kw + 1`` on are not the layer's (wrapped rows;
-    those the last strip leaves unwritten are zeroed). ``scratch`` / ``scalars``: :func:`_gemm`'s."""
-    rows_in, cols, channels = pooled.shape
+def conv2_dense1(address, conv1, slope1, taps, bias, slope, dense, strip, hidden, scratch, scalars):
+    """dense1 (no bias) of PReLU(conv2(max-pool(PReLU(``conv1``))) + ``bias``) at every conv2
+    position, in strips of ``strip`` rows: ``conv1`` ``[R + 1, C + 1, K]`` (conv1's channels-last
+    output, C-contiguous), ``slope1`` ``[K]``, ``taps`` ``[kh, kw, K, N]`` (conv2's weight per tap),
+    ``bias`` and ``slope`` ``[N]``, ``dense`` ``[N, D]`` → ``hidden`` ``[R − kh + 1, C, D]``, of which
+    columns ``C − kw + 1`` on are not the layer's (wrapped rows; those the last strip leaves unwritten
+    are zeroed). Each strip's pooled rows (PReLU1 and the 2 × 2 max-pool, ``prelu_max_pool``) are
+    made into a buffer of the strip's own, so the pooled map is never written whole either.
+    ``scratch`` / ``scalars``: :func:`_gemm`'s."""
+    rows_in, cols, channels = conv1.shape[0] - 1, conv1.shape[1] - 1, conv1.shape[2]
     kh, kw, width = taps.shape[0], taps.shape[1], taps.shape[3]
     rows = rows_in - kh + 1
-    flat = pooled.reshape(rows_in * cols, channels)
     out_flat = hidden.reshape(rows * cols, hidden.shape[2])
+    # the strip's kh - 1 + its own pooled rows, and one more (zeros) for the last row's wrapped taps
+    pooled = np.zeros((strip + kh, cols, channels), dtype=np.float32)
+    flat = pooled.reshape((strip + kh) * cols, channels)
     buffer = np.empty((strip * cols, width), dtype=np.float32)
     for first in range(0, rows, strip):
         count = min(strip, rows - first)
+        prelu_max_pool(conv1[first:first + count + kh], slope1, pooled[:count + kh - 1])
         # the last strip stops where its last row's input ends
         positions = count * cols - (kw - 1 if first + count == rows else 0)
         block = buffer[:positions]
         for di in range(kh):
             for dj in range(kw):
-                start = (first + di) * cols + dj
+                start = di * cols + dj
                 _gemm(address, flat[start:start + positions], taps[di, dj], block,
                       0.0 if di == 0 and dj == 0 else 1.0, scratch, scalars)
         for p in range(positions):

@@ -6,7 +6,8 @@ a whole activation map (2-4 MB a tile, beyond a core's L2). These kernels do the
 each, on channels-last ``[rows, cols, channels]`` float32 arrays (one tile, batch 1), in the
 calling thread (``nogil``: tiles run as parallel single-threaded tasks):
 
-* :func:`prelu_max_pool`: PReLU, then the stride-1 2 × 2 max-pool, one read and one write;
+* ``prelu_max_pool`` (``costmodel.model.dense_pool``): PReLU, then the stride-1 2 × 2 max-pool,
+  one read and one write;
 * :func:`prelu_in_place`: PReLU over the conv output itself, no second map;
 * :func:`box_prelu_dense`: dense1's bias, the box average, PReLU and the last 1 × 1 layer
   per output position from a row of column sums kept in L1, so neither the averaged map
@@ -31,33 +32,15 @@ import torch.nn.functional as F
 from numba import njit
 
 from costmodel.model.dense_gemm import STRIP_ROWS, conv2_dense1, gemm_scratch, sgemm_address
+from costmodel.model.dense_pool import prelu_max_pool
 
 # reassociation lets LLVM vectorise the dot products' sums over channels (their order changes
 # the result by float rounding only); no other fast-math flag: NaN and inf keep their meaning
 _SUMS = {"reassoc"}
 # the steps of fused_layers, in order (its ``mark`` names): oneDNN's conv2 and dense1, or the strips
 FUSED_STEPS = ("conv1", "prelu1_max_pool", "conv2", "prelu2", "dense1", "box_prelu3_dense2")
-STRIP_STEPS = ("conv1", "prelu1_max_pool", "conv2_prelu2_dense1", "box_prelu3_dense2")
+STRIP_STEPS = ("conv1", "pool_conv2_prelu2_dense1", "box_prelu3_dense2")
 SEPARABLE_BOX = 7         # box averages of at least this many cells per side run as two 1-D passes
-
-
-@njit(cache=True, nogil=True)
-def prelu_max_pool(values: np.ndarray, slope: np.ndarray, out: np.ndarray) -> None:
-    """``out[i, j, c]`` = the maximum of PReLU(``values``) over rows ``i, i+1`` and columns
-    ``j, j+1``: ``values`` ``[R, C, K]`` → ``out`` ``[R-1, C-1, K]``, ``slope`` ``[K]``."""
-    rows, cols, channels = values.shape
-    column = np.empty((cols, channels), dtype=np.float32)     # max over the two rows
-    for i in range(rows - 1):
-        for j in range(cols):
-            for c in range(channels):
-                top, bottom = values[i, j, c], values[i + 1, j, c]
-                top = top if top > 0 else slope[c] * top
-                bottom = bottom if bottom > 0 else slope[c] * bottom
-                column[j, c] = top if top > bottom else bottom
-        for j in range(cols - 1):
-            for c in range(channels):
-                left, right = column[j, c], column[j + 1, c]
-                out[i, j, c] = left if left > right else right
 
 
 @njit(cache=True, nogil=True)
@@ -113,8 +96,8 @@ def fused_layers(x: torch.Tensor, params: dict[str, torch.Tensor], arrays: dict[
     (channels-last) → ``[1, L, R - w + 2, Q - w + 2]`` for windows of ``w`` cells: ``params`` the folded layers of ``DenseScorer.params``,
     ``arrays`` their PReLU slopes, dense1's bias and dense2 as arrays, ``box`` the average's
     side. Every map stays channels-last. With ``arrays["conv2_taps"]`` and ``["dense1"]``
-    (:func:`~costmodel.model.dense_gemm.gemm_operands`, where MKL's SGEMM is found) conv2,
-    PReLU2 and dense1 run in L2-sized row strips (``costmodel.model.dense_gemm``); without them
+    (:func:`~costmodel.model.dense_gemm.gemm_operands`, where MKL's SGEMM is found) PReLU1 and the
+    max-pool, conv2, PReLU2 and dense1 run in L2-sized row strips (``costmodel.model.dense_gemm``); without them
     conv2 is oneDNN's convolution, PReLU2 a pass over its output, and dense1 oneDNN's own
     pointwise convolution (0.84 ms for a 64 → 32 layer over 130² positions against 1.35 ms for
     ``F.conv2d`` and 1.46 ms for ``torch.mm``); dense1's bias is added after the box average.
@@ -123,20 +106,20 @@ def fused_layers(x: torch.Tensor, params: dict[str, torch.Tensor], arrays: dict[
     mark = mark or _no_mark
     first = _channels_last(F.conv2d(x, params["w1"], params["b1"]))
     mark("conv1")
-    pooled = np.empty((first.shape[0] - 1, first.shape[1] - 1, first.shape[2]), dtype=np.float32)
-    prelu_max_pool(first, arrays["a1"], pooled)
-    mark("prelu1_max_pool")
     if "conv2_taps" in arrays:
         taps = arrays["conv2_taps"]
-        hidden = np.empty((pooled.shape[0] - taps.shape[0] + 1, pooled.shape[1], arrays["dense1"].shape[1]),
+        hidden = np.empty((first.shape[0] - taps.shape[0], first.shape[1] - 1, arrays["dense1"].shape[1]),
                           dtype=np.float32)
         address = sgemm_address()
         assert address is not None
-        conv2_dense1(address, pooled, taps, arrays["b2"], arrays["a2"], arrays["dense1"], STRIP_ROWS, hidden,
-                     *gemm_scratch())
-        rows, cols = hidden.shape[0], pooled.shape[1] - taps.shape[1] + 1      # without the wrapped columns
-        mark("conv2_prelu2_dense1")
+        conv2_dense1(address, first, arrays["a1"], taps, arrays["b2"], arrays["a2"], arrays["dense1"], STRIP_ROWS,
+                     hidden, *gemm_scratch())
+        rows, cols = hidden.shape[0], hidden.shape[1] - taps.shape[1] + 1      # without the wrapped columns
+        mark("pool_conv2_prelu2_dense1")
     else:
+        pooled = np.empty((first.shape[0] - 1, first.shape[1] - 1, first.shape[2]), dtype=np.float32)
+        prelu_max_pool(first, arrays["a1"], pooled)
+        mark("prelu1_max_pool")
         second = _channels_last(F.conv2d(torch.from_numpy(pooled)[None].permute(0, 3, 1, 2), params["w2"], params["b2"]))
         mark("conv2")
         rows, cols, width = second.shape

@@ -1,5 +1,5 @@
-"""The CPU tiles' own layers against torch's: conv2, PReLU2 and dense1 in L2 row strips through
-MKL's SGEMM (``costmodel.model.dense_gemm``), any strip size, kernel shape and PReLU slope, and the
+"""The CPU tiles' own layers against torch's: PReLU1 + max-pool, conv2, PReLU2 and dense1 in L2 row
+strips through MKL's SGEMM (``costmodel.model.dense_gemm``), any strip size, kernel shape and PReLU slope, and the
 heading-aware readout over its stencil's nonzero taps (``costmodel.model.dense_readout``)."""
 
 from __future__ import annotations
@@ -21,21 +21,22 @@ needs_sgemm = pytest.mark.skipif(sgemm_address() is None, reason="this torch bui
 
 @needs_sgemm
 @pytest.mark.parametrize("kernel, strip", [((2, 2), 1), ((2, 2), 3), ((2, 2), 8), ((2, 2), 64), ((3, 2), 5)])
-def test_strips_equal_the_convolution_prelu_and_pointwise_layer(kernel, strip):
+def test_strips_equal_the_pool_convolution_prelu_and_pointwise_layer(kernel, strip):
     rng = np.random.default_rng(3)
-    pooled = rng.standard_normal((23, 19, 16), dtype=np.float32)
+    conv1 = rng.standard_normal((24, 20, 16), dtype=np.float32)
+    slope1 = rng.uniform(-1.5, 1.5, 16).astype(np.float32)              # either sign, above 1 too
     weight = torch.from_numpy(rng.standard_normal((24, 16, *kernel), dtype=np.float32))
     bias = rng.standard_normal(24, dtype=np.float32)
-    slope = rng.uniform(-1.5, 1.5, 24).astype(np.float32)               # either sign, above 1 too
+    slope = rng.uniform(-1.5, 1.5, 24).astype(np.float32)
     dense = torch.from_numpy(rng.standard_normal((8, 24, 1, 1), dtype=np.float32))
-    x = torch.from_numpy(pooled).permute(2, 0, 1)[None]
+    x = F.max_pool2d(F.prelu(torch.from_numpy(conv1).permute(2, 0, 1)[None], torch.from_numpy(slope1)), 2, stride=1)
     expected = F.conv2d(F.prelu(F.conv2d(x, weight, torch.from_numpy(bias)), torch.from_numpy(slope)), dense)
     taps, dense_matrix = gemm_operands(weight, dense)
     rows = 23 - kernel[0] + 1
     hidden = np.full((rows, 19, 8), np.nan, dtype=np.float32)
     address = sgemm_address()
     assert address is not None
-    conv2_dense1(address, pooled, taps, bias, slope, dense_matrix, strip, hidden, *gemm_scratch())
+    conv2_dense1(address, conv1, slope1, taps, bias, slope, dense_matrix, strip, hidden, *gemm_scratch())
     valid = 19 - kernel[1] + 1
     scale = float(expected.abs().max())                # sums of ~100 products: rounding is relative to it
     np.testing.assert_allclose(hidden[:, :valid].transpose(2, 0, 1), expected[0].numpy(), rtol=1e-5, atol=1e-6 * scale)
