@@ -162,15 +162,15 @@ class DenseScorer:
 
     def _fused_readout(self, x: torch.Tensor) -> torch.Tensor:
         """The readout of one CPU tile's layer 13 (``fused_layers``' channels-last output) over the
-        stencil's nonzero taps (``costmodel.model.dense_readout``), as a contiguous ``[1, J, h, w]``:
-        measured on a 126 × 168 tile of scarab2's heading-aware model, 0.84 ms against 1.43 ms for
-        the convolution and addition, and its bins head 0.38 ms against 0.94 ms on channels-last."""
+        stencil's nonzero taps (``costmodel.model.dense_readout``), channels-last ``[1, J, h, w]`` as
+        the convolution and addition gave it: measured on a 126 × 168 tile of scarab2's
+        heading-aware model, 0.84 ms against their 1.43 ms."""
         g = self.reach
         assert self.readout_taps is not None
         taps, weights = self.readout_taps
-        out = np.empty((self.out_channels, x.shape[2] - 2 * g, x.shape[3] - 2 * g), dtype=np.float32)
+        out = np.empty((x.shape[2] - 2 * g, x.shape[3] - 2 * g, self.out_channels), dtype=np.float32)
         readout_coefficients(x[0].permute(1, 2, 0).numpy(), self.out_channels, g, taps, weights, out)
-        return torch.from_numpy(out)[None]
+        return torch.from_numpy(out)[None].permute(0, 3, 1, 2)
 
     def outputs(self, features: np.ndarray, *, needed: np.ndarray | None = None, parallel: bool = True,
                 head: Callable[[torch.Tensor], torch.Tensor] | None = None) -> np.ndarray:

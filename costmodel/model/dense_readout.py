@@ -28,11 +28,12 @@ def stencil_taps(kernels: torch.Tensor) -> tuple[np.ndarray, np.ndarray]:
 @njit(cache=True, nogil=True)
 def readout_coefficients(values: np.ndarray, count: int, reach: int, taps: np.ndarray, weights: np.ndarray,
                          out: np.ndarray) -> None:
-    """``out[j, i, c]`` = ``values[i + G, c + G, j]`` + Σ over taps ``t`` of ``weights[t, j] ·
+    """``out[i, c, j]`` = ``values[i + G, c + G, j]`` + Σ over taps ``t`` of ``weights[t, j] ·
     values[i + row_t, c + col_t, count + g_t]``: ``values`` ``[R, C, count + G]`` (channels-last
     layer 13), ``taps`` ``[T, 3]`` and ``weights`` ``[T, count]`` (:func:`stencil_taps`) → ``out``
-    ``[count, R - 2G, C - 2G]``."""
-    rows, cols = out.shape[1], out.shape[2]
+    ``[R - 2G, C - 2G, count]`` (channels-last, as the bins head reads its input fastest at K = 64:
+    4.4 against 9.5 ms for a 253² tile on contiguous maps; at K = 16 the other way, 2.4 against 1.0)."""
+    rows, cols = out.shape[0], out.shape[1]
     maps = values.shape[2] - count
     # each readout map as a plane, so the taps' loops run along contiguous columns
     planes = np.empty((maps, values.shape[0], values.shape[1]), dtype=np.float32)
@@ -40,10 +41,11 @@ def readout_coefficients(values: np.ndarray, count: int, reach: int, taps: np.nd
         for c in range(values.shape[1]):
             for g in range(maps):
                 planes[g, i, c] = values[i, c, count + g]
+    sums = np.empty((count, cols), dtype=np.float32)      # one output row, coefficient-major
     for i in range(rows):
         own = values[i + reach, reach:reach + cols]
         for j in range(count):
-            row = out[j, i]
+            row = sums[j]
             for c in range(cols):
                 row[c] = own[c, j]
         for t in range(taps.shape[0]):
@@ -52,6 +54,9 @@ def readout_coefficients(values: np.ndarray, count: int, reach: int, taps: np.nd
             source = planes[taps[t, 0], i + taps[t, 1], taps[t, 2]:taps[t, 2] + cols]
             for j in range(count):
                 weight = weights[t, j]
-                row = out[j, i]
+                row = sums[j]
                 for c in range(cols):
                     row[c] += weight * source[c]
+        for c in range(cols):
+            for j in range(count):
+                out[i, c, j] = sums[j, c]

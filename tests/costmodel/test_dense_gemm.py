@@ -68,6 +68,6 @@ def test_readout_over_nonzero_taps_equals_the_stencil_convolution(reach, harmoni
     assert len(taps) == int((kernels != 0).any(dim=0).sum())      # the taps are the stencil's nonzero positions
     layer = torch.randn(1, count + reach, 17, 22)
     expected = layer[:, :count, reach:17 - reach, reach:22 - reach] + F.conv2d(layer[:, count:], kernels)
-    out = np.empty((count, 17 - 2 * reach, 22 - 2 * reach), dtype=np.float32)
+    out = np.empty((17 - 2 * reach, 22 - 2 * reach, count), dtype=np.float32)
     readout_coefficients(np.ascontiguousarray(layer[0].permute(1, 2, 0).numpy()), count, reach, taps, weights, out)
-    np.testing.assert_allclose(out, expected[0].numpy(), rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(out.transpose(2, 0, 1), expected[0].numpy(), rtol=1e-5, atol=1e-6)
