@@ -5,8 +5,8 @@ Done as separate passes and oneDNN calls, the pooled map and conv2's whole ``[ro
 output (5.6 MB for a 126 × 168 tile, 16 MB at 252²) go out to L3 and back, PReLU2 reads and writes
 the latter once more, and dense1 reads it again. :func:`conv2_dense1` pools a few rows of conv1's
 output at a time, computes conv2's rows from them, applies its bias and PReLU while that strip is
-hot, and feeds it straight into dense1, so neither map leaves L2. The GEMMs are MKL's ``SGEMM`` (the one torch's CPU library carries,
-:func:`sgemm_address`), called from numba without the GIL:
+hot, and feeds it straight into dense1, so neither map leaves L2. The GEMMs are MKL's ``SGEMM``
+(the one torch's CPU library carries, :func:`sgemm_address`), called from numba without the GIL:
 
 * conv2 as one GEMM per kernel tap over the tile's flattened rows: output row ``p`` of a strip
   reads input ``p + di · cols + dj`` for tap ``(di, dj)``, a contiguous block of the
@@ -31,8 +31,8 @@ from numba.extending import intrinsic
 
 from costmodel.model.dense_pool import prelu_max_pool
 
-# conv2 output rows per strip: a 126 × 168 tile's strip of 8 rows (350 KB) and its 9 input rows
-# (197 KB) are about a Zen 3 core's 512 KB L2 (measured: strips of 4-16 rows within 2 % of each other)
+# conv2 output rows per strip: a 126 × 168 tile's strip of 8 rows (350 KB) and its 9 pooled rows
+# (197 KB) are about a Zen 3 core's 512 KB L2 (measured: strips of 2-32 rows within 3 % of each other)
 STRIP_ROWS = 8
 _NO_TRANSPOSE = ord("N")
 
@@ -51,7 +51,8 @@ def sgemm_address() -> int | None:
 @intrinsic
 def _call_with_pointers(typingctx, address, pointers):
     """Call the C function at ``address`` with ``pointers`` (a tuple of integers, signed or not:
-    ``ctypes.data`` is unsigned) as its pointer arguments; a runtime address, so the kernels that call it stay cacheable."""
+    ``ctypes.data`` is unsigned) as its pointer arguments: an address given at run time, not a
+    ctypes function bound at compile time, so the kernels that call it stay in numba's cache."""
     if not (isinstance(address, types.Integer) and isinstance(pointers, types.BaseTuple)
             and all(isinstance(item, types.Integer) for item in pointers.types)):
         return None
