@@ -20,8 +20,9 @@ Unpadded layers make output position ``(i, j)`` a function of exactly the window
 whose lower-left cell is ``(i, j)``, so the result equals per-window scoring up to float
 rounding (tested to 1e-4 relative, borders included). Maps are cut into tiles of output
 positions, each tile with its ``w - 2`` corners of overlap, so memory stays bounded for any
-map size; tiles are batched, run channels-last (oneDNN convolutions), and on the CPU spread
-over torch's thread count as independent single-threaded tasks (:func:`map_single_threaded`),
+map size; tiles are batched, run channels-last (oneDNN convolutions; on the CPU conv2 to dense1
+in L2-sized row strips through MKL's GEMM where torch carries it, ``costmodel.model.dense_gemm``),
+and on the CPU spread over torch's thread count as independent single-threaded tasks (:func:`map_single_threaded`),
 a map-frame costmap's tiles from their own blocks of cells (:func:`map_frame_member_outputs`),
 their corner features written channels-last in one pass (``costmodel.model.dense_features``).
 
@@ -45,6 +46,8 @@ from torch import nn
 from costmodel.core.errors import ModelError
 from costmodel.model.dense_kernels import box_average, fused_layers, max_pool_2x2
 from costmodel.model.dense_features import channels_last_features
+from costmodel.model.dense_gemm import gemm_operands, sgemm_address
+from costmodel.model.dense_readout import readout_coefficients, stencil_taps
 from costmodel.model.features import unknown_cells
 from costmodel.model.fourier import BoxAverage, FourierNet
 from costmodel.model.heap import hold_tile_buffers
@@ -53,8 +56,11 @@ from costmodel.model.oriented import direction, gather, nearest_centre, pivot, s
 from costmodel.model.samples import unknown_counts, window_start
 from costmodel.core.terrain_map import TerrainMap
 
-# the most output positions per tile side (tile_grid evens tiles out: 127-170 on 512²-1024² maps); a limit of 96 or 256 took 1.24 x / 1.27 x the CPU time of 192 (512², 2 threads, interleaved)
-DEFAULT_TILE = 192
+# the most output positions per tile side (tile_grid evens tiles out). With conv2 to dense1 in L2
+# strips (dense_gemm) no 64-channel map is written, so larger tiles (less overlap) pay: 256 took
+# 0.87-0.98 x the CPU time of oneDNN's layers at 192 (512² w = 8 and scarab2's heading default at 1024²,
+# 2 threads, interleaved); oneDNN's layers keep 192 (96 or 256: 1.24 x / 1.27 x, and 256 again 0.97-1.16 x)
+DEFAULT_TILE = 256 if sgemm_address() is not None else 192
 # tiles per forward call: on the CPU one (each worker thread keeps its tile hot in its cache), on a GPU many (large launches amortise kernel overhead)
 TILES_PER_BATCH = {"cpu": 1, "cuda": 16}
 BAND = 128                # oriented costmaps: window-centre rows resampled and scored per task
@@ -113,12 +119,16 @@ class DenseScorer:
                        for name, value in params.items()}
         # the fused CPU layers' elementwise operands, as arrays
         self.kernel_params = {name: self.params[name].cpu().numpy().reshape(shape)
-                              for name, shape in (("a1", -1), ("a2", -1), ("b3", -1), ("a3", -1),
+                              for name, shape in (("a1", -1), ("a2", -1), ("b2", -1), ("b3", -1), ("a3", -1),
                                                   ("w4", self.params["w4"].shape[:2]), ("b4", -1))}
+        if sgemm_address() is not None:            # conv2 to dense1 in L2-sized strips (dense_gemm)
+            taps, dense1 = gemm_operands(self.params["w2"], self.params["w3"])
+            self.kernel_params.update(conv2_taps=taps, dense1=dense1)
         self.pool_box = window - 5 - 2 * self.reach   # spatial size that global average pooling sees
         self.adjust = network.architecture.adjust
         self.in_channels = int(w1.shape[1])
         self.out_channels = int(d2.weight.shape[0]) - self.reach
+        self.readout_taps = stencil_taps(self.params["w5"]) if self.reach else None
 
     def flops_per_position(self) -> int:
         """Floating-point operations per output cell: 2 per multiply-add of the convolutions
@@ -135,13 +145,13 @@ class DenseScorer:
         p = self.params
         if x.device.type == "cpu" and x.shape[0] == 1 and torch.backends.mkldnn.is_available():
             x = fused_layers(x, self.params, self.kernel_params, self.pool_box)
-        else:
-            x = F.prelu(F.conv2d(x, p["w1"], p["b1"]), p["a1"])
-            x = max_pool_2x2(x)
-            x = F.prelu(F.conv2d(x, p["w2"], p["b2"]), p["a2"])
-            # dense1 and the average commute (both linear): average its narrower output
-            x = F.prelu(box_average(F.conv2d(x, p["w3"], p["b3"]), self.pool_box), p["a3"])
-            x = F.conv2d(x, p["w4"], p["b4"])
+            return self._fused_readout(x) if self.reach else x
+        x = F.prelu(F.conv2d(x, p["w1"], p["b1"]), p["a1"])
+        x = max_pool_2x2(x)
+        x = F.prelu(F.conv2d(x, p["w2"], p["b2"]), p["a2"])
+        # dense1 and the average commute (both linear): average its narrower output
+        x = F.prelu(box_average(F.conv2d(x, p["w3"], p["b3"]), self.pool_box), p["a3"])
+        x = F.conv2d(x, p["w4"], p["b4"])
         if not self.reach:
             return x
         # the readout circles: the G readout maps through their fixed stencil, added to the
@@ -149,6 +159,18 @@ class DenseScorer:
         count, g = self.out_channels, self.reach
         own = x[:, :count, g:x.shape[2] - g, g:x.shape[3] - g]
         return own + F.conv2d(x[:, count:], p["w5"])
+
+    def _fused_readout(self, x: torch.Tensor) -> torch.Tensor:
+        """The readout of one CPU tile's layer 13 (``fused_layers``' channels-last output) over the
+        stencil's nonzero taps (``costmodel.model.dense_readout``), channels-last ``[1, J, h, w]`` as
+        the convolution and addition gave it: measured on a 126 × 168 tile of scarab2's
+        heading-aware model, 0.84 ms against their 1.43 ms."""
+        g = self.reach
+        assert self.readout_taps is not None
+        taps, weights = self.readout_taps
+        out = np.empty((x.shape[2] - 2 * g, x.shape[3] - 2 * g, self.out_channels), dtype=np.float32)
+        readout_coefficients(x[0].permute(1, 2, 0).numpy(), self.out_channels, g, taps, weights, out)
+        return torch.from_numpy(out)[None].permute(0, 3, 1, 2)
 
     def outputs(self, features: np.ndarray, *, needed: np.ndarray | None = None, parallel: bool = True,
                 head: Callable[[torch.Tensor], torch.Tensor] | None = None) -> np.ndarray:
