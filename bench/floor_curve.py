@@ -52,14 +52,21 @@ SCORED_WINDOW = 22
 RUN_SECONDS = 90.0
 
 
-def terrain_run(robot: str, index: int):
-    """``(terrain, run)`` of training terrain ``index`` of bench/paths.py's family."""
-    from costmodel.sim import generate_terrain, simulate_run
+def training_terrain(index: int):
+    """Training terrain ``index`` of bench/paths.py's family (the same for every robot)."""
+    from costmodel.sim import generate_terrain
     from costmodel.sim.seeds import derived_seed
 
-    seed = derived_seed(TRAIN_SEED, "runs", index)
-    terrain = generate_terrain(seed, size_m=20.0)
-    return terrain, simulate_run(terrain, robot, seed, duration_s=RUN_SECONDS)
+    return generate_terrain(derived_seed(TRAIN_SEED, "runs", index), size_m=20.0)
+
+
+def terrain_run(robot: str, index: int):
+    """``(terrain, run)`` of training terrain ``index`` of bench/paths.py's family."""
+    from costmodel.sim import simulate_run
+    from costmodel.sim.seeds import derived_seed
+
+    terrain = training_terrain(index)
+    return terrain, simulate_run(terrain, robot, derived_seed(TRAIN_SEED, "runs", index), duration_s=RUN_SECONDS)
 
 
 def cached_run(robot: str, index: int, cache: Path | None, truth_of: str | None = None):

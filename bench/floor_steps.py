@@ -34,7 +34,7 @@ from scipy import ndimage
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from bench.floor_curve import SCORED_WINDOW, cached_run, terrain_run  # noqa: E402 - after the sys.path line above
+from bench.floor_curve import SCORED_WINDOW, cached_run, training_terrain  # noqa: E402 - after the sys.path line above
 
 ROBOT, COST = "scarab2", "velocity"
 STALL_RAW = 50.0            # costmodel.core.costs' cap on v_cmd / v (1 / STUCK_FRACTION)
@@ -89,13 +89,13 @@ def instant_cost(factor: np.ndarray) -> np.ndarray:
         return adjust(np.clip(1.0 / factor, 1.0, STALL_RAW))
 
 
-def pose_physics(index: int, run) -> dict[str, np.ndarray]:
-    """Per pose of ``run`` (training terrain ``index``): the factor's parts from the true terrain
-    and the observed-map factor, with the relief (m) at the leading legs' cell."""
+def pose_physics(terrain, run) -> dict[str, np.ndarray]:
+    """Per pose of ``run`` (driven on ``terrain``): the factor's parts from the true terrain and
+    the observed-map factor, with the relief (m) at the leading legs' cell and the largest within
+    a cell of the pose's own."""
     from costmodel.sim.bodies import get_body
     from costmodel.sim.physics import relief_m, terrain_response
 
-    terrain, _ = terrain_run(ROBOT, index)
     body = get_body(ROBOT)
     trajectory = run.trajectory
     x, y, yaw = (np.asarray(value, dtype=np.float64) for value in (trajectory.x, trajectory.y, trajectory.yaw))
@@ -121,12 +121,12 @@ def agreement(truth: np.ndarray, estimate: np.ndarray) -> dict:
             "rmse": float(np.sqrt(np.mean((truth - estimate) ** 2)))}
 
 
-def validation_record(index: int, run, truth: np.ndarray) -> dict:
+def validation_record(index: int, terrain, run, truth: np.ndarray) -> dict:
     """The truth against the instant costs of the true and the observed-map factors."""
     from costmodel.sim.truth import scored_poses
 
     keep = scored_poses(run, COST, SCORED_WINDOW)
-    parts = {key: value[keep] for key, value in pose_physics(index, run).items()}
+    parts = {key: value[keep] for key, value in pose_physics(terrain, run).items()}
     t = truth[keep]
     dear = t >= 5.0
     true_cost, seen_cost = instant_cost(parts["true_factor"]), instant_cost(parts["seen_factor"])
@@ -143,15 +143,7 @@ def validation_record(index: int, run, truth: np.ndarray) -> dict:
             "corr_truth_relief_under": agreement(t, parts["relief_under"]).get("corr")}
 
 
-def fourier_basis(theta: np.ndarray, harmonics: int) -> np.ndarray:
-    """``[..., 2M + 1]``: 1, cos θ, sin θ, …, cos Mθ, sin Mθ (``costmodel.model.fourier``'s order)."""
-    terms = [np.ones_like(theta)]
-    for m in range(1, harmonics + 1):
-        terms += [np.cos(m * theta), np.sin(m * theta)]
-    return np.stack(terms, axis=-1)
-
-
-def heading_series_record(index: int, run, truth: np.ndarray) -> dict:
+def heading_series_record(index: int, terrain, run, truth: np.ndarray) -> dict:
     """How well a degree-M Fourier series in the heading can hold the true instant cost: per pose
     the log of ``v_cmd / v`` at :data:`HEADINGS` headings through the pose's cell centre, its
     least-squares series of each degree in :data:`HARMONICS`, read back at the pose's yaw and
@@ -159,11 +151,11 @@ def heading_series_record(index: int, run, truth: np.ndarray) -> dict:
     is at least 5) — the best any ``terrex-fourier-v1`` head of that degree could do for this
     physics, whatever its trunk."""
     from costmodel.core.costs import adjust
+    from costmodel.model.fourier import heading_basis
     from costmodel.sim.bodies import get_body
     from costmodel.sim.physics import terrain_response
     from costmodel.sim.truth import scored_poses
 
-    terrain, _ = terrain_run(ROBOT, index)
     response = terrain_response(terrain, get_body(ROBOT))
     keep = scored_poses(run, COST, SCORED_WINDOW)
     rows, cols = run.pose_cells()
@@ -184,8 +176,8 @@ def heading_series_record(index: int, run, truth: np.ndarray) -> dict:
                     "dear_poses": int(dear.sum()),
                     "instant_spread_over_headings": float(adjust(np.exp(around)).std(axis=1).mean())}
     for harmonics in HARMONICS:
-        coefficients = np.linalg.lstsq(fourier_basis(theta, harmonics), around.T, rcond=None)[0]   # [2M + 1, N]
-        read = adjust(np.exp(np.sum(fourier_basis(yaw, harmonics) * coefficients.T, axis=1)))
+        coefficients = np.linalg.lstsq(heading_basis(theta, harmonics), around.T, rcond=None)[0]   # [2M + 1, N]
+        read = adjust(np.exp(np.sum(heading_basis(yaw, harmonics) * coefficients.T, axis=1)))
         error = read - own
         record[f"harmonics_{harmonics}"] = {
             "rmse": float(np.sqrt(np.mean(error ** 2))),
@@ -200,7 +192,7 @@ def training_record(index: int, run) -> dict | None:
     if "steps" not in run.area.split(","):
         return None
     keep = scored_poses(run, COST, SCORED_WINDOW)
-    parts = {key: value[keep] for key, value in pose_physics(index, run).items()}
+    parts = {key: value[keep] for key, value in pose_physics(training_terrain(index), run).items()}
     measured = run.cost(COST)[keep]
     seen_cost = instant_cost(parts["seen_factor"])
     bands = []
@@ -222,8 +214,9 @@ def main() -> None:
     for i in range(args.val):
         index = args.val_start + i
         run, truth = cached_run(ROBOT, index, args.cache, truth_of=COST)
-        print(json.dumps(validation_record(index, run, truth[COST])), flush=True)
-        print(json.dumps(heading_series_record(index, run, truth[COST])), flush=True)
+        terrain = training_terrain(index)
+        print(json.dumps(validation_record(index, terrain, run, truth[COST])), flush=True)
+        print(json.dumps(heading_series_record(index, terrain, run, truth[COST])), flush=True)
     for i in range(args.runs):
         index = args.val_start + args.val + i
         record = training_record(index, cached_run(ROBOT, index, args.cache)[0])
