@@ -10,7 +10,7 @@ milliseconds) that runs one task at a time under ``resource.setrlimit`` limits i
   stops the worker with SIGXCPU;
 * ``RLIMIT_AS``: the address space after its imports plus ``memory_bytes``; past it allocations
   fail (MemoryError);
-* ``RLIMIT_CORE`` 0, and a lower CPU priority (``nice`` +5).
+* ``RLIMIT_CORE`` 0, and a lower CPU priority (``nice`` +5, ``TERREX_WORKER_NICE``).
 
 The service adds a wall-clock deadline (``timeout_s``: a worker that has not answered by then
 is killed) and kills the worker of a client that went away. A worker that died, was killed, or
@@ -40,7 +40,7 @@ from typing import Any
 
 from starlette.requests import ClientDisconnect, Request
 
-from app.service.work import WORKER_NICE, Overloaded, disconnected
+from app.service.work import Overloaded, disconnected, worker_nice
 from costmodel.core import budget
 from costmodel.core.budget import BudgetError
 from costmodel.core.errors import FormatError
@@ -109,7 +109,7 @@ def _serve(conn: Connection, limits: ParseLimits, cells: int, poses: int) -> Non
     import importlib
 
     threading.Thread(target=_exit_with_parent, args=(os.getppid(),), daemon=True).start()
-    os.nice(WORKER_NICE)
+    os.nice(worker_nice())
     resource.setrlimit(resource.RLIMIT_CORE, (0, 0))
     budget.set_max_cells(cells)
     budget.set_max_poses(poses)

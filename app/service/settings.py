@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from app.seed import SeedConfig
+from app.service.work import worker_nice
 from costmodel.core.errors import TerrexError
 
 MIB = 1 << 20
@@ -87,6 +88,7 @@ class Settings:
         for name, (variable, kind, minimum) in ENV.items():
             values[name] = _parse(variable, env.get(variable), kind, minimum, defaults[name])
         settings = cls(**{**values, **overrides})
+        worker_nice()  # read by each work thread and worker as it starts: a malformed value stops the start
         if settings.event_loop not in EVENT_LOOPS:
             raise TerrexError(f"TERREX_EVENT_LOOP must be one of {', '.join(EVENT_LOOPS)}, got {settings.event_loop!r}")
         return settings

@@ -13,7 +13,7 @@ store's reads), processes for scoring and renders (app/service/compute.py: h5py,
 Python around torch and matplotlib hold the GIL), and processes for OMPL plans: OMPL calls
 its Python validity and cost callbacks for every motion and holds the GIL for each, and 45
 such plans in threads made the event loop wait for the GIL (measured in docs/performance.md). The processes run at a lower
-CPU priority (``nice`` +5), so that the service's own process keeps its share of the CPU, and so
+CPU priority (``nice`` +5; ``TERREX_WORKER_NICE``), so that the service's own process keeps its share of the CPU, and so
 do the threads (a nice value per thread, Linux): the event loop's thread keeps the CPU first.
 """
 
@@ -31,8 +31,30 @@ from typing import TypeVar
 
 from starlette.requests import ClientDisconnect, Request
 
+from costmodel.core.errors import TerrexError
+
 T = TypeVar("T")
-WORKER_NICE = 5  # CPU priority of worker processes below the service's
+NICE_VARIABLE = "TERREX_WORKER_NICE"
+DEFAULT_WORKER_NICE = 5  # CPU priority of the work threads and worker processes below the service's
+
+
+def worker_nice() -> int:
+    """How many nice levels below the service's own process its work threads and worker
+    processes run: ``TERREX_WORKER_NICE`` (an integer, 0 or more; :data:`DEFAULT_WORKER_NICE` when
+    unset). Read where each thread or worker lowers itself (a worker inherits the service's
+    environment); a malformed value is a TerrexError, which the service's settings raise at its start.
+    0 puts the work beside the event loop: only for a service that is not measured for liveness
+    under load, such as a test suite's servers beside busy cores (docs/testing.md)."""
+    raw = os.environ.get(NICE_VARIABLE, "").strip()
+    if not raw:
+        return DEFAULT_WORKER_NICE
+    try:
+        value = int(raw)
+    except ValueError:
+        value = -1
+    if value < 0:
+        raise TerrexError(f"{NICE_VARIABLE} must be a whole number, 0 or more, got {raw!r}")
+    return value
 
 
 def init_worker_process(name: str | None = None) -> None:
@@ -41,7 +63,7 @@ def init_worker_process(name: str | None = None) -> None:
     forever): the service, or for a forkserver's child the forkserver, which ends with the
     service. ``name``: the process's name as ``ps`` and ``top`` show it (Linux, 15 bytes)."""
     parent = os.getppid()
-    os.nice(WORKER_NICE)
+    os.nice(worker_nice())
     if name is not None:
         name_process(name)
 
@@ -65,12 +87,12 @@ def name_process(name: str) -> None:
 
 
 def lower_thread_priority() -> None:
-    """Lower the calling thread's CPU priority by :data:`WORKER_NICE` (Linux: a nice value per
+    """Lower the calling thread's CPU priority by :func:`worker_nice` levels (Linux: a nice value per
     thread, inherited by the threads it starts, torch's and numba's pools among them): the
     service's own work threads then yield the CPU to its event loop."""
     thread = threading.get_native_id()
     try:
-        os.setpriority(os.PRIO_PROCESS, thread, os.getpriority(os.PRIO_PROCESS, thread) + WORKER_NICE)
+        os.setpriority(os.PRIO_PROCESS, thread, os.getpriority(os.PRIO_PROCESS, thread) + worker_nice())
     except (AttributeError, OSError):  # (not Linux: the process's priority is shared by its threads)
         pass
 
