@@ -9,7 +9,7 @@ STAMP := $(VENV)/.terrex-installed
 export PYTHONPYCACHEPREFIX := $(abspath $(VENV))/pycache
 unexport PYTHONDONTWRITEBYTECODE
 
-.PHONY: install browser run lint types check test bench clean
+.PHONY: install browser run lint types check test proofs bench clean
 
 install: $(STAMP)
 
@@ -74,6 +74,17 @@ TEST_WORKERS ?= 2
 test: install browser lint types
 	$(PY) -c "from planner import warm_up; warm_up()"
 	$(PY) -m pytest -q $(call workers,$(TEST_WORKERS))
+
+# Issue 27's proof of no flakes: the Ray and workbench modules PROOF_ROUNDS times in a row, in two
+# pytest-xdist workers, beside two busy loops (tests/testkit/rounds.py: one JSON line per round in
+# PROOF_OUT, each round's output and phases beside it; the exit status says whether every round passed).
+PROOF_ROUNDS ?= 20
+PROOF_OUT ?= out/proofs/rounds.jsonl
+proofs: install browser
+	$(PY) -c "from planner import warm_up; warm_up()"
+	mkdir -p $(dir $(PROOF_OUT))
+	$(PY) -m tests.testkit.rounds --rounds $(PROOF_ROUNDS) --busy 2 --out $(PROOF_OUT) -- \
+	  $(call workers,2) tests/costmodel/test_ray.py tests/app/service/test_workbench.py
 
 bench: install
 	$(PY) bench/costmap.py --json

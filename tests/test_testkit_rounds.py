@@ -45,3 +45,13 @@ def test_rounds_alternate_the_arms_and_report_each_outcome(tmp_path):
             assert line["rc"] == 1 and line["failed"] == 1 and line["passed"] == 1, line
         assert line["busy"] == 0 and line["subreaper"] and line["cpu_s"] > 0 and line["pytest_s"] >= 0
     assert (tmp_path / "rounds.jsonl.all.2.log").read_text().count("assert False") >= 1
+
+
+def test_a_stop_file_ends_the_series_before_its_next_run(tmp_path):
+    out = tmp_path / "rounds.jsonl"
+    (tmp_path / "rounds.jsonl.stop").touch()
+    result = subprocess.run([sys.executable, "-m", "tests.testkit.rounds", "--rounds", "3", "--busy", "0",
+                             "--out", str(out), "--", *QUIET_PYTEST, str(tmp_path)],
+                            capture_output=True, text=True, timeout=loaded_limit(60))
+    assert result.returncode == 0 and "stopped before round 1" in result.stdout, result.stderr
+    assert not out.exists()

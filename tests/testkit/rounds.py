@@ -20,7 +20,8 @@ the run orphans (a Ray worker its raylet lost, a forkserver's child) is re-paren
 reaped here; a round's CPU is the growth of ``RUSAGE_CHILDREN`` over the round, after every
 child that ended has been reaped (the busy loops, still running, are not in it). Each round's
 pytest output goes to ``FILE.ARM.ROUND.log`` and its phases to ``FILE.ARM.ROUND.jsonl``
-(``TERREX_TEST_TIMES``: ``python -m tests.testkit.durations`` reads it)."""
+(``TERREX_TEST_TIMES``: ``python -m tests.testkit.durations`` reads it). Creating ``FILE.stop`` ends the
+series before its next run."""
 
 from __future__ import annotations
 
@@ -105,6 +106,12 @@ def run_arm(pytest_args: list[str], log: Path, times: Path, tree: Path | None = 
             round(os.getloadavg()[0], 1)], "summary": last}
 
 
+def stop_file(out: Path) -> Path:
+    """The file whose existence stops the series before its next run (``FILE.stop``): a series
+    ended on time instead of killed in the middle of a round."""
+    return Path(f"{out}.stop")
+
+
 def arms_of(specs: list[str]) -> list[tuple[str, list[str]]]:
     """``LABEL=ARGS`` entries as (label, arguments); one arm ``run`` without any."""
     arms = []
@@ -134,6 +141,9 @@ def main(argv: list[str] | None = None) -> int:
     try:
         for number in range(1, options.rounds + 1):
             for label, extra in (arms if number % 2 else arms[::-1]):
+                if stop_file(options.out).exists():
+                    print(f"stopped before round {number} ({stop_file(options.out)} exists)", flush=True)
+                    return 1 if failed_rounds else 0
                 stem = f"{options.out}.{label}.{number}"
                 result = run_arm([*extra, *options.pytest_args], Path(f"{stem}.log"), Path(f"{stem}.jsonl"),
                                  trees.get(label))
