@@ -170,9 +170,9 @@ def settle(server, quiet_ms: float = 20.0, probes: int = 10, timeout_s: float = 
 @contextmanager
 def serving(data_dir: Path, **options) -> Iterator:
     """A started :data:`Server` (``options`` as it takes them) with the product's compute worker
-    processes (the measured bounds are the product's), settled (:func:`settle`) and watched
-    (:func:`watching`) for the block, then stopped."""
-    server = Server(data_dir, **{"compute_workers": True, **options}).start()
+    processes and its work priorities (the measured bounds are the product's), settled
+    (:func:`settle`) and watched (:func:`watching`) for the block, then stopped."""
+    server = Server(data_dir, **{"compute_workers": True, "product_priorities": True, **options}).start()
     try:
         settle(server)
         with watching(server):

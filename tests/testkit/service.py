@@ -45,14 +45,26 @@ class Server(live_server.Server):
     2.7 without (forkserver workers; 9-11 against 2.5 before them), for each of the suite's ~40
     servers. Only the modules that test those processes, or the
     memory and liveness bounds that depend on scoring outside the service's process, need them
-    (docs/testing.md); ``TERREX_COMPUTE_PROCESSES`` set from outside is kept."""
+    (docs/testing.md).
 
-    def __init__(self, data_dir: Path, *, compute_workers: bool = False, **options) -> None:
+    The product runs its work threads and worker processes 5 nice levels below the service
+    (``TERREX_WORKER_NICE``), so that its event loop keeps the CPU first while work is in flight:
+    a server whose liveness or answer times are measured under load keeps that
+    (``product_priorities``; by default where it has the compute workers, and every server of
+    ``tests.testkit.measured.serving``). Every other test server runs its work at its own priority:
+    beside busy cores a thread 5 levels down gets about a third of a nice-0 process's share, and
+    the test waits for it (a warm-up, a costmap, a plan). A value set from outside is kept."""
+
+    def __init__(self, data_dir: Path, *, compute_workers: bool = False, product_priorities: bool | None = None,
+                 **options) -> None:
         options["preexec_fn"] = ending_with_parent(options.get("preexec_fn"))
         super().__init__(data_dir, **options)
+        lean = {}
         if not compute_workers:
-            threads = {"TERREX_COMPUTE_PROCESSES": os.environ.get("TERREX_COMPUTE_PROCESSES", "0")}
-            self.env = {**threads, **self.env}
+            lean["TERREX_COMPUTE_PROCESSES"] = "0"
+        if not (compute_workers if product_priorities is None else product_priorities):
+            lean["TERREX_WORKER_NICE"] = "0"
+        self.env = {**{variable: os.environ.get(variable, value) for variable, value in lean.items()}, **self.env}
 
     def start(self) -> "Server":
         began = time.monotonic()
@@ -77,7 +89,8 @@ class Server(live_server.Server):
             return
         lifetime = time.monotonic() - started.pop("began")
         line = {**started, "how": how, "cpu": round(tree_cpu_seconds(self.process.pid), 2), "lifetime_s": round(lifetime, 1),
-                "workers": self.env.get("TERREX_COMPUTE_PROCESSES", "default"), "seed": self.seed}
+                "workers": self.env.get("TERREX_COMPUTE_PROCESSES", "default"),
+                "nice": self.env.get("TERREX_WORKER_NICE", "default"), "seed": self.seed}
         self._started = None
         with open(path, "a") as out:
             out.write(json.dumps(line) + "\n")
