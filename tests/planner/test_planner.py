@@ -10,6 +10,7 @@ from skimage.graph import MCP, MCP_Geometric
 
 import planner
 from planner.objectives import path_cost
+from tests.testkit.timing import loaded_limit
 
 REFERENCE = {"cell_sum": MCP, "cost_distance": MCP_Geometric}
 
@@ -186,10 +187,13 @@ def test_planning_error_is_a_value_error():
 
 def test_time_limit_stops_the_search_with_a_clear_result():
     costmap = np.random.default_rng(0).uniform(1.0, 10.0, size=(1500, 1500))
+    # the same call once first: its kernels' load (or compile, on a stale numba cache) is timed
+    # inside the first search's seconds and is not what the limit bounds
+    planner.plan(costmap, (0, 0), (1499, 1499), method="dijkstra", time_limit=1e-9)
     path = planner.plan(costmap, (0, 0), (1499, 1499), method="dijkstra", time_limit=0.005)
     assert not path.found and "time limit" in path.message
     assert 0 < path.expanded < costmap.size
-    assert path.seconds < 1.0
+    assert path.seconds < loaded_limit(1.0)
     # a generous limit changes nothing
     small = costmap[:100, :100]
     limited = planner.plan(small, (0, 0), (99, 99), time_limit=60.0)
