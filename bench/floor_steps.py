@@ -43,15 +43,22 @@ HEADINGS = 64               # headings per pose for the Fourier-series check
 HARMONICS = (0, 1, 2, 4, 8)
 
 
+def front_cells(body, resolution: float, shape: tuple[int, int], x: np.ndarray, y: np.ndarray,
+                yaw: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The cells (rows, cols) where the leading legs of poses ``(x, y, yaw)`` step, as
+    ``TerrainResponse.speed_factors`` finds them (``body.front`` ahead, clipped to the map)."""
+    row = np.clip(((y + body.front * np.sin(yaw)) / resolution).astype(np.int64), 0, shape[0] - 1)
+    col = np.clip(((x + body.front * np.cos(yaw)) / resolution).astype(np.int64), 0, shape[1] - 1)
+    return row, col
+
+
 def factor_parts(response, x: np.ndarray, y: np.ndarray, yaw: np.ndarray) -> dict[str, np.ndarray]:
     """``TerrainResponse._factor``'s parts at the leading legs' cell of each pose (module docstring)."""
     from costmodel.sim.physics import STUCK_FACTOR
 
     body = response.body
-    h, w = response.ground_factor.shape
     cos, sin = np.cos(yaw), np.sin(yaw)
-    row = np.clip(((y + body.front * sin) / response.resolution).astype(np.int64), 0, h - 1)
-    col = np.clip(((x + body.front * cos) / response.resolution).astype(np.int64), 0, w - 1)
+    row, col = front_cells(body, response.resolution, response.ground_factor.shape, x, y, yaw)
     gx, gy = response.grad_x[row, col], response.grad_y[row, col]
     forward = gx * cos + gy * sin
     climb = 1.0 / (1.0 + np.maximum(forward, 0.0) / np.sqrt(1.0 + forward * forward) / body.cost_of_transport)
@@ -89,22 +96,28 @@ def instant_cost(factor: np.ndarray) -> np.ndarray:
         return adjust(np.clip(1.0 / factor, 1.0, STALL_RAW))
 
 
-def pose_physics(terrain, run) -> dict[str, np.ndarray]:
-    """Per pose of ``run`` (driven on ``terrain``): the factor's parts from the true terrain and
-    the observed-map factor, with the relief (m) at the leading legs' cell and the largest within
-    a cell of the pose's own."""
+def true_response(terrain):
+    """scarab2's response to ``terrain`` itself (what the simulator drove on)."""
     from costmodel.sim.bodies import get_body
-    from costmodel.sim.physics import relief_m, terrain_response
+    from costmodel.sim.physics import terrain_response
 
-    body = get_body(ROBOT)
+    return terrain_response(terrain, get_body(ROBOT))
+
+
+def pose_physics(terrain, response, run) -> dict[str, np.ndarray]:
+    """Per pose of ``run`` (driven on ``terrain``, whose :func:`true_response` is ``response``): the
+    factor's parts from the true terrain and the observed-map factor, with the relief (m) at the
+    leading legs' cell and the largest within a cell of the pose's own."""
+    from costmodel.sim.physics import relief_m
+
+    body = response.body
     trajectory = run.trajectory
     x, y, yaw = (np.asarray(value, dtype=np.float64) for value in (trajectory.x, trajectory.y, trajectory.yaw))
-    true = factor_parts(terrain_response(terrain, body), x, y, yaw)
+    true = factor_parts(response, x, y, yaw)
     seen = factor_parts(observed_response(terrain, run), x, y, yaw)
     relief = relief_m(terrain.ground, terrain.map.resolution, body.leg_reach)
     h, w = relief.shape
-    row = np.clip(((y + body.front * np.sin(yaw)) / terrain.map.resolution).astype(np.int64), 0, h - 1)
-    col = np.clip(((x + body.front * np.cos(yaw)) / terrain.map.resolution).astype(np.int64), 0, w - 1)
+    row, col = front_cells(body, terrain.map.resolution, relief.shape, x, y, yaw)
     under = ndimage.maximum_filter(relief, size=3, mode="nearest")
     rows, cols = run.pose_cells()
     return {**{f"true_{key}": value for key, value in true.items()},
@@ -121,12 +134,13 @@ def agreement(truth: np.ndarray, estimate: np.ndarray) -> dict:
             "rmse": float(np.sqrt(np.mean((truth - estimate) ** 2)))}
 
 
-def validation_record(index: int, terrain, run, truth: np.ndarray) -> dict:
-    """The truth against the instant costs of the true and the observed-map factors."""
+def validation_record(index: int, terrain, response, run, truth: np.ndarray) -> dict:
+    """The truth against the instant costs of the true (``response``: :func:`true_response`) and
+    the observed-map factors."""
     from costmodel.sim.truth import scored_poses
 
     keep = scored_poses(run, COST, SCORED_WINDOW)
-    parts = {key: value[keep] for key, value in pose_physics(terrain, run).items()}
+    parts = {key: value[keep] for key, value in pose_physics(terrain, response, run).items()}
     t = truth[keep]
     dear = t >= 5.0
     true_cost, seen_cost = instant_cost(parts["true_factor"]), instant_cost(parts["seen_factor"])
@@ -143,20 +157,17 @@ def validation_record(index: int, terrain, run, truth: np.ndarray) -> dict:
             "corr_truth_relief_under": agreement(t, parts["relief_under"]).get("corr")}
 
 
-def heading_series_record(index: int, terrain, run, truth: np.ndarray) -> dict:
+def heading_series_record(index: int, terrain, response, run, truth: np.ndarray) -> dict:
     """How well a degree-M Fourier series in the heading can hold the true instant cost: per pose
     the log of ``v_cmd / v`` at :data:`HEADINGS` headings through the pose's cell centre, its
     least-squares series of each degree in :data:`HARMONICS`, read back at the pose's yaw and
     adjusted, against the instant cost there (RMSE, cost units; all poses and those whose truth
     is at least 5) — the best any ``terrex-fourier-v1`` head of that degree could do for this
-    physics, whatever its trunk."""
+    physics, whatever its trunk (``response``: :func:`true_response`)."""
     from costmodel.core.costs import adjust
     from costmodel.model.fourier import heading_basis
-    from costmodel.sim.bodies import get_body
-    from costmodel.sim.physics import terrain_response
     from costmodel.sim.truth import scored_poses
 
-    response = terrain_response(terrain, get_body(ROBOT))
     keep = scored_poses(run, COST, SCORED_WINDOW)
     rows, cols = run.pose_cells()
     res = terrain.map.resolution
@@ -192,7 +203,8 @@ def training_record(index: int, run) -> dict | None:
     if "steps" not in run.area.split(","):
         return None
     keep = scored_poses(run, COST, SCORED_WINDOW)
-    parts = {key: value[keep] for key, value in pose_physics(training_terrain(index), run).items()}
+    terrain = training_terrain(index)
+    parts = {key: value[keep] for key, value in pose_physics(terrain, true_response(terrain), run).items()}
     measured = run.cost(COST)[keep]
     seen_cost = instant_cost(parts["seen_factor"])
     bands = []
@@ -215,8 +227,9 @@ def main() -> None:
         index = args.val_start + i
         run, truth = cached_run(ROBOT, index, args.cache, truth_of=COST)
         terrain = training_terrain(index)
-        print(json.dumps(validation_record(index, terrain, run, truth[COST])), flush=True)
-        print(json.dumps(heading_series_record(index, terrain, run, truth[COST])), flush=True)
+        response = true_response(terrain)           # once for both records
+        print(json.dumps(validation_record(index, terrain, response, run, truth[COST])), flush=True)
+        print(json.dumps(heading_series_record(index, terrain, response, run, truth[COST])), flush=True)
     for i in range(args.runs):
         index = args.val_start + args.val + i
         record = training_record(index, cached_run(ROBOT, index, args.cache)[0])
