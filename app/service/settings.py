@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from app.seed import SeedConfig
+from app.service.env_values import env_value
 from app.service.work import worker_nice
 from costmodel.core.errors import TerrexError
 
@@ -81,41 +82,17 @@ class Settings:
         ``overrides``; a malformed value is a clear error."""
         env = os.environ
         seed_config = SeedConfig(
-            runs=_parse("TERREX_SEED_RUNS", env.get("TERREX_SEED_RUNS"), int, 1, SeedConfig.runs),
-            epochs=_parse("TERREX_SEED_EPOCHS", env.get("TERREX_SEED_EPOCHS"), int, 1, SeedConfig.epochs))
+            runs=env_value("TERREX_SEED_RUNS", env.get("TERREX_SEED_RUNS"), int, 1, SeedConfig.runs),
+            epochs=env_value("TERREX_SEED_EPOCHS", env.get("TERREX_SEED_EPOCHS"), int, 1, SeedConfig.epochs))
         values: dict = {"seed_config": seed_config}
         defaults = {f.name: f.default for f in dataclasses.fields(cls)}
         for name, (variable, kind, minimum) in ENV.items():
-            values[name] = _parse(variable, env.get(variable), kind, minimum, defaults[name])
+            values[name] = env_value(variable, env.get(variable), kind, minimum, defaults[name])
         settings = cls(**{**values, **overrides})
         worker_nice()  # read by each work thread and worker as it starts: a malformed value stops the start
         if settings.event_loop not in EVENT_LOOPS:
             raise TerrexError(f"TERREX_EVENT_LOOP must be one of {', '.join(EVENT_LOOPS)}, got {settings.event_loop!r}")
         return settings
-
-
-def _flag(text: str) -> bool:
-    if text.strip().lower() in ("1", "true", "yes", "on"):
-        return True
-    if text.strip().lower() in ("0", "false", "no", "off"):
-        return False
-    raise ValueError(text)
-
-
-def _parse(variable: str, raw: str | None, kind: type, minimum: float, default):
-    """``raw`` (an environment value) as ``kind``, at least ``minimum``; ``default`` when unset."""
-    if raw is None or raw.strip() == "":
-        return default
-    if kind is str:
-        return raw
-    try:
-        value = _flag(raw) if kind is bool else kind(raw)
-    except ValueError:
-        raise TerrexError(f"{variable} must be {'a flag (1 or 0)' if kind is bool else 'a number'}, "
-                          f"got {raw!r}") from None
-    if kind is not bool and not value >= minimum:
-        raise TerrexError(f"{variable} must be at least {minimum:g}, got {raw!r}")
-    return value
 
 
 # field → (environment variable, type, smallest value)

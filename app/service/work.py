@@ -31,7 +31,7 @@ from typing import TypeVar
 
 from starlette.requests import ClientDisconnect, Request
 
-from costmodel.core.errors import TerrexError
+from app.service.env_values import env_value
 
 T = TypeVar("T")
 NICE_VARIABLE = "TERREX_WORKER_NICE"
@@ -45,16 +45,7 @@ def worker_nice() -> int:
     environment); a malformed value is a TerrexError, which the service's settings raise at its start.
     0 puts the work beside the event loop: only for a service that is not measured for liveness
     under load, such as a test suite's servers beside busy cores (docs/testing.md)."""
-    raw = os.environ.get(NICE_VARIABLE, "").strip()
-    if not raw:
-        return DEFAULT_WORKER_NICE
-    try:
-        value = int(raw)
-    except ValueError:
-        value = -1
-    if value < 0:
-        raise TerrexError(f"{NICE_VARIABLE} must be a whole number, 0 or more, got {raw!r}")
-    return value
+    return env_value(NICE_VARIABLE, os.environ.get(NICE_VARIABLE), int, 0, DEFAULT_WORKER_NICE)
 
 
 def init_worker_process(name: str | None = None) -> None:
