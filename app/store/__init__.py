@@ -40,7 +40,9 @@ either way.
 
 from __future__ import annotations
 
+from collections.abc import Callable, Hashable
 from pathlib import Path
+from typing import TypeVar
 
 from app.db import BUSY_TIMEOUT_S, Database
 from app.store.base import Conflict, NotFound, StripedLocks, now
@@ -55,6 +57,8 @@ from app.store.schema import SCHEMA
 
 __all__ = ["COSTMAP_LAYERS", "ON_MAP_GRID", "AliasRecord", "Conflict", "CostmapRecord", "DatasetRecord", "MapRecord", "ModelRecord", "ModelVersionRecord", "NotFound", "RobotRecord", "Store", "StripedLocks",
            "dataset_info", "map_digest", "map_info", "now"]
+
+T = TypeVar("T")
 
 
 class Store(RobotRepository, MapRepository, DatasetRepository, ModelRepository, CostmapRepository):
@@ -82,6 +86,12 @@ class Store(RobotRepository, MapRepository, DatasetRepository, ModelRepository, 
         only while no other process writes the store (the service's start)."""
         self.clean_tmp()
         return remove_orphans(self.root, self.db)
+
+    def kept(self, key: Hashable, read: Callable[[], T]) -> T:
+        """``read()``'s value, kept (per thread) until the database next changes, as the store's
+        own hot reads are (:class:`app.store.reads.ReadCache`): for a value made of store reads
+        alone. A read that raises is not kept."""
+        return self._reads.get(key, read)
 
     def ping(self) -> None:
         """Raise when the database cannot be read (readiness)."""

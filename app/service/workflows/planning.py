@@ -54,7 +54,19 @@ def target_of(ctx: Context, costmap: CostmapRecord, robot: str | None, query: Pl
 
 def targets_of(ctx: Context, body: PlanIn, query: PlanQuery) -> list[Target]:
     """The costmaps a request plans on (computed now if not cached), with the robot each
-    answer names."""
+    answer names. Made of store reads alone (records, a costmap computed now is a write), so
+    kept while the database is unchanged (``Store.kept``): a repeated request's look-ups are one
+    ``PRAGMA`` instead of four and their records' checks; the key holds all of the request that
+    they read (an inline map is stored: a write, never kept)."""
+    if body.map is not None:
+        return _targets(ctx, body, query)
+    options = query.options
+    key = ("plan targets", body.costmap_id, body.map_id, body.robot, tuple(body.robots or ()), body.model,
+           options.method, options.risk > 0, options.needs_p_stuck)
+    return list(ctx.store.kept(key, lambda: tuple(_targets(ctx, body, query))))  # (a copy: shared by requests)
+
+
+def _targets(ctx: Context, body: PlanIn, query: PlanQuery) -> list[Target]:
     if body.costmap_id is not None:
         return [target_of(ctx, ctx.store.get_costmap(body.costmap_id), None, query)]
     map_id = map_id_of(ctx, body.map_id, body.map)
