@@ -19,6 +19,7 @@ import numpy as np
 import orjson
 
 from app.service.schemas import PlanIn
+from app.service.timing import Spans, mark
 from app.store import CostmapRecord
 from costmodel.io.npyfile import read_stored_npy
 from planner.geometry import GridGeometry
@@ -212,19 +213,29 @@ NPY_COLUMNS = ("x", "y", "yaw", "cost")
 
 
 def answer(query: PlanQuery, loaded: list[Loaded], fmt: str | None = None,
-           caches: PlanCaches | None = None) -> Answer:
+           caches: PlanCaches | None = None, spans: Spans | None = None) -> Answer:
     """The JSON answer: one plan (PlanOut), or one per robot or start (MultiPlanOut) for ``several``;
     with ``fmt`` (``costmodel.ros.outputs.PATH_FORMATS``) the one plan's path as a ``nav_msgs/Path`` (ROS 2 or
     ROS 1 field names; headings from the path's direction; no poses when no path was found);
     with ``fmt`` :data:`NPY` the one plan's poses as a float64 ``[N, 4]`` .npy (columns
     :data:`NPY_COLUMNS`: m, m, rad, the costmap's value) and its other fields as JSON in
-    ``Answer.plan``. ``caches``: the service's (grid methods; None: prepare and search each plan)."""
-    from costmodel.ros import outputs as ros_outputs
-
+    ``Answer.plan``. ``caches``: the service's (grid methods; None: prepare and search each plan).
+    ``spans``: marked after the plans (``plan``: the searches, the paths in metres) and after the
+    answer's bytes (``encode``)."""
     if query.starts:  # one costmap, each start in turn: from the second on, down the goal's field
         plans = [plan_on(loaded[0], replace(query, start=start), caches) for start in query.starts]
     else:
         plans = [plan_on(item, query, caches) for item in loaded]
+    mark(spans, "plan")
+    result = encoded(query, loaded, plans, fmt)
+    mark(spans, "encode")
+    return result
+
+
+def encoded(query: PlanQuery, loaded: list[Loaded], plans: list, fmt: str | None) -> Answer:
+    """:func:`answer`'s bytes of ``plans`` (:func:`plan_on`'s, one per item of ``loaded``)."""
+    from costmodel.ros import outputs as ros_outputs
+
     if fmt == NPY:
         plan, world = plans[-1]
         poses = np.column_stack([world.xy, world.yaw, world.costs]).astype(np.float64).reshape(-1, 4)

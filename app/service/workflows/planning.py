@@ -78,8 +78,8 @@ def _targets(ctx: Context, body: PlanIn, query: PlanQuery) -> list[Target]:
 def plan_or_prepare(ctx: Context, body: PlanIn, fmt: str | None,
                     spans: Spans | None = None) -> Answer | tuple[PlanQuery, list[Target]]:
     """A grid plan's answer; for an OMPL plan, what its worker process needs. ``spans``: marked
-    after the store's look-ups (``lookups``), the caches' arrays (``load``) and the answer
-    (``answer``: the search and the answer's bytes)."""
+    after the store's look-ups (``lookups``), the caches' arrays (``load``), the plans
+    (``plan``: the search, the path in metres) and the answer's bytes (``encode``)."""
     if body.robots is not None or body.starts is not None:
         several = "robots" if body.robots is not None else "starts"
         if fmt == NPY:
@@ -94,9 +94,7 @@ def plan_or_prepare(ctx: Context, body: PlanIn, fmt: str | None,
         return query, targets
     loaded = [load(ctx, target) for target in targets]
     mark(spans, "load")
-    result = answer(query, loaded, fmt, ctx.plan_caches)
-    mark(spans, "answer")
-    return result
+    return answer(query, loaded, fmt, ctx.plan_caches, spans)
 
 
 def load(ctx: Context, target: Target) -> Loaded:

@@ -17,7 +17,7 @@ from costmodel.core.errors import TerrexError
 from tests.testkit.service import Server, map_json
 from tests.testkit.timing import loaded_limit
 
-SPANS = ("app", "body", "to_thread", "parse", "lookups", "load", "answer", "to_loop")
+SPANS = ("app", "body", "to_thread", "parse", "lookups", "load", "plan", "encode", "to_loop")
 
 
 def plan_body() -> dict:
@@ -59,7 +59,7 @@ def test_a_plans_spans_are_in_its_server_timing_header(watched):
     assert tuple(spans) == SPANS
     assert all(ms >= 0 for ms in spans.values())
     assert sum(spans.values()) <= latency_ms  # the spans are the server's part of what the client waited
-    assert spans["answer"] >= 1000 * answer.json()["stats"]["seconds"] * 0.99  # the search is inside the answer
+    assert spans["plan"] >= 1000 * answer.json()["stats"]["seconds"] * 0.99  # the search is inside the plan
 
 
 def test_without_the_setting_there_is_no_server_timing(shared_server):
