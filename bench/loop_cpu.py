@@ -135,25 +135,34 @@ def main() -> int:
         print(json.dumps(asyncio.run(child_run(Path(args.child[0]), args.child[1], pairs, args.plans,
                                                not args.no_lifespan))))
         return 0
-    variants = [(name, Path(repo or ".").resolve()) for name, _, repo in (text.partition(":") for text in args.variant)]
+    print(json.dumps(variant_rounds(Path(__file__), args.variant, args.rounds,
+                                    ["--plans", str(args.plans), *(["--no-lifespan"] if args.no_lifespan else [])])))
+    return 0
+
+
+def variant_rounds(script: Path, variant_texts: list[str], rounds: int, options: list[str]) -> dict:
+    """``script --child DATA MAP_ID`` with ``options`` in each variant (``NAME:REPO``: that
+    checkout's ``.venv/bin/python`` where it has one, in its folder) on a fresh copy of one
+    data folder (:func:`set_up`), ``rounds`` times, the order reversed every other round: per
+    variant, the JSON line each child printed and their medians."""
+    variants = [(name, Path(repo or ".").resolve()) for name, _, repo in (text.partition(":") for text in variant_texts)]
     results: dict[str, list[dict]] = {name: [] for name, _ in variants}
     with tempfile.TemporaryDirectory() as temporary:
         data, ids = set_up(Path(temporary))
-        for round_ in range(args.rounds):
+        for round_ in range(rounds):
             for name, repo in variants if round_ % 2 == 0 else reversed(variants):
                 copy = Path(temporary) / f"data-{name}-{round_}"
                 shutil.copytree(data, copy)
                 python = repo / ".venv" / "bin" / "python"
-                out = subprocess.run([str(python) if python.exists() else sys.executable, str(Path(__file__).resolve()),
-                                      "--plans", str(args.plans), *(["--no-lifespan"] if args.no_lifespan else []),
-                                      "--child", str(copy), ids["map"]], cwd=repo, capture_output=True, text=True)
+                out = subprocess.run([str(python) if python.exists() else sys.executable, str(script.resolve()),
+                                      *options, "--child", str(copy), ids["map"]], cwd=repo, capture_output=True,
+                                     text=True)
                 if out.returncode != 0:
                     raise SystemExit(f"variant {name}, round {round_}: exit {out.returncode}: {out.stderr[-2000:]}")
                 results[name].append(json.loads(out.stdout.strip().splitlines()[-1]))
-    print(json.dumps({name: {"rounds": rounds, "median": {key: statistics.median(r[key] for r in rounds)
-                                                          for key in rounds[0]}} for name, rounds in results.items()}))
-    return 0
-
+                shutil.rmtree(copy)
+    return {name: {"rounds": runs, "median": {key: round(statistics.median(r[key] for r in runs), 3) for key in runs[0]}}
+            for name, runs in results.items()}
 
 if __name__ == "__main__":
     raise SystemExit(main())
