@@ -54,7 +54,19 @@ def target_of(ctx: Context, costmap: CostmapRecord, robot: str | None, query: Pl
 
 def targets_of(ctx: Context, body: PlanIn, query: PlanQuery) -> list[Target]:
     """The costmaps a request plans on (computed now if not cached), with the robot each
-    answer names."""
+    answer names. Made of store reads alone (records, a costmap computed now is a write), so
+    kept while the database is unchanged (``Store.kept``): a repeated request's look-ups are one
+    ``PRAGMA`` instead of four and their records' checks; the key holds all of the request that
+    they read (an inline map is stored: a write, never kept)."""
+    if body.map is not None:
+        return _targets(ctx, body, query)
+    options = query.options
+    key = ("plan targets", body.costmap_id, body.map_id, body.robot, tuple(body.robots or ()), body.model,
+           options.method, options.risk > 0, options.needs_p_stuck)
+    return list(ctx.store.kept(key, lambda: tuple(_targets(ctx, body, query))))  # (a copy: shared by requests)
+
+
+def _targets(ctx: Context, body: PlanIn, query: PlanQuery) -> list[Target]:
     if body.costmap_id is not None:
         return [target_of(ctx, ctx.store.get_costmap(body.costmap_id), None, query)]
     map_id = map_id_of(ctx, body.map_id, body.map)
@@ -66,8 +78,8 @@ def targets_of(ctx: Context, body: PlanIn, query: PlanQuery) -> list[Target]:
 def plan_or_prepare(ctx: Context, body: PlanIn, fmt: str | None,
                     spans: Spans | None = None) -> Answer | tuple[PlanQuery, list[Target]]:
     """A grid plan's answer; for an OMPL plan, what its worker process needs. ``spans``: marked
-    after the store's look-ups (``lookups``), the caches' arrays (``load``) and the answer
-    (``answer``: the search and the answer's bytes)."""
+    after the store's look-ups (``lookups``), the caches' arrays (``load``), the plans
+    (``plan``: the search, the path in metres) and the answer's bytes (``encode``)."""
     if body.robots is not None or body.starts is not None:
         several = "robots" if body.robots is not None else "starts"
         if fmt == NPY:
@@ -82,9 +94,7 @@ def plan_or_prepare(ctx: Context, body: PlanIn, fmt: str | None,
         return query, targets
     loaded = [load(ctx, target) for target in targets]
     mark(spans, "load")
-    result = answer(query, loaded, fmt, ctx.plan_caches)
-    mark(spans, "answer")
-    return result
+    return answer(query, loaded, fmt, ctx.plan_caches, spans)
 
 
 def load(ctx: Context, target: Target) -> Loaded:
