@@ -43,31 +43,10 @@ HEADINGS = 64               # headings per pose for the Fourier-series check
 HARMONICS = (0, 1, 2, 4, 8)
 
 
-def front_cells(body, resolution: float, shape: tuple[int, int], x: np.ndarray, y: np.ndarray,
-                yaw: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The cells (rows, cols) where the leading legs of poses ``(x, y, yaw)`` step, as
-    ``TerrainResponse.speed_factors`` finds them (``body.front`` ahead, clipped to the map)."""
-    row = np.clip(((y + body.front * np.sin(yaw)) / resolution).astype(np.int64), 0, shape[0] - 1)
-    col = np.clip(((x + body.front * np.cos(yaw)) / resolution).astype(np.int64), 0, shape[1] - 1)
-    return row, col
-
-
 def factor_parts(response, x: np.ndarray, y: np.ndarray, yaw: np.ndarray) -> dict[str, np.ndarray]:
-    """``TerrainResponse._factor``'s parts at the leading legs' cell of each pose (module docstring)."""
-    from costmodel.sim.physics import STUCK_FACTOR
-
-    body = response.body
-    cos, sin = np.cos(yaw), np.sin(yaw)
-    row, col = front_cells(body, response.resolution, response.ground_factor.shape, x, y, yaw)
-    gx, gy = response.grad_x[row, col], response.grad_y[row, col]
-    forward = gx * cos + gy * sin
-    climb = 1.0 / (1.0 + np.maximum(forward, 0.0) / np.sqrt(1.0 + forward * forward) / body.cost_of_transport)
-    slope2 = np.minimum(gx * gx + gy * gy, response.foot_slope2[row, col])
-    traction = np.maximum(1.0 - slope2 / response.friction[row, col] ** 2, 0.0)
-    ground = response.ground_factor[row, col]
-    factor = ground * climb * traction
-    return {"ground": ground, "climb": climb, "traction": traction,
-            "factor": np.where(factor >= STUCK_FACTOR, factor, 0.0)}
+    """``TerrainResponse.factor_parts`` at each pose with the speed factor they make
+    (``"factor"``: ``TerrainResponse.speed_factors``)."""
+    return {**response.factor_parts(x, y, yaw), "factor": response.speed_factors(x, y, yaw)}
 
 
 def observed_response(terrain, run):
@@ -117,7 +96,7 @@ def pose_physics(terrain, response, run) -> dict[str, np.ndarray]:
     seen = factor_parts(observed_response(terrain, run), x, y, yaw)
     relief = relief_m(terrain.ground, terrain.map.resolution, body.leg_reach)
     h, w = relief.shape
-    row, col = front_cells(body, terrain.map.resolution, relief.shape, x, y, yaw)
+    row, col = response.front_cells(x, y, yaw)
     under = ndimage.maximum_filter(relief, size=3, mode="nearest")
     rows, cols = run.pose_cells()
     return {**{f"true_{key}": value for key, value in true.items()},

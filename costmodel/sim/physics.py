@@ -84,31 +84,38 @@ class TerrainResponse:
 
     def speed_factor(self, x: float, y: float, yaw: float) -> float:
         """Fraction of the commanded speed the body makes at ``(x, y)`` heading ``yaw``."""
-        cx = x + self.body.front * np.cos(yaw)
-        cy = y + self.body.front * np.sin(yaw)
-        h, w = self.ground_factor.shape
-        row = min(max(int(cy / self.resolution), 0), h - 1)
-        col = min(max(int(cx / self.resolution), 0), w - 1)
-        return float(self._factor(row, col, np.cos(yaw), np.sin(yaw)))
+        return float(self.speed_factors(np.asarray(x, dtype=np.float64), np.asarray(y, dtype=np.float64),
+                                        np.asarray(yaw, dtype=np.float64)))
 
     def speed_factors(self, x: np.ndarray, y: np.ndarray, yaw: np.ndarray) -> np.ndarray:
-        """:meth:`speed_factor` of many poses at once (arrays of one shape)."""
-        cos, sin = np.cos(yaw), np.sin(yaw)
-        h, w = self.ground_factor.shape
-        row = np.clip((np.asarray(y + self.body.front * sin) / self.resolution).astype(np.int64), 0, h - 1)
-        col = np.clip((np.asarray(x + self.body.front * cos) / self.resolution).astype(np.int64), 0, w - 1)
-        return self._factor(row, col, cos, sin)
+        """:meth:`speed_factor` of many poses at once (arrays of one shape): the product of
+        :meth:`factor_parts`, 0 where it is below :data:`STUCK_FACTOR`."""
+        parts = self.factor_parts(x, y, yaw)
+        factor = parts["ground"] * parts["climb"] * parts["traction"]
+        return np.where(factor >= STUCK_FACTOR, factor, 0.0)
 
-    def _factor(self, row, col, cos, sin):
-        """The speed factor where the leading legs step (cell ``row, col``) heading ``(cos, sin)``;
-        scalars or arrays."""
+    def front_cells(self, x: np.ndarray, y: np.ndarray, yaw: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The cells ``(rows, cols)`` where the leading legs of poses ``(x, y, yaw)`` (m, m, radians
+        counter-clockwise from +x) step: ``body.front`` ahead along the heading, clipped to the map."""
+        h, w = self.ground_factor.shape
+        row = np.clip((np.asarray(y + self.body.front * np.sin(yaw)) / self.resolution).astype(np.int64), 0, h - 1)
+        col = np.clip((np.asarray(x + self.body.front * np.cos(yaw)) / self.resolution).astype(np.int64), 0, w - 1)
+        return row, col
+
+    def factor_parts(self, x: np.ndarray, y: np.ndarray, yaw: np.ndarray) -> dict[str, np.ndarray]:
+        """The speed factor's three parts (each in [0, 1]) at the leading legs' cell of each pose
+        (:meth:`front_cells`): ``"ground"`` (sinkage, vegetation and relief, heading-free),
+        ``"climb"`` (the uphill component of the body-scale gradient along the heading) and
+        ``"traction"`` (the feet's slope against the friction cone); the speed factor is their
+        product where it is at least :data:`STUCK_FACTOR` (module docstring)."""
+        row, col = self.front_cells(x, y, yaw)
+        cos, sin = np.cos(yaw), np.sin(yaw)
         gx, gy = self.grad_x[row, col], self.grad_y[row, col]
         forward = gx * cos + gy * sin
         climb = 1.0 / (1.0 + np.maximum(forward, 0.0) / np.sqrt(1.0 + forward * forward) / self.body.cost_of_transport)
         slope2 = np.minimum(gx * gx + gy * gy, self.foot_slope2[row, col])
         traction = np.maximum(1.0 - slope2 / self.friction[row, col] ** 2, 0.0)
-        factor = self.ground_factor[row, col] * climb * traction
-        return np.where(factor >= STUCK_FACTOR, factor, 0.0)
+        return {"ground": self.ground_factor[row, col], "climb": climb, "traction": traction}
 
 
 def terrain_response(terrain: SimTerrain, body: Body) -> TerrainResponse:

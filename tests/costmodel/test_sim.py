@@ -16,7 +16,7 @@ from costmodel.core.errors import TerrexError
 from costmodel.core.robots import get_robot
 from costmodel.core.run import POSE_RATE_HZ
 from costmodel.sim import AREA_NAMES, demo, generate_terrain, get_body, simulate_run, simulate_runs
-from costmodel.sim.physics import terrain_response
+from costmodel.sim.physics import STUCK_FACTOR, terrain_response
 from costmodel.sim.terrain import SimTerrain
 from tests.testkit.simulated import uniform_terrain
 from tests.testkit.timing import loaded_limit
@@ -180,6 +180,23 @@ def test_vegetation_and_steps_matter_relative_to_body_size():
     at_edge = {robot: terrain_response(uniform_terrain(step), get_body(robot)).speed_factor(
         3.0 - get_body(robot).front, 3.0, 0.0) for robot in ("scarab2", "spot")}
     assert at_edge["scarab2"] < 0.3 and at_edge["spot"] > 0.5 and at_edge["scarab2"] < 0.5 * at_edge["spot"]
+
+
+def test_the_speed_factor_is_the_product_of_its_parts_where_the_legs_step():
+    response = terrain_response(generate_terrain(3, areas=["steps", "grass"], size_m=6.0), get_body("scarab2"))
+    rng = np.random.default_rng(0)
+    x, y, yaw = rng.uniform(0.5, 5.5, 2000), rng.uniform(0.5, 5.5, 2000), rng.uniform(-np.pi, np.pi, 2000)
+    parts = response.factor_parts(x, y, yaw)
+    product = parts["ground"] * parts["climb"] * parts["traction"]
+    factors = response.speed_factors(x, y, yaw)
+    np.testing.assert_array_equal(factors, np.where(product >= STUCK_FACTOR, product, 0.0))
+    # free running and stalls both occur, and every part is a fraction of the commanded speed
+    assert (factors > 0).any() and (factors == 0).any()
+    assert all(((part >= 0) & (part <= 1)).all() for part in parts.values())
+    # the parts are read at the leading legs' cell, and one pose's factor is the many poses' one
+    rows, cols = response.front_cells(x, y, yaw)
+    np.testing.assert_array_equal(parts["ground"], response.ground_factor[rows, cols])
+    assert [response.speed_factor(x[k], y[k], yaw[k]) for k in range(50)] == list(factors[:50])
 
 
 @pytest.mark.slow  # 38 simulated runs for a paired test at p < 0.01
