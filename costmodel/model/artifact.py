@@ -26,6 +26,7 @@ from safetensors.torch import save as save_safetensors
 
 from costmodel.io.atomic import write_atomically
 from costmodel.core.errors import ModelError
+from costmodel.model.derived import derived_of
 from costmodel.model.features import feature_channels, normalisation
 from costmodel.io.json_input import parse_json
 from costmodel.model.network import ARCHITECTURE_ID, CostNet, TrunkNet
@@ -222,7 +223,7 @@ def make_card(network: TrunkNet, *, name: str, robot: str, channels: list[str], 
     architecture_id = next(key for key, (_, kind, _) in ARCHITECTURES.items() if type(network) is kind)
     if headings is None:
         headings = 1 if window_frame == "map" and architecture_id == ARCHITECTURE_ID else DEFAULT_HEADINGS
-    norm = normalisation(channels)
+    norm = normalisation(channels, derived_of(channels))
     if scales is not None:
         norm["scales"] = {name: float(scales[name]) for name in norm["scales"]}
     card = {

@@ -13,6 +13,7 @@ from costmodel.core.errors import MapError, ModelError
 from costmodel.core.robots import check_frame
 from costmodel.core.terrain_map import MAX_RESOLUTION, MIN_RESOLUTION, check_name
 from costmodel.io.json_input import parse_json
+from costmodel.model.derived import check_derived
 from costmodel.model.features import ELEVATION_FEATURES, FEATURES_ID, feature_channels
 from costmodel.model.fourier import FOURIER_ID, FOURIER_OUTPUT, FourierArchitecture, FourierNet
 from costmodel.model.linear_head import RESIDUAL_ID, RESIDUAL_OUTPUT, LinearHead
@@ -108,6 +109,11 @@ def validate_card(card: object) -> dict:
                        for v in scales.values())):
         raise ModelError(f"model card normalisation.scales must give one scale within ±{MAX_SCALE:g} per "
                          f"non-elevation channel")
+    if "derived" in norm:
+        try:
+            check_derived(norm["derived"], channels)
+        except ValueError as exc:
+            raise ModelError(f"model card {exc}") from None
     adapter_of(card)
     window_geometry(card)
     ensemble_members(card)

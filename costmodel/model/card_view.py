@@ -9,10 +9,13 @@ from __future__ import annotations
 
 import copy
 
+import numpy as np
+
 from costmodel.core.errors import ModelError
 from costmodel.core.terrain_map import TerrainMap
 from costmodel.core.resample import same_grid
 from costmodel.model.card_checks import window_geometry
+from costmodel.model.derived import missing_layers, model_stack
 
 
 class CardView:
@@ -61,9 +64,20 @@ class CardView:
         """Fixed scales of the non-elevation feature channels (card ``normalisation.scales``)."""
         return dict(self._card["normalisation"]["scales"])
 
+    @property
+    def derived(self) -> dict[str, str]:
+        """The channels the model computes from the map (``costmodel.model.derived``; card
+        ``normalisation.derived``, none in older cards) and their definitions."""
+        return dict(self._card["normalisation"].get("derived", {}))
+
+    def input_cells(self, terrain: TerrainMap) -> np.ndarray:
+        """float32 ``[C, H, W]``: the map's layers the model reads, its derived ones computed
+        over the whole map (``costmodel.model.derived.model_stack``); windows are cut from these."""
+        return model_stack(terrain, self.channels, self.derived)
+
     def check_map(self, terrain: TerrainMap) -> None:
         """Raise ModelError naming what does not fit: missing channels or another resolution."""
-        missing = [name for name in self.channels if name not in terrain.layers]
+        missing = missing_layers(terrain, self.channels, self.derived)
         if missing:
             raise ModelError(f"model {self.name!r} needs map layer(s) {', '.join(missing)}; "
                              f"the map has {', '.join(terrain.channels)}")

@@ -107,7 +107,7 @@ class CostModel(CardView):
             yaw = np.broadcast_to(np.asarray(yaw, dtype=np.float64), rows.shape)
             if not np.isfinite(yaw).all():
                 raise ModelError("yaw must be finite radians")
-        cells = terrain.stack(self.channels)
+        cells = self.input_cells(terrain)
         limit = max_unknown_cells(self.window, self.max_unknown_fraction)
         out = np.full(rows.shape, np.nan, dtype=np.float32)
         candidates = (np.arange(rows.size) if robot_frame
@@ -196,7 +196,7 @@ class CostModel(CardView):
             for _ in bins:
                 yield np.full((layers, height, width), np.nan, dtype=np.float32)
             return
-        cells = terrain.stack(self.channels)
+        cells = self.input_cells(terrain)
         nets = list(self.network.members) if self.members > 1 else [self.network]
         scorers = [DenseScorer(net, w, device=device) for net in nets]
         limit = max_unknown_cells(w, self.max_unknown_fraction)

@@ -48,7 +48,7 @@ def out_of_range(model, terrain: TerrainMap) -> np.ndarray | None:
     out = np.zeros((height, width), dtype=bool)
     if height < w or width < w:
         return out
-    features = compute_features(terrain.stack(model.channels), model.channels, terrain.resolution, model.scales)
+    features = compute_features(model.input_cells(terrain), model.channels, terrain.resolution, model.scales)
     names = model.card["normalisation"]["feature_channels"]
     outside = np.zeros(features.shape[1:], dtype=bool)
     rotating = model.window_frame == "robot"

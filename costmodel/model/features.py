@@ -41,7 +41,8 @@ from costmodel.core.terrain_map import ELEVATION
 
 FEATURES_ID = "terrex-corner-features-v1"
 ELEVATION_FEATURES = ("dx", "dy", "dxy")
-DEFAULT_SCALES: dict[str, float] = {"a": 0.02, "b": 0.02}
+# elevation.relief (costmodel.model.derived, metres): 0.1 m of relief → 1
+DEFAULT_SCALES: dict[str, float] = {"a": 0.02, "b": 0.02, "elevation.relief": 10.0}
 
 
 def feature_channels(channels: Sequence[str]) -> list[str]:
@@ -60,13 +61,16 @@ def feature_channels(channels: Sequence[str]) -> list[str]:
     return names
 
 
-def normalisation(channels: Sequence[str]) -> dict:
-    """The feature definition of ``channels`` as recorded in a model card."""
-    return {
+def normalisation(channels: Sequence[str], derived: Mapping[str, str] | None = None) -> dict:
+    """The feature definition of ``channels`` as recorded in a model card; ``derived``: the
+    channels computed from the map (``costmodel.model.derived``), recorded only when there are any
+    (so a card without them is as before)."""
+    norm = {
         "features": FEATURES_ID,
         "feature_channels": feature_channels(channels),
         "scales": {name: DEFAULT_SCALES.get(name, 1.0) for name in channels if name != ELEVATION},
     }
+    return {**norm, "derived": dict(derived)} if derived else norm
 
 
 def compute_features(cells: np.ndarray, channels: Sequence[str], resolution: float,

@@ -124,7 +124,7 @@ class HeadingModel(MapFrameHeadingView):
                              f"{np.shape(yaw)}") from None
         if not np.isfinite(yaw).all():
             raise ModelError("yaw must be finite radians")
-        cells = terrain.stack(self.channels)
+        cells = self.input_cells(terrain)
         limit = max_unknown_cells(self.window, self.max_unknown_fraction)
         out = np.full(rows.shape, np.nan, dtype=np.float32)
         candidates = np.flatnonzero(windows_on_map(rows, cols, terrain.shape, self.window))
@@ -198,7 +198,7 @@ class HeadingModel(MapFrameHeadingView):
                  device: str | None) -> np.ndarray:
         scorer = DenseScorer(network, self.window, device=torch_device(device))
         limit = max_unknown_cells(self.window, self.max_unknown_fraction)
-        return map_frame_outputs(scorer, terrain.stack(self.channels), terrain, channels=self.channels,
+        return map_frame_outputs(scorer, self.input_cells(terrain), terrain, channels=self.channels,
                                  scales=self.scales, max_unknown=limit, head=head)
 
     # --- artifact -----------------------------------------------------------------------------

@@ -28,6 +28,7 @@ from numpy.lib.stride_tricks import sliding_window_view
 
 from costmodel.core.traversability import TRAVERSABLE
 from costmodel.core.errors import TerrexError
+from costmodel.model.derived import derived_of, model_stack
 from costmodel.model.features import compute_features, feature_channels, unknown_cells
 from costmodel.model.oriented import DEFAULT_HEADINGS, bin_heading, heading_windows
 from costmodel.core.robots import check_frame
@@ -143,7 +144,7 @@ def extract_samples(runs: Sequence[Run], *, channels: Sequence[str], window: int
     dropped = {"off_map": 0, "unknown": 0, "bad_cost": 0}
     parts: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []
     for index, run in enumerate(runs):
-        cells = run.map.stack(channels)
+        cells = model_stack(run.map, channels, derived_of(channels))
         rows, cols = run.pose_cells()
         yaw = run.trajectory.yaw
         costs = run.cost(cost)

@@ -17,6 +17,7 @@ from costmodel.core.terrain_map import TerrainMap
 from costmodel.learn.augment import GROUPS, augment, augment_with_yaw, transform, transform_yaw
 from costmodel.model.card_checks import validate_card
 from costmodel.model.cost_model import load_cost_model
+from costmodel.model.derived import RELIEF
 from costmodel.model.loading import load_model
 from costmodel.model.features import compute_features, feature_channels
 from costmodel.model.fourier import FOURIER_ID, heading_basis, readout_kernels
@@ -41,13 +42,19 @@ def tiles_of_128(monkeypatch):
     monkeypatch.setattr(costmodel.model.dense, "DEFAULT_TILE", 128)
 
 
-# K = 16 and the widest design (about 6 s) in the slow tier; K = 1 and 5 in the fast one.
+# the derived relief layer (costmodel.model.derived) beside the map's own layers
+RELIEF_CHANNELS = [*CHANNELS, RELIEF]
+
+
+# K = 16 and the widest design (about 6 s) in the slow tier; K = 1 and 5 in the fast one; each
+# with and without the relief layer (computed on the whole map, then cut like the others)
+@pytest.mark.parametrize("channels", [CHANNELS, RELIEF_CHANNELS], ids=["map_layers", "relief"])
 @pytest.mark.parametrize("window,harmonics,reach,count", [pytest.param(14, 4, 3, 16, marks=pytest.mark.slow), (14, 4, 3, 1),
                                                            (8, 2, 0, 5), pytest.param(13, 8, 2, 5, marks=pytest.mark.slow)])
-def test_every_bin_equals_the_model_at_its_heading_on_the_cell_alone(window, harmonics, reach, count):
+def test_every_bin_equals_the_model_at_its_heading_on_the_cell_alone(window, harmonics, reach, count, channels):
     """Bin k of the costmap = score_cells at yaw 2πk/K on every cell: borders, unknown cells
     and the seam of two 128-output tiles (the map has 142 rows) included."""
-    model = random_heading_model(window, harmonics, reach)
+    model = random_heading_model(window, harmonics, reach, channels=channels)
     terrain = random_map((142, 40))
     stack = model.costmap(terrain, heading="all", headings=count)
     assert stack.shape == (count, 142, 40) and stack.dtype == np.float32
@@ -71,8 +78,9 @@ def test_every_bin_equals_the_model_at_its_heading_on_the_cell_alone(window, har
 @pytest.mark.slow  # a 64-bin costmap of 142 × 40 cells and every cell scored alone (about 0.4 s of CPU)
 def test_sixty_four_bins_and_the_selections():
     """K = 64: each cell checked at one of the bins (all bins used); "min" is the least of
-    "all" per cell, a bin index that bin, without scoring the others differently."""
-    model = random_heading_model()
+    "all" per cell, a bin index that bin, without scoring the others differently (a model that
+    reads the relief layer too)."""
+    model = random_heading_model(channels=RELIEF_CHANNELS)
     terrain = random_map((142, 40), seed=3)
     stack = model.costmap(terrain, heading="all", headings=64)
     rows, cols = (grid.ravel() for grid in np.indices(terrain.shape))
