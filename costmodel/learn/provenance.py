@@ -15,7 +15,7 @@ PACKAGE = Path(__file__).resolve().parents[1]   # costmodel/
 # incompatible artifact change fails loudly rather than silently reusing stale results). The
 # automatic choice of a transfer (learn/transfer/selection.py) is computed from the trained
 # models, not stored: changing it retrains nothing.
-TRAINING_SOURCES = ("model/network.py", "model/features.py", "model/samples.py", "model/cost_model.py",
+TRAINING_SOURCES = ("model/network.py", "model/features.py", "model/derived.py", "model/samples.py", "model/cost_model.py",
                     "model/ensemble.py", "model/members.py", "core/run.py", "core/robots.py",
                     "core/traversability.py",  # the traversable label a classifier learns
                     # the heading-aware network, its scoring and its crop training
