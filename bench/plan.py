@@ -127,7 +127,7 @@ def compare(costmap: np.ndarray, repeat: int) -> dict:
     # a grid prepared once (costs checked), as a caller planning many times on one costmap keeps
     # it: not the work pyastar2d does (its minimum and a copy of the map every call), so timed
     # beside the like-for-like call, never instead of it
-    grid32 = prepared(as32)
+    grid32 = prepared(as32, landmarks=False)  # the search alone: no landmarks (bench/plan_kept.py times those)
     cell_sum_options = planner.PlanOptions(objective="cell_sum")
     fns = {
         "ours_cost_distance": lambda: planner.plan(costmap, (0, 0), goal, objective="cost_distance"),

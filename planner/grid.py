@@ -30,6 +30,7 @@ from numba import njit
 from planner.cost_scan import SIGNED, lowest_and_sample, passable_max, sampled
 from planner.errors import PlanningError
 from planner.failure import FailureRule, failure_rule
+from planner.landmarks import LandmarkSlot
 from planner.search_rules import entry
 
 # Indices are int32 in the compiled search.
@@ -52,7 +53,8 @@ class Grid:
     ``lethal`` the cost from which an entry is blocked (inf: none). ``min_cost`` is the cheapest
     passable entry. ``failure`` is the ``p_stuck`` rule the costs were made with
     (:mod:`planner.failure`), if any, and ``base`` the costs before it. ``taken_sample`` is
-    :attr:`sample` when the costs check took it (None: taken when first asked for)."""
+    :attr:`sample` when the costs check took it (None: taken when first asked for).
+    ``landmarks`` holds the landmark tables a kept grid builds (:mod:`planner.landmarks`)."""
 
     cost: np.ndarray
     shape: tuple[int, int]
@@ -64,6 +66,7 @@ class Grid:
     failure: FailureRule | None = None
     base: np.ndarray | None = None
     taken_sample: np.ndarray | None = field(default=None, repr=False, compare=False)
+    landmarks: LandmarkSlot = field(default_factory=LandmarkSlot, repr=False, compare=False)
 
     @property
     def width(self) -> int:

@@ -20,7 +20,8 @@ DEFAULT_GRID_CACHE_BYTES = 128 * 2**20
 
 
 class GridCache:
-    """Prepared grids by key, least recently used dropped first once their cost tables hold more
+    """Prepared grids by key, least recently used dropped first once their cost tables and
+    landmark tables (:mod:`planner.landmarks`, built as of a grid's second plan) hold more
     than ``max_bytes`` (a grid larger than that is prepared but not kept). The caller's key
     must stand for the costmap's values and layers and the options that prepare them
     (``unknown_cost``, ``lethal``, ``risk``, ``p_max``, ``failure_cost``). Thread-safe; the
@@ -44,8 +45,13 @@ class GridCache:
         grid = make()
         with self._lock:
             self._grids[key] = grid
-            total = sum(kept.cost.nbytes for kept in self._grids.values())
+            total = sum(_kept_bytes(kept) for kept in self._grids.values())
             while self._grids and total > self.max_bytes:
                 _, dropped = self._grids.popitem(last=False)
-                total -= dropped.cost.nbytes
+                total -= _kept_bytes(dropped)
         return grid
+
+
+def _kept_bytes(grid: Grid) -> int:
+    """What a kept grid holds: its cost table and its landmark tables."""
+    return grid.cost.nbytes + grid.landmarks.nbytes

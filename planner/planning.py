@@ -12,6 +12,7 @@ import numpy as np
 
 from planner.errors import PlanningError
 from planner.grid import Grid, endpoints, prepare
+from planner.landmarks import LandmarkSlot
 from planner.methods import SearchOptions, get_method, oriented_method_names
 from planner.objectives import get_objective
 from planner.options import PlanOptions
@@ -80,14 +81,17 @@ def _replaced(key: Hashable) -> PlanOptions:
 
 
 def prepared(costmap: np.ndarray, *, sigma: np.ndarray | None = None, p_stuck: np.ndarray | None = None,
-             options: PlanOptions | None = None) -> Grid:
+             options: PlanOptions | None = None, landmarks: bool = True) -> Grid:
     """``costmap`` (and its ``sigma`` / ``p_stuck`` layers) checked and prepared under the
     ``options`` that act on its values (``unknown_cost``, ``lethal``, ``risk``, ``p_max``,
     ``failure_cost``): what :func:`plan_prepared` plans on, and what a caller planning many
-    times on one costmap keeps (an oriented costmap's direction table is one O(8·H·W) pass)."""
+    times on one costmap keeps (an oriented costmap's direction table is one O(8·H·W) pass).
+    Such a grid builds landmarks from its second A* plan (:mod:`planner.landmarks`) unless
+    ``landmarks`` is False (a bench timing the search alone)."""
     options = options or PlanOptions()
-    return prepare(costmap, unknown_cost=options.unknown_cost, lethal=options.lethal, sigma=sigma, risk=options.risk,
+    grid = prepare(costmap, unknown_cost=options.unknown_cost, lethal=options.lethal, sigma=sigma, risk=options.risk,
                    p_stuck=p_stuck, p_max=options.p_max, failure_cost=options.failure_cost)
+    return grid if landmarks else replace(grid, landmarks=LandmarkSlot(build_after=None))
 
 
 def plan_prepared(grid: Grid, start: tuple[int, int], goal: tuple[int, int], options: PlanOptions) -> PlannedPath:

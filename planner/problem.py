@@ -12,6 +12,7 @@ from planner import search, search_rules
 from planner.buckets import ring_size
 from planner.buffers import SearchState
 from planner.grid import Grid
+from planner.landmarks import LandmarkTable
 from planner.objectives import Objective
 
 # The heuristic is shrunk by this factor so that float rounding in the accumulated costs can
@@ -147,17 +148,22 @@ class GridProblem:
         return 0.0 if self.objective.geometric else self.grid.standing_cost(cell)
 
     def drive(self, state: SearchState, mode: int, start: int, goal: int, first: bool, best: np.ndarray,
-              budget: int, queue: Queue, wt: float = 0.0, wo: float = 0.0) -> np.ndarray:
+              budget: int, queue: Queue, wt: float = 0.0, wo: float = 0.0,
+              landmarks: LandmarkTable | None = None) -> np.ndarray:
         """:func:`planner.search.drive` on ``state``: up to ``budget`` expansions (opening the search
-        when ``first``; ``queue`` the same in every call of one search); the path's ``[K, 2]``
-        cells once found (forward and bidirectional modes)."""
+        when ``first``; ``queue`` the same in every call of one search, heaps with ``landmarks``);
+        the path's ``[K, 2]`` cells once found (forward and bidirectional modes)."""
         grid = self.grid
+        marks, aims = search.NO_MARKS, search.NO_AIMS
+        if landmarks is not None:
+            marks, aims = landmarks.values, landmarks.aims(grid, goal, start)
         used = grid.cell_count * (2 if mode == search_rules.BOTH else 1)  # a pooled state may be larger
         cells, hnode, hkey = search.drive(
             grid.cost, grid.stride, grid.shape[0], grid.shape[1], self.connectivity, self.corner_cutting,
             self.objective.geometric, grid.unknown_cost, grid.lethal, mode, start, goal, self.virtual_start,
             self.start_term(start), first, state.gen, state.records[:used], state.blocks, state.hnode, state.hkey,
             state.bucket_heads(queue.ring), state.info,
-            self.heuristic_kind, queue.h_scale, wt, wo, queue.slack * grid.min_cost, best, budget, queue.delta)
+            self.heuristic_kind, queue.h_scale, wt, wo, queue.slack * grid.min_cost, best, budget, queue.delta,
+            marks, aims)
         state.keep_heap(hnode, hkey)
         return cells

@@ -56,7 +56,7 @@ from planner.buckets import lowest, put, slots_grown, take
 from planner.chains import cells_of, chain_to, met_path
 from planner.field_walk import field_answer
 from planner.heap import grown, pop, push
-from planner.seeding import potential, seed
+from planner.seeding import landmark_potential, potential, seed
 from planner.search_rules import (BACKWARD, BOTH, CLOSED, EXHAUSTED, EXPANDED, FORWARD, FOUND, FULL, GEN_SHIFT,
                                   BLOCK_SHIFT, CHEBYSHEV, LABEL, LOW, OCTILE, RUNNING, SHARED_BEST, SHARED_STOP, SHARED_TOP, SIZE,
                                   SLOTS, STATUS, STOPPED, closed_at, entry, first_move, label_of, moves, prefetch,
@@ -68,7 +68,7 @@ from planner.search_rules import (BACKWARD, BOTH, CLOSED, EXHAUSTED, EXPANDED, F
 STOP_MARGIN = 1.0 - 4e-12
 
 def _search(rules, mode, start, goal, virtual_start, gen, rec, blocks, hnode, hkey, heads, info, kind, h_scale, wt, wo,
-            slack, best, budget, delta, only, shared):
+            slack, best, budget, delta, marks, aims, only, shared):
     """Expand up to ``budget`` cells (status in ``info[0, STATUS]``; ``FULL`` before an expansion
     whose entries might not fit in the open lists' arrays, which :func:`drive` then grows).
 
@@ -82,7 +82,9 @@ def _search(rules, mode, start, goal, virtual_start, gen, rec, blocks, hnode, hk
     1, the virtual start's move into ``cell``, then its backward chain. Keys: ``g + wt·h(target)
     − wo·h(origin)`` forward, start and goal swapped backward. The open lists are heaps, or with
     ``delta`` > 0 buckets of that width (every reduced move cost at least ``delta``): the stop
-    rules then read a side's lowest bucket's lower bound instead of its next key.
+    rules then read a side's lowest bucket's lower bound instead of its next key. ``marks`` and
+    ``aims`` (non-empty: an unoriented map's landmarks, heaps only) make each side's heuristic
+    the larger of the distance's and the landmarks' (:func:`planner.seeding.landmark_potential`).
 
     ``only`` 0 or 1 (``BOTH`` on buckets, no virtual start): this thread runs that side alone, its
     own pool in ``hnode`` and ``info``, while another thread runs the other side
@@ -95,6 +97,9 @@ def _search(rules, mode, start, goal, virtual_start, gen, rec, blocks, hnode, hk
     if PLAIN:  # constants of this compiled variant (:func:`plain`): LLVM drops every branch they decide
         stride, n_moves, corner_cutting, virtual_start, unknown, lethal = 1, 8, True, False, np.inf, np.inf
         mode, only, wt, wo, geometric, kind = BOTH, -1, 0.5, 0.5, PLAIN_GEOMETRIC, PLAIN_KIND
+        marked = PLAIN_MARKED
+    else:
+        marked = marks.size > 0
     move_dr, move_dc, move_length = moves()
     offset = move_dr * width + move_dc
     tag = gen << GEN_SHIFT
@@ -299,7 +304,12 @@ def _search(rules, mode, start, goal, virtual_start, gen, rec, blocks, hnode, hk
             else:
                 rec[at] = bits | tag | k
                 blocks[at >> BLOCK_SHIFT] = gen
-            key = new_g + potential(nr, nc, aim_r, aim_c, from_r, from_c, kind, h_scale, wt, wo)
+            if marked:
+                half_v = 0.0 if geometric else 0.5 * entry(cost[v], unknown, lethal)
+                key = new_g + landmark_potential(marks, aims, 0 if forward else 1, v, half_v, nr, nc, aim_r, aim_c,
+                                                 from_r, from_c, kind, h_scale, wt, wo)
+            else:
+                key = new_g + potential(nr, nc, aim_r, aim_c, from_r, from_c, kind, h_scale, wt, wo)
             if buckets:
                 index = max(np.int64(key * inv_delta), low)  # never below: rounding only
                 free, used = put(hnode, heads, side * ring + (index & mask), free, used, v)
@@ -335,7 +345,7 @@ def _search(rules, mode, start, goal, virtual_start, gen, rec, blocks, hnode, hk
     info[1, SLOTS] = used
 
 
-def _compiled(plain: bool, geometric: bool = False, kind: int = 0):
+def _compiled(plain: bool, geometric: bool = False, kind: int = 0, marked: bool = False):
     """:func:`_search` compiled, as it is (``plain`` False) or for the plain bidirectional search
     of an objective (``geometric``, its 8-connected heuristic ``kind``): both sides on this
     thread, an unoriented costmap (stride 1), 8 moves, corner cutting, no unknown or lethal
@@ -343,19 +353,25 @@ def _compiled(plain: bool, geometric: bool = False, kind: int = 0):
     Those as constants leave the loop with only the branches the costs decide: 0.84-0.89 × the
     general kernel's CPU time on a random 1024² plan (interleaved, load 19-25; no single constant
     alone measured a gain). The same source each time: one closure per variant, its constants
-    frozen by numba (and cached by their values)."""
-    scope = dict(_search.__globals__, PLAIN=plain, PLAIN_GEOMETRIC=geometric, PLAIN_KIND=kind)
+    frozen by numba (and cached by their values). ``marked``: a plain variant that reads landmarks
+    (:mod:`planner.landmarks`); the others never do, their landmark branch dropped."""
+    scope = dict(_search.__globals__, PLAIN=plain, PLAIN_GEOMETRIC=geometric, PLAIN_KIND=kind, PLAIN_MARKED=marked)
     function = types_function(_search.__code__, scope, "search", _search.__defaults__, _search.__closure__)
     function.__doc__ = _search.__doc__
-    function.__qualname__ = f"search_{'plain' if plain else 'general'}_{int(geometric)}{kind}"
+    function.__qualname__ = f"search_{'plain' if plain else 'general'}_{int(geometric)}{kind}{'_marked' if marked else ''}"
     return njit(cache=True, nogil=True)(function)
 
 
 PLAIN = False  # read by _search: the general kernel's value (its variants get their own, _compiled)
-PLAIN_GEOMETRIC, PLAIN_KIND = False, 0
+PLAIN_GEOMETRIC, PLAIN_KIND, PLAIN_MARKED = False, 0, False
 search = _compiled(False)
 plain_cell_sum = _compiled(True, False, CHEBYSHEV)
 plain_cost_distance = _compiled(True, True, OCTILE)
+marked_cell_sum = _compiled(True, False, CHEBYSHEV, True)
+marked_cost_distance = _compiled(True, True, OCTILE, True)
+# no landmarks: the kernels' ``marks`` and ``aims`` arguments of a search without them
+NO_MARKS = np.empty(0, dtype=np.float32)
+NO_AIMS = np.zeros((3, 1))
 
 
 @njit(cache=True, nogil=True)
@@ -369,9 +385,9 @@ def plain(stride, n_moves, corner_cutting, geometric, unknown, lethal, mode, vir
 @njit(cache=True, nogil=True)
 def drive(cost, stride, height, width, n_moves, corner_cutting, geometric, unknown, lethal,
           mode, start, goal, virtual_start, start_term, first, gen, rec, blocks, hnode, hkey, heads, info,
-          kind, h_scale, wt, wo, slack, best, budget, delta):
+          kind, h_scale, wt, wo, slack, best, budget, delta, marks, aims):
     """A plan's one call per chunk of ``budget`` expansions (arguments one by one: numba types
-    arrays passed alone fastest). ``first``: open the sides first (:func:`planner.seeding.seed`; with buckets,
+    arrays passed alone fastest; ``marks`` / ``aims``: landmarks, or :data:`NO_MARKS` / :data:`NO_AIMS`). ``first``: open the sides first (:func:`planner.seeding.seed`; with buckets,
     ``delta`` > 0, emptying ``heads`` and the pool). Runs
     :func:`search`; returns the path, ``[K, 2]`` (row, col) cells ([0, 2] while not found; the
     cost in ``best[0]``), and the open lists' arrays (grown if they filled up). A backward
@@ -383,24 +399,30 @@ def drive(cost, stride, height, width, n_moves, corner_cutting, geometric, unkno
         info[1, SLOTS] = 0
         if mode != BACKWARD:
             seed(rules, True, 0, start, goal, start_term, virtual_start, gen, rec, blocks, hnode, hkey, heads, info,
-                 kind, h_scale, wt, wo, delta)
+                 kind, h_scale, wt, wo, delta, marks, aims)
         if mode != FORWARD:
             seed(rules, False, 1 if mode == BOTH else 0, start, goal, start_term, virtual_start, gen, rec, blocks,
-                 hnode, hkey, heads, info, kind, h_scale, wt, wo, delta)
+                 hnode, hkey, heads, info, kind, h_scale, wt, wo, delta, marks, aims)
     spent = info[0, EXPANDED] + info[1, EXPANDED]
     simple = plain(stride, n_moves, corner_cutting, geometric, unknown, lethal, mode, virtual_start, kind, wt, wo)
     while True:
         left = budget - (info[0, EXPANDED] + info[1, EXPANDED] - spent)
         # both sides in this thread: no ``shared`` slots read (``best`` stands in)
-        if simple and geometric:
+        if simple and marks.size > 0 and geometric:
+            marked_cost_distance(rules, mode, start, goal, virtual_start, gen, rec, blocks, hnode, hkey, heads, info,
+                                 kind, h_scale, wt, wo, slack, best, left, delta, marks, aims, -1, best)
+        elif simple and marks.size > 0:
+            marked_cell_sum(rules, mode, start, goal, virtual_start, gen, rec, blocks, hnode, hkey, heads, info,
+                            kind, h_scale, wt, wo, slack, best, left, delta, marks, aims, -1, best)
+        elif simple and geometric:
             plain_cost_distance(rules, mode, start, goal, virtual_start, gen, rec, blocks, hnode, hkey, heads, info,
-                                kind, h_scale, wt, wo, slack, best, left, delta, -1, best)
+                                kind, h_scale, wt, wo, slack, best, left, delta, marks, aims, -1, best)
         elif simple:
             plain_cell_sum(rules, mode, start, goal, virtual_start, gen, rec, blocks, hnode, hkey, heads, info,
-                           kind, h_scale, wt, wo, slack, best, left, delta, -1, best)
+                           kind, h_scale, wt, wo, slack, best, left, delta, marks, aims, -1, best)
         else:
             search(rules, mode, start, goal, virtual_start, gen, rec, blocks, hnode, hkey, heads, info, kind,
-                   h_scale, wt, wo, slack, best, left, delta, -1, best)
+                   h_scale, wt, wo, slack, best, left, delta, marks, aims, -1, best)
         if info[0, STATUS] != FULL:
             break
         if delta > 0.0:

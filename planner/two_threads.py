@@ -137,7 +137,8 @@ def search_both(problem, state: SearchState, start: int, goal: int, queue, budge
     for side, info in enumerate(infos):
         info[0, SLOTS] = -1  # each side's own pool: free list head, slots used
         seed(rules, side == 0, side, start, goal, problem.start_term(start), False, gen, rec, state.blocks,
-             pools[side], keys, heads, info, problem.heuristic_kind, queue.h_scale, 0.5, 0.5, queue.delta)
+             pools[side], keys, heads, info, problem.heuristic_kind, queue.h_scale, 0.5, 0.5, queue.delta,
+             search.NO_MARKS, search.NO_AIMS)
     shared = np.array([-np.inf, -np.inf, np.inf, np.inf, 0.0])
     bests = [np.array([np.inf, -1.0, 0.0]) for _ in range(2)]
     timed_out = [False, False]
@@ -147,7 +148,7 @@ def search_both(problem, state: SearchState, start: int, goal: int, queue, budge
             while True:
                 search.search(rules, search_rules.BOTH, start, goal, False, gen, rec, state.blocks, pools[side], keys,
                               heads, infos[side], problem.heuristic_kind, queue.h_scale, 0.5, 0.5, 0.0, bests[side],
-                              budget, queue.delta, side, shared)
+                              budget, queue.delta, search.NO_MARKS, search.NO_AIMS, side, shared)
                 status = infos[side][0, STATUS]
                 if status == FULL:
                     pools[side], pool_keys[side] = slots_grown(pools[side], pool_keys[side], infos[side][1, SLOTS])

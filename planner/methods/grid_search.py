@@ -22,7 +22,8 @@ from planner.feasibility import account
 from planner.methods import SearchOptions
 from planner.objectives import Objective
 from planner.path import PlannedPath
-from planner.problem import GridProblem
+from planner.landmarks import LandmarkTable
+from planner.problem import GridProblem, Queue
 
 # Expansions per kernel call when a time limit is set: about 10-30 ms of work, so the limit is
 # honoured to within that and the clock is read rarely.
@@ -35,36 +36,41 @@ BIDIRECTIONAL_DIJKSTRA = "bidirectional_dijkstra"  # not a method either: bench/
 
 def grid_search(grid: Grid, start: tuple[int, int], goal: tuple[int, int], objective: Objective,
                 connectivity: int, corner_cutting: bool, mode: str = BIDIRECTIONAL,
-                time_limit: float | None = None, buckets: bool = True, threads: bool | None = None) -> PlannedPath:
+                time_limit: float | None = None, buckets: bool = True, threads: bool | None = None,
+                landmarks: LandmarkTable | None = None) -> PlannedPath:
     """Optimal path from ``start`` to ``goal`` (in-map, unblocked cells of ``grid``) by ``mode``:
     :data:`BIDIRECTIONAL` (the ``astar`` method), :data:`ASTAR` or :data:`DIJKSTRA`; with a
     ``p_stuck`` layer, its ``p_through`` (and the infeasibility check: :func:`planner.feasibility.account`).
     ``buckets``: bucket queues where they suit the costs (:meth:`GridProblem.queue`), else heaps
     (the same optimum; bench/plan.py times both). ``threads``: a bidirectional search on buckets
     runs its two sides on two threads (:mod:`planner.two_threads`) — None: where
-    :func:`planner.two_threads.wanted` says it pays, True: wherever it can, False: never."""
+    :func:`planner.two_threads.wanted` says it pays, True: wherever it can, False: never.
+    ``landmarks`` (the grid's, under this objective and these move rules: :mod:`planner.landmarks`)
+    add their bound to the A* modes' heuristic, forward only, on heaps (their reduced costs may be
+    0, below any bucket width); Dijkstra ignores them."""
     path, exhausted = _search(grid, start, goal, objective, connectivity, corner_cutting, mode, time_limit, buckets,
-                              threads)
+                              threads, landmarks)
 
     def reachable(unconstrained: Grid) -> bool:
         return _search(unconstrained, start, goal, objective, connectivity, corner_cutting, mode, None,
-                       buckets, threads)[0].found
+                       buckets, threads, None)[0].found
 
     return account(grid, path, start, goal, exhausted, reachable)
 
 
 def _search(grid: Grid, start: tuple[int, int], goal: tuple[int, int], objective: Objective,
             connectivity: int, corner_cutting: bool, mode: str,
-            time_limit: float | None, buckets: bool, threads: bool | None) -> tuple[PlannedPath, bool]:
+            time_limit: float | None, buckets: bool, threads: bool | None,
+            landmarks: LandmarkTable | None) -> tuple[PlannedPath, bool]:
     """The search of :func:`grid_search`, and whether it ran dry (no path)."""
     with two_threads.counted() as running:
         return _counted_search(grid, start, goal, objective, connectivity, corner_cutting, mode, time_limit, buckets,
-                               threads, running)
+                               threads, running, landmarks)
 
 
 def _counted_search(grid: Grid, start: tuple[int, int], goal: tuple[int, int], objective: Objective,
                     connectivity: int, corner_cutting: bool, mode: str, time_limit: float | None, buckets: bool,
-                    threads: bool | None, running: int) -> tuple[PlannedPath, bool]:
+                    threads: bool | None, running: int, landmarks: LandmarkTable | None) -> tuple[PlannedPath, bool]:
     """:func:`_search`, ``running`` searches of this process in progress (this one included)."""
     method = "dijkstra" if mode == DIJKSTRA else "astar"
     began = time.perf_counter()
@@ -77,12 +83,17 @@ def _counted_search(grid: Grid, start: tuple[int, int], goal: tuple[int, int], o
     n = grid.cell_count
     budget = BUDGET_CHUNK if time_limit is not None else NO_BUDGET
     best = np.array([np.inf, -1.0, 0.0])
-    if mode in (BIDIRECTIONAL, BIDIRECTIONAL_DIJKSTRA):
+    if mode == DIJKSTRA or mode == BIDIRECTIONAL_DIJKSTRA:
+        landmarks = None
+    # with landmarks, A* runs forward only: their bound in the average potential of the
+    # bidirectional search expanded about as many cells and measured slower (docs/planner.md)
+    if mode in (BIDIRECTIONAL, BIDIRECTIONAL_DIJKSTRA) and landmarks is None:
         kernel_mode, wt, wo = search_rules.BOTH, 0.5, 0.5
     else:
         kernel_mode, wt, wo = search_rules.FORWARD, 1.0, 0.0
     reach = max(abs(start[0] - goal[0]), abs(start[1] - goal[1]))
-    queue = problem.queue(mode in (BIDIRECTIONAL, ASTAR), buckets, reach)
+    queue = problem.queue(mode in (BIDIRECTIONAL, ASTAR), buckets, reach) if landmarks is None \
+        else Queue(problem.heuristic_scale)
     both = kernel_mode == search_rules.BOTH and queue.delta > 0.0 and not problem.virtual_start
     with buffers.borrowed(n * (2 if kernel_mode == search_rules.BOTH else 1)) as state:
         if both and (threads if threads is not None else two_threads.wanted(reach, running)):
@@ -92,7 +103,7 @@ def _counted_search(grid: Grid, start: tuple[int, int], goal: tuple[int, int], o
         else:
             first = True
             while True:
-                cells = problem.drive(state, kernel_mode, s, t, first, best, budget, queue, wt, wo)
+                cells = problem.drive(state, kernel_mode, s, t, first, best, budget, queue, wt, wo, landmarks)
                 first = False
                 elapsed = time.perf_counter() - began
                 status = int(state.info[0, search_rules.STATUS])
@@ -125,8 +136,11 @@ class GridMethod:
 
     def search(self, grid: Grid, start: tuple[int, int], goal: tuple[int, int],
                objective: Objective, options: SearchOptions) -> PlannedPath:
+        # a kept grid's landmarks (planner.landmarks), once its second plan has built them
+        landmarks = (None if self.mode == DIJKSTRA
+                     else grid.landmarks.for_plan(grid, objective, options.connectivity, options.corner_cutting))
         return grid_search(grid, start, goal, objective, options.connectivity, options.corner_cutting,
-                           self.mode, options.time_limit)
+                           self.mode, options.time_limit, landmarks=landmarks)
 
 
 METHODS = (GridMethod("astar", BIDIRECTIONAL), GridMethod("dijkstra", DIJKSTRA))

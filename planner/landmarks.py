@@ -1,0 +1,214 @@
+"""Landmark (ALT) heuristics for a grid a caller keeps and plans on many times (Goldberg &
+Harrelson 2005, "Computing the shortest path: A* search meets graph theory").
+
+A landmark ``l`` is a cell whose cost-to-go field (:class:`planner.fields.CostToGo`, a full
+Dijkstra) is kept. On an **unoriented** costmap the moves are symmetric (a move and its
+reverse read the same cells; corner cutting and the unknown/lethal rules too), so with
+``hc(x)`` = c(x)/2 under ``cell_sum`` (0 under ``cost_distance``) the weights ``w'(u, v) =
+w(u, v) + hc(u) − hc(v)`` — cell_sum: (c(u) + c(v))/2 — are symmetric and ``d(u, v) =
+d'(u, v) + hc(v) − hc(u)``. With ``S_l(x) = d(x, l) + hc(x)`` (= d'(x, l) + const) the
+triangle inequality of ``d'`` gives, for every landmark,
+
+    d(v, t) ≥ |S_l(t) − S_l(v)| + hc(t) − hc(v),      d(s, v) ≥ |S_l(s) − S_l(v)| + hc(v) − hc(s),
+
+each a consistent heuristic (|S_l(u) − S_l(v)| ≤ w'(u, v)); the search takes the largest over
+the landmarks, max'ed with its distance heuristic (:func:`planner.seeding.landmark_potential`).
+Oriented costmaps have direction-dependent moves (the reverse of a move reads another bin) and
+get no landmarks.
+
+**Storage and rounding.** ``S_l`` is kept as float32, one plane per landmark (``table[l·n + v]``),
+scaled by ``1 − ε`` with ``ε`` = 8 · 2⁻²⁴ · max S / c_min: float32
+rounding changes a difference of two values by at most 2 · 2⁻²⁴ · max S, and every w' is at
+least c_min, so the scaled bound stays consistent. inf marks a cell no path joins to ``l``
+(another component; blocked cells).
+
+**Choice.** Farthest points: the first landmark is the passable cell first in row order (a
+corner of the map's passable part), each next one the cell whose d' to the nearest landmark so
+far is the largest.
+
+**When.** :class:`LandmarkSlot` (one per :class:`planner.grid.Grid`) counts a grid's plans per
+(objective, moves, corner rule); at the :data:`BUILD_AFTER`-th, on a grid whose costs are
+spread (:func:`pays`), it builds that key's landmarks
+on a background thread, and plans use them once they are ready — a grid prepared for one plan
+(``planner.plan``) never builds any, and no plan waits for them. :data:`MAX_BYTES` bounds a
+grid's tables: fewer landmarks on a larger map, none where not even :data:`MIN_LANDMARKS` fit.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+if TYPE_CHECKING:
+    from planner.grid import Grid
+    from planner.objectives import Objective
+
+# Landmarks per table, at most, and the fewest worth a table (on 512²-1024² maps 8 measured
+# better than 4: docs/planner.md, landmarks).
+MAX_LANDMARKS = 8
+MIN_LANDMARKS = 2
+# Landmarks a search reads: those of the best bounds between its start and goal (each adds
+# ~40-60 ns per expansion; 4 measured best of 1, 2, 4, 8 on random 512² maps: docs/planner.md).
+ACTIVE = 4
+# Bytes of landmark tables one grid keeps: a 1024² map's 8 landmarks (32 MB).
+MAX_BYTES = 32 * 2**20
+# The plan (per key) of a grid that starts building its landmarks: the second, so that a grid
+# planned once never pays.
+BUILD_AFTER = 2
+# float32 keeps 24 significant bits
+FLOAT32_UNIT = 2.0 ** -24
+
+
+@dataclass(frozen=True)
+class LandmarkTable:
+    """Landmarks of one grid under one objective and move rules: ``cells`` [L] flat indices,
+    ``values`` [L·n] float32, landmark-major (``S_l`` scaled, see the module docstring; inf:
+    unreachable; a search reads only a few landmarks, whose planes then share the caches) and
+    ``geometric`` (cost_distance: no half costs)."""
+
+    cells: np.ndarray
+    values: np.ndarray
+    geometric: bool
+
+    @property
+    def count(self) -> int:
+        return int(self.cells.size)
+
+    @property
+    def nbytes(self) -> int:
+        return int(self.values.nbytes + self.cells.nbytes)
+
+    def aims(self, grid: Grid, target: int, origin: int, active: int | None = None) -> np.ndarray:
+        """``[3, A + 1]``, the kernels' ``aims`` (:func:`planner.seeding.landmark_potential`) for
+        the ``active`` (default :data:`ACTIVE`) landmarks of the best bound between ``origin`` and
+        ``target`` (those joined to both): their values at ``target`` (row 0) and ``origin`` (row
+        1), each row followed by the cell's half cost, and their offsets in :attr:`values` (row 2)."""
+        active = ACTIVE if active is None else active
+        n = grid.cell_count
+        at_target = self.values[target::n].astype(np.float64)
+        at_origin = self.values[origin::n].astype(np.float64)
+        joined = np.isfinite(at_target) & np.isfinite(at_origin)
+        bounds = np.where(joined, np.abs(at_target - at_origin), -1.0)
+        picks = np.argsort(-bounds, kind="stable")[:min(active, int(joined.sum()))]
+        out = np.empty((3, picks.size + 1))
+        out[0, :-1], out[1, :-1], out[2, :-1] = at_target[picks], at_origin[picks], picks * n
+        out[0, -1], out[1, -1] = (0.0, 0.0) if self.geometric else (0.5 * grid.entry(grid.cost[target]),
+                                                                      0.5 * grid.entry(grid.cost[origin]))
+        out[2, -1] = 0.0
+        return out
+
+
+def landmark_count(cells: int) -> int:
+    """Landmarks a grid of ``cells`` cells gets within :data:`MAX_BYTES` (0: none)."""
+    count = min(MAX_LANDMARKS, MAX_BYTES // (4 * max(cells, 1)))
+    return count if count >= MIN_LANDMARKS else 0
+
+
+def pays(grid: Grid) -> bool:
+    """Whether ``grid`` gets landmarks: unoriented, within :data:`MAX_BYTES`, and costs spread
+    (at least :data:`planner.problem.SPREAD_SHARE` of the sampled entries cost
+    :data:`planner.problem.SPREAD` × c_min or more: where the distance heuristic sees little of
+    the cost to go). On narrow costs (the service's 512² learned costmaps, [1.83, 1.91]) the
+    distance heuristic is within a few per cent already: landmarks cut the expansions by a
+    third there and cost more per expansion than that saved (docs/planner.md)."""
+    from planner.problem import SPREAD, SPREAD_SHARE
+
+    return (grid.headings is None and landmark_count(grid.cell_count) > 0 and math.isfinite(grid.min_cost)
+            and grid.share_above(SPREAD * grid.min_cost) >= SPREAD_SHARE)
+
+
+def build(grid: Grid, objective: Objective, connectivity: int, corner_cutting: bool,
+          count: int | None = None) -> LandmarkTable | None:
+    """The landmark table of ``grid`` (unoriented) under ``objective`` and the move rules:
+    ``count`` landmarks (default :func:`landmark_count`), each one full Dijkstra; None for an
+    oriented grid, a map too large, or no passable cell."""
+    from planner.fields import CostToGo
+
+    count = landmark_count(grid.cell_count) if count is None else count
+    if grid.headings is not None or count < 1:
+        return None
+    blocked = grid.blocked_mask().reshape(-1)
+    passable = np.flatnonzero(~blocked)
+    if passable.size == 0:
+        return None
+    half = np.zeros(grid.cell_count)
+    if not objective.geometric:
+        half = 0.5 * np.where(blocked, 0.0, np.nan_to_num(grid.cost.astype(np.float64), nan=grid.unknown_cost))
+    fields: list[np.ndarray] = []
+    cells: list[int] = []
+    nearest = np.full(grid.cell_count, np.inf)  # d' to the nearest landmark so far
+    cell = int(passable[0])
+    for _ in range(count):
+        to_go = CostToGo(grid, (cell // grid.width, cell % grid.width), objective, connectivity,
+                         corner_cutting).costs().reshape(-1)
+        values = to_go + half  # S_l = d(x, l) + hc(x); inf where unreachable
+        cells.append(cell)
+        fields.append(values)
+        nearest = np.minimum(nearest, np.where(np.isfinite(values), values - half[cell], np.inf))
+        reach = np.where(np.isfinite(nearest), nearest, -1.0)
+        cell = int(np.argmax(reach))
+        if reach[cell] <= 0.0:  # every reachable cell is a landmark already
+            break
+    stack = np.stack(fields, axis=1)  # [n, L]
+    finite = stack[np.isfinite(stack)]
+    top = float(finite.max()) if finite.size else 0.0
+    shrink = min(0.5, 8.0 * FLOAT32_UNIT * top / grid.min_cost) if math.isfinite(grid.min_cost) else 0.5
+    values = (stack * (1.0 - shrink)).astype(np.float32).T.reshape(-1)  # landmark-major: see LandmarkTable
+    return LandmarkTable(cells=np.asarray(cells, dtype=np.int64), values=values, geometric=objective.geometric)
+
+
+class LandmarkSlot:
+    """A grid's landmark tables by (objective name, connectivity, corner cutting), built in the
+    background from a key's ``build_after``-th plan (:meth:`for_plan`; None: never, a grid
+    that plans without landmarks). Thread-safe."""
+
+    def __init__(self, build_after: int | None = BUILD_AFTER) -> None:
+        self.build_after = build_after
+        self._lock = threading.Lock()
+        self._plans: dict[tuple, int] = {}
+        self._tables: dict[tuple, LandmarkTable | None] = {}
+        self._builders: dict[tuple, threading.Thread] = {}
+
+    @property
+    def nbytes(self) -> int:
+        with self._lock:
+            return sum(table.nbytes for table in self._tables.values() if table is not None)
+
+    def for_plan(self, grid: Grid, objective: Objective, connectivity: int,
+                 corner_cutting: bool) -> LandmarkTable | None:
+        """Count a plan on ``grid`` under this key; the key's table if it is ready (None until
+        then, and for grids that get none), starting its build at the key's
+        ``build_after``-th plan."""
+        key = (objective.name, connectivity, corner_cutting)
+        with self._lock:
+            if key in self._tables:
+                return self._tables[key]
+            plans = self._plans.get(key, 0) + 1
+            self._plans[key] = plans
+            if self.build_after is None or plans < self.build_after or key in self._builders \
+                    or not pays(grid):
+                return None
+            builder = threading.Thread(target=self._build, args=(key, grid, objective, connectivity, corner_cutting),
+                                       name="terrex-landmarks", daemon=True)
+            self._builders[key] = builder
+        builder.start()
+        return None
+
+    def _build(self, key: tuple, grid: Grid, objective: Objective, connectivity: int, corner_cutting: bool) -> None:
+        try:
+            table = build(grid, objective, connectivity, corner_cutting)
+        except Exception:  # noqa: BLE001 - a failed build leaves the plans as they are (no landmarks)
+            table = None
+        with self._lock:
+            self._tables[key] = table
+
+    def wait(self, timeout: float | None = None) -> None:
+        """Wait for the builds started so far (tests, benches)."""
+        with self._lock:
+            builders = list(self._builders.values())
+        for builder in builders:
+            builder.join(timeout)
