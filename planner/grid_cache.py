@@ -30,26 +30,38 @@ class GridCache:
     def __init__(self, max_bytes: int = DEFAULT_GRID_CACHE_BYTES):
         self.max_bytes = int(max_bytes)
         self._grids: OrderedDict[Hashable, Grid] = OrderedDict()
+        self._bytes: dict[Hashable, int] = {}  # each kept grid's bytes when last counted
         self._lock = threading.Lock()
 
     def __len__(self) -> int:
         return len(self._grids)
 
     def get(self, key: Hashable, make: Callable[[], Grid]) -> Grid:
-        """The grid under ``key``, else ``make()``'s (kept while it fits)."""
+        """The grid under ``key``, else ``make()``'s (kept while it fits). A hit on a grid whose
+        landmarks have been built since it was counted counts it again (and drops what no
+        longer fits)."""
         with self._lock:
             grid = self._grids.get(key)
             if grid is not None:
                 self._grids.move_to_end(key)
+                held = _kept_bytes(grid)
+                if held != self._bytes[key]:
+                    self._bytes[key] = held
+                    self._trim()
                 return grid
         grid = make()
         with self._lock:
             self._grids[key] = grid
-            total = sum(_kept_bytes(kept) for kept in self._grids.values())
-            while self._grids and total > self.max_bytes:
-                _, dropped = self._grids.popitem(last=False)
-                total -= _kept_bytes(dropped)
+            self._bytes[key] = _kept_bytes(grid)
+            self._trim()
         return grid
+
+    def _trim(self) -> None:
+        """Drop the least recently used grids while the kept ones hold more than ``max_bytes``."""
+        total = sum(self._bytes.values())
+        while self._grids and total > self.max_bytes:
+            dropped, _ = self._grids.popitem(last=False)
+            total -= self._bytes.pop(dropped)
 
 
 def _kept_bytes(grid: Grid) -> int:

@@ -148,3 +148,20 @@ def test_no_landmarks_for_oriented_or_oversized_grids():
             plan_prepared(grid, (0, 0), (5, 5), PlanOptions())
         assert not grid.landmarks._builders and not landmarks.pays(grid)
     assert landmarks.pays(prepare(random_costmap(64, seed=1)))
+
+
+def test_the_grid_cache_counts_landmarks_once_built_and_drops_what_no_longer_fits():
+    from planner.grid_cache import GridCache
+
+    costs = [random_costmap(64, seed=seed) for seed in (1, 2)]
+    options = PlanOptions()
+    table_bytes = 64 * 64 * 8 * 4
+    cache = GridCache(max_bytes=costs[0].nbytes + table_bytes + 1024)  # one grid with landmarks, or two without
+    grids = [cache.get(index, lambda index=index: prepared(costs[index], options=options)) for index in (0, 1)]
+    assert len(cache) == 2
+    for pair in (((0, 0), (63, 63)), ((0, 63), (63, 0))):
+        plan_prepared(grids[1], *pair, options)
+    grids[1].landmarks.wait(60)
+    assert grids[1].landmarks.nbytes > table_bytes
+    assert cache.get(1, lambda: pytest.fail("kept")) is grids[1]  # the hit counts its landmarks:
+    assert len(cache) == 1 and cache.get(0, lambda: grids[0]) is grids[0]  # the older grid dropped
