@@ -30,6 +30,9 @@ otherwise a call after a baseline that allocates much starts colder than one aft
   median over ``--repeat`` × 4 starts, beside ``planner.plan`` for the same pairs;
   ``starts_100_over_one_plan``: 100 random starts to one goal in one call (no cache) over one
   ``planner.plan`` from the far corner, on the random and the open map.
+- ``kept_grid_p99_ms`` / ``kept_grid_landmarks_p99_ms``: a kept 1024² random grid planned for
+  40 random pairs without and with its landmarks (bench/plan_kept.py's ``random_1024``). No
+  other figure here uses landmarks: each times one plan per call, as the baselines do.
 - ``two_threads_over_one``: bidirectional A* with its two sides on two threads
   (:mod:`planner.two_threads`, forced) over the same search on one, interleaved, wall and CPU
   time (the process's, both threads), on the random map, both objectives.
@@ -67,6 +70,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 import planner  # noqa: E402 - after the sys.path line above
+from bench.plan_kept import random_case as kept_grid_case  # noqa: E402 - after the sys.path line above
 from bench.plan_ompl import ompl_case, ompl_oriented_case  # noqa: E402 - after the sys.path line above
 from planner.synthetic import open_costmap, random_costmap, smooth_costmap  # noqa: E402 - after the sys.path line above
 
@@ -349,6 +353,9 @@ def main() -> None:
         "oriented_over_unoriented_1024": oriented["ratio_cost_distance"],
         "cached_goal_ms": fields["random_1024"]["cached_goal_ms"],
         "starts_100_over_one_plan": fields["random_1024"]["starts_100_over_one_plan"],
+        # every figure above times one plan per call, as the baselines do: no landmarks (a grid
+        # builds them only when kept and planned again); the kept-grid case beside them
+        "landmarks": "none in the single-plan figures; kept_grid_*: bench/plan_kept.py's random_1024",
         "repeat": args.repeat,
         "load_average": os.getloadavg(),
         "random_1024": random_case,
@@ -356,6 +363,9 @@ def main() -> None:
         "oriented_1024": oriented,
         "fields": fields,
     }
+    kept = kept_grid_case(40, len(os.sched_getaffinity(0)))
+    figures.update({"kept_grid_p99_ms": kept["kept_grid_p99_ms"],
+                    "kept_grid_landmarks_p99_ms": kept["kept_grid_landmarks_p99_ms"], "kept_grid": kept})
     if not args.skip_4096:
         # before the OMPL plans (docs/performance.md: a child run after them was slower, in wall
         # time); twice, and the CPU time of the plan beside its wall time, which other load inflates

@@ -30,13 +30,15 @@ far is the largest.
 (objective, moves, corner rule); at the :data:`BUILD_AFTER`-th, on a grid whose costs are
 spread (:func:`pays`), it builds that key's landmarks
 on a background thread, and plans use them once they are ready — a grid prepared for one plan
-(``planner.plan``) never builds any, and no plan waits for them. :data:`MAX_BYTES` bounds a
+(``planner.plan``) never builds any, and no plan waits for them (the builder thread runs at
+nice :data:`BUILD_NICE`). :data:`MAX_BYTES` bounds a
 grid's tables: fewer landmarks on a larger map, none where not even :data:`MIN_LANDMARKS` fit.
 """
 
 from __future__ import annotations
 
 import math
+import os
 import threading
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
@@ -47,18 +49,21 @@ if TYPE_CHECKING:
     from planner.grid import Grid
     from planner.objectives import Objective
 
-# Landmarks per table, at most, and the fewest worth a table (on 512²-1024² maps 8 measured
-# better than 4: docs/planner.md, landmarks).
+# Landmarks per table, at most (the search reads the best ACTIVE of them), and the fewest worth
+# a table.
 MAX_LANDMARKS = 8
 MIN_LANDMARKS = 2
-# Landmarks a search reads: those of the best bounds between its start and goal (each adds
-# ~40-60 ns per expansion; 4 measured best of 1, 2, 4, 8 on random 512² maps: docs/planner.md).
+# Landmarks a search reads: those of the best bounds between its start and goal (the first
+# adds ~90 ns per expansion, each further one ~30; 4 measured best of 1, 2, 4, 8 on random 512²
+# maps: docs/planner.md).
 ACTIVE = 4
 # Bytes of landmark tables one grid keeps: a 1024² map's 8 landmarks (32 MB).
 MAX_BYTES = 32 * 2**20
 # The plan (per key) of a grid that starts building its landmarks: the second, so that a grid
 # planned once never pays.
 BUILD_AFTER = 2
+# The builder thread's nice value: it takes the cores the plans leave idle.
+BUILD_NICE = 19
 # float32 keeps 24 significant bits
 FLOAT32_UNIT = 2.0 ** -24
 
@@ -199,6 +204,10 @@ class LandmarkSlot:
         return None
 
     def _build(self, key: tuple, grid: Grid, objective: Objective, connectivity: int, corner_cutting: bool) -> None:
+        try:  # the build yields to the plans: a Linux thread has a nice value of its own
+            os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), BUILD_NICE)
+        except (AttributeError, OSError):  # not Linux, or not allowed: at the process's priority
+            pass
         try:
             table = build(grid, objective, connectivity, corner_cutting)
         except Exception:  # noqa: BLE001 - a failed build leaves the plans as they are (no landmarks)
