@@ -97,9 +97,7 @@ def _search(rules, mode, start, goal, virtual_start, gen, rec, blocks, hnode, hk
     if PLAIN:  # constants of this compiled variant (:func:`plain`): LLVM drops every branch they decide
         stride, n_moves, corner_cutting, virtual_start, unknown, lethal = 1, 8, True, False, np.inf, np.inf
         mode, only, wt, wo, geometric, kind = BOTH, -1, 0.5, 0.5, PLAIN_GEOMETRIC, PLAIN_KIND
-        marked = PLAIN_MARKED
-    else:
-        marked = marks.size > 0
+    marked = MARKED  # a constant of each variant: the others' landmark branch is dropped
     move_dr, move_dc, move_length = moves()
     offset = move_dr * width + move_dc
     tag = gen << GEN_SHIFT
@@ -353,9 +351,10 @@ def _compiled(plain: bool, geometric: bool = False, kind: int = 0, marked: bool 
     Those as constants leave the loop with only the branches the costs decide: 0.84-0.89 × the
     general kernel's CPU time on a random 1024² plan (interleaved, load 19-25; no single constant
     alone measured a gain). The same source each time: one closure per variant, its constants
-    frozen by numba (and cached by their values). ``marked``: a plain variant that reads landmarks
-    (:mod:`planner.landmarks`); the others never do, their landmark branch dropped."""
-    scope = dict(_search.__globals__, PLAIN=plain, PLAIN_GEOMETRIC=geometric, PLAIN_KIND=kind, PLAIN_MARKED=marked)
+    frozen by numba (and cached by their values). ``marked``: the variant that reads landmarks
+    (:mod:`planner.landmarks`); the others never do, their landmark branch dropped (their machine
+    code as before landmarks)."""
+    scope = dict(_search.__globals__, PLAIN=plain, PLAIN_GEOMETRIC=geometric, PLAIN_KIND=kind, MARKED=marked)
     function = types_function(_search.__code__, scope, "search", _search.__defaults__, _search.__closure__)
     function.__doc__ = _search.__doc__
     function.__qualname__ = f"search_{'plain' if plain else 'general'}_{int(geometric)}{kind}{'_marked' if marked else ''}"
@@ -363,12 +362,12 @@ def _compiled(plain: bool, geometric: bool = False, kind: int = 0, marked: bool 
 
 
 PLAIN = False  # read by _search: the general kernel's value (its variants get their own, _compiled)
-PLAIN_GEOMETRIC, PLAIN_KIND, PLAIN_MARKED = False, 0, False
+PLAIN_GEOMETRIC, PLAIN_KIND, MARKED = False, 0, False
 search = _compiled(False)
 plain_cell_sum = _compiled(True, False, CHEBYSHEV)
 plain_cost_distance = _compiled(True, True, OCTILE)
-marked_cell_sum = _compiled(True, False, CHEBYSHEV, True)
-marked_cost_distance = _compiled(True, True, OCTILE, True)
+# landmark searches run forward (planner.methods.grid_search): the general kernel, reading them
+marked_search = _compiled(False, marked=True)
 # no landmarks: the kernels' ``marks`` and ``aims`` arguments of a search without them
 NO_MARKS = np.empty(0, dtype=np.float32)
 NO_AIMS = np.zeros((3, 1))
@@ -408,12 +407,9 @@ def drive(cost, stride, height, width, n_moves, corner_cutting, geometric, unkno
     while True:
         left = budget - (info[0, EXPANDED] + info[1, EXPANDED] - spent)
         # both sides in this thread: no ``shared`` slots read (``best`` stands in)
-        if simple and marks.size > 0 and geometric:
-            marked_cost_distance(rules, mode, start, goal, virtual_start, gen, rec, blocks, hnode, hkey, heads, info,
-                                 kind, h_scale, wt, wo, slack, best, left, delta, marks, aims, -1, best)
-        elif simple and marks.size > 0:
-            marked_cell_sum(rules, mode, start, goal, virtual_start, gen, rec, blocks, hnode, hkey, heads, info,
-                            kind, h_scale, wt, wo, slack, best, left, delta, marks, aims, -1, best)
+        if marks.size > 0:
+            marked_search(rules, mode, start, goal, virtual_start, gen, rec, blocks, hnode, hkey, heads, info, kind,
+                          h_scale, wt, wo, slack, best, left, delta, marks, aims, -1, best)
         elif simple and geometric:
             plain_cost_distance(rules, mode, start, goal, virtual_start, gen, rec, blocks, hnode, hkey, heads, info,
                                 kind, h_scale, wt, wo, slack, best, left, delta, marks, aims, -1, best)

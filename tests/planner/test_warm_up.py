@@ -15,3 +15,21 @@ def test_a_read_only_costmap_plans_on_what_warm_up_compiled() -> None:
             costmap.flags.writeable = False  # how the service's store hands costmaps over
             plan(costmap, (0, 0), (4, 4))
     assert len(search.drive.signatures) == compiled
+
+
+def test_a_landmark_search_runs_on_what_warm_up_compiled() -> None:
+    from planner import landmarks
+    from planner.grid import prepare
+    from planner.methods.grid_search import grid_search
+    from planner.objectives import get_objective
+
+    warm_up()
+    compiled = len(search.marked_search.signatures)
+    for dtype in (np.float32, np.float64):
+        costmap = np.random.default_rng(0).uniform(1.0, 10.0, (6, 6)).astype(dtype)
+        costmap.flags.writeable = False
+        grid, objective = prepare(costmap), get_objective("cell_sum")
+        path = grid_search(grid, (0, 0), (5, 5), objective, 8, True,
+                           landmarks=landmarks.build(grid, objective, 8, True, count=2))
+        assert path.found
+    assert len(search.marked_search.signatures) == compiled > 0
