@@ -120,7 +120,6 @@ def warm_up() -> float:
     import itertools
     import time
 
-    from planner import landmarks
     from planner.methods.grid_search import grid_search
 
     began = time.perf_counter()
@@ -136,7 +135,4 @@ def warm_up() -> float:
         plan(typed(np.ones((8, 3, 3))), (0, 0), (2, 2))
         spread = typed(np.where(np.eye(3, dtype=bool), 1.0, 9.0))  # buckets: the kernel on two threads
         grid_search(prepare(spread), (0, 0), (2, 2), get_objective("cell_sum"), 8, True, threads=True)
-        spread_grid, objective = prepare(spread), get_objective("cell_sum")  # a kept grid's landmark search
-        grid_search(spread_grid, (0, 0), (2, 2), objective, 8, True,
-                    landmarks=landmarks.build(spread_grid, objective, 8, True, count=2))
     return time.perf_counter() - began

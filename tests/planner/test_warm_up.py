@@ -23,8 +23,10 @@ def test_a_landmark_search_runs_on_what_warm_up_compiled() -> None:
     from planner.methods.grid_search import grid_search
     from planner.objectives import get_objective
 
+    # the landmark kernel is compiled inside drive's signatures (its arguments' types are those of
+    # every search): none added
     warm_up()
-    compiled = len(search.marked_search.signatures)
+    compiled = len(search.drive.signatures)
     for dtype in (np.float32, np.float64):
         costmap = np.random.default_rng(0).uniform(1.0, 10.0, (6, 6)).astype(dtype)
         costmap.flags.writeable = False
@@ -32,4 +34,4 @@ def test_a_landmark_search_runs_on_what_warm_up_compiled() -> None:
         path = grid_search(grid, (0, 0), (5, 5), objective, 8, True,
                            landmarks=landmarks.build(grid, objective, 8, True, count=2))
         assert path.found
-    assert len(search.marked_search.signatures) == compiled > 0
+    assert len(search.drive.signatures) == compiled > 0
