@@ -97,7 +97,8 @@ class LandmarkTable:
         at_target = self.values[target::n].astype(np.float64)
         at_origin = self.values[origin::n].astype(np.float64)
         joined = np.isfinite(at_target) & np.isfinite(at_origin)
-        bounds = np.where(joined, np.abs(at_target - at_origin), -1.0)
+        bounds = np.full(at_target.size, -1.0)
+        bounds[joined] = np.abs(at_target[joined] - at_origin[joined])  # inf - inf would warn
         picks = np.argsort(-bounds, kind="stable")[:min(active, int(joined.sum()))]
         out = np.empty((3, picks.size + 1))
         out[0, :-1], out[1, :-1], out[2, :-1] = at_target[picks], at_origin[picks], picks * n

@@ -79,3 +79,26 @@ def test_every_scenario_is_reproduced(name, stride):
     seconds = time.perf_counter() - began
     print(f"{name}: {len(scenarios)} scenarios in {seconds:.2f} s")
     assert not wrong, f"{len(wrong)} of {len(scenarios)} scenarios differ, e.g. {wrong[:3]}"
+
+
+def test_landmark_searches_reproduce_every_20th_scenario():
+    """The landmark (ALT) search of a kept grid (planner/landmarks.py), its table built for the
+    benchmark's rules though ``pays`` declines unit costs, on the fast tier's scenarios."""
+    from planner import landmarks
+    from planner.grid import prepare
+    from planner.methods.grid_search import grid_search
+    from planner.objectives import get_objective
+
+    folder = shared_data("movingai")
+    if not (folder / FAST_MAP).exists():
+        pytest.skip(f"{folder / FAST_MAP} is absent")
+    grid = prepare(read_map(folder / FAST_MAP))
+    objective = get_objective("cost_distance")
+    table = landmarks.build(grid, objective, 8, False)
+    assert table is not None and table.count == landmarks.MAX_LANDMARKS
+    wrong = []
+    for start, goal, optimum in read_scenarios(folder / f"{FAST_MAP}.scen")[19::20]:
+        path = grid_search(grid, start, goal, objective, 8, False, landmarks=table)
+        if not path.found or abs(path.cost - optimum) > 1e-4 * max(optimum, 1.0):
+            wrong.append((start, goal, optimum, path.cost))
+    assert not wrong, wrong[:3]
