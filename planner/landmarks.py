@@ -59,6 +59,9 @@ MIN_LANDMARKS = 2
 ACTIVE = 4
 # Bytes of landmark tables one grid keeps: a 1024² map's 8 landmarks (32 MB).
 MAX_BYTES = 32 * 2**20
+# The smallest grid that builds landmarks: a smaller one's plans take a few ms at most (not a
+# measured optimum: the gains were measured at 512² and 1024²).
+MIN_CELLS = 256 * 256
 # The plan (per key) of a grid that starts building its landmarks: the second, so that a grid
 # planned once never pays.
 BUILD_AFTER = 2
@@ -115,7 +118,7 @@ def landmark_count(cells: int) -> int:
 
 
 def pays(grid: Grid) -> bool:
-    """Whether ``grid`` gets landmarks: unoriented, within :data:`MAX_BYTES`, and costs spread
+    """Whether ``grid`` gets landmarks: unoriented, of :data:`MIN_CELLS` to :data:`MAX_BYTES`, costs spread
     (at least :data:`planner.problem.SPREAD_SHARE` of the sampled entries cost
     :data:`planner.problem.SPREAD` × c_min or more: where the distance heuristic sees little of
     the cost to go). On narrow costs (the service's 512² learned costmaps, [1.83, 1.91]) the
@@ -123,7 +126,8 @@ def pays(grid: Grid) -> bool:
     third there and cost more per expansion than that saved (docs/planner.md)."""
     from planner.problem import SPREAD, SPREAD_SHARE
 
-    return (grid.headings is None and landmark_count(grid.cell_count) > 0 and math.isfinite(grid.min_cost)
+    return (grid.headings is None and MIN_CELLS <= grid.cell_count and landmark_count(grid.cell_count) > 0
+            and math.isfinite(grid.min_cost)
             and grid.share_above(SPREAD * grid.min_cost) >= SPREAD_SHARE)
 
 

@@ -116,7 +116,8 @@ def test_the_landmark_bound_is_consistent_on_every_move(objective):
     assert worst >= 0.0
 
 
-def test_a_kept_grid_builds_its_landmarks_from_its_second_plan_and_plans_the_same():
+def test_a_kept_grid_builds_its_landmarks_from_its_second_plan_and_plans_the_same(monkeypatch):
+    monkeypatch.setattr(landmarks, "MIN_CELLS", 0)  # a small grid, built as a large one
     costs = random_costmap(64, seed=11)
     options = PlanOptions()
     grid = prepared(costs, options=options)
@@ -135,7 +136,7 @@ def test_a_kept_grid_builds_its_landmarks_from_its_second_plan_and_plans_the_sam
     assert planner.plan(costs, (0, 0), (63, 63)).cost == pytest.approx(first.cost, rel=1e-9)
 
 
-def test_no_landmarks_for_oriented_or_oversized_grids():
+def test_no_landmarks_for_oriented_small_narrow_or_oversized_grids():
     spec = get_objective("cost_distance")
     oriented = prepare(np.ones((8, 6, 6)))
     assert landmarks.build(oriented, spec, 8, True) is None
@@ -147,10 +148,12 @@ def test_no_landmarks_for_oriented_or_oversized_grids():
         for _ in range(3):
             plan_prepared(grid, (0, 0), (5, 5), PlanOptions())
         assert not grid.landmarks._builders and not landmarks.pays(grid)
-    assert landmarks.pays(prepare(random_costmap(64, seed=1)))
+    assert not landmarks.pays(prepare(random_costmap(64, seed=1)))  # below MIN_CELLS
+    assert landmarks.pays(prepare(random_costmap(256, seed=1)))
 
 
-def test_the_grid_cache_counts_landmarks_once_built_and_drops_what_no_longer_fits():
+def test_the_grid_cache_counts_landmarks_once_built_and_drops_what_no_longer_fits(monkeypatch):
+    monkeypatch.setattr(landmarks, "MIN_CELLS", 0)  # a small grid, built as a large one
     from planner.grid_cache import GridCache
 
     costs = [random_costmap(64, seed=seed) for seed in (1, 2)]
