@@ -352,8 +352,7 @@ def _compiled(plain: bool, geometric: bool = False, kind: int = 0, marked: bool 
     general kernel's CPU time on a random 1024² plan (interleaved, load 19-25; no single constant
     alone measured a gain). The same source each time: one closure per variant, its constants
     frozen by numba (and cached by their values). ``marked``: the variant that reads landmarks
-    (:mod:`planner.landmarks`); the others never do, their landmark branch dropped (their machine
-    code as before landmarks)."""
+    (:mod:`planner.landmarks`); the others never do, their landmark branch dropped at compile time."""
     scope = dict(_search.__globals__, PLAIN=plain, PLAIN_GEOMETRIC=geometric, PLAIN_KIND=kind, MARKED=marked)
     function = types_function(_search.__code__, scope, "search", _search.__defaults__, _search.__closure__)
     function.__doc__ = _search.__doc__
