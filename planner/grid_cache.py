@@ -20,7 +20,8 @@ DEFAULT_GRID_CACHE_BYTES = 128 * 2**20
 
 
 class GridCache:
-    """Prepared grids by key, least recently used dropped first once their cost tables hold more
+    """Prepared grids by key, least recently used dropped first once their cost tables and
+    landmark tables (:mod:`planner.landmarks`, built as of a grid's second plan) hold more
     than ``max_bytes`` (a grid larger than that is prepared but not kept). The caller's key
     must stand for the costmap's values and layers and the options that prepare them
     (``unknown_cost``, ``lethal``, ``risk``, ``p_max``, ``failure_cost``). Thread-safe; the
@@ -29,23 +30,40 @@ class GridCache:
     def __init__(self, max_bytes: int = DEFAULT_GRID_CACHE_BYTES):
         self.max_bytes = int(max_bytes)
         self._grids: OrderedDict[Hashable, Grid] = OrderedDict()
+        self._bytes: dict[Hashable, int] = {}  # each kept grid's bytes when last counted
         self._lock = threading.Lock()
 
     def __len__(self) -> int:
         return len(self._grids)
 
     def get(self, key: Hashable, make: Callable[[], Grid]) -> Grid:
-        """The grid under ``key``, else ``make()``'s (kept while it fits)."""
+        """The grid under ``key``, else ``make()``'s (kept while it fits). A hit on a grid whose
+        landmarks have been built since it was counted counts it again (and drops what no
+        longer fits)."""
         with self._lock:
             grid = self._grids.get(key)
             if grid is not None:
                 self._grids.move_to_end(key)
+                held = _kept_bytes(grid)
+                if held != self._bytes[key]:
+                    self._bytes[key] = held
+                    self._trim()
                 return grid
         grid = make()
         with self._lock:
             self._grids[key] = grid
-            total = sum(kept.cost.nbytes for kept in self._grids.values())
-            while self._grids and total > self.max_bytes:
-                _, dropped = self._grids.popitem(last=False)
-                total -= dropped.cost.nbytes
+            self._bytes[key] = _kept_bytes(grid)
+            self._trim()
         return grid
+
+    def _trim(self) -> None:
+        """Drop the least recently used grids while the kept ones hold more than ``max_bytes``."""
+        total = sum(self._bytes.values())
+        while self._grids and total > self.max_bytes:
+            dropped, _ = self._grids.popitem(last=False)
+            total -= self._bytes.pop(dropped)
+
+
+def _kept_bytes(grid: Grid) -> int:
+    """What a kept grid holds: its cost table and its landmark tables."""
+    return grid.cost.nbytes + grid.landmarks.nbytes
