@@ -1,8 +1,11 @@
-"""Every scenario of the Moving AI benchmark maps in ../shared/data/movingai reproduced (the
-``slow`` tier: about 30 s of CPU); the fast tier reproduces every 20th scenario of the 256² map,
-which spans the lengths of its .scen file (they are sorted by length). A 512² map's every 20th is
-not run: the slow tier runs each of its scenarios already, and the fast tier not at all (0.5-1.4 s
-of CPU each).
+"""The Moving AI benchmark maps in ../shared/data/movingai reproduced, each scenario's stored
+optimum to 1e-4. Their .scen files list scenarios in buckets of ten by optimal length (bucket k:
+lengths [4k, 4k + 4)), so every 10th scenario is one per bucket and spans every length the map
+has. The ``slow`` tier runs the 256² map's every scenario and the 512² maps' every 10th (one per
+bucket: 181, 167 and 184 scenarios; every one of them was 27 CPU-s of the suite's 707 in round
+13's decisive run, about 3 now); the fast tier runs the 256² map's every 20th. The full set of
+every map is a bench of the planner, not a test of each change: ``TERREX_MOVINGAI_ALL=1 pytest
+tests/planner/test_planner_movingai.py`` (about 30 s of CPU).
 
 Rules of the benchmark: 8-connected, unit cell costs, axial step 1, diagonal √2, no corner
 cutting — i.e. ``objective="cost_distance"`` (a step costs its length × the mean of two unit
@@ -49,11 +52,14 @@ def read_scenarios(path: Path) -> list[tuple[tuple[int, int], tuple[int, int], f
 
 
 MAPS = ["Berlin_0_256.map", "Paris_0_512.map", "random512-10-0.map", "random512-25-0.map"]
-FAST_MAP = "Berlin_0_256.map"  # the fast tier's map (its every 20th)
+FAST_MAP = "Berlin_0_256.map"  # the fast tier's map (its every 20th); the slow tier runs its every scenario
+SAMPLE_STRIDE = 1 if os.environ.get("TERREX_MOVINGAI_ALL") == "1" else 10  # the 512² maps' scenarios: one per bucket
 
 
 @pytest.mark.parametrize("name, stride", [
-    *(pytest.param(name, 1, id=f"{name}-every", marks=[pytest.mark.slow]) for name in MAPS),
+    pytest.param(FAST_MAP, 1, id=f"{FAST_MAP}-every", marks=[pytest.mark.slow]),
+    *(pytest.param(name, SAMPLE_STRIDE, id=f"{name}-every-{SAMPLE_STRIDE}", marks=[pytest.mark.slow])
+      for name in MAPS if name != FAST_MAP),
     pytest.param(FAST_MAP, 20, id=f"{FAST_MAP}-every-20th")])
 def test_every_scenario_is_reproduced(name, stride):
     folder = shared_data("movingai")
