@@ -25,6 +25,7 @@ from types import CodeType, ModuleType
 
 import pytest
 
+from tests.testkit.once import made_once
 from tests.testkit.processes import alive, parent, tree_cpu_seconds
 from tests.testkit.timing import load_per_core
 
@@ -64,13 +65,17 @@ SIM_SEED = 7
 
 @pytest.fixture(scope="session")
 def sim_run_files(tmp_path_factory) -> dict[str, list[Path]]:
-    """Two simulated run files per demo robot (deterministic)."""
-    from costmodel import write_run
-    from costmodel.sim import simulate_runs
+    """Two simulated run files per demo robot (deterministic; made once per run: ``made_once``)."""
 
-    out = tmp_path_factory.mktemp("runs")
-    return {robot: [write_run(out / f"{robot}-{i}.h5", run) for i, run in enumerate(simulate_runs(robot, 2, SIM_SEED))]
-            for robot in ("scarab2", "spot")}
+    def make(out: Path) -> dict[str, list[str]]:
+        from costmodel import write_run
+        from costmodel.sim import simulate_runs
+
+        return {robot: [str(write_run(out / f"{robot}-{i}.h5", run)) for i, run in enumerate(simulate_runs(robot, 2, SIM_SEED))]
+                for robot in ("scarab2", "spot")}
+
+    made = made_once(tmp_path_factory, "runs", make)
+    return {robot: [Path(path) for path in paths] for robot, paths in made.items()}
 
 
 @pytest.fixture(scope="session")
@@ -86,19 +91,22 @@ def synthetic_run_folder(tmp_path_factory) -> tuple[Path, list[Path]]:
 @pytest.fixture(scope="session")
 def model_dirs(sim_run_files, tmp_path_factory) -> dict[str, Path]:
     """A small trained model per demo robot (1 epoch: the service tests need real artifacts,
-    not good ones)."""
-    from costmodel import get_robot, read_run, train
+    not good ones; made once per run: ``made_once``)."""
 
-    out = tmp_path_factory.mktemp("models")
-    dirs = {}
-    for robot, paths in sim_run_files.items():
-        runs = [read_run(p) for p in paths]
-        # the thesis network: these tests read single-bin costmaps (scarab2's default is heading-aware:
-        # tests/app/service/test_service_seed.py serves that one)
-        model = train(runs[:1], robot=robot, cost=get_robot(robot).default_cost, epochs=1, val_runs=runs[1:],
-                      architecture_id="terrex-cnn-v1")
-        dirs[robot] = model.save(out / robot)
-    return dirs
+    def make(out: Path) -> dict[str, str]:
+        from costmodel import get_robot, read_run, train
+
+        dirs = {}
+        for robot, paths in sim_run_files.items():
+            runs = [read_run(p) for p in paths]
+            # the thesis network: these tests read single-bin costmaps (scarab2's default is heading-aware:
+            # tests/app/service/test_service_seed.py serves that one)
+            model = train(runs[:1], robot=robot, cost=get_robot(robot).default_cost, epochs=1, val_runs=runs[1:],
+                          architecture_id="terrex-cnn-v1")
+            dirs[robot] = str(model.save(out / robot))
+        return dirs
+
+    return {robot: Path(path) for robot, path in made_once(tmp_path_factory, "models", make).items()}
 
 
 @pytest.fixture(scope="session")
