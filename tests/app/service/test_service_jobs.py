@@ -109,35 +109,34 @@ def test_cancel_stops_the_worker(server, sim_run_files):
         assert client.post(f"{location}/cancel").status_code == 409
 
 
-def test_sigkill_during_a_job_loses_nothing_and_the_job_finishes(tmp_path, sim_run_files, model_dirs):
-    server = Server(tmp_path / "data").start()
-    try:
-        with server.client() as client:
-            assert upload_model(client, "spot", model_dirs["spot"]).status_code == 201
-            datasets = upload_runs(client, sim_run_files["scarab2"])
-            map_id = client.post("/v1/maps", files={"file": ("m.h5", sim_run_files["scarab2"][0].read_bytes())}).json()["id"]
-            # long enough that it cannot finish between its first epoch and the kill
-            location = client.post("/v1/jobs", json={"kind": "train", "robot": "scarab2", "datasets": datasets[:1],
-                                                     "epochs": 40}).headers["location"]
-            job_id = location.rsplit("/", 1)[1]
-            wait_for_job_to(client, location, first_epoch, "its first epoch")
-        server.kill()
-        wait_until(lambda: not worker_pids(job_id), loaded_limit(30), "the orphaned worker to die with the service")
+def test_sigkill_during_a_job_loses_nothing_and_the_job_finishes(server, sim_run_files, model_dirs):
+    # the module's server, killed and started again on its data (the tests after this one use it
+    # as restarted): what this test stored is there after the restart, whatever the others stored
+    with server.client() as client:
+        assert upload_model(client, "spot", model_dirs["spot"]).status_code == 201
+        datasets = upload_runs(client, sim_run_files["scarab2"])
+        map_id = client.post("/v1/maps", files={"file": ("m.h5", sim_run_files["scarab2"][0].read_bytes())}).json()["id"]
+        # long enough that it cannot finish between its first epoch and the kill
+        location = client.post("/v1/jobs", json={"kind": "train", "robot": "scarab2", "datasets": datasets[:1],
+                                                 "epochs": 40, "name": "killed-during-training"}).headers["location"]
+        job_id = location.rsplit("/", 1)[1]
+        wait_for_job_to(client, location, first_epoch, "its first epoch")
+    server.kill()
+    wait_until(lambda: not worker_pids(job_id), loaded_limit(30), "the orphaned worker to die with the service")
 
-        server.start()
-        with server.client() as client:
-            job = client.get(location).json()
-            assert job["state"] in ("queued", "running") and job["attempt"] >= 1
-            job = wait_for_job(client, location, 300)
-            assert job["state"] == "succeeded" and job["attempt"] == 2, job
-            states = [data.get("state") for kind, data in sse_events(client, f"{location}/events") if kind == "state"]
-            assert states[:4] == ["queued", "running", "queued", "running"] and states[-1] == "succeeded"
-            assert client.get(f"/v1/maps/{map_id}").status_code == 200
-            assert {d["id"] for d in client.get("/v1/datasets").json()["datasets"]} == set(datasets)
-            assert client.get("/v1/models/spot/versions/1").status_code == 200
-            assert client.get("/v1/models/scarab2").json()["latest"] == 1  # one version, not one per attempt
-    finally:
-        server.stop()
+    server.start()
+    with server.client() as client:
+        job = client.get(location).json()
+        assert job["state"] in ("queued", "running") and job["attempt"] >= 1
+        job = wait_for_job(client, location, 300)
+        assert job["state"] == "succeeded" and job["attempt"] == 2, job
+        states = [data.get("state") for kind, data in sse_events(client, f"{location}/events") if kind == "state"]
+        assert states[:4] == ["queued", "running", "queued", "running"] and states[-1] == "succeeded"
+        assert client.get(f"/v1/maps/{map_id}").status_code == 200
+        assert set(datasets) <= {d["id"] for d in client.get("/v1/datasets").json()["datasets"]}
+        assert client.get("/v1/models/spot/versions/1").status_code == 200
+        # one version, not one per attempt
+        assert client.get("/v1/models/killed-during-training").json()["latest"] == 1
 
 
 def test_transfer_job_from_a_residual_teacher(server, sim_run_files, tmp_path):
