@@ -178,8 +178,9 @@ def test_ompl_bad_options(options, message):
 
 def test_a_later_seed_is_reported_as_not_applied():
     costmap = np.ones((20, 20))
+    # the limit is wall time: at load 12-19 a fixed 0.1 s left RRT* too little CPU to find a path
     planner.plan(costmap, (0, 0), (19, 19), objective="cost_distance", method="ompl:rrtstar",
-                 time_limit=0.1, seed=11)
+                 time_limit=loaded_limit(0.1), seed=11)
     later = planner.plan(costmap, (0, 0), (19, 19), objective="cost_distance",
-                         method="ompl:rrtstar", time_limit=0.1, seed=12)
+                         method="ompl:rrtstar", time_limit=loaded_limit(0.1), seed=12)
     assert later.found and "seed 12 not applied" in later.message
