@@ -30,7 +30,7 @@ from numba import njit
 from planner.cost_scan import SIGNED, lowest_and_sample, passable_max, sampled
 from planner.errors import PlanningError
 from planner.failure import FailureRule, failure_rule
-from planner.landmarks import LandmarkSlot
+from planner.landmark_slot import LandmarkSlot
 from planner.search_rules import entry
 
 # Indices are int32 in the compiled search.

@@ -26,89 +26,38 @@ least c_min, so the scaled bound stays consistent. inf marks a cell no path join
 corner of the map's passable part), each next one the cell whose d' to the nearest landmark so
 far is the largest.
 
-**When.** :class:`LandmarkSlot` (one per :class:`planner.grid.Grid`) counts a grid's plans per
-(objective, moves, corner rule); at the :data:`BUILD_AFTER`-th, on a grid whose costs are
-spread (:func:`pays`), it builds that key's landmarks
-on a background thread, and plans use them once they are ready — a grid prepared for one plan
-(``planner.plan``) never builds any, and no plan waits for them (the builder thread runs at
-nice :data:`BUILD_NICE`). :data:`MAX_BYTES` bounds a
+**When.** A kept grid's :class:`planner.landmark_slot.LandmarkSlot` (:func:`building_slot`: what
+``planner.planning.prepared`` gives a grid) counts its plans per (objective, moves, corner
+rule); at the ``BUILD_AFTER``-th, on a grid whose costs are spread (:func:`pays`), it builds that
+key's landmarks on a background thread, and plans use them once they are ready — a grid
+prepared for one plan (``planner.plan``) never builds any, and no plan waits for them (the
+builder thread runs at nice ``BUILD_NICE``). :data:`MAX_BYTES` bounds a
 grid's tables: fewer landmarks on a larger map, none where not even :data:`MIN_LANDMARKS` fit.
 """
 
 from __future__ import annotations
 
 import math
-import os
-import threading
-from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 import numpy as np
 
-if TYPE_CHECKING:
-    from planner.grid import Grid
-    from planner.objectives import Objective
+from planner.fields import CostToGo
+from planner.grid import Grid
+from planner.landmark_slot import BUILD_AFTER, LandmarkSlot, LandmarkTable
+from planner.objectives import Objective
+from planner.problem import SPREAD, SPREAD_SHARE
 
-# Landmarks per table, at most (the search reads the best ACTIVE of them), and the fewest worth
-# a table.
+# Landmarks per table, at most (the search reads the best ACTIVE of them:
+# planner.landmark_slot), and the fewest worth a table.
 MAX_LANDMARKS = 8
 MIN_LANDMARKS = 2
-# Landmarks a search reads: those of the best bounds between its start and goal (the first
-# adds ~90 ns per expansion, each further one ~30; 4 measured best of 1, 2, 4, 8 on random 512²
-# maps: docs/planner.md).
-ACTIVE = 4
 # Bytes of landmark tables one grid keeps: a 1024² map's 8 landmarks (32 MB).
 MAX_BYTES = 32 * 2**20
 # The smallest grid that builds landmarks: a smaller one's plans take a few ms at most (not a
 # measured optimum: the gains were measured at 512² and 1024²).
 MIN_CELLS = 256 * 256
-# The plan (per key) of a grid that starts building its landmarks: the second, so that a grid
-# planned once never pays.
-BUILD_AFTER = 2
-# The builder thread's nice value: it takes the cores the plans leave idle.
-BUILD_NICE = 19
 # float32 keeps 24 significant bits
 FLOAT32_UNIT = 2.0 ** -24
-
-
-@dataclass(frozen=True)
-class LandmarkTable:
-    """Landmarks of one grid under one objective and move rules: ``cells`` [L] flat indices,
-    ``values`` [L·n] float32, landmark-major (``S_l`` scaled, see the module docstring; inf:
-    unreachable; a search reads only a few landmarks, whose planes then share the caches) and
-    ``geometric`` (cost_distance: no half costs)."""
-
-    cells: np.ndarray
-    values: np.ndarray
-    geometric: bool
-
-    @property
-    def count(self) -> int:
-        return int(self.cells.size)
-
-    @property
-    def nbytes(self) -> int:
-        return int(self.values.nbytes + self.cells.nbytes)
-
-    def aims(self, grid: Grid, target: int, origin: int, active: int | None = None) -> np.ndarray:
-        """``[3, A + 1]``, the kernels' ``aims`` (:func:`planner.seeding.landmark_potential`) for
-        the ``active`` (default :data:`ACTIVE`) landmarks of the best bound between ``origin`` and
-        ``target`` (those joined to both): their values at ``target`` (row 0) and ``origin`` (row
-        1), each row followed by the cell's half cost, and their offsets in :attr:`values` (row 2)."""
-        active = ACTIVE if active is None else active
-        n = grid.cell_count
-        at_target = self.values[target::n].astype(np.float64)
-        at_origin = self.values[origin::n].astype(np.float64)
-        joined = np.isfinite(at_target) & np.isfinite(at_origin)
-        bounds = np.full(at_target.size, -1.0)
-        bounds[joined] = np.abs(at_target[joined] - at_origin[joined])  # inf - inf would warn
-        picks = np.argsort(-bounds, kind="stable")[:min(active, int(joined.sum()))]
-        out = np.empty((3, picks.size + 1))
-        out[0, :-1], out[1, :-1], out[2, :-1] = at_target[picks], at_origin[picks], picks * n
-        out[0, -1], out[1, -1] = (0.0, 0.0) if self.geometric else (0.5 * grid.entry(grid.cost[target]),
-                                                                      0.5 * grid.entry(grid.cost[origin]))
-        out[2, -1] = 0.0
-        return out
 
 
 def landmark_count(cells: int) -> int:
@@ -124,8 +73,6 @@ def pays(grid: Grid) -> bool:
     the cost to go). On narrow costs (the service's 512² learned costmaps, [1.83, 1.91]) the
     distance heuristic is within a few per cent already: landmarks cut the expansions by a
     third there and cost more per expansion than that saved (docs/planner.md)."""
-    from planner.problem import SPREAD, SPREAD_SHARE
-
     return (grid.headings is None and MIN_CELLS <= grid.cell_count and landmark_count(grid.cell_count) > 0
             and math.isfinite(grid.min_cost)
             and grid.share_above(SPREAD * grid.min_cost) >= SPREAD_SHARE)
@@ -136,8 +83,6 @@ def build(grid: Grid, objective: Objective, connectivity: int, corner_cutting: b
     """The landmark table of ``grid`` (unoriented) under ``objective`` and the move rules:
     ``count`` landmarks (default :func:`landmark_count`), each one full Dijkstra; None for an
     oriented grid, a map too large, or no passable cell."""
-    from planner.fields import CostToGo
-
     count = landmark_count(grid.cell_count) if count is None else count
     if grid.headings is not None or count < 1:
         return None
@@ -171,58 +116,7 @@ def build(grid: Grid, objective: Objective, connectivity: int, corner_cutting: b
     return LandmarkTable(cells=np.asarray(cells, dtype=np.int64), values=values, geometric=objective.geometric)
 
 
-class LandmarkSlot:
-    """A grid's landmark tables by (objective name, connectivity, corner cutting), built in the
-    background from a key's ``build_after``-th plan (:meth:`for_plan`; None: never, a grid
-    that plans without landmarks). Thread-safe."""
-
-    def __init__(self, build_after: int | None = BUILD_AFTER) -> None:
-        self.build_after = build_after
-        self._lock = threading.Lock()
-        self._plans: dict[tuple, int] = {}
-        self._tables: dict[tuple, LandmarkTable | None] = {}
-        self._builders: dict[tuple, threading.Thread] = {}
-
-    @property
-    def nbytes(self) -> int:
-        with self._lock:
-            return sum(table.nbytes for table in self._tables.values() if table is not None)
-
-    def for_plan(self, grid: Grid, objective: Objective, connectivity: int,
-                 corner_cutting: bool) -> LandmarkTable | None:
-        """Count a plan on ``grid`` under this key; the key's table if it is ready (None until
-        then, and for grids that get none), starting its build at the key's
-        ``build_after``-th plan."""
-        key = (objective.name, connectivity, corner_cutting)
-        with self._lock:
-            if key in self._tables:
-                return self._tables[key]
-            plans = self._plans.get(key, 0) + 1
-            self._plans[key] = plans
-            if self.build_after is None or plans < self.build_after or key in self._builders \
-                    or not pays(grid):
-                return None
-            builder = threading.Thread(target=self._build, args=(key, grid, objective, connectivity, corner_cutting),
-                                       name="terrex-landmarks", daemon=True)
-            self._builders[key] = builder
-        builder.start()
-        return None
-
-    def _build(self, key: tuple, grid: Grid, objective: Objective, connectivity: int, corner_cutting: bool) -> None:
-        try:  # the build yields to the plans: a Linux thread has a nice value of its own
-            os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), BUILD_NICE)
-        except (AttributeError, OSError):  # not Linux, or not allowed: at the process's priority
-            pass
-        try:
-            table = build(grid, objective, connectivity, corner_cutting)
-        except Exception:  # noqa: BLE001 - a failed build leaves the plans as they are (no landmarks)
-            table = None
-        with self._lock:
-            self._tables[key] = table
-
-    def wait(self, timeout: float | None = None) -> None:
-        """Wait for the builds started so far (tests, benches)."""
-        with self._lock:
-            builders = list(self._builders.values())
-        for builder in builders:
-            builder.join(timeout)
+def building_slot() -> LandmarkSlot:
+    """The landmark slot of a grid its caller keeps: it builds with :func:`build` from the
+    ``BUILD_AFTER``-th plan (default 2) where :func:`pays`; the build at nice ``BUILD_NICE``."""
+    return LandmarkSlot(pays=pays, build=build, build_after=BUILD_AFTER)

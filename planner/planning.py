@@ -12,7 +12,7 @@ import numpy as np
 
 from planner.errors import PlanningError
 from planner.grid import Grid, endpoints, prepare
-from planner.landmarks import LandmarkSlot
+from planner.landmarks import building_slot
 from planner.methods import SearchOptions, get_method, oriented_method_names
 from planner.objectives import get_objective
 from planner.options import PlanOptions
@@ -91,7 +91,7 @@ def prepared(costmap: np.ndarray, *, sigma: np.ndarray | None = None, p_stuck: n
     options = options or PlanOptions()
     grid = prepare(costmap, unknown_cost=options.unknown_cost, lethal=options.lethal, sigma=sigma, risk=options.risk,
                    p_stuck=p_stuck, p_max=options.p_max, failure_cost=options.failure_cost)
-    return grid if landmarks else replace(grid, landmarks=LandmarkSlot(build_after=None))
+    return replace(grid, landmarks=building_slot()) if landmarks else grid
 
 
 def plan_prepared(grid: Grid, start: tuple[int, int], goal: tuple[int, int], options: PlanOptions) -> PlannedPath:

@@ -12,7 +12,7 @@ from planner import search, search_rules
 from planner.buckets import ring_size
 from planner.buffers import SearchState
 from planner.grid import Grid
-from planner.landmarks import LandmarkTable
+from planner.landmark_slot import LandmarkTable
 from planner.objectives import Objective
 
 # The heuristic is shrunk by this factor so that float rounding in the accumulated costs can
@@ -156,7 +156,8 @@ class GridProblem:
         grid = self.grid
         marks, aims = search.NO_MARKS, search.NO_AIMS
         if landmarks is not None:
-            marks, aims = landmarks.values, landmarks.aims(grid, goal, start)
+            marks, aims = landmarks.values, landmarks.aims(goal, start, (grid.entry(grid.cost[goal]),
+                                                                          grid.entry(grid.cost[start])))
         used = grid.cell_count * (2 if mode == search_rules.BOTH else 1)  # a pooled state may be larger
         cells, hnode, hkey = search.drive(
             grid.cost, grid.stride, grid.shape[0], grid.shape[1], self.connectivity, self.corner_cutting,

@@ -22,7 +22,7 @@ from planner.feasibility import account
 from planner.methods import SearchOptions
 from planner.objectives import Objective
 from planner.path import PlannedPath
-from planner.landmarks import LandmarkTable
+from planner.landmark_slot import LandmarkTable
 from planner.problem import GridProblem, Queue
 
 # Expansions per kernel call when a time limit is set: about 10-30 ms of work, so the limit is
