@@ -44,9 +44,22 @@ CLIENTS, WORK_THREADS = 8, 4  # bench/service.py's load: its clients, the servic
 
 
 def service_costmap(path: str | None) -> np.ndarray:
-    """bench/service.py's cached costmap: ``path`` if given, else scored here as the bench does."""
+    """bench/service.py's cached costmap: ``path`` (a 2-D .npy, its header checked against the
+    cell budget before the data are read) if given, else scored here as the bench does."""
     if path:
-        return np.load(path)
+        from costmodel.core.budget import check_map_cells
+        from costmodel.core.errors import TerrexError
+        from costmodel.io.npyfile import read_npy
+
+        def check_shape(shape: tuple[int, ...]) -> None:
+            if len(shape) != 2:
+                raise SystemExit(f"{path}: the costmap must be a 2-D [H, W] array, got shape {shape}")
+            check_map_cells(shape[0], shape[1], "costmap")
+
+        try:
+            return read_npy(path, check_shape)
+        except TerrexError as exc:  # a one-line message, not a traceback
+            raise SystemExit(f"{path}: {exc}") from None
     from costmodel import load_model
     from costmodel.io.importers import native_map_from_json
     from service_workload import synthetic_map, train_model
