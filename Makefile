@@ -55,12 +55,12 @@ types: install
 # process pool, child process or slow work; tests/conftest.py derives the tiers from what each
 # test uses). tests/app/service holds the tests of a running service: not even collected here,
 # and the fuzzing plugins only they use are not loaded (1 s). CHECK_WORKERS pytest-xdist workers;
-# by default two where the cores are idle as the check starts (1-minute load under 1, at most two
-# processes runnable: /proc/loadavg), else 0, one process: each worker collects the whole tier
-# (7-10 CPU-s), which idle cores do side by side, while on a busy machine the two workers share
-# one session's CPU (the kernel's autogroups) and the second collection is only more work: 56
-# CPU-s against 46 at load 9 (docs/testing.md).
-CHECK_WORKERS ?= $(shell awk '{ split($$4, runnable, "/"); print ($$1 < 1 && runnable[1] <= 2) ? 2 : 0 }' /proc/loadavg 2>/dev/null || echo 0)
+# by default two where two cores are idle as the check starts (their idle share over 0.3 s,
+# tests/testkit/idle_cores.py: the 1-minute load average trails a busy minute), else 0, one
+# process: each worker collects the whole tier (7-10 CPU-s), which idle cores do side by side,
+# while on a busy machine the two workers share one session's CPU (the kernel's autogroups) and
+# the second collection is only more work: 56 CPU-s against 46 at load 9 (docs/testing.md).
+CHECK_WORKERS ?= $(shell python3 tests/testkit/idle_cores.py 2>/dev/null || echo 0)
 check: lint types
 	$(PY) -m pytest -q -m "$(FAST)" --ignore=tests/app/service -p no:schemathesis -p no:hypothesispytest \
 	  $(call workers,$(CHECK_WORKERS))
