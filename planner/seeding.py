@@ -33,10 +33,12 @@ def landmark_potential(marks, aims, aim_side, v, half_v, row, col, tr, tc, orow,
     target (row 0) and the start (row 1), each row followed by that cell's half cost, and their
     offsets in ``marks`` (row 2); ``aim_side`` the row of this side's aim (0
     forward, 1 backward); ``half_v`` cell v's half cost (cell_sum: c(v)/2, else 0). A landmark
-    whose value at v or at the aim is inf (another component) bounds nothing."""
+    whose value at v or at the aim is inf (another component) bounds nothing. With ``wo`` 0 (a
+    forward search: how landmark searches run) the origin's bound is not computed."""
     count = aims.shape[1] - 1
     other = 1 - aim_side
     sign = 1.0 - 2.0 * aim_side  # the half costs' sign: d(v, t) forward, d(s, v) backward
+    both = wo != 0.0
     phi_aim = 0.0
     phi_from = 0.0
     for landmark in range(count):
@@ -45,11 +47,14 @@ def landmark_potential(marks, aims, aim_side, v, half_v, row, col, tr, tc, orow,
             a = aims[aim_side, landmark]
             if a < np.inf:
                 phi_aim = max(phi_aim, abs(a - x))
-            b = aims[other, landmark]
-            if b < np.inf:
-                phi_from = max(phi_from, abs(b - x))
+            if both:
+                b = aims[other, landmark]
+                if b < np.inf:
+                    phi_from = max(phi_from, abs(b - x))
     h_aim = max(h_scale * distance(abs(row - tr), abs(col - tc), kind),
                 phi_aim + sign * (aims[aim_side, count] - half_v))
+    if not both:
+        return wt * h_aim
     h_from = max(h_scale * distance(abs(row - orow), abs(col - ocol), kind),
                  phi_from - sign * (aims[other, count] - half_v))
     return wt * h_aim - wo * h_from
