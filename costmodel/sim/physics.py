@@ -83,16 +83,19 @@ class TerrainResponse:
     friction: np.ndarray
 
     def speed_factor(self, x: float, y: float, yaw: float) -> float:
-        """Fraction of the commanded speed the body makes at ``(x, y)`` heading ``yaw``."""
-        return float(self.speed_factors(np.asarray(x, dtype=np.float64), np.asarray(y, dtype=np.float64),
-                                        np.asarray(yaw, dtype=np.float64)))
+        """Fraction of the commanded speed the body makes at ``(x, y)`` heading ``yaw``: one pose
+        of :meth:`speed_factors`, in scalars (the simulator's step calls it once per time step;
+        through the array path a call measured 3 × the time, 70 against 20 µs)."""
+        cos, sin = np.cos(yaw), np.sin(yaw)
+        h, w = self.ground_factor.shape
+        row = min(max(int((y + self.body.front * sin) / self.resolution), 0), h - 1)
+        col = min(max(int((x + self.body.front * cos) / self.resolution), 0), w - 1)
+        return float(_factor(self._parts_at(row, col, cos, sin)))
 
     def speed_factors(self, x: np.ndarray, y: np.ndarray, yaw: np.ndarray) -> np.ndarray:
         """:meth:`speed_factor` of many poses at once (arrays of one shape): the product of
         :meth:`factor_parts`, 0 where it is below :data:`STUCK_FACTOR`."""
-        parts = self.factor_parts(x, y, yaw)
-        factor = parts["ground"] * parts["climb"] * parts["traction"]
-        return np.where(factor >= STUCK_FACTOR, factor, 0.0)
+        return _factor(self.factor_parts(x, y, yaw))
 
     def front_cells(self, x: np.ndarray, y: np.ndarray, yaw: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The cells ``(rows, cols)`` where the leading legs of poses ``(x, y, yaw)`` (m, m, radians
@@ -109,13 +112,23 @@ class TerrainResponse:
         ``"traction"`` (the feet's slope against the friction cone); the speed factor is their
         product where it is at least :data:`STUCK_FACTOR` (module docstring)."""
         row, col = self.front_cells(x, y, yaw)
-        cos, sin = np.cos(yaw), np.sin(yaw)
+        return self._parts_at(row, col, np.cos(yaw), np.sin(yaw))
+
+    def _parts_at(self, row, col, cos, sin) -> dict:
+        """:meth:`factor_parts` at cell ``row, col`` heading ``(cos, sin)``; scalars or arrays."""
         gx, gy = self.grad_x[row, col], self.grad_y[row, col]
         forward = gx * cos + gy * sin
         climb = 1.0 / (1.0 + np.maximum(forward, 0.0) / np.sqrt(1.0 + forward * forward) / self.body.cost_of_transport)
         slope2 = np.minimum(gx * gx + gy * gy, self.foot_slope2[row, col])
         traction = np.maximum(1.0 - slope2 / self.friction[row, col] ** 2, 0.0)
         return {"ground": self.ground_factor[row, col], "climb": climb, "traction": traction}
+
+
+def _factor(parts: dict):
+    """The speed factor of :meth:`TerrainResponse.factor_parts`: their product, 0 below
+    :data:`STUCK_FACTOR`."""
+    factor = parts["ground"] * parts["climb"] * parts["traction"]
+    return np.where(factor >= STUCK_FACTOR, factor, 0.0)
 
 
 def terrain_response(terrain: SimTerrain, body: Body) -> TerrainResponse:
