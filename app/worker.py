@@ -4,6 +4,10 @@ Runs one attempt of one job (train, transfer or demo seeding) with the cores' pu
 (`costmodel.train`, `costmodel.transfer`), reports each epoch's progress into the store's
 database and registers the resulting model version. Started by :class:`app.jobs.JobRunner`;
 it dies with the service that started it (Linux ``PR_SET_PDEATHSIG``).
+
+A job reads its inputs (the robot's profile, its run files, its teacher) before it imports the
+training stack (torch and the networks: about 4.6 of a failing job's 7.75 CPU-seconds), so a
+job whose inputs are gone fails in a fraction of that, with the same message.
 """
 
 from __future__ import annotations
@@ -16,14 +20,17 @@ import shutil
 import signal
 import sys
 import traceback
+from typing import TYPE_CHECKING
 
 from app.jobs import JobRecord, Jobs
 from app.jobspec import JobSpec
 from app.store import ModelVersionRecord, Store
 from costmodel.core.errors import TerrexError
 from costmodel.core.traversability import TRAVERSABLE
-from costmodel.learn.recipe import Progress
 from costmodel.core.robots import RobotProfile
+
+if TYPE_CHECKING:  # a type only: the recipe module imports the sample extraction (numba)
+    from costmodel.learn.recipe import Progress
 
 log = logging.getLogger("terrex.worker")
 DEFAULT_ENSEMBLE_WORKERS = 2
@@ -88,13 +95,14 @@ def ensemble_workers(members: int) -> int:
 
 def run_train(store: Store, spec: JobSpec, progress: Progress) -> object:
     """Train (``costmodel.train``, or an ensemble whose members train in parallel processes) as
-    ``spec`` says; the card records the robot's profile (``costmodel.io.profiles.with_profile``)."""
-    from costmodel import train
+    ``spec`` says; the card records the robot's profile (``costmodel.io.profiles.with_profile``).
+    The robot and the runs are read first, the training stack imported once they are."""
     from costmodel.io.profiles import with_profile
 
     profile = job_robot(spec)
     runs = [store.load_run(d) for d in spec.datasets]
     val_runs = [store.load_run(d) for d in spec.val_datasets] or None
+    from costmodel import train
     common = dict(robot=profile, cost=spec.cost, channels=spec.channels, epochs=spec.epochs, seed=spec.seed,
                   progress=progress, window=spec.window, **spec.recipe)
     if spec.ensemble > 1:
@@ -113,13 +121,14 @@ def run_train(store: Store, spec: JobSpec, progress: Progress) -> object:
 
 def run_transfer(store: Store, spec: JobSpec, progress: Progress) -> object:
     """Transfer the spec's teacher (``costmodel.transfer``) to its robot; the card records the
-    robot's profile."""
-    from costmodel import load_model, transfer
+    robot's profile. The robot, the teacher's folder and the runs are read first, the training
+    stack imported once they are."""
     from costmodel.io.profiles import with_profile
 
     profile = job_robot(spec)
     _, teacher_dir = store.model_dir(spec.teacher)
     runs = [store.load_run(d) for d in spec.datasets]
+    from costmodel import load_model, transfer
     model = transfer(load_model(teacher_dir), runs, robot=profile, cost=spec.cost, channels=spec.channels,
                      frozen=spec.frozen, epochs=spec.epochs, seed=spec.seed, progress=progress, **spec.recipe)
     return with_profile(model, profile)

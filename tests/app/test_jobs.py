@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import os
 import signal
+import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -162,3 +164,24 @@ def test_a_job_is_a_typed_record_whose_json_is_the_resource(jobs):
     data = job.to_dict()
     assert data["spec"] == spec(seed=3).to_dict() and data["progress"] is None and data["cancel_requested"] is False
     assert list(data)[:3] == ["id", "kind", "state"] and set(data) == {f for f in JobRecord.__dataclass_fields__}
+
+
+# a job whose inputs are gone, run by a fresh worker that reports what it imported when it ends
+_WORKER_IMPORTS = """
+import atexit, sys
+import app.worker
+atexit.register(lambda: print(sorted(m for m in ("torch", "costmodel.learn.training") if m in sys.modules)))
+sys.exit(app.worker.main(sys.argv[1:]))
+"""
+
+
+@pytest.mark.parametrize("kind, extra", [("train", {}), ("transfer", {"teacher": "gone@1"})])
+def test_a_job_whose_inputs_are_gone_fails_before_the_training_stack_is_imported(jobs, kind, extra):
+    job = jobs.submit(kind, spec(**extra))
+    jobs.claim_next()
+    done = subprocess.run([sys.executable, "-c", _WORKER_IMPORTS, "--data-dir", str(jobs.store.root), "--job", job.id,
+                           "--attempt", "1", "--parent", str(os.getpid())], capture_output=True, text=True,
+                          timeout=loaded_limit(60.0), check=True)
+    failed = jobs.get(job.id)
+    assert failed.state == "failed" and failed.error.startswith("no model" if kind == "transfer" else "no dataset")
+    assert done.stdout.strip().splitlines()[-1] == "[]"
