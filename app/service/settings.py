@@ -75,6 +75,7 @@ class Settings:
     loop_watch_file: str | None = None  # diagnosis: what delays the event loop, written here at shutdown
     server_timing: bool = False         # diagnosis: a plan's spans in a Server-Timing header
     live_on_wire: bool = True           # terrex serve answers GET /v2/health/live in its HTTP protocol (0: the app)
+    warm_up: bool = True                # load the planner, the routes and the default models at start (0: on first use)
 
     @classmethod
     def from_env(cls, **overrides) -> "Settings":
@@ -127,4 +128,5 @@ ENV: dict[str, tuple[str, type, float]] = {
     "loop_watch_file": ("TERREX_LOOP_WATCH_FILE", str, 0),
     "server_timing": ("TERREX_SERVER_TIMING", bool, 0),
     "live_on_wire": ("TERREX_LIVE_ON_WIRE", bool, 0),
+    "warm_up": ("TERREX_WARM_UP", bool, 0),
 }

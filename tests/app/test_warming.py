@@ -47,3 +47,43 @@ def test_a_step_that_never_ends_is_late_and_warm_turns_true_at_the_deadline():
         clock.now += 2.0
         assert warming.warm and warming.state() == {"seconds": 301.0, "pending": {"compute workers": 301.0},
                                                     "failed": [], "late": True}
+
+
+class StepsSeen(Warming):
+    """A warming that lists the steps entered, in order."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.seen: list[str] = []
+
+    def step(self, name: str):
+        self.seen.append(name)
+        return super().step(name)
+
+
+@pytest.mark.slow  # imports the service's app and builds its routes' validators: ~1.5 CPU-s
+@pytest.mark.parametrize("warm_up, loads", [(True, ["routes", "planner", "default models"]), (False, [])])
+def test_the_warm_up_setting_leaves_the_loads_to_first_use_and_starts_the_pools(monkeypatch, warm_up, loads):
+    import threading
+    from types import SimpleNamespace
+
+    import planner
+    from fastapi import FastAPI
+
+    from app.service.app import warm_up as run_warm_up
+
+    done = []
+    monkeypatch.setattr(planner, "warm_up", lambda: done.append("planner"))
+    monkeypatch.setattr("gc.freeze", lambda: done.append("freeze"))
+    robots = SimpleNamespace(list_robots=lambda: done.append("default models") or [])
+    context = SimpleNamespace(settings=SimpleNamespace(warm_up=warm_up), warming=StepsSeen(), store=robots,
+                              compute=SimpleNamespace(start=lambda: done.append("compute workers")))
+    parse_up = threading.Event()
+    parse_up.set()
+    # in a thread of its own, as the service runs it (the warm-up lowers its thread's priority)
+    thread = threading.Thread(target=run_warm_up, args=(context, FastAPI(), parse_up))
+    thread.start()
+    thread.join(60)
+    assert context.warming.seen == [*loads, "compute workers", "garbage collector freeze", "parse workers"]
+    assert done == [*(step for step in loads if step != "routes"), "compute workers", "freeze"]
+    assert context.warming.done.is_set() and context.warming.state() is None

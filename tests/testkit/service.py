@@ -53,10 +53,16 @@ class Server(live_server.Server):
     (``product_priorities``; by default where it has the compute workers, and every server of
     ``tests.testkit.measured.serving``). Every other test server runs its work at its own priority:
     beside busy cores a thread 5 levels down gets about a third of a nice-0 process's share, and
-    the test waits for it (a warm-up, a costmap, a plan). A value set from outside is kept."""
+    the test waits for it (a warm-up, a costmap, a plan). A value set from outside is kept.
+
+    ``warm_up=False``: the start leaves the planner's kernels, the routes' validators and the
+    default models to first use (``TERREX_WARM_UP=0``, docs/api.md): for the modules whose
+    tests never plan, ~0.6-0.9 CPU-s less per start (docs/testing.md, round 15). The default
+    keeps the product's warm-up, whose kernels a first plan would otherwise load (or, on a fresh
+    clone, compile) inside a request."""
 
     def __init__(self, data_dir: Path, *, compute_workers: bool = False, product_priorities: bool | None = None,
-                 **options) -> None:
+                 warm_up: bool = True, **options) -> None:
         options["preexec_fn"] = ending_with_parent(options.get("preexec_fn"))
         super().__init__(data_dir, **options)
         lean = {}
@@ -64,6 +70,8 @@ class Server(live_server.Server):
             lean["TERREX_COMPUTE_PROCESSES"] = "0"
         if not (compute_workers if product_priorities is None else product_priorities):
             lean["TERREX_WORKER_NICE"] = "0"
+        if not warm_up:
+            lean["TERREX_WARM_UP"] = "0"
         self.env = {**{variable: os.environ.get(variable, value) for variable, value in lean.items()}, **self.env}
 
     def start(self) -> "Server":

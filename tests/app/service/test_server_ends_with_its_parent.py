@@ -18,7 +18,7 @@ STARTS_A_SERVER = """
 import sys, time
 from pathlib import Path
 from tests.testkit.service import Server
-server = Server(Path(sys.argv[1])).start()
+server = Server(Path(sys.argv[1]), warm_up=False).start()  # (killed at once: no planner to load)
 print(server.process.pid, flush=True)
 time.sleep(600)
 """

@@ -20,9 +20,9 @@ TOKEN = "hostile-bags-token"
 @pytest.fixture(scope="module")
 def server(tmp_path_factory):
     # no compute worker processes: bags are uploads, parsed in the parse workers (whose memory is
-    # measured), and never reach one
+    # measured), and never reach one; nothing here plans (TERREX_WARM_UP=0: no planner kernels loaded)
     with serving(tmp_path_factory.mktemp("hostile-bags") / "data", env={"TERREX_API_TOKEN": TOKEN},
-                 compute_workers=False) as server:
+                 compute_workers=False, warm_up=False) as server:
         yield server
 
 

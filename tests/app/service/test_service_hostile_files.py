@@ -24,8 +24,9 @@ MAX_GROWTH_MB = 200.0
 @pytest.fixture(scope="module")
 def server(tmp_path_factory):
     """A server whose warm-up has ended: the warm-up's own imports and model loads grow the
-    server's memory, which the tests below measure per request."""
-    server = Server(tmp_path_factory.mktemp("hostile-files") / "data").start()
+    server's memory, which the tests below measure per request. Nothing here plans: the
+    planner's kernels are left to first use (``TERREX_WARM_UP=0``)."""
+    server = Server(tmp_path_factory.mktemp("hostile-files") / "data", warm_up=False).start()
     wait_warm(server)
     yield server
     server.stop()

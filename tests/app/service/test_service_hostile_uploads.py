@@ -20,8 +20,9 @@ from tests.testkit.measured import Server, assert_in_time, assert_refused, measu
 @pytest.fixture(scope="module")
 def server(tmp_path_factory):
     # no compute worker processes: these requests are uploads, parsed in the parse workers (whose
-    # memory is measured), and never reach one; each costs its start (forkserver, torch, models)
-    with serving(tmp_path_factory.mktemp("hostile-uploads") / "data", compute_workers=False) as server:
+    # memory is measured), and never reach one; each costs its start (forkserver, torch, models);
+    # nothing here plans: the planner's kernels are left to first use (TERREX_WARM_UP=0)
+    with serving(tmp_path_factory.mktemp("hostile-uploads") / "data", compute_workers=False, warm_up=False) as server:
         yield server
 
 

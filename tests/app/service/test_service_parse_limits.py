@@ -66,9 +66,10 @@ def stored_after(server: Server) -> None:
 
 def limited(tmp_path_factory, name: str, **env: str):
     """A server of one parse worker and the limits ``env``, for the block; no compute worker
-    processes (the uploads here never reach one, and each costs its start: three servers)."""
+    processes and no planner kernels loaded at its start (``TERREX_WARM_UP=0``): the uploads here
+    never reach a compute worker nor plan, and each costs its start (three servers)."""
     return serving(tmp_path_factory.mktemp(name) / "data", env={"TERREX_PARSE_PROCESSES": "1", **env},
-                   compute_workers=False)
+                   compute_workers=False, warm_up=False)
 
 
 @pytest.fixture(scope="module")
