@@ -113,9 +113,10 @@ def warm_up(context: Context, app: FastAPI, parse_up: threading.Event) -> None:
     at once), then freeze the objects alive so far; ended once the parse workers are up too
     (``parse_up``). Each step is one of ``context.warming`` (readiness says which are pending);
     a step that fails is logged and the next one runs. With ``TERREX_WARM_UP=0`` (settings'
-    ``warm_up``) the three loads are left to the first request that needs each (a service that
-    plans rarely, or a short-lived one, starts on ~0.6-0.9 CPU-seconds less: docs/testing.md,
-    round 15); the pools still start here.
+    ``warm_up``) the planner's kernels and the default models are left to the first request that
+    needs each (a service that plans rarely, or a short-lived one, starts on ~0.6-0.9 CPU-seconds
+    less: docs/testing.md, round 15); the routes (a stall of the event loop otherwise, measured by
+    the parse-limit tests' liveness) and the pools are made ready either way.
 
     Freezing moves the ~10⁵ objects of the imported libraries out of the garbage collector's
     reach: a full collection over them took ~150 ms, a pause of every request in flight."""
@@ -136,9 +137,10 @@ def warm_up(context: Context, app: FastAPI, parse_up: threading.Event) -> None:
 
     lower_thread_priority()  # (and the torch and numba thread pools it may start)
     warming = context.warming
-    loads = (("routes", lambda: warm_routes(app)), ("planner", planner_kernels), ("default models", default_models))
-    steps = (*(loads if context.settings.warm_up else ()), ("compute workers", context.compute.start),
-             ("garbage collector freeze", gc.freeze), ("parse workers", parse_workers))
+    loads = (("planner", planner_kernels), ("default models", default_models))
+    steps = (("routes", lambda: warm_routes(app)), *(loads if context.settings.warm_up else ()),
+             ("compute workers", context.compute.start), ("garbage collector freeze", gc.freeze),
+             ("parse workers", parse_workers))
     for name, step in steps:
         try:
             with warming.step(name):

@@ -75,7 +75,7 @@ class Settings:
     loop_watch_file: str | None = None  # diagnosis: what delays the event loop, written here at shutdown
     server_timing: bool = False         # diagnosis: a plan's spans in a Server-Timing header
     live_on_wire: bool = True           # terrex serve answers GET /v2/health/live in its HTTP protocol (0: the app)
-    warm_up: bool = True                # load the planner, the routes and the default models at start (0: on first use)
+    warm_up: bool = True                # load the planner's kernels and the default models at start (0: on first use)
 
     @classmethod
     def from_env(cls, **overrides) -> "Settings":

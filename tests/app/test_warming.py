@@ -62,7 +62,7 @@ class StepsSeen(Warming):
 
 
 @pytest.mark.slow  # imports the service's app and builds its routes' validators: ~1.5 CPU-s
-@pytest.mark.parametrize("warm_up, loads", [(True, ["routes", "planner", "default models"]), (False, [])])
+@pytest.mark.parametrize("warm_up, loads", [(True, ["planner", "default models"]), (False, [])])
 def test_the_warm_up_setting_leaves_the_loads_to_first_use_and_starts_the_pools(monkeypatch, warm_up, loads):
     import threading
     from types import SimpleNamespace
@@ -84,6 +84,6 @@ def test_the_warm_up_setting_leaves_the_loads_to_first_use_and_starts_the_pools(
     thread = threading.Thread(target=run_warm_up, args=(context, FastAPI(), parse_up))
     thread.start()
     thread.join(60)
-    assert context.warming.seen == [*loads, "compute workers", "garbage collector freeze", "parse workers"]
-    assert done == [*(step for step in loads if step != "routes"), "compute workers", "freeze"]
+    assert context.warming.seen == ["routes", *loads, "compute workers", "garbage collector freeze", "parse workers"]
+    assert done == [*loads, "compute workers", "freeze"]
     assert context.warming.done.is_set() and context.warming.state() is None

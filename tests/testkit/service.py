@@ -55,8 +55,7 @@ class Server(live_server.Server):
     beside busy cores a thread 5 levels down gets about a third of a nice-0 process's share, and
     the test waits for it (a warm-up, a costmap, a plan). A value set from outside is kept.
 
-    ``warm_up=False``: the start leaves the planner's kernels, the routes' validators and the
-    default models to first use (``TERREX_WARM_UP=0``, docs/api.md): for the modules whose
+    ``warm_up=False``: the start leaves the planner's kernels and the default models to first use (``TERREX_WARM_UP=0``, docs/api.md): for the modules whose
     tests never plan, ~0.6-0.9 CPU-s less per start (docs/testing.md, round 15). The default
     keeps the product's warm-up, whose kernels a first plan would otherwise load (or, on a fresh
     clone, compile) inside a request."""

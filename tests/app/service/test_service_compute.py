@@ -121,19 +121,28 @@ def test_a_killed_worker_is_replaced(server, client):
     wait_until(lambda: len(spawned_children(server.process.pid)) >= 1, loaded_limit(60), "a compute worker again")
 
 
-def test_without_compute_processes_the_work_threads_score(tmp_path):
+@pytest.fixture()
+def threads_only(shared_server, tmp_path):
+    """A service without compute processes: the session's shared one (a test server scores in its
+    work threads: ``TERREX_COMPUTE_PROCESSES=0``; its costmaps here are of this test's own maps),
+    or one of its own where the variable was set otherwise from outside."""
+    if shared_server.env.get("TERREX_COMPUTE_PROCESSES") == "0":
+        yield shared_server
+        return
     server = Server(tmp_path / "data", env={"TERREX_COMPUTE_PROCESSES": "0"}).start()
-    try:
-        import httpx
+    yield server
+    server.stop()
 
-        with httpx.Client(base_url=server.base, timeout=loaded_limit(120)) as client:
-            (info,) = post_costmaps(client, [30])
-            assert client.get(info["links"]["png"]).status_code == 200
-            assert_problem(client.post("/v1/costmaps", json={"map_id": "0" * 64, **GEOMETRIC}), 404, "not-found")
-        assert spawned_children(server.process.pid) == []
-        assert has_matplotlib(server.process.pid)
-    finally:
-        server.stop()
+
+def test_without_compute_processes_the_work_threads_score(threads_only):
+    import httpx
+
+    with httpx.Client(base_url=threads_only.base, timeout=loaded_limit(120)) as client:
+        (info,) = post_costmaps(client, [30])
+        assert client.get(info["links"]["png"]).status_code == 200
+        assert_problem(client.post("/v1/costmaps", json={"map_id": "0" * 64, **GEOMETRIC}), 404, "not-found")
+    assert spawned_children(threads_only.process.pid) == []
+    assert has_matplotlib(threads_only.process.pid)
 
 
 def test_a_costmap_computed_again_under_its_id_is_drawn_anew(tmp_path):
