@@ -17,7 +17,8 @@ PROBLEM = "application/problem+json"
 
 @pytest.fixture(scope="module")
 def secured(tmp_path_factory):
-    server = Server(tmp_path_factory.mktemp("auth") / "data", env={"TERREX_API_TOKEN": TOKEN}).start()
+    # (nothing here plans: the planner's kernels are not loaded at its start, TERREX_WARM_UP=0)
+    server = Server(tmp_path_factory.mktemp("auth") / "data", env={"TERREX_API_TOKEN": TOKEN}, warm_up=False).start()
     yield server
     server.stop()
 
@@ -101,7 +102,7 @@ def test_a_login_gives_a_session_cookie_that_never_holds_the_token(secured):
 
 
 def test_metrics_can_be_left_open(tmp_path):
-    server = Server(tmp_path / "data", env={"TERREX_API_TOKEN": TOKEN, "TERREX_OPEN_METRICS": "1"}).start()
+    server = Server(tmp_path / "data", env={"TERREX_API_TOKEN": TOKEN, "TERREX_OPEN_METRICS": "1"}, warm_up=False).start()
     try:
         with server.client() as client:
             assert client.get("/metrics").status_code == 200

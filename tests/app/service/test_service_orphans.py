@@ -78,7 +78,7 @@ def files(tmp_path_factory) -> dict[str, bytes]:
 def test_no_orphans_after_kills_during_a_write_storm(tmp_path, files):
     data = tmp_path / "data"
     rng = random.Random(26)
-    server = Server(data).start()
+    server = Server(data, warm_up=False).start()  # (nothing here plans: no planner kernels to load)
     try:
         for kill in range(KILLS):
             stop, stored = threading.Event(), []
@@ -105,7 +105,7 @@ def test_no_orphans_after_kills_during_a_write_storm(tmp_path, files):
                 (some.parent / f".{some.name}.half.tmp").write_bytes(b"half")
                 (data / "tmp" / "upload.h5").write_bytes(b"in flight")
                 (data / "models" / ("cd" * 32)).mkdir(parents=True, exist_ok=True)
-            server = Server(data).start()
+            server = Server(data, warm_up=False).start()
             assert store_orphans(data) == [], f"after kill {kill + 1}"
             assert rows_without_files(data) == [], f"after kill {kill + 1}"
         with server.client() as client:

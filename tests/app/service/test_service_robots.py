@@ -24,7 +24,8 @@ def server(tmp_path_factory):
     # an ensemble job's members one after the other in its worker (the product's default trains
     # them in two spawned processes, each importing torch: ~4 CPU-s apiece for two 1-epoch members;
     # that pool is costmodel.learn.ensembles', tested in tests/costmodel/test_ensemble.py)
-    server = Server(tmp_path_factory.mktemp("robots") / "data", env={"TERREX_ENSEMBLE_WORKERS": "1"}).start()
+    # (nothing here plans: the planner's kernels are not loaded at its start, TERREX_WARM_UP=0)
+    server = Server(tmp_path_factory.mktemp("robots") / "data", env={"TERREX_ENSEMBLE_WORKERS": "1"}, warm_up=False).start()
     yield server
     server.stop()
 
