@@ -28,6 +28,7 @@ from app.store import ModelVersionRecord, Store
 from costmodel.core.errors import TerrexError
 from costmodel.core.traversability import TRAVERSABLE
 from costmodel.core.robots import RobotProfile
+from costmodel.core.run import Run
 
 if TYPE_CHECKING:  # a type only: the recipe module imports the sample extraction (numba)
     from costmodel.learn.recipe import Progress
@@ -93,15 +94,28 @@ def ensemble_workers(members: int) -> int:
     return max(1, min(members, int(os.environ.get("TERREX_ENSEMBLE_WORKERS", DEFAULT_ENSEMBLE_WORKERS))))
 
 
+def check_layers(runs: list[Run], channels: list[str]) -> None:
+    """Each run's map has every layer of ``channels`` or can derive it (``costmodel.model.derived``):
+    else the error the training's sampling gives (``TerrainMap.layer``'s, naming the layer and
+    those present), before the training stack is imported."""
+    from costmodel.model.derived import derived_of, missing_layers
+
+    for run in runs:
+        for name in missing_layers(run.map, channels, derived_of(channels)):
+            run.map.layer(name)  # raises: one wording of the error, the map's own
+
+
 def run_train(store: Store, spec: JobSpec, progress: Progress) -> object:
     """Train (``costmodel.train``, or an ensemble whose members train in parallel processes) as
     ``spec`` says; the card records the robot's profile (``costmodel.io.profiles.with_profile``).
-    The robot and the runs are read first, the training stack imported once they are."""
+    The robot and the runs are read and the runs' layers checked first, the training stack
+    imported once they are."""
     from costmodel.io.profiles import with_profile
 
     profile = job_robot(spec)
     runs = [store.load_run(d) for d in spec.datasets]
     val_runs = [store.load_run(d) for d in spec.val_datasets] or None
+    check_layers([*runs, *(val_runs or [])], spec.channels if spec.channels is not None else list(profile.channels))
     from costmodel import train
     common = dict(robot=profile, cost=spec.cost, channels=spec.channels, epochs=spec.epochs, seed=spec.seed,
                   progress=progress, window=spec.window, **spec.recipe)

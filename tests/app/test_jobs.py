@@ -166,7 +166,7 @@ def test_a_job_is_a_typed_record_whose_json_is_the_resource(jobs):
     assert list(data)[:3] == ["id", "kind", "state"] and set(data) == {f for f in JobRecord.__dataclass_fields__}
 
 
-# a job whose inputs are gone, run by a fresh worker that reports what it imported when it ends
+# a job whose inputs are bad, run by a fresh worker that reports what it imported when it ends
 _WORKER_IMPORTS = """
 import atexit, sys
 import app.worker
@@ -175,13 +175,21 @@ sys.exit(app.worker.main(sys.argv[1:]))
 """
 
 
-@pytest.mark.parametrize("kind, extra", [("train", {}), ("transfer", {"teacher": "gone@1"})])
-def test_a_job_whose_inputs_are_gone_fails_before_the_training_stack_is_imported(jobs, kind, extra):
+@pytest.mark.parametrize("kind, extra, error", [
+    ("train", {}, "no dataset"),                                  # its run file gone
+    ("transfer", {"teacher": "gone@1"}, "no model"),              # its teacher gone
+    ("train", {"channels": ["elevation", "no_such_layer"]}, "map has no layer 'no_such_layer' (layers: elevation, a, b)"),
+])
+def test_a_job_whose_inputs_are_bad_fails_before_the_training_stack_is_imported(jobs, sim_run_files, kind, extra, error):
+    if "channels" in extra:  # a stored run without that layer
+        upload = jobs.store.temp_file(".h5")
+        upload.write_bytes(sim_run_files["scarab2"][0].read_bytes())
+        extra = {**extra, "datasets": [jobs.store.add_dataset(upload)[0].id]}
     job = jobs.submit(kind, spec(**extra))
     jobs.claim_next()
     done = subprocess.run([sys.executable, "-c", _WORKER_IMPORTS, "--data-dir", str(jobs.store.root), "--job", job.id,
                            "--attempt", "1", "--parent", str(os.getpid())], capture_output=True, text=True,
                           timeout=loaded_limit(60.0), check=True)
     failed = jobs.get(job.id)
-    assert failed.state == "failed" and failed.error.startswith("no model" if kind == "transfer" else "no dataset")
+    assert failed.state == "failed" and failed.error.startswith(error), failed.error
     assert done.stdout.strip().splitlines()[-1] == "[]"
