@@ -447,6 +447,14 @@ def test_cancel_of_a_job_on_ray_stops_its_task(ray_server, sim_run_files):
         wait_until(lambda: not job_task_pids(job_id), loaded_limit(30), "the task's worker to stop")
 
 
+# The killed jobs' length: a kill comes once the test has seen the job's first epoch (the runner's
+# 0.2 s tick, then the test's 0.1 s poll), and the job must still be running then, or it is not
+# the behaviour under test (the tests say so: their states and attempts would differ). 11 epochs
+# of margin (~0.24 s each on an idle machine, slowed by load as the tick and poll are) against
+# ~0.3 s of latency; each later attempt runs them all, so fewer is cheaper (40 until round 15).
+KILLED_JOB_EPOCHS = 12
+
+
 def kill_job_worker(job_id: str) -> None:
     pids = wait_until(lambda: job_task_pids(job_id), loaded_limit(60), "the job's task")
     os.kill(pids[0], signal.SIGKILL)
@@ -455,7 +463,7 @@ def kill_job_worker(job_id: str) -> None:
 def test_a_killed_worker_is_retried_then_the_job_fails_saying_why(ray_server, sim_run_files):
     with ray_server.client() as client:
         datasets = upload_runs(client, sim_run_files["scarab2"])
-        body = {"kind": "train", "robot": "scarab2", "datasets": datasets[:1], "epochs": 40}
+        body = {"kind": "train", "robot": "scarab2", "datasets": datasets[:1], "epochs": KILLED_JOB_EPOCHS}
         # killed once: Ray runs the task again (TERREX_RAY_MAX_RETRIES=1), the job succeeds
         location = client.post("/v1/jobs", json=body).headers["location"]
         job_id = location.rsplit("/", 1)[1]
@@ -483,7 +491,7 @@ def test_service_killed_during_a_ray_job_requeues_it_on_restart(ray_server, sim_
     with ray_server.client() as client:
         datasets = upload_runs(client, sim_run_files["scarab2"])
         location = client.post("/v1/jobs", json={"kind": "train", "robot": "scarab2", "datasets": datasets[:1],
-                                                 "epochs": 40, "name": "restarted"}).headers["location"]
+                                                 "epochs": KILLED_JOB_EPOCHS, "name": "restarted"}).headers["location"]
         job_id = location.rsplit("/", 1)[1]
         trained_an_epoch(client, location)
     ray_server.kill()
