@@ -229,7 +229,9 @@ def test_unlearnable_cost_falls_back_to_the_constant(runs):
     for k, run in enumerate(runs[:6]):
         cost = 2.0 + np.random.default_rng(k).exponential(1.0, len(run.trajectory))
         noisy.append(Run(run.robot, run.area, run.source, run.map, run.trajectory, {"velocity": cost}))
-    model = costmodel.train(noisy[:4], robot="scarab2", cost="velocity", epochs=30, seed=0, val_runs=noisy[4:],
+    # 15 epochs: the network over-fits the noise as after 30 (validation RMSE 0.9583 against the
+    # constant's 0.9553; 0.9588 after 30), at half the CPU (round 15)
+    model = costmodel.train(noisy[:4], robot="scarab2", cost="velocity", epochs=15, seed=0, val_runs=noisy[4:],
                             lr=1e-2, patience=None, weight_decay=0.0, augmentation=None, fallback="constant",
                             architecture_id=ARCHITECTURE_ID)
     fallback = model.card["training"]["fallback"]
@@ -238,7 +240,7 @@ def test_unlearnable_cost_falls_back_to_the_constant(runs):
     level = np.mean(extract_samples(noisy[:4], channels=["elevation", "a", "b"], window=8, cost="velocity").costs)
     assert np.nanmax(np.abs(costs - level)) < 1e-4 * level and np.isfinite(costs).sum() > 0
     # off, the over-fitted network is kept
-    kept = costmodel.train(noisy[:4], robot="scarab2", cost="velocity", epochs=30, seed=0, val_runs=noisy[4:],
+    kept = costmodel.train(noisy[:4], robot="scarab2", cost="velocity", epochs=15, seed=0, val_runs=noisy[4:],
                            lr=1e-2, patience=None, weight_decay=0.0, augmentation=None, fallback=None,
                            architecture_id=ARCHITECTURE_ID)
     assert not kept.card["training"]["fallback"]["used"] and np.nanstd(kept.costmap(runs[0].map)) > 0.01
@@ -248,8 +250,10 @@ def test_early_stopping_ends_training_and_the_thesis_recipe_runs_every_epoch(run
     noisy = [Run(r.robot, r.area, r.source, r.map, r.trajectory,
                  {"velocity": 2.0 + np.random.default_rng(k).exponential(1.0, len(r.trajectory))})
              for k, r in enumerate(runs[:4])]
+    # the default recipe's learning rate: its best epoch is the 10th, stopped at the 15th (with
+    # lr=1e-2 until round 15: the 31st and 36th, twice the CPU)
     stopped = costmodel.train(noisy[:3], robot="scarab2", cost="velocity", epochs=200, seed=0, val_runs=noisy[3:],
-                              lr=1e-2, patience=5)
+                              patience=5)
     training = stopped.card["training"]
     assert training["epochs_run"] < 200 and training["epochs_run"] - training["best_epoch"] == 5
     thesis = costmodel.train(noisy[:3], robot="scarab2", cost="velocity", epochs=8, seed=0, val_runs=noisy[3:],
