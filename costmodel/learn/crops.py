@@ -194,8 +194,11 @@ def crop_outputs(network: FourierNet, batch: CropBatch) -> torch.Tensor:
     position what ``network.outputs`` gives there for a window alone (module docstring)."""
     a, patch = network.architecture, batch.patch
     x = batch.crops if network.adapter is None else network.adapter(batch.crops)
-    for _, _, layer in network.layer_list():  # the network's own layers, three acting on the crop's grid
+    features = x
+    for _, name, layer in network.layer_list():  # the network's own layers, three acting on the crop's grid
         block = patch - (batch.crops.shape[2] - x.shape[2])  # the window block each position of x stands for
+        if name == "dense2":
+            x = network.head_input(x, features, patch - 2 * a.reach)
         if isinstance(layer, nn.BatchNorm2d):
             x = weighted_batch_norm(x, batch.cover(block), layer)
         elif isinstance(layer, BoxAverage):  # each window's box of (block − 2G)² positions, at every position

@@ -13,7 +13,7 @@ from costmodel.core.errors import MapError, ModelError
 from costmodel.core.robots import check_frame
 from costmodel.core.terrain_map import MAX_RESOLUTION, MIN_RESOLUTION, check_name
 from costmodel.io.json_input import parse_json
-from costmodel.model.derived import check_derived
+from costmodel.model.derived import RELIEF, check_derived
 from costmodel.model.features import ELEVATION_FEATURES, FEATURES_ID, feature_channels
 from costmodel.model.fourier import FOURIER_ID, FOURIER_OUTPUT, FourierArchitecture, FourierNet
 from costmodel.model.linear_head import RESIDUAL_ID, RESIDUAL_OUTPUT, LinearHead
@@ -93,6 +93,8 @@ def validate_card(card: object) -> dict:
         raise ModelError(str(exc)) from None
     _number(card, "version", 1, MAX_VERSION)
     check_window(card["window"])
+    if isinstance(widths, FourierArchitecture) and widths.relief_readout and RELIEF not in channels:
+        raise ModelError(f"model card architecture relief_readout reads the layer {RELIEF}: its channels must hold it")
     if isinstance(widths, FourierArchitecture) and card["window"] < widths.min_window():
         raise ModelError(f"model card window {card['window']} is too narrow for a readout reach of {widths.reach} "
                          f"cells (at least {widths.min_window()} cells)")

@@ -49,7 +49,7 @@ from costmodel.model.dense_features import channels_last_features
 from costmodel.model.dense_gemm import gemm_operands, sgemm_address
 from costmodel.model.dense_readout import readout_coefficients, stencil_taps
 from costmodel.model.features import unknown_cells
-from costmodel.model.fourier import BoxAverage, FourierNet
+from costmodel.model.fourier import BoxAverage, FourierNet, relief_terms
 from costmodel.model.heap import hold_tile_buffers
 from costmodel.model.network import LAYER_NAMES, GlobalAveragePool, TrunkNet
 from costmodel.model.oriented import direction, gather, nearest_centre, pivot, sample_block, window_centres
@@ -114,6 +114,15 @@ class DenseScorer:
             }
             if self.reach:
                 params["w5"] = network.kernels.detach()
+            # a relief readout: dense2's columns for its terms, added to layer 13 after the fused
+            # layers (dense2 is linear, so its two parts sum to the one layer)
+            self.relief = isinstance(network, FourierNet) and bool(network.architecture.relief_readout)
+            if self.relief:
+                assert isinstance(network, FourierNet)
+                hidden = d1.weight.shape[0]
+                params["w4"], params["w6"] = params["w4"][:, :hidden], d2.weight.detach()[:, hidden:, None, None]
+                params["w7"], params["b7"] = network.relief_row()
+                params["relief_scales"] = network.relief_scales
         self.params = {name: (value.to(self.device, torch.float32).contiguous(memory_format=torch.channels_last)
                               if value.ndim == 4 else value.to(self.device, torch.float32).contiguous())
                        for name, value in params.items()}
@@ -139,19 +148,22 @@ class DenseScorer:
         macs = p["w1"][0].numel() * c1 + p["w2"][0].numel() * c2 + c2 * d + d * p["w4"].shape[0]
         if self.reach:
             macs += p["w5"].numel()
+        if self.relief:
+            macs += p["w6"].shape[0] * p["w6"].shape[1] + p["w7"].shape[1]
         return 2 * macs + 3 * c1 + 2 * self.pool_box * d
 
     def _forward(self, x: torch.Tensor) -> torch.Tensor:
         p = self.params
+        features = x
         if x.device.type == "cpu" and x.shape[0] == 1 and torch.backends.mkldnn.is_available():
-            x = fused_layers(x, self.params, self.kernel_params, self.pool_box)
+            x = self._add_relief(fused_layers(x, self.params, self.kernel_params, self.pool_box), features)
             return self._fused_readout(x) if self.reach else x
         x = F.prelu(F.conv2d(x, p["w1"], p["b1"]), p["a1"])
         x = max_pool_2x2(x)
         x = F.prelu(F.conv2d(x, p["w2"], p["b2"]), p["a2"])
         # dense1 and the average commute (both linear): average its narrower output
         x = F.prelu(box_average(F.conv2d(x, p["w3"], p["b3"]), self.pool_box), p["a3"])
-        x = F.conv2d(x, p["w4"], p["b4"])
+        x = self._add_relief(F.conv2d(x, p["w4"], p["b4"]), features)
         if not self.reach:
             return x
         # the readout circles: the G readout maps through their fixed stencil, added to the
@@ -159,6 +171,15 @@ class DenseScorer:
         count, g = self.out_channels, self.reach
         own = x[:, :count, g:x.shape[2] - g, g:x.shape[3] - g]
         return own + F.conv2d(x[:, count:], p["w5"])
+
+    def _add_relief(self, x: torch.Tensor, features: torch.Tensor) -> torch.Tensor:
+        """Layer 13's outputs ``x`` plus a relief readout's part of them (dense2's columns for
+        ``costmodel.model.fourier.relief_terms`` of the tile's input ``features``), in place."""
+        if not self.relief:
+            return x
+        p = self.params
+        terms = relief_terms(F.conv2d(features, p["w7"], p["b7"]), self.corners - 2 * self.reach, p["relief_scales"])
+        return x.add_(F.conv2d(terms, p["w6"]))
 
     def _fused_readout(self, x: torch.Tensor) -> torch.Tensor:
         """The readout of one CPU tile's layer 13 (``fused_layers``' channels-last output) over the

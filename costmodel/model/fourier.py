@@ -27,6 +27,19 @@ the trunk. The cost at θ is ``c_max · tanh(exp(z(θ)) / c_max)`` (Eq. 9, as in
 (2G + 1)²`` readout stencil and ``K · (2M + 1)`` multiply-adds per cell; a single pose at a
 continuous yaw is the same formula (:func:`heading_basis`).
 
+**The relief readout** (optional, ``FourierArchitecture.relief_readout``: scales ``r_1 … r_S``
+metres; off by default and absent from the card then, so older cards load and score as before).
+The derived layer ``elevation.relief`` (``costmodel.model.derived``: the simulator's relief on
+the observed map) is read **at each footprint window's centre** — the readout circles' points and
+the cell itself — straight from the input features, through the fixed saturating transforms
+``1 / (1 + (R / r_j)²)``, and enters layer 13 (dense2) as ``S`` inputs beside dense1's
+(:func:`relief_terms`). So ``h_g(p)`` holds a learned linear mix of those transforms of the relief
+at ``p``, and the readout stencil reads it ``g`` cells ahead along θ: the relief the leading legs
+meet reaches z(θ) without being blurred through a whole footprint window's trunk. dense2 stays the
+one last linear layer (what the fall-back, the classifier's calibration and transfer scale), and
+the terms are a per-position function of the corner features, so the dense costmap, the crops
+and single windows compute them alike. The model must read ``elevation.relief``.
+
 The window's symmetries act on the heading exactly (``costmodel.learn.augment``): a
 transposition maps θ to π/2 − θ, a flip of x to π − θ, a flip of y to −θ — the heading's
 direction ``(cos θ, sin θ)`` transforms like the slope ``(dx, dy)``.
@@ -35,19 +48,25 @@ direction ``(cos θ, sin θ)`` transforms like the slope ``(dx, dy)``.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+import math
+from dataclasses import asdict, dataclass
 
 import numpy as np
 import torch
+import torch.nn.functional as F
 from torch import nn
 
 from costmodel.core.errors import ModelError
+from costmodel.model.derived import RELIEF
+from costmodel.model.features import DEFAULT_SCALES
 from costmodel.model.network import MIN_WINDOW, Architecture, TrunkNet
 
 FOURIER_ID = "terrex-fourier-v1"
 MAX_HARMONICS = 16
 MAX_REACH = 8
 READOUT_SAMPLES = 64            # points on each readout circle the projection integrates over
+MAX_RELIEF_SCALES = 8           # the relief readout's saturating transforms, at most
+MAX_RELIEF_SCALE_M = 1.0
 AXIS_EPSILON = 1e-12            # as costmodel.model.oriented: quarter turns sample grid points exactly
 FOURIER_OUTPUT = ("c_max*tanh(exp(z(yaw))/c_max), z(yaw) = a0 + sum_m a_m cos(m yaw) + b_m sin(m yaw), "
                   "coefficients = own + readout circles of radius 1..reach")
@@ -57,10 +76,13 @@ FOURIER_OUTPUT = ("c_max*tanh(exp(z(yaw))/c_max), z(yaw) = a0 + sum_m a_m cos(m 
 class FourierArchitecture(Architecture):
     """The widths of ``terrex-cnn-v1`` plus ``harmonics`` M (0 … :data:`MAX_HARMONICS`: the
     2M + 1 coefficients of z(θ); M = 0 does not depend on the heading) and ``reach`` G
-    (0 … :data:`MAX_REACH` cells: the readout circles of radius 1 … G)."""
+    (0 … :data:`MAX_REACH` cells: the readout circles of radius 1 … G), and ``relief_readout``,
+    the scales (metres, each in (0, :data:`MAX_RELIEF_SCALE_M`], at most :data:`MAX_RELIEF_SCALES`)
+    of the relief readout's transforms (module docstring; empty: none, the card without the field)."""
 
     harmonics: int = 4
     reach: int = 3
+    relief_readout: tuple[float, ...] = ()
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -68,6 +90,32 @@ class FourierArchitecture(Architecture):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value <= high:
                 raise ModelError(f"architecture {name} must be an integer in 0..{high}, got {value!r}")
+        scales = self.relief_readout
+        if (not isinstance(scales, (list, tuple)) or len(scales) > MAX_RELIEF_SCALES
+                or not all(isinstance(r, (int, float)) and not isinstance(r, bool) and math.isfinite(r)
+                           and 0 < r <= MAX_RELIEF_SCALE_M for r in scales)):
+            raise ModelError(f"architecture relief_readout must be a list of at most {MAX_RELIEF_SCALES} scales "
+                             f"in (0, {MAX_RELIEF_SCALE_M:g}] metres, got {scales!r}")
+        object.__setattr__(self, "relief_readout", tuple(float(r) for r in scales))
+
+    def to_dict(self) -> dict:
+        """The card's ``architecture.layers``; ``relief_readout`` only when there is one (so a
+        card without it is byte for byte as before the option)."""
+        data = asdict(self)
+        if self.relief_readout:
+            data["relief_readout"] = list(self.relief_readout)
+        else:
+            del data["relief_readout"]
+        return data
+
+    @classmethod
+    def from_dict(cls, data: object) -> FourierArchitecture:
+        """From a card's ``architecture.layers`` (without ``relief_readout``: none)."""
+        if isinstance(data, dict) and "relief_readout" not in data:
+            data = {**data, "relief_readout": []}
+        architecture = super().from_dict(data)
+        assert isinstance(architecture, FourierArchitecture)
+        return architecture
 
     @property
     def coefficients(self) -> int:
@@ -114,6 +162,21 @@ def readout_kernels(reach: int, harmonics: int) -> np.ndarray:
     return kernels
 
 
+def relief_terms(relief: torch.Tensor, footprint_corners: int, scales: torch.Tensor) -> torch.Tensor:
+    """The relief readout's inputs of layer 13: ``relief`` ``[N, 1, h, w]``, the relief feature on a
+    grid of corners (a window's, a crop's or a map tile's), → ``[N, S, h − n + 1, w − n + 1]`` for
+    footprint windows of ``n = footprint_corners`` corners, position ``(i, j)`` the footprint window
+    whose first corner is ``(i, j)`` (layer 9's grid): ``1 / (1 + (R / r_s)²)`` of the relief ``R``
+    at the window's centre (its middle corner, or for an even count the mean of its middle 2 × 2)
+    for each scale ``r_s`` of ``scales`` ``[S]`` (feature units)."""
+    even = footprint_corners % 2 == 0
+    centre = F.avg_pool2d(relief, 2, stride=1) if even else relief
+    first = (footprint_corners - 1) // 2
+    rows, cols = relief.shape[2] - footprint_corners + 1, relief.shape[3] - footprint_corners + 1
+    ratio = centre[:, :, first:first + rows, first:first + cols] / scales.view(1, -1, 1, 1)
+    return 1.0 / (1.0 + ratio * ratio)
+
+
 class BoxAverage(nn.Module):
     """Layer 9: ``[N, C, h, w] → [N, C, 2G + 1, 2G + 1]``, the mean of each channel over each
     ``(h − 2G) × (w − 2G)`` box (stride 1): the global average pooling of every footprint
@@ -143,18 +206,47 @@ class FourierNet(TrunkNet):
         if not isinstance(architecture, FourierArchitecture):
             raise ModelError("a Fourier network needs a FourierArchitecture")
         a = architecture
+        if a.relief_readout and RELIEF not in features:
+            raise ModelError(f"a relief readout reads the layer {RELIEF}: the model's channels must hold it")
         super().__init__(features, a, adapter_from, pool=BoxAverage(a.reach), pooled=a.conv2,
-                         outputs=a.coefficients + a.reach)
-        # a fixed stencil, not a weight: not in the state dict (the artifact holds weights only)
+                         outputs=a.coefficients + a.reach, head_inputs=len(a.relief_readout))
+        # fixed stencils, not weights: not in the state dict (the artifact holds weights only)
         self.register_buffer("kernels", torch.from_numpy(readout_kernels(a.reach, a.harmonics)).float(),
                              persistent=False)
+        scale = DEFAULT_SCALES[RELIEF]       # the relief feature's units: metres × this
+        self.register_buffer("relief_scales", torch.tensor([r * scale for r in a.relief_readout]),
+                             persistent=False)
+
+    def head_input(self, hidden: torch.Tensor, features: torch.Tensor, footprint_corners: int) -> torch.Tensor:
+        """Layer 13's input at every position: layer 12's outputs ``hidden`` ``[N, dense, h, w]``,
+        with a relief readout also its :func:`relief_terms` of the (adapted) input ``features``
+        on the same grid, for footprint windows of ``footprint_corners`` corners."""
+        if not self.architecture.relief_readout:
+            return hidden
+        index = self.features.index(RELIEF)
+        terms = relief_terms(features[:, index:index + 1], footprint_corners, self.relief_scales)
+        return torch.cat([hidden, terms.to(hidden.dtype)], dim=1)
+
+    def relief_row(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """``(weight [1, C_in, 1, 1], bias [1])``: the relief feature of layer 1's input from the
+        network's own input features — the adapter's row when there is one (whole-map scoring
+        folds the adapter away)."""
+        index = self.features.index(RELIEF)
+        if self.adapter is not None:
+            return self.adapter.weight[index:index + 1].detach(), self.adapter.bias[index:index + 1].detach()
+        weight = torch.zeros(1, len(self.features), 1, 1)
+        weight[0, index] = 1.0
+        return weight, torch.zeros(1)
 
     def outputs(self, x: torch.Tensor) -> torch.Tensor:
         """``[N, C_in, w-1, w-1]`` window features → ``[N, 2M + 1 + G, 2G + 1, 2G + 1]``, layer 13
         at every footprint window within ``G`` cells of the centre."""
         if self.adapter is not None:
             x = self.adapter(x)
-        for _, _, layer in self.layer_list():
+        features, footprint = x, x.shape[-1] - 2 * self.architecture.reach
+        for _, name, layer in self.layer_list():
+            if name == "dense2":
+                x = self.head_input(x, features, footprint)
             # the dense layers act on each position's channels: as 1 × 1 convolutions
             x = (nn.functional.conv2d(x, layer.weight[:, :, None, None], layer.bias) if isinstance(layer, nn.Linear)
                  else layer(x))

@@ -133,11 +133,12 @@ def name_aware_adapter(from_channels: Sequence[str], to_channels: Sequence[str])
 
 class TrunkNet(nn.Module):
     """What the cost networks share: the optional name-aware adapter, the 13 layers of the
-    table above (layer 9, the pooling, and the width of layer 13 are the subclass's), their
-    numbering for freezing, and the tensor inventory an artifact is checked against."""
+    table above (layer 9, the pooling, and the width of layer 13 are the subclass's; so are
+    ``head_inputs``, inputs of layer 13 beside dense1's, e.g. a heading-aware network's relief
+    readout), their numbering for freezing, and the tensor inventory an artifact is checked against."""
 
     def __init__(self, features: Sequence[str], architecture: Architecture, adapter_from: Sequence[str] | None,
-                 *, pool: nn.Module, pooled: int, outputs: int) -> None:
+                 *, pool: nn.Module, pooled: int, outputs: int, head_inputs: int = 0) -> None:
         super().__init__()
         if not features:
             raise ModelError("a cost network needs at least one input feature channel")
@@ -160,7 +161,7 @@ class TrunkNet(nn.Module):
             nn.Linear(pooled, a.dense),
             nn.PReLU(a.dense),
             nn.Dropout(a.dropout),
-            nn.Linear(a.dense, outputs),
+            nn.Linear(a.dense + head_inputs, outputs),
         ), strict=True)))
         self.frozen_layers = 0
 

@@ -8,7 +8,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
-from tests.testkit.heading import random_heading_model, random_map
+from tests.testkit.heading import CHANNELS, random_heading_model, random_map
 from tests.testkit.synthetic import synthetic_run
 
 from costmodel.core.errors import ModelError, TerrexError
@@ -21,6 +21,7 @@ from costmodel.learn.metrics import heading_inputs, network_predictions, rmse, s
 from costmodel.learn.recipe import ARCHITECTURE_IDS
 from costmodel.learn.training import train, train_cost_model
 from costmodel.model.cost_model import CostModel
+from costmodel.model.derived import RELIEF
 from costmodel.model.loading import load_model
 from costmodel.model.costmaps import planning_costmap, score
 from costmodel.model.fourier import FOURIER_ID
@@ -53,8 +54,11 @@ def test_score_takes_the_heading_model_like_any_model():
     assert back.resampled and back.on_map_grid and back.mean.shape == coarse.shape
 
 
-def test_shrinking_and_the_constant_fold_into_the_heading_head_exactly():
-    model = random_heading_model()
+@pytest.mark.parametrize("readout", [(), (0.025, 0.05, 0.1)], ids=["map_layers", "relief_readout"])
+def test_shrinking_and_the_constant_fold_into_the_heading_head_exactly(readout):
+    """z → z₀ + α (z − z₀) folded into dense2 (with the relief readout: its extra inputs' weights too)."""
+    model = random_heading_model(channels=["elevation", "a", "b", RELIEF] if readout else CHANNELS,
+                                 relief_readout=readout)
     network = model.network
     rng = np.random.default_rng(3)
     x = torch.from_numpy(rng.normal(size=(40, len(network.input_channels), 13, 13)).astype(np.float32))

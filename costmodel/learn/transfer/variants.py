@@ -73,7 +73,7 @@ class Student:
     epochs: int
     seed: int
     architecture_id: str = ARCHITECTURE_ID   # the student's, which every candidate shares
-    heading: dict | None = None              # a heading-aware teacher's {"harmonics", "reach"}
+    heading: dict | None = None              # a heading-aware teacher's {"harmonics", "reach"} (and relief_readout)
 
     @property
     def robot(self) -> str:
@@ -142,7 +142,10 @@ def make_student(teacher: TrainedModel | None, runs: Sequence[Run], *, robot: st
     if teacher is not None and kind == FOURIER_ID:
         architecture = teacher.network.architecture
         assert isinstance(architecture, FourierArchitecture)
-        kind, heading = FOURIER_ID, {"harmonics": architecture.harmonics, "reach": architecture.reach}
+        # the direct student's design as the teacher's, its relief readout included
+        readout: dict[str, object] = ({"relief_readout": list(architecture.relief_readout)}
+                                      if architecture.relief_readout else {})
+        kind, heading = FOURIER_ID, {"harmonics": architecture.harmonics, "reach": architecture.reach, **readout}
         # the student's footprint window widened by the teacher's reach (the readout's cells)
         # (the robot's footprint window itself, as the service pins it, means the widened one)
         window = check_window(opts["window"] if opts["window"] not in (None, profile.window)
