@@ -197,8 +197,7 @@ def crop_outputs(network: FourierNet, batch: CropBatch) -> torch.Tensor:
     features = x
     for _, name, layer in network.layer_list():  # the network's own layers, three acting on the crop's grid
         block = patch - (batch.crops.shape[2] - x.shape[2])  # the window block each position of x stands for
-        if name == "dense2":
-            x = network.head_input(x, features, patch - 2 * a.reach)
+        x = network.layer_input(name, x, features, patch - 2 * a.reach)
         if isinstance(layer, nn.BatchNorm2d):
             x = weighted_batch_norm(x, batch.cover(block), layer)
         elif isinstance(layer, BoxAverage):  # each window's box of (block − 2G)² positions, at every position

@@ -114,13 +114,16 @@ class DenseScorer:
             }
             if self.reach:
                 params["w5"] = network.kernels.detach()
-            # a relief readout: dense2's columns for its terms, added to layer 13 after the fused
-            # layers (dense2 is linear, so its two parts sum to the one layer)
-            self.relief = isinstance(network, FourierNet) and bool(network.architecture.relief_readout)
-            if self.relief:
+            # a relief readout: the columns of the layer it enters (dense1 or dense2) for its terms,
+            # their product added to that layer's output (linear, so the two parts sum to the layer):
+            # dense2's after the fused layers, dense1's after its box average (box_prelu_dense)
+            self.relief = (network.architecture.relief_into if isinstance(network, FourierNet)
+                           and network.architecture.relief_readout else None)
+            if self.relief is not None:
                 assert isinstance(network, FourierNet)
-                hidden = d1.weight.shape[0]
-                params["w4"], params["w6"] = params["w4"][:, :hidden], d2.weight.detach()[:, hidden:, None, None]
+                name, layer = ("w4", d2) if self.relief == "dense2" else ("w3", d1)
+                own = params[name].shape[1] - len(network.architecture.relief_readout)
+                params[name], params["w6"] = params[name][:, :own], layer.weight.detach()[:, own:, None, None]
                 params["w7"], params["b7"] = network.relief_row()
                 params["relief_scales"] = network.relief_scales
         self.params = {name: (value.to(self.device, torch.float32).contiguous(memory_format=torch.channels_last)
@@ -148,7 +151,7 @@ class DenseScorer:
         macs = p["w1"][0].numel() * c1 + p["w2"][0].numel() * c2 + c2 * d + d * p["w4"].shape[0]
         if self.reach:
             macs += p["w5"].numel()
-        if self.relief:
+        if self.relief is not None:
             macs += p["w6"].shape[0] * p["w6"].shape[1] + p["w7"].shape[1]
         return 2 * macs + 3 * c1 + 2 * self.pool_box * d
 
@@ -156,14 +159,22 @@ class DenseScorer:
         p = self.params
         features = x
         if x.device.type == "cpu" and x.shape[0] == 1 and torch.backends.mkldnn.is_available():
-            x = self._add_relief(fused_layers(x, self.params, self.kernel_params, self.pool_box), features)
+            into_dense1 = (lambda: self._relief_part(features)[0].permute(1, 2, 0).contiguous().numpy()
+                           ) if self.relief == "dense1" else None
+            x = fused_layers(x, self.params, self.kernel_params, self.pool_box, extra=into_dense1)
+            if self.relief == "dense2":
+                x = x.add_(self._relief_part(features))
             return self._fused_readout(x) if self.reach else x
         x = F.prelu(F.conv2d(x, p["w1"], p["b1"]), p["a1"])
         x = max_pool_2x2(x)
         x = F.prelu(F.conv2d(x, p["w2"], p["b2"]), p["a2"])
         # dense1 and the average commute (both linear): average its narrower output
-        x = F.prelu(box_average(F.conv2d(x, p["w3"], p["b3"]), self.pool_box), p["a3"])
-        x = self._add_relief(F.conv2d(x, p["w4"], p["b4"]), features)
+        x = box_average(F.conv2d(x, p["w3"], p["b3"]), self.pool_box)
+        if self.relief == "dense1":
+            x = x + self._relief_part(features)
+        x = F.conv2d(F.prelu(x, p["a3"]), p["w4"], p["b4"])
+        if self.relief == "dense2":
+            x = x + self._relief_part(features)
         if not self.reach:
             return x
         # the readout circles: the G readout maps through their fixed stencil, added to the
@@ -172,14 +183,13 @@ class DenseScorer:
         own = x[:, :count, g:x.shape[2] - g, g:x.shape[3] - g]
         return own + F.conv2d(x[:, count:], p["w5"])
 
-    def _add_relief(self, x: torch.Tensor, features: torch.Tensor) -> torch.Tensor:
-        """Layer 13's outputs ``x`` plus a relief readout's part of them (dense2's columns for
-        ``costmodel.model.fourier.relief_terms`` of the tile's input ``features``), in place."""
-        if not self.relief:
-            return x
+    def _relief_part(self, features: torch.Tensor) -> torch.Tensor:
+        """A relief readout's part of the layer it enters, ``[B, K, h, w]`` on layer 9's grid:
+        that layer's columns for ``costmodel.model.fourier.relief_terms`` of the tile's input
+        ``features`` (its relief row: the adapter's when there is one)."""
         p = self.params
         terms = relief_terms(F.conv2d(features, p["w7"], p["b7"]), self.corners - 2 * self.reach, p["relief_scales"])
-        return x.add_(F.conv2d(terms, p["w6"]))
+        return F.conv2d(terms, p["w6"])
 
     def _fused_readout(self, x: torch.Tensor) -> torch.Tensor:
         """The readout of one CPU tile's layer 13 (``fused_layers``' channels-last output) over the

@@ -56,11 +56,13 @@ def prelu_in_place(values: np.ndarray, slope: np.ndarray) -> None:
 
 @njit(cache=True, nogil=True, fastmath=_SUMS)
 def box_prelu_dense(values: np.ndarray, size: int, bias: np.ndarray, slope: np.ndarray,
-                    weight: np.ndarray, bias_out: np.ndarray, out: np.ndarray) -> None:
-    """``out[i, j]`` = ``weight · PReLU(bias + mean of values[i:i+size, j:j+size]) + bias_out``:
+                    weight: np.ndarray, bias_out: np.ndarray, out: np.ndarray, extra: np.ndarray) -> None:
+    """``out[i, j]`` = ``weight · PReLU(bias + mean of values[i:i+size, j:j+size] + extra[i, j]) + bias_out``:
     ``values`` ``[R, C, K]`` (a linear layer's output before its ``bias`` ``[K]``), ``slope``
     ``[K]``, ``weight`` ``[L, K]``, ``bias_out`` ``[L]`` → ``out`` ``[R-size+1, C'-size+1, L]``
-    for ``C' ≤ C`` (columns beyond ``C'`` are not read: ``conv2_dense1``'s wrapped ones)."""
+    for ``C' ≤ C`` (columns beyond ``C'`` are not read: ``conv2_dense1``'s wrapped ones);
+    ``extra`` ``[R-size+1, C'-size+1, K]`` a per-position term of the layer (a relief readout's
+    into dense1), or empty ``[0, 0, K]`` for none."""
     channels = values.shape[2]
     rows, cols = values.shape[0], out.shape[1] + size - 1
     outputs = weight.shape[0]
@@ -81,7 +83,12 @@ def box_prelu_dense(values: np.ndarray, size: int, bias: np.ndarray, slope: np.n
                 for c in range(channels):
                     hidden[c] += column[j + k, c]
             for c in range(channels):
-                h = hidden[c] * scale + bias[c]
+                hidden[c] = hidden[c] * scale + bias[c]
+            if extra.shape[0]:
+                for c in range(channels):
+                    hidden[c] += extra[i, j, c]
+            for c in range(channels):
+                h = hidden[c]
                 hidden[c] = h if h > 0 else slope[c] * h
             for m in range(outputs):
                 total = np.float32(0.0)
@@ -91,7 +98,8 @@ def box_prelu_dense(values: np.ndarray, size: int, bias: np.ndarray, slope: np.n
 
 
 def fused_layers(x: torch.Tensor, params: dict[str, torch.Tensor], arrays: dict[str, np.ndarray],
-                 box: int, mark: Callable[[str], None] | None = None) -> torch.Tensor:
+                 box: int, mark: Callable[[str], None] | None = None,
+                 extra: Callable[[], np.ndarray] | None = None) -> torch.Tensor:
     """Layers conv1 to dense2 of one CPU tile ``x`` ``[1, C, R, Q]`` of corner features
     (channels-last) → ``[1, L, R - w + 2, Q - w + 2]`` for windows of ``w`` cells: ``params`` the folded layers of ``DenseScorer.params``,
     ``arrays`` their PReLU slopes, dense1's bias and dense2 as arrays, ``box`` the average's
@@ -102,7 +110,8 @@ def fused_layers(x: torch.Tensor, params: dict[str, torch.Tensor], arrays: dict[
     pointwise convolution (0.84 ms for a 64 → 32 layer over 130² positions against 1.35 ms for
     ``F.conv2d`` and 1.46 ms for ``torch.mm``); dense1's bias is added after the box average.
     ``mark``: called with each step's name (:func:`fused_steps`) as it ends
-    (``bench/dense_layers.py`` times the steps with it)."""
+    (``bench/dense_layers.py`` times the steps with it). ``extra``: gives a per-position term of
+    dense1 after its box average, ``[R - w + 2, Q - w + 2, K]`` (``box_prelu_dense``)."""
     mark = mark or _no_mark
     first = _channels_last(F.conv2d(x, params["w1"], params["b1"]))
     mark("conv1")
@@ -130,7 +139,8 @@ def fused_layers(x: torch.Tensor, params: dict[str, torch.Tensor], arrays: dict[
             "none", [], ""))
         mark("dense1")
     out = np.empty((rows - box + 1, cols - box + 1, arrays["w4"].shape[0]), dtype=np.float32)
-    box_prelu_dense(hidden, box, arrays["b3"], arrays["a3"], arrays["w4"], arrays["b4"], out)
+    added = np.zeros((0, 0, hidden.shape[2]), dtype=np.float32) if extra is None else extra()
+    box_prelu_dense(hidden, box, arrays["b3"], arrays["a3"], arrays["w4"], arrays["b4"], out, added)
     mark("box_prelu3_dense2")
     return torch.from_numpy(out)[None].permute(0, 3, 1, 2)
 

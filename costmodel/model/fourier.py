@@ -32,13 +32,16 @@ metres; off by default and absent from the card then, so older cards load and sc
 The derived layer ``elevation.relief`` (``costmodel.model.derived``: the simulator's relief on
 the observed map) is read **at each footprint window's centre** — the readout circles' points and
 the cell itself — straight from the input features, through the fixed saturating transforms
-``1 / (1 + (R / r_j)²)``, and enters layer 13 (dense2) as ``S`` inputs beside dense1's
-(:func:`relief_terms`). So ``h_g(p)`` holds a learned linear mix of those transforms of the relief
-at ``p``, and the readout stencil reads it ``g`` cells ahead along θ: the relief the leading legs
-meet reaches z(θ) without being blurred through a whole footprint window's trunk. dense2 stays the
-one last linear layer (what the fall-back, the classifier's calibration and transfer scale), and
-the terms are a per-position function of the corner features, so the dense costmap, the crops
-and single windows compute them alike. The model must read ``elevation.relief``.
+``1 / (1 + (R / r_j)²)`` (:func:`relief_terms`), and enters as ``S`` extra inputs of layer 13
+(dense2, beside dense1's; ``relief_into="dense2"``) or of layer 10 (dense1, beside the pooled
+trunk's; ``"dense1"``: then dense1, PReLU and dense2 are a small per-position network over the
+trunk's features and the relief, which can weigh the relief by what the trunk sees, e.g. the
+colour of grass). So ``h_g(p)`` is a function of the relief at ``p``, and the readout stencil
+reads it ``g`` cells ahead along θ: the relief the leading legs meet reaches z(θ) without being
+blurred through a whole footprint window's trunk. dense2 stays the one last linear layer (what the
+fall-back, the classifier's calibration and transfer scale), and the terms are a per-position
+function of the corner features, so the dense costmap, the crops and single windows compute them
+alike. The model must read ``elevation.relief``.
 
 The window's symmetries act on the heading exactly (``costmodel.learn.augment``): a
 transposition maps θ to π/2 − θ, a flip of x to π − θ, a flip of y to −θ — the heading's
@@ -67,6 +70,7 @@ MAX_REACH = 8
 READOUT_SAMPLES = 64            # points on each readout circle the projection integrates over
 MAX_RELIEF_SCALES = 8           # the relief readout's saturating transforms, at most
 MAX_RELIEF_SCALE_M = 1.0
+RELIEF_INTO = ("dense2", "dense1")   # the layer the relief readout's terms are inputs of
 AXIS_EPSILON = 1e-12            # as costmodel.model.oriented: quarter turns sample grid points exactly
 FOURIER_OUTPUT = ("c_max*tanh(exp(z(yaw))/c_max), z(yaw) = a0 + sum_m a_m cos(m yaw) + b_m sin(m yaw), "
                   "coefficients = own + readout circles of radius 1..reach")
@@ -78,11 +82,13 @@ class FourierArchitecture(Architecture):
     2M + 1 coefficients of z(θ); M = 0 does not depend on the heading) and ``reach`` G
     (0 … :data:`MAX_REACH` cells: the readout circles of radius 1 … G), and ``relief_readout``,
     the scales (metres, each in (0, :data:`MAX_RELIEF_SCALE_M`], at most :data:`MAX_RELIEF_SCALES`)
-    of the relief readout's transforms (module docstring; empty: none, the card without the field)."""
+    of the relief readout's transforms (module docstring; empty: none, the card without the field),
+    and ``relief_into``, the layer whose inputs they join (:data:`RELIEF_INTO`)."""
 
     harmonics: int = 4
     reach: int = 3
     relief_readout: tuple[float, ...] = ()
+    relief_into: str = "dense2"
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -97,22 +103,26 @@ class FourierArchitecture(Architecture):
             raise ModelError(f"architecture relief_readout must be a list of at most {MAX_RELIEF_SCALES} scales "
                              f"in (0, {MAX_RELIEF_SCALE_M:g}] metres, got {scales!r}")
         object.__setattr__(self, "relief_readout", tuple(float(r) for r in scales))
+        if self.relief_into not in RELIEF_INTO:
+            raise ModelError(f"architecture relief_into must be one of {', '.join(RELIEF_INTO)}, "
+                             f"got {self.relief_into!r}")
 
     def to_dict(self) -> dict:
-        """The card's ``architecture.layers``; ``relief_readout`` only when there is one (so a
-        card without it is byte for byte as before the option)."""
+        """The card's ``architecture.layers``; ``relief_readout`` and ``relief_into`` only when there
+        is a readout (so a card without it is byte for byte as before the option)."""
         data = asdict(self)
         if self.relief_readout:
             data["relief_readout"] = list(self.relief_readout)
         else:
-            del data["relief_readout"]
+            del data["relief_readout"], data["relief_into"]
         return data
 
     @classmethod
     def from_dict(cls, data: object) -> FourierArchitecture:
-        """From a card's ``architecture.layers`` (without ``relief_readout``: none)."""
-        if isinstance(data, dict) and "relief_readout" not in data:
-            data = {**data, "relief_readout": []}
+        """From a card's ``architecture.layers`` (without ``relief_readout``: none; without
+        ``relief_into``: dense2)."""
+        if isinstance(data, dict):
+            data = {"relief_readout": [], "relief_into": "dense2", **data}
         architecture = super().from_dict(data)
         assert isinstance(architecture, FourierArchitecture)
         return architecture
@@ -209,7 +219,7 @@ class FourierNet(TrunkNet):
         if a.relief_readout and RELIEF not in features:
             raise ModelError(f"a relief readout reads the layer {RELIEF}: the model's channels must hold it")
         super().__init__(features, a, adapter_from, pool=BoxAverage(a.reach), pooled=a.conv2,
-                         outputs=a.coefficients + a.reach, head_inputs=len(a.relief_readout))
+                         outputs=a.coefficients + a.reach, extra_inputs={a.relief_into: len(a.relief_readout)})
         # fixed stencils, not weights: not in the state dict (the artifact holds weights only)
         self.register_buffer("kernels", torch.from_numpy(readout_kernels(a.reach, a.harmonics)).float(),
                              persistent=False)
@@ -217,11 +227,13 @@ class FourierNet(TrunkNet):
         self.register_buffer("relief_scales", torch.tensor([r * scale for r in a.relief_readout]),
                              persistent=False)
 
-    def head_input(self, hidden: torch.Tensor, features: torch.Tensor, footprint_corners: int) -> torch.Tensor:
-        """Layer 13's input at every position: layer 12's outputs ``hidden`` ``[N, dense, h, w]``,
-        with a relief readout also its :func:`relief_terms` of the (adapted) input ``features``
-        on the same grid, for footprint windows of ``footprint_corners`` corners."""
-        if not self.architecture.relief_readout:
+    def layer_input(self, name: str, hidden: torch.Tensor, features: torch.Tensor,
+                    footprint_corners: int) -> torch.Tensor:
+        """Layer ``name``'s input at every position of layer 9's grid: the previous layer's outputs
+        ``hidden`` ``[N, C, h, w]``, and where the relief readout enters (``relief_into``) also its
+        :func:`relief_terms` of the (adapted) input ``features``, for footprint windows of
+        ``footprint_corners`` corners."""
+        if not self.architecture.relief_readout or name != self.architecture.relief_into:
             return hidden
         index = self.features.index(RELIEF)
         terms = relief_terms(features[:, index:index + 1], footprint_corners, self.relief_scales)
@@ -245,8 +257,7 @@ class FourierNet(TrunkNet):
             x = self.adapter(x)
         features, footprint = x, x.shape[-1] - 2 * self.architecture.reach
         for _, name, layer in self.layer_list():
-            if name == "dense2":
-                x = self.head_input(x, features, footprint)
+            x = self.layer_input(name, x, features, footprint)
             # the dense layers act on each position's channels: as 1 × 1 convolutions
             x = (nn.functional.conv2d(x, layer.weight[:, :, None, None], layer.bias) if isinstance(layer, nn.Linear)
                  else layer(x))

@@ -134,11 +134,13 @@ def name_aware_adapter(from_channels: Sequence[str], to_channels: Sequence[str])
 class TrunkNet(nn.Module):
     """What the cost networks share: the optional name-aware adapter, the 13 layers of the
     table above (layer 9, the pooling, and the width of layer 13 are the subclass's; so are
-    ``head_inputs``, inputs of layer 13 beside dense1's, e.g. a heading-aware network's relief
-    readout), their numbering for freezing, and the tensor inventory an artifact is checked against."""
+    ``extra_inputs``, inputs of layer 10 or 13 beside the pooled trunk's or dense1's by layer name,
+    e.g. a heading-aware network's relief readout), their numbering for freezing, and the tensor
+    inventory an artifact is checked against."""
 
     def __init__(self, features: Sequence[str], architecture: Architecture, adapter_from: Sequence[str] | None,
-                 *, pool: nn.Module, pooled: int, outputs: int, head_inputs: int = 0) -> None:
+                 *, pool: nn.Module, pooled: int, outputs: int,
+                 extra_inputs: dict[str, int] | None = None) -> None:
         super().__init__()
         if not features:
             raise ModelError("a cost network needs at least one input feature channel")
@@ -148,6 +150,7 @@ class TrunkNet(nn.Module):
         self.adapter = (name_aware_adapter(self.adapter_from, self.features)
                         if self.adapter_from is not None else None)
         a = architecture
+        extra = extra_inputs or {}
         self.body = nn.Sequential(OrderedDict(zip(LAYER_NAMES, (
             nn.Conv2d(len(self.features), a.conv1, kernel_size=3),
             nn.BatchNorm2d(a.conv1),
@@ -158,10 +161,10 @@ class TrunkNet(nn.Module):
             nn.PReLU(a.conv2),
             nn.Dropout(a.dropout),
             pool,
-            nn.Linear(pooled, a.dense),
+            nn.Linear(pooled + extra.get("dense1", 0), a.dense),
             nn.PReLU(a.dense),
             nn.Dropout(a.dropout),
-            nn.Linear(a.dense + head_inputs, outputs),
+            nn.Linear(a.dense + extra.get("dense2", 0), outputs),
         ), strict=True)))
         self.frozen_layers = 0
 

@@ -11,6 +11,7 @@ import torch
 from costmodel.core.traversability import TRAVERSABLE
 from costmodel.learn.classify import calibrate, classifier_architecture, probability, scores_z
 from costmodel.learn.metrics import network_costs
+from costmodel.model.derived import RELIEF
 from costmodel.model.features import feature_channels
 from costmodel.model.fourier import FOURIER_ID, FourierArchitecture, FourierNet, heading_basis
 from costmodel.model.heading_model import HeadingModel
@@ -37,9 +38,13 @@ def labelled_windows(network: FourierNet, count: int, seed: int) -> SampleSet:
 
 @pytest.mark.slow  # 600 labelled windows and a calibration fitted per method (0.4 s of CPU each; 8-9 s with two torch threads on a busy machine)
 @pytest.mark.parametrize("method", ["platt", "temperature"])
-def test_calibration_folds_into_the_fourier_head_at_every_heading(method):
+@pytest.mark.parametrize("readout", [(), (0.025, 0.05, 0.1)], ids=["elevation", "relief_readout"])
+def test_calibration_folds_into_the_fourier_head_at_every_heading(method, readout):
+    """With the relief readout too: its terms are inputs of dense2, so z stays linear in it."""
     torch.manual_seed(0)
-    network = FourierNet(feature_channels(CHANNELS), FourierArchitecture(harmonics=2, reach=2, c_max=1.0))
+    channels = [*CHANNELS, RELIEF] if readout else CHANNELS
+    network = FourierNet(feature_channels(channels), FourierArchitecture(harmonics=2, reach=2, c_max=1.0,
+                                                                         relief_readout=readout))
     with torch.no_grad():
         network.body.dense2.weight.mul_(3.0)    # a head whose score varies with the heading
     samples = labelled_windows(network, 600, seed=1)

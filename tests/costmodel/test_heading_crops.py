@@ -110,21 +110,23 @@ def test_crops_with_an_adapter_and_frozen_layers(samples):
     assert int(crop_net.body.bn1.num_batches_tracked) == 0      # frozen: its running statistics untouched
 
 
-def test_crops_with_the_relief_readout(samples):
-    """The relief readout's terms (dense2's extra inputs, from the relief layer at each footprint
-    window's centre) on the crops' grid: each window's outputs, gradients and statistics as alone,
-    under every symmetry."""
+@pytest.mark.parametrize("into", ["dense2", "dense1"])
+def test_crops_with_the_relief_readout(samples, into):
+    """The relief readout's terms (extra inputs of dense2 or dense1, from the relief layer at each
+    footprint window's centre) on the crops' grid: each window's outputs, gradients and statistics
+    as alone, under every symmetry."""
     runs = [synthetic_run(seed, size=48, poses=300) for seed in range(2)]
     relief = extract_samples(runs, channels=["elevation", "a", "b", RELIEF], window=14, cost="velocity")
     net = random_heading_model(harmonics=2, reach=3, channels=["elevation", "a", "b", RELIEF],
-                               relief_readout=(0.025, 0.05, 0.1)).network
+                               relief_readout=(0.025, 0.05, 0.1), relief_into=into).network
     assert isinstance(net, FourierNet)
     net.body.drop2.p = net.body.drop3.p = 0.0
     order, group = epoch_groups(relief.runs, 16, torch.Generator().manual_seed(5))
     choice = group % len(GROUPS["dihedral"])
     per_window, cropped, window_net, crop_net, _ = _both(net.train(), relief, order[:160], group, choice, "dihedral")
     _assert_same(per_window, cropped, window_net, crop_net)
-    assert float(window_net.body.dense2.weight.grad[:, -3:].abs().max()) > 0     # the readout's weights learn
+    layer = window_net.body.dense2 if into == "dense2" else window_net.body.dense1
+    assert float(layer.weight.grad[:, -3:].abs().max()) > 0      # the readout's weights learn
 
 
 def test_a_group_that_sprawls_is_split_into_single_windows(samples):

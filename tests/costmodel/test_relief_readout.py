@@ -98,6 +98,7 @@ def test_a_card_without_the_readout_is_as_before_and_one_with_it_round_trips(tmp
     folder = model.save(tmp_path / "readout")
     card = json.loads((folder / "card.json").read_text())
     assert card["architecture"]["layers"]["relief_readout"] == list(READOUT)
+    assert card["architecture"]["layers"]["relief_into"] == "dense2"
     assert card["normalisation"]["derived"] == {RELIEF: "terrex-relief-v1"}
     assert model.network.body.dense2.in_features == model.network.architecture.dense + 3
     assert "relief_scales" not in model.network.state_dict()       # fixed, not a weight
@@ -106,11 +107,13 @@ def test_a_card_without_the_readout_is_as_before_and_one_with_it_round_trips(tmp
                                   model.costmap(terrain, heading="all"))
 
 
-@pytest.mark.parametrize("value", [[0.0], [-0.05], [1.5], [float("nan")], "0.05", [True], [0.05] * 9, 0.05])
-def test_readout_scales_that_do_not_fit_are_refused(value):
+@pytest.mark.parametrize("field,value", [*(("relief_readout", value) for value in (
+    [0.0], [-0.05], [1.5], [float("nan")], "0.05", [True], [0.05] * 9, 0.05)), ("relief_into", "dense3"),
+    ("relief_into", None)])
+def test_readout_fields_that_do_not_fit_are_refused(field, value):
     card = random_heading_model(channels=RELIEF_CHANNELS, relief_readout=READOUT).card
-    card["architecture"]["layers"]["relief_readout"] = value
-    with pytest.raises(ModelError, match="relief_readout"):
+    card["architecture"]["layers"][field] = value
+    with pytest.raises(ModelError, match=field):
         validate_card(card)
 
 
