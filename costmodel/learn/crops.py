@@ -195,6 +195,7 @@ def crop_outputs(network: FourierNet, batch: CropBatch) -> torch.Tensor:
     a, patch = network.architecture, batch.patch
     x = batch.crops if network.adapter is None else network.adapter(batch.crops)
     features = x
+    x = network.trunk_input(x)
     for _, name, layer in network.layer_list():  # the network's own layers, three acting on the crop's grid
         block = patch - (batch.crops.shape[2] - x.shape[2])  # the window block each position of x stands for
         x = network.layer_input(name, x, features, patch - 2 * a.reach)

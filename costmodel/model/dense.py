@@ -98,6 +98,8 @@ class DenseScorer:
         self.reach = network.architecture.reach if isinstance(network, FourierNet) else 0
         with torch.no_grad():
             w1, b1 = layers["conv1"].weight.detach(), layers["conv1"].bias.detach()
+            if isinstance(network, FourierNet):
+                w1 = w1 * network.trunk_mask.view(1, -1, 1, 1)     # a relief readout's trunk without the relief
             if network.adapter is not None:
                 a = network.adapter.weight.detach()[:, :, 0, 0]          # [C_body, C_in]
                 b1 = b1 + torch.einsum("ocij,c->o", w1, network.adapter.bias.detach())

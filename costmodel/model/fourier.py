@@ -41,7 +41,8 @@ reads it ``g`` cells ahead along θ: the relief the leading legs meet reaches z(
 blurred through a whole footprint window's trunk. dense2 stays the one last linear layer (what the
 fall-back, the classifier's calibration and transfer scale), and the terms are a per-position
 function of the corner features, so the dense costmap, the crops and single windows compute them
-alike. The model must read ``elevation.relief``.
+alike. The model must read ``elevation.relief``; with ``relief_trunk=False`` only the readout reads
+it (conv1 sees it as 0).
 
 The window's symmetries act on the heading exactly (``costmodel.learn.augment``): a
 transposition maps θ to π/2 − θ, a flip of x to π − θ, a flip of y to −θ — the heading's
@@ -83,12 +84,14 @@ class FourierArchitecture(Architecture):
     (0 … :data:`MAX_REACH` cells: the readout circles of radius 1 … G), and ``relief_readout``,
     the scales (metres, each in (0, :data:`MAX_RELIEF_SCALE_M`], at most :data:`MAX_RELIEF_SCALES`)
     of the relief readout's transforms (module docstring; empty: none, the card without the field),
-    and ``relief_into``, the layer whose inputs they join (:data:`RELIEF_INTO`)."""
+    ``relief_into``, the layer whose inputs they join (:data:`RELIEF_INTO`), and ``relief_trunk``,
+    whether the trunk (conv1) reads the relief layer too (False: the readout alone reads it)."""
 
     harmonics: int = 4
     reach: int = 3
     relief_readout: tuple[float, ...] = ()
     relief_into: str = "dense2"
+    relief_trunk: bool = True
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -106,23 +109,27 @@ class FourierArchitecture(Architecture):
         if self.relief_into not in RELIEF_INTO:
             raise ModelError(f"architecture relief_into must be one of {', '.join(RELIEF_INTO)}, "
                              f"got {self.relief_into!r}")
+        if not isinstance(self.relief_trunk, bool) or not (self.relief_trunk or self.relief_readout):
+            raise ModelError(f"architecture relief_trunk must be true or false (false only with a relief_readout), "
+                             f"got {self.relief_trunk!r}")
 
     def to_dict(self) -> dict:
-        """The card's ``architecture.layers``; ``relief_readout`` and ``relief_into`` only when there
-        is a readout (so a card without it is byte for byte as before the option)."""
+        """The card's ``architecture.layers``; ``relief_readout``, ``relief_into`` and
+        ``relief_trunk`` only when there is a readout (so a card without it is byte for byte as
+        before the option)."""
         data = asdict(self)
         if self.relief_readout:
             data["relief_readout"] = list(self.relief_readout)
         else:
-            del data["relief_readout"], data["relief_into"]
+            del data["relief_readout"], data["relief_into"], data["relief_trunk"]
         return data
 
     @classmethod
     def from_dict(cls, data: object) -> FourierArchitecture:
         """From a card's ``architecture.layers`` (without ``relief_readout``: none; without
-        ``relief_into``: dense2)."""
+        ``relief_into``: dense2; without ``relief_trunk``: true)."""
         if isinstance(data, dict):
-            data = {"relief_readout": [], "relief_into": "dense2", **data}
+            data = {"relief_readout": [], "relief_into": "dense2", "relief_trunk": True, **data}
         architecture = super().from_dict(data)
         assert isinstance(architecture, FourierArchitecture)
         return architecture
@@ -226,6 +233,11 @@ class FourierNet(TrunkNet):
         scale = DEFAULT_SCALES[RELIEF]       # the relief feature's units: metres × this
         self.register_buffer("relief_scales", torch.tensor([r * scale for r in a.relief_readout]),
                              persistent=False)
+        # without relief_trunk, conv1 sees the relief feature as 0 (its weights for it stay unused)
+        mask = torch.ones(1, len(self.features), 1, 1)
+        if not a.relief_trunk:
+            mask[0, self.features.index(RELIEF)] = 0.0
+        self.register_buffer("trunk_mask", mask, persistent=False)
 
     def layer_input(self, name: str, hidden: torch.Tensor, features: torch.Tensor,
                     footprint_corners: int) -> torch.Tensor:
@@ -238,6 +250,11 @@ class FourierNet(TrunkNet):
         index = self.features.index(RELIEF)
         terms = relief_terms(features[:, index:index + 1], footprint_corners, self.relief_scales)
         return torch.cat([hidden, terms.to(hidden.dtype)], dim=1)
+
+    def trunk_input(self, features: torch.Tensor) -> torch.Tensor:
+        """Layer 1's input from the (adapted) input ``features``: without ``relief_trunk`` the relief
+        feature zeroed (so only the readout reads it), else ``features`` themselves."""
+        return features if self.architecture.relief_trunk else features * self.trunk_mask
 
     def relief_row(self) -> tuple[torch.Tensor, torch.Tensor]:
         """``(weight [1, C_in, 1, 1], bias [1])``: the relief feature of layer 1's input from the
@@ -256,6 +273,7 @@ class FourierNet(TrunkNet):
         if self.adapter is not None:
             x = self.adapter(x)
         features, footprint = x, x.shape[-1] - 2 * self.architecture.reach
+        x = self.trunk_input(x)
         for _, name, layer in self.layer_list():
             x = self.layer_input(name, x, features, footprint)
             # the dense layers act on each position's channels: as 1 × 1 convolutions

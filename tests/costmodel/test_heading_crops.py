@@ -110,15 +110,15 @@ def test_crops_with_an_adapter_and_frozen_layers(samples):
     assert int(crop_net.body.bn1.num_batches_tracked) == 0      # frozen: its running statistics untouched
 
 
-@pytest.mark.parametrize("into", ["dense2", "dense1"])
-def test_crops_with_the_relief_readout(samples, into):
+@pytest.mark.parametrize("into,trunk", [("dense2", True), ("dense1", False)])
+def test_crops_with_the_relief_readout(samples, into, trunk):
     """The relief readout's terms (extra inputs of dense2 or dense1, from the relief layer at each
     footprint window's centre) on the crops' grid: each window's outputs, gradients and statistics
     as alone, under every symmetry."""
     runs = [synthetic_run(seed, size=48, poses=300) for seed in range(2)]
     relief = extract_samples(runs, channels=["elevation", "a", "b", RELIEF], window=14, cost="velocity")
     net = random_heading_model(harmonics=2, reach=3, channels=["elevation", "a", "b", RELIEF],
-                               relief_readout=(0.025, 0.05, 0.1), relief_into=into).network
+                               relief_readout=(0.025, 0.05, 0.1), relief_into=into, relief_trunk=trunk).network
     assert isinstance(net, FourierNet)
     net.body.drop2.p = net.body.drop3.p = 0.0
     order, group = epoch_groups(relief.runs, 16, torch.Generator().manual_seed(5))

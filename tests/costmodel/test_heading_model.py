@@ -46,8 +46,10 @@ def tiles_of_128(monkeypatch):
 RELIEF_CHANNELS = [*CHANNELS, RELIEF]
 # the relief readout (costmodel.model.fourier.relief_terms) at three scales, metres
 READOUT = (0.025, 0.05, 0.1)
-VARIANTS = {"map_layers": (CHANNELS, (), "dense2"), "relief": (RELIEF_CHANNELS, (), "dense2"),
-            "relief_readout": (RELIEF_CHANNELS, READOUT, "dense2"), "relief_into_dense1": (RELIEF_CHANNELS, READOUT, "dense1")}
+VARIANTS = {"map_layers": (CHANNELS, (), "dense2", True), "relief": (RELIEF_CHANNELS, (), "dense2", True),
+            "relief_readout": (RELIEF_CHANNELS, READOUT, "dense2", True),
+            "relief_into_dense1": (RELIEF_CHANNELS, READOUT, "dense1", True),
+            "readout_alone": (RELIEF_CHANNELS, READOUT, "dense1", False)}
 
 
 # K = 16 and the widest design (about 6 s) in the slow tier; K = 1 and 5 in the fast one; each
@@ -59,8 +61,9 @@ VARIANTS = {"map_layers": (CHANNELS, (), "dense2"), "relief": (RELIEF_CHANNELS, 
 def test_every_bin_equals_the_model_at_its_heading_on_the_cell_alone(window, harmonics, reach, count, variant):
     """Bin k of the costmap = score_cells at yaw 2πk/K on every cell: borders, unknown cells
     and the seam of two 128-output tiles (the map has 142 rows) included."""
-    channels, readout, into = VARIANTS[variant]
-    model = random_heading_model(window, harmonics, reach, channels=channels, relief_readout=readout, relief_into=into)
+    channels, readout, into, trunk = VARIANTS[variant]
+    model = random_heading_model(window, harmonics, reach, channels=channels, relief_readout=readout, relief_into=into,
+                                 relief_trunk=trunk)
     terrain = random_map((142, 40))
     stack = model.costmap(terrain, heading="all", headings=count)
     assert stack.shape == (count, 142, 40) and stack.dtype == np.float32
@@ -134,15 +137,16 @@ def test_without_harmonics_the_cost_does_not_depend_on_the_heading():
     np.testing.assert_array_equal(stack[0], stack[3])
 
 
-@pytest.mark.parametrize("readout,into", [((), "dense2"), (READOUT, "dense2"), (READOUT, "dense1")],
-                         ids=["map_layers", "relief_readout", "relief_into_dense1"])
-def test_an_adapter_folds_into_the_trunk_exactly(readout, into):
+@pytest.mark.parametrize("readout,into,trunk", [((), "dense2", True), (READOUT, "dense2", True),
+                                                (READOUT, "dense1", False)],
+                         ids=["map_layers", "relief_readout", "readout_alone_into_dense1"])
+def test_an_adapter_folds_into_the_trunk_exactly(readout, into, trunk):
     """A transfer adapter folded into conv1 (and, with the relief readout, its relief row read
     from the student's channels) scores each bin as the cell alone."""
     relief = [RELIEF] if readout else []
     model = random_heading_model(window=10, harmonics=2, reach=2, channels=["elevation", "a", *relief],
                                  adapter_from=["elevation", "b", *relief, "a"], relief_readout=readout,
-                                 relief_into=into)
+                                 relief_into=into, relief_trunk=trunk)
     terrain = random_map((70, 50), channels=["elevation", "a", "b"])
     stack = model.costmap(terrain, heading="all", headings=4)
     rows, cols = (grid.ravel() for grid in np.indices(terrain.shape))

@@ -99,6 +99,7 @@ def test_a_card_without_the_readout_is_as_before_and_one_with_it_round_trips(tmp
     card = json.loads((folder / "card.json").read_text())
     assert card["architecture"]["layers"]["relief_readout"] == list(READOUT)
     assert card["architecture"]["layers"]["relief_into"] == "dense2"
+    assert card["architecture"]["layers"]["relief_trunk"] is True
     assert card["normalisation"]["derived"] == {RELIEF: "terrex-relief-v1"}
     assert model.network.body.dense2.in_features == model.network.architecture.dense + 3
     assert "relief_scales" not in model.network.state_dict()       # fixed, not a weight
@@ -109,12 +110,29 @@ def test_a_card_without_the_readout_is_as_before_and_one_with_it_round_trips(tmp
 
 @pytest.mark.parametrize("field,value", [*(("relief_readout", value) for value in (
     [0.0], [-0.05], [1.5], [float("nan")], "0.05", [True], [0.05] * 9, 0.05)), ("relief_into", "dense3"),
-    ("relief_into", None)])
+    ("relief_into", None), ("relief_trunk", "no"), ("relief_trunk", 0)])
 def test_readout_fields_that_do_not_fit_are_refused(field, value):
     card = random_heading_model(channels=RELIEF_CHANNELS, relief_readout=READOUT).card
     card["architecture"]["layers"][field] = value
     with pytest.raises(ModelError, match=field):
         validate_card(card)
+
+
+def test_without_relief_trunk_only_the_readout_reads_the_relief():
+    """relief_trunk=False: the trunk's outputs do not move with the relief feature (conv1 sees it
+    as 0); the readout's terms do."""
+    model = random_heading_model(channels=RELIEF_CHANNELS, relief_readout=READOUT, relief_into="dense1",
+                                 relief_trunk=False)
+    network = model.network
+    x = torch.randn(4, len(network.features), 13, 13)
+    moved = x.clone()
+    moved[:, network.features.index(RELIEF)] += 3.0
+    trunk = network.body[:9]
+    with torch.inference_mode():
+        torch.testing.assert_close(trunk(network.trunk_input(moved)), trunk(network.trunk_input(x)))
+        assert not torch.allclose(network.outputs(moved), network.outputs(x))
+    with pytest.raises(ModelError, match="relief_trunk"):
+        FourierArchitecture(relief_trunk=False)              # only with a readout
 
 
 def test_a_readout_needs_the_relief_layer():

@@ -20,14 +20,15 @@ CHANNELS = ["elevation", "a", "b"]
 def random_heading_model(window: int = 14, harmonics: int = 4, reach: int = 3, seed: int = 0,
                          channels: list[str] = CHANNELS, adapter_from: list[str] | None = None,
                          headings: int | None = None, relief_readout: tuple[float, ...] = (),
-                         relief_into: str = "dense2") -> HeadingModel:
+                         relief_into: str = "dense2", relief_trunk: bool = True) -> HeadingModel:
     """An untrained network with non-trivial normalisation statistics, PReLU slopes and a head
     whose harmonics matter (costs vary several-fold with the heading); ``relief_readout``: its
-    scales (metres; the channels must hold ``elevation.relief``), into ``relief_into``."""
+    scales (metres; the channels must hold ``elevation.relief``), into ``relief_into``, the trunk
+    reading the relief too unless ``relief_trunk`` is False."""
     torch.manual_seed(seed)
     features = feature_channels(channels)
     architecture = FourierArchitecture(harmonics=harmonics, reach=reach, relief_readout=relief_readout,
-                                       relief_into=relief_into)
+                                       relief_into=relief_into, relief_trunk=relief_trunk)
     net = FourierNet(features, architecture,
                      adapter_from=None if adapter_from is None else feature_channels(adapter_from))
     randomise_statistics(net)
