@@ -3,7 +3,8 @@ beside the default's: bench/costmap.py's ``oriented_k16_over_unoriented`` and ``
 heading-aware costmap, ``heading="min"`` over K bins, over the unoriented ``terrex-cnn-v1`` costmap
 of scarab2's 8-cell map-frame window) for scarab2's heading-aware design (window 14, M = 2, reach
 3; untrained, tests/testkit/heading.py) without the relief layer (the default), with it as a
-channel (round 14's option) and with it and the readout. Interleaved rounds after a warm-up;
+channel (round 14's option), with it and the readout into dense2, and with the readout alone into
+dense1 (``relief_trunk`` false: the variant taken to 64 runs). Interleaved rounds after a warm-up;
 medians of wall and process CPU seconds, with the load. One JSON line.
 
     python docs/results/floor_curve/readout_cost.py [ROUNDS]
@@ -33,7 +34,10 @@ def main() -> None:
     models = {"default": random_heading_model(window=14, harmonics=2, reach=3),
               "relief": random_heading_model(window=14, harmonics=2, reach=3, channels=[*CHANNELS, RELIEF]),
               "readout": random_heading_model(window=14, harmonics=2, reach=3, channels=[*CHANNELS, RELIEF],
-                                              relief_readout=READOUT)}
+                                              relief_readout=READOUT),
+              "readout_alone_dense1": random_heading_model(window=14, harmonics=2, reach=3,
+                                                           channels=[*CHANNELS, RELIEF], relief_readout=READOUT,
+                                                           relief_into="dense1", relief_trunk=False)}
     calls = {"unoriented": lambda: unoriented.costmap(terrain)}
     for name, model in models.items():
         for count in (16, 64):
