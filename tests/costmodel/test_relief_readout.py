@@ -129,7 +129,7 @@ def test_without_relief_trunk_only_the_readout_reads_the_relief():
     moved[:, network.features.index(RELIEF)] += 3.0
     trunk = network.body[:9]
     with torch.inference_mode():
-        torch.testing.assert_close(trunk(network.trunk_input(moved)), trunk(network.trunk_input(x)))
+        np.testing.assert_array_equal(trunk(network.trunk_input(moved)).numpy(), trunk(network.trunk_input(x)).numpy())
         assert not torch.allclose(network.outputs(moved), network.outputs(x))
     with pytest.raises(ModelError, match="relief_trunk"):
         FourierArchitecture(relief_trunk=False)              # only with a readout
