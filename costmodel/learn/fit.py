@@ -20,7 +20,7 @@ from costmodel.learn.crops import GROUP_POSES, crop_batch, crop_costs, crop_read
 from costmodel.learn.metrics import (as_tensor, heading_inputs, mape, network_costs, network_predictions, rmse,
                                      unique_windows)
 from costmodel.learn.recipe import HUBER_DELTA, LOSSES, LR_PLATEAU_FACTOR, STUDENT_T_DOF, Progress
-from costmodel.model.dense import torch_threads
+from costmodel.model.torch_threads import torch_threads
 from costmodel.model.fourier import FourierNet
 from costmodel.model.network import TrunkNet, check_window
 from costmodel.model.samples import SampleSet

@@ -28,8 +28,7 @@ from costmodel.model.artifact import network_from_bytes, read_artifact, write_ar
 from costmodel.model.card_checks import validate_card, window_geometry
 from costmodel.core.budget import check_output_values
 from costmodel.model.card_view import CardView
-from costmodel.model.dense import (DenseScorer, heading_costmap, map_frame_member_outputs, map_single_threaded,
-                                   torch_device)
+from costmodel.model.dense import DenseScorer, heading_costmap, map_frame_member_outputs
 from costmodel.model.ensemble import EnsembleNet
 from costmodel.model.ensemble import sigma as ensemble_sigma
 from costmodel.core.errors import ModelError
@@ -37,6 +36,7 @@ from costmodel.model.features import compute_features, unknown_cells
 from costmodel.model.network import ARCHITECTURE_ID, CostNet
 from costmodel.model.oriented import bin_heading, heading_bins, heading_count, heading_windows, no_layer, select_heading
 from costmodel.model.samples import cell_windows, max_unknown_cells, windows_on_map
+from costmodel.model.torch_threads import map_single_threaded, torch_device
 from costmodel.core.terrain_map import TerrainMap
 
 
@@ -74,7 +74,7 @@ class CostModel(CardView):
 
     def predict(self, features: np.ndarray) -> np.ndarray:
         """Costs of windows given as corner features ``[N, C_in, w-1, w-1]`` (float32 ``[N]``),
-        batches spread over torch's threads as in ``costmodel.model.dense.map_single_threaded``."""
+        batches spread over torch's threads as in ``costmodel.model.torch_threads.map_single_threaded``."""
         out = np.empty(features.shape[0], dtype=np.float32)
         self.network.eval()
         per_call = max(1, PREDICT_POSITIONS // (features.shape[-1] * features.shape[-2]))

@@ -101,7 +101,7 @@ def feature_fields(terrain: TerrainMap, footprint: tuple[float, float], *,
                    bands: int = 1) -> FeatureFields:
     """The fields of ``terrain`` for a robot of ``footprint`` (length, width) metres; computed in
     ``bands`` bands of rows, handed to ``map_bands(function, starts)`` (default: one after the other;
-    the caller's thread pool, e.g. ``costmodel.model.dense.map_single_threaded``)."""
+    the caller's thread pool, e.g. ``costmodel.model.torch_threads.map_single_threaded``)."""
     resolution = terrain.resolution
     length, width = footprint
     z = filled_elevation(terrain)

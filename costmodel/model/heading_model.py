@@ -38,12 +38,13 @@ from costmodel.core.terrain_map import TerrainMap
 from costmodel.model.card_view import MapFrameHeadingView
 from costmodel.model.artifact import load_network, read_network, write_artifact
 from costmodel.model.card_checks import validate_card
-from costmodel.model.dense import DenseScorer, map_frame_outputs, map_single_threaded, torch_device
+from costmodel.model.dense import DenseScorer, map_frame_outputs
 from costmodel.model.ensemble import EnsembleNet, sigma_of_spread
 from costmodel.model.features import compute_features, unknown_cells
 from costmodel.model.fourier import FOURIER_ID, FourierNet, heading_basis
 from costmodel.model.oriented import bin_heading, costmap_request
 from costmodel.model.samples import cell_windows, max_unknown_cells, windows_on_map
+from costmodel.model.torch_threads import map_single_threaded, torch_device
 
 SCORE_BATCH = 4096               # windows cut out and featurised at a time by score_cells
 PREDICT_POSITIONS = 24576        # corner positions per forward call (per worker thread)

@@ -32,7 +32,7 @@ from costmodel.model.artifact import load_network, read_network, write_artifact
 from costmodel.model.card_checks import ARCHITECTURES, validate_card
 from costmodel.model.card_view import MapFrameHeadingView
 from costmodel.model.cost_model import CostModel
-from costmodel.model.dense import map_single_threaded
+from costmodel.model.torch_threads import map_single_threaded
 from costmodel.model.ensemble import EnsembleNet
 from costmodel.model.linear_head import RESIDUAL_ID, LinearHead
 from costmodel.model.network import ARCHITECTURE_ID, CostNet
@@ -138,7 +138,7 @@ def linear_bins(head: LinearHead, terrain: TerrainMap, headings: list[float], of
     """``head``'s linear part at ``headings`` (radians) plus ``offset`` (float32 ``[H, W]``, e.g. the
     network's cost minus the level; None: nothing added), ``[K, H, W]`` or with ``least`` the least
     over them ``[1, H, W]``: the fields, then the bins, each in bands of rows as single-threaded
-    tasks over torch's threads (``costmodel.model.dense.map_single_threaded``)."""
+    tasks over torch's threads (``costmodel.model.torch_threads.map_single_threaded``)."""
     fields = head.fields(terrain, map_bands=map_single_threaded, bands=_threads())
     height, width = terrain.shape
     out = np.empty((1 if least else len(headings), height, width), dtype=np.float32)

@@ -2,14 +2,14 @@
 (``costmodel.model.stacked``; the kernel: ``costmodel.model.stack_kernels.stack_band``): the
 network's coefficient map, the features' map-frame fields and the stack's weights in, the logit
 ``a · clip(z) + w · f + b`` of each bin (or only the least over the bins) out, in bands of map rows
-spread over torch's threads as single-threaded tasks (``costmodel.model.dense.map_single_threaded``)."""
+spread over torch's threads as single-threaded tasks (``costmodel.model.torch_threads.map_single_threaded``)."""
 
 from __future__ import annotations
 
 import numpy as np
 import torch
 
-from costmodel.model.dense import map_single_threaded
+from costmodel.model.torch_threads import map_single_threaded
 from costmodel.model.heading_features import FEATURES, FeatureFields
 from costmodel.model.linear_head import LinearHead
 from costmodel.model.stack_kernels import stack_band

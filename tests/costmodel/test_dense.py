@@ -196,7 +196,7 @@ def test_fused_cpu_layers_equal_the_torch_layers(window, fourier):
 _OPENMP_TEAMS = """
 import os, threading
 import numpy as np, torch
-from costmodel.model.dense import map_single_threaded
+from costmodel.model.torch_threads import map_single_threaded
 rng = np.random.default_rng(0)
 x = torch.from_numpy(rng.standard_normal((1, 150, 150, 5), dtype=np.float32)).permute(0, 3, 1, 2)  # channels-last
 weight = torch.from_numpy(rng.standard_normal((32, 5, 3, 3), dtype=np.float32)).contiguous(memory_format=torch.channels_last)
