@@ -36,6 +36,9 @@ from costmodel.model.samples import SampleSet, extract_samples
 from costmodel.learn.transfer.calibration import calibrate_output
 from costmodel.learn.transfer.student_network import student_network, teacher_reference
 
+# a heading-aware teacher's design fields its direct student takes (FourierArchitecture.to_dict's)
+HEADING_FIELDS = ("harmonics", "reach", "relief_readout", "relief_into", "relief_trunk")
+
 Progress = Callable[[dict], None]
 FROZEN_CHOICES = (0, 4, 8)
 DIRECT = "direct"
@@ -73,7 +76,7 @@ class Student:
     epochs: int
     seed: int
     architecture_id: str = ARCHITECTURE_ID   # the student's, which every candidate shares
-    heading: dict | None = None              # a heading-aware teacher's {"harmonics", "reach"} (and relief_readout)
+    heading: dict | None = None              # a heading-aware teacher's design (HEADING_FIELDS)
 
     @property
     def robot(self) -> str:
@@ -142,10 +145,10 @@ def make_student(teacher: TrainedModel | None, runs: Sequence[Run], *, robot: st
     if teacher is not None and kind == FOURIER_ID:
         architecture = teacher.network.architecture
         assert isinstance(architecture, FourierArchitecture)
-        # the direct student's design as the teacher's, its relief readout included
-        readout: dict[str, object] = ({"relief_readout": list(architecture.relief_readout)}
-                                      if architecture.relief_readout else {})
-        kind, heading = FOURIER_ID, {"harmonics": architecture.harmonics, "reach": architecture.reach, **readout}
+        # the direct student's design as the teacher's: its card fields beyond the widths (harmonics,
+        # reach and, with a relief readout, all three of its fields: to_dict holds them only then)
+        design = architecture.to_dict()
+        kind, heading = FOURIER_ID, {name: design[name] for name in HEADING_FIELDS if name in design}
         # the student's footprint window widened by the teacher's reach (the readout's cells)
         # (the robot's footprint window itself, as the service pins it, means the widened one)
         window = check_window(opts["window"] if opts["window"] not in (None, profile.window)
