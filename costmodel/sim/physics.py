@@ -100,9 +100,13 @@ class TerrainResponse:
     def front_cells(self, x: np.ndarray, y: np.ndarray, yaw: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The cells ``(rows, cols)`` where the leading legs of poses ``(x, y, yaw)`` (m, m, radians
         counter-clockwise from +x) step: ``body.front`` ahead along the heading, clipped to the map."""
+        return self._front_cells(x, y, np.cos(yaw), np.sin(yaw))
+
+    def _front_cells(self, x, y, cos, sin) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`front_cells` for a heading given as its ``(cos, sin)`` (arrays)."""
         h, w = self.ground_factor.shape
-        row = np.clip((np.asarray(y + self.body.front * np.sin(yaw)) / self.resolution).astype(np.int64), 0, h - 1)
-        col = np.clip((np.asarray(x + self.body.front * np.cos(yaw)) / self.resolution).astype(np.int64), 0, w - 1)
+        row = np.clip((np.asarray(y + self.body.front * sin) / self.resolution).astype(np.int64), 0, h - 1)
+        col = np.clip((np.asarray(x + self.body.front * cos) / self.resolution).astype(np.int64), 0, w - 1)
         return row, col
 
     def factor_parts(self, x: np.ndarray, y: np.ndarray, yaw: np.ndarray) -> dict[str, np.ndarray]:
@@ -111,8 +115,9 @@ class TerrainResponse:
         ``"climb"`` (the uphill component of the body-scale gradient along the heading) and
         ``"traction"`` (the feet's slope against the friction cone); the speed factor is their
         product where it is at least :data:`STUCK_FACTOR` (module docstring)."""
-        row, col = self.front_cells(x, y, yaw)
-        return self._parts_at(row, col, np.cos(yaw), np.sin(yaw))
+        cos, sin = np.cos(yaw), np.sin(yaw)   # once, for the cell and the parts
+        row, col = self._front_cells(x, y, cos, sin)
+        return self._parts_at(row, col, cos, sin)
 
     def _parts_at(self, row, col, cos, sin) -> dict:
         """:meth:`factor_parts` at cell ``row, col`` heading ``(cos, sin)``; scalars or arrays."""
